@@ -1,0 +1,14 @@
+fg_module(fg_app SOURCES config.cc daemon.cc
+          DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism)
+target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
+
+add_executable(fieldgridd main.cc)
+target_compile_options(fieldgridd PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
+target_link_libraries(fieldgridd PRIVATE fg_app)
+
+fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc DEPS fg_app)
+if(TARGET fg_app_test)
+  target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()
+# Own binary: it replaces malloc/new to count allocations in the loaded steady state.
+fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)

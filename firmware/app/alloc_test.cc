@@ -1,0 +1,126 @@
+// Zero heap allocations after start-up: counts every malloc/new while a loaded daemon cycles.
+// This binary replaces the allocator entry points (or, under ASan, installs its hooks).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+#include "app/daemon.h"
+#include "app/daemon_test_support.h"
+#include "j1939/id.h"
+
+namespace {
+
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+
+void note_allocation() {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
+}
+
+}  // namespace
+
+#if defined(__SANITIZE_ADDRESS__)
+// ASan owns malloc; it reports every allocation (new included) through these hooks.
+extern "C" void __sanitizer_install_malloc_and_free_hooks(void (*)(const volatile void*, std::size_t),
+                                                          void (*)(const volatile void*));
+namespace {
+void on_malloc(const volatile void*, std::size_t) { note_allocation(); }
+void on_free(const volatile void*) {}
+const bool g_hooks_installed = [] {
+  __sanitizer_install_malloc_and_free_hooks(on_malloc, on_free);
+  return true;
+}();
+}  // namespace
+#else
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+
+void* malloc(std::size_t n) {
+  note_allocation();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t n, std::size_t m) {
+  note_allocation();
+  return __libc_calloc(n, m);
+}
+void* realloc(void* p, std::size_t n) {
+  note_allocation();
+  return __libc_realloc(p, n);
+}
+void* aligned_alloc(std::size_t a, std::size_t n) {
+  note_allocation();
+  return __libc_memalign(a, n);
+}
+int posix_memalign(void** out, std::size_t a, std::size_t n) {
+  note_allocation();
+  *out = __libc_memalign(a, n);
+  return *out != nullptr ? 0 : ENOMEM;
+}
+}
+// operator new goes through malloc in libstdc++, so it is counted there too.
+#endif
+
+namespace fg::app {
+namespace {
+
+TEST(AllocationCount, CounterSeesAnAllocation) {
+  g_allocations = 0;
+  g_counting = true;
+  int* volatile p = new int(3);
+  g_counting = false;
+  delete p;
+  EXPECT_GE(g_allocations.load(), 1);
+}
+
+TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
+  core::FakeClock clock{5'000'000};
+  bus::BasicFakeCanPort<256, 256> port;
+  Daemon daemon(default_config(), port, nullptr, clock);
+  testing::Tractor tractor;
+  daemon.start(clock.now_us());
+
+  bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
+  garbage.len = 3;
+  bus::CanFrame unknown;
+  unknown.id = j1939::encode_id({6, 0xFEF1, 0x00, 0xFF});
+  unknown.len = 8;
+  bus::CanFrame request;
+  request.id = j1939::encode_id({6, j1939::kPgnRequest, 0x26, 0xFF});
+  request.len = 3;
+  request.data[1] = 0xEE;
+
+  auto run = [&](int cycles) {
+    for (int k = 0; k < cycles; ++k) {
+      clock.advance_us(10'000);
+      tractor.heading_rad = 0.3 * std::sin(k * 0.01);  // gentle S-curves, sections toggling
+      tractor.sections_on = (k / 300) % 2 ? 0xFF : 0x3C;
+      if (k % 10 == 0) tractor.tick(port, 100'000);
+      if (k % 7 == 0) port.inject(garbage);
+      if (k % 5 == 0) port.inject(unknown);
+      if (k % 500 == 0) port.inject(request);
+      daemon.cycle(clock.now_us());
+      port.clear_sent();
+    }
+  };
+  run(1'000);  // warm up: claim, first sweeps, window scrolls
+  ASSERT_TRUE(daemon.claimer().claimed());
+
+  g_allocations = 0;
+  g_counting = true;
+  run(6'000);  // 60 s of driving under load
+  g_counting = false;
+
+  EXPECT_EQ(g_allocations.load(), 0);
+  // The loop really was loaded: it mapped, counted the garbage, and answered requests.
+  EXPECT_GT(daemon.coverage().processed_area_m2(), 1000.0);
+  EXPECT_GT(daemon.counters().rx_malformed.value(), 800u);
+  EXPECT_GT(daemon.claimer().counters().requests_answered.value(), 10u);
+}
+
+}  // namespace
+}  // namespace fg::app

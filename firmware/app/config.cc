@@ -1,0 +1,320 @@
+#include "app/config.h"
+
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <set>
+#include <sstream>
+
+#define TOML_EXCEPTIONS 0
+#define TOML_HEADER_ONLY 1
+#include <toml++/toml.h>
+
+namespace fg::app {
+namespace {
+
+enum class Kind { kInt, kFloat, kBool, kFloatArray };
+
+struct Field {
+  const char* key;
+  Kind kind;
+  double min;
+  double max;
+  const char* unit;
+  const char* doc;
+  std::function<void(Config&, const std::vector<double>&)> set;  // scalars arrive as size 1
+  std::function<std::string(const Config&)> show;                // default value, for docs
+};
+
+std::string num(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+core::TimeUs ms_to_us(double ms) { return static_cast<core::TimeUs>(std::llround(ms * 1000.0)); }
+double us_to_ms(core::TimeUs us) { return static_cast<double>(us) / 1000.0; }
+
+template <typename T>
+T to(double v) {
+  return static_cast<T>(std::llround(v));
+}
+
+const std::vector<Field>& schema() {
+  static const std::vector<Field> fields = {
+      {"j1939.preferred_address", Kind::kInt, 0, 253, "", "Source address claimed first.",
+       [](Config& c, const auto& v) { c.preferred_address = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.preferred_address); }},
+      {"j1939.name.identity_number", Kind::kInt, 0, 2097151, "", "NAME identity number (serial).",
+       [](Config& c, const auto& v) { c.name.identity_number = to<std::uint32_t>(v[0]); },
+       [](const Config& c) { return num(c.name.identity_number); }},
+      {"j1939.name.manufacturer_code", Kind::kInt, 0, 2047, "", "NAME manufacturer code.",
+       [](Config& c, const auto& v) { c.name.manufacturer_code = to<std::uint16_t>(v[0]); },
+       [](const Config& c) { return num(c.name.manufacturer_code); }},
+      {"j1939.name.ecu_instance", Kind::kInt, 0, 7, "", "NAME ECU instance.",
+       [](Config& c, const auto& v) { c.name.ecu_instance = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.ecu_instance); }},
+      {"j1939.name.function_instance", Kind::kInt, 0, 31, "", "NAME function instance.",
+       [](Config& c, const auto& v) { c.name.function_instance = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.function_instance); }},
+      {"j1939.name.function", Kind::kInt, 0, 255, "", "NAME function.",
+       [](Config& c, const auto& v) { c.name.function = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.function); }},
+      {"j1939.name.vehicle_system", Kind::kInt, 0, 127, "", "NAME vehicle system (device class).",
+       [](Config& c, const auto& v) { c.name.vehicle_system = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.vehicle_system); }},
+      {"j1939.name.vehicle_system_instance", Kind::kInt, 0, 15, "", "NAME vehicle system instance.",
+       [](Config& c, const auto& v) { c.name.vehicle_system_instance = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.vehicle_system_instance); }},
+      {"j1939.name.industry_group", Kind::kInt, 0, 7, "", "NAME industry group (2 = agricultural).",
+       [](Config& c, const auto& v) { c.name.industry_group = to<std::uint8_t>(v[0]); },
+       [](const Config& c) { return num(c.name.industry_group); }},
+      {"j1939.name.arbitrary_address_capable", Kind::kBool, 0, 1, "",
+       "May move to a free address in 128..247 after losing a contention.",
+       [](Config& c, const auto& v) { c.name.arbitrary_address_capable = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.name.arbitrary_address_capable ? "true" : "false"); }},
+      {"cycle.period_ms", Kind::kInt, 2, 100, "ms", "Period of the cyclic executive.",
+       [](Config& c, const auto& v) { c.cycle_period_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.cycle_period_us)); }},
+      {"publish.status_period_ms", Kind::kInt, 50, 5000, "ms", "Period of FG_ProcessedAreaStatus.",
+       [](Config& c, const auto& v) { c.status_period_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.status_period_us)); }},
+      {"publish.diagnostics_period_ms", Kind::kInt, 100, 60000, "ms", "Period of FG_Diagnostics.",
+       [](Config& c, const auto& v) { c.diagnostics_period_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.diagnostics_period_us)); }},
+      {"pose.speed_timeout_ms", Kind::kInt, 100, 10000, "ms",
+       "Speed older than this invalidates the pose: mapping stops.",
+       [](Config& c, const auto& v) { c.pose.speed_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.pose.speed_timeout_us)); }},
+      {"pose.heading_timeout_ms", Kind::kInt, 100, 10000, "ms",
+       "Heading older than this invalidates the pose: mapping stops.",
+       [](Config& c, const auto& v) { c.pose.heading_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.pose.heading_timeout_us)); }},
+      {"pose.max_step_m", Kind::kFloat, 0.1, 50, "m",
+       "Largest plausible distance between two WBSD messages; larger jumps are rejected.",
+       [](Config& c, const auto& v) { c.pose.max_step_m = v[0]; },
+       [](const Config& c) { return num(c.pose.max_step_m); }},
+      {"implement.section_widths_m", Kind::kFloatArray, 0.05, 50, "m",
+       "Width of each section, section 1 (leftmost) first; 1..16 entries.",
+       [](Config& c, const auto& v) {
+         c.implement.section_count = static_cast<std::uint8_t>(v.size());
+         c.implement.section_width_m.fill(0.0);
+         for (std::size_t i = 0; i < v.size(); ++i) c.implement.section_width_m[i] = v[i];
+       },
+       [](const Config& c) {
+         std::string s = "[";
+         for (unsigned i = 0; i < c.implement.section_count; ++i) {
+           s += (i ? ", " : "") + num(c.implement.section_width_m[i]);
+         }
+         return s + "]";
+       }},
+      {"implement.offset_longitudinal_m", Kind::kFloat, -50, 50, "m",
+       "Working line ahead (+) or behind (-) the vehicle reference point.",
+       [](Config& c, const auto& v) { c.implement.offset_longitudinal_m = v[0]; },
+       [](const Config& c) { return num(c.implement.offset_longitudinal_m); }},
+      {"implement.offset_lateral_m", Kind::kFloat, -50, 50, "m",
+       "Implement centre left (+) or right (-) of the reference point.",
+       [](Config& c, const auto& v) { c.implement.offset_lateral_m = v[0]; },
+       [](const Config& c) { return num(c.implement.offset_lateral_m); }},
+      {"implement.process_data_timeout_ms", Kind::kInt, 100, 60000, "ms",
+       "Section states older than this count as off.",
+       [](Config& c, const auto& v) { c.process_data_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.process_data_timeout_us)); }},
+      {"local_grid.resolution_m", Kind::kFloat, 0.02, 2, "m", "Cell size of the rolling local grid.",
+       [](Config& c, const auto& v) { c.local_grid.resolution_m = v[0]; },
+       [](const Config& c) { return num(c.local_grid.resolution_m); }},
+      {"local_grid.size_cells", Kind::kInt, 16, grid::RollingGrid::kMaxSizeCells, "cells",
+       "Side of the square window; a power of two.",
+       [](Config& c, const auto& v) { c.local_grid.size_cells = to<std::int32_t>(v[0]); },
+       [](const Config& c) { return num(c.local_grid.size_cells); }},
+      {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
+       "Cell size of the global processed-area map.",
+       [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
+       [](const Config& c) { return num(c.global_map.resolution_m); }},
+      {"global_map.width_cells", Kind::kInt, 16, 65536, "cells",
+       "East-west cells; width x height <= 16777216 (the compile-time capacity).",
+       [](Config& c, const auto& v) { c.global_map.width_cells = to<std::int32_t>(v[0]); },
+       [](const Config& c) { return num(c.global_map.width_cells); }},
+      {"global_map.height_cells", Kind::kInt, 16, 65536, "cells",
+       "North-south cells; width x height <= 16777216.",
+       [](Config& c, const auto& v) { c.global_map.height_cells = to<std::int32_t>(v[0]); },
+       [](const Config& c) { return num(c.global_map.height_cells); }},
+  };
+  return fields;
+}
+
+const char* kind_name(Kind k) {
+  switch (k) {
+    case Kind::kInt: return "integer";
+    case Kind::kFloat: return "float";
+    case Kind::kBool: return "bool";
+    case Kind::kFloatArray: return "array of float";
+  }
+  return "?";
+}
+
+std::string range_text(const Field& f) {
+  if (f.kind == Kind::kBool) return "true or false";
+  return num(f.min) + " .. " + num(f.max) + (f.unit[0] ? std::string(" ") + f.unit : "");
+}
+
+void collect_keys(const toml::table& t, const std::string& prefix, std::vector<std::string>& out) {
+  for (const auto& [k, node] : t) {
+    const std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const toml::table* sub = node.as_table()) {
+      collect_keys(*sub, key, out);
+    } else {
+      out.push_back(key);
+    }
+  }
+}
+
+bool read_number(const toml::node& n, Kind kind, double& out) {
+  if (kind == Kind::kInt) {
+    if (const auto v = n.value_exact<std::int64_t>()) {
+      out = static_cast<double>(*v);
+      return true;
+    }
+    return false;
+  }
+  if (const auto v = n.value<double>()) {  // integers are accepted where floats are
+    out = *v;
+    return true;
+  }
+  return false;
+}
+
+std::string show_node(const toml::node& n) {
+  std::ostringstream s;
+  n.visit([&s](const auto& v) { s << v; });
+  return s.str();
+}
+
+void check_cross_field(const Config& c, std::vector<std::string>& errors) {
+  const std::int32_t size = c.local_grid.size_cells;
+  if ((size & (size - 1)) != 0) {
+    errors.push_back("local_grid.size_cells = " + num(size) +
+                     ": must be a power of two in 16 .. " + num(grid::RollingGrid::kMaxSizeCells));
+  }
+  const auto cells = static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
+  if (cells > grid::CoverageMap::kMaxCells) {
+    errors.push_back("global_map.width_cells x global_map.height_cells = " + num(static_cast<double>(cells)) +
+                     ": exceeds the capacity of " + num(grid::CoverageMap::kMaxCells) + " cells");
+  }
+  // The footprint ISM bounds its cost per section; a config must not be able to exceed it.
+  const double finest = std::min(c.local_grid.resolution_m, c.global_map.resolution_m);
+  for (unsigned s = 0; s < c.implement.section_count; ++s) {
+    const double w = c.implement.section_width_m[s];
+    const double cells_per_step = (w + 2 * finest) * (c.pose.max_step_m + 2 * finest) / (finest * finest);
+    if (cells_per_step > static_cast<double>(ism::ImplementFootprint::kMaxCellsPerSection)) {
+      errors.push_back("implement.section_widths_m[" + num(s) + "] = " + num(w) +
+                       ": with pose.max_step_m = " + num(c.pose.max_step_m) + " and a " + num(finest) +
+                       " m cell one sweep could touch " + num(std::ceil(cells_per_step)) +
+                       " cells, over the per-section bound of " +
+                       num(ism::ImplementFootprint::kMaxCellsPerSection));
+      break;
+    }
+  }
+}
+
+}  // namespace
+
+Config default_config() {
+  Config c;
+  c.name.identity_number = 1;
+  c.name.manufacturer_code = 1407;
+  c.name.function = 130;
+  c.name.industry_group = 2;
+  c.name.arbitrary_address_capable = true;
+  c.implement.section_count = 8;
+  for (unsigned i = 0; i < 8; ++i) c.implement.section_width_m[i] = 1.5;
+  return c;
+}
+
+bool parse_config(const std::string& toml_text, const std::string& source_name, Config& out,
+                  std::vector<std::string>& errors) {
+  const std::size_t errors_before = errors.size();
+  toml::parse_result parsed = toml::parse(toml_text, source_name);
+  if (!parsed) {
+    const auto& e = parsed.error();
+    errors.push_back(source_name + ":" + num(e.source().begin.line) + ":" +
+                     num(e.source().begin.column) + ": " + std::string(e.description()));
+    return false;
+  }
+  const toml::table& root = parsed.table();
+  Config c = default_config();
+  std::set<std::string> known;
+  for (const Field& f : schema()) {
+    known.insert(f.key);
+    const toml::node_view<const toml::node> view = root.at_path(f.key);
+    if (!view) continue;  // keep the default
+    const toml::node& node = *view.node();
+    std::vector<double> values;
+    bool type_ok = true;
+    if (f.kind == Kind::kBool) {
+      if (const auto b = node.value_exact<bool>()) values.push_back(*b ? 1.0 : 0.0);
+      else type_ok = false;
+    } else if (f.kind == Kind::kFloatArray) {
+      const toml::array* arr = node.as_array();
+      if (arr == nullptr || arr->empty() || arr->size() > proto::kMaxSections) {
+        errors.push_back(std::string(f.key) + " = " + show_node(node) + ": must be an array of 1 .. " +
+                         num(proto::kMaxSections) + " numbers, each " + range_text(f));
+        continue;
+      }
+      for (const toml::node& item : *arr) {
+        double v = 0;
+        if (!read_number(item, Kind::kFloat, v)) type_ok = false;
+        values.push_back(v);
+      }
+    } else {
+      double v = 0;
+      type_ok = read_number(node, f.kind, v);
+      values.push_back(v);
+    }
+    if (!type_ok) {
+      errors.push_back(std::string(f.key) + " = " + show_node(node) + ": expected " +
+                       kind_name(f.kind) + ", allowed " + range_text(f));
+      continue;
+    }
+    bool in_range = true;
+    for (double v : values) in_range = in_range && std::isfinite(v) && v >= f.min && v <= f.max;
+    if (!in_range) {
+      errors.push_back(std::string(f.key) + " = " + show_node(node) + ": out of range, allowed " +
+                       range_text(f));
+      continue;
+    }
+    f.set(c, values);
+  }
+  std::vector<std::string> present;
+  collect_keys(root, "", present);
+  for (const std::string& key : present) {
+    if (known.count(key) == 0) errors.push_back(key + ": unknown key (see docs/configuration.md)");
+  }
+  if (errors.size() == errors_before) check_cross_field(c, errors);
+  if (errors.size() != errors_before) return false;
+  out = c;
+  return true;
+}
+
+bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors) {
+  std::ifstream in(path);
+  if (!in) {
+    errors.push_back(path + ": cannot read the configuration file");
+    return false;
+  }
+  std::ostringstream text;
+  text << in.rdbuf();
+  return parse_config(text.str(), path, out, errors);
+}
+
+std::string config_reference_markdown() {
+  const Config d = default_config();
+  std::string s = "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n";
+  for (const Field& f : schema()) {
+    s += std::string("| `") + f.key + "` | " + kind_name(f.kind) + " | `" + f.show(d) + "` | " +
+         range_text(f) + " | " + f.doc + " |\n";
+  }
+  return s;
+}
+
+}  // namespace fg::app

@@ -1,0 +1,46 @@
+// Daemon configuration: a TOML file validated at start-up against one schema table, which also
+// generates docs/configuration.md (`fieldgridd --print-config-reference`). Start-up code: it
+// may allocate; nothing here runs in the cycle.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "core/clock.h"
+#include "grid/coverage_map.h"
+#include "grid/rolling_grid.h"
+#include "ism/implement_footprint.h"
+#include "j1939/name.h"
+#include "pose/dead_reckoning.h"
+
+namespace fg::app {
+
+struct Config {
+  j1939::NameFields name;
+  std::uint8_t preferred_address = 128;
+  core::TimeUs cycle_period_us = 10'000;
+  core::TimeUs status_period_us = 200'000;
+  core::TimeUs diagnostics_period_us = 1'000'000;
+  core::TimeUs process_data_timeout_us = 2'000'000;
+  pose::DeadReckoning::Config pose;
+  ism::ImplementGeometry implement;
+  grid::RollingGrid::Config local_grid;
+  grid::CoverageMap::Config global_map;
+};
+
+/// Defaults: the 12 m / 8-section implement of the reference machine.
+Config default_config();
+
+/// Parses and validates TOML text. On failure returns false and appends one message per
+/// problem to `errors`, each naming the key, the value and the allowed range (or the parse
+/// error with its line). Unknown keys are errors (typos must not pass silently).
+bool parse_config(const std::string& toml_text, const std::string& source_name, Config& out,
+                  std::vector<std::string>& errors);
+
+/// Reads `path` and parses it; a missing/unreadable file is an error naming the path.
+bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors);
+
+/// Markdown table of every key: name, type, default, allowed range, unit, meaning.
+std::string config_reference_markdown();
+
+}  // namespace fg::app

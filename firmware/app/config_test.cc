@@ -1,0 +1,105 @@
+#include "app/config.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+namespace fg::app {
+namespace {
+
+std::vector<std::string> errors_of(const std::string& text) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config(text, "test.toml", c, errors));
+  return errors;
+}
+
+TEST(Config, EmptyFileGivesDefaults) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("", "test.toml", c, errors));
+  EXPECT_EQ(c.preferred_address, 128);
+  EXPECT_EQ(c.implement.section_count, 8);
+  EXPECT_EQ(c.cycle_period_us, 10'000u);
+  EXPECT_EQ(c.status_period_us, 200'000u);
+}
+
+TEST(Config, ReadsEveryKind) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[j1939]
+preferred_address = 0x90
+[j1939.name]
+identity_number = 4242
+arbitrary_address_capable = false
+[implement]
+section_widths_m = [3, 3.5, 3]
+offset_longitudinal_m = -2.5
+[global_map]
+resolution_m = 0.5
+)", "test.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+  EXPECT_EQ(c.preferred_address, 0x90);
+  EXPECT_EQ(c.name.identity_number, 4242u);
+  EXPECT_FALSE(c.name.arbitrary_address_capable);
+  EXPECT_EQ(c.implement.section_count, 3);
+  EXPECT_DOUBLE_EQ(c.implement.section_width_m[1], 3.5);
+  EXPECT_DOUBLE_EQ(c.implement.offset_longitudinal_m, -2.5);
+  EXPECT_DOUBLE_EQ(c.global_map.resolution_m, 0.5);
+}
+
+TEST(Config, OutOfRangeNamesKeyValueAndRange) {
+  const auto e = errors_of("[j1939]\npreferred_address = 254\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "j1939.preferred_address = 254: out of range, allowed 0 .. 253");
+}
+
+TEST(Config, WrongTypeAndUnknownKeyAndAllErrorsReported) {
+  const auto e = errors_of("[cycle]\nperiod_ms = \"fast\"\n[implement]\nsection_width = 3\n"
+                           "offset_lateral_m = 99\n");
+  ASSERT_EQ(e.size(), 3u);
+  EXPECT_NE(e[0].find("cycle.period_ms = 'fast': expected integer, allowed 2 .. 100 ms"), std::string::npos);
+  EXPECT_NE(e[1].find("implement.offset_lateral_m = 99: out of range, allowed -50 .. 50 m"), std::string::npos);
+  EXPECT_EQ(e[2], "implement.section_width: unknown key (see docs/configuration.md)");
+}
+
+TEST(Config, ArraysAndCrossFieldLimits) {
+  EXPECT_NE(errors_of("[implement]\nsection_widths_m = []\n")[0].find("array of 1 .. 16"), std::string::npos);
+  EXPECT_NE(errors_of("[implement]\nsection_widths_m = [1, 0.01]\n")[0].find("out of range, allowed 0.05 .. 50 m"),
+            std::string::npos);
+  EXPECT_NE(errors_of("[local_grid]\nsize_cells = 100\n")[0].find("power of two"), std::string::npos);
+  EXPECT_NE(errors_of("[global_map]\nwidth_cells = 65536\nheight_cells = 65536\n")[0].find("capacity"),
+            std::string::npos);
+}
+
+TEST(Config, ParseErrorHasLine) {
+  const auto e = errors_of("[cycle\nperiod_ms = 3\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].rfind("test.toml:1:", 0), 0u) << e[0];
+}
+
+TEST(Config, MissingFileNamesPath) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(load_config("/nonexistent/fieldgridd.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "/nonexistent/fieldgridd.toml: cannot read the configuration file");
+}
+
+TEST(Config, ShippedConfigIsValid) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_TRUE(load_config(FIELDGRID_SOURCE_DIR "/firmware/app/fieldgridd.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
+  EXPECT_EQ(c.implement.section_count, 8);
+}
+
+TEST(Config, ReferenceListsEveryKey) {
+  const std::string md = config_reference_markdown();
+  EXPECT_NE(md.find("`implement.section_widths_m` | array of float | `[1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]`"),
+            std::string::npos);
+  EXPECT_NE(md.find("`j1939.preferred_address` | integer | `128` | 0 .. 253"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fg::app

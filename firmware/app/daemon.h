@@ -1,0 +1,104 @@
+// The daemon's cycle: drain the buses, update the pose, map the implement footprint, publish.
+// Everything is allocated in the constructor; cycle() allocates nothing and its cost is
+// bounded by the per-stage limits below.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "app/config.h"
+#include "bus/can_port.h"
+#include "core/clock.h"
+#include "core/counter.h"
+#include "grid/coverage_map.h"
+#include "grid/rolling_grid.h"
+#include "ism/implement_footprint.h"
+#include "j1939/address_claimer.h"
+#include "j1939/heartbeat.h"
+#include "pose/dead_reckoning.h"
+
+namespace fg::app {
+
+enum class Stage : std::uint8_t { kReceive, kPose, kMap, kPublish, kCount };
+const char* stage_name(Stage s);
+
+/// Elapsed time of one stage (PX4 perf-counter style). Constant time to update.
+struct StageStats {
+  core::TimeUs last_us = 0;
+  core::TimeUs max_us = 0;
+  core::TimeUs total_us = 0;
+  std::uint64_t runs = 0;
+  void record(core::TimeUs elapsed_us) {
+    last_us = elapsed_us;
+    max_us = elapsed_us > max_us ? elapsed_us : max_us;
+    total_us += elapsed_us;
+    ++runs;
+  }
+};
+
+struct DaemonCounters {
+  core::Counter rx_malformed;      ///< known PGN, wrong length or out-of-range value
+  core::Counter rx_not_available;  ///< known PGN, used value flagged error / not available
+  core::Counter rx_unknown_pgn;    ///< PGNs (and 11-bit frames) the daemon does not use
+  core::Counter rx_budget_hits;    ///< cycles that left frames queued (drain limit reached)
+  core::Counter sensor_rx_frames;  ///< frames on the sensor bus (no sensor ISMs yet)
+  core::Counter deadline_overruns; ///< cycles longer than the period
+  core::Counter tx_dropped;        ///< publications the port refused
+};
+
+class Daemon {
+ public:
+  /// Frames drained per port and cycle: bounds the receive stage.
+  static constexpr int kMaxRxFramesPerCycle = 64;
+
+  /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
+  Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
+         const core::Clock& clock);
+
+  /// Starts the address claim. Call once before the first cycle.
+  void start(core::TimeUs now_us);
+  /// One executive cycle at time `now_us`. No allocation; bounded cost.
+  void cycle(core::TimeUs now_us);
+  /// Counts one deadline overrun (the executive measures the whole cycle).
+  void count_overrun() { counters_.deadline_overruns.inc(); }
+
+  const j1939::AddressClaimer& claimer() const { return claimer_; }
+  const grid::CoverageMap& coverage() const { return coverage_; }
+  const grid::RollingGrid& local_grid() const { return local_; }
+  const pose::DeadReckoning& dead_reckoning() const { return pose_; }
+  const ism::ImplementFootprint& footprint() const { return footprint_; }
+  const DaemonCounters& counters() const { return counters_; }
+  const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
+  /// Sections reported working by fresh process data (bit i = section i+1); stale = none.
+  std::uint16_t sections_on(core::TimeUs now_us) const;
+  bool mapping_active() const { return mapping_active_; }
+
+ private:
+  void receive(core::TimeUs now_us);
+  void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
+  void map(core::TimeUs now_us);
+  void publish(core::TimeUs now_us);
+  void send(const bus::CanFrame& frame);
+
+  Config config_;
+  bus::CanPort& isobus_;
+  bus::CanPort* sensor_;
+  const core::Clock& clock_;
+  j1939::AddressClaimer claimer_;
+  j1939::Heartbeat heartbeat_;
+  std::uint8_t heartbeat_address_ = 0xFE;
+  pose::DeadReckoning pose_;
+  grid::RollingGrid local_;
+  grid::CoverageMap coverage_;
+  ism::ImplementFootprint footprint_;
+  std::uint16_t sections_on_ = 0;
+  core::TimeUs sections_at_us_ = 0;
+  bool have_sections_ = false;
+  bool mapping_active_ = false;
+  core::TimeUs next_status_us_ = 0;
+  core::TimeUs next_diagnostics_us_ = 0;
+  DaemonCounters counters_;
+  std::array<StageStats, static_cast<std::size_t>(Stage::kCount)> stages_{};
+};
+
+}  // namespace fg::app

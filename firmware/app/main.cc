@@ -1,0 +1,161 @@
+// fieldgridd: the fieldgrid mapping ECU daemon.
+//
+//   fieldgridd --config /etc/fieldgrid/fieldgridd.toml --isobus socketcan:can0 --sensor socketcan:can1,fd
+//   fieldgridd --check-config FILE      validate and exit (0 = valid)
+//   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
+#include <unistd.h>
+
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "app/config.h"
+#include "app/daemon.h"
+#include "app/executive.h"
+#include "bus/channel_spec.h"
+#include "core/clock.h"
+
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+extern "C" void on_signal(int) { g_stop = 1; }
+
+constexpr const char* kUsage =
+    "usage: fieldgridd --config FILE --isobus CHANNEL [--sensor CHANNEL]\n"
+    "       fieldgridd --check-config FILE\n"
+    "       fieldgridd --print-config-reference\n"
+    "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
+
+/// Event lines (rare: state changes, start, stop) go to stderr; never from inside a cycle.
+void event(const char* text) {
+  const std::size_t n = std::strlen(text);
+  if (write(STDERR_FILENO, text, n) < 0) return;
+}
+
+const char* claim_state_name(fg::j1939::AddressClaimer::State s) {
+  using S = fg::j1939::AddressClaimer::State;
+  switch (s) {
+    case S::kIdle: return "idle";
+    case S::kWaitingToClaim: return "waiting";
+    case S::kClaiming: return "claiming";
+    case S::kClaimed: return "claimed";
+    case S::kCannotClaim: return "cannot-claim";
+  }
+  return "?";
+}
+
+int fail(const std::vector<std::string>& errors) {
+  for (const std::string& e : errors) std::fprintf(stderr, "fieldgridd: config error: %s\n", e.c_str());
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string config_path, isobus_text, sensor_text, check_path;
+  bool print_reference = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto value = [&](std::string& out) {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "fieldgridd: %s needs a value\n%s", arg.c_str(), kUsage);
+        std::exit(2);
+      }
+      out = argv[++i];
+    };
+    if (arg == "--config") value(config_path);
+    else if (arg == "--isobus") value(isobus_text);
+    else if (arg == "--sensor") value(sensor_text);
+    else if (arg == "--check-config") value(check_path);
+    else if (arg == "--print-config-reference") print_reference = true;
+    else if (arg == "-h" || arg == "--help") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else {
+      std::fprintf(stderr, "fieldgridd: unknown argument '%s'\n%s", arg.c_str(), kUsage);
+      return 2;
+    }
+  }
+  if (print_reference) {
+    std::fputs(fg::app::config_reference_markdown().c_str(), stdout);
+    return 0;
+  }
+  std::vector<std::string> errors;
+  fg::app::Config config = fg::app::default_config();
+  if (!check_path.empty()) {
+    if (!fg::app::load_config(check_path, config, errors)) return fail(errors);
+    std::printf("%s: valid\n", check_path.c_str());
+    return 0;
+  }
+  if (config_path.empty() || isobus_text.empty()) {
+    std::fprintf(stderr, "fieldgridd: --config and --isobus are required\n%s", kUsage);
+    return 2;
+  }
+  if (!fg::app::load_config(config_path, config, errors)) return fail(errors);
+
+  fg::core::SteadyClock clock;
+  std::string error;
+  fg::bus::ChannelSpec isobus_spec, sensor_spec;
+  if (!fg::bus::parse_channel_spec(isobus_text, isobus_spec, error)) {
+    std::fprintf(stderr, "fieldgridd: --isobus: %s\n", error.c_str());
+    return 2;
+  }
+  // ISOBUS is classic CAN with 29-bit identifiers only.
+  const fg::bus::CanFilter extended_only{0, 0, true};
+  std::unique_ptr<fg::bus::CanPort> isobus =
+      fg::bus::open_can_port(isobus_spec, &extended_only, 1, clock, error);
+  if (!isobus) {
+    std::fprintf(stderr, "fieldgridd: --isobus: %s\n", error.c_str());
+    return 1;
+  }
+  std::unique_ptr<fg::bus::CanPort> sensor;
+  if (!sensor_text.empty()) {
+    if (!fg::bus::parse_channel_spec(sensor_text, sensor_spec, error)) {
+      std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
+      return 2;
+    }
+    sensor = fg::bus::open_can_port(sensor_spec, nullptr, 0, clock, error);
+    if (!sensor) {
+      std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
+      return 1;
+    }
+  }
+
+  auto daemon = std::make_unique<fg::app::Daemon>(config, *isobus, sensor.get(), clock);
+  std::signal(SIGTERM, on_signal);
+  std::signal(SIGINT, on_signal);
+  char line[256];
+  std::snprintf(line, sizeof line, "fieldgridd: started, isobus %s%s%s, cycle %llu ms\n",
+                fg::bus::to_string(isobus_spec).c_str(), sensor ? ", sensor " : "",
+                sensor ? fg::bus::to_string(sensor_spec).c_str() : "",
+                static_cast<unsigned long long>(config.cycle_period_us / 1000));
+  event(line);
+
+  daemon->start(clock.now_us());
+  auto last_state = fg::j1939::AddressClaimer::State::kIdle;
+  std::uint8_t last_address = 0xFF;
+  const fg::app::CycleStats stats = fg::app::run_executive(
+      *daemon, clock, config.cycle_period_us, g_stop, [&] {
+        const auto& c = daemon->claimer();
+        if (c.state() == last_state && c.address() == last_address) return;
+        last_state = c.state();
+        last_address = c.address();
+        char buf[128];
+        std::snprintf(buf, sizeof buf, "fieldgridd: address %s 0x%02X (%u)\n",
+                      claim_state_name(last_state), last_address, last_address);
+        event(buf);
+      });
+
+  const auto& k = daemon->counters();
+  std::snprintf(line, sizeof line,
+                "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "
+                "not-available %u, unknown-pgn %u, overruns %u, cycle max %llu us\n",
+                daemon->coverage().processed_area_m2(), daemon->coverage().overlap_area_m2(),
+                k.rx_malformed.value(), k.rx_not_available.value(), k.rx_unknown_pgn.value(),
+                k.deadline_overruns.value(), static_cast<unsigned long long>(stats.cycle.max_us));
+  event(line);
+  return 0;
+}

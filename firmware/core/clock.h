@@ -1,0 +1,38 @@
+// Monotonic microsecond time, injected everywhere a timeout is measured.
+#pragma once
+
+#include <cstdint>
+
+namespace fg::core {
+
+/// Monotonic time in microseconds since an arbitrary epoch. Never goes backwards.
+using TimeUs = std::uint64_t;
+
+/// Time source interface. Protocol state machines take a `const Clock&` (or a TimeUs argument)
+/// so unit tests advance a FakeClock by hand instead of sleeping.
+class Clock {
+ public:
+  virtual ~Clock() = default;
+  /// Constant time, no allocation.
+  virtual TimeUs now_us() const = 0;
+};
+
+/// CLOCK_MONOTONIC. Constant time (vDSO), no allocation.
+class SteadyClock final : public Clock {
+ public:
+  TimeUs now_us() const override;
+};
+
+/// Test clock: time moves only when the test says so.
+class FakeClock final : public Clock {
+ public:
+  explicit FakeClock(TimeUs start_us = 1'000'000) : now_(start_us) {}
+  TimeUs now_us() const override { return now_; }
+  void advance_us(TimeUs delta_us) { now_ += delta_us; }
+  void set_us(TimeUs t_us) { now_ = t_us; }
+
+ private:
+  TimeUs now_;
+};
+
+}  // namespace fg::core

@@ -1,0 +1,3 @@
+fg_module(fg_grid SOURCES coverage_map.cc rolling_grid.cc DEPS fg_core)
+fg_test(fg_grid_test SOURCES polygon_raster_test.cc coverage_map_test.cc rolling_grid_test.cc
+        DEPS fg_grid)

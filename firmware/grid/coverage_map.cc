@@ -1,0 +1,29 @@
+#include "grid/coverage_map.h"
+
+namespace fg::grid {
+
+CoverageMap::CoverageMap(const Config& config)
+    : width_(config.width_cells), height_(config.height_cells),
+      passes_(new std::uint8_t[static_cast<std::size_t>(config.width_cells) *
+                               static_cast<std::size_t>(config.height_cells)]()) {
+  lattice_.resolution_m = config.resolution_m;
+  lattice_.origin_x_m = -0.5 * config.resolution_m * config.width_cells;
+  lattice_.origin_y_m = -0.5 * config.resolution_m * config.height_cells;
+}
+
+void CoverageMap::add_pass(std::int64_t i, std::int64_t j) {
+  if (!inside(i, j)) {
+    outside_.inc();
+    return;
+  }
+  std::uint8_t& p = passes_[static_cast<std::size_t>(j * width_ + i)];
+  if (p == 0) ++processed_cells_;
+  if (p == 1) ++overlap_cells_;
+  if (p != 255) ++p;
+}
+
+std::uint8_t CoverageMap::passes(std::int64_t i, std::int64_t j) const {
+  return inside(i, j) ? passes_[static_cast<std::size_t>(j * width_ + i)] : 0;
+}
+
+}  // namespace fg::grid

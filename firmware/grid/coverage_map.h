@@ -1,0 +1,59 @@
+// Global processed-area map in the map frame: one pass count per coarse cell over a field.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+
+#include "core/counter.h"
+#include "grid/polygon_raster.h"
+
+namespace fg::grid {
+
+class CoverageMap {
+ public:
+  /// Compile-time capacity: 16 Mi cells (16 MiB), e.g. 4096 x 4096 at 0.25 m = 104 ha.
+  static constexpr std::int64_t kMaxCells = 16ll * 1024 * 1024;
+
+  struct Config {
+    double resolution_m = 0.25;
+    std::int32_t width_cells = 4096;
+    std::int32_t height_cells = 4096;
+  };
+
+  /// Allocates width x height bytes once (start-up only); the map frame origin is the centre.
+  /// The config must have been validated (cells <= kMaxCells).
+  explicit CoverageMap(const Config& config);
+
+  const Lattice& lattice() const { return lattice_; }
+  std::int32_t width() const { return width_; }
+  std::int32_t height() const { return height_; }
+
+  /// Records one more pass over cell (i, j); cells outside the map are counted, not stored.
+  /// Constant time.
+  void add_pass(std::int64_t i, std::int64_t j);
+  /// Pass count of cell (i, j), 0 outside. Saturates at 255. Constant time.
+  std::uint8_t passes(std::int64_t i, std::int64_t j) const;
+
+  /// Cells covered at least once / at least twice. Constant time (kept incrementally).
+  std::int64_t processed_cells() const { return processed_cells_; }
+  std::int64_t overlap_cells() const { return overlap_cells_; }
+  double cell_area_m2() const { return lattice_.resolution_m * lattice_.resolution_m; }
+  double processed_area_m2() const { return static_cast<double>(processed_cells_) * cell_area_m2(); }
+  double overlap_area_m2() const { return static_cast<double>(overlap_cells_) * cell_area_m2(); }
+  std::uint32_t passes_outside() const { return outside_.value(); }
+
+ private:
+  bool inside(std::int64_t i, std::int64_t j) const {
+    return i >= 0 && j >= 0 && i < width_ && j < height_;
+  }
+
+  Lattice lattice_;
+  std::int32_t width_;
+  std::int32_t height_;
+  std::unique_ptr<std::uint8_t[]> passes_;
+  std::int64_t processed_cells_ = 0;
+  std::int64_t overlap_cells_ = 0;
+  core::Counter outside_;
+};
+
+}  // namespace fg::grid

@@ -1,0 +1,51 @@
+#include "ism/implement_footprint.h"
+
+#include <cmath>
+
+namespace fg::ism {
+
+ImplementFootprint::ImplementFootprint(const ImplementGeometry& geometry) : geometry_(geometry) {
+  double total = 0.0;
+  for (unsigned s = 0; s < geometry_.section_count; ++s) total += geometry_.section_width_m[s];
+  lateral_m_[0] = geometry_.offset_lateral_m + 0.5 * total;
+  for (unsigned s = 0; s < geometry_.section_count; ++s) {
+    lateral_m_[s + 1] = lateral_m_[s] - geometry_.section_width_m[s];
+  }
+}
+
+void ImplementFootprint::boundaries_at(const pose::Pose2& pose, Boundaries& out) const {
+  const double c = std::cos(pose.yaw_rad);
+  const double s = std::sin(pose.yaw_rad);
+  const double ax = geometry_.offset_longitudinal_m;
+  for (unsigned k = 0; k <= geometry_.section_count; ++k) {
+    const double ay = lateral_m_[k];
+    out[k] = {pose.x_m + c * ax - s * ay, pose.y_m + s * ax + c * ay};
+  }
+}
+
+void ImplementFootprint::sweep(const pose::Pose2& pose, std::uint16_t sections_on,
+                               grid::CoverageMap& global, grid::RollingGrid& local) {
+  Boundaries current;
+  boundaries_at(pose, current);
+  if (have_previous_ && sections_on != 0) {
+    counters_.sweeps.inc();
+    const std::int64_t local_i0 = local.window_i0();
+    const std::int64_t local_j0 = local.window_j0();
+    for (unsigned s = 0; s < geometry_.section_count; ++s) {
+      if (((sections_on >> s) & 1u) == 0) continue;
+      const grid::Vec2 quad[4] = {previous_[s], previous_[s + 1], current[s + 1], current[s]};
+      const std::int64_t g = grid::rasterize_polygon(
+          quad, 4, global.lattice(), 0, global.width(), 0, global.height(), kMaxCellsPerSection,
+          [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
+      const std::int64_t l = grid::rasterize_polygon(
+          quad, 4, local.lattice(), local_i0, local_i0 + local.size(), local_j0,
+          local_j0 + local.size(), kMaxCellsPerSection,
+          [&local](std::int64_t i, std::int64_t j) { local.mark_processed(i, j); });
+      if (g >= kMaxCellsPerSection || l >= kMaxCellsPerSection) counters_.truncated.inc();
+    }
+  }
+  previous_ = current;
+  have_previous_ = true;
+}
+
+}  // namespace fg::ism

@@ -1,0 +1,108 @@
+#include "ism/implement_footprint.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace fg::ism {
+namespace {
+
+constexpr double kPi = 3.141592653589793;
+
+ImplementGeometry twelve_metres() {
+  ImplementGeometry g;
+  g.section_count = 8;
+  for (unsigned i = 0; i < 8; ++i) g.section_width_m[i] = 1.5;
+  return g;
+}
+
+struct Rig {
+  grid::CoverageMap global{{0.25, 2048, 2048}};
+  grid::RollingGrid local{{0.2, 256}};
+  ImplementFootprint fp{twelve_metres()};
+
+  /// Drives from (x, y) along yaw for `length` m in `step` m increments.
+  pose::Pose2 drive(pose::Pose2 p, double length, double step, std::uint16_t on) {
+    const int n = static_cast<int>(std::lround(length / step));
+    for (int k = 0; k <= n; ++k) {
+      pose::Pose2 q = p;
+      q.x_m += std::cos(p.yaw_rad) * step * k;
+      q.y_m += std::sin(p.yaw_rad) * step * k;
+      local.recenter(q.x_m, q.y_m);
+      fp.sweep(q, on, global, local);
+      if (k == n) return q;
+    }
+    return p;
+  }
+};
+
+TEST(ImplementFootprint, StraightPassCoversWidthTimesLength) {
+  Rig r;
+  r.drive({0.0, 0.0, kPi / 2}, 100.0, 0.4, 0xFF);
+  EXPECT_NEAR(r.global.processed_area_m2(), 1200.0, 1200.0 * 0.005);
+  EXPECT_EQ(r.global.overlap_cells(), 0);
+}
+
+TEST(ImplementFootprint, NoGapsAtSpeedAndNoDoubleCountOnCurves) {
+  // 5 m steps (50 m/s at 10 Hz) along a 40 m radius curve: still one pass everywhere.
+  Rig r;
+  const double radius = 40.0;
+  for (int k = 0; k <= 20; ++k) {
+    const double a = 5.0 * k / radius;
+    pose::Pose2 q{radius * (1 - std::cos(a)), radius * std::sin(a), kPi / 2 - a};
+    r.fp.sweep(q, 0xFF, r.global, r.local);
+  }
+  EXPECT_EQ(r.global.overlap_cells(), 0);
+  EXPECT_NEAR(r.global.processed_area_m2(), 12.0 * 100.0, 12.0);  // annulus sector = w x arc
+}
+
+TEST(ImplementFootprint, ReturnPassOverlappingByTwoMetres) {
+  Rig r;
+  r.drive({0.0, 0.0, kPi / 2}, 100.0, 0.4, 0xFF);
+  r.fp.reset();
+  r.drive({10.0, 100.0, -kPi / 2}, 100.0, 0.4, 0xFF);
+  EXPECT_NEAR(r.global.processed_area_m2(), 2200.0, 2200.0 * 0.005);
+  EXPECT_NEAR(r.global.overlap_area_m2(), 200.0, 200.0 * 0.01);
+}
+
+TEST(ImplementFootprint, SectionsOffProduceNoArea) {
+  Rig r;
+  pose::Pose2 p = r.drive({0.0, 0.0, kPi / 2}, 25.0, 0.5, 0xFF);
+  p = r.drive(p, 50.0, 0.5, 0xF0);  // sections 1-4 (left half) off
+  r.drive(p, 25.0, 0.5, 0xFF);
+  EXPECT_NEAR(r.global.processed_area_m2(), 900.0, 900.0 * 0.005);
+  // Left half at y = 50 is empty, right half processed (map origin is the centre cell).
+  const grid::Lattice& lat = r.global.lattice();
+  auto cell = [&](double x, double y) {
+    return r.global.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / 0.25)),
+                           static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / 0.25)));
+  };
+  EXPECT_EQ(cell(-3.0, 50.0), 0);
+  EXPECT_EQ(cell(3.0, 50.0), 1);
+  EXPECT_EQ(cell(-3.0, 10.0), 1);
+  EXPECT_EQ(r.fp.counters().truncated.value(), 0u);
+}
+
+TEST(ImplementFootprint, WritesTheLocalProcessedLayer) {
+  Rig r;
+  r.drive({0.0, 0.0, 0.0}, 10.0, 0.2, 0x01);  // east, only section 1 (left = north side)
+  // Section 1 spans y in [4.5, 6] of a heading-east implement.
+  auto local = [&](double x, double y) {
+    return r.local.processed(static_cast<std::int64_t>(std::floor(x / 0.2)),
+                             static_cast<std::int64_t>(std::floor(y / 0.2)));
+  };
+  EXPECT_EQ(local(5.0, 5.0), 1);
+  EXPECT_EQ(local(5.0, 3.0), 0);
+  EXPECT_EQ(local(5.0, -5.0), 0);
+}
+
+TEST(ImplementFootprint, FirstSweepAfterResetOnlyRecordsPose) {
+  Rig r;
+  r.fp.sweep({0, 0, kPi / 2}, 0xFF, r.global, r.local);
+  r.fp.reset();
+  r.fp.sweep({0, 50, kPi / 2}, 0xFF, r.global, r.local);
+  EXPECT_EQ(r.global.processed_cells(), 0);
+}
+
+}  // namespace
+}  // namespace fg::ism

@@ -1,0 +1,8 @@
+fg_module(fg_proto SOURCES messages.cc DEPS fg_core fg_bus fg_j1939)
+fg_test(fg_proto_test SOURCES messages_test.cc DEPS fg_proto)
+
+# Encodes/decodes messages on stdin/stdout so the DBC agreement test can drive the firmware's
+# codecs from Python (hil_tests/test_dbc_agreement.py).
+add_executable(fieldgrid_codec codec_cli.cc)
+target_compile_options(fieldgrid_codec PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
+target_link_libraries(fieldgrid_codec PRIVATE fg_proto)

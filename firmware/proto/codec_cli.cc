@@ -1,0 +1,252 @@
+// fieldgrid_codec: drives the firmware's message codecs from text so a Python test can hold
+// them against the DBC. One request a line on stdin, one answer a line on stdout:
+//   encode <Message> <Signal>=<value> ...   ->  <frame id hex> <data hex>
+//   decode <Message> <data hex>             ->  <ok|not_available|malformed> <Signal>=<value> ...
+// Signal names are the DBC's. A tool, not the daemon: it may allocate.
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+
+#include "j1939/address_claimer.h"
+#include "j1939/heartbeat.h"
+#include "j1939/id.h"
+#include "j1939/name.h"
+#include "proto/messages.h"
+
+namespace {
+
+using fg::bus::CanFrame;
+using Signals = std::map<std::string, double>;
+namespace proto = fg::proto;
+
+double get(const Signals& s, const std::string& key, double fallback = 0.0) {
+  const auto it = s.find(key);
+  return it == s.end() ? fallback : it->second;
+}
+
+template <typename T>
+T as(double v) {
+  return static_cast<T>(v);
+}
+
+const char* status_name(proto::Decode d) {
+  switch (d) {
+    case proto::Decode::kOk: return "ok";
+    case proto::Decode::kNotAvailable: return "not_available";
+    case proto::Decode::kMalformed: return "malformed";
+  }
+  return "?";
+}
+
+bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
+  if (msg == "WheelBasedSpeedDistance") {
+    proto::WheelBasedSpeedDistance v;
+    v.speed_valid = v.distance_valid = true;
+    v.speed_mps = get(s, "WheelBasedSpeed");
+    v.distance_m = get(s, "WheelBasedDistance");
+    v.max_time_of_tractor_power_min = as<std::uint8_t>(get(s, "MaxTimeOfTractorPower", 255));
+    v.direction = static_cast<proto::Direction>(as<std::uint8_t>(get(s, "MachineDirection", 3)));
+    v.key_switch_state = as<std::uint8_t>(get(s, "KeySwitchState", 3));
+    v.start_stop_state = as<std::uint8_t>(get(s, "StartStopState", 3));
+    v.operator_direction_reversed = as<std::uint8_t>(get(s, "OperatorDirectionReversed", 3));
+    f = proto::encode_wbsd(v, 0xF0);
+  } else if (msg == "VehicleHeading") {
+    proto::VehicleHeading v;
+    v.sid = as<std::uint8_t>(get(s, "HeadingSID", 255));
+    v.heading_valid = v.deviation_valid = v.variation_valid = true;
+    v.heading_rad = get(s, "Heading");
+    v.deviation_rad = get(s, "Deviation");
+    v.variation_rad = get(s, "Variation");
+    v.reference = static_cast<proto::HeadingReference>(as<std::uint8_t>(get(s, "HeadingReference")));
+    f = proto::encode_vehicle_heading(v, 0x1C);
+  } else if (msg == "ProcessData") {
+    proto::ProcessData v;
+    v.command = as<std::uint8_t>(get(s, "PD_Command", 3));
+    v.element_number = as<std::uint16_t>(get(s, "PD_ElementNumber"));
+    v.ddi = as<std::uint16_t>(get(s, "PD_DDI"));
+    if (v.ddi == proto::kDdiActualCondensedWorkState1To16) {
+      std::uint32_t packed = 0;
+      for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+        const auto st = as<std::uint32_t>(get(s, "SectionState_" + std::to_string(i + 1), 3));
+        packed |= (st & 3u) << (2 * i);
+      }
+      v.value = static_cast<std::int32_t>(packed);
+    } else if (v.ddi == 141) {
+      v.value = as<std::int32_t>(get(s, "PD_ActualWorkState"));
+    } else if (v.ddi == 67) {
+      v.value = static_cast<std::int32_t>(std::llround(get(s, "PD_ActualWorkingWidth") / 0.001));
+    }
+    f = proto::encode_process_data(v, 0x86, 0xFF);
+  } else if (msg == "AddressClaimed") {
+    fg::j1939::NameFields n;
+    n.identity_number = as<std::uint32_t>(get(s, "IdentityNumber"));
+    n.manufacturer_code = as<std::uint16_t>(get(s, "ManufacturerCode"));
+    n.ecu_instance = as<std::uint8_t>(get(s, "EcuInstance"));
+    n.function_instance = as<std::uint8_t>(get(s, "FunctionInstance"));
+    n.function = as<std::uint8_t>(get(s, "Function"));
+    n.vehicle_system = as<std::uint8_t>(get(s, "VehicleSystem"));
+    n.vehicle_system_instance = as<std::uint8_t>(get(s, "VehicleSystemInstance"));
+    n.industry_group = as<std::uint8_t>(get(s, "IndustryGroup"));
+    n.arbitrary_address_capable = get(s, "ArbitraryAddressCapable") != 0.0;
+    f = fg::j1939::AddressClaimer::claim_frame(fg::j1939::pack_name(n), 0x80);
+  } else if (msg == "Heartbeat") {
+    // The firmware's heartbeat sequence: 251 first, then 0, 1, ... Step it to the value asked.
+    const auto want = as<unsigned>(get(s, "HeartbeatSequence", 251));
+    fg::j1939::Heartbeat hb;
+    const unsigned calls = want == 251 ? 1 : want + 2;
+    for (unsigned i = 0; i < calls; ++i) hb.due(i * fg::j1939::kHeartbeatPeriodUs + 1, 0x80, f);
+  } else if (msg == "FG_ProcessedAreaStatus") {
+    proto::ProcessedAreaStatus v;
+    v.processed_area_m2 = get(s, "ProcessedArea");
+    v.overlap_area_m2 = get(s, "OverlapArea");
+    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+      if (get(s, "SectionOn_" + std::to_string(i + 1)) != 0.0) {
+        v.sections_on = static_cast<std::uint16_t>(v.sections_on | (1u << i));
+      }
+    }
+    f = proto::encode_processed_area_status(v, 0x80);
+  } else if (msg == "FG_Diagnostics") {
+    proto::Diagnostics v;
+    v.rx_malformed = as<std::uint32_t>(get(s, "RxMalformed"));
+    v.rx_not_available = as<std::uint32_t>(get(s, "RxNotAvailable"));
+    v.rx_unknown_pgn = as<std::uint32_t>(get(s, "RxUnknownPgn"));
+    v.deadline_overruns = as<std::uint32_t>(get(s, "DeadlineOverruns"));
+    v.section_count = as<std::uint8_t>(get(s, "SectionCount"));
+    v.pose_valid = get(s, "PoseValid") != 0.0;
+    v.mapping_active = get(s, "MappingActive") != 0.0;
+    f = proto::encode_diagnostics(v, 0x80);
+  } else {
+    return false;
+  }
+  return true;
+}
+
+bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
+  auto put = [&out](const std::string& k, double v) { out << ' ' << k << '=' << v; };
+  if (msg == "WheelBasedSpeedDistance") {
+    proto::WheelBasedSpeedDistance v;
+    out << status_name(proto::decode_wbsd(f, v));
+    put("WheelBasedSpeed", v.speed_mps);
+    put("WheelBasedDistance", v.distance_m);
+    put("MaxTimeOfTractorPower", v.max_time_of_tractor_power_min);
+    put("MachineDirection", static_cast<double>(v.direction));
+    put("KeySwitchState", v.key_switch_state);
+    put("StartStopState", v.start_stop_state);
+    put("OperatorDirectionReversed", v.operator_direction_reversed);
+  } else if (msg == "VehicleHeading") {
+    proto::VehicleHeading v;
+    out << status_name(proto::decode_vehicle_heading(f, v));
+    put("HeadingSID", v.sid);
+    put("Heading", v.heading_rad);
+    put("Deviation", v.deviation_rad);
+    put("Variation", v.variation_rad);
+    put("HeadingReference", static_cast<double>(v.reference));
+  } else if (msg == "ProcessData") {
+    proto::ProcessData v;
+    out << status_name(proto::decode_process_data(f, v));
+    put("PD_Command", v.command);
+    put("PD_ElementNumber", v.element_number);
+    put("PD_DDI", v.ddi);
+    if (v.ddi == proto::kDdiActualCondensedWorkState1To16) {
+      for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+        put("SectionState_" + std::to_string(i + 1),
+            static_cast<double>(proto::condensed_section(v.value, i)));
+      }
+    } else if (v.ddi == 141) {
+      put("PD_ActualWorkState", v.value & 3);
+    } else if (v.ddi == 67) {
+      put("PD_ActualWorkingWidth", v.value * 0.001);
+    }
+  } else if (msg == "AddressClaimed") {
+    const auto n = fg::j1939::unpack_name(fg::j1939::AddressClaimer::name_of(f));
+    out << (f.len == 8 ? "ok" : "malformed");
+    put("IdentityNumber", n.identity_number);
+    put("ManufacturerCode", n.manufacturer_code);
+    put("EcuInstance", n.ecu_instance);
+    put("FunctionInstance", n.function_instance);
+    put("Function", n.function);
+    put("VehicleSystem", n.vehicle_system);
+    put("VehicleSystemInstance", n.vehicle_system_instance);
+    put("IndustryGroup", n.industry_group);
+    put("ArbitraryAddressCapable", n.arbitrary_address_capable ? 1 : 0);
+  } else if (msg == "Request") {
+    std::uint32_t pgn = 0;
+    out << (fg::j1939::parse_request(f.data.data(), f.len, pgn) ? "ok" : "malformed");
+    put("RequestedPGN", pgn);
+  } else if (msg == "FG_ProcessedAreaStatus") {
+    proto::ProcessedAreaStatus v;
+    out << status_name(proto::decode_processed_area_status(f, v));
+    put("ProcessedArea", v.processed_area_m2);
+    put("OverlapArea", v.overlap_area_m2);
+    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+      put("SectionOn_" + std::to_string(i + 1), (v.sections_on >> i) & 1u);
+    }
+  } else if (msg == "FG_Diagnostics") {
+    proto::Diagnostics v;
+    out << status_name(proto::decode_diagnostics(f, v));
+    put("RxMalformed", v.rx_malformed);
+    put("RxNotAvailable", v.rx_not_available);
+    put("RxUnknownPgn", v.rx_unknown_pgn);
+    put("DeadlineOverruns", v.deadline_overruns);
+    put("SectionCount", v.section_count);
+    put("PoseValid", v.pose_valid ? 1 : 0);
+    put("MappingActive", v.mapping_active ? 1 : 0);
+  } else {
+    return false;
+  }
+  return true;
+}
+
+bool parse_hex(const std::string& hex, CanFrame& f) {
+  if (hex.size() % 2 != 0 || hex.size() / 2 > f.data.size()) return false;
+  f.len = static_cast<std::uint8_t>(hex.size() / 2);
+  for (std::size_t i = 0; i < f.len; ++i) {
+    f.data[i] = static_cast<std::uint8_t>(std::stoul(hex.substr(2 * i, 2), nullptr, 16));
+  }
+  return true;
+}
+
+}  // namespace
+
+int main() {
+  std::cout.precision(17);
+  std::string line;
+  while (std::getline(std::cin, line)) {
+    std::istringstream in(line);
+    std::string verb, msg;
+    in >> verb >> msg;
+    CanFrame f;
+    if (verb == "encode") {
+      Signals s;
+      std::string kv;
+      while (in >> kv) {
+        const auto eq = kv.find('=');
+        if (eq != std::string::npos) s[kv.substr(0, eq)] = std::stod(kv.substr(eq + 1));
+      }
+      if (!encode(msg, s, f)) {
+        std::cout << "error unknown message " << msg << '\n';
+        continue;
+      }
+      char buf[16];
+      std::snprintf(buf, sizeof buf, "%08X", f.id);
+      std::cout << buf << ' ';
+      for (std::size_t i = 0; i < f.len; ++i) {
+        std::snprintf(buf, sizeof buf, "%02x", f.data[i]);
+        std::cout << buf;
+      }
+      std::cout << '\n';
+    } else if (verb == "decode") {
+      std::string hex;
+      in >> hex;
+      if (!parse_hex(hex, f) || !decode(msg, f, std::cout)) std::cout << "error bad request";
+      std::cout << '\n';
+    } else if (!verb.empty()) {
+      std::cout << "error unknown verb " << verb << '\n';
+    }
+    std::cout.flush();
+  }
+  return 0;
+}

@@ -1,0 +1,223 @@
+#include "proto/messages.h"
+
+#include <cmath>
+
+#include "core/counter.h"
+#include "j1939/id.h"
+
+namespace fg::proto {
+namespace {
+
+constexpr double kTwoPi = 6.283185307179586;
+
+std::uint32_t get_le(const bus::CanFrame& f, std::size_t byte, std::size_t n) {
+  std::uint32_t v = 0;
+  for (std::size_t i = n; i-- > 0;) v = (v << 8) | f.data[byte + i];
+  return v;
+}
+
+void put_le(bus::CanFrame& f, std::size_t byte, std::size_t n, std::uint32_t v) {
+  for (std::size_t i = 0; i < n; ++i) f.data[byte + i] = static_cast<std::uint8_t>(v >> (8 * i));
+}
+
+bus::CanFrame frame(std::uint8_t priority, std::uint32_t pgn, std::uint8_t source,
+                    std::uint8_t destination = j1939::kGlobalAddress) {
+  bus::CanFrame f;
+  f.id = j1939::encode_id({priority, pgn, source, destination});
+  f.len = 8;
+  f.data.fill(0xFF);
+  return f;
+}
+
+/// Rounds a non-negative physical value to raw units, clamped to [0, max_raw].
+std::uint32_t to_raw(double value, double scale, std::uint32_t max_raw) {
+  const double raw = std::round(value / scale);
+  if (!(raw > 0.0)) return 0;
+  return raw >= static_cast<double>(max_raw) ? max_raw : static_cast<std::uint32_t>(raw);
+}
+
+std::uint16_t to_raw_signed16(double value, double scale) {
+  const double raw = std::round(value / scale);
+  const double clamped = raw < -32768.0 ? -32768.0 : (raw > 32765.0 ? 32765.0 : raw);
+  return static_cast<std::uint16_t>(static_cast<std::int16_t>(clamped));
+}
+
+/// J1939 range classes of an n-byte parameter: valid, reserved (malformed), error/n.a.
+enum class Range { kValid, kReserved, kNotAvailable };
+Range classify(std::uint32_t raw, std::size_t bytes) {
+  const std::uint32_t top = raw >> (8 * (bytes - 1));  // most significant byte
+  if (top <= 0xFA) return Range::kValid;
+  return top >= 0xFE ? Range::kNotAvailable : Range::kReserved;
+}
+
+}  // namespace
+
+// ---- WBSD ----------------------------------------------------------------------------------
+Decode decode_wbsd(const bus::CanFrame& f, WheelBasedSpeedDistance& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  out = WheelBasedSpeedDistance{};
+  const std::uint32_t speed = get_le(f, 0, 2);
+  const std::uint32_t distance = get_le(f, 2, 4);
+  const Range rs = classify(speed, 2);
+  const Range rd = classify(distance, 4);
+  if (rs == Range::kReserved || rd == Range::kReserved) return Decode::kMalformed;
+  out.speed_valid = rs == Range::kValid;
+  out.speed_mps = out.speed_valid ? speed * 0.001 : 0.0;
+  out.distance_valid = rd == Range::kValid;
+  out.distance_m = out.distance_valid ? distance * 0.001 : 0.0;
+  out.max_time_of_tractor_power_min = f.data[6];
+  out.direction = static_cast<Direction>(f.data[7] & 0x3u);
+  out.key_switch_state = static_cast<std::uint8_t>((f.data[7] >> 2) & 0x3u);
+  out.start_stop_state = static_cast<std::uint8_t>((f.data[7] >> 4) & 0x3u);
+  out.operator_direction_reversed = static_cast<std::uint8_t>((f.data[7] >> 6) & 0x3u);
+  return (out.speed_valid && out.distance_valid) ? Decode::kOk : Decode::kNotAvailable;
+}
+
+bus::CanFrame encode_wbsd(const WheelBasedSpeedDistance& v, std::uint8_t source) {
+  bus::CanFrame f = frame(3, kPgnWheelBasedSpeedDistance, source);
+  put_le(f, 0, 2, v.speed_valid ? to_raw(v.speed_mps, 0.001, 0xFAFF) : 0xFFFFu);
+  put_le(f, 2, 4, v.distance_valid ? to_raw(v.distance_m, 0.001, 0xFAFFFFFFu) : 0xFFFFFFFFu);
+  f.data[6] = v.max_time_of_tractor_power_min;
+  f.data[7] = static_cast<std::uint8_t>((static_cast<unsigned>(v.direction) & 0x3u) |
+                                        ((v.key_switch_state & 0x3u) << 2) |
+                                        ((v.start_stop_state & 0x3u) << 4) |
+                                        ((v.operator_direction_reversed & 0x3u) << 6));
+  return f;
+}
+
+// ---- Vehicle heading -----------------------------------------------------------------------
+namespace {
+constexpr std::uint32_t kHeadingRawMax = 62831;  // 2*pi / 1e-4, exclusive of 2*pi
+constexpr std::int32_t kAngleRawMax = 31416;     // pi / 1e-4
+
+Decode decode_angle16(std::uint32_t raw, bool& valid, double& rad) {
+  const auto s = static_cast<std::int16_t>(static_cast<std::uint16_t>(raw));
+  valid = false;
+  rad = 0.0;
+  if (s == 0x7FFF || s == 0x7FFE) return Decode::kNotAvailable;
+  if (s > kAngleRawMax || s < -kAngleRawMax) return Decode::kMalformed;
+  valid = true;
+  rad = s * 1e-4;
+  return Decode::kOk;
+}
+}  // namespace
+
+Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  out = VehicleHeading{};
+  out.sid = f.data[0];
+  const std::uint32_t heading = get_le(f, 1, 2);
+  Decode status = Decode::kOk;
+  if (heading >= 0xFFFD) {
+    status = Decode::kNotAvailable;
+  } else if (heading > kHeadingRawMax) {
+    return Decode::kMalformed;
+  } else {
+    out.heading_valid = true;
+    out.heading_rad = heading * 1e-4;
+  }
+  const Decode dev = decode_angle16(get_le(f, 3, 2), out.deviation_valid, out.deviation_rad);
+  const Decode var = decode_angle16(get_le(f, 5, 2), out.variation_valid, out.variation_rad);
+  if (dev == Decode::kMalformed || var == Decode::kMalformed) return Decode::kMalformed;
+  out.reference = static_cast<HeadingReference>(f.data[7] & 0x3u);
+  switch (out.reference) {
+    case HeadingReference::kTrue:
+      break;
+    case HeadingReference::kMagnetic:
+      if (!out.variation_valid) status = Decode::kNotAvailable;
+      break;
+    case HeadingReference::kError:
+    case HeadingReference::kNotAvailable:
+      status = Decode::kNotAvailable;
+      break;
+  }
+  return status;
+}
+
+double true_heading_rad(const VehicleHeading& v) {
+  double h = v.heading_rad;
+  if (v.reference == HeadingReference::kMagnetic) h += v.variation_rad;
+  h = std::fmod(h, kTwoPi);
+  return h < 0.0 ? h + kTwoPi : h;
+}
+
+bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t source) {
+  bus::CanFrame f = frame(2, kPgnVehicleHeading, source);
+  f.data[0] = v.sid;
+  std::uint32_t heading = 0xFFFF;
+  if (v.heading_valid) {
+    double h = std::fmod(v.heading_rad, kTwoPi);
+    if (h < 0.0) h += kTwoPi;
+    heading = to_raw(h, 1e-4, kHeadingRawMax + 1);
+    if (heading > kHeadingRawMax) heading = 0;  // rounded up to 2*pi: that is north again
+  }
+  put_le(f, 1, 2, heading);
+  put_le(f, 3, 2, v.deviation_valid ? to_raw_signed16(v.deviation_rad, 1e-4) : 0x7FFFu);
+  put_le(f, 5, 2, v.variation_valid ? to_raw_signed16(v.variation_rad, 1e-4) : 0x7FFFu);
+  f.data[7] = static_cast<std::uint8_t>(0xFCu | (static_cast<unsigned>(v.reference) & 0x3u));
+  return f;
+}
+
+// ---- Process data --------------------------------------------------------------------------
+Decode decode_process_data(const bus::CanFrame& f, ProcessData& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  out.command = f.data[0] & 0x0Fu;
+  out.element_number = static_cast<std::uint16_t>((f.data[0] >> 4) | (f.data[1] << 4));
+  out.ddi = static_cast<std::uint16_t>(get_le(f, 2, 2));
+  out.value = static_cast<std::int32_t>(get_le(f, 4, 4));
+  return Decode::kOk;
+}
+
+bus::CanFrame encode_process_data(const ProcessData& v, std::uint8_t source,
+                                  std::uint8_t destination) {
+  bus::CanFrame f = frame(3, kPgnProcessData, source, destination);
+  f.data[0] = static_cast<std::uint8_t>((v.command & 0x0Fu) | ((v.element_number & 0x0Fu) << 4));
+  f.data[1] = static_cast<std::uint8_t>((v.element_number >> 4) & 0xFFu);
+  put_le(f, 2, 2, v.ddi);
+  put_le(f, 4, 4, static_cast<std::uint32_t>(v.value));
+  return f;
+}
+
+// ---- Processed-area status -----------------------------------------------------------------
+bus::CanFrame encode_processed_area_status(const ProcessedAreaStatus& v, std::uint8_t source) {
+  bus::CanFrame f = frame(6, kPgnProcessedAreaStatus, source);
+  put_le(f, 0, 3, to_raw(v.processed_area_m2, 1.0, kAreaFieldMax));
+  put_le(f, 3, 3, to_raw(v.overlap_area_m2, 1.0, kAreaFieldMax));
+  put_le(f, 6, 2, v.sections_on);
+  return f;
+}
+
+Decode decode_processed_area_status(const bus::CanFrame& f, ProcessedAreaStatus& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  out.processed_area_m2 = get_le(f, 0, 3);
+  out.overlap_area_m2 = get_le(f, 3, 3);
+  out.sections_on = static_cast<std::uint16_t>(get_le(f, 6, 2));
+  return Decode::kOk;
+}
+
+// ---- Diagnostics ---------------------------------------------------------------------------
+bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnDiagnostics, source);
+  put_le(f, 0, 2, core::saturate_to_bits(v.rx_malformed, 16));
+  put_le(f, 2, 2, core::saturate_to_bits(v.rx_not_available, 16));
+  put_le(f, 4, 2, core::saturate_to_bits(v.rx_unknown_pgn, 16));
+  f.data[6] = static_cast<std::uint8_t>(core::saturate_to_bits(v.deadline_overruns, 8));
+  f.data[7] = static_cast<std::uint8_t>((v.section_count & 0x1Fu) |
+                                        (v.pose_valid ? 0x20u : 0u) |
+                                        (v.mapping_active ? 0x40u : 0u) | 0x80u);
+  return f;
+}
+
+Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  out.rx_malformed = get_le(f, 0, 2);
+  out.rx_not_available = get_le(f, 2, 2);
+  out.rx_unknown_pgn = get_le(f, 4, 2);
+  out.deadline_overruns = f.data[6];
+  out.section_count = f.data[7] & 0x1Fu;
+  out.pose_valid = (f.data[7] & 0x20u) != 0;
+  out.mapping_active = (f.data[7] & 0x40u) != 0;
+  return Decode::kOk;
+}
+
+}  // namespace fg::proto

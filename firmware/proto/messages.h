@@ -1,0 +1,115 @@
+// Codecs of every single-frame message in dbc/fieldgrid.dbc, SI units on this side, J1939
+// scalings only here. A cross-language test (hil_tests/test_dbc_agreement.py) proves these
+// agree with the DBC as cantools reads it. All functions: constant time, no allocation.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "bus/can_frame.h"
+
+namespace fg::proto {
+
+inline constexpr std::uint32_t kPgnWheelBasedSpeedDistance = 0xFE48;
+inline constexpr std::uint32_t kPgnVehicleHeading = 0x1F112;  // NMEA 2000 127250
+inline constexpr std::uint32_t kPgnProcessData = 0xCB00;
+inline constexpr std::uint32_t kPgnProcessedAreaStatus = 0xFF10;
+inline constexpr std::uint32_t kPgnDiagnostics = 0xFF11;
+
+inline constexpr unsigned kMaxSections = 16;
+
+/// Result of decoding a received frame.
+enum class Decode : std::uint8_t {
+  kOk,            ///< every used value valid
+  kNotAvailable,  ///< well-formed, but a used value is flagged error / not available
+  kMalformed,     ///< wrong length or a value outside its defined range: frame ignored
+};
+
+// ---- ISO 11783-7 wheel-based speed and distance (0xFE48) ----------------------------------
+enum class Direction : std::uint8_t { kReverse = 0, kForward = 1, kError = 2, kNotAvailable = 3 };
+
+struct WheelBasedSpeedDistance {
+  bool speed_valid = false;
+  double speed_mps = 0.0;
+  bool distance_valid = false;
+  double distance_m = 0.0;  ///< cumulative, wraps at kWbsdDistanceWrapM
+  std::uint8_t max_time_of_tractor_power_min = 0xFF;
+  Direction direction = Direction::kNotAvailable;
+  std::uint8_t key_switch_state = 3;
+  std::uint8_t start_stop_state = 3;
+  std::uint8_t operator_direction_reversed = 3;
+};
+inline constexpr double kWbsdDistanceWrapM = 4211081.216;  // 0xFAFFFFFF mm + 1 mm
+
+Decode decode_wbsd(const bus::CanFrame& f, WheelBasedSpeedDistance& out);
+bus::CanFrame encode_wbsd(const WheelBasedSpeedDistance& v, std::uint8_t source);
+
+// ---- NMEA 2000 vehicle heading (127250) -----------------------------------------------------
+enum class HeadingReference : std::uint8_t { kTrue = 0, kMagnetic = 1, kError = 2, kNotAvailable = 3 };
+
+struct VehicleHeading {
+  std::uint8_t sid = 0xFF;
+  bool heading_valid = false;
+  double heading_rad = 0.0;  ///< clockwise from north, [0, 2*pi)
+  bool deviation_valid = false;
+  double deviation_rad = 0.0;
+  bool variation_valid = false;
+  double variation_rad = 0.0;  ///< east positive
+  HeadingReference reference = HeadingReference::kNotAvailable;
+};
+
+/// kOk only when a TRUE heading is known: a magnetic one is corrected by the variation, and
+/// without a variation it is kNotAvailable.
+Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out);
+bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t source);
+/// The true heading (clockwise from north) a kOk decode stands for.
+double true_heading_rad(const VehicleHeading& v);
+
+// ---- ISO 11783-10 process data (0xCB00) ------------------------------------------------------
+inline constexpr std::uint8_t kPdCommandValue = 3;
+inline constexpr std::uint16_t kDdiActualCondensedWorkState1To16 = 161;
+
+enum class SectionState : std::uint8_t { kOff = 0, kOn = 1, kError = 2, kNotInstalled = 3 };
+
+struct ProcessData {
+  std::uint8_t command = kPdCommandValue;
+  std::uint16_t element_number = 0;  ///< 12 bits
+  std::uint16_t ddi = 0;
+  std::int32_t value = 0;
+};
+
+Decode decode_process_data(const bus::CanFrame& f, ProcessData& out);
+bus::CanFrame encode_process_data(const ProcessData& v, std::uint8_t source,
+                                  std::uint8_t destination);
+/// Section `index` (0 = section 1, leftmost) of a condensed work state value.
+constexpr SectionState condensed_section(std::int32_t value, unsigned index) {
+  return static_cast<SectionState>((static_cast<std::uint32_t>(value) >> (2u * index)) & 0x3u);
+}
+
+// ---- fieldgrid processed-area status (Proprietary B 0xFF10) ---------------------------------
+inline constexpr std::uint32_t kAreaFieldMax = 16449535;  // 0xFAFFFF; above: error / n.a.
+
+struct ProcessedAreaStatus {
+  double processed_area_m2 = 0.0;
+  double overlap_area_m2 = 0.0;
+  std::uint16_t sections_on = 0;  ///< bit i = section i+1 working
+};
+
+bus::CanFrame encode_processed_area_status(const ProcessedAreaStatus& v, std::uint8_t source);
+Decode decode_processed_area_status(const bus::CanFrame& f, ProcessedAreaStatus& out);
+
+// ---- fieldgrid diagnostics (Proprietary B 0xFF11) --------------------------------------------
+struct Diagnostics {
+  std::uint32_t rx_malformed = 0;      ///< saturates at 16 bits on the bus
+  std::uint32_t rx_not_available = 0;  ///< saturates at 16 bits
+  std::uint32_t rx_unknown_pgn = 0;    ///< saturates at 16 bits
+  std::uint32_t deadline_overruns = 0; ///< saturates at 8 bits
+  std::uint8_t section_count = 0;
+  bool pose_valid = false;
+  bool mapping_active = false;
+};
+
+bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source);
+Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out);
+
+}  // namespace fg::proto

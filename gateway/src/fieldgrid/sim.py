@@ -1,0 +1,510 @@
+"""Tractor + 8-section implement simulator that drives a scenario onto the bus as real frames.
+
+Nodes (fixed addresses, not arbitrary-address capable, industry group 2):
+
+* tractor ECU 0xF0: WheelBasedSpeedDistance (PGN 0xFE48) every tick;
+* navigation 0x1C: VehicleHeading (PGN 127250) every tick, sent before the WBSD;
+* implement 0x86: ProcessData (PGN 0xCB00 to 0xFF) DDI 161 every tick and at once on a change.
+
+A tick is 100 ms of scenario time, i.e. ``0.1 / time_scale`` s of wall time. With
+``time_scale`` k the vehicle moves k times faster in wall time and the frames say so: the
+speed field is k x the scenario speed and each tick's distance increment is speed x tick
+period, the same per frame as at k = 1. When a section mask changes between two ticks and
+``sync_switches`` is on (default), the switch is sent at the moment the reference point
+crosses the boundary, preceded by a heading and a WBSD for that exact position, so that a
+receiver loses nothing to tick quantisation.
+
+The simulator reads and discards whatever arrives on its bus (answering a request for
+address claimed), so give it a bus of its own. Time is injected (``clock``/``sleep``) so tests
+run it instantly with a fake clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import can
+
+from fieldgrid import j1939
+from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.geometry import ALL_OFF, Implement, PlacedSegment, Pose, Segment, place
+from fieldgrid.messages import MessageCodec
+from fieldgrid.scenarios import SCENARIOS, Scenario, get_scenario
+from fieldgrid.truth import Truth
+
+TICK_S = 0.1
+"""Scenario time of one tick (the 100 ms period of WBSD, heading and process data)."""
+WBSD_DISTANCE_WRAP = 0xFB000000  # raw values above 0xFAFFFFFF are not available
+WBSD_MAX_SPEED_RAW = 0xFAFF
+HEADING_RAW_FULL_TURN = 62832  # round(2*pi / 1e-4)
+NOT_AVAILABLE_16_SIGNED = 0x7FFF
+SECTION_NOT_INSTALLED = 3
+
+
+@dataclass(frozen=True, slots=True)
+class SimNode:
+    """One simulated node: its source address and NAME."""
+
+    label: str
+    address: int
+    name: j1939.Name
+
+
+def default_nodes() -> tuple[SimNode, SimNode, SimNode]:
+    """Tractor 0xF0, navigation 0x1C, implement 0x86; distinct NAMEs, industry group 2."""
+    ig = j1939.INDUSTRY_GROUP_AGRICULTURE
+    return (
+        SimNode(
+            "tractor",
+            0xF0,
+            j1939.Name(
+                identity_number=0x1F0,
+                manufacturer_code=0x7FE,
+                function=134,
+                vehicle_system=1,
+                industry_group=ig,
+            ),
+        ),
+        SimNode(
+            "navigation",
+            0x1C,
+            j1939.Name(
+                identity_number=0x11C,
+                manufacturer_code=0x7FE,
+                function=23,
+                vehicle_system=0,
+                industry_group=ig,
+            ),
+        ),
+        SimNode(
+            "implement",
+            0x86,
+            j1939.Name(
+                identity_number=0x186,
+                manufacturer_code=0x7FE,
+                function=128,
+                vehicle_system=4,
+                industry_group=ig,
+            ),
+        ),
+    )
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class Simulator:
+    """Drives paths onto a bus as WBSD, heading and process data frames.
+
+    Args:
+        bus: a bus used by this simulator alone.
+        time_scale: wall-time speed-up (> 0); tick period is ``0.1 / time_scale`` s.
+        speed_mps: scenario speed used by :meth:`drive` when none is given.
+        implement: section count and geometry (the frames carry ``implement.sections``).
+        codec: DBC codec (default: the fieldgrid DBC).
+        clock, sleep: monotonic clock and sleep (inject fakes in tests).
+        progress: called with one line per phase; None for silence.
+        sync_switches: send a section change at the exact crossing (see module docstring).
+        answer_requests: answer a request for PGN 0xEE00 with address claims.
+
+    Raises:
+        ValueError: ``time_scale`` or ``speed_mps`` not positive, or the scaled speed does not
+            fit the WBSD speed field (64.255 m/s).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        *,
+        time_scale: float = 1.0,
+        speed_mps: float = 4.0,
+        implement: Implement | None = None,
+        codec: MessageCodec | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        progress: Callable[[str], None] | None = None,
+        sync_switches: bool = True,
+        answer_requests: bool = True,
+        nodes: Sequence[SimNode] | None = None,
+    ) -> None:
+        """Set up; sends nothing yet."""
+        if time_scale <= 0:
+            raise ValueError(f"time_scale must be positive, got {time_scale}")
+        self.bus = bus
+        self.time_scale = time_scale
+        self.speed_mps = self._check_speed(speed_mps)
+        self.implement = implement or Implement()
+        self.codec = codec or MessageCodec()
+        self._clock = clock
+        self._sleep = sleep
+        self._progress = progress
+        self.sync_switches = sync_switches
+        self.answer_requests = answer_requests
+        self.nodes = tuple(nodes) if nodes is not None else default_nodes()
+        self._address = {node.label: node.address for node in self.nodes}
+        self._stop = threading.Event()
+        # vehicle state
+        self.pose = Pose()
+        self.distance_m = 0.0
+        """Cumulative path distance of the reference point (what WBSD reports)."""
+        self.sections = ALL_OFF
+        self.speed_now_mps = 0.0
+        """Scenario speed of the current motion (0 while standing)."""
+        self._sid = 0
+        self._next_tick: float | None = None
+        self.frames_sent = 0
+        self.late_ticks = 0
+        """Ticks that were more than a period late (the schedule was then reset)."""
+
+    # ------------------------------------------------------------------ helpers
+    def _check_speed(self, speed_mps: float) -> float:
+        if speed_mps < 0 or round(speed_mps * self.time_scale * 1000) > WBSD_MAX_SPEED_RAW:
+            raise ValueError(
+                f"speed {speed_mps} m/s x time scale {self.time_scale} does not fit WBSD"
+            )
+        return speed_mps
+
+    @property
+    def tick_period_s(self) -> float:
+        """Wall time between ticks."""
+        return TICK_S / self.time_scale
+
+    def stop(self) -> None:
+        """Ask a running :meth:`drive`/:meth:`stand` to return soon (thread safe)."""
+        self._stop.set()
+
+    @property
+    def stopped(self) -> bool:
+        """True after :meth:`stop`."""
+        return self._stop.is_set()
+
+    def _say(self, line: str) -> None:
+        if self._progress is not None:
+            self._progress(line)
+
+    def _send(self, msg: can.Message) -> None:
+        self.bus.send(msg)
+        self.frames_sent += 1
+
+    def _wait_until(self, deadline: float) -> None:
+        now = self._clock()
+        if deadline > now:
+            self._sleep(deadline - now)
+
+    def _next_deadline(self, fraction: float = 1.0) -> float:
+        """Deadline of the next tick, ``fraction`` of a period after the previous one."""
+        now = self._clock()
+        if self._next_tick is None or now - self._next_tick > self.tick_period_s:
+            if self._next_tick is not None:
+                self.late_ticks += 1
+            self._next_tick = now
+        self._next_tick += self.tick_period_s * fraction
+        return self._next_tick
+
+    # ------------------------------------------------------------------ single frames
+    def claim_addresses(self) -> None:
+        """Send an AddressClaimed (PGN 0xEE00 to global) for each node."""
+        for node in self.nodes:
+            self._send(
+                self.codec.encode("AddressClaimed", node.name.to_signals(), source=node.address)
+            )
+
+    def send_wbsd(self, speed_mps: float | None = None, distance_m: float | None = None) -> None:
+        """Send WheelBasedSpeedDistance.
+
+        ``speed_mps`` is the *reported* (wall-time) speed; default: current scenario speed x
+        time scale. ``distance_m`` default: the cumulative distance. Direction forward, other
+        fields not available.
+        """
+        speed = self.speed_now_mps * self.time_scale if speed_mps is None else speed_mps
+        distance = self.distance_m if distance_m is None else distance_m
+        self._send(
+            self.codec.encode(
+                "WheelBasedSpeedDistance",
+                {
+                    "WheelBasedSpeed": min(round(speed * 1000), WBSD_MAX_SPEED_RAW),
+                    "WheelBasedDistance": round(distance * 1000) % WBSD_DISTANCE_WRAP,
+                    "MaxTimeOfTractorPower": 0xFF,
+                    "MachineDirection": 1,
+                    "KeySwitchState": 3,
+                    "StartStopState": 3,
+                    "OperatorDirectionReversed": 3,
+                },
+                source=self._address["tractor"],
+                scaling=False,
+                strict=False,
+            )
+        )
+
+    def send_heading(self, heading_rad: float | None = None) -> None:
+        """Send VehicleHeading (true, clockwise from north); default the current heading."""
+        heading = self.pose.heading if heading_rad is None else heading_rad
+        raw = round((heading % math.tau) * 1e4) % HEADING_RAW_FULL_TURN
+        self._send(
+            self.codec.encode(
+                "VehicleHeading",
+                {
+                    "HeadingSID": self._sid,
+                    "Heading": raw,
+                    "Deviation": NOT_AVAILABLE_16_SIGNED,
+                    "Variation": NOT_AVAILABLE_16_SIGNED,
+                    "HeadingReference": 0,
+                },
+                source=self._address["navigation"],
+                scaling=False,
+                strict=False,
+            )
+        )
+
+    def send_sections(self, mask: int | None = None) -> None:
+        """Send ProcessData DDI 161 (value command, element 1) for ``mask`` (default current).
+
+        Sections beyond the implement's count are sent as 3 (not installed).
+        """
+        mask = self.sections if mask is None else mask
+        signals: dict[str, int | float | str] = {
+            "PD_Command": 3,
+            "PD_ElementNumber": 1,
+            "PD_DDI": j1939.DDI_ACTUAL_CONDENSED_WORK_STATE_1_16,
+        }
+        for i in range(16):
+            state = (mask >> i) & 1 if i < self.implement.sections else SECTION_NOT_INSTALLED
+            signals[f"SectionState_{i + 1}"] = state
+        self._send(
+            self.codec.encode(
+                "ProcessData",
+                signals,
+                source=self._address["implement"],
+                destination=j1939.GLOBAL_ADDRESS,
+            )
+        )
+
+    def set_sections(self, mask: int) -> None:
+        """Change the section mask and send it at once if it changed."""
+        if mask != self.sections:
+            self.sections = mask
+            self.send_sections()
+
+    def _send_tick(self) -> None:
+        self.send_heading()
+        self.send_wbsd()
+        self.send_sections()
+        self._sid = (self._sid + 1) % 253
+        self._serve_requests()
+
+    def _serve_requests(self) -> None:
+        if not self.answer_requests:
+            return
+        while (msg := self.bus.recv(0.0)) is not None:
+            try:
+                frame = self.codec.decode_frame(msg)
+            except Exception:  # noqa: S112 - whatever others send must not stop us
+                continue
+            if frame is None or frame.name != "Request":
+                continue
+            if int(frame.signals["RequestedPGN"]) != j1939.PGN_ADDRESS_CLAIMED:
+                continue
+            for node in self.nodes:
+                if frame.id.destination in (j1939.GLOBAL_ADDRESS, node.address):
+                    self._send(
+                        self.codec.encode(
+                            "AddressClaimed", node.name.to_signals(), source=node.address
+                        )
+                    )
+
+    # ------------------------------------------------------------------ motion
+    def stand(self, duration_s: float, until: Callable[[], bool] | None = None) -> None:
+        """Keep sending standing-still ticks (speed 0, same distance) for ``duration_s``.
+
+        ``duration_s`` is scenario time (wall time ``duration_s / time_scale``); returns early
+        when ``until()`` becomes true (checked every tick) or after :meth:`stop`.
+        """
+        self.speed_now_mps = 0.0
+        ticks = max(1, round(duration_s / TICK_S))
+        for _ in range(ticks):
+            if self._stop.is_set() or (until is not None and until()):
+                return
+            self._wait_until(self._next_deadline())
+            self._send_tick()
+
+    def drive(self, segments: Sequence[Segment], speed_mps: float | None = None) -> Pose:
+        """Drive ``segments`` from the current pose at ``speed_mps`` (scenario m/s).
+
+        Blocks for about ``length / speed / time_scale`` s. Returns the final pose; the
+        section mask of the last segment stays set.
+
+        Raises:
+            ValueError: speed not positive or too high for WBSD.
+        """
+        speed = self._check_speed(self.speed_mps if speed_mps is None else speed_mps)
+        if speed <= 0:
+            raise ValueError("drive needs a positive speed")
+        placed = place(segments, self.pose)
+        if not placed:
+            return self.pose
+        total = placed[-1].s1
+        step = speed * TICK_S
+        self.speed_now_mps = speed
+        base_distance = self.distance_m
+        index = 0
+
+        def pose_at(s: float) -> tuple[Pose, int]:
+            nonlocal index
+            while index + 1 < len(placed) and s >= placed[index].s1:
+                index += 1
+            return placed[index].pose_at(s), placed[index].segment.sections
+
+        def move_to(s: float) -> None:
+            self.pose, mask = pose_at(s)
+            self.distance_m = base_distance + s
+            self.sections = mask
+
+        first_mask = placed[0].segment.sections
+        self.set_sections(first_mask)
+        boundaries = _switch_points(placed)
+        eps = 1e-9
+        k = 0
+        s = 0.0
+        while s < total and not self._stop.is_set():
+            k += 1
+            s_next = k * step
+            if s_next > total - eps:
+                s_next = total
+            # a short last step takes a proportionally shorter time: speed stays exact
+            deadline = self._next_deadline((s_next - s) / step)
+            if self.sync_switches:
+                for b in boundaries:
+                    if s + eps < b < s_next - eps:
+                        self._wait_until(deadline - self.tick_period_s * (s_next - b) / step)
+                        move_to(b)
+                        self.send_heading()
+                        self.send_wbsd()
+                        self.send_sections()
+            self._wait_until(deadline)
+            move_to(s_next)
+            if s_next >= total:
+                # the end pose belongs to the last segment, not a following one
+                self.pose = placed[-1].end
+                self.sections = placed[-1].segment.sections
+            self._send_tick()
+            s = s_next
+        return self.pose
+
+    def run_phases(self, scenario: Scenario, *, speed_mps: float | None = None) -> None:
+        """Drive every phase of ``scenario``, announcing each through ``progress``."""
+        for number, phase in enumerate(scenario.phases, 1):
+            if self._stop.is_set():
+                return
+            self._say(f"sim: phase {number}/{len(scenario.phases)}: {phase.name}")
+            self.drive(phase.segments, speed_mps)
+
+    def run_scenario(
+        self,
+        scenario: str | Scenario = "field",
+        *,
+        speed_mps: float | None = None,
+        lead_in_s: float = 1.0,
+        lead_out_s: float = 1.0,
+    ) -> Truth:
+        """Claim addresses, stand ``lead_in_s``, drive all phases, switch off, stand ``lead_out_s``.
+
+        Durations are scenario seconds. Returns the scenario's truth (also reported through
+        ``progress``).
+
+        Raises:
+            KeyError: unknown scenario name.
+        """
+        if isinstance(scenario, str):
+            scenario = get_scenario(scenario)
+        truth = scenario.truth()
+        self._say(
+            f"sim: scenario {scenario.name}, {len(scenario.phases)} phases, "
+            f"time scale {self.time_scale:g}"
+        )
+        self.claim_addresses()
+        self.stand(lead_in_s)
+        self.run_phases(scenario, speed_mps=speed_mps)
+        self.set_sections(ALL_OFF)
+        self._say("sim: stop")
+        self.stand(lead_out_s)
+        self._say(f"sim: truth: {truth.summary()}")
+        return truth
+
+
+def _switch_points(placed: Sequence[PlacedSegment]) -> list[float]:
+    points = []
+    for before, after in itertools.pairwise(placed):
+        if before.segment.sections != after.segment.sections:
+            points.append(after.s0)
+    return points
+
+
+# ---------------------------------------------------------------------- CLI
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``sim`` subcommand."""
+    parser = subparsers.add_parser(
+        "sim",
+        help="drive a tractor + implement scenario onto the bus",
+        description="Drive a scenario onto the bus as WBSD, heading and process data frames.",
+    )
+    add_sim_arguments(parser)
+    add_bus_arguments(parser)
+    parser.set_defaults(func=_main)
+
+
+def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
+    """Scenario options shared by ``sim`` and ``demo``."""
+    group = parser.add_argument_group("scenario")
+    group.add_argument("--scenario", choices=sorted(SCENARIOS), default="field")
+    group.add_argument("--speed", type=float, default=4.0, help="scenario speed, m/s (4)")
+    group.add_argument(
+        "--time-scale",
+        type=float,
+        default=None,
+        help="wall-time speed-up; 4 = ticks every 25 ms, 4x faster motion",
+    )
+    group.add_argument("--phases", type=int, default=None, help="drive only the first N phases")
+    group.add_argument(
+        "--length", type=float, default=100.0, help="pass length of the straight scenario, m"
+    )
+    group.add_argument("--lead-in", type=float, default=1.0, help="standing time first, s")
+    group.add_argument("--lead-out", type=float, default=1.0, help="standing time last, s")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Build the scenario the options name. Raises ValueError for --phases < 1."""
+    scenario = (
+        get_scenario("straight", length_m=args.length)
+        if args.scenario == "straight"
+        else get_scenario(args.scenario)
+    )
+    if args.phases is not None:
+        scenario = scenario.first(args.phases)
+    return scenario
+
+
+def _main(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    with open_bus_from_namespace(args) as bus:
+        sim = Simulator(
+            bus,
+            time_scale=args.time_scale or 1.0,
+            speed_mps=args.speed,
+            implement=scenario.implement,
+            progress=_stderr,
+        )
+        try:
+            truth = sim.run_scenario(scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out)
+        except KeyboardInterrupt:
+            _stderr("sim: interrupted")
+            return 130
+    print(f"truth: {truth.summary()}")
+    return 0
