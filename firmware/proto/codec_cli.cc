@@ -161,13 +161,15 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
       put("PD_ActualWorkingWidth", v.value * 0.001);
     }
   } else if (msg == "AddressClaimed") {
-    const auto n = fg::j1939::unpack_name(fg::j1939::AddressClaimer::name_of(f));
+    const std::uint64_t raw = fg::j1939::AddressClaimer::name_of(f);
+    const auto n = fg::j1939::unpack_name(raw);
     out << (f.len == 8 ? "ok" : "malformed");
     put("IdentityNumber", n.identity_number);
     put("ManufacturerCode", n.manufacturer_code);
     put("EcuInstance", n.ecu_instance);
     put("FunctionInstance", n.function_instance);
     put("Function", n.function);
+    put("NameReserved", static_cast<double>((raw >> 48) & 1u));  // always 0 from us
     put("VehicleSystem", n.vehicle_system);
     put("VehicleSystemInstance", n.vehicle_system_instance);
     put("IndustryGroup", n.industry_group);

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import can
 import pytest
@@ -59,7 +60,7 @@ def virtual_bus() -> Iterator[Callable[..., can.BusABC]]:
     channel = f"fg-{uuid.uuid4().hex}"
     opened: list[can.BusABC] = []
 
-    def make(**kwargs: object) -> can.BusABC:
+    def make(**kwargs: Any) -> can.BusABC:
         bus = can.Bus(interface="virtual", channel=channel, **kwargs)
         opened.append(bus)
         return bus

@@ -10,6 +10,7 @@ from fieldgrid.geometry import (
     Arc,
     Implement,
     Pose,
+    Segment,
     Straight,
     all_on,
     end_pose,
@@ -76,8 +77,13 @@ def test_section_runs_and_masks() -> None:
 
 @pytest.mark.parametrize(
     ("phases", "processed", "overlap"),
-    [(1, 1200.0, 0.0), (2, 1200.0, 0.0), (3, 2200.0, 200.0), (4, 2200.0, 200.0),
-     (5, 3100.0, 200.0)],
+    [
+        (1, 1200.0, 0.0),
+        (2, 1200.0, 0.0),
+        (3, 2200.0, 200.0),
+        (4, 2200.0, 200.0),
+        (5, 3100.0, 200.0),
+    ],
 )
 def test_field_truth(phases: int, processed: float, overlap: float) -> None:
     truth = field_scenario().first(phases).truth()
@@ -106,7 +112,11 @@ def test_tight_turn_sweeps_both_sides_of_the_centre() -> None:
 
 
 def test_driving_back_over_a_pass_is_overlap() -> None:
-    segments = [Straight(50.0, all_on()), Arc(1e-9, math.pi, "right"), Straight(50.0, all_on())]
+    segments: list[Segment] = [
+        Straight(50.0, all_on()),
+        Arc(1e-9, math.pi, "right"),
+        Straight(50.0, all_on()),
+    ]
     truth = compute_truth(segments)
     assert truth.processed_m2 == pytest.approx(600.0, abs=1e-3)
     assert truth.overlap_m2 == pytest.approx(600.0, abs=1e-3)

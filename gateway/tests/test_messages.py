@@ -136,5 +136,5 @@ def test_dbc_path_env_override(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) 
     monkeypatch.setenv("FIELDGRID_DBC", str(copy))
     assert dbc_path() == copy
     monkeypatch.setenv("FIELDGRID_DBC", str(tmp_path / "missing.dbc"))
-    with pytest.raises(DbcNotFoundError, match="missing.dbc"):
+    with pytest.raises(DbcNotFoundError, match=r"missing\.dbc"):
         dbc_path()

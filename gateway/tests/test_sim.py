@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 
@@ -45,7 +46,9 @@ def field_run() -> tuple[list[tuple[float, DecodedFrame]], Simulator]:
     return _decoded(bus, codec), sim
 
 
-def test_address_claims_first(field_run: tuple[list[tuple[float, DecodedFrame]], Simulator]) -> None:
+def test_address_claims_first(
+    field_run: tuple[list[tuple[float, DecodedFrame]], Simulator],
+) -> None:
     frames, _ = field_run
     claims = [f for _, f in frames[:3]]
     assert [f.name for f in claims] == ["AddressClaimed"] * 3
@@ -57,7 +60,9 @@ def test_address_claims_first(field_run: tuple[list[tuple[float, DecodedFrame]],
     assert sum(f.name == "AddressClaimed" for _, f in frames) == 3
 
 
-def test_sources_and_destination(field_run: tuple[list[tuple[float, DecodedFrame]], Simulator]) -> None:
+def test_sources_and_destination(
+    field_run: tuple[list[tuple[float, DecodedFrame]], Simulator],
+) -> None:
     frames, _ = field_run
     by_name = {f.name: f for _, f in frames}
     assert by_name["WheelBasedSpeedDistance"].source == 0xF0
@@ -81,11 +86,11 @@ def test_tick_rate_and_speed_field_scale_with_time(
 ) -> None:
     frames, sim = field_run
     wbsd = [(t, f) for t, f in frames if f.name == "WheelBasedSpeedDistance"]
-    intervals = [b[0] - a[0] for a, b in zip(wbsd, wbsd[1:], strict=False)]
+    intervals = [b[0] - a[0] for a, b in itertools.pairwise(wbsd)]
     regular = [dt for dt in intervals if dt == pytest.approx(0.025, abs=1e-9)]
     assert len(regular) > 0.95 * len(intervals)  # the rest: switch instants, short last steps
     assert max(intervals) <= 0.025 + 1e-9
-    moving = [f for _, f in wbsd if f.signals["WheelBasedSpeed"] > 0]
+    moving = [f for _, f in wbsd if float(f.signals["WheelBasedSpeed"]) > 0]
     assert all(f.signals["WheelBasedSpeed"] == pytest.approx(16.0) for f in moving)
     assert sim.late_ticks == 0
 
@@ -95,10 +100,10 @@ def test_distance_is_cumulative_and_matches_speed_times_dt(
 ) -> None:
     frames, _ = field_run
     wbsd = [(t, f) for t, f in frames if f.name == "WheelBasedSpeedDistance"]
-    for (t0, a), (t1, b) in zip(wbsd, wbsd[1:], strict=False):
-        step = b.signals["WheelBasedDistance"] - a.signals["WheelBasedDistance"]
+    for (t0, a), (t1, b) in itertools.pairwise(wbsd):
+        step = float(b.signals["WheelBasedDistance"]) - float(a.signals["WheelBasedDistance"])
         assert step >= 0
-        expected = b.signals["WheelBasedSpeed"] * (t1 - t0)
+        expected = float(b.signals["WheelBasedSpeed"]) * (t1 - t0)
         assert step == pytest.approx(expected, abs=0.0011)  # 1 mm resolution
         assert b.signals["MachineDirection"] == 1
         assert b.signals["MaxTimeOfTractorPower"] == 0xFF
@@ -129,9 +134,7 @@ def test_section_bits(field_run: tuple[list[tuple[float, DecodedFrame]], Simulat
     process = [f for _, f in frames if f.name == "ProcessData"]
     assert all(f.signals["PD_Command"] == 3 and f.signals["PD_ElementNumber"] == 1 for f in process)
     assert all(f.signals["PD_DDI"] == 161 for f in process)
-    assert all(
-        f.signals[f"SectionState_{i}"] == 3 for f in process for i in range(9, 17)
-    )
+    assert all(f.signals[f"SectionState_{i}"] == 3 for f in process for i in range(9, 17))
     masks = [_mask(f) for f in process]
     changes = [m for i, m in enumerate(masks) if i == 0 or m != masks[i - 1]]
     assert changes == [0x00, 0xFF, 0x00, 0xFF, 0x00, 0xFF, 0xF0, 0xFF, 0x00]
@@ -153,8 +156,16 @@ def test_switch_is_sent_at_the_exact_boundary(
                 at_switch.append((last_distance, mask))
             previous = mask
     turn1, turn2 = 5 * math.pi, 6 * math.pi
-    expected = [0.0, 100.0, 100 + turn1, 200 + turn1, 200 + turn1 + turn2,
-                225 + turn1 + turn2, 275 + turn1 + turn2, 300 + turn1 + turn2]
+    expected = [
+        0.0,
+        100.0,
+        100 + turn1,
+        200 + turn1,
+        200 + turn1 + turn2,
+        225 + turn1 + turn2,
+        275 + turn1 + turn2,
+        300 + turn1 + turn2,
+    ]
     assert [d for d, _ in at_switch] == pytest.approx(expected, abs=0.0011)
     assert [m for _, m in at_switch] == [0xFF, 0, 0xFF, 0, 0xFF, 0xF0, 0xFF, 0]
 
@@ -218,8 +229,11 @@ def test_on_a_virtual_bus_and_answers_requests(
     sim_bus, peer = virtual_bus(), virtual_bus()
     sim = Simulator(sim_bus, codec=codec, clock=clock.now, sleep=clock.sleep)
     sim.claim_addresses()
-    peer.send(codec.encode("Request", {"RequestedPGN": j1939.PGN_ADDRESS_CLAIMED},
-                           source=0x80, destination=0xFF))
+    peer.send(
+        codec.encode(
+            "Request", {"RequestedPGN": j1939.PGN_ADDRESS_CLAIMED}, source=0x80, destination=0xFF
+        )
+    )
     sim.drive([Straight(0.8, all_on())])
     received = [codec.decode_frame(m) for m in drain(peer)]
     names = [f.name for f in received if f is not None]

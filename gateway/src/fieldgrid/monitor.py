@@ -236,10 +236,15 @@ class Monitor:
     def handle(self, msg: can.Message) -> DecodedFrame | None:
         """Decode and feed one frame; returns it when it was the ECU's."""
         try:
-            frame = self.codec.decode_frame(msg, allow_truncated=True)
+            frame = self.codec.decode_frame(msg)
         except MessageDecodeError:
-            self.state.frames_malformed += 1
-            return None
+            # ISO 11783-7 sends the heartbeat as 1 byte; the DBC says 8: accept both
+            frame = None
+            if msg.arbitration_id >> 8 & 0x3FFFF == j1939.PGN_HEARTBEAT and msg.data:
+                frame = self.codec.decode_frame(msg, allow_truncated=True)
+            if frame is None:
+                self.state.frames_malformed += 1
+                return None
         if frame is None or not self.state.feed(frame):
             return None
         if self.mode == "json":
