@@ -3,6 +3,7 @@
 #include <cmath>
 #include <fstream>
 #include <functional>
+#include <iomanip>
 #include <set>
 #include <sstream>
 
@@ -28,7 +29,11 @@ struct Field {
 
 std::string num(double v) {
   std::ostringstream s;
-  s << v;
+  if (std::abs(v) < 1e15 && v == std::floor(v)) {
+    s << static_cast<long long>(v);
+  } else {
+    s << std::setprecision(10) << v;
+  }
   return s.str();
 }
 

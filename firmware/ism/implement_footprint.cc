@@ -32,7 +32,7 @@ void ImplementFootprint::sweep(const pose::Pose2& pose, std::uint16_t sections_o
     const std::int64_t local_i0 = local.window_i0();
     const std::int64_t local_j0 = local.window_j0();
     for (unsigned s = 0; s < geometry_.section_count; ++s) {
-      if (((sections_on >> s) & 1u) == 0) continue;
+      if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
       const grid::Vec2 quad[4] = {previous_[s], previous_[s + 1], current[s + 1], current[s]};
       const std::int64_t g = grid::rasterize_polygon(
           quad, 4, global.lattice(), 0, global.width(), 0, global.height(), kMaxCellsPerSection,

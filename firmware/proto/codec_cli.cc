@@ -184,7 +184,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("ProcessedArea", v.processed_area_m2);
     put("OverlapArea", v.overlap_area_m2);
     for (unsigned i = 0; i < proto::kMaxSections; ++i) {
-      put("SectionOn_" + std::to_string(i + 1), (v.sections_on >> i) & 1u);
+      put("SectionOn_" + std::to_string(i + 1), (static_cast<unsigned>(v.sections_on) >> i) & 1u);
     }
   } else if (msg == "FG_Diagnostics") {
     proto::Diagnostics v;

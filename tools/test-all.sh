@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Runs every test tier this machine can run; exits non-zero if any tier fails.
+#   1 firmware unit tests, release build        (ctest)
+#   2 firmware unit tests, ASan + UBSan build   (ctest)
+#   3 gateway: ruff, mypy --strict, unit tests  (pytest)
+#   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
+#     network namespace the test run creates for itself (pytest)
+# Tiers that need a real kernel CAN stack or an aarch64 emulator are added by their issues.
+set -uo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+bash tools/setup.sh || exit 1
+PY="$ROOT/.venv/bin"
+
+passed=0
+failed=0
+failed_names=()
+tier() {
+  local name="$1"
+  shift
+  echo
+  echo "=== tier: $name ==="
+  if "$@"; then
+    passed=$((passed + 1))
+  else
+    failed=$((failed + 1))
+    failed_names+=("$name")
+  fi
+}
+
+unit() {  # unit PRESET
+  bash tools/build.sh "$1" && ctest --preset "$1" -j "$(nproc)"
+}
+gateway() {
+  (cd gateway && "$PY/ruff" check . && "$PY/mypy" && "$PY/pytest" -q tests)
+}
+hil() {
+  "$PY/pytest" -q hil_tests --build-dir build/host
+}
+
+tier "firmware unit (release)" unit host
+tier "firmware unit (asan+ubsan)" unit debug
+tier "gateway" gateway
+tier "hil (udp_multicast, private netns)" hil
+
+echo
+if ((failed)); then
+  echo "failed tiers: ${failed_names[*]}"
+fi
+echo "tiers: $passed passed, $failed failed"
+exit $((failed != 0))
