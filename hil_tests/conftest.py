@@ -32,8 +32,9 @@ CLONE_NEWUSER = 0x10000000
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--can", default="udp_multicast:239.74.163.2",
                      help="ISOBUS channel, python-can style: udp_multicast:GROUP or socketcan:IF")
-    parser.addoption("--sensor-can", default="udp_multicast:239.74.163.3",
-                     help="sensor channel for the daemon")
+    parser.addoption("--sensor-can", default=None,
+                     help="sensor channel for the daemon (default: udp_multicast:239.74.163.3 "
+                          "when --can is udp_multicast, none otherwise)")
     parser.addoption("--build-dir", default=os.environ.get("FIELDGRID_BUILD_DIR",
                                                            str(REPO / "build" / "host")))
 
@@ -195,9 +196,12 @@ def start_daemon(request: pytest.FixtureRequest, daemon_binary: Path, tmp_path: 
     def start(config_text: str = "") -> Daemon:
         cfg = tmp_path / f"fieldgridd-{len(started)}.toml"
         cfg.write_text(config_text)
-        d = Daemon([str(daemon_binary), "--config", str(cfg),
-                    "--isobus", request.config.getoption("--can"),
-                    "--sensor", request.config.getoption("--sensor-can")])
+        isobus = request.config.getoption("--can")
+        sensor = request.config.getoption("--sensor-can")
+        if sensor is None and isobus.startswith("udp_multicast"):
+            sensor = "udp_multicast:239.74.163.3"
+        argv = [str(daemon_binary), "--config", str(cfg), "--isobus", isobus]
+        d = Daemon(argv + (["--sensor", sensor] if sensor else []))
         started.append(d)
         return d
 

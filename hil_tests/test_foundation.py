@@ -4,6 +4,7 @@ frames seen on the bus or on the daemon's own event lines."""
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections.abc import Callable
@@ -11,13 +12,12 @@ from collections.abc import Callable
 import can
 import pytest
 
+from conftest import Daemon, Recorder
 from fieldgrid import j1939
 from fieldgrid.geometry import ALL_OFF, Straight, all_on, section_mask
 from fieldgrid.messages import MessageCodec
 from fieldgrid.scenarios import field_scenario
 from fieldgrid.sim import Simulator
-
-from conftest import Daemon, Recorder
 
 ECU = 0x80
 TIME_SCALE = 4.0  # 16 m/s with frames every 25 ms: 4x faster than the 4 m/s reference drive
@@ -140,10 +140,10 @@ def test_heartbeat_every_100_ms(recorder: Recorder, start_daemon: Callable[..., 
     beats = [m for m in recorder.select(j1939.PGN_HEARTBEAT, ECU, since=t0)
              if m.timestamp < t0 + 5.0]
     assert 49 <= len(beats) <= 51
-    gaps = [b.timestamp - a.timestamp for a, b in zip(beats, beats[1:], strict=False)]
+    gaps = [b.timestamp - a.timestamp for a, b in itertools.pairwise(beats)]
     assert all(0.080 <= g <= 0.120 for g in gaps), [round(g, 4) for g in gaps]
     seq = [b.data[0] for b in beats]
-    assert all(b == (a + 1) % 251 for a, b in zip(seq, seq[1:], strict=False)), seq
+    assert all(b == (a + 1) % 251 for a, b in itertools.pairwise(seq)), seq
 
 
 # ---- processed area -----------------------------------------------------------------------
@@ -190,8 +190,10 @@ def test_reference_field_scenario(recorder: Recorder, start_daemon: Callable[...
     t = time.time()
     sim.stand(1.2 * TIME_SCALE)  # scenario seconds: keeps the pose fresh for 1.2 s
     diag = decoded(recorder.select(j1939.PGN_FG_DIAGNOSTICS, ECU, since=t)[-1])
-    assert diag["RxMalformed"] == 0 and diag["RxNotAvailable"] == 0
-    assert diag["PoseValid"] == 1 and diag["SectionCount"] == 8
+    assert diag["RxMalformed"] == 0
+    assert diag["RxNotAvailable"] == 0
+    assert diag["PoseValid"] == 1
+    assert diag["SectionCount"] == 8
     assert diag["MappingActive"] == 0  # sections off
 
 

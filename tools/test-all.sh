@@ -2,7 +2,7 @@
 # Runs every test tier this machine can run; exits non-zero if any tier fails.
 #   1 firmware unit tests, release build        (ctest)
 #   2 firmware unit tests, ASan + UBSan build   (ctest)
-#   3 gateway: ruff, mypy --strict, unit tests  (pytest)
+#   3 gateway: ruff (also hil_tests, tools), mypy --strict, unit tests (pytest)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
 #     network namespace the test run creates for itself (pytest)
 # Tiers that need a real kernel CAN stack or an aarch64 emulator are added by their issues.
@@ -32,7 +32,8 @@ unit() {  # unit PRESET
   bash tools/build.sh "$1" && ctest --preset "$1" -j "$(nproc)"
 }
 gateway() {
-  (cd gateway && "$PY/ruff" check . && "$PY/mypy" && "$PY/pytest" -q tests)
+  "$PY/ruff" check hil_tests tools &&
+    (cd gateway && "$PY/ruff" check . && "$PY/mypy" && "$PY/pytest" -q tests)
 }
 hil() {
   "$PY/pytest" -q hil_tests --build-dir build/host

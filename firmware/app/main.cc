@@ -152,10 +152,27 @@ int main(int argc, char** argv) {
   const auto& k = daemon->counters();
   std::snprintf(line, sizeof line,
                 "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "
-                "not-available %u, unknown-pgn %u, overruns %u, cycle max %llu us\n",
+                "not-available %u, unknown-pgn %u, overruns %u\n",
                 daemon->coverage().processed_area_m2(), daemon->coverage().overlap_area_m2(),
                 k.rx_malformed.value(), k.rx_not_available.value(), k.rx_unknown_pgn.value(),
-                k.deadline_overruns.value(), static_cast<unsigned long long>(stats.cycle.max_us));
+                k.deadline_overruns.value());
   event(line);
+  auto us = [](fg::core::TimeUs t) { return static_cast<unsigned long long>(t); };
+  auto mean = [](const fg::app::StageStats& s) {
+    return s.runs != 0 ? static_cast<unsigned long long>(s.total_us / s.runs) : 0ull;
+  };
+  std::snprintf(line, sizeof line,
+                "fieldgridd: timing: cycle max %llu us mean %llu us, interval max %llu us over "
+                "%llu cycles\n",
+                us(stats.cycle.max_us), mean(stats.cycle), us(stats.interval.max_us),
+                static_cast<unsigned long long>(stats.cycle.runs));
+  event(line);
+  for (std::size_t s = 0; s < static_cast<std::size_t>(fg::app::Stage::kCount); ++s) {
+    const auto stage = static_cast<fg::app::Stage>(s);
+    const fg::app::StageStats& st = daemon->stage(stage);
+    std::snprintf(line, sizeof line, "fieldgridd: stage %-8s max %llu us mean %llu us\n",
+                  fg::app::stage_name(stage), us(st.max_us), mean(st));
+    event(line);
+  }
   return 0;
 }

@@ -1,6 +1,6 @@
 #include "ism/implement_footprint.h"
 
-#include <cmath>
+#include <Eigen/Geometry>
 
 namespace fg::ism {
 
@@ -14,12 +14,12 @@ ImplementFootprint::ImplementFootprint(const ImplementGeometry& geometry) : geom
 }
 
 void ImplementFootprint::boundaries_at(const pose::Pose2& pose, Boundaries& out) const {
-  const double c = std::cos(pose.yaw_rad);
-  const double s = std::sin(pose.yaw_rad);
-  const double ax = geometry_.offset_longitudinal_m;
+  const Eigen::Rotation2Dd to_map(pose.yaw_rad);
+  const Eigen::Vector2d origin(pose.x_m, pose.y_m);
   for (unsigned k = 0; k <= geometry_.section_count; ++k) {
-    const double ay = lateral_m_[k];
-    out[k] = {pose.x_m + c * ax - s * ay, pose.y_m + s * ax + c * ay};
+    const Eigen::Vector2d p =
+        origin + to_map * Eigen::Vector2d(geometry_.offset_longitudinal_m, lateral_m_[k]);
+    out[k] = {p.x(), p.y()};
   }
 }
 
