@@ -14,7 +14,7 @@
 namespace fg::app {
 namespace {
 
-enum class Kind { kInt, kFloat, kBool, kFloatArray };
+enum class Kind { kInt, kFloat, kBool, kFloatArray, kString };
 
 struct Field {
   const char* key;
@@ -25,6 +25,7 @@ struct Field {
   const char* doc;
   std::function<void(Config&, const std::vector<double>&)> set;  // scalars arrive as size 1
   std::function<std::string(const Config&)> show;                // default value, for docs
+  std::function<void(Config&, const std::string&)> set_text = nullptr;  // kString only
 };
 
 std::string num(double v) {
@@ -121,17 +122,26 @@ const std::vector<Field>& schema() {
        "Implement centre left (+) or right (-) of the reference point.",
        [](Config& c, const auto& v) { c.implement.offset_lateral_m = v[0]; },
        [](const Config& c) { return num(c.implement.offset_lateral_m); }},
+      {"implement.layer", Kind::kString, 0, 0, "",
+       "Log-odds grid layer the footprint ISM writes (must be in grid.layers).", nullptr,
+       [](const Config& c) { return "\"" + c.implement_layer + "\""; },
+       [](Config& c, const std::string& v) { c.implement_layer = v; }},
+      {"implement.processed_probability", Kind::kFloat, 0.51, 0.999, "",
+       "ISM probability of a swept cell in the local processed layer (Eq. 1 input).",
+       [](Config& c, const auto& v) { c.implement.processed_probability = v[0]; },
+       [](const Config& c) { return num(c.implement.processed_probability); }},
       {"implement.process_data_timeout_ms", Kind::kInt, 100, 60000, "ms",
        "Section states older than this count as off.",
        [](Config& c, const auto& v) { c.process_data_timeout_us = ms_to_us(v[0]); },
        [](const Config& c) { return num(us_to_ms(c.process_data_timeout_us)); }},
-      {"local_grid.resolution_m", Kind::kFloat, 0.02, 2, "m", "Cell size of the rolling local grid.",
-       [](Config& c, const auto& v) { c.local_grid.resolution_m = v[0]; },
-       [](const Config& c) { return num(c.local_grid.resolution_m); }},
-      {"local_grid.size_cells", Kind::kInt, 16, grid::RollingGrid::kMaxSizeCells, "cells",
+      {"grid.resolution_m", Kind::kFloat, 0.02, 2, "m",
+       "Cell size of the rolling semantic grid (odom frame).",
+       [](Config& c, const auto& v) { c.grid.resolution_m = v[0]; },
+       [](const Config& c) { return num(c.grid.resolution_m); }},
+      {"grid.size_cells", Kind::kInt, 16, grid::kMaxWindowSide, "cells",
        "Side of the square window; a power of two.",
-       [](Config& c, const auto& v) { c.local_grid.size_cells = to<std::int32_t>(v[0]); },
-       [](const Config& c) { return num(c.local_grid.size_cells); }},
+       [](Config& c, const auto& v) { c.grid.side_cells = to<std::int32_t>(v[0]); },
+       [](const Config& c) { return num(c.grid.side_cells); }},
       {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
        "Cell size of the global processed-area map.",
        [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
@@ -154,12 +164,14 @@ const char* kind_name(Kind k) {
     case Kind::kFloat: return "float";
     case Kind::kBool: return "bool";
     case Kind::kFloatArray: return "array of float";
+    case Kind::kString: return "string";
   }
   return "?";
 }
 
 std::string range_text(const Field& f) {
   if (f.kind == Kind::kBool) return "true or false";
+  if (f.kind == Kind::kString) return "a layer name";
   return num(f.min) + " .. " + num(f.max) + (f.unit[0] ? std::string(" ") + f.unit : "");
 }
 
@@ -190,16 +202,24 @@ bool read_number(const toml::node& n, Kind kind, double& out) {
 }
 
 std::string show_node(const toml::node& n) {
+  if (const auto f = n.value_exact<double>()) return num(*f);  // shortest, not 17 digits
   std::ostringstream s;
   n.visit([&s](const auto& v) { s << v; });
   return s.str();
 }
 
 void check_cross_field(const Config& c, std::vector<std::string>& errors) {
-  const std::int32_t size = c.local_grid.size_cells;
-  if ((size & (size - 1)) != 0) {
-    errors.push_back("local_grid.size_cells = " + num(size) +
-                     ": must be a power of two in 16 .. " + num(grid::RollingGrid::kMaxSizeCells));
+  std::string grid_error;
+  if (!grid::validate(c.grid, grid_error)) errors.push_back(grid_error);
+  const int layer = [&c] {
+    for (int l = 0; l < c.grid.layer_count; ++l) {
+      if (c.grid.layers[static_cast<std::size_t>(l)].name == c.implement_layer) return l;
+    }
+    return -1;
+  }();
+  if (layer < 0 || c.grid.layers[static_cast<std::size_t>(layer)].kind != grid::LayerKind::kLogOdds) {
+    errors.push_back("implement.layer = \"" + c.implement_layer +
+                     "\": must name a log_odds layer of grid.layers");
   }
   const auto cells = static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
   if (cells > grid::CoverageMap::kMaxCells) {
@@ -207,7 +227,7 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                      ": exceeds the capacity of " + num(grid::CoverageMap::kMaxCells) + " cells");
   }
   // The footprint ISM bounds its cost per section; a config must not be able to exceed it.
-  const double finest = std::min(c.local_grid.resolution_m, c.global_map.resolution_m);
+  const double finest = std::min(c.grid.resolution_m, c.global_map.resolution_m);
   for (unsigned s = 0; s < c.implement.section_count; ++s) {
     const double w = c.implement.section_width_m[s];
     const double cells_per_step = (w + 2 * finest) * (c.pose.max_step_m + 2 * finest) / (finest * finest);
@@ -219,6 +239,83 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                        num(ism::ImplementFootprint::kMaxCellsPerSection));
       break;
     }
+  }
+  // All sections of one sweep form one patch of the local layer.
+  double total_m = 0.0;
+  for (unsigned s = 0; s < c.implement.section_count; ++s) total_m += c.implement.section_width_m[s];
+  const double res = c.grid.resolution_m;
+  const double patch_cells = (total_m + 2 * res) * (c.pose.max_step_m + 2 * res) / (res * res);
+  if (patch_cells > static_cast<double>(grid::IsmPatch::kMaxCells)) {
+    errors.push_back("implement.section_widths_m: a " + num(total_m) + " m implement with pose.max_step_m = " +
+                     num(c.pose.max_step_m) + " could sweep " + num(std::ceil(patch_cells)) +
+                     " cells of grid.resolution_m = " + num(res) + " in one cycle, over the patch capacity of " +
+                     num(grid::IsmPatch::kMaxCells));
+  }
+}
+
+/// Keys of one [[grid.layers]] table.
+struct LayerField {
+  const char* key;
+  double min, max;
+  double grid::LayerSpec::*member;
+  const char* doc;
+};
+const LayerField kLayerFields[] = {
+    {"clamp_min_probability", 0.001, 0.499, &grid::LayerSpec::clamp_min_p,
+     "log_odds: lower clamp (OctoMap-like) so the cell stays updatable"},
+    {"clamp_max_probability", 0.501, 0.999, &grid::LayerSpec::clamp_max_p, "log_odds: upper clamp"},
+    {"occupied_probability", 0.501, 0.999, &grid::LayerSpec::occupied_p,
+     "at or above: occupied (state, tile view, layer area)"},
+    {"free_probability", 0.001, 0.499, &grid::LayerSpec::free_p, "at or below: free"},
+    {"conflict_threshold", 0.01, 1.0, &grid::LayerSpec::conflict,
+     "evidence: accumulated Dempster conflict at or above: conflict"},
+};
+
+void parse_layers(const toml::node& node, grid::GridSpec& spec, std::vector<std::string>& errors) {
+  const toml::array* arr = node.as_array();
+  if (arr == nullptr || arr->empty() || arr->size() > static_cast<std::size_t>(grid::kMaxLayers)) {
+    errors.push_back("grid.layers: must be 1 .. " + num(grid::kMaxLayers) + " [[grid.layers]] tables");
+    return;
+  }
+  spec.layer_count = 0;
+  for (std::size_t k = 0; k < arr->size(); ++k) {
+    const std::string where = "grid.layers[" + num(static_cast<double>(k)) + "]";
+    const toml::table* t = (*arr)[k].as_table();
+    if (t == nullptr) {
+      errors.push_back(where + ": must be a table ([[grid.layers]])");
+      continue;
+    }
+    grid::LayerSpec ls;
+    for (const auto& [key, value] : *t) {
+      const std::string name(key.str());
+      if (name == "name") {
+        if (const auto v = value.value_exact<std::string>()) ls.name = *v;
+        else errors.push_back(where + ".name = " + show_node(value) + ": expected a string");
+        continue;
+      }
+      if (name == "kind") {
+        const auto v = value.value_exact<std::string>();
+        if (v && *v == "log_odds") ls.kind = grid::LayerKind::kLogOdds;
+        else if (v && *v == "evidence") ls.kind = grid::LayerKind::kEvidence;
+        else errors.push_back(where + ".kind = " + show_node(value) + ": allowed \"log_odds\" or \"evidence\"");
+        continue;
+      }
+      const LayerField* field = nullptr;
+      for (const LayerField& lf : kLayerFields) field = name == lf.key ? &lf : field;
+      if (field == nullptr) {
+        errors.push_back(where + "." + name + ": unknown key (see docs/configuration.md)");
+        continue;
+      }
+      double v = 0;
+      if (!read_number(value, Kind::kFloat, v) || !(v >= field->min && v <= field->max)) {
+        errors.push_back(where + "." + name + " = " + show_node(value) + ": allowed " +
+                         num(field->min) + " .. " + num(field->max));
+        continue;
+      }
+      ls.*(field->member) = v;
+    }
+    if (ls.name.empty()) errors.push_back(where + ": needs a name");
+    if (spec.layer_count < grid::kMaxLayers) spec.layers[static_cast<std::size_t>(spec.layer_count++)] = ls;
   }
 }
 
@@ -233,6 +330,8 @@ Config default_config() {
   c.name.arbitrary_address_capable = true;
   c.implement.section_count = 8;
   for (unsigned i = 0; i < 8; ++i) c.implement.section_width_m[i] = 1.5;
+  c.grid.layer_count = 1;
+  c.grid.layers[0].name = "processed";
   return c;
 }
 
@@ -256,6 +355,14 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
     const toml::node& node = *view.node();
     std::vector<double> values;
     bool type_ok = true;
+    if (f.kind == Kind::kString) {
+      if (const auto text = node.value_exact<std::string>()) {
+        f.set_text(c, *text);
+      } else {
+        errors.push_back(std::string(f.key) + " = " + show_node(node) + ": expected a string");
+      }
+      continue;
+    }
     if (f.kind == Kind::kBool) {
       if (const auto b = node.value_exact<bool>()) values.push_back(*b ? 1.0 : 0.0);
       else type_ok = false;
@@ -290,6 +397,10 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
     }
     f.set(c, values);
   }
+  known.insert("grid.layers");
+  if (const toml::node_view<const toml::node> layers = root.at_path("grid.layers")) {
+    parse_layers(*layers.node(), c.grid, errors);
+  }
   std::vector<std::string> present;
   collect_keys(root, "", present);
   for (const std::string& key : present) {
@@ -318,6 +429,17 @@ std::string config_reference_markdown() {
   for (const Field& f : schema()) {
     s += std::string("| `") + f.key + "` | " + kind_name(f.kind) + " | `" + f.show(d) + "` | " +
          range_text(f) + " | " + f.doc + " |\n";
+  }
+  s += "\nEach `[[grid.layers]]` table (1 .. " + num(grid::kMaxLayers) +
+       " of them; default: one log_odds layer `processed`) takes:\n\n"
+       "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n"
+       "| `name` | string | (required) | 1 .. 23 characters, unique | layer name |\n"
+       "| `kind` | string | `\"log_odds\"` | `\"log_odds\"`, `\"evidence\"` | Bayes (Eq. 1) or "
+       "Dempster-Shafer layer |\n";
+  const grid::LayerSpec defaults;
+  for (const LayerField& lf : kLayerFields) {
+    s += std::string("| `") + lf.key + "` | float | `" + num(defaults.*(lf.member)) + "` | " +
+         num(lf.min) + " .. " + num(lf.max) + " | " + lf.doc + " |\n";
   }
   return s;
 }

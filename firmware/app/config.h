@@ -8,7 +8,7 @@
 
 #include "core/clock.h"
 #include "grid/coverage_map.h"
-#include "grid/rolling_grid.h"
+#include "grid/semantic_grid.h"
 #include "ism/implement_footprint.h"
 #include "j1939/name.h"
 #include "pose/dead_reckoning.h"
@@ -24,7 +24,8 @@ struct Config {
   core::TimeUs process_data_timeout_us = 2'000'000;
   pose::DeadReckoning::Config pose;
   ism::ImplementGeometry implement;
-  grid::RollingGrid::Config local_grid;
+  std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes
+  grid::GridSpec grid;
   grid::CoverageMap::Config global_map;
 };
 

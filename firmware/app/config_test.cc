@@ -67,7 +67,7 @@ TEST(Config, ArraysAndCrossFieldLimits) {
   EXPECT_NE(errors_of("[implement]\nsection_widths_m = []\n")[0].find("array of 1 .. 16"), std::string::npos);
   EXPECT_NE(errors_of("[implement]\nsection_widths_m = [1, 0.01]\n")[0].find("out of range, allowed 0.05 .. 50 m"),
             std::string::npos);
-  EXPECT_NE(errors_of("[local_grid]\nsize_cells = 100\n")[0].find("power of two"), std::string::npos);
+  EXPECT_NE(errors_of("[grid]\nsize_cells = 100\n")[0].find("power of two"), std::string::npos);
   EXPECT_NE(errors_of("[global_map]\nwidth_cells = 65536\nheight_cells = 65536\n")[0].find("capacity"),
             std::string::npos);
 }
@@ -99,6 +99,61 @@ TEST(Config, ReferenceListsEveryKey) {
   EXPECT_NE(md.find("`implement.section_widths_m` | array of float | `[1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]`"),
             std::string::npos);
   EXPECT_NE(md.find("`j1939.preferred_address` | integer | `128` | 0 .. 253"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fg::app
+
+namespace fg::app {
+namespace {
+
+TEST(ConfigLayers, ReadsLayerTables) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "tramline"
+kind = "evidence"
+conflict_threshold = 0.3
+[[grid.layers]]
+name = "crop"
+occupied_probability = 0.8
+clamp_max_probability = 0.99
+)", "t.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+  ASSERT_EQ(c.grid.layer_count, 3);
+  EXPECT_EQ(c.grid.layers[1].kind, grid::LayerKind::kEvidence);
+  EXPECT_DOUBLE_EQ(c.grid.layers[1].conflict, 0.3);
+  EXPECT_DOUBLE_EQ(c.grid.layers[2].occupied_p, 0.8);
+  EXPECT_DOUBLE_EQ(c.grid.layers[2].clamp_max_p, 0.99);
+}
+
+TEST(ConfigLayers, LayerErrorsNameTheTableAndKey) {
+  auto errors_for = [](const std::string& text) {
+    Config c;
+    std::vector<std::string> errors;
+    EXPECT_FALSE(parse_config(text, "t.toml", c, errors));
+    return errors;
+  };
+  auto e = errors_for("[[grid.layers]]\nname = \"processed\"\nkind = \"bayes\"\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "grid.layers[0].kind = 'bayes': allowed \"log_odds\" or \"evidence\"");
+  e = errors_for("[[grid.layers]]\nname = \"processed\"\nfree_probability = 0.7\n");
+  EXPECT_EQ(e[0], "grid.layers[0].free_probability = 0.7: allowed 0.001 .. 0.499");
+  e = errors_for("[[grid.layers]]\nname = \"crop\"\n");  // the footprint's layer is missing
+  EXPECT_EQ(e[0], "implement.layer = \"processed\": must name a log_odds layer of grid.layers");
+  e = errors_for("[[grid.layers]]\nname = \"processed\"\nkind = \"evidence\"\n");
+  EXPECT_EQ(e[0], "implement.layer = \"processed\": must name a log_odds layer of grid.layers");
+  e = errors_for("[[grid.layers]]\nname = \"processed\"\ncolour = 3\n");
+  EXPECT_EQ(e[0], "grid.layers[0].colour: unknown key (see docs/configuration.md)");
+  std::string many = "[grid]\nsize_cells = 1024\n";
+  for (int l = 0; l < 8; ++l) {
+    many += "[[grid.layers]]\nname = \"" + (l == 0 ? std::string("processed") : "e" + std::to_string(l)) +
+            "\"\n" + (l == 0 ? "" : "kind = \"evidence\"\n");
+  }
+  e = errors_for(many);
+  EXPECT_NE(e[0].find("over the fixed budget of 32768 KiB"), std::string::npos) << e[0];
 }
 
 }  // namespace

@@ -20,7 +20,14 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
                const core::Clock& clock)
     : config_(config), isobus_(isobus), sensor_(sensor), clock_(clock),
       claimer_(j1939::pack_name(config.name), config.preferred_address), pose_(config.pose),
-      local_(config.local_grid), coverage_(config.global_map), footprint_(config.implement) {}
+      local_(config.grid), coverage_(config.global_map),
+      processed_layer_(local_.layer_index(config.implement_layer)),
+      processed_prior_(coverage_, local_.lattice(),
+                       grid::to_log_odds(config.implement.processed_probability)),
+      footprint_(config.implement, processed_layer_) {
+  local_.set_prior(processed_layer_, &processed_prior_);
+  local_.reinitialize();
+}
 
 void Daemon::start(core::TimeUs now_us) {
   claimer_.start(now_us);

@@ -11,7 +11,8 @@
 #include "core/clock.h"
 #include "core/counter.h"
 #include "grid/coverage_map.h"
-#include "grid/rolling_grid.h"
+#include "grid/coverage_prior.h"
+#include "grid/semantic_grid.h"
 #include "ism/implement_footprint.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
@@ -64,7 +65,9 @@ class Daemon {
 
   const j1939::AddressClaimer& claimer() const { return claimer_; }
   const grid::CoverageMap& coverage() const { return coverage_; }
-  const grid::RollingGrid& local_grid() const { return local_; }
+  const grid::SemanticGrid& local_grid() const { return local_; }
+  /// Index of the processed-area layer in local_grid().
+  int processed_layer() const { return processed_layer_; }
   const pose::DeadReckoning& dead_reckoning() const { return pose_; }
   const ism::ImplementFootprint& footprint() const { return footprint_; }
   const DaemonCounters& counters() const { return counters_; }
@@ -88,8 +91,10 @@ class Daemon {
   j1939::Heartbeat heartbeat_;
   std::uint8_t heartbeat_address_ = 0xFE;
   pose::DeadReckoning pose_;
-  grid::RollingGrid local_;
+  grid::SemanticGrid local_;
   grid::CoverageMap coverage_;
+  int processed_layer_;
+  grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
   std::uint16_t sections_on_ = 0;
   core::TimeUs sections_at_us_ = 0;

@@ -16,10 +16,19 @@ ImplementGeometry twelve_metres() {
   return g;
 }
 
+grid::GridSpec processed_layer_spec() {
+  grid::GridSpec s;
+  s.resolution_m = 0.2;
+  s.side_cells = 256;
+  s.layer_count = 1;
+  s.layers[0].name = "processed";
+  return s;
+}
+
 struct Rig {
   grid::CoverageMap global{{0.25, 2048, 2048}};
-  grid::RollingGrid local{{0.2, 256}};
-  ImplementFootprint fp{twelve_metres()};
+  grid::SemanticGrid local{processed_layer_spec()};
+  ImplementFootprint fp{twelve_metres(), 0};
 
   /// Drives from (x, y) along yaw for `length` m in `step` m increments.
   pose::Pose2 drive(pose::Pose2 p, double length, double step, std::uint16_t on) {
@@ -83,17 +92,18 @@ TEST(ImplementFootprint, SectionsOffProduceNoArea) {
   EXPECT_EQ(r.fp.counters().truncated.value(), 0u);
 }
 
-TEST(ImplementFootprint, WritesTheLocalProcessedLayer) {
+TEST(ImplementFootprint, WritesOnePatchPerSweepIntoTheLocalProcessedLayer) {
   Rig r;
   r.drive({0.0, 0.0, 0.0}, 10.0, 0.2, 0x01);  // east, only section 1 (left = north side)
   // Section 1 spans y in [4.5, 6] of a heading-east implement.
   auto local = [&](double x, double y) {
-    return r.local.processed(static_cast<std::int64_t>(std::floor(x / 0.2)),
-                             static_cast<std::int64_t>(std::floor(y / 0.2)));
+    return r.local.log_odds(0, static_cast<std::int64_t>(std::floor(x / 0.2)),
+                            static_cast<std::int64_t>(std::floor(y / 0.2)));
   };
-  EXPECT_EQ(local(5.0, 5.0), 1);
+  EXPECT_EQ(local(5.0, 5.0), grid::LogOddsTable()[grid::to_prob_u8(0.9)]);  // exactly one update
   EXPECT_EQ(local(5.0, 3.0), 0);
   EXPECT_EQ(local(5.0, -5.0), 0);
+  EXPECT_NEAR(r.local.occupied_area_m2(0), 1.5 * 10.0, 0.2 * 10.0);  // +- one row of cells
 }
 
 TEST(ImplementFootprint, FirstSweepAfterResetOnlyRecordsPose) {

@@ -1,0 +1,57 @@
+// One measurement = one ISM patch: the bounded local P(m | z_t, x_t) of a scan, image or
+// detection list for ONE layer, fused into the grid once per cell (see SemanticGrid::fuse).
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+#include "core/counter.h"
+#include "grid/evidence.h"
+#include "grid/log_odds.h"
+
+namespace fg::grid {
+
+class IsmPatch {
+ public:
+  /// Capacity: a 541-beam splat or a 20 k-cell camera footprint fits with room to spare.
+  static constexpr std::uint32_t kMaxCells = 1u << 16;
+
+  struct Entry {
+    std::int32_t i;   ///< world cell index (odom frame)
+    std::int32_t j;
+    std::uint16_t a;  ///< log-odds layer: ProbU8; evidence layer: m(O)
+    std::uint16_t b;  ///< evidence layer: m(F)
+  };
+
+  /// Empties the patch and targets layer `layer`. Constant time.
+  void reset(std::uint8_t layer) {
+    layer_ = layer;
+    size_ = 0;
+  }
+  /// Adds an ISM probability for a log-odds layer. Constant time; false (and counted) when full.
+  bool add(std::int64_t i, std::int64_t j, ProbU8 p) { return push(i, j, p, 0); }
+  /// Adds a mass for an evidence layer. Constant time; false (and counted) when full.
+  bool add(std::int64_t i, std::int64_t j, const Mass& m) { return push(i, j, m.o, m.f); }
+
+  std::uint8_t layer() const { return layer_; }
+  std::uint32_t size() const { return size_; }
+  const Entry& operator[](std::uint32_t k) const { return entries_[k]; }
+  std::uint32_t overflows() const { return overflows_.value(); }
+
+ private:
+  bool push(std::int64_t i, std::int64_t j, std::uint16_t a, std::uint16_t b) {
+    if (size_ == kMaxCells) {
+      overflows_.inc();
+      return false;
+    }
+    entries_[size_++] = {static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), a, b};
+    return true;
+  }
+
+  std::uint8_t layer_ = 0;
+  std::uint32_t size_ = 0;
+  core::Counter overflows_;
+  std::array<Entry, kMaxCells> entries_;
+};
+
+}  // namespace fg::grid

@@ -1,0 +1,207 @@
+// Semantic occupancy grid (Eq. 2): N layers over one rolling window in the odom frame.
+//
+// Storage is a power-of-two circular buffer indexed by world cell (i, j): scrolling rewrites
+// only the cells that enter (cost proportional to them, never a copy of the window); entering
+// cells take their prior (unknown, or a PriorSource). Log-odds layers hold int16 fixed point
+// with per-layer clamp bounds, updated by table lookup (Eq. 1); evidence layers hold
+// Dempster-Shafer masses and an accumulated conflict. All memory is allocated in the
+// constructor from a validated GridSpec; nothing after.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "core/counter.h"
+#include "grid/evidence.h"
+#include "grid/ism_patch.h"
+#include "grid/log_odds.h"
+#include "grid/polygon_raster.h"
+
+namespace fg::grid {
+
+// ---- compile-time capacities ----------------------------------------------------------------
+inline constexpr int kMaxLayers = 8;
+inline constexpr std::int32_t kMaxWindowSide = 1024;
+inline constexpr std::size_t kGridBudgetBytes = 32u << 20;  ///< all layers + scratch
+inline constexpr std::int32_t kTileSide = 8;  ///< cells per tile side of the tile view
+
+enum class LayerKind : std::uint8_t { kLogOdds, kEvidence };
+
+/// 2-bit cell/tile states of the summaries.
+enum class CellState : std::uint8_t { kUnknown = 0, kFree = 1, kOccupied = 2, kConflict = 3 };
+
+struct LayerSpec {
+  std::string name;
+  LayerKind kind = LayerKind::kLogOdds;
+  double clamp_min_p = 0.12;  ///< log-odds: OctoMap-like bounds keep the map updatable
+  double clamp_max_p = 0.97;
+  double occupied_p = 0.65;   ///< at or above: occupied (also the area threshold)
+  double free_p = 0.35;       ///< at or below: free
+  double conflict = 0.5;      ///< evidence: accumulated conflict at or above: conflict
+};
+
+struct GridSpec {
+  double resolution_m = 0.2;
+  std::int32_t side_cells = 256;
+  int layer_count = 0;
+  std::array<LayerSpec, kMaxLayers> layers{};
+};
+
+/// Bytes a layer of `kind` needs per cell (the shared patch scratch is 4 more per cell).
+constexpr std::size_t bytes_per_cell(LayerKind kind) {
+  return kind == LayerKind::kLogOdds ? sizeof(std::int16_t) : sizeof(EvidenceCell);
+}
+/// Total bytes the grid allocates for `spec` (cells, scratch, tile flags, tables).
+std::size_t grid_bytes(const GridSpec& spec);
+
+/// Checks a spec against the capacities; false and a message naming the field and the allowed
+/// range otherwise. Start-up only (allocates the message).
+bool validate(const GridSpec& spec, std::string& error);
+
+/// Supplies the value a cell takes when it enters the window (a prior map, the global
+/// processed-area map). Called once per entering cell of the layer it is attached to.
+class PriorSource {
+ public:
+  virtual ~PriorSource() = default;
+  /// Log-odds prior of world cell (i, j) of the grid's lattice. Must be constant time.
+  virtual std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const = 0;
+};
+
+struct FuseResult {
+  std::uint32_t applied = 0;     ///< cells updated
+  std::uint32_t duplicates = 0;  ///< entries of a cell already updated by this patch
+  std::uint32_t outside = 0;     ///< entries outside the window
+};
+
+class SemanticGrid {
+ public:
+  /// `spec` must have passed validate(). Allocates everything (start-up only).
+  explicit SemanticGrid(const GridSpec& spec);
+
+  const GridSpec& spec() const { return spec_; }
+  const Lattice& lattice() const { return lattice_; }
+  std::int32_t side() const { return side_; }
+  std::int64_t window_i0() const { return i0_; }
+  std::int64_t window_j0() const { return j0_; }
+  bool contains(std::int64_t i, std::int64_t j) const {
+    return i >= i0_ && j >= j0_ && i < i0_ + side_ && j < j0_ + side_;
+  }
+  /// Index of the layer called `name`, or -1. Start-up use.
+  int layer_index(const std::string& name) const;
+
+  /// Attaches a prior to a log-odds layer (nullptr = unknown). Start-up use.
+  void set_prior(int layer, const PriorSource* prior);
+  /// Sets every window cell of every layer to its prior (after priors were attached or their
+  /// source was restored). Cost: O(window x layers).
+  void reinitialize();
+
+  /// Moves the window so that (x, y) is at its centre. Entering cells of every layer are set
+  /// to their prior; area counts and tile flags follow. Cost: O(cells entering x layers) (a jump
+  /// rewrites the window once). Returns the number of cells that entered.
+  std::int64_t recenter(double x_m, double y_m);
+
+  /// Fuses one ISM patch into its layer: each cell once, with the patch's most informative
+  /// value for it when beams overlap (the "update marker" rule: overlapping beams of one
+  /// measurement are not independent evidence). Order of entries does not matter.
+  /// Cost: O(patch size); no allocation.
+  FuseResult fuse(const IsmPatch& patch);
+
+  // ---- queries (constant time unless stated) ----
+  std::int16_t log_odds(int layer, std::int64_t i, std::int64_t j) const {
+    return logodds_[static_cast<std::size_t>(layer)][slot(i, j)];
+  }
+  const EvidenceCell& evidence(int layer, std::int64_t i, std::int64_t j) const {
+    return evidence_[static_cast<std::size_t>(layer)][slot(i, j)];
+  }
+  /// P(occupied) of a cell: log-odds via exp (not for the cycle), evidence via BetP(O).
+  double probability(int layer, std::int64_t i, std::int64_t j) const;
+  CellState state(int layer, std::int64_t i, std::int64_t j) const;
+  /// The log-odds layer with the highest probability at (i, j), or -1 if none is occupied.
+  int most_likely_layer(std::int64_t i, std::int64_t j) const;
+  /// Window cells at or above the layer's occupied threshold, and their area (kept
+  /// incrementally: O(1)).
+  std::int64_t occupied_cells(int layer) const { return occupied_[static_cast<std::size_t>(layer)]; }
+  double occupied_area_m2(int layer) const {
+    return static_cast<double>(occupied_cells(layer)) * lattice_.resolution_m * lattice_.resolution_m;
+  }
+
+  // ---- tile view: kTileSide x kTileSide cells, world tile (ti, tj) = cell / kTileSide ----
+  /// Aggregate state of a tile: occupied if any cell is, else conflict if any is, else free if
+  /// more than half are, else unknown. Cost: kTileSide^2.
+  CellState tile_state(int layer, std::int64_t ti, std::int64_t tj) const;
+  bool tile_changed(int layer, std::int64_t ti, std::int64_t tj) const {
+    return tile_dirty_[static_cast<std::size_t>(layer)][tile_slot(ti, tj)] != 0;
+  }
+  /// Visits every changed tile of `layer` in the window as visit(ti, tj, state) and clears
+  /// its flag. Cost: O(tiles in window + changed tiles x kTileSide^2). Returns tiles visited.
+  template <typename Visit>
+  int for_each_changed_tile(int layer, Visit&& visit);
+
+  const core::Counter& fuse_outside() const { return fuse_outside_; }
+
+ private:
+  std::size_t slot(std::int64_t i, std::int64_t j) const {
+    return static_cast<std::size_t>((j & mask_) * side_ + (i & mask_));
+  }
+  std::size_t tile_slot(std::int64_t ti, std::int64_t tj) const {
+    return static_cast<std::size_t>((tj & tile_mask_) * tiles_side_ + (ti & tile_mask_));
+  }
+  CellState log_odds_state(int layer, std::int16_t l) const;
+  CellState evidence_state(int layer, const EvidenceCell& c) const;
+  /// Writes a new log-odds value, keeping area counts and tile flags. Constant time.
+  void write_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t value);
+  void write_evidence(int layer, std::int64_t i, std::int64_t j, const EvidenceCell& value);
+  void enter_cell(std::int64_t i, std::int64_t j);
+
+  GridSpec spec_;
+  Lattice lattice_;
+  std::int32_t side_;
+  std::int64_t mask_;
+  std::int32_t tiles_side_;   ///< tile storage side: 2 x side / kTileSide, so the up to
+  std::int64_t tile_mask_;    ///< side / kTileSide + 1 tiles a window touches never alias
+  std::int64_t i0_ = 0;
+  std::int64_t j0_ = 0;
+  LogOddsTable table_;
+  struct Thresholds {
+    std::int16_t clamp_lo, clamp_hi, occupied, free;
+    std::uint16_t conflict;
+    std::uint32_t occupied_mass2, free_mass2;  ///< BetP thresholds x 2 x 65535
+  };
+  std::array<Thresholds, kMaxLayers> thresholds_{};
+  std::array<std::unique_ptr<std::int16_t[]>, kMaxLayers> logodds_{};
+  std::array<std::unique_ptr<EvidenceCell[]>, kMaxLayers> evidence_{};
+  std::array<std::unique_ptr<std::uint8_t[]>, kMaxLayers> tile_dirty_{};
+  std::array<const PriorSource*, kMaxLayers> priors_{};
+  std::array<std::int64_t, kMaxLayers> occupied_{};
+  std::unique_ptr<std::uint32_t[]> pending_;  ///< per cell: best patch entry + 1, 0 = none
+  core::Counter fuse_outside_;
+};
+
+/// floor(a / b) for b > 0.
+constexpr std::int64_t floor_div(std::int64_t a, std::int64_t b) {
+  return a >= 0 ? a / b : -((-a + b - 1) / b);
+}
+
+template <typename Visit>
+int SemanticGrid::for_each_changed_tile(int layer, Visit&& visit) {
+  std::uint8_t* dirty = tile_dirty_[static_cast<std::size_t>(layer)].get();
+  const std::int64_t ti0 = floor_div(i0_, kTileSide);
+  const std::int64_t tj0 = floor_div(j0_, kTileSide);
+  const std::int64_t ti1 = floor_div(i0_ + side_ - 1, kTileSide);
+  const std::int64_t tj1 = floor_div(j0_ + side_ - 1, kTileSide);
+  int visited = 0;
+  for (std::int64_t tj = tj0; tj <= tj1; ++tj) {
+    for (std::int64_t ti = ti0; ti <= ti1; ++ti) {
+      std::uint8_t& flag = dirty[tile_slot(ti, tj)];
+      if (flag == 0) continue;
+      flag = 0;
+      visit(ti, tj, tile_state(layer, ti, tj));
+      ++visited;
+    }
+  }
+  return visited;
+}
+
+}  // namespace fg::grid

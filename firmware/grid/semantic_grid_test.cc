@@ -1,0 +1,267 @@
+#include "grid/semantic_grid.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <map>
+#include <memory>
+#include <random>
+
+namespace fg::grid {
+namespace {
+
+GridSpec two_layer_spec(std::int32_t side = 64, double clamp_lo = 0.12, double clamp_hi = 0.97) {
+  GridSpec s;
+  s.resolution_m = 0.5;
+  s.side_cells = side;
+  s.layer_count = 2;
+  s.layers[0].name = "crop";
+  s.layers[0].clamp_min_p = clamp_lo;
+  s.layers[0].clamp_max_p = clamp_hi;
+  s.layers[1].name = "tramline";
+  s.layers[1].kind = LayerKind::kEvidence;
+  return s;
+}
+
+/// Brute-force count of occupied cells of a layer, to hold the incremental count against.
+std::int64_t count_occupied(const SemanticGrid& g, int layer) {
+  std::int64_t n = 0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      n += g.state(layer, i, j) == CellState::kOccupied;
+    }
+  }
+  return n;
+}
+
+TEST(SemanticGrid, OneMeasurementUpdatesACellOnceWithItsMostInformativeValue) {
+  SemanticGrid g(two_layer_spec());
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  patch->add(3, 4, to_prob_u8(0.6));
+  patch->add(3, 4, to_prob_u8(0.8));  // overlapping beam of the same scan
+  patch->add(3, 4, to_prob_u8(0.3));
+  patch->add(5, 5, kProbUnknown);
+  const FuseResult r = g.fuse(*patch);
+  EXPECT_EQ(r.applied, 2u);
+  EXPECT_EQ(r.duplicates, 2u);
+  const LogOddsTable t;
+  EXPECT_EQ(g.log_odds(0, 3, 4), t[to_prob_u8(0.8)]);
+  EXPECT_EQ(g.log_odds(0, 5, 5), 0);  // 0.5 changes nothing
+  // The same entries in another order give the same result.
+  SemanticGrid h(two_layer_spec());
+  patch->reset(0);
+  patch->add(3, 4, to_prob_u8(0.3));
+  patch->add(3, 4, to_prob_u8(0.8));
+  patch->add(3, 4, to_prob_u8(0.6));
+  h.fuse(*patch);
+  EXPECT_EQ(h.log_odds(0, 3, 4), g.log_odds(0, 3, 4));
+}
+
+TEST(SemanticGrid, BayesUpdatesCommuteAcrossPatches) {
+  // Wide clamps so no cell saturates: integer log-odds addition then commutes exactly.
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> cell(-20, 19), prob(90, 166);
+  std::vector<std::unique_ptr<IsmPatch>> patches;
+  for (int p = 0; p < 12; ++p) {
+    patches.push_back(std::make_unique<IsmPatch>());
+    patches.back()->reset(0);
+    for (int k = 0; k < 300; ++k) {
+      patches.back()->add(cell(rng), cell(rng), static_cast<ProbU8>(prob(rng)));
+    }
+  }
+  SemanticGrid a(two_layer_spec(64, 0.001, 0.999)), b(two_layer_spec(64, 0.001, 0.999));
+  for (const auto& p : patches) a.fuse(*p);
+  std::vector<int> order(patches.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = static_cast<int>(k);
+  std::shuffle(order.begin(), order.end(), rng);
+  for (int k : order) b.fuse(*patches[static_cast<std::size_t>(k)]);
+  for (std::int64_t j = -20; j < 20; ++j) {
+    for (std::int64_t i = -20; i < 20; ++i) ASSERT_EQ(a.log_odds(0, i, j), b.log_odds(0, i, j));
+  }
+}
+
+TEST(SemanticGrid, ClampingHolds) {
+  SemanticGrid g(two_layer_spec());
+  auto patch = std::make_unique<IsmPatch>();
+  const std::int16_t lo = to_log_odds(0.12), hi = to_log_odds(0.97);
+  for (int n = 0; n < 50; ++n) {
+    patch->reset(0);
+    patch->add(1, 1, 250);
+    patch->add(2, 2, 6);
+    g.fuse(*patch);
+    ASSERT_LE(g.log_odds(0, 1, 1), hi);
+    ASSERT_GE(g.log_odds(0, 2, 2), lo);
+  }
+  EXPECT_EQ(g.log_odds(0, 1, 1), hi);
+  EXPECT_EQ(g.log_odds(0, 2, 2), lo);
+  // Clamped cells stay updatable: one strong contrary reading moves them back at once.
+  patch->reset(0);
+  patch->add(1, 1, 6);
+  g.fuse(*patch);
+  EXPECT_LT(g.log_odds(0, 1, 1), hi);
+}
+
+TEST(SemanticGrid, ScrollThenQueryEqualsQueryAtTranslatedCoordinates) {
+  std::mt19937 rng(7);
+  SemanticGrid g(two_layer_spec(64));
+  auto patch = std::make_unique<IsmPatch>();
+  std::map<std::pair<std::int64_t, std::int64_t>, std::int16_t> truth;
+  std::map<std::pair<std::int64_t, std::int64_t>, EvidenceCell> truth_ev;
+  std::uniform_int_distribution<int> step(-9, 9), offset(0, 63), prob(1, 255);
+  double x = 0, y = 0;
+  for (int round = 0; round < 150; ++round) {
+    patch->reset(0);
+    auto ev = std::make_unique<IsmPatch>();
+    ev->reset(1);
+    for (int k = 0; k < 30; ++k) {
+      const std::int64_t i = g.window_i0() + offset(rng), j = g.window_j0() + offset(rng);
+      patch->add(i, j, static_cast<ProbU8>(prob(rng)));
+      ev->add(i, j, to_mass(0.3, 0.2));
+    }
+    g.fuse(*patch);
+    g.fuse(*ev);
+    for (std::int64_t j = g.window_j0(); j < g.window_j0() + 64; ++j) {
+      for (std::int64_t i = g.window_i0(); i < g.window_i0() + 64; ++i) {
+        truth[{i, j}] = g.log_odds(0, i, j);
+        truth_ev[{i, j}] = g.evidence(1, i, j);
+      }
+    }
+    x += step(rng) * 0.5;
+    y += step(rng) * 0.5;
+    g.recenter(x, y);
+    for (std::int64_t j = g.window_j0(); j < g.window_j0() + 64; ++j) {
+      for (std::int64_t i = g.window_i0(); i < g.window_i0() + 64; ++i) {
+        const auto it = truth.find({i, j});
+        ASSERT_EQ(g.log_odds(0, i, j), it == truth.end() ? 0 : it->second) << i << "," << j;
+        const auto ite = truth_ev.find({i, j});
+        ASSERT_EQ(g.evidence(1, i, j).m.o, ite == truth_ev.end() ? 0 : ite->second.m.o);
+      }
+    }
+    for (auto it = truth.begin(); it != truth.end();) {
+      it = g.contains(it->first.first, it->first.second) ? std::next(it) : truth.erase(it);
+    }
+    for (auto it = truth_ev.begin(); it != truth_ev.end();) {
+      it = g.contains(it->first.first, it->first.second) ? std::next(it) : truth_ev.erase(it);
+    }
+    ASSERT_EQ(g.occupied_cells(0), count_occupied(g, 0));
+    ASSERT_EQ(g.occupied_cells(1), count_occupied(g, 1));
+  }
+}
+
+TEST(SemanticGrid, ScrollCostIsCellsEntering) {
+  SemanticGrid g(two_layer_spec(256));
+  EXPECT_EQ(g.recenter(0.1, 0.1), 0);
+  EXPECT_EQ(g.recenter(0.6, 0.1), 256);       // one column at 0.5 m
+  EXPECT_EQ(g.recenter(0.6, 5.1), 10 * 256);  // ten rows
+  EXPECT_EQ(g.recenter(5000.0, 0.1), 256 * 256);
+}
+
+class FixedPrior final : public PriorSource {
+ public:
+  std::int16_t prior_log_odds(std::int64_t i, std::int64_t) const override {
+    return i >= 40 ? std::int16_t{2000} : std::int16_t{0};
+  }
+};
+
+TEST(SemanticGrid, EnteringCellsTakeTheirPrior) {
+  SemanticGrid g(two_layer_spec(64));
+  const FixedPrior prior;
+  g.set_prior(0, &prior);
+  g.recenter(10.0, 0.0);  // window i in [-12, 52): columns 32..51 entered
+  EXPECT_EQ(g.log_odds(0, 45, 0), 2000);
+  EXPECT_EQ(g.log_odds(0, 39, 0), 0);
+  EXPECT_EQ(g.log_odds(0, 10, 0), 0);  // stayed: not re-initialised
+  EXPECT_EQ(g.occupied_cells(0), count_occupied(g, 0));
+  EXPECT_EQ(g.occupied_cells(0), 12 * 64);
+  EXPECT_DOUBLE_EQ(g.occupied_area_m2(0), 12 * 64 * 0.25);
+}
+
+TEST(SemanticGrid, TileViewReportsOnlyChangedTiles) {
+  SemanticGrid g(two_layer_spec(64));
+  g.for_each_changed_tile(0, [](auto, auto, auto) {});  // start clean
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  patch->add(3, 3, 250);   // tile (0, 0) occupied
+  patch->add(-1, -1, 250); // tile (-1, -1)
+  patch->add(20, 20, 140); // weak: stays unknown, tile unchanged
+  g.fuse(*patch);
+  std::map<std::pair<std::int64_t, std::int64_t>, CellState> seen;
+  const int n = g.for_each_changed_tile(0, [&](std::int64_t ti, std::int64_t tj, CellState s) {
+    seen[{ti, tj}] = s;
+  });
+  EXPECT_EQ(n, 2);
+  EXPECT_EQ(seen.at({0, 0}), CellState::kOccupied);
+  EXPECT_EQ(seen.at({-1, -1}), CellState::kOccupied);
+  EXPECT_FALSE(g.tile_changed(0, 0, 0));
+  EXPECT_EQ(g.for_each_changed_tile(0, [](auto, auto, auto) {}), 0);
+  // A tile mostly free reads free; a conflicting evidence tile reads conflict.
+  patch->reset(0);
+  for (int j = 8; j < 16; ++j) {
+    for (int i = 8; i < 13; ++i) patch->add(i, j, 10);
+  }
+  g.fuse(*patch);
+  EXPECT_EQ(g.tile_state(0, 1, 1), CellState::kFree);
+  auto ev = std::make_unique<IsmPatch>();
+  ev->reset(1);
+  ev->add(17, 17, to_mass(0.9, 0.0));
+  g.fuse(*ev);
+  ev->reset(1);
+  ev->add(17, 17, to_mass(0.0, 0.9));
+  g.fuse(*ev);
+  EXPECT_EQ(g.state(1, 17, 17), CellState::kConflict);
+  EXPECT_EQ(g.tile_state(1, 2, 2), CellState::kConflict);
+}
+
+TEST(SemanticGrid, MostLikelyLayerAndProbability) {
+  GridSpec s = two_layer_spec();
+  s.layer_count = 3;
+  s.layers[2].name = "weed";
+  SemanticGrid g(s);
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  patch->add(1, 1, 200);
+  g.fuse(*patch);
+  patch->reset(2);
+  patch->add(1, 1, 240);
+  g.fuse(*patch);
+  EXPECT_EQ(g.most_likely_layer(1, 1), 2);
+  EXPECT_EQ(g.most_likely_layer(2, 2), -1);
+  EXPECT_NEAR(g.probability(2, 1, 1), 240 / 256.0, 1e-3);
+  EXPECT_DOUBLE_EQ(g.probability(1, 1, 1), 0.5);  // vacuous evidence
+}
+
+TEST(SemanticGrid, OutsideEntriesAreCountedNotWritten) {
+  SemanticGrid g(two_layer_spec(64));
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  patch->add(1000, 0, 250);
+  const FuseResult r = g.fuse(*patch);
+  EXPECT_EQ(r.outside, 1u);
+  EXPECT_EQ(g.fuse_outside().value(), 1u);
+  EXPECT_EQ(g.occupied_cells(0), 0);
+}
+
+TEST(GridSpec, ValidationNamesFieldAndLimit) {
+  std::string e;
+  GridSpec s = two_layer_spec(64);
+  EXPECT_TRUE(validate(s, e)) << e;
+  s.side_cells = 100;
+  EXPECT_FALSE(validate(s, e));
+  EXPECT_EQ(e, "grid.size_cells = 100: must be a power of two in 16 .. 1024");
+  s = two_layer_spec(1024);
+  s.layer_count = 8;
+  for (int l = 0; l < 8; ++l) {
+    s.layers[static_cast<std::size_t>(l)].name = "l" + std::to_string(l);
+    s.layers[static_cast<std::size_t>(l)].kind = LayerKind::kEvidence;
+  }
+  EXPECT_FALSE(validate(s, e));
+  EXPECT_NE(e.find("over the fixed budget"), std::string::npos) << e;
+  s = two_layer_spec(64);
+  s.layers[1].name = "crop";
+  EXPECT_FALSE(validate(s, e));
+  EXPECT_NE(e.find("must be unique"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace fg::grid
