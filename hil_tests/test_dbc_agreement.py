@@ -23,9 +23,9 @@ SAMPLES = 150
 
 # Firmware-side name -> (signals the firmware encodes, signals it decodes); None = not served.
 ENCODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
-           "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics"]
+           "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth"]
 DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
-           "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics"]
+           "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),
@@ -106,7 +106,8 @@ def cases(db: cantools.database.can.Database, names: list[str]
           ) -> Iterator[tuple[cantools.database.can.Message, int | None]]:
     for name in names:
         message = db.get_message_by_name(name)
-        for ddi in ([161, 141, 67] if name == "ProcessData" else [None]):
+        # The firmware serves DDI 161 (section states); other DDIs are traffic it ignores.
+        for ddi in ([161] if name == "ProcessData" else [None]):
             yield message, ddi
 
 

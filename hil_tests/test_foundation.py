@@ -197,32 +197,65 @@ def test_reference_field_scenario(recorder: Recorder, start_daemon: Callable[...
     assert diag["MappingActive"] == 0  # sections off
 
 
+def test_straight_pass_in_real_time(recorder: Recorder, start_daemon: Callable[..., Daemon],
+                                    open_peer_bus: Callable[[], can.BusABC]) -> None:
+    # The real ISOBUS cadence: 4 m/s, frames every 100 ms, no extra frames at switches.
+    d = start_daemon()
+    claimed(d)
+    sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)
+    sim.claim_addresses()
+    sim.stand(0.5)
+    sim.drive([Straight(100.0, all_on(8))])
+    s = settle(sim, recorder, seconds=0.5)
+    assert s["ProcessedArea"] == pytest.approx(1200, rel=0.02)
+    assert s["OverlapArea"] <= 2
+
+
 # ---- robustness ---------------------------------------------------------------------------
 
 def garbage_frames() -> tuple[list[can.Message], dict[str, int]]:
-    """Frames that must change nothing but counters, and the counts they must add."""
-    def frame(pgn: int, data: bytes, source: int = 0x33, dest: int = 0xFF,
+    """Frames that must change nothing but counters, and the counts they must add.
+
+    The simulator's nodes (WBSD from 0xF0, heading from 0x1C, process data from 0x86) are the
+    sources fieldgridd latched onto; the rest of the bus is other nodes and noise.
+    """
+    def frame(pgn: int, data: bytes, source: int, dest: int = 0xFF,
               priority: int = 6) -> can.Message:
         return can.Message(arbitration_id=j1939.pack_id(priority, pgn, source, dest), data=data,
                            is_extended_id=True)
+    far_ahead = (4_000_000).to_bytes(4, "little")  # 4 km: a second odometer
+    all_off = bytes([0x03, 0x00, 0xA1, 0x00, 0x00, 0x00, 0xFF, 0xFF])  # DDI 161, sections off
     malformed = [
-        frame(j1939.PGN_WBSD, bytes(5)),                                   # wrong DLC
-        frame(j1939.PGN_WBSD, bytes([0x00, 0xFC, 0, 0, 0, 0, 0xFF, 0xFD])),  # speed reserved
-        frame(j1939.PGN_VEHICLE_HEADING, bytes([0, 0x00, 0xF6, 0xFF, 0x7F, 0xFF, 0x7F, 0xFC])),
-        frame(j1939.PGN_PROCESS_DATA, bytes([0x13, 0x00, 0xA1, 0x00])),   # wrong DLC
+        frame(j1939.PGN_WBSD, bytes(5), 0xF0),                                   # wrong DLC
+        frame(j1939.PGN_WBSD, bytes([0x00, 0xFC, 0, 0, 0, 0, 0xFF, 0xFD]), 0xF0),  # reserved
+        frame(j1939.PGN_VEHICLE_HEADING, bytes([0, 0x00, 0xF6, 0xFF, 0x7F, 0xFF, 0x7F, 0xFC]),
+              0x1C),                                                             # > 2 pi
+        frame(j1939.PGN_PROCESS_DATA, bytes([0x13, 0x00, 0xA1, 0x00]), 0x86),   # wrong DLC
+        frame(j1939.PGN_ADDRESS_CLAIMED, bytes(5), 0x33),                        # short claim
     ]
     not_available = [
-        frame(j1939.PGN_WBSD, bytes([0xFF] * 8)),
-        frame(j1939.PGN_VEHICLE_HEADING, bytes([0, 0xFF, 0xFF, 0xFF, 0x7F, 0xFF, 0x7F, 0xFC])),
+        frame(j1939.PGN_WBSD, bytes([0xFF] * 8), 0xF0),
+        frame(j1939.PGN_VEHICLE_HEADING, bytes([0, 0xFF, 0xFF, 0xFF, 0x7F, 0xFF, 0x7F, 0xFC]),
+              0x1C),
+        # section 1 "error", the others on: ignored as a whole, the last states stand
+        frame(j1939.PGN_PROCESS_DATA, bytes([0x03, 0x00, 0xA1, 0x00, 0x56, 0x55, 0xFF, 0xFF]),
+              0x86),
+    ]
+    foreign = [
+        frame(j1939.PGN_WBSD, bytes([0xA0, 0x0F]) + far_ahead + bytes([0xFF, 0xFD]), 0x2A),
+        frame(j1939.PGN_PROCESS_DATA, all_off, 0x99),
     ]
     unknown = [
-        frame(0xFEF1, bytes(8)),                       # CCVS: valid J1939, not used by us
-        frame(j1939.PGN_PROPRIETARY_A, bytes(8), dest=ECU),
+        frame(0xFEF1, bytes(8), 0x33),                       # CCVS: valid J1939, not used by us
+        frame(j1939.PGN_PROPRIETARY_A, bytes(8), 0x33, dest=ECU),
     ]
-    standard = [can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)]
-    frames = malformed + not_available + unknown + standard
+    ignored = [
+        can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),  # 11-bit
+        frame(j1939.PGN_PROCESS_DATA, bytes([0x02, 0x00, 0xA1, 0x00]) + bytes(4), 0x86),  # cmd 2
+    ]
+    frames = malformed + not_available + foreign + unknown + ignored
     return frames, {"RxMalformed": len(malformed), "RxNotAvailable": len(not_available),
-                    "RxUnknownPgn": len(unknown)}
+                    "RxUnknownPgn": len(unknown), "RxForeignSource": len(foreign)}
 
 
 def test_garbage_changes_nothing_but_counters(
@@ -258,6 +291,9 @@ def test_garbage_changes_nothing_but_counters(
     t = time.time()
     sim.stand(1.2 * TIME_SCALE)
     diag = decoded(recorder.select(j1939.PGN_FG_DIAGNOSTICS, ECU, since=t)[-1])
+    health = decoded(recorder.select(j1939.PGN_FG_BUS_HEALTH, ECU, since=t)[-1])
     for key, count in per_round.items():
-        assert diag[key] == count * rounds, key
+        assert {**diag, **health}[key] == count * rounds, key
     assert diag["PoseValid"] == 1
+    assert health["PoseRejectedSteps"] == 0  # the far-ahead odometer never reached the pose
+    assert [s[f"SectionOn_{i}"] for i in range(1, 9)] == [1] * 8

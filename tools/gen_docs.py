@@ -37,9 +37,11 @@ Conventions:
   the PS byte is the destination address, and fieldgridd accepts every destination.
 - Byte order is little-endian (Intel) throughout; bit positions count from bit 0 of byte 0.
 - J1939 ranges: raw values above the valid range of a parameter mean *error* (0xFE..) or
-  *not available* (0xFF..); values between are reserved. fieldgridd counts frames with reserved
-  values as malformed and frames whose used values are error / not available separately
-  (`FG_Diagnostics`). Nothing from such a frame reaches the map.
+  *not available* (0xFF..); values between are reserved. fieldgridd drops frames with reserved
+  values or a wrong length (`RxMalformed`) and counts frames with a used value flagged error /
+  not available (`RxNotAvailable`): such a value is never used — a WBSD whose distance is not
+  available still gives its speed, a process-data frame with a section in *error* is ignored
+  whole, so the last good section states stand.
 - The heartbeat (PGN 0xF0E4) is sent as 8 bytes, the sequence in byte 0 and 0xFF padding, as
   common ISOBUS stacks send it; a 1-byte heartbeat decodes the same.
 """

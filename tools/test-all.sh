@@ -28,8 +28,8 @@ tier() {
   fi
 }
 
-unit() {  # unit PRESET
-  bash tools/build.sh "$1" && ctest --preset "$1" -j "$(nproc)"
+unit() {  # unit PRESET; multicast tests must isolate themselves, never skip
+  bash tools/build.sh "$1" && FIELDGRID_REQUIRE_NETNS=1 ctest --preset "$1" -j "$(nproc)"
 }
 gateway() {
   "$PY/ruff" check hil_tests tools &&

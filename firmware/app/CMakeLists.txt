@@ -6,7 +6,7 @@ add_executable(fieldgridd main.cc)
 target_compile_options(fieldgridd PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
 target_link_libraries(fieldgridd PRIVATE fg_app)
 
-fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc DEPS fg_app)
+fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc executive_test.cc DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

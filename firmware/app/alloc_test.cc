@@ -8,6 +8,9 @@
 
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
+#include "app/executive.h"
+#include "bus/private_netns_for_tests.h"
+#include "bus/udp_multicast_port.h"
 #include "j1939/id.h"
 
 namespace {
@@ -120,6 +123,57 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   EXPECT_GT(daemon.coverage().processed_area_m2(), 1000.0);
   EXPECT_GT(daemon.counters().rx_malformed.value(), 800u);
   EXPECT_GT(daemon.claimer().counters().requests_answered.value(), 10u);
+}
+
+/// Lets the tractor "inject" onto a real bus by sending from a peer port.
+struct SendingPeer {
+  bus::CanPort& port;
+  bool inject(const bus::CanFrame& f) { return port.send(f); }
+};
+
+TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
+  // The production loop as main() runs it: run_executive on the steady clock, the daemon on a
+  // real udp_multicast port, a peer port driving the tractor and draining what the ECU sends.
+  if (!bus::testing::isolation_failure().empty()) {
+    if (bus::testing::isolation_required()) FAIL() << bus::testing::isolation_failure();
+    GTEST_SKIP() << "cannot isolate the network: " << bus::testing::isolation_failure();
+  }
+  core::SteadyClock clock;
+  std::string error;
+  const bus::CanFilter extended_only{0, 0, true};
+  auto isobus = bus::UdpMulticastPort::open(0xEF4AA302u, 43113, &extended_only, 1, clock, error);
+  ASSERT_NE(isobus, nullptr) << error;
+  auto peer = bus::UdpMulticastPort::open(0xEF4AA302u, 43113, nullptr, 0, clock, error);
+  ASSERT_NE(peer, nullptr) << error;
+  Daemon daemon(default_config(), *isobus, nullptr, clock);
+  testing::Tractor tractor;
+  SendingPeer sender{*peer};
+  bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
+  garbage.len = 3;
+  std::uint32_t heartbeats = 0;
+  int cycles = 0;
+  volatile std::sig_atomic_t stop = 0;
+  daemon.start(clock.now_us());
+  const CycleStats stats = run_executive(daemon, clock, 10'000, stop, [&] {
+    ++cycles;
+    if (cycles == 60) {  // claimed by now (<= 153 ms + 250 ms): count from here on
+      g_allocations = 0;
+      g_counting = true;
+    }
+    tractor.sections_on = (cycles / 50) % 2 ? 0xFF : 0x0F;
+    if (cycles % 10 == 0) tractor.tick(sender, 100'000);
+    if (cycles % 7 == 0) peer->send(garbage);
+    bus::CanFrame f;
+    while (peer->receive(f)) heartbeats += j1939::decode_id(f.id).pgn == j1939::kPgnHeartbeat;
+    if (cycles == 260) stop = 1;
+  });
+  g_counting = false;
+  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_TRUE(daemon.claimer().claimed());
+  EXPECT_GT(heartbeats, 15u);
+  EXPECT_GT(daemon.coverage().processed_area_m2(), 40.0);  // ~26 steps of 0.4 m, 6-12 m wide
+  EXPECT_GT(daemon.counters().rx_malformed.value(), 20u);
+  EXPECT_EQ(stats.cycle.runs, 260u);
 }
 
 }  // namespace

@@ -22,6 +22,10 @@ struct Config {
   core::TimeUs status_period_us = 200'000;
   core::TimeUs diagnostics_period_us = 1'000'000;
   core::TimeUs process_data_timeout_us = 2'000'000;
+  int speed_source = -1;      ///< source address of WBSD, -1 = the first node heard
+  int heading_source = -1;    ///< source address of vehicle heading, -1 = first heard
+  int implement_source = -1;  ///< source address of process data, -1 = first heard
+  int implement_element = -1; ///< process-data element number of the sections, -1 = any
   pose::DeadReckoning::Config pose;
   ism::ImplementGeometry implement;
   std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes

@@ -1,7 +1,6 @@
 #include "app/daemon.h"
 
 #include "j1939/id.h"
-#include "proto/messages.h"
 
 namespace fg::app {
 
@@ -19,8 +18,11 @@ const char* stage_name(Stage s) {
 Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
                const core::Clock& clock)
     : config_(config), isobus_(isobus), sensor_(sensor), clock_(clock),
-      claimer_(j1939::pack_name(config.name), config.preferred_address), pose_(config.pose),
-      local_(config.grid), coverage_(config.global_map),
+      claimer_(j1939::pack_name(config.name), config.preferred_address),
+      speed_source_(config.speed_source, config.pose.speed_timeout_us),
+      heading_source_(config.heading_source, config.pose.heading_timeout_us),
+      implement_source_(config.implement_source, config.process_data_timeout_us),
+      pose_(config.pose), local_(config.grid), coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
@@ -33,6 +35,7 @@ void Daemon::start(core::TimeUs now_us) {
   claimer_.start(now_us);
   next_status_us_ = now_us;
   next_diagnostics_us_ = now_us;
+  local_.reinitialize();  // the global map may have been restored since construction
 }
 
 void Daemon::send(const bus::CanFrame& frame) {
@@ -40,30 +43,23 @@ void Daemon::send(const bus::CanFrame& frame) {
 }
 
 void Daemon::cycle(core::TimeUs now_us) {
-  core::TimeUs t0 = clock_.now_us();
+  const core::TimeUs t0 = clock_.now_us();
   receive(now_us);
-  core::TimeUs t1 = clock_.now_us();
-  stages_[static_cast<std::size_t>(Stage::kReceive)].record(t1 - t0);
-
-  // Pose: dead reckoning integrates in receive(); here we only judge its freshness.
-  const bool pose_valid = pose_.valid(now_us);
-  t0 = clock_.now_us();
-  stages_[static_cast<std::size_t>(Stage::kPose)].record(t0 - t1);
-
-  if (pose_valid) {
-    map(now_us);
-  } else {
-    footprint_.reset();  // never bridge a gap in the pose with a sweep
-    mapping_active_ = false;
-  }
-  t1 = clock_.now_us();
-  stages_[static_cast<std::size_t>(Stage::kMap)].record(t1 - t0);
-
+  const core::TimeUs t1 = clock_.now_us();
+  update_pose(now_us);
+  const core::TimeUs t2 = clock_.now_us();
+  map(now_us);
+  const core::TimeUs t3 = clock_.now_us();
   publish(now_us);
-  stages_[static_cast<std::size_t>(Stage::kPublish)].record(clock_.now_us() - t1);
+  const core::TimeUs t4 = clock_.now_us();
+  stages_[static_cast<std::size_t>(Stage::kReceive)].record(t1 - t0);
+  stages_[static_cast<std::size_t>(Stage::kPose)].record(t2 - t1);
+  stages_[static_cast<std::size_t>(Stage::kMap)].record(t3 - t2);
+  stages_[static_cast<std::size_t>(Stage::kPublish)].record(t4 - t3);
 }
 
 void Daemon::receive(core::TimeUs now_us) {
+  input_count_ = 0;
   bus::CanFrame frame;
   int n = 0;
   while (n < kMaxRxFramesPerCycle && isobus_.receive(frame)) {
@@ -71,11 +67,13 @@ void Daemon::receive(core::TimeUs now_us) {
     ++n;
   }
   if (n == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
-  if (sensor_ != nullptr) {
-    for (int k = 0; k < kMaxRxFramesPerCycle && sensor_->receive(frame); ++k) {
-      counters_.sensor_rx_frames.inc();
-    }
+  if (sensor_ == nullptr) return;
+  int m = 0;
+  while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
+    counters_.sensor_rx_frames.inc();
+    ++m;
   }
+  if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
 }
 
 void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
@@ -88,23 +86,36 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
     if (d == proto::Decode::kMalformed) counters_.rx_malformed.inc();
     if (d == proto::Decode::kNotAvailable) counters_.rx_not_available.inc();
   };
+  Input& in = inputs_[static_cast<std::size_t>(input_count_)];  // one frame, at most one input
   switch (id.pgn) {
     case j1939::kPgnAddressClaimed:
     case j1939::kPgnRequest:
       claimer_.on_frame(frame, now_us, isobus_);
       return;
     case proto::kPgnWheelBasedSpeedDistance: {
-      proto::WheelBasedSpeedDistance v;
-      const proto::Decode d = proto::decode_wbsd(frame, v);
+      const proto::Decode d = proto::decode_wbsd(frame, in.wheel);
       count(d);
-      if (d != proto::Decode::kMalformed) pose_.on_wheel(v, now_us);
+      if (d == proto::Decode::kMalformed) return;
+      if (!speed_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kWheel;  // values flagged n.a. are not used by on_wheel()
+      ++input_count_;
       return;
     }
     case proto::kPgnVehicleHeading: {
       proto::VehicleHeading v;
       const proto::Decode d = proto::decode_vehicle_heading(frame, v);
       count(d);
-      if (d == proto::Decode::kOk) pose_.on_heading(proto::true_heading_rad(v), now_us);
+      if (d != proto::Decode::kOk) return;
+      if (!heading_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kHeading;
+      in.heading_rad = proto::true_heading_rad(v);
+      ++input_count_;
       return;
     }
     case proto::kPgnProcessData: {
@@ -112,22 +123,26 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       const proto::Decode d = proto::decode_process_data(frame, v);
       count(d);
       if (d != proto::Decode::kOk || v.command != proto::kPdCommandValue ||
-          v.ddi != proto::kDdiActualCondensedWorkState1To16) {
+          v.ddi != proto::kDdiActualCondensedWorkState1To16 ||
+          (config_.implement_element >= 0 && v.element_number != config_.implement_element)) {
         return;  // other process data is legitimate traffic we do not use
       }
+      if (!implement_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
       std::uint16_t on = 0;
-      bool flagged = false;
       for (unsigned s = 0; s < config_.implement.section_count; ++s) {
         const proto::SectionState st = proto::condensed_section(v.value, s);
-        if (st == proto::SectionState::kOn) on = static_cast<std::uint16_t>(on | (1u << s));
         if (st == proto::SectionState::kError || st == proto::SectionState::kNotInstalled) {
-          flagged = true;  // a configured section without a usable state counts as off
+          counters_.rx_not_available.inc();  // a configured section without a usable state:
+          return;                            // the frame is ignored, the last states stand
         }
+        if (st == proto::SectionState::kOn) on = static_cast<std::uint16_t>(on | (1u << s));
       }
-      if (flagged) counters_.rx_not_available.inc();
-      sections_on_ = on;
-      sections_at_us_ = now_us;
-      have_sections_ = true;
+      in.kind = Input::Kind::kSections;
+      in.sections = on;
+      ++input_count_;
       return;
     }
     default:
@@ -141,12 +156,42 @@ std::uint16_t Daemon::sections_on(core::TimeUs now_us) const {
   return fresh ? sections_on_ : 0;
 }
 
+void Daemon::update_pose(core::TimeUs now_us) {
+  step_count_ = 0;
+  for (int k = 0; k < input_count_; ++k) {
+    const Input& in = inputs_[static_cast<std::size_t>(k)];
+    switch (in.kind) {
+      case Input::Kind::kHeading:
+        pose_.on_heading(in.heading_rad, now_us);
+        break;
+      case Input::Kind::kSections:
+        sections_on_ = in.sections;
+        sections_at_us_ = now_us;
+        have_sections_ = true;
+        break;
+      case Input::Kind::kWheel:
+        pose_.on_wheel(in.wheel, now_us);
+        if (pose_.valid(now_us)) {
+          steps_[static_cast<std::size_t>(step_count_++)] = {pose_.pose(), sections_on(now_us)};
+        }
+        break;
+    }
+  }
+  pose_valid_ = pose_.valid(now_us);
+}
+
 void Daemon::map(core::TimeUs now_us) {
-  const std::uint16_t on = sections_on(now_us);
-  const pose::Pose2& p = pose_.pose();
-  local_.recenter(p.x_m, p.y_m);
-  footprint_.sweep(p, on, coverage_, local_);
-  mapping_active_ = on != 0;
+  if (!pose_valid_) {
+    footprint_.reset();  // never bridge a gap in the pose with a sweep
+    mapping_active_ = false;
+    return;
+  }
+  for (int k = 0; k < step_count_; ++k) {
+    const Step& s = steps_[static_cast<std::size_t>(k)];
+    local_.recenter(s.pose.x_m, s.pose.y_m);
+    footprint_.sweep(s.pose, s.sections, coverage_, local_);
+  }
+  mapping_active_ = sections_on(now_us) != 0;
 }
 
 void Daemon::publish(core::TimeUs now_us) {
@@ -172,14 +217,24 @@ void Daemon::publish(core::TimeUs now_us) {
     next_diagnostics_us_ += config_.diagnostics_period_us;
     if (next_diagnostics_us_ <= now_us) next_diagnostics_us_ = now_us + config_.diagnostics_period_us;
     proto::Diagnostics dg;
-    dg.rx_malformed = counters_.rx_malformed.value();
+    dg.rx_malformed = counters_.rx_malformed.value() + claimer_.counters().malformed.value();
     dg.rx_not_available = counters_.rx_not_available.value();
     dg.rx_unknown_pgn = counters_.rx_unknown_pgn.value();
     dg.deadline_overruns = counters_.deadline_overruns.value();
     dg.section_count = config_.implement.section_count;
-    dg.pose_valid = pose_.valid(now_us);
+    dg.pose_valid = pose_valid_;
     dg.mapping_active = mapping_active_;
     send(proto::encode_diagnostics(dg, sa));
+    proto::BusHealth bh;
+    bh.rx_overflow = isobus_.counters().rx_overflow.value() +
+                     (sensor_ != nullptr ? sensor_->counters().rx_overflow.value() : 0);
+    bh.tx_failed = counters_.tx_dropped.value();
+    bh.rx_foreign_source = counters_.rx_foreign_source.value();
+    bh.rx_budget_hits = counters_.rx_budget_hits.value();
+    bh.pose_rejected_steps = pose_.counters().distance_jumps.value() +
+                             pose_.counters().steps_without_heading.value();
+    bh.map_outside_or_truncated = coverage_.passes_outside() + footprint_.counters().truncated.value();
+    send(proto::encode_bus_health(bh, sa));
   }
 }
 

@@ -7,6 +7,7 @@
 #include <cstdint>
 
 #include "app/config.h"
+#include "app/source_latch.h"
 #include "bus/can_port.h"
 #include "core/clock.h"
 #include "core/counter.h"
@@ -17,6 +18,7 @@
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "pose/dead_reckoning.h"
+#include "proto/messages.h"
 
 namespace fg::app {
 
@@ -38,18 +40,20 @@ struct StageStats {
 };
 
 struct DaemonCounters {
-  core::Counter rx_malformed;      ///< known PGN, wrong length or out-of-range value
-  core::Counter rx_not_available;  ///< known PGN, used value flagged error / not available
-  core::Counter rx_unknown_pgn;    ///< PGNs (and 11-bit frames) the daemon does not use
-  core::Counter rx_budget_hits;    ///< cycles that left frames queued (drain limit reached)
-  core::Counter sensor_rx_frames;  ///< frames on the sensor bus (no sensor ISMs yet)
-  core::Counter deadline_overruns; ///< cycles longer than the period
-  core::Counter tx_dropped;        ///< publications the port refused
+  core::Counter rx_malformed;       ///< known PGN, wrong length or out-of-range value
+  core::Counter rx_not_available;   ///< known PGN, used value flagged error / not available
+  core::Counter rx_unknown_pgn;     ///< PGNs (and 11-bit frames) the daemon does not use
+  core::Counter rx_foreign_source;  ///< a used PGN from a node other than the latched source
+  core::Counter rx_budget_hits;     ///< drains that stopped at the per-cycle frame limit
+  core::Counter sensor_rx_frames;   ///< frames on the sensor bus (no sensor ISMs yet)
+  core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
+  core::Counter tx_dropped;         ///< publications the port refused
 };
 
 class Daemon {
  public:
-  /// Frames drained per port and cycle: bounds the receive stage.
+  /// Frames drained per port and cycle: bounds the receive stage (and the pose stage, which
+  /// consumes at most one input event per frame).
   static constexpr int kMaxRxFramesPerCycle = 64;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
@@ -65,6 +69,7 @@ class Daemon {
 
   const j1939::AddressClaimer& claimer() const { return claimer_; }
   const grid::CoverageMap& coverage() const { return coverage_; }
+  grid::CoverageMap& coverage() { return coverage_; }
   const grid::SemanticGrid& local_grid() const { return local_; }
   /// Index of the processed-area layer in local_grid().
   int processed_layer() const { return processed_layer_; }
@@ -75,10 +80,27 @@ class Daemon {
   /// Sections reported working by fresh process data (bit i = section i+1); stale = none.
   std::uint16_t sections_on(core::TimeUs now_us) const;
   bool mapping_active() const { return mapping_active_; }
+  const bus::CanPort& isobus() const { return isobus_; }
+  const bus::CanPort* sensor() const { return sensor_; }
 
  private:
+  /// A decoded input, queued by the receive stage and consumed in arrival order by the pose
+  /// stage, so that a section switch and a pose step are applied in the order they happened.
+  struct Input {
+    enum class Kind : std::uint8_t { kWheel, kHeading, kSections } kind;
+    proto::WheelBasedSpeedDistance wheel;
+    double heading_rad;
+    std::uint16_t sections;
+  };
+  /// One pose step for the map stage: where the machine got to and what was working.
+  struct Step {
+    pose::Pose2 pose;
+    std::uint16_t sections;
+  };
+
   void receive(core::TimeUs now_us);
   void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
+  void update_pose(core::TimeUs now_us);
   void map(core::TimeUs now_us);
   void publish(core::TimeUs now_us);
   void send(const bus::CanFrame& frame);
@@ -90,12 +112,20 @@ class Daemon {
   j1939::AddressClaimer claimer_;
   j1939::Heartbeat heartbeat_;
   std::uint8_t heartbeat_address_ = 0xFE;
+  SourceLatch speed_source_;
+  SourceLatch heading_source_;
+  SourceLatch implement_source_;
   pose::DeadReckoning pose_;
   grid::SemanticGrid local_;
   grid::CoverageMap coverage_;
   int processed_layer_;
   grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
+  std::array<Input, kMaxRxFramesPerCycle> inputs_{};
+  int input_count_ = 0;
+  std::array<Step, kMaxRxFramesPerCycle> steps_{};
+  int step_count_ = 0;
+  bool pose_valid_ = false;
   std::uint16_t sections_on_ = 0;
   core::TimeUs sections_at_us_ = 0;
   bool have_sections_ = false;

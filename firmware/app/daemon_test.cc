@@ -118,9 +118,77 @@ TEST_F(DaemonTest, StalePoseStopsMappingAndResumesWithoutBridging) {
   run(2'000'000, false);  // bus silent
   EXPECT_FALSE(daemon_.mapping_active());
   EXPECT_EQ(daemon_.coverage().processed_area_m2(), area);
-  tractor_.distance_m += 8.0;  // moved while we heard nothing: this gap must stay unmapped
+  // Moved 3 m while we heard nothing (a plausible step, so dead reckoning takes it): only the
+  // footprint reset keeps the sweep from bridging the gap.
+  tractor_.distance_m += 3.0;
   run(5'000'000);
   EXPECT_NEAR(daemon_.coverage().processed_area_m2(), area + 12.0 * 20.0, 12.0 * 1.0);
+}
+
+TEST_F(DaemonTest, UsesOneSourcePerInputAndCountsOthers) {
+  daemon_.start(clock_.now_us());
+  run(2'000'000);
+  const double area = daemon_.coverage().processed_area_m2();
+  // A second odometer (another source address) 40 m ahead must not move the pose.
+  proto::WheelBasedSpeedDistance w;
+  w.speed_valid = w.distance_valid = true;
+  w.speed_mps = 4.0;
+  w.distance_m = tractor_.distance_m + 2.0;
+  w.direction = proto::Direction::kForward;
+  port_.inject(proto::encode_wbsd(w, 0x2A));
+  proto::ProcessData pd;
+  pd.ddi = proto::kDdiActualCondensedWorkState1To16;
+  pd.value = 0;  // a second boom reporting all off
+  port_.inject(proto::encode_process_data(pd, 0x99, 0xFF));
+  run(20'000, false);
+  EXPECT_EQ(daemon_.counters().rx_foreign_source.value(), 2u);
+  EXPECT_EQ(daemon_.sections_on(clock_.now_us()), 0xFF);
+  EXPECT_EQ(daemon_.coverage().processed_area_m2(), area);
+}
+
+TEST_F(DaemonTest, SectionStatesFlaggedErrorAreIgnored) {
+  daemon_.start(clock_.now_us());
+  run(1'000'000);
+  proto::ProcessData pd;
+  pd.ddi = proto::kDdiActualCondensedWorkState1To16;
+  pd.value = static_cast<std::int32_t>(0xFFFF0000u | 0x5556u);  // section 1 "error", rest on
+  port_.inject(proto::encode_process_data(pd, 0x86, 0xFF));
+  run(20'000, false);
+  EXPECT_EQ(daemon_.counters().rx_not_available.value(), 1u);
+  EXPECT_EQ(daemon_.sections_on(clock_.now_us()), 0xFF);  // the last good states stand
+}
+
+TEST_F(DaemonTest, SectionSwitchAppliesFromTheStepAfterIt) {
+  // Switch and pose steps arrive in one cycle: every step before the switch is swept with the
+  // old states, every step after it with the new ones.
+  daemon_.start(clock_.now_us());
+  tractor_.sections_on = 0;
+  run(1'000'000);
+  for (int k = 0; k < 10; ++k) tractor_.tick(port_, 100'000);  // 4 m, sections off
+  tractor_.sections_on = 0xFF;
+  for (int k = 0; k < 10; ++k) tractor_.tick(port_, 100'000);  // 4 m, sections on
+  clock_.advance_us(10'000);
+  daemon_.cycle(clock_.now_us());
+  // Each tick sends heading, WBSD, then process data: the switch lands after the 11th step,
+  // so 9 steps of 0.4 m are swept with the sections on (one sweep per cycle would give 8 m).
+  EXPECT_NEAR(daemon_.coverage().processed_area_m2(), 12.0 * 3.6, 2.0);
+}
+
+TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {
+  Config c = default_config();
+  c.global_map.width_cells = 64;  // 16 m x 16 m around the start
+  c.global_map.height_cells = 64;
+  bus::FakeCanPort port;
+  Daemon d(c, port, nullptr, clock_);
+  d.start(clock_.now_us());
+  for (int k = 0; k < 500; ++k) {  // 20 m north: off the map after ~8 m
+    clock_.advance_us(10'000);
+    if (k % 10 == 0) tractor_.tick(port, 100'000);
+    d.cycle(clock_.now_us());
+    port.clear_sent();
+  }
+  EXPECT_GT(d.coverage().passes_outside(), 100u);
+  EXPECT_LE(d.coverage().processed_area_m2(), 16.0 * 16.0);
 }
 
 TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {

@@ -3,7 +3,6 @@
 #pragma once
 
 #include <csignal>
-#include <ctime>
 
 #include "app/daemon.h"
 #include "core/clock.h"
@@ -15,12 +14,14 @@ struct CycleStats {
   StageStats interval;    ///< start-to-start interval (jitter)
 };
 
-/// Runs until `stop` becomes non-zero (set from a signal handler). `on_cycle_end` is called
-/// after each cycle outside the measured section (event reporting). Sleeps with
-/// clock_nanosleep(TIMER_ABSTIME) so the period does not drift; after an overrun the grid is
-/// re-anchored instead of bursting to catch up.
-template <typename OnCycleEnd>
-CycleStats run_executive(Daemon& daemon, const core::SteadyClock& clock, core::TimeUs period_us,
+/// Runs `target.cycle(now)` until `stop` becomes non-zero (set from a signal handler) on an
+/// absolute grid of `period_us`: the clock's sleep_until_us() (clock_nanosleep TIMER_ABSTIME
+/// for SteadyClock) so the period does not drift. A cycle that ends after the next slot was due
+/// is counted with target.count_overrun() and the grid is re-anchored instead of bursting to
+/// catch up. `on_cycle_end` runs after each cycle, outside the measured span (event lines).
+/// Templated on the clock so tests drive it with a FakeClock.
+template <typename Target, typename ClockT, typename OnCycleEnd>
+CycleStats run_executive(Target& target, ClockT& clock, core::TimeUs period_us,
                          const volatile std::sig_atomic_t& stop, OnCycleEnd&& on_cycle_end) {
   CycleStats stats;
   core::TimeUs next_us = clock.now_us();
@@ -29,19 +30,16 @@ CycleStats run_executive(Daemon& daemon, const core::SteadyClock& clock, core::T
     const core::TimeUs start_us = clock.now_us();
     if (last_start_us != 0) stats.interval.record(start_us - last_start_us);
     last_start_us = start_us;
-    daemon.cycle(start_us);
+    target.cycle(start_us);
     const core::TimeUs end_us = clock.now_us();
     stats.cycle.record(end_us - start_us);
     next_us += period_us;
     if (end_us > next_us) {  // missed the next slot: count it and re-anchor
-      daemon.count_overrun();
+      target.count_overrun();
       next_us = end_us;
     }
     on_cycle_end();
-    timespec ts{};
-    ts.tv_sec = static_cast<time_t>(next_us / 1'000'000u);
-    ts.tv_nsec = static_cast<long>((next_us % 1'000'000u) * 1000u);
-    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) != 0 && stop == 0) {
+    while (!clock.sleep_until_us(next_us) && stop == 0) {
     }
   }
   return stats;

@@ -24,6 +24,7 @@
 #include <string>
 
 #include "bus/channel_spec.h"
+#include "bus/private_netns_for_tests.h"
 #include "bus/msgpack_frame.h"
 
 // Counts global operator new calls while armed, to prove the hot paths do not allocate.
@@ -47,66 +48,12 @@ constexpr std::uint32_t kGroupA = 0xEF4AA302u;  // 239.74.163.2 (python-can's IP
 constexpr std::uint32_t kGroupB = 0xEF4AA303u;  // 239.74.163.3
 constexpr std::uint16_t kPort = 43113;
 
-bool write_file(const char* path, const std::string& text) {
-  const int fd = ::open(path, O_WRONLY | O_CLOEXEC);
-  if (fd < 0) return false;
-  const bool ok = ::write(fd, text.data(), text.size()) == static_cast<ssize_t>(text.size());
-  ::close(fd);
-  return ok;
-}
-
-// Returns "" on success, else why the process could not be isolated.
-std::string isolate_network() {
-  const uid_t uid = ::getuid();
-  const gid_t gid = ::getgid();
-  if (::unshare(CLONE_NEWNET) != 0) {
-    const int e1 = errno;
-    if (::unshare(CLONE_NEWUSER | CLONE_NEWNET) != 0) {
-      return std::string("unshare(CLONE_NEWNET): ") + std::strerror(e1) +
-             "; unshare(CLONE_NEWUSER|CLONE_NEWNET): " + std::strerror(errno);
-    }
-    write_file("/proc/self/setgroups", "deny");
-    if (!write_file("/proc/self/uid_map", "0 " + std::to_string(uid) + " 1") ||
-        !write_file("/proc/self/gid_map", "0 " + std::to_string(gid) + " 1")) {
-      return "user namespace: cannot write uid/gid map";
-    }
-  }
-  // The new namespace must hold exactly `lo`; anything else means we are not isolated.
-  if (struct if_nameindex* names = ::if_nameindex()) {
-    std::string others;
-    for (struct if_nameindex* n = names; n->if_index != 0; ++n) {
-      if (std::strcmp(n->if_name, "lo") != 0) others += std::string(" ") + n->if_name;
-    }
-    ::if_freenameindex(names);
-    if (!others.empty()) return "namespace is not lo-only:" + others;
-  }
-  const int s = ::socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-  if (s < 0) return std::string("socket: ") + std::strerror(errno);
-  ifreq ifr{};
-  std::strcpy(ifr.ifr_name, "lo");
-  std::string why;
-  if (::ioctl(s, SIOCGIFFLAGS, &ifr) < 0) {
-    why = std::string("SIOCGIFFLAGS lo: ") + std::strerror(errno);
-  } else {
-    ifr.ifr_flags = static_cast<short>(ifr.ifr_flags | IFF_UP | IFF_MULTICAST);
-    if (::ioctl(s, SIOCSIFFLAGS, &ifr) < 0) {
-      why = std::string("SIOCSIFFLAGS lo up+multicast: ") + std::strerror(errno);
-    }
-  }
-  ::close(s);
-  return why;
-}
-
-const std::string& isolation_failure() {
-  static const std::string reason = isolate_network();  // once per process
-  return reason;
-}
-
 class CanbusUdpMulticast : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!isolation_failure().empty()) {
-      GTEST_SKIP() << "cannot isolate the network: " << isolation_failure();
+    if (!testing::isolation_failure().empty()) {
+      if (testing::isolation_required()) FAIL() << "cannot isolate the network: " << testing::isolation_failure();
+      GTEST_SKIP() << "cannot isolate the network: " << testing::isolation_failure();
     }
   }
 

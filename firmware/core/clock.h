@@ -21,6 +21,10 @@ class Clock {
 class SteadyClock final : public Clock {
  public:
   TimeUs now_us() const override;
+  /// Sleeps until the absolute time `t_us` (clock_nanosleep TIMER_ABSTIME: no drift).
+  /// Returns false when a signal interrupted the sleep, true otherwise (also on an error,
+  /// so that a caller retrying on false can never spin).
+  bool sleep_until_us(TimeUs t_us) const;
 };
 
 /// Test clock: time moves only when the test says so.
@@ -30,6 +34,11 @@ class FakeClock final : public Clock {
   TimeUs now_us() const override { return now_; }
   void advance_us(TimeUs delta_us) { now_ += delta_us; }
   void set_us(TimeUs t_us) { now_ = t_us; }
+  /// Jumps to `t_us` (never backwards): the test's stand-in for sleeping.
+  bool sleep_until_us(TimeUs t_us) {
+    if (t_us > now_) now_ = t_us;
+    return true;
+  }
 
  private:
   TimeUs now_;

@@ -31,6 +31,9 @@ class AddressClaimer {
     core::Counter contentions_won;
     core::Counter contentions_lost;
     core::Counter requests_answered;
+    core::Counter send_retries;     ///< claims the port refused, sent again next poll
+    core::Counter duplicate_name;   ///< another node claims with OUR NAME (misconfiguration)
+    core::Counter malformed;        ///< claims that are not 8 bytes, requests under 3
   };
 
   /// `name` is our J1939 NAME; `preferred` our preferred source address (0..253).
@@ -40,10 +43,12 @@ class AddressClaimer {
   void start(core::TimeUs now_us);
 
   /// Feeds one received frame (any PGN; only address claims and requests matter).
-  /// Constant time. May transmit our claim in answer through `tx`.
+  /// Constant time. Answers (our claim, a re-assertion) are sent at once through `tx`; one the
+  /// port refuses is retried by the next poll().
   void on_frame(const bus::CanFrame& frame, core::TimeUs now_us, bus::CanPort& tx);
 
-  /// Advances timers and sends whatever is due. Constant time.
+  /// Advances timers and sends whatever is due. Constant time except when an address is lost
+  /// (a scan of the 120 self-configurable addresses).
   void poll(core::TimeUs now_us, bus::CanPort& tx);
 
   State state() const { return state_; }
@@ -59,8 +64,11 @@ class AddressClaimer {
   static std::uint64_t name_of(const bus::CanFrame& frame);
 
  private:
+  /// Sends our claim; the 250 ms settle starts only when the port accepted it.
   void send_claim(core::TimeUs now_us, bus::CanPort& tx);
   void lose(core::TimeUs now_us, bus::CanPort& tx);
+  /// Forgets every address `name` held (it moved or could not claim).
+  void release(std::uint64_t name);
   core::TimeUs random_delay_us();
 
   std::uint64_t name_;
@@ -69,8 +77,9 @@ class AddressClaimer {
   State state_ = State::kIdle;
   core::TimeUs deadline_us_ = 0;         ///< claim time / settle end, by state
   core::TimeUs cannot_claim_due_us_ = 0;  ///< pending delayed cannot-claim, 0 = none
+  bool claim_unsent_ = false;             ///< our claim is owed to the bus (send refused)
   std::uint64_t prng_;
-  std::array<bool, 256> taken_{};  ///< addresses claimed by others with a lower NAME
+  std::array<std::uint64_t, 256> owners_{};  ///< NAME claiming each address, 0 = none seen
   Counters counters_;
 };
 

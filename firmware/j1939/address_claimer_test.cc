@@ -76,6 +76,17 @@ TEST_F(ClaimerTest, DelayIsDeterministicPerNameAndDiffersBetweenNames) {
   std::set<core::TimeUs> distinct;
   for (std::uint32_t i = 1; i <= 8; ++i) distinct.insert(first_claim_time(make_name(i)));
   EXPECT_GT(distinct.size(), 4u);
+  // Same serial, different ECU instance / function / manufacturer: different delays too.
+  std::set<core::TimeUs> by_other_fields;
+  for (std::uint8_t k = 0; k < 8; ++k) {
+    NameFields f = unpack_name(make_name(1));
+    f.ecu_instance = k;
+    by_other_fields.insert(first_claim_time(pack_name(f)));
+    f.ecu_instance = 0;
+    f.manufacturer_code = static_cast<std::uint16_t>(100 + k);
+    by_other_fields.insert(first_claim_time(pack_name(f)));
+  }
+  EXPECT_GT(by_other_fields.size(), 10u);
   for (core::TimeUs t : distinct) EXPECT_LE(t, 153'100u);
 }
 
@@ -169,6 +180,63 @@ TEST_F(ClaimerTest, ContentionWhileClaimingIsResolvedToo) {
   c.on_frame(AddressClaimer::claim_frame(make_name(1), 0x80), clock.now_us(), port);
   EXPECT_EQ(c.address(), 0x81);
   EXPECT_EQ(c.state(), State::kClaiming);
+}
+
+TEST_F(ClaimerTest, RefusedClaimIsRetriedAndSettlesOnlyAfterItWentOut) {
+  AddressClaimer c(make_name(10), 0x80);
+  c.start(0);
+  port.set_send_fails(true);
+  run_until(c, 600'000);  // the port refused everything: never claimed
+  EXPECT_EQ(c.state(), State::kClaiming);
+  EXPECT_FALSE(c.claimed());
+  EXPECT_GT(c.counters().send_retries.value(), 100u);
+  port.set_send_fails(false);
+  run_until(c, clock.now_us() + 2'000);
+  ASSERT_EQ(port.sent_count(), 1u);
+  const core::TimeUs sent_at = clock.now_us();
+  run_until(c, sent_at + kClaimSettleUs - 5'000);
+  EXPECT_FALSE(c.claimed());
+  run_until(c, sent_at + kClaimSettleUs + 2'000);
+  EXPECT_TRUE(c.claimed());
+}
+
+TEST_F(ClaimerTest, VacatedAndBeatableAddressesAreReused) {
+  AddressClaimer c(make_name(10), 0x80);
+  c.start(0);
+  run_until(c, 500'000);
+  c.on_frame(AddressClaimer::claim_frame(make_name(3), 0x81), clock.now_us(), port);
+  c.on_frame(AddressClaimer::claim_frame(make_name(3), 0x90), clock.now_us(), port);  // moved on
+  c.on_frame(AddressClaimer::claim_frame(make_name(4), 0x82), clock.now_us(), port);
+  port.clear_sent();
+  c.on_frame(AddressClaimer::claim_frame(make_name(2), 0x80), clock.now_us(), port);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(decode_id(port.sent(0).id).source, 0x81);  // 0x81 was vacated
+  // Held by a higher NAME: contestable, so we may take it.
+  AddressClaimer d(make_name(10), 0x80);
+  d.start(0);
+  run_until(d, clock.now_us() + 500'000);
+  d.on_frame(AddressClaimer::claim_frame(make_name(99), 0x81), clock.now_us(), port);
+  port.clear_sent();
+  d.on_frame(AddressClaimer::claim_frame(make_name(2), 0x80), clock.now_us(), port);
+  EXPECT_EQ(decode_id(port.sent(0).id).source, 0x81);
+}
+
+TEST_F(ClaimerTest, CountsTwinsAndMalformedFrames) {
+  AddressClaimer c(make_name(10), 0x80);
+  c.start(0);
+  run_until(c, 500'000);
+  c.on_frame(AddressClaimer::claim_frame(make_name(10), 0x80), clock.now_us(), port);
+  EXPECT_EQ(c.counters().duplicate_name.value(), 1u);
+  EXPECT_TRUE(c.claimed());
+  bus::CanFrame short_claim = AddressClaimer::claim_frame(make_name(2), 0x80);
+  short_claim.len = 7;
+  c.on_frame(short_claim, clock.now_us(), port);
+  bus::CanFrame short_request = request_for_claim(kGlobalAddress);
+  short_request.len = 2;
+  c.on_frame(short_request, clock.now_us(), port);
+  EXPECT_EQ(c.counters().malformed.value(), 2u);
+  EXPECT_TRUE(c.claimed());
+  EXPECT_EQ(c.address(), 0x80);
 }
 
 }  // namespace

@@ -32,10 +32,6 @@ constexpr std::uint64_t pack_name(const NameFields& f) {
 
 constexpr bool name_arbitrary_capable(std::uint64_t name) { return (name >> 63) != 0; }
 
-}  // namespace fg::j1939
-
-namespace fg::j1939 {
-
 /// Inverse of pack_name. Constant time.
 constexpr NameFields unpack_name(std::uint64_t name) {
   NameFields f;

@@ -43,6 +43,8 @@ void DeadReckoning::on_wheel(const proto::WheelBasedSpeedDistance& wbsd, core::T
       have_step = true;
       counters_.speed_fallbacks.inc();
     }
+    // The odometer's next value would count this stretch again: restart its baseline.
+    have_distance_ = false;
   }
   if (wbsd.speed_valid) {
     speed_mps_ = reverse ? -wbsd.speed_mps : wbsd.speed_mps;

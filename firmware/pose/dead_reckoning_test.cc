@@ -85,6 +85,27 @@ TEST(DeadReckoning, SpeedFallbackWhenDistanceNotAvailable) {
   EXPECT_EQ(dr.counters().speed_fallbacks.value(), 1u);
 }
 
+TEST(DeadReckoning, DistanceAfterASpeedFallbackIsNotCountedTwice) {
+  DeadReckoning dr({});
+  core::TimeUs t = 1'000'000;
+  dr.on_heading(0.0, t);
+  dr.on_wheel(wheel(4.0, 10.0), t);
+  for (int k = 1; k <= 5; ++k) {  // 0.5 s with distance not available
+    t += 100'000;
+    dr.on_heading(0.0, t);
+    auto w = wheel(4.0, 0.0);
+    w.distance_valid = false;
+    dr.on_wheel(w, t);
+  }
+  EXPECT_NEAR(dr.pose().y_m, 2.0, 1e-9);
+  for (int k = 1; k <= 5; ++k) {  // the odometer is back, 2 m further on
+    t += 100'000;
+    dr.on_heading(0.0, t);
+    dr.on_wheel(wheel(4.0, 12.0 + 0.4 * k), t);
+  }
+  EXPECT_NEAR(dr.pose().y_m, 2.0 + 1.6, 1e-9);  // the first odometer value is a new baseline
+}
+
 TEST(DeadReckoning, StaleHeadingDropsMotion) {
   DeadReckoning dr({});
   core::TimeUs t = 1'000'000;

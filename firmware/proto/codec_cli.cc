@@ -3,7 +3,6 @@
 //   encode <Message> <Signal>=<value> ...   ->  <frame id hex> <data hex>
 //   decode <Message> <data hex>             ->  <ok|not_available|malformed> <Signal>=<value> ...
 // Signal names are the DBC's. A tool, not the daemon: it may allocate.
-#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <map>
@@ -74,10 +73,6 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
         packed |= (st & 3u) << (2 * i);
       }
       v.value = static_cast<std::int32_t>(packed);
-    } else if (v.ddi == 141) {
-      v.value = as<std::int32_t>(get(s, "PD_ActualWorkState"));
-    } else if (v.ddi == 67) {
-      v.value = static_cast<std::int32_t>(std::llround(get(s, "PD_ActualWorkingWidth") / 0.001));
     }
     f = proto::encode_process_data(v, 0x86, 0xFF);
   } else if (msg == "AddressClaimed") {
@@ -118,6 +113,15 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.pose_valid = get(s, "PoseValid") != 0.0;
     v.mapping_active = get(s, "MappingActive") != 0.0;
     f = proto::encode_diagnostics(v, 0x80);
+  } else if (msg == "FG_BusHealth") {
+    proto::BusHealth v;
+    v.rx_overflow = as<std::uint32_t>(get(s, "RxOverflow"));
+    v.tx_failed = as<std::uint32_t>(get(s, "TxFailed"));
+    v.rx_foreign_source = as<std::uint32_t>(get(s, "RxForeignSource"));
+    v.rx_budget_hits = as<std::uint32_t>(get(s, "RxBudgetHits"));
+    v.pose_rejected_steps = as<std::uint32_t>(get(s, "PoseRejectedSteps"));
+    v.map_outside_or_truncated = as<std::uint32_t>(get(s, "MapOutsideOrTruncated"));
+    f = proto::encode_bus_health(v, 0x80);
   } else {
     return false;
   }
@@ -155,10 +159,6 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
         put("SectionState_" + std::to_string(i + 1),
             static_cast<double>(proto::condensed_section(v.value, i)));
       }
-    } else if (v.ddi == 141) {
-      put("PD_ActualWorkState", v.value & 3);
-    } else if (v.ddi == 67) {
-      put("PD_ActualWorkingWidth", v.value * 0.001);
     }
   } else if (msg == "AddressClaimed") {
     const std::uint64_t raw = fg::j1939::AddressClaimer::name_of(f);
@@ -196,6 +196,15 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("SectionCount", v.section_count);
     put("PoseValid", v.pose_valid ? 1 : 0);
     put("MappingActive", v.mapping_active ? 1 : 0);
+  } else if (msg == "FG_BusHealth") {
+    proto::BusHealth v;
+    out << status_name(proto::decode_bus_health(f, v));
+    put("RxOverflow", v.rx_overflow);
+    put("TxFailed", v.tx_failed);
+    put("RxForeignSource", v.rx_foreign_source);
+    put("RxBudgetHits", v.rx_budget_hits);
+    put("PoseRejectedSteps", v.pose_rejected_steps);
+    put("MapOutsideOrTruncated", v.map_outside_or_truncated);
   } else {
     return false;
   }

@@ -36,9 +36,10 @@ std::uint32_t to_raw(double value, double scale, std::uint32_t max_raw) {
   return raw >= static_cast<double>(max_raw) ? max_raw : static_cast<std::uint32_t>(raw);
 }
 
-std::uint16_t to_raw_signed16(double value, double scale) {
-  const double raw = std::round(value / scale);
-  const double clamped = raw < -32768.0 ? -32768.0 : (raw > 32765.0 ? 32765.0 : raw);
+/// Rounds an angle to raw 1e-4 rad, clamped to the +-pi the decoder (and the DBC) accept.
+std::uint16_t to_raw_angle16(double value_rad) {
+  const double raw = std::round(value_rad / 1e-4);
+  const double clamped = raw < -31416.0 ? -31416.0 : (raw > 31416.0 ? 31416.0 : raw);
   return static_cast<std::uint16_t>(static_cast<std::int16_t>(clamped));
 }
 
@@ -152,8 +153,8 @@ bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t sourc
     if (heading > kHeadingRawMax) heading = 0;  // rounded up to 2*pi: that is north again
   }
   put_le(f, 1, 2, heading);
-  put_le(f, 3, 2, v.deviation_valid ? to_raw_signed16(v.deviation_rad, 1e-4) : 0x7FFFu);
-  put_le(f, 5, 2, v.variation_valid ? to_raw_signed16(v.variation_rad, 1e-4) : 0x7FFFu);
+  put_le(f, 3, 2, v.deviation_valid ? to_raw_angle16(v.deviation_rad) : 0x7FFFu);
+  put_le(f, 5, 2, v.variation_valid ? to_raw_angle16(v.variation_rad) : 0x7FFFu);
   f.data[7] = static_cast<std::uint8_t>(0xFCu | (static_cast<unsigned>(v.reference) & 0x3u));
   return f;
 }
@@ -217,6 +218,36 @@ Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out) {
   out.section_count = f.data[7] & 0x1Fu;
   out.pose_valid = (f.data[7] & 0x20u) != 0;
   out.mapping_active = (f.data[7] & 0x40u) != 0;
+  return Decode::kOk;
+}
+
+// ---- Bus health ----------------------------------------------------------------------------
+bus::CanFrame encode_bus_health(const BusHealth& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnBusHealth, source);
+  const std::uint64_t packed =
+      static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_overflow, 12)) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.tx_failed, 12)) << 12) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_foreign_source, 12)) << 24) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_budget_hits, 12)) << 36) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.pose_rejected_steps, 8)) << 48) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.map_outside_or_truncated, 8)) << 56);
+  for (std::size_t i = 0; i < 8; ++i) f.data[i] = static_cast<std::uint8_t>(packed >> (8 * i));
+  return f;
+}
+
+Decode decode_bus_health(const bus::CanFrame& f, BusHealth& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  std::uint64_t packed = 0;
+  for (std::size_t i = 8; i-- > 0;) packed = (packed << 8) | f.data[i];
+  auto field = [packed](unsigned at, unsigned bits) {
+    return static_cast<std::uint32_t>((packed >> at) & ((1ull << bits) - 1));
+  };
+  out.rx_overflow = field(0, 12);
+  out.tx_failed = field(12, 12);
+  out.rx_foreign_source = field(24, 12);
+  out.rx_budget_hits = field(36, 12);
+  out.pose_rejected_steps = field(48, 8);
+  out.map_outside_or_truncated = field(56, 8);
   return Decode::kOk;
 }
 

@@ -15,6 +15,7 @@ inline constexpr std::uint32_t kPgnVehicleHeading = 0x1F112;  // NMEA 2000 12725
 inline constexpr std::uint32_t kPgnProcessData = 0xCB00;
 inline constexpr std::uint32_t kPgnProcessedAreaStatus = 0xFF10;
 inline constexpr std::uint32_t kPgnDiagnostics = 0xFF11;
+inline constexpr std::uint32_t kPgnBusHealth = 0xFF12;
 
 inline constexpr unsigned kMaxSections = 16;
 
@@ -111,5 +112,19 @@ struct Diagnostics {
 
 bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source);
 Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out);
+
+// ---- fieldgrid bus health (Proprietary B 0xFF12) ---------------------------------------------
+/// The counters that say whether the ECU hears and is heard; each saturates on the bus.
+struct BusHealth {
+  std::uint32_t rx_overflow = 0;        ///< frames the OS dropped before we read them (12 bits)
+  std::uint32_t tx_failed = 0;          ///< frames the port refused (12 bits)
+  std::uint32_t rx_foreign_source = 0;  ///< used PGNs from a node other than the source (12)
+  std::uint32_t rx_budget_hits = 0;     ///< drains stopped at the per-cycle limit (12 bits)
+  std::uint32_t pose_rejected_steps = 0;       ///< implausible or heading-less steps (8 bits)
+  std::uint32_t map_outside_or_truncated = 0;  ///< passes off the map / capped sweeps (8 bits)
+};
+
+bus::CanFrame encode_bus_health(const BusHealth& v, std::uint8_t source);
+Decode decode_bus_health(const bus::CanFrame& f, BusHealth& out);
 
 }  // namespace fg::proto

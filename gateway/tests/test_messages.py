@@ -27,6 +27,7 @@ EXPECTED_MESSAGES = {
     "Heartbeat",
     "FG_ProcessedAreaStatus",
     "FG_Diagnostics",
+    "FG_BusHealth",
 }
 
 

@@ -70,9 +70,9 @@ def _feed(codec: MessageCodec, msgs: list[can.Message], mode: str = "quiet") -> 
 
 def test_decode_and_summary(codec: MessageCodec) -> None:
     sim_claim = _claim(codec, 0xF0, j1939.Name(identity_number=1, industry_group=2))
-    msgs = [sim_claim, _claim(codec, ECU)]
+    msgs = [sim_claim, _claim(codec, ECU), _diag(codec, 6)]
     msgs += [_heartbeat(codec, s, 10.0 + 0.1 * i) for i, s in enumerate([251, 0, 1, 2, 3])]
-    msgs += [_diag(codec, 6), _status(codec, 2200, 200, [1, 1, 0, 0, 1, 1, 1, 1])]
+    msgs += [_status(codec, 2200, 200, [1, 1, 0, 0, 1, 1, 1, 1])]
     monitor = _feed(codec, msgs)
     state = monitor.state
     assert state.ecu_address == ECU
@@ -135,9 +135,16 @@ def test_malformed_is_counted(codec: MessageCodec) -> None:
 
 def test_one_byte_heartbeat_is_accepted(codec: MessageCodec) -> None:
     short = can.Message(arbitration_id=j1939.pack_id(3, j1939.PGN_HEARTBEAT, ECU), data=b"\x07")
-    state = _feed(codec, [short]).state
+    state = _feed(codec, [_status(codec, 10, 0, []), short]).state
     assert state.heartbeat_sequence == 7
     assert state.ecu_address == ECU
+
+
+def test_heartbeats_alone_do_not_make_an_ecu(codec: MessageCodec) -> None:
+    # Every ISO 11783 node sends heartbeats; the ECU is known only by its FG_ messages.
+    state = _feed(codec, [_heartbeat(codec, 5, 1.0, source=0x42)]).state
+    assert state.ecu_address is None
+    assert state.heartbeat_count == 0
 
 
 def test_json_lines(codec: MessageCodec) -> None:

@@ -1,7 +1,8 @@
 """Operator monitor: decode the fieldgrid ECU's messages and show its state live.
 
 The ECU is recognised by the source address of its FG_ messages (processed-area status,
-diagnostics), or of a heartbeat until one of those arrives: no address is hard-coded. Its
+diagnostics, bus health): no address is hard-coded, and heartbeats (which every ISO 11783
+node sends) count only from that address. Its
 NAME comes from the AddressClaimed with that source address; an AddressClaimed from 254 with
 the ECU's NAME (or before any ECU is known) shows "cannot claim".
 
@@ -29,7 +30,7 @@ from fieldgrid.errors import MessageDecodeError
 from fieldgrid.messages import DecodedFrame, MessageCodec
 from fieldgrid.truth import format_summary
 
-ECU_MESSAGES = ("FG_ProcessedAreaStatus", "FG_Diagnostics")
+ECU_MESSAGES = ("FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth")
 """Messages that identify the ECU."""
 HEARTBEAT = "Heartbeat"
 ADDRESS_CLAIMED = "AddressClaimed"
@@ -59,6 +60,7 @@ class MonitorState:
     sections_on: list[int] = field(default_factory=list)
     section_count: int = DEFAULT_SECTION_COUNT
     diagnostics: dict[str, float | int | str] = field(default_factory=dict)
+    bus_health: dict[str, float | int | str] = field(default_factory=dict)
     frames_decoded: int = 0
     frames_malformed: int = 0
 
@@ -72,9 +74,9 @@ class MonitorState:
             self.ecu_address = frame.source
             return True
         if frame.name == HEARTBEAT:
-            if self.ecu_address is None:
-                self.ecu_address = frame.source
-            return frame.source == self.ecu_address
+            # Every ISO 11783 node sends heartbeats: only the one from the address the
+            # fieldgrid messages come from is the ECU's.
+            return self.ecu_address is not None and frame.source == self.ecu_address
         if frame.name == ADDRESS_CLAIMED:
             return self._claim(frame)
         return False
@@ -112,6 +114,8 @@ class MonitorState:
             self.processed_m2 = None if area == AREA_NOT_AVAILABLE else float(area)
             self.overlap_m2 = None if overlap == AREA_NOT_AVAILABLE else float(overlap)
             self.sections_on = [int(signals[f"SectionOn_{i}"]) for i in range(1, 17)]
+        elif frame.name == "FG_BusHealth":
+            self.bus_health = dict(signals)
         elif frame.name == "FG_Diagnostics":
             self.diagnostics = dict(signals)
             count = int(signals["SectionCount"])
@@ -177,6 +181,12 @@ class MonitorState:
             )
         else:
             d = "diagnostics -"
+        health = self.bus_health
+        if health:
+            d += (
+                f" | bus rx-overflow {health.get('RxOverflow')} tx-failed {health.get('TxFailed')}"
+                f" foreign-src {health.get('RxForeignSource')}"
+            )
         return [ecu, hb, f"{area}  sections {self.section_bar()}", d]
 
     def summary_text(self) -> str:
@@ -238,7 +248,8 @@ class Monitor:
         try:
             frame = self.codec.decode_frame(msg)
         except MessageDecodeError:
-            # ISO 11783-7 sends the heartbeat as 1 byte; the DBC says 8: accept both
+            # fieldgridd sends the heartbeat as 8 bytes (0xFF padded, like common ISOBUS
+            # stacks); a node sending only the sequence byte decodes too
             frame = None
             if msg.arbitration_id >> 8 & 0x3FFFF == j1939.PGN_HEARTBEAT and msg.data:
                 frame = self.codec.decode_frame(msg, allow_truncated=True)
