@@ -9,6 +9,7 @@ DEBIAN_PACKAGES=(
   cmake ninja-build g++ pkg-config          # firmware build
   googletest libgtest-dev                   # firmware unit tests
   libeigen3-dev libtomlplusplus-dev         # firmware dependencies
+  libbenchmark-dev                          # firmware benchmarks (Google Benchmark)
   iproute2                                  # private network namespace for the HIL bus
   python3 python3-venv python3-pip          # gateway
 )
