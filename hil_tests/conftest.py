@@ -160,6 +160,7 @@ class Daemon:
         self.started_at = time.time()
         self.proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
+        self.killed = False
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -179,6 +180,13 @@ class Daemon:
             time.sleep(0.01)
         raise AssertionError(f"daemon printed no line matching {pattern!r}: {self.lines}")
 
+    def kill(self) -> None:
+        """SIGKILL: a power cut as far as the process can tell."""
+        self.killed = True
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+        self._reader.join(timeout=2)
+
     def stop(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -190,21 +198,28 @@ class Daemon:
 @pytest.fixture
 def start_daemon(request: pytest.FixtureRequest, daemon_binary: Path, tmp_path: Path
                  ) -> Iterator[Callable[..., Daemon]]:
-    """start_daemon(config_text="") -> Daemon; the daemon must exit 0 on SIGTERM."""
+    """start_daemon(config_text="", state_dir=None) -> Daemon.
+
+    Each daemon gets its own fresh state directory unless one is given (to test restarts).
+    Every daemon must exit 0 on SIGTERM (unless the test killed it).
+    """
     started: list[Daemon] = []
 
-    def start(config_text: str = "") -> Daemon:
+    def start(config_text: str = "", state_dir: Path | None = None) -> Daemon:
         cfg = tmp_path / f"fieldgridd-{len(started)}.toml"
         cfg.write_text(config_text)
+        state = state_dir or tmp_path / f"state-{len(started)}"
         isobus = request.config.getoption("--can")
         sensor = request.config.getoption("--sensor-can")
         if sensor is None and isobus.startswith("udp_multicast"):
             sensor = "udp_multicast:239.74.163.3"
-        argv = [str(daemon_binary), "--config", str(cfg), "--isobus", isobus]
+        argv = [str(daemon_binary), "--config", str(cfg), "--isobus", isobus,
+                "--state-dir", str(state)]
         d = Daemon(argv + (["--sensor", sensor] if sensor else []))
         started.append(d)
         return d
 
     yield start
     for d in started:
-        assert d.stop() == 0, d.lines
+        if not d.killed:
+            assert d.stop() == 0, d.lines

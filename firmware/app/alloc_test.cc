@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <filesystem>
 #include <cstdlib>
 #include <new>
 
@@ -11,6 +12,9 @@
 #include "app/executive.h"
 #include "bus/private_netns_for_tests.h"
 #include "bus/udp_multicast_port.h"
+#include "io/coverage_link.h"
+#include "io/coverage_store.h"
+#include "io/file_ops.h"
 #include "j1939/id.h"
 
 namespace {
@@ -133,7 +137,8 @@ struct SendingPeer {
 
 TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   // The production loop as main() runs it: run_executive on the steady clock, the daemon on a
-  // real udp_multicast port, a peer port driving the tractor and draining what the ECU sends.
+  // real udp_multicast port with the coverage store's writer thread persisting every change,
+  // a peer port driving the tractor and draining what the ECU sends.
   if (!bus::testing::isolation_failure().empty()) {
     if (bus::testing::isolation_required()) FAIL() << bus::testing::isolation_failure();
     GTEST_SKIP() << "cannot isolate the network: " << bus::testing::isolation_failure();
@@ -146,6 +151,18 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   auto peer = bus::UdpMulticastPort::open(0xEF4AA302u, 43113, nullptr, 0, clock, error);
   ASSERT_NE(peer, nullptr) << error;
   Daemon daemon(default_config(), *isobus, nullptr, clock);
+  char dir_template[] = "/tmp/fieldgrid-alloc-XXXXXX";
+  ASSERT_NE(mkdtemp(dir_template), nullptr);
+  io::PosixFileOps files;
+  io::CoverageStore::Config sc = io::store_config_for(default_config().global_map, dir_template);
+  sc.snapshot_interval_us = 1'000'000;  // a snapshot inside the counted window too
+  io::CoverageStore store(sc, files, clock);
+  store.restore();
+  ASSERT_TRUE(io::load_map(daemon.coverage(), store));
+  io::StoreChangeSink sink(store);
+  daemon.coverage().set_change_sink(&sink);
+  daemon.attach_store(&store);
+  ASSERT_TRUE(store.start());
   testing::Tractor tractor;
   SendingPeer sender{*peer};
   bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
@@ -168,7 +185,11 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
     if (cycles == 260) stop = 1;
   });
   g_counting = false;
+  store.stop();
   EXPECT_EQ(g_allocations.load(), 0);
+  std::filesystem::remove_all(dir_template);
+  EXPECT_GE(store.counters().snapshots, 2u);  // periodic + final
+  EXPECT_GT(store.counters().records_written, 100u);
   EXPECT_TRUE(daemon.claimer().claimed());
   EXPECT_GT(heartbeats, 15u);
   EXPECT_GT(daemon.coverage().processed_area_m2(), 40.0);  // ~26 steps of 0.4 m, 6-12 m wide

@@ -138,7 +138,7 @@ const std::vector<Field>& schema() {
        "Process-data element number carrying the sections' DDI 161; -1 = any.",
        [](Config& c, const auto& v) { c.implement_element = to<int>(v[0]); },
        [](const Config& c) { return num(c.implement_element); }},
-      {"implement.layer", Kind::kString, 0, 0, "",
+      {"implement.layer", Kind::kString, 0, 0, "a log_odds layer of grid.layers",
        "Log-odds grid layer the footprint ISM writes (must be in grid.layers).", nullptr,
        [](const Config& c) { return "\"" + c.implement_layer + "\""; },
        [](Config& c, const std::string& v) { c.implement_layer = v; }},
@@ -158,6 +158,23 @@ const std::vector<Field>& schema() {
        "Side of the square window; a power of two.",
        [](Config& c, const auto& v) { c.grid.side_cells = to<std::int32_t>(v[0]); },
        [](const Config& c) { return num(c.grid.side_cells); }},
+      {"storage.enabled", Kind::kBool, 0, 1, "",
+       "Persist the global processed-area map (snapshot + journal) and restore it at start.",
+       [](Config& c, const auto& v) { c.storage_enabled = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.storage_enabled ? "true" : "false"); }},
+      {"storage.directory", Kind::kString, 0, 0, "a directory path",
+       "State directory (created if missing); `--state-dir` overrides it.", nullptr,
+       [](const Config& c) { return "\"" + c.storage_directory + "\""; },
+       [](Config& c, const std::string& v) { c.storage_directory = v; }},
+      {"storage.fsync_interval_ms", Kind::kInt, 50, 2000, "ms",
+       "At most one journal fsync per interval: a power cut loses at most this much coverage "
+       "(plus the writer's 50 ms poll).",
+       [](Config& c, const auto& v) { c.storage_fsync_interval_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.storage_fsync_interval_us)); }},
+      {"storage.snapshot_interval_s", Kind::kInt, 10, 86400, "s",
+       "Full snapshot period (also when the journal passes 4 MiB); the journal restarts after it.",
+       [](Config& c, const auto& v) { c.storage_snapshot_interval_us = ms_to_us(v[0] * 1000.0); },
+       [](const Config& c) { return num(us_to_ms(c.storage_snapshot_interval_us) / 1000.0); }},
       {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
        "Cell size of the global processed-area map.",
        [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
@@ -187,7 +204,7 @@ const char* kind_name(Kind k) {
 
 std::string range_text(const Field& f) {
   if (f.kind == Kind::kBool) return "true or false";
-  if (f.kind == Kind::kString) return "a layer name";
+  if (f.kind == Kind::kString) return f.unit;  // string fields say what they name there
   return num(f.min) + " .. " + num(f.max) + (f.unit[0] ? std::string(" ") + f.unit : "");
 }
 

@@ -31,6 +31,10 @@ struct Config {
   std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes
   grid::GridSpec grid;
   grid::CoverageMap::Config global_map;
+  bool storage_enabled = true;
+  std::string storage_directory = "/var/lib/fieldgrid";
+  core::TimeUs storage_fsync_interval_us = 500'000;
+  core::TimeUs storage_snapshot_interval_us = 300'000'000;
 };
 
 /// Defaults: the 12 m / 8-section implement of the reference machine.

@@ -1,5 +1,6 @@
 #include "app/daemon.h"
 
+#include "io/coverage_link.h"
 #include "j1939/id.h"
 
 namespace fg::app {
@@ -181,6 +182,8 @@ void Daemon::update_pose(core::TimeUs now_us) {
 }
 
 void Daemon::map(core::TimeUs now_us) {
+  // After a ring overflow the store re-reads the live map, a bounded number of cells a cycle.
+  if (store_ != nullptr) store_->resync_step(io::cell_reader(coverage_));
   if (!pose_valid_) {
     footprint_.reset();  // never bridge a gap in the pose with a sweep
     mapping_active_ = false;
@@ -224,6 +227,10 @@ void Daemon::publish(core::TimeUs now_us) {
     dg.section_count = config_.implement.section_count;
     dg.pose_valid = pose_valid_;
     dg.mapping_active = mapping_active_;
+    if (store_ != nullptr) {
+      const io::CoverageStore::Faults f = store_->faults();
+      dg.storage_fault = f.storage || f.snapshot_rejected || f.journal_rejected;
+    }
     send(proto::encode_diagnostics(dg, sa));
     proto::BusHealth bh;
     bh.rx_overflow = isobus_.counters().rx_overflow.value() +

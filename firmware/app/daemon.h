@@ -14,6 +14,7 @@
 #include "grid/coverage_map.h"
 #include "grid/coverage_prior.h"
 #include "grid/semantic_grid.h"
+#include "io/coverage_store.h"
 #include "ism/implement_footprint.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
@@ -60,6 +61,9 @@ class Daemon {
   Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
          const core::Clock& clock);
 
+  /// Lets the cycle drive the store's bounded resync and report its faults (nullptr: none).
+  /// The store's change sink must be attached to coverage() by the caller. Start-up use.
+  void attach_store(io::CoverageStore* store) { store_ = store; }
   /// Starts the address claim. Call once before the first cycle.
   void start(core::TimeUs now_us);
   /// One executive cycle at time `now_us`. No allocation; bounded cost.
@@ -121,6 +125,7 @@ class Daemon {
   int processed_layer_;
   grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
+  io::CoverageStore* store_ = nullptr;
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};
   int input_count_ = 0;
   std::array<Step, kMaxRxFramesPerCycle> steps_{};

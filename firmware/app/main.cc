@@ -1,6 +1,7 @@
 // fieldgridd: the fieldgrid mapping ECU daemon.
 //
 //   fieldgridd --config /etc/fieldgrid/fieldgridd.toml --isobus socketcan:can0 --sensor socketcan:can1,fd
+//              [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
 #include <unistd.h>
@@ -17,6 +18,9 @@
 #include "app/executive.h"
 #include "bus/channel_spec.h"
 #include "core/clock.h"
+#include "io/coverage_link.h"
+#include "io/coverage_store.h"
+#include "io/file_ops.h"
 
 namespace {
 
@@ -24,7 +28,7 @@ volatile std::sig_atomic_t g_stop = 0;
 extern "C" void on_signal(int) { g_stop = 1; }
 
 constexpr const char* kUsage =
-    "usage: fieldgridd --config FILE --isobus CHANNEL [--sensor CHANNEL]\n"
+    "usage: fieldgridd --config FILE --isobus CHANNEL [--sensor CHANNEL] [--state-dir DIR]\n"
     "       fieldgridd --check-config FILE\n"
     "       fieldgridd --print-config-reference\n"
     "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
@@ -55,7 +59,7 @@ int fail(const std::vector<std::string>& errors) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config_path, isobus_text, sensor_text, check_path;
+  std::string config_path, isobus_text, sensor_text, check_path, state_dir;
   bool print_reference = false;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -70,6 +74,7 @@ int main(int argc, char** argv) {
     else if (arg == "--isobus") value(isobus_text);
     else if (arg == "--sensor") value(sensor_text);
     else if (arg == "--check-config") value(check_path);
+    else if (arg == "--state-dir") value(state_dir);
     else if (arg == "--print-config-reference") print_reference = true;
     else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
@@ -125,6 +130,42 @@ int main(int argc, char** argv) {
   }
 
   auto daemon = std::make_unique<fg::app::Daemon>(config, *isobus, sensor.get(), clock);
+
+  // Persistence: restore the global map before the first cycle, then hand every change to the
+  // store's writer thread (lock-free; the cycle never waits for storage).
+  fg::io::PosixFileOps files;
+  std::unique_ptr<fg::io::CoverageStore> store;
+  std::unique_ptr<fg::io::StoreChangeSink> sink;
+  if (config.storage_enabled) {
+    fg::io::CoverageStore::Config sc = fg::io::store_config_for(
+        config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
+    sc.fsync_interval_us = config.storage_fsync_interval_us;
+    sc.snapshot_interval_us = config.storage_snapshot_interval_us;
+    if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
+      std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
+      return 2;
+    }
+    store = std::make_unique<fg::io::CoverageStore>(sc, files, clock);
+    const fg::io::CoverageStore::RestoreReport rep = store->restore();
+    if (!fg::io::load_map(daemon->coverage(), *store) || !store->start()) {
+      std::fprintf(stderr, "fieldgridd: storage: cannot start in %s\n", sc.state_dir.c_str());
+      return 1;
+    }
+    const char* snap = rep.snapshot == fg::io::CoverageStore::SnapshotState::kLoaded ? "loaded"
+                       : rep.snapshot == fg::io::CoverageStore::SnapshotState::kRejected
+                           ? "REJECTED (set aside)"
+                           : "none";
+    std::fprintf(stderr,
+                 "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s, "
+                 "processed %.1f m2 restored\n",
+                 sc.state_dir.c_str(), snap, rep.blocks_replayed,
+                 rep.torn_tail ? " (torn tail ignored)" : "",
+                 rep.journal_rejected ? ", journal REJECTED (set aside)" : "",
+                 daemon->coverage().processed_area_m2());
+    sink = std::make_unique<fg::io::StoreChangeSink>(*store);
+    daemon->coverage().set_change_sink(sink.get());
+    daemon->attach_store(store.get());
+  }
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
   char line[256];
@@ -149,6 +190,7 @@ int main(int argc, char** argv) {
         event(buf);
       });
 
+  if (store) store->stop();  // drains the ring, last block, fsync, final snapshot
   const auto& k = daemon->counters();
   std::snprintf(line, sizeof line,
                 "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "

@@ -16,10 +16,25 @@ void CoverageMap::add_pass(std::int64_t i, std::int64_t j) {
     outside_.inc();
     return;
   }
-  std::uint8_t& p = passes_[static_cast<std::size_t>(j * width_ + i)];
+  const auto index = static_cast<std::size_t>(j * width_ + i);
+  std::uint8_t& p = passes_[index];
+  if (p == 255) return;  // saturated: nothing changes
   if (p == 0) ++processed_cells_;
   if (p == 1) ++overlap_cells_;
-  if (p != 255) ++p;
+  ++p;
+  if (sink_ != nullptr) sink_->on_pass_change(static_cast<std::uint32_t>(index), p);
+}
+
+bool CoverageMap::load_passes(const std::uint8_t* cells, std::size_t n) {
+  if (n != cell_count()) return false;
+  processed_cells_ = 0;
+  overlap_cells_ = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    passes_[k] = cells[k];
+    processed_cells_ += cells[k] >= 1;
+    overlap_cells_ += cells[k] >= 2;
+  }
+  return true;
 }
 
 std::uint8_t CoverageMap::passes(std::int64_t i, std::int64_t j) const {

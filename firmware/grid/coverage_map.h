@@ -9,6 +9,15 @@
 
 namespace fg::grid {
 
+/// Told of every change of a cell's pass count (the persistence hand-off). Must be constant
+/// time and must not block: it runs inside the cycle.
+class CoverageChangeSink {
+ public:
+  virtual ~CoverageChangeSink() = default;
+  /// `index` = j * width + i; `passes` = the cell's new count.
+  virtual void on_pass_change(std::uint32_t index, std::uint8_t passes) = 0;
+};
+
 class CoverageMap {
  public:
   /// Compile-time capacity: 16 Mi cells (16 MiB), e.g. 4096 x 4096 at 0.25 m = 104 ha.
@@ -29,8 +38,19 @@ class CoverageMap {
   std::int32_t height() const { return height_; }
 
   /// Records one more pass over cell (i, j); cells outside the map are counted, not stored.
-  /// Constant time.
+  /// A changed count is reported to the change sink. Constant time.
   void add_pass(std::int64_t i, std::int64_t j);
+  /// Reports every later change to `sink` (nullptr: none). Start-up use.
+  void set_change_sink(CoverageChangeSink* sink) { sink_ = sink; }
+  /// Replaces every cell with cells[0..n) (a restored map) and recomputes the processed and
+  /// overlap counts; the sink is not told. False (map unchanged) unless n == width x height.
+  /// Linear in n, no allocation.
+  bool load_passes(const std::uint8_t* cells, std::size_t n);
+  /// All cells, row-major (index = j * width + i). Constant time.
+  const std::uint8_t* cells() const { return passes_.get(); }
+  std::size_t cell_count() const {
+    return static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
+  }
   /// Pass count of cell (i, j), 0 outside. Saturates at 255. Constant time.
   std::uint8_t passes(std::int64_t i, std::int64_t j) const;
 
@@ -54,6 +74,7 @@ class CoverageMap {
   std::int64_t processed_cells_ = 0;
   std::int64_t overlap_cells_ = 0;
   core::Counter outside_;
+  CoverageChangeSink* sink_ = nullptr;
 };
 
 }  // namespace fg::grid

@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <utility>
+#include <vector>
+
 namespace fg::grid {
 namespace {
 
@@ -30,6 +33,39 @@ TEST(CoverageMap, SaturatesAndCountsOutside) {
   EXPECT_EQ(m.passes_outside(), 2u);
   EXPECT_EQ(m.passes(-1, 0), 0);
   EXPECT_EQ(m.processed_cells(), 1);
+}
+
+}  // namespace
+}  // namespace fg::grid
+
+namespace fg::grid {
+namespace {
+
+struct RecordingSink final : CoverageChangeSink {
+  std::vector<std::pair<std::uint32_t, std::uint8_t>> changes;
+  void on_pass_change(std::uint32_t index, std::uint8_t passes) override {
+    changes.emplace_back(index, passes);
+  }
+};
+
+TEST(CoverageMap, ReportsEveryChangeAndLoadsARestoredMap) {
+  CoverageMap m({1.0, 16, 16});
+  RecordingSink sink;
+  m.set_change_sink(&sink);
+  m.add_pass(2, 3);
+  m.add_pass(2, 3);
+  m.add_pass(-5, 0);  // outside: no change
+  ASSERT_EQ(sink.changes.size(), 2u);
+  EXPECT_EQ(sink.changes[1], (std::pair<std::uint32_t, std::uint8_t>{3 * 16 + 2, 2}));
+  for (int k = 0; k < 300; ++k) m.add_pass(0, 0);
+  EXPECT_EQ(sink.changes.size(), 2u + 255u);  // saturated passes change nothing
+  std::vector<std::uint8_t> restored(m.cells(), m.cells() + m.cell_count());
+  CoverageMap n({1.0, 16, 16});
+  EXPECT_FALSE(n.load_passes(restored.data(), restored.size() - 1));
+  ASSERT_TRUE(n.load_passes(restored.data(), restored.size()));
+  EXPECT_EQ(n.processed_cells(), m.processed_cells());
+  EXPECT_EQ(n.overlap_cells(), m.overlap_cells());
+  EXPECT_EQ(n.passes(2, 3), 2);
 }
 
 }  // namespace

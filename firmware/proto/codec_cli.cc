@@ -112,6 +112,7 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.section_count = as<std::uint8_t>(get(s, "SectionCount"));
     v.pose_valid = get(s, "PoseValid") != 0.0;
     v.mapping_active = get(s, "MappingActive") != 0.0;
+    v.storage_fault = get(s, "StorageFault") != 0.0;
     f = proto::encode_diagnostics(v, 0x80);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
@@ -196,6 +197,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("SectionCount", v.section_count);
     put("PoseValid", v.pose_valid ? 1 : 0);
     put("MappingActive", v.mapping_active ? 1 : 0);
+    put("StorageFault", v.storage_fault ? 1 : 0);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     out << status_name(proto::decode_bus_health(f, v));

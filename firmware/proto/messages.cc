@@ -205,7 +205,8 @@ bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source) {
   f.data[6] = static_cast<std::uint8_t>(core::saturate_to_bits(v.deadline_overruns, 8));
   f.data[7] = static_cast<std::uint8_t>((v.section_count & 0x1Fu) |
                                         (v.pose_valid ? 0x20u : 0u) |
-                                        (v.mapping_active ? 0x40u : 0u) | 0x80u);
+                                        (v.mapping_active ? 0x40u : 0u) |
+                                        (v.storage_fault ? 0x80u : 0u));
   return f;
 }
 
@@ -218,6 +219,7 @@ Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out) {
   out.section_count = f.data[7] & 0x1Fu;
   out.pose_valid = (f.data[7] & 0x20u) != 0;
   out.mapping_active = (f.data[7] & 0x40u) != 0;
+  out.storage_fault = (f.data[7] & 0x80u) != 0;
   return Decode::kOk;
 }
 

@@ -108,6 +108,7 @@ struct Diagnostics {
   std::uint8_t section_count = 0;
   bool pose_valid = false;
   bool mapping_active = false;
+  bool storage_fault = false;  ///< persistence failing now, or a file was set aside at start
 };
 
 bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source);

@@ -101,10 +101,10 @@ def test_start_daemon_checks(tmp_path: Path) -> None:
     binary = tmp_path / "fieldgridd"
     binary.write_text("#!/bin/sh\n")
     with pytest.raises(DemoError, match="not executable"):
-        demo.start_daemon(binary, tmp_path / "x.toml")
+        demo.start_daemon(binary, tmp_path / "x.toml", tmp_path)
     binary.chmod(0o755)
     with pytest.raises(DemoError, match="config"):
-        demo.start_daemon(binary, tmp_path / "x.toml")
+        demo.start_daemon(binary, tmp_path / "x.toml", tmp_path)
 
 
 def test_stop_daemon_sends_sigterm() -> None:

@@ -43,6 +43,7 @@ def _diag(codec: MessageCodec, sections: int, source: int = ECU) -> can.Message:
             "SectionCount": sections,
             "PoseValid": 1,
             "MappingActive": 0,
+            "StorageFault": 0,
         },
         source=source,
     )

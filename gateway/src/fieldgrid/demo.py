@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -88,8 +89,8 @@ def reexec_in_private_netns(argv: list[str]) -> int:
     return subprocess.call(command, env=env)
 
 
-def start_daemon(daemon: Path, config: Path) -> subprocess.Popen[bytes]:
-    """Start the daemon on the demo's channels.
+def start_daemon(daemon: Path, config: Path, state_dir: Path) -> subprocess.Popen[bytes]:
+    """Start the daemon on the demo's channels, persisting its map in ``state_dir``.
 
     Raises:
         DemoError: the binary or the config is missing, or it cannot be executed.
@@ -108,6 +109,8 @@ def start_daemon(daemon: Path, config: Path) -> subprocess.Popen[bytes]:
         f"{UDP_MULTICAST}:{DEFAULT_UDP_GROUP}",
         "--sensor",
         f"{UDP_MULTICAST}:{DEFAULT_SENSOR_GROUP}",
+        "--state-dir",
+        str(state_dir),
     ]
     print("demo: starting " + " ".join(command), file=sys.stderr, flush=True)
     try:
@@ -174,7 +177,9 @@ def run_demo(args: argparse.Namespace) -> int:
     truth = scenario.truth()
     time_scale = args.time_scale or 4.0
     bus_config = {"interface": UDP_MULTICAST, "channel": DEFAULT_UDP_GROUP}
-    process = start_daemon(daemon, config)
+    # A fresh state directory: the demo field starts unprocessed every time.
+    state_dir = Path(tempfile.mkdtemp(prefix="fieldgrid-demo-"))
+    process = start_daemon(daemon, config, state_dir)
     monitor_bus = sim_bus = None
     try:
         monitor_bus = open_bus(bus_config)
@@ -207,6 +212,7 @@ def run_demo(args: argparse.Namespace) -> int:
             raise DemoError(f"the daemon exited with code {died} during the scenario")
     finally:
         code = stop_daemon(process)
+        shutil.rmtree(state_dir, ignore_errors=True)
         for bus in (monitor_bus, sim_bus):
             if bus is not None:
                 bus.shutdown()

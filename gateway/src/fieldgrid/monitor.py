@@ -178,6 +178,7 @@ class MonitorState:
                 f"unknown {diag.get('RxUnknownPgn')} overruns {diag.get('DeadlineOverruns')} "
                 f"pose {'ok' if diag.get('PoseValid') else 'invalid'} "
                 f"mapping {'on' if diag.get('MappingActive') else 'off'}"
+                + (" STORAGE FAULT" if diag.get("StorageFault") else "")
             )
         else:
             d = "diagnostics -"

@@ -1,0 +1,461 @@
+// fg_bench: the grid engine's figures beside naive baselines, in one process.
+//
+//   fg_bench [--memory] [Google Benchmark flags]
+//
+// Prints the memory footprint table, the agreement of each baseline with fieldgrid (so the
+// baselines provably compute the same thing), the Google Benchmark run, then a ratio table
+// (median CPU time of fieldgrid vs the baseline). `--memory` prints the memory table only.
+// Defaults unless given: --benchmark_repetitions=10 --benchmark_min_time=0.1
+// --benchmark_enable_random_interleaving=true (repetitions of fieldgrid and its baseline are
+// interleaved, so slow drift of a shared machine hits both) --benchmark_display_aggregates_only=true.
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "bench/baselines.h"
+#include "bench/workloads.h"
+#include "grid/coverage_map.h"
+#include "grid/coverage_prior.h"
+#include "grid/semantic_grid.h"
+#include "ism/implement_footprint.h"
+
+namespace fg::bench {
+namespace {
+
+using grid::FuseResult;
+using grid::IsmPatch;
+using grid::SemanticGrid;
+
+constexpr std::int32_t kSides[] = {256, 512};
+constexpr std::uint32_t kEvidenceSeedPrior = 1, kEvidenceSeedMeasure = 2;
+
+// ---- memory footprint --------------------------------------------------------------------
+
+double kib(double bytes) { return bytes / 1024.0; }
+
+void print_memory_table() {
+  std::printf("\n== Memory footprint (bytes allocated once at start-up) ==\n\n");
+  std::printf("| window | cells | log-odds layer | evidence layer | patch scratch | tile flags/layer |"
+              " grid_bytes (heap) | sizeof(SemanticGrid) | total static |\n");
+  std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+  for (std::int32_t side : {256, 512, 1024}) {
+    const grid::GridSpec spec = bench_spec(side);
+    const double cells = static_cast<double>(side) * side;
+    const double lo = cells * grid::bytes_per_cell(grid::LayerKind::kLogOdds);
+    const double ev = cells * grid::bytes_per_cell(grid::LayerKind::kEvidence);
+    const double scratch = cells * sizeof(std::uint32_t);
+    const double tiles = std::pow(2.0 * side / grid::kTileSide, 2.0);
+    const double heap = static_cast<double>(grid::grid_bytes(spec));
+    const double check = kLogOddsLayers * (lo + tiles) + kEvidenceLayers * (ev + tiles) + scratch;
+    const double total = heap + sizeof(SemanticGrid);
+    std::printf("| %dx%d, 4 LO + 1 EV | %.0f | %.0f KiB | %.0f KiB | %.0f KiB | %.0f KiB | %.1f KiB%s |"
+                " %zu B | %.2f MiB (%.0f %% of the %zu MiB budget) |\n",
+                side, side, cells, kib(lo), kib(ev), kib(scratch), kib(tiles), kib(heap),
+                heap == check ? "" : " (!= sum of parts)", sizeof(SemanticGrid),
+                total / (1024.0 * 1024.0), 100.0 * heap / grid::kGridBudgetBytes,
+                grid::kGridBudgetBytes >> 20);
+  }
+  std::printf("\nPer cell: log-odds %zu B, evidence %zu B (m(O), m(F), k), patch scratch %zu B; "
+              "tile flags 1 B per %dx%d tile over a 2x-side tile ring.\n",
+              grid::bytes_per_cell(grid::LayerKind::kLogOdds),
+              grid::bytes_per_cell(grid::LayerKind::kEvidence), sizeof(std::uint32_t),
+              grid::kTileSide, grid::kTileSide);
+  std::printf("sizeof(IsmPatch) = %zu B (%.0f KiB: %u entries x %zu B), one per ISM.\n",
+              sizeof(IsmPatch), kib(sizeof(IsmPatch)), IsmPatch::kMaxCells, sizeof(IsmPatch::Entry));
+  std::printf("sizeof(ImplementFootprint) = %zu B + its heap IsmPatch %zu B.\n",
+              sizeof(ism::ImplementFootprint), sizeof(IsmPatch));
+
+  std::printf("\n| global map | resolution | cells | bytes | fits kMaxCells (%lld = 16 Mi) |\n",
+              static_cast<long long>(grid::CoverageMap::kMaxCells));
+  std::printf("|---|---:|---:|---:|---|\n");
+  for (double ha : {100.0, 200.0}) {
+    for (double res : {0.25, 0.5}) {
+      const double cells = std::ceil(ha * 1e4 / (res * res));
+      std::printf("| %.0f ha | %.2f m | %.0f | %.1f MiB + sizeof(CoverageMap) %zu B | %s |\n", ha,
+                  res, cells, cells / (1024.0 * 1024.0), sizeof(grid::CoverageMap),
+                  cells <= static_cast<double>(grid::CoverageMap::kMaxCells) ? "yes" : "NO");
+    }
+  }
+  std::printf("| default 4096 x 4096 | 0.25 m | %lld | 16.0 MiB | yes (%.1f ha) |\n",
+              4096ll * 4096ll, 4096.0 * 4096.0 * 0.0625 / 1e4);
+}
+
+// ---- baseline agreement (correctness of the comparison) ----------------------------------
+
+void print_agreement() {
+  std::printf("\n== Baseline agreement (one application each, 256x256) ==\n");
+  {
+    SemanticGrid g(bench_spec(256));
+    const LogOddsWorkload w = lidar_workload(0, true);
+    const FuseResult r = g.fuse(*w.patch);
+    std::printf("lidar patch: %u beams, %u entries, %u distinct cells fused (%u duplicates the "
+                "baseline applies as extra updates)\n",
+                static_cast<unsigned>(kLidarBeams), w.patch->size(), r.applied, r.duplicates);
+  }
+  {
+    // Camera patch: distinct cells, so the update marker changes nothing and both must agree.
+    SemanticGrid g(bench_spec(256));
+    const LogOddsWorkload w = camera_workload(0, false);
+    NaiveLogOddsGrid n(256, g.window_i0(), g.window_j0(), 0.12f, 0.97f);
+    g.fuse(*w.patch);
+    n.update(w.naive.data(), w.naive.size());
+    double worst = 0.0;
+    for (const NaiveEntry& e : w.naive) {
+      worst = std::max(worst, std::fabs(g.log_odds(0, e.i, e.j) / grid::kLogOddsScale - n.log_odds(e.i, e.j)));
+    }
+    std::printf("camera patch: max |log-odds fieldgrid - float baseline| = %.5f (quantum 1/1024 = %.5f)\n",
+                worst, 1.0 / grid::kLogOddsScale);
+  }
+  {
+    SemanticGrid g(bench_spec(256));
+    NaiveEvidenceGrid n(256, g.window_i0(), g.window_j0());
+    for (std::uint32_t seed : {kEvidenceSeedPrior, kEvidenceSeedMeasure}) {
+      const EvidenceWorkload w = evidence_workload(kEvidenceLayer, 256, seed);
+      for (const auto& p : w.patches) g.fuse(*p);
+      n.combine(w.naive.data(), w.naive.size());
+    }
+    double worst = 0.0, worst_k = 0.0;
+    for (std::int64_t j = g.window_j0(); j < g.window_j0() + 256; ++j) {
+      for (std::int64_t i = g.window_i0(); i < g.window_i0() + 256; ++i) {
+        const grid::EvidenceCell& c = g.evidence(kEvidenceLayer, i, j);
+        const auto& d = n.cell(i, j);
+        worst = std::max({worst, std::fabs(c.m.o / 65535.0 - d[0]), std::fabs(c.m.f / 65535.0 - d[1])});
+        worst_k = std::max(worst_k, std::fabs(c.k / 65535.0 - d[2]));
+      }
+    }
+    std::printf("Dempster, 2 passes: max |mass fieldgrid - double baseline| = %.2e, conflict %.2e "
+                "(quantum 1/65535 = %.2e)\n", worst, worst_k, 1.0 / 65535.0);
+  }
+  {
+    // Scrolling: after the same moves, fieldgrid, the copy-clear-copy baseline and a shift done
+    // by hand hold the same values at the same cells.
+    SemanticGrid g(bench_spec(256));
+    CopyClearCopyWindow c(256, kLogOddsLayers, kEvidenceLayers);
+    const LogOddsWorkload w = camera_workload(0, false);
+    g.fuse(*w.patch);
+    std::int64_t i0 = g.window_i0(), j0 = g.window_j0();
+    std::vector<std::int16_t> expect(256 * 256);
+    for (std::int64_t j = 0; j < 256; ++j) {
+      for (std::int64_t i = 0; i < 256; ++i) expect[static_cast<std::size_t>(j * 256 + i)] = g.log_odds(0, i0 + i, j0 + j);
+    }
+    std::copy(expect.begin(), expect.end(), c.log_odds_layer(0));
+    const std::int64_t moves[][2] = {{0, 10}, {0, -3}, {0, 1}, {7, -20}};
+    for (const auto& m : moves) {
+      i0 += m[0];
+      j0 += m[1];
+      g.recenter((static_cast<double>(i0 + 128) + 0.5) * kResolutionM, (static_cast<double>(j0 + 128) + 0.5) * kResolutionM);
+      c.update_origin(i0, j0);
+      std::vector<std::int16_t> next(256 * 256, 0);
+      for (std::int64_t j = 0; j < 256; ++j) {
+        for (std::int64_t i = 0; i < 256; ++i) {
+          const std::int64_t oi = i + m[0], oj = j + m[1];
+          if (oi >= 0 && oj >= 0 && oi < 256 && oj < 256) {
+            next[static_cast<std::size_t>(j * 256 + i)] = expect[static_cast<std::size_t>(oj * 256 + oi)];
+          }
+        }
+      }
+      expect.swap(next);
+    }
+    std::int64_t bad_fg = 0, bad_base = 0;
+    for (std::int64_t j = 0; j < 256; ++j) {
+      for (std::int64_t i = 0; i < 256; ++i) {
+        const std::int16_t e = expect[static_cast<std::size_t>(j * 256 + i)];
+        bad_fg += g.log_odds(0, i0 + i, j0 + j) != e;
+        bad_base += c.log_odds_data(0)[j * 256 + i] != e;
+      }
+    }
+    std::printf("scroll, 4 moves: cells differing from a shifted copy: fieldgrid %lld, baseline %lld\n",
+                static_cast<long long>(bad_fg), static_cast<long long>(bad_base));
+  }
+}
+
+// ---- benchmarks --------------------------------------------------------------------------
+
+using Workload = LogOddsWorkload (*)(int layer, std::int32_t side, bool flip);
+
+LogOddsWorkload lidar(int layer, std::int32_t, bool flip) { return lidar_workload(layer, !flip); }
+LogOddsWorkload camera(int layer, std::int32_t, bool flip) { return camera_workload(layer, flip); }
+LogOddsWorkload full_patch(int layer, std::int32_t side, bool flip) {
+  return scattered_workload(layer, side, IsmPatch::kMaxCells, flip);
+}
+
+// Log-odds fusion: even iterations fuse the measurement, odd ones its mirror (p -> 1 - p), so
+// cells swing between states instead of resting at a clamp (the bookkeeping path is taken).
+void fuse_fieldgrid(benchmark::State& st, std::int32_t side, Workload make, double beams) {
+  SemanticGrid g(bench_spec(side));
+  const LogOddsWorkload w[2] = {make(0, side, false), make(0, side, true)};
+  unsigned k = 0;
+  for (auto _ : st) {
+    FuseResult r = g.fuse(*w[k & 1u].patch);
+    benchmark::DoNotOptimize(r);
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  const auto entries = static_cast<std::int64_t>(w[0].patch->size());
+  st.SetItemsProcessed(st.iterations() * entries);
+  if (beams > 0) st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
+}
+
+void fuse_baseline(benchmark::State& st, std::int32_t side, Workload make, double beams) {
+  NaiveLogOddsGrid n(side, -side / 2, -side / 2, 0.12f, 0.97f);
+  const LogOddsWorkload w[2] = {make(0, side, false), make(0, side, true)};
+  unsigned k = 0;
+  for (auto _ : st) {
+    const auto& e = w[k & 1u].naive;
+    n.update(e.data(), e.size());
+    benchmark::DoNotOptimize(n.data());
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  const auto entries = static_cast<std::int64_t>(w[0].naive.size());
+  st.SetItemsProcessed(st.iterations() * entries);
+  if (beams > 0) st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
+}
+
+// Full-window Dempster pass from a realistic state: each iteration restores the state left by
+// one earlier pass (timer paused), then combines a pass covering every cell.
+void dempster_fieldgrid(benchmark::State& st, std::int32_t side) {
+  SemanticGrid g(bench_spec(side));
+  const EvidenceWorkload prior = evidence_workload(kEvidenceLayer, side, kEvidenceSeedPrior);
+  const EvidenceWorkload measure = evidence_workload(kEvidenceLayer, side, kEvidenceSeedMeasure);
+  for (auto _ : st) {
+    st.PauseTiming();
+    g.reinitialize();
+    for (const auto& p : prior.patches) g.fuse(*p);
+    st.ResumeTiming();
+    for (const auto& p : measure.patches) {
+      FuseResult r = g.fuse(*p);
+      benchmark::DoNotOptimize(r);
+    }
+    benchmark::ClobberMemory();
+  }
+  st.SetItemsProcessed(st.iterations() * side * side);
+}
+
+void dempster_baseline(benchmark::State& st, std::int32_t side) {
+  NaiveEvidenceGrid n(side, -side / 2, -side / 2);
+  const EvidenceWorkload prior = evidence_workload(kEvidenceLayer, side, kEvidenceSeedPrior);
+  const EvidenceWorkload measure = evidence_workload(kEvidenceLayer, side, kEvidenceSeedMeasure);
+  n.combine(prior.naive.data(), prior.naive.size());
+  const std::vector<NaiveEvidenceGrid::Cell> state = n.cells();
+  for (auto _ : st) {
+    st.PauseTiming();
+    n.cells() = state;
+    st.ResumeTiming();
+    n.combine(measure.naive.data(), measure.naive.size());
+    benchmark::DoNotOptimize(n.cells().data());
+    benchmark::ClobberMemory();
+  }
+  st.SetItemsProcessed(st.iterations() * side * side);
+}
+
+// The combination arithmetic alone, without the grid around it: fieldgrid's integer rule
+// (grid::combine_into, two 64-bit divisions per cell) vs the double rule, over flat arrays of
+// `cells` cells. Separates the cost of the rule from the cost of fuse's bookkeeping.
+void combine_kernel_fieldgrid(benchmark::State& st, std::int32_t side) {
+  const EvidenceWorkload prior = evidence_workload(kEvidenceLayer, side, kEvidenceSeedPrior);
+  const EvidenceWorkload measure = evidence_workload(kEvidenceLayer, side, kEvidenceSeedMeasure);
+  std::vector<grid::EvidenceCell> start(prior.naive.size()), cells;
+  std::vector<grid::Mass> b(measure.naive.size());
+  for (std::size_t k = 0; k < start.size(); ++k) {
+    const IsmPatch& p = *prior.patches[k / IsmPatch::kMaxCells];
+    const auto& e = p[static_cast<std::uint32_t>(k % IsmPatch::kMaxCells)];
+    grid::combine_into(start[k], grid::Mass{e.a, e.b});
+    const auto& m = (*measure.patches[k / IsmPatch::kMaxCells])[static_cast<std::uint32_t>(k % IsmPatch::kMaxCells)];
+    b[k] = grid::Mass{m.a, m.b};
+  }
+  for (auto _ : st) {
+    st.PauseTiming();
+    cells = start;
+    st.ResumeTiming();
+    for (std::size_t k = 0; k < cells.size(); ++k) grid::combine_into(cells[k], b[k]);
+    benchmark::DoNotOptimize(cells.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetItemsProcessed(st.iterations() * side * side);
+}
+
+// Scrolling by `rows` cells in y, alternating direction so every iteration really moves.
+void scroll_fieldgrid(benchmark::State& st, std::int32_t side, std::int64_t rows, bool with_prior) {
+  SemanticGrid g(bench_spec(side));
+  std::unique_ptr<grid::CoverageMap> map;
+  std::unique_ptr<grid::CoveragePrior> prior;
+  if (with_prior) {  // the production shape: the processed layer's prior is the global map
+    map = std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{});
+    for (std::int64_t j = -400; j < 400; ++j) {
+      for (std::int64_t i = 2000; i < 2048; ++i) map->add_pass(i, j + 2048);
+    }
+    prior = std::make_unique<grid::CoveragePrior>(*map, g.lattice(), grid::to_log_odds(0.9));
+    g.set_prior(1, prior.get());
+    g.reinitialize();
+  }
+  const double x = 0.5 * kResolutionM;
+  const double y[2] = {(static_cast<double>(rows) + 0.5) * kResolutionM, 0.5 * kResolutionM};
+  unsigned k = 0;
+  std::int64_t entered = 0;
+  for (auto _ : st) {
+    entered += g.recenter(x, y[k & 1u]);
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  benchmark::DoNotOptimize(entered);
+  st.SetItemsProcessed(entered);
+}
+
+void scroll_baseline(benchmark::State& st, std::int32_t side, std::int64_t rows) {
+  CopyClearCopyWindow c(side, kLogOddsLayers, kEvidenceLayers);
+  const std::int64_t i0 = -side / 2, j0[2] = {-side / 2 + rows, -side / 2};
+  unsigned k = 0;
+  for (auto _ : st) {
+    c.update_origin(i0, j0[k & 1u]);
+    benchmark::DoNotOptimize(c.log_odds_data(0));
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  st.SetItemsProcessed(st.iterations() * rows * side);
+}
+
+void register_all() {
+  auto reg = [](const std::string& name, auto fn) {
+    benchmark::RegisterBenchmark(name.c_str(), fn)->Unit(benchmark::kMicrosecond);
+  };
+  for (std::int32_t side : kSides) {
+    const std::string s = "/" + std::to_string(side);
+    reg("fuse_lidar541" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, lidar, kLidarBeams); });
+    reg("fuse_lidar541" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, lidar, kLidarBeams); });
+    reg("fuse_camera20k" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, camera, 0); });
+    reg("fuse_camera20k" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, camera, 0); });
+    reg("fuse_full65536" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, full_patch, 0); });
+    reg("fuse_full65536" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, full_patch, 0); });
+    reg("dempster_window" + s + "/fieldgrid", [side](benchmark::State& st) { dempster_fieldgrid(st, side); });
+    reg("dempster_window" + s + "/baseline", [side](benchmark::State& st) { dempster_baseline(st, side); });
+    // The same baseline, against the bare integer rule (no fuse bookkeeping).
+    reg("dempster_rule_only" + s + "/fieldgrid", [side](benchmark::State& st) { combine_kernel_fieldgrid(st, side); });
+    reg("dempster_rule_only" + s + "/baseline", [side](benchmark::State& st) { dempster_baseline(st, side); });
+    for (std::int64_t rows : {1, 10}) {
+      const std::string op = "scroll_" + std::to_string(rows) + "row" + s;
+      reg(op + "/fieldgrid", [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, false); });
+      reg(op + "/fieldgrid_prior", [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, true); });
+      reg(op + "/baseline", [side, rows](benchmark::State& st) { scroll_baseline(st, side, rows); });
+    }
+  }
+}
+
+// ---- ratio table -------------------------------------------------------------------------
+
+/// Console output as usual, plus the per-benchmark median / mean / stddev CPU time (ns).
+class RatioReporter : public benchmark::ConsoleReporter {
+ public:
+  struct Figures {
+    double median_ns = 0, mean_ns = 0, stddev_ns = 0, items_per_s = 0;
+  };
+
+  void ReportRuns(const std::vector<Run>& runs) override {
+    ConsoleReporter::ReportRuns(runs);
+    for (const Run& r : runs) {
+      if (r.error_occurred) continue;
+      Figures& f = figures_[r.run_name.function_name];
+      const double ns = r.GetAdjustedCPUTime() * to_ns(r.time_unit);
+      const auto items = r.counters.find("items_per_second");
+      const double ips = items == r.counters.end() ? 0.0 : items->second.value;
+      if (r.run_type == Run::RT_Iteration && r.repetitions <= 1) {
+        f.median_ns = f.mean_ns = ns;
+        f.items_per_s = ips;
+      } else if (r.aggregate_name == "median") {
+        f.median_ns = ns;
+        f.items_per_s = ips;
+      } else if (r.aggregate_name == "mean") {
+        f.mean_ns = ns;
+      } else if (r.aggregate_name == "stddev") {
+        f.stddev_ns = ns;
+      }
+    }
+  }
+
+  void print_ratios() const {
+    std::printf("\n== fieldgrid vs baseline (median CPU time per operation, same process) ==\n\n");
+    std::printf("| operation | window | fieldgrid | baseline | baseline / fieldgrid | fieldgrid items/s | cv fieldgrid / baseline |\n");
+    std::printf("|---|---|---:|---:|---:|---:|---:|\n");
+    for (const auto& [name, f] : figures_) {
+      const auto slash = name.rfind('/');
+      const std::string key = name.substr(0, slash), variant = name.substr(slash + 1);
+      if (variant == "baseline") continue;
+      const auto b = figures_.find(key + "/baseline");
+      if (b == figures_.end()) continue;
+      const auto op_end = key.find('/');
+      const std::string op = key.substr(0, op_end) + (variant == "fieldgrid" ? "" : " (" + variant + ")");
+      const std::string side = key.substr(op_end + 1);
+      std::printf("| %s | %sx%s | %s | %s | %.2fx | %.1f M/s | %.1f %% / %.1f %% |\n", op.c_str(),
+                  side.c_str(), side.c_str(), pretty(f.median_ns).c_str(),
+                  pretty(b->second.median_ns).c_str(), b->second.median_ns / f.median_ns,
+                  f.items_per_s / 1e6, cv(f), cv(b->second));
+    }
+    std::printf("\nratio > 1: fieldgrid is faster; cv = stddev / mean over the repetitions.\n");
+  }
+
+ private:
+  static double to_ns(benchmark::TimeUnit u) {
+    switch (u) {
+      case benchmark::kNanosecond: return 1.0;
+      case benchmark::kMicrosecond: return 1e3;
+      case benchmark::kMillisecond: return 1e6;
+      case benchmark::kSecond: return 1e9;
+    }
+    return 1.0;
+  }
+  static double cv(const Figures& f) { return f.mean_ns > 0 ? 100.0 * f.stddev_ns / f.mean_ns : 0.0; }
+  static std::string pretty(double ns) {
+    char buf[32];
+    if (ns >= 1e6) std::snprintf(buf, sizeof buf, "%.2f ms", ns / 1e6);
+    else if (ns >= 1e3) std::snprintf(buf, sizeof buf, "%.1f us", ns / 1e3);
+    else std::snprintf(buf, sizeof buf, "%.0f ns", ns);
+    return buf;
+  }
+  std::map<std::string, Figures> figures_;
+};
+
+}  // namespace
+}  // namespace fg::bench
+
+int main(int argc, char** argv) {
+  static std::string defaults[] = {"--benchmark_repetitions=10", "--benchmark_min_time=0.1",
+                                   "--benchmark_enable_random_interleaving=true",
+                                   "--benchmark_display_aggregates_only=true"};
+  bool memory_only = false;
+  std::vector<char*> args{argv[0]};
+  for (std::string& d : defaults) {
+    const std::string flag = d.substr(0, d.find('='));
+    bool given = false;
+    for (int a = 1; a < argc; ++a) given = given || std::strncmp(argv[a], flag.c_str(), flag.size()) == 0;
+    if (!given) args.push_back(d.data());
+  }
+  for (int a = 1; a < argc; ++a) {
+    if (std::strcmp(argv[a], "--memory") == 0) {
+      memory_only = true;
+    } else {
+      args.push_back(argv[a]);
+    }
+  }
+  fg::bench::print_memory_table();
+  if (memory_only) return 0;
+  fg::bench::print_agreement();
+  std::printf("\n");
+  std::fflush(stdout);
+
+  fg::bench::register_all();
+  int n = static_cast<int>(args.size());
+  benchmark::Initialize(&n, args.data());
+  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
+  fg::bench::RatioReporter reporter;
+  benchmark::RunSpecifiedBenchmarks(&reporter);
+  reporter.print_ratios();
+  benchmark::Shutdown();
+  return 0;
+}

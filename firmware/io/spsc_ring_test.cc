@@ -1,0 +1,45 @@
+#include "io/spsc_ring.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <thread>
+
+namespace fg::io {
+namespace {
+
+TEST(SpscRing, FifoAndFull) {
+  SpscRing<std::uint64_t> r(4);
+  std::uint64_t v = 0;
+  EXPECT_FALSE(r.pop(v));
+  for (std::uint64_t k = 0; k < 4; ++k) EXPECT_TRUE(r.push(k));
+  EXPECT_FALSE(r.push(99));
+  EXPECT_EQ(r.free_slots(), 0u);
+  for (std::uint64_t k = 0; k < 4; ++k) {
+    ASSERT_TRUE(r.pop(v));
+    EXPECT_EQ(v, k);
+  }
+  EXPECT_FALSE(r.pop(v));
+  EXPECT_EQ(r.free_slots(), 4u);
+}
+
+TEST(SpscRing, TwoThreadsSeeEveryItemInOrder) {
+  SpscRing<std::uint64_t> r(256);
+  constexpr std::uint64_t kN = 2'000'000;
+  std::thread consumer([&] {
+    std::uint64_t expect = 0, v = 0;
+    while (expect < kN) {
+      if (r.pop(v)) {
+        ASSERT_EQ(v, expect);
+        ++expect;
+      }
+    }
+  });
+  for (std::uint64_t k = 0; k < kN;) {
+    if (r.push(k)) ++k;
+  }
+  consumer.join();
+}
+
+}  // namespace
+}  // namespace fg::io

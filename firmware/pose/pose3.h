@@ -1,0 +1,29 @@
+// The pose every mapping stage consumes: base_link in a REP-105 frame, with its covariance.
+#pragma once
+
+#include <Eigen/Core>
+
+#include "core/clock.h"
+
+namespace fg::pose {
+
+/// base_link in a parent frame (odom or map): position in metres, ENU (x east, y north, z up),
+/// attitude as roll, pitch, yaw in radians (yaw counter-clockwise from east, REP-103).
+struct Pose3 {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  double roll_rad = 0.0;
+  double pitch_rad = 0.0;
+  double yaw_rad = 1.5707963267948966;  ///< facing north
+};
+
+/// Covariance of (x, y, z, roll, pitch, yaw), SI units.
+using PoseCovariance = Eigen::Matrix<double, 6, 6>;
+
+struct PoseEstimate {
+  Pose3 pose;
+  PoseCovariance covariance = PoseCovariance::Zero();
+  bool valid = false;        ///< speed and heading fresh: mapping may use it
+  core::TimeUs stamp_us = 0;
+};
+
+}  // namespace fg::pose

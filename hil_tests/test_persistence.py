@@ -1,0 +1,75 @@
+"""The global processed-area map survives restarts and power cuts, and a bad file never stops
+the ECU: the real daemon, its state directory, and the simulator on the bus."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import pytest
+from test_foundation import ECU, TIME_SCALE, claimed, decoded, latest_status, settle
+
+from conftest import Daemon, Recorder
+from fieldgrid import j1939
+from fieldgrid.geometry import Straight, all_on
+from fieldgrid.sim import Simulator
+
+
+def first_status(rec: Recorder, d: Daemon) -> dict[str, float]:
+    return decoded(rec.wait_for(j1939.PGN_FG_PROCESSED_AREA_STATUS, ECU, since=d.started_at,
+                                timeout=3))
+
+
+def test_processed_area_survives_a_restart(
+        recorder: Recorder, start_daemon: Callable[..., Daemon],
+        open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:
+    state = tmp_path / "field-state"
+    d = start_daemon(state_dir=state)
+    claimed(d)
+    sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
+    sim.claim_addresses()
+    sim.stand(1.0)
+    sim.drive([Straight(50.0, all_on(8))])
+    before = settle(sim, recorder)["ProcessedArea"]
+    assert before == pytest.approx(600, rel=0.02)
+    assert d.stop() == 0
+    again = start_daemon(state_dir=state)
+    again.wait_for_line(r"snapshot loaded")
+    claimed(again)
+    assert first_status(recorder, again)["ProcessedArea"] == before
+
+
+def test_power_cut_loses_at_most_one_second_of_coverage(
+        recorder: Recorder, start_daemon: Callable[..., Daemon],
+        open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:
+    state = tmp_path / "field-state"
+    d = start_daemon(state_dir=state)
+    claimed(d)
+    sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)  # real 4 m/s
+    sim.claim_addresses()
+    sim.stand(0.5)
+    sim.drive([Straight(20.0, all_on(8))])  # 5 s
+    d.kill()  # mid-field: the tractor is still moving in the truth below
+    truth_m2 = 12.0 * sim.distance_m
+    again = start_daemon(state_dir=state)
+    claimed(again)
+    restored = first_status(recorder, again)["ProcessedArea"]
+    assert restored <= truth_m2 + 12.0  # never more than was driven (+ one cell row of edges)
+    assert restored >= truth_m2 - 12.0 * 4.0 * 1.0  # at most 1 s of driving at 4 m/s lost
+
+
+def test_corrupt_map_file_is_set_aside_and_the_ecu_starts_empty(
+        recorder: Recorder, start_daemon: Callable[..., Daemon], tmp_path: Path) -> None:
+    state = tmp_path / "field-state"
+    state.mkdir()
+    (state / "coverage.snap").write_bytes(b"FGCS" + bytes(range(256)) * 40)
+    d = start_daemon(state_dir=state)
+    d.wait_for_line(r"snapshot REJECTED \(set aside\)")
+    claimed(d)
+    assert first_status(recorder, d)["ProcessedArea"] == 0
+    diag = decoded(recorder.wait_for(j1939.PGN_FG_DIAGNOSTICS, ECU, since=time.time(), timeout=2))
+    assert diag["StorageFault"] == 1
+    assert list(state.glob("coverage.snap.rejected-*")), list(state.iterdir())
+    latest_status(recorder, since=time.time())  # still publishing
