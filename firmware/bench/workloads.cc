@@ -18,10 +18,12 @@ void add_log_odds(LogOddsWorkload& w, std::int64_t i, std::int64_t j, double p) 
                      static_cast<float>(q) / 256.0f});
 }
 
-LogOddsWorkload make(int layer) {
+/// `distinct`: the producer knows each cell comes once (a camera footprint does; overlapping
+/// LiDAR splats do not, and the worst-case bound is measured without the promise).
+LogOddsWorkload make(int layer, bool distinct = false) {
   LogOddsWorkload w;
   w.patch = std::make_unique<grid::IsmPatch>();
-  w.patch->reset(static_cast<std::uint8_t>(layer));
+  w.patch->reset(static_cast<std::uint8_t>(layer), distinct);
   return w;
 }
 
@@ -67,7 +69,7 @@ LogOddsWorkload lidar_workload(int layer, bool hit) {
 }
 
 LogOddsWorkload camera_workload(int layer, bool invert) {
-  LogOddsWorkload w = make(layer);
+  LogOddsWorkload w = make(layer, /*distinct=*/true);
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> prob(0.1, 0.9);
   // Rows 2 m .. ahead of the centre, half width growing from 8 m with distance, clipped to the
@@ -105,7 +107,7 @@ EvidenceWorkload evidence_workload(int layer, std::int32_t side, std::uint32_t s
     for (std::int64_t i = -side / 2; i < side / 2; ++i) {
       if (w.patches.empty() || w.patches.back()->size() == grid::IsmPatch::kMaxCells) {
         w.patches.push_back(std::make_unique<grid::IsmPatch>());
-        w.patches.back()->reset(static_cast<std::uint8_t>(layer));
+        w.patches.back()->reset(static_cast<std::uint8_t>(layer), /*distinct=*/true);
       }
       const double o = mass(rng);
       const double f = std::min(mass(rng), 0.9 - o);

@@ -23,10 +23,13 @@ class IsmPatch {
     std::uint16_t b;  ///< evidence layer: m(F)
   };
 
-  /// Empties the patch and targets layer `layer`. Constant time.
-  void reset(std::uint8_t layer) {
+  /// Empties the patch and targets layer `layer`. `distinct_cells` is the producer's promise
+  /// that no cell is added twice (a camera footprint from a per-cell table, a dense region):
+  /// fuse() then skips its duplicate check and makes one pass instead of two. Constant time.
+  void reset(std::uint8_t layer, bool distinct_cells = false) {
     layer_ = layer;
     size_ = 0;
+    distinct_ = distinct_cells;
   }
   /// Adds an ISM probability for a log-odds layer. Constant time; false (and counted) when full.
   bool add(std::int64_t i, std::int64_t j, ProbU8 p) { return push(i, j, p, 0); }
@@ -34,6 +37,7 @@ class IsmPatch {
   bool add(std::int64_t i, std::int64_t j, const Mass& m) { return push(i, j, m.o, m.f); }
 
   std::uint8_t layer() const { return layer_; }
+  bool distinct_cells() const { return distinct_; }
   std::uint32_t size() const { return size_; }
   const Entry& operator[](std::uint32_t k) const { return entries_[k]; }
   std::uint32_t overflows() const { return overflows_.value(); }
@@ -49,6 +53,7 @@ class IsmPatch {
   }
 
   std::uint8_t layer_ = 0;
+  bool distinct_ = false;
   std::uint32_t size_ = 0;
   core::Counter overflows_;
   std::array<Entry, kMaxCells> entries_;

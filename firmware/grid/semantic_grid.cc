@@ -233,6 +233,31 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
   const auto u = static_cast<std::size_t>(layer);
   const bool log_odds = spec_.layers[u].kind == LayerKind::kLogOdds;
   const std::uint32_t n = patch.size();
+  const Thresholds& t = thresholds_[u];
+  auto apply = [&](const IsmPatch::Entry& e) {
+    ++r.applied;
+    if (log_odds) {
+      const std::int16_t l = logodds_[u][slot(e.i, e.j)];
+      write_log_odds(layer, e.i, e.j,
+                     fuse_log_odds(l, table_[static_cast<ProbU8>(e.a)], t.clamp_lo, t.clamp_hi));
+    } else {
+      EvidenceCell c = evidence_[u][slot(e.i, e.j)];
+      combine_into(c, Mass{e.a, e.b});
+      write_evidence(layer, e.i, e.j, c);
+    }
+  };
+  if (patch.distinct_cells()) {  // the producer promised one entry per cell: one pass
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const IsmPatch::Entry& e = patch[k];
+      if (contains(e.i, e.j)) {
+        apply(e);
+      } else {
+        ++r.outside;
+      }
+    }
+    if (r.outside != 0) fuse_outside_.inc(r.outside);
+    return r;
+  }
   // Pass 1: per cell, the most informative entry (ties: the larger value), order-independent.
   auto informativeness = [log_odds](const IsmPatch::Entry& e) -> std::uint32_t {
     if (log_odds) return e.a >= kProbUnknown ? e.a - kProbUnknown : kProbUnknown - e.a;
@@ -255,23 +280,13 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
     if (ie > ib || (ie == ib && (e.a > b.a || (e.a == b.a && e.b > b.b)))) best = k + 1;
   }
   // Pass 2: apply each cell's chosen entry once and clear the scratch.
-  const Thresholds& t = thresholds_[u];
   for (std::uint32_t k = 0; k < n; ++k) {
     const IsmPatch::Entry& e = patch[k];
     if (!contains(e.i, e.j)) continue;
     std::uint32_t& best = pending_[slot(e.i, e.j)];
     if (best != k + 1) continue;
     best = 0;
-    ++r.applied;
-    if (log_odds) {
-      const std::int16_t l = logodds_[u][slot(e.i, e.j)];
-      write_log_odds(layer, e.i, e.j,
-                     fuse_log_odds(l, table_[static_cast<ProbU8>(e.a)], t.clamp_lo, t.clamp_hi));
-    } else {
-      EvidenceCell c = evidence_[u][slot(e.i, e.j)];
-      combine_into(c, Mass{e.a, e.b});
-      write_evidence(layer, e.i, e.j, c);
-    }
+    apply(e);
   }
   if (r.outside != 0) fuse_outside_.inc(r.outside);
   return r;

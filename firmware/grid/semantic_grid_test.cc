@@ -58,6 +58,43 @@ TEST(SemanticGrid, OneMeasurementUpdatesACellOnceWithItsMostInformativeValue) {
   EXPECT_EQ(h.log_odds(0, 3, 4), g.log_odds(0, 3, 4));
 }
 
+TEST(SemanticGrid, DistinctCellPatchesTakeTheOnePassPathWithTheSameResult) {
+  std::mt19937 rng(21);
+  std::uniform_int_distribution<int> prob(1, 255);
+  auto plain = std::make_unique<IsmPatch>(), distinct = std::make_unique<IsmPatch>();
+  auto ev_plain = std::make_unique<IsmPatch>(), ev_distinct = std::make_unique<IsmPatch>();
+  plain->reset(0);
+  distinct->reset(0, true);
+  ev_plain->reset(1);
+  ev_distinct->reset(1, true);
+  for (int j = -30; j < 30; ++j) {
+    for (int i = -30; i < 30; ++i) {
+      const auto q = static_cast<ProbU8>(prob(rng));
+      plain->add(i, j, q);
+      distinct->add(i, j, q);
+      const Mass m = to_mass(q / 512.0, (255 - q) / 512.0);
+      ev_plain->add(i, j, m);
+      ev_distinct->add(i, j, m);
+    }
+  }
+  distinct->add(100, 100, 250);  // outside the window: counted either way
+  SemanticGrid a(two_layer_spec()), b(two_layer_spec());
+  a.fuse(*plain);
+  a.fuse(*ev_plain);
+  const FuseResult r = b.fuse(*distinct);
+  b.fuse(*ev_distinct);
+  EXPECT_EQ(r.applied, 3600u);
+  EXPECT_EQ(r.outside, 1u);
+  for (int j = -30; j < 30; ++j) {
+    for (int i = -30; i < 30; ++i) {
+      ASSERT_EQ(a.log_odds(0, i, j), b.log_odds(0, i, j));
+      ASSERT_EQ(a.evidence(1, i, j).m.o, b.evidence(1, i, j).m.o);
+      ASSERT_EQ(a.evidence(1, i, j).k, b.evidence(1, i, j).k);
+    }
+  }
+  EXPECT_EQ(a.occupied_cells(0), b.occupied_cells(0));
+}
+
 TEST(SemanticGrid, BayesUpdatesCommuteAcrossPatches) {
   // Wide clamps so no cell saturates: integer log-odds addition then commutes exactly.
   std::mt19937 rng(11);
