@@ -26,7 +26,9 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       pose_(config.pose), local_(config.grid), coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
-                       grid::to_log_odds(config.implement.processed_probability)),
+                       grid::to_log_odds(config.implement.processed_probability),
+                       grid::to_log_odds(
+                           config.grid.layers[static_cast<std::size_t>(processed_layer_)].occupied_p)),
       footprint_(config.implement, processed_layer_) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();

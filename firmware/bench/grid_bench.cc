@@ -287,12 +287,13 @@ void scroll_fieldgrid(benchmark::State& st, std::int32_t side, std::int64_t rows
   SemanticGrid g(bench_spec(side));
   std::unique_ptr<grid::CoverageMap> map;
   std::unique_ptr<grid::CoveragePrior> prior;
-  if (with_prior) {  // the production shape: the processed layer's prior is the global map
+  if (with_prior) {  // the production shape: the processed layer is linked to the global map
     map = std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{});
     for (std::int64_t j = -400; j < 400; ++j) {
       for (std::int64_t i = 2000; i < 2048; ++i) map->add_pass(i, j + 2048);
     }
-    prior = std::make_unique<grid::CoveragePrior>(*map, g.lattice(), grid::to_log_odds(0.9));
+    prior = std::make_unique<grid::CoveragePrior>(*map, g.lattice(), grid::to_log_odds(0.9),
+                                                  grid::to_log_odds(0.65));
     g.set_prior(1, prior.get());
     g.reinitialize();
   }

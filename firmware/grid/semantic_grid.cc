@@ -97,6 +97,7 @@ SemanticGrid::SemanticGrid(const GridSpec& spec)
   pending_.reset(new std::uint32_t[cells]());
   i0_ = -side_ / 2;
   j0_ = -side_ / 2;
+  initialized_ = true;  // all cells unknown: valid, and folding them would change nothing
 }
 
 int SemanticGrid::layer_index(const std::string& name) const {
@@ -106,7 +107,7 @@ int SemanticGrid::layer_index(const std::string& name) const {
   return -1;
 }
 
-void SemanticGrid::set_prior(int layer, const PriorSource* prior) {
+void SemanticGrid::set_prior(int layer, PriorSource* prior) {
   priors_[static_cast<std::size_t>(layer)] = prior;
 }
 
@@ -175,7 +176,15 @@ void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j, con
   tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
 }
 
-void SemanticGrid::enter_cell(std::int64_t i, std::int64_t j) {
+void SemanticGrid::fold_cell(std::int64_t i, std::int64_t j) {
+  for (int l = 0; l < spec_.layer_count; ++l) {
+    const auto u = static_cast<std::size_t>(l);
+    if (priors_[u] != nullptr) priors_[u]->fold(i, j, logodds_[u][slot(i, j)]);
+  }
+}
+
+void SemanticGrid::enter_cell(std::int64_t i, std::int64_t j, std::int64_t li, std::int64_t lj) {
+  if (initialized_) fold_cell(li, lj);
   for (int l = 0; l < spec_.layer_count; ++l) {
     const auto u = static_cast<std::size_t>(l);
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
@@ -188,9 +197,16 @@ void SemanticGrid::enter_cell(std::int64_t i, std::int64_t j) {
 }
 
 void SemanticGrid::reinitialize() {
-  for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
-    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, j);
+  if (initialized_) {  // hand the whole window over before it is rewritten
+    for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
+      for (std::int64_t i = i0_; i < i0_ + side_; ++i) fold_cell(i, j);
+    }
   }
+  initialized_ = false;  // the slots now hold nothing worth folding
+  for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
+    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, j, i, j);
+  }
+  initialized_ = true;
 }
 
 std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
@@ -201,27 +217,36 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   const std::int64_t di = new_i0 - i0_;
   const std::int64_t dj = new_j0 - j0_;
   if (di == 0 && dj == 0) return 0;
-  std::int64_t entered = 0;
   if (di >= side_ || -di >= side_ || dj >= side_ || -dj >= side_) {
+    if (initialized_) {
+      for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
+        for (std::int64_t i = i0_; i < i0_ + side_; ++i) fold_cell(i, j);
+      }
+    }
     i0_ = new_i0;
     j0_ = new_j0;
+    initialized_ = false;
     reinitialize();
     return static_cast<std::int64_t>(side_) * side_;
   }
   // Columns entering on the side we move towards (all rows of the old window), then rows
-  // entering (all columns of the new window): each new cell is written exactly once.
+  // entering (all columns of the new window). The cell leaving a slot is the entering one
+  // shifted by a window side; each real leaver is folded exactly once.
+  std::int64_t entered = 0;
   const std::int64_t col0 = di > 0 ? i0_ + side_ : new_i0;
   const std::int64_t ncols = di > 0 ? di : -di;
+  const std::int64_t col_shift = di > 0 ? -side_ : side_;
   i0_ = new_i0;
   for (std::int64_t c = col0; c < col0 + ncols; ++c) {
-    for (std::int64_t j = j0_; j < j0_ + side_; ++j) enter_cell(c, j);
+    for (std::int64_t j = j0_; j < j0_ + side_; ++j) enter_cell(c, j, c + col_shift, j);
   }
   entered += ncols * side_;
   const std::int64_t row0 = dj > 0 ? j0_ + side_ : new_j0;
   const std::int64_t nrows = dj > 0 ? dj : -dj;
+  const std::int64_t row_shift = dj > 0 ? -side_ : side_;
   j0_ = new_j0;
   for (std::int64_t r = row0; r < row0 + nrows; ++r) {
-    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, r);
+    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, r, i, r + row_shift);
   }
   entered += nrows * side_;
   return entered;

@@ -60,13 +60,16 @@ std::size_t grid_bytes(const GridSpec& spec);
 /// range otherwise. Start-up only (allocates the message).
 bool validate(const GridSpec& spec, std::string& error);
 
-/// Supplies the value a cell takes when it enters the window (a prior map, the global
-/// processed-area map). Called once per entering cell of the layer it is attached to.
+/// Links a log-odds layer to a map beyond the window (a prior raster, the global
+/// processed-area map): supplies the value a cell takes when it enters the window, and is
+/// handed each cell's value when it leaves, before its slot is reused.
 class PriorSource {
  public:
   virtual ~PriorSource() = default;
   /// Log-odds prior of world cell (i, j) of the grid's lattice. Must be constant time.
   virtual std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const = 0;
+  /// World cell (i, j) leaves the window holding `log_odds`. Must be constant time.
+  virtual void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) = 0;
 };
 
 struct FuseResult {
@@ -92,14 +95,15 @@ class SemanticGrid {
   int layer_index(const std::string& name) const;
 
   /// Attaches a prior to a log-odds layer (nullptr = unknown). Start-up use.
-  void set_prior(int layer, const PriorSource* prior);
+  void set_prior(int layer, PriorSource* prior);
   /// Sets every window cell of every layer to its prior (after priors were attached or their
   /// source was restored). Cost: O(window x layers).
   void reinitialize();
 
-  /// Moves the window so that (x, y) is at its centre. Entering cells of every layer are set
-  /// to their prior; area counts and tile flags follow. Cost: O(cells entering x layers) (a jump
-  /// rewrites the window once). Returns the number of cells that entered.
+  /// Moves the window so that (x, y) is at its centre. Leaving cells are first folded into
+  /// their layer's PriorSource, then entering cells of every layer are set to their prior;
+  /// area counts and tile flags follow. Cost: O(cells entering x layers) (a jump rewrites the
+  /// window once). Returns the number of cells that entered.
   std::int64_t recenter(double x_m, double y_m);
 
   /// Fuses one ISM patch into its layer: each cell once, with the patch's most informative
@@ -153,7 +157,9 @@ class SemanticGrid {
   /// Writes a new log-odds value, keeping area counts and tile flags. Constant time.
   void write_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t value);
   void write_evidence(int layer, std::int64_t i, std::int64_t j, const EvidenceCell& value);
-  void enter_cell(std::int64_t i, std::int64_t j);
+  /// Cell (i, j) enters in the slot that (li, lj) leaves: folds the leaver, writes the prior.
+  void enter_cell(std::int64_t i, std::int64_t j, std::int64_t li, std::int64_t lj);
+  void fold_cell(std::int64_t i, std::int64_t j);
 
   GridSpec spec_;
   Lattice lattice_;
@@ -173,7 +179,8 @@ class SemanticGrid {
   std::array<std::unique_ptr<std::int16_t[]>, kMaxLayers> logodds_{};
   std::array<std::unique_ptr<EvidenceCell[]>, kMaxLayers> evidence_{};
   std::array<std::unique_ptr<std::uint8_t[]>, kMaxLayers> tile_dirty_{};
-  std::array<const PriorSource*, kMaxLayers> priors_{};
+  std::array<PriorSource*, kMaxLayers> priors_{};
+  bool initialized_ = false;  ///< the window holds real cells (nothing to fold before that)
   std::array<std::int64_t, kMaxLayers> occupied_{};
   std::unique_ptr<std::uint32_t[]> pending_;  ///< per cell: best patch entry + 1, 0 = none
   core::Counter fuse_outside_;

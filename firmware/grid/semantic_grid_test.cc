@@ -199,11 +199,36 @@ class FixedPrior final : public PriorSource {
   std::int16_t prior_log_odds(std::int64_t i, std::int64_t) const override {
     return i >= 40 ? std::int16_t{2000} : std::int16_t{0};
   }
+  void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) override {
+    if (log_odds != 0) folded[{i, j}] = log_odds;
+    ++calls;
+  }
+  std::map<std::pair<std::int64_t, std::int64_t>, std::int16_t> folded;
+  std::int64_t calls = 0;
 };
+
+TEST(SemanticGrid, LeavingCellsAreFoldedOnceBeforeTheirSlotIsReused) {
+  SemanticGrid g(two_layer_spec(64));
+  FixedPrior prior;
+  g.set_prior(0, &prior);
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  patch->add(-30, 5, 250);   // leaves when the window moves 3 cells east
+  patch->add(-20, -30, 230); // leaves when it moves 3 cells north
+  patch->add(0, 0, 240);     // stays
+  g.fuse(*patch);
+  g.recenter(1.6, 1.6);      // 3 cells east and north (0.5 m cells)
+  EXPECT_EQ(prior.calls, 3 * 64 + 3 * 64);
+  ASSERT_EQ(prior.folded.size(), 2u);
+  EXPECT_EQ(prior.folded.at({-30, 5}), to_log_odds(0.97));  // clamped
+  EXPECT_EQ(prior.folded.at({-20, -30}), LogOddsTable()[230]);
+  g.recenter(5000.0, 0.0);   // a jump hands over the whole window
+  EXPECT_EQ(prior.folded.count({0, 0}), 1u);
+}
 
 TEST(SemanticGrid, EnteringCellsTakeTheirPrior) {
   SemanticGrid g(two_layer_spec(64));
-  const FixedPrior prior;
+  FixedPrior prior;
   g.set_prior(0, &prior);
   g.recenter(10.0, 0.0);  // window i in [-12, 52): columns 32..51 entered
   EXPECT_EQ(g.log_odds(0, 45, 0), 2000);

@@ -1,0 +1,344 @@
+#include "ism/lidar_downward.h"
+
+#include <cmath>
+
+#include "grid/evidence.h"
+#include "grid/log_odds.h"
+
+namespace fg::ism {
+
+Eigen::Vector3d eq3_point(const BeamArgs& a) {
+  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
+  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
+  const double cx = std::cos(a.xi_rad), sx = std::sin(a.xi_rad);
+  return Eigen::Vector3d(cp * cg, cx * sg + cg * sp * sx, sx * sg - cg * sp * cx) * a.s_m;
+}
+
+Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamArgs& a) {
+  const double s = a.s_m;
+  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
+  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
+  const double cx = std::cos(a.xi_rad), sx = std::sin(a.xi_rad);
+  Eigen::Matrix<double, 3, 4> j;
+  // columns: d/dS, d/dphi, d/dgamma, d/dxi (the rows of the paper's J^T)
+  j << cp * cg, -s * sp * cg, -s * cp * sg, 0.0,
+      cx * sg + cg * sp * sx, s * cg * cp * sx, s * cx * cg - s * sg * sp * sx,
+      -s * sx * sg + s * cg * sp * cx,
+      sx * sg - cg * sp * cx, -s * cg * cp * cx, s * sx * cg + s * sg * sp * cx,
+      s * cx * sg + s * cg * sp * sx;
+  return j;
+}
+
+namespace {
+
+Eigen::Matrix3d eq5_angular(const BeamArgs& a, const LidarNoise& n) {
+  const Eigen::Matrix<double, 3, 4> j = eq4_jacobian(a);
+  const Eigen::Vector4d d(n.sigma_s_m * n.sigma_s_m, n.sigma_phi_rad * n.sigma_phi_rad,
+                          n.sigma_gamma_rad * n.sigma_gamma_rad, n.sigma_xi_rad * n.sigma_xi_rad);
+  return j * d.asDiagonal() * j.transpose();
+}
+
+Eigen::Matrix2d eq6_angular(const BeamArgs& a, const LidarNoise& n) {
+  const Eigen::Matrix<double, 2, 3> j = eq6_jacobian(a);
+  const Eigen::Vector3d d(n.sigma_s_m * n.sigma_s_m, n.sigma_phi_rad * n.sigma_phi_rad,
+                          n.sigma_gamma_rad * n.sigma_gamma_rad);
+  return j * d.asDiagonal() * j.transpose();
+}
+
+bool finite_nonneg(double v) { return std::isfinite(v) && v >= 0.0; }
+
+}  // namespace
+
+Eigen::Matrix3d eq5_covariance(const BeamArgs& a, const LidarNoise& n) {
+  Eigen::Matrix3d s = eq5_angular(a, n);
+  s(0, 0) += n.sigma_x_m * n.sigma_x_m;
+  s(1, 1) += n.sigma_y_m * n.sigma_y_m;
+  s(2, 2) += n.sigma_z_m * n.sigma_z_m;
+  return s;
+}
+
+Eigen::Vector3d eq6_point(const BeamArgs& a) {
+  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
+  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
+  return Eigen::Vector3d(cp * cg, sg, -cg * sp) * a.s_m;
+}
+
+Eigen::Matrix<double, 2, 3> eq6_jacobian(const BeamArgs& a) {
+  const double s = a.s_m;
+  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
+  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
+  Eigen::Matrix<double, 2, 3> j;
+  j << cp * cg, -s * sp * cg, -s * cp * sg,
+      sg, 0.0, s * cg;
+  return j;
+}
+
+Eigen::Matrix2d eq6_covariance(const BeamArgs& a, const LidarNoise& n) {
+  Eigen::Matrix2d s = eq6_angular(a, n);
+  s(0, 0) += n.sigma_x_m * n.sigma_x_m;
+  s(1, 1) += n.sigma_y_m * n.sigma_y_m;
+  return s;
+}
+
+namespace {
+Eigen::Matrix3d rx(double r) {
+  const double c = std::cos(r), s = std::sin(r);
+  Eigen::Matrix3d m;
+  m << 1, 0, 0, 0, c, -s, 0, s, c;
+  return m;
+}
+Eigen::Matrix3d ry(double p) {
+  const double c = std::cos(p), s = std::sin(p);
+  Eigen::Matrix3d m;
+  m << c, 0, s, 0, 1, 0, -s, 0, c;
+  return m;
+}
+Eigen::Matrix3d rz(double y) {
+  const double c = std::cos(y), s = std::sin(y);
+  Eigen::Matrix3d m;
+  m << c, -s, 0, s, c, 0, 0, 0, 1;
+  return m;
+}
+}  // namespace
+
+Eigen::Matrix3d rotation_rpy(double roll_rad, double pitch_rad, double yaw_rad) {
+  return rz(yaw_rad) * ry(pitch_rad) * rx(roll_rad);
+}
+
+Eigen::Matrix<double, 3, 6> pose_jacobian(const pose::Pose3& pose, const Eigen::Vector3d& p) {
+  const double cr = std::cos(pose.roll_rad), sr = std::sin(pose.roll_rad);
+  const double cp = std::cos(pose.pitch_rad), sp = std::sin(pose.pitch_rad);
+  const double cy = std::cos(pose.yaw_rad), sy = std::sin(pose.yaw_rad);
+  const Eigen::Matrix3d x = rx(pose.roll_rad), y = ry(pose.pitch_rad), z = rz(pose.yaw_rad);
+  Eigen::Matrix3d dx, dy, dz;
+  dx << 0, 0, 0, 0, -sr, -cr, 0, cr, -sr;
+  dy << -sp, 0, cp, 0, 0, 0, -cp, 0, -sp;
+  dz << -sy, -cy, 0, cy, -sy, 0, 0, 0, 0;
+  Eigen::Matrix<double, 3, 6> j;
+  j.leftCols<3>().setIdentity();
+  j.col(3) = z * y * dx * p;
+  j.col(4) = z * dy * x * p;
+  j.col(5) = dz * y * x * p;
+  return j;
+}
+
+PaperMount paper_mount(const MountPose& m) {
+  // R = Rz(psi) Rx(xi) Ry(phi): row 2 = (-cxi sphi, sxi, cxi cphi), col 1 = (-spsi cxi, cpsi cxi, sxi).
+  const Eigen::Matrix3d r = rotation_rpy(m.roll_rad, m.pitch_rad, m.yaw_rad);
+  PaperMount p;
+  const double s = r(2, 1) > 1.0 ? 1.0 : (r(2, 1) < -1.0 ? -1.0 : r(2, 1));
+  p.xi_rad = std::asin(s);
+  p.phi_rad = std::atan2(-r(2, 0), r(2, 2));
+  p.psi_rad = std::atan2(-r(0, 1), r(1, 1));
+  return p;
+}
+
+// ---- DownwardLidarIsm -----------------------------------------------------------------------
+
+bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
+  const LidarGeometry& g = c.geometry;
+  const LidarNoise& n = g.noise;
+  if (g.beam_count == 0 || g.beam_count > kMaxLidarBeams) {
+    error = "lidar: beam_count " + std::to_string(g.beam_count) + " not in 1.." +
+            std::to_string(kMaxLidarBeams);
+    return false;
+  }
+  if (!std::isfinite(g.start_angle_rad) || !std::isfinite(g.angle_increment_rad)) {
+    error = "lidar: start_angle / angle_increment must be finite";
+    return false;
+  }
+  if (!finite_nonneg(g.min_range_m) || !(g.max_range_m > g.min_range_m) || g.max_range_m > 65.535) {
+    error = "lidar: need 0 <= min_range_m < max_range_m <= 65.535";
+    return false;
+  }
+  for (double s : {n.sigma_s_m, n.sigma_phi_rad, n.sigma_gamma_rad, n.sigma_xi_rad, n.sigma_x_m,
+                   n.sigma_y_m, n.sigma_z_m}) {
+    if (!finite_nonneg(s)) {
+      error = "lidar: noise sigmas must be finite and >= 0";
+      return false;
+    }
+  }
+  if (c.classes.count < 0 || c.classes.count > kMaxLidarClasses) {
+    error = "lidar: classes: at most " + std::to_string(kMaxLidarClasses) + " entries";
+    return false;
+  }
+  for (int k = 0; k < c.classes.count; ++k) {
+    const LidarClass& e = c.classes.entries[static_cast<std::size_t>(k)];
+    if (e.class_id == kNoClass || e.layer < 0 || e.layer >= grid::kMaxLayers ||
+        !(e.probability > 0.5 && e.probability < 1.0)) {
+      error = "lidar: classes[" + std::to_string(k) +
+              "]: need class_id != 0, layer in 0..7, probability in (0.5, 1)";
+      return false;
+    }
+    for (int m = 0; m < k; ++m) {
+      if (c.classes.entries[static_cast<std::size_t>(m)].class_id == e.class_id) {
+        error = "lidar: classes[" + std::to_string(k) + "]: duplicate class_id";
+        return false;
+      }
+    }
+  }
+  if (c.height.enabled &&
+      (!(c.height.crop_min_m < c.height.obstacle_min_m) || c.height.ground_class == kNoClass ||
+       c.height.crop_class == kNoClass || c.height.obstacle_class == kNoClass)) {
+    error = "lidar: height: need crop_min_m < obstacle_min_m and non-zero classes";
+    return false;
+  }
+  if (!(c.truncation_sigma > 0.0 && c.truncation_sigma <= 6.0)) {
+    error = "lidar: truncation_sigma not in (0, 6]";
+    return false;
+  }
+  const std::uint32_t per_beam = c.model == ErrorModel::kNone ? 1u : c.max_cells_per_splat;
+  if (per_beam == 0 || static_cast<std::uint64_t>(per_beam) * g.beam_count > grid::IsmPatch::kMaxCells) {
+    error = "lidar: beam_count x max_cells_per_splat = " +
+            std::to_string(static_cast<std::uint64_t>(per_beam) * g.beam_count) +
+            " not in 1.." + std::to_string(grid::IsmPatch::kMaxCells) + " (patch capacity)";
+    return false;
+  }
+  return true;
+}
+
+DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
+    : config_(config),
+      mount_(paper_mount(config.geometry.mount)),
+      rz_mount_(rz(mount_.psi_rad)),
+      t_mount_(config.geometry.mount.x_m, config.geometry.mount.y_m, config.geometry.mount.z_m) {
+  layer_of_class_.fill(-1);
+  p_of_class_.fill(0.5);
+  for (int k = 0; k < config_.classes.count; ++k) {
+    const LidarClass& e = config_.classes.entries[static_cast<std::size_t>(k)];
+    layer_of_class_[e.class_id] = e.layer;
+    p_of_class_[e.class_id] = e.probability;
+    bool seen = false;
+    for (int m = 0; m < layer_count_; ++m) seen = seen || layers_[static_cast<std::size_t>(m)] == e.layer;
+    if (!seen) layers_[static_cast<std::size_t>(layer_count_++)] = e.layer;
+  }
+}
+
+PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
+                                         const pose::PoseEstimate& pose) const {
+  const LidarGeometry& g = config_.geometry;
+  const BeamArgs a{range_m, mount_.phi_rad,
+                   g.start_angle_rad + static_cast<double>(beam) * g.angle_increment_rad,
+                   mount_.xi_rad};
+  const Eigen::Vector3d p_base = rz_mount_ * eq3_point(a) + t_mount_;
+  const pose::Pose3& b = pose.pose;
+  const Eigen::Matrix3d r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
+  PointEstimate e;
+  e.p_odom = r * p_base + b.position;
+  if (config_.model == ErrorModel::kNone) return e;
+  const LidarNoise& n = g.noise;
+  Eigen::Matrix3d s_base = Eigen::Matrix3d::Zero();
+  if (config_.model == ErrorModel::kFull) {
+    s_base = eq5_angular(a, n);
+    s_base(2, 2) += n.sigma_z_m * n.sigma_z_m;
+  } else {
+    s_base.topLeftCorner<2, 2>() = eq6_angular(a, n);
+  }
+  s_base = rz_mount_ * s_base * rz_mount_.transpose();
+  s_base(0, 0) += n.sigma_x_m * n.sigma_x_m;
+  s_base(1, 1) += n.sigma_y_m * n.sigma_y_m;
+  e.cov_odom = r * s_base * r.transpose();
+  if (config_.add_pose_covariance) {
+    const Eigen::Matrix<double, 3, 6> jp = pose_jacobian(b, p_base);
+    e.cov_odom += jp * pose.covariance * jp.transpose();
+  }
+  e.cov_xy = e.cov_odom.topLeftCorner<2, 2>();
+  return e;
+}
+
+std::uint8_t DownwardLidarIsm::classify(const LidarBeam& beam, const Eigen::Vector3d& p) const {
+  if (beam.class_id != kNoClass) return beam.class_id;
+  const HeightClassifier& h = config_.height;
+  if (!h.enabled) return kNoClass;
+  const double above = p.z() - h.ground_z_m;
+  if (above < h.crop_min_m) return h.ground_class;
+  if (above < h.obstacle_min_m) return h.crop_class;
+  return h.obstacle_class;
+}
+
+std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEstimate& pose,
+                                       const grid::SemanticGrid& grid, const PatchSet& patches) {
+  if (!pose.valid) {
+    counters_.pose_invalid.inc();
+    return 0;
+  }
+  counters_.scans.inc();
+  const LidarGeometry& g = config_.geometry;
+  const std::uint32_t n = scan.beam_count < kMaxLidarBeams ? scan.beam_count : kMaxLidarBeams;
+  std::uint32_t written = 0;
+  std::uint32_t outside = 0, full = 0;
+
+  auto write = [&](int layer, std::int64_t i, std::int64_t j, double p) {
+    grid::IsmPatch* patch = patches[static_cast<std::size_t>(layer)];
+    if (patch == nullptr) return;
+    bool ok;
+    if (grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kLogOdds) {
+      const grid::ProbU8 q = grid::to_prob_u8(p);
+      if (q == grid::kProbUnknown) return;
+      ok = patch->add(i, j, q);
+    } else {
+      const grid::Mass m = grid::to_mass(2.0 * p - 1.0, 1.0 - 2.0 * p);
+      if (m.o == 0 && m.f == 0) return;
+      ok = patch->add(i, j, m);
+    }
+    if (ok) {
+      ++written;
+    } else {
+      ++full;
+    }
+  };
+
+  for (std::uint32_t k = 0; k < n; ++k) {
+    const LidarBeam& beam = scan.beams[k];
+    const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
+    if (beam.status == BeamStatus::kMissing || index >= g.beam_count) {
+      counters_.beams_missing.inc();
+      continue;
+    }
+    const double range = beam.range_m();
+    if (beam.status != BeamStatus::kValid || range < g.min_range_m || range > g.max_range_m) {
+      counters_.beams_no_return.inc();
+      continue;
+    }
+    const PointEstimate e = estimate(index, range, pose);
+    const std::uint8_t cls = classify(beam, e.p_odom);
+    const int layer = layer_of_class_[cls];
+    if (layer < 0 || patches[static_cast<std::size_t>(layer)] == nullptr) {
+      counters_.beams_unclassified.inc();
+      continue;
+    }
+    counters_.beams_used.inc();
+    const double pc = p_of_class_[cls];
+    const bool complement = config_.other_layers == OtherLayers::kComplement;
+    auto visit = [&](std::int64_t i, std::int64_t j, double w) {
+      if (!grid.contains(i, j)) {
+        ++outside;
+        return;
+      }
+      const double p = 0.5 + (pc - 0.5) * w;
+      write(layer, i, j, p);
+      if (!complement) return;
+      for (int m = 0; m < layer_count_; ++m) {
+        const int other = layers_[static_cast<std::size_t>(m)];
+        if (other != layer) write(other, i, j, 1.0 - p);
+      }
+    };
+    if (config_.model == ErrorModel::kNone) {
+      const grid::Lattice& lat = grid.lattice();
+      visit(static_cast<std::int64_t>(std::floor((e.p_odom.x() - lat.origin_x_m) / lat.resolution_m)),
+            static_cast<std::int64_t>(std::floor((e.p_odom.y() - lat.origin_y_m) / lat.resolution_m)),
+            1.0);
+      continue;
+    }
+    bool shrunk = false, capped = false;
+    splat_gaussian(e.p_odom.head<2>(), e.cov_xy, config_.truncation_sigma,
+                   config_.max_cells_per_splat, grid.lattice(), shrunk, capped, visit);
+    if (shrunk) counters_.splats_shrunk.inc();
+    if (capped) counters_.splats_capped.inc();
+  }
+  if (outside != 0) counters_.cells_outside.inc(outside);
+  if (full != 0) counters_.patch_full.inc(full);
+  return written;
+}
+
+}  // namespace fg::ism

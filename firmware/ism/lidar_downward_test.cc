@@ -1,0 +1,640 @@
+#include "ism/lidar_downward.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <random>
+#include <utility>
+
+namespace fg::ism {
+namespace {
+
+constexpr double kPi = 3.141592653589793;
+// Monte Carlo samples: 200 k in optimised builds; fewer under the sanitizers (unoptimised Eigen),
+// still ~6 standard errors inside the 5 % bound (relative s.e. of a variance = sqrt(2 / N)).
+#ifdef NDEBUG
+constexpr int kSamples = 200000;
+constexpr int kRandomSplats = 300;
+#else
+constexpr int kSamples = 50000;
+constexpr int kRandomSplats = 60;
+#endif
+
+BeamArgs random_args(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> s(0.2, 20.0), a(-kPi, kPi);
+  return {s(rng), a(rng), a(rng), a(rng)};
+}
+
+// ---- Jacobians against central finite differences -------------------------------------------
+
+TEST(LidarDownwardMath, Eq4JacobianMatchesFiniteDifferences) {
+  std::mt19937_64 rng(4);
+  const double h = 1e-6;
+  for (int n = 0; n < 2000; ++n) {
+    const BeamArgs a = random_args(rng);
+    const Eigen::Matrix<double, 3, 4> j = eq4_jacobian(a);
+    for (int c = 0; c < 4; ++c) {
+      BeamArgs lo = a, hi = a;
+      double* plo[] = {&lo.s_m, &lo.phi_rad, &lo.gamma_rad, &lo.xi_rad};
+      double* phi[] = {&hi.s_m, &hi.phi_rad, &hi.gamma_rad, &hi.xi_rad};
+      *plo[c] -= h;
+      *phi[c] += h;
+      const Eigen::Vector3d fd = (eq3_point(hi) - eq3_point(lo)) / (2 * h);
+      for (int r = 0; r < 3; ++r) {
+        ASSERT_NEAR(j(r, c), fd(r), 1e-7 * (1.0 + a.s_m)) << "row " << r << " col " << c;
+      }
+    }
+  }
+}
+
+TEST(LidarDownwardMath, Eq6JacobianMatchesFiniteDifferences) {
+  std::mt19937_64 rng(6);
+  const double h = 1e-6;
+  for (int n = 0; n < 2000; ++n) {
+    const BeamArgs a = random_args(rng);
+    const Eigen::Matrix<double, 2, 3> j = eq6_jacobian(a);
+    for (int c = 0; c < 3; ++c) {
+      BeamArgs lo = a, hi = a;
+      double* plo[] = {&lo.s_m, &lo.phi_rad, &lo.gamma_rad};
+      double* phi[] = {&hi.s_m, &hi.phi_rad, &hi.gamma_rad};
+      *plo[c] -= h;
+      *phi[c] += h;
+      const Eigen::Vector3d fd = (eq6_point(hi) - eq6_point(lo)) / (2 * h);
+      for (int r = 0; r < 2; ++r) ASSERT_NEAR(j(r, c), fd(r), 1e-7 * (1.0 + a.s_m));
+    }
+  }
+}
+
+TEST(LidarDownwardMath, Eq3IsRxRyRzAndEq6IsItWithoutRoll) {
+  std::mt19937_64 rng(3);
+  for (int n = 0; n < 200; ++n) {
+    BeamArgs a = random_args(rng);
+    // Rx(xi) Ry(phi) Rz(gamma) = rotation_rpy's building blocks in the order x, y, z.
+    const Eigen::Matrix3d r = rotation_rpy(a.xi_rad, 0, 0) * rotation_rpy(0, a.phi_rad, 0) *
+                              rotation_rpy(0, 0, a.gamma_rad);
+    EXPECT_LT((eq3_point(a) - r.col(0) * a.s_m).norm(), 1e-12);
+    a.xi_rad = 0.0;
+    EXPECT_LT((eq3_point(a) - eq6_point(a)).norm(), 1e-12);
+    EXPECT_LT((eq4_jacobian(a).topLeftCorner<2, 3>() - eq6_jacobian(a)).norm(), 1e-12);
+  }
+}
+
+TEST(LidarDownwardMath, PoseJacobianMatchesFiniteDifferences) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-3.0, 3.0);
+  const double h = 1e-6;
+  for (int n = 0; n < 1000; ++n) {
+    pose::Pose3 p;
+    p.position = {u(rng), u(rng), u(rng)};
+    p.roll_rad = u(rng);
+    p.pitch_rad = u(rng);
+    p.yaw_rad = u(rng);
+    const Eigen::Vector3d q(u(rng), u(rng), u(rng));
+    const Eigen::Matrix<double, 3, 6> j = pose_jacobian(p, q);
+    for (int c = 0; c < 6; ++c) {
+      pose::Pose3 lo = p, hi = p;
+      double* plo[] = {&lo.position.x(), &lo.position.y(), &lo.position.z(),
+                       &lo.roll_rad, &lo.pitch_rad, &lo.yaw_rad};
+      double* phi[] = {&hi.position.x(), &hi.position.y(), &hi.position.z(),
+                       &hi.roll_rad, &hi.pitch_rad, &hi.yaw_rad};
+      *plo[c] -= h;
+      *phi[c] += h;
+      auto f = [&q](const pose::Pose3& s) {
+        return Eigen::Vector3d(rotation_rpy(s.roll_rad, s.pitch_rad, s.yaw_rad) * q + s.position);
+      };
+      const Eigen::Vector3d fd = (f(hi) - f(lo)) / (2 * h);
+      for (int r = 0; r < 3; ++r) ASSERT_NEAR(j(r, c), fd(r), 1e-7);
+    }
+  }
+}
+
+TEST(LidarDownwardMath, PaperMountDecomposesTheUrdfRotation) {
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> u(-1.4, 1.4);
+  for (int n = 0; n < 500; ++n) {
+    const MountPose m{0, 0, 0, u(rng), u(rng), 2 * u(rng)};
+    const PaperMount p = paper_mount(m);
+    const Eigen::Matrix3d r = rotation_rpy(0, 0, p.psi_rad) * rotation_rpy(p.xi_rad, 0, 0) *
+                              rotation_rpy(0, p.phi_rad, 0);
+    EXPECT_LT((r - rotation_rpy(m.roll_rad, m.pitch_rad, m.yaw_rad)).norm(), 1e-12);
+  }
+  const PaperMount z = paper_mount({0, 0, 0, 0.0, 1.2, -0.4});
+  EXPECT_NEAR(z.phi_rad, 1.2, 1e-12);
+  EXPECT_NEAR(z.psi_rad, -0.4, 1e-12);
+  EXPECT_NEAR(z.xi_rad, 0.0, 1e-12);
+}
+
+// ---- covariance against Monte Carlo ---------------------------------------------------------
+
+template <int N>
+Eigen::Matrix<double, N, N> sample_cov(const Eigen::Matrix<double, N, 1>& sum,
+                                       const Eigen::Matrix<double, N, N>& sum_sq, int count) {
+  const Eigen::Matrix<double, N, 1> mean = sum / count;
+  return (sum_sq - count * mean * mean.transpose()) / (count - 1);
+}
+
+/// Every entry within 5 % of sqrt(S_ii S_jj) and every eigenvalue within 5 %.
+template <int N>
+void expect_cov_near(const Eigen::Matrix<double, N, N>& analytic,
+                     const Eigen::Matrix<double, N, N>& mc) {
+  for (int r = 0; r < N; ++r) {
+    for (int c = 0; c < N; ++c) {
+      const double scale = std::sqrt(analytic(r, r) * analytic(c, c));
+      EXPECT_NEAR(mc(r, c), analytic(r, c), 0.05 * scale) << "entry " << r << "," << c;
+    }
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>> ea(analytic), em(mc);
+  for (int k = 0; k < N; ++k) {
+    EXPECT_NEAR(em.eigenvalues()(k), ea.eigenvalues()(k), 0.05 * ea.eigenvalues()(k))
+        << "eigenvalue " << k;
+  }
+}
+
+LidarNoise test_noise() {
+  LidarNoise n;
+  n.sigma_s_m = 0.03;
+  n.sigma_phi_rad = 0.012;
+  n.sigma_gamma_rad = 0.02;
+  n.sigma_xi_rad = 0.015;
+  n.sigma_x_m = 0.01;
+  n.sigma_y_m = 0.02;
+  n.sigma_z_m = 0.015;
+  return n;
+}
+
+TEST(LidarDownwardMath, Eq5MatchesMonteCarlo) {
+  const LidarNoise n = test_noise();
+  for (const BeamArgs a : {BeamArgs{2.5, 1.1, 0.3, 0.05}, BeamArgs{6.0, 0.6, -0.7, -0.2}}) {
+    std::mt19937_64 rng(55);
+    std::normal_distribution<double> g(0.0, 1.0);
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d sq = Eigen::Matrix3d::Zero();
+    const int count = kSamples;
+    for (int k = 0; k < count; ++k) {
+      const BeamArgs b{a.s_m + n.sigma_s_m * g(rng), a.phi_rad + n.sigma_phi_rad * g(rng),
+                       a.gamma_rad + n.sigma_gamma_rad * g(rng), a.xi_rad + n.sigma_xi_rad * g(rng)};
+      const Eigen::Vector3d t(n.sigma_x_m * g(rng), n.sigma_y_m * g(rng), n.sigma_z_m * g(rng));
+      const Eigen::Vector3d x = eq3_point(b) + t;
+      sum += x;
+      sq += x * x.transpose();
+    }
+    expect_cov_near<3>(eq5_covariance(a, n), sample_cov<3>(sum, sq, count));
+  }
+}
+
+TEST(LidarDownwardMath, Eq6MatchesMonteCarloOfTheRollFreeModel) {
+  const LidarNoise n = test_noise();
+  const BeamArgs a{3.0, 1.0, 0.4, 0.0};
+  std::mt19937_64 rng(66);
+  std::normal_distribution<double> g(0.0, 1.0);
+  Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d sq = Eigen::Matrix2d::Zero();
+  const int count = kSamples;
+  for (int k = 0; k < count; ++k) {
+    const BeamArgs b{a.s_m + n.sigma_s_m * g(rng), a.phi_rad + n.sigma_phi_rad * g(rng),
+                     a.gamma_rad + n.sigma_gamma_rad * g(rng), 0.0};
+    const Eigen::Vector2d x =
+        eq6_point(b).head<2>() + Eigen::Vector2d(n.sigma_x_m * g(rng), n.sigma_y_m * g(rng));
+    sum += x;
+    sq += x * x.transpose();
+  }
+  expect_cov_near<2>(eq6_covariance(a, n), sample_cov<2>(sum, sq, count));
+}
+
+DownwardConfig test_config() {
+  DownwardConfig c;
+  c.geometry.beam_count = 541;
+  c.geometry.start_angle_rad = -kPi / 4;
+  c.geometry.angle_increment_rad = (kPi / 2) / 540;
+  c.geometry.mount = {1.5, 0.2, 2.0, 0.03, 1.2, 0.1};  // ahead, 2 m high, 69 deg down
+  c.geometry.noise = test_noise();
+  c.geometry.max_range_m = 10.0;
+  c.classes.count = 3;
+  c.classes.entries[0] = {1, 0, 0.8};  // ground
+  c.classes.entries[1] = {2, 1, 0.9};  // crop
+  c.classes.entries[2] = {3, 2, 0.95};  // obstacle
+  c.max_cells_per_splat = 100;
+  return c;
+}
+
+pose::PoseEstimate test_pose() {
+  pose::PoseEstimate p;
+  p.valid = true;
+  p.pose.position = {10.0, -4.0, 0.3};
+  p.pose.roll_rad = 0.02;
+  p.pose.pitch_rad = -0.03;
+  p.pose.yaw_rad = 0.7;
+  Eigen::Matrix<double, 6, 6> l = Eigen::Matrix<double, 6, 6>::Zero();
+  const double sd[6] = {0.03, 0.05, 0.02, 0.004, 0.006, 0.01};
+  for (int k = 0; k < 6; ++k) l(k, k) = sd[k];
+  l(1, 0) = 0.02;   // x-y correlated
+  l(5, 0) = 0.004;  // x-yaw correlated
+  p.covariance = l * l.transpose();
+  return p;
+}
+
+TEST(LidarDownwardIsm, FullChainMatchesMonteCarloOfBeamMountAndPoseNoise) {
+  const DownwardConfig c = test_config();
+  ASSERT_TRUE([&] { std::string e; return DownwardLidarIsm::validate(c, e); }());
+  const DownwardLidarIsm ism(c);
+  const pose::PoseEstimate pe = test_pose();
+  const std::uint32_t beam = 400;
+  const double range = 2.4;
+  const PointEstimate est = ism.estimate(beam, range, pe);
+
+  const PaperMount m = paper_mount(c.geometry.mount);
+  const LidarNoise& n = c.geometry.noise;
+  const Eigen::Matrix<double, 6, 6> chol = pe.covariance.llt().matrixL();
+  const Eigen::Matrix3d rz = rotation_rpy(0, 0, m.psi_rad);
+  const Eigen::Vector3d t(c.geometry.mount.x_m, c.geometry.mount.y_m, c.geometry.mount.z_m);
+  const double gamma = c.geometry.start_angle_rad + beam * c.geometry.angle_increment_rad;
+  std::mt19937_64 rng(77);
+  std::normal_distribution<double> g(0.0, 1.0);
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d sq = Eigen::Matrix3d::Zero();
+  const int count = kSamples;
+  for (int k = 0; k < count; ++k) {
+    const BeamArgs b{range + n.sigma_s_m * g(rng), m.phi_rad + n.sigma_phi_rad * g(rng),
+                     gamma + n.sigma_gamma_rad * g(rng), m.xi_rad + n.sigma_xi_rad * g(rng)};
+    const Eigen::Vector3d vib(n.sigma_x_m * g(rng), n.sigma_y_m * g(rng), n.sigma_z_m * g(rng));
+    const Eigen::Vector3d p_base = rz * eq3_point(b) + t + vib;
+    Eigen::Matrix<double, 6, 1> z;
+    for (int q = 0; q < 6; ++q) z(q) = g(rng);
+    const Eigen::Matrix<double, 6, 1> d = chol * z;
+    const pose::Pose3& p0 = pe.pose;
+    const Eigen::Vector3d x =
+        rotation_rpy(p0.roll_rad + d(3), p0.pitch_rad + d(4), p0.yaw_rad + d(5)) * p_base +
+        p0.position + d.head<3>();
+    sum += x;
+    sq += x * x.transpose();
+  }
+  const Eigen::Matrix3d mc = sample_cov<3>(sum, sq, count);
+  EXPECT_LT((sum / count - est.p_odom).norm(), 0.01);
+  expect_cov_near<3>(est.cov_odom, mc);
+  expect_cov_near<2>(est.cov_xy, Eigen::Matrix2d(mc.topLeftCorner<2, 2>()));
+}
+
+TEST(LidarDownwardIsm, SimplifiedModelIsEq6RotatedIntoOdom) {
+  DownwardConfig c = test_config();
+  c.geometry.mount.roll_rad = 0.0;
+  c.geometry.mount.yaw_rad = 0.0;
+  c.model = ErrorModel::kSimplified;
+  c.add_pose_covariance = false;
+  const DownwardLidarIsm ism(c);
+  pose::PoseEstimate pe = test_pose();
+  pe.pose.roll_rad = pe.pose.pitch_rad = 0.0;
+  const std::uint32_t beam = 100;
+  const PointEstimate est = ism.estimate(beam, 2.2, pe);
+  const BeamArgs a{2.2, c.geometry.mount.pitch_rad,
+                   c.geometry.start_angle_rad + beam * c.geometry.angle_increment_rad, 0.0};
+  const Eigen::Matrix2d r = rotation_rpy(0, 0, pe.pose.yaw_rad).topLeftCorner<2, 2>();
+  const Eigen::Matrix2d expected = r * eq6_covariance(a, c.geometry.noise) * r.transpose();
+  EXPECT_LT((est.cov_xy - expected).norm(), 1e-15);
+  // Same point as the full model; a smaller covariance than Eq. 5 (roll and z dropped).
+  c.model = ErrorModel::kFull;
+  const PointEstimate full = DownwardLidarIsm(c).estimate(beam, 2.2, pe);
+  EXPECT_LT((full.p_odom - est.p_odom).norm(), 1e-12);
+  EXPECT_GE(full.cov_xy.trace(), est.cov_xy.trace());
+}
+
+// ---- the splat ------------------------------------------------------------------------------
+
+struct Cells {
+  std::map<std::pair<std::int64_t, std::int64_t>, double> w;
+  std::uint32_t visits = 0;
+};
+
+Cells splat(const Eigen::Vector2d& c, const Eigen::Matrix2d& cov, double k, std::uint32_t cap,
+            const grid::Lattice& lat, bool* shrunk = nullptr, bool* capped = nullptr) {
+  Cells out;
+  bool s = false, cp = false;
+  out.visits = splat_gaussian(c, cov, k, cap, lat, s, cp,
+                              [&](std::int64_t i, std::int64_t j, double w) {
+                                EXPECT_TRUE(out.w.emplace(std::make_pair(i, j), w).second)
+                                    << "cell visited twice";
+                              });
+  if (shrunk) *shrunk = s;
+  if (capped) *capped = cp;
+  return out;
+}
+
+TEST(LidarSplat, WeightIsOneAtThePointZeroAtTheBoundaryAndMonotone) {
+  const double k2 = 9.0;
+  EXPECT_DOUBLE_EQ(splat_weight(0.0, k2), 1.0);
+  EXPECT_EQ(splat_weight(k2, k2), 0.0);
+  EXPECT_EQ(splat_weight(2 * k2, k2), 0.0);
+  EXPECT_LT(splat_weight(k2 * 0.999, k2), 1e-3);
+  for (double d2 = 0.0; d2 < k2; d2 += 0.01) EXPECT_GT(splat_weight(d2, k2), splat_weight(d2 + 0.01, k2));
+}
+
+TEST(LidarSplat, VisitsExactlyTheCellsWithinKSigma) {
+  std::mt19937_64 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), s(0.05, 0.6);
+  const grid::Lattice lat{0.1, -0.3, 0.1};
+  for (int n = 0; n < kRandomSplats; ++n) {
+    const Eigen::Vector2d c(3 * u(rng), 3 * u(rng));
+    const double sx = s(rng), sy = s(rng), rho = 0.9 * u(rng);
+    Eigen::Matrix2d cov;
+    cov << sx * sx, rho * sx * sy, rho * sx * sy, sy * sy;
+    const double k = 2.5;
+    const Cells got = splat(c, cov, k, 1u << 20, lat);
+    const Eigen::Matrix2d info = cov.inverse();
+    const auto ic = static_cast<std::int64_t>(std::floor((c.x() - lat.origin_x_m) / lat.resolution_m));
+    const auto jc = static_cast<std::int64_t>(std::floor((c.y() - lat.origin_y_m) / lat.resolution_m));
+    // Brute force over a box larger than the ellipse.
+    std::uint32_t expected = 0;
+    for (std::int64_t j = jc - 30; j <= jc + 30; ++j) {
+      for (std::int64_t i = ic - 30; i <= ic + 30; ++i) {
+        const Eigen::Vector2d d(lat.origin_x_m + (i + 0.5) * lat.resolution_m - c.x(),
+                                lat.origin_y_m + (j + 0.5) * lat.resolution_m - c.y());
+        const double d2 = d.dot(info * d);
+        const auto it = got.w.find({i, j});
+        if (i == ic && j == jc) {
+          ASSERT_NE(it, got.w.end());
+          EXPECT_EQ(it->second, 1.0);  // the peak: the cell of the measured point
+          ++expected;
+        } else if (d2 < k * k * (1 - 1e-9)) {
+          ASSERT_NE(it, got.w.end()) << "missing cell at d = " << std::sqrt(d2);
+          EXPECT_NEAR(it->second, splat_weight(d2, k * k), 1e-9);
+          EXPECT_LT(it->second, 1.0);
+          ++expected;
+        } else if (d2 > k * k * (1 + 1e-9)) {
+          EXPECT_EQ(it, got.w.end()) << "cell beyond k sigma written, d = " << std::sqrt(d2);
+        }
+      }
+    }
+    EXPECT_NEAR(static_cast<double>(got.visits), expected, 1.0);  // at most a boundary tie
+  }
+}
+
+TEST(LidarSplat, CapIsRespectedAndShrinksTheRadius) {
+  std::mt19937_64 rng(10);
+  std::uniform_real_distribution<double> s(0.05, 3.0), u(-1.0, 1.0);
+  const grid::Lattice lat{0.0, 0.0, 0.2};
+  int shrunk_count = 0;
+  for (int n = 0; n < 500; ++n) {
+    const double sx = s(rng), sy = s(rng), rho = 0.95 * u(rng);
+    Eigen::Matrix2d cov;
+    cov << sx * sx, rho * sx * sy, rho * sx * sy, sy * sy;
+    const std::uint32_t cap = 1 + static_cast<std::uint32_t>(n % 97);
+    bool shrunk = false;
+    const Cells got = splat({u(rng), u(rng)}, cov, 3.0, cap, lat, &shrunk);
+    ASSERT_LE(got.visits, cap);
+    ASSERT_EQ(got.visits, got.w.size());
+    shrunk_count += shrunk;
+  }
+  EXPECT_GT(shrunk_count, 100);
+}
+
+TEST(LidarSplat, SymmetricForIsotropicCovariance) {
+  const grid::Lattice lat{0.0, 0.0, 0.25};
+  const Eigen::Vector2d c(5 * 0.25 + 0.125, -3 * 0.25 + 0.125);  // centre of cell (5, -3)
+  const Cells got = splat(c, Eigen::Matrix2d::Identity() * 0.6 * 0.6, 3.0, 10000, lat);
+  EXPECT_GT(got.visits, 100u);
+  for (const auto& [ij, w] : got.w) {
+    const std::int64_t di = ij.first - 5, dj = ij.second + 3;
+    for (const auto& [mi, mj] : {std::pair<std::int64_t, std::int64_t>{-di, dj}, {di, -dj},
+                                 {-di, -dj}, {dj, di}, {-dj, di}}) {
+      const auto it = got.w.find({5 + mi, -3 + mj});
+      ASSERT_NE(it, got.w.end());
+      EXPECT_EQ(it->second, w);
+    }
+  }
+}
+
+TEST(LidarSplat, MassMatchesTheIntegralOfTheTruncatedKernel) {
+  // sum w * cell area ~ integral of w over the ellipse = 2 pi sqrt(det) [(1-c) - c k^2/2]/(1-c).
+  const grid::Lattice lat{0.0, 0.0, 0.05};
+  Eigen::Matrix2d cov;
+  cov << 0.09, 0.03, 0.03, 0.04;
+  for (const double k : {1.5, 2.0, 3.0}) {
+    const Cells got = splat({0.013, -0.021}, cov, k, 60000, lat);
+    double mass = 0.0;
+    for (const auto& [ij, w] : got.w) mass += w * lat.resolution_m * lat.resolution_m;
+    const double c = std::exp(-0.5 * k * k);
+    const double expected =
+        2 * kPi * std::sqrt(cov.determinant()) * ((1 - c) - c * k * k / 2) / (1 - c);
+    EXPECT_NEAR(mass, expected, 0.02 * expected) << "k = " << k;
+  }
+}
+
+TEST(LidarSplat, DegenerateCovarianceWritesThePointOnly) {
+  const grid::Lattice lat{0.0, 0.0, 0.2};
+  const Cells got = splat({1.01, 2.03}, Eigen::Matrix2d::Zero(), 3.0, 64, lat);
+  ASSERT_EQ(got.visits, 1u);
+  EXPECT_EQ(got.w.begin()->first, (std::pair<std::int64_t, std::int64_t>{5, 10}));
+}
+
+// ---- insert into a SemanticGrid ---------------------------------------------------------------
+
+grid::GridSpec three_layers() {
+  grid::GridSpec s;
+  s.resolution_m = 0.1;
+  s.side_cells = 256;
+  s.layer_count = 3;
+  s.layers[0].name = "ground";
+  s.layers[1].name = "crop";
+  s.layers[2].name = "obstacle";
+  s.layers[2].kind = grid::LayerKind::kEvidence;
+  for (int l = 0; l < 2; ++l) {  // clamps out of the way of single-scan checks
+    s.layers[static_cast<std::size_t>(l)].clamp_min_p = 0.01;
+    s.layers[static_cast<std::size_t>(l)].clamp_max_p = 0.99;
+  }
+  return s;
+}
+
+struct Rig {
+  grid::SemanticGrid grid{three_layers()};
+  std::unique_ptr<grid::IsmPatch> patch[3] = {std::make_unique<grid::IsmPatch>(),
+                                               std::make_unique<grid::IsmPatch>(),
+                                               std::make_unique<grid::IsmPatch>()};
+  PatchSet set{};
+  Rig() {
+    for (int l = 0; l < 3; ++l) set[static_cast<std::size_t>(l)] = patch[l].get();
+    grid.recenter(0.0, 0.0);
+  }
+  std::uint32_t run(DownwardLidarIsm& ism, const LidarScan& scan, const pose::PoseEstimate& p) {
+    for (int l = 0; l < 3; ++l) patch[l]->reset(static_cast<std::uint8_t>(l));
+    const std::uint32_t n = ism.insert(scan, p, grid, set);
+    for (int l = 0; l < 3; ++l) grid.fuse(*patch[l]);
+    return n;
+  }
+};
+
+/// Straight down (pitch 90 deg), 2 m high at the base_link origin; base at the odom origin,
+/// yaw 0; beam b at angle gamma = (b - 4) * 0.1 rad, so the beams fan across y.
+DownwardConfig down_config() {
+  DownwardConfig c;
+  c.geometry.beam_count = 9;
+  c.geometry.start_angle_rad = -0.4;
+  c.geometry.angle_increment_rad = 0.1;
+  c.geometry.mount = {0.0, 0.0, 2.0, 0.0, kPi / 2, 0.0};
+  c.geometry.noise = LidarNoise{};
+  c.geometry.noise.sigma_s_m = 0.02;
+  c.geometry.noise.sigma_gamma_rad = 0.01;
+  c.geometry.noise.sigma_phi_rad = 0.02;
+  c.geometry.max_range_m = 10.0;
+  c.classes.count = 3;
+  c.classes.entries[0] = {1, 0, 0.8};
+  c.classes.entries[1] = {2, 1, 0.9};
+  c.classes.entries[2] = {3, 2, 0.95};
+  c.max_cells_per_splat = 200;
+  return c;
+}
+
+pose::PoseEstimate origin_pose() {
+  pose::PoseEstimate p;
+  p.valid = true;
+  p.pose.position = {0.05, 0.05, 0.0};  // the centre of cell (0, 0)
+  p.pose.yaw_rad = 0.0;
+  return p;
+}
+
+LidarScan one_beam(std::uint16_t index, std::uint16_t range_mm, std::uint8_t cls) {
+  LidarScan s;
+  s.first_beam = index;
+  s.beam_count = 1;
+  s.beams[0] = {range_mm, cls, BeamStatus::kValid};
+  return s;
+}
+
+TEST(LidarDownwardIsm, SplatsTheClassAndTheComplementIntoTheGrid) {
+  Rig r;
+  DownwardLidarIsm ism(down_config());
+  // Beam 4 (gamma 0) straight down from 2 m: the point (0, 0, 0), crop.
+  const std::uint32_t written = r.run(ism, one_beam(4, 2000, 2), origin_pose());
+  EXPECT_GT(written, 3u);
+  EXPECT_EQ(ism.counters().beams_used.value(), 1u);
+  // Peak in the point's cell: p_class for crop, the complement for ground and obstacle.
+  EXPECT_NEAR(r.grid.probability(1, 0, 0), 0.9, 0.01);
+  EXPECT_EQ(r.grid.state(1, 0, 0), grid::CellState::kOccupied);
+  EXPECT_NEAR(r.grid.probability(0, 0, 0), 0.1, 0.01);
+  EXPECT_EQ(r.grid.state(0, 0, 0), grid::CellState::kFree);
+  EXPECT_NEAR(r.grid.probability(2, 0, 0), 0.1, 0.01);  // evidence: BetP = 1 - 0.9
+  // sigma_x = S sigma_phi = 4 cm, sigma_y = S sigma_gamma = 2 cm: 3 sigma = 12 cm / 6 cm.
+  EXPECT_GT(r.grid.probability(1, 1, 0), 0.5);
+  EXPECT_EQ(r.grid.log_odds(1, 2, 0), 0);     // 20 cm: beyond 3 sigma in x
+  EXPECT_EQ(r.grid.log_odds(1, 0, 1), 0);     // 10 cm: beyond 3 sigma in y
+  EXPECT_EQ(r.grid.log_odds(1, 5, 5), 0);
+}
+
+TEST(LidarDownwardIsm, NoErrorPropagationWritesOneCellPerLayer) {
+  Rig r;
+  DownwardConfig c = down_config();
+  c.model = ErrorModel::kNone;
+  DownwardLidarIsm ism(c);
+  EXPECT_EQ(r.run(ism, one_beam(4, 2000, 1), origin_pose()), 3u);
+  EXPECT_NEAR(r.grid.probability(0, 0, 0), 0.8, 0.01);
+  EXPECT_EQ(r.grid.log_odds(0, 1, 0), 0);
+  c.other_layers = OtherLayers::kUntouched;
+  DownwardLidarIsm only_class(c);
+  EXPECT_EQ(r.run(only_class, one_beam(4, 2000, 1), origin_pose()), 1u);
+}
+
+TEST(LidarDownwardIsm, FullModelIsDenserThanTheSparseBaseline) {
+  // A 541-beam scan across a 4 m swath: error propagation informs many more cells (Fig. 3).
+  DownwardConfig c = down_config();
+  c.geometry.beam_count = 541;
+  c.geometry.start_angle_rad = -0.785;
+  c.geometry.angle_increment_rad = 1.57 / 540;
+  c.max_cells_per_splat = 100;
+  c.geometry.noise.sigma_phi_rad = 0.05;  // sigma_x = 10 cm at 2 m
+  LidarScan scan;
+  scan.beam_count = 541;
+  for (int b = 0; b < 541; ++b) {
+    const double g = c.geometry.start_angle_rad + b * c.geometry.angle_increment_rad;
+    scan.beams[static_cast<std::size_t>(b)] = {
+        static_cast<std::uint16_t>(std::lround(2000.0 / std::cos(g))), 1, BeamStatus::kValid};
+  }
+  std::int64_t informed[2] = {0, 0};
+  for (int m = 0; m < 2; ++m) {
+    Rig r;
+    c.model = m == 0 ? ErrorModel::kNone : ErrorModel::kFull;
+    DownwardLidarIsm ism(c);
+    for (int step = 0; step < 20; ++step) {  // 20 scans, 30 cm apart
+      pose::PoseEstimate p = origin_pose();
+      p.pose.position.x() = 0.3 * step;
+      p.covariance(0, 0) = 0.02 * 0.02;
+      p.covariance(1, 1) = 0.02 * 0.02;
+      r.run(ism, scan, p);
+    }
+    informed[m] = r.grid.occupied_cells(0);
+  }
+  EXPECT_GT(informed[1], 2 * informed[0]) << informed[0] << " vs " << informed[1];
+}
+
+TEST(LidarDownwardIsm, ClassifiesByHeightWhenTheSensorSendsNoClass) {
+  DownwardConfig c = down_config();
+  c.height.enabled = true;
+  c.height.ground_z_m = 0.1;
+  c.height.crop_min_m = 0.05;
+  c.height.obstacle_min_m = 1.0;
+  DownwardLidarIsm ism(c);
+  LidarBeam none{0, kNoClass, BeamStatus::kValid};
+  EXPECT_EQ(ism.classify(none, {0, 0, 0.12}), 1);   // 2 cm above ground
+  EXPECT_EQ(ism.classify(none, {0, 0, 0.6}), 2);    // 50 cm: crop
+  EXPECT_EQ(ism.classify(none, {0, 0, 1.3}), 3);    // 1.2 m: obstacle
+  LidarBeam sent{0, 3, BeamStatus::kValid};
+  EXPECT_EQ(ism.classify(sent, {0, 0, 0.0}), 3);    // the sensor's class wins
+  // Through insert: a return at 1.4 m from 2 m height, 0.6 m above odom z = 0, 0.5 above ground.
+  Rig r;
+  r.run(ism, one_beam(4, 1400, kNoClass), origin_pose());
+  EXPECT_EQ(r.grid.state(1, 0, 0), grid::CellState::kOccupied);
+  EXPECT_EQ(r.grid.state(0, 0, 0), grid::CellState::kFree);
+  // The pose's z counts: base 0.9 m higher puts the same return at 1.5 m above ground.
+  Rig r2;
+  pose::PoseEstimate high = origin_pose();
+  high.pose.position.z() = 0.9;
+  r2.run(ism, one_beam(4, 1400, kNoClass), high);
+  EXPECT_GT(r2.grid.probability(2, 0, 0), 0.9);
+  // Without the height rule an unclassified beam is skipped and counted.
+  DownwardLidarIsm plain(down_config());
+  Rig r3;
+  EXPECT_EQ(r3.run(plain, one_beam(4, 1400, kNoClass), origin_pose()), 0u);
+  EXPECT_EQ(plain.counters().beams_unclassified.value(), 1u);
+}
+
+TEST(LidarDownwardIsm, SkipsInvalidBeamsAndPoses) {
+  Rig r;
+  DownwardLidarIsm ism(down_config());
+  LidarScan s;
+  s.beam_count = 4;
+  s.first_beam = 6;
+  s.beams[0] = {2000, 1, BeamStatus::kNoReturn};
+  s.beams[1] = {2000, 1, BeamStatus::kMissing};
+  s.beams[2] = {20, 1, BeamStatus::kValid};    // below min range
+  s.beams[3] = {2000, 1, BeamStatus::kValid};  // index 9: beyond the geometry's 9 beams
+  EXPECT_EQ(r.run(ism, s, origin_pose()), 0u);
+  EXPECT_EQ(ism.counters().beams_no_return.value(), 2u);
+  EXPECT_EQ(ism.counters().beams_missing.value(), 2u);
+  pose::PoseEstimate invalid = origin_pose();
+  invalid.valid = false;
+  EXPECT_EQ(r.run(ism, one_beam(4, 2000, 1), invalid), 0u);
+  EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
+}
+
+TEST(LidarDownwardIsm, ValidateRejectsBadConfigurations) {
+  std::string e;
+  EXPECT_TRUE(DownwardLidarIsm::validate(down_config(), e)) << e;
+  DownwardConfig c = down_config();
+  c.geometry.beam_count = 1081;
+  c.max_cells_per_splat = 64;  // 69 184 entries > one patch
+  EXPECT_FALSE(DownwardLidarIsm::validate(c, e));
+  EXPECT_NE(e.find("patch capacity"), std::string::npos) << e;
+  c = down_config();
+  c.classes.entries[1].probability = 0.4;
+  EXPECT_FALSE(DownwardLidarIsm::validate(c, e));
+  c = down_config();
+  c.classes.entries[1].class_id = 1;
+  EXPECT_FALSE(DownwardLidarIsm::validate(c, e));
+  c = down_config();
+  c.geometry.noise.sigma_s_m = -1;
+  EXPECT_FALSE(DownwardLidarIsm::validate(c, e));
+}
+
+}  // namespace
+}  // namespace fg::ism
