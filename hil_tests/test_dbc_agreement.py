@@ -23,9 +23,13 @@ SAMPLES = 150
 
 # Firmware-side name -> (signals the firmware encodes, signals it decodes); None = not served.
 ENCODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
-           "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth"]
+           "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
+           "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
+           "PositionRapid"]
 DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
-           "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth"]
+           "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
+           "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
+           "PositionRapid"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),

@@ -14,6 +14,7 @@
 #include "j1939/id.h"
 #include "j1939/name.h"
 #include "proto/messages.h"
+#include "proto/navigation.h"
 
 namespace {
 
@@ -123,6 +124,43 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.pose_rejected_steps = as<std::uint32_t>(get(s, "PoseRejectedSteps"));
     v.map_outside_or_truncated = as<std::uint32_t>(get(s, "MapOutsideOrTruncated"));
     f = proto::encode_bus_health(v, 0x80);
+  } else if (msg == "GroundBasedSpeedDistance") {
+    proto::GroundBasedSpeedDistance v;
+    v.speed_valid = v.distance_valid = true;
+    v.speed_mps = get(s, "GroundBasedSpeed");
+    v.distance_m = get(s, "GroundBasedDistance");
+    v.direction = static_cast<proto::Direction>(as<std::uint8_t>(get(s, "GroundBasedDirection", 3)));
+    f = proto::encode_gbsd(v, 0xF0);
+  } else if (msg == "MachineSelectedSpeed") {
+    proto::MachineSelectedSpeed v;
+    v.speed_valid = v.distance_valid = true;
+    v.speed_mps = get(s, "MachineSelectedSpeed");
+    v.distance_m = get(s, "MachineSelectedDistance");
+    v.exit_reason_code = as<std::uint8_t>(get(s, "MssExitReasonCode", 63));
+    v.direction = static_cast<proto::Direction>(as<std::uint8_t>(get(s, "MssDirection", 3)));
+    v.source = static_cast<proto::SpeedSource>(as<std::uint8_t>(get(s, "MssSpeedSource", 7)));
+    v.limit_status = as<std::uint8_t>(get(s, "MssLimitStatus", 7));
+    f = proto::encode_mss(v, 0xF0);
+  } else if (msg == "RateOfTurn") {
+    proto::RateOfTurn v;
+    v.sid = as<std::uint8_t>(get(s, "RateOfTurnSID", 255));
+    v.rate_valid = true;
+    v.rate_rad_s = get(s, "RateOfTurn");
+    f = proto::encode_rate_of_turn(v, 0x1C);
+  } else if (msg == "Attitude") {
+    proto::Attitude v;
+    v.sid = as<std::uint8_t>(get(s, "AttitudeSID", 255));
+    v.yaw_valid = v.pitch_valid = v.roll_valid = true;
+    v.yaw_rad = get(s, "AttitudeYaw");
+    v.pitch_rad = get(s, "AttitudePitch");
+    v.roll_rad = get(s, "AttitudeRoll");
+    f = proto::encode_attitude(v, 0x1C);
+  } else if (msg == "PositionRapid") {
+    proto::PositionRapid v;
+    v.valid = true;
+    v.latitude_deg = get(s, "Latitude");
+    v.longitude_deg = get(s, "Longitude");
+    f = proto::encode_position_rapid(v, 0x1C);
   } else {
     return false;
   }
@@ -207,6 +245,38 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("RxBudgetHits", v.rx_budget_hits);
     put("PoseRejectedSteps", v.pose_rejected_steps);
     put("MapOutsideOrTruncated", v.map_outside_or_truncated);
+  } else if (msg == "GroundBasedSpeedDistance") {
+    proto::GroundBasedSpeedDistance v;
+    out << status_name(proto::decode_gbsd(f, v));
+    put("GroundBasedSpeed", v.speed_mps);
+    put("GroundBasedDistance", v.distance_m);
+    put("GroundBasedDirection", static_cast<double>(v.direction));
+  } else if (msg == "MachineSelectedSpeed") {
+    proto::MachineSelectedSpeed v;
+    out << status_name(proto::decode_mss(f, v));
+    put("MachineSelectedSpeed", v.speed_mps);
+    put("MachineSelectedDistance", v.distance_m);
+    put("MssExitReasonCode", v.exit_reason_code);
+    put("MssDirection", static_cast<double>(v.direction));
+    put("MssSpeedSource", static_cast<double>(v.source));
+    put("MssLimitStatus", v.limit_status);
+  } else if (msg == "RateOfTurn") {
+    proto::RateOfTurn v;
+    out << status_name(proto::decode_rate_of_turn(f, v));
+    put("RateOfTurnSID", v.sid);
+    put("RateOfTurn", v.rate_rad_s);
+  } else if (msg == "Attitude") {
+    proto::Attitude v;
+    out << status_name(proto::decode_attitude(f, v));
+    put("AttitudeSID", v.sid);
+    put("AttitudeYaw", v.yaw_rad);
+    put("AttitudePitch", v.pitch_rad);
+    put("AttitudeRoll", v.roll_rad);
+  } else if (msg == "PositionRapid") {
+    proto::PositionRapid v;
+    out << status_name(proto::decode_position_rapid(f, v));
+    put("Latitude", v.latitude_deg);
+    put("Longitude", v.longitude_deg);
   } else {
     return false;
   }

@@ -28,6 +28,11 @@ EXPECTED_MESSAGES = {
     "FG_ProcessedAreaStatus",
     "FG_Diagnostics",
     "FG_BusHealth",
+    "GroundBasedSpeedDistance",
+    "MachineSelectedSpeed",
+    "RateOfTurn",
+    "Attitude",
+    "PositionRapid",
 }
 
 
