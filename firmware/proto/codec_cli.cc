@@ -13,6 +13,7 @@
 #include "j1939/heartbeat.h"
 #include "j1939/id.h"
 #include "j1939/name.h"
+#include "proto/lidar_frames.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
 
@@ -115,6 +116,17 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.mapping_active = get(s, "MappingActive") != 0.0;
     v.storage_fault = get(s, "StorageFault") != 0.0;
     f = proto::encode_diagnostics(v, 0x80);
+  } else if (msg == "LidarScanFrame") {  // sensor bus, layout in docs/sensor-frames.md
+    proto::LidarFrame v;
+    v.sequence = as<std::uint8_t>(get(s, "Sequence"));
+    v.first_beam = as<std::uint16_t>(get(s, "FirstBeam"));
+    v.count = as<std::uint8_t>(get(s, "Count"));
+    v.last = get(s, "Last") != 0.0;
+    for (unsigned k = 0; k < v.count && k < proto::kLidarBeamsPerFrame; ++k) {
+      v.range_mm[k] = as<std::uint16_t>(get(s, "Range_" + std::to_string(k)));
+      v.class_id[k] = as<std::uint8_t>(get(s, "Class_" + std::to_string(k)));
+    }
+    f = proto::encode_lidar_frame(v, 0x30);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     v.rx_overflow = as<std::uint32_t>(get(s, "RxOverflow"));
@@ -236,6 +248,20 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("PoseValid", v.pose_valid ? 1 : 0);
     put("MappingActive", v.mapping_active ? 1 : 0);
     put("StorageFault", v.storage_fault ? 1 : 0);
+  } else if (msg == "LidarScanFrame") {
+    proto::LidarFrame v;
+    const proto::Decode d = proto::decode_lidar_frame(f, v);
+    out << status_name(d);
+    if (d == proto::Decode::kOk) {
+      put("Sequence", v.sequence);
+      put("FirstBeam", v.first_beam);
+      put("Count", v.count);
+      put("Last", v.last ? 1 : 0);
+      for (unsigned k = 0; k < v.count; ++k) {
+        put("Range_" + std::to_string(k), v.range_mm[k]);
+        put("Class_" + std::to_string(k), v.class_id[k]);
+      }
+    }
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     out << status_name(proto::decode_bus_health(f, v));
