@@ -166,7 +166,7 @@ const std::vector<Field>& schema() {
        "State directory (created if missing); `--state-dir` overrides it.", nullptr,
        [](const Config& c) { return "\"" + c.storage_directory + "\""; },
        [](Config& c, const std::string& v) { c.storage_directory = v; }},
-      {"storage.fsync_interval_ms", Kind::kInt, 50, 2000, "ms",
+      {"storage.fsync_interval_ms", Kind::kInt, 50, 1000, "ms",
        "At most one journal fsync per interval: a power cut loses at most this much coverage "
        "(plus the writer's 50 ms poll).",
        [](Config& c, const auto& v) { c.storage_fsync_interval_us = ms_to_us(v[0]); },
@@ -253,6 +253,16 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
   if (layer < 0 || c.grid.layers[static_cast<std::size_t>(layer)].kind != grid::LayerKind::kLogOdds) {
     errors.push_back("implement.layer = \"" + c.implement_layer +
                      "\": must name a log_odds layer of grid.layers");
+  } else {
+    // A swept cell must read as processed, and its value must lie inside the layer's clamps.
+    const grid::LayerSpec& ls = c.grid.layers[static_cast<std::size_t>(layer)];
+    const double p = c.implement.processed_probability;
+    if (p < ls.occupied_p || p > ls.clamp_max_p) {
+      errors.push_back("implement.processed_probability = " + num(p) + ": allowed " +
+                       num(ls.occupied_p) + " .. " + num(ls.clamp_max_p) +
+                       " (the occupied_probability .. clamp_max_probability of layer \"" +
+                       ls.name + "\")");
+    }
   }
   const auto cells = static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
   if (cells > grid::CoverageMap::kMaxCells) {
@@ -301,7 +311,7 @@ const LayerField kLayerFields[] = {
      "at or above: occupied (state, tile view, layer area)"},
     {"free_probability", 0.001, 0.499, &grid::LayerSpec::free_p, "at or below: free"},
     {"conflict_threshold", 0.01, 1.0, &grid::LayerSpec::conflict,
-     "evidence: accumulated Dempster conflict at or above: conflict"},
+     "evidence: recent Dempster conflict (average of the last ~8 combinations) at or above: conflict"},
 };
 
 void parse_layers(const toml::node& node, grid::GridSpec& spec, std::vector<std::string>& errors) {

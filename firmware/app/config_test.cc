@@ -158,3 +158,35 @@ TEST(ConfigLayers, LayerErrorsNameTheTableAndKey) {
 
 }  // namespace
 }  // namespace fg::app
+
+namespace fg::app {
+namespace {
+
+TEST(ConfigStorage, ReadsAndBoundsTheStorageKeys) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[storage]\nenabled = false\ndirectory = \"/data/fg\"\n"
+                           "fsync_interval_ms = 250\nsnapshot_interval_s = 60\n",
+                           "t.toml", c, errors));
+  EXPECT_FALSE(c.storage_enabled);
+  EXPECT_EQ(c.storage_directory, "/data/fg");
+  EXPECT_EQ(c.storage_fsync_interval_us, 250'000u);
+  EXPECT_EQ(c.storage_snapshot_interval_us, 60'000'000u);
+  Config d;
+  errors.clear();
+  EXPECT_FALSE(parse_config("[storage]\nfsync_interval_ms = 2000\n", "t.toml", d, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "storage.fsync_interval_ms = 2000: out of range, allowed 50 .. 1000 ms");
+}
+
+TEST(ConfigStorage, SweptCellsMustReadAsProcessed) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config("[implement]\nprocessed_probability = 0.6\n", "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "implement.processed_probability = 0.6: allowed 0.65 .. 0.97 (the "
+                       "occupied_probability .. clamp_max_probability of layer \"processed\")");
+}
+
+}  // namespace
+}  // namespace fg::app

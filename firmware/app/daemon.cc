@@ -26,9 +26,7 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       pose_(config.pose), local_(config.grid), coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
-                       grid::to_log_odds(config.implement.processed_probability),
-                       grid::to_log_odds(
-                           config.grid.layers[static_cast<std::size_t>(processed_layer_)].occupied_p)),
+                       grid::to_log_odds(config.implement.processed_probability)),
       footprint_(config.implement, processed_layer_) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
@@ -175,6 +173,10 @@ void Daemon::update_pose(core::TimeUs now_us) {
       case Input::Kind::kWheel:
         pose_.on_wheel(in.wheel, now_us);
         if (pose_.valid(now_us)) {
+          if (step_count_ == kMaxSweepsPerCycle) {  // flood: extend the last sweep instead
+            --step_count_;
+            counters_.steps_coalesced.inc();
+          }
           steps_[static_cast<std::size_t>(step_count_++)] = {pose_.pose(), sections_on(now_us)};
         }
         break;

@@ -49,6 +49,7 @@ struct DaemonCounters {
   core::Counter sensor_rx_frames;   ///< frames on the sensor bus (no sensor ISMs yet)
   core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
   core::Counter tx_dropped;         ///< publications the port refused
+  core::Counter steps_coalesced;    ///< pose steps merged because a cycle had too many
 };
 
 class Daemon {
@@ -56,6 +57,9 @@ class Daemon {
   /// Frames drained per port and cycle: bounds the receive stage (and the pose stage, which
   /// consumes at most one input event per frame).
   static constexpr int kMaxRxFramesPerCycle = 64;
+  /// Footprint sweeps per cycle: bounds the map stage. WBSD arrives every 100 ms, so a normal
+  /// cycle has 0 or 1 step; under a flood, later steps are merged into the last one (counted).
+  static constexpr int kMaxSweepsPerCycle = 8;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
   Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
@@ -128,7 +132,7 @@ class Daemon {
   io::CoverageStore* store_ = nullptr;
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};
   int input_count_ = 0;
-  std::array<Step, kMaxRxFramesPerCycle> steps_{};
+  std::array<Step, kMaxSweepsPerCycle> steps_{};
   int step_count_ = 0;
   bool pose_valid_ = false;
   std::uint16_t sections_on_ = 0;

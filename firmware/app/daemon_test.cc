@@ -164,14 +164,27 @@ TEST_F(DaemonTest, SectionSwitchAppliesFromTheStepAfterIt) {
   daemon_.start(clock_.now_us());
   tractor_.sections_on = 0;
   run(1'000'000);
-  for (int k = 0; k < 10; ++k) tractor_.tick(port_, 100'000);  // 4 m, sections off
+  for (int k = 0; k < 4; ++k) tractor_.tick(port_, 100'000);  // 1.6 m, sections off
   tractor_.sections_on = 0xFF;
-  for (int k = 0; k < 10; ++k) tractor_.tick(port_, 100'000);  // 4 m, sections on
+  for (int k = 0; k < 4; ++k) tractor_.tick(port_, 100'000);  // 1.6 m, sections on
   clock_.advance_us(10'000);
   daemon_.cycle(clock_.now_us());
-  // Each tick sends heading, WBSD, then process data: the switch lands after the 11th step,
-  // so 9 steps of 0.4 m are swept with the sections on (one sweep per cycle would give 8 m).
-  EXPECT_NEAR(daemon_.coverage().processed_area_m2(), 12.0 * 3.6, 2.0);
+  // Each tick sends heading, WBSD, then process data: the switch lands after the 5th step, so
+  // 3 steps of 0.4 m are swept with the sections on (one sweep per cycle would give 3.2 m).
+  EXPECT_NEAR(daemon_.coverage().processed_area_m2(), 12.0 * 1.2, 2.0);
+  EXPECT_EQ(daemon_.counters().steps_coalesced.value(), 0u);
+}
+
+TEST_F(DaemonTest, AFloodOfSpeedFramesIsSweptInBoundedSteps) {
+  daemon_.start(clock_.now_us());
+  run(1'000'000);
+  const double area = daemon_.coverage().processed_area_m2();
+  for (int k = 0; k < 20; ++k) tractor_.tick(port_, 20'000);  // 20 WBSD in one cycle
+  clock_.advance_us(10'000);
+  daemon_.cycle(clock_.now_us());
+  EXPECT_EQ(daemon_.counters().steps_coalesced.value(), 12u);  // 20 steps, 8 sweeps
+  // Merging keeps the area: 20 x 0.08 m of a straight drive.
+  EXPECT_NEAR(daemon_.coverage().processed_area_m2() - area, 12.0 * 1.6, 12.0 * 0.5);
 }
 
 TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {

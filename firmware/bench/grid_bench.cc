@@ -292,8 +292,7 @@ void scroll_fieldgrid(benchmark::State& st, std::int32_t side, std::int64_t rows
     for (std::int64_t j = -400; j < 400; ++j) {
       for (std::int64_t i = 2000; i < 2048; ++i) map->add_pass(i, j + 2048);
     }
-    prior = std::make_unique<grid::CoveragePrior>(*map, g.lattice(), grid::to_log_odds(0.9),
-                                                  grid::to_log_odds(0.65));
+    prior = std::make_unique<grid::CoveragePrior>(*map, g.lattice(), grid::to_log_odds(0.9));
     g.set_prior(1, prior.get());
     g.reinitialize();
   }

@@ -76,22 +76,15 @@ TEST(CoverageMap, ReportsEveryChangeAndLoadsARestoredMap) {
 namespace fg::grid {
 namespace {
 
-TEST(CoveragePrior, SeedsEnteringCellsAndFoldsLeavingEvidenceIntoTheGlobalMap) {
+TEST(CoveragePrior, SeedsEnteringCellsFromTheGlobalMap) {
   CoverageMap global({0.5, 64, 64});  // map origin at the centre: x, y in [-16, 16)
   const Lattice local{0.0, 0.0, 0.25};
-  CoveragePrior link(global, local, 2000, 600);
+  CoveragePrior link(global, local, 2000);
   global.add_pass(32 + 4, 32 + 2);  // global cell around x = 2..2.5, y = 1..1.5
   EXPECT_EQ(link.prior_log_odds(8, 4), 2000);  // local cell centre (2.125, 1.125)
   EXPECT_EQ(link.prior_log_odds(0, 0), 0);
-  link.fold(0, 0, 500);  // below the processed threshold: not folded
+  link.fold(8, 4, 3000);  // leaving cells add nothing: the sweep already wrote the global map
   EXPECT_EQ(global.processed_cells(), 1);
-  link.fold(0, 0, 900);  // processed by another ISM, unknown to the global map: one pass
-  EXPECT_EQ(global.passes(32, 32), 1);
-  link.fold(1, 1, 900);  // same global cell (0.5 m): already processed, no second pass
-  link.fold(8, 4, 3000);
-  EXPECT_EQ(global.passes(32, 32), 1);
-  EXPECT_EQ(global.passes(36, 34), 1);
-  EXPECT_EQ(global.overlap_cells(), 0);
 }
 
 }  // namespace

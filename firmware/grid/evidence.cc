@@ -34,9 +34,11 @@ Mass combine(const Mass& a, const Mass& b, std::uint16_t& conflict) {
 void combine_into(EvidenceCell& cell, const Mass& b) {
   std::uint16_t conflict = 0;
   cell.m = combine(cell.m, b, conflict);
-  // k' = 1 - (1 - k)(1 - K)
-  const std::uint64_t keep = (static_cast<std::uint64_t>(kMassOne - cell.k) * (kMassOne - conflict)) / kMassOne;
-  cell.k = static_cast<std::uint16_t>(kMassOne - keep);
+  // k' = k + (K - k) / 8, rounded towards K so a constant K is reached exactly.
+  const int k = cell.k;
+  const int delta = static_cast<int>(conflict) - k;
+  const int step = delta >= 0 ? (delta + 7) / 8 : -((-delta + 7) / 8);
+  cell.k = static_cast<std::uint16_t>(k + step);
 }
 
 }  // namespace fg::grid

@@ -15,8 +15,10 @@ struct Mass {
   constexpr std::uint32_t theta() const { return kMassOne - o - f; }
 };
 
-/// A cell of an evidence layer: its masses and the conflict accumulated over all combinations,
-/// k = 1 - prod(1 - K_t), also in units of 1/65535.
+/// A cell of an evidence layer: its masses and its recent conflict, an exponential average of
+/// the conflict K of its combinations, k' = k + (K - k) / 8, also in units of 1/65535: a cell
+/// where two ISMs keep contradicting each other (a tramline, Fig. 9) settles near their K,
+/// while everyday noise (small K) keeps it low instead of adding up over time.
 struct EvidenceCell {
   Mass m;
   std::uint16_t k = 0;
@@ -34,7 +36,7 @@ Mass to_mass(double o, double f);
 /// Constant time, integer only.
 Mass combine(const Mass& a, const Mass& b, std::uint16_t& conflict);
 
-/// Combines b into a cell, accumulating its conflict. Constant time.
+/// Combines b into a cell and updates its recent conflict. Constant time.
 void combine_into(EvidenceCell& cell, const Mass& b);
 
 /// Pignistic probability of Occupied: BetP(O) = m(O) + m(Theta) / 2, in [0, 1].

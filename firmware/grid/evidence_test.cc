@@ -39,8 +39,9 @@ TEST(Dempster, MatchesDoubleReferenceWithinQuantisation) {
     std::uint16_t k = 0;
     const Mass got = combine(a, b, k);
     const RefMass g = to_ref(got);
-    // Rounding down costs at most one unit; 1 / (1 - K) amplifies the inputs' quantisation.
-    const double tol = 2.0 / kMassOne / (1.0 - k_ref);
+    // The inputs are exact fixed-point values, so the only error is the final rounding down:
+    // less than one unit (measured: at most 1.000 over the whole range of K).
+    const double tol = 1.0 / kMassOne + 1e-12;
     ASSERT_NEAR(g.o, want.o, tol);
     ASSERT_NEAR(g.f, want.f, tol);
     ASSERT_NEAR(k / double(kMassOne), k_ref, 1.0 / kMassOne);
@@ -48,16 +49,33 @@ TEST(Dempster, MatchesDoubleReferenceWithinQuantisation) {
   }
 }
 
-TEST(Dempster, ConflictStaysInUnitInterval) {
+TEST(Dempster, ConflictIsInTheUnitIntervalAndTracksRecentCombinations) {
   std::mt19937 rng(4);
   EvidenceCell cell;
   for (int n = 0; n < 5000; ++n) {
-    const std::uint16_t before = cell.k;
-    combine_into(cell, random_mass(rng));
-    ASSERT_LE(cell.k, kMassOne);
-    ASSERT_GE(cell.k, before);  // accumulated conflict 1 - prod(1 - K) never decreases
+    const Mass b = random_mass(rng);
+    const EvidenceCell before = cell;
+    std::uint16_t k = 0;
+    combine(before.m, b, k);
+    combine_into(cell, b);
+    // K of each combination against the reference, so K in [0, 1] is checked, not assumed.
+    double k_ref = 0;
+    reference(to_ref(before.m), to_ref(b), k_ref);
+    ASSERT_GE(k_ref, -1e-12);
+    ASSERT_LE(k_ref, 1.0 + 1e-12);
+    ASSERT_NEAR(k / double(kMassOne), k_ref, 1.0 / kMassOne);
+    // The recent conflict moves towards K and never past it.
+    ASSERT_LE(std::min(before.k, k), cell.k);
+    ASSERT_GE(std::max(before.k, k), cell.k);
     ASSERT_LE(std::uint32_t{cell.m.o} + cell.m.f, kMassOne);
   }
+  // Everyday small conflicts do not add up: 200 combinations with K ~ 0.05 stay near 0.05.
+  EvidenceCell quiet;
+  for (int n = 0; n < 200; ++n) {
+    combine_into(quiet, to_mass(0.25, 0.0));
+    combine_into(quiet, to_mass(0.0, 0.2));
+  }
+  EXPECT_LT(quiet.k / double(kMassOne), 0.2);
 }
 
 TEST(Dempster, VacuousMassIsTheIdentity) {
@@ -84,16 +102,27 @@ TEST(Dempster, TotalConflictKeepsCellAndReportsOne) {
   EXPECT_EQ(m.o, occupied.o);
   EvidenceCell cell{occupied, 0};
   combine_into(cell, free);
-  EXPECT_EQ(cell.k, kMassOne);
+  EXPECT_EQ(cell.k, (kMassOne + 7) / 8);  // one eighth of the way to K = 1
+  for (int n = 0; n < 200; ++n) combine_into(cell, free);
+  EXPECT_EQ(cell.k, kMassOne);  // a constant K is reached exactly
+  EXPECT_EQ(cell.m.o, occupied.o);
 }
 
 TEST(Dempster, ContradictingSourcesRaiseConflict) {
   // Ground-plane ISM says occupied, crop-plane ISM says free (a tramline, Fig. 9).
   EvidenceCell cell;
-  combine_into(cell, to_mass(0.7, 0.0));
-  combine_into(cell, to_mass(0.0, 0.7));
-  EXPECT_NEAR(cell.k / double(kMassOne), 0.49, 1e-4);
-  EXPECT_NEAR(pignistic_occupied(cell.m), 0.5, 1e-3);
+  for (int n = 0; n < 40; ++n) {  // the two ISMs keep disagreeing: conflict settles high
+    combine_into(cell, to_mass(0.7, 0.0));
+    combine_into(cell, to_mass(0.0, 0.7));
+  }
+  EvidenceCell agreeing;  // both planes say occupied: no conflict
+  for (int n = 0; n < 40; ++n) {
+    combine_into(agreeing, to_mass(0.7, 0.0));
+    combine_into(agreeing, to_mass(0.6, 0.0));
+  }
+  EXPECT_GT(cell.k / double(kMassOne), 0.4);
+  EXPECT_EQ(agreeing.k, 0);
+  EXPECT_NEAR(pignistic_occupied(cell.m), 0.5, 0.05);
 }
 
 }  // namespace

@@ -33,8 +33,12 @@ class IsmPatch {
   }
   /// Adds an ISM probability for a log-odds layer. Constant time; false (and counted) when full.
   bool add(std::int64_t i, std::int64_t j, ProbU8 p) { return push(i, j, p, 0); }
-  /// Adds a mass for an evidence layer. Constant time; false (and counted) when full.
-  bool add(std::int64_t i, std::int64_t j, const Mass& m) { return push(i, j, m.o, m.f); }
+  /// Adds a mass for an evidence layer (m(F) is cut so that m(O) + m(F) <= 1). Constant time;
+  /// false (and counted) when full.
+  bool add(std::int64_t i, std::int64_t j, const Mass& m) {
+    const std::uint32_t f = m.o + m.f > kMassOne ? kMassOne - m.o : m.f;
+    return push(i, j, m.o, static_cast<std::uint16_t>(f));
+  }
 
   std::uint8_t layer() const { return layer_; }
   bool distinct_cells() const { return distinct_; }

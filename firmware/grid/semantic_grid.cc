@@ -55,6 +55,12 @@ bool validate(const GridSpec& spec, std::string& error) {
               "occupied_probability in (0.5, 1)";
       return false;
     }
+    if (ls.occupied_p > ls.clamp_max_p || ls.free_p < ls.clamp_min_p) {
+      error = where + " (" + ls.name + "): occupied_probability must not exceed "
+              "clamp_max_probability, nor free_probability fall below clamp_min_probability "
+              "(the state could never be reached)";
+      return false;
+    }
     if (!(ls.conflict > 0.0 && ls.conflict <= 1.0)) {
       error = where + " (" + ls.name + ").conflict_threshold: allowed (0, 1]";
       return false;
@@ -108,7 +114,9 @@ int SemanticGrid::layer_index(const std::string& name) const {
 }
 
 void SemanticGrid::set_prior(int layer, PriorSource* prior) {
-  priors_[static_cast<std::size_t>(layer)] = prior;
+  const bool log_odds_layer = layer >= 0 && layer < spec_.layer_count &&
+                              spec_.layers[static_cast<std::size_t>(layer)].kind == LayerKind::kLogOdds;
+  if (log_odds_layer) priors_[static_cast<std::size_t>(layer)] = prior;  // evidence: unknown only
 }
 
 CellState SemanticGrid::log_odds_state(int layer, std::int16_t l) const {
@@ -229,32 +237,39 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
     reinitialize();
     return static_cast<std::int64_t>(side_) * side_;
   }
-  // Columns entering on the side we move towards (all rows of the old window), then rows
-  // entering (all columns of the new window). The cell leaving a slot is the entering one
-  // shifted by a window side; each real leaver is folded exactly once.
-  std::int64_t entered = 0;
-  const std::int64_t col0 = di > 0 ? i0_ + side_ : new_i0;
+  // Every cell of the new window that was not in the old one enters exactly once, in the slot
+  // of the old cell a window side away in x and/or y (the one that leaves): first the entering
+  // columns over the rows both windows share, then the entering rows over all new columns.
   const std::int64_t ncols = di > 0 ? di : -di;
-  const std::int64_t col_shift = di > 0 ? -side_ : side_;
-  i0_ = new_i0;
-  for (std::int64_t c = col0; c < col0 + ncols; ++c) {
-    for (std::int64_t j = j0_; j < j0_ + side_; ++j) enter_cell(c, j, c + col_shift, j);
-  }
-  entered += ncols * side_;
-  const std::int64_t row0 = dj > 0 ? j0_ + side_ : new_j0;
   const std::int64_t nrows = dj > 0 ? dj : -dj;
+  const std::int64_t col0 = di > 0 ? i0_ + side_ : new_i0;  // entering columns [col0, +ncols)
+  const std::int64_t row0 = dj > 0 ? j0_ + side_ : new_j0;  // entering rows [row0, +nrows)
+  const std::int64_t col_shift = di > 0 ? -side_ : side_;
   const std::int64_t row_shift = dj > 0 ? -side_ : side_;
-  j0_ = new_j0;
-  for (std::int64_t r = row0; r < row0 + nrows; ++r) {
-    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, r, i, r + row_shift);
+  const std::int64_t shared_j0 = dj > 0 ? new_j0 : j0_;       // rows in both windows
+  const std::int64_t shared_j1 = dj > 0 ? j0_ + side_ : new_j0 + side_;
+  for (std::int64_t c = col0; c < col0 + ncols; ++c) {
+    for (std::int64_t j = shared_j0; j < shared_j1; ++j) enter_cell(c, j, c + col_shift, j);
   }
-  entered += nrows * side_;
-  return entered;
+  for (std::int64_t r = row0; r < row0 + nrows; ++r) {
+    for (std::int64_t i = new_i0; i < new_i0 + side_; ++i) {
+      const bool new_column = i >= col0 && i < col0 + ncols;
+      enter_cell(i, r, new_column ? i + col_shift : i, r + row_shift);
+    }
+  }
+  i0_ = new_i0;
+  j0_ = new_j0;
+  return ncols * (shared_j1 - shared_j0) + nrows * side_;
 }
 
 FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
   FuseResult r;
   const int layer = patch.layer();
+  if (layer >= spec_.layer_count) {  // a patch for a layer this grid does not have
+    r.outside = patch.size();
+    fuse_outside_.inc(r.outside);
+    return r;
+  }
   const auto u = static_cast<std::size_t>(layer);
   const bool log_odds = spec_.layers[u].kind == LayerKind::kLogOdds;
   const std::uint32_t n = patch.size();

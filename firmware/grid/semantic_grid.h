@@ -4,7 +4,7 @@
 // only the cells that enter (cost proportional to them, never a copy of the window); entering
 // cells take their prior (unknown, or a PriorSource). Log-odds layers hold int16 fixed point
 // with per-layer clamp bounds, updated by table lookup (Eq. 1); evidence layers hold
-// Dempster-Shafer masses and an accumulated conflict. All memory is allocated in the
+// Dempster-Shafer masses and a recent conflict. All memory is allocated in the
 // constructor from a validated GridSpec; nothing after.
 #pragma once
 
@@ -39,7 +39,7 @@ struct LayerSpec {
   double clamp_max_p = 0.97;
   double occupied_p = 0.65;   ///< at or above: occupied (also the area threshold)
   double free_p = 0.35;       ///< at or below: free
-  double conflict = 0.5;      ///< evidence: accumulated conflict at or above: conflict
+  double conflict = 0.5;      ///< evidence: recent conflict at or above: conflict
 };
 
 struct GridSpec {
@@ -94,7 +94,8 @@ class SemanticGrid {
   /// Index of the layer called `name`, or -1. Start-up use.
   int layer_index(const std::string& name) const;
 
-  /// Attaches a prior to a log-odds layer (nullptr = unknown). Start-up use.
+  /// Attaches a prior to a log-odds layer (nullptr = unknown; ignored for evidence layers,
+  /// which always enter vacuous). Start-up use.
   void set_prior(int layer, PriorSource* prior);
   /// Sets every window cell of every layer to its prior (after priors were attached or their
   /// source was restored). Cost: O(window x layers).

@@ -6,6 +6,7 @@
 #include <map>
 #include <memory>
 #include <random>
+#include <set>
 
 namespace fg::grid {
 namespace {
@@ -191,6 +192,7 @@ TEST(SemanticGrid, ScrollCostIsCellsEntering) {
   EXPECT_EQ(g.recenter(0.1, 0.1), 0);
   EXPECT_EQ(g.recenter(0.6, 0.1), 256);       // one column at 0.5 m
   EXPECT_EQ(g.recenter(0.6, 5.1), 10 * 256);  // ten rows
+  EXPECT_EQ(g.recenter(2.6, 7.1), 256 * 256 - 252 * 252);  // diagonal: 4 + 4 cells
   EXPECT_EQ(g.recenter(5000.0, 0.1), 256 * 256);
 }
 
@@ -202,8 +204,10 @@ class FixedPrior final : public PriorSource {
   void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) override {
     if (log_odds != 0) folded[{i, j}] = log_odds;
     ++calls;
+    leavers.insert({i, j});
   }
   std::map<std::pair<std::int64_t, std::int64_t>, std::int16_t> folded;
+  std::set<std::pair<std::int64_t, std::int64_t>> leavers;
   std::int64_t calls = 0;
 };
 
@@ -218,7 +222,13 @@ TEST(SemanticGrid, LeavingCellsAreFoldedOnceBeforeTheirSlotIsReused) {
   patch->add(0, 0, 240);     // stays
   g.fuse(*patch);
   g.recenter(1.6, 1.6);      // 3 cells east and north (0.5 m cells)
-  EXPECT_EQ(prior.calls, 3 * 64 + 3 * 64);
+  // Exactly the cells of the old window that are not in the new one, each once.
+  EXPECT_EQ(prior.calls, 64 * 64 - 61 * 61);
+  EXPECT_EQ(prior.leavers.size(), static_cast<std::size_t>(prior.calls));
+  for (const auto& [i, j] : prior.leavers) {
+    ASSERT_TRUE(i >= -32 && i < 32 && j >= -32 && j < 32) << i << "," << j;  // old window
+    ASSERT_FALSE(g.contains(i, j)) << i << "," << j;
+  }
   ASSERT_EQ(prior.folded.size(), 2u);
   EXPECT_EQ(prior.folded.at({-30, 5}), to_log_odds(0.97));  // clamped
   EXPECT_EQ(prior.folded.at({-20, -30}), LogOddsTable()[230]);
@@ -265,12 +275,14 @@ TEST(SemanticGrid, TileViewReportsOnlyChangedTiles) {
   g.fuse(*patch);
   EXPECT_EQ(g.tile_state(0, 1, 1), CellState::kFree);
   auto ev = std::make_unique<IsmPatch>();
-  ev->reset(1);
-  ev->add(17, 17, to_mass(0.9, 0.0));
-  g.fuse(*ev);
-  ev->reset(1);
-  ev->add(17, 17, to_mass(0.0, 0.9));
-  g.fuse(*ev);
+  for (int round = 0; round < 20; ++round) {  // two ISMs that keep contradicting each other
+    ev->reset(1);
+    ev->add(17, 17, to_mass(0.9, 0.0));
+    g.fuse(*ev);
+    ev->reset(1);
+    ev->add(17, 17, to_mass(0.0, 0.9));
+    g.fuse(*ev);
+  }
   EXPECT_EQ(g.state(1, 17, 17), CellState::kConflict);
   EXPECT_EQ(g.tile_state(1, 2, 2), CellState::kConflict);
 }

@@ -159,11 +159,13 @@ bool CoverageStore::load_snapshot(int fd) {
 std::int64_t CoverageStore::replay_journal(int fd, RestoreReport& report) {
   const std::uint64_t gen = generation_.load(std::memory_order_relaxed);
   std::int64_t valid = 0;
+  std::int64_t consumed = 0;  // bytes read past the valid prefix when the loop stops
   std::uint8_t* h = block_.get();
   for (std::uint32_t seq = 0;; ++seq) {
     const std::int64_t n = read_full(files_, fd, h, kBlockHeaderBytes);
     if (n < 0) read_errors_.inc();
     if (n == 0) return valid;  // clean end
+    consumed = n > 0 ? n : 0;
     const bool first = valid == 0;
     if (n != static_cast<std::int64_t>(kBlockHeaderBytes)) break;
     const std::uint32_t magic = get32(h);
@@ -189,6 +191,7 @@ std::int64_t CoverageStore::replay_journal(int fd, RestoreReport& report) {
     const std::size_t bytes = count * kRecordBytes;
     const std::int64_t r = read_full(files_, fd, records, bytes);
     if (r < 0) read_errors_.inc();
+    consumed += r > 0 ? r : 0;
     if (r != static_cast<std::int64_t>(bytes)) break;
     std::uint32_t crc = crc32(h, 24);
     crc = crc32(records, bytes, crc);
@@ -204,7 +207,26 @@ std::int64_t CoverageStore::replay_journal(int fd, RestoreReport& report) {
     report.records_replayed += count;
     valid += static_cast<std::int64_t>(kBlockHeaderBytes + bytes);
   }
-  report.torn_tail = true;
+  // A crash tears only the end: the block being written (at most one block of data) and, after
+  // a power cut, zeros where unsynced blocks were allocated. Data beyond one block after the
+  // valid prefix means a bad block in the middle of the journal: corrupt, not torn.
+  const auto max_block =
+      static_cast<std::int64_t>(kBlockHeaderBytes + config_.records_per_block * kRecordBytes);
+  std::int64_t offset = consumed;  // bytes of the trailing region seen so far
+  bool data_beyond_one_block = false;
+  for (;;) {
+    const std::int64_t m = files_.read(fd, h, kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes);
+    if (m <= 0) break;
+    for (std::int64_t k = 0; k < m && !data_beyond_one_block; ++k) {
+      data_beyond_one_block = offset + k >= max_block && h[k] != 0;
+    }
+    offset += m;
+  }
+  if (data_beyond_one_block) {
+    report.journal_corrupt = true;
+  } else {
+    report.torn_tail = true;
+  }
   return valid;
 }
 
@@ -258,6 +280,13 @@ CoverageStore::RestoreReport CoverageStore::restore() {
       valid = 0;
     }
     if (report.torn_tail) journal_torn_tails_.inc();
+    if (report.journal_corrupt) {
+      // Keep what it holds (the valid prefix is in the shadow), set the file aside, and make
+      // the shadow durable below with a snapshot before anything is appended again.
+      journal_rejected_ = true;
+      set_aside(journal_path_);
+      valid = 0;
+    }
   } else if (jfd != -ENOENT) {
     read_errors_.inc();
   }
@@ -272,6 +301,7 @@ CoverageStore::RestoreReport CoverageStore::restore() {
   block_records_ = 0;
   last_fsync_us_ = last_snapshot_us_ = clock_.now_us();
   restored_ = true;
+  if (report.journal_corrupt && !snapshot_now(clock_.now_us())) storage_failed(clock_.now_us());
 
   std::int64_t processed = 0;
   for (std::size_t k = 0; k < cells_; ++k) processed += shadow_[k] != 0;

@@ -134,7 +134,9 @@ class CoverageStore {
     std::uint32_t records_replayed = 0;
     bool torn_tail = false;         ///< replay stopped at a torn/corrupt block (normal)
     bool stale_journal = false;     ///< journal of an older generation ignored (normal)
-    bool journal_rejected = false;  ///< journal set aside
+    bool journal_rejected = false;  ///< journal set aside (foreign or newer: nothing applied)
+    bool journal_corrupt = false;   ///< a bad block mid-journal: its valid prefix was applied,
+                                    ///< the file set aside and a fresh snapshot written
     std::int64_t processed_cells = 0;  ///< restored cells with >= 1 pass
   };
 

@@ -80,8 +80,8 @@ void add_ns(timespec& t, std::int64_t ns) {
     clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
     x += kSpeedMps * 1e-9 * static_cast<double>(kCyclePeriodNs);
     const pose::Pose2 pose{x, 0.0, 0.0};  // heading east along the field
-    // The sweep hands its changes to the store as it makes them; the truth is published right
-    // after, so a kill between the two can only make the files lag, never lead.
+    // The sweep hands its changes to the store as it makes them and the truth is published
+    // right after: a kill between the two lets the files lead the truth by one cycle's sweep.
     rig.sweep(pose, 0xFF, map);
     sh.truth_cells = map.processed_cells();
     sh.x_m = x;
@@ -132,10 +132,12 @@ TEST(CoverageStoreKill9, RandomKillsLoseAtMostOneSecondAndNeverCorrupt) {
     const auto rep = store.restore();
     ASSERT_NE(rep.snapshot, CoverageStore::SnapshotState::kRejected) << "run " << run;
     ASSERT_FALSE(rep.journal_rejected) << "run " << run;
+    ASSERT_FALSE(rep.journal_corrupt) << "run " << run;
     ASSERT_EQ(store.counters().files_rejected, 0u);
     torn_tails += rep.torn_tail ? 1 : 0;
     const double loss_m2 = static_cast<double>(truth - rep.processed_cells) * cell_m2;
-    EXPECT_LE(rep.processed_cells, truth) << "run " << run;
+    // One 10 ms sweep of a 12 m implement covers at most (12 / 0.25 + 2) x 2 cells.
+    EXPECT_LE(rep.processed_cells, truth + 100) << "run " << run;
     EXPECT_LE(loss_m2, bound_m2) << "run " << run;
     worst_loss_m2 = std::max(worst_loss_m2, loss_m2);
     total_loss_m2 += loss_m2;

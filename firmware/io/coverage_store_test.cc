@@ -218,6 +218,39 @@ TEST(CoverageStore, TornLastBlockIsIgnoredAndCutOff) {
   EXPECT_FALSE(rep.torn_tail);
 }
 
+TEST(CoverageStore, CorruptBlockMidJournalIsSetAsideKeepingWhatPrecedesIt) {
+  TempDir d;
+  const auto c = small_config(d.path());
+  std::mt19937 rng(8);
+  std::vector<std::uint8_t> after_two_blocks;
+  {
+    Rig r(c);
+    for (int b = 0; b < 13; ++b) {
+      r.random_passes(20, rng);  // one block each
+      r.step();
+      if (b == 1) after_two_blocks = r.live;
+    }
+  }
+  auto journal = testing::read_bytes(d.file("coverage.journal"));
+  const std::size_t block_bytes = CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
+  journal[2 * block_bytes + CoverageStore::kBlockHeaderBytes + 7] ^= 0x10;  // a bit in block 2
+  testing::write_bytes(d.file("coverage.journal"), journal);
+  {
+    Rig r(c);
+    EXPECT_TRUE(r.report.journal_corrupt);
+    EXPECT_FALSE(r.report.torn_tail);
+    EXPECT_EQ(r.report.blocks_replayed, 2u);
+    EXPECT_EQ(r.shadow(), after_two_blocks);
+    EXPECT_TRUE(r.store.faults().journal_rejected);
+    EXPECT_EQ(r.store.counters().files_rejected, 1u);
+    EXPECT_EQ(r.store.counters().snapshots, 1u);  // the kept prefix made durable at once
+  }
+  EXPECT_TRUE(testing::read_bytes(d.file("coverage.journal.rejected-1")).size() == journal.size());
+  CoverageStore::RestoreReport rep;
+  EXPECT_EQ(restored(c, &rep), after_two_blocks);
+  EXPECT_EQ(rep.snapshot, CoverageStore::SnapshotState::kLoaded);
+}
+
 TEST(CoverageStore, ZeroFilledTailAfterPowerCutIsTorn) {
   TempDir d;
   const auto c = small_config(d.path());

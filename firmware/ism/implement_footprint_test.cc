@@ -116,3 +116,31 @@ TEST(ImplementFootprint, FirstSweepAfterResetOnlyRecordsPose) {
 
 }  // namespace
 }  // namespace fg::ism
+
+#include "grid/coverage_prior.h"
+
+namespace fg::ism {
+namespace {
+
+TEST(ImplementFootprint, WindowRoundTripWithTheGlobalLinkLosesAndAddsNothing) {
+  // The daemon's wiring: the processed layer's prior is the global map. Drive a pass on a
+  // diagonal (resolutions 0.2 / 0.25 m disagree at the edges), move the window far away and
+  // back: the global area must not change, and the returning cells show as processed.
+  Rig r;
+  grid::CoveragePrior link(r.global, r.local.lattice(), grid::to_log_odds(0.9));
+  r.local.set_prior(0, &link);
+  r.drive({0.67, 0.0, 0.79}, 30.0, 0.4, 0xFF);
+  const std::int64_t cells = r.global.processed_cells();
+  EXPECT_NEAR(r.global.processed_area_m2(), 12.0 * 30.0, 12.0 * 0.5);
+  r.local.recenter(400.0, 0.0);
+  r.local.recenter(10.0, 10.0);
+  EXPECT_EQ(r.global.processed_cells(), cells);
+  EXPECT_EQ(r.global.overlap_cells(), 0);
+  const grid::Lattice& lat = r.local.lattice();
+  const auto i = static_cast<std::int64_t>(std::floor((0.67 + 10.0 * std::cos(0.79)) / lat.resolution_m));
+  const auto j = static_cast<std::int64_t>(std::floor(10.0 * std::sin(0.79) / lat.resolution_m));
+  EXPECT_EQ(r.local.state(0, i, j), grid::CellState::kOccupied);
+}
+
+}  // namespace
+}  // namespace fg::ism

@@ -34,7 +34,8 @@ import can
 
 from fieldgrid import j1939
 from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
-from fieldgrid.geometry import ALL_OFF, Implement, PlacedSegment, Pose, Segment, place
+from fieldgrid.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
+from fieldgrid.lidar_sim import add_lidar_arguments, running_lidar
 from fieldgrid.messages import MessageCodec
 from fieldgrid.scenarios import SCENARIOS, Scenario, get_scenario
 from fieldgrid.truth import Truth
@@ -95,6 +96,39 @@ def default_nodes() -> tuple[SimNode, SimNode, SimNode]:
             ),
         ),
     )
+
+
+@dataclass(frozen=True, slots=True)
+class PoseStamp:
+    """The vehicle pose at a clock instant and the motion that continues it.
+
+    Published by :class:`Simulator` as one immutable object at every pose change, so another
+    thread (the LiDAR simulator) reads a consistent snapshot without a lock.
+    """
+
+    time_s: float
+    """Simulator clock time at which :attr:`pose` was reached."""
+    pose: Pose
+    speed_mps: float
+    """Scenario speed (m/s of scenario time)."""
+    yaw_rate: float
+    """Heading rate, rad per scenario second, clockwise positive (as the heading)."""
+
+    def extrapolate(self, time_s: float, time_scale: float, horizon_s: float = TICK_S) -> Pose:
+        """Pose at clock ``time_s``: the motion continued for at most ``horizon_s`` scenario s."""
+        dt = min(max((time_s - self.time_s) * time_scale, 0.0), horizon_s)
+        if dt == 0.0 or self.speed_mps == 0.0:
+            return self.pose
+        p, v, w = self.pose, self.speed_mps, self.yaw_rate
+        h1 = p.heading + w * dt
+        if abs(w * dt) < 1e-9:
+            return Pose(p.x + v * dt * math.sin(p.heading), p.y + v * dt * math.cos(p.heading), h1)
+        r = v / w
+        return Pose(
+            p.x + r * (math.cos(p.heading) - math.cos(h1)),
+            p.y + r * (math.sin(h1) - math.sin(p.heading)),
+            h1,
+        )
 
 
 def _stderr(line: str) -> None:
@@ -163,6 +197,8 @@ class Simulator:
         self.frames_sent = 0
         self.late_ticks = 0
         """Ticks that were more than a period late (the schedule was then reset)."""
+        self.pose_stamp: PoseStamp | None = None
+        """Latest pose with its time and motion (None before the first tick); thread safe."""
 
     # ------------------------------------------------------------------ helpers
     def _check_speed(self, speed_mps: float) -> float:
@@ -208,6 +244,18 @@ class Simulator:
             self._next_tick = now
         self._next_tick += self.tick_period_s * fraction
         return self._next_tick
+
+    def _publish_pose(self, yaw_rate: float = 0.0) -> None:
+        self.pose_stamp = PoseStamp(self._clock(), self.pose, self.speed_now_mps, yaw_rate)
+
+    def pose_at_time(self, time_s: float) -> Pose | None:
+        """Vehicle pose at clock ``time_s``; None before the first tick.
+
+        The last tick's pose, its motion continued for at most one tick. Thread safe: use it
+        as the LiDAR simulator's pose source.
+        """
+        stamp = self.pose_stamp
+        return None if stamp is None else stamp.extrapolate(time_s, self.time_scale)
 
     # ------------------------------------------------------------------ single frames
     def claim_addresses(self) -> None:
@@ -333,6 +381,7 @@ class Simulator:
             if self._stop.is_set() or (until is not None and until()):
                 return
             self._wait_until(self._next_deadline())
+            self._publish_pose()
             self._send_tick()
 
     def drive(self, segments: Sequence[Segment], speed_mps: float | None = None) -> Pose:
@@ -354,6 +403,7 @@ class Simulator:
         step = speed * TICK_S
         self.speed_now_mps = speed
         base_distance = self.distance_m
+        self._publish_pose(_yaw_rate(placed[0].segment, speed))  # motion starts now
         index = 0
 
         def pose_at(s: float) -> tuple[Pose, int]:
@@ -366,6 +416,7 @@ class Simulator:
             self.pose, mask = pose_at(s)
             self.distance_m = base_distance + s
             self.sections = mask
+            self._publish_pose(_yaw_rate(placed[index].segment, speed))
 
         first_mask = placed[0].segment.sections
         self.set_sections(first_mask)
@@ -394,6 +445,7 @@ class Simulator:
                 # the end pose belongs to the last segment, not a following one
                 self.pose = placed[-1].end
                 self.sections = placed[-1].segment.sections
+                self._publish_pose(_yaw_rate(placed[-1].segment, speed))
             self._send_tick()
             s = s_next
         return self.pose
@@ -439,6 +491,13 @@ class Simulator:
         return truth
 
 
+def _yaw_rate(segment: Segment, speed_mps: float) -> float:
+    """Heading rate (rad/s, clockwise positive) of driving ``segment`` at ``speed_mps``."""
+    if isinstance(segment, Arc):
+        return (1.0 if segment.turn == "right" else -1.0) * speed_mps / segment.radius_m
+    return 0.0
+
+
 def _switch_points(placed: Sequence[PlacedSegment]) -> list[float]:
     points = []
     for before, after in itertools.pairwise(placed):
@@ -457,6 +516,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_sim_arguments(parser)
     add_bus_arguments(parser)
+    add_lidar_arguments(parser)
     parser.set_defaults(func=_main)
 
 
@@ -502,7 +562,10 @@ def _main(args: argparse.Namespace) -> int:
             progress=_stderr,
         )
         try:
-            truth = sim.run_scenario(scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out)
+            with running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr):
+                truth = sim.run_scenario(
+                    scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out
+                )
         except KeyboardInterrupt:
             _stderr("sim: interrupted")
             return 130

@@ -1,0 +1,423 @@
+r"""Simulated downward-facing 2D LiDAR (paper Fig. 2) sending real scan frames on the sensor bus.
+
+Mount geometry, in the paper's terms (Sec. III.A.1, Eq. 3) and the REP-103 vehicle frame
+``base_link`` (x forward, y left, z up; origin = the simulator's reference point on the ground):
+
+    X_S = Rx(xi) Ry(phi) Rz(gamma) (S, 0, 0)^T + T
+
+        = ( c_phi c_gamma,
+            c_xi s_gamma + c_gamma s_phi s_xi,
+            s_xi s_gamma - c_gamma s_phi c_xi ) S + T
+
+* ``S``: measured range (m), sent in mm.
+* ``gamma``: beam angle in the scan plane, ``gamma_k = start_angle + k * increment`` for beam
+  index ``k = 0 .. beam_count - 1`` (the index the frames carry); positive turns the beam
+  towards +y (left), so beam 0 is the rightmost.
+* ``phi``: mount pitch, positive tilts the beam *down* (``Ry`` with the usual sign: at
+  gamma = 0 the beam is ``(cos phi, 0, -sin phi)``).
+* ``xi``: mount roll about the vehicle x axis, applied last (outermost). With both roll and
+  pitch non-zero this is *not* URDF ``rpy`` order (that is ``Rz Ry Rx``); the default roll is 0.
+* ``T = (x, y, z)``: scanner origin in ``base_link``. There is no mount yaw (Eq. 3 has none).
+
+Defaults (:class:`LidarMount`, :class:`ScanGeometry`): ``T = (1.5, 0, 2.0)`` m, ``phi = 30 deg``
+(0.5235988 rad), ``xi = 0``; 541 beams, ``start_angle = -45 deg`` (-0.7853982 rad),
+``increment = 90 deg / 540`` (0.0029088821 rad), max range 30 m. So on flat ground the central
+beam has ``S = z / sin phi = 4.0`` m and hits 3.464 m ahead of the scanner (4.964 m ahead of
+the reference point); beam ``k`` hits at lateral ``y = z tan(gamma) / sin(phi)``, i.e. +-4 m at
+the ends (an 8 m wide scan line, range 5.657 m at the ends).
+
+Noise (:class:`LidarNoise`, all Gaussian, seeded): range ``sigma_s`` (0.02 m) per beam; mount
+angles ``sigma_phi`` (0.02 rad), ``sigma_gamma`` (0.005 rad), ``sigma_xi`` (0.01 rad) and
+mount translation ``sigma_x = sigma_y = sigma_z`` (0.01 m), drawn once per scan
+(``jitter="scan"``: the vibrating mount) or per beam (``jitter="beam"``: the paper's
+independent-per-measurement model; same marginal distribution per point). The ray is cast
+along the *jittered* beam from the jittered origin; the frame reports the nominal beam index
+and the noisy range, as a real scanner would. The class byte is the world class at the hit
+(1 ground, 2 crop, 3 obstacle), replaced by a uniformly drawn other class with probability
+``misclassification``; ``send_classes=False`` sends 0 (the daemon then classifies by height).
+No hit within ``max_range_m`` -> 0xFFFF; with probability ``error_rate`` a beam is 0xFFFE.
+
+Timing: ``rate_hz`` (25) scans per second of *scenario* time, i.e. one scan every
+``1 / (rate_hz * time_scale)`` s of wall time, all ``ceil(beam_count / 19)`` frames back to back.
+The vehicle pose comes from a ``pose_source(t) -> Pose | None`` called with the clock time of
+the scan (``Simulator.pose_at_time`` extrapolates the simulator's last tick to that instant);
+None skips the scan (no sequence number used).
+
+Ranges come from :meth:`fieldgrid.world.FieldWorld.raycast` (exact, bounded work per beam);
+``method="march"`` uses the generic bounded ray-marcher :func:`fieldgrid.world.raymarch`
+against the world's height field instead (slow; for cross-checks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import random
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Literal
+
+import can
+
+from fieldgrid import sensor_frames as sf
+from fieldgrid.bus import DEFAULT_SENSOR_GROUP, UDP_MULTICAST, bus_config_from_namespace, open_bus
+from fieldgrid.geometry import Pose
+from fieldgrid.world import FieldWorld, Hit, raymarch
+
+PoseSource = Callable[[float], Pose | None]
+"""Pose of ``base_link`` in the map frame at a clock time, or None while unknown."""
+
+CLASSES = (sf.CLASS_GROUND, sf.CLASS_CROP, sf.CLASS_OBSTACLE)
+
+
+@dataclass(frozen=True, slots=True)
+class LidarMount:
+    """Scanner pose in ``base_link``: ``T = (x, y, z)`` m, roll ``xi`` and pitch ``phi`` rad."""
+
+    x: float = 1.5
+    y: float = 0.0
+    z: float = 2.0
+    roll: float = 0.0
+    pitch: float = math.radians(30.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ScanGeometry:
+    """Beam angles ``start_angle + k * increment`` (rad), ``k < beam_count``; max range (m)."""
+
+    beam_count: int = 541
+    start_angle: float = -math.pi / 4
+    increment: float = (math.pi / 2) / 540
+    max_range_m: float = 30.0
+
+    def __post_init__(self) -> None:
+        """Raises ValueError for no beams, more than 1081 (the daemon's capacity) or range."""
+        if not 1 <= self.beam_count <= 1081 or not 0 < self.max_range_m <= 65.0:
+            raise ValueError(f"invalid scan geometry {self}")
+
+    def angle(self, k: int) -> float:
+        """Nominal angle of beam ``k``."""
+        return self.start_angle + k * self.increment
+
+    @property
+    def frames_per_scan(self) -> int:
+        """Frames of one scan (19 beams each)."""
+        return -(-self.beam_count // sf.MAX_BEAMS_PER_FRAME)
+
+
+@dataclass(frozen=True, slots=True)
+class LidarNoise:
+    """Gaussian noise sigmas (m, rad) and class / error rates; see the module docstring."""
+
+    sigma_s: float = 0.02
+    sigma_phi: float = 0.02
+    sigma_gamma: float = 0.005
+    sigma_xi: float = 0.01
+    sigma_x: float = 0.01
+    sigma_y: float = 0.01
+    sigma_z: float = 0.01
+    jitter: Literal["scan", "beam"] = "scan"
+    misclassification: float = 0.0
+    error_rate: float = 0.0
+
+    @classmethod
+    def none(cls) -> LidarNoise:
+        """No noise at all (exact ranges and classes)."""
+        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """One simulated scan: what was sent (``beams``) and the true hit of each beam."""
+
+    seq: int
+    time_s: float
+    pose: Pose
+    beams: tuple[sf.Beam, ...]
+    hits: tuple[Hit | None, ...]
+
+
+def beam_direction(phi: float, gamma: float, xi: float) -> tuple[float, float, float]:
+    """Unit beam direction in ``base_link``: ``Rx(xi) Ry(phi) Rz(gamma) (1, 0, 0)^T`` (Eq. 3)."""
+    cp, sp = math.cos(phi), math.sin(phi)
+    cg, sg = math.cos(gamma), math.sin(gamma)
+    cx, sx = math.cos(xi), math.sin(xi)
+    return (cp * cg, cx * sg + cg * sp * sx, sx * sg - cg * sp * cx)
+
+
+def vehicle_to_map(pose: Pose, x: float, y: float) -> tuple[float, float]:
+    """A ``base_link`` (forward, left) vector's map (east, north) components, no translation."""
+    sh, ch = math.sin(pose.heading), math.cos(pose.heading)
+    return (x * sh - y * ch, x * ch + y * sh)
+
+
+@dataclass
+class LidarSimulator:
+    """Scans ``world`` from a vehicle pose and sends the scans as frames on ``bus``.
+
+    Use :meth:`scan` / :meth:`send_scan` for single scans, :meth:`run` to scan on schedule in
+    the calling thread, or :meth:`start` / :meth:`stop` for a background thread. ``clock`` and
+    ``sleep`` can be injected (tests); by default the thread sleeps on its stop event.
+    """
+
+    bus: can.BusABC | None
+    world: FieldWorld = field(default_factory=FieldWorld)
+    mount: LidarMount = field(default_factory=LidarMount)
+    rate_hz: float = 25.0
+    time_scale: float = 1.0
+    seed: int = 0
+    geometry: ScanGeometry = field(default_factory=ScanGeometry)
+    noise: LidarNoise = field(default_factory=LidarNoise)
+    address: int = sf.DEFAULT_LIDAR_ADDRESS
+    send_classes: bool = True
+    method: Literal["raycast", "march"] = "raycast"
+    clock: Callable[[], float] = time.monotonic
+    sleep: Callable[[float], None] | None = None
+
+    def __post_init__(self) -> None:
+        """Raises ValueError for a non-positive rate or time scale."""
+        if self.rate_hz <= 0 or self.time_scale <= 0:
+            raise ValueError("rate_hz and time_scale must be positive")
+        self._rng = random.Random(self.seed)  # noqa: S311 - simulation noise, not crypto
+        self._seq = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._next: float | None = None
+        self.scans_sent = 0
+        self.frames_sent = 0
+        self.send_errors = 0
+        self.late_scans = 0
+        """Scans more than a period late (the schedule was then reset)."""
+        self.skipped_scans = 0
+        """Scan slots without a pose."""
+        self.last_scan: Scan | None = None
+
+    @property
+    def period_s(self) -> float:
+        """Wall time between scans."""
+        return 1.0 / (self.rate_hz * self.time_scale)
+
+    # ------------------------------------------------------------------ scanning
+    def scan(self, pose: Pose, time_s: float = 0.0) -> Scan:
+        """Simulate one scan from ``pose`` (uses the next sequence number, sends nothing)."""
+        noise, rng, geo, mount = self.noise, self._rng, self.geometry, self.mount
+        gauss = rng.gauss
+
+        def draw() -> tuple[float, float, float, float, float, float]:
+            return (
+                mount.pitch + gauss(0.0, noise.sigma_phi),
+                gauss(0.0, noise.sigma_gamma),
+                mount.roll + gauss(0.0, noise.sigma_xi),
+                mount.x + gauss(0.0, noise.sigma_x),
+                mount.y + gauss(0.0, noise.sigma_y),
+                mount.z + gauss(0.0, noise.sigma_z),
+            )
+
+        per_beam = noise.jitter == "beam"
+        jitter = draw()
+        sh, ch = math.sin(pose.heading), math.cos(pose.heading)
+        beams: list[sf.Beam] = []
+        hits: list[Hit | None] = []
+        for k in range(geo.beam_count):
+            if per_beam or k == 0:
+                if per_beam:
+                    jitter = draw()
+                phi, d_gamma, xi, tx, ty, tz = jitter
+                cp, sp, cx, sx = math.cos(phi), math.sin(phi), math.cos(xi), math.sin(xi)
+                origin = (pose.x + tx * sh - ty * ch, pose.y + tx * ch + ty * sh, tz)
+            gamma = geo.start_angle + k * geo.increment + d_gamma
+            cg, sg = math.cos(gamma), math.sin(gamma)
+            # Eq. 3 direction in base_link, then rotated by the heading into the map
+            dvx, dvy, dvz = cp * cg, cx * sg + cg * sp * sx, sx * sg - cg * sp * cx
+            hit = self._cast(origin, (dvx * sh - dvy * ch, dvx * ch + dvy * sh, dvz))
+            hits.append(hit)
+            beams.append(self._measure(hit))
+        result = Scan(self._seq, time_s, pose, tuple(beams), tuple(hits))
+        self._seq = (self._seq + 1) % 256
+        return result
+
+    def _cast(
+        self, origin: tuple[float, float, float], direction: tuple[float, float, float]
+    ) -> Hit | None:
+        max_range = self.geometry.max_range_m
+        if self.method == "raycast":
+            return self.world.raycast(origin, direction, max_range)
+        t = raymarch(self.world.height, origin, direction, max_range, step_m=0.005)
+        if t is None:
+            return None
+        x, y = origin[0] + t * direction[0], origin[1] + t * direction[1]
+        # the class of the surface the ray reached: nudge along the ray into the surface
+        cls = self.world.class_at(x + 1e-6 * direction[0], y + 1e-6 * direction[1])
+        return Hit(t, x, y, origin[2] + t * direction[2], cls)
+
+    def _measure(self, hit: Hit | None) -> sf.Beam:
+        noise, rng = self.noise, self._rng
+        if hit is None:
+            return sf.Beam(sf.RANGE_NO_RETURN, sf.CLASS_NONE)
+        if noise.error_rate and rng.random() < noise.error_rate:
+            return sf.Beam(sf.RANGE_ERROR, sf.CLASS_NONE)
+        measured = hit.range_m + (rng.gauss(0.0, noise.sigma_s) if noise.sigma_s else 0.0)
+        if measured > self.geometry.max_range_m:
+            return sf.Beam(sf.RANGE_NO_RETURN, sf.CLASS_NONE)
+        cls = hit.cls
+        if noise.misclassification and rng.random() < noise.misclassification:
+            cls = rng.choice([c for c in CLASSES if c != cls])
+        return sf.Beam(sf.range_to_mm(measured), cls if self.send_classes else sf.CLASS_NONE)
+
+    def frames(self, scan: Scan) -> list[can.Message]:
+        """The frames of ``scan`` (29 for 541 beams)."""
+        return sf.encode_scan(scan.seq, scan.beams, source=self.address)
+
+    def send_scan(self, scan: Scan) -> int:
+        """Send ``scan``'s frames back to back; returns the number sent (errors are counted)."""
+        sent = 0
+        if self.bus is None:
+            return 0
+        for msg in self.frames(scan):
+            try:
+                self.bus.send(msg)
+            except can.CanError:
+                self.send_errors += 1
+                continue
+            sent += 1
+        self.frames_sent += sent
+        self.scans_sent += 1
+        self.last_scan = scan
+        return sent
+
+    # ------------------------------------------------------------------ schedule
+    def _wait(self, seconds: float) -> None:
+        if seconds <= 0:
+            return
+        if self.sleep is not None:
+            self.sleep(seconds)
+        else:
+            self._stop.wait(seconds)
+
+    def _next_deadline(self) -> float:
+        now = self.clock()
+        if self._next is None or now - self._next > self.period_s:
+            if self._next is not None:
+                self.late_scans += 1
+            self._next = now
+        else:
+            self._next += self.period_s
+        return self._next
+
+    def run(self, pose_source: PoseSource, *, scans: int | None = None) -> None:
+        """Scan on schedule until :meth:`stop` (or ``scans`` scan slots have passed)."""
+        slot = 0
+        while not self._stop.is_set() and (scans is None or slot < scans):
+            deadline = self._next_deadline()
+            self._wait(deadline - self.clock())
+            if self._stop.is_set():
+                return
+            slot += 1
+            now = self.clock()
+            pose = pose_source(now)
+            if pose is None:
+                self.skipped_scans += 1
+                continue
+            self.send_scan(self.scan(pose, now))
+
+    def start(self, pose_source: PoseSource) -> None:
+        """Run :meth:`run` in a daemon thread. Raises RuntimeError if already running."""
+        if self._thread is not None and self._thread.is_alive():
+            raise RuntimeError("LiDAR simulator already running")
+        self._stop.clear()
+        self._next = None
+        self._thread = threading.Thread(
+            target=self.run, args=(pose_source,), name="lidar-sim", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread (if any) and wait up to ``timeout`` s for it."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+
+# ---------------------------------------------------------------------- CLI
+def add_lidar_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--lidar`` and the sensor-bus options (used by ``fieldgrid sim``)."""
+    group = parser.add_argument_group("lidar (sensor bus)")
+    group.add_argument(
+        "--lidar", action="store_true", help="also run the downward LiDAR on the sensor bus"
+    )
+    group.add_argument(
+        "--sensor-interface",
+        default=None,
+        help="python-can interface of the sensor bus (default: the ISOBUS bus's interface)",
+    )
+    group.add_argument(
+        "--sensor-channel",
+        default=None,
+        help=f"sensor bus channel (default for udp_multicast: {DEFAULT_SENSOR_GROUP})",
+    )
+    group.add_argument("--lidar-rate", type=float, default=25.0, help="scans/s (25)")
+    group.add_argument("--lidar-seed", type=int, default=0, help="noise seed (0)")
+    group.add_argument(
+        "--lidar-address", type=lambda s: int(s, 0), default=sf.DEFAULT_LIDAR_ADDRESS
+    )
+    group.add_argument("--lidar-no-noise", action="store_true", help="exact ranges")
+    group.add_argument(
+        "--lidar-no-classes", action="store_true", help="send class 0 (classify by height)"
+    )
+
+
+def sensor_bus_config(args: argparse.Namespace) -> dict[str, object]:
+    """python-can config of the sensor bus from the parsed options (FD on).
+
+    Raises:
+        BusConfigError: no interface for the ISOBUS bus either.
+    """
+    interface = args.sensor_interface or bus_config_from_namespace(args)["interface"]
+    channel = args.sensor_channel
+    if channel is None:
+        channel = DEFAULT_SENSOR_GROUP if interface == UDP_MULTICAST else "sensor"
+    return {"interface": interface, "channel": channel, "fd": True}
+
+
+@contextlib.contextmanager
+def running_lidar(
+    args: argparse.Namespace,
+    pose_source: PoseSource,
+    time_scale: float,
+    progress: Callable[[str], None] | None = None,
+) -> Iterator[LidarSimulator | None]:
+    """Run the LiDAR for the duration of the ``with`` block when ``--lidar`` was given."""
+    if not getattr(args, "lidar", False):
+        yield None
+        return
+    config = sensor_bus_config(args)
+    bus = open_bus(config)
+    lidar = LidarSimulator(
+        bus,
+        rate_hz=args.lidar_rate,
+        time_scale=time_scale,
+        seed=args.lidar_seed,
+        address=args.lidar_address,
+        noise=LidarNoise.none() if args.lidar_no_noise else LidarNoise(),
+        send_classes=not args.lidar_no_classes,
+    )
+    if progress is not None:
+        progress(
+            f"lidar: {lidar.geometry.beam_count} beams at {lidar.rate_hz:g} Hz on "
+            f"{config['interface']} {config['channel']}, source 0x{lidar.address:02X}"
+        )
+    lidar.start(pose_source)
+    try:
+        yield lidar
+    finally:
+        lidar.stop()
+        bus.shutdown()
+        if progress is not None:
+            progress(
+                f"lidar: {lidar.scans_sent} scans, {lidar.frames_sent} frames, "
+                f"{lidar.late_scans} late, {lidar.send_errors} send errors"
+            )
