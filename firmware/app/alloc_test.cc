@@ -1,8 +1,7 @@
 // Zero heap allocations after start-up: counts every malloc/new while a loaded daemon cycles.
-// This binary replaces the allocator entry points (or, under ASan, installs its hooks).
+// The allocation hooks are in core/allocation_counter_for_tests.h (this binary only).
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <filesystem>
 #include <cstdlib>
 #include <new>
@@ -12,76 +11,22 @@
 #include "app/executive.h"
 #include "bus/private_netns_for_tests.h"
 #include "bus/udp_multicast_port.h"
+#include "core/allocation_counter_for_tests.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"
 #include "j1939/id.h"
 
-namespace {
-
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-
-void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-}
-
-}  // namespace
-
-#if defined(__SANITIZE_ADDRESS__)
-// ASan owns malloc; it reports every allocation (new included) through these hooks.
-extern "C" void __sanitizer_install_malloc_and_free_hooks(void (*)(const volatile void*, std::size_t),
-                                                          void (*)(const volatile void*));
-namespace {
-void on_malloc(const volatile void*, std::size_t) { note_allocation(); }
-void on_free(const volatile void*) {}
-const bool g_hooks_installed = [] {
-  __sanitizer_install_malloc_and_free_hooks(on_malloc, on_free);
-  return true;
-}();
-}  // namespace
-#else
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* __libc_memalign(std::size_t, std::size_t);
-
-void* malloc(std::size_t n) {
-  note_allocation();
-  return __libc_malloc(n);
-}
-void* calloc(std::size_t n, std::size_t m) {
-  note_allocation();
-  return __libc_calloc(n, m);
-}
-void* realloc(void* p, std::size_t n) {
-  note_allocation();
-  return __libc_realloc(p, n);
-}
-void* aligned_alloc(std::size_t a, std::size_t n) {
-  note_allocation();
-  return __libc_memalign(a, n);
-}
-int posix_memalign(void** out, std::size_t a, std::size_t n) {
-  note_allocation();
-  *out = __libc_memalign(a, n);
-  return *out != nullptr ? 0 : ENOMEM;
-}
-}
-// operator new goes through malloc in libstdc++, so it is counted there too.
-#endif
-
 namespace fg::app {
 namespace {
 
 TEST(AllocationCount, CounterSeesAnAllocation) {
-  g_allocations = 0;
-  g_counting = true;
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
   int* volatile p = new int(3);
-  g_counting = false;
+  fg::testing::allocations_arm(false);
   delete p;
-  EXPECT_GE(g_allocations.load(), 1);
+  EXPECT_GE(fg::testing::allocations(), 1);
 }
 
 TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
@@ -117,12 +62,12 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   run(1'000);  // warm up: claim, first sweeps, window scrolls
   ASSERT_TRUE(daemon.claimer().claimed());
 
-  g_allocations = 0;
-  g_counting = true;
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
   run(6'000);  // 60 s of driving under load
-  g_counting = false;
+  fg::testing::allocations_arm(false);
 
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(fg::testing::allocations(), 0);
   // The loop really was loaded: it mapped, counted the garbage, and answered requests.
   EXPECT_GT(daemon.coverage().processed_area_m2(), 1000.0);
   EXPECT_GT(daemon.counters().rx_malformed.value(), 800u);
@@ -174,8 +119,8 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   const CycleStats stats = run_executive(daemon, clock, 10'000, stop, [&] {
     ++cycles;
     if (cycles == 60) {  // claimed by now (<= 153 ms + 250 ms): count from here on
-      g_allocations = 0;
-      g_counting = true;
+      fg::testing::allocations_reset();
+      fg::testing::allocations_arm(true);
     }
     tractor.sections_on = (cycles / 50) % 2 ? 0xFF : 0x0F;
     if (cycles % 10 == 0) tractor.tick(sender, 100'000);
@@ -184,9 +129,9 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
     while (peer->receive(f)) heartbeats += j1939::decode_id(f.id).pgn == j1939::kPgnHeartbeat;
     if (cycles == 260) stop = 1;
   });
-  g_counting = false;
+  fg::testing::allocations_arm(false);
   store.stop();
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(fg::testing::allocations(), 0);
   std::filesystem::remove_all(dir_template);
   EXPECT_GE(store.counters().snapshots, 2u);  // periodic + final
   EXPECT_GT(store.counters().records_written, 100u);

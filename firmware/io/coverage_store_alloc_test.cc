@@ -1,81 +1,27 @@
 // Zero heap allocations in the steady state of the coverage store: record_change and
 // resync_step (the cycle thread's calls) and writer_step including journal blocks, fsyncs and
-// snapshots. This binary replaces the allocator entry points (or, under ASan, installs its
-// hooks), like firmware/app/alloc_test.cc.
+// snapshots. The allocation hooks are in core/allocation_counter_for_tests.h (this binary only).
 #include <gtest/gtest.h>
 
-#include <atomic>
 #include <cerrno>
 #include <cstdlib>
 #include <new>
 #include <vector>
 
+#include "core/allocation_counter_for_tests.h"
 #include "io/coverage_store.h"
 #include "io/test_support.h"
-
-namespace {
-
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-
-void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-}
-
-}  // namespace
-
-#if defined(__SANITIZE_ADDRESS__)
-extern "C" void __sanitizer_install_malloc_and_free_hooks(void (*)(const volatile void*, std::size_t),
-                                                          void (*)(const volatile void*));
-namespace {
-void on_malloc(const volatile void*, std::size_t) { note_allocation(); }
-void on_free(const volatile void*) {}
-const bool g_hooks_installed = [] {
-  __sanitizer_install_malloc_and_free_hooks(on_malloc, on_free);
-  return true;
-}();
-}  // namespace
-#else
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void* __libc_memalign(std::size_t, std::size_t);
-
-void* malloc(std::size_t n) {
-  note_allocation();
-  return __libc_malloc(n);
-}
-void* calloc(std::size_t n, std::size_t m) {
-  note_allocation();
-  return __libc_calloc(n, m);
-}
-void* realloc(void* p, std::size_t n) {
-  note_allocation();
-  return __libc_realloc(p, n);
-}
-void* aligned_alloc(std::size_t a, std::size_t n) {
-  note_allocation();
-  return __libc_memalign(a, n);
-}
-int posix_memalign(void** out, std::size_t a, std::size_t n) {
-  note_allocation();
-  *out = __libc_memalign(a, n);
-  return *out != nullptr ? 0 : ENOMEM;
-}
-}
-#endif
 
 namespace fg::io {
 namespace {
 
 TEST(CoverageStoreAllocation, CounterSeesAnAllocation) {
-  g_allocations = 0;
-  g_counting = true;
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
   int* volatile p = new int(3);
-  g_counting = false;
+  fg::testing::allocations_arm(false);
   delete p;
-  EXPECT_GE(g_allocations.load(), 1);
+  EXPECT_GE(fg::testing::allocations(), 1);
 }
 
 TEST(CoverageStoreAllocation, SteadyStateAllocatesNothing) {
@@ -106,8 +52,8 @@ TEST(CoverageStoreAllocation, SteadyStateAllocatesNothing) {
     store.resync_step(read);
   };
 
-  g_allocations = 0;
-  g_counting = true;
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
   for (int k = 0; k < 20'000; ++k) {
     cycle(k % 1000 == 0 ? 6000 : 20);  // now and then more than the ring holds: overflow
     if (k % 5 == 0) {
@@ -115,9 +61,9 @@ TEST(CoverageStoreAllocation, SteadyStateAllocatesNothing) {
       store.writer_step(clock.now_us());
     }
   }
-  g_counting = false;
+  fg::testing::allocations_arm(false);
 
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(fg::testing::allocations(), 0);
   const auto n = store.counters();
   EXPECT_GT(n.ring_overflows, 0u);
   EXPECT_GT(n.resync_cells, 1'000'000u);
