@@ -38,6 +38,8 @@ std::string num(double v) {
   return s.str();
 }
 
+constexpr double kDegToRad = 3.141592653589793 / 180.0;
+
 core::TimeUs ms_to_us(double ms) { return static_cast<core::TimeUs>(std::llround(ms * 1000.0)); }
 double us_to_ms(core::TimeUs us) { return static_cast<double>(us) / 1000.0; }
 
@@ -175,6 +177,98 @@ const std::vector<Field>& schema() {
        "Full snapshot period (also when the journal passes 4 MiB); the journal restarts after it.",
        [](Config& c, const auto& v) { c.storage_snapshot_interval_us = ms_to_us(v[0] * 1000.0); },
        [](const Config& c) { return num(us_to_ms(c.storage_snapshot_interval_us) / 1000.0); }},
+      {"pose.position_sigma_m", Kind::kFloat, 0, 5, "m",
+       "1-sigma of the position the ISMs add to their own uncertainty.",
+       [](Config& c, const auto& v) { c.pose_position_sigma_m = v[0]; },
+       [](const Config& c) { return num(c.pose_position_sigma_m); }},
+      {"pose.yaw_sigma_deg", Kind::kFloat, 0, 20, "deg",
+       "1-sigma of the heading the ISMs add to their own uncertainty.",
+       [](Config& c, const auto& v) { c.pose_yaw_sigma_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.pose_yaw_sigma_rad / kDegToRad); }},
+      {"lidar.enabled", Kind::kBool, 0, 1, "", "Map the downward LiDAR's scans from the sensor bus.",
+       [](Config& c, const auto& v) { c.lidar.enabled = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.lidar.enabled ? "true" : "false"); }},
+      {"lidar.source_address", Kind::kInt, -1, 253, "", "Source of the scan frames; -1 = any.",
+       [](Config& c, const auto& v) { c.lidar.source = to<int>(v[0]); },
+       [](const Config& c) { return num(c.lidar.source); }},
+      {"lidar.beam_count", Kind::kInt, 1, ism::kMaxLidarBeams, "", "Beams per scan.",
+       [](Config& c, const auto& v) { c.lidar.geometry.beam_count = to<std::uint16_t>(v[0]); },
+       [](const Config& c) { return num(c.lidar.geometry.beam_count); }},
+      {"lidar.start_angle_deg", Kind::kFloat, -180, 180, "deg",
+       "Angle gamma of beam 0 in the scan plane (counter-clockwise).",
+       [](Config& c, const auto& v) { c.lidar.geometry.start_angle_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.start_angle_rad / kDegToRad); }},
+      {"lidar.increment_deg", Kind::kFloat, 0.001, 5, "deg", "Angle between beams.",
+       [](Config& c, const auto& v) { c.lidar.geometry.angle_increment_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.angle_increment_rad / kDegToRad); }},
+      {"lidar.max_range_m", Kind::kFloat, 0.5, 65, "m", "Returns beyond are no-returns.",
+       [](Config& c, const auto& v) { c.lidar.geometry.max_range_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.geometry.max_range_m); }},
+      {"lidar.mount_x_m", Kind::kFloat, -20, 20, "m", "Sensor position in base_link (T of Eq. 3).",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.x_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.x_m); }},
+      {"lidar.mount_y_m", Kind::kFloat, -20, 20, "m", "",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.y_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.y_m); }},
+      {"lidar.mount_z_m", Kind::kFloat, -5, 10, "m", "",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.z_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.z_m); }},
+      {"lidar.mount_roll_deg", Kind::kFloat, -180, 180, "deg", "Mount roll xi (URDF rpy).",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.roll_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.roll_rad / kDegToRad); }},
+      {"lidar.mount_pitch_deg", Kind::kFloat, -90, 90, "deg",
+       "Mount pitch phi, positive tilts the beams down.",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.pitch_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.pitch_rad / kDegToRad); }},
+      {"lidar.mount_yaw_deg", Kind::kFloat, -180, 180, "deg", "",
+       [](Config& c, const auto& v) { c.lidar.geometry.mount.yaw_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.mount.yaw_rad / kDegToRad); }},
+      {"lidar.sigma_range_m", Kind::kFloat, 0, 1, "m", "Range noise sigma_s (Eq. 5).",
+       [](Config& c, const auto& v) { c.lidar.geometry.noise.sigma_s_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.geometry.noise.sigma_s_m); }},
+      {"lidar.sigma_pitch_deg", Kind::kFloat, 0, 10, "deg", "Mount pitch noise sigma_phi.",
+       [](Config& c, const auto& v) { c.lidar.geometry.noise.sigma_phi_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.noise.sigma_phi_rad / kDegToRad); }},
+      {"lidar.sigma_beam_deg", Kind::kFloat, 0, 10, "deg", "Beam angle noise sigma_gamma.",
+       [](Config& c, const auto& v) { c.lidar.geometry.noise.sigma_gamma_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.noise.sigma_gamma_rad / kDegToRad); }},
+      {"lidar.sigma_roll_deg", Kind::kFloat, 0, 10, "deg", "Mount roll noise sigma_xi.",
+       [](Config& c, const auto& v) { c.lidar.geometry.noise.sigma_xi_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.lidar.geometry.noise.sigma_xi_rad / kDegToRad); }},
+      {"lidar.sigma_translation_m", Kind::kFloat, 0, 1, "m", "Mount vibration sigma_x = sigma_y = sigma_z.",
+       [](Config& c, const auto& v) {
+         c.lidar.geometry.noise.sigma_x_m = c.lidar.geometry.noise.sigma_y_m =
+             c.lidar.geometry.noise.sigma_z_m = v[0];
+       },
+       [](const Config& c) { return num(c.lidar.geometry.noise.sigma_x_m); }},
+      {"lidar.model", Kind::kString, 0, 0, "\"full\" (Eq. 4-5), \"simplified\" (Eq. 6) or \"none\"",
+       "Error propagation of the downward ISM; none maps each point into one cell (Fig. 3 right).",
+       nullptr,
+       [](const Config& c) { return "\"" + c.lidar.model + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.model = v; }},
+      {"lidar.ground_layer", Kind::kString, 0, 0, "a layer of grid.layers or \"\"",
+       "Layer of beams classed ground (class 1).", nullptr,
+       [](const Config& c) { return "\"" + c.lidar.ground_layer + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.ground_layer = v; }},
+      {"lidar.crop_layer", Kind::kString, 0, 0, "a layer of grid.layers or \"\"",
+       "Layer of beams classed crop (class 2).", nullptr,
+       [](const Config& c) { return "\"" + c.lidar.crop_layer + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.crop_layer = v; }},
+      {"lidar.obstacle_layer", Kind::kString, 0, 0, "a layer of grid.layers or \"\"",
+       "Layer of beams classed obstacle (class 3).", nullptr,
+       [](const Config& c) { return "\"" + c.lidar.obstacle_layer + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.obstacle_layer = v; }},
+      {"lidar.class_probability", Kind::kFloat, 0.51, 0.99, "",
+       "Peak ISM probability of a beam's class at its point.",
+       [](Config& c, const auto& v) { c.lidar.class_probability = v[0]; },
+       [](const Config& c) { return num(c.lidar.class_probability); }},
+      {"lidar.truncation_sigma", Kind::kFloat, 1, 5, "", "Splat radius in sigmas (Mahalanobis).",
+       [](Config& c, const auto& v) { c.lidar.truncation_sigma = v[0]; },
+       [](const Config& c) { return num(c.lidar.truncation_sigma); }},
+      {"lidar.max_cells_per_splat", Kind::kInt, 1, 1024, "cells",
+       "Cap on the cells one beam writes; beam_count x cap must fit one patch (65536).",
+       [](Config& c, const auto& v) { c.lidar.max_cells_per_splat = to<std::uint16_t>(v[0]); },
+       [](const Config& c) { return num(c.lidar.max_cells_per_splat); }},
       {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
        "Cell size of the global processed-area map.",
        [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
@@ -282,6 +376,11 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                        num(ism::ImplementFootprint::kMaxCellsPerSection));
       break;
     }
+  }
+  if (c.lidar.enabled) {
+    ism::DownwardConfig dc;
+    std::string why;
+    if (!lidar_ism_config(c, dc, why)) errors.push_back(why);
   }
   // All sections of one sweep form one patch of the local layer.
   double total_m = 0.0;
@@ -452,6 +551,55 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
   if (errors.size() == errors_before) check_cross_field(c, errors);
   if (errors.size() != errors_before) return false;
   out = c;
+  return true;
+}
+
+bool lidar_ism_config(const Config& c, ism::DownwardConfig& out, std::string& error) {
+  const LidarSettings& l = c.lidar;
+  out = ism::DownwardConfig{};
+  out.geometry = l.geometry;
+  if (l.model == "full") {
+    out.model = ism::ErrorModel::kFull;
+  } else if (l.model == "simplified") {
+    out.model = ism::ErrorModel::kSimplified;
+  } else if (l.model == "none") {
+    out.model = ism::ErrorModel::kNone;
+  } else {
+    error = "lidar.model = \"" + l.model + "\": allowed \"full\", \"simplified\" or \"none\"";
+    return false;
+  }
+  out.truncation_sigma = l.truncation_sigma;
+  out.max_cells_per_splat = l.max_cells_per_splat;
+  const std::pair<const char*, const std::string*> classes[] = {
+      {"lidar.ground_layer", &l.ground_layer},
+      {"lidar.crop_layer", &l.crop_layer},
+      {"lidar.obstacle_layer", &l.obstacle_layer}};
+  for (std::uint8_t k = 0; k < 3; ++k) {
+    const std::string& name = *classes[k].second;
+    if (name.empty()) continue;
+    int layer = -1;
+    for (int i = 0; i < c.grid.layer_count; ++i) {
+      if (c.grid.layers[static_cast<std::size_t>(i)].name == name) layer = i;
+    }
+    if (layer < 0) {
+      error = std::string(classes[k].first) + " = \"" + name + "\": not a layer of grid.layers";
+      return false;
+    }
+    ism::LidarClass& e = out.classes.entries[static_cast<std::size_t>(out.classes.count++)];
+    e.class_id = static_cast<std::uint8_t>(k + 1);
+    e.layer = static_cast<std::int8_t>(layer);
+    e.probability = l.class_probability;
+  }
+  if (out.classes.count == 0) {
+    error = "lidar.enabled = true: map at least one of lidar.ground_layer, lidar.crop_layer, "
+            "lidar.obstacle_layer";
+    return false;
+  }
+  std::string why;
+  if (!ism::DownwardLidarIsm::validate(out, why)) {
+    error = "lidar: " + why;
+    return false;
+  }
   return true;
 }
 

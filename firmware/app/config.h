@@ -10,10 +10,25 @@
 #include "grid/coverage_map.h"
 #include "grid/semantic_grid.h"
 #include "ism/implement_footprint.h"
+#include "ism/lidar_downward.h"
 #include "j1939/name.h"
 #include "pose/dead_reckoning.h"
 
 namespace fg::app {
+
+/// The downward LiDAR on the sensor bus (paper Fig. 2); disabled unless configured.
+struct LidarSettings {
+  bool enabled = false;
+  int source = -1;  ///< source address of the scan frames, -1 = any
+  ism::LidarGeometry geometry;
+  std::string model = "full";  ///< "full" (Eq. 4-5), "simplified" (Eq. 6), "none" (Fig. 3 right)
+  std::string ground_layer;    ///< layer of class 1 (ground), "" = not mapped
+  std::string crop_layer;      ///< layer of class 2 (crop)
+  std::string obstacle_layer;  ///< layer of class 3 (obstacle)
+  double class_probability = 0.8;
+  double truncation_sigma = 3.0;
+  std::uint16_t max_cells_per_splat = 64;
+};
 
 struct Config {
   j1939::NameFields name;
@@ -35,6 +50,9 @@ struct Config {
   std::string storage_directory = "/var/lib/fieldgrid";
   core::TimeUs storage_fsync_interval_us = 500'000;
   core::TimeUs storage_snapshot_interval_us = 300'000'000;
+  LidarSettings lidar;
+  double pose_position_sigma_m = 0.05;  ///< 1-sigma of the dead-reckoned position (ISMs)
+  double pose_yaw_sigma_rad = 0.0087;   ///< 1-sigma of its heading (0.5 deg)
 };
 
 /// Defaults: the 12 m / 8-section implement of the reference machine.
@@ -48,6 +66,10 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
 
 /// Reads `path` and parses it; a missing/unreadable file is an error naming the path.
 bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors);
+
+/// The downward LiDAR ISM's configuration for `config` (layer names resolved against
+/// grid.layers). False and a message naming the key when it cannot be built. Start-up only.
+bool lidar_ism_config(const Config& config, ism::DownwardConfig& out, std::string& error);
 
 /// Markdown table of every key: name, type, default, allowed range, unit, meaning.
 std::string config_reference_markdown();

@@ -27,9 +27,22 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
-      footprint_(config.implement, processed_layer_) {
+      footprint_(config.implement, processed_layer_),
+      lidar_assembler_(config.lidar.geometry.beam_count),
+      lidar_source_(config.lidar.source, config.pose.speed_timeout_us) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
+  ism::DownwardConfig dc;
+  std::string unused;
+  if (config.lidar.enabled && lidar_ism_config(config, dc, unused)) {  // validated at load
+    lidar_ = std::make_unique<ism::DownwardLidarIsm>(dc);
+    pending_scan_ = std::make_unique<ism::LidarScan>();
+    for (int k = 0; k < dc.classes.count; ++k) {
+      const auto layer = static_cast<std::size_t>(dc.classes.entries[static_cast<std::size_t>(k)].layer);
+      if (!lidar_patches_[layer]) lidar_patches_[layer] = std::make_unique<grid::IsmPatch>();
+      lidar_patch_set_[layer] = lidar_patches_[layer].get();
+    }
+  }
 }
 
 void Daemon::start(core::TimeUs now_us) {
@@ -72,6 +85,7 @@ void Daemon::receive(core::TimeUs now_us) {
   int m = 0;
   while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
     counters_.sensor_rx_frames.inc();
+    handle_sensor(frame, now_us);
     ++m;
   }
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
@@ -152,6 +166,26 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
   }
 }
 
+void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
+  if (!lidar_ || !frame.extended) return;
+  const j1939::Id id = j1939::decode_id(frame.id);
+  if (id.pgn != proto::kPgnLidarScan) return;  // other sensors' traffic
+  proto::LidarFrame f;
+  if (proto::decode_lidar_frame(frame, f) != proto::Decode::kOk) {
+    counters_.sensor_rx_malformed.inc();
+    return;
+  }
+  if (!lidar_source_.accept(id.source, now_us)) {
+    counters_.rx_foreign_source.inc();
+    return;
+  }
+  const bool had_pending = scan_pending_;
+  if (lidar_assembler_.accept(f, now_us, *pending_scan_)) {
+    if (had_pending) counters_.lidar_scans_dropped.inc();  // the older one was overwritten
+    scan_pending_ = true;
+  }
+}
+
 std::uint16_t Daemon::sections_on(core::TimeUs now_us) const {
   const bool fresh = have_sections_ && now_us - sections_at_us_ <= config_.process_data_timeout_us;
   return fresh ? sections_on_ : 0;
@@ -199,6 +233,36 @@ void Daemon::map(core::TimeUs now_us) {
     footprint_.sweep(s.pose, s.sections, coverage_, local_);
   }
   mapping_active_ = sections_on(now_us) != 0;
+  map_lidar(now_us);
+}
+
+void Daemon::map_lidar(core::TimeUs now_us) {
+  if (!scan_pending_) return;
+  scan_pending_ = false;
+  if (!pose_valid_) {
+    counters_.lidar_scans_dropped.inc();
+    return;
+  }
+  // The dead-reckoned pose on flat ground, with the configured uncertainty (the pose
+  // estimator supplies a full covariance instead).
+  const pose::Pose2& p = pose_.pose();
+  pose::PoseEstimate est;
+  est.pose.position = Eigen::Vector3d(p.x_m, p.y_m, 0.0);
+  est.pose.yaw_rad = p.yaw_rad;
+  est.covariance(0, 0) = est.covariance(1, 1) =
+      config_.pose_position_sigma_m * config_.pose_position_sigma_m;
+  est.covariance(5, 5) = config_.pose_yaw_sigma_rad * config_.pose_yaw_sigma_rad;
+  est.valid = true;
+  est.stamp_us = now_us;
+  local_.recenter(p.x_m, p.y_m);
+  for (std::size_t l = 0; l < lidar_patch_set_.size(); ++l) {
+    if (lidar_patch_set_[l] != nullptr) lidar_patch_set_[l]->reset(static_cast<std::uint8_t>(l));
+  }
+  lidar_->insert(*pending_scan_, est, local_, lidar_patch_set_);
+  for (grid::IsmPatch* patch : lidar_patch_set_) {
+    if (patch != nullptr) local_.fuse(*patch);
+  }
+  counters_.lidar_scans_mapped.inc();
 }
 
 void Daemon::publish(core::TimeUs now_us) {

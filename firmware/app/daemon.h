@@ -5,6 +5,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 
 #include "app/config.h"
 #include "app/source_latch.h"
@@ -16,9 +17,11 @@
 #include "grid/semantic_grid.h"
 #include "io/coverage_store.h"
 #include "ism/implement_footprint.h"
+#include "ism/lidar_downward.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "pose/dead_reckoning.h"
+#include "proto/lidar_frames.h"
 #include "proto/messages.h"
 
 namespace fg::app {
@@ -50,6 +53,9 @@ struct DaemonCounters {
   core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
   core::Counter tx_dropped;         ///< publications the port refused
   core::Counter steps_coalesced;    ///< pose steps merged because a cycle had too many
+  core::Counter sensor_rx_malformed;  ///< sensor frames that are not valid scan frames
+  core::Counter lidar_scans_mapped;   ///< scans fused into the grid
+  core::Counter lidar_scans_dropped;  ///< scans replaced before mapping or taken without a pose
 };
 
 class Daemon {
@@ -89,6 +95,8 @@ class Daemon {
   std::uint16_t sections_on(core::TimeUs now_us) const;
   bool mapping_active() const { return mapping_active_; }
   const bus::CanPort& isobus() const { return isobus_; }
+  /// The downward LiDAR ISM, null unless lidar.enabled.
+  const ism::DownwardLidarIsm* lidar() const { return lidar_.get(); }
   const bus::CanPort* sensor() const { return sensor_; }
 
  private:
@@ -107,6 +115,8 @@ class Daemon {
   };
 
   void receive(core::TimeUs now_us);
+  void handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us);
+  void map_lidar(core::TimeUs now_us);
   void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
   void update_pose(core::TimeUs now_us);
   void map(core::TimeUs now_us);
@@ -130,6 +140,15 @@ class Daemon {
   grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
   io::CoverageStore* store_ = nullptr;
+  // LiDAR (lidar.enabled): scans assembled in the receive stage, one pending scan mapped in
+  // the map stage with one patch per mapped layer.
+  std::unique_ptr<ism::DownwardLidarIsm> lidar_;
+  proto::LidarScanAssembler lidar_assembler_;
+  SourceLatch lidar_source_;
+  std::unique_ptr<ism::LidarScan> pending_scan_;
+  bool scan_pending_ = false;
+  std::array<std::unique_ptr<grid::IsmPatch>, grid::kMaxLayers> lidar_patches_{};
+  ism::PatchSet lidar_patch_set_{};
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};
   int input_count_ = 0;
   std::array<Step, kMaxSweepsPerCycle> steps_{};

@@ -220,3 +220,116 @@ TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {
 
 }  // namespace
 }  // namespace fg::app
+
+#include "proto/lidar_frames.h"
+
+namespace fg::app {
+namespace {
+
+/// Runs a 2 s drive north at 4 m/s with a downward LiDAR (541 beams, mounted 2 m up at the
+/// front, pitched 30 deg down, every beam on flat ground classed crop) and returns the daemon's
+/// crop layer's occupied cell count; `model` is lidar.model.
+struct LidarRun {
+  std::int64_t crop_cells = 0;
+  std::uint32_t scans_mapped = 0;
+  double min_y = 1e9, max_y = -1e9;
+};
+
+LidarRun run_lidar(const std::string& model) {
+  Config c;
+  std::vector<std::string> errors;
+  const std::string text = R"(
+[grid]
+resolution_m = 0.1
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "crop"
+[[grid.layers]]
+name = "ground"
+[lidar]
+enabled = true
+beam_count = 541
+start_angle_deg = -45
+increment_deg = 0.16666667
+mount_x_m = 1.5
+mount_z_m = 2.0
+mount_pitch_deg = 30
+sigma_range_m = 0.02
+sigma_pitch_deg = 1.0
+sigma_beam_deg = 0.3
+crop_layer = "crop"
+ground_layer = "ground"
+model = ")" + model + "\"\n";
+  EXPECT_TRUE(parse_config(text, "lidar.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<256, 256> isobus, sensor;
+  Daemon d(c, isobus, &sensor, clock);
+  testing::Tractor tractor;
+  tractor.heading_rad = 0.0;  // north
+  d.start(clock.now_us());
+  const double pitch = 30.0 * 3.141592653589793 / 180.0;
+  std::uint8_t seq = 0;
+  for (int k = 0; k < 300; ++k) {
+    clock.advance_us(10'000);
+    if (k % 10 == 0) tractor.tick(isobus, 100'000);
+    if (k > 50 && k % 4 == 0) {  // 25 Hz once the pose is valid
+      for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
+        proto::LidarFrame f;
+        f.sequence = seq;
+        f.first_beam = static_cast<std::uint16_t>(first);
+        f.count = static_cast<std::uint8_t>(std::min(proto::kLidarBeamsPerFrame, 541u - first));
+        for (unsigned b = 0; b < f.count; ++b) {
+          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * 3.141592653589793 / 180.0;
+          const double range = 2.0 / (std::sin(pitch) * std::cos(gamma));
+          f.range_mm[b] = static_cast<std::uint16_t>(std::lround(range * 1000.0));
+          f.class_id[b] = 2;  // crop
+        }
+        f.last = first + f.count >= 541;
+        sensor.inject(proto::encode_lidar_frame(f, 0x30));
+      }
+      ++seq;
+    }
+    d.cycle(clock.now_us());
+    isobus.clear_sent();
+  }
+  LidarRun r;
+  const grid::SemanticGrid& g = d.local_grid();
+  const int crop = g.layer_index("crop");
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      if (g.state(crop, i, j) != grid::CellState::kOccupied) continue;
+      ++r.crop_cells;
+      const double y = (static_cast<double>(j) + 0.5) * 0.1;
+      r.min_y = std::min(r.min_y, y);
+      r.max_y = std::max(r.max_y, y);
+    }
+  }
+  r.scans_mapped = d.counters().lidar_scans_mapped.value();
+  EXPECT_EQ(d.counters().sensor_rx_malformed.value(), 0u);
+  EXPECT_EQ(g.occupied_cells(g.layer_index("ground")), 0);  // complement only: never occupied
+  return r;
+}
+
+TEST(DaemonLidar, ScansFromTheSensorBusLandWhereTheGeometrySays) {
+  const LidarRun full = run_lidar("full");
+  EXPECT_GT(full.scans_mapped, 50u);
+  // The scan line is 1.5 + 2 / tan(30 deg) = 4.96 m ahead of the reference point, which drove
+  // from y ~ 2 m (first scan, 0.5 s in) to 12 m; splats add a few sigma either side.
+  EXPECT_GT(full.min_y, 2.0 + 4.96 - 1.0);
+  EXPECT_LT(full.max_y, 12.0 + 4.96 + 1.0);
+  EXPECT_GT(full.crop_cells, 1000);
+}
+
+TEST(DaemonLidar, ErrorPropagationInformsFarMoreCellsThanPointMapping) {
+  const LidarRun full = run_lidar("full");
+  const LidarRun none = run_lidar("none");
+  EXPECT_GT(none.crop_cells, 100);
+  EXPECT_GT(full.crop_cells, 2 * none.crop_cells);  // the paper's Fig. 3, in miniature
+  std::printf("lidar: occupied crop cells with error propagation %lld, point mapping %lld\n",
+              static_cast<long long>(full.crop_cells), static_cast<long long>(none.crop_cells));
+}
+
+}  // namespace
+}  // namespace fg::app
