@@ -205,7 +205,8 @@ def start_daemon(request: pytest.FixtureRequest, daemon_binary: Path, tmp_path: 
     """
     started: list[Daemon] = []
 
-    def start(config_text: str = "", state_dir: Path | None = None) -> Daemon:
+    def start(config_text: str = "", state_dir: Path | None = None,
+              extra_args: list[str] | None = None) -> Daemon:
         cfg = tmp_path / f"fieldgridd-{len(started)}.toml"
         cfg.write_text(config_text)
         state = state_dir or tmp_path / f"state-{len(started)}"
@@ -215,7 +216,7 @@ def start_daemon(request: pytest.FixtureRequest, daemon_binary: Path, tmp_path: 
             sensor = "udp_multicast:239.74.163.3"
         argv = [str(daemon_binary), "--config", str(cfg), "--isobus", isobus,
                 "--state-dir", str(state)]
-        d = Daemon(argv + (["--sensor", sensor] if sensor else []))
+        d = Daemon(argv + (["--sensor", sensor] if sensor else []) + (extra_args or []))
         started.append(d)
         return d
 

@@ -29,6 +29,7 @@ extern "C" void on_signal(int) { g_stop = 1; }
 
 constexpr const char* kUsage =
     "usage: fieldgridd --config FILE --isobus CHANNEL [--sensor CHANNEL] [--state-dir DIR]\n"
+    "                  [--dump-grid FILE]   (write the semantic grid's cell states at exit)\n"
     "       fieldgridd --check-config FILE\n"
     "       fieldgridd --print-config-reference\n"
     "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
@@ -51,6 +52,28 @@ const char* claim_state_name(fg::j1939::AddressClaimer::State s) {
   return "?";
 }
 
+/// The window's cell states, for tests and field analysis (not the operator path):
+///   "FGGRID 1\n" "<i0> <j0> <side> <resolution_m> <layers>\n" then per layer
+///   "<name>\n" followed by side x side bytes (row-major from (i0, j0), CellState 0..3).
+bool dump_grid(const fg::grid::SemanticGrid& g, const std::string& path) {
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (f == nullptr) return false;
+  std::fprintf(f, "FGGRID 1\n%lld %lld %d %.9g %d\n", static_cast<long long>(g.window_i0()),
+               static_cast<long long>(g.window_j0()), g.side(), g.lattice().resolution_m,
+               g.spec().layer_count);
+  std::vector<unsigned char> row(static_cast<std::size_t>(g.side()));
+  for (int l = 0; l < g.spec().layer_count; ++l) {
+    std::fprintf(f, "%s\n", g.spec().layers[static_cast<std::size_t>(l)].name.c_str());
+    for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+      for (std::int64_t i = 0; i < g.side(); ++i) {
+        row[static_cast<std::size_t>(i)] = static_cast<unsigned char>(g.state(l, g.window_i0() + i, j));
+      }
+      std::fwrite(row.data(), 1, row.size(), f);
+    }
+  }
+  return std::fclose(f) == 0;
+}
+
 int fail(const std::vector<std::string>& errors) {
   for (const std::string& e : errors) std::fprintf(stderr, "fieldgridd: config error: %s\n", e.c_str());
   return 2;
@@ -59,7 +82,7 @@ int fail(const std::vector<std::string>& errors) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config_path, isobus_text, sensor_text, check_path, state_dir;
+  std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path;
   bool print_reference = false;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -75,6 +98,7 @@ int main(int argc, char** argv) {
     else if (arg == "--sensor") value(sensor_text);
     else if (arg == "--check-config") value(check_path);
     else if (arg == "--state-dir") value(state_dir);
+    else if (arg == "--dump-grid") value(dump_path);
     else if (arg == "--print-config-reference") print_reference = true;
     else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
@@ -191,6 +215,9 @@ int main(int argc, char** argv) {
       });
 
   if (store) store->stop();  // drains the ring, last block, fsync, final snapshot
+  if (!dump_path.empty() && !dump_grid(daemon->local_grid(), dump_path)) {
+    std::fprintf(stderr, "fieldgridd: cannot write the grid dump %s\n", dump_path.c_str());
+  }
   const auto& k = daemon->counters();
   std::snprintf(line, sizeof line,
                 "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "
