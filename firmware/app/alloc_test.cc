@@ -20,15 +20,6 @@
 namespace fg::app {
 namespace {
 
-TEST(AllocationCount, CounterSeesAnAllocation) {
-  fg::testing::allocations_reset();
-  fg::testing::allocations_arm(true);
-  int* volatile p = new int(3);
-  fg::testing::allocations_arm(false);
-  delete p;
-  EXPECT_GE(fg::testing::allocations(), 1);
-}
-
 TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   core::FakeClock clock{5'000'000};
   bus::BasicFakeCanPort<256, 256> port;

@@ -6,7 +6,11 @@
 //   fg::testing::allocations_reset();  fg::testing::allocations_arm(true);
 //   ... loaded steady state ...
 //   fg::testing::allocations_arm(false);  EXPECT_EQ(fg::testing::allocations(), 0);
+//
+// It also defines the self-check test AllocationCounter.SeesADeliberateAllocation.
 #pragma once
+
+#include <gtest/gtest.h>
 
 #include <atomic>
 #include <cerrno>
@@ -68,3 +72,13 @@ int posix_memalign(void** out, std::size_t a, std::size_t n) {
 }
 }
 #endif
+
+// Every binary that counts allocations first proves that its counter sees one.
+TEST(AllocationCounter, SeesADeliberateAllocation) {
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
+  int* volatile p = new int(3);
+  fg::testing::allocations_arm(false);
+  delete p;
+  EXPECT_GE(fg::testing::allocations(), 1);
+}

@@ -15,15 +15,6 @@
 namespace fg::io {
 namespace {
 
-TEST(CoverageStoreAllocation, CounterSeesAnAllocation) {
-  fg::testing::allocations_reset();
-  fg::testing::allocations_arm(true);
-  int* volatile p = new int(3);
-  fg::testing::allocations_arm(false);
-  delete p;
-  EXPECT_GE(fg::testing::allocations(), 1);
-}
-
 TEST(CoverageStoreAllocation, SteadyStateAllocatesNothing) {
   testing::TempDir dir;
   CoverageStore::Config c;
