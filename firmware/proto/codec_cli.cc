@@ -3,16 +3,32 @@
 //   encode <Message> <Signal>=<value> ...   ->  <frame id hex> <data hex>
 //   decode <Message> <data hex>             ->  <ok|not_available|malformed> <Signal>=<value> ...
 // Signal names are the DBC's. A tool, not the daemon: it may allocate.
+//
+// Navigation messages outside the DBC (hil_tests/test_navigation_agreement.py):
+//   encode GnssPositionData <Field>=<value> ...  ->  <frame id hex> <129029 payload hex>
+//       a field left out is sent as not available (Days and Seconds, Latitude and Longitude
+//       go together); CorrectionAge=<s> adds one reference station
+//   decode GnssPositionData <payload hex>    ->  <status> <Field>=<value> ... (with ...Valid=0|1)
+//   fpencode <pgn> <priority> <source> <sequence> <payload hex>
+//                                            ->  <frame id hex> <data hex> (one pair per frame)
+//   fpdecode <frame id hex> <data hex> ...   ->  ok message=<pgn>,<source>,<payload hex> ...
+//       <counter>=<n> ...  (a fresh assembler; frame k received at k ms)
+//   enu <lat0> <lon0> <h0> <lat> <lon> <h>   ->  <east> <north> <up>   (pose/geodesy.h)
+//   geodetic <lat0> <lon0> <h0> <e> <n> <u>  ->  <lat> <lon> <h>
+#include <array>
 #include <cstdio>
 #include <iostream>
 #include <map>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "j1939/id.h"
 #include "j1939/name.h"
+#include "pose/geodesy.h"
+#include "proto/fast_packet.h"
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
@@ -318,12 +334,207 @@ bool parse_hex(const std::string& hex, CanFrame& f) {
   return true;
 }
 
+// ---- navigation messages outside the DBC ---------------------------------------------------
+std::string to_hex(const std::uint8_t* d, std::size_t n) {
+  std::string out;
+  char buf[4];
+  for (std::size_t i = 0; i < n; ++i) {
+    std::snprintf(buf, sizeof buf, "%02x", d[i]);
+    out += buf;
+  }
+  return out;
+}
+
+bool parse_bytes(const std::string& hex, std::vector<std::uint8_t>& out) {
+  if (hex.size() % 2 != 0) return false;
+  out.clear();
+  for (std::size_t i = 0; i < hex.size(); i += 2) {
+    out.push_back(static_cast<std::uint8_t>(std::stoul(hex.substr(i, 2), nullptr, 16)));
+  }
+  return true;
+}
+
+std::string id_hex(std::uint32_t id) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "%08X", id);
+  return buf;
+}
+
+Signals read_signals(std::istream& in) {
+  Signals s;
+  std::string kv;
+  while (in >> kv) {
+    const auto eq = kv.find('=');
+    if (eq != std::string::npos) s[kv.substr(0, eq)] = std::stod(kv.substr(eq + 1));
+  }
+  return s;
+}
+
+std::string encode_gnss(const Signals& s) {
+  const auto has = [&s](const char* k) { return s.count(k) != 0; };
+  proto::GnssPosition v;
+  v.sid = as<std::uint8_t>(get(s, "SID", 255));
+  v.date_time_valid = has("Days") && has("Seconds");
+  v.days_since_1970 = as<std::uint16_t>(get(s, "Days", 0xFFFF));
+  v.seconds_since_midnight = get(s, "Seconds");
+  v.position_valid = has("Latitude") && has("Longitude");
+  v.latitude_deg = get(s, "Latitude");
+  v.longitude_deg = get(s, "Longitude");
+  v.altitude_valid = has("Altitude");
+  v.altitude_m = get(s, "Altitude");
+  v.gnss_type = as<std::uint8_t>(get(s, "GnssType", 15));
+  v.method = static_cast<proto::GnssMethod>(as<std::uint8_t>(get(s, "Method", 15)));
+  v.integrity = as<std::uint8_t>(get(s, "Integrity", 3));
+  v.satellites = as<std::uint8_t>(get(s, "Satellites", 255));
+  v.hdop_valid = has("Hdop");
+  v.hdop = get(s, "Hdop");
+  v.pdop_valid = has("Pdop");
+  v.pdop = get(s, "Pdop");
+  v.geoidal_separation_valid = has("GeoidalSeparation");
+  v.geoidal_separation_m = get(s, "GeoidalSeparation");
+  v.correction_age_valid = has("CorrectionAge");
+  v.correction_age_s = get(s, "CorrectionAge");
+  std::array<std::uint8_t, proto::kFastPacketMaxLen> payload{};
+  const std::size_t n = proto::encode_gnss_position(v, payload);
+  const std::uint32_t id =
+      fg::j1939::encode_id({3, proto::kPgnGnssPositionData, 0x1C, fg::j1939::kGlobalAddress});
+  return id_hex(id) + ' ' + to_hex(payload.data(), n);
+}
+
+void decode_gnss(const std::vector<std::uint8_t>& d, std::ostream& out) {
+  auto put = [&out](const char* k, double v) { out << ' ' << k << '=' << v; };
+  proto::GnssPosition v;
+  out << status_name(proto::decode_gnss_position(d.data(), d.size(), v));
+  put("SID", v.sid);
+  put("DateTimeValid", v.date_time_valid ? 1 : 0);
+  put("Days", v.days_since_1970);
+  put("Seconds", v.seconds_since_midnight);
+  put("PositionValid", v.position_valid ? 1 : 0);
+  put("Latitude", v.latitude_deg);
+  put("Longitude", v.longitude_deg);
+  put("AltitudeValid", v.altitude_valid ? 1 : 0);
+  put("Altitude", v.altitude_m);
+  put("GnssType", v.gnss_type);
+  put("Method", static_cast<double>(v.method));
+  put("Integrity", v.integrity);
+  put("Satellites", v.satellites);
+  put("HdopValid", v.hdop_valid ? 1 : 0);
+  put("Hdop", v.hdop);
+  put("PdopValid", v.pdop_valid ? 1 : 0);
+  put("Pdop", v.pdop);
+  put("GeoidalSeparationValid", v.geoidal_separation_valid ? 1 : 0);
+  put("GeoidalSeparation", v.geoidal_separation_m);
+  put("ReferenceStations", v.reference_stations);
+  put("CorrectionAgeValid", v.correction_age_valid ? 1 : 0);
+  put("CorrectionAge", v.correction_age_s);
+}
+
+std::string fast_packet_encode(std::istream& in) {
+  unsigned pgn = 0, priority = 0, source = 0, sequence = 0;
+  std::string hex;
+  std::vector<std::uint8_t> payload;
+  if (!(in >> pgn >> priority >> source >> sequence >> hex) || !parse_bytes(hex, payload)) {
+    return "error bad request";
+  }
+  std::array<CanFrame, proto::kFastPacketMaxFrames> frames{};
+  const std::size_t n = proto::encode_fast_packet(
+      pgn, static_cast<std::uint8_t>(priority), static_cast<std::uint8_t>(source),
+      static_cast<std::uint8_t>(sequence), payload.data(), payload.size(), frames.data(),
+      frames.size());
+  if (n == 0) return "error bad length";
+  std::string out;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (i > 0) out += ' ';
+    out += id_hex(frames[i].id) + ' ' + to_hex(frames[i].data.data(), frames[i].len);
+  }
+  return out;
+}
+
+std::string fast_packet_decode(std::istream& in) {
+  proto::FastPacketAssembler assembler;
+  std::ostringstream out;
+  out << "ok";
+  std::string id_text, hex;
+  fg::core::TimeUs t = 0;
+  while (in >> id_text >> hex) {
+    CanFrame f;
+    f.id = static_cast<std::uint32_t>(std::stoul(id_text, nullptr, 16));
+    if (!parse_hex(hex, f)) return "error bad frame";
+    proto::FastPacketMessage m;
+    if (assembler.accept(f, t, m)) {
+      out << " message=" << m.pgn << ',' << static_cast<unsigned>(m.source) << ','
+          << to_hex(m.data.data(), m.len);
+    }
+    t += 1000;
+  }
+  const proto::FastPacketAssembler::Counters& c = assembler.counters();
+  out << " frames=" << c.frames.value() << " completed=" << c.completed.value()
+      << " aborted_out_of_order=" << c.aborted_out_of_order.value()
+      << " aborted_new_sequence=" << c.aborted_new_sequence.value()
+      << " aborted_restarted=" << c.aborted_restarted.value()
+      << " aborted_timeout=" << c.aborted_timeout.value()
+      << " aborted_short_frame=" << c.aborted_short_frame.value()
+      << " orphan_frames=" << c.orphan_frames.value() << " bad_length=" << c.bad_length.value()
+      << " no_free_session=" << c.no_free_session.value();
+  return out.str();
+}
+
+std::string geodesy(const std::string& verb, std::istream& in) {
+  double lat0 = 0, lon0 = 0, h0 = 0, a = 0, b = 0, c = 0;
+  if (!(in >> lat0 >> lon0 >> h0 >> a >> b >> c)) return "error bad request";
+  const fg::pose::LocalEnu enu({lat0, lon0, h0});
+  std::ostringstream out;
+  out.precision(17);
+  if (verb == "enu") {
+    const Eigen::Vector3d p = enu.to_enu({a, b, c});
+    out << p.x() << ' ' << p.y() << ' ' << p.z();
+  } else {
+    const fg::pose::Geodetic g = enu.to_geodetic(Eigen::Vector3d(a, b, c));
+    out << g.latitude_deg << ' ' << g.longitude_deg << ' ' << g.height_m;
+  }
+  return out.str();
+}
+
+/// Answers the requests listed at the top for messages outside the DBC; false for others.
+bool navigation_request(const std::string& line, std::ostream& out) {
+  std::istringstream in(line);
+  std::string verb, msg;
+  in >> verb;
+  if (verb == "fpencode") {
+    out << fast_packet_encode(in) << '\n';
+  } else if (verb == "fpdecode") {
+    out << fast_packet_decode(in) << '\n';
+  } else if (verb == "enu" || verb == "geodetic") {
+    out << geodesy(verb, in) << '\n';
+  } else if ((verb == "encode" || verb == "decode") && (in >> msg) && msg == "GnssPositionData") {
+    if (verb == "encode") {
+      out << encode_gnss(read_signals(in)) << '\n';
+      return true;
+    }
+    std::string hex;
+    std::vector<std::uint8_t> payload;
+    if (!(in >> hex) || !parse_bytes(hex, payload)) {
+      out << "error bad request\n";
+      return true;
+    }
+    decode_gnss(payload, out);
+    out << '\n';
+  } else {
+    return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 int main() {
   std::cout.precision(17);
   std::string line;
   while (std::getline(std::cin, line)) {
+    if (navigation_request(line, std::cout)) {
+      std::cout.flush();
+      continue;
+    }
     std::istringstream in(line);
     std::string verb, msg;
     in >> verb >> msg;

@@ -32,7 +32,7 @@ from fieldgrid.bus import (
 )
 from fieldgrid.errors import DemoError
 from fieldgrid.monitor import Monitor, MonitorState
-from fieldgrid.sim import Simulator, add_sim_arguments, scenario_from_args
+from fieldgrid.sim import Simulator, add_sim_arguments, navigation_from_args, scenario_from_args
 from fieldgrid.truth import Truth, format_summary
 
 REEXEC_ENV = "FIELDGRID_DEMO_NETNS"
@@ -194,6 +194,7 @@ def run_demo(args: argparse.Namespace) -> int:
             speed_mps=args.speed,
             implement=scenario.implement,
             progress=lambda line: print(line, file=sys.stderr, flush=True),
+            navigation=navigation_from_args(args),
         )
 
         def watchdog() -> None:

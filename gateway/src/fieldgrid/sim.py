@@ -3,16 +3,32 @@
 Nodes (fixed addresses, not arbitrary-address capable, industry group 2):
 
 * tractor ECU 0xF0: WheelBasedSpeedDistance (PGN 0xFE48) every tick;
-* navigation 0x1C: VehicleHeading (PGN 127250) every tick, sent before the WBSD;
+* navigation 0x1C: VehicleHeading (PGN 127250) every tick, sent before the WBSD; and, unless
+  switched off (:class:`NavigationConfig`), before the heading: RateOfTurn (127251) and
+  Attitude (127257) every tick, PositionRapid (129025) every tick and GNSS Position Data
+  (129029, a fast packet of 7 frames) every 10th tick, i.e. once per scenario second;
 * implement 0x86: ProcessData (PGN 0xCB00 to 0xFF) DDI 161 every tick and at once on a change.
+
+Order within a tick: [RateOfTurn, Attitude, PositionRapid, 129029 frames], VehicleHeading,
+WBSD, ProcessData, so the heading still comes right before the WBSD.
+
+Navigation values (NMEA 2000 signs): the rate of turn is the path's heading rate, positive
+turning to starboard (clockwise, as the heading), in rad per *wall* second (scenario rate x
+``time_scale``, like the speed field); attitude yaw = heading (wrapped to +-pi), pitch = roll =
+0 (a flat field); the positions are the reference point's: local x east, y north, z = 0 on the
+tangent plane at :attr:`NavigationConfig.origin`, converted exactly to WGS84
+(:class:`fieldgrid.geodesy.LocalEnu`), optionally with Gaussian horizontal noise
+(``gnss_sigma_m``, seeded, drawn once per fix so 129025 and 129029 of one tick agree). The
+129029 says RTK fixed, 14 satellites, HDOP 0.8, the height above the ellipsoid, one reference
+station; its UTC is ``utc_start`` + the simulator clock time since construction.
 
 A tick is 100 ms of scenario time, i.e. ``0.1 / time_scale`` s of wall time. With
 ``time_scale`` k the vehicle moves k times faster in wall time and the frames say so: the
 speed field is k x the scenario speed and each tick's distance increment is speed x tick
 period, the same per frame as at k = 1. When a section mask changes between two ticks and
 ``sync_switches`` is on (default), the switch is sent at the moment the reference point
-crosses the boundary, preceded by a heading and a WBSD for that exact position, so that a
-receiver loses nothing to tick quantisation.
+crosses the boundary, preceded by a PositionRapid (when GNSS is on), a heading and a WBSD for
+that exact position, so that a receiver loses nothing to tick quantisation.
 
 The simulator reads and discards whatever arrives on its bus (answering a request for
 address claimed), so give it a bus of its own. Time is injected (``clock``/``sleep``) so tests
@@ -22,8 +38,10 @@ run it instantly with a fake clock.
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import itertools
 import math
+import random
 import sys
 import threading
 import time
@@ -33,7 +51,9 @@ from dataclasses import dataclass
 import can
 
 from fieldgrid import j1939
+from fieldgrid import nmea2000 as n2k
 from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.geodesy import Geodetic, LocalEnu
 from fieldgrid.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
 from fieldgrid.lidar_sim import add_lidar_arguments, running_lidar
 from fieldgrid.messages import MessageCodec
@@ -47,6 +67,62 @@ WBSD_MAX_SPEED_RAW = 0xFAFF
 HEADING_RAW_FULL_TURN = 62832  # round(2*pi / 1e-4)
 NOT_AVAILABLE_16_SIGNED = 0x7FFF
 SECTION_NOT_INSTALLED = 3
+RATE_OF_TURN_SCALE = 3.125e-8  # rad/s per bit
+RATE_OF_TURN_RAW_MIN = -0x80000000
+RATE_OF_TURN_RAW_MAX = 0x7FFFFFFC  # above: reserved / error / not available
+ANGLE16_RAW_MAX = 31416  # int16 1e-4 rad within +-pi
+POSITION_RAPID_SCALE = 1e-7  # deg per bit
+DEFAULT_GNSS_ORIGIN = Geodetic(52.0, 10.0, 100.0)
+DEFAULT_UTC_START = dt.datetime(2024, 6, 1, 10, 0, tzinfo=dt.UTC)
+_EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
+
+
+@dataclass(frozen=True, slots=True)
+class NavigationConfig:
+    """What the navigation node sends besides VehicleHeading (see the module docstring).
+
+    ``Simulator(navigation=None)`` sends none of it (the heading only, as before GNSS).
+    """
+
+    origin: Geodetic = DEFAULT_GNSS_ORIGIN
+    """WGS84 position of the local frame's origin (x east, y north, z up), height m."""
+    rate_of_turn: bool = True
+    """RateOfTurn 127251 every tick."""
+    attitude: bool = True
+    """Attitude 127257 every tick."""
+    gnss: bool = True
+    """PositionRapid 129025 every tick and GNSS Position Data 129029 every ``gnss_every_ticks``."""
+    gnss_every_ticks: int = 10
+    gnss_sigma_m: float = 0.0
+    """Gaussian noise (1 sigma, m) on east and north of every fix; 0 = exact positions."""
+    seed: int = 0
+    """Seed of the noise generator."""
+    method: n2k.GnssMethod = n2k.GnssMethod.RTK_FIXED
+    satellites: int = 14
+    hdop: float = 0.8
+    pdop: float = 1.4
+    gnss_type: int = 0
+    """129029 GNSS type: 0 GPS."""
+    correction_age_s: float | None = 1.0
+    """Age of the RTK corrections: one reference station; None sends no station."""
+    utc_start: dt.datetime = DEFAULT_UTC_START
+    """UTC of the fix at the simulator's construction (timezone aware)."""
+
+    def __post_init__(self) -> None:
+        """Raises ValueError for an origin off the globe, negative sigma or period < 1."""
+        if not -90.0 <= self.origin.latitude_deg <= 90.0:
+            raise ValueError(f"origin latitude {self.origin.latitude_deg} outside +-90")
+        if not -180.0 <= self.origin.longitude_deg <= 180.0:
+            raise ValueError(f"origin longitude {self.origin.longitude_deg} outside +-180")
+        if not self.gnss_sigma_m >= 0.0:
+            raise ValueError(f"gnss_sigma_m must be >= 0, got {self.gnss_sigma_m}")
+        if self.gnss_every_ticks < 1:
+            raise ValueError(f"gnss_every_ticks must be >= 1, got {self.gnss_every_ticks}")
+        if self.utc_start.tzinfo is None:
+            raise ValueError("utc_start must be timezone aware")
+
+
+DEFAULT_NAVIGATION = NavigationConfig()
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,6 +224,10 @@ class Simulator:
         progress: called with one line per phase; None for silence.
         sync_switches: send a section change at the exact crossing (see module docstring).
         answer_requests: answer a request for PGN 0xEE00 with address claims.
+        nodes: source addresses and NAMEs (default :func:`default_nodes`).
+        navigation: rate of turn, attitude and GNSS frames of the navigation node (default
+            :data:`DEFAULT_NAVIGATION`: all on, origin 52 N 10 E 100 m, no noise); None for the
+            heading only.
 
     Raises:
         ValueError: ``time_scale`` or ``speed_mps`` not positive, or the scaled speed does not
@@ -168,6 +248,7 @@ class Simulator:
         sync_switches: bool = True,
         answer_requests: bool = True,
         nodes: Sequence[SimNode] | None = None,
+        navigation: NavigationConfig | None = DEFAULT_NAVIGATION,
     ) -> None:
         """Set up; sends nothing yet."""
         if time_scale <= 0:
@@ -199,6 +280,13 @@ class Simulator:
         """Ticks that were more than a period late (the schedule was then reset)."""
         self.pose_stamp: PoseStamp | None = None
         """Latest pose with its time and motion (None before the first tick); thread safe."""
+        self.navigation = navigation
+        self.enu = LocalEnu(navigation.origin if navigation else DEFAULT_GNSS_ORIGIN)
+        """The local frame's tangent plane: pose x east, y north."""
+        self._rng = random.Random(navigation.seed if navigation else 0)  # noqa: S311 - noise
+        self._ticks = 0
+        self._fast_packet_sequence = 0
+        self._clock_at_start = clock()
 
     # ------------------------------------------------------------------ helpers
     def _check_speed(self, speed_mps: float) -> float:
@@ -312,6 +400,141 @@ class Simulator:
             )
         )
 
+    # ------------------------------------------------------------------ navigation frames
+    @property
+    def yaw_rate_now(self) -> float:
+        """Heading rate of the current motion, rad per scenario s, clockwise positive."""
+        stamp = self.pose_stamp
+        return 0.0 if stamp is None else stamp.yaw_rate
+
+    def geodetic_of(self, pose: Pose | None = None) -> Geodetic:
+        """WGS84 position of ``pose`` (default the current one) on the origin's tangent plane."""
+        pose = self.pose if pose is None else pose
+        return self.enu.to_geodetic((pose.x, pose.y, 0.0))
+
+    def _fix(self) -> Geodetic:
+        """The GNSS fix of the current pose: exact, or with the configured noise."""
+        sigma = self.navigation.gnss_sigma_m if self.navigation else 0.0
+        if sigma == 0.0:
+            return self.geodetic_of()
+        east = self.pose.x + self._rng.gauss(0.0, sigma)
+        north = self.pose.y + self._rng.gauss(0.0, sigma)
+        return self.enu.to_geodetic((east, north, 0.0))
+
+    def send_rate_of_turn(self, rate_rad_s: float | None = None) -> None:
+        """Send RateOfTurn 127251 (rad/s, positive clockwise = to starboard).
+
+        Default: the current heading rate x time scale (the wall-time rate, like the speed).
+        """
+        rate = self.yaw_rate_now * self.time_scale if rate_rad_s is None else rate_rad_s
+        raw = n2k.to_raw_signed(
+            rate, RATE_OF_TURN_SCALE, RATE_OF_TURN_RAW_MIN, RATE_OF_TURN_RAW_MAX
+        )
+        self._send(
+            self.codec.encode(
+                "RateOfTurn",
+                {"RateOfTurnSID": self._sid, "RateOfTurn": raw},
+                source=self._address["navigation"],
+                scaling=False,
+                strict=False,
+            )
+        )
+
+    def send_attitude(self, yaw_rad: float | None = None) -> None:
+        """Send Attitude 127257: yaw (default the heading, clockwise), pitch = roll = 0."""
+        yaw = self.pose.heading if yaw_rad is None else yaw_rad
+        wrapped = math.remainder(yaw, math.tau)  # [-pi, pi]
+        raw = n2k.to_raw_signed(wrapped, 1e-4, -ANGLE16_RAW_MAX, ANGLE16_RAW_MAX)
+        self._send(
+            self.codec.encode(
+                "Attitude",
+                {
+                    "AttitudeSID": self._sid,
+                    "AttitudeYaw": raw,
+                    "AttitudePitch": 0,
+                    "AttitudeRoll": 0,
+                },
+                source=self._address["navigation"],
+                scaling=False,
+                strict=False,
+            )
+        )
+
+    def send_position_rapid(self, position: Geodetic | None = None) -> None:
+        """Send PositionRapid 129025 of ``position`` (default: the current pose's fix)."""
+        g = self._fix() if position is None else position
+        lat = n2k.to_raw_signed(g.latitude_deg, POSITION_RAPID_SCALE, -900_000_000, 900_000_000)
+        lon = n2k.to_raw_signed(
+            g.longitude_deg, POSITION_RAPID_SCALE, -1_800_000_000, 1_800_000_000
+        )
+        self._send(
+            self.codec.encode(
+                "PositionRapid",
+                {"Latitude": lat, "Longitude": lon},
+                source=self._address["navigation"],
+                scaling=False,
+                strict=False,
+            )
+        )
+
+    def gnss_position(self, position: Geodetic | None = None) -> n2k.GnssPosition:
+        """The 129029 content the simulator sends now for ``position`` (default: a new fix)."""
+        nav = self.navigation or DEFAULT_NAVIGATION
+        g = self._fix() if position is None else position
+        elapsed = dt.timedelta(seconds=self._clock() - self._clock_at_start)
+        utc = (nav.utc_start + elapsed).astimezone(dt.UTC)
+        since_epoch = utc - _EPOCH
+        midnight = utc.replace(hour=0, minute=0, second=0, microsecond=0)
+        stations = (
+            ()
+            if nav.correction_age_s is None
+            else (n2k.ReferenceStation(0, 0xFFF, nav.correction_age_s),)
+        )
+        return n2k.GnssPosition(
+            sid=self._sid,
+            days_since_1970=since_epoch.days,
+            seconds_since_midnight=(utc - midnight).total_seconds(),
+            latitude_deg=g.latitude_deg,
+            longitude_deg=g.longitude_deg,
+            altitude_m=g.height_m,
+            gnss_type=nav.gnss_type,
+            method=nav.method,
+            integrity=0,
+            satellites=nav.satellites,
+            hdop=nav.hdop,
+            pdop=nav.pdop,
+            reference_stations=stations,
+        )
+
+    def send_gnss_position(self, position: Geodetic | None = None) -> None:
+        """Send GNSS Position Data 129029 as a fast packet (priority 3, next sequence counter)."""
+        payload = n2k.encode_gnss_position(self.gnss_position(position))
+        frames = n2k.encode_fast_packet(
+            n2k.PGN_GNSS_POSITION_DATA,
+            payload,
+            source=self._address["navigation"],
+            sequence=self._fast_packet_sequence,
+            priority=n2k.PRIORITY_GNSS_POSITION_DATA,
+        )
+        self._fast_packet_sequence = (self._fast_packet_sequence + 1) % 8
+        for frame in frames:
+            self._send(frame)
+
+    def _send_navigation(self) -> None:
+        """The navigation frames of one tick (before its heading)."""
+        nav = self.navigation
+        if nav is None:
+            return
+        if nav.rate_of_turn:
+            self.send_rate_of_turn()
+        if nav.attitude:
+            self.send_attitude()
+        if nav.gnss:
+            fix = self._fix()
+            self.send_position_rapid(fix)
+            if self._ticks % nav.gnss_every_ticks == 0:
+                self.send_gnss_position(fix)
+
     def send_sections(self, mask: int | None = None) -> None:
         """Send ProcessData DDI 161 (value command, element 1) for ``mask`` (default current).
 
@@ -342,10 +565,12 @@ class Simulator:
             self.send_sections()
 
     def _send_tick(self) -> None:
+        self._send_navigation()
         self.send_heading()
         self.send_wbsd()
         self.send_sections()
         self._sid = (self._sid + 1) % 253
+        self._ticks += 1
         self._serve_requests()
 
     def _serve_requests(self) -> None:
@@ -436,6 +661,8 @@ class Simulator:
                     if s + eps < b < s_next - eps:
                         self._wait_until(deadline - self.tick_period_s * (s_next - b) / step)
                         move_to(b)
+                        if self.navigation is not None and self.navigation.gnss:
+                            self.send_position_rapid()
                         self.send_heading()
                         self.send_wbsd()
                         self.send_sections()
@@ -512,7 +739,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser = subparsers.add_parser(
         "sim",
         help="drive a tractor + implement scenario onto the bus",
-        description="Drive a scenario onto the bus as WBSD, heading and process data frames.",
+        description="Drive a scenario onto the bus as WBSD, heading, rate of turn, attitude, "
+        "GNSS and process data frames.",
     )
     add_sim_arguments(parser)
     add_bus_arguments(parser)
@@ -537,6 +765,65 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--lead-in", type=float, default=1.0, help="standing time first, s")
     group.add_argument("--lead-out", type=float, default=1.0, help="standing time last, s")
+    nav = parser.add_argument_group(
+        "navigation",
+        "besides the heading, the navigation node 0x1C sends rate of turn 127251, attitude "
+        "127257 and position rapid 129025 every tick and GNSS position data 129029 (fast "
+        "packet) every 10th tick",
+    )
+    nav.add_argument(
+        "--no-navigation",
+        action="store_true",
+        help="send the heading only (no rate of turn, attitude or GNSS)",
+    )
+    nav.add_argument(
+        "--no-gnss", action="store_true", help="no position rapid 129025 and no 129029"
+    )
+    nav.add_argument(
+        "--gnss-origin",
+        type=_geodetic_arg,
+        default=DEFAULT_GNSS_ORIGIN,
+        metavar="LAT,LON[,H]",
+        help="WGS84 position of the local frame's origin, degrees and metres "
+        "(default 52.0,10.0,100; write --gnss-origin=-33.5,-70.2 for a leading minus)",
+    )
+    nav.add_argument(
+        "--gnss-sigma",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="Gaussian noise on east and north of every fix, m (default 0: exact)",
+    )
+    nav.add_argument("--gnss-seed", type=int, default=0, help="seed of the GNSS noise (0)")
+
+
+def _geodetic_arg(text: str) -> Geodetic:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not LAT,LON[,H]: {text!r}") from None
+    if len(values) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"not LAT,LON[,H]: {text!r}")
+    lat, lon = values[0], values[1]
+    height = values[2] if len(values) == 3 else DEFAULT_GNSS_ORIGIN.height_m
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise argparse.ArgumentTypeError(f"latitude / longitude out of range: {text!r}")
+    return Geodetic(lat, lon, height)
+
+
+def navigation_from_args(args: argparse.Namespace) -> NavigationConfig | None:
+    """The navigation frames the options ask for; None for ``--no-navigation``.
+
+    Raises ValueError for a negative ``--gnss-sigma``.
+    """
+    if args.no_navigation:
+        return None
+    return NavigationConfig(
+        origin=args.gnss_origin,
+        gnss=not args.no_gnss,
+        gnss_sigma_m=args.gnss_sigma,
+        seed=args.gnss_seed,
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -560,6 +847,7 @@ def _main(args: argparse.Namespace) -> int:
             speed_mps=args.speed,
             implement=scenario.implement,
             progress=_stderr,
+            navigation=navigation_from_args(args),
         )
         try:
             with running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr):
