@@ -25,7 +25,7 @@ RESOLUTION_M = 0.02
 CLASSES = {"ground": 1, "crop": 2}
 CONFIG = f"""
 [pose]
-max_step_m = 1.0   # keeps one sweep of the 12 m implement inside a patch at 2 cm cells
+max_speed_mps = 10.0   # keeps one sweep of the 12 m implement inside a patch at 2 cm cells
 [grid]
 resolution_m = {RESOLUTION_M}
 size_cells = 1024
@@ -128,8 +128,9 @@ def drive_and_map(model: str, start_daemon: Callable[..., Daemon],
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "pose-estimator/LiDAR work in progress: measured 4.1x denser and 68 % correct with "
-    "propagation (78 % without) on 0.3 m crop rows; the targets are 5x and 90 %"))
+    "LiDAR work in progress: measured 3.4x denser and 74 % correct with propagation (78 % "
+    "without) on 0.3 m crop rows, scans mapped with the EKF pose at their receive time; the "
+    "targets are 5x and 90 %"))
 def test_error_propagation_makes_the_map_dense_and_right(
         recorder: Recorder, start_daemon: Callable[..., Daemon],
         open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:

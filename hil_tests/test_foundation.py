@@ -295,5 +295,5 @@ def test_garbage_changes_nothing_but_counters(
     for key, count in per_round.items():
         assert {**diag, **health}[key] == count * rounds, key
     assert diag["PoseValid"] == 1
-    assert health["PoseRejectedSteps"] == 0  # the far-ahead odometer never reached the pose
+    assert health["PoseFaults"] == 0  # the foreign odometer and the n.a. speeds never hit the pose
     assert [s[f"SectionOn_{i}"] for i in range(1, 9)] == [1] * 8

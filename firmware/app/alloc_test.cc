@@ -25,6 +25,7 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   bus::BasicFakeCanPort<256, 256> port;
   Daemon daemon(default_config(), port, nullptr, clock);
   testing::Tractor tractor;
+  testing::Navigation nav;  // GNSS, rate of turn, attitude: the whole estimator input path
   daemon.start(clock.now_us());
 
   bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
@@ -42,7 +43,10 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
       clock.advance_us(10'000);
       tractor.heading_rad = 0.3 * std::sin(k * 0.01);  // gentle S-curves, sections toggling
       tractor.sections_on = (k / 300) % 2 ? 0xFF : 0x3C;
-      if (k % 10 == 0) tractor.tick(port, 100'000);
+      if (k % 10 == 0) {
+        nav.tick(port, tractor, clock.now_us());
+        tractor.tick(port, 100'000, clock.now_us());
+      }
       if (k % 7 == 0) port.inject(garbage);
       if (k % 5 == 0) port.inject(unknown);
       if (k % 500 == 0) port.inject(request);
@@ -63,6 +67,7 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   EXPECT_GT(daemon.coverage().processed_area_m2(), 1000.0);
   EXPECT_GT(daemon.counters().rx_malformed.value(), 800u);
   EXPECT_GT(daemon.claimer().counters().requests_answered.value(), 10u);
+  EXPECT_GT(daemon.estimator().counters().gnss_updates.value(), 500u);
 }
 
 /// Lets the tractor "inject" onto a real bus by sending from a peer port.
@@ -100,6 +105,7 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   daemon.attach_store(&store);
   ASSERT_TRUE(store.start());
   testing::Tractor tractor;
+  testing::Navigation nav;
   SendingPeer sender{*peer};
   bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
   garbage.len = 3;
@@ -114,7 +120,10 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
       fg::testing::allocations_arm(true);
     }
     tractor.sections_on = (cycles / 50) % 2 ? 0xFF : 0x0F;
-    if (cycles % 10 == 0) tractor.tick(sender, 100'000);
+    if (cycles % 10 == 0) {
+      nav.tick(sender, tractor, 0);
+      tractor.tick(sender, 100'000);
+    }
     if (cycles % 7 == 0) peer->send(garbage);
     bus::CanFrame f;
     while (peer->receive(f)) heartbeats += j1939::decode_id(f.id).pgn == j1939::kPgnHeartbeat;
@@ -130,6 +139,7 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   EXPECT_GT(heartbeats, 15u);
   EXPECT_GT(daemon.coverage().processed_area_m2(), 40.0);  // ~26 steps of 0.4 m, 6-12 m wide
   EXPECT_GT(daemon.counters().rx_malformed.value(), 20u);
+  EXPECT_GT(daemon.estimator().counters().gnss_updates.value(), 15u);  // stamped by the kernel
   EXPECT_EQ(stats.cycle.runs, 260u);
 }
 

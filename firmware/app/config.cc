@@ -102,18 +102,73 @@ const std::vector<Field>& schema() {
       {"publish.diagnostics_period_ms", Kind::kInt, 100, 60000, "ms", "Period of FG_Diagnostics.",
        [](Config& c, const auto& v) { c.diagnostics_period_us = ms_to_us(v[0]); },
        [](const Config& c) { return num(us_to_ms(c.diagnostics_period_us)); }},
+      {"ingest.gnss_source_address", Kind::kInt, -1, 253, "",
+       "Node whose GNSS position (129025 / 129029) is used; -1 = the first node heard.",
+       [](Config& c, const auto& v) { c.gnss_source = to<int>(v[0]); },
+       [](const Config& c) { return num(c.gnss_source); }},
       {"pose.speed_timeout_ms", Kind::kInt, 100, 10000, "ms",
-       "Speed older than this invalidates the pose: mapping stops.",
+       "Speed older than this invalidates the pose: mapping stops (fault counted).",
        [](Config& c, const auto& v) { c.pose.speed_timeout_us = ms_to_us(v[0]); },
        [](const Config& c) { return num(us_to_ms(c.pose.speed_timeout_us)); }},
       {"pose.heading_timeout_ms", Kind::kInt, 100, 10000, "ms",
-       "Heading older than this invalidates the pose: mapping stops.",
+       "Heading older than this invalidates the pose: mapping stops (fault counted).",
        [](Config& c, const auto& v) { c.pose.heading_timeout_us = ms_to_us(v[0]); },
        [](const Config& c) { return num(us_to_ms(c.pose.heading_timeout_us)); }},
-      {"pose.max_step_m", Kind::kFloat, 0.1, 50, "m",
-       "Largest plausible distance between two WBSD messages; larger jumps are rejected.",
-       [](Config& c, const auto& v) { c.pose.max_step_m = v[0]; },
-       [](const Config& c) { return num(c.pose.max_step_m); }},
+      {"pose.yaw_rate_timeout_ms", Kind::kInt, 20, 5000, "ms",
+       "A rate of turn (127251) older than this is not used for prediction.",
+       [](Config& c, const auto& v) { c.pose.yaw_rate_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.pose.yaw_rate_timeout_us)); }},
+      {"pose.attitude_timeout_ms", Kind::kInt, 20, 5000, "ms",
+       "Pitch / roll (127257) older than this count as missing (flat, larger sigma).",
+       [](Config& c, const auto& v) { c.pose.attitude_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.pose.attitude_timeout_us)); }},
+      {"pose.max_speed_mps", Kind::kFloat, 0.5, 40, "m/s",
+       "Faster speed readings are rejected (counted); also bounds one footprint sweep.",
+       [](Config& c, const auto& v) { c.pose.max_speed_mps = v[0]; },
+       [](const Config& c) { return num(c.pose.max_speed_mps); }},
+      {"pose.speed_sigma_wheel_mps", Kind::kFloat, 0.001, 5, "m/s",
+       "1-sigma of wheel-based speed (WBSD; slip).",
+       [](Config& c, const auto& v) { c.pose.speed_sigma_wheel_mps = v[0]; },
+       [](const Config& c) { return num(c.pose.speed_sigma_wheel_mps); }},
+      {"pose.speed_sigma_ground_mps", Kind::kFloat, 0.001, 5, "m/s",
+       "1-sigma of ground-based speed (GBSD, radar).",
+       [](Config& c, const auto& v) { c.pose.speed_sigma_ground_mps = v[0]; },
+       [](const Config& c) { return num(c.pose.speed_sigma_ground_mps); }},
+      {"pose.heading_sigma_deg", Kind::kFloat, 0.01, 20, "deg", "1-sigma of true heading (127250).",
+       [](Config& c, const auto& v) { c.pose.heading_sigma_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.pose.heading_sigma_rad / kDegToRad); }},
+      {"pose.gnss_min_rank", Kind::kInt, 1, 5, "",
+       "Worst fix that moves map->odom: 1 GNSS, 2 DGNSS, 3 precise, 4 RTK float, 5 RTK fixed.",
+       [](Config& c, const auto& v) { c.pose.min_gnss_rank = to<int>(v[0]); },
+       [](const Config& c) { return num(c.pose.min_gnss_rank); }},
+      {"pose.gnss_sigma_rtk_fixed_m", Kind::kFloat, 0.001, 10, "m",
+       "1-sigma of an RTK fixed position (others: float 0.3, precise 0.5, DGNSS 0.7, GNSS 2.5; "
+       "x HDOP when > 1).",
+       [](Config& c, const auto& v) { c.pose.gnss_sigma_rtk_fixed_m = v[0]; },
+       [](const Config& c) { return num(c.pose.gnss_sigma_rtk_fixed_m); }},
+      {"pose.antenna_x_m", Kind::kFloat, -20, 20, "m", "GNSS antenna ahead of the reference point.",
+       [](Config& c, const auto& v) { c.pose.antenna_x_m = v[0]; },
+       [](const Config& c) { return num(c.pose.antenna_x_m); }},
+      {"pose.antenna_y_m", Kind::kFloat, -20, 20, "m", "GNSS antenna left of the reference point.",
+       [](Config& c, const auto& v) { c.pose.antenna_y_m = v[0]; },
+       [](const Config& c) { return num(c.pose.antenna_y_m); }},
+      {"pose.origin_latitude_deg", Kind::kFloat, -90, 90, "deg",
+       "Map origin (WGS84); with origin_longitude_deg. Unset: the first good fix.",
+       [](Config& c, const auto& v) {
+         c.pose.origin.latitude_deg = v[0];
+         c.origin_latitude_set = true;
+       },
+       [](const Config& c) { return c.origin_latitude_set ? num(c.pose.origin.latitude_deg) : "unset"; }},
+      {"pose.origin_longitude_deg", Kind::kFloat, -180, 180, "deg", "Map origin longitude.",
+       [](Config& c, const auto& v) {
+         c.pose.origin.longitude_deg = v[0];
+         c.origin_longitude_set = true;
+       },
+       [](const Config& c) { return c.origin_longitude_set ? num(c.pose.origin.longitude_deg) : "unset"; }},
+      {"pose.origin_height_m", Kind::kFloat, -1000, 10000, "m",
+       "Map origin height above the WGS84 ellipsoid.",
+       [](Config& c, const auto& v) { c.pose.origin.height_m = v[0]; },
+       [](const Config& c) { return num(c.pose.origin.height_m); }},
       {"implement.section_widths_m", Kind::kFloatArray, 0.05, 50, "m",
        "Width of each section, section 1 (leftmost) first; 1..16 entries.",
        [](Config& c, const auto& v) {
@@ -177,14 +232,6 @@ const std::vector<Field>& schema() {
        "Full snapshot period (also when the journal passes 4 MiB); the journal restarts after it.",
        [](Config& c, const auto& v) { c.storage_snapshot_interval_us = ms_to_us(v[0] * 1000.0); },
        [](const Config& c) { return num(us_to_ms(c.storage_snapshot_interval_us) / 1000.0); }},
-      {"pose.position_sigma_m", Kind::kFloat, 0, 5, "m",
-       "1-sigma of the position the ISMs add to their own uncertainty.",
-       [](Config& c, const auto& v) { c.pose_position_sigma_m = v[0]; },
-       [](const Config& c) { return num(c.pose_position_sigma_m); }},
-      {"pose.yaw_sigma_deg", Kind::kFloat, 0, 20, "deg",
-       "1-sigma of the heading the ISMs add to their own uncertainty.",
-       [](Config& c, const auto& v) { c.pose_yaw_sigma_rad = v[0] * kDegToRad; },
-       [](const Config& c) { return num(c.pose_yaw_sigma_rad / kDegToRad); }},
       {"lidar.enabled", Kind::kBool, 0, 1, "", "Map the downward LiDAR's scans from the sensor bus.",
        [](Config& c, const auto& v) { c.lidar.enabled = v[0] != 0.0; },
        [](const Config& c) { return std::string(c.lidar.enabled ? "true" : "false"); }},
@@ -365,17 +412,23 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
   }
   // The footprint ISM bounds its cost per section; a config must not be able to exceed it.
   const double finest = std::min(c.grid.resolution_m, c.global_map.resolution_m);
+  const double step_m = c.pose.max_speed_mps * kLongestSweepS;
   for (unsigned s = 0; s < c.implement.section_count; ++s) {
     const double w = c.implement.section_width_m[s];
-    const double cells_per_step = (w + 2 * finest) * (c.pose.max_step_m + 2 * finest) / (finest * finest);
+    const double cells_per_step = (w + 2 * finest) * (step_m + 2 * finest) / (finest * finest);
     if (cells_per_step > static_cast<double>(ism::ImplementFootprint::kMaxCellsPerSection)) {
       errors.push_back("implement.section_widths_m[" + num(s) + "] = " + num(w) +
-                       ": with pose.max_step_m = " + num(c.pose.max_step_m) + " and a " + num(finest) +
+                       ": with pose.max_speed_mps = " + num(c.pose.max_speed_mps) + " and a " + num(finest) +
                        " m cell one sweep could touch " + num(std::ceil(cells_per_step)) +
                        " cells, over the per-section bound of " +
                        num(ism::ImplementFootprint::kMaxCellsPerSection));
       break;
     }
+  }
+  if (c.origin_latitude_set != c.origin_longitude_set) {
+    errors.push_back(std::string("pose.origin_") + (c.origin_latitude_set ? "longitude" : "latitude") +
+                     "_deg: missing; a fixed map origin needs both pose.origin_latitude_deg and "
+                     "pose.origin_longitude_deg");
   }
   if (c.lidar.enabled) {
     ism::DownwardConfig dc;
@@ -386,10 +439,10 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
   double total_m = 0.0;
   for (unsigned s = 0; s < c.implement.section_count; ++s) total_m += c.implement.section_width_m[s];
   const double res = c.grid.resolution_m;
-  const double patch_cells = (total_m + 2 * res) * (c.pose.max_step_m + 2 * res) / (res * res);
+  const double patch_cells = (total_m + 2 * res) * (step_m + 2 * res) / (res * res);
   if (patch_cells > static_cast<double>(grid::IsmPatch::kMaxCells)) {
-    errors.push_back("implement.section_widths_m: a " + num(total_m) + " m implement with pose.max_step_m = " +
-                     num(c.pose.max_step_m) + " could sweep " + num(std::ceil(patch_cells)) +
+    errors.push_back("implement.section_widths_m: a " + num(total_m) + " m implement with pose.max_speed_mps = " +
+                     num(c.pose.max_speed_mps) + " could sweep " + num(std::ceil(patch_cells)) +
                      " cells of grid.resolution_m = " + num(res) + " in one cycle, over the patch capacity of " +
                      num(grid::IsmPatch::kMaxCells));
   }
@@ -548,6 +601,7 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
   for (const std::string& key : present) {
     if (known.count(key) == 0) errors.push_back(key + ": unknown key (see docs/configuration.md)");
   }
+  c.pose.has_origin = c.origin_latitude_set && c.origin_longitude_set;
   if (errors.size() == errors_before) check_cross_field(c, errors);
   if (errors.size() != errors_before) return false;
   out = c;

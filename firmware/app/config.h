@@ -12,7 +12,7 @@
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
 #include "j1939/name.h"
-#include "pose/dead_reckoning.h"
+#include "pose/ekf.h"
 
 namespace fg::app {
 
@@ -41,7 +41,10 @@ struct Config {
   int heading_source = -1;    ///< source address of vehicle heading, -1 = first heard
   int implement_source = -1;  ///< source address of process data, -1 = first heard
   int implement_element = -1; ///< process-data element number of the sections, -1 = any
-  pose::DeadReckoning::Config pose;
+  int gnss_source = -1;       ///< source address of 129025 / 129029, -1 = first heard
+  pose::Ekf::Config pose;
+  bool origin_latitude_set = false;   ///< pose.origin_* present: a fixed map origin
+  bool origin_longitude_set = false;
   ism::ImplementGeometry implement;
   std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes
   grid::GridSpec grid;
@@ -51,9 +54,11 @@ struct Config {
   core::TimeUs storage_fsync_interval_us = 500'000;
   core::TimeUs storage_snapshot_interval_us = 300'000'000;
   LidarSettings lidar;
-  double pose_position_sigma_m = 0.05;  ///< 1-sigma of the dead-reckoned position (ISMs)
-  double pose_yaw_sigma_rad = 0.0087;   ///< 1-sigma of its heading (0.5 deg)
 };
+
+/// The longest motion one footprint sweep must cover: the pose stage sweeps every cycle, and a
+/// cycle up to this late still fits the per-sweep bounds (a later one is capped and counted).
+inline constexpr double kLongestSweepS = 0.1;
 
 /// Defaults: the 12 m / 8-section implement of the reference machine.
 Config default_config();

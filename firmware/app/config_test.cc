@@ -188,5 +188,44 @@ TEST(ConfigStorage, SweptCellsMustReadAsProcessed) {
                        "occupied_probability .. clamp_max_probability of layer \"processed\")");
 }
 
+TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[ingest]\ngnss_source_address = 28\n[pose]\nmax_speed_mps = 12.5\n"
+                           "heading_sigma_deg = 0.5\ngnss_min_rank = 5\nantenna_x_m = 1.2\n"
+                           "origin_latitude_deg = 52.25\norigin_longitude_deg = 10.5\n"
+                           "origin_height_m = 80\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  EXPECT_EQ(c.gnss_source, 28);
+  EXPECT_EQ(c.pose.max_speed_mps, 12.5);
+  EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * 3.141592653589793 / 180.0, 1e-12);
+  EXPECT_EQ(c.pose.min_gnss_rank, 5);
+  EXPECT_EQ(c.pose.antenna_x_m, 1.2);
+  EXPECT_TRUE(c.pose.has_origin);
+  EXPECT_EQ(c.pose.origin.latitude_deg, 52.25);
+  EXPECT_EQ(c.pose.origin.longitude_deg, 10.5);
+  EXPECT_EQ(c.pose.origin.height_m, 80.0);
+  Config d;
+  EXPECT_TRUE(parse_config("", "t.toml", d, errors));
+  EXPECT_FALSE(d.pose.has_origin);  // the first good fix becomes the origin
+}
+
+TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config("[pose]\norigin_latitude_deg = 52.0\n", "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "pose.origin_longitude_deg: missing; a fixed map origin needs both "
+                       "pose.origin_latitude_deg and pose.origin_longitude_deg");
+  errors.clear();
+  // 40 m/s over 100 ms with a 12 m implement at 2 cm cells: one sweep exceeds a patch.
+  EXPECT_FALSE(parse_config("[pose]\nmax_speed_mps = 40\n[grid]\nresolution_m = 0.02\n"
+                            "size_cells = 1024\n",
+                            "t.toml", c, errors));
+  ASSERT_FALSE(errors.empty());
+  EXPECT_NE(errors.back().find("pose.max_speed_mps = 40"), std::string::npos) << errors.back();
+}
+
 }  // namespace
 }  // namespace fg::app

@@ -1,5 +1,7 @@
 #include "app/daemon.h"
 
+#include <cmath>
+
 #include "io/coverage_link.h"
 #include "j1939/id.h"
 
@@ -21,9 +23,15 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     : config_(config), isobus_(isobus), sensor_(sensor), clock_(clock),
       claimer_(j1939::pack_name(config.name), config.preferred_address),
       speed_source_(config.speed_source, config.pose.speed_timeout_us),
+      ground_speed_source_(config.speed_source, config.pose.speed_timeout_us),
+      selected_speed_source_(config.speed_source, config.pose.speed_timeout_us),
       heading_source_(config.heading_source, config.pose.heading_timeout_us),
+      rate_source_(config.heading_source, config.pose.heading_timeout_us),
+      attitude_source_(config.heading_source, config.pose.heading_timeout_us),
+      rapid_source_(config.gnss_source, config.pose.gnss_quality_timeout_us),
+      gnss_source_(config.gnss_source, config.pose.gnss_quality_timeout_us),
       implement_source_(config.implement_source, config.process_data_timeout_us),
-      pose_(config.pose), local_(config.grid), coverage_(config.global_map),
+      ekf_(config.pose), local_(config.grid), coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
@@ -115,7 +123,89 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
         counters_.rx_foreign_source.inc();
         return;
       }
-      in.kind = Input::Kind::kWheel;  // values flagged n.a. are not used by on_wheel()
+      in.kind = Input::Kind::kWheel;  // values flagged n.a. are not used by the estimator
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnGroundBasedSpeedDistance: {
+      const proto::Decode d = proto::decode_gbsd(frame, in.ground);
+      count(d);
+      if (d == proto::Decode::kMalformed) return;
+      if (!ground_speed_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kGround;  // values flagged n.a. are not used by the estimator
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnMachineSelectedSpeed: {
+      const proto::Decode d = proto::decode_mss(frame, in.mss);
+      count(d);
+      if (d == proto::Decode::kMalformed) return;
+      if (!selected_speed_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kMachineSpeed;
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnRateOfTurn: {
+      const proto::Decode d = proto::decode_rate_of_turn(frame, in.rate);
+      count(d);
+      if (d != proto::Decode::kOk) return;
+      if (!rate_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kRateOfTurn;
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnAttitude: {
+      const proto::Decode d = proto::decode_attitude(frame, in.attitude);
+      count(d);
+      if (d != proto::Decode::kOk) return;
+      if (!attitude_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kAttitude;
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnPositionRapid: {
+      const proto::Decode d = proto::decode_position_rapid(frame, in.rapid);
+      count(d);
+      if (d != proto::Decode::kOk) return;
+      if (!rapid_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      in.kind = Input::Kind::kPositionRapid;
+      in.t_us = input_time(frame, now_us);
+      ++input_count_;
+      return;
+    }
+    case proto::kPgnGnssPositionData: {
+      if (!gnss_source_.accept(id.source, now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
+      const core::TimeUs t = input_time(frame, now_us);
+      proto::FastPacketMessage& m = fast_packet_;
+      if (!fast_packets_.accept(frame, t, m)) return;  // more frames to come (or aborted)
+      const proto::Decode d = proto::decode_gnss_position(m.data.data(), m.len, in.gnss);
+      count(d);
+      if (d == proto::Decode::kMalformed) return;  // n.a.: the quality (no fix) still counts
+      in.kind = Input::Kind::kGnssPosition;
+      in.t_us = t;
       ++input_count_;
       return;
     }
@@ -130,6 +220,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       }
       in.kind = Input::Kind::kHeading;
       in.heading_rad = proto::true_heading_rad(v);
+      in.t_us = input_time(frame, now_us);
       ++input_count_;
       return;
     }
@@ -157,6 +248,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       }
       in.kind = Input::Kind::kSections;
       in.sections = on;
+      in.t_us = input_time(frame, now_us);
       ++input_count_;
       return;
     }
@@ -183,82 +275,161 @@ void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
   if (lidar_assembler_.accept(f, now_us, *pending_scan_)) {
     if (had_pending) counters_.lidar_scans_dropped.inc();  // the older one was overwritten
     scan_pending_ = true;
+    scan_pose_needed_ = true;
+    // The beams were measured when the scan's frames arrived, not when the cycle drained them.
+    const core::TimeUs t = frame.timestamp_us;
+    scan_time_us_ = (t == 0 || t > now_us) ? now_us : t;
   }
 }
 
 std::uint16_t Daemon::sections_on(core::TimeUs now_us) const {
-  const bool fresh = have_sections_ && now_us - sections_at_us_ <= config_.process_data_timeout_us;
+  const bool fresh = have_sections_ && (now_us <= sections_at_us_ ||
+                                        now_us - sections_at_us_ <= config_.process_data_timeout_us);
   return fresh ? sections_on_ : 0;
+}
+
+core::TimeUs Daemon::input_time(const bus::CanFrame& frame, core::TimeUs now_us) {
+  core::TimeUs t = frame.timestamp_us;
+  if (t == 0 || t > now_us) t = now_us;  // unstamped (fake ports) or stamped after the drain
+  if (t < last_input_us_) t = last_input_us_;
+  last_input_us_ = t;
+  return t;
+}
+
+pose::Pose2 Daemon::to_global(const pose::Pose2& odom) const {
+  const pose::Transform2Estimate m = ekf_.map_from_odom();
+  if (!m.valid) return odom;  // not anchored yet: the global map is in odom (docs/pose.md)
+  const double c = std::cos(m.transform.yaw_rad);
+  const double s = std::sin(m.transform.yaw_rad);
+  return {c * odom.x_m - s * odom.y_m + m.transform.x_m, s * odom.x_m + c * odom.y_m + m.transform.y_m,
+          std::remainder(odom.yaw_rad + m.transform.yaw_rad, 6.283185307179586)};
+}
+
+pose::Pose2 Daemon::global_pose(core::TimeUs now_us) const {
+  const pose::PoseEstimate e = ekf_.odom_pose(now_us);
+  return to_global({e.pose.position.x(), e.pose.position.y(), e.pose.yaw_rad});
+}
+
+void Daemon::push_step(core::TimeUs t_us, std::uint16_t sections) {
+  if (t_us < last_step_us_) t_us = last_step_us_;
+  last_step_us_ = t_us;
+  const pose::PoseEstimate e = ekf_.odom_pose(t_us);
+  Step step{};
+  step.valid = e.valid;
+  step.sections = sections;
+  if (e.valid) {
+    step.local = {e.pose.position.x(), e.pose.position.y(), e.pose.yaw_rad};
+    step.global = to_global(step.local);
+    const pose::Transform2Estimate m = ekf_.map_from_odom();
+    const std::uint64_t epoch = m.valid ? 1 + ekf_.counters().gnss_resets.value() : 0;
+    step.global_jumped = epoch != map_anchor_epoch_;
+    map_anchor_epoch_ = epoch;
+  }
+  if (step_count_ == kMaxSweepsPerCycle) {  // flood: extend the last sweep instead
+    --step_count_;
+    counters_.steps_coalesced.inc();
+  }
+  steps_[static_cast<std::size_t>(step_count_++)] = step;
+}
+
+void Daemon::capture_scan_pose() {
+  scan_pose_needed_ = false;
+  scan_pose_ = ekf_.odom_pose(scan_time_us_);
+  const pose::Transform2Estimate m = ekf_.map_from_odom();
+  if (!scan_pose_.valid || !m.valid) return;
+  // The odom covariance grows without bound (that is what GNSS re-anchors); where map->odom
+  // is anchored, the map pose's GNSS-bounded covariance is the one the ISMs add, rotated into
+  // odom.
+  const pose::PoseEstimate in_map = ekf_.map_pose(scan_time_us_);
+  const double c = std::cos(m.transform.yaw_rad);
+  const double s = std::sin(m.transform.yaw_rad);
+  Eigen::Matrix2d odom_from_map;
+  odom_from_map << c, s, -s, c;
+  pose::PoseCovariance& C = scan_pose_.covariance;
+  C.topLeftCorner<2, 2>() =
+      odom_from_map * in_map.covariance.topLeftCorner<2, 2>() * odom_from_map.transpose();
+  const Eigen::Vector2d cross = odom_from_map * in_map.covariance.block<2, 1>(0, 5);
+  C.block<2, 1>(0, 5) = cross;
+  C.block<1, 2>(5, 0) = cross.transpose();
+  C(5, 5) = in_map.covariance(5, 5);
 }
 
 void Daemon::update_pose(core::TimeUs now_us) {
   step_count_ = 0;
   for (int k = 0; k < input_count_; ++k) {
     const Input& in = inputs_[static_cast<std::size_t>(k)];
+    if (scan_pose_needed_ && in.t_us > scan_time_us_) capture_scan_pose();
     switch (in.kind) {
-      case Input::Kind::kHeading:
-        pose_.on_heading(in.heading_rad, now_us);
+      case Input::Kind::kWheel:
+        ekf_.on_wbsd(in.wheel, in.t_us);
+        last_speed_us_ = in.t_us;
         break;
-      case Input::Kind::kSections:
+      case Input::Kind::kGround:
+        ekf_.on_gbsd(in.ground, in.t_us);
+        last_speed_us_ = in.t_us;
+        break;
+      case Input::Kind::kMachineSpeed:
+        ekf_.on_mss(in.mss, in.t_us);
+        last_speed_us_ = in.t_us;
+        break;
+      case Input::Kind::kHeading: ekf_.on_heading(in.heading_rad, in.t_us); break;
+      case Input::Kind::kRateOfTurn: ekf_.on_rate_of_turn(in.rate, in.t_us); break;
+      case Input::Kind::kAttitude: ekf_.on_attitude(in.attitude, in.t_us); break;
+      case Input::Kind::kPositionRapid: ekf_.on_position_rapid(in.rapid, in.t_us); break;
+      case Input::Kind::kGnssPosition: ekf_.on_gnss_position(in.gnss, in.t_us); break;
+      case Input::Kind::kSections: {
+        // Sweep up to the switch with the sections that were working until then.
+        const std::uint16_t before = sections_on(in.t_us);
+        if (before != in.sections) push_step(in.t_us, before);
         sections_on_ = in.sections;
-        sections_at_us_ = now_us;
+        sections_at_us_ = in.t_us;
         have_sections_ = true;
         break;
-      case Input::Kind::kWheel:
-        pose_.on_wheel(in.wheel, now_us);
-        if (pose_.valid(now_us)) {
-          if (step_count_ == kMaxSweepsPerCycle) {  // flood: extend the last sweep instead
-            --step_count_;
-            counters_.steps_coalesced.inc();
-          }
-          steps_[static_cast<std::size_t>(step_count_++)] = {pose_.pose(), sections_on(now_us)};
-        }
-        break;
+      }
     }
   }
-  pose_valid_ = pose_.valid(now_us);
+  if (scan_pose_needed_) capture_scan_pose();
+  ekf_.tick(now_us);
+  if (now_us > last_input_us_) last_input_us_ = now_us;
+  pose_valid_ = ekf_.valid(now_us);
+  // The footprint is swept up to the latest speed reading, never extrapolated beyond it: when
+  // the speed stops, the map stops where the last measurement put the machine.
+  if (!pose_valid_) {
+    push_step(now_us, 0);  // a break: the footprint restarts after the gap
+  } else if (last_speed_us_ > last_step_us_) {
+    push_step(last_speed_us_, sections_on(last_speed_us_));
+  }
 }
 
 void Daemon::map(core::TimeUs now_us) {
   // After a ring overflow the store re-reads the live map, a bounded number of cells a cycle.
   if (store_ != nullptr) store_->resync_step(io::cell_reader(coverage_));
-  if (!pose_valid_) {
-    footprint_.reset();  // never bridge a gap in the pose with a sweep
-    mapping_active_ = false;
-    return;
-  }
   for (int k = 0; k < step_count_; ++k) {
     const Step& s = steps_[static_cast<std::size_t>(k)];
-    local_.recenter(s.pose.x_m, s.pose.y_m);
-    footprint_.sweep(s.pose, s.sections, coverage_, local_);
+    if (!s.valid) {
+      footprint_.reset();  // never bridge a gap in the pose with a sweep
+      continue;
+    }
+    if (s.global_jumped) footprint_.reset_global();
+    local_.recenter(s.local.x_m, s.local.y_m);
+    footprint_.sweep(s.local, s.global, s.sections, coverage_, local_);
   }
-  mapping_active_ = sections_on(now_us) != 0;
+  mapping_active_ = pose_valid_ && sections_on(now_us) != 0;
   map_lidar(now_us);
 }
 
-void Daemon::map_lidar(core::TimeUs now_us) {
+void Daemon::map_lidar(core::TimeUs) {
   if (!scan_pending_) return;
   scan_pending_ = false;
-  if (!pose_valid_) {
+  if (!scan_pose_.valid) {  // no guessed poses: a scan without a fresh pose is dropped
     counters_.lidar_scans_dropped.inc();
     return;
   }
-  // The dead-reckoned pose on flat ground, with the configured uncertainty (the pose
-  // estimator supplies a full covariance instead).
-  const pose::Pose2& p = pose_.pose();
-  pose::PoseEstimate est;
-  est.pose.position = Eigen::Vector3d(p.x_m, p.y_m, 0.0);
-  est.pose.yaw_rad = p.yaw_rad;
-  est.covariance(0, 0) = est.covariance(1, 1) =
-      config_.pose_position_sigma_m * config_.pose_position_sigma_m;
-  est.covariance(5, 5) = config_.pose_yaw_sigma_rad * config_.pose_yaw_sigma_rad;
-  est.valid = true;
-  est.stamp_us = now_us;
-  local_.recenter(p.x_m, p.y_m);
+  local_.recenter(scan_pose_.pose.position.x(), scan_pose_.pose.position.y());
   for (std::size_t l = 0; l < lidar_patch_set_.size(); ++l) {
     if (lidar_patch_set_[l] != nullptr) lidar_patch_set_[l]->reset(static_cast<std::uint8_t>(l));
   }
-  lidar_->insert(*pending_scan_, est, local_, lidar_patch_set_);
+  lidar_->insert(*pending_scan_, scan_pose_, local_, lidar_patch_set_);
   for (grid::IsmPatch* patch : lidar_patch_set_) {
     if (patch != nullptr) local_.fuse(*patch);
   }
@@ -288,7 +459,12 @@ void Daemon::publish(core::TimeUs now_us) {
     next_diagnostics_us_ += config_.diagnostics_period_us;
     if (next_diagnostics_us_ <= now_us) next_diagnostics_us_ = now_us + config_.diagnostics_period_us;
     proto::Diagnostics dg;
-    dg.rx_malformed = counters_.rx_malformed.value() + claimer_.counters().malformed.value();
+    const proto::FastPacketAssembler::Counters& fp = fast_packets_.counters();
+    dg.rx_malformed = counters_.rx_malformed.value() + claimer_.counters().malformed.value() +
+                      fp.aborted_out_of_order.value() + fp.aborted_new_sequence.value() +
+                      fp.aborted_restarted.value() + fp.aborted_timeout.value() +
+                      fp.aborted_short_frame.value() + fp.orphan_frames.value() +
+                      fp.bad_length.value() + fp.no_free_session.value();
     dg.rx_not_available = counters_.rx_not_available.value();
     dg.rx_unknown_pgn = counters_.rx_unknown_pgn.value();
     dg.deadline_overruns = counters_.deadline_overruns.value();
@@ -306,8 +482,8 @@ void Daemon::publish(core::TimeUs now_us) {
     bh.tx_failed = counters_.tx_dropped.value();
     bh.rx_foreign_source = counters_.rx_foreign_source.value();
     bh.rx_budget_hits = counters_.rx_budget_hits.value();
-    bh.pose_rejected_steps = pose_.counters().distance_jumps.value() +
-                             pose_.counters().steps_without_heading.value();
+    bh.pose_faults = ekf_.counters().pose_invalidations.value() +
+                     ekf_.counters().speed_rejected.value();
     bh.map_outside_or_truncated = coverage_.passes_outside() + footprint_.counters().truncated.value();
     send(proto::encode_bus_health(bh, sa));
   }

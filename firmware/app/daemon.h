@@ -1,4 +1,5 @@
-// The daemon's cycle: drain the buses, update the pose, map the implement footprint, publish.
+// The daemon's cycle: drain the buses, update the pose, map the implement footprint and the
+// LiDAR scans, publish.
 // Everything is allocated in the constructor; cycle() allocates nothing and its cost is
 // bounded by the per-stage limits below.
 #pragma once
@@ -20,9 +21,12 @@
 #include "ism/lidar_downward.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
-#include "pose/dead_reckoning.h"
+#include "pose/ekf.h"
+#include "pose/pose.h"
+#include "proto/fast_packet.h"
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
+#include "proto/navigation.h"
 
 namespace fg::app {
 
@@ -52,7 +56,7 @@ struct DaemonCounters {
   core::Counter sensor_rx_frames;   ///< frames on the sensor bus (no sensor ISMs yet)
   core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
   core::Counter tx_dropped;         ///< publications the port refused
-  core::Counter steps_coalesced;    ///< pose steps merged because a cycle had too many
+  core::Counter steps_coalesced;    ///< sweeps merged because a cycle had too many
   core::Counter sensor_rx_malformed;  ///< sensor frames that are not valid scan frames
   core::Counter lidar_scans_mapped;   ///< scans fused into the grid
   core::Counter lidar_scans_dropped;  ///< scans replaced before mapping or taken without a pose
@@ -63,8 +67,9 @@ class Daemon {
   /// Frames drained per port and cycle: bounds the receive stage (and the pose stage, which
   /// consumes at most one input event per frame).
   static constexpr int kMaxRxFramesPerCycle = 64;
-  /// Footprint sweeps per cycle: bounds the map stage. WBSD arrives every 100 ms, so a normal
-  /// cycle has 0 or 1 step; under a flood, later steps are merged into the last one (counted).
+  /// Footprint sweeps per cycle: bounds the map stage. A cycle sweeps once at its end and once
+  /// at each section change it received; under a flood of changes, later sweeps are merged
+  /// into the last one (counted).
   static constexpr int kMaxSweepsPerCycle = 8;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
@@ -87,7 +92,10 @@ class Daemon {
   const grid::SemanticGrid& local_grid() const { return local_; }
   /// Index of the processed-area layer in local_grid().
   int processed_layer() const { return processed_layer_; }
-  const pose::DeadReckoning& dead_reckoning() const { return pose_; }
+  const pose::Ekf& estimator() const { return ekf_; }
+  /// base_link in the global map's frame at `now_us`: `map` once GNSS anchored map->odom,
+  /// `odom` before (see docs/pose.md). Valid as the estimator.
+  pose::Pose2 global_pose(core::TimeUs now_us) const;
   const ism::ImplementFootprint& footprint() const { return footprint_; }
   const DaemonCounters& counters() const { return counters_; }
   const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
@@ -103,22 +111,45 @@ class Daemon {
   /// A decoded input, queued by the receive stage and consumed in arrival order by the pose
   /// stage, so that a section switch and a pose step are applied in the order they happened.
   struct Input {
-    enum class Kind : std::uint8_t { kWheel, kHeading, kSections } kind;
+    enum class Kind : std::uint8_t {
+      kWheel, kGround, kMachineSpeed, kHeading, kRateOfTurn, kAttitude, kPositionRapid,
+      kGnssPosition, kSections
+    } kind;
+    core::TimeUs t_us;  ///< receive time (kernel stamp), in arrival order
     proto::WheelBasedSpeedDistance wheel;
+    proto::GroundBasedSpeedDistance ground;
+    proto::MachineSelectedSpeed mss;
     double heading_rad;
+    proto::RateOfTurn rate;
+    proto::Attitude attitude;
+    proto::PositionRapid rapid;
+    proto::GnssPosition gnss;
     std::uint16_t sections;
   };
-  /// One pose step for the map stage: where the machine got to and what was working.
+  /// One sweep end for the map stage: where the machine was (local and global frame) and what
+  /// was working up to there; `valid` false = the pose was lost (the footprint restarts).
   struct Step {
-    pose::Pose2 pose;
+    pose::Pose2 local;
+    pose::Pose2 global;
     std::uint16_t sections;
+    bool valid;
+    bool global_jumped;  ///< the global frame was (re-)anchored since the previous step
   };
 
   void receive(core::TimeUs now_us);
   void handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us);
   void map_lidar(core::TimeUs now_us);
   void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
+  /// Receive time of `frame` for the pose stage: its kernel stamp, not after `now_us` and not
+  /// before the previous input (inputs stay in order).
+  core::TimeUs input_time(const bus::CanFrame& frame, core::TimeUs now_us);
   void update_pose(core::TimeUs now_us);
+  /// Queues a sweep end at `t_us` (not before the previous one) with the sections working up
+  /// to it, or a pose break when the estimator is not valid.
+  void push_step(core::TimeUs t_us, std::uint16_t sections);
+  pose::Pose2 to_global(const pose::Pose2& odom) const;
+  /// The scan's pose: odom position, covariance from map (GNSS-bounded) when anchored.
+  void capture_scan_pose();
   void map(core::TimeUs now_us);
   void publish(core::TimeUs now_us);
   void send(const bus::CanFrame& frame);
@@ -131,9 +162,21 @@ class Daemon {
   j1939::Heartbeat heartbeat_;
   std::uint8_t heartbeat_address_ = 0xFE;
   SourceLatch speed_source_;
+  SourceLatch ground_speed_source_;
+  SourceLatch selected_speed_source_;
   SourceLatch heading_source_;
+  SourceLatch rate_source_;
+  SourceLatch attitude_source_;
+  SourceLatch rapid_source_;
+  SourceLatch gnss_source_;
   SourceLatch implement_source_;
-  pose::DeadReckoning pose_;
+  proto::FastPacketAssembler fast_packets_;  ///< 129029 reassembly
+  proto::FastPacketMessage fast_packet_;
+  pose::Ekf ekf_;
+  core::TimeUs last_input_us_ = 0;
+  core::TimeUs last_speed_us_ = 0;  ///< latest speed input: sweeps end there (no extrapolation)
+  core::TimeUs last_step_us_ = 0;
+  std::uint64_t map_anchor_epoch_ = 0;  ///< changes when map->odom is (re-)initialised
   grid::SemanticGrid local_;
   grid::CoverageMap coverage_;
   int processed_layer_;
@@ -147,6 +190,9 @@ class Daemon {
   SourceLatch lidar_source_;
   std::unique_ptr<ism::LidarScan> pending_scan_;
   bool scan_pending_ = false;
+  core::TimeUs scan_time_us_ = 0;    ///< receive time of the frame that completed the scan
+  bool scan_pose_needed_ = false;    ///< pose stage: capture the pose at scan_time_us_
+  pose::PoseEstimate scan_pose_;
   std::array<std::unique_ptr<grid::IsmPatch>, grid::kMaxLayers> lidar_patches_{};
   ism::PatchSet lidar_patch_set_{};
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};

@@ -17,7 +17,7 @@ class DaemonTest : public ::testing::Test {
     const core::TimeUs end = clock_.now_us() + duration_us;
     while (clock_.now_us() < end) {
       clock_.advance_us(10'000);
-      if (feed && (clock_.now_us() / 10'000) % 10 == 0) tractor_.tick(port_, 100'000);
+      if (feed && (clock_.now_us() / 10'000) % 10 == 0) tractor_.tick(port_, 100'000, clock_.now_us());
       daemon_.cycle(clock_.now_us());
       for (std::size_t i = 0; i < port_.sent_count(); ++i) record(port_.sent(i));
       port_.clear_sent();
@@ -86,7 +86,10 @@ TEST_F(DaemonTest, GarbageChangesOnlyCounters) {
   daemon_.start(clock_.now_us());
   run(2'000'000);
   const double area_before = daemon_.coverage().processed_area_m2();
-  const pose::Pose2 pose_before = daemon_.dead_reckoning().pose();
+  const pose::Ekf::StateVector state_before = daemon_.estimator().state();
+  const std::uint64_t speed_updates_before = daemon_.estimator().counters().speed_updates.value();
+  const std::uint64_t heading_updates_before =
+      daemon_.estimator().counters().heading_updates.value();
   bus::CanFrame short_wbsd = proto::encode_wbsd({}, 0xF0);
   short_wbsd.len = 5;
   bus::CanFrame wild_heading = proto::encode_vehicle_heading({}, 0x1C);
@@ -107,21 +110,25 @@ TEST_F(DaemonTest, GarbageChangesOnlyCounters) {
   EXPECT_EQ(daemon_.counters().rx_not_available.value(), 1u);
   EXPECT_EQ(daemon_.counters().rx_unknown_pgn.value(), 2u);
   EXPECT_EQ(daemon_.coverage().processed_area_m2(), area_before);
-  EXPECT_EQ(daemon_.dead_reckoning().pose().x_m, pose_before.x_m);
-  EXPECT_EQ(daemon_.dead_reckoning().pose().y_m, pose_before.y_m);
+  // Nothing reached the estimator: it only predicted over the 10 ms of the cycle.
+  EXPECT_EQ(daemon_.estimator().state()(pose::Ekf::kV), state_before(pose::Ekf::kV));
+  EXPECT_EQ(daemon_.estimator().counters().speed_updates.value(), speed_updates_before);
+  EXPECT_EQ(daemon_.estimator().counters().heading_updates.value(), heading_updates_before);
 }
 
 TEST_F(DaemonTest, StalePoseStopsMappingAndResumesWithoutBridging) {
   daemon_.start(clock_.now_us());
   run(5'000'000);
   const double area = daemon_.coverage().processed_area_m2();
-  run(2'000'000, false);  // bus silent
+  const std::uint64_t faults = daemon_.estimator().counters().pose_invalidations.value();
+  run(2'000'000, false);  // bus silent: nothing is mapped beyond the last speed reading
   EXPECT_FALSE(daemon_.mapping_active());
+  EXPECT_FALSE(last_diag_.pose_valid);
   EXPECT_EQ(daemon_.coverage().processed_area_m2(), area);
-  // Moved 3 m while we heard nothing (a plausible step, so dead reckoning takes it): only the
-  // footprint reset keeps the sweep from bridging the gap.
-  tractor_.distance_m += 3.0;
-  run(5'000'000);
+  EXPECT_EQ(daemon_.estimator().counters().pose_invalidations.value(), faults + 1);
+  run(5'000'000);  // resumes where it stopped: 20 m more, nothing swept across the gap
+  EXPECT_TRUE(daemon_.mapping_active());
+  EXPECT_EQ(daemon_.estimator().counters().resumes.value(), 1u);
   EXPECT_NEAR(daemon_.coverage().processed_area_m2(), area + 12.0 * 20.0, 12.0 * 1.0);
 }
 
@@ -158,33 +165,46 @@ TEST_F(DaemonTest, SectionStatesFlaggedErrorAreIgnored) {
   EXPECT_EQ(daemon_.sections_on(clock_.now_us()), 0xFF);  // the last good states stand
 }
 
-TEST_F(DaemonTest, SectionSwitchAppliesFromTheStepAfterIt) {
-  // Switch and pose steps arrive in one cycle: every step before the switch is swept with the
-  // old states, every step after it with the new ones.
+TEST_F(DaemonTest, SectionSwitchAppliesAtItsReceiveTime) {
+  // Eight ticks arrive in one cycle, stamped 100 ms apart: the sweep up to the switch (in
+  // tick 5) uses the old states, the rest the new ones, although all are drained at once.
   daemon_.start(clock_.now_us());
   tractor_.sections_on = 0;
   run(1'000'000);
-  for (int k = 0; k < 4; ++k) tractor_.tick(port_, 100'000);  // 1.6 m, sections off
+  const core::TimeUs t0 = clock_.now_us();
+  for (int k = 1; k <= 4; ++k) tractor_.tick(port_, 100'000, t0 + 100'000 * k);  // off
   tractor_.sections_on = 0xFF;
-  for (int k = 0; k < 4; ++k) tractor_.tick(port_, 100'000);  // 1.6 m, sections on
-  clock_.advance_us(10'000);
+  for (int k = 5; k <= 8; ++k) tractor_.tick(port_, 100'000, t0 + 100'000 * k);  // on
+  clock_.advance_us(810'000);
   daemon_.cycle(clock_.now_us());
-  // Each tick sends heading, WBSD, then process data: the switch lands after the 5th step, so
-  // 3 steps of 0.4 m are swept with the sections on (one sweep per cycle would give 3.2 m).
-  EXPECT_NEAR(daemon_.coverage().processed_area_m2(), 12.0 * 1.2, 2.0);
+  // On from tick 5 to the last speed reading (tick 8): 0.3 s x 4 m/s = 1.2 m; one sweep per
+  // cycle with the final states would give 3.2 m.
+  EXPECT_NEAR(daemon_.coverage().processed_area_m2(), 12.0 * 1.2, 12.0 * 0.1);
   EXPECT_EQ(daemon_.counters().steps_coalesced.value(), 0u);
 }
 
-TEST_F(DaemonTest, AFloodOfSpeedFramesIsSweptInBoundedSteps) {
+TEST_F(DaemonTest, AFloodOfSectionSwitchesIsSweptInBoundedSteps) {
   daemon_.start(clock_.now_us());
   run(1'000'000);
   const double area = daemon_.coverage().processed_area_m2();
-  for (int k = 0; k < 20; ++k) tractor_.tick(port_, 20'000);  // 20 WBSD in one cycle
-  clock_.advance_us(10'000);
+  // 20 switches in one cycle (a chattering boom), stamped 5 ms apart after a speed reading.
+  const core::TimeUs t0 = clock_.now_us();
+  tractor_.tick(port_, 100'000, t0 + 1'000);
+  for (int k = 0; k < 20; ++k) {
+    proto::ProcessData pd;
+    pd.element_number = 1;
+    pd.ddi = proto::kDdiActualCondensedWorkState1To16;
+    const std::uint32_t states = (k % 2 == 0) ? 0xFFFF0000u : 0xFFFF5555u;  // off / on
+    pd.value = static_cast<std::int32_t>(states);
+    testing::Tractor::inject(port_, proto::encode_process_data(pd, 0x86, 0xFF),
+                             t0 + 2'000 + 5'000 * static_cast<core::TimeUs>(k));
+  }
+  clock_.advance_us(100'000);
   daemon_.cycle(clock_.now_us());
-  EXPECT_EQ(daemon_.counters().steps_coalesced.value(), 12u);  // 20 steps, 8 sweeps
-  // Merging keeps the area: 20 x 0.08 m of a straight drive.
-  EXPECT_NEAR(daemon_.coverage().processed_area_m2() - area, 12.0 * 1.6, 12.0 * 0.5);
+  // 20 sweeps at the switches: 7 kept, the other 13 merged into the 8th (12 merges).
+  EXPECT_EQ(daemon_.counters().steps_coalesced.value(), 12u);
+  // Never more than the whole implement over the distance driven (4 m/s x 0.1 s).
+  EXPECT_LE(daemon_.coverage().processed_area_m2() - area, 12.0 * 0.4 + 1.0);
 }
 
 TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {
@@ -196,7 +216,7 @@ TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {
   d.start(clock_.now_us());
   for (int k = 0; k < 500; ++k) {  // 20 m north: off the map after ~8 m
     clock_.advance_us(10'000);
-    if (k % 10 == 0) tractor_.tick(port, 100'000);
+    if (k % 10 == 0) tractor_.tick(port, 100'000, clock_.now_us());
     d.cycle(clock_.now_us());
     port.clear_sent();
   }
@@ -218,6 +238,67 @@ TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {
   EXPECT_EQ(busy.pending(), 200u - Daemon::kMaxRxFramesPerCycle);
 }
 
+TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\n"
+                           "origin_height_m = 100.0\n",
+                           "gnss.toml", c, errors));
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<256, 256> port;
+  Daemon d(c, port, nullptr, clock);
+  testing::Tractor tractor;
+  testing::Navigation nav;
+  nav.start_east_m = 100.0;  // the machine starts 100 m east and 50 m south of the origin
+  nav.start_north_m = -50.0;
+  d.start(clock.now_us());
+  auto run = [&](int cycles) {
+    for (int k = 0; k < cycles; ++k) {
+      clock.advance_us(10'000);
+      if ((clock.now_us() / 10'000) % 10 == 0) {
+        nav.tick(port, tractor, clock.now_us());
+        tractor.tick(port, 100'000, clock.now_us());
+      }
+      d.cycle(clock.now_us());
+      port.clear_sent();
+    }
+  };
+  run(2'500);  // 100 m north
+  const grid::CoverageMap& g = d.coverage();
+  const grid::Lattice& lat = g.lattice();
+  auto passes_at = [&](double x, double y) {
+    return g.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
+                    static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / lat.resolution_m)));
+  };
+  EXPECT_NEAR(g.processed_area_m2(), 1200.0, 12.0);
+  EXPECT_EQ(passes_at(100.1, 0.1), 1);  // in the map frame, where GNSS put it
+  EXPECT_EQ(passes_at(0.1, 50.1), 0);   // not where odom would have it
+  const pose::Transform2Estimate m = d.estimator().map_from_odom();
+  ASSERT_TRUE(m.valid);
+  EXPECT_NEAR(m.transform.x_m, 100.0, 0.05);
+  EXPECT_NEAR(m.transform.y_m, -50.0, 0.05);
+  EXPECT_GT(d.estimator().counters().gnss_updates.value(), 200u);  // 129025 at 10 Hz
+  const grid::SemanticGrid& local = d.local_grid();
+  auto processed_local = [&](double x, double y) {
+    return local.log_odds(d.processed_layer(), static_cast<std::int64_t>(std::floor(x / 0.2)),
+                          static_cast<std::int64_t>(std::floor(y / 0.2)));
+  };
+  EXPECT_GT(processed_local(0.1, 95.1), 0);  // the local grid stays in odom
+
+  // GNSS jumps 3 m east (a new correction source): gated, then map->odom re-anchors; the
+  // global map continues at the new place, the pose never went invalid.
+  nav.offset_east_m = 3.0;
+  run(1'000);  // 40 m
+  EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 1u);
+  EXPECT_NEAR(d.estimator().map_from_odom().transform.x_m, 103.0, 0.05);
+  EXPECT_EQ(d.estimator().counters().pose_invalidations.value(), 0u);
+  // 30 m on (odom y 130 = map y 80) the swath spans x 97..109 in the map, no longer 94..106.
+  EXPECT_EQ(passes_at(97.2, 80.0), 1);
+  EXPECT_EQ(passes_at(94.2, 80.0), 0);
+  EXPECT_NEAR(g.processed_area_m2(), 1200.0 + 12.0 * 40.0, 12.0 * 3.0 + 12.0);
+  EXPECT_GT(processed_local(0.1, 135.1), 0);  // the local grid did not jump
+}
+
 }  // namespace
 }  // namespace fg::app
 
@@ -230,7 +311,8 @@ namespace {
 /// front, pitched 30 deg down, every beam on flat ground classed crop) and returns the daemon's
 /// crop layer's occupied cell count; `model` is lidar.model.
 struct LidarRun {
-  std::int64_t crop_cells = 0;
+  std::int64_t crop_cells = 0;      ///< crop layer occupied
+  std::int64_t informed_cells = 0;  ///< crop layer not unknown
   std::uint32_t scans_mapped = 0;
   double min_y = 1e9, max_y = -1e9;
 };
@@ -273,7 +355,7 @@ model = ")" + model + "\"\n";
   std::uint8_t seq = 0;
   for (int k = 0; k < 300; ++k) {
     clock.advance_us(10'000);
-    if (k % 10 == 0) tractor.tick(isobus, 100'000);
+    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
     if (k > 50 && k % 4 == 0) {  // 25 Hz once the pose is valid
       for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
         proto::LidarFrame f;
@@ -299,7 +381,9 @@ model = ")" + model + "\"\n";
   const int crop = g.layer_index("crop");
   for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
     for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
-      if (g.state(crop, i, j) != grid::CellState::kOccupied) continue;
+      const grid::CellState st = g.state(crop, i, j);
+      r.informed_cells += st != grid::CellState::kUnknown;
+      if (st != grid::CellState::kOccupied) continue;
       ++r.crop_cells;
       const double y = (static_cast<double>(j) + 0.5) * 0.1;
       r.min_y = std::min(r.min_y, y);
@@ -326,9 +410,13 @@ TEST(DaemonLidar, ErrorPropagationInformsFarMoreCellsThanPointMapping) {
   const LidarRun full = run_lidar("full");
   const LidarRun none = run_lidar("none");
   EXPECT_GT(none.crop_cells, 100);
-  EXPECT_GT(full.crop_cells, 2 * none.crop_cells);  // the paper's Fig. 3, in miniature
-  std::printf("lidar: occupied crop cells with error propagation %lld, point mapping %lld\n",
-              static_cast<long long>(full.crop_cells), static_cast<long long>(none.crop_cells));
+  // The paper's Fig. 3 in miniature: scan lines 16 cm apart (4 m/s at 25 Hz) over 10 cm cells
+  // leave about every third row empty with point mapping; the splats fill them and the edges.
+  EXPECT_GT(full.crop_cells * 2, 3 * none.crop_cells);
+  std::printf("lidar: occupied crop cells with error propagation %lld, point mapping %lld; "
+              "informed %lld vs %lld\n",
+              static_cast<long long>(full.crop_cells), static_cast<long long>(none.crop_cells),
+              static_cast<long long>(full.informed_cells), static_cast<long long>(none.informed_cells));
 }
 
 }  // namespace

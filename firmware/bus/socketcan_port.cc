@@ -10,6 +10,8 @@
 #include <cerrno>
 #include <cstring>
 
+#include "bus/rx_time.h"
+
 namespace fg::bus {
 
 std::size_t to_kernel_frame(const CanFrame& in, canfd_frame& out) {
@@ -130,6 +132,7 @@ std::unique_ptr<SocketCanPort> SocketCanPort::open(const char* interface, bool f
   if (::setsockopt(s, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
     return fail(error, interface, "setsockopt(SO_RXQ_OVFL)", errno, s);
   }
+  if (!enable_rx_timestamps(s)) return fail(error, interface, "setsockopt(SO_TIMESTAMPNS)", errno, s);
 
   sockaddr_can addr{};
   addr.can_family = AF_CAN;
@@ -148,7 +151,7 @@ bool SocketCanPort::receive(CanFrame& out) {
   for (int attempt = 0; attempt <= kMaxDiscardsPerReceive; ++attempt) {
     canfd_frame kframe{};
     iovec iov{&kframe, sizeof kframe};
-    alignas(cmsghdr) unsigned char control[CMSG_SPACE(sizeof(std::uint32_t))];
+    alignas(cmsghdr) unsigned char control[CMSG_SPACE(sizeof(std::uint32_t)) + kRxTimestampSpace];
     msghdr msg{};
     msg.msg_iov = &iov;
     msg.msg_iovlen = 1;
@@ -157,7 +160,9 @@ bool SocketCanPort::receive(CanFrame& out) {
     const ssize_t n = ::recvmsg(fd_, &msg, MSG_DONTWAIT);
     if (n < 0) return false;  // EAGAIN: nothing pending; other errors are transient here.
     const core::TimeUs now = clock_.now_us();
+    core::TimeUs received_us = now;  // without a kernel stamp: the dequeue time
     for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+      if (rx_time_from_cmsg(c, now, received_us)) continue;
       if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL &&
           c->cmsg_len >= CMSG_LEN(sizeof(std::uint32_t))) {
         std::uint32_t drops = 0;
@@ -173,7 +178,7 @@ bool SocketCanPort::receive(CanFrame& out) {
       counters_.rx_malformed.inc();
       continue;
     }
-    out.timestamp_us = now;
+    out.timestamp_us = received_us;
     counters_.rx_frames.inc();
     return true;
   }

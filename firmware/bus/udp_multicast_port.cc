@@ -10,6 +10,7 @@
 #include <cstring>
 
 #include "bus/msgpack_frame.h"
+#include "bus/rx_time.h"
 
 namespace fg::bus {
 
@@ -78,6 +79,7 @@ std::unique_ptr<UdpMulticastPort> UdpMulticastPort::open(std::uint32_t group_ipv
   if (!set_int(rx, SOL_SOCKET, SO_REUSEADDR, 1)) return fail("SO_REUSEADDR", errno);
   if (!set_int(rx, SOL_SOCKET, SO_REUSEPORT, 1)) return fail("SO_REUSEPORT", errno);
   if (!set_int(rx, SOL_SOCKET, SO_RXQ_OVFL, 1)) return fail("SO_RXQ_OVFL", errno);
+  if (!enable_rx_timestamps(rx)) return fail("SO_TIMESTAMPNS", errno);
   const sockaddr_in group_addr = make_addr(group_ipv4, port);
   if (::bind(rx, reinterpret_cast<const sockaddr*>(&group_addr), sizeof group_addr) < 0) {
     return fail("bind (receive) to the group address", errno);
@@ -130,7 +132,7 @@ bool UdpMulticastPort::receive(CanFrame& out) {
   for (int attempt = 0; attempt <= kMaxDiscardsPerReceive; ++attempt) {
     sockaddr_in from{};
     iovec iov{rx_buf_.data(), rx_buf_.size()};
-    alignas(cmsghdr) unsigned char control[CMSG_SPACE(sizeof(std::uint32_t))];
+    alignas(cmsghdr) unsigned char control[CMSG_SPACE(sizeof(std::uint32_t)) + kRxTimestampSpace];
     msghdr msg{};
     msg.msg_name = &from;
     msg.msg_namelen = sizeof from;
@@ -141,7 +143,9 @@ bool UdpMulticastPort::receive(CanFrame& out) {
     const ssize_t n = ::recvmsg(rx_fd_, &msg, MSG_DONTWAIT);
     if (n < 0) return false;  // EAGAIN: nothing pending.
     const core::TimeUs now = clock_.now_us();
+    core::TimeUs received_us = now;  // without a kernel stamp: the dequeue time
     for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+      if (rx_time_from_cmsg(c, now, received_us)) continue;
       if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL &&
           c->cmsg_len >= CMSG_LEN(sizeof(std::uint32_t))) {
         std::uint32_t drops = 0;
@@ -165,7 +169,7 @@ bool UdpMulticastPort::receive(CanFrame& out) {
       counters_.rx_filtered.inc();
       continue;
     }
-    out.timestamp_us = now;
+    out.timestamp_us = received_us;
     counters_.rx_frames.inc();
     return true;
   }

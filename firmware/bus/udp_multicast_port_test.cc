@@ -17,11 +17,13 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <cerrno>
 #include <cstdlib>
 #include <cstring>
 #include <new>
 #include <string>
+#include <thread>
 
 #include "bus/channel_spec.h"
 #include "bus/private_netns_for_tests.h"
@@ -169,7 +171,9 @@ TEST_F(CanbusUdpMulticast, TwoPortsExchangeClassicAndFdBothWays) {
   ASSERT_TRUE(a->send(classic));
   ASSERT_TRUE(receive_within(*b, got));
   expect_same(got, classic);
-  EXPECT_EQ(got.timestamp_us, 5'000'000u) << "stamped with the injected clock";
+  // Kernel receive time on the injected clock: at most the real time the frame waited earlier.
+  EXPECT_LE(got.timestamp_us, 5'000'000u);
+  EXPECT_GE(got.timestamp_us, 5'000'000u - 200'000u);
   ASSERT_TRUE(a->send(fd));
   ASSERT_TRUE(receive_within(*b, got));
   expect_same(got, fd);
@@ -178,7 +182,8 @@ TEST_F(CanbusUdpMulticast, TwoPortsExchangeClassicAndFdBothWays) {
   ASSERT_TRUE(b->send(std11));
   ASSERT_TRUE(receive_within(*a, got));
   expect_same(got, std11);
-  EXPECT_EQ(got.timestamp_us, 5'000'250u);
+  EXPECT_LE(got.timestamp_us, 5'000'250u);
+  EXPECT_GE(got.timestamp_us, 5'000'250u - 200'000u);
   ASSERT_TRUE(b->send(fd12));
   ASSERT_TRUE(receive_within(*a, got));
   expect_same(got, fd12);
@@ -195,6 +200,23 @@ TEST_F(CanbusUdpMulticast, TwoPortsExchangeClassicAndFdBothWays) {
   EXPECT_EQ(a->counters().tx_frames.value(), 2u);
   EXPECT_EQ(a->counters().rx_malformed.value(), 0u);
   EXPECT_EQ(a->counters().tx_failed.value(), 0u);
+}
+
+TEST_F(CanbusUdpMulticast, FramesCarryTheirKernelReceiveTimeNotTheDequeueTime) {
+  auto a = open(kGroupA);
+  auto b = open(kGroupA);
+  ASSERT_TRUE(a && b);
+  // The kernel switches receive stamping on (a static key) from a work queue shortly after the
+  // first socket asks for it; until then it stamps at dequeue. Give it that moment.
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_TRUE(a->send(make_frame(0x18FEF180u, true, false, 8)));
+  // The frame waits 40 ms (real time) in b's queue; the injected clock stands still, so the
+  // frame must come out stamped about 40 ms before "now".
+  std::this_thread::sleep_for(std::chrono::milliseconds(40));
+  CanFrame got;
+  ASSERT_TRUE(receive_within(*b, got));
+  EXPECT_LE(got.timestamp_us, 5'000'000u - 35'000u);
+  EXPECT_GE(got.timestamp_us, 5'000'000u - 200'000u);
 }
 
 TEST_F(CanbusUdpMulticast, PortDoesNotReceiveItsOwnFrames) {

@@ -1,6 +1,6 @@
 fg_module(fg_ism SOURCES implement_footprint.cc DEPS fg_core fg_grid fg_pose fg_proto)
 fg_test(fg_ism_test SOURCES implement_footprint_test.cc DEPS fg_ism)
 
-# LiDAR ISMs (Eq. 3-6 downward model, planar ray model). Header-only use of pose/pose3.h.
+# LiDAR ISMs (Eq. 3-6 downward model, planar ray model). Header-only use of pose/pose.h.
 fg_module(fg_ism_lidar SOURCES lidar_downward.cc lidar_planar.cc DEPS fg_core fg_grid)
 fg_test(fg_ism_lidar_test SOURCES lidar_downward_test.cc lidar_planar_test.cc DEPS fg_ism_lidar)

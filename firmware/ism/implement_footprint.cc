@@ -31,34 +31,46 @@ void ImplementFootprint::boundaries_at(const pose::Pose2& pose, Boundaries& out)
   }
 }
 
-void ImplementFootprint::sweep(const pose::Pose2& pose, std::uint16_t sections_on,
-                               grid::CoverageMap& global, grid::SemanticGrid& local) {
-  Boundaries current;
-  boundaries_at(pose, current);
-  if (have_previous_ && sections_on != 0) {
-    counters_.sweeps.inc();
-    patch_->reset(static_cast<std::uint8_t>(layer_));
-    grid::IsmPatch& patch = *patch_;
-    const grid::ProbU8 q = processed_q_;
-    const std::int64_t local_i0 = local.window_i0();
-    const std::int64_t local_j0 = local.window_j0();
-    for (unsigned s = 0; s < geometry_.section_count; ++s) {
-      if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
-      const grid::Vec2 quad[4] = {previous_[s], previous_[s + 1], current[s + 1], current[s]};
-      const std::int64_t g = grid::rasterize_polygon(
+void ImplementFootprint::sweep(const pose::Pose2& local_pose, const pose::Pose2& global_pose,
+                               std::uint16_t sections_on, grid::CoverageMap& global,
+                               grid::SemanticGrid& local) {
+  Boundaries current_local;
+  Boundaries current_global;
+  boundaries_at(local_pose, current_local);
+  boundaries_at(global_pose, current_global);
+  const bool sweep_local = have_local_ && sections_on != 0;
+  const bool sweep_global = have_global_ && sections_on != 0;
+  if (sweep_local || sweep_global) counters_.sweeps.inc();
+  if (sweep_local) patch_->reset(static_cast<std::uint8_t>(layer_));
+  grid::IsmPatch& patch = *patch_;
+  const grid::ProbU8 q = processed_q_;
+  const std::int64_t local_i0 = local.window_i0();
+  const std::int64_t local_j0 = local.window_j0();
+  for (unsigned s = 0; s < geometry_.section_count && (sweep_local || sweep_global); ++s) {
+    if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
+    std::int64_t g = 0;
+    std::int64_t l = 0;
+    if (sweep_global) {
+      const grid::Vec2 quad[4] = {previous_global_[s], previous_global_[s + 1],
+                                  current_global[s + 1], current_global[s]};
+      g = grid::rasterize_polygon(
           quad, 4, global.lattice(), -kUnclipped, kUnclipped, -kUnclipped, kUnclipped,
-          kMaxCellsPerSection,
-          [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
-      const std::int64_t l = grid::rasterize_polygon(
+          kMaxCellsPerSection, [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
+    }
+    if (sweep_local) {
+      const grid::Vec2 quad[4] = {previous_local_[s], previous_local_[s + 1],
+                                  current_local[s + 1], current_local[s]};
+      l = grid::rasterize_polygon(
           quad, 4, local.lattice(), local_i0, local_i0 + local.side(), local_j0,
           local_j0 + local.side(), kMaxCellsPerSection,
           [&patch, q](std::int64_t i, std::int64_t j) { patch.add(i, j, q); });
-      if (g >= kMaxCellsPerSection || l >= kMaxCellsPerSection) counters_.truncated.inc();
     }
-    local.fuse(patch);
+    if (g >= kMaxCellsPerSection || l >= kMaxCellsPerSection) counters_.truncated.inc();
   }
-  previous_ = current;
-  have_previous_ = true;
+  if (sweep_local) local.fuse(patch);
+  previous_local_ = current_local;
+  previous_global_ = current_global;
+  have_local_ = have_global_ = true;
 }
 
 }  // namespace fg::ism

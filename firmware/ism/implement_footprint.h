@@ -1,5 +1,6 @@
 // Application ISM (paper III.C, Fig. 11): each working section's footprint swept between two
-// consecutive poses, rasterised into the global pass-count map and the local processed layer.
+// consecutive poses, rasterised into the global pass-count map (REP-105 `map` frame) and the
+// local processed layer (`odom` frame).
 #pragma once
 
 #include <array>
@@ -11,7 +12,7 @@
 #include "grid/ism_patch.h"
 #include "grid/polygon_raster.h"
 #include "grid/semantic_grid.h"
-#include "pose/dead_reckoning.h"
+#include "pose/pose.h"
 #include "proto/messages.h"
 
 namespace fg::ism {
@@ -39,18 +40,27 @@ class ImplementFootprint {
   /// Allocates its patch buffer (start-up only).
   ImplementFootprint(const ImplementGeometry& geometry, int layer);
 
-  /// Sweeps the working sections (bit i of `sections_on` = section i+1) from the pose of the
-  /// previous call to `pose`: every covered global cell gets one more pass, and the covered
-  /// local cells form ONE patch fused into the processed layer. The first call (and the first
-  /// after reset()) only records the pose. Boundary points are computed once per pose and
-  /// reused by the next sweep, so consecutive sweeps and neighbouring sections share
-  /// bit-identical edges: no gaps, no double counting. Cost: O(cells covered), bounded by
-  /// kMaxCellsPerSection per section and grid.
+  /// Sweeps the working sections (bit i of `sections_on` = section i+1) from the poses of the
+  /// previous call to these: every global cell covered between the `global_pose`s gets one
+  /// more pass, and the local cells covered between the `local_pose`s form ONE patch fused
+  /// into the processed layer. The first call (and the first after a reset) only records the
+  /// pose of that map. Boundary points are computed once per pose and reused by the next
+  /// sweep, so consecutive sweeps and neighbouring sections share bit-identical edges: no
+  /// gaps, no double counting. Cost: O(cells covered), bounded by kMaxCellsPerSection per
+  /// section and map.
+  void sweep(const pose::Pose2& local_pose, const pose::Pose2& global_pose,
+             std::uint16_t sections_on, grid::CoverageMap& global, grid::SemanticGrid& local);
+  /// Both maps in one frame.
   void sweep(const pose::Pose2& pose, std::uint16_t sections_on, grid::CoverageMap& global,
-             grid::SemanticGrid& local);
+             grid::SemanticGrid& local) {
+    sweep(pose, pose, sections_on, global, local);
+  }
 
-  /// Forgets the previous pose so that no sweep bridges a gap in the pose (e.g. pose lost).
-  void reset() { have_previous_ = false; }
+  /// Forgets the previous poses so that no sweep bridges a gap in the pose (e.g. pose lost).
+  void reset() { have_local_ = have_global_ = false; }
+  /// Forgets the previous global pose only: the map frame jumped (GNSS re-anchored map->odom),
+  /// the local frame did not.
+  void reset_global() { have_global_ = false; }
 
   const ImplementGeometry& geometry() const { return geometry_; }
   const Counters& counters() const { return counters_; }
@@ -64,8 +74,10 @@ class ImplementFootprint {
   grid::ProbU8 processed_q_;
   std::unique_ptr<grid::IsmPatch> patch_;
   std::array<double, proto::kMaxSections + 1> lateral_m_{};  ///< boundary offsets, left first
-  Boundaries previous_{};
-  bool have_previous_ = false;
+  Boundaries previous_local_{};
+  Boundaries previous_global_{};
+  bool have_local_ = false;
+  bool have_global_ = false;
   Counters counters_;
 };
 

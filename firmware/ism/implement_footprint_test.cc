@@ -114,6 +114,36 @@ TEST(ImplementFootprint, FirstSweepAfterResetOnlyRecordsPose) {
   EXPECT_EQ(r.global.processed_cells(), 0);
 }
 
+TEST(ImplementFootprint, GlobalAndLocalMapsFollowTheirOwnFrames) {
+  // The global map in `map`, the local grid in `odom`: map = odom shifted by (60, 20) m.
+  Rig r;
+  auto in_map = [](pose::Pose2 p) { return pose::Pose2{p.x_m + 60.0, p.y_m + 20.0, p.yaw_rad}; };
+  const grid::Lattice& lat = r.global.lattice();
+  auto passes_at = [&](double x, double y) {
+    return r.global.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
+                           static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / lat.resolution_m)));
+  };
+  for (int k = 0; k <= 100; ++k) {
+    const pose::Pose2 odom{0.0, 0.4 * k, kPi / 2};
+    r.local.recenter(odom.x_m, odom.y_m);
+    r.fp.sweep(odom, in_map(odom), 0xFF, r.global, r.local);
+  }
+  EXPECT_NEAR(r.global.processed_area_m2(), 480.0, 480.0 * 0.01);  // 12 m x 40 m
+  EXPECT_EQ(passes_at(60.1, 20.0 + 30.1), 1);
+  EXPECT_EQ(passes_at(0.1, 30.1), 0);
+  EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(30.0 / 0.2))), 0);
+
+  // The map frame jumps by 5 m (GNSS re-anchoring): the global sweep restarts, the local one
+  // goes on; nothing is swept across the jump.
+  r.fp.reset_global();
+  const double before = r.global.processed_area_m2();
+  const pose::Pose2 next{0.0, 40.4, kPi / 2};
+  r.fp.sweep(next, pose::Pose2{next.x_m + 65.0, next.y_m + 20.0, next.yaw_rad}, 0xFF, r.global,
+             r.local);
+  EXPECT_EQ(r.global.processed_area_m2(), before);
+  EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(40.3 / 0.2))), 0);
+}
+
 }  // namespace
 }  // namespace fg::ism
 

@@ -59,7 +59,7 @@
 #include "core/counter.h"
 #include "grid/polygon_raster.h"
 #include "ism/lidar_scan.h"
-#include "pose/pose3.h"
+#include "pose/pose.h"
 
 namespace fg::ism {
 

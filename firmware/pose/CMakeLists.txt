@@ -1,5 +1,4 @@
-fg_module(fg_pose SOURCES dead_reckoning.cc geodesy.cc ekf.cc DEPS fg_core fg_proto)
-fg_test(fg_pose_test SOURCES dead_reckoning_test.cc DEPS fg_pose)
+fg_module(fg_pose SOURCES geodesy.cc ekf.cc DEPS fg_core fg_proto)
 fg_test(fg_pose_geodesy_test SOURCES geodesy_test.cc DEPS fg_pose)
 fg_test(fg_pose_ekf_test SOURCES ekf_test.cc DEPS fg_pose)
 if(FIELDGRID_TESTS)

@@ -65,7 +65,7 @@
 #include "core/clock.h"
 #include "core/counter.h"
 #include "pose/geodesy.h"
-#include "pose/pose3.h"
+#include "pose/pose.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
 

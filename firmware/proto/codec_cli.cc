@@ -149,7 +149,7 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.tx_failed = as<std::uint32_t>(get(s, "TxFailed"));
     v.rx_foreign_source = as<std::uint32_t>(get(s, "RxForeignSource"));
     v.rx_budget_hits = as<std::uint32_t>(get(s, "RxBudgetHits"));
-    v.pose_rejected_steps = as<std::uint32_t>(get(s, "PoseRejectedSteps"));
+    v.pose_faults = as<std::uint32_t>(get(s, "PoseFaults"));
     v.map_outside_or_truncated = as<std::uint32_t>(get(s, "MapOutsideOrTruncated"));
     f = proto::encode_bus_health(v, 0x80);
   } else if (msg == "GroundBasedSpeedDistance") {
@@ -285,7 +285,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("TxFailed", v.tx_failed);
     put("RxForeignSource", v.rx_foreign_source);
     put("RxBudgetHits", v.rx_budget_hits);
-    put("PoseRejectedSteps", v.pose_rejected_steps);
+    put("PoseFaults", v.pose_faults);
     put("MapOutsideOrTruncated", v.map_outside_or_truncated);
   } else if (msg == "GroundBasedSpeedDistance") {
     proto::GroundBasedSpeedDistance v;

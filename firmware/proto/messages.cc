@@ -231,7 +231,7 @@ bus::CanFrame encode_bus_health(const BusHealth& v, std::uint8_t source) {
       (static_cast<std::uint64_t>(core::saturate_to_bits(v.tx_failed, 12)) << 12) |
       (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_foreign_source, 12)) << 24) |
       (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_budget_hits, 12)) << 36) |
-      (static_cast<std::uint64_t>(core::saturate_to_bits(v.pose_rejected_steps, 8)) << 48) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.pose_faults, 8)) << 48) |
       (static_cast<std::uint64_t>(core::saturate_to_bits(v.map_outside_or_truncated, 8)) << 56);
   for (std::size_t i = 0; i < 8; ++i) f.data[i] = static_cast<std::uint8_t>(packed >> (8 * i));
   return f;
@@ -248,7 +248,7 @@ Decode decode_bus_health(const bus::CanFrame& f, BusHealth& out) {
   out.tx_failed = field(12, 12);
   out.rx_foreign_source = field(24, 12);
   out.rx_budget_hits = field(36, 12);
-  out.pose_rejected_steps = field(48, 8);
+  out.pose_faults = field(48, 8);
   out.map_outside_or_truncated = field(56, 8);
   return Decode::kOk;
 }

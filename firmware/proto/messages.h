@@ -121,7 +121,7 @@ struct BusHealth {
   std::uint32_t tx_failed = 0;          ///< frames the port refused (12 bits)
   std::uint32_t rx_foreign_source = 0;  ///< used PGNs from a node other than the source (12)
   std::uint32_t rx_budget_hits = 0;     ///< drains stopped at the per-cycle limit (12 bits)
-  std::uint32_t pose_rejected_steps = 0;       ///< implausible or heading-less steps (8 bits)
+  std::uint32_t pose_faults = 0;  ///< pose losses (speed or heading timed out) + rejected speeds (8 bits)
   std::uint32_t map_outside_or_truncated = 0;  ///< passes off the map / capped sweeps (8 bits)
 };
 

@@ -1,4 +1,5 @@
-// The pose every mapping stage consumes: base_link in a REP-105 frame, with its covariance.
+// The poses the mapping stages consume: base_link in a REP-105 frame (`odom` for the local grid,
+// `map` for the global map), planar for footprints, 3D with covariance for sensor ISMs.
 #pragma once
 
 #include <Eigen/Core>
@@ -6,6 +7,14 @@
 #include "core/clock.h"
 
 namespace fg::pose {
+
+/// base_link in the plane of a parent frame: x east, y north (m), yaw counter-clockwise from
+/// east (rad, REP-103).
+struct Pose2 {
+  double x_m = 0.0;
+  double y_m = 0.0;
+  double yaw_rad = 1.5707963267948966;  ///< facing north
+};
 
 /// base_link in a parent frame (odom or map): position in metres, ENU (x east, y north, z up),
 /// attitude as roll, pitch, yaw in radians (yaw counter-clockwise from east, REP-103).
