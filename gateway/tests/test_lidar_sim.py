@@ -182,6 +182,7 @@ def test_schedule_with_fake_clock(clock: FakeClock) -> None:
 
     def source(t: float) -> Pose | None:
         poses.append(t)
+        clock.now_s += 0.002  # the ray casting that follows costs time
         return None if len(poses) == 1 else Pose(0.0, 20.0 + t, 0.0)
 
     sim.run(source, scans=11)
@@ -190,6 +191,8 @@ def test_schedule_with_fake_clock(clock: FakeClock) -> None:
     starts = [t for i, (t, _) in enumerate(bus.sent) if i % 29 == 0]
     gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert gaps == pytest.approx([0.01] * 9)  # 25 Hz x time scale 4
+    # each scan is cast with the pose at the instant its frames go out (the receiver's stamp)
+    assert poses[1:] == pytest.approx(starts)
     frames = [sf.decode_frame(m) for _, m in bus.sent]
     assert [f.seq for f in frames[::29]] == list(range(10))
     assert all(m.arbitration_id == 0x18FF2030 for _, m in bus.sent)

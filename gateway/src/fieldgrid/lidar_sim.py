@@ -39,9 +39,12 @@ No hit within ``max_range_m`` -> 0xFFFF; with probability ``error_rate`` a beam 
 
 Timing: ``rate_hz`` (25) scans per second of *scenario* time, i.e. one scan every
 ``1 / (rate_hz * time_scale)`` s of wall time, all ``ceil(beam_count / 19)`` frames back to back.
-The vehicle pose comes from a ``pose_source(t) -> Pose | None`` called with the clock time of
-the scan (``Simulator.pose_at_time`` extrapolates the simulator's last tick to that instant);
-None skips the scan (no sequence number used).
+The vehicle pose comes from a ``pose_source(t) -> Pose | None`` called with the clock time at
+which the scan's frames are sent (``Simulator.pose_at_time`` extrapolates the simulator's last
+tick to that instant); None skips the scan (no sequence number used). The receiver dates a scan
+by the arrival of its frames (fieldgridd: the last frame's receive time), so the rays are cast
+half a period *ahead* of the send time with the pose at the send time, and the frames go out
+on time: a scan is not displaced by the ~7 ms of Python its 541 rays cost (3 cm at 4 m/s).
 
 Ranges come from :meth:`fieldgrid.world.FieldWorld.raycast` (exact, bounded work per beam);
 ``method="march"`` uses the generic bounded ray-marcher :func:`fieldgrid.world.raymarch`
@@ -312,16 +315,21 @@ class LidarSimulator:
         slot = 0
         while not self._stop.is_set() and (scans is None or slot < scans):
             deadline = self._next_deadline()
-            self._wait(deadline - self.clock())
+            # The receiver dates a scan by the arrival of its frames: cast the rays with the
+            # pose *at the send time*, computed ahead (half a period), then send on time.
+            self._wait(deadline - self.period_s / 2 - self.clock())
             if self._stop.is_set():
                 return
             slot += 1
-            now = self.clock()
-            pose = pose_source(now)
+            pose = pose_source(deadline)
             if pose is None:
                 self.skipped_scans += 1
                 continue
-            self.send_scan(self.scan(pose, now))
+            scan = self.scan(pose, deadline)
+            self._wait(deadline - self.clock())
+            if self._stop.is_set():
+                return
+            self.send_scan(scan)
 
     def start(self, pose_source: PoseSource) -> None:
         """Run :meth:`run` in a daemon thread. Raises RuntimeError if already running."""
