@@ -13,7 +13,7 @@ from test_foundation import ECU, TIME_SCALE, claimed, decoded, latest_status, se
 
 from conftest import Daemon, Recorder
 from fieldgrid import j1939
-from fieldgrid.geometry import Straight, all_on
+from fieldgrid.geometry import Pose, Straight, all_on
 from fieldgrid.sim import Simulator
 
 
@@ -39,6 +39,38 @@ def test_processed_area_survives_a_restart(
     again.wait_for_line(r"snapshot loaded")
     claimed(again)
     assert first_status(recorder, again)["ProcessedArea"] == before
+
+
+def test_restart_elsewhere_maps_in_the_stored_map_frame(
+        recorder: Recorder, start_daemon: Callable[..., Daemon],
+        open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:
+    """The map's datum (the first GNSS fix's origin) is stored with it: a restart 25 m further
+    on, whose first fix is elsewhere, still lands its passes on the stored cells."""
+    state = tmp_path / "field-state"
+    d = start_daemon(state_dir=state)
+    claimed(d)
+    sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
+    sim.claim_addresses()
+    sim.stand(1.0)
+    sim.drive([Straight(50.0, all_on(8))])  # y 0 .. 50
+    assert settle(sim, recorder)["ProcessedArea"] == pytest.approx(600, rel=0.02)
+    assert d.stop() == 0
+    again = start_daemon(state_dir=state)
+    again.wait_for_line(r"map datum .* \(restored\)")
+    claimed(again)
+    sim.pose = Pose(0.0, 25.0, 0.0)  # the machine starts the second run half-way up
+    sim.stand(1.0)
+    sim.drive([Straight(50.0, all_on(8))])  # y 25 .. 75: 25 m over the stored pass
+    s = settle(sim, recorder)
+    assert s["ProcessedArea"] == pytest.approx(900, rel=0.02)
+    assert s["OverlapArea"] == pytest.approx(300, rel=0.05)
+    assert again.stop() == 0
+    # A configured origin elsewhere would put new passes in another frame: refused, nothing lost.
+    other = start_daemon("[pose]\norigin_latitude_deg = 48.0\norigin_longitude_deg = 11.0\n",
+                         state_dir=state)
+    other.wait_for_line(r"pose.origin_\* = 48.000000000, 11.000000000, .* differs from the datum")
+    assert other.proc.wait(timeout=10) == 2
+    other.killed = True  # exited by itself
 
 
 def test_power_cut_loses_at_most_one_second_of_coverage(

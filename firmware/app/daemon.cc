@@ -437,6 +437,12 @@ void Daemon::map_lidar(core::TimeUs) {
 }
 
 void Daemon::publish(core::TimeUs now_us) {
+  if (store_ != nullptr && !datum_handed_ && ekf_.has_origin()) {
+    // The global map's cells are ENU cells at this origin: persist it with them.
+    const pose::Geodetic& o = ekf_.origin();
+    store_->set_datum({o.latitude_deg, o.longitude_deg, o.height_m});
+    datum_handed_ = true;
+  }
   claimer_.poll(now_us, isobus_);
   if (!claimer_.claimed()) return;
   const std::uint8_t sa = claimer_.address();

@@ -183,6 +183,7 @@ class Daemon {
   grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
   io::CoverageStore* store_ = nullptr;
+  bool datum_handed_ = false;  ///< the map origin went to the store
   // LiDAR (lidar.enabled): scans assembled in the receive stage, one pending scan mapped in
   // the map stage with one patch per mapped layer.
   std::unique_ptr<ism::DownwardLidarIsm> lidar_;

@@ -6,6 +6,7 @@
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
 #include <unistd.h>
 
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
@@ -153,13 +154,13 @@ int main(int argc, char** argv) {
     }
   }
 
-  auto daemon = std::make_unique<fg::app::Daemon>(config, *isobus, sensor.get(), clock);
-
-  // Persistence: restore the global map before the first cycle, then hand every change to the
-  // store's writer thread (lock-free; the cycle never waits for storage).
+  // Persistence: restore the global map before the first cycle (its datum fixes the map
+  // frame), then hand every change to the store's writer thread (lock-free; the cycle never
+  // waits for storage).
   fg::io::PosixFileOps files;
   std::unique_ptr<fg::io::CoverageStore> store;
   std::unique_ptr<fg::io::StoreChangeSink> sink;
+  fg::io::CoverageStore::RestoreReport rep;
   if (config.storage_enabled) {
     fg::io::CoverageStore::Config sc = fg::io::store_config_for(
         config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
@@ -170,7 +171,31 @@ int main(int argc, char** argv) {
       return 2;
     }
     store = std::make_unique<fg::io::CoverageStore>(sc, files, clock);
-    const fg::io::CoverageStore::RestoreReport rep = store->restore();
+    rep = store->restore();
+    if (rep.datum_present) {
+      const fg::io::CoverageStore::Datum& d = rep.datum;
+      fg::pose::Geodetic& o = config.pose.origin;
+      if (config.pose.has_origin &&
+          (std::fabs(o.latitude_deg - d.latitude_deg) > 1e-9 ||
+           std::fabs(o.longitude_deg - d.longitude_deg) > 1e-9 ||
+           std::fabs(o.height_m - d.height_m) > 0.01)) {
+        std::fprintf(stderr,
+                     "fieldgridd: config error: pose.origin_* = %.9f, %.9f, %.2f differs from "
+                     "the datum %.9f, %.9f, %.2f of the map stored in %s (its cells are in that "
+                     "frame): set the origin to the datum, or move the state directory aside\n",
+                     o.latitude_deg, o.longitude_deg, o.height_m, d.latitude_deg,
+                     d.longitude_deg, d.height_m, sc.state_dir.c_str());
+        return 2;
+      }
+      o = {d.latitude_deg, d.longitude_deg, d.height_m};
+      config.pose.has_origin = true;
+    }
+  }
+
+  auto daemon = std::make_unique<fg::app::Daemon>(config, *isobus, sensor.get(), clock);
+
+  if (store) {
+    const fg::io::CoverageStore::Config& sc = store->config();
     if (!fg::io::load_map(daemon->coverage(), *store) || !store->start()) {
       std::fprintf(stderr, "fieldgridd: storage: cannot start in %s\n", sc.state_dir.c_str());
       return 1;
@@ -186,6 +211,13 @@ int main(int argc, char** argv) {
                  rep.torn_tail ? " (torn tail ignored)" : "",
                  rep.journal_rejected ? ", journal REJECTED (set aside)" : "",
                  daemon->coverage().processed_area_m2());
+    if (rep.datum_present) {
+      std::fprintf(stderr, "fieldgridd: map datum %.9f, %.9f, %.2f m (restored)\n",
+                   rep.datum.latitude_deg, rep.datum.longitude_deg, rep.datum.height_m);
+    } else if (rep.datum_rejected) {
+      std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside): the restored cells' "
+                           "frame is unknown\n");
+    }
     sink = std::make_unique<fg::io::StoreChangeSink>(*store);
     daemon->coverage().set_change_sink(sink.get());
     daemon->attach_store(store.get());

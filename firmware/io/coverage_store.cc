@@ -17,6 +17,9 @@ namespace {
 constexpr std::uint32_t kSnapshotMagic = 0x53434746u;  // "FGCS"
 constexpr std::uint32_t kBlockMagic = 0x314A4746u;     // "FGJ1"
 constexpr std::uint16_t kSnapshotVersion = 1;
+constexpr std::uint32_t kDatumMagic = 0x54444746u;  // "FGDT"
+constexpr std::uint16_t kDatumVersion = 1;
+constexpr std::size_t kDatumBytes = 36;
 
 void put16(std::uint8_t* p, std::uint16_t v) {
   p[0] = static_cast<std::uint8_t>(v);
@@ -103,6 +106,8 @@ CoverageStore::CoverageStore(const Config& config, FileOps& files, const core::C
       snap_path_(config.state_dir + "/coverage.snap"),
       snap_tmp_path_(config.state_dir + "/coverage.snap.tmp"),
       journal_path_(config.state_dir + "/coverage.journal"),
+      datum_path_(config.state_dir + "/map.datum"),
+      datum_tmp_path_(config.state_dir + "/map.datum.tmp"),
       ring_(config.ring_capacity),
       shadow_(new std::uint8_t[cells_]()),
       block_(new std::uint8_t[kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes]()) {}
@@ -292,6 +297,34 @@ CoverageStore::RestoreReport CoverageStore::restore() {
   }
   report.generation = generation_.load(std::memory_order_relaxed);
 
+  datum_on_disk_.store(false, std::memory_order_release);
+  const int dfd = files_.open(datum_path_.c_str(), O_RDONLY, 0);
+  if (dfd >= 0) {
+    std::uint8_t d[kDatumBytes + 1];
+    const std::int64_t n = read_full(files_, dfd, d, sizeof d);
+    files_.close(dfd);
+    if (n == static_cast<std::int64_t>(kDatumBytes) && get32(d) == kDatumMagic &&
+        get16(d + 4) == kDatumVersion && get16(d + 6) == kDatumBytes &&
+        get32(d + 32) == crc32(d, 32)) {
+      auto f64 = [](const std::uint8_t* p) {
+        const std::uint64_t bits = get64(p);
+        double v;
+        std::memcpy(&v, &bits, sizeof v);
+        return v;
+      };
+      report.datum_present = true;
+      report.datum = {f64(d + 8), f64(d + 16), f64(d + 24)};
+      disk_datum_ = report.datum;
+      datum_on_disk_.store(true, std::memory_order_release);
+    } else {
+      if (n < 0) read_errors_.inc();
+      report.datum_rejected = true;
+      set_aside(datum_path_);
+    }
+  } else if (dfd != -ENOENT) {
+    read_errors_.inc();
+  }
+
   // Append after the valid prefix: a torn tail or stale blocks are cut off first.
   journal_fd_ = files_.open(journal_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
   journal_ok_ = journal_fd_ >= 0 && files_.ftruncate(journal_fd_, valid) >= 0;
@@ -425,7 +458,40 @@ bool CoverageStore::snapshot_now(core::TimeUs now_us) {
   return true;
 }
 
+bool CoverageStore::write_datum(const Datum& datum) {
+  std::uint8_t d[kDatumBytes] = {};
+  put32(d, kDatumMagic);
+  put16(d + 4, kDatumVersion);
+  put16(d + 6, static_cast<std::uint16_t>(kDatumBytes));
+  put64(d + 8, double_bits(datum.latitude_deg));
+  put64(d + 16, double_bits(datum.longitude_deg));
+  put64(d + 24, double_bits(datum.height_m));
+  put32(d + 32, crc32(d, 32));
+  const int fd = files_.open(datum_tmp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  bool ok = fd >= 0 && write_all(fd, d, sizeof d) && files_.fsync(fd) >= 0;
+  if (fd >= 0) ok = files_.close(fd) >= 0 && ok;
+  ok = ok && files_.rename(datum_tmp_path_.c_str(), datum_path_.c_str()) >= 0 &&
+       files_.fsync_dir(config_.state_dir.c_str()) >= 0;
+  if (!ok) {
+    files_.unlink(datum_tmp_path_.c_str());
+    write_errors_.inc();
+    return false;
+  }
+  disk_datum_ = datum;
+  datum_on_disk_.store(true, std::memory_order_release);
+  return true;
+}
+
 void CoverageStore::writer_step(core::TimeUs now_us) {
+  // The datum first: journal records written after it are in its frame.
+  if (datum_pending_.load(std::memory_order_acquire) && now_us >= datum_retry_us_) {
+    if (write_datum(pending_datum_)) {
+      datum_pending_.store(false, std::memory_order_release);
+    } else {
+      storage_fault_.store(true, std::memory_order_relaxed);
+      datum_retry_us_ = now_us + config_.retry_interval_us;
+    }
+  }
   drain(now_us);
   if (!journal_ok_) {
     if (now_us - last_failure_us_ >= config_.retry_interval_us) snapshot_now(now_us);
@@ -461,6 +527,9 @@ void CoverageStore::run() {
     }
   }
   const core::TimeUs now = clock_.now_us();
+  if (datum_pending_.load(std::memory_order_acquire) && write_datum(pending_datum_)) {
+    datum_pending_.store(false, std::memory_order_release);
+  }
   drain(now);
   if (journal_ok_ && journal_dirty_) {
     if (files_.fsync(journal_fd_) < 0) {

@@ -11,6 +11,11 @@
 //                     geometry, generation u64, sequence u32, record count u32, CRC-32 u32
 //                     over the first 24 header bytes and the records) + records
 //                     (cell index u32, new pass count u8; 5 B each).
+//   map.datum         the map's geodetic origin (36 B: magic "FGDT", version u16 = 1, size
+//                     u16 = 36, latitude, longitude, height as f64 bits, CRC-32 u32 over the
+//                     first 32 bytes): the cells are ENU cells at this point, so a restart
+//                     must map in the same frame. Written once by the writer (tmp, fsync,
+//                     rename, fsync dir) when the cycle hands it over.
 //   coverage.snap.tmp a snapshot being written (write, fsync, rename, fsync dir).
 //   *.rejected-<n>    a corrupt or foreign file set aside by restore(); never deleted.
 //
@@ -126,6 +131,13 @@ class CoverageStore {
     bool journal_rejected = false;   ///< latched by restore(): journal set aside
   };
 
+  /// The map's geodetic origin (WGS84 degrees, metres above the ellipsoid).
+  struct Datum {
+    double latitude_deg = 0.0;
+    double longitude_deg = 0.0;
+    double height_m = 0.0;
+  };
+
   enum class SnapshotState : std::uint8_t { kMissing, kLoaded, kRejected };
   struct RestoreReport {
     SnapshotState snapshot = SnapshotState::kMissing;
@@ -138,6 +150,9 @@ class CoverageStore {
     bool journal_corrupt = false;   ///< a bad block mid-journal: its valid prefix was applied,
                                     ///< the file set aside and a fresh snapshot written
     std::int64_t processed_cells = 0;  ///< restored cells with >= 1 pass
+    bool datum_present = false;     ///< map.datum read: the restored cells are in its frame
+    Datum datum;
+    bool datum_rejected = false;    ///< map.datum corrupt: set aside
   };
 
   /// Checks a configuration; empty string when valid, else a message. Start-up only.
@@ -186,6 +201,18 @@ class CoverageStore {
     }
   }
 
+  /// Hands the map's datum to the writer, which persists it once (retrying after a storage
+  /// error). Ignored while a previous hand-off is still pending or when it equals the datum on
+  /// disk. Constant time, no allocation, no system call.
+  void set_datum(const Datum& d) {
+    if (datum_pending_.load(std::memory_order_acquire)) return;
+    if (datum_on_disk_.load(std::memory_order_acquire) && same_datum(d, disk_datum_)) return;
+    pending_datum_ = d;
+    datum_pending_.store(true, std::memory_order_release);
+  }
+  /// map.datum is on disk (restored or written). Any thread.
+  bool datum_persisted() const { return datum_on_disk_.load(std::memory_order_acquire); }
+
   /// Starts a resync lap without an overflow (e.g. after a change the caller could not track).
   /// Constant time.
   void request_resync() { start_resync_lap(); }
@@ -226,7 +253,12 @@ class CoverageStore {
     resync_remaining_ = cells_;
   }
 
+  static bool same_datum(const Datum& a, const Datum& b) {
+    return a.latitude_deg == b.latitude_deg && a.longitude_deg == b.longitude_deg &&
+           a.height_m == b.height_m;
+  }
   // writer internals
+  bool write_datum(const Datum& d);
   void drain(core::TimeUs now_us);
   void flush_block(core::TimeUs now_us);
   bool write_all(int fd, const void* data, std::size_t n);
@@ -244,7 +276,7 @@ class CoverageStore {
   std::size_t cells_;
   std::uint32_t width_;
   std::uint32_t geometry_tag_;
-  std::string snap_path_, snap_tmp_path_, journal_path_;
+  std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_;
 
   // cycle thread
   SpscRing<std::uint64_t> ring_;
@@ -265,6 +297,14 @@ class CoverageStore {
   core::TimeUs last_failure_us_ = 0;
   bool restored_ = false;
   std::atomic<std::uint64_t> generation_{0};
+
+  // datum hand-off: the cycle writes pending_datum_ then releases the flag; the writer
+  // acquires it, persists, and clears it. disk_datum_ is written before datum_on_disk_ is set.
+  Datum pending_datum_;
+  std::atomic<bool> datum_pending_{false};
+  Datum disk_datum_;
+  std::atomic<bool> datum_on_disk_{false};
+  core::TimeUs datum_retry_us_ = 0;  ///< writer: next attempt after a failed write
 
   std::thread thread_;
   std::atomic<bool> stop_requested_{false};

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <random>
 #include <vector>
 
@@ -488,6 +490,60 @@ TEST(CoverageStore, UnwritableDirectoryAtStartKeepsRunning) {
   for (int k = 0; k < 150; ++k) r.step();
   EXPECT_FALSE(r.store.faults().storage);
   EXPECT_EQ(restored(c), r.live);
+}
+
+TEST(CoverageStore, DatumIsPersistedOnceAndRestored) {
+  TempDir d;
+  const auto c = small_config(d.path());
+  const CoverageStore::Datum datum{52.123456789, 10.987654321, 101.25};
+  {
+    Rig r(c);
+    EXPECT_FALSE(r.report.datum_present);
+    EXPECT_FALSE(r.store.datum_persisted());
+    r.store.set_datum(datum);
+    r.step();
+    EXPECT_TRUE(r.store.datum_persisted());
+    EXPECT_EQ(std::filesystem::file_size(d.file("map.datum")), 36u);
+    const auto written = r.store.counters().bytes_written;
+    r.store.set_datum(datum);  // the same datum again: nothing to write
+    r.step();
+    EXPECT_EQ(r.store.counters().bytes_written, written);
+  }
+  CoverageStore::RestoreReport rep;
+  restored(c, &rep);
+  ASSERT_TRUE(rep.datum_present);
+  EXPECT_EQ(rep.datum.latitude_deg, datum.latitude_deg);  // bit-exact
+  EXPECT_EQ(rep.datum.longitude_deg, datum.longitude_deg);
+  EXPECT_EQ(rep.datum.height_m, datum.height_m);
+  EXPECT_FALSE(std::filesystem::exists(d.file("map.datum.tmp")));
+}
+
+TEST(CoverageStore, CorruptDatumIsSetAsideAndAFailedWriteIsRetried) {
+  TempDir d;
+  const auto c = small_config(d.path());
+  {
+    FaultyFileOps ops;
+    Rig r(c, &ops);
+    ops.fail_writes = true;
+    ops.error = ENOSPC;
+    r.store.set_datum({52.0, 10.0, 100.0});
+    r.step();
+    EXPECT_FALSE(r.store.datum_persisted());
+    EXPECT_TRUE(r.store.faults().storage);
+    ops.fail_writes = false;
+    for (int k = 0; k < 150; ++k) r.step();  // the retry after retry_interval
+    EXPECT_TRUE(r.store.datum_persisted());
+  }
+  {  // flip one byte: the CRC fails
+    std::fstream f(d.file("map.datum"), std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(9);
+    f.put('\x55');
+  }
+  CoverageStore::RestoreReport rep;
+  restored(c, &rep);
+  EXPECT_FALSE(rep.datum_present);
+  EXPECT_TRUE(rep.datum_rejected);
+  EXPECT_TRUE(std::filesystem::exists(d.file("map.datum.rejected-1")));
 }
 
 TEST(CoverageStore, InvalidIndexIsCounted) {
