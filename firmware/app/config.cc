@@ -309,6 +309,23 @@ const std::vector<Field>& schema() {
        "Peak ISM probability of a beam's class at its point.",
        [](Config& c, const auto& v) { c.lidar.class_probability = v[0]; },
        [](const Config& c) { return num(c.lidar.class_probability); }},
+      {"lidar.classify_by_height", Kind::kBool, 0, 1, "",
+       "Beams sent without a class get one from the point's height above ground (ground / crop "
+       "/ obstacle); else they are counted and skipped.",
+       [](Config& c, const auto& v) { c.lidar.height.enabled = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.lidar.height.enabled ? "true" : "false"); }},
+      {"lidar.ground_z_m", Kind::kFloat, -5, 5, "m",
+       "Ground height in the odom frame (base_link on flat ground: 0).",
+       [](Config& c, const auto& v) { c.lidar.height.ground_z_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.height.ground_z_m); }},
+      {"lidar.crop_min_height_m", Kind::kFloat, 0, 5, "m",
+       "Points at least this high above ground are crop (with classify_by_height).",
+       [](Config& c, const auto& v) { c.lidar.height.crop_min_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.height.crop_min_m); }},
+      {"lidar.obstacle_min_height_m", Kind::kFloat, 0, 10, "m",
+       "Points at least this high are obstacles; must exceed crop_min_height_m.",
+       [](Config& c, const auto& v) { c.lidar.height.obstacle_min_m = v[0]; },
+       [](const Config& c) { return num(c.lidar.height.obstacle_min_m); }},
       {"lidar.truncation_sigma", Kind::kFloat, 1, 5, "", "Splat radius in sigmas (Mahalanobis).",
        [](Config& c, const auto& v) { c.lidar.truncation_sigma = v[0]; },
        [](const Config& c) { return num(c.lidar.truncation_sigma); }},
@@ -624,6 +641,12 @@ bool lidar_ism_config(const Config& c, ism::DownwardConfig& out, std::string& er
   }
   out.truncation_sigma = l.truncation_sigma;
   out.max_cells_per_splat = l.max_cells_per_splat;
+  out.height = l.height;
+  if (l.height.enabled && !(l.height.crop_min_m < l.height.obstacle_min_m)) {
+    error = "lidar.obstacle_min_height_m = " + num(l.height.obstacle_min_m) +
+            ": must exceed lidar.crop_min_height_m = " + num(l.height.crop_min_m);
+    return false;
+  }
   const std::pair<const char*, const std::string*> classes[] = {
       {"lidar.ground_layer", &l.ground_layer},
       {"lidar.crop_layer", &l.crop_layer},

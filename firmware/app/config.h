@@ -26,6 +26,7 @@ struct LidarSettings {
   std::string crop_layer;      ///< layer of class 2 (crop)
   std::string obstacle_layer;  ///< layer of class 3 (obstacle)
   double class_probability = 0.8;
+  ism::HeightClassifier height;  ///< class of beams sent without one (class byte 0)
   double truncation_sigma = 3.0;
   std::uint16_t max_cells_per_splat = 64;
 };

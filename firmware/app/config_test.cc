@@ -211,6 +211,18 @@ TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
   EXPECT_FALSE(d.pose.has_origin);  // the first good fix becomes the origin
 }
 
+TEST(ConfigLidar, HeightClassesMustBeOrdered) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                            "name = \"crop\"\n[lidar]\nenabled = true\ncrop_layer = \"crop\"\n"
+                            "classify_by_height = true\ncrop_min_height_m = 0.5\n"
+                            "obstacle_min_height_m = 0.4\n",
+                            "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "lidar.obstacle_min_height_m = 0.4: must exceed lidar.crop_min_height_m = 0.5");
+}
+
 TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   Config c;
   std::vector<std::string> errors;

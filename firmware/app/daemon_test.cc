@@ -313,11 +313,13 @@ namespace {
 struct LidarRun {
   std::int64_t crop_cells = 0;      ///< crop layer occupied
   std::int64_t informed_cells = 0;  ///< crop layer not unknown
+  std::int64_t ground_cells = 0;    ///< ground layer occupied
   std::uint32_t scans_mapped = 0;
   double min_y = 1e9, max_y = -1e9;
 };
 
-LidarRun run_lidar(const std::string& model) {
+LidarRun run_lidar(const std::string& model, std::uint8_t class_id = 2,
+                   const std::string& extra = "") {
   Config c;
   std::vector<std::string> errors;
   const std::string text = R"(
@@ -343,7 +345,7 @@ sigma_pitch_deg = 1.0
 sigma_beam_deg = 0.3
 crop_layer = "crop"
 ground_layer = "ground"
-model = ")" + model + "\"\n";
+model = ")" + model + "\"\n" + extra;
   EXPECT_TRUE(parse_config(text, "lidar.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> isobus, sensor;
@@ -366,7 +368,7 @@ model = ")" + model + "\"\n";
           const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * 3.141592653589793 / 180.0;
           const double range = 2.0 / (std::sin(pitch) * std::cos(gamma));
           f.range_mm[b] = static_cast<std::uint16_t>(std::lround(range * 1000.0));
-          f.class_id[b] = 2;  // crop
+          f.class_id[b] = class_id;  // 2 = crop, 0 = none sent
         }
         f.last = first + f.count >= 541;
         sensor.inject(proto::encode_lidar_frame(f, 0x30));
@@ -378,6 +380,7 @@ model = ")" + model + "\"\n";
   }
   LidarRun r;
   const grid::SemanticGrid& g = d.local_grid();
+  r.ground_cells = g.occupied_cells(g.layer_index("ground"));
   const int crop = g.layer_index("crop");
   for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
     for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
@@ -392,18 +395,29 @@ model = ")" + model + "\"\n";
   }
   r.scans_mapped = d.counters().lidar_scans_mapped.value();
   EXPECT_EQ(d.counters().sensor_rx_malformed.value(), 0u);
-  EXPECT_EQ(g.occupied_cells(g.layer_index("ground")), 0);  // complement only: never occupied
   return r;
 }
 
 TEST(DaemonLidar, ScansFromTheSensorBusLandWhereTheGeometrySays) {
   const LidarRun full = run_lidar("full");
+  EXPECT_EQ(full.ground_cells, 0);  // every beam said crop: ground only gets the complement
   EXPECT_GT(full.scans_mapped, 50u);
   // The scan line is 1.5 + 2 / tan(30 deg) = 4.96 m ahead of the reference point, which drove
   // from y ~ 2 m (first scan, 0.5 s in) to 12 m; splats add a few sigma either side.
   EXPECT_GT(full.min_y, 2.0 + 4.96 - 1.0);
   EXPECT_LT(full.max_y, 12.0 + 4.96 + 1.0);
   EXPECT_GT(full.crop_cells, 1000);
+}
+
+TEST(DaemonLidar, BeamsWithoutAClassAreClassifiedByHeightWhenConfigured) {
+  // Flat ground, no class byte: with the height rule every point is ground; without it the
+  // beams are skipped.
+  const LidarRun by_height = run_lidar("full", 0, "classify_by_height = true\n");
+  EXPECT_GT(by_height.ground_cells, 1000);
+  EXPECT_EQ(by_height.crop_cells, 0);
+  const LidarRun skipped = run_lidar("full", 0);
+  EXPECT_EQ(skipped.ground_cells, 0);
+  EXPECT_EQ(skipped.crop_cells, 0);
 }
 
 TEST(DaemonLidar, ErrorPropagationInformsFarMoreCellsThanPointMapping) {
