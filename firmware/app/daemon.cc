@@ -305,11 +305,6 @@ pose::Pose2 Daemon::to_global(const pose::Pose2& odom) const {
           std::remainder(odom.yaw_rad + m.transform.yaw_rad, 6.283185307179586)};
 }
 
-pose::Pose2 Daemon::global_pose(core::TimeUs now_us) const {
-  const pose::PoseEstimate e = ekf_.odom_pose(now_us);
-  return to_global({e.pose.position.x(), e.pose.position.y(), e.pose.yaw_rad});
-}
-
 void Daemon::push_step(core::TimeUs t_us, std::uint16_t sections) {
   if (t_us < last_step_us_) t_us = last_step_us_;
   last_step_us_ = t_us;
@@ -415,10 +410,10 @@ void Daemon::map(core::TimeUs now_us) {
     footprint_.sweep(s.local, s.global, s.sections, coverage_, local_);
   }
   mapping_active_ = pose_valid_ && sections_on(now_us) != 0;
-  map_lidar(now_us);
+  map_lidar();
 }
 
-void Daemon::map_lidar(core::TimeUs) {
+void Daemon::map_lidar() {
   if (!scan_pending_) return;
   scan_pending_ = false;
   if (!scan_pose_.valid) {  // no guessed poses: a scan without a fresh pose is dropped

@@ -93,9 +93,6 @@ class Daemon {
   /// Index of the processed-area layer in local_grid().
   int processed_layer() const { return processed_layer_; }
   const pose::Ekf& estimator() const { return ekf_; }
-  /// base_link in the global map's frame at `now_us`: `map` once GNSS anchored map->odom,
-  /// `odom` before (see docs/pose.md). Valid as the estimator.
-  pose::Pose2 global_pose(core::TimeUs now_us) const;
   const ism::ImplementFootprint& footprint() const { return footprint_; }
   const DaemonCounters& counters() const { return counters_; }
   const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
@@ -138,7 +135,7 @@ class Daemon {
 
   void receive(core::TimeUs now_us);
   void handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us);
-  void map_lidar(core::TimeUs now_us);
+  void map_lidar();
   void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
   /// Receive time of `frame` for the pose stage: its kernel stamp, not after `now_us` and not
   /// before the previous input (inputs stay in order).
@@ -147,6 +144,7 @@ class Daemon {
   /// Queues a sweep end at `t_us` (not before the previous one) with the sections working up
   /// to it, or a pose break when the estimator is not valid.
   void push_step(core::TimeUs t_us, std::uint16_t sections);
+  /// `odom` pose in the global map's frame: `map` once GNSS anchored map->odom, `odom` before.
   pose::Pose2 to_global(const pose::Pose2& odom) const;
   /// The scan's pose: odom position, covariance from map (GNSS-bounded) when anchored.
   void capture_scan_pose();

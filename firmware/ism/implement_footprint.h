@@ -28,7 +28,8 @@ struct ImplementGeometry {
 class ImplementFootprint {
  public:
   /// Per-sweep cap on cells visited per section and grid: bounds the cycle cost even for a
-  /// pose jump that slipped through (the pose stage rejects steps > its max_step_m).
+  /// sweep longer than the configuration allows for (pose.max_speed_mps over 100 ms), e.g.
+  /// after a very late cycle; capped sweeps are counted.
   static constexpr std::int64_t kMaxCellsPerSection = 1 << 15;
 
   struct Counters {
