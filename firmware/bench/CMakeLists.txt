@@ -1,5 +1,6 @@
-# Benchmarks of the grid engine beside naive baselines (docs/performance.md). Optional: built
-# only in optimised builds and only when Google Benchmark (Debian: libbenchmark-dev) is found.
+# Benchmarks of the grid engine and the LiDAR ISMs beside naive baselines (docs/performance.md).
+# Optional: built only in optimised builds and only when Google Benchmark (Debian:
+# libbenchmark-dev) is found.
 # `cmake --build build/host --target bench` builds and runs them.
 option(FIELDGRID_BENCH_ANY_BUILD "Build fg_bench in non-release builds too (figures meaningless)" OFF)
 
@@ -13,9 +14,9 @@ if(NOT benchmark_FOUND)
   return()
 endif()
 
-add_executable(fg_bench grid_bench.cc workloads.cc)
+add_executable(fg_bench grid_bench.cc lidar_bench.cc workloads.cc)
 target_compile_options(fg_bench PRIVATE ${FIELDGRID_TEST_WARNINGS})
-target_link_libraries(fg_bench PRIVATE fg_grid fg_ism benchmark::benchmark)
+target_link_libraries(fg_bench PRIVATE fg_grid fg_ism fg_ism_lidar benchmark::benchmark)
 
 add_custom_target(bench COMMAND fg_bench DEPENDS fg_bench USES_TERMINAL
-                  COMMENT "fg_bench: grid engine vs baselines (docs/performance.md)")
+                  COMMENT "fg_bench: grid engine and LiDAR ISMs vs baselines (docs/performance.md)")

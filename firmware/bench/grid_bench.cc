@@ -1,10 +1,12 @@
-// fg_bench: the grid engine's figures beside naive baselines, in one process.
+// fg_bench: the grid engine's and the LiDAR ISMs' (lidar_bench.cc) figures beside naive
+// baselines, in one process.
 //
 //   fg_bench [--memory] [Google Benchmark flags]
 //
 // Prints the memory footprint table, the agreement of each baseline with fieldgrid (so the
 // baselines provably compute the same thing), the Google Benchmark run, then a ratio table
-// (median CPU time of fieldgrid vs the baseline). `--memory` prints the memory table only.
+// (median CPU time of fieldgrid vs the baseline) and the cycle cost of the benchmarks that map
+// sensor scans. `--memory` prints the memory table only.
 // Defaults unless given: --benchmark_repetitions=10 --benchmark_min_time=0.1
 // --benchmark_enable_random_interleaving=true (repetitions of fieldgrid and its baseline are
 // interleaved, so slow drift of a shared machine hits both) --benchmark_display_aggregates_only=true.
@@ -20,6 +22,7 @@
 #include <vector>
 
 #include "bench/baselines.h"
+#include "bench/lidar_bench.h"
 #include "bench/workloads.h"
 #include "grid/coverage_map.h"
 #include "grid/coverage_prior.h"
@@ -34,6 +37,7 @@ using grid::IsmPatch;
 using grid::SemanticGrid;
 
 constexpr std::int32_t kSides[] = {256, 512};
+constexpr double kCyclePeriodMs = 10.0;  ///< the daemon's default cycle.period_ms
 constexpr std::uint32_t kEvidenceSeedPrior = 1, kEvidenceSeedMeasure = 2;
 
 // ---- memory footprint --------------------------------------------------------------------
@@ -355,6 +359,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
  public:
   struct Figures {
     double median_ns = 0, mean_ns = 0, stddev_ns = 0, items_per_s = 0;
+    double scan_s = 0, data_s = 0;  ///< CPU s per sensor scan / per s of sensor data, if mapped
   };
 
   void ReportRuns(const std::vector<Run>& runs) override {
@@ -363,14 +368,17 @@ class RatioReporter : public benchmark::ConsoleReporter {
       if (r.error_occurred) continue;
       Figures& f = figures_[r.run_name.function_name];
       const double ns = r.GetAdjustedCPUTime() * to_ns(r.time_unit);
-      const auto items = r.counters.find("items_per_second");
-      const double ips = items == r.counters.end() ? 0.0 : items->second.value;
-      if (r.run_type == Run::RT_Iteration && r.repetitions <= 1) {
-        f.median_ns = f.mean_ns = ns;
-        f.items_per_s = ips;
-      } else if (r.aggregate_name == "median") {
+      auto counter = [&r](const char* key) {
+        const auto c = r.counters.find(key);
+        return c == r.counters.end() ? 0.0 : c->second.value;
+      };
+      const bool single = r.run_type == Run::RT_Iteration && r.repetitions <= 1;
+      if (single || r.aggregate_name == "median") {
         f.median_ns = ns;
-        f.items_per_s = ips;
+        if (single) f.mean_ns = ns;
+        f.items_per_s = counter("items_per_second");
+        f.scan_s = counter("per_scan");
+        f.data_s = counter("per_s_of_data");
       } else if (r.aggregate_name == "mean") {
         f.mean_ns = ns;
       } else if (r.aggregate_name == "stddev") {
@@ -392,12 +400,29 @@ class RatioReporter : public benchmark::ConsoleReporter {
       const auto op_end = key.find('/');
       const std::string op = key.substr(0, op_end) + (variant == "fieldgrid" ? "" : " (" + variant + ")");
       const std::string side = key.substr(op_end + 1);
-      std::printf("| %s | %sx%s | %s | %s | %.2fx | %.1f M/s | %.1f %% / %.1f %% |\n", op.c_str(),
+      std::printf("| %s | %sx%s | %s | %s | %.2fx | %s | %.1f %% / %.1f %% |\n", op.c_str(),
                   side.c_str(), side.c_str(), pretty(f.median_ns).c_str(),
                   pretty(b->second.median_ns).c_str(), b->second.median_ns / f.median_ns,
-                  f.items_per_s / 1e6, cv(f), cv(b->second));
+                  rate(f.items_per_s).c_str(), cv(f), cv(b->second));
     }
     std::printf("\nratio > 1: fieldgrid is faster; cv = stddev / mean over the repetitions.\n");
+  }
+
+  /// Benchmarks that map sensor scans: median CPU per scan against the cycle (the daemon fuses
+  /// at most one scan per cycle) and per second of sensor data.
+  void print_cycle() const {
+    bool header = false;
+    for (const auto& [name, f] : figures_) {
+      if (!(f.scan_s > 0)) continue;
+      if (!header) {
+        std::printf("\n== Cycle cost (median CPU time) ==\n\n");
+        std::printf("| benchmark | per scan | of a %.0f ms cycle | per second of sensor data |\n", kCyclePeriodMs);
+        std::printf("|---|---:|---:|---:|\n");
+        header = true;
+      }
+      std::printf("| %s | %.2f ms | %.0f %% | %.0f ms |\n", name.c_str(), f.scan_s * 1e3,
+                  100.0 * f.scan_s * 1e3 / kCyclePeriodMs, f.data_s * 1e3);
+    }
   }
 
  private:
@@ -409,6 +434,12 @@ class RatioReporter : public benchmark::ConsoleReporter {
       case benchmark::kSecond: return 1e9;
     }
     return 1.0;
+  }
+  static std::string rate(double per_s) {
+    char buf[32];
+    if (per_s >= 1e6) std::snprintf(buf, sizeof buf, "%.1f M/s", per_s / 1e6);
+    else std::snprintf(buf, sizeof buf, "%.1f k/s", per_s / 1e3);
+    return buf;
   }
   static double cv(const Figures& f) { return f.mean_ns > 0 ? 100.0 * f.stddev_ns / f.mean_ns : 0.0; }
   static std::string pretty(double ns) {
@@ -446,16 +477,19 @@ int main(int argc, char** argv) {
   fg::bench::print_memory_table();
   if (memory_only) return 0;
   fg::bench::print_agreement();
+  fg::bench::print_lidar_agreement();
   std::printf("\n");
   std::fflush(stdout);
 
   fg::bench::register_all();
+  fg::bench::register_lidar();
   int n = static_cast<int>(args.size());
   benchmark::Initialize(&n, args.data());
   if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
   fg::bench::RatioReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   reporter.print_ratios();
+  reporter.print_cycle();
   benchmark::Shutdown();
   return 0;
 }

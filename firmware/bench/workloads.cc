@@ -4,11 +4,14 @@
 #include <cmath>
 #include <random>
 #include <stdexcept>
+#include <string>
+#include <utility>
 
 namespace fg::bench {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
 
 void add_log_odds(LogOddsWorkload& w, std::int64_t i, std::int64_t j, double p) {
   const grid::ProbU8 q = grid::to_prob_u8(p);
@@ -27,6 +30,53 @@ LogOddsWorkload make(int layer, bool distinct = false) {
   return w;
 }
 
+grid::GridSpec checked(const grid::GridSpec& s) {
+  std::string error;
+  if (!grid::validate(s, error)) throw std::runtime_error(error);
+  return s;
+}
+
+ism::LidarGeometry lidar_geometry() {
+  ism::LidarGeometry g;
+  g.beam_count = static_cast<std::uint16_t>(kLidarBeams);
+  g.start_angle_rad = -45.0 * kDeg;
+  g.angle_increment_rad = 90.0 / 540.0 * kDeg;
+  g.mount.x_m = 1.5;
+  g.mount.z_m = 2.0;
+  g.mount.pitch_rad = 30.0 * kDeg;
+  g.noise.sigma_s_m = 0.02;
+  g.noise.sigma_phi_rad = 0.02;
+  g.noise.sigma_gamma_rad = 0.005;
+  g.noise.sigma_xi_rad = 0.01;
+  g.noise.sigma_x_m = g.noise.sigma_y_m = g.noise.sigma_z_m = 0.01;
+  return g;
+}
+
+/// Range and class of the first surface along o + t d (d unit, pointing down): the ground
+/// z = 0 or a crop row, a box x in [c - 0.15, c + 0.15], z in [0, 0.5], unbounded in y (slab
+/// test in x and z).
+std::pair<double, std::uint8_t> cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
+  double range = -o.z() / d.z();
+  std::uint8_t cls = kLidarGroundClass;
+  for (int k = 0; k < 22; ++k) {  // FieldWorld's rows (x0 -8.25 m, pitch 0.75 m) within 8 m
+    const double c = -8.25 + (k + 0.5) * 0.75;
+    double t_near = (0.5 - o.z()) / d.z(), t_far = range;
+    if (std::fabs(d.x()) < 1e-12) {
+      if (std::fabs(o.x() - c) > 0.15) continue;
+    } else {
+      double t1 = (c - 0.15 - o.x()) / d.x(), t2 = (c + 0.15 - o.x()) / d.x();
+      if (t1 > t2) std::swap(t1, t2);
+      t_near = std::max(t_near, t1);
+      t_far = std::min(t_far, t2);
+    }
+    if (t_near <= t_far && t_near < range) {
+      range = t_near;
+      cls = kLidarCropClass;
+    }
+  }
+  return {range, cls};
+}
+
 }  // namespace
 
 grid::GridSpec bench_spec(std::int32_t side) {
@@ -40,9 +90,7 @@ grid::GridSpec bench_spec(std::int32_t side) {
     ls.name = names[l];
     ls.kind = l < kLogOddsLayers ? grid::LayerKind::kLogOdds : grid::LayerKind::kEvidence;
   }
-  std::string error;
-  if (!grid::validate(s, error)) throw std::runtime_error(error);
-  return s;
+  return checked(s);
 }
 
 LogOddsWorkload lidar_workload(int layer, bool hit) {
@@ -118,6 +166,87 @@ EvidenceWorkload evidence_workload(int layer, std::int32_t side, std::uint32_t s
     }
   }
   return w;
+}
+
+grid::GridSpec lidar_downward_spec() {
+  grid::GridSpec s;
+  s.resolution_m = 0.02;
+  s.side_cells = 1024;
+  s.layer_count = 3;
+  s.layers[0].name = "processed";
+  s.layers[kLidarGroundLayer].name = "ground";
+  s.layers[kLidarCropLayer].name = "crop";
+  return checked(s);
+}
+
+grid::GridSpec lidar_planar_spec() {
+  grid::GridSpec s;
+  s.resolution_m = 0.05;
+  s.side_cells = 1024;
+  s.layer_count = 1;
+  s.layers[0].name = "obstacle";
+  return checked(s);
+}
+
+ism::DownwardConfig lidar_downward_config(ism::ErrorModel model) {
+  ism::DownwardConfig c;
+  c.geometry = lidar_geometry();
+  c.model = model;
+  c.truncation_sigma = 2.0;
+  c.max_cells_per_splat = 121;
+  c.classes.count = 2;
+  c.classes.entries[0] = {kLidarGroundClass, static_cast<std::int8_t>(kLidarGroundLayer), 0.8};
+  c.classes.entries[1] = {kLidarCropClass, static_cast<std::int8_t>(kLidarCropLayer), 0.8};
+  std::string error;
+  if (!ism::DownwardLidarIsm::validate(c, error)) throw std::runtime_error(error);
+  return c;
+}
+
+ism::PlanarConfig lidar_planar_config() {
+  ism::PlanarConfig c;
+  c.geometry = lidar_geometry();
+  std::string error;
+  if (!ism::PlanarLidarIsm::validate(c, error)) throw std::runtime_error(error);
+  return c;
+}
+
+pose::PoseEstimate LidarDrive::pose(std::uint32_t k) const {
+  pose::PoseEstimate e;
+  e.pose.position = Eigen::Vector3d(0.0, -12.0 + kLidarSpeedMps / kLidarScanHz * k, 0.0);
+  e.pose.yaw_rad = 0.5 * kPi;
+  e.covariance(0, 0) = e.covariance(1, 1) = 0.05 * 0.05;
+  e.covariance(5, 5) = 0.5 * kDeg * 0.5 * kDeg;
+  e.valid = true;
+  return e;
+}
+
+const LidarDrive& lidar_drive() {
+  static const LidarDrive drive = [] {
+    LidarDrive d;
+    const ism::LidarGeometry g = lidar_geometry();
+    const pose::PoseEstimate p = d.pose(0);
+    const Eigen::Matrix3d r = ism::rotation_rpy(0.0, 0.0, p.pose.yaw_rad);
+    const Eigen::Matrix3d rs = r * ism::rotation_rpy(0.0, g.mount.pitch_rad, 0.0);
+    const Eigen::Vector3d o = p.pose.position + r * Eigen::Vector3d(g.mount.x_m, 0.0, g.mount.z_m);
+    std::mt19937 rng(3);
+    std::normal_distribution<double> noise(0.0, g.noise.sigma_s_m);
+    d.scans.resize(kLidarScanHz);
+    for (std::size_t s = 0; s < d.scans.size(); ++s) {
+      ism::LidarScan& scan = d.scans[s];
+      scan.sequence = static_cast<std::uint32_t>(s);
+      scan.beam_count = g.beam_count;
+      for (std::uint16_t b = 0; b < g.beam_count; ++b) {
+        const double a = g.start_angle_rad + b * g.angle_increment_rad;
+        const auto [range, cls] = cast(o, rs * Eigen::Vector3d(std::cos(a), std::sin(a), 0.0));
+        ism::LidarBeam& beam = scan.beams[b];
+        beam.range_mm = static_cast<std::uint16_t>(std::lround((range + noise(rng)) * 1000.0));
+        beam.class_id = cls;
+        beam.status = ism::BeamStatus::kValid;
+      }
+    }
+    return d;
+  }();
+  return drive;
 }
 
 }  // namespace fg::bench

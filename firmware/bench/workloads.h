@@ -1,6 +1,7 @@
 // Deterministic measurement workloads of the benchmarks: grid configurations and the ISM patches
 // of a 541-beam LiDAR scan, a 20 k-cell camera footprint, a full-window evidence pass and a
-// capacity-sized patch, each also in the form the naive baselines take.
+// capacity-sized patch, each also in the form the naive baselines take; and the scans, poses
+// and ISM configurations of a LiDAR drive (lidar_bench.cc).
 #pragma once
 
 #include <cstdint>
@@ -10,6 +11,8 @@
 #include "bench/baselines.h"
 #include "grid/ism_patch.h"
 #include "grid/semantic_grid.h"
+#include "ism/lidar_downward.h"
+#include "ism/lidar_planar.h"
 
 namespace fg::bench {
 
@@ -50,5 +53,48 @@ struct EvidenceWorkload {
   std::vector<NaiveEvidenceGrid::Entry> naive;
 };
 EvidenceWorkload evidence_workload(int layer, std::int32_t side, std::uint32_t seed);
+
+// ---- LiDAR drive (lidar_bench.cc) ------------------------------------------------------------
+// The downward scanner of the Fig. 3 experiment (hil_tests/test_fig3_lidar.py, the one daemon
+// configuration that maps LiDAR): 541 beams over 90 deg, 1.5 m ahead of and 2 m above the
+// reference point, pitched 30 deg down: the scan line lies ~5 m ahead, 8 m wide. The tractor
+// drives north at 4 m/s over flat ground with crop rows running north (the simulator's
+// FieldWorld: 0.75 m pitch, 0.3 m wide, 0.5 m tall), one scan every 8 cm (50 Hz). Seen at up
+// to 45 deg off the vertical plane, the rows hide most of the 0.45 m gaps: 454 of the 541
+// beams end on crop (ranges 3.0 .. 4.8 m).
+
+inline constexpr int kLidarScanHz = 50;
+inline constexpr double kLidarSpeedMps = 4.0;
+/// Scans of one drive (16 m, inside both windows); the benches then reset the maps and restart.
+inline constexpr std::uint32_t kLidarDriveScans = 200;
+inline constexpr int kLidarGroundLayer = 1;  ///< of lidar_downward_spec()
+inline constexpr int kLidarCropLayer = 2;
+inline constexpr std::uint8_t kLidarGroundClass = 1;  ///< class bytes of the scans
+inline constexpr std::uint8_t kLidarCropClass = 2;
+
+/// The Fig. 3 daemon grid: 2 cm cells, 1024 x 1024 (20.5 m), layers processed, ground, crop.
+grid::GridSpec lidar_downward_spec();
+/// The planar ISM's grid: 5 cm cells, 1024 x 1024 (51 m), one layer. At 2 cm one scan
+/// (~220 cells per ray) would overflow its 65 536-entry patch.
+grid::GridSpec lidar_planar_spec();
+/// The Fig. 3 ISM configuration with error model `model`: sigma_range 0.02 m, sigma_pitch
+/// 0.02 rad, sigma_beam 0.005 rad, sigma_roll 0.01 rad, mount vibration 0.01 m, truncation 2
+/// sigma, at most 121 cells per splat; class 1 (ground) and 2 (crop), P = 0.8, with the
+/// complement written into the other layer.
+ism::DownwardConfig lidar_downward_config(ism::ErrorModel model);
+/// The same scanner through the planar ray model (p_free 0.4, p_occ 0.7).
+ism::PlanarConfig lidar_planar_config();
+
+struct LidarDrive {
+  /// kLidarScanHz scans (one second of range noise, sigma 0.02 m), used in turn: the rows run
+  /// along the drive, so the scans differ by their noise only.
+  std::vector<ism::LidarScan> scans;
+  const ism::LidarScan& scan(std::uint32_t k) const { return scans[k % scans.size()]; }
+  /// Pose of scan k (k < kLidarDriveScans): x = 0, y = -12 m + 8 cm k, heading north, with the
+  /// daemon's default pose uncertainty (sigma 0.05 m in x and y, 0.5 deg in yaw).
+  pose::PoseEstimate pose(std::uint32_t k) const;
+};
+/// Built on first use (ray casting of every beam against the rows and the ground).
+const LidarDrive& lidar_drive();
 
 }  // namespace fg::bench
