@@ -75,8 +75,9 @@ class BasicNaiveLogOddsGrid {
 };
 using NaiveLogOddsGrid = BasicNaiveLogOddsGrid<float>;
 
-/// Double-precision Dempster-Shafer layer: per cell m(O), m(F) and the accumulated conflict k
-/// (m(Theta) = 1 - m(O) - m(F)), combined by Dempster's rule with a division per cell.
+/// Double-precision Dempster-Shafer layer: per cell m(O), m(F) and the recent conflict k (the
+/// same exponential average k += (K - k) / 8 as fieldgrid; m(Theta) = 1 - m(O) - m(F)),
+/// combined by Dempster's rule with a division per cell.
 class NaiveEvidenceGrid {
  public:
   using Cell = std::array<double, 3>;  ///< m(O), m(F), k
@@ -100,15 +101,15 @@ class NaiveEvidenceGrid {
       const double at = 1.0 - c[0] - c[1], bt = 1.0 - e.o - e.f;
       const double clash = c[0] * e.f + c[1] * e.o;
       const double denom = 1.0 - clash;
-      if (denom <= 0.0) {
-        c[2] = 1.0;
+      if (denom <= 0.0) {  // total conflict: the cell keeps its masses, K = 1
+        c[2] += (1.0 - c[2]) / 8.0;
         continue;
       }
       const double o = (c[0] * e.o + c[0] * bt + at * e.o) / denom;
       const double f = (c[1] * e.f + c[1] * bt + at * e.f) / denom;
       c[0] = o;
       c[1] = f;
-      c[2] = 1.0 - (1.0 - c[2]) * (1.0 - clash);
+      c[2] += (clash - c[2]) / 8.0;
     }
   }
   std::vector<Cell>& cells() { return cells_; }
