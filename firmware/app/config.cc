@@ -288,6 +288,27 @@ const std::vector<Field>& schema() {
              c.lidar.geometry.noise.sigma_z_m = v[0];
        },
        [](const Config& c) { return num(c.lidar.geometry.noise.sigma_x_m); }},
+      {"lidar.mounting", Kind::kString, 0, 0, "\"downward\" or \"planar\"",
+       "Downward-facing (Fig. 2: class per point, Eq. 3-6) or planar (free along each ray, "
+       "occupied at the hit).",
+       nullptr, [](const Config& c) { return "\"" + c.lidar.mounting + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.mounting = v; }},
+      {"lidar.occupancy_layer", Kind::kString, 0, 0, "a layer of grid.layers",
+       "Planar: the layer the ray model writes.", nullptr,
+       [](const Config& c) { return "\"" + c.lidar.occupancy_layer + "\""; },
+       [](Config& c, const std::string& v) { c.lidar.occupancy_layer = v; }},
+      {"lidar.free_probability", Kind::kFloat, 0.01, 0.49, "",
+       "Planar: ISM probability of the cells a ray passes.",
+       [](Config& c, const auto& v) { c.lidar.free_probability = v[0]; },
+       [](const Config& c) { return num(c.lidar.free_probability); }},
+      {"lidar.hit_probability", Kind::kFloat, 0.51, 0.99, "",
+       "Planar: ISM probability of the hit cell; at least as far from 0.5 as the free one.",
+       [](Config& c, const auto& v) { c.lidar.hit_probability = v[0]; },
+       [](const Config& c) { return num(c.lidar.hit_probability); }},
+      {"lidar.no_return_clears", Kind::kBool, 0, 1, "",
+       "Planar: a beam without a return clears its ray up to max_range_m.",
+       [](Config& c, const auto& v) { c.lidar.no_return_clears = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.lidar.no_return_clears ? "true" : "false"); }},
       {"lidar.model", Kind::kString, 0, 0, "\"full\" (Eq. 4-5), \"simplified\" (Eq. 6) or \"none\"",
        "Error propagation of the downward ISM; none maps each point into one cell (Fig. 3 right).",
        nullptr,
@@ -448,9 +469,17 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                      "pose.origin_longitude_deg");
   }
   if (c.lidar.enabled) {
-    ism::DownwardConfig dc;
     std::string why;
-    if (!lidar_ism_config(c, dc, why)) errors.push_back(why);
+    if (c.lidar.mounting == "downward") {
+      ism::DownwardConfig dc;
+      if (!lidar_ism_config(c, dc, why)) errors.push_back(why);
+    } else if (c.lidar.mounting == "planar") {
+      ism::PlanarConfig pc;
+      if (!planar_ism_config(c, pc, why)) errors.push_back(why);
+    } else {
+      errors.push_back("lidar.mounting = \"" + c.lidar.mounting +
+                       "\": allowed \"downward\" or \"planar\"");
+    }
   }
   // All sections of one sweep form one patch of the local layer.
   double total_m = 0.0;
@@ -674,6 +703,29 @@ bool lidar_ism_config(const Config& c, ism::DownwardConfig& out, std::string& er
   }
   std::string why;
   if (!ism::DownwardLidarIsm::validate(out, why)) {
+    error = "lidar: " + why;
+    return false;
+  }
+  return true;
+}
+
+bool planar_ism_config(const Config& c, ism::PlanarConfig& out, std::string& error) {
+  const LidarSettings& l = c.lidar;
+  out = ism::PlanarConfig{};
+  out.geometry = l.geometry;
+  out.layer = -1;
+  for (int i = 0; i < c.grid.layer_count; ++i) {
+    if (c.grid.layers[static_cast<std::size_t>(i)].name == l.occupancy_layer) out.layer = i;
+  }
+  if (out.layer < 0) {
+    error = "lidar.occupancy_layer = \"" + l.occupancy_layer + "\": not a layer of grid.layers";
+    return false;
+  }
+  out.p_free = l.free_probability;
+  out.p_occ = l.hit_probability;
+  out.no_return_clears = l.no_return_clears;
+  std::string why;
+  if (!ism::PlanarLidarIsm::validate(out, why)) {
     error = "lidar: " + why;
     return false;
   }

@@ -11,15 +11,18 @@
 #include "grid/semantic_grid.h"
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
+#include "ism/lidar_planar.h"
 #include "j1939/name.h"
 #include "pose/ekf.h"
 
 namespace fg::app {
 
-/// The downward LiDAR on the sensor bus (paper Fig. 2); disabled unless configured.
+/// The LiDAR on the sensor bus: downward-facing (paper Fig. 2) or planar; disabled unless
+/// configured.
 struct LidarSettings {
   bool enabled = false;
   int source = -1;  ///< source address of the scan frames, -1 = any
+  std::string mounting = "downward";  ///< "downward" (Eq. 3-6) or "planar" (ray model)
   ism::LidarGeometry geometry;
   std::string model = "full";  ///< "full" (Eq. 4-5), "simplified" (Eq. 6), "none" (Fig. 3 right)
   std::string ground_layer;    ///< layer of class 1 (ground), "" = not mapped
@@ -29,6 +32,11 @@ struct LidarSettings {
   ism::HeightClassifier height;  ///< class of beams sent without one (class byte 0)
   double truncation_sigma = 3.0;
   std::uint16_t max_cells_per_splat = 64;
+  // planar
+  std::string occupancy_layer;  ///< layer of the planar ray model
+  double free_probability = 0.4;
+  double hit_probability = 0.7;
+  bool no_return_clears = true;
 };
 
 struct Config {
@@ -76,6 +84,9 @@ bool load_config(const std::string& path, Config& out, std::vector<std::string>&
 /// The downward LiDAR ISM's configuration for `config` (layer names resolved against
 /// grid.layers). False and a message naming the key when it cannot be built. Start-up only.
 bool lidar_ism_config(const Config& config, ism::DownwardConfig& out, std::string& error);
+
+/// The planar LiDAR ISM's configuration (lidar.mounting = "planar"). As lidar_ism_config.
+bool planar_ism_config(const Config& config, ism::PlanarConfig& out, std::string& error);
 
 /// Markdown table of every key: name, type, default, allowed range, unit, meaning.
 std::string config_reference_markdown();

@@ -223,6 +223,21 @@ TEST(ConfigLidar, HeightClassesMustBeOrdered) {
   EXPECT_EQ(errors[0], "lidar.obstacle_min_height_m = 0.4: must exceed lidar.crop_min_height_m = 0.5");
 }
 
+TEST(ConfigLidar, MountingAndPlanarLayerAreChecked) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config("[lidar]\nenabled = true\nmounting = \"sideways\"\n", "t.toml", c,
+                            errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "lidar.mounting = \"sideways\": allowed \"downward\" or \"planar\"");
+  errors.clear();
+  EXPECT_FALSE(parse_config("[lidar]\nenabled = true\nmounting = \"planar\"\n"
+                            "occupancy_layer = \"walls\"\n",
+                            "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "lidar.occupancy_layer = \"walls\": not a layer of grid.layers");
+}
+
 TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   Config c;
   std::vector<std::string> errors;

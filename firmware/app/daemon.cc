@@ -40,17 +40,27 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       lidar_source_(config.lidar.source, config.pose.speed_timeout_us) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
+  // Configurations are validated at load, so the builders below cannot fail here.
   ism::DownwardConfig dc;
+  ism::PlanarConfig pc;
   std::string unused;
-  if (config.lidar.enabled && lidar_ism_config(config, dc, unused)) {  // validated at load
+  auto add_patch = [this](int layer) {
+    const auto l = static_cast<std::size_t>(layer);
+    if (!lidar_patches_[l]) lidar_patches_[l] = std::make_unique<grid::IsmPatch>();
+    lidar_patch_set_[l] = lidar_patches_[l].get();
+  };
+  if (config.lidar.enabled && config.lidar.mounting == "downward" &&
+      lidar_ism_config(config, dc, unused)) {
     lidar_ = std::make_unique<ism::DownwardLidarIsm>(dc);
-    pending_scan_ = std::make_unique<ism::LidarScan>();
     for (int k = 0; k < dc.classes.count; ++k) {
-      const auto layer = static_cast<std::size_t>(dc.classes.entries[static_cast<std::size_t>(k)].layer);
-      if (!lidar_patches_[layer]) lidar_patches_[layer] = std::make_unique<grid::IsmPatch>();
-      lidar_patch_set_[layer] = lidar_patches_[layer].get();
+      add_patch(dc.classes.entries[static_cast<std::size_t>(k)].layer);
     }
+  } else if (config.lidar.enabled && config.lidar.mounting == "planar" &&
+             planar_ism_config(config, pc, unused)) {
+    planar_ = std::make_unique<ism::PlanarLidarIsm>(pc);
+    add_patch(pc.layer);
   }
+  if (lidar_ || planar_) pending_scan_ = std::make_unique<ism::LidarScan>();
 }
 
 void Daemon::start(core::TimeUs now_us) {
@@ -259,7 +269,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
 }
 
 void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
-  if (!lidar_ || !frame.extended) return;
+  if (!pending_scan_ || !frame.extended) return;
   const j1939::Id id = j1939::decode_id(frame.id);
   if (id.pgn != proto::kPgnLidarScan) return;  // other sensors' traffic
   proto::LidarFrame f;
@@ -424,7 +434,12 @@ void Daemon::map_lidar() {
   for (std::size_t l = 0; l < lidar_patch_set_.size(); ++l) {
     if (lidar_patch_set_[l] != nullptr) lidar_patch_set_[l]->reset(static_cast<std::uint8_t>(l));
   }
-  lidar_->insert(*pending_scan_, scan_pose_, local_, lidar_patch_set_);
+  if (lidar_) {
+    lidar_->insert(*pending_scan_, scan_pose_, local_, lidar_patch_set_);
+  } else {
+    planar_->insert(*pending_scan_, scan_pose_, local_,
+                    *lidar_patch_set_[static_cast<std::size_t>(planar_->config().layer)]);
+  }
   for (grid::IsmPatch* patch : lidar_patch_set_) {
     if (patch != nullptr) local_.fuse(*patch);
   }

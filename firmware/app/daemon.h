@@ -19,6 +19,7 @@
 #include "io/coverage_store.h"
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
+#include "ism/lidar_planar.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "pose/ekf.h"
@@ -100,8 +101,10 @@ class Daemon {
   std::uint16_t sections_on(core::TimeUs now_us) const;
   bool mapping_active() const { return mapping_active_; }
   const bus::CanPort& isobus() const { return isobus_; }
-  /// The downward LiDAR ISM, null unless lidar.enabled.
+  /// The downward LiDAR ISM, null unless lidar.enabled with mounting "downward".
   const ism::DownwardLidarIsm* lidar() const { return lidar_.get(); }
+  /// The planar LiDAR ISM, null unless lidar.enabled with mounting "planar".
+  const ism::PlanarLidarIsm* planar_lidar() const { return planar_.get(); }
   const bus::CanPort* sensor() const { return sensor_; }
 
  private:
@@ -185,6 +188,7 @@ class Daemon {
   // LiDAR (lidar.enabled): scans assembled in the receive stage, one pending scan mapped in
   // the map stage with one patch per mapped layer.
   std::unique_ptr<ism::DownwardLidarIsm> lidar_;
+  std::unique_ptr<ism::PlanarLidarIsm> planar_;
   proto::LidarScanAssembler lidar_assembler_;
   SourceLatch lidar_source_;
   std::unique_ptr<ism::LidarScan> pending_scan_;

@@ -433,5 +433,79 @@ TEST(DaemonLidar, ErrorPropagationInformsFarMoreCellsThanPointMapping) {
               static_cast<long long>(full.informed_cells), static_cast<long long>(none.informed_cells));
 }
 
+TEST(DaemonLidar, PlanarScannerMarksTheWallOccupiedAndTheWayFree) {
+  // A horizontal scanner 1.5 m ahead of the reference point, facing a wall 5 m ahead of it
+  // (y = 6.5 m, the machine standing at the origin facing north): free up to the wall,
+  // occupied at it, unknown behind.
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 256
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "obstacles"
+[lidar]
+enabled = true
+mounting = "planar"
+occupancy_layer = "obstacles"
+beam_count = 541
+start_angle_deg = -45
+increment_deg = 0.16666667
+mount_x_m = 1.5
+mount_z_m = 0.5
+max_range_m = 20
+)",
+                           "planar.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<256, 256> isobus, sensor;
+  Daemon d(c, isobus, &sensor, clock);
+  ASSERT_NE(d.planar_lidar(), nullptr);
+  ASSERT_EQ(d.lidar(), nullptr);
+  testing::Tractor tractor;
+  tractor.speed_mps = 0.0;
+  d.start(clock.now_us());
+  std::uint8_t seq = 0;
+  for (int k = 0; k < 100; ++k) {
+    clock.advance_us(10'000);
+    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
+    if (k > 20 && k % 4 == 0) {
+      for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
+        proto::LidarFrame f;
+        f.sequence = seq;
+        f.first_beam = static_cast<std::uint16_t>(first);
+        f.count = static_cast<std::uint8_t>(std::min(proto::kLidarBeamsPerFrame, 541u - first));
+        for (unsigned b = 0; b < f.count; ++b) {
+          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * 3.141592653589793 / 180.0;
+          f.range_mm[b] = static_cast<std::uint16_t>(std::lround(5.0 / std::cos(gamma) * 1000.0));
+        }
+        f.last = first + f.count >= 541;
+        sensor.inject(proto::encode_lidar_frame(f, 0x30));
+      }
+      ++seq;
+    }
+    d.cycle(clock.now_us());
+    isobus.clear_sent();
+  }
+  ASSERT_GT(d.counters().lidar_scans_mapped.value(), 10u);
+  const grid::SemanticGrid& g = d.local_grid();
+  const int layer = g.layer_index("obstacles");
+  auto at = [&](double x, double y) {
+    return g.state(layer, static_cast<std::int64_t>(std::floor(x / 0.1)),
+                   static_cast<std::int64_t>(std::floor(y / 0.1)));
+  };
+  EXPECT_EQ(at(0.05, 6.55), grid::CellState::kOccupied);   // the wall, straight ahead
+  EXPECT_EQ(at(-3.05, 6.55), grid::CellState::kOccupied);  // and at 31 deg left
+  EXPECT_EQ(at(0.05, 4.05), grid::CellState::kFree);       // the way to it
+  EXPECT_EQ(at(1.05, 4.05), grid::CellState::kFree);
+  EXPECT_EQ(at(3.05, 2.05), grid::CellState::kUnknown);  // outside the +-45 deg field of view
+  EXPECT_EQ(at(0.05, 7.55), grid::CellState::kUnknown);    // behind it
+  EXPECT_EQ(d.planar_lidar()->counters().beams_hit.value(),
+            541u * d.counters().lidar_scans_mapped.value());
+}
+
 }  // namespace
 }  // namespace fg::app
