@@ -28,7 +28,7 @@ from fieldgrid.lidar_sim import (
     vehicle_to_map,
 )
 from fieldgrid.sim import PoseStamp, Simulator
-from fieldgrid.world import CLASS_CROP, CLASS_GROUND, CLASS_OBSTACLE, FieldWorld
+from fieldgrid.world import CLASS_CROP, CLASS_GROUND, CLASS_OBSTACLE, FieldWorld, HarvestWorld
 
 PHI = math.radians(30.0)
 GEO = ScanGeometry()
@@ -139,6 +139,38 @@ def test_crop_rows_and_obstacle() -> None:
         assert seen.beams[k].range_mm < flat.beams[k].range_mm - 500
     headland = sim.scan(Pose(0.0, -3.0, 0.0))  # scan line at y = 1.96: bare headland
     assert {b.cls for b in headland.beams} == {CLASS_GROUND}
+
+
+def test_harvest_edge_scan() -> None:
+    # heading north along x = 0 on the stubble, crop edge 1 m east: the right (east) beams see
+    # the crop top (0.8 m) beyond x = 1, then the crop's west face, the rest the stubble (0.12 m)
+    sim = LidarSimulator(None, HarvestWorld(), noise=LidarNoise.none())
+    scan = sim.scan(Pose(0.0, 20.0, 0.0))
+    kinds = {"top": 0, "face": 0, "stubble": 0}
+    for k, (beam, hit) in enumerate(zip(scan.beams, scan.hits, strict=True)):
+        assert hit is not None
+        east = -math.tan(GEO.angle(k)) / math.sin(PHI)  # east offset per metre of drop
+        cos_g = math.cos(GEO.angle(k))
+        if east * (2.0 - 0.8) >= 1.0:
+            kind = "top"
+            assert (beam.cls, hit.z) == pytest.approx((CLASS_CROP, 0.8))
+            assert beam.range_mm == round(1.2 / (math.sin(PHI) * cos_g) * 1000)
+        elif east * (2.0 - 0.12) >= 1.0:
+            kind = "face"
+            assert (beam.cls, hit.x) == pytest.approx((CLASS_CROP, 1.0))
+            assert 0.12 <= hit.z <= 0.8
+        else:
+            kind = "stubble"
+            assert (beam.cls, hit.z) == pytest.approx((CLASS_GROUND, 0.12))
+            assert beam.range_mm == round(1.88 / (math.sin(PHI) * cos_g) * 1000)
+        kinds[kind] += 1
+    assert kinds == {"top": 135, "face": 46, "stubble": 360}  # 22.4, 7.7, 59.9 deg
+    marched = LidarSimulator(None, HarvestWorld(), noise=LidarNoise.none(), method="march")
+    diffs = [
+        abs(a.range_mm - b.range_mm)
+        for a, b in zip(scan.beams, marched.scan(Pose(0.0, 20.0, 0.0)).beams, strict=True)
+    ]
+    assert max(diffs) <= 1
 
 
 def test_march_method_agrees() -> None:

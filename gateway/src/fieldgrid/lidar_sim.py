@@ -46,7 +46,9 @@ by the arrival of its frames (fieldgridd: the last frame's receive time), so the
 half a period *ahead* of the send time with the pose at the send time, and the frames go out
 on time: a scan is not displaced by the ~7 ms of Python its 541 rays cost (3 cm at 4 m/s).
 
-Ranges come from :meth:`fieldgrid.world.FieldWorld.raycast` (exact, bounded work per beam);
+Ranges come from the world's ``raycast`` (:class:`fieldgrid.world.FieldWorld` or
+:class:`~fieldgrid.world.HarvestWorld`, any :class:`~fieldgrid.world.World`; exact, bounded
+work per beam);
 ``method="march"`` uses the generic bounded ray-marcher :func:`fieldgrid.world.raymarch`
 against the world's height field instead (slow; for cross-checks).
 """
@@ -68,7 +70,7 @@ import can
 from fieldgrid import sensor_frames as sf
 from fieldgrid.bus import DEFAULT_SENSOR_GROUP, UDP_MULTICAST, bus_config_from_namespace, open_bus
 from fieldgrid.geometry import Pose
-from fieldgrid.world import FieldWorld, Hit, raymarch
+from fieldgrid.world import FieldWorld, Hit, World, raymarch
 
 PoseSource = Callable[[float], Pose | None]
 """Pose of ``base_link`` in the map frame at a clock time, or None while unknown."""
@@ -167,7 +169,7 @@ class LidarSimulator:
     """
 
     bus: can.BusABC | None
-    world: FieldWorld = field(default_factory=FieldWorld)
+    world: World = field(default_factory=FieldWorld)
     mount: LidarMount = field(default_factory=LidarMount)
     rate_hz: float = 25.0
     time_scale: float = 1.0

@@ -11,8 +11,18 @@ The world is flat ground at z = 0 everywhere, plus axis-aligned boxes standing o
   of the centre line of pass 1 of the ``field`` scenario (in the implement's path), where the
   default LiDAR sees its top (beams reach z = 1.2 m at most 1.6 m to the side) and its side.
 
-``height(x, y)`` is the top surface, ``class_at(x, y)`` its class (1 ground, 2 crop,
-3 obstacle; where boxes overlap the higher one wins). ``raycast`` intersects a 3D ray
+:class:`HarvestWorld` is the paper's Fig. 3 harvesting scene: a dense standing crop block
+(wheat-like, ``crop_height_m`` 0.8, no gaps, flat top) on one side of a straight crop edge
+running north at ``edge_x_m`` (default x = 1.0, i.e. 1 m east of the ``x = 0`` pass, so a
+machine driving that pass is on the stubble side and its scan line straddles the edge, as a
+harvester's edge-guidance LiDAR sees it), harvested stubble (``stubble_height_m`` 0.12) on the
+other, over ``crop_y0 .. crop_y1``; bare ground around it. Class mapping (the paper's two-class
+crop classifier: crop / not crop): standing crop -> 2 (crop), stubble -> 1 (ground, i.e. not
+crop), bare ground -> 1; optional obstacle boxes -> their class.
+
+Both worlds offer the same interface (:class:`World`): ``height(x, y)`` is the top surface,
+``class_at(x, y)`` its class (1 ground, 2 crop, 3 obstacle; where boxes overlap the higher one
+wins). ``raycast`` intersects a 3D ray
 exactly with the ground and the boxes (slab test against the few boxes whose footprint the
 ray's low part crosses: constant work per beam), :func:`raymarch` is a generic bounded
 ray-marcher against any height function (used to cross-check ``raycast``).
@@ -24,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 CLASS_GROUND = 1
 CLASS_CROP = 2
@@ -92,6 +103,73 @@ class Hit:
     cls: int
 
 
+class World(Protocol):
+    """What the LiDAR simulator and the tests need of a world.
+
+    Implemented by :class:`FieldWorld` and :class:`HarvestWorld`.
+    """
+
+    @property
+    def max_height(self) -> float:
+        """Highest surface in the world."""
+        ...
+
+    def height(self, x: float, y: float) -> float:
+        """Height of the top surface at (x, y), metres."""
+        ...
+
+    def class_at(self, x: float, y: float) -> int:
+        """Class of the top surface at (x, y)."""
+        ...
+
+    def raycast(
+        self, origin: Sequence[float], direction: Sequence[float], max_range: float
+    ) -> Hit | None:
+        """First hit of the unit ray within ``max_range``, or None."""
+        ...
+
+
+def _cast_boxes(
+    origin: Sequence[float],
+    direction: Sequence[float],
+    max_range: float,
+    top: float,
+    candidates: Callable[[float, float, float, float], Sequence[Box]],
+) -> Hit | None:
+    """Exact first hit of a unit ray with the ground plane and boxes no higher than ``top``.
+
+    ``candidates(x_lo, x_hi, y_lo, y_hi)`` returns (at least) the boxes whose footprint meets
+    that bounding rectangle of the ray's part below ``top``.
+    """
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    dx, dy, dz = direction[0], direction[1], direction[2]
+    t_ground = -oz / dz if dz < -_EPS else math.inf
+    t_end = min(max_range, t_ground)
+    if oz > top:
+        if dz >= -_EPS:
+            return None
+        t_start = (oz - top) / -dz
+    else:
+        t_start = 0.0
+    best_t, best_cls = math.inf, CLASS_GROUND
+    if t_start <= t_end:
+        xa, xb = ox + t_start * dx, ox + t_end * dx
+        ya, yb = oy + t_start * dy, oy + t_end * dy
+        if xa > xb:
+            xa, xb = xb, xa
+        if ya > yb:
+            ya, yb = yb, ya
+        for box in candidates(xa, xb, ya, yb):
+            t = box.hit(origin, direction, t_end if t_end < best_t else best_t)
+            if t is not None and (t < best_t or (t == best_t and box.cls > best_cls)):
+                best_t, best_cls = t, box.cls
+    if best_t == math.inf:
+        if t_ground > max_range:
+            return None
+        best_t = t_ground
+    return Hit(best_t, ox + best_t * dx, oy + best_t * dy, oz + best_t * dz, best_cls)
+
+
 @dataclass(frozen=True, slots=True)
 class ClassRaster:
     """Classes sampled at cell centres.
@@ -126,6 +204,19 @@ class ClassRaster:
     def count(self, cls: int) -> int:
         """Number of cells of class ``cls``."""
         return sum(row.count(cls) for row in self.cells)
+
+
+def _truth_raster(
+    class_at: Callable[[float, float], int], x0: float, y0: float, w: float, h: float, *, res: float
+) -> ClassRaster:
+    if res <= 0 or w < 0 or h < 0:
+        raise ValueError("truth_raster needs res > 0 and a non-negative size")
+    cols, rows = round(w / res), round(h / res)
+    cells = tuple(
+        tuple(class_at(x0 + (j + 0.5) * res, y0 + (i + 0.5) * res) for j in range(cols))
+        for i in range(rows)
+    )
+    return ClassRaster(x0, y0, res, cells)
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,14 +301,7 @@ class FieldWorld:
         Raises:
             ValueError: non-positive resolution or negative size.
         """
-        if res <= 0 or w < 0 or h < 0:
-            raise ValueError("truth_raster needs res > 0 and a non-negative size")
-        cols, rows = round(w / res), round(h / res)
-        cells = tuple(
-            tuple(self.class_at(x0 + (j + 0.5) * res, y0 + (i + 0.5) * res) for j in range(cols))
-            for i in range(rows)
-        )
-        return ClassRaster(x0, y0, res, cells)
+        return _truth_raster(self.class_at, x0, y0, w, h, res=res)
 
     # ------------------------------------------------------------------ rays
     def _candidates(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> list[Box]:
@@ -243,34 +327,104 @@ class FieldWorld:
         Exact: ground plane z = 0 and slab tests against the boxes whose footprint the part of
         the ray below :attr:`max_height` crosses (a handful of rows for a downward beam).
         """
-        ox, oy, oz = origin[0], origin[1], origin[2]
-        dx, dy, dz = direction[0], direction[1], direction[2]
-        t_ground = -oz / dz if dz < -_EPS else math.inf
-        t_end = min(max_range, t_ground)
-        top = self._max_height
-        if oz > top:
-            if dz >= -_EPS:
-                return None
-            t_start = (oz - top) / -dz
+        return _cast_boxes(origin, direction, max_range, self._max_height, self._candidates)
+
+
+@dataclass(frozen=True, slots=True)
+class HarvestWorld:
+    """The harvesting scene of the paper's Fig. 3 (see module).
+
+    Standing crop on one side of a straight crop edge running north at ``edge_x_m``, stubble on
+    the other, bare ground around.
+
+    ``crop_east`` puts the standing crop east of the edge (``edge_x_m .. edge_x_m +
+    crop_width_m``) and the stubble west of it (``edge_x_m - stubble_width_m .. edge_x_m``);
+    ``False`` mirrors both. Both span ``crop_y0 .. crop_y1``; the edge itself belongs to the
+    crop (the higher box wins on shared edges). Stubble is class 1 (ground / not crop).
+    """
+
+    edge_x_m: float = 1.0
+    crop_height_m: float = 0.8
+    stubble_height_m: float = 0.12
+    crop_east: bool = True
+    crop_width_m: float = 30.0
+    stubble_width_m: float = 20.0
+    crop_y0: float = 5.0
+    crop_y1: float = 95.0
+    obstacles: tuple[Box, ...] = ()
+    _boxes: tuple[Box, ...] = field(init=False, repr=False, compare=False)
+    _max_height: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        """Raises ValueError for stubble not lower than the crop, or empty blocks."""
+        if not 0 <= self.stubble_height_m < self.crop_height_m:
+            raise ValueError("a harvest world needs 0 <= stubble height < crop height")
+        if not (self.crop_width_m > 0 and self.stubble_width_m > 0 and self.crop_y1 > self.crop_y0):
+            raise ValueError(f"invalid harvest world {self}")
+        e, y0, y1 = self.edge_x_m, self.crop_y0, self.crop_y1
+        if self.crop_east:
+            crop = Box(e, y0, e + self.crop_width_m, y1, self.crop_height_m, CLASS_CROP)
+            stubble = Box(e - self.stubble_width_m, y0, e, y1, self.stubble_height_m, CLASS_GROUND)
         else:
-            t_start = 0.0
-        best_t, best_cls = math.inf, CLASS_GROUND
-        if t_start <= t_end:
-            xa, xb = ox + t_start * dx, ox + t_end * dx
-            ya, yb = oy + t_start * dy, oy + t_end * dy
-            if xa > xb:
-                xa, xb = xb, xa
-            if ya > yb:
-                ya, yb = yb, ya
-            for box in self._candidates(xa, xb, ya, yb):
-                t = box.hit(origin, direction, t_end if t_end < best_t else best_t)
-                if t is not None and (t < best_t or (t == best_t and box.cls > best_cls)):
-                    best_t, best_cls = t, box.cls
-        if best_t == math.inf:
-            if t_ground > max_range:
-                return None
-            best_t = t_ground
-        return Hit(best_t, ox + best_t * dx, oy + best_t * dy, oz + best_t * dz, best_cls)
+            crop = Box(e - self.crop_width_m, y0, e, y1, self.crop_height_m, CLASS_CROP)
+            stubble = Box(e, y0, e + self.stubble_width_m, y1, self.stubble_height_m, CLASS_GROUND)
+        boxes = (crop, stubble, *self.obstacles)
+        object.__setattr__(self, "_boxes", boxes)
+        object.__setattr__(self, "_max_height", max(box.height for box in boxes))
+
+    @property
+    def crop_box(self) -> Box:
+        """The standing crop block."""
+        return self._boxes[0]
+
+    @property
+    def stubble_box(self) -> Box:
+        """The stubble block."""
+        return self._boxes[1]
+
+    @property
+    def max_height(self) -> float:
+        """Highest surface in the world."""
+        return self._max_height
+
+    def edge_distance(self, x: float) -> float:
+        """Distance of east coordinate ``x`` from the crop edge (the only edge in the scene)."""
+        return abs(x - self.edge_x_m)
+
+    def _surface(self, x: float, y: float) -> tuple[float, int]:
+        height, cls = 0.0, CLASS_GROUND
+        for box in self._boxes:
+            if box.height > height and box.contains_xy(x, y):
+                height, cls = box.height, box.cls
+        return height, cls
+
+    def height(self, x: float, y: float) -> float:
+        """Height of the top surface at (x, y), metres."""
+        return self._surface(x, y)[0]
+
+    def class_at(self, x: float, y: float) -> int:
+        """Class of the top surface at (x, y): 1 ground or stubble, 2 crop, 3 obstacle."""
+        return self._surface(x, y)[1]
+
+    def truth_raster(self, x0: float, y0: float, w: float, h: float, res: float) -> ClassRaster:
+        """Classes of the ``w`` x ``h`` m area from (x0, y0) at ``res`` m cells (cell centres).
+
+        Raises:
+            ValueError: non-positive resolution or negative size.
+        """
+        return _truth_raster(self.class_at, x0, y0, w, h, res=res)
+
+    def _candidates(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> tuple[Box, ...]:
+        return self._boxes  # a handful: testing them all is cheaper than selecting
+
+    def raycast(
+        self, origin: Sequence[float], direction: Sequence[float], max_range: float
+    ) -> Hit | None:
+        """First hit of the unit ray ``origin + t direction`` for ``0 <= t <= max_range``, or None.
+
+        Exact against the ground plane, the crop and stubble blocks and the obstacles.
+        """
+        return _cast_boxes(origin, direction, max_range, self._max_height, self._candidates)
 
 
 def raymarch(
