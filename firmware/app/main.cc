@@ -53,23 +53,39 @@ const char* claim_state_name(fg::j1939::AddressClaimer::State s) {
   return "?";
 }
 
-/// The window's cell states, for tests and field analysis (not the operator path):
-///   "FGGRID 1\n" "<i0> <j0> <side> <resolution_m> <layers>\n" then per layer
-///   "<name>\n" followed by side x side bytes (row-major from (i0, j0), CellState 0..3).
+/// The window's cells, for tests and field analysis (not the operator path):
+///   "FGGRID 2\n" "<i0> <j0> <side> <resolution_m> <layers>\n" then per layer
+///   "<name> <log_odds|evidence>\n", side x side bytes (row-major from (i0, j0), CellState
+///   0..3) and, for a log-odds layer, side x side int16 little-endian log-odds (1/1024 units:
+///   0 = no information).
 bool dump_grid(const fg::grid::SemanticGrid& g, const std::string& path) {
   std::FILE* f = std::fopen(path.c_str(), "wb");
   if (f == nullptr) return false;
-  std::fprintf(f, "FGGRID 1\n%lld %lld %d %.9g %d\n", static_cast<long long>(g.window_i0()),
+  std::fprintf(f, "FGGRID 2\n%lld %lld %d %.9g %d\n", static_cast<long long>(g.window_i0()),
                static_cast<long long>(g.window_j0()), g.side(), g.lattice().resolution_m,
                g.spec().layer_count);
-  std::vector<unsigned char> row(static_cast<std::size_t>(g.side()));
+  const auto side = static_cast<std::size_t>(g.side());
+  std::vector<unsigned char> row(side);
+  std::vector<unsigned char> values(2 * side);
   for (int l = 0; l < g.spec().layer_count; ++l) {
-    std::fprintf(f, "%s\n", g.spec().layers[static_cast<std::size_t>(l)].name.c_str());
+    const fg::grid::LayerSpec& spec = g.spec().layers[static_cast<std::size_t>(l)];
+    const bool log_odds = spec.kind == fg::grid::LayerKind::kLogOdds;
+    std::fprintf(f, "%s %s\n", spec.name.c_str(), log_odds ? "log_odds" : "evidence");
     for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
-      for (std::int64_t i = 0; i < g.side(); ++i) {
-        row[static_cast<std::size_t>(i)] = static_cast<unsigned char>(g.state(l, g.window_i0() + i, j));
+      for (std::size_t i = 0; i < side; ++i) {
+        row[i] = static_cast<unsigned char>(g.state(l, g.window_i0() + static_cast<std::int64_t>(i), j));
       }
       std::fwrite(row.data(), 1, row.size(), f);
+    }
+    if (!log_odds) continue;
+    for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+      for (std::size_t i = 0; i < side; ++i) {
+        const auto v = static_cast<std::uint16_t>(
+            g.log_odds(l, g.window_i0() + static_cast<std::int64_t>(i), j));
+        values[2 * i] = static_cast<unsigned char>(v & 0xFF);
+        values[2 * i + 1] = static_cast<unsigned char>(v >> 8);
+      }
+      std::fwrite(values.data(), 1, values.size(), f);
     }
   }
   return std::fclose(f) == 0;
