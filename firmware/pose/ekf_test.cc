@@ -661,7 +661,11 @@ TEST(Ekf, CostAndSize) {
   q.latitude_deg = g0.latitude_deg;
   q.longitude_deg = g0.longitude_deg;
   ekf.on_gnss_position(q, kT0);
+#ifdef NDEBUG
   constexpr int kN = 200'000;
+#else
+  constexpr int kN = 2'000;  // unoptimised sanitizer builds: the figures mean nothing there
+#endif
   core::TimeUs t = kT0;
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < kN; ++i) {  // 2 calls an iteration
