@@ -1,0 +1,195 @@
+#include "ism/camera_ipm.h"
+
+#include <cmath>
+
+namespace fg::ism {
+
+grid::Mass mass_of_probability(double p) {
+  return grid::to_mass(std::max(0.0, 2.0 * p - 1.0), std::max(0.0, 1.0 - 2.0 * p));
+}
+
+CameraTargets camera_targets(const std::array<int, grid::kMaxLayers>& layers, int count,
+                             const grid::SemanticGrid& grid, const PatchSet& patches) {
+  CameraTargets t;
+  for (int k = 0; k < count; ++k) {
+    const int layer = layers[static_cast<std::size_t>(k)];
+    grid::IsmPatch* p = patches[static_cast<std::size_t>(layer)];
+    if (p == nullptr) continue;
+    const auto n = static_cast<std::size_t>(t.count++);
+    t.patch[n] = p;
+    t.log_odds[n] = layer >= grid.spec().layer_count ||
+                    grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kLogOdds;
+    t.slot[n] = k;
+  }
+  return t;
+}
+
+bool IpmIsm::validate(const IpmConfig& c, std::string& error) {
+  if (!CameraModel::validate(c.camera, error)) return false;
+  if (!validate_footprint("ipm", c.max_range_m, c.min_depth_m, c.max_cells, error)) return false;
+  if (!(c.p_free > 0.0 && c.p_free < 0.5)) {
+    error = "ipm.p_free must be in (0, 0.5)";
+    return false;
+  }
+  if (c.classes.count < 1 || c.classes.count > kMaxCameraClasses) {
+    error = "ipm.classes: between 1 and " + std::to_string(kMaxCameraClasses) + " classes";
+    return false;
+  }
+  bool mapped = false;
+  for (int k = 0; k < c.classes.count; ++k) {
+    const CameraClass& e = c.classes.entries[static_cast<std::size_t>(k)];
+    const std::string name = "ipm.classes[" + std::to_string(k) + "]";
+    if (e.class_id == kLabelMissing) {
+      error = name + ".class_id must not be " + std::to_string(kLabelMissing) + " (missing row)";
+      return false;
+    }
+    for (int q = 0; q < k; ++q) {
+      if (c.classes.entries[static_cast<std::size_t>(q)].class_id == e.class_id) {
+        error = name + ".class_id " + std::to_string(e.class_id) + " appears twice";
+        return false;
+      }
+    }
+    if (e.layer < -1 || e.layer >= grid::kMaxLayers) {
+      error = name + ".layer must be in [-1, " + std::to_string(grid::kMaxLayers - 1) + "]";
+      return false;
+    }
+    if (e.layer >= 0 && !(e.p_class > 0.5 && e.p_class < 1.0)) {
+      error = name + ".p_class must be in (0.5, 1)";
+      return false;
+    }
+    mapped = mapped || e.layer >= 0;
+  }
+  if (!mapped) {
+    error = "ipm.classes: no class is mapped to a layer";
+    return false;
+  }
+  if (c.plane == PlaneMode::kStatic) {
+    if (!(c.lut_resolution_m >= 0.005 && c.lut_resolution_m <= 1.0)) {
+      error = "ipm.lut_resolution_m must be in [0.005, 1] m";
+      return false;
+    }
+    const CameraModel camera(c.camera);
+    const std::uint32_t n = StaticPixelLut::cells_needed(camera, 0.0, c.max_range_m, c.min_depth_m,
+                                                         c.lut_resolution_m);
+    if (n == 0 || n > StaticPixelLut::kMaxCells) {
+      error = "ipm.lut_resolution_m / ipm.max_range_m: the static table needs " + std::to_string(n) +
+              " cells, allowed 1 .. " + std::to_string(StaticPixelLut::kMaxCells) +
+              " (coarser table, shorter range, or a camera that sees the ground)";
+      return false;
+    }
+  }
+  return true;
+}
+
+IpmIsm::IpmIsm(const IpmConfig& config) : config_(config), camera_(config.camera) {
+  if (config_.plane == PlaneMode::kStatic) {
+    lut_ = std::make_unique<StaticPixelLut>(camera_, 0.0, config_.max_range_m, config_.min_depth_m,
+                                            config_.lut_resolution_m);
+  }
+  for (int k = 0; k < config_.classes.count; ++k) {
+    const CameraClass& e = config_.classes.entries[static_cast<std::size_t>(k)];
+    if (e.elevated) {
+      elevated_[e.class_id] = true;
+      any_elevated_ = true;
+    }
+    if (e.layer < 0) continue;
+    int slot = 0;
+    while (slot < layer_count_ && layers_[static_cast<std::size_t>(slot)] != e.layer) ++slot;
+    if (slot == layer_count_) {
+      layers_[static_cast<std::size_t>(layer_count_++)] = e.layer;
+      prob_[static_cast<std::size_t>(slot)].fill(grid::to_prob_u8(config_.p_free));
+      mass_[static_cast<std::size_t>(slot)].fill(mass_of_probability(config_.p_free));
+    }
+    prob_[static_cast<std::size_t>(slot)][e.class_id] = grid::to_prob_u8(e.p_class);
+    mass_[static_cast<std::size_t>(slot)][e.class_id] = mass_of_probability(e.p_class);
+  }
+}
+
+PlaneView IpmIsm::view(const pose::Pose3& pose) const {
+  return make_plane_view(camera_, 0.0, pose, config_.plane, config_.max_range_m, config_.min_depth_m);
+}
+
+PackedPixel IpmIsm::pixel(const PlaneView& v, double x, double y) const {
+  if (!lut_) return view_pixel(v, x, y);
+  return lut_->at(v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * y + v.fp_from_odom_x.z(),
+                  v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * y + v.fp_from_odom_y.z());
+}
+
+template <bool kLut>
+std::uint32_t IpmIsm::map_cells(const LabelImage& image, const PlaneView& v,
+                                const grid::SemanticGrid& grid, const CameraTargets& t) {
+  std::uint32_t mapped = 0, cut = 0, missing = 0, no_lut = 0, full = 0;
+  bool capped = false;
+  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  for_each_visible_cell(v, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(),
+                        config_.max_cells, capped,
+                        [&](std::int64_t i, std::int64_t j, double x, double y) {
+    PackedPixel px;
+    if constexpr (kLut) {
+      px = lut_->at(v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * y + v.fp_from_odom_x.z(),
+                    v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * y + v.fp_from_odom_y.z());
+      if (px == kNoPixel) {
+        ++no_lut;
+        return;
+      }
+    } else {
+      px = view_pixel(v, x, y);
+    }
+    const unsigned pu = px & 0xFFu, pv = px >> 8;
+    const std::uint8_t label = image.labels[pv * kMaxLabelWidth + pu];
+    if (!image.row_received[pv] || label == kLabelMissing) {
+      ++missing;
+      return;
+    }
+    if (static_cast<int>(pv) < foot_[pu]) {
+      ++cut;
+      return;
+    }
+    ++mapped;
+    for (int k = 0; k < t.count; ++k) {
+      const auto n = static_cast<std::size_t>(k);
+      const auto s = static_cast<std::size_t>(t.slot[n]);
+      const bool ok = t.log_odds[n] ? t.patch[n]->add(i, j, prob_[s][label])
+                                    : t.patch[n]->add(i, j, mass_[s][label]);
+      full += !ok;
+    }
+  });
+  counters_.cells_mapped.inc(mapped);
+  counters_.cells_cut_off.inc(cut);
+  counters_.cells_missing.inc(missing);
+  counters_.cells_no_lut.inc(no_lut);
+  counters_.patch_full.inc(full);
+  if (capped) counters_.cells_capped.inc();
+  return mapped * static_cast<std::uint32_t>(t.count) - full;
+}
+
+std::uint32_t IpmIsm::insert(const LabelImage& image, const pose::PoseEstimate& pose,
+                             const grid::SemanticGrid& grid, const PatchSet& patches) {
+  if (!pose.valid) {
+    counters_.pose_invalid.inc();
+    return 0;
+  }
+  const PinholeIntrinsics& k = config_.camera.intrinsics;
+  if (image.width != k.width || image.height != k.height) {
+    counters_.image_rejected.inc();
+    return 0;
+  }
+  counters_.images.inc();
+  const CameraTargets t = camera_targets(layers_, layer_count_, grid, patches);
+  if (t.count == 0) return 0;
+  // Fig. 6: the foot row of each column, scanning rows from the bottom (near) upwards.
+  foot_.fill(-1);
+  if (config_.cut_off && any_elevated_) {
+    for (int v = k.height - 1; v >= 0; --v) {
+      if (!image.row_received[static_cast<std::size_t>(v)]) continue;
+      const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * kMaxLabelWidth];
+      for (std::size_t u = 0; u < k.width; ++u) {
+        if (foot_[u] < 0 && elevated_[row[u]]) foot_[u] = static_cast<std::int16_t>(v);
+      }
+    }
+  }
+  const PlaneView v = view(pose.pose);
+  return lut_ ? map_cells<true>(image, v, grid, t) : map_cells<false>(image, v, grid, t);
+}
+
+}  // namespace fg::ism
