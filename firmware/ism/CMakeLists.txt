@@ -5,6 +5,10 @@ fg_test(fg_ism_test SOURCES implement_footprint_test.cc DEPS fg_ism)
 fg_module(fg_ism_lidar SOURCES lidar_downward.cc lidar_planar.cc DEPS fg_core fg_grid)
 fg_test(fg_ism_lidar_test SOURCES lidar_downward_test.cc lidar_planar_test.cc DEPS fg_ism_lidar)
 
+# Inverse particle filter for ambiguous cone sensors (ultrasonic / IR, paper III.A.3, Fig. 10).
+fg_module(fg_ism_ultrasonic SOURCES ultrasonic_ipf.cc DEPS fg_core fg_grid)
+fg_test(fg_ism_ultrasonic_test SOURCES ultrasonic_ipf_test.cc DEPS fg_ism_ultrasonic)
+
 # Camera ISMs (Eq. 7 IPM with cut-off, bounding-box blobs, Eq. 8 contradicting IPM); docs/camera.md.
 fg_module(fg_ism_camera SOURCES camera_model.cc camera_ipm.cc camera_bbox.cc camera_contradicting.cc
           DEPS fg_core fg_grid fg_ism_lidar)

@@ -1,0 +1,377 @@
+#include "ism/ultrasonic_ipf.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "grid/evidence.h"
+#include "grid/log_odds.h"
+
+namespace fg::ism {
+namespace {
+
+constexpr double kMaxHalfAngleRad = 80.0 * 3.141592653589793 / 180.0;  // the cone stays convex
+constexpr double kMaxRangeLimitM = 10.0;
+
+std::uint64_t splitmix64(std::uint64_t& state) {
+  std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+std::uint64_t mix(std::uint64_t a, std::uint64_t b) {
+  std::uint64_t s = a ^ b;
+  return splitmix64(s);
+}
+
+/// xoshiro256** (Blackman & Vigna): 4 words of state, a few ns per draw, no heap.
+class Xoshiro256 {
+ public:
+  explicit Xoshiro256(std::uint64_t key) {
+    for (std::uint64_t& w : s_) w = splitmix64(key);
+  }
+  std::uint64_t next() {
+    const std::uint64_t result = rotl(s_[1] * 5, 7) * 9;
+    const std::uint64_t t = s_[1] << 17;
+    s_[2] ^= s_[0];
+    s_[3] ^= s_[1];
+    s_[1] ^= s_[2];
+    s_[0] ^= s_[3];
+    s_[2] ^= t;
+    s_[3] = rotl(s_[3], 45);
+    return result;
+  }
+  /// Uniform in the open interval (0, 1): 53 bits, never 0 or 1 (the inverse CDF needs that).
+  double open01() { return (static_cast<double>(next() >> 11) + 0.5) * 0x1.0p-53; }
+
+ private:
+  static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+  std::array<std::uint64_t, 4> s_{};
+};
+
+/// Standard normal quantile, Acklam's rational approximation (relative error < 1.2e-9).
+/// Constant time: rational polynomial in the centre (95 % of draws), one log + sqrt in the tails.
+double normal_quantile(double p) {
+  constexpr double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+                          1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
+  constexpr double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+                          6.680131188771972e+01,  -1.328068155288572e+01};
+  constexpr double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+                          -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
+  constexpr double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
+                          3.754408661907416e+00};
+  constexpr double kLow = 0.02425;
+  auto tail = [&](double q) {
+    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+           ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0);
+  };
+  if (p < kLow) return tail(std::sqrt(-2.0 * std::log(p)));
+  if (p > 1.0 - kLow) return -tail(std::sqrt(-2.0 * std::log(1.0 - p)));
+  const double q = p - 0.5, r = q * q;
+  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0);
+}
+
+double normal_cdf(double x) { return 0.5 * std::erfc(-x / std::sqrt(2.0)); }
+
+bool finite(double v) { return std::isfinite(v); }
+
+std::string field(int k, const char* name) {
+  return "ultrasonic: sensors[" + std::to_string(k) + "]." + name;
+}
+
+/// Lower Cholesky factor of a symmetric positive semi-definite 3x3 (x, y, yaw) block; a
+/// non-positive pivot leaves its column zero (a degenerate direction is sampled as exact).
+struct Chol3 {
+  double l00 = 0, l10 = 0, l11 = 0, l20 = 0, l21 = 0, l22 = 0;
+};
+Chol3 cholesky3(double s00, double s10, double s11, double s20, double s21, double s22) {
+  Chol3 l;
+  l.l00 = std::sqrt(std::max(s00, 0.0));
+  if (l.l00 > 0.0) l.l10 = s10 / l.l00, l.l20 = s20 / l.l00;
+  l.l11 = std::sqrt(std::max(s11 - l.l10 * l.l10, 0.0));
+  if (l.l11 > 0.0) l.l21 = (s21 - l.l20 * l.l10) / l.l11;
+  l.l22 = std::sqrt(std::max(s22 - l.l20 * l.l20 - l.l21 * l.l21, 0.0));
+  return l;
+}
+
+}  // namespace
+
+bool UltrasonicIpfIsm::validate(const UltrasonicConfig& c, std::string& error) {
+  if (c.sensor_count < 1 || c.sensor_count > kMaxRangeSensors) {
+    error = "ultrasonic: sensor_count " + std::to_string(c.sensor_count) + " not in 1.." +
+            std::to_string(kMaxRangeSensors);
+    return false;
+  }
+  if (c.particles < 1 || c.particles > kMaxParticles) {
+    error = "ultrasonic: particles " + std::to_string(c.particles) + " not in 1.." +
+            std::to_string(kMaxParticles);
+    return false;
+  }
+  if (c.layer < 0 || c.layer >= grid::kMaxLayers) {
+    error = "ultrasonic: layer not in 0..7";
+    return false;
+  }
+  if (!(c.p_occ > 0.5 && c.p_occ < 1.0) || !(c.p_free > 0.0 && c.p_free < 0.5)) {
+    error = "ultrasonic: need 0 < p_free < 0.5 < p_occ < 1";
+    return false;
+  }
+  if (!(c.free_margin_sigma >= 0.0 && finite(c.free_margin_sigma))) {
+    error = "ultrasonic: free_margin_sigma must be finite and >= 0";
+    return false;
+  }
+  for (int k = 0; k < c.sensor_count; ++k) {
+    const RangeSensorModel& s = c.sensors[static_cast<std::size_t>(k)];
+    if (!finite(s.mount.x_m) || !finite(s.mount.y_m) || !finite(s.mount.yaw_rad)) {
+      error = field(k, "mount") + " must be finite";
+      return false;
+    }
+    if (!(s.half_angle_rad > 0.0 && s.half_angle_rad <= kMaxHalfAngleRad)) {
+      error = field(k, "half_angle_rad") + " not in (0, 80 deg]";
+      return false;
+    }
+    if (!(s.min_range_m >= 0.0) || !(s.max_range_m > s.min_range_m) ||
+        !(s.max_range_m <= kMaxRangeLimitM)) {
+      error = field(k, "min_range_m / max_range_m") + ": need 0 <= min < max <= 10 m";
+      return false;
+    }
+    if (!(s.sigma_range_abs_m >= 0.0 && finite(s.sigma_range_abs_m)) ||
+        !(s.sigma_range_rel >= 0.0 && finite(s.sigma_range_rel))) {
+      error = field(k, "sigma_range_abs_m / sigma_range_rel") + " must be finite and >= 0";
+      return false;
+    }
+    if (s.bearing == BearingModel::kGaussian && !(s.bearing_sigma_rad > 0.0 && finite(s.bearing_sigma_rad))) {
+      error = field(k, "bearing_sigma_rad") + " must be > 0 for a Gaussian bearing";
+      return false;
+    }
+    if (!(s.no_echo_range_m >= 0.0 && s.no_echo_range_m <= s.max_range_m)) {
+      error = field(k, "no_echo_range_m") + " not in [0, max_range_m]";
+      return false;
+    }
+  }
+  return true;
+}
+
+UltrasonicIpfIsm::UltrasonicIpfIsm(const UltrasonicConfig& config) : config_(config) {
+  for (int k = 0; k < config_.sensor_count; ++k) {
+    const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
+    if (s.bearing != BearingModel::kGaussian) continue;
+    const double c = s.half_angle_rad / s.bearing_sigma_rad;
+    cdf_lo_[static_cast<std::size_t>(k)] = normal_cdf(-c);
+    cdf_span_[static_cast<std::size_t>(k)] = normal_cdf(c) - normal_cdf(-c);
+  }
+}
+
+std::uint32_t UltrasonicIpfIsm::max_cells_written(double resolution_m) const {
+  double free_cells = 0.0;
+  for (int k = 0; k < config_.sensor_count; ++k) {
+    const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
+    free_cells = std::max(free_cells, std::floor(s.half_angle_rad * s.max_range_m * s.max_range_m /
+                                                 (resolution_m * resolution_m)));
+  }
+  return config_.particles + static_cast<std::uint32_t>(free_cells);
+}
+
+std::uint32_t UltrasonicIpfIsm::hash(std::int32_t i, std::int32_t j) const {
+  std::uint32_t h = static_cast<std::uint32_t>(i) * 0x9E3779B1u ^ static_cast<std::uint32_t>(j) * 0x85EBCA77u;
+  h ^= h >> 15;
+  return (h * 0x2C1B3C6Du >> 7) & (kTableSlots - 1);
+}
+
+void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j) {
+  // At most N distinct cells in 2 kMaxParticles slots: the probe chain always ends.
+  for (std::uint32_t h = hash(i, j);; h = (h + 1) & (kTableSlots - 1)) {
+    Slot& s = table_[h];
+    if (s.generation != generation_) {
+      s = {i, j, generation_, 1};
+      used_[used_count_++] = static_cast<std::uint16_t>(h);
+      return;
+    }
+    if (s.i == i && s.j == j) {
+      ++s.count;
+      return;
+    }
+  }
+}
+
+std::uint32_t UltrasonicIpfIsm::particles_in(std::int64_t i, std::int64_t j) const {
+  const auto i32 = static_cast<std::int32_t>(i), j32 = static_cast<std::int32_t>(j);
+  for (std::uint32_t h = hash(i32, j32);; h = (h + 1) & (kTableSlots - 1)) {
+    const Slot& s = table_[h];
+    if (s.generation != generation_) return 0;
+    if (s.i == i32 && s.j == j32) return s.count;
+  }
+}
+
+std::uint32_t UltrasonicIpfIsm::insert(const RangeReading& reading, const pose::PoseEstimate& pose,
+                                       const grid::SemanticGrid& grid, grid::IsmPatch& patch) {
+  if (reading.sensor >= config_.sensor_count) {
+    counters_.rejected.inc();
+    return 0;
+  }
+  const RangeSensorModel& s = config_.sensors[reading.sensor];
+  const bool echo = reading.valid;
+  if (echo && !(finite(reading.range_m) && reading.range_m >= s.min_range_m &&
+                reading.range_m <= s.max_range_m)) {
+    counters_.rejected.inc();
+    return 0;
+  }
+  if (!pose.valid) {
+    counters_.pose_invalid.inc();
+    return 0;
+  }
+  if (!echo) {
+    counters_.no_echo.inc();
+    if (!config_.no_echo_clears) return 0;
+  } else {
+    counters_.readings.inc();
+  }
+
+  // Pose in the plane (roll and pitch are not modelled) and its (x, y, yaw) uncertainty.
+  const pose::PoseCovariance& cov = pose.covariance;
+  Chol3 l;
+  double sigma_pos_m = 0.0, sigma_yaw_rad = 0.0;
+  if (config_.sample_pose) {
+    l = cholesky3(cov(0, 0), cov(1, 0), cov(1, 1), cov(5, 0), cov(5, 1), cov(5, 5));
+    const double half_tr = 0.5 * (cov(0, 0) + cov(1, 1));
+    const double dev = std::hypot(0.5 * (cov(0, 0) - cov(1, 1)), cov(1, 0));
+    sigma_yaw_rad = std::sqrt(std::max(cov(5, 5), 0.0));
+    // Sensor-origin std bound: largest xy eigenvalue plus the mount lever swung by the yaw.
+    sigma_pos_m = std::sqrt(std::max(half_tr + dev, 0.0)) +
+                  std::hypot(s.mount.x_m, s.mount.y_m) * sigma_yaw_rad;
+    if (!finite(sigma_pos_m) || !finite(l.l20 + l.l21 + l.l22)) {
+      counters_.pose_invalid.inc();
+      return 0;
+    }
+  }
+  const double bx = pose.pose.position.x(), by = pose.pose.position.y(), yaw = pose.pose.yaw_rad;
+  const double cy = std::cos(yaw), sy = std::sin(yaw);
+  const double ax = bx + cy * s.mount.x_m - sy * s.mount.y_m;  // mount point, mean pose
+  const double ay = by + sy * s.mount.x_m + cy * s.mount.y_m;
+  const double axis = yaw + s.mount.yaw_rad;
+
+  const bool log_odds =
+      grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
+  std::uint32_t written = 0, full = 0;
+  auto add = [&](std::int64_t i, std::int64_t j, double p) {
+    const bool ok = log_odds ? patch.add(i, j, grid::to_prob_u8(p))
+                             : patch.add(i, j, p > 0.5 ? grid::to_mass(2.0 * p - 1.0, 0.0)
+                                                       : grid::to_mass(0.0, 1.0 - 2.0 * p));
+    if (ok) {
+      ++written;
+    } else {
+      ++full;
+    }
+  };
+
+  if (++generation_ == 0) {  // every 2^32 readings: stale stamps could alias, clear once
+    for (Slot& slot : table_) slot.generation = 0;
+    generation_ = 1;
+  }
+  used_count_ = 0;
+  const grid::Lattice& lat = grid.lattice();
+  const double inv_res = 1.0 / lat.resolution_m;
+  const double r = reading.range_m;
+  const double sigma_r = s.sigma_range_abs_m + s.sigma_range_rel * r;
+
+  // ---- particles ----
+  if (echo) {
+    Xoshiro256 rng(mix(config_.seed, mix(reading.sensor, mix(0, reading.stamp_us))));
+    const bool gaussian = s.bearing == BearingModel::kGaussian;
+    const double lo = cdf_lo_[reading.sensor], span = cdf_span_[reading.sensor];
+    const bool jitter = config_.sample_pose && (l.l00 + l.l11 + l.l22) > 0.0;
+    std::uint32_t outside = 0;
+    for (std::uint32_t k = 0; k < config_.particles; ++k) {
+      const double rho = std::max(0.0, r + sigma_r * normal_quantile(rng.open01()));
+      double beta = gaussian ? s.bearing_sigma_rad * normal_quantile(lo + span * rng.open01())
+                             : s.half_angle_rad * (2.0 * rng.open01() - 1.0);
+      beta = std::clamp(beta, -s.half_angle_rad, s.half_angle_rad);  // quantile rounding only
+      double ox = ax, oy = ay, dir = axis + beta;
+      if (jitter) {
+        const double z0 = normal_quantile(rng.open01()), z1 = normal_quantile(rng.open01()),
+                     z2 = normal_quantile(rng.open01());
+        const double dyaw = l.l20 * z0 + l.l21 * z1 + l.l22 * z2;
+        const double c2 = std::cos(yaw + dyaw), s2 = std::sin(yaw + dyaw);
+        ox = bx + l.l00 * z0 + c2 * s.mount.x_m - s2 * s.mount.y_m;
+        oy = by + l.l10 * z0 + l.l11 * z1 + s2 * s.mount.x_m + c2 * s.mount.y_m;
+        dir += dyaw;
+      }
+      const double px = ox + rho * std::cos(dir), py = oy + rho * std::sin(dir);
+      const auto i = static_cast<std::int64_t>(std::floor((px - lat.origin_x_m) * inv_res));
+      const auto j = static_cast<std::int64_t>(std::floor((py - lat.origin_y_m) * inv_res));
+      if (!grid.contains(i, j)) {
+        ++outside;
+        continue;
+      }
+      count(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j));
+    }
+    if (outside != 0) counters_.particles_outside.inc(outside);
+    const double per_particle = (config_.p_occ - 0.5) / static_cast<double>(config_.particles);
+    for (std::uint32_t u = 0; u < used_count_; ++u) {
+      const Slot& slot = table_[used_[u]];
+      const double p = 0.5 + per_particle * static_cast<double>(slot.count);
+      if (grid::to_prob_u8(p) == grid::kProbUnknown) continue;  // no information
+      add(slot.i, slot.j, p);
+    }
+  }
+
+  // ---- free annular sector, cells entirely inside (circumscribed disc), row spans ----
+  const double k = config_.free_margin_sigma;
+  const double margin = lat.resolution_m * 0.7071067811865476 + k * sigma_pos_m;
+  const double half = s.half_angle_rad - k * sigma_yaw_rad;
+  const double r_free = echo ? r - k * sigma_r : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
+  const double r_out = r_free - margin, r_in = s.min_range_m + margin;
+  if (half > 0.0 && r_out > r_in) {
+    // Inward normals of the two cone edges: n . (c - a) >= margin keeps the disc inside.
+    const double nlx = std::sin(axis + half), nly = -std::cos(axis + half);
+    const double nrx = -std::sin(axis - half), nry = std::cos(axis - half);
+    const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0(), side = grid.side();
+    auto centre_index = [&](double x, double origin) { return (x - origin) * inv_res - 0.5; };
+    const std::int64_t j_lo = std::max<std::int64_t>(
+        wj0, static_cast<std::int64_t>(std::ceil(centre_index(ay - r_out, lat.origin_y_m))));
+    const std::int64_t j_hi = std::min<std::int64_t>(
+        wj0 + side - 1, static_cast<std::int64_t>(std::floor(centre_index(ay + r_out, lat.origin_y_m))));
+    for (std::int64_t j = j_lo; j <= j_hi; ++j) {
+      const double dy = lat.origin_y_m + (static_cast<double>(j) + 0.5) * lat.resolution_m - ay;
+      const double w_out = std::sqrt(std::max(r_out * r_out - dy * dy, 0.0));
+      double xl = ax - w_out, xr = ax + w_out;
+      bool empty = false;
+      auto half_plane = [&](double nx, double ny) {  // nx (x - ax) >= margin - ny dy
+        const double rhs = margin - ny * dy;
+        if (std::fabs(nx) < 1e-12) {
+          empty = empty || rhs > 0.0;
+        } else if (nx > 0.0) {
+          xl = std::max(xl, ax + rhs / nx);
+        } else {
+          xr = std::min(xr, ax + rhs / nx);
+        }
+      };
+      half_plane(nlx, nly);
+      half_plane(nrx, nry);
+      if (empty || xl > xr) continue;
+      const std::int64_t i_lo = std::max<std::int64_t>(
+          wi0, static_cast<std::int64_t>(std::ceil(centre_index(xl, lat.origin_x_m))));
+      const std::int64_t i_hi = std::min<std::int64_t>(
+          wi0 + side - 1, static_cast<std::int64_t>(std::floor(centre_index(xr, lat.origin_x_m))));
+      // Blind zone: centres strictly inside the disc of radius r_in are skipped.
+      std::int64_t skip_lo = 1, skip_hi = 0;
+      if (dy * dy < r_in * r_in) {
+        const double w_in = std::sqrt(r_in * r_in - dy * dy);
+        skip_lo = static_cast<std::int64_t>(std::floor(centre_index(ax - w_in, lat.origin_x_m))) + 1;
+        skip_hi = static_cast<std::int64_t>(std::ceil(centre_index(ax + w_in, lat.origin_x_m))) - 1;
+      }
+      for (std::int64_t i = i_lo; i <= i_hi; ++i) {
+        if (i >= skip_lo && i <= skip_hi) {
+          i = skip_hi;
+          continue;
+        }
+        if (used_count_ != 0 && particles_in(i, j) != 0) continue;
+        add(i, j, config_.p_free);
+      }
+    }
+  }
+  if (full != 0) counters_.patch_full.inc(full);
+  return written;
+}
+
+}  // namespace fg::ism

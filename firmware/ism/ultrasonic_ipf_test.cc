@@ -1,0 +1,519 @@
+#include "ism/ultrasonic_ipf.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <random>
+#include <set>
+#include <utility>
+
+#include "core/allocation_counter_for_tests.h"
+
+namespace fg::ism {
+namespace {
+
+constexpr double kPi = 3.141592653589793;
+constexpr double kDeg = kPi / 180.0;
+constexpr double kRes = 0.1;
+
+grid::GridSpec spec(double res = kRes, grid::LayerKind kind = grid::LayerKind::kLogOdds) {
+  grid::GridSpec s;
+  s.resolution_m = res;
+  s.side_cells = 256;
+  s.layer_count = 1;
+  s.layers[0].name = "obstacle";
+  s.layers[0].kind = kind;
+  return s;
+}
+
+/// The sensor: 30 deg half-angle cone, sigma_r = 2 cm + 1 %, 4 m.
+UltrasonicConfig config(double mount_yaw_rad = 90.0 * kDeg) {
+  UltrasonicConfig c;
+  c.sensors[0].mount = {0.5, 0.0, mount_yaw_rad};
+  c.sensors[0].half_angle_rad = 30.0 * kDeg;
+  c.sensors[0].min_range_m = 0.15;
+  c.sensors[0].max_range_m = 4.0;
+  c.sensors[0].sigma_range_abs_m = 0.02;
+  c.sensors[0].sigma_range_rel = 0.01;
+  return c;
+}
+
+pose::PoseEstimate pose_at(double x, double y, double yaw, double sigma_xy = 0.02,
+                           double sigma_yaw = 0.005) {
+  pose::PoseEstimate p;
+  p.valid = true;
+  p.pose.position = {x, y, 0.0};
+  p.pose.yaw_rad = yaw;
+  p.covariance(0, 0) = p.covariance(1, 1) = sigma_xy * sigma_xy;
+  p.covariance(5, 5) = sigma_yaw * sigma_yaw;
+  return p;
+}
+
+struct Point {
+  double x, y;
+};
+
+/// The echo a noise-free sensor would return: the point's range if it is in the cone and in
+/// [min, max], else no echo.
+RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p, Point target,
+                           core::TimeUs stamp) {
+  const RangeSensorModel& s = c.sensors[0];
+  const double cy = std::cos(p.pose.yaw_rad), sy = std::sin(p.pose.yaw_rad);
+  const double ax = p.pose.position.x() + cy * s.mount.x_m - sy * s.mount.y_m;
+  const double ay = p.pose.position.y() + sy * s.mount.x_m + cy * s.mount.y_m;
+  const double d = std::hypot(target.x - ax, target.y - ay);
+  const double bearing = std::remainder(std::atan2(target.y - ay, target.x - ax) -
+                                            (p.pose.yaw_rad + s.mount.yaw_rad), 2.0 * kPi);
+  RangeReading r;
+  r.sensor = 0;
+  r.stamp_us = stamp;
+  r.valid = std::fabs(bearing) <= s.half_angle_rad && d >= s.min_range_m && d <= s.max_range_m;
+  r.range_m = r.valid ? d : 0.0;
+  return r;
+}
+
+std::pair<std::int64_t, std::int64_t> cell_of(Point p, double res = kRes) {
+  return {static_cast<std::int64_t>(std::floor(p.x / res)), static_cast<std::int64_t>(std::floor(p.y / res))};
+}
+
+double centre_distance(std::int64_t i, std::int64_t j, Point p, double res = kRes) {
+  return std::hypot((i + 0.5) * res - p.x, (j + 0.5) * res - p.y);
+}
+
+/// Distance from the truth to the farthest centre of the cells holding the layer's highest
+/// log-odds (ties all count), or infinity if nothing is occupied. "Within one cell radius" means
+/// <= kRes: the argmax is the truth's cell or an edge neighbour whose centre is within one cell
+/// size of the truth.
+double argmax_distance(const grid::SemanticGrid& g, Point truth) {
+  std::int16_t best = 0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j)
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) best = std::max(best, g.log_odds(0, i, j));
+  if (best <= 0) return INFINITY;
+  double worst = 0.0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j)
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i)
+      if (g.log_odds(0, i, j) == best) worst = std::max(worst, centre_distance(i, j, truth));
+  return worst;
+}
+
+/// Share of the positive log-odds ("occupied mass") on cells whose centre is within `radius`.
+double mass_within(const grid::SemanticGrid& g, Point truth, double radius) {
+  double near = 0.0, all = 0.0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      const double l = std::max<double>(0, g.log_odds(0, i, j));
+      all += l;
+      if (centre_distance(i, j, truth) <= radius) near += l;
+    }
+  }
+  return all > 0 ? near / all : 0.0;
+}
+
+// ---- convergence: a point obstacle seen from a moving vehicle -----------------------------
+
+constexpr int kMaxEchoes = 64;
+
+struct DriveResult {
+  int echoes = 0;
+  std::array<double, kMaxEchoes> distance{};  ///< argmax_distance after each echo
+  double mass_03 = 0.0;                       ///< occupied mass within 0.3 m after the pass
+  /// Echoes after which the argmax stays within `radius` until the end of the pass; 0: never.
+  int converged_after(double radius) const {
+    int k = echoes;
+    while (k > 0 && distance[static_cast<std::size_t>(k - 1)] <= radius + 1e-9) --k;
+    return k == echoes ? 0 : k + 1;
+  }
+};
+
+/// 2 m/s east along y = 0, 10 Hz readings, from x = -4 m to +3 m past an obstacle at
+/// (0.37, 2.04) (off the cell centres). Range noise is the model's Gaussian sigma_r; the pose is
+/// the true one and its covariance (2 cm, 0.3 deg) is sampled by the ISM.
+DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
+  const Point truth{0.37, 2.04};
+  grid::SemanticGrid g(spec());
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  std::mt19937_64 noise(noise_seed);
+  std::normal_distribution<double> n01;
+  DriveResult out;
+  for (int k = 0; k <= 35; ++k) {
+    const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+    RangeReading r = ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
+    if (r.valid) {
+      const RangeSensorModel& s = c.sensors[0];
+      r.range_m += (s.sigma_range_abs_m + s.sigma_range_rel * r.range_m) * n01(noise);
+    }
+    patch->reset(0, true);
+    ism.insert(r, p, g, *patch);
+    g.fuse(*patch);
+    if (r.valid && out.echoes < kMaxEchoes) {
+      out.distance[static_cast<std::size_t>(out.echoes++)] = argmax_distance(g, truth);
+    }
+  }
+  out.mass_03 = mass_within(g, truth, 0.3);
+  return out;
+}
+
+struct Figures {
+  int echoes = 0;
+  int one_cell = 0;       ///< seeds whose argmax ends the pass within one cell radius
+  int within_03 = 0;      ///< ... within 0.3 m
+  int worst_to_02 = 0;    ///< most echoes any seed needed to stay within 0.2 m (0: one never did)
+  double median_to_01 = 0;
+  double min_mass = 1.0;
+};
+
+Figures measure(double mount_yaw_deg, const char* name) {
+  Figures f;
+  int to_01[20];
+  for (int seed = 1; seed <= 20; ++seed) {
+    UltrasonicConfig c = config(mount_yaw_deg * kDeg);
+    c.seed = static_cast<std::uint64_t>(seed) * 7919;
+    const DriveResult r = drive(c, static_cast<std::uint64_t>(seed));
+    f.echoes = r.echoes;
+    f.one_cell += r.distance[static_cast<std::size_t>(r.echoes - 1)] <= kRes + 1e-9;
+    f.within_03 += r.distance[static_cast<std::size_t>(r.echoes - 1)] <= 0.3;
+    const int k02 = r.converged_after(0.2);
+    f.worst_to_02 = (k02 == 0 || f.worst_to_02 < 0) ? -1 : std::max(f.worst_to_02, k02);
+    const int k01 = r.converged_after(kRes);
+    to_01[seed - 1] = k01 == 0 ? 1000 : k01;
+    f.min_mass = std::min(f.min_mass, r.mass_03);
+  }
+  std::sort(to_01, to_01 + 20);
+  f.median_to_01 = 0.5 * (to_01[9] + to_01[10]);
+  std::printf("[ figure ] %s: %d echoes per pass; after the pass the argmax is within one cell "
+              "radius in %d/20 seeds, within 0.3 m in %d/20; echoes to stay within 0.2 m: worst "
+              "seed %d (-1: some seed never); to stay within one cell radius: median %.1f "
+              "(1000: most seeds never); occupied mass within 0.3 m >= %.0f %%\n",
+              name, f.echoes, f.one_cell, f.within_03, f.worst_to_02, f.median_to_01,
+              100.0 * f.min_mass);
+  return f;
+}
+
+// The convergence figures of docs/ultrasonic.md. Sideways, the obstacle is seen from both sides
+// of abeam (+-30 deg), so the arcs cross and the argmax settles in the truth's cell or the
+// neighbour towards it; the residual is the noisy range (sigma_r ~ 4 cm) over crossing angles of
+// at most 30 deg: sigma_r / sin(30 deg) ~ 8 cm along the track, about one cell.
+TEST(UltrasonicIpf, PointObstacleConcentratesAtTheTruthLookingSideways) {
+  const Figures f = measure(90.0, "sideways, 30 deg half-angle, 2 m/s, 10 Hz");
+  EXPECT_EQ(f.echoes, 12);
+  EXPECT_GE(f.one_cell, 18);
+  EXPECT_GE(f.worst_to_02, 1);
+  EXPECT_LE(f.worst_to_02, 12);
+  EXPECT_LE(f.median_to_01, 8.0);
+  EXPECT_GE(f.min_mass, 0.9);
+}
+
+// Looking 45 deg forward the obstacle is seen only while approaching: the arcs all tilt the same
+// way and stay nearly tangent along the diagonal, so the peak is a ridge two cells long and the
+// echoes' share outside later cones is never cleared. Weaker figures, guarded as measured.
+TEST(UltrasonicIpf, PointObstacleLooking45DegForwardStaysNearTheTruth) {
+  const Figures f = measure(45.0, "45 deg forward, 30 deg half-angle, 2 m/s, 10 Hz");
+  EXPECT_EQ(f.echoes, 14);
+  EXPECT_GE(f.one_cell, 8);
+  EXPECT_GE(f.within_03, 18);
+  EXPECT_GE(f.min_mass, 0.3);
+}
+
+// ---- the model's properties ----------------------------------------------------------------
+
+TEST(UltrasonicIpf, SameReadingSameSeedGivesTheSamePatchWhateverCameBefore) {
+  const UltrasonicConfig c = config();
+  grid::SemanticGrid g(spec());
+  UltrasonicIpfIsm fresh(c), used(c);
+  auto a = std::make_unique<grid::IsmPatch>(), b = std::make_unique<grid::IsmPatch>();
+  const pose::PoseEstimate p = pose_at(0.3, 0.1, 0.2);
+  for (int k = 0; k < 7; ++k) {  // call history that must not matter
+    RangeReading other{0, true, 1.0 + 0.3 * k, static_cast<core::TimeUs>(k)};
+    b->reset(0);
+    used.insert(other, p, g, *b);
+  }
+  const RangeReading r{0, true, 2.2, 123'456};
+  a->reset(0);
+  b->reset(0);
+  ASSERT_GT(fresh.insert(r, p, g, *a), 0u);
+  used.insert(r, p, g, *b);
+  ASSERT_EQ(a->size(), b->size());
+  EXPECT_EQ(std::memcmp(&(*a)[0], &(*b)[0], a->size() * sizeof(grid::IsmPatch::Entry)), 0);
+
+  auto differs = [&](const UltrasonicConfig& c2, const RangeReading& r2) {
+    UltrasonicIpfIsm other(c2);
+    b->reset(0);
+    other.insert(r2, p, g, *b);
+    return b->size() != a->size() ||
+           std::memcmp(&(*a)[0], &(*b)[0], a->size() * sizeof(grid::IsmPatch::Entry)) != 0;
+  };
+  UltrasonicConfig seeded = c;
+  seeded.seed ^= 1;
+  EXPECT_TRUE(differs(seeded, r));
+  RangeReading later = r;
+  later.stamp_us += 1;
+  EXPECT_TRUE(differs(c, later));
+}
+
+TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
+  // Random poses, targets anywhere in the cone, range noise within the free margin (2 sigma).
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (const double res : {0.05, 0.1, 0.2}) {
+    UltrasonicConfig c = config(30.0 * kDeg);
+    c.sensors[0].bearing = BearingModel::kGaussian;
+    grid::SemanticGrid g(spec(res));
+    UltrasonicIpfIsm ism(c);
+    auto patch = std::make_unique<grid::IsmPatch>();
+    int freed_cells = 0;
+    for (int trial = 0; trial < 500; ++trial) {
+      const pose::PoseEstimate p = pose_at(2.0 * u(rng), 2.0 * u(rng), kPi * u(rng));
+      const RangeSensorModel& s = c.sensors[0];
+      const double yaw = p.pose.yaw_rad;
+      const double ax = p.pose.position.x() + std::cos(yaw) * s.mount.x_m;
+      const double ay = p.pose.position.y() + std::sin(yaw) * s.mount.x_m;
+      const double d = 0.3 + 3.6 * (0.5 + 0.5 * u(rng));
+      const double b = yaw + s.mount.yaw_rad + s.half_angle_rad * u(rng);
+      const Point target{ax + d * std::cos(b), ay + d * std::sin(b)};
+      const double sigma = s.sigma_range_abs_m + s.sigma_range_rel * d;
+      const RangeReading r{0, true, std::min(s.max_range_m, d + 2.0 * sigma * u(rng)),
+                           static_cast<core::TimeUs>(trial)};
+      patch->reset(0);
+      ism.insert(r, p, g, *patch);
+      const auto [ti, tj] = cell_of(target, res);
+      for (std::uint32_t e = 0; e < patch->size(); ++e) {
+        const grid::IsmPatch::Entry& en = (*patch)[e];
+        if (en.a < grid::kProbUnknown) ++freed_cells;
+        ASSERT_FALSE(en.i == ti && en.j == tj && en.a < grid::kProbUnknown)
+            << "res " << res << " trial " << trial << ": the reflector's cell was freed";
+      }
+    }
+    EXPECT_GT(freed_cells, 500) << res;  // the sectors did free space
+  }
+}
+
+TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (const double res : {0.05, 0.1, 0.2}) {
+    UltrasonicConfig c = config();
+    c.particles = kMaxParticles;
+    c.sensors[0].half_angle_rad = 30.0 * kDeg;
+    grid::SemanticGrid g(spec(res));
+    UltrasonicIpfIsm ism(c);
+    const std::uint32_t bound = ism.max_cells_written(res);
+    auto patch = std::make_unique<grid::IsmPatch>();
+    std::uint32_t most = 0;
+    for (int trial = 0; trial < 200; ++trial) {
+      const bool echo = trial % 4 != 0;
+      const RangeReading r{0, echo, 0.15 + 3.85 * u(rng), static_cast<core::TimeUs>(trial)};
+      patch->reset(0);
+      const std::uint32_t n = ism.insert(r, pose_at(0.0, 0.0, 2.0 * kPi * u(rng)), g, *patch);
+      ASSERT_EQ(n, patch->size());
+      ASSERT_LE(n, bound) << "res " << res;
+      most = std::max(most, n);
+      std::uint32_t occupied = 0;
+      std::set<std::pair<std::int32_t, std::int32_t>> cells;
+      for (std::uint32_t e = 0; e < n; ++e) {
+        occupied += (*patch)[e].a > grid::kProbUnknown;
+        ASSERT_TRUE(cells.insert({(*patch)[e].i, (*patch)[e].j}).second) << "duplicate cell";
+      }
+      ASSERT_LE(occupied, c.particles);
+      if (!echo) {
+        ASSERT_EQ(occupied, 0u);
+      }
+    }
+    std::printf("[ figure ] res %.2f m: at most %u entries per reading (bound %u)\n", res, most, bound);
+  }
+}
+
+TEST(UltrasonicIpf, OneEchoCarriesOneDetectionOfEvidence) {
+  // Mass normalisation: sum over cells of (p - 0.5) = p_occ - 0.5 up to the ProbU8 rounding,
+  // and a cone so narrow that every particle lands in one cell gives that cell p_occ.
+  UltrasonicConfig c = config(0.0);
+  c.sample_pose = false;
+  c.particles = 1000;
+  grid::SemanticGrid g(spec());
+  auto patch = std::make_unique<grid::IsmPatch>();
+  {
+    UltrasonicIpfIsm ism(c);
+    patch->reset(0);
+    ism.insert({0, true, 2.5, 1}, pose_at(0.0, 0.0, 0.0), g, *patch);
+    double evidence = 0.0;
+    int cells = 0;
+    for (std::uint32_t e = 0; e < patch->size(); ++e) {
+      if ((*patch)[e].a <= grid::kProbUnknown) continue;
+      evidence += ((*patch)[e].a - grid::kProbUnknown) / 256.0;
+      ++cells;
+    }
+    EXPECT_GT(cells, 10);  // the arc spans 2 * 30 deg * 2.5 m = 2.6 m
+    EXPECT_NEAR(evidence, c.p_occ - 0.5, cells / 512.0 + 0.02);
+  }
+  c.sensors[0].half_angle_rad = 0.2 * kDeg;
+  c.sensors[0].sigma_range_abs_m = 0.001;
+  c.sensors[0].sigma_range_rel = 0.0;
+  UltrasonicIpfIsm narrow(c);
+  patch->reset(0);
+  narrow.insert({0, true, 1.05, 2}, pose_at(0.0, 0.05, 0.0), g, *patch);  // (1.55, 0.05): mid-cell
+  std::uint32_t occupied = 0;
+  for (std::uint32_t e = 0; e < patch->size(); ++e) {
+    if ((*patch)[e].a <= grid::kProbUnknown) continue;
+    ++occupied;
+    EXPECT_EQ((*patch)[e].a, grid::to_prob_u8(c.p_occ));
+  }
+  EXPECT_EQ(occupied, 1u);
+}
+
+TEST(UltrasonicIpf, GaussianBearingConcentratesOnTheAxis) {
+  auto axis_share = [](BearingModel model) {
+    UltrasonicConfig c = config(0.0);
+    c.sample_pose = false;
+    c.particles = kMaxParticles;
+    c.sensors[0].half_angle_rad = 30.0 * kDeg;
+    c.sensors[0].bearing = model;
+    c.sensors[0].bearing_sigma_rad = 10.0 * kDeg;
+    grid::SemanticGrid g(spec(0.05));
+    UltrasonicIpfIsm ism(c);
+    auto patch = std::make_unique<grid::IsmPatch>();
+    patch->reset(0);
+    ism.insert({0, true, 3.0, 9}, pose_at(0.0, 0.0, 0.0), g, *patch);
+    double near = 0.0, all = 0.0;
+    for (std::uint32_t e = 0; e < patch->size(); ++e) {
+      const grid::IsmPatch::Entry& en = (*patch)[e];
+      if (en.a <= grid::kProbUnknown) continue;
+      const double bearing = std::atan2((en.j + 0.5) * 0.05, (en.i + 0.5) * 0.05 - 0.5);
+      const double w = en.a - grid::kProbUnknown;
+      EXPECT_LE(std::fabs(bearing), 30.0 * kDeg + 0.03);  // truncated to the cone
+      all += w;
+      if (std::fabs(bearing) < 10.0 * kDeg) near += w;
+    }
+    return near / all;
+  };
+  const double uniform = axis_share(BearingModel::kUniform);
+  const double gaussian = axis_share(BearingModel::kGaussian);
+  EXPECT_NEAR(uniform, 1.0 / 3.0, 0.08);
+  EXPECT_NEAR(gaussian, 0.68 / 0.9973, 0.08);  // +-1 sigma of a 3-sigma truncated normal
+}
+
+TEST(UltrasonicIpf, NoEchoFreesTheConeToTheConfiguredDepth) {
+  UltrasonicConfig c = config(0.0);
+  c.sample_pose = false;
+  c.sensors[0].no_echo_range_m = 2.0;
+  grid::SemanticGrid g(spec());
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  patch->reset(0);
+  const std::uint32_t n = ism.insert({0, false, 0.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch);
+  ASSERT_GT(n, 50u);
+  double farthest = 0.0;
+  for (std::uint32_t e = 0; e < n; ++e) {
+    const grid::IsmPatch::Entry& en = (*patch)[e];
+    EXPECT_EQ(en.a, grid::to_prob_u8(c.p_free));
+    farthest = std::max(farthest, std::hypot((en.i + 0.5) * kRes - 0.5, (en.j + 0.5) * kRes));
+  }
+  EXPECT_LE(farthest, 2.0 - kRes * std::sqrt(0.5));  // whole cells inside the 2 m sector
+  EXPECT_GT(farthest, 1.8);
+  EXPECT_EQ(ism.counters().no_echo.value(), 1u);
+
+  c.no_echo_clears = false;
+  UltrasonicIpfIsm quiet(c);
+  patch->reset(0);
+  EXPECT_EQ(quiet.insert({0, false, 0.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch), 0u);
+  EXPECT_EQ(patch->size(), 0u);
+}
+
+TEST(UltrasonicIpf, EvidenceLayersGetMasses) {
+  UltrasonicConfig c = config(0.0);
+  grid::SemanticGrid g(spec(kRes, grid::LayerKind::kEvidence));
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  patch->reset(0);
+  ism.insert({0, true, 2.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch);
+  int occ = 0, free_cells = 0;
+  for (std::uint32_t e = 0; e < patch->size(); ++e) {
+    const grid::IsmPatch::Entry& en = (*patch)[e];
+    if (en.a > 0) {
+      EXPECT_EQ(en.b, 0);
+      ++occ;
+    } else {
+      EXPECT_EQ(en.b, grid::to_mass(0.0, 1.0 - 2.0 * c.p_free).f);
+      ++free_cells;
+    }
+  }
+  EXPECT_GT(occ, 5);
+  EXPECT_GT(free_cells, 50);
+  EXPECT_GT(g.fuse(*patch).applied, 0u);
+}
+
+TEST(UltrasonicIpf, RejectsWhatItCannotMapAndCountsIt) {
+  UltrasonicIpfIsm ism(config());
+  grid::SemanticGrid g(spec());
+  auto patch = std::make_unique<grid::IsmPatch>();
+  patch->reset(0);
+  const pose::PoseEstimate p = pose_at(0, 0, 0);
+  EXPECT_EQ(ism.insert({3, true, 1.0, 1}, p, g, *patch), 0u);             // unknown sensor
+  EXPECT_EQ(ism.insert({0, true, 0.1, 1}, p, g, *patch), 0u);             // blind zone
+  EXPECT_EQ(ism.insert({0, true, 4.5, 1}, p, g, *patch), 0u);             // beyond max
+  EXPECT_EQ(ism.insert({0, true, std::nan(""), 1}, p, g, *patch), 0u);
+  pose::PoseEstimate stale = p;
+  stale.valid = false;
+  EXPECT_EQ(ism.insert({0, true, 1.0, 1}, stale, g, *patch), 0u);
+  EXPECT_EQ(patch->size(), 0u);
+  EXPECT_EQ(ism.counters().rejected.value(), 4u);
+  EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
+  EXPECT_EQ(ism.counters().readings.value(), 0u);
+}
+
+TEST(UltrasonicIpf, ValidateNamesTheField) {
+  std::string error;
+  EXPECT_TRUE(UltrasonicIpfIsm::validate(config(), error)) << error;
+  auto rejects = [&](UltrasonicConfig c, const char* what) {
+    error.clear();
+    EXPECT_FALSE(UltrasonicIpfIsm::validate(c, error)) << what;
+    EXPECT_NE(error.find(what), std::string::npos) << error;
+  };
+  UltrasonicConfig c = config();
+  c.particles = kMaxParticles + 1;
+  rejects(c, "particles");
+  c = config();
+  c.sensor_count = 0;
+  rejects(c, "sensor_count");
+  c = config();
+  c.p_occ = 0.5;
+  rejects(c, "p_occ");
+  c = config();
+  c.sensors[0].half_angle_rad = 85.0 * kDeg;
+  rejects(c, "sensors[0].half_angle_rad");
+  c = config();
+  c.sensors[0].max_range_m = 0.1;
+  rejects(c, "sensors[0].min_range_m");
+  c = config();
+  c.sensors[0].bearing = BearingModel::kGaussian;
+  c.sensors[0].bearing_sigma_rad = 0.0;
+  rejects(c, "bearing_sigma_rad");
+  c = config();
+  c.sensors[0].no_echo_range_m = 5.0;
+  rejects(c, "no_echo_range_m");
+}
+
+TEST(UltrasonicIpf, InsertAndFuseAllocateNothing) {
+  const UltrasonicConfig c = config(45.0 * kDeg);
+  grid::SemanticGrid g(spec());
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  const Point truth{0.37, 2.04};
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
+  for (int k = 0; k < 40; ++k) {
+    const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+    patch->reset(0, true);
+    ism.insert(ideal_reading(c, p, truth, static_cast<core::TimeUs>(k)), p, g, *patch);
+    g.fuse(*patch);
+  }
+  fg::testing::allocations_arm(false);
+  EXPECT_EQ(fg::testing::allocations(), 0);
+  EXPECT_GT(ism.counters().readings.value(), 5u);
+}
+
+}  // namespace
+}  // namespace fg::ism
