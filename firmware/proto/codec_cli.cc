@@ -15,11 +15,33 @@
 //       <counter>=<n> ...  (a fresh assembler; frame k received at k ms)
 //   enu <lat0> <lon0> <h0> <lat> <lon> <h>   ->  <east> <north> <up>   (pose/geodesy.h)
 //   geodetic <lat0> <lon0> <h0> <e> <n> <u>  ->  <lat> <lon> <h>
+//
+// Camera and ultrasonic sensor-bus frames (proto/camera_frames.h,
+// hil_tests/test_camera_frames_agreement.py); frame k of a decode request is received at k ms:
+//   labelencode <seq> <width> <height> <pixels hex, row-major>
+//                                            ->  <frame id hex> <data hex> ... | none
+//   labelframe <data hex>                    ->  ok Sequence= Width= Height= Row= Column= Last=
+//                                                Runs=<class>:<length>,... | malformed
+//   labeldecode <data hex> ...               ->  ok image=<seq>,<w>,<h>,<stamp us>,<row received
+//       0|1 per row>,<pixels hex, missing rows ff> ... <counter>=<n> ...  (a fresh assembler,
+//       flushed at the end)
+//   detencode <seq> <class>,<conf>,<umin>,<vmin>,<umax>,<vmax>,<dist mm> ...  (raw wire values)
+//                                            ->  <frame id hex> <data hex> ... | none
+//   detframe <data hex>                      ->  ok Sequence= Count= First= N= Det_<k>=<raw,...>
+//                                                | malformed
+//   detdecode <data hex> ...                 ->  ok list=<seq>,<stamp us>,<count>,<detection>/...
+//       with a detection <class>,<confidence>,<umin>,<vmin>,<umax>,<vmax>,<has distance>,<m>;
+//       then <counter>=<n> ...  (a fresh assembler, flushed at the end)
+//   usencode <sensor> <seq> <status> <range mm>  ->  <frame id hex> <data hex>
+//   usdecode <data hex> ...                  ->  ok frame=<ok|malformed>[,<sensor>,<seq>,<status>,
+//       <range mm>] [reading=<sensor>,<valid>,<range m>,<stamp us>] ... <counter>=<n> ...
 #include <array>
 #include <cstdio>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -28,6 +50,7 @@
 #include "j1939/id.h"
 #include "j1939/name.h"
 #include "pose/geodesy.h"
+#include "proto/camera_frames.h"
 #include "proto/fast_packet.h"
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
@@ -525,13 +548,262 @@ bool navigation_request(const std::string& line, std::ostream& out) {
   return true;
 }
 
+// ---- camera and ultrasonic sensor-bus frames ------------------------------------------------
+
+std::string frame_hex(const CanFrame& f) {
+  return id_hex(f.id) + ' ' + to_hex(f.data.data(), f.len);
+}
+
+/// Reads the data fields of FD (or classic) frames, one hex word each.
+bool read_frames(std::istream& in, std::vector<CanFrame>& frames) {
+  std::string hex;
+  while (in >> hex) {
+    CanFrame f;
+    if (!parse_hex(hex, f)) return false;
+    f.fd = f.len > 8;
+    frames.push_back(f);
+  }
+  return true;
+}
+
+std::vector<unsigned> split_numbers(const std::string& text, char sep) {
+  std::vector<unsigned> out;
+  std::istringstream in(text);
+  std::string item;
+  while (std::getline(in, item, sep)) out.push_back(static_cast<unsigned>(std::stoul(item)));
+  return out;
+}
+
+std::string label_encode(std::istream& in) {
+  unsigned seq = 0, width = 0, height = 0;
+  std::string hex;
+  std::vector<std::uint8_t> pixels;
+  if (!(in >> seq >> width >> height)) return "error bad request";
+  if (!(in >> hex)) hex.clear();
+  if (!parse_bytes(hex, pixels) || pixels.size() != width * height ||
+      width > fg::ism::kMaxLabelWidth || height > fg::ism::kMaxLabelHeight) {
+    return "error bad request";
+  }
+  auto image = std::make_unique<fg::ism::LabelImage>();
+  image->width = static_cast<std::uint16_t>(width);
+  image->height = static_cast<std::uint16_t>(height);
+  for (unsigned v = 0; v < height; ++v) {
+    for (unsigned u = 0; u < width; ++u) {
+      image->labels[v * fg::ism::kMaxLabelWidth + u] = pixels[v * width + u];
+    }
+  }
+  proto::LabelImageEncoder encoder(*image, static_cast<std::uint8_t>(seq),
+                                   proto::kDefaultCameraAddress);
+  std::string out;
+  CanFrame f;
+  while (encoder.next(f)) out += (out.empty() ? "" : " ") + frame_hex(f);
+  return out.empty() ? "none" : out;
+}
+
+std::string label_frame(std::istream& in) {
+  std::vector<CanFrame> frames;
+  if (!read_frames(in, frames) || frames.size() != 1) return "error bad request";
+  proto::LabelFrame v;
+  if (proto::decode_label_frame(frames[0], v) != proto::Decode::kOk) return "malformed";
+  std::ostringstream out;
+  out << "ok Sequence=" << unsigned{v.sequence} << " Width=" << unsigned{v.width}
+      << " Height=" << unsigned{v.height} << " Row=" << unsigned{v.row}
+      << " Column=" << unsigned{v.column} << " Last=" << (v.last ? 1 : 0) << " Runs=";
+  for (unsigned k = 0; k < v.run_count; ++k) {
+    out << (k ? "," : "") << unsigned{v.runs[k].class_id} << ':' << unsigned{v.runs[k].length};
+  }
+  return out.str();
+}
+
+void put_image(const fg::ism::LabelImage& img, std::ostream& out) {
+  out << " image=" << img.sequence << ',' << img.width << ',' << img.height << ','
+      << img.stamp_us << ',';
+  for (unsigned v = 0; v < img.height; ++v) out << (img.row_received[v] ? '1' : '0');
+  out << ',';
+  for (unsigned v = 0; v < img.height; ++v) {
+    out << to_hex(&img.labels[v * fg::ism::kMaxLabelWidth], img.width);
+  }
+}
+
+std::string label_decode(std::istream& in) {
+  std::vector<CanFrame> frames;
+  if (!read_frames(in, frames)) return "error bad request";
+  proto::LabelImageAssembler assembler;
+  auto image = std::make_unique<fg::ism::LabelImage>();
+  std::ostringstream out;
+  out << "ok";
+  fg::core::TimeUs t = 0;
+  for (const CanFrame& f : frames) {
+    if (assembler.accept(f, t, *image)) put_image(*image, out);
+    if (assembler.pending() && assembler.flush(*image)) put_image(*image, out);
+    t += 1000;
+  }
+  if (assembler.flush(*image)) put_image(*image, out);
+  const auto& c = assembler.counters();
+  out << " frames=" << c.frames.value() << " malformed=" << c.malformed.value()
+      << " out_of_order=" << c.out_of_order.value() << " images=" << c.images.value()
+      << " images_incomplete=" << c.images_incomplete.value()
+      << " lost_rows=" << c.lost_rows.value();
+  return out.str();
+}
+
+std::string detection_encode(std::istream& in) {
+  unsigned seq = 0;
+  if (!(in >> seq)) return "error bad request";
+  fg::ism::DetectionList list;
+  std::string item;
+  while (in >> item) {
+    const std::vector<unsigned> raw_fields = split_numbers(item, ',');
+    if (raw_fields.size() != 7 || list.count >= fg::ism::kMaxDetections) {
+      return "error bad request";
+    }
+    proto::DetectionRaw raw;
+    raw.class_id = as<std::uint8_t>(raw_fields[0]);
+    raw.confidence = as<std::uint8_t>(raw_fields[1]);
+    raw.u_min = as<std::uint16_t>(raw_fields[2]);
+    raw.v_min = as<std::uint16_t>(raw_fields[3]);
+    raw.u_max = as<std::uint16_t>(raw_fields[4]);
+    raw.v_max = as<std::uint16_t>(raw_fields[5]);
+    raw.distance_mm = as<std::uint16_t>(raw_fields[6]);
+    list.detections[static_cast<std::size_t>(list.count++)] = proto::to_detection(raw);
+  }
+  std::array<CanFrame, proto::kMaxDetectionFrames> frames{};
+  const std::size_t n = proto::encode_detection_list(list, static_cast<std::uint8_t>(seq),
+                                                     proto::kDefaultCameraAddress, frames);
+  std::string out;
+  for (std::size_t i = 0; i < n; ++i) out += (i ? " " : "") + frame_hex(frames[i]);
+  return n == 0 ? "none" : out;
+}
+
+std::string detection_frame(std::istream& in) {
+  std::vector<CanFrame> frames;
+  if (!read_frames(in, frames) || frames.size() != 1) return "error bad request";
+  proto::DetectionFrame v;
+  if (proto::decode_detection_frame(frames[0], v) != proto::Decode::kOk) return "malformed";
+  std::ostringstream out;
+  out << "ok Sequence=" << unsigned{v.sequence} << " Count=" << unsigned{v.count}
+      << " First=" << unsigned{v.first} << " N=" << unsigned{v.n};
+  for (unsigned k = 0; k < v.n; ++k) {
+    const proto::DetectionRaw& d = v.detections[k];
+    out << " Det_" << k << '=' << unsigned{d.class_id} << ',' << unsigned{d.confidence} << ','
+        << d.u_min << ',' << d.v_min << ',' << d.u_max << ',' << d.v_max << ',' << d.distance_mm;
+  }
+  return out.str();
+}
+
+void put_list(const fg::ism::DetectionList& list, std::ostream& out) {
+  out << " list=" << list.sequence << ',' << list.stamp_us << ',' << list.count;
+  for (int i = 0; i < list.count; ++i) {
+    const fg::ism::Detection& d = list.detections[static_cast<std::size_t>(i)];
+    out << (i ? '/' : ',') << unsigned{d.class_id} << ',' << d.confidence << ',' << d.u_min
+        << ',' << d.v_min << ',' << d.u_max << ',' << d.v_max << ',' << (d.has_distance ? 1 : 0)
+        << ',' << d.distance_m;
+  }
+}
+
+std::string detection_decode(std::istream& in) {
+  std::vector<CanFrame> frames;
+  if (!read_frames(in, frames)) return "error bad request";
+  proto::DetectionAssembler assembler;
+  fg::ism::DetectionList list;
+  std::ostringstream out;
+  out.precision(17);
+  out << "ok";
+  fg::core::TimeUs t = 0;
+  for (const CanFrame& f : frames) {
+    if (assembler.accept(f, t, list)) put_list(list, out);
+    if (assembler.pending() && assembler.flush(list)) put_list(list, out);
+    t += 1000;
+  }
+  if (assembler.flush(list)) put_list(list, out);
+  const auto& c = assembler.counters();
+  out << " frames=" << c.frames.value() << " malformed=" << c.malformed.value()
+      << " out_of_order=" << c.out_of_order.value() << " lists=" << c.lists.value()
+      << " lists_incomplete=" << c.lists_incomplete.value()
+      << " detections_lost=" << c.detections_lost.value();
+  return out.str();
+}
+
+std::string ultrasonic_encode(std::istream& in) {
+  unsigned sensor = 0, seq = 0, status = 0, range = 0;
+  if (!(in >> sensor >> seq >> status >> range)) return "error bad request";
+  proto::UltrasonicFrame v;
+  v.sensor = as<std::uint8_t>(sensor);
+  v.sequence = as<std::uint8_t>(seq);
+  v.status = static_cast<proto::UltrasonicStatus>(status);
+  v.range_mm = as<std::uint16_t>(range);
+  return frame_hex(proto::encode_ultrasonic_frame(v, proto::kDefaultUltrasonicAddress));
+}
+
+std::string ultrasonic_decode(std::istream& in) {
+  std::vector<CanFrame> frames;
+  if (!read_frames(in, frames)) return "error bad request";
+  proto::UltrasonicReceiver receiver;
+  std::ostringstream out;
+  out.precision(17);
+  out << "ok";
+  fg::core::TimeUs t = 0;
+  for (const CanFrame& f : frames) {
+    proto::UltrasonicFrame v;
+    if (proto::decode_ultrasonic_frame(f, v) == proto::Decode::kOk) {
+      out << " frame=ok," << unsigned{v.sensor} << ',' << unsigned{v.sequence} << ','
+          << static_cast<unsigned>(v.status) << ',' << v.range_mm;
+    } else {
+      out << " frame=malformed";
+    }
+    fg::ism::RangeReading r;
+    if (receiver.accept(f, t, r)) {
+      out << " reading=" << unsigned{r.sensor} << ',' << (r.valid ? 1 : 0) << ',' << r.range_m
+          << ',' << r.stamp_us;
+    }
+    t += 1000;
+  }
+  const auto& c = receiver.counters();
+  out << " frames=" << c.frames.value() << " malformed=" << c.malformed.value()
+      << " readings=" << c.readings.value() << " no_echo=" << c.no_echo.value()
+      << " faults=" << c.faults.value() << " lost=" << c.lost.value()
+      << " repeated=" << c.repeated.value();
+  return out.str();
+}
+
+/// Answers the camera / ultrasonic requests listed at the top; false for others.
+bool camera_request(const std::string& line, std::ostream& out) {
+  std::istringstream in(line);
+  std::string verb;
+  in >> verb;
+  try {
+    if (verb == "labelencode") {
+      out << label_encode(in) << '\n';
+    } else if (verb == "labelframe") {
+      out << label_frame(in) << '\n';
+    } else if (verb == "labeldecode") {
+      out << label_decode(in) << '\n';
+    } else if (verb == "detencode") {
+      out << detection_encode(in) << '\n';
+    } else if (verb == "detframe") {
+      out << detection_frame(in) << '\n';
+    } else if (verb == "detdecode") {
+      out << detection_decode(in) << '\n';
+    } else if (verb == "usencode") {
+      out << ultrasonic_encode(in) << '\n';
+    } else if (verb == "usdecode") {
+      out << ultrasonic_decode(in) << '\n';
+    } else {
+      return false;
+    }
+  } catch (const std::exception&) {  // std::stoul on a bad number
+    out << "error bad request\n";
+  }
+  return true;
+}
+
 }  // namespace
 
 int main() {
   std::cout.precision(17);
   std::string line;
   while (std::getline(std::cin, line)) {
-    if (navigation_request(line, std::cout)) {
+    if (navigation_request(line, std::cout) || camera_request(line, std::cout)) {
       std::cout.flush();
       continue;
     }
