@@ -354,6 +354,33 @@ const std::vector<Field>& schema() {
        "Cap on the cells one beam writes; beam_count x cap must fit one patch (65536).",
        [](Config& c, const auto& v) { c.lidar.max_cells_per_splat = to<std::uint16_t>(v[0]); },
        [](const Config& c) { return num(c.lidar.max_cells_per_splat); }},
+      {"ultrasonic.enabled", Kind::kBool, 0, 1, "",
+       "Map the ultrasonic / IR cone readings from the sensor bus ([[ultrasonic.sensors]]).",
+       [](Config& c, const auto& v) { c.ultrasonic.enabled = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.ultrasonic.enabled ? "true" : "false"); }},
+      {"ultrasonic.source_address", Kind::kInt, -1, 253, "", "Source of the reading frames; -1 = any.",
+       [](Config& c, const auto& v) { c.ultrasonic.source = to<int>(v[0]); },
+       [](const Config& c) { return num(c.ultrasonic.source); }},
+      {"ultrasonic.layer", Kind::kString, 0, 0, "a layer of grid.layers",
+       "Layer the inverse particle filter writes.", nullptr,
+       [](const Config& c) { return "\"" + c.ultrasonic.layer + "\""; },
+       [](Config& c, const std::string& v) { c.ultrasonic.layer = v; }},
+      {"ultrasonic.particles", Kind::kInt, 1, ism::kMaxParticles, "",
+       "Particles drawn per reading (fixed cost per reading).",
+       [](Config& c, const auto& v) { c.ultrasonic.ism.particles = to<std::uint32_t>(v[0]); },
+       [](const Config& c) { return num(c.ultrasonic.ism.particles); }},
+      {"ultrasonic.occupied_probability", Kind::kFloat, 0.51, 0.99, "",
+       "ISM probability of a cell holding all particles of a reading.",
+       [](Config& c, const auto& v) { c.ultrasonic.ism.p_occ = v[0]; },
+       [](const Config& c) { return num(c.ultrasonic.ism.p_occ); }},
+      {"ultrasonic.free_probability", Kind::kFloat, 0.01, 0.49, "",
+       "ISM probability of the cone short of the echo.",
+       [](Config& c, const auto& v) { c.ultrasonic.ism.p_free = v[0]; },
+       [](const Config& c) { return num(c.ultrasonic.ism.p_free); }},
+      {"ultrasonic.no_echo_clears", Kind::kBool, 0, 1, "",
+       "A reading without an echo clears the cone up to the sensor's range.",
+       [](Config& c, const auto& v) { c.ultrasonic.ism.no_echo_clears = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.ultrasonic.ism.no_echo_clears ? "true" : "false"); }},
       {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
        "Cell size of the global processed-area map.",
        [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
@@ -463,6 +490,11 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
       break;
     }
   }
+  if (c.ultrasonic.enabled) {
+    ism::UltrasonicConfig uc;
+    std::string why;
+    if (!ultrasonic_ism_config(c, uc, why)) errors.push_back(why);
+  }
   if (c.origin_latitude_set != c.origin_longitude_set) {
     errors.push_back(std::string("pose.origin_") + (c.origin_latitude_set ? "longitude" : "latitude") +
                      "_deg: missing; a fixed map origin needs both pose.origin_latitude_deg and "
@@ -491,6 +523,78 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                      num(c.pose.max_speed_mps) + " could sweep " + num(std::ceil(patch_cells)) +
                      " cells of grid.resolution_m = " + num(res) + " in one cycle, over the patch capacity of " +
                      num(grid::IsmPatch::kMaxCells));
+  }
+}
+
+/// Keys of one [[ultrasonic.sensors]] table (the n-th table is sensor index n on the bus).
+struct SensorField {
+  const char* key;
+  double min, max;
+  double scale;  ///< config unit -> SI (degrees -> radians)
+  double ism::RangeSensorModel::*member;
+  double ism::RangeSensorMount::*mount;
+  const char* doc;
+};
+const SensorField kSensorFields[] = {
+    {"mount_x_m", -20, 20, 1.0, nullptr, &ism::RangeSensorMount::x_m, "sensor ahead of the reference point"},
+    {"mount_y_m", -20, 20, 1.0, nullptr, &ism::RangeSensorMount::y_m, "sensor left of the reference point"},
+    {"mount_yaw_deg", -180, 180, kDegToRad, nullptr, &ism::RangeSensorMount::yaw_rad,
+     "cone axis, counter-clockwise from forward"},
+    {"half_angle_deg", 1, 80, kDegToRad, &ism::RangeSensorModel::half_angle_rad, nullptr,
+     "half the beam width: the echo may come from anywhere inside"},
+    {"min_range_m", 0, 10, 1.0, &ism::RangeSensorModel::min_range_m, nullptr,
+     "blind zone: never freed, shorter echoes dropped"},
+    {"max_range_m", 0.1, 20, 1.0, &ism::RangeSensorModel::max_range_m, nullptr, "longest echo"},
+    {"sigma_range_m", 0, 1, 1.0, &ism::RangeSensorModel::sigma_range_abs_m, nullptr,
+     "range 1-sigma, constant part"},
+    {"sigma_range_relative", 0, 0.5, 1.0, &ism::RangeSensorModel::sigma_range_rel, nullptr,
+     "range 1-sigma, part proportional to the range"},
+    {"bearing_sigma_deg", 0.1, 80, kDegToRad, &ism::RangeSensorModel::bearing_sigma_rad, nullptr,
+     "with bearing = \"gaussian\": spread about the axis"},
+};
+
+void parse_range_sensors(const toml::node& node, ism::UltrasonicConfig& cfg,
+                         std::vector<std::string>& errors) {
+  const toml::array* arr = node.as_array();
+  if (arr == nullptr || arr->empty() || arr->size() > static_cast<std::size_t>(ism::kMaxRangeSensors)) {
+    errors.push_back("ultrasonic.sensors: must be 1 .. " + num(ism::kMaxRangeSensors) +
+                     " [[ultrasonic.sensors]] tables");
+    return;
+  }
+  cfg.sensor_count = 0;
+  for (std::size_t k = 0; k < arr->size(); ++k) {
+    const std::string where = "ultrasonic.sensors[" + num(static_cast<double>(k)) + "]";
+    const toml::table* t = (*arr)[k].as_table();
+    if (t == nullptr) {
+      errors.push_back(where + ": must be a table ([[ultrasonic.sensors]])");
+      continue;
+    }
+    ism::RangeSensorModel m;
+    for (const auto& [key, value] : *t) {
+      const std::string name(key.str());
+      if (name == "bearing") {
+        const auto v = value.value_exact<std::string>();
+        if (v && *v == "uniform") m.bearing = ism::BearingModel::kUniform;
+        else if (v && *v == "gaussian") m.bearing = ism::BearingModel::kGaussian;
+        else errors.push_back(where + ".bearing = " + show_node(value) + ": allowed \"uniform\" or \"gaussian\"");
+        continue;
+      }
+      const SensorField* field = nullptr;
+      for (const SensorField& sf : kSensorFields) field = name == sf.key ? &sf : field;
+      if (field == nullptr) {
+        errors.push_back(where + "." + name + ": unknown key (see docs/configuration.md)");
+        continue;
+      }
+      double v = 0;
+      if (!read_number(value, Kind::kFloat, v) || !(v >= field->min && v <= field->max)) {
+        errors.push_back(where + "." + name + " = " + show_node(value) + ": allowed " +
+                         num(field->min) + " .. " + num(field->max));
+        continue;
+      }
+      if (field->member != nullptr) m.*(field->member) = v * field->scale;
+      else m.mount.*(field->mount) = v * field->scale;
+    }
+    cfg.sensors[static_cast<std::size_t>(cfg.sensor_count++)] = m;
   }
 }
 
@@ -642,6 +746,10 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
   if (const toml::node_view<const toml::node> layers = root.at_path("grid.layers")) {
     parse_layers(*layers.node(), c.grid, errors);
   }
+  known.insert("ultrasonic.sensors");
+  if (const toml::node_view<const toml::node> sensors = root.at_path("ultrasonic.sensors")) {
+    parse_range_sensors(*sensors.node(), c.ultrasonic.ism, errors);
+  }
   std::vector<std::string> present;
   collect_keys(root, "", present);
   for (const std::string& key : present) {
@@ -732,6 +840,24 @@ bool planar_ism_config(const Config& c, ism::PlanarConfig& out, std::string& err
   return true;
 }
 
+bool ultrasonic_ism_config(const Config& c, ism::UltrasonicConfig& out, std::string& error) {
+  out = c.ultrasonic.ism;
+  out.layer = -1;
+  for (int i = 0; i < c.grid.layer_count; ++i) {
+    if (c.grid.layers[static_cast<std::size_t>(i)].name == c.ultrasonic.layer) out.layer = i;
+  }
+  if (out.layer < 0) {
+    error = "ultrasonic.layer = \"" + c.ultrasonic.layer + "\": not a layer of grid.layers";
+    return false;
+  }
+  std::string why;
+  if (!ism::UltrasonicIpfIsm::validate(out, why)) {
+    error = "ultrasonic: " + why;
+    return false;
+  }
+  return true;
+}
+
 bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors) {
   std::ifstream in(path);
   if (!in) {
@@ -760,6 +886,17 @@ std::string config_reference_markdown() {
   for (const LayerField& lf : kLayerFields) {
     s += std::string("| `") + lf.key + "` | float | `" + num(defaults.*(lf.member)) + "` | " +
          num(lf.min) + " .. " + num(lf.max) + " | " + lf.doc + " |\n";
+  }
+  s += "\nEach `[[ultrasonic.sensors]]` table (1 .. " + num(ism::kMaxRangeSensors) +
+       "; the n-th table is sensor index n of the reading frames) takes:\n\n"
+       "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n"
+       "| `bearing` | string | `\"uniform\"` | `\"uniform\"`, `\"gaussian\"` | where in the cone "
+       "the echo is drawn |\n";
+  const ism::RangeSensorModel model;
+  for (const SensorField& sf : kSensorFields) {
+    const double v = sf.member != nullptr ? model.*(sf.member) : model.mount.*(sf.mount);
+    s += std::string("| `") + sf.key + "` | float | `" + num(v / sf.scale) + "` | " +
+         num(sf.min) + " .. " + num(sf.max) + " | " + sf.doc + " |\n";
   }
   return s;
 }

@@ -12,6 +12,7 @@
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "ism/ultrasonic_ipf.h"
 #include "j1939/name.h"
 #include "pose/ekf.h"
 
@@ -39,6 +40,14 @@ struct LidarSettings {
   bool no_return_clears = true;
 };
 
+/// Ultrasonic / IR cone sensors on the sensor bus (inverse particle filter, paper III.A.3).
+struct UltrasonicSettings {
+  bool enabled = false;
+  int source = -1;  ///< source address of the reading frames, -1 = any
+  std::string layer;  ///< grid layer the readings write
+  ism::UltrasonicConfig ism;  ///< sensors (from [[ultrasonic.sensors]]), particles, p_occ ...
+};
+
 struct Config {
   j1939::NameFields name;
   std::uint8_t preferred_address = 128;
@@ -63,6 +72,7 @@ struct Config {
   core::TimeUs storage_fsync_interval_us = 500'000;
   core::TimeUs storage_snapshot_interval_us = 300'000'000;
   LidarSettings lidar;
+  UltrasonicSettings ultrasonic;
 };
 
 /// The longest motion one footprint sweep must cover: the pose stage sweeps every cycle, and a
@@ -87,6 +97,9 @@ bool lidar_ism_config(const Config& config, ism::DownwardConfig& out, std::strin
 
 /// The planar LiDAR ISM's configuration (lidar.mounting = "planar"). As lidar_ism_config.
 bool planar_ism_config(const Config& config, ism::PlanarConfig& out, std::string& error);
+
+/// The ultrasonic ISM's configuration (layer name resolved). As lidar_ism_config.
+bool ultrasonic_ism_config(const Config& config, ism::UltrasonicConfig& out, std::string& error);
 
 /// Markdown table of every key: name, type, default, allowed range, unit, meaning.
 std::string config_reference_markdown();

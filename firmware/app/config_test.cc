@@ -238,6 +238,32 @@ TEST(ConfigLidar, MountingAndPlanarLayerAreChecked) {
   EXPECT_EQ(errors[0], "lidar.occupancy_layer = \"walls\": not a layer of grid.layers");
 }
 
+TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                           "name = \"obstacles\"\n[ultrasonic]\nenabled = true\n"
+                           "layer = \"obstacles\"\nparticles = 512\n[[ultrasonic.sensors]]\n"
+                           "mount_yaw_deg = 90\nhalf_angle_deg = 15\n[[ultrasonic.sensors]]\n"
+                           "mount_x_m = 2.5\nbearing = \"gaussian\"\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  EXPECT_EQ(c.ultrasonic.ism.sensor_count, 2);
+  EXPECT_EQ(c.ultrasonic.ism.particles, 512u);
+  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].mount.yaw_rad, 3.141592653589793 / 2, 1e-12);
+  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].half_angle_rad, 15 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_EQ(c.ultrasonic.ism.sensors[1].mount.x_m, 2.5);
+  EXPECT_EQ(c.ultrasonic.ism.sensors[1].bearing, ism::BearingModel::kGaussian);
+  errors.clear();
+  EXPECT_FALSE(parse_config("[ultrasonic]\nenabled = true\nlayer = \"processed\"\n"
+                            "[[ultrasonic.sensors]]\nhalf_angle_deg = 90\n[[ultrasonic.sensors]]\n"
+                            "bearing = \"wide\"\n",
+                            "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 2u);
+  EXPECT_EQ(errors[0], "ultrasonic.sensors[0].half_angle_deg = 90: allowed 1 .. 80");
+  EXPECT_EQ(errors[1], "ultrasonic.sensors[1].bearing = 'wide': allowed \"uniform\" or \"gaussian\"");
+}
+
 TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   Config c;
   std::vector<std::string> errors;

@@ -37,7 +37,8 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
                        grid::to_log_odds(config.implement.processed_probability)),
       footprint_(config.implement, processed_layer_),
       lidar_assembler_(config.lidar.geometry.beam_count),
-      lidar_source_(config.lidar.source, config.pose.speed_timeout_us) {
+      lidar_source_(config.lidar.source, config.pose.speed_timeout_us),
+      ultrasonic_source_(config.ultrasonic.source, config.pose.speed_timeout_us) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
   // Configurations are validated at load, so the builders below cannot fail here.
@@ -61,6 +62,11 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     add_patch(pc.layer);
   }
   if (lidar_ || planar_) pending_scan_ = std::make_unique<ism::LidarScan>();
+  ism::UltrasonicConfig uc;
+  if (config.ultrasonic.enabled && ultrasonic_ism_config(config, uc, unused)) {
+    ultrasonic_ = std::make_unique<ism::UltrasonicIpfIsm>(uc);
+    ultrasonic_patch_ = std::make_unique<grid::IsmPatch>();
+  }
 }
 
 void Daemon::start(core::TimeUs now_us) {
@@ -269,9 +275,25 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
 }
 
 void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
-  if (!pending_scan_ || !frame.extended) return;
+  if (!frame.extended) return;
   const j1939::Id id = j1939::decode_id(frame.id);
-  if (id.pgn != proto::kPgnLidarScan) return;  // other sensors' traffic
+  if (id.pgn == proto::kPgnUltrasonic && ultrasonic_) {
+    if (!ultrasonic_source_.accept(id.source, now_us)) {
+      counters_.rx_foreign_source.inc();
+      return;
+    }
+    ism::RangeReading r;
+    if (!ultrasonic_receiver_.accept(frame, now_us, r)) return;  // fault / malformed: counted
+    if (reading_count_ == kMaxRangeReadingsPerCycle) {
+      counters_.range_readings_dropped.inc();
+      return;
+    }
+    const core::TimeUs t = frame.timestamp_us;
+    r.stamp_us = (t == 0 || t > now_us) ? now_us : t;
+    readings_[static_cast<std::size_t>(reading_count_++)] = {r, true, {}};
+    return;
+  }
+  if (id.pgn != proto::kPgnLidarScan || !pending_scan_) return;  // other sensors' traffic
   proto::LidarFrame f;
   if (proto::decode_lidar_frame(frame, f) != proto::Decode::kOk) {
     counters_.sensor_rx_malformed.inc();
@@ -337,33 +359,47 @@ void Daemon::push_step(core::TimeUs t_us, std::uint16_t sections) {
   steps_[static_cast<std::size_t>(step_count_++)] = step;
 }
 
-void Daemon::capture_scan_pose() {
-  scan_pose_needed_ = false;
-  scan_pose_ = ekf_.odom_pose(scan_time_us_);
+pose::PoseEstimate Daemon::sensor_pose(core::TimeUs t_us) const {
+  pose::PoseEstimate e = ekf_.odom_pose(t_us);
   const pose::Transform2Estimate m = ekf_.map_from_odom();
-  if (!scan_pose_.valid || !m.valid) return;
+  if (!e.valid || !m.valid) return e;
   // The odom covariance grows without bound (that is what GNSS re-anchors); where map->odom
   // is anchored, the map pose's GNSS-bounded covariance is the one the ISMs add, rotated into
   // odom.
-  const pose::PoseEstimate in_map = ekf_.map_pose(scan_time_us_);
+  const pose::PoseEstimate in_map = ekf_.map_pose(t_us);
   const double c = std::cos(m.transform.yaw_rad);
   const double s = std::sin(m.transform.yaw_rad);
   Eigen::Matrix2d odom_from_map;
   odom_from_map << c, s, -s, c;
-  pose::PoseCovariance& C = scan_pose_.covariance;
+  pose::PoseCovariance& C = e.covariance;
   C.topLeftCorner<2, 2>() =
       odom_from_map * in_map.covariance.topLeftCorner<2, 2>() * odom_from_map.transpose();
   const Eigen::Vector2d cross = odom_from_map * in_map.covariance.block<2, 1>(0, 5);
   C.block<2, 1>(0, 5) = cross;
   C.block<1, 2>(5, 0) = cross.transpose();
   C(5, 5) = in_map.covariance(5, 5);
+  return e;
+}
+
+void Daemon::capture_sensor_poses(core::TimeUs t_us) {
+  if (scan_pose_needed_ && scan_time_us_ < t_us) {
+    scan_pose_ = sensor_pose(scan_time_us_);
+    scan_pose_needed_ = false;
+  }
+  for (int k = 0; k < reading_count_; ++k) {
+    PendingReading& p = readings_[static_cast<std::size_t>(k)];
+    if (p.pose_needed && p.reading.stamp_us < t_us) {
+      p.pose = sensor_pose(p.reading.stamp_us);
+      p.pose_needed = false;
+    }
+  }
 }
 
 void Daemon::update_pose(core::TimeUs now_us) {
   step_count_ = 0;
   for (int k = 0; k < input_count_; ++k) {
     const Input& in = inputs_[static_cast<std::size_t>(k)];
-    if (scan_pose_needed_ && in.t_us > scan_time_us_) capture_scan_pose();
+    capture_sensor_poses(in.t_us);
     switch (in.kind) {
       case Input::Kind::kWheel:
         ekf_.on_wbsd(in.wheel, in.t_us);
@@ -393,7 +429,7 @@ void Daemon::update_pose(core::TimeUs now_us) {
       }
     }
   }
-  if (scan_pose_needed_) capture_scan_pose();
+  capture_sensor_poses(~core::TimeUs{0});  // the rest, before the filter moves on to now
   ekf_.tick(now_us);
   if (now_us > last_input_us_) last_input_us_ = now_us;
   pose_valid_ = ekf_.valid(now_us);
@@ -421,6 +457,23 @@ void Daemon::map(core::TimeUs now_us) {
   }
   mapping_active_ = pose_valid_ && sections_on(now_us) != 0;
   map_lidar();
+  map_range_readings();
+}
+
+void Daemon::map_range_readings() {
+  for (int k = 0; k < reading_count_; ++k) {
+    const PendingReading& p = readings_[static_cast<std::size_t>(k)];
+    if (!p.pose.valid) {  // no guessed poses
+      counters_.range_readings_dropped.inc();
+      continue;
+    }
+    grid::IsmPatch& patch = *ultrasonic_patch_;
+    patch.reset(static_cast<std::uint8_t>(ultrasonic_->config().layer), true);  // distinct cells
+    ultrasonic_->insert(p.reading, p.pose, local_, patch);
+    local_.fuse(patch);
+    counters_.range_readings_mapped.inc();
+  }
+  reading_count_ = 0;
 }
 
 void Daemon::map_lidar() {

@@ -20,6 +20,8 @@
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "ism/ultrasonic_ipf.h"
+#include "proto/camera_frames.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "pose/ekf.h"
@@ -61,6 +63,8 @@ struct DaemonCounters {
   core::Counter sensor_rx_malformed;  ///< sensor frames that are not valid scan frames
   core::Counter lidar_scans_mapped;   ///< scans fused into the grid
   core::Counter lidar_scans_dropped;  ///< scans replaced before mapping or taken without a pose
+  core::Counter range_readings_mapped;   ///< ultrasonic / IR readings fused into the grid
+  core::Counter range_readings_dropped;  ///< over the per-cycle limit or without a pose
 };
 
 class Daemon {
@@ -72,6 +76,9 @@ class Daemon {
   /// at each section change it received; under a flood of changes, later sweeps are merged
   /// into the last one (counted).
   static constexpr int kMaxSweepsPerCycle = 8;
+  /// Ultrasonic / IR readings mapped per cycle (each one patch of <= particles + cone cells):
+  /// 16 sensors at 10 Hz send ~2 a cycle; more in one cycle are dropped and counted.
+  static constexpr int kMaxRangeReadingsPerCycle = 16;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
   Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
@@ -105,6 +112,8 @@ class Daemon {
   const ism::DownwardLidarIsm* lidar() const { return lidar_.get(); }
   /// The planar LiDAR ISM, null unless lidar.enabled with mounting "planar".
   const ism::PlanarLidarIsm* planar_lidar() const { return planar_.get(); }
+  /// The ultrasonic ISM, null unless ultrasonic.enabled.
+  const ism::UltrasonicIpfIsm* ultrasonic() const { return ultrasonic_.get(); }
   const bus::CanPort* sensor() const { return sensor_; }
 
  private:
@@ -149,8 +158,13 @@ class Daemon {
   void push_step(core::TimeUs t_us, std::uint16_t sections);
   /// `odom` pose in the global map's frame: `map` once GNSS anchored map->odom, `odom` before.
   pose::Pose2 to_global(const pose::Pose2& odom) const;
-  /// The scan's pose: odom position, covariance from map (GNSS-bounded) when anchored.
-  void capture_scan_pose();
+  /// A sensor's pose at time `t_us`: base_link in odom predicted to `t_us`, its covariance from
+  /// map (GNSS-bounded) when anchored. Pose stage only (the filter has not passed `t_us`).
+  pose::PoseEstimate sensor_pose(core::TimeUs t_us) const;
+  /// Takes the poses of the pending scan and readings measured before `t_us` (all when
+  /// `t_us` is the end of the stage).
+  void capture_sensor_poses(core::TimeUs t_us);
+  void map_range_readings();
   void map(core::TimeUs now_us);
   void publish(core::TimeUs now_us);
   void send(const bus::CanFrame& frame);
@@ -196,6 +210,18 @@ class Daemon {
   core::TimeUs scan_time_us_ = 0;    ///< receive time of the frame that completed the scan
   bool scan_pose_needed_ = false;    ///< pose stage: capture the pose at scan_time_us_
   pose::PoseEstimate scan_pose_;
+  // Ultrasonic / IR (ultrasonic.enabled): readings of this cycle with their poses.
+  struct PendingReading {
+    ism::RangeReading reading;
+    bool pose_needed;
+    pose::PoseEstimate pose;
+  };
+  std::unique_ptr<ism::UltrasonicIpfIsm> ultrasonic_;
+  proto::UltrasonicReceiver ultrasonic_receiver_;
+  SourceLatch ultrasonic_source_;
+  std::unique_ptr<grid::IsmPatch> ultrasonic_patch_;
+  std::array<PendingReading, kMaxRangeReadingsPerCycle> readings_{};
+  int reading_count_ = 0;
   std::array<std::unique_ptr<grid::IsmPatch>, grid::kMaxLayers> lidar_patches_{};
   ism::PatchSet lidar_patch_set_{};
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};

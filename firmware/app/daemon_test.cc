@@ -507,5 +507,85 @@ max_range_m = 20
             541u * d.counters().lidar_scans_mapped.value());
 }
 
+TEST(DaemonUltrasonic, ReadingsOfAPostConcentrateAtThePost) {
+  // A sideways ultrasonic sensor (30 deg half-angle) passes a post 2 m to the left of the track
+  // at 2 m/s, 10 readings a second: the inverse particle filter's arcs intersect at the post.
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 256
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "obstacles"
+[ultrasonic]
+enabled = true
+layer = "obstacles"
+[[ultrasonic.sensors]]
+mount_yaw_deg = 90
+half_angle_deg = 30
+max_range_m = 4
+sigma_range_m = 0.02
+sigma_range_relative = 0.01
+)",
+                           "us.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<256, 256> isobus, sensor;
+  Daemon d(c, isobus, &sensor, clock);
+  ASSERT_NE(d.ultrasonic(), nullptr);
+  testing::Tractor tractor;
+  tractor.heading_rad = 0.0;  // north, along x = 0
+  tractor.speed_mps = 2.0;
+  const double post_x = -2.0, post_y = 6.05;  // left of the track
+  d.start(clock.now_us());
+  std::uint8_t seq = 0;
+  double odom_origin_y = -1.0;  // odom starts where the first frames put the machine
+  for (int k = 0; k < 600; ++k) {  // 6 s: y 0 .. 12 m
+    clock.advance_us(10'000);
+    if (k % 10 == 0) {
+      tractor.tick(isobus, 100'000, clock.now_us());
+      if (odom_origin_y < 0.0) odom_origin_y = tractor.y_m;
+      const double dx = post_x - tractor.x_m, dy = post_y - tractor.y_m;
+      // The sensor looks west (yaw +90 deg from north); the post is in the cone within 30 deg.
+      const double off_axis = std::atan2(std::fabs(dy), std::fabs(dx));
+      proto::UltrasonicFrame f;
+      f.sequence = seq++;
+      if (off_axis <= 30.0 * 3.141592653589793 / 180.0) {
+        f.status = proto::UltrasonicStatus::kEcho;
+        f.range_mm = static_cast<std::uint16_t>(std::lround(std::hypot(dx, dy) * 1000.0));
+      }
+      testing::Tractor::inject(sensor, proto::encode_ultrasonic_frame(f, 0x32), clock.now_us());
+    }
+    d.cycle(clock.now_us());
+    isobus.clear_sent();
+  }
+  EXPECT_GT(d.counters().range_readings_mapped.value(), 50u);
+  EXPECT_EQ(d.counters().range_readings_dropped.value(), 0u);
+  EXPECT_GT(d.ultrasonic()->counters().readings.value(), 5u);
+  // The most occupied cell of the layer is the post's cell or a neighbour.
+  const grid::SemanticGrid& g = d.local_grid();
+  const int layer = g.layer_index("obstacles");
+  std::int16_t best = 0;
+  double bx = 0, by = 0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      if (g.log_odds(layer, i, j) > best) {
+        best = g.log_odds(layer, i, j);
+        bx = (static_cast<double>(i) + 0.5) * 0.1;
+        by = (static_cast<double>(j) + 0.5) * 0.1;
+      }
+    }
+  }
+  EXPECT_GT(best, 0);
+  EXPECT_LE(std::hypot(bx - post_x, by - (post_y - odom_origin_y)), 0.15) << bx << " " << by;
+  // The track the sensor looked across before and after the post is free.
+  EXPECT_EQ(g.state(layer, static_cast<std::int64_t>(std::floor(-1.0 / 0.1)),
+                    static_cast<std::int64_t>(std::floor(1.0 / 0.1))),
+            grid::CellState::kFree);
+}
+
 }  // namespace
 }  // namespace fg::app
