@@ -381,6 +381,99 @@ const std::vector<Field>& schema() {
        "A reading without an echo clears the cone up to the sensor's range.",
        [](Config& c, const auto& v) { c.ultrasonic.ism.no_echo_clears = v[0] != 0.0; },
        [](const Config& c) { return std::string(c.ultrasonic.ism.no_echo_clears ? "true" : "false"); }},
+      {"camera.enabled", Kind::kBool, 0, 1, "", "Map the camera's label images (IPM, Eq. 7) from the sensor bus ([[camera.classes]]).",
+       [](Config& c, const auto& v) { c.camera.enabled = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.camera.enabled ? "true" : "false"); }},
+      {"camera.source_address", Kind::kInt, -1, 253, "", "Source of the image / detection frames; -1 = any.",
+       [](Config& c, const auto& v) { c.camera.source = to<int>(v[0]); },
+       [](const Config& c) { return num(c.camera.source); }},
+      {"camera.fx_px", Kind::kFloat, 1, 10000, "px", "Focal length x in label-image pixels.",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.fx_px = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.fx_px); }},
+      {"camera.fy_px", Kind::kFloat, 1, 10000, "px", "Focal length y.",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.fy_px = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.fy_px); }},
+      {"camera.cx_px", Kind::kFloat, -1000, 1000, "px", "Principal point x (pixel centres at integers).",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.cx_px = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.cx_px); }},
+      {"camera.cy_px", Kind::kFloat, -1000, 1000, "px", "Principal point y.",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.cy_px = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.cy_px); }},
+      {"camera.width_px", Kind::kInt, 1, ism::kMaxLabelWidth, "px", "Label image width.",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.width = to<std::uint16_t>(v[0]); },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.width); }},
+      {"camera.height_px", Kind::kInt, 1, ism::kMaxLabelHeight, "px", "Label image height.",
+       [](Config& c, const auto& v) { c.camera.geometry.intrinsics.height = to<std::uint16_t>(v[0]); },
+       [](const Config& c) { return num(c.camera.geometry.intrinsics.height); }},
+      {"camera.mount_x_m", Kind::kFloat, -20, 20, "m", "Camera position in base_link.",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.x_m = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.mount.x_m); }},
+      {"camera.mount_y_m", Kind::kFloat, -20, 20, "m", "",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.y_m = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.mount.y_m); }},
+      {"camera.mount_z_m", Kind::kFloat, 0.1, 10, "m", "",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.z_m = v[0]; },
+       [](const Config& c) { return num(c.camera.geometry.mount.z_m); }},
+      {"camera.mount_roll_deg", Kind::kFloat, -180, 180, "deg", "Camera attitude (URDF rpy; x along the optical axis).",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.roll_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.camera.geometry.mount.roll_rad / kDegToRad); }},
+      {"camera.mount_pitch_deg", Kind::kFloat, -90, 90, "deg", "Positive tilts the optical axis down.",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.pitch_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.camera.geometry.mount.pitch_rad / kDegToRad); }},
+      {"camera.mount_yaw_deg", Kind::kFloat, -180, 180, "deg", "",
+       [](Config& c, const auto& v) { c.camera.geometry.mount.yaw_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.camera.geometry.mount.yaw_rad / kDegToRad); }},
+      {"camera.plane", Kind::kString, 0, 0, "\"static\" or \"dynamic\"", "Flat plane fixed in base_link (start-up cell->pixel table) or levelled per frame by the pose's roll and pitch.", nullptr,
+       [](const Config& c) { return "\"" + c.camera.plane + "\""; },
+       [](Config& c, const std::string& v) { c.camera.plane = v; }},
+      {"camera.max_range_m", Kind::kFloat, 1, 100, "m", "Mapped footprint: horizontal distance from the camera's nadir.",
+       [](Config& c, const auto& v) { c.camera.max_range_m = v[0]; },
+       [](const Config& c) { return num(c.camera.max_range_m); }},
+      {"camera.free_probability", Kind::kFloat, 0.01, 0.49, "", "IPM: visible cells without the class.",
+       [](Config& c, const auto& v) { c.camera.free_probability = v[0]; },
+       [](const Config& c) { return num(c.camera.free_probability); }},
+      {"camera.cut_off", Kind::kBool, 0, 1, "", "IPM: cells behind an elevated class along an image column stay unknown (Fig. 6).",
+       [](Config& c, const auto& v) { c.camera.cut_off = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.camera.cut_off ? "true" : "false"); }},
+      {"camera.detections", Kind::kBool, 0, 1, "", "Map detection lists as Gaussian blobs (Fig. 7) into their classes' layers.",
+       [](Config& c, const auto& v) { c.camera.detections = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.camera.detections ? "true" : "false"); }},
+      {"camera.detection_sigma_range_m", Kind::kFloat, 0, 10, "m", "Blob range 1-sigma: a + b r, the constant a.",
+       [](Config& c, const auto& v) { c.camera.noise.sigma_r_m = v[0]; },
+       [](const Config& c) { return num(c.camera.noise.sigma_r_m); }},
+      {"camera.detection_sigma_range_per_m", Kind::kFloat, 0, 1, "", "... and b.",
+       [](Config& c, const auto& v) { c.camera.noise.sigma_r_per_m = v[0]; },
+       [](const Config& c) { return num(c.camera.noise.sigma_r_per_m); }},
+      {"camera.detection_sigma_angle_deg", Kind::kFloat, 0, 30, "deg", "Blob bearing 1-sigma: c + d |angle|, the constant c.",
+       [](Config& c, const auto& v) { c.camera.noise.sigma_angle_rad = v[0] * kDegToRad; },
+       [](const Config& c) { return num(c.camera.noise.sigma_angle_rad / kDegToRad); }},
+      {"camera.detection_sigma_angle_per_rad", Kind::kFloat, 0, 1, "", "... and d.",
+       [](Config& c, const auto& v) { c.camera.noise.sigma_angle_per_rad = v[0]; },
+       [](const Config& c) { return num(c.camera.noise.sigma_angle_per_rad); }},
+      {"camera.use_distance", Kind::kBool, 0, 1, "", "Place a detection at its sent distance along the box centre's ray (else by IPM of the box bottom).",
+       [](Config& c, const auto& v) { c.camera.use_distance = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.camera.use_distance ? "true" : "false"); }},
+      {"camera.min_confidence", Kind::kFloat, 0, 0.99, "", "Detections below are ignored.",
+       [](Config& c, const auto& v) { c.camera.min_confidence = v[0]; },
+       [](const Config& c) { return num(c.camera.min_confidence); }},
+      {"camera.contradicting", Kind::kBool, 0, 1, "", "Contradicting IPM: ground and crop plane ISMs combined by Dempster's rule (Eq. 8, Fig. 9).",
+       [](Config& c, const auto& v) { c.camera.contradicting = v[0] != 0.0; },
+       [](const Config& c) { return std::string(c.camera.contradicting ? "true" : "false"); }},
+      {"camera.crop_height_m", Kind::kFloat, 0.05, 5, "m", "Crop plane height.",
+       [](Config& c, const auto& v) { c.camera.crop_height_m = v[0]; },
+       [](const Config& c) { return num(c.camera.crop_height_m); }},
+      {"camera.sigma_crop_m", Kind::kFloat, 0.001, 2, "m", "Crop plane height 1-sigma (canopy spread) of Eq. 8.",
+       [](Config& c, const auto& v) { c.camera.sigma_crop_m = v[0]; },
+       [](const Config& c) { return num(c.camera.sigma_crop_m); }},
+      {"camera.sigma_ground_m", Kind::kFloat, 0.001, 2, "m", "Ground plane height 1-sigma (unevenness).",
+       [](Config& c, const auto& v) { c.camera.sigma_ground_m = v[0]; },
+       [](const Config& c) { return num(c.camera.sigma_ground_m); }},
+      {"camera.evidence_layer", Kind::kString, 0, 0, "an evidence layer of grid.layers", "Contradicting IPM: the combined masses.", nullptr,
+       [](const Config& c) { return "\"" + c.camera.evidence_layer + "\""; },
+       [](Config& c, const std::string& v) { c.camera.evidence_layer = v; }},
+      {"camera.conflict_layer", Kind::kString, 0, 0, "a layer of grid.layers or \"\"", "Contradicting IPM: the conflict K of the two planes.", nullptr,
+       [](const Config& c) { return "\"" + c.camera.conflict_layer + "\""; },
+       [](Config& c, const std::string& v) { c.camera.conflict_layer = v; }},
       {"global_map.resolution_m", Kind::kFloat, 0.05, 5, "m",
        "Cell size of the global processed-area map.",
        [](Config& c, const auto& v) { c.global_map.resolution_m = v[0]; },
@@ -490,6 +583,15 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
       break;
     }
   }
+  if (c.camera.enabled) {
+    std::string why;
+    ism::IpmConfig ic;
+    ism::BboxConfig bc;
+    ism::ContradictingConfig cc;
+    if (!camera_ipm_config(c, ic, why)) errors.push_back(why);
+    else if (c.camera.detections && !camera_bbox_config(c, bc, why)) errors.push_back(why);
+    else if (c.camera.contradicting && !camera_contradicting_config(c, cc, why)) errors.push_back(why);
+  }
   if (c.ultrasonic.enabled) {
     ism::UltrasonicConfig uc;
     std::string why;
@@ -595,6 +697,56 @@ void parse_range_sensors(const toml::node& node, ism::UltrasonicConfig& cfg,
       else m.mount.*(field->mount) = v * field->scale;
     }
     cfg.sensors[static_cast<std::size_t>(cfg.sensor_count++)] = m;
+  }
+}
+
+void parse_camera_classes(const toml::node& node, std::vector<CameraClassSettings>& out,
+                          std::vector<std::string>& errors) {
+  const toml::array* arr = node.as_array();
+  if (arr == nullptr || arr->empty() || arr->size() > static_cast<std::size_t>(ism::kMaxCameraClasses)) {
+    errors.push_back("camera.classes: must be 1 .. " + num(ism::kMaxCameraClasses) +
+                     " [[camera.classes]] tables");
+    return;
+  }
+  out.clear();
+  for (std::size_t k = 0; k < arr->size(); ++k) {
+    const std::string where = "camera.classes[" + num(static_cast<double>(k)) + "]";
+    const toml::table* t = (*arr)[k].as_table();
+    if (t == nullptr) {
+      errors.push_back(where + ": must be a table ([[camera.classes]])");
+      continue;
+    }
+    CameraClassSettings cls;
+    for (const auto& [key, value] : *t) {
+      const std::string name(key.str());
+      double v = 0;
+      if (name == "id") {
+        if (read_number(value, Kind::kInt, v) && v >= 1 && v <= 254) cls.id = static_cast<int>(v);
+        else errors.push_back(where + ".id = " + show_node(value) + ": allowed 1 .. 254");
+      } else if (name == "probability") {
+        if (read_number(value, Kind::kFloat, v) && v >= 0.51 && v <= 0.99) cls.probability = v;
+        else errors.push_back(where + ".probability = " + show_node(value) + ": allowed 0.51 .. 0.99");
+      } else if (name == "elevated") {
+        if (const auto b = value.value_exact<bool>()) cls.elevated = *b;
+        else errors.push_back(where + ".elevated = " + show_node(value) + ": expected true or false");
+      } else if (name == "layer" || name == "surface") {
+        const auto sv = value.value_exact<std::string>();
+        if (!sv) {
+          errors.push_back(where + "." + name + " = " + show_node(value) + ": expected a string");
+        } else if (name == "layer") {
+          cls.layer = *sv;
+        } else if (*sv == "crop" || *sv == "ground" || sv->empty()) {
+          cls.surface = *sv;
+        } else {
+          errors.push_back(where + ".surface = " + show_node(value) +
+                           ": allowed \"crop\", \"ground\" or \"\"");
+        }
+      } else {
+        errors.push_back(where + "." + name + ": unknown key (see docs/configuration.md)");
+      }
+    }
+    if (cls.id == 0) errors.push_back(where + ": needs an id");
+    out.push_back(cls);
   }
 }
 
@@ -746,6 +898,10 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
   if (const toml::node_view<const toml::node> layers = root.at_path("grid.layers")) {
     parse_layers(*layers.node(), c.grid, errors);
   }
+  known.insert("camera.classes");
+  if (const toml::node_view<const toml::node> classes = root.at_path("camera.classes")) {
+    parse_camera_classes(*classes.node(), c.camera.classes, errors);
+  }
   known.insert("ultrasonic.sensors");
   if (const toml::node_view<const toml::node> sensors = root.at_path("ultrasonic.sensors")) {
     parse_range_sensors(*sensors.node(), c.ultrasonic.ism, errors);
@@ -858,6 +1014,119 @@ bool ultrasonic_ism_config(const Config& c, ism::UltrasonicConfig& out, std::str
   return true;
 }
 
+namespace {
+int layer_named(const Config& c, const std::string& name) {
+  for (int i = 0; i < c.grid.layer_count; ++i) {
+    if (c.grid.layers[static_cast<std::size_t>(i)].name == name) return i;
+  }
+  return -1;
+}
+
+/// [[camera.classes]] as the ISMs' table; false and a message for an unknown layer.
+bool camera_classes(const Config& c, ism::CameraClassTable& out, std::string& error) {
+  out = ism::CameraClassTable{};
+  for (std::size_t k = 0; k < c.camera.classes.size(); ++k) {
+    const CameraClassSettings& s = c.camera.classes[k];
+    ism::CameraClass& e = out.entries[static_cast<std::size_t>(out.count++)];
+    e.class_id = static_cast<std::uint8_t>(s.id);
+    e.p_class = s.probability;
+    e.elevated = s.elevated;
+    e.layer = -1;
+    if (!s.layer.empty()) {
+      const int l = layer_named(c, s.layer);
+      if (l < 0) {
+        error = "camera.classes[" + num(static_cast<double>(k)) + "].layer = \"" + s.layer +
+                "\": not a layer of grid.layers";
+        return false;
+      }
+      e.layer = static_cast<std::int8_t>(l);
+    }
+  }
+  return true;
+}
+
+bool camera_plane(const Config& c, ism::PlaneMode& out, std::string& error) {
+  if (c.camera.plane == "static") out = ism::PlaneMode::kStatic;
+  else if (c.camera.plane == "dynamic") out = ism::PlaneMode::kDynamic;
+  else {
+    error = "camera.plane = \"" + c.camera.plane + "\": allowed \"static\" or \"dynamic\"";
+    return false;
+  }
+  return true;
+}
+}  // namespace
+
+bool camera_ipm_config(const Config& c, ism::IpmConfig& out, std::string& error) {
+  out = ism::IpmConfig{};
+  out.camera = c.camera.geometry;
+  if (c.camera.classes.empty()) {
+    error = "camera.enabled = true: needs at least one [[camera.classes]] table";
+    return false;
+  }
+  if (!camera_plane(c, out.plane, error) || !camera_classes(c, out.classes, error)) return false;
+  out.p_free = c.camera.free_probability;
+  out.cut_off = c.camera.cut_off;
+  out.max_range_m = c.camera.max_range_m;
+  out.lut_resolution_m = c.grid.resolution_m / 2;  // half a grid cell (camera_ipm.h)
+  std::string why;
+  if (!ism::IpmIsm::validate(out, why)) {
+    error = "camera: " + why;
+    return false;
+  }
+  return true;
+}
+
+bool camera_bbox_config(const Config& c, ism::BboxConfig& out, std::string& error) {
+  out = ism::BboxConfig{};
+  out.camera = c.camera.geometry;
+  if (!camera_plane(c, out.plane, error) || !camera_classes(c, out.classes, error)) return false;
+  out.noise = c.camera.noise;
+  out.use_distance = c.camera.use_distance;
+  out.min_confidence = c.camera.min_confidence;
+  std::string why;
+  if (!ism::BboxIsm::validate(out, why)) {
+    error = "camera.detections: " + why;
+    return false;
+  }
+  return true;
+}
+
+bool camera_contradicting_config(const Config& c, ism::ContradictingConfig& out,
+                                 std::string& error) {
+  out = ism::ContradictingConfig{};
+  out.camera = c.camera.geometry;
+  if (!camera_plane(c, out.plane, error)) return false;
+  out.crop_classes.count = out.ground_classes.count = 0;
+  for (const CameraClassSettings& s : c.camera.classes) {
+    ism::ClassList& list = s.surface == "crop" ? out.crop_classes : out.ground_classes;
+    if (s.surface.empty()) continue;
+    list.ids[static_cast<std::size_t>(list.count++)] = static_cast<std::uint8_t>(s.id);
+  }
+  out.crop_height_m = c.camera.crop_height_m;
+  out.sigma_crop_m = c.camera.sigma_crop_m;
+  out.sigma_ground_m = c.camera.sigma_ground_m;
+  out.max_range_m = c.camera.max_range_m;
+  out.lut_resolution_m = c.grid.resolution_m / 2;
+  out.evidence_layer = layer_named(c, c.camera.evidence_layer);
+  if (out.evidence_layer < 0) {
+    error = "camera.evidence_layer = \"" + c.camera.evidence_layer + "\": not a layer of grid.layers";
+    return false;
+  }
+  if (!c.camera.conflict_layer.empty()) {
+    out.conflict_layer = layer_named(c, c.camera.conflict_layer);
+    if (out.conflict_layer < 0) {
+      error = "camera.conflict_layer = \"" + c.camera.conflict_layer + "\": not a layer of grid.layers";
+      return false;
+    }
+  }
+  std::string why;
+  if (!ism::ContradictingIpmIsm::validate(out, why)) {
+    error = "camera.contradicting: " + why;
+    return false;
+  }
+  return true;
+}
+
 bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors) {
   std::ifstream in(path);
   if (!in) {
@@ -887,6 +1156,17 @@ std::string config_reference_markdown() {
     s += std::string("| `") + lf.key + "` | float | `" + num(defaults.*(lf.member)) + "` | " +
          num(lf.min) + " .. " + num(lf.max) + " | " + lf.doc + " |\n";
   }
+  s += "\nEach `[[camera.classes]]` table (1 .. " + num(ism::kMaxCameraClasses) +
+       ") names one class id of the label images and detections:\n\n"
+       "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n"
+       "| `id` | integer | (required) | 1 .. 254 | class id on the wire |\n"
+       "| `layer` | string | `\"\"` | a layer of grid.layers or \"\" | layer of the class (\"\": not "
+       "mapped) |\n"
+       "| `probability` | float | `0.7` | 0.51 .. 0.99 | ISM probability of a cell showing it |\n"
+       "| `elevated` | bool | `false` | true or false | stands up from the ground: IPM cut-off "
+       "behind it |\n"
+       "| `surface` | string | `\"\"` | \"crop\", \"ground\", \"\" | contradicting IPM: what the "
+       "class is |\n";
   s += "\nEach `[[ultrasonic.sensors]]` table (1 .. " + num(ism::kMaxRangeSensors) +
        "; the n-th table is sensor index n of the reading frames) takes:\n\n"
        "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n"

@@ -12,6 +12,9 @@
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "ism/camera_bbox.h"
+#include "ism/camera_contradicting.h"
+#include "ism/camera_ipm.h"
 #include "ism/ultrasonic_ipf.h"
 #include "j1939/name.h"
 #include "pose/ekf.h"
@@ -48,6 +51,37 @@ struct UltrasonicSettings {
   ism::UltrasonicConfig ism;  ///< sensors (from [[ultrasonic.sensors]]), particles, p_occ ...
 };
 
+/// One [[camera.classes]] table: a label / detection class and what the camera ISMs do with it.
+struct CameraClassSettings {
+  int id = 0;                 ///< class id in the label images and detections (1..254)
+  std::string layer;          ///< layer of the class, "" = not mapped (cut-off / surface only)
+  double probability = 0.7;   ///< ISM probability of a cell showing the class
+  bool elevated = false;      ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
+  std::string surface;        ///< contradicting IPM: "crop", "ground" or "" (neither)
+};
+
+/// The camera on the sensor bus (label images and detection lists, paper III.A.2).
+struct CameraSettings {
+  bool enabled = false;
+  int source = -1;  ///< source address of the image / detection frames, -1 = any
+  ism::CameraGeometry geometry;
+  std::string plane = "dynamic";  ///< "static" (cell->pixel table) or "dynamic" (per frame)
+  double max_range_m = 15.0;
+  double free_probability = 0.4;
+  bool cut_off = true;
+  std::vector<CameraClassSettings> classes;  ///< start-up only
+  bool detections = false;  ///< map detection lists as Gaussian blobs (Fig. 7)
+  ism::BboxNoise noise;
+  bool use_distance = true;
+  double min_confidence = 0.3;
+  bool contradicting = false;  ///< contradicting IPM (Eq. 8, Fig. 9)
+  double crop_height_m = 0.5;
+  double sigma_crop_m = 0.15;
+  double sigma_ground_m = 0.05;
+  std::string evidence_layer;
+  std::string conflict_layer;
+};
+
 struct Config {
   j1939::NameFields name;
   std::uint8_t preferred_address = 128;
@@ -73,6 +107,7 @@ struct Config {
   core::TimeUs storage_snapshot_interval_us = 300'000'000;
   LidarSettings lidar;
   UltrasonicSettings ultrasonic;
+  CameraSettings camera;
 };
 
 /// The longest motion one footprint sweep must cover: the pose stage sweeps every cycle, and a
@@ -100,6 +135,12 @@ bool planar_ism_config(const Config& config, ism::PlanarConfig& out, std::string
 
 /// The ultrasonic ISM's configuration (layer name resolved). As lidar_ism_config.
 bool ultrasonic_ism_config(const Config& config, ism::UltrasonicConfig& out, std::string& error);
+
+/// The camera ISMs' configurations (layers resolved); false and a message naming the key.
+bool camera_ipm_config(const Config& config, ism::IpmConfig& out, std::string& error);
+bool camera_bbox_config(const Config& config, ism::BboxConfig& out, std::string& error);
+bool camera_contradicting_config(const Config& config, ism::ContradictingConfig& out,
+                                 std::string& error);
 
 /// Markdown table of every key: name, type, default, allowed range, unit, meaning.
 std::string config_reference_markdown();

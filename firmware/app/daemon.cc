@@ -38,17 +38,21 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       footprint_(config.implement, processed_layer_),
       lidar_assembler_(config.lidar.geometry.beam_count),
       lidar_source_(config.lidar.source, config.pose.speed_timeout_us),
-      ultrasonic_source_(config.ultrasonic.source, config.pose.speed_timeout_us) {
+      ultrasonic_source_(config.ultrasonic.source, config.pose.speed_timeout_us),
+      camera_source_(config.camera.source, config.pose.speed_timeout_us) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
   // Configurations are validated at load, so the builders below cannot fail here.
   ism::DownwardConfig dc;
   ism::PlanarConfig pc;
   std::string unused;
-  auto add_patch = [this](int layer) {
+  auto patch_for = [this](int layer) {
     const auto l = static_cast<std::size_t>(layer);
     if (!lidar_patches_[l]) lidar_patches_[l] = std::make_unique<grid::IsmPatch>();
-    lidar_patch_set_[l] = lidar_patches_[l].get();
+    return lidar_patches_[l].get();
+  };
+  auto add_patch = [&](int layer) {
+    lidar_patch_set_[static_cast<std::size_t>(layer)] = patch_for(layer);
   };
   if (config.lidar.enabled && config.lidar.mounting == "downward" &&
       lidar_ism_config(config, dc, unused)) {
@@ -62,6 +66,29 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     add_patch(pc.layer);
   }
   if (lidar_ || planar_) pending_scan_ = std::make_unique<ism::LidarScan>();
+  ism::IpmConfig ic;
+  if (config.camera.enabled && camera_ipm_config(config, ic, unused)) {
+    ipm_ = std::make_unique<ism::IpmIsm>(ic);
+    image_ = std::make_unique<ism::LabelImage>();
+    for (int k = 0; k < ic.classes.count; ++k) {
+      const int layer = ic.classes.entries[static_cast<std::size_t>(k)].layer;
+      if (layer >= 0) ipm_patch_set_[static_cast<std::size_t>(layer)] = patch_for(layer);
+    }
+    ism::BboxConfig bc;
+    if (config.camera.detections && camera_bbox_config(config, bc, unused)) {
+      bbox_ = std::make_unique<ism::BboxIsm>(bc);
+      detections_ = std::make_unique<ism::DetectionList>();
+      bbox_patch_set_ = ipm_patch_set_;  // the same class table
+    }
+    ism::ContradictingConfig cc;
+    if (config.camera.contradicting && camera_contradicting_config(config, cc, unused)) {
+      contradicting_ = std::make_unique<ism::ContradictingIpmIsm>(cc);
+      contradicting_patch_set_[static_cast<std::size_t>(cc.evidence_layer)] = patch_for(cc.evidence_layer);
+      if (cc.conflict_layer >= 0) {
+        contradicting_patch_set_[static_cast<std::size_t>(cc.conflict_layer)] = patch_for(cc.conflict_layer);
+      }
+    }
+  }
   ism::UltrasonicConfig uc;
   if (config.ultrasonic.enabled && ultrasonic_ism_config(config, uc, unused)) {
     ultrasonic_ = std::make_unique<ism::UltrasonicIpfIsm>(uc);
@@ -277,6 +304,23 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
 void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
   if (!frame.extended) return;
   const j1939::Id id = j1939::decode_id(frame.id);
+  if ((id.pgn == proto::kPgnLabelImage || id.pgn == proto::kPgnDetections) && ipm_) {
+    if (!camera_source_.accept(id.source, now_us)) {
+      counters_.rx_foreign_source.inc();
+      return;
+    }
+    const core::TimeUs t = (frame.timestamp_us == 0 || frame.timestamp_us > now_us) ? now_us
+                                                                                    : frame.timestamp_us;
+    // A newer image (list) replaces one not yet mapped: the map stage takes one a cycle.
+    const bool label = id.pgn == proto::kPgnLabelImage;
+    PendingCamera& state = label ? image_state_ : list_state_;
+    const bool done = label ? label_assembler_.accept(frame, now_us, *image_)
+                            : (detections_ && detection_assembler_.accept(frame, now_us, *detections_));
+    if (!done) return;  // more frames to come, or malformed (the assembler counts)
+    if (state.pending) counters_.camera_dropped.inc();
+    state = {true, true, t, {}};
+    return;
+  }
   if (id.pgn == proto::kPgnUltrasonic && ultrasonic_) {
     if (!ultrasonic_source_.accept(id.source, now_us)) {
       counters_.rx_foreign_source.inc();
@@ -386,6 +430,12 @@ void Daemon::capture_sensor_poses(core::TimeUs t_us) {
     scan_pose_ = sensor_pose(scan_time_us_);
     scan_pose_needed_ = false;
   }
+  for (PendingCamera* c : {&image_state_, &list_state_}) {
+    if (c->pose_needed && c->t_us < t_us) {
+      c->pose = sensor_pose(c->t_us);
+      c->pose_needed = false;
+    }
+  }
   for (int k = 0; k < reading_count_; ++k) {
     PendingReading& p = readings_[static_cast<std::size_t>(k)];
     if (p.pose_needed && p.reading.stamp_us < t_us) {
@@ -458,6 +508,51 @@ void Daemon::map(core::TimeUs now_us) {
   mapping_active_ = pose_valid_ && sections_on(now_us) != 0;
   map_lidar();
   map_range_readings();
+  map_camera();
+}
+
+template <typename Insert>
+void Daemon::fuse_patches(const ism::PatchSet& set, bool distinct_cells, Insert&& insert) {
+  for (std::size_t l = 0; l < set.size(); ++l) {
+    if (set[l] != nullptr) set[l]->reset(static_cast<std::uint8_t>(l), distinct_cells);
+  }
+  insert(set);
+  for (grid::IsmPatch* patch : set) {
+    if (patch != nullptr) local_.fuse(*patch);
+  }
+}
+
+void Daemon::map_camera() {
+  if (image_state_.pending) {
+    image_state_.pending = false;
+    if (!image_state_.pose.valid) {
+      counters_.camera_dropped.inc();
+    } else {
+      const pose::PoseEstimate& pose = image_state_.pose;
+      // Each IPM cell is written once per layer; the contradicting IPM likewise.
+      fuse_patches(ipm_patch_set_, true, [&](const ism::PatchSet& set) {
+        ipm_->insert(*image_, pose, local_, set);
+      });
+      if (contradicting_) {
+        fuse_patches(contradicting_patch_set_, true, [&](const ism::PatchSet& set) {
+          contradicting_->insert(*image_, pose, local_, set);
+        });
+      }
+      counters_.camera_images_mapped.inc();
+    }
+  }
+  if (list_state_.pending) {
+    list_state_.pending = false;
+    if (!list_state_.pose.valid) {
+      counters_.camera_dropped.inc();
+    } else {
+      // Blobs of one list may overlap: most informative wins within the patch.
+      fuse_patches(bbox_patch_set_, false, [&](const ism::PatchSet& set) {
+        bbox_->insert(*detections_, list_state_.pose, local_, set);
+      });
+      counters_.camera_lists_mapped.inc();
+    }
+  }
 }
 
 void Daemon::map_range_readings() {

@@ -20,6 +20,9 @@
 #include "ism/implement_footprint.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "ism/camera_bbox.h"
+#include "ism/camera_contradicting.h"
+#include "ism/camera_ipm.h"
 #include "ism/ultrasonic_ipf.h"
 #include "proto/camera_frames.h"
 #include "j1939/address_claimer.h"
@@ -65,6 +68,9 @@ struct DaemonCounters {
   core::Counter lidar_scans_dropped;  ///< scans replaced before mapping or taken without a pose
   core::Counter range_readings_mapped;   ///< ultrasonic / IR readings fused into the grid
   core::Counter range_readings_dropped;  ///< over the per-cycle limit or without a pose
+  core::Counter camera_images_mapped;    ///< label images through the IPM (and contradicting IPM)
+  core::Counter camera_lists_mapped;     ///< detection lists through the blob ISM
+  core::Counter camera_dropped;          ///< images / lists replaced before mapping or without a pose
 };
 
 class Daemon {
@@ -112,6 +118,10 @@ class Daemon {
   const ism::DownwardLidarIsm* lidar() const { return lidar_.get(); }
   /// The planar LiDAR ISM, null unless lidar.enabled with mounting "planar".
   const ism::PlanarLidarIsm* planar_lidar() const { return planar_.get(); }
+  /// The camera ISMs, null unless camera.enabled (detections / contradicting as configured).
+  const ism::IpmIsm* camera_ipm() const { return ipm_.get(); }
+  const ism::BboxIsm* camera_bbox() const { return bbox_.get(); }
+  const ism::ContradictingIpmIsm* camera_contradicting() const { return contradicting_.get(); }
   /// The ultrasonic ISM, null unless ultrasonic.enabled.
   const ism::UltrasonicIpfIsm* ultrasonic() const { return ultrasonic_.get(); }
   const bus::CanPort* sensor() const { return sensor_; }
@@ -165,6 +175,10 @@ class Daemon {
   /// `t_us` is the end of the stage).
   void capture_sensor_poses(core::TimeUs t_us);
   void map_range_readings();
+  void map_camera();
+  /// Resets the patches of `set`, inserts with `insert(set)`, fuses them.
+  template <typename Insert>
+  void fuse_patches(const ism::PatchSet& set, bool distinct_cells, Insert&& insert);
   void map(core::TimeUs now_us);
   void publish(core::TimeUs now_us);
   void send(const bus::CanFrame& frame);
@@ -222,6 +236,28 @@ class Daemon {
   std::unique_ptr<grid::IsmPatch> ultrasonic_patch_;
   std::array<PendingReading, kMaxRangeReadingsPerCycle> readings_{};
   int reading_count_ = 0;
+  // Camera (camera.enabled): the latest label image and detection list, each mapped once with
+  // the pose at its receive time. Patches are shared per layer with the LiDAR (lidar_patches_):
+  // the ISMs run one after the other in the map stage.
+  struct PendingCamera {
+    bool pending = false;
+    bool pose_needed = false;
+    core::TimeUs t_us = 0;
+    pose::PoseEstimate pose;
+  };
+  std::unique_ptr<ism::IpmIsm> ipm_;
+  std::unique_ptr<ism::BboxIsm> bbox_;
+  std::unique_ptr<ism::ContradictingIpmIsm> contradicting_;
+  proto::LabelImageAssembler label_assembler_;
+  proto::DetectionAssembler detection_assembler_;
+  SourceLatch camera_source_;
+  std::unique_ptr<ism::LabelImage> image_;
+  std::unique_ptr<ism::DetectionList> detections_;
+  PendingCamera image_state_;
+  PendingCamera list_state_;
+  ism::PatchSet ipm_patch_set_{};
+  ism::PatchSet bbox_patch_set_{};
+  ism::PatchSet contradicting_patch_set_{};
   std::array<std::unique_ptr<grid::IsmPatch>, grid::kMaxLayers> lidar_patches_{};
   ism::PatchSet lidar_patch_set_{};
   std::array<Input, kMaxRxFramesPerCycle> inputs_{};

@@ -587,5 +587,115 @@ sigma_range_relative = 0.01
             grid::CellState::kFree);
 }
 
+/// A label image of flat ground (class 1) with a person (class 4: a cylinder of radius 0.25 m,
+/// 1.8 m high) standing at `person` in base_link, rendered with the daemon's camera model.
+ism::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vector2d& person) {
+  ism::LabelImage img;
+  img.width = camera.geometry().intrinsics.width;
+  img.height = camera.geometry().intrinsics.height;
+  const Eigen::Vector3d o = camera.position_base();
+  for (std::uint16_t v = 0; v < img.height; ++v) {
+    img.row_received[v] = true;
+    for (std::uint16_t u = 0; u < img.width; ++u) {
+      const Eigen::Vector3d d = camera.ray_base(Eigen::Vector2d(u, v));
+      std::uint8_t label = ism::kLabelBackground;
+      // Ray against the cylinder's side (x - px)^2 + (y - py)^2 = r^2, 0 <= z <= 1.8.
+      const double ox = o.x() - person.x(), oy = o.y() - person.y();
+      const double a = d.x() * d.x() + d.y() * d.y(), b = 2 * (ox * d.x() + oy * d.y());
+      const double c = ox * ox + oy * oy - 0.25 * 0.25, disc = b * b - 4 * a * c;
+      const double t_cyl = disc >= 0 ? (-b - std::sqrt(disc)) / (2 * a) : -1.0;
+      const double t_ground = d.z() < 0 ? -o.z() / d.z() : -1.0;
+      if (t_cyl > 0 && o.z() + t_cyl * d.z() >= 0 && o.z() + t_cyl * d.z() <= 1.8 &&
+          (t_ground < 0 || t_cyl < t_ground)) {
+        label = 4;
+      } else if (t_ground > 0 && t_ground * std::hypot(d.x(), d.y()) < 30.0) {
+        label = 1;
+      }
+      img.labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + u] = label;
+    }
+  }
+  return img;
+}
+
+TEST(DaemonCamera, APersonIsOneBlobAtItsFootAndNothingIsStretchedBehindIt) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "ground"
+[[grid.layers]]
+name = "human"
+[camera]
+enabled = true
+[[camera.classes]]
+id = 1
+layer = "ground"
+[[camera.classes]]
+id = 4
+layer = "human"
+elevated = true
+)",
+                           "camera.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<256, 256> isobus, sensor;
+  Daemon d(c, isobus, &sensor, clock);
+  ASSERT_NE(d.camera_ipm(), nullptr);
+  testing::Tractor tractor;
+  tractor.speed_mps = 0.0;  // standing, facing north (base_link x = north)
+  const ism::CameraModel camera(c.camera.geometry);
+  const Eigen::Vector2d person_base(10.0, 0.0);  // 10 m ahead
+  const ism::LabelImage img = render_person(camera, person_base);
+  d.start(clock.now_us());
+  std::uint8_t seq = 0;
+  for (int k = 0; k < 100; ++k) {
+    clock.advance_us(10'000);
+    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
+    if (k > 20 && k % 20 == 0) {  // 5 Hz
+      proto::LabelImageEncoder enc(img, seq++, 0x31);
+      bus::CanFrame f;
+      while (enc.next(f)) testing::Tractor::inject(sensor, f, clock.now_us());
+    }
+    d.cycle(clock.now_us());
+    isobus.clear_sent();
+  }
+  ASSERT_GE(d.counters().camera_images_mapped.value(), 3u);
+  const grid::SemanticGrid& g = d.local_grid();
+  const int human = g.layer_index("human");
+  // The person (north of the machine: odom y = base_link x) is occupied at its foot, as one
+  // compact blob; behind it (farther north) every layer stays unknown.
+  double sx = 0, sy = 0;
+  int n = 0;
+  double max_extent = 0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      if (g.state(human, i, j) != grid::CellState::kOccupied) continue;
+      const double x = (static_cast<double>(i) + 0.5) * 0.1, y = (static_cast<double>(j) + 0.5) * 0.1;
+      sx += x;
+      sy += y;
+      ++n;
+      max_extent = std::max(max_extent, std::hypot(x - (-person_base.y()), y - person_base.x()));
+    }
+  }
+  ASSERT_GT(n, 0);
+  EXPECT_LE(std::hypot(sx / n - (-person_base.y()), sy / n - person_base.x()), 0.5);
+  EXPECT_LE(max_extent, 1.0);  // compact: no cell of the blob farther than 1 m from the person
+  auto state = [&](int layer, double x, double y) {
+    return g.state(layer, static_cast<std::int64_t>(std::floor(x / 0.1)),
+                   static_cast<std::int64_t>(std::floor(y / 0.1)));
+  };
+  for (const double behind : {11.0, 13.0, 16.0}) {
+    EXPECT_EQ(state(human, 0.05, behind), grid::CellState::kUnknown) << behind;
+    EXPECT_EQ(state(g.layer_index("ground"), 0.05, behind), grid::CellState::kUnknown) << behind;
+  }
+  EXPECT_EQ(state(g.layer_index("ground"), 0.05, 7.0), grid::CellState::kOccupied);  // in front
+  EXPECT_EQ(state(human, 0.05, 7.0), grid::CellState::kFree);
+}
+
 }  // namespace
 }  // namespace fg::app
