@@ -15,6 +15,8 @@
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"
+#include "proto/camera_frames.h"
+#include "proto/lidar_frames.h"
 #include "j1939/id.h"
 
 namespace fg::app {
@@ -68,6 +70,163 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   EXPECT_GT(daemon.counters().rx_malformed.value(), 800u);
   EXPECT_GT(daemon.claimer().counters().requests_answered.value(), 10u);
   EXPECT_GT(daemon.estimator().counters().gnss_updates.value(), 500u);
+}
+
+TEST(AllocationCount, EverySensorLoadedSteadyStateAllocatesNothing) {
+  // The sensor bus at full load: a downward LiDAR at 25 Hz, label images at 5 Hz (IPM and the
+  // contradicting IPM), detection lists at 10 Hz, two ultrasonic sensors at 10 Hz.
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "ground"
+[[grid.layers]]
+name = "crop"
+[[grid.layers]]
+name = "human"
+[[grid.layers]]
+name = "canopy"
+kind = "evidence"
+[[grid.layers]]
+name = "conflict"
+[lidar]
+enabled = true
+beam_count = 541
+start_angle_deg = -45
+increment_deg = 0.16666667
+mount_x_m = 1.5
+mount_z_m = 2.0
+mount_pitch_deg = 30
+sigma_pitch_deg = 1.0
+ground_layer = "ground"
+crop_layer = "crop"
+[camera]
+enabled = true
+detections = true
+contradicting = true
+evidence_layer = "canopy"
+conflict_layer = "conflict"
+[[camera.classes]]
+id = 1
+layer = "ground"
+surface = "ground"
+[[camera.classes]]
+id = 2
+layer = "crop"
+surface = "crop"
+[[camera.classes]]
+id = 4
+layer = "human"
+elevated = true
+[ultrasonic]
+enabled = true
+layer = "human"
+[[ultrasonic.sensors]]
+mount_yaw_deg = 90
+[[ultrasonic.sensors]]
+mount_yaw_deg = -90
+)",
+                           "all.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
+  core::FakeClock clock{5'000'000};
+  bus::BasicFakeCanPort<256, 256> isobus;
+  bus::BasicFakeCanPort<256, 256> sensor;
+  Daemon daemon(c, isobus, &sensor, clock);
+  testing::Tractor tractor;
+  testing::Navigation nav;
+  daemon.start(clock.now_us());
+
+  // Prepared frames: a scan of crop at 4-6 m, a label image of crop with a bare track and a
+  // person, a list of two detections.
+  std::vector<bus::CanFrame> scan;
+  for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
+    proto::LidarFrame f;
+    f.first_beam = static_cast<std::uint16_t>(first);
+    f.count = static_cast<std::uint8_t>(std::min(proto::kLidarBeamsPerFrame, 541u - first));
+    for (unsigned b = 0; b < f.count; ++b) {
+      f.range_mm[b] = static_cast<std::uint16_t>(4000 + (first + b) * 3);
+      f.class_id[b] = static_cast<std::uint8_t>(1 + (b % 2));
+    }
+    f.last = first + f.count >= 541;
+    scan.push_back(proto::encode_lidar_frame(f, 0x30));
+  }
+  ism::LabelImage img;
+  img.width = ism::kMaxLabelWidth;
+  img.height = ism::kMaxLabelHeight;
+  for (std::uint16_t v = 0; v < img.height; ++v) {
+    img.row_received[v] = true;
+    for (std::uint16_t u = 0; u < img.width; ++u) {
+      const std::uint8_t label = v < 40 ? 0 : (u >= 70 && u < 80 ? 1 : (u >= 100 && u < 104 ? 4 : 2));
+      img.labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + u] = label;
+    }
+  }
+  ism::DetectionList list;
+  list.count = 2;
+  list.detections[0] = {4, 0.9, 90, 50, 100, 90, true, 9.0};
+  list.detections[1] = {4, 0.8, 20, 60, 26, 80, false, 0.0};
+  std::vector<bus::CanFrame> image_frames, list_frames;
+  proto::LabelImageEncoder enc(img, 0, 0x31);
+  for (bus::CanFrame f; enc.next(f);) image_frames.push_back(f);
+  std::array<bus::CanFrame, 7> lf{};
+  const std::size_t nl = proto::encode_detection_list(list, 0, 0x31, lf);
+  list_frames.assign(lf.begin(), lf.begin() + static_cast<std::ptrdiff_t>(nl));
+
+  std::uint8_t seq = 0;
+  auto run = [&](int cycles) {
+    for (int k = 0; k < cycles; ++k) {
+      clock.advance_us(10'000);
+      tractor.heading_rad = 0.3 * std::sin(k * 0.01);
+      if (k % 10 == 0) {
+        nav.tick(isobus, tractor, clock.now_us());
+        tractor.tick(isobus, 100'000, clock.now_us());
+        for (std::uint8_t s = 0; s < 2; ++s) {
+          proto::UltrasonicFrame u;
+          u.sensor = s;
+          u.sequence = seq;
+          u.status = proto::UltrasonicStatus::kEcho;
+          u.range_mm = static_cast<std::uint16_t>(1500 + 100 * (k % 7));
+          sensor.inject(proto::encode_ultrasonic_frame(u, 0x32));
+        }
+        ++seq;
+      }
+      if (k % 4 == 0) {
+        for (bus::CanFrame f : scan) {
+          f.data[1] = seq;  // a new scan sequence
+          sensor.inject(f);
+        }
+      }
+      if (k % 20 == 0) {
+        for (bus::CanFrame f : image_frames) {
+          f.data[1] = seq;
+          sensor.inject(f);
+        }
+      }
+      if (k % 10 == 5) {
+        for (bus::CanFrame f : list_frames) {
+          f.data[1] = seq;
+          sensor.inject(f);
+        }
+      }
+      daemon.cycle(clock.now_us());
+      isobus.clear_sent();
+    }
+  };
+  run(500);  // warm up
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
+  run(2'000);  // 20 s
+  fg::testing::allocations_arm(false);
+  EXPECT_EQ(fg::testing::allocations(), 0);
+  EXPECT_GT(daemon.counters().lidar_scans_mapped.value(), 400u);
+  EXPECT_GT(daemon.counters().camera_images_mapped.value(), 80u);
+  EXPECT_GT(daemon.counters().camera_lists_mapped.value(), 180u);
+  EXPECT_GT(daemon.counters().range_readings_mapped.value(), 400u);
+  EXPECT_EQ(daemon.counters().sensor_rx_malformed.value(), 0u);
 }
 
 /// Lets the tractor "inject" onto a real bus by sending from a peer port.
