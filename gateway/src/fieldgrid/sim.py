@@ -53,12 +53,14 @@ import can
 from fieldgrid import j1939
 from fieldgrid import nmea2000 as n2k
 from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.camera_sim import add_camera_arguments, running_camera
 from fieldgrid.geodesy import Geodetic, LocalEnu
 from fieldgrid.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
 from fieldgrid.lidar_sim import add_lidar_arguments, running_lidar
 from fieldgrid.messages import MessageCodec
 from fieldgrid.scenarios import SCENARIOS, Scenario, get_scenario
 from fieldgrid.truth import Truth
+from fieldgrid.ultrasonic_sim import add_ultrasonic_arguments, running_ultrasonic
 
 TICK_S = 0.1
 """Scenario time of one tick (the 100 ms period of WBSD, heading and process data)."""
@@ -745,6 +747,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_sim_arguments(parser)
     add_bus_arguments(parser)
     add_lidar_arguments(parser)
+    add_camera_arguments(parser)
+    add_ultrasonic_arguments(parser)
     parser.set_defaults(func=_main)
 
 
@@ -850,7 +854,11 @@ def _main(args: argparse.Namespace) -> int:
             navigation=navigation_from_args(args),
         )
         try:
-            with running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr):
+            with (
+                running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
+                running_camera(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
+                running_ultrasonic(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
+            ):
                 truth = sim.run_scenario(
                     scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out
                 )
