@@ -426,7 +426,7 @@ const std::vector<Field>& schema() {
       {"camera.plane", Kind::kString, 0, 0, "\"static\" or \"dynamic\"", "Flat plane fixed in base_link (start-up cell->pixel table) or levelled per frame by the pose's roll and pitch.", nullptr,
        [](const Config& c) { return "\"" + c.camera.plane + "\""; },
        [](Config& c, const std::string& v) { c.camera.plane = v; }},
-      {"camera.max_range_m", Kind::kFloat, 1, 100, "m", "Mapped footprint: horizontal distance from the camera's nadir.",
+      {"camera.max_range_m", Kind::kFloat, 1, 100, "m", "Mapped footprint (IPM and detections): horizontal distance from the camera's nadir.",
        [](Config& c, const auto& v) { c.camera.max_range_m = v[0]; },
        [](const Config& c) { return num(c.camera.max_range_m); }},
       {"camera.free_probability", Kind::kFloat, 0.01, 0.49, "", "IPM: visible cells without the class.",
@@ -435,6 +435,11 @@ const std::vector<Field>& schema() {
       {"camera.cut_off", Kind::kBool, 0, 1, "", "IPM: cells behind an elevated class along an image column stay unknown (Fig. 6).",
        [](Config& c, const auto& v) { c.camera.cut_off = v[0] != 0.0; },
        [](const Config& c) { return std::string(c.camera.cut_off ? "true" : "false"); }},
+      {"camera.cut_off_spread_px", Kind::kInt, 0, 16, "px",
+       "IPM cut-off: a column's foot is the nearest foot within this many columns (perspective "
+       "leans an upright object's edges).",
+       [](Config& c, const auto& v) { c.camera.cut_off_spread_px = to<int>(v[0]); },
+       [](const Config& c) { return num(c.camera.cut_off_spread_px); }},
       {"camera.detections", Kind::kBool, 0, 1, "", "Map detection lists as Gaussian blobs (Fig. 7) into their classes' layers.",
        [](Config& c, const auto& v) { c.camera.detections = v[0] != 0.0; },
        [](const Config& c) { return std::string(c.camera.detections ? "true" : "false"); }},
@@ -1066,6 +1071,7 @@ bool camera_ipm_config(const Config& c, ism::IpmConfig& out, std::string& error)
   if (!camera_plane(c, out.plane, error) || !camera_classes(c, out.classes, error)) return false;
   out.p_free = c.camera.free_probability;
   out.cut_off = c.camera.cut_off;
+  out.cut_off_spread_px = c.camera.cut_off_spread_px;
   out.max_range_m = c.camera.max_range_m;
   out.lut_resolution_m = c.grid.resolution_m / 2;  // half a grid cell (camera_ipm.h)
   std::string why;
@@ -1083,6 +1089,7 @@ bool camera_bbox_config(const Config& c, ism::BboxConfig& out, std::string& erro
   out.noise = c.camera.noise;
   out.use_distance = c.camera.use_distance;
   out.min_confidence = c.camera.min_confidence;
+  out.max_range_m = c.camera.max_range_m;  // the same mapped footprint as the IPM
   std::string why;
   if (!ism::BboxIsm::validate(out, why)) {
     error = "camera.detections: " + why;

@@ -69,6 +69,7 @@ struct CameraSettings {
   double max_range_m = 15.0;
   double free_probability = 0.4;
   bool cut_off = true;
+  int cut_off_spread_px = 2;
   std::vector<CameraClassSettings> classes;  ///< start-up only
   bool detections = false;  ///< map detection lists as Gaussian blobs (Fig. 7)
   ism::BboxNoise noise;

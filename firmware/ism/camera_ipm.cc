@@ -31,6 +31,10 @@ bool IpmIsm::validate(const IpmConfig& c, std::string& error) {
     error = "ipm.p_free must be in (0, 0.5)";
     return false;
   }
+  if (c.cut_off_spread_px < 0 || c.cut_off_spread_px > 16) {
+    error = "ipm.cut_off_spread_px must be in 0 .. 16";
+    return false;
+  }
   if (c.classes.count < 1 || c.classes.count > kMaxCameraClasses) {
     error = "ipm.classes: between 1 and " + std::to_string(kMaxCameraClasses) + " classes";
     return false;
@@ -180,11 +184,19 @@ std::uint32_t IpmIsm::insert(const LabelImage& image, const pose::PoseEstimate& 
   // Fig. 6: the foot row of each column, scanning rows from the bottom (near) upwards.
   foot_.fill(-1);
   if (config_.cut_off && any_elevated_) {
+    column_foot_.fill(-1);
     for (int v = k.height - 1; v >= 0; --v) {
       if (!image.row_received[static_cast<std::size_t>(v)]) continue;
       const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * kMaxLabelWidth];
       for (std::size_t u = 0; u < k.width; ++u) {
-        if (foot_[u] < 0 && elevated_[row[u]]) foot_[u] = static_cast<std::int16_t>(v);
+        if (column_foot_[u] < 0 && elevated_[row[u]]) column_foot_[u] = static_cast<std::int16_t>(v);
+      }
+    }
+    const int n = config_.cut_off_spread_px;
+    for (int u = 0; u < k.width; ++u) {  // the nearest (largest v) foot within +-n columns
+      for (int w = std::max(0, u - n); w <= std::min(k.width - 1, u + n); ++w) {
+        const auto cf = column_foot_[static_cast<std::size_t>(w)];
+        if (cf > foot_[static_cast<std::size_t>(u)]) foot_[static_cast<std::size_t>(u)] = cf;
       }
     }
   }

@@ -62,6 +62,11 @@ struct IpmConfig {
   CameraClassTable classes;
   double p_free = 0.4;            ///< visible cells without the class, in (0, 0.5)
   bool cut_off = true;            ///< Fig. 6 behind elevated classes
+  /// Perspective leans an upright object's silhouette edges (a down-pitched camera's verticals
+  /// converge below the image), so an edge column can hold only upper-body pixels, whose
+  /// ground projection lies behind the object: each column's foot is the nearest foot within
+  /// this many columns. Costs (2n + 1) x width per image; 0 = per column only.
+  int cut_off_spread_px = 2;
   double max_range_m = 15.0;      ///< footprint cap: horizontal distance from the camera's nadir
   double min_depth_m = 0.5;       ///< nothing nearer along the optical axis (> 0)
   double lut_resolution_m = 0.05; ///< kStatic table cell; <= the grid's cell (half is a good choice)
@@ -132,6 +137,7 @@ class IpmIsm {
   std::array<bool, 256> elevated_{};
   bool any_elevated_ = false;
   std::array<std::int16_t, kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
+  std::array<std::int16_t, kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
   Counters counters_;
 };
 

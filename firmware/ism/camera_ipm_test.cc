@@ -66,10 +66,12 @@ int count_in(const Cells& c, double res, double x0, double y0, double xa, double
   return n;
 }
 
-/// A 0.6 m wide, 1.8 m tall person standing 8 m ahead of base_link on grass.
-std::unique_ptr<LabelImage> person_image(const CameraModel& cam, const pose::Pose3& pose) {
-  const Eigen::Vector3d lo = pose.position + Eigen::Vector3d(8.0, -0.3, 0.0);
-  const Eigen::Vector3d hi = pose.position + Eigen::Vector3d(8.4, 0.3, 1.8);
+/// A 0.6 m wide, 1.8 m tall person standing 8 m ahead of base_link (and `left` m to the left)
+/// on grass.
+std::unique_ptr<LabelImage> person_image(const CameraModel& cam, const pose::Pose3& pose,
+                                         double left = 0.0) {
+  const Eigen::Vector3d lo = pose.position + Eigen::Vector3d(8.0, left - 0.3, 0.0);
+  const Eigen::Vector3d hi = pose.position + Eigen::Vector3d(8.4, left + 0.3, 1.8);
   return testing::render(cam, pose, [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
     double t0 = 0.0, t1 = 1e9;  // slab test
     for (int a = 0; a < 3; ++a) {
@@ -156,6 +158,32 @@ TEST(CameraIpm, CutOffBehindAnElevatedObject) {
       for_cells_in(person, 0.1, 25.6, 25.6, 9.0, 13.5, -0.15, 0.15, [&](int q) { EXPECT_EQ(q, q_person); });
     }
   }
+}
+
+TEST(CameraIpm, LeaningSilhouetteEdgesAreCutOffToo) {
+  // Off the optical axis the person's vertical edges lean in the image (the verticals of a
+  // down-pitched camera converge below it): edge columns hold only upper-body pixels, whose
+  // ground projection lies metres behind the person. Taking the foot from the neighbouring
+  // columns cuts them off.
+  const int q_person = grid::to_prob_u8(0.8);
+  int stray[2] = {0, 0};
+  for (int spread : {0, 2}) {
+    IpmConfig c = ipm_config();
+    c.cut_off_spread_px = spread;
+    Rig rig(c);
+    const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
+    rig.grid.recenter(25.6, 25.6);
+    auto img = person_image(rig.ism.camera(), p.pose, -3.0);  // 3 m to the right
+    rig.insert(*img, p);
+    for_cells_in(rig.cells(1), 0.1, 25.6, 25.6, 9.0, 14.0, -6.0, 0.0,
+                 [&](int q) { stray[spread / 2] += q == q_person; });
+    int foot = 0;
+    for_cells_in(rig.cells(1), 0.1, 25.6, 25.6, 7.8, 8.6, -3.3, -2.7,
+                 [&](int q) { foot += q == q_person; });
+    EXPECT_GT(foot, 3) << spread;
+  }
+  EXPECT_GT(stray[0], 0);   // per column: person cells behind the person
+  EXPECT_EQ(stray[1], 0);   // with the spread: none
 }
 
 TEST(CameraIpm, MissingRowsAreNotWritten) {
