@@ -155,11 +155,11 @@ void print_downward_agreement(ism::ErrorModel model, const char* name) {
   }
   const ism::DownwardLidarIsm::Counters& c = f.ism().counters();
   std::printf("downward %s: beam point max |fieldgrid - baseline| = %.1e m, xy covariance %.1e "
-              "(relative); %u entries per layer and scan (%.0f cells/beam: %u of %u splats shrunk "
-              "to the cap, %u stopped by it)\n",
-              name, point, cov, f.patch(kLidarCropLayer).size(),
-              static_cast<double>(f.patch(kLidarCropLayer).size()) / kLidarBeams,
-              c.splats_shrunk.value(), c.beams_used.value(), c.splats_capped.value());
+              "(relative); %.0f splat cells/beam (%u of %u splats shrunk to the cap, %u stopped "
+              "by it), merged into %u entries per layer and scan\n",
+              name, point, cov, static_cast<double>(c.splat_cells.value()) / c.beams_used.value(),
+              c.splats_shrunk.value(), c.beams_used.value(), c.splats_capped.value(),
+              f.patch(kLidarCropLayer).size());
   for (int layer : {kLidarGroundLayer, kLidarCropLayer}) {
     const Difference d = compare(f.grid(), layer, n.ism().grid(layer), kAgreementScans);
     std::printf("  %s layer after %u scans: %lld cells, max |log-odds fieldgrid - baseline| = %.5f "

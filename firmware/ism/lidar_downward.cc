@@ -212,6 +212,12 @@ DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
     for (int m = 0; m < layer_count_; ++m) seen = seen || layers_[static_cast<std::size_t>(m)] == e.layer;
     if (!seen) layers_[static_cast<std::size_t>(layer_count_++)] = e.layer;
   }
+  detail::splat_exp_table();  // built here, not in the first scan
+  const std::size_t slots = std::size_t{kMergeSide} * kMergeSide;
+  merge_keys_.resize(slots);
+  for (std::uint32_t k = 0; k < slots; ++k) merge_keys_[k] = empty_key(k);
+  merge_p_.resize(slots * 2 * static_cast<std::size_t>(layer_count_));
+  merge_touched_.resize(slots);
 }
 
 PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
@@ -256,6 +262,85 @@ std::uint8_t DownwardLidarIsm::classify(const LidarBeam& beam, const Eigen::Vect
   return h.obstacle_class;
 }
 
+namespace {
+
+// Fuse order keys: SemanticGrid::fuse keeps, per cell, the most informative entry, ties the
+// larger value. key = informativeness << 1 | (value above "unknown") orders the values of this
+// ISM the same way as unsigned integers, and is the whole value: its log-odds entries are
+// q = 128 +- informativeness, its masses have m(O) = 0 or m(F) = 0. 0 = no entry.
+// Both keys grow with the own class's p: its own value p >= 0.5 (q >= 128) and the complement
+// 1 - p <= 0.5 (q <= 128) both become more informative. Hence the best of a cell's values is
+// the better of the keys of its largest own p and its largest p behind a complement.
+std::uint32_t own_key(bool evidence, double p) {
+  if (evidence) {
+    const grid::Mass m = grid::to_mass(2.0 * p - 1.0, 1.0 - 2.0 * p);
+    return static_cast<std::uint32_t>(m.o) << 1 | (m.o != 0);
+  }
+  grid::ProbU8 q, q_complement;
+  prob_u8_pair(p, q, q_complement);
+  const int d = q - grid::kProbUnknown;
+  return static_cast<std::uint32_t>(2 * d + (d > 0));
+}
+std::uint32_t complement_key(bool evidence, double p) {
+  if (evidence) {
+    const double c = 1.0 - p;
+    return static_cast<std::uint32_t>(grid::to_mass(2.0 * c - 1.0, 1.0 - 2.0 * c).f) << 1;
+  }
+  grid::ProbU8 q, q_complement;
+  prob_u8_pair(p, q, q_complement);
+  return static_cast<std::uint32_t>(2 * (grid::kProbUnknown - q_complement));
+}
+
+}  // namespace
+
+inline void DownwardLidarIsm::merge(const Targets& t, std::int64_t i, std::int64_t j,
+                                    const Select& select, double p, Tally& tally) {
+  const std::uint32_t s = (static_cast<std::uint32_t>(j) & (kMergeSide - 1)) << kMergeBits |
+                          (static_cast<std::uint32_t>(i) & (kMergeSide - 1));
+  const std::uint64_t key = cell_key(i, j);
+  const std::uint64_t held = merge_keys_[s];
+  const bool fresh = held != key;
+  const bool empty = held == empty_key(s);
+  if (fresh & !empty) emit(t, s);  // a slot collision: the older cell is written out early
+  merge_touched_[tally.used] = s;  // branch-free: kept only for an empty slot
+  tally.used += fresh & empty;
+  tally.claimed += fresh;
+  merge_keys_[s] = key;
+  double* v = &merge_p_[static_cast<std::size_t>(s) * 2 * static_cast<std::size_t>(t.count)];
+  for (int k = 0; k < 2 * t.count; ++k) {  // branch-free: a fresh cell starts from 0 (none)
+    const double x = fresh ? 0.0 : v[k];
+    const double y = select.update[static_cast<std::size_t>(k)] ? p : 0.0;
+    v[k] = x > y ? x : y;
+  }
+}
+
+void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
+  const std::uint64_t cell = merge_keys_[s];
+  const auto i = static_cast<std::int32_t>(static_cast<std::uint32_t>(cell));
+  const auto j = static_cast<std::int32_t>(static_cast<std::uint32_t>(cell >> 32));
+  const double* v = &merge_p_[static_cast<std::size_t>(s) * 2 * static_cast<std::size_t>(t.count)];
+  for (int m = 0; m < t.count; ++m) {
+    const bool evidence = t.evidence[static_cast<std::size_t>(m)];
+    const double own = v[2 * m], other = v[2 * m + 1];  // 0 = none (p > 0.5 otherwise)
+    const std::uint32_t a = own > 0.0 ? own_key(evidence, own) : 0;
+    const std::uint32_t b = other > 0.0 ? complement_key(evidence, other) : 0;
+    const std::uint32_t key = a > b ? a : b;
+    if (key == 0) continue;
+    const auto inf = static_cast<std::uint16_t>(key >> 1);
+    const bool above = (key & 1) != 0;
+    grid::IsmPatch* patch = t.patch[static_cast<std::size_t>(m)];
+    const bool ok = evidence ? patch->add(i, j, above ? grid::Mass{inf, 0} : grid::Mass{0, inf})
+                             : patch->add(i, j, static_cast<grid::ProbU8>(
+                                                    above ? grid::kProbUnknown + inf
+                                                          : grid::kProbUnknown - inf));
+    if (ok) {
+      ++written_;
+    } else {
+      ++full_;
+    }
+  }
+}
+
 std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
@@ -265,28 +350,23 @@ std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEs
   counters_.scans.inc();
   const LidarGeometry& g = config_.geometry;
   const std::uint32_t n = scan.beam_count < kMaxLidarBeams ? scan.beam_count : kMaxLidarBeams;
-  std::uint32_t written = 0;
-  std::uint32_t outside = 0, full = 0;
-
-  auto write = [&](int layer, std::int64_t i, std::int64_t j, double p) {
+  Targets t;
+  std::array<int, grid::kMaxLayers> target_of_layer;
+  target_of_layer.fill(-1);
+  for (int m = 0; m < layer_count_; ++m) {
+    const int layer = layers_[static_cast<std::size_t>(m)];
     grid::IsmPatch* patch = patches[static_cast<std::size_t>(layer)];
-    if (patch == nullptr) return;
-    bool ok;
-    if (grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kLogOdds) {
-      const grid::ProbU8 q = grid::to_prob_u8(p);
-      if (q == grid::kProbUnknown) return;
-      ok = patch->add(i, j, q);
-    } else {
-      const grid::Mass m = grid::to_mass(2.0 * p - 1.0, 1.0 - 2.0 * p);
-      if (m.o == 0 && m.f == 0) return;
-      ok = patch->add(i, j, m);
-    }
-    if (ok) {
-      ++written;
-    } else {
-      ++full;
-    }
-  };
+    if (patch == nullptr) continue;
+    target_of_layer[static_cast<std::size_t>(layer)] = t.count;
+    t.patch[static_cast<std::size_t>(t.count)] = patch;
+    t.evidence[static_cast<std::size_t>(t.count)] =
+        grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kEvidence;
+    ++t.count;
+  }
+  const bool complement = config_.other_layers == OtherLayers::kComplement;
+  std::uint32_t outside = 0;
+  Tally tally;
+  written_ = full_ = 0;
 
   for (std::uint32_t k = 0; k < n; ++k) {
     const LidarBeam& beam = scan.beams[k];
@@ -303,25 +383,25 @@ std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEs
     const PointEstimate e = estimate(index, range, pose);
     const std::uint8_t cls = classify(beam, e.p_odom);
     const int layer = layer_of_class_[cls];
-    if (layer < 0 || patches[static_cast<std::size_t>(layer)] == nullptr) {
+    const int own = layer < 0 ? -1 : target_of_layer[static_cast<std::size_t>(layer)];
+    if (own < 0) {
       counters_.beams_unclassified.inc();
       continue;
     }
     counters_.beams_used.inc();
     const double pc = p_of_class_[cls];
-    const bool complement = config_.other_layers == OtherLayers::kComplement;
+    Select select;
+    for (int m = 0; m < t.count; ++m) {
+      select.update[static_cast<std::size_t>(2 * m)] = m == own;
+      select.update[static_cast<std::size_t>(2 * m + 1)] = m != own && complement;
+    }
     auto visit = [&](std::int64_t i, std::int64_t j, double w) {
       if (!grid.contains(i, j)) {
         ++outside;
         return;
       }
-      const double p = 0.5 + (pc - 0.5) * w;
-      write(layer, i, j, p);
-      if (!complement) return;
-      for (int m = 0; m < layer_count_; ++m) {
-        const int other = layers_[static_cast<std::size_t>(m)];
-        if (other != layer) write(other, i, j, 1.0 - p);
-      }
+      ++tally.merges;
+      merge(t, i, j, select, 0.5 + (pc - 0.5) * w, tally);
     };
     if (config_.model == ErrorModel::kNone) {
       const grid::Lattice& lat = grid.lattice();
@@ -336,9 +416,16 @@ std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEs
     if (shrunk) counters_.splats_shrunk.inc();
     if (capped) counters_.splats_capped.inc();
   }
+  for (std::uint32_t m = 0; m < tally.used; ++m) {
+    const std::uint32_t slot = merge_touched_[m];
+    emit(t, slot);
+    merge_keys_[slot] = empty_key(slot);
+  }
   if (outside != 0) counters_.cells_outside.inc(outside);
-  if (full != 0) counters_.patch_full.inc(full);
-  return written;
+  if (tally.merges != 0) counters_.splat_cells.inc(tally.merges);
+  if (tally.merges != tally.claimed) counters_.cells_merged.inc(tally.merges - tally.claimed);
+  if (full_ != 0) counters_.patch_full.inc(full_);
+  return written_;
 }
 
 }  // namespace fg::ism

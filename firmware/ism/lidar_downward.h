@@ -52,9 +52,11 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "core/counter.h"
 #include "grid/polygon_raster.h"
@@ -100,17 +102,39 @@ PaperMount paper_mount(const MountPose& m);
 // ---- the bounded Gaussian splat -------------------------------------------------------------
 
 /// w(d^2) of the header comment for truncation k (k2 = k^2): 1 at 0, 0 at and beyond k.
+/// The reference definition (two std::exp); splat_gaussian evaluates it with splat_exp.
 inline double splat_weight(double d2, double k2);
+
+/// exp(-u) for 0 <= u < kSplatExpMax (d^2 / 2 inside k <= 6 sigma): exp(-n / 32) from a
+/// table (577 doubles, 4.5 KiB, built once) times the degree-6 Taylor polynomial of exp(-r),
+/// 0 <= r < 1/32. Relative error < 1e-14 (truncation 6e-15 + rounding); inline, where
+/// std::exp is a libm call per splat cell. Outside the range: std::exp.
+inline constexpr double kSplatExpMax = 18.0;
+inline double splat_exp(double u);
 
 /// Visits visit(i, j, w) for the cell containing `centre` (w = 1) and every other cell of `lat`
 /// whose centre lies within Mahalanobis distance k of `centre` under `cov` with w > 0, at most
 /// `max_cells` visits in all. k is reduced when the ellipse has more than max_cells cells
 /// (`shrunk` set). A non-positive-definite `cov` visits the centre cell only.
-/// Cost: O(visits + rows of the ellipse); no allocation. Returns the visits.
+/// w is splat_weight's with splat_exp for its exponentials (|error| < 2e-13 in the tests: the
+/// ProbU8 values the ISM derives were identical in all 4.9 M cells compared).
+/// Cost: O(visits + rows of the ellipse); no allocation, no libm call per cell. Returns the
+/// visits.
 template <typename Visit>
 std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2d& cov, double k,
                              std::uint32_t max_cells, const grid::Lattice& lat, bool& shrunk,
                              bool& capped, Visit&& visit);
+
+/// grid::to_prob_u8(p) and to_prob_u8(1 - p) for p in [0.5, 1], bit for bit, without its
+/// std::round (a libm call per splat cell) or clamps: p is capped once below 511/512, where
+/// both values would clamp. For x = 256 p (or 256 (1 - p)) in [0.5, 256), x + 0.5 is exact
+/// except where it reaches a power of two, which cannot move its floor across an integer.
+inline void prob_u8_pair(double p, grid::ProbU8& q, grid::ProbU8& q_complement) {
+  constexpr double kMax = 511.0 / 512 - 0x1p-53;  // 256 kMax + 0.5 < 256
+  const double c = p < kMax ? p : kMax;
+  q = static_cast<grid::ProbU8>(static_cast<int>(c * 256.0 + 0.5));  // truncation = floor
+  q_complement = static_cast<grid::ProbU8>(static_cast<int>((1.0 - c) * 256.0 + 0.5));
+}
 
 // ---- the ISM --------------------------------------------------------------------------------
 
@@ -152,6 +176,8 @@ class DownwardLidarIsm {
     core::Counter splats_capped;    ///< hard stop at the cap
     core::Counter cells_outside;    ///< splat cells outside the grid window (not written)
     core::Counter patch_full;       ///< entries a full patch refused
+    core::Counter splat_cells;      ///< splat cells inside the window (before the merge)
+    core::Counter cells_merged;     ///< of those: folded into a cell the scan already had
   };
 
   /// Checks a configuration; false and a message naming the field otherwise. Start-up only.
@@ -171,12 +197,20 @@ class DownwardLidarIsm {
   /// Splats every usable beam of `scan` at `pose` into `patches[layer]` (appends; the caller
   /// resets before and fuses after, one patch per layer per scan). Cells outside `grid`'s
   /// window are skipped; layer kinds (log-odds / evidence) come from grid.spec().
-  /// Cost per beam: constant (~ 0.3 k flops) + at most max_cells_per_splat cells x (1 + the
-  /// other mapped layers with kComplement); kNone: one cell x layers. No allocation. validate()
-  /// guarantees beam_count x max_cells_per_splat fits one patch, so a scan never overflows.
-  /// Measured (x86-64 dev host, Release, one thread, 541 beams, cap 64, 3 layers, 0.1 m cells):
-  /// kFull ~1.3 M beams/s, kSimplified ~1.3-1.9 M, kNone ~8-10 M through insert; ~1.1 M beams/s
-  /// for kFull including the three fuses (~0.5 ms per 541-beam scan).
+  /// Overlapping splats of the scan are merged before they reach the patches: per cell and
+  /// layer only the value SemanticGrid::fuse would pick (most informative, ties the larger) is
+  /// written, so the fused map is the same as with every splat cell appended, from ~8x fewer
+  /// entries at 2 cm (see the merge below). A merge-cache collision writes the older cell out
+  /// early; fuse resolves such a repeat as before, so the cache size bounds memory, never
+  /// correctness.
+  /// Cost per beam: constant (~ 0.3 k flops) + at most max_cells_per_splat cells x (one
+  /// splat_exp + a max per written layer); kNone: one cell. Then one entry per merged cell
+  /// and layer. No allocation. validate() guarantees beam_count x max_cells_per_splat fits
+  /// one patch, so a scan never overflows.
+  /// Measured (x86-64 dev host, Release, one thread, shared machine; the Fig. 3 workload of
+  /// docs/performance.md: 541 beams, 2 cm cells, cap 121 reached by every splat, 2 class
+  /// layers with complement): kFull insert + both fuses ~3.6 ms per scan, ~150 k beams/s
+  /// (6.3 ms, 86 k/s before the merge); ~120 splat cells per beam become ~14 entries per layer.
   /// Returns the number of patch entries written.
   std::uint32_t insert(const LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
@@ -194,6 +228,46 @@ class DownwardLidarIsm {
   std::array<int, grid::kMaxLayers> layers_{};  ///< distinct mapped layers
   int layer_count_ = 0;
   Counters counters_;
+
+  // Per-scan merge of overlapping splats: a direct-mapped cache of kMergeSide^2 world cells
+  // (slot = (j mod side, i mod side)) holding, per write target, the largest own-class p and
+  // the largest p whose complement it received; the fuse values are derived once per cell
+  // when it is written out (the fuse order keys of the .cc). The side (1.28 m at 2 cm) exceeds a
+  // splat's reach, so a slot is reused only once the scan has moved on; then its cell is
+  // written out early. Memory: kMergeSide^2 x (12 + 16 x mapped layers) bytes (176 KiB for
+  // two layers), allocated at construction.
+  static constexpr std::uint32_t kMergeBits = 6;
+  static constexpr std::uint32_t kMergeSide = 1u << kMergeBits;
+  /// A scan's write targets: the mapped layers with a patch, and their kinds.
+  struct Targets {
+    int count = 0;
+    std::array<grid::IsmPatch*, grid::kMaxLayers> patch{};
+    std::array<bool, grid::kMaxLayers> evidence{};
+  };
+  /// update[2 m] / [2 m + 1]: the beam raises target m's own-class / complement p.
+  struct Select {
+    std::array<bool, 2 * grid::kMaxLayers> update{};
+  };
+  static std::uint64_t cell_key(std::int64_t i, std::int64_t j) {
+    return static_cast<std::uint64_t>(static_cast<std::uint32_t>(j)) << 32 |
+           static_cast<std::uint32_t>(i);
+  }
+  /// A key no cell of slot s has (its i differs from the slot's in the lowest bit).
+  static std::uint64_t empty_key(std::uint32_t s) { return (s & (kMergeSide - 1)) ^ 1u; }
+  struct Tally {
+    std::uint32_t merges = 0;   ///< merge() calls
+    std::uint32_t claimed = 0;  ///< of those: a cell new to its slot
+    std::uint32_t used = 0;     ///< slots in merge_touched_
+  };
+  /// Merges p (the own class's probability) into cell (i, j) as `select` says.
+  void merge(const Targets& t, std::int64_t i, std::int64_t j, const Select& select, double p,
+             Tally& tally);
+  /// Appends slot `s`'s values to the patches (counting entries written and refused).
+  void emit(const Targets& t, std::uint32_t s);
+  std::vector<std::uint64_t> merge_keys_;    ///< per slot: cell_key or empty_key
+  std::vector<double> merge_p_;  ///< [(slot * targets + target) * 2 + complement], 0 = none
+  std::vector<std::uint32_t> merge_touched_;  ///< occupied slots, in first-touch order
+  std::uint32_t written_ = 0, full_ = 0;  ///< of the current insert
 };
 
 // ---- inline / template definitions ----------------------------------------------------------
@@ -202,6 +276,47 @@ inline double splat_weight(double d2, double k2) {
   if (d2 >= k2) return 0.0;
   const double c = std::exp(-0.5 * k2);
   return (std::exp(-0.5 * d2) - c) / (1.0 - c);
+}
+
+namespace detail {
+inline constexpr int kSplatExpPerUnit = 32;
+using SplatExpTable = std::array<double, static_cast<std::size_t>(kSplatExpMax) * kSplatExpPerUnit + 1>;
+inline const SplatExpTable& splat_exp_table() {
+  static const SplatExpTable table = [] {
+    SplatExpTable t{};
+    for (std::size_t n = 0; n < t.size(); ++n) {
+      t[n] = std::exp(-static_cast<double>(n) / kSplatExpPerUnit);
+    }
+    return t;
+  }();
+  return table;
+}
+/// floor / ceil of a double well inside the int64 range, without libm.
+inline std::int64_t floor_i64(double x) {
+  const auto t = static_cast<std::int64_t>(x);
+  return t - (x < static_cast<double>(t));
+}
+inline std::int64_t ceil_i64(double x) {
+  const auto t = static_cast<std::int64_t>(x);
+  return t + (x > static_cast<double>(t));
+}
+}  // namespace detail
+
+namespace detail {
+/// splat_exp for 0 <= u < kSplatExpMax (the caller checks).
+inline double splat_exp_in_range(const SplatExpTable& table, double u) {
+  const int n = static_cast<int>(u * kSplatExpPerUnit);
+  const double r = u - static_cast<double>(n) * (1.0 / kSplatExpPerUnit);  // exact
+  const double r2 = r * r;  // Estrin: a shorter dependency chain than Horner
+  const double poly = (1.0 - r) + r2 * (0.5 - r * (1.0 / 6)) +
+                      (r2 * r2) * ((1.0 / 24 - r * (1.0 / 120)) + r2 * (1.0 / 720));
+  return table[static_cast<std::size_t>(n)] * poly;
+}
+}  // namespace detail
+
+inline double splat_exp(double u) {
+  if (!(u >= 0.0 && u < kSplatExpMax)) return std::exp(-u);
+  return detail::splat_exp_in_range(detail::splat_exp_table(), u);
 }
 
 template <typename Visit>
@@ -213,8 +328,8 @@ std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2
   if (max_cells == 0) return 0;
   const double res = lat.resolution_m;
   const double inv_res = 1.0 / res;
-  const auto ic = static_cast<std::int64_t>(std::floor((centre.x() - lat.origin_x_m) * inv_res));
-  const auto jc = static_cast<std::int64_t>(std::floor((centre.y() - lat.origin_y_m) * inv_res));
+  const std::int64_t ic = detail::floor_i64((centre.x() - lat.origin_x_m) * inv_res);
+  const std::int64_t jc = detail::floor_i64((centre.y() - lat.origin_y_m) * inv_res);
   visit(ic, jc, 1.0);
   std::uint32_t visits = 1;
   const double sxx = cov(0, 0), syy = cov(1, 1), sxy = 0.5 * (cov(0, 1) + cov(1, 0));
@@ -227,13 +342,19 @@ std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2
     shrunk = true;
   }
   const double k2 = k * k;
-  const double floor_w = std::exp(-0.5 * k2), scale_w = 1.0 / (1.0 - floor_w);  // one exp per cell
+  // Inside the ellipse 0 <= d^2 < k^2, so one check per splat selects the table (k <= 6).
+  const detail::SplatExpTable& exp_table = detail::splat_exp_table();
+  const bool in_table = k2 < 2.0 * kSplatExpMax;
+  auto gauss = [&](double u) {
+    return in_table ? detail::splat_exp_in_range(exp_table, u < 0.0 ? 0.0 : u) : std::exp(-u);
+  };
+  const double floor_w = in_table ? detail::splat_exp_in_range(exp_table, 0.5 * k2) : std::exp(-0.5 * k2);
+  const double scale_w = 1.0 / (1.0 - floor_w);
   const double a = syy / det, b = -sxy / det, c = sxx / det;  // information matrix
+  const double inv_a = 1.0 / a;
   const double hy = k * std::sqrt(syy);
-  const auto j_lo = static_cast<std::int64_t>(
-      std::ceil((centre.y() - hy - lat.origin_y_m) * inv_res - 0.5));
-  const auto j_hi = static_cast<std::int64_t>(
-      std::floor((centre.y() + hy - lat.origin_y_m) * inv_res - 0.5));
+  const std::int64_t j_lo = detail::ceil_i64((centre.y() - hy - lat.origin_y_m) * inv_res - 0.5);
+  const std::int64_t j_hi = detail::floor_i64((centre.y() + hy - lat.origin_y_m) * inv_res - 0.5);
   // Rows from the point outwards: jc, jc+1, jc-1, jc+2, ... so the hard cap drops far rows.
   const std::int64_t reach = std::max(j_hi - jc, jc - j_lo);
   for (std::int64_t r = 0; r <= reach; ++r) {
@@ -245,18 +366,18 @@ std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2
       const double disc = b * b * dy * dy - a * (c * dy * dy - k2);
       if (disc < 0.0) continue;
       const double sq = std::sqrt(disc);
-      const double x_lo = centre.x() + (-b * dy - sq) / a;
-      const double x_hi = centre.x() + (-b * dy + sq) / a;
-      const auto i_lo =
-          static_cast<std::int64_t>(std::ceil((x_lo - lat.origin_x_m) * inv_res - 0.5));
-      const auto i_hi =
-          static_cast<std::int64_t>(std::floor((x_hi - lat.origin_x_m) * inv_res - 0.5));
+      // The span is widened by a cell each side: membership is decided by d2 < k2 alone.
+      const double x_lo = centre.x() + (-b * dy - sq) * inv_a;
+      const double x_hi = centre.x() + (-b * dy + sq) * inv_a;
+      const std::int64_t i_lo = detail::ceil_i64((x_lo - lat.origin_x_m) * inv_res - 0.5) - 1;
+      const std::int64_t i_hi = detail::floor_i64((x_hi - lat.origin_x_m) * inv_res - 0.5) + 1;
+      const double by = 2.0 * b * dy, cyy = c * dy * dy;  // d2 = dx (a dx + 2 b dy) + c dy^2
       for (std::int64_t i = i_lo; i <= i_hi; ++i) {
         if (i == ic && j == jc) continue;
         const double dx = lat.origin_x_m + (static_cast<double>(i) + 0.5) * res - centre.x();
-        const double d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy;
+        const double d2 = dx * (a * dx + by) + cyy;
         if (!(d2 < k2)) continue;
-        const double w = (std::exp(-0.5 * d2) - floor_w) * scale_w;
+        const double w = (gauss(0.5 * d2) - floor_w) * scale_w;
         if (!(w > 0.0)) continue;
         if (visits >= max_cells) {
           capped = true;

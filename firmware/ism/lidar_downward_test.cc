@@ -5,10 +5,12 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <memory>
 #include <random>
 #include <utility>
+#include <vector>
 
 namespace fg::ism {
 namespace {
@@ -429,6 +431,155 @@ TEST(LidarSplat, DegenerateCovarianceWritesThePointOnly) {
   EXPECT_EQ(got.w.begin()->first, (std::pair<std::int64_t, std::int64_t>{5, 10}));
 }
 
+// ---- the fast splat against the straightforward one ------------------------------------------
+
+/// The splat as first written: std::exp per cell (splat_weight), a division per row span.
+template <typename Visit>
+std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix2d& cov, double k,
+                              std::uint32_t max_cells, const grid::Lattice& lat, bool& shrunk,
+                              bool& capped, Visit&& visit) {
+  shrunk = capped = false;
+  if (max_cells == 0) return 0;
+  const double res = lat.resolution_m, inv_res = 1.0 / res;
+  const auto ic = static_cast<std::int64_t>(std::floor((centre.x() - lat.origin_x_m) * inv_res));
+  const auto jc = static_cast<std::int64_t>(std::floor((centre.y() - lat.origin_y_m) * inv_res));
+  visit(ic, jc, 1.0);
+  std::uint32_t visits = 1;
+  const double sxx = cov(0, 0), syy = cov(1, 1), sxy = 0.5 * (cov(0, 1) + cov(1, 0));
+  const double det = sxx * syy - sxy * sxy;
+  if (!(sxx > 0.0) || !(syy > 0.0) || !(det > 1e-18) || !(k > 0.0)) return visits;
+  const double cells = kPi * k * k * std::sqrt(det) * inv_res * inv_res;
+  if (cells > static_cast<double>(max_cells)) {
+    k *= std::sqrt(static_cast<double>(max_cells) / cells);
+    shrunk = true;
+  }
+  const double k2 = k * k;
+  const double a = syy / det, b = -sxy / det, c = sxx / det;
+  const double hy = k * std::sqrt(syy);
+  const auto j_lo = static_cast<std::int64_t>(std::ceil((centre.y() - hy - lat.origin_y_m) * inv_res - 0.5));
+  const auto j_hi = static_cast<std::int64_t>(std::floor((centre.y() + hy - lat.origin_y_m) * inv_res - 0.5));
+  const std::int64_t reach = std::max(j_hi - jc, jc - j_lo);
+  for (std::int64_t r = 0; r <= reach; ++r) {
+    for (int side = 0; side < (r == 0 ? 1 : 2); ++side) {
+      const std::int64_t j = side == 0 ? jc + r : jc - r;
+      if (j < j_lo || j > j_hi) continue;
+      const double dy = lat.origin_y_m + (static_cast<double>(j) + 0.5) * res - centre.y();
+      const double disc = b * b * dy * dy - a * (c * dy * dy - k2);
+      if (disc < 0.0) continue;
+      const double sq = std::sqrt(disc);
+      const auto i_lo = static_cast<std::int64_t>(
+          std::ceil((centre.x() + (-b * dy - sq) / a - lat.origin_x_m) * inv_res - 0.5));
+      const auto i_hi = static_cast<std::int64_t>(
+          std::floor((centre.x() + (-b * dy + sq) / a - lat.origin_x_m) * inv_res - 0.5));
+      for (std::int64_t i = i_lo; i <= i_hi; ++i) {
+        if (i == ic && j == jc) continue;
+        const double dx = lat.origin_x_m + (static_cast<double>(i) + 0.5) * res - centre.x();
+        const double d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy;
+        const double w = splat_weight(d2, k2);
+        if (!(w > 0.0)) continue;
+        if (visits >= max_cells) {
+          capped = true;
+          return visits;
+        }
+        visit(i, j, w);
+        ++visits;
+      }
+    }
+  }
+  return visits;
+}
+
+TEST(LidarSplat, TableExpMatchesStdExp) {
+  double worst = 0.0;
+  for (double u = 0.0; u < kSplatExpMax; u += 1.0 / 4096 + 1e-7) {
+    worst = std::max(worst, std::fabs(splat_exp(u) - std::exp(-u)) / std::exp(-u));
+  }
+  EXPECT_LT(worst, 1e-14);
+  EXPECT_EQ(splat_exp(0.0), 1.0);
+  EXPECT_EQ(splat_exp(40.0), std::exp(-40.0));  // beyond the table: std::exp
+}
+
+TEST(LidarSplat, ProbU8PairIsToProbU8BitForBit) {
+  std::vector<double> ps;
+  for (int n = 0; n <= 512; ++n) {  // every rounding tie (n / 512) and its neighbours
+    const double t = n / 512.0;
+    for (double p : {t, std::nextafter(t, 0.0), std::nextafter(t, 2.0)}) {
+      if (p >= 0.5 && p <= 1.0) ps.push_back(p);
+    }
+  }
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> u(0.5, 1.0);
+  for (int n = 0; n < 200000; ++n) ps.push_back(u(rng));
+  for (const double p : ps) {
+    grid::ProbU8 q, qc;
+    prob_u8_pair(p, q, qc);
+    ASSERT_EQ(q, grid::to_prob_u8(p)) << p;
+    ASSERT_EQ(qc, grid::to_prob_u8(1.0 - p)) << p;
+  }
+}
+
+// Cell by cell against the reference, over splats that are shrunk, capped and neither. The
+// weights differ by the table's rounding only; the cells, their order, the flags and the
+// ProbU8 the ISM derives (p = 0.5 + 0.3 w and its complement) are the same.
+TEST(LidarSplat, FastSplatMatchesTheExpReferenceCellByCell) {
+  std::mt19937_64 rng(13);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), s(0.01, 0.5), kk(0.5, 6.0);
+  const grid::Lattice lats[] = {{0.0, 0.0, 0.02}, {0.1, -0.3, 0.1}, {0.0, 0.0, 0.25}};
+  struct Visit {
+    std::int64_t i, j;
+    double w;
+  };
+  std::vector<Visit> fast, ref;
+  long long cells = 0, q_diffs = 0;
+  int shrunk_count = 0, capped_count = 0;
+  double worst_w = 0.0;
+  for (int n = 0; n < 30 * kRandomSplats; ++n) {
+    const grid::Lattice& lat = lats[n % 3];
+    const Eigen::Vector2d c(3 * u(rng), 3 * u(rng));
+    const double sx = s(rng), sy = s(rng), rho = 0.95 * u(rng);
+    Eigen::Matrix2d cov;
+    cov << sx * sx, rho * sx * sy, rho * sx * sy, sy * sy;
+    const double k = kk(rng);
+    const std::uint32_t cap = n % 4 == 0 ? 1u << 20 : 1 + static_cast<std::uint32_t>(n % 200);
+    fast.clear();
+    ref.clear();
+    bool fs = false, fc = false, rs = false, rc = false;
+    const std::uint32_t fv = splat_gaussian(c, cov, k, cap, lat, fs, fc, [&](std::int64_t i, std::int64_t j, double w) {
+      fast.push_back({i, j, w});
+    });
+    const std::uint32_t rv = reference_splat(c, cov, k, cap, lat, rs, rc, [&](std::int64_t i, std::int64_t j, double w) {
+      ref.push_back({i, j, w});
+    });
+    ASSERT_EQ(fv, rv);
+    ASSERT_EQ(fs, rs);
+    ASSERT_EQ(fc, rc);
+    ASSERT_EQ(fast.size(), ref.size());
+    shrunk_count += fs;
+    capped_count += fc;
+    double mass_fast = 0.0, mass_ref = 0.0;
+    for (std::size_t v = 0; v < ref.size(); ++v) {
+      ASSERT_EQ(fast[v].i, ref[v].i);
+      ASSERT_EQ(fast[v].j, ref[v].j);
+      worst_w = std::max(worst_w, std::fabs(fast[v].w - ref[v].w));
+      mass_fast += fast[v].w;
+      mass_ref += ref[v].w;
+      const double pf = 0.5 + 0.3 * fast[v].w, pr = 0.5 + 0.3 * ref[v].w;
+      const int dq = std::abs(grid::to_prob_u8(pf) - grid::to_prob_u8(pr));
+      const int dqc = std::abs(grid::to_prob_u8(1.0 - pf) - grid::to_prob_u8(1.0 - pr));
+      ASSERT_LE(std::max(dq, dqc), 1);  // the stated bound: one quantum
+      q_diffs += dq != 0 || dqc != 0;
+      ++cells;
+    }
+    EXPECT_NEAR(mass_fast, mass_ref, 1e-9 * mass_ref);
+  }
+  EXPECT_GT(shrunk_count, 30 * kRandomSplats / 5);  // ~40 % of the splats
+  EXPECT_GT(capped_count, 30 * kRandomSplats / 20);  // ~15 %
+  EXPECT_LT(worst_w, 1e-11);
+  EXPECT_EQ(q_diffs, 0) << "of " << cells << " cells";  // measured: none
+  std::printf("fast splat vs exp reference: %lld cells, max |w diff| %.1e, %lld ProbU8 differ\n",
+              cells, worst_w, q_diffs);
+}
+
 // ---- insert into a SemanticGrid ---------------------------------------------------------------
 
 grid::GridSpec three_layers() {
@@ -615,6 +766,74 @@ TEST(LidarDownwardIsm, SkipsInvalidBeamsAndPoses) {
   invalid.valid = false;
   EXPECT_EQ(r.run(ism, one_beam(4, 2000, 1), invalid), 0u);
   EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
+}
+
+// The merge of a scan's overlapping splats leaves the fused map exactly as appending every
+// splat cell did: per cell and layer the value fuse would have picked.
+TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
+  DownwardConfig c = test_config();  // 3 classes: two log-odds layers + one evidence layer
+  c.max_cells_per_splat = 100;
+  std::mt19937_64 rng(14);
+  std::uniform_int_distribution<int> cls(1, 3);
+  LidarScan scan;
+  scan.beam_count = 541;
+  for (int b = 0; b < 541; ++b) {
+    scan.beams[static_cast<std::size_t>(b)] = {
+        static_cast<std::uint16_t>(2300 + 10 * (b % 7)),
+        static_cast<std::uint8_t>(b % 40 < 20 ? 1 : cls(rng)), BeamStatus::kValid};
+  }
+  pose::PoseEstimate pe = test_pose();
+  pe.pose.position = {0.3, -0.2, 0.3};
+  for (const OtherLayers other : {OtherLayers::kComplement, OtherLayers::kUntouched}) {
+    c.other_layers = other;
+    Rig fast, ref;
+    DownwardLidarIsm ism(c);
+    const DownwardLidarIsm est(c);
+    for (int step = 0; step < 3; ++step) {
+      fast.run(ism, scan, pe);
+      // Reference: every splat cell appended to its patches, as before the merge.
+      for (int l = 0; l < 3; ++l) ref.patch[l]->reset(static_cast<std::uint8_t>(l));
+      for (int b = 0; b < 541; ++b) {
+        const LidarBeam& beam = scan.beams[static_cast<std::size_t>(b)];
+        const PointEstimate e = est.estimate(static_cast<std::uint32_t>(b), beam.range_m(), pe);
+        const int layer = beam.class_id - 1;
+        const double pc = c.classes.entries[static_cast<std::size_t>(layer)].probability;
+        bool sh = false, cp = false;
+        splat_gaussian(e.p_odom.head<2>(), e.cov_xy, c.truncation_sigma, c.max_cells_per_splat,
+                       ref.grid.lattice(), sh, cp, [&](std::int64_t i, std::int64_t j, double w) {
+                         if (!ref.grid.contains(i, j)) return;
+                         const double p = 0.5 + (pc - 0.5) * w;
+                         for (int l = 0; l < 3; ++l) {
+                           if (l != layer && other == OtherLayers::kUntouched) continue;
+                           const double pl = l == layer ? p : 1.0 - p;
+                           if (l == 2) {
+                             const grid::Mass m = grid::to_mass(2.0 * pl - 1.0, 1.0 - 2.0 * pl);
+                             if (m.o != 0 || m.f != 0) ref.patch[l]->add(i, j, m);
+                           } else if (grid::to_prob_u8(pl) != grid::kProbUnknown) {
+                             ref.patch[l]->add(i, j, grid::to_prob_u8(pl));
+                           }
+                         }
+                       });
+      }
+      for (int l = 0; l < 3; ++l) ref.grid.fuse(*ref.patch[l]);
+      pe.pose.position.x() += 0.05;
+    }
+    EXPECT_LT(fast.patch[0]->size() * 3, ref.patch[0]->size());  // the merge saves entries
+    EXPECT_GT(ism.counters().cells_merged.value(), ism.counters().splat_cells.value() / 2);
+    long long compared = 0;
+    for (std::int64_t j = fast.grid.window_j0(); j < fast.grid.window_j0() + fast.grid.side(); ++j) {
+      for (std::int64_t i = fast.grid.window_i0(); i < fast.grid.window_i0() + fast.grid.side(); ++i) {
+        for (int l = 0; l < 2; ++l) ASSERT_EQ(fast.grid.log_odds(l, i, j), ref.grid.log_odds(l, i, j));
+        const grid::EvidenceCell& a = fast.grid.evidence(2, i, j);
+        const grid::EvidenceCell& b = ref.grid.evidence(2, i, j);
+        ASSERT_EQ(a.m.o, b.m.o);
+        ASSERT_EQ(a.m.f, b.m.f);
+        ASSERT_EQ(a.k, b.k);
+        compared += fast.grid.log_odds(0, i, j) != 0 || fast.grid.log_odds(1, i, j) != 0 || a.m.o != 0 || a.m.f != 0;
+      }
+    }
+    EXPECT_GT(compared, 100);
+  }
 }
 
 TEST(LidarDownwardIsm, ValidateRejectsBadConfigurations) {
