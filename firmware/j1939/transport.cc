@@ -164,10 +164,20 @@ bool TransportProtocol::rx_send_owed(RxSession& s, core::TimeUs now_us, bus::Can
   return true;
 }
 
-void TransportProtocol::tx_abort(TxSession& s, std::uint8_t reason, bus::CanPort& tx) {
+void TransportProtocol::tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us,
+                                 bus::CanPort& tx) {
   s.state = TxSession::State::kAborted;
   s.abort_reason = reason;
+  s.next_send_us = now_us;
   s.abort_owed = !send_abort(s.kind == Kind::kEtp, s.destination, s.pgn, reason, tx);
+}
+
+void TransportProtocol::tx_refused(TxSession& s, core::TimeUs now_us) {
+  if (now_us <= s.next_send_us + kT3Us) return;
+  counters_.tx_stalled.inc();
+  s.state = TxSession::State::kAborted;
+  s.abort_reason = abort_reason::kTimeout;
+  s.abort_owed = false;
 }
 
 void TransportProtocol::tx_finish(TxSession& s) {
@@ -463,7 +473,7 @@ void TransportProtocol::on_cts(const bus::CanFrame& f, bool etp, core::TimeUs no
   }
   if (s->state == TxSession::State::kSending) {
     counters_.tx_cts_while_sending.inc();
-    tx_abort(*s, abort_reason::kCtsWhileSending, tx);
+    tx_abort(*s, abort_reason::kCtsWhileSending, now_us, tx);
     return;
   }
   const std::uint32_t count = f.data[1];
@@ -475,7 +485,7 @@ void TransportProtocol::on_cts(const bus::CanFrame& f, bool etp, core::TimeUs no
   }
   if (next < 1 || next + count - 1 > s->total_packets) {
     counters_.tx_bad_cts.inc();
-    tx_abort(*s, etp ? abort_reason::kEtpCtsBeyondMessage : abort_reason::kOther, tx);
+    tx_abort(*s, etp ? abort_reason::kEtpCtsBeyondMessage : abort_reason::kOther, now_us, tx);
     return;
   }
   if (next < s->next_packet) counters_.tx_retransmits.inc();
@@ -589,13 +599,19 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
         f.data[2] = u8(s.size >> 8);
         f.data[3] = u8(s.total_packets);
         put_pgn(f, s.pgn);
-        if (!put(f, tx)) return 0;
+        if (!put(f, tx)) {
+          tx_refused(s, now_us);
+          return 0;
+        }
         s.cm_owed = false;
         s.next_send_us = now_us + config_.bam_interval_us;
         return 1;
       }
       if (now_us < s.next_send_us) return 0;
-      if (!put(dt_frame(s.next_packet, s.next_packet), tx)) return 0;
+      if (!put(dt_frame(s.next_packet, s.next_packet), tx)) {
+        tx_refused(s, now_us);
+        return 0;
+      }
       // Previous frame went out at next_send_us - interval.
       if (now_us + config_.bam_interval_us - s.next_send_us > kBamMaxIntervalUs) {
         counters_.late_frames.inc();
@@ -621,7 +637,10 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
           f.data[4] = 0xFF;  // no limit on packets per CTS
         }
         put_pgn(f, s.pgn);
-        if (!put(f, tx)) return 0;
+        if (!put(f, tx)) {
+          tx_refused(s, now_us);
+          return 0;
+        }
         s.cm_owed = false;
         s.deadline_us = now_us + kT3Us;
         return 1;
@@ -630,14 +649,14 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
     case State::kWaitEoma:
       if (now_us > s.deadline_us) {
         counters_.tx_timeout_t3.inc();
-        tx_abort(s, abort_reason::kTimeout, tx);
+        tx_abort(s, abort_reason::kTimeout, now_us, tx);
         return s.abort_owed ? 0 : 1;
       }
       return 0;
     case State::kHold:
       if (now_us > s.deadline_us) {
         counters_.tx_timeout_t4.inc();
-        tx_abort(s, abort_reason::kTimeout, tx);
+        tx_abort(s, abort_reason::kTimeout, now_us, tx);
         return s.abort_owed ? 0 : 1;
       }
       return 0;
@@ -649,15 +668,23 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
         f.data[1] = u8(s.window_end - s.next_packet + 1);
         put_u24(f, 2, s.dpo_offset);
         put_pgn(f, s.pgn);
-        if (!put(f, tx)) return 0;
+        if (!put(f, tx)) {
+          tx_refused(s, now_us);
+          return 0;
+        }
         s.cm_owed = false;
         ++sent;
       }
       while (sent < budget && s.next_packet <= s.window_end) {
-        if (!put(dt_frame(s.next_packet, s.next_packet - s.dpo_offset), tx)) break;
+        if (!put(dt_frame(s.next_packet, s.next_packet - s.dpo_offset), tx)) {
+          if (sent == 0) tx_refused(s, now_us);
+          if (s.state == State::kAborted) return 0;
+          break;
+        }
         ++s.next_packet;
         ++sent;
       }
+      if (sent > 0) s.next_send_us = now_us;
       if (s.next_packet > s.window_end) {
         s.state = s.window_end == s.total_packets ? State::kWaitEoma : State::kWaitCts;
         s.deadline_us = now_us + kT3Us;
@@ -667,6 +694,10 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
     case State::kAborted:
       if (s.abort_owed) {
         s.abort_owed = !send_abort(etp, s.destination, s.pgn, s.abort_reason, tx);
+        if (s.abort_owed && now_us > s.next_send_us + kT3Us) {
+          counters_.tx_stalled.inc();
+          s.abort_owed = false;  // give the slot back; the peer times out by itself
+        }
         return s.abort_owed ? 0 : 1;
       }
       return 0;
@@ -707,7 +738,12 @@ void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx) {
           s.cts_owed = true;
           s.owed_since_us = now_us;
         }
-        if (s.cts_owed && budget > 0 && rx_send_owed(s, now_us, tx)) --budget;
+        if (s.cts_owed && budget > 0 && rx_send_owed(s, now_us, tx)) {
+          --budget;
+        } else if (s.cts_owed && now_us > s.owed_since_us + kT2Us) {
+          counters_.rx_timeout_t2.inc();
+          s.state = RState::kFree;  // the CTS never went out: the sender times out too
+        }
         break;
       case RState::kComplete:
         if (s.eoma_owed && budget > 0 && rx_send_owed(s, now_us, tx)) --budget;

@@ -167,6 +167,7 @@ class TransportProtocol {
     core::Counter tx_bad_cts;            ///< CTS outside the message (aborted)
     core::Counter tx_retransmits;        ///< CTS asking for packets already sent
     core::Counter tx_unexpected_cm;      ///< CTS/EoMA that matched no transmit state (ignored)
+    core::Counter tx_stalled;  ///< the port refused our frames for more than T3: dropped locally
     // both
     core::Counter port_refused;  ///< frames the port refused (retried by a later poll)
     core::Counter late_frames;   ///< control answers or BAM packets sent more than Tr late
@@ -263,7 +264,7 @@ class TransportProtocol {
     std::uint32_t window_end = 0;
     std::uint32_t dpo_offset = 0;
     core::TimeUs deadline_us = 0;
-    core::TimeUs next_send_us = 0;  ///< BAM spacing / first due time of an owed frame
+    core::TimeUs next_send_us = 0;  ///< BAM: next DT due; otherwise last progress (stall guard)
     std::array<std::uint8_t, kMaxPayload> data{};
   };
 
@@ -287,8 +288,11 @@ class TransportProtocol {
   void rx_complete(RxSession& s, core::TimeUs now_us);
   /// Sends one owed CTS / hold / EoMA of `s`. True when it sent a frame.
   bool rx_send_owed(RxSession& s, core::TimeUs now_us, bus::CanPort& tx);
-  void tx_abort(TxSession& s, std::uint8_t reason, bus::CanPort& tx);
+  void tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us, bus::CanPort& tx);
   void tx_finish(TxSession& s);
+  /// The port refused a frame of `s`: after T3 without progress the session is dropped without
+  /// an abort on the bus (`tx_stalled`), so a dead port cannot pin a slot.
+  void tx_refused(TxSession& s, core::TimeUs now_us);
   /// Sends up to `budget` due frames of `s`; returns the number sent.
   std::size_t tx_step(TxSession& s, core::TimeUs now_us, std::size_t budget, bus::CanPort& tx);
   bool put(const bus::CanFrame& f, bus::CanPort& tx);

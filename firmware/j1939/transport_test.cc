@@ -431,6 +431,54 @@ TEST_F(TransportTest, RefusedFrameIsRetriedNextPoll) {
   EXPECT_EQ(tp.outcome(h), TxOutcome::kInProgress);
 }
 
+TEST_F(TransportTest, DeadPortDropsTransmitSessionsAfterT3) {
+  port.set_send_fails(true);
+  const TxHandle b = tp.send(kPgn, kGlobalAddress, data.data(), 20, now());
+  const TxHandle r = tp.send(kPgn, kPeer, data.data(), 20, now());
+  poll();
+  advance(kT3Us);
+  poll();
+  EXPECT_EQ(tp.outcome(b), TxOutcome::kInProgress);
+  EXPECT_EQ(tp.outcome(r), TxOutcome::kInProgress);
+  advance(1);
+  poll();
+  EXPECT_EQ(tp.outcome(b), TxOutcome::kAborted);
+  EXPECT_EQ(tp.outcome(r), TxOutcome::kAborted);
+  EXPECT_EQ(tp.counters().tx_stalled.value(), 2u);
+  EXPECT_TRUE(tp.send(kPgn, kPeer, data.data(), 20, now()).valid()) << "slots given back";
+}
+
+TEST_F(TransportTest, DeadPortMidWindowDropsAfterT3WithoutProgress) {
+  const TxHandle h = tp.send(kPgn, kPeer, data.data(), 30, now());
+  poll();
+  feed(cts(5, 1));
+  port.set_send_fails(true);
+  poll();
+  advance(kT3Us);
+  poll();
+  EXPECT_EQ(tp.outcome(h), TxOutcome::kInProgress);
+  port.set_send_fails(false);
+  poll();  // progress restarts the guard
+  EXPECT_EQ(tp.outcome(h), TxOutcome::kInProgress);
+  EXPECT_EQ(port.sent_count(), 6u);  // RTS + 5 DT
+  EXPECT_EQ(tp.counters().tx_stalled.value(), 0u);
+}
+
+TEST_F(TransportTest, HeldReceiverWithDeadPortFreesItsSlotAfterT2) {
+  tp.set_receive_hold(true);
+  feed(rts(30, 5));
+  port.set_send_fails(true);
+  advance(kThUs);
+  poll();  // the CTS(0) repeat is refused
+  advance(kT2Us);
+  poll();
+  EXPECT_EQ(tp.active_rx_sessions(), 1u);
+  advance(1);
+  poll();
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  EXPECT_EQ(tp.counters().rx_timeout_t2.value(), 1u);
+}
+
 // ---- BAM receive -----------------------------------------------------------------------------
 
 TEST_F(TransportTest, BamRxReassembles) {
