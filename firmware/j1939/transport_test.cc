@@ -448,7 +448,7 @@ TEST_F(TransportTest, DeadPortDropsTransmitSessionsAfterT3) {
   EXPECT_TRUE(tp.send(kPgn, kPeer, data.data(), 20, now()).valid()) << "slots given back";
 }
 
-TEST_F(TransportTest, DeadPortMidWindowDropsAfterT3WithoutProgress) {
+TEST_F(TransportTest, PortRefusingUpToT3MidWindowKeepsSession) {
   const TxHandle h = tp.send(kPgn, kPeer, data.data(), 30, now());
   poll();
   feed(cts(5, 1));
