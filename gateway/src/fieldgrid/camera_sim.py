@@ -656,8 +656,16 @@ class PeriodicStream(Generic[T]):
         self._cost = 0.0
         self.slots = 0
         self.late = 0
+        self.dropped_late = 0
+        """Items prepared too slowly to go out within ``max_lateness_s`` of their slot."""
         self.skipped = 0
         self._thread: threading.Thread | None = None
+
+    @property
+    def max_lateness_s(self) -> float:
+        """An item later than this after its slot is dropped: a quarter of a period (50 ms for
+        5 Hz images: 0.2 m at 4 m/s)."""
+        return 0.25 * self.period_s
 
     @property
     def lead_s(self) -> float:
@@ -703,6 +711,11 @@ class PeriodicStream(Generic[T]):
             self._wait(deadline - self._clock())
             if self._stop.is_set():
                 return
+            if self._clock() - deadline > self.max_lateness_s:
+                # Rendered for the pose at the deadline: sent later, it would be placed where
+                # the machine is at its arrival. A real driver drops a frame that missed its slot.
+                self.dropped_late += 1
+                continue
             self._send(item)
 
     def start(self, pose_source: PoseSource) -> None:
