@@ -21,7 +21,7 @@ from fieldgrid.geometry import Straight
 from fieldgrid.sim import Simulator
 
 RESOLUTION_M = 0.1
-PERSON = (1.5, 30.0)  # east, north: 1.5 m right of the track, 10 m ahead of the end of the pass
+PERSON = (1.5, 30.0)  # east, north: 1.5 m right of the track, passed at y = 30
 CONFIG = f"""
 [grid]
 resolution_m = {RESOLUTION_M}
@@ -69,7 +69,7 @@ def test_a_person_is_one_compact_blob_and_nothing_is_stretched_behind_it(
     sim.stand(0.5)
     camera.start(sim.pose_at_time)
     try:
-        sim.drive([Straight(20.0, 0)])  # 5 s at 4 m/s: the person from 30 m to 10 m ahead
+        sim.drive([Straight(36.0, 0)])  # 9 s at 4 m/s: from 30 m before the person to 6 m past
         sim.stand(0.5)
     finally:
         camera.stop()
@@ -92,22 +92,23 @@ def test_a_person_is_one_compact_blob_and_nothing_is_stretched_behind_it(
     spread = max(math.hypot(x - PERSON[0], y - PERSON[1]) for x, y in cells)
     print(f"\nperson: {len(cells)} occupied human cells, centroid {error:.2f} m from the "
           f"person, farthest cell {spread:.2f} m")
-    assert error <= 0.5  # the issue's bound, at 12-32 m
+    assert error <= 0.5  # the issue's bound (seen from 15 m, the mapped range, down to 2 m)
     assert spread <= 1.5  # one compact blob, not a streak along the rays
 
-    # Behind the person, along the last pose's rays through it: unknown in every layer (the
-    # cut-off), while the ground in front of it was seen.
+    # Behind the person as seen from 10 m before it: never occupied in the human layer (the
+    # cut-off kept it unknown then; later views from the side saw it as ground), and the
+    # ground in front of it was seen.
     def state(name: str, x: float, y: float) -> int:
         col = math.floor(x / res) - i0
         row = math.floor(y / res) - j0
         return layers[name].states[row * side + col]
 
-    end = (0.0, sim.pose.y + 1.0)  # the camera, 1 m ahead of the reference point
+    end = (0.0, PERSON[1] - 10.0 + 1.0)  # the camera (1 m ahead of the reference point)
     ux, uy = PERSON[0] - end[0], PERSON[1] - end[1]
     norm = math.hypot(ux, uy)
     for behind in (1.5, 3.0, 6.0):
         x, y = PERSON[0] + ux / norm * behind, PERSON[1] + uy / norm * behind
-        assert state("human", x, y) == UNKNOWN, behind
+        assert state("human", x, y) != OCCUPIED, behind
     seen = [state("ground", PERSON[0] - ux / norm * a, PERSON[1] - uy / norm * a)
             for a in (3.0, 5.0, 8.0)]
     assert all(s != UNKNOWN for s in seen), seen
