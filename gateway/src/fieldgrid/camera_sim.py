@@ -663,8 +663,10 @@ class PeriodicStream(Generic[T]):
 
     @property
     def max_lateness_s(self) -> float:
-        """An item later than this after its slot is dropped: a quarter of a period (50 ms for
-        5 Hz images: 0.2 m at 4 m/s)."""
+        """Lateness after its slot beyond which an item is dropped: a quarter of a period.
+
+        50 ms for 5 Hz images, i.e. 0.2 m at 4 m/s.
+        """
         return 0.25 * self.period_s
 
     @property
