@@ -48,6 +48,14 @@ T to(double v) {
   return static_cast<T>(std::llround(v));
 }
 
+/// Index of the grid layer called `name`, -1 if there is none.
+int layer_named(const Config& c, const std::string& name) {
+  for (int i = 0; i < c.grid.layer_count; ++i) {
+    if (c.grid.layers[static_cast<std::size_t>(i)].name == name) return i;
+  }
+  return -1;
+}
+
 const std::vector<Field>& schema() {
   static const std::vector<Field> fields = {
       {"j1939.preferred_address", Kind::kInt, 0, 253, "", "Source address claimed first.",
@@ -545,15 +553,19 @@ std::string show_node(const toml::node& n) {
   return s.str();
 }
 
+/// A number of an array-of-tables entry (`key` = "table[k].name"): false and an error naming
+/// the key, the value and the range when it is not a number in [lo, hi].
+bool read_table_number(const std::string& key, const toml::node& value, Kind kind, double lo,
+                       double hi, double& out, std::vector<std::string>& errors) {
+  if (read_number(value, kind, out) && out >= lo && out <= hi) return true;
+  errors.push_back(key + " = " + show_node(value) + ": allowed " + num(lo) + " .. " + num(hi));
+  return false;
+}
+
 void check_cross_field(const Config& c, std::vector<std::string>& errors) {
   std::string grid_error;
   if (!grid::validate(c.grid, grid_error)) errors.push_back(grid_error);
-  const int layer = [&c] {
-    for (int l = 0; l < c.grid.layer_count; ++l) {
-      if (c.grid.layers[static_cast<std::size_t>(l)].name == c.implement_layer) return l;
-    }
-    return -1;
-  }();
+  const int layer = layer_named(c, c.implement_layer);
   if (layer < 0 || c.grid.layers[static_cast<std::size_t>(layer)].kind != grid::LayerKind::kLogOdds) {
     errors.push_back("implement.layer = \"" + c.implement_layer +
                      "\": must name a log_odds layer of grid.layers");
@@ -693,9 +705,8 @@ void parse_range_sensors(const toml::node& node, ism::UltrasonicConfig& cfg,
         continue;
       }
       double v = 0;
-      if (!read_number(value, Kind::kFloat, v) || !(v >= field->min && v <= field->max)) {
-        errors.push_back(where + "." + name + " = " + show_node(value) + ": allowed " +
-                         num(field->min) + " .. " + num(field->max));
+      if (!read_table_number(where + "." + name, value, Kind::kFloat, field->min, field->max, v,
+                             errors)) {
         continue;
       }
       if (field->member != nullptr) m.*(field->member) = v * field->scale;
@@ -726,11 +737,13 @@ void parse_camera_classes(const toml::node& node, std::vector<CameraClassSetting
       const std::string name(key.str());
       double v = 0;
       if (name == "id") {
-        if (read_number(value, Kind::kInt, v) && v >= 1 && v <= 254) cls.id = static_cast<int>(v);
-        else errors.push_back(where + ".id = " + show_node(value) + ": allowed 1 .. 254");
+        if (read_table_number(where + ".id", value, Kind::kInt, 1, 254, v, errors)) {
+          cls.id = static_cast<int>(v);
+        }
       } else if (name == "probability") {
-        if (read_number(value, Kind::kFloat, v) && v >= 0.51 && v <= 0.99) cls.probability = v;
-        else errors.push_back(where + ".probability = " + show_node(value) + ": allowed 0.51 .. 0.99");
+        if (read_table_number(where + ".probability", value, Kind::kFloat, 0.51, 0.99, v, errors)) {
+          cls.probability = v;
+        }
       } else if (name == "elevated") {
         if (const auto b = value.value_exact<bool>()) cls.elevated = *b;
         else errors.push_back(where + ".elevated = " + show_node(value) + ": expected true or false");
@@ -809,9 +822,8 @@ void parse_layers(const toml::node& node, grid::GridSpec& spec, std::vector<std:
         continue;
       }
       double v = 0;
-      if (!read_number(value, Kind::kFloat, v) || !(v >= field->min && v <= field->max)) {
-        errors.push_back(where + "." + name + " = " + show_node(value) + ": allowed " +
-                         num(field->min) + " .. " + num(field->max));
+      if (!read_table_number(where + "." + name, value, Kind::kFloat, field->min, field->max, v,
+                             errors)) {
         continue;
       }
       ls.*(field->member) = v;
@@ -952,10 +964,7 @@ bool lidar_ism_config(const Config& c, ism::DownwardConfig& out, std::string& er
   for (std::uint8_t k = 0; k < 3; ++k) {
     const std::string& name = *classes[k].second;
     if (name.empty()) continue;
-    int layer = -1;
-    for (int i = 0; i < c.grid.layer_count; ++i) {
-      if (c.grid.layers[static_cast<std::size_t>(i)].name == name) layer = i;
-    }
+    const int layer = layer_named(c, name);
     if (layer < 0) {
       error = std::string(classes[k].first) + " = \"" + name + "\": not a layer of grid.layers";
       return false;
@@ -982,10 +991,7 @@ bool planar_ism_config(const Config& c, ism::PlanarConfig& out, std::string& err
   const LidarSettings& l = c.lidar;
   out = ism::PlanarConfig{};
   out.geometry = l.geometry;
-  out.layer = -1;
-  for (int i = 0; i < c.grid.layer_count; ++i) {
-    if (c.grid.layers[static_cast<std::size_t>(i)].name == l.occupancy_layer) out.layer = i;
-  }
+  out.layer = layer_named(c, l.occupancy_layer);
   if (out.layer < 0) {
     error = "lidar.occupancy_layer = \"" + l.occupancy_layer + "\": not a layer of grid.layers";
     return false;
@@ -1003,10 +1009,7 @@ bool planar_ism_config(const Config& c, ism::PlanarConfig& out, std::string& err
 
 bool ultrasonic_ism_config(const Config& c, ism::UltrasonicConfig& out, std::string& error) {
   out = c.ultrasonic.ism;
-  out.layer = -1;
-  for (int i = 0; i < c.grid.layer_count; ++i) {
-    if (c.grid.layers[static_cast<std::size_t>(i)].name == c.ultrasonic.layer) out.layer = i;
-  }
+  out.layer = layer_named(c, c.ultrasonic.layer);
   if (out.layer < 0) {
     error = "ultrasonic.layer = \"" + c.ultrasonic.layer + "\": not a layer of grid.layers";
     return false;
@@ -1020,13 +1023,6 @@ bool ultrasonic_ism_config(const Config& c, ism::UltrasonicConfig& out, std::str
 }
 
 namespace {
-int layer_named(const Config& c, const std::string& name) {
-  for (int i = 0; i < c.grid.layer_count; ++i) {
-    if (c.grid.layers[static_cast<std::size_t>(i)].name == name) return i;
-  }
-  return -1;
-}
-
 /// [[camera.classes]] as the ISMs' table; false and a message for an unknown layer.
 bool camera_classes(const Config& c, ism::CameraClassTable& out, std::string& error) {
   out = ism::CameraClassTable{};

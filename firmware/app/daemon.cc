@@ -6,6 +6,14 @@
 #include "j1939/id.h"
 
 namespace fg::app {
+namespace {
+/// A frame's kernel receive time, or `now_us` when unstamped (fake ports) or stamped after the
+/// drain began.
+core::TimeUs received_at(const bus::CanFrame& frame, core::TimeUs now_us) {
+  const core::TimeUs t = frame.timestamp_us;
+  return (t == 0 || t > now_us) ? now_us : t;
+}
+}  // namespace
 
 const char* stage_name(Stage s) {
   switch (s) {
@@ -309,8 +317,7 @@ void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
       counters_.rx_foreign_source.inc();
       return;
     }
-    const core::TimeUs t = (frame.timestamp_us == 0 || frame.timestamp_us > now_us) ? now_us
-                                                                                    : frame.timestamp_us;
+    const core::TimeUs t = received_at(frame, now_us);
     // A newer image (list) replaces one not yet mapped: the map stage takes one a cycle.
     const bool label = id.pgn == proto::kPgnLabelImage;
     PendingCamera& state = label ? image_state_ : list_state_;
@@ -332,8 +339,7 @@ void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
       counters_.range_readings_dropped.inc();
       return;
     }
-    const core::TimeUs t = frame.timestamp_us;
-    r.stamp_us = (t == 0 || t > now_us) ? now_us : t;
+    r.stamp_us = received_at(frame, now_us);
     readings_[static_cast<std::size_t>(reading_count_++)] = {r, true, {}};
     return;
   }
@@ -353,8 +359,7 @@ void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
     scan_pending_ = true;
     scan_pose_needed_ = true;
     // The beams were measured when the scan's frames arrived, not when the cycle drained them.
-    const core::TimeUs t = frame.timestamp_us;
-    scan_time_us_ = (t == 0 || t > now_us) ? now_us : t;
+    scan_time_us_ = received_at(frame, now_us);
   }
 }
 
@@ -365,8 +370,7 @@ std::uint16_t Daemon::sections_on(core::TimeUs now_us) const {
 }
 
 core::TimeUs Daemon::input_time(const bus::CanFrame& frame, core::TimeUs now_us) {
-  core::TimeUs t = frame.timestamp_us;
-  if (t == 0 || t > now_us) t = now_us;  // unstamped (fake ports) or stamped after the drain
+  core::TimeUs t = received_at(frame, now_us);
   if (t < last_input_us_) t = last_input_us_;
   last_input_us_ = t;
   return t;
