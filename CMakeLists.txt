@@ -10,7 +10,15 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(FIELDGRID_WERROR "Treat firmware warnings as errors" ON)
 option(FIELDGRID_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(FIELDGRID_TESTS "Build the firmware unit tests" ON)
+option(FIELDGRID_FUZZ "Build the fuzz targets as libFuzzer binaries (clang; the fuzz preset)" OFF)
 
+if(FIELDGRID_FUZZ)
+  # Coverage instrumentation for libFuzzer and the sanitizers it runs under; fuzz_<name> links
+  # -fsanitize=fuzzer (firmware/fuzz/CMakeLists.txt). Asserts stay on (a Debug build).
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -O1)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 if(FIELDGRID_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=address,undefined)
