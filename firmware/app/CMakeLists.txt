@@ -1,4 +1,4 @@
-fg_module(fg_app SOURCES config.cc daemon.cc
+fg_module(fg_app SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc
           DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 
@@ -14,7 +14,8 @@ target_link_libraries(fieldgridd PRIVATE fg_app fg_service_notify)
 install(TARGETS fieldgridd RUNTIME DESTINATION bin)
 install(FILES fieldgridd.toml DESTINATION /etc/fieldgrid)
 
-fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc executive_test.cc DEPS fg_app)
+fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc executive_test.cc
+        anchor_gate_test.cc source_selector_test.cc trust_test.cc DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

@@ -26,7 +26,9 @@ namespace {
 TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   core::FakeClock clock{5'000'000};
   bus::BasicFakeCanPort<256, 256> port;
-  Daemon daemon(default_config(), port, nullptr, clock);
+  Config config = default_config();
+  testing::configure_sources(config);
+  Daemon daemon(config, port, nullptr, clock);
   testing::Tractor tractor;
   testing::Navigation nav;  // GNSS, rate of turn, attitude: the whole estimator input path
   daemon.start(clock.now_us());
@@ -161,6 +163,7 @@ mount_yaw_deg = -90
 )",
                            "all.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   core::FakeClock clock{5'000'000};
   bus::BasicFakeCanPort<256, 256> isobus;
   bus::BasicFakeCanPort<256, 256> sensor;
@@ -284,7 +287,9 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
   ASSERT_NE(isobus, nullptr) << error;
   auto peer = bus::UdpMulticastPort::open(0xEF4AA302u, 43113, nullptr, 0, clock, error);
   ASSERT_NE(peer, nullptr) << error;
-  Daemon daemon(default_config(), *isobus, nullptr, clock);
+  Config config = default_config();
+  testing::configure_sources(config);
+  Daemon daemon(config, *isobus, nullptr, clock);
   char dir_template[] = "/tmp/fieldgrid-alloc-XXXXXX";
   ASSERT_NE(mkdtemp(dir_template), nullptr);
   io::PosixFileOps files;

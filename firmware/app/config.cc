@@ -6,6 +6,7 @@
 #include <iomanip>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #define TOML_EXCEPTIONS 0
 #define TOML_HEADER_ONLY 1
@@ -90,15 +91,15 @@ const std::vector<Field>& schema() {
        [](Config& c, const auto& v) { c.name.arbitrary_address_capable = v[0] != 0.0; },
        [](const Config& c) { return std::string(c.name.arbitrary_address_capable ? "true" : "false"); }},
       {"ingest.speed_source_address", Kind::kInt, -1, 253, "",
-       "Node whose wheel-based speed is used; -1 = the first node heard (released when silent).",
+       "Node whose WBSD, GBSD and MSS are used; -1 = learned: the node that claimed an address and sends plausible WBSD, alone (docs/reliability.md).",
        [](Config& c, const auto& v) { c.speed_source = to<int>(v[0]); },
        [](const Config& c) { return num(c.speed_source); }},
       {"ingest.heading_source_address", Kind::kInt, -1, 253, "",
-       "Node whose vehicle heading is used; -1 = the first node heard.",
+       "Node whose heading, rate of turn and attitude are used; -1 = learned from the heading (docs/reliability.md).",
        [](Config& c, const auto& v) { c.heading_source = to<int>(v[0]); },
        [](const Config& c) { return num(c.heading_source); }},
       {"ingest.implement_source_address", Kind::kInt, -1, 253, "",
-       "Node whose process data (DDI 161) is used; -1 = the first node heard.",
+       "Node whose process data (DDI 161) is used; -1 = learned (docs/reliability.md).",
        [](Config& c, const auto& v) { c.implement_source = to<int>(v[0]); },
        [](const Config& c) { return num(c.implement_source); }},
       {"cycle.period_ms", Kind::kInt, 2, 100, "ms", "Period of the cyclic executive.",
@@ -156,9 +157,29 @@ const std::vector<Field>& schema() {
        [](Config& c, const auto& v) { c.summaries.sensor_timeout_us = ms_to_us(v[0]); },
        [](const Config& c) { return num(us_to_ms(c.summaries.sensor_timeout_us)); }},
       {"ingest.gnss_source_address", Kind::kInt, -1, 253, "",
-       "Node whose GNSS position (129025 / 129029) is used; -1 = the first node heard.",
+       "Node whose GNSS position (129025 / 129029) is used; -1 = learned (docs/reliability.md).",
        [](Config& c, const auto& v) { c.gnss_source = to<int>(v[0]); },
        [](const Config& c) { return num(c.gnss_source); }},
+      {"ingest.speed_source_name", Kind::kString, 0, 0, "\"\" or a NAME in hex, e.g. \"0xA00086000C0001F0\"",
+       "J1939 NAME of the node whose WBSD, GBSD and MSS are used, wherever it claims (wins over the address); \"\" = none.",
+       nullptr,
+       [](const Config& c) { return "\"" + c.speed_source_name_text + "\""; },
+       [](Config& c, const std::string& v) { c.speed_source_name_text = v; }},
+      {"ingest.heading_source_name", Kind::kString, 0, 0, "\"\" or a NAME in hex, e.g. \"0xA00086000C0001F0\"",
+       "J1939 NAME of the node whose heading, rate of turn and attitude are used, wherever it claims (wins over the address); \"\" = none.",
+       nullptr,
+       [](const Config& c) { return "\"" + c.heading_source_name_text + "\""; },
+       [](Config& c, const std::string& v) { c.heading_source_name_text = v; }},
+      {"ingest.gnss_source_name", Kind::kString, 0, 0, "\"\" or a NAME in hex, e.g. \"0xA00086000C0001F0\"",
+       "J1939 NAME of the node whose 129025 and 129029 are used, wherever it claims (wins over the address); \"\" = none.",
+       nullptr,
+       [](const Config& c) { return "\"" + c.gnss_source_name_text + "\""; },
+       [](Config& c, const std::string& v) { c.gnss_source_name_text = v; }},
+      {"ingest.implement_source_name", Kind::kString, 0, 0, "\"\" or a NAME in hex, e.g. \"0xA00086000C0001F0\"",
+       "J1939 NAME of the node whose process data are used, wherever it claims (wins over the address); \"\" = none.",
+       nullptr,
+       [](const Config& c) { return "\"" + c.implement_source_name_text + "\""; },
+       [](Config& c, const std::string& v) { c.implement_source_name_text = v; }},
       {"pose.speed_timeout_ms", Kind::kInt, 100, 10000, "ms",
        "Speed older than this invalidates the pose: mapping stops (fault counted).",
        [](Config& c, const auto& v) { c.pose.speed_timeout_us = ms_to_us(v[0]); },
@@ -544,6 +565,22 @@ const std::vector<Field>& schema() {
        "North-south cells; width x height <= 16777216.",
        [](Config& c, const auto& v) { c.global_map.height_cells = to<std::int32_t>(v[0]); },
        [](const Config& c) { return num(c.global_map.height_cells); }},
+      {"global_map.frame", Kind::kString, 0, 0, "\"map\" or \"odom\"",
+       "Frame of the global map: \"map\" = ENU at the GNSS datum, drawn only while GNSS anchors "
+       "map->odom (steps before the anchor, or after a pose gap, are held and re-projected); "
+       "\"odom\" = a machine without GNSS: this run's odom frame, not persistable "
+       "(docs/reliability.md).",
+       nullptr,
+       [](const Config& c) { return std::string(c.global_map_odom ? "\"odom\"" : "\"map\""); },
+       [](Config& c, const std::string& v) {
+         c.global_map_frame_text = v;
+         c.global_map_odom = v == "odom";
+       }},
+      {"global_map.confirm_timeout_ms", Kind::kInt, 200, 60000, "ms",
+       "A held step of an anchored epoch waits at most this long for a GNSS fix before it is drawn "
+       "with the latest map->odom (dead reckoning through a GNSS outage).",
+       [](Config& c, const auto& v) { c.confirm_timeout_us = ms_to_us(v[0]); },
+       [](const Config& c) { return num(us_to_ms(c.confirm_timeout_us)); }},
       {"gpio.enabled", Kind::kBool, 0, 1, "",
        "Drive the implement work switch, status LED and watchdog lines through libgpiod (docs/gpio.md).",
        [](Config& c, const auto& v) { c.gpio.enabled = v[0] != 0.0; },
@@ -635,7 +672,7 @@ bool read_table_number(const std::string& key, const toml::node& value, Kind kin
   return false;
 }
 
-void check_cross_field(const Config& c, std::vector<std::string>& errors) {
+void check_cross_field(Config& c, std::vector<std::string>& errors) {
   std::string grid_error;
   if (!grid::validate(c.grid, grid_error)) errors.push_back(grid_error);
   const int layer = layer_named(c, c.implement_layer);
@@ -659,6 +696,30 @@ void check_cross_field(const Config& c, std::vector<std::string>& errors) {
                      ": the periodic messages alone (heartbeat and the publish.* periods) need " +
                      num(std::ceil(periodic_percent * 10.0) / 10.0) +
                      " % of the bus; allowed: more than that, or longer publish.* periods");
+  }
+  for (auto [key, text, name] : {std::make_tuple("speed", &c.speed_source_name_text, &c.speed_source_name),
+                                 std::make_tuple("heading", &c.heading_source_name_text, &c.heading_source_name),
+                                 std::make_tuple("gnss", &c.gnss_source_name_text, &c.gnss_source_name),
+                                 std::make_tuple("implement", &c.implement_source_name_text,
+                                                 &c.implement_source_name)}) {
+    *name = 0;
+    if (text->empty()) continue;
+    const bool hex = text->size() > 2 && text->size() <= 18 && (*text)[0] == '0' &&
+                     ((*text)[1] == 'x' || (*text)[1] == 'X') &&
+                     text->find_first_not_of("0123456789abcdefABCDEF", 2) == std::string::npos;
+    if (hex) *name = std::stoull(text->substr(2), nullptr, 16);
+    if (*name == 0) {
+      errors.push_back(std::string("ingest.") + key + "_source_name = \"" + *text +
+                       "\": allowed \"\" or a non-zero 64-bit NAME in hex (\"0x\" and 1 .. 16 digits)");
+    }
+  }
+  if (c.global_map_frame_text != "map" && c.global_map_frame_text != "odom") {
+    errors.push_back("global_map.frame = \"" + c.global_map_frame_text +
+                     "\": allowed \"map\" or \"odom\"");
+  } else if (c.global_map_odom && c.storage_enabled) {
+    errors.push_back("global_map.frame = \"odom\" with storage.enabled = true: an odom map "
+                     "cannot be restored (every run starts a new odom frame); set "
+                     "storage.enabled = false, or use \"map\" with GNSS");
   }
   const auto cells = static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
   if (cells > grid::CoverageMap::kMaxCells) {

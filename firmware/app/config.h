@@ -107,11 +107,20 @@ struct Config {
   core::TimeUs status_period_us = 200'000;
   core::TimeUs diagnostics_period_us = 1'000'000;
   core::TimeUs process_data_timeout_us = 2'000'000;
-  int speed_source = -1;      ///< source address of WBSD, -1 = the first node heard
-  int heading_source = -1;    ///< source address of vehicle heading, -1 = first heard
-  int implement_source = -1;  ///< source address of process data, -1 = first heard
+  // Input sources (docs/reliability.md, "Sources"): a configured address, or -1 = learned.
+  int speed_source = -1;      ///< source address of WBSD / GBSD / MSS
+  int heading_source = -1;    ///< source address of heading / rate of turn / attitude
+  int implement_source = -1;  ///< source address of process data
   int implement_element = -1; ///< process-data element number of the sections, -1 = any
-  int gnss_source = -1;       ///< source address of 129025 / 129029, -1 = first heard
+  int gnss_source = -1;       ///< source address of 129025 / 129029
+  // ingest.*_source_name: the node's J1939 NAME (0 = none), wins over the address; parsed from
+  // the *_text (hex) by the cross-field check.
+  std::uint64_t speed_source_name = 0;
+  std::uint64_t heading_source_name = 0;
+  std::uint64_t gnss_source_name = 0;
+  std::uint64_t implement_source_name = 0;
+  std::string speed_source_name_text, heading_source_name_text, gnss_source_name_text,
+      implement_source_name_text;
   pose::Ekf::Config pose;
   bool origin_latitude_set = false;   ///< pose.origin_* present: a fixed map origin
   bool origin_longitude_set = false;
@@ -119,6 +128,9 @@ struct Config {
   std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes
   grid::GridSpec grid;
   grid::CoverageMap::Config global_map;
+  bool global_map_odom = false;             ///< global_map.frame = "odom" (no GNSS)
+  std::string global_map_frame_text = "map";  ///< as written, validated cross-field
+  core::TimeUs confirm_timeout_us = 2'000'000;  ///< global_map.confirm_timeout_ms
   bool storage_enabled = true;
   std::string storage_directory = "/var/lib/fieldgrid";
   core::TimeUs storage_fsync_interval_us = 500'000;

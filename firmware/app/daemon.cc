@@ -7,6 +7,7 @@
 
 namespace fg::app {
 namespace {
+constexpr double kPi = 3.141592653589793;
 /// Tile messages get what the budget leaves after the periodic messages (config-checked > 0).
 std::uint32_t tile_rate_bps(const Config& c) {
   const double budget = c.summaries.bus_budget_percent / 100.0 * c.summaries.bitrate;
@@ -29,6 +30,45 @@ summary::LayoutInfo layout_of(const Config& c) {
     l.layer_kinds[i] = c.grid.layers[i].kind == grid::LayerKind::kEvidence ? 1 : 0;
   }
   return l;
+}
+
+// Plausibility of a frame after the previous accepted one of the same node (SourceSelector).
+// Bounds are what a tractor can do, with the resolution of the messages: they never reject a
+// real machine and reject nearly every random value.
+constexpr double kMaxAccelMps2 = 10.0;     ///< wheel spin-up, braking
+constexpr double kMaxYawRateRadS = 1.6;    ///< 90 deg/s
+constexpr double kMaxGroundSpeedMps = 25.0;
+
+/// Speed (signed, m/s) of one of WBSD / GBSD / MSS after its own previous value: no faster
+/// than a ground vehicle, within acceleration plus the resolution of a noisy sensor.
+bool plausible_speed(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+  return std::fabs(s.a) <= kMaxGroundSpeedMps &&
+         std::fabs(s.a - ref.a) <= kMaxAccelMps2 * dt_s + 0.3;
+}
+/// True heading (rad): within the turn rate, plus 5 degrees.
+bool plausible_heading(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+  return std::fabs(std::remainder(s.a - ref.a, 2.0 * kPi)) <= kMaxYawRateRadS * dt_s + 0.087;
+}
+/// Rate of turn (rad/s): no more than a tractor turns.
+bool plausible_rate(const SourceSelector::Sample&, const SourceSelector::Sample& s, double) {
+  return std::fabs(s.a) <= kMaxYawRateRadS;
+}
+/// WGS84 position (latitude, longitude in degrees): within speed, plus 10 m of GNSS jumps.
+bool plausible_position(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+  constexpr double kMetresPerDegree = 111'320.0;
+  const double north = (s.a - ref.a) * kMetresPerDegree;
+  const double east = (s.b - ref.b) * kMetresPerDegree * std::cos(ref.a * kPi / 180.0);
+  return std::hypot(north, east) <= kMaxGroundSpeedMps * dt_s + 10.0;
+}
+bool plausible_any(const SourceSelector::Sample&, const SourceSelector::Sample&, double) { return true; }
+
+SourceSelector::Config source_config(int address, std::uint64_t name, core::TimeUs release_us) {
+  SourceSelector::Config c;
+  c.address = address;
+  c.name = name;
+  c.release_us = release_us;
+  c.reseed_us = release_us > 1'000'000 ? release_us : 1'000'000;
+  return c;
 }
 
 /// A frame's kernel receive time, or `now_us` when unstamped (fake ports) or stamped after the
@@ -55,20 +95,22 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     : config_(config), load_(static_cast<std::uint32_t>(config.summaries.bitrate)),
       isobus_(isobus, load_), sensor_(sensor), clock_(clock),
       claimer_(j1939::pack_name(config.name), config.preferred_address),
-      speed_source_(config.speed_source, config.pose.speed_timeout_us),
-      ground_speed_source_(config.speed_source, config.pose.speed_timeout_us),
-      selected_speed_source_(config.speed_source, config.pose.speed_timeout_us),
-      heading_source_(config.heading_source, config.pose.heading_timeout_us),
-      rate_source_(config.heading_source, config.pose.heading_timeout_us),
-      attitude_source_(config.heading_source, config.pose.heading_timeout_us),
-      rapid_source_(config.gnss_source, config.pose.gnss_quality_timeout_us),
-      gnss_source_(config.gnss_source, config.pose.gnss_quality_timeout_us),
-      implement_source_(config.implement_source, config.process_data_timeout_us),
+      speed_sources_(source_config(config.speed_source, config.speed_source_name,
+                                   config.pose.speed_timeout_us)),
+      navigation_sources_(source_config(config.heading_source, config.heading_source_name,
+                                        config.pose.heading_timeout_us)),
+      gnss_sources_(source_config(config.gnss_source, config.gnss_source_name,
+                                  config.pose.gnss_quality_timeout_us)),
+      implement_sources_(source_config(config.implement_source, config.implement_source_name,
+                                       config.process_data_timeout_us)),
       ekf_(config.pose), local_(config.grid), coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement_layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
       footprint_(config.implement, processed_layer_),
+      gate_(AnchorGate::Config{config.global_map_odom ? AnchorGate::Frame::kOdom
+                                                      : AnchorGate::Frame::kMap,
+                               config.confirm_timeout_us}),
       lidar_assembler_(config.lidar.geometry.beam_count),
       lidar_source_(config.lidar.source, config.pose.speed_timeout_us),
       ultrasonic_source_(config.ultrasonic.source, config.pose.speed_timeout_us),
@@ -211,21 +253,54 @@ void Daemon::receive(core::TimeUs now_us) {
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
 }
 
+bool Daemon::from_source(SourceSelector& group, const j1939::Id& id, std::size_t slot, bool key,
+                         const SourceSelector::Sample* sample, Plausible check,
+                         core::TimeUs now_us) {
+  using V = SourceSelector::Verdict;
+  const V v = group.offer(id.source, claimer_.name_at(id.source), slot, key, sample, now_us,
+                          [check](const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
+                                  double dt_s) { return check(ref, s, dt_s); });
+  switch (v) {
+    case V::kUse: return true;
+    case V::kUnclaimed: counters_.rx_unclaimed_source.inc(); return false;
+    case V::kImplausible: counters_.rx_implausible.inc(); return false;
+    case V::kForeign:
+    case V::kLearning:
+    case V::kConflict: counters_.rx_foreign_source.inc(); return false;
+  }
+  return false;
+}
+
 void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
   if (!frame.extended) {
     counters_.rx_unknown_pgn.inc();
     return;
   }
   const j1939::Id id = j1939::decode_id(frame.id);
+  if (id.pgn == j1939::kPgnAddressClaimed) {
+    claimer_.on_frame(frame, now_us, isobus_);
+    return;
+  }
+  // ISO 11783-5 4.4.4.3: our own frames never come back, so our address in a frame is another
+  // node's. Nothing it sends is used; the claimer re-asserts our claim (rate-limited) and the
+  // DM1 names the violation.
+  if (claimer_.claimed() && id.source == claimer_.address()) {
+    counters_.rx_address_violations.inc();
+    claimer_.on_address_violation(now_us);
+    return;
+  }
   auto count = [this](proto::Decode d) {
     if (d == proto::Decode::kMalformed) counters_.rx_malformed.inc();
     if (d == proto::Decode::kNotAvailable) counters_.rx_not_available.inc();
   };
   Input& in = inputs_[static_cast<std::size_t>(input_count_)];  // one frame, at most one input
+  auto queue = [&](Input::Kind kind) {
+    in.kind = kind;
+    in.t_us = input_time(frame, now_us);
+    ++input_count_;
+  };
+  SourceSelector::Sample sample;
   switch (id.pgn) {
-    case j1939::kPgnAddressClaimed:
-      claimer_.on_frame(frame, now_us, isobus_);
-      return;
     case j1939::kPgnRequest:
     case summary::kPgnProprietaryA:
     case j1939::kPgnTpCm:
@@ -234,112 +309,104 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
     case j1939::kPgnEtpDt:
       handle_network(id, frame, now_us);
       return;
+    // Speed: one node (the tractor's, which sends WBSD); each message checked after its own
+    // previous value (the three differ by slip; odometry_check.h compares them).
     case proto::kPgnWheelBasedSpeedDistance: {
       const proto::Decode d = proto::decode_wbsd(frame, in.wheel);
       count(d);
       if (d == proto::Decode::kMalformed) return;
-      if (!speed_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample.a = in.wheel.direction == proto::Direction::kReverse ? -in.wheel.speed_mps : in.wheel.speed_mps;
+      if (!from_source(speed_sources_, id, 0, true, in.wheel.speed_valid ? &sample : nullptr,
+                       plausible_speed, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kWheel;  // values flagged n.a. are not used by the estimator
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kWheel);  // values flagged n.a. are not used by the estimator
       return;
     }
     case proto::kPgnGroundBasedSpeedDistance: {
       const proto::Decode d = proto::decode_gbsd(frame, in.ground);
       count(d);
       if (d == proto::Decode::kMalformed) return;
-      if (!ground_speed_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample.a = in.ground.direction == proto::Direction::kReverse ? -in.ground.speed_mps : in.ground.speed_mps;
+      if (!from_source(speed_sources_, id, 1, false, in.ground.speed_valid ? &sample : nullptr,
+                       plausible_speed, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kGround;  // values flagged n.a. are not used by the estimator
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kGround);
       return;
     }
     case proto::kPgnMachineSelectedSpeed: {
       const proto::Decode d = proto::decode_mss(frame, in.mss);
       count(d);
       if (d == proto::Decode::kMalformed) return;
-      if (!selected_speed_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample.a = in.mss.direction == proto::Direction::kReverse ? -in.mss.speed_mps : in.mss.speed_mps;
+      if (!from_source(speed_sources_, id, 2, false, in.mss.speed_valid ? &sample : nullptr,
+                       plausible_speed, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kMachineSpeed;
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kMachineSpeed);
+      return;
+    }
+    // Navigation: heading (the key), rate of turn and attitude from the node that sends it.
+    case proto::kPgnVehicleHeading: {
+      proto::VehicleHeading v;
+      const proto::Decode d = proto::decode_vehicle_heading(frame, v);
+      count(d);
+      if (d != proto::Decode::kOk) return;
+      in.heading_rad = proto::true_heading_rad(v);
+      sample.a = in.heading_rad;
+      if (!from_source(navigation_sources_, id, 0, true, &sample, plausible_heading, now_us)) return;
+      queue(Input::Kind::kHeading);
       return;
     }
     case proto::kPgnRateOfTurn: {
       const proto::Decode d = proto::decode_rate_of_turn(frame, in.rate);
       count(d);
       if (d != proto::Decode::kOk) return;
-      if (!rate_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample.a = in.rate.rate_rad_s;
+      if (!from_source(navigation_sources_, id, 1, false, in.rate.rate_valid ? &sample : nullptr,
+                       plausible_rate, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kRateOfTurn;
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kRateOfTurn);
       return;
     }
     case proto::kPgnAttitude: {
       const proto::Decode d = proto::decode_attitude(frame, in.attitude);
       count(d);
       if (d != proto::Decode::kOk) return;
-      if (!attitude_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
-        return;
-      }
-      in.kind = Input::Kind::kAttitude;
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      if (!from_source(navigation_sources_, id, 2, false, nullptr, plausible_any, now_us)) return;
+      queue(Input::Kind::kAttitude);
       return;
     }
+    // GNSS: 129025 and 129029 from one receiver; one position reference for both.
     case proto::kPgnPositionRapid: {
       const proto::Decode d = proto::decode_position_rapid(frame, in.rapid);
       count(d);
       if (d != proto::Decode::kOk) return;
-      if (!rapid_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample = {in.rapid.latitude_deg, in.rapid.longitude_deg};
+      if (!from_source(gnss_sources_, id, 0, true, in.rapid.valid ? &sample : nullptr,
+                       plausible_position, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kPositionRapid;
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kPositionRapid);
       return;
     }
     case proto::kPgnGnssPositionData: {
-      if (!gnss_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
-        return;
-      }
+      // Reassembled first (the sender is judged by the whole message's value), per source.
       const core::TimeUs t = input_time(frame, now_us);
       proto::FastPacketMessage& m = fast_packet_;
       if (!fast_packets_.accept(frame, t, m)) return;  // more frames to come (or aborted)
       const proto::Decode d = proto::decode_gnss_position(m.data.data(), m.len, in.gnss);
       count(d);
       if (d == proto::Decode::kMalformed) return;  // n.a.: the quality (no fix) still counts
-      in.kind = Input::Kind::kGnssPosition;
-      in.t_us = t;
-      ++input_count_;
-      return;
-    }
-    case proto::kPgnVehicleHeading: {
-      proto::VehicleHeading v;
-      const proto::Decode d = proto::decode_vehicle_heading(frame, v);
-      count(d);
-      if (d != proto::Decode::kOk) return;
-      if (!heading_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
+      sample = {in.gnss.latitude_deg, in.gnss.longitude_deg};
+      if (!from_source(gnss_sources_, id, 0, true, in.gnss.position_valid ? &sample : nullptr,
+                       plausible_position, now_us)) {
         return;
       }
-      in.kind = Input::Kind::kHeading;
-      in.heading_rad = proto::true_heading_rad(v);
-      in.t_us = input_time(frame, now_us);
+      in.kind = Input::Kind::kGnssPosition;
+      in.t_us = t;
       ++input_count_;
       return;
     }
@@ -352,10 +419,6 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
           (config_.implement_element >= 0 && v.element_number != config_.implement_element)) {
         return;  // other process data is legitimate traffic we do not use
       }
-      if (!implement_source_.accept(id.source, now_us)) {
-        counters_.rx_foreign_source.inc();
-        return;
-      }
       std::uint16_t on = 0;
       for (unsigned s = 0; s < config_.implement.section_count; ++s) {
         const proto::SectionState st = proto::condensed_section(v.value, s);
@@ -365,10 +428,11 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
         }
         if (st == proto::SectionState::kOn) on = static_cast<std::uint16_t>(on | (1u << s));
       }
-      in.kind = Input::Kind::kSections;
+      // Section states have no redundancy to check: the sender is judged by identity alone,
+      // but every frame counts for learning.
+      if (!from_source(implement_sources_, id, 0, true, &sample, plausible_any, now_us)) return;
       in.sections = on;
-      in.t_us = input_time(frame, now_us);
-      ++input_count_;
+      queue(Input::Kind::kSections);
       return;
     }
     default:
@@ -458,13 +522,22 @@ core::TimeUs Daemon::input_time(const bus::CanFrame& frame, core::TimeUs now_us)
   return t;
 }
 
-pose::Pose2 Daemon::to_global(const pose::Pose2& odom) const {
+pose::Transform2 Daemon::map_from_odom(bool& valid) const {
+  if (config_.global_map_odom) {
+    valid = true;
+    return {};
+  }
   const pose::Transform2Estimate m = ekf_.map_from_odom();
-  if (!m.valid) return odom;  // not anchored yet: the global map is in odom (docs/pose.md)
-  const double c = std::cos(m.transform.yaw_rad);
-  const double s = std::sin(m.transform.yaw_rad);
-  return {c * odom.x_m - s * odom.y_m + m.transform.x_m, s * odom.x_m + c * odom.y_m + m.transform.y_m,
-          std::remainder(odom.yaw_rad + m.transform.yaw_rad, 6.283185307179586)};
+  valid = m.valid;
+  return m.transform;
+}
+
+double Daemon::working_width_m(std::uint16_t sections) const {
+  double w = 0.0;
+  for (unsigned s = 0; s < config_.implement.section_count; ++s) {
+    if (((sections >> s) & 1u) != 0) w += config_.implement.section_width_m[s];
+  }
+  return w;
 }
 
 void Daemon::push_step(core::TimeUs t_us, std::uint16_t sections) {
@@ -476,14 +549,17 @@ void Daemon::push_step(core::TimeUs t_us, std::uint16_t sections) {
   step.sections = sections;
   if (e.valid) {
     step.local = {e.pose.position.x(), e.pose.position.y(), e.pose.yaw_rad};
-    step.global = to_global(step.local);
-    last_global_ = step.global;
-    have_global_ = true;
-    const pose::Transform2Estimate m = ekf_.map_from_odom();
-    const std::uint64_t epoch = m.valid ? 1 + ekf_.counters().gnss_resets.value() : 0;
-    step.global_jumped = epoch != map_anchor_epoch_;
-    map_anchor_epoch_ = epoch;
+    const double moved_m = last_step_valid_ ? std::hypot(step.local.x_m - last_step_pose_.x_m,
+                                                         step.local.y_m - last_step_pose_.y_m)
+                                            : 0.0;
+    gate_.on_step(step.local, sections, moved_m * working_width_m(sections), t_us);
+    last_step_pose_ = step.local;
+  } else {
+    bool valid = false;
+    const pose::Transform2 t = map_from_odom(valid);
+    gate_.on_break(t, valid);
   }
+  last_step_valid_ = e.valid;
   if (step_count_ == kMaxSweepsPerCycle) {  // flood: extend the last sweep instead
     --step_count_;
     counters_.steps_coalesced.inc();
@@ -560,8 +636,24 @@ void Daemon::update_pose(core::TimeUs now_us) {
         break;
       case Input::Kind::kRateOfTurn: ekf_.on_rate_of_turn(in.rate, in.t_us); break;
       case Input::Kind::kAttitude: ekf_.on_attitude(in.attitude, in.t_us); break;
-      case Input::Kind::kPositionRapid: ekf_.on_position_rapid(in.rapid, in.t_us); break;
-      case Input::Kind::kGnssPosition: ekf_.on_gnss_position(in.gnss, in.t_us); break;
+      case Input::Kind::kPositionRapid:
+      case Input::Kind::kGnssPosition: {
+        const pose::Ekf::Counters& c = ekf_.counters();
+        const std::uint64_t applied = c.gnss_updates.value() + c.gnss_resets.value();
+        const std::uint64_t gated = c.gnss_gated.value();
+        if (in.kind == Input::Kind::kPositionRapid) {
+          ekf_.on_position_rapid(in.rapid, in.t_us);
+        } else {
+          ekf_.on_gnss_position(in.gnss, in.t_us);
+        }
+        // The anchor gate learns, in input order, what each fix did to map->odom.
+        if (c.gnss_updates.value() + c.gnss_resets.value() != applied) {
+          gate_.on_fix_accepted();
+        } else if (c.gnss_gated.value() != gated) {
+          gate_.on_fix_gated(in.t_us);
+        }
+        break;
+      }
       case Input::Kind::kSections: {
         // Sweep up to the switch with the sections that were working until then.
         const std::uint16_t before = sections_on(in.t_us);
@@ -592,14 +684,26 @@ void Daemon::map(core::TimeUs now_us) {
   for (int k = 0; k < step_count_; ++k) {
     const Step& s = steps_[static_cast<std::size_t>(k)];
     if (!s.valid) {
-      footprint_.reset();  // never bridge a gap in the pose with a sweep
+      footprint_.reset_local();  // never bridge a gap in the pose with a sweep
       continue;
     }
-    if (s.global_jumped) footprint_.reset_global();
     local_.recenter(s.local.x_m, s.local.y_m);
-    footprint_.sweep(s.local, s.global, s.sections, coverage_, local_);
+    footprint_.sweep_local(s.local, s.sections, local_);
     if (s.sections != 0) ++patches_fused_[static_cast<std::size_t>(processed_layer_)];
   }
+  // The global map gets what the anchor gate hands on: in an anchored frame, never across a gap.
+  bool frame_valid = false;
+  const pose::Transform2 t = map_from_odom(frame_valid);
+  gate_.commit(now_us, t, frame_valid, kMaxCommitsPerCycle,
+               [this](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
+                      std::uint16_t sections) {
+                 footprint_.sweep_global(odom, map_from_odom, sections, coverage_);
+               },
+               [this] { footprint_.reset_global(); });
+  const bool anchored = gate_.anchored(now_us) && frame_valid;
+  processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+  have_global_ = anchored && last_step_valid_;
+  if (have_global_) last_global_ = t.apply(last_step_pose_);
   mapping_active_ = pose_valid_ && sections_on(now_us) != 0;
   map_lidar();
   map_range_readings();

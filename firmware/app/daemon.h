@@ -8,9 +8,11 @@
 #include <cstdint>
 #include <memory>
 
+#include "app/anchor_gate.h"
 #include "app/config.h"
 #include "app/metered_port.h"
 #include "app/source_latch.h"
+#include "app/source_selector.h"
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
 #include "core/clock.h"
@@ -65,7 +67,10 @@ struct DaemonCounters {
   core::Counter rx_malformed;       ///< known PGN, wrong length or out-of-range value
   core::Counter rx_not_available;   ///< known PGN, used value flagged error / not available
   core::Counter rx_unknown_pgn;     ///< PGNs (and 11-bit frames) the daemon does not use
-  core::Counter rx_foreign_source;  ///< a used PGN from a node other than the latched source
+  core::Counter rx_foreign_source;  ///< a used PGN from a node other than its group's source
+  core::Counter rx_unclaimed_source;  ///< ... from an address no node has claimed (learning)
+  core::Counter rx_implausible;     ///< ... whose value its sender cannot have measured
+  core::Counter rx_address_violations;  ///< frames from our own source address (another node)
   core::Counter rx_budget_hits;     ///< drains that stopped at the per-cycle frame limit
   core::Counter sensor_rx_frames;   ///< frames on the sensor bus (no sensor ISMs yet)
   core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
@@ -100,6 +105,9 @@ class Daemon {
   /// Ultrasonic / IR readings mapped per cycle (each one patch of <= particles + cone cells):
   /// 16 sensors at 10 Hz send ~2 a cycle; more in one cycle are dropped and counted.
   static constexpr int kMaxRangeReadingsPerCycle = 16;
+  /// Steps the anchor gate hands on to the global map per cycle (one or two in steady state;
+  /// more after a hold, which drains at this rate: 4096 held steps in 2.6 s).
+  static constexpr std::size_t kMaxCommitsPerCycle = 16;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
   Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
@@ -133,6 +141,8 @@ class Daemon {
   int processed_layer() const { return processed_layer_; }
   const pose::Ekf& estimator() const { return ekf_; }
   const ism::ImplementFootprint& footprint() const { return footprint_; }
+  /// What stands between the footprint's steps and the global map (docs/reliability.md).
+  const AnchorGate& anchor_gate() const { return gate_; }
   const DaemonCounters& counters() const { return counters_; }
   const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
   /// Sections reported working by fresh process data (bit i = section i+1); stale = none, and
@@ -148,6 +158,10 @@ class Daemon {
   const ism::IpmIsm* camera_ipm() const { return ipm_.get(); }
   const ism::BboxIsm* camera_bbox() const { return bbox_.get(); }
   const ism::ContradictingIpmIsm* camera_contradicting() const { return contradicting_.get(); }
+  const SourceSelector& speed_sources() const { return speed_sources_; }
+  const SourceSelector& navigation_sources() const { return navigation_sources_; }
+  const SourceSelector& gnss_sources() const { return gnss_sources_; }
+  const SourceSelector& implement_sources() const { return implement_sources_; }
   /// The ultrasonic ISM, null unless ultrasonic.enabled.
   const ism::UltrasonicIpfIsm* ultrasonic() const { return ultrasonic_.get(); }
   const bus::CanPort* sensor() const { return sensor_; }
@@ -178,29 +192,35 @@ class Daemon {
     proto::GnssPosition gnss;
     std::uint16_t sections;
   };
-  /// One sweep end for the map stage: where the machine was (local and global frame) and what
-  /// was working up to there; `valid` false = the pose was lost (the footprint restarts).
+  /// One sweep end for the map stage's local sweep: where the machine was (odom) and what was
+  /// working up to there; `valid` false = the pose was lost (the footprint restarts). The same
+  /// step goes to the anchor gate for the global map.
   struct Step {
     pose::Pose2 local;
-    pose::Pose2 global;
     std::uint16_t sections;
     bool valid;
-    bool global_jumped;  ///< the global frame was (re-)anchored since the previous step
   };
 
   void receive(core::TimeUs now_us);
   void handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us);
   void map_lidar();
   void handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us);
+  using Plausible = bool (*)(const SourceSelector::Sample&, const SourceSelector::Sample&, double);
+  /// Whether a frame of `group` from `id.source` is used (SourceSelector::offer with the NAME the
+  /// address claim table holds for it); counts what is not. Constant time.
+  bool from_source(SourceSelector& group, const j1939::Id& id, std::size_t slot, bool key,
+                   const SourceSelector::Sample* sample, Plausible check, core::TimeUs now_us);
   /// Receive time of `frame` for the pose stage: its kernel stamp, not after `now_us` and not
   /// before the previous input (inputs stay in order).
   core::TimeUs input_time(const bus::CanFrame& frame, core::TimeUs now_us);
   void update_pose(core::TimeUs now_us);
   /// Queues a sweep end at `t_us` (not before the previous one) with the sections working up
-  /// to it, or a pose break when the estimator is not valid.
+  /// to it, or a pose break when the estimator is not valid; both also go to the anchor gate.
   void push_step(core::TimeUs t_us, std::uint16_t sections);
-  /// `odom` pose in the global map's frame: `map` once GNSS anchored map->odom, `odom` before.
-  pose::Pose2 to_global(const pose::Pose2& odom) const;
+  /// map->odom for the global map: the filter's (map frame) or the identity (odom frame).
+  pose::Transform2 map_from_odom(bool& valid) const;
+  /// Total width of the sections set in `sections` (m).
+  double working_width_m(std::uint16_t sections) const;
   /// A sensor's pose at time `t_us`: base_link in odom predicted to `t_us`, its covariance from
   /// map (GNSS-bounded) when anchored. Pose stage only (the filter has not passed `t_us`).
   pose::PoseEstimate sensor_pose(core::TimeUs t_us) const;
@@ -242,27 +262,25 @@ class Daemon {
   j1939::AddressClaimer claimer_;
   j1939::Heartbeat heartbeat_;
   std::uint8_t heartbeat_address_ = 0xFE;
-  SourceLatch speed_source_;
-  SourceLatch ground_speed_source_;
-  SourceLatch selected_speed_source_;
-  SourceLatch heading_source_;
-  SourceLatch rate_source_;
-  SourceLatch attitude_source_;
-  SourceLatch rapid_source_;
-  SourceLatch gnss_source_;
-  SourceLatch implement_source_;
+  // One node per input group (docs/reliability.md, "Sources").
+  SourceSelector speed_sources_;       ///< WBSD (key), GBSD, MSS
+  SourceSelector navigation_sources_;  ///< heading (key), rate of turn, attitude
+  SourceSelector gnss_sources_;        ///< 129025, 129029
+  SourceSelector implement_sources_;   ///< process data work states
   proto::FastPacketAssembler fast_packets_;  ///< 129029 reassembly
   proto::FastPacketMessage fast_packet_;
   pose::Ekf ekf_;
   core::TimeUs last_input_us_ = 0;
   core::TimeUs last_speed_us_ = 0;  ///< latest speed input: sweeps end there (no extrapolation)
   core::TimeUs last_step_us_ = 0;
-  std::uint64_t map_anchor_epoch_ = 0;  ///< changes when map->odom is (re-)initialised
+  pose::Pose2 last_step_pose_{};  ///< odom pose of the latest valid step
+  bool last_step_valid_ = false;
   grid::SemanticGrid local_;
   grid::CoverageMap coverage_;
   int processed_layer_;
   grid::CoveragePrior processed_prior_;
   ism::ImplementFootprint footprint_;
+  AnchorGate gate_;
   io::CoverageStore* store_ = nullptr;
   gpio::Panel* gpio_ = nullptr;
   bool datum_handed_ = false;  ///< the map origin went to the store

@@ -10,7 +10,7 @@ namespace {
 
 class DaemonTest : public ::testing::Test {
  protected:
-  DaemonTest() : daemon_(default_config(), port_, nullptr, clock_) {}
+  DaemonTest() : daemon_(testing::no_gnss_config(), port_, nullptr, clock_) {}
 
   /// Runs cycles every 10 ms for `duration_us`, feeding the tractor every 100 ms if `feed`.
   void run(core::TimeUs duration_us, bool feed = true) {
@@ -208,7 +208,7 @@ TEST_F(DaemonTest, AFloodOfSectionSwitchesIsSweptInBoundedSteps) {
 }
 
 TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {
-  Config c = default_config();
+  Config c = testing::no_gnss_config();
   c.global_map.width_cells = 64;  // 16 m x 16 m around the start
   c.global_map.height_cells = 64;
   bus::FakeCanPort port;
@@ -230,7 +230,7 @@ TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {
   unknown.id = j1939::encode_id({6, 0xFEF1, 0x00, 0xFF});
   unknown.len = 8;
   bus::BasicFakeCanPort<256, 64> busy;
-  Daemon d(default_config(), busy, nullptr, clock_);
+  Daemon d(testing::no_gnss_config(), busy, nullptr, clock_);
   for (int k = 0; k < 200; ++k) busy.inject(unknown);
   d.cycle(clock_.now_us());
   EXPECT_EQ(d.counters().rx_unknown_pgn.value(), static_cast<std::uint32_t>(Daemon::kMaxRxFramesPerCycle));
@@ -244,6 +244,7 @@ TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
   ASSERT_TRUE(parse_config("[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\n"
                            "origin_height_m = 100.0\n",
                            "gnss.toml", c, errors));
+  testing::configure_sources(c);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> port;
   Daemon d(c, port, nullptr, clock);
@@ -347,6 +348,7 @@ crop_layer = "crop"
 ground_layer = "ground"
 model = ")" + model + "\"\n" + extra;
   EXPECT_TRUE(parse_config(text, "lidar.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> isobus, sensor;
   Daemon d(c, isobus, &sensor, clock);
@@ -460,6 +462,7 @@ max_range_m = 20
 )",
                            "planar.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> isobus, sensor;
   Daemon d(c, isobus, &sensor, clock);
@@ -532,6 +535,7 @@ sigma_range_relative = 0.01
 )",
                            "us.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> isobus, sensor;
   Daemon d(c, isobus, &sensor, clock);
@@ -642,6 +646,7 @@ elevated = true
 )",
                            "camera.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   core::FakeClock clock{10'000'000};
   bus::BasicFakeCanPort<256, 256> isobus, sensor;
   Daemon d(c, isobus, &sensor, clock);

@@ -8,12 +8,49 @@
 #include "app/daemon.h"
 #include "bus/fake_can_port.h"
 #include "core/clock.h"
+#include "j1939/address_claimer.h"
+#include "j1939/name.h"
 #include "pose/geodesy.h"
 #include "proto/fast_packet.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
 
 namespace fg::app::testing {
+
+/// The reference machine without a GNSS receiver: the global map in this run's odom frame
+/// (global_map.frame = "odom"), which cannot be persisted.
+/// A configured machine: its inputs are taken from the simulated nodes from their first frame
+/// (learned sources wait for SourceSelector::kLearnFrames frames, docs/reliability.md).
+inline void configure_sources(Config& c) {
+  c.speed_source = 0xF0;
+  c.heading_source = 0x1C;
+  c.gnss_source = 0x1C;
+  c.implement_source = 0x86;
+}
+
+inline Config no_gnss_config() {
+  Config c = default_config();
+  c.global_map_odom = true;
+  c.global_map_frame_text = "odom";
+  c.storage_enabled = false;
+  configure_sources(c);
+  return c;
+}
+
+/// The NAME a simulated node at `address` claims (industry group 2, arbitrary address capable).
+inline std::uint64_t node_name(std::uint8_t address) {
+  j1939::NameFields n;
+  n.identity_number = 0x100u + address;
+  n.manufacturer_code = 0x7FE;
+  n.industry_group = 2;
+  n.arbitrary_address_capable = true;
+  return j1939::pack_name(n);
+}
+
+/// The Address Claimed frame of that node, as every node sends before its first message.
+inline bus::CanFrame claim_of(std::uint8_t address) {
+  return j1939::AddressClaimer::claim_frame(node_name(address), address);
+}
 
 struct Tractor {
   double heading_rad = 0.0;  ///< clockwise from north
@@ -26,8 +63,16 @@ struct Tractor {
 
   /// Advances `dt_us` and injects heading, WBSD and process data (in that order), received at
   /// `stamp_us` (0: unstamped, the daemon takes its cycle time).
+  bool claimed = false;  ///< the claims of the nodes it speaks for went out
+
   template <typename Port>
   void tick(Port& port, core::TimeUs dt_us, core::TimeUs stamp_us = 0) {
+    if (!claimed) {
+      inject(port, claim_of(0xF0), stamp_us);  // tractor: WBSD
+      inject(port, claim_of(0x1C), stamp_us);  // navigation: heading
+      inject(port, claim_of(0x86), stamp_us);  // implement: process data
+      claimed = true;
+    }
     const double step = speed_mps * static_cast<double>(dt_us) * 1e-6;
     distance_m += step;
     x_m += step * std::sin(heading_rad);

@@ -62,7 +62,7 @@ struct Network {
   bool renew = false;  ///< the gateway renews its subscription every 3 s (Proprietary A)
   int foreign_per_cycle = 0;  ///< other nodes' 8-byte frames injected every 10 ms
 
-  explicit Network(Config c = default_config()) {
+  explicit Network(Config c = testing::no_gnss_config()) {
     daemon = std::make_unique<Daemon>(c, ecu_port, nullptr, clock);
     daemon->start(clock.now_us());
   }
@@ -188,6 +188,7 @@ mount_yaw_deg = 90
 )",
                            "sensors.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
+  testing::configure_sources(c);
   Network n(c);
   ASSERT_NE(n.daemon->camera_ipm(), nullptr);
   ASSERT_NE(n.daemon->ultrasonic(), nullptr);

@@ -14,7 +14,7 @@ namespace {
 class DaemonGpio : public ::testing::Test {
  protected:
   DaemonGpio()
-      : panel_(switch_, 50'000, led_, &watchdog_), daemon_(app::default_config(), port_, nullptr, clock_) {
+      : panel_(switch_, 50'000, led_, &watchdog_), daemon_(app::testing::no_gnss_config(), port_, nullptr, clock_) {
     daemon_.attach_gpio(&panel_);
     daemon_.start(clock_.now_us());
   }

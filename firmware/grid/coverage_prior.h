@@ -15,13 +15,28 @@ namespace fg::grid {
 class CoveragePrior final : public PriorSource {
  public:
   /// `local` is the lattice of the grid this prior is attached to; `processed` the log-odds a
-  /// cell over processed ground starts with. odom and map frames coincide until the pose
-  /// estimator moves map->odom.
+  /// cell over processed ground starts with. The frames coincide until set_map_from_local().
   CoveragePrior(const CoverageMap& map, const Lattice& local, std::int16_t processed)
       : map_(map), local_(local), processed_(processed) {}
 
+  /// The global map's frame from the local grid's (map_from_odom): a local cell looks up the
+  /// global cell under its centre mapped by it. `valid` false (the local frame is not anchored
+  /// to the global map) makes every prior unknown: coverage of another frame is never shown.
+  /// Constant time.
+  void set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid) {
+    valid_ = valid;
+    if (yaw_rad != yaw_rad_) {
+      yaw_rad_ = yaw_rad;
+      cos_ = std::cos(yaw_rad);
+      sin_ = std::sin(yaw_rad);
+    }
+    x_m_ = x_m;
+    y_m_ = y_m;
+  }
+
   /// Constant time: one lookup of the global cell under the local cell's centre.
   std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const override {
+    if (!valid_) return 0;
     std::int64_t gi = 0, gj = 0;
     global_cell(i, j, gi, gj);
     return map_.passes(gi, gj) > 0 ? processed_ : std::int16_t{0};
@@ -33,8 +48,10 @@ class CoveragePrior final : public PriorSource {
  private:
   void global_cell(std::int64_t i, std::int64_t j, std::int64_t& gi, std::int64_t& gj) const {
     const Lattice& g = map_.lattice();
-    const double x = local_.origin_x_m + (static_cast<double>(i) + 0.5) * local_.resolution_m;
-    const double y = local_.origin_y_m + (static_cast<double>(j) + 0.5) * local_.resolution_m;
+    const double lx = local_.origin_x_m + (static_cast<double>(i) + 0.5) * local_.resolution_m;
+    const double ly = local_.origin_y_m + (static_cast<double>(j) + 0.5) * local_.resolution_m;
+    const double x = cos_ * lx - sin_ * ly + x_m_;
+    const double y = sin_ * lx + cos_ * ly + y_m_;
     gi = static_cast<std::int64_t>(std::floor((x - g.origin_x_m) / g.resolution_m));
     gj = static_cast<std::int64_t>(std::floor((y - g.origin_y_m) / g.resolution_m));
   }
@@ -42,6 +59,8 @@ class CoveragePrior final : public PriorSource {
   const CoverageMap& map_;
   Lattice local_;
   std::int16_t processed_;
+  bool valid_ = true;
+  double x_m_ = 0.0, y_m_ = 0.0, yaw_rad_ = 0.0, cos_ = 1.0, sin_ = 0.0;
 };
 
 }  // namespace fg::grid

@@ -22,21 +22,23 @@ bool moved_back(const std::array<grid::Vec2, proto::kMaxSections + 1>& previous,
 }  // namespace
 
 // Only forward progress is swept: a step back along the heading (a GNSS correction pulling the
-// map pose back, jitter at a standstill, the machine reversing) keeps the furthest edge, so
-// ground passed once is never counted twice by the same pass. Turns are unaffected (the centre
-// moves forward; an inner end swinging back over its own strip still counts). A held edge does
-// not survive a turn, though: once the heading is kMaxTurnPerSweepRad away from the edge's, the
-// edge restarts at the pose (no quad joins two edges at right angles).
-ImplementFootprint::Step ImplementFootprint::next_step(const Edge& edge, const Boundaries& current,
+// map pose back, jitter at a standstill, the machine reversing) keeps the furthest edge, so ground passed once is never counted twice by
+// the same pass. Turns are unaffected (the centre moves forward; an inner end swinging back
+// over its own strip still counts). A held edge does not survive a turn, though: once the
+// heading is kMaxTurnPerSweepRad away from the edge's, the edge restarts at the pose (no quad
+// joins two edges at right angles).
+ImplementFootprint::Step ImplementFootprint::next_step(bool edge_valid, const Boundaries& edge,
+                                                       double edge_yaw_rad,
+                                                       const Boundaries& current,
                                                        double yaw_rad, bool on) const {
-  if (!edge.valid) return Step::kRecord;
-  if (std::abs(std::remainder(yaw_rad - edge.yaw_rad, 2.0 * 3.141592653589793)) >
+  if (!edge_valid) return Step::kRecord;
+  if (std::abs(std::remainder(yaw_rad - edge_yaw_rad, 2.0 * 3.141592653589793)) >
       kMaxTurnPerSweepRad) {
     return Step::kRestart;
   }
   if (!on) return Step::kRecord;
-  return moved_back(edge.points, current, geometry_.section_count, yaw_rad) ? Step::kHold
-                                                                             : Step::kSweep;
+  return moved_back(edge, current, geometry_.section_count, yaw_rad) ? Step::kHold
+                                                                      : Step::kSweep;
 }
 
 ImplementFootprint::ImplementFootprint(const ImplementGeometry& geometry, int layer)
@@ -61,50 +63,70 @@ void ImplementFootprint::boundaries_at(const pose::Pose2& pose, Boundaries& out)
   }
 }
 
-void ImplementFootprint::sweep(const pose::Pose2& local_pose, const pose::Pose2& global_pose,
-                               std::uint16_t sections_on, grid::CoverageMap& global,
-                               grid::SemanticGrid& local) {
-  Boundaries current_local;
-  Boundaries current_global;
-  boundaries_at(local_pose, current_local);
-  boundaries_at(global_pose, current_global);
-  const bool on = sections_on != 0;
-  const Step local_step = next_step(local_edge_, current_local, local_pose.yaw_rad, on);
-  const Step global_step = next_step(global_edge_, current_global, global_pose.yaw_rad, on);
-  const bool sweep_local = local_step == Step::kSweep;
-  const bool sweep_global = global_step == Step::kSweep;
-  if (local_step == Step::kRestart || global_step == Step::kRestart) counters_.restarted.inc();
-  if (local_step == Step::kHold || global_step == Step::kHold) counters_.held_back.inc();
-  if (sweep_local || sweep_global) counters_.sweeps.inc();
-  if (sweep_local) patch_->reset(static_cast<std::uint8_t>(layer_));
-  grid::IsmPatch& patch = *patch_;
-  const grid::ProbU8 q = processed_q_;
-  const std::int64_t local_i0 = local.window_i0();
-  const std::int64_t local_j0 = local.window_j0();
-  for (unsigned s = 0; s < geometry_.section_count && (sweep_local || sweep_global); ++s) {
-    if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
-    std::int64_t g = 0;
-    std::int64_t l = 0;
-    if (sweep_global) {
-      const grid::Vec2 quad[4] = {global_edge_.points[s], global_edge_.points[s + 1],
-                                  current_global[s + 1], current_global[s]};
-      g = grid::rasterize_polygon(
+void ImplementFootprint::count(Step step) {
+  if (step == Step::kRestart) counters_.restarted.inc();
+  if (step == Step::kHold) counters_.held_back.inc();
+  if (step == Step::kSweep) counters_.sweeps.inc();
+}
+
+void ImplementFootprint::sweep_local(const pose::Pose2& odom_pose, std::uint16_t sections_on,
+                                     grid::SemanticGrid& local) {
+  Boundaries current;
+  Boundaries edge;
+  boundaries_at(odom_pose, current);
+  if (local_edge_.valid) boundaries_at(local_edge_.pose, edge);
+  const Step step = next_step(local_edge_.valid, edge, local_edge_.pose.yaw_rad, current,
+                              odom_pose.yaw_rad, sections_on != 0);
+  if (step == Step::kSweep) {
+    grid::IsmPatch& patch = *patch_;
+    patch.reset(static_cast<std::uint8_t>(layer_));
+    const grid::ProbU8 q = processed_q_;
+    const std::int64_t i0 = local.window_i0();
+    const std::int64_t j0 = local.window_j0();
+    for (unsigned s = 0; s < geometry_.section_count; ++s) {
+      if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
+      const grid::Vec2 quad[4] = {edge[s], edge[s + 1], current[s + 1], current[s]};
+      const std::int64_t n = grid::rasterize_polygon(
+          quad, 4, local.lattice(), i0, i0 + local.side(), j0, j0 + local.side(),
+          kMaxCellsPerSection, [&patch, q](std::int64_t i, std::int64_t j) { patch.add(i, j, q); });
+      if (n >= kMaxCellsPerSection) counters_.truncated.inc();
+    }
+    local.fuse(patch);
+  }
+  if (step != Step::kHold) local_edge_ = {odom_pose, {}, true};
+}
+
+void ImplementFootprint::sweep_global(const pose::Pose2& odom_pose,
+                                      const pose::Transform2& map_from_odom,
+                                      std::uint16_t sections_on, grid::CoverageMap& global) {
+  const pose::Pose2 pose = map_from_odom.apply(odom_pose);
+  if (global_edge_.valid) {
+    // Where the edge's transform would put this pose: the difference is the frame's change.
+    const pose::Pose2 before = global_edge_.map_from_odom.apply(odom_pose);
+    if (std::hypot(pose.x_m - before.x_m, pose.y_m - before.y_m) > kMaxCorrectionPerSweepM) {
+      counters_.jumped.inc();
+      global_edge_ = {pose, map_from_odom, true};
+      return;
+    }
+  }
+  Boundaries current;
+  Boundaries edge;
+  boundaries_at(pose, current);
+  if (global_edge_.valid) boundaries_at(global_edge_.pose, edge);
+  const Step step = next_step(global_edge_.valid, edge, global_edge_.pose.yaw_rad, current,
+                              pose.yaw_rad, sections_on != 0);
+  count(step);
+  if (step == Step::kSweep) {
+    for (unsigned s = 0; s < geometry_.section_count; ++s) {
+      if (((static_cast<unsigned>(sections_on) >> s) & 1u) == 0) continue;
+      const grid::Vec2 quad[4] = {edge[s], edge[s + 1], current[s + 1], current[s]};
+      const std::int64_t n = grid::rasterize_polygon(
           quad, 4, global.lattice(), -kUnclipped, kUnclipped, -kUnclipped, kUnclipped,
           kMaxCellsPerSection, [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
+      if (n >= kMaxCellsPerSection) counters_.truncated.inc();
     }
-    if (sweep_local) {
-      const grid::Vec2 quad[4] = {local_edge_.points[s], local_edge_.points[s + 1],
-                                  current_local[s + 1], current_local[s]};
-      l = grid::rasterize_polygon(
-          quad, 4, local.lattice(), local_i0, local_i0 + local.side(), local_j0,
-          local_j0 + local.side(), kMaxCellsPerSection,
-          [&patch, q](std::int64_t i, std::int64_t j) { patch.add(i, j, q); });
-    }
-    if (g >= kMaxCellsPerSection || l >= kMaxCellsPerSection) counters_.truncated.inc();
   }
-  if (sweep_local) local.fuse(patch);
-  if (local_step != Step::kHold) local_edge_ = {current_local, local_pose.yaw_rad, true};
-  if (global_step != Step::kHold) global_edge_ = {current_global, global_pose.yaw_rad, true};
+  if (step != Step::kHold) global_edge_ = {pose, map_from_odom, true};
 }
 
 }  // namespace fg::ism

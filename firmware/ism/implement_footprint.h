@@ -33,10 +33,12 @@ class ImplementFootprint {
   static constexpr std::int64_t kMaxCellsPerSection = 1 << 15;
 
   struct Counters {
+    // Of both maps together (a sweep of each map counts once).
     core::Counter sweeps;          ///< sweeps with at least one working section
     core::Counter truncated;       ///< sections whose sweep hit kMaxCellsPerSection
-    core::Counter held_back;       ///< sweeps not made: the pose stepped back (see sweep)
-    core::Counter restarted;       ///< sweeps not made: the heading turned too far (see sweep)
+    core::Counter held_back;       ///< sweeps not made: the pose stepped back (see sweep_local)
+    core::Counter restarted;       ///< sweeps not made: the heading turned too far
+    core::Counter jumped;          ///< global sweeps not made: map->odom jumped
   };
 
   /// A heading change between two sweeps beyond this is no motion a machine makes in one cycle
@@ -44,35 +46,46 @@ class ImplementFootprint {
   /// the pose instead of a sweep joining two edges that far apart in direction. A 40 m radius
   /// curve in 5 m steps turns 7.2 degrees a sweep.
   static constexpr double kMaxTurnPerSweepRad = 0.5235987755982988;  // 30 degrees
+  /// A change of map->odom between two global sweeps that moves the pose further than this is
+  /// a jump of the map frame, not a correction (the filter's steady corrections are
+  /// centimetres a fix).
+  static constexpr double kMaxCorrectionPerSweepM = 0.5;
 
   /// `layer` is the log-odds layer of `local` that receives the processed-area patch.
   /// Allocates its patch buffer (start-up only).
   ImplementFootprint(const ImplementGeometry& geometry, int layer);
 
-  /// Sweeps the working sections (bit i of `sections_on` = section i+1) from the poses of the
-  /// previous call to these: every global cell covered between the `global_pose`s gets one
-  /// more pass, and the local cells covered between the `local_pose`s form ONE patch fused
-  /// into the processed layer. The first call (and the first after a reset) only records the
-  /// pose of that map. Boundary points are computed once per pose and reused by the next
-  /// sweep, so consecutive sweeps and neighbouring sections share bit-identical edges: no
-  /// gaps, no double counting. Only forward progress counts: while a pose lies behind the
-  /// previous edge along its heading (a GNSS correction, jitter, reversing) with sections on,
-  /// that map is not swept and keeps its edge until the implement is past it again. A heading
-  /// more than kMaxTurnPerSweepRad away from the edge's restarts that map's edge at the pose,
-  /// unswept.
-  /// Cost: O(cells covered), bounded by kMaxCellsPerSection per section and map.
-  void sweep(const pose::Pose2& local_pose, const pose::Pose2& global_pose,
-             std::uint16_t sections_on, grid::CoverageMap& global, grid::SemanticGrid& local);
-  /// Both maps in one frame.
+  /// Sweeps the working sections (bit i of `sections_on` = section i+1) into the local processed
+  /// layer (`odom`) from the pose of the previous call to `odom_pose`: the cells covered form ONE
+  /// patch fused into the layer. The first call (and the first after a reset) only records the
+  /// pose. Boundary points are computed from the pose, so consecutive sweeps and neighbouring
+  /// sections share bit-identical edges: no gaps, no double counting. Only forward progress
+  /// counts: while a pose lies behind the previous edge along its heading (jitter, reversing)
+  /// with sections on, the edge is held until the implement is past it again. A heading more
+  /// than kMaxTurnPerSweepRad away from the edge's restarts the edge at the pose, unswept.
+  /// Cost: O(cells covered), bounded by kMaxCellsPerSection per section.
+  void sweep_local(const pose::Pose2& odom_pose, std::uint16_t sections_on,
+                   grid::SemanticGrid& local);
+  /// The same rule for the global pass-count map (`map`), at `odom_pose` mapped by
+  /// `map_from_odom`: every cell covered gets one more pass. A small change of map->odom since
+  /// the edge was drawn (GNSS corrections settling, a late fix: at most kMaxCorrectionPerSweepM
+  /// at the pose) is swept like motion, and one that pulls the pose back is held (no false
+  /// overlap); a larger one is a jump (a re-anchoring, a slip of the fix type) and restarts the
+  /// edge at the pose, unswept: no jump is ever swept (counted as jumped).
+  /// Cost: O(cells covered), bounded by kMaxCellsPerSection per section.
+  void sweep_global(const pose::Pose2& odom_pose, const pose::Transform2& map_from_odom,
+                    std::uint16_t sections_on, grid::CoverageMap& global);
+  /// Both maps in one frame (map_from_odom = identity).
   void sweep(const pose::Pose2& pose, std::uint16_t sections_on, grid::CoverageMap& global,
              grid::SemanticGrid& local) {
-    sweep(pose, pose, sections_on, global, local);
+    sweep_local(pose, sections_on, local);
+    sweep_global(pose, pose::Transform2{}, sections_on, global);
   }
 
   /// Forgets the previous poses so that no sweep bridges a gap in the pose (e.g. pose lost).
   void reset() { local_edge_.valid = global_edge_.valid = false; }
-  /// Forgets the previous global pose only: the map frame jumped (GNSS re-anchored map->odom),
-  /// the local frame did not.
+  /// Forgets one map's previous pose.
+  void reset_local() { local_edge_.valid = false; }
   void reset_global() { global_edge_.valid = false; }
 
   const ImplementGeometry& geometry() const { return geometry_; }
@@ -80,17 +93,20 @@ class ImplementFootprint {
 
  private:
   using Boundaries = std::array<grid::Vec2, proto::kMaxSections + 1>;
-  /// Where a map's next sweep starts: the boundary points and the heading they were made at.
+  /// Where a map's next sweep starts: the pose its boundary points are made from, in the
+  /// map's frame, and (global map) the map->odom it was drawn with.
   struct Edge {
-    Boundaries points{};
-    double yaw_rad = 0.0;
+    pose::Pose2 pose{};
+    pose::Transform2 map_from_odom{};
     bool valid = false;
   };
   /// What one map does with a new pose: only record it as its edge (first pose, sections off),
   /// sweep to it, hold its edge (the pose stepped back) or restart there (turned too far).
   enum class Step { kRecord, kSweep, kHold, kRestart };
   void boundaries_at(const pose::Pose2& pose, Boundaries& out) const;
-  Step next_step(const Edge& edge, const Boundaries& current, double yaw_rad, bool on) const;
+  Step next_step(bool edge_valid, const Boundaries& edge, double edge_yaw_rad,
+                 const Boundaries& current, double yaw_rad, bool on) const;
+  void count(Step step);
 
   ImplementGeometry geometry_;
   int layer_;

@@ -161,7 +161,7 @@ TEST(ImplementFootprint, FirstSweepAfterResetOnlyRecordsPose) {
 TEST(ImplementFootprint, GlobalAndLocalMapsFollowTheirOwnFrames) {
   // The global map in `map`, the local grid in `odom`: map = odom shifted by (60, 20) m.
   Rig r;
-  auto in_map = [](pose::Pose2 p) { return pose::Pose2{p.x_m + 60.0, p.y_m + 20.0, p.yaw_rad}; };
+  pose::Transform2 map_from_odom{60.0, 20.0, 0.0};
   const grid::Lattice& lat = r.global.lattice();
   auto passes_at = [&](double x, double y) {
     return r.global.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
@@ -170,22 +170,42 @@ TEST(ImplementFootprint, GlobalAndLocalMapsFollowTheirOwnFrames) {
   for (int k = 0; k <= 100; ++k) {
     const pose::Pose2 odom{0.0, 0.4 * k, kPi / 2};
     r.local.recenter(odom.x_m, odom.y_m);
-    r.fp.sweep(odom, in_map(odom), 0xFF, r.global, r.local);
+    r.fp.sweep_local(odom, 0xFF, r.local);
+    r.fp.sweep_global(odom, map_from_odom, 0xFF, r.global);
   }
   EXPECT_NEAR(r.global.processed_area_m2(), 480.0, 480.0 * 0.01);  // 12 m x 40 m
   EXPECT_EQ(passes_at(60.1, 20.0 + 30.1), 1);
   EXPECT_EQ(passes_at(0.1, 30.1), 0);
   EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(30.0 / 0.2))), 0);
 
-  // The map frame jumps by 5 m (GNSS re-anchoring): the global sweep restarts, the local one
-  // goes on; nothing is swept across the jump.
-  r.fp.reset_global();
+  // The map frame jumps by 5 m east (GNSS re-anchoring): the global sweep restarts at the new
+  // place (nothing is swept across the jump), the local one goes on; the next step is drawn
+  // in the new frame (x 59 .. 71).
+  map_from_odom.x_m = 65.0;
   const double before = r.global.processed_area_m2();
-  const pose::Pose2 next{0.0, 40.4, kPi / 2};
-  r.fp.sweep(next, pose::Pose2{next.x_m + 65.0, next.y_m + 20.0, next.yaw_rad}, 0xFF, r.global,
-             r.local);
+  pose::Pose2 next{0.0, 40.4, kPi / 2};
+  r.fp.sweep_local(next, 0xFF, r.local);
+  r.fp.sweep_global(next, map_from_odom, 0xFF, r.global);
   EXPECT_EQ(r.global.processed_area_m2(), before);
+  EXPECT_EQ(r.fp.counters().jumped.value(), 1u);
   EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(40.3 / 0.2))), 0);
+  next.y_m = 40.8;
+  r.fp.sweep_global(next, map_from_odom, 0xFF, r.global);
+  EXPECT_EQ(passes_at(70.5, 60.6), 1);
+  EXPECT_EQ(passes_at(55.0, 60.6), 0);
+  EXPECT_EQ(r.global.overlap_cells(), 0);
+}
+
+TEST(ImplementFootprint, SmallCorrectionsOfTheMapFrameAreSweptAndBackwardOnesHeld) {
+  // map->odom settles by 2 cm a step, forward then back (a late fix): one pass everywhere.
+  Rig r;
+  for (int k = 0; k <= 250; ++k) {
+    const pose::Transform2 t{0.0, (k < 125 ? 0.02 * k : 0.02 * (250 - k)), 0.0};
+    r.fp.sweep_global({0.0, 0.4 * k, kPi / 2}, t, 0xFF, r.global);
+  }
+  EXPECT_EQ(r.global.overlap_cells(), 0);
+  EXPECT_EQ(r.fp.counters().jumped.value(), 0u);
+  EXPECT_NEAR(r.global.processed_area_m2(), 12.0 * 100.0, 12.0 * 100.0 * 0.005);
 }
 
 }  // namespace

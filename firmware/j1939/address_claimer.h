@@ -33,6 +33,7 @@ class AddressClaimer {
     core::Counter requests_answered;
     core::Counter send_retries;     ///< claims the port refused, sent again next poll
     core::Counter duplicate_name;   ///< another node claims with OUR NAME (misconfiguration)
+    core::Counter address_violations;
     core::Counter malformed;        ///< claims that are not 8 bytes, requests under 3
   };
 
@@ -56,6 +57,14 @@ class AddressClaimer {
   /// Current (claimed or being claimed) source address; kNullAddress when cannot claim.
   std::uint8_t address() const { return address_; }
   std::uint64_t name() const { return name_; }
+  std::uint64_t name_at(std::uint8_t address) const { return owners_[address]; }
+  void on_address_violation(core::TimeUs now_us) {
+    counters_.address_violations.inc();
+    last_violation_us_ = now_us;
+  }
+  bool violation_recent(core::TimeUs now_us) const {
+    return counters_.address_violations.value() > 0 && now_us < last_violation_us_ + 5'000'000;
+  }
   const Counters& counters() const { return counters_; }
 
   /// Builds an address-claimed frame (exposed for tests and codec checks). Constant time.
@@ -80,6 +89,7 @@ class AddressClaimer {
   bool claim_unsent_ = false;             ///< our claim is owed to the bus (send refused)
   std::uint64_t prng_;
   std::array<std::uint64_t, 256> owners_{};  ///< NAME claiming each address, 0 = none seen
+  core::TimeUs last_violation_us_ = 0;
   Counters counters_;
 };
 

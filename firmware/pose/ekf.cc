@@ -38,7 +38,7 @@ Eigen::Vector2d drot(double a, const Eigen::Vector2d& v) {
 
 }  // namespace
 
-Ekf::Ekf(const Config& config) : config_(config) {
+Ekf::Ekf(const Config& config) : config_(config), check_(config.odometry) {
   if (config_.has_origin) {
     enu_ = LocalEnu(config_.origin);
     has_origin_ = true;
@@ -155,6 +155,7 @@ void Ekf::start_or_resume(core::TimeUs now_us) {
     P_(kX, kX) += g2;
     P_(kY, kY) += g2;
     counters_.resumes.inc();
+    check_.restart();  // odom did not follow the machine through the gap
   }
   s_(kYaw) = heading_yaw_rad_;
   s_(kV) = speed_mps_;
@@ -188,6 +189,12 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
     return;
   }
   const auto rank = static_cast<unsigned>(sensor);
+  check_.on_speed(static_cast<int>(rank), v, now_us);
+  if (!check_.speed_usable(static_cast<int>(rank), now_us)) {
+    counters_.speed_dropped.inc();  // as if the sensor were absent: a lesser one takes over
+    return;
+  }
+  v *= check_.scale(static_cast<int>(rank));
   for (unsigned better = rank + 1; better < 3; ++better) {
     if (fresh(sensor_us_[better], have_sensor_[better], config_.speed_source_hold_us, now_us)) {
       counters_.speed_superseded.inc();
@@ -201,6 +208,7 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
   speed_mps_ = v;
   speed_sigma_mps_ = speed_sigma(sensor, mss_source);
   if (now_us > speed_us_) speed_us_ = now_us;
+  sensor_in_use_ = static_cast<int>(rank);
   if (mode_ != Mode::kValid) {
     start_or_resume(now_us);
     return;
@@ -242,6 +250,10 @@ void Ekf::on_rate_of_turn(const proto::RateOfTurn& v, core::TimeUs now_us) {
 void Ekf::on_heading(double true_heading_rad, core::TimeUs now_us) {
   advance(now_us);
   if (!std::isfinite(true_heading_rad)) return;
+  if (!check_.heading_usable(now_us)) {
+    counters_.heading_dropped.inc();  // disagrees with the GNSS course: as if absent
+    return;
+  }
   have_heading_ = true;
   heading_yaw_rad_ = wrap(kHalfPi - true_heading_rad);
   if (now_us > heading_us_) heading_us_ = now_us;
@@ -338,9 +350,12 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
     M_(0, 0) = M_(1, 1) = r2;
     M_(2, 2) = theta_var;
     pxy_at_fix_ = pxy;
+    xy_at_fix_ = s_.head<2>();
     map_us_ = now_us;
     gnss_rejections_ = 0;
     map_valid_ = true;
+    check_.restart();
+    check_.on_fix(p, wrap(yaw + theta), sigma_m, s_(kV), now_us);
   };
   if (!map_valid_) {
     initialise(0.0, sq(config_.map_yaw_sigma0_rad));
@@ -350,10 +365,13 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
 
   // Grow the transform by the odom drift since the previous fix (and a small random walk).
   const double dt = now_us > map_us_ ? seconds(now_us - map_us_) : 0.0;
-  M_(0, 0) += std::fmax(0.0, pxy(0, 0) - pxy_at_fix_(0, 0)) + config_.map_translation_psd * dt;
-  M_(1, 1) += std::fmax(0.0, pxy(1, 1) - pxy_at_fix_(1, 1)) + config_.map_translation_psd * dt;
+  const double scale_sigma = sensor_in_use_ >= 0 ? check_.scale_sigma(sensor_in_use_) : 0.0;
+  const double slip_m2 = sq(scale_sigma * (s_.head<2>() - xy_at_fix_).norm());
+  M_(0, 0) += std::fmax(0.0, pxy(0, 0) - pxy_at_fix_(0, 0)) + slip_m2 + config_.map_translation_psd * dt;
+  M_(1, 1) += std::fmax(0.0, pxy(1, 1) - pxy_at_fix_(1, 1)) + slip_m2 + config_.map_translation_psd * dt;
   M_(2, 2) += config_.map_yaw_psd * dt;
   pxy_at_fix_ = pxy;
+  xy_at_fix_ = s_.head<2>();
   map_us_ = now_us;
 
   const double theta = m_(2);
@@ -384,6 +402,7 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
   const Eigen::Matrix3d next = A * M_ * A.transpose() + K * R * K.transpose();
   M_ = 0.5 * (next + next.transpose());
   counters_.gnss_updates.inc();
+  check_.on_fix(p, wrap(yaw + m_(2)), sigma_m, s_(kV), now_us);
 }
 
 // ---- outputs ---------------------------------------------------------------------------------

@@ -17,7 +17,9 @@
 // arrive): Q_vv = accel_psd dt, Q_yaw = yaw_rate_psd dt (or yaw_rate_psd_no_gyro dt),
 // Q_bb = gyro_bias_psd dt, Q_xx = Q_yy = position_psd_per_m |v| dt (wheel/ground slip).
 // Measurements (scalar, Joseph form, so P stays symmetric positive semi-definite):
-//   speed    z = v; one source at a time, the best fresh one: MSS > GBSD > WBSD (WBSD is
+//   speed    z = k v_reported (k: the sensor's scale, its slip estimated from GNSS,
+//            pose/odometry_check.h); one source at a time, the best fresh one that no
+//            cross-check dropped: MSS > GBSD > WBSD (WBSD is
 //            slip-prone and has the largest sigma; an MSS carries the TECU's own choice and
 //            is weighted by the sensor it names). Lower-priority sources are counted and
 //            ignored while a better one was heard within speed_source_hold_us, so correlated
@@ -35,7 +37,8 @@
 // gnss_method_rank) updates m with sigma by fix method (RTK fixed / float / DGNSS / ...) times
 // max(1, HDOP). The antenna lever arm (base_link) is applied. Before each update M's
 // translation grows by the increase of the odom position covariance since the previous fix
-// (that is exactly the drift the transform has to absorb) plus map_translation_psd dt.
+// (that is exactly the drift the transform has to absorb) plus (scale sigma x distance)^2 (the
+// slip not yet estimated) plus map_translation_psd dt.
 // Innovations beyond a chi-square gate are rejected and counted; after gnss_reset_after
 // consecutive rejections the transform is re-initialised from the fix (map -> odom may jump;
 // the local grid, in odom, does not). The first good fix initialises t (theta = 0 with
@@ -65,6 +68,7 @@
 #include "core/clock.h"
 #include "core/counter.h"
 #include "pose/geodesy.h"
+#include "pose/odometry_check.h"
 #include "pose/pose.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
@@ -72,13 +76,6 @@
 namespace fg::pose {
 
 enum class SpeedSensor : std::uint8_t { kWheel = 0, kGround = 1, kMachineSelected = 2 };
-
-/// A 2D rigid transform parent_from_child: p_parent = R(yaw) p_child + (x, y).
-struct Transform2 {
-  double x_m = 0.0;
-  double y_m = 0.0;
-  double yaw_rad = 0.0;
-};
 
 struct Transform2Estimate {
   Transform2 transform;
@@ -135,6 +132,7 @@ class Ekf {
     double antenna_y_m = 0.0;
     bool has_origin = false;   ///< else the first good fix becomes the origin
     Geodetic origin;
+    OdometryCheck::Config odometry;  ///< speed scale (slip) and cross-checks
   };
 
   struct Counters {
@@ -146,7 +144,9 @@ class Ekf {
     core::Counter speed_updates;
     core::Counter speed_superseded;  ///< a better speed source was fresh
     core::Counter speed_rejected;    ///< beyond max_speed_mps / not finite
+    core::Counter speed_dropped;     ///< from a sensor a cross-check dropped (odometry())
     core::Counter heading_updates;
+    core::Counter heading_dropped;   ///< while the heading disagrees with the GNSS course
     core::Counter gnss_updates;
     core::Counter gnss_below_threshold;
     core::Counter gnss_no_quality;   ///< 129025 without a fresh 129029 quality
@@ -198,6 +198,10 @@ class Ekf {
   const StateCovariance& covariance() const { return P_; }
   const Counters& counters() const { return counters_; }
   const Config& config() const { return config_; }
+  /// Speed scales (slip) and the cross-checks of speed and heading against GNSS.
+  const OdometryCheck& odometry() const { return check_; }
+  /// The speed sensor of the latest speed update, -1 before the first.
+  int speed_sensor_in_use() const { return sensor_in_use_; }
 
  private:
   enum class Mode : std::uint8_t { kUninitialised, kValid, kInvalid };
@@ -218,6 +222,8 @@ class Ekf {
 
   Config config_;
   Counters counters_;
+  OdometryCheck check_;
+  int sensor_in_use_ = -1;
   Mode mode_ = Mode::kUninitialised;
   StateVector s_ = StateVector::Zero();
   StateCovariance P_ = StateCovariance::Zero();
@@ -251,6 +257,7 @@ class Ekf {
   Eigen::Vector3d m_ = Eigen::Vector3d::Zero();
   Eigen::Matrix3d M_ = Eigen::Matrix3d::Zero();
   Eigen::Matrix2d pxy_at_fix_ = Eigen::Matrix2d::Zero();  ///< odom P_xy at the last fix
+  Eigen::Vector2d xy_at_fix_ = Eigen::Vector2d::Zero();   ///< odom position at the last fix
   core::TimeUs map_us_ = 0;
   unsigned gnss_rejections_ = 0;
   bool have_quality_ = false;

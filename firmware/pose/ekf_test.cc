@@ -392,7 +392,9 @@ TEST(Ekf, GnssOffsetMovesMapFromOdomButNeverOdom) {
   plan.antenna_x_m = 1.2;
   Ekf::Config c = base_config();
   c.antenna_x_m = 1.2;
-  Ekf a(c), b(c), none(c);
+  Ekf::Config fixed = c;  // speeds taken as reported: GNSS cannot reach odom at all
+  fixed.odometry.estimate_scale = false;
+  Ekf a(c), b(c), a_fixed(fixed), none(fixed);
   SensorPlan no_gnss = plan;
   no_gnss.rapid_ms = no_gnss.gnss_ms = 0;
   SensorPlan offset = plan;
@@ -404,11 +406,15 @@ TEST(Ekf, GnssOffsetMovesMapFromOdomButNeverOdom) {
   run_scenario(a, segments, plan, kOrigin, start, kT0, 0, [](core::TimeUs, const Truth&) {});
   run_scenario(b, segments, offset, kOrigin, start, kT0, 1,
                [&](core::TimeUs, const Truth& t) { end_truth = t; });
+  run_scenario(a_fixed, segments, plan, kOrigin, start, kT0, 0, [](core::TimeUs, const Truth&) {});
   run_scenario(none, segments, no_gnss, kOrigin, start, kT0, 0, [](core::TimeUs, const Truth&) {});
-  // Odom is bit-identical with, without and with offset GNSS.
-  EXPECT_EQ(a.state(), b.state());
-  EXPECT_EQ(a.state(), none.state());
-  EXPECT_EQ(a.covariance(), none.covariance());
+  // With speeds as reported, odom is bit-identical with and without GNSS. With the speed scale
+  // estimated from GNSS (the default), a constant offset of GNSS still changes nothing of odom
+  // (the chords it measures are the same), and the calibration moves odom by well under 1 %.
+  EXPECT_EQ(a_fixed.state(), none.state());
+  EXPECT_EQ(a_fixed.covariance(), none.covariance());
+  EXPECT_LT((a.state() - b.state()).norm(), 1e-6);
+  EXPECT_LT((a.state().head<2>() - none.state().head<2>()).norm(), 0.005 * 100.0);
   EXPECT_FALSE(none.map_from_odom().valid);
   ASSERT_TRUE(a.map_from_odom().valid);
   ASSERT_TRUE(b.map_from_odom().valid);

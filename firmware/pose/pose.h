@@ -2,6 +2,8 @@
 // `map` for the global map), planar for footprints, 3D with covariance for sensor ISMs.
 #pragma once
 
+#include <cmath>
+
 #include <Eigen/Core>
 
 #include "core/clock.h"
@@ -14,6 +16,23 @@ struct Pose2 {
   double x_m = 0.0;
   double y_m = 0.0;
   double yaw_rad = 1.5707963267948966;  ///< facing north
+};
+
+/// A 2D rigid transform parent_from_child: p_parent = R(yaw) p_child + (x, y). map_from_odom is
+/// one (pose/ekf.h); the identity stands for "the child frame is the parent frame".
+struct Transform2 {
+  double x_m = 0.0;
+  double y_m = 0.0;
+  double yaw_rad = 0.0;
+
+  /// `child` expressed in the parent frame (yaw wrapped to [-pi, pi]). Constant time.
+  Pose2 apply(const Pose2& child) const {
+    const double c = std::cos(yaw_rad);
+    const double s = std::sin(yaw_rad);
+    return {c * child.x_m - s * child.y_m + x_m, s * child.x_m + c * child.y_m + y_m,
+            std::remainder(child.yaw_rad + yaw_rad, 2.0 * kPi)};
+  }
+  static constexpr double kPi = 3.141592653589793;
 };
 
 /// base_link in a parent frame (odom or map): position in metres, ENU (x east, y north, z up),

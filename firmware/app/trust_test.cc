@@ -1,0 +1,275 @@
+// The map against a hostile bus and lost inputs (docs/reliability.md): the daemon on a fake
+// ISOBUS with the simulated tractor, navigation node and implement, and what goes wrong.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "app/daemon.h"
+#include "app/daemon_test_support.h"
+#include "j1939/id.h"
+
+namespace fg::app {
+namespace {
+
+constexpr std::uint8_t kForeign = 0x2A;    ///< claims an address, sends valid-looking garbage
+constexpr std::uint8_t kUnclaimed = 0x33;  ///< never claims
+
+/// Valid-looking frames with random values, from foreign nodes and from our own address.
+struct Flood {
+  std::mt19937 rng{12};
+  bool claimed = false;
+  std::uint8_t fp_sequence = 0;
+
+  double uniform(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
+
+  template <typename Port>
+  void burst(Port& port, std::uint8_t own_address) {
+    if (!claimed) {
+      port.inject(testing::claim_of(kForeign));
+      claimed = true;
+    }
+    for (std::uint8_t sa : {kForeign, kUnclaimed, own_address}) {
+      proto::WheelBasedSpeedDistance w;
+      w.speed_valid = w.distance_valid = true;
+      w.speed_mps = uniform(0.0, 20.0);
+      w.distance_m = uniform(0.0, 1e6);
+      w.direction = proto::Direction::kForward;
+      if (sa != kForeign) port.inject(proto::encode_wbsd(w, sa));  // the foreign node sends no WBSD
+      proto::GroundBasedSpeedDistance g;
+      g.speed_valid = g.distance_valid = true;
+      g.speed_mps = uniform(0.0, 20.0);
+      g.distance_m = uniform(0.0, 1e6);
+      g.direction = proto::Direction::kForward;
+      port.inject(proto::encode_gbsd(g, sa));
+      proto::MachineSelectedSpeed m;
+      m.speed_valid = m.distance_valid = true;
+      m.speed_mps = uniform(0.0, 20.0);
+      m.distance_m = uniform(0.0, 1e6);
+      m.direction = proto::Direction::kForward;
+      m.source = proto::SpeedSource::kGroundBased;
+      port.inject(proto::encode_mss(m, sa));
+      proto::VehicleHeading h;
+      h.heading_valid = true;
+      h.heading_rad = uniform(0.0, 6.28);
+      h.reference = proto::HeadingReference::kTrue;
+      port.inject(proto::encode_vehicle_heading(h, sa));
+      proto::PositionRapid p;
+      p.valid = true;
+      p.latitude_deg = 52.0 + uniform(-0.01, 0.01);  // within a kilometre: "valid-looking"
+      p.longitude_deg = 10.0 + uniform(-0.01, 0.01);
+      port.inject(proto::encode_position_rapid(p, sa));
+    }
+    // And a 129029 with a fix of the best quality, from the foreign node.
+    proto::GnssPosition q;
+    q.position_valid = q.altitude_valid = q.hdop_valid = true;
+    q.latitude_deg = 52.0 + uniform(-0.01, 0.01);
+    q.longitude_deg = 10.0 + uniform(-0.01, 0.01);
+    q.altitude_m = 100.0;
+    q.method = proto::GnssMethod::kRtkFixed;
+    q.satellites = 20;
+    q.hdop = 0.5;
+    std::array<std::uint8_t, proto::kFastPacketMaxLen> payload{};
+    const std::size_t len = proto::encode_gnss_position(q, payload);
+    std::array<bus::CanFrame, proto::kFastPacketMaxFrames> frames{};
+    const std::size_t n = proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, kForeign,
+                                                    fp_sequence, payload.data(), len,
+                                                    frames.data(), frames.size());
+    fp_sequence = static_cast<std::uint8_t>((fp_sequence + 1) % 8);
+    for (std::size_t i = 0; i < n; ++i) port.inject(frames[i]);
+  }
+};
+
+/// The reference machine (learned sources, global map in `map`) driving north at 4 m/s from
+/// 100 m east, 50 m south of the configured origin, GNSS exact.
+struct Field {
+  Config config = default_config();
+  core::FakeClock clock{10'000'000};
+  bus::BasicFakeCanPort<1024, 256> port;
+  std::unique_ptr<Daemon> daemon;
+  testing::Tractor tractor;
+  testing::Navigation nav;
+  bool gnss = true;
+  bool navigation_frames = true;  ///< heading and speed from the tractor (a dropout: false)
+  Flood* flood = nullptr;
+  std::vector<bus::CanFrame> sent;
+
+  explicit Field(bool configure_origin = true) {
+    config.storage_enabled = false;
+    if (configure_origin) {
+      config.pose.has_origin = true;
+      config.pose.origin = {52.0, 10.0, 100.0};
+    }
+    nav.start_east_m = 100.0;
+    nav.start_north_m = -50.0;
+  }
+  /// Starts the daemon and stands 1 s (it claims, the nodes claim, it learns its sources).
+  Daemon& start() {
+    daemon = std::make_unique<Daemon>(config, port, nullptr, clock);
+    daemon->start(clock.now_us());
+    tractor.speed_mps = 0.0;
+    run(1.0);
+    tractor.speed_mps = 4.0;
+    return *daemon;
+  }
+  /// Cycles of 10 ms for `seconds`; the nodes send every 100 ms.
+  void run(double seconds) {
+    const int cycles = static_cast<int>(std::lround(seconds * 100.0));
+    for (int k = 0; k < cycles; ++k) {
+      clock.advance_us(10'000);
+      if ((clock.now_us() / 10'000) % 10 == 0) {
+        if (gnss) nav.tick(port, tractor, clock.now_us());
+        if (navigation_frames) {
+          tractor.tick(port, 100'000, clock.now_us());
+        } else {  // the machine moves on, its speed and heading are not heard
+          const double step = tractor.speed_mps * 0.1;
+          tractor.distance_m += step;
+          tractor.y_m += step;
+        }
+      }
+      if (flood != nullptr && (clock.now_us() / 10'000) % 5 == 0) {
+        flood->burst(port, daemon->claimer().address());
+      }
+      daemon->cycle(clock.now_us());
+      for (std::size_t i = 0; i < port.sent_count(); ++i) sent.push_back(port.sent(i));
+      port.clear_sent();
+    }
+  }
+  /// Passes of the global cell under map point (x, y).
+  int passes(double x, double y) const {
+    const grid::CoverageMap& g = daemon->coverage();
+    const grid::Lattice& lat = g.lattice();
+    return g.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
+                    static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / lat.resolution_m)));
+  }
+  /// Hints of the last FG_SectionHints sent.
+  proto::SectionHints last_hints() const {
+    proto::SectionHints h;
+    for (auto it = sent.rbegin(); it != sent.rend(); ++it) {
+      if (j1939::decode_id(it->id).pgn == proto::kPgnSectionHints) {
+        proto::decode_section_hints(*it, h);
+        break;
+      }
+    }
+    return h;
+  }
+};
+
+TEST(Trust, AFloodOfForeignSpeedHeadingAndGnssLeavesTheAreaWithinOnePercent) {
+  Field f;
+  Flood flood;
+  f.flood = &flood;
+  Daemon& d = f.start();  // the flood runs from the start, while the daemon learns its sources
+  f.run(25.0);  // 100 m north
+  f.tractor.speed_mps = 0.0;
+  f.run(1.0);
+  const grid::CoverageMap& g = d.coverage();
+  EXPECT_NEAR(g.processed_area_m2(), 1200.0, 12.0);
+  EXPECT_LE(g.overlap_area_m2(), 12.0);
+  EXPECT_EQ(f.passes(100.1, -50.0 + 50.1), 1);  // where GNSS put it
+  EXPECT_EQ(d.speed_sources().source_address(f.clock.now_us()), 0xF0);
+  EXPECT_EQ(d.navigation_sources().source_address(f.clock.now_us()), 0x1C);
+  EXPECT_EQ(d.gnss_sources().source_address(f.clock.now_us()), 0x1C);
+  EXPECT_GT(d.counters().rx_foreign_source.value() + d.counters().rx_implausible.value(), 1000u);
+  EXPECT_GT(d.counters().rx_unclaimed_source.value(), 1000u);
+  EXPECT_GT(d.counters().rx_address_violations.value(), 1000u);
+  EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 0u);
+}
+
+TEST(Trust, FramesFromOurOwnAddressAreViolationsAnsweredByAReclaim) {
+  Field f;
+  Daemon& d = f.start();
+  ASSERT_TRUE(d.claimer().claimed());
+  const std::uint8_t us = d.claimer().address();
+  f.sent.clear();
+  proto::WheelBasedSpeedDistance w;
+  w.speed_valid = w.distance_valid = true;
+  w.speed_mps = 15.0;
+  for (int k = 0; k < 50; ++k) f.port.inject(proto::encode_wbsd(w, us));  // a flood in one cycle
+  f.run(0.5);
+  EXPECT_EQ(d.counters().rx_address_violations.value(), 50u);
+  EXPECT_EQ(d.claimer().counters().address_violations.value(), 50u);
+  int claims = 0;
+  for (const bus::CanFrame& fr : f.sent) {
+    const j1939::Id id = j1939::decode_id(fr.id);
+    claims += id.pgn == j1939::kPgnAddressClaimed && id.source == us;
+  }
+  EXPECT_EQ(claims, 1);  // re-asserted once, not once per frame
+  EXPECT_NEAR(d.estimator().state()(pose::Ekf::kV), 4.0, 0.3);  // the tractor's, not 15 m/s
+}
+
+TEST(Trust, ASpeedAndHeadingDropoutWithGnssIsNeverBridged) {
+  // 40 m, 2 s without speed and heading (the machine goes on 8 m, GNSS keeps coming), 40 m.
+  Field f;
+  Daemon& d = f.start();
+  f.run(10.0);
+  f.navigation_frames = false;
+  f.run(2.0);
+  EXPECT_FALSE(d.estimator().valid(f.clock.now_us()));
+  f.navigation_frames = true;
+  f.run(10.0);
+  const grid::CoverageMap& g = d.coverage();
+  // The 8 m of the gap are not known to be processed; everything else is, once, in place.
+  EXPECT_NEAR(g.processed_area_m2(), 12.0 * 80.0, 12.0 * 1.5);
+  EXPECT_LE(g.overlap_area_m2(), 1.0);
+  const double y0 = -50.0;
+  EXPECT_EQ(f.passes(100.1, y0 + 20.0), 1);
+  EXPECT_EQ(f.passes(100.1, y0 + 70.0), 1);   // after the gap: where the machine was
+  EXPECT_EQ(f.passes(100.1, y0 + 46.0), 0);   // inside the gap: not swept
+  EXPECT_EQ(d.anchor_gate().counters().breaks.value(), 1u);
+  EXPECT_EQ(d.anchor_gate().counters().dropped.value(), 0u);
+}
+
+TEST(Trust, DrivingBeforeTheFirstFixIsHeldAndDrawnWhereTheAnchorPutsIt) {
+  // GNSS 10 s late: the first 40 m are held, then re-projected into the map frame.
+  Field f;
+  f.gnss = false;
+  Daemon& d = f.start();
+  f.run(10.0);
+  EXPECT_EQ(d.coverage().processed_area_m2(), 0.0);  // nothing in a frame not anchored
+  EXPECT_GT(d.anchor_gate().held_steps(), 80u);
+  EXPECT_NEAR(d.anchor_gate().held_m2(), 12.0 * 40.0, 12.0 * 1.0);
+  const proto::SectionHints h = f.last_hints();
+  for (unsigned s = 0; s < 8; ++s) EXPECT_EQ(h.hints[s], proto::SectionHint::kNotAvailable);
+  f.gnss = true;
+  f.run(10.0);
+  const grid::CoverageMap& g = d.coverage();
+  EXPECT_NEAR(g.processed_area_m2(), 12.0 * 80.0, 12.0 * 1.0);
+  EXPECT_LE(g.overlap_area_m2(), 1.0);
+  EXPECT_EQ(f.passes(100.1, -50.0 + 10.0), 1);  // the held part, in the map frame
+  EXPECT_EQ(f.passes(0.1, 10.0), 0);            // not in odom
+  EXPECT_EQ(d.anchor_gate().counters().dropped.value(), 0u);
+  EXPECT_GT(d.anchor_gate().counters().held.value(), 80u);
+}
+
+TEST(Trust, WithoutAConfiguredOriginTheFirstFixAnchorsHeldCoverageToo) {
+  Field f(false);
+  f.gnss = false;
+  Daemon& d = f.start();
+  f.run(6.0);
+  f.gnss = true;
+  f.run(10.0);
+  // The first fix is the origin: the machine's start is 24 m behind it (6 s at 4 m/s).
+  EXPECT_NEAR(d.coverage().processed_area_m2(), 12.0 * 64.0, 12.0 * 1.0);
+  EXPECT_EQ(f.passes(0.1, -12.0), 1);
+  EXPECT_LE(d.coverage().overlap_area_m2(), 1.0);
+}
+
+TEST(Trust, AGapBeforeAnyFixDropsWhatCannotBePlacedAndSaysSo) {
+  Field f;
+  f.gnss = false;
+  Daemon& d = f.start();
+  f.run(5.0);  // 20 m unanchored
+  f.navigation_frames = false;
+  f.run(2.0);  // a gap: the odom frame of those 20 m is lost for good
+  f.navigation_frames = true;
+  f.gnss = true;
+  f.run(5.0);
+  EXPECT_GT(d.anchor_gate().counters().dropped.value(), 40u);
+  EXPECT_NEAR(d.anchor_gate().dropped_m2(), 12.0 * 20.0, 12.0 * 1.5);
+  EXPECT_NEAR(d.coverage().processed_area_m2(), 12.0 * 20.0, 12.0 * 1.0);  // after the fix only
+  EXPECT_EQ(f.passes(100.1, -50.0 + 10.0), 0);
+}
+
+}  // namespace
+}  // namespace fg::app
