@@ -1332,7 +1332,8 @@ double periodic_bits_per_s(const Config& c) {
   const double frames = 10.0  // heartbeat, 100 ms
                         + per_s(c.status_period_us) + per_s(c.summaries.hints_period_us) +
                         per_s(c.summaries.pose_period_us) +
-                        3.0 * per_s(c.diagnostics_period_us)  // diagnostics, bus and cycle health
+                        5.0 * per_s(c.diagnostics_period_us)  // diagnostics, bus / cycle health,
+                                                              // map integrity, input trust
                         + 1.0                                 // DM1 (single frame), 1 s
                         + c.grid.layer_count * per_s(c.summaries.layer_stats_period_us);
   return frames * kFrameBits;

@@ -136,6 +136,11 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
   reg(Fault::kPoseLost, 520200, 31);
   reg(Fault::kDeadlineOverrun, 520201, 31);
   reg(Fault::kStorage, 520202, 12);
+  reg(Fault::kSourceConflict, 520203, 2);
+  reg(Fault::kInputErratic, 520204, 2);
+  reg(Fault::kOdometryDisagrees, 520205, 2);
+  reg(Fault::kMapNotAnchored, 520206, 31);
+  reg(Fault::kAddressViolation, 2000u + config.preferred_address, 31);
   local_.reinitialize();
   // Configurations are validated at load, so the builders below cannot fail here.
   ism::DownwardConfig dc;
@@ -868,6 +873,8 @@ bool Daemon::send_message(std::uint32_t pgn, core::TimeUs now_us, std::uint8_t s
     case proto::kPgnCycleHealth: send_cycle_health(now_us, sa); return true;
     case proto::kPgnSectionHints: send_section_hints(sa); return true;
     case proto::kPgnMachinePose: send_machine_pose(sa); return true;
+    case proto::kPgnMapIntegrity: send_map_integrity(now_us, sa); return true;
+    case proto::kPgnInputTrust: send_input_trust(sa); return true;
     case j1939::kPgnDm1: send_dm1(now_us, sa); return true;
     default: return false;
   }
@@ -924,6 +931,46 @@ void Daemon::send_cycle_health(core::TimeUs now_us, std::uint8_t sa) {
   h.tp_aborts = aborts;
   h.throttled = throttled_;
   send(proto::encode_cycle_health(h, sa));
+}
+
+void Daemon::send_map_integrity(core::TimeUs now_us, std::uint8_t sa) {
+  proto::MapIntegrity mi;
+  const pose::Ekf::Counters& ec = ekf_.counters();
+  const ism::ImplementFootprint::Counters& fc = footprint_.counters();
+  mi.gnss_gated = static_cast<std::uint32_t>(ec.gnss_gated.value());
+  mi.anchor_resets = static_cast<std::uint32_t>(ec.gnss_resets.value());
+  mi.sweeps_held_back = static_cast<std::uint32_t>(fc.held_back.value());
+  mi.sweeps_restarted = static_cast<std::uint32_t>(fc.restarted.value() + fc.jumped.value());
+  mi.held_area_m2 = gate_.held_m2();
+  mi.dropped_area_m2 = gate_.dropped_m2();
+  bool frame_valid = false;
+  map_from_odom(frame_valid);
+  mi.anchor = config_.global_map_odom ? proto::MapAnchor::kOdomFrame
+              : gate_.anchored(now_us) && frame_valid ? proto::MapAnchor::kAnchored
+                                                      : proto::MapAnchor::kNotAnchored;
+  send(proto::encode_map_integrity(mi, sa));
+}
+
+void Daemon::send_input_trust(std::uint8_t sa) {
+  proto::InputTrust it;
+  it.address_violations = static_cast<std::uint32_t>(counters_.rx_address_violations.value());
+  it.rx_unclaimed = static_cast<std::uint32_t>(counters_.rx_unclaimed_source.value());
+  it.rx_implausible = static_cast<std::uint32_t>(counters_.rx_implausible.value());
+  std::uint64_t conflicts = 0;
+  for (const SourceSelector* g : {&speed_sources_, &navigation_sources_, &gnss_sources_, &implement_sources_}) {
+    conflicts += g->counters().conflicts.value();
+  }
+  it.source_conflicts = static_cast<std::uint32_t>(conflicts);
+  const pose::OdometryCheck::Counters& oc = ekf_.odometry().counters();
+  it.odometry_drops = static_cast<std::uint32_t>(oc.speed_disagreements.value() +
+                                                 oc.pair_disagreements.value() +
+                                                 oc.course_disagreements.value());
+  const int sensor = ekf_.speed_sensor_in_use();
+  if (sensor >= 0) {
+    it.sensor = static_cast<proto::SpeedSensorInUse>(sensor);
+    it.speed_scale_percent = (ekf_.odometry().scale(sensor) - 1.0) * 100.0;
+  }
+  send(proto::encode_input_trust(it, sa));
 }
 
 void Daemon::send_layer_stats(std::uint8_t sa) {
@@ -1019,6 +1066,22 @@ void Daemon::update_faults(core::TimeUs now_us) {
     overrun_pending_ = false;
   }
   set(Fault::kDeadlineOverrun, last_overrun_us_ != 0 && now_us < last_overrun_us_ + 5'000'000);
+  set(Fault::kSourceConflict, speed_sources_.conflict(now_us) || navigation_sources_.conflict(now_us) ||
+                                  gnss_sources_.conflict(now_us) || implement_sources_.conflict(now_us));
+  set(Fault::kInputErratic, speed_sources_.erratic(now_us) || navigation_sources_.erratic(now_us) ||
+                                gnss_sources_.erratic(now_us) || implement_sources_.erratic(now_us));
+  set(Fault::kOdometryDisagrees, ekf_.odometry().speed_disagrees(now_us) ||
+                                     ekf_.odometry().course_disagrees(now_us));
+  // Working without an anchor (coverage held), or coverage dropped within the last 5 s.
+  if (gate_.dropped_m2() != dropped_m2_seen_) {
+    dropped_m2_seen_ = gate_.dropped_m2();
+    last_drop_us_ = now_us;
+  }
+  bool frame_valid = false;
+  map_from_odom(frame_valid);
+  const bool held = mapping_active_ && !(gate_.anchored(now_us) && frame_valid);
+  set(Fault::kMapNotAnchored, held || (last_drop_us_ != 0 && now_us < last_drop_us_ + 5'000'000));
+  set(Fault::kAddressViolation, claimer_.violation_recent(now_us));
   bool storage = false;
   if (store_ != nullptr) {
     const io::CoverageStore::Faults f = store_->faults();
@@ -1099,6 +1162,8 @@ void Daemon::publish(core::TimeUs now_us) {
     send_diagnostics(sa);
     send_bus_health(sa);
     send_cycle_health(now_us, sa);
+    send_map_integrity(now_us, sa);
+    send_input_trust(sa);
   }
   if (due(next_layer_stats_us_, config_.summaries.layer_stats_period_us)) send_layer_stats(sa);
   if (dm1_schedule_.due(now_us, faults_.take_changed())) send_dm1(now_us, sa);

@@ -90,7 +90,13 @@ struct DaemonCounters {
 /// DM1 faults, in registration order (docs/summaries.md).
 enum class Fault : std::uint8_t {
   kSpeedMissing, kHeadingMissing, kProcessDataMissing, kLidarMissing, kCameraMissing,
-  kUltrasonicMissing, kPoseLost, kDeadlineOverrun, kStorage, kCount
+  kUltrasonicMissing, kPoseLost, kDeadlineOverrun, kStorage,
+  kSourceConflict,     ///< two nodes qualify as the source of an input: neither is used
+  kInputErratic,       ///< an input's source sent values it cannot have measured
+  kOdometryDisagrees,  ///< a speed sensor or the heading disagreed with GNSS or each other
+  kMapNotAnchored,     ///< working while the global map has no anchor (coverage held/dropped)
+  kAddressViolation,   ///< another node uses our source address (ISO 11783-5: SPN 2000 + SA)
+  kCount
 };
 
 class Daemon {
@@ -247,6 +253,8 @@ class Daemon {
   void send_section_hints(std::uint8_t sa);
   void send_machine_pose(std::uint8_t sa);
   void send_layer_stats(std::uint8_t sa);
+  void send_map_integrity(core::TimeUs now_us, std::uint8_t sa);
+  void send_input_trust(std::uint8_t sa);
   void send_dm1(core::TimeUs now_us, std::uint8_t sa);
   void update_faults(core::TimeUs now_us);
   /// Status LED pattern and watchdog kick (gpio_ attached). End of the cycle.
@@ -362,6 +370,8 @@ class Daemon {
   core::TimeUs last_ultrasonic_us_ = 0;
   core::TimeUs last_overrun_us_ = 0;
   bool overrun_pending_ = false;
+  double dropped_m2_seen_ = 0.0;     ///< the gate's dropped area at the last fault update
+  core::TimeUs last_drop_us_ = 0;    ///< when it last grew
   double last_speed_mps_ = 0.0;
   bool have_global_ = false;
   pose::Pose2 last_global_{};

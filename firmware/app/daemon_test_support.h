@@ -17,8 +17,6 @@
 
 namespace fg::app::testing {
 
-/// The reference machine without a GNSS receiver: the global map in this run's odom frame
-/// (global_map.frame = "odom"), which cannot be persisted.
 /// A configured machine: its inputs are taken from the simulated nodes from their first frame
 /// (learned sources wait for SourceSelector::kLearnFrames frames, docs/reliability.md).
 inline void configure_sources(Config& c) {
@@ -28,11 +26,17 @@ inline void configure_sources(Config& c) {
   c.implement_source = 0x86;
 }
 
-inline Config no_gnss_config() {
-  Config c = default_config();
+/// A machine without a GNSS receiver: the global map in this run's odom frame
+/// (global_map.frame = "odom"), which cannot be persisted.
+inline void without_gnss(Config& c) {
   c.global_map_odom = true;
   c.global_map_frame_text = "odom";
   c.storage_enabled = false;
+}
+
+inline Config no_gnss_config() {
+  Config c = default_config();
+  without_gnss(c);
   configure_sources(c);
   return c;
 }

@@ -189,6 +189,7 @@ mount_yaw_deg = 90
                            "sensors.toml", c, errors))
       << (errors.empty() ? "" : errors[0]);
   testing::configure_sources(c);
+  testing::without_gnss(c);
   Network n(c);
   ASSERT_NE(n.daemon->camera_ipm(), nullptr);
   ASSERT_NE(n.daemon->ultrasonic(), nullptr);

@@ -1,6 +1,6 @@
 fg_module(fg_pose SOURCES geodesy.cc ekf.cc odometry_check.cc DEPS fg_core fg_proto)
 fg_test(fg_pose_geodesy_test SOURCES geodesy_test.cc DEPS fg_pose)
-fg_test(fg_pose_ekf_test SOURCES ekf_test.cc DEPS fg_pose)
+fg_test(fg_pose_ekf_test SOURCES ekf_test.cc odometry_check_test.cc DEPS fg_pose)
 if(FIELDGRID_TESTS)
   # The committed change indicator lives in the source tree (testdata/); the test reads it and,
   # with FIELDGRID_REGENERATE_CHANGE_INDICATOR=1 in the environment, rewrites it.

@@ -62,8 +62,9 @@ void OdometryCheck::compare_pair(int index, core::TimeUs t_us) {
     Sensor& b = sensors_[static_cast<std::size_t>(other)];
     core::TimeUs& since = pair_since_us_[static_cast<std::size_t>(index < other ? index : other)]
                                         [static_cast<std::size_t>(index < other ? other : index)];
-    if (!b.have || t_us > b.last_us + kTogetherUs) {
-      since = 0;  // not fresh together: nothing to compare
+    if (!b.have || t_us > b.last_us + kTogetherUs || !speed_usable(index, t_us) ||
+        !speed_usable(other, t_us)) {
+      since = 0;  // not fresh together, or already dropped: nothing to compare
       continue;
     }
     const double va = a.k * a.last_mps;
@@ -128,6 +129,7 @@ void OdometryCheck::on_fix(const Eigen::Vector2d& antenna_map, double yaw_map_ra
       continue;
     }
     s.confirmed_until_us = t_us + config_.confirm_us;
+    s.dropped_until_us = 0;  // GNSS agrees with it: whatever a pair check said is overruled
     if (!config_.estimate_scale) continue;
     s.k_var += config_.scale_walk_sigma * config_.scale_walk_sigma;
     const double r_var = 2.0 * sigma_m * sigma_m / (d * d) + 0.002 * 0.002;

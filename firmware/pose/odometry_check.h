@@ -21,7 +21,8 @@
 //   differ by more than max(disagreement_mps, disagreement x speed) for disagreement_hold_us
 //   are both dropped, unless GNSS confirmed one of them within confirm_us (then only the
 //   other): without a reference the filter cannot tell which is right, and mapping stops
-//   rather than guess (fail safe, DM1).
+//   rather than guess (fail safe, DM1). A later GNSS window that agrees with a sensor takes
+//   it back at once.
 //
 // Fixed size, no allocation; every call is constant time (kSensors sensors).
 #pragma once

@@ -377,4 +377,66 @@ Decode decode_machine_pose(const bus::CanFrame& f, MachinePose& out) {
   return Decode::kOk;
 }
 
+// ---- Map integrity -------------------------------------------------------------------------
+bus::CanFrame encode_map_integrity(const MapIntegrity& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnMapIntegrity, source);
+  const std::uint64_t packed =
+      static_cast<std::uint64_t>(core::saturate_to_bits(v.gnss_gated, 12)) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.anchor_resets, 8)) << 12) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.sweeps_held_back, 12)) << 20) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.sweeps_restarted, 8)) << 32) |
+      (static_cast<std::uint64_t>(to_raw(v.held_area_m2, 1.0, 1023)) << 40) |
+      (static_cast<std::uint64_t>(to_raw(v.dropped_area_m2, 1.0, 1023)) << 50) |
+      (static_cast<std::uint64_t>(static_cast<unsigned>(v.anchor) & 0x3u) << 60) | (3ull << 62);
+  put_u64(f, packed);
+  return f;
+}
+
+Decode decode_map_integrity(const bus::CanFrame& f, MapIntegrity& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  const std::uint64_t packed = get_u64(f);
+  out.gnss_gated = bits_of(packed, 0, 12);
+  out.anchor_resets = bits_of(packed, 12, 8);
+  out.sweeps_held_back = bits_of(packed, 20, 12);
+  out.sweeps_restarted = bits_of(packed, 32, 8);
+  out.held_area_m2 = bits_of(packed, 40, 10);
+  out.dropped_area_m2 = bits_of(packed, 50, 10);
+  out.anchor = static_cast<MapAnchor>(bits_of(packed, 60, 2));
+  return out.anchor == MapAnchor::kNotAvailable ? Decode::kNotAvailable : Decode::kOk;
+}
+
+// ---- Input trust ---------------------------------------------------------------------------
+bus::CanFrame encode_input_trust(const InputTrust& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnInputTrust, source);
+  const double raw = std::round(v.speed_scale_percent / 0.05);
+  const double clamped = raw < -2048.0 ? -2048.0 : (raw > 2047.0 ? 2047.0 : raw);
+  const auto scale = static_cast<std::uint32_t>(static_cast<std::int32_t>(clamped)) & 0xFFFu;
+  const std::uint64_t packed =
+      static_cast<std::uint64_t>(core::saturate_to_bits(v.address_violations, 8)) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_unclaimed, 12)) << 8) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.rx_implausible, 12)) << 20) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.source_conflicts, 8)) << 32) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.odometry_drops, 8)) << 40) |
+      (static_cast<std::uint64_t>(scale) << 48) |
+      (static_cast<std::uint64_t>(static_cast<unsigned>(v.sensor) & 0x7u) << 60) | (1ull << 63);
+  put_u64(f, packed);
+  return f;
+}
+
+Decode decode_input_trust(const bus::CanFrame& f, InputTrust& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  const std::uint64_t packed = get_u64(f);
+  out.address_violations = bits_of(packed, 0, 8);
+  out.rx_unclaimed = bits_of(packed, 8, 12);
+  out.rx_implausible = bits_of(packed, 20, 12);
+  out.source_conflicts = bits_of(packed, 32, 8);
+  out.odometry_drops = bits_of(packed, 40, 8);
+  const auto raw = static_cast<std::int32_t>(bits_of(packed, 48, 12) << 20) >> 20;
+  out.speed_scale_percent = raw * 0.05;
+  const std::uint32_t sensor = bits_of(packed, 60, 3);
+  if (sensor > 2 && sensor != 7) return Decode::kMalformed;
+  out.sensor = static_cast<SpeedSensorInUse>(sensor);
+  return Decode::kOk;
+}
+
 }  // namespace fg::proto

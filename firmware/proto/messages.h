@@ -20,6 +20,8 @@ inline constexpr std::uint32_t kPgnLayerStats = 0xFF13;
 inline constexpr std::uint32_t kPgnCycleHealth = 0xFF14;
 inline constexpr std::uint32_t kPgnSectionHints = 0xFF15;
 inline constexpr std::uint32_t kPgnMachinePose = 0xFF16;
+inline constexpr std::uint32_t kPgnMapIntegrity = 0xFF17;
+inline constexpr std::uint32_t kPgnInputTrust = 0xFF18;
 
 inline constexpr unsigned kMaxSections = 16;
 
@@ -183,5 +185,49 @@ struct MachinePose {
 
 bus::CanFrame encode_machine_pose(const MachinePose& v, std::uint8_t source);
 Decode decode_machine_pose(const bus::CanFrame& f, MachinePose& out);
+
+// ---- fieldgrid map integrity (Proprietary B 0xFF17) ------------------------------------------
+/// Whether the global map is drawn in an anchored frame (docs/reliability.md).
+enum class MapAnchor : std::uint8_t {
+  kAnchored = 0,     ///< map frame, GNSS anchors map->odom: coverage is drawn
+  kNotAnchored = 1,  ///< map frame, no anchor for the present: coverage is held
+  kOdomFrame = 2,    ///< global_map.frame = "odom" (no GNSS)
+  kNotAvailable = 3,
+};
+
+/// What the pose filter and the footprint refused, and what the map holds back. Counters
+/// saturate on the bus.
+struct MapIntegrity {
+  std::uint32_t gnss_gated = 0;          ///< fixes rejected by the filter's gate (12 bits)
+  std::uint32_t anchor_resets = 0;       ///< map->odom re-initialised after rejections (8 bits)
+  std::uint32_t sweeps_held_back = 0;    ///< sweeps not made: the pose stepped back (12 bits)
+  std::uint32_t sweeps_restarted = 0;    ///< sweeps not made: turned too far or the map frame
+                                         ///< jumped (8 bits)
+  double held_area_m2 = 0.0;     ///< area waiting for an anchor, 1 m2 steps, saturates at 1023
+  double dropped_area_m2 = 0.0;  ///< area never anchored (not drawn), saturates at 1023
+  MapAnchor anchor = MapAnchor::kNotAvailable;
+};
+
+bus::CanFrame encode_map_integrity(const MapIntegrity& v, std::uint8_t source);
+Decode decode_map_integrity(const bus::CanFrame& f, MapIntegrity& out);
+
+// ---- fieldgrid input trust (Proprietary B 0xFF18) --------------------------------------------
+/// Speed sensor the pose filter uses (3 bits).
+enum class SpeedSensorInUse : std::uint8_t { kWheel = 0, kGround = 1, kMachineSelected = 2, kNone = 7 };
+
+/// What the daemon refused from the bus, and the speed calibration. Counters saturate.
+struct InputTrust {
+  std::uint32_t address_violations = 0;  ///< frames from our own address (8 bits)
+  std::uint32_t rx_unclaimed = 0;        ///< used PGNs from an unclaimed address (12 bits)
+  std::uint32_t rx_implausible = 0;      ///< frames their sender cannot have measured (12 bits)
+  std::uint32_t source_conflicts = 0;    ///< two nodes qualified for one input (8 bits)
+  std::uint32_t odometry_drops = 0;      ///< speed / heading dropped by a cross-check (8 bits)
+  double speed_scale_percent = 0.0;      ///< (k - 1) x 100 of the sensor in use, 0.05 % steps,
+                                         ///< clamped to -102.4 .. 102.35
+  SpeedSensorInUse sensor = SpeedSensorInUse::kNone;
+};
+
+bus::CanFrame encode_input_trust(const InputTrust& v, std::uint8_t source);
+Decode decode_input_trust(const bus::CanFrame& f, InputTrust& out);
 
 }  // namespace fg::proto
