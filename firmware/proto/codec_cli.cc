@@ -166,6 +166,26 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
       v.class_id[k] = as<std::uint8_t>(get(s, "Class_" + std::to_string(k)));
     }
     f = proto::encode_lidar_frame(v, 0x30);
+  } else if (msg == "FG_MapIntegrity") {
+    proto::MapIntegrity v;
+    v.gnss_gated = as<std::uint32_t>(get(s, "GnssGated"));
+    v.anchor_resets = as<std::uint32_t>(get(s, "AnchorResets"));
+    v.sweeps_held_back = as<std::uint32_t>(get(s, "SweepsHeldBack"));
+    v.sweeps_restarted = as<std::uint32_t>(get(s, "SweepsRestarted"));
+    v.held_area_m2 = get(s, "HeldArea");
+    v.dropped_area_m2 = get(s, "DroppedArea");
+    v.anchor = static_cast<proto::MapAnchor>(as<std::uint8_t>(get(s, "MapAnchor")));
+    f = proto::encode_map_integrity(v, 0x80);
+  } else if (msg == "FG_InputTrust") {
+    proto::InputTrust v;
+    v.address_violations = as<std::uint32_t>(get(s, "AddressViolations"));
+    v.rx_unclaimed = as<std::uint32_t>(get(s, "RxUnclaimed"));
+    v.rx_implausible = as<std::uint32_t>(get(s, "RxImplausible"));
+    v.source_conflicts = as<std::uint32_t>(get(s, "SourceConflicts"));
+    v.odometry_drops = as<std::uint32_t>(get(s, "OdometryDrops"));
+    v.speed_scale_percent = get(s, "SpeedScale");
+    v.sensor = static_cast<proto::SpeedSensorInUse>(as<std::uint8_t>(get(s, "SpeedSensor")));
+    f = proto::encode_input_trust(v, 0x80);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     v.rx_overflow = as<std::uint32_t>(get(s, "RxOverflow"));
@@ -333,6 +353,26 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
         put("Class_" + std::to_string(k), v.class_id[k]);
       }
     }
+  } else if (msg == "FG_MapIntegrity") {
+    proto::MapIntegrity v;
+    out << status_name(proto::decode_map_integrity(f, v));
+    put("GnssGated", v.gnss_gated);
+    put("AnchorResets", v.anchor_resets);
+    put("SweepsHeldBack", v.sweeps_held_back);
+    put("SweepsRestarted", v.sweeps_restarted);
+    put("HeldArea", v.held_area_m2);
+    put("DroppedArea", v.dropped_area_m2);
+    put("MapAnchor", static_cast<unsigned>(v.anchor));
+  } else if (msg == "FG_InputTrust") {
+    proto::InputTrust v;
+    out << status_name(proto::decode_input_trust(f, v));
+    put("AddressViolations", v.address_violations);
+    put("RxUnclaimed", v.rx_unclaimed);
+    put("RxImplausible", v.rx_implausible);
+    put("SourceConflicts", v.source_conflicts);
+    put("OdometryDrops", v.odometry_drops);
+    put("SpeedScale", v.speed_scale_percent);
+    put("SpeedSensor", static_cast<unsigned>(v.sensor));
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     out << status_name(proto::decode_bus_health(f, v));

@@ -402,7 +402,7 @@ Decode decode_map_integrity(const bus::CanFrame& f, MapIntegrity& out) {
   out.held_area_m2 = bits_of(packed, 40, 10);
   out.dropped_area_m2 = bits_of(packed, 50, 10);
   out.anchor = static_cast<MapAnchor>(bits_of(packed, 60, 2));
-  return out.anchor == MapAnchor::kNotAvailable ? Decode::kNotAvailable : Decode::kOk;
+  return Decode::kOk;
 }
 
 // ---- Input trust ---------------------------------------------------------------------------
@@ -433,9 +433,7 @@ Decode decode_input_trust(const bus::CanFrame& f, InputTrust& out) {
   out.odometry_drops = bits_of(packed, 40, 8);
   const auto raw = static_cast<std::int32_t>(bits_of(packed, 48, 12) << 20) >> 20;
   out.speed_scale_percent = raw * 0.05;
-  const std::uint32_t sensor = bits_of(packed, 60, 3);
-  if (sensor > 2 && sensor != 7) return Decode::kMalformed;
-  out.sensor = static_cast<SpeedSensorInUse>(sensor);
+  out.sensor = static_cast<SpeedSensorInUse>(bits_of(packed, 60, 3));  // 3..6 reserved
   return Decode::kOk;
 }
 

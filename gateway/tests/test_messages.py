@@ -28,6 +28,8 @@ EXPECTED_MESSAGES = {
     "FG_ProcessedAreaStatus",
     "FG_Diagnostics",
     "FG_BusHealth",
+    "FG_MapIntegrity",
+    "FG_InputTrust",
     "GroundBasedSpeedDistance",
     "MachineSelectedSpeed",
     "RateOfTurn",

@@ -15,7 +15,7 @@ import pytest
 
 from fieldgrid import j1939
 from fieldgrid.messages import MessageCodec
-from fieldgrid.monitor import Monitor, MonitorState
+from fieldgrid.monitor import Monitor, MonitorState, fault_text
 from fieldgrid.summaries import Dm1, Dtc, encode_dm1
 
 ECU = 0x91  # not the DBC's 0x80: the monitor must find the ECU by itself
@@ -439,3 +439,28 @@ def test_plain_command_prints_lines(
     assert out[-2].startswith("monitor: ECU 0x91 NAME (no claim seen) | heartbeat - | ")
     assert "sections [#.##]" in out[-2]
     assert out[-1] == "summary: processed 3100.0 m² (0.3100 ha), overlap 200.0 m² (6.5 %)"
+
+
+def test_the_map_anchor_and_refused_inputs_are_shown(codec: MessageCodec) -> None:
+    state = MonitorState()
+    feed = [
+        codec.encode("FG_MapIntegrity", {"GnssGated": 3, "AnchorResets": 0, "SweepsHeldBack": 2,
+                                         "SweepsRestarted": 1, "HeldArea": 240, "DroppedArea": 0,
+                                         "MapAnchor": 1}, source=0x80),
+        codec.encode("FG_InputTrust", {"AddressViolations": 4, "RxUnclaimed": 17,
+                                       "RxImplausible": 250, "SourceConflicts": 0,
+                                       "OdometryDrops": 0, "SpeedScale": -4.8,
+                                       "SpeedSensor": 0}, source=0x80),
+    ]
+    state.ecu_address = 0x80
+    for msg in feed:
+        frame = codec.decode_frame(msg)
+        assert frame is not None
+        state.feed(frame)
+    assert state.map_not_anchored
+    assert state.anchor_text() == "MAP NOT ANCHORED: 240 m² held"
+    lines = state.status_lines()
+    assert "MAP NOT ANCHORED: 240 m² held" in lines[2]
+    assert "implausible 250 unclaimed 17 our-address 4" in lines[3]
+    assert fault_text(2128) == "another node uses address 0x80"
+    assert fault_text(520206) == "map not anchored: coverage held"

@@ -45,6 +45,7 @@ from fieldgrid.tui import (
     arrow_for,
     scale_bar,
     subscribed_app,
+    title_text,
 )
 
 ECU = 0x80
@@ -674,3 +675,12 @@ def test_in_a_real_terminal(tmp_path: Path) -> None:
         assert "summary: processed 3100.0 m² (0.3100 ha), overlap 200.0 m² (6.5 %)" in after
     finally:
         subprocess.run([*tmux, "kill-server"], check=False, capture_output=True, timeout=10)
+
+
+def test_the_title_says_when_the_map_is_not_anchored() -> None:
+    state = MonitorState()
+    state.ecu_address = 0x80
+    state.map_integrity = {"MapAnchor": 1, "HeldArea": 96, "DroppedArea": 0}
+    assert "MAP NOT ANCHORED: 96 m² held" in title_text(state)
+    state.map_integrity = {"MapAnchor": 0, "HeldArea": 0, "DroppedArea": 0}
+    assert "ANCHORED" not in title_text(state)

@@ -41,6 +41,8 @@ ECU_MESSAGES = (
     "FG_CycleHealth",
     "FG_SectionHints",
     "FG_MachinePose",
+    "FG_MapIntegrity",
+    "FG_InputTrust",
 )
 """Messages that identify the ECU."""
 SPEED_MESSAGES = {
@@ -76,15 +78,34 @@ FAULT_TEXT = {
     520200: "pose lost, mapping stopped",
     520201: "cycle deadline overrun",
     520202: "map storage fault",
+    520203: "two nodes send one input: none used",
+    520204: "an input source sends implausible values",
+    520205: "speed or heading disagrees with GNSS",
+    520206: "map not anchored: coverage held",
 }
 """Plain words for fieldgridd's own SPNs (docs/summaries.md, DM1)."""
 
 
+ADDRESS_VIOLATION_SPN = 2000
+"""ISO 11783-5: SPN 2000 + SA, another node sends with the ECU's own source address."""
+MAP_ANCHORED, MAP_NOT_ANCHORED, MAP_ODOM_FRAME = 0, 1, 2
+"""FG_MapIntegrity.MapAnchor values."""
+
+
 def fault_text(spn: int) -> str:
     """Plain words for ``spn`` (``SPN n`` for one that is not fieldgridd's own)."""
+    if ADDRESS_VIOLATION_SPN <= spn <= ADDRESS_VIOLATION_SPN + 253:
+        return f"another node uses address 0x{spn - ADDRESS_VIOLATION_SPN:02X}"
     return FAULT_TEXT.get(spn, f"SPN {spn}")
 
 
+LATEST_SIGNALS = {
+    "FG_BusHealth": "bus_health",
+    "FG_CycleHealth": "cycle_health",
+    "FG_MapIntegrity": "map_integrity",
+    "FG_InputTrust": "input_trust",
+}
+"""ECU messages kept as their latest signals, and the MonitorState field that holds them."""
 HEARTBEAT = "Heartbeat"
 ADDRESS_CLAIMED = "AddressClaimed"
 AREA_NOT_AVAILABLE = 0xFFFFFF
@@ -128,6 +149,10 @@ class MonitorState:
     None when not available); None while no pose or it is not available."""
     layer_stats: dict[int, dict[str, float | int | str]] = field(default_factory=dict)
     """Latest FG_LayerStats signals per layer index."""
+    map_integrity: dict[str, float | int | str] = field(default_factory=dict)
+    """Latest FG_MapIntegrity signals (anchor state, held / dropped area, refused fixes)."""
+    input_trust: dict[str, float | int | str] = field(default_factory=dict)
+    """Latest FG_InputTrust signals (refused frames, speed scale)."""
     dm1: Dm1 | None = None
     """The ECU's latest DM1 (None until one arrives)."""
 
@@ -189,15 +214,13 @@ class MonitorState:
             self.processed_m2 = None if area == AREA_NOT_AVAILABLE else float(area)
             self.overlap_m2 = None if overlap == AREA_NOT_AVAILABLE else float(overlap)
             self.sections_on = [int(signals[f"SectionOn_{i}"]) for i in range(1, 17)]
-        elif frame.name == "FG_BusHealth":
-            self.bus_health = dict(signals)
+        elif frame.name in LATEST_SIGNALS:
+            setattr(self, LATEST_SIGNALS[frame.name], dict(signals))
         elif frame.name == "FG_Diagnostics":
             self.diagnostics = dict(signals)
             count = int(signals["SectionCount"])
             if 1 <= count <= MAX_SECTIONS:
                 self.section_count = count
-        elif frame.name == "FG_CycleHealth":
-            self.cycle_health = dict(signals)
         elif frame.name == "FG_SectionHints":
             self.section_hints = [
                 int(signals[f"SectionHint_{i}"]) for i in range(1, MAX_SECTIONS + 1)
@@ -208,6 +231,29 @@ class MonitorState:
         elif frame.name == "FG_LayerStats":
             self.layer_stats[int(signals["LayerIndex"])] = dict(signals)
         return True
+
+    @property
+    def map_not_anchored(self) -> bool:
+        """The ECU says its global map has no anchor for the present (coverage held)."""
+        return int(self.map_integrity.get("MapAnchor", MAP_ANCHORED)) == MAP_NOT_ANCHORED
+
+    def anchor_text(self) -> str:
+        """``map anchored``, ``MAP NOT ANCHORED: 120 m² held`` or ``map in odom (no GNSS)``.
+
+        The area never anchored (so never drawn) follows when there is any.
+        """
+        mi = self.map_integrity
+        if not mi:
+            return "map -"
+        anchor = int(mi["MapAnchor"])
+        text = {
+            MAP_ANCHORED: "map anchored",
+            MAP_NOT_ANCHORED: f"MAP NOT ANCHORED: {float(mi['HeldArea']):.0f} m² held",
+            MAP_ODOM_FRAME: "map in odom (no GNSS)",
+        }.get(anchor, "map -")
+        if float(mi["DroppedArea"]) > 0:
+            text += f", {float(mi['DroppedArea']):.0f} m² never anchored"
+        return text
 
     def _speed(self, frame: DecodedFrame, label: str, speed_signal: str, dir_signal: str) -> None:
         value = float(frame.signals[speed_signal])
@@ -314,7 +360,13 @@ class MonitorState:
                 f" | bus rx-overflow {health.get('RxOverflow')} tx-failed {health.get('TxFailed')}"
                 f" foreign-src {health.get('RxForeignSource')}"
             )
-        return [ecu, hb, f"{area}  sections {self.section_bar()}", d]
+        trust = self.input_trust
+        if trust:
+            d += (
+                f" | refused: implausible {trust.get('RxImplausible')} unclaimed "
+                f"{trust.get('RxUnclaimed')} our-address {trust.get('AddressViolations')}"
+            )
+        return [ecu, hb, f"{area}  sections {self.section_bar()}  {self.anchor_text()}", d]
 
     def summary_text(self) -> str:
         """``processed X m² (Y ha), overlap Z m² (P %)`` (0 where not known)."""

@@ -305,6 +305,8 @@ def title_text(state: MonitorState, silence_s: float | None = None) -> str:
         if state.heartbeat_gaps:
             hb += f" ({state.heartbeat_gaps} gaps)"
         parts.append(hb)
+    if state.map_not_anchored:  # the coverage on screen is not the whole story
+        parts.append(state.anchor_text())
     parts.append(f"{state.frames_decoded} frames")
     if state.frames_malformed:
         parts.append(f"{state.frames_malformed} malformed")
