@@ -49,10 +49,6 @@ bool plausible_speed(const SourceSelector::Sample& ref, const SourceSelector::Sa
 bool plausible_heading(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
   return std::fabs(std::remainder(s.a - ref.a, 2.0 * kPi)) <= kMaxYawRateRadS * dt_s + 0.087;
 }
-/// Rate of turn (rad/s): no more than a tractor turns.
-bool plausible_rate(const SourceSelector::Sample&, const SourceSelector::Sample& s, double) {
-  return std::fabs(s.a) <= kMaxYawRateRadS;
-}
 /// WGS84 position (latitude, longitude in degrees): within speed, plus 10 m of GNSS jumps.
 bool plausible_position(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
   constexpr double kMetresPerDegree = 111'320.0;
@@ -365,12 +361,10 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       return;
     }
     case proto::kPgnRateOfTurn: {
-      const proto::Decode d = proto::decode_rate_of_turn(frame, in.rate);
+      const proto::Decode d = proto::decode_rate_of_turn(frame, in.rate);  // bounds checked
       count(d);
       if (d != proto::Decode::kOk) return;
-      sample.a = in.rate.rate_rad_s;
-      if (!from_source(navigation_sources_, id, 1, false, in.rate.rate_valid ? &sample : nullptr,
-                       plausible_rate, now_us)) {
+      if (!from_source(navigation_sources_, id, 1, false, nullptr, plausible_any, now_us)) {
         return;
       }
       queue(Input::Kind::kRateOfTurn);

@@ -312,6 +312,36 @@ int main(int argc, char** argv) {
                 k.rx_malformed.value(), k.rx_not_available.value(), k.rx_unknown_pgn.value(),
                 k.deadline_overruns.value());
   event(line);
+  {
+    // What the filter, the footprint and the source checks refused (docs/reliability.md).
+    const auto& ec = daemon->estimator().counters();
+    const auto& fc = daemon->footprint().counters();
+    const auto& gate = daemon->anchor_gate();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: refused: gnss gated %llu, anchor resets %llu, sweeps held back %llu, "
+                  "restarted %llu, jumped %llu; map held %.1f m2, never anchored %.1f m2 (%llu steps)\n",
+                  static_cast<unsigned long long>(ec.gnss_gated.value()),
+                  static_cast<unsigned long long>(ec.gnss_resets.value()),
+                  static_cast<unsigned long long>(fc.held_back.value()),
+                  static_cast<unsigned long long>(fc.restarted.value()),
+                  static_cast<unsigned long long>(fc.jumped.value()), gate.held_m2(), gate.dropped_m2(),
+                  static_cast<unsigned long long>(gate.counters().dropped.value()));
+    event(line);
+    const auto& oc = daemon->estimator().odometry().counters();
+    const int speed_sensor = daemon->estimator().speed_sensor_in_use();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %u, own address %u, "
+                  "odometry drops %llu, speed scale %+.2f %%\n",
+                  k.rx_foreign_source.value(), k.rx_unclaimed_source.value(), k.rx_implausible.value(),
+                  k.rx_address_violations.value(),
+                  static_cast<unsigned long long>(oc.speed_disagreements.value() +
+                                                  oc.pair_disagreements.value() +
+                                                  oc.course_disagreements.value()),
+                  speed_sensor >= 0
+                      ? (daemon->estimator().odometry().scale(speed_sensor) - 1.0) * 100.0
+                      : 0.0);
+    event(line);
+  }
   auto us = [](fg::core::TimeUs t) { return static_cast<unsigned long long>(t); };
   auto mean = [](const fg::app::StageStats& s) {
     return s.runs != 0 ? static_cast<unsigned long long>(s.total_us / s.runs) : 0ull;

@@ -14,11 +14,13 @@
 //   comes back (a dropout) it is the source again at its first plausible key frame, unless
 //   another node qualified meanwhile.
 //
-// Every frame is checked against the previous accepted frame of the same node and message slot
+// Every frame is checked against the previous frame of the same node and message slot
 // (`check`, supplied by the caller: speed within acceleration, heading within turn rate,
 // position within speed); an implausible frame is dropped, counted, and resets that node's
-// qualification (random floods never qualify). A learned source stays learned while heard:
-// implausible frames among its own are dropped one by one.
+// qualification (random floods never qualify). A learned source stays learned while heard;
+// an implausible frame of its own is dropped and raises erratic(): a step the check does not
+// allow costs one frame, and frames of another node interleaved under its address (spoofing)
+// make both fail, so the input goes missing rather than wrong.
 //
 // Fixed memory (kCandidates nodes tracked), no allocation; offer() is constant time.
 #pragma once
@@ -36,7 +38,9 @@ class SourceSelector {
  public:
   static constexpr std::size_t kCandidates = 4;
   static constexpr std::size_t kSlots = 3;  ///< plausibility references per node
-  static constexpr int kLearnFrames = 5;
+  /// Consecutive plausible key frames before a node is learned: a random value passes a check
+  /// with a probability of a few per cent, eight in a row practically never.
+  static constexpr int kLearnFrames = 8;
 
   struct Config {
     int address = -1;         ///< configured source address 0..253, -1 = none
@@ -150,13 +154,14 @@ SourceSelector::Verdict SourceSelector::offer(std::uint8_t address, std::uint64_
                        now_us - ref.t_us <= config_.reseed_us;
   const double dt_s = compare ? static_cast<double>(now_us - ref.t_us) * 1e-6 : 0.0;
   const bool is_source = configured() || k == source_;
-  if (compare && !check(ref.value, *sample, dt_s)) {
+  const bool plausible = !compare || check(ref.value, *sample, dt_s);
+  if (sample != nullptr) ref = {*sample, now_us, true};  // the next frame follows this one
+  if (!plausible) {
     counters_.implausible.inc();
     c.streak = 0;
     if (is_source) erratic_until_us_ = now_us + config_.release_us;
     return Verdict::kImplausible;
   }
-  if (sample != nullptr) ref = {*sample, now_us, true};
   c.last_us = now_us;
   key = key && sample != nullptr;
   if (key) {

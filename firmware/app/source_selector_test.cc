@@ -91,14 +91,17 @@ TEST(SourceSelector, ALearnedNodeBackFromADropoutIsTheSourceAtOnce) {
   EXPECT_EQ(f.sel.counters().learned.value(), 1u);
 }
 
-TEST(SourceSelector, ImplausibleFramesOfTheSourceAreDroppedOneByOne) {
+TEST(SourceSelector, ImplausibleFramesOfTheSourceAreDroppedAndItStaysTheSource) {
   Feed f;
   core::TimeUs t = 0;
   for (int k = 0; k < 10; ++k) f.offer(0xF0, kTractor, 4.0, t += 100'000);
-  EXPECT_EQ(f.offer(0xF0, kTractor, 37.0, t += 50'000), V::kImplausible);
+  // A spike costs two frames: it, and the one after it, which is judged against it.
+  EXPECT_EQ(f.offer(0xF0, kTractor, 17.0, t += 50'000), V::kImplausible);
   EXPECT_TRUE(f.sel.erratic(t));
+  EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kImplausible);
   EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kUse);  // still the source
-  EXPECT_EQ(f.sel.counters().implausible.value(), 1u);
+  EXPECT_EQ(f.sel.counters().implausible.value(), 2u);
+  EXPECT_EQ(f.sel.source_address(t), 0xF0);
 }
 
 TEST(SourceSelector, AConfiguredNameIsFollowedToANewAddressAndNothingElseIsUsed) {

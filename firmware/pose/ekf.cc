@@ -261,7 +261,18 @@ void Ekf::on_heading(double true_heading_rad, core::TimeUs now_us) {
     start_or_resume(now_us);
     return;
   }
-  update_scalar(kYaw, wrap(heading_yaw_rad_ - s_(kYaw)), sq(config_.heading_sigma_rad));
+  const double innovation = wrap(heading_yaw_rad_ - s_(kYaw));
+  if (std::fabs(innovation) > kMaxHeadingInnovationRad) {
+    // The heading jumped further than any turn between two readings: it is an absolute
+    // measurement, so the yaw starts again from it instead of averaging a wrong state.
+    s_(kYaw) = heading_yaw_rad_;
+    P_.row(kYaw).setZero();
+    P_.col(kYaw).setZero();
+    P_(kYaw, kYaw) = sq(config_.heading_sigma_rad);
+    counters_.heading_resets.inc();
+    return;
+  }
+  update_scalar(kYaw, innovation, sq(config_.heading_sigma_rad));
   counters_.heading_updates.inc();
 }
 

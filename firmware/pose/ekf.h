@@ -24,7 +24,8 @@
 //            is weighted by the sensor it names). Lower-priority sources are counted and
 //            ignored while a better one was heard within speed_source_hold_us, so correlated
 //            copies are never fused twice; they still count as "speed present" for validity.
-//   heading  z = yaw (127250 true heading converted: yaw = pi/2 - heading), innovation wrapped.
+//   heading  z = yaw (127250 true heading converted: yaw = pi/2 - heading), innovation wrapped;
+//            an innovation beyond kMaxHeadingInnovationRad restarts the yaw from the heading.
 //   attitude 127257 pitch/roll are not in the planar state: the latest fresh values (REP-103
 //            signs: roll = N2K roll, pitch = -N2K pitch) and attitude_sigma go into the 3D pose;
 //            without fresh attitude, roll = pitch = 0 with attitude_missing_sigma. z = 0 with
@@ -85,6 +86,9 @@ struct Transform2Estimate {
 
 class Ekf {
  public:
+  /// A heading innovation beyond this (30 degrees) is a jump, not noise: the yaw restarts from
+  /// the heading (counted) instead of the filter averaging across it.
+  static constexpr double kMaxHeadingInnovationRad = 0.5235987755982988;
   using StateVector = Eigen::Matrix<double, 5, 1>;
   using StateCovariance = Eigen::Matrix<double, 5, 5>;
   enum Index : int { kX = 0, kY = 1, kYaw = 2, kV = 3, kBias = 4 };
@@ -147,6 +151,7 @@ class Ekf {
     core::Counter speed_dropped;     ///< from a sensor a cross-check dropped (odometry())
     core::Counter heading_updates;
     core::Counter heading_dropped;   ///< while the heading disagrees with the GNSS course
+    core::Counter heading_resets;    ///< yaw restarted from a heading that jumped
     core::Counter gnss_updates;
     core::Counter gnss_below_threshold;
     core::Counter gnss_no_quality;   ///< 129025 without a fresh 129029 quality

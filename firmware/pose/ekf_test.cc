@@ -825,3 +825,24 @@ TEST(Ekf, ChangeIndicator) {
 
 }  // namespace
 }  // namespace fg::pose
+
+namespace fg::pose {
+namespace {
+
+TEST(Ekf, AHeadingJumpRestartsTheYawInsteadOfAveragingAcrossIt) {
+  Ekf ekf(Ekf::Config{});
+  core::TimeUs t = 1'000'000;
+  for (int k = 0; k < 10; ++k) {
+    ekf.on_heading(0.0, t += 100'000);  // north
+    ekf.on_speed(SpeedSensor::kWheel, 1.0, t + 10);
+  }
+  ekf.on_heading(3.141592653589793, t += 100'000);  // south, at once
+  EXPECT_NEAR(ekf.odom_pose(t).pose.yaw_rad, -3.141592653589793 / 2, 1e-9);
+  EXPECT_EQ(ekf.counters().heading_resets.value(), 1u);
+  ekf.on_heading(3.141592653589793 - 0.01, t += 100'000);  // small changes are filtered again
+  EXPECT_EQ(ekf.counters().heading_resets.value(), 1u);
+  EXPECT_TRUE(ekf.valid(t));
+}
+
+}  // namespace
+}  // namespace fg::pose
