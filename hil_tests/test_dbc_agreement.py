@@ -40,6 +40,14 @@ NARROWED = {
     ("AddressClaimed", "NameReserved"): (0, 0),
     ("FG_MachinePose", "PoseX"): (-83886.06, 83886.06),  # raw 0x7FFFFF = not available
     ("FG_MachinePose", "PoseY"): (-83886.06, 83886.06),
+    # direction *error*: the speed's sign is unknown, not used; speed sources 5, 6 reserved;
+    # beyond what a machine turns; an Euler pitch beyond +-pi/2 (firmware/proto/navigation.h)
+    ("WheelBasedSpeedDistance", "MachineDirection"): (0, 1),
+    ("GroundBasedSpeedDistance", "GroundBasedDirection"): (0, 1),
+    ("MachineSelectedSpeed", "MssDirection"): (0, 1),
+    ("MachineSelectedSpeed", "MssSpeedSource"): (0, 4),
+    ("RateOfTurn", "RateOfTurn"): (-5.0, 5.0),
+    ("Attitude", "AttitudePitch"): (-1.5708, 1.5708),
 }
 
 

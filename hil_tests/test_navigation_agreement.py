@@ -135,6 +135,20 @@ def assert_same_gnss(py: n2k.GnssPosition, cpp: dict[str, float]) -> None:
         assert cpp["CorrectionAge"] == age
 
 
+def firmware_status(py: n2k.GnssPosition) -> str:
+    """The firmware's verdict on what Python decoded: it also drops (kMalformed) values outside
+    the physical bounds of firmware/proto/navigation.h, which the gateway's decoder passes on."""
+    def outside(value: float | None, lo: float, hi: float) -> bool:
+        return value is not None and not lo <= value <= hi
+
+    if (outside(py.altitude_m, -1_000_000_000 * 1e-6, 20_000_000_000 * 1e-6)
+            or outside(py.hdop, 0.0, 9999 * 0.01) or outside(py.pdop, 0.0, 9999 * 0.01)
+            or 100 < py.satellites < 0xFE
+            or outside(py.geoidal_separation_m, -20_000 * 0.01, 20_000 * 0.01)):
+        return "malformed"
+    return "ok" if py.has_fix else "not_available"
+
+
 def random_position(rng: random.Random) -> n2k.GnssPosition:
     """Mostly valid fields with off-grid values (rounding), some n.a., some beyond range."""
     def maybe(value: Any, p_none: float = 0.1) -> Any:
@@ -157,7 +171,7 @@ def random_position(rng: random.Random) -> n2k.GnssPosition:
         gnss_type=rng.randrange(16),
         method=rng.choice(list(n2k.GnssMethod)),
         integrity=rng.randrange(4),
-        satellites=rng.randrange(256),
+        satellites=rng.randrange(101) if rng.random() < 0.9 else rng.randrange(256),
         hdop=maybe(rng.choice([rng.uniform(0.3, 50.0), rng.uniform(-400, 400)])),
         pdop=maybe(rng.uniform(0.3, 50.0)),
         geoidal_separation_m=maybe(rng.uniform(-110.0, 90.0)),
@@ -263,8 +277,9 @@ def test_python_gnss_frames_decode_identically_in_the_firmware(codec: Codec) -> 
         assert (pgn, source, reassembled) == (GNSS, 0x1C, payload)
         status, cpp = cpp_decode_gnss(codec, reassembled)
         py = n2k.decode_gnss_position(payload)
-        assert status == ("ok" if py.has_fix else "not_available"), (p, status)
-        assert_same_gnss(py, cpp)
+        assert status == firmware_status(py), (p, status)
+        if status != "malformed":
+            assert_same_gnss(py, cpp)
 
 
 def test_firmware_gnss_frames_decode_identically_in_python(codec: Codec) -> None:
@@ -283,8 +298,9 @@ def test_firmware_gnss_frames_decode_identically_in_python(codec: Codec) -> None
         assert message.data == payload
         py = n2k.decode_gnss_position(message.data)
         status, cpp = cpp_decode_gnss(codec, payload)
-        assert status == ("ok" if py.has_fix else "not_available")
-        assert_same_gnss(py, cpp)
+        assert status == firmware_status(py)
+        if status != "malformed":
+            assert_same_gnss(py, cpp)
 
 
 def test_malformed_and_not_available_agree(codec: Codec) -> None:
@@ -307,8 +323,9 @@ def test_malformed_and_not_available_agree(codec: Codec) -> None:
             assert status == "malformed", data.hex()
             seen.add(status)
             continue
-        assert status == ("ok" if py.has_fix else "not_available"), data.hex()
-        assert_same_gnss(py, cpp)
+        assert status == firmware_status(py), data.hex()
+        if status != "malformed":
+            assert_same_gnss(py, cpp)
         seen.add(status)
     assert seen == {"ok", "not_available", "malformed"}
 

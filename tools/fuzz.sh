@@ -63,9 +63,10 @@ run_one() {  # run_one TARGET: exit status of libFuzzer (0 = no finding)
   cov="$(grep -o 'cov: [0-9]*' "build/fuzz/logs/$t.log" | tail -1 | grep -o '[0-9]*')"
   if ((rc)); then
     echo "fuzz: $t FAILED after ${runs:-?} runs (log build/fuzz/logs/$t.log):"
-    grep -E '^==[0-9]+==ERROR|SUMMARY|Test unit written to|runtime error' "build/fuzz/logs/$t.log" | head -6
+    grep -E '^==[0-9]+==ERROR|SUMMARY|Test unit written to|runtime error|FUZZ_CHECK failed' \
+      "build/fuzz/logs/$t.log" | head -6
   else
-    echo "fuzz: $t ok, ${runs:-?} runs in ${time_s} s, coverage ${cov:-?} edges, corpus $(ls "$work" | wc -l) + $(ls "$seeds" | wc -l) seeds"
+    echo "fuzz: $t ok, ${runs:-?} runs in ${time_s} s ($(( time_s > 0 ? ${runs:-0} / time_s : 0 ))/s), coverage ${cov:-?} edges, corpus $(ls "$work" | wc -l) + $(ls "$seeds" | wc -l) seeds"
   fi
   if ((merge)) && ((rc == 0)); then
     "$bin" -merge=1 "$seeds" "$work" >>"build/fuzz/logs/$t.log" 2>&1

@@ -2,6 +2,8 @@
 # Runs every test tier this machine can run; exits non-zero if any tier fails.
 #   1 firmware unit tests, release build        (ctest)
 #   2 firmware unit tests, ASan + UBSan build   (ctest)
+#  2b fuzz: every libFuzzer target (clang, ASan + UBSan) ~30 s from its corpus, two at a time
+#     (tools/fuzz.sh; it installs clang itself); a finding fails the tier
 #   3 gateway: ruff (also hil_tests, tools), mypy --strict, unit tests (pytest)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
 #     network namespace the test run creates for itself (pytest)
@@ -124,6 +126,7 @@ tier "firmware unit (release)" unit host
 SOAK_PID=""
 [[ -x build/host/firmware/app/fieldgridd ]] && soak_start
 tier "firmware unit (asan+ubsan)" unit debug
+tier "fuzz (libFuzzer, 30 s a target)" bash tools/fuzz.sh --time 30
 tier "gateway" gateway
 tier "hil (udp_multicast, private netns)" hil
 if [[ -n "$SOAK_PID" ]]; then

@@ -28,5 +28,15 @@ function(fg_fuzzer name)
   endif()
 endfunction()
 
+# The seed corpora of the parser targets (messages, fast_packet, lidar_frames, camera_frames,
+# msgpack_frame) from the firmware's encoders: built and run by hand (make_corpus.cc).
+add_executable(make_fuzz_corpus EXCLUDE_FROM_ALL make_corpus.cc)
+target_link_libraries(make_fuzz_corpus PRIVATE fg_proto)
+
 add_custom_target(fuzzers)
 # Targets (one line each): fg_fuzzer(<name> DEPS <libraries>)
+fg_fuzzer(messages DEPS fg_proto)
+fg_fuzzer(fast_packet DEPS fg_proto)
+fg_fuzzer(lidar_frames DEPS fg_proto)
+fg_fuzzer(camera_frames DEPS fg_proto)
+fg_fuzzer(msgpack_frame DEPS fg_bus)

@@ -57,6 +57,7 @@ void LidarScanAssembler::begin(std::uint8_t sequence, core::TimeUs now_us) {
   scan_.beam_count = beam_count_;
   scan_.stamp_us = now_us;
   for (std::uint16_t b = 0; b < beam_count_; ++b) scan_.beams[b] = ism::LidarBeam{};
+  received_bits_.fill(0);
 }
 
 void LidarScanAssembler::emit(ism::LidarScan& out) {
@@ -93,7 +94,11 @@ bool LidarScanAssembler::accept(const LidarFrame& frame, core::TimeUs now_us,
       beam.status = ism::BeamStatus::kValid;
       beam.range_mm = r;
     }
-    ++received_;
+    const auto bit = static_cast<std::uint8_t>(1u << (b % 8));
+    if ((received_bits_[b / 8] & bit) == 0) {
+      received_bits_[b / 8] = static_cast<std::uint8_t>(received_bits_[b / 8] | bit);
+      ++received_;
+    }
   }
   if (frame.last && !emitted) {
     emit(out);

@@ -50,7 +50,7 @@ class LidarScanAssembler {
   struct Counters {
     core::Counter frames;
     core::Counter scans;
-    core::Counter scans_incomplete;  ///< emitted with beams missing (a frame was lost)
+    core::Counter scans_incomplete;  ///< emitted with a beam never received (a frame lost)
     core::Counter beams_error;       ///< beams the sensor flagged as measurement errors
     core::Counter frames_outside;    ///< beams beyond the configured beam count
   };
@@ -71,7 +71,9 @@ class LidarScanAssembler {
   std::uint16_t beam_count_;
   bool active_ = false;
   std::uint8_t sequence_ = 0;
+  /// Distinct beams received (a repeated frame does not hide a lost one), one bit a beam.
   std::uint16_t received_ = 0;
+  std::array<std::uint8_t, (ism::kMaxLidarBeams + 7) / 8> received_bits_{};
   ism::LidarScan scan_{};
   Counters counters_;
 };

@@ -123,6 +123,22 @@ TEST(LidarScanAssembler, ALostLastFrameIsClosedByTheNextScan) {
   EXPECT_EQ(scan->beams[532].status, ism::BeamStatus::kValid);
 }
 
+// Found by fuzz_lidar_frames (corpus/lidar_frames/repeated_frame_hides_lost_tail): the scan
+// counted beams, not distinct beams, so a repeated frame made up for a lost one.
+TEST(LidarScanAssembler, ARepeatedFrameDoesNotHideALostOne) {
+  LidarScanAssembler a(40);
+  auto scan = std::make_unique<ism::LidarScan>();
+  const auto frames = frames_of(7, 40);  // beams 0-18, 19-37, 38-39
+  ASSERT_EQ(frames.size(), 3u);
+  a.accept(frames[0], 0, *scan);
+  a.accept(frames[1], 0, *scan);
+  a.accept(frames[1], 0, *scan);  // repeated; the last frame is lost
+  ASSERT_TRUE(a.accept(frames_of(8, 40)[0], 0, *scan));
+  EXPECT_EQ(scan->sequence, 7u);
+  EXPECT_EQ(scan->beams[39].status, ism::BeamStatus::kMissing);
+  EXPECT_EQ(a.counters().scans_incomplete.value(), 1u);
+}
+
 TEST(LidarScanAssembler, ErrorRangesCarryNoInformation) {
   LidarScanAssembler a(19);
   LidarFrame f = frames_of(3, 19)[0];

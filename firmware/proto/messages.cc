@@ -86,6 +86,10 @@ Decode decode_wbsd(const bus::CanFrame& f, WheelBasedSpeedDistance& out) {
   out.key_switch_state = static_cast<std::uint8_t>((f.data[7] >> 2) & 0x3u);
   out.start_stop_state = static_cast<std::uint8_t>((f.data[7] >> 4) & 0x3u);
   out.operator_direction_reversed = static_cast<std::uint8_t>((f.data[7] >> 6) & 0x3u);
+  if (out.direction == Direction::kError) {  // the speed's sign is unknown: not used
+    out.speed_valid = false;
+    out.speed_mps = 0.0;
+  }
   return (out.speed_valid && out.distance_valid) ? Decode::kOk : Decode::kNotAvailable;
 }
 
@@ -124,9 +128,9 @@ Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out) {
   out.sid = f.data[0];
   const std::uint32_t heading = get_le(f, 1, 2);
   Decode status = Decode::kOk;
-  if (heading >= 0xFFFD) {
+  if (heading >= 0xFFFE) {  // error, n.a.
     status = Decode::kNotAvailable;
-  } else if (heading > kHeadingRawMax) {
+  } else if (heading > kHeadingRawMax) {  // 2 pi and beyond, and the reserved 0xFFFD
     return Decode::kMalformed;
   } else {
     out.heading_valid = true;
@@ -205,10 +209,16 @@ bus::CanFrame encode_processed_area_status(const ProcessedAreaStatus& v, std::ui
 
 Decode decode_processed_area_status(const bus::CanFrame& f, ProcessedAreaStatus& out) {
   if (f.len != 8) return Decode::kMalformed;
-  out.processed_area_m2 = get_le(f, 0, 3);
-  out.overlap_area_m2 = get_le(f, 3, 3);
+  const std::uint32_t processed = get_le(f, 0, 3);
+  const std::uint32_t overlap = get_le(f, 3, 3);
+  const Range rp = classify(processed, 3);
+  const Range ro = classify(overlap, 3);
+  if (rp == Range::kReserved || ro == Range::kReserved) return Decode::kMalformed;
+  out = ProcessedAreaStatus{};  // an area flagged error / n.a. reads 0
+  out.processed_area_m2 = rp == Range::kValid ? processed : 0.0;
+  out.overlap_area_m2 = ro == Range::kValid ? overlap : 0.0;
   out.sections_on = static_cast<std::uint16_t>(get_le(f, 6, 2));
-  return Decode::kOk;
+  return rp == Range::kValid && ro == Range::kValid ? Decode::kOk : Decode::kNotAvailable;
 }
 
 // ---- Diagnostics ---------------------------------------------------------------------------
@@ -226,7 +236,7 @@ bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source) {
 }
 
 Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out) {
-  if (f.len != 8) return Decode::kMalformed;
+  if (f.len != 8 || (f.data[7] & 0x1Fu) > kMaxSections) return Decode::kMalformed;
   out.rx_malformed = get_le(f, 0, 2);
   out.rx_not_available = get_le(f, 2, 2);
   out.rx_unknown_pgn = get_le(f, 4, 2);
@@ -370,6 +380,8 @@ Decode decode_machine_pose(const bus::CanFrame& f, MachinePose& out) {
   auto sign24 = [](std::uint32_t raw) {
     return static_cast<std::int32_t>(raw << 8) >> 8;
   };
+  // -0x800000 and -0x7FFFFF lie beyond the +-kPoseRawMax the encoder clamps to: reserved
+  if (sign24(rx) < -kPoseRawMax || sign24(ry) < -kPoseRawMax) return Decode::kMalformed;
   out.valid = true;
   out.x_m = sign24(rx) * 0.01;
   out.y_m = sign24(ry) * 0.01;

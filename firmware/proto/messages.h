@@ -46,6 +46,10 @@ struct WheelBasedSpeedDistance {
 };
 inline constexpr double kWbsdDistanceWrapM = 4211081.216;  // 0xFAFFFFFF mm + 1 mm
 
+/// kMalformed: length other than 8, a reserved speed (0xFB00..0xFDFF) or distance
+/// (0xFB000000..0xFDFFFFFF). kNotAvailable: speed or distance error / n.a., or the direction
+/// flagged error (the speed's sign is unknown, so speed_valid is false); a direction n.a. is
+/// taken as forward (many tractors send none). The other bytes (unused) are not checked.
 Decode decode_wbsd(const bus::CanFrame& f, WheelBasedSpeedDistance& out);
 bus::CanFrame encode_wbsd(const WheelBasedSpeedDistance& v, std::uint8_t source);
 
@@ -64,7 +68,9 @@ struct VehicleHeading {
 };
 
 /// kOk only when a TRUE heading is known: a magnetic one is corrected by the variation, and
-/// without a variation it is kNotAvailable.
+/// without a variation it is kNotAvailable. Heading raw 0xFFFE / 0xFFFF (error / n.a.):
+/// kNotAvailable; 62832 .. 0xFFFD (2 pi and beyond, reserved) or an angle beyond +-pi:
+/// kMalformed.
 Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out);
 bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t source);
 /// The true heading (clockwise from north) a kOk decode stands for.
@@ -101,6 +107,8 @@ struct ProcessedAreaStatus {
 };
 
 bus::CanFrame encode_processed_area_status(const ProcessedAreaStatus& v, std::uint8_t source);
+/// An area 0xFB0000..0xFDFFFF (reserved): kMalformed; 0xFExxxx / 0xFFxxxx: kNotAvailable (it
+/// reads 0).
 Decode decode_processed_area_status(const bus::CanFrame& f, ProcessedAreaStatus& out);
 
 // ---- fieldgrid diagnostics (Proprietary B 0xFF11) --------------------------------------------
@@ -116,6 +124,7 @@ struct Diagnostics {
 };
 
 bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source);
+/// A section count above kMaxSections: kMalformed.
 Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out);
 
 // ---- fieldgrid bus health (Proprietary B 0xFF12) ---------------------------------------------
@@ -182,6 +191,8 @@ struct MachinePose {
 };
 
 bus::CanFrame encode_machine_pose(const MachinePose& v, std::uint8_t source);
+/// x or y raw 0x7FFFFF or heading 0xFFFF: kNotAvailable; x or y below -83886.06 m (raw
+/// 0x800000, 0x800001) or a heading beyond 62831: kMalformed.
 Decode decode_machine_pose(const bus::CanFrame& f, MachinePose& out);
 
 }  // namespace fg::proto

@@ -39,6 +39,78 @@ TEST(Wbsd, ClassifiesBadFrames) {
   EXPECT_TRUE(out.distance_valid);
 }
 
+TEST(Wbsd, DirectionErrorMakesTheSpeedNotAvailable) {
+  WheelBasedSpeedDistance in;
+  in.speed_valid = in.distance_valid = true;
+  in.speed_mps = 3.0;
+  in.direction = Direction::kError;
+  WheelBasedSpeedDistance out;
+  EXPECT_EQ(decode_wbsd(encode_wbsd(in, 0xF0), out), Decode::kNotAvailable);
+  EXPECT_FALSE(out.speed_valid);  // its sign is unknown
+  EXPECT_EQ(out.speed_mps, 0.0);
+  EXPECT_TRUE(out.distance_valid);
+  in.direction = Direction::kNotAvailable;  // taken as forward
+  ASSERT_EQ(decode_wbsd(encode_wbsd(in, 0xF0), out), Decode::kOk);
+  EXPECT_EQ(out.speed_mps, 3.0);
+}
+
+TEST(VehicleHeading, ReservedHeadingIsMalformed) {
+  VehicleHeading in;
+  in.heading_valid = true;
+  in.reference = HeadingReference::kTrue;
+  bus::CanFrame f = encode_vehicle_heading(in, 0x1C);
+  VehicleHeading out;
+  const auto with_heading = [&](std::uint16_t raw) {
+    f.data[1] = static_cast<std::uint8_t>(raw & 0xFF);
+    f.data[2] = static_cast<std::uint8_t>(raw >> 8);
+    return decode_vehicle_heading(f, out);
+  };
+  EXPECT_EQ(with_heading(62831), Decode::kOk);
+  EXPECT_EQ(with_heading(62832), Decode::kMalformed);  // 2 pi
+  EXPECT_EQ(with_heading(0xFFFD), Decode::kMalformed);  // reserved
+  EXPECT_EQ(with_heading(0xFFFE), Decode::kNotAvailable);  // error
+  EXPECT_FALSE(out.heading_valid);
+  EXPECT_EQ(with_heading(0xFFFF), Decode::kNotAvailable);
+}
+
+TEST(Status, ReservedAndNotAvailableAreas) {
+  ProcessedAreaStatus in;
+  in.processed_area_m2 = 10.0;
+  bus::CanFrame f = encode_processed_area_status(in, 0x80);
+  ProcessedAreaStatus out;
+  f.data[2] = 0xFB;  // processed 0xFB000A: reserved
+  EXPECT_EQ(decode_processed_area_status(f, out), Decode::kMalformed);
+  f.data[0] = f.data[1] = f.data[2] = 0xFF;  // n.a.
+  EXPECT_EQ(decode_processed_area_status(f, out), Decode::kNotAvailable);
+  EXPECT_EQ(out.processed_area_m2, 0.0);
+}
+
+TEST(Diagnostics, SectionCountBeyondSixteenIsMalformed) {
+  Diagnostics in;
+  in.section_count = 16;
+  bus::CanFrame f = encode_diagnostics(in, 0x80);
+  Diagnostics out;
+  ASSERT_EQ(decode_diagnostics(f, out), Decode::kOk);
+  f.data[7] = static_cast<std::uint8_t>((f.data[7] & 0xE0u) | 17u);
+  EXPECT_EQ(decode_diagnostics(f, out), Decode::kMalformed);
+}
+
+TEST(MachinePose, PositionsBelowTheEncodersClampAreMalformed) {
+  MachinePose in;
+  in.valid = true;
+  in.x_m = -1e9;  // clamps to -83886.06 m
+  in.y_m = 12.5;
+  MachinePose out;
+  bus::CanFrame f = encode_machine_pose(in, 0x80);
+  ASSERT_EQ(decode_machine_pose(f, out), Decode::kOk);
+  EXPECT_NEAR(out.x_m, -83886.06, 1e-9);
+  f.data[0] = 0x00;  // x raw 0x800000 = -83886.08 m
+  f.data[1] = 0x00;
+  f.data[2] = 0x80;
+  EXPECT_EQ(decode_machine_pose(f, out), Decode::kMalformed);
+  EXPECT_FALSE(out.valid);
+}
+
 TEST(VehicleHeading, RoundTripsAndWrapsNorth) {
   VehicleHeading in;
   in.heading_valid = true;

@@ -61,6 +61,14 @@ Decode decode_speed_distance(const bus::CanFrame& f, bool& speed_valid, double& 
   return (speed_valid && distance_valid) ? Decode::kOk : Decode::kNotAvailable;
 }
 
+/// A direction flagged error leaves the speed's sign unknown: the speed is not used.
+Decode apply_direction(Direction direction, Decode d, bool& speed_valid, double& speed_mps) {
+  if (direction != Direction::kError) return d;
+  speed_valid = false;
+  speed_mps = 0.0;
+  return Decode::kNotAvailable;
+}
+
 void encode_speed_distance(bus::CanFrame& f, bool speed_valid, double speed_mps,
                            bool distance_valid, double distance_m) {
   put_le(f.data.data(), 0, 2, speed_valid ? to_raw_unsigned(speed_mps, 0.001, 0xFAFF) : 0xFFFFu);
@@ -104,7 +112,7 @@ Decode decode_gbsd(const bus::CanFrame& f, GroundBasedSpeedDistance& out) {
     return d;
   }
   out.direction = static_cast<Direction>(f.data[7] & 0x3u);
-  return d;
+  return apply_direction(out.direction, d, out.speed_valid, out.speed_mps);
 }
 
 bus::CanFrame encode_gbsd(const GroundBasedSpeedDistance& v, std::uint8_t source) {
@@ -124,11 +132,16 @@ Decode decode_mss(const bus::CanFrame& f, MachineSelectedSpeed& out) {
     out = MachineSelectedSpeed{};
     return d;
   }
+  const auto source = static_cast<std::uint8_t>((f.data[7] >> 2) & 0x7u);
+  if (source == 5 || source == 6) {  // reserved: the sensor named is unknown
+    out = MachineSelectedSpeed{};
+    return Decode::kMalformed;
+  }
   out.exit_reason_code = static_cast<std::uint8_t>(f.data[6] & 0x3Fu);
   out.direction = static_cast<Direction>(f.data[7] & 0x3u);
-  out.source = static_cast<SpeedSource>((f.data[7] >> 2) & 0x7u);
+  out.source = static_cast<SpeedSource>(source);
   out.limit_status = static_cast<std::uint8_t>((f.data[7] >> 5) & 0x7u);
-  return d;
+  return apply_direction(out.direction, d, out.speed_valid, out.speed_mps);
 }
 
 bus::CanFrame encode_mss(const MachineSelectedSpeed& v, std::uint8_t source) {
@@ -145,6 +158,8 @@ bus::CanFrame encode_mss(const MachineSelectedSpeed& v, std::uint8_t source) {
 namespace {
 constexpr std::int64_t kI32ValidMax = 0x7FFFFFFC;
 constexpr std::int64_t kI32ValidMin = -0x7FFFFFFFLL - 1;
+constexpr std::int32_t kRateOfTurnRawMax = 160'000'000;  // kRateOfTurnMaxRadS / scale
+static_assert(kRateOfTurnRawMax * kRateOfTurnScale == kRateOfTurnMaxRadS);
 }  // namespace
 
 Decode decode_rate_of_turn(const bus::CanFrame& f, RateOfTurn& out) {
@@ -153,7 +168,8 @@ Decode decode_rate_of_turn(const bus::CanFrame& f, RateOfTurn& out) {
   out.sid = f.data[0];
   const std::int32_t raw = as_i32(get_le(f.data.data(), 1, 4));
   if (raw >= 0x7FFFFFFE) return Decode::kNotAvailable;
-  if (raw == 0x7FFFFFFD) return Decode::kMalformed;
+  // beyond what a machine turns (also the reserved 0x7FFFFFFD): dropped, counted
+  if (raw > kRateOfTurnRawMax || raw < -kRateOfTurnRawMax) return Decode::kMalformed;
   out.rate_valid = true;
   out.rate_rad_s = raw * kRateOfTurnScale;
   return Decode::kOk;
@@ -177,7 +193,10 @@ Decode decode_attitude(const bus::CanFrame& f, Attitude& out) {
   const Decode y = decode_angle16(f.data.data(), 1, out.yaw_valid, out.yaw_rad);
   const Decode p = decode_angle16(f.data.data(), 3, out.pitch_valid, out.pitch_rad);
   const Decode r = decode_angle16(f.data.data(), 5, out.roll_valid, out.roll_rad);
-  if (y == Decode::kMalformed || p == Decode::kMalformed || r == Decode::kMalformed) {
+  const bool pitch_beyond =
+      out.pitch_valid && std::fabs(out.pitch_rad) > kAttitudePitchRawMax * 1e-4;
+  if (y == Decode::kMalformed || p == Decode::kMalformed || r == Decode::kMalformed ||
+      pitch_beyond) {
     out = Attitude{};
     return Decode::kMalformed;
   }
@@ -230,6 +249,14 @@ std::int64_t as_i64(std::uint64_t raw) { return static_cast<std::int64_t>(raw); 
 std::int16_t as_i16(std::uint64_t raw) {
   return static_cast<std::int16_t>(static_cast<std::uint16_t>(raw));
 }
+constexpr std::int64_t kAltitudeRawMin = -1'000'000'000LL;  // kGnssAltitudeMinM in 1e-6 m
+constexpr std::int64_t kAltitudeRawMax = 20'000'000'000LL;  // kGnssAltitudeMaxM
+static_assert(kAltitudeRawMin == static_cast<std::int64_t>(kGnssAltitudeMinM * 1e6));
+static_assert(kAltitudeRawMax == static_cast<std::int64_t>(kGnssAltitudeMaxM * 1e6));
+constexpr std::int32_t kSeparationRawMax = 20'000;  // kGnssGeoidalSeparationMaxM in 0.01 m
+static_assert(kSeparationRawMax == static_cast<std::int32_t>(kGnssGeoidalSeparationMaxM * 100));
+/// A DOP is 0 .. 99.99 or a marker (0x7FFE error, 0x7FFF n.a.).
+bool dop_ok(std::int16_t raw) { return (raw >= 0 && raw <= kGnssDopRawMax) || raw >= 0x7FFE; }
 }  // namespace
 
 Decode decode_gnss_position(const std::uint8_t* d, std::size_t len, GnssPosition& out) {
@@ -246,6 +273,19 @@ Decode decode_gnss_position(const std::uint8_t* d, std::size_t len, GnssPosition
                   lon < -kLon1e16Max)) {
     return Decode::kMalformed;
   }
+  // Physical bounds (navigation.h): checked on the raw values, before anything is filled.
+  const std::int64_t alt = as_i64(get_le(d, 23, 8));
+  const bool alt_valid = alt < kI64NotAvailable - 1;
+  if (alt_valid && (alt < kAltitudeRawMin || alt > kAltitudeRawMax)) return Decode::kMalformed;
+  const std::int16_t hdop = as_i16(get_le(d, 34, 2));
+  const std::int16_t pdop = as_i16(get_le(d, 36, 2));
+  if (!dop_ok(hdop) || !dop_ok(pdop)) return Decode::kMalformed;
+  if (d[33] > kGnssMaxSatellites && d[33] < 0xFE) return Decode::kMalformed;
+  const std::int32_t sep = as_i32(get_le(d, 38, 4));
+  const bool sep_valid = sep < 0x7FFFFFFE;
+  if (sep_valid && (sep > kSeparationRawMax || sep < -kSeparationRawMax)) {
+    return Decode::kMalformed;
+  }
   out.sid = d[0];
   const auto days = static_cast<std::uint16_t>(get_le(d, 1, 2));
   const std::uint64_t time = get_le(d, 3, 4);
@@ -257,21 +297,17 @@ Decode decode_gnss_position(const std::uint8_t* d, std::size_t len, GnssPosition
     out.latitude_deg = static_cast<double>(lat) * 1e-16;
     out.longitude_deg = static_cast<double>(lon) * 1e-16;
   }
-  const std::int64_t alt = as_i64(get_le(d, 23, 8));
-  out.altitude_valid = alt < kI64NotAvailable - 1;
+  out.altitude_valid = alt_valid;
   out.altitude_m = out.altitude_valid ? static_cast<double>(alt) * 1e-6 : 0.0;
   out.gnss_type = static_cast<std::uint8_t>(d[31] & 0x0Fu);
   out.method = static_cast<GnssMethod>(method_raw);
   out.integrity = static_cast<std::uint8_t>(d[32] & 0x3u);
   out.satellites = d[33];
-  const std::int16_t hdop = as_i16(get_le(d, 34, 2));
   out.hdop_valid = hdop < 0x7FFE;
   out.hdop = out.hdop_valid ? hdop * 0.01 : 0.0;
-  const std::int16_t pdop = as_i16(get_le(d, 36, 2));
   out.pdop_valid = pdop < 0x7FFE;
   out.pdop = out.pdop_valid ? pdop * 0.01 : 0.0;
-  const std::int32_t sep = as_i32(get_le(d, 38, 4));
-  out.geoidal_separation_valid = sep < 0x7FFFFFFE;
+  out.geoidal_separation_valid = sep_valid;
   out.geoidal_separation_m = out.geoidal_separation_valid ? sep * 0.01 : 0.0;
   out.reference_stations = stations;
   if (stations > 0) {

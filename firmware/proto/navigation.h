@@ -28,7 +28,9 @@ inline constexpr std::uint32_t kPgnPositionRapid = 0x1F801;      // NMEA 2000 12
 inline constexpr std::uint32_t kPgnGnssPositionData = 0x1F805;   // NMEA 2000 129029 (fast packet)
 
 // ---- ISO 11783-7 ground-based speed and distance (0xFE49) ---------------------------------
-/// Same speed / distance ranges and wrap as WBSD (kWbsdDistanceWrapM); direction as WBSD.
+/// Same speed / distance ranges and wrap as WBSD (kWbsdDistanceWrapM); direction as WBSD: a
+/// direction flagged *error* leaves the speed's sign unknown, so the speed is not valid
+/// (kNotAvailable); a direction *not available* is taken as forward (many tractors send none).
 struct GroundBasedSpeedDistance {
   bool speed_valid = false;
   double speed_mps = 0.0;  ///< magnitude; the sign is in `direction`
@@ -38,7 +40,8 @@ struct GroundBasedSpeedDistance {
 };
 
 /// kOk when speed and distance are valid; kNotAvailable when either is error / n.a. (the
-/// other is still filled); kMalformed on a length other than 8 or a reserved raw value.
+/// other is still filled) or the direction is error; kMalformed on a length other than 8 or a
+/// reserved raw value (speed 0xFB00..0xFDFF, distance 0xFB000000..0xFDFFFFFF).
 Decode decode_gbsd(const bus::CanFrame& f, GroundBasedSpeedDistance& out);
 bus::CanFrame encode_gbsd(const GroundBasedSpeedDistance& v, std::uint8_t source);
 
@@ -64,12 +67,18 @@ struct MachineSelectedSpeed {
   std::uint8_t limit_status = 7;  ///< 3 bits
 };
 
-/// Classification as decode_gbsd.
+/// Classification as decode_gbsd; also kMalformed for a reserved speed source (5, 6). The exit
+/// code and limit status are passed through unchecked (not used).
 Decode decode_mss(const bus::CanFrame& f, MachineSelectedSpeed& out);
 bus::CanFrame encode_mss(const MachineSelectedSpeed& v, std::uint8_t source);
 
 // ---- NMEA 2000 rate of turn (127251) -------------------------------------------------------
 inline constexpr double kRateOfTurnScale = 3.125e-8;  // 1/32 x 1e-6 rad/s
+/// Largest |rate of turn| accepted. A field machine turns at most ~1.5 rad/s (a tracked
+/// tractor spinning on the spot); 5 rad/s (286 deg/s, above the +-250 deg/s of a typical MEMS
+/// gyro) leaves room for a simulator running faster than real time (20 m/s, the pose's speed
+/// limit, on a 5 m headland turn is 4 rad/s). The field itself reaches +-67 rad/s.
+inline constexpr double kRateOfTurnMaxRadS = 5.0;
 
 struct RateOfTurn {
   std::uint8_t sid = 0xFF;
@@ -79,15 +88,19 @@ struct RateOfTurn {
   double rate_rad_s = 0.0;
 };
 
-/// Raw int32: 0x7FFFFFFF n.a., 0x7FFFFFFE error (kNotAvailable), 0x7FFFFFFD reserved
-/// (kMalformed). Length 8 only.
+/// Raw int32: 0x7FFFFFFF n.a., 0x7FFFFFFE error (kNotAvailable), 0x7FFFFFFD reserved or
+/// |rate| > kRateOfTurnMaxRadS (kMalformed). Length 8 only.
 Decode decode_rate_of_turn(const bus::CanFrame& f, RateOfTurn& out);
 bus::CanFrame encode_rate_of_turn(const RateOfTurn& v, std::uint8_t source);
 
 // ---- NMEA 2000 attitude (127257) -----------------------------------------------------------
-/// Angles int16 1e-4 rad in +-pi; 0x7FFF / 0x7FFE n.a. / error, beyond +-pi malformed.
+/// Angles int16 1e-4 rad: yaw and roll in +-pi, pitch in +-pi/2 (an Euler pitch beyond is
+/// the same attitude as another triple: not a valid encoding); 0x7FFF / 0x7FFE n.a. / error,
+/// beyond the range malformed (the whole frame).
 /// NMEA 2000 signs as sent: yaw clockwise from north, pitch bow up positive, roll starboard
 /// down positive. The estimator converts to REP-103 (see pose/ekf.h).
+inline constexpr std::int16_t kAttitudePitchRawMax = 15708;  // pi/2 in 1e-4 rad, rounded up
+
 struct Attitude {
   std::uint8_t sid = 0xFF;
   bool yaw_valid = false;
@@ -109,8 +122,9 @@ struct PositionRapid {
   double longitude_deg = 0.0;  ///< WGS84, east positive
 };
 
-/// int32 1e-7 deg each. Either 0x7FFFFFFF / 0x7FFFFFFE -> kNotAvailable; |lat| > 90 or
-/// |lon| > 180 -> kMalformed. Length 8 only.
+/// int32 1e-7 deg each. Either 0x7FFFFFFF / 0x7FFFFFFE -> kNotAvailable (the other is then
+/// not looked at: nothing is used); |lat| > 90 or |lon| > 180 (also 0x7FFFFFFD) ->
+/// kMalformed. Length 8 only.
 Decode decode_position_rapid(const bus::CanFrame& f, PositionRapid& out);
 bus::CanFrame encode_position_rapid(const PositionRapid& v, std::uint8_t source);
 
@@ -123,6 +137,22 @@ bus::CanFrame encode_position_rapid(const PositionRapid& v, std::uint8_t source)
 //   42 reference stations u8 | per station: u16 (bits 0-3 type, 4-15 id), u16 age 0.01 s.
 inline constexpr std::size_t kGnssPositionMinLen = 43;
 inline constexpr std::size_t kFastPacketMaxLen = 223;
+
+// Physical bounds of 129029's values: a fix outside them is kMalformed (counted and dropped),
+// so it never reaches the estimator or the persisted map datum (app: map.datum).
+/// Altitude above the WGS84 ellipsoid: the lowest land (Dead Sea shore, -430 m MSL) and the
+/// geoid's lowest point (-106 m) stay above -1000 m; 20 km is above any field.
+inline constexpr double kGnssAltitudeMinM = -1000.0;
+inline constexpr double kGnssAltitudeMaxM = 20000.0;
+/// HDOP / PDOP raw int16 0.01: 0 .. 9999 (99.99); 0x7FFF n.a. and 0x7FFE error are "not
+/// valid"; negative values and 10000 .. 0x7FFD are malformed.
+inline constexpr std::int16_t kGnssDopRawMax = 9999;
+/// Satellites used: GPS, GLONASS, Galileo and BeiDou have ~120 satellites in orbit, about half
+/// above the horizon at once; 100 leaves room for regional systems and SBAS. 0xFE (error) and
+/// 0xFF (n.a.) are accepted as markers; 101 .. 0xFD are malformed.
+inline constexpr std::uint8_t kGnssMaxSatellites = 100;
+/// Geoidal separation (geoid above ellipsoid): the EGM96 geoid lies within -107 .. +86 m.
+inline constexpr double kGnssGeoidalSeparationMaxM = 200.0;
 
 /// Fix quality (129029 "method"), ordered so that a larger value is (up to kRtkFloat) a
 /// better fix; kRtkFloat is worse than kRtkFixed, so compare with gnss_method_rank().
@@ -178,9 +208,11 @@ struct GnssPosition {
 };
 
 /// Decodes a reassembled 129029 payload. kMalformed when shorter than 43 bytes or than the
-/// reference stations it declares, or |lat| > 90, |lon| > 180, a method 9..14; kNotAvailable
-/// when the position is n.a. (int64 max / max-1) or the method is n.a.; else kOk (a kOk fix
-/// may still be kNoGnss: check `method`). Constant time (reads at most the first station).
+/// reference stations it declares, or |lat| > 90, |lon| > 180 (unless one of them is n.a.),
+/// a method 9..14, or a value outside the physical bounds above (altitude, HDOP, PDOP,
+/// satellites, geoidal separation); kNotAvailable when the position is n.a. (int64 max /
+/// max-1) or the method is n.a.; else kOk (a kOk fix may still be kNoGnss: check `method`).
+/// Every value it returns is finite. Constant time (reads at most the first station).
 Decode decode_gnss_position(const std::uint8_t* data, std::size_t len, GnssPosition& out);
 /// Encodes `v` with one reference station when correction_age_valid (else none) into `out`;
 /// returns the payload length (43 or 47).

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "j1939/id.h"
 #include "proto/fast_packet.h"
 
@@ -78,7 +80,7 @@ TEST(RateOfTurn, RoundTripsSignAndScale) {
   RateOfTurn in;
   in.sid = 7;
   in.rate_valid = true;
-  for (double r : {0.0, 0.3, -1.25, 3.125e-8, -67.1}) {
+  for (double r : {0.0, 0.3, -1.25, 3.125e-8, -4.99, 5.0}) {
     in.rate_rad_s = r;
     const bus::CanFrame f = encode_rate_of_turn(in, 0x1C);
     EXPECT_EQ(j1939::decode_id(f.id).pgn, 127251u);
@@ -101,10 +103,27 @@ TEST(RateOfTurn, Markers) {
   f.len = 5;
   EXPECT_EQ(decode_rate_of_turn(f, out), Decode::kMalformed);
   in.rate_valid = true;
-  in.rate_rad_s = 1e9;  // clamps to the largest valid value
+  in.rate_rad_s = 1e9;  // clamps to the field's largest value, 67 rad/s: beyond any machine
   f = encode_rate_of_turn(in, 0x1C);
-  EXPECT_EQ(decode_rate_of_turn(f, out), Decode::kOk);
-  EXPECT_GT(out.rate_rad_s, 67.0);
+  EXPECT_EQ(decode_rate_of_turn(f, out), Decode::kMalformed);
+  EXPECT_FALSE(out.rate_valid);
+}
+
+TEST(RateOfTurn, BeyondWhatAMachineTurnsIsMalformed) {
+  RateOfTurn in;
+  in.rate_valid = true;
+  RateOfTurn out;
+  for (double r : {kRateOfTurnMaxRadS, -kRateOfTurnMaxRadS}) {
+    in.rate_rad_s = r;
+    ASSERT_EQ(decode_rate_of_turn(encode_rate_of_turn(in, 0x1C), out), Decode::kOk) << r;
+    EXPECT_EQ(out.rate_rad_s, r);
+  }
+  for (double r : {kRateOfTurnMaxRadS + kRateOfTurnScale, -kRateOfTurnMaxRadS - kRateOfTurnScale,
+                   10.0, -67.0}) {
+    in.rate_rad_s = r;
+    EXPECT_EQ(decode_rate_of_turn(encode_rate_of_turn(in, 0x1C), out), Decode::kMalformed) << r;
+    EXPECT_FALSE(out.rate_valid);
+  }
 }
 
 TEST(Attitude, RoundTripsAndNeedsPitchRoll) {
@@ -131,6 +150,27 @@ TEST(Attitude, RoundTripsAndNeedsPitchRoll) {
   f.data[3] = 0x00;  // pitch raw 0x7F00 > pi
   f.data[4] = 0x7F;
   EXPECT_EQ(decode_attitude(f, out), Decode::kMalformed);
+}
+
+TEST(Attitude, PitchBeyondHalfPiIsMalformed) {
+  Attitude in;
+  in.yaw_valid = in.pitch_valid = in.roll_valid = true;
+  in.roll_rad = 3.1416;  // roll and yaw may be anything in +-pi
+  in.yaw_rad = -3.1416;
+  Attitude out;
+  for (double p : {1.5708, -1.5708, 0.0}) {
+    in.pitch_rad = p;
+    ASSERT_EQ(decode_attitude(encode_attitude(in, 0x1C), out), Decode::kOk) << p;
+    EXPECT_NEAR(out.pitch_rad, p, 1e-12);
+  }
+  for (double p : {1.5709, -1.5709, 3.0}) {
+    in.pitch_rad = p;
+    EXPECT_EQ(decode_attitude(encode_attitude(in, 0x1C), out), Decode::kMalformed) << p;
+    EXPECT_FALSE(out.pitch_valid);
+  }
+  in.pitch_valid = false;  // a pitch n.a. is not checked: n.a. as before
+  in.pitch_rad = 3.0;
+  EXPECT_EQ(decode_attitude(encode_attitude(in, 0x1C), out), Decode::kNotAvailable);
 }
 
 TEST(PositionRapid, RoundTripsAndRanges) {
@@ -260,6 +300,176 @@ TEST(GnssPosition, NotAvailableAndMalformed) {
   EXPECT_FALSE(out.pdop_valid);
   EXPECT_FALSE(out.altitude_valid);
   EXPECT_FALSE(out.geoidal_separation_valid);
+}
+
+/// Decode status of sample_fix() with `change` applied to the physical values.
+template <class Change>
+Decode decode_changed(Change change, GnssPosition& out) {
+  GnssPosition in = sample_fix();
+  change(in);
+  std::array<std::uint8_t, kFastPacketMaxLen> buf{};
+  const std::size_t len = encode_gnss_position(in, buf);
+  return decode_gnss_position(buf.data(), len, out);
+}
+
+TEST(GnssPosition, AltitudeOutsidePhysicalRangeIsMalformed) {
+  GnssPosition out;
+  for (double alt : {kGnssAltitudeMinM, kGnssAltitudeMaxM, 0.0, -430.0}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.altitude_m = alt; }, out), Decode::kOk)
+        << alt;
+    EXPECT_EQ(out.altitude_m, alt);
+  }
+  for (double alt : {kGnssAltitudeMinM - 1e-6, kGnssAltitudeMaxM + 1e-6, 1e12, -1e12}) {
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.altitude_m = alt; }, out),
+              Decode::kMalformed)
+        << alt;
+    EXPECT_FALSE(out.position_valid);  // nothing filled: the datum never sees it
+  }
+  // n.a. altitude (raw int64 max) stays n.a.
+  ASSERT_EQ(decode_changed([](GnssPosition& v) { v.altitude_valid = false; }, out), Decode::kOk);
+  EXPECT_FALSE(out.altitude_valid);
+}
+
+TEST(GnssPosition, DopOutsideZeroTo99IsMalformed) {
+  GnssPosition out;
+  for (double dop : {0.0, 99.99, 1.0}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.hdop = v.pdop = dop; }, out), Decode::kOk);
+    EXPECT_NEAR(out.hdop, dop, 1e-12);
+    EXPECT_NEAR(out.pdop, dop, 1e-12);
+  }
+  for (double dop : {-0.01, 100.0, -327.68, 327.65}) {
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.hdop = dop; }, out), Decode::kMalformed)
+        << dop;
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.pdop = dop; }, out), Decode::kMalformed)
+        << dop;
+  }
+  std::array<std::uint8_t, kFastPacketMaxLen> buf{};
+  const std::size_t len = encode_gnss_position(sample_fix(), buf);
+  for (std::uint16_t raw : {0x7FFF, 0x7FFE}) {  // n.a., error: not valid, the fix stands
+    buf[34] = static_cast<std::uint8_t>(raw & 0xFF);
+    buf[35] = static_cast<std::uint8_t>(raw >> 8);
+    ASSERT_EQ(decode_gnss_position(buf.data(), len, out), Decode::kOk);
+    EXPECT_FALSE(out.hdop_valid);
+  }
+  buf[34] = 0xFD;  // 0x7FFD: reserved
+  EXPECT_EQ(decode_gnss_position(buf.data(), len, out), Decode::kMalformed);
+}
+
+TEST(GnssPosition, SatellitesBeyondWhatAReceiverTracksIsMalformed) {
+  GnssPosition out;
+  for (int n : {0, 12, static_cast<int>(kGnssMaxSatellites), 0xFE, 0xFF}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); },
+                             out),
+              Decode::kOk)
+        << n;
+    EXPECT_EQ(out.satellites, n);
+  }
+  for (int n : {kGnssMaxSatellites + 1, 200, 0xFD}) {
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); },
+                             out),
+              Decode::kMalformed)
+        << n;
+  }
+}
+
+TEST(GnssPosition, GeoidalSeparationBeyond200mIsMalformed) {
+  GnssPosition out;
+  for (double sep : {200.0, -200.0, -106.0}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.geoidal_separation_m = sep; }, out),
+              Decode::kOk);
+    EXPECT_NEAR(out.geoidal_separation_m, sep, 1e-9);
+  }
+  for (double sep : {200.01, -200.01, 2e7}) {
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.geoidal_separation_m = sep; }, out),
+              Decode::kMalformed)
+        << sep;
+  }
+}
+
+TEST(GnssPosition, LatitudeLongitudeBounds) {
+  GnssPosition out;
+  for (double lat : {90.0, -90.0}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.latitude_deg = lat; }, out), Decode::kOk);
+    EXPECT_EQ(out.latitude_deg, lat);
+  }
+  for (double lon : {180.0, -180.0}) {
+    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.longitude_deg = lon; }, out), Decode::kOk);
+    EXPECT_EQ(out.longitude_deg, lon);
+  }
+  // beyond: the encoder clamps, so write the raw values
+  std::array<std::uint8_t, kFastPacketMaxLen> good{};
+  const std::size_t len = encode_gnss_position(sample_fix(), good);
+  const auto with_i64 = [&](std::size_t at, std::int64_t v) {
+    auto buf = good;
+    for (std::size_t i = 0; i < 8; ++i) {
+      buf[at + i] = static_cast<std::uint8_t>(static_cast<std::uint64_t>(v) >> (8 * i));
+    }
+    return buf;
+  };
+  EXPECT_EQ(decode_gnss_position(with_i64(7, 900000000000000001LL).data(), len, out),
+            Decode::kMalformed);
+  EXPECT_EQ(decode_gnss_position(with_i64(7, -900000000000000000LL).data(), len, out),
+            Decode::kOk);
+  EXPECT_EQ(decode_gnss_position(with_i64(15, -1800000000000000001LL).data(), len, out),
+            Decode::kMalformed);
+}
+
+TEST(GnssPosition, EveryDecodedValueIsFinite) {
+  // The largest raw magnitudes every field can carry, as a decoder that does not check
+  // would pass them on.
+  std::array<std::uint8_t, kFastPacketMaxLen> buf{};
+  for (std::uint8_t fill : {0x00, 0x7F, 0x80, 0xFE}) {
+    buf.fill(fill);
+    buf[31] = 0x14;  // GLONASS, GNSS fix
+    buf[42] = 0;
+    GnssPosition out;
+    const Decode d = decode_gnss_position(buf.data(), kGnssPositionMinLen, out);
+    for (double v : {out.seconds_since_midnight, out.latitude_deg, out.longitude_deg,
+                     out.altitude_m, out.hdop, out.pdop, out.geoidal_separation_m,
+                     out.correction_age_s}) {
+      EXPECT_TRUE(std::isfinite(v)) << static_cast<int>(fill);
+    }
+    if (d != Decode::kMalformed) {
+      EXPECT_LE(out.altitude_m, kGnssAltitudeMaxM);
+      EXPECT_LE(out.hdop, 99.99);
+    }
+  }
+}
+
+TEST(Gbsd, DirectionErrorMakesTheSpeedNotAvailable) {
+  GroundBasedSpeedDistance in;
+  in.speed_valid = in.distance_valid = true;
+  in.speed_mps = 2.5;
+  in.direction = Direction::kError;
+  GroundBasedSpeedDistance out;
+  EXPECT_EQ(decode_gbsd(encode_gbsd(in, 0xF0), out), Decode::kNotAvailable);
+  EXPECT_FALSE(out.speed_valid);  // the sign is unknown: never integrated as forward
+  EXPECT_TRUE(out.distance_valid);
+  in.direction = Direction::kNotAvailable;  // many tractors send none: taken as forward
+  EXPECT_EQ(decode_gbsd(encode_gbsd(in, 0xF0), out), Decode::kOk);
+  EXPECT_TRUE(out.speed_valid);
+}
+
+TEST(Mss, DirectionErrorAndReservedSourceAreRejected) {
+  MachineSelectedSpeed in;
+  in.speed_valid = in.distance_valid = true;
+  in.speed_mps = 2.5;
+  in.direction = Direction::kError;
+  in.source = SpeedSource::kGroundBased;
+  MachineSelectedSpeed out;
+  EXPECT_EQ(decode_mss(encode_mss(in, 0xF0), out), Decode::kNotAvailable);
+  EXPECT_FALSE(out.speed_valid);
+  in.direction = Direction::kReverse;
+  for (int source : {5, 6}) {
+    in.source = static_cast<SpeedSource>(source);
+    EXPECT_EQ(decode_mss(encode_mss(in, 0xF0), out), Decode::kMalformed) << source;
+    EXPECT_FALSE(out.speed_valid);
+  }
+  for (int source : {0, 1, 2, 3, 4, 7}) {
+    in.source = static_cast<SpeedSource>(source);
+    EXPECT_EQ(decode_mss(encode_mss(in, 0xF0), out), Decode::kOk) << source;
+    EXPECT_EQ(out.source, in.source);
+  }
 }
 
 TEST(GnssPosition, MethodRankOrdersFixQuality) {
