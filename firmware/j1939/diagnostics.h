@@ -1,6 +1,7 @@
-// J1939-73 DM1 (active diagnostic trouble codes, PGN 0xFECA) in fixed memory: a table of faults
-// registered at start-up, their active state and occurrence counts, the DM1 encoding and the
-// schedule (docs/summaries.md, "DM1").
+// J1939-73 DM1 (active diagnostic trouble codes, PGN 0xFECA), DM2 (previously active, 0xFECB)
+// and DM3 (clear previously active, 0xFECC) in fixed memory: a table of faults registered at
+// start-up, their active state, occurrence counts and previously-active counts, the DM1 / DM2
+// encoding and the DM1 schedule (docs/summaries.md, "DM1, DM2 and DM3").
 //
 // DM1 payload (all from J1939-73):
 //   byte 0  lamp status, 2 bits each: 7-6 MIL, 5-4 red stop, 3-2 amber warning, 1-0 protect
@@ -11,6 +12,7 @@
 //     CM (bit 7, 0 = J1939 version 4 SPN layout) + occurrence count (bits 6-0)
 // No active DTC: [lamps, 0xFF, 0, 0, 0, 0, 0xFF, 0xFF]. One: 6 bytes padded to 8 with 0xFF.
 // Two or more: 2 + 4 n bytes (10..66), which the caller sends by BAM (TransportProtocol).
+// DM2 has the same layout with every lamp off and the previously active DTCs.
 #pragma once
 
 #include <array>
@@ -24,6 +26,8 @@
 namespace fg::j1939 {
 
 inline constexpr std::uint32_t kPgnDm1 = 0xFECA;
+inline constexpr std::uint32_t kPgnDm2 = 0xFECB;  ///< previously active DTCs (on request)
+inline constexpr std::uint32_t kPgnDm3 = 0xFECC;  ///< request it: clear previously active DTCs
 inline constexpr std::uint8_t kDm1Priority = 6;
 
 inline constexpr std::uint32_t kSpnMax = 0x7FFFF;  ///< 19 bits
@@ -75,8 +79,12 @@ struct Dm1Payload {
   bool needs_transport() const { return len > bus::kClassicMaxLen; }
 };
 
-/// Faults registered at start-up (up to kCapacity), each with its lamps, active state and
-/// occurrence count. No heap; every call is constant time except encode() (linear in the
+/// Faults registered at start-up (up to kCapacity), each with its lamps, active state,
+/// occurrence count (activations since start, DM1) and previously-active count (DM2: seeded
+/// from persisted state by load_previous(), +1 each time the fault goes inactive, J1939-73;
+/// cleared by DM3). A fault is previously active while it is inactive with a count above 0.
+/// Counts stay with the slot when set_spn() changes its SPN. No heap; every call is constant
+/// time except encode(), encode_previous(), clear_previous() and lamps() (linear in the
 /// registered faults, at most kCapacity).
 class FaultTable {
  public:
@@ -94,9 +102,37 @@ class FaultTable {
   std::size_t register_fault(const Dtc& dtc, std::uint8_t lamps = lamp::kAmber);
 
   /// Sets fault `index` active or inactive. An inactive -> active transition counts one
-  /// occurrence (saturating at 126) and stamps `now_us`. Returns true when the state changed
-  /// (then changed() is set until take_changed()). Constant time.
+  /// occurrence (saturating at 126) and stamps `now_us`; active -> inactive makes it previously
+  /// active (its previous count +1, saturating at 126; previous_changed() set). Returns true
+  /// when the state changed (then changed() is set until take_changed()). Constant time.
   bool set_active(std::size_t index, bool active, core::TimeUs now_us);
+
+  /// Changes the SPN of fault `index` at run time (e.g. SPN 2000 + our address for an address
+  /// violation). False (nothing changed) for an unregistered index (bad_index) or an SPN over
+  /// 19 bits (refused). A different SPN on an active fault sets changed() (the DM1 differs), on
+  /// a previously active one previous_changed(). Constant time.
+  bool set_spn(std::size_t index, std::uint32_t spn);
+  std::uint32_t spn(std::size_t index) const { return index < size_ ? faults_[index].dtc.spn : 0; }
+
+  /// Seeds the previously-active count of `index` from persisted state (start-up; clamped to
+  /// 126; does not set previous_changed()). False for an unregistered index. Constant time.
+  bool load_previous(std::size_t index, std::uint8_t occurrences);
+  std::uint8_t previous(std::size_t index) const {
+    return index < size_ ? faults_[index].previous : 0;
+  }
+  /// DM3: forgets every previously active DTC: the previous counts, and the occurrence counts
+  /// of the faults that are not active (their history is gone: a new activation counts 1).
+  /// Active faults keep theirs. Sets previous_changed() when anything was cleared; returns the
+  /// number of DTCs cleared.
+  std::size_t clear_previous();
+  /// Whether the previous counts changed since the last take_previous_changed() (persist them
+  /// then); clears the flag. Constant time.
+  bool take_previous_changed() {
+    const bool c = previous_changed_;
+    previous_changed_ = false;
+    return c;
+  }
+  bool previous_changed() const { return previous_changed_; }
 
   /// Whether the active set changed since the last take_changed(); clears the flag. Constant.
   bool take_changed() {
@@ -122,6 +158,9 @@ class FaultTable {
   /// The DM1 payload of the current state: active faults in registration order.
   /// Linear in size() (at most kCapacity), no allocation.
   void encode(Dm1Payload& out) const;
+  /// The DM2 payload: lamps off, the previously active faults (inactive, previous count > 0)
+  /// in registration order, each with its previous count. Same lengths as DM1. Linear in size().
+  void encode_previous(Dm1Payload& out) const;
 
   const Counters& counters() const { return counters_; }
 
@@ -132,17 +171,25 @@ class FaultTable {
     bool active = false;
     std::uint8_t occurrences = 0;
     core::TimeUs activated_us = 0;
+    std::uint8_t previous = 0;  ///< DM2 occurrence count
   };
+  /// DTC list of `out` (after the lamp and flash bytes) for the faults `pick` selects.
+  template <typename Pick, typename Count>
+  void encode_list(std::uint8_t lamp_byte, Pick pick, Count count, Dm1Payload& out) const;
+
   std::array<Fault, kCapacity> faults_{};
   std::size_t size_ = 0;
   std::size_t active_count_ = 0;
   bool changed_ = false;
+  bool previous_changed_ = false;
   Counters counters_;
 };
 
 /// Builds the single DM1 frame (priority 6, to global) of a payload of at most 8 bytes.
 /// False (frame untouched) when the payload needs the transport protocol. Constant time.
 bool make_dm1_frame(const Dm1Payload& payload, std::uint8_t source, bus::CanFrame& out);
+/// The same for DM2 (PGN 0xFECB; sent to global, as J1939-73 answers a request for it).
+bool make_dm2_frame(const Dm1Payload& payload, std::uint8_t source, bus::CanFrame& out);
 
 /// When DM1 is due: every kPeriodUs, and on a change of the active set but never sooner than
 /// kMinGapUs after the previous DM1. The first call is always due. Periodic DM1s stay on a

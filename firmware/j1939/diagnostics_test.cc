@@ -258,6 +258,114 @@ TEST(DmScheduler, FixedGridAndReanchorAfterAGap) {
   EXPECT_TRUE(s.due(6'500'000, false));
 }
 
+// ---- DM2 / DM3 -----------------------------------------------------------------------------
+
+TEST(Dm2, FaultThatGoesInactiveBecomesPreviouslyActive) {
+  FaultTable t = doc_table();
+  Dm1Payload p;
+  t.encode_previous(p);
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x00, 0xFF, 0, 0, 0, 0, 0xFF, 0xFF}));
+  EXPECT_EQ(p.dtc_count, 0u);
+  ASSERT_TRUE(t.set_active(0, true, 1'000));
+  t.encode_previous(p);
+  EXPECT_EQ(p.dtc_count, 0u) << "active: in DM1, not DM2";
+  EXPECT_FALSE(t.take_previous_changed());
+  ASSERT_TRUE(t.set_active(0, false, 2'000));
+  EXPECT_TRUE(t.take_previous_changed());
+  EXPECT_FALSE(t.previous_changed());
+  EXPECT_EQ(t.previous(0), 1);
+  t.encode_previous(p);
+  // Lamps off, SPN 520192 FMI 9, previous count 1.
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x00, 0xFF, 0x00, 0xF0, 0xE9, 0x01, 0xFF, 0xFF}));
+  t.encode(p);
+  EXPECT_EQ(p.dtc_count, 0u) << "no longer in DM1";
+  bus::CanFrame f;
+  t.encode_previous(p);
+  ASSERT_TRUE(make_dm2_frame(p, 0x80, f));
+  EXPECT_EQ(f.id, 0x18FECB80u);  // priority 6, PDU2 0xFECB, SA 0x80
+  EXPECT_EQ(std::vector<std::uint8_t>(f.data.begin(), f.data.begin() + 8), bytes(p));
+  // Active again: out of DM2 until it ends again, then with count 2.
+  t.set_active(0, true, 3'000);
+  t.encode_previous(p);
+  EXPECT_EQ(p.dtc_count, 0u);
+  t.set_active(0, false, 4'000);
+  t.encode_previous(p);
+  EXPECT_EQ(p.data[5], 2);
+}
+
+TEST(Dm2, LoadedCountsAndSeveralDtcsByTransport) {
+  FaultTable t = doc_table();
+  EXPECT_TRUE(t.load_previous(1, 7));
+  EXPECT_TRUE(t.load_previous(8, 200));  // clamped
+  EXPECT_FALSE(t.load_previous(9, 1));
+  EXPECT_EQ(t.counters().bad_index.value(), 1u);
+  EXPECT_FALSE(t.previous_changed()) << "loaded state is already persisted";
+  EXPECT_EQ(t.previous(8), kOccurrenceMax);
+  t.set_active(1, true, 0);
+  t.set_active(1, false, 1);
+  t.set_active(4, true, 0);  // active: not listed
+  Dm1Payload p;
+  t.encode_previous(p);
+  ASSERT_EQ(p.dtc_count, 2u);
+  EXPECT_TRUE(p.needs_transport());
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x00, 0xFF,
+                                                 0x01, 0xF0, 0xE9, 8,        // 520193 / 9, 7 + 1
+                                                 0x0A, 0xF0, 0xEC, 126}));  // 520202 / 12
+  bus::CanFrame f;
+  EXPECT_FALSE(make_dm2_frame(p, 0x80, f));
+}
+
+TEST(Dm3, ClearForgetsPreviouslyActiveButNotActiveFaults) {
+  FaultTable t = doc_table();
+  t.load_previous(2, 4);
+  t.set_active(0, true, 0);
+  t.set_active(0, false, 1);
+  t.set_active(3, true, 2);  // stays active through the clear
+  t.take_previous_changed();
+  EXPECT_EQ(t.clear_previous(), 2u);
+  EXPECT_TRUE(t.take_previous_changed());
+  Dm1Payload p;
+  t.encode_previous(p);
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x00, 0xFF, 0, 0, 0, 0, 0xFF, 0xFF}));
+  EXPECT_EQ(t.previous(2), 0);
+  EXPECT_EQ(t.occurrences(0), 0) << "its history is gone";
+  EXPECT_TRUE(t.active(3));
+  EXPECT_EQ(t.occurrences(3), 1) << "an active fault keeps its count";
+  t.set_active(0, true, 3);
+  EXPECT_EQ(t.occurrences(0), 1);
+  EXPECT_EQ(t.clear_previous(), 0u);
+  EXPECT_FALSE(t.take_previous_changed()) << "nothing to clear";
+}
+
+TEST(FaultTable, SpnSetAtRunTime) {
+  FaultTable t;
+  const std::size_t v = t.register_fault({2000 + 0x80, 31});
+  ASSERT_EQ(v, 0u);
+  EXPECT_EQ(t.spn(v), 2128u);
+  t.set_active(v, true, 0);
+  t.take_changed();
+  ASSERT_TRUE(t.set_spn(v, 2000 + 0x81));  // our address moved to 0x81
+  EXPECT_TRUE(t.take_changed()) << "the DM1 content changed";
+  Dm1Payload p;
+  t.encode(p);
+  // 2129 = 0x851: 0x51, 0x08, FMI 31 (top SPN bits 0).
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x04, 0xFF, 0x51, 0x08, 0x1F, 0x01, 0xFF, 0xFF}));
+  EXPECT_TRUE(t.set_spn(v, 2129));
+  EXPECT_FALSE(t.take_changed()) << "the same SPN: nothing changed";
+  EXPECT_FALSE(t.set_spn(v, kSpnMax + 1));
+  EXPECT_EQ(t.counters().refused.value(), 1u);
+  EXPECT_FALSE(t.set_spn(1, 5));
+  EXPECT_EQ(t.counters().bad_index.value(), 1u);
+  EXPECT_EQ(t.spn(v), 2129u);
+  t.set_active(v, false, 1);
+  t.take_previous_changed();
+  ASSERT_TRUE(t.set_spn(v, 2000 + 0x82));
+  EXPECT_TRUE(t.take_previous_changed()) << "the DM2 content changed";
+  t.encode_previous(p);
+  EXPECT_EQ(p.data[2], 0x52);  // 2130 = 0x852
+  EXPECT_EQ(p.data[3], 0x08);
+}
+
 TEST(Dm1NoHeap, SetEncodeScheduleAllocateNothing) {
   FaultTable t = doc_table();
   DmScheduler s;
@@ -271,6 +379,12 @@ TEST(Dm1NoHeap, SetEncodeScheduleAllocateNothing) {
       t.encode(p);
       make_dm1_frame(p, 0x80, f);
     }
+    if (t.take_previous_changed()) {
+      t.encode_previous(p);
+      make_dm2_frame(p, 0x80, f);
+      t.set_spn(0, static_cast<std::uint32_t>(2000 + now % 200));
+    }
+    if (now % 1'000'000 == 0) t.clear_previous();
   }
   fg::testing::allocations_arm(false);
   EXPECT_EQ(fg::testing::allocations(), 0);

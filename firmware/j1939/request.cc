@@ -9,9 +9,11 @@ RequestStatus decode_request(const bus::CanFrame& frame, std::uint8_t our_addres
   // Without an address (null) only global requests can be meant for us.
   const bool to_us = our_address < kNullAddress && id.destination == our_address;
   if (!to_us && id.destination != kGlobalAddress) return RequestStatus::kOtherNode;
+  // 3..8 bytes: the PGN, then padding (0xFF on most nodes), which is ignored.
   std::uint32_t pgn = 0;
-  if (frame.fd || frame.len != 3 || id.source == kGlobalAddress ||
-      !parse_request(frame.data.data(), frame.len, pgn) || pgn > kPgnMax) {
+  if (frame.fd || frame.len > bus::kClassicMaxLen || id.source == kGlobalAddress ||
+      !parse_request(frame.data.data(), frame.len, pgn) || pgn > kPgnMax ||
+      (id.source == kNullAddress && pgn != kPgnAddressClaimed)) {
     return RequestStatus::kMalformed;
   }
   out.pgn = pgn;
@@ -72,6 +74,38 @@ std::size_t RequestQueue::take(core::TimeUs now_us, PendingResponse* out, std::s
   std::size_t n = 0;
   while (n < max && pop(now_us, out[n])) ++n;
   return n;
+}
+
+bool RequestAnswerLimiter::Bucket::take(core::TimeUs now_us) {
+  if (!started_) {
+    started_ = true;
+    last_us_ = now_us;
+  } else if (now_us > last_us_) {
+    // Clamped so that the product cannot overflow; 1000 s fill any bucket anyway.
+    const std::uint64_t since_us = now_us - last_us_;
+    const std::uint64_t dt_us = since_us < 1'000'000'000u ? since_us : 1'000'000'000u;
+    const std::uint64_t room = cap_ - level_;
+    const std::uint64_t add = dt_us * per_s_;  // tokens/s x us = micro-tokens
+    level_ += add < room ? add : room;
+    last_us_ = now_us;
+  }  // a clock that steps back refills nothing
+  if (level_ < kUnit) return false;
+  level_ -= kUnit;
+  return true;
+}
+
+AnswerDecision RequestAnswerLimiter::decide(bool destination_specific, core::TimeUs now_us) {
+  if (answers_.take(now_us)) {
+    counters_.answered.inc();
+    return AnswerDecision::kAnswer;
+  }
+  // The busy bucket is consulted (and refilled) only for requests that may be NACKed.
+  if (destination_specific && busy_.take(now_us)) {
+    counters_.busy_nacked.inc();
+    return AnswerDecision::kBusyNack;
+  }
+  counters_.dropped.inc();
+  return AnswerDecision::kDrop;
 }
 
 }  // namespace fg::j1939

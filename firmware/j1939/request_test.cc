@@ -74,10 +74,37 @@ TEST(DecodeRequest, WithoutAnAddressOnlyGlobal) {
             RequestStatus::kOk);
 }
 
+TEST(DecodeRequest, PaddedUpToEightBytesAccepted) {
+  // Many nodes send the 3 PGN bytes padded to 8 with 0xFF; whatever follows byte 2 is ignored.
+  for (std::uint8_t len = 3; len <= 8; ++len) {
+    std::vector<std::uint8_t> d{0xCA, 0xFE, 0x00};
+    while (d.size() < len) d.push_back(d.size() == 5 ? 0x12 : 0xFF);
+    Request r;
+    ASSERT_EQ(decode_request(request_frame(0x18EA8026, d), kUs, r), RequestStatus::kOk) << int(len);
+    EXPECT_EQ(r.pgn, 0xFECAu);
+    EXPECT_EQ(r.requester, kPeer);
+  }
+}
+
+TEST(DecodeRequest, NullSourceOnlyForAddressClaimed) {
+  Request r;
+  r.pgn = 0x1234;
+  EXPECT_EQ(decode_request(request_frame(0x18EAFFFE, {0xCA, 0xFE, 0}), kUs, r),
+            RequestStatus::kMalformed);  // DM1 from a node without an address
+  EXPECT_EQ(decode_request(request_frame(0x18EA80FE, {0x10, 0xFF, 0}), kUs, r),
+            RequestStatus::kMalformed);
+  EXPECT_EQ(r.pgn, 0x1234u);
+  // J1939-81: a node that has not claimed yet may ask everyone (or us) for their claims.
+  const auto claims = request_frame(0x18EAFFFE, {0x00, 0xEE, 0x00, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF});
+  ASSERT_EQ(decode_request(claims, kUs, r), RequestStatus::kOk);
+  EXPECT_EQ(r.pgn, 0xEE00u);
+  EXPECT_EQ(r.requester, kNullAddress);
+}
+
 TEST(DecodeRequest, MalformedLengthsFdAndPgn) {
   Request r;
   r.pgn = 0x1234;
-  for (std::uint8_t len : {0, 1, 2, 4, 8}) {
+  for (std::uint8_t len : {0, 1, 2}) {
     std::vector<std::uint8_t> d(len, 0x00);
     EXPECT_EQ(decode_request(request_frame(0x18EA8026, d), kUs, r), RequestStatus::kMalformed)
         << int(len);
@@ -85,6 +112,10 @@ TEST(DecodeRequest, MalformedLengthsFdAndPgn) {
   auto fd = request_frame(0x18EA8026, {0xCA, 0xFE, 0});
   fd.fd = true;
   EXPECT_EQ(decode_request(fd, kUs, r), RequestStatus::kMalformed);
+  auto fd12 = request_frame(0x18EA8026, {0xCA, 0xFE, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF,
+                                         0xFF, 0xFF});
+  fd12.fd = true;
+  EXPECT_EQ(decode_request(fd12, kUs, r), RequestStatus::kMalformed);
   EXPECT_EQ(decode_request(request_frame(0x18EA8026, {0xCA, 0xFE, 0x04}), kUs, r),
             RequestStatus::kMalformed);  // 0x4FECA: over 18 bits
   EXPECT_EQ(decode_request(request_frame(0x18EA80FF, {0xCA, 0xFE, 0}), kUs, r),
@@ -224,12 +255,78 @@ TEST(RequestQueue, StaleEntriesDropped) {
   EXPECT_EQ(r.pgn, 0xFF13u);
 }
 
+// ---- the answer limiter ----------------------------------------------------------------------
+
+TEST(RequestAnswerLimiter, FloodOfThousandPerSecondForTenSeconds) {
+  // Before the limiter every owed answer went out: 4 per 10 ms cycle (27 % of 250 kbit/s).
+  RequestAnswerLimiter lim;  // 20 answers/s burst 10, 5 busy NACKs/s burst 5
+  std::uint32_t answers = 0;
+  std::uint32_t nacks = 0;
+  std::uint32_t drops = 0;
+  for (core::TimeUs t = 0; t < 10'000'000; t += 1'000) {
+    switch (lim.decide(true, t)) {
+      case AnswerDecision::kAnswer: ++answers; break;
+      case AnswerDecision::kBusyNack: ++nacks; break;
+      case AnswerDecision::kDrop: ++drops; break;
+    }
+  }
+  EXPECT_LE(answers, 10u + 20u * 10u);
+  EXPECT_GE(answers, 10u + 20u * 10u - 1u);  // the last token arrives at exactly 10 s
+  EXPECT_LE(nacks, 5u + 5u * 10u);
+  EXPECT_GE(nacks, 5u + 5u * 10u - 1u);
+  EXPECT_EQ(answers + nacks + drops, 10'000u);
+  EXPECT_EQ(lim.counters().answered.value(), answers);
+  EXPECT_EQ(lim.counters().busy_nacked.value(), nacks);
+  EXPECT_EQ(lim.counters().dropped.value(), drops);
+  // Frames on the bus: at most (210 + 55) / 10 s x 160 bits = 4240 bit/s, 1.7 % of 250 kbit/s.
+  EXPECT_LE((answers + nacks) * 160u / 10u, 250'000u * 2u / 100u);
+}
+
+TEST(RequestAnswerLimiter, BurstThenRateAndGlobalRequestsAreNeverNacked) {
+  RequestAnswerLimiter lim({20, 10, 5, 5});
+  for (int k = 0; k < 10; ++k) EXPECT_EQ(lim.decide(false, 0), AnswerDecision::kAnswer) << k;
+  EXPECT_EQ(lim.decide(false, 0), AnswerDecision::kDrop) << "global: dropped, never NACKed";
+  for (int k = 0; k < 5; ++k) EXPECT_EQ(lim.decide(true, 0), AnswerDecision::kBusyNack) << k;
+  EXPECT_EQ(lim.decide(true, 0), AnswerDecision::kDrop);
+  // 20/s: one answer every 50 ms, exactly.
+  EXPECT_EQ(lim.decide(false, 49'999), AnswerDecision::kDrop);
+  EXPECT_EQ(lim.decide(false, 50'000), AnswerDecision::kAnswer);
+  EXPECT_EQ(lim.decide(false, 50'000), AnswerDecision::kDrop);
+  // 5/s: one busy NACK every 200 ms (answers off here, so that only the busy bucket counts).
+  RequestAnswerLimiter busy({0, 0, 5, 5});
+  for (int k = 0; k < 5; ++k) EXPECT_EQ(busy.decide(true, 0), AnswerDecision::kBusyNack) << k;
+  EXPECT_EQ(busy.decide(true, 199'999), AnswerDecision::kDrop);
+  EXPECT_EQ(busy.decide(true, 200'000), AnswerDecision::kBusyNack);
+  EXPECT_EQ(busy.decide(true, 200'000), AnswerDecision::kDrop);
+  // A long quiet spell fills the buckets to their bursts, no more.
+  int burst = 0;
+  for (int k = 0; k < 20; ++k) burst += lim.decide(false, 100'000'000) == AnswerDecision::kAnswer;
+  EXPECT_EQ(burst, 10);
+}
+
+TEST(RequestAnswerLimiter, QueuedEntriesAndDisabledNacks) {
+  RequestAnswerLimiter lim({1, 1, 0, 0});  // no busy NACKs at all
+  PendingResponse nack{0xFD00, kPeer, RequestAction::kNack, 0};
+  PendingResponse global{0xFECA, kPeer, RequestAction::kRespond, 0};
+  EXPECT_EQ(lim.decide(global, 0), AnswerDecision::kAnswer);
+  EXPECT_EQ(lim.decide(nack, 0), AnswerDecision::kDrop);
+  RequestAnswerLimiter two({0, 0, 1, 1});  // answers off: only busy NACKs
+  EXPECT_EQ(two.decide(global, 0), AnswerDecision::kDrop) << "a global request: never NACKed";
+  EXPECT_EQ(two.decide(nack, 0), AnswerDecision::kBusyNack) << "owed a NACK: destination specific";
+  PendingResponse to_us{0xFECA, kPeer, RequestAction::kRespond, 0, true};
+  EXPECT_EQ(two.decide(to_us, 1'000'000), AnswerDecision::kBusyNack);
+  EXPECT_EQ(two.decide(to_us, 1'000'000), AnswerDecision::kDrop);
+  EXPECT_EQ(two.decide(to_us, 500'000), AnswerDecision::kDrop)
+      << "time stepping back refills nothing";
+}
+
 TEST(RequestNoHeap, DecodeAckQueueAllocateNothing) {
   const auto f = request_frame(0x18EA8026, {0xCA, 0xFE, 0x00});
   RequestQueue q;
   Request r;
   bus::CanFrame ack;
   std::array<PendingResponse, 4> out{};
+  RequestAnswerLimiter lim;
   fg::testing::allocations_reset();
   fg::testing::allocations_arm(true);
   for (core::TimeUs now = 0; now < 1'000'000; now += 1'000) {
@@ -237,7 +334,9 @@ TEST(RequestNoHeap, DecodeAckQueueAllocateNothing) {
       q.push({r.pgn + static_cast<std::uint32_t>(now % 16), r.requester, RequestAction::kNack, now});
     }
     for (std::size_t i = 0, n = q.take(now, out.data(), 2); i < n; ++i) {
-      make_ack(AckControl::kNack, out[i].pgn, out[i].requester, kUs, ack);
+      if (lim.decide(out[i], now) != AnswerDecision::kDrop) {
+        make_ack(AckControl::kNack, out[i].pgn, out[i].requester, kUs, ack);
+      }
     }
   }
   fg::testing::allocations_arm(false);

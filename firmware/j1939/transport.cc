@@ -68,8 +68,10 @@ bool TransportProtocol::send_abort(bool etp, std::uint8_t peer, std::uint32_t pg
 TransportProtocol::RxSession* TransportProtocol::find_rx(Kind kind, std::uint8_t source,
                                                          std::uint8_t destination) {
   for (RxSession& s : rx_) {
-    if (s.state != RxSession::State::kFree && s.state != RxSession::State::kComplete &&
-        s.kind == kind && s.source == source && s.destination == destination) {
+    const bool live = s.state == RxSession::State::kBam ||
+                      s.state == RxSession::State::kReceiving ||
+                      s.state == RxSession::State::kHolding;
+    if (live && s.kind == kind && s.source == source && s.destination == destination) {
       return &s;
     }
   }
@@ -95,9 +97,18 @@ TransportProtocol::TxSession* TransportProtocol::find_tx(bool etp, std::uint8_t 
   return nullptr;
 }
 
-void TransportProtocol::rx_abort(RxSession& s, std::uint8_t reason, bus::CanPort& tx) {
-  send_abort(s.kind == Kind::kEtp, s.source, s.pgn, reason, tx);
-  s.state = RxSession::State::kFree;
+bool TransportProtocol::rx_abort(RxSession& s, std::uint8_t reason, core::TimeUs now_us,
+                                 bool may_send, bus::CanPort& tx) {
+  if (may_send && send_abort(s.kind == Kind::kEtp, s.source, s.pgn, reason, tx)) {
+    s.state = RxSession::State::kFree;
+    return true;
+  }
+  // Owed: a session that is over but still owes the peer its abort (poll() sends it).
+  s.state = RxSession::State::kAborting;
+  s.abort_reason = reason;
+  s.cts_owed = s.eoma_owed = false;
+  s.owed_since_us = now_us;
+  return false;
 }
 
 void TransportProtocol::rx_complete(RxSession& s, core::TimeUs now_us) {
@@ -164,12 +175,46 @@ bool TransportProtocol::rx_send_owed(RxSession& s, core::TimeUs now_us, bus::Can
   return true;
 }
 
-void TransportProtocol::tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us,
-                                 bus::CanPort& tx) {
+bool TransportProtocol::tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us,
+                                 bool may_send, bus::CanPort& tx) {
   s.state = TxSession::State::kAborted;
   s.abort_reason = reason;
   s.next_send_us = now_us;
-  s.abort_owed = !send_abort(s.kind == Kind::kEtp, s.destination, s.pgn, reason, tx);
+  s.abort_owed = !(may_send && send_abort(s.kind == Kind::kEtp, s.destination, s.pgn, reason, tx));
+  return !s.abort_owed;
+}
+
+void TransportProtocol::set_address(std::uint8_t address) {
+  if (address == address_) return;
+  const std::uint8_t old = address_;
+  address_ = address;
+  counters_.address_changes.inc();
+  using RState = RxSession::State;
+  for (RxSession& s : rx_) {
+    // Broadcasts are not bound to our address; everything else addressed to the old one is.
+    const bool p2p = s.state == RState::kReceiving || s.state == RState::kHolding ||
+                     s.state == RState::kAborting;
+    const bool unacknowledged = s.state == RState::kComplete && s.eoma_owed;
+    if ((p2p || unacknowledged) && s.destination == old) {
+      s.state = RState::kFree;
+      s.cts_owed = s.eoma_owed = false;
+      counters_.dropped_address_change.inc();
+    }
+  }
+  using TState = TxSession::State;
+  for (TxSession& s : tx_) {
+    const bool active = s.state != TState::kFree && s.state != TState::kDone &&
+                        s.state != TState::kAborted;
+    if (active) {
+      s.state = TState::kAborted;
+      s.abort_reason = abort_reason::kAddressChanged;
+      counters_.dropped_address_change.inc();
+    } else if (s.state == TState::kAborted && s.abort_owed) {
+      counters_.aborts_dropped.inc();  // an abort from the old address: never sent now
+    }
+    s.abort_owed = false;
+    s.cm_owed = false;
+  }
 }
 
 void TransportProtocol::tx_refused(TxSession& s, core::TimeUs now_us) {
@@ -197,13 +242,16 @@ bool TransportProtocol::on_frame(const bus::CanFrame& frame, core::TimeUs now_us
   const bool dt = id.pgn == kPgnTpDt || id.pgn == kPgnEtpDt;
   if (!cm && !dt) return false;
   counters_.rx_frames.inc();
-  if (frame.len < 8) {
+  // Null / global are no source a session can be held with (an answer would go to everyone).
+  if (frame.fd || frame.len < 8 || id.source >= kNullAddress) {
     counters_.malformed.inc();
     return true;
   }
-  // Our own frames (an echoing bus) and connections between other nodes are not ours.
+  // Our own frames (an echoing bus) and connections between other nodes are not ours; without
+  // an address (0xFE / 0xFF) nothing peer to peer is.
   if (id.source == address_) return true;
-  if (id.destination != address_ && id.destination != kGlobalAddress) return true;
+  const bool to_us = address_ < kNullAddress && id.destination == address_;
+  if (!to_us && id.destination != kGlobalAddress) return true;
   const bool etp = id.pgn == kPgnEtpCm || id.pgn == kPgnEtpDt;
   if (cm) {
     on_cm(frame, etp, now_us, tx);
@@ -273,6 +321,13 @@ void TransportProtocol::on_rts(const bus::CanFrame& f, bool etp, core::TimeUs no
     return;
   }
   const Kind kind = etp ? Kind::kEtp : Kind::kTp;
+  for (RxSession& old : rx_) {
+    // The peer starts over: an abort still owed for its old session would end the new one.
+    if (old.state == RxSession::State::kAborting && old.kind == kind && old.source == id.source) {
+      old.state = RxSession::State::kFree;
+      counters_.aborts_dropped.inc();
+    }
+  }
   if (find_rx(kind, id.source, address_) != nullptr) {
     counters_.rx_refused_busy.inc();
     send_abort(etp, id.source, pgn, abort_reason::kAlreadyInSession, tx);
@@ -369,17 +424,17 @@ void TransportProtocol::on_dt(const bus::CanFrame& f, bool etp, core::TimeUs now
   } else {
     if (s->state != RxSession::State::kReceiving || s->cts_owed || (etp && !s->dpo_seen)) {
       counters_.rx_unexpected_dt.inc();
-      rx_abort(*s, abort_reason::kUnexpectedDt, tx);
+      rx_abort(*s, abort_reason::kUnexpectedDt, now_us, true, tx);
       return;
     }
     const std::uint32_t expected = s->next_packet - s->dpo_offset;  // dpo_offset 0 for TP
     if (seq != expected) {
       if (seq >= 1 && seq < expected) {
         counters_.rx_duplicate_sequence.inc();
-        rx_abort(*s, abort_reason::kDuplicateSequence, tx);
+        rx_abort(*s, abort_reason::kDuplicateSequence, now_us, true, tx);
       } else {
         counters_.rx_bad_sequence.inc();
-        rx_abort(*s, abort_reason::kBadSequence, tx);
+        rx_abort(*s, abort_reason::kBadSequence, now_us, true, tx);
       }
       return;
     }
@@ -415,24 +470,24 @@ void TransportProtocol::on_dpo(const bus::CanFrame& f, core::TimeUs now_us, bus:
   }
   if (s->state != RxSession::State::kReceiving || s->cts_owed || s->dpo_seen) {
     counters_.rx_bad_dpo.inc();
-    rx_abort(*s, abort_reason::kEtpUnexpectedDpo, tx);
+    rx_abort(*s, abort_reason::kEtpUnexpectedDpo, now_us, true, tx);
     return;
   }
   if (get_pgn(f) != s->pgn) {
     counters_.rx_bad_dpo.inc();
-    rx_abort(*s, abort_reason::kEtpDpoPgnMismatch, tx);
+    rx_abort(*s, abort_reason::kEtpDpoPgnMismatch, now_us, true, tx);
     return;
   }
   const std::uint32_t count = f.data[1];
   const std::uint32_t offset = get_u24(f, 2);
   if (offset != s->next_packet - 1) {
     counters_.rx_bad_dpo.inc();
-    rx_abort(*s, abort_reason::kEtpBadDpoOffset, tx);
+    rx_abort(*s, abort_reason::kEtpBadDpoOffset, now_us, true, tx);
     return;
   }
   if (count == 0 || count > s->window_end - s->next_packet + 1) {
     counters_.rx_bad_dpo.inc();
-    rx_abort(*s, abort_reason::kEtpDpoPacketsOverCts, tx);
+    rx_abort(*s, abort_reason::kEtpDpoPacketsOverCts, now_us, true, tx);
     return;
   }
   s->dpo_offset = offset;
@@ -473,7 +528,7 @@ void TransportProtocol::on_cts(const bus::CanFrame& f, bool etp, core::TimeUs no
   }
   if (s->state == TxSession::State::kSending) {
     counters_.tx_cts_while_sending.inc();
-    tx_abort(*s, abort_reason::kCtsWhileSending, now_us, tx);
+    tx_abort(*s, abort_reason::kCtsWhileSending, now_us, true, tx);
     return;
   }
   const std::uint32_t count = f.data[1];
@@ -485,7 +540,7 @@ void TransportProtocol::on_cts(const bus::CanFrame& f, bool etp, core::TimeUs no
   }
   if (next < 1 || next + count - 1 > s->total_packets) {
     counters_.tx_bad_cts.inc();
-    tx_abort(*s, etp ? abort_reason::kEtpCtsBeyondMessage : abort_reason::kOther, now_us, tx);
+    tx_abort(*s, etp ? abort_reason::kEtpCtsBeyondMessage : abort_reason::kOther, now_us, true, tx);
     return;
   }
   if (next < s->next_packet) counters_.tx_retransmits.inc();
@@ -511,14 +566,19 @@ void TransportProtocol::on_eoma(const bus::CanFrame& f, bool etp) {
 
 TxHandle TransportProtocol::send(std::uint32_t pgn, std::uint8_t destination,
                                  const std::uint8_t* data, std::size_t len, core::TimeUs now_us) {
-  TxHandle h;
+  // Every refusal returns a default (invalid) handle: nothing is filled in before acceptance.
   const bool global = destination == kGlobalAddress;
   if (data == nullptr || len < kTpMinPayload || len > kMaxPayload ||
       (global && len > kTpMaxPayload)) {
     counters_.tx_refused_length.inc();
-    return h;
+    return TxHandle{};
+  }
+  if (address_ >= kNullAddress || destination == kNullAddress || destination == address_) {
+    counters_.tx_refused_address.inc();
+    return TxHandle{};
   }
   TxSession* slot = nullptr;
+  std::size_t slot_index = 0;
   for (std::size_t i = 0; i < tx_.size(); ++i) {
     TxSession& s = tx_[i];
     const bool reusable = s.state == TxSession::State::kFree ||
@@ -526,17 +586,19 @@ TxHandle TransportProtocol::send(std::uint32_t pgn, std::uint8_t destination,
                           (s.state == TxSession::State::kAborted && !s.abort_owed);
     if (!reusable && s.destination == destination) {
       counters_.tx_refused_busy.inc();
-      return h;
+      return TxHandle{};
     }
     if (reusable && slot == nullptr) {
       slot = &s;
-      h.slot = static_cast<std::uint8_t>(i);
+      slot_index = i;
     }
   }
   if (slot == nullptr) {
     counters_.tx_refused_no_slot.inc();
     return TxHandle{};
   }
+  TxHandle h;
+  h.slot = static_cast<std::uint8_t>(slot_index);
   TxSession& s = *slot;
   s.kind = global ? Kind::kBam : (len > kTpMaxPayload ? Kind::kEtp : Kind::kTp);
   s.state = global ? TxSession::State::kBam : TxSession::State::kWaitCts;
@@ -579,6 +641,7 @@ std::uint8_t TransportProtocol::abort_reason_of(TxHandle handle) const {
 
 std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::size_t budget,
                                        bus::CanPort& tx) {
+  // Every frame sent here counts against `budget`; with 0 only the timers run.
   using State = TxSession::State;
   const bool etp = s.kind == Kind::kEtp;
   const std::uint32_t cm_pgn = etp ? kPgnEtpCm : kPgnTpCm;
@@ -592,6 +655,7 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
   };
   switch (s.state) {
     case State::kBam: {
+      if (budget == 0) return 0;
       if (s.cm_owed) {
         bus::CanFrame f = frame_to(kPgnTpCm, address_, kGlobalAddress);
         f.data[0] = kTpBam;
@@ -621,7 +685,8 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
       return 1;
     }
     case State::kWaitCts:
-      if (s.cm_owed) {
+      if (s.cm_owed) {  // the RTS; T3 starts only once it went out
+        if (budget == 0) return 0;
         bus::CanFrame f = frame_to(cm_pgn, address_, s.destination);
         if (etp) {
           f.data[0] = kEtpRts;
@@ -649,18 +714,17 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
     case State::kWaitEoma:
       if (now_us > s.deadline_us) {
         counters_.tx_timeout_t3.inc();
-        tx_abort(s, abort_reason::kTimeout, now_us, tx);
-        return s.abort_owed ? 0 : 1;
+        return tx_abort(s, abort_reason::kTimeout, now_us, budget > 0, tx) ? 1 : 0;
       }
       return 0;
     case State::kHold:
       if (now_us > s.deadline_us) {
         counters_.tx_timeout_t4.inc();
-        tx_abort(s, abort_reason::kTimeout, now_us, tx);
-        return s.abort_owed ? 0 : 1;
+        return tx_abort(s, abort_reason::kTimeout, now_us, budget > 0, tx) ? 1 : 0;
       }
       return 0;
     case State::kSending: {
+      if (budget == 0) return 0;
       std::size_t sent = 0;
       if (s.cm_owed) {  // ETP: the DPO of this window
         bus::CanFrame f = frame_to(kPgnEtpCm, address_, s.destination);
@@ -693,12 +757,12 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
     }
     case State::kAborted:
       if (s.abort_owed) {
-        s.abort_owed = !send_abort(etp, s.destination, s.pgn, s.abort_reason, tx);
-        if (s.abort_owed && now_us > s.next_send_us + kT3Us) {
-          counters_.tx_stalled.inc();
+        if (budget > 0) s.abort_owed = !send_abort(etp, s.destination, s.pgn, s.abort_reason, tx);
+        if (!s.abort_owed) return 1;
+        if (now_us > s.next_send_us + kT3Us) {
+          counters_.aborts_dropped.inc();
           s.abort_owed = false;  // give the slot back; the peer times out by itself
         }
-        return s.abort_owed ? 0 : 1;
       }
       return 0;
     case State::kFree:
@@ -709,6 +773,8 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
 }
 
 void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t max_frames) {
+  // Every frame sent below counts against `budget` (owed control frames included); with a
+  // budget of 0 only the timeouts run.
   std::size_t budget = max_frames < config_.max_frames_per_poll ? max_frames : config_.max_frames_per_poll;
   using RState = RxSession::State;
   for (RxSession& s : rx_) {
@@ -729,8 +795,7 @@ void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t 
           }
         } else if (now_us > s.deadline_us) {
           (s.awaiting_first ? counters_.rx_timeout_t2 : counters_.rx_timeout_t1).inc();
-          if (budget > 0) --budget;
-          rx_abort(s, abort_reason::kTimeout, tx);
+          if (rx_abort(s, abort_reason::kTimeout, now_us, budget > 0, tx)) --budget;
         }
         break;
       case RState::kHolding:
@@ -748,15 +813,24 @@ void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t 
       case RState::kComplete:
         if (s.eoma_owed && budget > 0 && rx_send_owed(s, now_us, tx)) --budget;
         break;
+      case RState::kAborting:
+        if (budget > 0 && send_abort(s.kind == Kind::kEtp, s.source, s.pgn, s.abort_reason, tx)) {
+          --budget;
+          s.state = RState::kFree;
+        } else if (now_us > s.owed_since_us + kT3Us) {
+          counters_.aborts_dropped.inc();  // the peer has timed out by itself by now
+          s.state = RState::kFree;
+        }
+        break;
       case RState::kFree:
         break;
     }
   }
+  // Every transmit session runs its timers, budget or not; the first one served rotates.
   for (std::size_t k = 0; k < tx_.size(); ++k) {
     TxSession& s = tx_[(tx_rotate_ + k) % tx_.size()];
     const std::size_t sent = tx_step(s, now_us, budget, tx);
     budget = sent >= budget ? 0 : budget - sent;
-    if (budget == 0) break;
   }
   tx_rotate_ = (tx_rotate_ + 1) % tx_.size();
 }
@@ -797,7 +871,10 @@ void TransportProtocol::pop_message() {
 std::size_t TransportProtocol::active_rx_sessions() const {
   std::size_t n = 0;
   for (const RxSession& s : rx_) {
-    if (s.state != RxSession::State::kFree && s.state != RxSession::State::kComplete) ++n;
+    if (s.state == RxSession::State::kBam || s.state == RxSession::State::kReceiving ||
+        s.state == RxSession::State::kHolding) {
+      ++n;
+    }
   }
   return n;
 }

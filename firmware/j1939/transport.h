@@ -23,10 +23,16 @@
 //                DPO), Th: a held connection repeats CTS(0) every Th.
 //   transmitter: T3 after the RTS / the last DT of a window until CTS or EoMA, T4 after a
 //                CTS(0) hold until the next CTS.
-//   Tr: our control answers go out in on_frame() at once; one the port refused is retried by
-//   poll(), and one that goes out more than Tr late is counted (`late_frames`).
+//   Tr: our control answers go out in on_frame() at once (at most one frame per received
+//   frame, outside poll()'s budget); one the port refused is retried by poll(), and one that
+//   goes out more than Tr late is counted (`late_frames`).
 // A timeout of an RTS/CTS or ETP session sends Abort(3); a broadcast (BAM) is never aborted on
 // the bus, a stale one is dropped and counted.
+//
+// Addresses: TP/ETP frames from the null (0xFE) or global (0xFF) source, FD frames and frames
+// under 8 bytes are malformed (counted, no session, nothing sent). Without an address of our
+// own (0xFE/0xFF) only broadcasts are received and send() refuses. A change of our address ends
+// every session bound to the old one (set_address()).
 #pragma once
 
 #include <array>
@@ -85,6 +91,9 @@ inline constexpr std::uint8_t kEtpDpoPacketsOverCts = 11;
 inline constexpr std::uint8_t kEtpBadDpoOffset = 12;
 inline constexpr std::uint8_t kEtpCtsBeyondMessage = 15;
 inline constexpr std::uint8_t kOther = 250;           ///< malformed RTS / CTS, any other error
+/// Local only, never sent: what abort_reason_of() reports for a transmit session that
+/// set_address() ended (the peer times out by itself; J1939-21 has no reason for it).
+inline constexpr std::uint8_t kAddressChanged = 254;
 }  // namespace abort_reason
 
 /// Counters per abort reason: index = reason for 0..15, kAbortSlotOther for everything else.
@@ -111,13 +120,14 @@ struct TransportMessage {
   core::TimeUs completed_us = 0;
 };
 
-/// What happened to a send(). The handle of a slot that was reused reports kUnknown.
+/// What happened to a send(). A refused send() (invalid handle) and the handle of a slot that
+/// was reused report kUnknown.
 enum class TxOutcome : std::uint8_t { kUnknown, kInProgress, kDone, kAborted };
 
 struct TxHandle {
   std::uint8_t slot = 0xFF;  ///< 0xFF = refused
-  std::uint16_t generation = 0;
-  bool valid() const { return slot != 0xFF; }
+  std::uint16_t generation = 0;  ///< 0 = refused (accepted sends count from 1)
+  bool valid() const { return slot != 0xFF && generation != 0; }
 };
 
 class TransportProtocol {
@@ -149,7 +159,8 @@ class TransportProtocol {
     core::Counter rx_bad_dpo;            ///< DPO with a wrong offset or count (aborted)
     core::Counter rx_aborted_by_peer;
     core::Counter rx_holds_sent;         ///< CTS(0) frames sent (first and Th repeats)
-    core::Counter malformed;             ///< TP/ETP frames too short or of unknown control byte
+    core::Counter malformed;  ///< TP/ETP frames under 8 bytes, FD, of unknown control byte, or
+                              ///< from source 0xFE / 0xFF (ignored: no session, no answer)
     // transmit
     core::Counter tx_started_bam;
     core::Counter tx_started_tp;
@@ -160,6 +171,7 @@ class TransportProtocol {
     core::Counter tx_refused_length;  ///< send() under 9, over 1785 to global, over kMaxPayload
     core::Counter tx_refused_busy;    ///< send() to a destination that already has a session
     core::Counter tx_refused_no_slot;
+    core::Counter tx_refused_address;  ///< send() to 0xFE or to ourselves, or while we have none
     core::Counter tx_timeout_t3;
     core::Counter tx_timeout_t4;
     core::Counter tx_aborted_by_peer;
@@ -171,6 +183,10 @@ class TransportProtocol {
     // both
     core::Counter port_refused;  ///< frames the port refused (retried by a later poll)
     core::Counter late_frames;   ///< control answers or BAM packets sent more than Tr late
+    core::Counter aborts_dropped;  ///< owed aborts given up after T3 unsent (no budget, port
+                                   ///< refused) or superseded by the peer's new RTS
+    core::Counter address_changes;  ///< set_address() with a different address
+    core::Counter dropped_address_change;  ///< sessions (and unacknowledged messages) it ended
     std::array<core::Counter, kAbortSlots> aborts_sent;      ///< by abort_slot(reason)
     std::array<core::Counter, kAbortSlots> aborts_received;  ///< by abort_slot(reason)
   };
@@ -178,7 +194,14 @@ class TransportProtocol {
   /// `address` is our source address: RTS/CTS sessions to it are received, send() uses it.
   explicit TransportProtocol(std::uint8_t address, TransportConfig config = {});
 
-  void set_address(std::uint8_t address) { address_ = address; }
+  /// Follows a change of our source address (the same address again is a no-op, so it may be
+  /// called every cycle). A session bound to the old address is over, silently: receive
+  /// sessions addressed to it (and a completed message whose EoMA is still owed) are dropped,
+  /// transmit sessions sent from it (BAM included) end kAborted with reason kAddressChanged,
+  /// and owed aborts are forgotten; nothing of them is sent from either address again
+  /// (`dropped_address_change`). Broadcasts being received are kept. kNullAddress (cannot
+  /// claim / not claimed yet) leaves only broadcast reception. Constant time (6 slots).
+  void set_address(std::uint8_t address);
   std::uint8_t address() const { return address_; }
 
   /// While held, new windows are answered with CTS(0), repeated every Th, instead of data
@@ -188,8 +211,9 @@ class TransportProtocol {
 
   /// Starts a transfer of `len` bytes (copied) to `destination`: BAM when it is kGlobalAddress
   /// (9..1785 bytes), RTS/CTS for 9..1785 bytes, ETP for 1786..kMaxPayload bytes. Nothing is
-  /// sent here; poll() sends. Refused (invalid handle, counted) for a bad length, a destination
-  /// (or, for BAM, a broadcast) that already has a transmit session, or no free slot.
+  /// sent here; poll() sends. Refused (invalid handle, outcome kUnknown, counted) for a bad
+  /// length, a destination (or, for BAM, a broadcast) that already has a transmit session, no
+  /// free slot, a destination of 0xFE or our own address, or while our address is 0xFE/0xFF.
   /// Linear in `len` (one copy), no allocation.
   TxHandle send(std::uint32_t pgn, std::uint8_t destination, const std::uint8_t* data,
                 std::size_t len, core::TimeUs now_us);
@@ -203,13 +227,15 @@ class TransportProtocol {
   /// kRxSessions + kTxSessions slots are looked at, at most one frame is sent.
   bool on_frame(const bus::CanFrame& frame, core::TimeUs now_us, bus::CanPort& tx);
 
-  /// Expires timeouts and sends what is due: owed control frames, hold repeats, BAM packets on
-  /// their spacing, RTS/CTS and ETP windows. Sends at most config.max_frames_per_poll frames
+  /// Expires timeouts and sends what is due: owed control frames (CTS, EoMA, aborts), hold
+  /// repeats, BAM announcements and packets on their spacing, RTS, ETP DPO, RTS/CTS and ETP
+  /// windows. Sends at most config.max_frames_per_poll frames, every one of them counted
   /// (a full window goes out over several polls when it is larger). Never blocks; linear in the
   /// frames sent plus the session slots.
   void poll(core::TimeUs now_us, bus::CanPort& tx) { poll(now_us, tx, config_.max_frames_per_poll); }
   /// As poll(), sending at most min(max_frames, config.max_frames_per_poll) frames: the
-  /// caller's bus-load budget (0 only expires timeouts).
+  /// caller's bus-load budget. 0 sends nothing and only expires timeouts; an abort a timeout
+  /// owes then waits for a poll with budget (for at most T3, then `aborts_dropped`).
   void poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t max_frames);
 
   /// The oldest reassembled message, or nullptr. Its slot stays taken until pop_message().
@@ -226,9 +252,12 @@ class TransportProtocol {
   enum class Kind : std::uint8_t { kBam, kTp, kEtp };
 
   struct RxSession {
-    enum class State : std::uint8_t { kFree, kBam, kReceiving, kHolding, kComplete };
+    /// kAborting: over, its abort not sent yet (no budget, port refused); holds the slot until
+    /// the abort goes out or T3 passed.
+    enum class State : std::uint8_t { kFree, kBam, kReceiving, kHolding, kComplete, kAborting };
     State state = State::kFree;
     Kind kind = Kind::kTp;
+    std::uint8_t abort_reason = 0;    ///< kAborting: the reason owed
     std::uint8_t source = 0;
     std::uint8_t destination = 0;
     std::uint8_t priority = 7;
@@ -287,11 +316,17 @@ class TransportProtocol {
   /// Sends an abort for a connection we do not (or no longer) hold. Counted.
   bool send_abort(bool etp, std::uint8_t peer, std::uint32_t pgn, std::uint8_t reason,
                   bus::CanPort& tx);
-  void rx_abort(RxSession& s, std::uint8_t reason, bus::CanPort& tx);
+  /// Ends `s` with an abort: sent now when `may_send` and the port takes it (true), otherwise
+  /// owed (kAborting) to a later poll.
+  bool rx_abort(RxSession& s, std::uint8_t reason, core::TimeUs now_us, bool may_send,
+                bus::CanPort& tx);
   void rx_complete(RxSession& s, core::TimeUs now_us);
   /// Sends one owed CTS / hold / EoMA of `s`. True when it sent a frame.
   bool rx_send_owed(RxSession& s, core::TimeUs now_us, bus::CanPort& tx);
-  void tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us, bus::CanPort& tx);
+  /// Ends `s` kAborted; its abort is sent now when `may_send` (true when it went out),
+  /// otherwise owed to a later poll.
+  bool tx_abort(TxSession& s, std::uint8_t reason, core::TimeUs now_us, bool may_send,
+                bus::CanPort& tx);
   void tx_finish(TxSession& s);
   /// The port refused a frame of `s`: after T3 without progress the session is dropped without
   /// an abort on the bus (`tx_stalled`), so a dead port cannot pin a slot.

@@ -841,6 +841,379 @@ TEST_F(TransportTest, EtpRxCtsDpoAndAborts) {
   EXPECT_TRUE(is_abort(port.last_sent(), abort_reason::kDuplicateSequence, kPgnEtpCm));
 }
 
+// ---- the poll budget (found by fuzzing: a budget of 0 still sent control frames) ----------
+
+TEST_F(TransportTest, ZeroBudgetSendsNoAnnouncementRtsOrDpo) {
+  const TxHandle b = tp.send(kPgn, kGlobalAddress, data.data(), 20, now());
+  const TxHandle r = tp.send(kPgn, kPeer, data.data(), 1800, now());  // ETP
+  for (int k = 0; k < 3; ++k) {
+    tp.poll(now(), port, 0);
+    advance(kBamMinIntervalUs);
+  }
+  EXPECT_EQ(port.sent_count(), 0u) << "no BAM announcement, no RTS with a budget of 0";
+  EXPECT_EQ(tp.outcome(b), TxOutcome::kInProgress);
+  EXPECT_EQ(tp.outcome(r), TxOutcome::kInProgress);
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 1u) << "one frame: the budget";
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 2u);
+  // Both announcements are out, one per poll, whichever session came first.
+  const std::uint8_t first = port.sent(0).data[0];
+  const std::uint8_t second = port.sent(1).data[0];
+  EXPECT_TRUE((first == kTpBam && second == kEtpRts) || (first == kEtpRts && second == kTpBam));
+  port.clear_sent();
+  feed(etp_cts(3, 1));
+  EXPECT_EQ(port.sent_count(), 0u);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(port.sent_count(), 0u) << "no DPO with a budget of 0";
+  advance(kBamMinIntervalUs);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(port.sent_count(), 0u) << "no BAM packet with a budget of 0";
+}
+
+TEST_F(TransportTest, DpoAndEveryPacketCountAgainstTheBudget) {
+  tp.send(kPgn, kPeer, data.data(), 1800, now());
+  poll();
+  port.clear_sent();
+  feed(etp_cts(3, 1));
+  tp.poll(now(), port, 2);
+  ASSERT_EQ(port.sent_count(), 2u);
+  EXPECT_EQ(port.sent(0).data[0], kEtpDpo);
+  EXPECT_EQ(decode_id(port.sent(1).id).pgn, kPgnEtpDt);
+  EXPECT_EQ(port.sent(1).data[0], 1);
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 3u);
+  EXPECT_EQ(port.sent(2).data[0], 2);
+}
+
+TEST_F(TransportTest, ZeroBudgetExpiresTimeoutsAndOwesTheAbort) {
+  // Transmitter: T3 after the RTS.
+  const TxHandle h = tp.send(kPgn, kPeer, data.data(), 30, now());
+  poll();
+  // Receiver: T2 after our CTS (sent at once by on_frame, outside the budget).
+  feed(rts(30, 5, 0xFF, 0x27));
+  ASSERT_EQ(port.sent_count(), 2u);
+  EXPECT_EQ(port.sent(1).data[0], kTpCts);
+  port.clear_sent();
+  advance(kT3Us + 1);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(port.sent_count(), 0u) << "timeouts expire, their aborts wait for budget";
+  EXPECT_EQ(tp.outcome(h), TxOutcome::kAborted);
+  EXPECT_EQ(tp.counters().tx_timeout_t3.value(), 1u);
+  EXPECT_EQ(tp.counters().rx_timeout_t2.value(), 1u);
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  EXPECT_EQ(tp.active_tx_sessions(), 0u);
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 1u);
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 2u);
+  bool to_peer = false;
+  bool to_sender = false;
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_TRUE(is_abort(port.sent(i), abort_reason::kTimeout));
+    to_peer = to_peer || decode_id(port.sent(i).id).destination == kPeer;
+    to_sender = to_sender || decode_id(port.sent(i).id).destination == 0x27;
+  }
+  EXPECT_TRUE(to_peer && to_sender);
+  EXPECT_EQ(tp.counters().aborts_sent[abort_reason::kTimeout].value(), 2u);
+  tp.poll(now(), port);
+  EXPECT_EQ(port.sent_count(), 2u) << "each abort once";
+}
+
+TEST_F(TransportTest, OwedAbortGivenUpAfterT3WithoutBudget) {
+  feed(rts(30, 5));
+  feed(dt(1));
+  port.clear_sent();
+  advance(kT1Us + 1);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(tp.counters().rx_timeout_t1.value(), 1u);
+  advance(kT3Us);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 0u);
+  advance(1);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 1u);
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u) << "too late to be of use";
+  // The slot is free again: four new sessions fit.
+  for (std::uint8_t k = 0; k < TransportProtocol::kRxSessions; ++k) {
+    feed(rts(30, 5, 0xFF, static_cast<std::uint8_t>(0x10 + k)));
+    EXPECT_EQ(port.last_sent().data[0], kTpCts);
+  }
+}
+
+TEST_F(TransportTest, TxOwedAbortGivenUpAfterT3WithoutBudget) {
+  const TxHandle h = tp.send(kPgn, kPeer, data.data(), 30, now());
+  poll();
+  port.clear_sent();
+  advance(kT3Us + 1);
+  tp.poll(now(), port, 0);  // T3: aborted, the abort owed
+  ASSERT_EQ(tp.outcome(h), TxOutcome::kAborted);
+  EXPECT_FALSE(tp.send(kPgn, kPeer, data.data(), 30, now()).valid()) << "owes the peer its abort";
+  advance(kT3Us);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 0u);
+  advance(1);
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 1u);
+  EXPECT_EQ(tp.counters().tx_stalled.value(), 0u) << "the port never refused anything";
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u);
+  EXPECT_TRUE(tp.send(kPgn, kPeer, data.data(), 30, now()).valid()) << "the slot is free";
+}
+
+TEST_F(TransportTest, RefusedAbortFromOnFrameIsRetriedByPoll) {
+  feed(rts(30, 5));
+  port.set_send_fails(true);
+  feed(dt(3));  // out of order: Abort(7), refused by the port
+  EXPECT_EQ(tp.counters().rx_bad_sequence.value(), 1u);
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  port.set_send_fails(false);
+  port.clear_sent();
+  feed(dt(4));
+  EXPECT_EQ(tp.counters().rx_orphan_dt.value(), 1u) << "the session is over";
+  tp.poll(now(), port, 0);
+  EXPECT_EQ(port.sent_count(), 0u);
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_TRUE(is_abort(port.sent(0), abort_reason::kBadSequence));
+}
+
+TEST_F(TransportTest, NewRtsSupersedesAnOwedAbort) {
+  feed(rts(30, 5));
+  port.set_send_fails(true);
+  feed(dt(3));  // Abort(7) owed
+  port.set_send_fails(false);
+  feed(rts(30, 5));  // the peer starts over
+  EXPECT_EQ(port.last_sent().data[0], kTpCts);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 1u);
+  port.clear_sent();
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u) << "no abort that would end the new session";
+  for (std::uint8_t s = 1; s <= 5; ++s) feed(dt(s));
+  EXPECT_NE(tp.front_message(), nullptr);
+}
+
+TEST_F(TransportBudgetTest, OwedCtsCountsAgainstTheBudget) {
+  port.set_send_fails(true);
+  feed(rts(30, 5, 0xFF, 0x11));  // CTS refused: owed to poll
+  port.set_send_fails(false);
+  tp.send(kPgn, kGlobalAddress, data.data(), 20, now());
+  tp.send(kPgn, kPeer, data.data(), 30, now());
+  tp.poll(now(), port, 1);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(port.sent(0).data[0], kTpCts);
+  tp.poll(now(), port, 2);
+  EXPECT_EQ(port.sent_count(), 3u);
+}
+
+// ---- send() refusals (found by fuzzing: a busy refusal returned a valid handle) ------------
+
+TEST_F(TransportTest, EveryRefusalReturnsAnInvalidHandle) {
+  // Slot 0 holds a finished BAM (reusable), slot 1 a transfer to kPeer.
+  const TxHandle b = tp.send(kPgn, kGlobalAddress, data.data(), 9, now());
+  const TxHandle r = tp.send(kPgn, kPeer, data.data(), 9, now());
+  ASSERT_TRUE(b.valid() && r.valid());
+  for (int k = 0; k < 4; ++k) {
+    poll();
+    advance(kBamMinIntervalUs);
+  }
+  ASSERT_EQ(tp.outcome(b), TxOutcome::kDone);
+  const TxHandle busy = tp.send(kPgn, kPeer, data.data(), 9, now());
+  EXPECT_FALSE(busy.valid()) << "refused (destination busy) although slot 0 was free";
+  EXPECT_EQ(busy.slot, 0xFF);
+  EXPECT_EQ(tp.outcome(busy), TxOutcome::kUnknown);
+  EXPECT_EQ(tp.abort_reason_of(busy), 0);
+  EXPECT_EQ(tp.counters().tx_refused_busy.value(), 1u);
+  EXPECT_EQ(tp.outcome(b), TxOutcome::kDone) << "the refusal did not touch slot 0";
+  EXPECT_FALSE(tp.send(kPgn, kNullAddress, data.data(), 9, now()).valid());
+  EXPECT_FALSE(tp.send(kPgn, kUs, data.data(), 9, now()).valid());
+  EXPECT_EQ(tp.counters().tx_refused_address.value(), 2u);
+  EXPECT_FALSE(tp.send(kPgn, 0x30, nullptr, 9, now()).valid());
+  EXPECT_EQ(tp.counters().tx_refused_length.value(), 1u);
+  EXPECT_EQ(tp.outcome(TxHandle{}), TxOutcome::kUnknown);
+  TxHandle forged;
+  forged.slot = 0;  // a slot without a generation is no handle either
+  EXPECT_FALSE(forged.valid());
+  EXPECT_EQ(tp.outcome(forged), TxOutcome::kUnknown);
+}
+
+TEST_F(TransportTest, WithoutAnAddressOnlyBroadcastsAreReceived) {
+  TransportProtocol none(kNullAddress);
+  EXPECT_FALSE(none.send(kPgn, kPeer, data.data(), 20, now()).valid());
+  EXPECT_FALSE(none.send(kPgn, kGlobalAddress, data.data(), 20, now()).valid());
+  EXPECT_EQ(none.counters().tx_refused_address.value(), 2u);
+  bus::CanFrame r = rts(30, 5);
+  r.id = encode_id({7, kPgnTpCm, kPeer, kNullAddress});
+  none.on_frame(r, now(), port);
+  none.poll(now(), port);
+  EXPECT_EQ(port.sent_count(), 0u) << "nothing answered from 0xFE";
+  EXPECT_EQ(none.active_rx_sessions(), 0u);
+  none.on_frame(bam(9, 2), now(), port);
+  none.on_frame(dt(1, kGlobalAddress), now(), port);
+  none.on_frame(dt(2, kGlobalAddress), now(), port);
+  ASSERT_NE(none.front_message(), nullptr);
+  EXPECT_EQ(none.front_message()->len, 9u);
+}
+
+// ---- sources 0xFE / 0xFF (found by fuzzing: sessions answered to the global address) -------
+
+TEST_F(TransportTest, NullAndGlobalSourcesAreMalformed) {
+  for (const std::uint8_t src : {kNullAddress, kGlobalAddress}) {
+    feed(rts(30, 5, 0xFF, src));
+    feed(bam(20, 3, src));
+    feed(dt(1, kUs, src));
+    feed(dt(1, kGlobalAddress, src));
+    bus::CanFrame e = etp_rts(2000);
+    e.id = encode_id({7, kPgnEtpCm, src, kUs});
+    feed(e);
+    bus::CanFrame c = cts(2, 1);
+    c.id = encode_id({7, kPgnTpCm, src, kUs});
+    feed(c);
+  }
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u) << "nothing answered, least of all to the global address";
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  EXPECT_EQ(tp.front_message(), nullptr);
+  EXPECT_EQ(tp.counters().malformed.value(), 12u);
+  EXPECT_EQ(tp.counters().rx_orphan_dt.value(), 0u);
+  EXPECT_EQ(tp.counters().tx_unexpected_cm.value(), 0u);
+}
+
+TEST_F(TransportTest, FdTransportFramesAreMalformed) {
+  bus::CanFrame r = rts(30, 5);
+  r.fd = true;
+  r.len = 12;
+  feed(r);
+  EXPECT_EQ(port.sent_count(), 0u);
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  EXPECT_EQ(tp.counters().malformed.value(), 1u);
+}
+
+// ---- set_address() (found by fuzzing: sessions went on from the new address) ---------------
+
+TEST_F(TransportTest, AddressChangeDropsReceiveSessionsToTheOldAddress) {
+  feed(rts(30, 5, 0xFF, 0x11));
+  feed(dt(1, kUs, 0x11));
+  tp.set_receive_hold(true);
+  feed(rts(30, 5, 0xFF, 0x12));  // held: CTS(0), repeated every Th
+  feed(bam(20, 3, 0x13));
+  ASSERT_EQ(tp.active_rx_sessions(), 3u);
+  port.clear_sent();
+  tp.set_address(0x81);
+  EXPECT_EQ(tp.address(), 0x81);
+  EXPECT_EQ(tp.active_rx_sessions(), 1u) << "only the broadcast is left";
+  EXPECT_EQ(tp.counters().dropped_address_change.value(), 2u);
+  EXPECT_EQ(tp.counters().address_changes.value(), 1u);
+  feed(dt(2, kUs, 0x11));  // to the old address: another node's now
+  tp.set_receive_hold(false);
+  for (int k = 0; k < 4; ++k) {
+    advance(kThUs);
+    poll();
+  }
+  EXPECT_EQ(port.sent_count(), 0u) << "no CTS, hold or abort from either address";
+  EXPECT_EQ(tp.counters().rx_orphan_dt.value(), 0u);
+  // The broadcast completes, and a new session to the new address is answered from it.
+  tp.set_address(0x81);  // the same address again: nothing changes
+  EXPECT_EQ(tp.counters().address_changes.value(), 1u);
+  feed(bam(9, 2, 0x13));
+  feed(dt(1, kGlobalAddress, 0x13));
+  feed(dt(2, kGlobalAddress, 0x13));
+  ASSERT_NE(tp.front_message(), nullptr);
+  EXPECT_EQ(tp.front_message()->source, 0x13);
+  tp.pop_message();
+  bus::CanFrame r = rts(30, 5, 0xFF, 0x11);
+  r.id = encode_id({7, kPgnTpCm, 0x11, 0x81});
+  feed(r);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(decode_id(port.sent(0).id).source, 0x81);
+  EXPECT_EQ(port.sent(0).data[0], kTpCts);
+}
+
+TEST_F(TransportTest, AddressChangeDropsAnUnacknowledgedMessage) {
+  port.set_send_fails(true);
+  feed(rts(9, 2));
+  port.set_send_fails(false);
+  poll();  // the CTS goes out late
+  feed(dt(1));
+  port.set_send_fails(true);
+  feed(dt(2));  // complete, EoMA refused: owed
+  port.set_send_fails(false);
+  port.clear_sent();
+  ASSERT_NE(tp.front_message(), nullptr);
+  tp.set_address(0x81);
+  EXPECT_EQ(tp.front_message(), nullptr) << "the sender will not see it acknowledged";
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u);
+  // An acknowledged message stays.
+  feed(bam(9, 2));
+  feed(dt(1, kGlobalAddress));
+  feed(dt(2, kGlobalAddress));
+  tp.set_address(0x82);
+  EXPECT_NE(tp.front_message(), nullptr);
+}
+
+TEST_F(TransportTest, AddressChangeEndsTransmitSessionsSilently) {
+  const TxHandle b = tp.send(kPgn, kGlobalAddress, data.data(), 20, now());
+  const TxHandle r = tp.send(kPgn, kPeer, data.data(), 30, now());
+  poll();
+  feed(cts(2, 1));
+  ASSERT_EQ(port.sent_count(), 2u);  // BAM + RTS
+  port.clear_sent();
+  tp.set_address(0x81);
+  EXPECT_EQ(tp.outcome(b), TxOutcome::kAborted);
+  EXPECT_EQ(tp.outcome(r), TxOutcome::kAborted);
+  EXPECT_EQ(tp.abort_reason_of(b), abort_reason::kAddressChanged);
+  EXPECT_EQ(tp.abort_reason_of(r), abort_reason::kAddressChanged);
+  EXPECT_EQ(tp.active_tx_sessions(), 0u);
+  EXPECT_EQ(tp.counters().dropped_address_change.value(), 2u);
+  bus::CanFrame c = cts(2, 1);
+  c.id = encode_id({7, kPgnTpCm, kPeer, 0x81});  // the peer's CTS finds us at the new address
+  feed(c);
+  for (int k = 0; k < 30; ++k) {
+    advance(kBamMinIntervalUs);
+    poll();
+  }
+  EXPECT_EQ(port.sent_count(), 0u) << "no DT, BAM packet or abort from either address";
+  for (const auto& n : tp.counters().aborts_sent) EXPECT_EQ(n.value(), 0u);
+  // The slots are free for transfers from the new address.
+  const TxHandle again = tp.send(kPgn, kPeer, data.data(), 30, now());
+  ASSERT_TRUE(again.valid());
+  poll();
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(decode_id(port.sent(0).id).source, 0x81);
+  EXPECT_EQ(port.sent(0).data[0], kTpRts);
+}
+
+TEST_F(TransportTest, AddressChangeForgetsAnOwedAbort) {
+  const TxHandle h = tp.send(kPgn, kPeer, data.data(), 30, now());
+  poll();
+  port.clear_sent();
+  advance(kT3Us + 1);
+  tp.poll(now(), port, 0);  // T3: the abort is owed
+  ASSERT_EQ(tp.outcome(h), TxOutcome::kAborted);
+  tp.set_address(0x81);
+  poll();
+  EXPECT_EQ(port.sent_count(), 0u);
+  EXPECT_EQ(tp.counters().aborts_dropped.value(), 1u);
+  EXPECT_EQ(tp.abort_reason_of(h), abort_reason::kTimeout) << "it ended by T3 before";
+}
+
+TEST_F(TransportTest, LosingTheAddressEndsEverythingAndRefusesSends) {
+  tp.send(kPgn, kPeer, data.data(), 30, now());
+  feed(rts(30, 5, 0xFF, 0x11));
+  port.clear_sent();
+  tp.set_address(kNullAddress);
+  EXPECT_EQ(tp.active_tx_sessions(), 0u);
+  EXPECT_EQ(tp.active_rx_sessions(), 0u);
+  EXPECT_FALSE(tp.send(kPgn, kPeer, data.data(), 30, now()).valid());
+  for (int k = 0; k < 5; ++k) {
+    advance(kT3Us);
+    poll();
+  }
+  EXPECT_EQ(port.sent_count(), 0u);
+}
+
 // ---- two instances through fake ports --------------------------------------------------------
 
 struct Link {
