@@ -4,11 +4,17 @@
 //              [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
+//   fieldgridd --state-dir DIR --set-datum LAT,LON,HEIGHT
+//                                       write the datum of a map restored by hand (refused while
+//                                       a valid one exists; docs/deployment.md)
+// Exit status: 0 stopped with the map saved; 1 start-up failure; 2 usage or configuration
+// error; 3 the final save of the map failed (the previous snapshot is kept).
 #include <unistd.h>
 
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -36,6 +42,7 @@ constexpr const char* kUsage =
     "                  [--dump-grid FILE]   (write the semantic grid's cell states at exit)\n"
     "                  [--dump-tiles FILE]  (write the tile view subscribers mirror, at exit)\n"
     "       fieldgridd --check-config FILE\n"
+    "       fieldgridd (--state-dir DIR | --config FILE) --set-datum LAT,LON,HEIGHT\n"
     "       fieldgridd --print-config-reference\n"
     "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
 
@@ -95,6 +102,70 @@ bool dump_grid(const fg::grid::SemanticGrid& g, const std::string& path) {
   return std::fclose(f) == 0;
 }
 
+/// --set-datum: writes map.datum for a map the operator moved back by hand (its cells are ENU
+/// cells at that origin). Refused while a valid datum exists or the text is not three numbers.
+int set_datum_command(const std::string& dir, const std::string& text) {
+  fg::io::CoverageStore::Datum d;
+  char* end = nullptr;
+  const char* p = text.c_str();
+  d.latitude_deg = std::strtod(p, &end);
+  bool ok = end != p && *end == ',';
+  if (ok) d.longitude_deg = std::strtod(p = end + 1, &end);
+  ok = ok && end != p && *end == ',';
+  if (ok) d.height_m = std::strtod(p = end + 1, &end);
+  ok = ok && end != p && *end == 0 && std::isfinite(d.latitude_deg) &&
+       std::isfinite(d.longitude_deg) && std::isfinite(d.height_m) &&
+       std::fabs(d.latitude_deg) <= 90.0 && std::fabs(d.longitude_deg) <= 180.0 &&
+       std::fabs(d.height_m) <= 20000.0;
+  if (!ok) {
+    std::fprintf(stderr, "fieldgridd: --set-datum '%s': want LAT,LON,HEIGHT (degrees, degrees, "
+                         "metres above the ellipsoid)\n", text.c_str());
+    return 2;
+  }
+  fg::io::PosixFileOps files;
+  fg::io::CoverageStore::Datum old;
+  switch (fg::io::CoverageStore::read_datum_file(files, dir, old)) {
+    case fg::io::CoverageStore::DatumFile::kValid:
+      std::fprintf(stderr, "fieldgridd: %s/map.datum already holds a valid datum %.9f, %.9f, "
+                           "%.2f: not replaced (move it aside first if it is not this map's)\n",
+                   dir.c_str(), old.latitude_deg, old.longitude_deg, old.height_m);
+      return 1;
+    case fg::io::CoverageStore::DatumFile::kCorrupt:
+      std::fprintf(stderr, "fieldgridd: %s/map.datum is corrupt: move it aside first\n", dir.c_str());
+      return 1;
+    case fg::io::CoverageStore::DatumFile::kUnreadable:
+      std::fprintf(stderr, "fieldgridd: %s/map.datum cannot be read\n", dir.c_str());
+      return 1;
+    case fg::io::CoverageStore::DatumFile::kMissing:
+      break;
+  }
+  if (files.exists((dir + "/coverage.snap").c_str()) != 1 &&
+      files.exists((dir + "/coverage.journal").c_str()) != 1) {
+    std::fprintf(stderr, "fieldgridd: note: %s holds no coverage.snap or coverage.journal: the "
+                         "datum will be the origin of the next map\n", dir.c_str());
+  }
+  if (const int r = fg::io::CoverageStore::write_datum_file(files, dir, d); r < 0) {
+    std::fprintf(stderr, "fieldgridd: cannot write %s/map.datum: %s\n", dir.c_str(), std::strerror(-r));
+    return 1;
+  }
+  std::fprintf(stderr, "fieldgridd: wrote %s/map.datum: %.9f, %.9f, %.2f m; the map there is "
+                       "placed at this origin at the next start\n",
+               dir.c_str(), d.latitude_deg, d.longitude_deg, d.height_m);
+  return 0;
+}
+
+/// "journal damaged 2, write errors 1" (the kinds on record), or empty.
+std::string recorded_text(const fg::io::CoverageStore::FaultCounts& f) {
+  std::string out;
+  for (std::size_t k = 0; k < fg::io::CoverageStore::kFaultKinds; ++k) {
+    if (f.count[k] == 0) continue;
+    if (!out.empty()) out += ", ";
+    out += fg::io::CoverageStore::fault_kind_name(static_cast<fg::io::CoverageStore::FaultKind>(k));
+    out += " " + std::to_string(f.count[k]);
+  }
+  return out;
+}
+
 int fail(const std::vector<std::string>& errors) {
   for (const std::string& e : errors) std::fprintf(stderr, "fieldgridd: config error: %s\n", e.c_str());
   return 2;
@@ -103,7 +174,8 @@ int fail(const std::vector<std::string>& errors) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path, tiles_path;
+  std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path, tiles_path,
+      set_datum_text;
   bool print_reference = false;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -121,6 +193,7 @@ int main(int argc, char** argv) {
     else if (arg == "--state-dir") value(state_dir);
     else if (arg == "--dump-grid") value(dump_path);
     else if (arg == "--dump-tiles") value(tiles_path);
+    else if (arg == "--set-datum") value(set_datum_text);
     else if (arg == "--print-config-reference") print_reference = true;
     else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
@@ -140,6 +213,17 @@ int main(int argc, char** argv) {
     if (!fg::app::load_config(check_path, config, errors)) return fail(errors);
     std::printf("%s: valid\n", check_path.c_str());
     return 0;
+  }
+  if (!set_datum_text.empty()) {
+    if (state_dir.empty() && !config_path.empty()) {
+      if (!fg::app::load_config(config_path, config, errors)) return fail(errors);
+      state_dir = config.storage_directory;
+    }
+    if (state_dir.empty()) {
+      std::fprintf(stderr, "fieldgridd: --set-datum needs --state-dir or --config\n%s", kUsage);
+      return 2;
+    }
+    return set_datum_command(state_dir, set_datum_text);
   }
   if (config_path.empty() || isobus_text.empty()) {
     std::fprintf(stderr, "fieldgridd: --config and --isobus are required\n%s", kUsage);
@@ -201,6 +285,7 @@ int main(int argc, char** argv) {
         config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
     sc.fsync_interval_us = config.storage_fsync_interval_us;
     sc.snapshot_interval_us = config.storage_snapshot_interval_us;
+    sc.require_datum = true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
     if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
       std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
       return 2;
@@ -240,19 +325,40 @@ int main(int argc, char** argv) {
                        : rep.snapshot == fg::io::CoverageStore::SnapshotState::kRejected
                            ? "REJECTED (set aside)"
                            : "none";
+    char damage[160] = "";
+    if (rep.journal_corrupt) {
+      std::snprintf(damage, sizeof damage,
+                    ", journal DAMAGED (%u blocks lost, %llu bytes skipped; set aside)",
+                    rep.blocks_lost, static_cast<unsigned long long>(rep.bytes_skipped));
+    }
     std::fprintf(stderr,
-                 "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s, "
+                 "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s%s, "
                  "processed %.1f m2 restored\n",
                  sc.state_dir.c_str(), snap, rep.blocks_replayed,
                  rep.torn_tail ? " (torn tail ignored)" : "",
-                 rep.journal_rejected ? ", journal REJECTED (set aside)" : "",
-                 daemon->coverage().processed_area_m2());
+                 rep.journal_rejected && !rep.map_without_datum ? ", journal REJECTED (set aside)" : "",
+                 damage, daemon->coverage().processed_area_m2());
+    if (rep.map_without_datum) {
+      std::fprintf(stderr,
+                   "fieldgridd: storage: map datum %s: %.1f m2 of stored coverage cannot be placed "
+                   "and is set aside (%s), starting with an empty map; to restore it, stop the "
+                   "daemon, rename the files back and run fieldgridd --state-dir %s --set-datum "
+                   "LAT,LON,HEIGHT (docs/deployment.md)\n",
+                   rep.datum_rejected ? "REJECTED" : "MISSING",
+                   static_cast<double>(rep.set_aside_cells) * daemon->coverage().cell_area_m2(),
+                   rep.set_aside.c_str(), sc.state_dir.c_str());
+    } else if (!rep.set_aside.empty()) {
+      std::fprintf(stderr, "fieldgridd: storage: set aside: %s\n", rep.set_aside.c_str());
+    }
+    if (const std::string rec = recorded_text(rep.recorded_faults); !rec.empty()) {
+      std::fprintf(stderr, "fieldgridd: storage faults on record (until cleared): %s\n", rec.c_str());
+    }
     if (rep.datum_present) {
       std::fprintf(stderr, "fieldgridd: map datum %.9f, %.9f, %.2f m (restored)\n",
                    rep.datum.latitude_deg, rep.datum.longitude_deg, rep.datum.height_m);
-    } else if (rep.datum_rejected) {
-      std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside): the restored cells' "
-                           "frame is unknown\n");
+    } else if (rep.datum_rejected && !rep.map_without_datum) {
+      std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside); the map was empty, a new "
+                           "datum comes with the first GNSS fix\n");
     }
     sink = std::make_unique<fg::io::StoreChangeSink>(*store);
     daemon->attach_store(store.get(), sink.get());
@@ -294,7 +400,25 @@ int main(int argc, char** argv) {
       notifier);
   notifier.stopping("stopping: saving the map");
 
-  if (store) store->stop();  // drains the ring, last block, fsync, final snapshot
+  // Drains the ring, last block, fsync, final snapshot; a resync lap still pending is finished
+  // from the live map (the cycle has stopped).
+  fg::io::CoverageStore::StopReport save;
+  if (store) save = store->stop(daemon->coverage().cells());
+  if (!save.saved) {
+    std::fprintf(stderr,
+                 "fieldgridd: storage: final save in %s FAILED (%s: %s): this run's map is not "
+                 "on disk whole, the previous snapshot is kept (exit 3)\n",
+                 store->config().state_dir.c_str(), save.operation,
+                 save.error != 0 ? std::strerror(save.error) : "incomplete");
+  } else if (store && save.error != 0) {
+    std::fprintf(stderr, "fieldgridd: storage: final snapshot in %s failed (%s: %s); the "
+                         "journal holds the whole map\n",
+                 store->config().state_dir.c_str(), save.operation, std::strerror(save.error));
+  }
+  if (save.without_datum) {
+    std::fprintf(stderr, "fieldgridd: storage: the map was saved without a datum (no GNSS "
+                         "origin): it will be set aside at the next start\n");
+  }
   if (!dump_path.empty() && !dump_grid(daemon->local_grid(), dump_path)) {
     std::fprintf(stderr, "fieldgridd: cannot write the grid dump %s\n", dump_path.c_str());
   }
@@ -329,5 +453,5 @@ int main(int argc, char** argv) {
                   fg::app::stage_name(stage), us(st.max_us), mean(st));
     event(line);
   }
-  return 0;
+  return save.saved ? 0 : 3;  // 3: the final save failed (docs/deployment.md)
 }

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <ctime>
 
@@ -19,7 +20,8 @@ constexpr std::uint32_t kBlockMagic = 0x314A4746u;     // "FGJ1"
 constexpr std::uint16_t kSnapshotVersion = 1;
 constexpr std::uint32_t kDatumMagic = 0x54444746u;  // "FGDT"
 constexpr std::uint16_t kDatumVersion = 1;
-constexpr std::size_t kDatumBytes = 36;
+constexpr std::uint32_t kFaultMagic = 0x52464746u;  // "FGFR"
+constexpr std::uint16_t kFaultVersion = 1;
 
 void put16(std::uint8_t* p, std::uint16_t v) {
   p[0] = static_cast<std::uint8_t>(v);
@@ -49,6 +51,11 @@ std::uint64_t double_bits(double d) {
   std::memcpy(&b, &d, sizeof b);
   return b;
 }
+double bits_double(std::uint64_t b) {
+  double d;
+  std::memcpy(&d, &b, sizeof d);
+  return d;
+}
 
 std::uint32_t geometry_tag(const CoverageStore::Config& c) {
   std::uint8_t g[16];
@@ -75,10 +82,95 @@ std::uint32_t clamp32(std::uint64_t v) {
   return v > 0xFFFFFFFFu ? 0xFFFFFFFFu : static_cast<std::uint32_t>(v);
 }
 
+void encode_datum(const CoverageStore::Datum& datum, std::uint8_t* d) {
+  std::memset(d, 0, CoverageStore::kDatumBytes);
+  put32(d, kDatumMagic);
+  put16(d + 4, kDatumVersion);
+  put16(d + 6, static_cast<std::uint16_t>(CoverageStore::kDatumBytes));
+  put64(d + 8, double_bits(datum.latitude_deg));
+  put64(d + 16, double_bits(datum.longitude_deg));
+  put64(d + 24, double_bits(datum.height_m));
+  put32(d + 32, crc32(d, 32));
+}
+
+bool decode_datum(const std::uint8_t* d, std::int64_t n, CoverageStore::Datum& out) {
+  if (n != static_cast<std::int64_t>(CoverageStore::kDatumBytes) || get32(d) != kDatumMagic ||
+      get16(d + 4) != kDatumVersion || get16(d + 6) != CoverageStore::kDatumBytes ||
+      get32(d + 32) != crc32(d, 32)) {
+    return false;
+  }
+  out = {bits_double(get64(d + 8)), bits_double(get64(d + 16)), bits_double(get64(d + 24))};
+  return true;
+}
+
+/// Writes a small file atomically: tmp, write, fsync, close, rename, fsync of the directory.
+/// 0 or -errno; `op` names the step that failed. No allocation.
+int write_atomically(FileOps& files, const char* tmp, const char* path, const char* dir,
+                     const std::uint8_t* data, std::size_t n, const char*& op) {
+  const int fd = files.open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) {
+    op = "open";
+    return fd;
+  }
+  std::int64_t err = 0;
+  for (std::size_t done = 0; done < n && err == 0;) {
+    const std::int64_t w = files.write(fd, data + done, n - done);
+    if (w <= 0) {
+      err = w < 0 ? w : -EIO;
+      op = "write";
+    } else {
+      done += static_cast<std::size_t>(w);
+    }
+  }
+  if (err == 0) {
+    const int r = files.fsync(fd);
+    if (r < 0) {
+      err = r;
+      op = "fsync";
+    }
+  }
+  const int c = files.close(fd);
+  if (err == 0 && c < 0) {
+    err = c;
+    op = "close";
+  }
+  if (err == 0) {
+    const int r = files.rename(tmp, path);
+    if (r < 0) {
+      err = r;
+      op = "rename";
+    }
+  }
+  if (err != 0) {
+    files.unlink(tmp);  // our own temporary; the previous file stays
+    return static_cast<int>(err);
+  }
+  const int s = files.fsync_dir(dir);
+  if (s < 0) {
+    op = "fsync dir";
+    return s;
+  }
+  return 0;
+}
+
 }  // namespace
+
+const char* CoverageStore::fault_kind_name(FaultKind k) {
+  switch (k) {
+    case FaultKind::kSnapshotSetAside: return "snapshot set aside";
+    case FaultKind::kJournalDamaged: return "journal damaged";
+    case FaultKind::kDatumSetAside: return "datum missing or set aside";
+    case FaultKind::kFinalSaveFailed: return "final save failed";
+    case FaultKind::kStateDirLost: return "state directory lost";
+    case FaultKind::kWriteErrors: return "write errors";
+    case FaultKind::kCount: break;
+  }
+  return "?";
+}
 
 std::string CoverageStore::validate(const Config& c) {
   if (c.state_dir.empty()) return "coverage store: state_dir is empty";
+  if (c.state_dir.size() > 3900) return "coverage store: state_dir is too long";
   if (!(c.resolution_m > 0.0)) return "coverage store: resolution must be > 0";
   if (c.width_cells <= 0 || c.height_cells <= 0) return "coverage store: empty geometry";
   const std::uint64_t cells =
@@ -108,26 +200,48 @@ CoverageStore::CoverageStore(const Config& config, FileOps& files, const core::C
       journal_path_(config.state_dir + "/coverage.journal"),
       datum_path_(config.state_dir + "/map.datum"),
       datum_tmp_path_(config.state_dir + "/map.datum.tmp"),
+      faults_path_(config.state_dir + "/storage.faults"),
+      faults_tmp_path_(config.state_dir + "/storage.faults.tmp"),
       ring_(config.ring_capacity),
       shadow_(new std::uint8_t[cells_]()),
-      block_(new std::uint8_t[kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes]()) {}
+      block_(new std::uint8_t[kMaxBlockBytes]()) {}
 
 CoverageStore::~CoverageStore() {
   stop();
   if (journal_fd_ >= 0) files_.close(journal_fd_);
+  if (dir_fd_ >= 0) files_.close(dir_fd_);
+}
+
+// Records the directory's identity and keeps it open (file systems that number inodes only
+// while they are cached, such as vfat, would otherwise renumber it and fake a loss).
+void CoverageStore::hold_dir() {
+  if (dir_fd_ >= 0) files_.close(dir_fd_);
+  dir_fd_ = files_.open(config_.state_dir.c_str(), O_RDONLY | O_DIRECTORY, 0);
+  have_dir_id_ = files_.stat_id(config_.state_dir.c_str(), dir_id_) == 0;
 }
 
 // ------------------------------------------------------------------------------------------
 // restore
 
-bool CoverageStore::set_aside(const std::string& path) {
+bool CoverageStore::set_aside(const char* path, RestoreReport* report) {
+  // A fixed buffer: the writer sets files aside too (after a loss) and must not allocate.
+  char target[4096];
   for (int n = 1; n < 1000; ++n) {
-    const std::string target = path + ".rejected-" + std::to_string(n);
-    const int e = files_.exists(target.c_str());
+    std::snprintf(target, sizeof target, "%s.rejected-%d", path, n);
+    const int e = files_.exists(target);
     if (e == 1) continue;
-    if (e < 0 || files_.rename(path.c_str(), target.c_str()) < 0) break;
+    const int r = e < 0 ? e : files_.rename(path, target);
+    if (r < 0) {
+      note_error(r, "rename");
+      break;
+    }
     files_rejected_.inc();
     files_.fsync_dir(config_.state_dir.c_str());
+    if (report != nullptr) {
+      const char* slash = std::strrchr(target, '/');
+      if (!report->set_aside.empty()) report->set_aside += ' ';
+      report->set_aside += slash != nullptr ? slash + 1 : target;
+    }
     return true;
   }
   write_errors_.inc();
@@ -159,80 +273,180 @@ bool CoverageStore::load_snapshot(int fd) {
   return true;
 }
 
-// Returns the length of the valid prefix of the journal, or -1 when the journal is foreign or
-// newer than the snapshot (to be set aside).
-std::int64_t CoverageStore::replay_journal(int fd, RestoreReport& report) {
+// One pass over the journal through a window of two maximal blocks. At each offset: a block
+// header (magic, geometry tag, count) whose CRC holds is a block; the CRC of its records comes
+// from the window's prefix CRC registers in O(log n), so a run of false candidates (garbage
+// that happens to start with the magic) costs no re-reading. Blocks of the snapshot's
+// generation with a higher sequence are applied; anything else is skipped byte by byte.
+CoverageStore::JournalOutcome CoverageStore::replay_journal(int fd, RestoreReport& report,
+                                                            std::int64_t& keep_bytes,
+                                                            std::int64_t& next_sequence) {
   const std::uint64_t gen = generation_.load(std::memory_order_relaxed);
-  std::int64_t valid = 0;
-  std::int64_t consumed = 0;  // bytes read past the valid prefix when the loop stops
-  std::uint8_t* h = block_.get();
-  for (std::uint32_t seq = 0;; ++seq) {
-    const std::int64_t n = read_full(files_, fd, h, kBlockHeaderBytes);
-    if (n < 0) read_errors_.inc();
-    if (n == 0) return valid;  // clean end
-    consumed = n > 0 ? n : 0;
-    const bool first = valid == 0;
-    if (n != static_cast<std::int64_t>(kBlockHeaderBytes)) break;
-    const std::uint32_t magic = get32(h);
-    if (magic != kBlockMagic || get32(h + 4) != geometry_tag_) {
-      if (first && magic != 0) return -1;  // not our journal (zeros: torn by a power cut)
-      break;
-    }
-    const std::uint64_t block_gen = get64(h + 8);
-    if (block_gen < gen) {
-      if (first) {
-        report.stale_journal = true;
-        return 0;
+  constexpr std::size_t kAhead = kMaxBlockBytes;  // a candidate needs at most this many bytes
+  constexpr std::size_t kCap = 2 * kMaxBlockBytes;
+  std::unique_ptr<std::uint8_t[]> buf(new std::uint8_t[kCap]);
+  std::unique_ptr<std::uint32_t[]> reg(new std::uint32_t[kCap + 1]);  // register before buf[k]
+  std::int64_t base = 0;  // file offset of buf[0]
+  std::size_t len = 0;
+  bool eof = false, read_failed = false;
+  reg[0] = 0;  // any start: only differences of registers are used
+  auto fill = [&] {
+    while (!eof && len < kCap) {
+      const std::int64_t r = files_.read(fd, buf.get() + len, kCap - len);
+      if (r <= 0) {
+        if (r < 0) {  // the rest is unreadable: keep the file (set aside), never cut it
+          read_errors_.inc();
+          read_failed = true;
+        }
+        eof = true;
+        break;
       }
-      break;
+      crc32_prefix(buf.get() + len, static_cast<std::size_t>(r), reg[len], reg.get() + len + 1);
+      len += static_cast<std::size_t>(r);
     }
-    if (block_gen > gen) {
-      if (first) return -1;
-      break;
-    }
-    const std::uint32_t count = get32(h + 20);
-    if (get32(h + 16) != seq || count == 0 || count > kMaxRecordsPerBlock) break;
-    std::uint8_t* records = h + kBlockHeaderBytes;
-    const std::size_t bytes = count * kRecordBytes;
-    const std::int64_t r = read_full(files_, fd, records, bytes);
-    if (r < 0) read_errors_.inc();
-    consumed += r > 0 ? r : 0;
-    if (r != static_cast<std::int64_t>(bytes)) break;
-    std::uint32_t crc = crc32(h, 24);
-    crc = crc32(records, bytes, crc);
-    if (crc != get32(h + 24)) break;
-    bool in_range = true;
-    for (std::uint32_t k = 0; k < count; ++k) in_range &= get32(records + k * kRecordBytes) < cells_;
-    if (!in_range) break;
-    for (std::uint32_t k = 0; k < count; ++k) {
-      const std::uint8_t* rec = records + k * kRecordBytes;
-      shadow_[get32(rec)] = rec[4];
-    }
-    ++report.blocks_replayed;
-    report.records_replayed += count;
-    valid += static_cast<std::int64_t>(kBlockHeaderBytes + bytes);
-  }
-  // A crash tears only the end: the block being written (at most one block of data) and, after
-  // a power cut, zeros where unsynced blocks were allocated. Data beyond one block after the
-  // valid prefix means a bad block in the middle of the journal: corrupt, not torn.
-  const auto max_block =
-      static_cast<std::int64_t>(kBlockHeaderBytes + config_.records_per_block * kRecordBytes);
-  std::int64_t offset = consumed;  // bytes of the trailing region seen so far
-  bool data_beyond_one_block = false;
+  };
+  fill();
+
+  std::uint8_t expected_head[8];  // how a block (torn or not) starts: magic, geometry tag
+  put32(expected_head, kBlockMagic);
+  put32(expected_head + 4, geometry_tag_);
+  std::int64_t pos = 0, last_seq = -1, valid_end = 0;
+  std::int64_t bad_start = -1;     // start of the current run of unexplained bytes
+  std::int64_t last_nonzero = -1;  // its last non-zero byte
+  bool bad_starts_like_block = false;
+  bool accepted = false, stale = false, damaged = false;
+  auto mark_bad = [&](std::int64_t at, std::size_t avail, const std::uint8_t* p) {
+    if (bad_start >= 0) return;
+    bad_start = at;
+    const std::size_t n = avail < 8 ? avail : 8;
+    bad_starts_like_block = p[0] == 0 || std::memcmp(p, expected_head, n) == 0;
+  };
   for (;;) {
-    const std::int64_t m = files_.read(fd, h, kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes);
-    if (m <= 0) break;
-    for (std::int64_t k = 0; k < m && !data_beyond_one_block; ++k) {
-      data_beyond_one_block = offset + k >= max_block && h[k] != 0;
+    if (!eof && static_cast<std::size_t>(pos - base) + kAhead > len) {
+      const auto drop = static_cast<std::size_t>(pos - base);
+      std::memmove(buf.get(), buf.get() + drop, len - drop);
+      std::memmove(reg.get(), reg.get() + drop, (len - drop + 1) * sizeof(std::uint32_t));
+      base = pos;
+      len -= drop;
+      fill();
     }
-    offset += m;
+    const auto at = static_cast<std::size_t>(pos - base);
+    if (at >= len) break;
+    const std::size_t avail = len - at;
+    const std::uint8_t* h = buf.get() + at;
+    std::size_t total = 0;
+    bool valid = false;
+    if (avail >= kBlockHeaderBytes && get32(h) == kBlockMagic && get32(h + 4) == geometry_tag_) {
+      const std::uint32_t count = get32(h + 20);
+      if (count >= 1 && count <= kMaxRecordsPerBlock) {
+        total = kBlockHeaderBytes + count * kRecordBytes;
+        if (total <= avail) {
+          const std::uint32_t head = ~crc32(h, 24);  // raw register after the header bytes
+          const std::size_t a = at + kBlockHeaderBytes, b = at + total;
+          valid = ~(reg[b] ^ crc32_zeros(reg[a] ^ head, b - a)) == get32(h + 24);
+        }
+      }
+    }
+    if (valid) {
+      const std::uint64_t block_gen = get64(h + 8);
+      const std::int64_t seq = get32(h + 16);
+      const std::uint32_t count = get32(h + 20);
+      const std::uint8_t* records = h + kBlockHeaderBytes;
+      if (block_gen == gen && seq > last_seq) {
+        bool in_range = true;
+        for (std::uint32_t k = 0; k < count; ++k) in_range &= get32(records + k * kRecordBytes) < cells_;
+        if (in_range) {
+          if (bad_start >= 0) {  // bad bytes followed by a valid block: damage, not a tear
+            ++report.damaged_regions;
+            report.bytes_skipped += static_cast<std::uint64_t>(pos - bad_start);
+            damaged = true;
+            bad_start = last_nonzero = -1;
+          }
+          report.blocks_lost += static_cast<std::uint32_t>(seq - (last_seq + 1));
+          for (std::uint32_t k = 0; k < count; ++k) {
+            const std::uint8_t* rec = records + k * kRecordBytes;
+            shadow_[get32(rec)] = rec[4];
+          }
+          ++report.blocks_replayed;
+          report.records_replayed += count;
+          last_seq = seq;
+          pos += static_cast<std::int64_t>(total);
+          valid_end = pos;
+          accepted = true;
+          continue;
+        }
+      } else if (block_gen < gen) {  // stale: the snapshot already holds it
+        stale = true;
+        pos += static_cast<std::int64_t>(total);
+        continue;
+      } else if (block_gen > gen && !accepted) {
+        return JournalOutcome::kRejected;  // extends a snapshot we do not have; nothing applied
+      }
+      // Intact but out of place (an old sequence, a newer generation later on, a cell outside
+      // the map): skipped whole as damage.
+      mark_bad(pos, avail, h);
+      last_nonzero = pos + static_cast<std::int64_t>(total) - 1;
+      pos += static_cast<std::int64_t>(total);
+      continue;
+    }
+    mark_bad(pos, avail, h);
+    if (*h != 0) last_nonzero = pos;
+    ++pos;
   }
-  if (data_beyond_one_block) {
-    report.journal_corrupt = true;
-  } else {
-    report.torn_tail = true;
+
+  if (bad_start >= 0) {
+    // A crash tears only the end: the block being written, starting with its magic (or zeros
+    // where a power cut left allocated but unwritten pages), nothing non-zero past one block.
+    const std::int64_t tear_limit =
+        bad_start + static_cast<std::int64_t>(kBlockHeaderBytes + config_.records_per_block * kRecordBytes);
+    const std::uint64_t n = static_cast<std::uint64_t>(pos - bad_start);
+    if (!read_failed && bad_starts_like_block && last_nonzero < tear_limit) {
+      report.torn_tail = true;
+      report.torn_tail_bytes = n;
+    } else {
+      ++report.damaged_regions;
+      report.bytes_skipped += n;
+      damaged = true;
+    }
   }
-  return valid;
+  damaged |= read_failed;
+  damaged |= report.blocks_lost != 0;  // a gap without bad bytes: blocks vanished (never normal)
+  next_sequence = last_seq + 1;
+  keep_bytes = valid_end;
+  if (damaged) return accepted ? JournalOutcome::kDamaged : JournalOutcome::kRejected;
+  if (!accepted && stale) {
+    keep_bytes = 0;
+    next_sequence = 0;
+    return JournalOutcome::kStale;
+  }
+  return report.torn_tail ? JournalOutcome::kTorn : JournalOutcome::kClean;
+}
+
+void CoverageStore::load_fault_record(RestoreReport& report) {
+  for (auto& c : fault_counts_) c.store(0, std::memory_order_relaxed);
+  const int fd = files_.open(faults_path_.c_str(), O_RDONLY, 0);
+  if (fd < 0) {
+    if (fd != -ENOENT) read_errors_.inc();
+    fault_record_dirty_ = true;  // a zero record now, so a full disk can later overwrite it in place
+    return;
+  }
+  std::uint8_t d[kFaultRecordBytes + 1];
+  const std::int64_t n = read_full(files_, fd, d, sizeof d);
+  files_.close(fd);
+  const bool ok = n == static_cast<std::int64_t>(kFaultRecordBytes) && get32(d) == kFaultMagic &&
+                  get16(d + 4) == kFaultVersion && get16(d + 6) == kFaultRecordBytes &&
+                  get16(d + 8) == kFaultKinds && get32(d + kFaultRecordBytes - 4) ==
+                                                     crc32(d, kFaultRecordBytes - 4);
+  if (!ok) {
+    if (n < 0) read_errors_.inc();
+    report.fault_record_rejected = true;
+    set_aside(faults_path_.c_str(), &report);
+    fault_record_dirty_ = true;  // a fresh record replaces it
+    return;
+  }
+  for (std::size_t k = 0; k < kFaultKinds; ++k) {
+    fault_counts_[k].store(get32(d + 12 + 4 * k), std::memory_order_relaxed);
+  }
 }
 
 CoverageStore::RestoreReport CoverageStore::restore() {
@@ -244,7 +458,23 @@ CoverageStore::RestoreReport CoverageStore::restore() {
   }
   std::memset(shadow_.get(), 0, cells_);
   generation_.store(0, std::memory_order_relaxed);
-  if (files_.mkdir(config_.state_dir.c_str()) < 0) write_errors_.inc();
+  journal_set_aside_pending_ = false;
+  snap_on_disk_ = datum_file_on_disk_ = have_dir_id_ = false;
+  dir_lost_ = failing_ = false;
+  const core::TimeUs now = clock_.now_us();
+  const int mk = files_.mkdir(config_.state_dir.c_str());
+  if (mk < 0) {
+    note_error(mk, "mkdir");
+    storage_failed(now);
+  } else {
+    hold_dir();
+  }
+  // Temporaries of a write a crash interrupted: never read, and a partial snapshot may hold
+  // megabytes a full disk needs.
+  for (const std::string* tmp : {&snap_tmp_path_, &datum_tmp_path_, &faults_tmp_path_}) {
+    files_.unlink(tmp->c_str());
+  }
+  load_fault_record(report);
 
   const int sfd = files_.open(snap_path_.c_str(), O_RDONLY, 0);
   if (sfd >= 0) {
@@ -252,50 +482,63 @@ CoverageStore::RestoreReport CoverageStore::restore() {
     files_.close(sfd);
     if (ok) {
       report.snapshot = SnapshotState::kLoaded;
+      snap_on_disk_ = files_.stat_id(snap_path_.c_str(), snap_id_) == 0;
     } else {
       report.snapshot = SnapshotState::kRejected;
-      snapshot_rejected_ = true;
-      set_aside(snap_path_);
+      set_aside(snap_path_.c_str(), &report);
     }
   } else if (sfd != -ENOENT) {
     read_errors_.inc();
     report.snapshot = SnapshotState::kRejected;
-    snapshot_rejected_ = true;
-    set_aside(snap_path_);
+    set_aside(snap_path_.c_str(), &report);
   }
+  const bool snapshot_bad = report.snapshot == SnapshotState::kRejected;
 
-  std::int64_t valid = 0;
+  JournalOutcome outcome = JournalOutcome::kClean;
+  bool journal_present = false;
+  bool journal_read = false;  // scanned (not set aside unread for a rejected snapshot)
+  std::int64_t keep = 0, next_seq = 0;
   const int jfd = files_.open(journal_path_.c_str(), O_RDONLY, 0);
   if (jfd >= 0) {
-    std::uint8_t probe;
-    if (report.snapshot == SnapshotState::kRejected) {
+    journal_present = true;
+    if (snapshot_bad) {
       // Its blocks extend a snapshot we no longer have: keep them aside, unread.
-      valid = read_full(files_, jfd, &probe, 1) == 0 ? 0 : -1;
+      std::uint8_t probe;
+      outcome = read_full(files_, jfd, &probe, 1) == 0 ? JournalOutcome::kClean : JournalOutcome::kRejected;
     } else {
-      valid = replay_journal(jfd, report);
+      outcome = replay_journal(jfd, report, keep, next_seq);
+      journal_read = true;
     }
     files_.close(jfd);
-    if (valid < 0) {
-      report.journal_rejected = true;
-      journal_rejected_ = true;
-      report.blocks_replayed = 0;
-      report.records_replayed = 0;
-      report.torn_tail = false;
-      set_aside(journal_path_);  // rejected only at its first block: nothing was applied
-      valid = 0;
-    }
-    if (report.torn_tail) journal_torn_tails_.inc();
-    if (report.journal_corrupt) {
-      // Keep what it holds (the valid prefix is in the shadow), set the file aside, and make
-      // the shadow durable below with a snapshot before anything is appended again.
-      journal_rejected_ = true;
-      set_aside(journal_path_);
-      valid = 0;
-    }
-  } else if (jfd != -ENOENT) {
+  } else if (jfd != -ENOENT) {  // there but unreadable: set aside, never truncated
     read_errors_.inc();
+    journal_present = true;
+    outcome = JournalOutcome::kRejected;
   }
-  report.generation = generation_.load(std::memory_order_relaxed);
+  switch (outcome) {
+    case JournalOutcome::kRejected:
+      report.journal_rejected = true;
+      report.blocks_replayed = report.records_replayed = report.blocks_lost = 0;
+      report.torn_tail = false;
+      set_aside(journal_path_.c_str(), &report);  // nothing of it was applied
+      keep = next_seq = 0;
+      break;
+    case JournalOutcome::kDamaged:
+      // Its intact blocks are in the shadow: a snapshot below makes them durable and only then
+      // sets the file aside (a crash before that finds the same journal again).
+      report.journal_corrupt = true;
+      journal_set_aside_pending_ = true;
+      break;
+    case JournalOutcome::kStale:
+      report.stale_journal = true;
+      keep = next_seq = 0;
+      break;
+    case JournalOutcome::kTorn:
+    case JournalOutcome::kClean:
+      break;
+  }
+  if (report.torn_tail) journal_torn_tails_.inc();
+  journal_blocks_lost_.inc(report.blocks_lost);
 
   datum_on_disk_.store(false, std::memory_order_release);
   const int dfd = files_.open(datum_path_.c_str(), O_RDONLY, 0);
@@ -303,53 +546,106 @@ CoverageStore::RestoreReport CoverageStore::restore() {
     std::uint8_t d[kDatumBytes + 1];
     const std::int64_t n = read_full(files_, dfd, d, sizeof d);
     files_.close(dfd);
-    if (n == static_cast<std::int64_t>(kDatumBytes) && get32(d) == kDatumMagic &&
-        get16(d + 4) == kDatumVersion && get16(d + 6) == kDatumBytes &&
-        get32(d + 32) == crc32(d, 32)) {
-      auto f64 = [](const std::uint8_t* p) {
-        const std::uint64_t bits = get64(p);
-        double v;
-        std::memcpy(&v, &bits, sizeof v);
-        return v;
-      };
+    if (decode_datum(d, n, report.datum)) {
       report.datum_present = true;
-      report.datum = {f64(d + 8), f64(d + 16), f64(d + 24)};
       disk_datum_ = report.datum;
       datum_on_disk_.store(true, std::memory_order_release);
+      datum_file_on_disk_ = files_.stat_id(datum_path_.c_str(), datum_id_) == 0;
     } else {
       if (n < 0) read_errors_.inc();
+      report.datum = {};
       report.datum_rejected = true;
-      set_aside(datum_path_);
+      set_aside(datum_path_.c_str(), &report);
     }
   } else if (dfd != -ENOENT) {
     read_errors_.inc();
   }
 
-  // Append after the valid prefix: a torn tail or stale blocks are cut off first.
-  journal_fd_ = files_.open(journal_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  journal_ok_ = journal_fd_ >= 0 && files_.ftruncate(journal_fd_, valid) >= 0;
-  if (!journal_ok_) storage_failed(clock_.now_us());
-  next_sequence_ = report.stale_journal ? 0 : report.blocks_replayed;
-  journal_bytes_ = static_cast<std::uint64_t>(valid);
-  block_records_ = 0;
-  last_fsync_us_ = last_snapshot_us_ = clock_.now_us();
-  restored_ = true;
-  if (report.journal_corrupt && !snapshot_now(clock_.now_us())) storage_failed(clock_.now_us());
-
   std::int64_t processed = 0;
   for (std::size_t k = 0; k < cells_; ++k) processed += shadow_[k] != 0;
+  if (config_.require_datum && processed > 0 && !report.datum_present) {
+    // Cells that cannot be placed must not count as coverage anywhere: keep them aside (the
+    // operator may restore them with their datum, --set-datum) and start empty.
+    report.map_without_datum = true;
+    report.set_aside_cells = processed;
+    if (report.snapshot == SnapshotState::kLoaded) {
+      set_aside(snap_path_.c_str(), &report);
+      report.snapshot = SnapshotState::kRejected;
+      snap_on_disk_ = false;
+    }
+    // The journal goes with it unless there is nothing in it (it is cut to zero below anyway).
+    const bool journal_has_data = keep > 0 || report.torn_tail || report.journal_corrupt ||
+                                  report.stale_journal || report.damaged_regions > 0;
+    if (journal_present && outcome != JournalOutcome::kRejected && journal_has_data) {
+      set_aside(journal_path_.c_str(), &report);
+      report.journal_rejected = true;
+    }
+    journal_set_aside_pending_ = false;
+    report.journal_corrupt = false;
+    std::memset(shadow_.get(), 0, cells_);
+    generation_.store(0, std::memory_order_relaxed);
+    processed = 0;
+    keep = next_seq = 0;
+    bump(FaultKind::kDatumSetAside);
+  } else {
+    if (report.datum_rejected) bump(FaultKind::kDatumSetAside);
+    if (snapshot_bad) bump(FaultKind::kSnapshotSetAside);
+    if (journal_read && (outcome == JournalOutcome::kRejected || outcome == JournalOutcome::kDamaged)) {
+      bump(FaultKind::kJournalDamaged);
+    }
+  }
+  snapshot_rejected_ = snapshot_rejected_ || report.snapshot == SnapshotState::kRejected;
+  journal_rejected_ = journal_rejected_ || report.journal_rejected || report.journal_corrupt;
+  datum_rejected_ = datum_rejected_ || report.datum_rejected || report.map_without_datum;
+  report.generation = generation_.load(std::memory_order_relaxed);
+
+  if (journal_set_aside_pending_) {
+    journal_ok_ = false;  // the snapshot below sets the damaged file aside and starts afresh
+  } else {
+    // Append after the valid prefix: a torn tail or stale blocks are cut off first.
+    journal_fd_ = files_.open(journal_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    int r = journal_fd_;
+    if (r >= 0) r = files_.ftruncate(journal_fd_, keep);
+    journal_ok_ = r >= 0;
+    if (!journal_ok_) {
+      note_error(r, journal_fd_ < 0 ? "open" : "truncate");
+      storage_failed(now);
+    }
+  }
+  next_sequence_ = static_cast<std::uint32_t>(next_seq);
+  journal_bytes_ = static_cast<std::uint64_t>(keep);
+  block_records_ = 0;
+  journal_dirty_ = false;
+  last_fsync_us_ = last_snapshot_us_ = now;
+  restored_ = true;
+  shadow_processed_ = processed;
+  if (journal_set_aside_pending_) snapshot_now(now);  // on failure the writer retries
+
   report.processed_cells = processed;
+  report.recorded_faults = recorded_faults();
   return report;
 }
 
 // ------------------------------------------------------------------------------------------
 // writer
 
+void CoverageStore::note_error(std::int64_t result, const char* operation) {
+  last_error_ = result < 0 ? result : -EIO;
+  last_error_op_ = operation;
+  if (capture_first_error_ && first_error_ == 0) {
+    first_error_ = last_error_;
+    first_error_op_ = operation;
+  }
+}
+
 bool CoverageStore::write_all(int fd, const void* data, std::size_t n) {
   const auto* p = static_cast<const std::uint8_t*>(data);
   while (n > 0) {
     const std::int64_t w = files_.write(fd, p, n);
-    if (w <= 0) return false;
+    if (w <= 0) {
+      note_error(w, "write");
+      return false;
+    }
     p += w;
     n -= static_cast<std::size_t>(w);
     bytes_written_.inc(clamp32(static_cast<std::uint64_t>(w)));
@@ -357,11 +653,37 @@ bool CoverageStore::write_all(int fd, const void* data, std::size_t n) {
   return true;
 }
 
-void CoverageStore::storage_failed(core::TimeUs now_us) {
-  write_errors_.inc();
+void CoverageStore::bump(FaultKind k) {
+  auto& c = fault_counts_[static_cast<std::size_t>(k)];
+  const std::uint32_t v = c.load(std::memory_order_relaxed);
+  if (v != 0xFFFFFFFFu) c.store(v + 1, std::memory_order_relaxed);
+  fault_record_dirty_ = true;
+}
+
+void CoverageStore::raise_fault(core::TimeUs now_us) {
+  if (!storage_fault_.load(std::memory_order_relaxed)) fault_raised_us_ = now_us;
   storage_fault_.store(true, std::memory_order_relaxed);
+  failing_ = true;
   journal_ok_ = false;  // the journal may end in a torn block: only a snapshot repairs it
   last_failure_us_ = now_us;
+}
+
+void CoverageStore::storage_failed(core::TimeUs now_us) {
+  write_errors_.inc();
+  if (!failing_) bump(FaultKind::kWriteErrors);  // once per episode
+  raise_fault(now_us);
+}
+
+void CoverageStore::repaired() {
+  failing_ = false;
+  dir_lost_ = false;
+  journal_ok_ = true;
+}
+
+bool CoverageStore::held() const {
+  return config_.require_datum && shadow_processed_ > 0 &&
+         !datum_on_disk_.load(std::memory_order_relaxed) &&
+         !datum_pending_.load(std::memory_order_acquire);
 }
 
 void CoverageStore::flush_block(core::TimeUs now_us) {
@@ -369,6 +691,13 @@ void CoverageStore::flush_block(core::TimeUs now_us) {
   const std::uint32_t count = block_records_;
   block_records_ = 0;
   if (!journal_ok_) return;  // the shadow holds the changes; the repairing snapshot saves them
+  if (config_.require_datum && !datum_on_disk_.load(std::memory_order_relaxed)) {
+    // No cell reaches the disk before its datum: hold them in the shadow; the snapshot after
+    // the datum's write saves them (not a fault: the datum is normally a cycle away).
+    journal_ok_ = false;
+    repair_now_ = true;
+    return;
+  }
   std::uint8_t* h = block_.get();
   put32(h, kBlockMagic);
   put32(h + 4, geometry_tag_);
@@ -396,7 +725,9 @@ void CoverageStore::drain(core::TimeUs now_us) {
   for (std::size_t k = 0; k < ring_.capacity() && ring_.pop(rec); ++k) {
     const auto index = static_cast<std::uint32_t>(rec >> 8);
     const auto passes = static_cast<std::uint8_t>(rec);
-    if (shadow_[index] == passes) continue;  // e.g. a resync of an unchanged cell
+    const std::uint8_t old = shadow_[index];
+    if (old == passes) continue;  // e.g. a resync of an unchanged cell
+    shadow_processed_ += (old == 0) - (passes == 0);
     shadow_[index] = passes;
     std::uint8_t* r = block_.get() + kBlockHeaderBytes + block_records_ * kRecordBytes;
     put32(r, index);
@@ -407,11 +738,24 @@ void CoverageStore::drain(core::TimeUs now_us) {
 }
 
 bool CoverageStore::reset_journal() {
+  if (journal_set_aside_pending_) {
+    if (journal_fd_ >= 0) {
+      files_.close(journal_fd_);
+      journal_fd_ = -1;
+    }
+    if (files_.exists(journal_path_.c_str()) == 1 && !set_aside(journal_path_.c_str(), nullptr)) {
+      return false;
+    }
+    journal_set_aside_pending_ = false;
+  }
   if (journal_fd_ >= 0) {
-    if (files_.ftruncate(journal_fd_, 0) >= 0) return true;
+    const int r = files_.ftruncate(journal_fd_, 0);
+    if (r >= 0) return true;
+    note_error(r, "truncate");
     files_.close(journal_fd_);
   }
   journal_fd_ = files_.open(journal_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_TRUNC, 0644);
+  if (journal_fd_ < 0) note_error(journal_fd_, "open");
   return journal_fd_ >= 0;
 }
 
@@ -432,10 +776,24 @@ bool CoverageStore::snapshot_now(core::TimeUs now_us) {
   put32(trailer, crc32(shadow_.get(), cells_, crc32(h, sizeof h)));
 
   const int fd = files_.open(snap_tmp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) note_error(fd, "open");
   bool ok = fd >= 0 && write_all(fd, h, sizeof h) && write_all(fd, shadow_.get(), cells_) &&
-            write_all(fd, trailer, sizeof trailer) && files_.fsync(fd) >= 0;
-  if (fd >= 0) ok = files_.close(fd) >= 0 && ok;
-  if (ok) ok = files_.rename(snap_tmp_path_.c_str(), snap_path_.c_str()) >= 0;
+            write_all(fd, trailer, sizeof trailer);
+  if (ok) {
+    const int r = files_.fsync(fd);
+    if (r < 0) note_error(r, "fsync");
+    ok = r >= 0;
+  }
+  if (fd >= 0) {
+    const int r = files_.close(fd);
+    if (ok && r < 0) note_error(r, "close");
+    ok = ok && r >= 0;
+  }
+  if (ok) {
+    const int r = files_.rename(snap_tmp_path_.c_str(), snap_path_.c_str());
+    if (r < 0) note_error(r, "rename");
+    ok = r >= 0;
+  }
   if (!ok) {
     files_.unlink(snap_tmp_path_.c_str());  // our own temporary; the old snapshot stays
     storage_failed(now_us);
@@ -447,69 +805,280 @@ bool CoverageStore::snapshot_now(core::TimeUs now_us) {
   journal_bytes_ = 0;
   journal_dirty_ = false;
   snapshots_.inc();
-  if (files_.fsync_dir(config_.state_dir.c_str()) < 0 || !reset_journal()) {
+  snap_on_disk_ = files_.stat_id(snap_path_.c_str(), snap_id_) == 0;
+  const int d = files_.fsync_dir(config_.state_dir.c_str());
+  if (d < 0) note_error(d, "fsync dir");
+  if (d < 0 || !reset_journal()) {
     storage_failed(now_us);
     return false;
   }
   fsyncs_.inc();
-  journal_ok_ = true;
   last_fsync_us_ = now_us;
-  storage_fault_.store(false, std::memory_order_relaxed);
+  repaired();  // the fault itself clears in writer_step once it was visible long enough
   return true;
 }
 
 bool CoverageStore::write_datum(const Datum& datum) {
-  std::uint8_t d[kDatumBytes] = {};
-  put32(d, kDatumMagic);
-  put16(d + 4, kDatumVersion);
-  put16(d + 6, static_cast<std::uint16_t>(kDatumBytes));
-  put64(d + 8, double_bits(datum.latitude_deg));
-  put64(d + 16, double_bits(datum.longitude_deg));
-  put64(d + 24, double_bits(datum.height_m));
-  put32(d + 32, crc32(d, 32));
-  const int fd = files_.open(datum_tmp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  bool ok = fd >= 0 && write_all(fd, d, sizeof d) && files_.fsync(fd) >= 0;
-  if (fd >= 0) ok = files_.close(fd) >= 0 && ok;
-  ok = ok && files_.rename(datum_tmp_path_.c_str(), datum_path_.c_str()) >= 0 &&
-       files_.fsync_dir(config_.state_dir.c_str()) >= 0;
-  if (!ok) {
-    files_.unlink(datum_tmp_path_.c_str());
-    write_errors_.inc();
+  std::uint8_t d[kDatumBytes];
+  encode_datum(datum, d);
+  const char* op = "";
+  const int r = write_atomically(files_, datum_tmp_path_.c_str(), datum_path_.c_str(),
+                                 config_.state_dir.c_str(), d, sizeof d, op);
+  if (r < 0) {
+    note_error(r, op);
     return false;
   }
-  disk_datum_ = datum;
-  datum_on_disk_.store(true, std::memory_order_release);
+  bytes_written_.inc(static_cast<std::uint32_t>(sizeof d));
+  datum_file_on_disk_ = files_.stat_id(datum_path_.c_str(), datum_id_) == 0;
   return true;
 }
 
+bool CoverageStore::write_fault_record() {
+  std::uint8_t d[kFaultRecordBytes] = {};
+  put32(d, kFaultMagic);
+  put16(d + 4, kFaultVersion);
+  put16(d + 6, static_cast<std::uint16_t>(kFaultRecordBytes));
+  put16(d + 8, static_cast<std::uint16_t>(kFaultKinds));
+  for (std::size_t k = 0; k < kFaultKinds; ++k) {
+    put32(d + 12 + 4 * k, fault_counts_[k].load(std::memory_order_relaxed));
+  }
+  put32(d + kFaultRecordBytes - 4, crc32(d, kFaultRecordBytes - 4));
+  const char* op = "";
+  const int r = write_atomically(files_, faults_tmp_path_.c_str(), faults_path_.c_str(),
+                                 config_.state_dir.c_str(), d, sizeof d, op);
+  if (r < 0) {
+    // No room for a new file (a full disk, the usual reason a final save fails): overwrite the
+    // record in place, its blocks are allocated already. 40 bytes in one sector; the CRC
+    // rejects a torn one.
+    const int fd = files_.open(faults_path_.c_str(), O_WRONLY, 0);
+    bool ok = fd >= 0 && write_all(fd, d, sizeof d) && files_.fsync(fd) >= 0;
+    if (fd >= 0) ok = files_.close(fd) >= 0 && ok;
+    if (!ok) {
+      note_error(r, op);
+      write_errors_.inc();
+      return false;
+    }
+  }
+  fault_record_dirty_ = false;
+  return true;
+}
+
+// True when the directory and our files are still what the paths name.
+bool CoverageStore::check_identity() {
+  FileId id;
+  const int r = files_.stat_id(config_.state_dir.c_str(), id);
+  if (r == -ENOSYS) return true;
+  if (r < 0 || (have_dir_id_ && !id.same_file(dir_id_))) return false;
+  if (journal_fd_ >= 0) {
+    FileId open_id, path_id;
+    if (files_.fstat_id(journal_fd_, open_id) == 0) {
+      if (open_id.links == 0) return false;
+      if (files_.stat_id(journal_path_.c_str(), path_id) < 0 || !path_id.same_file(open_id)) {
+        return false;
+      }
+    }
+  }
+  if (snap_on_disk_ && (files_.stat_id(snap_path_.c_str(), id) < 0 || !id.same_file(snap_id_))) {
+    return false;
+  }
+  if (datum_file_on_disk_ &&
+      (files_.stat_id(datum_path_.c_str(), id) < 0 || !id.same_file(datum_id_))) {
+    return false;
+  }
+  return true;
+}
+
+void CoverageStore::state_lost(core::TimeUs now_us) {
+  if (!dir_lost_) {  // once per loss until repaired
+    state_dir_losses_.inc();
+    bump(FaultKind::kStateDirLost);
+  }
+  dir_lost_ = true;
+  state_dir_lost_.store(true, std::memory_order_relaxed);
+  note_error(-ENOENT, "state directory lost");
+  raise_fault(now_us);
+  repair_now_ = true;
+  fault_record_dirty_ = true;  // rewritten with the rest
+}
+
+// Rewrites everything from the shadow: the directory, the datum, a snapshot and a fresh
+// journal. Whatever now carries one of our names but is not the file we wrote (a replaced
+// directory, a file put there by hand) is set aside first, never overwritten.
+bool CoverageStore::repair(core::TimeUs now_us) {
+  repair_now_ = false;
+  const char* dir = config_.state_dir.c_str();
+  const int mk = files_.mkdir(dir);
+  if (mk < 0) {
+    note_error(mk, "mkdir");
+    storage_failed(now_us);
+    return false;
+  }
+  FileId id;
+  if (files_.stat_id(dir, id) == 0 && have_dir_id_ && !id.same_file(dir_id_)) {
+    snap_on_disk_ = datum_file_on_disk_ = false;  // another directory: nothing in it is ours
+  }
+  hold_dir();
+  // Our file is still there (true), or gone (false; anything foreign under the name set aside).
+  bool ok = true;
+  auto still_ours = [&](const std::string& path, bool ours, const FileId& our_id) {
+    FileId f;
+    if (files_.stat_id(path.c_str(), f) < 0) return false;
+    if (ours && f.same_file(our_id)) return true;
+    ok = set_aside(path.c_str(), nullptr) && ok;
+    return false;
+  };
+  FileId journal_id;
+  const bool journal_open = journal_fd_ >= 0 && files_.fstat_id(journal_fd_, journal_id) == 0 &&
+                            journal_id.links != 0;
+  if (!journal_set_aside_pending_ && !still_ours(journal_path_, journal_open, journal_id) &&
+      journal_fd_ >= 0) {
+    files_.close(journal_fd_);  // removed or replaced: reset_journal opens a new one
+    journal_fd_ = -1;
+  }
+  snap_on_disk_ = still_ours(snap_path_, snap_on_disk_, snap_id_);
+  datum_file_on_disk_ = still_ours(datum_path_, datum_file_on_disk_, datum_id_);
+  if (!ok) {
+    storage_failed(now_us);
+    return false;
+  }
+  if (datum_on_disk_.load(std::memory_order_relaxed) && !datum_file_on_disk_ &&
+      !write_datum(disk_datum_)) {
+    storage_failed(now_us);
+    return false;
+  }
+  if (datum_pending_.load(std::memory_order_acquire)) {
+    if (!write_datum(pending_datum_)) {
+      storage_failed(now_us);
+      return false;
+    }
+    disk_datum_ = pending_datum_;  // the cycle reads it only once datum_on_disk_ is set
+    datum_on_disk_.store(true, std::memory_order_release);
+    datum_pending_.store(false, std::memory_order_release);
+  }
+  return snapshot_now(now_us);
+}
+
 void CoverageStore::writer_step(core::TimeUs now_us) {
-  // The datum first: journal records written after it are in its frame.
-  if (datum_pending_.load(std::memory_order_acquire) && now_us >= datum_retry_us_) {
+  if (clear_faults_requested_.exchange(false, std::memory_order_acq_rel)) {
+    for (auto& c : fault_counts_) c.store(0, std::memory_order_relaxed);
+    fault_record_dirty_ = true;
+  }
+  if (journal_ok_ && !check_identity()) state_lost(now_us);
+  // The datum first: journal records written after it are in its frame. While the journal is
+  // not ok, the repair writes it before its snapshot.
+  if (journal_ok_ && datum_pending_.load(std::memory_order_acquire) && now_us >= datum_retry_us_) {
     if (write_datum(pending_datum_)) {
+      disk_datum_ = pending_datum_;
+      datum_on_disk_.store(true, std::memory_order_release);
       datum_pending_.store(false, std::memory_order_release);
     } else {
-      storage_fault_.store(true, std::memory_order_relaxed);
       datum_retry_us_ = now_us + config_.retry_interval_us;
+      storage_failed(now_us);  // no cell goes to the journal ahead of its datum
     }
   }
   drain(now_us);
   if (!journal_ok_) {
-    if (now_us - last_failure_us_ >= config_.retry_interval_us) snapshot_now(now_us);
-    return;
-  }
-  if (journal_dirty_ && now_us - last_fsync_us_ >= config_.fsync_interval_us) {
-    last_fsync_us_ = now_us;
-    if (files_.fsync(journal_fd_) < 0) {
-      storage_failed(now_us);
-      return;
+    if (!held() && (repair_now_ || now_us - last_failure_us_ >= config_.retry_interval_us)) {
+      repair(now_us);
     }
-    fsyncs_.inc();
-    journal_dirty_ = false;
+  } else {
+    if (journal_dirty_ && now_us - last_fsync_us_ >= config_.fsync_interval_us) {
+      last_fsync_us_ = now_us;
+      const int r = files_.fsync(journal_fd_);
+      if (r < 0) {
+        note_error(r, "fsync");
+        storage_failed(now_us);
+      } else {
+        fsyncs_.inc();
+        journal_dirty_ = false;
+      }
+    }
+    if (journal_ok_ && (journal_bytes_ >= config_.snapshot_journal_bytes ||
+                        now_us - last_snapshot_us_ >= config_.snapshot_interval_us)) {
+      snapshot_now(now_us);
+    }
   }
-  if (journal_bytes_ >= config_.snapshot_journal_bytes ||
-      now_us - last_snapshot_us_ >= config_.snapshot_interval_us) {
-    snapshot_now(now_us);
+  if (fault_record_dirty_ && !failing_ && now_us >= fault_record_retry_us_ &&
+      !write_fault_record()) {
+    fault_record_retry_us_ = now_us + config_.retry_interval_us;
   }
+  if (!failing_ && storage_fault_.load(std::memory_order_relaxed) &&
+      now_us - fault_raised_us_ >= config_.fault_min_active_us) {
+    storage_fault_.store(false, std::memory_order_relaxed);
+  }
+}
+
+CoverageStore::StopReport CoverageStore::finish(core::TimeUs now_us, const std::uint8_t* live_cells) {
+  stop_resync_pending_ = resync_pending();  // by hand: the caller is the cycle thread
+  return final_save(now_us, live_cells);
+}
+
+CoverageStore::StopReport CoverageStore::final_save(core::TimeUs now_us, const std::uint8_t* live_cells) {
+  StopReport rep;
+  capture_first_error_ = true;
+  first_error_ = 0;
+  first_error_op_ = "";
+  if (clear_faults_requested_.exchange(false, std::memory_order_acq_rel)) {
+    for (auto& c : fault_counts_) c.store(0, std::memory_order_relaxed);
+    fault_record_dirty_ = true;
+  }
+  if (journal_ok_ && !check_identity()) state_lost(now_us);
+  if (journal_ok_ && datum_pending_.load(std::memory_order_acquire)) {
+    if (write_datum(pending_datum_)) {
+      disk_datum_ = pending_datum_;
+      datum_on_disk_.store(true, std::memory_order_release);
+      datum_pending_.store(false, std::memory_order_release);
+    } else {
+      storage_failed(now_us);
+    }
+  }
+  drain(now_us);
+  bool whole_shadow = true;
+  bool force = false;
+  if (stop_resync_pending_) {
+    if (live_cells != nullptr) {  // the cycle has stopped: the live map is the truth
+      std::memcpy(shadow_.get(), live_cells, cells_);
+      std::int64_t processed = 0;
+      for (std::size_t k = 0; k < cells_; ++k) processed += shadow_[k] != 0;
+      shadow_processed_ = processed;
+      force = true;
+    } else {
+      whole_shadow = false;
+      note_error(-EAGAIN, "resync incomplete");
+    }
+    stop_resync_pending_ = false;
+  }
+  if (journal_ok_ && journal_dirty_) {
+    const int r = files_.fsync(journal_fd_);
+    if (r < 0) {
+      note_error(r, "fsync");
+      storage_failed(now_us);
+    } else {
+      fsyncs_.inc();
+      journal_dirty_ = false;
+    }
+  }
+  // What the journal already holds is durable whatever happens to the snapshot: a failed
+  // snapshot never replaces the previous one and leaves the journal as it is.
+  const bool journal_durable = journal_ok_ && !journal_dirty_ && !force;
+  bool snapshot_ok = false;
+  if (config_.snapshot_on_stop || force || !journal_ok_) {
+    snapshot_ok = journal_ok_ ? snapshot_now(now_us) : repair(now_us);
+  }
+  rep.snapshot_written = snapshot_ok;
+  rep.saved = whole_shadow && (snapshot_ok || journal_durable) &&
+              !datum_pending_.load(std::memory_order_acquire);
+  rep.without_datum = config_.require_datum && shadow_processed_ > 0 &&
+                      !datum_on_disk_.load(std::memory_order_relaxed);
+  if (!rep.saved) {
+    final_save_failed_.store(true, std::memory_order_relaxed);
+    bump(FaultKind::kFinalSaveFailed);
+  }
+  if (fault_record_dirty_) write_fault_record();  // best effort: the directory may refuse it
+  rep.error = first_error_ < 0 ? static_cast<int>(-first_error_) : 0;
+  rep.operation = first_error_op_;
+  capture_first_error_ = false;
+  return rep;
 }
 
 void CoverageStore::run() {
@@ -526,33 +1095,27 @@ void CoverageStore::run() {
       nanosleep(&ts, nullptr);
     }
   }
-  const core::TimeUs now = clock_.now_us();
-  if (datum_pending_.load(std::memory_order_acquire) && write_datum(pending_datum_)) {
-    datum_pending_.store(false, std::memory_order_release);
-  }
-  drain(now);
-  if (journal_ok_ && journal_dirty_) {
-    if (files_.fsync(journal_fd_) < 0) {
-      storage_failed(now);
-    } else {
-      fsyncs_.inc();
-      journal_dirty_ = false;
-    }
-  }
-  if (config_.snapshot_on_stop || !journal_ok_) snapshot_now(now);
+  stop_report_ = final_save(clock_.now_us(), stop_live_cells_);
 }
 
 bool CoverageStore::start() {
   if (!restored_ || thread_.joinable()) return false;
   stop_requested_.store(false, std::memory_order_release);
+  stopped_ = false;
+  stop_report_ = {};
   thread_ = std::thread([this] { run(); });
   return true;
 }
 
-void CoverageStore::stop() {
-  if (!thread_.joinable()) return;
+CoverageStore::StopReport CoverageStore::stop(const std::uint8_t* live_cells) {
+  if (stopped_ || !thread_.joinable()) return stop_report_;
+  // Written before the release below, read by the writer after its acquire.
+  stop_live_cells_ = live_cells;
+  stop_resync_pending_ = resync_pending();
   stop_requested_.store(true, std::memory_order_release);
   thread_.join();
+  stopped_ = true;
+  return stop_report_;
 }
 
 CoverageStore::Counters CoverageStore::counters() const {
@@ -570,11 +1133,53 @@ CoverageStore::Counters CoverageStore::counters() const {
   c.read_errors = read_errors_.value();
   c.files_rejected = files_rejected_.value();
   c.journal_torn_tails = journal_torn_tails_.value();
+  c.journal_blocks_lost = journal_blocks_lost_.value();
+  c.state_dir_losses = state_dir_losses_.value();
   return c;
 }
 
 CoverageStore::Faults CoverageStore::faults() const {
-  return {storage_fault_.load(std::memory_order_relaxed), snapshot_rejected_, journal_rejected_};
+  Faults f;
+  f.storage = storage_fault_.load(std::memory_order_relaxed);
+  f.snapshot_rejected = snapshot_rejected_;
+  f.journal_rejected = journal_rejected_;
+  f.datum_rejected = datum_rejected_;
+  f.state_dir_lost = state_dir_lost_.load(std::memory_order_relaxed);
+  f.final_save_failed = final_save_failed_.load(std::memory_order_relaxed);
+  return f;
+}
+
+CoverageStore::FaultCounts CoverageStore::recorded_faults() const {
+  FaultCounts f;
+  for (std::size_t k = 0; k < kFaultKinds; ++k) {
+    f.count[k] = fault_counts_[k].load(std::memory_order_relaxed);
+  }
+  return f;
+}
+
+// ------------------------------------------------------------------------------------------
+// start-up tools
+
+CoverageStore::DatumFile CoverageStore::read_datum_file(FileOps& files, const std::string& state_dir,
+                                                        Datum& out) {
+  const std::string path = state_dir + "/map.datum";
+  const int fd = files.open(path.c_str(), O_RDONLY, 0);
+  if (fd == -ENOENT) return DatumFile::kMissing;
+  if (fd < 0) return DatumFile::kUnreadable;
+  std::uint8_t d[kDatumBytes + 1];
+  const std::int64_t n = read_full(files, fd, d, sizeof d);
+  files.close(fd);
+  if (n < 0) return DatumFile::kUnreadable;
+  return decode_datum(d, n, out) ? DatumFile::kValid : DatumFile::kCorrupt;
+}
+
+int CoverageStore::write_datum_file(FileOps& files, const std::string& state_dir, const Datum& datum) {
+  std::uint8_t d[kDatumBytes];
+  encode_datum(datum, d);
+  const std::string path = state_dir + "/map.datum";
+  const std::string tmp = path + ".tmp";
+  const char* op = "";
+  return write_atomically(files, tmp.c_str(), path.c_str(), state_dir.c_str(), d, sizeof d, op);
 }
 
 }  // namespace fg::io

@@ -14,26 +14,50 @@
 //   map.datum         the map's geodetic origin (36 B: magic "FGDT", version u16 = 1, size
 //                     u16 = 36, latitude, longitude, height as f64 bits, CRC-32 u32 over the
 //                     first 32 bytes): the cells are ENU cells at this point, so a restart
-//                     must map in the same frame. Written once by the writer (tmp, fsync,
-//                     rename, fsync dir) when the cycle hands it over.
-//   coverage.snap.tmp a snapshot being written (write, fsync, rename, fsync dir).
-//   *.rejected-<n>    a corrupt or foreign file set aside by restore(); never deleted.
+//                     must map in the same frame. Written by the writer (tmp, fsync, rename,
+//                     fsync dir) when the cycle hands it over, and again after a loss.
+//   storage.faults    the fault record (40 B: magic "FGFR", version u16 = 1, size u16 = 40,
+//                     kinds u16 = 6, reserved u16, one u32 occurrence count per FaultKind,
+//                     CRC-32 u32 over the first 36 bytes): what went wrong in earlier runs,
+//                     kept until clear_previous_faults(). Written atomically by the writer.
+//   *.tmp             a file being written (write, fsync, rename, fsync dir); never read,
+//                     removed by restore() (left behind by a crash).
+//   *.rejected-<n>    a corrupt, foreign or unplaceable file set aside; never deleted.
 //
 // Generations: no snapshot = generation 0 (empty map). Each snapshot gets generation + 1 and
 // restarts the journal (truncated, sequence 0). Restore loads the snapshot and replays the
-// journal blocks of the same generation in sequence order up to the first torn or corrupt
-// block (a crash mid-write: normal, the journal is truncated there and appended to). Journal
-// blocks of an older generation are stale (the snapshot already holds them; crash between
-// rename and journal reset). A journal of a newer generation, or with a foreign first block,
-// is set aside like a corrupt snapshot.
+// journal blocks of the same generation with increasing sequence numbers. A bad block does not
+// end the replay: the scan resynchronises on the next valid block (magic, geometry tag, CRC,
+// same generation, a higher sequence) and replays every intact block after it; the records of
+// skipped blocks are lost (those cells keep the snapshot's or an earlier block's value, never a
+// value that was not written) and counted (blocks_lost from the sequence gaps, bytes_skipped).
+//   - Torn tail (normal, no fault): bad bytes only at the end, starting like a block (its magic,
+//     or zeros after a power cut) and with nothing but zeros beyond one block: a crash mid-write.
+//     The journal is cut there and appended to.
+//   - Damage (fault): bad bytes followed by a valid block, a bad first header, or more than a
+//     block of non-zero garbage at the end. The intact blocks are applied, a snapshot makes them
+//     durable and the damaged file is then set aside (kept until that snapshot succeeds).
+//   - Stale blocks (older generation: a crash between a snapshot's rename and the journal reset)
+//     are ignored. A journal whose first valid block is newer than the snapshot, or with no
+//     valid block at all, is set aside unapplied (journal_rejected).
+// The scan reads each byte once and checks a candidate block's CRC from prefix CRC registers in
+// O(log n) (crc32_zeros), so restore is linear in the journal size whatever its content.
+//
+// Datum (require_datum, set by the daemon: its map is always GNSS-anchored): a restored map
+// with processed cells but no valid map.datum cannot be placed. Its snapshot and journal (and a
+// corrupt datum) are set aside, the map starts empty, the fault is raised and recorded. The
+// operator's way back: `fieldgridd --state-dir DIR --set-datum LAT,LON,HEIGHT`
+// (write_datum_file(), refused while a valid datum exists) after renaming the files back.
+// While require_datum holds and no datum is known, the writer keeps changes in its shadow only
+// (no journal, no snapshot) so that cells never reach the disk ahead of their datum.
 //
 // Durability: kill -9 loses only what is still in the ring or the writer's block buffer (at
-// most one poll period, 50 ms by default); a power cut additionally loses what was written
-// since the last fsync (fsync_interval, 500 ms): together well under 1 s of coverage.
+// most one poll period, 50 ms by default, or the length of a snapshot being written); a power
+// cut additionally loses what was written since the last fsync (fsync_interval, 500 ms).
 //
-// Threads: the cycle thread (the single producer) calls record_change() and resync_step();
-// the writer thread (start()/stop()) owns the files and the shadow copy. Counters and fault
-// flags may be read from any thread.
+// Threads: the cycle thread (the single producer) calls record_change(), resync_step(),
+// set_datum() and clear_previous_faults(); the writer thread (start()/stop()) owns the files and
+// the shadow copy. Counters, fault flags and the fault record may be read from any thread.
 //
 // Ring overflow (writer stalled on a slow disk for longer than the ring lasts): the change is
 // dropped, counted, and a resync lap starts: resync_step(), called once per cycle, re-sends
@@ -42,17 +66,27 @@
 // once after the last overflow. Because the ring is FIFO and a cell's record always carries
 // its absolute live value, the shadow equals the live map once a lap completes without a new
 // overflow (a new overflow restarts the lap). The writer journals only records that differ
-// from its shadow, so a lap over an unchanged map writes nothing.
+// from its shadow, so a lap over an unchanged map writes nothing. A lap unfinished at stop()
+// is completed from the live map passed to stop().
 //
-// Storage errors (ENOSPC, EIO, a missing directory): counted, `storage` fault set, the writer
-// keeps draining the ring into its shadow (nothing is lost in memory) and stops appending
-// (the journal may end in a torn block); every retry_interval it tries a snapshot, which
-// repairs everything and clears the fault.
+// Storage errors (ENOSPC, EIO, EROFS): counted, `storage` fault set, the writer keeps draining
+// the ring into its shadow (nothing is lost in memory) and stops appending (the journal may end
+// in a torn block); every retry_interval it tries a repair (directory, datum, snapshot), which
+// rewrites everything and clears the fault (held at least fault_min_active so a 1 s DM1 shows it).
+//
+// Lost state directory: every poll the writer compares the directory's identity (st_dev,
+// st_ino; the directory is held open so its inode cannot be renumbered) and those of its open
+// journal and of the snapshot and datum it wrote with what the paths name (5 stat calls). A directory removed or replaced, or a file of ours removed or replaced under it,
+// raises the fault and is repaired at once from the shadow: the directory is created again,
+// anything foreign in a replaced directory is set aside, the datum, a snapshot and a fresh
+// journal are written. Counted (state_dir_losses) and recorded (kStateDirLost).
 //
 // Known limits: a snapshot is written by the writer thread itself, so changes arriving while it
 // runs wait in the ring (8 Mi cells: ~20 ms on ext4 here; an SD card's fsync can take longer, and
 // a kill during it loses those changes). If the directory fsync after the snapshot's rename fails
 // AND power is then cut, the journal written since can be set aside as newer than the snapshot.
+// The fault record of a failed final save is written only if the directory still accepts it;
+// the exit status is the reliable report (docs/deployment.md).
 #pragma once
 
 #include <atomic>
@@ -90,6 +124,9 @@ class CoverageStore {
   static constexpr std::size_t kSnapshotHeaderBytes = 48;
   static constexpr std::size_t kBlockHeaderBytes = 28;
   static constexpr std::size_t kRecordBytes = 5;
+  static constexpr std::size_t kMaxBlockBytes = kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes;
+  static constexpr std::size_t kDatumBytes = 36;
+  static constexpr std::size_t kFaultRecordBytes = 40;
 
   struct Config {
     std::string state_dir;              ///< created (one level) if missing
@@ -103,8 +140,13 @@ class CoverageStore {
     core::TimeUs snapshot_interval_us = 300'000'000;  ///< periodic snapshot
     std::uint64_t snapshot_journal_bytes = 4u << 20;  ///< ... or when the journal is larger
     core::TimeUs retry_interval_us = 1'000'000;  ///< after a storage error
+    core::TimeUs fault_min_active_us = 2'000'000;  ///< a raised storage fault stays this long
     std::uint32_t resync_cells_per_cycle = 16384;
     bool snapshot_on_stop = true;
+    /// A map with cells needs its datum: without one it is set aside at restore, and the writer
+    /// writes no cells before a datum is known (the daemon sets it; tests of the store alone
+    /// leave it off).
+    bool require_datum = false;
     int writer_nice = 10;  ///< niceness of the writer thread (lower priority than the cycle)
   };
 
@@ -119,16 +161,53 @@ class CoverageStore {
     std::uint32_t resync_laps = 0;         ///< resync laps started by overflows
     std::uint32_t resync_cells = 0;        ///< cells re-sent by resync_step()
     std::uint32_t invalid_changes = 0;     ///< record_change() with an index outside the map
-    std::uint32_t write_errors = 0;        ///< failed write/fsync/rename/truncate
+    std::uint32_t write_errors = 0;        ///< failed write/fsync/rename/truncate/mkdir
     std::uint32_t read_errors = 0;         ///< failed reads during restore
-    std::uint32_t files_rejected = 0;      ///< corrupt or foreign files set aside
+    std::uint32_t files_rejected = 0;      ///< corrupt, foreign or unplaceable files set aside
     std::uint32_t journal_torn_tails = 0;  ///< restores that stopped at a torn block (normal)
+    std::uint32_t journal_blocks_lost = 0; ///< blocks missing from damaged journals at restore
+    std::uint32_t state_dir_losses = 0;    ///< state directory (or a file of ours) vanished
   };
 
+  /// What is persisted in storage.faults: occurrences per kind, across runs, until cleared.
+  /// The daemon reports them as previously active DTCs (DM2) and clears them on DM3.
+  enum class FaultKind : std::uint8_t {
+    kSnapshotSetAside,  ///< a corrupt or foreign snapshot set aside at restore
+    kJournalDamaged,    ///< a journal with damaged blocks (some lost) or set aside at restore
+    kDatumSetAside,     ///< map.datum corrupt, or missing for a map with cells (map set aside)
+    kFinalSaveFailed,   ///< the save at stop failed (recorded if the directory still took it)
+    kStateDirLost,      ///< the state directory or a file of ours vanished while running
+    kWriteErrors,       ///< an episode of failing writes (counted once until repaired)
+    kCount
+  };
+  static constexpr std::size_t kFaultKinds = static_cast<std::size_t>(FaultKind::kCount);
+  struct FaultCounts {
+    std::uint32_t count[kFaultKinds] = {};
+    std::uint32_t of(FaultKind k) const { return count[static_cast<std::size_t>(k)]; }
+    bool any() const {
+      for (std::uint32_t c : count) {
+        if (c != 0) return true;
+      }
+      return false;
+    }
+  };
+  /// "snapshot set aside", ... (for event lines). Constant time.
+  static const char* fault_kind_name(FaultKind k);
+
+  /// This run's faults (the record above is the history).
   struct Faults {
-    bool storage = false;            ///< storage is failing now (cleared by the next success)
+    bool storage = false;            ///< storage is failing now (cleared by a repair, held
+                                     ///< at least fault_min_active)
     bool snapshot_rejected = false;  ///< latched by restore(): snapshot set aside
-    bool journal_rejected = false;   ///< latched by restore(): journal set aside
+    bool journal_rejected = false;   ///< latched by restore(): journal damaged or set aside
+    bool datum_rejected = false;     ///< latched by restore(): map.datum corrupt or missing for
+                                     ///< a map with cells: set aside
+    bool state_dir_lost = false;     ///< latched: the directory or a file of ours vanished
+    bool final_save_failed = false;  ///< latched by stop()
+    bool any() const {
+      return storage || snapshot_rejected || journal_rejected || datum_rejected ||
+             state_dir_lost || final_save_failed;
+    }
   };
 
   /// The map's geodetic origin (WGS84 degrees, metres above the ellipsoid).
@@ -144,15 +223,36 @@ class CoverageStore {
     std::uint64_t generation = 0;
     std::uint32_t blocks_replayed = 0;
     std::uint32_t records_replayed = 0;
-    bool torn_tail = false;         ///< replay stopped at a torn/corrupt block (normal)
+    bool torn_tail = false;         ///< the journal ended in a torn block, cut off (normal)
+    std::uint64_t torn_tail_bytes = 0;
     bool stale_journal = false;     ///< journal of an older generation ignored (normal)
-    bool journal_rejected = false;  ///< journal set aside (foreign or newer: nothing applied)
-    bool journal_corrupt = false;   ///< a bad block mid-journal: its valid prefix was applied,
-                                    ///< the file set aside and a fresh snapshot written
-    std::int64_t processed_cells = 0;  ///< restored cells with >= 1 pass
+    bool journal_rejected = false;  ///< journal set aside unapplied (foreign, newer, no valid
+                                    ///< block, or extending a rejected snapshot)
+    bool journal_corrupt = false;   ///< damaged: its intact blocks were applied, a snapshot
+                                    ///< written and the file set aside
+    std::uint32_t damaged_regions = 0;  ///< runs of bad bytes skipped (not the torn tail)
+    std::uint64_t bytes_skipped = 0;    ///< their bytes
+    std::uint32_t blocks_lost = 0;      ///< sequence numbers missing before or between the
+                                        ///< replayed blocks: those blocks' records are lost
+    std::int64_t processed_cells = 0;   ///< restored cells with >= 1 pass
     bool datum_present = false;     ///< map.datum read: the restored cells are in its frame
     Datum datum;
     bool datum_rejected = false;    ///< map.datum corrupt: set aside
+    bool map_without_datum = false; ///< cells but no valid datum (require_datum): the snapshot
+                                    ///< and journal were set aside, the map starts empty
+    std::int64_t set_aside_cells = 0;  ///< processed cells of that map
+    std::string set_aside;          ///< the names given to files set aside, space-separated
+    FaultCounts recorded_faults;    ///< storage.faults, including this restore's findings
+    bool fault_record_rejected = false;  ///< storage.faults corrupt: set aside, counts from 0
+  };
+
+  /// The outcome of the final save (stop()).
+  struct StopReport {
+    bool saved = true;              ///< everything the writer held is durable on disk
+    bool snapshot_written = false;  ///< ... by a final snapshot (else by the fsynced journal)
+    bool without_datum = false;     ///< cells saved while require_datum and no datum known
+    int error = 0;                  ///< errno of the first failure, 0 if none
+    const char* operation = "";     ///< what failed first: "write", "fsync", "rename", ...
   };
 
   /// Checks a configuration; empty string when valid, else a message. Start-up only.
@@ -166,10 +266,11 @@ class CoverageStore {
   CoverageStore(const CoverageStore&) = delete;
   CoverageStore& operator=(const CoverageStore&) = delete;
 
-  /// Start-up, before start(): reads the snapshot into the shadow, replays the journal, sets
-  /// corrupt/foreign files aside and opens the journal for appending. Cost: reads both files
-  /// (linear in the map size + journal size); allocates only file-name strings. Not while the
-  /// writer thread runs (then it returns an empty report and does nothing).
+  /// Start-up, before start(): reads the fault record, the snapshot into the shadow, replays
+  /// the journal, reads the datum, sets corrupt/foreign/unplaceable files aside and opens the
+  /// journal for appending (after a damaged journal: writes a snapshot first). Cost: linear in
+  /// the map size + journal size; allocates file-name strings and a 0.4 MiB scan window, freed
+  /// before it returns. Not while the writer thread runs (then it returns an empty report).
   RestoreReport restore();
 
   /// The restored (shadow) map, width*height bytes: load it into the live map between
@@ -181,9 +282,13 @@ class CoverageStore {
   /// Starts the writer thread (allocation: the thread, start-up only) at `writer_nice`.
   /// False if restore() has not run or the thread already runs.
   bool start();
-  /// Drains the ring, writes the last block, fsyncs, snapshots if snapshot_on_stop, joins.
-  /// Cost: one block write + fsync (+ one snapshot). Idempotent.
-  void stop();
+  /// Cycle thread, after the last cycle: drains the ring, writes the last block, fsyncs,
+  /// snapshots if snapshot_on_stop (or to repair), joins, and says whether it all reached the
+  /// disk. A resync lap still pending is completed from `live_cells` (width*height bytes, the
+  /// live map, no longer changing); without it the save is reported incomplete. The previous
+  /// snapshot is never replaced by a partial one. Cost: one block write + fsync (+ one
+  /// snapshot). Idempotent: later calls return the first report.
+  StopReport stop(const std::uint8_t* live_cells = nullptr);
 
   // --- cycle thread (single producer) -----------------------------------------------------
 
@@ -201,9 +306,9 @@ class CoverageStore {
     }
   }
 
-  /// Hands the map's datum to the writer, which persists it once (retrying after a storage
-  /// error). Ignored while a previous hand-off is still pending or when it equals the datum on
-  /// disk. Constant time, no allocation, no system call.
+  /// Hands the map's datum to the writer, which persists it (retrying after a storage error,
+  /// rewriting it after a loss). Ignored while a previous hand-off is still pending or when it
+  /// equals the datum on disk. Constant time, no allocation, no system call.
   void set_datum(const Datum& d) {
     if (datum_pending_.load(std::memory_order_acquire)) return;
     if (datum_on_disk_.load(std::memory_order_acquire) && same_datum(d, disk_datum_)) return;
@@ -212,6 +317,14 @@ class CoverageStore {
   }
   /// map.datum is on disk (restored or written). Any thread.
   bool datum_persisted() const { return datum_on_disk_.load(std::memory_order_acquire); }
+
+  /// Asks the writer to zero the fault record (DM3: clear previously active DTCs) and write it.
+  /// Constant time, no allocation, no system call; the record reads zero once the writer has
+  /// done it (next poll).
+  void clear_previous_faults() { clear_faults_requested_.store(true, std::memory_order_release); }
+  /// The fault record as the writer holds it (restored counts + this run's). Any thread;
+  /// constant time.
+  FaultCounts recorded_faults() const;
 
   /// Starts a resync lap without an overflow (e.g. after a change the caller could not track).
   /// Constant time.
@@ -228,14 +341,19 @@ class CoverageStore {
 
   // --- writer (thread, or called by hand in tests) ----------------------------------------
 
-  /// One writer iteration at time `now_us`: drains the ring (at most its capacity) into the
-  /// shadow, writes the changed cells as journal blocks, fsyncs when due, snapshots when due,
-  /// retries after a storage error. The writer thread calls it every poll period; tests may
+  /// One writer iteration at time `now_us`: checks the directory's identity, writes a pending
+  /// datum, drains the ring (at most its capacity) into the shadow, writes the changed cells as
+  /// journal blocks, fsyncs when due, snapshots when due, repairs after a storage error, writes
+  /// the fault record when it changed. The writer thread calls it every poll period; tests may
   /// call it by hand instead of start() (then from one thread only). No allocation; system
-  /// calls only (one write per block, at most one fsync, a snapshot = linear in the map).
+  /// calls only (5 stat, one write per block, at most one fsync, a snapshot = linear in the map).
   void writer_step(core::TimeUs now_us);
   /// Writes a snapshot now (writer context). Linear in the map size. True on success.
   bool snapshot_now(core::TimeUs now_us);
+  /// The final save (writer context; stop() runs it on the writer thread): as writer_step,
+  /// then a snapshot if due at stop. `live_cells` as for stop(). Tests driving the writer by
+  /// hand call it instead of stop().
+  StopReport finish(core::TimeUs now_us, const std::uint8_t* live_cells = nullptr);
 
   // --- any thread: constant time, no allocation ---------------------------------------------
   Counters counters() const;
@@ -243,6 +361,15 @@ class CoverageStore {
   const Config& config() const { return config_; }
   /// Generation of the snapshot the journal currently extends (writer's view; relaxed).
   std::uint64_t generation() const { return generation_.load(std::memory_order_relaxed); }
+
+  // --- start-up tools (the operator's --set-datum) ------------------------------------------
+
+  enum class DatumFile : std::uint8_t { kMissing, kValid, kCorrupt, kUnreadable };
+  /// Reads `state_dir`/map.datum. Start-up only (allocates the path).
+  static DatumFile read_datum_file(FileOps& files, const std::string& state_dir, Datum& out);
+  /// Writes `state_dir`/map.datum atomically (tmp, fsync, rename, fsync dir); 0 or -errno.
+  /// Start-up only.
+  static int write_datum_file(FileOps& files, const std::string& state_dir, const Datum& d);
 
  private:
   static std::uint64_t pack(std::uint32_t index, std::uint8_t passes) {
@@ -257,18 +384,33 @@ class CoverageStore {
     return a.latitude_deg == b.latitude_deg && a.longitude_deg == b.longitude_deg &&
            a.height_m == b.height_m;
   }
+  enum class JournalOutcome : std::uint8_t { kClean, kTorn, kStale, kRejected, kDamaged };
+
   // writer internals
   bool write_datum(const Datum& d);
   void drain(core::TimeUs now_us);
   void flush_block(core::TimeUs now_us);
   bool write_all(int fd, const void* data, std::size_t n);
+  void note_error(std::int64_t result, const char* operation);
   void storage_failed(core::TimeUs now_us);
+  void raise_fault(core::TimeUs now_us);
+  void repaired();
+  StopReport final_save(core::TimeUs now_us, const std::uint8_t* live_cells);
   bool reset_journal();
+  bool repair(core::TimeUs now_us);
+  bool check_identity();
+  void hold_dir();
+  void state_lost(core::TimeUs now_us);
+  bool held() const;
+  void bump(FaultKind k);
+  bool write_fault_record();
   void run();
   // restore internals
-  bool set_aside(const std::string& path);
+  bool set_aside(const char* path, RestoreReport* report);
   bool load_snapshot(int fd);
-  std::int64_t replay_journal(int fd, RestoreReport& report);
+  JournalOutcome replay_journal(int fd, RestoreReport& report, std::int64_t& keep_bytes,
+                                std::int64_t& next_sequence);
+  void load_fault_record(RestoreReport& report);
 
   Config config_;
   FileOps& files_;
@@ -276,7 +418,8 @@ class CoverageStore {
   std::size_t cells_;
   std::uint32_t width_;
   std::uint32_t geometry_tag_;
-  std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_;
+  std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_,
+      faults_path_, faults_tmp_path_;
 
   // cycle thread
   SpscRing<std::uint64_t> ring_;
@@ -285,37 +428,66 @@ class CoverageStore {
 
   // writer thread
   std::unique_ptr<std::uint8_t[]> shadow_;
+  std::int64_t shadow_processed_ = 0;  ///< cells with >= 1 pass in the shadow
   std::unique_ptr<std::uint8_t[]> block_;
   std::uint32_t block_records_ = 0;
   int journal_fd_ = -1;
   bool journal_ok_ = false;  ///< journal is consistent and may be appended to
   bool journal_dirty_ = false;
+  bool journal_set_aside_pending_ = false;  ///< damaged journal: set aside by the next snapshot
   std::uint32_t next_sequence_ = 0;
   std::uint64_t journal_bytes_ = 0;
   core::TimeUs last_fsync_us_ = 0;
   core::TimeUs last_snapshot_us_ = 0;
   core::TimeUs last_failure_us_ = 0;
+  bool failing_ = false;        ///< an episode of storage failure, until a repair succeeds
+  bool repair_now_ = false;     ///< repair without waiting for the retry interval
+  core::TimeUs fault_raised_us_ = 0;
   bool restored_ = false;
   std::atomic<std::uint64_t> generation_{0};
+  // identities (writer): the directory and the files we wrote, to notice them vanish
+  FileId dir_id_, snap_id_, datum_id_;
+  int dir_fd_ = -1;  ///< the directory held open: its inode (number) cannot be recycled
+  bool have_dir_id_ = false, snap_on_disk_ = false, datum_file_on_disk_ = false;
+  bool dir_lost_ = false;       ///< a loss not yet repaired: foreign files are set aside
+  std::int64_t last_error_ = 0;      ///< -errno of the latest failure
+  const char* last_error_op_ = "";
+  std::int64_t first_error_ = 0;     ///< first failure of the final save
+  const char* first_error_op_ = "";
+  bool capture_first_error_ = false;
 
   // datum hand-off: the cycle writes pending_datum_ then releases the flag; the writer
-  // acquires it, persists, and clears it. disk_datum_ is written before datum_on_disk_ is set.
+  // acquires it, persists, and clears it. disk_datum_ is written before datum_on_disk_ is set
+  // and never changed afterwards.
   Datum pending_datum_;
   std::atomic<bool> datum_pending_{false};
   Datum disk_datum_;
   std::atomic<bool> datum_on_disk_{false};
   core::TimeUs datum_retry_us_ = 0;  ///< writer: next attempt after a failed write
 
+  // the fault record: counts written by the writer (and restore), read by anyone
+  std::atomic<std::uint32_t> fault_counts_[kFaultKinds] = {};
+  bool fault_record_dirty_ = false;
+  core::TimeUs fault_record_retry_us_ = 0;
+  std::atomic<bool> clear_faults_requested_{false};
+
   std::thread thread_;
   std::atomic<bool> stop_requested_{false};
+  const std::uint8_t* stop_live_cells_ = nullptr;  ///< handed to the writer with stop_requested_
+  bool stop_resync_pending_ = false;
+  bool stopped_ = false;
+  StopReport stop_report_;
 
   // counters, each written by one thread
   SharedCounter blocks_written_, records_written_, bytes_written_, fsyncs_, snapshots_,
       ring_overflows_, resync_laps_, resync_cells_, invalid_changes_, write_errors_,
-      read_errors_, files_rejected_, journal_torn_tails_;
+      read_errors_, files_rejected_, journal_torn_tails_, journal_blocks_lost_, state_dir_losses_;
   std::atomic<bool> storage_fault_{false};
   bool snapshot_rejected_ = false;  // written by restore() before start()
   bool journal_rejected_ = false;
+  bool datum_rejected_ = false;
+  std::atomic<bool> state_dir_lost_{false};
+  std::atomic<bool> final_save_failed_{false};
 };
 
 template <typename ReadCell>

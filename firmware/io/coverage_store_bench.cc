@@ -1,5 +1,6 @@
 // Figures for the coverage store (not pass/fail): writer throughput, snapshot and restore
-// time of an 8 Mi-cell map, and the cost of loading the restored cells into a CoverageMap.
+// time of the default 16 Mi-cell map (clean, and with one journal block damaged: the
+// resynchronising scan), and the cost of loading the restored cells into a CoverageMap.
 // Usage: fg_io_bench [state_dir]   (default: a fresh directory under $TMPDIR or /tmp)
 #include <chrono>
 #include <cstdio>
@@ -22,7 +23,7 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 int main(int argc, char** argv) {
   io::testing::TempDir tmp;
   const std::string dir = argc > 1 ? argv[1] : tmp.path();
-  const grid::CoverageMap::Config mc{0.25, 4096, 2048};  // 8 Mi cells, 52 ha
+  const grid::CoverageMap::Config mc{0.25, 4096, 4096};  // 16 Mi cells, 104 ha (the default)
   auto c = io::store_config_for(mc, dir);
   c.snapshot_interval_us = ~0ull;
   c.snapshot_journal_bytes = ~0ull;
@@ -89,5 +90,17 @@ int main(int argc, char** argv) {
   io::load_map(map, store);
   std::printf("load_map into CoverageMap (%lld cells covered): %.1f ms\n",
               static_cast<long long>(map.processed_cells()), seconds_since(t1) * 1e3);
+  // One bit flipped in the middle of the journal: the scan resynchronises on the next block.
+  const std::string journal = dir + "/coverage.journal";
+  auto bytes = io::testing::read_bytes(journal);
+  bytes[bytes.size() / 2] ^= 0x10;
+  io::testing::write_bytes(journal, bytes);
+  io::CoverageStore damaged(c, ops, clock);
+  const auto t2 = std::chrono::steady_clock::now();
+  const auto drep = damaged.restore();
+  std::printf("restore with one damaged block: %u blocks replayed, %u lost, %llu bytes skipped "
+              "in %.1f ms (including the snapshot that makes them durable)\n",
+              drep.blocks_replayed, drep.blocks_lost,
+              static_cast<unsigned long long>(drep.bytes_skipped), seconds_since(t2) * 1e3);
   return same ? 0 : 1;
 }

@@ -4,6 +4,7 @@
 // the files and checks the map: it restores without rejection and its processed area is
 // <= the truth and >= the truth minus 1 s of driving (12 m x 4 m/s x 1 s = 48 m2). 50 runs,
 // each continuing the pass from the previous one's restored state.
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/mman.h>
@@ -14,6 +15,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <random>
 #include <thread>
 
@@ -153,6 +155,170 @@ TEST(CoverageStoreKill9, RandomKillsLoseAtMostOneSecondAndNeverCorrupt) {
       total_loss_m2 / kRuns, kills_with_snapshot, torn_tails, sh->max_ring_overflows.load());
   EXPECT_GT(sh->x_m.load(), -500.0 + 0.2 * kSpeedMps * kRuns * 0.9);  // the pass advanced
   munmap(sh, sizeof(Shared));
+}
+
+// ---- kills aimed at snapshot writes -------------------------------------------------------
+// The child's FileOps tells the parent when a snapshot's temporary is open (from its open to
+// its rename) and, at each successful fsync, how many cells the writer's copy held (what is on
+// disk intact by then). The parent kills inside that window, 0-3 ms after it opened, on a
+// 16 Mi-cell map whose 16 MiB snapshot takes long enough to be hit mid-write. A kill there
+// loses the changes that waited in the ring while the writer wrote the snapshot (the known
+// limit in coverage_store.h), never anything that was on disk.
+
+struct SnapShared {
+  std::atomic<int> state;
+  std::atomic<int> in_snapshot;
+  std::atomic<std::int64_t> durable_cells;
+  std::atomic<std::int64_t> truth_cells;
+  std::atomic<double> x_m;
+};
+
+// A quarter of the map under the sanitizers, where a 16 MiB snapshot (and the wrapper's count
+// at each fsync) is 10-20x slower; the release tier runs the full one.
+const grid::CoverageMap::Config kBigMap{0.25, 4096, fg::testing::kSanitized ? 1024 : 4096};
+
+CoverageStore::Config big_store_config(const std::string& dir) {
+  auto c = store_config_for(kBigMap, dir);
+  c.snapshot_interval_us = 300'000;
+  c.require_datum = true;  // as the daemon runs it
+  return c;
+}
+
+bool ends_with(const char* s, const char* tail) {
+  const std::size_t n = std::strlen(s), t = std::strlen(tail);
+  return n >= t && std::strcmp(s + n - t, tail) == 0;
+}
+
+class WatchedFileOps final : public PosixFileOps {
+ public:
+  explicit WatchedFileOps(SnapShared& sh) : sh_(sh) {}
+  const CoverageStore* store = nullptr;
+  int open(const char* path, int flags, unsigned mode) override {
+    const int fd = PosixFileOps::open(path, flags, mode);
+    if (fd >= 0 && (flags & O_CREAT) != 0 && ends_with(path, "coverage.snap.tmp")) sh_.in_snapshot = 1;
+    return fd;
+  }
+  int rename(const char* from, const char* to) override {
+    const int r = PosixFileOps::rename(from, to);
+    if (ends_with(from, "coverage.snap.tmp")) sh_.in_snapshot = 0;
+    return r;
+  }
+  int fsync(int fd) override {
+    const int r = PosixFileOps::fsync(fd);
+    if (r == 0) durable();
+    return r;
+  }
+  int fsync_dir(const char* dir) override {
+    const int r = PosixFileOps::fsync_dir(dir);
+    if (r == 0) durable();
+    return r;
+  }
+
+ private:
+  void durable() {  // the writer thread calls fsync: its copy is safe to read here
+    if (store == nullptr) return;
+    const std::uint8_t* c = store->cells();
+    std::int64_t n = 0;
+    for (std::size_t k = 0; k < store->cell_count(); ++k) n += c[k] != 0;
+    sh_.durable_cells = n;
+  }
+  SnapShared& sh_;
+};
+
+[[noreturn]] void run_snapshot_child(const std::string& dir, SnapShared& sh) {
+  core::SteadyClock clock;
+  WatchedFileOps ops(sh);
+  CoverageStore store(big_store_config(dir), ops, clock);
+  const auto report = store.restore();
+  grid::CoverageMap map(kBigMap);
+  if (report.snapshot == CoverageStore::SnapshotState::kRejected || report.journal_rejected ||
+      report.journal_corrupt || !load_map(map, store)) {
+    sh.state = -1;
+    _exit(1);
+  }
+  ops.store = &store;
+  store.set_datum({52.0, 10.0, 100.0});
+  if (!store.start()) _exit(1);
+  testing::FootprintRig rig(twelve_metres());
+  StoreChangeSink sink(store);
+  map.set_change_sink(&sink);
+  double x = sh.x_m.load();
+  sh.truth_cells = map.processed_cells();
+  sh.state = 1;
+  timespec next;
+  clock_gettime(CLOCK_MONOTONIC, &next);
+  for (;;) {
+    add_ns(next, kCyclePeriodNs);
+    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
+    x += kSpeedMps * 1e-9 * static_cast<double>(kCyclePeriodNs);
+    rig.sweep(pose::Pose2{x, 0.0, 0.0}, 0xFF, map);
+    sh.truth_cells = map.processed_cells();
+    sh.x_m = x;
+    store.resync_step(cell_reader(map));
+  }
+}
+
+TEST(CoverageStoreKill9, KillsInsideSnapshotWritesLoseNothingThatWasOnDisk) {
+  testing::TempDir dir;
+  auto* sh = static_cast<SnapShared*>(
+      mmap(nullptr, sizeof(SnapShared), PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0));
+  ASSERT_NE(sh, MAP_FAILED);
+  new (sh) SnapShared{};
+  sh->x_m = -500.0;
+  constexpr int kKills = fg::testing::sanitizer_scaled(30, 4);
+  std::mt19937 rng(static_cast<unsigned>(getpid()));
+  std::uniform_int_distribution<int> delay_us(0, 3000);
+  const double cell_m2 = kBigMap.resolution_m * kBigMap.resolution_m;
+  int inside = 0;
+  double worst_loss_m2 = 0.0;
+  std::int64_t last_restored = 0;
+  for (int run = 0; run < kKills; ++run) {
+    sh->state = 0;
+    sh->in_snapshot = 0;
+    sh->durable_cells = last_restored;  // on disk at the start: what was restored
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) run_snapshot_child(dir.path(), *sh);
+    for (int k = 0; k < 10000 && sh->state.load() == 0; ++k) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ASSERT_EQ(sh->state.load(), 1) << "child failed to start in run " << run;
+    for (int k = 0; k < 40000 && sh->in_snapshot.load() == 0; ++k) {
+      std::this_thread::sleep_for(std::chrono::microseconds(50));
+    }
+    ASSERT_EQ(sh->in_snapshot.load(), 1) << "no snapshot within 2 s in run " << run;
+    std::this_thread::sleep_for(std::chrono::microseconds(delay_us(rng)));
+    const std::int64_t durable = sh->durable_cells.load();
+    const std::int64_t truth = sh->truth_cells.load();
+    kill(pid, SIGKILL);
+    inside += sh->in_snapshot.load();
+    int status = 0;
+    ASSERT_EQ(waitpid(pid, &status, 0), pid);
+
+    core::SteadyClock clock;
+    PosixFileOps ops;
+    CoverageStore store(big_store_config(dir.path()), ops, clock);
+    const auto rep = store.restore();
+    ASSERT_NE(rep.snapshot, CoverageStore::SnapshotState::kRejected) << "run " << run;
+    ASSERT_FALSE(rep.journal_rejected || rep.journal_corrupt || rep.map_without_datum) << run;
+    ASSERT_EQ(store.counters().files_rejected, 0u);
+    EXPECT_GE(rep.processed_cells, durable) << "run " << run;  // nothing on disk was lost
+    EXPECT_LE(rep.processed_cells, truth + 100) << "run " << run;
+    const double loss_m2 = static_cast<double>(truth - rep.processed_cells) * cell_m2;
+    // The loss is what waited in the ring while the snapshot was written: a timing figure,
+    // bounded in the release tier; under the sanitizers (10-20x slower snapshots) only the
+    // invariants above are checked.
+    if (!fg::testing::kSanitized) {
+      EXPECT_LE(loss_m2, kWidthM * kSpeedMps * 1.0) << "run " << run;
+    }
+    worst_loss_m2 = std::max(worst_loss_m2, loss_m2);
+    last_restored = rep.processed_cells;
+  }
+  std::printf("kill-9 in snapshots: %d kills, %d inside a snapshot's write (before its rename); "
+              "worst loss %.2f m2 = %.3f s of driving; restored >= the last fsync every time\n",
+              kKills, inside, worst_loss_m2, worst_loss_m2 / (kWidthM * kSpeedMps));
+  EXPECT_GE(inside, kKills / 2);
+  munmap(sh, sizeof(SnapShared));
 }
 
 }  // namespace

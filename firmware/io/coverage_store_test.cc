@@ -220,37 +220,53 @@ TEST(CoverageStore, TornLastBlockIsIgnoredAndCutOff) {
   EXPECT_FALSE(rep.torn_tail);
 }
 
-TEST(CoverageStore, CorruptBlockMidJournalIsSetAsideKeepingWhatPrecedesIt) {
+// Was "...SetAsideKeepingWhatPrecedesIt": replay stopped at the bad block and dropped the ten
+// intact blocks after it. Now the scan resynchronises: only block 2's records are lost.
+TEST(CoverageStore, CorruptBlockMidJournalIsSkippedAndEveryIntactBlockReplayed) {
   TempDir d;
   const auto c = small_config(d.path());
   std::mt19937 rng(8);
-  std::vector<std::uint8_t> after_two_blocks;
+  std::vector<std::vector<std::uint8_t>> after_step;  // the live map after each block
   {
     Rig r(c);
     for (int b = 0; b < 13; ++b) {
       r.random_passes(20, rng);  // one block each
       r.step();
-      if (b == 1) after_two_blocks = r.live;
+      after_step.push_back(r.live);
     }
   }
   auto journal = testing::read_bytes(d.file("coverage.journal"));
   const std::size_t block_bytes = CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
+  ASSERT_EQ(journal.size(), 13 * block_bytes);
+  // The truth without block 2: block 2's cells keep block 1's values unless a later block
+  // changed them again (records carry absolute counts).
+  std::vector<std::uint8_t> expected = after_step[12];
+  for (std::size_t k = 0; k < expected.size(); ++k) {
+    bool later = false;
+    for (int b = 3; b < 13; ++b) later |= after_step[b][k] != after_step[b - 1][k];
+    if (!later && after_step[2][k] != after_step[1][k]) expected[k] = after_step[1][k];
+  }
+  ASSERT_NE(expected, after_step[12]);
   journal[2 * block_bytes + CoverageStore::kBlockHeaderBytes + 7] ^= 0x10;  // a bit in block 2
   testing::write_bytes(d.file("coverage.journal"), journal);
   {
     Rig r(c);
     EXPECT_TRUE(r.report.journal_corrupt);
     EXPECT_FALSE(r.report.torn_tail);
-    EXPECT_EQ(r.report.blocks_replayed, 2u);
-    EXPECT_EQ(r.shadow(), after_two_blocks);
+    EXPECT_EQ(r.report.blocks_replayed, 12u);
+    EXPECT_EQ(r.report.blocks_lost, 1u);
+    EXPECT_EQ(r.report.damaged_regions, 1u);
+    EXPECT_EQ(r.report.bytes_skipped, block_bytes);
+    EXPECT_EQ(r.shadow(), expected);
     EXPECT_TRUE(r.store.faults().journal_rejected);
     EXPECT_EQ(r.store.counters().files_rejected, 1u);
-    EXPECT_EQ(r.store.counters().snapshots, 1u);  // the kept prefix made durable at once
+    EXPECT_EQ(r.store.counters().snapshots, 1u);  // the kept blocks made durable at once
   }
   EXPECT_TRUE(testing::read_bytes(d.file("coverage.journal.rejected-1")).size() == journal.size());
   CoverageStore::RestoreReport rep;
-  EXPECT_EQ(restored(c, &rep), after_two_blocks);
+  EXPECT_EQ(restored(c, &rep), expected);
   EXPECT_EQ(rep.snapshot, CoverageStore::SnapshotState::kLoaded);
+  EXPECT_FALSE(rep.journal_corrupt);
 }
 
 TEST(CoverageStore, ZeroFilledTailAfterPowerCutIsTorn) {

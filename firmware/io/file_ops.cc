@@ -58,6 +58,27 @@ int PosixFileOps::mkdir(const char* path) {
   return -errno;
 }
 
+namespace {
+FileId id_of(const struct stat& st) {
+  return {static_cast<std::uint64_t>(st.st_dev), static_cast<std::uint64_t>(st.st_ino),
+          static_cast<std::uint64_t>(st.st_nlink)};
+}
+}  // namespace
+
+int PosixFileOps::stat_id(const char* path, FileId& out) {
+  struct stat st;
+  if (::stat(path, &st) != 0) return -errno;
+  out = id_of(st);
+  return 0;
+}
+
+int PosixFileOps::fstat_id(int fd, FileId& out) {
+  struct stat st;
+  if (::fstat(fd, &st) != 0) return -errno;
+  out = id_of(st);
+  return 0;
+}
+
 int PosixFileOps::fsync_dir(const char* dir) {
   const int fd = open(dir, O_RDONLY | O_DIRECTORY, 0);
   if (fd < 0) return fd;

@@ -7,6 +7,15 @@
 
 namespace fg::io {
 
+/// Which file (or directory) a name or descriptor refers to: st_dev / st_ino, and its link
+/// count (0 once a still-open file has been removed).
+struct FileId {
+  std::uint64_t device = 0;
+  std::uint64_t inode = 0;
+  std::uint64_t links = 0;
+  bool same_file(const FileId& o) const { return device == o.device && inode == o.inode; }
+};
+
 /// Every call returns >= 0 on success and -errno on failure; it never throws and never
 /// allocates (beyond what the kernel does). Cost: one system call each.
 class FileOps {
@@ -24,6 +33,9 @@ class FileOps {
   virtual int mkdir(const char* path) = 0;   ///< 0 also when it already exists
   /// open(O_RDONLY|O_DIRECTORY) + fsync + close: makes a rename in `dir` durable.
   virtual int fsync_dir(const char* dir) = 0;
+  /// stat / fstat: the identity of a path or an open descriptor.
+  virtual int stat_id(const char* path, FileId& out) = 0;
+  virtual int fstat_id(int fd, FileId& out) = 0;
 };
 
 /// The real thing (retries EINTR).
@@ -40,6 +52,8 @@ class PosixFileOps : public FileOps {
   int exists(const char* path) override;
   int mkdir(const char* path) override;
   int fsync_dir(const char* dir) override;
+  int stat_id(const char* path, FileId& out) override;
+  int fstat_id(int fd, FileId& out) override;
 };
 
 }  // namespace fg::io
