@@ -113,7 +113,8 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       camera_source_(config.camera.source, config.pose.speed_timeout_us),
       tile_budget_(tile_rate_bps(config)), tile_rate_bps_(tile_rate_bps(config)) {
   local_.set_prior(processed_layer_, &processed_prior_);
-  transport_ = std::make_unique<j1939::TransportProtocol>(config.preferred_address);
+  // No address until the claim settles: the transport then receives broadcasts only.
+  transport_ = std::make_unique<j1939::TransportProtocol>(j1939::kNullAddress);
   tile_view_ = std::make_unique<summary::TileView>(coverage_, local_, config.summaries.coverage_cells);
   coverage_.set_change_sink(tile_view_.get());
   publisher_ = std::make_unique<summary::Publisher>(
@@ -137,6 +138,11 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
   reg(Fault::kOdometryDisagrees, 520205, 2);
   reg(Fault::kMapNotAnchored, 520206, 31);
   reg(Fault::kAddressViolation, 2000u + config.preferred_address, 31);
+  reg(Fault::kSnapshotSetAside, 520207, 2);
+  reg(Fault::kJournalDamaged, 520208, 2);
+  reg(Fault::kDatumSetAside, 520209, 2);
+  reg(Fault::kFinalSaveFailed, 520210, 12);
+  reg(Fault::kStateDirLost, 520211, 31);
   local_.reinitialize();
   // Configurations are validated at load, so the builders below cannot fail here.
   ism::DownwardConfig dc;
@@ -280,6 +286,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
   const j1939::Id id = j1939::decode_id(frame.id);
   if (id.pgn == j1939::kPgnAddressClaimed) {
     claimer_.on_frame(frame, now_us, isobus_);
+    transport_->set_address(claimer_.claimed() ? claimer_.address() : j1939::kNullAddress);
     return;
   }
   // ISO 11783-5 4.4.4.3: our own frames never come back, so our address in a frame is another
@@ -808,7 +815,7 @@ void Daemon::handle_network(const j1939::Id& id, const bus::CanFrame& frame, cor
     }
     const j1939::RequestAction action = j1939::request_action(!req.global(), j1939::fieldgridd_serves(req.pgn));
     if (action == j1939::RequestAction::kIgnore) return;
-    requests_.push({req.pgn, req.requester, action, now_us});
+    requests_.push({req.pgn, req.requester, action, now_us, !req.global()});
     return;
   }
   if (id.pgn == summary::kPgnProprietaryA) {
@@ -819,7 +826,7 @@ void Daemon::handle_network(const j1939::Id& id, const bus::CanFrame& frame, cor
     const summary::CommandResult r = publisher_->on_command(frame.data.data(), frame.len, id.source, now_us);
     if (r == summary::CommandResult::kMalformed) counters_.rx_malformed.inc();
     if (r == summary::CommandResult::kRefused) {
-      requests_.push({summary::kPgnProprietaryA, id.source, j1939::RequestAction::kNack, now_us});
+      requests_.push({summary::kPgnProprietaryA, id.source, j1939::RequestAction::kNack, now_us, true});
     }
     return;
   }
@@ -837,15 +844,29 @@ void Daemon::answer_requests(core::TimeUs now_us, std::uint8_t sa) {
   const std::size_t n = requests_.take(now_us, owed.data(), kPerCycle);
   for (std::size_t k = 0; k < n; ++k) {
     const j1939::PendingResponse& r = owed[k];
+    // Within the bus budget: beyond its rate an answer is a busy NACK (to us only) or nothing.
+    const j1939::AnswerDecision decision = request_limiter_.decide(r, now_us);
+    if (decision == j1939::AnswerDecision::kDrop) continue;
     bool nack = r.action == j1939::RequestAction::kNack;
-    if (!nack && r.pgn == summary::kPgnProprietaryA) {
+    j1939::AckControl control = j1939::AckControl::kNack;
+    if (decision == j1939::AnswerDecision::kBusyNack) {
+      if (!nack) control = j1939::AckControl::kCannotRespond;
+      nack = true;
+    } else if (!nack && r.pgn == summary::kPgnProprietaryA) {
       nack = !publisher_->subscribe(r.requester, 0, summary::kAllLayers, true, now_us);
+    } else if (!nack && r.pgn == j1939::kPgnDm3) {
+      clear_previous_faults();
+      if (r.destination_specific) {
+        bus::CanFrame f;
+        j1939::make_ack(j1939::AckControl::kAck, r.pgn, r.requester, sa, f);
+        send(f);
+      }
     } else if (!nack) {
       nack = !send_message(r.pgn, now_us, sa);
     }
     if (nack) {
       bus::CanFrame f;
-      j1939::make_ack(j1939::AckControl::kNack, r.pgn, r.requester, sa, f);
+      j1939::make_ack(control, r.pgn, r.requester, sa, f);
       send(f);
     }
   }
@@ -870,6 +891,7 @@ bool Daemon::send_message(std::uint32_t pgn, core::TimeUs now_us, std::uint8_t s
     case proto::kPgnMapIntegrity: send_map_integrity(now_us, sa); return true;
     case proto::kPgnInputTrust: send_input_trust(sa); return true;
     case j1939::kPgnDm1: send_dm1(now_us, sa); return true;
+    case j1939::kPgnDm2: send_dm2(now_us, sa); return true;
     default: return false;
   }
 }
@@ -1075,13 +1097,18 @@ void Daemon::update_faults(core::TimeUs now_us) {
   map_from_odom(frame_valid);
   const bool held = mapping_active_ && !(gate_.anchored(now_us) && frame_valid);
   set(Fault::kMapNotAnchored, held || (last_drop_us_ != 0 && now_us < last_drop_us_ + 5'000'000));
+  // ISO 11783-5: the DTC names the address that is violated, ours at the moment.
+  if (claimer_.claimed()) faults_.set_spn(fault_index_[static_cast<std::size_t>(Fault::kAddressViolation)],
+                                          2000u + claimer_.address());
   set(Fault::kAddressViolation, claimer_.violation_recent(now_us));
-  bool storage = false;
-  if (store_ != nullptr) {
-    const io::CoverageStore::Faults f = store_->faults();
-    storage = f.storage || f.snapshot_rejected || f.journal_rejected;
-  }
-  set(Fault::kStorage, storage);
+  io::CoverageStore::Faults f;
+  if (store_ != nullptr) f = store_->faults();
+  set(Fault::kStorage, f.any());
+  set(Fault::kSnapshotSetAside, f.snapshot_rejected);
+  set(Fault::kJournalDamaged, f.journal_rejected);
+  set(Fault::kDatumSetAside, f.datum_rejected);
+  set(Fault::kFinalSaveFailed, f.final_save_failed);
+  set(Fault::kStateDirLost, f.state_dir_lost);
 }
 
 void Daemon::send_dm1(core::TimeUs now_us, std::uint8_t sa) {
@@ -1096,6 +1123,38 @@ void Daemon::send_dm1(core::TimeUs now_us, std::uint8_t sa) {
   if (!transport_->send(j1939::kPgnDm1, j1939::kGlobalAddress, payload.data.data(), payload.len, now_us).valid()) {
     counters_.tx_dropped.inc();
   }
+}
+
+void Daemon::send_dm2(core::TimeUs now_us, std::uint8_t sa) {
+  j1939::Dm1Payload payload;
+  faults_.encode_previous(payload);
+  if (!payload.needs_transport()) {
+    bus::CanFrame f;
+    if (j1939::make_dm2_frame(payload, sa, f)) send(f);
+    return;
+  }
+  if (!transport_->send(j1939::kPgnDm2, j1939::kGlobalAddress, payload.data.data(), payload.len, now_us).valid()) {
+    counters_.tx_dropped.inc();
+  }
+}
+
+void Daemon::clear_previous_faults() {
+  faults_.clear_previous();
+  if (store_ != nullptr) store_->clear_previous_faults();
+}
+
+void Daemon::load_storage_history(const io::CoverageStore::FaultCounts& recorded) {
+  using Kind = io::CoverageStore::FaultKind;
+  auto load = [&](Fault fault, std::uint32_t count) {
+    const auto n = static_cast<std::uint8_t>(count < j1939::kOccurrenceMax ? count : j1939::kOccurrenceMax);
+    if (n != 0) faults_.load_previous(fault_index_[static_cast<std::size_t>(fault)], n);
+  };
+  load(Fault::kStorage, recorded.of(Kind::kWriteErrors));
+  load(Fault::kSnapshotSetAside, recorded.of(Kind::kSnapshotSetAside));
+  load(Fault::kJournalDamaged, recorded.of(Kind::kJournalDamaged));
+  load(Fault::kDatumSetAside, recorded.of(Kind::kDatumSetAside));
+  load(Fault::kFinalSaveFailed, recorded.of(Kind::kFinalSaveFailed));
+  load(Fault::kStateDirLost, recorded.of(Kind::kStateDirLost));
 }
 
 void Daemon::publish_summaries(core::TimeUs now_us) {
@@ -1133,13 +1192,14 @@ void Daemon::publish(core::TimeUs now_us) {
   }
   update_faults(now_us);
   claimer_.poll(now_us, isobus_);
+  // Sessions bound to an address we no longer hold end there (j1939/transport.h).
+  transport_->set_address(claimer_.claimed() ? claimer_.address() : j1939::kNullAddress);
   if (!claimer_.claimed()) return;
   const std::uint8_t sa = claimer_.address();
   if (sa != heartbeat_address_) {  // a new address starts a new heartbeat sequence
     heartbeat_.reset();
     heartbeat_address_ = sa;
   }
-  transport_->set_address(sa);
   bus::CanFrame frame;
   if (heartbeat_.due(now_us, sa, frame)) send(frame);
   answer_requests(now_us, sa);

@@ -96,6 +96,8 @@ enum class Fault : std::uint8_t {
   kOdometryDisagrees,  ///< a speed sensor or the heading disagreed with GNSS or each other
   kMapNotAnchored,     ///< working while the global map has no anchor (coverage held/dropped)
   kAddressViolation,   ///< another node uses our source address (ISO 11783-5: SPN 2000 + SA)
+  // What the store found or lost (this run: active; earlier runs: DM2 until a DM3 clears it).
+  kSnapshotSetAside, kJournalDamaged, kDatumSetAside, kFinalSaveFailed, kStateDirLost,
   kCount
 };
 
@@ -126,6 +128,9 @@ class Daemon {
     store_ = store;
     tile_view_->chain(sink);
   }
+  /// The store's fault record of earlier runs (RestoreReport::recorded_faults): the previously
+  /// active DTCs of DM2, until a DM3 clears them. Start-up use.
+  void load_storage_history(const io::CoverageStore::FaultCounts& recorded);
   /// GPIO (gpio.enabled; nullptr: none): the work switch gates the sections, the LED shows the
   /// state, the watchdog line toggles once a cycle. Start-up use; `panel` outlives the daemon.
   void attach_gpio(gpio::Panel* panel) { gpio_ = panel; }
@@ -256,6 +261,10 @@ class Daemon {
   void send_map_integrity(core::TimeUs now_us, std::uint8_t sa);
   void send_input_trust(std::uint8_t sa);
   void send_dm1(core::TimeUs now_us, std::uint8_t sa);
+  /// DM2 (previously active DTCs), on request; by BAM when it needs more than one frame.
+  void send_dm2(core::TimeUs now_us, std::uint8_t sa);
+  /// DM3: clears the previously active DTCs, in the table and in the store's record.
+  void clear_previous_faults();
   void update_faults(core::TimeUs now_us);
   /// Status LED pattern and watchdog kick (gpio_ attached). End of the cycle.
   void show_state(core::TimeUs now_us);
@@ -355,6 +364,7 @@ class Daemon {
   std::unique_ptr<summary::TileView> tile_view_;
   std::unique_ptr<summary::Publisher> publisher_;
   j1939::RequestQueue requests_;
+  j1939::RequestAnswerLimiter request_limiter_;  ///< answers within the bus budget
   j1939::FaultTable faults_;
   j1939::DmScheduler dm1_schedule_;
   std::array<std::size_t, static_cast<std::size_t>(Fault::kCount)> fault_index_{};

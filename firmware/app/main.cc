@@ -362,6 +362,7 @@ int main(int argc, char** argv) {
     }
     sink = std::make_unique<fg::io::StoreChangeSink>(*store);
     daemon->attach_store(store.get(), sink.get());
+    daemon->load_storage_history(rep.recorded_faults);
   }
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);

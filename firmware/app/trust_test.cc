@@ -7,7 +7,12 @@
 
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
+#include "io/coverage_store.h"
+#include "j1939/address_claimer.h"
+#include "j1939/diagnostics.h"
 #include "j1939/id.h"
+#include "j1939/request.h"
+#include "j1939/transport.h"
 
 namespace fg::app {
 namespace {
@@ -269,6 +274,77 @@ TEST(Trust, AGapBeforeAnyFixDropsWhatCannotBePlacedAndSaysSo) {
   EXPECT_NEAR(d.anchor_gate().dropped_m2(), 12.0 * 20.0, 12.0 * 1.5);
   EXPECT_NEAR(d.coverage().processed_area_m2(), 12.0 * 20.0, 12.0 * 1.0);  // after the fix only
   EXPECT_EQ(f.passes(100.1, -50.0 + 10.0), 0);
+}
+
+/// Frames the daemon sent of `pgn` (and, for an acknowledgement, with this control byte).
+int count_sent(const std::vector<bus::CanFrame>& sent, std::uint32_t pgn, int control = -1) {
+  int n = 0;
+  for (const bus::CanFrame& f : sent) {
+    if (j1939::decode_id(f.id).pgn != pgn) continue;
+    if (control < 0 || f.data[0] == control) ++n;
+  }
+  return n;
+}
+
+TEST(Trust, ARequestFloodIsAnsweredWithinTheBusBudget) {
+  Field f;
+  Daemon& d = f.start();
+  const std::uint8_t us = d.claimer().address();
+  f.sent.clear();
+  // 1000 requests a second for FG_Diagnostics, sent to us, padded to 8 bytes as many nodes do.
+  for (int k = 0; k < 1000; ++k) {
+    bus::CanFrame r = j1939::AddressClaimer::request_frame(proto::kPgnDiagnostics, 0x2B, us);
+    r.len = 8;
+    for (std::size_t i = 3; i < 8; ++i) r.data[i] = 0xFF;
+    for (int q = 0; q < 10; ++q) f.port.inject(r);
+    f.run(0.01);
+  }
+  const int answers = count_sent(f.sent, proto::kPgnDiagnostics) - 10;  // less the periodic ones
+  const int busy = count_sent(f.sent, j1939::kPgnAcknowledgement,
+                              static_cast<int>(j1939::AckControl::kCannotRespond));
+  EXPECT_GE(answers, 150);  // they are answered (padded requests included) ...
+  EXPECT_LE(answers, 10 + 20 * 10);  // ... within the answer rate
+  EXPECT_GE(busy, 1);
+  EXPECT_LE(busy, 5 + 5 * 10);
+  EXPECT_LT(d.bus_load().own_load_permille(f.clock.now_us()), 50u);  // the 5 % budget
+}
+
+TEST(Trust, StorageFaultsOfEarlierRunsAreDm2UntilADm3ClearsThem) {
+  Field f;
+  io::CoverageStore::FaultCounts history;
+  history.count[static_cast<std::size_t>(io::CoverageStore::FaultKind::kSnapshotSetAside)] = 2;
+  history.count[static_cast<std::size_t>(io::CoverageStore::FaultKind::kDatumSetAside)] = 1;
+  f.daemon = std::make_unique<Daemon>(f.config, f.port, nullptr, f.clock);
+  f.daemon->load_storage_history(history);
+  f.daemon->start(f.clock.now_us());
+  f.run(1.0);
+  const std::uint8_t us = f.daemon->claimer().address();
+  auto dm2 = [&] {
+    f.sent.clear();
+    f.port.inject(j1939::AddressClaimer::request_frame(j1939::kPgnDm2, 0x2B, us));
+    f.run(0.05);
+    for (const bus::CanFrame& fr : f.sent) {
+      if (j1939::decode_id(fr.id).pgn == j1939::kPgnDm2) return fr;
+    }
+    return bus::CanFrame{};
+  };
+  // Two DTCs: more than one frame, so DM2 goes by BAM; its announcement names DM2.
+  f.sent.clear();
+  f.port.inject(j1939::AddressClaimer::request_frame(j1939::kPgnDm2, 0x2B, us));
+  f.run(0.05);
+  bool announced = false;
+  for (const bus::CanFrame& fr : f.sent) {
+    announced |= j1939::decode_id(fr.id).pgn == j1939::kPgnTpCm && fr.data[0] == j1939::kTpBam &&
+                 (fr.data[5] | fr.data[6] << 8 | fr.data[7] << 16) == j1939::kPgnDm2;
+  }
+  EXPECT_TRUE(announced);
+  f.run(1.0);
+  f.port.inject(j1939::AddressClaimer::request_frame(j1939::kPgnDm3, 0x2B, us));
+  f.run(0.05);
+  EXPECT_EQ(count_sent(f.sent, j1939::kPgnAcknowledgement, static_cast<int>(j1939::AckControl::kAck)), 1);
+  const bus::CanFrame cleared = dm2();  // single frame: no DTC
+  EXPECT_EQ(cleared.len, 8u);
+  EXPECT_EQ(cleared.data[2] | cleared.data[3] << 8, 0);  // SPN 0 = none
 }
 
 }  // namespace

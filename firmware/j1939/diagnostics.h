@@ -71,7 +71,7 @@ constexpr void encode_dtc(const Dtc& dtc, std::uint8_t occurrences, std::uint8_t
 
 /// A DM1 payload: 8 bytes (zero or one DTC, single frame) or 2 + 4 n bytes (BAM).
 struct Dm1Payload {
-  static constexpr std::size_t kMaxBytes = 2 + 4 * 16;
+  static constexpr std::size_t kMaxBytes = 2 + 4 * 24;  ///< FaultTable::kCapacity DTCs
   std::array<std::uint8_t, kMaxBytes> data{};
   std::size_t len = 0;
   std::size_t dtc_count = 0;
@@ -88,7 +88,7 @@ struct Dm1Payload {
 /// registered faults, at most kCapacity).
 class FaultTable {
  public:
-  static constexpr std::size_t kCapacity = 16;
+  static constexpr std::size_t kCapacity = 24;
   static constexpr std::size_t kInvalid = 0xFF;  ///< register_fault() refused
 
   struct Counters {

@@ -96,7 +96,7 @@ TEST(Dm1Encoding, ThreeActiveFaultsNeedTransport) {
   EXPECT_EQ(f.id, 0x1234u);  // untouched
 }
 
-TEST(Dm1Encoding, TwoFaultsAre10BytesAndAFullTableIs66) {
+TEST(Dm1Encoding, TwoFaultsAre10BytesAndAFullTableIs98) {
   FaultTable t;
   for (std::uint32_t i = 0; i < FaultTable::kCapacity; ++i) {
     ASSERT_EQ(t.register_fault({1000 + i, 2}), i);
@@ -110,9 +110,9 @@ TEST(Dm1Encoding, TwoFaultsAre10BytesAndAFullTableIs66) {
   for (std::size_t i = 0; i < FaultTable::kCapacity; ++i) t.set_active(i, true, 2);
   t.encode(p);
   EXPECT_EQ(p.len, Dm1Payload::kMaxBytes);
-  EXPECT_EQ(p.len, 66u);
-  EXPECT_EQ(p.data[62], 0xF7);  // last DTC: SPN 1015 = 0x3F7
-  EXPECT_EQ(p.data[63], 0x03);
+  EXPECT_EQ(p.len, 98u);         // 2 + 4 x 24
+  EXPECT_EQ(p.data[94], 0xFF);  // last DTC: SPN 1023 = 0x3FF
+  EXPECT_EQ(p.data[95], 0x03);
 }
 
 TEST(FaultTable, OccurrencesCountActivationsAndSaturateAt126) {

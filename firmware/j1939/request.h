@@ -73,9 +73,11 @@ constexpr RequestAction request_action(bool destination_specific, bool served) {
 }
 
 /// The PGNs fieldgridd answers (docs/summaries.md table): address claimed 0xEE00, DM1 0xFECA,
+/// DM2 0xFECB, DM3 0xFECC (clears the previously active faults),
 /// its Proprietary B messages 0xFF10..0xFF18, and Proprietary A 0xEF00 (subscribe). Pure.
 constexpr bool fieldgridd_serves(std::uint32_t pgn) {
-  return pgn == 0xEE00u || pgn == 0xFECAu || pgn == 0xEF00u || (pgn >= 0xFF10u && pgn <= 0xFF18u);
+  return pgn == 0xEE00u || pgn == 0xFECAu || pgn == 0xFECBu || pgn == 0xFECCu || pgn == 0xEF00u ||
+         (pgn >= 0xFF10u && pgn <= 0xFF18u);
 }
 
 /// One answer owed to a requester.

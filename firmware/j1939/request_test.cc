@@ -173,10 +173,10 @@ TEST(RequestRule, NackOnlyDestinationSpecificUnserved) {
 }
 
 TEST(RequestRule, ServedTable) {
-  for (std::uint32_t pgn : {0xEE00u, 0xFECAu, 0xEF00u, 0xFF10u, 0xFF13u, 0xFF16u, 0xFF18u}) {
+  for (std::uint32_t pgn : {0xEE00u, 0xFECAu, 0xFECBu, 0xFECCu, 0xEF00u, 0xFF10u, 0xFF13u, 0xFF16u, 0xFF18u}) {
     EXPECT_TRUE(fieldgridd_serves(pgn)) << std::hex << pgn;
   }
-  for (std::uint32_t pgn : {0xFF0Fu, 0xFF19u, 0xEA00u, 0xE800u, 0xFECBu, 0xF0E4u, 0x1FECAu}) {
+  for (std::uint32_t pgn : {0xFF0Fu, 0xFF19u, 0xEA00u, 0xE800u, 0xFECDu, 0xF0E4u, 0x1FECAu}) {
     EXPECT_FALSE(fieldgridd_serves(pgn)) << std::hex << pgn;
   }
 }
