@@ -547,3 +547,25 @@ def test_navigation_cli_options() -> None:
     for bad in ("1", "1,2,3,4", "x,2", "95,0"):
         with pytest.raises(SystemExit):
             parser.parse_args(["sim", "--gnss-origin", bad])
+
+
+def test_wheel_slip_makes_wbsd_read_fast(clock: FakeClock, codec: MessageCodec) -> None:
+    sim, bus = _sim(clock, codec, wheel_slip=0.05)
+    sim.drive([Straight(10.0, ALL_OFF)], speed_mps=4.0)
+    wbsd = [f for _, f in _decoded(bus, codec) if f.name == "WheelBasedSpeedDistance"]
+    assert wbsd[-1].signals["WheelBasedSpeed"] == pytest.approx(4.2, abs=0.001)
+    assert wbsd[-1].signals["WheelBasedDistance"] == pytest.approx(10.5, abs=0.002)
+    assert sim.distance_m == pytest.approx(10.0)  # the truth is not stretched
+
+
+def test_a_speed_and_heading_dropout_sends_everything_else(
+    clock: FakeClock, codec: MessageCodec
+) -> None:
+    sim, bus = _sim(clock, codec)
+    sim.speed_heading_silent = True
+    sim.drive([Straight(4.0, all_on(8))], speed_mps=4.0)
+    names = {f.name for _, f in _decoded(bus, codec)}
+    assert "WheelBasedSpeedDistance" not in names
+    assert "VehicleHeading" not in names
+    assert {"ProcessData", "PositionRapid", "RateOfTurn"} <= names
+    assert sim.pose.y == pytest.approx(4.0)  # the machine moved on

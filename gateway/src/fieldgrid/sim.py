@@ -230,6 +230,8 @@ class Simulator:
         navigation: rate of turn, attitude and GNSS frames of the navigation node (default
             :data:`DEFAULT_NAVIGATION`: all on, origin 52 N 10 E 100 m, no noise); None for the
             heading only.
+        wheel_slip: the wheels slip this fraction: WBSD reports speed and distance
+            ``1 + wheel_slip`` times the true ones (0.05: 5 % fast), as a tractor under draft.
 
     Raises:
         ValueError: ``time_scale`` or ``speed_mps`` not positive, or the scaled speed does not
@@ -251,6 +253,7 @@ class Simulator:
         answer_requests: bool = True,
         nodes: Sequence[SimNode] | None = None,
         navigation: NavigationConfig | None = DEFAULT_NAVIGATION,
+        wheel_slip: float = 0.0,
     ) -> None:
         """Set up; sends nothing yet."""
         if time_scale <= 0:
@@ -283,6 +286,10 @@ class Simulator:
         self.pose_stamp: PoseStamp | None = None
         """Latest pose with its time and motion (None before the first tick); thread safe."""
         self.navigation = navigation
+        self.wheel_slip = wheel_slip
+        self.speed_heading_silent = False
+        """True: the tractor's WBSD and the heading are not sent (a dropout); the machine moves
+        on and every other frame goes out. Thread safe to toggle while driving."""
         self.enu = LocalEnu(navigation.origin if navigation else DEFAULT_GNSS_ORIGIN)
         """The local frame's tangent plane: pose x east, y north."""
         self._rng = random.Random(navigation.seed if navigation else 0)  # noqa: S311 - noise
@@ -362,8 +369,9 @@ class Simulator:
         time scale. ``distance_m`` default: the cumulative distance. Direction forward, other
         fields not available.
         """
-        speed = self.speed_now_mps * self.time_scale if speed_mps is None else speed_mps
-        distance = self.distance_m if distance_m is None else distance_m
+        factor = 1.0 + self.wheel_slip
+        speed = self.speed_now_mps * self.time_scale * factor if speed_mps is None else speed_mps
+        distance = self.distance_m * factor if distance_m is None else distance_m
         self._send(
             self.codec.encode(
                 "WheelBasedSpeedDistance",
@@ -568,8 +576,9 @@ class Simulator:
 
     def _send_tick(self) -> None:
         self._send_navigation()
-        self.send_heading()
-        self.send_wbsd()
+        if not self.speed_heading_silent:
+            self.send_heading()
+            self.send_wbsd()
         self.send_sections()
         self._sid = (self._sid + 1) % 253
         self._ticks += 1
@@ -665,8 +674,9 @@ class Simulator:
                         move_to(b)
                         if self.navigation is not None and self.navigation.gnss:
                             self.send_position_rapid()
-                        self.send_heading()
-                        self.send_wbsd()
+                        if not self.speed_heading_silent:
+                            self.send_heading()
+                            self.send_wbsd()
                         self.send_sections()
             self._wait_until(deadline)
             move_to(s_next)
