@@ -142,14 +142,38 @@ double periodic_bits_per_s(const Config& c);
 /// Defaults: the 12 m / 8-section implement of the reference machine.
 Config default_config();
 
+/// The largest configuration text / file accepted (docs/configuration.md).
+inline constexpr std::size_t kMaxConfigBytes = 1024 * 1024;
+
 /// Parses and validates TOML text. On failure returns false and appends one message per
 /// problem to `errors`, each naming the key, the value and the allowed range (or the parse
-/// error with its line). Unknown keys are errors (typos must not pass silently).
+/// error with its line). Unknown keys are errors (typos must not pass silently), and so is a
+/// quoted key that is not a bare name ("pose.max_speed_mps" = 1 is one key with a dot). The
+/// text first passes a lexical guard against toml++ 3.3's defects (docs/configuration.md,
+/// "Limits of the TOML reader"). Empty text is valid: every key at its default. Time: linear
+/// in the text (at most kMaxConfigBytes) times the schema's key count.
 bool parse_config(const std::string& toml_text, const std::string& source_name, Config& out,
                   std::vector<std::string>& errors);
 
-/// Reads `path` and parses it; a missing/unreadable file is an error naming the path.
+/// Reads `path` and parses it: what the daemon and `--check-config` both do. Errors name the
+/// path: missing or unreadable, not a regular file (directory, FIFO, device: never opened for
+/// long, never read), larger than kMaxConfigBytes (checked before reading; at most the bound
+/// + 1 bytes are read). An empty file is valid (all defaults).
 bool load_config(const std::string& path, Config& out, std::vector<std::string>& errors);
+
+/// One row of the schema table, as the reference lists it (for tests and tools).
+struct ConfigKeyInfo {
+  std::string key;      ///< "pose.max_speed_mps"
+  std::string kind;     ///< "integer", "float", "bool", "array of float" or "string"
+  double min = 0;       ///< allowed range of numbers
+  double max = 0;
+  std::string allowed;  ///< allowed text of the reference ("0.5 .. 40 m/s", "a directory path")
+};
+std::vector<ConfigKeyInfo> config_keys();
+
+/// The value of schema key `key` in `config`, written as the reference writes defaults;
+/// "" for a key the schema does not have.
+std::string config_value_text(const Config& config, const std::string& key);
 
 /// The downward LiDAR ISM's configuration for `config` (layer names resolved against
 /// grid.layers). False and a message naming the key when it cannot be built. Start-up only.

@@ -1,8 +1,16 @@
 #include "app/config.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
+#include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <fstream>
+#include <iomanip>
+#include <map>
+#include <sstream>
 
 namespace fg::app {
 namespace {
@@ -278,6 +286,397 @@ TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
                             "t.toml", c, errors));
   ASSERT_FALSE(errors.empty());
   EXPECT_NE(errors.back().find("pose.max_speed_mps = 40"), std::string::npos) << errors.back();
+}
+
+}  // namespace
+}  // namespace fg::app
+
+namespace fg::app {
+namespace {
+
+// --- Keys match the schema exactly, segment by segment ---------------------------------------
+
+std::vector<std::string> all_errors(const std::string& text) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_FALSE(parse_config(text, "t.toml", c, errors)) << text;
+  return errors;
+}
+
+TEST(ConfigKeys, AQuotedKeyWithADotIsOneKeyAndAnError) {
+  // Before: collect_keys joined the quoted key's dot into "pose.max_speed_mps" (known), the
+  // lookup found nothing there, and the default of 20 m/s stayed without a word.
+  auto e = all_errors("\"pose.max_speed_mps\" = 1000.0\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "\"pose.max_speed_mps\": unknown key; a key is letters, digits, '_' and '-', "
+                  "and a quoted name is one key, its dots are no path (see docs/configuration.md)");
+  e = all_errors("[pose]\n\"max_speed_mps.x\" = 1\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].rfind("pose.\"max_speed_mps.x\": unknown key;", 0), 0u) << e[0];
+  e = all_errors("[j1939.\"name.identity_number\"]\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].rfind("j1939.\"name.identity_number\": unknown key;", 0), 0u) << e[0];
+  // Arrays of tables: the quoted array name, and a quoted key inside a table.
+  e = all_errors("[[\"grid.layers\"]]\nname = \"processed\"\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].rfind("\"grid.layers\": unknown key;", 0), 0u) << e[0];
+  e = all_errors("[[grid.layers]]\nname = \"processed\"\n\"name.x\" = 1\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "grid.layers[0].\"name.x\": unknown key (see docs/configuration.md)");
+  e = all_errors("[[camera.classes]]\nid = 1\n\"layer.x\" = \"a\"\n");
+  ASSERT_FALSE(e.empty());
+  EXPECT_EQ(e[0], "camera.classes[0].\"layer.x\": unknown key (see docs/configuration.md)");
+  e = all_errors("[[ultrasonic.sensors]]\n\"mount_x_m \" = 1\n");
+  ASSERT_FALSE(e.empty());
+  EXPECT_EQ(e[0], "ultrasonic.sensors[0].\"mount_x_m \": unknown key (see docs/configuration.md)");
+}
+
+TEST(ConfigKeys, AQuotedBareNameIsTheSameKey) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("'grid'.resolution_m = 0.1\n[\"pose\"]\n\"max_speed_mps\" = 12.5\n", "t.toml",
+                           c, errors))
+      << errors[0];
+  EXPECT_EQ(c.pose.max_speed_mps, 12.5);
+  EXPECT_EQ(c.grid.resolution_m, 0.1);
+}
+
+TEST(ConfigKeys, TablesAndValuesInEachOthersPlace) {
+  auto e = all_errors("pose = 5\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "pose = 5: expected a table ([pose])");
+  e = all_errors("[implment]\nlayer = \"processed\"\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "implment: unknown table (see docs/configuration.md)");
+  e = all_errors("[lidarr]\n");  // empty, but a typo all the same
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "lidarr: unknown table (see docs/configuration.md)");
+  e = all_errors("[pose.max_speed_mps]\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "pose.max_speed_mps = {}: expected float, allowed 0.5 .. 40 m/s");
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_TRUE(parse_config("[pose]\n[j1939.name]\n", "t.toml", c, errors));  // empty known tables
+}
+
+/// Numbers as num() in config.cc writes them (what config_value_text shows).
+std::string number_text(double v) {
+  std::ostringstream s;
+  if (std::abs(v) < 1e15 && v == std::floor(v)) {
+    s << static_cast<long long>(v);
+  } else {
+    s << std::setprecision(10) << v;
+  }
+  return s.str();
+}
+
+// Every key of the schema table, written with a valid value other than its default, must reach
+// the Config (read back through the schema's own show) and change no other key's value.
+TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
+  const std::string layers = "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"other\"\n";
+  // Keys valid only with others: those are written too, in the same table (and not compared).
+  const std::map<std::string, std::pair<std::vector<std::string>, std::string>> companion = {
+      {"pose.origin_latitude_deg", {{"pose.origin_longitude_deg"}, "origin_longitude_deg = 10\n"}},
+      {"pose.origin_longitude_deg", {{"pose.origin_latitude_deg"}, "origin_latitude_deg = 52\n"}},
+      {"lidar.enabled",
+       {{"lidar.ground_layer", "lidar.max_cells_per_splat"}, "ground_layer = \"other\"\nmax_cells_per_splat = 32\n"}},
+      {"ultrasonic.enabled", {{"ultrasonic.layer"}, "layer = \"other\"\n"}},
+      {"camera.enabled", {{}, "[[camera.classes]]\nid = 1\nlayer = \"other\"\n"}},
+      {"gpio.enabled",
+       {{"gpio.chip", "gpio.work_switch_line", "gpio.led_line"},
+        "chip = \"gpiochip0\"\nwork_switch_line = \"3\"\nled_line = \"4\"\n"}}};
+  Config base;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(layers, "t.toml", base, errors)) << errors[0];
+  const std::vector<ConfigKeyInfo> keys = config_keys();
+  ASSERT_GT(keys.size(), 100u);
+  std::size_t applied = 0;
+  for (const ConfigKeyInfo& k : keys) {
+    const std::string before = config_value_text(base, k.key);
+    ASSERT_FALSE(before.empty()) << k.key;
+    std::vector<std::string> candidates;
+    if (k.kind == "bool") {
+      candidates = {before == "true" ? "false" : "true"};
+    } else if (k.kind == "string") {
+      candidates = {"\"other\"", "\"planar\"", "\"static\"", "\"simplified\"", "\"odom\""};
+    } else {
+      std::vector<double> values;
+      if (k.kind == "integer") {
+        values = {k.max, k.min, std::round((k.min + k.max) / 2), k.min + 1, k.max - 1};
+      } else {
+        values = {(k.min + k.max) / 2, k.max, k.min, k.min + (k.max - k.min) / 4};
+      }
+      for (double v : values) {
+        candidates.push_back(k.kind == "array of float" ? "[" + number_text(v) + ", " + number_text(v) + "]"
+                                                        : number_text(v));
+      }
+    }
+    const std::size_t dot = k.key.rfind('.');
+    const auto pair = companion.find(k.key);
+    std::string why;
+    bool ok = false;
+    for (const std::string& value : candidates) {
+      const std::string text = "[" + k.key.substr(0, dot) + "]\n" + k.key.substr(dot + 1) + " = " +
+                               value + "\n" + (pair != companion.end() ? pair->second.second : "") +
+                               layers;
+      Config c;
+      errors.clear();
+      if (!parse_config(text, "t.toml", c, errors)) {
+        why += "\n  " + value + ": " + errors[0];
+        continue;
+      }
+      const std::string after = config_value_text(c, k.key);
+      if (after == before) {
+        why += "\n  " + value + ": unchanged";
+        continue;
+      }
+      EXPECT_EQ(after, value) << k.key;  // read back as written
+      for (const ConfigKeyInfo& other : keys) {
+        if (other.key == k.key || (pair != companion.end() && std::count(pair->second.first.begin(),
+                                                                        pair->second.first.end(), other.key))) {
+          continue;
+        }
+        EXPECT_EQ(config_value_text(c, other.key), config_value_text(base, other.key))
+            << k.key << " = " << value << " changed " << other.key;
+      }
+      ok = true;
+      break;
+    }
+    EXPECT_TRUE(ok) << k.key << ": no valid non-default value reached the Config:" << why;
+    applied += ok ? 1u : 0u;
+  }
+  EXPECT_EQ(applied, keys.size());
+}
+
+// --- String values that name something --------------------------------------------------------
+
+TEST(ConfigStrings, AnEmptyNameIsAnErrorUnlessAllowed) {
+  auto e = all_errors("[storage]\ndirectory = \"\"\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "storage.directory = \"\": empty, allowed a directory path");
+  e = all_errors("[implement]\nlayer = \"\"\n[gpio]\nchip = \"\"\nled_line = ''\n[ultrasonic]\nlayer = \"\"\n");
+  ASSERT_EQ(e.size(), 4u);
+  EXPECT_EQ(e[0], "implement.layer = \"\": empty, allowed a log_odds layer of grid.layers");
+  EXPECT_EQ(e[1], "ultrasonic.layer = \"\": empty, allowed a layer of grid.layers");
+  EXPECT_EQ(e[2], "gpio.chip = \"\": empty, allowed a chip name, path, number or label");
+  EXPECT_EQ(e[3], "gpio.led_line = \"\": empty, allowed a line name or offset");
+  // "" is a documented value of these: "not mapped" / "no watchdog".
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_TRUE(parse_config("[lidar]\nground_layer = \"\"\n[camera]\nconflict_layer = \"\"\n"
+                           "[gpio]\nwatchdog_line = \"\"\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  e = all_errors("[storage]\ndirectory = \"/data\\u0000/fg\"\n");  // open() would stop at the NUL
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].rfind("storage.directory = ", 0), 0u) << e[0];
+  EXPECT_NE(e[0].find(": holds a control character, allowed a directory path"), std::string::npos) << e[0];
+  e = all_errors("[[grid.layers]]\nname = \"proc\\nessed\"\n");
+  ASSERT_FALSE(e.empty());
+  EXPECT_EQ(e[0].rfind("grid.layers[0].name = ", 0), 0u) << e[0];
+  EXPECT_NE(e[0].find("holds a control character"), std::string::npos) << e[0];
+}
+
+// --- The guard in front of toml++ 3.3 ----------------------------------------------------------
+
+std::string first_error(const std::string& text) {
+  const auto e = all_errors(text);
+  return e.empty() ? "" : e[0];
+}
+
+TEST(ConfigGuard, InputsThatBreakTomlPlusPlusAreErrorsWithLineAndColumn) {
+  // Each of these reached a failed assert or undefined behaviour inside toml++ 3.3.
+  EXPECT_EQ(first_error("[[[a]]\n"), "t.toml:1:3: expected a key after '[[', saw '['");
+  EXPECT_EQ(first_error("[cycle]\n[=]\n"), "t.toml:2:2: expected a key after '[', saw '='");
+  EXPECT_EQ(first_error("[j19\xCD\xBE]\n"),  // U+037E after a bare key in a header
+            "t.toml:1:5: expected ']' to close the header, saw U+037E '\xCD\xBE' (non-ASCII "
+            "characters are allowed only in strings and comments)");
+  EXPECT_EQ(first_error("a = 1\xC3\xA4\n").rfind("t.toml:1:6: expected the end of the line, saw U+00E4", 0), 0u);
+  EXPECT_EQ(first_error("a = \"\\\xC3\xA4\"\n").rfind("t.toml:1:7: expected an escape sequence after '\\'", 0), 0u);
+  EXPECT_EQ(first_error("a = \"\"\"x\\\n   \xC3\xA4\"\"\"\n"),
+            "t.toml:2:4: a non-ASCII character first after a line-ending backslash (a limit of "
+            "fieldgridd's TOML reader, see docs/configuration.md)");
+  EXPECT_EQ(first_error("a = [1979-05-27 0]\n"), "t.toml:1:17: expected a time after the date and the space");
+  EXPECT_EQ(first_error("a = 1979-05-27T:32:00Z\n"),
+            "t.toml:1:5: '1979-05-27T:32:00Z' is not a value (a number, true or false, a date or "
+            "time; a string needs quotes)");
+  EXPECT_EQ(first_error("# ok\n# \xF0\x9F\x98\x80\n"),
+            "t.toml:2:3: a 4-byte UTF-8 sequence (a character above U+FFFF, e.g. an emoji) (a limit "
+            "of fieldgridd's TOML reader, see docs/configuration.md)");
+  EXPECT_EQ(first_error("a = \"\xF0\x9F\x98\x80\"\n").rfind("t.toml:1:6: a 4-byte UTF-8 sequence", 0), 0u);
+  EXPECT_EQ(first_error("a = '\xC3\x28'\n"), "t.toml:1:6: invalid UTF-8 (byte 0xC3); the file must be UTF-8 text");
+  EXPECT_EQ(first_error("a = '\xED\xA0\x80'\n").rfind("t.toml:1:6: invalid UTF-8 (byte 0xED)", 0), 0u);
+  EXPECT_EQ(first_error(std::string("a = 1\0\n", 7)), "t.toml:1:6: a NUL byte (is this a text file?)");
+  EXPECT_EQ(first_error("a = \"\x01\"\n"), "t.toml:1:6: control character U+0001 (only tab and line ends are allowed)");
+  EXPECT_EQ(first_error("a = 1\rb = 2\n"), "t.toml:1:6: a carriage return (CR) must be followed by a line feed");
+  EXPECT_EQ(first_error("a = " + std::string(17, '[') + std::string(17, ']') + "\n"),
+            "t.toml:1:21: arrays and inline tables nested more than 16 deep (a limit of "
+            "fieldgridd's TOML reader, see docs/configuration.md)");
+  EXPECT_EQ(first_error("a.b.c.d.e.f.g.h.i = 1\n"),  // toml++ recurses per part: 200000 overflowed
+            "t.toml:1:17: a dotted key of more than 8 parts (a limit of fieldgridd's TOML reader, "
+            "see docs/configuration.md)");
+  EXPECT_EQ(first_error("[cycle]\nperiod_ms = fast\n"),
+            "t.toml:2:13: 'fast' is not a value (a number, true or false, a date or time; a "
+            "string needs quotes)");
+  EXPECT_EQ(first_error("a = \"abc\nb = 1\n").rfind("t.toml:1:5: unterminated string", 0), 0u);
+}
+
+TEST(ConfigGuard, ValidTomlPassesItAndNonAsciiIsFineInStringsAndComments) {
+  // Every construct of TOML 1.0 in an unknown table: only the schema's own error remains.
+  const auto e = all_errors(
+      "\xEF\xBB\xBF# D\xC3\xBCngerstreuer, 12 m \xE2\x80\x93 \xC2\xB0 \xC2\xB1 \xE2\x80\x9Cx\xE2\x80\x9D\r\n"
+      "[x]\r\n"
+      "a = [[1, 2], [\"a\", 'b'], [ ], [{ c = 1 }]]\n"
+      "b = { c = 1, d.e = \"f\", g = [1,\n 2] }\n"
+      "c = \"\"\"\nml \"\" \\\n   z \xC3\xA9\"\"\"\"\"\n"
+      "d = '''lit '' \xC3\x9F'''''\n"
+      "e = 1979-05-27T07:32:00.5+01:00\n"
+      "f = 07:32:00\n"
+      "g = [0xDEAD_beef, 0o17, 0b1, -1.5e-3, +inf, -nan, 1_000, 0.0, 6e2]\n"
+      "h = 1979-05-27 07:32:00Z\n"
+      "\"k l\" = true  # \xE2\x9C\x93\n"
+      "'\xC3\xA4' . \"\xC3\xB6\" = \"\\u00e9\\U0001F600 \\\" \\\\\"\n"
+      "[[x.y]]\n[ x . z ]\n[[ x.y ]]\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "x: unknown table (see docs/configuration.md)");
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                           "name = \"Bodenfeuchte \xE2\x80\x93 nass\"  # \xC2\xB0\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  EXPECT_EQ(c.grid.layers[1].name, "Bodenfeuchte \xE2\x80\x93 nass");
+}
+
+TEST(ConfigGuard, ArraysInMessagesAreWrittenWithoutTomlPlusPlusFormatter) {
+  // toml++'s formatter took size_t(log10(v)) of these floats: undefined for 0.01, -1e300, nan.
+  const auto e = all_errors("[implement]\nsection_widths_m = [0.01, -1e300, nan, inf, 3]\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "implement.section_widths_m = [ 0.01, -1e+300, nan, inf, 3 ]: out of range, "
+                  "allowed 0.05 .. 50 m");
+  EXPECT_EQ(first_error("[cycle]\nperiod_ms = [[], {a = -9223372036854775808, b = 'x'}]\n"),
+            "cycle.period_ms = [ [], { a = -9223372036854775808, b = 'x' } ]: expected integer, "
+            "allowed 2 .. 100 ms");
+}
+
+TEST(ConfigGuard, MessagesAreOneLine) {
+  // toml++ writes a multi-line string over several lines (found by fuzz_config); a message is
+  // one line of the daemon's stderr, so strings are written here.
+  EXPECT_EQ(first_error("[cycle]\nperiod_ms = \"\"\"two\nlines\t'\"\"\"\n"),
+            "cycle.period_ms = \"two\\nlines\\t'\": expected integer, allowed 2 .. 100 ms");
+  EXPECT_EQ(first_error("[[cycle]]\nA=\"\"\"d\n\"\"\""),
+            "cycle = [ { A = \"d\\n\" } ]: expected a table ([cycle])");
+  EXPECT_EQ(first_error("[cycle]\nperiod_ms = 'fast'\n"),
+            "cycle.period_ms = 'fast': expected integer, allowed 2 .. 100 ms");
+}
+
+TEST(ConfigGuard, TheTextIsBounded) {
+  Config c;
+  std::vector<std::string> errors;
+  std::string big(kMaxConfigBytes, '#');
+  big.back() = '\n';
+  EXPECT_TRUE(parse_config(big, "t.toml", c, errors));  // exactly the bound: a long comment
+  big += "\n";
+  EXPECT_FALSE(parse_config(big, "t.toml", c, errors));
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0], "t.toml: too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
+}
+
+// --- The file: what the daemon and --check-config both read -----------------------------------
+
+class ConfigFile : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string tmpl = ::testing::TempDir() + "fg_config_XXXXXX";
+    ASSERT_NE(::mkdtemp(tmpl.data()), nullptr);
+    dir_ = tmpl;
+  }
+  void TearDown() override {
+    for (const char* name : {"fifo.toml", "big.toml", "max.toml", "a.toml", "locked.toml", "empty.toml", "bad.toml"}) {
+      ::unlink((dir_ + "/" + name).c_str());
+    }
+    ::rmdir(dir_.c_str());
+  }
+  std::string write(const std::string& name, const std::string& text) {
+    const std::string path = dir_ + "/" + name;
+    std::ofstream(path, std::ios::binary) << text;
+    return path;
+  }
+  std::vector<std::string> load_errors(const std::string& path) {
+    Config c;
+    std::vector<std::string> errors;
+    const auto start = std::chrono::steady_clock::now();
+    EXPECT_FALSE(load_config(path, c, errors)) << path;
+    EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(2)) << path;
+    return errors;
+  }
+  std::string dir_;
+};
+
+TEST_F(ConfigFile, NotARegularFileIsAnErrorAndNeverHangsOrGrows) {
+  auto e = load_errors(dir_);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], dir_ + ": is a directory; the configuration must be a regular file");
+  const std::string fifo = dir_ + "/fifo.toml";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  e = load_errors(fifo);  // without O_NONBLOCK, open() waited for a writer for ever
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], fifo + ": is a FIFO; the configuration must be a regular file");
+  e = load_errors("/dev/zero");  // was read until memory ran out
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "/dev/zero: is a character device; the configuration must be a regular file");
+}
+
+TEST_F(ConfigFile, SizeIsBoundedBeforeReading) {
+  const std::string path = write("big.toml", std::string(kMaxConfigBytes + 1, '\n'));
+  auto e = load_errors(path);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], path + ": too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_TRUE(load_config(write("max.toml", std::string(kMaxConfigBytes, '\n')), c, errors));
+}
+
+TEST_F(ConfigFile, TheWholeFileIsReadWhateverSizeFstatTells) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(load_config(write("max.toml", std::string(100'000, '#') + "\n[cycle]\nperiod_ms = 20\n"), c, errors))
+      << errors[0];
+  EXPECT_EQ(c.cycle_period_us, 20'000u);
+  // procfs: st_size 0, yet text ("fg_app_test\n", the test's name: not TOML).
+  const auto e = load_errors("/proc/self/comm");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_NE(e[0].find("/proc/self/comm:1:"), std::string::npos) << e[0];
+}
+
+TEST_F(ConfigFile, UnreadableFilesNameThePathAndTheReason) {
+  const std::string file = write("a.toml", "");
+  auto e = load_errors(file + "/x.toml");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], file + "/x.toml: cannot read the configuration file: Not a directory");
+  if (::geteuid() != 0) {  // root reads a mode-000 file all the same
+    const std::string locked = write("locked.toml", "[cycle]\n");
+    ASSERT_EQ(::chmod(locked.c_str(), 0), 0);
+    e = load_errors(locked);
+    ASSERT_EQ(e.size(), 1u);
+    EXPECT_EQ(e[0], locked + ": cannot read the configuration file: Permission denied");
+  }
+}
+
+TEST_F(ConfigFile, AnEmptyFileIsValidAndGivesTheDefaults) {
+  Config c;
+  c.preferred_address = 7;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(load_config(write("empty.toml", ""), c, errors));
+  EXPECT_EQ(c.preferred_address, 128);
+  EXPECT_TRUE(errors.empty());
+}
+
+TEST_F(ConfigFile, GuardErrorsNameTheFileLineAndColumn) {
+  const std::string path = write("bad.toml", "[pose]\nmax_speed_mps = 10\n[[[a]]\n");
+  const auto e = load_errors(path);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], path + ":3:3: expected a key after '[[', saw '['");
 }
 
 }  // namespace
