@@ -46,6 +46,7 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     """With --no-skips, a skip (a missing gpio-sim, not root, ...) is reported as a failure."""
     outcome = yield
     report = outcome.get_result()
+    setattr(item, f"report_{report.when}", report)  # the daemon fixtures print lines on failure
     if report.skipped and not hasattr(report, "wasxfail") and item.config.getoption("no_skips"):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
         report.outcome = "failed"
@@ -236,4 +237,8 @@ def start_daemon(request: pytest.FixtureRequest, daemon_binary: Path, tmp_path: 
     yield start
     for d in started:
         if not d.killed:
-            assert d.stop() == 0, d.lines
+            code = d.stop()
+            failed = getattr(request.node, "report_call", None)
+            if failed is not None and failed.failed:  # what the daemon said, for the diagnosis
+                print("\n".join(["daemon lines:", *d.lines]))
+            assert code == 0, d.lines

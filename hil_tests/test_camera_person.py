@@ -66,7 +66,7 @@ def test_a_person_is_one_compact_blob_and_nothing_is_stretched_behind_it(
     sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)
     camera = CameraSimulator(sensor, scene=CameraScene.with_people(PERSON), seed=5)
     sim.claim_addresses()
-    sim.stand(0.5)
+    sim.stand(1.0)  # fieldgridd learns its sources first (8 frames)
     camera.start(sim.pose_at_time)
     try:
         sim.drive([Straight(36.0, 0)])  # 9 s at 4 m/s: from 30 m before the person to 6 m past

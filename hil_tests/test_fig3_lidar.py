@@ -241,7 +241,7 @@ def drive_and_map(model: str, world: World, swath: tuple[float, float],
     sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)
     lidar = LidarSimulator(sensor, world=world, time_scale=1.0, seed=3)
     sim.claim_addresses()
-    sim.stand(0.5)
+    sim.stand(1.0)  # fieldgridd learns its sources first (8 frames)
     lidar.start(sim.pose_at_time)
     try:
         sim.drive([Straight(16.0, 0)])  # 4 s at 4 m/s; the scan line runs ~5 m ahead

@@ -204,7 +204,7 @@ def test_straight_pass_in_real_time(recorder: Recorder, start_daemon: Callable[.
     claimed(d)
     sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)
     sim.claim_addresses()
-    sim.stand(0.5)
+    sim.stand(1.0)  # fieldgridd learns its sources first (8 frames)
     sim.drive([Straight(100.0, all_on(8))])
     s = settle(sim, recorder, seconds=0.5)
     assert s["ProcessedArea"] == pytest.approx(1200, rel=0.02)
@@ -217,7 +217,8 @@ def garbage_frames() -> tuple[list[can.Message], dict[str, int]]:
     """Frames that must change nothing but counters, and the counts they must add.
 
     The simulator's nodes (WBSD from 0xF0, heading from 0x1C, process data from 0x86) are the
-    sources fieldgridd latched onto; the rest of the bus is other nodes and noise.
+    sources fieldgridd learned (they claimed their addresses); the rest of the bus is other
+    nodes (the two that send speed and process data never claimed: "unclaimed") and noise.
     """
     def frame(pgn: int, data: bytes, source: int, dest: int = 0xFF,
               priority: int = 6) -> can.Message:
@@ -256,7 +257,8 @@ def garbage_frames() -> tuple[list[can.Message], dict[str, int]]:
     ]
     frames = malformed + not_available + foreign + unknown + ignored
     return frames, {"RxMalformed": len(malformed), "RxNotAvailable": len(not_available),
-                    "RxUnknownPgn": len(unknown), "RxForeignSource": len(foreign)}
+                    "RxUnknownPgn": len(unknown), "RxUnclaimed": len(foreign),
+                    "RxForeignSource": 0}
 
 
 def test_garbage_changes_nothing_but_counters(
@@ -293,8 +295,9 @@ def test_garbage_changes_nothing_but_counters(
     sim.stand(1.2 * TIME_SCALE)
     diag = decoded(recorder.select(j1939.PGN_FG_DIAGNOSTICS, ECU, since=t)[-1])
     health = decoded(recorder.select(j1939.PGN_FG_BUS_HEALTH, ECU, since=t)[-1])
+    trust = decoded(recorder.select(j1939.PGN_FG_INPUT_TRUST, ECU, since=t)[-1])
     for key, count in per_round.items():
-        assert {**diag, **health}[key] == count * rounds, key
+        assert {**diag, **health, **trust}[key] == count * rounds, key
     assert diag["PoseValid"] == 1
     assert health["PoseFaults"] == 0  # the foreign odometer and the n.a. speeds never hit the pose
     assert [s[f"SectionOn_{i}"] for i in range(1, 9)] == [1] * 8

@@ -140,7 +140,7 @@ def test_can_j1939_receives_our_bam_and_rts_cts_transfers_intact(
         # come by RTS/CTS to its address (TP-sized: a Request subscribes for 1785 bytes).
         sim = Simulator(open_peer_bus(), time_scale=4.0)
         sim.claim_addresses()
-        sim.stand(0.5)
+        sim.stand(1.0)  # fieldgridd learns its sources first (8 frames)
         sim.drive([Straight(60.0, all_on(8))])
         sim.stand(1.0)
         ca.send_request(0, PGN_PROPRIETARY_A, ECU)

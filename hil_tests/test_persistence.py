@@ -81,7 +81,7 @@ def test_power_cut_loses_at_most_one_second_of_coverage(
     claimed(d)
     sim = Simulator(open_peer_bus(), time_scale=1.0, sync_switches=False)  # real 4 m/s
     sim.claim_addresses()
-    sim.stand(0.5)
+    sim.stand(1.0)  # fieldgridd learns its sources first (8 frames)
     sim.drive([Straight(20.0, all_on(8))])  # 5 s
     d.kill()  # mid-field: the tractor is still moving in the truth below
     truth_m2 = 12.0 * sim.distance_m

@@ -381,6 +381,7 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
       {"lidar.enabled",
        {{"lidar.ground_layer", "lidar.max_cells_per_splat"}, "ground_layer = \"other\"\nmax_cells_per_splat = 32\n"}},
       {"ultrasonic.enabled", {{"ultrasonic.layer"}, "layer = \"other\"\n"}},
+      {"global_map.frame", {{"storage.enabled"}, "[storage]\nenabled = false\n"}},
       {"camera.enabled", {{}, "[[camera.classes]]\nid = 1\nlayer = \"other\"\n"}},
       {"gpio.enabled",
        {{"gpio.chip", "gpio.work_switch_line", "gpio.led_line"},
@@ -398,7 +399,8 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
     if (k.kind == "bool") {
       candidates = {before == "true" ? "false" : "true"};
     } else if (k.kind == "string") {
-      candidates = {"\"other\"", "\"planar\"", "\"static\"", "\"simplified\"", "\"odom\""};
+      candidates = {"\"other\"", "\"planar\"", "\"static\"", "\"simplified\"", "\"odom\"",
+                    "\"0xA00086000C0001F0\""};
     } else {
       std::vector<double> values;
       if (k.kind == "integer") {

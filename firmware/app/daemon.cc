@@ -262,17 +262,18 @@ void Daemon::receive(core::TimeUs now_us) {
 
 bool Daemon::from_source(SourceSelector& group, const j1939::Id& id, std::size_t slot, bool key,
                          const SourceSelector::Sample* sample, Plausible check,
-                         core::TimeUs now_us) {
+                         core::TimeUs now_us, bool drop_implausible) {
   using V = SourceSelector::Verdict;
   const V v = group.offer(id.source, claimer_.name_at(id.source), slot, key, sample, now_us,
                           [check](const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
-                                  double dt_s) { return check(ref, s, dt_s); });
+                                  double dt_s) { return check(ref, s, dt_s); },
+                          drop_implausible);
   switch (v) {
     case V::kUse: return true;
     case V::kUnclaimed: counters_.rx_unclaimed_source.inc(); return false;
-    case V::kImplausible: counters_.rx_implausible.inc(); return false;
+    case V::kImplausible: return false;  // counted by the group (rx_implausible())
+    case V::kLearning: return false;  // a candidate's frames while its group learns
     case V::kForeign:
-    case V::kLearning:
     case V::kConflict: counters_.rx_foreign_source.inc(); return false;
   }
   return false;
@@ -318,14 +319,15 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       handle_network(id, frame, now_us);
       return;
     // Speed: one node (the tractor's, which sends WBSD); each message checked after its own
-    // previous value (the three differ by slip; odometry_check.h compares them).
+    // previous value (the three differ by slip; odometry_check.h compares them), the source's
+    // implausible values kept (dropping one would leave the filter a stale speed).
     case proto::kPgnWheelBasedSpeedDistance: {
       const proto::Decode d = proto::decode_wbsd(frame, in.wheel);
       count(d);
       if (d == proto::Decode::kMalformed) return;
       sample.a = in.wheel.direction == proto::Direction::kReverse ? -in.wheel.speed_mps : in.wheel.speed_mps;
       if (!from_source(speed_sources_, id, 0, true, in.wheel.speed_valid ? &sample : nullptr,
-                       plausible_speed, now_us)) {
+                       plausible_speed, now_us, false)) {
         return;
       }
       queue(Input::Kind::kWheel);  // values flagged n.a. are not used by the estimator
@@ -337,7 +339,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       if (d == proto::Decode::kMalformed) return;
       sample.a = in.ground.direction == proto::Direction::kReverse ? -in.ground.speed_mps : in.ground.speed_mps;
       if (!from_source(speed_sources_, id, 1, false, in.ground.speed_valid ? &sample : nullptr,
-                       plausible_speed, now_us)) {
+                       plausible_speed, now_us, false)) {
         return;
       }
       queue(Input::Kind::kGround);
@@ -349,7 +351,7 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       if (d == proto::Decode::kMalformed) return;
       sample.a = in.mss.direction == proto::Direction::kReverse ? -in.mss.speed_mps : in.mss.speed_mps;
       if (!from_source(speed_sources_, id, 2, false, in.mss.speed_valid ? &sample : nullptr,
-                       plausible_speed, now_us)) {
+                       plausible_speed, now_us, false)) {
         return;
       }
       queue(Input::Kind::kMachineSpeed);
@@ -967,11 +969,17 @@ void Daemon::send_map_integrity(core::TimeUs now_us, std::uint8_t sa) {
   send(proto::encode_map_integrity(mi, sa));
 }
 
+std::uint64_t Daemon::rx_implausible() const {
+  return speed_sources_.counters().implausible.value() +
+         navigation_sources_.counters().implausible.value() +
+         gnss_sources_.counters().implausible.value() + implement_sources_.counters().implausible.value();
+}
+
 void Daemon::send_input_trust(std::uint8_t sa) {
   proto::InputTrust it;
   it.address_violations = static_cast<std::uint32_t>(counters_.rx_address_violations.value());
   it.rx_unclaimed = static_cast<std::uint32_t>(counters_.rx_unclaimed_source.value());
-  it.rx_implausible = static_cast<std::uint32_t>(counters_.rx_implausible.value());
+  it.rx_implausible = static_cast<std::uint32_t>(rx_implausible());
   std::uint64_t conflicts = 0;
   for (const SourceSelector* g : {&speed_sources_, &navigation_sources_, &gnss_sources_, &implement_sources_}) {
     conflicts += g->counters().conflicts.value();

@@ -69,7 +69,6 @@ struct DaemonCounters {
   core::Counter rx_unknown_pgn;     ///< PGNs (and 11-bit frames) the daemon does not use
   core::Counter rx_foreign_source;  ///< a used PGN from a node other than its group's source
   core::Counter rx_unclaimed_source;  ///< ... from an address no node has claimed (learning)
-  core::Counter rx_implausible;     ///< ... whose value its sender cannot have measured
   core::Counter rx_address_violations;  ///< frames from our own source address (another node)
   core::Counter rx_budget_hits;     ///< drains that stopped at the per-cycle frame limit
   core::Counter sensor_rx_frames;   ///< frames on the sensor bus (no sensor ISMs yet)
@@ -169,6 +168,9 @@ class Daemon {
   const ism::IpmIsm* camera_ipm() const { return ipm_.get(); }
   const ism::BboxIsm* camera_bbox() const { return bbox_.get(); }
   const ism::ContradictingIpmIsm* camera_contradicting() const { return contradicting_.get(); }
+  /// Input frames whose value their sender cannot have measured after its previous one, of
+  /// every group (dropped, or for speed kept and counted: source_selector.h).
+  std::uint64_t rx_implausible() const;
   const SourceSelector& speed_sources() const { return speed_sources_; }
   const SourceSelector& navigation_sources() const { return navigation_sources_; }
   const SourceSelector& gnss_sources() const { return gnss_sources_; }
@@ -220,7 +222,8 @@ class Daemon {
   /// Whether a frame of `group` from `id.source` is used (SourceSelector::offer with the NAME the
   /// address claim table holds for it); counts what is not. Constant time.
   bool from_source(SourceSelector& group, const j1939::Id& id, std::size_t slot, bool key,
-                   const SourceSelector::Sample* sample, Plausible check, core::TimeUs now_us);
+                   const SourceSelector::Sample* sample, Plausible check, core::TimeUs now_us,
+                   bool drop_implausible = true);
   /// Receive time of `frame` for the pose stage: its kernel stamp, not after `now_us` and not
   /// before the previous input (inputs stay in order).
   core::TimeUs input_time(const bus::CanFrame& frame, core::TimeUs now_us);

@@ -455,9 +455,10 @@ int main(int argc, char** argv) {
     const auto& oc = daemon->estimator().odometry().counters();
     const int speed_sensor = daemon->estimator().speed_sensor_in_use();
     std::snprintf(line, sizeof line,
-                  "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %u, own address %u, "
+                  "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %llu, own address %u, "
                   "odometry drops %llu, speed scale %+.2f %%\n",
-                  k.rx_foreign_source.value(), k.rx_unclaimed_source.value(), k.rx_implausible.value(),
+                  k.rx_foreign_source.value(), k.rx_unclaimed_source.value(),
+                  static_cast<unsigned long long>(daemon->rx_implausible()),
                   k.rx_address_violations.value(),
                   static_cast<unsigned long long>(oc.speed_disagreements.value() +
                                                   oc.pair_disagreements.value() +

@@ -17,10 +17,15 @@
 // Every frame is checked against the previous frame of the same node and message slot
 // (`check`, supplied by the caller: speed within acceleration, heading within turn rate,
 // position within speed); an implausible frame is dropped, counted, and resets that node's
-// qualification (random floods never qualify). A learned source stays learned while heard;
-// an implausible frame of its own is dropped and raises erratic(): a step the check does not
-// allow costs one frame, and frames of another node interleaved under its address (spoofing)
-// make both fail, so the input goes missing rather than wrong.
+// qualification (random floods never qualify). A learned source stays learned while heard. An
+// implausible frame of the source itself is counted and, where the caller asks for it
+// (`drop_implausible`: heading, position), dropped: a step the check does not allow costs one
+// frame, a spike two, and frames of another node interleaved under the source's address
+// (spoofing) make both fail, so the input goes missing rather than wrong. Where dropping would
+// do more harm than the value (speed: the sensor's real step, e.g. a stop, would be replaced
+// by the filter's stale speed), the frame is kept and only counted; the cross-checks of
+// pose/odometry_check.h judge sustained disagreement. Three implausible frames of the source
+// within the release time raise erratic() (DM1); a single step or spike does not.
 //
 // Fixed memory (kCandidates nodes tracked), no allocation; offer() is constant time.
 #pragma once
@@ -75,16 +80,18 @@ class SourceSelector {
   /// `name` (0: unclaimed). `key`: the group's key message (learning counts these).
   /// `check(reference, sample, dt_s)` -> bool says whether `sample` may follow `reference`
   /// dt_s later. `sample` null: a frame without a usable value (flagged not available), judged
-  /// by its sender only (no check, not counted for learning). Constant time.
+  /// by its sender only (no check, not counted for learning). `drop_implausible`: an
+  /// implausible frame of the source is kImplausible (else kUse, counted). Constant time.
   template <typename Check>
   Verdict offer(std::uint8_t address, std::uint64_t name, std::size_t slot, bool key,
-                const Sample* sample, core::TimeUs now_us, Check&& check);
+                const Sample* sample, core::TimeUs now_us, Check&& check,
+                bool drop_implausible = true);
 
   /// The node in use: its address, or -1 (none learned, conflict, or silent).
   int source_address(core::TimeUs now_us) const;
   /// Two nodes qualify (learned mode), for DM1. Constant time.
   bool conflict(core::TimeUs now_us) const { return now_us < conflict_until_us_; }
-  /// The source sent an implausible frame within the last release time, for DM1.
+  /// The source sent three implausible frames within the release time, for DM1.
   bool erratic(core::TimeUs now_us) const { return now_us < erratic_until_us_; }
   bool configured() const { return config_.address >= 0 || config_.name != 0; }
   const Counters& counters() const { return counters_; }
@@ -120,13 +127,16 @@ class SourceSelector {
   std::uint64_t last_source_name_ = 0;  ///< the NAME last learned: back at once after a dropout
   core::TimeUs conflict_until_us_ = 0;
   core::TimeUs erratic_until_us_ = 0;
+  std::array<core::TimeUs, 2> implausible_us_{};  ///< the source's two previous implausible frames
+  std::size_t implausible_next_ = 0;
   Counters counters_;
 };
 
 template <typename Check>
 SourceSelector::Verdict SourceSelector::offer(std::uint8_t address, std::uint64_t name,
                                               std::size_t slot, bool key, const Sample* sample,
-                                              core::TimeUs now_us, Check&& check) {
+                                              core::TimeUs now_us, Check&& check,
+                                              bool drop_implausible) {
   if (configured()) {
     const bool match = config_.name != 0 ? name == config_.name : address == config_.address;
     if (!match) {
@@ -159,8 +169,14 @@ SourceSelector::Verdict SourceSelector::offer(std::uint8_t address, std::uint64_
   if (!plausible) {
     counters_.implausible.inc();
     c.streak = 0;
-    if (is_source) erratic_until_us_ = now_us + config_.release_us;
-    return Verdict::kImplausible;
+    if (!is_source) return Verdict::kImplausible;
+    const core::TimeUs two_before = implausible_us_[implausible_next_];  // the older of two
+    implausible_us_[implausible_next_] = now_us;
+    implausible_next_ = (implausible_next_ + 1) % implausible_us_.size();
+    if (two_before != 0 && now_us - two_before <= config_.release_us) {
+      erratic_until_us_ = now_us + config_.release_us;
+    }
+    if (drop_implausible) return Verdict::kImplausible;
   }
   c.last_us = now_us;
   key = key && sample != nullptr;

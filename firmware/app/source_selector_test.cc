@@ -97,11 +97,26 @@ TEST(SourceSelector, ImplausibleFramesOfTheSourceAreDroppedAndItStaysTheSource) 
   for (int k = 0; k < 10; ++k) f.offer(0xF0, kTractor, 4.0, t += 100'000);
   // A spike costs two frames: it, and the one after it, which is judged against it.
   EXPECT_EQ(f.offer(0xF0, kTractor, 17.0, t += 50'000), V::kImplausible);
-  EXPECT_TRUE(f.sel.erratic(t));
   EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kImplausible);
+  EXPECT_FALSE(f.sel.erratic(t));  // one spike is no erratic source
   EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kUse);  // still the source
   EXPECT_EQ(f.sel.counters().implausible.value(), 2u);
   EXPECT_EQ(f.sel.source_address(t), 0xF0);
+  EXPECT_EQ(f.offer(0xF0, kTractor, 14.0, t += 50'000), V::kImplausible);  // the third: erratic
+  EXPECT_TRUE(f.sel.erratic(t));
+}
+
+TEST(SourceSelector, WhereDroppingDoesHarmTheSourcesImplausibleFramesAreKeptAndCounted) {
+  Feed f;
+  core::TimeUs t = 0;
+  for (int k = 0; k < 10; ++k) f.offer(0xF0, kTractor, 4.0, t += 100'000);
+  const SourceSelector::Sample stop{0.0, 0.0};  // an instant stop, as the simulator makes one
+  EXPECT_EQ(f.sel.offer(0xF0, kTractor, 0, true, &stop, t += 100'000, speed_ok, false), V::kUse);
+  EXPECT_EQ(f.sel.counters().implausible.value(), 1u);
+  // A foreign candidate's implausible frame is never used, whatever the flag.
+  const SourceSelector::Sample wild{19.0, 0.0};
+  f.sel.offer(0x2A, kForeign, 0, true, &stop, t += 10, speed_ok, false);
+  EXPECT_NE(f.sel.offer(0x2A, kForeign, 0, true, &wild, t += 10, speed_ok, false), V::kUse);
 }
 
 TEST(SourceSelector, AConfiguredNameIsFollowedToANewAddressAndNothingElseIsUsed) {

@@ -175,7 +175,7 @@ TEST(Trust, AFloodOfForeignSpeedHeadingAndGnssLeavesTheAreaWithinOnePercent) {
   EXPECT_EQ(d.speed_sources().source_address(f.clock.now_us()), 0xF0);
   EXPECT_EQ(d.navigation_sources().source_address(f.clock.now_us()), 0x1C);
   EXPECT_EQ(d.gnss_sources().source_address(f.clock.now_us()), 0x1C);
-  EXPECT_GT(d.counters().rx_foreign_source.value() + d.counters().rx_implausible.value(), 1000u);
+  EXPECT_GT(d.counters().rx_foreign_source.value() + d.rx_implausible(), 1000u);
   EXPECT_GT(d.counters().rx_unclaimed_source.value(), 1000u);
   EXPECT_GT(d.counters().rx_address_violations.value(), 1000u);
   EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 0u);

@@ -51,7 +51,7 @@ class OdometryCheck {
     core::TimeUs drop_us = 10'000'000;
     core::TimeUs confirm_us = 30'000'000;
     core::TimeUs max_gap_us = 500'000;  ///< a sensor silent longer leaves the window
-    double scale_sigma0 = 0.1;          ///< prior: slip of up to about 10 %
+    double scale_sigma0 = 0.05;         ///< prior: slip of about 5 %
     double scale_walk_sigma = 0.02;     ///< per window
     double scale_min = 0.7;
     double scale_max = 1.3;
