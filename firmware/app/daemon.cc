@@ -1111,7 +1111,9 @@ void Daemon::update_faults(core::TimeUs now_us) {
   set(Fault::kAddressViolation, claimer_.violation_recent(now_us));
   io::CoverageStore::Faults f;
   if (store_ != nullptr) f = store_->faults();
-  set(Fault::kStorage, f.any());
+  // Failing now, or what restore set aside this run; a lost directory and a failed final
+  // save have their own DTCs (and latch for the run), so this one clears once repaired.
+  set(Fault::kStorage, f.storage || f.snapshot_rejected || f.journal_rejected || f.datum_rejected);
   set(Fault::kSnapshotSetAside, f.snapshot_rejected);
   set(Fault::kJournalDamaged, f.journal_rejected);
   set(Fault::kDatumSetAside, f.datum_rejected);

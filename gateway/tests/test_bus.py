@@ -70,6 +70,20 @@ def test_every_identical_send_has_its_echo(
     assert ours.recv(0.02) is None
 
 
+def test_a_poll_with_timeout_zero_reads_past_our_echoes(
+    echo_pair: tuple[fbus.EchoFilterBus, can.BusABC],
+) -> None:
+    ours, other = echo_pair
+    for k in range(5):
+        ours.send(_msg(data=bytes([k])))
+    other.send(_msg(can_id=0x18EAFF80, data=b"\x00\xee\x00"))  # a request behind our echoes
+    got = ours.recv(0.0)
+    assert got is not None
+    assert got.arbitration_id == 0x18EAFF80
+    assert ours.echoes_dropped == 5
+    assert ours.recv(0.0) is None
+
+
 def test_standard_and_extended_ids_differ(echo_pair: tuple[fbus.EchoFilterBus, can.BusABC]) -> None:
     ours, other = echo_pair
     ours.send(can.Message(arbitration_id=0x100, is_extended_id=True, data=b"x"))

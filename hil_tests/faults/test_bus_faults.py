@@ -25,7 +25,7 @@ from fieldgrid.geodesy import Geodetic
 from fieldgrid.geometry import ALL_OFF, Arc, Straight, all_on
 from fieldgrid.scenarios import field_scenario
 from fieldgrid.sim import DEFAULT_NAVIGATION, SimNode, Simulator, default_nodes
-from fieldgrid.truth import compute_truth
+from fieldgrid.truth import Truth, compute_truth
 
 from .conftest import dm1_spns
 
@@ -43,11 +43,12 @@ def latest(rec: Recorder, pgn: int, since: float = 0.0) -> dict[str, float]:
     return decoded(frames[-1])
 
 
-def report(name: str, status: dict[str, float], rec: Recorder) -> None:
-    mi = latest(rec, j1939.PGN_FG_MAP_INTEGRITY)
+def report(name: str, status: dict[str, float], rec: Recorder,
+           mi: dict[str, float] | None = None, truth: Truth = TRUTH) -> None:
+    mi = mi or latest(rec, j1939.PGN_FG_MAP_INTEGRITY)
     it = latest(rec, j1939.PGN_FG_INPUT_TRUST)
     print(f"\n{name}: processed {status['ProcessedArea']:.0f} m2 overlap {status['OverlapArea']:.0f}"
-          f" m2 (truth {TRUTH.processed_m2:.0f} / {TRUTH.overlap_m2:.0f}); gated"
+          f" m2 (truth {truth.processed_m2:.0f} / {truth.overlap_m2:.0f}); gated"
           f" {mi['GnssGated']:.0f}, resets {mi['AnchorResets']:.0f}, held back"
           f" {mi['SweepsHeldBack']:.0f}, restarted {mi['SweepsRestarted']:.0f}, dropped"
           f" {mi['DroppedArea']:.0f} m2; refused: implausible {it['RxImplausible']:.0f},"
@@ -55,12 +56,16 @@ def report(name: str, status: dict[str, float], rec: Recorder) -> None:
           f" speed scale {it['SpeedScale']:+.2f} %")
 
 
-def drive_field(sim: Simulator, rec: Recorder) -> dict[str, float]:
+def drive_field(sim: Simulator, rec: Recorder) -> tuple[dict[str, float], dict[str, float]]:
+    """The field scenario; its final status, and FG_MapIntegrity as it was at the end of the
+    drive (the simulator stops at once, faster than a tractor brakes: the filter's speed trails
+    it by about a metre, which RTK fixes see, so what the stop adds is not the drive's)."""
     sim.claim_addresses()
     sim.stand(1.0)
     sim.run_phases(FIELD)
+    at_end = latest(rec, j1939.PGN_FG_MAP_INTEGRITY)
     sim.set_sections(ALL_OFF)
-    return settle(sim, rec)
+    return settle(sim, rec), at_end
 
 
 class Flood:
@@ -88,8 +93,9 @@ class Flood:
                         o.longitude_deg + self.rng.uniform(-0.005, 0.005), o.height_m)
 
     def run(self) -> None:
-        self.claimer.claim_addresses()
         while not self.stop.is_set():
+            if self.rounds % 20 == 0:  # claims once a second (it answers no request)
+                self.claimer.claim_addresses()
             for sim in self.senders:
                 sa = sim.nodes[0].address
                 sim.send_heading(self.rng.uniform(0.0, math.tau))
@@ -127,8 +133,8 @@ def test_a_flood_of_foreign_speed_heading_and_gnss_leaves_area_and_overlap_withi
     d = start_daemon()
     claimed(d)
     sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
-    s = drive_field(sim, recorder)
-    report("flood", s, recorder)
+    s, mi = drive_field(sim, recorder)
+    report("flood", s, recorder, mi)
     assert flood.rounds >= 100
     assert s["ProcessedArea"] == pytest.approx(TRUTH.processed_m2, rel=0.01)
     assert s["OverlapArea"] == pytest.approx(TRUTH.overlap_m2, abs=0.01 * TRUTH.processed_m2)
@@ -138,7 +144,6 @@ def test_a_flood_of_foreign_speed_heading_and_gnss_leaves_area_and_overlap_withi
     assert it["SourceConflicts"] == 0  # ... and no random node ever qualified
     health = latest(recorder, j1939.PGN_FG_BUS_HEALTH)
     assert health["RxForeignSource"] + it["RxImplausible"] > 1000
-    mi = latest(recorder, j1939.PGN_FG_MAP_INTEGRITY)
     assert mi["AnchorResets"] == 0
     assert any(ADDRESS_VIOLATION_SPN in spns for spns in dm1_spns(recorder, since=time.time() - 3.0))
     claims = recorder.select(j1939.PGN_ADDRESS_CLAIMED, ECU, since=d.started_at + 2.0)
@@ -169,7 +174,8 @@ def test_a_speed_and_heading_dropout_with_gnss_is_never_bridged(
         t.join()
     sim.set_sections(ALL_OFF)
     s = settle(sim, recorder)
-    report("dropouts", s, recorder)
+    report("dropouts (truth without the two 8 m gaps: "
+           f"{truth.processed_m2 - 2 * 12.0 * 8.0:.0f} m2)", s, recorder, truth=truth)
     gap_m2 = 2 * 12.0 * 8.0  # two gaps of 8 m at 12 m: not known to be processed
     assert s["ProcessedArea"] <= truth.processed_m2 + 0.01 * truth.processed_m2
     assert s["ProcessedArea"] >= truth.processed_m2 - gap_m2 - 0.01 * truth.processed_m2
@@ -223,9 +229,8 @@ def test_a_slipping_wheel_is_estimated_not_taken_as_noise(
     claimed(d)
     nav = dataclasses.replace(DEFAULT_NAVIGATION, method=method, gnss_sigma_m=sigma_m, seed=3)
     sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE, navigation=nav, wheel_slip=0.05)
-    s = drive_field(sim, recorder)
-    report(f"5 % slip, {method.name} {sigma_m} m", s, recorder)
-    mi = latest(recorder, j1939.PGN_FG_MAP_INTEGRITY)
+    s, mi = drive_field(sim, recorder)
+    report(f"5 % slip, {method.name} {sigma_m} m", s, recorder, mi)
     it = latest(recorder, j1939.PGN_FG_INPUT_TRUST)
     fixes = sum(1 for _ in recorder.select(n2k.PGN_POSITION_RAPID, 0x1C))
     assert it["SpeedScale"] == pytest.approx(100.0 * (1.0 / 1.05 - 1.0), abs=1.0)

@@ -210,8 +210,9 @@ class EchoFilterBus(can.BusABC):
                 if not times:
                     del self._pending[key]
                 self.echoes_dropped += 1
-            if deadline is not None and time.monotonic() >= deadline:
-                return None, False
+            # An echo is not a frame: read on (with what is left of the timeout, at least what
+            # is already queued), or a caller polling with timeout 0 falls behind by one
+            # frame per echo and its queue grows until the kernel drops frames.
 
     def fileno(self) -> int:
         """File descriptor of the wrapped bus (for asyncio notifiers)."""
