@@ -41,8 +41,10 @@ def gpio_config(sim: SimChip, **over: str) -> str:
     keys = {"enabled": "true", "chip": f'"{sim.label}"', "work_switch_line": '"WORK"',
             "work_switch_active_low": "true", "debounce_ms": "30", "led_line": '"LED"',
             "watchdog_line": '"2"'} | over
-    # Generous input timeouts: the emulated guest's Python may stall for a while.
-    return ("[storage]\nenabled = false\n[pose]\nspeed_timeout_ms = 5000\nheading_timeout_ms = 5000\n"
+    # Generous input timeouts: the emulated guest's Python may stall for a while. No GNSS on
+    # this machine: its global map is in odom (which cannot be persisted).
+    return ("[storage]\nenabled = false\n[global_map]\nframe = \"odom\"\n"
+            "[pose]\nspeed_timeout_ms = 5000\nheading_timeout_ms = 5000\n"
             "[implement]\nprocess_data_timeout_ms = 10000\n[gpio]\n"
             + "".join(f"{k} = {v}\n" for k, v in keys.items()))
 
@@ -103,6 +105,7 @@ def test_work_switch_gates_mapping_and_the_led_and_watchdog_toggle(
     stop = threading.Event()
     with can.Bus(interface="socketcan", channel="vcan0") as bus, j1939_socket() as s:
         sim = Simulator(bus, navigation=None, answer_requests=False)
+        sim.claim_addresses()  # the daemon learns its sources from claimed nodes only
         sim.set_sections(all_on(8))
         feeder = threading.Thread(target=lambda: sim.stand(3600, until=stop.is_set), daemon=True)
         feeder.start()
