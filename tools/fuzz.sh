@@ -7,6 +7,8 @@
 #   tools/fuzz.sh --merge               afterwards, merge inputs that found new coverage into
 #                                       the corpus in the tree (review and commit them)
 #   tools/fuzz.sh --list                the targets
+#   tools/fuzz.sh --install-only        install clang (root), build nothing
+#   tools/fuzz.sh --build-only          install and build, run nothing (CI's background job)
 #
 # New inputs go to build/fuzz/corpus/<target>/, crashes to build/fuzz/artifacts/. A crash fails
 # the run and names the input; fix the parser, then copy the input into
@@ -21,6 +23,8 @@ time_s=30
 jobs=$(( $(nproc) > 1 ? 2 : 1 ))
 merge=0
 list=0
+install_only=0
+build_only=0
 targets=()
 while (($#)); do
   case "$1" in
@@ -28,6 +32,8 @@ while (($#)); do
     --jobs) jobs="$2"; shift 2 ;;
     --merge) merge=1; shift ;;
     --list) list=1; shift ;;
+    --install-only) install_only=1; shift ;;
+    --build-only) build_only=1; shift ;;
     -h | --help) sed -n '2,15p' "$0"; exit 0 ;;
     -*) echo "fuzz: unknown option $1" >&2; exit 2 ;;
     *) targets+=("$1"); shift ;;
@@ -36,9 +42,11 @@ done
 
 install_debian_packages "fuzz" clang-14 libclang-rt-14-dev cmake ninja-build \
   libeigen3-dev libtomlplusplus-dev || exit 1
+((install_only)) && exit 0
 
 [[ -f build/fuzz/build.ninja ]] || cmake --preset fuzz >/dev/null || exit 1
 cmake --build --preset fuzz -j "$(nproc)" || exit 1
+((build_only)) && { echo "fuzz: targets built in build/fuzz"; exit 0; }
 
 mapfile -t all < <(find build/fuzz/firmware/fuzz -maxdepth 1 -type f -name 'fuzz_*' -perm -u+x \
   -printf '%f\n' | sed 's/^fuzz_//' | sort)

@@ -3,18 +3,21 @@
 #   1 firmware unit tests, release build        (ctest)
 #   2 firmware unit tests, ASan + UBSan build   (ctest)
 #  2b fuzz: every libFuzzer target (clang, ASan + UBSan) ~30 s from its corpus, two at a time
-#     (tools/fuzz.sh; it installs clang itself); a finding fails the tier
+#     (tools/fuzz.sh; it installs clang itself); a finding fails the tier. Built in the
+#     background; run after the HIL tiers
 #   3 gateway: ruff (also hil_tests, tools), mypy --strict, unit tests (pytest)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
 #     network namespace the test run creates for itself (pytest)
+#  4b fault injection: hil_tests/faults, the same bus: foreign floods, dropouts, late GNSS, wheel
+#     slip; state-dir removal, journal and datum damage, kill -9 in snapshots, a full disk
 #   5 HIL soak: ten minutes of tile traffic (pytest -m soak), started right after the release
 #     build and run beside tiers 2-4 (it mostly waits on the bus); its result is collected last
 #   6 aarch64: the firmware cross-built and its unit tests under qemu-user (ctest), static
 #     memory; the arm64 package checked in a throw-away root
 #   7 real kernel: Debian's kernel in a QEMU VM (vcan0/vcan1, kernel J1939, gpio-sim) running
 #     hil_tests/kernel with the daemon's SocketCAN and libgpiod backends
-# The packages of tiers 6 and 7 are installed, and the VM's boot files and the aarch64 cross
-# build made, in the background from the start (see background_start).
+# The packages of tiers 2b, 6 and 7 are installed, and the fuzz build, the VM's boot files and
+# the aarch64 cross build made, in the background from the start (see background_start).
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -49,8 +52,12 @@ gateway() {
   "$PY/ruff" check hil_tests tools &&
     (cd gateway && "$PY/ruff" check . && "$PY/mypy" && HYPOTHESIS_PROFILE=ci "$PY/pytest" -q tests)
 }
-hil() {  # hil_tests/kernel runs in tier 7; here every other test must run (--no-skips)
-  "$PY/pytest" -q hil_tests --build-dir build/host --ignore hil_tests/kernel --no-skips
+hil() {  # hil_tests/kernel runs in tier 7, hil_tests/faults in 4b; every other test must run
+  "$PY/pytest" -q hil_tests --build-dir build/host --ignore hil_tests/kernel \
+    --ignore hil_tests/faults --no-skips
+}
+faults() {  # as root (CI): the full-disk tests mount a small tmpfs in a private namespace
+  "$PY/pytest" -q hil_tests/faults --build-dir build/host --no-skips
 }
 SOAK_LOG="$ROOT/build/soak.log"
 soak_start() {  # in its own private namespace (its own bus), output to build/soak.log
@@ -65,14 +72,15 @@ soak_wait() {
   return $rc
 }
 
-# Background work: the apt installs of tiers 6 and 7 one after the other (one dpkg lock; mostly
-# download and unpacking, so at normal priority), then, at idle CPU priority (SCHED_IDLE: it runs
-# only on cores the foreground tiers leave idle, so their timing is not disturbed), the VM's boot
-# files and the aarch64 cross build side by side. The HIL tiers leave most of the CPU idle
-# (87 % measured), which is where these two get done.
+# Background work: the apt installs of tiers 2b, 6 and 7 one after the other (one dpkg lock;
+# mostly download and unpacking, so at normal priority), then, at idle CPU priority (SCHED_IDLE:
+# it runs only on cores the foreground tiers leave idle, so their timing is not disturbed), the
+# VM's boot files, the aarch64 cross build and the clang fuzz build side by side. The HIL tiers
+# leave most of the CPU idle (87 % measured), which is where they get done.
 BG_DIR="$ROOT/build/background"
 VM_LOG="$BG_DIR/vm-prepare.log"
 A64_LOG="$BG_DIR/aarch64-build.log"
+FUZZ_LOG="$BG_DIR/fuzz-build.log"
 background_start() {
   rm -rf "$BG_DIR"
   mkdir -p "$BG_DIR"
@@ -81,10 +89,13 @@ background_start() {
     local vm_installed=$?
     bash tools/test-aarch64.sh --install-only >"$A64_LOG" 2>&1
     local a64_installed=$?
+    bash tools/fuzz.sh --install-only >"$FUZZ_LOG" 2>&1
+    local fuzz_installed=$?
     chrt --idle -p 0 "$BASHPID" >/dev/null 2>&1 || renice -n 19 -p "$BASHPID" >/dev/null
     # a first boot at idle priority took 438 s: a generous timeout
     background_part vm "$VM_LOG" "$vm_installed" bash tools/vm/run.sh --timeout 1800 true &
-    background_part aarch64 "$A64_LOG" "$a64_installed" bash tools/test-aarch64.sh --build-only
+    background_part aarch64 "$A64_LOG" "$a64_installed" bash tools/test-aarch64.sh --build-only &
+    background_part fuzz "$FUZZ_LOG" "$fuzz_installed" bash tools/fuzz.sh --build-only
     wait
   ) &
   BG_PID=$!
@@ -109,12 +120,16 @@ background_wait() {
     tail -20 "$2"
     echo "test-all: the background part of $1 failed (log: ${2#"$ROOT"/}); redoing it here"
   else
-    grep -E "^(test-aarch64|vm):" "$2" | tail -3 || true
+    grep -E "^(test-aarch64|vm|fuzz):" "$2" | tail -3 || true
   fi
 }
 vm_tier() {
   background_wait vm "$VM_LOG"
   bash tools/vm/run.sh hil -- --no-skips
+}
+fuzz_tier() {
+  background_wait fuzz "$FUZZ_LOG"
+  bash tools/fuzz.sh --time 30
 }
 aarch64_tier() {
   background_wait aarch64 "$A64_LOG"
@@ -126,9 +141,10 @@ tier "firmware unit (release)" unit host
 SOAK_PID=""
 [[ -x build/host/firmware/app/fieldgridd ]] && soak_start
 tier "firmware unit (asan+ubsan)" unit debug
-tier "fuzz (libFuzzer, 30 s a target)" bash tools/fuzz.sh --time 30
 tier "gateway" gateway
 tier "hil (udp_multicast, private netns)" hil
+tier "fault injection (bus and storage faults, private netns)" faults
+tier "fuzz (libFuzzer, 30 s a target)" fuzz_tier
 if [[ -n "$SOAK_PID" ]]; then
   tier "hil soak (10 min of tile traffic)" soak_wait
 else
