@@ -401,7 +401,12 @@ void Daemon::handle_isobus(const bus::CanFrame& frame, core::TimeUs now_us) {
       return;
     }
     case proto::kPgnGnssPositionData: {
-      // Reassembled first (the sender is judged by the whole message's value), per source.
+      // Judged by the whole message's value, so reassembled first: but only from a node that
+      // may be the source (others cannot take the assembler's sessions).
+      if (!gnss_sources_.may_use(id.source, claimer_.name_at(id.source), now_us)) {
+        counters_.rx_foreign_source.inc();
+        return;
+      }
       const core::TimeUs t = input_time(frame, now_us);
       proto::FastPacketMessage& m = fast_packet_;
       if (!fast_packets_.accept(frame, t, m)) return;  // more frames to come (or aborted)
@@ -702,10 +707,12 @@ void Daemon::map(core::TimeUs now_us) {
   // The global map gets what the anchor gate hands on: in an anchored frame, never across a gap.
   bool frame_valid = false;
   const pose::Transform2 t = map_from_odom(frame_valid);
+  // The anchor's epoch: it changes when map->odom is (re-)initialised, a jump never swept.
+  const auto epoch = static_cast<std::uint32_t>(ekf_.counters().gnss_resets.value());
   gate_.commit(now_us, t, frame_valid, kMaxCommitsPerCycle,
-               [this](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
-                      std::uint16_t sections) {
-                 footprint_.sweep_global(odom, map_from_odom, sections, coverage_);
+               [this, epoch](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
+                             std::uint16_t sections) {
+                 footprint_.sweep_global(odom, map_from_odom, epoch, sections, coverage_);
                },
                [this] { footprint_.reset_global(); });
   const bool anchored = gate_.anchored(now_us) && frame_valid;

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <random>
 
 #include "app/daemon.h"
 #include "bus/fake_can_port.h"
@@ -117,6 +118,9 @@ struct Navigation {
   double start_east_m = 0.0;  ///< where the tractor's (0, 0) lies in the map
   double start_north_m = 0.0;
   double offset_east_m = 0.0;
+  double noise_m = 0.0;  ///< Gaussian noise (1 sigma) on east and north of every fix
+  proto::GnssMethod method = proto::GnssMethod::kRtkFixed;
+  std::mt19937 rng{1};
   std::uint8_t sequence = 0;
   int calls = 0;
 
@@ -128,8 +132,11 @@ struct Navigation {
     proto::Attitude a;
     a.pitch_valid = a.roll_valid = true;
     Tractor::inject(port, proto::encode_attitude(a, 0x1C), stamp_us);
+    std::normal_distribution<double> noise(0.0, noise_m > 0.0 ? noise_m : 1.0);
+    const double ne = noise_m > 0.0 ? noise(rng) : 0.0;
+    const double nn = noise_m > 0.0 ? noise(rng) : 0.0;
     const pose::Geodetic g = enu.to_geodetic(
-        {start_east_m + t.x_m + offset_east_m, start_north_m + t.y_m, 0.0});
+        {start_east_m + t.x_m + offset_east_m + ne, start_north_m + t.y_m + nn, 0.0});
     proto::PositionRapid p;
     p.valid = true;
     p.latitude_deg = g.latitude_deg;
@@ -141,7 +148,7 @@ struct Navigation {
     q.latitude_deg = g.latitude_deg;
     q.longitude_deg = g.longitude_deg;
     q.altitude_m = g.height_m;
-    q.method = proto::GnssMethod::kRtkFixed;
+    q.method = method;
     q.satellites = 14;
     q.hdop = 0.8;
     std::array<std::uint8_t, proto::kFastPacketMaxLen> payload{};

@@ -1,6 +1,7 @@
-// Which node a used PGN is accepted from: a configured source address, or the first node
-// heard (released again when it falls silent), so that a second odometer or boom on the
-// bus cannot make the pose jump or the sections flicker.
+// Which node a sensor-bus input (LiDAR, camera, ultrasonic frames) is accepted from: a
+// configured source address, or the first node heard (released again when it falls silent).
+// The sensor bus is the implement's own; the shared ISOBUS inputs are chosen by
+// SourceSelector (claims, plausibility, conflicts: source_selector.h).
 #pragma once
 
 #include <cstdint>

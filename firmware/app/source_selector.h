@@ -89,6 +89,16 @@ class SourceSelector {
 
   /// The node in use: its address, or -1 (none learned, conflict, or silent).
   int source_address(core::TimeUs now_us) const;
+  /// False when a frame from `address` (claimed by `name`) cannot be used whatever its value: a
+  /// cheap test before costly work such as a fast-packet reassembly, so that other nodes'
+  /// messages cannot take its sessions. Constant time.
+  bool may_use(std::uint8_t address, std::uint64_t name, core::TimeUs now_us) const {
+    if (config_.name != 0) return name == config_.name;
+    if (config_.address >= 0) return address == config_.address;
+    if (name == 0) return false;
+    const int s = source_address(now_us);
+    return s < 0 || s == address;
+  }
   /// Two nodes qualify (learned mode), for DM1. Constant time.
   bool conflict(core::TimeUs now_us) const { return now_us < conflict_until_us_; }
   /// The source sent three implausible frames within the release time, for DM1.

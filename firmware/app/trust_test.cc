@@ -276,6 +276,44 @@ TEST(Trust, AGapBeforeAnyFixDropsWhatCannotBePlacedAndSaysSo) {
   EXPECT_EQ(f.passes(100.1, -50.0 + 10.0), 0);
 }
 
+TEST(Trust, NineDrivesWithNoisyFixesNeverReanchorMidPass) {
+  // The stripe a re-anchoring left across a pass: with the slip estimated and every jump
+  // restarted, no pass re-anchors, under RTK noise and under DGNSS noise, whatever the draw.
+  for (const auto& [method, sigma] : {std::pair{proto::GnssMethod::kRtkFixed, 0.02},
+                                      std::pair{proto::GnssMethod::kDgnssFix, 0.7}}) {
+    for (unsigned seed = 1; seed <= 9; ++seed) {
+      Field f;
+      f.nav.method = method;
+      f.nav.noise_m = sigma;
+      f.nav.rng.seed(seed);
+      Daemon& d = f.start();
+      f.run(25.0);  // 100 m
+      SCOPED_TRACE(::testing::Message() << "sigma " << sigma << " seed " << seed);
+      EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 0u);
+      EXPECT_EQ(d.footprint().counters().jumped.value(), 0u);
+      EXPECT_NEAR(d.coverage().processed_area_m2(), 1200.0, 12.0);
+      EXPECT_LE(d.coverage().overlap_area_m2(), 12.0);
+    }
+  }
+}
+
+TEST(Trust, AFixTypeSlipFromRtkToDgnssIsNoJumpSweptAndNoStripe) {
+  // 50 m under RTK, then DGNSS whose positions sit 0.8 m east: map->odom moves over to it in
+  // small steps, each swept or held, none across a jump.
+  Field f;
+  Daemon& d = f.start();
+  f.run(12.5);
+  f.nav.method = proto::GnssMethod::kDgnssFix;
+  f.nav.offset_east_m = 0.8;
+  f.run(12.5);
+  EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 0u);
+  EXPECT_NEAR(d.coverage().processed_area_m2(), 1200.0, 12.0);
+  EXPECT_LE(d.coverage().overlap_area_m2(), 12.0);
+  for (double y = 2.0; y < 98.0; y += 1.0) {  // no stripe across the pass
+    EXPECT_EQ(f.passes(100.1, -50.0 + y), 1) << y;
+  }
+}
+
 /// Frames the daemon sent of `pgn` (and, for an acknowledgement, with this control byte).
 int count_sent(const std::vector<bus::CanFrame>& sent, std::uint32_t pgn, int control = -1) {
   int n = 0;

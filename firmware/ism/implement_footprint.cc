@@ -93,19 +93,20 @@ void ImplementFootprint::sweep_local(const pose::Pose2& odom_pose, std::uint16_t
     }
     local.fuse(patch);
   }
-  if (step != Step::kHold) local_edge_ = {odom_pose, {}, true};
+  if (step != Step::kHold) local_edge_ = {odom_pose, {}, 0, true};
 }
 
 void ImplementFootprint::sweep_global(const pose::Pose2& odom_pose,
-                                      const pose::Transform2& map_from_odom,
+                                      const pose::Transform2& map_from_odom, std::uint32_t epoch,
                                       std::uint16_t sections_on, grid::CoverageMap& global) {
   const pose::Pose2 pose = map_from_odom.apply(odom_pose);
   if (global_edge_.valid) {
     // Where the edge's transform would put this pose: the difference is the frame's change.
     const pose::Pose2 before = global_edge_.map_from_odom.apply(odom_pose);
-    if (std::hypot(pose.x_m - before.x_m, pose.y_m - before.y_m) > kMaxCorrectionPerSweepM) {
+    if (epoch != global_edge_.epoch ||
+        std::hypot(pose.x_m - before.x_m, pose.y_m - before.y_m) > kMaxCorrectionPerSweepM) {
       counters_.jumped.inc();
-      global_edge_ = {pose, map_from_odom, true};
+      global_edge_ = {pose, map_from_odom, epoch, true};
       return;
     }
   }
@@ -126,7 +127,7 @@ void ImplementFootprint::sweep_global(const pose::Pose2& odom_pose,
       if (n >= kMaxCellsPerSection) counters_.truncated.inc();
     }
   }
-  if (step != Step::kHold) global_edge_ = {pose, map_from_odom, true};
+  if (step != Step::kHold) global_edge_ = {pose, map_from_odom, epoch, true};
 }
 
 }  // namespace fg::ism

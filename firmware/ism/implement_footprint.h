@@ -47,9 +47,10 @@ class ImplementFootprint {
   /// curve in 5 m steps turns 7.2 degrees a sweep.
   static constexpr double kMaxTurnPerSweepRad = 0.5235987755982988;  // 30 degrees
   /// A change of map->odom between two global sweeps that moves the pose further than this is
-  /// a jump of the map frame, not a correction (the filter's steady corrections are
-  /// centimetres a fix).
-  static constexpr double kMaxCorrectionPerSweepM = 0.5;
+  /// a jump of the map frame even without a new anchor epoch (GNSS back after a long outage):
+  /// the filter's corrections are centimetres a fix with RTK and stay well under a metre with
+  /// DGNSS noise.
+  static constexpr double kMaxCorrectionPerSweepM = 2.0;
 
   /// `layer` is the log-odds layer of `local` that receives the processed-area patch.
   /// Allocates its patch buffer (start-up only).
@@ -67,19 +68,20 @@ class ImplementFootprint {
   void sweep_local(const pose::Pose2& odom_pose, std::uint16_t sections_on,
                    grid::SemanticGrid& local);
   /// The same rule for the global pass-count map (`map`), at `odom_pose` mapped by
-  /// `map_from_odom`: every cell covered gets one more pass. A small change of map->odom since
-  /// the edge was drawn (GNSS corrections settling, a late fix: at most kMaxCorrectionPerSweepM
-  /// at the pose) is swept like motion, and one that pulls the pose back is held (no false
-  /// overlap); a larger one is a jump (a re-anchoring, a slip of the fix type) and restarts the
-  /// edge at the pose, unswept: no jump is ever swept (counted as jumped).
-  /// Cost: O(cells covered), bounded by kMaxCellsPerSection per section.
+  /// `map_from_odom` of anchor `epoch` (it changes when map->odom is re-initialised): every
+  /// cell covered gets one more pass. A correction of map->odom since the edge was drawn (the
+  /// filter following its fixes) is swept like motion, and one that pulls the pose back is held
+  /// (no false overlap); a new epoch, or a change that moves the pose further than
+  /// kMaxCorrectionPerSweepM, is a jump and restarts the edge at the pose, unswept: no jump is
+  /// ever swept (counted as jumped). Cost: O(cells covered), bounded by kMaxCellsPerSection
+  /// per section.
   void sweep_global(const pose::Pose2& odom_pose, const pose::Transform2& map_from_odom,
-                    std::uint16_t sections_on, grid::CoverageMap& global);
+                    std::uint32_t epoch, std::uint16_t sections_on, grid::CoverageMap& global);
   /// Both maps in one frame (map_from_odom = identity).
   void sweep(const pose::Pose2& pose, std::uint16_t sections_on, grid::CoverageMap& global,
              grid::SemanticGrid& local) {
     sweep_local(pose, sections_on, local);
-    sweep_global(pose, pose::Transform2{}, sections_on, global);
+    sweep_global(pose, pose::Transform2{}, 0, sections_on, global);
   }
 
   /// Forgets the previous poses so that no sweep bridges a gap in the pose (e.g. pose lost).
@@ -98,6 +100,7 @@ class ImplementFootprint {
   struct Edge {
     pose::Pose2 pose{};
     pose::Transform2 map_from_odom{};
+    std::uint32_t epoch = 0;
     bool valid = false;
   };
   /// What one map does with a new pose: only record it as its edge (first pose, sections off),

@@ -171,29 +171,35 @@ TEST(ImplementFootprint, GlobalAndLocalMapsFollowTheirOwnFrames) {
     const pose::Pose2 odom{0.0, 0.4 * k, kPi / 2};
     r.local.recenter(odom.x_m, odom.y_m);
     r.fp.sweep_local(odom, 0xFF, r.local);
-    r.fp.sweep_global(odom, map_from_odom, 0xFF, r.global);
+    r.fp.sweep_global(odom, map_from_odom, 1, 0xFF, r.global);
   }
   EXPECT_NEAR(r.global.processed_area_m2(), 480.0, 480.0 * 0.01);  // 12 m x 40 m
   EXPECT_EQ(passes_at(60.1, 20.0 + 30.1), 1);
   EXPECT_EQ(passes_at(0.1, 30.1), 0);
   EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(30.0 / 0.2))), 0);
 
-  // The map frame jumps by 5 m east (GNSS re-anchoring): the global sweep restarts at the new
-  // place (nothing is swept across the jump), the local one goes on; the next step is drawn
-  // in the new frame (x 59 .. 71).
-  map_from_odom.x_m = 65.0;
+  // The map frame jumps by 1 m east (GNSS re-anchoring: a new epoch): the global sweep restarts
+  // at the new place (nothing is swept across the jump), the local one goes on; the next step
+  // is drawn in the new frame (x 55 .. 67).
+  map_from_odom.x_m = 61.0;
   const double before = r.global.processed_area_m2();
   pose::Pose2 next{0.0, 40.4, kPi / 2};
   r.fp.sweep_local(next, 0xFF, r.local);
-  r.fp.sweep_global(next, map_from_odom, 0xFF, r.global);
+  r.fp.sweep_global(next, map_from_odom, 2, 0xFF, r.global);
   EXPECT_EQ(r.global.processed_area_m2(), before);
   EXPECT_EQ(r.fp.counters().jumped.value(), 1u);
   EXPECT_GT(r.local.log_odds(0, 0, static_cast<std::int64_t>(std::floor(40.3 / 0.2))), 0);
   next.y_m = 40.8;
-  r.fp.sweep_global(next, map_from_odom, 0xFF, r.global);
-  EXPECT_EQ(passes_at(70.5, 60.6), 1);
-  EXPECT_EQ(passes_at(55.0, 60.6), 0);
+  r.fp.sweep_global(next, map_from_odom, 2, 0xFF, r.global);
+  EXPECT_EQ(passes_at(66.5, 60.6), 1);
+  EXPECT_EQ(passes_at(54.5, 60.6), 0);
   EXPECT_EQ(r.global.overlap_cells(), 0);
+  // Without a new epoch, a change of 5 m (GNSS back after a long outage) is a jump too.
+  map_from_odom.x_m = 66.0;
+  next.y_m = 41.2;
+  r.fp.sweep_global(next, map_from_odom, 2, 0xFF, r.global);
+  EXPECT_EQ(r.fp.counters().jumped.value(), 2u);
+  EXPECT_EQ(passes_at(70.5, 61.0), 0);
 }
 
 TEST(ImplementFootprint, SmallCorrectionsOfTheMapFrameAreSweptAndBackwardOnesHeld) {
@@ -201,7 +207,7 @@ TEST(ImplementFootprint, SmallCorrectionsOfTheMapFrameAreSweptAndBackwardOnesHel
   Rig r;
   for (int k = 0; k <= 250; ++k) {
     const pose::Transform2 t{0.0, (k < 125 ? 0.02 * k : 0.02 * (250 - k)), 0.0};
-    r.fp.sweep_global({0.0, 0.4 * k, kPi / 2}, t, 0xFF, r.global);
+    r.fp.sweep_global({0.0, 0.4 * k, kPi / 2}, t, 1, 0xFF, r.global);
   }
   EXPECT_EQ(r.global.overlap_cells(), 0);
   EXPECT_EQ(r.fp.counters().jumped.value(), 0u);

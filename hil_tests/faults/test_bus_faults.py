@@ -150,17 +150,14 @@ def test_a_flood_of_foreign_speed_heading_and_gnss_leaves_area_and_overlap_withi
     assert 1 <= len(claims) <= 2 + (time.time() - d.started_at)  # re-claimed, at most 1/s
 
 
-def test_a_speed_and_heading_dropout_with_gnss_is_never_bridged(
-        recorder: Recorder, start_daemon: Callable[..., Daemon],
-        open_peer_bus: Callable[[], can.BusABC]) -> None:
-    # 60 m straight, 30 m on a 40 m curve, 60 m straight, all sections on; speed and heading
-    # are silent for 2 s (8 m) on the straight and for 2 s in the curve. GNSS goes on.
-    path = [Straight(60.0, all_on(8)), Arc(40.0, 30.0 / 40.0, "right", all_on(8)),
-            Straight(60.0, all_on(8))]
-    truth = compute_truth(path, FIELD.implement, resolution_m=0.01)
-    d = start_daemon()
-    claimed(d)
-    sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
+DROPOUT_PATH = [Straight(60.0, all_on(8)), Arc(40.0, 30.0 / 40.0, "right", all_on(8)),
+                Straight(60.0, all_on(8))]
+"""60 m straight, 30 m on a 40 m curve, 60 m straight, all sections on."""
+
+
+def drive_with_dropouts(sim: Simulator) -> None:
+    """DROPOUT_PATH with speed and heading silent for 2 s (8 m) on the first straight and for
+    2 s in the curve; every other frame goes on."""
     sim.claim_addresses()
     sim.stand(1.0)
     gap_s = 2.0 / TIME_SCALE
@@ -169,20 +166,35 @@ def test_a_speed_and_heading_dropout_with_gnss_is_never_bridged(
         (72.0 / 4.0 / TIME_SCALE, True), (72.0 / 4.0 / TIME_SCALE + gap_s, False))]
     for t in timers:
         t.start()
-    sim.drive(path)
+    sim.drive(DROPOUT_PATH)
     for t in timers:
         t.join()
     sim.set_sections(ALL_OFF)
+
+
+@pytest.mark.parametrize("gnss", [True, False])
+def test_a_speed_and_heading_dropout_is_never_bridged(
+        recorder: Recorder, start_daemon: Callable[..., Daemon],
+        open_peer_bus: Callable[[], can.BusABC], gnss: bool) -> None:
+    truth = compute_truth(DROPOUT_PATH, FIELD.implement, resolution_m=0.01)
+    # Without GNSS the machine's global map is its odom frame (which cannot be persisted).
+    d = start_daemon("" if gnss else '[global_map]\nframe = "odom"\n[storage]\nenabled = false\n')
+    claimed(d)
+    sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE,
+                    navigation=DEFAULT_NAVIGATION if gnss else None)
+    drive_with_dropouts(sim)
     s = settle(sim, recorder)
-    report("dropouts (truth without the two 8 m gaps: "
-           f"{truth.processed_m2 - 2 * 12.0 * 8.0:.0f} m2)", s, recorder, truth=truth)
     gap_m2 = 2 * 12.0 * 8.0  # two gaps of 8 m at 12 m: not known to be processed
+    report(f"dropouts {'with' if gnss else 'without'} GNSS (truth less the two 8 m gaps: "
+           f"{truth.processed_m2 - gap_m2:.0f} m2)", s, recorder, truth=truth)
     assert s["ProcessedArea"] <= truth.processed_m2 + 0.01 * truth.processed_m2
     assert s["ProcessedArea"] >= truth.processed_m2 - gap_m2 - 0.01 * truth.processed_m2
     assert s["OverlapArea"] <= 0.01 * truth.processed_m2  # nothing bridged, nothing doubled
     mi = latest(recorder, j1939.PGN_FG_MAP_INTEGRITY)
-    assert mi["DroppedArea"] == 0  # anchored before: placed after the gap by GNSS
-    assert mi["MapAnchor"] == 0
+    assert mi["DroppedArea"] == 0  # anchored before: placed after the gap by GNSS (or odom)
+    assert mi["MapAnchor"] == (0 if gnss else 2)
+    health = latest(recorder, j1939.PGN_FG_BUS_HEALTH)
+    assert health["PoseFaults"] >= 2  # both gaps stopped mapping
 
 
 def test_driving_before_the_first_fix_is_held_and_drawn_in_the_map_frame(
