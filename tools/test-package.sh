@@ -117,6 +117,7 @@ want_listing="$(sort -k3 <<'EOF'
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/configuration.md
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/copyright
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/deployment.md
+-rw-r--r-- root/root ./usr/share/doc/fieldgridd/reliability.md
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/80-fieldgrid-can0.network
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/80-fieldgrid-can1.network
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/fieldgridd.toml

@@ -17,6 +17,7 @@ install(FILES ${FIELDGRID_PKG_DIR}/80-fieldgrid-can0.network
 install(FILES ${FIELDGRID_PKG_DIR}/copyright
               ${PROJECT_SOURCE_DIR}/docs/deployment.md
               ${PROJECT_SOURCE_DIR}/docs/configuration.md
+              ${PROJECT_SOURCE_DIR}/docs/reliability.md
         DESTINATION share/doc/fieldgridd)
 
 set(FIELDGRID_PACKAGE_RELEASE "1" CACHE STRING "Debian revision of the fieldgridd package")
