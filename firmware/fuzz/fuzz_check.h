@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 
@@ -31,6 +32,7 @@ class Input {
   std::size_t remaining() const { return pos_ < size_ ? size_ - pos_ : 0; }
   unsigned char u8() { return pos_ < size_ ? data_[pos_++] : 0; }
   unsigned u16() { return u8() | (static_cast<unsigned>(u8()) << 8); }
+  std::uint32_t u32() { return u16() | (static_cast<std::uint32_t>(u16()) << 16); }
   /// Copies up to n bytes into out, returns how many were left.
   std::size_t bytes(unsigned char* out, std::size_t n) {
     std::size_t k = 0;

@@ -24,6 +24,7 @@
 #include <cstdlib>
 
 #include "bus/fake_can_port.h"
+#include "fuzz/fuzz_check.h"
 #include "core/clock.h"
 #include "j1939/address_claimer.h"
 #include "j1939/diagnostics.h"
@@ -38,31 +39,6 @@ using fg::bus::CanFrame;
 using State = j::AddressClaimer::State;
 using Port = fg::bus::BasicFakeCanPort<4, 256>;
 
-void fail(const char* what) {
-  std::fprintf(stderr, "j1939_network_fuzz: invariant violated: %s\n", what);
-  std::abort();
-}
-#define CHECK(cond)           \
-  do {                        \
-    if (!(cond)) fail(#cond); \
-  } while (0)
-
-class Reader {
- public:
-  Reader(const std::uint8_t* data, std::size_t size) : p_(data), n_(size) {}
-  bool empty() const { return n_ == 0; }
-  std::uint8_t u8() {
-    if (n_ == 0) return 0;
-    --n_;
-    return *p_++;
-  }
-  std::uint16_t u16() { return static_cast<std::uint16_t>(u8() | (u8() << 8)); }
-  std::uint32_t u32() { return u16() | (static_cast<std::uint32_t>(u16()) << 16); }
-
- private:
-  const std::uint8_t* p_;
-  std::size_t n_;
-};
 
 std::uint64_t name_of_id(std::uint32_t identity, bool arbitrary) {
   j::NameFields f;
@@ -96,29 +72,29 @@ struct Harness {
 
   void check_frames(bool from_poll, std::size_t before) {
     const std::size_t n = port.sent_count() - before;
-    CHECK(n <= (from_poll ? 3u : 1u));
+    FUZZ_CHECK(n <= (from_poll ? 3u : 1u));
     for (std::size_t i = checked; i < port.sent_count(); ++i) {
       const CanFrame& f = port.sent(i);
       const j::Id id = j::decode_id(f.id);
-      CHECK(f.extended && !f.fd);
-      CHECK(id.source != j::kGlobalAddress);
-      CHECK(claimer.state() != State::kIdle);
+      FUZZ_CHECK(f.extended && !f.fd);
+      FUZZ_CHECK(id.source != j::kGlobalAddress);
+      FUZZ_CHECK(claimer.state() != State::kIdle);
       if (id.pgn == j::kPgnAddressClaimed) {
-        CHECK(f.len == 8);
-        CHECK(j::AddressClaimer::name_of(f) == our_name);
+        FUZZ_CHECK(f.len == 8);
+        FUZZ_CHECK(j::AddressClaimer::name_of(f) == our_name);
         if (claimer.state() == State::kCannotClaim) {
-          CHECK(id.source == j::kNullAddress);
+          FUZZ_CHECK(id.source == j::kNullAddress);
         } else {
-          CHECK(id.source == claimer.address());
-          CHECK(id.source < j::kNullAddress);
+          FUZZ_CHECK(id.source == claimer.address());
+          FUZZ_CHECK(id.source < j::kNullAddress);
         }
       } else if (id.pgn == j::kPgnRequest) {
-        CHECK(claimer.state() == State::kClaimed);
-        CHECK(id.source == claimer.address());
-        CHECK(id.destination == j::kGlobalAddress);
-        CHECK(f.len == 3 && f.data[0] == 0x00 && f.data[1] == 0xEE && f.data[2] == 0x00);
+        FUZZ_CHECK(claimer.state() == State::kClaimed);
+        FUZZ_CHECK(id.source == claimer.address());
+        FUZZ_CHECK(id.destination == j::kGlobalAddress);
+        FUZZ_CHECK(f.len == 3 && f.data[0] == 0x00 && f.data[1] == 0xEE && f.data[2] == 0x00);
       } else {
-        fail("the claimer sent something else");
+        FUZZ_CHECK(!"the claimer sent something else");
       }
     }
     checked = port.sent_count();
@@ -127,10 +103,10 @@ struct Harness {
       checked = 0;
     }
     if (claimer.counters().violation_claims.value() != violation_claims) {
-      CHECK(claimer.counters().violation_claims.value() == violation_claims + 1);
+      FUZZ_CHECK(claimer.counters().violation_claims.value() == violation_claims + 1);
       const fg::core::TimeUs now = clock.now_us();
       if (violation_claim_seen) {
-        CHECK(now >= last_violation_claim_us + j::kViolationClaimIntervalUs);
+        FUZZ_CHECK(now >= last_violation_claim_us + j::kViolationClaimIntervalUs);
       }
       violation_claim_seen = true;
       last_violation_claim_us = now;
@@ -141,18 +117,18 @@ struct Harness {
 
   /// Four addresses a step, all 254 over 64 steps (the input is not consumed for it).
   void check_table() {
-    CHECK(claimer.name_at(j::kNullAddress) == 0);
-    CHECK(claimer.name_at(j::kGlobalAddress) == 0);
+    FUZZ_CHECK(claimer.name_at(j::kNullAddress) == 0);
+    FUZZ_CHECK(claimer.name_at(j::kGlobalAddress) == 0);
     for (int k = 0; k < 4; ++k) {
       table_cursor = (table_cursor + 1) % 254;
       const auto a = static_cast<std::uint8_t>(table_cursor);
       const std::uint64_t n = claimer.name_at(a);
-      if (n != 0) CHECK(claimer.address_of(n) == a);
+      if (n != 0) FUZZ_CHECK(claimer.address_of(n) == a);
     }
   }
   unsigned table_cursor = 0;
 
-  std::uint8_t pick_address(Reader& in) {
+  std::uint8_t pick_address(fg::fuzz::Input& in) {
     switch (in.u8() % 8) {
       case 0: return claimer.address();
       case 1: return 0x80;
@@ -173,21 +149,21 @@ struct Harness {
     if (f.extended && id.pgn == j::kPgnAddressClaimed && f.len == 8 &&
         id.source < j::kNullAddress && claimer.state() != State::kIdle) {
       const std::uint64_t n = j::AddressClaimer::name_of(f);
-      if (n != our_name && id.source != claimer.address()) CHECK(claimer.name_at(id.source) == n);
+      if (n != our_name && id.source != claimer.address()) FUZZ_CHECK(claimer.name_at(id.source) == n);
     }
     // The request decoder's contract, on every frame.
     j::Request r;
     const j::RequestStatus st = j::decode_request(f, claimer.address(), r);
     if (st == j::RequestStatus::kOk) {
-      CHECK(f.extended && !f.fd && f.len >= 3 && f.len <= 8);
-      CHECK(r.pgn <= j::kPgnMax);
-      CHECK(r.requester < j::kGlobalAddress);
-      CHECK(r.requester != j::kNullAddress || r.pgn == j::kPgnAddressClaimed);
-      CHECK(r.destination == j::kGlobalAddress || r.destination == claimer.address());
+      FUZZ_CHECK(f.extended && !f.fd && f.len >= 3 && f.len <= 8);
+      FUZZ_CHECK(r.pgn <= j::kPgnMax);
+      FUZZ_CHECK(r.requester < j::kGlobalAddress);
+      FUZZ_CHECK(r.requester != j::kNullAddress || r.pgn == j::kPgnAddressClaimed);
+      FUZZ_CHECK(r.destination == j::kGlobalAddress || r.destination == claimer.address());
     }
   }
 
-  CanFrame claim(Reader& in) {
+  CanFrame claim(fg::fuzz::Input& in) {
     const std::uint8_t sel = in.u8();
     const std::uint64_t n = (sel & 7) == 0 ? our_name : name_of_id(sel >> 3, (sel & 1) != 0);
     CanFrame f = j::AddressClaimer::claim_frame(n, pick_address(in));
@@ -195,7 +171,7 @@ struct Harness {
     return f;
   }
 
-  CanFrame request(Reader& in) {
+  CanFrame request(fg::fuzz::Input& in) {
     const std::uint8_t sel = in.u8();
     const std::uint32_t pgn = (sel & 3) == 0   ? in.u32() & 0xFFFFFF
                               : (sel & 3) == 1 ? 0xFECA
@@ -214,7 +190,7 @@ struct Harness {
     return f;
   }
 
-  CanFrame raw(Reader& in) {
+  CanFrame raw(fg::fuzz::Input& in) {
     CanFrame f;
     f.id = in.u32() & 0x1FFFFFFFu;
     const std::uint8_t flags = in.u8();
@@ -225,7 +201,7 @@ struct Harness {
     return f;
   }
 
-  void decide(Reader& in) {
+  void decide(fg::fuzz::Input& in) {
     const fg::core::TimeUs now = clock.now_us();
     if (!limiter_started) {
       limiter_started = true;
@@ -235,15 +211,15 @@ struct Harness {
     const bool specific = (in.u8() & 1) != 0;
     for (std::uint8_t k = 0; k < n; ++k) {
       const j::AnswerDecision d = limiter.decide(specific, now);
-      if (!specific) CHECK(d != j::AnswerDecision::kBusyNack);
+      if (!specific) FUZZ_CHECK(d != j::AnswerDecision::kBusyNack);
       ++decisions;
     }
     const auto& c = limiter.counters();
-    CHECK(c.answered.value() + c.busy_nacked.value() + c.dropped.value() == decisions);
+    FUZZ_CHECK(c.answered.value() + c.busy_nacked.value() + c.dropped.value() == decisions);
     const fg::core::TimeUs elapsed = now - limiter_start_us;
     const j::AnswerLimits lim;
-    CHECK(c.answered.value() <= lim.answer_burst + lim.answers_per_s * elapsed / 1'000'000 + 1);
-    CHECK(c.busy_nacked.value() <=
+    FUZZ_CHECK(c.answered.value() <= lim.answer_burst + lim.answers_per_s * elapsed / 1'000'000 + 1);
+    FUZZ_CHECK(c.busy_nacked.value() <=
           lim.busy_nack_burst + lim.busy_nacks_per_s * elapsed / 1'000'000 + 1);
   }
 
@@ -253,22 +229,22 @@ struct Harness {
     std::size_t active = 0;
     std::size_t previous = 0;
     for (std::size_t i = 0; i < faults.size(); ++i) {
-      CHECK(faults.occurrences(i) <= j::kOccurrenceMax);
-      CHECK(faults.previous(i) <= j::kOccurrenceMax);
+      FUZZ_CHECK(faults.occurrences(i) <= j::kOccurrenceMax);
+      FUZZ_CHECK(faults.previous(i) <= j::kOccurrenceMax);
       if (faults.active(i)) ++active;
       if (!faults.active(i) && faults.previous(i) > 0) ++previous;
     }
-    CHECK(active == faults.active_count());
-    CHECK(p.dtc_count == active);
-    CHECK(p.len == (active <= 1 ? 8u : 2 + 4 * active));
+    FUZZ_CHECK(active == faults.active_count());
+    FUZZ_CHECK(p.dtc_count == active);
+    FUZZ_CHECK(p.len == (active <= 1 ? 8u : 2 + 4 * active));
     faults.encode_previous(p);
-    CHECK(p.dtc_count == previous);
-    CHECK(p.len == (previous <= 1 ? 8u : 2 + 4 * previous));
-    CHECK(p.data[0] == 0x00 && p.data[1] == 0xFF);
-    for (std::size_t k = 0; k < previous; ++k) CHECK(p.data[2 + 4 * k + 3] >= 1);
+    FUZZ_CHECK(p.dtc_count == previous);
+    FUZZ_CHECK(p.len == (previous <= 1 ? 8u : 2 + 4 * previous));
+    FUZZ_CHECK(p.data[0] == 0x00 && p.data[1] == 0xFF);
+    for (std::size_t k = 0; k < previous; ++k) FUZZ_CHECK(p.data[2 + 4 * k + 3] >= 1);
   }
 
-  void fault_op(Reader& in) {
+  void fault_op(fg::fuzz::Input& in) {
     const std::uint8_t sel = in.u8();
     const std::size_t index = in.u8() % (j::FaultTable::kCapacity + 2);
     switch (sel % 6) {
@@ -291,7 +267,7 @@ struct Harness {
     check_faults();
   }
 
-  void step(Reader& in) {
+  void step(fg::fuzz::Input& in) {
     switch (in.u8() % 10) {
       case 0:
       case 1:
@@ -335,7 +311,7 @@ struct Harness {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size < 1 || size > 8192) return 0;
-  Reader in(data, size);
+  fg::fuzz::Input in(data, size);
   Harness h(in.u8());
   h.claimer.start(h.clock.now_us());
   while (!in.empty()) h.step(in);

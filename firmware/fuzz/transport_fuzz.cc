@@ -30,6 +30,7 @@
 #include <memory>
 
 #include "bus/fake_can_port.h"
+#include "fuzz/fuzz_check.h"
 #include "core/clock.h"
 #include "j1939/id.h"
 #include "j1939/transport.h"
@@ -48,14 +49,6 @@ constexpr std::uint8_t kOther = 0x27;
 constexpr std::uint32_t kPgn = 0xFF10;
 using Port = fg::bus::BasicFakeCanPort<4, 1024>;
 
-void fail(const char* what) {
-  std::fprintf(stderr, "transport_fuzz: invariant violated: %s\n", what);
-  std::abort();
-}
-#define CHECK(cond)                    \
-  do {                                 \
-    if (!(cond)) fail(#cond);          \
-  } while (0)
 
 std::uint8_t pattern_at(std::size_t i) {
   return static_cast<std::uint8_t>((i * 31 + (i >> 8) * 7) & 0xFF);
@@ -71,23 +64,6 @@ const Pattern& pattern() {
   static const Pattern p;
   return p;
 }
-
-class Reader {
- public:
-  Reader(const std::uint8_t* data, std::size_t size) : p_(data), n_(size) {}
-  bool empty() const { return n_ == 0; }
-  std::uint8_t u8() {
-    if (n_ == 0) return 0;
-    --n_;
-    return *p_++;
-  }
-  std::uint16_t u16() { return static_cast<std::uint16_t>(u8() | (u8() << 8)); }
-  std::uint32_t u32() { return u16() | (static_cast<std::uint32_t>(u16()) << 16); }
-
- private:
-  const std::uint8_t* p_;
-  std::size_t n_;
-};
 
 struct Harness {
   fg::core::FakeClock clock{1'000'000};
@@ -115,38 +91,38 @@ struct Harness {
     for (std::size_t i = dut_checked; i < dut_port.sent_count(); ++i) {
       const CanFrame& f = dut_port.sent(i);
       const j::Id id = j::decode_id(f.id);
-      CHECK(id.source < j::kNullAddress);
-      CHECK(id.source == address);
-      CHECK(id.destination != j::kNullAddress);
-      CHECK(id.destination != address);
-      CHECK(f.extended && !f.fd && f.len == 8);
+      FUZZ_CHECK(id.source < j::kNullAddress);
+      FUZZ_CHECK(id.source == address);
+      FUZZ_CHECK(id.destination != j::kNullAddress);
+      FUZZ_CHECK(id.destination != address);
+      FUZZ_CHECK(f.extended && !f.fd && f.len == 8);
       // Only a broadcast goes to everyone: its announcement and its packets.
       if (id.destination == j::kGlobalAddress) {
-        CHECK((id.pgn == j::kPgnTpCm && f.data[0] == j::kTpBam) || id.pgn == j::kPgnTpDt);
+        FUZZ_CHECK((id.pgn == j::kPgnTpCm && f.data[0] == j::kTpBam) || id.pgn == j::kPgnTpDt);
       }
       const bool tx_role_ok = sent_to[id.destination];
       const bool rx_role_ok = rts_from[id.destination];
       if (id.pgn == j::kPgnTpDt || id.pgn == j::kPgnEtpDt) {
-        CHECK(tx_role_ok);
+        FUZZ_CHECK(tx_role_ok);
       } else if (id.pgn == j::kPgnTpCm || id.pgn == j::kPgnEtpCm) {
         switch (f.data[0]) {
           case j::kTpRts:
           case j::kTpBam:
           case j::kEtpRts:
           case j::kEtpDpo:
-            CHECK(tx_role_ok);
+            FUZZ_CHECK(tx_role_ok);
             break;
           case j::kTpCts:
           case j::kTpEoma:
           case j::kEtpCts:
           case j::kEtpEoma:
-            CHECK(rx_role_ok);
+            FUZZ_CHECK(rx_role_ok);
             break;
           case j::kCmAbort:
-            CHECK(tx_role_ok || rx_role_ok);
+            FUZZ_CHECK(tx_role_ok || rx_role_ok);
             break;
           default:
-            fail("unknown control byte sent");
+            FUZZ_CHECK(!"unknown control byte sent");
         }
       }
     }
@@ -154,10 +130,10 @@ struct Harness {
   }
   std::size_t dut_sent() const { return dut_port.sent_count(); }
   void check_tables() const {
-    CHECK(dut->active_rx_sessions() <= TransportProtocol::kRxSessions);
-    CHECK(dut->active_tx_sessions() <= TransportProtocol::kTxSessions);
-    CHECK(peer->active_rx_sessions() <= TransportProtocol::kRxSessions);
-    CHECK(peer->active_tx_sessions() <= TransportProtocol::kTxSessions);
+    FUZZ_CHECK(dut->active_rx_sessions() <= TransportProtocol::kRxSessions);
+    FUZZ_CHECK(dut->active_tx_sessions() <= TransportProtocol::kTxSessions);
+    FUZZ_CHECK(peer->active_rx_sessions() <= TransportProtocol::kRxSessions);
+    FUZZ_CHECK(peer->active_tx_sessions() <= TransportProtocol::kTxSessions);
   }
   void note_drops() {
     const auto& a = dut->counters();
@@ -177,32 +153,32 @@ struct Harness {
     }
     const std::size_t before = dut_sent();
     dut->on_frame(f, clock.now_us(), dut_port);
-    CHECK(dut_sent() - before <= 1);
+    FUZZ_CHECK(dut_sent() - before <= 1);
     check_dut_frames();
   }
 
   /// Checks a delivered message of `rx` that came from its counterpart.
   static void check_message(const j::TransportMessage& m, bool exact) {
-    CHECK(m.data != nullptr);
-    CHECK(m.len >= j::kTpMinPayload && m.len <= TransportProtocol::kMaxPayload);
+    FUZZ_CHECK(m.data != nullptr);
+    FUZZ_CHECK(m.len >= j::kTpMinPayload && m.len <= TransportProtocol::kMaxPayload);
     for (std::size_t i = 0; i < m.len; ++i) {
       const std::uint8_t want = pattern().bytes[i];
       if (exact) {
-        CHECK(m.data[i] == want);
+        FUZZ_CHECK(m.data[i] == want);
       } else {
-        CHECK(m.data[i] == want || m.data[i] == 0xFF);
+        FUZZ_CHECK(m.data[i] == want || m.data[i] == 0xFF);
       }
     }
   }
   void drain_messages() {
     note_drops();
     while (const j::TransportMessage* m = dut->front_message()) {
-      CHECK(m->source < j::kNullAddress);
+      FUZZ_CHECK(m->source < j::kNullAddress);
       if (m->source == kPeer && !injected_from_peer) check_message(*m, !mixed);
       dut->pop_message();
     }
     while (const j::TransportMessage* m = peer->front_message()) {
-      CHECK(m->source < j::kNullAddress);
+      FUZZ_CHECK(m->source < j::kNullAddress);
       // The peer hears only the DUT (through shuttle): every message is the DUT's.
       check_message(*m, !mixed && !injected_from_peer);
       peer->pop_message();
@@ -221,7 +197,7 @@ struct Harness {
       for (std::size_t i = 0; i < n; ++i) {
         const std::size_t before = peer_port.sent_count();
         peer->on_frame(buf[i], clock.now_us(), peer_port);
-        CHECK(peer_port.sent_count() - before <= 1);
+        FUZZ_CHECK(peer_port.sent_count() - before <= 1);
       }
       const std::size_t m = peer_port.sent_count();
       for (std::size_t i = 0; i < m; ++i) buf[i] = peer_port.sent(i);
@@ -232,7 +208,7 @@ struct Harness {
     drain_messages();
   }
 
-  std::uint8_t pick_address(Reader& in) {
+  std::uint8_t pick_address(fg::fuzz::Input& in) {
     switch (in.u8() % 8) {
       case 0: return kPeer;
       case 1: return kOther;
@@ -246,7 +222,7 @@ struct Harness {
   }
 
   /// A TP/ETP-shaped frame: most fields from small sets, so whole sessions are reachable.
-  CanFrame structured_frame(Reader& in) {
+  CanFrame structured_frame(fg::fuzz::Input& in) {
     const std::uint8_t sel = in.u8();
     static constexpr std::uint32_t kPgns[] = {j::kPgnTpCm, j::kPgnTpDt, j::kPgnEtpCm, j::kPgnEtpDt,
                                               j::kPgnTpCm, j::kPgnTpDt, 0xEA00, 0xFECA};
@@ -268,7 +244,7 @@ struct Harness {
     return f;
   }
 
-  CanFrame raw_frame(Reader& in) {
+  CanFrame raw_frame(fg::fuzz::Input& in) {
     CanFrame f;
     f.id = in.u32() & 0x1FFFFFFFu;
     const std::uint8_t flags = in.u8();
@@ -290,25 +266,25 @@ struct Harness {
     dut->poll(clock.now_us(), dut_port, budget);
     const std::size_t sent = dut_sent() - before;
     const std::size_t cap = dut->config().max_frames_per_poll;
-    CHECK(sent <= (budget < cap ? budget : cap));
-    if (budget == 0) CHECK(sent == 0);
+    FUZZ_CHECK(sent <= (budget < cap ? budget : cap));
+    if (budget == 0) FUZZ_CHECK(sent == 0);
     check_dut_frames();
   }
 
   void send_from(TransportProtocol& tp, Port& port, std::uint8_t destination, std::size_t len) {
     const std::size_t before = port.sent_count();
     const TxHandle h = tp.send(kPgn, destination, pattern().bytes, len, clock.now_us());
-    CHECK(port.sent_count() == before);
+    FUZZ_CHECK(port.sent_count() == before);
     if (&tp == dut.get() && h.valid()) sent_to[destination] = true;
     if (h.valid()) {
-      CHECK(tp.outcome(h) == TxOutcome::kInProgress);
+      FUZZ_CHECK(tp.outcome(h) == TxOutcome::kInProgress);
     } else {
-      CHECK(tp.outcome(h) == TxOutcome::kUnknown);
-      CHECK(tp.abort_reason_of(h) == 0);
+      FUZZ_CHECK(tp.outcome(h) == TxOutcome::kUnknown);
+      FUZZ_CHECK(tp.abort_reason_of(h) == 0);
     }
   }
 
-  void step(Reader& in) {
+  void step(fg::fuzz::Input& in) {
     switch (in.u8() % 13) {
       case 0:
       case 1:
@@ -362,7 +338,7 @@ struct Harness {
         dut->set_address(address);
         if (address != old) {
           mixed = true;
-          CHECK(dut->active_tx_sessions() == 0);
+          FUZZ_CHECK(dut->active_tx_sessions() == 0);
           std::memset(sent_to, 0, sizeof sent_to);
           std::memset(rts_from, 0, sizeof rts_from);
         }
@@ -384,7 +360,7 @@ struct Harness {
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size > 8192) return 0;  // long programs only repeat themselves; keep runs fast
   Harness h;
-  Reader in(data, size);
+  fg::fuzz::Input in(data, size);
   while (!in.empty()) h.step(in);
   // Let everything run out: every session ends by completion or timeout (a held receiver
   // would hold for ever, so the hold is released; a full BAM takes 255 x 50 ms).
@@ -401,9 +377,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
   }
   h.check_tables();
-  CHECK(h.dut->active_tx_sessions() == 0);
-  CHECK(h.peer->active_tx_sessions() == 0);
-  CHECK(h.dut->active_rx_sessions() == 0);
-  CHECK(h.peer->active_rx_sessions() == 0);
+  FUZZ_CHECK(h.dut->active_tx_sessions() == 0);
+  FUZZ_CHECK(h.peer->active_tx_sessions() == 0);
+  FUZZ_CHECK(h.dut->active_rx_sessions() == 0);
+  FUZZ_CHECK(h.peer->active_rx_sessions() == 0);
   return 0;
 }
