@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 #include "app/daemon.h"
@@ -344,7 +345,10 @@ TEST(Trust, ARequestFloodIsAnsweredWithinTheBusBudget) {
   EXPECT_LE(answers, 10 + 20 * 10);  // ... within the answer rate
   EXPECT_GE(busy, 1);
   EXPECT_LE(busy, 5 + 5 * 10);
-  EXPECT_LT(d.bus_load().own_load_permille(f.clock.now_us()), 50u);  // the 5 % budget
+  const std::uint32_t own = d.bus_load().own_load_permille(f.clock.now_us());
+  std::printf("request flood: %d answers, %d busy NACKs in 10 s, own bus load %.1f %%\n", answers,
+              busy, own / 10.0);
+  EXPECT_LT(own, 50u);  // the 5 % budget
 }
 
 TEST(Trust, StorageFaultsOfEarlierRunsAreDm2UntilADm3ClearsThem) {
