@@ -32,7 +32,7 @@ summary::LayoutInfo layout_of(const Config& c) {
   return l;
 }
 
-// Plausibility of a frame after the previous accepted one of the same node (SourceSelector).
+// Plausibility of a frame after the previous one of the same node and message (SourceSelector).
 // Bounds are what a tractor can do, with the resolution of the messages: they never reject a
 // real machine and reject nearly every random value.
 constexpr double kMaxAccelMps2 = 10.0;     ///< wheel spin-up, braking
@@ -548,7 +548,7 @@ pose::Transform2 Daemon::map_from_odom(bool& valid) const {
 double Daemon::working_width_m(std::uint16_t sections) const {
   double w = 0.0;
   for (unsigned s = 0; s < config_.implement.section_count; ++s) {
-    if (((sections >> s) & 1u) != 0) w += config_.implement.section_width_m[s];
+    if (((static_cast<unsigned>(sections) >> s) & 1u) != 0) w += config_.implement.section_width_m[s];
   }
   return w;
 }
