@@ -213,6 +213,16 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
     start_or_resume(now_us);
     return;
   }
+  if (std::fabs(v - s_(kV)) > kMaxSpeedInnovationMps) {
+    // A step no tractor makes between two readings (an instant stop or start, as a simulator
+    // sends): the speed starts again from the reading instead of the filter trailing it.
+    s_(kV) = v;
+    P_.row(kV).setZero();
+    P_.col(kV).setZero();
+    P_(kV, kV) = sq(speed_sigma_mps_);
+    counters_.speed_resets.inc();
+    return;
+  }
   update_scalar(kV, v - s_(kV), sq(speed_sigma_mps_));
   counters_.speed_updates.inc();
 }

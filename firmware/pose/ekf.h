@@ -24,6 +24,7 @@
 //            is weighted by the sensor it names). Lower-priority sources are counted and
 //            ignored while a better one was heard within speed_source_hold_us, so correlated
 //            copies are never fused twice; they still count as "speed present" for validity.
+//            An innovation beyond kMaxSpeedInnovationMps restarts v from the reading.
 //   heading  z = yaw (127250 true heading converted: yaw = pi/2 - heading), innovation wrapped;
 //            an innovation beyond kMaxHeadingInnovationRad restarts the yaw from the heading.
 //   attitude 127257 pitch/roll are not in the planar state: the latest fresh values (REP-103
@@ -89,6 +90,9 @@ class Ekf {
   /// A heading innovation beyond this (30 degrees) is a jump, not noise: the yaw restarts from
   /// the heading (counted) instead of the filter averaging across it.
   static constexpr double kMaxHeadingInnovationRad = 0.5235987755982988;
+  /// A speed innovation beyond this (a step of 1 m/s between two readings, 10 m/s^2 at 10 Hz)
+  /// restarts the speed from the reading (counted) instead of the filter trailing it.
+  static constexpr double kMaxSpeedInnovationMps = 1.0;
   using StateVector = Eigen::Matrix<double, 5, 1>;
   using StateCovariance = Eigen::Matrix<double, 5, 5>;
   enum Index : int { kX = 0, kY = 1, kYaw = 2, kV = 3, kBias = 4 };
@@ -149,6 +153,7 @@ class Ekf {
     core::Counter speed_superseded;  ///< a better speed source was fresh
     core::Counter speed_rejected;    ///< beyond max_speed_mps / not finite
     core::Counter speed_dropped;     ///< from a sensor a cross-check dropped (odometry())
+    core::Counter speed_resets;      ///< speed restarted from a reading that stepped
     core::Counter heading_updates;
     core::Counter heading_dropped;   ///< while the heading disagrees with the GNSS course
     core::Counter heading_resets;    ///< yaw restarted from a heading that jumped
