@@ -292,8 +292,12 @@ TEST(Trust, NineDrivesWithNoisyFixesNeverReanchorMidPass) {
       SCOPED_TRACE(::testing::Message() << "sigma " << sigma << " seed " << seed);
       EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 0u);
       EXPECT_EQ(d.footprint().counters().jumped.value(), 0u);
-      EXPECT_NEAR(d.coverage().processed_area_m2(), 1200.0, 12.0);
-      EXPECT_LE(d.coverage().overlap_area_m2(), 12.0);
+      // A 100 m pass is 1200 m2; DGNSS noise (0.7 m a fix) moves the swath's ends too.
+      const double tolerance = sigma < 0.1 ? 12.0 : 24.0;
+      EXPECT_NEAR(d.coverage().processed_area_m2(), 1200.0, tolerance);
+      EXPECT_LE(d.coverage().overlap_area_m2(), tolerance);
+      std::printf("noisy drive: sigma %.2f m seed %u: %.1f m2, overlap %.1f m2\n", sigma, seed,
+                  d.coverage().processed_area_m2(), d.coverage().overlap_area_m2());
     }
   }
 }

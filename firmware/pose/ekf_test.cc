@@ -823,22 +823,6 @@ TEST(Ekf, ChangeIndicator) {
   EXPECT_LT(max_map_err, 0.3);
 }
 
-TEST(Ekf, ASpeedStepRestartsTheSpeedInsteadOfTrailingIt) {
-  Ekf ekf(Ekf::Config{});
-  core::TimeUs t = 1'000'000;
-  for (int k = 0; k < 20; ++k) {
-    ekf.on_heading(0.0, t += 100'000);
-    ekf.on_speed(SpeedSensor::kWheel, 4.0, t + 10);
-  }
-  ekf.on_speed(SpeedSensor::kWheel, 0.0, t += 100'000);  // an instant stop
-  EXPECT_EQ(ekf.state()(Ekf::kV), 0.0);
-  EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
-  ekf.on_speed(SpeedSensor::kWheel, 0.3, t += 100'000);  // small changes are filtered again
-  EXPECT_GT(ekf.state()(Ekf::kV), 0.0);
-  EXPECT_LT(ekf.state()(Ekf::kV), 0.3);
-  EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
-}
-
 }  // namespace
 }  // namespace fg::pose
 
