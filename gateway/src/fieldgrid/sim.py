@@ -574,6 +574,15 @@ class Simulator:
             self.sections = mask
             self.send_sections()
 
+    def _send_switch(self) -> None:
+        """The frames of a section switch at the exact crossing (between two ticks)."""
+        if self.navigation is not None and self.navigation.gnss:
+            self.send_position_rapid()
+        if not self.speed_heading_silent:
+            self.send_heading()
+            self.send_wbsd()
+        self.send_sections()
+
     def _send_tick(self) -> None:
         self._send_navigation()
         if not self.speed_heading_silent:
@@ -672,12 +681,7 @@ class Simulator:
                     if s + eps < b < s_next - eps:
                         self._wait_until(deadline - self.tick_period_s * (s_next - b) / step)
                         move_to(b)
-                        if self.navigation is not None and self.navigation.gnss:
-                            self.send_position_rapid()
-                        if not self.speed_heading_silent:
-                            self.send_heading()
-                            self.send_wbsd()
-                        self.send_sections()
+                        self._send_switch()
             self._wait_until(deadline)
             move_to(s_next)
             if s_next >= total:
