@@ -204,6 +204,7 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
   }
   have_sensor_[rank] = true;
   if (now_us > sensor_us_[rank]) sensor_us_[rank] = now_us;
+  const core::TimeUs previous_speed_us = have_speed_ ? speed_us_ : now_us;
   have_speed_ = true;
   speed_mps_ = v;
   speed_sigma_mps_ = speed_sigma(sensor, mss_source);
@@ -216,6 +217,13 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
   if (std::fabs(v - s_(kV)) > kMaxSpeedInnovationMps) {
     // A step no tractor makes between two readings (an instant stop or start, as a simulator
     // sends): the speed starts again from the reading instead of the filter trailing it.
+    // The step fell somewhere since the previous reading, so the position already advanced
+    // with the old speed is off by up to the step times that interval along the heading; the
+    // position covariance takes it, and GNSS pulls the pose back instead of being gated.
+    const double along_m = (v - s_(kV)) * (now_us > previous_speed_us
+                                               ? seconds(now_us - previous_speed_us) : 0.0);
+    const Eigen::Vector2d heading(std::cos(s_(kYaw)), std::sin(s_(kYaw)));
+    P_.block<2, 2>(kX, kX) += sq(along_m) * heading * heading.transpose();
     s_(kV) = v;
     P_.row(kV).setZero();
     P_.col(kV).setZero();

@@ -860,5 +860,31 @@ TEST(Ekf, ASpeedStepRestartsTheSpeedInsteadOfTrailingIt) {
   EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
 }
 
+TEST(Ekf, AnInstantStopIsPulledBackByGnssInsteadOfGated) {
+  // Driving north at 4 m/s with RTK fixes, the machine stops just after a speed reading: the
+  // odom pose runs on at 4 m/s until the next reading (0.4 m past the stop). The fixes that
+  // follow at the stopped position are taken, not gated into a re-anchor.
+  Ekf ekf(base_config());
+  SensorPlan plan;
+  plan.gnss_noise_m = 0.01;
+  run_scenario(ekf, {{10.0, 4.0, 0.0}}, plan, kOrigin, start_at(0, 0, kPi / 2), kT0, 0,
+               [](core::TimeUs, const Truth&) {});
+  const LocalEnu enu(kOrigin);
+  core::TimeUs t = kT0 + 10'000'000;
+  ekf.on_speed(SpeedSensor::kMachineSelected, 4.0, t, proto::SpeedSource::kGroundBased);
+  const Eigen::Vector2d stopped = ekf.map_pose(t).pose.position.head<2>();
+  for (int k = 0; k < 12; ++k) {
+    t += 100'000;
+    ekf.on_speed(SpeedSensor::kMachineSelected, 0.0, t, proto::SpeedSource::kGroundBased);
+    ekf.on_heading(0.0, t);
+    const Geodetic g = enu.to_geodetic({stopped.x(), stopped.y(), 0.0});
+    ekf.on_position_rapid(proto::PositionRapid{true, g.latitude_deg, g.longitude_deg}, t);
+  }
+  EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
+  EXPECT_EQ(ekf.counters().gnss_gated.value(), 0u);
+  EXPECT_EQ(ekf.counters().gnss_resets.value(), 0u);
+  EXPECT_LT((ekf.map_pose(t).pose.position.head<2>() - stopped).norm(), 0.05);
+}
+
 }  // namespace
 }  // namespace fg::pose

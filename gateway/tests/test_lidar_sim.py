@@ -322,7 +322,11 @@ def test_lidar_follows_the_simulator(virtual_bus: Callable[..., can.BusABC]) -> 
     assert ys == sorted(ys)
     assert ys[-1] == pytest.approx(6.0, abs=0.41)
     steps = [b - a for a, b in itertools.pairwise(ys) if b > a]
-    assert max(steps) < 0.5  # 4 m/s / 25 Hz = 0.16 m a scan: at most two late in a row
+    # 4 m/s / 25 Hz = 0.16 m a scan. The typical step says the scans follow the simulator's
+    # pose; the largest only bounds a stall of the scan thread (a busy 2-core CI machine
+    # stalled it by 0.4 m once), which is the scheduler's, not the simulator's.
+    assert statistics.median(steps) == pytest.approx(0.16, rel=0.25)
+    assert max(steps) < 1.0
     scan_frames = [m for m in drain(sensor_rx) if sf.is_scan_frame(m)]  # one virtual channel
     assert len(scan_frames) == 29 * lidar.scans_sent
 
