@@ -2,7 +2,7 @@
 // per second of the downward ISM with the full (Eq. 4-5) and the simplified (Eq. 6) error
 // model and of the planar ray ISM, each ISM + SemanticGrid::fuse, one scan per iteration along
 // the drive of workloads.h; and the cycle cost, one second of sensor data (50 scans) per
-// iteration. fieldgrid runs as the daemon does (Daemon::map_lidar): patches allocated once,
+// iteration. fieldgrid runs as the daemon does (LidarChannel::map): patches allocated once,
 // reset, insert, fuse; nothing allocates per scan.
 #include "bench/lidar_bench.h"
 

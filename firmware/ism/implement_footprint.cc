@@ -5,6 +5,15 @@
 #include <Eigen/Geometry>
 
 namespace fg::ism {
+
+double working_width_m(const ImplementGeometry& implement, std::uint16_t sections) {
+  double w = 0.0;
+  for (unsigned s = 0; s < implement.section_count; ++s) {
+    if (((static_cast<unsigned>(sections) >> s) & 1u) != 0) w += implement.section_width_m[s];
+  }
+  return w;
+}
+
 namespace {
 // The global map counts passes that fall outside it, so its sweep is not clipped to it (the
 // per-section cell cap still bounds the cost).

@@ -25,6 +25,9 @@ struct ImplementGeometry {
   double processed_probability = 0.9;  ///< ISM value of a swept cell in the local layer
 };
 
+/// Total width (m) of the sections set in `sections` (bit i = section i+1). Constant time.
+double working_width_m(const ImplementGeometry& implement, std::uint16_t sections);
+
 class ImplementFootprint {
  public:
   /// Per-sweep cap on cells visited per section and grid: bounds the cycle cost even for a

@@ -1,4 +1,4 @@
-fg_module(fg_pose SOURCES geodesy.cc ekf.cc odometry_check.cc DEPS fg_core fg_proto)
+fg_module(fg_pose SOURCES geodesy.cc ekf.cc odometry_check.cc sensor_pose.cc DEPS fg_core fg_proto)
 fg_test(fg_pose_geodesy_test SOURCES geodesy_test.cc DEPS fg_pose)
 fg_test(fg_pose_ekf_test SOURCES ekf_test.cc odometry_check_test.cc DEPS fg_pose)
 if(FIELDGRID_TESTS)

@@ -1,0 +1,57 @@
+#include "app/map_stage.h"
+
+#include "io/coverage_link.h"
+
+namespace fg::app {
+
+MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate)
+    : pose_(pose), gate_(gate), local_(config.grid), writer_(local_), coverage_(config.global_map),
+      processed_layer_(local_.layer_index(config.implement_layer)),
+      processed_prior_(coverage_, local_.lattice(),
+                       grid::to_log_odds(config.implement.processed_probability)),
+      footprint_(config.implement, processed_layer_) {
+  local_.set_prior(processed_layer_, &processed_prior_);
+  local_.reinitialize();
+}
+
+void MapStage::run(SensorChannels& channels, core::TimeUs now_us) {
+  // After a ring overflow the store re-reads the live map, a bounded number of cells a cycle.
+  if (store_ != nullptr) store_->resync_step(io::cell_reader(coverage_));
+  sweep_local();
+  commit_global(now_us);
+  mapping_active_ = pose_.pose_valid() && pose_.sections_on(now_us) != 0;
+  for (SensorChannel* c : channels) c->map(writer_);
+}
+
+void MapStage::sweep_local() {
+  for (int k = 0; k < pose_.step_count(); ++k) {
+    const PoseStage::Step& s = pose_.steps()[static_cast<std::size_t>(k)];
+    if (!s.valid) {
+      footprint_.reset_local();  // never bridge a gap in the pose with a sweep
+      continue;
+    }
+    local_.recenter(s.local.x_m, s.local.y_m);
+    footprint_.sweep_local(s.local, s.sections, local_);
+    if (s.sections != 0) writer_.count(processed_layer_);
+  }
+}
+
+void MapStage::commit_global(core::TimeUs now_us) {
+  // The global map gets what the anchor gate hands on: in an anchored frame, never across a gap.
+  bool frame_valid = false;
+  const pose::Transform2 t = pose_.map_from_odom(frame_valid);
+  // The anchor's epoch: it changes when map->odom is (re-)initialised, a jump never swept.
+  const auto epoch = static_cast<std::uint32_t>(pose_.ekf().counters().gnss_resets.value());
+  gate_.commit(now_us, t, frame_valid, kMaxCommitsPerCycle,
+               [this, epoch](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
+                             std::uint16_t sections) {
+                 footprint_.sweep_global(odom, map_from_odom, epoch, sections, coverage_);
+               },
+               [this] { footprint_.reset_global(); });
+  const bool anchored = gate_.anchored(now_us) && frame_valid;
+  processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+  have_global_ = anchored && pose_.last_step_valid();
+  if (have_global_) last_global_ = t.apply(pose_.last_step_pose());
+}
+
+}  // namespace fg::app

@@ -1,0 +1,64 @@
+#include "app/ultrasonic_channel.h"
+
+#include "pose/sensor_pose.h"
+
+namespace fg::app {
+
+UltrasonicChannel::UltrasonicChannel(const Config& config, const ism::UltrasonicConfig& ism,
+                                     grid::IsmPatch* patch, DaemonCounters& counters)
+    : SensorChannel(Fault::kUltrasonicMissing, config.ultrasonic.source,
+                    config.pose.speed_timeout_us, counters),
+      ism_(std::make_unique<ism::UltrasonicIpfIsm>(ism)), patch_(patch) {}
+
+std::unique_ptr<UltrasonicChannel> UltrasonicChannel::create(const Config& config,
+                                                             GridWriter& writer,
+                                                             DaemonCounters& counters) {
+  ism::UltrasonicConfig uc;
+  std::string unused;
+  if (!config.ultrasonic.enabled || !ultrasonic_ism_config(config, uc, unused)) return nullptr;
+  return std::unique_ptr<UltrasonicChannel>(
+      new UltrasonicChannel(config, uc, writer.patch_for(uc.layer), counters));
+}
+
+bool UltrasonicChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id,
+                                 core::TimeUs now_us) {
+  if (id.pgn != proto::kPgnUltrasonic) return false;
+  if (!from_source(id.source, now_us)) return true;
+  ism::RangeReading r;
+  if (!receiver_.accept(frame, now_us, r)) return true;  // fault / malformed: counted
+  if (count_ == kMaxReadingsPerCycle) {
+    counters().range_readings_dropped.inc();
+    return true;
+  }
+  r.stamp_us = received_at(frame, now_us);
+  readings_[static_cast<std::size_t>(count_++)] = {r, true, {}};
+  heard(now_us);
+  return true;
+}
+
+void UltrasonicChannel::capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) {
+  for (int k = 0; k < count_; ++k) {
+    Pending& p = readings_[static_cast<std::size_t>(k)];
+    if (p.pose_needed && p.reading.stamp_us < t_us) {
+      p.pose = pose::sensor_pose(ekf, p.reading.stamp_us);
+      p.pose_needed = false;
+    }
+  }
+}
+
+void UltrasonicChannel::map(GridWriter& writer) {
+  for (int k = 0; k < count_; ++k) {
+    const Pending& p = readings_[static_cast<std::size_t>(k)];
+    if (!p.pose.valid) {  // no guessed poses
+      counters().range_readings_dropped.inc();
+      continue;
+    }
+    patch_->reset(static_cast<std::uint8_t>(ism_->config().layer), true);  // distinct cells
+    ism_->insert(p.reading, p.pose, writer.grid(), *patch_);
+    writer.fuse(*patch_);
+    counters().range_readings_mapped.inc();
+  }
+  count_ = 0;
+}
+
+}  // namespace fg::app
