@@ -171,30 +171,29 @@ int fail(const std::vector<std::string>& errors) {
   return 2;
 }
 
-}  // namespace
+/// Exit code of a step that did not fail: go on.
+constexpr int kContinue = -1;
 
-int main(int argc, char** argv) {
+struct Options {
   std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path, tiles_path,
       set_datum_text;
   bool print_reference = false;
+};
+
+/// kContinue, or the exit code (0 for --help).
+int parse_args(int argc, char** argv, Options& o) {
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
-    auto value = [&](std::string& out) {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "fieldgridd: %s needs a value\n%s", arg.c_str(), kUsage);
-        std::exit(2);
-      }
-      out = argv[++i];
-    };
-    if (arg == "--config") value(config_path);
-    else if (arg == "--isobus") value(isobus_text);
-    else if (arg == "--sensor") value(sensor_text);
-    else if (arg == "--check-config") value(check_path);
-    else if (arg == "--state-dir") value(state_dir);
-    else if (arg == "--dump-grid") value(dump_path);
-    else if (arg == "--dump-tiles") value(tiles_path);
-    else if (arg == "--set-datum") value(set_datum_text);
-    else if (arg == "--print-config-reference") print_reference = true;
+    std::string* value = nullptr;
+    if (arg == "--config") value = &o.config_path;
+    else if (arg == "--isobus") value = &o.isobus_text;
+    else if (arg == "--sensor") value = &o.sensor_text;
+    else if (arg == "--check-config") value = &o.check_path;
+    else if (arg == "--state-dir") value = &o.state_dir;
+    else if (arg == "--dump-grid") value = &o.dump_path;
+    else if (arg == "--dump-tiles") value = &o.tiles_path;
+    else if (arg == "--set-datum") value = &o.set_datum_text;
+    else if (arg == "--print-config-reference") o.print_reference = true;
     else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
@@ -202,193 +201,197 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "fieldgridd: unknown argument '%s'\n%s", arg.c_str(), kUsage);
       return 2;
     }
-  }
-  if (print_reference) {
-    std::fputs(fg::app::config_reference_markdown().c_str(), stdout);
-    return 0;
-  }
-  std::vector<std::string> errors;
-  fg::app::Config config = fg::app::default_config();
-  if (!check_path.empty()) {
-    if (!fg::app::load_config(check_path, config, errors)) return fail(errors);
-    std::printf("%s: valid\n", check_path.c_str());
-    return 0;
-  }
-  if (!set_datum_text.empty()) {
-    if (state_dir.empty() && !config_path.empty()) {
-      if (!fg::app::load_config(config_path, config, errors)) return fail(errors);
-      state_dir = config.storage_directory;
-    }
-    if (state_dir.empty()) {
-      std::fprintf(stderr, "fieldgridd: --set-datum needs --state-dir or --config\n%s", kUsage);
+    if (value == nullptr) continue;
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "fieldgridd: %s needs a value\n%s", arg.c_str(), kUsage);
       return 2;
     }
-    return set_datum_command(state_dir, set_datum_text);
+    *value = argv[++i];
   }
-  if (config_path.empty() || isobus_text.empty()) {
-    std::fprintf(stderr, "fieldgridd: --config and --isobus are required\n%s", kUsage);
-    return 2;
-  }
-  if (!fg::app::load_config(config_path, config, errors)) return fail(errors);
+  return kContinue;
+}
 
-  fg::core::SteadyClock clock;
-  std::string error;
+struct Ports {
   fg::bus::ChannelSpec isobus_spec, sensor_spec;
-  if (!fg::bus::parse_channel_spec(isobus_text, isobus_spec, error)) {
+  std::unique_ptr<fg::bus::CanPort> isobus, sensor;
+};
+
+/// Opens --isobus (29-bit identifiers only: ISOBUS is classic extended CAN) and --sensor.
+int open_ports(const Options& o, const fg::core::Clock& clock, Ports& p) {
+  std::string error;
+  if (!fg::bus::parse_channel_spec(o.isobus_text, p.isobus_spec, error)) {
     std::fprintf(stderr, "fieldgridd: --isobus: %s\n", error.c_str());
     return 2;
   }
-  // ISOBUS is classic CAN with 29-bit identifiers only.
   const fg::bus::CanFilter extended_only{0, 0, true};
-  std::unique_ptr<fg::bus::CanPort> isobus =
-      fg::bus::open_can_port(isobus_spec, &extended_only, 1, clock, error);
-  if (!isobus) {
+  p.isobus = fg::bus::open_can_port(p.isobus_spec, &extended_only, 1, clock, error);
+  if (!p.isobus) {
     std::fprintf(stderr, "fieldgridd: --isobus: %s\n", error.c_str());
     return 1;
   }
-  std::unique_ptr<fg::bus::CanPort> sensor;
-  if (!sensor_text.empty()) {
-    if (!fg::bus::parse_channel_spec(sensor_text, sensor_spec, error)) {
-      std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
-      return 2;
-    }
-    sensor = fg::bus::open_can_port(sensor_spec, nullptr, 0, clock, error);
-    if (!sensor) {
-      std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
-      return 1;
-    }
+  if (o.sensor_text.empty()) return kContinue;
+  if (!fg::bus::parse_channel_spec(o.sensor_text, p.sensor_spec, error)) {
+    std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
+    return 2;
   }
+  p.sensor = fg::bus::open_can_port(p.sensor_spec, nullptr, 0, clock, error);
+  if (!p.sensor) {
+    std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
+    return 1;
+  }
+  return kContinue;
+}
 
-  // GPIO lines are requested now, so a missing chip or line stops the start-up (docs/gpio.md).
+struct Gpio {
   std::unique_ptr<fg::gpio::Board> board;
   std::unique_ptr<fg::gpio::Panel> panel;
-  if (config.gpio.enabled) {
-    board = fg::gpio::open_gpiod_board(config.gpio, error);
-    if (!board) {
-      std::fprintf(stderr, "fieldgridd: gpio: %s\n", error.c_str());
-      return 1;
-    }
-    panel = std::make_unique<fg::gpio::Panel>(*board, config.gpio.debounce_us);
-    std::fprintf(stderr, "fieldgridd: gpio %s, debounce %llu ms\n", board->describe().c_str(),
-                 static_cast<unsigned long long>(config.gpio.debounce_us / 1000));
-  }
+};
 
-  // Persistence: restore the global map before the first cycle (its datum fixes the map
-  // frame), then hand every change to the store's writer thread (lock-free; the cycle never
-  // waits for storage).
+/// GPIO lines are requested at start-up, so a missing chip or line stops it (docs/gpio.md).
+int open_gpio(const fg::app::Config& config, Gpio& g) {
+  if (!config.gpio.enabled) return kContinue;
+  std::string error;
+  g.board = fg::gpio::open_gpiod_board(config.gpio, error);
+  if (!g.board) {
+    std::fprintf(stderr, "fieldgridd: gpio: %s\n", error.c_str());
+    return 1;
+  }
+  g.panel = std::make_unique<fg::gpio::Panel>(*g.board, config.gpio.debounce_us);
+  std::fprintf(stderr, "fieldgridd: gpio %s, debounce %llu ms\n", g.board->describe().c_str(),
+               static_cast<unsigned long long>(config.gpio.debounce_us / 1000));
+  return kContinue;
+}
+
+struct Storage {
   fg::io::PosixFileOps files;
   std::unique_ptr<fg::io::CoverageStore> store;
   std::unique_ptr<fg::io::StoreChangeSink> sink;
-  fg::io::CoverageStore::RestoreReport rep;
-  if (config.storage_enabled) {
-    fg::io::CoverageStore::Config sc = fg::io::store_config_for(
-        config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
-    sc.fsync_interval_us = config.storage_fsync_interval_us;
-    sc.snapshot_interval_us = config.storage_snapshot_interval_us;
-    sc.require_datum = true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
-    if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
-      std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
-      return 2;
-    }
-    store = std::make_unique<fg::io::CoverageStore>(sc, files, clock);
-    rep = store->restore();
-    if (rep.datum_present) {
-      const fg::io::CoverageStore::Datum& d = rep.datum;
-      fg::pose::Geodetic& o = config.pose.origin;
-      if (config.pose.has_origin &&
-          (std::fabs(o.latitude_deg - d.latitude_deg) > 1e-9 ||
-           std::fabs(o.longitude_deg - d.longitude_deg) > 1e-9 ||
-           std::fabs(o.height_m - d.height_m) > 0.01)) {
-        std::fprintf(stderr,
-                     "fieldgridd: config error: pose.origin_* = %.9f, %.9f, %.2f differs from "
-                     "the datum %.9f, %.9f, %.2f of the map stored in %s (its cells are in that "
-                     "frame): set the origin to the datum, or move the state directory aside\n",
-                     o.latitude_deg, o.longitude_deg, o.height_m, d.latitude_deg,
-                     d.longitude_deg, d.height_m, sc.state_dir.c_str());
-        return 2;
-      }
-      o = {d.latitude_deg, d.longitude_deg, d.height_m};
-      config.pose.has_origin = true;
-    }
+  fg::io::CoverageStore::RestoreReport report;
+};
+
+/// Restores the global map before the first cycle: its datum fixes the map frame (and must
+/// agree with a configured origin).
+int restore_store(const std::string& state_dir, fg::app::Config& config,
+                  const fg::core::Clock& clock, Storage& st) {
+  if (!config.storage_enabled) return kContinue;
+  fg::io::CoverageStore::Config sc = fg::io::store_config_for(
+      config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
+  sc.fsync_interval_us = config.storage_fsync_interval_us;
+  sc.snapshot_interval_us = config.storage_snapshot_interval_us;
+  sc.require_datum = true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
+  if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
+    std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
+    return 2;
   }
-
-  auto daemon = std::make_unique<fg::app::Daemon>(config, *isobus, sensor.get(), clock);
-  daemon->attach_gpio(panel.get());
-
-  if (store) {
-    const fg::io::CoverageStore::Config& sc = store->config();
-    if (!fg::io::load_map(daemon->coverage(), *store) || !store->start()) {
-      std::fprintf(stderr, "fieldgridd: storage: cannot start in %s\n", sc.state_dir.c_str());
-      return 1;
-    }
-    const char* snap = rep.snapshot == fg::io::CoverageStore::SnapshotState::kLoaded ? "loaded"
-                       : rep.snapshot == fg::io::CoverageStore::SnapshotState::kRejected
-                           ? "REJECTED (set aside)"
-                           : "none";
-    char damage[160] = "";
-    if (rep.journal_corrupt) {
-      std::snprintf(damage, sizeof damage,
-                    ", journal DAMAGED (%u blocks lost, %llu bytes skipped; set aside)",
-                    rep.blocks_lost, static_cast<unsigned long long>(rep.bytes_skipped));
-    }
+  st.store = std::make_unique<fg::io::CoverageStore>(sc, st.files, clock);
+  st.report = st.store->restore();
+  if (!st.report.datum_present) return kContinue;
+  const fg::io::CoverageStore::Datum& d = st.report.datum;
+  fg::pose::Geodetic& o = config.pose.origin;
+  if (config.pose.has_origin &&
+      (std::fabs(o.latitude_deg - d.latitude_deg) > 1e-9 ||
+       std::fabs(o.longitude_deg - d.longitude_deg) > 1e-9 || std::fabs(o.height_m - d.height_m) > 0.01)) {
     std::fprintf(stderr,
-                 "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s%s, "
-                 "processed %.1f m2 restored\n",
-                 sc.state_dir.c_str(), snap, rep.blocks_replayed,
-                 rep.torn_tail ? " (torn tail ignored)" : "",
-                 rep.journal_rejected && !rep.map_without_datum ? ", journal REJECTED (set aside)" : "",
-                 damage, daemon->coverage().processed_area_m2());
-    if (rep.map_without_datum) {
-      std::fprintf(stderr,
-                   "fieldgridd: storage: map datum %s: %.1f m2 of stored coverage cannot be placed "
-                   "and is set aside (%s), starting with an empty map; to restore it, stop the "
-                   "daemon, rename the files back and run fieldgridd --state-dir %s --set-datum "
-                   "LAT,LON,HEIGHT (docs/deployment.md)\n",
-                   rep.datum_rejected ? "REJECTED" : "MISSING",
-                   static_cast<double>(rep.set_aside_cells) * daemon->coverage().cell_area_m2(),
-                   rep.set_aside.c_str(), sc.state_dir.c_str());
-    } else if (!rep.set_aside.empty()) {
-      std::fprintf(stderr, "fieldgridd: storage: set aside: %s\n", rep.set_aside.c_str());
-    }
-    if (const std::string rec = recorded_text(rep.recorded_faults); !rec.empty()) {
-      std::fprintf(stderr, "fieldgridd: storage faults on record (until cleared): %s\n", rec.c_str());
-    }
-    if (rep.datum_present) {
-      std::fprintf(stderr, "fieldgridd: map datum %.9f, %.9f, %.2f m (restored)\n",
-                   rep.datum.latitude_deg, rep.datum.longitude_deg, rep.datum.height_m);
-    } else if (rep.datum_rejected && !rep.map_without_datum) {
-      std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside); the map was empty, a new "
-                           "datum comes with the first GNSS fix\n");
-    }
-    sink = std::make_unique<fg::io::StoreChangeSink>(*store);
-    daemon->attach_store(store.get(), sink.get());
-    daemon->load_storage_history(rep.recorded_faults);
+                 "fieldgridd: config error: pose.origin_* = %.9f, %.9f, %.2f differs from "
+                 "the datum %.9f, %.9f, %.2f of the map stored in %s (its cells are in that "
+                 "frame): set the origin to the datum, or move the state directory aside\n",
+                 o.latitude_deg, o.longitude_deg, o.height_m, d.latitude_deg, d.longitude_deg,
+                 d.height_m, sc.state_dir.c_str());
+    return 2;
   }
+  o = {d.latitude_deg, d.longitude_deg, d.height_m};
+  config.pose.has_origin = true;
+  return kContinue;
+}
+
+/// One line on what the restore found, and one for each thing it set aside or kept on record.
+void print_restore_report(const fg::io::CoverageStore& store,
+                          const fg::io::CoverageStore::RestoreReport& rep,
+                          const fg::grid::CoverageMap& coverage) {
+  const std::string& dir = store.config().state_dir;
+  const char* snap = rep.snapshot == fg::io::CoverageStore::SnapshotState::kLoaded ? "loaded"
+                     : rep.snapshot == fg::io::CoverageStore::SnapshotState::kRejected
+                         ? "REJECTED (set aside)"
+                         : "none";
+  char damage[160] = "";
+  if (rep.journal_corrupt) {
+    std::snprintf(damage, sizeof damage,
+                  ", journal DAMAGED (%u blocks lost, %llu bytes skipped; set aside)",
+                  rep.blocks_lost, static_cast<unsigned long long>(rep.bytes_skipped));
+  }
+  std::fprintf(stderr,
+               "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s%s, "
+               "processed %.1f m2 restored\n",
+               dir.c_str(), snap, rep.blocks_replayed, rep.torn_tail ? " (torn tail ignored)" : "",
+               rep.journal_rejected && !rep.map_without_datum ? ", journal REJECTED (set aside)" : "",
+               damage, coverage.processed_area_m2());
+  if (rep.map_without_datum) {
+    std::fprintf(stderr,
+                 "fieldgridd: storage: map datum %s: %.1f m2 of stored coverage cannot be placed "
+                 "and is set aside (%s), starting with an empty map; to restore it, stop the "
+                 "daemon, rename the files back and run fieldgridd --state-dir %s --set-datum "
+                 "LAT,LON,HEIGHT (docs/deployment.md)\n",
+                 rep.datum_rejected ? "REJECTED" : "MISSING",
+                 static_cast<double>(rep.set_aside_cells) * coverage.cell_area_m2(),
+                 rep.set_aside.c_str(), dir.c_str());
+  } else if (!rep.set_aside.empty()) {
+    std::fprintf(stderr, "fieldgridd: storage: set aside: %s\n", rep.set_aside.c_str());
+  }
+  if (const std::string rec = recorded_text(rep.recorded_faults); !rec.empty()) {
+    std::fprintf(stderr, "fieldgridd: storage faults on record (until cleared): %s\n", rec.c_str());
+  }
+  if (rep.datum_present) {
+    std::fprintf(stderr, "fieldgridd: map datum %.9f, %.9f, %.2f m (restored)\n",
+                 rep.datum.latitude_deg, rep.datum.longitude_deg, rep.datum.height_m);
+  } else if (rep.datum_rejected && !rep.map_without_datum) {
+    std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside); the map was empty, a new "
+                         "datum comes with the first GNSS fix\n");
+  }
+}
+
+/// The restored map into the daemon, then every change to the store's writer thread
+/// (lock-free; the cycle never waits for storage).
+int attach_store(fg::app::Daemon& daemon, Storage& st) {
+  if (!st.store) return kContinue;
+  if (!fg::io::load_map(daemon.coverage(), *st.store) || !st.store->start()) {
+    std::fprintf(stderr, "fieldgridd: storage: cannot start in %s\n",
+                 st.store->config().state_dir.c_str());
+    return 1;
+  }
+  print_restore_report(*st.store, st.report, daemon.coverage());
+  st.sink = std::make_unique<fg::io::StoreChangeSink>(*st.store);
+  daemon.attach_store(st.store.get(), st.sink.get());
+  daemon.load_storage_history(st.report.recorded_faults);
+  return kContinue;
+}
+
+/// The cycle loop until SIGTERM / SIGINT, with systemd Type=notify: READY once started,
+/// WATCHDOG=1 from the loop, STOPPING=1 at the end; claim changes as event lines.
+fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config,
+                        const Ports& ports, fg::core::SteadyClock& clock) {
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
   char line[256];
   std::snprintf(line, sizeof line, "fieldgridd: started, isobus %s%s%s, cycle %llu ms\n",
-                fg::bus::to_string(isobus_spec).c_str(), sensor ? ", sensor " : "",
-                sensor ? fg::bus::to_string(sensor_spec).c_str() : "",
+                fg::bus::to_string(ports.isobus_spec).c_str(), ports.sensor ? ", sensor " : "",
+                ports.sensor ? fg::bus::to_string(ports.sensor_spec).c_str() : "",
                 static_cast<unsigned long long>(config.cycle_period_us / 1000));
   event(line);
-
-  // systemd Type=notify: READY once started, WATCHDOG=1 from the loop, STOPPING=1 at the end.
   fg::app::ServiceNotifier notifier;
   if (!notifier.configure_from_environment()) {
     std::snprintf(line, sizeof line, "fieldgridd: service notify off: %s\n", notifier.error());
     event(line);
   }
-  daemon->start(clock.now_us());
+  daemon.start(clock.now_us());
   std::snprintf(line, sizeof line, "cycling every %llu ms, isobus %s",
                 static_cast<unsigned long long>(config.cycle_period_us / 1000),
-                fg::bus::to_string(isobus_spec).c_str());
+                fg::bus::to_string(ports.isobus_spec).c_str());
   notifier.ready(line);
   auto last_state = fg::j1939::AddressClaimer::State::kIdle;
   std::uint8_t last_address = 0xFF;
   const fg::app::CycleStats stats = fg::app::run_executive(
-      *daemon, clock, config.cycle_period_us, g_stop, [&] {
-        const auto& c = daemon->claimer();
+      daemon, clock, config.cycle_period_us, g_stop, [&] {
+        const auto& c = daemon.claimer();
         if (c.state() == last_state && c.address() == last_address) return;
         last_state = c.state();
         last_address = c.address();
@@ -400,90 +403,147 @@ int main(int argc, char** argv) {
       },
       notifier);
   notifier.stopping("stopping: saving the map");
+  return stats;
+}
 
-  // Drains the ring, last block, fsync, final snapshot; a resync lap still pending is finished
-  // from the live map (the cycle has stopped).
-  fg::io::CoverageStore::StopReport save;
-  if (store) save = store->stop(daemon->coverage().cells());
+/// Drains the ring, last block, fsync, final snapshot; a resync lap still pending is finished
+/// from the live map (the cycle has stopped). False when the map is not on disk whole.
+bool save_map(const fg::app::Daemon& daemon, Storage& st) {
+  if (!st.store) return true;
+  const fg::io::CoverageStore::StopReport save = st.store->stop(daemon.coverage().cells());
+  const char* dir = st.store->config().state_dir.c_str();
   if (!save.saved) {
     std::fprintf(stderr,
                  "fieldgridd: storage: final save in %s FAILED (%s: %s): this run's map is not "
                  "on disk whole, the previous snapshot is kept (exit 3)\n",
-                 store->config().state_dir.c_str(), save.operation,
-                 save.error != 0 ? std::strerror(save.error) : "incomplete");
-  } else if (store && save.error != 0) {
+                 dir, save.operation, save.error != 0 ? std::strerror(save.error) : "incomplete");
+  } else if (save.error != 0) {
     std::fprintf(stderr, "fieldgridd: storage: final snapshot in %s failed (%s: %s); the "
                          "journal holds the whole map\n",
-                 store->config().state_dir.c_str(), save.operation, std::strerror(save.error));
+                 dir, save.operation, std::strerror(save.error));
   }
   if (save.without_datum) {
     std::fprintf(stderr, "fieldgridd: storage: the map was saved without a datum (no GNSS "
                          "origin): it will be set aside at the next start\n");
   }
-  if (!dump_path.empty() && !dump_grid(daemon->local_grid(), dump_path)) {
-    std::fprintf(stderr, "fieldgridd: cannot write the grid dump %s\n", dump_path.c_str());
+  return save.saved;
+}
+
+void write_dumps(const Options& o, const fg::app::Daemon& daemon) {
+  if (!o.dump_path.empty() && !dump_grid(daemon.local_grid(), o.dump_path)) {
+    std::fprintf(stderr, "fieldgridd: cannot write the grid dump %s\n", o.dump_path.c_str());
   }
-  if (!tiles_path.empty()) {
-    std::FILE* f = std::fopen(tiles_path.c_str(), "wb");
-    const bool ok = f != nullptr && daemon->publisher().write_dump(f);
-    if (f != nullptr && std::fclose(f) != 0) std::fprintf(stderr, "fieldgridd: closing %s failed\n", tiles_path.c_str());
-    if (!ok) std::fprintf(stderr, "fieldgridd: cannot write the tile dump %s\n", tiles_path.c_str());
+  if (o.tiles_path.empty()) return;
+  std::FILE* f = std::fopen(o.tiles_path.c_str(), "wb");
+  const bool ok = f != nullptr && daemon.publisher().write_dump(f);
+  if (f != nullptr && std::fclose(f) != 0) {
+    std::fprintf(stderr, "fieldgridd: closing %s failed\n", o.tiles_path.c_str());
   }
-  const auto& k = daemon->counters();
+  if (!ok) std::fprintf(stderr, "fieldgridd: cannot write the tile dump %s\n", o.tiles_path.c_str());
+}
+
+/// The exit summary: areas and input counters, what was refused, timing per stage.
+void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& stats) {
+  char line[320];
+  const auto& k = daemon.counters();
   std::snprintf(line, sizeof line,
                 "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "
                 "not-available %u, unknown-pgn %u, overruns %u\n",
-                daemon->coverage().processed_area_m2(), daemon->coverage().overlap_area_m2(),
+                daemon.coverage().processed_area_m2(), daemon.coverage().overlap_area_m2(),
                 k.rx_malformed.value(), k.rx_not_available.value(), k.rx_unknown_pgn.value(),
                 k.deadline_overruns.value());
   event(line);
-  {
-    // What the filter, the footprint and the source checks refused (docs/reliability.md).
-    const auto& ec = daemon->estimator().counters();
-    const auto& fc = daemon->footprint().counters();
-    const auto& gate = daemon->anchor_gate();
-    std::snprintf(line, sizeof line,
-                  "fieldgridd: refused: gnss gated %llu, anchor resets %llu, sweeps held back %llu, "
-                  "restarted %llu, jumped %llu; map held %.1f m2, never anchored %.1f m2 (%llu steps)\n",
-                  static_cast<unsigned long long>(ec.gnss_gated.value()),
-                  static_cast<unsigned long long>(ec.gnss_resets.value()),
-                  static_cast<unsigned long long>(fc.held_back.value()),
-                  static_cast<unsigned long long>(fc.restarted.value()),
-                  static_cast<unsigned long long>(fc.jumped.value()), gate.held_m2(), gate.dropped_m2(),
-                  static_cast<unsigned long long>(gate.counters().dropped.value()));
-    event(line);
-    const auto& oc = daemon->estimator().odometry().counters();
-    const int speed_sensor = daemon->estimator().speed_sensor_in_use();
-    std::snprintf(line, sizeof line,
-                  "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %llu, own address %u, "
-                  "odometry drops %llu, speed scale %+.2f %%\n",
-                  k.rx_foreign_source.value(), k.rx_unclaimed_source.value(),
-                  static_cast<unsigned long long>(daemon->rx_implausible()),
-                  k.rx_address_violations.value(),
-                  static_cast<unsigned long long>(oc.speed_disagreements.value() +
-                                                  oc.pair_disagreements.value() +
-                                                  oc.course_disagreements.value()),
-                  speed_sensor >= 0
-                      ? (daemon->estimator().odometry().scale(speed_sensor) - 1.0) * 100.0
-                      : 0.0);
-    event(line);
-  }
-  auto us = [](fg::core::TimeUs t) { return static_cast<unsigned long long>(t); };
-  auto mean = [](const fg::app::StageStats& s) {
-    return s.runs != 0 ? static_cast<unsigned long long>(s.total_us / s.runs) : 0ull;
-  };
+  // What the filter, the footprint and the source checks refused (docs/reliability.md).
+  using ull = unsigned long long;
+  const auto& ec = daemon.estimator().counters();
+  const auto& fc = daemon.footprint().counters();
+  const auto& gate = daemon.anchor_gate();
+  std::snprintf(line, sizeof line,
+                "fieldgridd: refused: gnss gated %llu, anchor resets %llu, sweeps held back %llu, "
+                "restarted %llu, jumped %llu; map held %.1f m2, never anchored %.1f m2 (%llu steps)\n",
+                ull{ec.gnss_gated.value()}, ull{ec.gnss_resets.value()}, ull{fc.held_back.value()},
+                ull{fc.restarted.value()}, ull{fc.jumped.value()}, gate.held_m2(), gate.dropped_m2(),
+                ull{gate.counters().dropped.value()});
+  event(line);
+  const auto& oc = daemon.estimator().odometry().counters();
+  const int speed_sensor = daemon.estimator().speed_sensor_in_use();
+  std::snprintf(line, sizeof line,
+                "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %llu, own address %u, "
+                "odometry drops %llu, speed scale %+.2f %%\n",
+                k.rx_foreign_source.value(), k.rx_unclaimed_source.value(),
+                ull{daemon.rx_implausible()}, k.rx_address_violations.value(),
+                ull{oc.speed_disagreements.value() + oc.pair_disagreements.value() +
+                    oc.course_disagreements.value()},
+                speed_sensor >= 0 ? (daemon.estimator().odometry().scale(speed_sensor) - 1.0) * 100.0
+                                  : 0.0);
+  event(line);
+  auto mean = [](const fg::app::StageStats& s) { return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull; };
   std::snprintf(line, sizeof line,
                 "fieldgridd: timing: cycle max %llu us mean %llu us, interval max %llu us over "
                 "%llu cycles\n",
-                us(stats.cycle.max_us), mean(stats.cycle), us(stats.interval.max_us),
-                static_cast<unsigned long long>(stats.cycle.runs));
+                ull{stats.cycle.max_us}, mean(stats.cycle), ull{stats.interval.max_us},
+                ull{stats.cycle.runs});
   event(line);
   for (std::size_t s = 0; s < static_cast<std::size_t>(fg::app::Stage::kCount); ++s) {
     const auto stage = static_cast<fg::app::Stage>(s);
-    const fg::app::StageStats& st = daemon->stage(stage);
+    const fg::app::StageStats& st = daemon.stage(stage);
     std::snprintf(line, sizeof line, "fieldgridd: stage %-8s max %llu us mean %llu us\n",
-                  fg::app::stage_name(stage), us(st.max_us), mean(st));
+                  fg::app::stage_name(stage), ull{st.max_us}, mean(st));
     event(line);
   }
-  return save.saved ? 0 : 3;  // 3: the final save failed (docs/deployment.md)
+}
+
+/// The daemon from start-up to the saved map: 0, or the exit code of what failed.
+int run_daemon(const Options& o, fg::app::Config& config) {
+  fg::core::SteadyClock clock;
+  Ports ports;
+  Gpio gpio;
+  Storage storage;
+  if (const int r = open_ports(o, clock, ports); r != kContinue) return r;
+  if (const int r = open_gpio(config, gpio); r != kContinue) return r;
+  if (const int r = restore_store(o.state_dir, config, clock, storage); r != kContinue) return r;
+  auto daemon = std::make_unique<fg::app::Daemon>(config, *ports.isobus, ports.sensor.get(), clock);
+  daemon->attach_gpio(gpio.panel.get());
+  if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
+  const fg::app::CycleStats stats = run(*daemon, config, ports, clock);
+  const bool saved = save_map(*daemon, storage);
+  write_dumps(o, *daemon);
+  print_summary(*daemon, stats);
+  return saved ? 0 : 3;  // 3: the final save failed (docs/deployment.md)
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  if (const int r = parse_args(argc, argv, o); r != kContinue) return r;
+  if (o.print_reference) {
+    std::fputs(fg::app::config_reference_markdown().c_str(), stdout);
+    return 0;
+  }
+  std::vector<std::string> errors;
+  fg::app::Config config = fg::app::default_config();
+  if (!o.check_path.empty()) {
+    if (!fg::app::load_config(o.check_path, config, errors)) return fail(errors);
+    std::printf("%s: valid\n", o.check_path.c_str());
+    return 0;
+  }
+  if (!o.set_datum_text.empty()) {
+    std::string dir = o.state_dir;
+    if (dir.empty() && !o.config_path.empty()) {
+      if (!fg::app::load_config(o.config_path, config, errors)) return fail(errors);
+      dir = config.storage_directory;
+    }
+    if (dir.empty()) {
+      std::fprintf(stderr, "fieldgridd: --set-datum needs --state-dir or --config\n%s", kUsage);
+      return 2;
+    }
+    return set_datum_command(dir, o.set_datum_text);
+  }
+  if (o.config_path.empty() || o.isobus_text.empty()) {
+    std::fprintf(stderr, "fieldgridd: --config and --isobus are required\n%s", kUsage);
+    return 2;
+  }
+  if (!fg::app::load_config(o.config_path, config, errors)) return fail(errors);
+  return run_daemon(o, config);
 }
