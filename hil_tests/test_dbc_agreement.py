@@ -127,6 +127,14 @@ def cases(db: cantools.database.can.Database, names: list[str]
             yield message, ddi
 
 
+def test_every_dbc_message_is_held_against_the_firmware(db: cantools.database.can.Database) -> None:
+    # A message added to the DBC without a firmware codec in these lists would go unchecked.
+    in_dbc = {m.name for m in db.messages}
+    covered = set(ENCODED) | set(DECODED)
+    assert in_dbc - covered == set(), "DBC messages no test holds against the firmware"
+    assert covered - in_dbc == set(), "listed messages the DBC does not have"
+
+
 def test_firmware_encoding_decodes_with_the_dbc(codec: Codec, db: cantools.database.can.Database) -> None:
     rng = random.Random(1939)
     for message, ddi in cases(db, ENCODED):
