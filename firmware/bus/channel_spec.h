@@ -12,7 +12,7 @@
 // given: "socketcan:can0,fd" sets CAN_RAW_FD_FRAMES and requires an FD interface (MTU 72).
 // A udp_multicast channel always carries FD frames (python-can's default `fd=True`); "fd" is
 // accepted there as a no-op so scripts can pass the same flag to every backend.
-// IPv6 groups are rejected: on a lo-only network namespace they did not work (FACTS.md 1a).
+// IPv6 groups are rejected: in a network namespace holding only lo they are not delivered.
 //
 // Examples: "socketcan:can0", "socketcan:can1,fd", "udp_multicast:239.74.163.2",
 //           "udp_multicast:239.74.163.3:43114".

@@ -1,4 +1,4 @@
-# io: crash-safe persistence of the global processed-area map (issue 3).
+# io: crash-safe persistence of the global processed-area map.
 find_package(Threads REQUIRED)
 
 fg_module(fg_io SOURCES crc32.cc file_ops.cc coverage_store.cc coverage_link.cc

@@ -1,4 +1,4 @@
-// Crash-safe persistence of the global pass-count map (issue 3): a snapshot plus an
+// Crash-safe persistence of the global pass-count map: a snapshot plus an
 // append-only journal of cell changes, both CRC-protected, written by a low-priority writer
 // thread so that the cycle never waits for storage.
 //

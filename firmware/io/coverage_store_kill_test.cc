@@ -1,4 +1,4 @@
-// Kill-9 test of the persistence (issue 3): a forked child drives a straight pass in real
+// Kill-9 test of the persistence: a forked child drives a straight pass in real
 // time (10 ms cycles, 4 m/s, 12 m implement of 8 sections) with the store's writer thread
 // running; the parent SIGKILLs it at a random moment 0.2-1.0 s after it is up, restores from
 // the files and checks the map: it restores without rejection and its processed area is

@@ -17,7 +17,7 @@
 // transmit sessions, each with a kMaxPayload-byte buffer inside the object; TP up to 1785 bytes,
 // ETP from 1786 up to kMaxPayload bytes. No heap: construct it once at start-up.
 //
-// Timeouts (FACTS.md section 5): Tr 200, Th 500, T1 750, T2 = T3 1250, T4 1050 ms; BAM packets
+// Timeouts (J1939-21): Tr 200, Th 500, T1 750, T2 = T3 1250, T4 1050 ms; BAM packets
 // sent config.bam_interval_us apart (clamped to 50..200 ms).
 //   receiver:    T1 between DT packets (RTS/CTS and BAM), T2 from a CTS to its first DT (or
 //                DPO), Th: a held connection repeats CTS(0) every Th.

@@ -43,8 +43,8 @@ struct FastPacketMessage {
 class FastPacketAssembler {
  public:
   static constexpr std::size_t kMaxSessions = 8;
-  /// NMEA 2000 senders emit the frames of one message back to back; 750 ms (the J1939 T1 of
-  /// FACTS.md section 5) is generous.
+  /// NMEA 2000 senders emit the frames of one message back to back; 750 ms (J1939-21's T1
+  /// between the packets of a transport session) is generous.
   static constexpr core::TimeUs kDefaultTimeoutUs = 750'000;
 
   struct Counters {

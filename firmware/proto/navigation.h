@@ -8,7 +8,7 @@
 // them (isobus_speed_distance_messages.cpp: GBSD = speed u16 mm/s, distance u32 mm, byte 6
 // reserved, byte 7 bits 0-1 direction; MSS = same speed/distance, byte 6 bits 0-5 exit/reason
 // code, byte 7 bits 0-1 direction, 2-4 speed source, 5-7 limit status), the NMEA 2000 field
-// list as published by canboat (127251, 127257, 129025, 129029), and FACTS.md section 5.
+// list as published by canboat (127251, 127257, 129025, 129029).
 #pragma once
 
 #include <array>

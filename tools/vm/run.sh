@@ -2,7 +2,7 @@
 # Real-kernel test tier: boots Debian's own kernel under QEMU (TCG; KVM hangs nested here) with
 # the host root shared read-only (tmpfs overlay on top) and the work tree read-write, runs one
 # command inside and returns its exit status. The guest has vcan0 (classic), vcan1 (CAN FD),
-# kernel J1939 and, when it could be built, a gpio-sim chip driver (../shared/design/FACTS.md 1b).
+# kernel J1939 and, when it could be built, a gpio-sim chip driver.
 #
 #   tools/vm/run.sh --install           apt-get the packages this tier needs (as root), then exit
 #   tools/vm/run.sh hil [-- PYTEST...]  pytest hil_tests/kernel inside, e.g. hil -- -k vcan
@@ -111,7 +111,7 @@ INIT
 }
 
 # gpio-sim is not in Debian's bookworm kernel: build it out of tree from the same version's
-# sources (FACTS.md 1b). irq_to_desc() is not exported, so irq_sim calls generic_handle_irq().
+# sources. irq_to_desc() is not exported, so irq_sim calls generic_handle_irq().
 build_gpiosim() {
   local tmp src="/usr/src/linux-source-6.1.tar.xz"
   tmp="$(mktemp -d "$VMDIR/.gpio-sim.XXXXXX")"
