@@ -185,11 +185,14 @@ class Daemon:
 
     def wait_for_line(self, pattern: str, timeout: float = 5.0) -> re.Match[str]:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        while True:
+            exited = self.proc.poll() is not None
+            if exited:
+                self._reader.join(timeout=1.0)  # its last lines may still be in the pipe
             for line in list(self.lines):
                 if m := re.search(pattern, line):
                     return m
-            if self.proc.poll() is not None:
+            if exited or time.monotonic() >= deadline:
                 break
             time.sleep(0.01)
         raise AssertionError(f"daemon printed no line matching {pattern!r}: {self.lines}")

@@ -129,8 +129,12 @@ def test_can_j1939_receives_our_bam_and_rts_cts_transfers_intact(
     try:
         wait_state(ca, cj.ControllerApplication.State.NORMAL, 3)
         # No tractor, no implement: speed, heading, process data missing and pose lost = a DM1
-        # with four faults (18 bytes), which only a BAM carries.
-        dm1 = got.wait(0xFECA, timeout=6, where=lambda b: len(b) == 18)
+        # with four faults (18 bytes), which only a BAM carries. (On a loaded machine a deadline
+        # overrun may come and go first: its DM1 is a different one, not this.)
+        four = {520192, 520193, 520194, 520200}
+        dm1 = got.wait(0xFECA, timeout=12,
+                       where=lambda b: {f.spn for f in decode_dm1(b).faults} == four)
+        assert len(dm1) == 18
         decoded = decode_dm1(dm1)
         assert decoded.amber_on
         assert {f.spn for f in decoded.faults} == {520192, 520193, 520194, 520200}
