@@ -3,7 +3,7 @@
 The DBC lives once, in the repository's ``dbc/`` folder. From a source tree it is
 ``../dbc/fieldgrid.dbc``; an sdist carries it as ``dbc/fieldgrid.dbc`` so that a wheel built
 from the sdist (``python -m build``) finds it too. Wheels get it as
-``fieldgrid/data/fieldgrid.dbc`` (see ``fieldgrid.dbc.dbc_path``).
+``fieldgrid/data/fieldgrid.dbc`` (see ``fieldgrid.protocol.dbc.dbc_path``).
 """
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ from pathlib import Path
 import can
 import pytest
 
-from fieldgrid import bus as fgbus
-from fieldgrid import j1939
+from fieldgrid.protocol import bus as fgbus
+from fieldgrid.protocol import j1939
 
 REPO = Path(__file__).resolve().parent.parent
 CLONE_NEWNET = 0x40000000

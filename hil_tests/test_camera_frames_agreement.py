@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
-from fieldgrid import camera_frames as cf
+from fieldgrid.protocol import camera_frames as cf
 
 
 @pytest.fixture(scope="module")

@@ -14,11 +14,11 @@ from test_fig3_lidar import read_dump
 from test_foundation import claimed
 
 from conftest import Daemon, Recorder
-from fieldgrid import bus as fgbus
-from fieldgrid.camera_sim import CameraSimulator
-from fieldgrid.camera_world import CameraScene
-from fieldgrid.geometry import Straight
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import bus as fgbus
+from fieldgrid.sim.camera import CameraSimulator
+from fieldgrid.sim.camera_world import CameraScene
+from fieldgrid.sim.geometry import Straight
+from fieldgrid.sim.tractor import Simulator
 
 RESOLUTION_M = 0.1
 PERSON = (1.5, 30.0)  # east, north: 1.5 m right of the track, passed at y = 30

@@ -17,7 +17,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from fieldgrid import j1939
+from fieldgrid.protocol import j1939
 
 SAMPLES = 150
 

@@ -16,11 +16,11 @@ import can
 from test_foundation import claimed
 
 from conftest import Daemon, Recorder
-from fieldgrid import bus as fgbus
-from fieldgrid.geometry import Straight
-from fieldgrid.lidar_sim import LidarMount, LidarSimulator, ScanGeometry
-from fieldgrid.sim import Simulator
-from fieldgrid.world import FieldWorld, HarvestWorld, World
+from fieldgrid.protocol import bus as fgbus
+from fieldgrid.sim.geometry import Straight
+from fieldgrid.sim.lidar import LidarMount, LidarSimulator, ScanGeometry
+from fieldgrid.sim.tractor import Simulator
+from fieldgrid.sim.world import FieldWorld, HarvestWorld, World
 
 RESOLUTION_M = 0.02
 CLASSES = {"ground": 1, "crop": 2}

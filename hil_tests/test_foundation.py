@@ -13,11 +13,11 @@ import can
 import pytest
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.geometry import ALL_OFF, Straight, all_on, section_mask
-from fieldgrid.messages import MessageCodec
-from fieldgrid.scenarios import field_scenario
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.sim.geometry import ALL_OFF, Straight, all_on, section_mask
+from fieldgrid.sim.scenarios import field_scenario
+from fieldgrid.sim.tractor import Simulator
 
 ECU = 0x80
 TIME_SCALE = 4.0  # 16 m/s with frames every 25 ms: 4x faster than the 4 m/s reference drive

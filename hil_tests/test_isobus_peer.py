@@ -17,11 +17,11 @@ import j1939 as cj  # can-j1939: an independent stack
 import pytest
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.geometry import Straight, all_on
-from fieldgrid.sim import Simulator
-from fieldgrid.summaries import Layout, TileMessage, decode_dm1, decode_summary
-from fieldgrid.transport import TransportReceiver
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.summaries import Layout, TileMessage, decode_dm1, decode_summary
+from fieldgrid.protocol.transport import TransportReceiver
+from fieldgrid.sim.geometry import Straight, all_on
+from fieldgrid.sim.tractor import Simulator
 
 ECU = 0x80
 PEER = 0xA8

@@ -3,7 +3,7 @@
 129029 GNSS position data is a fast packet, not in the DBC, so test_dbc_agreement.py cannot
 hold it; this file drives the firmware's own fast-packet segmenter / assembler, 129029 codec
 and WGS84 geodesy through `fieldgrid_codec` (verbs fpencode, fpdecode, encode/decode
-GnssPositionData, enu, geodetic) and compares with fieldgrid.nmea2000 / fieldgrid.geodesy:
+GnssPositionData, enu, geodetic) and compares with fieldgrid.protocol.nmea2000 / fieldgrid.protocol.geodesy:
 
 - Python-encoded 129029 frames reassemble and decode in C++ to exactly the floats Python decodes
   (and the C++ encoder writes the payload Python writes), and the other way round;
@@ -25,12 +25,12 @@ from typing import Any
 import can
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid import nmea2000 as n2k
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.geodesy import Geodetic, LocalEnu
-from fieldgrid.geometry import Arc, Pose, Straight, all_on
-from fieldgrid.sim import NavigationConfig, Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol import nmea2000 as n2k
+from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
+from fieldgrid.sim.geometry import Arc, Pose, Straight, all_on
+from fieldgrid.sim.tractor import NavigationConfig, Simulator
 
 SAMPLES = 300
 GNSS = n2k.PGN_GNSS_POSITION_DATA

@@ -12,9 +12,9 @@ import pytest
 from test_foundation import ECU, TIME_SCALE, claimed, decoded, latest_status, settle
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.geometry import Pose, Straight, all_on
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.sim.geometry import Pose, Straight, all_on
+from fieldgrid.sim.tractor import Simulator
 
 
 def first_status(rec: Recorder, d: Daemon) -> dict[str, float]:

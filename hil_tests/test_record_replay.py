@@ -19,11 +19,11 @@ import can
 import pytest
 
 from conftest import Daemon
-from fieldgrid.export import mirror_from_log
-from fieldgrid.geometry import Straight, all_on
-from fieldgrid.mirror import TileMirror, compare_views
-from fieldgrid.node import GatewayNode
-from fieldgrid.sim import Simulator
+from fieldgrid.operator.export import mirror_from_log
+from fieldgrid.protocol.mirror import TileMirror, compare_views
+from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.sim.geometry import Straight, all_on
+from fieldgrid.sim.tractor import Simulator
 
 ECU = 0x80
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import can
 import pytest
 
-from fieldgrid import sensor_frames
+from fieldgrid.protocol import sensor_frames
 
 
 @pytest.fixture(scope="module")

@@ -21,12 +21,12 @@ import can
 import pytest
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.geometry import ALL_OFF, Arc, Segment, Straight, all_on
-from fieldgrid.messages import MessageCodec
-from fieldgrid.mirror import TileMirror, compare_views, read_tile_dump
-from fieldgrid.node import GatewayNode
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.protocol.mirror import TileMirror, compare_views, read_tile_dump
+from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.sim.geometry import ALL_OFF, Arc, Segment, Straight, all_on
+from fieldgrid.sim.tractor import Simulator
 
 ECU = 0x80
 BITRATE = 250_000

@@ -1,6 +1,6 @@
 // Camera and ultrasonic frames on the sensor bus, and the assemblers that turn them back into
 // the ISMs' measurement types (ism/camera_frame.h). Layouts in docs/sensor-frames.md; the
-// gateway (fieldgrid/camera_frames.py) follows them and hil_tests/test_camera_frames_agreement.py
+// gateway (fieldgrid/protocol/camera_frames.py) follows them and hil_tests/test_camera_frames_agreement.py
 // encodes on each side and decodes on the other.
 //
 // Label image, PGN 0xFF21, CAN FD 64 bytes, every frame self-describing:

@@ -16,7 +16,7 @@ import can
 import pytest
 from hypothesis import settings
 
-from fieldgrid.messages import MessageCodec
+from fieldgrid.protocol.messages import MessageCodec
 
 settings.register_profile("ci", derandomize=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

@@ -14,9 +14,10 @@ from pathlib import Path
 import can
 import pytest
 
+import fieldgrid
 from conftest import FakeClock
-from fieldgrid import bus as fbus
 from fieldgrid.errors import BusConfigError, UnsafeNetworkError
+from fieldgrid.protocol import bus as fbus
 
 
 def _msg(can_id: int = 0x18FF1080, data: bytes = b"\x01\x02") -> can.Message:
@@ -165,7 +166,7 @@ def test_no_interface_anywhere(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) 
 NETNS_PROBE = textwrap.dedent(
     """
     import can
-    from fieldgrid.bus import open_bus
+    from fieldgrid.protocol.bus import open_bus
     a = open_bus({"interface": "udp_multicast"})
     b = open_bus({"interface": "udp_multicast"})
     msg = can.Message(arbitration_id=0x18FF1080, data=b"hello")
@@ -187,7 +188,7 @@ def test_udp_multicast_in_a_private_namespace() -> None:
         "ip link set lo up && ip link set lo multicast on && "
         'ip route add 224.0.0.0/4 dev lo && exec "$@"'
     )
-    src = str(Path(fbus.__file__).resolve().parents[1])
+    src = str(Path(fieldgrid.__file__).resolve().parents[1])
     result = subprocess.run(
         ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-c", NETNS_PROBE],
         capture_output=True,

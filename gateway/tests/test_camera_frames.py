@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fieldgrid import camera_frames as cf
+from fieldgrid.protocol import camera_frames as cf
 
 
 def striped(width: int, height: int, stripes: int) -> list[list[int]]:

@@ -13,8 +13,9 @@ import can
 import pytest
 
 from conftest import FakeClock, RecordingBus, drain
-from fieldgrid import camera_frames as cf
-from fieldgrid.camera_sim import (
+from fieldgrid.cli import build_parser, main
+from fieldgrid.protocol import camera_frames as cf
+from fieldgrid.sim.camera import (
     CameraModel,
     CameraMount,
     CameraNoise,
@@ -26,7 +27,7 @@ from fieldgrid.camera_sim import (
     map_to_base,
     scene_from_args,
 )
-from fieldgrid.camera_world import (
+from fieldgrid.sim.camera_world import (
     LABEL_BACKGROUND,
     LABEL_CROP,
     LABEL_GROUND,
@@ -36,8 +37,7 @@ from fieldgrid.camera_world import (
     Cylinder,
     Tramlines,
 )
-from fieldgrid.cli import build_parser, main
-from fieldgrid.geometry import Pose
+from fieldgrid.sim.geometry import Pose
 
 PITCH = 0.4363323129985824  # 25 deg, camera_model.h
 SINGLE_PAIR = Tramlines(period_m=None)

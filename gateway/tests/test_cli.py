@@ -12,11 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from fieldgrid import __version__, demo
+from fieldgrid import __version__
 from fieldgrid.cli import SUBCOMMANDS, build_parser, main
 from fieldgrid.errors import DemoError
-from fieldgrid.monitor import MonitorState
-from fieldgrid.truth import Truth
+from fieldgrid.operator import demo
+from fieldgrid.operator.monitor import MonitorState
+from fieldgrid.sim.truth import Truth
 
 
 def test_version(capsys: pytest.CaptureFixture[str]) -> None:
@@ -28,8 +29,9 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_subcommands_registered() -> None:
     parser = build_parser()
-    assert SUBCOMMANDS == ("fieldgrid.sim", "fieldgrid.monitor", "fieldgrid.demo",
-                           "fieldgrid.export", "fieldgrid.recording")
+    assert SUBCOMMANDS == ("fieldgrid.sim.tractor", "fieldgrid.operator.monitor",
+                           "fieldgrid.operator.demo", "fieldgrid.operator.export",
+                           "fieldgrid.operator.recording")
     for command in ("sim", "monitor", "demo"):
         args = parser.parse_args([command])
         assert callable(args.func)

@@ -18,8 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from fieldgrid import cli, j1939
-from fieldgrid.export import (
+from fieldgrid import cli
+from fieldgrid.operator.export import (
     OVERLAP_RGBA,
     PROCESSED_RGBA,
     ExportError,
@@ -33,9 +33,10 @@ from fieldgrid.export import (
     render_png,
     ring_area,
 )
-from fieldgrid.geodesy import Geodetic, LocalEnu
-from fieldgrid.mirror import TileMirror
-from fieldgrid.summaries import (
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.summaries import (
     Block,
     Layout,
     TileMessage,
@@ -45,7 +46,7 @@ from fieldgrid.summaries import (
     encode_tiles,
     pack_states,
 )
-from fieldgrid.transport import TransportReceiver
+from fieldgrid.protocol.transport import TransportReceiver
 from test_transport import FirmwareLikeSender
 
 ECU = 0x80

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from fieldgrid.geodesy import (
+from fieldgrid.protocol.geodesy import (
     WGS84_A,
     WGS84_B,
     WGS84_E2,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from fieldgrid.geometry import (
+from fieldgrid.sim.geometry import (
     Arc,
     Implement,
     Pose,
@@ -17,8 +17,8 @@ from fieldgrid.geometry import (
     place,
     section_mask,
 )
-from fieldgrid.scenarios import field_scenario, get_scenario
-from fieldgrid.truth import compute_truth, format_summary
+from fieldgrid.sim.scenarios import field_scenario, get_scenario
+from fieldgrid.sim.truth import compute_truth, format_summary
 
 
 def _close(pose: Pose, x: float, y: float, heading: float) -> None:

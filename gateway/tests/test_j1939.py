@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fieldgrid import j1939
-from fieldgrid.messages import MessageCodec
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
 
 priorities = st.integers(0, 7)
 addresses = st.integers(0, 255)

@@ -15,10 +15,10 @@ import can
 import pytest
 
 from conftest import FakeClock, RecordingBus, drain
-from fieldgrid import sensor_frames as sf
 from fieldgrid.cli import build_parser, main
-from fieldgrid.geometry import Arc, Pose, Straight, all_on
-from fieldgrid.lidar_sim import (
+from fieldgrid.protocol import sensor_frames as sf
+from fieldgrid.sim.geometry import Arc, Pose, Straight, all_on
+from fieldgrid.sim.lidar import (
     LidarMount,
     LidarNoise,
     LidarSimulator,
@@ -27,9 +27,9 @@ from fieldgrid.lidar_sim import (
     beam_direction,
     vehicle_to_map,
 )
-from fieldgrid.sensor_sim import sensor_bus_config
-from fieldgrid.sim import PoseStamp, Simulator
-from fieldgrid.world import CLASS_CROP, CLASS_GROUND, CLASS_OBSTACLE, FieldWorld, HarvestWorld
+from fieldgrid.sim.sensor import sensor_bus_config
+from fieldgrid.sim.tractor import PoseStamp, Simulator
+from fieldgrid.sim.world import CLASS_CROP, CLASS_GROUND, CLASS_OBSTACLE, FieldWorld, HarvestWorld
 
 PHI = math.radians(30.0)
 GEO = ScanGeometry()

@@ -8,15 +8,15 @@ from typing import Any
 import can
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid.dbc import dbc_path
 from fieldgrid.errors import (
     DbcNotFoundError,
     MessageDecodeError,
     MessageEncodeError,
     UnknownMessageError,
 )
-from fieldgrid.messages import MessageCodec
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.dbc import dbc_path
+from fieldgrid.protocol.messages import MessageCodec
 
 EXPECTED_MESSAGES = {
     "WheelBasedSpeedDistance",

@@ -11,7 +11,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.mirror import (
+from fieldgrid.protocol.mirror import (
     DUMP_MAGIC,
     TileMirror,
     apply_window,
@@ -20,7 +20,7 @@ from fieldgrid.mirror import (
     read_tile_dump,
     write_tile_dump,
 )
-from fieldgrid.summaries import (
+from fieldgrid.protocol.summaries import (
     Block,
     Layout,
     TileMessage,

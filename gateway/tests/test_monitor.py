@@ -13,10 +13,10 @@ from collections.abc import Callable
 import can
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid.messages import MessageCodec
-from fieldgrid.monitor import Monitor, MonitorState, fault_text
-from fieldgrid.summaries import Dm1, Dtc, encode_dm1
+from fieldgrid.operator.monitor import Monitor, MonitorState, fault_text
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.protocol.summaries import Dm1, Dtc, encode_dm1
 
 ECU = 0x91  # not the DBC's 0x80: the monitor must find the ECU by itself
 ECU_NAME = j1939.Name(

@@ -9,9 +9,9 @@ import struct
 import can
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid import nmea2000 as n2k
 from fieldgrid.errors import MessageDecodeError
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol import nmea2000 as n2k
 
 PGN = n2k.PGN_GNSS_POSITION_DATA
 

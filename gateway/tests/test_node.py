@@ -12,17 +12,17 @@ import can
 import j1939 as cj  # can-j1939, an independent stack
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid.messages import DecodedFrame
-from fieldgrid.mirror import TileMirror
-from fieldgrid.node import (
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import DecodedFrame
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.node import (
     GATEWAY_FUNCTION,
     ClaimState,
     GatewayCore,
     GatewayNode,
     default_name,
 )
-from fieldgrid.summaries import (
+from fieldgrid.protocol.summaries import (
     Block,
     Command,
     Layout,
@@ -34,7 +34,7 @@ from fieldgrid.summaries import (
     encode_tiles,
     pack_states,
 )
-from fieldgrid.transport import ReassembledMessage
+from fieldgrid.protocol.transport import ReassembledMessage
 
 ECU = 0x80
 GW = 0x26  # outside 128..247: a lost contention moves us to the first free arbitrary address
@@ -533,7 +533,7 @@ def test_can_j1939_with_a_higher_name_yields(
 
 
 def test_default_address_is_arbitrary_and_not_a_reserved_isobus_one() -> None:
-    from fieldgrid.node import DEFAULT_ADDRESS
+    from fieldgrid.protocol.node import DEFAULT_ADDRESS
 
     assert 128 <= DEFAULT_ADDRESS <= 247
     assert DEFAULT_ADDRESS not in (0x26, 0x27, 0xF7)  # virtual terminals, task controller

@@ -18,7 +18,7 @@ import pytest
 from rich.console import Console
 
 from fieldgrid.cli import main
-from fieldgrid.recording import (
+from fieldgrid.operator.recording import (
     Recorder,
     Replayer,
     RichProgress,

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fieldgrid import sensor_frames as sf
+from fieldgrid.protocol import sensor_frames as sf
 
 ranges = st.one_of(
     st.integers(0, sf.RANGE_MAX_VALID_MM), st.sampled_from([sf.RANGE_ERROR, sf.RANGE_NO_RETURN])

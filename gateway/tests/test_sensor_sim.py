@@ -11,8 +11,8 @@ import can
 import pytest
 
 from conftest import FakeClock
-from fieldgrid.geometry import Pose
-from fieldgrid.sensor_sim import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.geometry import Pose
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
 
 PERIOD = 0.1  # 10 Hz at time scale 1
 

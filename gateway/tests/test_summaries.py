@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.summaries import (
+from fieldgrid.protocol.summaries import (
     Block,
     Command,
     Dm1,

@@ -12,8 +12,8 @@ import can
 import j1939 as cj  # can-j1939, an independent stack
 import pytest
 
-from fieldgrid import j1939
-from fieldgrid.transport import (
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.transport import (
     ABORT_ALREADY_IN_SESSION,
     ABORT_BAD_SEQUENCE,
     ABORT_DUPLICATE_SEQUENCE,

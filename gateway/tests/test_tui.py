@@ -20,22 +20,8 @@ import pytest
 from rich.style import Style
 from textual.pilot import Pilot
 
-from fieldgrid import j1939
-from fieldgrid.messages import MessageCodec
-from fieldgrid.mirror import TileMirror
-from fieldgrid.monitor import Monitor, MonitorState
-from fieldgrid.summaries import (
-    Block,
-    Dm1,
-    Dtc,
-    Layout,
-    TileMessage,
-    encode_dm1,
-    encode_layout,
-    encode_tiles,
-    pack_states,
-)
-from fieldgrid.tui import (
+from fieldgrid.operator.monitor import Monitor, MonitorState
+from fieldgrid.operator.tui import (
     STATE_COLOURS,
     STATE_NONE,
     STATE_OVERLAP,
@@ -46,6 +32,20 @@ from fieldgrid.tui import (
     scale_bar,
     subscribed_app,
     title_text,
+)
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.summaries import (
+    Block,
+    Dm1,
+    Dtc,
+    Layout,
+    TileMessage,
+    encode_dm1,
+    encode_layout,
+    encode_tiles,
+    pack_states,
 )
 
 ECU = 0x80
@@ -564,7 +564,7 @@ _FEEDER = """
 import sys
 import can
 from fieldgrid.cli import main
-from fieldgrid.messages import MessageCodec
+from fieldgrid.protocol.messages import MessageCodec
 sys.path.insert(0, {tests!r})
 from test_tui import FakeEcu
 

@@ -12,11 +12,11 @@ import can
 import pytest
 
 from conftest import FakeClock, RecordingBus, drain
-from fieldgrid import camera_frames as cf
-from fieldgrid.camera_world import CameraScene, Cylinder
 from fieldgrid.cli import build_parser, main
-from fieldgrid.geometry import Pose
-from fieldgrid.ultrasonic_sim import (
+from fieldgrid.protocol import camera_frames as cf
+from fieldgrid.sim.camera_world import CameraScene, Cylinder
+from fieldgrid.sim.geometry import Pose
+from fieldgrid.sim.ultrasonic import (
     DEFAULT_MOUNTS,
     UltrasonicMount,
     UltrasonicSimulator,

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fieldgrid.world import (
+from fieldgrid.sim.world import (
     CLASS_CROP,
     CLASS_GROUND,
     CLASS_OBSTACLE,

@@ -25,9 +25,9 @@ from pathlib import Path
 import pytest
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.summaries import decode_dm1
-from fieldgrid.transport import TransportReceiver
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.summaries import decode_dm1
+from fieldgrid.protocol.transport import TransportReceiver
 
 ECU = 0x80
 

@@ -19,13 +19,13 @@ import pytest
 from test_foundation import ECU, TIME_SCALE, claimed, decoded, settle
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid import nmea2000 as n2k
-from fieldgrid.geodesy import Geodetic
-from fieldgrid.geometry import ALL_OFF, Arc, Straight, all_on
-from fieldgrid.scenarios import field_scenario
-from fieldgrid.sim import DEFAULT_NAVIGATION, SimNode, Simulator, default_nodes
-from fieldgrid.truth import Truth, compute_truth
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol import nmea2000 as n2k
+from fieldgrid.protocol.geodesy import Geodetic
+from fieldgrid.sim.geometry import ALL_OFF, Arc, Straight, all_on
+from fieldgrid.sim.scenarios import field_scenario
+from fieldgrid.sim.tractor import DEFAULT_NAVIGATION, SimNode, Simulator, default_nodes
+from fieldgrid.sim.truth import Truth, compute_truth
 
 from .conftest import dm1_spns
 

@@ -21,9 +21,9 @@ import pytest
 from test_foundation import ECU, TIME_SCALE, claimed, decoded, settle
 
 from conftest import Daemon, Recorder
-from fieldgrid import j1939
-from fieldgrid.geometry import Pose, Straight, all_on
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.sim.geometry import Pose, Straight, all_on
+from fieldgrid.sim.tractor import Simulator
 
 from .conftest import FaultDaemons, MountNamespace, dm1_spns, wait_until
 

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from fieldgrid import j1939
+from fieldgrid.protocol import j1939
 
 # Python exports CAN_J1939 and the J1939 options but not their socket level.
 SOL_CAN_J1939 = socket.SOL_CAN_BASE + socket.CAN_J1939

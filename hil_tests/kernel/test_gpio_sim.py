@@ -16,10 +16,10 @@ import can
 import pytest
 
 from conftest import Daemon
-from fieldgrid import j1939
-from fieldgrid.geometry import all_on
-from fieldgrid.messages import MessageCodec
-from fieldgrid.sim import Simulator
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.sim.geometry import all_on
+from fieldgrid.sim.tractor import Simulator
 
 from .support import CONFIGFS, ECU, SimChip, edges, j1939_socket, recv_until
 

@@ -13,7 +13,7 @@ import struct
 from collections.abc import Callable
 
 from conftest import Daemon
-from fieldgrid import j1939
+from fieldgrid.protocol import j1939
 
 from .support import DAEMON_NAME, ECU, PEER, decode_dm1, j1939_socket, recv_until
 

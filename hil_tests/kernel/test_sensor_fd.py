@@ -12,7 +12,7 @@ from collections.abc import Callable
 import can
 
 from conftest import Daemon
-from fieldgrid import sensor_frames
+from fieldgrid.protocol import sensor_frames
 
 from .support import ECU, decode_dm1, j1939_socket, recv_until
 

@@ -15,11 +15,11 @@ from fieldgrid import __version__
 from fieldgrid.errors import FieldgridError
 
 SUBCOMMANDS: tuple[str, ...] = (
-    "fieldgrid.sim",
-    "fieldgrid.monitor",
-    "fieldgrid.demo",
-    "fieldgrid.export",
-    "fieldgrid.recording",
+    "fieldgrid.sim.tractor",
+    "fieldgrid.operator.monitor",
+    "fieldgrid.operator.demo",
+    "fieldgrid.operator.export",
+    "fieldgrid.operator.recording",
 )
 
 

@@ -2,7 +2,7 @@
 
 :class:`Recorder` writes every frame heard on a bus through python-can's :class:`can.Logger`
 (the format follows the file suffix). The recorder sends nothing, so on ``udp_multicast``
-(whose bus hears its own transmissions, filtered by :class:`fieldgrid.bus.EchoFilterBus`)
+(whose bus hears its own transmissions, filtered by :class:`fieldgrid.protocol.bus.EchoFilterBus`)
 every recorded frame is another node's.
 
 :class:`Replayer` reads a log with :class:`can.LogReader` and sends every frame (id, flags,
@@ -36,7 +36,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
 
 SUFFIXES = (".log", ".asc", ".blf")
 """Log formats: candump ``-L`` text, Vector ASCII, Vector binary."""

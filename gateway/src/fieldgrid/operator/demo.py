@@ -24,17 +24,23 @@ import time
 import tomllib
 from pathlib import Path
 
-from fieldgrid.bus import (
+import fieldgrid
+from fieldgrid.errors import DemoError
+from fieldgrid.operator.monitor import Monitor, MonitorState
+from fieldgrid.protocol.bus import (
     DEFAULT_SENSOR_GROUP,
     DEFAULT_UDP_GROUP,
     UDP_MULTICAST,
     in_loopback_only_namespace,
     open_bus,
 )
-from fieldgrid.errors import DemoError
-from fieldgrid.monitor import Monitor, MonitorState
-from fieldgrid.sim import Simulator, add_sim_arguments, navigation_from_args, scenario_from_args
-from fieldgrid.truth import Truth, format_summary
+from fieldgrid.sim.tractor import (
+    Simulator,
+    add_sim_arguments,
+    navigation_from_args,
+    scenario_from_args,
+)
+from fieldgrid.sim.truth import Truth, format_summary
 
 REEXEC_ENV = "FIELDGRID_DEMO_NETNS"
 NETNS_SCRIPT = (
@@ -85,7 +91,7 @@ def reexec_in_private_netns(argv: list[str]) -> int:
     ]
     env = dict(os.environ, **{REEXEC_ENV: "1"})
     # the package must be importable by the child even from a bare source tree
-    src = str(Path(__file__).resolve().parents[1])
+    src = str(Path(fieldgrid.__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [src, env.get("PYTHONPATH")]))
     return subprocess.call(command, env=env)
 

@@ -17,9 +17,9 @@ import can
 import cantools
 import cantools.database
 
-from fieldgrid import j1939
-from fieldgrid.dbc import dbc_path
 from fieldgrid.errors import MessageDecodeError, MessageEncodeError, UnknownMessageError
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.dbc import dbc_path
 
 SignalValue = int | float | str
 Signals = dict[str, SignalValue]
@@ -51,12 +51,12 @@ class MessageCodec:
     Construction parses the DBC (cached per path); lookups are dict accesses.
 
     Raises (constructor):
-        DbcNotFoundError: no path given and :func:`fieldgrid.dbc.dbc_path` finds none.
+        DbcNotFoundError: no path given and :func:`fieldgrid.protocol.dbc.dbc_path` finds none.
         cantools errors (``cantools.database.UnsupportedDatabaseFormatError``) for a bad DBC.
     """
 
     def __init__(self, path: str | Path | None = None) -> None:
-        """Load the DBC at ``path`` (default: :func:`fieldgrid.dbc.dbc_path`)."""
+        """Load the DBC at ``path`` (default: :func:`fieldgrid.protocol.dbc.dbc_path`)."""
         self.path = Path(path) if path is not None else dbc_path()
         self.db: Any = _load(str(self.path))
         self._by_pgn: dict[int, Any] = {}

@@ -9,16 +9,16 @@ thread.
   when arbitrary-address capable (else, and when none is free, "cannot claim" from 254 after
   a NAME-seeded 0..153 ms delay); requests for PGN 0xEE00 are answered, other requests sent
   to us are NACKed.
-* A :class:`~fieldgrid.transport.TransportReceiver` at our address reassembles BAM and the
+* A :class:`~fieldgrid.protocol.transport.TransportReceiver` at our address reassembles BAM and the
   transfers to us (RTS/CTS, ETP).
 * The ECU is found by the source of its FG_ messages (PGN 0xFF10..0xFF16) and followed by its
   NAME when it moves. :meth:`GatewayCore.subscribe` sends the Proprietary A subscribe command
   (with a refresh), renews it every 3 s, and asks for a full refresh when the summaries'
   sequence has a gap (docs/summaries.md).
-* Deliveries: every reassembled message (:class:`~fieldgrid.transport.ReassembledMessage`)
-  and every single frame the DBC decodes (:class:`~fieldgrid.messages.DecodedFrame`). DM1 is
-  always delivered as a ReassembledMessage (PGN 0xFECA), single frame or BAM, so one decoder
-  (:func:`fieldgrid.summaries.decode_dm1`) takes both.
+* Deliveries: every reassembled message (:class:`~fieldgrid.protocol.transport.ReassembledMessage`)
+  and every single frame the DBC decodes (:class:`~fieldgrid.protocol.messages.DecodedFrame`). DM1
+  is always delivered as a ReassembledMessage (PGN 0xFECA), single frame or BAM, so one decoder
+  (:func:`fieldgrid.protocol.summaries.decode_dm1`) takes both.
 """
 
 from __future__ import annotations
@@ -36,12 +36,12 @@ from typing import TypeVar
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from fieldgrid import j1939
-from fieldgrid.bus import EchoFilterBus
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.messages import DecodedFrame, MessageCodec
-from fieldgrid.mirror import TileMirror
-from fieldgrid.summaries import (
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.bus import EchoFilterBus
+from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
     KIND_TILES,
     MAX_TRANSFER,
@@ -54,7 +54,7 @@ from fieldgrid.summaries import (
     encode_unsubscribe,
     peek_sequence,
 )
-from fieldgrid.transport import (
+from fieldgrid.protocol.transport import (
     ETP_DEFAULT_MAX_PAYLOAD,
     ReassembledMessage,
     TransportCounters,
@@ -552,7 +552,8 @@ class GatewayCore:
         known, else at the first :meth:`tick` when they are; renewed every 3 s.
 
         Raises:
-            ValueError: a field out of range (see :func:`~fieldgrid.summaries.encode_subscribe`).
+            ValueError: a field out of range (see
+                :func:`~fieldgrid.protocol.summaries.encode_subscribe`).
         """
         if max_transfer != TP_ONLY_TRANSFER and not MIN_TRANSFER <= max_transfer <= MAX_TRANSFER:
             raise ValueError(

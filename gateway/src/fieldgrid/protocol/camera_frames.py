@@ -29,8 +29,8 @@ from enum import IntEnum
 
 import can
 
-from fieldgrid import j1939
 from fieldgrid.errors import FieldgridError
+from fieldgrid.protocol import j1939
 
 FRAME_LENGTH_FD = 64
 FRAME_LENGTH_CLASSIC = 8

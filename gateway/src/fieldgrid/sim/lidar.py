@@ -48,12 +48,12 @@ most 0.9 periods) with the pose at the send time, and the frames go out on time:
 displaced by the ~7 ms of Python its 541 rays cost (3 cm at 4 m/s). A scan that is still not
 ready a quarter period after its slot is dropped (``dropped_scans``; it takes no sequence
 number), as a real driver drops one that missed its slot
-(:class:`fieldgrid.sensor_sim.PeriodicStream`).
+(:class:`fieldgrid.sim.sensor.PeriodicStream`).
 
-Ranges come from the world's ``raycast`` (:class:`fieldgrid.world.FieldWorld` or
-:class:`~fieldgrid.world.HarvestWorld`, any :class:`~fieldgrid.world.World`; exact, bounded
+Ranges come from the world's ``raycast`` (:class:`fieldgrid.sim.world.FieldWorld` or
+:class:`~fieldgrid.sim.world.HarvestWorld`, any :class:`~fieldgrid.sim.world.World`; exact, bounded
 work per beam);
-``method="march"`` uses the generic bounded ray-marcher :func:`fieldgrid.world.raymarch`
+``method="march"`` uses the generic bounded ray-marcher :func:`fieldgrid.sim.world.raymarch`
 against the world's height field instead (slow; for cross-checks).
 """
 
@@ -71,11 +71,11 @@ from typing import Literal
 
 import can
 
-from fieldgrid import sensor_frames as sf
-from fieldgrid.bus import DEFAULT_SENSOR_GROUP
-from fieldgrid.geometry import Pose
-from fieldgrid.sensor_sim import PeriodicStream, PoseSource, running_on_sensor_bus
-from fieldgrid.world import FieldWorld, Hit, World, raymarch
+from fieldgrid.protocol import sensor_frames as sf
+from fieldgrid.protocol.bus import DEFAULT_SENSOR_GROUP
+from fieldgrid.sim.geometry import Pose
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.world import FieldWorld, Hit, World, raymarch
 
 CLASSES = (sf.CLASS_GROUND, sf.CLASS_CROP, sf.CLASS_OBSTACLE)
 

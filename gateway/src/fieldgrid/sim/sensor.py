@@ -17,8 +17,13 @@ from typing import Generic, Protocol, TypeVar
 
 import can
 
-from fieldgrid.bus import DEFAULT_SENSOR_GROUP, UDP_MULTICAST, bus_config_from_namespace, open_bus
-from fieldgrid.geometry import Pose
+from fieldgrid.protocol.bus import (
+    DEFAULT_SENSOR_GROUP,
+    UDP_MULTICAST,
+    bus_config_from_namespace,
+    open_bus,
+)
+from fieldgrid.sim.geometry import Pose
 
 PoseSource = Callable[[float], Pose | None]
 """The vehicle pose at a clock time, None while there is none (the slot is skipped)."""

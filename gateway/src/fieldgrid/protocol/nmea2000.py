@@ -1,7 +1,7 @@
 """NMEA 2000 fast packet and GNSS position data (PGN 129029), as the firmware reads them.
 
 Single-frame navigation messages (127250 heading, 127251 rate of turn, 127257 attitude, 129025
-position rapid) are in ``dbc/fieldgrid.dbc`` and go through :class:`fieldgrid.messages.
+position rapid) are in ``dbc/fieldgrid.dbc`` and go through :class:`fieldgrid.protocol.messages.
 MessageCodec`. 129029 is longer than a CAN frame and travels as a *fast packet*, which a DBC
 cannot express; this module follows ``firmware/proto/fast_packet.h`` and
 ``firmware/proto/navigation.h``.
@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import can
 
-from fieldgrid import j1939
 from fieldgrid.errors import MessageDecodeError
+from fieldgrid.protocol import j1939
 
 PGN_RATE_OF_TURN = 127251  # 0x1F113
 PGN_ATTITUDE = 127257  # 0x1F119

@@ -25,13 +25,13 @@ from typing import Any, TextIO
 
 import can
 
-from fieldgrid import j1939
-from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.messages import DecodedFrame, MessageCodec
-from fieldgrid.summaries import Dm1, decode_dm1
-from fieldgrid.transport import TransportReceiver
-from fieldgrid.truth import format_summary
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
+from fieldgrid.protocol.summaries import Dm1, decode_dm1
+from fieldgrid.protocol.transport import TransportReceiver
+from fieldgrid.sim.truth import format_summary
 
 ECU_MESSAGES = (
     "FG_ProcessedAreaStatus",
@@ -275,7 +275,7 @@ class MonitorState:
     def feed_dm1(self, source: int, payload: bytes) -> bool:
         """Update from a DM1 payload (a single frame or reassembled); True when the ECU's.
 
-        Raises: MessageDecodeError (from :func:`fieldgrid.summaries.decode_dm1`).
+        Raises: MessageDecodeError (from :func:`fieldgrid.protocol.summaries.decode_dm1`).
         """
         if self.ecu_address is None or source != self.ecu_address:
             return False
@@ -696,7 +696,7 @@ def _main(args: argparse.Namespace) -> int:
 
 def _tui_main(args: argparse.Namespace) -> int:
     # textual is imported only here: the plain modes (HIL tests, demo) start faster
-    from fieldgrid.tui import run_tui  # noqa: PLC0415
+    from fieldgrid.operator.tui import run_tui  # noqa: PLC0415
 
     with open_bus_from_namespace(args) as bus:
         monitor = Monitor(bus, mode="quiet")

@@ -1,10 +1,10 @@
 r"""The gateway's mirror of the ECU's tile view, and the ECU's tile-view dump file.
 
-:class:`TileMirror` applies decoded summaries (``fieldgrid.summaries``) as docs/summaries.md
-says: a Layout resets the mirror; a refresh start clears the subscribed layers; blocks
-overwrite; local layers follow the latest window (every summary cell outside it is 0, a block
-wholly outside is absent). Cells that leave the window are cleared for good, as the ECU's
-view clears them: a block coming back into the window is sent again only if it changed.
+:class:`TileMirror` applies decoded summaries (``fieldgrid.protocol.summaries``) as
+docs/summaries.md says: a Layout resets the mirror; a refresh start clears the subscribed layers;
+blocks overwrite; local layers follow the latest window (every summary cell outside it is 0, a block
+wholly outside is absent). Cells that leave the window are cleared for good, as the ECU's view
+clears them: a block coming back into the window is sent again only if it changed.
 
 The tile-view dump (``fieldgridd --dump-tiles FILE``) is::
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.summaries import (
+from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
     BLOCK_BYTES,
     BLOCK_RECORD_BYTES,

@@ -1,9 +1,9 @@
 """The operator terminal of ``fieldgrid monitor``: a textual app for 80 x 24 and up (SSH).
 
-It shows a :class:`fieldgrid.monitor.MonitorState` (kept up to date by a receive thread, see
-:func:`run_tui`) and a coverage map drawn from anything with the :class:`CoverageSource`
-method (``fieldgrid.mirror.TileMirror``, mirrored by a subscribing
-:class:`~fieldgrid.node.GatewayNode`):
+It shows a :class:`fieldgrid.operator.monitor.MonitorState` (kept up to date by a receive
+thread, see :func:`run_tui`) and a coverage map drawn from anything with the
+:class:`CoverageSource` method (``fieldgrid.protocol.mirror.TileMirror``, mirrored by a subscribing
+:class:`~fieldgrid.protocol.node.GatewayNode`):
 
 - the map: processed area (green) and overlap (red) around the machine, north up, the
   machine as an arrow pointing along its heading in the middle, the scale in the frame;
@@ -33,8 +33,7 @@ from textual.strip import Strip
 from textual.widget import Widget
 from textual.widgets import Footer, Static
 
-from fieldgrid.mirror import TileMirror
-from fieldgrid.monitor import (
+from fieldgrid.operator.monitor import (
     HINT_NOT_AVAILABLE,
     HINT_NOT_INSTALLED,
     HINT_PROCESSED_AHEAD,
@@ -43,11 +42,12 @@ from fieldgrid.monitor import (
     MonitorState,
     fault_text,
 )
-from fieldgrid.node import ClaimState, GatewayNode
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.node import ClaimState, GatewayNode
 
 
 class CoverageSource(Protocol):
-    """What the map reads: ``fieldgrid.mirror.TileMirror`` has it."""
+    """What the map reads: ``fieldgrid.protocol.mirror.TileMirror`` has it."""
 
     def coverage_window(
         self, x_m: float, y_m: float, cols: int, rows: int, metres_per_char: float
@@ -464,10 +464,10 @@ class MonitorApp(App[None]):
 def run_tui(monitor: Monitor, *, subscribe: bool = True, update_s: float = 0.25) -> None:
     """Show ``monitor``'s state until ``q``; it is fed in a receive thread.
 
-    ``subscribe``: a :class:`~fieldgrid.node.GatewayNode` on the monitor's bus claims an
-    address, subscribes to the ECU's tile summaries into a
-    :class:`~fieldgrid.mirror.TileMirror` (the map; ``r`` asks for a full refresh) and hands
-    every frame to :meth:`Monitor.handle`; unsubscribes at the end. Otherwise
+    ``subscribe``: a :class:`~fieldgrid.protocol.node.GatewayNode` on the monitor's bus claims
+    an address, subscribes to the ECU's tile summaries into a
+    :class:`~fieldgrid.protocol.mirror.TileMirror` (the map; ``r`` asks for a full refresh) and
+    hands every frame to :meth:`Monitor.handle`; unsubscribes at the end. Otherwise
     :meth:`Monitor.run` reads the bus and nothing is sent (no map).
 
     Raises: what the reader's bus raised (``can.CanError``, OSError), after the app closed.
@@ -505,11 +505,11 @@ def run_tui(monitor: Monitor, *, subscribe: bool = True, update_s: float = 0.25)
 def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[MonitorApp]:
     """A :class:`MonitorApp` whose map mirrors the ECU's tiles, while inside the block.
 
-    A :class:`~fieldgrid.node.GatewayNode` on ``monitor.bus`` (the app's :attr:`MonitorApp.node`)
-    claims an address, subscribes (renewing every 3 s), applies the summaries to a
-    :class:`~fieldgrid.mirror.TileMirror` and hands every frame to :meth:`Monitor.handle`;
-    ``r`` asks for a full refresh. Leaving the block unsubscribes and stops the node (the bus
-    stays open: its opener shuts it down).
+    A :class:`~fieldgrid.protocol.node.GatewayNode` on ``monitor.bus`` (the app's
+    :attr:`MonitorApp.node`) claims an address, subscribes (renewing every 3 s), applies the
+    summaries to a :class:`~fieldgrid.protocol.mirror.TileMirror` and hands every frame to
+    :meth:`Monitor.handle`; ``r`` asks for a full refresh. Leaving the block unsubscribes and
+    stops the node (the bus stays open: its opener shuts it down).
     """
     mirror = TileMirror()
     node = GatewayNode(monitor.bus, codec=monitor.codec, mirror=mirror)

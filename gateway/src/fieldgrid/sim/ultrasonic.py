@@ -8,7 +8,7 @@ ISM.
 
 Reading (:meth:`UltrasonicSimulator.read`): the *nearest reflector in the cone*, the smallest
 horizontal distance from the mount point to any point of a scene cylinder (people, posts:
-:class:`~fieldgrid.camera_world.Cylinder`) that lies inside the cone (bearing within
+:class:`~fieldgrid.sim.camera_world.Cylinder`) that lies inside the cone (bearing within
 ``half_angle`` of the axis) -- exact: the disc's nearest point when its bearing is inside the
 cone, otherwise the first intersection of a cone edge with the circle (the cone is convex for
 half-angles below 90 deg, so the minimum is on its boundary), 0 when the mount point is inside a
@@ -44,11 +44,11 @@ from dataclasses import dataclass, field
 
 import can
 
-from fieldgrid import camera_frames as cf
-from fieldgrid.camera_sim import add_scene_arguments, scene_from_args
-from fieldgrid.camera_world import CameraScene, Cylinder
-from fieldgrid.geometry import Pose
-from fieldgrid.sensor_sim import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.protocol import camera_frames as cf
+from fieldgrid.sim.camera import add_scene_arguments, scene_from_args
+from fieldgrid.sim.camera_world import CameraScene, Cylinder
+from fieldgrid.sim.geometry import Pose
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
 
 
 @dataclass(frozen=True, slots=True)

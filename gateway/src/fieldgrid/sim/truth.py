@@ -21,7 +21,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from fieldgrid.geometry import Arc, Implement, PlacedSegment, Pose, Segment, place
+from fieldgrid.sim.geometry import Arc, Implement, PlacedSegment, Pose, Segment, place
 
 Point = tuple[float, float]
 Interval = tuple[float, float]

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from fieldgrid import j1939
+from fieldgrid.protocol import j1939
 
 TP_MIN_PAYLOAD = 9
 """Shorter payloads fit a single frame."""

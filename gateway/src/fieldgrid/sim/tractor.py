@@ -17,7 +17,7 @@ turning to starboard (clockwise, as the heading), in rad per *wall* second (scen
 ``time_scale``, like the speed field); attitude yaw = heading (wrapped to +-pi), pitch = roll =
 0 (a flat field); the positions are the reference point's: local x east, y north, z = 0 on the
 tangent plane at :attr:`NavigationConfig.origin`, converted exactly to WGS84
-(:class:`fieldgrid.geodesy.LocalEnu`), optionally with Gaussian horizontal noise
+(:class:`fieldgrid.protocol.geodesy.LocalEnu`), optionally with Gaussian horizontal noise
 (``gnss_sigma_m``, seeded, drawn once per fix so 129025 and 129029 of one tick agree). The
 129029 says RTK fixed, 14 satellites, HDOP 0.8, the height above the ellipsoid, one reference
 station; its UTC is ``utc_start`` + the simulator clock time since construction.
@@ -50,17 +50,17 @@ from dataclasses import dataclass
 
 import can
 
-from fieldgrid import j1939
-from fieldgrid import nmea2000 as n2k
-from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
-from fieldgrid.camera_sim import add_camera_arguments, running_camera
-from fieldgrid.geodesy import Geodetic, LocalEnu
-from fieldgrid.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
-from fieldgrid.lidar_sim import add_lidar_arguments, running_lidar
-from fieldgrid.messages import MessageCodec
-from fieldgrid.scenarios import SCENARIOS, Scenario, get_scenario
-from fieldgrid.truth import Truth
-from fieldgrid.ultrasonic_sim import add_ultrasonic_arguments, running_ultrasonic
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol import nmea2000 as n2k
+from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
+from fieldgrid.protocol.messages import MessageCodec
+from fieldgrid.sim.camera import add_camera_arguments, running_camera
+from fieldgrid.sim.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
+from fieldgrid.sim.lidar import add_lidar_arguments, running_lidar
+from fieldgrid.sim.scenarios import SCENARIOS, Scenario, get_scenario
+from fieldgrid.sim.truth import Truth
+from fieldgrid.sim.ultrasonic import add_ultrasonic_arguments, running_ultrasonic
 
 TICK_S = 0.1
 """Scenario time of one tick (the 100 ms period of WBSD, heading and process data)."""

@@ -14,8 +14,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from fieldgrid.geometry import ALL_OFF, Arc, Implement, Segment, Straight, all_on, section_mask
-from fieldgrid.truth import Truth, compute_truth
+from fieldgrid.sim.geometry import ALL_OFF, Arc, Implement, Segment, Straight, all_on, section_mask
+from fieldgrid.sim.truth import Truth, compute_truth
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +46,7 @@ class Scenario:
         return Scenario(self.name, self.phases[:count], self.implement)
 
     def truth(self, *, resolution_m: float = 0.01) -> Truth:
-        """Truth of the whole scenario (see :func:`fieldgrid.truth.compute_truth`)."""
+        """Truth of the whole scenario (see :func:`fieldgrid.sim.truth.compute_truth`)."""
         return compute_truth(self.segments, self.implement, resolution_m=resolution_m)
 
 

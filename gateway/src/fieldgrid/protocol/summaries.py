@@ -22,7 +22,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 from fieldgrid.errors import MessageDecodeError
-from fieldgrid.geodesy import Geodetic
+from fieldgrid.protocol.geodesy import Geodetic
 
 KIND_LAYOUT = 0x10
 KIND_TILES = 0x20

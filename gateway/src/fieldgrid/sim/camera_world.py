@@ -37,7 +37,7 @@ the camera. Tracks are strips, so a ray that leaves one over the crop area has e
 Cylinders are solid (side and top cap), intersected exactly; the first hit along the ray wins.
 
 :meth:`CameraScene.raycast` is the generic (reference) ray cast; the camera simulator
-(:mod:`fieldgrid.camera_sim`) renders with the same rules from precomputed per-pixel plane
+(:mod:`fieldgrid.sim.camera`) renders with the same rules from precomputed per-pixel plane
 points and is cross-checked against it in the tests. Pure Python, no numpy.
 """
 
@@ -47,7 +47,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from fieldgrid.world import Hit
+from fieldgrid.sim.world import Hit
 
 LABEL_BACKGROUND = 0
 LABEL_GROUND = 1

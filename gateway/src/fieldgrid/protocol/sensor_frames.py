@@ -31,8 +31,8 @@ from typing import Literal
 
 import can
 
-from fieldgrid import j1939
 from fieldgrid.errors import FieldgridError
+from fieldgrid.protocol import j1939
 
 PGN_LIDAR_SCAN = 0xFF20
 PRIORITY_LIDAR_SCAN = 6

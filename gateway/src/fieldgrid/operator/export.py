@@ -1,19 +1,19 @@
 """``fieldgrid export``: the ECU's processed-area map as PNG and GeoJSON.
 
-The coverage layer (layer 0) of a :class:`~fieldgrid.mirror.TileMirror` is written as
+The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror` is written as
 
 * a PNG (north up): not processed transparent, processed green, overlap orange, a scale bar
   with its length in metres and a north arrow on white boxes (:func:`render_png`);
 * a GeoJSON FeatureCollection (RFC 7946): one Feature "processed" (states 1 and 2) and one
   "overlap" (state 2), each a MultiPolygon in WGS84 lon/lat through the layout's datum and
-  :class:`~fieldgrid.geodesy.LocalEnu`, with ``area_m2`` (:func:`coverage_geojson`). The
+  :class:`~fieldgrid.protocol.geodesy.LocalEnu`, with ``area_m2`` (:func:`coverage_geojson`). The
   polygons are the traced outlines of the cell regions (holes included), so they are valid
   simple polygons and not one per cell. Without a datum (map not anchored) there is no
   GeoJSON: :class:`ExportError`.
 
 The mirror comes from a recorded bus log (:func:`mirror_from_log`: python-can's ``LogReader``,
 passive TP/ETP reassembly, one mirror per ECU -> subscriber pair, the busiest one is
-exported) or, live, from a :class:`~fieldgrid.node.GatewayNode` that claims an address,
+exported) or, live, from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address,
 subscribes to the coverage layer and waits for the end of the refresh.
 """
 
@@ -36,13 +36,13 @@ from PIL import Image, ImageDraw, ImageFont
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from fieldgrid import j1939
-from fieldgrid.bus import add_bus_arguments, open_bus_from_namespace
 from fieldgrid.errors import FieldgridError, MessageDecodeError
-from fieldgrid.geodesy import LocalEnu
-from fieldgrid.mirror import TileMirror
-from fieldgrid.node import GatewayNode
-from fieldgrid.summaries import (
+from fieldgrid.protocol import j1939
+from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
+from fieldgrid.protocol.geodesy import LocalEnu
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.protocol.summaries import (
     BLOCK_SIDE,
     CMD_SUBSCRIBE,
     COVERAGE_OVERLAP,
@@ -51,8 +51,8 @@ from fieldgrid.summaries import (
     MAX_TRANSFER,
     decode_summary,
 )
-from fieldgrid.transport import TransportReceiver
-from fieldgrid.truth import format_summary
+from fieldgrid.protocol.transport import TransportReceiver
+from fieldgrid.sim.truth import format_summary
 
 PROCESSED_RGBA = (0, 160, 0, 255)
 OVERLAP_RGBA = (255, 140, 0, 255)

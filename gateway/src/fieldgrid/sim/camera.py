@@ -1,15 +1,15 @@
 r"""Simulated segmentation camera: label images (PGN 0xFF21) and detections (PGN 0xFF22).
 
-Renders the :class:`~fieldgrid.camera_world.CameraScene` (crop, tramlines, bare ground,
+Renders the :class:`~fieldgrid.sim.camera_world.CameraScene` (crop, tramlines, bare ground,
 people) with exactly the daemon's camera model (``firmware/ism/camera_model.h``) and sends
-the images and detection lists as real frames (:mod:`fieldgrid.camera_frames`) on the sensor
-bus, beside the tractor :class:`~fieldgrid.sim.Simulator` like the LiDAR
-(:mod:`fieldgrid.lidar_sim`).
+the images and detection lists as real frames (:mod:`fieldgrid.protocol.camera_frames`) on the
+sensor bus, beside the tractor :class:`~fieldgrid.sim.tractor.Simulator` like the LiDAR
+(:mod:`fieldgrid.sim.lidar`).
 
 Camera model (:class:`CameraModel`, the same math as ``CameraModel`` in camera_model.cc):
 
 * ``base_link``: x forward, y left, z up, origin on the ground. The map pose is a
-  :class:`~fieldgrid.geometry.Pose` (x east, y north, heading clockwise from north), so a
+  :class:`~fieldgrid.sim.geometry.Pose` (x east, y north, heading clockwise from north), so a
   base_link vector (x, y) is ``(x sin h - y cos h, x cos h + y sin h)`` in the map.
 * camera: mount :class:`CameraMount` in base_link, URDF rpy: ``R = Rz(yaw) Ry(pitch)
   Rx(roll)``; positive pitch tilts the optical axis *down*.
@@ -21,7 +21,7 @@ Camera model (:class:`CameraModel`, the same math as ``CameraModel`` in camera_m
   cy = 59.5, 160 x 120; mount (1.0, 0, 2.0) m, pitch 25 deg (0.4363323129985824 rad).
 
 Label image (:meth:`CameraSimulator.render`): one ray per pixel *centre*, the class of the
-first hit (cylinders, the crop canopy / side walls, the ground; :mod:`fieldgrid.camera_world`
+first hit (cylinders, the crop canopy / side walls, the ground; :mod:`fieldgrid.sim.camera_world`
 has the rules and the class ids: 0 nothing within ``max_range_m``, 1 ground, 2 crop,
 3 obstacle, 4 person). The mount is static, so every pixel's ray and its points on the ground
 plane and on the canopy plane are computed once in base_link (:class:`LabelRenderer`); per
@@ -82,8 +82,8 @@ from typing import Any
 
 import can
 
-from fieldgrid import camera_frames as cf
-from fieldgrid.camera_world import (
+from fieldgrid.protocol import camera_frames as cf
+from fieldgrid.sim.camera_world import (
     LABEL_BACKGROUND,
     LABEL_CROP,
     LABEL_GROUND,
@@ -92,8 +92,8 @@ from fieldgrid.camera_world import (
     Cylinder,
     Tramlines,
 )
-from fieldgrid.geometry import Pose
-from fieldgrid.sensor_sim import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.geometry import Pose
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -892,7 +892,7 @@ def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
     """``--camera`` and its options (used by ``fieldgrid sim``; the sensor bus is the LiDAR's).
 
     The sensor-bus options (``--sensor-interface``, ``--sensor-channel``) are registered by
-    :func:`fieldgrid.lidar_sim.add_lidar_arguments`.
+    :func:`fieldgrid.sim.lidar.add_lidar_arguments`.
     """
     group = parser.add_argument_group("camera (sensor bus)")
     group.add_argument(
