@@ -30,7 +30,8 @@ from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
 from fieldgrid.sim.geometry import Arc, Pose, Straight, all_on
-from fieldgrid.sim.tractor import NavigationConfig, Simulator
+from fieldgrid.sim.navigation import NavigationConfig
+from fieldgrid.sim.tractor import Simulator
 
 SAMPLES = 300
 GNSS = n2k.PGN_GNSS_POSITION_DATA

@@ -16,6 +16,7 @@ import pytest
 
 import fieldgrid
 from conftest import FakeClock
+from fieldgrid.commands import bus_options
 from fieldgrid.errors import BusConfigError, UnsafeNetworkError
 from fieldgrid.protocol import bus as fbus
 
@@ -129,13 +130,13 @@ def test_lo_only_namespace_is_accepted(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _parse(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    fbus.add_bus_arguments(parser)
+    bus_options.add_bus_arguments(parser)
     return parser.parse_args(argv)
 
 
 def test_bus_flags(monkeypatch: pytest.MonkeyPatch) -> None:
     args = _parse(["-i", "virtual", "-c", "fg-flags", "-b", "250000"])
-    config = fbus.bus_config_from_namespace(args)
+    config = bus_options.bus_config_from_namespace(args)
     assert config["interface"] == "virtual"
     assert config["channel"] == "fg-flags"
     assert config["bitrate"] == 250000
@@ -149,7 +150,7 @@ def test_bus_flags(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_environment_config(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "fg-env")
-    config = fbus.bus_config_from_namespace(_parse([]))
+    config = bus_options.bus_config_from_namespace(_parse([]))
     assert (config["interface"], config["channel"]) == ("virtual", "fg-env")
 
 
@@ -160,7 +161,7 @@ def test_no_interface_anywhere(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) 
     monkeypatch.setattr(can, "rc", {})
     monkeypatch.setattr("can.util.CONFIG_FILES", [])
     with pytest.raises(BusConfigError, match="-i/--interface"):
-        fbus.bus_config_from_namespace(_parse([]))
+        bus_options.bus_config_from_namespace(_parse([]))
 
 
 NETNS_PROBE = textwrap.dedent(

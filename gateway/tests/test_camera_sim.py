@@ -14,6 +14,7 @@ import pytest
 
 from conftest import FakeClock, RecordingBus, drain
 from fieldgrid.cli import build_parser, main
+from fieldgrid.commands.sensors import camera_from_args, scene_from_args
 from fieldgrid.protocol import camera_frames as cf
 from fieldgrid.sim.camera import (
     CameraModel,
@@ -23,9 +24,7 @@ from fieldgrid.sim.camera import (
     Intrinsics,
     LabelRenderer,
     base_to_map,
-    camera_from_args,
     map_to_base,
-    scene_from_args,
 )
 from fieldgrid.sim.camera_world import (
     LABEL_BACKGROUND,

@@ -29,9 +29,9 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_subcommands_registered() -> None:
     parser = build_parser()
-    assert SUBCOMMANDS == ("fieldgrid.sim.tractor", "fieldgrid.operator.monitor",
-                           "fieldgrid.operator.demo", "fieldgrid.operator.export",
-                           "fieldgrid.operator.recording")
+    assert SUBCOMMANDS == ("fieldgrid.commands.sim", "fieldgrid.commands.monitor",
+                           "fieldgrid.commands.demo", "fieldgrid.commands.export",
+                           "fieldgrid.commands.recording")
     for command in ("sim", "monitor", "demo"):
         args = parser.parse_args([command])
         assert callable(args.func)

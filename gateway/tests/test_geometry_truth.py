@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from fieldgrid.area import format_summary
 from fieldgrid.sim.geometry import (
     Arc,
     Implement,
@@ -18,7 +19,7 @@ from fieldgrid.sim.geometry import (
     section_mask,
 )
 from fieldgrid.sim.scenarios import field_scenario, get_scenario
-from fieldgrid.sim.truth import compute_truth, format_summary
+from fieldgrid.sim.truth import compute_truth
 
 
 def _close(pose: Pose, x: float, y: float, heading: float) -> None:

@@ -16,6 +16,7 @@ import pytest
 
 from conftest import FakeClock, RecordingBus, drain
 from fieldgrid.cli import build_parser, main
+from fieldgrid.commands.sensors import sensor_bus_config
 from fieldgrid.protocol import sensor_frames as sf
 from fieldgrid.sim.geometry import Arc, Pose, Straight, all_on
 from fieldgrid.sim.lidar import (
@@ -27,7 +28,6 @@ from fieldgrid.sim.lidar import (
     beam_direction,
     vehicle_to_map,
 )
-from fieldgrid.sim.sensor import sensor_bus_config
 from fieldgrid.sim.tractor import PoseStamp, Simulator
 from fieldgrid.sim.world import CLASS_CROP, CLASS_GROUND, CLASS_OBSTACLE, FieldWorld, HarvestWorld
 
@@ -219,7 +219,7 @@ def test_schedule_with_fake_clock(clock: FakeClock) -> None:
         return None if len(poses) == 1 else Pose(0.0, 20.0 + t, 0.0)
 
     sim.run(source, scans=11)
-    assert (sim.scans_sent, sim.skipped_scans, sim.frames_sent) == (10, 1, 290)
+    assert (sim.scans_sent, sim.skipped, sim.frames_sent) == (10, 1, 290)
     assert len(bus.sent) == 290
     starts = [t for i, (t, _) in enumerate(bus.sent) if i % 29 == 0]
     gaps = [b - a for a, b in itertools.pairwise(starts)]
@@ -246,7 +246,7 @@ def test_a_scan_too_late_for_its_slot_is_dropped_without_a_sequence_gap(
     bus = RecordingBus(clock)
     sim = SlowThirdScan(bus, time_scale=4.0, clock=clock.now, sleep=clock.sleep)
     sim.run(lambda t: Pose(0.0, 20.0 + t, 0.0), scans=6)
-    assert (sim.scans_sent, sim.dropped_scans, sim.late_scans) == (5, 1, 0)
+    assert (sim.scans_sent, sim.dropped_late, sim.late) == (5, 1, 0)
     frames = [sf.decode_frame(m) for _, m in bus.sent]
     assert [f.seq for f in frames[::29]] == [0, 1, 2, 3, 4]
     starts = [t for i, (t, _) in enumerate(bus.sent) if i % 29 == 0]

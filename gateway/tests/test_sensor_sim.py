@@ -11,8 +11,9 @@ import can
 import pytest
 
 from conftest import FakeClock
+from fieldgrid.commands.sensors import running_on_sensor_bus
 from fieldgrid.sim.geometry import Pose
-from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource
 
 PERIOD = 0.1  # 10 Hz at time scale 1
 

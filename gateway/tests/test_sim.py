@@ -12,18 +12,15 @@ import pytest
 
 from conftest import FakeClock, RecordingBus, drain
 from fieldgrid.cli import build_parser
+from fieldgrid.commands.scenario_options import navigation_from_args
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.geodesy import WGS84_A, WGS84_E2, Geodetic, LocalEnu
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
 from fieldgrid.sim.geometry import ALL_OFF, Arc, Pose, Straight, all_on
+from fieldgrid.sim.navigation import DEFAULT_NAVIGATION, NavigationConfig
 from fieldgrid.sim.scenarios import field_scenario
-from fieldgrid.sim.tractor import (
-    DEFAULT_NAVIGATION,
-    NavigationConfig,
-    Simulator,
-    navigation_from_args,
-)
+from fieldgrid.sim.tractor import Simulator
 
 
 def _decoded(bus: RecordingBus, codec: MessageCodec) -> list[tuple[float, DecodedFrame]]:

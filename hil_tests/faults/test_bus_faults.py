@@ -23,8 +23,9 @@ from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.geodesy import Geodetic
 from fieldgrid.sim.geometry import ALL_OFF, Arc, Straight, all_on
+from fieldgrid.sim.navigation import DEFAULT_NAVIGATION
 from fieldgrid.sim.scenarios import field_scenario
-from fieldgrid.sim.tractor import DEFAULT_NAVIGATION, SimNode, Simulator, default_nodes
+from fieldgrid.sim.tractor import SimNode, Simulator, default_nodes
 from fieldgrid.sim.truth import Truth, compute_truth
 
 from .conftest import dm1_spns

@@ -1,7 +1,9 @@
-"""The ``fieldgrid`` command: one entry point, one module per subcommand.
+"""The ``fieldgrid`` command: one entry point, one module per subcommand in fieldgrid.commands.
 
-A subcommand is a module with ``register(subparsers)`` that adds its parser and sets
-``func`` (``func(args) -> exit code``); add its import path to :data:`SUBCOMMANDS`.
+A subcommand is a module with ``register(subparsers)`` that adds its parser, defers its
+arguments (:meth:`fieldgrid.commands.CommandParser.defer_arguments`) and there sets ``func``
+(``func(args) -> exit code``); add its import path to :data:`SUBCOMMANDS`. Only this module
+and ``__main__`` import the commands.
 """
 
 from __future__ import annotations
@@ -12,14 +14,15 @@ import sys
 from collections.abc import Sequence
 
 from fieldgrid import __version__
+from fieldgrid.commands import CommandParser
 from fieldgrid.errors import FieldgridError
 
 SUBCOMMANDS: tuple[str, ...] = (
-    "fieldgrid.sim.tractor",
-    "fieldgrid.operator.monitor",
-    "fieldgrid.operator.demo",
-    "fieldgrid.operator.export",
-    "fieldgrid.operator.recording",
+    "fieldgrid.commands.sim",
+    "fieldgrid.commands.monitor",
+    "fieldgrid.commands.demo",
+    "fieldgrid.commands.export",
+    "fieldgrid.commands.recording",
 )
 
 
@@ -30,7 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="fieldgrid gateway: simulator, monitor and demo for the fieldgrid ECU.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    subparsers = parser.add_subparsers(
+        dest="command", metavar="COMMAND", required=True, parser_class=CommandParser
+    )
     for module_name in SUBCOMMANDS:
         importlib.import_module(module_name).register(subparsers)
     return parser

@@ -1,4 +1,6 @@
-"""``fieldgrid demo``: daemon + simulator + monitor on a private loopback bus.
+"""The parts of ``fieldgrid demo`` (daemon + simulator + monitor on a private loopback bus).
+
+The demo itself, which drives the simulator, is :mod:`fieldgrid.commands.demo`:
 
 1. Unless the network namespace already holds only ``lo``, re-run itself inside a new one
    (``unshare -rn``, works as root and as a user), with lo up, multicast on and a route for
@@ -12,35 +14,21 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import tempfile
-import threading
 import time
 import tomllib
 from pathlib import Path
+from typing import Protocol
 
 import fieldgrid
+from fieldgrid.area import format_summary
 from fieldgrid.errors import DemoError
-from fieldgrid.operator.monitor import Monitor, MonitorState
-from fieldgrid.protocol.bus import (
-    DEFAULT_SENSOR_GROUP,
-    DEFAULT_UDP_GROUP,
-    UDP_MULTICAST,
-    in_loopback_only_namespace,
-    open_bus,
-)
-from fieldgrid.sim.tractor import (
-    Simulator,
-    add_sim_arguments,
-    navigation_from_args,
-    scenario_from_args,
-)
-from fieldgrid.sim.truth import Truth, format_summary
+from fieldgrid.operator.monitor import MonitorState
+from fieldgrid.protocol.bus import DEFAULT_SENSOR_GROUP, DEFAULT_UDP_GROUP, UDP_MULTICAST
 
 REEXEC_ENV = "FIELDGRID_DEMO_NETNS"
 NETNS_SCRIPT = (
@@ -167,7 +155,12 @@ def stop_daemon(process: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int
     return int(process.returncode)
 
 
-def _wait_for_ecu(state: MonitorState, process: subprocess.Popen[bytes], timeout_s: float) -> None:
+def wait_for_ecu(state: MonitorState, process: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """Wait until the monitor's ``state`` knows the ECU (or that it cannot claim).
+
+    Raises:
+        DemoError: the daemon exited first, or sent nothing within ``timeout_s``.
+    """
     deadline = time.monotonic() + timeout_s
     while state.ecu_address is None and state.cannot_claim is None:
         if process.poll() is not None:
@@ -179,7 +172,17 @@ def _wait_for_ecu(state: MonitorState, process: subprocess.Popen[bytes], timeout
         time.sleep(0.05)
 
 
-def report(state: MonitorState, truth: Truth) -> tuple[str, float | None]:
+class AreaTruth(Protocol):
+    """What the report compares against (the scenario's :class:`fieldgrid.sim.truth.Truth`)."""
+
+    @property
+    def processed_m2(self) -> float: ...
+
+    @property
+    def overlap_m2(self) -> float: ...
+
+
+def report(state: MonitorState, truth: AreaTruth) -> tuple[str, float | None]:
     """Final lines and the processed-area error in percent (None without a status)."""
     lines = []
     name = state.ecu_name
@@ -201,116 +204,3 @@ def report(state: MonitorState, truth: Truth) -> tuple[str, float | None]:
     lines.append(f"demo: truth:    {truth_line}")
     lines.append(f"demo: difference: processed {err:+.2f} %, overlap {overlap_err:+.2f} %")
     return "\n".join(lines), err
-
-
-def run_demo(args: argparse.Namespace) -> int:
-    """The demo inside a lo-only namespace. Raises DemoError (see the module docstring)."""
-    root = repo_root()
-    daemon = Path(args.daemon) if args.daemon else root / DEFAULT_DAEMON
-    config = Path(args.config) if args.config else root / DEFAULT_CONFIG
-    scenario = scenario_from_args(args)
-    truth = scenario.truth()
-    time_scale = args.time_scale or 4.0
-    if config.is_file():  # start_daemon names a missing one
-        check_speed(config, args.speed, time_scale)
-    bus_config = {"interface": UDP_MULTICAST, "channel": DEFAULT_UDP_GROUP}
-    # A fresh state directory: the demo field starts unprocessed every time.
-    state_dir = Path(tempfile.mkdtemp(prefix="fieldgrid-demo-"))
-    process = start_daemon(daemon, config, state_dir)
-    monitor_bus = sim_bus = None
-    try:
-        monitor_bus = open_bus(bus_config)
-        sim_bus = open_bus(bus_config)
-        monitor = Monitor(monitor_bus, mode="lines", interval_s=args.interval)
-        listener = threading.Thread(target=monitor.run, name="monitor", daemon=True)
-        listener.start()
-        _wait_for_ecu(monitor.state, process, args.startup_timeout)
-        sim = Simulator(
-            sim_bus,
-            time_scale=time_scale,
-            speed_mps=args.speed,
-            implement=scenario.implement,
-            progress=lambda line: print(line, file=sys.stderr, flush=True),
-            navigation=navigation_from_args(args),
-        )
-
-        def watchdog() -> None:
-            while process.poll() is None and not sim.stopped:
-                time.sleep(0.1)
-            sim.stop()
-
-        threading.Thread(target=watchdog, name="watchdog", daemon=True).start()
-        sim.run_scenario(scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out)
-        sim.stand(args.settle * time_scale)  # let the last status frames arrive
-        died = process.poll()
-        sim.stop()
-        monitor.stop()
-        listener.join(2.0)
-        if died is not None:
-            raise DemoError(f"the daemon exited with code {died} during the scenario")
-    finally:
-        code = stop_daemon(process)
-        shutil.rmtree(state_dir, ignore_errors=True)
-        for bus in (monitor_bus, sim_bus):
-            if bus is not None:
-                bus.shutdown()
-    if code not in (0, -signal.SIGTERM):
-        print(f"demo: warning: daemon exit code {code} after SIGTERM", file=sys.stderr)
-    text, err = report(monitor.state, truth)
-    print(text)
-    if err is None:
-        return 1
-    if args.max_error is not None and abs(err) > args.max_error:
-        print(f"demo: processed area off by more than {args.max_error:g} %", file=sys.stderr)
-        return 1
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``demo`` subcommand."""
-    parser = subparsers.add_parser(
-        "demo",
-        help="run daemon + simulator + monitor on a private loopback bus",
-        description="Start fieldgridd, drive a scenario and show the ECU's processed area, "
-        "all inside a private network namespace.",
-    )
-    parser.add_argument(
-        "--daemon",
-        default=None,
-        help="daemon binary (default <repo>/build/host/firmware/app/fieldgridd)",
-    )
-    parser.add_argument(
-        "--config", default=None, help="daemon config (default <repo>/firmware/app/fieldgridd.toml)"
-    )
-    parser.add_argument(
-        "--startup-timeout",
-        type=float,
-        default=10.0,
-        help="seconds to wait for the daemon's first frame",
-    )
-    parser.add_argument(
-        "--settle",
-        type=float,
-        default=1.5,
-        help="seconds to stand still after the scenario before reading",
-    )
-    parser.add_argument("--interval", type=float, default=2.0, help="status line period, s")
-    parser.add_argument(
-        "--max-error",
-        type=float,
-        default=None,
-        metavar="PCT",
-        help="exit 1 if the processed area is off the truth by more than PCT %%",
-    )
-    add_sim_arguments(parser)
-    parser.set_defaults(func=_main, time_scale=None)
-
-
-def _main(args: argparse.Namespace) -> int:
-    root = repo_root()
-    daemon = Path(args.daemon) if args.daemon else root / DEFAULT_DAEMON
-    if not daemon.is_file():  # fail before making a namespace
-        raise DemoError(f"daemon binary {daemon} not found; {BUILD_HINT} (or pass --daemon)")
-    if not in_loopback_only_namespace():
-        return reexec_in_private_netns(list(args.argv))
-    return run_demo(args)

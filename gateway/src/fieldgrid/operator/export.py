@@ -14,18 +14,16 @@ The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror`
 The mirror comes from a recorded bus log (:func:`mirror_from_log`: python-can's ``LogReader``,
 passive TP/ETP reassembly, one mirror per ECU -> subscriber pair, the busiest one is
 exported) or, live, from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address,
-subscribes to the coverage layer and waits for the end of the refresh.
+subscribes to the coverage layer and waits for the end of the refresh (:func:`live_mirror`).
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import itertools
 import json
 import math
 import os
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +36,6 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from fieldgrid.errors import FieldgridError, MessageDecodeError
 from fieldgrid.protocol import j1939
-from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
 from fieldgrid.protocol.geodesy import LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
 from fieldgrid.protocol.node import GatewayNode
@@ -52,7 +49,6 @@ from fieldgrid.protocol.summaries import (
     decode_summary,
 )
 from fieldgrid.protocol.transport import TransportReceiver
-from fieldgrid.sim.truth import format_summary
 
 PROCESSED_RGBA = (0, 160, 0, 255)
 OVERLAP_RGBA = (255, 140, 0, 255)
@@ -409,7 +405,7 @@ def nice_length(limit_m: float) -> float:
     return 10.0**k
 
 
-def _length_text(metres: float) -> str:
+def length_text(metres: float) -> str:
     if metres >= 1000:
         return f"{metres / 1000:g} km"
     return f"{metres:g} m"
@@ -492,7 +488,7 @@ def _scale_bar(
     metres = nice_length(0.3 * width * mpp)
     px = max(1, round(metres / mpp))
     font = _font(12)
-    text = _length_text(metres)
+    text = length_text(metres)
     tb = draw.textbbox((0, 0), text, font=font)
     left, bottom = 10, height - 10
     bar_top, bar_bottom = bottom - 6, bottom - 3
@@ -625,112 +621,31 @@ def mirror_from_log(
     return result
 
 
-# ---------------------------------------------------------------------- CLI
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``export`` subcommand."""
-    parser = subparsers.add_parser(
-        "export",
-        help="write the processed-area map (PNG, GeoJSON) from a bus log or the live bus",
-        description=(
-            "Rebuild the ECU's coverage map from its tile summaries and write it as a PNG "
-            "and/or GeoJSON. With --log, from a recorded bus log (.log, .asc, .blf); without, "
-            "live: claim an address, subscribe, wait for a full refresh, export, exit."
-        ),
-    )
-    parser.add_argument("--log", metavar="FILE", help="bus log to read (python-can LogReader)")
-    parser.add_argument("--png", metavar="OUT.png", help="write the coverage map as PNG")
-    parser.add_argument("--geojson", metavar="OUT.geojson", help="write it as GeoJSON")
-    parser.add_argument(
-        "--scale-m-per-px",
-        type=float,
-        default=None,
-        metavar="N",
-        help="PNG scale (default: one summary cell per pixel)",
-    )
-    parser.add_argument(
-        "--ecu",
-        type=lambda v: int(v, 0),
-        default=None,
-        metavar="ADDR",
-        help="ECU source address (default: the one found)",
-    )
-    parser.add_argument(
-        "--subscriber",
-        type=lambda v: int(v, 0),
-        default=None,
-        metavar="ADDR",
-        help="log: export what this subscriber received (default: the busiest)",
-    )
-    parser.add_argument(
-        "--timeout",
-        type=float,
-        default=30.0,
-        metavar="S",
-        help="live: give up when no refresh ended within S seconds (default 30)",
-    )
-    parser.add_argument(
-        "--no-progress", action="store_true", help="no progress bar while reading a log"
-    )
-    add_bus_arguments(parser)
-    parser.set_defaults(func=_main)
+def live_mirror(
+    bus: can.BusABC, *, ecu: int | None = None, timeout_s: float = 30.0
+) -> tuple[TileMirror, int | None]:
+    """The coverage layer mirrored live: claim an address, subscribe, wait for a full refresh.
 
+    Returns a copy of the mirror and the ECU's address; unsubscribes and stops the node.
 
-def _live_mirror(args: argparse.Namespace) -> tuple[TileMirror, int | None]:
+    Raises:
+        ExportError: no address could be claimed, or no refresh ended within ``timeout_s``.
+    """
     mirror = TileMirror(layers=1 << LAYER_COVERAGE)
-    with open_bus_from_namespace(args) as bus:
-        node = GatewayNode(bus, mirror=mirror)
-        try:
-            node.start()
-            if not node.wait_claimed(2.0):
-                raise ExportError("could not claim an address on the bus")
-            node.subscribe(args.ecu, MAX_TRANSFER, 1 << LAYER_COVERAGE)
-            done = node.wait_for(lambda _c: mirror.refreshes_completed > 0, args.timeout)
-            node.unsubscribe()
-            with node.lock:
-                snapshot = copy.deepcopy(mirror)
-                ecu = node.core.ecu_address
-        finally:
-            node.stop()
+    node = GatewayNode(bus, mirror=mirror)
+    try:
+        node.start()
+        if not node.wait_claimed(2.0):
+            raise ExportError("could not claim an address on the bus")
+        node.subscribe(ecu, MAX_TRANSFER, 1 << LAYER_COVERAGE)
+        done = node.wait_for(lambda _c: mirror.refreshes_completed > 0, timeout_s)
+        node.unsubscribe()
+        with node.lock:
+            snapshot = copy.deepcopy(mirror)
+            found = node.core.ecu_address
+    finally:
+        node.stop()
     if not done:
-        where = "no ECU seen" if ecu is None else f"ECU 0x{ecu:02X}"
-        raise ExportError(f"no full refresh within {args.timeout:g} s ({where})")
-    return snapshot, ecu
-
-
-def _main(args: argparse.Namespace) -> int:
-    if not args.png and not args.geojson:
-        raise ExportError("nothing to write: pass --png and/or --geojson")
-    if args.log:
-        result = mirror_from_log(
-            args.log,
-            ecu=args.ecu,
-            subscriber=args.subscriber,
-            progress=not args.no_progress and sys.stderr.isatty(),
-        )
-        if result.mirror is None:
-            raise ExportError(
-                f"{args.log}: no tile summaries with a Layout among {result.frames} frames "
-                f"({result.summaries} summaries)"
-            )
-        mirror = result.mirror
-        source = (
-            f"{result.summaries} summaries, ECU 0x{result.ecu:02X} -> 0x{result.subscriber:02X}"
-        )
-    else:
-        mirror, ecu = _live_mirror(args)
-        source = f"live, ECU 0x{ecu:02X}" if ecu is not None else "live"
-    processed, overlap = mirror.coverage_area_m2()
-    print(f"export: {format_summary(processed, overlap)} ({source})")
-    if args.png:
-        info = render_png(mirror, args.png, args.scale_m_per_px)
-        print(
-            f"export: wrote {args.png} ({info.width} x {info.height} px, "
-            f"{info.m_per_px:g} m/px, scale bar {_length_text(info.scale_bar_m)})"
-        )
-    if args.geojson:
-        doc = write_geojson(mirror, args.geojson)
-        counts = ", ".join(
-            f"{f['properties']['class']} {f['properties']['polygons']}" for f in doc["features"]
-        )
-        print(f"export: wrote {args.geojson} (polygons: {counts})")
-    return 0
+        where = "no ECU seen" if found is None else f"ECU 0x{found:02X}"
+        raise ExportError(f"no full refresh within {timeout_s:g} s ({where})")
+    return snapshot, found

@@ -12,8 +12,6 @@ a bus and renders.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import json
 import math
 import sys
@@ -25,13 +23,12 @@ from typing import Any, TextIO
 
 import can
 
+from fieldgrid.area import format_summary
 from fieldgrid.errors import MessageDecodeError
 from fieldgrid.protocol import j1939
-from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
 from fieldgrid.protocol.summaries import Dm1, decode_dm1
 from fieldgrid.protocol.transport import TransportReceiver
-from fieldgrid.sim.truth import format_summary
 
 ECU_MESSAGES = (
     "FG_ProcessedAreaStatus",
@@ -635,71 +632,3 @@ class Monitor:
     def summary(self) -> str:
         """``summary: processed ... m² (... ha), overlap ... m² (... %)``."""
         return f"summary: {self.state.summary_text()}"
-
-
-# ---------------------------------------------------------------------- CLI
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``monitor`` subcommand."""
-    parser = subparsers.add_parser(
-        "monitor",
-        help="show the ECU's processed area, sections and health live",
-        description="Decode the fieldgrid ECU's messages and show its state.",
-    )
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=None,
-        metavar="S",
-        help="stop after S seconds (default: until Ctrl-C); implies --plain",
-    )
-    parser.add_argument(
-        "--plain",
-        action="store_true",
-        help="plain text (a block redrawn in place on a terminal) instead of the full-screen "
-        "operator terminal; the default when stdout is not a terminal",
-    )
-    parser.add_argument(
-        "--json", action="store_true", help="one JSON object per decoded ECU message on stdout"
-    )
-    parser.add_argument(
-        "--lines",
-        action="store_true",
-        help="print a status line every --interval s instead of redrawing",
-    )
-    parser.add_argument("--interval", type=float, default=0.5, help="status refresh, s")
-    parser.add_argument(
-        "--listen-only",
-        action="store_true",
-        help="operator terminal: do not claim an address nor subscribe to the ECU's tiles "
-        "(no map); the plain modes always only listen",
-    )
-    add_bus_arguments(parser)
-    parser.set_defaults(func=_main)
-
-
-def _main(args: argparse.Namespace) -> int:
-    if args.json:
-        mode = "json"
-    elif args.lines or not sys.stdout.isatty():
-        mode = "lines"
-    elif args.plain or args.duration is not None:
-        mode = "live"
-    else:
-        return _tui_main(args)
-    with open_bus_from_namespace(args) as bus:
-        monitor = Monitor(bus, mode=mode, interval_s=args.interval)
-        with contextlib.suppress(KeyboardInterrupt):
-            monitor.run(args.duration)
-    print(monitor.summary(), file=sys.stderr if args.json else sys.stdout)
-    return 0
-
-
-def _tui_main(args: argparse.Namespace) -> int:
-    # textual is imported only here: the plain modes (HIL tests, demo) start faster
-    from fieldgrid.operator.tui import run_tui  # noqa: PLC0415
-
-    with open_bus_from_namespace(args) as bus:
-        monitor = Monitor(bus, mode="quiet")
-        run_tui(monitor, subscribe=not args.listen_only)
-    print(monitor.summary())
-    return 0

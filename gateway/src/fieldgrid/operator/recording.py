@@ -13,7 +13,6 @@ counted as skipped.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import signal
 import sys
@@ -23,7 +22,6 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
-from typing import Any, TextIO
 
 import can
 from rich.console import Console
@@ -35,8 +33,6 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-
-from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
 
 SUFFIXES = (".log", ".asc", ".blf")
 """Log formats: candump ``-L`` text, Vector ASCII, Vector binary."""
@@ -363,75 +359,3 @@ class RichProgress:
         """Frames the bar counts to."""
         total = self.bar.tasks[0].total
         return None if total is None else int(total)
-
-
-# ---------------------------------------------------------------------- CLI
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``record`` and ``replay`` subcommands."""
-    record = subparsers.add_parser(
-        "record",
-        help="record every frame on the bus to a .log/.asc/.blf file",
-        description="Record every frame heard on the bus (candump .log, Vector .asc or .blf, "
-        "by the file's suffix). Ctrl-C or SIGTERM ends the recording with the file closed.",
-    )
-    record.add_argument("output", metavar="OUT", help="file to write: OUT.log, OUT.asc or OUT.blf")
-    record.add_argument(
-        "--duration", type=float, default=None, metavar="S", help="stop after S seconds"
-    )
-    add_bus_arguments(record)
-    record.set_defaults(func=_record_main)
-
-    replay = subparsers.add_parser(
-        "replay",
-        help="send the frames of a .log/.asc/.blf file with their recorded timing",
-        description="Replay a bus log: every frame with its id, dlc and data, spaced as "
-        "recorded (divided by --speed). Error frames are skipped.",
-    )
-    replay.add_argument("input", metavar="IN", help="file to read: IN.log, IN.asc or IN.blf")
-    replay.add_argument(
-        "--speed",
-        type=float,
-        default=1.0,
-        metavar="X",
-        help="time factor: 2 replays twice as fast, 0 as fast as possible (default 1)",
-    )
-    replay.add_argument("--loop", action="store_true", help="start over at the end until Ctrl-C")
-    replay.add_argument(
-        "--skip",
-        type=float,
-        default=60.0,
-        metavar="S",
-        help="shorten gaps longer than S seconds to S (default 60)",
-    )
-    add_bus_arguments(replay)
-    replay.set_defaults(func=_replay_main)
-
-
-def _record_main(args: argparse.Namespace) -> int:
-    log_format(args.output)  # before opening the bus
-    with open_bus_from_namespace(args) as bus:
-        recorder = Recorder(bus, args.output)
-        with stop_on_signals(recorder.stop):
-            frames = recorder.run(args.duration)
-    print(f"record: {frames} frames written to {args.output}")
-    return 0
-
-
-def _replay_main(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
-    err = out if out is not None else sys.stderr
-    total = count_frames(args.input)  # before opening the bus: a bad file fails first
-    with open_bus_from_namespace(args) as bus:
-        progress: Any = RichProgress(Console(file=err)) if err.isatty() else None
-        replayer = Replayer(
-            bus, args.input, speed=args.speed, loop=args.loop, skip_s=args.skip, progress=progress
-        )
-
-        def interrupt() -> None:
-            # MessageSync may sleep up to --skip seconds: raise to cut the sleep short
-            replayer.stop()
-            raise KeyboardInterrupt
-
-        with stop_on_signals(interrupt), progress or contextlib.nullcontext():
-            result = replayer.run(total)
-    print(result.summary(), file=err)
-    return 0

@@ -1,9 +1,7 @@
-"""Bus arguments shared by every subcommand, and the udp_multicast safety + echo filter.
+"""Opening a bus: the udp_multicast safety and the echo filter.
 
-Every subcommand takes python-can's usual bus flags (``-i/--interface``, ``-c/--channel``,
-``-b/--bitrate``, ``--fd``, ...) through :func:`can.cli.add_bus_arguments`; what the flags
-leave open comes from python-can's configuration (``~/.canrc``, ``CAN_INTERFACE`` /
-``CAN_CHANNEL``). :func:`open_bus` then:
+:func:`open_bus` takes a python-can config dict (the subcommands build it from python-can's
+bus flags and configuration) and:
 
 * for ``udp_multicast``: refuses to open outside a network namespace that holds only ``lo``
   (the multicast must never leave the machine), defaults the channel to the IPv4 group
@@ -14,7 +12,6 @@ leave open comes from python-can's configuration (``~/.canrc``, ``CAN_INTERFACE`
 
 from __future__ import annotations
 
-import argparse
 import collections
 import socket
 import threading
@@ -23,8 +20,6 @@ from collections.abc import Callable
 from typing import Any
 
 import can
-import can.cli
-import can.util
 
 from fieldgrid.errors import BusConfigError, UnsafeNetworkError
 
@@ -39,11 +34,6 @@ NETNS_HINT = (
     "ip route add 224.0.0.0/4 dev lo && exec fieldgrid ...'\n"
     "or use `fieldgrid demo`, which does this itself"
 )
-
-
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add python-can's bus flags (``-i -c -b --fd --data-bitrate --timing --bus-kwargs``)."""
-    can.cli.add_bus_arguments(parser)
 
 
 def interface_names() -> list[str]:
@@ -70,30 +60,8 @@ def require_loopback_only_namespace(what: str = "udp_multicast") -> None:
         )
 
 
-def bus_config_from_namespace(namespace: argparse.Namespace) -> dict[str, Any]:
-    """Merge the parsed bus flags with python-can's configuration.
-
-    Raises:
-        BusConfigError: no interface is given anywhere, or it is unknown to python-can.
-    """
-    given: dict[str, Any] = {}
-    for key in ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing"):
-        if key in namespace and getattr(namespace, key) is not None:
-            given[key] = getattr(namespace, key)
-    if "bus_kwargs" in namespace:
-        given.update(namespace.bus_kwargs)
-    try:
-        config = dict(can.util.load_config(config=given))
-    except can.CanInterfaceNotImplementedError as exc:
-        raise BusConfigError(
-            f"{exc}; pass -i/--interface (e.g. socketcan, udp_multicast, virtual) or set "
-            "CAN_INTERFACE / ~/.canrc"
-        ) from exc
-    return config
-
-
 def open_bus(config: dict[str, Any], *, check_namespace: bool = True) -> can.BusABC:
-    """Open a bus from a python-can config dict (see :func:`bus_config_from_namespace`).
+    """Open a bus from a python-can config dict (``interface``, ``channel``, ...).
 
     ``check_namespace=False`` skips the lo-only check; only for callers that made the
     namespace themselves.
@@ -118,11 +86,6 @@ def open_bus(config: dict[str, Any], *, check_namespace: bool = True) -> can.Bus
     if interface == UDP_MULTICAST:
         return EchoFilterBus(bus)
     return bus
-
-
-def open_bus_from_namespace(namespace: argparse.Namespace) -> can.BusABC:
-    """Open the bus described by the parsed bus flags. Raises as :func:`open_bus`."""
-    return open_bus(bus_config_from_namespace(namespace))
 
 
 _EchoKey = tuple[int, bool, bytes]

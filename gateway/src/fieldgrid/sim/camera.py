@@ -70,15 +70,12 @@ slot. Source address 0x31 (docs/sensor-frames.md).
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import math
 import random
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 
@@ -90,10 +87,9 @@ from fieldgrid.sim.camera_world import (
     LABEL_PERSON,
     CameraScene,
     Cylinder,
-    Tramlines,
 )
 from fieldgrid.sim.geometry import Pose
-from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, SensorSimulator
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -618,7 +614,7 @@ class DetectionListResult:
 
 # ---------------------------------------------------------------------- simulator
 @dataclass
-class CameraSimulator:
+class CameraSimulator(SensorSimulator):
     """Renders label images and detection lists of ``scene`` and sends them on ``bus``.
 
     :meth:`render` / :meth:`detect` compute single items (no sending);
@@ -643,9 +639,11 @@ class CameraSimulator:
     send_distance: bool = True
     clock: Callable[[], float] = time.monotonic
     sleep: Callable[[float], None] | None = None
+    KIND: ClassVar[str] = "camera simulator"
 
     def __post_init__(self) -> None:
         """Raises ValueError for negative rates, a non-positive time scale or range."""
+        super().__post_init__()
         if self.image_rate_hz < 0 or self.detection_rate_hz < 0 or self.time_scale <= 0:
             raise ValueError("rates must be >= 0 and time_scale positive")
         self.renderer = LabelRenderer(self.camera, self.scene, self.max_range_m)
@@ -653,28 +651,23 @@ class CameraSimulator:
         self._box_rng = random.Random(f"{self.seed}:detections")  # noqa: S311
         self._image_seq = 0
         self._list_seq = 0
-        self._stop = threading.Event()
         self._threaded = False
         self.images_sent = 0
         self.lists_sent = 0
         self.image_frames_sent = 0
         self.detection_frames_sent = 0
-        self.send_errors = 0
         self.last_image: LabelImageResult | None = None
         self.last_list: DetectionListResult | None = None
         self.image_stream: PeriodicStream[LabelImageResult] | None = None
         self.detection_stream: PeriodicStream[DetectionListResult] | None = None
         if self.image_rate_hz > 0:
-            self.image_stream = PeriodicStream(
-                "camera-images", self.image_rate_hz, self.time_scale, self.image,
-                self.send_image, stop=self._stop, clock=self.clock, sleep=self.sleep,
-                min_lead=0.5,
-            )  # fmt: skip
+            self.image_stream = self._stream(
+                "camera-images", self.image_rate_hz, self.image, self.send_image, min_lead=0.5
+            )
         if self.detection_rate_hz > 0:
-            self.detection_stream = PeriodicStream(
-                "camera-detections", self.detection_rate_hz, self.time_scale,
-                self.detection_list, self.send_detections, stop=self._stop, clock=self.clock,
-                sleep=self.sleep,
+            self.detection_stream = self._stream(
+                "camera-detections", self.detection_rate_hz, self.detection_list,
+                self.send_detections,
             )  # fmt: skip
 
     # ------------------------------------------------------------------ items
@@ -753,22 +746,9 @@ class CameraSimulator:
             lst.seq, [d.detection for d in lst.detections], source=self.address
         )
 
-    def _send_all(self, msgs: list[can.Message]) -> int:
-        sent = 0
-        if self.bus is None:
-            return 0
-        for msg in msgs:
-            try:
-                self.bus.send(msg)
-            except can.CanError:
-                self.send_errors += 1
-                continue
-            sent += 1
-        return sent
-
     def send_image(self, image: LabelImageResult) -> int:
         """Send an image's frames back to back; returns the frames sent."""
-        sent = self._send_all(self.image_frames(image))
+        sent = sum(self._send_frame(msg) for msg in self.image_frames(image))
         self.image_frames_sent += sent
         self.images_sent += 1
         self.last_image = image
@@ -776,7 +756,7 @@ class CameraSimulator:
 
     def send_detections(self, lst: DetectionListResult) -> int:
         """Send a detection list's frames; returns the frames sent."""
-        sent = self._send_all(self.list_frames(lst))
+        sent = sum(self._send_frame(msg) for msg in self.list_frames(lst))
         self.detection_frames_sent += sent
         self.lists_sent += 1
         self.last_list = lst
@@ -794,187 +774,12 @@ class CameraSimulator:
             self.detection_stream.run(pose_source, slots=lists)
 
     @property
-    def late(self) -> int:
-        """Slots more than a period late, both streams."""
-        return sum(s.late for s in self._all_streams())
-
-    @property
-    def dropped_late(self) -> int:
-        """Items prepared too slowly to go out within a quarter period of their slot."""
-        return sum(s.dropped_late for s in self._all_streams())
-
-    def _all_streams(self) -> list[PeriodicStream[Any]]:
+    def streams(self) -> list[PeriodicStream[Any]]:
+        """The image and the detection stream (those with a rate)."""
         return [s for s in (self.image_stream, self.detection_stream) if s is not None]
 
     def start(self, pose_source: PoseSource) -> None:
         """Run both streams in daemon threads. Raises RuntimeError if already running."""
-        if any(s.running for s in self._all_streams()):
-            raise RuntimeError("camera simulator already running")
-        self._stop.clear()
+        # rendering beside another thread: hand the GIL over every few rows
         self._threaded = True
-        for stream in self._all_streams():
-            stream.start(pose_source)
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Stop the threads and wait up to ``timeout`` s for each."""
-        self._stop.set()
-        for stream in self._all_streams():
-            stream.join(timeout)
-
-
-# ---------------------------------------------------------------------- CLI
-def _point_arg(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not X,Y: {text!r}") from None
-    return (x, y)
-
-
-def _size_arg(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not WxH: {text!r}") from None
-    if not (1 <= w <= cf.MAX_LABEL_WIDTH and 1 <= h <= cf.MAX_LABEL_HEIGHT):
-        raise argparse.ArgumentTypeError(f"label image {text} not within 160x120")
-    return (w, h)
-
-
-def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
-    """The camera / ultrasonic scene: people, tramlines, crop height (idempotent)."""
-    if any("--person" in a.option_strings for a in parser._actions):
-        return
-    group = parser.add_argument_group("camera / ultrasonic scene")
-    group.add_argument(
-        "--person", type=_point_arg, action="append", default=[], metavar="X,Y",
-        help="a standing person (cylinder r 0.25 m, 1.8 m) at map X,Y (east, north), "
-        "repeatable; write --person=-2,40 for a leading minus",
-    )  # fmt: skip
-    group.add_argument(
-        "--crop-height", type=float, default=0.0,
-        help="crop canopy height, m (0: flat labels; > 0 for the contradicting IPM)",
-    )  # fmt: skip
-    group.add_argument(
-        "--tramline-x", type=float, default=0.0, help="east of a tramline pair's centre (0)"
-    )
-    group.add_argument("--tramline-spacing", type=float, default=1.8, help="track spacing, m")
-    group.add_argument("--tramline-width", type=float, default=0.4, help="track width, m")
-    group.add_argument(
-        "--tramline-period", type=float, default=18.0,
-        help="pairs repeat every this many m east-west (0: a single pair)",
-    )  # fmt: skip
-    group.add_argument("--no-tramlines", action="store_true", help="crop without tramlines")
-
-
-def scene_from_args(args: argparse.Namespace) -> CameraScene:
-    """The scene the options describe (defaults for options not registered).
-
-    Raises:
-        ValueError: invalid tramlines or crop height.
-    """
-    tram: Tramlines | None = None
-    if not getattr(args, "no_tramlines", False):
-        period = getattr(args, "tramline_period", 18.0)
-        tram = Tramlines(
-            getattr(args, "tramline_x", 0.0),
-            getattr(args, "tramline_spacing", 1.8),
-            getattr(args, "tramline_width", 0.4),
-            period if period > 0 else None,
-        )
-    people = tuple(Cylinder(x, y) for x, y in getattr(args, "person", []))
-    return CameraScene(
-        tramlines=tram, crop_height_m=getattr(args, "crop_height", 0.0), cylinders=people
-    )
-
-
-def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--camera`` and its options (used by ``fieldgrid sim``; the sensor bus is the LiDAR's).
-
-    The sensor-bus options (``--sensor-interface``, ``--sensor-channel``) are registered by
-    :func:`fieldgrid.sim.lidar.add_lidar_arguments`.
-    """
-    group = parser.add_argument_group("camera (sensor bus)")
-    group.add_argument(
-        "--camera", action="store_true",
-        help="also send label images (PGN 0xFF21) and detections (0xFF22) on the sensor bus",
-    )  # fmt: skip
-    group.add_argument("--camera-rate", type=float, default=5.0, help="label images/s (5)")
-    group.add_argument(
-        "--camera-detection-rate", type=float, default=10.0, help="detection lists/s (10)"
-    )
-    group.add_argument("--camera-seed", type=int, default=0, help="noise seed (0)")
-    group.add_argument(
-        "--camera-address", type=lambda s: int(s, 0), default=cf.DEFAULT_CAMERA_ADDRESS
-    )
-    group.add_argument("--camera-no-noise", action="store_true", help="exact boxes, distances")
-    group.add_argument(
-        "--camera-label-noise", type=float, default=0.0, metavar="P",
-        help="probability a label pixel is replaced by another class (0)",
-    )  # fmt: skip
-    group.add_argument(
-        "--camera-size", type=_size_arg, default=(160, 120), metavar="WxH",
-        help="label image size, intrinsics scaled from 160x120 (e.g. 80x60: 4x cheaper)",
-    )  # fmt: skip
-    group.add_argument(
-        "--camera-max-range", type=float, default=50.0, help="label 0 beyond this range, m"
-    )
-    group.add_argument(
-        "--camera-no-distance", action="store_true", help="detections without a distance"
-    )
-    add_scene_arguments(parser)
-
-
-def camera_from_args(
-    args: argparse.Namespace, bus: can.BusABC | None, time_scale: float
-) -> CameraSimulator:
-    """The camera simulator the options describe."""
-    noise = CameraNoise.none() if args.camera_no_noise else CameraNoise()
-    if args.camera_label_noise:
-        noise = CameraNoise(args.camera_label_noise, noise.bbox_sigma_px,
-                            noise.distance_sigma_m, noise.distance_sigma_rel)  # fmt: skip
-    camera = CameraModel()
-    if tuple(args.camera_size) != (camera.width, camera.height):
-        camera = camera.scaled(*args.camera_size)
-    return CameraSimulator(
-        bus,
-        scene_from_args(args),
-        camera,
-        image_rate_hz=args.camera_rate,
-        detection_rate_hz=args.camera_detection_rate,
-        time_scale=time_scale,
-        seed=args.camera_seed,
-        noise=noise,
-        address=args.camera_address,
-        max_range_m=args.camera_max_range,
-        send_distance=not args.camera_no_distance,
-    )
-
-
-@contextlib.contextmanager
-def running_camera(
-    args: argparse.Namespace,
-    pose_source: PoseSource,
-    time_scale: float,
-    progress: Callable[[str], None] | None = None,
-) -> Iterator[CameraSimulator | None]:
-    """Run the camera for the duration of the ``with`` block when ``--camera`` was given."""
-    if not getattr(args, "camera", False):
-        yield None
-        return
-    with running_on_sensor_bus(
-        args,
-        pose_source,
-        lambda bus: camera_from_args(args, bus, time_scale),
-        describe=lambda c: (
-            f"camera: {c.camera.width}x{c.camera.height} labels at {c.image_rate_hz:g} Hz, "
-            f"detections at {c.detection_rate_hz:g} Hz, {len(c.scene.people)} people"
-        ),
-        summarize=lambda c: (
-            f"camera: {c.images_sent} images ({c.image_frames_sent} frames), "
-            f"{c.lists_sent} detection lists, {c.late} late, {c.dropped_late} dropped, "
-            f"{c.send_errors} send errors"
-        ),
-        progress=progress,
-    ) as camera:
-        yield camera
+        super().start(pose_source)

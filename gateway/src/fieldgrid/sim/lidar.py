@@ -46,7 +46,7 @@ by the arrival of its frames (fieldgridd: the last frame's receive time), so the
 *ahead* of the send time (half a period, or 1.5 x the smoothed cost of a scan when more, at
 most 0.9 periods) with the pose at the send time, and the frames go out on time: a scan is not
 displaced by the ~7 ms of Python its 541 rays cost (3 cm at 4 m/s). A scan that is still not
-ready a quarter period after its slot is dropped (``dropped_scans``; it takes no sequence
+ready a quarter period after its slot is dropped (``dropped_late``; it takes no sequence
 number), as a real driver drops one that missed its slot
 (:class:`fieldgrid.sim.sensor.PeriodicStream`).
 
@@ -59,22 +59,18 @@ against the world's height field instead (slow; for cross-checks).
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import math
 import random
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import can
 
 from fieldgrid.protocol import sensor_frames as sf
-from fieldgrid.protocol.bus import DEFAULT_SENSOR_GROUP
 from fieldgrid.sim.geometry import Pose
-from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, SensorSimulator
 from fieldgrid.sim.world import FieldWorld, Hit, World, raymarch
 
 CLASSES = (sf.CLASS_GROUND, sf.CLASS_CROP, sf.CLASS_OBSTACLE)
@@ -162,7 +158,7 @@ def vehicle_to_map(pose: Pose, x: float, y: float) -> tuple[float, float]:
 
 
 @dataclass
-class LidarSimulator:
+class LidarSimulator(SensorSimulator):
     """Scans ``world`` from a vehicle pose and sends the scans as frames on ``bus``.
 
     Use :meth:`scan` / :meth:`send_scan` for single scans, :meth:`run` to scan on schedule in
@@ -183,20 +179,19 @@ class LidarSimulator:
     method: Literal["raycast", "march"] = "raycast"
     clock: Callable[[], float] = time.monotonic
     sleep: Callable[[float], None] | None = None
+    KIND: ClassVar[str] = "LiDAR simulator"
 
     def __post_init__(self) -> None:
         """Raises ValueError for a non-positive rate or time scale."""
+        super().__post_init__()
         self._rng = random.Random(self.seed)  # noqa: S311 - simulation noise, not crypto
         self._seq = 0
-        self._stop = threading.Event()
         # The rays are cast at least half a period ahead, with the pose at the send time.
-        self.stream = PeriodicStream(
-            "lidar-sim", self.rate_hz, self.time_scale, self.scan, self.send_scan,
-            stop=self._stop, clock=self.clock, sleep=self.sleep, min_lead=0.5,
-        )  # fmt: skip
+        self.stream = self._stream(
+            "lidar-sim", self.rate_hz, self.scan, self.send_scan, min_lead=0.5
+        )
         self.scans_sent = 0
         self.frames_sent = 0
-        self.send_errors = 0
         self.last_scan: Scan | None = None
 
     @property
@@ -279,16 +274,9 @@ class LidarSimulator:
 
     def send_scan(self, scan: Scan) -> int:
         """Send ``scan``'s frames back to back; returns the number sent (errors are counted)."""
-        sent = 0
         if self.bus is None:
             return 0
-        for msg in self.frames(scan):
-            try:
-                self.bus.send(msg)
-            except can.CanError:
-                self.send_errors += 1
-                continue
-            sent += 1
+        sent = sum(self._send_frame(msg) for msg in self.frames(scan))
         self.frames_sent += sent
         self.scans_sent += 1
         self.last_scan = scan
@@ -297,97 +285,10 @@ class LidarSimulator:
 
     # ------------------------------------------------------------------ schedule
     @property
-    def late_scans(self) -> int:
-        """Scan slots more than a period late (the schedule was then restarted)."""
-        return self.stream.late
-
-    @property
-    def skipped_scans(self) -> int:
-        """Scan slots without a pose."""
-        return self.stream.skipped
-
-    @property
-    def dropped_scans(self) -> int:
-        """Scans cast too slowly to go out within a quarter period of their slot."""
-        return self.stream.dropped_late
+    def streams(self) -> list[PeriodicStream[Any]]:
+        """The scan stream."""
+        return [self.stream]
 
     def run(self, pose_source: PoseSource, *, scans: int | None = None) -> None:
         """Scan on schedule until :meth:`stop` (or ``scans`` scan slots have passed)."""
         self.stream.run(pose_source, slots=scans)
-
-    def start(self, pose_source: PoseSource) -> None:
-        """Run :meth:`run` in a daemon thread. Raises RuntimeError if already running."""
-        if self.stream.running:
-            raise RuntimeError("LiDAR simulator already running")
-        self._stop.clear()
-        self.stream.start(pose_source)
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Stop the thread (if any) and wait up to ``timeout`` s for it."""
-        self._stop.set()
-        self.stream.join(timeout)
-
-
-# ---------------------------------------------------------------------- CLI
-def add_lidar_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--lidar`` and the sensor-bus options (used by ``fieldgrid sim``)."""
-    group = parser.add_argument_group("lidar (sensor bus)")
-    group.add_argument(
-        "--lidar", action="store_true", help="also run the downward LiDAR on the sensor bus"
-    )
-    group.add_argument(
-        "--sensor-interface",
-        default=None,
-        help="python-can interface of the sensor bus (default: the ISOBUS bus's interface)",
-    )
-    group.add_argument(
-        "--sensor-channel",
-        default=None,
-        help=f"sensor bus channel (default for udp_multicast: {DEFAULT_SENSOR_GROUP})",
-    )
-    group.add_argument("--lidar-rate", type=float, default=25.0, help="scans/s (25)")
-    group.add_argument("--lidar-seed", type=int, default=0, help="noise seed (0)")
-    group.add_argument(
-        "--lidar-address", type=lambda s: int(s, 0), default=sf.DEFAULT_LIDAR_ADDRESS
-    )
-    group.add_argument("--lidar-no-noise", action="store_true", help="exact ranges")
-    group.add_argument(
-        "--lidar-no-classes", action="store_true", help="send class 0 (classify by height)"
-    )
-
-
-@contextlib.contextmanager
-def running_lidar(
-    args: argparse.Namespace,
-    pose_source: PoseSource,
-    time_scale: float,
-    progress: Callable[[str], None] | None = None,
-) -> Iterator[LidarSimulator | None]:
-    """Run the LiDAR for the duration of the ``with`` block when ``--lidar`` was given."""
-    if not getattr(args, "lidar", False):
-        yield None
-        return
-
-    def make(bus: can.BusABC) -> LidarSimulator:
-        return LidarSimulator(
-            bus,
-            rate_hz=args.lidar_rate,
-            time_scale=time_scale,
-            seed=args.lidar_seed,
-            address=args.lidar_address,
-            noise=LidarNoise.none() if args.lidar_no_noise else LidarNoise(),
-            send_classes=not args.lidar_no_classes,
-        )
-
-    with running_on_sensor_bus(
-        args,
-        pose_source,
-        make,
-        describe=lambda s: f"lidar: {s.geometry.beam_count} beams at {s.rate_hz:g} Hz",
-        summarize=lambda s: (
-            f"lidar: {s.scans_sent} scans, {s.frames_sent} frames, {s.late_scans} late, "
-            f"{s.dropped_scans} dropped, {s.send_errors} send errors"
-        ),
-        progress=progress,
-    ) as lidar:
-        yield lidar

@@ -1,28 +1,21 @@
-"""What the sensor simulators (LiDAR, camera, ultrasonic) share: the schedule and the sensor bus.
+"""What the sensor simulators (LiDAR, camera, ultrasonic) share: the schedule and the base class.
 
 :class:`PeriodicStream` runs one periodic stream of items (scans, images, detection lists,
 echo slots) on a clock, each prepared from the pose at the instant it goes out: the daemon dates
-sensor data by its arrival. :func:`running_on_sensor_bus` opens the sensor bus the options name,
-runs a simulator on it for a ``with`` block and reports what it sent.
+sensor data by its arrival. :class:`SensorSimulator` is the simulators' base: their streams
+started and stopped together, the frames sent with errors counted, and one set of schedule
+counts (``late``, ``dropped_late``, ``skipped``) summed over the streams.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import threading
 import time
-from collections.abc import Callable, Iterator
-from typing import Generic, Protocol, TypeVar
+from collections.abc import Callable
+from typing import Any, ClassVar, Generic, TypeVar
 
 import can
 
-from fieldgrid.protocol.bus import (
-    DEFAULT_SENSOR_GROUP,
-    UDP_MULTICAST,
-    bus_config_from_namespace,
-    open_bus,
-)
 from fieldgrid.sim.geometry import Pose
 
 PoseSource = Callable[[float], Pose | None]
@@ -155,66 +148,83 @@ class PeriodicStream(Generic[T]):
         return self._thread is not None and self._thread.is_alive()
 
 
-def sensor_bus_config(args: argparse.Namespace) -> dict[str, object]:
-    """python-can config of the sensor bus from the parsed options (FD on).
+class SensorSimulator:
+    """Base of the sensor simulators: their streams, the thread control, sending and counts.
 
-    Raises:
-        BusConfigError: no interface for the ISOBUS bus either.
+    A subclass (a dataclass with ``bus``, ``address``, ``time_scale``, ``clock`` and ``sleep``
+    fields) calls ``super().__post_init__()`` first, makes its streams with :meth:`_stream` and
+    lists them in :attr:`streams`.
     """
-    interface = args.sensor_interface or bus_config_from_namespace(args)["interface"]
-    channel = args.sensor_channel
-    if channel is None:
-        channel = DEFAULT_SENSOR_GROUP if interface == UDP_MULTICAST else "sensor"
-    return {"interface": interface, "channel": channel, "fd": True}
 
+    KIND: ClassVar[str]
+    """What the simulator is, for messages (``"LiDAR simulator"``)."""
+    bus: can.BusABC | None
+    address: int
+    time_scale: float
+    clock: Callable[[], float]
+    sleep: Callable[[float], None] | None
 
-class SensorSimulator(Protocol):
-    """A simulator :func:`running_on_sensor_bus` can run: a background thread and its source."""
+    def __post_init__(self) -> None:
+        """The stop event all streams share, and the send-error count."""
+        self._stop = threading.Event()
+        self.send_errors = 0
+
+    def _stream(
+        self,
+        name: str,
+        rate_hz: float,
+        prepare: Callable[[Pose, float], T],
+        send: Callable[[T], object],
+        *,
+        min_lead: float = 0.0,
+    ) -> PeriodicStream[T]:
+        """A stream on the simulator's time scale, clock, sleep and stop event."""
+        return PeriodicStream(
+            name, rate_hz, self.time_scale, prepare, send,
+            stop=self._stop, clock=self.clock, sleep=self.sleep, min_lead=min_lead,
+        )  # fmt: skip
 
     @property
-    def address(self) -> int: ...
+    def streams(self) -> list[PeriodicStream[Any]]:
+        """The streams this simulator runs."""
+        raise NotImplementedError
 
-    def start(self, pose_source: PoseSource) -> None: ...
+    @property
+    def late(self) -> int:
+        """Slots more than a period late (each stream then restarted its schedule)."""
+        return sum(s.late for s in self.streams)
 
-    def stop(self, timeout: float = 2.0) -> None: ...
+    @property
+    def dropped_late(self) -> int:
+        """Items prepared too slowly to go out within a quarter period of their slot."""
+        return sum(s.dropped_late for s in self.streams)
 
+    @property
+    def skipped(self) -> int:
+        """Slots without a pose."""
+        return sum(s.skipped for s in self.streams)
 
-S = TypeVar("S", bound=SensorSimulator)
+    def start(self, pose_source: PoseSource) -> None:
+        """Run every stream in a daemon thread. Raises RuntimeError if already running."""
+        if any(s.running for s in self.streams):
+            raise RuntimeError(f"{self.KIND} already running")
+        self._stop.clear()
+        for stream in self.streams:
+            stream.start(pose_source)
 
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the threads and wait up to ``timeout`` s for each."""
+        self._stop.set()
+        for stream in self.streams:
+            stream.join(timeout)
 
-@contextlib.contextmanager
-def running_on_sensor_bus(
-    args: argparse.Namespace,
-    pose_source: PoseSource,
-    make: Callable[[can.BusABC], S],
-    *,
-    describe: Callable[[S], str],
-    summarize: Callable[[S], str],
-    progress: Callable[[str], None] | None = None,
-) -> Iterator[S]:
-    """Open the sensor bus, ``make`` the simulator on it and run it for the ``with`` block.
-
-    ``progress`` (if given) gets ``describe(sim)`` with the bus and the source address before
-    the start and ``summarize(sim)`` after the stop. The bus is shut down on every way out,
-    also when ``make`` raises (a configuration error).
-    """
-    config = sensor_bus_config(args)
-    bus = open_bus(config)
-    try:
-        sim = make(bus)
-    except BaseException:
-        bus.shutdown()
-        raise
-    if progress is not None:
-        progress(
-            f"{describe(sim)}, on {config['interface']} {config['channel']}, "
-            f"source 0x{sim.address:02X}"
-        )
-    sim.start(pose_source)
-    try:
-        yield sim
-    finally:
-        sim.stop()
-        bus.shutdown()
-        if progress is not None:
-            progress(summarize(sim))
+    def _send_frame(self, msg: can.Message) -> bool:
+        """Send one frame; False (and counted in ``send_errors``) when the bus refused it."""
+        if self.bus is None:
+            return False
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.send_errors += 1
+            return False
+        return True

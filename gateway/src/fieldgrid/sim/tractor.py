@@ -4,23 +4,23 @@ Nodes (fixed addresses, not arbitrary-address capable, industry group 2):
 
 * tractor ECU 0xF0: WheelBasedSpeedDistance (PGN 0xFE48) every tick;
 * navigation 0x1C: VehicleHeading (PGN 127250) every tick, sent before the WBSD; and, unless
-  switched off (:class:`NavigationConfig`), before the heading: RateOfTurn (127251) and
-  Attitude (127257) every tick, PositionRapid (129025) every tick and GNSS Position Data
-  (129029, a fast packet of 7 frames) every 10th tick, i.e. once per scenario second;
+  switched off (:class:`~fieldgrid.sim.navigation.NavigationConfig`), before the heading: RateOfTurn
+  (127251) and Attitude (127257) every tick, PositionRapid (129025) every tick and GNSS Position
+  Data (129029, a fast packet of 7 frames) every 10th tick, i.e. once per scenario second;
 * implement 0x86: ProcessData (PGN 0xCB00 to 0xFF) DDI 161 every tick and at once on a change.
 
 Order within a tick: [RateOfTurn, Attitude, PositionRapid, 129029 frames], VehicleHeading,
 WBSD, ProcessData, so the heading still comes right before the WBSD.
 
-Navigation values (NMEA 2000 signs): the rate of turn is the path's heading rate, positive
-turning to starboard (clockwise, as the heading), in rad per *wall* second (scenario rate x
-``time_scale``, like the speed field); attitude yaw = heading (wrapped to +-pi), pitch = roll =
-0 (a flat field); the positions are the reference point's: local x east, y north, z = 0 on the
-tangent plane at :attr:`NavigationConfig.origin`, converted exactly to WGS84
+Navigation values (NMEA 2000 signs): the rate of turn is the path's heading rate, positive turning
+to starboard (clockwise, as the heading), in rad per *wall* second (scenario rate x ``time_scale``,
+like the speed field); attitude yaw = heading (wrapped to +-pi), pitch = roll = 0 (a flat field);
+the positions are the reference point's: local x east, y north, z = 0 on the tangent plane at
+:attr:`~fieldgrid.sim.navigation.NavigationConfig.origin`, converted exactly to WGS84
 (:class:`fieldgrid.protocol.geodesy.LocalEnu`), optionally with Gaussian horizontal noise
-(``gnss_sigma_m``, seeded, drawn once per fix so 129025 and 129029 of one tick agree). The
-129029 says RTK fixed, 14 satellites, HDOP 0.8, the height above the ellipsoid, one reference
-station; its UTC is ``utc_start`` + the simulator clock time since construction.
+(``gnss_sigma_m``, seeded, drawn once per fix so 129025 and 129029 of one tick agree). The 129029
+says RTK fixed, 14 satellites, HDOP 0.8, the height above the ellipsoid, one reference station; its
+UTC is ``utc_start`` + the simulator clock time since construction.
 
 A tick is 100 ms of scenario time, i.e. ``0.1 / time_scale`` s of wall time. With
 ``time_scale`` k the vehicle moves k times faster in wall time and the frames say so: the
@@ -37,12 +37,10 @@ run it instantly with a fake clock.
 
 from __future__ import annotations
 
-import argparse
 import datetime as dt
 import itertools
 import math
 import random
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -52,15 +50,12 @@ import can
 
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
-from fieldgrid.protocol.bus import add_bus_arguments, open_bus_from_namespace
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
 from fieldgrid.protocol.messages import MessageCodec
-from fieldgrid.sim.camera import add_camera_arguments, running_camera
 from fieldgrid.sim.geometry import ALL_OFF, Arc, Implement, PlacedSegment, Pose, Segment, place
-from fieldgrid.sim.lidar import add_lidar_arguments, running_lidar
-from fieldgrid.sim.scenarios import SCENARIOS, Scenario, get_scenario
+from fieldgrid.sim.navigation import DEFAULT_GNSS_ORIGIN, DEFAULT_NAVIGATION, NavigationConfig
+from fieldgrid.sim.scenarios import Scenario, get_scenario
 from fieldgrid.sim.truth import Truth
-from fieldgrid.sim.ultrasonic import add_ultrasonic_arguments, running_ultrasonic
 
 TICK_S = 0.1
 """Scenario time of one tick (the 100 ms period of WBSD, heading and process data)."""
@@ -74,57 +69,7 @@ RATE_OF_TURN_RAW_MIN = -0x80000000
 RATE_OF_TURN_RAW_MAX = 0x7FFFFFFC  # above: reserved / error / not available
 ANGLE16_RAW_MAX = 31416  # int16 1e-4 rad within +-pi
 POSITION_RAPID_SCALE = 1e-7  # deg per bit
-DEFAULT_GNSS_ORIGIN = Geodetic(52.0, 10.0, 100.0)
-DEFAULT_UTC_START = dt.datetime(2024, 6, 1, 10, 0, tzinfo=dt.UTC)
 _EPOCH = dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
-
-
-@dataclass(frozen=True, slots=True)
-class NavigationConfig:
-    """What the navigation node sends besides VehicleHeading (see the module docstring).
-
-    ``Simulator(navigation=None)`` sends none of it (the heading only, as before GNSS).
-    """
-
-    origin: Geodetic = DEFAULT_GNSS_ORIGIN
-    """WGS84 position of the local frame's origin (x east, y north, z up), height m."""
-    rate_of_turn: bool = True
-    """RateOfTurn 127251 every tick."""
-    attitude: bool = True
-    """Attitude 127257 every tick."""
-    gnss: bool = True
-    """PositionRapid 129025 every tick and GNSS Position Data 129029 every ``gnss_every_ticks``."""
-    gnss_every_ticks: int = 10
-    gnss_sigma_m: float = 0.0
-    """Gaussian noise (1 sigma, m) on east and north of every fix; 0 = exact positions."""
-    seed: int = 0
-    """Seed of the noise generator."""
-    method: n2k.GnssMethod = n2k.GnssMethod.RTK_FIXED
-    satellites: int = 14
-    hdop: float = 0.8
-    pdop: float = 1.4
-    gnss_type: int = 0
-    """129029 GNSS type: 0 GPS."""
-    correction_age_s: float | None = 1.0
-    """Age of the RTK corrections: one reference station; None sends no station."""
-    utc_start: dt.datetime = DEFAULT_UTC_START
-    """UTC of the fix at the simulator's construction (timezone aware)."""
-
-    def __post_init__(self) -> None:
-        """Raises ValueError for an origin off the globe, negative sigma or period < 1."""
-        if not -90.0 <= self.origin.latitude_deg <= 90.0:
-            raise ValueError(f"origin latitude {self.origin.latitude_deg} outside +-90")
-        if not -180.0 <= self.origin.longitude_deg <= 180.0:
-            raise ValueError(f"origin longitude {self.origin.longitude_deg} outside +-180")
-        if not self.gnss_sigma_m >= 0.0:
-            raise ValueError(f"gnss_sigma_m must be >= 0, got {self.gnss_sigma_m}")
-        if self.gnss_every_ticks < 1:
-            raise ValueError(f"gnss_every_ticks must be >= 1, got {self.gnss_every_ticks}")
-        if self.utc_start.tzinfo is None:
-            raise ValueError("utc_start must be timezone aware")
-
-
-DEFAULT_NAVIGATION = NavigationConfig()
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,10 +152,6 @@ class PoseStamp:
             p.y + r * (math.sin(h1) - math.sin(p.heading)),
             h1,
         )
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 class Simulator:
@@ -747,138 +688,3 @@ def _switch_points(placed: Sequence[PlacedSegment]) -> list[float]:
         if before.segment.sections != after.segment.sections:
             points.append(after.s0)
     return points
-
-
-# ---------------------------------------------------------------------- CLI
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``sim`` subcommand."""
-    parser = subparsers.add_parser(
-        "sim",
-        help="drive a tractor + implement scenario onto the bus",
-        description="Drive a scenario onto the bus as WBSD, heading, rate of turn, attitude, "
-        "GNSS and process data frames.",
-    )
-    add_sim_arguments(parser)
-    add_bus_arguments(parser)
-    add_lidar_arguments(parser)
-    add_camera_arguments(parser)
-    add_ultrasonic_arguments(parser)
-    parser.set_defaults(func=_main)
-
-
-def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
-    """Scenario options shared by ``sim`` and ``demo``."""
-    group = parser.add_argument_group("scenario")
-    group.add_argument("--scenario", choices=sorted(SCENARIOS), default="field")
-    group.add_argument("--speed", type=float, default=4.0, help="scenario speed, m/s (4)")
-    group.add_argument(
-        "--time-scale",
-        type=float,
-        default=None,
-        help="wall-time speed-up; 4 = ticks every 25 ms, 4x faster motion (speed x time scale "
-        "must stay within the daemon's pose.max_speed_mps, 20 m/s by default)",
-    )
-    group.add_argument("--phases", type=int, default=None, help="drive only the first N phases")
-    group.add_argument(
-        "--length", type=float, default=100.0, help="pass length of the straight scenario, m"
-    )
-    group.add_argument("--lead-in", type=float, default=1.0, help="standing time first, s")
-    group.add_argument("--lead-out", type=float, default=1.0, help="standing time last, s")
-    nav = parser.add_argument_group(
-        "navigation",
-        "besides the heading, the navigation node 0x1C sends rate of turn 127251, attitude "
-        "127257 and position rapid 129025 every tick and GNSS position data 129029 (fast "
-        "packet) every 10th tick",
-    )
-    nav.add_argument(
-        "--no-navigation",
-        action="store_true",
-        help="send the heading only (no rate of turn, attitude or GNSS)",
-    )
-    nav.add_argument(
-        "--no-gnss", action="store_true", help="no position rapid 129025 and no 129029"
-    )
-    nav.add_argument(
-        "--gnss-origin",
-        type=_geodetic_arg,
-        default=DEFAULT_GNSS_ORIGIN,
-        metavar="LAT,LON[,H]",
-        help="WGS84 position of the local frame's origin, degrees and metres "
-        "(default 52.0,10.0,100; write --gnss-origin=-33.5,-70.2 for a leading minus)",
-    )
-    nav.add_argument(
-        "--gnss-sigma",
-        type=float,
-        default=0.0,
-        metavar="M",
-        help="Gaussian noise on east and north of every fix, m (default 0: exact)",
-    )
-    nav.add_argument("--gnss-seed", type=int, default=0, help="seed of the GNSS noise (0)")
-
-
-def _geodetic_arg(text: str) -> Geodetic:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not LAT,LON[,H]: {text!r}") from None
-    if len(values) not in (2, 3):
-        raise argparse.ArgumentTypeError(f"not LAT,LON[,H]: {text!r}")
-    lat, lon = values[0], values[1]
-    height = values[2] if len(values) == 3 else DEFAULT_GNSS_ORIGIN.height_m
-    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-        raise argparse.ArgumentTypeError(f"latitude / longitude out of range: {text!r}")
-    return Geodetic(lat, lon, height)
-
-
-def navigation_from_args(args: argparse.Namespace) -> NavigationConfig | None:
-    """The navigation frames the options ask for; None for ``--no-navigation``.
-
-    Raises ValueError for a negative ``--gnss-sigma``.
-    """
-    if args.no_navigation:
-        return None
-    return NavigationConfig(
-        origin=args.gnss_origin,
-        gnss=not args.no_gnss,
-        gnss_sigma_m=args.gnss_sigma,
-        seed=args.gnss_seed,
-    )
-
-
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """Build the scenario the options name. Raises ValueError for --phases < 1."""
-    scenario = (
-        get_scenario("straight", length_m=args.length)
-        if args.scenario == "straight"
-        else get_scenario(args.scenario)
-    )
-    if args.phases is not None:
-        scenario = scenario.first(args.phases)
-    return scenario
-
-
-def _main(args: argparse.Namespace) -> int:
-    scenario = scenario_from_args(args)
-    with open_bus_from_namespace(args) as bus:
-        sim = Simulator(
-            bus,
-            time_scale=args.time_scale or 1.0,
-            speed_mps=args.speed,
-            implement=scenario.implement,
-            progress=_stderr,
-            navigation=navigation_from_args(args),
-        )
-        try:
-            with (
-                running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
-                running_camera(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
-                running_ultrasonic(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
-            ):
-                truth = sim.run_scenario(
-                    scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out
-                )
-        except KeyboardInterrupt:
-            _stderr("sim: interrupted")
-            return 130
-    print(f"truth: {truth.summary()}")
-    return 0

@@ -21,6 +21,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from fieldgrid.area import format_summary
 from fieldgrid.sim.geometry import Arc, Implement, PlacedSegment, Pose, Segment, place
 
 Point = tuple[float, float]
@@ -47,15 +48,6 @@ class Truth:
     def summary(self) -> str:
         """One line such as ``processed 2200.0 m² (0.2200 ha), overlap 200.0 m² (9.1 %)``."""
         return format_summary(self.processed_m2, self.overlap_m2)
-
-
-def format_summary(processed_m2: float, overlap_m2: float) -> str:
-    """The summary line shared by sim, monitor and demo."""
-    pct = 100.0 * overlap_m2 / processed_m2 if processed_m2 else 0.0
-    return (
-        f"processed {processed_m2:.1f} m² ({processed_m2 / 10_000.0:.4f} ha), "
-        f"overlap {overlap_m2:.1f} m² ({pct:.1f} %)"
-    )
 
 
 def _polygon_rows(poly: Sequence[Point], res: float, out: dict[int, list[Interval]]) -> None:

@@ -33,22 +33,19 @@ sigma 2 cm + 1 %.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import math
 import random
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import can
 
 from fieldgrid.protocol import camera_frames as cf
-from fieldgrid.sim.camera import add_scene_arguments, scene_from_args
 from fieldgrid.sim.camera_world import CameraScene, Cylinder
 from fieldgrid.sim.geometry import Pose
-from fieldgrid.sim.sensor import PeriodicStream, PoseSource, running_on_sensor_bus
+from fieldgrid.sim.sensor import PeriodicStream, PoseSource, SensorSimulator
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,7 +145,7 @@ class UltrasonicSlot:
 
 
 @dataclass
-class UltrasonicSimulator:
+class UltrasonicSimulator(SensorSimulator):
     """Reads the scene's cylinders with cone sensors and sends PGN 0xFF23 frames on ``bus``.
 
     :meth:`read` for single slots, :meth:`run` on schedule in the calling thread (tests, with
@@ -166,9 +163,11 @@ class UltrasonicSimulator:
     address: int = cf.DEFAULT_ULTRASONIC_ADDRESS
     clock: Callable[[], float] = time.monotonic
     sleep: Callable[[float], None] | None = None
+    KIND: ClassVar[str] = "ultrasonic simulator"
 
     def __post_init__(self) -> None:
         """Raises ValueError for no or too many sensors, a bad rate or probability."""
+        super().__post_init__()
         if not 1 <= len(self.mounts) <= cf.MAX_ULTRASONIC_SENSORS:
             raise ValueError(f"1 .. {cf.MAX_ULTRASONIC_SENSORS} sensors, got {len(self.mounts)}")
         if not 0 <= self.miss_probability < 1:
@@ -176,17 +175,12 @@ class UltrasonicSimulator:
         self.mounts = tuple(self.mounts)
         self._rng = random.Random(f"{self.seed}:ultrasonic")  # noqa: S311 - simulation noise
         self._seq = [0] * len(self.mounts)
-        self._stop = threading.Event()
-        self.stream = PeriodicStream(
-            "ultrasonic-sim", self.rate_hz, self.time_scale, self.read, self.send_slot,
-            stop=self._stop, clock=self.clock, sleep=self.sleep,
-        )  # fmt: skip
+        self.stream = self._stream("ultrasonic-sim", self.rate_hz, self.read, self.send_slot)
         self.slots_sent = 0
         self.readings_sent = 0
         self.echoes_sent = 0
         self.no_echoes_sent = 0
         self.frames_sent = 0
-        self.send_errors = 0
         self.last_slot: UltrasonicSlot | None = None
 
     # ------------------------------------------------------------------ readings
@@ -239,10 +233,7 @@ class UltrasonicSimulator:
         if self.bus is None:
             return 0
         for msg, reading in zip(self.frames(slot), slot.readings, strict=True):
-            try:
-                self.bus.send(msg)
-            except can.CanError:
-                self.send_errors += 1
+            if not self._send_frame(msg):
                 continue
             sent += 1
             self.readings_sent += 1
@@ -257,104 +248,10 @@ class UltrasonicSimulator:
 
     # ------------------------------------------------------------------ schedule
     @property
-    def late(self) -> int:
-        """Slots more than a period late."""
-        return self.stream.late
+    def streams(self) -> list[PeriodicStream[Any]]:
+        """The reading stream."""
+        return [self.stream]
 
     def run(self, pose_source: PoseSource, *, slots: int | None = None) -> None:
         """Read and send on schedule until :meth:`stop` (or ``slots`` slots have passed)."""
         self.stream.run(pose_source, slots=slots)
-
-    def start(self, pose_source: PoseSource) -> None:
-        """Run in a daemon thread. Raises RuntimeError if already running."""
-        if self.stream.running:
-            raise RuntimeError("ultrasonic simulator already running")
-        self._stop.clear()
-        self.stream.start(pose_source)
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Stop the thread and wait up to ``timeout`` s for it."""
-        self._stop.set()
-        self.stream.join(timeout)
-
-
-# ---------------------------------------------------------------------- CLI
-def _mount_arg(text: str) -> UltrasonicMount:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not X,Y,YAW_DEG[,HALF_DEG[,MAX_M]]: {text!r}") from None
-    if not 3 <= len(values) <= 5:
-        raise argparse.ArgumentTypeError(f"not X,Y,YAW_DEG[,HALF_DEG[,MAX_M]]: {text!r}")
-    half = math.radians(values[3]) if len(values) > 3 else math.radians(20.0)
-    max_range = values[4] if len(values) > 4 else 4.0
-    try:
-        return UltrasonicMount(values[0], values[1], math.radians(values[2]), half, max_range)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def add_ultrasonic_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--ultrasonic`` and its options (the sensor bus and scene options are shared)."""
-    group = parser.add_argument_group("ultrasonic (sensor bus)")
-    group.add_argument(
-        "--ultrasonic", action="store_true",
-        help="also send ultrasonic readings (PGN 0xFF23) of the scene's people on the sensor bus",
-    )  # fmt: skip
-    group.add_argument("--ultrasonic-rate", type=float, default=10.0, help="readings/s (10)")
-    group.add_argument("--ultrasonic-seed", type=int, default=0, help="noise seed (0)")
-    group.add_argument(
-        "--ultrasonic-address", type=lambda s: int(s, 0), default=cf.DEFAULT_ULTRASONIC_ADDRESS
-    )
-    group.add_argument("--ultrasonic-no-noise", action="store_true", help="exact ranges")
-    group.add_argument(
-        "--ultrasonic-sensor", type=_mount_arg, action="append", default=None,
-        metavar="X,Y,YAW_DEG[,HALF_DEG[,MAX_M]]",
-        help="a sensor (repeatable, index = order; default: 2 forward at x 3.5, y +-0.5 and "
-        "2 sideways at x 2.0, y +-1.0; 20 deg, 4 m)",
-    )  # fmt: skip
-    add_scene_arguments(parser)
-
-
-def ultrasonic_from_args(
-    args: argparse.Namespace, bus: can.BusABC | None, time_scale: float
-) -> UltrasonicSimulator:
-    """The ultrasonic simulator the options describe."""
-    return UltrasonicSimulator(
-        bus,
-        scene_from_args(args),
-        tuple(args.ultrasonic_sensor or DEFAULT_MOUNTS),
-        rate_hz=args.ultrasonic_rate,
-        time_scale=time_scale,
-        seed=args.ultrasonic_seed,
-        noise=not args.ultrasonic_no_noise,
-        address=args.ultrasonic_address,
-    )
-
-
-@contextlib.contextmanager
-def running_ultrasonic(
-    args: argparse.Namespace,
-    pose_source: PoseSource,
-    time_scale: float,
-    progress: Callable[[str], None] | None = None,
-) -> Iterator[UltrasonicSimulator | None]:
-    """Run the ultrasonic sensors for the ``with`` block when ``--ultrasonic`` was given."""
-    if not getattr(args, "ultrasonic", False):
-        yield None
-        return
-    with running_on_sensor_bus(
-        args,
-        pose_source,
-        lambda bus: ultrasonic_from_args(args, bus, time_scale),
-        describe=lambda u: (
-            f"ultrasonic: {len(u.mounts)} sensors at {u.rate_hz:g} Hz, "
-            f"{len(u.scene.cylinders)} cylinders"
-        ),
-        summarize=lambda u: (
-            f"ultrasonic: {u.readings_sent} readings ({u.echoes_sent} echoes), {u.late} late, "
-            f"{u.stream.dropped_late} dropped, {u.send_errors} send errors"
-        ),
-        progress=progress,
-    ) as sim:
-        yield sim
