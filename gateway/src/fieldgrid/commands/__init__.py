@@ -9,7 +9,7 @@ argparse and never import this package.
 A subcommand module imports nothing heavy at module level: its options are added, and their
 modules imported, only when the subcommand is parsed or its help shown
 (:class:`CommandParser`), and what the subcommand runs is imported by its run function. So
-``fieldgrid --help`` loads only the command modules (gateway/tests/test_imports.py).
+``fieldgrid --help`` loads only the command modules (gateway/tests/test_layout.py).
 """
 
 from __future__ import annotations

@@ -124,6 +124,7 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _mount_arg(text: str) -> UltrasonicMount:
+    # the simulator's own mount class (its checks), loaded only when the option is given
     from fieldgrid.sim.ultrasonic import UltrasonicMount
 
     try:
