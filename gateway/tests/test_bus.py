@@ -14,9 +14,11 @@ from pathlib import Path
 import can
 import pytest
 
+import fieldgrid
 from conftest import FakeClock
-from fieldgrid import bus as fbus
+from fieldgrid.commands import bus_options
 from fieldgrid.errors import BusConfigError, UnsafeNetworkError
+from fieldgrid.protocol import bus as fbus
 
 
 def _msg(can_id: int = 0x18FF1080, data: bytes = b"\x01\x02") -> can.Message:
@@ -128,13 +130,13 @@ def test_lo_only_namespace_is_accepted(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _parse(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    fbus.add_bus_arguments(parser)
+    bus_options.add_bus_arguments(parser)
     return parser.parse_args(argv)
 
 
 def test_bus_flags(monkeypatch: pytest.MonkeyPatch) -> None:
     args = _parse(["-i", "virtual", "-c", "fg-flags", "-b", "250000"])
-    config = fbus.bus_config_from_namespace(args)
+    config = bus_options.bus_config_from_namespace(args)
     assert config["interface"] == "virtual"
     assert config["channel"] == "fg-flags"
     assert config["bitrate"] == 250000
@@ -148,7 +150,7 @@ def test_bus_flags(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_environment_config(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "fg-env")
-    config = fbus.bus_config_from_namespace(_parse([]))
+    config = bus_options.bus_config_from_namespace(_parse([]))
     assert (config["interface"], config["channel"]) == ("virtual", "fg-env")
 
 
@@ -159,13 +161,13 @@ def test_no_interface_anywhere(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) 
     monkeypatch.setattr(can, "rc", {})
     monkeypatch.setattr("can.util.CONFIG_FILES", [])
     with pytest.raises(BusConfigError, match="-i/--interface"):
-        fbus.bus_config_from_namespace(_parse([]))
+        bus_options.bus_config_from_namespace(_parse([]))
 
 
 NETNS_PROBE = textwrap.dedent(
     """
     import can
-    from fieldgrid.bus import open_bus
+    from fieldgrid.protocol.bus import open_bus
     a = open_bus({"interface": "udp_multicast"})
     b = open_bus({"interface": "udp_multicast"})
     msg = can.Message(arbitration_id=0x18FF1080, data=b"hello")
@@ -187,7 +189,7 @@ def test_udp_multicast_in_a_private_namespace() -> None:
         "ip link set lo up && ip link set lo multicast on && "
         'ip route add 224.0.0.0/4 dev lo && exec "$@"'
     )
-    src = str(Path(fbus.__file__).resolve().parents[1])
+    src = str(Path(fieldgrid.__file__).resolve().parents[1])
     result = subprocess.run(
         ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-c", NETNS_PROBE],
         capture_output=True,
