@@ -18,7 +18,7 @@ NULL_ADDRESS = 0xFE
 GLOBAL_ADDRESS = 0xFF
 """Destination address "all nodes"."""
 
-# --- PGNs (FACTS §5) -------------------------------------------------------------------
+# --- PGNs (J1939-71, ISO 11783-7) ---------------------------------------------------------------
 PGN_ACKNOWLEDGEMENT = 0xE800
 PGN_REQUEST = 0xEA00
 PGN_TP_DT = 0xEB00

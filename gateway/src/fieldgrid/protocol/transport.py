@@ -45,7 +45,7 @@ ETP_MAX_PAYLOAD = 0xFFFFFF * 7
 CM_PRIORITY = 7
 """Priority of our TP/ETP control frames (as the firmware)."""
 
-# Timeouts, seconds (J1939-21; FACTS.md section 5)
+# Timeouts, seconds (J1939-21)
 TR_S = 0.200
 TH_S = 0.500
 T1_S = 0.750
