@@ -1,6 +1,10 @@
-fg_module(fg_app SOURCES config.cc daemon.cc ingest.cc pose_stage.cc map_stage.cc lidar_channel.cc
-          ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc anchor_gate.cc
-          source_selector.cc
+# The configuration: config.cc parses; config/ holds the schema rows per section, the checks
+# across keys with the ISM configurations built from them, and the TOML guard.
+fg_module(fg_app SOURCES config.cc config/schema.cc config/schema_node.cc config/schema_machine.cc
+          config/schema_lidar.cc config/schema_ultrasonic.cc config/schema_camera.cc
+          config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
+          daemon.cc ingest.cc pose_stage.cc map_stage.cc lidar_channel.cc ultrasonic_channel.cc
+          camera_channel.cc fault_monitor.cc publications.cc anchor_gate.cc source_selector.cc
           DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 

@@ -5,14 +5,13 @@
 namespace fg::app {
 
 CameraChannel::CameraChannel(const Config& config, DaemonCounters& counters)
-    : SensorChannel(Fault::kCameraMissing, config.camera.source, config.pose.speed_timeout_us,
-                    counters) {}
+    : SensorChannel(Fault::kCameraMissing, config.camera.source_address,
+                    config.pose.speed_timeout_us, counters) {}
 
 std::unique_ptr<CameraChannel> CameraChannel::create(const Config& config, GridWriter& writer,
                                                      DaemonCounters& counters) {
-  ism::IpmConfig ic;
-  std::string unused;
-  if (!config.camera.enabled || !camera_ipm_config(config, ic, unused)) return nullptr;
+  if (!config.camera.enabled) return nullptr;
+  const ism::IpmConfig& ic = config.resolved.camera_ipm;
   std::unique_ptr<CameraChannel> c(new CameraChannel(config, counters));
   c->ipm_ = std::make_unique<ism::IpmIsm>(ic);
   c->image_ = std::make_unique<ism::LabelImage>();
@@ -20,14 +19,13 @@ std::unique_ptr<CameraChannel> CameraChannel::create(const Config& config, GridW
     const int layer = ic.classes.entries[static_cast<std::size_t>(k)].layer;
     if (layer >= 0) c->ipm_patches_[static_cast<std::size_t>(layer)] = writer.patch_for(layer);
   }
-  ism::BboxConfig bc;
-  if (config.camera.detections && camera_bbox_config(config, bc, unused)) {
-    c->bbox_ = std::make_unique<ism::BboxIsm>(bc);
+  if (config.camera.detections) {
+    c->bbox_ = std::make_unique<ism::BboxIsm>(config.resolved.camera_bbox);
     c->detections_ = std::make_unique<ism::DetectionList>();
     c->bbox_patches_ = c->ipm_patches_;  // the same class table
   }
-  ism::ContradictingConfig cc;
-  if (config.camera.contradicting && camera_contradicting_config(config, cc, unused)) {
+  if (config.camera.contradicting) {
+    const ism::ContradictingConfig& cc = config.resolved.camera_contradicting;
     c->contradicting_ = std::make_unique<ism::ContradictingIpmIsm>(cc);
     for (const int layer : {cc.evidence_layer, cc.conflict_layer}) {
       if (layer >= 0) {

@@ -1,56 +1,190 @@
-// Daemon configuration: a TOML file validated at start-up against one schema table, which also
-// generates docs/configuration.md (`fieldgridd --print-config-reference`). Start-up code: it
-// may allocate; nothing here runs in the cycle.
+// Daemon configuration: a TOML file validated at start-up against one schema table
+// (app/config/schema_*.cc, one row per key), which also generates docs/configuration.md
+// (`fieldgridd --print-config-reference`). Start-up code: it may allocate; nothing here runs in
+// the cycle.
+//
+// Naming: Config has one member per TOML section (`config.publish` is [publish]), and a field is
+// named after its key (`publish.hints_period_ms` is `config.publish.hints_period_us`). The unit
+// suffix names what the field holds: keys in ms or s hold microseconds (`_us`), keys in degrees
+// hold radians (`_rad`). A section (or table entry) that a library takes as it is, is that
+// library's struct, with the library's member names: [pose] extends pose::Ekf::Config
+// (pose.gnss_min_rank is min_gnss_rank), [grid] is grid::GridSpec (grid.size_cells is
+// side_cells, [[grid.layers]] are grid::LayerSpec: clamp_min_probability is clamp_min_p ...),
+// [implement] extends ism::ImplementGeometry (implement.section_widths_m is section_count +
+// section_width_m), [global_map] extends grid::CoverageMap::Config, j1939.name is
+// j1939::NameFields and [gpio] is gpio::GpioConfig.
 #pragma once
 
+#include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "core/clock.h"
-#include "grid/coverage_map.h"
 #include "gpio/gpio_config.h"
+#include "grid/coverage_map.h"
 #include "grid/semantic_grid.h"
-#include "ism/implement_footprint.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
 #include "ism/camera_bbox.h"
 #include "ism/camera_contradicting.h"
 #include "ism/camera_ipm.h"
+#include "ism/implement_footprint.h"
+#include "ism/lidar_downward.h"
+#include "ism/lidar_planar.h"
 #include "ism/ultrasonic_ipf.h"
 #include "j1939/name.h"
 #include "pose/ekf.h"
 
 namespace fg::app {
 
-/// The LiDAR on the sensor bus: downward-facing (paper Fig. 2) or planar; disabled unless
-/// configured.
+/// [j1939]: the node's NAME and the address it claims first.
+struct J1939Settings {
+  std::uint8_t preferred_address = 128;
+  j1939::NameFields name;
+};
+
+/// [ingest] (docs/reliability.md, "Sources"): where each input group is taken from. An address
+/// of -1 = learned; a NAME (0 = none) wins over the address.
+struct IngestSettings {
+  int speed_source_address = -1;      ///< WBSD / GBSD / MSS
+  int heading_source_address = -1;    ///< heading / rate of turn / attitude
+  int implement_source_address = -1;  ///< process data
+  int gnss_source_address = -1;       ///< 129025 / 129029
+  std::uint64_t speed_source_name = 0;
+  std::uint64_t heading_source_name = 0;
+  std::uint64_t gnss_source_name = 0;
+  std::uint64_t implement_source_name = 0;
+};
+
+struct CycleSettings {
+  core::TimeUs period_us = 10'000;
+};
+
+/// [publish]: periods of the messages fieldgridd always sends.
+struct PublishSettings {
+  core::TimeUs status_period_us = 200'000;
+  core::TimeUs diagnostics_period_us = 1'000'000;
+  core::TimeUs hints_period_us = 200'000;
+  core::TimeUs pose_period_us = 200'000;
+  core::TimeUs layer_stats_period_us = 1'000'000;
+};
+
+/// [summaries]: the tile view and the bus-load budget (docs/summaries.md).
+struct SummarySettings {
+  int coverage_cells = 4;  ///< coverage cells per summary cell side
+  core::TimeUs tile_period_us = 500'000;
+  core::TimeUs subscription_timeout_us = 10'000'000;
+  double bus_budget_percent = 5.0;
+  double busy_bus_percent = 70.0;
+  std::int32_t bitrate = 250'000;
+};
+
+/// [hints]: the section hints.
+struct HintSettings {
+  core::TimeUs latency_us = 1'000'000;
+  double processed_fraction = 0.5;
+};
+
+/// [diagnostics]: DM1.
+struct DiagnosticSettings {
+  core::TimeUs sensor_timeout_us = 1'000'000;  ///< a sensor-bus input this old is missing
+};
+
+/// [pose]: the estimator's configuration. The origin keys are kept as written; parse_config
+/// sets the estimator's `origin` and `has_origin` from them (and the daemon may replace those
+/// with the stored origin).
+struct PoseSettings : pose::Ekf::Config {
+  std::optional<double> origin_latitude_deg;   ///< unset: the first good fix is the origin
+  std::optional<double> origin_longitude_deg;
+  double origin_height_m = 0.0;
+};
+
+/// [implement]: the footprint geometry and the process data it follows.
+struct ImplementSettings : ism::ImplementGeometry {
+  int element_number = -1;  ///< process-data element number of the sections, -1 = any
+  std::string layer = "processed";  ///< log-odds layer the footprint ISM writes
+  core::TimeUs process_data_timeout_us = 2'000'000;
+};
+
+/// [storage]: persistence of the global processed-area map.
+struct StorageSettings {
+  bool enabled = true;
+  std::string directory = "/var/lib/fieldgrid";
+  core::TimeUs fsync_interval_us = 500'000;
+  core::TimeUs snapshot_interval_us = 300'000'000;
+};
+
+enum class LidarMounting : std::uint8_t { kDownward, kPlanar };
+
+/// [lidar]: the LiDAR on the sensor bus, downward-facing (paper Fig. 2) or planar; disabled
+/// unless configured. Its ISM configuration is built at load (Config::resolved).
 struct LidarSettings {
   bool enabled = false;
-  int source = -1;  ///< source address of the scan frames, -1 = any
-  std::string mounting = "downward";  ///< "downward" (Eq. 3-6) or "planar" (ray model)
-  ism::LidarGeometry geometry;
-  std::string model = "full";  ///< "full" (Eq. 4-5), "simplified" (Eq. 6), "none" (Fig. 3 right)
+  int source_address = -1;  ///< source address of the scan frames, -1 = any
+  std::uint16_t beam_count = ism::kMaxLidarBeams;
+  double start_angle_rad = -2.356194490192345;
+  double increment_rad = 0.004363323129985824;
+  double max_range_m = 30.0;
+  double mount_x_m = 0.0;
+  double mount_y_m = 0.0;
+  double mount_z_m = 0.0;
+  double mount_roll_rad = 0.0;
+  double mount_pitch_rad = 0.0;
+  double mount_yaw_rad = 0.0;
+  double sigma_range_m = 0.02;
+  double sigma_pitch_rad = 0.0;
+  double sigma_beam_rad = 0.0;
+  double sigma_roll_rad = 0.0;
+  double sigma_translation_m = 0.0;
+  LidarMounting mounting = LidarMounting::kDownward;
+  // planar
+  std::string occupancy_layer;
+  double free_probability = 0.4;
+  double hit_probability = 0.7;
+  bool no_return_clears = true;
+  // downward
+  ism::ErrorModel model = ism::ErrorModel::kFull;
   std::string ground_layer;    ///< layer of class 1 (ground), "" = not mapped
   std::string crop_layer;      ///< layer of class 2 (crop)
   std::string obstacle_layer;  ///< layer of class 3 (obstacle)
   double class_probability = 0.8;
-  ism::HeightClassifier height;  ///< class of beams sent without one (class byte 0)
+  bool classify_by_height = false;  ///< class of beams sent without one (class byte 0)
+  double ground_z_m = 0.0;
+  double crop_min_height_m = 0.05;
+  double obstacle_min_height_m = 1.2;
   double truncation_sigma = 3.0;
   std::uint16_t max_cells_per_splat = 64;
-  // planar
-  std::string occupancy_layer;  ///< layer of the planar ray model
-  double free_probability = 0.4;
-  double hit_probability = 0.7;
-  bool no_return_clears = true;
 };
 
-/// Ultrasonic / IR cone sensors on the sensor bus (inverse particle filter, paper III.A.3).
+/// One [[ultrasonic.sensors]] table: the n-th is sensor index n of the reading frames.
+struct UltrasonicSensorSettings {
+  double mount_x_m = 0.0;
+  double mount_y_m = 0.0;
+  double mount_yaw_rad = 0.0;
+  double half_angle_rad = 0.3490658503988659;
+  double min_range_m = 0.15;
+  double max_range_m = 4.0;
+  double sigma_range_m = 0.02;
+  double sigma_range_relative = 0.01;
+  ism::BearingModel bearing = ism::BearingModel::kUniform;
+  double bearing_sigma_rad = 0.17453292519943295;
+};
+
+/// [ultrasonic]: ultrasonic / IR cone sensors on the sensor bus (inverse particle filter,
+/// paper III.A.3). Its ISM configuration is built at load (Config::resolved).
 struct UltrasonicSettings {
   bool enabled = false;
-  int source = -1;  ///< source address of the reading frames, -1 = any
-  std::string layer;  ///< grid layer the readings write
-  ism::UltrasonicConfig ism;  ///< sensors (from [[ultrasonic.sensors]]), particles, p_occ ...
+  int source_address = -1;  ///< source address of the reading frames, -1 = any
+  std::string layer;        ///< grid layer the readings write
+  std::uint32_t particles = 256;
+  double occupied_probability = 0.9;
+  double free_probability = 0.4;
+  bool no_echo_clears = true;
+  std::vector<UltrasonicSensorSettings> sensors =
+      std::vector<UltrasonicSensorSettings>(1);  ///< start-up only
 };
+
+/// What a class is to the contradicting IPM.
+enum class CameraSurface : std::uint8_t { kNone, kCrop, kGround };
 
 /// One [[camera.classes]] table: a label / detection class and what the camera ISMs do with it.
 struct CameraClassSettings {
@@ -58,22 +192,37 @@ struct CameraClassSettings {
   std::string layer;          ///< layer of the class, "" = not mapped (cut-off / surface only)
   double probability = 0.7;   ///< ISM probability of a cell showing the class
   bool elevated = false;      ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
-  std::string surface;        ///< contradicting IPM: "crop", "ground" or "" (neither)
+  CameraSurface surface = CameraSurface::kNone;
 };
 
-/// The camera on the sensor bus (label images and detection lists, paper III.A.2).
+/// [camera]: the camera on the sensor bus (label images and detection lists, paper III.A.2).
+/// Its ISM configurations are built at load (Config::resolved).
 struct CameraSettings {
   bool enabled = false;
-  int source = -1;  ///< source address of the image / detection frames, -1 = any
-  ism::CameraGeometry geometry;
-  std::string plane = "dynamic";  ///< "static" (cell->pixel table) or "dynamic" (per frame)
+  int source_address = -1;  ///< source address of the image / detection frames, -1 = any
+  double fx_px = 138.6;
+  double fy_px = 138.6;
+  double cx_px = 79.5;
+  double cy_px = 59.5;
+  std::uint16_t width_px = ism::kMaxLabelWidth;
+  std::uint16_t height_px = ism::kMaxLabelHeight;
+  double mount_x_m = 1.0;
+  double mount_y_m = 0.0;
+  double mount_z_m = 2.0;
+  double mount_roll_rad = 0.0;
+  double mount_pitch_rad = 0.4363323129985824;
+  double mount_yaw_rad = 0.0;
+  ism::PlaneMode plane = ism::PlaneMode::kDynamic;
   double max_range_m = 15.0;
   double free_probability = 0.4;
   bool cut_off = true;
   int cut_off_spread_px = 2;
   std::vector<CameraClassSettings> classes;  ///< start-up only
   bool detections = false;  ///< map detection lists as Gaussian blobs (Fig. 7)
-  ism::BboxNoise noise;
+  double detection_sigma_range_m = 0.1;
+  double detection_sigma_range_per_m = 0.05;
+  double detection_sigma_angle_rad = 0.01;
+  double detection_sigma_angle_per_rad = 0.05;
   bool use_distance = true;
   double min_confidence = 0.3;
   bool contradicting = false;  ///< contradicting IPM (Eq. 8, Fig. 9)
@@ -84,62 +233,45 @@ struct CameraSettings {
   std::string conflict_layer;
 };
 
-/// Summaries, section hints, DM1 and the bus-load budget (docs/summaries.md).
-struct SummarySettings {
-  int coverage_cells = 4;  ///< coverage cells per summary cell side
-  core::TimeUs tile_period_us = 500'000;
-  core::TimeUs subscription_timeout_us = 10'000'000;
-  double bus_budget_percent = 5.0;
-  double busy_bus_percent = 70.0;
-  std::int32_t bitrate = 250'000;
-  core::TimeUs hints_period_us = 200'000;
-  core::TimeUs pose_period_us = 200'000;
-  core::TimeUs layer_stats_period_us = 1'000'000;
-  core::TimeUs hint_latency_us = 1'000'000;
-  double hint_processed_fraction = 0.5;
-  core::TimeUs sensor_timeout_us = 1'000'000;  ///< DM1: a sensor-bus input this old is missing
+/// global_map.frame: "map" = ENU at the GNSS datum, "odom" = a machine without GNSS.
+enum class MapFrame : std::uint8_t { kMap, kOdom };
+
+/// [global_map]: the global processed-area map.
+struct GlobalMapSettings : grid::CoverageMap::Config {
+  MapFrame frame = MapFrame::kMap;
+  core::TimeUs confirm_timeout_us = 2'000'000;
+};
+
+/// Not keys: what parse_config builds once from the validated keys, layer names resolved to
+/// grid layers. Each is set while its sensor (and option) is enabled; the channels construct
+/// their ISMs from these.
+struct ResolvedConfig {
+  ism::DownwardConfig lidar_downward;  ///< lidar.mounting = "downward"
+  ism::PlanarConfig lidar_planar;      ///< lidar.mounting = "planar"
+  ism::UltrasonicConfig ultrasonic;
+  ism::IpmConfig camera_ipm;
+  ism::BboxConfig camera_bbox;                    ///< camera.detections
+  ism::ContradictingConfig camera_contradicting;  ///< camera.contradicting
 };
 
 struct Config {
-  j1939::NameFields name;
-  std::uint8_t preferred_address = 128;
-  core::TimeUs cycle_period_us = 10'000;
-  core::TimeUs status_period_us = 200'000;
-  core::TimeUs diagnostics_period_us = 1'000'000;
-  core::TimeUs process_data_timeout_us = 2'000'000;
-  // Input sources (docs/reliability.md, "Sources"): a configured address, or -1 = learned.
-  int speed_source = -1;      ///< source address of WBSD / GBSD / MSS
-  int heading_source = -1;    ///< source address of heading / rate of turn / attitude
-  int implement_source = -1;  ///< source address of process data
-  int implement_element = -1; ///< process-data element number of the sections, -1 = any
-  int gnss_source = -1;       ///< source address of 129025 / 129029
-  // ingest.*_source_name: the node's J1939 NAME (0 = none), wins over the address; parsed from
-  // the *_text (hex) by the cross-field check.
-  std::uint64_t speed_source_name = 0;
-  std::uint64_t heading_source_name = 0;
-  std::uint64_t gnss_source_name = 0;
-  std::uint64_t implement_source_name = 0;
-  std::string speed_source_name_text, heading_source_name_text, gnss_source_name_text,
-      implement_source_name_text;
-  pose::Ekf::Config pose;
-  bool origin_latitude_set = false;   ///< pose.origin_* present: a fixed map origin
-  bool origin_longitude_set = false;
-  ism::ImplementGeometry implement;
-  std::string implement_layer = "processed";  ///< log-odds layer the footprint ISM writes
+  J1939Settings j1939;
+  IngestSettings ingest;
+  CycleSettings cycle;
+  PublishSettings publish;
+  SummarySettings summaries;
+  HintSettings hints;
+  DiagnosticSettings diagnostics;
+  PoseSettings pose;
+  ImplementSettings implement;
   grid::GridSpec grid;
-  grid::CoverageMap::Config global_map;
-  bool global_map_odom = false;             ///< global_map.frame = "odom" (no GNSS)
-  std::string global_map_frame_text = "map";  ///< as written, validated cross-field
-  core::TimeUs confirm_timeout_us = 2'000'000;  ///< global_map.confirm_timeout_ms
-  bool storage_enabled = true;
-  std::string storage_directory = "/var/lib/fieldgrid";
-  core::TimeUs storage_fsync_interval_us = 500'000;
-  core::TimeUs storage_snapshot_interval_us = 300'000'000;
+  StorageSettings storage;
   LidarSettings lidar;
   UltrasonicSettings ultrasonic;
   CameraSettings camera;
-  SummarySettings summaries;
+  GlobalMapSettings global_map;
   gpio::GpioConfig gpio;  ///< gpio.*: work switch, status LED, watchdog (docs/gpio.md)
+  ResolvedConfig resolved;
 };
 
 /// The longest motion one footprint sweep must cover: the pose stage sweeps every cycle, and a
@@ -162,8 +294,9 @@ inline constexpr std::size_t kMaxConfigBytes = 1024 * 1024;
 /// error with its line). Unknown keys are errors (typos must not pass silently), and so is a
 /// quoted key that is not a bare name ("pose.max_speed_mps" = 1 is one key with a dot). The
 /// text first passes a lexical guard against toml++ 3.3's defects (docs/configuration.md,
-/// "Limits of the TOML reader"). Empty text is valid: every key at its default. Time: linear
-/// in the text (at most kMaxConfigBytes) times the schema's key count.
+/// "Limits of the TOML reader"). Empty text is valid: every key at its default. On success
+/// `out.resolved` holds the enabled sensors' ISM configurations. Time: linear in the text (at
+/// most kMaxConfigBytes) times the schema's key count.
 bool parse_config(const std::string& toml_text, const std::string& source_name, Config& out,
                   std::vector<std::string>& errors);
 
@@ -187,23 +320,8 @@ std::vector<ConfigKeyInfo> config_keys();
 /// "" for a key the schema does not have.
 std::string config_value_text(const Config& config, const std::string& key);
 
-/// The downward LiDAR ISM's configuration for `config` (layer names resolved against
-/// grid.layers). False and a message naming the key when it cannot be built. Start-up only.
-bool lidar_ism_config(const Config& config, ism::DownwardConfig& out, std::string& error);
-
-/// The planar LiDAR ISM's configuration (lidar.mounting = "planar"). As lidar_ism_config.
-bool planar_ism_config(const Config& config, ism::PlanarConfig& out, std::string& error);
-
-/// The ultrasonic ISM's configuration (layer name resolved). As lidar_ism_config.
-bool ultrasonic_ism_config(const Config& config, ism::UltrasonicConfig& out, std::string& error);
-
-/// The camera ISMs' configurations (layers resolved); false and a message naming the key.
-bool camera_ipm_config(const Config& config, ism::IpmConfig& out, std::string& error);
-bool camera_bbox_config(const Config& config, ism::BboxConfig& out, std::string& error);
-bool camera_contradicting_config(const Config& config, ism::ContradictingConfig& out,
-                                 std::string& error);
-
-/// Markdown table of every key: name, type, default, allowed range, unit, meaning.
+/// Markdown tables of every key (name, type, default, allowed range, meaning), then of the
+/// keys of each array of tables.
 std::string config_reference_markdown();
 
 }  // namespace fg::app

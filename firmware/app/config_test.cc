@@ -26,10 +26,10 @@ TEST(Config, EmptyFileGivesDefaults) {
   Config c;
   std::vector<std::string> errors;
   ASSERT_TRUE(parse_config("", "test.toml", c, errors));
-  EXPECT_EQ(c.preferred_address, 128);
+  EXPECT_EQ(c.j1939.preferred_address, 128);
   EXPECT_EQ(c.implement.section_count, 8);
-  EXPECT_EQ(c.cycle_period_us, 10'000u);
-  EXPECT_EQ(c.status_period_us, 200'000u);
+  EXPECT_EQ(c.cycle.period_us, 10'000u);
+  EXPECT_EQ(c.publish.status_period_us, 200'000u);
 }
 
 TEST(Config, ReadsEveryKind) {
@@ -47,9 +47,9 @@ offset_longitudinal_m = -2.5
 [global_map]
 resolution_m = 0.5
 )", "test.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
-  EXPECT_EQ(c.preferred_address, 0x90);
-  EXPECT_EQ(c.name.identity_number, 4242u);
-  EXPECT_FALSE(c.name.arbitrary_address_capable);
+  EXPECT_EQ(c.j1939.preferred_address, 0x90);
+  EXPECT_EQ(c.j1939.name.identity_number, 4242u);
+  EXPECT_FALSE(c.j1939.name.arbitrary_address_capable);
   EXPECT_EQ(c.implement.section_count, 3);
   EXPECT_DOUBLE_EQ(c.implement.section_width_m[1], 3.5);
   EXPECT_DOUBLE_EQ(c.implement.offset_longitudinal_m, -2.5);
@@ -176,10 +176,10 @@ TEST(ConfigStorage, ReadsAndBoundsTheStorageKeys) {
   ASSERT_TRUE(parse_config("[storage]\nenabled = false\ndirectory = \"/data/fg\"\n"
                            "fsync_interval_ms = 250\nsnapshot_interval_s = 60\n",
                            "t.toml", c, errors));
-  EXPECT_FALSE(c.storage_enabled);
-  EXPECT_EQ(c.storage_directory, "/data/fg");
-  EXPECT_EQ(c.storage_fsync_interval_us, 250'000u);
-  EXPECT_EQ(c.storage_snapshot_interval_us, 60'000'000u);
+  EXPECT_FALSE(c.storage.enabled);
+  EXPECT_EQ(c.storage.directory, "/data/fg");
+  EXPECT_EQ(c.storage.fsync_interval_us, 250'000u);
+  EXPECT_EQ(c.storage.snapshot_interval_us, 60'000'000u);
   Config d;
   errors.clear();
   EXPECT_FALSE(parse_config("[storage]\nfsync_interval_ms = 2000\n", "t.toml", d, errors));
@@ -205,7 +205,7 @@ TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
                            "origin_height_m = 80\n",
                            "t.toml", c, errors))
       << errors[0];
-  EXPECT_EQ(c.gnss_source, 28);
+  EXPECT_EQ(c.ingest.gnss_source_address, 28);
   EXPECT_EQ(c.pose.max_speed_mps, 12.5);
   EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * 3.141592653589793 / 180.0, 1e-12);
   EXPECT_EQ(c.pose.min_gnss_rank, 5);
@@ -256,12 +256,12 @@ TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
                            "mount_x_m = 2.5\nbearing = \"gaussian\"\n",
                            "t.toml", c, errors))
       << errors[0];
-  EXPECT_EQ(c.ultrasonic.ism.sensor_count, 2);
-  EXPECT_EQ(c.ultrasonic.ism.particles, 512u);
-  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].mount.yaw_rad, 3.141592653589793 / 2, 1e-12);
-  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].half_angle_rad, 15 * 3.141592653589793 / 180, 1e-12);
-  EXPECT_EQ(c.ultrasonic.ism.sensors[1].mount.x_m, 2.5);
-  EXPECT_EQ(c.ultrasonic.ism.sensors[1].bearing, ism::BearingModel::kGaussian);
+  EXPECT_EQ(c.resolved.ultrasonic.sensor_count, 2);
+  EXPECT_EQ(c.resolved.ultrasonic.particles, 512u);
+  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].mount.yaw_rad, 3.141592653589793 / 2, 1e-12);
+  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].half_angle_rad, 15 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_EQ(c.resolved.ultrasonic.sensors[1].mount.x_m, 2.5);
+  EXPECT_EQ(c.resolved.ultrasonic.sensors[1].bearing, ism::BearingModel::kGaussian);
   errors.clear();
   EXPECT_FALSE(parse_config("[ultrasonic]\nenabled = true\nlayer = \"processed\"\n"
                             "[[ultrasonic.sensors]]\nhalf_angle_deg = 90\n[[ultrasonic.sensors]]\n"
@@ -644,7 +644,7 @@ TEST_F(ConfigFile, TheWholeFileIsReadWhateverSizeFstatTells) {
   std::vector<std::string> errors;
   ASSERT_TRUE(load_config(write("max.toml", std::string(100'000, '#') + "\n[cycle]\nperiod_ms = 20\n"), c, errors))
       << errors[0];
-  EXPECT_EQ(c.cycle_period_us, 20'000u);
+  EXPECT_EQ(c.cycle.period_us, 20'000u);
   // procfs: st_size 0, yet text ("fg_app_test\n", the test's name: not TOML).
   const auto e = load_errors("/proc/self/comm");
   ASSERT_EQ(e.size(), 1u);
@@ -667,10 +667,10 @@ TEST_F(ConfigFile, UnreadableFilesNameThePathAndTheReason) {
 
 TEST_F(ConfigFile, AnEmptyFileIsValidAndGivesTheDefaults) {
   Config c;
-  c.preferred_address = 7;
+  c.j1939.preferred_address = 7;
   std::vector<std::string> errors;
   ASSERT_TRUE(load_config(write("empty.toml", ""), c, errors));
-  EXPECT_EQ(c.preferred_address, 128);
+  EXPECT_EQ(c.j1939.preferred_address, 128);
   EXPECT_TRUE(errors.empty());
 }
 

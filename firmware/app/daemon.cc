@@ -17,10 +17,11 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
                const core::Clock& clock)
     : config_(config), load_(static_cast<std::uint32_t>(config.summaries.bitrate)),
       isobus_(isobus, load_), sensor_(sensor), clock_(clock),
-      claimer_(j1939::pack_name(config.name), config.preferred_address),
-      gate_(AnchorGate::Config{config.global_map_odom ? AnchorGate::Frame::kOdom
-                                                      : AnchorGate::Frame::kMap,
-                               config.confirm_timeout_us}),
+      claimer_(j1939::pack_name(config.j1939.name), config.j1939.preferred_address),
+      gate_(AnchorGate::Config{config.global_map.frame == MapFrame::kOdom
+                                   ? AnchorGate::Frame::kOdom
+                                   : AnchorGate::Frame::kMap,
+                               config.global_map.confirm_timeout_us}),
       pose_(config_, gate_, counters_), map_(config_, pose_, gate_),
       lidar_(LidarChannel::create(config_, map_.writer(), counters_)),
       ultrasonic_(UltrasonicChannel::create(config_, map_.writer(), counters_)),

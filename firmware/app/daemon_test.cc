@@ -653,7 +653,7 @@ elevated = true
   ASSERT_NE(d.camera_ipm(), nullptr);
   testing::Tractor tractor;
   tractor.speed_mps = 0.0;  // standing, facing north (base_link x = north)
-  const ism::CameraModel camera(c.camera.geometry);
+  const ism::CameraModel camera(c.resolved.camera_ipm.camera);
   const Eigen::Vector2d person_base(10.0, 0.0);  // 10 m ahead
   const ism::LabelImage img = render_person(camera, person_base);
   d.start(clock.now_us());

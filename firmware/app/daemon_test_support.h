@@ -21,18 +21,17 @@ namespace fg::app::testing {
 /// A configured machine: its inputs are taken from the simulated nodes from their first frame
 /// (learned sources wait for SourceSelector::kLearnFrames frames, docs/reliability.md).
 inline void configure_sources(Config& c) {
-  c.speed_source = 0xF0;
-  c.heading_source = 0x1C;
-  c.gnss_source = 0x1C;
-  c.implement_source = 0x86;
+  c.ingest.speed_source_address = 0xF0;
+  c.ingest.heading_source_address = 0x1C;
+  c.ingest.gnss_source_address = 0x1C;
+  c.ingest.implement_source_address = 0x86;
 }
 
 /// A machine without a GNSS receiver: the global map in this run's odom frame
 /// (global_map.frame = "odom"), which cannot be persisted.
 inline void without_gnss(Config& c) {
-  c.global_map_odom = true;
-  c.global_map_frame_text = "odom";
-  c.storage_enabled = false;
+  c.global_map.frame = MapFrame::kOdom;
+  c.storage.enabled = false;
 }
 
 inline Config no_gnss_config() {

@@ -6,7 +6,7 @@ FaultMonitor::FaultMonitor(const Config& config, const Watched& watched)
     : config_(config), watched_(watched) {
   for (const FaultDtc& d : kFaultDtcs) {
     const std::uint32_t spn = d.fault == Fault::kAddressViolation
-                                  ? kAddressViolationSpnBase + config.preferred_address
+                                  ? kAddressViolationSpnBase + config.j1939.preferred_address
                                   : d.spn;
     index_[static_cast<std::size_t>(d.fault)] = faults_.register_fault({spn, d.fmi});
   }
@@ -38,10 +38,10 @@ void FaultMonitor::update_inputs(core::TimeUs now_us) {
   set(Fault::kHeadingMissing,
       silent(pose.last_heading_us(), config_.pose.heading_timeout_us, now_us), now_us);
   set(Fault::kProcessDataMissing,
-      silent(pose.sections_at_us(), config_.process_data_timeout_us, now_us), now_us);
+      silent(pose.sections_at_us(), config_.implement.process_data_timeout_us, now_us), now_us);
   for (const SensorChannel* c : watched_.channels) {
-    set(c->missing_fault(), silent(c->last_heard_us(), config_.summaries.sensor_timeout_us, now_us),
-        now_us);
+    set(c->missing_fault(),
+        silent(c->last_heard_us(), config_.diagnostics.sensor_timeout_us, now_us), now_us);
   }
   set(Fault::kSourceConflict, watched_.ingest.conflict(now_us), now_us);
   set(Fault::kInputErratic, watched_.ingest.erratic(now_us), now_us);

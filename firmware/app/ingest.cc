@@ -80,14 +80,17 @@ const std::array<Ingest::Route, 9> Ingest::kRoutes{{
 Ingest::Ingest(const Config& config, j1939::AddressClaimer& claimer, NetworkFrames& network,
                DaemonCounters& counters)
     : config_(config), claimer_(claimer), network_(network), counters_(counters),
-      speed_sources_(source_config(config.speed_source, config.speed_source_name,
-                                   config.pose.speed_timeout_us)),
-      navigation_sources_(source_config(config.heading_source, config.heading_source_name,
+      speed_sources_(source_config(config.ingest.speed_source_address,
+                                   config.ingest.speed_source_name, config.pose.speed_timeout_us)),
+      navigation_sources_(source_config(config.ingest.heading_source_address,
+                                        config.ingest.heading_source_name,
                                         config.pose.heading_timeout_us)),
-      gnss_sources_(source_config(config.gnss_source, config.gnss_source_name,
+      gnss_sources_(source_config(config.ingest.gnss_source_address,
+                                  config.ingest.gnss_source_name,
                                   config.pose.gnss_quality_timeout_us)),
-      implement_sources_(source_config(config.implement_source, config.implement_source_name,
-                                       config.process_data_timeout_us)) {}
+      implement_sources_(source_config(config.ingest.implement_source_address,
+                                       config.ingest.implement_source_name,
+                                       config.implement.process_data_timeout_us)) {}
 
 void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
   if (!frame.extended) {
@@ -222,7 +225,8 @@ Ingest::Decoded Ingest::decode_sections(const bus::CanFrame& frame, const j1939:
   malformed(d);
   if (d != proto::Decode::kOk || v.command != proto::kPdCommandValue ||
       v.ddi != proto::kDdiActualCondensedWorkState1To16 ||
-      (config_.implement_element >= 0 && v.element_number != config_.implement_element)) {
+      (config_.implement.element_number >= 0 &&
+       v.element_number != config_.implement.element_number)) {
     return Decoded::kDrop;  // other process data is legitimate traffic we do not use
   }
   std::uint16_t on = 0;

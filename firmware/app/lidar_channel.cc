@@ -5,29 +5,26 @@
 namespace fg::app {
 
 LidarChannel::LidarChannel(const Config& config, DaemonCounters& counters)
-    : SensorChannel(Fault::kLidarMissing, config.lidar.source, config.pose.speed_timeout_us,
-                    counters),
-      assembler_(config.lidar.geometry.beam_count),
+    : SensorChannel(Fault::kLidarMissing, config.lidar.source_address,
+                    config.pose.speed_timeout_us, counters),
+      assembler_(config.lidar.beam_count),
       scan_(std::make_unique<ism::LidarScan>()) {}
 
 std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, GridWriter& writer,
                                                    DaemonCounters& counters) {
   if (!config.lidar.enabled) return nullptr;
   std::unique_ptr<LidarChannel> c(new LidarChannel(config, counters));
-  std::string unused;
-  ism::DownwardConfig dc;
-  ism::PlanarConfig pc;
-  if (config.lidar.mounting == "downward" && lidar_ism_config(config, dc, unused)) {
+  if (config.lidar.mounting == LidarMounting::kDownward) {
+    const ism::DownwardConfig& dc = config.resolved.lidar_downward;
     c->downward_ = std::make_unique<ism::DownwardLidarIsm>(dc);
     for (int k = 0; k < dc.classes.count; ++k) {
       const int layer = dc.classes.entries[static_cast<std::size_t>(k)].layer;
       c->patches_[static_cast<std::size_t>(layer)] = writer.patch_for(layer);
     }
-  } else if (config.lidar.mounting == "planar" && planar_ism_config(config, pc, unused)) {
+  } else {
+    const ism::PlanarConfig& pc = config.resolved.lidar_planar;
     c->planar_ = std::make_unique<ism::PlanarLidarIsm>(pc);
     c->patches_[static_cast<std::size_t>(pc.layer)] = writer.patch_for(pc.layer);
-  } else {
-    return nullptr;
   }
   return c;
 }

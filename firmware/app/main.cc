@@ -273,11 +273,11 @@ struct Storage {
 /// agree with a configured origin).
 int restore_store(const std::string& state_dir, fg::app::Config& config,
                   const fg::core::Clock& clock, Storage& st) {
-  if (!config.storage_enabled) return kContinue;
+  if (!config.storage.enabled) return kContinue;
   fg::io::CoverageStore::Config sc = fg::io::store_config_for(
-      config.global_map, state_dir.empty() ? config.storage_directory : state_dir);
-  sc.fsync_interval_us = config.storage_fsync_interval_us;
-  sc.snapshot_interval_us = config.storage_snapshot_interval_us;
+      config.global_map, state_dir.empty() ? config.storage.directory : state_dir);
+  sc.fsync_interval_us = config.storage.fsync_interval_us;
+  sc.snapshot_interval_us = config.storage.snapshot_interval_us;
   sc.require_datum = true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
   if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
     std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
@@ -375,7 +375,7 @@ fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config,
   std::snprintf(line, sizeof line, "fieldgridd: started, isobus %s%s%s, cycle %llu ms\n",
                 fg::bus::to_string(ports.isobus_spec).c_str(), ports.sensor ? ", sensor " : "",
                 ports.sensor ? fg::bus::to_string(ports.sensor_spec).c_str() : "",
-                static_cast<unsigned long long>(config.cycle_period_us / 1000));
+                static_cast<unsigned long long>(config.cycle.period_us / 1000));
   event(line);
   fg::app::ServiceNotifier notifier;
   if (!notifier.configure_from_environment()) {
@@ -384,13 +384,13 @@ fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config,
   }
   daemon.start(clock.now_us());
   std::snprintf(line, sizeof line, "cycling every %llu ms, isobus %s",
-                static_cast<unsigned long long>(config.cycle_period_us / 1000),
+                static_cast<unsigned long long>(config.cycle.period_us / 1000),
                 fg::bus::to_string(ports.isobus_spec).c_str());
   notifier.ready(line);
   auto last_state = fg::j1939::AddressClaimer::State::kIdle;
   std::uint8_t last_address = 0xFF;
   const fg::app::CycleStats stats = fg::app::run_executive(
-      daemon, clock, config.cycle_period_us, g_stop, [&] {
+      daemon, clock, config.cycle.period_us, g_stop, [&] {
         const auto& c = daemon.claimer();
         if (c.state() == last_state && c.address() == last_address) return;
         last_state = c.state();
@@ -532,7 +532,7 @@ int main(int argc, char** argv) {
     std::string dir = o.state_dir;
     if (dir.empty() && !o.config_path.empty()) {
       if (!fg::app::load_config(o.config_path, config, errors)) return fail(errors);
-      dir = config.storage_directory;
+      dir = config.storage.directory;
     }
     if (dir.empty()) {
       std::fprintf(stderr, "fieldgridd: --set-datum needs --state-dir or --config\n%s", kUsage);

@@ -6,7 +6,7 @@ namespace fg::app {
 
 MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate)
     : pose_(pose), gate_(gate), local_(config.grid), writer_(local_), coverage_(config.global_map),
-      processed_layer_(local_.layer_index(config.implement_layer)),
+      processed_layer_(local_.layer_index(config.implement.layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
       footprint_(config.implement, processed_layer_) {

@@ -85,14 +85,15 @@ void PoseStage::apply_fix(const Input& in) {
 }
 
 std::uint16_t PoseStage::sections_on(core::TimeUs now_us) const {
-  const bool fresh = have_sections_ && (now_us <= sections_at_us_ ||
-                                        now_us - sections_at_us_ <= config_.process_data_timeout_us);
+  const bool fresh =
+      have_sections_ && (now_us <= sections_at_us_ ||
+                         now_us - sections_at_us_ <= config_.implement.process_data_timeout_us);
   const bool lowered = gpio_ == nullptr || gpio_->implement_lowered();  // docs/gpio.md
   return fresh && lowered ? sections_on_ : 0;
 }
 
 pose::Transform2 PoseStage::map_from_odom(bool& valid) const {
-  if (config_.global_map_odom) {
+  if (config_.global_map.frame == MapFrame::kOdom) {
     valid = true;
     return {};
   }

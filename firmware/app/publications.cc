@@ -169,11 +169,11 @@ void Publications::hand_on_datum() {
 }
 
 void Publications::send_periodic(core::TimeUs now_us, std::uint8_t sa) {
-  const SummarySettings& c = config_.summaries;
-  if (due(now_us, next_status_us_, config_.status_period_us)) send_status(now_us, sa);
+  const PublishSettings& c = config_.publish;
+  if (due(now_us, next_status_us_, c.status_period_us)) send_status(now_us, sa);
   if (due(now_us, next_hints_us_, c.hints_period_us)) send_section_hints(sa);
   if (due(now_us, next_pose_us_, c.pose_period_us)) send_machine_pose(sa);
-  if (due(now_us, next_diagnostics_us_, config_.diagnostics_period_us)) {
+  if (due(now_us, next_diagnostics_us_, c.diagnostics_period_us)) {
     send_diagnostics(sa);
     send_bus_health(sa);
     send_cycle_health(now_us, sa);
@@ -310,7 +310,7 @@ void Publications::send_map_integrity(core::TimeUs now_us, std::uint8_t sa) {
   mi.dropped_area_m2 = s_.gate.dropped_m2();
   bool frame_valid = false;
   s_.pose.map_from_odom(frame_valid);
-  mi.anchor = config_.global_map_odom ? proto::MapAnchor::kOdomFrame
+  mi.anchor = config_.global_map.frame == MapFrame::kOdom ? proto::MapAnchor::kOdomFrame
               : s_.gate.anchored(now_us) && frame_valid ? proto::MapAnchor::kAnchored
                                                         : proto::MapAnchor::kNotAnchored;
   send(proto::encode_map_integrity(mi, sa));
@@ -351,14 +351,14 @@ void Publications::send_section_hints(std::uint8_t sa) {
   proto::SectionHints h;
   const unsigned n = config_.implement.section_count;
   h.look_ahead_m = std::abs(s_.pose.last_speed_mps()) *
-                   static_cast<double>(config_.summaries.hint_latency_us) / 1e6;
+                   static_cast<double>(config_.hints.latency_us) / 1e6;
   for (unsigned k = n; k < proto::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
   if (!s_.pose.pose_valid() || !s_.map.have_global()) {
     for (unsigned k = 0; k < n; ++k) h.hints[k] = proto::SectionHint::kNotAvailable;
   } else {
     std::array<ism::Ahead, proto::kMaxSections> ahead{};
     ism::sample_ahead(config_.implement, s_.map.coverage(), s_.map.last_global(), h.look_ahead_m,
-                      config_.summaries.hint_processed_fraction, ahead);
+                      config_.hints.processed_fraction, ahead);
     for (unsigned k = 0; k < n; ++k) h.hints[k] = hint_of(ahead[k]);
   }
   send(proto::encode_section_hints(h, sa));

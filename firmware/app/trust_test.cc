@@ -101,7 +101,7 @@ struct Field {
   std::vector<bus::CanFrame> sent;
 
   explicit Field(bool configure_origin = true) {
-    config.storage_enabled = false;
+    config.storage.enabled = false;
     if (configure_origin) {
       config.pose.has_origin = true;
       config.pose.origin = {52.0, 10.0, 100.0};

@@ -6,16 +6,15 @@ namespace fg::app {
 
 UltrasonicChannel::UltrasonicChannel(const Config& config, const ism::UltrasonicConfig& ism,
                                      grid::IsmPatch* patch, DaemonCounters& counters)
-    : SensorChannel(Fault::kUltrasonicMissing, config.ultrasonic.source,
+    : SensorChannel(Fault::kUltrasonicMissing, config.ultrasonic.source_address,
                     config.pose.speed_timeout_us, counters),
       ism_(std::make_unique<ism::UltrasonicIpfIsm>(ism)), patch_(patch) {}
 
 std::unique_ptr<UltrasonicChannel> UltrasonicChannel::create(const Config& config,
                                                              GridWriter& writer,
                                                              DaemonCounters& counters) {
-  ism::UltrasonicConfig uc;
-  std::string unused;
-  if (!config.ultrasonic.enabled || !ultrasonic_ism_config(config, uc, unused)) return nullptr;
+  if (!config.ultrasonic.enabled) return nullptr;
+  const ism::UltrasonicConfig& uc = config.resolved.ultrasonic;
   return std::unique_ptr<UltrasonicChannel>(
       new UltrasonicChannel(config, uc, writer.patch_for(uc.layer), counters));
 }
