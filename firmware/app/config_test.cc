@@ -288,6 +288,81 @@ TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   EXPECT_NE(errors.back().find("pose.max_speed_mps = 40"), std::string::npos) << errors.back();
 }
 
+// --- Config as data: enums and NAMEs parsed at load, ISM configurations built once ----------
+
+TEST(ConfigData, EnumsAndNamesAreParsedAtLoad) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[lidar]\nmounting = \"planar\"\nmodel = \"simplified\"\n[camera]\n"
+                           "plane = \"static\"\n[global_map]\nframe = \"odom\"\n[storage]\n"
+                           "enabled = false\n[ingest]\nheading_source_name = \"0xa00086000c0001f0\"\n"
+                           "[[camera.classes]]\nid = 3\nsurface = \"crop\"\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  EXPECT_EQ(c.lidar.mounting, LidarMounting::kPlanar);
+  EXPECT_EQ(c.lidar.model, ism::ErrorModel::kSimplified);
+  EXPECT_EQ(c.camera.plane, ism::PlaneMode::kStatic);
+  EXPECT_EQ(c.global_map.frame, MapFrame::kOdom);
+  EXPECT_EQ(c.ingest.heading_source_name, 0xA00086000C0001F0u);
+  EXPECT_EQ(c.ingest.speed_source_name, 0u);
+  ASSERT_EQ(c.camera.classes.size(), 1u);
+  EXPECT_EQ(c.camera.classes[0].surface, CameraSurface::kCrop);
+  EXPECT_EQ(config_value_text(c, "ingest.heading_source_name"), "\"0xA00086000C0001F0\"");
+}
+
+TEST(ConfigData, AnEnumTypoIsAnErrorWhereverItStands) {
+  // Before the enums were parsed at load, these passed while their sensor was disabled.
+  auto e = errors_of("[lidar]\nmounting = \"sideways\"\nmodel = \"ful\"\n[camera]\nplane = \"flat\"\n");
+  ASSERT_EQ(e.size(), 3u);
+  EXPECT_EQ(e[0], "lidar.mounting = \"sideways\": allowed \"downward\" or \"planar\"");
+  EXPECT_EQ(e[1], "lidar.model = \"ful\": allowed \"full\", \"simplified\" or \"none\"");
+  EXPECT_EQ(e[2], "camera.plane = \"flat\": allowed \"static\" or \"dynamic\"");
+  e = errors_of("[[grid.layers]]\nname = \"processed\"\nkind = 3\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "grid.layers[0].kind = 3: expected a string, allowed \"log_odds\" or \"evidence\"");
+  e = errors_of("[[camera.classes]]\nid = 1\nlayer = \"a\\tb\"\n");
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0], "camera.classes[0].layer = \"a\\tb\": holds a control character");
+}
+
+TEST(ConfigData, TheEnabledSensorsIsmConfigurationsAreBuiltAtLoad) {
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"walls\"\n"
+                           "[[grid.layers]]\nname = \"masses\"\nkind = \"evidence\"\n"
+                           "[lidar]\nenabled = true\nmounting = \"planar\"\noccupancy_layer = \"walls\"\n"
+                           "beam_count = 360\nsigma_translation_m = 0.01\n"
+                           "[camera]\nenabled = true\ncontradicting = true\nevidence_layer = \"masses\"\n"
+                           "mount_pitch_deg = 30\n[[camera.classes]]\nid = 1\nsurface = \"ground\"\n"
+                           "[[camera.classes]]\nid = 2\nlayer = \"walls\"\nsurface = \"crop\"\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  const ResolvedConfig& r = c.resolved;
+  EXPECT_EQ(r.lidar_planar.layer, 1);
+  EXPECT_EQ(r.lidar_planar.geometry.beam_count, 360);
+  EXPECT_EQ(r.lidar_planar.geometry.noise.sigma_z_m, 0.01);
+  ASSERT_EQ(r.camera_ipm.classes.count, 2);
+  EXPECT_EQ(r.camera_ipm.classes.entries[0].layer, -1);
+  EXPECT_EQ(r.camera_ipm.classes.entries[1].layer, 1);
+  EXPECT_NEAR(r.camera_ipm.camera.mount.pitch_rad, 30 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_EQ(r.camera_contradicting.evidence_layer, 2);
+  ASSERT_EQ(r.camera_contradicting.crop_classes.count, 1);
+  EXPECT_EQ(r.camera_contradicting.crop_classes.ids[0], 2);
+  ASSERT_EQ(r.camera_contradicting.ground_classes.count, 1);
+  EXPECT_EQ(r.camera_contradicting.ground_classes.ids[0], 1);
+}
+
+TEST(ConfigData, TheReferenceListsTheKeysOfEachArrayOfTables) {
+  const std::string md = config_reference_markdown();
+  for (const char* row : {"| `name` | string | (required) | 1 .. 23 characters, unique | layer name |",
+                          "| `id` | integer | (required) | 1 .. 254 | class id on the wire |",
+                          "| `surface` | string | `\"\"` | \"crop\", \"ground\", \"\" |",
+                          "| `bearing` | string | `\"uniform\"` | `\"uniform\"`, `\"gaussian\"` |",
+                          "| `half_angle_deg` | float | `20` | 1 .. 80 |"}) {
+    EXPECT_NE(md.find(row), std::string::npos) << row;
+  }
+}
+
 }  // namespace
 }  // namespace fg::app
 
