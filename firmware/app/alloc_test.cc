@@ -24,14 +24,15 @@ namespace fg::app {
 namespace {
 
 TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
-  core::FakeClock clock{5'000'000};
-  bus::BasicFakeCanPort<256, 256> port;
   Config config = default_config();
   testing::configure_sources(config);
-  Daemon daemon(config, port, nullptr, clock);
-  testing::Tractor tractor;
-  testing::Navigation nav;  // GNSS, rate of turn, attitude: the whole estimator input path
-  daemon.start(clock.now_us());
+  testing::DaemonRig<> rig(config, false, 1);
+  core::FakeClock& clock = rig.clock;
+  bus::BasicFakeCanPort<256, 256>& port = rig.isobus;
+  Daemon& daemon = rig.daemon();
+  testing::Tractor& tractor = rig.tractor;
+  rig.feed_navigation = true;  // GNSS, rate of turn, attitude: the whole estimator input path
+  rig.start();
 
   bus::CanFrame garbage = proto::encode_wbsd({}, 0xF0);
   garbage.len = 3;
@@ -59,29 +60,28 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   health.data[0] = 0x14;
   health.data[1] = 0xFF;
 
+  // Gentle S-curves, sections toggling: the course of cycle k, set before its frames are sent.
+  auto course = [&](int k) {
+    tractor.heading_rad = 0.3 * std::sin(k * 0.01);
+    tractor.sections_on = (k / 300) % 2 ? 0xFF : 0x3C;
+  };
   auto run = [&](int cycles) {
-    for (int k = 0; k < cycles; ++k) {
-      clock.advance_us(10'000);
-      tractor.heading_rad = 0.3 * std::sin(k * 0.01);  // gentle S-curves, sections toggling
-      tractor.sections_on = (k / 300) % 2 ? 0xFF : 0x3C;
-      if (k % 10 == 0) {
-        nav.tick(port, tractor, clock.now_us());
-        tractor.tick(port, 100'000, clock.now_us());
-      }
+    course(0);
+    rig.run(cycles, [&](int k) {
       if (k % 7 == 0) port.inject(garbage);
       if (k % 5 == 0) port.inject(unknown);
       if (k % 500 == 0) port.inject(request);
       if (k % 300 == 0) port.inject(subscribe);
       if (k % 250 == 0) port.inject(unserved);
       if (k % 250 == 100) port.inject(health);
-      daemon.cycle(clock.now_us());
+    }, [&](int k) {
       gateway->poll(clock.now_us(), gateway_port);
       for (std::size_t i = 0; i < port.sent_count(); ++i) gateway->on_frame(port.sent(i), clock.now_us(), gateway_port);
       for (std::size_t i = 0; i < gateway_port.sent_count(); ++i) port.inject(gateway_port.sent(i));
       gateway_port.clear_sent();
       while (gateway->front_message() != nullptr) gateway->pop_message();
-      port.clear_sent();
-    }
+      course(k + 1);
+    });
   };
   run(1'000);  // warm up: claim, first sweeps, window scrolls
   ASSERT_TRUE(daemon.claimer().claimed());
@@ -105,9 +105,7 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
 TEST(AllocationCount, EverySensorLoadedSteadyStateAllocatesNothing) {
   // The sensor bus at full load: a downward LiDAR at 25 Hz, label images at 5 Hz (IPM and the
   // contradicting IPM), detection lists at 10 Hz, two ultrasonic sensors at 10 Hz.
-  Config c;
-  std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config(R"(
+  const Config c = testing::DaemonRig<>::config_from(R"(
 [grid]
 resolution_m = 0.1
 size_cells = 512
@@ -160,17 +158,13 @@ layer = "human"
 mount_yaw_deg = 90
 [[ultrasonic.sensors]]
 mount_yaw_deg = -90
-)",
-                           "all.toml", c, errors))
-      << (errors.empty() ? "" : errors[0]);
-  testing::configure_sources(c);
-  core::FakeClock clock{5'000'000};
-  bus::BasicFakeCanPort<256, 256> isobus;
-  bus::BasicFakeCanPort<256, 256> sensor;
-  Daemon daemon(c, isobus, &sensor, clock);
-  testing::Tractor tractor;
-  testing::Navigation nav;
-  daemon.start(clock.now_us());
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& daemon = rig.daemon();
+  bus::BasicFakeCanPort<256, 256>& sensor = rig.sensor;
+  testing::Tractor& tractor = rig.tractor;
+  rig.feed_navigation = true;
+  rig.start();
 
   // Prepared frames: a scan of crop at 4-6 m, a label image of crop with a bare track and a
   // person, a list of two detections.
@@ -209,12 +203,9 @@ mount_yaw_deg = -90
 
   std::uint8_t seq = 0;
   auto run = [&](int cycles) {
-    for (int k = 0; k < cycles; ++k) {
-      clock.advance_us(10'000);
-      tractor.heading_rad = 0.3 * std::sin(k * 0.01);
+    tractor.heading_rad = 0.0;  // the course of cycle k, set before its frames are sent
+    rig.run(cycles, [&](int k) {
       if (k % 10 == 0) {
-        nav.tick(isobus, tractor, clock.now_us());
-        tractor.tick(isobus, 100'000, clock.now_us());
         for (std::uint8_t s = 0; s < 2; ++s) {
           proto::UltrasonicFrame u;
           u.sensor = s;
@@ -243,9 +234,7 @@ mount_yaw_deg = -90
           sensor.inject(f);
         }
       }
-      daemon.cycle(clock.now_us());
-      isobus.clear_sent();
-    }
+    }, [&](int k) { tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01); });
   };
   // 5 s warm-up, then 20 s counted (2.5 s and 2.5 s under ASan, where a cycle costs ~90 ms).
   const int warm_up = fg::testing::sanitizer_scaled(500, 2);

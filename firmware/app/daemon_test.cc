@@ -10,18 +10,12 @@ namespace {
 
 class DaemonTest : public ::testing::Test {
  protected:
-  DaemonTest() : daemon_(testing::no_gnss_config(), port_, nullptr, clock_) {}
-
   /// Runs cycles every 10 ms for `duration_us`, feeding the tractor every 100 ms if `feed`.
   void run(core::TimeUs duration_us, bool feed = true) {
-    const core::TimeUs end = clock_.now_us() + duration_us;
-    while (clock_.now_us() < end) {
-      clock_.advance_us(10'000);
-      if (feed && (clock_.now_us() / 10'000) % 10 == 0) tractor_.tick(port_, 100'000, clock_.now_us());
-      daemon_.cycle(clock_.now_us());
+    rig_.feed_tractor = feed;
+    rig_.run(static_cast<int>((duration_us + rig_.kCycleUs - 1) / rig_.kCycleUs), [](int) {}, [this](int) {
       for (std::size_t i = 0; i < port_.sent_count(); ++i) record(port_.sent(i));
-      port_.clear_sent();
-    }
+    });
   }
   void record(const bus::CanFrame& f) {
     const j1939::Id id = j1939::decode_id(f.id);
@@ -36,10 +30,11 @@ class DaemonTest : public ::testing::Test {
     }
   }
 
-  core::FakeClock clock_{10'000'000};
-  bus::FakeCanPort port_;
-  Daemon daemon_;
-  testing::Tractor tractor_;
+  testing::DaemonRig<bus::FakeCanPort> rig_{testing::no_gnss_config()};
+  core::FakeClock& clock_ = rig_.clock;
+  bus::FakeCanPort& port_ = rig_.isobus;
+  Daemon& daemon_ = rig_.daemon();
+  testing::Tractor& tractor_ = rig_.tractor;
   int heartbeats_ = 0, statuses_ = 0, diagnostics_ = 0;
   proto::ProcessedAreaStatus last_status_;
   proto::Diagnostics last_diag_;
@@ -211,15 +206,10 @@ TEST_F(DaemonTest, PassesOffTheGlobalMapAreCounted) {
   Config c = testing::no_gnss_config();
   c.global_map.width_cells = 64;  // 16 m x 16 m around the start
   c.global_map.height_cells = 64;
-  bus::FakeCanPort port;
-  Daemon d(c, port, nullptr, clock_);
-  d.start(clock_.now_us());
-  for (int k = 0; k < 500; ++k) {  // 20 m north: off the map after ~8 m
-    clock_.advance_us(10'000);
-    if (k % 10 == 0) tractor_.tick(port, 100'000, clock_.now_us());
-    d.cycle(clock_.now_us());
-    port.clear_sent();
-  }
+  testing::DaemonRig<bus::FakeCanPort> rig(c, false, 1);
+  Daemon& d = rig.daemon();
+  rig.start();
+  rig.run(500);  // 20 m north: off the map after ~8 m
   EXPECT_GT(d.coverage().passes_outside(), 100u);
   EXPECT_LE(d.coverage().processed_area_m2(), 16.0 * 16.0);
 }
@@ -239,31 +229,15 @@ TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {
 }
 
 TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
-  Config c;
-  std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\n"
-                           "origin_height_m = 100.0\n",
-                           "gnss.toml", c, errors));
-  testing::configure_sources(c);
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<256, 256> port;
-  Daemon d(c, port, nullptr, clock);
-  testing::Tractor tractor;
-  testing::Navigation nav;
+  testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(
+      "[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\norigin_height_m = 100.0\n"));
+  Daemon& d = rig.daemon();
+  testing::Navigation& nav = rig.nav;
+  rig.feed_navigation = true;
   nav.start_east_m = 100.0;  // the machine starts 100 m east and 50 m south of the origin
   nav.start_north_m = -50.0;
-  d.start(clock.now_us());
-  auto run = [&](int cycles) {
-    for (int k = 0; k < cycles; ++k) {
-      clock.advance_us(10'000);
-      if ((clock.now_us() / 10'000) % 10 == 0) {
-        nav.tick(port, tractor, clock.now_us());
-        tractor.tick(port, 100'000, clock.now_us());
-      }
-      d.cycle(clock.now_us());
-      port.clear_sent();
-    }
-  };
+  rig.start();
+  auto run = [&](int cycles) { rig.run(cycles); };
   run(2'500);  // 100 m north
   const grid::CoverageMap& g = d.coverage();
   const grid::Lattice& lat = g.lattice();
@@ -321,8 +295,6 @@ struct LidarRun {
 
 LidarRun run_lidar(const std::string& model, std::uint8_t class_id = 2,
                    const std::string& extra = "") {
-  Config c;
-  std::vector<std::string> errors;
   const std::string text = R"(
 [grid]
 resolution_m = 0.1
@@ -347,19 +319,13 @@ sigma_beam_deg = 0.3
 crop_layer = "crop"
 ground_layer = "ground"
 model = ")" + model + "\"\n" + extra;
-  EXPECT_TRUE(parse_config(text, "lidar.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
-  testing::configure_sources(c);
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<256, 256> isobus, sensor;
-  Daemon d(c, isobus, &sensor, clock);
-  testing::Tractor tractor;
-  tractor.heading_rad = 0.0;  // north
-  d.start(clock.now_us());
+  testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(text), true, 1);
+  Daemon& d = rig.daemon();
+  rig.tractor.heading_rad = 0.0;  // north
+  rig.start();
   const double pitch = 30.0 * 3.141592653589793 / 180.0;
   std::uint8_t seq = 0;
-  for (int k = 0; k < 300; ++k) {
-    clock.advance_us(10'000);
-    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
+  rig.run(300, [&](int k) {
     if (k > 50 && k % 4 == 0) {  // 25 Hz once the pose is valid
       for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
         proto::LidarFrame f;
@@ -373,13 +339,11 @@ model = ")" + model + "\"\n" + extra;
           f.class_id[b] = class_id;  // 2 = crop, 0 = none sent
         }
         f.last = first + f.count >= 541;
-        sensor.inject(proto::encode_lidar_frame(f, 0x30));
+        rig.sensor.inject(proto::encode_lidar_frame(f, 0x30));
       }
       ++seq;
     }
-    d.cycle(clock.now_us());
-    isobus.clear_sent();
-  }
+  });
   LidarRun r;
   const grid::SemanticGrid& g = d.local_grid();
   r.ground_cells = g.occupied_cells(g.layer_index("ground"));
@@ -439,9 +403,7 @@ TEST(DaemonLidar, PlanarScannerMarksTheWallOccupiedAndTheWayFree) {
   // A horizontal scanner 1.5 m ahead of the reference point, facing a wall 5 m ahead of it
   // (y = 6.5 m, the machine standing at the origin facing north): free up to the wall,
   // occupied at it, unknown behind.
-  Config c;
-  std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config(R"(
+  const Config c = testing::DaemonRig<>::config_from(R"(
 [grid]
 resolution_m = 0.1
 size_cells = 256
@@ -459,22 +421,16 @@ increment_deg = 0.16666667
 mount_x_m = 1.5
 mount_z_m = 0.5
 max_range_m = 20
-)",
-                           "planar.toml", c, errors))
-      << (errors.empty() ? "" : errors[0]);
-  testing::configure_sources(c);
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<256, 256> isobus, sensor;
-  Daemon d(c, isobus, &sensor, clock);
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& d = rig.daemon();
   ASSERT_NE(d.planar_lidar(), nullptr);
   ASSERT_EQ(d.lidar(), nullptr);
-  testing::Tractor tractor;
+  testing::Tractor& tractor = rig.tractor;
   tractor.speed_mps = 0.0;
-  d.start(clock.now_us());
+  rig.start();
   std::uint8_t seq = 0;
-  for (int k = 0; k < 100; ++k) {
-    clock.advance_us(10'000);
-    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
+  rig.run(100, [&](int k) {
     if (k > 20 && k % 4 == 0) {
       for (unsigned first = 0; first < 541; first += proto::kLidarBeamsPerFrame) {
         proto::LidarFrame f;
@@ -486,13 +442,11 @@ max_range_m = 20
           f.range_mm[b] = static_cast<std::uint16_t>(std::lround(5.0 / std::cos(gamma) * 1000.0));
         }
         f.last = first + f.count >= 541;
-        sensor.inject(proto::encode_lidar_frame(f, 0x30));
+        rig.sensor.inject(proto::encode_lidar_frame(f, 0x30));
       }
       ++seq;
     }
-    d.cycle(clock.now_us());
-    isobus.clear_sent();
-  }
+  });
   ASSERT_GT(d.counters().lidar_scans_mapped.value(), 10u);
   const grid::SemanticGrid& g = d.local_grid();
   const int layer = g.layer_index("obstacles");
@@ -513,9 +467,7 @@ max_range_m = 20
 TEST(DaemonUltrasonic, ReadingsOfAPostConcentrateAtThePost) {
   // A sideways ultrasonic sensor (30 deg half-angle) passes a post 2 m to the left of the track
   // at 2 m/s, 10 readings a second: the inverse particle filter's arcs intersect at the post.
-  Config c;
-  std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config(R"(
+  const Config c = testing::DaemonRig<>::config_from(R"(
 [grid]
 resolution_m = 0.1
 size_cells = 256
@@ -532,25 +484,19 @@ half_angle_deg = 30
 max_range_m = 4
 sigma_range_m = 0.02
 sigma_range_relative = 0.01
-)",
-                           "us.toml", c, errors))
-      << (errors.empty() ? "" : errors[0]);
-  testing::configure_sources(c);
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<256, 256> isobus, sensor;
-  Daemon d(c, isobus, &sensor, clock);
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& d = rig.daemon();
   ASSERT_NE(d.ultrasonic(), nullptr);
-  testing::Tractor tractor;
+  testing::Tractor& tractor = rig.tractor;
   tractor.heading_rad = 0.0;  // north, along x = 0
   tractor.speed_mps = 2.0;
   const double post_x = -2.0, post_y = 6.05;  // left of the track
-  d.start(clock.now_us());
+  rig.start();
   std::uint8_t seq = 0;
   double odom_origin_y = -1.0;  // odom starts where the first frames put the machine
-  for (int k = 0; k < 600; ++k) {  // 6 s: y 0 .. 12 m
-    clock.advance_us(10'000);
+  rig.run(600, [&](int k) {  // 6 s: y 0 .. 12 m
     if (k % 10 == 0) {
-      tractor.tick(isobus, 100'000, clock.now_us());
       if (odom_origin_y < 0.0) odom_origin_y = tractor.y_m;
       const double dx = post_x - tractor.x_m, dy = post_y - tractor.y_m;
       // The sensor looks west (yaw +90 deg from north); the post is in the cone within 30 deg.
@@ -561,11 +507,9 @@ sigma_range_relative = 0.01
         f.status = proto::UltrasonicStatus::kEcho;
         f.range_mm = static_cast<std::uint16_t>(std::lround(std::hypot(dx, dy) * 1000.0));
       }
-      testing::Tractor::inject(sensor, proto::encode_ultrasonic_frame(f, 0x32), clock.now_us());
+      testing::Tractor::inject(rig.sensor, proto::encode_ultrasonic_frame(f, 0x32), rig.clock.now_us());
     }
-    d.cycle(clock.now_us());
-    isobus.clear_sent();
-  }
+  });
   EXPECT_GT(d.counters().range_readings_mapped.value(), 50u);
   EXPECT_EQ(d.counters().range_readings_dropped.value(), 0u);
   EXPECT_GT(d.ultrasonic()->counters().readings.value(), 5u);
@@ -622,9 +566,7 @@ ism::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vecto
 }
 
 TEST(DaemonCamera, APersonIsOneBlobAtItsFootAndNothingIsStretchedBehindIt) {
-  Config c;
-  std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config(R"(
+  const Config c = testing::DaemonRig<>::config_from(R"(
 [grid]
 resolution_m = 0.1
 size_cells = 512
@@ -643,32 +585,24 @@ layer = "ground"
 id = 4
 layer = "human"
 elevated = true
-)",
-                           "camera.toml", c, errors))
-      << (errors.empty() ? "" : errors[0]);
-  testing::configure_sources(c);
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<256, 256> isobus, sensor;
-  Daemon d(c, isobus, &sensor, clock);
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& d = rig.daemon();
   ASSERT_NE(d.camera_ipm(), nullptr);
-  testing::Tractor tractor;
+  testing::Tractor& tractor = rig.tractor;
   tractor.speed_mps = 0.0;  // standing, facing north (base_link x = north)
   const ism::CameraModel camera(c.resolved.camera_ipm.camera);
   const Eigen::Vector2d person_base(10.0, 0.0);  // 10 m ahead
   const ism::LabelImage img = render_person(camera, person_base);
-  d.start(clock.now_us());
+  rig.start();
   std::uint8_t seq = 0;
-  for (int k = 0; k < 100; ++k) {
-    clock.advance_us(10'000);
-    if (k % 10 == 0) tractor.tick(isobus, 100'000, clock.now_us());
+  rig.run(100, [&](int k) {
     if (k > 20 && k % 20 == 0) {  // 5 Hz
       proto::LabelImageEncoder enc(img, seq++, 0x31);
       bus::CanFrame f;
-      while (enc.next(f)) testing::Tractor::inject(sensor, f, clock.now_us());
+      while (enc.next(f)) testing::Tractor::inject(rig.sensor, f, rig.clock.now_us());
     }
-    d.cycle(clock.now_us());
-    isobus.clear_sent();
-  }
+  });
   ASSERT_GE(d.counters().camera_images_mapped.value(), 3u);
   const grid::SemanticGrid& g = d.local_grid();
   const int human = g.layer_index("human");

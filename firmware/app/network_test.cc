@@ -48,12 +48,13 @@ bus::CanFrame subscribe_command() {
 
 /// A daemon on a fake bus with a gateway node (its own transport) on the other side.
 struct Network {
-  core::FakeClock clock{10'000'000};
-  Port ecu_port;
+  testing::DaemonRig<Port> rig;
+  core::FakeClock& clock = rig.clock;
+  Port& ecu_port = rig.isobus;
+  Daemon* const daemon = &rig.daemon();
+  testing::Tractor& tractor = rig.tractor;
   Port gw_port;
-  std::unique_ptr<Daemon> daemon;
   std::unique_ptr<j1939::TransportProtocol> gw = std::make_unique<j1939::TransportProtocol>(kGateway);
-  testing::Tractor tractor;
   std::map<std::uint32_t, int> frames_by_pgn;  ///< what the ECU sent
   std::vector<bus::CanFrame> sent;             ///< the ECU's frames of the last run
   std::vector<std::vector<std::uint8_t>> gw_messages;
@@ -62,41 +63,40 @@ struct Network {
   bool renew = false;  ///< the gateway renews its subscription every 3 s (Proprietary A)
   int foreign_per_cycle = 0;  ///< other nodes' 8-byte frames injected every 10 ms
 
-  explicit Network(Config c = testing::no_gnss_config()) {
-    daemon = std::make_unique<Daemon>(c, ecu_port, nullptr, clock);
-    daemon->start(clock.now_us());
-  }
+  explicit Network(const Config& c = testing::no_gnss_config()) : rig(c) { rig.start(); }
   void run(core::TimeUs duration_us, bool feed = true) {
-    const core::TimeUs end = clock.now_us() + duration_us;
     sent.clear();
-    while (clock.now_us() < end) {
-      clock.advance_us(10'000);
-      if (feed && (clock.now_us() / 10'000) % 10 == 0) tractor.tick(ecu_port, 100'000, clock.now_us());
-      if (renew && clock.now_us() % 3'000'000 == 0) ecu_port.inject(subscribe_command());
-      for (int k = 0; k < foreign_per_cycle; ++k) {
-        bus::CanFrame f;
-        f.id = j1939::encode_id({6, 0xFF40, 0x33, 0xFF});  // another node's proprietary traffic
-        f.extended = true;
-        f.len = 8;
-        ecu_port.inject(f);
-      }
-      daemon->cycle(clock.now_us());
-      gw->poll(clock.now_us(), gw_port);
-      for (std::size_t i = 0; i < ecu_port.sent_count(); ++i) {
-        const bus::CanFrame& f = ecu_port.sent(i);
-        ++frames_by_pgn[j1939::decode_id(f.id).pgn];
-        ecu_bits += bus::frame_bits(f);
-        sent.push_back(f);
-        gw->on_frame(f, clock.now_us(), gw_port);
-      }
-      ecu_port.clear_sent();
-      for (std::size_t i = 0; i < gw_port.sent_count(); ++i) ecu_port.inject(gw_port.sent(i));
-      gw_port.clear_sent();
-      while (const j1939::TransportMessage* m = gw->front_message()) {
-        if (m->pgn == j1939::kPgnDm1) last_dm1.assign(m->data, m->data + m->len);
-        gw_messages.emplace_back(m->data, m->data + m->len);
-        gw->pop_message();
-      }
+    rig.feed_tractor = feed;
+    const auto cycles = static_cast<int>((duration_us + rig.kCycleUs - 1) / rig.kCycleUs);
+    rig.run(cycles, [this](int) { inject_others(); }, [this](int) { exchange_with_gateway(); });
+  }
+  /// The gateway's renewal and the foreign nodes' traffic of one cycle.
+  void inject_others() {
+    if (renew && clock.now_us() % 3'000'000 == 0) ecu_port.inject(subscribe_command());
+    for (int k = 0; k < foreign_per_cycle; ++k) {
+      bus::CanFrame f;
+      f.id = j1939::encode_id({6, 0xFF40, 0x33, 0xFF});  // another node's proprietary traffic
+      f.extended = true;
+      f.len = 8;
+      ecu_port.inject(f);
+    }
+  }
+  /// The ECU's frames of one cycle to the gateway's transport, the gateway's answers back.
+  void exchange_with_gateway() {
+    gw->poll(clock.now_us(), gw_port);
+    for (std::size_t i = 0; i < ecu_port.sent_count(); ++i) {
+      const bus::CanFrame& f = ecu_port.sent(i);
+      ++frames_by_pgn[j1939::decode_id(f.id).pgn];
+      ecu_bits += bus::frame_bits(f);
+      sent.push_back(f);
+      gw->on_frame(f, clock.now_us(), gw_port);
+    }
+    for (std::size_t i = 0; i < gw_port.sent_count(); ++i) ecu_port.inject(gw_port.sent(i));
+    gw_port.clear_sent();
+    while (const j1939::TransportMessage* m = gw->front_message()) {
+      if (m->pgn == j1939::kPgnDm1) last_dm1.assign(m->data, m->data + m->len);
+      gw_messages.emplace_back(m->data, m->data + m->len);
+      gw->pop_message();
     }
   }
   int count(std::uint32_t pgn) const {

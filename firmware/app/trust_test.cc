@@ -90,11 +90,12 @@ struct Flood {
 /// 100 m east, 50 m south of the configured origin, GNSS exact.
 struct Field {
   Config config = default_config();
-  core::FakeClock clock{10'000'000};
-  bus::BasicFakeCanPort<1024, 256> port;
-  std::unique_ptr<Daemon> daemon;
-  testing::Tractor tractor;
-  testing::Navigation nav;
+  testing::DaemonRig<bus::BasicFakeCanPort<1024, 256>> rig;
+  core::FakeClock& clock = rig.clock;
+  bus::BasicFakeCanPort<1024, 256>& port = rig.isobus;
+  Daemon* daemon = nullptr;  ///< made by start()
+  testing::Tractor& tractor = rig.tractor;
+  testing::Navigation& nav = rig.nav;
   bool gnss = true;
   bool navigation_frames = true;  ///< heading and speed from the tractor (a dropout: false)
   Flood* flood = nullptr;
@@ -111,8 +112,8 @@ struct Field {
   }
   /// Starts the daemon and stands 1 s (it claims, the nodes claim, it learns its sources).
   Daemon& start() {
-    daemon = std::make_unique<Daemon>(config, port, nullptr, clock);
-    daemon->start(clock.now_us());
+    daemon = &rig.create(config);
+    rig.start();
     tractor.speed_mps = 0.0;
     run(1.0);
     tractor.speed_mps = 4.0;
@@ -120,26 +121,21 @@ struct Field {
   }
   /// Cycles of 10 ms for `seconds`; the nodes send every 100 ms.
   void run(double seconds) {
+    rig.feed_navigation = gnss;
+    rig.feed_tractor = navigation_frames;
     const int cycles = static_cast<int>(std::lround(seconds * 100.0));
-    for (int k = 0; k < cycles; ++k) {
-      clock.advance_us(10'000);
-      if ((clock.now_us() / 10'000) % 10 == 0) {
-        if (gnss) nav.tick(port, tractor, clock.now_us());
-        if (navigation_frames) {
-          tractor.tick(port, 100'000, clock.now_us());
-        } else {  // the machine moves on, its speed and heading are not heard
-          const double step = tractor.speed_mps * 0.1;
-          tractor.distance_m += step;
-          tractor.y_m += step;
-        }
+    rig.run(cycles, [this](int) {
+      if (!navigation_frames && rig.feeding()) {  // the machine moves on, unheard
+        const double step = tractor.speed_mps * 0.1;
+        tractor.distance_m += step;
+        tractor.y_m += step;
       }
       if (flood != nullptr && (clock.now_us() / 10'000) % 5 == 0) {
         flood->burst(port, daemon->claimer().address());
       }
-      daemon->cycle(clock.now_us());
+    }, [this](int) {
       for (std::size_t i = 0; i < port.sent_count(); ++i) sent.push_back(port.sent(i));
-      port.clear_sent();
-    }
+    });
   }
   /// Passes of the global cell under map point (x, y).
   int passes(double x, double y) const {
@@ -360,9 +356,9 @@ TEST(Trust, StorageFaultsOfEarlierRunsAreDm2UntilADm3ClearsThem) {
   io::CoverageStore::FaultCounts history;
   history.count[static_cast<std::size_t>(io::CoverageStore::FaultKind::kSnapshotSetAside)] = 2;
   history.count[static_cast<std::size_t>(io::CoverageStore::FaultKind::kDatumSetAside)] = 1;
-  f.daemon = std::make_unique<Daemon>(f.config, f.port, nullptr, f.clock);
+  f.daemon = &f.rig.create(f.config);
   f.daemon->load_storage_history(history);
-  f.daemon->start(f.clock.now_us());
+  f.rig.start();
   f.run(1.0);
   const std::uint8_t us = f.daemon->claimer().address();
   auto dm2 = [&] {
