@@ -4,6 +4,8 @@
 
 #include <vector>
 
+#include "core/math.h"
+
 namespace fg::app {
 namespace {
 
@@ -30,7 +32,7 @@ struct Sink {
   }
 };
 
-pose::Pose2 at(double y) { return {0.0, y, 1.5707963267948966}; }
+pose::Pose2 at(double y) { return {0.0, y, core::kHalfPi}; }
 
 TEST(AnchorGate, OdomFrameHandsEveryStepOnAtOnceAndEveryGapAsARestart) {
   AnchorGate g({AnchorGate::Frame::kOdom, 2'000'000});

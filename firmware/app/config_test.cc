@@ -12,6 +12,8 @@
 #include <map>
 #include <sstream>
 
+#include "core/math.h"
+
 namespace fg::app {
 namespace {
 
@@ -207,7 +209,7 @@ TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
       << errors[0];
   EXPECT_EQ(c.gnss_source, 28);
   EXPECT_EQ(c.pose.max_speed_mps, 12.5);
-  EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * 3.141592653589793 / 180.0, 1e-12);
+  EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * core::kPi / 180.0, 1e-12);
   EXPECT_EQ(c.pose.min_gnss_rank, 5);
   EXPECT_EQ(c.pose.antenna_x_m, 1.2);
   EXPECT_TRUE(c.pose.has_origin);
@@ -258,8 +260,8 @@ TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
       << errors[0];
   EXPECT_EQ(c.ultrasonic.ism.sensor_count, 2);
   EXPECT_EQ(c.ultrasonic.ism.particles, 512u);
-  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].mount.yaw_rad, 3.141592653589793 / 2, 1e-12);
-  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].half_angle_rad, 15 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].mount.yaw_rad, core::kPi / 2, 1e-12);
+  EXPECT_NEAR(c.ultrasonic.ism.sensors[0].half_angle_rad, 15 * core::kPi / 180, 1e-12);
   EXPECT_EQ(c.ultrasonic.ism.sensors[1].mount.x_m, 2.5);
   EXPECT_EQ(c.ultrasonic.ism.sensors[1].bearing, ism::BearingModel::kGaussian);
   errors.clear();

@@ -8,6 +8,7 @@
 
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
+#include "core/math.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/test_support.h"
@@ -310,7 +311,7 @@ TEST(DaemonNetwork, SectionHintsSeeTheProcessedAreaAhead) {
   n.run(400'000, false);
   n.run(10'000'000);  // 40 m north, all 8 sections
   // Turn around and come back over the same strip: everything ahead is processed.
-  n.tractor.heading_rad = 3.14159265358979;
+  n.tractor.heading_rad = core::kPi;
   n.tractor.sections_on = 0;
   n.run(3'000'000);
   const bus::CanFrame* f = n.last(proto::kPgnSectionHints);
@@ -321,7 +322,7 @@ TEST(DaemonNetwork, SectionHintsSeeTheProcessedAreaAhead) {
   for (int k = 0; k < 8; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kProcessedAhead) << k;
   for (int k = 8; k < 16; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kNotInstalled);
   // Turned east, beside the strip: nothing processed ahead.
-  n.tractor.heading_rad = 1.5707963267948966;
+  n.tractor.heading_rad = core::kHalfPi;
   n.run(2'000'000);
   proto::decode_section_hints(*n.last(proto::kPgnSectionHints), h);
   for (int k = 0; k < 8; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kWork) << k;

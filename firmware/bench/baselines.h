@@ -21,6 +21,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/semantic_grid.h"
 #include "ism/lidar_downward.h"
@@ -332,7 +333,7 @@ class NaiveDownwardIsm {
     const Eigen::Matrix2d info = e.cov_xy.inverse();
     const std::uint32_t cap = config_.max_cells_per_splat;
     double k = config_.truncation_sigma;
-    const double cells = 3.141592653589793 * k * k * std::sqrt(det) / (res * res);
+    const double cells = core::kPi * k * k * std::sqrt(det) / (res * res);
     if (cells > cap) k *= std::sqrt(cap / cells);  // the ISM's area cap
     const double k2 = k * k;
     const double hx = k * std::sqrt(e.cov_xy(0, 0)), hy = k * std::sqrt(e.cov_xy(1, 1));

@@ -22,6 +22,7 @@
 #include <memory>
 #include <utility>
 
+#include "core/math.h"
 #include "grid/semantic_grid.h"
 #include "ism/camera_bbox.h"
 #include "ism/camera_contradicting.h"
@@ -56,7 +57,7 @@ pose::PoseEstimate frame_pose(int f) {
   pose::PoseEstimate p;
   const double s = 0.1 * (f % kFrames);
   p.pose.position = Eigen::Vector3d(25.6 + 0.7071 * s, 25.6 + 0.7071 * s, 0.0);
-  p.pose.yaw_rad = 0.7853981633974483;
+  p.pose.yaw_rad = 0.25 * core::kPi;
   p.pose.roll_rad = 0.01;
   p.pose.pitch_rad = -0.02;
   p.covariance.diagonal() << 0.0025, 0.0025, 0.0, 0.0, 0.0, 7.6e-5;

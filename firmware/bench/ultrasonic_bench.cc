@@ -23,12 +23,13 @@
 #include <unordered_map>
 #include <vector>
 
+#include "core/math.h"
 #include "ism/ultrasonic_ipf.h"
 
 namespace fg::bench {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 constexpr double kRes = 0.1;
 constexpr std::int32_t kSide = 256;
 constexpr int kReadings = 36;

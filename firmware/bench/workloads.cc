@@ -7,11 +7,13 @@
 #include <string>
 #include <utility>
 
+#include "core/math.h"
+
 namespace fg::bench {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
+using core::kDegToRad;
+using core::kPi;
 
 void add_log_odds(LogOddsWorkload& w, std::int64_t i, std::int64_t j, double p) {
   const grid::ProbU8 q = grid::to_prob_u8(p);
@@ -39,11 +41,11 @@ grid::GridSpec checked(const grid::GridSpec& s) {
 ism::LidarGeometry lidar_geometry() {
   ism::LidarGeometry g;
   g.beam_count = static_cast<std::uint16_t>(kLidarBeams);
-  g.start_angle_rad = -45.0 * kDeg;
-  g.angle_increment_rad = 90.0 / 540.0 * kDeg;
+  g.start_angle_rad = -45.0 * kDegToRad;
+  g.angle_increment_rad = 90.0 / 540.0 * kDegToRad;
   g.mount.x_m = 1.5;
   g.mount.z_m = 2.0;
-  g.mount.pitch_rad = 30.0 * kDeg;
+  g.mount.pitch_rad = 30.0 * kDegToRad;
   g.noise.sigma_s_m = 0.02;
   g.noise.sigma_phi_rad = 0.02;
   g.noise.sigma_gamma_rad = 0.005;
@@ -215,7 +217,7 @@ pose::PoseEstimate LidarDrive::pose(std::uint32_t k) const {
   e.pose.position = Eigen::Vector3d(0.0, -12.0 + kLidarSpeedMps / kLidarScanHz * k, 0.0);
   e.pose.yaw_rad = 0.5 * kPi;
   e.covariance(0, 0) = e.covariance(1, 1) = 0.05 * 0.05;
-  e.covariance(5, 5) = 0.5 * kDeg * 0.5 * kDeg;
+  e.covariance(5, 5) = 0.5 * kDegToRad * 0.5 * kDegToRad;
   e.valid = true;
   return e;
 }

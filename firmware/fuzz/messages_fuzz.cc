@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "core/math.h"
 #include "fuzz/fuzz_check.h"
 #include "j1939/id.h"
 #include "proto/messages.h"
@@ -23,7 +24,7 @@ namespace {
 
 // Bounds as the decoders compute them (largest raw value x scale, which may round a last bit
 // above the decimal figure documented).
-constexpr double kTwoPi = 6.283185307179586;
+using core::kTwoPi;
 constexpr double kSpeedMax = 0xFAFF * 0.001;
 constexpr double kDistanceMax = 0xFAFFFFFFu * 0.001;
 constexpr double kAngle16Max = 31416 * 1e-4;

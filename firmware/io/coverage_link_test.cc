@@ -5,13 +5,14 @@
 #include <cmath>
 #include <vector>
 
+#include "core/math.h"
 #include "io/footprint_rig.h"
 #include "io/test_support.h"
 
 namespace fg::io {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 
 std::vector<std::uint8_t> cells_of(const grid::CoverageMap& m) {
   std::vector<std::uint8_t> out;

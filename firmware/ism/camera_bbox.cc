@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "core/math.h"
 #include "ism/lidar_downward.h"
 
 namespace fg::ism {
@@ -98,7 +99,7 @@ bool BboxIsm::estimate(const Detection& d, const pose::PoseEstimate& pose, Blob&
   if (!(r <= config_.max_range_m) || !(r > 1e-3)) return false;
   const double beta = std::atan2(delta.y(), delta.x());
   const Eigen::Vector3d axis = r_fp_base * camera_.r_base_optical().col(2);
-  const double angle = std::remainder(beta - std::atan2(axis.y(), axis.x()), 2.0 * 3.141592653589793);
+  const double angle = core::wrap_angle(beta - std::atan2(axis.y(), axis.x()));
   const BboxNoise& n = config_.noise;
   const double sr = n.sigma_r_m + n.sigma_r_per_m * r;
   const double sa = n.sigma_angle_rad + n.sigma_angle_per_rad * std::fabs(angle);

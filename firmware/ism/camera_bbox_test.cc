@@ -6,6 +6,7 @@
 #include <memory>
 #include <random>
 
+#include "core/math.h"
 #include "ism/camera_test_support.h"
 
 namespace fg::ism {
@@ -91,7 +92,7 @@ TEST(CameraBbox, CovarianceMatchesMonteCarloOfRangeAngleAndExtent) {
     const Eigen::Rotation2Dd rot(yaw);
     for (int k = 0; k < n; ++k) {
       const double r = nr(rng), a = na(rng);
-      const double rho = 0.5 * b.width_m * std::sqrt(uni(rng)), phi = 2.0 * 3.141592653589793 * uni(rng);
+      const double rho = 0.5 * b.width_m * std::sqrt(uni(rng)), phi = core::kTwoPi * uni(rng);
       const Eigen::Vector2d q = rot * (nadir + r * Eigen::Vector2d(std::cos(a), std::sin(a)) +
                                        rho * Eigen::Vector2d(std::cos(phi), std::sin(phi)));
       mean += q;

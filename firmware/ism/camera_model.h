@@ -38,6 +38,7 @@
 #include <memory>
 #include <string>
 
+#include "core/math.h"
 #include "grid/log_odds.h"
 #include "grid/polygon_raster.h"
 #include "ism/camera_frame.h"
@@ -58,7 +59,7 @@ struct PinholeIntrinsics {
 struct CameraGeometry {
   PinholeIntrinsics intrinsics;
   /// Cab-roof camera 2 m up, 1 m ahead of base_link, pitched 25 deg down.
-  MountPose mount{1.0, 0.0, 2.0, 0.0, 0.4363323129985824, 0.0};
+  MountPose mount{1.0, 0.0, 2.0, 0.0, core::deg_to_rad(25.0), 0.0};
 };
 
 /// How the flat plane follows the vehicle (paper III.A.2): kStatic: the plane is fixed in

@@ -5,6 +5,7 @@
 #include <set>
 #include <utility>
 
+#include "core/math.h"
 #include "ism/camera_test_support.h"
 
 namespace fg::ism {
@@ -16,8 +17,8 @@ TEST(CameraModel, OpticalFrameLooksForwardAndDown) {
   const CameraModel cam{CameraGeometry{}};
   // Optical z along base x, tilted down by the mount pitch; optical x = right = -base y.
   const Eigen::Vector3d z = cam.r_base_optical().col(2);
-  EXPECT_NEAR(z.x(), std::cos(0.4363323129985824), 1e-12);
-  EXPECT_NEAR(z.z(), -std::sin(0.4363323129985824), 1e-12);
+  EXPECT_NEAR(z.x(), std::cos(core::deg_to_rad(25.0)), 1e-12);
+  EXPECT_NEAR(z.z(), -std::sin(core::deg_to_rad(25.0)), 1e-12);
   EXPECT_NEAR(cam.r_base_optical().col(0).y(), -1.0, 1e-12);
   Eigen::Vector2d uv;
   ASSERT_TRUE(cam.project(Eigen::Vector3d(6.0, 0.0, 0.0), uv));
@@ -127,7 +128,7 @@ TEST(CameraFootprint, EveryVisibleCellExactlyOnce) {
 TEST(CameraFootprint, CapStopsFarRowsFirst) {
   const CameraModel cam{CameraGeometry{}};
   const grid::Lattice lat{0.0, 0.0, 0.1};
-  const PlaneView v = make_plane_view(cam, 0.0, camera_pose(12.8, 12.8, 1.5707963267948966).pose,
+  const PlaneView v = make_plane_view(cam, 0.0, camera_pose(12.8, 12.8, core::kHalfPi).pose,
                                       PlaneMode::kStatic, 12.0, 0.5);
   bool capped = false;
   double far = 0.0;

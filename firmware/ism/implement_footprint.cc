@@ -4,6 +4,8 @@
 
 #include <Eigen/Geometry>
 
+#include "core/math.h"
+
 namespace fg::ism {
 namespace {
 // The global map counts passes that fall outside it, so its sweep is not clipped to it (the
@@ -32,7 +34,7 @@ ImplementFootprint::Step ImplementFootprint::next_step(bool edge_valid, const Bo
                                                        const Boundaries& current,
                                                        double yaw_rad, bool on) const {
   if (!edge_valid) return Step::kRecord;
-  if (std::abs(std::remainder(yaw_rad - edge_yaw_rad, 2.0 * 3.141592653589793)) >
+  if (std::abs(core::wrap_angle(yaw_rad - edge_yaw_rad)) >
       kMaxTurnPerSweepRad) {
     return Step::kRestart;
   }

@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "core/counter.h"
+#include "core/math.h"
 #include "grid/coverage_map.h"
 #include "grid/ism_patch.h"
 #include "grid/polygon_raster.h"
@@ -45,7 +46,7 @@ class ImplementFootprint {
   /// (a pose jump, or the machine turned while its edge was held back): the edge restarts at
   /// the pose instead of a sweep joining two edges that far apart in direction. A 40 m radius
   /// curve in 5 m steps turns 7.2 degrees a sweep.
-  static constexpr double kMaxTurnPerSweepRad = 0.5235987755982988;  // 30 degrees
+  static constexpr double kMaxTurnPerSweepRad = core::deg_to_rad(30.0);
   /// A change of map->odom between two global sweeps that moves the pose further than this is
   /// a jump of the map frame even without a new anchor epoch (GNSS back after a long outage):
   /// the filter's corrections are centimetres a fix with RTK and stay well under a metre with

@@ -7,7 +7,7 @@
 namespace fg::ism {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 
 ImplementGeometry twelve_metres() {
   ImplementGeometry g;
@@ -217,6 +217,7 @@ TEST(ImplementFootprint, SmallCorrectionsOfTheMapFrameAreSweptAndBackwardOnesHel
 }  // namespace
 }  // namespace fg::ism
 
+#include "core/math.h"
 #include "grid/coverage_prior.h"
 
 namespace fg::ism {

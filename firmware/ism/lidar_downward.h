@@ -59,6 +59,7 @@
 #include <vector>
 
 #include "core/counter.h"
+#include "core/math.h"
 #include "grid/polygon_raster.h"
 #include "ism/lidar_scan.h"
 #include "pose/pose.h"
@@ -336,7 +337,7 @@ std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2
   const double det = sxx * syy - sxy * sxy;
   if (!(sxx > 0.0) || !(syy > 0.0) || !(det > 1e-18) || !(k > 0.0)) return visits;
   // Shrink k so that the ellipse area in cells fits the cap.
-  const double cells = 3.141592653589793 * k * k * std::sqrt(det) * inv_res * inv_res;
+  const double cells = core::kPi * k * k * std::sqrt(det) * inv_res * inv_res;
   if (cells > static_cast<double>(max_cells)) {
     k *= std::sqrt(static_cast<double>(max_cells) / cells);
     shrunk = true;

@@ -12,10 +12,12 @@
 #include <utility>
 #include <vector>
 
+#include "core/math.h"
+
 namespace fg::ism {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 // Monte Carlo samples: 200 k in optimised builds; fewer under the sanitizers (unoptimised Eigen),
 // still ~6 standard errors inside the 5 % bound (relative s.e. of a variance = sqrt(2 / N)).
 #ifdef NDEBUG

@@ -10,10 +10,12 @@
 #include <utility>
 #include <vector>
 
+#include "core/math.h"
+
 namespace fg::ism {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 using Cell = std::pair<std::int64_t, std::int64_t>;
 
 std::vector<Cell> dda(const grid::Lattice& lat, double x0, double y0, double x1, double y1,

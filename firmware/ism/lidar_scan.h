@@ -11,6 +11,7 @@
 #include <cstdint>
 
 #include "core/clock.h"
+#include "core/math.h"
 #include "grid/ism_patch.h"
 #include "grid/semantic_grid.h"
 
@@ -74,8 +75,8 @@ struct LidarNoise {
 /// Scan geometry: beam b (0 .. beam_count-1) has angle start_angle_rad + b * angle_increment_rad,
 /// counter-clockwise about the sensor's z axis from its x axis (ROS LaserScan convention).
 struct LidarGeometry {
-  double start_angle_rad = -2.356194490192345;
-  double angle_increment_rad = 0.004363323129985824;  ///< 0.25 deg
+  double start_angle_rad = core::deg_to_rad(-135.0);
+  double angle_increment_rad = core::deg_to_rad(0.25);
   std::uint16_t beam_count = kMaxLidarBeams;
   MountPose mount;
   LidarNoise noise;

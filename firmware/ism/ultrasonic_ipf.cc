@@ -3,13 +3,14 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
 
 namespace fg::ism {
 namespace {
 
-constexpr double kMaxHalfAngleRad = 80.0 * 3.141592653589793 / 180.0;  // the cone stays convex
+constexpr double kMaxHalfAngleRad = core::deg_to_rad(80.0);  // the cone stays convex
 constexpr double kMaxRangeLimitM = 10.0;
 
 std::uint64_t splitmix64(std::uint64_t& state) {

@@ -54,6 +54,7 @@
 #include <string>
 
 #include "core/counter.h"
+#include "core/math.h"
 #include "grid/semantic_grid.h"
 #include "ism/camera_frame.h"
 #include "pose/pose.h"
@@ -80,13 +81,13 @@ struct RangeSensorMount {
 
 struct RangeSensorModel {
   RangeSensorMount mount;
-  double half_angle_rad = 0.3490658503988659;  ///< 20 deg: half the beam width, in (0, 80 deg]
+  double half_angle_rad = core::deg_to_rad(20.0);  ///< 20 deg: half the beam width, in (0, 80 deg]
   double min_range_m = 0.15;                   ///< blind zone: never freed, shorter echoes dropped
   double max_range_m = 4.0;
   double sigma_range_abs_m = 0.02;
   double sigma_range_rel = 0.01;               ///< sigma_r(r) = abs + rel * r
   BearingModel bearing = BearingModel::kUniform;
-  double bearing_sigma_rad = 0.17453292519943295;  ///< kGaussian only
+  double bearing_sigma_rad = core::deg_to_rad(10.0);  ///< kGaussian only
   double no_echo_range_m = 0.0;                    ///< free depth of a no-echo reading; 0: max
 };
 

@@ -12,12 +12,13 @@
 #include <utility>
 
 #include "core/allocation_counter_for_tests.h"
+#include "core/math.h"
 
 namespace fg::ism {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
-constexpr double kDeg = kPi / 180.0;
+using core::kDegToRad;
+using core::kPi;
 constexpr double kRes = 0.1;
 
 grid::GridSpec spec(double res = kRes, grid::LayerKind kind = grid::LayerKind::kLogOdds) {
@@ -31,10 +32,10 @@ grid::GridSpec spec(double res = kRes, grid::LayerKind kind = grid::LayerKind::k
 }
 
 /// The sensor: 30 deg half-angle cone, sigma_r = 2 cm + 1 %, 4 m.
-UltrasonicConfig config(double mount_yaw_rad = 90.0 * kDeg) {
+UltrasonicConfig config(double mount_yaw_rad = 90.0 * kDegToRad) {
   UltrasonicConfig c;
   c.sensors[0].mount = {0.5, 0.0, mount_yaw_rad};
-  c.sensors[0].half_angle_rad = 30.0 * kDeg;
+  c.sensors[0].half_angle_rad = 30.0 * kDegToRad;
   c.sensors[0].min_range_m = 0.15;
   c.sensors[0].max_range_m = 4.0;
   c.sensors[0].sigma_range_abs_m = 0.02;
@@ -66,8 +67,8 @@ RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& 
   const double ax = p.pose.position.x() + cy * s.mount.x_m - sy * s.mount.y_m;
   const double ay = p.pose.position.y() + sy * s.mount.x_m + cy * s.mount.y_m;
   const double d = std::hypot(target.x - ax, target.y - ay);
-  const double bearing = std::remainder(std::atan2(target.y - ay, target.x - ax) -
-                                            (p.pose.yaw_rad + s.mount.yaw_rad), 2.0 * kPi);
+  const double bearing = core::wrap_angle(std::atan2(target.y - ay, target.x - ax) -
+                                           (p.pose.yaw_rad + s.mount.yaw_rad));
   RangeReading r;
   r.sensor = 0;
   r.stamp_us = stamp;
@@ -171,7 +172,7 @@ Figures measure(double mount_yaw_deg, const char* name) {
   Figures f;
   int to_01[20];
   for (int seed = 1; seed <= 20; ++seed) {
-    UltrasonicConfig c = config(mount_yaw_deg * kDeg);
+    UltrasonicConfig c = config(mount_yaw_deg * kDegToRad);
     c.seed = static_cast<std::uint64_t>(seed) * 7919;
     const DriveResult r = drive(c, static_cast<std::uint64_t>(seed));
     f.echoes = r.echoes;
@@ -260,7 +261,7 @@ TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
   std::mt19937_64 rng(42);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   for (const double res : {0.05, 0.1, 0.2}) {
-    UltrasonicConfig c = config(30.0 * kDeg);
+    UltrasonicConfig c = config(30.0 * kDegToRad);
     c.sensors[0].bearing = BearingModel::kGaussian;
     grid::SemanticGrid g(spec(res));
     UltrasonicIpfIsm ism(c);
@@ -298,7 +299,7 @@ TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
   for (const double res : {0.05, 0.1, 0.2}) {
     UltrasonicConfig c = config();
     c.particles = kMaxParticles;
-    c.sensors[0].half_angle_rad = 30.0 * kDeg;
+    c.sensors[0].half_angle_rad = 30.0 * kDegToRad;
     grid::SemanticGrid g(spec(res));
     UltrasonicIpfIsm ism(c);
     const std::uint32_t bound = ism.max_cells_written(res);
@@ -349,7 +350,7 @@ TEST(UltrasonicIpf, OneEchoCarriesOneDetectionOfEvidence) {
     EXPECT_GT(cells, 10);  // the arc spans 2 * 30 deg * 2.5 m = 2.6 m
     EXPECT_NEAR(evidence, c.p_occ - 0.5, cells / 512.0 + 0.02);
   }
-  c.sensors[0].half_angle_rad = 0.2 * kDeg;
+  c.sensors[0].half_angle_rad = 0.2 * kDegToRad;
   c.sensors[0].sigma_range_abs_m = 0.001;
   c.sensors[0].sigma_range_rel = 0.0;
   UltrasonicIpfIsm narrow(c);
@@ -369,9 +370,9 @@ TEST(UltrasonicIpf, GaussianBearingConcentratesOnTheAxis) {
     UltrasonicConfig c = config(0.0);
     c.sample_pose = false;
     c.particles = kMaxParticles;
-    c.sensors[0].half_angle_rad = 30.0 * kDeg;
+    c.sensors[0].half_angle_rad = 30.0 * kDegToRad;
     c.sensors[0].bearing = model;
-    c.sensors[0].bearing_sigma_rad = 10.0 * kDeg;
+    c.sensors[0].bearing_sigma_rad = 10.0 * kDegToRad;
     grid::SemanticGrid g(spec(0.05));
     UltrasonicIpfIsm ism(c);
     auto patch = std::make_unique<grid::IsmPatch>();
@@ -383,9 +384,9 @@ TEST(UltrasonicIpf, GaussianBearingConcentratesOnTheAxis) {
       if (en.a <= grid::kProbUnknown) continue;
       const double bearing = std::atan2((en.j + 0.5) * 0.05, (en.i + 0.5) * 0.05 - 0.5);
       const double w = en.a - grid::kProbUnknown;
-      EXPECT_LE(std::fabs(bearing), 30.0 * kDeg + 0.03);  // truncated to the cone
+      EXPECT_LE(std::fabs(bearing), 30.0 * kDegToRad + 0.03);  // truncated to the cone
       all += w;
-      if (std::fabs(bearing) < 10.0 * kDeg) near += w;
+      if (std::fabs(bearing) < 10.0 * kDegToRad) near += w;
     }
     return near / all;
   };
@@ -482,7 +483,7 @@ TEST(UltrasonicIpf, ValidateNamesTheField) {
   c.p_occ = 0.5;
   rejects(c, "p_occ");
   c = config();
-  c.sensors[0].half_angle_rad = 85.0 * kDeg;
+  c.sensors[0].half_angle_rad = 85.0 * kDegToRad;
   rejects(c, "sensors[0].half_angle_rad");
   c = config();
   c.sensors[0].max_range_m = 0.1;
@@ -497,7 +498,7 @@ TEST(UltrasonicIpf, ValidateNamesTheField) {
 }
 
 TEST(UltrasonicIpf, InsertAndFuseAllocateNothing) {
-  const UltrasonicConfig c = config(45.0 * kDeg);
+  const UltrasonicConfig c = config(45.0 * kDegToRad);
   grid::SemanticGrid g(spec());
   UltrasonicIpfIsm ism(c);
   auto patch = std::make_unique<grid::IsmPatch>();

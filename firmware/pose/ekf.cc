@@ -4,14 +4,10 @@
 
 #include <Eigen/LU>
 
+#include "core/math.h"
+
 namespace fg::pose {
 namespace {
-
-constexpr double kTwoPi = 6.283185307179586;
-constexpr double kHalfPi = 1.5707963267948966;
-
-/// Wraps to [-pi, pi] (exact: std::remainder has no rounding error).
-double wrap(double a) { return std::remainder(a, kTwoPi); }
 
 double seconds(core::TimeUs us) { return static_cast<double>(us) * 1e-6; }
 
@@ -74,7 +70,7 @@ void Ekf::predict(double dt, core::TimeUs end_us, StateVector& s, StateCovarianc
   const double sn = std::sin(yaw_mid);
   s(kX) += v * dt * c;
   s(kY) += v * dt * sn;
-  s(kYaw) = wrap(s(kYaw) + w * dt);
+  s(kYaw) = core::wrap_angle(s(kYaw) + w * dt);
 
   StateCovariance F = StateCovariance::Identity();
   F(kX, kYaw) = -v * dt * sn;
@@ -99,7 +95,7 @@ void Ekf::update_scalar(int i, double innovation, double variance) {
   const double S = P_(i, i) + variance;
   const StateVector K = P_.col(i) / S;
   s_ += K * innovation;
-  s_(kYaw) = wrap(s_(kYaw));
+  s_(kYaw) = core::wrap_angle(s_(kYaw));
   StateCovariance A = StateCovariance::Identity();
   A.col(i) -= K;  // I - K e_i^T
   StateCovariance next = A * P_ * A.transpose();
@@ -273,13 +269,13 @@ void Ekf::on_heading(double true_heading_rad, core::TimeUs now_us) {
     return;
   }
   have_heading_ = true;
-  heading_yaw_rad_ = wrap(kHalfPi - true_heading_rad);
+  heading_yaw_rad_ = core::wrap_angle(core::kHalfPi - true_heading_rad);
   if (now_us > heading_us_) heading_us_ = now_us;
   if (mode_ != Mode::kValid) {
     start_or_resume(now_us);
     return;
   }
-  const double innovation = wrap(heading_yaw_rad_ - s_(kYaw));
+  const double innovation = core::wrap_angle(heading_yaw_rad_ - s_(kYaw));
   if (std::fabs(innovation) > kMaxHeadingInnovationRad) {
     // The heading jumped further than any turn between two readings: it is an absolute
     // measurement, so the yaw starts again from it instead of averaging a wrong state.
@@ -384,7 +380,7 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
     gnss_rejections_ = 0;
     map_valid_ = true;
     check_.restart();
-    check_.on_fix(p, wrap(yaw + theta), sigma_m, s_(kV), now_us);
+    check_.on_fix(p, core::wrap_angle(yaw + theta), sigma_m, s_(kV), now_us);
   };
   if (!map_valid_) {
     initialise(0.0, sq(config_.map_yaw_sigma0_rad));
@@ -426,12 +422,12 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
   gnss_rejections_ = 0;
   const Eigen::Matrix<double, 3, 2> K = M_ * H.transpose() * S_inv;
   m_ += K * innovation;
-  m_(2) = wrap(m_(2));
+  m_(2) = core::wrap_angle(m_(2));
   const Eigen::Matrix3d A = Eigen::Matrix3d::Identity() - K * H;
   const Eigen::Matrix3d next = A * M_ * A.transpose() + K * R * K.transpose();
   M_ = 0.5 * (next + next.transpose());
   counters_.gnss_updates.inc();
-  check_.on_fix(p, wrap(yaw + m_(2)), sigma_m, s_(kV), now_us);
+  check_.on_fix(p, core::wrap_angle(yaw + m_(2)), sigma_m, s_(kV), now_us);
 }
 
 // ---- outputs ---------------------------------------------------------------------------------
@@ -485,7 +481,7 @@ PoseEstimate Ekf::map_pose(core::TimeUs now_us) const {
   C3.topLeftCorner<2, 2>() += r * drift * r.transpose();
   C3(2, 2) += e.covariance(5, 5);
   e.pose.position.head<2>() = p_map;
-  e.pose.yaw_rad = wrap(e.pose.yaw_rad + theta);
+  e.pose.yaw_rad = core::wrap_angle(e.pose.yaw_rad + theta);
   PoseCovariance& C = e.covariance;
   const int idx[3] = {0, 1, 5};
   for (int i = 0; i < 3; ++i) {

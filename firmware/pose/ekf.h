@@ -69,6 +69,7 @@
 
 #include "core/clock.h"
 #include "core/counter.h"
+#include "core/math.h"
 #include "pose/geodesy.h"
 #include "pose/odometry_check.h"
 #include "pose/pose.h"
@@ -89,7 +90,7 @@ class Ekf {
  public:
   /// A heading innovation beyond this (30 degrees) is a jump, not noise: the yaw restarts from
   /// the heading (counted) instead of the filter averaging across it.
-  static constexpr double kMaxHeadingInnovationRad = 0.5235987755982988;
+  static constexpr double kMaxHeadingInnovationRad = core::deg_to_rad(30.0);
   /// A speed innovation beyond this (a step of 1 m/s between two readings, 10 m/s^2 at 10 Hz)
   /// restarts the speed from the reading (counted) instead of the filter trailing it.
   static constexpr double kMaxSpeedInnovationMps = 1.0;

@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "core/math.h"
 #include "proto/fast_packet.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
@@ -57,7 +58,7 @@ struct Segment {
 };
 
 struct Truth {
-  double x = 0, y = 0, yaw = 1.5707963267948966, v = 0, w = 0;
+  double x = 0, y = 0, yaw = core::kHalfPi, v = 0, w = 0;
 };
 
 struct SensorPlan {
@@ -91,7 +92,6 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
   for (const Segment& s : segments) total_ms += std::lround(s.duration_s * 1000.0);
   std::size_t seg = 0;
   long seg_end_ms = std::lround(segments[0].duration_s * 1000.0);
-  constexpr double kTwoPi = 6.283185307179586;
   for (long k = 0; k <= total_ms; ++k) {
     while (k >= seg_end_ms && seg + 1 < segments.size()) {
       ++seg;
@@ -122,9 +122,9 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       proto::VehicleHeading h;
       h.heading_valid = true;
       h.reference = proto::HeadingReference::kTrue;
-      double hd = std::fmod(1.5707963267948966 - truth.yaw + plan.heading_noise * rng.normal(),
-                            kTwoPi);
-      if (hd < 0) hd += kTwoPi;
+      double hd = std::fmod(core::kHalfPi - truth.yaw + plan.heading_noise * rng.normal(),
+                            core::kTwoPi);
+      if (hd < 0) hd += core::kTwoPi;
       h.heading_rad = hd;
       proto::VehicleHeading d;
       if (proto::decode_vehicle_heading(proto::encode_vehicle_heading(h, 0x1C), d) ==
@@ -225,7 +225,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
     const double ym = truth.yaw + 0.5 * truth.w * dt;
     truth.x += truth.v * dt * std::cos(ym);
     truth.y += truth.v * dt * std::sin(ym);
-    truth.yaw = std::remainder(truth.yaw + truth.w * dt, kTwoPi);
+    truth.yaw = core::wrap_angle(truth.yaw + truth.w * dt);
     sid = static_cast<std::uint8_t>(sid + 1);
   }
 }
@@ -235,7 +235,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
 inline std::vector<Segment> field_pass(int rows, double row_s, double speed, double turn_s,
                                        double turn_speed) {
   std::vector<Segment> s;
-  const double w = 3.141592653589793 / turn_s;
+  const double w = core::kPi / turn_s;
   for (int r = 0; r < rows; ++r) {
     s.push_back({row_s, speed, 0.0});
     if (r + 1 < rows) s.push_back({turn_s, turn_speed, (r % 2 == 0) ? -w : w});
@@ -256,7 +256,7 @@ using test::Truth;
 
 constexpr core::TimeUs kT0 = 1'000'000;
 const Geodetic kOrigin{48.7, 9.2, 300.0};
-constexpr double kPi = 3.141592653589793;
+using core::kPi;
 
 Ekf::Config base_config() {
   Ekf::Config c;
@@ -836,10 +836,10 @@ TEST(Ekf, AHeadingJumpRestartsTheYawInsteadOfAveragingAcrossIt) {
     ekf.on_heading(0.0, t += 100'000);  // north
     ekf.on_speed(SpeedSensor::kWheel, 1.0, t + 10);
   }
-  ekf.on_heading(3.141592653589793, t += 100'000);  // south, at once
-  EXPECT_NEAR(ekf.odom_pose(t).pose.yaw_rad, -3.141592653589793 / 2, 1e-9);
+  ekf.on_heading(kPi, t += 100'000);  // south, at once
+  EXPECT_NEAR(ekf.odom_pose(t).pose.yaw_rad, -kPi / 2, 1e-9);
   EXPECT_EQ(ekf.counters().heading_resets.value(), 1u);
-  ekf.on_heading(3.141592653589793 - 0.01, t += 100'000);  // small changes are filtered again
+  ekf.on_heading(kPi - 0.01, t += 100'000);  // small changes are filtered again
   EXPECT_EQ(ekf.counters().heading_resets.value(), 1u);
   EXPECT_TRUE(ekf.valid(t));
 }

@@ -2,15 +2,13 @@
 
 #include <cmath>
 
+#include "core/math.h"
+
 namespace fg::pose {
-namespace {
-constexpr double kDegToRad = 0.017453292519943295;
-constexpr double kRadToDeg = 57.29577951308232;
-}  // namespace
 
 Eigen::Vector3d geodetic_to_ecef(const Geodetic& g) {
-  const double lat = g.latitude_deg * kDegToRad;
-  const double lon = g.longitude_deg * kDegToRad;
+  const double lat = core::deg_to_rad(g.latitude_deg);
+  const double lon = core::deg_to_rad(g.longitude_deg);
   const double s = std::sin(lat);
   const double c = std::cos(lat);
   const double n = Wgs84::kA / std::sqrt(1.0 - Wgs84::kE2 * s * s);  // prime vertical radius
@@ -41,16 +39,16 @@ Geodetic ecef_to_geodetic(const Eigen::Vector3d& ecef) {
   const double d = k * w / (k + e2);
   const double dz = std::sqrt(d * d + z * z);
   Geodetic g;
-  g.latitude_deg = 2.0 * std::atan2(z, d + dz) * kRadToDeg;
-  g.longitude_deg = std::atan2(y, x) * kRadToDeg;
+  g.latitude_deg = core::rad_to_deg(2.0 * std::atan2(z, d + dz));
+  g.longitude_deg = core::rad_to_deg(std::atan2(y, x));
   g.height_m = (k + e2 - 1.0) / k * dz;
   return g;
 }
 
 LocalEnu::LocalEnu(const Geodetic& origin)
     : origin_(origin), origin_ecef_(geodetic_to_ecef(origin)) {
-  const double lat = origin.latitude_deg * kDegToRad;
-  const double lon = origin.longitude_deg * kDegToRad;
+  const double lat = core::deg_to_rad(origin.latitude_deg);
+  const double lon = core::deg_to_rad(origin.longitude_deg);
   const double sl = std::sin(lat);
   const double cl = std::cos(lat);
   const double so = std::sin(lon);

@@ -4,18 +4,20 @@
 
 #include <cmath>
 
+#include "core/math.h"
+
 namespace fg::pose {
 namespace {
 
-constexpr double kDeg = 0.017453292519943295;
+using core::kDegToRad;
 
 /// Vincenty's inverse formula (1975) on WGS84: the geodesic distance, an independent
 /// reference for the ENU computation. Test-only (iterative).
 double vincenty_m(double lat1_deg, double lon1_deg, double lat2_deg, double lon2_deg) {
   const double a = Wgs84::kA, f = Wgs84::kF, b = Wgs84::kB;
-  const double L = (lon2_deg - lon1_deg) * kDeg;
-  const double U1 = std::atan((1 - f) * std::tan(lat1_deg * kDeg));
-  const double U2 = std::atan((1 - f) * std::tan(lat2_deg * kDeg));
+  const double L = (lon2_deg - lon1_deg) * kDegToRad;
+  const double U1 = std::atan((1 - f) * std::tan(lat1_deg * kDegToRad));
+  const double U2 = std::atan((1 - f) * std::tan(lat2_deg * kDegToRad));
   const double sU1 = std::sin(U1), cU1 = std::cos(U1), sU2 = std::sin(U2), cU2 = std::cos(U2);
   double lambda = L, sigma = 0, sS = 0, cS = 0, c2a = 0, c2sm = 0;
   for (int i = 0; i < 200; ++i) {
@@ -84,7 +86,7 @@ TEST(Geodesy, FiveKilometreRoundTripBelowOneMillimetre) {
   const Geodetic origin{48.7, 9.2, 300.0};
   const LocalEnu enu(origin);
   for (int k = 0; k < 16; ++k) {
-    const double az = k * 22.5 * kDeg;
+    const double az = k * 22.5 * kDegToRad;
     const Eigen::Vector3d p(5000.0 * std::sin(az), 5000.0 * std::cos(az), -2.0 + k * 0.5);
     const Geodetic g = enu.to_geodetic(p);
     const Eigen::Vector3d back = enu.to_enu(g);
@@ -100,7 +102,7 @@ TEST(Geodesy, EnuDistancesAgreeWithVincentyOverFiveKm) {
     const Geodetic origin{lat0, 9.2, 0.0};
     const LocalEnu enu(origin);
     for (int k = 0; k < 8; ++k) {
-      const double az = (k * 45.0 + 10.0) * kDeg;
+      const double az = (k * 45.0 + 10.0) * kDegToRad;
       // Place a point ~5 km away: rough ENU guess, then projected to h = 0.
       Geodetic g = enu.to_geodetic({5000.0 * std::sin(az), 5000.0 * std::cos(az), 0.0});
       g.height_m = 0.0;
@@ -113,7 +115,7 @@ TEST(Geodesy, EnuDistancesAgreeWithVincentyOverFiveKm) {
       const double chord = (geodetic_to_ecef(g) - geodetic_to_ecef(origin)).norm();
       EXPECT_NEAR(p.norm(), chord, 1e-6);
       // The tangent-plane azimuth matches the geodesic's to within its curvature (~1e-6).
-      EXPECT_NEAR(std::atan2(p.x(), p.y()), std::remainder(az, 6.283185307179586), 2e-3);
+      EXPECT_NEAR(std::atan2(p.x(), p.y()), core::wrap_angle(az), 2e-3);
     }
   }
 }

@@ -2,14 +2,13 @@
 
 #include <cmath>
 
+#include "core/math.h"
+
 namespace fg::pose {
 namespace {
 
-constexpr double kPi = 3.141592653589793;
 constexpr core::TimeUs kTogetherUs = 250'000;  ///< two readings this close describe one moment
 constexpr double kMovingMps = 0.2;             ///< below: standing, no direction
-
-double wrap(double a) { return std::remainder(a, 2.0 * kPi); }
 
 }  // namespace
 
@@ -110,7 +109,7 @@ void OdometryCheck::on_fix(const Eigen::Vector2d& antenna_map, double yaw_map_ra
     open_window(antenna_map, yaw_map_rad, t_us);
     return;
   }
-  const double turn = wrap(yaw_map_rad - window_yaw_);
+  const double turn = core::wrap_angle(yaw_map_rad - window_yaw_);
   if (std::fabs(turn) > config_.max_turn_rad || window_reversed_) {
     open_window(antenna_map, yaw_map_rad, t_us);  // not a straight run: start again here
     return;
@@ -140,8 +139,9 @@ void OdometryCheck::on_fix(const Eigen::Vector2d& antenna_map, double yaw_map_ra
   }
   // The course over ground along the chord against base_link's mean yaw (reverse: opposite).
   double course = std::atan2(chord.y(), chord.x());
-  if (window_sign_ < 0 || (window_sign_ == 0 && signed_speed_mps < 0.0)) course += kPi;
-  if (std::fabs(wrap(course - (window_yaw_ + 0.5 * turn))) > config_.course_disagreement_rad) {
+  if (window_sign_ < 0 || (window_sign_ == 0 && signed_speed_mps < 0.0)) course += core::kPi;
+  if (std::fabs(core::wrap_angle(course - (window_yaw_ + 0.5 * turn))) >
+      config_.course_disagreement_rad) {
     heading_dropped_until_us_ = t_us + config_.drop_us;
     counters_.course_disagreements.inc();
   }

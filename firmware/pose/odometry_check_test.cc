@@ -4,12 +4,14 @@
 
 #include <cmath>
 
+#include "core/math.h"
+
 namespace fg::pose {
 namespace {
 
 constexpr int kWheel = 0;
 constexpr int kGround = 1;
-constexpr double kNorth = 1.5707963267948966;
+constexpr double kNorth = core::kHalfPi;
 
 /// A straight drive north at `true_mps`; the wheel reports (1 + slip) x, the radar `radar_x`
 /// times the true speed (negative: not sent); a fix (exact) every `fix_every` of the 100 ms ticks.

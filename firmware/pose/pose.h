@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 
 #include "core/clock.h"
+#include "core/math.h"
 
 namespace fg::pose {
 
@@ -15,7 +16,7 @@ namespace fg::pose {
 struct Pose2 {
   double x_m = 0.0;
   double y_m = 0.0;
-  double yaw_rad = 1.5707963267948966;  ///< facing north
+  double yaw_rad = core::kHalfPi;  ///< facing north
 };
 
 /// A 2D rigid transform parent_from_child: p_parent = R(yaw) p_child + (x, y). map_from_odom is
@@ -30,9 +31,8 @@ struct Transform2 {
     const double c = std::cos(yaw_rad);
     const double s = std::sin(yaw_rad);
     return {c * child.x_m - s * child.y_m + x_m, s * child.x_m + c * child.y_m + y_m,
-            std::remainder(child.yaw_rad + yaw_rad, 2.0 * kPi)};
+            core::wrap_angle(child.yaw_rad + yaw_rad)};
   }
-  static constexpr double kPi = 3.141592653589793;
 };
 
 /// base_link in a parent frame (odom or map): position in metres, ENU (x east, y north, z up),
@@ -41,7 +41,7 @@ struct Pose3 {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();
   double roll_rad = 0.0;
   double pitch_rad = 0.0;
-  double yaw_rad = 1.5707963267948966;  ///< facing north
+  double yaw_rad = core::kHalfPi;  ///< facing north
 };
 
 /// Covariance of (x, y, z, roll, pitch, yaw), SI units.

@@ -4,12 +4,11 @@
 #include <cmath>
 
 #include "core/counter.h"
+#include "core/math.h"
 #include "j1939/id.h"
 
 namespace fg::proto {
 namespace {
-
-constexpr double kTwoPi = 6.283185307179586;
 
 std::uint32_t get_le(const bus::CanFrame& f, std::size_t byte, std::size_t n) {
   std::uint32_t v = 0;
@@ -157,8 +156,8 @@ Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out) {
 double true_heading_rad(const VehicleHeading& v) {
   double h = v.heading_rad;
   if (v.reference == HeadingReference::kMagnetic) h += v.variation_rad;
-  h = std::fmod(h, kTwoPi);
-  return h < 0.0 ? h + kTwoPi : h;
+  h = std::fmod(h, core::kTwoPi);
+  return h < 0.0 ? h + core::kTwoPi : h;
 }
 
 bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t source) {
@@ -166,8 +165,8 @@ bus::CanFrame encode_vehicle_heading(const VehicleHeading& v, std::uint8_t sourc
   f.data[0] = v.sid;
   std::uint32_t heading = 0xFFFF;
   if (v.heading_valid) {
-    double h = std::fmod(v.heading_rad, kTwoPi);
-    if (h < 0.0) h += kTwoPi;
+    double h = std::fmod(v.heading_rad, core::kTwoPi);
+    if (h < 0.0) h += core::kTwoPi;
     heading = to_raw(h, 1e-4, kHeadingRawMax + 1);
     if (heading > kHeadingRawMax) heading = 0;  // rounded up to 2*pi: that is north again
   }
@@ -363,8 +362,8 @@ bus::CanFrame encode_machine_pose(const MachinePose& v, std::uint8_t source) {
   };
   put_le(f, 0, 3, position(v.x_m));
   put_le(f, 3, 3, position(v.y_m));
-  double h = std::fmod(v.heading_rad, kTwoPi);
-  if (h < 0.0) h += kTwoPi;
+  double h = std::fmod(v.heading_rad, core::kTwoPi);
+  if (h < 0.0) h += core::kTwoPi;
   put_le(f, 6, 2, v.valid ? std::min<std::uint32_t>(to_raw(h, 1e-4, 62831), 62831) : 0xFFFF);
   return f;
 }
