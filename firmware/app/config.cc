@@ -20,6 +20,8 @@
 #define TOML_HEADER_ONLY 1
 #include <toml++/toml.h>
 
+#include "core/limits.h"
+
 namespace fg::app {
 namespace {
 
@@ -1645,9 +1647,9 @@ bool parse_config(const std::string& toml_text, const std::string& source_name, 
       else type_ok = false;
     } else if (f.kind == Kind::kFloatArray) {
       const toml::array* arr = node.as_array();
-      if (arr == nullptr || arr->empty() || arr->size() > proto::kMaxSections) {
+      if (arr == nullptr || arr->empty() || arr->size() > core::kMaxSections) {
         errors.push_back(std::string(f.key) + " = " + show_node(node) + ": must be an array of 1 .. " +
-                         num(proto::kMaxSections) + " numbers, each " + range_text(f));
+                         num(core::kMaxSections) + " numbers, each " + range_text(f));
         continue;
       }
       for (const toml::node& item : *arr) {

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "core/limits.h"
 #include "io/coverage_link.h"
 #include "j1939/id.h"
 
@@ -1021,7 +1022,7 @@ void Daemon::send_section_hints(std::uint8_t sa) {
   const double look_ahead_m =
       std::abs(last_speed_mps_) * static_cast<double>(config_.summaries.hint_latency_us) / 1e6;
   h.look_ahead_m = look_ahead_m;
-  for (unsigned k = n; k < proto::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
+  for (unsigned k = n; k < core::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
   if (!pose_valid_ || !have_global_) {
     for (unsigned k = 0; k < n; ++k) h.hints[k] = proto::SectionHint::kNotAvailable;
     send(proto::encode_section_hints(h, sa));

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <cstring>
 
+#include "core/limits.h"
 #include "core/math.h"
 #include "fuzz/fuzz_check.h"
 #include "j1939/id.h"
@@ -206,7 +207,7 @@ void check(const MachinePose& v, Decode d) {
   FUZZ_CHECK_RANGE(v.y_m, -kPoseMaxM, kPoseMaxM);
   FUZZ_CHECK(std::isfinite(v.heading_rad) && v.heading_rad >= 0.0 && v.heading_rad < kTwoPi);
 }
-void check(const Diagnostics& v) { FUZZ_CHECK(v.section_count <= kMaxSections); }
+void check(const Diagnostics& v) { FUZZ_CHECK(v.section_count <= core::kMaxSections); }
 void check(const BusHealth& v) {
   FUZZ_CHECK(v.rx_overflow < 4096 && v.tx_failed < 4096 && v.rx_foreign_source < 4096 &&
              v.rx_budget_hits < 4096 && v.pose_faults < 256 && v.map_outside_or_truncated < 256);

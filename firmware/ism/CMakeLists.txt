@@ -1,4 +1,4 @@
-fg_module(fg_ism SOURCES implement_footprint.cc DEPS fg_core fg_grid fg_pose fg_proto)
+fg_module(fg_ism SOURCES implement_footprint.cc DEPS fg_core fg_grid fg_pose)
 fg_test(fg_ism_test SOURCES implement_footprint_test.cc DEPS fg_ism)
 
 # LiDAR ISMs (Eq. 3-6 downward model, planar ray model). Header-only use of pose/pose.h.

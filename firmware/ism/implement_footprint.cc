@@ -14,8 +14,8 @@ constexpr std::int64_t kUnclipped = std::int64_t{1} << 40;
 
 // True when the implement's centre moved against the heading `yaw` from `previous` to
 // `current`: the working line is back over ground it already passed.
-bool moved_back(const std::array<grid::Vec2, proto::kMaxSections + 1>& previous,
-                const std::array<grid::Vec2, proto::kMaxSections + 1>& current, unsigned edges,
+bool moved_back(const std::array<grid::Vec2, core::kMaxSections + 1>& previous,
+                const std::array<grid::Vec2, core::kMaxSections + 1>& current, unsigned edges,
                 double yaw) {
   const double dx = (current[0].x + current[edges].x) - (previous[0].x + previous[edges].x);
   const double dy = (current[0].y + current[edges].y) - (previous[0].y + previous[edges].y);

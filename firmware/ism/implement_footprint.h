@@ -8,19 +8,19 @@
 #include <memory>
 
 #include "core/counter.h"
+#include "core/limits.h"
 #include "core/math.h"
 #include "grid/coverage_map.h"
 #include "grid/ism_patch.h"
 #include "grid/polygon_raster.h"
 #include "grid/semantic_grid.h"
 #include "pose/pose.h"
-#include "proto/messages.h"
 
 namespace fg::ism {
 
 struct ImplementGeometry {
   std::uint8_t section_count = 8;
-  std::array<double, proto::kMaxSections> section_width_m{};  ///< section 1 = leftmost
+  std::array<double, core::kMaxSections> section_width_m{};  ///< section 1 = leftmost
   double offset_longitudinal_m = 0.0;  ///< working line ahead (+) / behind (-) the reference
   double offset_lateral_m = 0.0;       ///< implement centre left (+) / right (-)
   double processed_probability = 0.9;  ///< ISM value of a swept cell in the local layer
@@ -95,7 +95,7 @@ class ImplementFootprint {
   const Counters& counters() const { return counters_; }
 
  private:
-  using Boundaries = std::array<grid::Vec2, proto::kMaxSections + 1>;
+  using Boundaries = std::array<grid::Vec2, core::kMaxSections + 1>;
   /// Where a map's next sweep starts: the pose its boundary points are made from, in the
   /// map's frame, and (global map) the map->odom it was drawn with.
   struct Edge {
@@ -116,7 +116,7 @@ class ImplementFootprint {
   int layer_;
   grid::ProbU8 processed_q_;
   std::unique_ptr<grid::IsmPatch> patch_;
-  std::array<double, proto::kMaxSections + 1> lateral_m_{};  ///< boundary offsets, left first
+  std::array<double, core::kMaxSections + 1> lateral_m_{};  ///< boundary offsets, left first
   Edge local_edge_;
   Edge global_edge_;
   Counters counters_;

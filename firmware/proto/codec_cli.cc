@@ -45,6 +45,7 @@
 #include <string>
 #include <vector>
 
+#include "core/limits.h"
 #include "j1939/address_claimer.h"
 #include "j1939/heartbeat.h"
 #include "j1939/id.h"
@@ -109,7 +110,7 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.ddi = as<std::uint16_t>(get(s, "PD_DDI"));
     if (v.ddi == proto::kDdiActualCondensedWorkState1To16) {
       std::uint32_t packed = 0;
-      for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+      for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
         const auto st = as<std::uint32_t>(get(s, "SectionState_" + std::to_string(i + 1), 3));
         packed |= (st & 3u) << (2 * i);
       }
@@ -138,7 +139,7 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     proto::ProcessedAreaStatus v;
     v.processed_area_m2 = get(s, "ProcessedArea");
     v.overlap_area_m2 = get(s, "OverlapArea");
-    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+    for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
       if (get(s, "SectionOn_" + std::to_string(i + 1)) != 0.0) {
         v.sections_on = static_cast<std::uint16_t>(v.sections_on | (1u << i));
       }
@@ -214,7 +215,7 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     f = proto::encode_cycle_health(v, 0x80);
   } else if (msg == "FG_SectionHints") {
     proto::SectionHints v;
-    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+    for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
       v.hints[i] = static_cast<proto::SectionHint>(
           as<std::uint8_t>(get(s, "SectionHint_" + std::to_string(i + 1))));
     }
@@ -297,7 +298,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("PD_ElementNumber", v.element_number);
     put("PD_DDI", v.ddi);
     if (v.ddi == proto::kDdiActualCondensedWorkState1To16) {
-      for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+      for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
         put("SectionState_" + std::to_string(i + 1),
             static_cast<double>(proto::condensed_section(v.value, i)));
       }
@@ -325,7 +326,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     out << status_name(proto::decode_processed_area_status(f, v));
     put("ProcessedArea", v.processed_area_m2);
     put("OverlapArea", v.overlap_area_m2);
-    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+    for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
       put("SectionOn_" + std::to_string(i + 1), (static_cast<unsigned>(v.sections_on) >> i) & 1u);
     }
   } else if (msg == "FG_Diagnostics") {
@@ -402,7 +403,7 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
   } else if (msg == "FG_SectionHints") {
     proto::SectionHints v;
     out << status_name(proto::decode_section_hints(f, v));
-    for (unsigned i = 0; i < proto::kMaxSections; ++i) {
+    for (unsigned i = 0; i < fg::core::kMaxSections; ++i) {
       put("SectionHint_" + std::to_string(i + 1), static_cast<unsigned>(v.hints[i]));
     }
     put("LookAheadDistance", v.look_ahead_m);

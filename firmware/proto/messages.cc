@@ -4,11 +4,14 @@
 #include <cmath>
 
 #include "core/counter.h"
+#include "core/limits.h"
 #include "core/math.h"
 #include "j1939/id.h"
 
 namespace fg::proto {
 namespace {
+
+static_assert(core::kMaxSections == 16, "the DBC's section fields carry 16 sections");
 
 std::uint32_t get_le(const bus::CanFrame& f, std::size_t byte, std::size_t n) {
   std::uint32_t v = 0;
@@ -235,7 +238,7 @@ bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source) {
 }
 
 Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out) {
-  if (f.len != 8 || (f.data[7] & 0x1Fu) > kMaxSections) return Decode::kMalformed;
+  if (f.len != 8 || (f.data[7] & 0x1Fu) > core::kMaxSections) return Decode::kMalformed;
   out.rx_malformed = get_le(f, 0, 2);
   out.rx_not_available = get_le(f, 2, 2);
   out.rx_unknown_pgn = get_le(f, 4, 2);
@@ -330,7 +333,7 @@ Decode decode_cycle_health(const bus::CanFrame& f, CycleHealth& out) {
 bus::CanFrame encode_section_hints(const SectionHints& v, std::uint8_t source) {
   bus::CanFrame f = frame(6, kPgnSectionHints, source);
   std::uint32_t states = 0;
-  for (unsigned i = 0; i < kMaxSections; ++i) {
+  for (unsigned i = 0; i < core::kMaxSections; ++i) {
     states |= (static_cast<std::uint32_t>(v.hints[i]) & 0x3u) << (2 * i);
   }
   put_le(f, 0, 4, states);
@@ -341,7 +344,7 @@ bus::CanFrame encode_section_hints(const SectionHints& v, std::uint8_t source) {
 Decode decode_section_hints(const bus::CanFrame& f, SectionHints& out) {
   if (f.len != 8) return Decode::kMalformed;
   const std::uint32_t states = get_le(f, 0, 4);
-  for (unsigned i = 0; i < kMaxSections; ++i) {
+  for (unsigned i = 0; i < core::kMaxSections; ++i) {
     out.hints[i] = static_cast<SectionHint>((states >> (2 * i)) & 0x3u);
   }
   const std::uint32_t raw = get_le(f, 4, 2);

@@ -7,6 +7,7 @@
 #include <cstdint>
 
 #include "bus/can_frame.h"
+#include "core/limits.h"
 
 namespace fg::proto {
 
@@ -22,8 +23,6 @@ inline constexpr std::uint32_t kPgnSectionHints = 0xFF15;
 inline constexpr std::uint32_t kPgnMachinePose = 0xFF16;
 inline constexpr std::uint32_t kPgnMapIntegrity = 0xFF17;
 inline constexpr std::uint32_t kPgnInputTrust = 0xFF18;
-
-inline constexpr unsigned kMaxSections = 16;
 
 /// Result of decoding a received frame.
 enum class Decode : std::uint8_t {
@@ -126,7 +125,7 @@ struct Diagnostics {
 };
 
 bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source);
-/// A section count above kMaxSections: kMalformed.
+/// A section count above core::kMaxSections: kMalformed.
 Decode decode_diagnostics(const bus::CanFrame& f, Diagnostics& out);
 
 // ---- fieldgrid bus health (Proprietary B 0xFF12) ---------------------------------------------
@@ -177,7 +176,7 @@ enum class SectionHint : std::uint8_t {
 };
 
 struct SectionHints {
-  std::array<SectionHint, kMaxSections> hints{};  ///< [0] = section 1 (leftmost)
+  std::array<SectionHint, core::kMaxSections> hints{};  ///< [0] = section 1 (leftmost)
   double look_ahead_m = 0.0;  ///< 0.01 m steps, saturates at 642.55 m
 };
 
