@@ -9,9 +9,16 @@ if(FIELDGRID_WERROR)
   list(APPEND FIELDGRID_TEST_WARNINGS -Werror)
 endif()
 
-# fg_module(NAME SOURCES... [DEPS ...]): a module library with the firmware warning policy.
+# fg_module(NAME [SOURCES...] [DEPS ...]): a module library with the firmware warning policy;
+# without sources a header-only (INTERFACE) one.
 function(fg_module name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  if(NOT ARG_SOURCES)
+    add_library(${name} INTERFACE)
+    target_include_directories(${name} INTERFACE ${PROJECT_SOURCE_DIR}/firmware)
+    target_link_libraries(${name} INTERFACE ${ARG_DEPS})
+    return()
+  endif()
   add_library(${name} STATIC ${ARG_SOURCES})
   target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
   target_compile_options(${name} PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
@@ -31,6 +38,7 @@ function(fg_test name)
 endfunction()
 
 add_subdirectory(core)
+add_subdirectory(sensor)
 add_subdirectory(bus)
 add_subdirectory(j1939)
 add_subdirectory(proto)

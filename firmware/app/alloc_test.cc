@@ -19,6 +19,7 @@
 #include "proto/camera_frames.h"
 #include "proto/lidar_frames.h"
 #include "j1939/id.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::app {
 namespace {
@@ -186,17 +187,17 @@ mount_yaw_deg = -90
     f.last = first + f.count >= 541;
     scan.push_back(proto::encode_lidar_frame(f, 0x30));
   }
-  ism::LabelImage img;
-  img.width = ism::kMaxLabelWidth;
-  img.height = ism::kMaxLabelHeight;
+  sensor::LabelImage img;
+  img.width = sensor::kMaxLabelWidth;
+  img.height = sensor::kMaxLabelHeight;
   for (std::uint16_t v = 0; v < img.height; ++v) {
     img.row_received[v] = true;
     for (std::uint16_t u = 0; u < img.width; ++u) {
       const std::uint8_t label = v < 40 ? 0 : (u >= 70 && u < 80 ? 1 : (u >= 100 && u < 104 ? 4 : 2));
-      img.labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + u] = label;
+      img.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + u] = label;
     }
   }
-  ism::DetectionList list;
+  sensor::DetectionList list;
   list.count = 2;
   list.detections[0] = {4, 0.9, 90, 50, 100, 90, true, 9.0};
   list.detections[1] = {4, 0.8, 20, 60, 26, 80, false, 0.0};

@@ -21,6 +21,8 @@
 #include <toml++/toml.h>
 
 #include "core/limits.h"
+#include "sensor/camera_frame.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::app {
 namespace {
@@ -322,7 +324,7 @@ const std::vector<Field>& schema() {
       {"lidar.source_address", Kind::kInt, -1, 253, "", "Source of the scan frames; -1 = any.",
        [](Config& c, const auto& v) { c.lidar.source = to<int>(v[0]); },
        [](const Config& c) { return num(c.lidar.source); }},
-      {"lidar.beam_count", Kind::kInt, 1, ism::kMaxLidarBeams, "", "Beams per scan.",
+      {"lidar.beam_count", Kind::kInt, 1, sensor::kMaxLidarBeams, "", "Beams per scan.",
        [](Config& c, const auto& v) { c.lidar.geometry.beam_count = to<std::uint16_t>(v[0]); },
        [](const Config& c) { return num(c.lidar.geometry.beam_count); }},
       {"lidar.start_angle_deg", Kind::kFloat, -180, 180, "deg",
@@ -483,10 +485,10 @@ const std::vector<Field>& schema() {
       {"camera.cy_px", Kind::kFloat, -1000, 1000, "px", "Principal point y.",
        [](Config& c, const auto& v) { c.camera.geometry.intrinsics.cy_px = v[0]; },
        [](const Config& c) { return num(c.camera.geometry.intrinsics.cy_px); }},
-      {"camera.width_px", Kind::kInt, 1, ism::kMaxLabelWidth, "px", "Label image width.",
+      {"camera.width_px", Kind::kInt, 1, sensor::kMaxLabelWidth, "px", "Label image width.",
        [](Config& c, const auto& v) { c.camera.geometry.intrinsics.width = to<std::uint16_t>(v[0]); },
        [](const Config& c) { return num(c.camera.geometry.intrinsics.width); }},
-      {"camera.height_px", Kind::kInt, 1, ism::kMaxLabelHeight, "px", "Label image height.",
+      {"camera.height_px", Kind::kInt, 1, sensor::kMaxLabelHeight, "px", "Label image height.",
        [](Config& c, const auto& v) { c.camera.geometry.intrinsics.height = to<std::uint16_t>(v[0]); },
        [](const Config& c) { return num(c.camera.geometry.intrinsics.height); }},
       {"camera.mount_x_m", Kind::kFloat, -20, 20, "m", "Camera position in base_link.",

@@ -5,6 +5,9 @@
 #include "core/limits.h"
 #include "io/coverage_link.h"
 #include "j1939/id.h"
+#include "sensor/camera_frame.h"
+#include "sensor/lidar_scan.h"
+#include "sensor/range_reading.h"
 
 namespace fg::app {
 namespace {
@@ -168,11 +171,11 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     planar_ = std::make_unique<ism::PlanarLidarIsm>(pc);
     add_patch(pc.layer);
   }
-  if (lidar_ || planar_) pending_scan_ = std::make_unique<ism::LidarScan>();
+  if (lidar_ || planar_) pending_scan_ = std::make_unique<sensor::LidarScan>();
   ism::IpmConfig ic;
   if (config.camera.enabled && camera_ipm_config(config, ic, unused)) {
     ipm_ = std::make_unique<ism::IpmIsm>(ic);
-    image_ = std::make_unique<ism::LabelImage>();
+    image_ = std::make_unique<sensor::LabelImage>();
     for (int k = 0; k < ic.classes.count; ++k) {
       const int layer = ic.classes.entries[static_cast<std::size_t>(k)].layer;
       if (layer >= 0) ipm_patch_set_[static_cast<std::size_t>(layer)] = patch_for(layer);
@@ -180,7 +183,7 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     ism::BboxConfig bc;
     if (config.camera.detections && camera_bbox_config(config, bc, unused)) {
       bbox_ = std::make_unique<ism::BboxIsm>(bc);
-      detections_ = std::make_unique<ism::DetectionList>();
+      detections_ = std::make_unique<sensor::DetectionList>();
       bbox_patch_set_ = ipm_patch_set_;  // the same class table
     }
     ism::ContradictingConfig cc;
@@ -480,7 +483,7 @@ void Daemon::handle_sensor(const bus::CanFrame& frame, core::TimeUs now_us) {
       counters_.rx_foreign_source.inc();
       return;
     }
-    ism::RangeReading r;
+    sensor::RangeReading r;
     if (!ultrasonic_receiver_.accept(frame, now_us, r)) return;  // fault / malformed: counted
     if (reading_count_ == kMaxRangeReadingsPerCycle) {
       counters_.range_readings_dropped.inc();

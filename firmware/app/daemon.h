@@ -41,6 +41,9 @@
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
+#include "sensor/camera_frame.h"
+#include "sensor/lidar_scan.h"
+#include "sensor/range_reading.h"
 #include "summary/publisher.h"
 #include "summary/tile_view.h"
 
@@ -310,14 +313,14 @@ class Daemon {
   std::unique_ptr<ism::PlanarLidarIsm> planar_;
   proto::LidarScanAssembler lidar_assembler_;
   SourceLatch lidar_source_;
-  std::unique_ptr<ism::LidarScan> pending_scan_;
+  std::unique_ptr<sensor::LidarScan> pending_scan_;
   bool scan_pending_ = false;
   core::TimeUs scan_time_us_ = 0;    ///< receive time of the frame that completed the scan
   bool scan_pose_needed_ = false;    ///< pose stage: capture the pose at scan_time_us_
   pose::PoseEstimate scan_pose_;
   // Ultrasonic / IR (ultrasonic.enabled): readings of this cycle with their poses.
   struct PendingReading {
-    ism::RangeReading reading;
+    sensor::RangeReading reading;
     bool pose_needed;
     pose::PoseEstimate pose;
   };
@@ -342,8 +345,8 @@ class Daemon {
   proto::LabelImageAssembler label_assembler_;
   proto::DetectionAssembler detection_assembler_;
   SourceLatch camera_source_;
-  std::unique_ptr<ism::LabelImage> image_;
-  std::unique_ptr<ism::DetectionList> detections_;
+  std::unique_ptr<sensor::LabelImage> image_;
+  std::unique_ptr<sensor::DetectionList> detections_;
   PendingCamera image_state_;
   PendingCamera list_state_;
   ism::PatchSet ipm_patch_set_{};

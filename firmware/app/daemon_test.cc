@@ -5,6 +5,7 @@
 #include "app/daemon_test_support.h"
 #include "core/math.h"
 #include "j1939/id.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::app {
 namespace {
@@ -594,8 +595,8 @@ sigma_range_relative = 0.01
 
 /// A label image of flat ground (class 1) with a person (class 4: a cylinder of radius 0.25 m,
 /// 1.8 m high) standing at `person` in base_link, rendered with the daemon's camera model.
-ism::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vector2d& person) {
-  ism::LabelImage img;
+sensor::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vector2d& person) {
+  sensor::LabelImage img;
   img.width = camera.geometry().intrinsics.width;
   img.height = camera.geometry().intrinsics.height;
   const Eigen::Vector3d o = camera.position_base();
@@ -603,7 +604,7 @@ ism::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vecto
     img.row_received[v] = true;
     for (std::uint16_t u = 0; u < img.width; ++u) {
       const Eigen::Vector3d d = camera.ray_base(Eigen::Vector2d(u, v));
-      std::uint8_t label = ism::kLabelBackground;
+      std::uint8_t label = sensor::kLabelBackground;
       // Ray against the cylinder's side (x - px)^2 + (y - py)^2 = r^2, 0 <= z <= 1.8.
       const double ox = o.x() - person.x(), oy = o.y() - person.y();
       const double a = d.x() * d.x() + d.y() * d.y(), b = 2 * (ox * d.x() + oy * d.y());
@@ -616,7 +617,7 @@ ism::LabelImage render_person(const ism::CameraModel& camera, const Eigen::Vecto
       } else if (t_ground > 0 && t_ground * std::hypot(d.x(), d.y()) < 30.0) {
         label = 1;
       }
-      img.labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + u] = label;
+      img.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + u] = label;
     }
   }
   return img;
@@ -656,7 +657,7 @@ elevated = true
   tractor.speed_mps = 0.0;  // standing, facing north (base_link x = north)
   const ism::CameraModel camera(c.camera.geometry);
   const Eigen::Vector2d person_base(10.0, 0.0);  // 10 m ahead
-  const ism::LabelImage img = render_person(camera, person_base);
+  const sensor::LabelImage img = render_person(camera, person_base);
   d.start(clock.now_us());
   std::uint8_t seq = 0;
   for (int k = 0; k < 100; ++k) {

@@ -26,6 +26,7 @@
 #include "grid/semantic_grid.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::bench {
 
@@ -264,14 +265,14 @@ class NaiveDownwardIsm {
   }
 
   /// Maps every usable beam of `scan` at `pose` into the grids (ISM and fusion).
-  void insert(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     for (Layer& l : layers_) l.best.clear();
     const ism::LidarGeometry& g = config_.geometry;
     for (std::uint32_t k = 0; k < scan.beam_count; ++k) {
-      const ism::LidarBeam& beam = scan.beams[k];
+      const sensor::LidarBeam& beam = scan.beams[k];
       const std::uint32_t index = scan.first_beam + k;
       const double range = beam.range_m();
-      if (beam.status != ism::BeamStatus::kValid || index >= g.beam_count ||
+      if (beam.status != sensor::BeamStatus::kValid || index >= g.beam_count ||
           range < g.min_range_m || range > g.max_range_m || slot_of_class_[beam.class_id] < 0) {
         continue;
       }
@@ -410,10 +411,10 @@ class NaivePlanarIsm {
         p_free_(grid::to_prob_u8(config.p_free) / 256.0), p_occ_(grid::to_prob_u8(config.p_occ) / 256.0),
         grid_(spec.side_cells, i0, j0, spec.layers[static_cast<std::size_t>(config.layer)].clamp_min_p,
               spec.layers[static_cast<std::size_t>(config.layer)].clamp_max_p) {
-    rays_.reserve(ism::kMaxLidarBeams);
+    rays_.reserve(sensor::kMaxLidarBeams);
   }
 
-  void insert(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     using A = Eigen::AngleAxisd;
     const ism::LidarGeometry& g = config_.geometry;
     const pose::Pose3& b = pose.pose;
@@ -427,11 +428,11 @@ class NaivePlanarIsm {
     free_.clear();
     rays_.clear();
     for (std::uint32_t k = 0; k < scan.beam_count; ++k) {
-      const ism::LidarBeam& beam = scan.beams[k];
+      const sensor::LidarBeam& beam = scan.beams[k];
       const std::uint32_t index = scan.first_beam + k;
-      if (beam.status == ism::BeamStatus::kMissing || index >= g.beam_count) continue;
+      if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) continue;
       double range = beam.range_m();
-      const bool hit = beam.status == ism::BeamStatus::kValid && range <= g.max_range_m;
+      const bool hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
       if (hit && range < g.min_range_m) continue;
       if (!hit && !config_.no_return_clears) continue;
       if (!hit) range = g.max_range_m;

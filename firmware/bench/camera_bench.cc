@@ -28,6 +28,7 @@
 #include "ism/camera_contradicting.h"
 #include "ism/camera_ipm.h"
 #include "ism/lidar_downward.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::bench {
 namespace {
@@ -75,23 +76,23 @@ ism::IpmConfig ipm_config(PlaneMode mode) {
 }
 
 /// Grass with crop strips and a person 7 m ahead, seen from the drive's first pose.
-const ism::LabelImage& label_image() {
-  static const std::unique_ptr<ism::LabelImage> img = [] {
-    auto out = std::make_unique<ism::LabelImage>();
+const sensor::LabelImage& label_image() {
+  static const std::unique_ptr<sensor::LabelImage> img = [] {
+    auto out = std::make_unique<sensor::LabelImage>();
     const ism::CameraModel cam{ism::CameraGeometry{}};
-    out->width = ism::kMaxLabelWidth;
-    out->height = ism::kMaxLabelHeight;
+    out->width = sensor::kMaxLabelWidth;
+    out->height = sensor::kMaxLabelHeight;
     for (int v = 0; v < out->height; ++v) {
       out->row_received[static_cast<std::size_t>(v)] = true;
       for (int u = 0; u < out->width; ++u) {
         const Eigen::Vector3d d = cam.ray_base(Eigen::Vector2d(u, v));
-        std::uint8_t label = ism::kLabelBackground;
+        std::uint8_t label = sensor::kLabelBackground;
         if (d.z() < 0.0) {
           const Eigen::Vector3d g = cam.position_base() - cam.position_base().z() / d.z() * d;
           label = std::fmod(std::fabs(g.y()), 2.0) < 0.4 ? kCrop : kGrass;
           if (std::fabs(g.y()) < 0.3 && g.x() > 7.0 && u > 74 && u < 86) label = kPerson;
         }
-        out->labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + static_cast<std::size_t>(u)] = label;
+        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = label;
       }
     }
     return out;
@@ -108,7 +109,7 @@ struct IpmRig {
     }
     grid.recenter(29.0, 29.0);
   }
-  std::uint32_t map(const ism::LabelImage& img, const pose::PoseEstimate& p) {
+  std::uint32_t map(const sensor::LabelImage& img, const pose::PoseEstimate& p) {
     set[0]->reset(0, true);
     set[1]->reset(1, true);
     return ism.insert(img, p, grid, set);
@@ -158,12 +159,12 @@ std::array<std::uint16_t, 2> ipm_values(std::uint8_t label) {
 class ForwardIpm {
  public:
   ForwardIpm() : cam_(ism::CameraGeometry{}) {}
-  void map(const ism::LabelImage& img, const pose::PoseEstimate& p, IsmPatch& a, IsmPatch& b) {
+  void map(const sensor::LabelImage& img, const pose::PoseEstimate& p, IsmPatch& a, IsmPatch& b) {
     cells_.clear();
     Eigen::MatrixXf hinv = cam_.homography(0.0, 0.0, 0.0).cast<float>().inverse();  // static plane
     const float c = std::cos(static_cast<float>(p.pose.yaw_rad)), s = std::sin(static_cast<float>(p.pose.yaw_rad));
     const Eigen::Vector3d centre = cam_.position_base();
-    std::array<int, ism::kMaxLabelWidth> foot{};
+    std::array<int, sensor::kMaxLabelWidth> foot{};
     foot.fill(-1);
     for (int v = img.height - 1; v >= 0; --v) {
       for (int u = 0; u < img.width; ++u) {
@@ -208,10 +209,10 @@ class ForwardIpm {
 class PerCellEigenIpm {
  public:
   PerCellEigenIpm() : cam_(ism::CameraGeometry{}) {}
-  void map(const ism::LabelImage& img, const pose::PoseEstimate& p, IsmPatch& a, IsmPatch& b) {
+  void map(const sensor::LabelImage& img, const pose::PoseEstimate& p, IsmPatch& a, IsmPatch& b) {
     a.reset(0);
     b.reset(1);
-    std::array<int, ism::kMaxLabelWidth> foot{};
+    std::array<int, sensor::kMaxLabelWidth> foot{};
     foot.fill(-1);
     for (int v = img.height - 1; v >= 0; --v) {
       for (int u = 0; u < img.width; ++u) {
@@ -268,17 +269,17 @@ ism::BboxConfig bbox_config() {
   return c;
 }
 
-const ism::DetectionList& detection_list() {
-  static const std::unique_ptr<ism::DetectionList> list = [] {
-    auto out = std::make_unique<ism::DetectionList>();
+const sensor::DetectionList& detection_list() {
+  static const std::unique_ptr<sensor::DetectionList> list = [] {
+    auto out = std::make_unique<sensor::DetectionList>();
     const ism::CameraModel cam{ism::CameraGeometry{}};
-    out->count = ism::kMaxDetections;
-    for (int n = 0; n < ism::kMaxDetections; ++n) {
+    out->count = sensor::kMaxDetections;
+    for (int n = 0; n < sensor::kMaxDetections; ++n) {
       const double x = 5.0 + 0.3 * n, y = -3.0 + 0.19 * n;
       Eigen::Vector2d foot, head;
       cam.project(Eigen::Vector3d(x, y, 0.0), foot);
       cam.project(Eigen::Vector3d(x, y, 1.8), head);
-      ism::Detection& d = out->detections[static_cast<std::size_t>(n)];
+      sensor::Detection& d = out->detections[static_cast<std::size_t>(n)];
       d.class_id = kPerson;
       d.confidence = 0.6 + 0.01 * n;
       d.u_min = foot.x() - 40.0 / x;
@@ -297,11 +298,11 @@ const ism::DetectionList& detection_list() {
 class NaiveBbox {
  public:
   explicit NaiveBbox(const ism::BboxConfig& c) : ism_(c) {}
-  void map(const ism::DetectionList& list, const pose::PoseEstimate& p, IsmPatch& patch) {
+  void map(const sensor::DetectionList& list, const pose::PoseEstimate& p, IsmPatch& patch) {
     best_.clear();
     const double k = ism_.config().truncation_sigma, k2 = k * k, floor_w = std::exp(-0.5 * k2);
     for (int n = 0; n < list.count; ++n) {
-      const ism::Detection& d = list.detections[static_cast<std::size_t>(n)];
+      const sensor::Detection& d = list.detections[static_cast<std::size_t>(n)];
       ism::Blob b;
       if (d.confidence < ism_.config().min_confidence || !ism_.estimate(d, p, b)) continue;
       Eigen::MatrixXd cov = b.cov;
@@ -353,11 +354,11 @@ void rates(benchmark::State& st, double cells_per_iteration, double pixels_per_i
   if (pixels_per_iteration > 0) st.counters["pixels/s"] = C(pixels_per_iteration, C::kIsIterationInvariantRate);
 }
 
-constexpr double kPixels = static_cast<double>(ism::kMaxLabelWidth) * ism::kMaxLabelHeight;
+constexpr double kPixels = static_cast<double>(sensor::kMaxLabelWidth) * sensor::kMaxLabelHeight;
 
 void ipm_fieldgrid(benchmark::State& st, PlaneMode mode) {
   IpmRig rig(mode);
-  const ism::LabelImage& img = label_image();
+  const sensor::LabelImage& img = label_image();
   const double cells = rig.map(img, frame_pose(0)) / 2.0;
   int f = 0;
   for (auto _ : st) {
@@ -374,7 +375,7 @@ void ipm_baseline(benchmark::State& st, PlaneMode mode) {
   Baseline base;
   IsmPatch& a = *rig.patches[0];
   IsmPatch& b = *rig.patches[1];
-  const ism::LabelImage& img = label_image();
+  const sensor::LabelImage& img = label_image();
   rig.map(img, frame_pose(0));
   const CellValues fg = cells_of(a, b);
   auto pa = std::make_unique<IsmPatch>(), pb = std::make_unique<IsmPatch>();
@@ -396,7 +397,7 @@ void bbox_fieldgrid(benchmark::State& st) {
   auto patch = std::make_unique<IsmPatch>();
   ism::PatchSet set{};
   set[1] = patch.get();
-  const ism::DetectionList& list = detection_list();
+  const sensor::DetectionList& list = detection_list();
   int f = 0;
   for (auto _ : st) {
     patch->reset(1);
@@ -415,7 +416,7 @@ void bbox_baseline(benchmark::State& st) {
   auto a = std::make_unique<IsmPatch>(), b = std::make_unique<IsmPatch>();
   ism::PatchSet set{};
   set[1] = a.get();
-  const ism::DetectionList& list = detection_list();
+  const sensor::DetectionList& list = detection_list();
   a->reset(1);
   ism.insert(list, frame_pose(0), grid, set);
   base.map(list, frame_pose(0), *b);
@@ -451,7 +452,7 @@ void contradicting_fieldgrid(benchmark::State& st, PlaneMode mode) {
   ism::PatchSet set{};
   set[2] = ev.get();
   set[3] = cf.get();
-  const ism::LabelImage& img = label_image();
+  const sensor::LabelImage& img = label_image();
   ev->reset(2, true);
   cf->reset(3, true);
   ism.insert(img, frame_pose(0), grid, set);

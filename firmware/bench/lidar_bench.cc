@@ -19,6 +19,7 @@
 
 #include "bench/baselines.h"
 #include "bench/workloads.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::bench {
 namespace {
@@ -40,7 +41,7 @@ class DownwardPipeline {
       set_[layer] = patches_[layer].get();
     }
   }
-  void map(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     for (std::size_t l = 0; l < set_.size(); ++l) {
       if (set_[l] != nullptr) set_[l]->reset(static_cast<std::uint8_t>(l));
     }
@@ -65,7 +66,7 @@ class NaiveDownwardPipeline {
  public:
   explicit NaiveDownwardPipeline(ism::ErrorModel model)
       : ism_(lidar_downward_config(model), lidar_downward_spec(), -512, -512) {}
-  void map(const ism::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
   void reset() { ism_.clear(); }
   NaiveDownwardIsm& ism() { return ism_; }
 
@@ -76,7 +77,7 @@ class NaiveDownwardPipeline {
 class PlanarPipeline {
  public:
   PlanarPipeline() : grid_(lidar_planar_spec()), ism_(lidar_planar_config()), patch_(std::make_unique<IsmPatch>()) {}
-  void map(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     patch_->reset(static_cast<std::uint8_t>(ism_.config().layer));
     ism_.insert(scan, pose, grid_, *patch_);
     grid_.fuse(*patch_);
@@ -94,7 +95,7 @@ class PlanarPipeline {
 class NaivePlanarPipeline {
  public:
   NaivePlanarPipeline() : ism_(lidar_planar_config(), lidar_planar_spec(), -512, -512) {}
-  void map(const ism::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
   void reset() { ism_.clear(); }
   const NaivePlanarIsm& ism() const { return ism_; }
 
@@ -139,7 +140,7 @@ void print_downward_agreement(ism::ErrorModel model, const char* name) {
   const LidarDrive& drive = lidar_drive();
   DownwardPipeline f(model);
   NaiveDownwardPipeline n(model);
-  const ism::LidarScan& scan = drive.scan(0);
+  const sensor::LidarScan& scan = drive.scan(0);
   const pose::PoseEstimate pose = drive.pose(0);
   double point = 0.0, cov = 0.0;
   for (std::uint32_t b = 0; b < scan.beam_count; ++b) {
@@ -224,7 +225,7 @@ void cycle_counters(benchmark::State& st) {
 }  // namespace
 
 void print_lidar_agreement() {
-  const ism::LidarScan& scan = lidar_drive().scan(0);
+  const sensor::LidarScan& scan = lidar_drive().scan(0);
   int crop = 0;
   double lo = 1e9, hi = 0.0;
   for (std::uint32_t b = 0; b < scan.beam_count; ++b) {

@@ -25,6 +25,7 @@
 
 #include "core/math.h"
 #include "ism/ultrasonic_ipf.h"
+#include "sensor/range_reading.h"
 
 namespace fg::bench {
 namespace {
@@ -57,7 +58,7 @@ ism::UltrasonicConfig us_config(std::uint32_t particles) {
 /// The pass: poses every 0.2 m along y = 0 and the echo of the obstacle with Gaussian range noise.
 struct Pass {
   std::array<pose::PoseEstimate, kReadings> poses;
-  std::array<ism::RangeReading, kReadings> readings;
+  std::array<sensor::RangeReading, kReadings> readings;
   int echoes = 0;
 };
 
@@ -78,7 +79,7 @@ const Pass& pass() {
       const double ax = e.pose.position.x() + s.mount.x_m;
       const double d = std::hypot(t.x - ax, t.y);
       const double b = std::atan2(t.y, t.x - ax) - s.mount.yaw_rad;
-      ism::RangeReading& r = out.readings[static_cast<std::size_t>(k)];
+      sensor::RangeReading& r = out.readings[static_cast<std::size_t>(k)];
       r.stamp_us = 1'000'000u + 100'000u * static_cast<unsigned>(k);
       r.valid = std::fabs(b) <= s.half_angle_rad && d <= s.max_range_m;
       r.range_m = r.valid ? d + (s.sigma_range_abs_m + s.sigma_range_rel * d) * n01(noise) : 0.0;
@@ -93,7 +94,7 @@ class Pipeline {
  public:
   explicit Pipeline(std::uint32_t particles)
       : grid_(us_spec()), ism_(us_config(particles)), patch_(std::make_unique<grid::IsmPatch>()) {}
-  void map(const ism::RangeReading& r, const pose::PoseEstimate& p) {
+  void map(const sensor::RangeReading& r, const pose::PoseEstimate& p) {
     patch_->reset(0, true);
     ism_.insert(r, p, grid_, *patch_);
     grid_.fuse(*patch_);
@@ -114,7 +115,7 @@ class NaivePipeline {
  public:
   explicit NaivePipeline(std::uint32_t particles)
       : config_(us_config(particles)), cells_(static_cast<std::size_t>(kSide) * kSide, 0.0f) {}
-  void map(const ism::RangeReading& r, const pose::PoseEstimate& pose) {
+  void map(const sensor::RangeReading& r, const pose::PoseEstimate& pose) {
     const ism::RangeSensorModel& s = config_.sensors[0];
     std::mt19937_64 rng(config_.seed ^ r.stamp_us);
     std::normal_distribution<double> n01;

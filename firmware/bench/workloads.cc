@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "core/math.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::bench {
 namespace {
@@ -234,16 +235,16 @@ const LidarDrive& lidar_drive() {
     std::normal_distribution<double> noise(0.0, g.noise.sigma_s_m);
     d.scans.resize(kLidarScanHz);
     for (std::size_t s = 0; s < d.scans.size(); ++s) {
-      ism::LidarScan& scan = d.scans[s];
+      sensor::LidarScan& scan = d.scans[s];
       scan.sequence = static_cast<std::uint32_t>(s);
       scan.beam_count = g.beam_count;
       for (std::uint16_t b = 0; b < g.beam_count; ++b) {
         const double a = g.start_angle_rad + b * g.angle_increment_rad;
         const auto [range, cls] = cast(o, rs * Eigen::Vector3d(std::cos(a), std::sin(a), 0.0));
-        ism::LidarBeam& beam = scan.beams[b];
+        sensor::LidarBeam& beam = scan.beams[b];
         beam.range_mm = static_cast<std::uint16_t>(std::lround((range + noise(rng)) * 1000.0));
         beam.class_id = cls;
-        beam.status = ism::BeamStatus::kValid;
+        beam.status = sensor::BeamStatus::kValid;
       }
     }
     return d;

@@ -13,6 +13,7 @@
 #include "grid/semantic_grid.h"
 #include "ism/lidar_downward.h"
 #include "ism/lidar_planar.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::bench {
 
@@ -88,8 +89,8 @@ ism::PlanarConfig lidar_planar_config();
 struct LidarDrive {
   /// kLidarScanHz scans (one second of range noise, sigma 0.02 m), used in turn: the rows run
   /// along the drive, so the scans differ by their noise only.
-  std::vector<ism::LidarScan> scans;
-  const ism::LidarScan& scan(std::uint32_t k) const { return scans[k % scans.size()]; }
+  std::vector<sensor::LidarScan> scans;
+  const sensor::LidarScan& scan(std::uint32_t k) const { return scans[k % scans.size()]; }
   /// Pose of scan k (k < kLidarDriveScans): x = 0, y = -12 m + 8 cm k, heading north, with the
   /// daemon's default pose uncertainty (sigma 0.05 m in x and y, 0.5 deg in yaw).
   pose::PoseEstimate pose(std::uint32_t k) const;

@@ -28,6 +28,8 @@
 
 #include "fuzz/fuzz_check.h"
 #include "proto/camera_frames.h"
+#include "sensor/camera_frame.h"
+#include "sensor/range_reading.h"
 
 namespace fg::proto {
 namespace {
@@ -38,19 +40,19 @@ bus::CanFrame with_tail(const bus::CanFrame& f, std::uint8_t fill) {
   return g;
 }
 
-void check_image(const ism::LabelImage& img) {
-  FUZZ_CHECK(img.width >= 1 && img.width <= ism::kMaxLabelWidth);
-  FUZZ_CHECK(img.height >= 1 && img.height <= ism::kMaxLabelHeight);
-  for (std::uint16_t v = 0; v < ism::kMaxLabelHeight; ++v) {
+void check_image(const sensor::LabelImage& img) {
+  FUZZ_CHECK(img.width >= 1 && img.width <= sensor::kMaxLabelWidth);
+  FUZZ_CHECK(img.height >= 1 && img.height <= sensor::kMaxLabelHeight);
+  for (std::uint16_t v = 0; v < sensor::kMaxLabelHeight; ++v) {
     FUZZ_CHECK(!img.row_received[v] || v < img.height);
-    for (std::uint16_t u = 0; u < ism::kMaxLabelWidth; ++u) {
+    for (std::uint16_t u = 0; u < sensor::kMaxLabelWidth; ++u) {
       const bool inside = img.row_received[v] && u < img.width;
-      FUZZ_CHECK((img.at(u, v) == ism::kLabelMissing) != inside);
+      FUZZ_CHECK((img.at(u, v) == sensor::kLabelMissing) != inside);
     }
   }
 }
 
-void check_detection(const ism::Detection& d) {
+void check_detection(const sensor::Detection& d) {
   FUZZ_CHECK(d.class_id != 0xFF);
   FUZZ_CHECK_RANGE(d.confidence, 0.0, 1.0);
   FUZZ_CHECK_RANGE(d.u_min, 0.0, 8191.875);
@@ -62,32 +64,32 @@ void check_detection(const ism::Detection& d) {
                             : d.distance_m == 0.0);
 }
 
-void check_list(const ism::DetectionList& list) {
-  FUZZ_CHECK(list.count >= 0 && list.count <= ism::kMaxDetections);
+void check_list(const sensor::DetectionList& list) {
+  FUZZ_CHECK(list.count >= 0 && list.count <= sensor::kMaxDetections);
   for (int i = 0; i < list.count; ++i) check_detection(list.detections[static_cast<std::size_t>(i)]);
-  for (int i = list.count; i < ism::kMaxDetections; ++i) {
-    const ism::Detection& d = list.detections[static_cast<std::size_t>(i)];
-    FUZZ_CHECK(d.class_id == ism::kLabelBackground && d.confidence == 0.0 && !d.has_distance);
+  for (int i = list.count; i < sensor::kMaxDetections; ++i) {
+    const sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
+    FUZZ_CHECK(d.class_id == sensor::kLabelBackground && d.confidence == 0.0 && !d.has_distance);
   }
 }
 
-void check_reading(const ism::RangeReading& r, core::TimeUs now) {
+void check_reading(const sensor::RangeReading& r, core::TimeUs now) {
   FUZZ_CHECK(r.sensor < kMaxUltrasonicSensors && r.stamp_us == now);
   FUZZ_CHECK(r.valid ? (std::isfinite(r.range_m) && r.range_m >= 0.0 && r.range_m <= 65.0)
                      : r.range_m == 0.0);
 }
 
-bool same(const ism::Detection& a, const ism::Detection& b) {
+bool same(const sensor::Detection& a, const sensor::Detection& b) {
   return a.class_id == b.class_id && a.confidence == b.confidence && a.u_min == b.u_min &&
          a.v_min == b.v_min && a.u_max == b.u_max && a.v_max == b.v_max &&
          a.has_distance == b.has_distance && a.distance_m == b.distance_m;
 }
 
 // Buffers of the harness, reused by every input (static storage: ~100 KB).
-ism::LabelImage image_out;
-ism::LabelImage image_sent;
-ism::DetectionList list_out;
-ism::DetectionList list_sent;
+sensor::LabelImage image_out;
+sensor::LabelImage image_sent;
+sensor::DetectionList list_out;
+sensor::DetectionList list_sent;
 std::array<bus::CanFrame, 700> frames;
 
 /// The assemblers under test and what the harness knows of them; fresh for every input.
@@ -128,7 +130,7 @@ struct Harness {
       const Decode da = decode_detection_frame(with_tail(f, 0x00), a);
       FUZZ_CHECK(da == decode_detection_frame(with_tail(f, 0xFF), b));
       if (da == Decode::kOk) {
-        FUZZ_CHECK(a.count <= ism::kMaxDetections && a.n <= kDetectionsPerFrame);
+        FUZZ_CHECK(a.count <= sensor::kMaxDetections && a.n <= kDetectionsPerFrame);
         const bus::CanFrame g = encode_detection_frame(a, 0x31);
         FUZZ_CHECK(g.len == 64 && std::memcmp(g.data.data(), f.data.data(), 64) == 0);
       }
@@ -141,7 +143,7 @@ struct Harness {
         const bus::CanFrame g = encode_ultrasonic_frame(a, 0x32);
         FUZZ_CHECK(g.len == 8 && std::memcmp(g.data.data(), f.data.data(), 8) == 0);
       }
-      ism::RangeReading r;
+      sensor::RangeReading r;
       if (ultrasonic.accept(f, now, r)) check_reading(r, now);
     }
   }
@@ -171,18 +173,18 @@ struct Harness {
   }
 
   void image_episode(unsigned damage_rate, fuzz::Input& in) {
-    ism::LabelImage& img = image_sent;
-    img = ism::LabelImage{};
-    img.width = static_cast<std::uint16_t>(1 + in.u8() % ism::kMaxLabelWidth);
-    img.height = static_cast<std::uint16_t>(1 + in.u8() % ism::kMaxLabelHeight);
-    img.labels.fill(ism::kLabelMissing);
+    sensor::LabelImage& img = image_sent;
+    img = sensor::LabelImage{};
+    img.width = static_cast<std::uint16_t>(1 + in.u8() % sensor::kMaxLabelWidth);
+    img.height = static_cast<std::uint16_t>(1 + in.u8() % sensor::kMaxLabelHeight);
+    img.labels.fill(sensor::kLabelMissing);
     std::size_t pixel = 0;
     const std::size_t pixels = static_cast<std::size_t>(img.width) * img.height;
     while (pixel < pixels) {
       const auto cls = static_cast<std::uint8_t>(in.u8() % 0xFF);  // never kLabelMissing
       std::size_t run = in.empty() ? pixels : 1 + in.u8();
       for (; run > 0 && pixel < pixels; --run, ++pixel) {
-        img.labels[(pixel / img.width) * ism::kMaxLabelWidth + pixel % img.width] = cls;
+        img.labels[(pixel / img.width) * sensor::kMaxLabelWidth + pixel % img.width] = cls;
       }
     }
     if (labels.flush(image_out)) emitted_image();  // first: it may emit another sequence
@@ -200,7 +202,7 @@ struct Harness {
                  image_out.height == img.height);
       for (std::uint16_t v = 0; v < img.height; ++v) {
         if (!image_out.row_received[v]) continue;
-        const std::size_t at = static_cast<std::size_t>(v) * ism::kMaxLabelWidth;
+        const std::size_t at = static_cast<std::size_t>(v) * sensor::kMaxLabelWidth;
         FUZZ_CHECK(std::equal(img.labels.begin() + static_cast<std::ptrdiff_t>(at),
                               img.labels.begin() + static_cast<std::ptrdiff_t>(at + img.width),
                               image_out.labels.begin() + static_cast<std::ptrdiff_t>(at)));
@@ -219,11 +221,11 @@ struct Harness {
   }
 
   void list_episode(unsigned damage_rate, fuzz::Input& in) {
-    ism::DetectionList& list = list_sent;
-    list = ism::DetectionList{};
-    list.count = in.u8() % (ism::kMaxDetections + 1);
+    sensor::DetectionList& list = list_sent;
+    list = sensor::DetectionList{};
+    list.count = in.u8() % (sensor::kMaxDetections + 1);
     for (int i = 0; i < list.count; ++i) {
-      ism::Detection& d = list.detections[static_cast<std::size_t>(i)];
+      sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
       d.class_id = static_cast<std::uint8_t>(in.u8() % 0xFF);
       d.confidence = in.u8() / 255.0;
       d.u_min = in.u16() / 8.0;
@@ -249,7 +251,7 @@ struct Harness {
       // the received detections are the sent ones (as the wire rounds them), in list order
       int j = 0;
       for (int i = 0; i < list_out.count; ++i) {
-        const ism::Detection& got = list_out.detections[static_cast<std::size_t>(i)];
+        const sensor::Detection& got = list_out.detections[static_cast<std::size_t>(i)];
         while (j < list.count &&
                !same(got, to_detection(to_raw(list.detections[static_cast<std::size_t>(j)])))) {
           ++j;

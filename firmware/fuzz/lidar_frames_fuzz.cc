@@ -19,6 +19,7 @@
 
 #include "fuzz/fuzz_check.h"
 #include "proto/lidar_frames.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::proto {
 namespace {
@@ -46,12 +47,12 @@ struct Model {
   bool active = false;
   std::uint8_t sequence = 0;
   core::TimeUs stamp_us = 0;
-  std::array<ism::LidarBeam, ism::kMaxLidarBeams> beams{};
-  std::array<bool, ism::kMaxLidarBeams> received{};
+  std::array<sensor::LidarBeam, sensor::kMaxLidarBeams> beams{};
+  std::array<bool, sensor::kMaxLidarBeams> received{};
   std::uint64_t scans = 0;
   std::uint64_t incomplete = 0;
 
-  void emit(ism::LidarScan& out) {
+  void emit(sensor::LidarScan& out) {
     out.sequence = sequence;
     out.first_beam = 0;
     out.beam_count = beam_count;
@@ -66,7 +67,7 @@ struct Model {
     active = false;
   }
 
-  bool accept(const LidarFrame& f, core::TimeUs now, ism::LidarScan& out) {
+  bool accept(const LidarFrame& f, core::TimeUs now, sensor::LidarScan& out) {
     bool emitted = false;
     if (active && f.sequence != sequence) {
       emit(out);
@@ -76,21 +77,21 @@ struct Model {
       active = true;
       sequence = f.sequence;
       stamp_us = now;
-      beams.fill(ism::LidarBeam{});
+      beams.fill(sensor::LidarBeam{});
       received.fill(false);
     }
     for (unsigned k = 0; k < f.count; ++k) {
       const unsigned b = f.first_beam + k;
       if (b >= beam_count) break;
-      ism::LidarBeam& beam = beams[b];
+      sensor::LidarBeam& beam = beams[b];
       const std::uint16_t r = f.range_mm[k];
       beam.class_id = f.class_id[k];
       if (r == kRangeNoReturn) {
-        beam.status = ism::BeamStatus::kNoReturn;
+        beam.status = sensor::BeamStatus::kNoReturn;
       } else if (r == kRangeError || r > kRangeMaxValid) {
-        beam.status = ism::BeamStatus::kMissing;
+        beam.status = sensor::BeamStatus::kMissing;
       } else {
-        beam.status = ism::BeamStatus::kValid;
+        beam.status = sensor::BeamStatus::kValid;
         beam.range_mm = r;
       }
       received[b] = true;
@@ -103,16 +104,16 @@ struct Model {
   }
 };
 
-void check_same_scan(const ism::LidarScan& got, const ism::LidarScan& want) {
+void check_same_scan(const sensor::LidarScan& got, const sensor::LidarScan& want) {
   FUZZ_CHECK(got.sequence == want.sequence && got.first_beam == 0 &&
              got.beam_count == want.beam_count && got.stamp_us == want.stamp_us);
-  FUZZ_CHECK(got.beam_count >= 1 && got.beam_count <= ism::kMaxLidarBeams);
+  FUZZ_CHECK(got.beam_count >= 1 && got.beam_count <= sensor::kMaxLidarBeams);
   for (std::uint16_t b = 0; b < got.beam_count; ++b) {
-    const ism::LidarBeam& g = got.beams[b];
-    const ism::LidarBeam& w = want.beams[b];
+    const sensor::LidarBeam& g = got.beams[b];
+    const sensor::LidarBeam& w = want.beams[b];
     FUZZ_CHECK(static_cast<unsigned>(g.status) <= 2);
     FUZZ_CHECK(g.status == w.status && g.class_id == w.class_id);
-    if (g.status == ism::BeamStatus::kValid) {
+    if (g.status == sensor::BeamStatus::kValid) {
       FUZZ_CHECK(g.range_mm == w.range_mm && g.range_mm <= kRangeMaxValid);
     }
   }
@@ -124,15 +125,15 @@ void check_same_scan(const ism::LidarScan& got, const ism::LidarScan& want) {
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace fg::proto;
   fg::fuzz::Input in(data, size);
-  const auto beam_count = static_cast<std::uint16_t>(1 + in.u16() % fg::ism::kMaxLidarBeams);
+  const auto beam_count = static_cast<std::uint16_t>(1 + in.u16() % fg::sensor::kMaxLidarBeams);
   LidarScanAssembler assembler(beam_count);
   Model model;
   model.beam_count = beam_count;
   fg::core::TimeUs now = 5'000'000;
   std::uint64_t frames = 0;
   // Scans are ~4.3 KiB each: static, so the harness stays light on the stack.
-  static fg::ism::LidarScan got;
-  static fg::ism::LidarScan want;
+  static fg::sensor::LidarScan got;
+  static fg::sensor::LidarScan want;
   while (!in.empty()) {
     const std::uint8_t ctrl = in.u8();
     now += static_cast<fg::core::TimeUs>(ctrl >> 2) * 1000;
@@ -140,9 +141,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if ((ctrl & 0x01u) != 0) {
       LidarFrame v;
       v.sequence = in.u8();
-      v.first_beam = static_cast<std::uint16_t>(in.u16() % fg::ism::kMaxLidarBeams);
+      v.first_beam = static_cast<std::uint16_t>(in.u16() % fg::sensor::kMaxLidarBeams);
       unsigned n = 1 + in.u8() % kLidarBeamsPerFrame;
-      if (v.first_beam + n > fg::ism::kMaxLidarBeams) n = fg::ism::kMaxLidarBeams - v.first_beam;
+      if (v.first_beam + n > fg::sensor::kMaxLidarBeams) n = fg::sensor::kMaxLidarBeams - v.first_beam;
       v.count = static_cast<std::uint8_t>(n);
       v.last = (in.u8() & 1u) != 0;
       for (unsigned k = 0; k < n; ++k) {
@@ -167,7 +168,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (da != Decode::kOk) continue;  // the daemon counts it (sensor_rx_malformed) and drops it
     FUZZ_CHECK(same(a, b));
     FUZZ_CHECK(f.len == 64 && a.count >= 1 && a.count <= kLidarBeamsPerFrame);
-    FUZZ_CHECK(a.first_beam + a.count <= fg::ism::kMaxLidarBeams);
+    FUZZ_CHECK(a.first_beam + a.count <= fg::sensor::kMaxLidarBeams);
     const fg::bus::CanFrame g = encode_lidar_frame(a, 0x40);
     FUZZ_CHECK(std::memcmp(g.data.data(), f.data.data(), 5) == 0);
     FUZZ_CHECK((g.data[5] & 1u) == (f.data[5] & 1u));

@@ -16,6 +16,8 @@
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
+#include "sensor/camera_frame.h"
+#include "sensor/lidar_scan.h"
 
 namespace {
 
@@ -273,8 +275,8 @@ void lidar_frames() {
   scan(s, 40, 8, 0);
   write("lidar_frames", "scan_lost_frames", s);
   s.clear();
-  u16(s, fg::ism::kMaxLidarBeams - 1);
-  scan(s, fg::ism::kMaxLidarBeams, 200, -1);
+  u16(s, fg::sensor::kMaxLidarBeams - 1);
+  scan(s, fg::sensor::kMaxLidarBeams, 200, -1);
   write("lidar_frames", "scan_1081_beams", s);
   s.clear();
   u16(s, 19 - 1);
@@ -286,12 +288,12 @@ void lidar_frames() {
 
 // ---- camera_frames: records ctrl (what | dt << 2), length, data; or episodes ----------------
 void camera_frames() {
-  fg::ism::LabelImage img;
+  fg::sensor::LabelImage img;
   img.width = 16;
   img.height = 12;
   for (std::uint16_t v = 0; v < img.height; ++v) {
     for (std::uint16_t u = 0; u < img.width; ++u) {
-      img.labels[v * fg::ism::kMaxLabelWidth + u] = static_cast<std::uint8_t>((u / 5 + v / 4) % 3);
+      img.labels[v * fg::sensor::kMaxLabelWidth + u] = static_cast<std::uint8_t>((u / 5 + v / 4) % 3);
     }
   }
   const auto raw = [](Bytes& out, unsigned what, const fg::bus::CanFrame& f) {
@@ -317,10 +319,10 @@ void camera_frames() {
   }
   write("camera_frames", "label_image_lost_frame", s);
   s.clear();
-  fg::ism::DetectionList list;
+  fg::sensor::DetectionList list;
   list.count = 7;
   for (int i = 0; i < list.count; ++i) {
-    fg::ism::Detection& d = list.detections[static_cast<std::size_t>(i)];
+    fg::sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
     d.class_id = static_cast<std::uint8_t>(1 + i % 3);
     d.confidence = 0.5 + 0.05 * i;
     d.u_min = 10 + i;

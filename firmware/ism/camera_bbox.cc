@@ -4,6 +4,7 @@
 
 #include "core/math.h"
 #include "ism/lidar_downward.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -68,7 +69,7 @@ BboxIsm::BboxIsm(const BboxConfig& config) : config_(config), camera_(config.cam
   }
 }
 
-bool BboxIsm::estimate(const Detection& d, const pose::PoseEstimate& pose, Blob& blob) const {
+bool BboxIsm::estimate(const sensor::Detection& d, const pose::PoseEstimate& pose, Blob& blob) const {
   if (!(d.u_max > d.u_min) || !(d.v_max > d.v_min) || !std::isfinite(d.u_min + d.u_max + d.v_min + d.v_max)) {
     return false;
   }
@@ -124,7 +125,7 @@ bool BboxIsm::estimate(const Detection& d, const pose::PoseEstimate& pose, Blob&
   return true;
 }
 
-std::uint32_t BboxIsm::insert(const DetectionList& list, const pose::PoseEstimate& pose,
+std::uint32_t BboxIsm::insert(const sensor::DetectionList& list, const pose::PoseEstimate& pose,
                               const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -132,9 +133,9 @@ std::uint32_t BboxIsm::insert(const DetectionList& list, const pose::PoseEstimat
   }
   counters_.lists.inc();
   std::uint32_t written = 0;
-  const int n = std::clamp(list.count, 0, kMaxDetections);
+  const int n = std::clamp(list.count, 0, sensor::kMaxDetections);
   for (int q = 0; q < n; ++q) {
-    const Detection& d = list.detections[static_cast<std::size_t>(q)];
+    const sensor::Detection& d = list.detections[static_cast<std::size_t>(q)];
     const int e = entry_of_class_[d.class_id];
     const CameraClass* cls = e >= 0 ? &config_.classes.entries[static_cast<std::size_t>(e)] : nullptr;
     grid::IsmPatch* patch = cls != nullptr ? patches[static_cast<std::size_t>(cls->layer)] : nullptr;

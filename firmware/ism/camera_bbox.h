@@ -35,11 +35,11 @@
 
 #include "core/counter.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_frame.h"
 #include "ism/camera_ipm.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -94,13 +94,13 @@ class BboxIsm {
   /// Blob of detection `d` at `pose` (without the class checks); false when the box is
   /// malformed, its ground point is not in front of the camera, or beyond max_range_m.
   /// Constant time (~500 flops, a few trig calls).
-  bool estimate(const Detection& d, const pose::PoseEstimate& pose, Blob& blob) const;
+  bool estimate(const sensor::Detection& d, const pose::PoseEstimate& pose, Blob& blob) const;
 
   /// Splats every usable detection of `list` into patches[its class layer] (appends; the
   /// caller resets with distinct_cells false, and fuses). Cost per detection: constant +
   /// at most max_cells_per_blob cells; kMaxDetections per list. No allocation.
   /// Returns the patch entries written.
-  std::uint32_t insert(const DetectionList& list, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::DetectionList& list, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
 
   const BboxConfig& config() const { return config_; }

@@ -8,6 +8,7 @@
 
 #include "core/math.h"
 #include "ism/camera_test_support.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 namespace {
@@ -24,8 +25,8 @@ BboxConfig bbox_config() {
 }
 
 /// The box a 0.6 m wide, 1.8 m tall person standing at base_link (x, y) makes in the image.
-Detection person_box(const CameraModel& cam, double x, double y, double confidence = 1.0) {
-  Detection d;
+sensor::Detection person_box(const CameraModel& cam, double x, double y, double confidence = 1.0) {
+  sensor::Detection d;
   d.class_id = kPerson;
   d.confidence = confidence;
   Eigen::Vector2d foot, head, left, right;
@@ -44,7 +45,7 @@ Detection person_box(const CameraModel& cam, double x, double y, double confiden
 TEST(CameraBbox, BottomCentreLandsOnTheFootPoint) {
   const BboxIsm ism(bbox_config());
   const pose::PoseEstimate p = camera_pose(20.0, 30.0, 0.8);
-  const Detection d = person_box(ism.camera(), 9.0, 1.5);
+  const sensor::Detection d = person_box(ism.camera(), 9.0, 1.5);
   Blob b;
   ASSERT_TRUE(ism.estimate(d, p, b));
   const Eigen::Vector2d expected = Eigen::Vector2d(20.0, 30.0) + Eigen::Rotation2Dd(0.8) * Eigen::Vector2d(9.0, 1.5);
@@ -57,7 +58,7 @@ TEST(CameraBbox, BottomCentreLandsOnTheFootPoint) {
 TEST(CameraBbox, DistanceAlongTheCentreRay) {
   const BboxIsm ism(bbox_config());
   const pose::PoseEstimate p = camera_pose(0.0, 0.0, 0.0);
-  Detection d = person_box(ism.camera(), 7.0, -1.0);
+  sensor::Detection d = person_box(ism.camera(), 7.0, -1.0);
   const Eigen::Vector2d centre(0.5 * (d.u_min + d.u_max), 0.5 * (d.v_min + d.v_max));
   const Eigen::Vector3d ray = ism.camera().ray_base(centre);
   d.has_distance = true;
@@ -119,7 +120,7 @@ TEST(CameraBbox, BlobAboveHalfInTheClassLayerOnly) {
   set[1] = patch.get();
   patch->reset(1);
   const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
-  DetectionList list;
+  sensor::DetectionList list;
   list.count = 3;
   list.detections[0] = person_box(ism.camera(), 8.0, 0.0, 0.9);
   list.detections[1] = person_box(ism.camera(), 12.0, 3.0, 0.1);  // below min_confidence

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "sensor/camera_frame.h"
+
 namespace fg::ism {
 
 namespace {
@@ -91,7 +93,7 @@ ContradictingIpmIsm::ContradictingIpmIsm(const ContradictingConfig& config)
   }
   for (int k = 0; k < config_.crop_classes.count; ++k) seen_[config_.crop_classes.ids[static_cast<std::size_t>(k)]] = Seen::kCrop;
   for (int k = 0; k < config_.ground_classes.count; ++k) seen_[config_.ground_classes.ids[static_cast<std::size_t>(k)]] = Seen::kGround;
-  seen_[kLabelMissing] = Seen::kNothing;
+  seen_[sensor::kLabelMissing] = Seen::kNothing;
 }
 
 std::array<PlaneView, 2> ContradictingIpmIsm::views(const pose::Pose3& pose) const {
@@ -113,7 +115,7 @@ double ContradictingIpmIsm::reliability(double d_m, double h_m, double sigma_h_m
   return l2 / (l2 + s * s);
 }
 
-std::uint32_t ContradictingIpmIsm::insert(const LabelImage& image, const pose::PoseEstimate& pose,
+std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                                           const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -165,7 +167,7 @@ std::uint32_t ContradictingIpmIsm::insert(const LabelImage& image, const pose::P
       if (px == kNoPixel) continue;
       const unsigned pu = px & 0xFFu, pv = px >> 8;
       if (!image.row_received[pv]) continue;
-      const Seen s = seen_[image.labels[pv * kMaxLabelWidth + pu]];
+      const Seen s = seen_[image.labels[pv * sensor::kMaxLabelWidth + pu]];
       if (s == Seen::kNothing) continue;
       const double alpha = 1.0 / (1.0 + kappa[p] * d2);
       const auto q = static_cast<std::uint16_t>((s == Seen::kCrop ? crop_q : ground_q) * alpha + 0.5);

@@ -37,11 +37,11 @@
 
 #include "core/counter.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_frame.h"
 #include "ism/camera_ipm.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -90,7 +90,7 @@ class ContradictingIpmIsm {
   /// Maps `image` at `pose` into patches[evidence_layer] and, if configured and present,
   /// patches[conflict_layer] (appends; caller resets, distinct_cells = true allowed, and fuses).
   /// Cost: see the header comment; no allocation. Returns the patch entries written.
-  std::uint32_t insert(const LabelImage& image, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
 
   /// Views of the ground (0) and crop (1) plane at `pose`.

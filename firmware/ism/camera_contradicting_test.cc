@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "ism/camera_test_support.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 namespace {
@@ -32,7 +33,7 @@ ContradictingConfig tramline_config(PlaneMode mode = PlaneMode::kDynamic) {
 
 /// Crop canopy at 0.5 m everywhere except two bare tracks along x at y = y0 +- 0.9 m.
 /// A ray over a track drops into it and sees its floor, or the crop wall beside it.
-std::unique_ptr<LabelImage> tramline_image(const CameraModel& cam, const pose::Pose3& pose, double y0) {
+std::unique_ptr<sensor::LabelImage> tramline_image(const CameraModel& cam, const pose::Pose3& pose, double y0) {
   auto track_of = [y0](double y) {
     for (double c : {y0 - kTrackOffset, y0 + kTrackOffset}) {
       if (std::fabs(y - c) < kTrackHalfWidth) return c;
@@ -40,7 +41,7 @@ std::unique_ptr<LabelImage> tramline_image(const CameraModel& cam, const pose::P
     return 1e9;
   };
   return testing::render(cam, pose, [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-    if (!(d.z() < -1e-9)) return kLabelBackground;
+    if (!(d.z() < -1e-9)) return sensor::kLabelBackground;
     const Eigen::Vector3d top = o + ((kCropHeight - o.z()) / d.z()) * d;
     const double track = track_of(top.y());
     if (track > 1e8) return kCrop;
@@ -56,7 +57,7 @@ struct Rig {
     set[2] = ev.get();
     set[3] = cf.get();
   }
-  std::uint32_t insert(const LabelImage& img, const pose::PoseEstimate& p) {
+  std::uint32_t insert(const sensor::LabelImage& img, const pose::PoseEstimate& p) {
     ev->reset(2, true);
     cf->reset(3, true);
     return ism.insert(img, p, grid, set);

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "sensor/camera_frame.h"
+
 namespace fg::ism {
 
 grid::Mass mass_of_probability(double p) {
@@ -43,8 +45,8 @@ bool IpmIsm::validate(const IpmConfig& c, std::string& error) {
   for (int k = 0; k < c.classes.count; ++k) {
     const CameraClass& e = c.classes.entries[static_cast<std::size_t>(k)];
     const std::string name = "ipm.classes[" + std::to_string(k) + "]";
-    if (e.class_id == kLabelMissing) {
-      error = name + ".class_id must not be " + std::to_string(kLabelMissing) + " (missing row)";
+    if (e.class_id == sensor::kLabelMissing) {
+      error = name + ".class_id must not be " + std::to_string(sensor::kLabelMissing) + " (missing row)";
       return false;
     }
     for (int q = 0; q < k; ++q) {
@@ -120,7 +122,7 @@ PackedPixel IpmIsm::pixel(const PlaneView& v, double x, double y) const {
 }
 
 template <bool kLut>
-std::uint32_t IpmIsm::map_cells(const LabelImage& image, const PlaneView& v,
+std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView& v,
                                 const grid::SemanticGrid& grid, const CameraTargets& t) {
   std::uint32_t mapped = 0, cut = 0, missing = 0, no_lut = 0, full = 0;
   bool capped = false;
@@ -140,8 +142,8 @@ std::uint32_t IpmIsm::map_cells(const LabelImage& image, const PlaneView& v,
       px = view_pixel(v, x, y);
     }
     const unsigned pu = px & 0xFFu, pv = px >> 8;
-    const std::uint8_t label = image.labels[pv * kMaxLabelWidth + pu];
-    if (!image.row_received[pv] || label == kLabelMissing) {
+    const std::uint8_t label = image.labels[pv * sensor::kMaxLabelWidth + pu];
+    if (!image.row_received[pv] || label == sensor::kLabelMissing) {
       ++missing;
       return;
     }
@@ -167,7 +169,7 @@ std::uint32_t IpmIsm::map_cells(const LabelImage& image, const PlaneView& v,
   return mapped * static_cast<std::uint32_t>(t.count) - full;
 }
 
-std::uint32_t IpmIsm::insert(const LabelImage& image, const pose::PoseEstimate& pose,
+std::uint32_t IpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                              const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -187,7 +189,7 @@ std::uint32_t IpmIsm::insert(const LabelImage& image, const pose::PoseEstimate& 
     column_foot_.fill(-1);
     for (int v = k.height - 1; v >= 0; --v) {
       if (!image.row_received[static_cast<std::size_t>(v)]) continue;
-      const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * kMaxLabelWidth];
+      const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth];
       for (std::size_t u = 0; u < k.width; ++u) {
         if (column_foot_[u] < 0 && elevated_[row[u]]) column_foot_[u] = static_cast<std::int16_t>(v);
       }

@@ -35,10 +35,10 @@
 
 #include "core/counter.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_frame.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -46,7 +46,7 @@ inline constexpr int kMaxCameraClasses = 8;
 
 /// A label-image / detection class and what the camera ISMs do with it.
 struct CameraClass {
-  std::uint8_t class_id = kLabelBackground;
+  std::uint8_t class_id = sensor::kLabelBackground;
   std::int8_t layer = -1;   ///< grid layer of the class, -1 = not mapped (cut-off only)
   double p_class = 0.7;     ///< ISM probability of a cell showing the class, in (0.5, 1)
   bool elevated = false;    ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
@@ -109,7 +109,7 @@ class IpmIsm {
   /// O(rows) + visible cells x (pixel lookup + one entry per target layer); visible cells <=
   /// min(max_cells, cells of the range disc in the window). No allocation.
   /// Returns the patch entries written.
-  std::uint32_t insert(const LabelImage& image, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
 
   /// The ground-plane view at `pose` and the pixel insert() uses for odom point (x, y) in it
@@ -124,7 +124,7 @@ class IpmIsm {
 
  private:
   template <bool kLut>
-  std::uint32_t map_cells(const LabelImage& image, const PlaneView& view,
+  std::uint32_t map_cells(const sensor::LabelImage& image, const PlaneView& view,
                           const grid::SemanticGrid& grid, const CameraTargets& t);
 
   IpmConfig config_;
@@ -136,8 +136,8 @@ class IpmIsm {
   std::array<std::array<grid::Mass, 256>, grid::kMaxLayers> mass_{};
   std::array<bool, 256> elevated_{};
   bool any_elevated_ = false;
-  std::array<std::int16_t, kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
-  std::array<std::int16_t, kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
+  std::array<std::int16_t, sensor::kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
+  std::array<std::int16_t, sensor::kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
   Counters counters_;
 };
 

@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "ism/camera_test_support.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 namespace {
@@ -36,7 +37,7 @@ struct Rig {
       set[static_cast<std::size_t>(l)] = patch[static_cast<std::size_t>(l)].get();
     }
   }
-  std::uint32_t insert(const LabelImage& img, const pose::PoseEstimate& p) {
+  std::uint32_t insert(const sensor::LabelImage& img, const pose::PoseEstimate& p) {
     for (int l = 0; l < 2; ++l) set[static_cast<std::size_t>(l)]->reset(static_cast<std::uint8_t>(l), true);
     return ism.insert(img, p, grid, set);
   }
@@ -68,7 +69,7 @@ int count_in(const Cells& c, double res, double x0, double y0, double xa, double
 
 /// A 0.6 m wide, 1.8 m tall person standing 8 m ahead of base_link (and `left` m to the left)
 /// on grass.
-std::unique_ptr<LabelImage> person_image(const CameraModel& cam, const pose::Pose3& pose,
+std::unique_ptr<sensor::LabelImage> person_image(const CameraModel& cam, const pose::Pose3& pose,
                                          double left = 0.0) {
   const Eigen::Vector3d lo = pose.position + Eigen::Vector3d(8.0, left - 0.3, 0.0);
   const Eigen::Vector3d hi = pose.position + Eigen::Vector3d(8.4, left + 0.3, 1.8);
@@ -87,7 +88,7 @@ std::unique_ptr<LabelImage> person_image(const CameraModel& cam, const pose::Pos
     Eigen::Vector3d g;
     const bool ground = testing::ground_hit(o, d, g);
     if (t0 <= t1 && (!ground || t0 < (g - o).norm())) return kPerson;
-    return ground ? kGround : kLabelBackground;
+    return ground ? kGround : sensor::kLabelBackground;
   });
 }
 
@@ -98,7 +99,7 @@ TEST(CameraIpm, Fig5ValuesAndOnePatchPerLayer) {
   // Left half of the image grass, right half background.
   auto img = testing::render(rig.ism.camera(), p.pose, [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
     Eigen::Vector3d g;
-    return testing::ground_hit(o, d, g) && g.y() > 25.6 ? kGround : kLabelBackground;
+    return testing::ground_hit(o, d, g) && g.y() > 25.6 ? kGround : sensor::kLabelBackground;
   });
   const std::uint32_t n = rig.insert(*img, p);
   const Cells grass = rig.cells(0), person = rig.cells(1);
@@ -195,7 +196,7 @@ TEST(CameraIpm, MissingRowsAreNotWritten) {
   const std::size_t full = rig.cells(0).size();
   for (int v = 60; v < 80; ++v) {
     img->row_received[static_cast<std::size_t>(v)] = false;
-    for (int u = 0; u < 160; ++u) img->labels[static_cast<std::size_t>(v) * kMaxLabelWidth + static_cast<std::size_t>(u)] = kLabelMissing;
+    for (int u = 0; u < 160; ++u) img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = sensor::kLabelMissing;
   }
   rig.insert(*img, p);
   EXPECT_LT(rig.cells(0).size(), full);
@@ -230,7 +231,7 @@ TEST(CameraIpm, DynamicPlaneFollowsThePitchStaticDoesNot) {
     rig.grid.recenter(25.6, 25.6);
     auto img = testing::render(rig.ism.camera(), p.pose, [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
       Eigen::Vector3d g;
-      if (!testing::ground_hit(o, d, g)) return kLabelBackground;
+      if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
       return g.x() > 35.6 && g.x() < 36.1 && std::fabs(g.y() - 25.6) < 0.25 ? kCrop : kGround;
     });
     rig.insert(*img, p);

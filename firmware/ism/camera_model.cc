@@ -5,6 +5,7 @@
 
 #include "grid/ism_patch.h"
 #include "ism/lidar_downward.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -25,12 +26,12 @@ Eigen::Matrix3d level_rotation(double roll_rad, double pitch_rad) {
 bool CameraModel::validate(const CameraGeometry& g, std::string& error) {
   const PinholeIntrinsics& k = g.intrinsics;
   const MountPose& m = g.mount;
-  if (k.width < 1 || k.width > kMaxLabelWidth) {
-    error = "camera.width must be in [1, " + std::to_string(kMaxLabelWidth) + "] px";
+  if (k.width < 1 || k.width > sensor::kMaxLabelWidth) {
+    error = "camera.width must be in [1, " + std::to_string(sensor::kMaxLabelWidth) + "] px";
     return false;
   }
-  if (k.height < 1 || k.height > kMaxLabelHeight) {
-    error = "camera.height must be in [1, " + std::to_string(kMaxLabelHeight) + "] px";
+  if (k.height < 1 || k.height > sensor::kMaxLabelHeight) {
+    error = "camera.height must be in [1, " + std::to_string(sensor::kMaxLabelHeight) + "] px";
     return false;
   }
   const struct {

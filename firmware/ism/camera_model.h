@@ -41,9 +41,9 @@
 #include "core/math.h"
 #include "grid/log_odds.h"
 #include "grid/polygon_raster.h"
-#include "ism/camera_frame.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism {
 
@@ -52,8 +52,8 @@ struct PinholeIntrinsics {
   double fy_px = 138.6;
   double cx_px = 79.5;   ///< image centre of 160 x 120 (pixel centres at integers)
   double cy_px = 59.5;
-  std::uint16_t width = kMaxLabelWidth;    ///< label images must have this size
-  std::uint16_t height = kMaxLabelHeight;
+  std::uint16_t width = sensor::kMaxLabelWidth;    ///< label images must have this size
+  std::uint16_t height = sensor::kMaxLabelHeight;
 };
 
 struct CameraGeometry {

@@ -8,6 +8,7 @@
 #include "ism/camera_contradicting.h"
 #include "ism/camera_ipm.h"
 #include "ism/camera_test_support.h"
+#include "sensor/camera_frame.h"
 // Last: it defines posix_memalign, which Eigen's headers declare first.
 #include "core/allocation_counter_for_tests.h"
 
@@ -44,14 +45,14 @@ TEST(CameraAllocation, InsertAndFuseAllocateNothing) {
   auto img = testing::render(dynamic_ipm.camera(), camera_pose(25.6, 25.6, 0.3).pose,
                              [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
                                Eigen::Vector3d g;
-                               if (!testing::ground_hit(o, d, g)) return kLabelBackground;
+                               if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
                                if (std::fabs(g.y() - 27.0) < 0.3) return testing::kPerson;
                                return std::fmod(g.y(), 3.0) < 0.5 ? testing::kGround : testing::kCrop;
                              });
-  auto list = std::make_unique<DetectionList>();
+  auto list = std::make_unique<sensor::DetectionList>();
   list->count = 4;
   for (int k = 0; k < 4; ++k) {
-    Detection& d = list->detections[static_cast<std::size_t>(k)];
+    sensor::Detection& d = list->detections[static_cast<std::size_t>(k)];
     d.class_id = testing::kPerson;
     d.confidence = 0.9;
     d.u_min = 20.0 + 30 * k;

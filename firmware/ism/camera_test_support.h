@@ -6,10 +6,10 @@
 #include <memory>
 
 #include "grid/semantic_grid.h"
-#include "ism/camera_frame.h"
 #include "ism/camera_model.h"
 #include "ism/lidar_downward.h"
 #include "pose/pose.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::ism::testing {
 
@@ -44,8 +44,8 @@ inline pose::PoseEstimate camera_pose(double x, double y, double yaw, double rol
 /// Label image of `camera` at `pose`: label(origin, direction) of each pixel centre's ray in
 /// odom (the pose's full attitude). All rows received.
 template <typename Label>
-std::unique_ptr<LabelImage> render(const CameraModel& camera, const pose::Pose3& pose, Label&& label) {
-  auto img = std::make_unique<LabelImage>();
+std::unique_ptr<sensor::LabelImage> render(const CameraModel& camera, const pose::Pose3& pose, Label&& label) {
+  auto img = std::make_unique<sensor::LabelImage>();
   const PinholeIntrinsics& k = camera.geometry().intrinsics;
   img->width = k.width;
   img->height = k.height;
@@ -55,7 +55,7 @@ std::unique_ptr<LabelImage> render(const CameraModel& camera, const pose::Pose3&
     img->row_received[static_cast<std::size_t>(v)] = true;
     for (int u = 0; u < k.width; ++u) {
       const Eigen::Vector3d d = r * camera.ray_base(Eigen::Vector2d(u, v));
-      img->labels[static_cast<std::size_t>(v) * kMaxLabelWidth + static_cast<std::size_t>(u)] = label(o, d);
+      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = label(o, d);
     }
   }
   return img;

@@ -4,6 +4,7 @@
 
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
@@ -138,9 +139,9 @@ PaperMount paper_mount(const MountPose& m) {
 bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
   const LidarGeometry& g = c.geometry;
   const LidarNoise& n = g.noise;
-  if (g.beam_count == 0 || g.beam_count > kMaxLidarBeams) {
+  if (g.beam_count == 0 || g.beam_count > sensor::kMaxLidarBeams) {
     error = "lidar: beam_count " + std::to_string(g.beam_count) + " not in 1.." +
-            std::to_string(kMaxLidarBeams);
+            std::to_string(sensor::kMaxLidarBeams);
     return false;
   }
   if (!std::isfinite(g.start_angle_rad) || !std::isfinite(g.angle_increment_rad)) {
@@ -164,7 +165,7 @@ bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
   }
   for (int k = 0; k < c.classes.count; ++k) {
     const LidarClass& e = c.classes.entries[static_cast<std::size_t>(k)];
-    if (e.class_id == kNoClass || e.layer < 0 || e.layer >= grid::kMaxLayers ||
+    if (e.class_id == sensor::kNoClass || e.layer < 0 || e.layer >= grid::kMaxLayers ||
         !(e.probability > 0.5 && e.probability < 1.0)) {
       error = "lidar: classes[" + std::to_string(k) +
               "]: need class_id != 0, layer in 0..7, probability in (0.5, 1)";
@@ -178,8 +179,8 @@ bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
     }
   }
   if (c.height.enabled &&
-      (!(c.height.crop_min_m < c.height.obstacle_min_m) || c.height.ground_class == kNoClass ||
-       c.height.crop_class == kNoClass || c.height.obstacle_class == kNoClass)) {
+      (!(c.height.crop_min_m < c.height.obstacle_min_m) || c.height.ground_class == sensor::kNoClass ||
+       c.height.crop_class == sensor::kNoClass || c.height.obstacle_class == sensor::kNoClass)) {
     error = "lidar: height: need crop_min_m < obstacle_min_m and non-zero classes";
     return false;
   }
@@ -252,10 +253,10 @@ PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
   return e;
 }
 
-std::uint8_t DownwardLidarIsm::classify(const LidarBeam& beam, const Eigen::Vector3d& p) const {
-  if (beam.class_id != kNoClass) return beam.class_id;
+std::uint8_t DownwardLidarIsm::classify(const sensor::LidarBeam& beam, const Eigen::Vector3d& p) const {
+  if (beam.class_id != sensor::kNoClass) return beam.class_id;
   const HeightClassifier& h = config_.height;
-  if (!h.enabled) return kNoClass;
+  if (!h.enabled) return sensor::kNoClass;
   const double above = p.z() - h.ground_z_m;
   if (above < h.crop_min_m) return h.ground_class;
   if (above < h.obstacle_min_m) return h.crop_class;
@@ -341,7 +342,7 @@ void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
   }
 }
 
-std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEstimate& pose,
+std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -349,7 +350,7 @@ std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEs
   }
   counters_.scans.inc();
   const LidarGeometry& g = config_.geometry;
-  const std::uint32_t n = scan.beam_count < kMaxLidarBeams ? scan.beam_count : kMaxLidarBeams;
+  const std::uint32_t n = scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   Targets t;
   std::array<int, grid::kMaxLayers> target_of_layer;
   target_of_layer.fill(-1);
@@ -369,14 +370,14 @@ std::uint32_t DownwardLidarIsm::insert(const LidarScan& scan, const pose::PoseEs
   written_ = full_ = 0;
 
   for (std::uint32_t k = 0; k < n; ++k) {
-    const LidarBeam& beam = scan.beams[k];
+    const sensor::LidarBeam& beam = scan.beams[k];
     const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
-    if (beam.status == BeamStatus::kMissing || index >= g.beam_count) {
+    if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
       counters_.beams_missing.inc();
       continue;
     }
     const double range = beam.range_m();
-    if (beam.status != BeamStatus::kValid || range < g.min_range_m || range > g.max_range_m) {
+    if (beam.status != sensor::BeamStatus::kValid || range < g.min_range_m || range > g.max_range_m) {
       counters_.beams_no_return.inc();
       continue;
     }

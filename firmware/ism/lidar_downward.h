@@ -61,8 +61,9 @@
 #include "core/counter.h"
 #include "core/math.h"
 #include "grid/polygon_raster.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
@@ -193,7 +194,7 @@ class DownwardLidarIsm {
 
   /// Class id of a beam: its own byte, or by height when it carries kNoClass and the height
   /// rule is enabled; kNoClass when neither. Constant time.
-  std::uint8_t classify(const LidarBeam& beam, const Eigen::Vector3d& p_odom) const;
+  std::uint8_t classify(const sensor::LidarBeam& beam, const Eigen::Vector3d& p_odom) const;
 
   /// Splats every usable beam of `scan` at `pose` into `patches[layer]` (appends; the caller
   /// resets before and fuses after, one patch per layer per scan). Cells outside `grid`'s
@@ -213,7 +214,7 @@ class DownwardLidarIsm {
   /// layers with complement): kFull insert + both fuses ~3.6 ms per scan, ~150 k beams/s
   /// (6.3 ms, 86 k/s before the merge); ~120 splat cells per beam become ~14 entries per layer.
   /// Returns the number of patch entries written.
-  std::uint32_t insert(const LidarScan& scan, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
 
   const DownwardConfig& config() const { return config_; }

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/math.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 namespace {
@@ -610,7 +611,7 @@ struct Rig {
     for (int l = 0; l < 3; ++l) set[static_cast<std::size_t>(l)] = patch[l].get();
     grid.recenter(0.0, 0.0);
   }
-  std::uint32_t run(DownwardLidarIsm& ism, const LidarScan& scan, const pose::PoseEstimate& p) {
+  std::uint32_t run(DownwardLidarIsm& ism, const sensor::LidarScan& scan, const pose::PoseEstimate& p) {
     for (int l = 0; l < 3; ++l) patch[l]->reset(static_cast<std::uint8_t>(l));
     const std::uint32_t n = ism.insert(scan, p, grid, set);
     for (int l = 0; l < 3; ++l) grid.fuse(*patch[l]);
@@ -647,11 +648,11 @@ pose::PoseEstimate origin_pose() {
   return p;
 }
 
-LidarScan one_beam(std::uint16_t index, std::uint16_t range_mm, std::uint8_t cls) {
-  LidarScan s;
+sensor::LidarScan one_beam(std::uint16_t index, std::uint16_t range_mm, std::uint8_t cls) {
+  sensor::LidarScan s;
   s.first_beam = index;
   s.beam_count = 1;
-  s.beams[0] = {range_mm, cls, BeamStatus::kValid};
+  s.beams[0] = {range_mm, cls, sensor::BeamStatus::kValid};
   return s;
 }
 
@@ -696,12 +697,12 @@ TEST(LidarDownwardIsm, FullModelIsDenserThanTheSparseBaseline) {
   c.geometry.angle_increment_rad = 1.57 / 540;
   c.max_cells_per_splat = 100;
   c.geometry.noise.sigma_phi_rad = 0.05;  // sigma_x = 10 cm at 2 m
-  LidarScan scan;
+  sensor::LidarScan scan;
   scan.beam_count = 541;
   for (int b = 0; b < 541; ++b) {
     const double g = c.geometry.start_angle_rad + b * c.geometry.angle_increment_rad;
     scan.beams[static_cast<std::size_t>(b)] = {
-        static_cast<std::uint16_t>(std::lround(2000.0 / std::cos(g))), 1, BeamStatus::kValid};
+        static_cast<std::uint16_t>(std::lround(2000.0 / std::cos(g))), 1, sensor::BeamStatus::kValid};
   }
   std::int64_t informed[2] = {0, 0};
   for (int m = 0; m < 2; ++m) {
@@ -727,40 +728,40 @@ TEST(LidarDownwardIsm, ClassifiesByHeightWhenTheSensorSendsNoClass) {
   c.height.crop_min_m = 0.05;
   c.height.obstacle_min_m = 1.0;
   DownwardLidarIsm ism(c);
-  LidarBeam none{0, kNoClass, BeamStatus::kValid};
+  sensor::LidarBeam none{0, sensor::kNoClass, sensor::BeamStatus::kValid};
   EXPECT_EQ(ism.classify(none, {0, 0, 0.12}), 1);   // 2 cm above ground
   EXPECT_EQ(ism.classify(none, {0, 0, 0.6}), 2);    // 50 cm: crop
   EXPECT_EQ(ism.classify(none, {0, 0, 1.3}), 3);    // 1.2 m: obstacle
-  LidarBeam sent{0, 3, BeamStatus::kValid};
+  sensor::LidarBeam sent{0, 3, sensor::BeamStatus::kValid};
   EXPECT_EQ(ism.classify(sent, {0, 0, 0.0}), 3);    // the sensor's class wins
   // Through insert: a return at 1.4 m from 2 m height, 0.6 m above odom z = 0, 0.5 above ground.
   Rig r;
-  r.run(ism, one_beam(4, 1400, kNoClass), origin_pose());
+  r.run(ism, one_beam(4, 1400, sensor::kNoClass), origin_pose());
   EXPECT_EQ(r.grid.state(1, 0, 0), grid::CellState::kOccupied);
   EXPECT_EQ(r.grid.state(0, 0, 0), grid::CellState::kFree);
   // The pose's z counts: base 0.9 m higher puts the same return at 1.5 m above ground.
   Rig r2;
   pose::PoseEstimate high = origin_pose();
   high.pose.position.z() = 0.9;
-  r2.run(ism, one_beam(4, 1400, kNoClass), high);
+  r2.run(ism, one_beam(4, 1400, sensor::kNoClass), high);
   EXPECT_GT(r2.grid.probability(2, 0, 0), 0.9);
   // Without the height rule an unclassified beam is skipped and counted.
   DownwardLidarIsm plain(down_config());
   Rig r3;
-  EXPECT_EQ(r3.run(plain, one_beam(4, 1400, kNoClass), origin_pose()), 0u);
+  EXPECT_EQ(r3.run(plain, one_beam(4, 1400, sensor::kNoClass), origin_pose()), 0u);
   EXPECT_EQ(plain.counters().beams_unclassified.value(), 1u);
 }
 
 TEST(LidarDownwardIsm, SkipsInvalidBeamsAndPoses) {
   Rig r;
   DownwardLidarIsm ism(down_config());
-  LidarScan s;
+  sensor::LidarScan s;
   s.beam_count = 4;
   s.first_beam = 6;
-  s.beams[0] = {2000, 1, BeamStatus::kNoReturn};
-  s.beams[1] = {2000, 1, BeamStatus::kMissing};
-  s.beams[2] = {20, 1, BeamStatus::kValid};    // below min range
-  s.beams[3] = {2000, 1, BeamStatus::kValid};  // index 9: beyond the geometry's 9 beams
+  s.beams[0] = {2000, 1, sensor::BeamStatus::kNoReturn};
+  s.beams[1] = {2000, 1, sensor::BeamStatus::kMissing};
+  s.beams[2] = {20, 1, sensor::BeamStatus::kValid};    // below min range
+  s.beams[3] = {2000, 1, sensor::BeamStatus::kValid};  // index 9: beyond the geometry's 9 beams
   EXPECT_EQ(r.run(ism, s, origin_pose()), 0u);
   EXPECT_EQ(ism.counters().beams_no_return.value(), 2u);
   EXPECT_EQ(ism.counters().beams_missing.value(), 2u);
@@ -777,12 +778,12 @@ TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
   c.max_cells_per_splat = 100;
   std::mt19937_64 rng(14);
   std::uniform_int_distribution<int> cls(1, 3);
-  LidarScan scan;
+  sensor::LidarScan scan;
   scan.beam_count = 541;
   for (int b = 0; b < 541; ++b) {
     scan.beams[static_cast<std::size_t>(b)] = {
         static_cast<std::uint16_t>(2300 + 10 * (b % 7)),
-        static_cast<std::uint8_t>(b % 40 < 20 ? 1 : cls(rng)), BeamStatus::kValid};
+        static_cast<std::uint8_t>(b % 40 < 20 ? 1 : cls(rng)), sensor::BeamStatus::kValid};
   }
   pose::PoseEstimate pe = test_pose();
   pe.pose.position = {0.3, -0.2, 0.3};
@@ -796,7 +797,7 @@ TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
       // Reference: every splat cell appended to its patches, as before the merge.
       for (int l = 0; l < 3; ++l) ref.patch[l]->reset(static_cast<std::uint8_t>(l));
       for (int b = 0; b < 541; ++b) {
-        const LidarBeam& beam = scan.beams[static_cast<std::size_t>(b)];
+        const sensor::LidarBeam& beam = scan.beams[static_cast<std::size_t>(b)];
         const PointEstimate e = est.estimate(static_cast<std::uint32_t>(b), beam.range_m(), pe);
         const int layer = beam.class_id - 1;
         const double pc = c.classes.entries[static_cast<std::size_t>(layer)].probability;

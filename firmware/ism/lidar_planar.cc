@@ -3,14 +3,15 @@
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
 #include "ism/lidar_downward.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
 bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
   const LidarGeometry& g = c.geometry;
-  if (g.beam_count == 0 || g.beam_count > kMaxLidarBeams) {
+  if (g.beam_count == 0 || g.beam_count > sensor::kMaxLidarBeams) {
     error = "lidar: beam_count " + std::to_string(g.beam_count) + " not in 1.." +
-            std::to_string(kMaxLidarBeams);
+            std::to_string(sensor::kMaxLidarBeams);
     return false;
   }
   if (!std::isfinite(g.start_angle_rad) || !std::isfinite(g.angle_increment_rad)) {
@@ -49,7 +50,7 @@ std::uint32_t PlanarLidarIsm::max_cells_per_ray(double resolution_m) const {
          2u;
 }
 
-std::uint32_t PlanarLidarIsm::insert(const LidarScan& scan, const pose::PoseEstimate& pose,
+std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                                      const grid::SemanticGrid& grid, grid::IsmPatch& patch) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -61,7 +62,7 @@ std::uint32_t PlanarLidarIsm::insert(const LidarScan& scan, const pose::PoseEsti
   const Eigen::Matrix3d r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
   const Eigen::Matrix3d r_sensor = r * r_mount_;
   const Eigen::Vector3d origin = r * t_mount_ + b.position;
-  const std::uint32_t n = scan.beam_count < kMaxLidarBeams ? scan.beam_count : kMaxLidarBeams;
+  const std::uint32_t n = scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
   const grid::ProbU8 q_free = grid::to_prob_u8(config_.p_free);
@@ -84,14 +85,14 @@ std::uint32_t PlanarLidarIsm::insert(const LidarScan& scan, const pose::PoseEsti
   for (std::uint32_t k = 0; k < n; ++k) {
     Ray& ray = rays_[k];
     ray.used = false;
-    const LidarBeam& beam = scan.beams[k];
+    const sensor::LidarBeam& beam = scan.beams[k];
     const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
-    if (beam.status == BeamStatus::kMissing || index >= g.beam_count) {
+    if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
       counters_.beams_skipped.inc();
       continue;
     }
     double range = beam.range_m();
-    ray.hit = beam.status == BeamStatus::kValid && range <= g.max_range_m;
+    ray.hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
     if (ray.hit && range < g.min_range_m) {
       counters_.beams_skipped.inc();
       continue;

@@ -35,8 +35,9 @@
 
 #include "core/counter.h"
 #include "grid/polygon_raster.h"
-#include "ism/lidar_scan.h"
+#include "ism/lidar_geometry.h"
 #include "pose/pose.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
@@ -80,7 +81,7 @@ class PlanarLidarIsm {
   /// config().layer before and fuses it after; one patch per scan). Cells outside `grid`'s
   /// window are not written (a ray stops when it leaves the window). Cost per beam: O(1) +
   /// at most max_cells_per_ray() DDA steps; no allocation. Returns the patch entries written.
-  std::uint32_t insert(const LidarScan& scan, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, grid::IsmPatch& patch);
 
   const PlanarConfig& config() const { return config_; }
@@ -95,7 +96,7 @@ class PlanarLidarIsm {
   PlanarConfig config_;
   Eigen::Matrix3d r_mount_;
   Eigen::Vector3d t_mount_;
-  std::array<Ray, kMaxLidarBeams> rays_{};  ///< per-scan scratch (member: no heap per scan)
+  std::array<Ray, sensor::kMaxLidarBeams> rays_{};  ///< per-scan scratch (member: no heap per scan)
   Counters counters_;
 };
 

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/math.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 namespace {
@@ -218,7 +219,7 @@ struct PlanarRig {
   explicit PlanarRig(grid::LayerKind kind = grid::LayerKind::kLogOdds) : grid(obstacle_layer(kind)) {
     grid.recenter(0.0, 0.0);
   }
-  std::uint32_t run(PlanarLidarIsm& ism, const LidarScan& s, const pose::PoseEstimate& p) {
+  std::uint32_t run(PlanarLidarIsm& ism, const sensor::LidarScan& s, const pose::PoseEstimate& p) {
     patch->reset(0);
     const std::uint32_t n = ism.insert(s, p, grid, *patch);
     grid.fuse(*patch);
@@ -226,11 +227,11 @@ struct PlanarRig {
   }
 };
 
-LidarScan beams(std::initializer_list<std::pair<std::uint16_t, LidarBeam>> list) {
-  LidarScan s;
+sensor::LidarScan beams(std::initializer_list<std::pair<std::uint16_t, sensor::LidarBeam>> list) {
+  sensor::LidarScan s;
   s.first_beam = 0;
   s.beam_count = 360;
-  for (auto& b : s.beams) b.status = BeamStatus::kMissing;
+  for (auto& b : s.beams) b.status = sensor::BeamStatus::kMissing;
   for (const auto& [k, b] : list) s.beams[k] = b;
   return s;
 }
@@ -239,7 +240,7 @@ TEST(LidarPlanarIsm, FreeAlongTheRayOccupiedAtTheHitUnknownBeyond) {
   PlanarRig r;
   PlanarLidarIsm ism(planar_config());
   // Beam 180 = angle 0 (east); sensor at (0.05, 0.05), a hit at 3 m: x = 3.05 -> cell 30.
-  const std::uint32_t n = r.run(ism, beams({{180, {3000, 0, BeamStatus::kValid}}}), pose_at(0.05, 0.05, 0));
+  const std::uint32_t n = r.run(ism, beams({{180, {3000, 0, sensor::BeamStatus::kValid}}}), pose_at(0.05, 0.05, 0));
   EXPECT_EQ(n, 31u);
   for (int i = 0; i < 30; ++i) EXPECT_EQ(r.grid.state(0, i, 0), grid::CellState::kFree) << i;
   EXPECT_EQ(r.grid.state(0, 30, 0), grid::CellState::kOccupied);
@@ -253,11 +254,11 @@ TEST(LidarPlanarIsm, FreeAlongTheRayOccupiedAtTheHitUnknownBeyond) {
 TEST(LidarPlanarIsm, MaxRangeAndNoReturnBeamsOnlyClear) {
   PlanarRig r;
   PlanarLidarIsm ism(planar_config());
-  LidarScan s;
+  sensor::LidarScan s;
   s.beam_count = 360;
   for (std::size_t k = 0; k < 360; ++k) {
-    s.beams[k] = k % 2 ? LidarBeam{9500, 0, BeamStatus::kValid}    // beyond max range (8 m)
-                       : LidarBeam{0, 0, BeamStatus::kNoReturn};
+    s.beams[k] = k % 2 ? sensor::LidarBeam{9500, 0, sensor::BeamStatus::kValid}    // beyond max range (8 m)
+                       : sensor::LidarBeam{0, 0, sensor::BeamStatus::kNoReturn};
   }
   r.run(ism, s, pose_at(0.0, 0.0, 0.3));
   EXPECT_EQ(r.grid.occupied_cells(0), 0);
@@ -271,7 +272,7 @@ TEST(LidarPlanarIsm, MaxRangeAndNoReturnBeamsOnlyClear) {
   c.no_return_clears = false;
   PlanarLidarIsm strict(c);
   PlanarRig r2;
-  EXPECT_EQ(r2.run(strict, beams({{0, {0, 0, BeamStatus::kNoReturn}}}), pose_at(0, 0, 0)), 0u);
+  EXPECT_EQ(r2.run(strict, beams({{0, {0, 0, sensor::BeamStatus::kNoReturn}}}), pose_at(0, 0, 0)), 0u);
 }
 
 TEST(LidarPlanarIsm, AHitWinsOverAnotherBeamsFreeInTheSameCell) {
@@ -285,10 +286,10 @@ TEST(LidarPlanarIsm, AHitWinsOverAnotherBeamsFreeInTheSameCell) {
       PlanarLidarIsm ism(c);
       // From (0.05, 0.01): beam 181 at 1 deg is at y = 0.01 + 3.05 * 0.01745 = 0.063 at x = 3.05,
       // i.e. inside the pole cell (30, 0).
-      LidarScan s = order == 0 ? beams({{180, {3000, 0, BeamStatus::kValid}},
-                                        {181, {6000, 0, BeamStatus::kValid}}})
-                               : beams({{181, {6000, 0, BeamStatus::kValid}},
-                                        {180, {3000, 0, BeamStatus::kValid}}});
+      sensor::LidarScan s = order == 0 ? beams({{180, {3000, 0, sensor::BeamStatus::kValid}},
+                                        {181, {6000, 0, sensor::BeamStatus::kValid}}})
+                               : beams({{181, {6000, 0, sensor::BeamStatus::kValid}},
+                                        {180, {3000, 0, sensor::BeamStatus::kValid}}});
       r.run(ism, s, pose_at(0.05, 0.01, 0));
       EXPECT_EQ(r.grid.state(0, 30, 0), grid::CellState::kOccupied) << order;
       EXPECT_EQ(r.grid.state(0, 20, 0), grid::CellState::kFree);
@@ -308,7 +309,7 @@ TEST(LidarPlanarIsm, RotatedMountAndPose) {
   PlanarRig r;
   PlanarLidarIsm ism(c);
   // Base at (0.05, 0.05) facing north: sensor at (0.05, 1.05) looking west; beam 180 = 2 m.
-  r.run(ism, beams({{180, {2000, 0, BeamStatus::kValid}}}), pose_at(0.05, 0.05, kPi / 2));
+  r.run(ism, beams({{180, {2000, 0, sensor::BeamStatus::kValid}}}), pose_at(0.05, 0.05, kPi / 2));
   EXPECT_EQ(r.grid.state(0, -20, 10), grid::CellState::kOccupied);
   EXPECT_EQ(r.grid.state(0, -10, 10), grid::CellState::kFree);
 }
@@ -326,9 +327,9 @@ TEST(LidarPlanarIsm, AFullPatchLosesFreeCellsNeverHits) {
   c.geometry.angle_increment_rad = 2 * kPi / 1081;
   c.geometry.max_range_m = 30.0;
   PlanarLidarIsm ism(c);
-  LidarScan s;
+  sensor::LidarScan s;
   s.beam_count = 1081;
-  for (auto& b : s.beams) b = {25000, 0, BeamStatus::kValid};
+  for (auto& b : s.beams) b = {25000, 0, sensor::BeamStatus::kValid};
   auto patch = std::make_unique<grid::IsmPatch>();
   patch->reset(0);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
@@ -345,7 +346,7 @@ TEST(LidarPlanarIsm, InvalidPoseAndMissingBeamsWriteNothing) {
   PlanarLidarIsm ism(planar_config());
   pose::PoseEstimate p = pose_at(0, 0, 0);
   p.valid = false;
-  EXPECT_EQ(r.run(ism, beams({{180, {3000, 0, BeamStatus::kValid}}}), p), 0u);
+  EXPECT_EQ(r.run(ism, beams({{180, {3000, 0, sensor::BeamStatus::kValid}}}), p), 0u);
   EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
   EXPECT_EQ(r.run(ism, beams({}), pose_at(0, 0, 0)), 0u);
   EXPECT_EQ(ism.counters().beams_skipped.value(), 360u);

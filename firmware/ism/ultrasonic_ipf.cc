@@ -6,6 +6,7 @@
 #include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
+#include "sensor/range_reading.h"
 
 namespace fg::ism {
 namespace {
@@ -204,7 +205,7 @@ std::uint32_t UltrasonicIpfIsm::particles_in(std::int64_t i, std::int64_t j) con
   }
 }
 
-std::uint32_t UltrasonicIpfIsm::insert(const RangeReading& reading, const pose::PoseEstimate& pose,
+std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, grid::IsmPatch& patch) {
   if (reading.sensor >= config_.sensor_count) {
     counters_.rejected.inc();

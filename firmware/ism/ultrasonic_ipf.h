@@ -56,8 +56,8 @@
 #include "core/counter.h"
 #include "core/math.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_frame.h"
 #include "pose/pose.h"
+#include "sensor/range_reading.h"
 
 namespace fg::ism {
 
@@ -131,7 +131,7 @@ class UltrasonicIpfIsm {
   /// caller may reset with distinct_cells = true. Cells outside `grid`'s window are not written.
   /// Cost: O(N + rows + free cells), see the header comment; no allocation. Returns the entries
   /// written.
-  std::uint32_t insert(const RangeReading& reading, const pose::PoseEstimate& pose,
+  std::uint32_t insert(const sensor::RangeReading& reading, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, grid::IsmPatch& patch);
 
   const UltrasonicConfig& config() const { return config_; }

@@ -13,6 +13,7 @@
 
 #include "core/allocation_counter_for_tests.h"
 #include "core/math.h"
+#include "sensor/range_reading.h"
 
 namespace fg::ism {
 namespace {
@@ -60,7 +61,7 @@ struct Point {
 
 /// The echo a noise-free sensor would return: the point's range if it is in the cone and in
 /// [min, max], else no echo.
-RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p, Point target,
+sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p, Point target,
                            core::TimeUs stamp) {
   const RangeSensorModel& s = c.sensors[0];
   const double cy = std::cos(p.pose.yaw_rad), sy = std::sin(p.pose.yaw_rad);
@@ -69,7 +70,7 @@ RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& 
   const double d = std::hypot(target.x - ax, target.y - ay);
   const double bearing = core::wrap_angle(std::atan2(target.y - ay, target.x - ax) -
                                            (p.pose.yaw_rad + s.mount.yaw_rad));
-  RangeReading r;
+  sensor::RangeReading r;
   r.sensor = 0;
   r.stamp_us = stamp;
   r.valid = std::fabs(bearing) <= s.half_angle_rad && d >= s.min_range_m && d <= s.max_range_m;
@@ -143,7 +144,7 @@ DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
   DriveResult out;
   for (int k = 0; k <= 35; ++k) {
     const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
-    RangeReading r = ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
+    sensor::RangeReading r = ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
     if (r.valid) {
       const RangeSensorModel& s = c.sensors[0];
       r.range_m += (s.sigma_range_abs_m + s.sigma_range_rel * r.range_m) * n01(noise);
@@ -229,11 +230,11 @@ TEST(UltrasonicIpf, SameReadingSameSeedGivesTheSamePatchWhateverCameBefore) {
   auto a = std::make_unique<grid::IsmPatch>(), b = std::make_unique<grid::IsmPatch>();
   const pose::PoseEstimate p = pose_at(0.3, 0.1, 0.2);
   for (int k = 0; k < 7; ++k) {  // call history that must not matter
-    RangeReading other{0, true, 1.0 + 0.3 * k, static_cast<core::TimeUs>(k)};
+    sensor::RangeReading other{0, true, 1.0 + 0.3 * k, static_cast<core::TimeUs>(k)};
     b->reset(0);
     used.insert(other, p, g, *b);
   }
-  const RangeReading r{0, true, 2.2, 123'456};
+  const sensor::RangeReading r{0, true, 2.2, 123'456};
   a->reset(0);
   b->reset(0);
   ASSERT_GT(fresh.insert(r, p, g, *a), 0u);
@@ -241,7 +242,7 @@ TEST(UltrasonicIpf, SameReadingSameSeedGivesTheSamePatchWhateverCameBefore) {
   ASSERT_EQ(a->size(), b->size());
   EXPECT_EQ(std::memcmp(&(*a)[0], &(*b)[0], a->size() * sizeof(grid::IsmPatch::Entry)), 0);
 
-  auto differs = [&](const UltrasonicConfig& c2, const RangeReading& r2) {
+  auto differs = [&](const UltrasonicConfig& c2, const sensor::RangeReading& r2) {
     UltrasonicIpfIsm other(c2);
     b->reset(0);
     other.insert(r2, p, g, *b);
@@ -251,7 +252,7 @@ TEST(UltrasonicIpf, SameReadingSameSeedGivesTheSamePatchWhateverCameBefore) {
   UltrasonicConfig seeded = c;
   seeded.seed ^= 1;
   EXPECT_TRUE(differs(seeded, r));
-  RangeReading later = r;
+  sensor::RangeReading later = r;
   later.stamp_us += 1;
   EXPECT_TRUE(differs(c, later));
 }
@@ -277,7 +278,7 @@ TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
       const double b = yaw + s.mount.yaw_rad + s.half_angle_rad * u(rng);
       const Point target{ax + d * std::cos(b), ay + d * std::sin(b)};
       const double sigma = s.sigma_range_abs_m + s.sigma_range_rel * d;
-      const RangeReading r{0, true, std::min(s.max_range_m, d + 2.0 * sigma * u(rng)),
+      const sensor::RangeReading r{0, true, std::min(s.max_range_m, d + 2.0 * sigma * u(rng)),
                            static_cast<core::TimeUs>(trial)};
       patch->reset(0);
       ism.insert(r, p, g, *patch);
@@ -307,7 +308,7 @@ TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
     std::uint32_t most = 0;
     for (int trial = 0; trial < 200; ++trial) {
       const bool echo = trial % 4 != 0;
-      const RangeReading r{0, echo, 0.15 + 3.85 * u(rng), static_cast<core::TimeUs>(trial)};
+      const sensor::RangeReading r{0, echo, 0.15 + 3.85 * u(rng), static_cast<core::TimeUs>(trial)};
       patch->reset(0);
       const std::uint32_t n = ism.insert(r, pose_at(0.0, 0.0, 2.0 * kPi * u(rng)), g, *patch);
       ASSERT_EQ(n, patch->size());

@@ -4,6 +4,8 @@
 #include <cmath>
 
 #include "j1939/id.h"
+#include "sensor/camera_frame.h"
+#include "sensor/range_reading.h"
 
 namespace fg::proto {
 namespace {
@@ -39,8 +41,8 @@ bus::CanFrame fd_frame(std::uint8_t priority, std::uint32_t pgn, std::uint8_t so
 
 /// The label frame's geometry and runs are inside the layout (decoder and assembler agree).
 bool valid_label_frame(const LabelFrame& v) {
-  if (v.width == 0 || v.width > ism::kMaxLabelWidth || v.height == 0 ||
-      v.height > ism::kMaxLabelHeight || v.row >= v.height || v.column >= v.width ||
+  if (v.width == 0 || v.width > sensor::kMaxLabelWidth || v.height == 0 ||
+      v.height > sensor::kMaxLabelHeight || v.row >= v.height || v.column >= v.width ||
       v.run_count == 0 || v.run_count > kLabelRunsPerFrame) {
     return false;
   }
@@ -48,7 +50,7 @@ bool valid_label_frame(const LabelFrame& v) {
   unsigned column = v.column;
   for (unsigned k = 0; k < v.run_count; ++k) {
     const LabelRun& run = v.runs[k];
-    if (run.class_id == ism::kLabelMissing || run.length == 0 || row >= v.height ||
+    if (run.class_id == sensor::kLabelMissing || run.length == 0 || row >= v.height ||
         column + run.length > v.width) {
       return false;
     }
@@ -71,7 +73,7 @@ unsigned detections_in_frame(unsigned count, unsigned first) {
 }
 
 bool valid_detection_frame(const DetectionFrame& v) {
-  if (v.count > ism::kMaxDetections) return false;
+  if (v.count > sensor::kMaxDetections) return false;
   if (v.count == 0 ? v.first != 0 : v.first >= v.count) return false;
   if (v.n != detections_in_frame(v.count, v.first)) return false;
   for (unsigned k = 0; k < v.n; ++k) {
@@ -143,17 +145,17 @@ bus::CanFrame encode_label_frame(const LabelFrame& v, std::uint8_t source) {
   return f;
 }
 
-LabelImageEncoder::LabelImageEncoder(const ism::LabelImage& image, std::uint8_t sequence,
+LabelImageEncoder::LabelImageEncoder(const sensor::LabelImage& image, std::uint8_t sequence,
                                      std::uint8_t source)
     : image_(image), sequence_(sequence), source_(source), done_(false) {
-  if (image.width == 0 || image.width > ism::kMaxLabelWidth || image.height == 0 ||
-      image.height > ism::kMaxLabelHeight) {
+  if (image.width == 0 || image.width > sensor::kMaxLabelWidth || image.height == 0 ||
+      image.height > sensor::kMaxLabelHeight) {
     done_ = true;
     return;
   }
   for (std::uint16_t v = 0; v < image.height && !done_; ++v) {
     for (std::uint16_t u = 0; u < image.width; ++u) {
-      if (image.at(u, v) == ism::kLabelMissing) {
+      if (image.at(u, v) == sensor::kLabelMissing) {
         done_ = true;
         break;
       }
@@ -283,7 +285,7 @@ bool LabelImageAssembler::add(const LabelFrame& frame) {
   for (unsigned k = 0; k < frame.run_count; ++k) {
     const LabelRun& run = frame.runs[k];
     if (next_column_[row] == column) {  // continues its row
-      const std::size_t at = static_cast<std::size_t>(row) * ism::kMaxLabelWidth + column;
+      const std::size_t at = static_cast<std::size_t>(row) * sensor::kMaxLabelWidth + column;
       std::fill_n(labels_.begin() + static_cast<std::ptrdiff_t>(at), run.length, run.class_id);
       next_column_[row] = static_cast<std::uint8_t>(column + run.length);
       if (next_column_[row] == width_) ++rows_done_;
@@ -303,17 +305,17 @@ bool LabelImageAssembler::complete(const LabelFrame& frame) const {
   return frame.last || rows_done_ == height_;
 }
 
-void LabelImageAssembler::fill(ism::LabelImage& out) {
+void LabelImageAssembler::fill(sensor::LabelImage& out) {
   out.sequence = sequence_;
   out.width = width_;
   out.height = height_;
   out.stamp_us = stamp_us_;
-  out.labels.fill(ism::kLabelMissing);
+  out.labels.fill(sensor::kLabelMissing);
   out.row_received.fill(false);
   std::uint32_t lost = 0;
   for (std::size_t v = 0; v < height_; ++v) {
     if (next_column_[v] == width_) {
-      const std::size_t at = v * ism::kMaxLabelWidth;
+      const std::size_t at = v * sensor::kMaxLabelWidth;
       std::copy_n(labels_.begin() + static_cast<std::ptrdiff_t>(at), width_,
                   out.labels.begin() + static_cast<std::ptrdiff_t>(at));
       out.row_received[v] = true;
@@ -328,7 +330,7 @@ void LabelImageAssembler::fill(ism::LabelImage& out) {
   }
 }
 
-template class SequencedAssembler<LabelImageAssembler, LabelFrame, ism::LabelImage,
+template class SequencedAssembler<LabelImageAssembler, LabelFrame, sensor::LabelImage,
                                   LabelImageCounters>;
 
 // ---- detection list ---------------------------------------------------------------------
@@ -379,8 +381,8 @@ bus::CanFrame encode_detection_frame(const DetectionFrame& v, std::uint8_t sourc
   return f;
 }
 
-ism::Detection to_detection(const DetectionRaw& raw) {
-  ism::Detection d;
+sensor::Detection to_detection(const DetectionRaw& raw) {
+  sensor::Detection d;
   d.class_id = raw.class_id;
   d.confidence = raw.confidence / 255.0;
   d.u_min = raw.u_min / 8.0;
@@ -392,7 +394,7 @@ ism::Detection to_detection(const DetectionRaw& raw) {
   return d;
 }
 
-DetectionRaw to_raw(const ism::Detection& d) {
+DetectionRaw to_raw(const sensor::Detection& d) {
   DetectionRaw r;
   r.class_id = d.class_id;
   const double c = d.confidence > 0.0 ? std::min(d.confidence, 1.0) : 0.0;  // NaN -> 0
@@ -411,11 +413,11 @@ DetectionRaw to_raw(const ism::Detection& d) {
   return r;
 }
 
-std::size_t encode_detection_list(const ism::DetectionList& list, std::uint8_t sequence,
+std::size_t encode_detection_list(const sensor::DetectionList& list, std::uint8_t sequence,
                                   std::uint8_t source,
                                   std::array<bus::CanFrame, kMaxDetectionFrames>& out) {
   const unsigned count =
-      static_cast<unsigned>(std::clamp(list.count, 0, static_cast<int>(ism::kMaxDetections)));
+      static_cast<unsigned>(std::clamp(list.count, 0, static_cast<int>(sensor::kMaxDetections)));
   for (unsigned i = 0; i < count; ++i) {
     if (list.detections[i].class_id == 0xFF) return 0;  // reserved: not sendable
   }
@@ -469,7 +471,7 @@ bool DetectionAssembler::complete(const DetectionFrame& /*frame*/) const {
   return received_ == all;
 }
 
-void DetectionAssembler::fill(ism::DetectionList& out) {
+void DetectionAssembler::fill(sensor::DetectionList& out) {
   out.sequence = sequence_;
   out.stamp_us = stamp_us_;
   out.count = 0;
@@ -479,7 +481,7 @@ void DetectionAssembler::fill(ism::DetectionList& out) {
     }
   }
   for (std::size_t i = static_cast<std::size_t>(out.count); i < out.detections.size(); ++i) {
-    out.detections[i] = ism::Detection{};
+    out.detections[i] = sensor::Detection{};
   }
   const auto lost = static_cast<std::uint32_t>(count_ - out.count);
   counters_.lists.inc();
@@ -489,7 +491,7 @@ void DetectionAssembler::fill(ism::DetectionList& out) {
   }
 }
 
-template class SequencedAssembler<DetectionAssembler, DetectionFrame, ism::DetectionList,
+template class SequencedAssembler<DetectionAssembler, DetectionFrame, sensor::DetectionList,
                                   DetectionCounters>;
 
 // ---- ultrasonic -------------------------------------------------------------------------
@@ -522,7 +524,7 @@ bus::CanFrame encode_ultrasonic_frame(const UltrasonicFrame& v, std::uint8_t sou
   return f;
 }
 
-bool to_range_reading(const UltrasonicFrame& v, core::TimeUs now_us, ism::RangeReading& out) {
+bool to_range_reading(const UltrasonicFrame& v, core::TimeUs now_us, sensor::RangeReading& out) {
   if (v.status == UltrasonicStatus::kFault) return false;
   out.sensor = v.sensor;
   out.valid = v.status == UltrasonicStatus::kEcho;
@@ -532,7 +534,7 @@ bool to_range_reading(const UltrasonicFrame& v, core::TimeUs now_us, ism::RangeR
 }
 
 bool UltrasonicReceiver::accept(const bus::CanFrame& f, core::TimeUs now_us,
-                                ism::RangeReading& out) {
+                                sensor::RangeReading& out) {
   UltrasonicFrame frame;
   if (decode_ultrasonic_frame(f, frame) != Decode::kOk) {
     counters_.frames.inc();
@@ -543,7 +545,7 @@ bool UltrasonicReceiver::accept(const bus::CanFrame& f, core::TimeUs now_us,
 }
 
 bool UltrasonicReceiver::accept(const UltrasonicFrame& frame, core::TimeUs now_us,
-                                ism::RangeReading& out) {
+                                sensor::RangeReading& out) {
   counters_.frames.inc();
   if (!valid_ultrasonic(frame)) {
     counters_.malformed.inc();

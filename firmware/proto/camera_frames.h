@@ -1,7 +1,7 @@
 // Camera and ultrasonic frames on the sensor bus, and the assemblers that turn them back into
-// the ISMs' measurement types (ism/camera_frame.h). Layouts in docs/sensor-frames.md; the
-// gateway (fieldgrid/camera_frames.py) follows them and hil_tests/test_camera_frames_agreement.py
-// encodes on each side and decodes on the other.
+// measurement types (sensor/camera_frame.h, sensor/range_reading.h). Layouts in
+// docs/sensor-frames.md; the gateway (fieldgrid/camera_frames.py) follows them and
+// hil_tests/test_camera_frames_agreement.py encodes on each side and decodes on the other.
 //
 // Label image, PGN 0xFF21, CAN FD 64 bytes, every frame self-describing:
 //   byte 0 type 0x53 ('S', version 1)  1 image sequence (wraps)  2 width 1..160  3 height 1..120
@@ -30,8 +30,9 @@
 #include "bus/can_frame.h"
 #include "core/clock.h"
 #include "core/counter.h"
-#include "ism/camera_frame.h"
 #include "proto/messages.h"
+#include "sensor/camera_frame.h"
+#include "sensor/range_reading.h"
 
 namespace fg::proto {
 
@@ -45,7 +46,7 @@ inline constexpr unsigned kLabelRunsPerFrame = 28;
 inline constexpr unsigned kLabelHeaderBytes = 8;
 
 struct LabelRun {
-  std::uint8_t class_id = ism::kLabelBackground;
+  std::uint8_t class_id = sensor::kLabelBackground;
   std::uint8_t length = 0;
 };
 
@@ -73,12 +74,12 @@ bus::CanFrame encode_label_frame(const LabelFrame& v, std::uint8_t source);
 /// frame. At most 686 frames an image (19 200 single-pixel runs).
 class LabelImageEncoder {
  public:
-  LabelImageEncoder(const ism::LabelImage& image, std::uint8_t sequence, std::uint8_t source);
+  LabelImageEncoder(const sensor::LabelImage& image, std::uint8_t sequence, std::uint8_t source);
   /// The next frame; false when the image is sent. O(pixels in the frame's runs) <= 28 x 160.
   bool next(bus::CanFrame& out);
 
  private:
-  const ism::LabelImage& image_;
+  const sensor::LabelImage& image_;
   std::uint8_t sequence_;
   std::uint8_t source_;
   bool done_;
@@ -144,7 +145,7 @@ struct LabelImageCounters : SequencedFrameCounters {
 /// labels kLabelMissing). Cost per frame: O(pixels in its runs) <= 28 x 160 writes, plus one
 /// image copy (19.2 KB) when one is emitted.
 class LabelImageAssembler : public SequencedAssembler<LabelImageAssembler, LabelFrame,
-                                                       ism::LabelImage, LabelImageCounters> {
+                                                       sensor::LabelImage, LabelImageCounters> {
  public:
   using Counters = LabelImageCounters;
 
@@ -156,13 +157,13 @@ class LabelImageAssembler : public SequencedAssembler<LabelImageAssembler, Label
   void begin(const LabelFrame& frame);
   bool add(const LabelFrame& frame);
   bool complete(const LabelFrame& frame) const;
-  void fill(ism::LabelImage& out);
+  void fill(sensor::LabelImage& out);
 
   std::uint8_t width_ = 0;
   std::uint8_t height_ = 0;
   std::uint8_t rows_done_ = 0;
-  std::array<std::uint8_t, ism::kMaxLabelHeight> next_column_{};  ///< received from 0 up to
-  std::array<std::uint8_t, static_cast<std::size_t>(ism::kMaxLabelWidth) * ism::kMaxLabelHeight>
+  std::array<std::uint8_t, sensor::kMaxLabelHeight> next_column_{};  ///< received from 0 up to
+  std::array<std::uint8_t, static_cast<std::size_t>(sensor::kMaxLabelWidth) * sensor::kMaxLabelHeight>
       labels_{};
 };
 
@@ -199,12 +200,12 @@ Decode decode_detection_frame(const bus::CanFrame& f, DetectionFrame& out);
 /// An FD frame with bit-rate switch; n is recomputed from count and first.
 bus::CanFrame encode_detection_frame(const DetectionFrame& v, std::uint8_t source);
 
-ism::Detection to_detection(const DetectionRaw& raw);
+sensor::Detection to_detection(const DetectionRaw& raw);
 /// Rounds to the wire's resolution; clamps confidence to 0..1 and corners to 0..8191.875 px
 /// (ordered), a distance that is unset, not finite, negative or beyond 65 m is not available.
-DetectionRaw to_raw(const ism::Detection& d);
+DetectionRaw to_raw(const sensor::Detection& d);
 /// Frames of one list (count clamped to 32): ceil(count / 5) frames, one for an empty list.
-std::size_t encode_detection_list(const ism::DetectionList& list, std::uint8_t sequence,
+std::size_t encode_detection_list(const sensor::DetectionList& list, std::uint8_t sequence,
                                   std::uint8_t source,
                                   std::array<bus::CanFrame, kMaxDetectionFrames>& out);
 
@@ -219,7 +220,7 @@ struct DetectionCounters : SequencedFrameCounters {
 /// received, in list order: a lost frame loses only its own detections). Constant time per
 /// frame, plus one list copy when one is emitted.
 class DetectionAssembler : public SequencedAssembler<DetectionAssembler, DetectionFrame,
-                                                     ism::DetectionList, DetectionCounters> {
+                                                     sensor::DetectionList, DetectionCounters> {
  public:
   using Counters = DetectionCounters;
 
@@ -231,11 +232,11 @@ class DetectionAssembler : public SequencedAssembler<DetectionAssembler, Detecti
   void begin(const DetectionFrame& frame);
   bool add(const DetectionFrame& frame);
   bool complete(const DetectionFrame& frame) const;
-  void fill(ism::DetectionList& out);
+  void fill(sensor::DetectionList& out);
 
   std::uint8_t count_ = 0;
   std::uint32_t received_ = 0;  ///< bit i: detection i arrived
-  std::array<DetectionRaw, ism::kMaxDetections> slots_{};
+  std::array<DetectionRaw, sensor::kMaxDetections> slots_{};
 };
 
 // ---- ultrasonic -------------------------------------------------------------------------
@@ -264,7 +265,7 @@ Decode decode_ultrasonic_frame(const bus::CanFrame& f, UltrasonicFrame& out);
 bus::CanFrame encode_ultrasonic_frame(const UltrasonicFrame& v, std::uint8_t source);
 /// The ISMs' reading: an echo (valid, range) or no echo (not valid: nothing within range).
 /// False for a fault (no information: no reading).
-bool to_range_reading(const UltrasonicFrame& v, core::TimeUs now_us, ism::RangeReading& out);
+bool to_range_reading(const UltrasonicFrame& v, core::TimeUs now_us, sensor::RangeReading& out);
 
 /// Decodes the readings of the ultrasonic nodes; counts faults and readings lost (sequence
 /// gaps per sensor index). Fixed memory, constant time.
@@ -281,8 +282,8 @@ class UltrasonicReceiver {
   };
 
   /// True when `out` holds a reading for the ISMs.
-  bool accept(const bus::CanFrame& f, core::TimeUs now_us, ism::RangeReading& out);
-  bool accept(const UltrasonicFrame& frame, core::TimeUs now_us, ism::RangeReading& out);
+  bool accept(const bus::CanFrame& f, core::TimeUs now_us, sensor::RangeReading& out);
+  bool accept(const UltrasonicFrame& frame, core::TimeUs now_us, sensor::RangeReading& out);
   const Counters& counters() const { return counters_; }
 
  private:

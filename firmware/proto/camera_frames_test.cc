@@ -7,27 +7,29 @@
 
 #include "core/allocation_counter_for_tests.h"
 #include "j1939/id.h"
+#include "sensor/camera_frame.h"
+#include "sensor/range_reading.h"
 
 namespace fg::proto {
 namespace {
 
 /// A synthetic label image: `stripes` class changes a row (a row of 1 run when 0).
-std::unique_ptr<ism::LabelImage> image_of(std::uint16_t width, std::uint16_t height,
+std::unique_ptr<sensor::LabelImage> image_of(std::uint16_t width, std::uint16_t height,
                                           unsigned stripes) {
-  auto img = std::make_unique<ism::LabelImage>();
+  auto img = std::make_unique<sensor::LabelImage>();
   img->width = width;
   img->height = height;
   for (std::uint16_t v = 0; v < height; ++v) {
     for (std::uint16_t u = 0; u < width; ++u) {
       const unsigned band = stripes == 0 ? 0 : (u * (stripes + 1u)) / width;
-      img->labels[static_cast<std::size_t>(v) * ism::kMaxLabelWidth + u] =
+      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + u] =
           static_cast<std::uint8_t>((band + v) % 4);
     }
   }
   return img;
 }
 
-std::vector<bus::CanFrame> frames_of(const ism::LabelImage& img, std::uint8_t sequence) {
+std::vector<bus::CanFrame> frames_of(const sensor::LabelImage& img, std::uint8_t sequence) {
   std::vector<bus::CanFrame> out;
   LabelImageEncoder enc(img, sequence, kDefaultCameraAddress);
   bus::CanFrame f;
@@ -35,7 +37,7 @@ std::vector<bus::CanFrame> frames_of(const ism::LabelImage& img, std::uint8_t se
   return out;
 }
 
-void expect_rows_equal(const ism::LabelImage& a, const ism::LabelImage& b, std::uint16_t v) {
+void expect_rows_equal(const sensor::LabelImage& a, const sensor::LabelImage& b, std::uint16_t v) {
   for (std::uint16_t u = 0; u < a.width; ++u) ASSERT_EQ(a.at(u, v), b.at(u, v)) << u << "," << v;
 }
 
@@ -124,7 +126,7 @@ TEST(LabelImageEncoder, ShortRowsShareFramesLongRowsContinue) {
   EXPECT_EQ(busy_frames.size(), 6u);  // 160 runs / 28
 
   auto bad = image_of(8, 2, 0);
-  bad->labels[3] = ism::kLabelMissing;
+  bad->labels[3] = sensor::kLabelMissing;
   EXPECT_TRUE(frames_of(*bad, 0).empty());
   auto empty = image_of(0, 2, 0);
   EXPECT_TRUE(frames_of(*empty, 0).empty());
@@ -133,7 +135,7 @@ TEST(LabelImageEncoder, ShortRowsShareFramesLongRowsContinue) {
 TEST(LabelImageAssembler, ReassemblesAnImage) {
   auto img = image_of(160, 120, 13);
   LabelImageAssembler a;
-  auto out = std::make_unique<ism::LabelImage>();
+  auto out = std::make_unique<sensor::LabelImage>();
   int done = 0;
   for (const auto& f : frames_of(*img, 42)) done += a.accept(f, 5000, *out);
   ASSERT_EQ(done, 1);
@@ -154,7 +156,7 @@ TEST(LabelImageAssembler, ALostFrameLosesOnlyItsRows) {
   auto img = image_of(160, 30, 39);  // 40 runs a row: frame k covers runs 28k .. 28k + 27
   const auto frames = frames_of(*img, 3);
   LabelImageAssembler a;
-  auto out = std::make_unique<ism::LabelImage>();
+  auto out = std::make_unique<sensor::LabelImage>();
   int done = 0;
   for (std::size_t k = 0; k < frames.size(); ++k) {
     if (k != 2) done += a.accept(frames[k], 0, *out);  // runs 56..83: rows 1 (end) and 2 (start)
@@ -165,8 +167,8 @@ TEST(LabelImageAssembler, ALostFrameLosesOnlyItsRows) {
   EXPECT_FALSE(out->row_received[2]);
   EXPECT_TRUE(out->row_received[3]);
   for (std::uint16_t u = 0; u < 160; ++u) {
-    EXPECT_EQ(out->at(u, 1), ism::kLabelMissing);
-    EXPECT_EQ(out->at(u, 2), ism::kLabelMissing);
+    EXPECT_EQ(out->at(u, 1), sensor::kLabelMissing);
+    EXPECT_EQ(out->at(u, 2), sensor::kLabelMissing);
   }
   expect_rows_equal(*img, *out, 3);
   EXPECT_EQ(a.counters().lost_rows.value(), 2u);
@@ -179,7 +181,7 @@ TEST(LabelImageAssembler, ALostLastFrameIsClosedByTheNextImage) {
   auto first = frames_of(*img, 250);
   first.pop_back();
   LabelImageAssembler a;
-  auto out = std::make_unique<ism::LabelImage>();
+  auto out = std::make_unique<sensor::LabelImage>();
   for (const auto& f : first) EXPECT_FALSE(a.accept(f, 0, *out));
   const auto second = frames_of(*img, 251);
   ASSERT_TRUE(a.accept(second[0], 0, *out));
@@ -204,7 +206,7 @@ TEST(LabelImageAssembler, ASingleFrameImageAfterALostTailWaitsForFlush) {
   auto frames = frames_of(*big, 1);
   frames.pop_back();
   LabelImageAssembler a;
-  auto out = std::make_unique<ism::LabelImage>();
+  auto out = std::make_unique<sensor::LabelImage>();
   for (const auto& f : frames) a.accept(f, 0, *out);
   const auto one = frames_of(*tiny, 2);
   ASSERT_EQ(one.size(), 1u);
@@ -223,7 +225,7 @@ TEST(LabelImageAssembler, MalformedAndInconsistentFramesNeverTouchTheImage) {
   auto frames = frames_of(*img, 5);
   ASSERT_EQ(frames.size(), 1u);
   LabelImageAssembler a;
-  auto out = std::make_unique<ism::LabelImage>();
+  auto out = std::make_unique<sensor::LabelImage>();
   bus::CanFrame broken = frames[0];
   broken.data[9] = 17;  // run beyond the width
   EXPECT_FALSE(a.accept(broken, 0, *out));
@@ -245,11 +247,11 @@ TEST(LabelImageAssembler, MalformedAndInconsistentFramesNeverTouchTheImage) {
   expect_rows_equal(*img, *out, 0);
 }
 
-std::unique_ptr<ism::DetectionList> list_of(int n) {
-  auto list = std::make_unique<ism::DetectionList>();
+std::unique_ptr<sensor::DetectionList> list_of(int n) {
+  auto list = std::make_unique<sensor::DetectionList>();
   list->count = n;
   for (int i = 0; i < n; ++i) {
-    ism::Detection& d = list->detections[static_cast<std::size_t>(i)];
+    sensor::Detection& d = list->detections[static_cast<std::size_t>(i)];
     d.class_id = static_cast<std::uint8_t>(1 + i % 5);
     d.confidence = (i * 7 % 256) / 255.0;
     d.u_min = i * 10.125;
@@ -278,7 +280,7 @@ TEST(DetectionFrames, LayoutAndRoundTrip) {
   EXPECT_EQ(f.count, 7);
   EXPECT_EQ(f.first, 5);
   EXPECT_EQ(f.n, 2);
-  const ism::Detection d = to_detection(f.detections[0]);  // detection 5
+  const sensor::Detection d = to_detection(f.detections[0]);  // detection 5
   EXPECT_EQ(d.class_id, 1);
   EXPECT_DOUBLE_EQ(d.confidence, 35 / 255.0);
   EXPECT_DOUBLE_EQ(d.u_min, 50.625);
@@ -327,7 +329,7 @@ TEST(DetectionAssembler, ReassemblesAndLosesOnlyTheLostFramesDetections) {
   std::array<bus::CanFrame, kMaxDetectionFrames> frames{};
   ASSERT_EQ(encode_detection_list(*list, 10, 0x31, frames), 7u);
   DetectionAssembler a;
-  auto out = std::make_unique<ism::DetectionList>();
+  auto out = std::make_unique<sensor::DetectionList>();
   int done = 0;
   for (const auto& f : frames) done += a.accept(f, 77, *out);
   ASSERT_EQ(done, 1);
@@ -366,7 +368,7 @@ TEST(DetectionAssembler, CountMismatchAndRepeatsAreCounted) {
   std::array<bus::CanFrame, kMaxDetectionFrames> frames{};
   ASSERT_EQ(encode_detection_list(*list, 1, 0x31, frames), 2u);
   DetectionAssembler a;
-  auto out = std::make_unique<ism::DetectionList>();
+  auto out = std::make_unique<sensor::DetectionList>();
   EXPECT_FALSE(a.accept(frames[0], 0, *out));
   EXPECT_FALSE(a.accept(frames[0], 0, *out));  // repeat
   EXPECT_EQ(a.counters().out_of_order.value(), 1u);
@@ -381,7 +383,7 @@ TEST(DetectionAssembler, CountMismatchAndRepeatsAreCounted) {
 }
 
 TEST(DetectionFrames, ConversionClampsAndRounds) {
-  ism::Detection d;
+  sensor::Detection d;
   d.class_id = 3;
   d.confidence = 1.7;
   d.u_min = 50.06;  // -> 400.48 eighths -> 400
@@ -436,7 +438,7 @@ TEST(UltrasonicFrames, LayoutRoundTripAndStrictness) {
 
 TEST(UltrasonicReceiver, ReadingsStatusesAndLosses) {
   UltrasonicReceiver r;
-  ism::RangeReading out;
+  sensor::RangeReading out;
   ASSERT_TRUE(r.accept(encode_ultrasonic_frame({0, 10, UltrasonicStatus::kEcho, 850}, 0x32), 9,
                        out));
   EXPECT_EQ(out.sensor, 0);
@@ -472,13 +474,13 @@ TEST(CameraFrames, AssemblersAndEncodersNeverAllocate) {
   auto img = image_of(160, 120, 39);
   const auto frames = frames_of(*img, 1);  // allocates (the vector), before arming
   auto list = list_of(32);
-  auto out = std::make_unique<ism::LabelImage>();
-  auto lists = std::make_unique<ism::DetectionList>();
+  auto out = std::make_unique<sensor::LabelImage>();
+  auto lists = std::make_unique<sensor::DetectionList>();
   auto a = std::make_unique<LabelImageAssembler>();
   DetectionAssembler d;
   UltrasonicReceiver u;
   std::array<bus::CanFrame, kMaxDetectionFrames> det_frames{};
-  ism::RangeReading reading;
+  sensor::RangeReading reading;
   fg::testing::allocations_reset();
   fg::testing::allocations_arm(true);
   int images = 0, done = 0;

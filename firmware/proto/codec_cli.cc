@@ -56,6 +56,8 @@
 #include "proto/lidar_frames.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
+#include "sensor/camera_frame.h"
+#include "sensor/range_reading.h"
 
 namespace {
 
@@ -684,15 +686,15 @@ std::string label_encode(std::istream& in) {
   if (!(in >> seq >> width >> height)) return "error bad request";
   if (!(in >> hex)) hex.clear();
   if (!parse_bytes(hex, pixels) || pixels.size() != width * height ||
-      width > fg::ism::kMaxLabelWidth || height > fg::ism::kMaxLabelHeight) {
+      width > fg::sensor::kMaxLabelWidth || height > fg::sensor::kMaxLabelHeight) {
     return "error bad request";
   }
-  auto image = std::make_unique<fg::ism::LabelImage>();
+  auto image = std::make_unique<fg::sensor::LabelImage>();
   image->width = static_cast<std::uint16_t>(width);
   image->height = static_cast<std::uint16_t>(height);
   for (unsigned v = 0; v < height; ++v) {
     for (unsigned u = 0; u < width; ++u) {
-      image->labels[v * fg::ism::kMaxLabelWidth + u] = pixels[v * width + u];
+      image->labels[v * fg::sensor::kMaxLabelWidth + u] = pixels[v * width + u];
     }
   }
   proto::LabelImageEncoder encoder(*image, static_cast<std::uint8_t>(seq),
@@ -718,13 +720,13 @@ std::string label_frame(std::istream& in) {
   return out.str();
 }
 
-void put_image(const fg::ism::LabelImage& img, std::ostream& out) {
+void put_image(const fg::sensor::LabelImage& img, std::ostream& out) {
   out << " image=" << img.sequence << ',' << img.width << ',' << img.height << ','
       << img.stamp_us << ',';
   for (unsigned v = 0; v < img.height; ++v) out << (img.row_received[v] ? '1' : '0');
   out << ',';
   for (unsigned v = 0; v < img.height; ++v) {
-    out << to_hex(&img.labels[v * fg::ism::kMaxLabelWidth], img.width);
+    out << to_hex(&img.labels[v * fg::sensor::kMaxLabelWidth], img.width);
   }
 }
 
@@ -732,7 +734,7 @@ std::string label_decode(std::istream& in) {
   std::vector<CanFrame> frames;
   if (!read_frames(in, frames)) return "error bad request";
   proto::LabelImageAssembler assembler;
-  auto image = std::make_unique<fg::ism::LabelImage>();
+  auto image = std::make_unique<fg::sensor::LabelImage>();
   std::ostringstream out;
   out << "ok";
   fg::core::TimeUs t = 0;
@@ -753,11 +755,11 @@ std::string label_decode(std::istream& in) {
 std::string detection_encode(std::istream& in) {
   unsigned seq = 0;
   if (!(in >> seq)) return "error bad request";
-  fg::ism::DetectionList list;
+  fg::sensor::DetectionList list;
   std::string item;
   while (in >> item) {
     const std::vector<unsigned> raw_fields = split_numbers(item, ',');
-    if (raw_fields.size() != 7 || list.count >= fg::ism::kMaxDetections) {
+    if (raw_fields.size() != 7 || list.count >= fg::sensor::kMaxDetections) {
       return "error bad request";
     }
     proto::DetectionRaw raw;
@@ -794,10 +796,10 @@ std::string detection_frame(std::istream& in) {
   return out.str();
 }
 
-void put_list(const fg::ism::DetectionList& list, std::ostream& out) {
+void put_list(const fg::sensor::DetectionList& list, std::ostream& out) {
   out << " list=" << list.sequence << ',' << list.stamp_us << ',' << list.count;
   for (int i = 0; i < list.count; ++i) {
-    const fg::ism::Detection& d = list.detections[static_cast<std::size_t>(i)];
+    const fg::sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
     out << (i ? '/' : ',') << unsigned{d.class_id} << ',' << d.confidence << ',' << d.u_min
         << ',' << d.v_min << ',' << d.u_max << ',' << d.v_max << ',' << (d.has_distance ? 1 : 0)
         << ',' << d.distance_m;
@@ -808,7 +810,7 @@ std::string detection_decode(std::istream& in) {
   std::vector<CanFrame> frames;
   if (!read_frames(in, frames)) return "error bad request";
   proto::DetectionAssembler assembler;
-  fg::ism::DetectionList list;
+  fg::sensor::DetectionList list;
   std::ostringstream out;
   out.precision(17);
   out << "ok";
@@ -854,7 +856,7 @@ std::string ultrasonic_decode(std::istream& in) {
     } else {
       out << " frame=malformed";
     }
-    fg::ism::RangeReading r;
+    fg::sensor::RangeReading r;
     if (receiver.accept(f, t, r)) {
       out << " reading=" << unsigned{r.sensor} << ',' << (r.valid ? 1 : 0) << ',' << r.range_m
           << ',' << r.stamp_us;

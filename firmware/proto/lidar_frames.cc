@@ -1,6 +1,7 @@
 #include "proto/lidar_frames.h"
 
 #include "j1939/id.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::proto {
 
@@ -11,7 +12,7 @@ Decode decode_lidar_frame(const bus::CanFrame& f, LidarFrame& out) {
   out.count = f.data[4];
   out.last = (f.data[5] & 0x01u) != 0;
   if (out.count == 0 || out.count > kLidarBeamsPerFrame ||
-      static_cast<unsigned>(out.first_beam) + out.count > ism::kMaxLidarBeams) {
+      static_cast<unsigned>(out.first_beam) + out.count > sensor::kMaxLidarBeams) {
     return Decode::kMalformed;
   }
   for (unsigned k = 0; k < out.count; ++k) {
@@ -46,7 +47,7 @@ bus::CanFrame encode_lidar_frame(const LidarFrame& v, std::uint8_t source) {
 }
 
 LidarScanAssembler::LidarScanAssembler(std::uint16_t beam_count)
-    : beam_count_(beam_count < ism::kMaxLidarBeams ? beam_count : ism::kMaxLidarBeams) {}
+    : beam_count_(beam_count < sensor::kMaxLidarBeams ? beam_count : sensor::kMaxLidarBeams) {}
 
 void LidarScanAssembler::begin(std::uint8_t sequence, core::TimeUs now_us) {
   active_ = true;
@@ -56,11 +57,11 @@ void LidarScanAssembler::begin(std::uint8_t sequence, core::TimeUs now_us) {
   scan_.first_beam = 0;
   scan_.beam_count = beam_count_;
   scan_.stamp_us = now_us;
-  for (std::uint16_t b = 0; b < beam_count_; ++b) scan_.beams[b] = ism::LidarBeam{};
+  for (std::uint16_t b = 0; b < beam_count_; ++b) scan_.beams[b] = sensor::LidarBeam{};
   received_bits_.fill(0);
 }
 
-void LidarScanAssembler::emit(ism::LidarScan& out) {
+void LidarScanAssembler::emit(sensor::LidarScan& out) {
   out = scan_;
   counters_.scans.inc();
   if (received_ < beam_count_) counters_.scans_incomplete.inc();
@@ -68,7 +69,7 @@ void LidarScanAssembler::emit(ism::LidarScan& out) {
 }
 
 bool LidarScanAssembler::accept(const LidarFrame& frame, core::TimeUs now_us,
-                                ism::LidarScan& out) {
+                                sensor::LidarScan& out) {
   counters_.frames.inc();
   bool emitted = false;
   if (active_ && frame.sequence != sequence_) {  // the previous scan lost its last frame(s)
@@ -82,16 +83,16 @@ bool LidarScanAssembler::accept(const LidarFrame& frame, core::TimeUs now_us,
       counters_.frames_outside.inc();
       break;
     }
-    ism::LidarBeam& beam = scan_.beams[b];
+    sensor::LidarBeam& beam = scan_.beams[b];
     const std::uint16_t r = frame.range_mm[k];
     beam.class_id = frame.class_id[k];
     if (r == kRangeNoReturn) {
-      beam.status = ism::BeamStatus::kNoReturn;
+      beam.status = sensor::BeamStatus::kNoReturn;
     } else if (r == kRangeError || r > kRangeMaxValid) {
-      beam.status = ism::BeamStatus::kMissing;  // no information
+      beam.status = sensor::BeamStatus::kMissing;  // no information
       counters_.beams_error.inc();
     } else {
-      beam.status = ism::BeamStatus::kValid;
+      beam.status = sensor::BeamStatus::kValid;
       beam.range_mm = r;
     }
     const auto bit = static_cast<std::uint8_t>(1u << (b % 8));

@@ -16,8 +16,8 @@
 #include "bus/can_frame.h"
 #include "core/clock.h"
 #include "core/counter.h"
-#include "ism/lidar_scan.h"
 #include "proto/messages.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::proto {
 
@@ -55,26 +55,26 @@ class LidarScanAssembler {
     core::Counter frames_outside;    ///< beams beyond the configured beam count
   };
 
-  /// `beam_count`: beams of the configured geometry (<= ism::kMaxLidarBeams).
+  /// `beam_count`: beams of the configured geometry (<= sensor::kMaxLidarBeams).
   explicit LidarScanAssembler(std::uint16_t beam_count);
 
   /// Feeds one decoded frame received at `now_us`. Returns true when a scan is complete and
   /// copies it into `out` (beam_count beams from index 0, stamp = first frame's time).
   /// Cost: O(beams in the frame), plus one scan copy (~4 KiB) when one completes.
-  bool accept(const LidarFrame& frame, core::TimeUs now_us, ism::LidarScan& out);
+  bool accept(const LidarFrame& frame, core::TimeUs now_us, sensor::LidarScan& out);
   const Counters& counters() const { return counters_; }
 
  private:
   void begin(std::uint8_t sequence, core::TimeUs now_us);
-  void emit(ism::LidarScan& out);
+  void emit(sensor::LidarScan& out);
 
   std::uint16_t beam_count_;
   bool active_ = false;
   std::uint8_t sequence_ = 0;
   /// Distinct beams received (a repeated frame does not hide a lost one), one bit a beam.
   std::uint16_t received_ = 0;
-  std::array<std::uint8_t, (ism::kMaxLidarBeams + 7) / 8> received_bits_{};
-  ism::LidarScan scan_{};
+  std::array<std::uint8_t, (sensor::kMaxLidarBeams + 7) / 8> received_bits_{};
+  sensor::LidarScan scan_{};
   Counters counters_;
 };
 

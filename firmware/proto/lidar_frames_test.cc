@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "j1939/id.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::proto {
 namespace {
@@ -78,13 +79,13 @@ TEST(LidarScanAssembler, ReassemblesA541BeamScanFrom29Frames) {
   LidarScanAssembler a(541);
   const auto frames = frames_of(5, 541);
   ASSERT_EQ(frames.size(), 29u);
-  auto scan = std::make_unique<ism::LidarScan>();
+  auto scan = std::make_unique<sensor::LidarScan>();
   int done = 0;
   for (const auto& f : frames) done += a.accept(f, 1000, *scan);
   ASSERT_EQ(done, 1);
   EXPECT_EQ(scan->beam_count, 541);
   EXPECT_EQ(scan->sequence, 5u);
-  EXPECT_EQ(scan->beams[0].status, ism::BeamStatus::kNoReturn);  // 0 % 97 == 0
+  EXPECT_EQ(scan->beams[0].status, sensor::BeamStatus::kNoReturn);  // 0 % 97 == 0
   EXPECT_EQ(scan->beams[1].range_mm, 2001);
   EXPECT_EQ(scan->beams[1].class_id, 2);
   EXPECT_EQ(scan->beams[540].range_mm, 2540);
@@ -93,41 +94,41 @@ TEST(LidarScanAssembler, ReassemblesA541BeamScanFrom29Frames) {
 
 TEST(LidarScanAssembler, ALostFrameLosesOnlyItsBeams) {
   LidarScanAssembler a(541);
-  auto scan = std::make_unique<ism::LidarScan>();
+  auto scan = std::make_unique<sensor::LidarScan>();
   const auto frames = frames_of(9, 541);
   for (std::size_t k = 0; k < frames.size(); ++k) {
     if (k != 10) a.accept(frames[k], 0, *scan);  // frame 10 (beams 190..208) lost
   }
-  EXPECT_EQ(scan->beams[189].status, ism::BeamStatus::kValid);
-  EXPECT_EQ(scan->beams[190].status, ism::BeamStatus::kMissing);
-  EXPECT_EQ(scan->beams[208].status, ism::BeamStatus::kMissing);
-  EXPECT_EQ(scan->beams[209].status, ism::BeamStatus::kValid);
+  EXPECT_EQ(scan->beams[189].status, sensor::BeamStatus::kValid);
+  EXPECT_EQ(scan->beams[190].status, sensor::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[208].status, sensor::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[209].status, sensor::BeamStatus::kValid);
   EXPECT_EQ(a.counters().scans_incomplete.value(), 1u);
 }
 
 TEST(LidarScanAssembler, ALostLastFrameIsClosedByTheNextScan) {
   LidarScanAssembler a(541);
-  auto scan = std::make_unique<ism::LidarScan>();
+  auto scan = std::make_unique<sensor::LidarScan>();
   auto first = frames_of(1, 541);
   first.pop_back();  // the last frame of scan 1 is lost
   for (const auto& f : first) EXPECT_FALSE(a.accept(f, 0, *scan));
   const auto second = frames_of(2, 541);
   EXPECT_TRUE(a.accept(second[0], 0, *scan));  // scan 1 completes, beams 532.. missing
   EXPECT_EQ(scan->sequence, 1u);
-  EXPECT_EQ(scan->beams[531].status, ism::BeamStatus::kValid);
-  EXPECT_EQ(scan->beams[532].status, ism::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[531].status, sensor::BeamStatus::kValid);
+  EXPECT_EQ(scan->beams[532].status, sensor::BeamStatus::kMissing);
   int done = 0;
   for (std::size_t k = 1; k < second.size(); ++k) done += a.accept(second[k], 0, *scan);
   EXPECT_EQ(done, 1);
   EXPECT_EQ(scan->sequence, 2u);
-  EXPECT_EQ(scan->beams[532].status, ism::BeamStatus::kValid);
+  EXPECT_EQ(scan->beams[532].status, sensor::BeamStatus::kValid);
 }
 
 // Found by fuzz_lidar_frames (corpus/lidar_frames/repeated_frame_hides_lost_tail): the scan
 // counted beams, not distinct beams, so a repeated frame made up for a lost one.
 TEST(LidarScanAssembler, ARepeatedFrameDoesNotHideALostOne) {
   LidarScanAssembler a(40);
-  auto scan = std::make_unique<ism::LidarScan>();
+  auto scan = std::make_unique<sensor::LidarScan>();
   const auto frames = frames_of(7, 40);  // beams 0-18, 19-37, 38-39
   ASSERT_EQ(frames.size(), 3u);
   a.accept(frames[0], 0, *scan);
@@ -135,7 +136,7 @@ TEST(LidarScanAssembler, ARepeatedFrameDoesNotHideALostOne) {
   a.accept(frames[1], 0, *scan);  // repeated; the last frame is lost
   ASSERT_TRUE(a.accept(frames_of(8, 40)[0], 0, *scan));
   EXPECT_EQ(scan->sequence, 7u);
-  EXPECT_EQ(scan->beams[39].status, ism::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[39].status, sensor::BeamStatus::kMissing);
   EXPECT_EQ(a.counters().scans_incomplete.value(), 1u);
 }
 
@@ -144,10 +145,10 @@ TEST(LidarScanAssembler, ErrorRangesCarryNoInformation) {
   LidarFrame f = frames_of(3, 19)[0];
   f.range_mm[4] = kRangeError;
   f.range_mm[5] = 65001;  // reserved
-  auto scan = std::make_unique<ism::LidarScan>();
+  auto scan = std::make_unique<sensor::LidarScan>();
   ASSERT_TRUE(a.accept(f, 0, *scan));
-  EXPECT_EQ(scan->beams[4].status, ism::BeamStatus::kMissing);
-  EXPECT_EQ(scan->beams[5].status, ism::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[4].status, sensor::BeamStatus::kMissing);
+  EXPECT_EQ(scan->beams[5].status, sensor::BeamStatus::kMissing);
   EXPECT_EQ(a.counters().beams_error.value(), 2u);
 }
 

@@ -1,53 +1,19 @@
-// LiDAR scan data type and the scan geometry / ISM configuration shared by the downward
-// (lidar_downward.h) and planar (lidar_planar.h) inverse sensor models.
-//
-// A scan is a fixed-capacity value (no heap): up to kMaxLidarBeams beams of 4 bytes each. The
-// sensor bus assembles it from CAN FD frames (scan sequence, first beam index, beam count, ranges
-// in mm, one class/intensity byte per beam); beams of a lost frame are marked kMissing and are
-// skipped by the ISMs (they are neither free nor occupied).
+// The scan geometry and ISM configuration shared by the downward (lidar_downward.h) and planar
+// (lidar_planar.h) LiDAR ISMs; the scan itself is sensor/lidar_scan.h.
 #pragma once
 
 #include <array>
 #include <cstdint>
 
-#include "core/clock.h"
 #include "core/math.h"
 #include "grid/ism_patch.h"
 #include "grid/semantic_grid.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
-/// Beams per scan, capacity: a 270 deg scanner at 0.25 deg (1081 beams) fits.
-inline constexpr std::uint16_t kMaxLidarBeams = 1081;
-/// Class byte meaning "the sensor sent no class": the ISM may classify by height instead.
-inline constexpr std::uint8_t kNoClass = 0;
 /// Classes the ISMs can map to layers (entries of ClassTable).
 inline constexpr int kMaxLidarClasses = 8;
-
-enum class BeamStatus : std::uint8_t {
-  kValid = 0,     ///< range_mm is a return
-  kNoReturn = 1,  ///< nothing within the sensor's range (max-range reading)
-  kMissing = 2,   ///< beam not received (lost frame): no information at all
-};
-
-struct LidarBeam {
-  std::uint16_t range_mm = 0;   ///< valid only when status == kValid (0.001 .. 65.535 m)
-  std::uint8_t class_id = kNoClass;  ///< class or intensity byte, kNoClass = none sent
-  BeamStatus status = BeamStatus::kMissing;
-
-  double range_m() const { return static_cast<double>(range_mm) * 1e-3; }
-};
-static_assert(sizeof(LidarBeam) == 4, "a beam is 4 bytes");
-
-/// One scan. beams[k] is geometry beam index first_beam + k, k < beam_count, so a scan fragment
-/// (some frames of a scan) is a scan too. ~4.3 KiB.
-struct LidarScan {
-  std::uint32_t sequence = 0;
-  std::uint16_t first_beam = 0;
-  std::uint16_t beam_count = 0;  ///< <= kMaxLidarBeams; larger values are clamped by the ISMs
-  core::TimeUs stamp_us = 0;
-  std::array<LidarBeam, kMaxLidarBeams> beams{};
-};
 
 /// Pose of the sensor frame in base_link. Angles are REP-103 / URDF rpy: R = Rz(yaw) Ry(pitch)
 /// Rx(roll), positive pitch tilts the sensor's x axis DOWN (towards -z). See lidar_downward.h
@@ -77,7 +43,7 @@ struct LidarNoise {
 struct LidarGeometry {
   double start_angle_rad = core::deg_to_rad(-135.0);
   double angle_increment_rad = core::deg_to_rad(0.25);
-  std::uint16_t beam_count = kMaxLidarBeams;
+  std::uint16_t beam_count = sensor::kMaxLidarBeams;
   MountPose mount;
   LidarNoise noise;
   double min_range_m = 0.05;  ///< returns below are invalid (lens, dust)
@@ -86,7 +52,7 @@ struct LidarGeometry {
 
 /// Maps a class byte to a grid layer and the classifier's confidence P(class | beam).
 struct LidarClass {
-  std::uint8_t class_id = kNoClass;
+  std::uint8_t class_id = sensor::kNoClass;
   std::int8_t layer = -1;         ///< grid layer index, -1 = entry unused
   double probability = 0.8;       ///< peak ISM probability of the class layer, in (0.5, 1)
 };
@@ -95,7 +61,7 @@ struct ClassTable {
   std::array<LidarClass, kMaxLidarClasses> entries{};
 };
 
-/// Classification from the point's height above ground when a beam carries kNoClass:
+/// Classification from the point's height above ground when a beam carries sensor::kNoClass:
 /// h = z_odom - ground_z_m; h < crop_min_m: ground_class; h < obstacle_min_m: crop_class;
 /// else obstacle_class. The classes then go through the ClassTable like sensor classes.
 struct HeightClassifier {

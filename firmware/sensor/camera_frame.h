@@ -1,5 +1,5 @@
-// Camera and ultrasonic measurement data types shared by the sensor-bus assemblers
-// (proto/camera_frames.h) and the camera / ambiguous-sensor ISMs (camera_*.h, ultrasonic_ipf.h).
+// Camera measurement types shared by the sensor-bus assemblers (proto/camera_frames.h) and the
+// camera ISMs: the segmentation network's label image and the detector's bounding boxes.
 //
 // Fixed-capacity values (no heap). A label image is the segmentation network's output at low
 // resolution: one class id per pixel, row-major; rows not received (a lost frame) are marked
@@ -11,7 +11,7 @@
 
 #include "core/clock.h"
 
-namespace fg::ism {
+namespace fg::sensor {
 
 /// Label image capacity: 160 x 120 pixels (a segmentation net's output, downsampled).
 inline constexpr std::uint16_t kMaxLabelWidth = 160;
@@ -54,12 +54,4 @@ struct DetectionList {
   std::array<Detection, kMaxDetections> detections{};
 };
 
-/// One reading of an ambiguous range sensor (ultrasonic / IR cone).
-struct RangeReading {
-  std::uint8_t sensor = 0;     ///< sensor index on the machine (its mount from config)
-  bool valid = false;          ///< an echo within the sensor's range
-  double range_m = 0.0;
-  core::TimeUs stamp_us = 0;
-};
-
-}  // namespace fg::ism
+}  // namespace fg::sensor
