@@ -28,6 +28,7 @@
 #include "ism/camera_bbox.h"
 #include "ism/camera_contradicting.h"
 #include "ism/camera_ipm.h"
+#include "ism/patch_set.h"
 #include "ism/ultrasonic_ipf.h"
 #include "proto/camera_frames.h"
 #include "j1939/address_claimer.h"

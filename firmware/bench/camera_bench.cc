@@ -27,7 +27,8 @@
 #include "ism/camera_bbox.h"
 #include "ism/camera_contradicting.h"
 #include "ism/camera_ipm.h"
-#include "ism/lidar_downward.h"
+#include "ism/geometry.h"
+#include "ism/patch_set.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::bench {

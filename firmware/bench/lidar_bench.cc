@@ -19,6 +19,7 @@
 
 #include "bench/baselines.h"
 #include "bench/workloads.h"
+#include "ism/patch_set.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::bench {

@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "core/math.h"
+#include "ism/geometry.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::bench {

@@ -3,7 +3,8 @@
 #include <cmath>
 
 #include "core/math.h"
-#include "ism/lidar_downward.h"
+#include "ism/geometry.h"
+#include "ism/splat.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::ism {

@@ -19,7 +19,7 @@
 // Pose (add_pose_covariance): J P J^T of the rigid transform, as the LiDAR ISM (yaw lever arm).
 //
 // ## Blob
-// splat_gaussian (lidar_downward.h): cells within Mahalanobis k = truncation_sigma, at most
+// splat_gaussian (ism/splat.h): cells within Mahalanobis k = truncation_sigma, at most
 // max_cells_per_blob (k shrunk to fit, then a hard stop), weight w in [0, 1] (1 in the centre
 // cell, 0 at k): p = 1/2 + (p_peak - 1/2) w with p_peak = 1/2 + (p_class - 1/2) confidence, so
 // the blob is above 0.5 and a confidence of 1 peaks at p_class. Only the class layer is
@@ -37,7 +37,7 @@
 #include "grid/semantic_grid.h"
 #include "ism/camera_ipm.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_geometry.h"
+#include "ism/patch_set.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"
 

@@ -39,7 +39,7 @@
 #include "grid/semantic_grid.h"
 #include "ism/camera_ipm.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_geometry.h"
+#include "ism/patch_set.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"
 

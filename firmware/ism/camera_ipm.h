@@ -36,7 +36,7 @@
 #include "core/counter.h"
 #include "grid/semantic_grid.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_geometry.h"
+#include "ism/patch_set.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"
 

@@ -4,7 +4,7 @@
 #include <limits>
 
 #include "grid/ism_patch.h"
-#include "ism/lidar_downward.h"
+#include "ism/geometry.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::ism {

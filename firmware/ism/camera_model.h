@@ -41,7 +41,7 @@
 #include "core/math.h"
 #include "grid/log_odds.h"
 #include "grid/polygon_raster.h"
-#include "ism/lidar_geometry.h"
+#include "ism/geometry.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"
 

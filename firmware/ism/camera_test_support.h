@@ -7,7 +7,7 @@
 
 #include "grid/semantic_grid.h"
 #include "ism/camera_model.h"
-#include "ism/lidar_downward.h"
+#include "ism/geometry.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"
 

@@ -1,31 +1,19 @@
 // The scan geometry and ISM configuration shared by the downward (lidar_downward.h) and planar
-// (lidar_planar.h) LiDAR ISMs; the scan itself is sensor/lidar_scan.h.
+// (lidar_planar.h) LiDAR ISMs; the scan itself is sensor/lidar_scan.h, the mount
+// ism/geometry.h.
 #pragma once
 
 #include <array>
 #include <cstdint>
 
 #include "core/math.h"
-#include "grid/ism_patch.h"
-#include "grid/semantic_grid.h"
+#include "ism/geometry.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::ism {
 
 /// Classes the ISMs can map to layers (entries of ClassTable).
 inline constexpr int kMaxLidarClasses = 8;
-
-/// Pose of the sensor frame in base_link. Angles are REP-103 / URDF rpy: R = Rz(yaw) Ry(pitch)
-/// Rx(roll), positive pitch tilts the sensor's x axis DOWN (towards -z). See lidar_downward.h
-/// for how these map to the paper's phi / xi.
-struct MountPose {
-  double x_m = 0.0;
-  double y_m = 0.0;
-  double z_m = 0.0;
-  double roll_rad = 0.0;
-  double pitch_rad = 0.0;
-  double yaw_rad = 0.0;
-};
 
 /// 1-sigma noise of Eq. 5 (paper III.A.1). Angles in radians, lengths in metres.
 struct LidarNoise {
@@ -73,9 +61,5 @@ struct HeightClassifier {
   std::uint8_t crop_class = 2;
   std::uint8_t obstacle_class = 3;
 };
-
-/// The caller-owned patches of one scan, indexed by grid layer; nullptr = layer not written.
-/// Protocol per scan: reset(layer) every patch, insert(), then SemanticGrid::fuse each patch.
-using PatchSet = std::array<grid::IsmPatch*, grid::kMaxLayers>;
 
 }  // namespace fg::ism

@@ -2,7 +2,7 @@
 
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
-#include "ism/lidar_downward.h"
+#include "ism/geometry.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::ism {

@@ -34,7 +34,9 @@
 #include <string>
 
 #include "core/counter.h"
+#include "grid/ism_patch.h"
 #include "grid/polygon_raster.h"
+#include "grid/semantic_grid.h"
 #include "ism/lidar_geometry.h"
 #include "pose/pose.h"
 #include "sensor/lidar_scan.h"
