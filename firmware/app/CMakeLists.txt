@@ -1,5 +1,5 @@
 fg_module(fg_app SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc
-          DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
+          DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_implement fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 
 # sd_notify(3) spoken directly (no libsystemd): READY / WATCHDOG / STATUS / STOPPING.

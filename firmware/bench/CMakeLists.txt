@@ -16,7 +16,7 @@ endif()
 
 add_executable(fg_bench grid_bench.cc lidar_bench.cc workloads.cc ultrasonic_bench.cc camera_bench.cc summary_bench.cc)
 target_compile_options(fg_bench PRIVATE ${FIELDGRID_TEST_WARNINGS})
-target_link_libraries(fg_bench PRIVATE fg_grid fg_ism fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_summary benchmark::benchmark)
+target_link_libraries(fg_bench PRIVATE fg_grid fg_ism fg_ism_implement fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_summary benchmark::benchmark)
 
 add_custom_target(bench COMMAND fg_bench DEPENDS fg_bench USES_TERMINAL
                   COMMENT "fg_bench: grid engine and LiDAR ISMs vs baselines (docs/performance.md)")

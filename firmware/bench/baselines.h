@@ -24,8 +24,8 @@
 #include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/semantic_grid.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_downward.h"
+#include "ism/lidar/lidar_planar.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::bench {
@@ -187,7 +187,7 @@ class CopyClearCopyWindow {
   std::vector<grid::EvidenceCell> tmp_ev_;
 };
 
-/// The downward LiDAR ISM (ism/lidar_downward.h) the textbook way, same configuration, same
+/// The downward LiDAR ISM (ism/lidar/lidar_downward.h) the textbook way, same configuration, same
 /// result:
 ///  - propagation: the whole chain (Eq. 3 or Eq. 6 point, mount, pose) is one function of its
 ///    13 inputs (S, phi, gamma, xi, mount x y z, pose x y z roll pitch yaw); its Jacobian by
@@ -397,7 +397,7 @@ class NaiveDownwardIsm {
   std::vector<Layer> layers_;
 };
 
-/// The planar ray ISM (ism/lidar_planar.h) the textbook way: each ray sampled every
+/// The planar ray ISM (ism/lidar/lidar_planar.h) the textbook way: each ray sampled every
 /// resolution / 4 from the sensor to its end point (a visited check skips repeats of the last
 /// cell), the cells of a scan collected in std::sets (a hit wins over another ray's free), then
 /// fused with double log-odds of the patch's ProbU8 values. Sampling steps over corners a ray

@@ -24,9 +24,9 @@
 
 #include "core/math.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_bbox.h"
-#include "ism/camera_contradicting.h"
-#include "ism/camera_ipm.h"
+#include "ism/camera/camera_bbox.h"
+#include "ism/camera/camera_contradicting.h"
+#include "ism/camera/camera_ipm.h"
 #include "ism/geometry.h"
 #include "ism/patch_set.h"
 #include "sensor/camera_frame.h"

@@ -29,7 +29,7 @@
 #include "grid/coverage_map.h"
 #include "grid/coverage_prior.h"
 #include "grid/semantic_grid.h"
-#include "ism/implement_footprint.h"
+#include "ism/implement/implement_footprint.h"
 
 namespace fg::bench {
 namespace {

@@ -24,7 +24,7 @@
 #include <vector>
 
 #include "core/math.h"
-#include "ism/ultrasonic_ipf.h"
+#include "ism/ultrasonic/ultrasonic_ipf.h"
 #include "sensor/range_reading.h"
 
 namespace fg::bench {

@@ -11,8 +11,8 @@
 #include "bench/baselines.h"
 #include "grid/ism_patch.h"
 #include "grid/semantic_grid.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_downward.h"
+#include "ism/lidar/lidar_planar.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::bench {

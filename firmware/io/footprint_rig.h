@@ -6,7 +6,7 @@
 
 #include "grid/coverage_map.h"
 #include "grid/semantic_grid.h"
-#include "ism/implement_footprint.h"
+#include "ism/implement/implement_footprint.h"
 
 namespace fg::io::testing {
 

@@ -9,8 +9,8 @@
 namespace fg::ism {
 
 /// Pose of the sensor frame in base_link. Angles are REP-103 / URDF rpy: R = Rz(yaw) Ry(pitch)
-/// Rx(roll), positive pitch tilts the sensor's x axis DOWN (towards -z). See lidar_downward.h
-/// for how these map to the paper's phi / xi.
+/// Rx(roll), positive pitch tilts the sensor's x axis DOWN (towards -z). See
+/// ism/lidar/lidar_downward.h for how these map to the paper's phi / xi.
 struct MountPose {
   double x_m = 0.0;
   double y_m = 0.0;

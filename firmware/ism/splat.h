@@ -1,5 +1,5 @@
-// The bounded Gaussian splat of the LiDAR points (ism/lidar_downward.h, "Splat") and the camera
-// detection blobs (ism/camera_bbox.h): for each cell whose centre has Mahalanobis distance
+// The bounded Gaussian splat of the LiDAR points (ism/lidar/lidar_downward.h, "Splat") and the camera
+// detection blobs (ism/camera/camera_bbox.h): for each cell whose centre has Mahalanobis distance
 // d <= k from the point,
 //   w(d) = (exp(-d^2/2) - exp(-k^2/2)) / (1 - exp(-k^2/2)),
 // 1 in the cell holding the point, exactly 0 at the truncation boundary (no step).

@@ -1,7 +1,7 @@
 r"""Simulated segmentation camera: label images (PGN 0xFF21) and detections (PGN 0xFF22).
 
 Renders the :class:`~fieldgrid.camera_world.CameraScene` (crop, tramlines, bare ground,
-people) with exactly the daemon's camera model (``firmware/ism/camera_model.h``) and sends
+people) with exactly the daemon's camera model (``firmware/ism/camera/camera_model.h``) and sends
 the images and detection lists as real frames (:mod:`fieldgrid.camera_frames`) on the sensor
 bus, beside the tractor :class:`~fieldgrid.sim.Simulator` like the LiDAR
 (:mod:`fieldgrid.lidar_sim`).

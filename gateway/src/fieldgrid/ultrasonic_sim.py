@@ -1,7 +1,7 @@
 r"""Simulated ultrasonic (or IR) cone sensors sending reading frames (PGN 0xFF23).
 
 Each sensor (:class:`UltrasonicMount`, the daemon's ``[[ultrasonic.sensors]]`` model,
-``firmware/ism/ultrasonic_ipf.h``) is planar: a mount point (x forward, y left in
+``firmware/ism/ultrasonic/ultrasonic_ipf.h``) is planar: a mount point (x forward, y left in
 ``base_link``), a cone axis ``yaw`` counter-clockwise from forward, a half-angle and a maximum
 range. Height and tilt are not modelled (the slant range is the horizontal range), as in the
 ISM.

@@ -1,4 +1,4 @@
-#include "ism/camera_contradicting.h"
+#include "ism/camera/camera_contradicting.h"
 
 #include <cmath>
 

@@ -1,4 +1,4 @@
-#include "ism/implement_footprint.h"
+#include "ism/implement/implement_footprint.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "ism/camera_ipm.h"
+#include "ism/camera/camera_ipm.h"
 
 #include <cmath>
 

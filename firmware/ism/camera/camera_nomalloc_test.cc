@@ -4,10 +4,10 @@
 
 #include <memory>
 
-#include "ism/camera_bbox.h"
-#include "ism/camera_contradicting.h"
-#include "ism/camera_ipm.h"
-#include "ism/camera_test_support.h"
+#include "ism/camera/camera_bbox.h"
+#include "ism/camera/camera_contradicting.h"
+#include "ism/camera/camera_ipm.h"
+#include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
 // Last: it defines posix_memalign, which Eigen's headers declare first.
 #include "core/allocation_counter_for_tests.h"

@@ -1,4 +1,4 @@
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_planar.h"
 
 #include "grid/evidence.h"
 #include "grid/log_odds.h"

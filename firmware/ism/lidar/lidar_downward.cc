@@ -1,4 +1,4 @@
-#include "ism/lidar_downward.h"
+#include "ism/lidar/lidar_downward.h"
 
 #include <cmath>
 

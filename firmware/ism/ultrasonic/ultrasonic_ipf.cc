@@ -1,4 +1,4 @@
-#include "ism/ultrasonic_ipf.h"
+#include "ism/ultrasonic/ultrasonic_ipf.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,11 +1,11 @@
-#include "ism/camera_contradicting.h"
+#include "ism/camera/camera_contradicting.h"
 
 #include <gtest/gtest.h>
 
 #include <cstdio>
 #include <memory>
 
-#include "ism/camera_test_support.h"
+#include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::ism {

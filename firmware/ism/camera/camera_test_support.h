@@ -6,7 +6,7 @@
 #include <memory>
 
 #include "grid/semantic_grid.h"
-#include "ism/camera_model.h"
+#include "ism/camera/camera_model.h"
 #include "ism/geometry.h"
 #include "pose/pose.h"
 #include "sensor/camera_frame.h"

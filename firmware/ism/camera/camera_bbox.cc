@@ -1,4 +1,4 @@
-#include "ism/camera_bbox.h"
+#include "ism/camera/camera_bbox.h"
 
 #include <cmath>
 

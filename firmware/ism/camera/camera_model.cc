@@ -1,4 +1,4 @@
-#include "ism/camera_model.h"
+#include "ism/camera/camera_model.h"
 
 #include <Eigen/LU>
 #include <limits>

@@ -1,4 +1,4 @@
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_planar.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "ism/camera_model.h"
+#include "ism/camera/camera_model.h"
 
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <utility>
 
 #include "core/math.h"
-#include "ism/camera_test_support.h"
+#include "ism/camera/camera_test_support.h"
 
 namespace fg::ism {
 namespace {

@@ -37,7 +37,7 @@
 #include "grid/ism_patch.h"
 #include "grid/polygon_raster.h"
 #include "grid/semantic_grid.h"
-#include "ism/lidar_geometry.h"
+#include "ism/lidar/lidar_geometry.h"
 #include "pose/pose.h"
 #include "sensor/lidar_scan.h"
 

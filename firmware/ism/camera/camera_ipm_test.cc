@@ -1,4 +1,4 @@
-#include "ism/camera_ipm.h"
+#include "ism/camera/camera_ipm.h"
 
 #include <gtest/gtest.h>
 
@@ -6,7 +6,7 @@
 #include <memory>
 #include <utility>
 
-#include "ism/camera_test_support.h"
+#include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::ism {

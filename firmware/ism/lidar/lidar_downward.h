@@ -62,7 +62,7 @@
 #include "core/math.h"
 #include "grid/polygon_raster.h"
 #include "ism/geometry.h"
-#include "ism/lidar_geometry.h"
+#include "ism/lidar/lidar_geometry.h"
 #include "ism/patch_set.h"
 #include "ism/splat.h"
 #include "pose/pose.h"

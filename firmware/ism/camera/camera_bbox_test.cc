@@ -1,4 +1,4 @@
-#include "ism/camera_bbox.h"
+#include "ism/camera/camera_bbox.h"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <random>
 
 #include "core/math.h"
-#include "ism/camera_test_support.h"
+#include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::ism {
