@@ -1,4 +1,4 @@
-fg_module(fg_app SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc
+fg_module(fg_app SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc pose_inputs.cc
           DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_implement fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 
@@ -18,6 +18,14 @@ fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc execut
         anchor_gate_test.cc source_selector_test.cc trust_test.cc DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()
+# The EKF driven from wire frames through the codecs and pose_inputs, and its change indicator:
+# the committed CSV in the source tree (pose/testdata/, the pose module's numbers); the test
+# reads it and, with FIELDGRID_REGENERATE_CHANGE_INDICATOR=1 in the environment, rewrites it.
+fg_test(fg_app_ekf_test SOURCES ekf_test.cc DEPS fg_app)
+if(TARGET fg_app_ekf_test)
+  target_compile_definitions(fg_app_ekf_test PRIVATE
+    FIELDGRID_POSE_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/firmware/pose/testdata")
 endif()
 # Own binary: it replaces malloc/new to count allocations in the loaded steady state.
 fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)

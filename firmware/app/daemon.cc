@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "app/pose_inputs.h"
 #include "core/limits.h"
 #include "io/coverage_link.h"
 #include "j1939/id.h"
@@ -633,17 +634,17 @@ void Daemon::update_pose(core::TimeUs now_us) {
     capture_sensor_poses(in.t_us);
     switch (in.kind) {
       case Input::Kind::kWheel:
-        ekf_.on_wbsd(in.wheel, in.t_us);
+        feed(ekf_, in.wheel, in.t_us);
         last_speed_us_ = in.t_us;
         if (in.wheel.speed_valid) last_speed_mps_ = in.wheel.speed_mps;
         break;
       case Input::Kind::kGround:
-        ekf_.on_gbsd(in.ground, in.t_us);
+        feed(ekf_, in.ground, in.t_us);
         last_speed_us_ = in.t_us;
         if (in.ground.speed_valid) last_speed_mps_ = in.ground.speed_mps;
         break;
       case Input::Kind::kMachineSpeed:
-        ekf_.on_mss(in.mss, in.t_us);
+        feed(ekf_, in.mss, in.t_us);
         last_speed_us_ = in.t_us;
         if (in.mss.speed_valid) last_speed_mps_ = in.mss.speed_mps;
         break;
@@ -651,17 +652,17 @@ void Daemon::update_pose(core::TimeUs now_us) {
         ekf_.on_heading(in.heading_rad, in.t_us);
         last_heading_us_ = in.t_us;
         break;
-      case Input::Kind::kRateOfTurn: ekf_.on_rate_of_turn(in.rate, in.t_us); break;
-      case Input::Kind::kAttitude: ekf_.on_attitude(in.attitude, in.t_us); break;
+      case Input::Kind::kRateOfTurn: feed(ekf_, in.rate, in.t_us); break;
+      case Input::Kind::kAttitude: feed(ekf_, in.attitude, in.t_us); break;
       case Input::Kind::kPositionRapid:
       case Input::Kind::kGnssPosition: {
         const pose::Ekf::Counters& c = ekf_.counters();
         const std::uint64_t applied = c.gnss_updates.value() + c.gnss_resets.value();
         const std::uint64_t gated = c.gnss_gated.value();
         if (in.kind == Input::Kind::kPositionRapid) {
-          ekf_.on_position_rapid(in.rapid, in.t_us);
+          feed(ekf_, in.rapid, in.t_us);
         } else {
-          ekf_.on_gnss_position(in.gnss, in.t_us);
+          feed(ekf_, in.gnss, in.t_us);
         }
         // The anchor gate learns, in input order, what each fix did to map->odom.
         if (c.gnss_updates.value() + c.gnss_resets.value() != applied) {

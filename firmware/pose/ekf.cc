@@ -13,10 +13,6 @@ double seconds(core::TimeUs us) { return static_cast<double>(us) * 1e-6; }
 
 double sq(double v) { return v * v; }
 
-double signed_speed(double magnitude_mps, proto::Direction d) {
-  return d == proto::Direction::kReverse ? -magnitude_mps : magnitude_mps;
-}
-
 Eigen::Matrix2d rot(double a) {
   const double c = std::cos(a);
   const double s = std::sin(a);
@@ -162,23 +158,22 @@ void Ekf::start_or_resume(core::TimeUs now_us) {
 }
 
 // ---- speed -----------------------------------------------------------------------------------
-double Ekf::speed_sigma(SpeedSensor sensor, proto::SpeedSource mss_source) const {
+double Ekf::speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const {
   switch (sensor) {
     case SpeedSensor::kWheel: return config_.speed_sigma_wheel_mps;
     case SpeedSensor::kGround: return config_.speed_sigma_ground_mps;
     case SpeedSensor::kMachineSelected:
       switch (mss_source) {
-        case proto::SpeedSource::kWheelBased: return config_.speed_sigma_wheel_mps;
-        case proto::SpeedSource::kGroundBased:
-        case proto::SpeedSource::kNavigationBased: return config_.speed_sigma_ground_mps;
+        case SpeedSource::kWheelBased: return config_.speed_sigma_wheel_mps;
+        case SpeedSource::kGroundBased:
+        case SpeedSource::kNavigationBased: return config_.speed_sigma_ground_mps;
         default: return config_.speed_sigma_mss_mps;
       }
   }
   return config_.speed_sigma_wheel_mps;
 }
 
-void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
-                   proto::SpeedSource mss_source) {
+void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us, SpeedSource mss_source) {
   advance(now_us);
   if (!std::isfinite(v) || std::fabs(v) > config_.max_speed_mps) {
     counters_.speed_rejected.inc();
@@ -231,23 +226,6 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us,
   counters_.speed_updates.inc();
 }
 
-void Ekf::on_wbsd(const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
-  if (v.speed_valid) on_speed(SpeedSensor::kWheel, signed_speed(v.speed_mps, v.direction), now_us);
-}
-
-void Ekf::on_gbsd(const proto::GroundBasedSpeedDistance& v, core::TimeUs now_us) {
-  if (v.speed_valid) {
-    on_speed(SpeedSensor::kGround, signed_speed(v.speed_mps, v.direction), now_us);
-  }
-}
-
-void Ekf::on_mss(const proto::MachineSelectedSpeed& v, core::TimeUs now_us) {
-  if (v.speed_valid) {
-    on_speed(SpeedSensor::kMachineSelected, signed_speed(v.speed_mps, v.direction), now_us,
-             v.source);
-  }
-}
-
 // ---- yaw rate, heading, attitude ------------------------------------------------------------
 void Ekf::on_yaw_rate(double yaw_rate_rad_s, core::TimeUs now_us) {
   advance(now_us);  // the interval before now used the previous rate (zero-order hold)
@@ -255,10 +233,6 @@ void Ekf::on_yaw_rate(double yaw_rate_rad_s, core::TimeUs now_us) {
   have_rate_ = true;
   rate_rad_s_ = yaw_rate_rad_s;
   if (now_us > rate_us_) rate_us_ = now_us;
-}
-
-void Ekf::on_rate_of_turn(const proto::RateOfTurn& v, core::TimeUs now_us) {
-  if (v.rate_valid) on_yaw_rate(-v.rate_rad_s, now_us);
 }
 
 void Ekf::on_heading(double true_heading_rad, core::TimeUs now_us) {
@@ -290,31 +264,31 @@ void Ekf::on_heading(double true_heading_rad, core::TimeUs now_us) {
   counters_.heading_updates.inc();
 }
 
-void Ekf::on_attitude(const proto::Attitude& v, core::TimeUs now_us) {
+void Ekf::on_attitude(const Attitude& v, core::TimeUs now_us) {
   advance(now_us);
-  if (!v.pitch_valid || !v.roll_valid) return;
+  if (!v.valid) return;
   have_attitude_ = true;
-  roll_rad_ = v.roll_rad;     // starboard down = right side down: REP-103 positive roll
-  pitch_rad_ = -v.pitch_rad;  // bow up is a negative REP-103 pitch (about +y, left)
+  roll_rad_ = v.roll_rad;
+  pitch_rad_ = v.pitch_rad;
   if (now_us > attitude_us_) attitude_us_ = now_us;
 }
 
 void Ekf::tick(core::TimeUs now_us) { advance(now_us); }
 
 // ---- GNSS -> map from odom ------------------------------------------------------------------
-double Ekf::gnss_sigma(proto::GnssMethod method, bool hdop_valid, double hdop) const {
+double Ekf::gnss_sigma(GnssMethod method, bool hdop_valid, double hdop) const {
   double sigma = config_.gnss_sigma_gnss_m;
   switch (method) {
-    case proto::GnssMethod::kDgnssFix: sigma = config_.gnss_sigma_dgnss_m; break;
-    case proto::GnssMethod::kPreciseGnss: sigma = config_.gnss_sigma_precise_m; break;
-    case proto::GnssMethod::kRtkFloat: sigma = config_.gnss_sigma_rtk_float_m; break;
-    case proto::GnssMethod::kRtkFixed: sigma = config_.gnss_sigma_rtk_fixed_m; break;
+    case GnssMethod::kDgnss: sigma = config_.gnss_sigma_dgnss_m; break;
+    case GnssMethod::kPrecise: sigma = config_.gnss_sigma_precise_m; break;
+    case GnssMethod::kRtkFloat: sigma = config_.gnss_sigma_rtk_float_m; break;
+    case GnssMethod::kRtkFixed: sigma = config_.gnss_sigma_rtk_fixed_m; break;
     default: break;
   }
   return (hdop_valid && hdop > 1.0) ? sigma * hdop : sigma;
 }
 
-void Ekf::on_position_rapid(const proto::PositionRapid& v, core::TimeUs now_us) {
+void Ekf::on_position_update(const PositionUpdate& v, core::TimeUs now_us) {
   advance(now_us);
   if (!v.valid) return;
   have_rapid_ = true;
@@ -323,7 +297,7 @@ void Ekf::on_position_rapid(const proto::PositionRapid& v, core::TimeUs now_us) 
     counters_.gnss_no_quality.inc();
     return;
   }
-  if (proto::gnss_method_rank(quality_method_) < config_.min_gnss_rank) {
+  if (gnss_rank(quality_method_) < config_.min_gnss_rank) {
     counters_.gnss_below_threshold.inc();
     return;
   }
@@ -332,10 +306,10 @@ void Ekf::on_position_rapid(const proto::PositionRapid& v, core::TimeUs now_us) 
   gnss_fix(g, gnss_sigma(quality_method_, quality_hdop_valid_, quality_hdop_), now_us);
 }
 
-void Ekf::on_gnss_position(const proto::GnssPosition& v, core::TimeUs now_us) {
+void Ekf::on_gnss_fix(const GnssFix& v, core::TimeUs now_us) {
   advance(now_us);
   have_quality_ = true;
-  quality_method_ = v.position_valid ? v.method : proto::GnssMethod::kNoGnss;
+  quality_method_ = v.position_valid ? v.method : GnssMethod::kNone;
   quality_hdop_valid_ = v.hdop_valid;
   quality_hdop_ = v.hdop;
   quality_altitude_valid_ = v.altitude_valid;
@@ -343,7 +317,7 @@ void Ekf::on_gnss_position(const proto::GnssPosition& v, core::TimeUs now_us) {
   if (now_us > quality_us_) quality_us_ = now_us;
   if (!v.position_valid) return;
   if (fresh(rapid_us_, have_rapid_, config_.gnss_rapid_timeout_us, now_us)) return;
-  if (proto::gnss_method_rank(v.method) < config_.min_gnss_rank) {
+  if (gnss_rank(v.method) < config_.min_gnss_rank) {
     counters_.gnss_below_threshold.inc();
     return;
   }

@@ -28,15 +28,15 @@
 //   heading  z = yaw (127250 true heading converted: yaw = pi/2 - heading), innovation wrapped;
 //            an innovation beyond kMaxHeadingInnovationRad restarts the yaw from the heading.
 //   attitude 127257 pitch/roll are not in the planar state: the latest fresh values (REP-103
-//            signs: roll = N2K roll, pitch = -N2K pitch) and attitude_sigma go into the 3D pose;
+//            signs; app/pose_inputs.h converts N2K's) and attitude_sigma go into the 3D pose;
 //            without fresh attitude, roll = pitch = 0 with attitude_missing_sigma. z = 0 with
 //            z_sigma (the planar odom frame).
 // The yaw-rate bias b is observable through heading updates while turning or not.
 //
 // map -> odom, state m = [tx, ty, theta] (3) with covariance M: p_map = R(theta) p_odom + t.
 // GNSS never touches the odom state. A fix (129025 with the quality of the latest 129029, or a
-// 129029 alone when no 129025 stream is fresh) of rank >= min_gnss_rank (navigation.h:
-// gnss_method_rank) updates m with sigma by fix method (RTK fixed / float / DGNSS / ...) times
+// 129029 alone when no 129025 stream is fresh) of rank >= min_gnss_rank (pose/inputs.h:
+// gnss_rank) updates m with sigma by fix method (RTK fixed / float / DGNSS / ...) times
 // max(1, HDOP). The antenna lever arm (base_link) is applied. Before each update M's
 // translation grows by the increase of the odom position covariance since the previous fix
 // (that is exactly the drift the transform has to absorb) plus (scale sigma x distance)^2 (the
@@ -71,14 +71,11 @@
 #include "core/counter.h"
 #include "core/math.h"
 #include "pose/geodesy.h"
+#include "pose/inputs.h"
 #include "pose/odometry_check.h"
 #include "pose/pose.h"
-#include "proto/messages.h"
-#include "proto/navigation.h"
 
 namespace fg::pose {
-
-enum class SpeedSensor : std::uint8_t { kWheel = 0, kGround = 1, kMachineSelected = 2 };
 
 struct Transform2Estimate {
   Transform2 transform;
@@ -126,7 +123,7 @@ class Ekf {
     double initial_bias_sigma_rad_s = 0.01;
     double gap_speed_sigma_mps = 1.0;   ///< lower bound of the speed assumed during a gap
     // GNSS / map -> odom.
-    int min_gnss_rank = 2;  ///< gnss_method_rank: 1 GNSS, 2 DGNSS, 3 precise, 4 float, 5 fixed
+    int min_gnss_rank = 2;  ///< gnss_rank: 1 GNSS, 2 DGNSS, 3 precise, 4 float, 5 fixed
     double gnss_sigma_gnss_m = 2.5;
     double gnss_sigma_dgnss_m = 0.7;
     double gnss_sigma_precise_m = 0.5;
@@ -171,20 +168,19 @@ class Ekf {
   // ---- inputs, in arrival order; each constant time --------------------------------------
   /// Signed speed from one sensor. `mss_source` names the MSS's sensor (for its sigma).
   void on_speed(SpeedSensor sensor, double signed_speed_mps, core::TimeUs now_us,
-                proto::SpeedSource mss_source = proto::SpeedSource::kNotAvailable);
-  void on_wbsd(const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us);
-  void on_gbsd(const proto::GroundBasedSpeedDistance& v, core::TimeUs now_us);
-  void on_mss(const proto::MachineSelectedSpeed& v, core::TimeUs now_us);
+                SpeedSource mss_source = SpeedSource::kOther);
   /// REP-103 yaw rate (counter-clockwise positive).
   void on_yaw_rate(double yaw_rate_rad_s, core::TimeUs now_us);
-  /// NMEA 2000 127251 (clockwise positive), converted.
-  void on_rate_of_turn(const proto::RateOfTurn& v, core::TimeUs now_us);
   /// True heading, clockwise from north (proto::true_heading_rad of a kOk 127250).
   void on_heading(double true_heading_rad, core::TimeUs now_us);
-  /// NMEA 2000 127257; fields flagged invalid are not used.
-  void on_attitude(const proto::Attitude& v, core::TimeUs now_us);
-  void on_position_rapid(const proto::PositionRapid& v, core::TimeUs now_us);
-  void on_gnss_position(const proto::GnssPosition& v, core::TimeUs now_us);
+  /// Roll and pitch; one not valid only advances the filter to `now_us`.
+  void on_attitude(const Attitude& v, core::TimeUs now_us);
+  /// A position of the latest full fix's quality (129025); one not valid only advances the
+  /// filter.
+  void on_position_update(const PositionUpdate& v, core::TimeUs now_us);
+  /// A full fix (129029): its quality, and its position unless a position update stream is
+  /// fresh.
+  void on_gnss_fix(const GnssFix& v, core::TimeUs now_us);
   /// Advances time without an input: detects timeouts (counters) and predicts. Call once a
   /// cycle after the inputs.
   void tick(core::TimeUs now_us);
@@ -228,8 +224,8 @@ class Ekf {
   void update_scalar(int index, double innovation, double variance);
   void start_or_resume(core::TimeUs now_us);
   void gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us);
-  double gnss_sigma(proto::GnssMethod method, bool hdop_valid, double hdop) const;
-  double speed_sigma(SpeedSensor sensor, proto::SpeedSource mss_source) const;
+  double gnss_sigma(GnssMethod method, bool hdop_valid, double hdop) const;
+  double speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const;
 
   Config config_;
   Counters counters_;
@@ -272,7 +268,7 @@ class Ekf {
   core::TimeUs map_us_ = 0;
   unsigned gnss_rejections_ = 0;
   bool have_quality_ = false;
-  proto::GnssMethod quality_method_ = proto::GnssMethod::kNotAvailable;
+  GnssMethod quality_method_ = GnssMethod::kNone;
   bool quality_hdop_valid_ = false;
   double quality_hdop_ = 0.0;
   bool quality_altitude_valid_ = false;

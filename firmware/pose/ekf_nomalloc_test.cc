@@ -8,6 +8,8 @@
 #include <cstdlib>
 #include <new>
 
+#include "pose/inputs.h"
+
 #include "pose/ekf.h"
 
 #ifndef EIGEN_RUNTIME_NO_MALLOC
@@ -35,31 +37,23 @@ namespace {
 void drive(Ekf& ekf, core::TimeUs& t, int steps, const LocalEnu& enu) {
   for (int i = 0; i < steps; ++i) {
     t += 10'000;
-    ekf.on_rate_of_turn({0, true, 0.01 * (i % 3)}, t);
-    proto::MachineSelectedSpeed mss;
-    mss.speed_valid = true;
-    mss.speed_mps = 2.0;
-    mss.direction = proto::Direction::kForward;
-    mss.source = proto::SpeedSource::kGroundBased;
-    ekf.on_mss(mss, t);
-    proto::WheelBasedSpeedDistance w;
-    w.speed_valid = true;
-    w.speed_mps = 2.1;
-    ekf.on_wbsd(w, t);  // superseded
+    ekf.on_yaw_rate(-0.01 * (i % 3), t);
+    ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, SpeedSource::kGroundBased);
+    ekf.on_speed(SpeedSensor::kWheel, 2.1, t);  // superseded
     ekf.on_heading(0.001 * (i % 5), t);
-    ekf.on_attitude({0, false, 0.0, true, 0.01, true, 0.02}, t);
+    ekf.on_attitude({true, 0.02, -0.01}, t);
     const Geodetic g = enu.to_geodetic({0.0, 0.02 * i, 0.0});
     if (i % 10 == 0) {
-      proto::GnssPosition q;
+      GnssFix q;
       q.position_valid = true;
-      q.method = proto::GnssMethod::kRtkFixed;
+      q.method = GnssMethod::kRtkFixed;
       q.latitude_deg = g.latitude_deg;
       q.longitude_deg = g.longitude_deg;
       q.hdop_valid = true;
       q.hdop = 0.9;
-      ekf.on_gnss_position(q, t);
+      ekf.on_gnss_fix(q, t);
     }
-    ekf.on_position_rapid({true, g.latitude_deg, g.longitude_deg}, t);
+    ekf.on_position_update({true, g.latitude_deg, g.longitude_deg}, t);
     ekf.tick(t);
     volatile double sink = ekf.odom_pose(t).covariance(0, 0) + ekf.map_pose(t).pose.yaw_rad +
                            ekf.map_from_odom().covariance(2, 2);

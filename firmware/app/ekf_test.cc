@@ -1,4 +1,5 @@
-// EKF behaviour tests and the committed change indicator (testdata/ekf_change_indicator.csv).
+// EKF behaviour tests and the committed change indicator (pose/testdata/ekf_change_indicator.csv),
+// in app because every input goes through the wire codecs and app/pose_inputs.h.
 //
 // Change indicator: a deterministic 3-minute field pass (seeded, platform-independent noise;
 // every input goes through the real codecs, GNSS 129029 through fast-packet frames) is fed
@@ -22,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "app/pose_inputs.h"
 #include "core/math.h"
 #include "proto/fast_packet.h"
 #include "proto/messages.h"
@@ -115,7 +117,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       r.rate_rad_s = -(truth.w + plan.rate_bias + plan.rate_noise * rng.normal());
       proto::RateOfTurn d;
       if (proto::decode_rate_of_turn(proto::encode_rate_of_turn(r, 0x1C), d) == proto::Decode::kOk) {
-        ekf.on_rate_of_turn(d, now);
+        app::feed(ekf, d, now);
       }
     }
     if (heading_on && due(plan.heading_ms, 5)) {
@@ -142,7 +144,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       m.source = proto::SpeedSource::kGroundBased;
       proto::MachineSelectedSpeed d;
       if (proto::decode_mss(proto::encode_mss(m, 0xF0), d) != proto::Decode::kMalformed) {
-        ekf.on_mss(d, now);
+        app::feed(ekf, d, now);
       }
     }
     if (speed_on && due(plan.gbsd_ms, 30)) {
@@ -152,7 +154,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       g.direction = dir;
       proto::GroundBasedSpeedDistance d;
       if (proto::decode_gbsd(proto::encode_gbsd(g, 0xF0), d) != proto::Decode::kMalformed) {
-        ekf.on_gbsd(d, now);
+        app::feed(ekf, d, now);
       }
     }
     if (speed_on && due(plan.wbsd_ms, 60)) {
@@ -162,7 +164,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       w.direction = dir;
       proto::WheelBasedSpeedDistance d;
       if (proto::decode_wbsd(proto::encode_wbsd(w, 0xF0), d) != proto::Decode::kMalformed) {
-        ekf.on_wbsd(d, now);
+        app::feed(ekf, d, now);
       }
     }
     if (due(plan.attitude_ms, 70)) {
@@ -172,7 +174,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       a.roll_rad = 0.01 * std::sin(0.05 * t);
       proto::Attitude d;
       if (proto::decode_attitude(proto::encode_attitude(a, 0x1C), d) == proto::Decode::kOk) {
-        ekf.on_attitude(d, now);
+        app::feed(ekf, d, now);
       }
     }
     // GNSS antenna position in the map frame, with the offset and noise.
@@ -188,7 +190,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       proto::PositionRapid d;
       if (proto::decode_position_rapid(proto::encode_position_rapid(p, 0x1C), d) ==
           proto::Decode::kOk) {
-        ekf.on_position_rapid(d, now);
+        app::feed(ekf, d, now);
       }
     }
     if (due(plan.gnss_ms, 85)) {
@@ -213,7 +215,7 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
         if (fp.accept(frames[i], now, msg)) {
           proto::GnssPosition d;
           if (proto::decode_gnss_position(msg.data.data(), msg.len, d) == proto::Decode::kOk) {
-            ekf.on_gnss_position(d, now);
+            app::feed(ekf, d, now);
           }
         }
       }
@@ -605,7 +607,7 @@ TEST(Ekf, GnssJumpIsGatedThenReanchored) {
   core::TimeUs t = kT0 + 10'000'000;
   for (int k = 0; k < 12; ++k) {
     t += 100'000;
-    ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, proto::SpeedSource::kGroundBased);
+    ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, SpeedSource::kGroundBased);
     ekf.on_heading(0.0, t);
     const Eigen::Vector2d odom = ekf.odom_pose(t).pose.position.head<2>();
     const Eigen::Vector2d map = Eigen::Rotation2Dd(before.yaw_rad) * odom +
@@ -613,7 +615,7 @@ TEST(Ekf, GnssJumpIsGatedThenReanchored) {
     const Geodetic g = enu.to_geodetic({map.x() + 5.0, map.y(), 0.0});
     proto::PositionRapid p{true, g.latitude_deg, g.longitude_deg};
     const Eigen::Vector3d odom_before = ekf.state().head<3>();
-    ekf.on_position_rapid(p, t);
+    app::feed(ekf, p, t);
     EXPECT_EQ(ekf.state().head<3>(), odom_before);  // never the odom pose
     if (k < 9) {
       EXPECT_NEAR(ekf.map_from_odom().transform.x_m, before.x_m, 1e-3) << k;
@@ -645,7 +647,7 @@ TEST(Ekf, AttitudeFeedsThe3dPose) {
   a.pitch_valid = a.roll_valid = true;
   a.pitch_rad = 0.1;  // bow up
   a.roll_rad = 0.05;  // starboard down
-  ekf.on_attitude(a, kT0 + 10'000);
+  app::feed(ekf, a, kT0 + 10'000);
   e = ekf.odom_pose(kT0 + 20'000);
   EXPECT_DOUBLE_EQ(e.pose.roll_rad, 0.05);
   EXPECT_DOUBLE_EQ(e.pose.pitch_rad, -0.1);  // REP-103: nose up is negative pitch
@@ -666,7 +668,7 @@ TEST(Ekf, CostAndSize) {
   const Geodetic g0 = enu.to_geodetic({0, 0, 0});
   q.latitude_deg = g0.latitude_deg;
   q.longitude_deg = g0.longitude_deg;
-  ekf.on_gnss_position(q, kT0);
+  app::feed(ekf, q, kT0);
 #ifdef NDEBUG
   // Under qemu-user (the aarch64 tier) the figure means little and costs 25 s: a tenth of it.
   const int kN = std::getenv("FIELDGRID_EMULATOR") != nullptr ? 20'000 : 200'000;
@@ -691,7 +693,7 @@ TEST(Ekf, CostAndSize) {
     ekf.on_speed(SpeedSensor::kGround, 2.0, t);
     ekf.on_heading(0.0, t);
     q.latitude_deg = g0.latitude_deg + 1e-9 * (i % 5);
-    ekf.on_gnss_position(q, t);
+    app::feed(ekf, q, t);
   }
   const auto t3 = std::chrono::steady_clock::now();
   for (int i = 0; i < kN; ++i) {
@@ -871,14 +873,14 @@ TEST(Ekf, AnInstantStopIsPulledBackByGnssInsteadOfGated) {
                [](core::TimeUs, const Truth&) {});
   const LocalEnu enu(kOrigin);
   core::TimeUs t = kT0 + 10'000'000;
-  ekf.on_speed(SpeedSensor::kMachineSelected, 4.0, t, proto::SpeedSource::kGroundBased);
+  ekf.on_speed(SpeedSensor::kMachineSelected, 4.0, t, SpeedSource::kGroundBased);
   const Eigen::Vector2d stopped = ekf.map_pose(t).pose.position.head<2>();
   for (int k = 0; k < 12; ++k) {
     t += 100'000;
-    ekf.on_speed(SpeedSensor::kMachineSelected, 0.0, t, proto::SpeedSource::kGroundBased);
+    ekf.on_speed(SpeedSensor::kMachineSelected, 0.0, t, SpeedSource::kGroundBased);
     ekf.on_heading(0.0, t);
     const Geodetic g = enu.to_geodetic({stopped.x(), stopped.y(), 0.0});
-    ekf.on_position_rapid(proto::PositionRapid{true, g.latitude_deg, g.longitude_deg}, t);
+    app::feed(ekf, proto::PositionRapid{true, g.latitude_deg, g.longitude_deg}, t);
   }
   EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
   EXPECT_EQ(ekf.counters().gnss_gated.value(), 0u);

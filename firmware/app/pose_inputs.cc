@@ -1,0 +1,78 @@
+#include "app/pose_inputs.h"
+
+namespace fg::app {
+namespace {
+
+double signed_speed(double magnitude_mps, proto::Direction d) {
+  return d == proto::Direction::kReverse ? -magnitude_mps : magnitude_mps;
+}
+
+}  // namespace
+
+pose::SpeedSource speed_source(proto::SpeedSource s) {
+  switch (s) {
+    case proto::SpeedSource::kWheelBased: return pose::SpeedSource::kWheelBased;
+    case proto::SpeedSource::kGroundBased: return pose::SpeedSource::kGroundBased;
+    case proto::SpeedSource::kNavigationBased: return pose::SpeedSource::kNavigationBased;
+    default: return pose::SpeedSource::kOther;
+  }
+}
+
+pose::GnssMethod gnss_method(proto::GnssMethod m) {
+  switch (m) {
+    case proto::GnssMethod::kGnssFix: return pose::GnssMethod::kGnss;
+    case proto::GnssMethod::kDgnssFix: return pose::GnssMethod::kDgnss;
+    case proto::GnssMethod::kPreciseGnss: return pose::GnssMethod::kPrecise;
+    case proto::GnssMethod::kRtkFloat: return pose::GnssMethod::kRtkFloat;
+    case proto::GnssMethod::kRtkFixed: return pose::GnssMethod::kRtkFixed;
+    default: return pose::GnssMethod::kNone;
+  }
+}
+
+void feed(pose::Ekf& ekf, const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
+  if (v.speed_valid) {
+    ekf.on_speed(pose::SpeedSensor::kWheel, signed_speed(v.speed_mps, v.direction), now_us);
+  }
+}
+
+void feed(pose::Ekf& ekf, const proto::GroundBasedSpeedDistance& v, core::TimeUs now_us) {
+  if (v.speed_valid) {
+    ekf.on_speed(pose::SpeedSensor::kGround, signed_speed(v.speed_mps, v.direction), now_us);
+  }
+}
+
+void feed(pose::Ekf& ekf, const proto::MachineSelectedSpeed& v, core::TimeUs now_us) {
+  if (v.speed_valid) {
+    ekf.on_speed(pose::SpeedSensor::kMachineSelected, signed_speed(v.speed_mps, v.direction),
+                 now_us, speed_source(v.source));
+  }
+}
+
+void feed(pose::Ekf& ekf, const proto::RateOfTurn& v, core::TimeUs now_us) {
+  if (v.rate_valid) ekf.on_yaw_rate(-v.rate_rad_s, now_us);
+}
+
+void feed(pose::Ekf& ekf, const proto::Attitude& v, core::TimeUs now_us) {
+  // Starboard down = right side down: a positive REP-103 roll; bow up turns about +y (left)
+  // the negative way.
+  ekf.on_attitude({v.pitch_valid && v.roll_valid, v.roll_rad, -v.pitch_rad}, now_us);
+}
+
+void feed(pose::Ekf& ekf, const proto::PositionRapid& v, core::TimeUs now_us) {
+  ekf.on_position_update({v.valid, v.latitude_deg, v.longitude_deg}, now_us);
+}
+
+void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us) {
+  pose::GnssFix f;
+  f.position_valid = v.position_valid;
+  f.latitude_deg = v.latitude_deg;
+  f.longitude_deg = v.longitude_deg;
+  f.altitude_valid = v.altitude_valid;
+  f.altitude_m = v.altitude_m;
+  f.method = gnss_method(v.method);
+  f.hdop_valid = v.hdop_valid;
+  f.hdop = v.hdop;
+  ekf.on_gnss_fix(f, now_us);
+}
+
+}  // namespace fg::app
