@@ -15,7 +15,8 @@ install(TARGETS fieldgridd RUNTIME DESTINATION bin)
 install(FILES fieldgridd.toml DESTINATION /etc/fieldgrid)
 
 fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc executive_test.cc
-        anchor_gate_test.cc source_selector_test.cc trust_test.cc DEPS fg_app)
+        anchor_gate_test.cc source_selector_test.cc trust_test.cc coverage_link_sweep_test.cc
+        DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
@@ -29,5 +30,8 @@ if(TARGET fg_app_ekf_test)
 endif()
 # Own binary: it replaces malloc/new to count allocations in the loaded steady state.
 fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)
+# Own binary: fork + SIGKILL at >= 50 random moments of a real-time pass of the store (~40 s),
+# here because the pass sweeps a real footprint (io and ism together).
+fg_test(fg_app_store_kill_test SOURCES coverage_store_kill_test.cc DEPS fg_app)
 # Own binary too (it counts allocations): a real AF_UNIX socket stands in for systemd's.
 fg_test(fg_service_notify_test SOURCES service_notify_test.cc DEPS fg_service_notify)

@@ -5,11 +5,9 @@ fg_module(fg_io SOURCES crc32.cc file_ops.cc coverage_store.cc coverage_link.cc
           DEPS fg_core fg_grid Threads::Threads)
 
 fg_test(fg_io_test SOURCES crc32_test.cc spsc_ring_test.cc coverage_store_test.cc
-        coverage_store_faults_test.cc coverage_link_test.cc DEPS fg_io fg_ism_implement)
+        coverage_store_faults_test.cc coverage_link_test.cc DEPS fg_io)
 # Own binary: it replaces malloc/new to count allocations in record_change and the writer.
 fg_test(fg_io_alloc_test SOURCES coverage_store_alloc_test.cc DEPS fg_io)
-# Own binary: fork + SIGKILL at >= 50 random moments of a real-time pass (~40 s).
-fg_test(fg_io_kill_test SOURCES coverage_store_kill_test.cc DEPS fg_io fg_ism_implement)
 
 # Figures, not pass/fail: writer throughput, snapshot and restore time of an 8 Mi-cell map.
 add_executable(fg_io_bench coverage_store_bench.cc)

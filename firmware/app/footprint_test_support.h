@@ -1,5 +1,5 @@
-// Test helper: the real ImplementFootprint with the local grid it needs, behind one call, so
-// the io tests depend on the ism/grid APIs in this one place.
+// Test helper: the real ImplementFootprint with the local grid it needs, behind one call, for
+// the tests of the store fed by real sweeps (they live in app, which may use io and ism).
 #pragma once
 
 #include <cstdint>
@@ -8,7 +8,7 @@
 #include "grid/semantic_grid.h"
 #include "ism/implement/implement_footprint.h"
 
-namespace fg::io::testing {
+namespace fg::app::testing {
 
 inline ism::ImplementGeometry twelve_metre_implement() {
   ism::ImplementGeometry g;
@@ -38,4 +38,4 @@ struct FootprintRig {
   ism::ImplementFootprint footprint;
 };
 
-}  // namespace fg::io::testing
+}  // namespace fg::app::testing

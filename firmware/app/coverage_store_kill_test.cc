@@ -19,9 +19,9 @@
 #include <random>
 #include <thread>
 
+#include "app/footprint_test_support.h"
 #include "core/sanitizer_scale_for_tests.h"
 #include "io/coverage_link.h"
-#include "io/footprint_rig.h"
 #include "io/test_support.h"
 
 namespace fg::io {
@@ -41,7 +41,7 @@ struct Shared {
   std::atomic<std::uint32_t> max_ring_overflows;
 };
 
-ism::ImplementGeometry twelve_metres() { return testing::twelve_metre_implement(); }
+ism::ImplementGeometry twelve_metres() { return app::testing::twelve_metre_implement(); }
 
 const grid::CoverageMap::Config kMap{0.25, 4096, 256};  // 1024 m x 64 m, 1 Mi cells
 
@@ -70,7 +70,7 @@ void add_ns(timespec& t, std::int64_t ns) {
     sh.state = -1;
     _exit(1);
   }
-  testing::FootprintRig rig(twelve_metres());
+  app::testing::FootprintRig rig(twelve_metres());
   StoreChangeSink sink(store);
   map.set_change_sink(&sink);
   double x = sh.x_m.load();
@@ -239,7 +239,7 @@ class WatchedFileOps final : public PosixFileOps {
   ops.store = &store;
   store.set_datum({52.0, 10.0, 100.0});
   if (!store.start()) _exit(1);
-  testing::FootprintRig rig(twelve_metres());
+  app::testing::FootprintRig rig(twelve_metres());
   StoreChangeSink sink(store);
   map.set_change_sink(&sink);
   double x = sh.x_m.load();
