@@ -28,6 +28,8 @@ if(TARGET fg_app_ekf_test)
   target_compile_definitions(fg_app_ekf_test PRIVATE
     FIELDGRID_POSE_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/firmware/pose/testdata")
 endif()
+# The daemon with the work switch, LED and watchdog on gpio's fakes (GPIO injected, no hardware).
+fg_test(fg_app_gpio_test SOURCES daemon_gpio_test.cc DEPS fg_app)
 # Own binary: it replaces malloc/new to count allocations in the loaded steady state.
 fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)
 # Own binary: fork + SIGKILL at >= 50 random moments of a real-time pass of the store (~40 s),

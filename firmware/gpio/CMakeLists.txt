@@ -27,5 +27,3 @@ fg_test(fg_gpio_test SOURCES gpio_test.cc DEPS fg_gpio)
 if(FIELDGRID_LIBGPIOD)
   fg_test(fg_gpio_gpiod_test SOURCES gpiod_board_test.cc DEPS fg_gpio)
 endif()
-# The daemon with the work switch, LED and watchdog on fakes (GPIO injected, no hardware).
-fg_test(fg_gpio_daemon_test SOURCES daemon_gpio_test.cc DEPS fg_app)
