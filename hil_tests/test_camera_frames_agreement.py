@@ -3,7 +3,7 @@ agree bit for bit. Both sides encode the same images / lists / readings to ident
 frames encoded by one side, with frames lost, decode and assemble identically on the other
 (images with lost rows and multi-frame rows, detection lists with missing frames, ultrasonic
 statuses), and both reject the same damaged frames. The firmware side is the fieldgrid_codec
-tool (firmware/proto/codec_cli.cc)."""
+tool (firmware/tools/codec_cli.cc)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from fieldgrid import camera_frames as cf
 
 @pytest.fixture(scope="module")
 def codec(build_dir: Path) -> Iterator[subprocess.Popen[str]]:
-    binary = build_dir / "firmware" / "proto" / "fieldgrid_codec"
+    binary = build_dir / "firmware" / "tools" / "fieldgrid_codec"
     assert binary.exists(), f"{binary} missing: build the firmware first"
     proc = subprocess.Popen([str(binary)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             text=True)

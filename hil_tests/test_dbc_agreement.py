@@ -76,7 +76,7 @@ class Codec:
 
 @pytest.fixture(scope="module")
 def codec(build_dir: Path) -> Iterator[Codec]:
-    binary = build_dir / "firmware" / "proto" / "fieldgrid_codec"
+    binary = build_dir / "firmware" / "tools" / "fieldgrid_codec"
     assert binary.exists(), f"{binary} missing: build the firmware first"
     c = Codec(binary)
     yield c

@@ -17,7 +17,7 @@ from fieldgrid import sensor_frames
 
 @pytest.fixture(scope="module")
 def codec(build_dir: Path) -> Iterator[subprocess.Popen[str]]:
-    binary = build_dir / "firmware" / "proto" / "fieldgrid_codec"
+    binary = build_dir / "firmware" / "tools" / "fieldgrid_codec"
     assert binary.exists(), f"{binary} missing: build the firmware first"
     proc = subprocess.Popen([str(binary)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             text=True)

@@ -6,10 +6,3 @@ fg_test(fg_proto_navigation_test SOURCES navigation_test.cc DEPS fg_proto)
 fg_test(fg_proto_fast_packet_test SOURCES fast_packet_test.cc DEPS fg_proto)
 fg_test(fg_proto_lidar_frames_test SOURCES lidar_frames_test.cc DEPS fg_proto)
 fg_test(fg_proto_camera_frames_test SOURCES camera_frames_test.cc DEPS fg_proto)
-
-# Encodes/decodes messages on stdin/stdout so the DBC and navigation agreement tests can drive
-# the firmware's codecs (and its geodesy) from Python (hil_tests/test_dbc_agreement.py,
-# hil_tests/test_navigation_agreement.py).
-add_executable(fieldgrid_codec codec_cli.cc)
-target_compile_options(fieldgrid_codec PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
-target_link_libraries(fieldgrid_codec PRIVATE fg_proto fg_pose)
