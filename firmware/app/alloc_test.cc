@@ -1,5 +1,5 @@
 // Zero heap allocations after start-up: counts every malloc/new while a loaded daemon cycles.
-// The allocation hooks are in core/allocation_counter_for_tests.h (this binary only).
+// The allocation hooks are in core/allocation_counter_test_support.h (this binary only).
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -9,10 +9,10 @@
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
 #include "app/executive.h"
-#include "bus/private_netns_for_tests.h"
+#include "bus/private_netns_test_support.h"
 #include "bus/udp_multicast_port.h"
-#include "core/allocation_counter_for_tests.h"
-#include "core/sanitizer_scale_for_tests.h"
+#include "core/allocation_counter_test_support.h"
+#include "core/sanitizer_scale_test_support.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"

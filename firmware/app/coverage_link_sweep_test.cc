@@ -8,7 +8,7 @@
 
 #include "app/footprint_test_support.h"
 #include "core/math.h"
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

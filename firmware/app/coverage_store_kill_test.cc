@@ -20,9 +20,9 @@
 #include <thread>
 
 #include "app/footprint_test_support.h"
-#include "core/sanitizer_scale_for_tests.h"
+#include "core/sanitizer_scale_test_support.h"
 #include "io/coverage_link.h"
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

@@ -11,7 +11,7 @@
 #include "core/math.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 #include "bus/bus_load.h"
 #include "j1939/diagnostics.h"
 #include "j1939/id.h"

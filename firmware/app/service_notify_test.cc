@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "app/executive.h"
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "core/clock.h"
 
 namespace fg::app {

@@ -1,12 +1,12 @@
 // Worst-case frame lengths, the 1 s load meter and the token bucket, on fake time. This binary
-// also counts heap allocations (core/allocation_counter_for_tests.h, only here).
+// also counts heap allocations (core/allocation_counter_test_support.h, only here).
 #include "bus/bus_load.h"
 
 #include <gtest/gtest.h>
 
 #include <cstdint>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 namespace fg::bus {
 namespace {
 

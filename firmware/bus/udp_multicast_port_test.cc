@@ -26,7 +26,7 @@
 #include <thread>
 
 #include "bus/channel_spec.h"
-#include "bus/private_netns_for_tests.h"
+#include "bus/private_netns_test_support.h"
 #include "bus/msgpack_frame.h"
 
 // Counts global operator new calls while armed, to prove the hot paths do not allocate.

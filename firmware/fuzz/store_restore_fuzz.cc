@@ -1,5 +1,5 @@
 // Fuzz target: CoverageStore::restore() on a state directory built from the input, served from
-// memory (MemFileOps: no disk I/O). Input format: io/store_fuzz_input.h.
+// memory (MemFileOps: no disk I/O). Input format: io/store_fuzz_test_support.h.
 //
 // Raw mode (the files are the input) checks, independently of the store's code:
 //   - nothing crashes; every cell is inside the 16 x 16 geometry (the shadow's size) and the
@@ -25,7 +25,7 @@
 #include "io/coverage_store.h"
 #include "io/crc32.h"
 #include "io/mem_file_ops.h"
-#include "io/store_fuzz_input.h"
+#include "io/store_fuzz_test_support.h"
 
 #define STORE_CHECK(cond)                                                                  \
   do {                                                                                     \

@@ -3,7 +3,7 @@
 #include <string>
 #include <vector>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "gpio/fake_lines.h"
 #include "gpio/gpio_config.h"
 #include "gpio/gpiod_board.h"

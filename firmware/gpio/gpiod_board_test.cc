@@ -9,7 +9,7 @@
 #include <sstream>
 #include <string>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "gpio/gpiod_board.h"
 
 namespace fg::gpio {

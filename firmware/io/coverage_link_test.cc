@@ -2,7 +2,7 @@
 
 #include <gtest/gtest.h>
 
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

@@ -1,6 +1,6 @@
 // Zero heap allocations in the steady state of the coverage store: record_change and
 // resync_step (the cycle thread's calls) and writer_step including journal blocks, fsyncs and
-// snapshots. The allocation hooks are in core/allocation_counter_for_tests.h (this binary only).
+// snapshots. The allocation hooks are in core/allocation_counter_test_support.h (this binary only).
 #include <gtest/gtest.h>
 
 #include <cerrno>
@@ -8,9 +8,9 @@
 #include <new>
 #include <vector>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "io/coverage_store.h"
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "io/coverage_link.h"
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 using namespace fg;
 

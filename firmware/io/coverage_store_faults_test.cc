@@ -10,12 +10,12 @@
 #include <thread>
 #include <vector>
 
-#include "core/sanitizer_scale_for_tests.h"
+#include "core/sanitizer_scale_test_support.h"
 #include "io/coverage_store.h"
 #include "io/crc32.h"
 #include "io/mem_file_ops.h"
-#include "io/store_fuzz_input.h"
-#include "io/test_support.h"
+#include "io/store_fuzz_test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

@@ -8,7 +8,7 @@
 #include <random>
 #include <vector>
 
-#include "io/test_support.h"
+#include "io/store_test_support.h"
 
 namespace fg::io {
 namespace {

@@ -1,5 +1,5 @@
 // DM1: byte-exact payloads, occurrence counting, lamps, the schedule on a fake clock. This
-// binary also counts heap allocations (core/allocation_counter_for_tests.h, only here).
+// binary also counts heap allocations (core/allocation_counter_test_support.h, only here).
 #include "j1939/diagnostics.h"
 
 #include <gtest/gtest.h>
@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "core/clock.h"
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "j1939/id.h"
 
 namespace fg::j1939 {

@@ -1,5 +1,5 @@
 // Request decoding, acknowledgement frames byte by byte, the NACK rule and the pending queue.
-// This binary also counts heap allocations (core/allocation_counter_for_tests.h, only here).
+// This binary also counts heap allocations (core/allocation_counter_test_support.h, only here).
 #include "j1939/request.h"
 
 #include <gtest/gtest.h>
@@ -7,7 +7,7 @@
 #include <array>
 #include <vector>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "j1939/id.h"
 
 namespace fg::j1939 {

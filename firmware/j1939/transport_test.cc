@@ -1,5 +1,5 @@
 // TP/ETP state machines against a FakeClock and FakeCanPorts. This binary also counts heap
-// allocations (core/allocation_counter_for_tests.h is included here and nowhere else in it).
+// allocations (core/allocation_counter_test_support.h is included here and nowhere else in it).
 #include "j1939/transport.h"
 
 #include <gtest/gtest.h>
@@ -9,7 +9,7 @@
 #include <memory>
 
 #include "bus/fake_can_port.h"
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "core/clock.h"
 #include "j1939/id.h"
 

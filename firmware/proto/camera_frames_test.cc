@@ -5,7 +5,7 @@
 #include <memory>
 #include <vector>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "j1939/id.h"
 #include "sensor/camera_frame.h"
 #include "sensor/range_reading.h"

@@ -1,5 +1,5 @@
 // No heap allocation in the camera ISMs' insert + fuse after construction. The allocation
-// hooks are in core/allocation_counter_for_tests.h (this translation unit only).
+// hooks are in core/allocation_counter_test_support.h (this translation unit only).
 #include <gtest/gtest.h>
 
 #include <memory>
@@ -10,7 +10,7 @@
 #include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
 // Last: it defines posix_memalign, which Eigen's headers declare first.
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 
 namespace fg::ism {
 namespace {

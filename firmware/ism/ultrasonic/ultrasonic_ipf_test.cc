@@ -11,7 +11,7 @@
 #include <set>
 #include <utility>
 
-#include "core/allocation_counter_for_tests.h"
+#include "core/allocation_counter_test_support.h"
 #include "core/math.h"
 #include "sensor/range_reading.h"
 
