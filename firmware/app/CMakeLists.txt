@@ -1,13 +1,15 @@
-fg_module(fg_app SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc pose_inputs.cc
-          DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_implement fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
+# service_notify.cc: sd_notify(3) spoken directly (no libsystemd): READY / WATCHDOG / STATUS /
+# STOPPING.
+fg_module(fg_app
+          SOURCES config.cc daemon.cc anchor_gate.cc source_selector.cc pose_inputs.cc
+                  service_notify.cc
+          DEPS fg_bus fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
+               fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor fg_summary)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
-
-# sd_notify(3) spoken directly (no libsystemd): READY / WATCHDOG / STATUS / STOPPING.
-fg_module(fg_service_notify SOURCES service_notify.cc DEPS fg_core)
 
 add_executable(fieldgridd main.cc)
 target_compile_options(fieldgridd PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
-target_link_libraries(fieldgridd PRIVATE fg_app fg_service_notify)
+target_link_libraries(fieldgridd PRIVATE fg_app)
 
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).
@@ -36,4 +38,4 @@ fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)
 # here because the pass sweeps a real footprint (io and ism together).
 fg_test(fg_app_store_kill_test SOURCES coverage_store_kill_test.cc DEPS fg_app)
 # Own binary too (it counts allocations): a real AF_UNIX socket stands in for systemd's.
-fg_test(fg_service_notify_test SOURCES service_notify_test.cc DEPS fg_service_notify)
+fg_test(fg_service_notify_test SOURCES service_notify_test.cc DEPS fg_app)
