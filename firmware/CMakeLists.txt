@@ -1,4 +1,5 @@
-# Firmware: one static library per module folder, tests beside the code they test.
+# Firmware: one library per module folder, tests beside the code they test; the folders and
+# what each may include are firmware/layers.txt (docs/architecture.md, "Module graph").
 
 set(FIELDGRID_FIRMWARE_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wsign-conversion
     -Wnon-virtual-dtor -Wold-style-cast -Wcast-align -Wnull-dereference -Wdouble-promotion)
@@ -53,4 +54,5 @@ if(NOT FIELDGRID_FUZZ)
   add_subdirectory(bench)
 endif()
 add_subdirectory(fuzz)
+# Last: its layer check lists every target above.
 add_subdirectory(tools)

@@ -1,0 +1,3 @@
+#include "base/base.h"
+
+int base() { return 1; }

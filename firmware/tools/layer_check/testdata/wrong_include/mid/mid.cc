@@ -1,0 +1,3 @@
+#include "mid/mid.h"
+
+int mid() { return base() + 1; }

@@ -1,0 +1,6 @@
+#pragma once
+
+#include "base/base.h"
+#include "top/top.h"
+
+int mid();
