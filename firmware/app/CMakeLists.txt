@@ -1,19 +1,22 @@
 # The configuration: config.cc parses; config/ holds the schema rows per section, the checks
-# across keys with the ISM configurations built from them, and the TOML guard.
-fg_module(fg_app SOURCES config.cc config/schema.cc config/schema_node.cc config/schema_machine.cc
-          config/schema_lidar.cc config/schema_ultrasonic.cc config/schema_camera.cc
-          config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
-          daemon.cc ingest.cc pose_stage.cc map_stage.cc lidar_channel.cc ultrasonic_channel.cc
-          camera_channel.cc fault_monitor.cc publications.cc anchor_gate.cc source_selector.cc
-          DEPS fg_core fg_bus fg_j1939 fg_proto fg_pose fg_grid fg_ism fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_io fg_summary fg_gpio)
+# across keys with the ISM configurations built from them, and the TOML guard. The daemon:
+# daemon.cc owns the stages (ingest, pose_stage, map_stage, publications), the sensor channels
+# and the fault monitor. service_notify.cc: sd_notify(3) spoken directly (no libsystemd):
+# READY / WATCHDOG / STATUS / STOPPING.
+fg_module(fg_app
+          SOURCES config.cc config/schema.cc config/schema_node.cc config/schema_machine.cc
+                  config/schema_lidar.cc config/schema_ultrasonic.cc config/schema_camera.cc
+                  config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
+                  daemon.cc ingest.cc pose_stage.cc map_stage.cc lidar_channel.cc
+                  ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
+                  anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc
+          DEPS fg_bus fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
+               fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor fg_summary)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
-
-# sd_notify(3) spoken directly (no libsystemd): READY / WATCHDOG / STATUS / STOPPING.
-fg_module(fg_service_notify SOURCES service_notify.cc DEPS fg_core)
 
 add_executable(fieldgridd main.cc)
 target_compile_options(fieldgridd PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
-target_link_libraries(fieldgridd PRIVATE fg_app fg_service_notify)
+target_link_libraries(fieldgridd PRIVATE fg_app)
 
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).
@@ -21,11 +24,25 @@ install(TARGETS fieldgridd RUNTIME DESTINATION bin)
 install(FILES fieldgridd.toml DESTINATION /etc/fieldgrid)
 
 fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc executive_test.cc
-        anchor_gate_test.cc source_selector_test.cc trust_test.cc DEPS fg_app)
+        anchor_gate_test.cc source_selector_test.cc trust_test.cc coverage_link_sweep_test.cc
+        DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
+# The EKF driven from wire frames through the codecs and pose_inputs, and its change indicator:
+# the committed CSV in the source tree (pose/testdata/, the pose module's numbers); the test
+# reads it and, with FIELDGRID_REGENERATE_CHANGE_INDICATOR=1 in the environment, rewrites it.
+fg_test(fg_app_ekf_test SOURCES ekf_test.cc DEPS fg_app)
+if(TARGET fg_app_ekf_test)
+  target_compile_definitions(fg_app_ekf_test PRIVATE
+    FIELDGRID_POSE_TESTDATA_DIR="${PROJECT_SOURCE_DIR}/firmware/pose/testdata")
+endif()
+# The daemon with the work switch, LED and watchdog on gpio's fakes (GPIO injected, no hardware).
+fg_test(fg_app_gpio_test SOURCES daemon_gpio_test.cc DEPS fg_app)
 # Own binary: it replaces malloc/new to count allocations in the loaded steady state.
 fg_test(fg_app_alloc_test SOURCES alloc_test.cc DEPS fg_app)
+# Own binary: fork + SIGKILL at >= 50 random moments of a real-time pass of the store (~40 s),
+# here because the pass sweeps a real footprint (io and ism together).
+fg_test(fg_app_store_kill_test SOURCES coverage_store_kill_test.cc DEPS fg_app)
 # Own binary too (it counts allocations): a real AF_UNIX socket stands in for systemd's.
-fg_test(fg_service_notify_test SOURCES service_notify_test.cc DEPS fg_service_notify)
+fg_test(fg_service_notify_test SOURCES service_notify_test.cc DEPS fg_app)

@@ -14,14 +14,14 @@ std::unique_ptr<CameraChannel> CameraChannel::create(const Config& config, GridW
   const ism::IpmConfig& ic = config.resolved.camera_ipm;
   std::unique_ptr<CameraChannel> c(new CameraChannel(config, counters));
   c->ipm_ = std::make_unique<ism::IpmIsm>(ic);
-  c->image_ = std::make_unique<ism::LabelImage>();
+  c->image_ = std::make_unique<sensor::LabelImage>();
   for (int k = 0; k < ic.classes.count; ++k) {
     const int layer = ic.classes.entries[static_cast<std::size_t>(k)].layer;
     if (layer >= 0) c->ipm_patches_[static_cast<std::size_t>(layer)] = writer.patch_for(layer);
   }
   if (config.camera.detections) {
     c->bbox_ = std::make_unique<ism::BboxIsm>(config.resolved.camera_bbox);
-    c->detections_ = std::make_unique<ism::DetectionList>();
+    c->detections_ = std::make_unique<sensor::DetectionList>();
     c->bbox_patches_ = c->ipm_patches_;  // the same class table
   }
   if (config.camera.contradicting) {

@@ -8,10 +8,11 @@
 
 #include "app/config.h"
 #include "app/sensor_channel.h"
-#include "ism/camera_bbox.h"
-#include "ism/camera_contradicting.h"
-#include "ism/camera_ipm.h"
+#include "ism/camera/camera_bbox.h"
+#include "ism/camera/camera_contradicting.h"
+#include "ism/camera/camera_ipm.h"
 #include "proto/camera_frames.h"
+#include "sensor/camera_frame.h"
 
 namespace fg::app {
 
@@ -50,8 +51,8 @@ class CameraChannel final : public SensorChannel {
   ism::PatchSet contradicting_patches_{};
   proto::LabelImageAssembler label_assembler_;
   proto::DetectionAssembler detection_assembler_;
-  std::unique_ptr<ism::LabelImage> image_;
-  std::unique_ptr<ism::DetectionList> detections_;
+  std::unique_ptr<sensor::LabelImage> image_;
+  std::unique_ptr<sensor::DetectionList> detections_;
   Pending image_state_;
   Pending list_state_;
 };

@@ -172,8 +172,8 @@ bool read_numbers(const Row<Owner>& r, const toml::node& node, const std::string
     values.push_back(b.value_or(false) ? 1.0 : 0.0);
   } else if (r.kind == Kind::kFloatArray) {
     const toml::array* arr = node.as_array();
-    if (arr == nullptr || arr->empty() || arr->size() > proto::kMaxSections) {
-      errors.push_back(shown + ": must be an array of 1 .. " + num(proto::kMaxSections) +
+    if (arr == nullptr || arr->empty() || arr->size() > core::kMaxSections) {
+      errors.push_back(shown + ": must be an array of 1 .. " + num(core::kMaxSections) +
                        " numbers, each " + allowed);
       return false;
     }

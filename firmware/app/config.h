@@ -24,13 +24,13 @@
 #include "gpio/gpio_config.h"
 #include "grid/coverage_map.h"
 #include "grid/semantic_grid.h"
-#include "ism/camera_bbox.h"
-#include "ism/camera_contradicting.h"
-#include "ism/camera_ipm.h"
-#include "ism/implement_footprint.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
-#include "ism/ultrasonic_ipf.h"
+#include "ism/camera/camera_bbox.h"
+#include "ism/camera/camera_contradicting.h"
+#include "ism/camera/camera_ipm.h"
+#include "ism/implement/implement_footprint.h"
+#include "ism/lidar/lidar_downward.h"
+#include "ism/lidar/lidar_planar.h"
+#include "ism/ultrasonic/ultrasonic_ipf.h"
 #include "j1939/name.h"
 #include "pose/ekf.h"
 
@@ -120,7 +120,7 @@ enum class LidarMounting : std::uint8_t { kDownward, kPlanar };
 struct LidarSettings {
   bool enabled = false;
   int source_address = -1;  ///< source address of the scan frames, -1 = any
-  std::uint16_t beam_count = ism::kMaxLidarBeams;
+  std::uint16_t beam_count = sensor::kMaxLidarBeams;
   double start_angle_rad = -2.356194490192345;
   double increment_rad = 0.004363323129985824;
   double max_range_m = 30.0;
@@ -204,8 +204,8 @@ struct CameraSettings {
   double fy_px = 138.6;
   double cx_px = 79.5;
   double cy_px = 59.5;
-  std::uint16_t width_px = ism::kMaxLabelWidth;
-  std::uint16_t height_px = ism::kMaxLabelHeight;
+  std::uint16_t width_px = sensor::kMaxLabelWidth;
+  std::uint16_t height_px = sensor::kMaxLabelHeight;
   double mount_x_m = 1.0;
   double mount_y_m = 0.0;
   double mount_z_m = 2.0;

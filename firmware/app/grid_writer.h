@@ -8,7 +8,7 @@
 #include <memory>
 
 #include "grid/semantic_grid.h"
-#include "ism/lidar_scan.h"
+#include "ism/patch_set.h"
 
 namespace fg::app {
 

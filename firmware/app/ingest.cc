@@ -3,14 +3,13 @@
 #include <cmath>
 
 #include "app/receive_time.h"
+#include "core/math.h"
 #include "j1939/request.h"
 #include "j1939/transport.h"
 #include "summary/publisher.h"
 
 namespace fg::app {
 namespace {
-constexpr double kPi = 3.141592653589793;
-
 // Plausibility of a frame after the previous one of the same node and message (SourceSelector).
 // Bounds are what a tractor can do, with the resolution of the messages: they never reject a
 // real machine and reject nearly every random value.
@@ -26,13 +25,13 @@ bool plausible_speed(const SourceSelector::Sample& ref, const SourceSelector::Sa
 }
 /// True heading (rad): within the turn rate, plus 5 degrees.
 bool plausible_heading(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
-  return std::fabs(std::remainder(s.a - ref.a, 2.0 * kPi)) <= kMaxYawRateRadS * dt_s + 0.087;
+  return std::fabs(std::remainder(s.a - ref.a, core::kTwoPi)) <= kMaxYawRateRadS * dt_s + 0.087;
 }
 /// WGS84 position (latitude, longitude in degrees): within speed, plus 10 m of GNSS jumps.
 bool plausible_position(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
   constexpr double kMetresPerDegree = 111'320.0;
   const double north = (s.a - ref.a) * kMetresPerDegree;
-  const double east = (s.b - ref.b) * kMetresPerDegree * std::cos(ref.a * kPi / 180.0);
+  const double east = (s.b - ref.b) * kMetresPerDegree * std::cos(core::deg_to_rad(ref.a));
   return std::hypot(north, east) <= kMaxGroundSpeedMps * dt_s + 10.0;
 }
 bool plausible_any(const SourceSelector::Sample&, const SourceSelector::Sample&, double) { return true; }

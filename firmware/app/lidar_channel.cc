@@ -8,7 +8,7 @@ LidarChannel::LidarChannel(const Config& config, DaemonCounters& counters)
     : SensorChannel(Fault::kLidarMissing, config.lidar.source_address,
                     config.pose.speed_timeout_us, counters),
       assembler_(config.lidar.beam_count),
-      scan_(std::make_unique<ism::LidarScan>()) {}
+      scan_(std::make_unique<sensor::LidarScan>()) {}
 
 std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, GridWriter& writer,
                                                    DaemonCounters& counters) {

@@ -7,9 +7,10 @@
 
 #include "app/config.h"
 #include "app/sensor_channel.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_downward.h"
+#include "ism/lidar/lidar_planar.h"
 #include "proto/lidar_frames.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::app {
 
@@ -34,7 +35,7 @@ class LidarChannel final : public SensorChannel {
   std::unique_ptr<ism::PlanarLidarIsm> planar_;
   ism::PatchSet patches_{};  ///< one per mapped layer
   proto::LidarScanAssembler assembler_;
-  std::unique_ptr<ism::LidarScan> scan_;
+  std::unique_ptr<sensor::LidarScan> scan_;
   bool pending_ = false;
   core::TimeUs scan_time_us_ = 0;  ///< receive time of the frame that completed the scan
   bool pose_needed_ = false;       ///< pose stage: capture the pose at scan_time_us_

@@ -15,7 +15,7 @@
 #include "grid/coverage_prior.h"
 #include "grid/semantic_grid.h"
 #include "io/coverage_store.h"
-#include "ism/implement_footprint.h"
+#include "ism/implement/implement_footprint.h"
 #include "pose/pose.h"
 
 namespace fg::app {

@@ -2,13 +2,13 @@
 
 #include <cmath>
 
-#include "ism/section_hints.h"
+#include "core/limits.h"
+#include "core/math.h"
+#include "ism/implement/section_hints.h"
 #include "proto/messages.h"
 
 namespace fg::app {
 namespace {
-constexpr double kHalfPi = 1.5707963267948966;
-
 /// Tile messages get what the budget leaves after the periodic messages (config-checked > 0).
 std::uint32_t tile_rate_bps(const Config& c) {
   const double budget = c.summaries.bus_budget_percent / 100.0 * c.summaries.bitrate;
@@ -352,11 +352,11 @@ void Publications::send_section_hints(std::uint8_t sa) {
   const unsigned n = config_.implement.section_count;
   h.look_ahead_m = std::abs(s_.pose.last_speed_mps()) *
                    static_cast<double>(config_.hints.latency_us) / 1e6;
-  for (unsigned k = n; k < proto::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
+  for (unsigned k = n; k < core::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
   if (!s_.pose.pose_valid() || !s_.map.have_global()) {
     for (unsigned k = 0; k < n; ++k) h.hints[k] = proto::SectionHint::kNotAvailable;
   } else {
-    std::array<ism::Ahead, proto::kMaxSections> ahead{};
+    std::array<ism::Ahead, core::kMaxSections> ahead{};
     ism::sample_ahead(config_.implement, s_.map.coverage(), s_.map.last_global(), h.look_ahead_m,
                       config_.hints.processed_fraction, ahead);
     for (unsigned k = 0; k < n; ++k) h.hints[k] = hint_of(ahead[k]);
@@ -370,7 +370,7 @@ void Publications::send_machine_pose(std::uint8_t sa) {
   mp.valid = s_.pose.pose_valid() && s_.map.have_global();
   mp.x_m = g.x_m;
   mp.y_m = g.y_m;
-  mp.heading_rad = kHalfPi - g.yaw_rad;  // ENU yaw -> clockwise from north
+  mp.heading_rad = core::kHalfPi - g.yaw_rad;  // ENU yaw -> clockwise from north
   send(proto::encode_machine_pose(mp, sa));
 }
 

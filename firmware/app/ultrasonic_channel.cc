@@ -23,7 +23,7 @@ bool UltrasonicChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id
                                  core::TimeUs now_us) {
   if (id.pgn != proto::kPgnUltrasonic) return false;
   if (!from_source(id.source, now_us)) return true;
-  ism::RangeReading r;
+  sensor::RangeReading r;
   if (!receiver_.accept(frame, now_us, r)) return true;  // fault / malformed: counted
   if (count_ == kMaxReadingsPerCycle) {
     counters().range_readings_dropped.inc();

@@ -8,8 +8,9 @@
 
 #include "app/config.h"
 #include "app/sensor_channel.h"
-#include "ism/ultrasonic_ipf.h"
+#include "ism/ultrasonic/ultrasonic_ipf.h"
 #include "proto/camera_frames.h"
+#include "sensor/range_reading.h"
 
 namespace fg::app {
 
@@ -31,7 +32,7 @@ class UltrasonicChannel final : public SensorChannel {
 
  private:
   struct Pending {
-    ism::RangeReading reading;
+    sensor::RangeReading reading;
     bool pose_needed;
     pose::PoseEstimate pose;
   };

@@ -21,10 +21,12 @@
 #include <utility>
 #include <vector>
 
+#include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/semantic_grid.h"
-#include "ism/lidar_downward.h"
-#include "ism/lidar_planar.h"
+#include "ism/lidar/lidar_downward.h"
+#include "ism/lidar/lidar_planar.h"
+#include "sensor/lidar_scan.h"
 
 namespace fg::bench {
 
@@ -185,7 +187,7 @@ class CopyClearCopyWindow {
   std::vector<grid::EvidenceCell> tmp_ev_;
 };
 
-/// The downward LiDAR ISM (ism/lidar_downward.h) the textbook way, same configuration, same
+/// The downward LiDAR ISM (ism/lidar/lidar_downward.h) the textbook way, same configuration, same
 /// result:
 ///  - propagation: the whole chain (Eq. 3 or Eq. 6 point, mount, pose) is one function of its
 ///    13 inputs (S, phi, gamma, xi, mount x y z, pose x y z roll pitch yaw); its Jacobian by
@@ -263,14 +265,14 @@ class NaiveDownwardIsm {
   }
 
   /// Maps every usable beam of `scan` at `pose` into the grids (ISM and fusion).
-  void insert(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     for (Layer& l : layers_) l.best.clear();
     const ism::LidarGeometry& g = config_.geometry;
     for (std::uint32_t k = 0; k < scan.beam_count; ++k) {
-      const ism::LidarBeam& beam = scan.beams[k];
+      const sensor::LidarBeam& beam = scan.beams[k];
       const std::uint32_t index = scan.first_beam + k;
       const double range = beam.range_m();
-      if (beam.status != ism::BeamStatus::kValid || index >= g.beam_count ||
+      if (beam.status != sensor::BeamStatus::kValid || index >= g.beam_count ||
           range < g.min_range_m || range > g.max_range_m || slot_of_class_[beam.class_id] < 0) {
         continue;
       }
@@ -332,7 +334,7 @@ class NaiveDownwardIsm {
     const Eigen::Matrix2d info = e.cov_xy.inverse();
     const std::uint32_t cap = config_.max_cells_per_splat;
     double k = config_.truncation_sigma;
-    const double cells = 3.141592653589793 * k * k * std::sqrt(det) / (res * res);
+    const double cells = core::kPi * k * k * std::sqrt(det) / (res * res);
     if (cells > cap) k *= std::sqrt(cap / cells);  // the ISM's area cap
     const double k2 = k * k;
     const double hx = k * std::sqrt(e.cov_xy(0, 0)), hy = k * std::sqrt(e.cov_xy(1, 1));
@@ -395,7 +397,7 @@ class NaiveDownwardIsm {
   std::vector<Layer> layers_;
 };
 
-/// The planar ray ISM (ism/lidar_planar.h) the textbook way: each ray sampled every
+/// The planar ray ISM (ism/lidar/lidar_planar.h) the textbook way: each ray sampled every
 /// resolution / 4 from the sensor to its end point (a visited check skips repeats of the last
 /// cell), the cells of a scan collected in std::sets (a hit wins over another ray's free), then
 /// fused with double log-odds of the patch's ProbU8 values. Sampling steps over corners a ray
@@ -409,10 +411,10 @@ class NaivePlanarIsm {
         p_free_(grid::to_prob_u8(config.p_free) / 256.0), p_occ_(grid::to_prob_u8(config.p_occ) / 256.0),
         grid_(spec.side_cells, i0, j0, spec.layers[static_cast<std::size_t>(config.layer)].clamp_min_p,
               spec.layers[static_cast<std::size_t>(config.layer)].clamp_max_p) {
-    rays_.reserve(ism::kMaxLidarBeams);
+    rays_.reserve(sensor::kMaxLidarBeams);
   }
 
-  void insert(const ism::LidarScan& scan, const pose::PoseEstimate& pose) {
+  void insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     using A = Eigen::AngleAxisd;
     const ism::LidarGeometry& g = config_.geometry;
     const pose::Pose3& b = pose.pose;
@@ -426,11 +428,11 @@ class NaivePlanarIsm {
     free_.clear();
     rays_.clear();
     for (std::uint32_t k = 0; k < scan.beam_count; ++k) {
-      const ism::LidarBeam& beam = scan.beams[k];
+      const sensor::LidarBeam& beam = scan.beams[k];
       const std::uint32_t index = scan.first_beam + k;
-      if (beam.status == ism::BeamStatus::kMissing || index >= g.beam_count) continue;
+      if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) continue;
       double range = beam.range_m();
-      const bool hit = beam.status == ism::BeamStatus::kValid && range <= g.max_range_m;
+      const bool hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
       if (hit && range < g.min_range_m) continue;
       if (!hit && !config_.no_return_clears) continue;
       if (!hit) range = g.max_range_m;

@@ -13,6 +13,8 @@
 #include <cstdint>
 #include <cstring>
 
+#include "core/limits.h"
+#include "core/math.h"
 #include "fuzz/fuzz_check.h"
 #include "j1939/id.h"
 #include "proto/messages.h"
@@ -23,7 +25,7 @@ namespace {
 
 // Bounds as the decoders compute them (largest raw value x scale, which may round a last bit
 // above the decimal figure documented).
-constexpr double kTwoPi = 6.283185307179586;
+using core::kTwoPi;
 constexpr double kSpeedMax = 0xFAFF * 0.001;
 constexpr double kDistanceMax = 0xFAFFFFFFu * 0.001;
 constexpr double kAngle16Max = 31416 * 1e-4;
@@ -205,7 +207,7 @@ void check(const MachinePose& v, Decode d) {
   FUZZ_CHECK_RANGE(v.y_m, -kPoseMaxM, kPoseMaxM);
   FUZZ_CHECK(std::isfinite(v.heading_rad) && v.heading_rad >= 0.0 && v.heading_rad < kTwoPi);
 }
-void check(const Diagnostics& v) { FUZZ_CHECK(v.section_count <= kMaxSections); }
+void check(const Diagnostics& v) { FUZZ_CHECK(v.section_count <= core::kMaxSections); }
 void check(const BusHealth& v) {
   FUZZ_CHECK(v.rx_overflow < 4096 && v.tx_failed < 4096 && v.rx_foreign_source < 4096 &&
              v.rx_budget_hits < 4096 && v.pose_faults < 256 && v.map_outside_or_truncated < 256);

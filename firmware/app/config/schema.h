@@ -255,7 +255,7 @@ Row<Owner> node_name(const char* key, const char* doc, Access field) {
   return r;
 }
 
-/// The sections' widths: an array of 1 .. proto::kMaxSections numbers into the geometry's
+/// The sections' widths: an array of 1 .. core::kMaxSections numbers into the geometry's
 /// section_count and section_width_m (the one key that sets two members).
 template <typename Owner = Config, typename Access>
 Row<Owner> section_widths(const char* key, double min, double max, Unit unit, const char* doc,

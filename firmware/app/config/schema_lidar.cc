@@ -9,7 +9,7 @@ std::vector<Row<Config>> lidar_geometry_keys() {
            [](auto& c) -> auto& { return c.lidar.enabled; }),
       number("lidar.source_address", -1, 253, kNone, "Source of the scan frames; -1 = any.",
              [](auto& c) -> auto& { return c.lidar.source_address; }),
-      number("lidar.beam_count", 1, ism::kMaxLidarBeams, kNone, "Beams per scan.",
+      number("lidar.beam_count", 1, sensor::kMaxLidarBeams, kNone, "Beams per scan.",
              [](auto& c) -> auto& { return c.lidar.beam_count; }),
       number("lidar.start_angle_deg", -180, 180, kDeg,
              "Angle gamma of beam 0 in the scan plane (counter-clockwise).",
