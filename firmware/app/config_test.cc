@@ -12,6 +12,8 @@
 #include <map>
 #include <sstream>
 
+#include "core/math.h"
+
 namespace fg::app {
 namespace {
 
@@ -207,7 +209,7 @@ TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
       << errors[0];
   EXPECT_EQ(c.ingest.gnss_source_address, 28);
   EXPECT_EQ(c.pose.max_speed_mps, 12.5);
-  EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * 3.141592653589793 / 180.0, 1e-12);
+  EXPECT_NEAR(c.pose.heading_sigma_rad, 0.5 * core::kPi / 180.0, 1e-12);
   EXPECT_EQ(c.pose.min_gnss_rank, 5);
   EXPECT_EQ(c.pose.antenna_x_m, 1.2);
   EXPECT_TRUE(c.pose.has_origin);
@@ -258,8 +260,8 @@ TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
       << errors[0];
   EXPECT_EQ(c.resolved.ultrasonic.sensor_count, 2);
   EXPECT_EQ(c.resolved.ultrasonic.particles, 512u);
-  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].mount.yaw_rad, 3.141592653589793 / 2, 1e-12);
-  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].half_angle_rad, 15 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].mount.yaw_rad, core::kPi / 2, 1e-12);
+  EXPECT_NEAR(c.resolved.ultrasonic.sensors[0].half_angle_rad, 15 * core::kPi / 180, 1e-12);
   EXPECT_EQ(c.resolved.ultrasonic.sensors[1].mount.x_m, 2.5);
   EXPECT_EQ(c.resolved.ultrasonic.sensors[1].bearing, ism::BearingModel::kGaussian);
   errors.clear();
@@ -344,7 +346,7 @@ TEST(ConfigData, TheEnabledSensorsIsmConfigurationsAreBuiltAtLoad) {
   ASSERT_EQ(r.camera_ipm.classes.count, 2);
   EXPECT_EQ(r.camera_ipm.classes.entries[0].layer, -1);
   EXPECT_EQ(r.camera_ipm.classes.entries[1].layer, 1);
-  EXPECT_NEAR(r.camera_ipm.camera.mount.pitch_rad, 30 * 3.141592653589793 / 180, 1e-12);
+  EXPECT_NEAR(r.camera_ipm.camera.mount.pitch_rad, 30 * core::kPi / 180, 1e-12);
   EXPECT_EQ(r.camera_contradicting.evidence_layer, 2);
   ASSERT_EQ(r.camera_contradicting.crop_classes.count, 1);
   EXPECT_EQ(r.camera_contradicting.crop_classes.ids[0], 2);

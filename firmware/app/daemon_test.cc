@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "app/daemon_test_support.h"
+#include "core/math.h"
 #include "j1939/id.h"
 
 namespace fg::app {
@@ -323,7 +324,7 @@ model = ")" + model + "\"\n" + extra;
   Daemon& d = rig.daemon();
   rig.tractor.heading_rad = 0.0;  // north
   rig.start();
-  const double pitch = 30.0 * 3.141592653589793 / 180.0;
+  const double pitch = 30.0 * core::kPi / 180.0;
   std::uint8_t seq = 0;
   rig.run(300, [&](int k) {
     if (k > 50 && k % 4 == 0) {  // 25 Hz once the pose is valid
@@ -333,7 +334,7 @@ model = ")" + model + "\"\n" + extra;
         f.first_beam = static_cast<std::uint16_t>(first);
         f.count = static_cast<std::uint8_t>(std::min(proto::kLidarBeamsPerFrame, 541u - first));
         for (unsigned b = 0; b < f.count; ++b) {
-          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * 3.141592653589793 / 180.0;
+          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * core::kPi / 180.0;
           const double range = 2.0 / (std::sin(pitch) * std::cos(gamma));
           f.range_mm[b] = static_cast<std::uint16_t>(std::lround(range * 1000.0));
           f.class_id[b] = class_id;  // 2 = crop, 0 = none sent
@@ -438,7 +439,7 @@ max_range_m = 20
         f.first_beam = static_cast<std::uint16_t>(first);
         f.count = static_cast<std::uint8_t>(std::min(proto::kLidarBeamsPerFrame, 541u - first));
         for (unsigned b = 0; b < f.count; ++b) {
-          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * 3.141592653589793 / 180.0;
+          const double gamma = (-45.0 + (first + b) * (90.0 / 540.0)) * core::kPi / 180.0;
           f.range_mm[b] = static_cast<std::uint16_t>(std::lround(5.0 / std::cos(gamma) * 1000.0));
         }
         f.last = first + f.count >= 541;
@@ -503,7 +504,7 @@ sigma_range_relative = 0.01
       const double off_axis = std::atan2(std::fabs(dy), std::fabs(dx));
       proto::UltrasonicFrame f;
       f.sequence = seq++;
-      if (off_axis <= 30.0 * 3.141592653589793 / 180.0) {
+      if (off_axis <= 30.0 * core::kPi / 180.0) {
         f.status = proto::UltrasonicStatus::kEcho;
         f.range_mm = static_cast<std::uint16_t>(std::lround(std::hypot(dx, dy) * 1000.0));
       }

@@ -1,5 +1,7 @@
 #include "app/pose_inputs.h"
 
+#include "pose/inputs.h"
+
 namespace fg::app {
 namespace {
 
@@ -7,8 +9,7 @@ double signed_speed(double magnitude_mps, proto::Direction d) {
   return d == proto::Direction::kReverse ? -magnitude_mps : magnitude_mps;
 }
 
-}  // namespace
-
+/// The estimator's terms of the MSS speed source and the 129029 fix method.
 pose::SpeedSource speed_source(proto::SpeedSource s) {
   switch (s) {
     case proto::SpeedSource::kWheelBased: return pose::SpeedSource::kWheelBased;
@@ -28,6 +29,8 @@ pose::GnssMethod gnss_method(proto::GnssMethod m) {
     default: return pose::GnssMethod::kNone;
   }
 }
+
+}  // namespace
 
 void feed(pose::Ekf& ekf, const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
   if (v.speed_valid) {

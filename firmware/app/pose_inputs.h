@@ -6,7 +6,6 @@
 
 #include "core/clock.h"
 #include "pose/ekf.h"
-#include "pose/inputs.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
 
@@ -26,9 +25,5 @@ void feed(pose::Ekf& ekf, const proto::Attitude& v, core::TimeUs now_us);
 void feed(pose::Ekf& ekf, const proto::PositionRapid& v, core::TimeUs now_us);
 /// 129029: position and quality.
 void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us);
-
-/// The estimator's terms of the MSS speed source and the 129029 fix method.
-pose::SpeedSource speed_source(proto::SpeedSource s);
-pose::GnssMethod gnss_method(proto::GnssMethod m);
 
 }  // namespace fg::app

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "app/config.h"
+#include "core/math.h"
 
 namespace fg::app::schema {
 
@@ -30,7 +31,7 @@ struct Unit {
   const char* text;
   double scale;
 };
-inline constexpr double kDegToRad = 3.141592653589793 / 180.0;
+inline constexpr double kDegToRad = core::kDegToRad;
 inline constexpr Unit kNone{"", 1.0};
 inline constexpr Unit kMs{"ms", 1e3};          ///< field in µs
 inline constexpr Unit kS{"s", 1e6};            ///< field in µs
