@@ -2,8 +2,8 @@
 // The allocation hooks are in core/allocation_counter_test_support.h (this binary only).
 #include <gtest/gtest.h>
 
-#include <filesystem>
 #include <cstdlib>
+#include <filesystem>
 #include <new>
 
 #include "app/daemon.h"
@@ -16,9 +16,9 @@
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"
+#include "j1939/id.h"
 #include "proto/camera_frames.h"
 #include "proto/lidar_frames.h"
-#include "j1939/id.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::app {
@@ -68,21 +68,26 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   };
   auto run = [&](int cycles) {
     course(0);
-    rig.run(cycles, [&](int k) {
-      if (k % 7 == 0) port.inject(garbage);
-      if (k % 5 == 0) port.inject(unknown);
-      if (k % 500 == 0) port.inject(request);
-      if (k % 300 == 0) port.inject(subscribe);
-      if (k % 250 == 0) port.inject(unserved);
-      if (k % 250 == 100) port.inject(health);
-    }, [&](int k) {
-      gateway->poll(clock.now_us(), gateway_port);
-      for (std::size_t i = 0; i < port.sent_count(); ++i) gateway->on_frame(port.sent(i), clock.now_us(), gateway_port);
-      for (std::size_t i = 0; i < gateway_port.sent_count(); ++i) port.inject(gateway_port.sent(i));
-      gateway_port.clear_sent();
-      while (gateway->front_message() != nullptr) gateway->pop_message();
-      course(k + 1);
-    });
+    rig.run(
+        cycles,
+        [&](int k) {
+          if (k % 7 == 0) port.inject(garbage);
+          if (k % 5 == 0) port.inject(unknown);
+          if (k % 500 == 0) port.inject(request);
+          if (k % 300 == 0) port.inject(subscribe);
+          if (k % 250 == 0) port.inject(unserved);
+          if (k % 250 == 100) port.inject(health);
+        },
+        [&](int k) {
+          gateway->poll(clock.now_us(), gateway_port);
+          for (std::size_t i = 0; i < port.sent_count(); ++i)
+            gateway->on_frame(port.sent(i), clock.now_us(), gateway_port);
+          for (std::size_t i = 0; i < gateway_port.sent_count(); ++i)
+            port.inject(gateway_port.sent(i));
+          gateway_port.clear_sent();
+          while (gateway->front_message() != nullptr) gateway->pop_message();
+          course(k + 1);
+        });
   };
   run(1'000);  // warm up: claim, first sweeps, window scrolls
   ASSERT_TRUE(daemon.claimer().claimed());
@@ -99,7 +104,7 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   EXPECT_GT(daemon.claimer().counters().requests_answered.value(), 10u);
   EXPECT_GT(daemon.estimator().counters().gnss_updates.value(), 500u);
   EXPECT_GT(daemon.publisher().counters().messages_sent.value(), 50u);  // tiles flowed
-  EXPECT_GE(daemon.publisher().counters().refreshes.value(), 10u);       // every renew refreshes
+  EXPECT_GE(daemon.publisher().counters().refreshes.value(), 10u);      // every renew refreshes
   EXPECT_GT(gateway->counters().rx_completed_tp.value(), 50u);
 }
 
@@ -187,7 +192,8 @@ mount_yaw_deg = -90
   for (std::uint16_t v = 0; v < img.height; ++v) {
     img.row_received[v] = true;
     for (std::uint16_t u = 0; u < img.width; ++u) {
-      const std::uint8_t label = v < 40 ? 0 : (u >= 70 && u < 80 ? 1 : (u >= 100 && u < 104 ? 4 : 2));
+      const std::uint8_t label =
+          v < 40 ? 0 : (u >= 70 && u < 80 ? 1 : (u >= 100 && u < 104 ? 4 : 2));
       img.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + u] = label;
     }
   }
@@ -205,37 +211,40 @@ mount_yaw_deg = -90
   std::uint8_t seq = 0;
   auto run = [&](int cycles) {
     tractor.heading_rad = 0.0;  // the course of cycle k, set before its frames are sent
-    rig.run(cycles, [&](int k) {
-      if (k % 10 == 0) {
-        for (std::uint8_t s = 0; s < 2; ++s) {
-          proto::UltrasonicFrame u;
-          u.sensor = s;
-          u.sequence = seq;
-          u.status = proto::UltrasonicStatus::kEcho;
-          u.range_mm = static_cast<std::uint16_t>(1500 + 100 * (k % 7));
-          sensor.inject(proto::encode_ultrasonic_frame(u, 0x32));
-        }
-        ++seq;
-      }
-      if (k % 4 == 0) {
-        for (bus::CanFrame f : scan) {
-          f.data[1] = seq;  // a new scan sequence
-          sensor.inject(f);
-        }
-      }
-      if (k % 20 == 0) {
-        for (bus::CanFrame f : image_frames) {
-          f.data[1] = seq;
-          sensor.inject(f);
-        }
-      }
-      if (k % 10 == 5) {
-        for (bus::CanFrame f : list_frames) {
-          f.data[1] = seq;
-          sensor.inject(f);
-        }
-      }
-    }, [&](int k) { tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01); });
+    rig.run(
+        cycles,
+        [&](int k) {
+          if (k % 10 == 0) {
+            for (std::uint8_t s = 0; s < 2; ++s) {
+              proto::UltrasonicFrame u;
+              u.sensor = s;
+              u.sequence = seq;
+              u.status = proto::UltrasonicStatus::kEcho;
+              u.range_mm = static_cast<std::uint16_t>(1500 + 100 * (k % 7));
+              sensor.inject(proto::encode_ultrasonic_frame(u, 0x32));
+            }
+            ++seq;
+          }
+          if (k % 4 == 0) {
+            for (bus::CanFrame f : scan) {
+              f.data[1] = seq;  // a new scan sequence
+              sensor.inject(f);
+            }
+          }
+          if (k % 20 == 0) {
+            for (bus::CanFrame f : image_frames) {
+              f.data[1] = seq;
+              sensor.inject(f);
+            }
+          }
+          if (k % 10 == 5) {
+            for (bus::CanFrame f : list_frames) {
+              f.data[1] = seq;
+              sensor.inject(f);
+            }
+          }
+        },
+        [&](int k) { tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01); });
   };
   // 5 s warm-up, then 20 s counted (2.5 s and 2.5 s under ASan, where a cycle costs ~90 ms).
   const int warm_up = fg::testing::sanitizer_scaled(500, 2);

@@ -120,7 +120,7 @@ class AnchorGate {
   std::size_t pending_ = 0;  ///< the newest entries still waiting for an anchor
   bool epoch_anchored_ = false;
   bool gated_ = false;
-  core::TimeUs gated_us_ = 0;  ///< the latest rejected fix
+  core::TimeUs gated_us_ = 0;   ///< the latest rejected fix
   bool last_was_break_ = true;  ///< nothing to restart before the first step
   double held_m2_ = 0.0;
   double dropped_m2_ = 0.0;
@@ -154,8 +154,8 @@ std::size_t AnchorGate::commit(core::TimeUs now_us, const pose::Transform2& live
                                std::size_t max, Sweep&& sweep, Restart&& restart) {
   std::size_t n = 0;
   // Held only because of a rejection that is now stale: dead reckoning in an anchored epoch.
-  const bool may_reckon = config_.frame == Frame::kMap && epoch_anchored_ && !gated(now_us) &&
-                          live_valid;
+  const bool may_reckon =
+      config_.frame == Frame::kMap && epoch_anchored_ && !gated(now_us) && live_valid;
   while (size_ > 0) {
     Entry& e = at(0);
     const bool must_make_room = size_ > kCapacity - kHeadroom;

@@ -19,11 +19,14 @@ struct Sink {
   std::vector<Call> calls;
   std::size_t commit(AnchorGate& g, core::TimeUs now, const pose::Transform2& t, bool valid,
                      std::size_t max = 16) {
-    return g.commit(now, t, valid, max,
-                    [this](const pose::Pose2& odom, const pose::Transform2& m, std::uint16_t) {
-                      calls.push_back({false, odom.y_m, m.x_m});
-                    },
-                    [this] { calls.push_back({true, 0.0, 0.0}); });
+    return g.commit(
+        now, t, valid, max,
+        [this](const pose::Pose2& odom, const pose::Transform2& m, std::uint16_t) {
+          calls.push_back({false, odom.y_m, m.x_m});
+        },
+        [this] {
+          calls.push_back({true, 0.0, 0.0});
+        });
   }
   int sweeps() const {
     int n = 0;

@@ -36,16 +36,16 @@ std::unique_ptr<CameraChannel> CameraChannel::create(const Config& config, GridW
   return c;
 }
 
-bool CameraChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id,
-                             core::TimeUs now_us) {
+bool CameraChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id, core::TimeUs now_us) {
   const bool label = id.pgn == proto::kPgnLabelImage;
   if (!label && id.pgn != proto::kPgnDetections) return false;
   if (!from_source(id.source, now_us)) return true;
   const core::TimeUs t = received_at(frame, now_us);
   // A newer image (list) replaces one not yet mapped: the map stage takes one a cycle.
   Pending& state = label ? image_state_ : list_state_;
-  const bool done = label ? label_assembler_.accept(frame, now_us, *image_)
-                          : (detections_ && detection_assembler_.accept(frame, now_us, *detections_));
+  const bool done = label
+                        ? label_assembler_.accept(frame, now_us, *image_)
+                        : (detections_ && detection_assembler_.accept(frame, now_us, *detections_));
   if (!done) return true;  // more frames to come, or malformed (the assembler counts)
   if (state.pending) counters().camera_dropped.inc();
   state = {true, true, t, {}};

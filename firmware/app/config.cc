@@ -37,7 +37,8 @@ using schema::Row;
 /// `bytes`: the size, or 0 when only "more than the limit" is known.
 std::string too_large(const std::string& source, std::size_t bytes) {
   const std::string limit = num(static_cast<double>(kMaxConfigBytes));
-  return source + ": too large (" + (bytes != 0 ? num(static_cast<double>(bytes)) : "more than " + limit) +
+  return source + ": too large (" +
+         (bytes != 0 ? num(static_cast<double>(bytes)) : "more than " + limit) +
          " bytes), a configuration file is at most " + limit + " bytes (1 MiB)";
 }
 
@@ -46,8 +47,12 @@ std::string quoted(std::string_view text) {
   std::string s = "\"";
   for (const char ch : text) {
     const auto c = static_cast<unsigned char>(ch);
-    const char* short_escape = c == '"' ? "\\\"" : c == '\\' ? "\\\\" : c == '\n' ? "\\n" : c == '\t' ? "\\t"
-                             : c == '\r' ? "\\r" : nullptr;
+    const char* short_escape = c == '"'    ? "\\\""
+                               : c == '\\' ? "\\\\"
+                               : c == '\n' ? "\\n"
+                               : c == '\t' ? "\\t"
+                               : c == '\r' ? "\\r"
+                                           : nullptr;
     if (short_escape != nullptr) {
       s += short_escape;
     } else if (c < 0x20 || c == 0x7F) {
@@ -117,7 +122,8 @@ std::string show_node(const toml::node& n) {
   }
   if (const toml::table* t = n.as_table()) {
     std::string s = "{";
-    for (const auto& [k, v] : *t) s += (s.size() > 1 ? ", " : " ") + key_text(k.str()) + " = " + show_node(v);
+    for (const auto& [k, v] : *t)
+      s += (s.size() > 1 ? ", " : " ") + key_text(k.str()) + " = " + show_node(v);
     return s + (t->empty() ? "}" : " }");
   }
   if (const auto f = n.value_exact<double>()) return num(*f);  // shortest, not 17 digits
@@ -149,8 +155,8 @@ bool read_text(const Row<Owner>& r, const toml::node& node, const std::string& k
   } else if (has_control_character(*text)) {
     errors.push_back(key + " = " + show_node(node) + ": holds a control character" + allowed);
   } else if (!r.apply(owner, Input{{}, *text})) {
-    errors.push_back(key + " = " + (section ? "\"" + *text + "\"" : show_node(node)) + ": allowed " +
-                     r.choices);
+    errors.push_back(key + " = " + (section ? "\"" + *text + "\"" : show_node(node)) +
+                     ": allowed " + r.choices);
   } else {
     return true;
   }
@@ -191,8 +197,8 @@ bool read_numbers(const Row<Owner>& r, const toml::node& node, const std::string
   for (double v : values) in_range = in_range && std::isfinite(v) && v >= r.min && v <= r.max;
   if (in_range) return true;
   if (!section) {
-    errors.push_back(shown + (r.kind == Kind::kBool ? ": expected true or false"
-                                                    : ": allowed " + allowed));
+    errors.push_back(shown +
+                     (r.kind == Kind::kBool ? ": expected true or false" : ": allowed " + allowed));
   } else if (!type_ok) {
     errors.push_back(shown + ": expected " + schema::kind_name(r.kind) + ", allowed " + allowed);
   } else {
@@ -281,8 +287,9 @@ void check_keys(const toml::table& table, const std::string& prefix,
   for (const auto& [k, node] : table) {
     const std::string key = (prefix.empty() ? "" : prefix + ".") + key_text(k.str());
     if (!is_bare_key(k.str())) {
-      errors.push_back(key + ": unknown key; a key is letters, digits, '_' and '-', and a quoted "
-                             "name is one key, its dots are no path (see docs/configuration.md)");
+      errors.push_back(key +
+                       ": unknown key; a key is letters, digits, '_' and '-', and a quoted "
+                       "name is one key, its dots are no path (see docs/configuration.md)");
     } else if (read.count(key) != 0) {
       continue;
     } else if (is_schema_table(key)) {
@@ -320,7 +327,8 @@ void read_schema(const toml::table& root, Config& c, std::set<std::string>& read
 /// is read, at most the bound + 1 bytes read (a file growing meanwhile, or one whose size
 /// fstat does not tell, as in /proc, still stops there). O_NONBLOCK: opening a FIFO must not
 /// wait for a writer. False and a message naming the path and the problem.
-bool read_config_file(const std::string& path, std::string& text, std::vector<std::string>& errors) {
+bool read_config_file(const std::string& path, std::string& text,
+                      std::vector<std::string>& errors) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC | O_NOCTTY);
   if (fd < 0) {
     const int e = errno;  // a missing file keeps the short message it always had
@@ -428,7 +436,8 @@ bool load_config(const std::string& path, Config& out, std::vector<std::string>&
 }
 
 double periodic_bits_per_s(const Config& c) {
-  constexpr double kFrameBits = 160.0;  // 8-byte extended frame, worst-case stuffing (bus/bus_load.h)
+  constexpr double kFrameBits =
+      160.0;  // 8-byte extended frame, worst-case stuffing (bus/bus_load.h)
   auto per_s = [](core::TimeUs period_us) { return 1e6 / static_cast<double>(period_us); };
   const PublishSettings& p = c.publish;
   const double frames = 10.0  // heartbeat, 100 ms

@@ -93,14 +93,14 @@ struct DiagnosticSettings {
 /// sets the estimator's `origin` and `has_origin` from them (and the daemon may replace those
 /// with the stored origin).
 struct PoseSettings : pose::Ekf::Config {
-  std::optional<double> origin_latitude_deg;   ///< unset: the first good fix is the origin
+  std::optional<double> origin_latitude_deg;  ///< unset: the first good fix is the origin
   std::optional<double> origin_longitude_deg;
   double origin_height_m = 0.0;
 };
 
 /// [implement]: the footprint geometry and the process data it follows.
 struct ImplementSettings : ism::ImplementGeometry {
-  int element_number = -1;  ///< process-data element number of the sections, -1 = any
+  int element_number = -1;          ///< process-data element number of the sections, -1 = any
   std::string layer = "processed";  ///< log-odds layer the footprint ISM writes
   core::TimeUs process_data_timeout_us = 2'000'000;
 };
@@ -188,10 +188,10 @@ enum class CameraSurface : std::uint8_t { kNone, kCrop, kGround };
 
 /// One [[camera.classes]] table: a label / detection class and what the camera ISMs do with it.
 struct CameraClassSettings {
-  int id = 0;                 ///< class id in the label images and detections (1..254)
-  std::string layer;          ///< layer of the class, "" = not mapped (cut-off / surface only)
-  double probability = 0.7;   ///< ISM probability of a cell showing the class
-  bool elevated = false;      ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
+  int id = 0;                ///< class id in the label images and detections (1..254)
+  std::string layer;         ///< layer of the class, "" = not mapped (cut-off / surface only)
+  double probability = 0.7;  ///< ISM probability of a cell showing the class
+  bool elevated = false;     ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
   CameraSurface surface = CameraSurface::kNone;
 };
 
@@ -218,7 +218,7 @@ struct CameraSettings {
   bool cut_off = true;
   int cut_off_spread_px = 2;
   std::vector<CameraClassSettings> classes;  ///< start-up only
-  bool detections = false;  ///< map detection lists as Gaussian blobs (Fig. 7)
+  bool detections = false;                   ///< map detection lists as Gaussian blobs (Fig. 7)
   double detection_sigma_range_m = 0.1;
   double detection_sigma_range_per_m = 0.05;
   double detection_sigma_angle_rad = 0.01;
@@ -308,9 +308,9 @@ bool load_config(const std::string& path, Config& out, std::vector<std::string>&
 
 /// One row of the schema table, as the reference lists it (for tests and tools).
 struct ConfigKeyInfo {
-  std::string key;      ///< "pose.max_speed_mps"
-  std::string kind;     ///< "integer", "float", "bool", "array of float" or "string"
-  double min = 0;       ///< allowed range of numbers
+  std::string key;   ///< "pose.max_speed_mps"
+  std::string kind;  ///< "integer", "float", "bool", "array of float" or "string"
+  double min = 0;    ///< allowed range of numbers
   double max = 0;
   std::string allowed;  ///< allowed text of the reference ("0.5 .. 40 m/s", "a directory path")
 };

@@ -48,7 +48,9 @@ section_widths_m = [3, 3.5, 3]
 offset_longitudinal_m = -2.5
 [global_map]
 resolution_m = 0.5
-)", "test.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+)",
+                           "test.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
   EXPECT_EQ(c.j1939.preferred_address, 0x90);
   EXPECT_EQ(c.j1939.name.identity_number, 4242u);
   EXPECT_FALSE(c.j1939.name.arbitrary_address_capable);
@@ -65,21 +67,27 @@ TEST(Config, OutOfRangeNamesKeyValueAndRange) {
 }
 
 TEST(Config, WrongTypeAndUnknownKeyAndAllErrorsReported) {
-  const auto e = errors_of("[cycle]\nperiod_ms = \"fast\"\n[implement]\nsection_width = 3\n"
-                           "offset_lateral_m = 99\n");
+  const auto e = errors_of(
+      "[cycle]\nperiod_ms = \"fast\"\n[implement]\nsection_width = 3\n"
+      "offset_lateral_m = 99\n");
   ASSERT_EQ(e.size(), 3u);
-  EXPECT_NE(e[0].find("cycle.period_ms = 'fast': expected integer, allowed 2 .. 100 ms"), std::string::npos);
-  EXPECT_NE(e[1].find("implement.offset_lateral_m = 99: out of range, allowed -50 .. 50 m"), std::string::npos);
+  EXPECT_NE(e[0].find("cycle.period_ms = 'fast': expected integer, allowed 2 .. 100 ms"),
+            std::string::npos);
+  EXPECT_NE(e[1].find("implement.offset_lateral_m = 99: out of range, allowed -50 .. 50 m"),
+            std::string::npos);
   EXPECT_EQ(e[2], "implement.section_width: unknown key (see docs/configuration.md)");
 }
 
 TEST(Config, ArraysAndCrossFieldLimits) {
-  EXPECT_NE(errors_of("[implement]\nsection_widths_m = []\n")[0].find("array of 1 .. 16"), std::string::npos);
-  EXPECT_NE(errors_of("[implement]\nsection_widths_m = [1, 0.01]\n")[0].find("out of range, allowed 0.05 .. 50 m"),
+  EXPECT_NE(errors_of("[implement]\nsection_widths_m = []\n")[0].find("array of 1 .. 16"),
+            std::string::npos);
+  EXPECT_NE(errors_of("[implement]\nsection_widths_m = [1, 0.01]\n")[0].find(
+                "out of range, allowed 0.05 .. 50 m"),
             std::string::npos);
   EXPECT_NE(errors_of("[grid]\nsize_cells = 100\n")[0].find("power of two"), std::string::npos);
-  EXPECT_NE(errors_of("[global_map]\nwidth_cells = 65536\nheight_cells = 65536\n")[0].find("capacity"),
-            std::string::npos);
+  EXPECT_NE(
+      errors_of("[global_map]\nwidth_cells = 65536\nheight_cells = 65536\n")[0].find("capacity"),
+      std::string::npos);
 }
 
 TEST(Config, ParseErrorHasLine) {
@@ -106,7 +114,8 @@ TEST(Config, ShippedConfigIsValid) {
 
 TEST(Config, ReferenceListsEveryKey) {
   const std::string md = config_reference_markdown();
-  EXPECT_NE(md.find("`implement.section_widths_m` | array of float | `[1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5, 1.5]`"),
+  EXPECT_NE(md.find("`implement.section_widths_m` | array of float | `[1.5, 1.5, 1.5, 1.5, 1.5, "
+                    "1.5, 1.5, 1.5]`"),
             std::string::npos);
   EXPECT_NE(md.find("`j1939.preferred_address` | integer | `128` | 0 .. 253"), std::string::npos);
 }
@@ -131,7 +140,9 @@ conflict_threshold = 0.3
 name = "crop"
 occupied_probability = 0.8
 clamp_max_probability = 0.99
-)", "t.toml", c, errors)) << (errors.empty() ? "" : errors[0]);
+)",
+                           "t.toml", c, errors))
+      << (errors.empty() ? "" : errors[0]);
   ASSERT_EQ(c.grid.layer_count, 3);
   EXPECT_EQ(c.grid.layers[1].kind, grid::LayerKind::kEvidence);
   EXPECT_DOUBLE_EQ(c.grid.layers[1].conflict, 0.3);
@@ -159,8 +170,9 @@ TEST(ConfigLayers, LayerErrorsNameTheTableAndKey) {
   EXPECT_EQ(e[0], "grid.layers[0].colour: unknown key (see docs/configuration.md)");
   std::string many = "[grid]\nsize_cells = 1024\n";
   for (int l = 0; l < 8; ++l) {
-    many += "[[grid.layers]]\nname = \"" + (l == 0 ? std::string("processed") : "e" + std::to_string(l)) +
-            "\"\n" + (l == 0 ? "" : "kind = \"evidence\"\n");
+    many += "[[grid.layers]]\nname = \"" +
+            (l == 0 ? std::string("processed") : "e" + std::to_string(l)) + "\"\n" +
+            (l == 0 ? "" : "kind = \"evidence\"\n");
   }
   e = errors_for(many);
   EXPECT_NE(e[0].find("over the fixed budget of 32768 KiB"), std::string::npos) << e[0];
@@ -175,9 +187,10 @@ namespace {
 TEST(ConfigStorage, ReadsAndBoundsTheStorageKeys) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[storage]\nenabled = false\ndirectory = \"/data/fg\"\n"
-                           "fsync_interval_ms = 250\nsnapshot_interval_s = 60\n",
-                           "t.toml", c, errors));
+  ASSERT_TRUE(
+      parse_config("[storage]\nenabled = false\ndirectory = \"/data/fg\"\n"
+                   "fsync_interval_ms = 250\nsnapshot_interval_s = 60\n",
+                   "t.toml", c, errors));
   EXPECT_FALSE(c.storage.enabled);
   EXPECT_EQ(c.storage.directory, "/data/fg");
   EXPECT_EQ(c.storage.fsync_interval_us, 250'000u);
@@ -194,18 +207,20 @@ TEST(ConfigStorage, SweptCellsMustReadAsProcessed) {
   std::vector<std::string> errors;
   EXPECT_FALSE(parse_config("[implement]\nprocessed_probability = 0.6\n", "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
-  EXPECT_EQ(errors[0], "implement.processed_probability = 0.6: allowed 0.65 .. 0.97 (the "
-                       "occupied_probability .. clamp_max_probability of layer \"processed\")");
+  EXPECT_EQ(errors[0],
+            "implement.processed_probability = 0.6: allowed 0.65 .. 0.97 (the "
+            "occupied_probability .. clamp_max_probability of layer \"processed\")");
 }
 
 TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[ingest]\ngnss_source_address = 28\n[pose]\nmax_speed_mps = 12.5\n"
-                           "heading_sigma_deg = 0.5\ngnss_min_rank = 5\nantenna_x_m = 1.2\n"
-                           "origin_latitude_deg = 52.25\norigin_longitude_deg = 10.5\n"
-                           "origin_height_m = 80\n",
-                           "t.toml", c, errors))
+  ASSERT_TRUE(
+      parse_config("[ingest]\ngnss_source_address = 28\n[pose]\nmax_speed_mps = 12.5\n"
+                   "heading_sigma_deg = 0.5\ngnss_min_rank = 5\nantenna_x_m = 1.2\n"
+                   "origin_latitude_deg = 52.25\norigin_longitude_deg = 10.5\n"
+                   "origin_height_m = 80\n",
+                   "t.toml", c, errors))
       << errors[0];
   EXPECT_EQ(c.ingest.gnss_source_address, 28);
   EXPECT_EQ(c.pose.max_speed_mps, 12.5);
@@ -224,26 +239,29 @@ TEST(ConfigPose, ReadsTheEstimatorKeysAndTheMapOrigin) {
 TEST(ConfigLidar, HeightClassesMustBeOrdered) {
   Config c;
   std::vector<std::string> errors;
-  EXPECT_FALSE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
-                            "name = \"crop\"\n[lidar]\nenabled = true\ncrop_layer = \"crop\"\n"
-                            "classify_by_height = true\ncrop_min_height_m = 0.5\n"
-                            "obstacle_min_height_m = 0.4\n",
-                            "t.toml", c, errors));
+  EXPECT_FALSE(
+      parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                   "name = \"crop\"\n[lidar]\nenabled = true\ncrop_layer = \"crop\"\n"
+                   "classify_by_height = true\ncrop_min_height_m = 0.5\n"
+                   "obstacle_min_height_m = 0.4\n",
+                   "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
-  EXPECT_EQ(errors[0], "lidar.obstacle_min_height_m = 0.4: must exceed lidar.crop_min_height_m = 0.5");
+  EXPECT_EQ(errors[0],
+            "lidar.obstacle_min_height_m = 0.4: must exceed lidar.crop_min_height_m = 0.5");
 }
 
 TEST(ConfigLidar, MountingAndPlanarLayerAreChecked) {
   Config c;
   std::vector<std::string> errors;
-  EXPECT_FALSE(parse_config("[lidar]\nenabled = true\nmounting = \"sideways\"\n", "t.toml", c,
-                            errors));
+  EXPECT_FALSE(
+      parse_config("[lidar]\nenabled = true\nmounting = \"sideways\"\n", "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
   EXPECT_EQ(errors[0], "lidar.mounting = \"sideways\": allowed \"downward\" or \"planar\"");
   errors.clear();
-  EXPECT_FALSE(parse_config("[lidar]\nenabled = true\nmounting = \"planar\"\n"
-                            "occupancy_layer = \"walls\"\n",
-                            "t.toml", c, errors));
+  EXPECT_FALSE(
+      parse_config("[lidar]\nenabled = true\nmounting = \"planar\"\n"
+                   "occupancy_layer = \"walls\"\n",
+                   "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
   EXPECT_EQ(errors[0], "lidar.occupancy_layer = \"walls\": not a layer of grid.layers");
 }
@@ -251,12 +269,13 @@ TEST(ConfigLidar, MountingAndPlanarLayerAreChecked) {
 TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
-                           "name = \"obstacles\"\n[ultrasonic]\nenabled = true\n"
-                           "layer = \"obstacles\"\nparticles = 512\n[[ultrasonic.sensors]]\n"
-                           "mount_yaw_deg = 90\nhalf_angle_deg = 15\n[[ultrasonic.sensors]]\n"
-                           "mount_x_m = 2.5\nbearing = \"gaussian\"\n",
-                           "t.toml", c, errors))
+  ASSERT_TRUE(
+      parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                   "name = \"obstacles\"\n[ultrasonic]\nenabled = true\n"
+                   "layer = \"obstacles\"\nparticles = 512\n[[ultrasonic.sensors]]\n"
+                   "mount_yaw_deg = 90\nhalf_angle_deg = 15\n[[ultrasonic.sensors]]\n"
+                   "mount_x_m = 2.5\nbearing = \"gaussian\"\n",
+                   "t.toml", c, errors))
       << errors[0];
   EXPECT_EQ(c.resolved.ultrasonic.sensor_count, 2);
   EXPECT_EQ(c.resolved.ultrasonic.particles, 512u);
@@ -265,13 +284,15 @@ TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
   EXPECT_EQ(c.resolved.ultrasonic.sensors[1].mount.x_m, 2.5);
   EXPECT_EQ(c.resolved.ultrasonic.sensors[1].bearing, ism::BearingModel::kGaussian);
   errors.clear();
-  EXPECT_FALSE(parse_config("[ultrasonic]\nenabled = true\nlayer = \"processed\"\n"
-                            "[[ultrasonic.sensors]]\nhalf_angle_deg = 90\n[[ultrasonic.sensors]]\n"
-                            "bearing = \"wide\"\n",
-                            "t.toml", c, errors));
+  EXPECT_FALSE(
+      parse_config("[ultrasonic]\nenabled = true\nlayer = \"processed\"\n"
+                   "[[ultrasonic.sensors]]\nhalf_angle_deg = 90\n[[ultrasonic.sensors]]\n"
+                   "bearing = \"wide\"\n",
+                   "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 2u);
   EXPECT_EQ(errors[0], "ultrasonic.sensors[0].half_angle_deg = 90: allowed 1 .. 80");
-  EXPECT_EQ(errors[1], "ultrasonic.sensors[1].bearing = 'wide': allowed \"uniform\" or \"gaussian\"");
+  EXPECT_EQ(errors[1],
+            "ultrasonic.sensors[1].bearing = 'wide': allowed \"uniform\" or \"gaussian\"");
 }
 
 TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
@@ -279,13 +300,15 @@ TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   std::vector<std::string> errors;
   EXPECT_FALSE(parse_config("[pose]\norigin_latitude_deg = 52.0\n", "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
-  EXPECT_EQ(errors[0], "pose.origin_longitude_deg: missing; a fixed map origin needs both "
-                       "pose.origin_latitude_deg and pose.origin_longitude_deg");
+  EXPECT_EQ(errors[0],
+            "pose.origin_longitude_deg: missing; a fixed map origin needs both "
+            "pose.origin_latitude_deg and pose.origin_longitude_deg");
   errors.clear();
   // 40 m/s over 100 ms with a 12 m implement at 2 cm cells: one sweep exceeds a patch.
-  EXPECT_FALSE(parse_config("[pose]\nmax_speed_mps = 40\n[grid]\nresolution_m = 0.02\n"
-                            "size_cells = 1024\n",
-                            "t.toml", c, errors));
+  EXPECT_FALSE(
+      parse_config("[pose]\nmax_speed_mps = 40\n[grid]\nresolution_m = 0.02\n"
+                   "size_cells = 1024\n",
+                   "t.toml", c, errors));
   ASSERT_FALSE(errors.empty());
   EXPECT_NE(errors.back().find("pose.max_speed_mps = 40"), std::string::npos) << errors.back();
 }
@@ -295,11 +318,12 @@ TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
 TEST(ConfigData, EnumsAndNamesAreParsedAtLoad) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[lidar]\nmounting = \"planar\"\nmodel = \"simplified\"\n[camera]\n"
-                           "plane = \"static\"\n[global_map]\nframe = \"odom\"\n[storage]\n"
-                           "enabled = false\n[ingest]\nheading_source_name = \"0xa00086000c0001f0\"\n"
-                           "[[camera.classes]]\nid = 3\nsurface = \"crop\"\n",
-                           "t.toml", c, errors))
+  ASSERT_TRUE(
+      parse_config("[lidar]\nmounting = \"planar\"\nmodel = \"simplified\"\n[camera]\n"
+                   "plane = \"static\"\n[global_map]\nframe = \"odom\"\n[storage]\n"
+                   "enabled = false\n[ingest]\nheading_source_name = \"0xa00086000c0001f0\"\n"
+                   "[[camera.classes]]\nid = 3\nsurface = \"crop\"\n",
+                   "t.toml", c, errors))
       << errors[0];
   EXPECT_EQ(c.lidar.mounting, LidarMounting::kPlanar);
   EXPECT_EQ(c.lidar.model, ism::ErrorModel::kSimplified);
@@ -314,14 +338,16 @@ TEST(ConfigData, EnumsAndNamesAreParsedAtLoad) {
 
 TEST(ConfigData, AnEnumTypoIsAnErrorWhereverItStands) {
   // Before the enums were parsed at load, these passed while their sensor was disabled.
-  auto e = errors_of("[lidar]\nmounting = \"sideways\"\nmodel = \"ful\"\n[camera]\nplane = \"flat\"\n");
+  auto e =
+      errors_of("[lidar]\nmounting = \"sideways\"\nmodel = \"ful\"\n[camera]\nplane = \"flat\"\n");
   ASSERT_EQ(e.size(), 3u);
   EXPECT_EQ(e[0], "lidar.mounting = \"sideways\": allowed \"downward\" or \"planar\"");
   EXPECT_EQ(e[1], "lidar.model = \"ful\": allowed \"full\", \"simplified\" or \"none\"");
   EXPECT_EQ(e[2], "camera.plane = \"flat\": allowed \"static\" or \"dynamic\"");
   e = errors_of("[[grid.layers]]\nname = \"processed\"\nkind = 3\n");
   ASSERT_EQ(e.size(), 1u);
-  EXPECT_EQ(e[0], "grid.layers[0].kind = 3: expected a string, allowed \"log_odds\" or \"evidence\"");
+  EXPECT_EQ(e[0],
+            "grid.layers[0].kind = 3: expected a string, allowed \"log_odds\" or \"evidence\"");
   e = errors_of("[[camera.classes]]\nid = 1\nlayer = \"a\\tb\"\n");
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0], "camera.classes[0].layer = \"a\\tb\": holds a control character");
@@ -330,14 +356,15 @@ TEST(ConfigData, AnEnumTypoIsAnErrorWhereverItStands) {
 TEST(ConfigData, TheEnabledSensorsIsmConfigurationsAreBuiltAtLoad) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"walls\"\n"
-                           "[[grid.layers]]\nname = \"masses\"\nkind = \"evidence\"\n"
-                           "[lidar]\nenabled = true\nmounting = \"planar\"\noccupancy_layer = \"walls\"\n"
-                           "beam_count = 360\nsigma_translation_m = 0.01\n"
-                           "[camera]\nenabled = true\ncontradicting = true\nevidence_layer = \"masses\"\n"
-                           "mount_pitch_deg = 30\n[[camera.classes]]\nid = 1\nsurface = \"ground\"\n"
-                           "[[camera.classes]]\nid = 2\nlayer = \"walls\"\nsurface = \"crop\"\n",
-                           "t.toml", c, errors))
+  ASSERT_TRUE(
+      parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"walls\"\n"
+                   "[[grid.layers]]\nname = \"masses\"\nkind = \"evidence\"\n"
+                   "[lidar]\nenabled = true\nmounting = \"planar\"\noccupancy_layer = \"walls\"\n"
+                   "beam_count = 360\nsigma_translation_m = 0.01\n"
+                   "[camera]\nenabled = true\ncontradicting = true\nevidence_layer = \"masses\"\n"
+                   "mount_pitch_deg = 30\n[[camera.classes]]\nid = 1\nsurface = \"ground\"\n"
+                   "[[camera.classes]]\nid = 2\nlayer = \"walls\"\nsurface = \"crop\"\n",
+                   "t.toml", c, errors))
       << errors[0];
   const ResolvedConfig& r = c.resolved;
   EXPECT_EQ(r.lidar_planar.layer, 1);
@@ -356,11 +383,12 @@ TEST(ConfigData, TheEnabledSensorsIsmConfigurationsAreBuiltAtLoad) {
 
 TEST(ConfigData, TheReferenceListsTheKeysOfEachArrayOfTables) {
   const std::string md = config_reference_markdown();
-  for (const char* row : {"| `name` | string | (required) | 1 .. 23 characters, unique | layer name |",
-                          "| `id` | integer | (required) | 1 .. 254 | class id on the wire |",
-                          "| `surface` | string | `\"\"` | \"crop\", \"ground\", \"\" |",
-                          "| `bearing` | string | `\"uniform\"` | `\"uniform\"`, `\"gaussian\"` |",
-                          "| `half_angle_deg` | float | `20` | 1 .. 80 |"}) {
+  for (const char* row :
+       {"| `name` | string | (required) | 1 .. 23 characters, unique | layer name |",
+        "| `id` | integer | (required) | 1 .. 254 | class id on the wire |",
+        "| `surface` | string | `\"\"` | \"crop\", \"ground\", \"\" |",
+        "| `bearing` | string | `\"uniform\"` | `\"uniform\"`, `\"gaussian\"` |",
+        "| `half_angle_deg` | float | `20` | 1 .. 80 |"}) {
     EXPECT_NE(md.find(row), std::string::npos) << row;
   }
 }
@@ -385,8 +413,9 @@ TEST(ConfigKeys, AQuotedKeyWithADotIsOneKeyAndAnError) {
   // lookup found nothing there, and the default of 20 m/s stayed without a word.
   auto e = all_errors("\"pose.max_speed_mps\" = 1000.0\n");
   ASSERT_EQ(e.size(), 1u);
-  EXPECT_EQ(e[0], "\"pose.max_speed_mps\": unknown key; a key is letters, digits, '_' and '-', "
-                  "and a quoted name is one key, its dots are no path (see docs/configuration.md)");
+  EXPECT_EQ(e[0],
+            "\"pose.max_speed_mps\": unknown key; a key is letters, digits, '_' and '-', "
+            "and a quoted name is one key, its dots are no path (see docs/configuration.md)");
   e = all_errors("[pose]\n\"max_speed_mps.x\" = 1\n");
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0].rfind("pose.\"max_speed_mps.x\": unknown key;", 0), 0u) << e[0];
@@ -411,8 +440,8 @@ TEST(ConfigKeys, AQuotedKeyWithADotIsOneKeyAndAnError) {
 TEST(ConfigKeys, AQuotedBareNameIsTheSameKey) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("'grid'.resolution_m = 0.1\n[\"pose\"]\n\"max_speed_mps\" = 12.5\n", "t.toml",
-                           c, errors))
+  ASSERT_TRUE(parse_config("'grid'.resolution_m = 0.1\n[\"pose\"]\n\"max_speed_mps\" = 12.5\n",
+                           "t.toml", c, errors))
       << errors[0];
   EXPECT_EQ(c.pose.max_speed_mps, 12.5);
   EXPECT_EQ(c.grid.resolution_m, 0.1);
@@ -450,13 +479,15 @@ std::string number_text(double v) {
 // Every key of the schema table, written with a valid value other than its default, must reach
 // the Config (read back through the schema's own show) and change no other key's value.
 TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
-  const std::string layers = "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"other\"\n";
+  const std::string layers =
+      "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"other\"\n";
   // Keys valid only with others: those are written too, in the same table (and not compared).
   const std::map<std::string, std::pair<std::vector<std::string>, std::string>> companion = {
       {"pose.origin_latitude_deg", {{"pose.origin_longitude_deg"}, "origin_longitude_deg = 10\n"}},
       {"pose.origin_longitude_deg", {{"pose.origin_latitude_deg"}, "origin_latitude_deg = 52\n"}},
       {"lidar.enabled",
-       {{"lidar.ground_layer", "lidar.max_cells_per_splat"}, "ground_layer = \"other\"\nmax_cells_per_splat = 32\n"}},
+       {{"lidar.ground_layer", "lidar.max_cells_per_splat"},
+        "ground_layer = \"other\"\nmax_cells_per_splat = 32\n"}},
       {"ultrasonic.enabled", {{"ultrasonic.layer"}, "layer = \"other\"\n"}},
       {"global_map.frame", {{"storage.enabled"}, "[storage]\nenabled = false\n"}},
       {"camera.enabled", {{}, "[[camera.classes]]\nid = 1\nlayer = \"other\"\n"}},
@@ -476,8 +507,8 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
     if (k.kind == "bool") {
       candidates = {before == "true" ? "false" : "true"};
     } else if (k.kind == "string") {
-      candidates = {"\"other\"", "\"planar\"", "\"static\"", "\"simplified\"", "\"odom\"",
-                    "\"0xA00086000C0001F0\""};
+      candidates = {"\"other\"",      "\"planar\"", "\"static\"",
+                    "\"simplified\"", "\"odom\"",   "\"0xA00086000C0001F0\""};
     } else {
       std::vector<double> values;
       if (k.kind == "integer") {
@@ -486,8 +517,9 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
         values = {(k.min + k.max) / 2, k.max, k.min, k.min + (k.max - k.min) / 4};
       }
       for (double v : values) {
-        candidates.push_back(k.kind == "array of float" ? "[" + number_text(v) + ", " + number_text(v) + "]"
-                                                        : number_text(v));
+        candidates.push_back(k.kind == "array of float"
+                                 ? "[" + number_text(v) + ", " + number_text(v) + "]"
+                                 : number_text(v));
       }
     }
     const std::size_t dot = k.key.rfind('.');
@@ -511,8 +543,9 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
       }
       EXPECT_EQ(after, value) << k.key;  // read back as written
       for (const ConfigKeyInfo& other : keys) {
-        if (other.key == k.key || (pair != companion.end() && std::count(pair->second.first.begin(),
-                                                                        pair->second.first.end(), other.key))) {
+        if (other.key == k.key ||
+            (pair != companion.end() &&
+             std::count(pair->second.first.begin(), pair->second.first.end(), other.key))) {
           continue;
         }
         EXPECT_EQ(config_value_text(c, other.key), config_value_text(base, other.key))
@@ -533,7 +566,9 @@ TEST(ConfigStrings, AnEmptyNameIsAnErrorUnlessAllowed) {
   auto e = all_errors("[storage]\ndirectory = \"\"\n");
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0], "storage.directory = \"\": empty, allowed a directory path");
-  e = all_errors("[implement]\nlayer = \"\"\n[gpio]\nchip = \"\"\nled_line = ''\n[ultrasonic]\nlayer = \"\"\n");
+  e = all_errors(
+      "[implement]\nlayer = \"\"\n[gpio]\nchip = \"\"\nled_line = ''\n[ultrasonic]\nlayer = "
+      "\"\"\n");
   ASSERT_EQ(e.size(), 4u);
   EXPECT_EQ(e[0], "implement.layer = \"\": empty, allowed a log_odds layer of grid.layers");
   EXPECT_EQ(e[1], "ultrasonic.layer = \"\": empty, allowed a layer of grid.layers");
@@ -542,14 +577,16 @@ TEST(ConfigStrings, AnEmptyNameIsAnErrorUnlessAllowed) {
   // "" is a documented value of these: "not mapped" / "no watchdog".
   Config c;
   std::vector<std::string> errors;
-  EXPECT_TRUE(parse_config("[lidar]\nground_layer = \"\"\n[camera]\nconflict_layer = \"\"\n"
-                           "[gpio]\nwatchdog_line = \"\"\n",
-                           "t.toml", c, errors))
+  EXPECT_TRUE(
+      parse_config("[lidar]\nground_layer = \"\"\n[camera]\nconflict_layer = \"\"\n"
+                   "[gpio]\nwatchdog_line = \"\"\n",
+                   "t.toml", c, errors))
       << errors[0];
   e = all_errors("[storage]\ndirectory = \"/data\\u0000/fg\"\n");  // open() would stop at the NUL
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0].rfind("storage.directory = ", 0), 0u) << e[0];
-  EXPECT_NE(e[0].find(": holds a control character, allowed a directory path"), std::string::npos) << e[0];
+  EXPECT_NE(e[0].find(": holds a control character, allowed a directory path"), std::string::npos)
+      << e[0];
   e = all_errors("[[grid.layers]]\nname = \"proc\\nessed\"\n");
   ASSERT_FALSE(e.empty());
   EXPECT_EQ(e[0].rfind("grid.layers[0].name = ", 0), 0u) << e[0];
@@ -570,24 +607,37 @@ TEST(ConfigGuard, InputsThatBreakTomlPlusPlusAreErrorsWithLineAndColumn) {
   EXPECT_EQ(first_error("[j19\xCD\xBE]\n"),  // U+037E after a bare key in a header
             "t.toml:1:5: expected ']' to close the header, saw U+037E '\xCD\xBE' (non-ASCII "
             "characters are allowed only in strings and comments)");
-  EXPECT_EQ(first_error("a = 1\xC3\xA4\n").rfind("t.toml:1:6: expected the end of the line, saw U+00E4", 0), 0u);
-  EXPECT_EQ(first_error("a = \"\\\xC3\xA4\"\n").rfind("t.toml:1:7: expected an escape sequence after '\\'", 0), 0u);
+  EXPECT_EQ(first_error("a = 1\xC3\xA4\n")
+                .rfind("t.toml:1:6: expected the end of the line, saw U+00E4", 0),
+            0u);
+  EXPECT_EQ(first_error("a = \"\\\xC3\xA4\"\n")
+                .rfind("t.toml:1:7: expected an escape sequence after '\\'", 0),
+            0u);
   EXPECT_EQ(first_error("a = \"\"\"x\\\n   \xC3\xA4\"\"\"\n"),
             "t.toml:2:4: a non-ASCII character first after a line-ending backslash (a limit of "
             "fieldgridd's TOML reader, see docs/configuration.md)");
-  EXPECT_EQ(first_error("a = [1979-05-27 0]\n"), "t.toml:1:17: expected a time after the date and the space");
+  EXPECT_EQ(first_error("a = [1979-05-27 0]\n"),
+            "t.toml:1:17: expected a time after the date and the space");
   EXPECT_EQ(first_error("a = 1979-05-27T:32:00Z\n"),
             "t.toml:1:5: '1979-05-27T:32:00Z' is not a value (a number, true or false, a date or "
             "time; a string needs quotes)");
-  EXPECT_EQ(first_error("# ok\n# \xF0\x9F\x98\x80\n"),
-            "t.toml:2:3: a 4-byte UTF-8 sequence (a character above U+FFFF, e.g. an emoji) (a limit "
-            "of fieldgridd's TOML reader, see docs/configuration.md)");
-  EXPECT_EQ(first_error("a = \"\xF0\x9F\x98\x80\"\n").rfind("t.toml:1:6: a 4-byte UTF-8 sequence", 0), 0u);
-  EXPECT_EQ(first_error("a = '\xC3\x28'\n"), "t.toml:1:6: invalid UTF-8 (byte 0xC3); the file must be UTF-8 text");
-  EXPECT_EQ(first_error("a = '\xED\xA0\x80'\n").rfind("t.toml:1:6: invalid UTF-8 (byte 0xED)", 0), 0u);
-  EXPECT_EQ(first_error(std::string("a = 1\0\n", 7)), "t.toml:1:6: a NUL byte (is this a text file?)");
-  EXPECT_EQ(first_error("a = \"\x01\"\n"), "t.toml:1:6: control character U+0001 (only tab and line ends are allowed)");
-  EXPECT_EQ(first_error("a = 1\rb = 2\n"), "t.toml:1:6: a carriage return (CR) must be followed by a line feed");
+  EXPECT_EQ(
+      first_error("# ok\n# \xF0\x9F\x98\x80\n"),
+      "t.toml:2:3: a 4-byte UTF-8 sequence (a character above U+FFFF, e.g. an emoji) (a limit "
+      "of fieldgridd's TOML reader, see docs/configuration.md)");
+  EXPECT_EQ(
+      first_error("a = \"\xF0\x9F\x98\x80\"\n").rfind("t.toml:1:6: a 4-byte UTF-8 sequence", 0),
+      0u);
+  EXPECT_EQ(first_error("a = '\xC3\x28'\n"),
+            "t.toml:1:6: invalid UTF-8 (byte 0xC3); the file must be UTF-8 text");
+  EXPECT_EQ(first_error("a = '\xED\xA0\x80'\n").rfind("t.toml:1:6: invalid UTF-8 (byte 0xED)", 0),
+            0u);
+  EXPECT_EQ(first_error(std::string("a = 1\0\n", 7)),
+            "t.toml:1:6: a NUL byte (is this a text file?)");
+  EXPECT_EQ(first_error("a = \"\x01\"\n"),
+            "t.toml:1:6: control character U+0001 (only tab and line ends are allowed)");
+  EXPECT_EQ(first_error("a = 1\rb = 2\n"),
+            "t.toml:1:6: a carriage return (CR) must be followed by a line feed");
   EXPECT_EQ(first_error("a = " + std::string(17, '[') + std::string(17, ']') + "\n"),
             "t.toml:1:21: arrays and inline tables nested more than 16 deep (a limit of "
             "fieldgridd's TOML reader, see docs/configuration.md)");
@@ -603,7 +653,8 @@ TEST(ConfigGuard, InputsThatBreakTomlPlusPlusAreErrorsWithLineAndColumn) {
 TEST(ConfigGuard, ValidTomlPassesItAndNonAsciiIsFineInStringsAndComments) {
   // Every construct of TOML 1.0 in an unknown table: only the schema's own error remains.
   const auto e = all_errors(
-      "\xEF\xBB\xBF# D\xC3\xBCngerstreuer, 12 m \xE2\x80\x93 \xC2\xB0 \xC2\xB1 \xE2\x80\x9Cx\xE2\x80\x9D\r\n"
+      "\xEF\xBB\xBF# D\xC3\xBCngerstreuer, 12 m \xE2\x80\x93 \xC2\xB0 \xC2\xB1 "
+      "\xE2\x80\x9Cx\xE2\x80\x9D\r\n"
       "[x]\r\n"
       "a = [[1, 2], [\"a\", 'b'], [ ], [{ c = 1 }]]\n"
       "b = { c = 1, d.e = \"f\", g = [1,\n 2] }\n"
@@ -620,9 +671,10 @@ TEST(ConfigGuard, ValidTomlPassesItAndNonAsciiIsFineInStringsAndComments) {
   EXPECT_EQ(e[0], "x: unknown table (see docs/configuration.md)");
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
-                           "name = \"Bodenfeuchte \xE2\x80\x93 nass\"  # \xC2\xB0\n",
-                           "t.toml", c, errors))
+  ASSERT_TRUE(
+      parse_config("[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\n"
+                   "name = \"Bodenfeuchte \xE2\x80\x93 nass\"  # \xC2\xB0\n",
+                   "t.toml", c, errors))
       << errors[0];
   EXPECT_EQ(c.grid.layers[1].name, "Bodenfeuchte \xE2\x80\x93 nass");
 }
@@ -631,8 +683,9 @@ TEST(ConfigGuard, ArraysInMessagesAreWrittenWithoutTomlPlusPlusFormatter) {
   // toml++'s formatter took size_t(log10(v)) of these floats: undefined for 0.01, -1e300, nan.
   const auto e = all_errors("[implement]\nsection_widths_m = [0.01, -1e300, nan, inf, 3]\n");
   ASSERT_EQ(e.size(), 1u);
-  EXPECT_EQ(e[0], "implement.section_widths_m = [ 0.01, -1e+300, nan, inf, 3 ]: out of range, "
-                  "allowed 0.05 .. 50 m");
+  EXPECT_EQ(e[0],
+            "implement.section_widths_m = [ 0.01, -1e+300, nan, inf, 3 ]: out of range, "
+            "allowed 0.05 .. 50 m");
   EXPECT_EQ(first_error("[cycle]\nperiod_ms = [[], {a = -9223372036854775808, b = 'x'}]\n"),
             "cycle.period_ms = [ [], { a = -9223372036854775808, b = 'x' } ]: expected integer, "
             "allowed 2 .. 100 ms");
@@ -658,7 +711,9 @@ TEST(ConfigGuard, TheTextIsBounded) {
   big += "\n";
   EXPECT_FALSE(parse_config(big, "t.toml", c, errors));
   ASSERT_EQ(errors.size(), 1u);
-  EXPECT_EQ(errors[0], "t.toml: too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
+  EXPECT_EQ(
+      errors[0],
+      "t.toml: too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
 }
 
 // --- The file: what the daemon and --check-config both read -----------------------------------
@@ -671,7 +726,8 @@ class ConfigFile : public ::testing::Test {
     dir_ = tmpl;
   }
   void TearDown() override {
-    for (const char* name : {"fifo.toml", "big.toml", "max.toml", "a.toml", "locked.toml", "empty.toml", "bad.toml"}) {
+    for (const char* name :
+         {"fifo.toml", "big.toml", "max.toml", "a.toml", "locked.toml", "empty.toml", "bad.toml"}) {
       ::unlink((dir_ + "/" + name).c_str());
     }
     ::rmdir(dir_.c_str());
@@ -710,7 +766,9 @@ TEST_F(ConfigFile, SizeIsBoundedBeforeReading) {
   const std::string path = write("big.toml", std::string(kMaxConfigBytes + 1, '\n'));
   auto e = load_errors(path);
   ASSERT_EQ(e.size(), 1u);
-  EXPECT_EQ(e[0], path + ": too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
+  EXPECT_EQ(
+      e[0],
+      path + ": too large (1048577 bytes), a configuration file is at most 1048576 bytes (1 MiB)");
   Config c;
   std::vector<std::string> errors;
   EXPECT_TRUE(load_config(write("max.toml", std::string(kMaxConfigBytes, '\n')), c, errors));
@@ -719,7 +777,8 @@ TEST_F(ConfigFile, SizeIsBoundedBeforeReading) {
 TEST_F(ConfigFile, TheWholeFileIsReadWhateverSizeFstatTells) {
   Config c;
   std::vector<std::string> errors;
-  ASSERT_TRUE(load_config(write("max.toml", std::string(100'000, '#') + "\n[cycle]\nperiod_ms = 20\n"), c, errors))
+  ASSERT_TRUE(load_config(
+      write("max.toml", std::string(100'000, '#') + "\n[cycle]\nperiod_ms = 20\n"), c, errors))
       << errors[0];
   EXPECT_EQ(c.cycle.period_us, 20'000u);
   // procfs: st_size 0, yet text ("fg_app_test\n", the test's name: not TOML).

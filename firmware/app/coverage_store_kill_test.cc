@@ -33,9 +33,9 @@ constexpr std::int64_t kCyclePeriodNs = 10'000'000;
 constexpr int kRuns = fg::testing::sanitizer_scaled(50, 4);  // 12 under ASan
 
 struct Shared {
-  std::atomic<int> state;              // 0 starting, 1 running, -1 child failed
+  std::atomic<int> state;  // 0 starting, 1 running, -1 child failed
   std::atomic<std::int64_t> truth_cells;
-  std::atomic<double> x_m;             // reference point position (continues next run)
+  std::atomic<double> x_m;  // reference point position (continues next run)
   std::atomic<std::uint32_t> snapshots;
   std::atomic<std::uint32_t> blocks;
   std::atomic<std::uint32_t> max_ring_overflows;
@@ -195,7 +195,8 @@ class WatchedFileOps final : public PosixFileOps {
   const CoverageStore* store = nullptr;
   int open(const char* path, int flags, unsigned mode) override {
     const int fd = PosixFileOps::open(path, flags, mode);
-    if (fd >= 0 && (flags & O_CREAT) != 0 && ends_with(path, "coverage.snap.tmp")) sh_.in_snapshot = 1;
+    if (fd >= 0 && (flags & O_CREAT) != 0 && ends_with(path, "coverage.snap.tmp"))
+      sh_.in_snapshot = 1;
     return fd;
   }
   int rename(const char* from, const char* to) override {
@@ -314,9 +315,10 @@ TEST(CoverageStoreKill9, KillsInsideSnapshotWritesLoseNothingThatWasOnDisk) {
     worst_loss_m2 = std::max(worst_loss_m2, loss_m2);
     last_restored = rep.processed_cells;
   }
-  std::printf("kill-9 in snapshots: %d kills, %d inside a snapshot's write (before its rename); "
-              "worst loss %.2f m2 = %.3f s of driving; restored >= the last fsync every time\n",
-              kKills, inside, worst_loss_m2, worst_loss_m2 / (kWidthM * kSpeedMps));
+  std::printf(
+      "kill-9 in snapshots: %d kills, %d inside a snapshot's write (before its rename); "
+      "worst loss %.2f m2 = %.3f s of driving; restored >= the last fsync every time\n",
+      kKills, inside, worst_loss_m2, worst_loss_m2 / (kWidthM * kSpeedMps));
   EXPECT_GE(inside, kKills / 2);
   munmap(sh, sizeof(SnapShared));
 }

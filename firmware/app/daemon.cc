@@ -15,14 +15,17 @@ const char* stage_name(Stage s) {
 
 Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
                const core::Clock& clock)
-    : config_(config), load_(static_cast<std::uint32_t>(config.summaries.bitrate)),
-      isobus_(isobus, load_), sensor_(sensor), clock_(clock),
+    : config_(config),
+      load_(static_cast<std::uint32_t>(config.summaries.bitrate)),
+      isobus_(isobus, load_),
+      sensor_(sensor),
+      clock_(clock),
       claimer_(j1939::pack_name(config.j1939.name), config.j1939.preferred_address),
-      gate_(AnchorGate::Config{config.global_map.frame == MapFrame::kOdom
-                                   ? AnchorGate::Frame::kOdom
-                                   : AnchorGate::Frame::kMap,
+      gate_(AnchorGate::Config{config.global_map.frame == MapFrame::kOdom ? AnchorGate::Frame::kOdom
+                                                                          : AnchorGate::Frame::kMap,
                                config.global_map.confirm_timeout_us}),
-      pose_(config_, gate_, counters_), map_(config_, pose_, gate_),
+      pose_(config_, gate_, counters_),
+      map_(config_, pose_, gate_),
       lidar_(LidarChannel::create(config_, map_.writer(), counters_)),
       ultrasonic_(UltrasonicChannel::create(config_, map_.writer(), counters_)),
       camera_(CameraChannel::create(config_, map_.writer(), counters_)),

@@ -27,26 +27,26 @@ struct StageStats {
 };
 
 struct DaemonCounters {
-  core::Counter rx_malformed;       ///< known PGN, wrong length or out-of-range value
-  core::Counter rx_not_available;   ///< known PGN, used value flagged error / not available
-  core::Counter rx_unknown_pgn;     ///< PGNs (and 11-bit frames) the daemon does not use
-  core::Counter rx_foreign_source;  ///< a used PGN from a node other than its group's source
-  core::Counter rx_unclaimed_source;  ///< ... from an address no node has claimed (learning)
-  core::Counter rx_address_violations;  ///< frames from our own source address (another node)
-  core::Counter rx_budget_hits;     ///< drains that stopped at the per-cycle frame limit
-  core::Counter sensor_rx_frames;   ///< frames on the sensor bus
-  core::Counter deadline_overruns;  ///< cycles that ended after the next one was due
-  core::Counter tx_dropped;         ///< publications the port refused
-  core::Counter steps_coalesced;    ///< sweeps merged because a cycle had too many
-  core::Counter sensor_rx_malformed;  ///< sensor frames that are not valid scan frames
-  core::Counter lidar_scans_mapped;   ///< scans fused into the grid
-  core::Counter lidar_scans_dropped;  ///< scans replaced before mapping or taken without a pose
+  core::Counter rx_malformed;            ///< known PGN, wrong length or out-of-range value
+  core::Counter rx_not_available;        ///< known PGN, used value flagged error / not available
+  core::Counter rx_unknown_pgn;          ///< PGNs (and 11-bit frames) the daemon does not use
+  core::Counter rx_foreign_source;       ///< a used PGN from a node other than its group's source
+  core::Counter rx_unclaimed_source;     ///< ... from an address no node has claimed (learning)
+  core::Counter rx_address_violations;   ///< frames from our own source address (another node)
+  core::Counter rx_budget_hits;          ///< drains that stopped at the per-cycle frame limit
+  core::Counter sensor_rx_frames;        ///< frames on the sensor bus
+  core::Counter deadline_overruns;       ///< cycles that ended after the next one was due
+  core::Counter tx_dropped;              ///< publications the port refused
+  core::Counter steps_coalesced;         ///< sweeps merged because a cycle had too many
+  core::Counter sensor_rx_malformed;     ///< sensor frames that are not valid scan frames
+  core::Counter lidar_scans_mapped;      ///< scans fused into the grid
+  core::Counter lidar_scans_dropped;     ///< scans replaced before mapping or taken without a pose
   core::Counter range_readings_mapped;   ///< ultrasonic / IR readings fused into the grid
   core::Counter range_readings_dropped;  ///< over the per-cycle limit or without a pose
   core::Counter camera_images_mapped;    ///< label images through the IPM (and contradicting IPM)
   core::Counter camera_lists_mapped;     ///< detection lists through the blob ISM
-  core::Counter camera_dropped;          ///< images / lists replaced before mapping or without a pose
-  core::Counter tp_messages_ignored;     ///< transport messages to us that we do not consume
+  core::Counter camera_dropped;       ///< images / lists replaced before mapping or without a pose
+  core::Counter tp_messages_ignored;  ///< transport messages to us that we do not consume
 };
 
 }  // namespace fg::app

@@ -14,7 +14,8 @@ namespace {
 class DaemonGpio : public ::testing::Test {
  protected:
   DaemonGpio()
-      : panel_(switch_, 50'000, led_, &watchdog_), daemon_(app::testing::no_gnss_config(), port_, nullptr, clock_) {
+      : panel_(switch_, 50'000, led_, &watchdog_),
+        daemon_(app::testing::no_gnss_config(), port_, nullptr, clock_) {
     daemon_.attach_gpio(&panel_);
     daemon_.start(clock_.now_us());
   }
@@ -24,7 +25,8 @@ class DaemonGpio : public ::testing::Test {
     const core::TimeUs end = clock_.now_us() + duration_us;
     while (clock_.now_us() < end) {
       clock_.advance_us(10'000);
-      if (feed && (clock_.now_us() / 10'000) % 10 == 0) tractor_.tick(port_, 100'000, clock_.now_us());
+      if (feed && (clock_.now_us() / 10'000) % 10 == 0)
+        tractor_.tick(port_, 100'000, clock_.now_us());
       daemon_.cycle(clock_.now_us());
       ++cycles_;
       port_.clear_sent();

@@ -14,9 +14,11 @@ class DaemonTest : public ::testing::Test {
   /// Runs cycles every 10 ms for `duration_us`, feeding the tractor every 100 ms if `feed`.
   void run(core::TimeUs duration_us, bool feed = true) {
     rig_.feed_tractor = feed;
-    rig_.run(static_cast<int>((duration_us + rig_.kCycleUs - 1) / rig_.kCycleUs), [](int) {}, [this](int) {
-      for (std::size_t i = 0; i < port_.sent_count(); ++i) record(port_.sent(i));
-    });
+    rig_.run(
+        static_cast<int>((duration_us + rig_.kCycleUs - 1) / rig_.kCycleUs), [](int) {},
+        [this](int) {
+          for (std::size_t i = 0; i < port_.sent_count(); ++i) record(port_.sent(i));
+        });
   }
   void record(const bus::CanFrame& f) {
     const j1939::Id id = j1939::decode_id(f.id);
@@ -224,14 +226,16 @@ TEST_F(DaemonTest, DrainLimitBoundsTheReceiveStage) {
   Daemon d(testing::no_gnss_config(), busy, nullptr, clock_);
   for (int k = 0; k < 200; ++k) busy.inject(unknown);
   d.cycle(clock_.now_us());
-  EXPECT_EQ(d.counters().rx_unknown_pgn.value(), static_cast<std::uint32_t>(Daemon::kMaxRxFramesPerCycle));
+  EXPECT_EQ(d.counters().rx_unknown_pgn.value(),
+            static_cast<std::uint32_t>(Daemon::kMaxRxFramesPerCycle));
   EXPECT_EQ(d.counters().rx_budget_hits.value(), 1u);
   EXPECT_EQ(busy.pending(), 200u - Daemon::kMaxRxFramesPerCycle);
 }
 
 TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
-  testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(
-      "[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\norigin_height_m = 100.0\n"));
+  testing::DaemonRig<> rig(
+      testing::DaemonRig<>::config_from("[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg "
+                                        "= 10.0\norigin_height_m = 100.0\n"));
   Daemon& d = rig.daemon();
   testing::Navigation& nav = rig.nav;
   rig.feed_navigation = true;
@@ -319,7 +323,8 @@ sigma_pitch_deg = 1.0
 sigma_beam_deg = 0.3
 crop_layer = "crop"
 ground_layer = "ground"
-model = ")" + model + "\"\n" + extra;
+model = ")" + model + "\"\n" +
+                           extra;
   testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(text), true, 1);
   Daemon& d = rig.daemon();
   rig.tractor.heading_rad = 0.0;  // north
@@ -394,10 +399,11 @@ TEST(DaemonLidar, ErrorPropagationInformsFarMoreCellsThanPointMapping) {
   // The paper's Fig. 3 in miniature: scan lines 16 cm apart (4 m/s at 25 Hz) over 10 cm cells
   // leave about every third row empty with point mapping; the splats fill them and the edges.
   EXPECT_GT(full.crop_cells * 2, 3 * none.crop_cells);
-  std::printf("lidar: occupied crop cells with error propagation %lld, point mapping %lld; "
-              "informed %lld vs %lld\n",
-              static_cast<long long>(full.crop_cells), static_cast<long long>(none.crop_cells),
-              static_cast<long long>(full.informed_cells), static_cast<long long>(none.informed_cells));
+  std::printf(
+      "lidar: occupied crop cells with error propagation %lld, point mapping %lld; "
+      "informed %lld vs %lld\n",
+      static_cast<long long>(full.crop_cells), static_cast<long long>(none.crop_cells),
+      static_cast<long long>(full.informed_cells), static_cast<long long>(none.informed_cells));
 }
 
 TEST(DaemonLidar, PlanarScannerMarksTheWallOccupiedAndTheWayFree) {
@@ -460,7 +466,7 @@ max_range_m = 20
   EXPECT_EQ(at(0.05, 4.05), grid::CellState::kFree);       // the way to it
   EXPECT_EQ(at(1.05, 4.05), grid::CellState::kFree);
   EXPECT_EQ(at(3.05, 2.05), grid::CellState::kUnknown);  // outside the +-45 deg field of view
-  EXPECT_EQ(at(0.05, 7.55), grid::CellState::kUnknown);    // behind it
+  EXPECT_EQ(at(0.05, 7.55), grid::CellState::kUnknown);  // behind it
   EXPECT_EQ(d.planar_lidar()->counters().beams_hit.value(),
             541u * d.counters().lidar_scans_mapped.value());
 }
@@ -496,7 +502,7 @@ sigma_range_relative = 0.01
   rig.start();
   std::uint8_t seq = 0;
   double odom_origin_y = -1.0;  // odom starts where the first frames put the machine
-  rig.run(600, [&](int k) {  // 6 s: y 0 .. 12 m
+  rig.run(600, [&](int k) {     // 6 s: y 0 .. 12 m
     if (k % 10 == 0) {
       if (odom_origin_y < 0.0) odom_origin_y = tractor.y_m;
       const double dx = post_x - tractor.x_m, dy = post_y - tractor.y_m;
@@ -508,7 +514,8 @@ sigma_range_relative = 0.01
         f.status = proto::UltrasonicStatus::kEcho;
         f.range_mm = static_cast<std::uint16_t>(std::lround(std::hypot(dx, dy) * 1000.0));
       }
-      testing::Tractor::inject(rig.sensor, proto::encode_ultrasonic_frame(f, 0x32), rig.clock.now_us());
+      testing::Tractor::inject(rig.sensor, proto::encode_ultrasonic_frame(f, 0x32),
+                               rig.clock.now_us());
     }
   });
   EXPECT_GT(d.counters().range_readings_mapped.value(), 50u);
@@ -615,7 +622,8 @@ elevated = true
   for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
     for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
       if (g.state(human, i, j) != grid::CellState::kOccupied) continue;
-      const double x = (static_cast<double>(i) + 0.5) * 0.1, y = (static_cast<double>(j) + 0.5) * 0.1;
+      const double x = (static_cast<double>(i) + 0.5) * 0.1,
+                   y = (static_cast<double>(j) + 0.5) * 0.1;
       sx += x;
       sy += y;
       ++n;

@@ -160,9 +160,9 @@ struct Navigation {
     std::array<std::uint8_t, proto::kFastPacketMaxLen> payload{};
     const std::size_t len = proto::encode_gnss_position(q, payload);
     std::array<bus::CanFrame, proto::kFastPacketMaxFrames> frames{};
-    const std::size_t n = proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, 0x1C,
-                                                    sequence, payload.data(), len, frames.data(),
-                                                    frames.size());
+    const std::size_t n =
+        proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, 0x1C, sequence, payload.data(),
+                                  len, frames.data(), frames.size());
     sequence = static_cast<std::uint8_t>((sequence + 1) % 8);
     for (std::size_t i = 0; i < n; ++i) Tractor::inject(port, frames[i], stamp_us);
   }

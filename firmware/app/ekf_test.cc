@@ -55,7 +55,7 @@ class Rng {
 
 struct Segment {
   double duration_s;
-  double speed_mps;     ///< signed
+  double speed_mps;       ///< signed
   double yaw_rate_rad_s;  ///< REP-103
 };
 
@@ -116,7 +116,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       r.sid = sid;
       r.rate_rad_s = -(truth.w + plan.rate_bias + plan.rate_noise * rng.normal());
       proto::RateOfTurn d;
-      if (proto::decode_rate_of_turn(proto::encode_rate_of_turn(r, 0x1C), d) == proto::Decode::kOk) {
+      if (proto::decode_rate_of_turn(proto::encode_rate_of_turn(r, 0x1C), d) ==
+          proto::Decode::kOk) {
         app::feed(ekf, d, now);
       }
     }
@@ -124,8 +125,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       proto::VehicleHeading h;
       h.heading_valid = true;
       h.reference = proto::HeadingReference::kTrue;
-      double hd = std::fmod(core::kHalfPi - truth.yaw + plan.heading_noise * rng.normal(),
-                            core::kTwoPi);
+      double hd =
+          std::fmod(core::kHalfPi - truth.yaw + plan.heading_noise * rng.normal(), core::kTwoPi);
       if (hd < 0) hd += core::kTwoPi;
       h.heading_rad = hd;
       proto::VehicleHeading d;
@@ -135,7 +136,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       }
     }
     const double speed = std::fabs(truth.v);
-    const proto::Direction dir = truth.v < 0 ? proto::Direction::kReverse : proto::Direction::kForward;
+    const proto::Direction dir =
+        truth.v < 0 ? proto::Direction::kReverse : proto::Direction::kForward;
     if (mss_on && due(plan.mss_ms, 10)) {
       proto::MachineSelectedSpeed m;
       m.speed_valid = true;
@@ -181,8 +183,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
     const double ax = truth.x + std::cos(truth.yaw) * plan.antenna_x_m + plan.gnss_offset_e_m;
     const double ay = truth.y + std::sin(truth.yaw) * plan.antenna_x_m + plan.gnss_offset_n_m;
     if (due(plan.rapid_ms, 80)) {
-      const Geodetic g = enu.to_geodetic({ax + plan.gnss_noise_m * rng.normal(),
-                                          ay + plan.gnss_noise_m * rng.normal(), 0.0});
+      const Geodetic g = enu.to_geodetic(
+          {ax + plan.gnss_noise_m * rng.normal(), ay + plan.gnss_noise_m * rng.normal(), 0.0});
       proto::PositionRapid p;
       p.valid = true;
       p.latitude_deg = g.latitude_deg;
@@ -194,8 +196,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       }
     }
     if (due(plan.gnss_ms, 85)) {
-      const Geodetic g = enu.to_geodetic({ax + plan.gnss_noise_m * rng.normal(),
-                                          ay + plan.gnss_noise_m * rng.normal(), 0.0});
+      const Geodetic g = enu.to_geodetic(
+          {ax + plan.gnss_noise_m * rng.normal(), ay + plan.gnss_noise_m * rng.normal(), 0.0});
       proto::GnssPosition p;
       p.position_valid = p.altitude_valid = p.hdop_valid = true;
       p.latitude_deg = g.latitude_deg;
@@ -207,8 +209,8 @@ void run_scenario(Ekf& ekf, const std::vector<Segment>& segments, const SensorPl
       std::array<std::uint8_t, proto::kFastPacketMaxLen> buf{};
       const std::size_t len = proto::encode_gnss_position(p, buf);
       bus::CanFrame frames[proto::kFastPacketMaxFrames];
-      const std::size_t n = proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, 0x1C,
-                                                      fp_seq, buf.data(), len, frames, 32);
+      const std::size_t n = proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, 0x1C, fp_seq,
+                                                      buf.data(), len, frames, 32);
       fp_seq = static_cast<std::uint8_t>((fp_seq + 1) & 7);
       proto::FastPacketMessage msg;
       for (std::size_t i = 0; i < n; ++i) {
@@ -302,7 +304,7 @@ TEST(Ekf, InvalidUntilSpeedAndHeading) {
   ekf.on_speed(SpeedSensor::kWheel, 1.0, kT0 + 1000);
   EXPECT_TRUE(ekf.valid(kT0 + 1000));
   EXPECT_NEAR(ekf.odom_pose(kT0 + 1000).pose.yaw_rad, kPi / 2, 1e-12);  // north
-  EXPECT_EQ(ekf.odom_pose(kT0 + 1000).pose.position.norm(), 0.0);  // odom starts at 0
+  EXPECT_EQ(ekf.odom_pose(kT0 + 1000).pose.position.norm(), 0.0);       // odom starts at 0
   EXPECT_EQ(ekf.counters().pose_invalidations.value(), 0u);
 }
 
@@ -325,8 +327,8 @@ TEST(Ekf, StraightLineNorth) {
 
 TEST(Ekf, ReverseDrivingMovesBackwards) {
   Ekf ekf(base_config());
-  run_scenario(ekf, {{5.0, -1.0, 0.0}}, minimal_plan(), kOrigin, start_at(0, 0, kPi / 2), kT0,
-               0, [](core::TimeUs, const Truth&) {});
+  run_scenario(ekf, {{5.0, -1.0, 0.0}}, minimal_plan(), kOrigin, start_at(0, 0, kPi / 2), kT0, 0,
+               [](core::TimeUs, const Truth&) {});
   const PoseEstimate e = ekf.odom_pose(kT0 + 5'000'000);
   EXPECT_NEAR(e.pose.position.y(), -5.0 + 0.06, 0.1);
   EXPECT_NEAR(e.pose.yaw_rad, kPi / 2, 1e-3);  // still facing north
@@ -376,8 +378,8 @@ TEST(Ekf, NoisyHeadingIsFiltered) {
   plan.heading_noise = 0.05;
   double sum2 = 0.0;
   int n = 0;
-  run_scenario(ekf, field_pass(2, 20.0, 2.0, 8.0, 1.5), plan, kOrigin, start_at(0, 0, kPi / 2),
-               kT0, 100, [&](core::TimeUs now, const Truth& truth) {
+  run_scenario(ekf, field_pass(2, 20.0, 2.0, 8.0, 1.5), plan, kOrigin, start_at(0, 0, kPi / 2), kT0,
+               100, [&](core::TimeUs now, const Truth& truth) {
                  if (now < kT0 + 5'000'000) return;  // after convergence
                  const double err =
                      std::remainder(ekf.odom_pose(now).pose.yaw_rad - truth.yaw, 2 * kPi);
@@ -502,8 +504,8 @@ TEST(Ekf, CovarianceSymmetricPsdAndGrowsWithoutPositionUpdates) {
   plan.speed_noise = 0.03;
   double last_trace = -1.0;
   int checks = 0;
-  run_scenario(ekf, field_pass(2, 15.0, 2.0, 8.0, 1.5), plan, kOrigin, start_at(0, 0, 0), kT0,
-               1000, [&](core::TimeUs now, const Truth&) {
+  run_scenario(ekf, field_pass(2, 15.0, 2.0, 8.0, 1.5), plan, kOrigin, start_at(0, 0, 0), kT0, 1000,
+               [&](core::TimeUs now, const Truth&) {
                  if (!ekf.valid(now)) return;
                  const Eigen::MatrixXd P = ekf.covariance();
                  EXPECT_TRUE(symmetric_psd(P));
@@ -590,7 +592,6 @@ TEST(Ekf, RtkGetsTighterTransformThanDgnss) {
     // of the odom position: compare what the map uses).
     const PoseEstimate m = ekf.map_pose(kT0 + 10'000'000);
     var[i++] = m.covariance(0, 0) + m.covariance(1, 1);
-
   }
   EXPECT_LT(var[0] * 10, var[1]);
 }
@@ -610,8 +611,8 @@ TEST(Ekf, GnssJumpIsGatedThenReanchored) {
     ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, SpeedSource::kGroundBased);
     ekf.on_heading(0.0, t);
     const Eigen::Vector2d odom = ekf.odom_pose(t).pose.position.head<2>();
-    const Eigen::Vector2d map = Eigen::Rotation2Dd(before.yaw_rad) * odom +
-                                Eigen::Vector2d(before.x_m, before.y_m);
+    const Eigen::Vector2d map =
+        Eigen::Rotation2Dd(before.yaw_rad) * odom + Eigen::Vector2d(before.x_m, before.y_m);
     const Geodetic g = enu.to_geodetic({map.x() + 5.0, map.y(), 0.0});
     proto::PositionRapid p{true, g.latitude_deg, g.longitude_deg};
     const Eigen::Vector3d odom_before = ekf.state().head<3>();
@@ -684,7 +685,8 @@ TEST(Ekf, CostAndSize) {
   }
   const auto t1 = std::chrono::steady_clock::now();
   for (int i = 0; i < kN; ++i) {  // prediction alone (on a copy, const)
-    volatile double sink = ekf.odom_pose(t + 1000 + static_cast<core::TimeUs>(i % 100)).pose.yaw_rad;
+    volatile double sink =
+        ekf.odom_pose(t + 1000 + static_cast<core::TimeUs>(i % 100)).pose.yaw_rad;
     (void)sink;
   }
   const auto t2 = std::chrono::steady_clock::now();
@@ -709,9 +711,10 @@ TEST(Ekf, CostAndSize) {
   const double both = ns(t0, t1);
   const double predict = ns(t1, t2);
   const double with_gnss = ns(t2, t3);
-  std::printf("ekf: predict + scalar update %.0f ns a call (speed/heading), odom_pose "
-              "(predict on a copy) %.0f ns, GNSS map->odom update %.0f ns, map_pose %.0f ns\n",
-              both / 2, predict, with_gnss - both, ns(t3, t4));
+  std::printf(
+      "ekf: predict + scalar update %.0f ns a call (speed/heading), odom_pose "
+      "(predict on a copy) %.0f ns, GNSS map->odom update %.0f ns, map_pose %.0f ns\n",
+      both / 2, predict, with_gnss - both, ns(t3, t4));
   EXPECT_TRUE(ekf.valid(t));
   EXPECT_LT(sizeof(Ekf), 4096u);
   RecordProperty("sizeof_ekf", static_cast<int>(sizeof(Ekf)));
@@ -742,8 +745,8 @@ std::string change_indicator_csv() {
          "map_theta_rad,mxx,map_x_m,map_y_m,truth_x_m,truth_y_m\n";
   char line[512];
   // 6 rows of 25 s with 12 s U-turns: ~3 minutes.
-  run_scenario(ekf, field_pass(6, 25.0, 2.5, 12.0, 1.6), plan, kOrigin,
-               start_at(25, -40, kPi / 2), kT0, 1000, [&](core::TimeUs now, const Truth& truth) {
+  run_scenario(ekf, field_pass(6, 25.0, 2.5, 12.0, 1.6), plan, kOrigin, start_at(25, -40, kPi / 2),
+               kT0, 1000, [&](core::TimeUs now, const Truth& truth) {
                  const PoseEstimate o = ekf.odom_pose(now);
                  const PoseEstimate m = ekf.map_pose(now);
                  const Transform2Estimate t = ekf.map_from_odom();
@@ -752,8 +755,8 @@ std::string change_indicator_csv() {
                                "%.3f,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,"
                                "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
                                static_cast<double>(now - kT0) * 1e-6, o.valid ? 1 : 0,
-                               o.pose.position.x(), o.pose.position.y(), o.pose.yaw_rad,
-                               s(Ekf::kV), s(Ekf::kBias), o.covariance(0, 0), o.covariance(1, 1),
+                               o.pose.position.x(), o.pose.position.y(), o.pose.yaw_rad, s(Ekf::kV),
+                               s(Ekf::kBias), o.covariance(0, 0), o.covariance(1, 1),
                                o.covariance(5, 5), t.transform.x_m, t.transform.y_m,
                                t.transform.yaw_rad, t.covariance(0, 0), m.pose.position.x(),
                                m.pose.position.y(), truth.x, truth.y);
@@ -806,9 +809,8 @@ TEST(Ekf, ChangeIndicator) {
         std::ostringstream row;
         row.precision(17);
         for (double v : have[r]) row << v << ',';
-        FAIL() << "first difference at line " << r + 2 << " (t = " << want[r][0]
-               << " s), column " << c << ": committed " << a << ", now " << b
-               << "\nline now: " << row.str();
+        FAIL() << "first difference at line " << r + 2 << " (t = " << want[r][0] << " s), column "
+               << c << ": committed " << a << ", now " << b << "\nline now: " << row.str();
       }
     }
   }
@@ -818,7 +820,8 @@ TEST(Ekf, ChangeIndicator) {
   for (const auto& row : have) {
     valid += row[1] > 0.5 ? 1 : 0;
     if (row[1] > 0.5 && row[0] > 5.0) {
-      max_map_err = std::max(max_map_err, std::hypot(row[14] - row[16] - 1.5, row[15] - row[17] + 0.8));
+      max_map_err =
+          std::max(max_map_err, std::hypot(row[14] - row[16] - 1.5, row[15] - row[17] + 0.8));
     }
   }
   EXPECT_GT(valid, 170);

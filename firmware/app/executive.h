@@ -11,8 +11,8 @@
 namespace fg::app {
 
 struct CycleStats {
-  StageStats cycle;       ///< elapsed time of whole cycles
-  StageStats interval;    ///< start-to-start interval (jitter)
+  StageStats cycle;     ///< elapsed time of whole cycles
+  StageStats interval;  ///< start-to-start interval (jitter)
 };
 
 /// Runs `target.cycle(now)` until `stop` becomes non-zero (set from a signal handler) on an

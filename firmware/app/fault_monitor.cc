@@ -86,7 +86,8 @@ void FaultMonitor::clear_previous() {
 void FaultMonitor::load_storage_history(const io::CoverageStore::FaultCounts& recorded) {
   using Kind = io::CoverageStore::FaultKind;
   auto load = [&](Fault fault, std::uint32_t count) {
-    const auto n = static_cast<std::uint8_t>(count < j1939::kOccurrenceMax ? count : j1939::kOccurrenceMax);
+    const auto n =
+        static_cast<std::uint8_t>(count < j1939::kOccurrenceMax ? count : j1939::kOccurrenceMax);
     if (n != 0) faults_.load_previous(index(fault), n);
   };
   load(Fault::kStorage, recorded.of(Kind::kWriteErrors));

@@ -9,15 +9,26 @@ namespace fg::app {
 
 /// DM1 faults, in registration order.
 enum class Fault : std::uint8_t {
-  kSpeedMissing, kHeadingMissing, kProcessDataMissing, kLidarMissing, kCameraMissing,
-  kUltrasonicMissing, kPoseLost, kDeadlineOverrun, kStorage,
+  kSpeedMissing,
+  kHeadingMissing,
+  kProcessDataMissing,
+  kLidarMissing,
+  kCameraMissing,
+  kUltrasonicMissing,
+  kPoseLost,
+  kDeadlineOverrun,
+  kStorage,
   kSourceConflict,     ///< two nodes qualify as the source of an input: neither is used
   kInputErratic,       ///< an input's source sent values it cannot have measured
   kOdometryDisagrees,  ///< a speed sensor or the heading disagreed with GNSS or each other
   kMapNotAnchored,     ///< working while the global map has no anchor (coverage held/dropped)
   kAddressViolation,   ///< another node uses our source address (ISO 11783-5: SPN 2000 + SA)
   // What the store found or lost (this run: active; earlier runs: DM2 until a DM3 clears it).
-  kSnapshotSetAside, kJournalDamaged, kDatumSetAside, kFinalSaveFailed, kStateDirLost,
+  kSnapshotSetAside,
+  kJournalDamaged,
+  kDatumSetAside,
+  kFinalSaveFailed,
+  kStateDirLost,
   kCount
 };
 

@@ -13,28 +13,33 @@ namespace {
 // Plausibility of a frame after the previous one of the same node and message (SourceSelector).
 // Bounds are what a tractor can do, with the resolution of the messages: they never reject a
 // real machine and reject nearly every random value.
-constexpr double kMaxAccelMps2 = 10.0;     ///< wheel spin-up, braking
-constexpr double kMaxYawRateRadS = 1.6;    ///< 90 deg/s
+constexpr double kMaxAccelMps2 = 10.0;   ///< wheel spin-up, braking
+constexpr double kMaxYawRateRadS = 1.6;  ///< 90 deg/s
 constexpr double kMaxGroundSpeedMps = 25.0;
 
 /// Speed (signed, m/s) of one of WBSD / GBSD / MSS after its own previous value: no faster
 /// than a ground vehicle, within acceleration plus the resolution of a noisy sensor.
-bool plausible_speed(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+bool plausible_speed(const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
+                     double dt_s) {
   return std::fabs(s.a) <= kMaxGroundSpeedMps &&
          std::fabs(s.a - ref.a) <= kMaxAccelMps2 * dt_s + 0.3;
 }
 /// True heading (rad): within the turn rate, plus 5 degrees.
-bool plausible_heading(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+bool plausible_heading(const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
+                       double dt_s) {
   return std::fabs(std::remainder(s.a - ref.a, core::kTwoPi)) <= kMaxYawRateRadS * dt_s + 0.087;
 }
 /// WGS84 position (latitude, longitude in degrees): within speed, plus 10 m of GNSS jumps.
-bool plausible_position(const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
+bool plausible_position(const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
+                        double dt_s) {
   constexpr double kMetresPerDegree = 111'320.0;
   const double north = (s.a - ref.a) * kMetresPerDegree;
   const double east = (s.b - ref.b) * kMetresPerDegree * std::cos(core::deg_to_rad(ref.a));
   return std::hypot(north, east) <= kMaxGroundSpeedMps * dt_s + 10.0;
 }
-bool plausible_any(const SourceSelector::Sample&, const SourceSelector::Sample&, double) { return true; }
+bool plausible_any(const SourceSelector::Sample&, const SourceSelector::Sample&, double) {
+  return true;
+}
 
 SourceSelector::Config source_config(int address, std::uint64_t name, core::TimeUs release_us) {
   SourceSelector::Config c;
@@ -60,32 +65,34 @@ const std::array<Ingest::Route, 9> Ingest::kRoutes{{
      plausible_speed, false, Input::Kind::kWheel},
     {proto::kPgnGroundBasedSpeedDistance, &Ingest::decode_gbsd, Group::kSpeed, 1, false,
      plausible_speed, false, Input::Kind::kGround},
-    {proto::kPgnMachineSelectedSpeed, &Ingest::decode_mss, Group::kSpeed, 2, false,
-     plausible_speed, false, Input::Kind::kMachineSpeed},
+    {proto::kPgnMachineSelectedSpeed, &Ingest::decode_mss, Group::kSpeed, 2, false, plausible_speed,
+     false, Input::Kind::kMachineSpeed},
     {proto::kPgnVehicleHeading, &Ingest::decode_heading, Group::kNavigation, 0, true,
      plausible_heading, true, Input::Kind::kHeading},
-    {proto::kPgnRateOfTurn, &Ingest::decode_rate, Group::kNavigation, 1, false, plausible_any,
-     true, Input::Kind::kRateOfTurn},
+    {proto::kPgnRateOfTurn, &Ingest::decode_rate, Group::kNavigation, 1, false, plausible_any, true,
+     Input::Kind::kRateOfTurn},
     {proto::kPgnAttitude, &Ingest::decode_attitude, Group::kNavigation, 2, false, plausible_any,
      true, Input::Kind::kAttitude},
     {proto::kPgnPositionRapid, &Ingest::decode_rapid, Group::kGnss, 0, true, plausible_position,
      true, Input::Kind::kPositionRapid},
-    {proto::kPgnGnssPositionData, &Ingest::decode_gnss, Group::kGnss, 0, true,
-     plausible_position, true, Input::Kind::kGnssPosition},
+    {proto::kPgnGnssPositionData, &Ingest::decode_gnss, Group::kGnss, 0, true, plausible_position,
+     true, Input::Kind::kGnssPosition},
     {proto::kPgnProcessData, &Ingest::decode_sections, Group::kImplement, 0, true, plausible_any,
      true, Input::Kind::kSections},
 }};
 
 Ingest::Ingest(const Config& config, j1939::AddressClaimer& claimer, NetworkFrames& network,
                DaemonCounters& counters)
-    : config_(config), claimer_(claimer), network_(network), counters_(counters),
+    : config_(config),
+      claimer_(claimer),
+      network_(network),
+      counters_(counters),
       speed_sources_(source_config(config.ingest.speed_source_address,
                                    config.ingest.speed_source_name, config.pose.speed_timeout_us)),
       navigation_sources_(source_config(config.ingest.heading_source_address,
                                         config.ingest.heading_source_name,
                                         config.pose.heading_timeout_us)),
-      gnss_sources_(source_config(config.ingest.gnss_source_address,
-                                  config.ingest.gnss_source_name,
+      gnss_sources_(source_config(config.ingest.gnss_source_address, config.ingest.gnss_source_name,
                                   config.pose.gnss_quality_timeout_us)),
       implement_sources_(source_config(config.ingest.implement_source_address,
                                        config.ingest.implement_source_name,
@@ -115,9 +122,7 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
     case j1939::kPgnTpCm:
     case j1939::kPgnTpDt:
     case j1939::kPgnEtpCm:
-    case j1939::kPgnEtpDt:
-      network_.on_network_frame(id, frame, now_us);
-      return;
+    case j1939::kPgnEtpDt: network_.on_network_frame(id, frame, now_us); return;
     default: break;
   }
   for (const Route& route : kRoutes) {
@@ -164,8 +169,8 @@ Ingest::Decoded Ingest::decode_mss(const bus::CanFrame& frame, const j1939::Id&,
   return in.mss.speed_valid ? Decoded::kJudged : Decoded::kUnjudged;
 }
 
-Ingest::Decoded Ingest::decode_heading(const bus::CanFrame& frame, const j1939::Id&,
-                                       core::TimeUs, Input& in, SourceSelector::Sample& sample) {
+Ingest::Decoded Ingest::decode_heading(const bus::CanFrame& frame, const j1939::Id&, core::TimeUs,
+                                       Input& in, SourceSelector::Sample& sample) {
   proto::VehicleHeading v;
   const proto::Decode d = proto::decode_vehicle_heading(frame, v);
   malformed(d);
@@ -182,8 +187,8 @@ Ingest::Decoded Ingest::decode_rate(const bus::CanFrame& frame, const j1939::Id&
   return d == proto::Decode::kOk ? Decoded::kUnjudged : Decoded::kDrop;
 }
 
-Ingest::Decoded Ingest::decode_attitude(const bus::CanFrame& frame, const j1939::Id&,
-                                        core::TimeUs, Input& in, SourceSelector::Sample&) {
+Ingest::Decoded Ingest::decode_attitude(const bus::CanFrame& frame, const j1939::Id&, core::TimeUs,
+                                        Input& in, SourceSelector::Sample&) {
   const proto::Decode d = proto::decode_attitude(frame, in.attitude);
   malformed(d);
   return d == proto::Decode::kOk ? Decoded::kUnjudged : Decoded::kDrop;
@@ -217,8 +222,8 @@ Ingest::Decoded Ingest::decode_gnss(const bus::CanFrame& frame, const j1939::Id&
   return in.gnss.position_valid ? Decoded::kJudged : Decoded::kUnjudged;
 }
 
-Ingest::Decoded Ingest::decode_sections(const bus::CanFrame& frame, const j1939::Id&,
-                                        core::TimeUs, Input& in, SourceSelector::Sample&) {
+Ingest::Decoded Ingest::decode_sections(const bus::CanFrame& frame, const j1939::Id&, core::TimeUs,
+                                        Input& in, SourceSelector::Sample&) {
   proto::ProcessData v;
   const proto::Decode d = proto::decode_process_data(frame, v);
   malformed(d);
@@ -255,17 +260,17 @@ bool Ingest::from_source(const Route& route, const j1939::Id& id,
                          const SourceSelector::Sample* sample, core::TimeUs now_us) {
   using V = SourceSelector::Verdict;
   const Plausible check = route.plausible;
-  const V v = group(route.group).offer(
-      id.source, claimer_.name_at(id.source), route.slot, route.key, sample, now_us,
-      [check](const SourceSelector::Sample& ref, const SourceSelector::Sample& s, double dt_s) {
-        return check(ref, s, dt_s);
-      },
-      route.drop_implausible);
+  const V v = group(route.group)
+                  .offer(
+                      id.source, claimer_.name_at(id.source), route.slot, route.key, sample, now_us,
+                      [check](const SourceSelector::Sample& ref, const SourceSelector::Sample& s,
+                              double dt_s) { return check(ref, s, dt_s); },
+                      route.drop_implausible);
   switch (v) {
     case V::kUse: return true;
     case V::kUnclaimed: counters_.rx_unclaimed_source.inc(); return false;
     case V::kImplausible: return false;  // counted by the group (rx_implausible())
-    case V::kLearning: return false;  // a candidate's frames while its group learns
+    case V::kLearning: return false;     // a candidate's frames while its group learns
     case V::kForeign:
     case V::kConflict: counters_.rx_foreign_source.inc(); return false;
   }

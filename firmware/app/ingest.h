@@ -23,8 +23,15 @@ namespace fg::app {
 /// stage, so that a section switch and a pose step are applied in the order they happened.
 struct Input {
   enum class Kind : std::uint8_t {
-    kWheel, kGround, kMachineSpeed, kHeading, kRateOfTurn, kAttitude, kPositionRapid,
-    kGnssPosition, kSections
+    kWheel,
+    kGround,
+    kMachineSpeed,
+    kHeading,
+    kRateOfTurn,
+    kAttitude,
+    kPositionRapid,
+    kGnssPosition,
+    kSections
   } kind;
   core::TimeUs t_us;  ///< receive time (kernel stamp), in arrival order
   proto::WheelBasedSpeedDistance wheel;
@@ -90,29 +97,38 @@ class Ingest {
   /// (`sample` set), a frame to use with nothing to judge, or nothing to use (counted).
   enum class Decoded : std::uint8_t { kJudged, kUnjudged, kDrop };
   using Plausible = bool (*)(const SourceSelector::Sample&, const SourceSelector::Sample&, double);
-  using Decoder = Decoded (Ingest::*)(const bus::CanFrame&, const j1939::Id&, core::TimeUs,
-                                      Input&, SourceSelector::Sample&);
+  using Decoder = Decoded (Ingest::*)(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                                      SourceSelector::Sample&);
   struct Route {
     std::uint32_t pgn;
     Decoder decode;
     Group group;
-    std::size_t slot;       ///< the message's slot in its group
-    bool key;               ///< the group's key message (it alone qualifies a new source)
+    std::size_t slot;  ///< the message's slot in its group
+    bool key;          ///< the group's key message (it alone qualifies a new source)
     Plausible plausible;
     bool drop_implausible;  ///< speed keeps them (a dropped one would leave a stale speed)
     Input::Kind kind;
   };
   static const std::array<Route, 9> kRoutes;
 
-  Decoded decode_wbsd(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_gbsd(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_mss(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_heading(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_rate(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_attitude(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_rapid(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_gnss(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
-  Decoded decode_sections(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&, SourceSelector::Sample&);
+  Decoded decode_wbsd(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                      SourceSelector::Sample&);
+  Decoded decode_gbsd(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                      SourceSelector::Sample&);
+  Decoded decode_mss(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                     SourceSelector::Sample&);
+  Decoded decode_heading(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                         SourceSelector::Sample&);
+  Decoded decode_rate(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                      SourceSelector::Sample&);
+  Decoded decode_attitude(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                          SourceSelector::Sample&);
+  Decoded decode_rapid(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                       SourceSelector::Sample&);
+  Decoded decode_gnss(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                      SourceSelector::Sample&);
+  Decoded decode_sections(const bus::CanFrame&, const j1939::Id&, core::TimeUs, Input&,
+                          SourceSelector::Sample&);
 
   /// Counts a decode that was malformed or not available; true when it was malformed.
   bool malformed(proto::Decode d);
@@ -129,10 +145,10 @@ class Ingest {
   j1939::AddressClaimer& claimer_;
   NetworkFrames& network_;
   DaemonCounters& counters_;
-  SourceSelector speed_sources_;       ///< WBSD (key), GBSD, MSS
-  SourceSelector navigation_sources_;  ///< heading (key), rate of turn, attitude
-  SourceSelector gnss_sources_;        ///< 129025, 129029
-  SourceSelector implement_sources_;   ///< process data work states
+  SourceSelector speed_sources_;             ///< WBSD (key), GBSD, MSS
+  SourceSelector navigation_sources_;        ///< heading (key), rate of turn, attitude
+  SourceSelector gnss_sources_;              ///< 129025, 129029
+  SourceSelector implement_sources_;         ///< process data work states
   proto::FastPacketAssembler fast_packets_;  ///< 129029 reassembly
   proto::FastPacketMessage fast_packet_;
   std::array<Input, kMaxFramesPerCycle> inputs_{};

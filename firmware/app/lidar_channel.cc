@@ -5,8 +5,8 @@
 namespace fg::app {
 
 LidarChannel::LidarChannel(const Config& config, DaemonCounters& counters)
-    : SensorChannel(Fault::kLidarMissing, config.lidar.source_address,
-                    config.pose.speed_timeout_us, counters),
+    : SensorChannel(Fault::kLidarMissing, config.lidar.source_address, config.pose.speed_timeout_us,
+                    counters),
       assembler_(config.lidar.beam_count),
       scan_(std::make_unique<sensor::LidarScan>()) {}
 
@@ -29,8 +29,7 @@ std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, GridWri
   return c;
 }
 
-bool LidarChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id,
-                            core::TimeUs now_us) {
+bool LidarChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id, core::TimeUs now_us) {
   if (id.pgn != proto::kPgnLidarScan) return false;
   proto::LidarFrame f;
   if (proto::decode_lidar_frame(frame, f) != proto::Decode::kOk) {

@@ -1,6 +1,7 @@
 // fieldgridd: the fieldgrid mapping ECU daemon.
 //
-//   fieldgridd --config /etc/fieldgrid/fieldgridd.toml --isobus socketcan:can0 --sensor socketcan:can1,fd
+//   fieldgridd --config /etc/fieldgrid/fieldgridd.toml --isobus socketcan:can0 --sensor
+//   socketcan:can1,fd
 //              [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
@@ -84,7 +85,8 @@ bool dump_grid(const fg::grid::SemanticGrid& g, const std::string& path) {
     std::fprintf(f, "%s %s\n", spec.name.c_str(), log_odds ? "log_odds" : "evidence");
     for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
       for (std::size_t i = 0; i < side; ++i) {
-        row[i] = static_cast<unsigned char>(g.state(l, g.window_i0() + static_cast<std::int64_t>(i), j));
+        row[i] =
+            static_cast<unsigned char>(g.state(l, g.window_i0() + static_cast<std::int64_t>(i), j));
       }
       std::fwrite(row.data(), 1, row.size(), f);
     }
@@ -118,38 +120,45 @@ int set_datum_command(const std::string& dir, const std::string& text) {
        std::fabs(d.latitude_deg) <= 90.0 && std::fabs(d.longitude_deg) <= 180.0 &&
        std::fabs(d.height_m) <= 20000.0;
   if (!ok) {
-    std::fprintf(stderr, "fieldgridd: --set-datum '%s': want LAT,LON,HEIGHT (degrees, degrees, "
-                         "metres above the ellipsoid)\n", text.c_str());
+    std::fprintf(stderr,
+                 "fieldgridd: --set-datum '%s': want LAT,LON,HEIGHT (degrees, degrees, "
+                 "metres above the ellipsoid)\n",
+                 text.c_str());
     return 2;
   }
   fg::io::PosixFileOps files;
   fg::io::CoverageStore::Datum old;
   switch (fg::io::CoverageStore::read_datum_file(files, dir, old)) {
     case fg::io::CoverageStore::DatumFile::kValid:
-      std::fprintf(stderr, "fieldgridd: %s/map.datum already holds a valid datum %.9f, %.9f, "
-                           "%.2f: not replaced (move it aside first if it is not this map's)\n",
+      std::fprintf(stderr,
+                   "fieldgridd: %s/map.datum already holds a valid datum %.9f, %.9f, "
+                   "%.2f: not replaced (move it aside first if it is not this map's)\n",
                    dir.c_str(), old.latitude_deg, old.longitude_deg, old.height_m);
       return 1;
     case fg::io::CoverageStore::DatumFile::kCorrupt:
-      std::fprintf(stderr, "fieldgridd: %s/map.datum is corrupt: move it aside first\n", dir.c_str());
+      std::fprintf(stderr, "fieldgridd: %s/map.datum is corrupt: move it aside first\n",
+                   dir.c_str());
       return 1;
     case fg::io::CoverageStore::DatumFile::kUnreadable:
       std::fprintf(stderr, "fieldgridd: %s/map.datum cannot be read\n", dir.c_str());
       return 1;
-    case fg::io::CoverageStore::DatumFile::kMissing:
-      break;
+    case fg::io::CoverageStore::DatumFile::kMissing: break;
   }
   if (files.exists((dir + "/coverage.snap").c_str()) != 1 &&
       files.exists((dir + "/coverage.journal").c_str()) != 1) {
-    std::fprintf(stderr, "fieldgridd: note: %s holds no coverage.snap or coverage.journal: the "
-                         "datum will be the origin of the next map\n", dir.c_str());
+    std::fprintf(stderr,
+                 "fieldgridd: note: %s holds no coverage.snap or coverage.journal: the "
+                 "datum will be the origin of the next map\n",
+                 dir.c_str());
   }
   if (const int r = fg::io::CoverageStore::write_datum_file(files, dir, d); r < 0) {
-    std::fprintf(stderr, "fieldgridd: cannot write %s/map.datum: %s\n", dir.c_str(), std::strerror(-r));
+    std::fprintf(stderr, "fieldgridd: cannot write %s/map.datum: %s\n", dir.c_str(),
+                 std::strerror(-r));
     return 1;
   }
-  std::fprintf(stderr, "fieldgridd: wrote %s/map.datum: %.9f, %.9f, %.2f m; the map there is "
-                       "placed at this origin at the next start\n",
+  std::fprintf(stderr,
+               "fieldgridd: wrote %s/map.datum: %.9f, %.9f, %.2f m; the map there is "
+               "placed at this origin at the next start\n",
                dir.c_str(), d.latitude_deg, d.longitude_deg, d.height_m);
   return 0;
 }
@@ -167,7 +176,8 @@ std::string recorded_text(const fg::io::CoverageStore::FaultCounts& f) {
 }
 
 int fail(const std::vector<std::string>& errors) {
-  for (const std::string& e : errors) std::fprintf(stderr, "fieldgridd: config error: %s\n", e.c_str());
+  for (const std::string& e : errors)
+    std::fprintf(stderr, "fieldgridd: config error: %s\n", e.c_str());
   return 2;
 }
 
@@ -185,15 +195,24 @@ int parse_args(int argc, char** argv, Options& o) {
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     std::string* value = nullptr;
-    if (arg == "--config") value = &o.config_path;
-    else if (arg == "--isobus") value = &o.isobus_text;
-    else if (arg == "--sensor") value = &o.sensor_text;
-    else if (arg == "--check-config") value = &o.check_path;
-    else if (arg == "--state-dir") value = &o.state_dir;
-    else if (arg == "--dump-grid") value = &o.dump_path;
-    else if (arg == "--dump-tiles") value = &o.tiles_path;
-    else if (arg == "--set-datum") value = &o.set_datum_text;
-    else if (arg == "--print-config-reference") o.print_reference = true;
+    if (arg == "--config")
+      value = &o.config_path;
+    else if (arg == "--isobus")
+      value = &o.isobus_text;
+    else if (arg == "--sensor")
+      value = &o.sensor_text;
+    else if (arg == "--check-config")
+      value = &o.check_path;
+    else if (arg == "--state-dir")
+      value = &o.state_dir;
+    else if (arg == "--dump-grid")
+      value = &o.dump_path;
+    else if (arg == "--dump-tiles")
+      value = &o.tiles_path;
+    else if (arg == "--set-datum")
+      value = &o.set_datum_text;
+    else if (arg == "--print-config-reference")
+      o.print_reference = true;
     else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
@@ -278,7 +297,8 @@ int restore_store(const std::string& state_dir, fg::app::Config& config,
       config.global_map, state_dir.empty() ? config.storage.directory : state_dir);
   sc.fsync_interval_us = config.storage.fsync_interval_us;
   sc.snapshot_interval_us = config.storage.snapshot_interval_us;
-  sc.require_datum = true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
+  sc.require_datum =
+      true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
   if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {
     std::fprintf(stderr, "fieldgridd: storage: %s\n", bad.c_str());
     return 2;
@@ -288,9 +308,9 @@ int restore_store(const std::string& state_dir, fg::app::Config& config,
   if (!st.report.datum_present) return kContinue;
   const fg::io::CoverageStore::Datum& d = st.report.datum;
   fg::pose::Geodetic& o = config.pose.origin;
-  if (config.pose.has_origin &&
-      (std::fabs(o.latitude_deg - d.latitude_deg) > 1e-9 ||
-       std::fabs(o.longitude_deg - d.longitude_deg) > 1e-9 || std::fabs(o.height_m - d.height_m) > 0.01)) {
+  if (config.pose.has_origin && (std::fabs(o.latitude_deg - d.latitude_deg) > 1e-9 ||
+                                 std::fabs(o.longitude_deg - d.longitude_deg) > 1e-9 ||
+                                 std::fabs(o.height_m - d.height_m) > 0.01)) {
     std::fprintf(stderr,
                  "fieldgridd: config error: pose.origin_* = %.9f, %.9f, %.2f differs from "
                  "the datum %.9f, %.9f, %.2f of the map stored in %s (its cells are in that "
@@ -319,12 +339,13 @@ void print_restore_report(const fg::io::CoverageStore& store,
                   ", journal DAMAGED (%u blocks lost, %llu bytes skipped; set aside)",
                   rep.blocks_lost, static_cast<unsigned long long>(rep.bytes_skipped));
   }
-  std::fprintf(stderr,
-               "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s%s, "
-               "processed %.1f m2 restored\n",
-               dir.c_str(), snap, rep.blocks_replayed, rep.torn_tail ? " (torn tail ignored)" : "",
-               rep.journal_rejected && !rep.map_without_datum ? ", journal REJECTED (set aside)" : "",
-               damage, coverage.processed_area_m2());
+  std::fprintf(
+      stderr,
+      "fieldgridd: storage %s: snapshot %s, %u journal blocks replayed%s%s%s, "
+      "processed %.1f m2 restored\n",
+      dir.c_str(), snap, rep.blocks_replayed, rep.torn_tail ? " (torn tail ignored)" : "",
+      rep.journal_rejected && !rep.map_without_datum ? ", journal REJECTED (set aside)" : "",
+      damage, coverage.processed_area_m2());
   if (rep.map_without_datum) {
     std::fprintf(stderr,
                  "fieldgridd: storage: map datum %s: %.1f m2 of stored coverage cannot be placed "
@@ -344,8 +365,9 @@ void print_restore_report(const fg::io::CoverageStore& store,
     std::fprintf(stderr, "fieldgridd: map datum %.9f, %.9f, %.2f m (restored)\n",
                  rep.datum.latitude_deg, rep.datum.longitude_deg, rep.datum.height_m);
   } else if (rep.datum_rejected && !rep.map_without_datum) {
-    std::fprintf(stderr, "fieldgridd: map datum REJECTED (set aside); the map was empty, a new "
-                         "datum comes with the first GNSS fix\n");
+    std::fprintf(stderr,
+                 "fieldgridd: map datum REJECTED (set aside); the map was empty, a new "
+                 "datum comes with the first GNSS fix\n");
   }
 }
 
@@ -367,8 +389,8 @@ int attach_store(fg::app::Daemon& daemon, Storage& st) {
 
 /// The cycle loop until SIGTERM / SIGINT, with systemd Type=notify: READY once started,
 /// WATCHDOG=1 from the loop, STOPPING=1 at the end; claim changes as event lines.
-fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config,
-                        const Ports& ports, fg::core::SteadyClock& clock) {
+fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config, const Ports& ports,
+                        fg::core::SteadyClock& clock) {
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
   char line[256];
@@ -390,7 +412,8 @@ fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config,
   auto last_state = fg::j1939::AddressClaimer::State::kIdle;
   std::uint8_t last_address = 0xFF;
   const fg::app::CycleStats stats = fg::app::run_executive(
-      daemon, clock, config.cycle.period_us, g_stop, [&] {
+      daemon, clock, config.cycle.period_us, g_stop,
+      [&] {
         const auto& c = daemon.claimer();
         if (c.state() == last_state && c.address() == last_address) return;
         last_state = c.state();
@@ -418,13 +441,15 @@ bool save_map(const fg::app::Daemon& daemon, Storage& st) {
                  "on disk whole, the previous snapshot is kept (exit 3)\n",
                  dir, save.operation, save.error != 0 ? std::strerror(save.error) : "incomplete");
   } else if (save.error != 0) {
-    std::fprintf(stderr, "fieldgridd: storage: final snapshot in %s failed (%s: %s); the "
-                         "journal holds the whole map\n",
+    std::fprintf(stderr,
+                 "fieldgridd: storage: final snapshot in %s failed (%s: %s); the "
+                 "journal holds the whole map\n",
                  dir, save.operation, std::strerror(save.error));
   }
   if (save.without_datum) {
-    std::fprintf(stderr, "fieldgridd: storage: the map was saved without a datum (no GNSS "
-                         "origin): it will be set aside at the next start\n");
+    std::fprintf(stderr,
+                 "fieldgridd: storage: the map was saved without a datum (no GNSS "
+                 "origin): it will be set aside at the next start\n");
   }
   return save.saved;
 }
@@ -439,7 +464,8 @@ void write_dumps(const Options& o, const fg::app::Daemon& daemon) {
   if (f != nullptr && std::fclose(f) != 0) {
     std::fprintf(stderr, "fieldgridd: closing %s failed\n", o.tiles_path.c_str());
   }
-  if (!ok) std::fprintf(stderr, "fieldgridd: cannot write the tile dump %s\n", o.tiles_path.c_str());
+  if (!ok)
+    std::fprintf(stderr, "fieldgridd: cannot write the tile dump %s\n", o.tiles_path.c_str());
 }
 
 /// The exit summary: areas and input counters, what was refused, timing per stage.
@@ -458,26 +484,29 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
   const auto& ec = daemon.estimator().counters();
   const auto& fc = daemon.footprint().counters();
   const auto& gate = daemon.anchor_gate();
-  std::snprintf(line, sizeof line,
-                "fieldgridd: refused: gnss gated %llu, anchor resets %llu, sweeps held back %llu, "
-                "restarted %llu, jumped %llu; map held %.1f m2, never anchored %.1f m2 (%llu steps)\n",
-                ull{ec.gnss_gated.value()}, ull{ec.gnss_resets.value()}, ull{fc.held_back.value()},
-                ull{fc.restarted.value()}, ull{fc.jumped.value()}, gate.held_m2(), gate.dropped_m2(),
-                ull{gate.counters().dropped.value()});
+  std::snprintf(
+      line, sizeof line,
+      "fieldgridd: refused: gnss gated %llu, anchor resets %llu, sweeps held back %llu, "
+      "restarted %llu, jumped %llu; map held %.1f m2, never anchored %.1f m2 (%llu steps)\n",
+      ull{ec.gnss_gated.value()}, ull{ec.gnss_resets.value()}, ull{fc.held_back.value()},
+      ull{fc.restarted.value()}, ull{fc.jumped.value()}, gate.held_m2(), gate.dropped_m2(),
+      ull{gate.counters().dropped.value()});
   event(line);
   const auto& oc = daemon.estimator().odometry().counters();
   const int speed_sensor = daemon.estimator().speed_sensor_in_use();
-  std::snprintf(line, sizeof line,
-                "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %llu, own address %u, "
-                "odometry drops %llu, speed scale %+.2f %%\n",
-                k.rx_foreign_source.value(), k.rx_unclaimed_source.value(),
-                ull{daemon.rx_implausible()}, k.rx_address_violations.value(),
-                ull{oc.speed_disagreements.value() + oc.pair_disagreements.value() +
-                    oc.course_disagreements.value()},
-                speed_sensor >= 0 ? (daemon.estimator().odometry().scale(speed_sensor) - 1.0) * 100.0
-                                  : 0.0);
+  std::snprintf(
+      line, sizeof line,
+      "fieldgridd: inputs: foreign %u, unclaimed %u, implausible %llu, own address %u, "
+      "odometry drops %llu, speed scale %+.2f %%\n",
+      k.rx_foreign_source.value(), k.rx_unclaimed_source.value(), ull{daemon.rx_implausible()},
+      k.rx_address_violations.value(),
+      ull{oc.speed_disagreements.value() + oc.pair_disagreements.value() +
+          oc.course_disagreements.value()},
+      speed_sensor >= 0 ? (daemon.estimator().odometry().scale(speed_sensor) - 1.0) * 100.0 : 0.0);
   event(line);
-  auto mean = [](const fg::app::StageStats& s) { return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull; };
+  auto mean = [](const fg::app::StageStats& s) {
+    return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull;
+  };
   std::snprintf(line, sizeof line,
                 "fieldgridd: timing: cycle max %llu us mean %llu us, interval max %llu us over "
                 "%llu cycles\n",

@@ -5,7 +5,11 @@
 namespace fg::app {
 
 MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate)
-    : pose_(pose), gate_(gate), local_(config.grid), writer_(local_), coverage_(config.global_map),
+    : pose_(pose),
+      gate_(gate),
+      local_(config.grid),
+      writer_(local_),
+      coverage_(config.global_map),
       processed_layer_(local_.layer_index(config.implement.layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
@@ -42,12 +46,13 @@ void MapStage::commit_global(core::TimeUs now_us) {
   const pose::Transform2 t = pose_.map_from_odom(frame_valid);
   // The anchor's epoch: it changes when map->odom is (re-)initialised, a jump never swept.
   const auto epoch = static_cast<std::uint32_t>(pose_.ekf().counters().gnss_resets.value());
-  gate_.commit(now_us, t, frame_valid, kMaxCommitsPerCycle,
-               [this, epoch](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
-                             std::uint16_t sections) {
-                 footprint_.sweep_global(odom, map_from_odom, epoch, sections, coverage_);
-               },
-               [this] { footprint_.reset_global(); });
+  gate_.commit(
+      now_us, t, frame_valid, kMaxCommitsPerCycle,
+      [this, epoch](const pose::Pose2& odom, const pose::Transform2& map_from_odom,
+                    std::uint16_t sections) {
+        footprint_.sweep_global(odom, map_from_odom, epoch, sections, coverage_);
+      },
+      [this] { footprint_.reset_global(); });
   const bool anchored = gate_.anchored(now_us) && frame_valid;
   processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
   have_global_ = anchored && pose_.last_step_valid();

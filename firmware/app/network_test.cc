@@ -8,11 +8,11 @@
 
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
+#include "bus/bus_load.h"
 #include "core/math.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/store_test_support.h"
-#include "bus/bus_load.h"
 #include "j1939/diagnostics.h"
 #include "j1939/id.h"
 #include "j1939/request.h"
@@ -55,13 +55,14 @@ struct Network {
   Daemon* const daemon = &rig.daemon();
   testing::Tractor& tractor = rig.tractor;
   Port gw_port;
-  std::unique_ptr<j1939::TransportProtocol> gw = std::make_unique<j1939::TransportProtocol>(kGateway);
+  std::unique_ptr<j1939::TransportProtocol> gw =
+      std::make_unique<j1939::TransportProtocol>(kGateway);
   std::map<std::uint32_t, int> frames_by_pgn;  ///< what the ECU sent
   std::vector<bus::CanFrame> sent;             ///< the ECU's frames of the last run
   std::vector<std::vector<std::uint8_t>> gw_messages;
   std::vector<std::uint8_t> last_dm1;  ///< the latest DM1 the gateway reassembled (BAM)
   std::uint64_t ecu_bits = 0;
-  bool renew = false;  ///< the gateway renews its subscription every 3 s (Proprietary A)
+  bool renew = false;         ///< the gateway renews its subscription every 3 s (Proprietary A)
   int foreign_per_cycle = 0;  ///< other nodes' 8-byte frames injected every 10 ms
 
   explicit Network(const Config& c = testing::no_gnss_config()) : rig(c) { rig.start(); }
@@ -69,7 +70,8 @@ struct Network {
     sent.clear();
     rig.feed_tractor = feed;
     const auto cycles = static_cast<int>((duration_us + rig.kCycleUs - 1) / rig.kCycleUs);
-    rig.run(cycles, [this](int) { inject_others(); }, [this](int) { exchange_with_gateway(); });
+    rig.run(
+        cycles, [this](int) { inject_others(); }, [this](int) { exchange_with_gateway(); });
   }
   /// The gateway's renewal and the foreign nodes' traffic of one cycle.
   void inject_others() {
@@ -124,8 +126,8 @@ TEST(DaemonNetwork, RequestsAreAnsweredOrNackedOnlyWhenAddressedToUs) {
   EXPECT_EQ(n.count(proto::kPgnCycleHealth), 1);
   ASSERT_EQ(n.count(j1939::kPgnAcknowledgement), 1);
   const bus::CanFrame* ack = n.last(j1939::kPgnAcknowledgement);
-  EXPECT_EQ(ack->data[0], 1);          // NACK
-  EXPECT_EQ(ack->data[4], kGateway);   // the requester
+  EXPECT_EQ(ack->data[0], 1);         // NACK
+  EXPECT_EQ(ack->data[4], kGateway);  // the requester
   EXPECT_EQ(ack->data[5] | (ack->data[6] << 8) | (ack->data[7] << 16), 0xFEEC);
   EXPECT_EQ(j1939::decode_id(ack->id).destination, 0xFF);
 }
@@ -241,11 +243,13 @@ TEST(DaemonNetwork, ASubscribedGatewayReceivesTheTileViewAndTheMirrorMatches) {
     const std::size_t blocks = static_cast<std::size_t>(m[4] | (m[5] << 8));
     ASSERT_EQ(m.size(), summary::kTilesHeaderBytes + blocks * summary::kBlockRecordBytes);
     for (std::size_t k = 0; k < blocks; ++k) {
-      const std::uint8_t* r = m.data() + summary::kTilesHeaderBytes + k * summary::kBlockRecordBytes;
+      const std::uint8_t* r =
+          m.data() + summary::kTilesHeaderBytes + k * summary::kBlockRecordBytes;
       if (r[0] != summary::kCoverageLayer) continue;
       summary::BlockStates b{};
       std::copy(r + 5, r + 21, b.begin());
-      mirror[{static_cast<std::int16_t>(r[1] | (r[2] << 8)), static_cast<std::int16_t>(r[3] | (r[4] << 8))}] = b;
+      mirror[{static_cast<std::int16_t>(r[1] | (r[2] << 8)),
+              static_cast<std::int16_t>(r[3] | (r[4] << 8))}] = b;
     }
   }
   EXPECT_EQ(gaps, 0);
@@ -254,7 +258,8 @@ TEST(DaemonNetwork, ASubscribedGatewayReceivesTheTileViewAndTheMirrorMatches) {
   for (std::int64_t by = 0; by < view.coverage_blocks_y(); ++by) {
     for (std::int64_t bx = 0; bx < view.coverage_blocks_x(); ++bx) {
       const auto it = mirror.find({static_cast<int>(bx), static_cast<int>(by)});
-      const summary::BlockStates mirrored = it == mirror.end() ? summary::BlockStates{} : it->second;
+      const summary::BlockStates mirrored =
+          it == mirror.end() ? summary::BlockStates{} : it->second;
       ASSERT_EQ(mirrored, view.block(summary::kCoverageLayer, bx, by)) << bx << "," << by;
       nonzero += view.block_nonzero(summary::kCoverageLayer, bx, by);
     }
@@ -273,7 +278,7 @@ TEST(DaemonNetwork, OwnTrafficStaysWithinTheBudgetWhileStreamingTiles) {
   n.run(60'000'000);  // 60 s of mapping: 240 m
   const double percent = 100.0 * static_cast<double>(n.ecu_bits) / 60.0 / 250'000.0;
   EXPECT_LE(percent, 5.0);
-  EXPECT_GT(percent, 1.5);  // the periodic messages alone are ~1.9 %
+  EXPECT_GT(percent, 1.5);                   // the periodic messages alone are ~1.9 %
   EXPECT_GE(n.count(j1939::kPgnTpDt), 100);  // tiles did flow
   EXPECT_EQ(n.count(j1939::kPgnHeartbeat), 600);
   std::printf("own bus load over 60 s: %.2f %% of 250 kbit/s (%d TP.DT frames)\n", percent,
@@ -319,13 +324,16 @@ TEST(DaemonNetwork, SectionHintsSeeTheProcessedAreaAhead) {
   proto::SectionHints h;
   ASSERT_EQ(proto::decode_section_hints(*f, h), proto::Decode::kOk);
   EXPECT_NEAR(h.look_ahead_m, 4.0, 0.01);  // 4 m/s x 1 s
-  for (int k = 0; k < 8; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kProcessedAhead) << k;
-  for (int k = 8; k < 16; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kNotInstalled);
+  for (int k = 0; k < 8; ++k)
+    EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kProcessedAhead) << k;
+  for (int k = 8; k < 16; ++k)
+    EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kNotInstalled);
   // Turned east, beside the strip: nothing processed ahead.
   n.tractor.heading_rad = core::kHalfPi;
   n.run(2'000'000);
   proto::decode_section_hints(*n.last(proto::kPgnSectionHints), h);
-  for (int k = 0; k < 8; ++k) EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kWork) << k;
+  for (int k = 0; k < 8; ++k)
+    EXPECT_EQ(h.hints[static_cast<std::size_t>(k)], proto::SectionHint::kWork) << k;
 }
 
 TEST(DaemonNetwork, ADeadlineOverrunIsAnActiveFaultForFiveSeconds) {
@@ -340,7 +348,7 @@ TEST(DaemonNetwork, ADeadlineOverrunIsAnActiveFaultForFiveSeconds) {
   EXPECT_EQ(dm1->data[2] | (dm1->data[3] << 8) | ((dm1->data[4] >> 5) << 16), 520201);
   EXPECT_EQ(dm1->data[4] & 0x1F, 31);
   EXPECT_EQ(dm1->data[5] & 0x7F, 1);  // occurrence count
-  n.run(4'500'000);  // 5 s after the overrun it clears
+  n.run(4'500'000);                   // 5 s after the overrun it clears
   EXPECT_EQ(n.daemon->faults().active_count(), 0u);
 }
 
@@ -354,9 +362,10 @@ TEST(DaemonNetwork, LayerStatsCountTheProcessedLayer) {
   ASSERT_EQ(proto::decode_layer_stats(*f, st), proto::Decode::kOk);
   EXPECT_EQ(st.layer_index, 0);
   // Sent up to 1 s ago: at most what the grid holds now, at least 15 m x 12 m at 0.2 m cells.
-  EXPECT_LE(st.occupied_cells, static_cast<std::uint32_t>(n.daemon->local_grid().occupied_cells(0)));
+  EXPECT_LE(st.occupied_cells,
+            static_cast<std::uint32_t>(n.daemon->local_grid().occupied_cells(0)));
   EXPECT_GT(st.occupied_cells, 4500u);
-  EXPECT_GT(st.patches_fused, 40u);     // one sweep a cycle with the sections on
+  EXPECT_GT(st.patches_fused, 40u);  // one sweep a cycle with the sections on
 }
 
 TEST(DaemonNetwork, MachinePoseReportsTheMapFramePosition) {

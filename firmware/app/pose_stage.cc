@@ -115,8 +115,8 @@ void PoseStage::push_step(core::TimeUs t_us, std::uint16_t sections) {
     const double moved_m = last_step_valid_ ? std::hypot(step.local.x_m - last_step_pose_.x_m,
                                                          step.local.y_m - last_step_pose_.y_m)
                                             : 0.0;
-    gate_.on_step(step.local, sections,
-                  moved_m * ism::working_width_m(config_.implement, sections), t_us);
+    gate_.on_step(step.local, sections, moved_m * ism::working_width_m(config_.implement, sections),
+                  t_us);
     last_step_pose_ = step.local;
   } else {
     bool valid = false;

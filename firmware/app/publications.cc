@@ -53,7 +53,8 @@ bool due(core::TimeUs now_us, core::TimeUs& next_us, core::TimeUs period_us) {
 }  // namespace
 
 Publications::Publications(const Config& config, const Sources& sources)
-    : config_(config), s_(sources),
+    : config_(config),
+      s_(sources),
       // No address until the claim settles: the transport then receives broadcasts only.
       transport_(std::make_unique<j1939::TransportProtocol>(j1939::kNullAddress)),
       tile_view_(std::make_unique<summary::TileView>(sources.map.coverage(), sources.map.local(),
@@ -62,7 +63,8 @@ Publications::Publications(const Config& config, const Sources& sources)
           *tile_view_, layout_of(config),
           summary::PublisherConfig{config.summaries.subscription_timeout_us,
                                    config.summaries.tile_period_us})),
-      tile_budget_(tile_rate_bps(config)), tile_rate_bps_(tile_rate_bps(config)) {
+      tile_budget_(tile_rate_bps(config)),
+      tile_rate_bps_(tile_rate_bps(config)) {
   sources.map.coverage().set_change_sink(tile_view_.get());
 }
 
@@ -129,7 +131,8 @@ void Publications::on_command(const j1939::Id& id, const bus::CanFrame& frame,
       publisher_->on_command(frame.data.data(), frame.len, id.source, now_us);
   if (r == summary::CommandResult::kMalformed) s_.counters.rx_malformed.inc();
   if (r == summary::CommandResult::kRefused) {
-    requests_.push({summary::kPgnProprietaryA, id.source, j1939::RequestAction::kNack, now_us, true});
+    requests_.push(
+        {summary::kPgnProprietaryA, id.source, j1939::RequestAction::kNack, now_us, true});
   }
 }
 
@@ -311,8 +314,8 @@ void Publications::send_map_integrity(core::TimeUs now_us, std::uint8_t sa) {
   bool frame_valid = false;
   s_.pose.map_from_odom(frame_valid);
   mi.anchor = config_.global_map.frame == MapFrame::kOdom ? proto::MapAnchor::kOdomFrame
-              : s_.gate.anchored(now_us) && frame_valid ? proto::MapAnchor::kAnchored
-                                                        : proto::MapAnchor::kNotAnchored;
+              : s_.gate.anchored(now_us) && frame_valid   ? proto::MapAnchor::kAnchored
+                                                          : proto::MapAnchor::kNotAnchored;
   send(proto::encode_map_integrity(mi, sa));
 }
 
@@ -324,9 +327,9 @@ void Publications::send_input_trust(std::uint8_t sa) {
   it.source_conflicts = static_cast<std::uint32_t>(s_.ingest.source_conflicts());
   const pose::Ekf& ekf = s_.pose.ekf();
   const pose::OdometryCheck::Counters& oc = ekf.odometry().counters();
-  it.odometry_drops = static_cast<std::uint32_t>(oc.speed_disagreements.value() +
-                                                 oc.pair_disagreements.value() +
-                                                 oc.course_disagreements.value());
+  it.odometry_drops =
+      static_cast<std::uint32_t>(oc.speed_disagreements.value() + oc.pair_disagreements.value() +
+                                 oc.course_disagreements.value());
   const int sensor = ekf.speed_sensor_in_use();
   if (sensor >= 0) {
     it.sensor = static_cast<proto::SpeedSensorInUse>(sensor);
@@ -350,8 +353,8 @@ void Publications::send_layer_stats(std::uint8_t sa) {
 void Publications::send_section_hints(std::uint8_t sa) {
   proto::SectionHints h;
   const unsigned n = config_.implement.section_count;
-  h.look_ahead_m = std::abs(s_.pose.last_speed_mps()) *
-                   static_cast<double>(config_.hints.latency_us) / 1e6;
+  h.look_ahead_m =
+      std::abs(s_.pose.last_speed_mps()) * static_cast<double>(config_.hints.latency_us) / 1e6;
   for (unsigned k = n; k < core::kMaxSections; ++k) h.hints[k] = proto::SectionHint::kNotInstalled;
   if (!s_.pose.pose_valid() || !s_.map.have_global()) {
     for (unsigned k = 0; k < n; ++k) h.hints[k] = proto::SectionHint::kNotAvailable;
@@ -386,8 +389,8 @@ void Publications::send_dm2(core::TimeUs now_us, std::uint8_t sa) {
   send_dm(j1939::kPgnDm2, payload, now_us, sa);
 }
 
-void Publications::send_dm(std::uint32_t pgn, const j1939::Dm1Payload& payload,
-                           core::TimeUs now_us, std::uint8_t sa) {
+void Publications::send_dm(std::uint32_t pgn, const j1939::Dm1Payload& payload, core::TimeUs now_us,
+                           std::uint8_t sa) {
   if (!payload.needs_transport()) {
     bus::CanFrame f;
     const bool made = pgn == j1939::kPgnDm1 ? j1939::make_dm1_frame(payload, sa, f)
@@ -396,7 +399,8 @@ void Publications::send_dm(std::uint32_t pgn, const j1939::Dm1Payload& payload,
     return;
   }
   // Two or more faults: BAM to everyone (retried next period when the transport is busy).
-  if (!transport_->send(pgn, j1939::kGlobalAddress, payload.data.data(), payload.len, now_us).valid()) {
+  if (!transport_->send(pgn, j1939::kGlobalAddress, payload.data.data(), payload.len, now_us)
+           .valid()) {
     s_.counters.tx_dropped.inc();
   }
 }

@@ -117,7 +117,7 @@ class Publications final : public NetworkFrames {
   bus::TokenBucket tile_budget_;
   std::uint32_t tile_rate_bps_;  ///< the budget minus the periodic messages
   bool throttled_ = false;
-  int view_layer_ = 0;  ///< local layer whose changed tiles the tile view drains next
+  int view_layer_ = 0;         ///< local layer whose changed tiles the tile view drains next
   bool datum_handed_ = false;  ///< the map origin went to the store
   bool publisher_datum_set_ = false;
   core::TimeUs next_status_us_ = 0;

@@ -122,10 +122,10 @@ TEST(ServiceNotifier, SendsReadyStatusAndStoppingAsOneDatagramEach) {
   EXPECT_TRUE(n.enabled());
   EXPECT_EQ(n.watchdog_interval_us(), 0u);
   n.ready("cycling every 10 ms, isobus socketcan:can0");
-  n.keep_alive(1'000'000);  // no WATCHDOG_USEC: no keep-alives
+  n.keep_alive(1'000'000);                   // no WATCHDOG_USEC: no keep-alives
   n.status("address claimed 0x80 (128)\n");  // an event line's newline is dropped
-  n.status("two\nlines");                     // an inner one would start a new assignment
-  n.status("");                               // nothing to say: nothing sent
+  n.status("two\nlines");                    // an inner one would start a new assignment
+  n.status("");                              // nothing to say: nothing sent
   n.ready(nullptr);
   n.stopping("stopping: saving the map");
   const std::vector<std::string> got = manager.drain();
@@ -294,7 +294,8 @@ TEST(ServiceNotifier, ExecutivePingsAtHalfTheWatchdogTimeoutWhileCycling) {
   core::FakeClock clock{1'000'000};
   ObservingTarget t{clock, manager, 100};
   n.ready("started");
-  run_executive(t, clock, 10'000, t.stop, [] {}, n);
+  run_executive(
+      t, clock, 10'000, t.stop, [] {}, n);
   n.stopping("stopping");
   t.collect(t.last_end_us);
   // Cycles end 1 ms after their 10 ms slots: a ping after cycle 0, 5, 10, ... 95.
@@ -304,8 +305,8 @@ TEST(ServiceNotifier, ExecutivePingsAtHalfTheWatchdogTimeoutWhileCycling) {
     EXPECT_EQ(t.pings_us[i] - t.pings_us[i - 1], 50'000u) << i;
   }
   // READY came before the first cycle's datagrams; STOPPING after the loop, nothing after it.
-  EXPECT_EQ(t.others, (std::vector<std::string>{"READY=1\nSTATUS=started",
-                                                 "STOPPING=1\nSTATUS=stopping"}));
+  EXPECT_EQ(t.others,
+            (std::vector<std::string>{"READY=1\nSTATUS=started", "STOPPING=1\nSTATUS=stopping"}));
   EXPECT_TRUE(manager.drain().empty());
 }
 
@@ -317,7 +318,8 @@ TEST(ServiceNotifier, NoKeepAliveWhileTheLoopStalls) {
   ObservingTarget t{clock, manager, 60};
   t.stall_at = 30;
   t.stall_us = 700'000;  // seven times WatchdogSec
-  run_executive(t, clock, 10'000, t.stop, [] {}, n);
+  run_executive(
+      t, clock, 10'000, t.stop, [] {}, n);
   t.collect(t.last_end_us);
   EXPECT_EQ(t.queued_after_stall, 0u);
   // Pings after cycles 0, 5, ... 25 (t0 + 1 .. 251 ms); none while cycle 30 hangs from t0 + 300
@@ -343,7 +345,8 @@ TEST(ServiceNotifier, ExecutiveOnTheSteadyClockPingsAboutEveryInterval) {
     }
     void count_overrun() {}
   } q{clock, clock.now_us() + 300'000};
-  run_executive(q, clock, 2'000, q.stop, [] {}, n);
+  run_executive(
+      q, clock, 2'000, q.stop, [] {}, n);
   // 300 ms at 50 ms: pings at 0, 50, ... 250 (and 300 when the last cycle lands on it); a
   // loaded host delays single pings, never adds any.
   const std::size_t pings = manager.drain().size();

@@ -48,9 +48,9 @@ class SourceSelector {
   static constexpr int kLearnFrames = 8;
 
   struct Config {
-    int address = -1;         ///< configured source address 0..253, -1 = none
-    std::uint64_t name = 0;   ///< configured source NAME, 0 = none
-    core::TimeUs release_us = 500'000;  ///< a node silent this long is forgotten
+    int address = -1;                    ///< configured source address 0..253, -1 = none
+    std::uint64_t name = 0;              ///< configured source NAME, 0 = none
+    core::TimeUs release_us = 500'000;   ///< a node silent this long is forgotten
     core::TimeUs reseed_us = 1'000'000;  ///< an older reference is replaced, not compared
   };
   enum class Verdict : std::uint8_t {

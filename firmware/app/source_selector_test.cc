@@ -98,7 +98,7 @@ TEST(SourceSelector, ImplausibleFramesOfTheSourceAreDroppedAndItStaysTheSource) 
   // A spike costs two frames: it, and the one after it, which is judged against it.
   EXPECT_EQ(f.offer(0xF0, kTractor, 17.0, t += 50'000), V::kImplausible);
   EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kImplausible);
-  EXPECT_FALSE(f.sel.erratic(t));  // one spike is no erratic source
+  EXPECT_FALSE(f.sel.erratic(t));                                 // one spike is no erratic source
   EXPECT_EQ(f.offer(0xF0, kTractor, 4.0, t += 50'000), V::kUse);  // still the source
   EXPECT_EQ(f.sel.counters().implausible.value(), 2u);
   EXPECT_EQ(f.sel.source_address(t), 0xF0);

@@ -27,7 +27,9 @@ struct Flood {
   bool claimed = false;
   std::uint8_t fp_sequence = 0;
 
-  double uniform(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
+  double uniform(double lo, double hi) {
+    return std::uniform_real_distribution<double>(lo, hi)(rng);
+  }
 
   template <typename Port>
   void burst(Port& port, std::uint8_t own_address) {
@@ -78,9 +80,9 @@ struct Flood {
     std::array<std::uint8_t, proto::kFastPacketMaxLen> payload{};
     const std::size_t len = proto::encode_gnss_position(q, payload);
     std::array<bus::CanFrame, proto::kFastPacketMaxFrames> frames{};
-    const std::size_t n = proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, kForeign,
-                                                    fp_sequence, payload.data(), len,
-                                                    frames.data(), frames.size());
+    const std::size_t n =
+        proto::encode_fast_packet(proto::kPgnGnssPositionData, 3, kForeign, fp_sequence,
+                                  payload.data(), len, frames.data(), frames.size());
     fp_sequence = static_cast<std::uint8_t>((fp_sequence + 1) % 8);
     for (std::size_t i = 0; i < n; ++i) port.inject(frames[i]);
   }
@@ -124,18 +126,21 @@ struct Field {
     rig.feed_navigation = gnss;
     rig.feed_tractor = navigation_frames;
     const int cycles = static_cast<int>(std::lround(seconds * 100.0));
-    rig.run(cycles, [this](int) {
-      if (!navigation_frames && rig.feeding()) {  // the machine moves on, unheard
-        const double step = tractor.speed_mps * 0.1;
-        tractor.distance_m += step;
-        tractor.y_m += step;
-      }
-      if (flood != nullptr && (clock.now_us() / 10'000) % 5 == 0) {
-        flood->burst(port, daemon->claimer().address());
-      }
-    }, [this](int) {
-      for (std::size_t i = 0; i < port.sent_count(); ++i) sent.push_back(port.sent(i));
-    });
+    rig.run(
+        cycles,
+        [this](int) {
+          if (!navigation_frames && rig.feeding()) {  // the machine moves on, unheard
+            const double step = tractor.speed_mps * 0.1;
+            tractor.distance_m += step;
+            tractor.y_m += step;
+          }
+          if (flood != nullptr && (clock.now_us() / 10'000) % 5 == 0) {
+            flood->burst(port, daemon->claimer().address());
+          }
+        },
+        [this](int) {
+          for (std::size_t i = 0; i < port.sent_count(); ++i) sent.push_back(port.sent(i));
+        });
   }
   /// Passes of the global cell under map point (x, y).
   int passes(double x, double y) const {
@@ -162,7 +167,7 @@ TEST(Trust, AFloodOfForeignSpeedHeadingAndGnssLeavesTheAreaWithinOnePercent) {
   Flood flood;
   f.flood = &flood;
   Daemon& d = f.start();  // the flood runs from the start, while the daemon learns its sources
-  f.run(25.0);  // 100 m north
+  f.run(25.0);            // 100 m north
   f.tractor.speed_mps = 0.0;
   f.run(1.0);
   const grid::CoverageMap& g = d.coverage();
@@ -216,8 +221,8 @@ TEST(Trust, ASpeedAndHeadingDropoutWithGnssIsNeverBridged) {
   EXPECT_LE(g.overlap_area_m2(), 1.0);
   const double y0 = -50.0;
   EXPECT_EQ(f.passes(100.1, y0 + 20.0), 1);
-  EXPECT_EQ(f.passes(100.1, y0 + 70.0), 1);   // after the gap: where the machine was
-  EXPECT_EQ(f.passes(100.1, y0 + 46.0), 0);   // inside the gap: not swept
+  EXPECT_EQ(f.passes(100.1, y0 + 70.0), 1);  // after the gap: where the machine was
+  EXPECT_EQ(f.passes(100.1, y0 + 46.0), 0);  // inside the gap: not swept
   EXPECT_EQ(d.anchor_gate().counters().breaks.value(), 1u);
   EXPECT_EQ(d.anchor_gate().counters().dropped.value(), 0u);
 }
@@ -341,7 +346,7 @@ TEST(Trust, ARequestFloodIsAnsweredWithinTheBusBudget) {
   const int answers = count_sent(f.sent, proto::kPgnDiagnostics) - 10;  // less the periodic ones
   const int busy = count_sent(f.sent, j1939::kPgnAcknowledgement,
                               static_cast<int>(j1939::AckControl::kCannotRespond));
-  EXPECT_GE(answers, 150);  // they are answered (padded requests included) ...
+  EXPECT_GE(answers, 150);           // they are answered (padded requests included) ...
   EXPECT_LE(answers, 10 + 20 * 10);  // ... within the answer rate
   EXPECT_GE(busy, 1);
   EXPECT_LE(busy, 5 + 5 * 10);
@@ -383,7 +388,8 @@ TEST(Trust, StorageFaultsOfEarlierRunsAreDm2UntilADm3ClearsThem) {
   f.run(1.0);
   f.port.inject(j1939::AddressClaimer::request_frame(j1939::kPgnDm3, 0x2B, us));
   f.run(0.05);
-  EXPECT_EQ(count_sent(f.sent, j1939::kPgnAcknowledgement, static_cast<int>(j1939::AckControl::kAck)), 1);
+  EXPECT_EQ(
+      count_sent(f.sent, j1939::kPgnAcknowledgement, static_cast<int>(j1939::AckControl::kAck)), 1);
   const bus::CanFrame cleared = dm2();  // single frame: no DTC
   EXPECT_EQ(cleared.len, 8u);
   EXPECT_EQ(cleared.data[2] | cleared.data[3] << 8, 0);  // SPN 0 = none

@@ -8,7 +8,8 @@ UltrasonicChannel::UltrasonicChannel(const Config& config, const ism::Ultrasonic
                                      grid::IsmPatch* patch, DaemonCounters& counters)
     : SensorChannel(Fault::kUltrasonicMissing, config.ultrasonic.source_address,
                     config.pose.speed_timeout_us, counters),
-      ism_(std::make_unique<ism::UltrasonicIpfIsm>(ism)), patch_(patch) {}
+      ism_(std::make_unique<ism::UltrasonicIpfIsm>(ism)),
+      patch_(patch) {}
 
 std::unique_ptr<UltrasonicChannel> UltrasonicChannel::create(const Config& config,
                                                              GridWriter& writer,

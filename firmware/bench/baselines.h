@@ -46,7 +46,11 @@ class BasicNaiveLogOddsGrid {
  public:
   BasicNaiveLogOddsGrid(std::int32_t side, std::int64_t i0, std::int64_t j0, T clamp_min_p,
                         T clamp_max_p)
-      : side_(side), i0_(i0), j0_(j0), p_min_(clamp_min_p), p_max_(clamp_max_p),
+      : side_(side),
+        i0_(i0),
+        j0_(j0),
+        p_min_(clamp_min_p),
+        p_max_(clamp_max_p),
         l_min_(std::log(clamp_min_p / (T{1} - clamp_min_p))),
         l_max_(std::log(clamp_max_p / (T{1} - clamp_max_p))),
         cells_(static_cast<std::size_t>(side) * static_cast<std::size_t>(side), T{0}) {}
@@ -91,8 +95,11 @@ class NaiveEvidenceGrid {
   };
 
   NaiveEvidenceGrid(std::int32_t side, std::int64_t i0, std::int64_t j0)
-      : side_(side), i0_(i0), j0_(j0),
-        cells_(static_cast<std::size_t>(side) * static_cast<std::size_t>(side), Cell{0.0, 0.0, 0.0}) {}
+      : side_(side),
+        i0_(i0),
+        j0_(j0),
+        cells_(static_cast<std::size_t>(side) * static_cast<std::size_t>(side),
+               Cell{0.0, 0.0, 0.0}) {}
 
   void combine(const Entry* entries, std::size_t n) {
     for (std::size_t k = 0; k < n; ++k) {
@@ -132,8 +139,10 @@ class NaiveEvidenceGrid {
 class CopyClearCopyWindow {
  public:
   CopyClearCopyWindow(std::int32_t side, int log_odds_layers, int evidence_layers)
-      : side_(side), cells_(static_cast<std::size_t>(side) * static_cast<std::size_t>(side)),
-        tmp_lo_(cells_), tmp_ev_(cells_) {
+      : side_(side),
+        cells_(static_cast<std::size_t>(side) * static_cast<std::size_t>(side)),
+        tmp_lo_(cells_),
+        tmp_ev_(cells_) {
     for (int l = 0; l < log_odds_layers; ++l) lo_.emplace_back(cells_, std::int16_t{0});
     for (int l = 0; l < evidence_layers; ++l) ev_.emplace_back(cells_, grid::EvidenceCell{});
     i0_ = -side / 2;
@@ -151,7 +160,9 @@ class CopyClearCopyWindow {
     for (auto& layer : lo_) move_layer(layer, tmp_lo_, ox, oy, w, h, di, dj, std::int16_t{0});
     for (auto& layer : ev_) move_layer(layer, tmp_ev_, ox, oy, w, h, di, dj, grid::EvidenceCell{});
   }
-  const std::int16_t* log_odds_data(int layer) const { return lo_[static_cast<std::size_t>(layer)].data(); }
+  const std::int16_t* log_odds_data(int layer) const {
+    return lo_[static_cast<std::size_t>(layer)].data();
+  }
   std::int16_t* log_odds_layer(int layer) { return lo_[static_cast<std::size_t>(layer)].data(); }
 
  private:
@@ -211,16 +222,18 @@ class NaiveDownwardIsm {
   /// (side, i0, j0) of `spec`.
   NaiveDownwardIsm(const ism::DownwardConfig& config, const grid::GridSpec& spec, std::int64_t i0,
                    std::int64_t j0)
-      : config_(config), resolution_m_(spec.resolution_m),
+      : config_(config),
+        resolution_m_(spec.resolution_m),
         mount_(ism::paper_mount(config.geometry.mount)),
         t_mount_(config.geometry.mount.x_m, config.geometry.mount.y_m, config.geometry.mount.z_m),
-        x_(kInputs), jac_(3, kInputs),
+        x_(kInputs),
+        jac_(3, kInputs),
         inputs_cov_(Eigen::MatrixXd::Zero(kInputs, kInputs)) {
     const ism::LidarNoise& n = config.geometry.noise;
     const bool full = config.model == ism::ErrorModel::kFull;  // Eq. 6 has no roll and no z
-    const double sigma[7] = {n.sigma_s_m, n.sigma_phi_rad, n.sigma_gamma_rad,
-                             full ? n.sigma_xi_rad : 0.0, n.sigma_x_m, n.sigma_y_m,
-                             full ? n.sigma_z_m : 0.0};
+    const double sigma[7] = {
+        n.sigma_s_m, n.sigma_phi_rad, n.sigma_gamma_rad,       full ? n.sigma_xi_rad : 0.0,
+        n.sigma_x_m, n.sigma_y_m,     full ? n.sigma_z_m : 0.0};
     for (int k = 0; k < 7; ++k) inputs_cov_(k, k) = sigma[k] * sigma[k];
     slot_of_class_.fill(-1);
     slot_of_layer_.fill(-1);
@@ -231,8 +244,10 @@ class NaiveDownwardIsm {
       if (slot < 0) {
         const grid::LayerSpec& ls = spec.layers[static_cast<std::size_t>(c.layer)];
         slot = static_cast<int>(layers_.size());
-        layers_.push_back({NaiveLogOddsGrid(spec.side_cells, i0, j0, static_cast<float>(ls.clamp_min_p),
-                                            static_cast<float>(ls.clamp_max_p)), {}});
+        layers_.push_back(
+            {NaiveLogOddsGrid(spec.side_cells, i0, j0, static_cast<float>(ls.clamp_min_p),
+                              static_cast<float>(ls.clamp_max_p)),
+             {}});
         layers_.back().best.reserve(grid::IsmPatch::kMaxCells);
       }
       slot_of_class_[c.class_id] = slot;
@@ -276,7 +291,8 @@ class NaiveDownwardIsm {
           range < g.min_range_m || range > g.max_range_m || slot_of_class_[beam.class_id] < 0) {
         continue;
       }
-      splat(estimate(index, range, pose), slot_of_class_[beam.class_id], p_of_class_[beam.class_id]);
+      splat(estimate(index, range, pose), slot_of_class_[beam.class_id],
+            p_of_class_[beam.class_id]);
     }
     for (Layer& l : layers_) {
       for (const auto& kv : l.best) l.grid.update(kv.second.i, kv.second.j, kv.second.p);
@@ -303,7 +319,8 @@ class NaiveDownwardIsm {
   static Eigen::Vector3d eq3(const Eigen::VectorXd& x) {
     using A = Eigen::AngleAxisd;
     return (A(x(3), Eigen::Vector3d::UnitX()) * A(x(1), Eigen::Vector3d::UnitY()) *
-            A(x(2), Eigen::Vector3d::UnitZ())) * Eigen::Vector3d(x(0), 0.0, 0.0);
+            A(x(2), Eigen::Vector3d::UnitZ())) *
+           Eigen::Vector3d(x(0), 0.0, 0.0);
   }
   /// The point in odom as a function of all inputs. `eq6`: the sensor point of Eq. 6, x and y
   /// without the roll, z (which Eq. 6 does not model) held at the measured point's.
@@ -320,7 +337,9 @@ class NaiveDownwardIsm {
     const Eigen::Vector3d base = A(mount_.psi_rad, Eigen::Vector3d::UnitZ()) * s + t_mount_ +
                                  Eigen::Vector3d(x(4), x(5), x(6));
     return (A(x(12), Eigen::Vector3d::UnitZ()) * A(x(11), Eigen::Vector3d::UnitY()) *
-            A(x(10), Eigen::Vector3d::UnitX())) * base + Eigen::Vector3d(x(7), x(8), x(9));
+            A(x(10), Eigen::Vector3d::UnitX())) *
+               base +
+           Eigen::Vector3d(x(7), x(8), x(9));
   }
 
   void splat(const Estimate& e, int slot, double pc) {
@@ -353,7 +372,8 @@ class NaiveDownwardIsm {
           const Eigen::Vector2d d((i + 0.5) * res - cx, (j + 0.5) * res - cy);
           const double d2 = d.dot(info * d);
           if (!(d2 < k2)) continue;
-          const double w = (std::exp(-0.5 * d2) - std::exp(-0.5 * k2)) / (1.0 - std::exp(-0.5 * k2));
+          const double w =
+              (std::exp(-0.5 * d2) - std::exp(-0.5 * k2)) / (1.0 - std::exp(-0.5 * k2));
           if (!(w > 0.0)) continue;
           if (visits >= cap) return;
           offer(slot, i, j, 0.5 + (pc - 0.5) * w);
@@ -375,8 +395,8 @@ class NaiveDownwardIsm {
   static void keep(Layer& l, std::int64_t i, std::int64_t j, float p) {
     const std::uint64_t key = (static_cast<std::uint64_t>(static_cast<std::uint32_t>(i)) << 32) |
                               static_cast<std::uint32_t>(j);
-    const auto [it, fresh] =
-        l.best.try_emplace(key, NaiveEntry{static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), p});
+    const auto [it, fresh] = l.best.try_emplace(
+        key, NaiveEntry{static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), p});
     if (fresh) return;
     float& b = it->second.p;
     const float ip = std::fabs(p - 0.5f), ib = std::fabs(b - 0.5f);
@@ -407,9 +427,12 @@ class NaivePlanarIsm {
  public:
   NaivePlanarIsm(const ism::PlanarConfig& config, const grid::GridSpec& spec, std::int64_t i0,
                  std::int64_t j0)
-      : config_(config), resolution_m_(spec.resolution_m),
-        p_free_(grid::to_prob_u8(config.p_free) / 256.0), p_occ_(grid::to_prob_u8(config.p_occ) / 256.0),
-        grid_(spec.side_cells, i0, j0, spec.layers[static_cast<std::size_t>(config.layer)].clamp_min_p,
+      : config_(config),
+        resolution_m_(spec.resolution_m),
+        p_free_(grid::to_prob_u8(config.p_free) / 256.0),
+        p_occ_(grid::to_prob_u8(config.p_occ) / 256.0),
+        grid_(spec.side_cells, i0, j0,
+              spec.layers[static_cast<std::size_t>(config.layer)].clamp_min_p,
               spec.layers[static_cast<std::size_t>(config.layer)].clamp_max_p) {
     rays_.reserve(sensor::kMaxLidarBeams);
   }
@@ -419,10 +442,14 @@ class NaivePlanarIsm {
     const ism::LidarGeometry& g = config_.geometry;
     const pose::Pose3& b = pose.pose;
     const ism::MountPose& m = g.mount;
-    const Eigen::Matrix3d r = (A(b.yaw_rad, Eigen::Vector3d::UnitZ()) * A(b.pitch_rad, Eigen::Vector3d::UnitY()) *
-                               A(b.roll_rad, Eigen::Vector3d::UnitX())).toRotationMatrix();
-    const Eigen::Matrix3d rs = r * (A(m.yaw_rad, Eigen::Vector3d::UnitZ()) * A(m.pitch_rad, Eigen::Vector3d::UnitY()) *
-                                    A(m.roll_rad, Eigen::Vector3d::UnitX())).toRotationMatrix();
+    const Eigen::Matrix3d r =
+        (A(b.yaw_rad, Eigen::Vector3d::UnitZ()) * A(b.pitch_rad, Eigen::Vector3d::UnitY()) *
+         A(b.roll_rad, Eigen::Vector3d::UnitX()))
+            .toRotationMatrix();
+    const Eigen::Matrix3d rs =
+        r * (A(m.yaw_rad, Eigen::Vector3d::UnitZ()) * A(m.pitch_rad, Eigen::Vector3d::UnitY()) *
+             A(m.roll_rad, Eigen::Vector3d::UnitX()))
+                .toRotationMatrix();
     const Eigen::Vector2d o = (r * Eigen::Vector3d(m.x_m, m.y_m, m.z_m) + b.position).head<2>();
     hits_.clear();
     free_.clear();

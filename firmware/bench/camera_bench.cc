@@ -93,7 +93,8 @@ const sensor::LabelImage& label_image() {
           label = std::fmod(std::fabs(g.y()), 2.0) < 0.4 ? kCrop : kGrass;
           if (std::fabs(g.y()) < 0.3 && g.x() > 7.0 && u > 74 && u < 86) label = kPerson;
         }
-        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = label;
+        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                    static_cast<std::size_t>(u)] = label;
       }
     }
     return out;
@@ -149,7 +150,8 @@ void agreement(benchmark::State& st, const CellValues& fg, const CellValues& bas
 
 /// The two layers' value of a label, as the IPM config says (the baselines' lookup).
 std::array<std::uint16_t, 2> ipm_values(std::uint8_t label) {
-  const std::uint16_t q_free = grid::to_prob_u8(0.4), q_grass = grid::to_prob_u8(0.7), q_person = grid::to_prob_u8(0.8);
+  const std::uint16_t q_free = grid::to_prob_u8(0.4), q_grass = grid::to_prob_u8(0.7),
+                      q_person = grid::to_prob_u8(0.8);
   return {label == kGrass ? q_grass : q_free, label == kPerson ? q_person : q_free};
 }
 
@@ -163,14 +165,16 @@ class ForwardIpm {
   void map(const sensor::LabelImage& img, const pose::PoseEstimate& p, IsmPatch& a, IsmPatch& b) {
     cells_.clear();
     Eigen::MatrixXf hinv = cam_.homography(0.0, 0.0, 0.0).cast<float>().inverse();  // static plane
-    const float c = std::cos(static_cast<float>(p.pose.yaw_rad)), s = std::sin(static_cast<float>(p.pose.yaw_rad));
+    const float c = std::cos(static_cast<float>(p.pose.yaw_rad)),
+                s = std::sin(static_cast<float>(p.pose.yaw_rad));
     const Eigen::Vector3d centre = cam_.position_base();
     std::array<int, sensor::kMaxLabelWidth> foot{};
     foot.fill(-1);
     for (int v = img.height - 1; v >= 0; --v) {
       for (int u = 0; u < img.width; ++u) {
         const std::uint8_t l = img.at(static_cast<std::uint16_t>(u), static_cast<std::uint16_t>(v));
-        if (foot[static_cast<std::size_t>(u)] < 0 && l == kPerson) foot[static_cast<std::size_t>(u)] = v;
+        if (foot[static_cast<std::size_t>(u)] < 0 && l == kPerson)
+          foot[static_cast<std::size_t>(u)] = v;
       }
     }
     for (int v = 0; v < img.height; ++v) {
@@ -183,12 +187,15 @@ class ForwardIpm {
         const float xb = q(0) / q(2), yb = q(1) / q(2);
         const Eigen::Vector3d h = cam_.homography(0.0, 0.0, 0.0) * Eigen::Vector3d(xb, yb, 1.0);
         if (h.z() < 0.5) continue;  // min_depth
-        if (std::hypot(xb - static_cast<float>(centre.x()), yb - static_cast<float>(centre.y())) > 15.0f) continue;
+        if (std::hypot(xb - static_cast<float>(centre.x()), yb - static_cast<float>(centre.y())) >
+            15.0f)
+          continue;
         const float x = c * xb - s * yb + static_cast<float>(p.pose.position.x());
         const float y = s * xb + c * yb + static_cast<float>(p.pose.position.y());
         const auto i = static_cast<std::int32_t>(std::floor(x / static_cast<float>(kRes)));
         const auto j = static_cast<std::int32_t>(std::floor(y / static_cast<float>(kRes)));
-        cells_.emplace(std::make_pair(i, j), ipm_values(img.at(static_cast<std::uint16_t>(u), static_cast<std::uint16_t>(v))));
+        cells_.emplace(std::make_pair(i, j), ipm_values(img.at(static_cast<std::uint16_t>(u),
+                                                               static_cast<std::uint16_t>(v))));
       }
     }
     a.reset(0);
@@ -218,12 +225,16 @@ class PerCellEigenIpm {
     for (int v = img.height - 1; v >= 0; --v) {
       for (int u = 0; u < img.width; ++u) {
         const std::uint8_t l = img.at(static_cast<std::uint16_t>(u), static_cast<std::uint16_t>(v));
-        if (foot[static_cast<std::size_t>(u)] < 0 && l == kPerson) foot[static_cast<std::size_t>(u)] = v;
+        if (foot[static_cast<std::size_t>(u)] < 0 && l == kPerson)
+          foot[static_cast<std::size_t>(u)] = v;
       }
     }
-    const Eigen::Matrix3d r_ob = ism::rotation_rpy(p.pose.roll_rad, p.pose.pitch_rad, p.pose.yaw_rad);
+    const Eigen::Matrix3d r_ob =
+        ism::rotation_rpy(p.pose.roll_rad, p.pose.pitch_rad, p.pose.yaw_rad);
     const Eigen::Matrix3d r_level = ism::level_rotation(p.pose.roll_rad, p.pose.pitch_rad);
-    const Eigen::Vector3d nadir3 = ism::rotation_rpy(0, 0, p.pose.yaw_rad) * (r_level * cam_.position_base()) + p.pose.position;
+    const Eigen::Vector3d nadir3 =
+        ism::rotation_rpy(0, 0, p.pose.yaw_rad) * (r_level * cam_.position_base()) +
+        p.pose.position;
     const ism::PinholeIntrinsics& k = cam_.geometry().intrinsics;
     const double r = 15.0;
     const auto i_lo = static_cast<std::int64_t>(std::floor((nadir3.x() - r) / kRes));
@@ -232,7 +243,8 @@ class PerCellEigenIpm {
     const auto j_hi = static_cast<std::int64_t>(std::floor((nadir3.y() + r) / kRes));
     for (std::int64_t j = j_lo; j <= j_hi; ++j) {
       for (std::int64_t i = i_lo; i <= i_hi; ++i) {
-        const double x = (static_cast<double>(i) + 0.5) * kRes, y = (static_cast<double>(j) + 0.5) * kRes;
+        const double x = (static_cast<double>(i) + 0.5) * kRes,
+                     y = (static_cast<double>(j) + 0.5) * kRes;
         if (std::hypot(x - nadir3.x(), y - nadir3.y()) > r) continue;
         // The level ground plane of the pose (z = 0 in the yaw-only frame of base_link).
         Eigen::MatrixXd kmat(3, 3), rt(3, 4), t_base_odom = Eigen::MatrixXd::Identity(4, 4);
@@ -247,9 +259,11 @@ class PerCellEigenIpm {
         if (uvw(2) < 0.5) continue;
         const double u = uvw(0) / uvw(2), v = uvw(1) / uvw(2);
         if (u < -0.5 || u >= k.width - 0.5 || v < -0.5 || v >= k.height - 0.5) continue;
-        const int pu = static_cast<int>(std::floor(u + 0.5)), pv = static_cast<int>(std::floor(v + 0.5));
+        const int pu = static_cast<int>(std::floor(u + 0.5)),
+                  pv = static_cast<int>(std::floor(v + 0.5));
         if (pv < foot[static_cast<std::size_t>(pu)]) continue;
-        const auto val = ipm_values(img.at(static_cast<std::uint16_t>(pu), static_cast<std::uint16_t>(pv)));
+        const auto val =
+            ipm_values(img.at(static_cast<std::uint16_t>(pu), static_cast<std::uint16_t>(pv)));
         a.add(i, j, static_cast<grid::ProbU8>(val[0]));
         b.add(i, j, static_cast<grid::ProbU8>(val[1]));
       }
@@ -312,18 +326,23 @@ class NaiveBbox {
       const double amp = (0.85 - 0.5) * d.confidence;
       const auto ic = static_cast<std::int64_t>(std::floor(b.centre.x() / kRes));
       const auto jc = static_cast<std::int64_t>(std::floor(b.centre.y() / kRes));
-      for (auto j = static_cast<std::int64_t>(std::floor((b.centre.y() - hy) / kRes)); j <= static_cast<std::int64_t>(std::floor((b.centre.y() + hy) / kRes)); ++j) {
-        for (auto i = static_cast<std::int64_t>(std::floor((b.centre.x() - hx) / kRes)); i <= static_cast<std::int64_t>(std::floor((b.centre.x() + hx) / kRes)); ++i) {
+      for (auto j = static_cast<std::int64_t>(std::floor((b.centre.y() - hy) / kRes));
+           j <= static_cast<std::int64_t>(std::floor((b.centre.y() + hy) / kRes)); ++j) {
+        for (auto i = static_cast<std::int64_t>(std::floor((b.centre.x() - hx) / kRes));
+             i <= static_cast<std::int64_t>(std::floor((b.centre.x() + hx) / kRes)); ++i) {
           Eigen::VectorXd dx(2);
           dx(0) = (static_cast<double>(i) + 0.5) * kRes - b.centre.x();
           dx(1) = (static_cast<double>(j) + 0.5) * kRes - b.centre.y();
           const Eigen::VectorXd idx = info * dx;
           const double d2 = dx(0) * idx(0) + dx(1) * idx(1);
           double w = (std::exp(-0.5 * d2) - floor_w) / (1.0 - floor_w);
-          if (i == ic && j == jc) w = 1.0;
-          else if (!(d2 < k2) || !(w > 0.0)) continue;
+          if (i == ic && j == jc)
+            w = 1.0;
+          else if (!(d2 < k2) || !(w > 0.0))
+            continue;
           const auto q = grid::to_prob_u8(0.5 + amp * w);
-          auto [it, fresh] = best_.emplace(std::make_pair(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j)), q);
+          auto [it, fresh] = best_.emplace(
+              std::make_pair(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j)), q);
           if (!fresh && q > it->second) it->second = q;
         }
       }
@@ -352,7 +371,8 @@ std::map<std::pair<std::int32_t, std::int32_t>, int> fused_view(const IsmPatch& 
 void rates(benchmark::State& st, double cells_per_iteration, double pixels_per_iteration) {
   using C = benchmark::Counter;
   st.counters["cells/s"] = C(cells_per_iteration, C::kIsIterationInvariantRate);
-  if (pixels_per_iteration > 0) st.counters["pixels/s"] = C(pixels_per_iteration, C::kIsIterationInvariantRate);
+  if (pixels_per_iteration > 0)
+    st.counters["pixels/s"] = C(pixels_per_iteration, C::kIsIterationInvariantRate);
 }
 
 constexpr double kPixels = static_cast<double>(sensor::kMaxLabelWidth) * sensor::kMaxLabelHeight;
@@ -406,7 +426,8 @@ void bbox_fieldgrid(benchmark::State& st) {
     benchmark::ClobberMemory();
   }
   st.SetItemsProcessed(st.iterations() * list.count);
-  st.counters["detections/s"] = benchmark::Counter(list.count, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["detections/s"] =
+      benchmark::Counter(list.count, benchmark::Counter::kIsIterationInvariantRate);
 }
 
 void bbox_baseline(benchmark::State& st) {
@@ -438,7 +459,8 @@ void bbox_baseline(benchmark::State& st) {
     benchmark::ClobberMemory();
   }
   st.SetItemsProcessed(st.iterations() * list.count);
-  st.counters["detections/s"] = benchmark::Counter(list.count, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["detections/s"] =
+      benchmark::Counter(list.count, benchmark::Counter::kIsIterationInvariantRate);
 }
 
 void contradicting_fieldgrid(benchmark::State& st, PlaneMode mode) {
@@ -473,14 +495,20 @@ const bool registered = [] {
   auto reg = [](const char* name, auto fn) {
     benchmark::RegisterBenchmark(name, fn)->Unit(benchmark::kMicrosecond);
   };
-  reg("camera_ipm_static_lut/512/fieldgrid", [](benchmark::State& st) { ipm_fieldgrid(st, PlaneMode::kStatic); });
-  reg("camera_ipm_static_lut/512/baseline", [](benchmark::State& st) { ipm_baseline<ForwardIpm>(st, PlaneMode::kStatic); });
-  reg("camera_ipm_dynamic/512/fieldgrid", [](benchmark::State& st) { ipm_fieldgrid(st, PlaneMode::kDynamic); });
-  reg("camera_ipm_dynamic/512/baseline", [](benchmark::State& st) { ipm_baseline<PerCellEigenIpm>(st, PlaneMode::kDynamic); });
+  reg("camera_ipm_static_lut/512/fieldgrid",
+      [](benchmark::State& st) { ipm_fieldgrid(st, PlaneMode::kStatic); });
+  reg("camera_ipm_static_lut/512/baseline",
+      [](benchmark::State& st) { ipm_baseline<ForwardIpm>(st, PlaneMode::kStatic); });
+  reg("camera_ipm_dynamic/512/fieldgrid",
+      [](benchmark::State& st) { ipm_fieldgrid(st, PlaneMode::kDynamic); });
+  reg("camera_ipm_dynamic/512/baseline",
+      [](benchmark::State& st) { ipm_baseline<PerCellEigenIpm>(st, PlaneMode::kDynamic); });
   reg("camera_bbox32/512/fieldgrid", bbox_fieldgrid);
   reg("camera_bbox32/512/baseline", bbox_baseline);
-  reg("camera_contradicting_dynamic/512/fieldgrid", [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kDynamic); });
-  reg("camera_contradicting_static/512/fieldgrid", [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kStatic); });
+  reg("camera_contradicting_dynamic/512/fieldgrid",
+      [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kDynamic); });
+  reg("camera_contradicting_static/512/fieldgrid",
+      [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kStatic); });
   return true;
 }();
 

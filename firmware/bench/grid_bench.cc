@@ -9,7 +9,8 @@
 // sensor scans. `--memory` prints the memory table only.
 // Defaults unless given: --benchmark_repetitions=10 --benchmark_min_time=0.1
 // --benchmark_enable_random_interleaving=true (repetitions of fieldgrid and its baseline are
-// interleaved, so slow drift of a shared machine hits both) --benchmark_display_aggregates_only=true.
+// interleaved, so slow drift of a shared machine hits both)
+// --benchmark_display_aggregates_only=true.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
@@ -48,8 +49,9 @@ double kib(double bytes) { return bytes / 1024.0; }
 
 void print_memory_table() {
   std::printf("\n== Memory footprint (bytes allocated once at start-up) ==\n\n");
-  std::printf("| window | cells | log-odds layer | evidence layer | patch scratch | tile flags/layer |"
-              " grid_bytes (heap) | sizeof(SemanticGrid) | total static |\n");
+  std::printf(
+      "| window | cells | log-odds layer | evidence layer | patch scratch | tile flags/layer |"
+      " grid_bytes (heap) | sizeof(SemanticGrid) | total static |\n");
   std::printf("|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
   for (std::int32_t side : {256, 512, 1024}) {
     const grid::GridSpec spec = bench_spec(side);
@@ -61,20 +63,22 @@ void print_memory_table() {
     const double heap = static_cast<double>(grid::grid_bytes(spec));
     const double check = kLogOddsLayers * (lo + tiles) + kEvidenceLayers * (ev + tiles) + scratch;
     const double total = heap + sizeof(SemanticGrid);
-    std::printf("| %dx%d, 4 LO + 1 EV | %.0f | %.0f KiB | %.0f KiB | %.0f KiB | %.0f KiB | %.1f KiB%s |"
-                " %zu B | %.2f MiB (%.0f %% of the %zu MiB budget) |\n",
-                side, side, cells, kib(lo), kib(ev), kib(scratch), kib(tiles), kib(heap),
-                heap == check ? "" : " (!= sum of parts)", sizeof(SemanticGrid),
-                total / (1024.0 * 1024.0), 100.0 * heap / grid::kGridBudgetBytes,
-                grid::kGridBudgetBytes >> 20);
+    std::printf(
+        "| %dx%d, 4 LO + 1 EV | %.0f | %.0f KiB | %.0f KiB | %.0f KiB | %.0f KiB | %.1f KiB%s |"
+        " %zu B | %.2f MiB (%.0f %% of the %zu MiB budget) |\n",
+        side, side, cells, kib(lo), kib(ev), kib(scratch), kib(tiles), kib(heap),
+        heap == check ? "" : " (!= sum of parts)", sizeof(SemanticGrid), total / (1024.0 * 1024.0),
+        100.0 * heap / grid::kGridBudgetBytes, grid::kGridBudgetBytes >> 20);
   }
-  std::printf("\nPer cell: log-odds %zu B, evidence %zu B (m(O), m(F), k), patch scratch %zu B; "
-              "tile flags 1 B per %dx%d tile over a 2x-side tile ring.\n",
-              grid::bytes_per_cell(grid::LayerKind::kLogOdds),
-              grid::bytes_per_cell(grid::LayerKind::kEvidence), sizeof(std::uint32_t),
-              grid::kTileSide, grid::kTileSide);
+  std::printf(
+      "\nPer cell: log-odds %zu B, evidence %zu B (m(O), m(F), k), patch scratch %zu B; "
+      "tile flags 1 B per %dx%d tile over a 2x-side tile ring.\n",
+      grid::bytes_per_cell(grid::LayerKind::kLogOdds),
+      grid::bytes_per_cell(grid::LayerKind::kEvidence), sizeof(std::uint32_t), grid::kTileSide,
+      grid::kTileSide);
   std::printf("sizeof(IsmPatch) = %zu B (%.0f KiB: %u entries x %zu B), one per ISM.\n",
-              sizeof(IsmPatch), kib(sizeof(IsmPatch)), IsmPatch::kMaxCells, sizeof(IsmPatch::Entry));
+              sizeof(IsmPatch), kib(sizeof(IsmPatch)), IsmPatch::kMaxCells,
+              sizeof(IsmPatch::Entry));
   std::printf("sizeof(ImplementFootprint) = %zu B + its heap IsmPatch %zu B.\n",
               sizeof(ism::ImplementFootprint), sizeof(IsmPatch));
 
@@ -101,9 +105,10 @@ void print_agreement() {
     SemanticGrid g(bench_spec(256));
     const LogOddsWorkload w = lidar_workload(0, true);
     const FuseResult r = g.fuse(*w.patch);
-    std::printf("lidar patch: %u beams, %u entries, %u distinct cells fused (%u duplicates the "
-                "baseline applies as extra updates)\n",
-                static_cast<unsigned>(kLidarBeams), w.patch->size(), r.applied, r.duplicates);
+    std::printf(
+        "lidar patch: %u beams, %u entries, %u distinct cells fused (%u duplicates the "
+        "baseline applies as extra updates)\n",
+        static_cast<unsigned>(kLidarBeams), w.patch->size(), r.applied, r.duplicates);
   }
   {
     // Camera patch: distinct cells, so the update marker changes nothing and both must agree.
@@ -114,10 +119,12 @@ void print_agreement() {
     n.update(w.naive.data(), w.naive.size());
     double worst = 0.0;
     for (const NaiveEntry& e : w.naive) {
-      worst = std::max(worst, std::fabs(g.log_odds(0, e.i, e.j) / grid::kLogOddsScale - n.log_odds(e.i, e.j)));
+      worst = std::max(
+          worst, std::fabs(g.log_odds(0, e.i, e.j) / grid::kLogOddsScale - n.log_odds(e.i, e.j)));
     }
-    std::printf("camera patch: max |log-odds fieldgrid - float baseline| = %.5f (quantum 1/1024 = %.5f)\n",
-                worst, 1.0 / grid::kLogOddsScale);
+    std::printf(
+        "camera patch: max |log-odds fieldgrid - float baseline| = %.5f (quantum 1/1024 = %.5f)\n",
+        worst, 1.0 / grid::kLogOddsScale);
   }
   {
     SemanticGrid g(bench_spec(256));
@@ -132,12 +139,15 @@ void print_agreement() {
       for (std::int64_t i = g.window_i0(); i < g.window_i0() + 256; ++i) {
         const grid::EvidenceCell& c = g.evidence(kEvidenceLayer, i, j);
         const auto& d = n.cell(i, j);
-        worst = std::max({worst, std::fabs(c.m.o / 65535.0 - d[0]), std::fabs(c.m.f / 65535.0 - d[1])});
+        worst =
+            std::max({worst, std::fabs(c.m.o / 65535.0 - d[0]), std::fabs(c.m.f / 65535.0 - d[1])});
         worst_k = std::max(worst_k, std::fabs(c.k / 65535.0 - d[2]));
       }
     }
-    std::printf("Dempster, 2 passes: max |mass fieldgrid - double baseline| = %.2e, conflict %.2e "
-                "(quantum 1/65535 = %.2e)\n", worst, worst_k, 1.0 / 65535.0);
+    std::printf(
+        "Dempster, 2 passes: max |mass fieldgrid - double baseline| = %.2e, conflict %.2e "
+        "(quantum 1/65535 = %.2e)\n",
+        worst, worst_k, 1.0 / 65535.0);
   }
   {
     // Scrolling: after the same moves, fieldgrid, the copy-clear-copy baseline and a shift done
@@ -149,21 +159,24 @@ void print_agreement() {
     std::int64_t i0 = g.window_i0(), j0 = g.window_j0();
     std::vector<std::int16_t> expect(256 * 256);
     for (std::int64_t j = 0; j < 256; ++j) {
-      for (std::int64_t i = 0; i < 256; ++i) expect[static_cast<std::size_t>(j * 256 + i)] = g.log_odds(0, i0 + i, j0 + j);
+      for (std::int64_t i = 0; i < 256; ++i)
+        expect[static_cast<std::size_t>(j * 256 + i)] = g.log_odds(0, i0 + i, j0 + j);
     }
     std::copy(expect.begin(), expect.end(), c.log_odds_layer(0));
     const std::int64_t moves[][2] = {{0, 10}, {0, -3}, {0, 1}, {7, -20}};
     for (const auto& m : moves) {
       i0 += m[0];
       j0 += m[1];
-      g.recenter((static_cast<double>(i0 + 128) + 0.5) * kResolutionM, (static_cast<double>(j0 + 128) + 0.5) * kResolutionM);
+      g.recenter((static_cast<double>(i0 + 128) + 0.5) * kResolutionM,
+                 (static_cast<double>(j0 + 128) + 0.5) * kResolutionM);
       c.update_origin(i0, j0);
       std::vector<std::int16_t> next(256 * 256, 0);
       for (std::int64_t j = 0; j < 256; ++j) {
         for (std::int64_t i = 0; i < 256; ++i) {
           const std::int64_t oi = i + m[0], oj = j + m[1];
           if (oi >= 0 && oj >= 0 && oi < 256 && oj < 256) {
-            next[static_cast<std::size_t>(j * 256 + i)] = expect[static_cast<std::size_t>(oj * 256 + oi)];
+            next[static_cast<std::size_t>(j * 256 + i)] =
+                expect[static_cast<std::size_t>(oj * 256 + oi)];
           }
         }
       }
@@ -177,8 +190,9 @@ void print_agreement() {
         bad_base += c.log_odds_data(0)[j * 256 + i] != e;
       }
     }
-    std::printf("scroll, 4 moves: cells differing from a shifted copy: fieldgrid %lld, baseline %lld\n",
-                static_cast<long long>(bad_fg), static_cast<long long>(bad_base));
+    std::printf(
+        "scroll, 4 moves: cells differing from a shifted copy: fieldgrid %lld, baseline %lld\n",
+        static_cast<long long>(bad_fg), static_cast<long long>(bad_base));
   }
 }
 
@@ -206,7 +220,9 @@ void fuse_fieldgrid(benchmark::State& st, std::int32_t side, Workload make, doub
   }
   const auto entries = static_cast<std::int64_t>(w[0].patch->size());
   st.SetItemsProcessed(st.iterations() * entries);
-  if (beams > 0) st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
+  if (beams > 0)
+    st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()),
+                                                benchmark::Counter::kIsRate);
 }
 
 void fuse_baseline(benchmark::State& st, std::int32_t side, Workload make, double beams) {
@@ -222,7 +238,9 @@ void fuse_baseline(benchmark::State& st, std::int32_t side, Workload make, doubl
   }
   const auto entries = static_cast<std::int64_t>(w[0].naive.size());
   st.SetItemsProcessed(st.iterations() * entries);
-  if (beams > 0) st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
+  if (beams > 0)
+    st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()),
+                                                benchmark::Counter::kIsRate);
 }
 
 // Full-window Dempster pass from a realistic state: each iteration restores the state left by
@@ -274,7 +292,8 @@ void combine_kernel_fieldgrid(benchmark::State& st, std::int32_t side) {
     const IsmPatch& p = *prior.patches[k / IsmPatch::kMaxCells];
     const auto& e = p[static_cast<std::uint32_t>(k % IsmPatch::kMaxCells)];
     grid::combine_into(start[k], grid::Mass{e.a, e.b});
-    const auto& m = (*measure.patches[k / IsmPatch::kMaxCells])[static_cast<std::uint32_t>(k % IsmPatch::kMaxCells)];
+    const auto& m = (*measure.patches[k / IsmPatch::kMaxCells])[static_cast<std::uint32_t>(
+        k % IsmPatch::kMaxCells)];
     b[k] = grid::Mass{m.a, m.b};
   }
   for (auto _ : st) {
@@ -334,22 +353,35 @@ void register_all() {
   };
   for (std::int32_t side : kSides) {
     const std::string s = "/" + std::to_string(side);
-    reg("fuse_lidar541" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, lidar, kLidarBeams); });
-    reg("fuse_lidar541" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, lidar, kLidarBeams); });
-    reg("fuse_camera20k" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, camera, 0); });
-    reg("fuse_camera20k" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, camera, 0); });
-    reg("fuse_full65536" + s + "/fieldgrid", [side](benchmark::State& st) { fuse_fieldgrid(st, side, full_patch, 0); });
-    reg("fuse_full65536" + s + "/baseline", [side](benchmark::State& st) { fuse_baseline(st, side, full_patch, 0); });
-    reg("dempster_window" + s + "/fieldgrid", [side](benchmark::State& st) { dempster_fieldgrid(st, side); });
-    reg("dempster_window" + s + "/baseline", [side](benchmark::State& st) { dempster_baseline(st, side); });
+    reg("fuse_lidar541" + s + "/fieldgrid",
+        [side](benchmark::State& st) { fuse_fieldgrid(st, side, lidar, kLidarBeams); });
+    reg("fuse_lidar541" + s + "/baseline",
+        [side](benchmark::State& st) { fuse_baseline(st, side, lidar, kLidarBeams); });
+    reg("fuse_camera20k" + s + "/fieldgrid",
+        [side](benchmark::State& st) { fuse_fieldgrid(st, side, camera, 0); });
+    reg("fuse_camera20k" + s + "/baseline",
+        [side](benchmark::State& st) { fuse_baseline(st, side, camera, 0); });
+    reg("fuse_full65536" + s + "/fieldgrid",
+        [side](benchmark::State& st) { fuse_fieldgrid(st, side, full_patch, 0); });
+    reg("fuse_full65536" + s + "/baseline",
+        [side](benchmark::State& st) { fuse_baseline(st, side, full_patch, 0); });
+    reg("dempster_window" + s + "/fieldgrid",
+        [side](benchmark::State& st) { dempster_fieldgrid(st, side); });
+    reg("dempster_window" + s + "/baseline",
+        [side](benchmark::State& st) { dempster_baseline(st, side); });
     // The same baseline, against the bare integer rule (no fuse bookkeeping).
-    reg("dempster_rule_only" + s + "/fieldgrid", [side](benchmark::State& st) { combine_kernel_fieldgrid(st, side); });
-    reg("dempster_rule_only" + s + "/baseline", [side](benchmark::State& st) { dempster_baseline(st, side); });
+    reg("dempster_rule_only" + s + "/fieldgrid",
+        [side](benchmark::State& st) { combine_kernel_fieldgrid(st, side); });
+    reg("dempster_rule_only" + s + "/baseline",
+        [side](benchmark::State& st) { dempster_baseline(st, side); });
     for (std::int64_t rows : {1, 10}) {
       const std::string op = "scroll_" + std::to_string(rows) + "row" + s;
-      reg(op + "/fieldgrid", [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, false); });
-      reg(op + "/fieldgrid_prior", [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, true); });
-      reg(op + "/baseline", [side, rows](benchmark::State& st) { scroll_baseline(st, side, rows); });
+      reg(op + "/fieldgrid",
+          [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, false); });
+      reg(op + "/fieldgrid_prior",
+          [side, rows](benchmark::State& st) { scroll_fieldgrid(st, side, rows, true); });
+      reg(op + "/baseline",
+          [side, rows](benchmark::State& st) { scroll_baseline(st, side, rows); });
     }
   }
 }
@@ -391,7 +423,9 @@ class RatioReporter : public benchmark::ConsoleReporter {
 
   void print_ratios() const {
     std::printf("\n== fieldgrid vs baseline (median CPU time per operation, same process) ==\n\n");
-    std::printf("| operation | window | fieldgrid | baseline | baseline / fieldgrid | fieldgrid items/s | cv fieldgrid / baseline |\n");
+    std::printf(
+        "| operation | window | fieldgrid | baseline | baseline / fieldgrid | fieldgrid items/s | "
+        "cv fieldgrid / baseline |\n");
     std::printf("|---|---|---:|---:|---:|---:|---:|\n");
     for (const auto& [name, f] : figures_) {
       const auto slash = name.rfind('/');
@@ -400,7 +434,8 @@ class RatioReporter : public benchmark::ConsoleReporter {
       const auto b = figures_.find(key + "/baseline");
       if (b == figures_.end()) continue;
       const auto op_end = key.find('/');
-      const std::string op = key.substr(0, op_end) + (variant == "fieldgrid" ? "" : " (" + variant + ")");
+      const std::string op =
+          key.substr(0, op_end) + (variant == "fieldgrid" ? "" : " (" + variant + ")");
       const std::string side = key.substr(op_end + 1);
       std::printf("| %s | %sx%s | %s | %s | %.2fx | %s | %.1f %% / %.1f %% |\n", op.c_str(),
                   side.c_str(), side.c_str(), pretty(f.median_ns).c_str(),
@@ -418,7 +453,8 @@ class RatioReporter : public benchmark::ConsoleReporter {
       if (!(f.scan_s > 0)) continue;
       if (!header) {
         std::printf("\n== Cycle cost (median CPU time) ==\n\n");
-        std::printf("| benchmark | per scan | of a %.0f ms cycle | per second of sensor data |\n", kCyclePeriodMs);
+        std::printf("| benchmark | per scan | of a %.0f ms cycle | per second of sensor data |\n",
+                    kCyclePeriodMs);
         std::printf("|---|---:|---:|---:|\n");
         header = true;
       }
@@ -439,16 +475,23 @@ class RatioReporter : public benchmark::ConsoleReporter {
   }
   static std::string rate(double per_s) {
     char buf[32];
-    if (per_s >= 1e6) std::snprintf(buf, sizeof buf, "%.1f M/s", per_s / 1e6);
-    else std::snprintf(buf, sizeof buf, "%.1f k/s", per_s / 1e3);
+    if (per_s >= 1e6)
+      std::snprintf(buf, sizeof buf, "%.1f M/s", per_s / 1e6);
+    else
+      std::snprintf(buf, sizeof buf, "%.1f k/s", per_s / 1e3);
     return buf;
   }
-  static double cv(const Figures& f) { return f.mean_ns > 0 ? 100.0 * f.stddev_ns / f.mean_ns : 0.0; }
+  static double cv(const Figures& f) {
+    return f.mean_ns > 0 ? 100.0 * f.stddev_ns / f.mean_ns : 0.0;
+  }
   static std::string pretty(double ns) {
     char buf[32];
-    if (ns >= 1e6) std::snprintf(buf, sizeof buf, "%.2f ms", ns / 1e6);
-    else if (ns >= 1e3) std::snprintf(buf, sizeof buf, "%.1f us", ns / 1e3);
-    else std::snprintf(buf, sizeof buf, "%.0f ns", ns);
+    if (ns >= 1e6)
+      std::snprintf(buf, sizeof buf, "%.2f ms", ns / 1e6);
+    else if (ns >= 1e3)
+      std::snprintf(buf, sizeof buf, "%.1f us", ns / 1e3);
+    else
+      std::snprintf(buf, sizeof buf, "%.0f ns", ns);
     return buf;
   }
   std::map<std::string, Figures> figures_;
@@ -466,7 +509,8 @@ int main(int argc, char** argv) {
   for (std::string& d : defaults) {
     const std::string flag = d.substr(0, d.find('='));
     bool given = false;
-    for (int a = 1; a < argc; ++a) given = given || std::strncmp(argv[a], flag.c_str(), flag.size()) == 0;
+    for (int a = 1; a < argc; ++a)
+      given = given || std::strncmp(argv[a], flag.c_str(), flag.size()) == 0;
     if (!given) args.push_back(d.data());
   }
   for (int a = 1; a < argc; ++a) {

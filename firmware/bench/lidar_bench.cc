@@ -37,7 +37,8 @@ class DownwardPipeline {
       : grid_(lidar_downward_spec()), ism_(lidar_downward_config(model)) {
     const ism::ClassTable& classes = ism_.config().classes;
     for (int k = 0; k < classes.count; ++k) {
-      const auto layer = static_cast<std::size_t>(classes.entries[static_cast<std::size_t>(k)].layer);
+      const auto layer =
+          static_cast<std::size_t>(classes.entries[static_cast<std::size_t>(k)].layer);
       if (!patches_[layer]) patches_[layer] = std::make_unique<IsmPatch>();
       set_[layer] = patches_[layer].get();
     }
@@ -67,7 +68,9 @@ class NaiveDownwardPipeline {
  public:
   explicit NaiveDownwardPipeline(ism::ErrorModel model)
       : ism_(lidar_downward_config(model), lidar_downward_spec(), -512, -512) {}
-  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
+    ism_.insert(scan, pose);
+  }
   void reset() { ism_.clear(); }
   NaiveDownwardIsm& ism() { return ism_; }
 
@@ -77,7 +80,10 @@ class NaiveDownwardPipeline {
 
 class PlanarPipeline {
  public:
-  PlanarPipeline() : grid_(lidar_planar_spec()), ism_(lidar_planar_config()), patch_(std::make_unique<IsmPatch>()) {}
+  PlanarPipeline()
+      : grid_(lidar_planar_spec()),
+        ism_(lidar_planar_config()),
+        patch_(std::make_unique<IsmPatch>()) {}
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     patch_->reset(static_cast<std::uint8_t>(ism_.config().layer));
     ism_.insert(scan, pose, grid_, *patch_);
@@ -96,7 +102,9 @@ class PlanarPipeline {
 class NaivePlanarPipeline {
  public:
   NaivePlanarPipeline() : ism_(lidar_planar_config(), lidar_planar_spec(), -512, -512) {}
-  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) { ism_.insert(scan, pose); }
+  void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
+    ism_.insert(scan, pose);
+  }
   void reset() { ism_.clear(); }
   const NaivePlanarIsm& ism() const { return ism_; }
 
@@ -156,18 +164,20 @@ void print_downward_agreement(ism::ErrorModel model, const char* name) {
     n.map(drive.scan(k), drive.pose(k));
   }
   const ism::DownwardLidarIsm::Counters& c = f.ism().counters();
-  std::printf("downward %s: beam point max |fieldgrid - baseline| = %.1e m, xy covariance %.1e "
-              "(relative); %.0f splat cells/beam (%u of %u splats shrunk to the cap, %u stopped "
-              "by it), merged into %u entries per layer and scan\n",
-              name, point, cov, static_cast<double>(c.splat_cells.value()) / c.beams_used.value(),
-              c.splats_shrunk.value(), c.beams_used.value(), c.splats_capped.value(),
-              f.patch(kLidarCropLayer).size());
+  std::printf(
+      "downward %s: beam point max |fieldgrid - baseline| = %.1e m, xy covariance %.1e "
+      "(relative); %.0f splat cells/beam (%u of %u splats shrunk to the cap, %u stopped "
+      "by it), merged into %u entries per layer and scan\n",
+      name, point, cov, static_cast<double>(c.splat_cells.value()) / c.beams_used.value(),
+      c.splats_shrunk.value(), c.beams_used.value(), c.splats_capped.value(),
+      f.patch(kLidarCropLayer).size());
   for (int layer : {kLidarGroundLayer, kLidarCropLayer}) {
     const Difference d = compare(f.grid(), layer, n.ism().grid(layer), kAgreementScans);
-    std::printf("  %s layer after %u scans: %lld cells, max |log-odds fieldgrid - baseline| = %.5f "
-                "(table rounding %.5f per update), %lld cells beyond %u updates' worth\n",
-                f.grid().spec().layers[static_cast<std::size_t>(layer)].name.c_str(),
-                kAgreementScans, d.cells, d.max_abs, kUpdateTolerance, d.beyond, kAgreementScans);
+    std::printf(
+        "  %s layer after %u scans: %lld cells, max |log-odds fieldgrid - baseline| = %.5f "
+        "(table rounding %.5f per update), %lld cells beyond %u updates' worth\n",
+        f.grid().spec().layers[static_cast<std::size_t>(layer)].name.c_str(), kAgreementScans,
+        d.cells, d.max_abs, kUpdateTolerance, d.beyond, kAgreementScans);
   }
 }
 
@@ -179,12 +189,12 @@ void print_planar_agreement() {
   f.map(drive.scan(0), drive.pose(0));
   n.map(drive.scan(0), drive.pose(0));
   const Difference d = compare(f.grid(), lidar_planar_config().layer, n.ism().grid(), 1);
-  std::printf("planar, 1 scan: %u patch entries (%.0f cells/ray, %u refused), %lld cells mapped; "
-              "%lld (%.1f %%) only fieldgrid's exact traversal visits (corners the res/4 march "
-              "steps over), %lld other cells differ by more than %.5f\n",
-              f.patch().size(), static_cast<double>(f.patch().size()) / kLidarBeams,
-              f.patch().overflows(), d.cells, d.fg_only, 100.0 * d.fg_only / d.cells,
-              d.beyond - d.fg_only, kUpdateTolerance);
+  std::printf(
+      "planar, 1 scan: %u patch entries (%.0f cells/ray, %u refused), %lld cells mapped; "
+      "%lld (%.1f %%) only fieldgrid's exact traversal visits (corners the res/4 march "
+      "steps over), %lld other cells differ by more than %.5f\n",
+      f.patch().size(), static_cast<double>(f.patch().size()) / kLidarBeams, f.patch().overflows(),
+      d.cells, d.fg_only, 100.0 * d.fg_only / d.cells, d.beyond - d.fg_only, kUpdateTolerance);
 }
 
 // ---- benchmarks ------------------------------------------------------------------------------
@@ -246,8 +256,8 @@ void register_lidar() {
   auto reg = [](const std::string& name, auto fn) {
     benchmark::RegisterBenchmark(name.c_str(), fn)->Unit(benchmark::kMillisecond);
   };
-  const std::pair<const char*, ism::ErrorModel> models[] = {{"full", ism::ErrorModel::kFull},
-                                                             {"simplified", ism::ErrorModel::kSimplified}};
+  const std::pair<const char*, ism::ErrorModel> models[] = {
+      {"full", ism::ErrorModel::kFull}, {"simplified", ism::ErrorModel::kSimplified}};
   for (const auto& [name, model] : models) {
     const std::string op = std::string("lidar_") + name + "_2cm/1024";
     const ism::ErrorModel m = model;

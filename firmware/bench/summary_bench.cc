@@ -75,14 +75,16 @@ struct NaiveView {
             int n1 = 0, n2 = 0;
             for (int j = 0; j < kCoverageCells; ++j) {
               for (int i = 0; i < kCoverageCells; ++i) {
-                const std::uint8_t p = map.passes((bx * 8 + u) * kCoverageCells + i, (by * 8 + v) * kCoverageCells + j);
+                const std::uint8_t p = map.passes((bx * 8 + u) * kCoverageCells + i,
+                                                  (by * 8 + v) * kCoverageCells + j);
                 n1 += p >= 1;
                 n2 += p >= 2;
               }
             }
             const int k = v * 8 + u;
-            b[static_cast<std::size_t>(k / 4)] = static_cast<std::uint8_t>(
-                b[static_cast<std::size_t>(k / 4)] | (summary::coverage_state(n1, n2, 16) << (2 * (k % 4))));
+            b[static_cast<std::size_t>(k / 4)] =
+                static_cast<std::uint8_t>(b[static_cast<std::size_t>(k / 4)] |
+                                          (summary::coverage_state(n1, n2, 16) << (2 * (k % 4))));
           }
         }
         summary::BlockStates& old = published[static_cast<std::size_t>(by * bw + bx)];
@@ -97,13 +99,15 @@ struct NaiveView {
 };
 
 void publish_fieldgrid(benchmark::State& st) {
-  auto map = std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
+  auto map =
+      std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
   auto local = std::make_unique<grid::SemanticGrid>(local_spec());
   summary::TileView view(*map, *local, kCoverageCells);
   map->set_change_sink(&view);
   Changes changes;
   view.set_listener(&changes);
-  while (view.update(*local, -1, 1 << 20) > 0) {}
+  while (view.update(*local, -1, 1 << 20) > 0) {
+  }
   Drive drive;
   for (auto _ : st) {
     drive.period(*map);
@@ -114,7 +118,8 @@ void publish_fieldgrid(benchmark::State& st) {
 }
 
 void publish_baseline(benchmark::State& st) {
-  auto map = std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
+  auto map =
+      std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
   NaiveView naive(*map);
   naive.scan();
   Drive drive;
@@ -127,7 +132,6 @@ void publish_baseline(benchmark::State& st) {
       benchmark::Counter(static_cast<double>(changed) / static_cast<double>(st.iterations()));
 }
 
-
 /// A half-covered map with its view published, a publisher with one subscriber and that
 /// subscriber's transport on the other end of an in-memory bus.
 struct Refresh {
@@ -137,9 +141,12 @@ struct Refresh {
   std::unique_ptr<summary::TileView> view;
   std::unique_ptr<summary::Publisher> publisher;
   std::unique_ptr<j1939::TransportProtocol> ecu = std::make_unique<j1939::TransportProtocol>(0x80);
-  std::unique_ptr<j1939::TransportProtocol> gateway = std::make_unique<j1939::TransportProtocol>(0xA0);
-  std::unique_ptr<bus::BasicFakeCanPort<64, 512>> ecu_port = std::make_unique<bus::BasicFakeCanPort<64, 512>>();
-  std::unique_ptr<bus::BasicFakeCanPort<64, 512>> gw_port = std::make_unique<bus::BasicFakeCanPort<64, 512>>();
+  std::unique_ptr<j1939::TransportProtocol> gateway =
+      std::make_unique<j1939::TransportProtocol>(0xA0);
+  std::unique_ptr<bus::BasicFakeCanPort<64, 512>> ecu_port =
+      std::make_unique<bus::BasicFakeCanPort<64, 512>>();
+  std::unique_ptr<bus::BasicFakeCanPort<64, 512>> gw_port =
+      std::make_unique<bus::BasicFakeCanPort<64, 512>>();
   core::TimeUs now = 1'000'000;
   Refresh() {
     view = std::make_unique<summary::TileView>(*map, *local, kCoverageCells);
@@ -147,7 +154,8 @@ struct Refresh {
     for (std::int64_t j = 0; j < kMapCells / 2; ++j) {
       for (std::int64_t i = 0; i < kMapCells; i += 2) map->add_pass(i, j);
     }
-    while (view->update(*local, 0, 1 << 20) > 0) {}
+    while (view->update(*local, 0, 1 << 20) > 0) {
+    }
     summary::LayoutInfo layout;
     layout.coverage_width_cells = layout.coverage_height_cells = kMapCells;
     layout.local_side_cells = 256;
@@ -163,9 +171,11 @@ struct Refresh {
       ecu->poll(now, *ecu_port);
       gateway->poll(now, *gw_port);
       while (ecu_port->sent_count() > 0 || gw_port->sent_count() > 0) {
-        for (std::size_t i = 0; i < ecu_port->sent_count(); ++i) gateway->on_frame(ecu_port->sent(i), now, *gw_port);
+        for (std::size_t i = 0; i < ecu_port->sent_count(); ++i)
+          gateway->on_frame(ecu_port->sent(i), now, *gw_port);
         ecu_port->clear_sent();
-        for (std::size_t i = 0; i < gw_port->sent_count(); ++i) ecu->on_frame(gw_port->sent(i), now, *ecu_port);
+        for (std::size_t i = 0; i < gw_port->sent_count(); ++i)
+          ecu->on_frame(gw_port->sent(i), now, *ecu_port);
         gw_port->clear_sent();
       }
       while (gateway->front_message() != nullptr) gateway->pop_message();
@@ -177,7 +187,8 @@ struct Refresh {
 void refresh_mark(benchmark::State& st) {
   Refresh r;
   for (auto _ : st) r.publisher->subscribe(0xA0, 16384, summary::kAllLayers, true, r.now);
-  st.counters["blocks_marked"] = benchmark::Counter(static_cast<double>(r.publisher->pending_blocks()));
+  st.counters["blocks_marked"] =
+      benchmark::Counter(static_cast<double>(r.publisher->pending_blocks()));
 }
 
 void message_build(benchmark::State& st) {
@@ -187,7 +198,8 @@ void message_build(benchmark::State& st) {
   std::size_t built = 0;
   for (auto _ : st) {
     st.PauseTiming();
-    if (r.publisher->pending_blocks() < 779) r.publisher->subscribe(0xA0, 16384, summary::kAllLayers, true, r.now);
+    if (r.publisher->pending_blocks() < 779)
+      r.publisher->subscribe(0xA0, 16384, summary::kAllLayers, true, r.now);
     const std::size_t before = r.publisher->pending_blocks();
     st.ResumeTiming();
     r.publisher->poll(r.now, *r.ecu, true);  // builds up to 779 blocks (16 KiB), hands them to ETP
@@ -203,13 +215,15 @@ void message_build(benchmark::State& st) {
 }  // namespace
 
 void print_summary_agreement() {
-  auto map = std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
+  auto map =
+      std::make_unique<grid::CoverageMap>(grid::CoverageMap::Config{0.25, kMapCells, kMapCells});
   auto local = std::make_unique<grid::SemanticGrid>(local_spec());
   summary::TileView view(*map, *local, kCoverageCells);
   map->set_change_sink(&view);
   Changes changes;
   NaiveView naive(*map);
-  while (view.update(*local, -1, 1 << 20) > 0) {}
+  while (view.update(*local, -1, 1 << 20) > 0) {
+  }
   naive.scan();
   view.set_listener(&changes);
   Drive drive;
@@ -221,19 +235,25 @@ void print_summary_agreement() {
   }
   for (std::int64_t by = 0; by < naive.bw; ++by) {
     for (std::int64_t bx = 0; bx < naive.bw; ++bx) {
-      differing += view.block(summary::kCoverageLayer, bx, by) != naive.published[static_cast<std::size_t>(by * naive.bw + bx)];
+      differing += view.block(summary::kCoverageLayer, bx, by) !=
+                   naive.published[static_cast<std::size_t>(by * naive.bw + bx)];
     }
   }
   std::printf("\n== Tile view agreement (20 s of driving, 4096x4096 map) ==\n");
-  std::printf("changed blocks reported: fieldgrid %zu, baseline %zu; blocks differing at the end: %zu\n",
-              changes.n, naive_changed, differing);
+  std::printf(
+      "changed blocks reported: fieldgrid %zu, baseline %zu; blocks differing at the end: %zu\n",
+      changes.n, naive_changed, differing);
 }
 
 void register_summary() {
-  benchmark::RegisterBenchmark("tile_publish_500ms/4096/fieldgrid", publish_fieldgrid)->Unit(benchmark::kMicrosecond);
-  benchmark::RegisterBenchmark("tile_publish_500ms/4096/baseline", publish_baseline)->Unit(benchmark::kMicrosecond);
-  benchmark::RegisterBenchmark("tile_refresh_mark/4096", refresh_mark)->Unit(benchmark::kMicrosecond);
-  benchmark::RegisterBenchmark("tile_message_16k_build/4096", message_build)->Unit(benchmark::kMicrosecond);
+  benchmark::RegisterBenchmark("tile_publish_500ms/4096/fieldgrid", publish_fieldgrid)
+      ->Unit(benchmark::kMicrosecond);
+  benchmark::RegisterBenchmark("tile_publish_500ms/4096/baseline", publish_baseline)
+      ->Unit(benchmark::kMicrosecond);
+  benchmark::RegisterBenchmark("tile_refresh_mark/4096", refresh_mark)
+      ->Unit(benchmark::kMicrosecond);
+  benchmark::RegisterBenchmark("tile_message_16k_build/4096", message_build)
+      ->Unit(benchmark::kMicrosecond);
 }
 
 }  // namespace fg::bench

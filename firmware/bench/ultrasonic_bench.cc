@@ -159,13 +159,17 @@ class NaivePipeline {
     double ax, ay;
     origin(bx, by, yaw, ax, ay);
     const double axis = yaw + s.mount.yaw_rad;
-    for (auto j = static_cast<std::int64_t>(std::floor((ay - r_free) / kRes)); j * kRes <= ay + r_free; ++j) {
-      for (auto i = static_cast<std::int64_t>(std::floor((ax - r_free) / kRes)); i * kRes <= ax + r_free; ++i) {
+    for (auto j = static_cast<std::int64_t>(std::floor((ay - r_free) / kRes));
+         j * kRes <= ay + r_free; ++j) {
+      for (auto i = static_cast<std::int64_t>(std::floor((ax - r_free) / kRes));
+           i * kRes <= ax + r_free; ++i) {
         const double cx = (i + 0.5) * kRes - ax, cy = (j + 0.5) * kRes - ay;
         const double d = std::hypot(cx, cy);
         const double off = std::fabs(std::remainder(std::atan2(cy, cx) - axis, 2 * kPi));
         // Distance to the nearer cone edge: d sin(half - off) (the disc test of fieldgrid).
-        if (d > r_free || d < s.min_range_m + margin || off > half || d * std::sin(half - off) < margin) continue;
+        if (d > r_free || d < s.min_range_m + margin || off > half ||
+            d * std::sin(half - off) < margin)
+          continue;
         if (!inside(i, j) || counts.count(key(i, j)) != 0) continue;
         update(key(i, j), config_.p_free);
       }
@@ -179,11 +183,14 @@ class NaivePipeline {
   static bool inside(std::int64_t i, std::int64_t j) {
     return i >= -kHalf && j >= -kHalf && i < kHalf && j < kHalf;
   }
-  static std::int64_t key(std::int64_t i, std::int64_t j) { return (i + kHalf) * kSide + (j + kHalf); }
+  static std::int64_t key(std::int64_t i, std::int64_t j) {
+    return (i + kHalf) * kSide + (j + kHalf);
+  }
   static std::size_t slot(std::int64_t k) { return static_cast<std::size_t>(k); }
   void update(std::int64_t k, double p) {
     float& c = cells_[slot(k)];
-    const float lo = static_cast<float>(std::log(0.12 / 0.88)), hi = static_cast<float>(std::log(0.97 / 0.03));
+    const float lo = static_cast<float>(std::log(0.12 / 0.88)),
+                hi = static_cast<float>(std::log(0.97 / 0.03));
     c = std::clamp(c + static_cast<float>(std::log(p / (1.0 - p))), lo, hi);
   }
   ism::UltrasonicConfig config_;
@@ -217,7 +224,8 @@ Stats stats(const P& p) {
 template <typename P>
 void run_pass(P& p) {
   const Pass& ps = pass();
-  for (int k = 0; k < kReadings; ++k) p.map(ps.readings[static_cast<std::size_t>(k)], ps.poses[static_cast<std::size_t>(k)]);
+  for (int k = 0; k < kReadings; ++k)
+    p.map(ps.readings[static_cast<std::size_t>(k)], ps.poses[static_cast<std::size_t>(k)]);
 }
 
 template <typename P>
@@ -240,21 +248,26 @@ void bench_pass(benchmark::State& st, std::uint32_t particles) {
 
 void print_ultrasonic_agreement() {
   const Truth t;
-  std::printf("\n== Ultrasonic baseline agreement (one pass: %d readings, %d echoes, truth (%.2f, %.2f)) ==\n",
-              kReadings, pass().echoes, t.x, t.y);
+  std::printf(
+      "\n== Ultrasonic baseline agreement (one pass: %d readings, %d echoes, truth (%.2f, %.2f)) "
+      "==\n",
+      kReadings, pass().echoes, t.x, t.y);
   for (const std::uint32_t n : {256u, 1024u}) {
     Pipeline f(n);
     NaivePipeline b(n);
     run_pass(f);
     run_pass(b);
     const Stats sf = stats(f), sb = stats(b);
-    auto dist = [&](const Stats& s) { return std::hypot((s.ai + 0.5) * kRes - t.x, (s.aj + 0.5) * kRes - t.y); };
-    std::printf("N %4u: argmax fieldgrid (%lld, %lld) %.3f m from the truth, baseline (%lld, %lld) %.3f m; "
-                "mass within 0.3 m %.1f %% / %.1f %%; total mass %.2f / %.2f; free cells %d / %d\n",
-                n, static_cast<long long>(sf.ai), static_cast<long long>(sf.aj), dist(sf),
-                static_cast<long long>(sb.ai), static_cast<long long>(sb.aj), dist(sb),
-                100.0 * sf.near / sf.mass, 100.0 * sb.near / sb.mass, sf.mass, sb.mass, sf.free_cells,
-                sb.free_cells);
+    auto dist = [&](const Stats& s) {
+      return std::hypot((s.ai + 0.5) * kRes - t.x, (s.aj + 0.5) * kRes - t.y);
+    };
+    std::printf(
+        "N %4u: argmax fieldgrid (%lld, %lld) %.3f m from the truth, baseline (%lld, %lld) %.3f m; "
+        "mass within 0.3 m %.1f %% / %.1f %%; total mass %.2f / %.2f; free cells %d / %d\n",
+        n, static_cast<long long>(sf.ai), static_cast<long long>(sf.aj), dist(sf),
+        static_cast<long long>(sb.ai), static_cast<long long>(sb.aj), dist(sb),
+        100.0 * sf.near / sf.mass, 100.0 * sb.near / sb.mass, sf.mass, sb.mass, sf.free_cells,
+        sb.free_cells);
   }
 }
 

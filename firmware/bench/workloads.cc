@@ -21,8 +21,8 @@ void add_log_odds(LogOddsWorkload& w, std::int64_t i, std::int64_t j, double p) 
   const grid::ProbU8 q = grid::to_prob_u8(p);
   w.patch->add(i, j, q);
   // The naive pipeline gets the same quantised probability, so both fuse the same evidence.
-  w.naive.push_back({static_cast<std::int32_t>(i), static_cast<std::int32_t>(j),
-                     static_cast<float>(q) / 256.0f});
+  w.naive.push_back(
+      {static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), static_cast<float>(q) / 256.0f});
 }
 
 /// `distinct`: the producer knows each cell comes once (a camera footprint does; overlapping

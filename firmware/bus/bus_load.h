@@ -32,7 +32,8 @@ inline constexpr std::uint32_t kDefaultBitrate = 250'000;  ///< ISOBUS
 /// Worst-case bits on the wire of a classic data frame (formula above); `dlc` over 8 counts as
 /// 8. Constant time.
 constexpr std::uint32_t classic_frame_bits(bool extended, std::uint8_t dlc) {
-  const std::uint32_t data_bits = 8u * static_cast<std::uint32_t>(dlc < kClassicMaxLen ? dlc : kClassicMaxLen);
+  const std::uint32_t data_bits =
+      8u * static_cast<std::uint32_t>(dlc < kClassicMaxLen ? dlc : kClassicMaxLen);
   const std::uint32_t stuffed = (extended ? 54u : 34u) + data_bits;
   return stuffed + 13u + (stuffed - 1u) / 4u;
 }
@@ -155,8 +156,8 @@ constexpr std::uint32_t busy_scaled_rate(std::uint32_t rate_bps, std::uint32_t l
   if (load_permille <= busy_permille) return rate_bps;
   if (load_permille >= 1000u || busy_permille >= 1000u) return rate_bps / 10u;
   const std::uint64_t factor_permille =
-      1000u - 900u * static_cast<std::uint64_t>(load_permille - busy_permille) /
-                  (1000u - busy_permille);
+      1000u -
+      900u * static_cast<std::uint64_t>(load_permille - busy_permille) / (1000u - busy_permille);
   return static_cast<std::uint32_t>(static_cast<std::uint64_t>(rate_bps) * factor_permille / 1000u);
 }
 

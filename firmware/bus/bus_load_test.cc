@@ -14,8 +14,8 @@ namespace {
 // stuffed fields, with each data bit chosen equal to the last bit on the wire (the longest
 // runs), and add the unstuffed tail; independent of the closed formula.
 std::uint32_t reference_bits(bool extended, std::uint32_t n) {
-  const std::uint32_t stuffed_fields = extended ? 1 + 11 + 1 + 1 + 18 + 1 + 1 + 1 + 4 + 15
-                                                : 1 + 11 + 1 + 1 + 1 + 4 + 15;
+  const std::uint32_t stuffed_fields =
+      extended ? 1 + 11 + 1 + 1 + 18 + 1 + 1 + 1 + 4 + 15 : 1 + 11 + 1 + 1 + 1 + 4 + 15;
   const std::uint32_t data_bits = stuffed_fields + 8 * n;
   std::uint32_t on_wire = 0;
   int run = 0;
@@ -81,8 +81,8 @@ TEST(BusLoadMeter, HeardAndOwnSeparately) {
   const core::TimeUs t = t0 + kSecondUs;
   EXPECT_EQ(m.own_bits(t), 16'000u + 5'500u);
   EXPECT_EQ(m.total_bits(t), 80'000u + 21'500u);
-  EXPECT_EQ(m.own_load_permille(t), 86u);    // 21 500 / 250 = 86
-  EXPECT_EQ(m.load_permille(t), 406u);       // 101 500 / 250 = 406
+  EXPECT_EQ(m.own_load_permille(t), 86u);  // 21 500 / 250 = 86
+  EXPECT_EQ(m.load_permille(t), 406u);     // 101 500 / 250 = 406
 }
 
 TEST(BusLoadMeter, WindowSlidesByBuckets) {
@@ -118,12 +118,12 @@ TEST(BusLoadMeter, LateStampInsideWindowCountsOutsideIsDropped) {
   BusLoadMeter m;
   const core::TimeUs t0 = 3 * kSecondUs;
   for (int b = 0; b < 10; ++b) m.add_heard(100, t0 + b * 100'000);
-  m.add_heard(7, t0 + 250'000);    // a receive stamp from an earlier, still current bucket
-  m.add_heard(5, t0 - 50'000);     // bucket 29: still reportable until bucket 40 is current
-  m.add_heard(9, t0 - 150'000);    // bucket 28: over 10 buckets behind the newest (39)
+  m.add_heard(7, t0 + 250'000);  // a receive stamp from an earlier, still current bucket
+  m.add_heard(5, t0 - 50'000);   // bucket 29: still reportable until bucket 40 is current
+  m.add_heard(9, t0 - 150'000);  // bucket 28: over 10 buckets behind the newest (39)
   EXPECT_EQ(m.counters().stale.value(), 1u);
   EXPECT_EQ(m.total_bits(t0 + 999'999), 900u + 7u + 5u);  // buckets 29..38
-  EXPECT_EQ(m.total_bits(t0 + kSecondUs), 1007u);      // buckets 30..39
+  EXPECT_EQ(m.total_bits(t0 + kSecondUs), 1007u);         // buckets 30..39
 }
 
 TEST(BusLoadMeter, OtherBitrateAndZero) {
@@ -144,7 +144,7 @@ TEST(TokenBucket, StartsFullAndCaps) {
   EXPECT_EQ(b.available(7), 12'500);
   b.take(2'500, 7);
   EXPECT_EQ(b.available(7), 10'000);
-  EXPECT_EQ(b.available(7 + 100'000), 11'250);  // 0.1 s x 12 500
+  EXPECT_EQ(b.available(7 + 100'000), 11'250);         // 0.1 s x 12 500
   EXPECT_EQ(b.available(7 + 10 * kSecondUs), 12'500);  // capped at one second of rate
   EXPECT_EQ(b.capacity_bits(), 12'500);
 }
@@ -181,8 +181,8 @@ TEST(TokenBucket, DebtLimitedToOneSecond) {
 
 TEST(TokenBucket, SetRateKeepsWhatAccrued) {
   TokenBucket b(10'000);
-  b.take(10'000, 0);                 // empty at t = 0
-  b.set_rate(20'000, 500'000);       // 5 000 bits accrued at the old rate
+  b.take(10'000, 0);            // empty at t = 0
+  b.set_rate(20'000, 500'000);  // 5 000 bits accrued at the old rate
   EXPECT_EQ(b.available(500'000), 5'000);
   EXPECT_EQ(b.available(750'000), 10'000);  // + 0.25 s x 20 000
   EXPECT_EQ(b.available(5 * kSecondUs), 20'000);

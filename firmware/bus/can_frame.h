@@ -12,11 +12,11 @@ inline constexpr std::uint8_t kClassicMaxLen = 8;
 inline constexpr std::uint8_t kFdMaxLen = 64;
 
 struct CanFrame {
-  std::uint32_t id = 0;       ///< 29-bit (extended) or 11-bit identifier, no flag bits.
-  std::uint8_t len = 0;       ///< Payload bytes, 0..8 classic, 0..64 FD (a valid FD length).
-  bool extended = true;       ///< 29-bit identifier.
-  bool fd = false;            ///< CAN FD frame.
-  bool brs = false;           ///< FD bit-rate switch.
+  std::uint32_t id = 0;           ///< 29-bit (extended) or 11-bit identifier, no flag bits.
+  std::uint8_t len = 0;           ///< Payload bytes, 0..8 classic, 0..64 FD (a valid FD length).
+  bool extended = true;           ///< 29-bit identifier.
+  bool fd = false;                ///< CAN FD frame.
+  bool brs = false;               ///< FD bit-rate switch.
   core::TimeUs timestamp_us = 0;  ///< Monotonic receive time (0 on transmit).
   std::array<std::uint8_t, kFdMaxLen> data{};
 };

@@ -10,13 +10,13 @@ namespace fg::bus {
 
 /// Monotonic per-port counters (never reset while the port lives).
 struct PortCounters {
-  core::Counter rx_frames;        ///< Frames handed to the caller.
-  core::Counter tx_frames;        ///< Frames accepted by the OS / medium.
-  core::Counter rx_overflow;      ///< Frames the OS dropped before we read them (SO_RXQ_OVFL).
-  core::Counter rx_malformed;     ///< Datagrams / frames that could not be decoded.
-  core::Counter rx_filtered;      ///< Frames dropped by a software acceptance filter.
-  core::Counter rx_own_echo;      ///< Our own transmissions seen again (udp_multicast loop).
-  core::Counter tx_failed;        ///< Frames the OS refused (queue full, bus-off, too long).
+  core::Counter rx_frames;     ///< Frames handed to the caller.
+  core::Counter tx_frames;     ///< Frames accepted by the OS / medium.
+  core::Counter rx_overflow;   ///< Frames the OS dropped before we read them (SO_RXQ_OVFL).
+  core::Counter rx_malformed;  ///< Datagrams / frames that could not be decoded.
+  core::Counter rx_filtered;   ///< Frames dropped by a software acceptance filter.
+  core::Counter rx_own_echo;   ///< Our own transmissions seen again (udp_multicast loop).
+  core::Counter tx_failed;     ///< Frames the OS refused (queue full, bus-off, too long).
 };
 
 class CanPort {

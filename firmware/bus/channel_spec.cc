@@ -65,8 +65,9 @@ bool parse_port(std::string_view text, std::uint16_t& port, std::string& error) 
 
 bool parse_group(std::string_view target, ChannelSpec& out, std::string& error) {
   if (target.empty()) {
-    error = "udp_multicast: missing group address (expected e.g. 'udp_multicast:239.74.163.2' "
-            "or 'udp_multicast:239.74.163.2:43113')";
+    error =
+        "udp_multicast: missing group address (expected e.g. 'udp_multicast:239.74.163.2' "
+        "or 'udp_multicast:239.74.163.2:43113')";
     return false;
   }
   const std::size_t first_colon = target.find(':');
@@ -106,8 +107,8 @@ bool parse_channel_spec(std::string_view text, ChannelSpec& out, std::string& er
   out = ChannelSpec{};
   const std::size_t comma = text.find(',');
   std::string_view head = text.substr(0, comma);
-  std::string_view options = comma == std::string_view::npos ? std::string_view{}
-                                                             : text.substr(comma + 1);
+  std::string_view options =
+      comma == std::string_view::npos ? std::string_view{} : text.substr(comma + 1);
   if (head.substr(0, kSocketCanPrefix.size()) == kSocketCanPrefix) {
     out.backend = Backend::kSocketCan;
     if (!parse_interface(head.substr(kSocketCanPrefix.size()), out, error)) return false;
@@ -129,8 +130,7 @@ bool parse_channel_spec(std::string_view text, ChannelSpec& out, std::string& er
     if (option == "fd") {
       out.fd = true;
     } else {
-      error = "channel " + quoted(text) + ": unknown option " + quoted(option) +
-              " (allowed: 'fd')";
+      error = "channel " + quoted(text) + ": unknown option " + quoted(option) + " (allowed: 'fd')";
       return false;
     }
     if (next == std::string_view::npos) break;

@@ -36,10 +36,10 @@ enum class Backend : std::uint8_t { kSocketCan, kUdpMulticast };
 
 struct ChannelSpec {
   Backend backend = Backend::kSocketCan;
-  std::string interface;            ///< socketcan: kernel interface name ("can0").
-  std::uint32_t group_ipv4 = 0;     ///< udp_multicast: group address, host byte order.
+  std::string interface;         ///< socketcan: kernel interface name ("can0").
+  std::uint32_t group_ipv4 = 0;  ///< udp_multicast: group address, host byte order.
   std::uint16_t port = kUdpMulticastDefaultPort;  ///< udp_multicast: UDP port.
-  bool fd = false;                  ///< Carries CAN FD frames (always true for udp_multicast).
+  bool fd = false;  ///< Carries CAN FD frames (always true for udp_multicast).
 };
 
 /// Parses `text` into `out`. On failure returns false, leaves `out` unspecified and sets `error`

@@ -33,10 +33,18 @@ struct KeyName {
 };
 
 constexpr KeyName kKeys[kKeyCount] = {
-    {"timestamp", 9},       {"arbitration_id", 14},        {"is_extended_id", 14},
-    {"is_remote_frame", 15}, {"is_error_frame", 14},       {"channel", 7},
-    {"dlc", 3},             {"data", 4},                   {"is_fd", 5},
-    {"bitrate_switch", 14}, {"error_state_indicator", 21}, {"is_rx", 5},
+    {"timestamp", 9},
+    {"arbitration_id", 14},
+    {"is_extended_id", 14},
+    {"is_remote_frame", 15},
+    {"is_error_frame", 14},
+    {"channel", 7},
+    {"dlc", 3},
+    {"data", 4},
+    {"is_fd", 5},
+    {"bitrate_switch", 14},
+    {"error_state_indicator", 21},
+    {"is_rx", 5},
 };
 
 // ---- writer -------------------------------------------------------------------------------
@@ -108,7 +116,7 @@ enum class Kind : std::uint8_t { kNil, kBool, kInt, kFloat, kStr, kBin, kOther }
 struct Value {
   Kind kind = Kind::kOther;
   bool b = false;
-  bool negative = false;      // kInt: value < 0 (then `s` holds it), else `u` holds it.
+  bool negative = false;  // kInt: value < 0 (then `s` holds it), else `u` holds it.
   std::uint64_t u = 0;
   std::int64_t s = 0;
   double f = 0.0;
@@ -173,8 +181,14 @@ class Reader {
     if (tag >= 0xA0u && tag <= 0xBFu) return str_or_bin(Kind::kStr, tag & 0x1Fu, v);
     switch (tag) {
       case 0xC0: v.kind = Kind::kNil; return true;
-      case 0xC2: v.kind = Kind::kBool; v.b = false; return true;
-      case 0xC3: v.kind = Kind::kBool; v.b = true; return true;
+      case 0xC2:
+        v.kind = Kind::kBool;
+        v.b = false;
+        return true;
+      case 0xC3:
+        v.kind = Kind::kBool;
+        v.b = true;
+        return true;
       case 0xC4: return be(1, x) && str_or_bin(Kind::kBin, x, v);
       case 0xC5: return be(2, x) && str_or_bin(Kind::kBin, x, v);
       case 0xC6: return be(4, x) && str_or_bin(Kind::kBin, x, v);
@@ -196,13 +210,19 @@ class Reader {
         std::memcpy(&v.f, &x, sizeof v.f);
         return true;
       }
-      case 0xCC: case 0xCD: case 0xCE: case 0xCF: {
+      case 0xCC:
+      case 0xCD:
+      case 0xCE:
+      case 0xCF: {
         if (!be(1u << (tag - 0xCCu), x)) return false;
         v.kind = Kind::kInt;
         v.u = x;
         return true;
       }
-      case 0xD0: case 0xD1: case 0xD2: case 0xD3: {
+      case 0xD0:
+      case 0xD1:
+      case 0xD2:
+      case 0xD3: {
         const unsigned bytes = 1u << (tag - 0xD0u);
         if (!be(bytes, x)) return false;
         // Sign-extend from `bytes` wide two's complement without implementation-defined casts.
@@ -388,8 +408,7 @@ MsgpackError decode_msgpack_frame(const std::uint8_t* in, std::size_t size, CanF
         if (key == kBitrateSwitch) brs = v.b;
         if (key == kErrorStateIndicator) esi = v.b;
         break;
-      case kKeyCount:
-        return MsgpackError::kUnknownKey;
+      case kKeyCount: return MsgpackError::kUnknownKey;
     }
   }
   if (r.remaining() != 0) return MsgpackError::kTrailingBytes;

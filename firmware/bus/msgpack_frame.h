@@ -37,20 +37,20 @@ inline constexpr std::size_t kMsgpackFrameMaxSize = 224;
 
 enum class MsgpackError : std::uint8_t {
   kOk = 0,
-  kTruncated,       ///< Input ends inside an element.
-  kTrailingBytes,   ///< Bytes after the map.
-  kNotAMap,         ///< Top level is not a map.
-  kBadKey,          ///< A key is not a string.
-  kUnknownKey,      ///< A string key can.Message does not take.
+  kTruncated,      ///< Input ends inside an element.
+  kTrailingBytes,  ///< Bytes after the map.
+  kNotAMap,        ///< Top level is not a map.
+  kBadKey,         ///< A key is not a string.
+  kUnknownKey,     ///< A string key can.Message does not take.
   kDuplicateKey,
-  kWrongType,       ///< A value of a type the key does not allow.
-  kIdOutOfRange,    ///< Negative, or >= 2^29 (extended) / 2^11 (standard).
-  kDlcMismatch,     ///< dlc negative or != len(data).
-  kDataTooLong,     ///< data longer than 64 bytes.
-  kBadLength,       ///< Classic frame over 8 bytes, or not a valid FD length.
-  kFlagWithoutFd,   ///< bitrate_switch / error_state_indicator on a classic frame.
-  kRemoteFrame,     ///< is_remote_frame true: dropped.
-  kErrorFrame,      ///< is_error_frame true: dropped.
+  kWrongType,      ///< A value of a type the key does not allow.
+  kIdOutOfRange,   ///< Negative, or >= 2^29 (extended) / 2^11 (standard).
+  kDlcMismatch,    ///< dlc negative or != len(data).
+  kDataTooLong,    ///< data longer than 64 bytes.
+  kBadLength,      ///< Classic frame over 8 bytes, or not a valid FD length.
+  kFlagWithoutFd,  ///< bitrate_switch / error_state_indicator on a classic frame.
+  kRemoteFrame,    ///< is_remote_frame true: dropped.
+  kErrorFrame,     ///< is_error_frame true: dropped.
 };
 
 /// Static name of `e` for logs and test output. Constant time, no allocation.

@@ -206,8 +206,17 @@ struct Pack {
 
 TEST(CanbusMsgpack, AcceptsAnyKeyOrderAndDefaults) {
   Pack p;
-  p.map(5).str("data").bin({1, 2, 3}).str("is_fd").boolean(false).str("dlc").fixint(3)
-      .str("arbitration_id").raw({0xCD, 0x01, 0x23}).str("is_extended_id").boolean(false);
+  p.map(5)
+      .str("data")
+      .bin({1, 2, 3})
+      .str("is_fd")
+      .boolean(false)
+      .str("dlc")
+      .fixint(3)
+      .str("arbitration_id")
+      .raw({0xCD, 0x01, 0x23})
+      .str("is_extended_id")
+      .boolean(false);
   CanFrame out;
   ASSERT_EQ(decode(p.b, out), MsgpackError::kOk);
   expect_same(out, frame(0x123u, false, false, false, {1, 2, 3}));
@@ -229,9 +238,14 @@ TEST(CanbusMsgpack, AcceptsAnyKeyOrderAndDefaults) {
 
   // str8 key, bin16 data, float32 and int timestamps.
   Pack s8;
-  s8.map(3).raw({0xD9, 4}).raw({'d', 'a', 't', 'a'}).raw({0xC5, 0x00, 0x02, 7, 8})
-      .str("timestamp").raw({0xCA, 0x3F, 0xC0, 0x00, 0x00})  // 1.5f
-      .str("is_extended_id").boolean(true);
+  s8.map(3)
+      .raw({0xD9, 4})
+      .raw({'d', 'a', 't', 'a'})
+      .raw({0xC5, 0x00, 0x02, 7, 8})
+      .str("timestamp")
+      .raw({0xCA, 0x3F, 0xC0, 0x00, 0x00})  // 1.5f
+      .str("is_extended_id")
+      .boolean(true);
   double ts = 0;
   ASSERT_EQ(decode(s8.b, out, &ts), MsgpackError::kOk);
   EXPECT_EQ(ts, 1.5);
@@ -244,15 +258,15 @@ TEST(CanbusMsgpack, AcceptsAnyKeyOrderAndDefaults) {
 
 TEST(CanbusMsgpack, AcceptsEveryIntWidth) {
   const std::vector<Bytes> ids = {
-      {0x05},                                                  // positive fixint
-      {0xCC, 0x05},                                            // uint8
-      {0xCD, 0x00, 0x05},                                      // uint16
-      {0xCE, 0x00, 0x00, 0x00, 0x05},                          // uint32
-      {0xCF, 0, 0, 0, 0, 0, 0, 0, 0x05},                       // uint64
-      {0xD0, 0x05},                                            // int8
-      {0xD1, 0x00, 0x05},                                      // int16
-      {0xD2, 0x00, 0x00, 0x00, 0x05},                          // int32
-      {0xD3, 0, 0, 0, 0, 0, 0, 0, 0x05},                       // int64
+      {0x05},                             // positive fixint
+      {0xCC, 0x05},                       // uint8
+      {0xCD, 0x00, 0x05},                 // uint16
+      {0xCE, 0x00, 0x00, 0x00, 0x05},     // uint32
+      {0xCF, 0, 0, 0, 0, 0, 0, 0, 0x05},  // uint64
+      {0xD0, 0x05},                       // int8
+      {0xD1, 0x00, 0x05},                 // int16
+      {0xD2, 0x00, 0x00, 0x00, 0x05},     // int32
+      {0xD3, 0, 0, 0, 0, 0, 0, 0, 0x05},  // int64
   };
   for (const Bytes& id : ids) {
     Pack p;
@@ -262,9 +276,11 @@ TEST(CanbusMsgpack, AcceptsEveryIntWidth) {
     EXPECT_EQ(out.id, 5u);
     EXPECT_EQ(out.len, 5);
   }
-  const std::vector<Bytes> negative = {
-      {0xFF}, {0xD0, 0xFB}, {0xD1, 0xFF, 0xFB}, {0xD2, 0xFF, 0xFF, 0xFF, 0xFB},
-      {0xD3, 0x80, 0, 0, 0, 0, 0, 0, 0}};
+  const std::vector<Bytes> negative = {{0xFF},
+                                       {0xD0, 0xFB},
+                                       {0xD1, 0xFF, 0xFB},
+                                       {0xD2, 0xFF, 0xFF, 0xFF, 0xFB},
+                                       {0xD3, 0x80, 0, 0, 0, 0, 0, 0, 0}};
   for (const Bytes& id : negative) {
     Pack p;
     p.map(1).str("arbitration_id").raw(id);
@@ -289,8 +305,7 @@ TEST(CanbusMsgpack, RejectsBadDatagrams) {
   check(Pack().raw({0xC0}), MsgpackError::kNotAMap, "nil at top level");
   check(Pack().raw({}), MsgpackError::kTruncated, "empty");
   check(Pack().map(1).fixint(1).fixint(1), MsgpackError::kBadKey, "int key");
-  check(Pack().map(1).raw({0xC4, 4, 'd', 'a', 't', 'a'}).bin({}), MsgpackError::kBadKey,
-        "bin key");
+  check(Pack().map(1).raw({0xC4, 4, 'd', 'a', 't', 'a'}).bin({}), MsgpackError::kBadKey, "bin key");
   check(Pack().map(1).str("dat").bin({}), MsgpackError::kUnknownKey, "prefix of a key");
   check(Pack().map(1).str("check").boolean(true), MsgpackError::kUnknownKey, "check");
   check(Pack().map(1).str("is_fd_").boolean(true), MsgpackError::kUnknownKey, "longer key");
@@ -317,14 +332,18 @@ TEST(CanbusMsgpack, RejectsBadDatagrams) {
   check(Pack().map(1).str("bitrate_switch").boolean(true), MsgpackError::kFlagWithoutFd, "brs");
   check(Pack().map(1).str("error_state_indicator").boolean(true), MsgpackError::kFlagWithoutFd,
         "esi");
-  check(Pack().map(2).str("is_extended_id").boolean(false).str("arbitration_id")
+  check(Pack()
+            .map(2)
+            .str("is_extended_id")
+            .boolean(false)
+            .str("arbitration_id")
             .raw({0xCD, 0x08, 0x00}),
         MsgpackError::kIdOutOfRange, "standard 0x800");
-  check(Pack().map(1).str("arbitration_id").raw({0xCE, 0x20, 0, 0, 0}),
-        MsgpackError::kIdOutOfRange, "extended 2^29");
+  check(Pack().map(1).str("arbitration_id").raw({0xCE, 0x20, 0, 0, 0}), MsgpackError::kIdOutOfRange,
+        "extended 2^29");
   check(Pack().map(0).fixint(0), MsgpackError::kTrailingBytes, "trailing");
-  check(Pack().map(1).str("data").raw({0xC6, 0xFF, 0xFF, 0xFF, 0xFF, 1}),
-        MsgpackError::kTruncated, "bin32 length beyond end");
+  check(Pack().map(1).str("data").raw({0xC6, 0xFF, 0xFF, 0xFF, 0xFF, 1}), MsgpackError::kTruncated,
+        "bin32 length beyond end");
   check(Pack().map(1).raw({0xDB, 0xFF, 0xFF, 0xFF, 0xF0}), MsgpackError::kTruncated,
         "str32 key beyond end");
   check(Pack().raw({0xDF, 0xFF, 0xFF, 0xFF, 0xFF}), MsgpackError::kTruncated, "huge map");
@@ -349,7 +368,8 @@ TEST(CanbusMsgpack, RoundTripsRandomFrames) {
     f.id = static_cast<std::uint32_t>(rng()) & (f.extended ? 0x1FFFFFFFu : 0x7FFu);
     f.fd = (rng() & 1u) != 0;
     f.brs = f.fd && (rng() & 1u) != 0;
-    static constexpr std::uint8_t kFdLens[] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64};
+    static constexpr std::uint8_t kFdLens[] = {0, 1,  2,  3,  4,  5,  6,  7,
+                                               8, 12, 16, 20, 24, 32, 48, 64};
     f.len = f.fd ? kFdLens[rng() % 16] : static_cast<std::uint8_t>(rng() % 9);
     for (std::uint8_t j = 0; j < f.len; ++j) f.data[j] = static_cast<std::uint8_t>(rng());
     const double ts = static_cast<double>(rng()) / 1000.0;
@@ -369,8 +389,8 @@ TEST(CanbusMsgpack, RoundTripsRandomFrames) {
 // decodes is a valid CanFrame.
 TEST(CanbusMsgpack, MutationsNeverCrash) {
   std::vector<Bytes> seeds;
-  for (const char* hex : {kClassicExt, kClassicStdEmpty, kFdBrs64, kFd12, kChannelEsi, kRemote,
-                          kError, kSubset}) {
+  for (const char* hex :
+       {kClassicExt, kClassicStdEmpty, kFdBrs64, kFd12, kChannelEsi, kRemote, kError, kSubset}) {
     seeds.push_back(from_hex(hex));
   }
   std::mt19937 rng(20240611);
@@ -384,8 +404,9 @@ TEST(CanbusMsgpack, MutationsNeverCrash) {
         case 0: b[at] = static_cast<std::uint8_t>(b[at] ^ (1u << (rng() % 8))); break;
         case 1: b[at] = static_cast<std::uint8_t>(rng()); break;
         case 2: b.resize(at); break;
-        case 3: b.insert(b.begin() + static_cast<std::ptrdiff_t>(at),
-                         static_cast<std::uint8_t>(rng())); break;
+        case 3:
+          b.insert(b.begin() + static_cast<std::ptrdiff_t>(at), static_cast<std::uint8_t>(rng()));
+          break;
         case 4: b.erase(b.begin() + static_cast<std::ptrdiff_t>(at)); break;
         case 5: {  // interesting msgpack tags
           static constexpr std::uint8_t kTags[] = {0xC4, 0xC5, 0xC6, 0xCA, 0xCB, 0xCF, 0xD3, 0xD9,

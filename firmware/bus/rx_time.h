@@ -43,9 +43,11 @@ inline bool rx_time_from_cmsg(const cmsghdr* c, core::TimeUs now_us, core::TimeU
   timespec real{};
   ::clock_gettime(CLOCK_REALTIME, &real);
   const std::int64_t age = (static_cast<std::int64_t>(real.tv_sec) - stamp.tv_sec) * 1'000'000 +
-                          (static_cast<std::int64_t>(real.tv_nsec) - stamp.tv_nsec) / 1000;
+                           (static_cast<std::int64_t>(real.tv_nsec) - stamp.tv_nsec) / 1000;
   const core::TimeUs clamped =
-      age <= 0 ? 0 : (age >= std::int64_t{kMaxFrameAgeUs} ? kMaxFrameAgeUs : static_cast<core::TimeUs>(age));
+      age <= 0
+          ? 0
+          : (age >= std::int64_t{kMaxFrameAgeUs} ? kMaxFrameAgeUs : static_cast<core::TimeUs>(age));
   out_us = now_us > clamped ? now_us - clamped : 0;
   return true;
 }

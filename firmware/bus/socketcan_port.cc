@@ -83,8 +83,7 @@ std::unique_ptr<SocketCanPort> fail(std::string& error, const char* interface, c
 std::unique_ptr<SocketCanPort> SocketCanPort::open(const char* interface, bool fd,
                                                    const CanFilter* filters,
                                                    std::size_t filter_count,
-                                                   const core::Clock& clock,
-                                                   std::string& error) {
+                                                   const core::Clock& clock, std::string& error) {
   const std::size_t name_len = std::strlen(interface);
   if (name_len == 0 || name_len >= IFNAMSIZ) {
     return fail(error, interface, "invalid interface name", 0, -1);
@@ -132,7 +131,8 @@ std::unique_ptr<SocketCanPort> SocketCanPort::open(const char* interface, bool f
   if (::setsockopt(s, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) {
     return fail(error, interface, "setsockopt(SO_RXQ_OVFL)", errno, s);
   }
-  if (!enable_rx_timestamps(s)) return fail(error, interface, "setsockopt(SO_TIMESTAMPNS)", errno, s);
+  if (!enable_rx_timestamps(s))
+    return fail(error, interface, "setsockopt(SO_TIMESTAMPNS)", errno, s);
 
   sockaddr_can addr{};
   addr.can_family = AF_CAN;

@@ -36,10 +36,10 @@ std::size_t to_kernel_frame(const CanFrame& in, canfd_frame& out);
 
 enum class KernelFrameResult : std::uint8_t {
   kOk,
-  kRemote,      ///< CAN_RTR_FLAG set: not representable in CanFrame.
-  kError,       ///< CAN_ERR_FLAG set (error frame).
-  kBadSize,     ///< nbytes is neither CAN_MTU nor CANFD_MTU.
-  kBadLength,   ///< len > 8 on a classic frame, or not a valid FD length.
+  kRemote,     ///< CAN_RTR_FLAG set: not representable in CanFrame.
+  kError,      ///< CAN_ERR_FLAG set (error frame).
+  kBadSize,    ///< nbytes is neither CAN_MTU nor CANFD_MTU.
+  kBadLength,  ///< len > 8 on a classic frame, or not a valid FD length.
 };
 
 /// Converts `nbytes` read from a CAN_RAW socket into `out` (timestamp_us left 0).

@@ -139,8 +139,7 @@ TEST(CanbusSocketCan, OpenFailsWithClearError) {
   EXPECT_EQ(SocketCanPort::open("", false, nullptr, 0, clock, error), nullptr);
   EXPECT_EQ(error.rfind("socketcan: interface : invalid interface name", 0), 0u) << error;
   CanFilter many[SocketCanPort::kMaxFilters + 1] = {};
-  EXPECT_EQ(SocketCanPort::open("can0", false, many, SocketCanPort::kMaxFilters + 1, clock,
-                                error),
+  EXPECT_EQ(SocketCanPort::open("can0", false, many, SocketCanPort::kMaxFilters + 1, clock, error),
             nullptr);
   EXPECT_NE(error.find("too many filters"), std::string::npos) << error;
 }

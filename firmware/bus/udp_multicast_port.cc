@@ -49,12 +49,9 @@ sockaddr_in make_addr(std::uint32_t host_addr, std::uint16_t port) {
 
 }  // namespace
 
-std::unique_ptr<UdpMulticastPort> UdpMulticastPort::open(std::uint32_t group_ipv4,
-                                                         std::uint16_t port,
-                                                         const CanFilter* filters,
-                                                         std::size_t filter_count,
-                                                         const core::Clock& clock,
-                                                         std::string& error) {
+std::unique_ptr<UdpMulticastPort> UdpMulticastPort::open(
+    std::uint32_t group_ipv4, std::uint16_t port, const CanFilter* filters,
+    std::size_t filter_count, const core::Clock& clock, std::string& error) {
   std::unique_ptr<UdpMulticastPort> p(new UdpMulticastPort(clock));  // dtor closes the fds
   const auto fail = [&](const char* what, int err) {
     error = "udp_multicast: " + endpoint_text(group_ipv4, port) + ": " + what;
@@ -185,8 +182,8 @@ bool UdpMulticastPort::send(const CanFrame& frame) {
     return false;
   }
   const sockaddr_in to = make_addr(group_ipv4_, port_);
-  const ssize_t sent = ::sendto(tx_fd_, buf, n, MSG_DONTWAIT,
-                                reinterpret_cast<const sockaddr*>(&to), sizeof to);
+  const ssize_t sent =
+      ::sendto(tx_fd_, buf, n, MSG_DONTWAIT, reinterpret_cast<const sockaddr*>(&to), sizeof to);
   if (sent != static_cast<ssize_t>(n)) {
     counters_.tx_failed.inc();
     return false;

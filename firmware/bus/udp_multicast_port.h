@@ -51,8 +51,7 @@ class UdpMulticastPort final : public CanPort {
   /// Returns nullptr and sets `error` ("udp_multicast: 239.74.163.2:43113: <step>: <strerror>")
   /// on failure. Start-up only: allocates the port and the error text.
   static std::unique_ptr<UdpMulticastPort> open(std::uint32_t group_ipv4, std::uint16_t port,
-                                                const CanFilter* filters,
-                                                std::size_t filter_count,
+                                                const CanFilter* filters, std::size_t filter_count,
                                                 const core::Clock& clock, std::string& error);
 
   ~UdpMulticastPort() override;
@@ -80,9 +79,9 @@ class UdpMulticastPort final : public CanPort {
 
   int rx_fd_ = -1;
   int tx_fd_ = -1;
-  std::uint32_t group_ipv4_ = 0;   // host byte order
+  std::uint32_t group_ipv4_ = 0;  // host byte order
   std::uint16_t port_ = 0;
-  std::uint16_t tx_port_ = 0;      // host byte order; source address is 127.0.0.1
+  std::uint16_t tx_port_ = 0;  // host byte order; source address is 127.0.0.1
   const core::Clock& clock_;
   std::uint32_t last_drops_ = 0;
   std::size_t filter_count_ = 0;

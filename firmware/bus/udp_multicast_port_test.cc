@@ -17,8 +17,8 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
-#include <chrono>
 #include <cerrno>
+#include <chrono>
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -26,8 +26,8 @@
 #include <thread>
 
 #include "bus/channel_spec.h"
-#include "bus/private_netns_test_support.h"
 #include "bus/msgpack_frame.h"
+#include "bus/private_netns_test_support.h"
 
 // Counts global operator new calls while armed, to prove the hot paths do not allocate.
 namespace {
@@ -54,7 +54,8 @@ class CanbusUdpMulticast : public ::testing::Test {
  protected:
   void SetUp() override {
     if (!testing::isolation_failure().empty()) {
-      if (testing::isolation_required()) FAIL() << "cannot isolate the network: " << testing::isolation_failure();
+      if (testing::isolation_required())
+        FAIL() << "cannot isolate the network: " << testing::isolation_failure();
       GTEST_SKIP() << "cannot isolate the network: " << testing::isolation_failure();
     }
   }
@@ -307,15 +308,16 @@ TEST_F(CanbusUdpMulticast, RemoteAndErrorFramesCountAsMalformed) {
   RawSender raw(0);
   ASSERT_TRUE(raw.ok());
   // {"is_remote_frame": True}, {"is_error_frame": True}
-  const std::uint8_t remote[] = {0x81, 0xAF, 'i', 's', '_', 'r', 'e', 'm', 'o', 't', 'e', '_',
-                                 'f', 'r', 'a', 'm', 'e', 0xC3};
-  const std::uint8_t error[] = {0x81, 0xAE, 'i', 's', '_', 'e', 'r', 'r', 'o', 'r', '_',
-                                'f', 'r', 'a', 'm', 'e', 0xC3};
+  const std::uint8_t remote[] = {0x81, 0xAF, 'i', 's', '_', 'r', 'e', 'm', 'o',
+                                 't',  'e',  '_', 'f', 'r', 'a', 'm', 'e', 0xC3};
+  const std::uint8_t error[] = {0x81, 0xAE, 'i', 's', '_', 'e', 'r', 'r', 'o',
+                                'r',  '_',  'f', 'r', 'a', 'm', 'e', 0xC3};
   ASSERT_TRUE(raw.send(kGroupA, remote, sizeof remote));
   ASSERT_TRUE(raw.send(kGroupA, error, sizeof error));
   ASSERT_TRUE(wait_count(*b, &PortCounters::rx_malformed, 2));
   std::uint8_t buf[kMsgpackFrameMaxSize];
-  const std::size_t n = encode_msgpack_frame(make_frame(0x55u, true, false, 1), 0.0, buf, sizeof buf);
+  const std::size_t n =
+      encode_msgpack_frame(make_frame(0x55u, true, false, 1), 0.0, buf, sizeof buf);
   ASSERT_TRUE(raw.send(kGroupA, buf, n));
   CanFrame got;
   ASSERT_TRUE(receive_within(*b, got));
@@ -364,7 +366,8 @@ TEST_F(CanbusUdpMulticast, ClassicFramesGoOutAsClassic) {
   std::uint8_t buf[512];
   sockaddr_in from{};
   socklen_t from_len = sizeof from;
-  const ssize_t n = ::recvfrom(s, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&from), &from_len);
+  const ssize_t n =
+      ::recvfrom(s, buf, sizeof buf, 0, reinterpret_cast<sockaddr*>(&from), &from_len);
   ::close(s);
   ASSERT_GT(n, 0);
   EXPECT_EQ(ntohl(from.sin_addr.s_addr), INADDR_LOOPBACK);

@@ -32,7 +32,8 @@ inline long allocations() { return detail::g_count.load(); }
 }  // namespace fg::testing
 
 #if defined(__SANITIZE_ADDRESS__)
-extern "C" void __sanitizer_install_malloc_and_free_hooks(void (*)(const volatile void*, std::size_t),
+extern "C" void __sanitizer_install_malloc_and_free_hooks(void (*)(const volatile void*,
+                                                                   std::size_t),
                                                           void (*)(const volatile void*));
 namespace fg::testing::detail {
 inline void on_malloc(const volatile void*, std::size_t) { note(); }

@@ -59,14 +59,15 @@ void check_detection(const sensor::Detection& d) {
   FUZZ_CHECK_RANGE(d.v_min, 0.0, 8191.875);
   FUZZ_CHECK_RANGE(d.u_max, d.u_min, 8191.875);
   FUZZ_CHECK_RANGE(d.v_max, d.v_min, 8191.875);
-  FUZZ_CHECK(d.has_distance ? (std::isfinite(d.distance_m) && d.distance_m >= 0.0 &&
-                               d.distance_m <= 65.0)
-                            : d.distance_m == 0.0);
+  FUZZ_CHECK(d.has_distance
+                 ? (std::isfinite(d.distance_m) && d.distance_m >= 0.0 && d.distance_m <= 65.0)
+                 : d.distance_m == 0.0);
 }
 
 void check_list(const sensor::DetectionList& list) {
   FUZZ_CHECK(list.count >= 0 && list.count <= sensor::kMaxDetections);
-  for (int i = 0; i < list.count; ++i) check_detection(list.detections[static_cast<std::size_t>(i)]);
+  for (int i = 0; i < list.count; ++i)
+    check_detection(list.detections[static_cast<std::size_t>(i)]);
   for (int i = list.count; i < sensor::kMaxDetections; ++i) {
     const sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
     FUZZ_CHECK(d.class_id == sensor::kLabelBackground && d.confidence == 0.0 && !d.has_distance);
@@ -209,8 +210,8 @@ struct Harness {
       }
     };
     const bool damaged = feed(
-        n, damage_rate, in, [&](const bus::CanFrame& f) { return labels.accept(f, now, image_out); },
-        on_emit);
+        n, damage_rate, in,
+        [&](const bus::CanFrame& f) { return labels.accept(f, now, image_out); }, on_emit);
     if (labels.flush(image_out)) on_emit();
     if (!damaged) {
       FUZZ_CHECK(emitted == 1);

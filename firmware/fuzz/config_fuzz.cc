@@ -33,7 +33,8 @@ bool write_file(const std::string& text) {
   if (fd < 0 || ::ftruncate(fd, 0) != 0) return false;
   std::size_t done = 0;
   while (done < text.size()) {
-    const ssize_t n = ::pwrite(fd, text.data() + done, text.size() - done, static_cast<off_t>(done));
+    const ssize_t n =
+        ::pwrite(fd, text.data() + done, text.size() - done, static_cast<off_t>(done));
     if (n <= 0) return false;
     done += static_cast<std::size_t>(n);
   }

@@ -24,8 +24,8 @@
 #include <cstdlib>
 
 #include "bus/fake_can_port.h"
-#include "fuzz/fuzz_check.h"
 #include "core/clock.h"
+#include "fuzz/fuzz_check.h"
 #include "j1939/address_claimer.h"
 #include "j1939/diagnostics.h"
 #include "j1939/id.h"
@@ -38,7 +38,6 @@ namespace j = fg::j1939;
 using fg::bus::CanFrame;
 using State = j::AddressClaimer::State;
 using Port = fg::bus::BasicFakeCanPort<4, 256>;
-
 
 std::uint64_t name_of_id(std::uint32_t identity, bool arbitrary) {
   j::NameFields f;
@@ -149,7 +148,8 @@ struct Harness {
     if (f.extended && id.pgn == j::kPgnAddressClaimed && f.len == 8 &&
         id.source < j::kNullAddress && claimer.state() != State::kIdle) {
       const std::uint64_t n = j::AddressClaimer::name_of(f);
-      if (n != our_name && id.source != claimer.address()) FUZZ_CHECK(claimer.name_at(id.source) == n);
+      if (n != our_name && id.source != claimer.address())
+        FUZZ_CHECK(claimer.name_at(id.source) == n);
     }
     // The request decoder's contract, on every frame.
     j::Request r;
@@ -218,9 +218,10 @@ struct Harness {
     FUZZ_CHECK(c.answered.value() + c.busy_nacked.value() + c.dropped.value() == decisions);
     const fg::core::TimeUs elapsed = now - limiter_start_us;
     const j::AnswerLimits lim;
-    FUZZ_CHECK(c.answered.value() <= lim.answer_burst + lim.answers_per_s * elapsed / 1'000'000 + 1);
+    FUZZ_CHECK(c.answered.value() <=
+               lim.answer_burst + lim.answers_per_s * elapsed / 1'000'000 + 1);
     FUZZ_CHECK(c.busy_nacked.value() <=
-          lim.busy_nack_burst + lim.busy_nacks_per_s * elapsed / 1'000'000 + 1);
+               lim.busy_nack_burst + lim.busy_nacks_per_s * elapsed / 1'000'000 + 1);
   }
 
   void check_faults() {
@@ -270,15 +271,9 @@ struct Harness {
   void step(fg::fuzz::Input& in) {
     switch (in.u8() % 10) {
       case 0:
-      case 1:
-        feed(claim(in));
-        break;
-      case 2:
-        feed(request(in));
-        break;
-      case 3:
-        feed(raw(in));
-        break;
+      case 1: feed(claim(in)); break;
+      case 2: feed(request(in)); break;
+      case 3: feed(raw(in)); break;
       case 4: {
         const std::uint8_t sel = in.u8();
         clock.advance_us((sel & 1) != 0 ? in.u16() * 100u : in.u8() * 1'000u);
@@ -290,18 +285,10 @@ struct Harness {
         check_frames(true, before);
         break;
       }
-      case 6:
-        claimer.on_address_violation(clock.now_us());
-        break;
-      case 7:
-        port.set_send_fails((in.u8() & 1) != 0);
-        break;
-      case 8:
-        decide(in);
-        break;
-      case 9:
-        fault_op(in);
-        break;
+      case 6: claimer.on_address_violation(clock.now_us()); break;
+      case 7: port.set_send_fails((in.u8() & 1) != 0); break;
+      case 8: decide(in); break;
+      case 9: fault_op(in); break;
     }
     check_table();
   }

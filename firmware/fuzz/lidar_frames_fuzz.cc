@@ -143,7 +143,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       v.sequence = in.u8();
       v.first_beam = static_cast<std::uint16_t>(in.u16() % fg::sensor::kMaxLidarBeams);
       unsigned n = 1 + in.u8() % kLidarBeamsPerFrame;
-      if (v.first_beam + n > fg::sensor::kMaxLidarBeams) n = fg::sensor::kMaxLidarBeams - v.first_beam;
+      if (v.first_beam + n > fg::sensor::kMaxLidarBeams)
+        n = fg::sensor::kMaxLidarBeams - v.first_beam;
       v.count = static_cast<std::uint8_t>(n);
       v.last = (in.u8() & 1u) != 0;
       for (unsigned k = 0; k < n; ++k) {

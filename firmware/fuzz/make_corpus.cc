@@ -2,7 +2,8 @@
 // camera_frames, msgpack_frame) from real encodings made by the firmware's own encoders, in
 // each target's input format (the header comment of <name>_fuzz.cc). Run after a format
 // change and commit the files:
-//   cmake --build build/<dir> --target make_fuzz_corpus && build/<dir>/firmware/fuzz/make_fuzz_corpus firmware/fuzz/corpus
+//   cmake --build build/<dir> --target make_fuzz_corpus &&
+//   build/<dir>/firmware/fuzz/make_fuzz_corpus firmware/fuzz/corpus
 // Not part of any build by default (EXCLUDE_FROM_ALL) and not a fuzz target.
 #include <array>
 #include <cstdint>
@@ -36,7 +37,9 @@ void write(const std::string& target, const std::string& name, const Bytes& b) {
   ++g_files;
 }
 
-void append(Bytes& b, const fg::bus::CanFrame& f) { b.insert(b.end(), f.data.begin(), f.data.begin() + f.len); }
+void append(Bytes& b, const fg::bus::CanFrame& f) {
+  b.insert(b.end(), f.data.begin(), f.data.begin() + f.len);
+}
 void u16(Bytes& b, unsigned v) {
   b.push_back(static_cast<std::uint8_t>(v & 0xFF));
   b.push_back(static_cast<std::uint8_t>(v >> 8));
@@ -200,10 +203,12 @@ void fast_packet() {
   const std::size_t len = encode_gnss_position(fix(), payload);
   fg::bus::CanFrame a[kFastPacketMaxFrames];
   fg::bus::CanFrame b[kFastPacketMaxFrames];
-  const std::size_t na = encode_fast_packet(kPgnGnssPositionData, 3, 0x1C, 1, payload.data(), len, a, 32);
+  const std::size_t na =
+      encode_fast_packet(kPgnGnssPositionData, 3, 0x1C, 1, payload.data(), len, a, 32);
   std::array<std::uint8_t, 223> big{};
   for (std::size_t i = 0; i < big.size(); ++i) big[i] = static_cast<std::uint8_t>(i);
-  const std::size_t nb = encode_fast_packet(kPgnGnssPositionData, 3, 0x1D, 2, big.data(), big.size(), b, 32);
+  const std::size_t nb =
+      encode_fast_packet(kPgnGnssPositionData, 3, 0x1D, 2, big.data(), big.size(), b, 32);
   const auto record = [](Bytes& out, unsigned key, unsigned dt, const fg::bus::CanFrame& f) {
     out.push_back(static_cast<std::uint8_t>(key & 0x1Fu));  // pgn index | source index << 2
     u16(out, dt);
@@ -251,12 +256,13 @@ void lidar_frames() {
     int frame = 0;
     for (unsigned first = 0; first < beams; first += kLidarBeamsPerFrame, ++frame) {
       v.first_beam = static_cast<std::uint16_t>(first);
-      v.count = static_cast<std::uint8_t>(beams - first < kLidarBeamsPerFrame ? beams - first : kLidarBeamsPerFrame);
+      v.count = static_cast<std::uint8_t>(
+          beams - first < kLidarBeamsPerFrame ? beams - first : kLidarBeamsPerFrame);
       v.last = first + v.count >= beams;
       for (unsigned k = 0; k < v.count; ++k) {
         const unsigned b = first + k;
-        v.range_mm[k] = static_cast<std::uint16_t>(b % 97 == 0 ? kRangeNoReturn
-                                                                : (b % 89 == 0 ? kRangeError : 1500 + 3 * b));
+        v.range_mm[k] = static_cast<std::uint16_t>(
+            b % 97 == 0 ? kRangeNoReturn : (b % 89 == 0 ? kRangeError : 1500 + 3 * b));
         v.class_id[k] = static_cast<std::uint8_t>(b % 4);
       }
       if (frame == lose) continue;
@@ -293,7 +299,8 @@ void camera_frames() {
   img.height = 12;
   for (std::uint16_t v = 0; v < img.height; ++v) {
     for (std::uint16_t u = 0; u < img.width; ++u) {
-      img.labels[v * fg::sensor::kMaxLabelWidth + u] = static_cast<std::uint8_t>((u / 5 + v / 4) % 3);
+      img.labels[v * fg::sensor::kMaxLabelWidth + u] =
+          static_cast<std::uint8_t>((u / 5 + v / 4) % 3);
     }
   }
   const auto raw = [](Bytes& out, unsigned what, const fg::bus::CanFrame& f) {
@@ -354,14 +361,14 @@ void camera_frames() {
   write("camera_frames", "ultrasonic_readings", s);
   s.clear();
   // Episodes: ctrl 3, sub (bit 0 list, bits 1-7 damage rate), the message, per-frame bytes.
-  s = {3, 0x00, 40, 30};  // a 41 x 31 image, undamaged
+  s = {3, 0x00, 40, 30};                                     // a 41 x 31 image, undamaged
   for (unsigned k = 0, pixels = 0; pixels < 41 * 31; ++k) {  // runs (class, length - 1)
     const unsigned run = 1 + (k * 53) % 120;
     s.push_back(static_cast<std::uint8_t>(k % 5));
     s.push_back(static_cast<std::uint8_t>(run - 1));
     pixels += run;
   }
-  s.push_back(9);  // sequence
+  s.push_back(9);               // sequence
   s.insert(s.end(), 60, 0xFF);  // per-frame damage bytes: none below the rate
   write("camera_frames", "episode_image", s);
   s = {3, 0x81, 12};  // a list of 12 detections, damaged now and then
@@ -402,14 +409,11 @@ void msgpack_frame() {
   datagram("fd_12_no_brs", f, 5.0);
   // python-can's receiver also takes other forms: keys in another order, a str channel, an
   // int timestamp, uint16 dlc, is_rx.
-  Bytes s = {0x86,
-             0xA4, 'd', 'a', 't', 'a', 0xC4, 0x02, 0xAB, 0xCD,
-             0xA3, 'd', 'l', 'c', 0xCD, 0x00, 0x02,
-             0xA7, 'c', 'h', 'a', 'n', 'n', 'e', 'l', 0xA5, 'v', 'c', 'a', 'n', '0',
-             0xA9, 't', 'i', 'm', 'e', 's', 't', 'a', 'm', 'p', 0xD2, 0x00, 0x00, 0x01, 0x00,
-             0xA5, 'i', 's', '_', 'r', 'x', 0xC3,
-             0xAE, 'a', 'r', 'b', 'i', 't', 'r', 'a', 't', 'i', 'o', 'n', '_', 'i', 'd',
-             0xCE, 0x18, 0xEA, 0xFF, 0x80};
+  Bytes s = {0x86, 0xA4, 'd',  'a', 't', 'a', 0xC4, 0x02, 0xAB, 0xCD, 0xA3, 'd',  'l',  'c',  0xCD,
+             0x00, 0x02, 0xA7, 'c', 'h', 'a', 'n',  'n',  'e',  'l',  0xA5, 'v',  'c',  'a',  'n',
+             '0',  0xA9, 't',  'i', 'm', 'e', 's',  't',  'a',  'm',  'p',  0xD2, 0x00, 0x00, 0x01,
+             0x00, 0xA5, 'i',  's', '_', 'r', 'x',  0xC3, 0xAE, 'a',  'r',  'b',  'i',  't',  'r',
+             'a',  't',  'i',  'o', 'n', '_', 'i',  'd',  0xCE, 0x18, 0xEA, 0xFF, 0x80};
   write("msgpack_frame", "python_can_variant", s);
 }
 

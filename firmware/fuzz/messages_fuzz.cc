@@ -141,9 +141,9 @@ void check_angle(bool valid, double rad, double max) {
   FUZZ_CHECK(valid ? (std::isfinite(rad) && rad >= -max && rad <= max) : rad == 0.0);
 }
 void check(const VehicleHeading& v, Decode d) {
-  FUZZ_CHECK(v.heading_valid ? (std::isfinite(v.heading_rad) && v.heading_rad >= 0.0 &&
-                                v.heading_rad < kTwoPi)
-                             : v.heading_rad == 0.0);
+  FUZZ_CHECK(v.heading_valid
+                 ? (std::isfinite(v.heading_rad) && v.heading_rad >= 0.0 && v.heading_rad < kTwoPi)
+                 : v.heading_rad == 0.0);
   check_angle(v.deviation_valid, v.deviation_rad, kAngle16Max);
   check_angle(v.variation_valid, v.variation_rad, kAngle16Max);
   if (d == Decode::kOk) {
@@ -154,9 +154,7 @@ void check(const VehicleHeading& v, Decode d) {
                (v.reference == HeadingReference::kMagnetic && v.variation_valid));
   }
 }
-void check(const RateOfTurn& v) {
-  check_angle(v.rate_valid, v.rate_rad_s, kRateOfTurnMaxRadS);
-}
+void check(const RateOfTurn& v) { check_angle(v.rate_valid, v.rate_rad_s, kRateOfTurnMaxRadS); }
 void check(const Attitude& v, Decode d) {
   check_angle(v.yaw_valid, v.yaw_rad, kAngle16Max);
   check_angle(v.pitch_valid, v.pitch_rad, kAttitudePitchRawMax * 1e-4);
@@ -181,8 +179,7 @@ void check(const GnssPosition& v, Decode d) {
   FUZZ_CHECK(v.pdop_valid ? (std::isfinite(v.pdop) && v.pdop >= 0.0 && v.pdop <= kDopMax)
                           : v.pdop == 0.0);
   FUZZ_CHECK(v.satellites <= kGnssMaxSatellites || v.satellites >= 0xFE);
-  FUZZ_CHECK_RANGE(v.geoidal_separation_m, -kGnssGeoidalSeparationMaxM,
-                   kGnssGeoidalSeparationMaxM);
+  FUZZ_CHECK_RANGE(v.geoidal_separation_m, -kGnssGeoidalSeparationMaxM, kGnssGeoidalSeparationMaxM);
   FUZZ_CHECK_RANGE(v.seconds_since_midnight, 0.0, 863999999 * 1e-4);
   FUZZ_CHECK_RANGE(v.correction_age_s, 0.0, 0xFFFC * 0.01);
   const auto m = static_cast<unsigned>(v.method);
@@ -261,7 +258,8 @@ void gnss(const std::uint8_t* data, std::size_t size) {
   GnssPosition a;
   const Decode d = decode_gnss_position(size == 0 ? nullptr : data, size, a);
   if (d == Decode::kMalformed) return;
-  FUZZ_CHECK(size >= kGnssPositionMinLen && size >= kGnssPositionMinLen + 4u * a.reference_stations);
+  FUZZ_CHECK(size >= kGnssPositionMinLen &&
+             size >= kGnssPositionMinLen + 4u * a.reference_stations);
   check(a, d);
   if (d != Decode::kOk) return;
   std::array<std::uint8_t, kFastPacketMaxLen> buf{};
@@ -298,8 +296,8 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
           kPgnWheelBasedSpeedDistance);
     case 1:
       return single_frame<VehicleHeading>(
-          d, n, decode_vehicle_heading, [](const auto& v) { return encode_vehicle_heading(v, kSa); },
-          kPgnVehicleHeading);
+          d, n, decode_vehicle_heading,
+          [](const auto& v) { return encode_vehicle_heading(v, kSa); }, kPgnVehicleHeading);
     case 2:
       return single_frame<ProcessData>(
           d, n, decode_process_data,
@@ -351,10 +349,9 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
           kPgnAttitude);
     case 14:
       return single_frame<PositionRapid>(
-          d, n, decode_position_rapid,
-          [](const auto& v) { return encode_position_rapid(v, kSa); }, kPgnPositionRapid);
-    default:
-      return gnss(d, n);
+          d, n, decode_position_rapid, [](const auto& v) { return encode_position_rapid(v, kSa); },
+          kPgnPositionRapid);
+    default: return gnss(d, n);
   }
 }
 

@@ -21,7 +21,8 @@ bool run_file(const std::string& path) {
   }
   std::vector<std::uint8_t> data;
   std::uint8_t buf[4096];
-  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, f)) > 0;) data.insert(data.end(), buf, buf + n);
+  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, f)) > 0;)
+    data.insert(data.end(), buf, buf + n);
   std::fclose(f);
   LLVMFuzzerTestOneInput(data.data(), data.size());
   return true;

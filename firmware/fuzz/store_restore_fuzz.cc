@@ -27,12 +27,12 @@
 #include "io/mem_file_ops.h"
 #include "io/store_fuzz_test_support.h"
 
-#define STORE_CHECK(cond)                                                                  \
-  do {                                                                                     \
-    if (!(cond)) {                                                                         \
-      std::fprintf(stderr, "%s:%d: STORE_CHECK failed: %s\n", __FILE__, __LINE__, #cond);  \
-      std::abort();                                                                        \
-    }                                                                                      \
+#define STORE_CHECK(cond)                                                                 \
+  do {                                                                                    \
+    if (!(cond)) {                                                                        \
+      std::fprintf(stderr, "%s:%d: STORE_CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
+      std::abort();                                                                       \
+    }                                                                                     \
   } while (0)
 
 namespace {
@@ -45,7 +45,8 @@ using Bytes = std::vector<std::uint8_t>;
 constexpr CoverageStore::Datum kDatum{48.25, 11.5, 512.0};
 
 std::uint32_t le32(const std::uint8_t* p) {
-  return static_cast<std::uint32_t>(p[0] | p[1] << 8 | p[2] << 16) | static_cast<std::uint32_t>(p[3]) << 24;
+  return static_cast<std::uint32_t>(p[0] | p[1] << 8 | p[2] << 16) |
+         static_cast<std::uint32_t>(p[3]) << 24;
 }
 std::uint64_t le64(const std::uint8_t* p) {
   return le32(p) | static_cast<std::uint64_t>(le32(p + 4)) << 32;
@@ -122,7 +123,8 @@ void raw(const std::uint8_t* data, std::size_t size, bool require_datum) {
 
   // Nothing corrupt accepted.
   std::uint64_t generation = 0;
-  const bool snap_valid = f.present[fz::kSnapshot] && snapshot_ok(f.bytes[fz::kSnapshot], c, generation);
+  const bool snap_valid =
+      f.present[fz::kSnapshot] && snapshot_ok(f.bytes[fz::kSnapshot], c, generation);
   if (r.snapshot == CoverageStore::SnapshotState::kLoaded) {
     STORE_CHECK(snap_valid);
     STORE_CHECK(r.generation == generation);
@@ -134,7 +136,8 @@ void raw(const std::uint8_t* data, std::size_t size, bool require_datum) {
     STORE_CHECK(std::memcmp(&r.datum, &d, sizeof d) == 0);
   }
   if (require_datum) STORE_CHECK(r.processed_cells == 0 || r.datum_present);
-  if (snap_valid && !r.map_without_datum) STORE_CHECK(r.snapshot == CoverageStore::SnapshotState::kLoaded);
+  if (snap_valid && !r.map_without_datum)
+    STORE_CHECK(r.snapshot == CoverageStore::SnapshotState::kLoaded);
   if (r.map_without_datum) STORE_CHECK(r.processed_cells == 0 && r.set_aside_cells > 0);
 
   // Nothing invented: every cell is the snapshot's (or 0), or a record the journal holds.
@@ -228,7 +231,8 @@ void generated(const std::uint8_t* data, std::size_t size, bool require_datum) {
       const std::size_t i = a % blocks.size();
       const std::size_t last = i + b % (blocks.size() - i);
       for (std::size_t k = i; k <= last; ++k) {
-        for (std::size_t p = blocks[k].begin; p < blocks[k].end && p < journal.size(); ++p) journal[p] = 0;
+        for (std::size_t p = blocks[k].begin; p < blocks[k].end && p < journal.size(); ++p)
+          journal[p] = 0;
       }
     } else if (kind == 2) {
       journal.resize(a % (journal.size() + 1));

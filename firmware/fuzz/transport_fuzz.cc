@@ -30,8 +30,8 @@
 #include <memory>
 
 #include "bus/fake_can_port.h"
-#include "fuzz/fuzz_check.h"
 #include "core/clock.h"
+#include "fuzz/fuzz_check.h"
 #include "j1939/id.h"
 #include "j1939/transport.h"
 
@@ -48,7 +48,6 @@ constexpr std::uint8_t kPeer = 0x26;
 constexpr std::uint8_t kOther = 0x27;
 constexpr std::uint32_t kPgn = 0xFF10;
 using Port = fg::bus::BasicFakeCanPort<4, 1024>;
-
 
 std::uint8_t pattern_at(std::size_t i) {
   return static_cast<std::uint8_t>((i * 31 + (i >> 8) * 7) & 0xFF);
@@ -109,20 +108,13 @@ struct Harness {
           case j::kTpRts:
           case j::kTpBam:
           case j::kEtpRts:
-          case j::kEtpDpo:
-            FUZZ_CHECK(tx_role_ok);
-            break;
+          case j::kEtpDpo: FUZZ_CHECK(tx_role_ok); break;
           case j::kTpCts:
           case j::kTpEoma:
           case j::kEtpCts:
-          case j::kEtpEoma:
-            FUZZ_CHECK(rx_role_ok);
-            break;
-          case j::kCmAbort:
-            FUZZ_CHECK(tx_role_ok || rx_role_ok);
-            break;
-          default:
-            FUZZ_CHECK(!"unknown control byte sent");
+          case j::kEtpEoma: FUZZ_CHECK(rx_role_ok); break;
+          case j::kCmAbort: FUZZ_CHECK(tx_role_ok || rx_role_ok); break;
+          default: FUZZ_CHECK(!"unknown control byte sent");
         }
       }
     }
@@ -139,7 +131,8 @@ struct Harness {
     const auto& a = dut->counters();
     const auto& b = peer->counters();
     if (a.aborts_dropped.value() + b.aborts_dropped.value() + a.tx_stalled.value() +
-            b.tx_stalled.value() > 0) {
+            b.tx_stalled.value() >
+        0) {
       mixed = true;
     }
   }
@@ -225,7 +218,7 @@ struct Harness {
   CanFrame structured_frame(fg::fuzz::Input& in) {
     const std::uint8_t sel = in.u8();
     static constexpr std::uint32_t kPgns[] = {j::kPgnTpCm, j::kPgnTpDt, j::kPgnEtpCm, j::kPgnEtpDt,
-                                              j::kPgnTpCm, j::kPgnTpDt, 0xEA00, 0xFECA};
+                                              j::kPgnTpCm, j::kPgnTpDt, 0xEA00,       0xFECA};
     const std::uint32_t pgn = kPgns[sel % 8];
     const std::uint8_t source = pick_address(in);
     std::uint8_t destination = pick_address(in);
@@ -287,24 +280,18 @@ struct Harness {
   void step(fg::fuzz::Input& in) {
     switch (in.u8() % 13) {
       case 0:
-      case 1:
-        inject(structured_frame(in));
-        break;
-      case 2:
-        inject(raw_frame(in));
-        break;
+      case 1: inject(structured_frame(in)); break;
+      case 2: inject(raw_frame(in)); break;
       case 3: {  // time: fine steps near the timers or long jumps
         const std::uint8_t sel = in.u8();
         const fg::core::TimeUs us = (sel & 1) != 0 ? in.u16() * 50u : in.u8() * 1'000u;
         clock.advance_us(us);
         break;
       }
-      case 4:
-        poll_dut(in.u8() % 20);
-        break;
+      case 4: poll_dut(in.u8() % 20); break;
       case 5: {
         const std::uint8_t sel = in.u8();
-        const std::uint8_t destination = (sel & 3) == 0 ? j::kGlobalAddress
+        const std::uint8_t destination = (sel & 3) == 0   ? j::kGlobalAddress
                                          : (sel & 3) == 1 ? kOther
                                          : (sel & 3) == 2 ? kPeer
                                                           : in.u8();
@@ -324,12 +311,10 @@ struct Harness {
         shuttle();
         clock.advance_us(10'000);
         break;
-      case 9:
-        dut->set_receive_hold((in.u8() & 1) != 0);
-        break;
+      case 9: dut->set_receive_hold((in.u8() & 1) != 0); break;
       case 10: {
         const std::uint8_t sel = in.u8();
-        const std::uint8_t address = (sel & 3) == 0 ? 0x81
+        const std::uint8_t address = (sel & 3) == 0   ? 0x81
                                      : (sel & 3) == 1 ? kDut
                                      : (sel & 3) == 2 ? j::kNullAddress
                                                       : in.u8();
@@ -344,12 +329,8 @@ struct Harness {
         }
         break;
       }
-      case 11:
-        dut_port.set_send_fails((in.u8() & 1) != 0);
-        break;
-      case 12:
-        drain_messages();
-        break;
+      case 11: dut_port.set_send_fails((in.u8() & 1) != 0); break;
+      case 12: drain_messages(); break;
     }
     check_tables();
   }
@@ -372,7 +353,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     h.shuttle();
     h.clock.advance_us(10'000);
     if (k > 200 && h.dut->active_tx_sessions() + h.peer->active_tx_sessions() +
-                           h.dut->active_rx_sessions() + h.peer->active_rx_sessions() == 0) {
+                           h.dut->active_rx_sessions() + h.peer->active_rx_sessions() ==
+                       0) {
       break;
     }
   }

@@ -23,7 +23,9 @@ bool parse_line_ref(const std::string& text, LineRef& out) {
 
 void validate(const GpioConfig& c, std::vector<std::string>& errors) {
   if (!c.enabled) return;
-  if (c.chip.empty()) errors.push_back("gpio.chip: missing; gpio.enabled = true needs a chip (name, path, number or label)");
+  if (c.chip.empty())
+    errors.push_back(
+        "gpio.chip: missing; gpio.enabled = true needs a chip (name, path, number or label)");
   struct Key {
     const char* key;
     const std::string* text;
@@ -38,21 +40,23 @@ void validate(const GpioConfig& c, std::vector<std::string>& errors) {
     const Key& key = keys[k];
     if (key.text->empty()) {
       if (key.required) {
-        errors.push_back(std::string(key.key) + ": missing; gpio.enabled = true needs it (a line name or offset)");
+        errors.push_back(std::string(key.key) +
+                         ": missing; gpio.enabled = true needs it (a line name or offset)");
       }
       continue;
     }
     ok[k] = parse_line_ref(*key.text, refs[k]);
     if (!ok[k]) {
-      errors.push_back(std::string(key.key) + " = \"" + *key.text + "\": an offset must be 0 .. 65535");
+      errors.push_back(std::string(key.key) + " = \"" + *key.text +
+                       "\": an offset must be 0 .. 65535");
     }
   }
   for (int a = 0; a < 3; ++a) {
     for (int b = a + 1; b < 3; ++b) {
       if (!ok[a] || !ok[b] || refs[a].by_offset != refs[b].by_offset) continue;
       if (refs[a].by_offset ? refs[a].offset == refs[b].offset : refs[a].name == refs[b].name) {
-        errors.push_back(std::string(keys[b].key) + " = \"" + *keys[b].text + "\": the same line as " +
-                         keys[a].key);
+        errors.push_back(std::string(keys[b].key) + " = \"" + *keys[b].text +
+                         "\": the same line as " + keys[a].key);
       }
     }
   }

@@ -19,8 +19,9 @@ namespace fg::gpio {
 bool gpiod_available() { return false; }
 
 std::unique_ptr<Board> open_gpiod_board(const GpioConfig&, std::string& error) {
-  error = "gpio.enabled = true: this fieldgridd was built without libgpiod (libgpiod-dev was not "
-          "found at configure time); install libgpiod-dev and rebuild, or set gpio.enabled = false";
+  error =
+      "gpio.enabled = true: this fieldgridd was built without libgpiod (libgpiod-dev was not "
+      "found at configure time); install libgpiod-dev and rebuild, or set gpio.enabled = false";
   return nullptr;
 }
 
@@ -56,9 +57,7 @@ class GpiodOutput final : public OutputLine {
   ::gpiod_line* line_;
 };
 
-std::string chip_text(const gpiod::chip& chip) {
-  return chip.name() + " [" + chip.label() + "]";
-}
+std::string chip_text(const gpiod::chip& chip) { return chip.name() + " [" + chip.label() + "]"; }
 
 std::string quoted(const std::string& s) { return "\"" + s + "\""; }
 
@@ -121,8 +120,14 @@ bool find_line(const gpiod::chip& chip, const char* key, const std::string& text
 class GpiodBoard final : public Board {
  public:
   /// Takes `chip` (closed, and with it every requested line released, on destruction).
-  GpiodBoard(::gpiod_chip* chip, ::gpiod_line* sw, ::gpiod_line* led, ::gpiod_line* wd, std::string text)
-      : chip_(chip), sw_(sw), led_(led), wd_(wd), has_watchdog_(wd != nullptr), text_(std::move(text)) {}
+  GpiodBoard(::gpiod_chip* chip, ::gpiod_line* sw, ::gpiod_line* led, ::gpiod_line* wd,
+             std::string text)
+      : chip_(chip),
+        sw_(sw),
+        led_(led),
+        wd_(wd),
+        has_watchdog_(wd != nullptr),
+        text_(std::move(text)) {}
   ~GpiodBoard() override {
     led_.write(false);  // dark after an orderly stop
     ::gpiod_chip_close(chip_);
@@ -153,7 +158,8 @@ std::unique_ptr<Board> open_gpiod_board(const GpioConfig& c, std::string& error)
     chip.open(c.chip, gpiod::chip::OPEN_LOOKUP);
   } catch (const std::exception& e) {
     const auto* se = dynamic_cast<const std::system_error*>(&e);
-    const bool absent = se != nullptr && (se->code().value() == ENOENT || se->code().value() == ENODEV);
+    const bool absent =
+        se != nullptr && (se->code().value() == ENOENT || se->code().value() == ENODEV);
     error = "gpio.chip = " + quoted(c.chip) + ": " +
             (absent ? std::string("no such GPIO chip") : std::string("cannot open: ") + e.what()) +
             " (found: " + chips_found() + ")";
@@ -184,7 +190,8 @@ std::unique_ptr<Board> open_gpiod_board(const GpioConfig& c, std::string& error)
   }
   ::gpiod_chip* cchip = ::gpiod_chip_open_by_name(chip.name().c_str());
   if (cchip == nullptr) {
-    error = "gpio.chip = " + quoted(c.chip) + ": cannot open " + chip.name() + ": " + std::strerror(errno);
+    error = "gpio.chip = " + quoted(c.chip) + ": cannot open " + chip.name() + ": " +
+            std::strerror(errno);
     return nullptr;
   }
   auto request = [&](const char* key, const gpiod::line& l, bool input) -> ::gpiod_line* {
@@ -202,7 +209,8 @@ std::unique_ptr<Board> open_gpiod_board(const GpioConfig& c, std::string& error)
   };
   ::gpiod_line* csw = request("gpio.work_switch_line", sw, true);
   ::gpiod_line* cled = csw != nullptr ? request("gpio.led_line", led, false) : nullptr;
-  ::gpiod_line* cwd = cled != nullptr && has_watchdog ? request("gpio.watchdog_line", wd, false) : nullptr;
+  ::gpiod_line* cwd =
+      cled != nullptr && has_watchdog ? request("gpio.watchdog_line", wd, false) : nullptr;
   if (csw == nullptr || cled == nullptr || (has_watchdog && cwd == nullptr)) {
     ::gpiod_chip_close(cchip);  // releases what was requested
     return nullptr;

@@ -61,9 +61,12 @@ class SimChip {
   const std::string& chip() const { return chip_; }
   const std::string& label() const { return label_; }
   std::string sim(unsigned offset, const char* attr) const {
-    return "/sys/devices/platform/" + device_ + "/" + chip_ + "/sim_gpio" + std::to_string(offset) + "/" + attr;
+    return "/sys/devices/platform/" + device_ + "/" + chip_ + "/sim_gpio" + std::to_string(offset) +
+           "/" + attr;
   }
-  void pull(unsigned offset, bool up) const { ASSERT_TRUE(write_text(sim(offset, "pull"), up ? "pull-up" : "pull-down")); }
+  void pull(unsigned offset, bool up) const {
+    ASSERT_TRUE(write_text(sim(offset, "pull"), up ? "pull-up" : "pull-down"));
+  }
   /// The level the chip's user drives an output line to (physical).
   std::string value(unsigned offset) const { return read_text(sim(offset, "value")); }
 
@@ -86,7 +89,8 @@ class GpiodBoardSim : public ::testing::Test {
  protected:
   void SetUp() override {
     struct stat st {};
-    if (::stat(kConfigfs.c_str(), &st) != 0) GTEST_SKIP() << "no gpio-sim (" << kConfigfs << "): run in the VM tier";
+    if (::stat(kConfigfs.c_str(), &st) != 0)
+      GTEST_SKIP() << "no gpio-sim (" << kConfigfs << "): run in the VM tier";
     if (::geteuid() != 0) GTEST_SKIP() << "creating a gpio-sim chip needs root";
     chip_ = std::make_unique<SimChip>();
     ASSERT_TRUE(chip_->live()) << "gpio-sim chip did not go live";
@@ -97,15 +101,17 @@ class GpiodBoardSim : public ::testing::Test {
 TEST(GpiodBoard, AMissingChipIsAStartUpErrorNamingTheKey) {
   std::string error;
   EXPECT_EQ(open_gpiod_board(config_for("fg-no-such-chip"), error), nullptr);
-  EXPECT_EQ(error.rfind("gpio.chip = \"fg-no-such-chip\": no such GPIO chip (found: ", 0), 0u) << error;
+  EXPECT_EQ(error.rfind("gpio.chip = \"fg-no-such-chip\": no such GPIO chip (found: ", 0), 0u)
+      << error;
 }
 
 TEST_F(GpiodBoardSim, ReadsTheSwitchActiveLowAndDrivesTheOutputs) {
   std::string error;
   auto board = open_gpiod_board(config_for(chip_->label()), error);  // chip by its label
   ASSERT_NE(board, nullptr) << error;
-  EXPECT_EQ(board->describe(), chip_->chip() + " [" + chip_->label() + "]: work switch \"WORK\" (0) "
-                               "active-low, LED \"LED\" (1), watchdog \"WDOG\" (2)");
+  EXPECT_EQ(board->describe(), chip_->chip() + " [" + chip_->label() +
+                                   "]: work switch \"WORK\" (0) "
+                                   "active-low, LED \"LED\" (1), watchdog \"WDOG\" (2)");
   ASSERT_NE(board->watchdog(), nullptr);
   EXPECT_EQ(chip_->value(1), "0");  // requested inactive
   bool lowered = true;

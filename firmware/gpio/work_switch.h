@@ -33,8 +33,8 @@ class WorkSwitch {
   InputLine& line_;
   core::TimeUs debounce_us_;
   bool lowered_ = false;
-  bool candidate_ = false;          ///< the differing reading being timed
-  bool timing_ = false;             ///< a differing reading is being timed since candidate_us_
+  bool candidate_ = false;  ///< the differing reading being timed
+  bool timing_ = false;     ///< a differing reading is being timed since candidate_us_
   core::TimeUs candidate_us_ = 0;
   Counters counters_;
 };

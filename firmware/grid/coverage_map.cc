@@ -3,7 +3,8 @@
 namespace fg::grid {
 
 CoverageMap::CoverageMap(const Config& config)
-    : width_(config.width_cells), height_(config.height_cells),
+    : width_(config.width_cells),
+      height_(config.height_cells),
       passes_(new std::uint8_t[static_cast<std::size_t>(config.width_cells) *
                                static_cast<std::size_t>(config.height_cells)]()) {
   lattice_.resolution_m = config.resolution_m;

@@ -58,7 +58,9 @@ class CoverageMap {
   std::int64_t processed_cells() const { return processed_cells_; }
   std::int64_t overlap_cells() const { return overlap_cells_; }
   double cell_area_m2() const { return lattice_.resolution_m * lattice_.resolution_m; }
-  double processed_area_m2() const { return static_cast<double>(processed_cells_) * cell_area_m2(); }
+  double processed_area_m2() const {
+    return static_cast<double>(processed_cells_) * cell_area_m2();
+  }
   double overlap_area_m2() const { return static_cast<double>(overlap_cells_) * cell_area_m2(); }
   std::uint32_t passes_outside() const { return outside_.value(); }
 

@@ -80,7 +80,7 @@ TEST(CoveragePrior, SeedsEnteringCellsFromTheGlobalMap) {
   CoverageMap global({0.5, 64, 64});  // map origin at the centre: x, y in [-16, 16)
   const Lattice local{0.0, 0.0, 0.25};
   CoveragePrior link(global, local, 2000);
-  global.add_pass(32 + 4, 32 + 2);  // global cell around x = 2..2.5, y = 1..1.5
+  global.add_pass(32 + 4, 32 + 2);             // global cell around x = 2..2.5, y = 1..1.5
   EXPECT_EQ(link.prior_log_odds(8, 4), 2000);  // local cell centre (2.125, 1.125)
   EXPECT_EQ(link.prior_log_odds(0, 0), 0);
   link.fold(8, 4, 3000);  // leaving cells add nothing: the sweep already wrote the global map

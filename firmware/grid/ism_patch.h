@@ -17,7 +17,7 @@ class IsmPatch {
   static constexpr std::uint32_t kMaxCells = 1u << 16;
 
   struct Entry {
-    std::int32_t i;   ///< world cell index (odom frame)
+    std::int32_t i;  ///< world cell index (odom frame)
     std::int32_t j;
     std::uint16_t a;  ///< log-odds layer: ProbU8; evidence layer: m(O)
     std::uint16_t b;  ///< evidence layer: m(F)

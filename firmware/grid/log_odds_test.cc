@@ -16,10 +16,12 @@ TEST(LogOdds, TableMatchesLogitWithinQuantisation) {
   const LogOddsTable t;
   for (unsigned q = 1; q < 256; ++q) {
     const double p = q / 256.0;
-    EXPECT_NEAR(t[static_cast<ProbU8>(q)] / kLogOddsScale, std::log(p / (1 - p)), 0.5 / kLogOddsScale);
+    EXPECT_NEAR(t[static_cast<ProbU8>(q)] / kLogOddsScale, std::log(p / (1 - p)),
+                0.5 / kLogOddsScale);
   }
   // Antisymmetric around 0.5: p and 1 - p cancel exactly.
-  for (unsigned q = 1; q < 128; ++q) EXPECT_EQ(t[static_cast<ProbU8>(q)], -t[static_cast<ProbU8>(256 - q)]);
+  for (unsigned q = 1; q < 128; ++q)
+    EXPECT_EQ(t[static_cast<ProbU8>(q)], -t[static_cast<ProbU8>(256 - q)]);
 }
 
 TEST(LogOdds, ClampsAndRoundTrips) {

@@ -61,8 +61,7 @@ std::int64_t rasterize_polygon(const Vec2* pts, int n, const Lattice& lat, std::
     }
     std::sort(xs, xs + count);
     for (int k = 0; k + 1 < count; k += 2) {
-      std::int64_t i0 =
-          static_cast<std::int64_t>(std::ceil((xs[k] - lat.origin_x_m) * inv - 0.5));
+      std::int64_t i0 = static_cast<std::int64_t>(std::ceil((xs[k] - lat.origin_x_m) * inv - 0.5));
       std::int64_t i1 =
           static_cast<std::int64_t>(std::ceil((xs[k + 1] - lat.origin_x_m) * inv - 0.5));
       i0 = std::max(i0, i_min);

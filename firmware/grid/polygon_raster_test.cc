@@ -14,7 +14,9 @@ using Cells = std::map<std::pair<std::int64_t, std::int64_t>, int>;
 Cells raster(const Vec2* pts, int n, const Lattice& lat) {
   Cells cells;
   rasterize_polygon(pts, n, lat, -1000, 1000, -1000, 1000, 1 << 20,
-                    [&](std::int64_t i, std::int64_t j) { ++cells[{i, j}]; });
+                    [&](std::int64_t i, std::int64_t j) {
+                      ++cells[{i, j}];
+                    });
   return cells;
 }
 

@@ -11,7 +11,8 @@ bool is_pow2(std::int32_t v) { return v > 0 && (v & (v - 1)) == 0; }
 }  // namespace
 
 std::size_t grid_bytes(const GridSpec& spec) {
-  const auto cells = static_cast<std::size_t>(spec.side_cells) * static_cast<std::size_t>(spec.side_cells);
+  const auto cells =
+      static_cast<std::size_t>(spec.side_cells) * static_cast<std::size_t>(spec.side_cells);
   const auto tiles = static_cast<std::size_t>(2 * spec.side_cells / kTileSide) *
                      static_cast<std::size_t>(2 * spec.side_cells / kTileSide);
   std::size_t bytes = cells * sizeof(std::uint32_t);  // patch scratch
@@ -45,18 +46,22 @@ bool validate(const GridSpec& spec, std::string& error) {
       return false;
     }
     auto in01 = [](double v) { return v > 0.0 && v < 1.0; };
-    if (!(in01(ls.clamp_min_p) && in01(ls.clamp_max_p) && ls.clamp_min_p < 0.5 && ls.clamp_max_p > 0.5)) {
-      error = where + " (" + ls.name + "): clamp_min_probability must be in (0, 0.5) and "
+    if (!(in01(ls.clamp_min_p) && in01(ls.clamp_max_p) && ls.clamp_min_p < 0.5 &&
+          ls.clamp_max_p > 0.5)) {
+      error = where + " (" + ls.name +
+              "): clamp_min_probability must be in (0, 0.5) and "
               "clamp_max_probability in (0.5, 1)";
       return false;
     }
     if (!(ls.free_p > 0.0 && ls.free_p < 0.5 && ls.occupied_p > 0.5 && ls.occupied_p < 1.0)) {
-      error = where + " (" + ls.name + "): free_probability must be in (0, 0.5) and "
+      error = where + " (" + ls.name +
+              "): free_probability must be in (0, 0.5) and "
               "occupied_probability in (0.5, 1)";
       return false;
     }
     if (ls.occupied_p > ls.clamp_max_p || ls.free_p < ls.clamp_min_p) {
-      error = where + " (" + ls.name + "): occupied_probability must not exceed "
+      error = where + " (" + ls.name +
+              "): occupied_probability must not exceed "
               "clamp_max_probability, nor free_probability fall below clamp_min_probability "
               "(the state could never be reached)";
       return false;
@@ -77,8 +82,11 @@ bool validate(const GridSpec& spec, std::string& error) {
 }
 
 SemanticGrid::SemanticGrid(const GridSpec& spec)
-    : spec_(spec), side_(spec.side_cells), mask_(spec.side_cells - 1),
-      tiles_side_(2 * spec.side_cells / kTileSide), tile_mask_(2 * spec.side_cells / kTileSide - 1) {
+    : spec_(spec),
+      side_(spec.side_cells),
+      mask_(spec.side_cells - 1),
+      tiles_side_(2 * spec.side_cells / kTileSide),
+      tile_mask_(2 * spec.side_cells / kTileSide - 1) {
   lattice_.resolution_m = spec.resolution_m;
   const auto cells = static_cast<std::size_t>(side_) * static_cast<std::size_t>(side_);
   const auto tiles = static_cast<std::size_t>(tiles_side_) * static_cast<std::size_t>(tiles_side_);
@@ -114,8 +122,9 @@ int SemanticGrid::layer_index(const std::string& name) const {
 }
 
 void SemanticGrid::set_prior(int layer, PriorSource* prior) {
-  const bool log_odds_layer = layer >= 0 && layer < spec_.layer_count &&
-                              spec_.layers[static_cast<std::size_t>(layer)].kind == LayerKind::kLogOdds;
+  const bool log_odds_layer =
+      layer >= 0 && layer < spec_.layer_count &&
+      spec_.layers[static_cast<std::size_t>(layer)].kind == LayerKind::kLogOdds;
   if (log_odds_layer) priors_[static_cast<std::size_t>(layer)] = prior;  // evidence: unknown only
 }
 
@@ -137,14 +146,16 @@ CellState SemanticGrid::evidence_state(int layer, const EvidenceCell& c) const {
 
 CellState SemanticGrid::state(int layer, std::int64_t i, std::int64_t j) const {
   const auto u = static_cast<std::size_t>(layer);
-  return spec_.layers[u].kind == LayerKind::kLogOdds ? log_odds_state(layer, logodds_[u][slot(i, j)])
-                                                      : evidence_state(layer, evidence_[u][slot(i, j)]);
+  return spec_.layers[u].kind == LayerKind::kLogOdds
+             ? log_odds_state(layer, logodds_[u][slot(i, j)])
+             : evidence_state(layer, evidence_[u][slot(i, j)]);
 }
 
 double SemanticGrid::probability(int layer, std::int64_t i, std::int64_t j) const {
   const auto u = static_cast<std::size_t>(layer);
-  return spec_.layers[u].kind == LayerKind::kLogOdds ? to_probability(logodds_[u][slot(i, j)])
-                                                      : pignistic_occupied(evidence_[u][slot(i, j)].m);
+  return spec_.layers[u].kind == LayerKind::kLogOdds
+             ? to_probability(logodds_[u][slot(i, j)])
+             : pignistic_occupied(evidence_[u][slot(i, j)].m);
 }
 
 int SemanticGrid::most_likely_layer(std::int64_t i, std::int64_t j) const {
@@ -174,7 +185,8 @@ void SemanticGrid::write_log_odds(int layer, std::int64_t i, std::int64_t j, std
   tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
 }
 
-void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j, const EvidenceCell& value) {
+void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j,
+                                  const EvidenceCell& value) {
   const auto u = static_cast<std::size_t>(layer);
   EvidenceCell& cell = evidence_[u][slot(i, j)];
   const CellState before = evidence_state(layer, cell);
@@ -248,7 +260,7 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   const std::int64_t row0 = dj > 0 ? j0_ + side_ : new_j0;  // entering rows [row0, +nrows)
   const std::int64_t col_shift = di > 0 ? -side_ : side_;
   const std::int64_t row_shift = dj > 0 ? -side_ : side_;
-  const std::int64_t shared_j0 = dj > 0 ? new_j0 : j0_;       // rows in both windows
+  const std::int64_t shared_j0 = dj > 0 ? new_j0 : j0_;  // rows in both windows
   const std::int64_t shared_j1 = dj > 0 ? j0_ + side_ : new_j0 + side_;
   for (std::int64_t c = col0; c < col0 + ncols; ++c) {
     for (std::int64_t j = shared_j0; j < shared_j1; ++j) enter_cell(c, j, c + col_shift, j);

@@ -37,9 +37,9 @@ struct LayerSpec {
   LayerKind kind = LayerKind::kLogOdds;
   double clamp_min_p = 0.12;  ///< log-odds: OctoMap-like bounds keep the map updatable
   double clamp_max_p = 0.97;
-  double occupied_p = 0.65;   ///< at or above: occupied (also the area threshold)
-  double free_p = 0.35;       ///< at or below: free
-  double conflict = 0.5;      ///< evidence: recent conflict at or above: conflict
+  double occupied_p = 0.65;  ///< at or above: occupied (also the area threshold)
+  double free_p = 0.35;      ///< at or below: free
+  double conflict = 0.5;     ///< evidence: recent conflict at or above: conflict
 };
 
 struct GridSpec {
@@ -127,11 +127,14 @@ class SemanticGrid {
   int most_likely_layer(std::int64_t i, std::int64_t j) const;
   /// Window cells at or above the layer's occupied threshold, and their area (kept
   /// incrementally: O(1)).
-  std::int64_t occupied_cells(int layer) const { return occupied_[static_cast<std::size_t>(layer)]; }
+  std::int64_t occupied_cells(int layer) const {
+    return occupied_[static_cast<std::size_t>(layer)];
+  }
   /// Window cells at or below the layer's free threshold (kept like occupied_cells: O(1)).
   std::int64_t free_cells(int layer) const { return free_[static_cast<std::size_t>(layer)]; }
   double occupied_area_m2(int layer) const {
-    return static_cast<double>(occupied_cells(layer)) * lattice_.resolution_m * lattice_.resolution_m;
+    return static_cast<double>(occupied_cells(layer)) * lattice_.resolution_m *
+           lattice_.resolution_m;
   }
 
   // ---- tile view: kTileSide x kTileSide cells, world tile (ti, tj) = cell / kTileSide ----
@@ -168,8 +171,8 @@ class SemanticGrid {
   Lattice lattice_;
   std::int32_t side_;
   std::int64_t mask_;
-  std::int32_t tiles_side_;   ///< tile storage side: 2 x side / kTileSide, so the up to
-  std::int64_t tile_mask_;    ///< side / kTileSide + 1 tiles a window touches never alias
+  std::int32_t tiles_side_;  ///< tile storage side: 2 x side / kTileSide, so the up to
+  std::int64_t tile_mask_;   ///< side / kTileSide + 1 tiles a window touches never alias
   std::int64_t i0_ = 0;
   std::int64_t j0_ = 0;
   LogOddsTable table_;

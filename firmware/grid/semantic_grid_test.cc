@@ -195,8 +195,8 @@ TEST(SemanticGrid, ScrollThenQueryEqualsQueryAtTranslatedCoordinates) {
 TEST(SemanticGrid, ScrollCostIsCellsEntering) {
   SemanticGrid g(two_layer_spec(256));
   EXPECT_EQ(g.recenter(0.1, 0.1), 0);
-  EXPECT_EQ(g.recenter(0.6, 0.1), 256);       // one column at 0.5 m
-  EXPECT_EQ(g.recenter(0.6, 5.1), 10 * 256);  // ten rows
+  EXPECT_EQ(g.recenter(0.6, 0.1), 256);                    // one column at 0.5 m
+  EXPECT_EQ(g.recenter(0.6, 5.1), 10 * 256);               // ten rows
   EXPECT_EQ(g.recenter(2.6, 7.1), 256 * 256 - 252 * 252);  // diagonal: 4 + 4 cells
   EXPECT_EQ(g.recenter(5000.0, 0.1), 256 * 256);
 }
@@ -222,11 +222,11 @@ TEST(SemanticGrid, LeavingCellsAreFoldedOnceBeforeTheirSlotIsReused) {
   g.set_prior(0, &prior);
   auto patch = std::make_unique<IsmPatch>();
   patch->reset(0);
-  patch->add(-30, 5, 250);   // leaves when the window moves 3 cells east
-  patch->add(-20, -30, 230); // leaves when it moves 3 cells north
-  patch->add(0, 0, 240);     // stays
+  patch->add(-30, 5, 250);    // leaves when the window moves 3 cells east
+  patch->add(-20, -30, 230);  // leaves when it moves 3 cells north
+  patch->add(0, 0, 240);      // stays
   g.fuse(*patch);
-  g.recenter(1.6, 1.6);      // 3 cells east and north (0.5 m cells)
+  g.recenter(1.6, 1.6);  // 3 cells east and north (0.5 m cells)
   // Exactly the cells of the old window that are not in the new one, each once.
   EXPECT_EQ(prior.calls, 64 * 64 - 61 * 61);
   EXPECT_EQ(prior.leavers.size(), static_cast<std::size_t>(prior.calls));
@@ -237,7 +237,7 @@ TEST(SemanticGrid, LeavingCellsAreFoldedOnceBeforeTheirSlotIsReused) {
   ASSERT_EQ(prior.folded.size(), 2u);
   EXPECT_EQ(prior.folded.at({-30, 5}), to_log_odds(0.97));  // clamped
   EXPECT_EQ(prior.folded.at({-20, -30}), LogOddsTable()[230]);
-  g.recenter(5000.0, 0.0);   // a jump hands over the whole window
+  g.recenter(5000.0, 0.0);  // a jump hands over the whole window
   EXPECT_EQ(prior.folded.count({0, 0}), 1u);
 }
 
@@ -259,9 +259,9 @@ TEST(SemanticGrid, TileViewReportsOnlyChangedTiles) {
   g.for_each_changed_tile(0, [](auto, auto, auto) {});  // start clean
   auto patch = std::make_unique<IsmPatch>();
   patch->reset(0);
-  patch->add(3, 3, 250);   // tile (0, 0) occupied
-  patch->add(-1, -1, 250); // tile (-1, -1)
-  patch->add(20, 20, 140); // weak: stays unknown, tile unchanged
+  patch->add(3, 3, 250);    // tile (0, 0) occupied
+  patch->add(-1, -1, 250);  // tile (-1, -1)
+  patch->add(20, 20, 140);  // weak: stays unknown, tile unchanged
   g.fuse(*patch);
   std::map<std::pair<std::int64_t, std::int64_t>, CellState> seen;
   const int n = g.for_each_changed_tile(0, [&](std::int64_t ti, std::int64_t tj, CellState s) {

@@ -4,7 +4,8 @@
 
 namespace fg::io {
 
-CoverageStore::Config store_config_for(const grid::CoverageMap::Config& map, std::string state_dir) {
+CoverageStore::Config store_config_for(const grid::CoverageMap::Config& map,
+                                       std::string state_dir) {
   CoverageStore::Config c;
   c.state_dir = std::move(state_dir);
   c.resolution_m = map.resolution_m;

@@ -33,9 +33,7 @@ void put32(std::uint8_t* p, std::uint32_t v) {
 void put64(std::uint8_t* p, std::uint64_t v) {
   for (int k = 0; k < 8; ++k) p[k] = static_cast<std::uint8_t>(v >> (8 * k));
 }
-std::uint16_t get16(const std::uint8_t* p) {
-  return static_cast<std::uint16_t>(p[0] | p[1] << 8);
-}
+std::uint16_t get16(const std::uint8_t* p) { return static_cast<std::uint16_t>(p[0] | p[1] << 8); }
 std::uint32_t get32(const std::uint8_t* p) {
   std::uint32_t v = 0;
   for (int k = 3; k >= 0; --k) v = v << 8 | p[k];
@@ -255,13 +253,15 @@ bool CoverageStore::load_snapshot(int fd) {
   if (n != static_cast<std::int64_t>(sizeof h)) return false;
   if (get32(h) != kSnapshotMagic || get16(h + 4) != kSnapshotVersion ||
       get16(h + 6) != kSnapshotHeaderBytes || get64(h + 8) != double_bits(config_.resolution_m) ||
-      get32(h + 16) != width_ || get32(h + 20) != static_cast<std::uint32_t>(config_.height_cells) ||
+      get32(h + 16) != width_ ||
+      get32(h + 20) != static_cast<std::uint32_t>(config_.height_cells) ||
       get64(h + 32) != cells_) {
     return false;  // foreign: another format, version or geometry
   }
   const std::int64_t p = read_full(files_, fd, shadow_.get(), cells_);
   std::uint8_t trailer[5];
-  const std::int64_t t = p == static_cast<std::int64_t>(cells_) ? read_full(files_, fd, trailer, 5) : 0;
+  const std::int64_t t =
+      p == static_cast<std::int64_t>(cells_) ? read_full(files_, fd, trailer, 5) : 0;
   if (p < 0 || t < 0) read_errors_.inc();
   const bool ok = p == static_cast<std::int64_t>(cells_) && t == 4 &&
                   crc32(shadow_.get(), cells_, crc32(h, sizeof h)) == get32(trailer);
@@ -286,7 +286,7 @@ CoverageStore::JournalOutcome CoverageStore::replay_journal(int fd, RestoreRepor
   constexpr std::size_t kCap = 2 * kMaxBlockBytes;
   std::unique_ptr<std::uint8_t[]> buf(new std::uint8_t[kCap]);
   std::unique_ptr<std::uint32_t[]> reg(new std::uint32_t[kCap + 1]);  // register before buf[k]
-  std::int64_t base = 0;  // file offset of buf[0]
+  std::int64_t base = 0;                                              // file offset of buf[0]
   std::size_t len = 0;
   bool eof = false, read_failed = false;
   reg[0] = 0;  // any start: only differences of registers are used
@@ -354,7 +354,8 @@ CoverageStore::JournalOutcome CoverageStore::replay_journal(int fd, RestoreRepor
       const std::uint8_t* records = h + kBlockHeaderBytes;
       if (block_gen == gen && seq > last_seq) {
         bool in_range = true;
-        for (std::uint32_t k = 0; k < count; ++k) in_range &= get32(records + k * kRecordBytes) < cells_;
+        for (std::uint32_t k = 0; k < count; ++k)
+          in_range &= get32(records + k * kRecordBytes) < cells_;
         if (in_range) {
           if (bad_start >= 0) {  // bad bytes followed by a valid block: damage, not a tear
             ++report.damaged_regions;
@@ -398,7 +399,8 @@ CoverageStore::JournalOutcome CoverageStore::replay_journal(int fd, RestoreRepor
     // A crash tears only the end: the block being written, starting with its magic (or zeros
     // where a power cut left allocated but unwritten pages), nothing non-zero past one block.
     const std::int64_t tear_limit =
-        bad_start + static_cast<std::int64_t>(kBlockHeaderBytes + config_.records_per_block * kRecordBytes);
+        bad_start +
+        static_cast<std::int64_t>(kBlockHeaderBytes + config_.records_per_block * kRecordBytes);
     const std::uint64_t n = static_cast<std::uint64_t>(pos - bad_start);
     if (!read_failed && bad_starts_like_block && last_nonzero < tear_limit) {
       report.torn_tail = true;
@@ -427,7 +429,8 @@ void CoverageStore::load_fault_record(RestoreReport& report) {
   const int fd = files_.open(faults_path_.c_str(), O_RDONLY, 0);
   if (fd < 0) {
     if (fd != -ENOENT) read_errors_.inc();
-    fault_record_dirty_ = true;  // a zero record now, so a full disk can later overwrite it in place
+    fault_record_dirty_ =
+        true;  // a zero record now, so a full disk can later overwrite it in place
     return;
   }
   std::uint8_t d[kFaultRecordBytes + 1];
@@ -435,8 +438,8 @@ void CoverageStore::load_fault_record(RestoreReport& report) {
   files_.close(fd);
   const bool ok = n == static_cast<std::int64_t>(kFaultRecordBytes) && get32(d) == kFaultMagic &&
                   get16(d + 4) == kFaultVersion && get16(d + 6) == kFaultRecordBytes &&
-                  get16(d + 8) == kFaultKinds && get32(d + kFaultRecordBytes - 4) ==
-                                                     crc32(d, kFaultRecordBytes - 4);
+                  get16(d + 8) == kFaultKinds &&
+                  get32(d + kFaultRecordBytes - 4) == crc32(d, kFaultRecordBytes - 4);
   if (!ok) {
     if (n < 0) read_errors_.inc();
     report.fault_record_rejected = true;
@@ -504,7 +507,8 @@ CoverageStore::RestoreReport CoverageStore::restore() {
     if (snapshot_bad) {
       // Its blocks extend a snapshot we no longer have: keep them aside, unread.
       std::uint8_t probe;
-      outcome = read_full(files_, jfd, &probe, 1) == 0 ? JournalOutcome::kClean : JournalOutcome::kRejected;
+      outcome = read_full(files_, jfd, &probe, 1) == 0 ? JournalOutcome::kClean
+                                                       : JournalOutcome::kRejected;
     } else {
       outcome = replay_journal(jfd, report, keep, next_seq);
       journal_read = true;
@@ -534,8 +538,7 @@ CoverageStore::RestoreReport CoverageStore::restore() {
       keep = next_seq = 0;
       break;
     case JournalOutcome::kTorn:
-    case JournalOutcome::kClean:
-      break;
+    case JournalOutcome::kClean: break;
   }
   if (report.torn_tail) journal_torn_tails_.inc();
   journal_blocks_lost_.inc(report.blocks_lost);
@@ -590,7 +593,8 @@ CoverageStore::RestoreReport CoverageStore::restore() {
   } else {
     if (report.datum_rejected) bump(FaultKind::kDatumSetAside);
     if (snapshot_bad) bump(FaultKind::kSnapshotSetAside);
-    if (journal_read && (outcome == JournalOutcome::kRejected || outcome == JournalOutcome::kDamaged)) {
+    if (journal_read &&
+        (outcome == JournalOutcome::kRejected || outcome == JournalOutcome::kDamaged)) {
       bump(FaultKind::kJournalDamaged);
     }
   }
@@ -928,8 +932,8 @@ bool CoverageStore::repair(core::TimeUs now_us) {
     return false;
   };
   FileId journal_id;
-  const bool journal_open = journal_fd_ >= 0 && files_.fstat_id(journal_fd_, journal_id) == 0 &&
-                            journal_id.links != 0;
+  const bool journal_open =
+      journal_fd_ >= 0 && files_.fstat_id(journal_fd_, journal_id) == 0 && journal_id.links != 0;
   if (!journal_set_aside_pending_ && !still_ours(journal_path_, journal_open, journal_id) &&
       journal_fd_ >= 0) {
     files_.close(journal_fd_);  // removed or replaced: reset_journal opens a new one
@@ -1008,12 +1012,14 @@ void CoverageStore::writer_step(core::TimeUs now_us) {
   }
 }
 
-CoverageStore::StopReport CoverageStore::finish(core::TimeUs now_us, const std::uint8_t* live_cells) {
+CoverageStore::StopReport CoverageStore::finish(core::TimeUs now_us,
+                                                const std::uint8_t* live_cells) {
   stop_resync_pending_ = resync_pending();  // by hand: the caller is the cycle thread
   return final_save(now_us, live_cells);
 }
 
-CoverageStore::StopReport CoverageStore::final_save(core::TimeUs now_us, const std::uint8_t* live_cells) {
+CoverageStore::StopReport CoverageStore::final_save(core::TimeUs now_us,
+                                                    const std::uint8_t* live_cells) {
   StopReport rep;
   capture_first_error_ = true;
   first_error_ = 0;
@@ -1160,8 +1166,8 @@ CoverageStore::FaultCounts CoverageStore::recorded_faults() const {
 // ------------------------------------------------------------------------------------------
 // start-up tools
 
-CoverageStore::DatumFile CoverageStore::read_datum_file(FileOps& files, const std::string& state_dir,
-                                                        Datum& out) {
+CoverageStore::DatumFile CoverageStore::read_datum_file(FileOps& files,
+                                                        const std::string& state_dir, Datum& out) {
   const std::string path = state_dir + "/map.datum";
   const int fd = files.open(path.c_str(), O_RDONLY, 0);
   if (fd == -ENOENT) return DatumFile::kMissing;
@@ -1173,7 +1179,8 @@ CoverageStore::DatumFile CoverageStore::read_datum_file(FileOps& files, const st
   return decode_datum(d, n, out) ? DatumFile::kValid : DatumFile::kCorrupt;
 }
 
-int CoverageStore::write_datum_file(FileOps& files, const std::string& state_dir, const Datum& datum) {
+int CoverageStore::write_datum_file(FileOps& files, const std::string& state_dir,
+                                    const Datum& datum) {
   std::uint8_t d[kDatumBytes];
   encode_datum(datum, d);
   const std::string path = state_dir + "/map.datum";

@@ -76,10 +76,11 @@
 //
 // Lost state directory: every poll the writer compares the directory's identity (st_dev,
 // st_ino; the directory is held open so its inode cannot be renumbered) and those of its open
-// journal and of the snapshot and datum it wrote with what the paths name (5 stat calls). A directory removed or replaced, or a file of ours removed or replaced under it,
-// raises the fault and is repaired at once from the shadow: the directory is created again,
-// anything foreign in a replaced directory is set aside, the datum, a snapshot and a fresh
-// journal are written. Counted (state_dir_losses) and recorded (kStateDirLost).
+// journal and of the snapshot and datum it wrote with what the paths name (5 stat calls). A
+// directory removed or replaced, or a file of ours removed or replaced under it, raises the fault
+// and is repaired at once from the shadow: the directory is created again, anything foreign in a
+// replaced directory is set aside, the datum, a snapshot and a fresh journal are written. Counted
+// (state_dir_losses) and recorded (kStateDirLost).
 //
 // Known limits: a snapshot is written by the writer thread itself, so changes arriving while it
 // runs wait in the ring (8 Mi cells: ~20 ms on ext4 here; an SD card's fsync can take longer, and
@@ -124,23 +125,24 @@ class CoverageStore {
   static constexpr std::size_t kSnapshotHeaderBytes = 48;
   static constexpr std::size_t kBlockHeaderBytes = 28;
   static constexpr std::size_t kRecordBytes = 5;
-  static constexpr std::size_t kMaxBlockBytes = kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes;
+  static constexpr std::size_t kMaxBlockBytes =
+      kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes;
   static constexpr std::size_t kDatumBytes = 36;
   static constexpr std::size_t kFaultRecordBytes = 40;
 
   struct Config {
-    std::string state_dir;              ///< created (one level) if missing
-    double resolution_m = 0.25;         ///< geometry: must equal the live map's
+    std::string state_dir;       ///< created (one level) if missing
+    double resolution_m = 0.25;  ///< geometry: must equal the live map's
     std::int32_t width_cells = 4096;
     std::int32_t height_cells = 4096;
-    std::size_t ring_capacity = 1u << 16;        ///< records (8 B each), power of two
-    std::uint32_t records_per_block = 4096;      ///< journal block size limit
-    core::TimeUs poll_period_us = 50'000;        ///< writer wake-up: drain, write a block
-    core::TimeUs fsync_interval_us = 500'000;    ///< at most one journal fsync per interval
+    std::size_t ring_capacity = 1u << 16;             ///< records (8 B each), power of two
+    std::uint32_t records_per_block = 4096;           ///< journal block size limit
+    core::TimeUs poll_period_us = 50'000;             ///< writer wake-up: drain, write a block
+    core::TimeUs fsync_interval_us = 500'000;         ///< at most one journal fsync per interval
     core::TimeUs snapshot_interval_us = 300'000'000;  ///< periodic snapshot
     std::uint64_t snapshot_journal_bytes = 4u << 20;  ///< ... or when the journal is larger
-    core::TimeUs retry_interval_us = 1'000'000;  ///< after a storage error
-    core::TimeUs fault_min_active_us = 2'000'000;  ///< a raised storage fault stays this long
+    core::TimeUs retry_interval_us = 1'000'000;       ///< after a storage error
+    core::TimeUs fault_min_active_us = 2'000'000;     ///< a raised storage fault stays this long
     std::uint32_t resync_cells_per_cycle = 16384;
     bool snapshot_on_stop = true;
     /// A map with cells needs its datum: without one it is set aside at restore, and the writer
@@ -154,19 +156,19 @@ class CoverageStore {
   struct Counters {
     std::uint32_t blocks_written = 0;
     std::uint32_t records_written = 0;
-    std::uint32_t bytes_written = 0;       ///< journal + snapshot bytes (saturates at 4 GiB)
+    std::uint32_t bytes_written = 0;  ///< journal + snapshot bytes (saturates at 4 GiB)
     std::uint32_t fsyncs = 0;
     std::uint32_t snapshots = 0;
-    std::uint32_t ring_overflows = 0;      ///< changes dropped at a full ring
-    std::uint32_t resync_laps = 0;         ///< resync laps started by overflows
-    std::uint32_t resync_cells = 0;        ///< cells re-sent by resync_step()
-    std::uint32_t invalid_changes = 0;     ///< record_change() with an index outside the map
-    std::uint32_t write_errors = 0;        ///< failed write/fsync/rename/truncate/mkdir
-    std::uint32_t read_errors = 0;         ///< failed reads during restore
-    std::uint32_t files_rejected = 0;      ///< corrupt, foreign or unplaceable files set aside
-    std::uint32_t journal_torn_tails = 0;  ///< restores that stopped at a torn block (normal)
-    std::uint32_t journal_blocks_lost = 0; ///< blocks missing from damaged journals at restore
-    std::uint32_t state_dir_losses = 0;    ///< state directory (or a file of ours) vanished
+    std::uint32_t ring_overflows = 0;       ///< changes dropped at a full ring
+    std::uint32_t resync_laps = 0;          ///< resync laps started by overflows
+    std::uint32_t resync_cells = 0;         ///< cells re-sent by resync_step()
+    std::uint32_t invalid_changes = 0;      ///< record_change() with an index outside the map
+    std::uint32_t write_errors = 0;         ///< failed write/fsync/rename/truncate/mkdir
+    std::uint32_t read_errors = 0;          ///< failed reads during restore
+    std::uint32_t files_rejected = 0;       ///< corrupt, foreign or unplaceable files set aside
+    std::uint32_t journal_torn_tails = 0;   ///< restores that stopped at a torn block (normal)
+    std::uint32_t journal_blocks_lost = 0;  ///< blocks missing from damaged journals at restore
+    std::uint32_t state_dir_losses = 0;     ///< state directory (or a file of ours) vanished
   };
 
   /// What is persisted in storage.faults: occurrences per kind, across runs, until cleared.
@@ -205,8 +207,8 @@ class CoverageStore {
     bool state_dir_lost = false;     ///< latched: the directory or a file of ours vanished
     bool final_save_failed = false;  ///< latched by stop()
     bool any() const {
-      return storage || snapshot_rejected || journal_rejected || datum_rejected ||
-             state_dir_lost || final_save_failed;
+      return storage || snapshot_rejected || journal_rejected || datum_rejected || state_dir_lost ||
+             final_save_failed;
     }
   };
 
@@ -223,26 +225,26 @@ class CoverageStore {
     std::uint64_t generation = 0;
     std::uint32_t blocks_replayed = 0;
     std::uint32_t records_replayed = 0;
-    bool torn_tail = false;         ///< the journal ended in a torn block, cut off (normal)
+    bool torn_tail = false;  ///< the journal ended in a torn block, cut off (normal)
     std::uint64_t torn_tail_bytes = 0;
-    bool stale_journal = false;     ///< journal of an older generation ignored (normal)
-    bool journal_rejected = false;  ///< journal set aside unapplied (foreign, newer, no valid
-                                    ///< block, or extending a rejected snapshot)
-    bool journal_corrupt = false;   ///< damaged: its intact blocks were applied, a snapshot
-                                    ///< written and the file set aside
+    bool stale_journal = false;         ///< journal of an older generation ignored (normal)
+    bool journal_rejected = false;      ///< journal set aside unapplied (foreign, newer, no valid
+                                        ///< block, or extending a rejected snapshot)
+    bool journal_corrupt = false;       ///< damaged: its intact blocks were applied, a snapshot
+                                        ///< written and the file set aside
     std::uint32_t damaged_regions = 0;  ///< runs of bad bytes skipped (not the torn tail)
     std::uint64_t bytes_skipped = 0;    ///< their bytes
     std::uint32_t blocks_lost = 0;      ///< sequence numbers missing before or between the
                                         ///< replayed blocks: those blocks' records are lost
     std::int64_t processed_cells = 0;   ///< restored cells with >= 1 pass
-    bool datum_present = false;     ///< map.datum read: the restored cells are in its frame
+    bool datum_present = false;         ///< map.datum read: the restored cells are in its frame
     Datum datum;
-    bool datum_rejected = false;    ///< map.datum corrupt: set aside
-    bool map_without_datum = false; ///< cells but no valid datum (require_datum): the snapshot
-                                    ///< and journal were set aside, the map starts empty
-    std::int64_t set_aside_cells = 0;  ///< processed cells of that map
-    std::string set_aside;          ///< the names given to files set aside, space-separated
-    FaultCounts recorded_faults;    ///< storage.faults, including this restore's findings
+    bool datum_rejected = false;         ///< map.datum corrupt: set aside
+    bool map_without_datum = false;      ///< cells but no valid datum (require_datum): the snapshot
+                                         ///< and journal were set aside, the map starts empty
+    std::int64_t set_aside_cells = 0;    ///< processed cells of that map
+    std::string set_aside;               ///< the names given to files set aside, space-separated
+    FaultCounts recorded_faults;         ///< storage.faults, including this restore's findings
     bool fault_record_rejected = false;  ///< storage.faults corrupt: set aside, counts from 0
   };
 
@@ -418,8 +420,8 @@ class CoverageStore {
   std::size_t cells_;
   std::uint32_t width_;
   std::uint32_t geometry_tag_;
-  std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_,
-      faults_path_, faults_tmp_path_;
+  std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_, faults_path_,
+      faults_tmp_path_;
 
   // cycle thread
   SpscRing<std::uint64_t> ring_;
@@ -440,8 +442,8 @@ class CoverageStore {
   core::TimeUs last_fsync_us_ = 0;
   core::TimeUs last_snapshot_us_ = 0;
   core::TimeUs last_failure_us_ = 0;
-  bool failing_ = false;        ///< an episode of storage failure, until a repair succeeds
-  bool repair_now_ = false;     ///< repair without waiting for the retry interval
+  bool failing_ = false;     ///< an episode of storage failure, until a repair succeeds
+  bool repair_now_ = false;  ///< repair without waiting for the retry interval
   core::TimeUs fault_raised_us_ = 0;
   bool restored_ = false;
   std::atomic<std::uint64_t> generation_{0};
@@ -449,10 +451,10 @@ class CoverageStore {
   FileId dir_id_, snap_id_, datum_id_;
   int dir_fd_ = -1;  ///< the directory held open: its inode (number) cannot be recycled
   bool have_dir_id_ = false, snap_on_disk_ = false, datum_file_on_disk_ = false;
-  bool dir_lost_ = false;       ///< a loss not yet repaired: foreign files are set aside
-  std::int64_t last_error_ = 0;      ///< -errno of the latest failure
+  bool dir_lost_ = false;        ///< a loss not yet repaired: foreign files are set aside
+  std::int64_t last_error_ = 0;  ///< -errno of the latest failure
   const char* last_error_op_ = "";
-  std::int64_t first_error_ = 0;     ///< first failure of the final save
+  std::int64_t first_error_ = 0;  ///< first failure of the final save
   const char* first_error_op_ = "";
   bool capture_first_error_ = false;
 
@@ -480,8 +482,8 @@ class CoverageStore {
 
   // counters, each written by one thread
   SharedCounter blocks_written_, records_written_, bytes_written_, fsyncs_, snapshots_,
-      ring_overflows_, resync_laps_, resync_cells_, invalid_changes_, write_errors_,
-      read_errors_, files_rejected_, journal_torn_tails_, journal_blocks_lost_, state_dir_losses_;
+      ring_overflows_, resync_laps_, resync_cells_, invalid_changes_, write_errors_, read_errors_,
+      files_rejected_, journal_torn_tails_, journal_blocks_lost_, state_dir_losses_;
   std::atomic<bool> storage_fault_{false};
   bool snapshot_rejected_ = false;  // written by restore() before start()
   bool journal_rejected_ = false;

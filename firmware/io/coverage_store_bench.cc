@@ -38,7 +38,8 @@ int main(int argc, char** argv) {
     io::CoverageStore store(c, ops, clock);
     store.restore();
     std::mt19937 rng(1);
-    std::uniform_int_distribution<std::uint32_t> cell(0, static_cast<std::uint32_t>(live.size() - 1));
+    std::uniform_int_distribution<std::uint32_t> cell(0,
+                                                      static_cast<std::uint32_t>(live.size() - 1));
     // Writer throughput: the ring filled to capacity between steps (a 50 ms poll), fsync
     // every 500 ms of fake time (a real fsync).
     for (int step = 0; step < 400; ++step) {
@@ -54,17 +55,17 @@ int main(int argc, char** argv) {
       writer_s += seconds_since(t0);
     }
     after = store.counters();
-    std::printf("writer: %llu changes in %.3f s = %.2f M changes/s, journal %.1f MB/s "
-                "(%u blocks, %u fsyncs, %u overflows)\n",
-                static_cast<unsigned long long>(records), writer_s, records / writer_s / 1e6,
-                after.bytes_written / writer_s / 1e6, after.blocks_written, after.fsyncs,
-                after.ring_overflows);
+    std::printf(
+        "writer: %llu changes in %.3f s = %.2f M changes/s, journal %.1f MB/s "
+        "(%u blocks, %u fsyncs, %u overflows)\n",
+        static_cast<unsigned long long>(records), writer_s, records / writer_s / 1e6,
+        after.bytes_written / writer_s / 1e6, after.blocks_written, after.fsyncs,
+        after.ring_overflows);
     for (int k = 0; k < 3; ++k) {
       const auto t0 = std::chrono::steady_clock::now();
       const bool ok = store.snapshot_now(clock.now_us());
-      std::printf("snapshot of %zu cells (%.1f MiB): %.1f ms incl. fsync + rename%s\n",
-                  live.size(), live.size() / 1048576.0, seconds_since(t0) * 1e3,
-                  ok ? "" : " FAILED");
+      std::printf("snapshot of %zu cells (%.1f MiB): %.1f ms incl. fsync + rename%s\n", live.size(),
+                  live.size() / 1048576.0, seconds_since(t0) * 1e3, ok ? "" : " FAILED");
     }
     // A journal after the last snapshot, for the restore figure: ~1 M records.
     for (int step = 0; step < 16; ++step) {
@@ -98,9 +99,10 @@ int main(int argc, char** argv) {
   io::CoverageStore damaged(c, ops, clock);
   const auto t2 = std::chrono::steady_clock::now();
   const auto drep = damaged.restore();
-  std::printf("restore with one damaged block: %u blocks replayed, %u lost, %llu bytes skipped "
-              "in %.1f ms (including the snapshot that makes them durable)\n",
-              drep.blocks_replayed, drep.blocks_lost,
-              static_cast<unsigned long long>(drep.bytes_skipped), seconds_since(t2) * 1e3);
+  std::printf(
+      "restore with one damaged block: %u blocks replayed, %u lost, %llu bytes skipped "
+      "in %.1f ms (including the snapshot that makes them durable)\n",
+      drep.blocks_replayed, drep.blocks_lost, static_cast<unsigned long long>(drep.bytes_skipped),
+      seconds_since(t2) * 1e3);
   return same ? 0 : 1;
 }

@@ -55,7 +55,9 @@ struct Rig {
     live[index] = passes;
     store.record_change(index, passes);
   }
-  void pass(std::uint32_t index) { set(index, static_cast<std::uint8_t>(live[index] == 255 ? 255 : live[index] + 1)); }
+  void pass(std::uint32_t index) {
+    set(index, static_cast<std::uint8_t>(live[index] == 255 ? 255 : live[index] + 1));
+  }
   void random_passes(int n, std::mt19937& rng) {
     std::uniform_int_distribution<std::uint32_t> cell(0, kCells - 1);
     for (int k = 0; k < n; ++k) pass(cell(rng));
@@ -67,7 +69,9 @@ struct Rig {
     });
     store.writer_step(clock.now_us());
   }
-  std::vector<std::uint8_t> shadow() const { return {store.cells(), store.cells() + store.cell_count()}; }
+  std::vector<std::uint8_t> shadow() const {
+    return {store.cells(), store.cells() + store.cell_count()};
+  }
   std::int64_t processed() const {
     std::int64_t n = 0;
     for (std::uint8_t v : live) n += v != 0;
@@ -88,7 +92,8 @@ std::vector<std::uint8_t> restore_in(const CoverageStore::Config& c, FileOps& op
   return r.shadow();
 }
 
-constexpr std::size_t kBlock20 = CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
+constexpr std::size_t kBlock20 =
+    CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
 
 /// `blocks` journal blocks of 20 records each, block b setting cells 20 b .. 20 b + 19 to 1
 /// (so each block's cells are its own), after a datum. Returns the live map.
@@ -272,12 +277,13 @@ TEST(StoreJournalDamage, RestoreStaysLinearOnAJournalFullOfFalseBlockHeaders) {
   write_blocks(c, ops, 2);
   auto j = ops.get("s/coverage.journal");
   std::vector<std::uint8_t> fake(j.begin(), j.begin() + CoverageStore::kBlockHeaderBytes);
-  fake[16] = 99;      // sequence
-  fake[20] = 0x00;    // count = 8192
+  fake[16] = 99;    // sequence
+  fake[20] = 0x00;  // count = 8192
   fake[21] = 0x20;
   fake[22] = fake[23] = 0;
-  fake[24] ^= 0xFF;   // CRC wrong
-  const std::size_t garbage_bytes = static_cast<std::size_t>(fg::testing::sanitizer_scaled(4 << 20, 8));
+  fake[24] ^= 0xFF;  // CRC wrong
+  const std::size_t garbage_bytes =
+      static_cast<std::size_t>(fg::testing::sanitizer_scaled(4 << 20, 8));
   std::vector<std::uint8_t> big(j.begin(), j.begin() + kBlock20);  // block 0
   while (big.size() < garbage_bytes) big.insert(big.end(), fake.begin(), fake.end());
   big.insert(big.end(), j.begin() + kBlock20, j.end());  // block 1 after the garbage
@@ -286,7 +292,8 @@ TEST(StoreJournalDamage, RestoreStaysLinearOnAJournalFullOfFalseBlockHeaders) {
   CoverageStore::RestoreReport rep;
   const auto m = restore_in(c, ops, &rep);
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("restore of a %.1f MiB journal of false headers: %.0f ms\n", big.size() / 1048576.0, s * 1e3);
+  std::printf("restore of a %.1f MiB journal of false headers: %.0f ms\n", big.size() / 1048576.0,
+              s * 1e3);
   EXPECT_EQ(rep.blocks_replayed, 2u);
   EXPECT_EQ(cells_of_blocks(m, 0, 1), 40);
   EXPECT_TRUE(rep.journal_corrupt);
@@ -450,7 +457,7 @@ TEST(StoreStateDirLoss, RemovedDirectoryIsRecreatedAndRewrittenFromTheShadow) {
     r.random_passes(5, rng);
     r.step();
   }
-  EXPECT_FALSE(r.store.faults().storage);  // cleared after fault_min_active (2 s)
+  EXPECT_FALSE(r.store.faults().storage);        // cleared after fault_min_active (2 s)
   EXPECT_TRUE(r.store.faults().state_dir_lost);  // latched for the run
   EXPECT_EQ(r.store.counters().state_dir_losses, 1u);
   EXPECT_EQ(r.store.recorded_faults().of(Kind::kStateDirLost), 1u);
@@ -657,7 +664,7 @@ TEST(StoreFaultRecord, FaultsStayOnRecordAcrossRestartsUntilCleared) {
   {
     Rig r(c, ops);
     EXPECT_EQ(r.report.recorded_faults.of(Kind::kSnapshotSetAside), 2u);
-    r.store.clear_previous_faults();  // DM3
+    r.store.clear_previous_faults();                                       // DM3
     EXPECT_EQ(r.store.recorded_faults().of(Kind::kSnapshotSetAside), 2u);  // the writer does it
     r.step();
     EXPECT_FALSE(r.store.recorded_faults().any());
@@ -816,7 +823,8 @@ TEST(StoreRestoreCorpus, SeedInputsAreRealStoreFiles) {
   }
   // FIELDGRID_WRITE_STORE_CORPUS=firmware/fuzz/corpus/store_restore writes them (review, commit).
   if (const char* dir = std::getenv("FIELDGRID_WRITE_STORE_CORPUS")) {
-    for (const auto& [name, bytes] : seeds) testing::write_bytes(std::string(dir) + "/" + name, bytes);
+    for (const auto& [name, bytes] : seeds)
+      testing::write_bytes(std::string(dir) + "/" + name, bytes);
   }
 }
 

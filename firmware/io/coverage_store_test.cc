@@ -36,7 +36,8 @@ CoverageStore::Config small_config(const std::string& dir) {
 /// A live map (the truth) plus a store driven by hand with a fake clock, as the daemon would.
 struct Rig {
   explicit Rig(const CoverageStore::Config& c, FileOps* ops = nullptr)
-      : config(c), live(static_cast<std::size_t>(c.width_cells * c.height_cells), 0),
+      : config(c),
+        live(static_cast<std::size_t>(c.width_cells * c.height_cells), 0),
         store(c, ops != nullptr ? *ops : posix, clock) {
     report = store.restore();
     std::memcpy(live.data(), store.cells(), live.size());
@@ -47,7 +48,8 @@ struct Rig {
     store.record_change(index, live[index]);
   }
   void random_passes(int n, std::mt19937& rng) {
-    std::uniform_int_distribution<std::uint32_t> cell(0, static_cast<std::uint32_t>(live.size() - 1));
+    std::uniform_int_distribution<std::uint32_t> cell(0,
+                                                      static_cast<std::uint32_t>(live.size() - 1));
     for (int k = 0; k < n; ++k) pass(cell(rng));
   }
   void step(core::TimeUs dt_us = 10'000) {
@@ -236,7 +238,8 @@ TEST(CoverageStore, CorruptBlockMidJournalIsSkippedAndEveryIntactBlockReplayed) 
     }
   }
   auto journal = testing::read_bytes(d.file("coverage.journal"));
-  const std::size_t block_bytes = CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
+  const std::size_t block_bytes =
+      CoverageStore::kBlockHeaderBytes + 20 * CoverageStore::kRecordBytes;
   ASSERT_EQ(journal.size(), 13 * block_bytes);
   // The truth without block 2: block 2's cells keep block 1's values unless a later block
   // changed them again (records carry absolute counts).
@@ -501,7 +504,7 @@ TEST(CoverageStore, UnwritableDirectoryAtStartKeepsRunning) {
     r.step();
   }
   EXPECT_TRUE(r.store.faults().storage);
-  EXPECT_EQ(r.shadow(), r.live);  // nothing lost in memory
+  EXPECT_EQ(r.shadow(), r.live);                     // nothing lost in memory
   std::filesystem::create_directories(c.state_dir);  // the card is back
   for (int k = 0; k < 150; ++k) r.step();
   EXPECT_FALSE(r.store.faults().storage);
@@ -589,11 +592,15 @@ TEST(CoverageStore, WriterThreadPersistsEverythingAtStop) {
       if (live[i] != 255) ++live[i];
       store.record_change(i, live[i]);
       if (k % 64 == 0) {
-        store.resync_step([&](std::int64_t x, std::int64_t y) { return live[static_cast<std::size_t>(y * kW + x)]; });
+        store.resync_step([&](std::int64_t x, std::int64_t y) {
+          return live[static_cast<std::size_t>(y * kW + x)];
+        });
       }
     }
     while (store.resync_pending()) {
-      store.resync_step([&](std::int64_t x, std::int64_t y) { return live[static_cast<std::size_t>(y * kW + x)]; });
+      store.resync_step([&](std::int64_t x, std::int64_t y) {
+        return live[static_cast<std::size_t>(y * kW + x)];
+      });
     }
     store.stop();
     EXPECT_EQ(std::vector<std::uint8_t>(store.cells(), store.cells() + store.cell_count()), live);

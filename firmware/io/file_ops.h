@@ -21,8 +21,8 @@ struct FileId {
 class FileOps {
  public:
   virtual ~FileOps() = default;
-  virtual int open(const char* path, int flags, unsigned mode) = 0;   ///< fd
-  virtual std::int64_t read(int fd, void* buf, std::size_t n) = 0;    ///< bytes read
+  virtual int open(const char* path, int flags, unsigned mode) = 0;        ///< fd
+  virtual std::int64_t read(int fd, void* buf, std::size_t n) = 0;         ///< bytes read
   virtual std::int64_t write(int fd, const void* buf, std::size_t n) = 0;  ///< bytes written
   virtual int fsync(int fd) = 0;
   virtual int ftruncate(int fd, std::int64_t length) = 0;

@@ -1,6 +1,6 @@
-// The bounded Gaussian splat of the LiDAR points (ism/lidar/lidar_downward.h, "Splat") and the camera
-// detection blobs (ism/camera/camera_bbox.h): for each cell whose centre has Mahalanobis distance
-// d <= k from the point,
+// The bounded Gaussian splat of the LiDAR points (ism/lidar/lidar_downward.h, "Splat") and the
+// camera detection blobs (ism/camera/camera_bbox.h): for each cell whose centre has Mahalanobis
+// distance d <= k from the point,
 //   w(d) = (exp(-d^2/2) - exp(-k^2/2)) / (1 - exp(-k^2/2)),
 // 1 in the cell holding the point, exactly 0 at the truncation boundary (no step).
 #pragma once
@@ -49,7 +49,8 @@ inline double splat_weight(double d2, double k2) {
 
 namespace detail {
 inline constexpr int kSplatExpPerUnit = 32;
-using SplatExpTable = std::array<double, static_cast<std::size_t>(kSplatExpMax) * kSplatExpPerUnit + 1>;
+using SplatExpTable =
+    std::array<double, static_cast<std::size_t>(kSplatExpMax) * kSplatExpPerUnit + 1>;
 inline const SplatExpTable& splat_exp_table() {
   static const SplatExpTable table = [] {
     SplatExpTable t{};
@@ -117,7 +118,8 @@ std::uint32_t splat_gaussian(const Eigen::Vector2d& centre, const Eigen::Matrix2
   auto gauss = [&](double u) {
     return in_table ? detail::splat_exp_in_range(exp_table, u < 0.0 ? 0.0 : u) : std::exp(-u);
   };
-  const double floor_w = in_table ? detail::splat_exp_in_range(exp_table, 0.5 * k2) : std::exp(-0.5 * k2);
+  const double floor_w =
+      in_table ? detail::splat_exp_in_range(exp_table, 0.5 * k2) : std::exp(-0.5 * k2);
   const double scale_w = 1.0 / (1.0 - floor_w);
   const double a = syy / det, b = -sxy / det, c = sxx / det;  // information matrix
   const double inv_a = 1.0 / a;

@@ -49,7 +49,7 @@ bus::CanFrame AddressClaimer::claim_frame(std::uint64_t name, std::uint8_t sourc
 }
 
 bus::CanFrame AddressClaimer::request_frame(std::uint32_t pgn, std::uint8_t source,
-                                           std::uint8_t destination) {
+                                            std::uint8_t destination) {
   bus::CanFrame f;
   f.id = encode_id({6, kPgnRequest, source, destination});
   f.len = 3;
@@ -171,8 +171,7 @@ void AddressClaimer::lose(core::TimeUs now_us, bus::CanPort& tx) {
   cannot_claim_due_us_ = now_us + random_delay_us() + 1;  // +1: 0 means "none pending"
 }
 
-void AddressClaimer::on_frame(const bus::CanFrame& frame, core::TimeUs now_us,
-                              bus::CanPort& tx) {
+void AddressClaimer::on_frame(const bus::CanFrame& frame, core::TimeUs now_us, bus::CanPort& tx) {
   if (!frame.extended || state_ == State::kIdle) return;
   const Id id = decode_id(frame.id);
   if (id.pgn == kPgnAddressClaimed) {
@@ -192,8 +191,8 @@ void AddressClaimer::on_frame(const bus::CanFrame& frame, core::TimeUs now_us,
     release(their_name);
     if (id.source >= kNullAddress) return;  // cannot claim: it holds nothing now
     owners_[id.source] = their_name;
-    const bool contending = id.source == address_ && (state_ == State::kClaiming ||
-                                                      state_ == State::kClaimed);
+    const bool contending =
+        id.source == address_ && (state_ == State::kClaiming || state_ == State::kClaimed);
     if (!contending) return;
     if (name_ < their_name) {  // lower NAME wins: re-assert our claim
       counters_.contentions_won.inc();
@@ -265,8 +264,7 @@ void AddressClaimer::poll(core::TimeUs now_us, bus::CanPort& tx) {
         if (tx.send(claim_frame(name_, kNullAddress))) cannot_claim_due_us_ = 0;
       }
       break;
-    case State::kIdle:
-      break;
+    case State::kIdle: break;
   }
 }
 

@@ -49,14 +49,14 @@ class AddressClaimer {
     core::Counter contentions_won;
     core::Counter contentions_lost;
     core::Counter requests_answered;
-    core::Counter send_retries;     ///< claims the port refused, sent again next poll
-    core::Counter duplicate_name;   ///< another node claims with OUR NAME (misconfiguration)
-    core::Counter malformed;        ///< claims not 8 bytes or from 0xFF; malformed requests
-                                    ///< (decode_request: under 3 bytes, FD, bad source)
-    core::Counter address_violations;  ///< on_address_violation() while claimed
-    core::Counter violation_claims;    ///< claims sent again because of a violation
-    core::Counter claim_requests_sent; ///< Requests for Address Claimed sent after settling
-    core::Counter answers_merged;      ///< answers folded into one already owed (a flood)
+    core::Counter send_retries;         ///< claims the port refused, sent again next poll
+    core::Counter duplicate_name;       ///< another node claims with OUR NAME (misconfiguration)
+    core::Counter malformed;            ///< claims not 8 bytes or from 0xFF; malformed requests
+                                        ///< (decode_request: under 3 bytes, FD, bad source)
+    core::Counter address_violations;   ///< on_address_violation() while claimed
+    core::Counter violation_claims;     ///< claims sent again because of a violation
+    core::Counter claim_requests_sent;  ///< Requests for Address Claimed sent after settling
+    core::Counter answers_merged;       ///< answers folded into one already owed (a flood)
   };
 
   /// `name` is our J1939 NAME; `preferred` our preferred source address (0..253).
@@ -132,17 +132,17 @@ class AddressClaimer {
   std::uint8_t preferred_;
   std::uint8_t address_;
   State state_ = State::kIdle;
-  core::TimeUs deadline_us_ = 0;         ///< claim time / settle end, by state
+  core::TimeUs deadline_us_ = 0;          ///< claim time / settle end, by state
   core::TimeUs cannot_claim_due_us_ = 0;  ///< pending delayed cannot-claim, 0 = none
   bool claim_unsent_ = false;             ///< our claim is owed to the bus (send refused)
   bool answer_owed_ = false;              ///< an answer / re-assertion waits (gap, port refused)
   bool answered_ = false;                 ///< a claim went out at last_answer_us_
   core::TimeUs last_answer_us_ = 0;
-  bool request_claims_;                   ///< constructor flag
-  bool claim_request_owed_ = false;       ///< Request for Address Claimed due (settled)
+  bool request_claims_;              ///< constructor flag
+  bool claim_request_owed_ = false;  ///< Request for Address Claimed due (settled)
   bool violation_seen_ = false;
   bool violation_claim_owed_ = false;
-  bool violation_claim_sent_ = false;     ///< a violation claim went out at violation_claim_us_
+  bool violation_claim_sent_ = false;  ///< a violation claim went out at violation_claim_us_
   core::TimeUs last_violation_us_ = 0;
   core::TimeUs violation_claim_us_ = 0;
   std::uint64_t prng_;

@@ -97,7 +97,8 @@ TEST_F(ClaimerTest, LowerNameWinsAndWeReassert) {
   run_until(c, 500'000);
   ASSERT_TRUE(c.claimed());
   port.clear_sent();
-  c.on_frame(AddressClaimer::claim_frame(make_name(20), 0x80), clock.now_us(), port);  // higher NAME
+  c.on_frame(AddressClaimer::claim_frame(make_name(20), 0x80), clock.now_us(),
+             port);  // higher NAME
   ASSERT_EQ(port.sent_count(), 1u);
   EXPECT_EQ(decode_id(port.sent(0).id).source, 0x80);
   EXPECT_TRUE(c.claimed());
@@ -140,7 +141,8 @@ TEST_F(ClaimerTest, AllArbitraryAddressesTakenMeansCannotClaim) {
   c.start(0);
   run_until(c, 500'000);
   for (unsigned a = kArbitraryFirst; a <= kArbitraryLast; ++a) {
-    if (a != 0x80) c.on_frame(AddressClaimer::claim_frame(make_name(a), static_cast<std::uint8_t>(a)), 0, port);
+    if (a != 0x80)
+      c.on_frame(AddressClaimer::claim_frame(make_name(a), static_cast<std::uint8_t>(a)), 0, port);
   }
   c.on_frame(AddressClaimer::claim_frame(make_name(1), 0x80), clock.now_us(), port);
   EXPECT_EQ(c.state(), State::kCannotClaim);

@@ -7,8 +7,8 @@
 #include <array>
 #include <vector>
 
-#include "core/clock.h"
 #include "core/allocation_counter_test_support.h"
+#include "core/clock.h"
 #include "j1939/id.h"
 
 namespace fg::j1939 {
@@ -21,8 +21,14 @@ std::vector<std::uint8_t> bytes(const Dm1Payload& p) {
 // The fault list of docs/summaries.md, in its order.
 FaultTable doc_table() {
   FaultTable t;
-  const std::array<Dtc, 9> faults{{{520192, 9}, {520193, 9}, {520194, 9}, {520195, 9},
-                                   {520196, 9}, {520197, 9}, {520200, 31}, {520201, 31},
+  const std::array<Dtc, 9> faults{{{520192, 9},
+                                   {520193, 9},
+                                   {520194, 9},
+                                   {520195, 9},
+                                   {520196, 9},
+                                   {520197, 9},
+                                   {520200, 31},
+                                   {520201, 31},
                                    {520202, 12}}};
   for (std::size_t i = 0; i < faults.size(); ++i) EXPECT_EQ(t.register_fault(faults[i]), i);
   return t;
@@ -83,10 +89,8 @@ TEST(Dm1Encoding, ThreeActiveFaultsNeedTransport) {
   t.set_active(6, true, 5);  // second occurrence
   Dm1Payload p;
   t.encode(p);
-  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x04, 0xFF,
-                                                 0x01, 0xF0, 0xE9, 0x01,
-                                                 0x08, 0xF0, 0xFF, 0x02,
-                                                 0x0A, 0xF0, 0xEC, 0x01}));
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x04, 0xFF, 0x01, 0xF0, 0xE9, 0x01, 0x08, 0xF0,
+                                                 0xFF, 0x02, 0x0A, 0xF0, 0xEC, 0x01}));
   EXPECT_EQ(p.len, 14u);
   EXPECT_EQ(p.dtc_count, 3u);
   EXPECT_TRUE(p.needs_transport());
@@ -105,12 +109,12 @@ TEST(Dm1Encoding, TwoFaultsAre10BytesAndAFullTableIs98) {
   t.set_active(7, true, 1);
   Dm1Payload p;
   t.encode(p);
-  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x04, 0xFF, 0xEB, 0x03, 0x02, 0x01,
-                                                 0xEF, 0x03, 0x02, 0x01}));
+  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x04, 0xFF, 0xEB, 0x03, 0x02, 0x01, 0xEF, 0x03,
+                                                 0x02, 0x01}));
   for (std::size_t i = 0; i < FaultTable::kCapacity; ++i) t.set_active(i, true, 2);
   t.encode(p);
   EXPECT_EQ(p.len, Dm1Payload::kMaxBytes);
-  EXPECT_EQ(p.len, 98u);         // 2 + 4 x 24
+  EXPECT_EQ(p.len, 98u);        // 2 + 4 x 24
   EXPECT_EQ(p.data[94], 0xFF);  // last DTC: SPN 1023 = 0x3FF
   EXPECT_EQ(p.data[95], 0x03);
 }
@@ -227,8 +231,8 @@ TEST(DmScheduler, ChangesRateLimitedTo100Ms) {
   std::vector<core::TimeUs> changes;
   for (core::TimeUs t = 1'500'000; t <= 1'900'000; t += 20'000) changes.push_back(t);
   const auto sent = schedule(s, 1'000'000, 3'000'000, changes);
-  EXPECT_EQ(sent, (std::vector<core::TimeUs>{1'000'000, 1'500'000, 1'600'000, 1'700'000,
-                                             1'800'000, 1'900'000, 2'900'000}));
+  EXPECT_EQ(sent, (std::vector<core::TimeUs>{1'000'000, 1'500'000, 1'600'000, 1'700'000, 1'800'000,
+                                             1'900'000, 2'900'000}));
   for (std::size_t i = 1; i < sent.size(); ++i) {
     EXPECT_GE(sent[i] - sent[i - 1], DmScheduler::kMinGapUs);
     EXPECT_LE(sent[i] - sent[i - 1], DmScheduler::kPeriodUs);
@@ -308,9 +312,9 @@ TEST(Dm2, LoadedCountsAndSeveralDtcsByTransport) {
   t.encode_previous(p);
   ASSERT_EQ(p.dtc_count, 2u);
   EXPECT_TRUE(p.needs_transport());
-  EXPECT_EQ(bytes(p), (std::vector<std::uint8_t>{0x00, 0xFF,
-                                                 0x01, 0xF0, 0xE9, 8,        // 520193 / 9, 7 + 1
-                                                 0x0A, 0xF0, 0xEC, 126}));  // 520202 / 12
+  EXPECT_EQ(bytes(p),
+            (std::vector<std::uint8_t>{0x00, 0xFF, 0x01, 0xF0, 0xE9, 8,  // 520193 / 9, 7 + 1
+                                       0x0A, 0xF0, 0xEC, 126}));         // 520202 / 12
   bus::CanFrame f;
   EXPECT_FALSE(make_dm2_frame(p, 0x80, f));
 }

@@ -6,14 +6,14 @@
 namespace fg::j1939 {
 
 struct NameFields {
-  std::uint32_t identity_number = 0;     ///< 21 bits
-  std::uint16_t manufacturer_code = 0;   ///< 11 bits
-  std::uint8_t ecu_instance = 0;         ///< 3 bits
-  std::uint8_t function_instance = 0;    ///< 5 bits
-  std::uint8_t function = 0;             ///< 8 bits
-  std::uint8_t vehicle_system = 0;       ///< 7 bits (device class)
+  std::uint32_t identity_number = 0;         ///< 21 bits
+  std::uint16_t manufacturer_code = 0;       ///< 11 bits
+  std::uint8_t ecu_instance = 0;             ///< 3 bits
+  std::uint8_t function_instance = 0;        ///< 5 bits
+  std::uint8_t function = 0;                 ///< 8 bits
+  std::uint8_t vehicle_system = 0;           ///< 7 bits (device class)
   std::uint8_t vehicle_system_instance = 0;  ///< 4 bits
-  std::uint8_t industry_group = 2;       ///< 3 bits, 2 = agricultural
+  std::uint8_t industry_group = 2;           ///< 3 bits, 2 = agricultural
   bool arbitrary_address_capable = true;
 };
 

@@ -22,8 +22,8 @@ RequestStatus decode_request(const bus::CanFrame& frame, std::uint8_t our_addres
   return RequestStatus::kOk;
 }
 
-void make_ack(AckControl control, std::uint32_t pgn, std::uint8_t requester,
-              std::uint8_t source, bus::CanFrame& out) {
+void make_ack(AckControl control, std::uint32_t pgn, std::uint8_t requester, std::uint8_t source,
+              bus::CanFrame& out) {
   out = bus::CanFrame{};
   out.id = encode_id({kAckPriority, kPgnAcknowledgement, source, kGlobalAddress});
   out.len = bus::kClassicMaxLen;

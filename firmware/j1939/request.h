@@ -33,20 +33,20 @@ enum class AckControl : std::uint8_t {
 };
 
 struct Request {
-  std::uint32_t pgn = 0;        ///< requested PGN
-  std::uint8_t requester = 0;   ///< source address of the request
-  std::uint8_t destination = 0; ///< our address or kGlobalAddress
+  std::uint32_t pgn = 0;         ///< requested PGN
+  std::uint8_t requester = 0;    ///< source address of the request
+  std::uint8_t destination = 0;  ///< our address or kGlobalAddress
   bool global() const { return destination == kGlobalAddress; }
 };
 
 enum class RequestStatus : std::uint8_t {
-  kOk,             ///< a request to us or to everyone; `out` filled
-  kNotRequest,     ///< another PGN, or an 11-bit frame: not ours to judge
-  kOtherNode,      ///< a well-formed request to another destination: ignore
-  kMalformed,      ///< request PGN but under 3 data bytes, an FD frame, a PGN over 18 bits,
-                   ///< sent from the global address, or from the null address (0xFE) for
-                   ///< anything but address claimed (J1939-81 lets a node without an address
-                   ///< ask for 0xEE00, and only that)
+  kOk,          ///< a request to us or to everyone; `out` filled
+  kNotRequest,  ///< another PGN, or an 11-bit frame: not ours to judge
+  kOtherNode,   ///< a well-formed request to another destination: ignore
+  kMalformed,   ///< request PGN but under 3 data bytes, an FD frame, a PGN over 18 bits,
+                ///< sent from the global address, or from the null address (0xFE) for
+                ///< anything but address claimed (J1939-81 lets a node without an address
+                ///< ask for 0xEE00, and only that)
 };
 
 /// Decodes `frame` as a request addressed to `our_address` or to the global address.
@@ -55,8 +55,8 @@ RequestStatus decode_request(const bus::CanFrame& frame, std::uint8_t our_addres
 
 /// Builds an acknowledgement of `pgn` requested by `requester`, sent from `source` to the
 /// global address. Constant time.
-void make_ack(AckControl control, std::uint32_t pgn, std::uint8_t requester,
-              std::uint8_t source, bus::CanFrame& out);
+void make_ack(AckControl control, std::uint32_t pgn, std::uint8_t requester, std::uint8_t source,
+              bus::CanFrame& out);
 
 /// What to do with a decoded request.
 enum class RequestAction : std::uint8_t {
@@ -141,7 +141,7 @@ class RequestQueue {
 struct AnswerLimits {
   std::uint32_t answers_per_s = 20;
   std::uint32_t answer_burst = 10;
-  std::uint32_t busy_nacks_per_s = 5;   ///< 0 with a burst of 0: never NACK busy
+  std::uint32_t busy_nacks_per_s = 5;  ///< 0 with a burst of 0: never NACK busy
   std::uint32_t busy_nack_burst = 5;
 };
 

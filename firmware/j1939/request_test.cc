@@ -112,8 +112,8 @@ TEST(DecodeRequest, MalformedLengthsFdAndPgn) {
   auto fd = request_frame(0x18EA8026, {0xCA, 0xFE, 0});
   fd.fd = true;
   EXPECT_EQ(decode_request(fd, kUs, r), RequestStatus::kMalformed);
-  auto fd12 = request_frame(0x18EA8026, {0xCA, 0xFE, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF,
-                                         0xFF, 0xFF});
+  auto fd12 = request_frame(0x18EA8026,
+                            {0xCA, 0xFE, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF});
   fd12.fd = true;
   EXPECT_EQ(decode_request(fd12, kUs, r), RequestStatus::kMalformed);
   EXPECT_EQ(decode_request(request_frame(0x18EA8026, {0xCA, 0xFE, 0x04}), kUs, r),
@@ -173,7 +173,8 @@ TEST(RequestRule, NackOnlyDestinationSpecificUnserved) {
 }
 
 TEST(RequestRule, ServedTable) {
-  for (std::uint32_t pgn : {0xEE00u, 0xFECAu, 0xFECBu, 0xFECCu, 0xEF00u, 0xFF10u, 0xFF13u, 0xFF16u, 0xFF18u}) {
+  for (std::uint32_t pgn :
+       {0xEE00u, 0xFECAu, 0xFECBu, 0xFECCu, 0xEF00u, 0xFF10u, 0xFF13u, 0xFF16u, 0xFF18u}) {
     EXPECT_TRUE(fieldgridd_serves(pgn)) << std::hex << pgn;
   }
   for (std::uint32_t pgn : {0xFF0Fu, 0xFF19u, 0xEA00u, 0xE800u, 0xFECDu, 0xF0E4u, 0x1FECAu}) {
@@ -231,7 +232,7 @@ TEST(RequestQueue, RepeatedRequestIsMerged) {
   RequestQueue q;
   ASSERT_TRUE(q.push(pending(0xFECA, kPeer, 10)));
   ASSERT_TRUE(q.push(pending(0xFECA, kPeer, 20)));
-  ASSERT_TRUE(q.push(pending(0xFECA, 0x27, 30)));                       // other requester
+  ASSERT_TRUE(q.push(pending(0xFECA, 0x27, 30)));                         // other requester
   ASSERT_TRUE(q.push(pending(0xFECA, kPeer, 40, RequestAction::kNack)));  // other action
   EXPECT_EQ(q.size(), 3u);
   EXPECT_EQ(q.counters().merged.value(), 1u);
@@ -331,7 +332,8 @@ TEST(RequestNoHeap, DecodeAckQueueAllocateNothing) {
   fg::testing::allocations_arm(true);
   for (core::TimeUs now = 0; now < 1'000'000; now += 1'000) {
     if (decode_request(f, kUs, r) == RequestStatus::kOk) {
-      q.push({r.pgn + static_cast<std::uint32_t>(now % 16), r.requester, RequestAction::kNack, now});
+      q.push(
+          {r.pgn + static_cast<std::uint32_t>(now % 16), r.requester, RequestAction::kNack, now});
     }
     for (std::size_t i = 0, n = q.take(now, out.data(), 2); i < n; ++i) {
       if (lim.decide(out[i], now) != AnswerDecision::kDrop) {

@@ -32,7 +32,8 @@ void put_u24(bus::CanFrame& f, std::size_t at, std::uint32_t v) {
   f.data[at + 2] = u8(v >> 16);
 }
 std::uint32_t get_u24(const bus::CanFrame& f, std::size_t at) {
-  return static_cast<std::uint32_t>(f.data[at]) | (static_cast<std::uint32_t>(f.data[at + 1]) << 8) |
+  return static_cast<std::uint32_t>(f.data[at]) |
+         (static_cast<std::uint32_t>(f.data[at + 1]) << 8) |
          (static_cast<std::uint32_t>(f.data[at + 2]) << 16);
 }
 std::uint32_t get_pgn(const bus::CanFrame& f) { return get_u24(f, 5); }
@@ -43,7 +44,8 @@ TransportProtocol::TransportProtocol(std::uint8_t address, TransportConfig confi
     : address_(address), config_(config) {
   if (config_.window_packets == 0) config_.window_packets = 1;
   if (config_.max_frames_per_poll == 0) config_.max_frames_per_poll = 1;
-  config_.bam_interval_us = std::clamp(config_.bam_interval_us, kBamMinIntervalUs, kBamMaxIntervalUs);
+  config_.bam_interval_us =
+      std::clamp(config_.bam_interval_us, kBamMinIntervalUs, kBamMaxIntervalUs);
 }
 
 // ---- helpers ---------------------------------------------------------------------------------
@@ -89,9 +91,9 @@ TransportProtocol::TxSession* TransportProtocol::find_tx(bool etp, std::uint8_t 
                                                          std::uint32_t pgn) {
   const Kind kind = etp ? Kind::kEtp : Kind::kTp;
   for (TxSession& s : tx_) {
-    const bool active = s.state == TxSession::State::kWaitCts ||
-                        s.state == TxSession::State::kSending ||
-                        s.state == TxSession::State::kHold || s.state == TxSession::State::kWaitEoma;
+    const bool active =
+        s.state == TxSession::State::kWaitCts || s.state == TxSession::State::kSending ||
+        s.state == TxSession::State::kHold || s.state == TxSession::State::kWaitEoma;
     if (active && s.kind == kind && s.destination == destination && s.pgn == pgn) return &s;
   }
   return nullptr;
@@ -203,8 +205,8 @@ void TransportProtocol::set_address(std::uint8_t address) {
   }
   using TState = TxSession::State;
   for (TxSession& s : tx_) {
-    const bool active = s.state != TState::kFree && s.state != TState::kDone &&
-                        s.state != TState::kAborted;
+    const bool active =
+        s.state != TState::kFree && s.state != TState::kDone && s.state != TState::kAborted;
     if (active) {
       s.state = TState::kAborted;
       s.abort_reason = abort_reason::kAddressChanged;
@@ -607,7 +609,8 @@ TxHandle TransportProtocol::send(std::uint32_t pgn, std::uint8_t destination,
   s.cm_owed = true;
   s.abort_owed = false;
   s.generation = next_generation_;
-  next_generation_ = static_cast<std::uint16_t>(next_generation_ == 0xFFFF ? 1 : next_generation_ + 1);
+  next_generation_ =
+      static_cast<std::uint16_t>(next_generation_ == 0xFFFF ? 1 : next_generation_ + 1);
   s.pgn = pgn & 0x3FFFFu;
   s.size = static_cast<std::uint32_t>(len);
   s.total_packets = packets_for(s.size);
@@ -650,7 +653,8 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
     bus::CanFrame f = frame_to(dt_pgn, address_, s.destination);
     f.data[0] = u8(seq);
     const std::uint32_t offset = (packet - 1) * 7u;
-    std::memcpy(f.data.data() + 1, s.data.data() + offset, std::min<std::uint32_t>(7u, s.size - offset));
+    std::memcpy(f.data.data() + 1, s.data.data() + offset,
+                std::min<std::uint32_t>(7u, s.size - offset));
     return f;
   };
   switch (s.state) {
@@ -766,8 +770,7 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
       }
       return 0;
     case State::kFree:
-    case State::kDone:
-      return 0;
+    case State::kDone: return 0;
   }
   return 0;
 }
@@ -775,7 +778,8 @@ std::size_t TransportProtocol::tx_step(TxSession& s, core::TimeUs now_us, std::s
 void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t max_frames) {
   // Every frame sent below counts against `budget` (owed control frames included); with a
   // budget of 0 only the timeouts run.
-  std::size_t budget = max_frames < config_.max_frames_per_poll ? max_frames : config_.max_frames_per_poll;
+  std::size_t budget =
+      max_frames < config_.max_frames_per_poll ? max_frames : config_.max_frames_per_poll;
   using RState = RxSession::State;
   for (RxSession& s : rx_) {
     switch (s.state) {
@@ -822,8 +826,7 @@ void TransportProtocol::poll(core::TimeUs now_us, bus::CanPort& tx, std::size_t 
           s.state = RState::kFree;
         }
         break;
-      case RState::kFree:
-        break;
+      case RState::kFree: break;
     }
   }
   // Every transmit session runs its timers, budget or not; the first one served rotates.

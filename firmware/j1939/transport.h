@@ -79,9 +79,9 @@ namespace abort_reason {
 inline constexpr std::uint8_t kAlreadyInSession = 1;  ///< same peer already has a session
 inline constexpr std::uint8_t kResources = 2;         ///< no free session / too large for us
 inline constexpr std::uint8_t kTimeout = 3;
-inline constexpr std::uint8_t kCtsWhileSending = 4;   ///< CTS while a window is being sent
-inline constexpr std::uint8_t kRetransmitLimit = 5;   ///< (never sent by us)
-inline constexpr std::uint8_t kUnexpectedDt = 6;      ///< DT while holding / before a DPO
+inline constexpr std::uint8_t kCtsWhileSending = 4;  ///< CTS while a window is being sent
+inline constexpr std::uint8_t kRetransmitLimit = 5;  ///< (never sent by us)
+inline constexpr std::uint8_t kUnexpectedDt = 6;     ///< DT while holding / before a DPO
 inline constexpr std::uint8_t kBadSequence = 7;
 inline constexpr std::uint8_t kDuplicateSequence = 8;
 inline constexpr std::uint8_t kTpTooLarge = 9;        ///< TP RTS announcing > 1785 bytes
@@ -90,7 +90,7 @@ inline constexpr std::uint8_t kEtpDpoPgnMismatch = 10;
 inline constexpr std::uint8_t kEtpDpoPacketsOverCts = 11;
 inline constexpr std::uint8_t kEtpBadDpoOffset = 12;
 inline constexpr std::uint8_t kEtpCtsBeyondMessage = 15;
-inline constexpr std::uint8_t kOther = 250;           ///< malformed RTS / CTS, any other error
+inline constexpr std::uint8_t kOther = 250;  ///< malformed RTS / CTS, any other error
 /// Local only, never sent: what abort_reason_of() reports for a transmit session that
 /// set_address() ended (the peer times out by itself; J1939-21 has no reason for it).
 inline constexpr std::uint8_t kAddressChanged = 254;
@@ -104,9 +104,9 @@ constexpr std::size_t abort_slot(std::uint8_t reason) {
 }
 
 struct TransportConfig {
-  std::uint8_t window_packets = 16;  ///< packets we allow per CTS (1..255)
+  std::uint8_t window_packets = 16;                  ///< packets we allow per CTS (1..255)
   core::TimeUs bam_interval_us = kBamMinIntervalUs;  ///< clamped to 50..200 ms
-  std::uint8_t max_frames_per_poll = 16;  ///< frames one poll() may send (>= 1)
+  std::uint8_t max_frames_per_poll = 16;             ///< frames one poll() may send (>= 1)
 };
 
 /// A reassembled message, valid until pop_message(). `destination` is kGlobalAddress for BAM.
@@ -125,7 +125,7 @@ struct TransportMessage {
 enum class TxOutcome : std::uint8_t { kUnknown, kInProgress, kDone, kAborted };
 
 struct TxHandle {
-  std::uint8_t slot = 0xFF;  ///< 0xFF = refused
+  std::uint8_t slot = 0xFF;      ///< 0xFF = refused
   std::uint16_t generation = 0;  ///< 0 = refused (accepted sends count from 1)
   bool valid() const { return slot != 0xFF && generation != 0; }
 };
@@ -138,29 +138,29 @@ class TransportProtocol {
 
   struct Counters {
     // receive
-    core::Counter rx_frames;          ///< TP/ETP frames offered to on_frame()
+    core::Counter rx_frames;  ///< TP/ETP frames offered to on_frame()
     core::Counter rx_completed_bam;
     core::Counter rx_completed_tp;
     core::Counter rx_completed_etp;
-    core::Counter rx_refused_too_large;  ///< RTS over 1785 (TP) or kMaxPayload (ETP)
-    core::Counter rx_refused_busy;       ///< RTS from a peer that already has a session
-    core::Counter rx_refused_no_slot;    ///< RTS/BAM with every session slot taken
-    core::Counter rx_refused_malformed;  ///< RTS/BAM with a bad size or packet count
-    core::Counter rx_timeout_t1;         ///< RTS/CTS or ETP: no DT for T1 (aborted)
-    core::Counter rx_timeout_t2;         ///< no DT/DPO for T2 after a CTS (aborted)
-    core::Counter rx_bam_timeout;        ///< BAM: no DT for T1 (dropped)
-    core::Counter rx_bad_sequence;       ///< RTS/CTS or ETP DT out of order (aborted)
-    core::Counter rx_duplicate_sequence; ///< RTS/CTS or ETP DT received twice (aborted)
-    core::Counter rx_bam_bad_sequence;   ///< BAM DT out of order (dropped)
-    core::Counter rx_bam_duplicate;      ///< BAM DT received twice (discarded, session kept)
-    core::Counter rx_bam_restarted;      ///< BAM from a source whose BAM was still running
-    core::Counter rx_unexpected_dt;      ///< DT while holding / ETP DT before a DPO (aborted)
-    core::Counter rx_orphan_dt;          ///< DT or DPO without a session (ignored)
-    core::Counter rx_bad_dpo;            ///< DPO with a wrong offset or count (aborted)
+    core::Counter rx_refused_too_large;   ///< RTS over 1785 (TP) or kMaxPayload (ETP)
+    core::Counter rx_refused_busy;        ///< RTS from a peer that already has a session
+    core::Counter rx_refused_no_slot;     ///< RTS/BAM with every session slot taken
+    core::Counter rx_refused_malformed;   ///< RTS/BAM with a bad size or packet count
+    core::Counter rx_timeout_t1;          ///< RTS/CTS or ETP: no DT for T1 (aborted)
+    core::Counter rx_timeout_t2;          ///< no DT/DPO for T2 after a CTS (aborted)
+    core::Counter rx_bam_timeout;         ///< BAM: no DT for T1 (dropped)
+    core::Counter rx_bad_sequence;        ///< RTS/CTS or ETP DT out of order (aborted)
+    core::Counter rx_duplicate_sequence;  ///< RTS/CTS or ETP DT received twice (aborted)
+    core::Counter rx_bam_bad_sequence;    ///< BAM DT out of order (dropped)
+    core::Counter rx_bam_duplicate;       ///< BAM DT received twice (discarded, session kept)
+    core::Counter rx_bam_restarted;       ///< BAM from a source whose BAM was still running
+    core::Counter rx_unexpected_dt;       ///< DT while holding / ETP DT before a DPO (aborted)
+    core::Counter rx_orphan_dt;           ///< DT or DPO without a session (ignored)
+    core::Counter rx_bad_dpo;             ///< DPO with a wrong offset or count (aborted)
     core::Counter rx_aborted_by_peer;
-    core::Counter rx_holds_sent;         ///< CTS(0) frames sent (first and Th repeats)
-    core::Counter malformed;  ///< TP/ETP frames under 8 bytes, FD, of unknown control byte, or
-                              ///< from source 0xFE / 0xFF (ignored: no session, no answer)
+    core::Counter rx_holds_sent;  ///< CTS(0) frames sent (first and Th repeats)
+    core::Counter malformed;      ///< TP/ETP frames under 8 bytes, FD, of unknown control byte, or
+                                  ///< from source 0xFE / 0xFF (ignored: no session, no answer)
     // transmit
     core::Counter tx_started_bam;
     core::Counter tx_started_tp;
@@ -181,10 +181,10 @@ class TransportProtocol {
     core::Counter tx_unexpected_cm;      ///< CTS/EoMA that matched no transmit state (ignored)
     core::Counter tx_stalled;  ///< the port refused our frames for more than T3: dropped locally
     // both
-    core::Counter port_refused;  ///< frames the port refused (retried by a later poll)
-    core::Counter late_frames;   ///< control answers or BAM packets sent more than Tr late
-    core::Counter aborts_dropped;  ///< owed aborts given up after T3 unsent (no budget, port
-                                   ///< refused) or superseded by the peer's new RTS
+    core::Counter port_refused;     ///< frames the port refused (retried by a later poll)
+    core::Counter late_frames;      ///< control answers or BAM packets sent more than Tr late
+    core::Counter aborts_dropped;   ///< owed aborts given up after T3 unsent (no budget, port
+                                    ///< refused) or superseded by the peer's new RTS
     core::Counter address_changes;  ///< set_address() with a different address
     core::Counter dropped_address_change;  ///< sessions (and unacknowledged messages) it ended
     std::array<core::Counter, kAbortSlots> aborts_sent;      ///< by abort_slot(reason)
@@ -232,7 +232,9 @@ class TransportProtocol {
   /// windows. Sends at most config.max_frames_per_poll frames, every one of them counted
   /// (a full window goes out over several polls when it is larger). Never blocks; linear in the
   /// frames sent plus the session slots.
-  void poll(core::TimeUs now_us, bus::CanPort& tx) { poll(now_us, tx, config_.max_frames_per_poll); }
+  void poll(core::TimeUs now_us, bus::CanPort& tx) {
+    poll(now_us, tx, config_.max_frames_per_poll);
+  }
   /// As poll(), sending at most min(max_frames, config.max_frames_per_poll) frames: the
   /// caller's bus-load budget. 0 sends nothing and only expires timeouts; an abort a timeout
   /// owes then waits for a poll with budget (for at most T3, then `aborts_dropped`).
@@ -257,7 +259,7 @@ class TransportProtocol {
     enum class State : std::uint8_t { kFree, kBam, kReceiving, kHolding, kComplete, kAborting };
     State state = State::kFree;
     Kind kind = Kind::kTp;
-    std::uint8_t abort_reason = 0;    ///< kAborting: the reason owed
+    std::uint8_t abort_reason = 0;  ///< kAborting: the reason owed
     std::uint8_t source = 0;
     std::uint8_t destination = 0;
     std::uint8_t priority = 7;
@@ -265,14 +267,14 @@ class TransportProtocol {
     bool awaiting_first = false;      ///< CTS sent, no DT/DPO yet (T2 rather than T1)
     bool cts_owed = false;            ///< CTS (or hold) to send
     bool eoma_owed = false;
-    bool dpo_seen = false;            ///< ETP: DPO of the current window received
+    bool dpo_seen = false;  ///< ETP: DPO of the current window received
     std::uint32_t pgn = 0;
     std::uint32_t size = 0;
     std::uint32_t total_packets = 0;
-    std::uint32_t next_packet = 1;    ///< absolute, 1-based
-    std::uint32_t window_end = 0;     ///< last packet of the current CTS window
+    std::uint32_t next_packet = 1;  ///< absolute, 1-based
+    std::uint32_t window_end = 0;   ///< last packet of the current CTS window
     std::uint32_t dpo_offset = 0;
-    std::uint32_t order = 0;          ///< completion order for front_message()
+    std::uint32_t order = 0;  ///< completion order for front_message()
     core::TimeUs deadline_us = 0;
     core::TimeUs owed_since_us = 0;
     core::TimeUs completed_us = 0;
@@ -280,13 +282,21 @@ class TransportProtocol {
   };
 
   struct TxSession {
-    enum class State : std::uint8_t { kFree, kBam, kWaitCts, kSending, kHold, kWaitEoma, kDone,
-                                      kAborted };
+    enum class State : std::uint8_t {
+      kFree,
+      kBam,
+      kWaitCts,
+      kSending,
+      kHold,
+      kWaitEoma,
+      kDone,
+      kAborted
+    };
     State state = State::kFree;
     Kind kind = Kind::kTp;
     std::uint8_t destination = 0;
     std::uint8_t abort_reason = 0;
-    bool cm_owed = false;   ///< RTS / BAM announcement (or DPO) not sent yet
+    bool cm_owed = false;  ///< RTS / BAM announcement (or DPO) not sent yet
     bool abort_owed = false;
     std::uint16_t generation = 0;
     std::uint32_t pgn = 0;

@@ -37,35 +37,42 @@ std::uint8_t b3(std::uint32_t v) { return static_cast<std::uint8_t>((v >> 24) & 
 // Frames a peer sends us.
 bus::CanFrame rts(std::uint32_t size, std::uint32_t packets, std::uint8_t max = 0xFF,
                   std::uint8_t src = kPeer) {
-  return frame(kPgnTpCm, src, kUs, {kTpRts, b0(size), b1(size), b0(packets), max, b0(kPgn), b1(kPgn), b2(kPgn)});
+  return frame(kPgnTpCm, src, kUs,
+               {kTpRts, b0(size), b1(size), b0(packets), max, b0(kPgn), b1(kPgn), b2(kPgn)});
 }
 bus::CanFrame cts(std::uint8_t count, std::uint8_t next, std::uint32_t pgn = kPgn) {
   return frame(kPgnTpCm, kPeer, kUs, {kTpCts, count, next, 0xFF, 0xFF, b0(pgn), b1(pgn), b2(pgn)});
 }
 bus::CanFrame eoma(std::uint32_t size, std::uint32_t packets) {
-  return frame(kPgnTpCm, kPeer, kUs, {kTpEoma, b0(size), b1(size), b0(packets), 0xFF, b0(kPgn), b1(kPgn), b2(kPgn)});
+  return frame(kPgnTpCm, kPeer, kUs,
+               {kTpEoma, b0(size), b1(size), b0(packets), 0xFF, b0(kPgn), b1(kPgn), b2(kPgn)});
 }
 bus::CanFrame abort_from_peer(std::uint8_t reason, bool etp = false) {
   return frame(etp ? kPgnEtpCm : kPgnTpCm, kPeer, kUs,
                {kCmAbort, reason, 0xFF, 0xFF, 0xFF, b0(kPgn), b1(kPgn), b2(kPgn)});
 }
 bus::CanFrame bam(std::uint32_t size, std::uint32_t packets, std::uint8_t src = kPeer) {
-  return frame(kPgnTpCm, src, kGlobalAddress, {kTpBam, b0(size), b1(size), b0(packets), 0xFF, b0(kPgn), b1(kPgn), b2(kPgn)});
+  return frame(kPgnTpCm, src, kGlobalAddress,
+               {kTpBam, b0(size), b1(size), b0(packets), 0xFF, b0(kPgn), b1(kPgn), b2(kPgn)});
 }
-bus::CanFrame dt(std::uint8_t seq, std::uint8_t dst = kUs, std::uint8_t src = kPeer, bool etp = false) {
+bus::CanFrame dt(std::uint8_t seq, std::uint8_t dst = kUs, std::uint8_t src = kPeer,
+                 bool etp = false) {
   Bytes d{};
   d[0] = seq;
   for (int i = 1; i < 8; ++i) d[i] = static_cast<std::uint8_t>(seq * 7 + i);
   return frame(etp ? kPgnEtpDt : kPgnTpDt, src, dst, d);
 }
 bus::CanFrame etp_rts(std::uint32_t size) {
-  return frame(kPgnEtpCm, kPeer, kUs, {kEtpRts, b0(size), b1(size), b2(size), b3(size), b0(kPgn), b1(kPgn), b2(kPgn)});
+  return frame(kPgnEtpCm, kPeer, kUs,
+               {kEtpRts, b0(size), b1(size), b2(size), b3(size), b0(kPgn), b1(kPgn), b2(kPgn)});
 }
 bus::CanFrame etp_cts(std::uint8_t count, std::uint32_t next) {
-  return frame(kPgnEtpCm, kPeer, kUs, {kEtpCts, count, b0(next), b1(next), b2(next), b0(kPgn), b1(kPgn), b2(kPgn)});
+  return frame(kPgnEtpCm, kPeer, kUs,
+               {kEtpCts, count, b0(next), b1(next), b2(next), b0(kPgn), b1(kPgn), b2(kPgn)});
 }
 bus::CanFrame dpo(std::uint8_t count, std::uint32_t offset, std::uint32_t pgn = kPgn) {
-  return frame(kPgnEtpCm, kPeer, kUs, {kEtpDpo, count, b0(offset), b1(offset), b2(offset), b0(pgn), b1(pgn), b2(pgn)});
+  return frame(kPgnEtpCm, kPeer, kUs,
+               {kEtpDpo, count, b0(offset), b1(offset), b2(offset), b0(pgn), b1(pgn), b2(pgn)});
 }
 
 std::uint32_t pgn_in(const bus::CanFrame& f) {
@@ -78,7 +85,8 @@ bool is_abort(const bus::CanFrame& f, std::uint8_t reason, std::uint32_t cm_pgn 
 
 std::array<std::uint8_t, TransportProtocol::kMaxPayload> pattern() {
   std::array<std::uint8_t, TransportProtocol::kMaxPayload> p{};
-  for (std::size_t i = 0; i < p.size(); ++i) p[i] = static_cast<std::uint8_t>((i * 31 + i / 251) & 0xFF);
+  for (std::size_t i = 0; i < p.size(); ++i)
+    p[i] = static_cast<std::uint8_t>((i * 31 + i / 251) & 0xFF);
   return p;
 }
 
@@ -362,7 +370,8 @@ TEST_F(TransportTest, EtpTxSendsDpoBeforeEachWindow) {
   EXPECT_EQ(port.sent(2).data[0], 2);
   EXPECT_EQ(port.sent(2).data[1], data[1799]);  // packet 258 carries the last byte only
   EXPECT_EQ(port.sent(2).data[2], 0xFF);
-  feed(frame(kPgnEtpCm, kPeer, kUs, {kEtpEoma, b0(1800), b1(1800), 0, 0, b0(kPgn), b1(kPgn), b2(kPgn)}));
+  feed(frame(kPgnEtpCm, kPeer, kUs,
+             {kEtpEoma, b0(1800), b1(1800), 0, 0, b0(kPgn), b1(kPgn), b2(kPgn)}));
   EXPECT_EQ(tp.outcome(h), TxOutcome::kDone);
   EXPECT_EQ(tp.counters().tx_completed_etp.value(), 1u);
 }
@@ -399,7 +408,8 @@ TEST_F(TransportTest, StrayCtsAndEomaIgnored) {
 
 TEST_F(TransportTest, SendRefusals) {
   EXPECT_FALSE(tp.send(kPgn, kPeer, data.data(), 8, now()).valid());
-  EXPECT_FALSE(tp.send(kPgn, kPeer, data.data(), TransportProtocol::kMaxPayload + 1, now()).valid());
+  EXPECT_FALSE(
+      tp.send(kPgn, kPeer, data.data(), TransportProtocol::kMaxPayload + 1, now()).valid());
   EXPECT_FALSE(tp.send(kPgn, kGlobalAddress, data.data(), kTpMaxPayload + 1, now()).valid());
   EXPECT_EQ(tp.counters().tx_refused_length.value(), 3u);
   const TxHandle a = tp.send(kPgn, kPeer, data.data(), 9, now());
@@ -1282,8 +1292,8 @@ TEST(TransportLink, EtpRoundTrip5000Bytes) {
 TEST(TransportLink, LoopbackLengthsAcrossTpEtpAndTheCap) {
   Link link;
   const auto data = pattern();
-  for (const std::size_t len : {std::size_t{9}, kTpMaxPayload, kTpMaxPayload + 1,
-                                TransportProtocol::kMaxPayload}) {
+  for (const std::size_t len :
+       {std::size_t{9}, kTpMaxPayload, kTpMaxPayload + 1, TransportProtocol::kMaxPayload}) {
     const TxHandle h = link.a->send(kPgn, kPeer, data.data(), len, link.clock.now_us());
     ASSERT_TRUE(h.valid());
     link.run(h, 5'000);
@@ -1308,7 +1318,8 @@ TEST(TransportLink, BothDirectionsAndBamAtOnce) {
   Link link;
   const auto data = pattern();
   const TxHandle ab = link.a->send(kPgn, kPeer, data.data(), 3000, link.clock.now_us());
-  const TxHandle bam_a = link.a->send(kPgn, kGlobalAddress, data.data() + 1, 100, link.clock.now_us());
+  const TxHandle bam_a =
+      link.a->send(kPgn, kGlobalAddress, data.data() + 1, 100, link.clock.now_us());
   const TxHandle ba = link.b->send(kPgn, kUs, data.data() + 2, 1000, link.clock.now_us());
   for (int k = 0; k < 3'000; ++k) link.step();
   EXPECT_EQ(link.a->outcome(ab), TxOutcome::kDone);

@@ -53,9 +53,7 @@ core::TimeUs Ekf::deadline_us() const {
   return a < b ? a : b;
 }
 
-bool Ekf::valid(core::TimeUs now_us) const {
-  return mode_ == Mode::kValid && inputs_fresh(now_us);
-}
+bool Ekf::valid(core::TimeUs now_us) const { return mode_ == Mode::kValid && inputs_fresh(now_us); }
 
 void Ekf::predict(double dt, core::TimeUs end_us, StateVector& s, StateCovariance& P) const {
   const bool gyro = fresh(rate_us_, have_rate_, config_.yaw_rate_timeout_us, end_us);
@@ -211,8 +209,8 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us, SpeedSourc
     // The step fell somewhere since the previous reading, so the position already advanced
     // with the old speed is off by up to the step times that interval along the heading; the
     // position covariance takes it, and GNSS pulls the pose back instead of being gated.
-    const double along_m = (v - s_(kV)) * (now_us > previous_speed_us
-                                               ? seconds(now_us - previous_speed_us) : 0.0);
+    const double along_m =
+        (v - s_(kV)) * (now_us > previous_speed_us ? seconds(now_us - previous_speed_us) : 0.0);
     const Eigen::Vector2d heading(std::cos(s_(kYaw)), std::sin(s_(kYaw)));
     P_.block<2, 2>(kX, kX) += sq(along_m) * heading * heading.transpose();
     s_(kV) = v;
@@ -366,8 +364,10 @@ void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {
   const double dt = now_us > map_us_ ? seconds(now_us - map_us_) : 0.0;
   const double scale_sigma = sensor_in_use_ >= 0 ? check_.scale_sigma(sensor_in_use_) : 0.0;
   const double slip_m2 = sq(scale_sigma * (s_.head<2>() - xy_at_fix_).norm());
-  M_(0, 0) += std::fmax(0.0, pxy(0, 0) - pxy_at_fix_(0, 0)) + slip_m2 + config_.map_translation_psd * dt;
-  M_(1, 1) += std::fmax(0.0, pxy(1, 1) - pxy_at_fix_(1, 1)) + slip_m2 + config_.map_translation_psd * dt;
+  M_(0, 0) +=
+      std::fmax(0.0, pxy(0, 0) - pxy_at_fix_(0, 0)) + slip_m2 + config_.map_translation_psd * dt;
+  M_(1, 1) +=
+      std::fmax(0.0, pxy(1, 1) - pxy_at_fix_(1, 1)) + slip_m2 + config_.map_translation_psd * dt;
   M_(2, 2) += config_.map_yaw_psd * dt;
   pxy_at_fix_ = pxy;
   xy_at_fix_ = s_.head<2>();
@@ -421,8 +421,7 @@ PoseEstimate Ekf::odom_pose(core::TimeUs now_us) const {
   const bool att = fresh(attitude_us_, have_attitude_, config_.attitude_timeout_us, now_us);
   e.pose.roll_rad = att ? roll_rad_ : 0.0;
   e.pose.pitch_rad = att ? pitch_rad_ : 0.0;
-  const double att_var =
-      sq(att ? config_.attitude_sigma_rad : config_.attitude_missing_sigma_rad);
+  const double att_var = sq(att ? config_.attitude_sigma_rad : config_.attitude_missing_sigma_rad);
   PoseCovariance& C = e.covariance;
   C.setZero();
   C.topLeftCorner<2, 2>() = P.topLeftCorner<2, 2>();

@@ -80,7 +80,7 @@ namespace fg::pose {
 struct Transform2Estimate {
   Transform2 transform;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  ///< of (x, y, yaw)
-  bool valid = false;  ///< initialised from a good fix
+  bool valid = false;                                    ///< initialised from a good fix
 };
 
 class Ekf {
@@ -104,13 +104,13 @@ class Ekf {
     /// after it, the next best takes over (without a gap in validity).
     core::TimeUs speed_source_hold_us = 250'000;
     core::TimeUs gnss_quality_timeout_us = 2'500'000;  ///< 129029 quality applies to 129025
-    core::TimeUs gnss_rapid_timeout_us = 500'000;  ///< 129025 stream fresh: 129029 pos unused
+    core::TimeUs gnss_rapid_timeout_us = 500'000;      ///< 129025 stream fresh: 129029 pos unused
     // Process noise (spectral densities).
-    double accel_psd = 0.1;                ///< m^2/s^3
-    double yaw_rate_psd = 1e-5;            ///< rad^2/s, with a rate of turn
-    double yaw_rate_psd_no_gyro = 0.05;    ///< rad^2/s, without
-    double gyro_bias_psd = 1e-9;           ///< rad^2/s^3
-    double position_psd_per_m = 2e-4;      ///< m^2 per metre travelled
+    double accel_psd = 0.1;              ///< m^2/s^3
+    double yaw_rate_psd = 1e-5;          ///< rad^2/s, with a rate of turn
+    double yaw_rate_psd_no_gyro = 0.05;  ///< rad^2/s, without
+    double gyro_bias_psd = 1e-9;         ///< rad^2/s^3
+    double position_psd_per_m = 2e-4;    ///< m^2 per metre travelled
     // Measurement noise (1 sigma).
     double speed_sigma_wheel_mps = 0.15;
     double speed_sigma_ground_mps = 0.05;
@@ -119,9 +119,9 @@ class Ekf {
     double attitude_sigma_rad = 0.01;
     double attitude_missing_sigma_rad = 0.05;
     double z_sigma_m = 0.05;
-    double max_speed_mps = 20.0;        ///< larger speeds are rejected (counted)
+    double max_speed_mps = 20.0;  ///< larger speeds are rejected (counted)
     double initial_bias_sigma_rad_s = 0.01;
-    double gap_speed_sigma_mps = 1.0;   ///< lower bound of the speed assumed during a gap
+    double gap_speed_sigma_mps = 1.0;  ///< lower bound of the speed assumed during a gap
     // GNSS / map -> odom.
     int min_gnss_rank = 2;  ///< gnss_rank: 1 GNSS, 2 DGNSS, 3 precise, 4 float, 5 fixed
     double gnss_sigma_gnss_m = 2.5;
@@ -132,11 +132,11 @@ class Ekf {
     double gnss_gate_chi2 = 16.0;  ///< 2 degrees of freedom (99.97 %)
     unsigned gnss_reset_after = 10;
     double map_yaw_sigma0_rad = 0.01;
-    double map_yaw_psd = 1e-8;           ///< rad^2/s
-    double map_translation_psd = 1e-4;   ///< m^2/s
-    double antenna_x_m = 0.0;  ///< GNSS antenna in base_link
+    double map_yaw_psd = 1e-8;          ///< rad^2/s
+    double map_translation_psd = 1e-4;  ///< m^2/s
+    double antenna_x_m = 0.0;           ///< GNSS antenna in base_link
     double antenna_y_m = 0.0;
-    bool has_origin = false;   ///< else the first good fix becomes the origin
+    bool has_origin = false;  ///< else the first good fix becomes the origin
     Geodetic origin;
     OdometryCheck::Config odometry;  ///< speed scale (slip) and cross-checks
   };
@@ -153,11 +153,11 @@ class Ekf {
     core::Counter speed_dropped;     ///< from a sensor a cross-check dropped (odometry())
     core::Counter speed_resets;      ///< speed restarted from a reading that stepped
     core::Counter heading_updates;
-    core::Counter heading_dropped;   ///< while the heading disagrees with the GNSS course
-    core::Counter heading_resets;    ///< yaw restarted from a heading that jumped
+    core::Counter heading_dropped;  ///< while the heading disagrees with the GNSS course
+    core::Counter heading_resets;   ///< yaw restarted from a heading that jumped
     core::Counter gnss_updates;
     core::Counter gnss_below_threshold;
-    core::Counter gnss_no_quality;   ///< 129025 without a fresh 129029 quality
+    core::Counter gnss_no_quality;  ///< 129025 without a fresh 129029 quality
     core::Counter gnss_while_invalid;
     core::Counter gnss_gated;
     core::Counter gnss_resets;
@@ -213,8 +213,7 @@ class Ekf {
  private:
   enum class Mode : std::uint8_t { kUninitialised, kValid, kInvalid };
 
-  bool fresh(core::TimeUs last_us, bool have, core::TimeUs timeout_us,
-             core::TimeUs now_us) const;
+  bool fresh(core::TimeUs last_us, bool have, core::TimeUs timeout_us, core::TimeUs now_us) const;
   bool inputs_fresh(core::TimeUs now_us) const;
   core::TimeUs deadline_us() const;
   /// Moves the filter to `now_us`: timeouts (counted, state frozen) or prediction.

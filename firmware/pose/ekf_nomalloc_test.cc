@@ -1,8 +1,8 @@
 // The EKF never allocates: this binary compiles ekf.cc with EIGEN_RUNTIME_NO_MALLOC and
 // asserts on (see CMakeLists.txt), forbids Eigen's heap with set_is_malloc_allowed(false) and
 // counts every operator new, around a loaded steady state of every input and output.
-#include <Eigen/Core>
 #include <gtest/gtest.h>
+#include <Eigen/Core>
 
 #include <atomic>
 #include <cstdlib>

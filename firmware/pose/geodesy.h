@@ -12,10 +12,10 @@
 namespace fg::pose {
 
 struct Wgs84 {
-  static constexpr double kA = 6378137.0;                ///< semi-major axis, m
-  static constexpr double kF = 1.0 / 298.257223563;      ///< flattening
-  static constexpr double kE2 = kF * (2.0 - kF);         ///< first eccentricity squared
-  static constexpr double kB = kA * (1.0 - kF);          ///< semi-minor axis, m
+  static constexpr double kA = 6378137.0;            ///< semi-major axis, m
+  static constexpr double kF = 1.0 / 298.257223563;  ///< flattening
+  static constexpr double kE2 = kF * (2.0 - kF);     ///< first eccentricity squared
+  static constexpr double kB = kA * (1.0 - kF);      ///< semi-minor axis, m
 };
 
 struct Geodetic {

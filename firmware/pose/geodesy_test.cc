@@ -22,7 +22,8 @@ double vincenty_m(double lat1_deg, double lon1_deg, double lat2_deg, double lon2
   double lambda = L, sigma = 0, sS = 0, cS = 0, c2a = 0, c2sm = 0;
   for (int i = 0; i < 200; ++i) {
     const double sl = std::sin(lambda), cl = std::cos(lambda);
-    sS = std::sqrt((cU2 * sl) * (cU2 * sl) + (cU1 * sU2 - sU1 * cU2 * cl) * (cU1 * sU2 - sU1 * cU2 * cl));
+    sS = std::sqrt((cU2 * sl) * (cU2 * sl) +
+                   (cU1 * sU2 - sU1 * cU2 * cl) * (cU1 * sU2 - sU1 * cU2 * cl));
     cS = sU1 * sU2 + cU1 * cU2 * cl;
     sigma = std::atan2(sS, cS);
     const double sa = cU1 * cU2 * sl / sS;
@@ -36,8 +37,10 @@ double vincenty_m(double lat1_deg, double lon1_deg, double lat2_deg, double lon2
   const double u2 = c2a * (a * a - b * b) / (b * b);
   const double A = 1 + u2 / 16384 * (4096 + u2 * (-768 + u2 * (320 - 175 * u2)));
   const double B = u2 / 1024 * (256 + u2 * (-128 + u2 * (74 - 47 * u2)));
-  const double ds = B * sS * (c2sm + B / 4 * (cS * (-1 + 2 * c2sm * c2sm) -
-                                              B / 6 * c2sm * (-3 + 4 * sS * sS) * (-3 + 4 * c2sm * c2sm)));
+  const double ds = B * sS *
+                    (c2sm + B / 4 *
+                                (cS * (-1 + 2 * c2sm * c2sm) -
+                                 B / 6 * c2sm * (-3 + 4 * sS * sS) * (-3 + 4 * c2sm * c2sm)));
   return b * A * (sigma - ds);
 }
 

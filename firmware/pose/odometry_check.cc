@@ -29,7 +29,8 @@ bool OdometryCheck::speed_disagrees(core::TimeUs t_us) const {
 
 double OdometryCheck::travelled_at(const Sensor& s, core::TimeUs t_us) const {
   if (!s.have || t_us <= s.last_us) return s.travelled_m;
-  const core::TimeUs held = t_us - s.last_us < config_.max_gap_us ? t_us - s.last_us : config_.max_gap_us;
+  const core::TimeUs held =
+      t_us - s.last_us < config_.max_gap_us ? t_us - s.last_us : config_.max_gap_us;
   return s.travelled_m + std::fabs(s.last_mps) * static_cast<double>(held) * 1e-6;
 }
 
@@ -68,8 +69,8 @@ void OdometryCheck::compare_pair(int index, core::TimeUs t_us) {
     }
     const double va = a.k * a.last_mps;
     const double vb = b.k * b.last_mps;
-    const double bound =
-        std::fmax(config_.disagreement_mps, config_.disagreement * std::fmax(std::fabs(va), std::fabs(vb)));
+    const double bound = std::fmax(config_.disagreement_mps,
+                                   config_.disagreement * std::fmax(std::fabs(va), std::fabs(vb)));
     if (std::fabs(va - vb) <= bound) {
       since = 0;
       continue;

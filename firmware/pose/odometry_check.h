@@ -90,7 +90,7 @@ class OdometryCheck {
  private:
   struct Sensor {
     bool have = false;
-    double last_mps = 0.0;    ///< reported (unscaled)
+    double last_mps = 0.0;  ///< reported (unscaled)
     core::TimeUs last_us = 0;
     double travelled_m = 0.0;  ///< reported distance, integrated (zero-order hold)
     bool gap = false;          ///< silent for more than max_gap_us since the window opened
@@ -111,7 +111,7 @@ class OdometryCheck {
   Config config_;
   std::array<Sensor, kSensors> sensors_{};
   bool window_open_ = false;
-  int window_sign_ = 0;         ///< direction of travel in the window (0 = not moving yet)
+  int window_sign_ = 0;           ///< direction of travel in the window (0 = not moving yet)
   bool window_reversed_ = false;  ///< the direction changed: chord and distance differ
   Eigen::Vector2d window_p_ = Eigen::Vector2d::Zero();
   double window_yaw_ = 0.0;

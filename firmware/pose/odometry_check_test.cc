@@ -19,8 +19,8 @@ struct Drive {
   OdometryCheck check{OdometryCheck::Config{}};
   core::TimeUs t = 1'000'000;
   double y = 0.0;
-  void run(double seconds, double true_mps, double slip, double radar_x = -1.0,
-           int fix_every = 1, double sigma_m = 0.03) {
+  void run(double seconds, double true_mps, double slip, double radar_x = -1.0, int fix_every = 1,
+           double sigma_m = 0.03) {
     const int ticks = static_cast<int>(std::lround(seconds * 10.0));
     for (int k = 0; k < ticks; ++k) {
       t += 100'000;
@@ -75,7 +75,7 @@ TEST(OdometryCheck, WithoutGnssTwoSensorsThatDisagreeAreBothDropped) {
 
 TEST(OdometryCheck, AfterGnssConfirmedOneSensorOnlyTheOtherIsDropped) {
   Drive d;
-  d.run(10.0, 4.0, 0.0, 1.0);  // both agree with GNSS: confirmed
+  d.run(10.0, 4.0, 0.0, 1.0);     // both agree with GNSS: confirmed
   for (int k = 0; k < 30; ++k) {  // then GNSS is lost and the radar goes wrong
     d.t += 100'000;
     d.check.on_speed(kWheel, 4.0, d.t);

@@ -50,7 +50,7 @@ using PoseCovariance = Eigen::Matrix<double, 6, 6>;
 struct PoseEstimate {
   Pose3 pose;
   PoseCovariance covariance = PoseCovariance::Zero();
-  bool valid = false;        ///< speed and heading fresh: mapping may use it
+  bool valid = false;  ///< speed and heading fresh: mapping may use it
   core::TimeUs stamp_us = 0;
 };
 

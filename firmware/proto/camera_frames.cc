@@ -442,9 +442,7 @@ Decode DetectionAssembler::decode(const bus::CanFrame& f, DetectionFrame& out) {
   return decode_detection_frame(f, out);
 }
 
-bool DetectionAssembler::valid(const DetectionFrame& frame) {
-  return valid_detection_frame(frame);
-}
+bool DetectionAssembler::valid(const DetectionFrame& frame) { return valid_detection_frame(frame); }
 
 void DetectionAssembler::begin(const DetectionFrame& frame) {
   count_ = frame.count;

@@ -145,7 +145,7 @@ struct LabelImageCounters : SequencedFrameCounters {
 /// labels kLabelMissing). Cost per frame: O(pixels in its runs) <= 28 x 160 writes, plus one
 /// image copy (19.2 KB) when one is emitted.
 class LabelImageAssembler : public SequencedAssembler<LabelImageAssembler, LabelFrame,
-                                                       sensor::LabelImage, LabelImageCounters> {
+                                                      sensor::LabelImage, LabelImageCounters> {
  public:
   using Counters = LabelImageCounters;
 
@@ -163,7 +163,8 @@ class LabelImageAssembler : public SequencedAssembler<LabelImageAssembler, Label
   std::uint8_t height_ = 0;
   std::uint8_t rows_done_ = 0;
   std::array<std::uint8_t, sensor::kMaxLabelHeight> next_column_{};  ///< received from 0 up to
-  std::array<std::uint8_t, static_cast<std::size_t>(sensor::kMaxLabelWidth) * sensor::kMaxLabelHeight>
+  std::array<std::uint8_t,
+             static_cast<std::size_t>(sensor::kMaxLabelWidth) * sensor::kMaxLabelHeight>
       labels_{};
 };
 
@@ -274,11 +275,11 @@ class UltrasonicReceiver {
   struct Counters {
     core::Counter frames;
     core::Counter malformed;
-    core::Counter readings;    ///< readings handed out (echo or no echo)
+    core::Counter readings;  ///< readings handed out (echo or no echo)
     core::Counter no_echo;
     core::Counter faults;
-    core::Counter lost;        ///< sequence numbers skipped, per sensor
-    core::Counter repeated;    ///< the same sequence twice in a row from one sensor: dropped
+    core::Counter lost;      ///< sequence numbers skipped, per sensor
+    core::Counter repeated;  ///< the same sequence twice in a row from one sensor: dropped
   };
 
   /// True when `out` holds a reading for the ISMs.

@@ -15,7 +15,7 @@ namespace {
 
 /// A synthetic label image: `stripes` class changes a row (a row of 1 run when 0).
 std::unique_ptr<sensor::LabelImage> image_of(std::uint16_t width, std::uint16_t height,
-                                          unsigned stripes) {
+                                             unsigned stripes) {
   auto img = std::make_unique<sensor::LabelImage>();
   img->width = width;
   img->height = height;
@@ -89,21 +89,25 @@ TEST(LabelFrames, MalformedFramesAreRejected) {
   };
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.len = 48; }));
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[0] = 0x4C; }));
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[2] = 0; }));      // width 0
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[2] = 161; }));    // width > 160
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 121; }));    // height > 120
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[4] = 2; }));      // row outside
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[5] = 8; }));      // column outside
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 0; }));      // no run
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 29; }));     // too many runs
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[7] = 0x02; }));   // reserved flag
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[8] = 0xFF; }));   // class "missing"
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[9] = 0; }));      // empty run
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[9] = 9; }));      // run overflows the width
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[2] = 0; }));     // width 0
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[2] = 161; }));   // width > 160
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 121; }));   // height > 120
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[4] = 2; }));     // row outside
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[5] = 8; }));     // column outside
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 0; }));     // no run
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 29; }));    // too many runs
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[7] = 0x02; }));  // reserved flag
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[8] = 0xFF; }));  // class "missing"
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[9] = 0; }));     // empty run
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[9] = 9; }));     // run overflows the width
   // A third run after the last row:
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 3; g.data[12] = 1; g.data[13] = 1; }));
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[20] = 0; }));     // padding
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[5] = 4; }));      // first run crosses the row end
+  EXPECT_TRUE(bad([](bus::CanFrame& g) {
+    g.data[6] = 3;
+    g.data[12] = 1;
+    g.data[13] = 1;
+  }));
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[20] = 0; }));  // padding
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[5] = 4; }));   // first run crosses the row end
 }
 
 TEST(LabelImageEncoder, ShortRowsShareFramesLongRowsContinue) {
@@ -122,7 +126,7 @@ TEST(LabelImageEncoder, ShortRowsShareFramesLongRowsContinue) {
   const auto busy_frames = frames_of(*busy, 2);
   ASSERT_EQ(decode_label_frame(busy_frames[1], f), Decode::kOk);
   EXPECT_EQ(f.row, 0);
-  EXPECT_EQ(f.column, 28 * 4);  // 28 runs of 4 pixels sent in frame 0
+  EXPECT_EQ(f.column, 28 * 4);        // 28 runs of 4 pixels sent in frame 0
   EXPECT_EQ(busy_frames.size(), 6u);  // 160 runs / 28
 
   auto bad = image_of(8, 2, 0);
@@ -309,11 +313,20 @@ TEST(DetectionFrames, MalformedFramesAreRejected) {
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 3; }));     // first >= count
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[2] = 2; }));     // slot 2 is no padding
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[4] = 0xFF; }));  // class reserved
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[6] = 0xFF; g.data[7] = 0xFF; }));  // u_min > u_max
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[8] = 0xFF; g.data[9] = 0xFF; }));  // v_min > v_max
+  EXPECT_TRUE(bad([](bus::CanFrame& g) {
+    g.data[6] = 0xFF;
+    g.data[7] = 0xFF;
+  }));  // u_min > u_max
+  EXPECT_TRUE(bad([](bus::CanFrame& g) {
+    g.data[8] = 0xFF;
+    g.data[9] = 0xFF;
+  }));  // v_min > v_max
   // A reserved distance:
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[14] = 0xFE; g.data[15] = 0xFF; }));
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[63] = 0; }));    // padding
+  EXPECT_TRUE(bad([](bus::CanFrame& g) {
+    g.data[14] = 0xFE;
+    g.data[15] = 0xFF;
+  }));
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[63] = 0; }));  // padding
   // An empty list is one frame with count 0, first 0 and only padding.
   auto none = list_of(0);
   ASSERT_EQ(encode_detection_list(*none, 1, 0x31, frames), 1u);
@@ -431,30 +444,33 @@ TEST(UltrasonicFrames, LayoutRoundTripAndStrictness) {
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[0] = 0x44; }));
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[1] = 32; }));  // sensor index
   EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 3; }));   // status reserved
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[4] = 0xFF; g.data[5] = 0xFF; }));  // echo, no range
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 1; }));   // no echo with a range
-  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[7] = 0; }));   // reserved byte
+  EXPECT_TRUE(bad([](bus::CanFrame& g) {
+    g.data[4] = 0xFF;
+    g.data[5] = 0xFF;
+  }));                                                        // echo, no range
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[3] = 1; }));  // no echo with a range
+  EXPECT_TRUE(bad([](bus::CanFrame& g) { g.data[7] = 0; }));  // reserved byte
 }
 
 TEST(UltrasonicReceiver, ReadingsStatusesAndLosses) {
   UltrasonicReceiver r;
   sensor::RangeReading out;
-  ASSERT_TRUE(r.accept(encode_ultrasonic_frame({0, 10, UltrasonicStatus::kEcho, 850}, 0x32), 9,
-                       out));
+  ASSERT_TRUE(
+      r.accept(encode_ultrasonic_frame({0, 10, UltrasonicStatus::kEcho, 850}, 0x32), 9, out));
   EXPECT_EQ(out.sensor, 0);
   EXPECT_TRUE(out.valid);
   EXPECT_DOUBLE_EQ(out.range_m, 0.85);
   EXPECT_EQ(out.stamp_us, 9);
-  ASSERT_TRUE(r.accept(encode_ultrasonic_frame({1, 0, UltrasonicStatus::kNoEcho, 0xFFFF}, 0x32),
-                       10, out));
+  ASSERT_TRUE(
+      r.accept(encode_ultrasonic_frame({1, 0, UltrasonicStatus::kNoEcho, 0xFFFF}, 0x32), 10, out));
   EXPECT_EQ(out.sensor, 1);
   EXPECT_FALSE(out.valid);
-  EXPECT_FALSE(r.accept(encode_ultrasonic_frame({0, 13, UltrasonicStatus::kFault, 0xFFFF}, 0x32),
-                        11, out));
-  EXPECT_FALSE(r.accept(encode_ultrasonic_frame({0, 13, UltrasonicStatus::kFault, 0xFFFF}, 0x32),
-                        12, out));
-  ASSERT_TRUE(r.accept(encode_ultrasonic_frame({1, 255, UltrasonicStatus::kEcho, 0}, 0x32), 13,
-                       out));
+  EXPECT_FALSE(
+      r.accept(encode_ultrasonic_frame({0, 13, UltrasonicStatus::kFault, 0xFFFF}, 0x32), 11, out));
+  EXPECT_FALSE(
+      r.accept(encode_ultrasonic_frame({0, 13, UltrasonicStatus::kFault, 0xFFFF}, 0x32), 12, out));
+  ASSERT_TRUE(
+      r.accept(encode_ultrasonic_frame({1, 255, UltrasonicStatus::kEcho, 0}, 0x32), 13, out));
   EXPECT_TRUE(out.valid);
   EXPECT_DOUBLE_EQ(out.range_m, 0.0);
   bus::CanFrame broken = encode_ultrasonic_frame({2, 0, UltrasonicStatus::kEcho, 5}, 0x32);
@@ -495,8 +511,9 @@ TEST(CameraFrames, AssemblersAndEncodersNeverAllocate) {
     for (std::size_t k = 0; k < n; ++k) {
       if (k != 2) done += d.accept(det_frames[k], 0, *lists);
     }
-    done += u.accept(encode_ultrasonic_frame({1, static_cast<std::uint8_t>(round),
-                                              UltrasonicStatus::kEcho, 500}, 0x32), 0, reading);
+    done += u.accept(encode_ultrasonic_frame(
+                         {1, static_cast<std::uint8_t>(round), UltrasonicStatus::kEcho, 500}, 0x32),
+                     0, reading);
   }
   images += a->flush(*out);
   done += d.flush(*lists);

@@ -133,8 +133,8 @@ bool FastPacketAssembler::accept(std::uint32_t pgn, std::uint8_t source, const s
 }
 
 std::size_t encode_fast_packet(std::uint32_t pgn, std::uint8_t priority, std::uint8_t source,
-                               std::uint8_t sequence, const std::uint8_t* payload,
-                               std::size_t len, bus::CanFrame* frames, std::size_t max_frames) {
+                               std::uint8_t sequence, const std::uint8_t* payload, std::size_t len,
+                               bus::CanFrame* frames, std::size_t max_frames) {
   if (len == 0 || len > kFastPacketMaxPayload) return 0;
   const std::size_t count = len <= 6 ? 1 : 1 + (len - 6 + 6) / 7;
   if (count > max_frames) return 0;

@@ -48,8 +48,8 @@ class FastPacketAssembler {
   static constexpr core::TimeUs kDefaultTimeoutUs = 750'000;
 
   struct Counters {
-    core::Counter frames;          ///< frames offered
-    core::Counter completed;       ///< messages reassembled
+    core::Counter frames;     ///< frames offered
+    core::Counter completed;  ///< messages reassembled
     core::Counter aborted_out_of_order;
     core::Counter aborted_new_sequence;
     core::Counter aborted_restarted;  ///< frame 0 while a session of that key was running
@@ -101,7 +101,7 @@ class FastPacketAssembler {
 /// `sequence` (0..7) into `frames`; unused bytes of the last frame are 0xFF. Returns the number
 /// of frames (0 when len is 0 or > 223, or `frames` is too small). Linear in the frames.
 std::size_t encode_fast_packet(std::uint32_t pgn, std::uint8_t priority, std::uint8_t source,
-                               std::uint8_t sequence, const std::uint8_t* payload,
-                               std::size_t len, bus::CanFrame* frames, std::size_t max_frames);
+                               std::uint8_t sequence, const std::uint8_t* payload, std::size_t len,
+                               bus::CanFrame* frames, std::size_t max_frames);
 
 }  // namespace fg::proto

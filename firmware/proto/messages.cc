@@ -100,10 +100,9 @@ bus::CanFrame encode_wbsd(const WheelBasedSpeedDistance& v, std::uint8_t source)
   put_le(f, 0, 2, v.speed_valid ? to_raw(v.speed_mps, 0.001, 0xFAFF) : 0xFFFFu);
   put_le(f, 2, 4, v.distance_valid ? to_raw(v.distance_m, 0.001, 0xFAFFFFFFu) : 0xFFFFFFFFu);
   f.data[6] = v.max_time_of_tractor_power_min;
-  f.data[7] = static_cast<std::uint8_t>((static_cast<unsigned>(v.direction) & 0x3u) |
-                                        ((v.key_switch_state & 0x3u) << 2) |
-                                        ((v.start_stop_state & 0x3u) << 4) |
-                                        ((v.operator_direction_reversed & 0x3u) << 6));
+  f.data[7] = static_cast<std::uint8_t>(
+      (static_cast<unsigned>(v.direction) & 0x3u) | ((v.key_switch_state & 0x3u) << 2) |
+      ((v.start_stop_state & 0x3u) << 4) | ((v.operator_direction_reversed & 0x3u) << 6));
   return f;
 }
 
@@ -143,15 +142,12 @@ Decode decode_vehicle_heading(const bus::CanFrame& f, VehicleHeading& out) {
   if (dev == Decode::kMalformed || var == Decode::kMalformed) return Decode::kMalformed;
   out.reference = static_cast<HeadingReference>(f.data[7] & 0x3u);
   switch (out.reference) {
-    case HeadingReference::kTrue:
-      break;
+    case HeadingReference::kTrue: break;
     case HeadingReference::kMagnetic:
       if (!out.variation_valid) status = Decode::kNotAvailable;
       break;
     case HeadingReference::kError:
-    case HeadingReference::kNotAvailable:
-      status = Decode::kNotAvailable;
-      break;
+    case HeadingReference::kNotAvailable: status = Decode::kNotAvailable; break;
   }
   return status;
 }
@@ -230,10 +226,9 @@ bus::CanFrame encode_diagnostics(const Diagnostics& v, std::uint8_t source) {
   put_le(f, 2, 2, core::saturate_to_bits(v.rx_not_available, 16));
   put_le(f, 4, 2, core::saturate_to_bits(v.rx_unknown_pgn, 16));
   f.data[6] = static_cast<std::uint8_t>(core::saturate_to_bits(v.deadline_overruns, 8));
-  f.data[7] = static_cast<std::uint8_t>((v.section_count & 0x1Fu) |
-                                        (v.pose_valid ? 0x20u : 0u) |
-                                        (v.mapping_active ? 0x40u : 0u) |
-                                        (v.storage_fault ? 0x80u : 0u));
+  f.data[7] =
+      static_cast<std::uint8_t>((v.section_count & 0x1Fu) | (v.pose_valid ? 0x20u : 0u) |
+                                (v.mapping_active ? 0x40u : 0u) | (v.storage_fault ? 0x80u : 0u));
   return f;
 }
 
@@ -379,9 +374,7 @@ Decode decode_machine_pose(const bus::CanFrame& f, MachinePose& out) {
   out = MachinePose{};
   if (rx == 0x7FFFFF || ry == 0x7FFFFF || rh == 0xFFFF) return Decode::kNotAvailable;
   if (rh > 62831) return Decode::kMalformed;
-  auto sign24 = [](std::uint32_t raw) {
-    return static_cast<std::int32_t>(raw << 8) >> 8;
-  };
+  auto sign24 = [](std::uint32_t raw) { return static_cast<std::int32_t>(raw << 8) >> 8; };
   // -0x800000 and -0x7FFFFF lie beyond the +-kPoseRawMax the encoder clamps to: reserved
   if (sign24(rx) < -kPoseRawMax || sign24(ry) < -kPoseRawMax) return Decode::kMalformed;
   out.valid = true;

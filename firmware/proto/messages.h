@@ -55,7 +55,12 @@ Decode decode_wbsd(const bus::CanFrame& f, WheelBasedSpeedDistance& out);
 bus::CanFrame encode_wbsd(const WheelBasedSpeedDistance& v, std::uint8_t source);
 
 // ---- NMEA 2000 vehicle heading (127250) -----------------------------------------------------
-enum class HeadingReference : std::uint8_t { kTrue = 0, kMagnetic = 1, kError = 2, kNotAvailable = 3 };
+enum class HeadingReference : std::uint8_t {
+  kTrue = 0,
+  kMagnetic = 1,
+  kError = 2,
+  kNotAvailable = 3
+};
 
 struct VehicleHeading {
   std::uint8_t sid = 0xFF;
@@ -114,10 +119,10 @@ Decode decode_processed_area_status(const bus::CanFrame& f, ProcessedAreaStatus&
 
 // ---- fieldgrid diagnostics (Proprietary B 0xFF11) --------------------------------------------
 struct Diagnostics {
-  std::uint32_t rx_malformed = 0;      ///< saturates at 16 bits on the bus
-  std::uint32_t rx_not_available = 0;  ///< saturates at 16 bits
-  std::uint32_t rx_unknown_pgn = 0;    ///< saturates at 16 bits
-  std::uint32_t deadline_overruns = 0; ///< saturates at 8 bits
+  std::uint32_t rx_malformed = 0;       ///< saturates at 16 bits on the bus
+  std::uint32_t rx_not_available = 0;   ///< saturates at 16 bits
+  std::uint32_t rx_unknown_pgn = 0;     ///< saturates at 16 bits
+  std::uint32_t deadline_overruns = 0;  ///< saturates at 8 bits
   std::uint8_t section_count = 0;
   bool pose_valid = false;
   bool mapping_active = false;
@@ -135,7 +140,8 @@ struct BusHealth {
   std::uint32_t tx_failed = 0;          ///< frames the port refused (12 bits)
   std::uint32_t rx_foreign_source = 0;  ///< used PGNs from a node other than the source (12)
   std::uint32_t rx_budget_hits = 0;     ///< drains stopped at the per-cycle limit (12 bits)
-  std::uint32_t pose_faults = 0;  ///< pose losses (speed or heading timed out) + rejected speeds (8 bits)
+  std::uint32_t pose_faults =
+      0;  ///< pose losses (speed or heading timed out) + rejected speeds (8 bits)
   std::uint32_t map_outside_or_truncated = 0;  ///< passes off the map / capped sweeps (8 bits)
 };
 
@@ -155,12 +161,12 @@ Decode decode_layer_stats(const bus::CanFrame& f, LayerStats& out);
 
 // ---- fieldgrid cycle health (Proprietary B 0xFF14) -------------------------------------------
 struct CycleHealth {
-  double cycle_mean_ms = 0.0;   ///< 0.01 ms steps, saturates at 40.95 ms
+  double cycle_mean_ms = 0.0;  ///< 0.01 ms steps, saturates at 40.95 ms
   double cycle_max_ms = 0.0;
-  double bus_load_percent = 0.0;      ///< 0.1 % steps, 0 .. 100
+  double bus_load_percent = 0.0;  ///< 0.1 % steps, 0 .. 100
   double own_bus_load_percent = 0.0;
-  std::uint32_t blocks_pending = 0;   ///< saturates at 10 bits
-  std::uint32_t tp_aborts = 0;        ///< saturates at 8 bits
+  std::uint32_t blocks_pending = 0;  ///< saturates at 10 bits
+  std::uint32_t tp_aborts = 0;       ///< saturates at 8 bits
   bool throttled = false;
 };
 
@@ -177,7 +183,7 @@ enum class SectionHint : std::uint8_t {
 
 struct SectionHints {
   std::array<SectionHint, core::kMaxSections> hints{};  ///< [0] = section 1 (leftmost)
-  double look_ahead_m = 0.0;  ///< 0.01 m steps, saturates at 642.55 m
+  double look_ahead_m = 0.0;                            ///< 0.01 m steps, saturates at 642.55 m
 };
 
 bus::CanFrame encode_section_hints(const SectionHints& v, std::uint8_t source);
@@ -208,11 +214,11 @@ enum class MapAnchor : std::uint8_t {
 /// What the pose filter and the footprint refused, and what the map holds back. Counters
 /// saturate on the bus.
 struct MapIntegrity {
-  std::uint32_t gnss_gated = 0;          ///< fixes rejected by the filter's gate (12 bits)
-  std::uint32_t anchor_resets = 0;       ///< map->odom re-initialised after rejections (8 bits)
-  std::uint32_t sweeps_held_back = 0;    ///< sweeps not made: the pose stepped back (12 bits)
-  std::uint32_t sweeps_restarted = 0;    ///< sweeps not made: turned too far or the map frame
-                                         ///< jumped (8 bits)
+  std::uint32_t gnss_gated = 0;        ///< fixes rejected by the filter's gate (12 bits)
+  std::uint32_t anchor_resets = 0;     ///< map->odom re-initialised after rejections (8 bits)
+  std::uint32_t sweeps_held_back = 0;  ///< sweeps not made: the pose stepped back (12 bits)
+  std::uint32_t sweeps_restarted = 0;  ///< sweeps not made: turned too far or the map frame
+                                       ///< jumped (8 bits)
   double held_area_m2 = 0.0;     ///< area waiting for an anchor, 1 m2 steps, saturates at 1023
   double dropped_area_m2 = 0.0;  ///< area never anchored (not drawn), saturates at 1023
   MapAnchor anchor = MapAnchor::kNotAvailable;
@@ -223,7 +229,12 @@ Decode decode_map_integrity(const bus::CanFrame& f, MapIntegrity& out);
 
 // ---- fieldgrid input trust (Proprietary B 0xFF18) --------------------------------------------
 /// Speed sensor the pose filter uses (3 bits).
-enum class SpeedSensorInUse : std::uint8_t { kWheel = 0, kGround = 1, kMachineSelected = 2, kNone = 7 };
+enum class SpeedSensorInUse : std::uint8_t {
+  kWheel = 0,
+  kGround = 1,
+  kMachineSelected = 2,
+  kNone = 7
+};
 
 /// What the daemon refused from the bus, and the speed calibration. Counters saturate.
 struct InputTrust {

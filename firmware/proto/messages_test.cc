@@ -66,8 +66,8 @@ TEST(VehicleHeading, ReservedHeadingIsMalformed) {
     return decode_vehicle_heading(f, out);
   };
   EXPECT_EQ(with_heading(62831), Decode::kOk);
-  EXPECT_EQ(with_heading(62832), Decode::kMalformed);  // 2 pi
-  EXPECT_EQ(with_heading(0xFFFD), Decode::kMalformed);  // reserved
+  EXPECT_EQ(with_heading(62832), Decode::kMalformed);      // 2 pi
+  EXPECT_EQ(with_heading(0xFFFD), Decode::kMalformed);     // reserved
   EXPECT_EQ(with_heading(0xFFFE), Decode::kNotAvailable);  // error
   EXPECT_FALSE(out.heading_valid);
   EXPECT_EQ(with_heading(0xFFFF), Decode::kNotAvailable);

@@ -269,8 +269,8 @@ Decode decode_gnss_position(const std::uint8_t* d, std::size_t len, GnssPosition
   const std::int64_t lat = as_i64(get_le(d, 7, 8));
   const std::int64_t lon = as_i64(get_le(d, 15, 8));
   const bool pos_na = lat >= kI64NotAvailable - 1 || lon >= kI64NotAvailable - 1;
-  if (!pos_na && (lat > kLat1e16Max || lat < -kLat1e16Max || lon > kLon1e16Max ||
-                  lon < -kLon1e16Max)) {
+  if (!pos_na &&
+      (lat > kLat1e16Max || lat < -kLat1e16Max || lon > kLon1e16Max || lon < -kLon1e16Max)) {
     return Decode::kMalformed;
   }
   // Physical bounds (navigation.h): checked on the raw values, before anything is filled.
@@ -352,10 +352,9 @@ std::size_t encode_gnss_position(const GnssPosition& v,
   };
   put_le(d, 34, 2, i16(v.hdop_valid, v.hdop, 0.01));
   put_le(d, 36, 2, i16(v.pdop_valid, v.pdop, 0.01));
-  const std::int64_t sep =
-      v.geoidal_separation_valid
-          ? to_raw_signed(v.geoidal_separation_m, 0.01, kI32ValidMin, kI32ValidMax)
-          : 0x7FFFFFFF;
+  const std::int64_t sep = v.geoidal_separation_valid ? to_raw_signed(v.geoidal_separation_m, 0.01,
+                                                                      kI32ValidMin, kI32ValidMax)
+                                                      : 0x7FFFFFFF;
   put_le(d, 38, 4, static_cast<std::uint32_t>(static_cast<std::int32_t>(sep)));
   if (!v.correction_age_valid) {
     d[42] = 0;

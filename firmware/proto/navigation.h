@@ -22,10 +22,10 @@ namespace fg::proto {
 
 inline constexpr std::uint32_t kPgnGroundBasedSpeedDistance = 0xFE49;
 inline constexpr std::uint32_t kPgnMachineSelectedSpeed = 0xF022;
-inline constexpr std::uint32_t kPgnRateOfTurn = 0x1F113;         // NMEA 2000 127251
-inline constexpr std::uint32_t kPgnAttitude = 0x1F119;           // NMEA 2000 127257
-inline constexpr std::uint32_t kPgnPositionRapid = 0x1F801;      // NMEA 2000 129025
-inline constexpr std::uint32_t kPgnGnssPositionData = 0x1F805;   // NMEA 2000 129029 (fast packet)
+inline constexpr std::uint32_t kPgnRateOfTurn = 0x1F113;        // NMEA 2000 127251
+inline constexpr std::uint32_t kPgnAttitude = 0x1F119;          // NMEA 2000 127257
+inline constexpr std::uint32_t kPgnPositionRapid = 0x1F801;     // NMEA 2000 129025
+inline constexpr std::uint32_t kPgnGnssPositionData = 0x1F805;  // NMEA 2000 129029 (fast packet)
 
 // ---- ISO 11783-7 ground-based speed and distance (0xFE49) ---------------------------------
 /// Same speed / distance ranges and wrap as WBSD (kWbsdDistanceWrapM); direction as WBSD: a
@@ -60,7 +60,7 @@ struct MachineSelectedSpeed {
   bool speed_valid = false;
   double speed_mps = 0.0;  ///< magnitude; the sign is in `direction`
   bool distance_valid = false;
-  double distance_m = 0.0;  ///< cumulative, wraps at kWbsdDistanceWrapM
+  double distance_m = 0.0;               ///< cumulative, wraps at kWbsdDistanceWrapM
   std::uint8_t exit_reason_code = 0x3F;  ///< 6 bits; 0x3F = not available
   Direction direction = Direction::kNotAvailable;
   SpeedSource source = SpeedSource::kNotAvailable;
@@ -191,10 +191,10 @@ struct GnssPosition {
   double latitude_deg = 0.0;
   double longitude_deg = 0.0;
   bool altitude_valid = false;
-  double altitude_m = 0.0;  ///< above the WGS84 ellipsoid
+  double altitude_m = 0.0;       ///< above the WGS84 ellipsoid
   std::uint8_t gnss_type = 0xF;  ///< 0 GPS, 1 GLONASS, 2 GPS+GLONASS, ... (4 bits)
   GnssMethod method = GnssMethod::kNotAvailable;
-  std::uint8_t integrity = 3;  ///< 0 no checking, 1 safe, 2 caution, 3 n.a.
+  std::uint8_t integrity = 3;      ///< 0 no checking, 1 safe, 2 caution, 3 n.a.
   std::uint8_t satellites = 0xFF;  ///< 0xFF n.a.
   bool hdop_valid = false;
   double hdop = 0.0;

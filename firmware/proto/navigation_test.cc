@@ -320,8 +320,7 @@ TEST(GnssPosition, AltitudeOutsidePhysicalRangeIsMalformed) {
     EXPECT_EQ(out.altitude_m, alt);
   }
   for (double alt : {kGnssAltitudeMinM - 1e-6, kGnssAltitudeMaxM + 1e-6, 1e12, -1e12}) {
-    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.altitude_m = alt; }, out),
-              Decode::kMalformed)
+    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.altitude_m = alt; }, out), Decode::kMalformed)
         << alt;
     EXPECT_FALSE(out.position_valid);  // nothing filled: the datum never sees it
   }
@@ -358,16 +357,16 @@ TEST(GnssPosition, DopOutsideZeroTo99IsMalformed) {
 TEST(GnssPosition, SatellitesBeyondWhatAReceiverTracksIsMalformed) {
   GnssPosition out;
   for (int n : {0, 12, static_cast<int>(kGnssMaxSatellites), 0xFE, 0xFF}) {
-    ASSERT_EQ(decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); },
-                             out),
-              Decode::kOk)
+    ASSERT_EQ(
+        decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); }, out),
+        Decode::kOk)
         << n;
     EXPECT_EQ(out.satellites, n);
   }
   for (int n : {kGnssMaxSatellites + 1, 200, 0xFD}) {
-    EXPECT_EQ(decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); },
-                             out),
-              Decode::kMalformed)
+    EXPECT_EQ(
+        decode_changed([&](GnssPosition& v) { v.satellites = static_cast<std::uint8_t>(n); }, out),
+        Decode::kMalformed)
         << n;
   }
 }
@@ -408,8 +407,7 @@ TEST(GnssPosition, LatitudeLongitudeBounds) {
   };
   EXPECT_EQ(decode_gnss_position(with_i64(7, 900000000000000001LL).data(), len, out),
             Decode::kMalformed);
-  EXPECT_EQ(decode_gnss_position(with_i64(7, -900000000000000000LL).data(), len, out),
-            Decode::kOk);
+  EXPECT_EQ(decode_gnss_position(with_i64(7, -900000000000000000LL).data(), len, out), Decode::kOk);
   EXPECT_EQ(decode_gnss_position(with_i64(15, -1800000000000000001LL).data(), len, out),
             Decode::kMalformed);
 }
@@ -424,9 +422,9 @@ TEST(GnssPosition, EveryDecodedValueIsFinite) {
     buf[42] = 0;
     GnssPosition out;
     const Decode d = decode_gnss_position(buf.data(), kGnssPositionMinLen, out);
-    for (double v : {out.seconds_since_midnight, out.latitude_deg, out.longitude_deg,
-                     out.altitude_m, out.hdop, out.pdop, out.geoidal_separation_m,
-                     out.correction_age_s}) {
+    for (double v :
+         {out.seconds_since_midnight, out.latitude_deg, out.longitude_deg, out.altitude_m, out.hdop,
+          out.pdop, out.geoidal_separation_m, out.correction_age_s}) {
       EXPECT_TRUE(std::isfinite(v)) << static_cast<int>(fill);
     }
     if (d != Decode::kMalformed) {

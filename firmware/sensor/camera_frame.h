@@ -41,7 +41,7 @@ inline constexpr int kMaxDetections = 32;
 /// One bounding-box detection in label-image (or full-image) pixel coordinates.
 struct Detection {
   std::uint8_t class_id = kLabelBackground;
-  double confidence = 0.0;  ///< 0..1
+  double confidence = 0.0;                                    ///< 0..1
   double u_min = 0.0, v_min = 0.0, u_max = 0.0, v_max = 0.0;  ///< pixels, v down
   bool has_distance = false;
   double distance_m = 0.0;  ///< range to the object from the camera, when the sensor gives it

@@ -26,7 +26,7 @@ enum class BeamStatus : std::uint8_t {
 };
 
 struct LidarBeam {
-  std::uint16_t range_mm = 0;   ///< valid only when status == kValid (0.001 .. 65.535 m)
+  std::uint16_t range_mm = 0;        ///< valid only when status == kValid (0.001 .. 65.535 m)
   std::uint8_t class_id = kNoClass;  ///< class or intensity byte, kNoClass = none sent
   BeamStatus status = BeamStatus::kMissing;
 

@@ -40,10 +40,11 @@ Publisher::Publisher(TileView& view, const LayoutInfo& layout, PublisherConfig c
       coverage_ids_(static_cast<std::size_t>(view.coverage_blocks_x()) *
                     static_cast<std::size_t>(view.coverage_blocks_y())),
       // The padded window spans side/8 + 1 tiles: at most that / 8 + 2 blocks a side.
-      ring_blocks_(static_cast<std::int32_t>(pow2_at_least(
-          static_cast<std::uint32_t>((layout.local_side_cells / grid::kTileSide + 1) / kBlockSide + 2)))),
+      ring_blocks_(static_cast<std::int32_t>(pow2_at_least(static_cast<std::uint32_t>(
+          (layout.local_side_cells / grid::kTileSide + 1) / kBlockSide + 2)))),
       ids_(coverage_ids_ + static_cast<std::size_t>(view.layer_count()) *
-                               static_cast<std::size_t>(ring_blocks_) * static_cast<std::size_t>(ring_blocks_)),
+                               static_cast<std::size_t>(ring_blocks_) *
+                               static_cast<std::size_t>(ring_blocks_)),
       words_((ids_ + 63) / 64),
       max_records_((j1939::TransportProtocol::kMaxPayload - kTilesHeaderBytes) / kBlockRecordBytes),
       buffer_(new std::uint8_t[j1939::TransportProtocol::kMaxPayload]()) {
@@ -56,11 +57,13 @@ Publisher::Publisher(TileView& view, const LayoutInfo& layout, PublisherConfig c
 
 std::size_t Publisher::local_id(int layer, std::int64_t bx, std::int64_t by) const {
   const std::int64_t m = ring_blocks_ - 1;
-  return coverage_ids_ + static_cast<std::size_t>(layer) * static_cast<std::size_t>(ring_blocks_ * ring_blocks_) +
+  return coverage_ids_ +
+         static_cast<std::size_t>(layer) * static_cast<std::size_t>(ring_blocks_ * ring_blocks_) +
          static_cast<std::size_t>((by & m) * ring_blocks_ + (bx & m));
 }
 
-bool Publisher::resolve(std::size_t id, std::uint8_t& layer, std::int64_t& bx, std::int64_t& by) const {
+bool Publisher::resolve(std::size_t id, std::uint8_t& layer, std::int64_t& bx,
+                        std::int64_t& by) const {
   if (id < coverage_ids_) {
     layer = kCoverageLayer;
     bx = static_cast<std::int64_t>(id) % view_.coverage_blocks_x();
@@ -180,9 +183,7 @@ CommandResult Publisher::on_command(const std::uint8_t* data, std::size_t len, s
         if (s.active && s.address == source) s.active = false;
       }
       return CommandResult::kDone;
-    default:
-      counters_.commands_malformed.inc();
-      return CommandResult::kMalformed;
+    default: counters_.commands_malformed.inc(); return CommandResult::kMalformed;
   }
 }
 
@@ -350,7 +351,8 @@ bool Publisher::start_message(Subscriber& s, core::TimeUs now_us, j1939::Transpo
   s.handle = h;
   s.in_flight = true;
   s.flight_is_layout = !tiles;
-  s.flight_refresh_flags = tiles ? static_cast<std::uint8_t>(buffer_[3] & (kFlagRefreshStart | kFlagRefreshEnd)) : 0;
+  s.flight_refresh_flags =
+      tiles ? static_cast<std::uint8_t>(buffer_[3] & (kFlagRefreshStart | kFlagRefreshEnd)) : 0;
   ++s.sequence;
   if (!tiles) {
     s.layout_owed = false;
@@ -389,7 +391,8 @@ bool Publisher::write_dump(std::FILE* f) const {
   std::uint8_t word[10];
   bool ok = std::fputs("FGTILES 1\n", f) >= 0;
   put32(word, static_cast<std::uint32_t>(layout_len));
-  ok = ok && std::fwrite(word, 1, 4, f) == 4 && std::fwrite(buf.get(), 1, layout_len, f) == layout_len;
+  ok = ok && std::fwrite(word, 1, 4, f) == 4 &&
+       std::fwrite(buf.get(), 1, layout_len, f) == layout_len;
   const TileWindow& w = view_.window();
   put32(word, static_cast<std::uint32_t>(static_cast<std::int32_t>(w.tile_i0)));
   put32(word + 4, static_cast<std::uint32_t>(static_cast<std::int32_t>(w.tile_j0)));

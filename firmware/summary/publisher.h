@@ -49,13 +49,14 @@ struct LayoutInfo {
   double datum_lon_deg = std::nan("");
   double datum_height_m = 0.0;
   int layer_count = 0;
-  std::array<std::string, grid::kMaxLayers> layer_names{};  ///< set at start-up only
+  std::array<std::string, grid::kMaxLayers> layer_names{};   ///< set at start-up only
   std::array<std::uint8_t, grid::kMaxLayers> layer_kinds{};  ///< 0 log-odds, 1 evidence
 };
 
 struct PublisherConfig {
   core::TimeUs subscription_timeout_us = 10'000'000;
-  core::TimeUs tile_period_us = 500'000;  ///< at most one tiles message a period (outside refreshes)
+  core::TimeUs tile_period_us =
+      500'000;  ///< at most one tiles message a period (outside refreshes)
 };
 
 enum class CommandResult : std::uint8_t { kDone, kRefused, kMalformed };

@@ -40,7 +40,8 @@ struct Maps {
   grid::CoverageMap coverage;
   grid::SemanticGrid local{spec()};
   TileView view{coverage, local, 4};
-  explicit Maps(std::int32_t width = 256, std::int32_t height = 128) : coverage({0.25, width, height}) {
+  explicit Maps(std::int32_t width = 256, std::int32_t height = 128)
+      : coverage({0.25, width, height}) {
     coverage.set_change_sink(&view);
   }
   void occupy(int layer, std::int64_t i, std::int64_t j) {
@@ -55,7 +56,7 @@ struct Maps {
 };
 
 TEST(TileView, CoverageStateRuleHalfProcessedHalfOverlapped) {
-  EXPECT_EQ(coverage_state(7, 0, 16), 0);   // under half processed
+  EXPECT_EQ(coverage_state(7, 0, 16), 0);  // under half processed
   EXPECT_EQ(coverage_state(8, 0, 16), 1);
   EXPECT_EQ(coverage_state(16, 7, 16), 1);
   EXPECT_EQ(coverage_state(16, 8, 16), 2);
@@ -84,7 +85,8 @@ TEST(TileView, CoveragePassesReachTheViewOnlyThroughTheSinkAndUpdate) {
 
 TEST(TileView, UpdateRespectsItsCoverageBudget) {
   Maps m;
-  const std::size_t all = static_cast<std::size_t>(m.view.coverage_blocks_x() * m.view.coverage_blocks_y());
+  const std::size_t all =
+      static_cast<std::size_t>(m.view.coverage_blocks_x() * m.view.coverage_blocks_y());
   EXPECT_EQ(m.view.update(m.local, 0, 3), all - 3);
 }
 
@@ -115,7 +117,8 @@ struct Mirror {
   int layouts = 0, tiles = 0, starts = 0, ends = 0, gaps = 0;
   int expected_seq = -1;
   static std::int32_t s32(const std::uint8_t* p) {
-    return static_cast<std::int32_t>(p[0] | (p[1] << 8) | (p[2] << 16) | (static_cast<std::uint32_t>(p[3]) << 24));
+    return static_cast<std::int32_t>(p[0] | (p[1] << 8) | (p[2] << 16) |
+                                     (static_cast<std::uint32_t>(p[3]) << 24));
   }
   void apply(const std::uint8_t* d, std::size_t len) {
     ASSERT_GE(len, 3u);
@@ -157,8 +160,8 @@ struct Mirror {
       for (int u = 0; u < kBlockSide; ++u) {
         if (!window.contains(bx * kBlockSide + u, by * kBlockSide + v)) continue;
         const int k = v * kBlockSide + u;
-        out[static_cast<std::size_t>(k / 4)] =
-            static_cast<std::uint8_t>(out[static_cast<std::size_t>(k / 4)] | (state_at(it->second, u, v) << (2 * (k % 4))));
+        out[static_cast<std::size_t>(k / 4)] = static_cast<std::uint8_t>(
+            out[static_cast<std::size_t>(k / 4)] | (state_at(it->second, u, v) << (2 * (k % 4))));
       }
     }
     return out;
@@ -172,7 +175,8 @@ struct Bench {
   core::FakeClock clock{1'000'000};
   Port ecu_port, gw_port;
   std::unique_ptr<j1939::TransportProtocol> ecu = std::make_unique<j1939::TransportProtocol>(kEcu);
-  std::unique_ptr<j1939::TransportProtocol> gw = std::make_unique<j1939::TransportProtocol>(kGateway);
+  std::unique_ptr<j1939::TransportProtocol> gw =
+      std::make_unique<j1939::TransportProtocol>(kGateway);
   Mirror mirror;
   bool drop_next_dt = false;
 
@@ -228,7 +232,8 @@ struct Bench {
     for (int layer = 1; layer <= 2; ++layer) {
       for (std::int64_t by = -4; by < 8; ++by) {
         for (std::int64_t bx = -4; bx < 40; ++bx) {
-          ASSERT_EQ(mirror.block(layer, bx, by), maps.view.block(static_cast<std::uint8_t>(layer), bx, by))
+          ASSERT_EQ(mirror.block(layer, bx, by),
+                    maps.view.block(static_cast<std::uint8_t>(layer), bx, by))
               << layer << ":" << bx << "," << by;
         }
       }
@@ -237,8 +242,14 @@ struct Bench {
 };
 
 std::array<std::uint8_t, 8> subscribe_cmd(std::uint32_t max_transfer, std::uint16_t mask) {
-  return {kCmdSubscribe, 0x01, static_cast<std::uint8_t>(max_transfer), static_cast<std::uint8_t>(max_transfer >> 8),
-          static_cast<std::uint8_t>(mask), static_cast<std::uint8_t>(mask >> 8), 0xFF, 0xFF};
+  return {kCmdSubscribe,
+          0x01,
+          static_cast<std::uint8_t>(max_transfer),
+          static_cast<std::uint8_t>(max_transfer >> 8),
+          static_cast<std::uint8_t>(mask),
+          static_cast<std::uint8_t>(mask >> 8),
+          0xFF,
+          0xFF};
 }
 
 TEST(Publisher, SubscriberMirrorEqualsTheViewAfterADrive) {
@@ -247,7 +258,8 @@ TEST(Publisher, SubscriberMirrorEqualsTheViewAfterADrive) {
   for (int i = 0; i < 40; ++i) b.maps.coverage.add_pass(i, 5);
   b.maps.local.recenter(0.0, 0.0);
   const auto cmd = subscribe_cmd(1785, kAllLayers);
-  ASSERT_EQ(b.publisher->on_command(cmd.data(), cmd.size(), kGateway, b.clock.now_us()), CommandResult::kDone);
+  ASSERT_EQ(b.publisher->on_command(cmd.data(), cmd.size(), kGateway, b.clock.now_us()),
+            CommandResult::kDone);
   b.run(200);
   EXPECT_EQ(b.mirror.layouts, 1);
   EXPECT_EQ(b.mirror.starts, 1);
@@ -276,7 +288,8 @@ TEST(Publisher, LargeTransferLimitUsesEtpAndTpLimitSplitsTheRefresh) {
     }
     for (int k = 0; k < 20; ++k) b.maps.view.update(b.maps.local, 0, 64);  // publish all 512
     const auto cmd = subscribe_cmd(limit, 0x0001);
-    ASSERT_EQ(b.publisher->on_command(cmd.data(), cmd.size(), kGateway, b.clock.now_us()), CommandResult::kDone);
+    ASSERT_EQ(b.publisher->on_command(cmd.data(), cmd.size(), kGateway, b.clock.now_us()),
+              CommandResult::kDone);
     b.run(3000);
     EXPECT_EQ(b.mirror.gaps, 0);
     EXPECT_EQ(b.mirror.starts, 1);
@@ -352,7 +365,8 @@ TEST(Publisher, ChangesBetweenRefreshesGoOutOncePerTilePeriod) {
   const int before = b.mirror.tiles;
   // 1 s of a change every cycle: two tile messages (500 ms period), not one hundred.
   for (int k = 0; k < 100; ++k) {
-    for (int c = 0; c < 16; ++c) b.maps.coverage.add_pass(4 * (k % 64) + c % 4, 8 + 4 * (k / 64) + c / 4);
+    for (int c = 0; c < 16; ++c)
+      b.maps.coverage.add_pass(4 * (k % 64) + c % 4, 8 + 4 * (k / 64) + c / 4);
     b.step(0);
   }
   EXPECT_LE(b.mirror.tiles - before, 3);

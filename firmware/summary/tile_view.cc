@@ -5,11 +5,13 @@ namespace {
 
 void put_state(BlockStates& b, int u, int v, std::uint8_t state) {
   const int k = v * kBlockSide + u;
-  b[static_cast<std::size_t>(k / 4)] =
-      static_cast<std::uint8_t>(b[static_cast<std::size_t>(k / 4)] | ((state & 0x3u) << (2 * (k % 4))));
+  b[static_cast<std::size_t>(k / 4)] = static_cast<std::uint8_t>(
+      b[static_cast<std::size_t>(k / 4)] | ((state & 0x3u) << (2 * (k % 4))));
 }
 
-std::int32_t ceil_div(std::int64_t a, std::int64_t b) { return static_cast<std::int32_t>((a + b - 1) / b); }
+std::int32_t ceil_div(std::int64_t a, std::int64_t b) {
+  return static_cast<std::int32_t>((a + b - 1) / b);
+}
 
 }  // namespace
 
@@ -19,7 +21,8 @@ TileView::TileView(const grid::CoverageMap& coverage, const grid::SemanticGrid& 
       coverage_cells_(coverage_cells),
       cov_bx_(ceil_div(ceil_div(coverage.width(), coverage_cells), kBlockSide)),
       cov_by_(ceil_div(ceil_div(coverage.height(), coverage_cells), kBlockSide)),
-      cov_states_(new BlockStates[static_cast<std::size_t>(cov_bx_) * static_cast<std::size_t>(cov_by_)]()),
+      cov_states_(
+          new BlockStates[static_cast<std::size_t>(cov_bx_) * static_cast<std::size_t>(cov_by_)]()),
       cov_words_((static_cast<std::size_t>(cov_bx_) * static_cast<std::size_t>(cov_by_) + 63) / 64),
       layers_(local.spec().layer_count),
       ring_side_(2 * local.side() / grid::kTileSide),
@@ -29,7 +32,8 @@ TileView::TileView(const grid::CoverageMap& coverage, const grid::SemanticGrid& 
   for (std::size_t k = 0; k < blocks; ++k) cov_dirty_[k / 64] |= 1ull << (k % 64);
   dirty_count_ = blocks;
   const auto ring = static_cast<std::size_t>(ring_side_) * static_cast<std::size_t>(ring_side_);
-  for (int l = 0; l < layers_; ++l) local_[static_cast<std::size_t>(l)].reset(new std::uint8_t[ring]());
+  for (int l = 0; l < layers_; ++l)
+    local_[static_cast<std::size_t>(l)].reset(new std::uint8_t[ring]());
 }
 
 void TileView::on_pass_change(std::uint32_t index, std::uint8_t passes) {
@@ -37,7 +41,8 @@ void TileView::on_pass_change(std::uint32_t index, std::uint8_t passes) {
   if (passes <= 2) {
     const std::int64_t i = index % static_cast<std::uint32_t>(coverage_.width());
     const std::int64_t j = index / static_cast<std::uint32_t>(coverage_.width());
-    const std::size_t k = cov_index(i / coverage_cells_ / kBlockSide, j / coverage_cells_ / kBlockSide);
+    const std::size_t k =
+        cov_index(i / coverage_cells_ / kBlockSide, j / coverage_cells_ / kBlockSide);
     const std::uint64_t bit = 1ull << (k % 64);
     if ((cov_dirty_[k / 64] & bit) == 0) {
       cov_dirty_[k / 64] |= bit;
@@ -93,7 +98,8 @@ void TileView::follow_window(const TileWindow& now) {
           ti = now.tile_i0 + now.side_tiles - 1;  // skip the kept span of this row
           continue;
         }
-        for (int l = 0; l < layers_; ++l) local_[static_cast<std::size_t>(l)][tile_slot(ti, tj)] = 0;
+        for (int l = 0; l < layers_; ++l)
+          local_[static_cast<std::size_t>(l)][tile_slot(ti, tj)] = 0;
       }
     }
   }
@@ -101,7 +107,8 @@ void TileView::follow_window(const TileWindow& now) {
   window_known_ = true;
 }
 
-std::size_t TileView::update(grid::SemanticGrid& local, int layer, std::size_t max_coverage_blocks) {
+std::size_t TileView::update(grid::SemanticGrid& local, int layer,
+                             std::size_t max_coverage_blocks) {
   std::size_t done = 0;
   for (std::size_t n = 0; n < cov_words_ && done < max_coverage_blocks && dirty_count_ > 0; ++n) {
     const std::size_t w = (dirty_cursor_ + n) % cov_words_;
@@ -132,8 +139,12 @@ std::size_t TileView::update(grid::SemanticGrid& local, int layer, std::size_t m
   return dirty_count_;
 }
 
-std::int64_t TileView::window_block_x0() const { return grid::floor_div(window_.tile_i0, kBlockSide); }
-std::int64_t TileView::window_block_y0() const { return grid::floor_div(window_.tile_j0, kBlockSide); }
+std::int64_t TileView::window_block_x0() const {
+  return grid::floor_div(window_.tile_i0, kBlockSide);
+}
+std::int64_t TileView::window_block_y0() const {
+  return grid::floor_div(window_.tile_j0, kBlockSide);
+}
 std::int32_t TileView::window_blocks() const {
   const std::int64_t x1 = grid::floor_div(window_.tile_i0 + window_.side_tiles - 1, kBlockSide);
   const std::int64_t y1 = grid::floor_div(window_.tile_j0 + window_.side_tiles - 1, kBlockSide);

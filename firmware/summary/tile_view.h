@@ -18,9 +18,9 @@
 
 namespace fg::summary {
 
-inline constexpr int kBlockSide = 8;                  ///< summary cells per block side
-inline constexpr std::size_t kBlockBytes = 16;        ///< 64 states x 2 bits
-inline constexpr std::uint8_t kCoverageLayer = 0;     ///< layer id of the coverage map
+inline constexpr int kBlockSide = 8;               ///< summary cells per block side
+inline constexpr std::size_t kBlockBytes = 16;     ///< 64 states x 2 bits
+inline constexpr std::uint8_t kCoverageLayer = 0;  ///< layer id of the coverage map
 inline constexpr int kMaxLayerIds = 1 + grid::kMaxLayers;
 
 using BlockStates = std::array<std::uint8_t, kBlockBytes>;
@@ -73,7 +73,7 @@ class TileView : public grid::CoverageChangeSink {
   BlockStates block(std::uint8_t layer, std::int64_t bx, std::int64_t by) const;
   bool block_nonzero(std::uint8_t layer, std::int64_t bx, std::int64_t by) const;
 
-  int layer_count() const { return layers_; }                 ///< local layers
+  int layer_count() const { return layers_; }  ///< local layers
   int coverage_cells() const { return coverage_cells_; }
   std::int32_t coverage_blocks_x() const { return cov_bx_; }
   std::int32_t coverage_blocks_y() const { return cov_by_; }

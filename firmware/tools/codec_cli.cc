@@ -103,7 +103,8 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.heading_rad = get(s, "Heading");
     v.deviation_rad = get(s, "Deviation");
     v.variation_rad = get(s, "Variation");
-    v.reference = static_cast<proto::HeadingReference>(as<std::uint8_t>(get(s, "HeadingReference")));
+    v.reference =
+        static_cast<proto::HeadingReference>(as<std::uint8_t>(get(s, "HeadingReference")));
     f = proto::encode_vehicle_heading(v, 0x1C);
   } else if (msg == "ProcessData") {
     proto::ProcessData v;
@@ -235,7 +236,8 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.speed_valid = v.distance_valid = true;
     v.speed_mps = get(s, "GroundBasedSpeed");
     v.distance_m = get(s, "GroundBasedDistance");
-    v.direction = static_cast<proto::Direction>(as<std::uint8_t>(get(s, "GroundBasedDirection", 3)));
+    v.direction =
+        static_cast<proto::Direction>(as<std::uint8_t>(get(s, "GroundBasedDirection", 3)));
     f = proto::encode_gbsd(v, 0xF0);
   } else if (msg == "MachineSelectedSpeed") {
     proto::MachineSelectedSpeed v;
@@ -721,8 +723,8 @@ std::string label_frame(std::istream& in) {
 }
 
 void put_image(const fg::sensor::LabelImage& img, std::ostream& out) {
-  out << " image=" << img.sequence << ',' << img.width << ',' << img.height << ','
-      << img.stamp_us << ',';
+  out << " image=" << img.sequence << ',' << img.width << ',' << img.height << ',' << img.stamp_us
+      << ',';
   for (unsigned v = 0; v < img.height; ++v) out << (img.row_received[v] ? '1' : '0');
   out << ',';
   for (unsigned v = 0; v < img.height; ++v) {
@@ -800,9 +802,9 @@ void put_list(const fg::sensor::DetectionList& list, std::ostream& out) {
   out << " list=" << list.sequence << ',' << list.stamp_us << ',' << list.count;
   for (int i = 0; i < list.count; ++i) {
     const fg::sensor::Detection& d = list.detections[static_cast<std::size_t>(i)];
-    out << (i ? '/' : ',') << unsigned{d.class_id} << ',' << d.confidence << ',' << d.u_min
-        << ',' << d.v_min << ',' << d.u_max << ',' << d.v_max << ',' << (d.has_distance ? 1 : 0)
-        << ',' << d.distance_m;
+    out << (i ? '/' : ',') << unsigned{d.class_id} << ',' << d.confidence << ',' << d.u_min << ','
+        << d.v_min << ',' << d.u_max << ',' << d.v_max << ',' << (d.has_distance ? 1 : 0) << ','
+        << d.distance_m;
   }
 }
 

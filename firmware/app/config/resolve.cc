@@ -23,7 +23,8 @@ std::string not_a_layer(const std::string& key, const std::string& name) {
 
 void check_implement_layer(const Config& c, std::vector<std::string>& errors) {
   const int layer = layer_named(c, c.implement.layer);
-  if (layer < 0 || c.grid.layers[static_cast<std::size_t>(layer)].kind != grid::LayerKind::kLogOdds) {
+  if (layer < 0 ||
+      c.grid.layers[static_cast<std::size_t>(layer)].kind != grid::LayerKind::kLogOdds) {
     errors.push_back("implement.layer = \"" + c.implement.layer +
                      "\": must name a log_odds layer of grid.layers");
     return;
@@ -51,15 +52,17 @@ void check_bus_budget(const Config& c, std::vector<std::string>& errors) {
 
 void check_global_map(const Config& c, std::vector<std::string>& errors) {
   if (c.global_map.frame == MapFrame::kOdom && c.storage.enabled) {
-    errors.push_back("global_map.frame = \"odom\" with storage.enabled = true: an odom map "
-                     "cannot be restored (every run starts a new odom frame); set "
-                     "storage.enabled = false, or use \"map\" with GNSS");
+    errors.push_back(
+        "global_map.frame = \"odom\" with storage.enabled = true: an odom map "
+        "cannot be restored (every run starts a new odom frame); set "
+        "storage.enabled = false, or use \"map\" with GNSS");
   }
-  const auto cells = static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
+  const auto cells =
+      static_cast<std::int64_t>(c.global_map.width_cells) * c.global_map.height_cells;
   if (cells > grid::CoverageMap::kMaxCells) {
-    errors.push_back("global_map.width_cells x global_map.height_cells = " +
-                     num(static_cast<double>(cells)) + ": exceeds the capacity of " +
-                     num(grid::CoverageMap::kMaxCells) + " cells");
+    errors.push_back(
+        "global_map.width_cells x global_map.height_cells = " + num(static_cast<double>(cells)) +
+        ": exceeds the capacity of " + num(grid::CoverageMap::kMaxCells) + " cells");
   }
 }
 
@@ -84,16 +87,17 @@ void check_section_bound(const Config& c, std::vector<std::string>& errors) {
 /// All sections of one sweep form one patch of the local layer.
 void check_patch_capacity(const Config& c, std::vector<std::string>& errors) {
   double total_m = 0.0;
-  for (unsigned s = 0; s < c.implement.section_count; ++s) total_m += c.implement.section_width_m[s];
+  for (unsigned s = 0; s < c.implement.section_count; ++s)
+    total_m += c.implement.section_width_m[s];
   const double step_m = c.pose.max_speed_mps * kLongestSweepS;
   const double res = c.grid.resolution_m;
   const double patch_cells = (total_m + 2 * res) * (step_m + 2 * res) / (res * res);
   if (patch_cells > static_cast<double>(grid::IsmPatch::kMaxCells)) {
     errors.push_back("implement.section_widths_m: a " + num(total_m) +
                      " m implement with pose.max_speed_mps = " + num(c.pose.max_speed_mps) +
-                     " could sweep " + num(std::ceil(patch_cells)) + " cells of grid.resolution_m = " +
-                     num(res) + " in one cycle, over the patch capacity of " +
-                     num(grid::IsmPatch::kMaxCells));
+                     " could sweep " + num(std::ceil(patch_cells)) +
+                     " cells of grid.resolution_m = " + num(res) +
+                     " in one cycle, over the patch capacity of " + num(grid::IsmPatch::kMaxCells));
   }
 }
 
@@ -113,7 +117,8 @@ ism::LidarGeometry lidar_geometry(const LidarSettings& l) {
   g.start_angle_rad = l.start_angle_rad;
   g.angle_increment_rad = l.increment_rad;
   g.beam_count = l.beam_count;
-  g.mount = {l.mount_x_m, l.mount_y_m, l.mount_z_m, l.mount_roll_rad, l.mount_pitch_rad, l.mount_yaw_rad};
+  g.mount = {l.mount_x_m,      l.mount_y_m,       l.mount_z_m,
+             l.mount_roll_rad, l.mount_pitch_rad, l.mount_yaw_rad};
   g.noise.sigma_s_m = l.sigma_range_m;
   g.noise.sigma_phi_rad = l.sigma_pitch_rad;
   g.noise.sigma_gamma_rad = l.sigma_beam_rad;
@@ -157,8 +162,9 @@ bool build_lidar_downward(const Config& c, ism::DownwardConfig& out, std::string
     e.probability = l.class_probability;
   }
   if (out.classes.count == 0) {
-    error = "lidar.enabled = true: map at least one of lidar.ground_layer, lidar.crop_layer, "
-            "lidar.obstacle_layer";
+    error =
+        "lidar.enabled = true: map at least one of lidar.ground_layer, lidar.crop_layer, "
+        "lidar.obstacle_layer";
     return false;
   }
   std::string why;
@@ -226,7 +232,8 @@ bool build_ultrasonic(const Config& c, ism::UltrasonicConfig& out, std::string& 
 ism::CameraGeometry camera_geometry(const CameraSettings& s) {
   ism::CameraGeometry g;
   g.intrinsics = {s.fx_px, s.fy_px, s.cx_px, s.cy_px, s.width_px, s.height_px};
-  g.mount = {s.mount_x_m, s.mount_y_m, s.mount_z_m, s.mount_roll_rad, s.mount_pitch_rad, s.mount_yaw_rad};
+  g.mount = {s.mount_x_m,      s.mount_y_m,       s.mount_z_m,
+             s.mount_roll_rad, s.mount_pitch_rad, s.mount_yaw_rad};
   return g;
 }
 
@@ -292,14 +299,16 @@ bool build_camera_bbox(const Config& c, ism::BboxConfig& out, std::string& error
   return true;
 }
 
-bool build_camera_contradicting(const Config& c, ism::ContradictingConfig& out, std::string& error) {
+bool build_camera_contradicting(const Config& c, ism::ContradictingConfig& out,
+                                std::string& error) {
   out = ism::ContradictingConfig{};
   out.camera = camera_geometry(c.camera);
   out.plane = c.camera.plane;
   out.crop_classes.count = out.ground_classes.count = 0;
   for (const CameraClassSettings& s : c.camera.classes) {
     if (s.surface == CameraSurface::kNone) continue;
-    ism::ClassList& list = s.surface == CameraSurface::kCrop ? out.crop_classes : out.ground_classes;
+    ism::ClassList& list =
+        s.surface == CameraSurface::kCrop ? out.crop_classes : out.ground_classes;
     list.ids[static_cast<std::size_t>(list.count++)] = static_cast<std::uint8_t>(s.id);
   }
   out.crop_height_m = c.camera.crop_height_m;
@@ -334,7 +343,8 @@ void resolve_camera(Config& c, std::vector<std::string>& errors) {
     errors.push_back(why);
   } else if (c.camera.detections && !build_camera_bbox(c, r.camera_bbox, why)) {
     errors.push_back(why);
-  } else if (c.camera.contradicting && !build_camera_contradicting(c, r.camera_contradicting, why)) {
+  } else if (c.camera.contradicting &&
+             !build_camera_contradicting(c, r.camera_contradicting, why)) {
     errors.push_back(why);
   }
 }
@@ -366,9 +376,10 @@ void check_and_resolve(Config& c, std::vector<std::string>& errors) {
   if (c.lidar.enabled) resolve_lidar(c, errors);
   check_patch_capacity(c, errors);
   // The estimator's origin: both coordinates, or the first good fix.
-  c.pose.has_origin = c.pose.origin_latitude_deg.has_value() && c.pose.origin_longitude_deg.has_value();
-  c.pose.origin = {c.pose.origin_latitude_deg.value_or(0.0), c.pose.origin_longitude_deg.value_or(0.0),
-                   c.pose.origin_height_m};
+  c.pose.has_origin =
+      c.pose.origin_latitude_deg.has_value() && c.pose.origin_longitude_deg.has_value();
+  c.pose.origin = {c.pose.origin_latitude_deg.value_or(0.0),
+                   c.pose.origin_longitude_deg.value_or(0.0), c.pose.origin_height_m};
 }
 
 }  // namespace fg::app::schema

@@ -3,8 +3,8 @@
 #include "app/config/schema.h"
 
 #include <cstdio>
-#include <iomanip>
 #include <initializer_list>
+#include <iomanip>
 #include <sstream>
 
 namespace fg::app::schema {
@@ -33,7 +33,10 @@ std::string num(double v) {
 std::string choice_list(const std::vector<const char*>& texts) {
   std::string s;
   for (std::size_t k = 0; k < texts.size(); ++k) {
-    s += (k == 0 ? "" : k + 1 == texts.size() ? " or " : ", ") + ("\"" + std::string(texts[k]) + "\"");
+    s += (k == 0                  ? ""
+          : k + 1 == texts.size() ? " or "
+                                  : ", ") +
+         ("\"" + std::string(texts[k]) + "\"");
   }
   return s;
 }
@@ -75,7 +78,8 @@ const Schema& schema() {
 
 namespace {
 
-constexpr const char* kTableHead = "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n";
+constexpr const char* kTableHead =
+    "| key | type | default | allowed | meaning |\n|---|---|---|---|---|\n";
 
 /// One array of tables: its line, then a row per key (a required key has no default).
 template <typename Entry>

@@ -58,8 +58,8 @@ struct Row {
   double min = 0, max = 0;  ///< numbers: the allowed range
   const char* unit = "";    ///< numbers: the unit; strings: what the value names or may be
   const char* doc = "";
-  std::string choices;      ///< strings: the allowed values when apply() may refuse one
-  bool required = false;    ///< array of tables: each table must set it
+  std::string choices;    ///< strings: the allowed values when apply() may refuse one
+  bool required = false;  ///< array of tables: each table must set it
   std::function<bool(Owner&, const Input&)> apply;  ///< false: a text `choices` rules out
   std::function<std::string(const Owner&)> show;    ///< as the reference writes a default
 };
@@ -97,7 +97,8 @@ template <typename Owner>
 std::string allowed_text(const Row<Owner>& r, bool with_unit) {
   if (r.kind == Kind::kBool) return "true or false";
   if (r.kind == Kind::kString) return r.unit;
-  return num(r.min) + " .. " + num(r.max) + (with_unit && r.unit[0] ? std::string(" ") + r.unit : "");
+  return num(r.min) + " .. " + num(r.max) +
+         (with_unit && r.unit[0] ? std::string(" ") + r.unit : "");
 }
 
 // --- The sections' rows (config/schema_*.cc), in the reference's order -----------------------
@@ -147,8 +148,8 @@ Row<Owner> number(const char* key, double min, double max, Unit unit, const char
                   Access field) {
   using T = FieldOf<Owner, Access>;
   static_assert(std::is_arithmetic_v<T> && !std::is_same_v<T, bool>);
-  Row<Owner> r = row<Owner>(key, std::is_integral_v<T> ? Kind::kInt : Kind::kFloat, min, max,
-                            unit.text, doc);
+  Row<Owner> r =
+      row<Owner>(key, std::is_integral_v<T> ? Kind::kInt : Kind::kFloat, min, max, unit.text, doc);
   const double scale = unit.scale;
   r.apply = [field, scale](Owner& o, const Input& in) {
     if constexpr (std::is_integral_v<T>) {

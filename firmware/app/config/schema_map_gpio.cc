@@ -5,46 +5,62 @@ namespace fg::app::schema {
 
 std::vector<Row<Config>> global_map_and_gpio_keys() {
   return {
-      number("global_map.resolution_m", 0.05, 5, kM, "Cell size of the global processed-area map.",
-             [](auto& c) -> auto& { return c.global_map.resolution_m; }),
-      number("global_map.width_cells", 16, 65536, kCells,
-             "East-west cells; width x height <= 16777216 (the compile-time capacity).",
-             [](auto& c) -> auto& { return c.global_map.width_cells; }),
-      number("global_map.height_cells", 16, 65536, kCells,
-             "North-south cells; width x height <= 16777216.",
-             [](auto& c) -> auto& { return c.global_map.height_cells; }),
-      choice("global_map.frame", "\"map\" or \"odom\"",
-             "Frame of the global map: \"map\" = ENU at the GNSS datum, drawn only while GNSS anchors "
-             "map->odom (steps before the anchor, or after a pose gap, are held and re-projected); "
-             "\"odom\" = a machine without GNSS: this run's odom frame, not persistable "
-             "(docs/reliability.md).",
-             [](auto& c) -> auto& { return c.global_map.frame; },
-             {{"map", MapFrame::kMap}, {"odom", MapFrame::kOdom}}),
-      number("global_map.confirm_timeout_ms", 200, 60000, kMs,
-             "A held step of an anchored epoch waits at most this long for a GNSS fix before it is drawn "
-             "with the latest map->odom (dead reckoning through a GNSS outage).",
-             [](auto& c) -> auto& { return c.global_map.confirm_timeout_us; }),
-      flag("gpio.enabled",
-           "Drive the implement work switch, status LED and watchdog lines through libgpiod (docs/gpio.md).",
-           [](auto& c) -> auto& { return c.gpio.enabled; }),
-      text("gpio.chip", "a chip name, path, number or label",
-           "GPIO chip of the lines, e.g. \"gpiochip0\" or its label; a missing chip is a start-up error.",
-           [](auto& c) -> auto& { return c.gpio.chip; }),
-      text("gpio.work_switch_line", "a line name, or an offset such as \"3\"",
-           "Implement work switch input: sections map only while it reads lowered (and process data says so).",
-           [](auto& c) -> auto& { return c.gpio.work_switch_line; }),
-      flag("gpio.work_switch_active_low",
-           "The switch reads lowered at a low level (a switch to ground with a pull-up).",
-           [](auto& c) -> auto& { return c.gpio.work_switch_active_low; }),
-      number("gpio.debounce_ms", 0, 1000, kMs,
-             "The work switch changes state after its readings agreed this long.",
-             [](auto& c) -> auto& { return c.gpio.debounce_us; }),
-      text("gpio.led_line", "a line name or offset",
-           "Status LED output (active high): blink patterns for claiming, ready, mapping, fault.",
-           [](auto& c) -> auto& { return c.gpio.led_line; }),
-      text("gpio.watchdog_line", "a line name or offset, or \"\"",
-           "External watchdog output, toggled every cycle; \"\" = none.",
-           [](auto& c) -> auto& { return c.gpio.watchdog_line; }),
+      number(
+          "global_map.resolution_m", 0.05, 5, kM, "Cell size of the global processed-area map.",
+          [](auto& c) -> auto& { return c.global_map.resolution_m; }),
+      number(
+          "global_map.width_cells", 16, 65536, kCells,
+          "East-west cells; width x height <= 16777216 (the compile-time capacity).",
+          [](auto& c) -> auto& { return c.global_map.width_cells; }),
+      number(
+          "global_map.height_cells", 16, 65536, kCells,
+          "North-south cells; width x height <= 16777216.",
+          [](auto& c) -> auto& { return c.global_map.height_cells; }),
+      choice(
+          "global_map.frame", "\"map\" or \"odom\"",
+          "Frame of the global map: \"map\" = ENU at the GNSS datum, drawn only while GNSS anchors "
+          "map->odom (steps before the anchor, or after a pose gap, are held and re-projected); "
+          "\"odom\" = a machine without GNSS: this run's odom frame, not persistable "
+          "(docs/reliability.md).",
+          [](auto& c) -> auto& { return c.global_map.frame; },
+          {{"map", MapFrame::kMap}, {"odom", MapFrame::kOdom}}),
+      number(
+          "global_map.confirm_timeout_ms", 200, 60000, kMs,
+          "A held step of an anchored epoch waits at most this long for a GNSS fix before it is "
+          "drawn "
+          "with the latest map->odom (dead reckoning through a GNSS outage).",
+          [](auto& c) -> auto& { return c.global_map.confirm_timeout_us; }),
+      flag(
+          "gpio.enabled",
+          "Drive the implement work switch, status LED and watchdog lines through libgpiod "
+          "(docs/gpio.md).",
+          [](auto& c) -> auto& { return c.gpio.enabled; }),
+      text(
+          "gpio.chip", "a chip name, path, number or label",
+          "GPIO chip of the lines, e.g. \"gpiochip0\" or its label; a missing chip is a start-up "
+          "error.",
+          [](auto& c) -> auto& { return c.gpio.chip; }),
+      text(
+          "gpio.work_switch_line", "a line name, or an offset such as \"3\"",
+          "Implement work switch input: sections map only while it reads lowered (and process data "
+          "says so).",
+          [](auto& c) -> auto& { return c.gpio.work_switch_line; }),
+      flag(
+          "gpio.work_switch_active_low",
+          "The switch reads lowered at a low level (a switch to ground with a pull-up).",
+          [](auto& c) -> auto& { return c.gpio.work_switch_active_low; }),
+      number(
+          "gpio.debounce_ms", 0, 1000, kMs,
+          "The work switch changes state after its readings agreed this long.",
+          [](auto& c) -> auto& { return c.gpio.debounce_us; }),
+      text(
+          "gpio.led_line", "a line name or offset",
+          "Status LED output (active high): blink patterns for claiming, ready, mapping, fault.",
+          [](auto& c) -> auto& { return c.gpio.led_line; }),
+      text(
+          "gpio.watchdog_line", "a line name or offset, or \"\"",
+          "External watchdog output, toggled every cycle; \"\" = none.",
+          [](auto& c) -> auto& { return c.gpio.watchdog_line; }),
   };
 }
 

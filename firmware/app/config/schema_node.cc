@@ -6,101 +6,142 @@ namespace fg::app::schema {
 
 std::vector<Row<Config>> j1939_keys() {
   return {
-      number("j1939.preferred_address", 0, 253, kNone, "Source address claimed first.",
-             [](auto& c) -> auto& { return c.j1939.preferred_address; }),
-      number("j1939.name.identity_number", 0, 2097151, kNone, "NAME identity number (serial).",
-             [](auto& c) -> auto& { return c.j1939.name.identity_number; }),
-      number("j1939.name.manufacturer_code", 0, 2047, kNone, "NAME manufacturer code.",
-             [](auto& c) -> auto& { return c.j1939.name.manufacturer_code; }),
-      number("j1939.name.ecu_instance", 0, 7, kNone, "NAME ECU instance.",
-             [](auto& c) -> auto& { return c.j1939.name.ecu_instance; }),
-      number("j1939.name.function_instance", 0, 31, kNone, "NAME function instance.",
-             [](auto& c) -> auto& { return c.j1939.name.function_instance; }),
-      number("j1939.name.function", 0, 255, kNone, "NAME function.",
-             [](auto& c) -> auto& { return c.j1939.name.function; }),
-      number("j1939.name.vehicle_system", 0, 127, kNone, "NAME vehicle system (device class).",
-             [](auto& c) -> auto& { return c.j1939.name.vehicle_system; }),
-      number("j1939.name.vehicle_system_instance", 0, 15, kNone, "NAME vehicle system instance.",
-             [](auto& c) -> auto& { return c.j1939.name.vehicle_system_instance; }),
-      number("j1939.name.industry_group", 0, 7, kNone, "NAME industry group (2 = agricultural).",
-             [](auto& c) -> auto& { return c.j1939.name.industry_group; }),
-      flag("j1939.name.arbitrary_address_capable",
-           "May move to a free address in 128..247 after losing a contention.",
-           [](auto& c) -> auto& { return c.j1939.name.arbitrary_address_capable; }),
+      number(
+          "j1939.preferred_address", 0, 253, kNone, "Source address claimed first.",
+          [](auto& c) -> auto& { return c.j1939.preferred_address; }),
+      number(
+          "j1939.name.identity_number", 0, 2097151, kNone, "NAME identity number (serial).",
+          [](auto& c) -> auto& { return c.j1939.name.identity_number; }),
+      number(
+          "j1939.name.manufacturer_code", 0, 2047, kNone, "NAME manufacturer code.",
+          [](auto& c) -> auto& { return c.j1939.name.manufacturer_code; }),
+      number(
+          "j1939.name.ecu_instance", 0, 7, kNone, "NAME ECU instance.",
+          [](auto& c) -> auto& { return c.j1939.name.ecu_instance; }),
+      number(
+          "j1939.name.function_instance", 0, 31, kNone, "NAME function instance.",
+          [](auto& c) -> auto& { return c.j1939.name.function_instance; }),
+      number(
+          "j1939.name.function", 0, 255, kNone, "NAME function.",
+          [](auto& c) -> auto& { return c.j1939.name.function; }),
+      number(
+          "j1939.name.vehicle_system", 0, 127, kNone, "NAME vehicle system (device class).",
+          [](auto& c) -> auto& { return c.j1939.name.vehicle_system; }),
+      number(
+          "j1939.name.vehicle_system_instance", 0, 15, kNone, "NAME vehicle system instance.",
+          [](auto& c) -> auto& { return c.j1939.name.vehicle_system_instance; }),
+      number(
+          "j1939.name.industry_group", 0, 7, kNone, "NAME industry group (2 = agricultural).",
+          [](auto& c) -> auto& { return c.j1939.name.industry_group; }),
+      flag(
+          "j1939.name.arbitrary_address_capable",
+          "May move to a free address in 128..247 after losing a contention.",
+          [](auto& c) -> auto& { return c.j1939.name.arbitrary_address_capable; }),
   };
 }
 
 std::vector<Row<Config>> ingest_and_publish_keys() {
   return {
-      number("ingest.speed_source_address", -1, 253, kNone,
-             "Node whose WBSD, GBSD and MSS are used; -1 = learned: the node that claimed an address and sends plausible WBSD, alone (docs/reliability.md).",
-             [](auto& c) -> auto& { return c.ingest.speed_source_address; }),
-      number("ingest.heading_source_address", -1, 253, kNone,
-             "Node whose heading, rate of turn and attitude are used; -1 = learned from the heading (docs/reliability.md).",
-             [](auto& c) -> auto& { return c.ingest.heading_source_address; }),
-      number("ingest.implement_source_address", -1, 253, kNone,
-             "Node whose process data (DDI 161) is used; -1 = learned (docs/reliability.md).",
-             [](auto& c) -> auto& { return c.ingest.implement_source_address; }),
-      number("cycle.period_ms", 2, 100, kMs, "Period of the cyclic executive.",
-             [](auto& c) -> auto& { return c.cycle.period_us; }),
-      number("publish.status_period_ms", 50, 5000, kMs, "Period of FG_ProcessedAreaStatus.",
-             [](auto& c) -> auto& { return c.publish.status_period_us; }),
-      number("publish.diagnostics_period_ms", 100, 60000, kMs, "Period of FG_Diagnostics.",
-             [](auto& c) -> auto& { return c.publish.diagnostics_period_us; }),
-      number("publish.hints_period_ms", 50, 5000, kMs, "Period of FG_SectionHints.",
-             [](auto& c) -> auto& { return c.publish.hints_period_us; }),
-      number("publish.pose_period_ms", 50, 5000, kMs, "Period of FG_MachinePose.",
-             [](auto& c) -> auto& { return c.publish.pose_period_us; }),
-      number("publish.layer_stats_period_ms", 200, 60000, kMs,
-             "Period of FG_LayerStats (one frame per grid layer).",
-             [](auto& c) -> auto& { return c.publish.layer_stats_period_us; }),
-      number("summaries.coverage_cells", 1, 16, kCells,
-             "Coverage-map cells per side of one summary cell of the tile view (docs/summaries.md).",
-             [](auto& c) -> auto& { return c.summaries.coverage_cells; }),
-      number("summaries.tile_period_ms", 50, 10000, kMs,
-             "At most one tile message per subscriber and period, outside full refreshes.",
-             [](auto& c) -> auto& { return c.summaries.tile_period_us; }),
-      number("summaries.subscription_timeout_ms", 1000, 600000, kMs,
-             "A tile subscription lapses this long after its last subscribe / renew / request.",
-             [](auto& c) -> auto& { return c.summaries.subscription_timeout_us; }),
-      number("summaries.bus_budget_percent", 0.5, 50, kPercent,
-             "Share of the ISOBUS all of fieldgridd's traffic stays within (tiles get what the periodic messages leave).",
-             [](auto& c) -> auto& { return c.summaries.bus_budget_percent; }),
-      number("summaries.busy_bus_percent", 10, 100, kPercent,
-             "Above this measured bus load the tile budget shrinks linearly, to a tenth at 100 %.",
-             [](auto& c) -> auto& { return c.summaries.busy_bus_percent; }),
-      number("summaries.bitrate", 10000, 1000000, kBitPerS,
-             "ISOBUS bitrate the load is measured against.",
-             [](auto& c) -> auto& { return c.summaries.bitrate; }),
-      number("hints.latency_ms", 0, 10000, kMs,
-             "Section switching latency: the hints look speed x latency ahead of the working line.",
-             [](auto& c) -> auto& { return c.hints.latency_us; }),
-      number("hints.processed_fraction", 0.05, 1, kNone,
-             "A section is 'processed ahead' when at least this share of its width there is in the global map.",
-             [](auto& c) -> auto& { return c.hints.processed_fraction; }),
-      number("diagnostics.sensor_timeout_ms", 100, 60000, kMs,
-             "DM1: an enabled LiDAR / camera / ultrasonic input silent this long is an active fault.",
-             [](auto& c) -> auto& { return c.diagnostics.sensor_timeout_us; }),
-      number("ingest.gnss_source_address", -1, 253, kNone,
-             "Node whose GNSS position (129025 / 129029) is used; -1 = learned (docs/reliability.md).",
-             [](auto& c) -> auto& { return c.ingest.gnss_source_address; }),
+      number(
+          "ingest.speed_source_address", -1, 253, kNone,
+          "Node whose WBSD, GBSD and MSS are used; -1 = learned: the node that claimed an address "
+          "and sends plausible WBSD, alone (docs/reliability.md).",
+          [](auto& c) -> auto& { return c.ingest.speed_source_address; }),
+      number(
+          "ingest.heading_source_address", -1, 253, kNone,
+          "Node whose heading, rate of turn and attitude are used; -1 = learned from the heading "
+          "(docs/reliability.md).",
+          [](auto& c) -> auto& { return c.ingest.heading_source_address; }),
+      number(
+          "ingest.implement_source_address", -1, 253, kNone,
+          "Node whose process data (DDI 161) is used; -1 = learned (docs/reliability.md).",
+          [](auto& c) -> auto& { return c.ingest.implement_source_address; }),
+      number(
+          "cycle.period_ms", 2, 100, kMs, "Period of the cyclic executive.",
+          [](auto& c) -> auto& { return c.cycle.period_us; }),
+      number(
+          "publish.status_period_ms", 50, 5000, kMs, "Period of FG_ProcessedAreaStatus.",
+          [](auto& c) -> auto& { return c.publish.status_period_us; }),
+      number(
+          "publish.diagnostics_period_ms", 100, 60000, kMs, "Period of FG_Diagnostics.",
+          [](auto& c) -> auto& { return c.publish.diagnostics_period_us; }),
+      number(
+          "publish.hints_period_ms", 50, 5000, kMs, "Period of FG_SectionHints.",
+          [](auto& c) -> auto& { return c.publish.hints_period_us; }),
+      number(
+          "publish.pose_period_ms", 50, 5000, kMs, "Period of FG_MachinePose.",
+          [](auto& c) -> auto& { return c.publish.pose_period_us; }),
+      number(
+          "publish.layer_stats_period_ms", 200, 60000, kMs,
+          "Period of FG_LayerStats (one frame per grid layer).",
+          [](auto& c) -> auto& { return c.publish.layer_stats_period_us; }),
+      number(
+          "summaries.coverage_cells", 1, 16, kCells,
+          "Coverage-map cells per side of one summary cell of the tile view (docs/summaries.md).",
+          [](auto& c) -> auto& { return c.summaries.coverage_cells; }),
+      number(
+          "summaries.tile_period_ms", 50, 10000, kMs,
+          "At most one tile message per subscriber and period, outside full refreshes.",
+          [](auto& c) -> auto& { return c.summaries.tile_period_us; }),
+      number(
+          "summaries.subscription_timeout_ms", 1000, 600000, kMs,
+          "A tile subscription lapses this long after its last subscribe / renew / request.",
+          [](auto& c) -> auto& { return c.summaries.subscription_timeout_us; }),
+      number(
+          "summaries.bus_budget_percent", 0.5, 50, kPercent,
+          "Share of the ISOBUS all of fieldgridd's traffic stays within (tiles get what the "
+          "periodic messages leave).",
+          [](auto& c) -> auto& { return c.summaries.bus_budget_percent; }),
+      number(
+          "summaries.busy_bus_percent", 10, 100, kPercent,
+          "Above this measured bus load the tile budget shrinks linearly, to a tenth at 100 %.",
+          [](auto& c) -> auto& { return c.summaries.busy_bus_percent; }),
+      number(
+          "summaries.bitrate", 10000, 1000000, kBitPerS,
+          "ISOBUS bitrate the load is measured against.",
+          [](auto& c) -> auto& { return c.summaries.bitrate; }),
+      number(
+          "hints.latency_ms", 0, 10000, kMs,
+          "Section switching latency: the hints look speed x latency ahead of the working line.",
+          [](auto& c) -> auto& { return c.hints.latency_us; }),
+      number(
+          "hints.processed_fraction", 0.05, 1, kNone,
+          "A section is 'processed ahead' when at least this share of its width there is in the "
+          "global map.",
+          [](auto& c) -> auto& { return c.hints.processed_fraction; }),
+      number(
+          "diagnostics.sensor_timeout_ms", 100, 60000, kMs,
+          "DM1: an enabled LiDAR / camera / ultrasonic input silent this long is an active fault.",
+          [](auto& c) -> auto& { return c.diagnostics.sensor_timeout_us; }),
+      number(
+          "ingest.gnss_source_address", -1, 253, kNone,
+          "Node whose GNSS position (129025 / 129029) is used; -1 = learned (docs/reliability.md).",
+          [](auto& c) -> auto& { return c.ingest.gnss_source_address; }),
   };
 }
 
 std::vector<Row<Config>> source_name_keys() {
   return {
-      node_name("ingest.speed_source_name",
-                "J1939 NAME of the node whose WBSD, GBSD and MSS are used, wherever it claims (wins over the address); \"\" = none.",
-                [](auto& c) -> auto& { return c.ingest.speed_source_name; }),
-      node_name("ingest.heading_source_name",
-                "J1939 NAME of the node whose heading, rate of turn and attitude are used, wherever it claims (wins over the address); \"\" = none.",
-                [](auto& c) -> auto& { return c.ingest.heading_source_name; }),
-      node_name("ingest.gnss_source_name",
-                "J1939 NAME of the node whose 129025 and 129029 are used, wherever it claims (wins over the address); \"\" = none.",
-                [](auto& c) -> auto& { return c.ingest.gnss_source_name; }),
-      node_name("ingest.implement_source_name",
-                "J1939 NAME of the node whose process data are used, wherever it claims (wins over the address); \"\" = none.",
-                [](auto& c) -> auto& { return c.ingest.implement_source_name; }),
+      node_name(
+          "ingest.speed_source_name",
+          "J1939 NAME of the node whose WBSD, GBSD and MSS are used, wherever it claims (wins over "
+          "the address); \"\" = none.",
+          [](auto& c) -> auto& { return c.ingest.speed_source_name; }),
+      node_name(
+          "ingest.heading_source_name",
+          "J1939 NAME of the node whose heading, rate of turn and attitude are used, wherever it "
+          "claims (wins over the address); \"\" = none.",
+          [](auto& c) -> auto& { return c.ingest.heading_source_name; }),
+      node_name(
+          "ingest.gnss_source_name",
+          "J1939 NAME of the node whose 129025 and 129029 are used, wherever it claims (wins over "
+          "the address); \"\" = none.",
+          [](auto& c) -> auto& { return c.ingest.gnss_source_name; }),
+      node_name(
+          "ingest.implement_source_name",
+          "J1939 NAME of the node whose process data are used, wherever it claims (wins over the "
+          "address); \"\" = none.",
+          [](auto& c) -> auto& { return c.ingest.implement_source_name; }),
   };
 }
 

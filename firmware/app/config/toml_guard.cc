@@ -45,8 +45,8 @@ bool has_control_character(std::string_view s) {
 
 namespace {
 
-constexpr int kMaxNesting = 16;       ///< arrays / inline tables within each other
-constexpr int kMaxKeySegments = 8;    ///< a.b.c: toml++ recurses per segment (200000 overflow)
+constexpr int kMaxNesting = 16;     ///< arrays / inline tables within each other
+constexpr int kMaxKeySegments = 8;  ///< a.b.c: toml++ recurses per segment (200000 overflow)
 
 /// Characters of the unquoted values: numbers, booleans, inf / nan, dates and times.
 bool is_token_char(unsigned char c) {
@@ -54,7 +54,9 @@ bool is_token_char(unsigned char c) {
 }
 
 bool is_digit(char c) { return c >= '0' && c <= '9'; }
-bool is_hex_digit(char c) { return is_digit(c) || (c >= 'a' && c <= 'f') || (c >= 'A' && c <= 'F'); }
+bool is_hex_digit(char c) {
+  return is_digit(c) || (c >= 'a' && c <= 'f') || (c >= 'A' && c <= 'F');
+}
 bool is_oct_digit(char c) { return c >= '0' && c <= '7'; }
 bool is_bin_digit(char c) { return c == '0' || c == '1'; }
 
@@ -86,7 +88,8 @@ bool fixed_digits(std::string_view s, std::size_t& i, std::size_t n, char then =
 
 /// HH:MM:SS[.fraction] at s[i..].
 bool time_part(std::string_view s, std::size_t& i) {
-  if (!fixed_digits(s, i, 2, ':') || !fixed_digits(s, i, 2, ':') || !fixed_digits(s, i, 2)) return false;
+  if (!fixed_digits(s, i, 2, ':') || !fixed_digits(s, i, 2, ':') || !fixed_digits(s, i, 2))
+    return false;
   if (i < s.size() && s[i] == '.') {
     const std::size_t begin = ++i;
     while (i < s.size() && is_digit(s[i])) ++i;
@@ -102,7 +105,8 @@ bool is_value_token(std::string_view s) {
   if (s == "true" || s == "false") return true;
   std::size_t i = 0;
   if (s.size() >= 10 && s[4] == '-') {  // a date, perhaps with a time
-    if (!fixed_digits(s, i, 4, '-') || !fixed_digits(s, i, 2, '-') || !fixed_digits(s, i, 2)) return false;
+    if (!fixed_digits(s, i, 4, '-') || !fixed_digits(s, i, 2, '-') || !fixed_digits(s, i, 2))
+      return false;
     if (i == s.size()) return true;
     if (s[i] != 'T' && s[i] != 't' && s[i] != ' ') return false;
     if (!time_part(s, ++i)) return false;
@@ -118,7 +122,10 @@ bool is_value_token(std::string_view s) {
   if (s.substr(i) == "inf" || s.substr(i) == "nan") return true;
   if (!sign && s.size() > 2 && s[0] == '0' && (s[1] == 'x' || s[1] == 'o' || s[1] == 'b')) {
     i = 2;
-    const bool ok = digit_run(s, i, s[1] == 'x' ? is_hex_digit : s[1] == 'o' ? is_oct_digit : is_bin_digit);
+    const bool ok = digit_run(s, i,
+                              s[1] == 'x'   ? is_hex_digit
+                              : s[1] == 'o' ? is_oct_digit
+                                            : is_bin_digit);
     return ok && i == s.size();
   }
   if (i < s.size() && s[i] == '0') {
@@ -169,7 +176,8 @@ class TomlGuard {
 
   bool fail(std::size_t at_byte, const std::string& what) {
     std::size_t line = 1, col = 1;
-    for (std::size_t k = t_.substr(0, 3) == "\xEF\xBB\xBF" ? 3u : 0u; k < at_byte && k < t_.size(); ++k) {
+    for (std::size_t k = t_.substr(0, 3) == "\xEF\xBB\xBF" ? 3u : 0u; k < at_byte && k < t_.size();
+         ++k) {
       const auto c = static_cast<unsigned char>(t_[k]);
       if (c == '\n') {
         ++line;
@@ -195,7 +203,9 @@ class TomlGuard {
     return name + std::string(t_.substr(i_, seq_len(c))) +
            "' (non-ASCII characters are allowed only in strings and comments)";
   }
-  bool expected(const std::string& what) { return fail(i_, "expected " + what + ", saw " + seen()); }
+  bool expected(const std::string& what) {
+    return fail(i_, "expected " + what + ", saw " + seen());
+  }
 
   /// Pass 1: UTF-8 without 4-byte sequences, no control characters but tab, LF and CR LF.
   bool characters() {
@@ -208,7 +218,8 @@ class TomlGuard {
       if ((c < 0x20 && c != '\t' && c != '\n' && c != '\r') || c == 0x7F) {
         char hex[8];
         std::snprintf(hex, sizeof hex, "U+%04X", static_cast<unsigned>(c));
-        return fail(k, std::string("control character ") + hex + " (only tab and line ends are allowed)");
+        return fail(
+            k, std::string("control character ") + hex + " (only tab and line ends are allowed)");
       }
       if (c < 0x80) {
         ++k;
@@ -223,11 +234,13 @@ class TomlGuard {
         k += 3;
       } else if (c >= 0xF0 && c <= 0xF4) {
         return fail(k, std::string("a 4-byte UTF-8 sequence (a character above U+FFFF, e.g. an "
-                                   "emoji)") + kLimit);
+                                   "emoji)") +
+                           kLimit);
       } else {
         char hex[8];
         std::snprintf(hex, sizeof hex, "0x%02X", static_cast<unsigned>(c));
-        return fail(k, std::string("invalid UTF-8 (byte ") + hex + "); the file must be UTF-8 text");
+        return fail(k,
+                    std::string("invalid UTF-8 (byte ") + hex + "); the file must be UTF-8 text");
       }
     }
     return true;
@@ -282,7 +295,8 @@ class TomlGuard {
   bool key(const char* what) {
     for (int segments = 1;; ++segments) {
       if (segments > kMaxKeySegments) {
-        return fail(i_, "a dotted key of more than " + std::to_string(kMaxKeySegments) + " parts" + kLimit);
+        return fail(
+            i_, "a dotted key of more than " + std::to_string(kMaxKeySegments) + " parts" + kLimit);
       }
       if (is_bare_key_char(cur())) {
         while (is_bare_key_char(cur())) ++i_;
@@ -332,7 +346,8 @@ class TomlGuard {
     bool date = token.size() == 10 && digit(token[0]) && token[4] == '-' && token[7] == '-';
     for (const char d : token) date = date && (digit(d) || d == '-');
     if (date && cur() == ' ' && digit(static_cast<char>(at(i_ + 1)))) {
-      if (!is_token_char(at(i_ + 2))) return fail(i_ + 1, "expected a time after the date and the space");
+      if (!is_token_char(at(i_ + 2)))
+        return fail(i_ + 1, "expected a time after the date and the space");
       ++i_;
       while (is_token_char(cur())) ++i_;
     }
@@ -377,7 +392,7 @@ class TomlGuard {
   }
 
   bool inline_table(int depth) {  // on one line (TOML 1.0), arrays inside may span lines
-    ++i_;  // '{'
+    ++i_;                         // '{'
     skip_blank();
     if (cur() == '}') {
       ++i_;
@@ -405,7 +420,8 @@ class TomlGuard {
     const std::size_t begin = i_++;
     while (true) {
       if (eof() || newline()) {
-        return unterminated(begin, "string (\"...\" ends on its line; \"\"\"...\"\"\" may span lines)");
+        return unterminated(begin,
+                            "string (\"...\" ends on its line; \"\"\"...\"\"\" may span lines)");
       }
       if (cur() == '"') {
         ++i_;
@@ -437,20 +453,26 @@ class TomlGuard {
         continue;
       }
       if (cur() != '\\') {
-        if (newline()) next_line();
-        else next();
+        if (newline())
+          next_line();
+        else
+          next();
         continue;
       }
-      ++i_;  // '\'
+      ++i_;                                              // '\'
       if (cur() == ' ' || cur() == '\t' || newline()) {  // a line-ending backslash
         skip_blank();
-        if (!newline()) return fail(i_, "a line-ending backslash must be the last character on its line");
+        if (!newline())
+          return fail(i_, "a line-ending backslash must be the last character on its line");
         while (cur() == ' ' || cur() == '\t' || newline()) {
-          if (newline()) next_line();
-          else ++i_;
+          if (newline())
+            next_line();
+          else
+            ++i_;
         }
         if (cur() >= 0x80) {
-          return fail(i_, std::string("a non-ASCII character first after a line-ending backslash") + kLimit);
+          return fail(i_, std::string("a non-ASCII character first after a line-ending backslash") +
+                              kLimit);
         }
         continue;
       }
@@ -488,8 +510,10 @@ class TomlGuard {
         }
         continue;
       }
-      if (newline()) next_line();
-      else next();
+      if (newline())
+        next_line();
+      else
+        next();
     }
   }
 

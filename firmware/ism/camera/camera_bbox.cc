@@ -48,12 +48,16 @@ bool BboxIsm::validate(const BboxConfig& c, std::string& error) {
   };
   for (const auto& k : checks) {
     if (!(std::isfinite(k.v) && k.v >= k.lo && k.v <= k.hi)) {
-      error = std::string(k.name) + " must be in [" + std::to_string(k.lo) + ", " + std::to_string(k.hi) + "]";
+      error = std::string(k.name) + " must be in [" + std::to_string(k.lo) + ", " +
+              std::to_string(k.hi) + "]";
       return false;
     }
   }
-  if (!(n.sigma_r_m > 0.0 || n.sigma_r_per_m > 0.0) || !(n.sigma_angle_rad > 0.0 || n.sigma_angle_per_rad > 0.0)) {
-    error = "bbox.sigma_r_m / sigma_r_per_m and sigma_angle_rad / sigma_angle_per_rad must not both be 0";
+  if (!(n.sigma_r_m > 0.0 || n.sigma_r_per_m > 0.0) ||
+      !(n.sigma_angle_rad > 0.0 || n.sigma_angle_per_rad > 0.0)) {
+    error =
+        "bbox.sigma_r_m / sigma_r_per_m and sigma_angle_rad / sigma_angle_per_rad must not both be "
+        "0";
     return false;
   }
   if (c.max_cells_per_blob < 1 || c.max_cells_per_blob > 4096) {
@@ -66,16 +70,20 @@ bool BboxIsm::validate(const BboxConfig& c, std::string& error) {
 BboxIsm::BboxIsm(const BboxConfig& config) : config_(config), camera_(config.camera) {
   entry_of_class_.fill(-1);
   for (int k = 0; k < config_.classes.count; ++k) {
-    entry_of_class_[config_.classes.entries[static_cast<std::size_t>(k)].class_id] = static_cast<std::int8_t>(k);
+    entry_of_class_[config_.classes.entries[static_cast<std::size_t>(k)].class_id] =
+        static_cast<std::int8_t>(k);
   }
 }
 
-bool BboxIsm::estimate(const sensor::Detection& d, const pose::PoseEstimate& pose, Blob& blob) const {
-  if (!(d.u_max > d.u_min) || !(d.v_max > d.v_min) || !std::isfinite(d.u_min + d.u_max + d.v_min + d.v_max)) {
+bool BboxIsm::estimate(const sensor::Detection& d, const pose::PoseEstimate& pose,
+                       Blob& blob) const {
+  if (!(d.u_max > d.u_min) || !(d.v_max > d.v_min) ||
+      !std::isfinite(d.u_min + d.u_max + d.v_min + d.v_max)) {
     return false;
   }
   const bool dynamic = config_.plane == PlaneMode::kDynamic;
-  const double roll = dynamic ? pose.pose.roll_rad : 0.0, pitch = dynamic ? pose.pose.pitch_rad : 0.0;
+  const double roll = dynamic ? pose.pose.roll_rad : 0.0,
+               pitch = dynamic ? pose.pose.pitch_rad : 0.0;
   const Eigen::Matrix3d r_fp_base = level_rotation(roll, pitch);
   const Eigen::Vector3d cam = r_fp_base * camera_.position_base();
   const PinholeIntrinsics& k = config_.camera.intrinsics;
@@ -85,7 +93,8 @@ bool BboxIsm::estimate(const sensor::Detection& d, const pose::PoseEstimate& pos
   if (config_.use_distance && d.has_distance) {
     if (!(d.distance_m > 0.0 && std::isfinite(d.distance_m))) return false;
     const double vc = 0.5 * (d.v_min + d.v_max);
-    const Eigen::Vector3d ray = Eigen::Vector3d((uc - k.cx_px) / k.fx_px, (vc - k.cy_px) / k.fy_px, 1.0);
+    const Eigen::Vector3d ray =
+        Eigen::Vector3d((uc - k.cx_px) / k.fx_px, (vc - k.cy_px) / k.fy_px, 1.0);
     depth = d.distance_m / ray.norm();
     p_fp = cam + d.distance_m * (r_fp_base * camera_.ray_base(Eigen::Vector2d(uc, vc)));
   } else {
@@ -108,7 +117,8 @@ bool BboxIsm::estimate(const sensor::Detection& d, const pose::PoseEstimate& pos
   const double cb = std::cos(beta), sb = std::sin(beta);
   Eigen::Matrix2d rot;
   rot << cb, -sb, sb, cb;
-  Eigen::Matrix2d cov = rot * Eigen::Vector2d(sr * sr, r * r * sa * sa).asDiagonal() * rot.transpose();
+  Eigen::Matrix2d cov =
+      rot * Eigen::Vector2d(sr * sr, r * r * sa * sa).asDiagonal() * rot.transpose();
   blob.width_m = (d.u_max - d.u_min) * depth / k.fx_px;
   if (config_.add_extent) cov += Eigen::Matrix2d::Identity() * (blob.width_m * blob.width_m / 16.0);
   // FP -> odom: yaw and position.
@@ -138,8 +148,10 @@ std::uint32_t BboxIsm::insert(const sensor::DetectionList& list, const pose::Pos
   for (int q = 0; q < n; ++q) {
     const sensor::Detection& d = list.detections[static_cast<std::size_t>(q)];
     const int e = entry_of_class_[d.class_id];
-    const CameraClass* cls = e >= 0 ? &config_.classes.entries[static_cast<std::size_t>(e)] : nullptr;
-    grid::IsmPatch* patch = cls != nullptr ? patches[static_cast<std::size_t>(cls->layer)] : nullptr;
+    const CameraClass* cls =
+        e >= 0 ? &config_.classes.entries[static_cast<std::size_t>(e)] : nullptr;
+    grid::IsmPatch* patch =
+        cls != nullptr ? patches[static_cast<std::size_t>(cls->layer)] : nullptr;
     if (patch == nullptr) {
       counters_.detections_unmapped.inc();
       continue;
@@ -154,23 +166,30 @@ std::uint32_t BboxIsm::insert(const sensor::DetectionList& list, const pose::Pos
       continue;
     }
     counters_.detections_mapped.inc();
-    const bool log_odds = cls->layer >= grid.spec().layer_count ||
-                          grid.spec().layers[static_cast<std::size_t>(cls->layer)].kind == grid::LayerKind::kLogOdds;
+    const bool log_odds =
+        cls->layer >= grid.spec().layer_count ||
+        grid.spec().layers[static_cast<std::size_t>(cls->layer)].kind == grid::LayerKind::kLogOdds;
     const double amp = (cls->p_class - 0.5) * std::min(1.0, d.confidence);
     std::uint32_t outside = 0, full = 0;
     bool shrunk = false, capped = false;
-    splat_gaussian(b.centre, b.cov, config_.truncation_sigma, config_.max_cells_per_blob, grid.lattice(),
-                   shrunk, capped, [&](std::int64_t i, std::int64_t j, double w) {
-      if (!grid.contains(i, j)) {
-        ++outside;
-        return;
-      }
-      const double p = 0.5 + amp * w;
-      const bool ok = log_odds ? patch->add(i, j, prob_u8_fast(p))
-                               : patch->add(i, j, grid::Mass{static_cast<std::uint16_t>((2.0 * p - 1.0) * grid::kMassOne + 0.5), 0});
-      written += ok;
-      full += !ok;
-    });
+    splat_gaussian(
+        b.centre, b.cov, config_.truncation_sigma, config_.max_cells_per_blob, grid.lattice(),
+        shrunk, capped, [&](std::int64_t i, std::int64_t j, double w) {
+          if (!grid.contains(i, j)) {
+            ++outside;
+            return;
+          }
+          const double p = 0.5 + amp * w;
+          const bool ok =
+              log_odds
+                  ? patch->add(i, j, prob_u8_fast(p))
+                  : patch->add(
+                        i, j,
+                        grid::Mass{
+                            static_cast<std::uint16_t>((2.0 * p - 1.0) * grid::kMassOne + 0.5), 0});
+          written += ok;
+          full += !ok;
+        });
     counters_.cells_outside.inc(outside);
     counters_.patch_full.inc(full);
     if (shrunk) counters_.blobs_shrunk.inc();

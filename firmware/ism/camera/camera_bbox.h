@@ -53,14 +53,14 @@ struct BboxNoise {
 struct BboxConfig {
   CameraGeometry camera;
   PlaneMode plane = PlaneMode::kDynamic;
-  CameraClassTable classes;      ///< class_id -> layer, p_class (elevated is not used here)
+  CameraClassTable classes;  ///< class_id -> layer, p_class (elevated is not used here)
   BboxNoise noise;
-  bool use_distance = true;      ///< use Detection::distance_m when given
-  bool add_extent = true;        ///< + w^2 / 16 I
+  bool use_distance = true;  ///< use Detection::distance_m when given
+  bool add_extent = true;    ///< + w^2 / 16 I
   bool add_pose_covariance = true;
-  double min_confidence = 0.3;   ///< detections below are ignored, [0, 1)
-  double max_range_m = 30.0;     ///< detections farther (horizontal) are ignored
-  double truncation_sigma = 3.0; ///< k, (0, 6]
+  double min_confidence = 0.3;    ///< detections below are ignored, [0, 1)
+  double max_range_m = 30.0;      ///< detections farther (horizontal) are ignored
+  double truncation_sigma = 3.0;  ///< k, (0, 6]
   std::uint16_t max_cells_per_blob = 400;
 };
 
@@ -68,9 +68,9 @@ struct BboxConfig {
 struct Blob {
   Eigen::Vector2d centre = Eigen::Vector2d::Zero();
   Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
-  double range_m = 0.0;       ///< horizontal distance from the camera's nadir
-  double angle_rad = 0.0;     ///< from the optical axis, in the plane
-  double width_m = 0.0;      ///< the cylinder's diameter
+  double range_m = 0.0;    ///< horizontal distance from the camera's nadir
+  double angle_rad = 0.0;  ///< from the optical axis, in the plane
+  double width_m = 0.0;    ///< the cylinder's diameter
 };
 
 class BboxIsm {
@@ -79,12 +79,12 @@ class BboxIsm {
     core::Counter lists;
     core::Counter pose_invalid;
     core::Counter detections_mapped;
-    core::Counter detections_unmapped;      ///< class without a layer, or no patch for it
+    core::Counter detections_unmapped;  ///< class without a layer, or no patch for it
     core::Counter detections_low_confidence;
-    core::Counter detections_invalid;       ///< malformed box, above the horizon, out of range
+    core::Counter detections_invalid;  ///< malformed box, above the horizon, out of range
     core::Counter blobs_shrunk;
     core::Counter blobs_capped;
-    core::Counter cells_outside;            ///< blob cells outside the grid window
+    core::Counter cells_outside;  ///< blob cells outside the grid window
     core::Counter patch_full;
   };
 

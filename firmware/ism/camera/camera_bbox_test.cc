@@ -33,7 +33,8 @@ sensor::Detection person_box(const CameraModel& cam, double x, double y, double 
   EXPECT_TRUE(cam.project(Eigen::Vector3d(x, y, 0.0), foot));
   EXPECT_TRUE(cam.project(Eigen::Vector3d(x, y, 1.8), head));
   // Half width at the foot's depth, along the image rows.
-  const Eigen::Vector3d c = cam.r_base_optical().transpose() * (Eigen::Vector3d(x, y, 0.0) - cam.position_base());
+  const Eigen::Vector3d c =
+      cam.r_base_optical().transpose() * (Eigen::Vector3d(x, y, 0.0) - cam.position_base());
   const double half_px = 0.3 * cam.geometry().intrinsics.fx_px / c.z();
   d.u_min = foot.x() - half_px;
   d.u_max = foot.x() + half_px;
@@ -48,7 +49,8 @@ TEST(CameraBbox, BottomCentreLandsOnTheFootPoint) {
   const sensor::Detection d = person_box(ism.camera(), 9.0, 1.5);
   Blob b;
   ASSERT_TRUE(ism.estimate(d, p, b));
-  const Eigen::Vector2d expected = Eigen::Vector2d(20.0, 30.0) + Eigen::Rotation2Dd(0.8) * Eigen::Vector2d(9.0, 1.5);
+  const Eigen::Vector2d expected =
+      Eigen::Vector2d(20.0, 30.0) + Eigen::Rotation2Dd(0.8) * Eigen::Vector2d(9.0, 1.5);
   EXPECT_LT((b.centre - expected).norm(), 1e-9);
   EXPECT_NEAR(b.width_m, 0.6, 1e-9);
   EXPECT_NEAR(b.range_m, std::hypot(8.0, 1.5), 1e-9);  // from the camera's nadir (x = 1)
@@ -125,7 +127,7 @@ TEST(CameraBbox, BlobAboveHalfInTheClassLayerOnly) {
   list.detections[0] = person_box(ism.camera(), 8.0, 0.0, 0.9);
   list.detections[1] = person_box(ism.camera(), 12.0, 3.0, 0.1);  // below min_confidence
   list.detections[2] = person_box(ism.camera(), 6.0, -2.0, 1.0);
-  list.detections[2].class_id = 9;                                // not mapped
+  list.detections[2].class_id = 9;  // not mapped
   const std::uint32_t n = ism.insert(list, p, grid, set);
   EXPECT_EQ(n, patch->size());
   EXPECT_GT(n, 20u);

@@ -21,14 +21,16 @@ bool validate_list(const ClassList& l, const char* name, std::string& error) {
 
 bool ContradictingIpmIsm::validate(const ContradictingConfig& c, std::string& error) {
   if (!CameraModel::validate(c.camera, error)) return false;
-  if (!validate_footprint("contradicting", c.max_range_m, c.min_depth_m, c.max_cells, error)) return false;
+  if (!validate_footprint("contradicting", c.max_range_m, c.min_depth_m, c.max_cells, error))
+    return false;
   if (!validate_list(c.crop_classes, "crop_classes", error) ||
       !validate_list(c.ground_classes, "ground_classes", error)) {
     return false;
   }
   for (int a = 0; a < c.crop_classes.count; ++a) {
     for (int b = 0; b < c.ground_classes.count; ++b) {
-      if (c.crop_classes.ids[static_cast<std::size_t>(a)] == c.ground_classes.ids[static_cast<std::size_t>(b)]) {
+      if (c.crop_classes.ids[static_cast<std::size_t>(a)] ==
+          c.ground_classes.ids[static_cast<std::size_t>(b)]) {
         error = "contradicting.crop_classes and ground_classes share class id " +
                 std::to_string(c.crop_classes.ids[static_cast<std::size_t>(a)]);
         return false;
@@ -52,18 +54,20 @@ bool ContradictingIpmIsm::validate(const ContradictingConfig& c, std::string& er
   };
   for (const auto& k : checks) {
     if (!(std::isfinite(k.v) && (k.open_lo ? k.v > k.lo : k.v >= k.lo) && k.v <= k.hi)) {
-      error = std::string(k.name) + " must be in " + (k.open_lo ? "(" : "[") + std::to_string(k.lo) +
-              ", " + std::to_string(k.hi) + "]";
+      error = std::string(k.name) + " must be in " + (k.open_lo ? "(" : "[") +
+              std::to_string(k.lo) + ", " + std::to_string(k.hi) + "]";
       return false;
     }
   }
   if (c.evidence_layer < 0 || c.evidence_layer >= grid::kMaxLayers) {
-    error = "contradicting.evidence_layer must be in [0, " + std::to_string(grid::kMaxLayers - 1) + "]";
+    error =
+        "contradicting.evidence_layer must be in [0, " + std::to_string(grid::kMaxLayers - 1) + "]";
     return false;
   }
-  if (c.conflict_layer < -1 || c.conflict_layer >= grid::kMaxLayers || c.conflict_layer == c.evidence_layer) {
-    error = "contradicting.conflict_layer must be -1 or in [0, " + std::to_string(grid::kMaxLayers - 1) +
-            "] and differ from evidence_layer";
+  if (c.conflict_layer < -1 || c.conflict_layer >= grid::kMaxLayers ||
+      c.conflict_layer == c.evidence_layer) {
+    error = "contradicting.conflict_layer must be -1 or in [0, " +
+            std::to_string(grid::kMaxLayers - 1) + "] and differ from evidence_layer";
     return false;
   }
   if (c.plane == PlaneMode::kStatic) {
@@ -72,10 +76,12 @@ bool ContradictingIpmIsm::validate(const ContradictingConfig& c, std::string& er
       return false;
     }
     for (double z : {0.0, c.crop_height_m}) {
-      const std::uint32_t n = StaticPixelLut::cells_needed(camera, z, c.max_range_m, c.min_depth_m, c.lut_resolution_m);
+      const std::uint32_t n =
+          StaticPixelLut::cells_needed(camera, z, c.max_range_m, c.min_depth_m, c.lut_resolution_m);
       if (n == 0 || n > StaticPixelLut::kMaxCells) {
-        error = "contradicting.lut_resolution_m / max_range_m: a static table needs " + std::to_string(n) +
-                " cells, allowed 1 .. " + std::to_string(StaticPixelLut::kMaxCells);
+        error = "contradicting.lut_resolution_m / max_range_m: a static table needs " +
+                std::to_string(n) + " cells, allowed 1 .. " +
+                std::to_string(StaticPixelLut::kMaxCells);
         return false;
       }
     }
@@ -86,20 +92,23 @@ bool ContradictingIpmIsm::validate(const ContradictingConfig& c, std::string& er
 ContradictingIpmIsm::ContradictingIpmIsm(const ContradictingConfig& config)
     : config_(config), camera_(config.camera) {
   if (config_.plane == PlaneMode::kStatic) {
-    luts_[0] = std::make_unique<StaticPixelLut>(camera_, 0.0, config_.max_range_m, config_.min_depth_m,
-                                                config_.lut_resolution_m);
+    luts_[0] = std::make_unique<StaticPixelLut>(camera_, 0.0, config_.max_range_m,
+                                                config_.min_depth_m, config_.lut_resolution_m);
     luts_[1] = std::make_unique<StaticPixelLut>(camera_, config_.crop_height_m, config_.max_range_m,
                                                 config_.min_depth_m, config_.lut_resolution_m);
   }
-  for (int k = 0; k < config_.crop_classes.count; ++k) seen_[config_.crop_classes.ids[static_cast<std::size_t>(k)]] = Seen::kCrop;
-  for (int k = 0; k < config_.ground_classes.count; ++k) seen_[config_.ground_classes.ids[static_cast<std::size_t>(k)]] = Seen::kGround;
+  for (int k = 0; k < config_.crop_classes.count; ++k)
+    seen_[config_.crop_classes.ids[static_cast<std::size_t>(k)]] = Seen::kCrop;
+  for (int k = 0; k < config_.ground_classes.count; ++k)
+    seen_[config_.ground_classes.ids[static_cast<std::size_t>(k)]] = Seen::kGround;
   seen_[sensor::kLabelMissing] = Seen::kNothing;
 }
 
 std::array<PlaneView, 2> ContradictingIpmIsm::views(const pose::Pose3& pose) const {
-  return {make_plane_view(camera_, 0.0, pose, config_.plane, config_.max_range_m, config_.min_depth_m),
-          make_plane_view(camera_, config_.crop_height_m, pose, config_.plane, config_.max_range_m,
-                          config_.min_depth_m)};
+  return {
+      make_plane_view(camera_, 0.0, pose, config_.plane, config_.max_range_m, config_.min_depth_m),
+      make_plane_view(camera_, config_.crop_height_m, pose, config_.plane, config_.max_range_m,
+                      config_.min_depth_m)};
 }
 
 PackedPixel ContradictingIpmIsm::pixel(int plane, const PlaneView& v, double x, double y) const {
@@ -115,7 +124,8 @@ double ContradictingIpmIsm::reliability(double d_m, double h_m, double sigma_h_m
   return l2 / (l2 + s * s);
 }
 
-std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
+std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image,
+                                          const pose::PoseEstimate& pose,
                                           const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -128,7 +138,9 @@ std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image, const
   }
   counters_.images.inc();
   grid::IsmPatch* ev = patches[static_cast<std::size_t>(config_.evidence_layer)];
-  grid::IsmPatch* cf = config_.conflict_layer >= 0 ? patches[static_cast<std::size_t>(config_.conflict_layer)] : nullptr;
+  grid::IsmPatch* cf = config_.conflict_layer >= 0
+                           ? patches[static_cast<std::size_t>(config_.conflict_layer)]
+                           : nullptr;
   if (ev == nullptr && cf == nullptr) return 0;
   auto is_log_odds = [&grid](int layer) {
     return layer >= grid.spec().layer_count ||
@@ -155,54 +167,62 @@ std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image, const
   bool capped = false;
   const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
   const std::array<const PlaneView*, 2> vp{&v[0], &v[1]};
-  for_each_visible_cell_of(vp, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), config_.max_cells,
-                           capped, [&](std::int64_t i, std::int64_t j, double x, double y, unsigned mask) {
-    const double d2 = (x - nx) * (x - nx) + (y - ny) * (y - ny);
-    std::array<grid::Mass, 2> m{};
-    for (std::size_t p = 0; p < 2; ++p) {
-      if ((mask & (1u << p)) == 0) continue;
-      const PackedPixel px = lut ? luts_[p]->at(v[p].fp_from_odom_x.x() * x + v[p].fp_from_odom_x.y() * y + v[p].fp_from_odom_x.z(),
-                                                v[p].fp_from_odom_y.x() * x + v[p].fp_from_odom_y.y() * y + v[p].fp_from_odom_y.z())
-                                 : view_pixel(v[p], x, y);
-      if (px == kNoPixel) continue;
-      const unsigned pu = px & 0xFFu, pv = px >> 8;
-      if (!image.row_received[pv]) continue;
-      const Seen s = seen_[image.labels[pv * sensor::kMaxLabelWidth + pu]];
-      if (s == Seen::kNothing) continue;
-      const double alpha = 1.0 / (1.0 + kappa[p] * d2);
-      const auto q = static_cast<std::uint16_t>((s == Seen::kCrop ? crop_q : ground_q) * alpha + 0.5);
-      if (s == Seen::kCrop) {
-        m[p].o = q;
-      } else {
-        m[p].f = q;
-      }
-    }
-    const std::uint32_t c0 = m[0].o + m[0].f, c1 = m[1].o + m[1].f;
-    if (c0 == 0 && c1 == 0) {
-      ++vacuous;
-      return;
-    }
-    ++mapped;
-    std::uint16_t conflict = 0;
-    const grid::Mass fused = grid::combine(m[0], m[1], conflict);
-    if (ev != nullptr) {
-      const bool ok = ev_log ? ev->add(i, j, prob_u8_fast(grid::pignistic_occupied(fused))) : ev->add(i, j, fused);
-      written += ok;
-      full += !ok;
-    }
-    const std::uint32_t both = (c0 * c1 + grid::kMassOne / 2) / grid::kMassOne;  // c, 1/65535
-    if (cf != nullptr && both > 0) {
-      const std::uint32_t kq = std::min<std::uint32_t>(conflict, both);
-      bool ok;
-      if (cf_log) {
-        ok = cf->add(i, j, prob_u8_fast(0.5 + gain * (2.0 * kq - static_cast<double>(both))));
-      } else {
-        ok = cf->add(i, j, grid::Mass{static_cast<std::uint16_t>(kq), static_cast<std::uint16_t>(both - kq)});
-      }
-      written += ok;
-      full += !ok;
-    }
-  });
+  for_each_visible_cell_of(
+      vp, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), config_.max_cells, capped,
+      [&](std::int64_t i, std::int64_t j, double x, double y, unsigned mask) {
+        const double d2 = (x - nx) * (x - nx) + (y - ny) * (y - ny);
+        std::array<grid::Mass, 2> m{};
+        for (std::size_t p = 0; p < 2; ++p) {
+          if ((mask & (1u << p)) == 0) continue;
+          const PackedPixel px =
+              lut ? luts_[p]->at(v[p].fp_from_odom_x.x() * x + v[p].fp_from_odom_x.y() * y +
+                                     v[p].fp_from_odom_x.z(),
+                                 v[p].fp_from_odom_y.x() * x + v[p].fp_from_odom_y.y() * y +
+                                     v[p].fp_from_odom_y.z())
+                  : view_pixel(v[p], x, y);
+          if (px == kNoPixel) continue;
+          const unsigned pu = px & 0xFFu, pv = px >> 8;
+          if (!image.row_received[pv]) continue;
+          const Seen s = seen_[image.labels[pv * sensor::kMaxLabelWidth + pu]];
+          if (s == Seen::kNothing) continue;
+          const double alpha = 1.0 / (1.0 + kappa[p] * d2);
+          const auto q =
+              static_cast<std::uint16_t>((s == Seen::kCrop ? crop_q : ground_q) * alpha + 0.5);
+          if (s == Seen::kCrop) {
+            m[p].o = q;
+          } else {
+            m[p].f = q;
+          }
+        }
+        const std::uint32_t c0 = m[0].o + m[0].f, c1 = m[1].o + m[1].f;
+        if (c0 == 0 && c1 == 0) {
+          ++vacuous;
+          return;
+        }
+        ++mapped;
+        std::uint16_t conflict = 0;
+        const grid::Mass fused = grid::combine(m[0], m[1], conflict);
+        if (ev != nullptr) {
+          const bool ok = ev_log ? ev->add(i, j, prob_u8_fast(grid::pignistic_occupied(fused)))
+                                 : ev->add(i, j, fused);
+          written += ok;
+          full += !ok;
+        }
+        const std::uint32_t both = (c0 * c1 + grid::kMassOne / 2) / grid::kMassOne;  // c, 1/65535
+        if (cf != nullptr && both > 0) {
+          const std::uint32_t kq = std::min<std::uint32_t>(conflict, both);
+          bool ok;
+          if (cf_log) {
+            ok = cf->add(i, j, prob_u8_fast(0.5 + gain * (2.0 * kq - static_cast<double>(both))));
+          } else {
+            ok = cf->add(
+                i, j,
+                grid::Mass{static_cast<std::uint16_t>(kq), static_cast<std::uint16_t>(both - kq)});
+          }
+          written += ok;
+          full += !ok;
+        }
+      });
   counters_.cells_mapped.inc(mapped);
   counters_.cells_vacuous.inc(vacuous);
   counters_.patch_full.inc(full);

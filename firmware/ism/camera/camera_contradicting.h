@@ -67,7 +67,7 @@ struct ContradictingConfig {
   double p_conflict = 0.8;           ///< log-odds conflict layer: value at K = c = 1, (0.5, 1)
   double max_range_m = 15.0;
   double min_depth_m = 0.5;
-  double lut_resolution_m = 0.05;    ///< kStatic: one table per plane
+  double lut_resolution_m = 0.05;  ///< kStatic: one table per plane
   std::uint32_t max_cells = 40000;
 };
 

@@ -33,21 +33,23 @@ ContradictingConfig tramline_config(PlaneMode mode = PlaneMode::kDynamic) {
 
 /// Crop canopy at 0.5 m everywhere except two bare tracks along x at y = y0 +- 0.9 m.
 /// A ray over a track drops into it and sees its floor, or the crop wall beside it.
-std::unique_ptr<sensor::LabelImage> tramline_image(const CameraModel& cam, const pose::Pose3& pose, double y0) {
+std::unique_ptr<sensor::LabelImage> tramline_image(const CameraModel& cam, const pose::Pose3& pose,
+                                                   double y0) {
   auto track_of = [y0](double y) {
     for (double c : {y0 - kTrackOffset, y0 + kTrackOffset}) {
       if (std::fabs(y - c) < kTrackHalfWidth) return c;
     }
     return 1e9;
   };
-  return testing::render(cam, pose, [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-    if (!(d.z() < -1e-9)) return sensor::kLabelBackground;
-    const Eigen::Vector3d top = o + ((kCropHeight - o.z()) / d.z()) * d;
-    const double track = track_of(top.y());
-    if (track > 1e8) return kCrop;
-    const Eigen::Vector3d floor = o + (-o.z() / d.z()) * d;
-    return std::fabs(floor.y() - track) < kTrackHalfWidth ? kGround : kCrop;
-  });
+  return testing::render(cam, pose,
+                         [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+                           if (!(d.z() < -1e-9)) return sensor::kLabelBackground;
+                           const Eigen::Vector3d top = o + ((kCropHeight - o.z()) / d.z()) * d;
+                           const double track = track_of(top.y());
+                           if (track > 1e8) return kCrop;
+                           const Eigen::Vector3d floor = o + (-o.z() / d.z()) * d;
+                           return std::fabs(floor.y() - track) < kTrackHalfWidth ? kGround : kCrop;
+                         });
 }
 
 struct Rig {
@@ -109,14 +111,16 @@ TEST(CameraContradicting, CombinationMatchesADoublePrecisionReference) {
       if (!row_span(views[static_cast<std::size_t>(pl)], y, lo, hi) || x < lo || x > hi) continue;
       const PackedPixel px = rig.ism.pixel(pl, views[static_cast<std::size_t>(pl)], x, y);
       const std::uint8_t label = img->at(px & 0xFF, static_cast<std::uint16_t>(px >> 8));
-      const double alpha = rig.ism.reliability(d, views[static_cast<std::size_t>(pl)].camera_height_m,
-                                               pl == 0 ? c.sigma_ground_m : c.sigma_crop_m);
+      const double alpha =
+          rig.ism.reliability(d, views[static_cast<std::size_t>(pl)].camera_height_m,
+                              pl == 0 ? c.sigma_ground_m : c.sigma_crop_m);
       if (label == kCrop) m[pl].o = c.crop_mass * alpha;
       if (label == kGround) m[pl].f = c.ground_mass * alpha;
     }
     double k = 0.0;
     const DMass ref = dempster(m[0], m[1], k);
-    worst_m = std::max({worst_m, std::fabs(e.a / 65535.0 - ref.o), std::fabs(e.b / 65535.0 - ref.f)});
+    worst_m =
+        std::max({worst_m, std::fabs(e.a / 65535.0 - ref.o), std::fabs(e.b / 65535.0 - ref.f)});
     ++checked;
     // The conflict patch has an entry for each cell where both planes committed.
     const double both = (m[0].o + m[0].f) * (m[1].o + m[1].f);
@@ -172,10 +176,13 @@ TEST(CameraContradicting, TramlinesShowAsConflict) {
       ++rows;
       rows_both += track_hit[0] && track_hit[1];
     }
-    const double near = static_cast<double>(near_c) / near_n, far = static_cast<double>(far_c) / far_n;
-    std::printf("[ tramline %s ] conflict cells: %.1f %% within 0.6 m of a track, %.2f %% 0.8 m or more away; "
-                "%d of %d rows show both tracks\n",
-                mode == PlaneMode::kStatic ? "static" : "dynamic", 100 * near, 100 * far, rows_both, rows);
+    const double near = static_cast<double>(near_c) / near_n,
+                 far = static_cast<double>(far_c) / far_n;
+    std::printf(
+        "[ tramline %s ] conflict cells: %.1f %% within 0.6 m of a track, %.2f %% 0.8 m or more "
+        "away; "
+        "%d of %d rows show both tracks\n",
+        mode == PlaneMode::kStatic ? "static" : "dynamic", 100 * near, 100 * far, rows_both, rows);
     // The conflict is a band of ~0.2-0.3 m at the track edges (of the 1.2 m scored per track).
     EXPECT_GT(near, 0.12);
     EXPECT_LT(far, 0.01);

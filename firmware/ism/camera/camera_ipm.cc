@@ -19,8 +19,9 @@ CameraTargets camera_targets(const std::array<int, grid::kMaxLayers>& layers, in
     if (p == nullptr) continue;
     const auto n = static_cast<std::size_t>(t.count++);
     t.patch[n] = p;
-    t.log_odds[n] = layer >= grid.spec().layer_count ||
-                    grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kLogOdds;
+    t.log_odds[n] =
+        layer >= grid.spec().layer_count ||
+        grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kLogOdds;
     t.slot[n] = k;
   }
   return t;
@@ -46,7 +47,8 @@ bool IpmIsm::validate(const IpmConfig& c, std::string& error) {
     const CameraClass& e = c.classes.entries[static_cast<std::size_t>(k)];
     const std::string name = "ipm.classes[" + std::to_string(k) + "]";
     if (e.class_id == sensor::kLabelMissing) {
-      error = name + ".class_id must not be " + std::to_string(sensor::kLabelMissing) + " (missing row)";
+      error = name + ".class_id must not be " + std::to_string(sensor::kLabelMissing) +
+              " (missing row)";
       return false;
     }
     for (int q = 0; q < k; ++q) {
@@ -75,11 +77,12 @@ bool IpmIsm::validate(const IpmConfig& c, std::string& error) {
       return false;
     }
     const CameraModel camera(c.camera);
-    const std::uint32_t n = StaticPixelLut::cells_needed(camera, 0.0, c.max_range_m, c.min_depth_m,
-                                                         c.lut_resolution_m);
+    const std::uint32_t n =
+        StaticPixelLut::cells_needed(camera, 0.0, c.max_range_m, c.min_depth_m, c.lut_resolution_m);
     if (n == 0 || n > StaticPixelLut::kMaxCells) {
-      error = "ipm.lut_resolution_m / ipm.max_range_m: the static table needs " + std::to_string(n) +
-              " cells, allowed 1 .. " + std::to_string(StaticPixelLut::kMaxCells) +
+      error = "ipm.lut_resolution_m / ipm.max_range_m: the static table needs " +
+              std::to_string(n) + " cells, allowed 1 .. " +
+              std::to_string(StaticPixelLut::kMaxCells) +
               " (coarser table, shorter range, or a camera that sees the ground)";
       return false;
     }
@@ -112,7 +115,8 @@ IpmIsm::IpmIsm(const IpmConfig& config) : config_(config), camera_(config.camera
 }
 
 PlaneView IpmIsm::view(const pose::Pose3& pose) const {
-  return make_plane_view(camera_, 0.0, pose, config_.plane, config_.max_range_m, config_.min_depth_m);
+  return make_plane_view(camera_, 0.0, pose, config_.plane, config_.max_range_m,
+                         config_.min_depth_m);
 }
 
 PackedPixel IpmIsm::pixel(const PlaneView& v, double x, double y) const {
@@ -127,39 +131,39 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
   std::uint32_t mapped = 0, cut = 0, missing = 0, no_lut = 0, full = 0;
   bool capped = false;
   const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
-  for_each_visible_cell(v, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(),
-                        config_.max_cells, capped,
-                        [&](std::int64_t i, std::int64_t j, double x, double y) {
-    PackedPixel px;
-    if constexpr (kLut) {
-      px = lut_->at(v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * y + v.fp_from_odom_x.z(),
-                    v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * y + v.fp_from_odom_y.z());
-      if (px == kNoPixel) {
-        ++no_lut;
-        return;
-      }
-    } else {
-      px = view_pixel(v, x, y);
-    }
-    const unsigned pu = px & 0xFFu, pv = px >> 8;
-    const std::uint8_t label = image.labels[pv * sensor::kMaxLabelWidth + pu];
-    if (!image.row_received[pv] || label == sensor::kLabelMissing) {
-      ++missing;
-      return;
-    }
-    if (static_cast<int>(pv) < foot_[pu]) {
-      ++cut;
-      return;
-    }
-    ++mapped;
-    for (int k = 0; k < t.count; ++k) {
-      const auto n = static_cast<std::size_t>(k);
-      const auto s = static_cast<std::size_t>(t.slot[n]);
-      const bool ok = t.log_odds[n] ? t.patch[n]->add(i, j, prob_[s][label])
-                                    : t.patch[n]->add(i, j, mass_[s][label]);
-      full += !ok;
-    }
-  });
+  for_each_visible_cell(
+      v, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), config_.max_cells, capped,
+      [&](std::int64_t i, std::int64_t j, double x, double y) {
+        PackedPixel px;
+        if constexpr (kLut) {
+          px = lut_->at(v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * y + v.fp_from_odom_x.z(),
+                        v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * y + v.fp_from_odom_y.z());
+          if (px == kNoPixel) {
+            ++no_lut;
+            return;
+          }
+        } else {
+          px = view_pixel(v, x, y);
+        }
+        const unsigned pu = px & 0xFFu, pv = px >> 8;
+        const std::uint8_t label = image.labels[pv * sensor::kMaxLabelWidth + pu];
+        if (!image.row_received[pv] || label == sensor::kLabelMissing) {
+          ++missing;
+          return;
+        }
+        if (static_cast<int>(pv) < foot_[pu]) {
+          ++cut;
+          return;
+        }
+        ++mapped;
+        for (int k = 0; k < t.count; ++k) {
+          const auto n = static_cast<std::size_t>(k);
+          const auto s = static_cast<std::size_t>(t.slot[n]);
+          const bool ok = t.log_odds[n] ? t.patch[n]->add(i, j, prob_[s][label])
+                                        : t.patch[n]->add(i, j, mass_[s][label]);
+          full += !ok;
+        }
+      });
   counters_.cells_mapped.inc(mapped);
   counters_.cells_cut_off.inc(cut);
   counters_.cells_missing.inc(missing);
@@ -191,7 +195,8 @@ std::uint32_t IpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEs
       if (!image.row_received[static_cast<std::size_t>(v)]) continue;
       const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth];
       for (std::size_t u = 0; u < k.width; ++u) {
-        if (column_foot_[u] < 0 && elevated_[row[u]]) column_foot_[u] = static_cast<std::int16_t>(v);
+        if (column_foot_[u] < 0 && elevated_[row[u]])
+          column_foot_[u] = static_cast<std::int16_t>(v);
       }
     }
     const int n = config_.cut_off_spread_px;

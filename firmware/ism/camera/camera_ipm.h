@@ -47,9 +47,9 @@ inline constexpr int kMaxCameraClasses = 8;
 /// A label-image / detection class and what the camera ISMs do with it.
 struct CameraClass {
   std::uint8_t class_id = sensor::kLabelBackground;
-  std::int8_t layer = -1;   ///< grid layer of the class, -1 = not mapped (cut-off only)
-  double p_class = 0.7;     ///< ISM probability of a cell showing the class, in (0.5, 1)
-  bool elevated = false;    ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
+  std::int8_t layer = -1;  ///< grid layer of the class, -1 = not mapped (cut-off only)
+  double p_class = 0.7;    ///< ISM probability of a cell showing the class, in (0.5, 1)
+  bool elevated = false;   ///< stands up from the ground: IPM cut-off behind it (Fig. 6)
 };
 struct CameraClassTable {
   int count = 0;
@@ -60,16 +60,17 @@ struct IpmConfig {
   CameraGeometry camera;
   PlaneMode plane = PlaneMode::kDynamic;
   CameraClassTable classes;
-  double p_free = 0.4;            ///< visible cells without the class, in (0, 0.5)
-  bool cut_off = true;            ///< Fig. 6 behind elevated classes
+  double p_free = 0.4;  ///< visible cells without the class, in (0, 0.5)
+  bool cut_off = true;  ///< Fig. 6 behind elevated classes
   /// Perspective leans an upright object's silhouette edges (a down-pitched camera's verticals
   /// converge below the image), so an edge column can hold only upper-body pixels, whose
   /// ground projection lies behind the object: each column's foot is the nearest foot within
   /// this many columns. Costs (2n + 1) x width per image; 0 = per column only.
   int cut_off_spread_px = 2;
-  double max_range_m = 15.0;      ///< footprint cap: horizontal distance from the camera's nadir
-  double min_depth_m = 0.5;       ///< nothing nearer along the optical axis (> 0)
-  double lut_resolution_m = 0.05; ///< kStatic table cell; <= the grid's cell (half is a good choice)
+  double max_range_m = 15.0;  ///< footprint cap: horizontal distance from the camera's nadir
+  double min_depth_m = 0.5;   ///< nothing nearer along the optical axis (> 0)
+  double lut_resolution_m =
+      0.05;  ///< kStatic table cell; <= the grid's cell (half is a good choice)
   std::uint32_t max_cells = 40000;  ///< hard cap of cells per image (<= IsmPatch::kMaxCells)
 };
 
@@ -131,7 +132,7 @@ class IpmIsm {
   CameraModel camera_;
   std::unique_ptr<StaticPixelLut> lut_;
   int layer_count_ = 0;
-  std::array<int, grid::kMaxLayers> layers_{};  ///< distinct mapped layers
+  std::array<int, grid::kMaxLayers> layers_{};                          ///< distinct mapped layers
   std::array<std::array<grid::ProbU8, 256>, grid::kMaxLayers> prob_{};  ///< [slot][label]
   std::array<std::array<grid::Mass, 256>, grid::kMaxLayers> mass_{};
   std::array<bool, 256> elevated_{};

@@ -38,7 +38,8 @@ struct Rig {
     }
   }
   std::uint32_t insert(const sensor::LabelImage& img, const pose::PoseEstimate& p) {
-    for (int l = 0; l < 2; ++l) set[static_cast<std::size_t>(l)]->reset(static_cast<std::uint8_t>(l), true);
+    for (int l = 0; l < 2; ++l)
+      set[static_cast<std::size_t>(l)]->reset(static_cast<std::uint8_t>(l), true);
     return ism.insert(img, p, grid, set);
   }
   Cells cells(int layer) const {
@@ -55,13 +56,15 @@ struct Rig {
 
 /// Cells of `c` whose centre (base_link of a yaw-0 pose at (x0, y0)) is in the box.
 template <typename F>
-void for_cells_in(const Cells& c, double res, double x0, double y0, double xa, double xb, double ya, double yb, F&& f) {
+void for_cells_in(const Cells& c, double res, double x0, double y0, double xa, double xb, double ya,
+                  double yb, F&& f) {
   for (const auto& [ij, q] : c) {
     const double x = (ij.first + 0.5) * res - x0, y = (ij.second + 0.5) * res - y0;
     if (x >= xa && x <= xb && y >= ya && y <= yb) f(q);
   }
 }
-int count_in(const Cells& c, double res, double x0, double y0, double xa, double xb, double ya, double yb) {
+int count_in(const Cells& c, double res, double x0, double y0, double xa, double xb, double ya,
+             double yb) {
   int n = 0;
   for_cells_in(c, res, x0, y0, xa, xb, ya, yb, [&](int) { ++n; });
   return n;
@@ -70,26 +73,27 @@ int count_in(const Cells& c, double res, double x0, double y0, double xa, double
 /// A 0.6 m wide, 1.8 m tall person standing 8 m ahead of base_link (and `left` m to the left)
 /// on grass.
 std::unique_ptr<sensor::LabelImage> person_image(const CameraModel& cam, const pose::Pose3& pose,
-                                         double left = 0.0) {
+                                                 double left = 0.0) {
   const Eigen::Vector3d lo = pose.position + Eigen::Vector3d(8.0, left - 0.3, 0.0);
   const Eigen::Vector3d hi = pose.position + Eigen::Vector3d(8.4, left + 0.3, 1.8);
-  return testing::render(cam, pose, [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-    double t0 = 0.0, t1 = 1e9;  // slab test
-    for (int a = 0; a < 3; ++a) {
-      if (std::fabs(d[a]) < 1e-12) {
-        if (o[a] < lo[a] || o[a] > hi[a]) t0 = 2e9;
-        continue;
-      }
-      double ta = (lo[a] - o[a]) / d[a], tb = (hi[a] - o[a]) / d[a];
-      if (ta > tb) std::swap(ta, tb);
-      t0 = std::max(t0, ta);
-      t1 = std::min(t1, tb);
-    }
-    Eigen::Vector3d g;
-    const bool ground = testing::ground_hit(o, d, g);
-    if (t0 <= t1 && (!ground || t0 < (g - o).norm())) return kPerson;
-    return ground ? kGround : sensor::kLabelBackground;
-  });
+  return testing::render(cam, pose,
+                         [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+                           double t0 = 0.0, t1 = 1e9;  // slab test
+                           for (int a = 0; a < 3; ++a) {
+                             if (std::fabs(d[a]) < 1e-12) {
+                               if (o[a] < lo[a] || o[a] > hi[a]) t0 = 2e9;
+                               continue;
+                             }
+                             double ta = (lo[a] - o[a]) / d[a], tb = (hi[a] - o[a]) / d[a];
+                             if (ta > tb) std::swap(ta, tb);
+                             t0 = std::max(t0, ta);
+                             t1 = std::min(t1, tb);
+                           }
+                           Eigen::Vector3d g;
+                           const bool ground = testing::ground_hit(o, d, g);
+                           if (t0 <= t1 && (!ground || t0 < (g - o).norm())) return kPerson;
+                           return ground ? kGround : sensor::kLabelBackground;
+                         });
 }
 
 TEST(CameraIpm, Fig5ValuesAndOnePatchPerLayer) {
@@ -97,17 +101,22 @@ TEST(CameraIpm, Fig5ValuesAndOnePatchPerLayer) {
   const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
   rig.grid.recenter(25.6, 25.6);
   // Left half of the image grass, right half background.
-  auto img = testing::render(rig.ism.camera(), p.pose, [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-    Eigen::Vector3d g;
-    return testing::ground_hit(o, d, g) && g.y() > 25.6 ? kGround : sensor::kLabelBackground;
-  });
+  auto img = testing::render(
+      rig.ism.camera(), p.pose,
+      [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+        Eigen::Vector3d g;
+        return testing::ground_hit(o, d, g) && g.y() > 25.6 ? kGround : sensor::kLabelBackground;
+      });
   const std::uint32_t n = rig.insert(*img, p);
   const Cells grass = rig.cells(0), person = rig.cells(1);
   EXPECT_EQ(n, grass.size() + person.size());
   EXPECT_EQ(grass.size(), person.size());  // every visible cell once in each layer
   const int q_free = grid::to_prob_u8(0.4), q_grass = grid::to_prob_u8(0.7);
-  EXPECT_EQ(count_in(grass, 0.1, 25.6, 25.6, 4.0, 12.0, 0.3, 3.0),
-            [&] { int k = 0; for_cells_in(grass, 0.1, 25.6, 25.6, 4.0, 12.0, 0.3, 3.0, [&](int q) { k += q == q_grass; }); return k; }());
+  EXPECT_EQ(count_in(grass, 0.1, 25.6, 25.6, 4.0, 12.0, 0.3, 3.0), [&] {
+    int k = 0;
+    for_cells_in(grass, 0.1, 25.6, 25.6, 4.0, 12.0, 0.3, 3.0, [&](int q) { k += q == q_grass; });
+    return k;
+  }());
   for_cells_in(grass, 0.1, 25.6, 25.6, 4.0, 12.0, -3.0, -0.3, [&](int q) { EXPECT_EQ(q, q_free); });
   for (const auto& [ij, q] : person) EXPECT_EQ(q, q_free);
   // Not visible: behind the vehicle, beyond the range.
@@ -140,11 +149,13 @@ TEST(CameraIpm, CutOffBehindAnElevatedObject) {
     EXPECT_GT(front, 50);
     // At its foot: person.
     int foot = 0;
-    for_cells_in(person, 0.1, 25.6, 25.6, 7.8, 8.6, -0.25, 0.25, [&](int q) { foot += q == q_person; });
+    for_cells_in(person, 0.1, 25.6, 25.6, 7.8, 8.6, -0.25, 0.25,
+                 [&](int q) { foot += q == q_person; });
     EXPECT_GT(foot, 3);
     // Beside it, behind: grass as usual.
     int beside = 0;
-    for_cells_in(grass, 0.1, 25.6, 25.6, 9.5, 13.0, 2.0, 3.0, [&](int q) { beside += q == grid::to_prob_u8(0.7); });
+    for_cells_in(grass, 0.1, 25.6, 25.6, 9.5, 13.0, 2.0, 3.0,
+                 [&](int q) { beside += q == grid::to_prob_u8(0.7); });
     EXPECT_GT(beside, 100);
     const int behind_person = count_in(person, 0.1, 25.6, 25.6, 9.0, 13.5, -0.15, 0.15);
     const int behind_grass = count_in(grass, 0.1, 25.6, 25.6, 9.0, 13.5, -0.15, 0.15);
@@ -156,7 +167,8 @@ TEST(CameraIpm, CutOffBehindAnElevatedObject) {
     } else {
       // Without the cut-off the person is stretched over the whole range behind it.
       EXPECT_GT(behind_person, 100);
-      for_cells_in(person, 0.1, 25.6, 25.6, 9.0, 13.5, -0.15, 0.15, [&](int q) { EXPECT_EQ(q, q_person); });
+      for_cells_in(person, 0.1, 25.6, 25.6, 9.0, 13.5, -0.15, 0.15,
+                   [&](int q) { EXPECT_EQ(q, q_person); });
     }
   }
 }
@@ -183,20 +195,24 @@ TEST(CameraIpm, LeaningSilhouetteEdgesAreCutOffToo) {
                  [&](int q) { foot += q == q_person; });
     EXPECT_GT(foot, 3) << spread;
   }
-  EXPECT_GT(stray[0], 0);   // per column: person cells behind the person
-  EXPECT_EQ(stray[1], 0);   // with the spread: none
+  EXPECT_GT(stray[0], 0);  // per column: person cells behind the person
+  EXPECT_EQ(stray[1], 0);  // with the spread: none
 }
 
 TEST(CameraIpm, MissingRowsAreNotWritten) {
   Rig rig(ipm_config());
   const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
   rig.grid.recenter(25.6, 25.6);
-  auto img = testing::render(rig.ism.camera(), p.pose, [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return kGround; });
+  auto img =
+      testing::render(rig.ism.camera(), p.pose,
+                      [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return kGround; });
   rig.insert(*img, p);
   const std::size_t full = rig.cells(0).size();
   for (int v = 60; v < 80; ++v) {
     img->row_received[static_cast<std::size_t>(v)] = false;
-    for (int u = 0; u < 160; ++u) img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = sensor::kLabelMissing;
+    for (int u = 0; u < 160; ++u)
+      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                  static_cast<std::size_t>(u)] = sensor::kLabelMissing;
   }
   rig.insert(*img, p);
   EXPECT_LT(rig.cells(0).size(), full);
@@ -229,11 +245,13 @@ TEST(CameraIpm, DynamicPlaneFollowsThePitchStaticDoesNot) {
   for (PlaneMode mode : {PlaneMode::kDynamic, PlaneMode::kStatic}) {
     Rig rig(ipm_config(mode));
     rig.grid.recenter(25.6, 25.6);
-    auto img = testing::render(rig.ism.camera(), p.pose, [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-      Eigen::Vector3d g;
-      if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
-      return g.x() > 35.6 && g.x() < 36.1 && std::fabs(g.y() - 25.6) < 0.25 ? kCrop : kGround;
-    });
+    auto img = testing::render(
+        rig.ism.camera(), p.pose,
+        [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+          Eigen::Vector3d g;
+          if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
+          return g.x() > 35.6 && g.x() < 36.1 && std::fabs(g.y() - 25.6) < 0.25 ? kCrop : kGround;
+        });
     rig.insert(*img, p);
     double sx = 0;
     int n = 0;

@@ -65,7 +65,8 @@ CameraModel::CameraModel(const CameraGeometry& g) : geometry_(g) {
   camera_optical << 0.0, 0.0, 1.0,  //
       -1.0, 0.0, 0.0,               //
       0.0, -1.0, 0.0;
-  r_base_optical_ = rotation_rpy(g.mount.roll_rad, g.mount.pitch_rad, g.mount.yaw_rad) * camera_optical;
+  r_base_optical_ =
+      rotation_rpy(g.mount.roll_rad, g.mount.pitch_rad, g.mount.yaw_rad) * camera_optical;
   t_base_ = Eigen::Vector3d(g.mount.x_m, g.mount.y_m, g.mount.z_m);
 }
 
@@ -129,7 +130,8 @@ PlaneView make_plane_view(const CameraModel& camera, double plane_z_m, const pos
   v.h_odom = camera.homography(plane_z_m, roll, pitch) * a;
   const Eigen::Vector3d centre = camera.centre_fp(roll, pitch);
   v.camera_height_m = centre.z() - plane_z_m;
-  v.nadir_odom = Eigen::Vector2d(c * centre.x() - s * centre.y() + px, s * centre.x() + c * centre.y() + py);
+  v.nadir_odom =
+      Eigen::Vector2d(c * centre.x() - s * centre.y() + px, s * centre.x() + c * centre.y() + py);
   v.max_range_m = max_range_m;
   v.min_depth_m = min_depth_m;
   v.width_px = camera.geometry().intrinsics.width;
@@ -137,10 +139,10 @@ PlaneView make_plane_view(const CameraModel& camera, double plane_z_m, const pos
   const Eigen::Vector3d h0 = v.h_odom.row(0).transpose(), h1 = v.h_odom.row(1).transpose();
   const Eigen::Vector3d h2 = v.h_odom.row(2).transpose();
   v.half_planes[0] = h2 - Eigen::Vector3d(0.0, 0.0, min_depth_m);  // w >= min_depth
-  v.half_planes[1] = h0 + 0.5 * h2;                                  // u >= -1/2
-  v.half_planes[2] = (v.width_px - 0.5) * h2 - h0;                   // u <= W - 1/2
-  v.half_planes[3] = h1 + 0.5 * h2;                                  // v >= -1/2
-  v.half_planes[4] = (v.height_px - 0.5) * h2 - h1;                  // v <= H - 1/2
+  v.half_planes[1] = h0 + 0.5 * h2;                                // u >= -1/2
+  v.half_planes[2] = (v.width_px - 0.5) * h2 - h0;                 // u <= W - 1/2
+  v.half_planes[3] = h1 + 0.5 * h2;                                // v >= -1/2
+  v.half_planes[4] = (v.height_px - 0.5) * h2 - h1;                // v <= H - 1/2
   return v;
 }
 
@@ -170,9 +172,11 @@ StaticPixelLut::Box StaticPixelLut::bounds(const CameraModel& camera, double pla
                                            double resolution_m) {
   // The footprint in base_link: the view at the identity pose. Rows every half table cell;
   // the 2-cell margin covers the extremes between sampled rows.
-  const PlaneView v = make_plane_view(camera, plane_z_m, pose::Pose3{Eigen::Vector3d::Zero(), 0.0, 0.0, 0.0},
-                                      PlaneMode::kStatic, max_range_m, min_depth_m);
-  double x_min = std::numeric_limits<double>::infinity(), x_max = -x_min, y_min = x_min, y_max = -x_min;
+  const PlaneView v =
+      make_plane_view(camera, plane_z_m, pose::Pose3{Eigen::Vector3d::Zero(), 0.0, 0.0, 0.0},
+                      PlaneMode::kStatic, max_range_m, min_depth_m);
+  double x_min = std::numeric_limits<double>::infinity(), x_max = -x_min, y_min = x_min,
+         y_max = -x_min;
   const double step = 0.5 * resolution_m;
   const auto rows = static_cast<std::int64_t>(std::ceil(2.0 * max_range_m / step));
   for (std::int64_t k = 0; k <= rows; ++k) {
@@ -189,8 +193,10 @@ StaticPixelLut::Box StaticPixelLut::bounds(const CameraModel& camera, double pla
   if (!(x_min <= x_max)) return b;
   b.x0 = (std::floor(x_min / resolution_m) - 2.0) * resolution_m;
   b.y0 = (std::floor(y_min / resolution_m) - 2.0) * resolution_m;
-  b.nx = static_cast<std::int64_t>(std::ceil(x_max / resolution_m) + 2.0 - std::floor(x_min / resolution_m) + 2.0);
-  b.ny = static_cast<std::int64_t>(std::ceil(y_max / resolution_m) + 2.0 - std::floor(y_min / resolution_m) + 2.0);
+  b.nx = static_cast<std::int64_t>(std::ceil(x_max / resolution_m) + 2.0 -
+                                   std::floor(x_min / resolution_m) + 2.0);
+  b.ny = static_cast<std::int64_t>(std::ceil(y_max / resolution_m) + 2.0 -
+                                   std::floor(y_min / resolution_m) + 2.0);
   return b;
 }
 
@@ -210,9 +216,11 @@ StaticPixelLut::StaticPixelLut(const CameraModel& camera, double plane_z_m, doub
   y0_m_ = b.y0;
   nx_ = b.nx;
   ny_ = b.ny;
-  table_ = std::make_unique<PackedPixel[]>(static_cast<std::size_t>(std::max<std::int64_t>(1, nx_ * ny_)));
-  const PlaneView v = make_plane_view(camera, plane_z_m, pose::Pose3{Eigen::Vector3d::Zero(), 0.0, 0.0, 0.0},
-                                      PlaneMode::kStatic, max_range_m, min_depth_m);
+  table_ = std::make_unique<PackedPixel[]>(
+      static_cast<std::size_t>(std::max<std::int64_t>(1, nx_ * ny_)));
+  const PlaneView v =
+      make_plane_view(camera, plane_z_m, pose::Pose3{Eigen::Vector3d::Zero(), 0.0, 0.0, 0.0},
+                      PlaneMode::kStatic, max_range_m, min_depth_m);
   for (std::int64_t bj = 0; bj < ny_; ++bj) {
     const double y = y0_m_ + (static_cast<double>(bj) + 0.5) * res_m_;
     for (std::int64_t a = 0; a < nx_; ++a) {

@@ -50,9 +50,9 @@ namespace fg::ism {
 struct PinholeIntrinsics {
   double fx_px = 138.6;  ///< 60 deg horizontal field of view over 160 px
   double fy_px = 138.6;
-  double cx_px = 79.5;   ///< image centre of 160 x 120 (pixel centres at integers)
+  double cx_px = 79.5;  ///< image centre of 160 x 120 (pixel centres at integers)
   double cy_px = 59.5;
-  std::uint16_t width = sensor::kMaxLabelWidth;    ///< label images must have this size
+  std::uint16_t width = sensor::kMaxLabelWidth;  ///< label images must have this size
   std::uint16_t height = sensor::kMaxLabelHeight;
 };
 
@@ -71,7 +71,9 @@ enum class PlaneMode : std::uint8_t { kStatic, kDynamic };
 /// the camera's nadir, mapped onto a plane that the camera is h (m) above, when the plane's
 /// height is uncertain by sigma_h (m). Exact for a height error sigma_h (similar triangles:
 /// the ray through the plane point at d meets the plane sigma_h higher at d (h - sigma_h) / h).
-inline double eq8_depth_sigma(double d_m, double h_m, double sigma_h_m) { return d_m / h_m * sigma_h_m; }
+inline double eq8_depth_sigma(double d_m, double h_m, double sigma_h_m) {
+  return d_m / h_m * sigma_h_m;
+}
 
 /// R = Rz(yaw) Ry(pitch) Rx(roll) without the yaw: the base_link attitude relative to FP.
 Eigen::Matrix3d level_rotation(double roll_rad, double pitch_rad);
@@ -132,9 +134,9 @@ inline constexpr PackedPixel kNoPixel = 0xFFFF;
 
 /// One frame's view of a plane z = h: the odom homography and the footprint bounds.
 struct PlaneView {
-  Eigen::Matrix3d h_odom = Eigen::Matrix3d::Zero();  ///< (w u, w v, w) = h_odom (x, y, 1), odom
+  Eigen::Matrix3d h_odom = Eigen::Matrix3d::Zero();      ///< (w u, w v, w) = h_odom (x, y, 1), odom
   Eigen::Vector2d nadir_odom = Eigen::Vector2d::Zero();  ///< camera centre, straight down
-  double camera_height_m = 0.0;  ///< camera above the plane
+  double camera_height_m = 0.0;                          ///< camera above the plane
   double max_range_m = 0.0;
   double min_depth_m = 0.0;
   double width_px = 0.0;
@@ -196,8 +198,8 @@ class StaticPixelLut {
   static constexpr std::uint32_t kMaxCells = 1u << 19;  ///< 1 MiB
 
   /// Table cells needed (0 if the footprint is empty). Start-up only (O(rows)).
-  static std::uint32_t cells_needed(const CameraModel& camera, double plane_z_m,
-                                    double max_range_m, double min_depth_m, double resolution_m);
+  static std::uint32_t cells_needed(const CameraModel& camera, double plane_z_m, double max_range_m,
+                                    double min_depth_m, double resolution_m);
 
   /// Builds the table (must fit kMaxCells: check cells_needed first). Allocates once.
   StaticPixelLut(const CameraModel& camera, double plane_z_m, double max_range_m,
@@ -245,10 +247,13 @@ std::uint32_t for_each_visible_cell_of(const std::array<const PlaneView*, N>& vi
   const double r = views[0]->max_range_m;
   const double ny = views[0]->nadir_odom.y();
   // Rows whose centre lies within the range disc, clipped to the window.
-  const std::int64_t r_lo = std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
-  const std::int64_t r_hi = std::min(j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
+  const std::int64_t r_lo =
+      std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
+  const std::int64_t r_hi = std::min(
+      j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
   if (r_lo > r_hi) return 0;
-  const std::int64_t jc = std::clamp(static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), r_lo, r_hi);
+  const std::int64_t jc = std::clamp(
+      static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), r_lo, r_hi);
   const std::int64_t reach = std::max(r_hi - jc, jc - r_lo);
   std::uint32_t visits = 0;
   for (std::int64_t d = 0; d <= reach; ++d) {
@@ -263,15 +268,18 @@ std::uint32_t for_each_visible_cell_of(const std::array<const PlaneView*, N>& vi
         a[k] = i1;
         b[k] = i0 - 1;
         if (!row_span(*views[k], y, x_lo, x_hi)) continue;
-        a[k] = std::max(i0, static_cast<std::int64_t>(std::ceil((x_lo - lat.origin_x_m) * inv_res - 0.5)));
-        b[k] = std::min(i1 - 1, static_cast<std::int64_t>(std::floor((x_hi - lat.origin_x_m) * inv_res - 0.5)));
+        a[k] = std::max(
+            i0, static_cast<std::int64_t>(std::ceil((x_lo - lat.origin_x_m) * inv_res - 0.5)));
+        b[k] = std::min(
+            i1 - 1, static_cast<std::int64_t>(std::floor((x_hi - lat.origin_x_m) * inv_res - 0.5)));
         if (a[k] > b[k]) continue;
         lo = std::min(lo, a[k]);
         hi = std::max(hi, b[k]);
       }
       for (std::int64_t i = lo; i <= hi; ++i) {
         unsigned mask = 0;
-        for (std::size_t k = 0; k < N; ++k) mask |= static_cast<unsigned>(i >= a[k] && i <= b[k]) << k;
+        for (std::size_t k = 0; k < N; ++k)
+          mask |= static_cast<unsigned>(i >= a[k] && i <= b[k]) << k;
         if (mask == 0) continue;  // between two disjoint spans
         if (visits == max_cells) {
           capped = true;
@@ -291,10 +299,9 @@ std::uint32_t for_each_visible_cell(const PlaneView& view, const grid::Lattice& 
                                     std::int64_t j1, std::uint32_t max_cells, bool& capped,
                                     Visit&& visit) {
   const std::array<const PlaneView*, 1> views{&view};
-  return for_each_visible_cell_of(views, lat, i0, i1, j0, j1, max_cells, capped,
-                                  [&](std::int64_t i, std::int64_t j, double x, double y, unsigned) {
-                                    visit(i, j, x, y);
-                                  });
+  return for_each_visible_cell_of(
+      views, lat, i0, i1, j0, j1, max_cells, capped,
+      [&](std::int64_t i, std::int64_t j, double x, double y, unsigned) { visit(i, j, x, y); });
 }
 
 }  // namespace fg::ism

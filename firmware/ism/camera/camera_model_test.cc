@@ -24,7 +24,7 @@ TEST(CameraModel, OpticalFrameLooksForwardAndDown) {
   ASSERT_TRUE(cam.project(Eigen::Vector3d(6.0, 0.0, 0.0), uv));
   EXPECT_NEAR(uv.x(), 79.5, 1e-9);  // straight ahead: central column
   ASSERT_TRUE(cam.project(Eigen::Vector3d(6.0, 1.0, 0.0), uv));
-  EXPECT_LT(uv.x(), 79.5);          // left of the vehicle: left in the image
+  EXPECT_LT(uv.x(), 79.5);  // left of the vehicle: left in the image
   EXPECT_FALSE(cam.project(Eigen::Vector3d(-3.0, 0.0, 0.0), uv));
 }
 
@@ -44,7 +44,8 @@ TEST(CameraModel, PixelGroundPixelRoundTrip) {
           ASSERT_TRUE(plane_to_pixel(hom, xy, uv));
           // Eq. 7 as a homography equals the full projection of the 3D plane point.
           ASSERT_TRUE(cam.project(r_fp_base.transpose() * Eigen::Vector3d(xy.x(), xy.y(), h), uv3));
-          worst = std::max({worst, (uv - Eigen::Vector2d(u, v)).norm(), (uv3 - Eigen::Vector2d(u, v)).norm()});
+          worst = std::max(
+              {worst, (uv - Eigen::Vector2d(u, v)).norm(), (uv3 - Eigen::Vector2d(u, v)).norm()});
           ++checked;
         }
       }
@@ -78,15 +79,18 @@ TEST(CameraModel, Eq8PaperExample) {
 }
 
 /// Brute force: every window cell whose centre projects into the image, deep and near enough.
-std::set<std::pair<std::int64_t, std::int64_t>> brute_force_visible(const CameraModel& cam, const pose::Pose3& pose,
-                                                                    const grid::Lattice& lat, std::int64_t side,
-                                                                    double range, double min_depth) {
+std::set<std::pair<std::int64_t, std::int64_t>> brute_force_visible(const CameraModel& cam,
+                                                                    const pose::Pose3& pose,
+                                                                    const grid::Lattice& lat,
+                                                                    std::int64_t side, double range,
+                                                                    double min_depth) {
   std::set<std::pair<std::int64_t, std::int64_t>> out;
   const Eigen::Matrix3d r = rotation_rpy(0.0, 0.0, pose.yaw_rad);
   const Eigen::Vector3d cam_odom = r * cam.position_base() + pose.position;
   for (std::int64_t j = 0; j < side; ++j) {
     for (std::int64_t i = 0; i < side; ++i) {
-      const double x = lat.origin_x_m + (i + 0.5) * lat.resolution_m, y = lat.origin_y_m + (j + 0.5) * lat.resolution_m;
+      const double x = lat.origin_x_m + (i + 0.5) * lat.resolution_m,
+                   y = lat.origin_y_m + (j + 0.5) * lat.resolution_m;
       if (std::hypot(x - cam_odom.x(), y - cam_odom.y()) > range) continue;
       const Eigen::Vector3d p_base = r.transpose() * (Eigen::Vector3d(x, y, 0.0) - pose.position);
       const Eigen::Vector3d c = cam.r_base_optical().transpose() * (p_base - cam.position_base());
@@ -108,10 +112,10 @@ TEST(CameraFootprint, EveryVisibleCellExactlyOnce) {
     std::set<std::pair<std::int64_t, std::int64_t>> seen;
     bool capped = false;
     int repeats = 0;
-    const std::uint32_t n = for_each_visible_cell(v, lat, 0, 256, 0, 256, 65536, capped,
-                                                  [&](std::int64_t i, std::int64_t j, double, double) {
-                                                    repeats += !seen.insert({i, j}).second;
-                                                  });
+    const std::uint32_t n = for_each_visible_cell(
+        v, lat, 0, 256, 0, 256, 65536, capped, [&](std::int64_t i, std::int64_t j, double, double) {
+          repeats += !seen.insert({i, j}).second;
+        });
     EXPECT_FALSE(capped);
     EXPECT_EQ(repeats, 0);
     EXPECT_EQ(n, seen.size());
@@ -132,10 +136,9 @@ TEST(CameraFootprint, CapStopsFarRowsFirst) {
                                       PlaneMode::kStatic, 12.0, 0.5);
   bool capped = false;
   double far = 0.0;
-  const std::uint32_t n = for_each_visible_cell(v, lat, 0, 256, 0, 256, 500, capped,
-                                                [&](std::int64_t, std::int64_t, double, double y) {
-                                                  far = std::max(far, y - 12.8);
-                                                });
+  const std::uint32_t n = for_each_visible_cell(
+      v, lat, 0, 256, 0, 256, 500, capped,
+      [&](std::int64_t, std::int64_t, double, double y) { far = std::max(far, y - 12.8); });
   EXPECT_TRUE(capped);
   EXPECT_EQ(n, 500u);
   EXPECT_LT(far, 5.0);  // facing north: the kept rows are the near ones
@@ -147,19 +150,24 @@ TEST(StaticPixelLut, EqualsPerFrameHomographyAtZeroAttitude) {
   const StaticPixelLut lut(cam, 0.0, 12.0, 0.5, res);
   EXPECT_LT(lut.cells(), StaticPixelLut::kMaxCells);
   const grid::Lattice lat{0.0, 0.0, res};
-  auto compare = [&](const pose::Pose3& pose, std::uint32_t& same, std::uint32_t& total, int& worst) {
+  auto compare = [&](const pose::Pose3& pose, std::uint32_t& same, std::uint32_t& total,
+                     int& worst) {
     const PlaneView v = make_plane_view(cam, 0.0, pose, PlaneMode::kDynamic, 12.0, 0.5);
     bool capped = false;
     same = total = 0;
     worst = 0;
-    for_each_visible_cell(v, lat, 0, 1024, 0, 1024, 65536, capped, [&](std::int64_t, std::int64_t, double x, double y) {
-      const PackedPixel a = lut.at(v.fp_from_odom_x.dot(Eigen::Vector3d(x, y, 1.0)), v.fp_from_odom_y.dot(Eigen::Vector3d(x, y, 1.0)));
-      const PackedPixel b = view_pixel(v, x, y);
-      ASSERT_NE(a, kNoPixel);
-      ++total;
-      same += a == b;
-      worst = std::max({worst, std::abs((a & 0xFF) - (b & 0xFF)), std::abs((a >> 8) - (b >> 8))});
-    });
+    for_each_visible_cell(
+        v, lat, 0, 1024, 0, 1024, 65536, capped,
+        [&](std::int64_t, std::int64_t, double x, double y) {
+          const PackedPixel a = lut.at(v.fp_from_odom_x.dot(Eigen::Vector3d(x, y, 1.0)),
+                                       v.fp_from_odom_y.dot(Eigen::Vector3d(x, y, 1.0)));
+          const PackedPixel b = view_pixel(v, x, y);
+          ASSERT_NE(a, kNoPixel);
+          ++total;
+          same += a == b;
+          worst =
+              std::max({worst, std::abs((a & 0xFF) - (b & 0xFF)), std::abs((a >> 8) - (b >> 8))});
+        });
   };
   std::uint32_t same = 0, total = 0;
   int worst = 0;

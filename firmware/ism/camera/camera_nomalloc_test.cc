@@ -42,13 +42,14 @@ TEST(CameraAllocation, InsertAndFuseAllocateNothing) {
   cc.conflict_layer = 3;
   ContradictingIpmIsm contradicting(cc);
 
-  auto img = testing::render(dynamic_ipm.camera(), camera_pose(25.6, 25.6, 0.3).pose,
-                             [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
-                               Eigen::Vector3d g;
-                               if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
-                               if (std::fabs(g.y() - 27.0) < 0.3) return testing::kPerson;
-                               return std::fmod(g.y(), 3.0) < 0.5 ? testing::kGround : testing::kCrop;
-                             });
+  auto img =
+      testing::render(dynamic_ipm.camera(), camera_pose(25.6, 25.6, 0.3).pose,
+                      [](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+                        Eigen::Vector3d g;
+                        if (!testing::ground_hit(o, d, g)) return sensor::kLabelBackground;
+                        if (std::fabs(g.y() - 27.0) < 0.3) return testing::kPerson;
+                        return std::fmod(g.y(), 3.0) < 0.5 ? testing::kGround : testing::kCrop;
+                      });
   auto list = std::make_unique<sensor::DetectionList>();
   list->count = 4;
   for (int k = 0; k < 4; ++k) {

@@ -31,7 +31,8 @@ inline grid::GridSpec camera_grid_spec(double resolution_m = 0.1, std::int32_t s
   return s;
 }
 
-inline pose::PoseEstimate camera_pose(double x, double y, double yaw, double roll = 0.0, double pitch = 0.0) {
+inline pose::PoseEstimate camera_pose(double x, double y, double yaw, double roll = 0.0,
+                                      double pitch = 0.0) {
   pose::PoseEstimate p;
   p.pose.position = Eigen::Vector3d(x, y, 0.0);
   p.pose.yaw_rad = yaw;
@@ -44,7 +45,8 @@ inline pose::PoseEstimate camera_pose(double x, double y, double yaw, double rol
 /// Label image of `camera` at `pose`: label(origin, direction) of each pixel centre's ray in
 /// odom (the pose's full attitude). All rows received.
 template <typename Label>
-std::unique_ptr<sensor::LabelImage> render(const CameraModel& camera, const pose::Pose3& pose, Label&& label) {
+std::unique_ptr<sensor::LabelImage> render(const CameraModel& camera, const pose::Pose3& pose,
+                                           Label&& label) {
   auto img = std::make_unique<sensor::LabelImage>();
   const PinholeIntrinsics& k = camera.geometry().intrinsics;
   img->width = k.width;
@@ -55,7 +57,8 @@ std::unique_ptr<sensor::LabelImage> render(const CameraModel& camera, const pose
     img->row_received[static_cast<std::size_t>(v)] = true;
     for (int u = 0; u < k.width; ++u) {
       const Eigen::Vector3d d = r * camera.ray_base(Eigen::Vector2d(u, v));
-      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth + static_cast<std::size_t>(u)] = label(o, d);
+      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                  static_cast<std::size_t>(u)] = label(o, d);
     }
   }
   return img;

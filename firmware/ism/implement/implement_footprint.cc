@@ -33,27 +33,26 @@ bool moved_back(const std::array<grid::Vec2, core::kMaxSections + 1>& previous,
 }  // namespace
 
 // Only forward progress is swept: a step back along the heading (a GNSS correction pulling the
-// map pose back, jitter at a standstill, the machine reversing) keeps the furthest edge, so ground passed once is never counted twice by
-// the same pass. Turns are unaffected (the centre moves forward; an inner end swinging back
-// over its own strip still counts). A held edge does not survive a turn, though: once the
-// heading is kMaxTurnPerSweepRad away from the edge's, the edge restarts at the pose (no quad
-// joins two edges at right angles).
+// map pose back, jitter at a standstill, the machine reversing) keeps the furthest edge, so ground
+// passed once is never counted twice by the same pass. Turns are unaffected (the centre moves
+// forward; an inner end swinging back over its own strip still counts). A held edge does not
+// survive a turn, though: once the heading is kMaxTurnPerSweepRad away from the edge's, the edge
+// restarts at the pose (no quad joins two edges at right angles).
 ImplementFootprint::Step ImplementFootprint::next_step(bool edge_valid, const Boundaries& edge,
                                                        double edge_yaw_rad,
-                                                       const Boundaries& current,
-                                                       double yaw_rad, bool on) const {
+                                                       const Boundaries& current, double yaw_rad,
+                                                       bool on) const {
   if (!edge_valid) return Step::kRecord;
-  if (std::abs(core::wrap_angle(yaw_rad - edge_yaw_rad)) >
-      kMaxTurnPerSweepRad) {
+  if (std::abs(core::wrap_angle(yaw_rad - edge_yaw_rad)) > kMaxTurnPerSweepRad) {
     return Step::kRestart;
   }
   if (!on) return Step::kRecord;
-  return moved_back(edge, current, geometry_.section_count, yaw_rad) ? Step::kHold
-                                                                      : Step::kSweep;
+  return moved_back(edge, current, geometry_.section_count, yaw_rad) ? Step::kHold : Step::kSweep;
 }
 
 ImplementFootprint::ImplementFootprint(const ImplementGeometry& geometry, int layer)
-    : geometry_(geometry), layer_(layer),
+    : geometry_(geometry),
+      layer_(layer),
       processed_q_(grid::to_prob_u8(geometry.processed_probability)),
       patch_(std::make_unique<grid::IsmPatch>()) {
   double total = 0.0;
@@ -134,7 +133,8 @@ void ImplementFootprint::sweep_global(const pose::Pose2& odom_pose,
       const grid::Vec2 quad[4] = {edge[s], edge[s + 1], current[s + 1], current[s]};
       const std::int64_t n = grid::rasterize_polygon(
           quad, 4, global.lattice(), -kUnclipped, kUnclipped, -kUnclipped, kUnclipped,
-          kMaxCellsPerSection, [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
+          kMaxCellsPerSection,
+          [&global](std::int64_t i, std::int64_t j) { global.add_pass(i, j); });
       if (n >= kMaxCellsPerSection) counters_.truncated.inc();
     }
   }

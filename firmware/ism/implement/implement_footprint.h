@@ -38,11 +38,11 @@ class ImplementFootprint {
 
   struct Counters {
     // Of both maps together (a sweep of each map counts once).
-    core::Counter sweeps;          ///< sweeps with at least one working section
-    core::Counter truncated;       ///< sections whose sweep hit kMaxCellsPerSection
-    core::Counter held_back;       ///< sweeps not made: the pose stepped back (see sweep_local)
-    core::Counter restarted;       ///< sweeps not made: the heading turned too far
-    core::Counter jumped;          ///< global sweeps not made: map->odom jumped
+    core::Counter sweeps;     ///< sweeps with at least one working section
+    core::Counter truncated;  ///< sections whose sweep hit kMaxCellsPerSection
+    core::Counter held_back;  ///< sweeps not made: the pose stepped back (see sweep_local)
+    core::Counter restarted;  ///< sweeps not made: the heading turned too far
+    core::Counter jumped;     ///< global sweeps not made: map->odom jumped
   };
 
   /// A heading change between two sweeps beyond this is no motion a machine makes in one cycle

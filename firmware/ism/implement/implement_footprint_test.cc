@@ -164,8 +164,9 @@ TEST(ImplementFootprint, GlobalAndLocalMapsFollowTheirOwnFrames) {
   pose::Transform2 map_from_odom{60.0, 20.0, 0.0};
   const grid::Lattice& lat = r.global.lattice();
   auto passes_at = [&](double x, double y) {
-    return r.global.passes(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
-                           static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / lat.resolution_m)));
+    return r.global.passes(
+        static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m)),
+        static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) / lat.resolution_m)));
   };
   for (int k = 0; k <= 100; ++k) {
     const pose::Pose2 odom{0.0, 0.4 * k, kPi / 2};
@@ -238,7 +239,8 @@ TEST(ImplementFootprint, WindowRoundTripWithTheGlobalLinkLosesAndAddsNothing) {
   EXPECT_EQ(r.global.processed_cells(), cells);
   EXPECT_EQ(r.global.overlap_cells(), 0);
   const grid::Lattice& lat = r.local.lattice();
-  const auto i = static_cast<std::int64_t>(std::floor((0.67 + 10.0 * std::cos(0.79)) / lat.resolution_m));
+  const auto i =
+      static_cast<std::int64_t>(std::floor((0.67 + 10.0 * std::cos(0.79)) / lat.resolution_m));
   const auto j = static_cast<std::int64_t>(std::floor(10.0 * std::sin(0.79) / lat.resolution_m));
   EXPECT_EQ(r.local.state(0, i, j), grid::CellState::kOccupied);
 }

@@ -22,11 +22,9 @@ Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamArgs& a) {
   const double cx = std::cos(a.xi_rad), sx = std::sin(a.xi_rad);
   Eigen::Matrix<double, 3, 4> j;
   // columns: d/dS, d/dphi, d/dgamma, d/dxi (the rows of the paper's J^T)
-  j << cp * cg, -s * sp * cg, -s * cp * sg, 0.0,
-      cx * sg + cg * sp * sx, s * cg * cp * sx, s * cx * cg - s * sg * sp * sx,
-      -s * sx * sg + s * cg * sp * cx,
-      sx * sg - cg * sp * cx, -s * cg * cp * cx, s * sx * cg + s * sg * sp * cx,
-      s * cx * sg + s * cg * sp * sx;
+  j << cp * cg, -s * sp * cg, -s * cp * sg, 0.0, cx * sg + cg * sp * sx, s * cg * cp * sx,
+      s * cx * cg - s * sg * sp * sx, -s * sx * sg + s * cg * sp * cx, sx * sg - cg * sp * cx,
+      -s * cg * cp * cx, s * sx * cg + s * sg * sp * cx, s * cx * sg + s * cg * sp * sx;
   return j;
 }
 
@@ -69,8 +67,7 @@ Eigen::Matrix<double, 2, 3> eq6_jacobian(const BeamArgs& a) {
   const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
   const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
   Eigen::Matrix<double, 2, 3> j;
-  j << cp * cg, -s * sp * cg, -s * cp * sg,
-      sg, 0.0, s * cg;
+  j << cp * cg, -s * sp * cg, -s * cp * sg, sg, 0.0, s * cg;
   return j;
 }
 
@@ -82,7 +79,8 @@ Eigen::Matrix2d eq6_covariance(const BeamArgs& a, const LidarNoise& n) {
 }
 
 PaperMount paper_mount(const MountPose& m) {
-  // R = Rz(psi) Rx(xi) Ry(phi): row 2 = (-cxi sphi, sxi, cxi cphi), col 1 = (-spsi cxi, cpsi cxi, sxi).
+  // R = Rz(psi) Rx(xi) Ry(phi): row 2 = (-cxi sphi, sxi, cxi cphi), col 1 = (-spsi cxi, cpsi cxi,
+  // sxi).
   const Eigen::Matrix3d r = rotation_rpy(m.roll_rad, m.pitch_rad, m.yaw_rad);
   PaperMount p;
   const double s = r(2, 1) > 1.0 ? 1.0 : (r(2, 1) < -1.0 ? -1.0 : r(2, 1));
@@ -137,8 +135,9 @@ bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
     }
   }
   if (c.height.enabled &&
-      (!(c.height.crop_min_m < c.height.obstacle_min_m) || c.height.ground_class == sensor::kNoClass ||
-       c.height.crop_class == sensor::kNoClass || c.height.obstacle_class == sensor::kNoClass)) {
+      (!(c.height.crop_min_m < c.height.obstacle_min_m) ||
+       c.height.ground_class == sensor::kNoClass || c.height.crop_class == sensor::kNoClass ||
+       c.height.obstacle_class == sensor::kNoClass)) {
     error = "lidar: height: need crop_min_m < obstacle_min_m and non-zero classes";
     return false;
   }
@@ -147,10 +146,11 @@ bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
     return false;
   }
   const std::uint32_t per_beam = c.model == ErrorModel::kNone ? 1u : c.max_cells_per_splat;
-  if (per_beam == 0 || static_cast<std::uint64_t>(per_beam) * g.beam_count > grid::IsmPatch::kMaxCells) {
+  if (per_beam == 0 ||
+      static_cast<std::uint64_t>(per_beam) * g.beam_count > grid::IsmPatch::kMaxCells) {
     error = "lidar: beam_count x max_cells_per_splat = " +
-            std::to_string(static_cast<std::uint64_t>(per_beam) * g.beam_count) +
-            " not in 1.." + std::to_string(grid::IsmPatch::kMaxCells) + " (patch capacity)";
+            std::to_string(static_cast<std::uint64_t>(per_beam) * g.beam_count) + " not in 1.." +
+            std::to_string(grid::IsmPatch::kMaxCells) + " (patch capacity)";
     return false;
   }
   return true;
@@ -168,7 +168,8 @@ DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
     layer_of_class_[e.class_id] = e.layer;
     p_of_class_[e.class_id] = e.probability;
     bool seen = false;
-    for (int m = 0; m < layer_count_; ++m) seen = seen || layers_[static_cast<std::size_t>(m)] == e.layer;
+    for (int m = 0; m < layer_count_; ++m)
+      seen = seen || layers_[static_cast<std::size_t>(m)] == e.layer;
     if (!seen) layers_[static_cast<std::size_t>(layer_count_++)] = e.layer;
   }
   detail::splat_exp_table();  // built here, not in the first scan
@@ -211,7 +212,8 @@ PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
   return e;
 }
 
-std::uint8_t DownwardLidarIsm::classify(const sensor::LidarBeam& beam, const Eigen::Vector3d& p) const {
+std::uint8_t DownwardLidarIsm::classify(const sensor::LidarBeam& beam,
+                                        const Eigen::Vector3d& p) const {
   if (beam.class_id != sensor::kNoClass) return beam.class_id;
   const HeightClassifier& h = config_.height;
   if (!h.enabled) return sensor::kNoClass;
@@ -288,10 +290,11 @@ void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
     const auto inf = static_cast<std::uint16_t>(key >> 1);
     const bool above = (key & 1) != 0;
     grid::IsmPatch* patch = t.patch[static_cast<std::size_t>(m)];
-    const bool ok = evidence ? patch->add(i, j, above ? grid::Mass{inf, 0} : grid::Mass{0, inf})
-                             : patch->add(i, j, static_cast<grid::ProbU8>(
-                                                    above ? grid::kProbUnknown + inf
-                                                          : grid::kProbUnknown - inf));
+    const bool ok = evidence
+                        ? patch->add(i, j, above ? grid::Mass{inf, 0} : grid::Mass{0, inf})
+                        : patch->add(i, j,
+                                     static_cast<grid::ProbU8>(above ? grid::kProbUnknown + inf
+                                                                     : grid::kProbUnknown - inf));
     if (ok) {
       ++written_;
     } else {
@@ -300,7 +303,8 @@ void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
   }
 }
 
-std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
+std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan,
+                                       const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -308,7 +312,8 @@ std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan, const pose
   }
   counters_.scans.inc();
   const LidarGeometry& g = config_.geometry;
-  const std::uint32_t n = scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
+  const std::uint32_t n =
+      scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   Targets t;
   std::array<int, grid::kMaxLayers> target_of_layer;
   target_of_layer.fill(-1);
@@ -335,7 +340,8 @@ std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan, const pose
       continue;
     }
     const double range = beam.range_m();
-    if (beam.status != sensor::BeamStatus::kValid || range < g.min_range_m || range > g.max_range_m) {
+    if (beam.status != sensor::BeamStatus::kValid || range < g.min_range_m ||
+        range > g.max_range_m) {
       counters_.beams_no_return.inc();
       continue;
     }
@@ -364,9 +370,10 @@ std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan, const pose
     };
     if (config_.model == ErrorModel::kNone) {
       const grid::Lattice& lat = grid.lattice();
-      visit(static_cast<std::int64_t>(std::floor((e.p_odom.x() - lat.origin_x_m) / lat.resolution_m)),
-            static_cast<std::int64_t>(std::floor((e.p_odom.y() - lat.origin_y_m) / lat.resolution_m)),
-            1.0);
+      visit(
+          static_cast<std::int64_t>(std::floor((e.p_odom.x() - lat.origin_x_m) / lat.resolution_m)),
+          static_cast<std::int64_t>(std::floor((e.p_odom.y() - lat.origin_y_m) / lat.resolution_m)),
+          1.0);
       continue;
     }
     bool shrunk = false, capped = false;

@@ -2,8 +2,8 @@
 //
 // ## The paper's angles, as used here
 // Eq. 3 is exactly X_S = Rx(xi) * Ry(phi) * Rz(gamma) * (S, 0, 0)^T + T (multiply it out: the
-// x row cphi*cgamma, the y row cxi*sgamma + cgamma*sphi*sxi, the z row sxi*sgamma - cgamma*sphi*cxi),
-// and Eq. 6 is the same with xi = 0 ("rolling is omitted"). Hence:
+// x row cphi*cgamma, the y row cxi*sgamma + cgamma*sphi*sxi, the z row sxi*sgamma -
+// cgamma*sphi*cxi), and Eq. 6 is the same with xi = 0 ("rolling is omitted"). Hence:
 //   gamma = the BEAM angle in the scan plane, about the scanner's z axis (varies per beam:
 //           start_angle + beam * increment);
 //   phi   = the mount PITCH about y (positive = tilted down: with phi = 90 deg the scan plane is
@@ -18,7 +18,8 @@
 //
 // ## Chain per beam
 //   p_base = Rz(psi) X_S(S, phi, gamma, xi) + T,   Sigma_base = Rz(psi) Sigma_XS Rz(psi)^T + D_xyz
-//   p_odom = R(base attitude) p_base + t,          Sigma_odom = R Sigma_base R^T + J_pose P J_pose^T
+//   p_odom = R(base attitude) p_base + t,          Sigma_odom = R Sigma_base R^T + J_pose P
+//   J_pose^T
 // with P the 6x6 pose covariance (x y z roll pitch yaw, all terms used) and J_pose the 3x6
 // Jacobian of the rigid transform. The xy block of Sigma_odom is the splat's covariance.
 // ErrorModel::kSimplified uses Eq. 6 (no roll, no z: a 2x2 embedded with zero z rows) for
@@ -126,8 +127,8 @@ struct DownwardConfig {
   ErrorModel model = ErrorModel::kFull;
   bool add_pose_covariance = true;
   OtherLayers other_layers = OtherLayers::kComplement;
-  double truncation_sigma = 3.0;            ///< k, in sigmas (Mahalanobis)
-  std::uint16_t max_cells_per_splat = 64;   ///< N, including the peak cell
+  double truncation_sigma = 3.0;           ///< k, in sigmas (Mahalanobis)
+  std::uint16_t max_cells_per_splat = 64;  ///< N, including the peak cell
 };
 
 /// The propagated estimate of one beam's point.
@@ -140,18 +141,18 @@ struct PointEstimate {
 class DownwardLidarIsm {
  public:
   struct Counters {
-    core::Counter scans;            ///< insert() calls with a valid pose
-    core::Counter pose_invalid;     ///< insert() calls refused: pose not valid
-    core::Counter beams_used;       ///< beams splatted
-    core::Counter beams_no_return;  ///< kNoReturn, out of [min, max] range: nothing to map
-    core::Counter beams_missing;    ///< kMissing or beyond the geometry's beam count
+    core::Counter scans;               ///< insert() calls with a valid pose
+    core::Counter pose_invalid;        ///< insert() calls refused: pose not valid
+    core::Counter beams_used;          ///< beams splatted
+    core::Counter beams_no_return;     ///< kNoReturn, out of [min, max] range: nothing to map
+    core::Counter beams_missing;       ///< kMissing or beyond the geometry's beam count
     core::Counter beams_unclassified;  ///< no class and no height rule, or class not mapped
-    core::Counter splats_shrunk;    ///< truncation radius reduced to fit the cap
-    core::Counter splats_capped;    ///< hard stop at the cap
-    core::Counter cells_outside;    ///< splat cells outside the grid window (not written)
-    core::Counter patch_full;       ///< entries a full patch refused
-    core::Counter splat_cells;      ///< splat cells inside the window (before the merge)
-    core::Counter cells_merged;     ///< of those: folded into a cell the scan already had
+    core::Counter splats_shrunk;       ///< truncation radius reduced to fit the cap
+    core::Counter splats_capped;       ///< hard stop at the cap
+    core::Counter cells_outside;       ///< splat cells outside the grid window (not written)
+    core::Counter patch_full;          ///< entries a full patch refused
+    core::Counter splat_cells;         ///< splat cells inside the window (before the merge)
+    core::Counter cells_merged;        ///< of those: folded into a cell the scan already had
   };
 
   /// Checks a configuration; false and a message naming the field otherwise. Start-up only.
@@ -238,10 +239,10 @@ class DownwardLidarIsm {
              Tally& tally);
   /// Appends slot `s`'s values to the patches (counting entries written and refused).
   void emit(const Targets& t, std::uint32_t s);
-  std::vector<std::uint64_t> merge_keys_;    ///< per slot: cell_key or empty_key
+  std::vector<std::uint64_t> merge_keys_;  ///< per slot: cell_key or empty_key
   std::vector<double> merge_p_;  ///< [(slot * targets + target) * 2 + complement], 0 = none
   std::vector<std::uint32_t> merge_touched_;  ///< occupied slots, in first-touch order
-  std::uint32_t written_ = 0, full_ = 0;  ///< of the current insert
+  std::uint32_t written_ = 0, full_ = 0;      ///< of the current insert
 };
 
 }  // namespace fg::ism

@@ -103,9 +103,9 @@ TEST(LidarDownwardMath, PoseJacobianMatchesFiniteDifferences) {
     for (int c = 0; c < 6; ++c) {
       pose::Pose3 lo = p, hi = p;
       double* plo[] = {&lo.position.x(), &lo.position.y(), &lo.position.z(),
-                       &lo.roll_rad, &lo.pitch_rad, &lo.yaw_rad};
+                       &lo.roll_rad,     &lo.pitch_rad,    &lo.yaw_rad};
       double* phi[] = {&hi.position.x(), &hi.position.y(), &hi.position.z(),
-                       &hi.roll_rad, &hi.pitch_rad, &hi.yaw_rad};
+                       &hi.roll_rad,     &hi.pitch_rad,    &hi.yaw_rad};
       *plo[c] -= h;
       *phi[c] += h;
       auto f = [&q](const pose::Pose3& s) {
@@ -181,7 +181,8 @@ TEST(LidarDownwardMath, Eq5MatchesMonteCarlo) {
     const int count = kSamples;
     for (int k = 0; k < count; ++k) {
       const BeamArgs b{a.s_m + n.sigma_s_m * g(rng), a.phi_rad + n.sigma_phi_rad * g(rng),
-                       a.gamma_rad + n.sigma_gamma_rad * g(rng), a.xi_rad + n.sigma_xi_rad * g(rng)};
+                       a.gamma_rad + n.sigma_gamma_rad * g(rng),
+                       a.xi_rad + n.sigma_xi_rad * g(rng)};
       const Eigen::Vector3d t(n.sigma_x_m * g(rng), n.sigma_y_m * g(rng), n.sigma_z_m * g(rng));
       const Eigen::Vector3d x = eq3_point(b) + t;
       sum += x;
@@ -219,8 +220,8 @@ DownwardConfig test_config() {
   c.geometry.noise = test_noise();
   c.geometry.max_range_m = 10.0;
   c.classes.count = 3;
-  c.classes.entries[0] = {1, 0, 0.8};  // ground
-  c.classes.entries[1] = {2, 1, 0.9};  // crop
+  c.classes.entries[0] = {1, 0, 0.8};   // ground
+  c.classes.entries[1] = {2, 1, 0.9};   // crop
   c.classes.entries[2] = {3, 2, 0.95};  // obstacle
   c.max_cells_per_splat = 100;
   return c;
@@ -244,7 +245,10 @@ pose::PoseEstimate test_pose() {
 
 TEST(LidarDownwardIsm, FullChainMatchesMonteCarloOfBeamMountAndPoseNoise) {
   const DownwardConfig c = test_config();
-  ASSERT_TRUE([&] { std::string e; return DownwardLidarIsm::validate(c, e); }());
+  ASSERT_TRUE([&] {
+    std::string e;
+    return DownwardLidarIsm::validate(c, e);
+  }());
   const DownwardLidarIsm ism(c);
   const pose::PoseEstimate pe = test_pose();
   const std::uint32_t beam = 400;
@@ -317,11 +321,10 @@ Cells splat(const Eigen::Vector2d& c, const Eigen::Matrix2d& cov, double k, std:
             const grid::Lattice& lat, bool* shrunk = nullptr, bool* capped = nullptr) {
   Cells out;
   bool s = false, cp = false;
-  out.visits = splat_gaussian(c, cov, k, cap, lat, s, cp,
-                              [&](std::int64_t i, std::int64_t j, double w) {
-                                EXPECT_TRUE(out.w.emplace(std::make_pair(i, j), w).second)
-                                    << "cell visited twice";
-                              });
+  out.visits =
+      splat_gaussian(c, cov, k, cap, lat, s, cp, [&](std::int64_t i, std::int64_t j, double w) {
+        EXPECT_TRUE(out.w.emplace(std::make_pair(i, j), w).second) << "cell visited twice";
+      });
   if (shrunk) *shrunk = s;
   if (capped) *capped = cp;
   return out;
@@ -333,7 +336,8 @@ TEST(LidarSplat, WeightIsOneAtThePointZeroAtTheBoundaryAndMonotone) {
   EXPECT_EQ(splat_weight(k2, k2), 0.0);
   EXPECT_EQ(splat_weight(2 * k2, k2), 0.0);
   EXPECT_LT(splat_weight(k2 * 0.999, k2), 1e-3);
-  for (double d2 = 0.0; d2 < k2; d2 += 0.01) EXPECT_GT(splat_weight(d2, k2), splat_weight(d2 + 0.01, k2));
+  for (double d2 = 0.0; d2 < k2; d2 += 0.01)
+    EXPECT_GT(splat_weight(d2, k2), splat_weight(d2 + 0.01, k2));
 }
 
 TEST(LidarSplat, VisitsExactlyTheCellsWithinKSigma) {
@@ -348,8 +352,10 @@ TEST(LidarSplat, VisitsExactlyTheCellsWithinKSigma) {
     const double k = 2.5;
     const Cells got = splat(c, cov, k, 1u << 20, lat);
     const Eigen::Matrix2d info = cov.inverse();
-    const auto ic = static_cast<std::int64_t>(std::floor((c.x() - lat.origin_x_m) / lat.resolution_m));
-    const auto jc = static_cast<std::int64_t>(std::floor((c.y() - lat.origin_y_m) / lat.resolution_m));
+    const auto ic =
+        static_cast<std::int64_t>(std::floor((c.x() - lat.origin_x_m) / lat.resolution_m));
+    const auto jc =
+        static_cast<std::int64_t>(std::floor((c.y() - lat.origin_y_m) / lat.resolution_m));
     // Brute force over a box larger than the ellipse.
     std::uint32_t expected = 0;
     for (std::int64_t j = jc - 30; j <= jc + 30; ++j) {
@@ -402,8 +408,11 @@ TEST(LidarSplat, SymmetricForIsotropicCovariance) {
   EXPECT_GT(got.visits, 100u);
   for (const auto& [ij, w] : got.w) {
     const std::int64_t di = ij.first - 5, dj = ij.second + 3;
-    for (const auto& [mi, mj] : {std::pair<std::int64_t, std::int64_t>{-di, dj}, {di, -dj},
-                                 {-di, -dj}, {dj, di}, {-dj, di}}) {
+    for (const auto& [mi, mj] : {std::pair<std::int64_t, std::int64_t>{-di, dj},
+                                 {di, -dj},
+                                 {-di, -dj},
+                                 {dj, di},
+                                 {-dj, di}}) {
       const auto it = got.w.find({5 + mi, -3 + mj});
       ASSERT_NE(it, got.w.end());
       EXPECT_EQ(it->second, w);
@@ -459,8 +468,10 @@ std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix
   const double k2 = k * k;
   const double a = syy / det, b = -sxy / det, c = sxx / det;
   const double hy = k * std::sqrt(syy);
-  const auto j_lo = static_cast<std::int64_t>(std::ceil((centre.y() - hy - lat.origin_y_m) * inv_res - 0.5));
-  const auto j_hi = static_cast<std::int64_t>(std::floor((centre.y() + hy - lat.origin_y_m) * inv_res - 0.5));
+  const auto j_lo =
+      static_cast<std::int64_t>(std::ceil((centre.y() - hy - lat.origin_y_m) * inv_res - 0.5));
+  const auto j_hi =
+      static_cast<std::int64_t>(std::floor((centre.y() + hy - lat.origin_y_m) * inv_res - 0.5));
   const std::int64_t reach = std::max(j_hi - jc, jc - j_lo);
   for (std::int64_t r = 0; r <= reach; ++r) {
     for (int side = 0; side < (r == 0 ? 1 : 2); ++side) {
@@ -547,12 +558,14 @@ TEST(LidarSplat, FastSplatMatchesTheExpReferenceCellByCell) {
     fast.clear();
     ref.clear();
     bool fs = false, fc = false, rs = false, rc = false;
-    const std::uint32_t fv = splat_gaussian(c, cov, k, cap, lat, fs, fc, [&](std::int64_t i, std::int64_t j, double w) {
-      fast.push_back({i, j, w});
-    });
-    const std::uint32_t rv = reference_splat(c, cov, k, cap, lat, rs, rc, [&](std::int64_t i, std::int64_t j, double w) {
-      ref.push_back({i, j, w});
-    });
+    const std::uint32_t fv =
+        splat_gaussian(c, cov, k, cap, lat, fs, fc, [&](std::int64_t i, std::int64_t j, double w) {
+          fast.push_back({i, j, w});
+        });
+    const std::uint32_t rv =
+        reference_splat(c, cov, k, cap, lat, rs, rc, [&](std::int64_t i, std::int64_t j, double w) {
+          ref.push_back({i, j, w});
+        });
     ASSERT_EQ(fv, rv);
     ASSERT_EQ(fs, rs);
     ASSERT_EQ(fc, rc);
@@ -575,7 +588,7 @@ TEST(LidarSplat, FastSplatMatchesTheExpReferenceCellByCell) {
     }
     EXPECT_NEAR(mass_fast, mass_ref, 1e-9 * mass_ref);
   }
-  EXPECT_GT(shrunk_count, 30 * kRandomSplats / 5);  // ~40 % of the splats
+  EXPECT_GT(shrunk_count, 30 * kRandomSplats / 5);   // ~40 % of the splats
   EXPECT_GT(capped_count, 30 * kRandomSplats / 20);  // ~15 %
   EXPECT_LT(worst_w, 1e-11);
   EXPECT_EQ(q_diffs, 0) << "of " << cells << " cells";  // measured: none
@@ -604,14 +617,15 @@ grid::GridSpec three_layers() {
 struct Rig {
   grid::SemanticGrid grid{three_layers()};
   std::unique_ptr<grid::IsmPatch> patch[3] = {std::make_unique<grid::IsmPatch>(),
-                                               std::make_unique<grid::IsmPatch>(),
-                                               std::make_unique<grid::IsmPatch>()};
+                                              std::make_unique<grid::IsmPatch>(),
+                                              std::make_unique<grid::IsmPatch>()};
   PatchSet set{};
   Rig() {
     for (int l = 0; l < 3; ++l) set[static_cast<std::size_t>(l)] = patch[l].get();
     grid.recenter(0.0, 0.0);
   }
-  std::uint32_t run(DownwardLidarIsm& ism, const sensor::LidarScan& scan, const pose::PoseEstimate& p) {
+  std::uint32_t run(DownwardLidarIsm& ism, const sensor::LidarScan& scan,
+                    const pose::PoseEstimate& p) {
     for (int l = 0; l < 3; ++l) patch[l]->reset(static_cast<std::uint8_t>(l));
     const std::uint32_t n = ism.insert(scan, p, grid, set);
     for (int l = 0; l < 3; ++l) grid.fuse(*patch[l]);
@@ -671,8 +685,8 @@ TEST(LidarDownwardIsm, SplatsTheClassAndTheComplementIntoTheGrid) {
   EXPECT_NEAR(r.grid.probability(2, 0, 0), 0.1, 0.01);  // evidence: BetP = 1 - 0.9
   // sigma_x = S sigma_phi = 4 cm, sigma_y = S sigma_gamma = 2 cm: 3 sigma = 12 cm / 6 cm.
   EXPECT_GT(r.grid.probability(1, 1, 0), 0.5);
-  EXPECT_EQ(r.grid.log_odds(1, 2, 0), 0);     // 20 cm: beyond 3 sigma in x
-  EXPECT_EQ(r.grid.log_odds(1, 0, 1), 0);     // 10 cm: beyond 3 sigma in y
+  EXPECT_EQ(r.grid.log_odds(1, 2, 0), 0);  // 20 cm: beyond 3 sigma in x
+  EXPECT_EQ(r.grid.log_odds(1, 0, 1), 0);  // 10 cm: beyond 3 sigma in y
   EXPECT_EQ(r.grid.log_odds(1, 5, 5), 0);
 }
 
@@ -702,7 +716,8 @@ TEST(LidarDownwardIsm, FullModelIsDenserThanTheSparseBaseline) {
   for (int b = 0; b < 541; ++b) {
     const double g = c.geometry.start_angle_rad + b * c.geometry.angle_increment_rad;
     scan.beams[static_cast<std::size_t>(b)] = {
-        static_cast<std::uint16_t>(std::lround(2000.0 / std::cos(g))), 1, sensor::BeamStatus::kValid};
+        static_cast<std::uint16_t>(std::lround(2000.0 / std::cos(g))), 1,
+        sensor::BeamStatus::kValid};
   }
   std::int64_t informed[2] = {0, 0};
   for (int m = 0; m < 2; ++m) {
@@ -729,11 +744,11 @@ TEST(LidarDownwardIsm, ClassifiesByHeightWhenTheSensorSendsNoClass) {
   c.height.obstacle_min_m = 1.0;
   DownwardLidarIsm ism(c);
   sensor::LidarBeam none{0, sensor::kNoClass, sensor::BeamStatus::kValid};
-  EXPECT_EQ(ism.classify(none, {0, 0, 0.12}), 1);   // 2 cm above ground
-  EXPECT_EQ(ism.classify(none, {0, 0, 0.6}), 2);    // 50 cm: crop
-  EXPECT_EQ(ism.classify(none, {0, 0, 1.3}), 3);    // 1.2 m: obstacle
+  EXPECT_EQ(ism.classify(none, {0, 0, 0.12}), 1);  // 2 cm above ground
+  EXPECT_EQ(ism.classify(none, {0, 0, 0.6}), 2);   // 50 cm: crop
+  EXPECT_EQ(ism.classify(none, {0, 0, 1.3}), 3);   // 1.2 m: obstacle
   sensor::LidarBeam sent{0, 3, sensor::BeamStatus::kValid};
-  EXPECT_EQ(ism.classify(sent, {0, 0, 0.0}), 3);    // the sensor's class wins
+  EXPECT_EQ(ism.classify(sent, {0, 0, 0.0}), 3);  // the sensor's class wins
   // Through insert: a return at 1.4 m from 2 m height, 0.6 m above odom z = 0, 0.5 above ground.
   Rig r;
   r.run(ism, one_beam(4, 1400, sensor::kNoClass), origin_pose());
@@ -824,15 +839,19 @@ TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
     EXPECT_LT(fast.patch[0]->size() * 3, ref.patch[0]->size());  // the merge saves entries
     EXPECT_GT(ism.counters().cells_merged.value(), ism.counters().splat_cells.value() / 2);
     long long compared = 0;
-    for (std::int64_t j = fast.grid.window_j0(); j < fast.grid.window_j0() + fast.grid.side(); ++j) {
-      for (std::int64_t i = fast.grid.window_i0(); i < fast.grid.window_i0() + fast.grid.side(); ++i) {
-        for (int l = 0; l < 2; ++l) ASSERT_EQ(fast.grid.log_odds(l, i, j), ref.grid.log_odds(l, i, j));
+    for (std::int64_t j = fast.grid.window_j0(); j < fast.grid.window_j0() + fast.grid.side();
+         ++j) {
+      for (std::int64_t i = fast.grid.window_i0(); i < fast.grid.window_i0() + fast.grid.side();
+           ++i) {
+        for (int l = 0; l < 2; ++l)
+          ASSERT_EQ(fast.grid.log_odds(l, i, j), ref.grid.log_odds(l, i, j));
         const grid::EvidenceCell& a = fast.grid.evidence(2, i, j);
         const grid::EvidenceCell& b = ref.grid.evidence(2, i, j);
         ASSERT_EQ(a.m.o, b.m.o);
         ASSERT_EQ(a.m.f, b.m.f);
         ASSERT_EQ(a.k, b.k);
-        compared += fast.grid.log_odds(0, i, j) != 0 || fast.grid.log_odds(1, i, j) != 0 || a.m.o != 0 || a.m.f != 0;
+        compared += fast.grid.log_odds(0, i, j) != 0 || fast.grid.log_odds(1, i, j) != 0 ||
+                    a.m.o != 0 || a.m.f != 0;
       }
     }
     EXPECT_GT(compared, 100);

@@ -17,11 +17,11 @@ inline constexpr int kMaxLidarClasses = 8;
 
 /// 1-sigma noise of Eq. 5 (paper III.A.1). Angles in radians, lengths in metres.
 struct LidarNoise {
-  double sigma_s_m = 0.02;          ///< range S
-  double sigma_phi_rad = 0.0;       ///< mount pitch phi (vehicle pitching, vibration)
-  double sigma_gamma_rad = 0.0;     ///< beam angle gamma (encoder, yaw vibration)
-  double sigma_xi_rad = 0.0;        ///< mount roll xi (vehicle rolling)
-  double sigma_x_m = 0.0;           ///< translation of the sensor (vibration), base_link axes
+  double sigma_s_m = 0.02;       ///< range S
+  double sigma_phi_rad = 0.0;    ///< mount pitch phi (vehicle pitching, vibration)
+  double sigma_gamma_rad = 0.0;  ///< beam angle gamma (encoder, yaw vibration)
+  double sigma_xi_rad = 0.0;     ///< mount roll xi (vehicle rolling)
+  double sigma_x_m = 0.0;        ///< translation of the sensor (vibration), base_link axes
   double sigma_y_m = 0.0;
   double sigma_z_m = 0.0;
 };
@@ -41,8 +41,8 @@ struct LidarGeometry {
 /// Maps a class byte to a grid layer and the classifier's confidence P(class | beam).
 struct LidarClass {
   std::uint8_t class_id = sensor::kNoClass;
-  std::int8_t layer = -1;         ///< grid layer index, -1 = entry unused
-  double probability = 0.8;       ///< peak ISM probability of the class layer, in (0.5, 1)
+  std::int8_t layer = -1;    ///< grid layer index, -1 = entry unused
+  double probability = 0.8;  ///< peak ISM probability of the class layer, in (0.5, 1)
 };
 struct ClassTable {
   int count = 0;
@@ -54,7 +54,7 @@ struct ClassTable {
 /// else obstacle_class. The classes then go through the ClassTable like sensor classes.
 struct HeightClassifier {
   bool enabled = false;
-  double ground_z_m = 0.0;      ///< ground height in odom
+  double ground_z_m = 0.0;  ///< ground height in odom
   double crop_min_m = 0.05;
   double obstacle_min_m = 1.2;
   std::uint8_t ground_class = 1;

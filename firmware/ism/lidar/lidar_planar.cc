@@ -32,8 +32,9 @@ bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
   }
   const int q_occ = grid::to_prob_u8(c.p_occ), q_free = grid::to_prob_u8(c.p_free);
   if (q_occ - grid::kProbUnknown < grid::kProbUnknown - q_free) {
-    error = "lidar: p_occ must be at least as informative as p_free (|p_occ - 0.5| >= "
-            "|0.5 - p_free|) so that a hit wins over a neighbouring ray's free in one scan";
+    error =
+        "lidar: p_occ must be at least as informative as p_free (|p_occ - 0.5| >= "
+        "|0.5 - p_free|) so that a hit wins over a neighbouring ray's free in one scan";
     return false;
   }
   return true;
@@ -62,7 +63,8 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   const Eigen::Matrix3d r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
   const Eigen::Matrix3d r_sensor = r * r_mount_;
   const Eigen::Vector3d origin = r * t_mount_ + b.position;
-  const std::uint32_t n = scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
+  const std::uint32_t n =
+      scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
   const grid::ProbU8 q_free = grid::to_prob_u8(config_.p_free);
@@ -110,8 +112,10 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
     ray = {origin.x(), origin.y(), end.x(), end.y(), ray.hit, true};
     if (ray.hit) {
       counters_.beams_hit.inc();
-      const auto i = static_cast<std::int64_t>(std::floor((end.x() - lat.origin_x_m) / lat.resolution_m));
-      const auto j = static_cast<std::int64_t>(std::floor((end.y() - lat.origin_y_m) / lat.resolution_m));
+      const auto i =
+          static_cast<std::int64_t>(std::floor((end.x() - lat.origin_x_m) / lat.resolution_m));
+      const auto j =
+          static_cast<std::int64_t>(std::floor((end.y() - lat.origin_y_m) / lat.resolution_m));
       if (grid.contains(i, j)) add(i, j, true);
     } else {
       counters_.beams_clear.inc();
@@ -124,8 +128,10 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   for (std::uint32_t k = 0; k < n; ++k) {
     const Ray& ray = rays_[k];
     if (!ray.used) continue;
-    const auto ie = static_cast<std::int64_t>(std::floor((ray.x1 - lat.origin_x_m) / lat.resolution_m));
-    const auto je = static_cast<std::int64_t>(std::floor((ray.y1 - lat.origin_y_m) / lat.resolution_m));
+    const auto ie =
+        static_cast<std::int64_t>(std::floor((ray.x1 - lat.origin_x_m) / lat.resolution_m));
+    const auto je =
+        static_cast<std::int64_t>(std::floor((ray.y1 - lat.origin_y_m) / lat.resolution_m));
     bool inside = false;
     traverse_ray(lat, ray.x0, ray.y0, ray.x1, ray.y1, cap, [&](std::int64_t i, std::int64_t j) {
       if (!grid.contains(i, j)) return !inside;

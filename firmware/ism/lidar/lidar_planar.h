@@ -53,9 +53,9 @@ std::uint32_t traverse_ray(const grid::Lattice& lat, double x0, double y0, doubl
 
 struct PlanarConfig {
   LidarGeometry geometry;
-  int layer = 0;            ///< grid layer of the patch (log-odds or evidence)
-  double p_free = 0.40;     ///< ISM probability of the cells a ray passes, in (0, 0.5)
-  double p_occ = 0.70;      ///< ISM probability of the hit cell, in (0.5, 1)
+  int layer = 0;         ///< grid layer of the patch (log-odds or evidence)
+  double p_free = 0.40;  ///< ISM probability of the cells a ray passes, in (0, 0.5)
+  double p_occ = 0.70;   ///< ISM probability of the hit cell, in (0.5, 1)
   bool no_return_clears = true;
 };
 
@@ -64,10 +64,10 @@ class PlanarLidarIsm {
   struct Counters {
     core::Counter scans;
     core::Counter pose_invalid;
-    core::Counter beams_hit;        ///< beams with an occupied end cell
-    core::Counter beams_clear;      ///< no-return / beyond max range: free only
-    core::Counter beams_skipped;    ///< kMissing, beyond the beam count, below min range
-    core::Counter patch_full;       ///< entries a full patch refused (free cells first)
+    core::Counter beams_hit;      ///< beams with an occupied end cell
+    core::Counter beams_clear;    ///< no-return / beyond max range: free only
+    core::Counter beams_skipped;  ///< kMissing, beyond the beam count, below min range
+    core::Counter patch_full;     ///< entries a full patch refused (free cells first)
   };
 
   /// Checks a configuration; false and a message naming the field otherwise. Start-up only.

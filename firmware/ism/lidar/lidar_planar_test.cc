@@ -37,8 +37,12 @@ std::vector<Cell> dda(const grid::Lattice& lat, double x0, double y0, double x1,
 
 struct Frac {
   std::int64_t n, d;  // d > 0
-  bool operator<(const Frac& o) const { return static_cast<__int128>(n) * o.d < static_cast<__int128>(o.n) * d; }
-  bool operator==(const Frac& o) const { return static_cast<__int128>(n) * o.d == static_cast<__int128>(o.n) * d; }
+  bool operator<(const Frac& o) const {
+    return static_cast<__int128>(n) * o.d < static_cast<__int128>(o.n) * d;
+  }
+  bool operator==(const Frac& o) const {
+    return static_cast<__int128>(n) * o.d == static_cast<__int128>(o.n) * d;
+  }
 };
 
 std::int64_t floor_div(__int128 a, __int128 b) {  // b > 0
@@ -89,8 +93,10 @@ std::vector<Cell> reference_exact(std::int64_t U0, std::int64_t V0, std::int64_t
 // ---- reference 2: floating-point rays, events sorted, cells of interval midpoints -----------
 std::vector<Cell> reference_float(const grid::Lattice& lat, double x0, double y0, double x1,
                                   double y1) {
-  const double u0 = (x0 - lat.origin_x_m) / lat.resolution_m, v0 = (y0 - lat.origin_y_m) / lat.resolution_m;
-  const double u1 = (x1 - lat.origin_x_m) / lat.resolution_m, v1 = (y1 - lat.origin_y_m) / lat.resolution_m;
+  const double u0 = (x0 - lat.origin_x_m) / lat.resolution_m,
+               v0 = (y0 - lat.origin_y_m) / lat.resolution_m;
+  const double u1 = (x1 - lat.origin_x_m) / lat.resolution_m,
+               v1 = (y1 - lat.origin_y_m) / lat.resolution_m;
   std::vector<double> ts{0.0, 1.0};
   auto add = [&ts](double a0, double a1) {
     if (a0 == a1) return;
@@ -120,7 +126,8 @@ TEST(LidarRay, HandPickedCases) {
   const grid::Lattice lat{0.0, 0.0, 1.0};
   const std::vector<Cell> axis{{0, 0}, {1, 0}, {2, 0}, {3, 0}};
   EXPECT_EQ(dda(lat, 0.5, 0.5, 3.5, 0.5), axis);
-  EXPECT_EQ(dda(lat, 0.5, 1.0, 2.5, 1.0), (std::vector<Cell>{{0, 1}, {1, 1}, {2, 1}}));  // on a line
+  EXPECT_EQ(dda(lat, 0.5, 1.0, 2.5, 1.0),
+            (std::vector<Cell>{{0, 1}, {1, 1}, {2, 1}}));  // on a line
   EXPECT_EQ(dda(lat, 2.5, 1.0, 0.5, 1.0), (std::vector<Cell>{{2, 1}, {1, 1}, {0, 1}}));
   EXPECT_EQ(dda(lat, 1.0, 2.5, 1.0, 0.5), (std::vector<Cell>{{1, 2}, {1, 1}, {1, 0}}));
   EXPECT_EQ(dda(lat, 0.5, 0.5, 3.5, 3.5), (std::vector<Cell>{{0, 0}, {1, 1}, {2, 2}, {3, 3}}));
@@ -132,9 +139,11 @@ TEST(LidarRay, HandPickedCases) {
             (std::vector<Cell>{{3, 0}, {3, 1}, {2, 1}, {2, 2}, {1, 2}, {1, 3}, {0, 3}}));
   EXPECT_EQ(dda(lat, 0.0, 0.0, 2.0, 4.0),
             (std::vector<Cell>{{0, 0}, {0, 1}, {1, 2}, {1, 3}, {2, 4}}));  // slope 2, corners
-  EXPECT_EQ(dda(lat, 3.0, 0.5, 1.5, 0.5), (std::vector<Cell>{{3, 0}, {2, 0}, {1, 0}}));  // start on a line
-  EXPECT_EQ(dda(lat, 0.5, 0.5, 2.0, 0.5), (std::vector<Cell>{{0, 0}, {1, 0}, {2, 0}}));  // end on a line
-  EXPECT_EQ(dda(lat, 0.3, 0.7, 0.3, 0.7), (std::vector<Cell>{{0, 0}}));                  // zero length
+  EXPECT_EQ(dda(lat, 3.0, 0.5, 1.5, 0.5),
+            (std::vector<Cell>{{3, 0}, {2, 0}, {1, 0}}));  // start on a line
+  EXPECT_EQ(dda(lat, 0.5, 0.5, 2.0, 0.5),
+            (std::vector<Cell>{{0, 0}, {1, 0}, {2, 0}}));                // end on a line
+  EXPECT_EQ(dda(lat, 0.3, 0.7, 0.3, 0.7), (std::vector<Cell>{{0, 0}}));  // zero length
   EXPECT_EQ(dda(lat, -0.5, -0.5, -3.5, -0.5),
             (std::vector<Cell>{{-1, -1}, {-2, -1}, {-3, -1}, {-4, -1}}));
   EXPECT_EQ(dda(lat, 0.5, 0.5, 3.5, 0.5, 2), (std::vector<Cell>{{0, 0}, {1, 0}}));  // cap
@@ -148,10 +157,16 @@ TEST(LidarRay, MatchesTheExactReferenceOnLatticeAlignedRays) {
   int corners = 0;
   for (int n = 0; n < 20000; ++n) {
     std::int64_t U0 = q(rng), V0 = q(rng), U1 = q(rng), V1 = q(rng);
-    if (n % 5 == 0) V1 = V0;                    // axis-aligned
+    if (n % 5 == 0) V1 = V0;  // axis-aligned
     if (n % 5 == 1) U1 = U0;
-    if (n % 5 == 2) { U0 -= U0 % 4; V0 -= V0 % 4; V1 = V0 + (U1 - U0); }  // diagonal from a corner
-    if (n % 5 == 3) { V1 = V0 - (U1 - U0); }    // anti-diagonal
+    if (n % 5 == 2) {
+      U0 -= U0 % 4;
+      V0 -= V0 % 4;
+      V1 = V0 + (U1 - U0);
+    }  // diagonal from a corner
+    if (n % 5 == 3) {
+      V1 = V0 - (U1 - U0);
+    }  // anti-diagonal
     const std::vector<Cell> ref = reference_exact(U0, V0, U1, V1);
     const auto x = [&](std::int64_t U) { return lat.origin_x_m + lat.resolution_m * U / 4.0; };
     const auto y = [&](std::int64_t V) { return lat.origin_y_m + lat.resolution_m * V / 4.0; };
@@ -216,7 +231,8 @@ pose::PoseEstimate pose_at(double x, double y, double yaw) {
 struct PlanarRig {
   grid::SemanticGrid grid;
   std::unique_ptr<grid::IsmPatch> patch = std::make_unique<grid::IsmPatch>();
-  explicit PlanarRig(grid::LayerKind kind = grid::LayerKind::kLogOdds) : grid(obstacle_layer(kind)) {
+  explicit PlanarRig(grid::LayerKind kind = grid::LayerKind::kLogOdds)
+      : grid(obstacle_layer(kind)) {
     grid.recenter(0.0, 0.0);
   }
   std::uint32_t run(PlanarLidarIsm& ism, const sensor::LidarScan& s, const pose::PoseEstimate& p) {
@@ -240,7 +256,8 @@ TEST(LidarPlanarIsm, FreeAlongTheRayOccupiedAtTheHitUnknownBeyond) {
   PlanarRig r;
   PlanarLidarIsm ism(planar_config());
   // Beam 180 = angle 0 (east); sensor at (0.05, 0.05), a hit at 3 m: x = 3.05 -> cell 30.
-  const std::uint32_t n = r.run(ism, beams({{180, {3000, 0, sensor::BeamStatus::kValid}}}), pose_at(0.05, 0.05, 0));
+  const std::uint32_t n =
+      r.run(ism, beams({{180, {3000, 0, sensor::BeamStatus::kValid}}}), pose_at(0.05, 0.05, 0));
   EXPECT_EQ(n, 31u);
   for (int i = 0; i < 30; ++i) EXPECT_EQ(r.grid.state(0, i, 0), grid::CellState::kFree) << i;
   EXPECT_EQ(r.grid.state(0, 30, 0), grid::CellState::kOccupied);
@@ -257,14 +274,15 @@ TEST(LidarPlanarIsm, MaxRangeAndNoReturnBeamsOnlyClear) {
   sensor::LidarScan s;
   s.beam_count = 360;
   for (std::size_t k = 0; k < 360; ++k) {
-    s.beams[k] = k % 2 ? sensor::LidarBeam{9500, 0, sensor::BeamStatus::kValid}    // beyond max range (8 m)
+    s.beams[k] = k % 2 ? sensor::LidarBeam{9500, 0, sensor::BeamStatus::kValid}
+                       // beyond max range (8 m)
                        : sensor::LidarBeam{0, 0, sensor::BeamStatus::kNoReturn};
   }
   r.run(ism, s, pose_at(0.0, 0.0, 0.3));
   EXPECT_EQ(r.grid.occupied_cells(0), 0);
-  EXPECT_EQ(r.grid.state(0, 50, 0), grid::CellState::kFree);   // 5 m east
+  EXPECT_EQ(r.grid.state(0, 50, 0), grid::CellState::kFree);  // 5 m east
   EXPECT_EQ(r.grid.state(0, -50, 30), grid::CellState::kFree);
-  EXPECT_EQ(r.grid.log_odds(0, 90, 0), 0);                       // 9 m: beyond max range
+  EXPECT_EQ(r.grid.log_odds(0, 90, 0), 0);  // 9 m: beyond max range
   EXPECT_EQ(ism.counters().beams_clear.value(), 360u);
   EXPECT_EQ(ism.counters().beams_hit.value(), 0u);
   // Without no_return_clears a no-return is no information at all.
@@ -272,7 +290,8 @@ TEST(LidarPlanarIsm, MaxRangeAndNoReturnBeamsOnlyClear) {
   c.no_return_clears = false;
   PlanarLidarIsm strict(c);
   PlanarRig r2;
-  EXPECT_EQ(r2.run(strict, beams({{0, {0, 0, sensor::BeamStatus::kNoReturn}}}), pose_at(0, 0, 0)), 0u);
+  EXPECT_EQ(r2.run(strict, beams({{0, {0, 0, sensor::BeamStatus::kNoReturn}}}), pose_at(0, 0, 0)),
+            0u);
 }
 
 TEST(LidarPlanarIsm, AHitWinsOverAnotherBeamsFreeInTheSameCell) {
@@ -287,9 +306,9 @@ TEST(LidarPlanarIsm, AHitWinsOverAnotherBeamsFreeInTheSameCell) {
       // From (0.05, 0.01): beam 181 at 1 deg is at y = 0.01 + 3.05 * 0.01745 = 0.063 at x = 3.05,
       // i.e. inside the pole cell (30, 0).
       sensor::LidarScan s = order == 0 ? beams({{180, {3000, 0, sensor::BeamStatus::kValid}},
-                                        {181, {6000, 0, sensor::BeamStatus::kValid}}})
-                               : beams({{181, {6000, 0, sensor::BeamStatus::kValid}},
-                                        {180, {3000, 0, sensor::BeamStatus::kValid}}});
+                                                {181, {6000, 0, sensor::BeamStatus::kValid}}})
+                                       : beams({{181, {6000, 0, sensor::BeamStatus::kValid}},
+                                                {180, {3000, 0, sensor::BeamStatus::kValid}}});
       r.run(ism, s, pose_at(0.05, 0.01, 0));
       EXPECT_EQ(r.grid.state(0, 30, 0), grid::CellState::kOccupied) << order;
       EXPECT_EQ(r.grid.state(0, 20, 0), grid::CellState::kFree);

@@ -54,10 +54,10 @@ class Xoshiro256 {
 /// Standard normal quantile, Acklam's rational approximation (relative error < 1.2e-9).
 /// Constant time: rational polynomial in the centre (95 % of draws), one log + sqrt in the tails.
 double normal_quantile(double p) {
-  constexpr double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+  constexpr double a[] = {-3.969683028665376e+01, 2.209460984245205e+02,  -2.759285104469687e+02,
                           1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
   constexpr double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
-                          6.680131188771972e+01,  -1.328068155288572e+01};
+                          6.680131188771972e+01, -1.328068155288572e+01};
   constexpr double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
                           -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
   constexpr double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
@@ -142,7 +142,8 @@ bool UltrasonicIpfIsm::validate(const UltrasonicConfig& c, std::string& error) {
       error = field(k, "sigma_range_abs_m / sigma_range_rel") + " must be finite and >= 0";
       return false;
     }
-    if (s.bearing == BearingModel::kGaussian && !(s.bearing_sigma_rad > 0.0 && finite(s.bearing_sigma_rad))) {
+    if (s.bearing == BearingModel::kGaussian &&
+        !(s.bearing_sigma_rad > 0.0 && finite(s.bearing_sigma_rad))) {
       error = field(k, "bearing_sigma_rad") + " must be > 0 for a Gaussian bearing";
       return false;
     }
@@ -175,7 +176,8 @@ std::uint32_t UltrasonicIpfIsm::max_cells_written(double resolution_m) const {
 }
 
 std::uint32_t UltrasonicIpfIsm::hash(std::int32_t i, std::int32_t j) const {
-  std::uint32_t h = static_cast<std::uint32_t>(i) * 0x9E3779B1u ^ static_cast<std::uint32_t>(j) * 0x85EBCA77u;
+  std::uint32_t h =
+      static_cast<std::uint32_t>(i) * 0x9E3779B1u ^ static_cast<std::uint32_t>(j) * 0x85EBCA77u;
   h ^= h >> 15;
   return (h * 0x2C1B3C6Du >> 7) & (kTableSlots - 1);
 }
@@ -205,7 +207,8 @@ std::uint32_t UltrasonicIpfIsm::particles_in(std::int64_t i, std::int64_t j) con
   }
 }
 
-std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, const pose::PoseEstimate& pose,
+std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
+                                       const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, grid::IsmPatch& patch) {
   if (reading.sensor >= config_.sensor_count) {
     counters_.rejected.inc();
@@ -257,8 +260,9 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, cons
   std::uint32_t written = 0, full = 0;
   auto add = [&](std::int64_t i, std::int64_t j, double p) {
     const bool ok = log_odds ? patch.add(i, j, grid::to_prob_u8(p))
-                             : patch.add(i, j, p > 0.5 ? grid::to_mass(2.0 * p - 1.0, 0.0)
-                                                       : grid::to_mass(0.0, 1.0 - 2.0 * p));
+                             : patch.add(i, j,
+                                         p > 0.5 ? grid::to_mass(2.0 * p - 1.0, 0.0)
+                                                 : grid::to_mass(0.0, 1.0 - 2.0 * p));
     if (ok) {
       ++written;
     } else {
@@ -321,7 +325,8 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, cons
   const double k = config_.free_margin_sigma;
   const double margin = lat.resolution_m * 0.7071067811865476 + k * sigma_pos_m;
   const double half = s.half_angle_rad - k * sigma_yaw_rad;
-  const double r_free = echo ? r - k * sigma_r : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
+  const double r_free =
+      echo ? r - k * sigma_r : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
   const double r_out = r_free - margin, r_in = s.min_range_m + margin;
   if (half > 0.0 && r_out > r_in) {
     // Inward normals of the two cone edges: n . (c - a) >= margin keeps the disc inside.
@@ -332,7 +337,8 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, cons
     const std::int64_t j_lo = std::max<std::int64_t>(
         wj0, static_cast<std::int64_t>(std::ceil(centre_index(ay - r_out, lat.origin_y_m))));
     const std::int64_t j_hi = std::min<std::int64_t>(
-        wj0 + side - 1, static_cast<std::int64_t>(std::floor(centre_index(ay + r_out, lat.origin_y_m))));
+        wj0 + side - 1,
+        static_cast<std::int64_t>(std::floor(centre_index(ay + r_out, lat.origin_y_m))));
     for (std::int64_t j = j_lo; j <= j_hi; ++j) {
       const double dy = lat.origin_y_m + (static_cast<double>(j) + 0.5) * lat.resolution_m - ay;
       const double w_out = std::sqrt(std::max(r_out * r_out - dy * dy, 0.0));
@@ -359,7 +365,8 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading, cons
       std::int64_t skip_lo = 1, skip_hi = 0;
       if (dy * dy < r_in * r_in) {
         const double w_in = std::sqrt(r_in * r_in - dy * dy);
-        skip_lo = static_cast<std::int64_t>(std::floor(centre_index(ax - w_in, lat.origin_x_m))) + 1;
+        skip_lo =
+            static_cast<std::int64_t>(std::floor(centre_index(ax - w_in, lat.origin_x_m))) + 1;
         skip_hi = static_cast<std::int64_t>(std::ceil(centre_index(ax + w_in, lat.origin_x_m))) - 1;
       }
       for (std::int64_t i = i_lo; i <= i_hi; ++i) {

@@ -82,34 +82,34 @@ struct RangeSensorMount {
 struct RangeSensorModel {
   RangeSensorMount mount;
   double half_angle_rad = core::deg_to_rad(20.0);  ///< 20 deg: half the beam width, in (0, 80 deg]
-  double min_range_m = 0.15;                   ///< blind zone: never freed, shorter echoes dropped
+  double min_range_m = 0.15;  ///< blind zone: never freed, shorter echoes dropped
   double max_range_m = 4.0;
   double sigma_range_abs_m = 0.02;
-  double sigma_range_rel = 0.01;               ///< sigma_r(r) = abs + rel * r
+  double sigma_range_rel = 0.01;  ///< sigma_r(r) = abs + rel * r
   BearingModel bearing = BearingModel::kUniform;
   double bearing_sigma_rad = core::deg_to_rad(10.0);  ///< kGaussian only
-  double no_echo_range_m = 0.0;                    ///< free depth of a no-echo reading; 0: max
+  double no_echo_range_m = 0.0;                       ///< free depth of a no-echo reading; 0: max
 };
 
 struct UltrasonicConfig {
   std::array<RangeSensorModel, kMaxRangeSensors> sensors{};
   int sensor_count = 1;
-  int layer = 0;                  ///< grid layer of the patch (log-odds or evidence)
-  std::uint32_t particles = 256;  ///< N, 1..kMaxParticles
-  double p_occ = 0.9;             ///< ISM probability of a cell holding all N particles, (0.5, 1)
-  double p_free = 0.4;            ///< the cone short of the echo, (0, 0.5)
-  double free_margin_sigma = 2.0; ///< free only up to r - k sigma_r (and k sigma of the pose)
+  int layer = 0;                   ///< grid layer of the patch (log-odds or evidence)
+  std::uint32_t particles = 256;   ///< N, 1..kMaxParticles
+  double p_occ = 0.9;              ///< ISM probability of a cell holding all N particles, (0.5, 1)
+  double p_free = 0.4;             ///< the cone short of the echo, (0, 0.5)
+  double free_margin_sigma = 2.0;  ///< free only up to r - k sigma_r (and k sigma of the pose)
   bool no_echo_clears = true;
-  bool sample_pose = true;        ///< particles also sample the pose covariance (x, y, yaw)
+  bool sample_pose = true;  ///< particles also sample the pose covariance (x, y, yaw)
   std::uint64_t seed = 0x5EED'F1E1'D6A1'D000ull;
 };
 
 class UltrasonicIpfIsm {
  public:
   struct Counters {
-    core::Counter readings;      ///< echoes mapped
-    core::Counter no_echo;       ///< no-echo readings (mapped when no_echo_clears)
-    core::Counter rejected;      ///< unknown sensor, non-finite range, echo outside [min, max]
+    core::Counter readings;  ///< echoes mapped
+    core::Counter no_echo;   ///< no-echo readings (mapped when no_echo_clears)
+    core::Counter rejected;  ///< unknown sensor, non-finite range, echo outside [min, max]
     core::Counter pose_invalid;
     core::Counter particles_outside;  ///< particles that fell outside the grid window
     core::Counter patch_full;         ///< entries a full patch refused (free cells only)

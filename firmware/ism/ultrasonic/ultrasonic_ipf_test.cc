@@ -61,15 +61,15 @@ struct Point {
 
 /// The echo a noise-free sensor would return: the point's range if it is in the cone and in
 /// [min, max], else no echo.
-sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p, Point target,
-                           core::TimeUs stamp) {
+sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p,
+                                   Point target, core::TimeUs stamp) {
   const RangeSensorModel& s = c.sensors[0];
   const double cy = std::cos(p.pose.yaw_rad), sy = std::sin(p.pose.yaw_rad);
   const double ax = p.pose.position.x() + cy * s.mount.x_m - sy * s.mount.y_m;
   const double ay = p.pose.position.y() + sy * s.mount.x_m + cy * s.mount.y_m;
   const double d = std::hypot(target.x - ax, target.y - ay);
   const double bearing = core::wrap_angle(std::atan2(target.y - ay, target.x - ax) -
-                                           (p.pose.yaw_rad + s.mount.yaw_rad));
+                                          (p.pose.yaw_rad + s.mount.yaw_rad));
   sensor::RangeReading r;
   r.sensor = 0;
   r.stamp_us = stamp;
@@ -79,7 +79,8 @@ sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEs
 }
 
 std::pair<std::int64_t, std::int64_t> cell_of(Point p, double res = kRes) {
-  return {static_cast<std::int64_t>(std::floor(p.x / res)), static_cast<std::int64_t>(std::floor(p.y / res))};
+  return {static_cast<std::int64_t>(std::floor(p.x / res)),
+          static_cast<std::int64_t>(std::floor(p.y / res))};
 }
 
 double centre_distance(std::int64_t i, std::int64_t j, Point p, double res = kRes) {
@@ -93,7 +94,8 @@ double centre_distance(std::int64_t i, std::int64_t j, Point p, double res = kRe
 double argmax_distance(const grid::SemanticGrid& g, Point truth) {
   std::int16_t best = 0;
   for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j)
-    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) best = std::max(best, g.log_odds(0, i, j));
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i)
+      best = std::max(best, g.log_odds(0, i, j));
   if (best <= 0) return INFINITY;
   double worst = 0.0;
   for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j)
@@ -144,7 +146,8 @@ DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
   DriveResult out;
   for (int k = 0; k <= 35; ++k) {
     const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
-    sensor::RangeReading r = ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
+    sensor::RangeReading r =
+        ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
     if (r.valid) {
       const RangeSensorModel& s = c.sensors[0];
       r.range_m += (s.sigma_range_abs_m + s.sigma_range_rel * r.range_m) * n01(noise);
@@ -162,9 +165,9 @@ DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
 
 struct Figures {
   int echoes = 0;
-  int one_cell = 0;       ///< seeds whose argmax ends the pass within one cell radius
-  int within_03 = 0;      ///< ... within 0.3 m
-  int worst_to_02 = 0;    ///< most echoes any seed needed to stay within 0.2 m (0: one never did)
+  int one_cell = 0;     ///< seeds whose argmax ends the pass within one cell radius
+  int within_03 = 0;    ///< ... within 0.3 m
+  int worst_to_02 = 0;  ///< most echoes any seed needed to stay within 0.2 m (0: one never did)
   double median_to_01 = 0;
   double min_mass = 1.0;
 };
@@ -187,12 +190,12 @@ Figures measure(double mount_yaw_deg, const char* name) {
   }
   std::sort(to_01, to_01 + 20);
   f.median_to_01 = 0.5 * (to_01[9] + to_01[10]);
-  std::printf("[ figure ] %s: %d echoes per pass; after the pass the argmax is within one cell "
-              "radius in %d/20 seeds, within 0.3 m in %d/20; echoes to stay within 0.2 m: worst "
-              "seed %d (-1: some seed never); to stay within one cell radius: median %.1f "
-              "(1000: most seeds never); occupied mass within 0.3 m >= %.0f %%\n",
-              name, f.echoes, f.one_cell, f.within_03, f.worst_to_02, f.median_to_01,
-              100.0 * f.min_mass);
+  std::printf(
+      "[ figure ] %s: %d echoes per pass; after the pass the argmax is within one cell "
+      "radius in %d/20 seeds, within 0.3 m in %d/20; echoes to stay within 0.2 m: worst "
+      "seed %d (-1: some seed never); to stay within one cell radius: median %.1f "
+      "(1000: most seeds never); occupied mass within 0.3 m >= %.0f %%\n",
+      name, f.echoes, f.one_cell, f.within_03, f.worst_to_02, f.median_to_01, 100.0 * f.min_mass);
   return f;
 }
 
@@ -279,7 +282,7 @@ TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
       const Point target{ax + d * std::cos(b), ay + d * std::sin(b)};
       const double sigma = s.sigma_range_abs_m + s.sigma_range_rel * d;
       const sensor::RangeReading r{0, true, std::min(s.max_range_m, d + 2.0 * sigma * u(rng)),
-                           static_cast<core::TimeUs>(trial)};
+                                   static_cast<core::TimeUs>(trial)};
       patch->reset(0);
       ism.insert(r, p, g, *patch);
       const auto [ti, tj] = cell_of(target, res);
@@ -325,7 +328,8 @@ TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
         ASSERT_EQ(occupied, 0u);
       }
     }
-    std::printf("[ figure ] res %.2f m: at most %u entries per reading (bound %u)\n", res, most, bound);
+    std::printf("[ figure ] res %.2f m: at most %u entries per reading (bound %u)\n", res, most,
+                bound);
   }
 }
 
@@ -453,9 +457,9 @@ TEST(UltrasonicIpf, RejectsWhatItCannotMapAndCountsIt) {
   auto patch = std::make_unique<grid::IsmPatch>();
   patch->reset(0);
   const pose::PoseEstimate p = pose_at(0, 0, 0);
-  EXPECT_EQ(ism.insert({3, true, 1.0, 1}, p, g, *patch), 0u);             // unknown sensor
-  EXPECT_EQ(ism.insert({0, true, 0.1, 1}, p, g, *patch), 0u);             // blind zone
-  EXPECT_EQ(ism.insert({0, true, 4.5, 1}, p, g, *patch), 0u);             // beyond max
+  EXPECT_EQ(ism.insert({3, true, 1.0, 1}, p, g, *patch), 0u);  // unknown sensor
+  EXPECT_EQ(ism.insert({0, true, 0.1, 1}, p, g, *patch), 0u);  // blind zone
+  EXPECT_EQ(ism.insert({0, true, 4.5, 1}, p, g, *patch), 0u);  // beyond max
   EXPECT_EQ(ism.insert({0, true, std::nan(""), 1}, p, g, *patch), 0u);
   pose::PoseEstimate stale = p;
   stale.valid = false;
