@@ -70,11 +70,26 @@ def peer_name(identity: int) -> cj.Name:
                    manufacturer_code=1407, identity_number=identity)
 
 
+class PeerCa(cj.ControllerApplication):  # type: ignore[misc]
+    """can-j1939's controller application with one race closed.
+
+    can-j1939 sets WAIT_VETO only after its claim has gone out; a veto that its notifier thread
+    handles in between (the daemon answers within a cycle, and a loaded machine can hold the job
+    thread that long) finds the state NONE and is ignored. Entering WAIT_VETO first closes it.
+    """
+
+    def _send_address_claimed(self, address: int) -> None:
+        if (self._device_address_state == cj.ControllerApplication.State.NONE
+                and 127 < address < 248):
+            self._device_address_state = cj.ControllerApplication.State.WAIT_VETO
+        super()._send_address_claimed(address)
+
+
 def start_peer(bus: can.BusABC, name: cj.Name, address: int) -> tuple[PeerEcu, cj.ControllerApplication,
                                                                       Received]:
     ecu = PeerEcu()
     ecu.attach(bus)
-    ca = cj.ControllerApplication(name, address)
+    ca = PeerCa(name, address)
     ecu.add_ca(controller_application=ca)
     received = Received()
     ca.subscribe(received)
@@ -187,9 +202,14 @@ def test_can_j1939_contends_for_our_address(
         while time.monotonic() < deadline and ca.device_address != 0x81:
             time.sleep(0.02)
         assert ca.device_address == 0x81
-        defended = recorder.wait_for(j1939.PGN_ADDRESS_CLAIMED, ECU, since=t, timeout=2,
+        claimed = recorder.wait_for(j1939.PGN_ADDRESS_CLAIMED, ECU, since=t, timeout=2,
+                                    where=lambda m: int.from_bytes(m.data, "little") == high.value)
+        defended = recorder.wait_for(j1939.PGN_ADDRESS_CLAIMED, ECU, since=claimed.timestamp,
+                                     timeout=2,
                                      where=lambda m: int.from_bytes(m.data, "little") == DAEMON_NAME)
-        assert defended
+        # At once (ISO 11783-5 4.4.3.3): within a cycle and the multicast hop, well inside the
+        # contender's 250 ms.
+        assert defended.timestamp - claimed.timestamp < 0.1
         assert not [m for m in recorder.select(j1939.PGN_ADDRESS_CLAIMED, since=t)
                     if int.from_bytes(m.data, "little") == DAEMON_NAME and m.arbitration_id & 0xFF != ECU]
     finally:
