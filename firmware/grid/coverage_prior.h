@@ -5,6 +5,7 @@
 // the swath edges again wherever the two resolutions disagree (measured: +0.2 .. 0.4 % area).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 
 #include "grid/coverage_map.h"
@@ -42,8 +43,24 @@ class CoveragePrior final : public PriorSource {
     return map_.passes(gi, gj) > 0 ? processed_ : std::int16_t{0};
   }
 
+  /// A row in one call (no virtual call per cell); the same look-up as prior_log_odds, so a
+  /// cell's prior does not depend on how it entered.
+  void prior_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                 std::int16_t* out) const override {
+    if (!valid_) {
+      std::fill(out, out + n, std::int16_t{0});
+      return;
+    }
+    for (std::uint32_t k = 0; k < n; ++k) {
+      std::int64_t gi = 0, gj = 0;
+      global_cell(i + static_cast<std::int64_t>(k), j, gi, gj);
+      out[k] = map_.passes(gi, gj) > 0 ? processed_ : std::int16_t{0};
+    }
+  }
+
   /// Nothing to do: the global map already holds every pass (see the file comment).
   void fold(std::int64_t, std::int64_t, std::int16_t) override {}
+  void fold_row(std::int64_t, std::int64_t, std::uint32_t, const std::int16_t*) override {}
 
  private:
   void global_cell(std::int64_t i, std::int64_t j, std::int64_t& gi, std::int64_t& gj) const {

@@ -48,6 +48,12 @@ class LogOddsTable {
   std::array<std::int16_t, 256> table_{};
 };
 
+/// The one table of the process (built on first use; the grid and the patches share it).
+inline const LogOddsTable& log_odds_table() {
+  static const LogOddsTable table;
+  return table;
+}
+
 /// l + increment clamped to [lo, hi]. Constant time.
 inline std::int16_t fuse_log_odds(std::int16_t l, std::int16_t increment, std::int16_t lo,
                                   std::int16_t hi) {

@@ -1,12 +1,40 @@
 #include "grid/semantic_grid.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <set>
 
 namespace fg::grid {
 namespace {
 
 bool is_pow2(std::int32_t v) { return v > 0 && (v & (v - 1)) == 0; }
+
+// One tile row: 8 int16 cells in one 128-bit vector (SSE2 on x86-64, NEON on aarch64; GCC and
+// Clang vector extensions, so both compilers and both targets get the same code). Comparisons
+// give -1 / 0 per lane.
+using V8 = std::int16_t __attribute__((vector_size(16)));
+static_assert(kTileSide == 8, "the run kernels handle one tile row per vector");
+
+V8 load8(const std::int16_t* p) {
+  V8 v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+void store8(std::int16_t* p, V8 v) { std::memcpy(p, &v, sizeof v); }
+V8 splat8(std::int16_t x) { return V8{x, x, x, x, x, x, x, x}; }
+V8 select8(V8 mask, V8 a, V8 b) { return (a & mask) | (b & ~mask); }
+V8 clamp8(V8 v, V8 lo, V8 hi) { return select8(v > hi, hi, select8(v < lo, lo, v)); }
+bool any8(V8 v) {
+  std::uint64_t w[2];
+  std::memcpy(w, &v, sizeof w);
+  return (w[0] | w[1]) != 0;
+}
+int sum8(V8 v) {
+  int s = 0;
+  for (int k = 0; k < 8; ++k) s += v[k];
+  return s;
+}
 
 }  // namespace
 
@@ -15,7 +43,8 @@ std::size_t grid_bytes(const GridSpec& spec) {
       static_cast<std::size_t>(spec.side_cells) * static_cast<std::size_t>(spec.side_cells);
   const auto tiles = static_cast<std::size_t>(2 * spec.side_cells / kTileSide) *
                      static_cast<std::size_t>(2 * spec.side_cells / kTileSide);
-  std::size_t bytes = cells * sizeof(std::uint32_t);  // patch scratch
+  std::size_t bytes = cells * sizeof(std::uint32_t) +  // patch scratch
+                      static_cast<std::size_t>(spec.side_cells) * sizeof(std::int16_t);
   for (int l = 0; l < spec.layer_count; ++l) {
     bytes += cells * bytes_per_cell(spec.layers[static_cast<std::size_t>(l)].kind) + tiles;
   }
@@ -109,6 +138,7 @@ SemanticGrid::SemanticGrid(const GridSpec& spec)
     tile_dirty_[u].reset(new std::uint8_t[tiles]());
   }
   pending_.reset(new std::uint32_t[cells]());
+  run_scratch_.reset(new std::int16_t[static_cast<std::size_t>(side_)]());
   i0_ = -side_ / 2;
   j0_ = -side_ / 2;
   initialized_ = true;  // all cells unknown: valid, and folding them would change nothing
@@ -198,35 +228,111 @@ void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j,
   tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
 }
 
-void SemanticGrid::fold_cell(std::int64_t i, std::int64_t j) {
-  for (int l = 0; l < spec_.layer_count; ++l) {
-    const auto u = static_cast<std::size_t>(l);
-    if (priors_[u] != nullptr) priors_[u]->fold(i, j, logodds_[u][slot(i, j)]);
+template <SemanticGrid::RunOp op>
+void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::uint32_t n,
+                              std::int16_t value, const std::int16_t* values) {
+  constexpr bool kSet = op == RunOp::kSetConst || op == RunOp::kSetCells;
+  constexpr bool kPerCell = op == RunOp::kAddCells || op == RunOp::kSetCells;
+  const auto u = static_cast<std::size_t>(layer);
+  const Thresholds& t = thresholds_[u];
+  std::int16_t* row = logodds_[u].get() + (j & mask_) * side_;
+  std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+  const V8 lo = splat8(t.clamp_lo), hi = splat8(t.clamp_hi);
+  const V8 occ = splat8(t.occupied), fre = splat8(t.free), one = splat8(value);
+  // A stored value is within the clamps (priors are clamped as they enter) and an increment
+  // within the table's +-5.7k: the int16 sum cannot overflow.
+  auto scalar_new = [&](std::int16_t old, std::uint32_t k) -> std::int16_t {
+    const std::int16_t v = kPerCell ? values[k] : value;
+    if (kSet) return v < t.clamp_lo ? t.clamp_lo : (v > t.clamp_hi ? t.clamp_hi : v);
+    return fuse_log_odds(old, v, t.clamp_lo, t.clamp_hi);
+  };
+  V8 d_occ{}, d_free{};  // per lane: new - old counts (<= 128 a lane: n <= side <= 1024)
+  std::int64_t s_occ = 0, s_free = 0;
+  std::uint32_t k = 0;
+  while (k < n) {
+    const std::int64_t wi = i + k;
+    const std::int64_t tile = floor_div(wi, kTileSide);
+    const auto in_tile = static_cast<std::uint32_t>((tile + 1) * kTileSide - wi);
+    std::int16_t* cell = row + (wi & mask_);  // a tile row never wraps: side % 8 == 0
+    std::uint8_t& flag = tiles[tile & tile_mask_];
+    if (in_tile == kTileSide && n - k >= kTileSide) {
+      // Whole tile rows, until the storage row wraps (at most once per run).
+      const auto to_wrap = static_cast<std::uint32_t>(side_ - (wi & mask_));
+      const std::uint32_t whole = std::min(n - k, to_wrap) / kTileSide;
+      std::int64_t ti = tile;
+      for (std::uint32_t w = 0; w < whole; ++w, cell += kTileSide, ++ti, k += kTileSide) {
+        const V8 o = load8(cell);
+        const V8 v = kPerCell ? load8(values + k) : one;
+        const V8 nv = kSet ? clamp8(v, lo, hi) : clamp8(o + v, lo, hi);
+        store8(cell, nv);
+        const V8 mo = o >= occ, mn = nv >= occ, fo = o <= fre, fn = nv <= fre;
+        d_occ += mo - mn;
+        d_free += fo - fn;
+        tiles[ti & tile_mask_] |= static_cast<std::uint8_t>(kSet || any8((mo ^ mn) | (fo ^ fn)));
+      }
+      continue;
+    }
+    const std::uint32_t m = std::min(in_tile, n - k);
+    bool changed = kSet;
+    for (std::uint32_t c = 0; c < m; ++c) {
+      const std::int16_t o = cell[c];
+      const std::int16_t nv = scalar_new(o, k + c);
+      cell[c] = nv;
+      const CellState before = log_odds_state(layer, o), after = log_odds_state(layer, nv);
+      s_occ += (after == CellState::kOccupied) - (before == CellState::kOccupied);
+      s_free += (after == CellState::kFree) - (before == CellState::kFree);
+      changed = changed || before != after;
+    }
+    flag |= static_cast<std::uint8_t>(changed);
+    k += m;
   }
+  occupied_[u] += s_occ + sum8(d_occ);
+  free_[u] += s_free + sum8(d_free);
 }
 
-void SemanticGrid::enter_cell(std::int64_t i, std::int64_t j, std::int64_t li, std::int64_t lj) {
-  if (initialized_) fold_cell(li, lj);
+void SemanticGrid::enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,
+                             std::int64_t lj) {
   for (int l = 0; l < spec_.layer_count; ++l) {
     const auto u = static_cast<std::size_t>(l);
+    PriorSource* prior = priors_[u];
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
-      write_log_odds(l, i, j, priors_[u] != nullptr ? priors_[u]->prior_log_odds(i, j) : 0);
-    } else {
-      write_evidence(l, i, j, EvidenceCell{});
+      if (prior == nullptr) {
+        update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr);
+        continue;
+      }
+      // Per storage piece (a run wraps the storage row at most once): the leavers' values are
+      // contiguous there, and the priors are fetched into the scratch row.
+      std::uint32_t k = 0;
+      while (k < n) {
+        const std::int64_t wi = i + k;
+        const std::uint32_t piece =
+            std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
+        if (initialized_) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
+        prior->prior_row(wi, j, piece, run_scratch_.get());
+        update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get());
+        k += piece;
+      }
+      continue;
     }
-    tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
+    // Evidence layers enter vacuous (unknown); their leavers are only counted out.
+    EvidenceCell* row = evidence_[u].get() + (j & mask_) * side_;
+    std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const std::int64_t wi = i + k;
+      EvidenceCell& cell = row[wi & mask_];
+      const CellState before = evidence_state(l, cell);
+      occupied_[u] -= before == CellState::kOccupied;
+      free_[u] -= before == CellState::kFree;
+      cell = EvidenceCell{};
+      tiles[floor_div(wi, kTileSide) & tile_mask_] = 1;
+    }
   }
 }
 
 void SemanticGrid::reinitialize() {
-  if (initialized_) {  // hand the whole window over before it is rewritten
-    for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
-      for (std::int64_t i = i0_; i < i0_ + side_; ++i) fold_cell(i, j);
-    }
-  }
-  initialized_ = false;  // the slots now hold nothing worth folding
+  // Row by row: each slot is handed over (if it held a real cell) before it is rewritten.
   for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
-    for (std::int64_t i = i0_; i < i0_ + side_; ++i) enter_cell(i, j, i, j);
+    enter_run(i0_, j, static_cast<std::uint32_t>(side_), i0_, j);
   }
   initialized_ = true;
 }
@@ -239,10 +345,20 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   const std::int64_t di = new_i0 - i0_;
   const std::int64_t dj = new_j0 - j0_;
   if (di == 0 && dj == 0) return 0;
+  const auto side = static_cast<std::uint32_t>(side_);
   if (di >= side_ || -di >= side_ || dj >= side_ || -dj >= side_) {
-    if (initialized_) {
-      for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
-        for (std::int64_t i = i0_; i < i0_ + side_; ++i) fold_cell(i, j);
+    // A jump: hand the whole old window over, then every slot takes a new cell.
+    for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
+      for (int l = 0; l < spec_.layer_count; ++l) {
+        const auto u = static_cast<std::size_t>(l);
+        if (priors_[u] == nullptr || !initialized_) continue;
+        for (std::uint32_t k = 0; k < side;) {
+          const std::int64_t wi = i0_ + k;
+          const std::uint32_t piece =
+              std::min(side - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
+          priors_[u]->fold_row(wi, j, piece, &logodds_[u][slot(wi, j)]);
+          k += piece;
+        }
       }
     }
     i0_ = new_i0;
@@ -254,7 +370,7 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   // Every cell of the new window that was not in the old one enters exactly once, in the slot
   // of the old cell a window side away in x and/or y (the one that leaves): first the entering
   // columns over the rows both windows share, then the entering rows over all new columns.
-  const std::int64_t ncols = di > 0 ? di : -di;
+  const auto ncols = static_cast<std::uint32_t>(di > 0 ? di : -di);
   const std::int64_t nrows = dj > 0 ? dj : -dj;
   const std::int64_t col0 = di > 0 ? i0_ + side_ : new_i0;  // entering columns [col0, +ncols)
   const std::int64_t row0 = dj > 0 ? j0_ + side_ : new_j0;  // entering rows [row0, +nrows)
@@ -262,30 +378,41 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   const std::int64_t row_shift = dj > 0 ? -side_ : side_;
   const std::int64_t shared_j0 = dj > 0 ? new_j0 : j0_;  // rows in both windows
   const std::int64_t shared_j1 = dj > 0 ? j0_ + side_ : new_j0 + side_;
-  for (std::int64_t c = col0; c < col0 + ncols; ++c) {
-    for (std::int64_t j = shared_j0; j < shared_j1; ++j) enter_cell(c, j, c + col_shift, j);
+  // The new columns that are not entering ones: [rest0, rest0 + side - ncols).
+  const std::int64_t rest0 = di > 0 ? new_i0 : new_i0 + ncols;
+  if (ncols != 0) {
+    for (std::int64_t j = shared_j0; j < shared_j1; ++j) enter_run(col0, j, ncols, col0 + col_shift, j);
   }
   for (std::int64_t r = row0; r < row0 + nrows; ++r) {
-    for (std::int64_t i = new_i0; i < new_i0 + side_; ++i) {
-      const bool new_column = i >= col0 && i < col0 + ncols;
-      enter_cell(i, r, new_column ? i + col_shift : i, r + row_shift);
-    }
+    if (ncols != 0) enter_run(col0, r, ncols, col0 + col_shift, r + row_shift);
+    if (ncols < side) enter_run(rest0, r, side - ncols, rest0, r + row_shift);
   }
   i0_ = new_i0;
   j0_ = new_j0;
   return ncols * (shared_j1 - shared_j0) + nrows * side_;
 }
 
+bool SemanticGrid::clip_run(std::int64_t& i, std::int64_t j, std::uint32_t& n) const {
+  if (j < j0_ || j >= j0_ + side_) return false;
+  const std::int64_t b = std::max(i, i0_);
+  const std::int64_t e = std::min(i + static_cast<std::int64_t>(n), i0_ + side_);
+  if (e <= b) return false;
+  i = b;
+  n = static_cast<std::uint32_t>(e - b);
+  return true;
+}
+
 FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
   FuseResult r;
   const int layer = patch.layer();
   if (layer >= spec_.layer_count) {  // a patch for a layer this grid does not have
-    r.outside = patch.size();
+    r.outside = static_cast<std::uint32_t>(patch.cell_count());
     fuse_outside_.inc(r.outside);
     return r;
   }
   const auto u = static_cast<std::size_t>(layer);
   const bool log_odds = spec_.layers[u].kind == LayerKind::kLogOdds;
+  fuse_runs(patch, log_odds, r);
   const std::uint32_t n = patch.size();
   const Thresholds& t = thresholds_[u];
   auto apply = [&](const IsmPatch::Entry& e) {
@@ -344,6 +471,48 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
   }
   if (r.outside != 0) fuse_outside_.inc(r.outside);
   return r;
+}
+
+// Counts into r; fuse() adds r.outside to fuse_outside_ once, for all three forms.
+void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r) {
+  const int layer = patch.layer();
+  for (std::uint32_t k = 0; k < patch.span_count(); ++k) {
+    const IsmPatch::Span& s = patch.span(k);
+    std::int64_t i = s.i;
+    std::uint32_t n = s.n;
+    if (!clip_run(i, s.j, n)) {
+      r.outside += s.n;
+      continue;
+    }
+    r.outside += s.n - n;
+    r.applied += n;
+    if (log_odds) {
+      update_run<RunOp::kAddConst>(layer, i, s.j, n, table_[static_cast<ProbU8>(s.a)], nullptr);
+      continue;
+    }
+    for (std::int64_t c = i; c < i + n; ++c) {
+      EvidenceCell cell = evidence_[static_cast<std::size_t>(layer)][slot(c, s.j)];
+      combine_into(cell, Mass{s.a, s.b});
+      write_evidence(layer, c, s.j, cell);
+    }
+  }
+  for (std::uint32_t k = 0; k < patch.row_count(); ++k) {
+    const IsmPatch::Row& row = patch.row(k);
+    if (!log_odds) {
+      r.wrong_kind += row.n;
+      continue;
+    }
+    std::int64_t i = row.i;
+    std::uint32_t n = row.n;
+    if (!clip_run(i, row.j, n)) {
+      r.outside += row.n;
+      continue;
+    }
+    r.outside += row.n - n;
+    r.applied += n;
+    const std::int16_t* values = patch.row_values() + row.offset + (i - row.i);
+    update_run<RunOp::kAddCells>(layer, i, row.j, n, 0, values);
+  }
 }
 
 CellState SemanticGrid::tile_state(int layer, std::int64_t ti, std::int64_t tj) const {

@@ -70,12 +70,23 @@ class PriorSource {
   virtual std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const = 0;
   /// World cell (i, j) leaves the window holding `log_odds`. Must be constant time.
   virtual void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) = 0;
+  /// The priors of cells (i .. i + n - 1, j) into out[0 .. n): what the grid calls, once per
+  /// entering run. O(n); override where a row is cheaper than n single look-ups.
+  virtual void prior_row(std::int64_t i, std::int64_t j, std::uint32_t n, std::int16_t* out) const {
+    for (std::uint32_t k = 0; k < n; ++k) out[k] = prior_log_odds(i + static_cast<std::int64_t>(k), j);
+  }
+  /// Cells (i .. i + n - 1, j) leave holding values[0 .. n). O(n).
+  virtual void fold_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                        const std::int16_t* values) {
+    for (std::uint32_t k = 0; k < n; ++k) fold(i + static_cast<std::int64_t>(k), j, values[k]);
+  }
 };
 
 struct FuseResult {
   std::uint32_t applied = 0;     ///< cells updated
   std::uint32_t duplicates = 0;  ///< entries of a cell already updated by this patch
-  std::uint32_t outside = 0;     ///< entries outside the window
+  std::uint32_t outside = 0;     ///< cells outside the window
+  std::uint32_t wrong_kind = 0;  ///< cells of log-odds rows in a patch for an evidence layer
 };
 
 class SemanticGrid {
@@ -108,9 +119,11 @@ class SemanticGrid {
   std::int64_t recenter(double x_m, double y_m);
 
   /// Fuses one ISM patch into its layer: each cell once, with the patch's most informative
-  /// value for it when beams overlap (the "update marker" rule: overlapping beams of one
-  /// measurement are not independent evidence). Order of entries does not matter.
-  /// Cost: O(patch size); no allocation.
+  /// entry for it when beams overlap (the "update marker" rule: overlapping beams of one
+  /// measurement are not independent evidence). Order of entries does not matter. Spans and
+  /// rows of a log-odds layer are fused row by row, 8 cells (one tile row) per vector
+  /// operation, their area counts and tile flags folded per tile. Cost: O(entries + spans +
+  /// rows + their cells / 8); no allocation.
   FuseResult fuse(const IsmPatch& patch);
 
   // ---- queries (constant time unless stated) ----
@@ -160,12 +173,25 @@ class SemanticGrid {
   }
   CellState log_odds_state(int layer, std::int16_t l) const;
   CellState evidence_state(int layer, const EvidenceCell& c) const;
+  enum class RunOp : std::uint8_t { kAddConst, kAddCells, kSetConst, kSetCells };
+  /// Cells (i .. i + n - 1, j), all in the window, of log-odds layer `layer`: kAdd* adds the
+  /// increment `value` / values[k] with clamping (Eq. 1), kSet* writes them (a prior, clamped
+  /// to the layer's bounds) and marks their tiles changed. Area counts and tile flags follow.
+  /// O(n / 8) vector operations of 8 cells.
+  template <RunOp op>
+  void update_run(int layer, std::int64_t i, std::int64_t j, std::uint32_t n, std::int16_t value,
+                  const std::int16_t* values);
+  /// Cells (i .. i + n - 1, j) enter, in the slots of (li .. li + n - 1, lj): each layer's
+  /// leavers are folded into its prior, then the run takes its prior. O(n x layers).
+  void enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,
+                 std::int64_t lj);
+  /// Fuses the spans and rows of `patch` (counted into r). No allocation.
+  void fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r);
+  /// Clips [i, i + n) of row j to the window: false if nothing is left.
+  bool clip_run(std::int64_t& i, std::int64_t j, std::uint32_t& n) const;
   /// Writes a new log-odds value, keeping area counts and tile flags. Constant time.
   void write_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t value);
   void write_evidence(int layer, std::int64_t i, std::int64_t j, const EvidenceCell& value);
-  /// Cell (i, j) enters in the slot that (li, lj) leaves: folds the leaver, writes the prior.
-  void enter_cell(std::int64_t i, std::int64_t j, std::int64_t li, std::int64_t lj);
-  void fold_cell(std::int64_t i, std::int64_t j);
 
   GridSpec spec_;
   Lattice lattice_;
@@ -190,6 +216,7 @@ class SemanticGrid {
   std::array<std::int64_t, kMaxLayers> occupied_{};
   std::array<std::int64_t, kMaxLayers> free_{};
   std::unique_ptr<std::uint32_t[]> pending_;  ///< per cell: best patch entry + 1, 0 = none
+  std::unique_ptr<std::int16_t[]> run_scratch_;  ///< one window row of priors
   core::Counter fuse_outside_;
 };
 

@@ -342,5 +342,131 @@ TEST(GridSpec, ValidationNamesFieldAndLimit) {
   EXPECT_NE(e.find("must be unique"), std::string::npos);
 }
 
+
+// ---- spans and rows ---------------------------------------------------------------------------
+
+std::set<std::pair<std::int64_t, std::int64_t>> changed_tiles(SemanticGrid& g, int layer) {
+  std::set<std::pair<std::int64_t, std::int64_t>> tiles;
+  g.for_each_changed_tile(layer, [&](std::int64_t ti, std::int64_t tj, CellState) {
+    tiles.insert({ti, tj});
+  });
+  return tiles;
+}
+
+// The vector path against the entry path it replaces for runs: a patch of spans and rows and a
+// patch of the same cells as single entries give the same cells, counts, tile flags and result,
+// over random states, clipping at every window edge and storage rows that wrap.
+TEST(SemanticGrid, SpansAndRowsFuseExactlyLikeTheSameCellsAsEntries) {
+  std::mt19937 rng(11);
+  for (const double clamp_hi : {0.97, 0.999}) {
+    SemanticGrid runs(two_layer_spec(64, 0.12, clamp_hi)), cells(two_layer_spec(64, 0.12, clamp_hi));
+    auto a = std::make_unique<IsmPatch>(), b = std::make_unique<IsmPatch>();
+    std::uniform_int_distribution<int> prob(1, 255), len(0, 40), gap(0, 12), move(-40, 40);
+    double x = 0.0, y = 0.0;
+    for (int round = 0; round < 120; ++round) {
+      x += move(rng) * 0.5;
+      y += move(rng) * 0.5;
+      ASSERT_EQ(runs.recenter(x, y), cells.recenter(x, y));
+      for (int layer : {0, 1}) {
+        a->reset(static_cast<std::uint8_t>(layer));
+        b->reset(static_cast<std::uint8_t>(layer), true);
+        std::vector<ProbU8> q;
+        // Rows of the window and a few beyond it; runs start left of it and end right of it.
+        for (std::int64_t j = runs.window_j0() - 2; j < runs.window_j0() + 66; j += 1 + gap(rng) % 3) {
+          std::int64_t i = runs.window_i0() - 20 + gap(rng);
+          while (i < runs.window_i0() + 84) {
+            const int n = len(rng);
+            const bool per_cell = layer == 0 && rng() % 2 == 0;
+            if (per_cell) {
+              q.resize(static_cast<std::size_t>(n));
+              for (ProbU8& p : q) p = static_cast<ProbU8>(prob(rng));
+              ASSERT_TRUE(a->add_row(i, j, static_cast<std::uint32_t>(n), q.data()));
+              for (int k = 0; k < n; ++k) b->add(i + k, j, q[static_cast<std::size_t>(k)]);
+            } else if (layer == 0) {
+              const auto p = static_cast<ProbU8>(prob(rng));
+              ASSERT_TRUE(a->add_span(i, i + n, j, p));
+              for (int k = 0; k < n; ++k) b->add(i + k, j, p);
+            } else {
+              const Mass m = to_mass((rng() % 60) / 100.0, (rng() % 40) / 100.0);
+              ASSERT_TRUE(a->add_span(i, i + n, j, m));
+              for (int k = 0; k < n; ++k) b->add(i + k, j, m);
+            }
+            i += n;
+            const int g = gap(rng);  // a single entry in the gap, as a hit between free runs
+            if (g > 0) {
+              const auto p = static_cast<ProbU8>(prob(rng));
+              if (layer == 0) {
+                a->add(i, j, p);
+                b->add(i, j, p);
+              } else {
+                a->add(i, j, to_mass(0.5, 0.0));
+                b->add(i, j, to_mass(0.5, 0.0));
+              }
+            }
+            i += g;
+          }
+        }
+        const FuseResult ra = runs.fuse(*a), rb = cells.fuse(*b);
+        ASSERT_EQ(ra.applied, rb.applied);
+        ASSERT_EQ(ra.outside, rb.outside);
+        ASSERT_EQ(ra.wrong_kind, 0u);
+        ASSERT_EQ(runs.occupied_cells(layer), cells.occupied_cells(layer));
+        ASSERT_EQ(runs.free_cells(layer), cells.free_cells(layer));
+        ASSERT_EQ(runs.occupied_cells(layer), count_occupied(runs, layer));
+        ASSERT_EQ(runs.free_cells(layer), count_state(runs, layer, CellState::kFree));
+        ASSERT_EQ(changed_tiles(runs, layer), changed_tiles(cells, layer)) << round;
+      }
+      for (std::int64_t j = runs.window_j0(); j < runs.window_j0() + 64; ++j) {
+        for (std::int64_t i = runs.window_i0(); i < runs.window_i0() + 64; ++i) {
+          ASSERT_EQ(runs.log_odds(0, i, j), cells.log_odds(0, i, j)) << i << "," << j;
+          ASSERT_EQ(runs.evidence(1, i, j).m.o, cells.evidence(1, i, j).m.o);
+          ASSERT_EQ(runs.evidence(1, i, j).m.f, cells.evidence(1, i, j).m.f);
+          ASSERT_EQ(runs.evidence(1, i, j).k, cells.evidence(1, i, j).k);
+        }
+      }
+    }
+  }
+}
+
+TEST(SemanticGrid, RowsForAnEvidenceLayerAreRefusedAndCounted) {
+  SemanticGrid g(two_layer_spec(64));
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(1);
+  const ProbU8 q[3] = {200, 200, 200};
+  ASSERT_TRUE(patch->add_row(0, 0, 3, q));
+  const FuseResult r = g.fuse(*patch);
+  EXPECT_EQ(r.wrong_kind, 3u);
+  EXPECT_EQ(r.applied, 0u);
+  EXPECT_EQ(g.evidence(1, 0, 0).m.o, 0);
+}
+
+TEST(SemanticGrid, FullSpanAndRowTablesRefuseAndCount) {
+  auto patch = std::make_unique<IsmPatch>();
+  patch->reset(0);
+  for (std::uint32_t k = 0; k < IsmPatch::kMaxSpans; ++k) ASSERT_TRUE(patch->add_span(0, 2, k, 100));
+  EXPECT_FALSE(patch->add_span(0, 5, 0, 100));
+  EXPECT_TRUE(patch->add_span(3, 3, 0, 100));  // empty: nothing to refuse
+  EXPECT_EQ(patch->overflows(), 5u);
+  std::vector<ProbU8> q(IsmPatch::kMaxRowCells, 100);
+  ASSERT_TRUE(patch->add_row(0, 0, IsmPatch::kMaxRowCells, q.data()));
+  EXPECT_FALSE(patch->add_row(0, 1, 1, q.data()));
+  EXPECT_EQ(patch->overflows(), 6u);
+  EXPECT_EQ(patch->cell_count(), 2ull * IsmPatch::kMaxSpans + IsmPatch::kMaxRowCells);
+}
+
+TEST(SemanticGrid, PriorsEnterClampedToTheLayerBounds) {
+  class Certain final : public PriorSource {
+   public:
+    std::int16_t prior_log_odds(std::int64_t, std::int64_t) const override { return 30000; }
+    void fold(std::int64_t, std::int64_t, std::int16_t) override {}
+  } prior;
+  SemanticGrid g(two_layer_spec(64));
+  g.set_prior(0, &prior);
+  g.recenter(3.0, 0.0);  // 6 columns enter
+  EXPECT_EQ(g.log_odds(0, 37, 0), to_log_odds(0.97));
+  EXPECT_EQ(g.log_odds(0, 0, 0), 0);
+  EXPECT_EQ(g.occupied_cells(0), 6 * 64);
+}
+
 }  // namespace
 }  // namespace fg::grid
