@@ -140,7 +140,7 @@ struct LidarSettings {
   std::string occupancy_layer;
   double free_probability = 0.4;
   double hit_probability = 0.7;
-  bool no_return_clears = true;
+  bool no_return_clears = false;
   // downward
   ism::ErrorModel model = ism::ErrorModel::kFull;
   std::string ground_layer;    ///< layer of class 1 (ground), "" = not mapped

@@ -13,6 +13,7 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 
 #include "core/counter.h"
 #include "grid/evidence.h"
@@ -24,9 +25,11 @@ class IsmPatch {
  public:
   /// Capacity: a 541-beam splat or a 20 k-cell camera footprint fits with room to spare.
   static constexpr std::uint32_t kMaxCells = 1u << 16;
-  /// Spans: a 541-beam planar scan's free polygon at 200 cells range has at most ~55 k (one
-  /// per two edge crossings of a row, PlanarLidarIsm::max_spans()); typical scans need ~1 k.
-  static constexpr std::uint32_t kMaxSpans = 1u << 16;
+  /// Spans: a patch holds kDefaultSpans unless a producer reserves more at start-up (the
+  /// planar LiDAR reserves its worst case, PlanarLidarIsm::max_spans(); a 541-beam 20 m scan at
+  /// 0.1 m may need 95 k, typically ~1 k); kMaxSpans caps what a configuration may ask (8 MiB).
+  static constexpr std::uint32_t kDefaultSpans = 1u << 12;
+  static constexpr std::uint32_t kMaxSpans = 1u << 19;
   static constexpr std::uint32_t kMaxRows = 1u << 12;
   static constexpr std::uint32_t kMaxRowCells = 1u << 16;
 
@@ -52,6 +55,17 @@ class IsmPatch {
     std::uint32_t n;
     std::uint32_t offset;
   };
+
+  IsmPatch() : spans_(new Span[kDefaultSpans]), span_capacity_(kDefaultSpans) {}
+  /// Grows the span table to at least `spans` (<= kMaxSpans). Start-up only: allocates, and
+  /// drops the spans held.
+  void reserve_spans(std::uint32_t spans) {
+    if (spans <= span_capacity_) return;
+    spans_.reset(new Span[spans]);
+    span_capacity_ = spans;
+    spans_size_ = 0;
+  }
+  std::uint32_t span_capacity() const { return span_capacity_; }
 
   /// Empties the patch and targets layer `layer`. `distinct_cells` is the producer's promise
   /// that no entry's cell is added twice (a camera footprint from a per-cell table, a dense
@@ -133,7 +147,7 @@ class IsmPatch {
                  std::uint16_t b) {
     if (i_end <= i_begin) return true;
     const auto n = static_cast<std::uint32_t>(i_end - i_begin);
-    if (spans_size_ == kMaxSpans) {
+    if (spans_size_ == span_capacity_) {
       overflows_.inc(n);
       return false;
     }
@@ -150,7 +164,8 @@ class IsmPatch {
   std::uint32_t row_cells_ = 0;
   core::Counter overflows_;
   std::array<Entry, kMaxCells> entries_;
-  std::array<Span, kMaxSpans> spans_;
+  std::unique_ptr<Span[]> spans_;
+  std::uint32_t span_capacity_;
   std::array<Row, kMaxRows> rows_;
   std::array<std::int16_t, kMaxRowCells> row_values_;
 };

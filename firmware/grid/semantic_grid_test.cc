@@ -443,7 +443,9 @@ TEST(SemanticGrid, RowsForAnEvidenceLayerAreRefusedAndCounted) {
 TEST(SemanticGrid, FullSpanAndRowTablesRefuseAndCount) {
   auto patch = std::make_unique<IsmPatch>();
   patch->reset(0);
-  for (std::uint32_t k = 0; k < IsmPatch::kMaxSpans; ++k) ASSERT_TRUE(patch->add_span(0, 2, k, 100));
+  EXPECT_EQ(patch->span_capacity(), IsmPatch::kDefaultSpans);
+  patch->reserve_spans(10000);
+  for (std::uint32_t k = 0; k < 10000; ++k) ASSERT_TRUE(patch->add_span(0, 2, k, 100));
   EXPECT_FALSE(patch->add_span(0, 5, 0, 100));
   EXPECT_TRUE(patch->add_span(3, 3, 0, 100));  // empty: nothing to refuse
   EXPECT_EQ(patch->overflows(), 5u);
@@ -451,7 +453,7 @@ TEST(SemanticGrid, FullSpanAndRowTablesRefuseAndCount) {
   ASSERT_TRUE(patch->add_row(0, 0, IsmPatch::kMaxRowCells, q.data()));
   EXPECT_FALSE(patch->add_row(0, 1, 1, q.data()));
   EXPECT_EQ(patch->overflows(), 6u);
-  EXPECT_EQ(patch->cell_count(), 2ull * IsmPatch::kMaxSpans + IsmPatch::kMaxRowCells);
+  EXPECT_EQ(patch->cell_count(), 2ull * 10000 + IsmPatch::kMaxRowCells);
 }
 
 TEST(SemanticGrid, PriorsEnterClampedToTheLayerBounds) {

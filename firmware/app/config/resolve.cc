@@ -187,6 +187,7 @@ bool build_lidar_planar(const Config& c, ism::PlanarConfig& out, std::string& er
   out.p_free = l.free_probability;
   out.p_occ = l.hit_probability;
   out.no_return_clears = l.no_return_clears;
+  out.resolution_m = c.grid.resolution_m;
   std::string why;
   if (!ism::PlanarLidarIsm::validate(out, why)) {
     error = "lidar: " + why;

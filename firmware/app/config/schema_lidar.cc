@@ -79,7 +79,9 @@ std::vector<Row<Config>> lidar_model_keys() {
           [](auto& c) -> auto& { return c.lidar.hit_probability; }),
       flag(
           "lidar.no_return_clears",
-          "Planar: a beam without a return clears its ray up to max_range_m.",
+          "Planar: a beam without a return is a vertex of the free polygon at max_range_m (off: "
+          "a dropout may be a black or wet surface or a gap, and clearing through it erases "
+          "what lies behind a wall).",
           [](auto& c) -> auto& { return c.lidar.no_return_clears; }),
       choice("lidar.model", "\"full\" (Eq. 4-5), \"simplified\" (Eq. 6) or \"none\"",
              "Error propagation of the downward ISM; none maps each point into one cell (Fig. 3 "

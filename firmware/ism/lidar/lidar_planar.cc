@@ -1,5 +1,8 @@
 #include "ism/lidar/lidar_planar.h"
 
+#include <algorithm>
+
+#include "core/math.h"
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
 #include "ism/geometry.h"
@@ -30,6 +33,18 @@ bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
     error = "lidar: need 0 < p_free < 0.5 < p_occ < 1";
     return false;
   }
+  if (!(c.resolution_m >= 0.005 && c.resolution_m <= 10.0)) {
+    error = "lidar: the grid resolution must be in 0.005 .. 10 m";
+    return false;
+  }
+  if (max_spans(c) > grid::IsmPatch::kMaxSpans) {
+    error = "a scan of beam_count = " + std::to_string(g.beam_count) + " beams to max_range_m = " +
+            std::to_string(g.max_range_m) + " at grid.resolution_m = " +
+            std::to_string(c.resolution_m) + " may need " + std::to_string(max_spans(c)) +
+            " free spans, over the " + std::to_string(grid::IsmPatch::kMaxSpans) +
+            " a patch holds: shorten max_range_m, use fewer beams or a coarser grid";
+    return false;
+  }
   const int q_occ = grid::to_prob_u8(c.p_occ), q_free = grid::to_prob_u8(c.p_free);
   if (q_occ - grid::kProbUnknown < grid::kProbUnknown - q_free) {
     error =
@@ -40,15 +55,93 @@ bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
   return true;
 }
 
+std::uint64_t PlanarLidarIsm::max_crossings(const PlanarConfig& c) {
+  const LidarGeometry& g = c.geometry;
+  const double cells = g.max_range_m / c.resolution_m;
+  const auto radial = static_cast<std::uint64_t>(std::ceil(cells)) + 1;
+  const auto between =
+      static_cast<std::uint64_t>(std::ceil(cells * (1.0 + std::fabs(g.angle_increment_rad)))) + 1;
+  const std::uint64_t beams = g.beam_count;
+  return (beams + 1) * radial + (beams > 0 ? beams - 1 : 0) * between;
+}
+
+std::uint64_t PlanarLidarIsm::max_spans(const PlanarConfig& c) {
+  // Spans are disjoint and hold a cell each: no more than the cells of the field of view's
+  // sector of the max_range disc (+ a ring of boundary cells).
+  const LidarGeometry& g = c.geometry;
+  const double cells = g.max_range_m / c.resolution_m + 1.0;
+  const double fov = std::min(2.0 * core::kPi, g.beam_count * std::fabs(g.angle_increment_rad));
+  const auto sector =
+      static_cast<std::uint64_t>(std::ceil(0.5 * fov * cells * cells + (fov + 2.0) * cells));
+  return std::min(max_crossings(c) / 2 + g.beam_count, sector);
+}
+
 PlanarLidarIsm::PlanarLidarIsm(const PlanarConfig& config)
     : config_(config),
       r_mount_(rotation_rpy(config.geometry.mount.roll_rad, config.geometry.mount.pitch_rad,
                             config.geometry.mount.yaw_rad)),
-      t_mount_(config.geometry.mount.x_m, config.geometry.mount.y_m, config.geometry.mount.z_m) {}
+      t_mount_(config.geometry.mount.x_m, config.geometry.mount.y_m, config.geometry.mount.z_m),
+      q_free_(grid::to_prob_u8(config.p_free)),
+      q_occ_(grid::to_prob_u8(config.p_occ)),
+      m_free_(grid::to_mass(0.0, 1.0 - 2.0 * config.p_free)),
+      m_occ_(grid::to_mass(2.0 * config.p_occ - 1.0, 0.0)),
+      crossings_(new float[max_crossings(config)]),
+      crossing_capacity_(max_crossings(config)) {}
 
-std::uint32_t PlanarLidarIsm::max_cells_per_ray(double resolution_m) const {
-  return 2u * static_cast<std::uint32_t>(std::ceil(config_.geometry.max_range_m / resolution_m)) +
-         2u;
+void PlanarLidarIsm::add_edge(double ua, double va, double ub, double vb, std::int32_t side) {
+  // Lower end first, so the crossings do not depend on the direction an edge is walked.
+  if (vb < va || (vb == va && ub < ua)) {
+    std::swap(ua, ub);
+    std::swap(va, vb);
+  }
+  // Rows whose centre r + 0.5 is in [va, vb), inside the window.
+  const double r0 = std::max(std::ceil(va - 0.5), 0.0);
+  const double r1 = std::min(std::ceil(vb - 0.5), static_cast<double>(side));
+  if (!(r1 > r0)) return;
+  edges_[edge_count_++] = {ua, va, ub, vb};
+  for (auto r = static_cast<std::int32_t>(r0); r < static_cast<std::int32_t>(r1); ++r) {
+    ++row_start_[static_cast<std::size_t>(r) + 1];
+  }
+}
+
+std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid& grid,
+                                       bool log_odds, grid::IsmPatch& patch, const Hit*& hit,
+                                       const Hit* hits_end) {
+  const auto ru = static_cast<std::size_t>(r);
+  float* xs = crossings_.get() + row_start_[ru];
+  const std::uint32_t n = row_fill_[ru];
+  std::sort(xs, xs + n);
+  const std::int64_t j = grid.window_j0() + r;
+  while (hit != hits_end && hit->j < j) ++hit;
+  const std::int64_t i0 = grid.window_i0();
+  const std::int64_t side = grid.side();
+  std::uint32_t written = 0;
+  auto add = [&](std::int64_t b, std::int64_t e) {
+    if (e <= b) return;
+    const bool ok = log_odds ? patch.add_span(b, e, j, q_free_) : patch.add_span(b, e, j, m_free_);
+    if (ok) {
+      written += static_cast<std::uint32_t>(e - b);
+    } else {
+      counters_.patch_full.inc(static_cast<std::uint32_t>(e - b));
+    }
+  };
+  for (std::uint32_t k = 0; k + 1 < n; k += 2) {
+    // Cells whose centre c + 0.5 is in [x0, x1), inside the window.
+    std::int64_t b = std::max<std::int64_t>(static_cast<std::int64_t>(std::ceil(xs[k] - 0.5f)), 0);
+    const std::int64_t e =
+        std::min<std::int64_t>(static_cast<std::int64_t>(std::ceil(xs[k + 1] - 0.5f)), side);
+    b += i0;
+    const std::int64_t end = e + i0;
+    // The hits of this row inside the span cut it (they are occupied, not free).
+    while (hit != hits_end && hit->j == j && hit->i < b) ++hit;
+    while (hit != hits_end && hit->j == j && hit->i < end) {
+      add(b, hit->i);
+      b = hit->i + 1;
+      ++hit;
+    }
+    add(b, end);
+  }
+  return written;
 }
 
 std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
@@ -59,34 +152,21 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   }
   counters_.scans.inc();
   const LidarGeometry& g = config_.geometry;
-  const pose::Pose3& b = pose.pose;
-  const Eigen::Matrix3d r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
+  const pose::Pose3& base = pose.pose;
+  const Eigen::Matrix3d r = rotation_rpy(base.roll_rad, base.pitch_rad, base.yaw_rad);
   const Eigen::Matrix3d r_sensor = r * r_mount_;
-  const Eigen::Vector3d origin = r * t_mount_ + b.position;
+  const Eigen::Vector3d origin = r * t_mount_ + base.position;
   const std::uint32_t n =
       scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
-  const grid::ProbU8 q_free = grid::to_prob_u8(config_.p_free);
-  const grid::ProbU8 q_occ = grid::to_prob_u8(config_.p_occ);
-  const grid::Mass m_free = grid::to_mass(0.0, 1.0 - 2.0 * config_.p_free);
-  const grid::Mass m_occ = grid::to_mass(2.0 * config_.p_occ - 1.0, 0.0);
-  std::uint32_t written = 0, full = 0;
-  auto add = [&](std::int64_t i, std::int64_t j, bool occupied) {
-    const bool ok = log_odds ? patch.add(i, j, occupied ? q_occ : q_free)
-                             : patch.add(i, j, occupied ? m_occ : m_free);
-    if (ok) {
-      ++written;
-    } else {
-      ++full;
-    }
-  };
-
-  // Pass 1: end points; hits go into the patch first.
   const grid::Lattice& lat = grid.lattice();
+  std::uint32_t written = 0, hit_count = 0;
+
+  // Pass 1: end points; hits go into the patch (entries) and the row-sorted hit list.
   for (std::uint32_t k = 0; k < n; ++k) {
-    Ray& ray = rays_[k];
-    ray.used = false;
+    End& end = ends_[k];
+    end.used = false;
     const sensor::LidarBeam& beam = scan.beams[k];
     const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
     if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
@@ -94,54 +174,99 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       continue;
     }
     double range = beam.range_m();
-    ray.hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
-    if (ray.hit && range < g.min_range_m) {
+    const bool hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
+    if ((hit && range < g.min_range_m) || (!hit && !config_.no_return_clears)) {
       counters_.beams_skipped.inc();
       continue;
     }
-    if (!ray.hit) {
-      if (!config_.no_return_clears) {
-        counters_.beams_skipped.inc();
+    if (!hit) range = g.max_range_m;
+    const double angle = g.start_angle_rad + static_cast<double>(index) * g.angle_increment_rad;
+    const Eigen::Vector3d e =
+        r_sensor * Eigen::Vector3d(range * std::cos(angle), range * std::sin(angle), 0.0) + origin;
+    end = {e.x(), e.y(), true};
+    if (!hit) {
+      counters_.beams_clear.inc();
+      continue;
+    }
+    counters_.beams_hit.inc();
+    const auto i = static_cast<std::int64_t>(std::floor((e.x() - lat.origin_x_m) / lat.resolution_m));
+    const auto j = static_cast<std::int64_t>(std::floor((e.y() - lat.origin_y_m) / lat.resolution_m));
+    if (!grid.contains(i, j)) continue;
+    const bool ok = log_odds ? patch.add(i, j, q_occ_) : patch.add(i, j, m_occ_);
+    if (ok) ++written;  // the entry table holds every beam: refusals are impossible here
+    hits_[hit_count++] = {j, i};
+  }
+  std::sort(hits_.begin(), hits_.begin() + hit_count);
+
+  // Pass 2: the edges of the fans (runs of used beams) in window cell units, counted by row.
+  const double inv = 1.0 / lat.resolution_m;
+  const double i0 = static_cast<double>(grid.window_i0()), j0 = static_cast<double>(grid.window_j0());
+  auto u_of = [&](double x) { return (x - lat.origin_x_m) * inv - i0; };
+  auto v_of = [&](double y) { return (y - lat.origin_y_m) * inv - j0; };
+  const std::int32_t side = grid.side();
+  std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
+  edge_count_ = 0;
+  const double uo = u_of(origin.x()), vo = v_of(origin.y());
+  auto beam_edge = [&](std::uint32_t a, std::uint32_t b) {
+    add_edge(u_of(ends_[a].x), v_of(ends_[a].y), u_of(ends_[b].x), v_of(ends_[b].y), side);
+  };
+  // A whole-circle scanner's last beam neighbours its first: the beams are walked from an
+  // unused one, wrapping; with none unused the polygon is the ring of end points alone.
+  const double inc = std::fabs(g.angle_increment_rad);
+  const bool circle = scan.first_beam == 0 && n == g.beam_count && n * inc > 2.0 * core::kPi - 0.5 * inc;
+  std::uint32_t start = 0;
+  while (circle && start < n && ends_[start].used) ++start;
+  auto at = [&](std::uint32_t k) { return (start + k) % n; };
+  if (circle && start == n) {
+    start = 0;
+    for (std::uint32_t b = 0; b < n; ++b) beam_edge(b, at(b + 1));
+  } else {
+    for (std::uint32_t k = 0; k < n;) {
+      if (!ends_[at(k)].used) {
+        ++k;
         continue;
       }
-      range = g.max_range_m;
+      std::uint32_t last = k;
+      while (last + 1 < n && ends_[at(last + 1)].used) ++last;
+      if (last == k) {
+        counters_.beams_isolated.inc();
+      } else {
+        add_edge(uo, vo, u_of(ends_[at(k)].x), v_of(ends_[at(k)].y), side);
+        for (std::uint32_t b = k; b < last; ++b) beam_edge(at(b), at(b + 1));
+        add_edge(u_of(ends_[at(last)].x), v_of(ends_[at(last)].y), uo, vo, side);
+      }
+      k = last + 1;
     }
-    const double angle = g.start_angle_rad + static_cast<double>(index) * g.angle_increment_rad;
-    const Eigen::Vector3d end =
-        r_sensor * Eigen::Vector3d(range * std::cos(angle), range * std::sin(angle), 0.0) + origin;
-    ray = {origin.x(), origin.y(), end.x(), end.y(), ray.hit, true};
-    if (ray.hit) {
-      counters_.beams_hit.inc();
-      const auto i =
-          static_cast<std::int64_t>(std::floor((end.x() - lat.origin_x_m) / lat.resolution_m));
-      const auto j =
-          static_cast<std::int64_t>(std::floor((end.y() - lat.origin_y_m) / lat.resolution_m));
-      if (grid.contains(i, j)) add(i, j, true);
-    } else {
-      counters_.beams_clear.inc();
-    }
+  }
+  for (std::int32_t row = 0; row < side; ++row) {
+    row_start_[static_cast<std::size_t>(row) + 1] += row_start_[static_cast<std::size_t>(row)];
+  }
+  const std::uint64_t crossings = row_start_[static_cast<std::size_t>(side)];
+  if (crossings > crossing_capacity_) {  // another grid than configured: free space refused
+    counters_.patch_full.inc(static_cast<std::uint32_t>(std::min<std::uint64_t>(crossings, ~0u)));
+    return written;
   }
 
-  // Pass 2: free cells along the rays (the hit cell excluded), stopping where a ray leaves the
-  // window after having been inside it (the window is convex).
-  const std::uint32_t cap = max_cells_per_ray(lat.resolution_m);
-  for (std::uint32_t k = 0; k < n; ++k) {
-    const Ray& ray = rays_[k];
-    if (!ray.used) continue;
-    const auto ie =
-        static_cast<std::int64_t>(std::floor((ray.x1 - lat.origin_x_m) / lat.resolution_m));
-    const auto je =
-        static_cast<std::int64_t>(std::floor((ray.y1 - lat.origin_y_m) / lat.resolution_m));
-    bool inside = false;
-    traverse_ray(lat, ray.x0, ray.y0, ray.x1, ray.y1, cap, [&](std::int64_t i, std::int64_t j) {
-      if (!grid.contains(i, j)) return !inside;
-      inside = true;
-      if (ray.hit && i == ie && j == je) return false;
-      add(i, j, false);
-      return true;
-    });
+  // Pass 3: the crossings of each row, then its spans.
+  std::fill(row_fill_.begin(), row_fill_.begin() + side, 0u);
+  for (std::uint32_t k = 0; k < edge_count_; ++k) {
+    const Edge& e = edges_[k];
+    const double r0 = std::max(std::ceil(e.v0 - 0.5), 0.0);
+    const double r1 = std::min(std::ceil(e.v1 - 0.5), static_cast<double>(side));
+    const double slope = (e.u1 - e.u0) / (e.v1 - e.v0);
+    for (auto row = static_cast<std::int32_t>(r0); row < static_cast<std::int32_t>(r1); ++row) {
+      const auto ru = static_cast<std::size_t>(row);
+      const double x = e.u0 + (static_cast<double>(row) + 0.5 - e.v0) * slope;
+      crossings_[row_start_[ru] + row_fill_[ru]++] = static_cast<float>(x);
+    }
   }
-  if (full != 0) counters_.patch_full.inc(full);
+  const Hit* hit = hits_.data();
+  const Hit* hits_end = hits_.data() + hit_count;
+  for (std::int32_t row = 0; row < side; ++row) {
+    if (row_fill_[static_cast<std::size_t>(row)] >= 2) {
+      written += fill_row(row, grid, log_odds, patch, hit, hits_end);
+    }
+  }
   return written;
 }
 

@@ -1,27 +1,29 @@
-// Planar range ISM (paper III.A.1, the "common planar model"): free along each ray, occupied at
-// the hit, unknown beyond. Rays are traced by an exact grid DDA (Amanatides & Woo, 1987).
+// Planar range ISM (paper III.A.1, the "common planar model"): free inside the scan, occupied
+// at the hits, unknown beyond.
 //
-// Ray semantics: a ray visits every cell that contains a point of the segment from the sensor
-// to the end point, cells being half-open ([lo, hi) in x and y, the grid's floor convention).
-// Consequences, all tested: a ray exactly through a lattice corner steps diagonally; it also
-// visits the one side cell that owns the corner point when exactly one of its direction
-// components is negative; a ray along a grid line visits the row/column above/right of it.
+// Free space is the polygon the returns outline: neighbouring used beams k, k + 1 and the
+// sensor span a triangle, a run of them a star-shaped fan, and the fans are filled by scan
+// lines with the cell-centre rule (a cell is free when its centre is inside; half-open edges).
+// Each cell is written once by construction, as row spans the grid fuses 8 cells per vector
+// operation; the gaps between diverging beams far out are filled too (a ray model leaves them
+// unknown: at 20 m, 0.5 deg beams are 17 cm apart).
 //
-// One scan = ONE patch. Cell values:
-//   hit beam (min_range <= r <= max_range): cells before the end cell p_free, end cell p_occ;
-//   no-return beam, or r > max_range: every cell up to max_range p_free, nothing occupied
-//   (only if no_return_clears; a no-return can also be a black or wet surface);
-//   kMissing beams, r < min_range: nothing.
-// Where several beams of the scan touch a cell, SemanticGrid::fuse applies the most informative
-// value (ties: the larger). validate() requires |q_occ - 128| >= |128 - q_free| (quantised), so
-// a hit ALWAYS wins over another beam's free in the same cell: a thin pole or stalk seen by one
-// beam is not erased by its neighbours grazing the same cell in the same scan (Cartographer
-// inserts hits the same way). All hits of the scan are added before any free cell, so a full
-// patch (65 536 entries) loses free cells first, never hits; losses are counted.
-// Patch budget: a scan writes about beams x (range / resolution) entries; 541 beams at 5-10 m
-// with 0.1 m cells is ~62 k, close to the 65 536 of one patch (measured: ~0.55 ms insert and
-// ~1.8 ms insert + fuse per such scan, x86-64 host, Release). Longer ranges or finer cells need
-// a coarser layer or a shorter max_range_m; overflow drops free cells only and is counted.
+// Cell values, one patch per scan:
+//   hit beam (min_range <= r <= max_range): its end cell p_occ (an entry; two beams ending in
+//     one cell are fused once), excluded from every free span;
+//   no-return beam, or r > max_range: a vertex at max_range, nothing occupied, only if
+//     no_return_clears (off by default: a dropout is also a black or wet surface, a window, a
+//     wall beyond a gap; clearing 20 m through it erases what is behind the wall);
+//   otherwise (kMissing, r < min_range, no-return without no_return_clears) the beam is not
+//     used: the fans break there, and its sector stays as it was.
+// A used beam with no used neighbour spans no triangle: it contributes its hit only (counted).
+// validate() requires |q_occ - 128| >= |128 - q_free| (quantised), the rule that a hit is the
+// stronger evidence.
+// Budget: max_spans() bounds the spans of any scan of the configuration (each polygon edge
+// gives at most one crossing per row it crosses, a span takes two, a hit splits one); the
+// daemon reserves it in the layer's patch at start-up and config validation refuses a
+// configuration above IsmPatch::kMaxSpans, so a configured scan always fits. Should one not
+// (another grid), the refused cells are counted (patch_full), hits never: they go first.
 // Evidence layers get m(O) = 2 p_occ - 1 at hits and m(F) = 1 - 2 p_free on free cells
 // (BetP = p).
 #pragma once
@@ -31,6 +33,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <string>
 
 #include "core/counter.h"
@@ -43,20 +46,13 @@
 
 namespace fg::ism {
 
-/// Exact DDA: calls visit(i, j) for the cells of the segment (x0, y0) -> (x1, y1) of `lat` in
-/// order, start cell first, end cell last, at most `max_cells` visits; stops early when visit
-/// returns false. Cost: O(|di| + |dj| + 1) with di, dj the cell distance of the end points;
-/// no allocation. Returns the visits.
-template <typename Visit>
-std::uint32_t traverse_ray(const grid::Lattice& lat, double x0, double y0, double x1, double y1,
-                           std::uint32_t max_cells, Visit&& visit);
-
 struct PlanarConfig {
   LidarGeometry geometry;
   int layer = 0;         ///< grid layer of the patch (log-odds or evidence)
   double p_free = 0.40;  ///< ISM probability of the cells a ray passes, in (0, 0.5)
   double p_occ = 0.70;   ///< ISM probability of the hit cell, in (0.5, 1)
-  bool no_return_clears = true;
+  bool no_return_clears = false;
+  double resolution_m = 0.1;  ///< of the grid it writes: sizes the scan-line scratch
 };
 
 class PlanarLidarIsm {
@@ -64,25 +60,31 @@ class PlanarLidarIsm {
   struct Counters {
     core::Counter scans;
     core::Counter pose_invalid;
-    core::Counter beams_hit;      ///< beams with an occupied end cell
-    core::Counter beams_clear;    ///< no-return / beyond max range: free only
-    core::Counter beams_skipped;  ///< kMissing, beyond the beam count, below min range
-    core::Counter patch_full;     ///< entries a full patch refused (free cells first)
+    core::Counter beams_hit;       ///< beams with an occupied end cell
+    core::Counter beams_clear;     ///< no-return / beyond max range: free only
+    core::Counter beams_skipped;   ///< not used: kMissing, beyond the beam count, below min
+                                   ///< range, a no-return without no_return_clears
+    core::Counter beams_isolated;  ///< used, but no used neighbour: no free space
+    core::Counter patch_full;      ///< cells a full patch (or scratch) refused (free cells only)
   };
 
   /// Checks a configuration; false and a message naming the field otherwise. Start-up only.
   static bool validate(const PlanarConfig& config, std::string& error);
+  /// Edge crossings of the scan lines any scan of `config` can produce: 2 beams + 1 edges at
+  /// most, each crossing at most ceil(reach / resolution) + 1 rows (reach: max_range for the
+  /// edges from the sensor, max_range (1 + increment) between neighbours).
+  static std::uint64_t max_crossings(const PlanarConfig& config);
+  /// Spans of any scan: half the crossings, or the cells of the field of view's sector of the
+  /// max_range disc if fewer (a span holds a cell), plus one per hit that splits a span.
+  static std::uint64_t max_spans(const PlanarConfig& config);
 
+  /// Allocates the scan-line scratch for max_crossings() (start-up only).
   explicit PlanarLidarIsm(const PlanarConfig& config);
 
-  /// Cells a ray may visit: 2 * ceil(max_range / resolution) + 2. Every beam costs at most this
-  /// many DDA steps (plus a constant transform).
-  std::uint32_t max_cells_per_ray(double resolution_m) const;
-
-  /// Traces every beam of `scan` at `pose` into `patch` (appends; the caller resets it to
-  /// config().layer before and fuses it after; one patch per scan). Cells outside `grid`'s
-  /// window are not written (a ray stops when it leaves the window). Cost per beam: O(1) +
-  /// at most max_cells_per_ray() DDA steps; no allocation. Returns the patch entries written.
+  /// Writes the scan at `pose` into `patch` (appends: hits as entries, free space as spans;
+  /// the caller resets it to config().layer before and fuses it after; one patch per scan).
+  /// Cells outside `grid`'s window are not written. Cost: O(beams + crossings + rows of the
+  /// window + hits log hits); no allocation. Returns the cells written.
   std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, grid::IsmPatch& patch);
 
@@ -90,76 +92,37 @@ class PlanarLidarIsm {
   const Counters& counters() const { return counters_; }
 
  private:
-  struct Ray {
-    double x0, y0, x1, y1;
-    bool hit;
+  struct End {
+    double x, y;  ///< end point (m)
     bool used;
   };
+  struct Edge {
+    double u0, v0, u1, v1;  ///< window cell units, lower end first
+  };
+  struct Hit {
+    std::int64_t j, i;
+    bool operator<(const Hit& o) const { return j != o.j ? j < o.j : i < o.i; }
+  };
+  /// Adds edge a -> b (window cell units) if it crosses a row centre of the window.
+  void add_edge(double ua, double va, double ub, double vb, std::int32_t side);
+  /// Free spans of window row r (its crossings sorted, paired), minus the hits of that row.
+  std::uint32_t fill_row(std::int32_t r, const grid::SemanticGrid& grid, bool log_odds,
+                         grid::IsmPatch& patch, const Hit*& hit, const Hit* hits_end);
+
   PlanarConfig config_;
   Eigen::Matrix3d r_mount_;
   Eigen::Vector3d t_mount_;
-  std::array<Ray, sensor::kMaxLidarBeams> rays_{};  ///< per-scan scratch (member: no heap per scan)
+  grid::ProbU8 q_free_, q_occ_;
+  grid::Mass m_free_, m_occ_;
+  std::array<End, sensor::kMaxLidarBeams> ends_{};
+  std::array<Edge, 2 * sensor::kMaxLidarBeams + 1> edges_{};
+  std::uint32_t edge_count_ = 0;
+  std::array<Hit, sensor::kMaxLidarBeams> hits_{};
+  std::array<std::uint32_t, grid::kMaxWindowSide + 1> row_start_{};  ///< crossings by row
+  std::array<std::uint32_t, grid::kMaxWindowSide> row_fill_{};
+  std::unique_ptr<float[]> crossings_;  ///< x of each crossing, window cell units
+  std::uint64_t crossing_capacity_;
   Counters counters_;
 };
-
-// ---- template definition --------------------------------------------------------------------
-
-template <typename Visit>
-std::uint32_t traverse_ray(const grid::Lattice& lat, double x0, double y0, double x1, double y1,
-                           std::uint32_t max_cells, Visit&& visit) {
-  if (max_cells == 0) return 0;
-  const double u0 = (x0 - lat.origin_x_m) / lat.resolution_m;
-  const double v0 = (y0 - lat.origin_y_m) / lat.resolution_m;
-  const double u1 = (x1 - lat.origin_x_m) / lat.resolution_m;
-  const double v1 = (y1 - lat.origin_y_m) / lat.resolution_m;
-  auto i = static_cast<std::int64_t>(std::floor(u0));
-  auto j = static_cast<std::int64_t>(std::floor(v0));
-  const auto ie = static_cast<std::int64_t>(std::floor(u1));
-  const auto je = static_cast<std::int64_t>(std::floor(v1));
-  const double du = u1 - u0, dv = v1 - v0;
-  const int sx = du > 0.0 ? 1 : (du < 0.0 ? -1 : 0);
-  const int sy = dv > 0.0 ? 1 : (dv < 0.0 ? -1 : 0);
-  // The next x / y cell boundary in cell units. Which comes first along the ray is decided by
-  // cross-multiplication (|bx - u0| |dv| vs |by - v0| |du|) evaluated afresh at every step:
-  // no accumulated increments, no division, and exact ties for exactly representable input.
-  double bx = static_cast<double>(i) + (sx > 0 ? 1.0 : 0.0);
-  double by = static_cast<double>(j) + (sy > 0 ? 1.0 : 0.0);
-  const double adu = std::fabs(du), adv = std::fabs(dv);
-  std::uint32_t visits = 1;
-  if (!visit(i, j)) return visits;
-  while ((i != ie || j != je) && visits < max_cells) {
-    // Step the axis whose boundary comes first; never step an axis already at its end cell
-    // (rounding cannot overshoot). At an exact corner the corner point belongs to the cell on
-    // the positive side of each axis: positive-direction axes step now, negative ones with
-    // them only if both are negative.
-    bool step_x, step_y;
-    const double tx = std::fabs(bx - u0) * adv;  // t_x * |du| |dv|
-    const double ty = std::fabs(by - v0) * adu;
-    if (i == ie) {
-      step_x = false, step_y = true;
-    } else if (j == je) {
-      step_x = true, step_y = false;
-    } else if (tx < ty) {
-      step_x = true, step_y = false;
-    } else if (ty < tx) {
-      step_x = false, step_y = true;
-    } else if (sx == sy) {
-      step_x = true, step_y = true;
-    } else {
-      step_x = sx > 0, step_y = sy > 0;
-    }
-    if (step_x) {
-      i += sx;
-      bx += sx;
-    }
-    if (step_y) {
-      j += sy;
-      by += sy;
-    }
-    ++visits;
-    if (!visit(i, j)) return visits;
-  }
-  return visits;
-}
 
 }  // namespace fg::ism
