@@ -18,5 +18,25 @@ add_executable(fg_bench grid_bench.cc lidar_bench.cc workloads.cc ultrasonic_ben
 target_compile_options(fg_bench PRIVATE ${FIELDGRID_TEST_WARNINGS})
 target_link_libraries(fg_bench PRIVATE fg_grid fg_ism fg_ism_implement fg_ism_lidar fg_ism_ultrasonic fg_ism_camera fg_summary benchmark::benchmark)
 
+# Optional peer: MRPT's occupancy grid beside the planar ISM (mrpt_bench.cc). Its imported
+# targets' headers are system headers, so our warning flags (and -Werror) do not reach them.
+find_package(mrpt-maps QUIET)
+find_package(mrpt-obs QUIET)
+if(mrpt-maps_FOUND AND mrpt-obs_FOUND)
+  message(STATUS "fieldgrid bench: MRPT ${mrpt-maps_VERSION} found, the MRPT peer is built")
+  target_sources(fg_bench PRIVATE mrpt_bench.cc)
+  target_compile_definitions(fg_bench PRIVATE FIELDGRID_HAVE_MRPT)
+  target_link_libraries(fg_bench PRIVATE mrpt::maps mrpt::obs)
+  if(FIELDGRID_TESTS)
+    # The bench's start-up checks (beam landing, map agreement floor) fail the run; then one
+    # repetition of the two MRPT cases (one lap each, about 0.2 s).
+    add_test(NAME fg_bench.mrpt_agreement
+             COMMAND fg_bench --benchmark_filter=mrpt --benchmark_repetitions=1)
+  endif()
+else()
+  message(STATUS "fieldgrid bench: MRPT not found (apt-get install libmrpt-maps-dev "
+                 "libmrpt-obs-dev), the MRPT peer is skipped")
+endif()
+
 add_custom_target(bench COMMAND fg_bench DEPENDS fg_bench USES_TERMINAL
                   COMMENT "fg_bench: grid engine and LiDAR ISMs vs baselines (docs/performance.md)")

@@ -5,8 +5,9 @@
 //
 // Prints the memory footprint table, the agreement of each baseline with fieldgrid (so the
 // baselines provably compute the same thing), the Google Benchmark run, then a ratio table
-// (median CPU time of fieldgrid vs the baseline) and the cycle cost of the benchmarks that map
-// sensor scans. `--memory` prints the memory table only.
+// (median CPU time of fieldgrid vs the baseline), the same against MRPT where it was built in
+// (mrpt_bench.cc) and the cycle cost of the benchmarks that map sensor scans. `--memory` prints
+// the memory table only.
 // Defaults unless given: --benchmark_repetitions=10 --benchmark_min_time=0.1
 // --benchmark_enable_random_interleaving=true (repetitions of fieldgrid and its baseline are
 // interleaved, so slow drift of a shared machine hits both)
@@ -24,6 +25,7 @@
 
 #include "bench/baselines.h"
 #include "bench/lidar_bench.h"
+#include "bench/mrpt_bench.h"
 #include "bench/summary_bench.h"
 #include "bench/ultrasonic_bench.h"
 #include "bench/workloads.h"
@@ -445,6 +447,32 @@ class RatioReporter : public benchmark::ConsoleReporter {
     std::printf("\nratio > 1: fieldgrid is faster; cv = stddev / mean over the repetitions.\n");
   }
 
+  /// Benchmarks with an `<op>/mrpt` peer (mrpt_bench.cc): one scan per iteration, so the
+  /// median CPU time is the time per scan and items are beams.
+  void print_peers() const {
+    bool header = false;
+    for (const auto& [name, f] : figures_) {
+      const auto slash = name.rfind('/');
+      if (name.substr(slash + 1) != "fieldgrid") continue;
+      const auto m = figures_.find(name.substr(0, slash) + "/mrpt");
+      if (m == figures_.end()) continue;
+      if (!header) {
+        std::printf("\n== fieldgrid vs MRPT (median CPU time per scan, same process) ==\n\n");
+        std::printf(
+            "| operation | fieldgrid per scan | MRPT per scan | MRPT / fieldgrid | fieldgrid "
+            "beams/s | MRPT beams/s | cv fieldgrid / MRPT |\n");
+        std::printf("|---|---:|---:|---:|---:|---:|---:|\n");
+        header = true;
+      }
+      std::printf("| %s | %s | %s | %.2fx | %s | %s | %.1f %% / %.1f %% |\n",
+                  name.substr(0, slash).c_str(), pretty(f.median_ns).c_str(),
+                  pretty(m->second.median_ns).c_str(), m->second.median_ns / f.median_ns,
+                  rate(f.items_per_s).c_str(), rate(m->second.items_per_s).c_str(), cv(f),
+                  cv(m->second));
+    }
+    if (header) std::printf("\nratio > 1: fieldgrid is faster.\n");
+  }
+
   /// Benchmarks that map sensor scans: median CPU per scan against the cycle (the daemon fuses
   /// at most one scan per cycle) and per second of sensor data.
   void print_cycle() const {
@@ -526,6 +554,7 @@ int main(int argc, char** argv) {
   fg::bench::print_lidar_agreement();
   fg::bench::print_ultrasonic_agreement();
   fg::bench::print_summary_agreement();
+  if (!fg::bench::print_mrpt_agreement()) return 1;
   std::printf("\n");
   std::fflush(stdout);
 
@@ -533,12 +562,14 @@ int main(int argc, char** argv) {
   fg::bench::register_lidar();
   fg::bench::register_ultrasonic();
   fg::bench::register_summary();
+  fg::bench::register_mrpt();
   int n = static_cast<int>(args.size());
   benchmark::Initialize(&n, args.data());
   if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
   fg::bench::RatioReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   reporter.print_ratios();
+  reporter.print_peers();
   reporter.print_cycle();
   benchmark::Shutdown();
   return 0;
