@@ -67,7 +67,8 @@ void LidarChannel::map(GridWriter& writer) {
   }
   grid::SemanticGrid& grid = writer.grid();
   grid.recenter(pose_.pose.position.x(), pose_.pose.position.y());
-  writer.fuse_set(patches_, false, [&](const ism::PatchSet& set) {
+  // The planar ISM writes each cell once (distinct); the downward splats overlap.
+  writer.fuse_set(patches_, planar_ != nullptr, [&](const ism::PatchSet& set) {
     if (downward_) {
       downward_->insert(*scan_, pose_, grid, set);
     } else {

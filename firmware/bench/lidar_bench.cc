@@ -83,9 +83,11 @@ class PlanarPipeline {
   PlanarPipeline()
       : grid_(lidar_planar_spec()),
         ism_(lidar_planar_config()),
-        patch_(std::make_unique<IsmPatch>()) {}
+        patch_(std::make_unique<IsmPatch>()) {
+    patch_->reserve_spans(static_cast<std::uint32_t>(ism::PlanarLidarIsm::max_spans(ism_.config())));
+  }
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
-    patch_->reset(static_cast<std::uint8_t>(ism_.config().layer));
+    patch_->reset(static_cast<std::uint8_t>(ism_.config().layer), true);  // distinct cells
     ism_.insert(scan, pose, grid_, *patch_);
     grid_.fuse(*patch_);
   }

@@ -294,6 +294,7 @@ ism::PlanarConfig room_planar_config() {
   c.p_free = logistic(-kMrptFreeStep * kMrptUnit);
   c.p_occ = logistic(3 * kMrptHitStep * kMrptUnit);
   c.no_return_clears = false;
+  c.resolution_m = room_spec().resolution_m;
   std::string error;
   if (!ism::PlanarLidarIsm::validate(c, error)) throw std::runtime_error(error);
   return c;
@@ -303,9 +304,11 @@ ism::PlanarConfig room_planar_config() {
 class FieldgridRoom {
  public:
   FieldgridRoom()
-      : grid_(room_spec()), ism_(room_planar_config()), patch_(std::make_unique<IsmPatch>()) {}
+      : grid_(room_spec()), ism_(room_planar_config()), patch_(std::make_unique<IsmPatch>()) {
+    patch_->reserve_spans(static_cast<std::uint32_t>(ism::PlanarLidarIsm::max_spans(ism_.config())));
+  }
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
-    patch_->reset(static_cast<std::uint8_t>(ism_.config().layer));
+    patch_->reset(static_cast<std::uint8_t>(ism_.config().layer), true);  // distinct cells
     ism_.insert(scan, pose, grid_, *patch_);
     grid_.fuse(*patch_);
   }

@@ -209,6 +209,7 @@ ism::DownwardConfig lidar_downward_config(ism::ErrorModel model) {
 ism::PlanarConfig lidar_planar_config() {
   ism::PlanarConfig c;
   c.geometry = lidar_geometry();
+  c.resolution_m = lidar_planar_spec().resolution_m;
   std::string error;
   if (!ism::PlanarLidarIsm::validate(c, error)) throw std::runtime_error(error);
   return c;

@@ -23,11 +23,13 @@ V8 load8(const std::int16_t* p) {
 }
 void store8(std::int16_t* p, V8 v) { std::memcpy(p, &v, sizeof v); }
 V8 splat8(std::int16_t x) { return V8{x, x, x, x, x, x, x, x}; }
-V8 select8(V8 mask, V8 a, V8 b) { return (a & mask) | (b & ~mask); }
-V8 clamp8(V8 v, V8 lo, V8 hi) { return select8(v > hi, hi, select8(v < lo, lo, v)); }
-bool any8(V8 v) {
-  std::uint64_t w[2];
-  std::memcpy(w, &v, sizeof w);
+V8 clamp8(V8 v, V8 lo, V8 hi) {  // one pmaxsw + pminsw (SSE2) / smax + smin (NEON)
+  v = v < lo ? lo : v;
+  return v > hi ? hi : v;
+}
+bool any8(V8 v) {  // in registers: a round trip through memory would stall the store
+  using U2 = std::uint64_t __attribute__((vector_size(16)));
+  const U2 w = __builtin_bit_cast(U2, v);
   return (w[0] | w[1]) != 0;
 }
 int sum8(V8 v) {
@@ -228,9 +230,23 @@ void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j,
   tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
 }
 
+struct SemanticGrid::RunCounts {
+  V8 occupied{}, free{};  ///< per lane: new - old counts
+  std::uint32_t ops = 0;  ///< vector ops since the last flush (a lane moves by <= 1 per op)
+};
+
+void SemanticGrid::flush_counts(int layer, RunCounts& c) {
+  occupied_[static_cast<std::size_t>(layer)] += sum8(c.occupied);
+  free_[static_cast<std::size_t>(layer)] += sum8(c.free);
+  c = RunCounts{};
+}
+
 template <SemanticGrid::RunOp op>
 void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::uint32_t n,
-                              std::int16_t value, const std::int16_t* values) {
+                              std::int16_t value, const std::int16_t* values, RunCounts& counts) {
+  // The lanes count in int16: flush before a run could carry one past 32767.
+  if (counts.ops > 32767u - (n / kTileSide + 2)) flush_counts(layer, counts);
+  counts.ops += n / kTileSide + 2;
   constexpr bool kSet = op == RunOp::kSetConst || op == RunOp::kSetCells;
   constexpr bool kPerCell = op == RunOp::kAddCells || op == RunOp::kSetCells;
   const auto u = static_cast<std::size_t>(layer);
@@ -238,56 +254,54 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
   std::int16_t* row = logodds_[u].get() + (j & mask_) * side_;
   std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
   const V8 lo = splat8(t.clamp_lo), hi = splat8(t.clamp_hi);
-  const V8 occ = splat8(t.occupied), fre = splat8(t.free), one = splat8(value);
-  // A stored value is within the clamps (priors are clamped as they enter) and an increment
-  // within the table's +-5.7k: the int16 sum cannot overflow.
-  auto scalar_new = [&](std::int16_t old, std::uint32_t k) -> std::int16_t {
-    const std::int16_t v = kPerCell ? values[k] : value;
-    if (kSet) return v < t.clamp_lo ? t.clamp_lo : (v > t.clamp_hi ? t.clamp_hi : v);
-    return fuse_log_odds(old, v, t.clamp_lo, t.clamp_hi);
+  // l >= occupied as l > occupied - 1 and l <= free as free + 1 > l: one compare each.
+  const V8 occ_m1 = splat8(static_cast<std::int16_t>(t.occupied - 1));
+  const V8 free_p1 = splat8(static_cast<std::int16_t>(t.free + 1));
+  const V8 one = splat8(value);
+  V8& d_occ = counts.occupied;
+  V8& d_free = counts.free;
+  // One tile row of 8 cells; `in` marks the lanes of the run (all of them but at its ends). A
+  // stored value is within the clamps (priors are clamped as they enter) and an increment
+  // within the table's +-5.7 k: the int16 sum cannot overflow.
+  auto tile_row = [&](std::int16_t* cell, V8 v, V8 in, bool whole, std::uint8_t& flag) {
+    const V8 o = load8(cell);
+    V8 nv = kSet ? clamp8(v, lo, hi) : clamp8(o + v, lo, hi);
+    if (!whole) nv = in ? nv : o;
+    store8(cell, nv);
+    const V8 mo = o > occ_m1, mn = nv > occ_m1, fo = free_p1 > o, fn = free_p1 > nv;
+    d_occ += mo - mn;
+    d_free += fo - fn;
+    flag |= static_cast<std::uint8_t>(kSet || any8((mo ^ mn) | (fo ^ fn)));
   };
-  V8 d_occ{}, d_free{};  // per lane: new - old counts (<= 128 a lane: n <= side <= 1024)
-  std::int64_t s_occ = 0, s_free = 0;
+  const V8 lanes{0, 1, 2, 3, 4, 5, 6, 7};
+  const V8 all = splat8(-1);
   std::uint32_t k = 0;
   while (k < n) {
     const std::int64_t wi = i + k;
     const std::int64_t tile = floor_div(wi, kTileSide);
-    const auto in_tile = static_cast<std::uint32_t>((tile + 1) * kTileSide - wi);
-    std::int16_t* cell = row + (wi & mask_);  // a tile row never wraps: side % 8 == 0
-    std::uint8_t& flag = tiles[tile & tile_mask_];
-    if (in_tile == kTileSide && n - k >= kTileSide) {
+    const auto lane0 = static_cast<std::uint32_t>(wi - tile * kTileSide);
+    const std::uint32_t m = std::min(kTileSide - lane0, n - k);  // run cells in this tile row
+    std::int16_t* cell = row + ((tile * kTileSide) & mask_);    // a tile row never wraps
+    if (m == kTileSide) {
       // Whole tile rows, until the storage row wraps (at most once per run).
-      const auto to_wrap = static_cast<std::uint32_t>(side_ - (wi & mask_));
+      const auto to_wrap = static_cast<std::uint32_t>(side_ - ((tile * kTileSide) & mask_));
       const std::uint32_t whole = std::min(n - k, to_wrap) / kTileSide;
       std::int64_t ti = tile;
       for (std::uint32_t w = 0; w < whole; ++w, cell += kTileSide, ++ti, k += kTileSide) {
-        const V8 o = load8(cell);
-        const V8 v = kPerCell ? load8(values + k) : one;
-        const V8 nv = kSet ? clamp8(v, lo, hi) : clamp8(o + v, lo, hi);
-        store8(cell, nv);
-        const V8 mo = o >= occ, mn = nv >= occ, fo = o <= fre, fn = nv <= fre;
-        d_occ += mo - mn;
-        d_free += fo - fn;
-        tiles[ti & tile_mask_] |= static_cast<std::uint8_t>(kSet || any8((mo ^ mn) | (fo ^ fn)));
+        tile_row(cell, kPerCell ? load8(values + k) : one, all, true, tiles[ti & tile_mask_]);
       }
       continue;
     }
-    const std::uint32_t m = std::min(in_tile, n - k);
-    bool changed = kSet;
-    for (std::uint32_t c = 0; c < m; ++c) {
-      const std::int16_t o = cell[c];
-      const std::int16_t nv = scalar_new(o, k + c);
-      cell[c] = nv;
-      const CellState before = log_odds_state(layer, o), after = log_odds_state(layer, nv);
-      s_occ += (after == CellState::kOccupied) - (before == CellState::kOccupied);
-      s_free += (after == CellState::kFree) - (before == CellState::kFree);
-      changed = changed || before != after;
+    const V8 in = (lanes >= splat8(static_cast<std::int16_t>(lane0))) &
+                  (lanes < splat8(static_cast<std::int16_t>(lane0 + m)));
+    V8 v = one;
+    if (kPerCell) {  // only the run's own values: the lanes beyond may be outside `values`
+      v = V8{};
+      for (std::uint32_t c = 0; c < m; ++c) v[lane0 + c] = values[k + c];
     }
-    flag |= static_cast<std::uint8_t>(changed);
+    tile_row(cell, v, in, false, tiles[tile & tile_mask_]);
     k += m;
   }
-  occupied_[u] += s_occ + sum8(d_occ);
-  free_[u] += s_free + sum8(d_free);
 }
 
 void SemanticGrid::enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,
@@ -296,8 +310,10 @@ void SemanticGrid::enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, st
     const auto u = static_cast<std::size_t>(l);
     PriorSource* prior = priors_[u];
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
+      RunCounts counts;
       if (prior == nullptr) {
-        update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr);
+        update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr, counts);
+        flush_counts(l, counts);
         continue;
       }
       // Per storage piece (a run wraps the storage row at most once): the leavers' values are
@@ -309,9 +325,10 @@ void SemanticGrid::enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, st
             std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
         if (initialized_) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
         prior->prior_row(wi, j, piece, run_scratch_.get());
-        update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get());
+        update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get(), counts);
         k += piece;
       }
+      flush_counts(l, counts);
       continue;
     }
     // Evidence layers enter vacuous (unknown); their leavers are only counted out.
@@ -476,6 +493,7 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
 // Counts into r; fuse() adds r.outside to fuse_outside_ once, for all three forms.
 void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r) {
   const int layer = patch.layer();
+  RunCounts counts;
   for (std::uint32_t k = 0; k < patch.span_count(); ++k) {
     const IsmPatch::Span& s = patch.span(k);
     std::int64_t i = s.i;
@@ -487,7 +505,8 @@ void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r
     r.outside += s.n - n;
     r.applied += n;
     if (log_odds) {
-      update_run<RunOp::kAddConst>(layer, i, s.j, n, table_[static_cast<ProbU8>(s.a)], nullptr);
+      update_run<RunOp::kAddConst>(layer, i, s.j, n, table_[static_cast<ProbU8>(s.a)], nullptr,
+                                   counts);
       continue;
     }
     for (std::int64_t c = i; c < i + n; ++c) {
@@ -511,8 +530,9 @@ void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r
     r.outside += row.n - n;
     r.applied += n;
     const std::int16_t* values = patch.row_values() + row.offset + (i - row.i);
-    update_run<RunOp::kAddCells>(layer, i, row.j, n, 0, values);
+    update_run<RunOp::kAddCells>(layer, i, row.j, n, 0, values, counts);
   }
+  if (log_odds) flush_counts(layer, counts);
 }
 
 CellState SemanticGrid::tile_state(int layer, std::int64_t ti, std::int64_t tj) const {

@@ -176,11 +176,16 @@ class SemanticGrid {
   enum class RunOp : std::uint8_t { kAddConst, kAddCells, kSetConst, kSetCells };
   /// Cells (i .. i + n - 1, j), all in the window, of log-odds layer `layer`: kAdd* adds the
   /// increment `value` / values[k] with clamping (Eq. 1), kSet* writes them (a prior, clamped
-  /// to the layer's bounds) and marks their tiles changed. Area counts and tile flags follow.
+  /// to the layer's bounds) and marks their tiles changed. Tile flags follow at once, area
+  /// counts into `counts`.
   /// O(n / 8) vector operations of 8 cells.
+  /// Area-count changes of runs, kept in vector lanes and added to the layer's counts by
+  /// flush_counts() (once per patch or entering run: a horizontal sum costs as much as a run).
+  struct RunCounts;
+  void flush_counts(int layer, RunCounts& counts);
   template <RunOp op>
   void update_run(int layer, std::int64_t i, std::int64_t j, std::uint32_t n, std::int16_t value,
-                  const std::int16_t* values);
+                  const std::int16_t* values, RunCounts& counts);
   /// Cells (i .. i + n - 1, j) enter, in the slots of (li .. li + n - 1, lj): each layer's
   /// leavers are folded into its prior, then the run takes its prior. O(n x layers).
   void enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,

@@ -9,6 +9,20 @@
 #include "sensor/lidar_scan.h"
 
 namespace fg::ism {
+namespace {
+
+// floor and ceil to integers without a libm call (x86-64's baseline has no roundsd); the
+// arguments are cell coordinates, far inside the int64 range.
+std::int64_t floor_i(double x) {
+  const auto t = static_cast<std::int64_t>(x);
+  return t - (static_cast<double>(t) > x);
+}
+std::int64_t ceil_i(double x) {
+  const auto t = static_cast<std::int64_t>(x);
+  return t + (static_cast<double>(t) < x);
+}
+
+}  // namespace
 
 bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
   const LidarGeometry& g = c.geometry;
@@ -86,7 +100,13 @@ PlanarLidarIsm::PlanarLidarIsm(const PlanarConfig& config)
       m_free_(grid::to_mass(0.0, 1.0 - 2.0 * config.p_free)),
       m_occ_(grid::to_mass(2.0 * config.p_occ - 1.0, 0.0)),
       crossings_(new float[max_crossings(config)]),
-      crossing_capacity_(max_crossings(config)) {}
+      crossing_capacity_(max_crossings(config)) {
+  for (std::uint32_t k = 0; k < config.geometry.beam_count && k < sensor::kMaxLidarBeams; ++k) {
+    const double a = config.geometry.start_angle_rad + k * config.geometry.angle_increment_rad;
+    cos_[k] = std::cos(a);
+    sin_[k] = std::sin(a);
+  }
+}
 
 void PlanarLidarIsm::add_edge(double ua, double va, double ub, double vb, std::int32_t side) {
   // Lower end first, so the crossings do not depend on the direction an edge is walked.
@@ -95,13 +115,11 @@ void PlanarLidarIsm::add_edge(double ua, double va, double ub, double vb, std::i
     std::swap(va, vb);
   }
   // Rows whose centre r + 0.5 is in [va, vb), inside the window.
-  const double r0 = std::max(std::ceil(va - 0.5), 0.0);
-  const double r1 = std::min(std::ceil(vb - 0.5), static_cast<double>(side));
-  if (!(r1 > r0)) return;
+  const std::int64_t r0 = std::max<std::int64_t>(ceil_i(va - 0.5), 0);
+  const std::int64_t r1 = std::min<std::int64_t>(ceil_i(vb - 0.5), side);
+  if (r1 <= r0) return;
   edges_[edge_count_++] = {ua, va, ub, vb};
-  for (auto r = static_cast<std::int32_t>(r0); r < static_cast<std::int32_t>(r1); ++r) {
-    ++row_start_[static_cast<std::size_t>(r) + 1];
-  }
+  for (std::int64_t r = r0; r < r1; ++r) ++row_start_[static_cast<std::size_t>(r) + 1];
 }
 
 std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid& grid,
@@ -110,7 +128,12 @@ std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid&
   const auto ru = static_cast<std::size_t>(r);
   float* xs = crossings_.get() + row_start_[ru];
   const std::uint32_t n = row_fill_[ru];
-  std::sort(xs, xs + n);
+  for (std::uint32_t a = 1; a < n; ++a) {  // insertion sort: a row has a few crossings
+    const float x = xs[a];
+    std::uint32_t b = a;
+    for (; b > 0 && xs[b - 1] > x; --b) xs[b] = xs[b - 1];
+    xs[b] = x;
+  }
   const std::int64_t j = grid.window_j0() + r;
   while (hit != hits_end && hit->j < j) ++hit;
   const std::int64_t i0 = grid.window_i0();
@@ -127,9 +150,8 @@ std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid&
   };
   for (std::uint32_t k = 0; k + 1 < n; k += 2) {
     // Cells whose centre c + 0.5 is in [x0, x1), inside the window.
-    std::int64_t b = std::max<std::int64_t>(static_cast<std::int64_t>(std::ceil(xs[k] - 0.5f)), 0);
-    const std::int64_t e =
-        std::min<std::int64_t>(static_cast<std::int64_t>(std::ceil(xs[k + 1] - 0.5f)), side);
+    std::int64_t b = std::max<std::int64_t>(ceil_i(static_cast<double>(xs[k]) - 0.5), 0);
+    const std::int64_t e = std::min<std::int64_t>(ceil_i(static_cast<double>(xs[k + 1]) - 0.5), side);
     b += i0;
     const std::int64_t end = e + i0;
     // The hits of this row inside the span cut it (they are occupied, not free).
@@ -180,30 +202,53 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       continue;
     }
     if (!hit) range = g.max_range_m;
-    const double angle = g.start_angle_rad + static_cast<double>(index) * g.angle_increment_rad;
-    const Eigen::Vector3d e =
-        r_sensor * Eigen::Vector3d(range * std::cos(angle), range * std::sin(angle), 0.0) + origin;
-    end = {e.x(), e.y(), true};
+    const double bx = range * cos_[index], by = range * sin_[index];
+    const double ex = r_sensor(0, 0) * bx + r_sensor(0, 1) * by + origin.x();
+    const double ey = r_sensor(1, 0) * bx + r_sensor(1, 1) * by + origin.y();
+    end = {ex, ey, true};
     if (!hit) {
       counters_.beams_clear.inc();
       continue;
     }
     counters_.beams_hit.inc();
-    const auto i = static_cast<std::int64_t>(std::floor((e.x() - lat.origin_x_m) / lat.resolution_m));
-    const auto j = static_cast<std::int64_t>(std::floor((e.y() - lat.origin_y_m) / lat.resolution_m));
-    if (!grid.contains(i, j)) continue;
-    const bool ok = log_odds ? patch.add(i, j, q_occ_) : patch.add(i, j, m_occ_);
-    if (ok) ++written;  // the entry table holds every beam: refusals are impossible here
-    hits_[hit_count++] = {j, i};
+    const std::int64_t i = floor_i((ex - lat.origin_x_m) / lat.resolution_m);
+    const std::int64_t j = floor_i((ey - lat.origin_y_m) / lat.resolution_m);
+    if (grid.contains(i, j)) hits_[hit_count++] = {j, i};
   }
-  std::sort(hits_.begin(), hits_.begin() + hit_count);
+  // The hit cells by row (counting sort), by column within a row, each once: the entries of
+  // the patch (distinct cells), and the cells the free spans leave out.
+  const std::int32_t side = grid.side();
+  std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
+  for (std::uint32_t k = 0; k < hit_count; ++k) {
+    ++row_start_[static_cast<std::size_t>(hits_[k].j - grid.window_j0()) + 1];
+  }
+  for (std::int32_t row = 0; row < side; ++row) {
+    row_start_[static_cast<std::size_t>(row) + 1] += row_start_[static_cast<std::size_t>(row)];
+  }
+  std::fill(row_fill_.begin(), row_fill_.begin() + side, 0u);
+  for (std::uint32_t k = 0; k < hit_count; ++k) {
+    const auto ru = static_cast<std::size_t>(hits_[k].j - grid.window_j0());
+    sorted_hits_[row_start_[ru] + row_fill_[ru]++] = hits_[k];
+  }
+  std::uint32_t unique = 0;
+  for (std::int32_t row = 0; row < side; ++row) {
+    const auto ru = static_cast<std::size_t>(row);
+    Hit* first = sorted_hits_.data() + row_start_[ru];
+    Hit* last = first + row_fill_[ru];
+    std::sort(first, last);  // a wall along a row puts hundreds of hits in it
+    for (Hit* h = first; h < last; ++h) {
+      if (h != first && h->i == (h - 1)->i) continue;
+      hits_[unique++] = *h;
+      if (log_odds ? patch.add(h->i, h->j, q_occ_) : patch.add(h->i, h->j, m_occ_)) ++written;
+    }
+  }
+  hit_count = unique;
 
   // Pass 2: the edges of the fans (runs of used beams) in window cell units, counted by row.
   const double inv = 1.0 / lat.resolution_m;
   const double i0 = static_cast<double>(grid.window_i0()), j0 = static_cast<double>(grid.window_j0());
   auto u_of = [&](double x) { return (x - lat.origin_x_m) * inv - i0; };
   auto v_of = [&](double y) { return (y - lat.origin_y_m) * inv - j0; };
-  const std::int32_t side = grid.side();
   std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
   edge_count_ = 0;
   const double uo = u_of(origin.x()), vo = v_of(origin.y());
@@ -251,10 +296,10 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   std::fill(row_fill_.begin(), row_fill_.begin() + side, 0u);
   for (std::uint32_t k = 0; k < edge_count_; ++k) {
     const Edge& e = edges_[k];
-    const double r0 = std::max(std::ceil(e.v0 - 0.5), 0.0);
-    const double r1 = std::min(std::ceil(e.v1 - 0.5), static_cast<double>(side));
+    const std::int64_t r0 = std::max<std::int64_t>(ceil_i(e.v0 - 0.5), 0);
+    const std::int64_t r1 = std::min<std::int64_t>(ceil_i(e.v1 - 0.5), side);
     const double slope = (e.u1 - e.u0) / (e.v1 - e.v0);
-    for (auto row = static_cast<std::int32_t>(r0); row < static_cast<std::int32_t>(r1); ++row) {
+    for (std::int64_t row = r0; row < r1; ++row) {
       const auto ru = static_cast<std::size_t>(row);
       const double x = e.u0 + (static_cast<double>(row) + 0.5 - e.v0) * slope;
       crossings_[row_start_[ru] + row_fill_[ru]++] = static_cast<float>(x);

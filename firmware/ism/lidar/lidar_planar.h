@@ -81,10 +81,11 @@ class PlanarLidarIsm {
   /// Allocates the scan-line scratch for max_crossings() (start-up only).
   explicit PlanarLidarIsm(const PlanarConfig& config);
 
-  /// Writes the scan at `pose` into `patch` (appends: hits as entries, free space as spans;
-  /// the caller resets it to config().layer before and fuses it after; one patch per scan).
+  /// Writes the scan at `pose` into `patch` (appends: hits as entries, free space as spans,
+  /// every cell once, so the caller resets it to config().layer with distinct_cells = true
+  /// before, and fuses it after; one patch per scan).
   /// Cells outside `grid`'s window are not written. Cost: O(beams + crossings + rows of the
-  /// window + hits log hits); no allocation. Returns the cells written.
+  /// window); no allocation. Returns the cells written.
   std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, grid::IsmPatch& patch);
 
@@ -117,7 +118,8 @@ class PlanarLidarIsm {
   std::array<End, sensor::kMaxLidarBeams> ends_{};
   std::array<Edge, 2 * sensor::kMaxLidarBeams + 1> edges_{};
   std::uint32_t edge_count_ = 0;
-  std::array<Hit, sensor::kMaxLidarBeams> hits_{};
+  std::array<double, sensor::kMaxLidarBeams> cos_{}, sin_{};  ///< of each beam's angle
+  std::array<Hit, sensor::kMaxLidarBeams> hits_{}, sorted_hits_{};
   std::array<std::uint32_t, grid::kMaxWindowSide + 1> row_start_{};  ///< crossings by row
   std::array<std::uint32_t, grid::kMaxWindowSide> row_fill_{};
   std::unique_ptr<float[]> crossings_;  ///< x of each crossing, window cell units

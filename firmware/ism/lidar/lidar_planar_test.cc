@@ -60,7 +60,7 @@ struct PlanarRig {
     grid.recenter(0.0, 0.0);
   }
   std::uint32_t run(PlanarLidarIsm& ism, const sensor::LidarScan& s, const pose::PoseEstimate& p) {
-    patch->reset(0);
+    patch->reset(0, true);  // the planar ISM writes distinct cells
     const std::uint32_t n = ism.insert(s, p, grid, *patch);
     grid.fuse(*patch);
     return n;
@@ -292,14 +292,14 @@ TEST(LidarPlanarIsm, AConfiguredScanAlwaysFits) {
   auto patch = std::make_unique<grid::IsmPatch>();
   patch->reserve_spans(static_cast<std::uint32_t>(PlanarLidarIsm::max_spans(c)));
   sensor::LidarScan s = picket_fence();
-  patch->reset(0);
+  patch->reset(0, true);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
   EXPECT_EQ(ism.counters().patch_full.value(), 0u);
   EXPECT_GT(patch->span_count(), grid::IsmPatch::kDefaultSpans);
   EXPECT_LE(patch->span_count(), PlanarLidarIsm::max_spans(c));
   // Every beam at 18 m: a 270 deg sector, 763 m^2 = 76.3 k cells, all free but the hits.
   for (auto& b : s.beams) b.range_mm = 18000;
-  patch->reset(0);
+  patch->reset(0, true);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
   const grid::FuseResult f = grid.fuse(*patch);
   EXPECT_EQ(ism.counters().patch_full.value(), 0u);
@@ -320,20 +320,27 @@ TEST(LidarPlanarIsm, AFullPatchRefusesFreeSpansNeverHits) {
   PlanarLidarIsm ism(room_config());
   auto patch = std::make_unique<grid::IsmPatch>();  // kDefaultSpans: not reserved
   sensor::LidarScan s = picket_fence();
-  patch->reset(0);
+  auto reserved = std::make_unique<grid::IsmPatch>();
+  reserved->reserve_spans(static_cast<std::uint32_t>(PlanarLidarIsm::max_spans(room_config())));
+  reserved->reset(0, true);
+  ism.insert(s, pose_at(0.01, 0.02, 0), grid, *reserved);
+  ASSERT_EQ(ism.counters().patch_full.value(), 0u);
+  const std::uint32_t hit_cells = reserved->size();
+  EXPECT_GT(hit_cells, 500u);  // 541 beams, a few ending in one cell
+  patch->reset(0, true);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
   EXPECT_GT(ism.counters().patch_full.value(), 0u);
   EXPECT_EQ(patch->span_count(), grid::IsmPatch::kDefaultSpans);
-  EXPECT_EQ(patch->size(), 541u);  // every hit
+  EXPECT_EQ(patch->size(), hit_cells);  // every hit
   // A grid finer than configured (scratch sized for 5 m cells): the free space is refused.
   PlanarConfig coarse = room_config();
   coarse.resolution_m = 5.0;
   PlanarLidarIsm wrong_grid(coarse);
-  patch->reset(0);
+  patch->reset(0, true);
   wrong_grid.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
   EXPECT_GT(wrong_grid.counters().patch_full.value(), 0u);
   EXPECT_EQ(patch->span_count(), 0u);
-  EXPECT_EQ(patch->size(), 541u);
+  EXPECT_EQ(patch->size(), hit_cells);
 }
 
 TEST(LidarPlanarIsm, InvalidPoseAndMissingBeamsWriteNothing) {
