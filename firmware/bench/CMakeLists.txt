@@ -8,6 +8,24 @@ if(NOT CMAKE_BUILD_TYPE MATCHES "^(Release|RelWithDebInfo)$" AND NOT FIELDGRID_B
   message(STATUS "fieldgrid bench: skipped in the ${CMAKE_BUILD_TYPE} build (use the host preset)")
   return()
 endif()
+# The maximum configured load (max_load.toml) through the real daemon on fake ports
+# (max_load.{h,cc}): fg_bench_daemon prints its cycle and stage times (no Google Benchmark
+# needed); fg_bench_max_load_test checks the file and that a short run exercises every input.
+set(FIELDGRID_MAX_LOAD_SOURCES max_load.cc workloads.cc)
+set(FIELDGRID_MAX_LOAD_TOML "${CMAKE_CURRENT_SOURCE_DIR}/max_load.toml")
+add_executable(fg_bench_daemon daemon_bench.cc ${FIELDGRID_MAX_LOAD_SOURCES})
+target_compile_options(fg_bench_daemon PRIVATE ${FIELDGRID_TEST_WARNINGS})
+target_compile_definitions(fg_bench_daemon PRIVATE FIELDGRID_MAX_LOAD_TOML="${FIELDGRID_MAX_LOAD_TOML}")
+target_link_libraries(fg_bench_daemon PRIVATE fg_app)
+add_custom_target(bench_daemon COMMAND fg_bench_daemon DEPENDS fg_bench_daemon USES_TERMINAL
+                  COMMENT "fg_bench_daemon: the maximum configured load through the daemon (docs/performance.md)")
+fg_test(fg_bench_max_load_test SOURCES max_load_test.cc ${FIELDGRID_MAX_LOAD_SOURCES}
+        DEPS fg_app)
+if(TARGET fg_bench_max_load_test)
+  target_compile_definitions(fg_bench_max_load_test PRIVATE
+                             FIELDGRID_MAX_LOAD_TOML="${FIELDGRID_MAX_LOAD_TOML}")
+endif()
+
 find_package(benchmark QUIET)
 if(NOT benchmark_FOUND)
   message(STATUS "fieldgrid bench: Google Benchmark not found (apt install libbenchmark-dev), skipped")
