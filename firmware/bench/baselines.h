@@ -417,12 +417,11 @@ class NaiveDownwardIsm {
   std::vector<Layer> layers_;
 };
 
-/// The planar ray ISM (ism/lidar/lidar_planar.h) the textbook way: each ray sampled every
-/// resolution / 4 from the sensor to its end point (a visited check skips repeats of the last
-/// cell), the cells of a scan collected in std::sets (a hit wins over another ray's free), then
-/// fused with double log-odds of the patch's ProbU8 values. Sampling steps over corners a ray
-/// cuts by less than a step, so it writes a subset of the exact traversal's cells; the
-/// agreement check counts the rest.
+/// The planar range ISM the textbook way, as a ray model: each ray sampled every resolution / 4
+/// from the sensor to its end point (a visited check skips repeats of the last cell), the cells
+/// of a scan collected in std::sets (a hit wins over another ray's free), then fused with double
+/// log-odds of the patch's ProbU8 values. fieldgrid fills the polygon of the returns instead
+/// (ism/lidar/lidar_planar.h); the agreement check counts where the two models differ.
 class NaivePlanarIsm {
  public:
   NaivePlanarIsm(const ism::PlanarConfig& config, const grid::GridSpec& spec, std::int64_t i0,

@@ -184,7 +184,8 @@ void print_downward_agreement(ism::ErrorModel model, const char* name) {
 }
 
 void print_planar_agreement() {
-  // One scan: the march's cells must be a subset of the exact traversal's.
+  // One scan: the ray march's cells against the polygon fill's (a different model: the fill
+  // also covers the cells between diverging rays and leaves out those a ray only grazes).
   const LidarDrive& drive = lidar_drive();
   PlanarPipeline f;
   NaivePlanarPipeline n;
@@ -193,8 +194,8 @@ void print_planar_agreement() {
   const Difference d = compare(f.grid(), lidar_planar_config().layer, n.ism().grid(), 1);
   std::printf(
       "planar, 1 scan: %u patch entries (%.0f cells/ray, %u refused), %lld cells mapped; "
-      "%lld (%.1f %%) only fieldgrid's exact traversal visits (corners the res/4 march "
-      "steps over), %lld other cells differ by more than %.5f\n",
+      "%lld (%.1f %%) only fieldgrid's polygon fill maps (between diverging rays), %lld other "
+      "cells differ by more than %.5f (ray cells outside the polygon: grazed, not inside)\n",
       f.patch().size(), static_cast<double>(f.patch().size()) / kLidarBeams, f.patch().overflows(),
       d.cells, d.fg_only, 100.0 * d.fg_only / d.cells, d.beyond - d.fg_only, kUpdateTolerance);
 }

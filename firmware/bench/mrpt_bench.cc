@@ -1,4 +1,4 @@
-// fieldgrid's planar ray ISM beside MRPT's COccupancyGridMap2D::insertObservation
+// fieldgrid's planar range ISM beside MRPT's COccupancyGridMap2D::insertObservation
 // (docs/performance.md, "MRPT side by side"): the same scans of a simulated room into the same
 // 512 x 512 map at 0.1 m, one scan per benchmark iteration, and the cell-by-cell agreement of
 // the two maps after the whole drive.
@@ -17,7 +17,8 @@
 //  - No return. Both skip it (no_return_clears = false, considerInvalidRangesAsFreeSpace =
 //    false): MRPT would clear to half the last valid range, fieldgrid to max_range_m,
 //    which in a closed room runs through the walls.
-// What stays different is each library's ray model; the agreement printout names the classes.
+// What stays different is each library's free-space model; the agreement printout names the
+// classes.
 #include "bench/mrpt_bench.h"
 
 #include <benchmark/benchmark.h>
@@ -578,15 +579,15 @@ bool print_mrpt_agreement() {
       "why:\n"
       "  on a surface (%lld): cells the drive sees hit by some beams and grazed by others, so\n"
       "    they swing between occupied and free scan by scan in both maps and the last scans\n"
-      "    decide. The ray models differ exactly there: which cells a grazing ray clears\n"
-      "    (fieldgrid every cell the segment crosses, MRPT a Bresenham line between the cell\n"
-      "    indices of its end points) and how one scan's rays combine in a cell (fieldgrid one\n"
-      "    update per scan, a hit winning; MRPT the sum of every ray's, so a hit and two\n"
-      "    grazing rays cancel).\n"
+      "    decide. The models differ exactly there: which cells a grazing ray clears\n"
+      "    (fieldgrid the cells whose centre is inside the polygon of the returns, MRPT a\n"
+      "    Bresenham line between the cell indices of each ray's end points) and how one scan\n"
+      "    combines in a cell (fieldgrid one update per scan, a hit winning; MRPT the sum of\n"
+      "    every ray's, so a hit and two grazing rays cancel).\n"
       "  behind a surface (%lld): inside a solid or outside the walls, where no ray goes;\n"
       "    MRPT's index-space line can cut through such a cell next to its end cell.\n"
       "  beside a surface or open (%lld): cells few rays reach (corner shadows), where the\n"
-      "    two traversals cover different cells.\n"
+      "    two models cover different cells.\n"
       "  end cells: %lld of %lld returns end in another cell in MRPT's float arithmetic than in\n"
       "    fieldgrid's double (mrpt_end_cells), too few to show in the maps.\n",
       differ_at[kSurface], differ_at[kBehind], differ_at[kBeside] + differ_at[kOpen],
