@@ -26,12 +26,12 @@ ENCODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
-           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust"]
+           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused"]
 DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
            "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
-           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust"]
+           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),

@@ -300,4 +300,12 @@ def test_garbage_changes_nothing_but_counters(
         assert {**diag, **health, **trust}[key] == count * rounds, key
     assert diag["PoseValid"] == 1
     assert health["PoseFaults"] == 0  # the foreign odometer and the n.a. speeds never hit the pose
+    # Every layer reports its refused evidence beside its statistics: none on this drive.
+    stats = {
+        decoded(m)["LayerIndex"] for m in recorder.select(j1939.PGN_FG_LAYER_STATS, ECU, since=t)
+    }
+    refused = [decoded(m) for m in recorder.select(j1939.PGN_FG_LAYER_REFUSED, ECU, since=t)]
+    assert stats
+    assert {r["LayerIndex"] for r in refused} == stats
+    assert all(r["RefusedCells"] == 0 and r["PatchesRefused"] == 0 for r in refused)
     assert [s[f"SectionOn_{i}"] for i in range(1, 9)] == [1] * 8

@@ -64,6 +64,8 @@ class Daemon {
   void start(core::TimeUs now_us);
   /// One executive cycle at time `now_us`. No allocation; bounded cost.
   void cycle(core::TimeUs now_us);
+  /// The patches and their counts (tests inject a patch that overflowed).
+  GridWriter& grid_writer() { return map_.writer(); }
   /// Counts one deadline overrun (the executive measures the whole cycle).
   void count_overrun() {
     counters_.deadline_overruns.inc();

@@ -62,6 +62,13 @@ void FaultMonitor::update_map(core::TimeUs now_us) {
   const bool held = watched_.map.mapping_active() && !(gate.anchored(now_us) && frame_valid);
   set(Fault::kMapNotAnchored, held || (last_drop_us_ != 0 && now_us < last_drop_us_ + 5'000'000),
       now_us);
+  // A patch lost evidence within the last 5 s (FG_LayerRefused says which layer, how much).
+  if (watched_.map.writer().refusals() != refusals_seen_) {
+    refusals_seen_ = watched_.map.writer().refusals();
+    last_refusal_us_ = now_us;
+  }
+  set(Fault::kEvidenceRefused, last_refusal_us_ != 0 && now_us < last_refusal_us_ + 5'000'000,
+      now_us);
 }
 
 void FaultMonitor::update_storage(core::TimeUs now_us) {

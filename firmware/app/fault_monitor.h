@@ -71,6 +71,8 @@ class FaultMonitor {
   bool overrun_pending_ = false;
   double dropped_m2_seen_ = 0.0;   ///< the gate's dropped area at the last update
   core::TimeUs last_drop_us_ = 0;  ///< when it last grew
+  std::uint32_t refusals_seen_ = 0;   ///< patches that lost cells, at the last update
+  core::TimeUs last_refusal_us_ = 0;  ///< when that last grew
 };
 
 }  // namespace fg::app

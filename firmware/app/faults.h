@@ -29,6 +29,8 @@ enum class Fault : std::uint8_t {
   kDatumSetAside,
   kFinalSaveFailed,
   kStateDirLost,
+  // The local map (this run).
+  kEvidenceRefused,  ///< a full patch refused ISM cells within the last 5 s (FG_LayerRefused)
   kCount
 };
 
@@ -60,6 +62,7 @@ inline constexpr std::array<FaultDtc, static_cast<std::size_t>(Fault::kCount)> k
     {Fault::kDatumSetAside, 520209, 2},
     {Fault::kFinalSaveFailed, 520210, 12},
     {Fault::kStateDirLost, 520211, 31},
+    {Fault::kEvidenceRefused, 520212, 14},
 }};
 
 /// The table is in the enum's order (the fault table's index of a fault is its position).

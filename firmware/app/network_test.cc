@@ -8,7 +8,9 @@
 
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
+#include "app/grid_writer.h"
 #include "bus/bus_load.h"
+#include "grid/ism_patch.h"
 #include "core/math.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
@@ -366,6 +368,42 @@ TEST(DaemonNetwork, LayerStatsCountTheProcessedLayer) {
             static_cast<std::uint32_t>(n.daemon->local_grid().occupied_cells(0)));
   EXPECT_GT(st.occupied_cells, 4500u);
   EXPECT_GT(st.patches_fused, 40u);  // one sweep a cycle with the sections on
+}
+
+TEST(DaemonNetwork, EvidenceAFullPatchRefusedIsReportedPerLayerAndAsADm1) {
+  Network n;
+  n.run(2'000'000);
+  auto refused_of = [&n](std::uint8_t layer) {
+    proto::LayerRefused r;
+    for (auto it = n.sent.rbegin(); it != n.sent.rend(); ++it) {
+      if (j1939::decode_id(it->id).pgn != proto::kPgnLayerRefused) continue;
+      EXPECT_EQ(proto::decode_layer_refused(*it, r), proto::Decode::kOk);
+      if (r.layer_index == layer) return r;
+    }
+    ADD_FAILURE() << "no FG_LayerRefused for layer " << int{layer};
+    return r;
+  };
+  EXPECT_EQ(refused_of(0).refused_cells, 0u);  // sent beside the layer statistics, clean
+  EXPECT_EQ(n.daemon->faults().active_count(), 0u);
+  // A patch that overflowed by 100 cells (no validated configuration produces one).
+  GridWriter& writer = n.daemon->grid_writer();
+  grid::IsmPatch* patch = writer.patch_for(0);
+  patch->reset(0, true);
+  for (std::uint32_t k = 0; k < grid::IsmPatch::kMaxCells + 100; ++k) {
+    patch->add(static_cast<std::int64_t>(k % 256), static_cast<std::int64_t>(k / 256), 130);
+  }
+  writer.fuse(*patch);
+  n.run(1'200'000);
+  const proto::LayerRefused r = refused_of(0);
+  EXPECT_EQ(r.refused_cells, 100u);
+  EXPECT_EQ(r.patches_refused, 1u);
+  ASSERT_EQ(n.daemon->faults().active_count(), 1u);
+  const bus::CanFrame* dm1 = n.last(j1939::kPgnDm1);
+  ASSERT_NE(dm1, nullptr);
+  EXPECT_EQ(dm1->data[2] | (dm1->data[3] << 8) | ((dm1->data[4] >> 5) << 16), 520212);
+  EXPECT_EQ(dm1->data[4] & 0x1F, 14);
+  n.run(4'500'000);  // 5 s without a refusal: it clears
+  EXPECT_EQ(n.daemon->faults().active_count(), 0u);
 }
 
 TEST(DaemonNetwork, MachinePoseReportsTheMapFramePosition) {

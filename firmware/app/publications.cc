@@ -232,6 +232,7 @@ bool Publications::send_message(std::uint32_t pgn, core::TimeUs now_us, std::uin
     case proto::kPgnMachinePose: send_machine_pose(sa); return true;
     case proto::kPgnMapIntegrity: send_map_integrity(now_us, sa); return true;
     case proto::kPgnInputTrust: send_input_trust(sa); return true;
+    case proto::kPgnLayerRefused: send_layer_refused(sa); return true;
     case j1939::kPgnDm1: send_dm1(now_us, sa); return true;
     case j1939::kPgnDm2: send_dm2(now_us, sa); return true;
     default: return false;
@@ -347,6 +348,17 @@ void Publications::send_layer_stats(std::uint8_t sa) {
     st.free_cells = static_cast<std::uint32_t>(local.free_cells(l));
     st.patches_fused = s_.map.writer().fused(l);
     send(proto::encode_layer_stats(st, sa));
+  }
+  send_layer_refused(sa);
+}
+
+void Publications::send_layer_refused(std::uint8_t sa) {
+  for (int l = 0; l < config_.grid.layer_count; ++l) {
+    proto::LayerRefused r;
+    r.layer_index = static_cast<std::uint8_t>(l);
+    r.refused_cells = s_.map.writer().refused_cells(l);
+    r.patches_refused = s_.map.writer().patches_refused(l);
+    send(proto::encode_layer_refused(r, sa));
   }
 }
 

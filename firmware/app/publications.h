@@ -91,6 +91,7 @@ class Publications final : public NetworkFrames {
   void send_layer_stats(std::uint8_t sa);
   void send_map_integrity(core::TimeUs now_us, std::uint8_t sa);
   void send_input_trust(std::uint8_t sa);
+  void send_layer_refused(std::uint8_t sa);
   void send_dm1(core::TimeUs now_us, std::uint8_t sa);
   /// DM2 (previously active DTCs), on request; by BAM when it needs more than one frame.
   void send_dm2(core::TimeUs now_us, std::uint8_t sa);

@@ -293,6 +293,27 @@ Decode decode_layer_stats(const bus::CanFrame& f, LayerStats& out) {
   return Decode::kOk;
 }
 
+// ---- Layer refusals ------------------------------------------------------------------------
+bus::CanFrame encode_layer_refused(const LayerRefused& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnLayerRefused, source);
+  const std::uint64_t packed =
+      static_cast<std::uint64_t>(v.layer_index) |
+      (static_cast<std::uint64_t>(v.refused_cells) << 8) |
+      (static_cast<std::uint64_t>(core::saturate_to_bits(v.patches_refused, 16)) << 40) |
+      (0xFFull << 56);  // reserved
+  put_u64(f, packed);
+  return f;
+}
+
+Decode decode_layer_refused(const bus::CanFrame& f, LayerRefused& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  const std::uint64_t packed = get_u64(f);
+  out.layer_index = static_cast<std::uint8_t>(bits_of(packed, 0, 8));
+  out.refused_cells = bits_of(packed, 8, 32);
+  out.patches_refused = bits_of(packed, 40, 16);
+  return Decode::kOk;
+}
+
 // ---- Cycle health --------------------------------------------------------------------------
 bus::CanFrame encode_cycle_health(const CycleHealth& v, std::uint8_t source) {
   bus::CanFrame f = frame(7, kPgnCycleHealth, source);

@@ -23,6 +23,7 @@ inline constexpr std::uint32_t kPgnSectionHints = 0xFF15;
 inline constexpr std::uint32_t kPgnMachinePose = 0xFF16;
 inline constexpr std::uint32_t kPgnMapIntegrity = 0xFF17;
 inline constexpr std::uint32_t kPgnInputTrust = 0xFF18;
+inline constexpr std::uint32_t kPgnLayerRefused = 0xFF19;
 
 /// Result of decoding a received frame.
 enum class Decode : std::uint8_t {
@@ -158,6 +159,17 @@ struct LayerStats {
 
 bus::CanFrame encode_layer_stats(const LayerStats& v, std::uint8_t source);
 Decode decode_layer_stats(const bus::CanFrame& f, LayerStats& out);
+
+// ---- fieldgrid layer refusals (Proprietary B 0xFF19), one frame per local layer, after
+// FG_LayerStats: the cells ISMs produced that a full patch table could not take (evidence lost).
+struct LayerRefused {
+  std::uint8_t layer_index = 0;
+  std::uint32_t refused_cells = 0;     ///< since start, saturates at 32 bits
+  std::uint32_t patches_refused = 0;   ///< patches that lost cells, saturates at 16 bits
+};
+
+bus::CanFrame encode_layer_refused(const LayerRefused& v, std::uint8_t source);
+Decode decode_layer_refused(const bus::CanFrame& f, LayerRefused& out);
 
 // ---- fieldgrid cycle health (Proprietary B 0xFF14) -------------------------------------------
 struct CycleHealth {

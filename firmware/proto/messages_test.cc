@@ -190,6 +190,24 @@ TEST(Status, EncodesAreasAndSections) {
   EXPECT_EQ(out.processed_area_m2, kAreaFieldMax);
 }
 
+TEST(LayerRefused, RoundTripsAndSaturates) {
+  LayerRefused v;
+  v.layer_index = 5;
+  v.refused_cells = 0xFFFFFFFEu;
+  v.patches_refused = 70000;  // beyond 16 bits: saturates
+  const bus::CanFrame f = encode_layer_refused(v, 0x80);
+  EXPECT_EQ(f.id & 0x3FFFF00u, kPgnLayerRefused << 8);
+  EXPECT_EQ(f.data[7], 0xFF);  // reserved
+  LayerRefused out;
+  ASSERT_EQ(decode_layer_refused(f, out), Decode::kOk);
+  EXPECT_EQ(out.layer_index, 5);
+  EXPECT_EQ(out.refused_cells, 0xFFFFFFFEu);
+  EXPECT_EQ(out.patches_refused, 0xFFFFu);
+  bus::CanFrame short_frame = f;
+  short_frame.len = 7;
+  EXPECT_EQ(decode_layer_refused(short_frame, out), Decode::kMalformed);
+}
+
 TEST(Diagnostics, SaturatesCounters) {
   Diagnostics in;
   in.rx_malformed = 70000;

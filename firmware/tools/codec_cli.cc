@@ -190,6 +190,12 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.speed_scale_percent = get(s, "SpeedScale");
     v.sensor = static_cast<proto::SpeedSensorInUse>(as<std::uint8_t>(get(s, "SpeedSensor")));
     f = proto::encode_input_trust(v, 0x80);
+  } else if (msg == "FG_LayerRefused") {
+    proto::LayerRefused v;
+    v.layer_index = as<std::uint8_t>(get(s, "LayerIndex"));
+    v.refused_cells = as<std::uint32_t>(get(s, "RefusedCells"));
+    v.patches_refused = as<std::uint32_t>(get(s, "PatchesRefused"));
+    f = proto::encode_layer_refused(v, 0x80);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     v.rx_overflow = as<std::uint32_t>(get(s, "RxOverflow"));
@@ -378,6 +384,12 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("OdometryDrops", v.odometry_drops);
     put("SpeedScale", v.speed_scale_percent);
     put("SpeedSensor", static_cast<unsigned>(v.sensor));
+  } else if (msg == "FG_LayerRefused") {
+    proto::LayerRefused v;
+    out << status_name(proto::decode_layer_refused(f, v));
+    put("LayerIndex", static_cast<unsigned>(v.layer_index));
+    put("RefusedCells", v.refused_cells);
+    put("PatchesRefused", v.patches_refused);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     out << status_name(proto::decode_bus_health(f, v));

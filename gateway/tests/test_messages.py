@@ -30,6 +30,7 @@ EXPECTED_MESSAGES = {
     "FG_BusHealth",
     "FG_MapIntegrity",
     "FG_InputTrust",
+    "FG_LayerRefused",
     "GroundBasedSpeedDistance",
     "MachineSelectedSpeed",
     "RateOfTurn",

@@ -294,6 +294,16 @@ def test_hints_health_layers_lines(codec: MessageCodec) -> None:
             {"LayerIndex": 0, "OccupiedCells": 5, "FreeCells": 4000, "PatchesFused": 9},
             source=ECU,
         ),
+        codec.encode(
+            "FG_LayerRefused",
+            {"LayerIndex": 1, "RefusedCells": 1234, "PatchesRefused": 2},
+            source=ECU,
+        ),
+        codec.encode(
+            "FG_LayerRefused",
+            {"LayerIndex": 0, "RefusedCells": 0, "PatchesRefused": 0},
+            source=ECU,
+        ),
     ]
     state = _feed(codec, msgs).state
     assert state.section_hints == hints
@@ -304,7 +314,8 @@ def test_hints_health_layers_lines(codec: MessageCodec) -> None:
         "hints [.^^?..] look-ahead 2.50 m",
         "cycle mean 3.60 max 9.25 ms | bus load 41.2 % (own 4.9 %) | tp aborts 2 "
         "blocks pending 12 throttled",
-        "layers 0: occupied 5 free 4000 fused 9; 1: occupied 20 free 3000 fused 77",
+        "layers 0: occupied 5 free 4000 fused 9; 1: occupied 20 free 3000 fused 77 "
+        "REFUSED 1234 cells",
     ]
     assert state.plain_lines()[:4] == state.status_lines()
     assert len(state.status_lines()) == 4  # unchanged for the demo and HIL tests

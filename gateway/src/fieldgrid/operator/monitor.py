@@ -40,6 +40,7 @@ ECU_MESSAGES = (
     "FG_MachinePose",
     "FG_MapIntegrity",
     "FG_InputTrust",
+    "FG_LayerRefused",
 )
 """Messages that identify the ECU."""
 SPEED_MESSAGES = {
@@ -79,6 +80,7 @@ FAULT_TEXT = {
     520204: "an input source sends implausible values",
     520205: "speed or heading disagrees with GNSS",
     520206: "map not anchored: coverage held",
+    520212: "map evidence refused (patch full)",
 }
 """Plain words for fieldgridd's own SPNs (docs/summaries.md, DM1)."""
 
@@ -146,6 +148,8 @@ class MonitorState:
     None when not available); None while no pose or it is not available."""
     layer_stats: dict[int, dict[str, float | int | str]] = field(default_factory=dict)
     """Latest FG_LayerStats signals per layer index."""
+    layer_refused: dict[int, int] = field(default_factory=dict)
+    """FG_LayerRefused: cells a full patch refused per layer index (evidence lost), since start."""
     map_integrity: dict[str, float | int | str] = field(default_factory=dict)
     """Latest FG_MapIntegrity signals (anchor state, held / dropped area, refused fixes)."""
     input_trust: dict[str, float | int | str] = field(default_factory=dict)
@@ -227,6 +231,8 @@ class MonitorState:
             self._pose(signals)
         elif frame.name == "FG_LayerStats":
             self.layer_stats[int(signals["LayerIndex"])] = dict(signals)
+        elif frame.name == "FG_LayerRefused":
+            self.layer_refused[int(signals["LayerIndex"])] = int(signals["RefusedCells"])
         return True
 
     @property
@@ -447,7 +453,7 @@ class MonitorState:
                 "layers "
                 + "; ".join(
                     f"{i}: occupied {st['OccupiedCells']} free {st['FreeCells']} "
-                    f"fused {st['PatchesFused']}"
+                    f"fused {st['PatchesFused']}" + self._refused_text(i)
                     for i, st in sorted(self.layer_stats.items())
                 )
             )
@@ -455,6 +461,11 @@ class MonitorState:
         if dm1:
             lines.append(dm1)
         return lines
+
+    def _refused_text(self, layer: int) -> str:
+        """`` REFUSED n cells`` when the ECU lost evidence of the layer, else nothing."""
+        cells = self.layer_refused.get(layer, 0)
+        return f" REFUSED {cells} cells" if cells else ""
 
     def plain_lines(self) -> list[str]:
         """Everything the monitor shows, as text: :meth:`status_lines` + :meth:`detail_lines`."""
