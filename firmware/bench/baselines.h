@@ -198,6 +198,53 @@ class CopyClearCopyWindow {
   std::vector<grid::EvidenceCell> tmp_ev_;
 };
 
+/// What a copying grid pays per scroll, whatever the shift: one copy of every layer's cells
+/// (int16 log-odds layers, 6-byte evidence cells) into a second, preallocated window, one
+/// memcpy per layer. The lower bound of any grid that shifts its storage instead of its index.
+class FullCopyWindow {
+ public:
+  FullCopyWindow(std::int32_t side, int log_odds_layers, int evidence_layers) {
+    const std::size_t cells = static_cast<std::size_t>(side) * static_cast<std::size_t>(side);
+    const std::size_t bytes =
+        cells * (static_cast<std::size_t>(log_odds_layers) * sizeof(std::int16_t) +
+                 static_cast<std::size_t>(evidence_layers) * sizeof(grid::EvidenceCell));
+    for (int l = 0; l < log_odds_layers; ++l) layer_bytes_.push_back(cells * sizeof(std::int16_t));
+    for (int l = 0; l < evidence_layers; ++l)
+      layer_bytes_.push_back(cells * sizeof(grid::EvidenceCell));
+    bytes_ = bytes;
+    store_a_.assign(bytes + kPage, 1);
+    store_b_.assign(bytes + kPage, 0);
+    a_ = page_aligned(store_a_);
+    b_ = page_aligned(store_b_);
+  }
+  /// Copies every layer from the current window into the other one, which becomes current.
+  void copy() {
+    std::size_t offset = 0;
+    for (const std::size_t n : layer_bytes_) {
+      std::memcpy(b_ + offset, a_ + offset, n);
+      offset += n;
+    }
+    std::swap(a_, b_);
+  }
+  const std::uint8_t* data() const { return a_; }
+  std::size_t bytes() const { return bytes_; }
+
+ private:
+  // Both windows start on a page: two plain heap blocks 16 bytes apart modulo 4 KiB made
+  // glibc 2.36's memcpy (rep movsb) 5x slower on an AMD EPYC (Zen 3), which would flatter the
+  // scroll; a copying grid can align its buffers, so the baseline does.
+  static constexpr std::size_t kPage = 4096;
+  static std::uint8_t* page_aligned(std::vector<std::uint8_t>& v) {
+    const auto p = reinterpret_cast<std::uintptr_t>(v.data());
+    return v.data() + ((kPage - p % kPage) % kPage);
+  }
+  std::vector<std::size_t> layer_bytes_;
+  std::size_t bytes_ = 0;
+  std::vector<std::uint8_t> store_a_, store_b_;
+  std::uint8_t* a_ = nullptr;
+  std::uint8_t* b_ = nullptr;
+};
+
 /// The downward LiDAR ISM (ism/lidar/lidar_downward.h) the textbook way, same configuration, same
 /// result:
 ///  - propagation: the whole chain (Eq. 3 or Eq. 6 point, mount, pose) is one function of its

@@ -63,7 +63,9 @@ void print_memory_table() {
     const double scratch = cells * sizeof(std::uint32_t);
     const double tiles = std::pow(2.0 * side / grid::kTileSide, 2.0);
     const double heap = static_cast<double>(grid::grid_bytes(spec));
-    const double check = kLogOddsLayers * (lo + tiles) + kEvidenceLayers * (ev + tiles) + scratch;
+    const double run_row = static_cast<double>(side) * sizeof(std::int16_t);  // priors of a run
+    const double check =
+        kLogOddsLayers * (lo + tiles) + kEvidenceLayers * (ev + tiles) + scratch + run_row;
     const double total = heap + sizeof(SemanticGrid);
     std::printf(
         "| %dx%d, 4 LO + 1 EV | %.0f | %.0f KiB | %.0f KiB | %.0f KiB | %.0f KiB | %.1f KiB%s |"
@@ -97,6 +99,65 @@ void print_memory_table() {
   }
   std::printf("| default 4096 x 4096 | 0.25 m | %lld | 16.0 MiB | yes (%.1f ha) |\n",
               4096ll * 4096ll, 4096.0 * 4096.0 * 0.0625 / 1e4);
+}
+
+// ---- the limit of dense fusion -------------------------------------------------------------
+// int16 cells += int16 increments, clamped to the layer's bounds, over kDenseSide^2 = 65 536
+// contiguous cells: a plain loop GCC auto-vectorises (SSE2, no -march: 8 lanes of paddw,
+// pmaxsw, pminsw per vector; checked with -fopt-info-vec). No state accounting, tile flags,
+// clipping or storage wrap: the memory/compute floor of the operation fuse() performs on a
+// dense patch. The constant-span variant adds one value per row of kDenseSide cells.
+__attribute__((noinline)) void limit_add_clamp(std::int16_t* __restrict cells,
+                                               const std::int16_t* __restrict inc, std::uint32_t n,
+                                               std::int16_t lo, std::int16_t hi) {
+  for (std::uint32_t k = 0; k < n; ++k) {
+    const auto s = static_cast<std::int16_t>(cells[k] + inc[k]);
+    cells[k] = std::min(std::max(s, lo), hi);
+  }
+}
+__attribute__((noinline)) void limit_add_clamp_rows(std::int16_t* __restrict cells,
+                                                    const std::int16_t* __restrict row_inc,
+                                                    std::int16_t lo, std::int16_t hi) {
+  constexpr auto n = static_cast<std::uint32_t>(kDenseSide);  // rows of n cells, no epilogue
+  for (std::uint32_t r = 0; r < n; ++r) {
+    const std::int16_t v = row_inc[r];
+    std::int16_t* c = cells + static_cast<std::size_t>(r) * n;
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const auto s = static_cast<std::int16_t>(c[k] + v);
+      c[k] = std::min(std::max(s, lo), hi);
+    }
+  }
+}
+
+/// The increments a dense patch applies, in the limit loops' layouts: per cell (rows, patch
+/// order = row-major over the region) or per row (spans).
+std::vector<std::int16_t> dense_increments(const IsmPatch& p) {
+  std::vector<std::int16_t> inc;
+  if (p.row_count() != 0) {
+    inc.assign(p.row_values(), p.row_values() + p.cell_count());
+  } else {
+    for (std::uint32_t k = 0; k < p.span_count(); ++k)
+      inc.push_back(grid::log_odds_table()[static_cast<grid::ProbU8>(p.span(k).a)]);
+  }
+  return inc;
+}
+
+struct Clamps {
+  std::int16_t lo, hi;
+};
+Clamps layer_clamps(const grid::GridSpec& spec, int layer) {
+  const grid::LayerSpec& ls = spec.layers[static_cast<std::size_t>(layer)];
+  return {grid::to_log_odds(ls.clamp_min_p), grid::to_log_odds(ls.clamp_max_p)};
+}
+
+/// One application of a dense patch's increments by the limit loop.
+void apply_limit(std::int16_t* cells, const std::vector<std::int16_t>& inc, bool spans, Clamps c) {
+  constexpr auto n = static_cast<std::uint32_t>(kDenseSide);
+  if (spans) {
+    limit_add_clamp_rows(cells, inc.data(), c.lo, c.hi);
+  } else {
+    limit_add_clamp(cells, inc.data(), n * n, c.lo, c.hi);
+  }
 }
 
 // ---- baseline agreement (correctness of the comparison) ----------------------------------
@@ -196,6 +257,88 @@ void print_agreement() {
         "scroll, 4 moves: cells differing from a shifted copy: fieldgrid %lld, baseline %lld\n",
         static_cast<long long>(bad_fg), static_cast<long long>(bad_base));
   }
+  // Dense fusion: fuse() of the dense rows / spans and the limit loop give the same cells, and
+  // the grid's incremental area counts match a recount.
+  for (const bool spans : {false, true}) {
+    for (std::int32_t side : kSides) {
+      SemanticGrid g(bench_spec(side));
+      const Clamps c = layer_clamps(g.spec(), 0);
+      std::vector<std::int16_t> limit(static_cast<std::size_t>(kDenseSide) * kDenseSide, 0);
+      const LogOddsWorkload w[2] = {spans ? dense_spans_workload(0, false) : dense_rows_workload(0, false),
+                                    spans ? dense_spans_workload(0, true) : dense_rows_workload(0, true)};
+      const std::vector<std::int16_t> inc[2] = {dense_increments(*w[0].patch),
+                                                dense_increments(*w[1].patch)};
+      std::uint32_t applied = 0;
+      for (int k = 0; k < 5; ++k) {  // 0 1 0 0 1: some cells reach a clamp, others swing back
+        const unsigned m = (k == 1 || k == 4) ? 1u : 0u;
+        applied += g.fuse(*w[m].patch).applied;
+        apply_limit(limit.data(), inc[m], spans, c);
+      }
+      std::int64_t differ = 0, occupied = 0, free = 0;
+      for (std::int64_t j = g.window_j0(); j < g.window_j0() + side; ++j) {
+        for (std::int64_t i = g.window_i0(); i < g.window_i0() + side; ++i) {
+          const grid::CellState st = g.state(0, i, j);
+          occupied += st == grid::CellState::kOccupied;
+          free += st == grid::CellState::kFree;
+          const std::int64_t li = i + kDenseSide / 2, lj = j + kDenseSide / 2;
+          const bool in = li >= 0 && lj >= 0 && li < kDenseSide && lj < kDenseSide;
+          const std::int16_t e = in ? limit[static_cast<std::size_t>(lj * kDenseSide + li)] : 0;
+          differ += g.log_odds(0, i, j) != e;
+        }
+      }
+      std::printf(
+          "dense %s, %dx%d, 5 fusions: %u cells applied, cells differing from the limit loop "
+          "%lld; area counts occupied %lld / recount %lld, free %lld / recount %lld\n",
+          spans ? "spans" : "rows", side, side, applied, static_cast<long long>(differ),
+          static_cast<long long>(g.occupied_cells(0)), static_cast<long long>(occupied),
+          static_cast<long long>(g.free_cells(0)), static_cast<long long>(free));
+    }
+  }
+  // The 8-layer scroll window: row and column shifts of the benches keep every layer's values
+  // (a dense patch in layer 6) where a shifted copy has them, and report their entering cells.
+  {
+    constexpr std::int32_t side = 512;
+    SemanticGrid g(scroll_spec(side));
+    const LogOddsWorkload w = dense_rows_workload(kScrollLogOddsLayers - 1, false);
+    g.fuse(*w.patch);
+    const std::int64_t i0 = g.window_i0(), j0 = g.window_j0();
+    auto value = [&](std::int64_t i, std::int64_t j) {
+      const std::int64_t li = i + kDenseSide / 2, lj = j + kDenseSide / 2;
+      if (li < 0 || lj < 0 || li >= kDenseSide || lj >= kDenseSide) return std::int16_t{0};
+      const std::int16_t inc =
+          w.patch->row_values()[static_cast<std::size_t>(lj * kDenseSide + li)];
+      const Clamps c = layer_clamps(g.spec(), kScrollLogOddsLayers - 1);
+      return std::min(std::max(inc, c.lo), c.hi);
+    };
+    const std::int64_t moves[][2] = {{0, 1}, {0, 10}, {0, 50}, {1, 0}, {10, 0}, {-11, -61}};
+    std::int64_t di = 0, dj = 0, bad = 0;
+    // The cells in every window so far: [ki0, ki1) x [kj0, kj1) kept their value.
+    std::int64_t ki0 = i0, ki1 = i0 + side, kj0 = j0, kj1 = j0 + side;
+    std::string entered;
+    for (const auto& m : moves) {
+      di += m[0];
+      dj += m[1];
+      ki0 = std::max(ki0, i0 + di);
+      ki1 = std::min(ki1, i0 + di + side);
+      kj0 = std::max(kj0, j0 + dj);
+      kj1 = std::min(kj1, j0 + dj + side);
+      const std::int64_t n =
+          g.recenter((static_cast<double>(di) + 0.5) * kResolutionM,
+                     (static_cast<double>(dj) + 0.5) * kResolutionM);
+      entered += " " + std::to_string(n);
+      for (std::int64_t j = j0 + dj; j < j0 + dj + side; ++j) {
+        for (std::int64_t i = i0 + di; i < i0 + di + side; ++i) {
+          // Cells in every window so far keep their value; the others entered unknown.
+          const bool kept = i >= ki0 && j >= kj0 && i < ki1 && j < kj1;
+          bad += g.log_odds(kScrollLogOddsLayers - 1, i, j) != (kept ? value(i, j) : 0);
+        }
+      }
+    }
+    std::printf(
+        "scroll, 8 layers (7 LO + 1 EV) 512x512, moves +1 row, +10, +50, +1 col, +10, back: "
+        "entered%s cells; cells differing from a shifted copy %lld\n",
+        entered.c_str(), static_cast<long long>(bad));
+  }
 }
 
 // ---- benchmarks --------------------------------------------------------------------------
@@ -206,6 +349,12 @@ LogOddsWorkload lidar(int layer, std::int32_t, bool flip) { return lidar_workloa
 LogOddsWorkload camera(int layer, std::int32_t, bool flip) { return camera_workload(layer, flip); }
 LogOddsWorkload full_patch(int layer, std::int32_t side, bool flip) {
   return scattered_workload(layer, side, IsmPatch::kMaxCells, flip);
+}
+LogOddsWorkload dense_rows(int layer, std::int32_t, bool flip) {
+  return dense_rows_workload(layer, flip);
+}
+LogOddsWorkload dense_spans(int layer, std::int32_t, bool flip) {
+  return dense_spans_workload(layer, flip);
 }
 
 // Log-odds fusion: even iterations fuse the measurement, odd ones its mirror (p -> 1 - p), so
@@ -220,7 +369,8 @@ void fuse_fieldgrid(benchmark::State& st, std::int32_t side, Workload make, doub
     benchmark::ClobberMemory();
     ++k;
   }
-  const auto entries = static_cast<std::int64_t>(w[0].patch->size());
+  // Items are cells: entries, and the cells of spans and rows.
+  const auto entries = static_cast<std::int64_t>(w[0].patch->cell_count());
   st.SetItemsProcessed(st.iterations() * entries);
   if (beams > 0)
     st.counters["beams/s"] = benchmark::Counter(beams * static_cast<double>(st.iterations()),
@@ -349,6 +499,72 @@ void scroll_baseline(benchmark::State& st, std::int32_t side, std::int64_t rows)
   st.SetItemsProcessed(st.iterations() * rows * side);
 }
 
+// Dense fusion's limit: the limit loop on the increments of the same patches, mirrored on odd
+// iterations like fuse_fieldgrid.
+void fuse_limit(benchmark::State& st, std::int32_t side, Workload make, bool spans) {
+  const Clamps c = layer_clamps(bench_spec(side), 0);
+  std::vector<std::int16_t> cells(static_cast<std::size_t>(kDenseSide) * kDenseSide, 0);
+  const std::vector<std::int16_t> inc[2] = {dense_increments(*make(0, side, false).patch),
+                                            dense_increments(*make(0, side, true).patch)};
+  unsigned k = 0;
+  for (auto _ : st) {
+    apply_limit(cells.data(), inc[k & 1u], spans, c);
+    benchmark::DoNotOptimize(cells.data());
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  st.SetItemsProcessed(st.iterations() * kDenseSide * kDenseSide);
+}
+
+// Scrolling the 8-layer window (scroll_spec: 7 log-odds + 1 evidence layer, no priors) by
+// `rows` rows in y or `cols` columns in x, alternating direction so every iteration moves.
+void scroll8_fieldgrid(benchmark::State& st, std::int32_t side, std::int64_t rows,
+                       std::int64_t cols) {
+  SemanticGrid g(scroll_spec(side));
+  const double x[2] = {(static_cast<double>(cols) + 0.5) * kResolutionM, 0.5 * kResolutionM};
+  const double y[2] = {(static_cast<double>(rows) + 0.5) * kResolutionM, 0.5 * kResolutionM};
+  unsigned k = 0;
+  std::int64_t entered = 0;
+  for (auto _ : st) {
+    entered += g.recenter(x[k & 1u], y[k & 1u]);
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  benchmark::DoNotOptimize(entered);
+  st.SetItemsProcessed(entered);
+  st.counters["entering"] =
+      static_cast<double>(entered) / static_cast<double>(std::max<benchmark::IterationCount>(1, st.iterations()));
+}
+
+// (a) A copying grid: one copy of all 8 layers' cells per scroll, whatever the shift.
+void scroll8_full_copy(benchmark::State& st, std::int32_t side, std::int64_t rows,
+                       std::int64_t cols) {
+  FullCopyWindow c(side, kScrollLogOddsLayers, kScrollEvidenceLayers);
+  for (auto _ : st) {
+    c.copy();
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetItemsProcessed(st.iterations() * (rows + cols) * side);
+  st.counters["entering"] = static_cast<double>((rows + cols) * side);
+}
+
+// (b) costmap_2d's copy-clear-copy on the same 8 layers.
+void scroll8_copy_clear_copy(benchmark::State& st, std::int32_t side, std::int64_t rows,
+                             std::int64_t cols) {
+  CopyClearCopyWindow c(side, kScrollLogOddsLayers, kScrollEvidenceLayers);
+  const std::int64_t i0[2] = {-side / 2 + cols, -side / 2}, j0[2] = {-side / 2 + rows, -side / 2};
+  unsigned k = 0;
+  for (auto _ : st) {
+    c.update_origin(i0[k & 1u], j0[k & 1u]);
+    benchmark::DoNotOptimize(c.log_odds_data(0));
+    benchmark::ClobberMemory();
+    ++k;
+  }
+  st.SetItemsProcessed(st.iterations() * (rows + cols) * side);
+  st.counters["entering"] = static_cast<double>((rows + cols) * side);
+}
+
 void register_all() {
   auto reg = [](const std::string& name, auto fn) {
     benchmark::RegisterBenchmark(name.c_str(), fn)->Unit(benchmark::kMicrosecond);
@@ -367,6 +583,20 @@ void register_all() {
         [side](benchmark::State& st) { fuse_fieldgrid(st, side, full_patch, 0); });
     reg("fuse_full65536" + s + "/baseline",
         [side](benchmark::State& st) { fuse_baseline(st, side, full_patch, 0); });
+    // Dense fusion: 65 536 distinct cells as per-cell rows and as constant spans, beside the
+    // float baseline and the limit loop.
+    reg("fuse_dense_rows65536" + s + "/fieldgrid",
+        [side](benchmark::State& st) { fuse_fieldgrid(st, side, dense_rows, 0); });
+    reg("fuse_dense_rows65536" + s + "/baseline",
+        [side](benchmark::State& st) { fuse_baseline(st, side, dense_rows, 0); });
+    reg("fuse_dense_rows65536" + s + "/limit",
+        [side](benchmark::State& st) { fuse_limit(st, side, dense_rows, false); });
+    reg("fuse_dense_spans65536" + s + "/fieldgrid",
+        [side](benchmark::State& st) { fuse_fieldgrid(st, side, dense_spans, 0); });
+    reg("fuse_dense_spans65536" + s + "/baseline",
+        [side](benchmark::State& st) { fuse_baseline(st, side, dense_spans, 0); });
+    reg("fuse_dense_spans65536" + s + "/limit",
+        [side](benchmark::State& st) { fuse_limit(st, side, dense_spans, true); });
     reg("dempster_window" + s + "/fieldgrid",
         [side](benchmark::State& st) { dempster_fieldgrid(st, side); });
     reg("dempster_window" + s + "/baseline",
@@ -385,6 +615,23 @@ void register_all() {
       reg(op + "/baseline",
           [side, rows](benchmark::State& st) { scroll_baseline(st, side, rows); });
     }
+    // 8 layers: rows at both sides, columns (strided entering runs) at 512.
+    struct Shift {
+      std::int64_t rows, cols;
+    };
+    std::vector<Shift> shifts = {{1, 0}, {10, 0}, {50, 0}};
+    if (side == 512) shifts.insert(shifts.end(), {{0, 1}, {0, 10}});
+    for (const Shift& sh : shifts) {
+      const std::string op = "scroll8_" + std::to_string(sh.rows + sh.cols) +
+                             (sh.rows != 0 ? "row" : "col") + s;
+      reg(op + "/fieldgrid",
+          [side, sh](benchmark::State& st) { scroll8_fieldgrid(st, side, sh.rows, sh.cols); });
+      reg(op + "/full_copy",
+          [side, sh](benchmark::State& st) { scroll8_full_copy(st, side, sh.rows, sh.cols); });
+      reg(op + "/copy_clear_copy", [side, sh](benchmark::State& st) {
+        scroll8_copy_clear_copy(st, side, sh.rows, sh.cols);
+      });
+    }
   }
 }
 
@@ -396,6 +643,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
   struct Figures {
     double median_ns = 0, mean_ns = 0, stddev_ns = 0, items_per_s = 0;
     double scan_s = 0, data_s = 0;  ///< CPU s per sensor scan / per s of sensor data, if mapped
+    double entering = 0;            ///< scroll8 benches: cells entering per scroll
   };
 
   void ReportRuns(const std::vector<Run>& runs) override {
@@ -415,6 +663,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
         f.items_per_s = counter("items_per_second");
         f.scan_s = counter("per_scan");
         f.data_s = counter("per_s_of_data");
+        f.entering = counter("entering");
       } else if (r.aggregate_name == "mean") {
         f.mean_ns = ns;
       } else if (r.aggregate_name == "stddev") {
@@ -432,7 +681,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
     for (const auto& [name, f] : figures_) {
       const auto slash = name.rfind('/');
       const std::string key = name.substr(0, slash), variant = name.substr(slash + 1);
-      if (variant == "baseline") continue;
+      if (variant == "baseline" || variant == "limit") continue;
       const auto b = figures_.find(key + "/baseline");
       if (b == figures_.end()) continue;
       const auto op_end = key.find('/');
@@ -445,6 +694,73 @@ class RatioReporter : public benchmark::ConsoleReporter {
                   rate(f.items_per_s).c_str(), cv(f), cv(b->second));
     }
     std::printf("\nratio > 1: fieldgrid is faster; cv = stddev / mean over the repetitions.\n");
+  }
+
+  /// Dense fusion against its limit loop (`<op>/limit`): throughput and fieldgrid's share of it.
+  void print_limits() const {
+    bool header = false;
+    for (const auto& [name, f] : figures_) {
+      const auto slash = name.rfind('/');
+      if (name.substr(slash + 1) != "limit") continue;
+      const std::string key = name.substr(0, slash);
+      const auto g = figures_.find(key + "/fieldgrid");
+      if (g == figures_.end()) continue;
+      if (!header) {
+        std::printf("\n== Dense fusion vs the limit loop (median CPU time, same process) ==\n\n");
+        std::printf(
+            "| operation | window | fieldgrid | limit loop | fieldgrid Gcell/s | limit Gcell/s | "
+            "fieldgrid %% of limit | cv fieldgrid / limit |\n");
+        std::printf("|---|---|---:|---:|---:|---:|---:|---:|\n");
+        header = true;
+      }
+      const auto op_end = key.find('/');
+      const std::string side = key.substr(op_end + 1);
+      std::printf("| %s | %sx%s | %s | %s | %.2f | %.2f | %.0f %% | %.1f %% / %.1f %% |\n",
+                  key.substr(0, op_end).c_str(), side.c_str(), side.c_str(),
+                  pretty(g->second.median_ns).c_str(), pretty(f.median_ns).c_str(),
+                  g->second.items_per_s / 1e9, f.items_per_s / 1e9,
+                  100.0 * f.median_ns / g->second.median_ns, cv(g->second), cv(f));
+    }
+    if (header)
+      std::printf("\nlimit: int16 add + clamp over the same 65 536 cells, auto-vectorised.\n");
+  }
+
+  /// The 8-layer scroll benches against a full copy and copy-clear-copy.
+  void print_scroll8() const {
+    bool header = false;
+    for (const auto& [name, f] : figures_) {
+      const auto slash = name.rfind('/');
+      if (name.compare(0, 8, "scroll8_") != 0 || name.substr(slash + 1) != "fieldgrid") continue;
+      const std::string key = name.substr(0, slash);
+      const auto fc = figures_.find(key + "/full_copy");
+      const auto ccc = figures_.find(key + "/copy_clear_copy");
+      if (fc == figures_.end() || ccc == figures_.end() || !(f.entering > 0)) continue;
+      if (!header) {
+        std::printf(
+            "\n== Scrolling, 8 layers (7 log-odds + 1 evidence; median CPU time per scroll) ==\n\n");
+        std::printf(
+            "| shift | window | fieldgrid | entering cells | ns / entering cell | ns / entering "
+            "layer-cell | full copy | copy-clear-copy | full copy / scroll | "
+            "copy-clear-copy / scroll | cv fieldgrid |\n");
+        std::printf("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        header = true;
+      }
+      const auto op_end = key.find('/');
+      const std::string side = key.substr(op_end + 1);
+      const double per_cell = f.median_ns / f.entering;
+      auto ratio = [](double r) {
+        char buf[32];
+        std::snprintf(buf, sizeof buf, r >= 10.0 ? "%.0fx" : "%.1fx", r);
+        return std::string(buf);
+      };
+      std::printf("| %s | %sx%s | %s | %.0f | %.2f | %.2f | %s | %s | %s | %s | %.1f %% |\n",
+                  key.substr(8, op_end - 8).c_str(), side.c_str(), side.c_str(),
+                  pretty(f.median_ns).c_str(), f.entering, per_cell, per_cell / 8.0,
+                  pretty(fc->second.median_ns).c_str(), pretty(ccc->second.median_ns).c_str(),
+                  ratio(fc->second.median_ns / f.median_ns).c_str(),
+                  ratio(ccc->second.median_ns / f.median_ns).c_str(), cv(f));
+    }
+    if (header) std::printf("\nratio > 1: fieldgrid's scroll is cheaper.\n");
   }
 
   /// Benchmarks with an `<op>/mrpt` peer (mrpt_bench.cc): one scan per iteration, so the
@@ -569,6 +885,8 @@ int main(int argc, char** argv) {
   fg::bench::RatioReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
   reporter.print_ratios();
+  reporter.print_limits();
+  reporter.print_scroll8();
   reporter.print_peers();
   reporter.print_cycle();
   benchmark::Shutdown();

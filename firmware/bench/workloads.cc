@@ -97,6 +97,58 @@ grid::GridSpec bench_spec(std::int32_t side) {
   return checked(s);
 }
 
+grid::GridSpec scroll_spec(std::int32_t side) {
+  grid::GridSpec s;
+  s.resolution_m = kResolutionM;
+  s.side_cells = side;
+  s.layer_count = kScrollLogOddsLayers + kScrollEvidenceLayers;
+  const char* names[] = {"obstacle", "processed", "crop_row", "person",
+                         "ground",   "vehicle",   "water",    "ipm_evidence"};
+  for (int l = 0; l < s.layer_count; ++l) {
+    grid::LayerSpec& ls = s.layers[static_cast<std::size_t>(l)];
+    ls.name = names[l];
+    ls.kind = l < kScrollLogOddsLayers ? grid::LayerKind::kLogOdds : grid::LayerKind::kEvidence;
+  }
+  return checked(s);
+}
+
+LogOddsWorkload dense_rows_workload(int layer, bool invert) {
+  LogOddsWorkload w = make(layer, /*distinct=*/true);
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> prob(0.1, 0.9);
+  std::vector<grid::ProbU8> q(kDenseSide);
+  for (std::int64_t j = -kDenseSide / 2; j < kDenseSide / 2; ++j) {
+    const std::int64_t i0 = -kDenseSide / 2;
+    for (std::int32_t k = 0; k < kDenseSide; ++k) {
+      const double p = prob(rng);
+      q[static_cast<std::size_t>(k)] = grid::to_prob_u8(invert ? 1.0 - p : p);
+      w.naive.push_back({static_cast<std::int32_t>(i0 + k), static_cast<std::int32_t>(j),
+                         static_cast<float>(q[static_cast<std::size_t>(k)]) / 256.0f});
+    }
+    if (!w.patch->add_row(i0, j, kDenseSide, q.data()))
+      throw std::runtime_error("dense_rows_workload: patch full");
+  }
+  return w;
+}
+
+LogOddsWorkload dense_spans_workload(int layer, bool invert) {
+  LogOddsWorkload w = make(layer, /*distinct=*/true);
+  std::mt19937 rng(19);
+  std::uniform_real_distribution<double> prob(0.1, 0.9);
+  for (std::int64_t j = -kDenseSide / 2; j < kDenseSide / 2; ++j) {
+    const double p = prob(rng);
+    const grid::ProbU8 q = grid::to_prob_u8(invert ? 1.0 - p : p);
+    const std::int64_t i0 = -kDenseSide / 2;
+    if (!w.patch->add_span(i0, i0 + kDenseSide, j, q))
+      throw std::runtime_error("dense_spans_workload: patch full");
+    for (std::int32_t k = 0; k < kDenseSide; ++k) {
+      w.naive.push_back({static_cast<std::int32_t>(i0 + k), static_cast<std::int32_t>(j),
+                         static_cast<float>(q) / 256.0f});
+    }
+  }
+  return w;
+}
+
 LogOddsWorkload lidar_workload(int layer, bool hit) {
   LogOddsWorkload w = make(layer);
   const double sigma = 0.2, peak = 0.4;  // p = 0.5 +- 0.4 exp(-d^2 / 2 sigma^2)

@@ -27,6 +27,12 @@ inline constexpr std::uint32_t kCameraCells = 20000;
 /// The benchmark window: `side` x `side` at 0.2 m, 4 log-odds layers + 1 evidence layer.
 grid::GridSpec bench_spec(std::int32_t side);
 
+/// The scroll benchmarks' full layer set: kMaxLayers = 8 layers, 7 log-odds + 1 evidence
+/// (the evidence layer is the last one), `side` x `side` at 0.2 m.
+inline constexpr int kScrollLogOddsLayers = 7;
+inline constexpr int kScrollEvidenceLayers = 1;
+grid::GridSpec scroll_spec(std::int32_t side);
+
 /// A log-odds patch and its naive twin (same cells, same probabilities, same order).
 struct LogOddsWorkload {
   std::unique_ptr<grid::IsmPatch> patch;
@@ -45,6 +51,18 @@ LogOddsWorkload camera_workload(int layer, bool invert);
 /// `count` distinct cells of a `side` window in a shuffled order (cache-hostile), probabilities
 /// 0.1 .. 0.9: the bound of one fuse call when count = IsmPatch::kMaxCells.
 LogOddsWorkload scattered_workload(int layer, std::int32_t side, std::uint32_t count, bool invert);
+
+/// The dense region of the dense-fusion benches: kDenseSide x kDenseSide = 65 536 distinct cells
+/// (IsmPatch::kMaxRowCells), cells [-128, 128)^2 around the window origin: all of a 256 window,
+/// the central quarter of a 512 window. Its rows start on a tile boundary.
+inline constexpr std::int32_t kDenseSide = 256;
+/// The dense region as kDenseSide per-cell rows (IsmPatch::add_row), probabilities 0.1 .. 0.9 per
+/// cell (`invert` mirrors them), row j = -128 + r is patch row r; the naive twin lists the
+/// same cells in the same order.
+LogOddsWorkload dense_rows_workload(int layer, bool invert);
+/// The dense region as kDenseSide constant spans (IsmPatch::add_span), one of kDenseSide cells
+/// per row, one probability 0.1 .. 0.9 per span (`invert` mirrors them).
+LogOddsWorkload dense_spans_workload(int layer, bool invert);
 
 /// Evidence patches covering every cell of a `side` window in raster order, at most
 /// IsmPatch::kMaxCells entries each (a 512^2 window takes 4), and their naive twin.
