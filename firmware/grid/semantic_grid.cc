@@ -269,9 +269,10 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
     if (!whole) nv = in ? nv : o;
     store8(cell, nv);
     const V8 mo = o > occ_m1, mn = nv > occ_m1, fo = free_p1 > o, fn = free_p1 > nv;
-    d_occ += mo - mn;
-    d_free += fo - fn;
-    flag |= static_cast<std::uint8_t>(kSet || any8((mo ^ mn) | (fo ^ fn)));
+    const V8 occ_change = mo - mn, free_change = fo - fn;  // -1, 0, +1 a lane
+    d_occ += occ_change;
+    d_free += free_change;
+    flag |= static_cast<std::uint8_t>(kSet || any8(occ_change | free_change));
   };
   const V8 lanes{0, 1, 2, 3, 4, 5, 6, 7};
   const V8 all = splat8(-1);
@@ -304,53 +305,87 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
   }
 }
 
-void SemanticGrid::enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,
-                             std::int64_t lj) {
+void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin,
+                              std::int64_t j_end, std::int64_t li, std::int64_t dj) {
+  // Layer by layer, then row by row: the per-layer set-up (thresholds, counts) once per block,
+  // which is what makes an entering column (n = 1 in each of `side` rows) cheap.
   for (int l = 0; l < spec_.layer_count; ++l) {
     const auto u = static_cast<std::size_t>(l);
     PriorSource* prior = priors_[u];
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
       RunCounts counts;
+      if (prior == nullptr && n < kTileSide) {  // a few columns: cell by cell beats set-up
+        for (std::int64_t j = j_begin; j < j_end; ++j) {
+          std::uint8_t* tiles =
+              tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+          for (std::uint32_t k = 0; k < n; ++k) {
+            write_log_odds(l, i + k, j, 0);
+            tiles[floor_div(i + k, kTileSide) & tile_mask_] = 1;
+          }
+        }
+        continue;
+      }
       if (prior == nullptr) {
-        update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr, counts);
+        for (std::int64_t j = j_begin; j < j_end; ++j) {
+          update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr, counts);
+        }
         flush_counts(l, counts);
         continue;
       }
+      for (std::int64_t j = j_begin; j < j_end; ++j) {
+        const std::int64_t lj = j + dj;
       // Per storage piece (a run wraps the storage row at most once): the leavers' values are
       // contiguous there, and the priors are fetched into the scratch row.
-      std::uint32_t k = 0;
-      while (k < n) {
-        const std::int64_t wi = i + k;
-        const std::uint32_t piece =
-            std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
-        if (initialized_) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
-        prior->prior_row(wi, j, piece, run_scratch_.get());
-        update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get(), counts);
-        k += piece;
+        std::uint32_t k = 0;
+        while (k < n) {
+          const std::int64_t wi = i + k;
+          const std::uint32_t piece =
+              std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
+          if (initialized_) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
+          prior->prior_row(wi, j, piece, run_scratch_.get());
+          update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get(), counts);
+          k += piece;
+        }
       }
       flush_counts(l, counts);
       continue;
     }
-    // Evidence layers enter vacuous (unknown); their leavers are only counted out.
-    EvidenceCell* row = evidence_[u].get() + (j & mask_) * side_;
-    std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
-    for (std::uint32_t k = 0; k < n; ++k) {
-      const std::int64_t wi = i + k;
-      EvidenceCell& cell = row[wi & mask_];
-      const CellState before = evidence_state(l, cell);
-      occupied_[u] -= before == CellState::kOccupied;
-      free_[u] -= before == CellState::kFree;
-      cell = EvidenceCell{};
-      tiles[floor_div(wi, kTileSide) & tile_mask_] = 1;
+    // Evidence layers enter vacuous (unknown, all bytes 0); their leavers are only counted
+    // out: per storage piece a branch-free count, a clear, and the tile flags per tile.
+    const Thresholds& t = thresholds_[u];
+    std::int64_t occupied = 0, free = 0;
+    for (std::int64_t j = j_begin; j < j_end; ++j) {
+      EvidenceCell* row = evidence_[u].get() + (j & mask_) * side_;
+      std::uint8_t* tiles =
+          tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+      for (std::uint32_t k = 0; k < n;) {
+        const std::int64_t wi = i + k;
+        const std::uint32_t piece =
+            std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
+        EvidenceCell* cells = row + (wi & mask_);
+        for (std::uint32_t c = 0; c < piece; ++c) {
+          const EvidenceCell& e = cells[c];
+          const bool conflict = e.k >= t.conflict && e.k != 0;
+          const std::uint32_t betp2 = kMassOne + e.m.o - e.m.f;  // 2 o + theta (evidence_state)
+          occupied += !conflict && betp2 >= t.occupied_mass2;
+          free += !conflict && betp2 <= t.free_mass2;
+        }
+        std::memset(static_cast<void*>(cells), 0, piece * sizeof(EvidenceCell));
+        const std::int64_t last_tile = floor_div(wi + piece - 1, kTileSide);
+        for (std::int64_t tile = floor_div(wi, kTileSide); tile <= last_tile; ++tile) {
+          tiles[tile & tile_mask_] = 1;
+        }
+        k += piece;
+      }
     }
+    occupied_[u] -= occupied;
+    free_[u] -= free;
   }
 }
 
 void SemanticGrid::reinitialize() {
-  // Row by row: each slot is handed over (if it held a real cell) before it is rewritten.
-  for (std::int64_t j = j0_; j < j0_ + side_; ++j) {
-    enter_run(i0_, j, static_cast<std::uint32_t>(side_), i0_, j);
-  }
+  // Each slot is handed over (if it held a real cell) before it is rewritten.
+  enter_runs(i0_, static_cast<std::uint32_t>(side_), j0_, j0_ + side_, i0_, 0);
   initialized_ = true;
 }
 
@@ -397,12 +432,10 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   const std::int64_t shared_j1 = dj > 0 ? j0_ + side_ : new_j0 + side_;
   // The new columns that are not entering ones: [rest0, rest0 + side - ncols).
   const std::int64_t rest0 = di > 0 ? new_i0 : new_i0 + ncols;
-  if (ncols != 0) {
-    for (std::int64_t j = shared_j0; j < shared_j1; ++j) enter_run(col0, j, ncols, col0 + col_shift, j);
-  }
-  for (std::int64_t r = row0; r < row0 + nrows; ++r) {
-    if (ncols != 0) enter_run(col0, r, ncols, col0 + col_shift, r + row_shift);
-    if (ncols < side) enter_run(rest0, r, side - ncols, rest0, r + row_shift);
+  if (ncols != 0) enter_runs(col0, ncols, shared_j0, shared_j1, col0 + col_shift, 0);
+  if (nrows != 0) {
+    if (ncols != 0) enter_runs(col0, ncols, row0, row0 + nrows, col0 + col_shift, row_shift);
+    if (ncols < side) enter_runs(rest0, side - ncols, row0, row0 + nrows, rest0, row_shift);
   }
   i0_ = new_i0;
   j0_ = new_j0;

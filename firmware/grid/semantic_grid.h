@@ -186,10 +186,11 @@ class SemanticGrid {
   template <RunOp op>
   void update_run(int layer, std::int64_t i, std::int64_t j, std::uint32_t n, std::int16_t value,
                   const std::int16_t* values, RunCounts& counts);
-  /// Cells (i .. i + n - 1, j) enter, in the slots of (li .. li + n - 1, lj): each layer's
-  /// leavers are folded into its prior, then the run takes its prior. O(n x layers).
-  void enter_run(std::int64_t i, std::int64_t j, std::uint32_t n, std::int64_t li,
-                 std::int64_t lj);
+  /// Cells (i .. i + n - 1, j) for j in [j_begin, j_end) enter, in the slots of
+  /// (li .. li + n - 1, j + dj): each layer's leavers are folded into its prior, then the runs
+  /// take their priors. O(n x rows x layers).
+  void enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin, std::int64_t j_end,
+                  std::int64_t li, std::int64_t dj);
   /// Fuses the spans and rows of `patch` (counted into r). No allocation.
   void fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r);
   /// Clips [i, i + n) of row j to the window: false if nothing is left.
