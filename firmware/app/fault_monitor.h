@@ -69,8 +69,8 @@ class FaultMonitor {
   core::TimeUs started_us_ = 0;
   core::TimeUs last_overrun_us_ = 0;
   bool overrun_pending_ = false;
-  double dropped_m2_seen_ = 0.0;   ///< the gate's dropped area at the last update
-  core::TimeUs last_drop_us_ = 0;  ///< when it last grew
+  double dropped_m2_seen_ = 0.0;      ///< the gate's dropped area at the last update
+  core::TimeUs last_drop_us_ = 0;     ///< when it last grew
   std::uint32_t refusals_seen_ = 0;   ///< patches that lost cells, at the last update
   core::TimeUs last_refusal_us_ = 0;  ///< when that last grew
 };

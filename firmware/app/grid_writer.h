@@ -1,6 +1,7 @@
 // The local grid as the map stage writes it: the patches the ISMs fill (one per layer, shared
 // by the sensor channels, which run one after the other), the count of patches fused per layer
-// (FG_LayerStats) and of the cells full patches refused (FG_LayerRefused, DTC 520212). Patches are allocated at start-up; fusing allocates nothing.
+// (FG_LayerStats) and of the cells full patches refused (FG_LayerRefused, DTC 520212). Patches are
+// allocated at start-up; fusing allocates nothing.
 #pragma once
 
 #include <array>

@@ -264,8 +264,9 @@ void print_agreement() {
       SemanticGrid g(bench_spec(side));
       const Clamps c = layer_clamps(g.spec(), 0);
       std::vector<std::int16_t> limit(static_cast<std::size_t>(kDenseSide) * kDenseSide, 0);
-      const LogOddsWorkload w[2] = {spans ? dense_spans_workload(0, false) : dense_rows_workload(0, false),
-                                    spans ? dense_spans_workload(0, true) : dense_rows_workload(0, true)};
+      const LogOddsWorkload w[2] = {
+          spans ? dense_spans_workload(0, false) : dense_rows_workload(0, false),
+          spans ? dense_spans_workload(0, true) : dense_rows_workload(0, true)};
       const std::vector<std::int16_t> inc[2] = {dense_increments(*w[0].patch),
                                                 dense_increments(*w[1].patch)};
       std::uint32_t applied = 0;
@@ -322,9 +323,8 @@ void print_agreement() {
       ki1 = std::min(ki1, i0 + di + side);
       kj0 = std::max(kj0, j0 + dj);
       kj1 = std::min(kj1, j0 + dj + side);
-      const std::int64_t n =
-          g.recenter((static_cast<double>(di) + 0.5) * kResolutionM,
-                     (static_cast<double>(dj) + 0.5) * kResolutionM);
+      const std::int64_t n = g.recenter((static_cast<double>(di) + 0.5) * kResolutionM,
+                                        (static_cast<double>(dj) + 0.5) * kResolutionM);
       entered += " " + std::to_string(n);
       for (std::int64_t j = j0 + dj; j < j0 + dj + side; ++j) {
         for (std::int64_t i = i0 + di; i < i0 + di + side; ++i) {
@@ -533,7 +533,8 @@ void scroll8_fieldgrid(benchmark::State& st, std::int32_t side, std::int64_t row
   benchmark::DoNotOptimize(entered);
   st.SetItemsProcessed(entered);
   st.counters["entering"] =
-      static_cast<double>(entered) / static_cast<double>(std::max<benchmark::IterationCount>(1, st.iterations()));
+      static_cast<double>(entered) /
+      static_cast<double>(std::max<benchmark::IterationCount>(1, st.iterations()));
 }
 
 // (a) A copying grid: one copy of all 8 layers' cells per scroll, whatever the shift.
@@ -622,8 +623,8 @@ void register_all() {
     std::vector<Shift> shifts = {{1, 0}, {10, 0}, {50, 0}};
     if (side == 512) shifts.insert(shifts.end(), {{0, 1}, {0, 10}});
     for (const Shift& sh : shifts) {
-      const std::string op = "scroll8_" + std::to_string(sh.rows + sh.cols) +
-                             (sh.rows != 0 ? "row" : "col") + s;
+      const std::string op =
+          "scroll8_" + std::to_string(sh.rows + sh.cols) + (sh.rows != 0 ? "row" : "col") + s;
       reg(op + "/fieldgrid",
           [side, sh](benchmark::State& st) { scroll8_fieldgrid(st, side, sh.rows, sh.cols); });
       reg(op + "/full_copy",
@@ -737,7 +738,8 @@ class RatioReporter : public benchmark::ConsoleReporter {
       if (fc == figures_.end() || ccc == figures_.end() || !(f.entering > 0)) continue;
       if (!header) {
         std::printf(
-            "\n== Scrolling, 8 layers (7 log-odds + 1 evidence; median CPU time per scroll) ==\n\n");
+            "\n== Scrolling, 8 layers (7 log-odds + 1 evidence; median CPU time per scroll) "
+            "==\n\n");
         std::printf(
             "| shift | window | fieldgrid | entering cells | ns / entering cell | ns / entering "
             "layer-cell | full copy | copy-clear-copy | full copy / scroll | "

@@ -151,8 +151,8 @@ class IsmPatch {
       overflows_.inc(n);
       return false;
     }
-    spans_[spans_size_++] = {static_cast<std::int32_t>(i_begin), static_cast<std::int32_t>(j), n,
-                             a, b};
+    spans_[spans_size_++] = {static_cast<std::int32_t>(i_begin), static_cast<std::int32_t>(j), n, a,
+                             b};
     return true;
   }
 

@@ -282,7 +282,7 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
     const std::int64_t tile = floor_div(wi, kTileSide);
     const auto lane0 = static_cast<std::uint32_t>(wi - tile * kTileSide);
     const std::uint32_t m = std::min(kTileSide - lane0, n - k);  // run cells in this tile row
-    std::int16_t* cell = row + ((tile * kTileSide) & mask_);    // a tile row never wraps
+    std::int16_t* cell = row + ((tile * kTileSide) & mask_);     // a tile row never wraps
     if (m == kTileSide) {
       // Whole tile rows, until the storage row wraps (at most once per run).
       const auto to_wrap = static_cast<std::uint32_t>(side_ - ((tile * kTileSide) & mask_));
@@ -334,8 +334,8 @@ void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_be
       }
       for (std::int64_t j = j_begin; j < j_end; ++j) {
         const std::int64_t lj = j + dj;
-      // Per storage piece (a run wraps the storage row at most once): the leavers' values are
-      // contiguous there, and the priors are fetched into the scratch row.
+        // Per storage piece (a run wraps the storage row at most once): the leavers' values are
+        // contiguous there, and the priors are fetched into the scratch row.
         std::uint32_t k = 0;
         while (k < n) {
           const std::int64_t wi = i + k;

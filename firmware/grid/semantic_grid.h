@@ -73,7 +73,8 @@ class PriorSource {
   /// The priors of cells (i .. i + n - 1, j) into out[0 .. n): what the grid calls, once per
   /// entering run. O(n); override where a row is cheaper than n single look-ups.
   virtual void prior_row(std::int64_t i, std::int64_t j, std::uint32_t n, std::int16_t* out) const {
-    for (std::uint32_t k = 0; k < n; ++k) out[k] = prior_log_odds(i + static_cast<std::int64_t>(k), j);
+    for (std::uint32_t k = 0; k < n; ++k)
+      out[k] = prior_log_odds(i + static_cast<std::int64_t>(k), j);
   }
   /// Cells (i .. i + n - 1, j) leave holding values[0 .. n). O(n).
   virtual void fold_row(std::int64_t i, std::int64_t j, std::uint32_t n,
@@ -221,7 +222,7 @@ class SemanticGrid {
   bool initialized_ = false;  ///< the window holds real cells (nothing to fold before that)
   std::array<std::int64_t, kMaxLayers> occupied_{};
   std::array<std::int64_t, kMaxLayers> free_{};
-  std::unique_ptr<std::uint32_t[]> pending_;  ///< per cell: best patch entry + 1, 0 = none
+  std::unique_ptr<std::uint32_t[]> pending_;     ///< per cell: best patch entry + 1, 0 = none
   std::unique_ptr<std::int16_t[]> run_scratch_;  ///< one window row of priors
   core::Counter fuse_outside_;
 };

@@ -342,7 +342,6 @@ TEST(GridSpec, ValidationNamesFieldAndLimit) {
   EXPECT_NE(e.find("must be unique"), std::string::npos);
 }
 
-
 // ---- spans and rows ---------------------------------------------------------------------------
 
 std::set<std::pair<std::int64_t, std::int64_t>> changed_tiles(SemanticGrid& g, int layer) {
@@ -359,7 +358,8 @@ std::set<std::pair<std::int64_t, std::int64_t>> changed_tiles(SemanticGrid& g, i
 TEST(SemanticGrid, SpansAndRowsFuseExactlyLikeTheSameCellsAsEntries) {
   std::mt19937 rng(11);
   for (const double clamp_hi : {0.97, 0.999}) {
-    SemanticGrid runs(two_layer_spec(64, 0.12, clamp_hi)), cells(two_layer_spec(64, 0.12, clamp_hi));
+    SemanticGrid runs(two_layer_spec(64, 0.12, clamp_hi)),
+        cells(two_layer_spec(64, 0.12, clamp_hi));
     auto a = std::make_unique<IsmPatch>(), b = std::make_unique<IsmPatch>();
     std::uniform_int_distribution<int> prob(1, 255), len(0, 40), gap(0, 12), move(-40, 40);
     double x = 0.0, y = 0.0;
@@ -372,7 +372,8 @@ TEST(SemanticGrid, SpansAndRowsFuseExactlyLikeTheSameCellsAsEntries) {
         b->reset(static_cast<std::uint8_t>(layer), true);
         std::vector<ProbU8> q;
         // Rows of the window and a few beyond it; runs start left of it and end right of it.
-        for (std::int64_t j = runs.window_j0() - 2; j < runs.window_j0() + 66; j += 1 + gap(rng) % 3) {
+        for (std::int64_t j = runs.window_j0() - 2; j < runs.window_j0() + 66;
+             j += 1 + gap(rng) % 3) {
           std::int64_t i = runs.window_i0() - 20 + gap(rng);
           while (i < runs.window_i0() + 84) {
             const int n = len(rng);

@@ -164,8 +164,8 @@ Decode decode_layer_stats(const bus::CanFrame& f, LayerStats& out);
 // FG_LayerStats: the cells ISMs produced that a full patch table could not take (evidence lost).
 struct LayerRefused {
   std::uint8_t layer_index = 0;
-  std::uint32_t refused_cells = 0;     ///< since start, saturates at 32 bits
-  std::uint32_t patches_refused = 0;   ///< patches that lost cells, saturates at 16 bits
+  std::uint32_t refused_cells = 0;    ///< since start, saturates at 32 bits
+  std::uint32_t patches_refused = 0;  ///< patches that lost cells, saturates at 16 bits
 };
 
 bus::CanFrame encode_layer_refused(const LayerRefused& v, std::uint8_t source);

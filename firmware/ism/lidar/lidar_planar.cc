@@ -52,10 +52,11 @@ bool PlanarLidarIsm::validate(const PlanarConfig& c, std::string& error) {
     return false;
   }
   if (max_spans(c) > grid::IsmPatch::kMaxSpans) {
-    error = "a scan of beam_count = " + std::to_string(g.beam_count) + " beams to max_range_m = " +
-            std::to_string(g.max_range_m) + " at grid.resolution_m = " +
-            std::to_string(c.resolution_m) + " may need " + std::to_string(max_spans(c)) +
-            " free spans, over the " + std::to_string(grid::IsmPatch::kMaxSpans) +
+    error = "a scan of beam_count = " + std::to_string(g.beam_count) +
+            " beams to max_range_m = " + std::to_string(g.max_range_m) +
+            " at grid.resolution_m = " + std::to_string(c.resolution_m) + " may need " +
+            std::to_string(max_spans(c)) + " free spans, over the " +
+            std::to_string(grid::IsmPatch::kMaxSpans) +
             " a patch holds: shorten max_range_m, use fewer beams or a coarser grid";
     return false;
   }
@@ -119,6 +120,8 @@ void PlanarLidarIsm::add_edge(double ua, double va, double ub, double vb, std::i
   const std::int64_t r1 = std::min<std::int64_t>(ceil_i(vb - 0.5), side);
   if (r1 <= r0) return;
   edges_[edge_count_++] = {ua, va, ub, vb};
+  edge_lo_ = std::min(edge_lo_, static_cast<std::int32_t>(r0));
+  edge_hi_ = std::max(edge_hi_, static_cast<std::int32_t>(r1) - 1);
   for (std::int64_t r = r0; r < r1; ++r) ++row_start_[static_cast<std::size_t>(r) + 1];
 }
 
@@ -151,7 +154,8 @@ std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid&
   for (std::uint32_t k = 0; k + 1 < n; k += 2) {
     // Cells whose centre c + 0.5 is in [x0, x1), inside the window.
     std::int64_t b = std::max<std::int64_t>(ceil_i(static_cast<double>(xs[k]) - 0.5), 0);
-    const std::int64_t e = std::min<std::int64_t>(ceil_i(static_cast<double>(xs[k + 1]) - 0.5), side);
+    const std::int64_t e =
+        std::min<std::int64_t>(ceil_i(static_cast<double>(xs[k + 1]) - 0.5), side);
     b += i0;
     const std::int64_t end = e + i0;
     // The hits of this row inside the span cut it (they are occupied, not free).
@@ -218,11 +222,16 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   // The hit cells by row (counting sort), by column within a row, each once: the entries of
   // the patch (distinct cells), and the cells the free spans leave out.
   const std::int32_t side = grid.side();
+  // Only the rows between the first and the last hit are walked (a scan spans a few of them).
   std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
+  std::int32_t hit_lo = side, hit_hi = -1;
   for (std::uint32_t k = 0; k < hit_count; ++k) {
-    ++row_start_[static_cast<std::size_t>(hits_[k].j - grid.window_j0()) + 1];
+    const auto row = static_cast<std::int32_t>(hits_[k].j - grid.window_j0());
+    hit_lo = std::min(hit_lo, row);
+    hit_hi = std::max(hit_hi, row);
+    ++row_start_[static_cast<std::size_t>(row) + 1];
   }
-  for (std::int32_t row = 0; row < side; ++row) {
+  for (std::int32_t row = hit_lo; row <= hit_hi; ++row) {
     row_start_[static_cast<std::size_t>(row) + 1] += row_start_[static_cast<std::size_t>(row)];
   }
   std::fill(row_fill_.begin(), row_fill_.begin() + side, 0u);
@@ -231,7 +240,7 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
     sorted_hits_[row_start_[ru] + row_fill_[ru]++] = hits_[k];
   }
   std::uint32_t unique = 0;
-  for (std::int32_t row = 0; row < side; ++row) {
+  for (std::int32_t row = hit_lo; row <= hit_hi; ++row) {
     const auto ru = static_cast<std::size_t>(row);
     Hit* first = sorted_hits_.data() + row_start_[ru];
     Hit* last = first + row_fill_[ru];
@@ -246,11 +255,14 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
 
   // Pass 2: the edges of the fans (runs of used beams) in window cell units, counted by row.
   const double inv = 1.0 / lat.resolution_m;
-  const double i0 = static_cast<double>(grid.window_i0()), j0 = static_cast<double>(grid.window_j0());
+  const double i0 = static_cast<double>(grid.window_i0()),
+               j0 = static_cast<double>(grid.window_j0());
   auto u_of = [&](double x) { return (x - lat.origin_x_m) * inv - i0; };
   auto v_of = [&](double y) { return (y - lat.origin_y_m) * inv - j0; };
   std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
   edge_count_ = 0;
+  edge_lo_ = side;
+  edge_hi_ = -1;
   const double uo = u_of(origin.x()), vo = v_of(origin.y());
   auto beam_edge = [&](std::uint32_t a, std::uint32_t b) {
     add_edge(u_of(ends_[a].x), v_of(ends_[a].y), u_of(ends_[b].x), v_of(ends_[b].y), side);
@@ -258,7 +270,8 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   // A whole-circle scanner's last beam neighbours its first: the beams are walked from an
   // unused one, wrapping; with none unused the polygon is the ring of end points alone.
   const double inc = std::fabs(g.angle_increment_rad);
-  const bool circle = scan.first_beam == 0 && n == g.beam_count && n * inc > 2.0 * core::kPi - 0.5 * inc;
+  const bool circle =
+      scan.first_beam == 0 && n == g.beam_count && n * inc > 2.0 * core::kPi - 0.5 * inc;
   std::uint32_t start = 0;
   while (circle && start < n && ends_[start].used) ++start;
   auto at = [&](std::uint32_t k) { return (start + k) % n; };
@@ -283,10 +296,11 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       k = last + 1;
     }
   }
-  for (std::int32_t row = 0; row < side; ++row) {
+  for (std::int32_t row = edge_lo_; row <= edge_hi_; ++row) {
     row_start_[static_cast<std::size_t>(row) + 1] += row_start_[static_cast<std::size_t>(row)];
   }
-  const std::uint64_t crossings = row_start_[static_cast<std::size_t>(side)];
+  const std::uint64_t crossings =
+      edge_hi_ < edge_lo_ ? 0 : row_start_[static_cast<std::size_t>(edge_hi_) + 1];
   if (crossings > crossing_capacity_) {  // another grid than configured: free space refused
     counters_.patch_full.inc(static_cast<std::uint32_t>(std::min<std::uint64_t>(crossings, ~0u)));
     return written;
@@ -307,7 +321,7 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
   }
   const Hit* hit = hits_.data();
   const Hit* hits_end = hits_.data() + hit_count;
-  for (std::int32_t row = 0; row < side; ++row) {
+  for (std::int32_t row = edge_lo_; row <= edge_hi_; ++row) {
     if (row_fill_[static_cast<std::size_t>(row)] >= 2) {
       written += fill_row(row, grid, log_odds, patch, hit, hits_end);
     }

@@ -118,6 +118,7 @@ class PlanarLidarIsm {
   std::array<End, sensor::kMaxLidarBeams> ends_{};
   std::array<Edge, 2 * sensor::kMaxLidarBeams + 1> edges_{};
   std::uint32_t edge_count_ = 0;
+  std::int32_t edge_lo_ = 0, edge_hi_ = -1;                   ///< window rows the edges cross
   std::array<double, sensor::kMaxLidarBeams> cos_{}, sin_{};  ///< of each beam's angle
   std::array<Hit, sensor::kMaxLidarBeams> hits_{}, sorted_hits_{};
   std::array<std::uint32_t, grid::kMaxWindowSide + 1> row_start_{};  ///< crossings by row

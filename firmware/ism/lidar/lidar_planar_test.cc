@@ -79,7 +79,8 @@ sensor::LidarScan beams(std::initializer_list<std::pair<std::uint16_t, sensor::L
 /// Beams [first, last] at `range_mm`, the others missing.
 sensor::LidarScan fan(std::uint16_t first, std::uint16_t last, std::uint16_t range_mm) {
   sensor::LidarScan s = beams({});
-  for (std::uint16_t k = first; k <= last; ++k) s.beams[k] = {range_mm, 0, sensor::BeamStatus::kValid};
+  for (std::uint16_t k = first; k <= last; ++k)
+    s.beams[k] = {range_mm, 0, sensor::BeamStatus::kValid};
   return s;
 }
 
@@ -154,8 +155,9 @@ TEST(LidarPlanarIsm, ADropoutBreaksTheFanAndLeavesItsSectorUnknown) {
   EXPECT_EQ(r.grid.log_odds(0, -30, 0), kFreeOnce);
   EXPECT_EQ(ism.counters().beams_isolated.value(), 1u);
   // Beam 200 (+20 deg) still marks its hit.
-  EXPECT_EQ(r.grid.log_odds(0, static_cast<std::int64_t>(std::floor((0.05 + 5 * std::cos(0.349066)) / 0.1)),
-                            static_cast<std::int64_t>(std::floor((0.05 + 5 * std::sin(0.349066)) / 0.1))),
+  EXPECT_EQ(r.grid.log_odds(
+                0, static_cast<std::int64_t>(std::floor((0.05 + 5 * std::cos(0.349066)) / 0.1)),
+                static_cast<std::int64_t>(std::floor((0.05 + 5 * std::sin(0.349066)) / 0.1))),
             kHitOnce);
 }
 
@@ -216,10 +218,13 @@ TEST(LidarPlanarIsm, FreeCellsAreExactlyTheCentresInsideTheFans) {
     std::vector<std::pair<P, P>> tris;
     std::set<std::pair<std::int64_t, std::int64_t>> hit_cells;
     auto end_of = [&](int k) {
-      const double a = -kPi + k * 2 * kPi / 360 + yaw, d = s.beams[static_cast<std::size_t>(k)].range_m();
+      const double a = -kPi + k * 2 * kPi / 360 + yaw,
+                   d = s.beams[static_cast<std::size_t>(k)].range_m();
       return P{ox + d * std::cos(a), oy + d * std::sin(a)};
     };
-    auto used = [&](int k) { return k < 360 && s.beams[static_cast<std::size_t>(k)].status == sensor::BeamStatus::kValid; };
+    auto used = [&](int k) {
+      return k < 360 && s.beams[static_cast<std::size_t>(k)].status == sensor::BeamStatus::kValid;
+    };
     for (int k = 0; k < 360; ++k) {
       if (!used(k)) continue;
       const P e = end_of(k);
@@ -275,7 +280,8 @@ sensor::LidarScan picket_fence() {
   sensor::LidarScan s;
   s.beam_count = 541;
   for (std::size_t k = 0; k < 541; ++k) {
-    s.beams[k] = {static_cast<std::uint16_t>(k % 4 < 2 ? 18000 : 10000), 0, sensor::BeamStatus::kValid};
+    s.beams[k] = {static_cast<std::uint16_t>(k % 4 < 2 ? 18000 : 10000), 0,
+                  sensor::BeamStatus::kValid};
   }
   return s;
 }
@@ -305,7 +311,8 @@ TEST(LidarPlanarIsm, AConfiguredScanAlwaysFits) {
   EXPECT_EQ(ism.counters().patch_full.value(), 0u);
   EXPECT_EQ(f.outside, 0u);
   EXPECT_NEAR(static_cast<double>(grid.free_cells(0)), 76341.0, 0.01 * 76341.0);
-  EXPECT_EQ(grid.occupied_cells(0), static_cast<std::int64_t>(patch->size()) - static_cast<std::int64_t>(f.duplicates));
+  EXPECT_EQ(grid.occupied_cells(0),
+            static_cast<std::int64_t>(patch->size()) - static_cast<std::int64_t>(f.duplicates));
   // A configuration whose worst case exceeds what a patch may hold is refused, naming why.
   PlanarConfig fine = c;
   fine.resolution_m = 0.02;
