@@ -178,6 +178,23 @@ void messages() {
   frame("position_rapid", 14, encode_position_rapid(p, 0x1C));
   p.valid = false;
   frame("position_rapid_na", 14, encode_position_rapid(p, 0x1C));
+  MapIntegrity mi;
+  mi.gnss_gated = 12;
+  mi.sweeps_held_back = 3;
+  mi.held_area_m2 = 120.0;
+  mi.anchor = MapAnchor::kNotAnchored;
+  frame("map_integrity", 16, encode_map_integrity(mi, 0x80));
+  InputTrust it;
+  it.address_violations = 2;
+  it.rx_implausible = 40;
+  it.speed_scale_percent = -4.35;
+  it.sensor = SpeedSensorInUse::kWheel;
+  frame("input_trust", 17, encode_input_trust(it, 0x80));
+  LayerRefused lr;
+  lr.layer_index = 2;
+  lr.refused_cells = 100;
+  lr.patches_refused = 1;
+  frame("layer_refused", 18, encode_layer_refused(lr, 0x80));
   std::array<std::uint8_t, kFastPacketMaxLen> buf{};
   const auto gnss = [&](const char* name, const GnssPosition& v) {
     const std::size_t len = encode_gnss_position(v, buf);

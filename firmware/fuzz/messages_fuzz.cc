@@ -115,6 +115,22 @@ bool same(const PositionRapid& a, const PositionRapid& b) {
   return a.valid == b.valid && a.latitude_deg == b.latitude_deg &&
          a.longitude_deg == b.longitude_deg;
 }
+bool same(const MapIntegrity& a, const MapIntegrity& b) {
+  return a.gnss_gated == b.gnss_gated && a.anchor_resets == b.anchor_resets &&
+         a.sweeps_held_back == b.sweeps_held_back && a.sweeps_restarted == b.sweeps_restarted &&
+         a.held_area_m2 == b.held_area_m2 && a.dropped_area_m2 == b.dropped_area_m2 &&
+         a.anchor == b.anchor;
+}
+bool same(const InputTrust& a, const InputTrust& b) {
+  return a.address_violations == b.address_violations && a.rx_unclaimed == b.rx_unclaimed &&
+         a.rx_implausible == b.rx_implausible && a.source_conflicts == b.source_conflicts &&
+         a.odometry_drops == b.odometry_drops && a.speed_scale_percent == b.speed_scale_percent &&
+         a.sensor == b.sensor;
+}
+bool same(const LayerRefused& a, const LayerRefused& b) {
+  return a.layer_index == b.layer_index && a.refused_cells == b.refused_cells &&
+         a.patches_refused == b.patches_refused;
+}
 
 // ---- documented ranges of what decoded (any status but kMalformed) -----------------------
 void check_speed(bool speed_valid, double speed, bool distance_valid, double distance) {
@@ -213,6 +229,20 @@ void check(const LayerStats& v) {
   FUZZ_CHECK(v.occupied_cells < (1u << 20) && v.free_cells < (1u << 20));
 }
 void check(const ProcessData& v) { FUZZ_CHECK(v.command <= 15 && v.element_number <= 4095); }
+void check(const MapIntegrity& v) {
+  FUZZ_CHECK(v.gnss_gated < 4096 && v.anchor_resets < 256 && v.sweeps_held_back < 4096 &&
+             v.sweeps_restarted < 256);
+  FUZZ_CHECK_RANGE(v.held_area_m2, 0.0, 1023.0);
+  FUZZ_CHECK_RANGE(v.dropped_area_m2, 0.0, 1023.0);
+  FUZZ_CHECK(static_cast<unsigned>(v.anchor) <= 3);
+}
+void check(const InputTrust& v) {
+  FUZZ_CHECK(v.address_violations < 256 && v.rx_unclaimed < 4096 && v.rx_implausible < 4096 &&
+             v.source_conflicts < 256 && v.odometry_drops < 256);
+  FUZZ_CHECK_RANGE(v.speed_scale_percent, -102.41, 102.36);  // 12-bit raw x 0.05, rounded
+  FUZZ_CHECK(static_cast<unsigned>(v.sensor) <= 7);
+}
+void check(const LayerRefused& v) { FUZZ_CHECK(v.patches_refused < (1u << 16)); }
 
 // Dispatch helpers: Check(v) / Check(v, d) whichever exists.
 template <class T>
@@ -285,7 +315,10 @@ void gnss(const std::uint8_t* data, std::size_t size) {
              a.correction_age_s == c.correction_age_s);
 }
 
+// Kinds 0..15 as the first byte modulo 16 (the corpus and its findings were written so); the
+// messages added since take the kinds 16..18 themselves.
 constexpr unsigned kMessages = 16;
+constexpr unsigned kLaterKinds = 3;
 constexpr std::uint8_t kSa = 0x1C;  // source address of re-encoded frames
 
 void run(unsigned which, const std::uint8_t* d, std::size_t n) {
@@ -351,6 +384,18 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
       return single_frame<PositionRapid>(
           d, n, decode_position_rapid, [](const auto& v) { return encode_position_rapid(v, kSa); },
           kPgnPositionRapid);
+    case 16:
+      return single_frame<MapIntegrity>(
+          d, n, decode_map_integrity, [](const auto& v) { return encode_map_integrity(v, kSa); },
+          kPgnMapIntegrity);
+    case 17:
+      return single_frame<InputTrust>(
+          d, n, decode_input_trust, [](const auto& v) { return encode_input_trust(v, kSa); },
+          kPgnInputTrust);
+    case 18:
+      return single_frame<LayerRefused>(
+          d, n, decode_layer_refused, [](const auto& v) { return encode_layer_refused(v, kSa); },
+          kPgnLayerRefused);
     default: return gnss(d, n);
   }
 }
@@ -360,6 +405,9 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;
-  fg::proto::run(data[0] % fg::proto::kMessages, data + 1, size - 1);
+  const unsigned kind = data[0];
+  const bool later =
+      kind >= fg::proto::kMessages && kind < fg::proto::kMessages + fg::proto::kLaterKinds;
+  fg::proto::run(later ? kind : kind % fg::proto::kMessages, data + 1, size - 1);
   return 0;
 }
