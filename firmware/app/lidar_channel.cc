@@ -25,7 +25,7 @@ std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, GridWri
     const ism::PlanarConfig& pc = config.resolved.lidar_planar;
     c->planar_ = std::make_unique<ism::PlanarLidarIsm>(pc);
     grid::IsmPatch* patch = writer.patch_for(pc.layer);
-    patch->reserve_spans(static_cast<std::uint32_t>(ism::PlanarLidarIsm::max_spans(pc)));
+    c->planar_->reserve(*patch);
     c->patches_[static_cast<std::size_t>(pc.layer)] = patch;
   }
   return c;

@@ -15,6 +15,7 @@
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/store_test_support.h"
+#include "j1939/address_claimer.h"
 #include "j1939/diagnostics.h"
 #include "j1939/id.h"
 #include "j1939/request.h"
@@ -29,14 +30,7 @@ constexpr std::uint8_t kGateway = 0x26;
 constexpr std::uint8_t kEcu = 128;
 
 bus::CanFrame request(std::uint32_t pgn, std::uint8_t destination, std::uint8_t source = kGateway) {
-  bus::CanFrame f;
-  f.id = j1939::encode_id({6, j1939::kPgnRequest, source, destination});
-  f.extended = true;
-  f.len = 3;
-  f.data[0] = static_cast<std::uint8_t>(pgn);
-  f.data[1] = static_cast<std::uint8_t>(pgn >> 8);
-  f.data[2] = static_cast<std::uint8_t>(pgn >> 16);
-  return f;
+  return j1939::AddressClaimer::request_frame(pgn, source, destination);
 }
 
 /// Proprietary A "subscribe / renew" without a refresh, all layers, TP-sized transfers.

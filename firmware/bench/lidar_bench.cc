@@ -84,8 +84,7 @@ class PlanarPipeline {
       : grid_(lidar_planar_spec()),
         ism_(lidar_planar_config()),
         patch_(std::make_unique<IsmPatch>()) {
-    patch_->reserve_spans(
-        static_cast<std::uint32_t>(ism::PlanarLidarIsm::max_spans(ism_.config())));
+    ism_.reserve(*patch_);
   }
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     patch_->reset(static_cast<std::uint8_t>(ism_.config().layer), true);  // distinct cells

@@ -11,6 +11,7 @@
 
 #include "bench/workloads.h"
 #include "ism/camera/camera_model.h"
+#include "j1939/address_claimer.h"
 #include "j1939/id.h"
 #include "j1939/request.h"
 #include "proto/camera_frames.h"
@@ -153,17 +154,6 @@ std::vector<bus::CanFrame> scan_frames_of(const sensor::LidarScan& scan, std::ui
     out.push_back(proto::encode_lidar_frame(f, source));
   }
   return out;
-}
-
-bus::CanFrame request_frame(std::uint32_t pgn, std::uint8_t source, std::uint8_t destination) {
-  bus::CanFrame f;
-  f.id = j1939::encode_id({6, j1939::kPgnRequest, source, destination});
-  f.extended = true;
-  f.len = 3;
-  f.data[0] = static_cast<std::uint8_t>(pgn);
-  f.data[1] = static_cast<std::uint8_t>(pgn >> 8);
-  f.data[2] = static_cast<std::uint8_t>(pgn >> 16);
-  return f;
 }
 
 bus::CanFrame eight_bytes(std::uint8_t priority, std::uint32_t pgn, std::uint8_t source,
@@ -323,7 +313,8 @@ void MaxLoad::feed_isobus(int k) {
   const j1939::AddressClaimer& claimer = daemon_->claimer();
   if (claimer.claimed()) {
     if (!subscribed_) {
-      isobus_.inject(request_frame(summary::kPgnProprietaryA, kGateway, claimer.address()));
+      isobus_.inject(j1939::AddressClaimer::request_frame(summary::kPgnProprietaryA, kGateway,
+                                                          claimer.address()));
       subscribed_ = true;
       subscribed_at_ = k;
       ++fed_.requests;

@@ -306,8 +306,7 @@ class FieldgridRoom {
  public:
   FieldgridRoom()
       : grid_(room_spec()), ism_(room_planar_config()), patch_(std::make_unique<IsmPatch>()) {
-    patch_->reserve_spans(
-        static_cast<std::uint32_t>(ism::PlanarLidarIsm::max_spans(ism_.config())));
+    ism_.reserve(*patch_);
   }
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
     patch_->reset(static_cast<std::uint8_t>(ism_.config().layer), true);  // distinct cells

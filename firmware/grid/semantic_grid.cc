@@ -253,6 +253,22 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
   const Thresholds& t = thresholds_[u];
   std::int16_t* row = logodds_[u].get() + (j & mask_) * side_;
   std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+  if (n < kTileSide) {  // a few cells (an entering column, a short span): no vector set-up
+    for (std::uint32_t k = 0; k < n; ++k) {
+      const std::int64_t wi = i + k;
+      std::int16_t& cell = row[wi & mask_];
+      const std::int16_t v = kPerCell ? values[k] : value;
+      const std::int16_t nv = kSet ? std::min(std::max(v, t.clamp_lo), t.clamp_hi)
+                                   : fuse_log_odds(cell, v, t.clamp_lo, t.clamp_hi);
+      const CellState before = log_odds_state(layer, cell), after = log_odds_state(layer, nv);
+      cell = nv;
+      occupied_[u] += (after == CellState::kOccupied) - (before == CellState::kOccupied);
+      free_[u] += (after == CellState::kFree) - (before == CellState::kFree);
+      tiles[floor_div(wi, kTileSide) & tile_mask_] |=
+          static_cast<std::uint8_t>(kSet || before != after);
+    }
+    return;
+  }
   const V8 lo = splat8(t.clamp_lo), hi = splat8(t.clamp_hi);
   // l >= occupied as l > occupied - 1 and l <= free as free + 1 > l: one compare each.
   const V8 occ_m1 = splat8(static_cast<std::int16_t>(t.occupied - 1));
@@ -314,17 +330,6 @@ void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_be
     PriorSource* prior = priors_[u];
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
       RunCounts counts;
-      if (prior == nullptr && n < kTileSide) {  // a few columns: cell by cell beats set-up
-        for (std::int64_t j = j_begin; j < j_end; ++j) {
-          std::uint8_t* tiles =
-              tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
-          for (std::uint32_t k = 0; k < n; ++k) {
-            write_log_odds(l, i + k, j, 0);
-            tiles[floor_div(i + k, kTileSide) & tile_mask_] = 1;
-          }
-        }
-        continue;
-      }
       if (prior == nullptr) {
         for (std::int64_t j = j_begin; j < j_end; ++j) {
           update_run<RunOp::kSetConst>(l, i, j, n, 0, nullptr, counts);
@@ -527,16 +532,19 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
 void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r) {
   const int layer = patch.layer();
   RunCounts counts;
+  // Clips a run to the window, counting its cells outside and applied; false if none is left.
+  auto clip = [&](std::int64_t& i, std::int64_t j, std::uint32_t& n) {
+    const std::uint32_t all = n;
+    const bool inside = clip_run(i, j, n);
+    r.outside += inside ? all - n : all;
+    r.applied += inside ? n : 0;
+    return inside;
+  };
   for (std::uint32_t k = 0; k < patch.span_count(); ++k) {
     const IsmPatch::Span& s = patch.span(k);
     std::int64_t i = s.i;
     std::uint32_t n = s.n;
-    if (!clip_run(i, s.j, n)) {
-      r.outside += s.n;
-      continue;
-    }
-    r.outside += s.n - n;
-    r.applied += n;
+    if (!clip(i, s.j, n)) continue;
     if (log_odds) {
       update_run<RunOp::kAddConst>(layer, i, s.j, n, table_[static_cast<ProbU8>(s.a)], nullptr,
                                    counts);
@@ -556,12 +564,7 @@ void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r
     }
     std::int64_t i = row.i;
     std::uint32_t n = row.n;
-    if (!clip_run(i, row.j, n)) {
-      r.outside += row.n;
-      continue;
-    }
-    r.outside += row.n - n;
-    r.applied += n;
+    if (!clip(i, row.j, n)) continue;
     const std::int16_t* values = patch.row_values() + row.offset + (i - row.i);
     update_run<RunOp::kAddCells>(layer, i, row.j, n, 0, values, counts);
   }

@@ -80,6 +80,10 @@ class PlanarLidarIsm {
 
   /// Allocates the scan-line scratch for max_crossings() (start-up only).
   explicit PlanarLidarIsm(const PlanarConfig& config);
+  /// Sizes `patch`'s span table for max_spans(), so that any scan fits (start-up only).
+  void reserve(grid::IsmPatch& patch) const {
+    patch.reserve_spans(static_cast<std::uint32_t>(max_spans(config_)));
+  }
 
   /// Writes the scan at `pose` into `patch` (appends: hits as entries, free space as spans,
   /// every cell once, so the caller resets it to config().layer with distinct_cells = true

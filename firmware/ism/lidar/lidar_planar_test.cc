@@ -296,7 +296,7 @@ TEST(LidarPlanarIsm, AConfiguredScanAlwaysFits) {
   EXPECT_LT(PlanarLidarIsm::max_spans(c), grid::IsmPatch::kMaxSpans);
   PlanarLidarIsm ism(c);
   auto patch = std::make_unique<grid::IsmPatch>();
-  patch->reserve_spans(static_cast<std::uint32_t>(PlanarLidarIsm::max_spans(c)));
+  ism.reserve(*patch);
   sensor::LidarScan s = picket_fence();
   patch->reset(0, true);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *patch);
@@ -328,7 +328,7 @@ TEST(LidarPlanarIsm, AFullPatchRefusesFreeSpansNeverHits) {
   auto patch = std::make_unique<grid::IsmPatch>();  // kDefaultSpans: not reserved
   sensor::LidarScan s = picket_fence();
   auto reserved = std::make_unique<grid::IsmPatch>();
-  reserved->reserve_spans(static_cast<std::uint32_t>(PlanarLidarIsm::max_spans(room_config())));
+  ism.reserve(*reserved);
   reserved->reset(0, true);
   ism.insert(s, pose_at(0.01, 0.02, 0), grid, *reserved);
   ASSERT_EQ(ism.counters().patch_full.value(), 0u);
