@@ -491,6 +491,140 @@ void contradicting_fieldgrid(benchmark::State& st, PlaneMode mode) {
   rates(st, cells, kPixels);
 }
 
+// ---- the maximum configured load (firmware/bench/max_load.toml) -------------------------------
+// 2 cm cells, 1024^2 window, the vehicle at its centre; IPM into four log-odds layers (ground,
+// crop, and two elevated classes), the contradicting IPM into an evidence and a log-odds layer;
+// the default camera, dynamic plane; a crop-row field as max_load.cc renders it (rows along the
+// drive every 0.75 m, a person 9 m ahead, a post to the right). Per image ~40 000 cells (the
+// max_cells cap binds: the footprint inside the window is larger).
+
+constexpr std::uint8_t kMlGround = 1, kMlCrop = 2, kMlPerson = 4, kMlPost = 5;
+
+grid::GridSpec max_load_spec() {
+  grid::GridSpec s;
+  s.resolution_m = 0.02;
+  s.side_cells = 1024;
+  s.layer_count = 8;
+  const char* names[] = {"processed", "ground", "crop",     "human",
+                         "obstacle",  "canopy", "conflict", "range"};
+  for (std::size_t l = 0; l < 8; ++l) s.layers[l].name = names[l];
+  s.layers[5].kind = grid::LayerKind::kEvidence;
+  return s;
+}
+
+ism::IpmConfig max_load_ipm() {
+  ism::IpmConfig c;
+  c.classes.count = 4;
+  c.classes.entries[0] = {kMlGround, 1, 0.7, false};
+  c.classes.entries[1] = {kMlCrop, 2, 0.7, false};
+  c.classes.entries[2] = {kMlPerson, 3, 0.8, true};
+  c.classes.entries[3] = {kMlPost, 4, 0.8, true};
+  return c;
+}
+
+ism::ContradictingConfig max_load_contradicting() {
+  ism::ContradictingConfig c;
+  c.crop_classes = {1, {kMlCrop}};
+  c.ground_classes = {1, {kMlGround}};
+  c.evidence_layer = 5;
+  c.conflict_layer = 6;
+  return c;
+}
+
+/// Frame f of the max-load drive: heading 0.3 rad, 10 cm per image, a little roll and pitch.
+pose::PoseEstimate max_load_pose(int f) {
+  pose::PoseEstimate p = frame_pose(0);
+  const double s = 0.1 * (f % kFrames);
+  p.pose.position = Eigen::Vector3d(40.0 + 0.955 * s, 40.0 + 0.296 * s, 0.0);
+  p.pose.yaw_rad = 0.3;
+  return p;
+}
+
+const sensor::LabelImage& max_load_image() {
+  static const std::unique_ptr<sensor::LabelImage> img = [] {
+    auto out = std::make_unique<sensor::LabelImage>();
+    const ism::CameraModel cam{ism::CameraGeometry{}};
+    out->width = sensor::kMaxLabelWidth;
+    out->height = sensor::kMaxLabelHeight;
+    for (int v = 0; v < out->height; ++v) {
+      out->row_received[static_cast<std::size_t>(v)] = true;
+      for (int u = 0; u < out->width; ++u) {
+        const Eigen::Vector3d d = cam.ray_base(Eigen::Vector2d(u, v));
+        const Eigen::Vector3d o = cam.position_base();
+        std::uint8_t label = sensor::kLabelBackground;
+        double t_best = 1e9;
+        if (d.z() < 0.0) {
+          t_best = -o.z() / d.z();
+          const Eigen::Vector3d g = o + t_best * d;
+          const double r = g.y() - 0.375;
+          const bool row = std::fabs(r - 0.75 * std::round(r / 0.75)) < 0.15;
+          label = std::hypot(g.x(), g.y()) > 20.0 || row ? kMlCrop : kMlGround;
+        }
+        const struct {
+          double x, y, w, h;
+          std::uint8_t label;
+        } objects[] = {{9.0, 0.0, 0.5, 1.8, kMlPerson}, {6.0, -2.1, 0.2, 1.2, kMlPost}};
+        for (const auto& b : objects) {
+          if (!(d.x() > 1e-9)) continue;
+          const double t = (b.x - o.x()) / d.x();
+          const Eigen::Vector3d q = o + t * d;
+          if (t > 0.0 && t < t_best && std::fabs(q.y() - b.y) <= 0.5 * b.w && q.z() >= 0.0 &&
+              q.z() <= b.h) {
+            t_best = t;
+            label = b.label;
+          }
+        }
+        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                    static_cast<std::size_t>(u)] = label;
+      }
+    }
+    return out;
+  }();
+  return *img;
+}
+
+/// Both ISMs of the max-load camera with their patches (allocated once).
+struct MaxLoadRig {
+  MaxLoadRig() : grid(max_load_spec()), ipm(max_load_ipm()), contradicting(max_load_contradicting()) {
+    for (std::size_t l = 1; l <= 6; ++l) {
+      patches[l] = std::make_unique<IsmPatch>();
+      (l <= 4 ? ipm_set : contradicting_set)[l] = patches[l].get();
+    }
+    grid.recenter(40.0, 40.0);
+  }
+  void reset() {
+    for (std::size_t l = 1; l <= 6; ++l) patches[l]->reset(static_cast<std::uint8_t>(l), true);
+  }
+  grid::SemanticGrid grid;
+  ism::IpmIsm ipm;
+  ism::ContradictingIpmIsm contradicting;
+  std::array<std::unique_ptr<IsmPatch>, 8> patches;
+  ism::PatchSet ipm_set{}, contradicting_set{};
+};
+
+/// which: 0 IPM, 1 contradicting, 2 both (one image of the max-load cycle).
+void max_load_insert(benchmark::State& st, int which) {
+  auto rig = std::make_unique<MaxLoadRig>();
+  const sensor::LabelImage& img = max_load_image();
+  rig->reset();
+  rig->ipm.insert(img, max_load_pose(0), rig->grid, rig->ipm_set);
+  rig->contradicting.insert(img, max_load_pose(0), rig->grid, rig->contradicting_set);
+  const double cells = which == 1 ? rig->patches[5]->size() : rig->patches[1]->size();
+  int f = 0;
+  for (auto _ : st) {
+    rig->reset();
+    const pose::PoseEstimate p = max_load_pose(f++);
+    if (which != 1) benchmark::DoNotOptimize(rig->ipm.insert(img, p, rig->grid, rig->ipm_set));
+    if (which != 0)
+      benchmark::DoNotOptimize(rig->contradicting.insert(img, p, rig->grid, rig->contradicting_set));
+    benchmark::ClobberMemory();
+  }
+  st.SetItemsProcessed(st.iterations());
+  st.counters["cells"] = cells;
+  st.counters["ns/cell"] = benchmark::Counter(  // time / (iterations x cells), in ns
+      cells * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+
 const bool registered = [] {
   auto reg = [](const char* name, auto fn) {
     benchmark::RegisterBenchmark(name, fn)->Unit(benchmark::kMicrosecond);
@@ -509,6 +643,9 @@ const bool registered = [] {
       [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kDynamic); });
   reg("camera_contradicting_static/512/fieldgrid",
       [](benchmark::State& st) { contradicting_fieldgrid(st, PlaneMode::kStatic); });
+  reg("camera_max_load/ipm", [](benchmark::State& st) { max_load_insert(st, 0); });
+  reg("camera_max_load/contradicting", [](benchmark::State& st) { max_load_insert(st, 1); });
+  reg("camera_max_load/both", [](benchmark::State& st) { max_load_insert(st, 2); });
   return true;
 }();
 
