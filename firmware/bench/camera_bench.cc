@@ -20,6 +20,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <string>
 #include <utility>
 
 #include "core/math.h"
@@ -585,7 +586,8 @@ const sensor::LabelImage& max_load_image() {
 
 /// Both ISMs of the max-load camera with their patches (allocated once).
 struct MaxLoadRig {
-  MaxLoadRig() : grid(max_load_spec()), ipm(max_load_ipm()), contradicting(max_load_contradicting()) {
+  MaxLoadRig()
+      : grid(max_load_spec()), ipm(max_load_ipm()), contradicting(max_load_contradicting()) {
     for (std::size_t l = 1; l <= 6; ++l) {
       patches[l] = std::make_unique<IsmPatch>();
       (l <= 4 ? ipm_set : contradicting_set)[l] = patches[l].get();
@@ -602,8 +604,10 @@ struct MaxLoadRig {
   ism::PatchSet ipm_set{}, contradicting_set{};
 };
 
-/// which: 0 IPM, 1 contradicting, 2 both (one image of the max-load cycle).
-void max_load_insert(benchmark::State& st, int which) {
+/// which: 0 IPM, 1 contradicting, 2 both (one image of the max-load cycle), the image in
+/// `bands` bands one after the other (each band's set-up repeated: per band = whole / bands +
+/// set-up, the set-up = (T(n) - T(1)) / (n - 1)).
+void max_load_insert(benchmark::State& st, int which, int bands = 1) {
   auto rig = std::make_unique<MaxLoadRig>();
   const sensor::LabelImage& img = max_load_image();
   rig->reset();
@@ -614,9 +618,15 @@ void max_load_insert(benchmark::State& st, int which) {
   for (auto _ : st) {
     rig->reset();
     const pose::PoseEstimate p = max_load_pose(f++);
-    if (which != 1) benchmark::DoNotOptimize(rig->ipm.insert(img, p, rig->grid, rig->ipm_set));
-    if (which != 0)
-      benchmark::DoNotOptimize(rig->contradicting.insert(img, p, rig->grid, rig->contradicting_set));
+    for (int k = 0; k < bands; ++k) {
+      const ism::Band band{k, bands};
+      if (which != 1)
+        benchmark::DoNotOptimize(rig->ipm.insert(img, p, rig->grid, rig->ipm_set, band));
+      if (which != 0) {
+        benchmark::DoNotOptimize(
+            rig->contradicting.insert(img, p, rig->grid, rig->contradicting_set, band));
+      }
+    }
     benchmark::ClobberMemory();
   }
   st.SetItemsProcessed(st.iterations());
@@ -646,6 +656,13 @@ const bool registered = [] {
   reg("camera_max_load/ipm", [](benchmark::State& st) { max_load_insert(st, 0); });
   reg("camera_max_load/contradicting", [](benchmark::State& st) { max_load_insert(st, 1); });
   reg("camera_max_load/both", [](benchmark::State& st) { max_load_insert(st, 2); });
+  for (int bands : {4, 16}) {
+    const std::string n = std::to_string(bands);
+    reg(("camera_max_load/ipm_bands/" + n).c_str(),
+        [bands](benchmark::State& st) { max_load_insert(st, 0, bands); });
+    reg(("camera_max_load/contradicting_bands/" + n).c_str(),
+        [bands](benchmark::State& st) { max_load_insert(st, 1, bands); });
+  }
   return true;
 }();
 

@@ -6,6 +6,9 @@
 
 namespace fg::ism {
 
+static_assert(FootprintPlan::kMaxRows >= grid::kMaxWindowSide,
+              "a footprint plan holds every row of a grid window");
+
 namespace {
 
 bool validate_list(const ClassList& l, const char* name, std::string& error) {
@@ -15,6 +18,19 @@ bool validate_list(const ClassList& l, const char* name, std::string& error) {
     return false;
   }
   return true;
+}
+
+/// grid::combine(a, b) for masses of one plane each (m(O) = 0 or m(F) = 0), the same result:
+/// without a clash (one side vacuous, or both crop, or both ground) grid::combine divides by
+/// 65535^2, so floor(num / 65535) is exact without a 64-bit division; a clash (the planes
+/// contradict, a minority of cells) takes grid::combine.
+grid::Mass combine_planes(const grid::Mass& a, const grid::Mass& b, std::uint16_t& conflict) {
+  if ((a.o != 0 && b.f != 0) || (a.f != 0 && b.o != 0)) return grid::combine(a, b, conflict);
+  conflict = 0;
+  const std::uint64_t ao = a.o, af = a.f, at = a.theta();
+  const std::uint64_t bo = b.o, bf = b.f, bt = b.theta();
+  return {static_cast<std::uint16_t>((ao * bo + ao * bt + at * bo) / grid::kMassOne),
+          static_cast<std::uint16_t>((af * bf + af * bt + at * bf) / grid::kMassOne)};
 }
 
 }  // namespace
@@ -126,17 +142,20 @@ double ContradictingIpmIsm::reliability(double d_m, double h_m, double sigma_h_m
 
 std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image,
                                           const pose::PoseEstimate& pose,
-                                          const grid::SemanticGrid& grid, const PatchSet& patches) {
+                                          const grid::SemanticGrid& grid, const PatchSet& patches,
+                                          Band band) {
+  if (!band.valid()) return 0;
+  const bool first = band.k == 0;  // the image's counters once, in band 0
   if (!pose.valid) {
-    counters_.pose_invalid.inc();
+    if (first) counters_.pose_invalid.inc();
     return 0;
   }
   const PinholeIntrinsics& k = config_.camera.intrinsics;
   if (image.width != k.width || image.height != k.height) {
-    counters_.image_rejected.inc();
+    if (first) counters_.image_rejected.inc();
     return 0;
   }
-  counters_.images.inc();
+  if (first) counters_.images.inc();
   grid::IsmPatch* ev = patches[static_cast<std::size_t>(config_.evidence_layer)];
   grid::IsmPatch* cf = config_.conflict_layer >= 0
                            ? patches[static_cast<std::size_t>(config_.conflict_layer)]
@@ -162,71 +181,124 @@ std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image,
   const double nx = v[0].nadir_odom.x(), ny = v[0].nadir_odom.y();
   const double gain = (config_.p_conflict - 0.5) / grid::kMassOne;
   const bool lut = luts_[0] != nullptr;
+  const grid::Lattice& lat = grid.lattice();
+
+  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  plan_.build(std::array<const PlaneView*, 2>{&v[0], &v[1]}, lat, i0, i0 + grid.side(), j0,
+              j0 + grid.side(), config_.max_cells);
+  if (plan_.capped() && band.k == band.n - 1) counters_.cells_capped.inc();
+  std::uint32_t begin = 0, end = 0;
+  plan_.band_ranks(band, begin, end);
 
   std::uint32_t mapped = 0, vacuous = 0, written = 0, full = 0;
-  bool capped = false;
-  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
-  const std::array<const PlaneView*, 2> vp{&v[0], &v[1]};
-  for_each_visible_cell_of(
-      vp, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), config_.max_cells, capped,
-      [&](std::int64_t i, std::int64_t j, double x, double y, unsigned mask) {
-        const double d2 = (x - nx) * (x - nx) + (y - ny) * (y - ny);
-        std::array<grid::Mass, 2> m{};
-        for (std::size_t p = 0; p < 2; ++p) {
-          if ((mask & (1u << p)) == 0) continue;
-          const PackedPixel px =
-              lut ? luts_[p]->at(v[p].fp_from_odom_x.x() * x + v[p].fp_from_odom_x.y() * y +
-                                     v[p].fp_from_odom_x.z(),
-                                 v[p].fp_from_odom_y.x() * x + v[p].fp_from_odom_y.y() * y +
-                                     v[p].fp_from_odom_y.z())
-                  : view_pixel(v[p], x, y);
-          if (px == kNoPixel) continue;
-          const unsigned pu = px & 0xFFu, pv = px >> 8;
-          if (!image.row_received[pv]) continue;
-          const Seen s = seen_[image.labels[pv * sensor::kMaxLabelWidth + pu]];
-          if (s == Seen::kNothing) continue;
-          const double alpha = 1.0 / (1.0 + kappa[p] * d2);
-          const auto q =
-              static_cast<std::uint16_t>((s == Seen::kCrop ? crop_q : ground_q) * alpha + 0.5);
-          if (s == Seen::kCrop) {
-            m[p].o = q;
-          } else {
-            m[p].f = q;
+  std::array<std::array<PackedPixel, kChunk>, 2> px;
+  std::array<std::array<double, kChunk>, 2> alpha;
+  std::array<double, kChunk> d2;
+  std::array<std::int32_t, kChunk> ev_i, cf_i;
+  std::array<grid::Mass, kChunk> ev_m, cf_m;
+  plan_.for_each_run(
+      begin, end, [&](const FootprintPlan::Row& row, std::int64_t ib, std::int64_t ie) {
+        const double y = row.y;
+        for (std::int64_t c0 = ib; c0 < ie; c0 += kChunk) {
+          const int n = static_cast<int>(std::min<std::int64_t>(kChunk, ie - c0));
+          // 1. Per plane, over the cells it sees: pixel and alpha (vectorised divisions); the
+          // other cells get kNoPixel.
+          for (int c = 0; c < n; ++c) {
+            const double x =
+                lat.origin_x_m + (static_cast<double>(c0 + c) + 0.5) * lat.resolution_m;
+            d2[static_cast<std::size_t>(c)] = (x - nx) * (x - nx) + (y - ny) * (y - ny);
           }
-        }
-        const std::uint32_t c0 = m[0].o + m[0].f, c1 = m[1].o + m[1].f;
-        if (c0 == 0 && c1 == 0) {
-          ++vacuous;
-          return;
-        }
-        ++mapped;
-        std::uint16_t conflict = 0;
-        const grid::Mass fused = grid::combine(m[0], m[1], conflict);
-        if (ev != nullptr) {
-          const bool ok = ev_log ? ev->add(i, j, prob_u8_fast(grid::pignistic_occupied(fused)))
-                                 : ev->add(i, j, fused);
-          written += ok;
-          full += !ok;
-        }
-        const std::uint32_t both = (c0 * c1 + grid::kMassOne / 2) / grid::kMassOne;  // c, 1/65535
-        if (cf != nullptr && both > 0) {
-          const std::uint32_t kq = std::min<std::uint32_t>(conflict, both);
-          bool ok;
-          if (cf_log) {
-            ok = cf->add(i, j, prob_u8_fast(0.5 + gain * (2.0 * kq - static_cast<double>(both))));
-          } else {
-            ok = cf->add(
-                i, j,
-                grid::Mass{static_cast<std::uint16_t>(kq), static_cast<std::uint16_t>(both - kq)});
+          for (std::size_t p = 0; p < 2; ++p) {
+            const auto lo = static_cast<int>(std::clamp<std::int64_t>(row.a[p] - c0, 0, n));
+            const auto hi = static_cast<int>(std::clamp<std::int64_t>(row.b[p] + 1 - c0, lo, n));
+            PackedPixel* out = px[p].data();
+            std::fill(out, out + lo, kNoPixel);
+            std::fill(out + hi, out + n, kNoPixel);
+            if (lut) {
+              const PlaneView& w = v[p];
+              for (int c = lo; c < hi; ++c) {
+                const double x =
+                    lat.origin_x_m + (static_cast<double>(c0 + c) + 0.5) * lat.resolution_m;
+                out[c] = luts_[p]->at(
+                    w.fp_from_odom_x.x() * x + w.fp_from_odom_x.y() * y + w.fp_from_odom_x.z(),
+                    w.fp_from_odom_y.x() * x + w.fp_from_odom_y.y() * y + w.fp_from_odom_y.z());
+              }
+            } else {
+              view_pixels(v[p], lat, y, c0 + lo, hi - lo, out + lo);
+            }
+            for (int c = lo; c < hi; ++c) {
+              const auto u = static_cast<std::size_t>(c);
+              alpha[p][u] = 1.0 / (1.0 + kappa[p] * d2[u]);
+            }
           }
-          written += ok;
-          full += !ok;
+          // 2. Per cell: the planes' masses and their combination.
+          int mapped_n = 0, cf_n = 0;
+          for (int c = 0; c < n; ++c) {
+            const auto u = static_cast<std::size_t>(c);
+            std::array<grid::Mass, 2> m{};
+            for (std::size_t p = 0; p < 2; ++p) {
+              const PackedPixel q = px[p][u];
+              if (q == kNoPixel) continue;
+              const unsigned pu = q & 0xFFu, pv = q >> 8;
+              if (!image.row_received[pv]) continue;
+              const Seen s = seen_[image.labels[pv * sensor::kMaxLabelWidth + pu]];
+              if (s == Seen::kNothing) continue;
+              const auto mq = static_cast<std::uint16_t>(
+                  (s == Seen::kCrop ? crop_q : ground_q) * alpha[p][u] + 0.5);
+              if (s == Seen::kCrop) {
+                m[p].o = mq;
+              } else {
+                m[p].f = mq;
+              }
+            }
+            const std::uint32_t c0m = m[0].o + m[0].f, c1m = m[1].o + m[1].f;
+            if (c0m == 0 && c1m == 0) {
+              ++vacuous;
+              continue;
+            }
+            std::uint16_t conflict = 0;
+            const grid::Mass fused = combine_planes(m[0], m[1], conflict);
+            const std::uint32_t both = (c0m * c1m + grid::kMassOne / 2) / grid::kMassOne;  // c
+            const std::uint32_t kq = std::min<std::uint32_t>(conflict, both);
+            const auto e = static_cast<std::size_t>(mapped_n);
+            ev_i[e] = static_cast<std::int32_t>(c0 + c);
+            ev_m[e] = fused;
+            cf_i[static_cast<std::size_t>(cf_n)] = ev_i[e];
+            cf_m[static_cast<std::size_t>(cf_n)] =
+                grid::Mass{static_cast<std::uint16_t>(kq), static_cast<std::uint16_t>(both - kq)};
+            cf_n += both > 0;
+            ++mapped_n;
+          }
+          // 3. The entries, a patch at a time (a patch's add() is a chain through its size).
+          mapped += static_cast<std::uint32_t>(mapped_n);
+          if (ev != nullptr) {
+            for (int q = 0; q < mapped_n; ++q) {
+              const auto u = static_cast<std::size_t>(q);
+              const bool ok =
+                  ev_log ? ev->add(ev_i[u], row.j, prob_u8_fast(grid::pignistic_occupied(ev_m[u])))
+                         : ev->add(ev_i[u], row.j, ev_m[u]);
+              written += ok;
+              full += !ok;
+            }
+          }
+          if (cf != nullptr) {
+            for (int q = 0; q < cf_n; ++q) {
+              const auto u = static_cast<std::size_t>(q);
+              const grid::Mass& k2 = cf_m[u];  // m(O) = K, m(F) = c - K
+              const bool ok =
+                  cf_log ? cf->add(cf_i[u], row.j,
+                                   prob_u8_fast(0.5 + gain * (2.0 * k2.o -
+                                                              static_cast<double>(k2.o + k2.f))))
+                         : cf->add(cf_i[u], row.j, k2);
+              written += ok;
+              full += !ok;
+            }
+          }
         }
       });
   counters_.cells_mapped.inc(mapped);
   counters_.cells_vacuous.inc(vacuous);
   counters_.patch_full.inc(full);
-  if (capped) counters_.cells_capped.inc();
   return written;
 }
 

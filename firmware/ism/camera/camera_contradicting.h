@@ -91,7 +91,7 @@ class ContradictingIpmIsm {
   /// patches[conflict_layer] (appends; caller resets, distinct_cells = true allowed, and fuses).
   /// Cost: see the header comment; no allocation. Returns the patch entries written.
   std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
-                       const grid::SemanticGrid& grid, const PatchSet& patches);
+                       const grid::SemanticGrid& grid, const PatchSet& patches, Band band = {});
 
   /// Views of the ground (0) and crop (1) plane at `pose`.
   std::array<PlaneView, 2> views(const pose::Pose3& pose) const;
@@ -107,10 +107,13 @@ class ContradictingIpmIsm {
 
  private:
   enum class Seen : std::uint8_t { kNothing, kCrop, kGround };
+  /// Cells per pass of the row kernel (stack arrays of 42 bytes per cell).
+  static constexpr int kChunk = 256;
   ContradictingConfig config_;
   CameraModel camera_;
   std::array<std::unique_ptr<StaticPixelLut>, 2> luts_;
   std::array<Seen, 256> seen_{};
+  FootprintPlan plan_;  ///< the union of both planes' visible cells, as rows
   Counters counters_;
 };
 

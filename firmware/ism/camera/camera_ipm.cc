@@ -6,6 +6,9 @@
 
 namespace fg::ism {
 
+static_assert(FootprintPlan::kMaxRows >= grid::kMaxWindowSide,
+              "a footprint plan holds every row of a grid window");
+
 grid::Mass mass_of_probability(double p) {
   return grid::to_mass(std::max(0.0, 2.0 * p - 1.0), std::max(0.0, 1.0 - 2.0 * p));
 }
@@ -127,41 +130,70 @@ PackedPixel IpmIsm::pixel(const PlaneView& v, double x, double y) const {
 
 template <bool kLut>
 std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView& v,
-                                const grid::SemanticGrid& grid, const CameraTargets& t) {
+                                const grid::Lattice& lat, const CameraTargets& t,
+                                std::uint32_t begin, std::uint32_t end) {
   std::uint32_t mapped = 0, cut = 0, missing = 0, no_lut = 0, full = 0;
-  bool capped = false;
-  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
-  for_each_visible_cell(
-      v, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), config_.max_cells, capped,
-      [&](std::int64_t i, std::int64_t j, double x, double y) {
-        PackedPixel px;
-        if constexpr (kLut) {
-          px = lut_->at(v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * y + v.fp_from_odom_x.z(),
-                        v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * y + v.fp_from_odom_y.z());
-          if (px == kNoPixel) {
-            ++no_lut;
-            return;
+  std::array<PackedPixel, kChunk> px;
+  std::array<std::int32_t, kChunk> cell_i;
+  std::array<std::uint8_t, kChunk> cell_label;
+  plan_.for_each_run(
+      begin, end, [&](const FootprintPlan::Row& row, std::int64_t ib, std::int64_t ie) {
+        for (std::int64_t c0 = ib; c0 < ie; c0 += kChunk) {
+          const int n = static_cast<int>(std::min<std::int64_t>(kChunk, ie - c0));
+          // 1. Pixels (vectorised division, or the table).
+          if constexpr (kLut) {
+            for (int k = 0; k < n; ++k) {
+              const double x =
+                  lat.origin_x_m + (static_cast<double>(c0 + k) + 0.5) * lat.resolution_m;
+              px[static_cast<std::size_t>(k)] = lut_->at(
+                  v.fp_from_odom_x.x() * x + v.fp_from_odom_x.y() * row.y + v.fp_from_odom_x.z(),
+                  v.fp_from_odom_y.x() * x + v.fp_from_odom_y.y() * row.y + v.fp_from_odom_y.z());
+            }
+          } else {
+            view_pixels(v, lat, row.y, c0, n, px.data());
           }
-        } else {
-          px = view_pixel(v, x, y);
-        }
-        const unsigned pu = px & 0xFFu, pv = px >> 8;
-        const std::uint8_t label = image.labels[pv * sensor::kMaxLabelWidth + pu];
-        if (!image.row_received[pv] || label == sensor::kLabelMissing) {
-          ++missing;
-          return;
-        }
-        if (static_cast<int>(pv) < foot_[pu]) {
-          ++cut;
-          return;
-        }
-        ++mapped;
-        for (int k = 0; k < t.count; ++k) {
-          const auto n = static_cast<std::size_t>(k);
-          const auto s = static_cast<std::size_t>(t.slot[n]);
-          const bool ok = t.log_odds[n] ? t.patch[n]->add(i, j, prob_[s][label])
-                                        : t.patch[n]->add(i, j, mass_[s][label]);
-          full += !ok;
+          // 2. The cells that get a value, with their label.
+          int m = 0;
+          for (int k = 0; k < n; ++k) {
+            const PackedPixel p = px[static_cast<std::size_t>(k)];
+            if (kLut && p == kNoPixel) {
+              ++no_lut;
+              continue;
+            }
+            const unsigned pu = p & 0xFFu, pv = p >> 8;
+            const std::uint8_t label = image.labels[pv * sensor::kMaxLabelWidth + pu];
+            if (!image.row_received[pv] || label == sensor::kLabelMissing) {
+              ++missing;
+              continue;
+            }
+            if (static_cast<int>(pv) < foot_[pu]) {
+              ++cut;
+              continue;
+            }
+            cell_i[static_cast<std::size_t>(m)] = static_cast<std::int32_t>(c0 + k);
+            cell_label[static_cast<std::size_t>(m++)] = label;
+          }
+          mapped += static_cast<std::uint32_t>(m);
+          // 3. One entry per cell and target layer, a layer at a time (a patch's add() is a chain
+          // through its size: one patch per loop keeps it short; interleaved layers ran 2x slower).
+          for (int l = 0; l < t.count; ++l) {
+            const auto u = static_cast<std::size_t>(l);
+            grid::IsmPatch& patch = *t.patch[u];
+            const auto s = static_cast<std::size_t>(t.slot[u]);
+            if (t.log_odds[u]) {
+              const std::array<grid::ProbU8, 256>& prob = prob_[s];
+              for (int q = 0; q < m; ++q) {
+                const auto w = static_cast<std::size_t>(q);
+                full += !patch.add(cell_i[w], row.j, prob[cell_label[w]]);
+              }
+            } else {
+              const std::array<grid::Mass, 256>& mass = mass_[s];
+              for (int q = 0; q < m; ++q) {
+                const auto w = static_cast<std::size_t>(q);
+                full += !patch.add(cell_i[w], row.j, mass[cell_label[w]]);
+              }
+            }
+          }
         }
       });
   counters_.cells_mapped.inc(mapped);
@@ -169,22 +201,23 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
   counters_.cells_missing.inc(missing);
   counters_.cells_no_lut.inc(no_lut);
   counters_.patch_full.inc(full);
-  if (capped) counters_.cells_capped.inc();
   return mapped * static_cast<std::uint32_t>(t.count) - full;
 }
 
 std::uint32_t IpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
-                             const grid::SemanticGrid& grid, const PatchSet& patches) {
+                             const grid::SemanticGrid& grid, const PatchSet& patches, Band band) {
+  if (!band.valid()) return 0;
+  const bool first = band.k == 0;  // the image's counters once, in band 0
   if (!pose.valid) {
-    counters_.pose_invalid.inc();
+    if (first) counters_.pose_invalid.inc();
     return 0;
   }
   const PinholeIntrinsics& k = config_.camera.intrinsics;
   if (image.width != k.width || image.height != k.height) {
-    counters_.image_rejected.inc();
+    if (first) counters_.image_rejected.inc();
     return 0;
   }
-  counters_.images.inc();
+  if (first) counters_.images.inc();
   const CameraTargets t = camera_targets(layers_, layer_count_, grid, patches);
   if (t.count == 0) return 0;
   // Fig. 6: the foot row of each column, scanning rows from the bottom (near) upwards.
@@ -208,7 +241,14 @@ std::uint32_t IpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEs
     }
   }
   const PlaneView v = view(pose.pose);
-  return lut_ ? map_cells<true>(image, v, grid, t) : map_cells<false>(image, v, grid, t);
+  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  plan_.build(std::array<const PlaneView*, 1>{&v}, grid.lattice(), i0, i0 + grid.side(), j0,
+              j0 + grid.side(), config_.max_cells);
+  if (plan_.capped() && band.k == band.n - 1) counters_.cells_capped.inc();
+  std::uint32_t begin = 0, end = 0;
+  plan_.band_ranks(band, begin, end);
+  return lut_ ? map_cells<true>(image, v, grid.lattice(), t, begin, end)
+              : map_cells<false>(image, v, grid.lattice(), t, begin, end);
 }
 
 }  // namespace fg::ism

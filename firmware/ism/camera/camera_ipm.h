@@ -111,7 +111,7 @@ class IpmIsm {
   /// min(max_cells, cells of the range disc in the window). No allocation.
   /// Returns the patch entries written.
   std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
-                       const grid::SemanticGrid& grid, const PatchSet& patches);
+                       const grid::SemanticGrid& grid, const PatchSet& patches, Band band = {});
 
   /// The ground-plane view at `pose` and the pixel insert() uses for odom point (x, y) in it
   /// (LUT or homography by mode; kNoPixel outside the LUT). For tests and tools.
@@ -124,9 +124,12 @@ class IpmIsm {
   const Counters& counters() const { return counters_; }
 
  private:
+  /// Cells per pass of the row kernel (stack arrays of 7 bytes per cell).
+  static constexpr int kChunk = 256;
   template <bool kLut>
   std::uint32_t map_cells(const sensor::LabelImage& image, const PlaneView& view,
-                          const grid::SemanticGrid& grid, const CameraTargets& t);
+                          const grid::Lattice& lat, const CameraTargets& t, std::uint32_t begin,
+                          std::uint32_t end);
 
   IpmConfig config_;
   CameraModel camera_;
@@ -139,6 +142,7 @@ class IpmIsm {
   bool any_elevated_ = false;
   std::array<std::int16_t, sensor::kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
   std::array<std::int16_t, sensor::kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
+  FootprintPlan plan_;  ///< the visible cells of the image being mapped, as rows
   Counters counters_;
 };
 

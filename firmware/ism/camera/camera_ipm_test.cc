@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 #include <utility>
+#include <vector>
 
 #include "ism/camera/camera_test_support.h"
 #include "sensor/camera_frame.h"
@@ -17,6 +18,7 @@ using testing::camera_pose;
 using testing::kCrop;
 using testing::kGround;
 using testing::kPerson;
+constexpr std::uint8_t kPost = 5;
 using Cells = std::map<std::pair<std::int64_t, std::int64_t>, int>;
 
 IpmConfig ipm_config(PlaneMode mode = PlaneMode::kDynamic) {
@@ -94,6 +96,114 @@ std::unique_ptr<sensor::LabelImage> person_image(const CameraModel& cam, const p
                            if (t0 <= t1 && (!ground || t0 < (g - o).norm())) return kPerson;
                            return ground ? kGround : sensor::kLabelBackground;
                          });
+}
+
+// ---- the row kernels against the per-cell reference, and bands --------------------------------
+
+using Entries = std::vector<grid::IsmPatch::Entry>;
+
+Entries entries_of(const grid::IsmPatch& p) {
+  Entries out;
+  for (std::uint32_t k = 0; k < p.size(); ++k) out.push_back(p[k]);
+  return out;
+}
+
+bool same_entries(const Entries& a, const Entries& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    if (a[k].i != b[k].i || a[k].j != b[k].j || a[k].a != b[k].a || a[k].b != b[k].b) return false;
+  }
+  return true;
+}
+
+struct RefCounts {
+  std::uint64_t mapped = 0, cut = 0, missing = 0, no_lut = 0, capped = 0;
+};
+
+/// The IPM cell by cell, as it was written before the row kernels: every visible cell of
+/// for_each_visible_cell, its pixel from IpmIsm::pixel, the Fig. 6 foot per column (spread over
+/// the neighbours), one entry per mapped layer (layers in the order the classes name them).
+std::vector<Entries> reference_ipm(const IpmIsm& ism, const sensor::LabelImage& img,
+                                   const pose::PoseEstimate& p, const grid::SemanticGrid& grid,
+                                   RefCounts& n) {
+  const IpmConfig& c = ism.config();
+  std::vector<int> layers;
+  for (int k = 0; k < c.classes.count; ++k) {
+    const int l = c.classes.entries[static_cast<std::size_t>(k)].layer;
+    if (l >= 0 && std::find(layers.begin(), layers.end(), l) == layers.end()) layers.push_back(l);
+  }
+  auto value = [&](int layer, std::uint8_t label) {
+    double q = c.p_free;
+    for (int k = 0; k < c.classes.count; ++k) {
+      const CameraClass& e = c.classes.entries[static_cast<std::size_t>(k)];
+      if (e.layer == layer && e.class_id == label) q = e.p_class;
+    }
+    return q;
+  };
+  auto elevated = [&](std::uint8_t label) {
+    for (int k = 0; k < c.classes.count; ++k) {
+      const CameraClass& e = c.classes.entries[static_cast<std::size_t>(k)];
+      if (e.class_id == label && e.elevated) return true;
+    }
+    return false;
+  };
+  std::vector<int> column(img.width, -1), foot(img.width, -1);
+  if (c.cut_off) {
+    for (int v = img.height - 1; v >= 0; --v) {
+      if (!img.row_received[static_cast<std::size_t>(v)]) continue;
+      for (int u = 0; u < img.width; ++u) {
+        if (column[static_cast<std::size_t>(u)] < 0 &&
+            elevated(img.at(static_cast<std::uint16_t>(u), static_cast<std::uint16_t>(v))))
+          column[static_cast<std::size_t>(u)] = v;
+      }
+    }
+    for (int u = 0; u < img.width; ++u) {
+      for (int w = std::max(0, u - c.cut_off_spread_px);
+           w <= std::min(img.width - 1, u + c.cut_off_spread_px); ++w)
+        foot[static_cast<std::size_t>(u)] =
+            std::max(foot[static_cast<std::size_t>(u)], column[static_cast<std::size_t>(w)]);
+    }
+  }
+  std::vector<Entries> out(layers.size());
+  const PlaneView v = ism.view(p.pose);
+  bool capped = false;
+  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  for_each_visible_cell(
+      v, grid.lattice(), i0, i0 + grid.side(), j0, j0 + grid.side(), c.max_cells, capped,
+      [&](std::int64_t i, std::int64_t j, double x, double y) {
+        const PackedPixel px = ism.pixel(v, x, y);
+        if (ism.lut() != nullptr && px == kNoPixel) {
+          ++n.no_lut;
+          return;
+        }
+        const auto pu = static_cast<std::uint16_t>(px & 0xFF),
+                   pv = static_cast<std::uint16_t>(px >> 8);
+        const std::uint8_t label = img.at(pu, pv);
+        if (!img.row_received[pv] || label == sensor::kLabelMissing) {
+          ++n.missing;
+          return;
+        }
+        if (pv < foot[pu]) {
+          ++n.cut;
+          return;
+        }
+        ++n.mapped;
+        for (std::size_t l = 0; l < layers.size(); ++l) {
+          const double q = value(layers[l], label);
+          grid::IsmPatch::Entry e{static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), 0, 0};
+          if (grid.spec().layers[static_cast<std::size_t>(layers[l])].kind ==
+              grid::LayerKind::kLogOdds) {
+            e.a = grid::to_prob_u8(q);
+          } else {
+            const grid::Mass m = mass_of_probability(q);
+            e.a = m.o;
+            e.b = m.f;
+          }
+          out[l].push_back(e);
+        }
+      });
+  n.capped += capped;
+  return out;
 }
 
 TEST(CameraIpm, Fig5ValuesAndOnePatchPerLayer) {
@@ -265,6 +375,207 @@ TEST(CameraIpm, DynamicPlaneFollowsThePitchStaticDoesNot) {
   }
   EXPECT_NEAR(centroid[0], 10.25, 0.1);
   EXPECT_GT(std::fabs(centroid[1] - 10.25), 1.0);
+}
+
+/// A crop-row field as the max-load bench renders it (rows along the pose's heading every
+/// 0.75 m, 0.3 m wide), a person 9 m ahead and a post 6 m ahead, 2.1 m to the right.
+std::unique_ptr<sensor::LabelImage> field_image(const CameraModel& cam, const pose::Pose3& pose) {
+  const double c = std::cos(pose.yaw_rad), s = std::sin(pose.yaw_rad);
+  return testing::render(
+      cam, pose, [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) -> std::uint8_t {
+        // Ray in the pose's frame (yaw only; the attitude is in the ray already).
+        const Eigen::Vector3d ob((o.x() - pose.position.x()) * c + (o.y() - pose.position.y()) * s,
+                                 -(o.x() - pose.position.x()) * s + (o.y() - pose.position.y()) * c,
+                                 o.z());
+        const Eigen::Vector3d db(d.x() * c + d.y() * s, -d.x() * s + d.y() * c, d.z());
+        double t_best = 1e9;
+        std::uint8_t label = sensor::kLabelBackground;
+        if (db.z() < -1e-9) {
+          t_best = -ob.z() / db.z();
+          const Eigen::Vector3d g = ob + t_best * db;
+          const double r = g.y() - 0.375;
+          label = std::fabs(r - 0.75 * std::round(r / 0.75)) < 0.15 ? kCrop : kGround;
+        }
+        const struct {
+          double x, y, w, h;
+          std::uint8_t label;
+        } objects[] = {{9.0, 0.0, 0.5, 1.8, kPerson}, {6.0, -2.1, 0.2, 1.2, kPost}};
+        for (const auto& b : objects) {
+          if (!(db.x() > 1e-9)) continue;
+          const double t = (b.x - ob.x()) / db.x();
+          const Eigen::Vector3d q = ob + t * db;
+          if (t > 0.0 && t < t_best && std::fabs(q.y() - b.y) <= 0.5 * b.w && q.z() >= 0.0 &&
+              q.z() <= b.h) {
+            t_best = t;
+            label = b.label;
+          }
+        }
+        return label;
+      });
+}
+
+/// Ground and person layers log-odds, crop into the evidence layer 2, two elevated classes.
+IpmConfig field_config(PlaneMode mode, std::uint32_t max_cells, double res) {
+  IpmConfig c;
+  c.plane = mode;
+  c.lut_resolution_m = res / 2;
+  c.max_cells = max_cells;
+  c.classes.count = 4;
+  c.classes.entries[0] = {kGround, 0, 0.7, false};
+  c.classes.entries[1] = {kCrop, 2, 0.75, false};
+  c.classes.entries[2] = {kPerson, 1, 0.8, true};
+  c.classes.entries[3] = {kPost, 1, 0.85, true};
+  return c;
+}
+
+struct FieldCase {
+  double res;
+  std::int32_t side;
+  PlaneMode mode;
+  double x, y, yaw, roll, pitch;
+  std::uint32_t max_cells;
+  bool drop_rows;
+};
+
+/// Real workloads: the max-load grid (2 cm, 1024^2) at headings all round, both plane modes,
+/// the cap binding (mid-row), lost rows; and a 0.1 m grid.
+const FieldCase kFieldCases[] = {
+    {0.02, 1024, PlaneMode::kDynamic, 40.0, 40.0, 0.3, 0.01, -0.02, 40000, false},
+    {0.02, 1024, PlaneMode::kDynamic, 40.3, 39.9, 1.2, -0.02, 0.03, 40000, false},
+    {0.02, 1024, PlaneMode::kDynamic, 39.7, 40.2, 2.8, 0.0, 0.0, 40000, true},
+    {0.02, 1024, PlaneMode::kDynamic, 40.1, 40.1, -2.0, 0.02, 0.01, 7001, false},
+    {0.02, 1024, PlaneMode::kStatic, 40.0, 40.0, -0.7, 0.01, -0.02, 40000, false},
+    {0.02, 1024, PlaneMode::kStatic, 40.2, 39.8, 1.9, 0.0, 0.0, 12345, true},
+    {0.1, 512, PlaneMode::kDynamic, 25.6, 25.6, 0.25 * core::kPi, 0.01, -0.02, 40000, false},
+    {0.1, 512, PlaneMode::kStatic, 25.6, 25.6, 3.0, 0.0, 0.0, 40000, false},
+};
+
+std::unique_ptr<sensor::LabelImage> field_case_image(const IpmIsm& ism, const FieldCase& fc,
+                                                     const pose::PoseEstimate& p) {
+  auto img = field_image(ism.camera(), p.pose);
+  if (fc.drop_rows) {
+    for (int v = 50; v < 58; ++v) img->row_received[static_cast<std::size_t>(v)] = false;
+    for (int u = 0; u < 160; ++u)
+      img->labels[70 * sensor::kMaxLabelWidth + u] = sensor::kLabelMissing;
+  }
+  return img;
+}
+
+/// Layers 0, 1 (log-odds) and 2 (evidence) of camera_grid_spec(res, side).
+struct FieldRig {
+  FieldRig(const IpmConfig& c, double res, std::int32_t side)
+      : grid(camera_grid_spec(res, side)), ism(c) {
+    for (std::size_t l = 0; l < 3; ++l) {
+      patch[l] = std::make_unique<grid::IsmPatch>();
+      set[l] = patch[l].get();
+    }
+  }
+  std::uint32_t insert(const sensor::LabelImage& img, const pose::PoseEstimate& p, Band band = {}) {
+    for (std::size_t l = 0; l < 3; ++l) set[l]->reset(static_cast<std::uint8_t>(l), true);
+    return ism.insert(img, p, grid, set, band);
+  }
+  grid::SemanticGrid grid;
+  IpmIsm ism;
+  std::array<std::unique_ptr<grid::IsmPatch>, 3> patch;
+  PatchSet set{};
+};
+
+TEST(CameraIpm, RowKernelsWriteWhatThePerCellReferenceWrites) {
+  std::uint64_t cut = 0;
+  for (const FieldCase& fc : kFieldCases) {
+    auto rig =
+        std::make_unique<FieldRig>(field_config(fc.mode, fc.max_cells, fc.res), fc.res, fc.side);
+    const pose::PoseEstimate p = camera_pose(fc.x, fc.y, fc.yaw, fc.roll, fc.pitch);
+    rig->grid.recenter(fc.x, fc.y);
+    auto img = field_case_image(rig->ism, fc, p);
+    const std::uint32_t written = rig->insert(*img, p);
+    RefCounts n;
+    const std::vector<Entries> ref = reference_ipm(rig->ism, *img, p, rig->grid, n);
+    ASSERT_EQ(ref.size(), 3u);
+    const std::size_t layer_of_slot[3] = {0, 2, 1};  // the order the classes name the layers
+    std::size_t total = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      EXPECT_TRUE(same_entries(entries_of(*rig->set[layer_of_slot[k]]), ref[k]))
+          << "res " << fc.res << " yaw " << fc.yaw << " layer " << layer_of_slot[k];
+      total += ref[k].size();
+    }
+    EXPECT_EQ(written, total);
+    EXPECT_GT(ref[0].size(), fc.res < 0.05 ? 5000u : 1000u);
+    const IpmIsm::Counters& c = rig->ism.counters();
+    EXPECT_EQ(c.cells_mapped.value(), n.mapped);
+    EXPECT_EQ(c.cells_cut_off.value(), n.cut);
+    EXPECT_EQ(c.cells_missing.value(), n.missing);
+    EXPECT_EQ(c.cells_no_lut.value(), n.no_lut);
+    EXPECT_EQ(c.cells_capped.value(), n.capped);
+    EXPECT_TRUE(fc.max_cells == 40000 || n.capped == 1u);
+    EXPECT_TRUE(!fc.drop_rows || n.missing > 0u);
+    cut += n.cut;
+  }
+  EXPECT_GT(cut, 1000u);  // behind the person and the post
+}
+
+TEST(CameraIpm, BandsWriteTheWholeInsertsCellsAndFuseToTheSameGrid) {
+  for (const FieldCase& fc : {kFieldCases[0], kFieldCases[3], kFieldCases[5], kFieldCases[6]}) {
+    for (int bands : {2, 3, 7, 16}) {
+      const IpmConfig config = field_config(fc.mode, fc.max_cells, fc.res);
+      auto whole = std::make_unique<FieldRig>(config, fc.res, fc.side);
+      auto split = std::make_unique<FieldRig>(config, fc.res, fc.side);
+      const pose::PoseEstimate p = camera_pose(fc.x, fc.y, fc.yaw, fc.roll, fc.pitch);
+      whole->grid.recenter(fc.x, fc.y);
+      split->grid.recenter(fc.x, fc.y);
+      auto img = field_case_image(whole->ism, fc, p);
+      const std::uint32_t n_whole = whole->insert(*img, p);
+      std::array<Entries, 3> want, got;
+      for (std::size_t l = 0; l < 3; ++l) {
+        want[l] = entries_of(*whole->set[l]);
+        whole->grid.fuse(*whole->set[l]);
+      }
+      std::uint32_t n_split = 0;
+      for (int k = 0; k < bands; ++k) {
+        n_split += split->insert(*img, p, Band{k, bands});
+        for (std::size_t l = 0; l < 3; ++l) {
+          const Entries e = entries_of(*split->set[l]);
+          got[l].insert(got[l].end(), e.begin(), e.end());
+          split->grid.fuse(*split->set[l]);
+        }
+      }
+      EXPECT_EQ(n_split, n_whole);
+      for (std::size_t l = 0; l < 3; ++l) EXPECT_TRUE(same_entries(got[l], want[l])) << bands;
+      // The grids, cell by cell.
+      std::size_t differ = 0, written = 0;
+      const std::int64_t i0 = whole->grid.window_i0(), j0 = whole->grid.window_j0();
+      for (std::int64_t j = j0; j < j0 + fc.side; ++j) {
+        for (std::int64_t i = i0; i < i0 + fc.side; ++i) {
+          for (int l = 0; l < 2; ++l) {
+            differ += whole->grid.log_odds(l, i, j) != split->grid.log_odds(l, i, j);
+            written += whole->grid.log_odds(l, i, j) != 0;
+          }
+          const grid::EvidenceCell& a = whole->grid.evidence(2, i, j);
+          const grid::EvidenceCell& b = split->grid.evidence(2, i, j);
+          differ += a.m.o != b.m.o || a.m.f != b.m.f || a.k != b.k;
+        }
+      }
+      EXPECT_EQ(differ, 0u) << bands;
+      EXPECT_GT(written, 2000u);
+      const IpmIsm::Counters &cw = whole->ism.counters(), &cs = split->ism.counters();
+      EXPECT_EQ(cs.images.value(), cw.images.value());
+      EXPECT_EQ(cs.cells_mapped.value(), cw.cells_mapped.value());
+      EXPECT_EQ(cs.cells_cut_off.value(), cw.cells_cut_off.value());
+      EXPECT_EQ(cs.cells_missing.value(), cw.cells_missing.value());
+      EXPECT_EQ(cs.cells_no_lut.value(), cw.cells_no_lut.value());
+      EXPECT_EQ(cs.cells_capped.value(), cw.cells_capped.value());
+    }
+  }
+  // An invalid band writes nothing.
+  Rig rig(ipm_config());
+  const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
+  rig.grid.recenter(25.6, 25.6);
+  auto img = person_image(rig.ism.camera(), p.pose);
+  for (int l = 0; l < 2; ++l)
+    rig.set[static_cast<std::size_t>(l)]->reset(static_cast<std::uint8_t>(l), true);
+  EXPECT_EQ(rig.ism.insert(*img, p, rig.grid, rig.set, Band{2, 2}), 0u);
+  EXPECT_EQ(rig.ism.insert(*img, p, rig.grid, rig.set, Band{0, 0}), 0u);
+  EXPECT_EQ(rig.ism.counters().images.value(), 0u);
 }
 
 TEST(CameraIpm, ValidateNamesTheField) {

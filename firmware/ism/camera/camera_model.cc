@@ -231,6 +231,12 @@ StaticPixelLut::StaticPixelLut(const CameraModel& camera, double plane_z_m, doub
   }
 }
 
+void FootprintPlan::band_ranks(const Band& b, std::uint32_t& begin, std::uint32_t& end) const {
+  const auto n = static_cast<std::uint64_t>(b.n), k = static_cast<std::uint64_t>(b.k);
+  begin = static_cast<std::uint32_t>(k * visits_ / n);
+  end = static_cast<std::uint32_t>((k + 1) * visits_ / n);
+}
+
 bool validate_footprint(const char* prefix, double max_range_m, double min_depth_m,
                         std::uint32_t max_cells, std::string& error) {
   const std::string p = prefix;

@@ -173,6 +173,55 @@ std::uint32_t for_each_visible_cell_of(const std::array<const PlaneView*, N>& vi
                                        std::int64_t j0, std::int64_t j1, std::uint32_t max_cells,
                                        bool& capped, Visit&& visit);
 
+/// Band k of n of one image's footprint (the camera ISMs' insert): the visits of ranks
+/// [k N / n, (k + 1) N / n) of the N cells the whole insert visits (for_each_visible_cell_of's
+/// order, max_cells applied), so the n bands write disjoint cell sets that together are the
+/// whole insert's, and each band about N / n of them. Band{0, 1} is the whole image.
+struct Band {
+  int k = 0;
+  int n = 1;
+  bool valid() const { return n >= 1 && k >= 0 && k < n; }
+};
+
+/// The visits of for_each_visible_cell_of (N <= 2 views) as row pieces: built in O(rows) (the
+/// same row spans), then any rank range of the visits is walked as runs of cells, so the ISMs
+/// map a row at a time and a Band costs its rows plus O(log rows). kMaxRows rows (a grid
+/// window's side, grid::kMaxWindowSide); 96 KiB.
+class FootprintPlan {
+ public:
+  static constexpr std::size_t kMaxRows = 1024;
+  struct Row {
+    std::int64_t j = 0;
+    double y = 0.0;                        ///< row centre (odom)
+    std::array<std::int64_t, 2> a{}, b{};  ///< view k sees cells [a[k], b[k]] (a > b: none)
+    std::array<std::int64_t, 2> seg_begin{}, seg_end{};  ///< the union: 1 or 2 [begin, end)
+    int segments = 0;
+    std::uint32_t first = 0;  ///< visit rank of the row's first cell
+    std::uint32_t cells = 0;  ///< visits of the row (the union, cut at max_cells)
+  };
+
+  /// Plans the visits of `views` over the window [i0, i1) x [j0, j1) (j1 - j0 <= kMaxRows).
+  template <std::size_t N>
+  void build(const std::array<const PlaneView*, N>& views, const grid::Lattice& lat,
+             std::int64_t i0, std::int64_t i1, std::int64_t j0, std::int64_t j1,
+             std::uint32_t max_cells);
+
+  std::uint32_t visits() const { return visits_; }
+  bool capped() const { return capped_; }
+  /// Visit ranks of band `b` (which must be valid).
+  void band_ranks(const Band& b, std::uint32_t& begin, std::uint32_t& end) const;
+  /// run(row, i_begin, i_end) for the visits of ranks [begin, end): runs of consecutive cells
+  /// of one row, in visit order.
+  template <typename Run>
+  void for_each_run(std::uint32_t begin, std::uint32_t end, Run&& run) const;
+
+ private:
+  std::array<Row, kMaxRows> rows_{};
+  std::size_t count_ = 0;
+  std::uint32_t visits_ = 0;
+  bool capped_ = false;
+};
+
 /// Pixel of odom point (x, y) under `view` (which must see it: depth >= min_depth), clamped
 /// into the image against rounding at the borders. 9 flops and a division.
 inline PackedPixel view_pixel(const PlaneView& view, double x, double y) {
@@ -183,6 +232,29 @@ inline PackedPixel view_pixel(const PlaneView& view, double x, double y) {
   const int iu = std::clamp(static_cast<int>(u), 0, static_cast<int>(view.width_px) - 1);
   const int iv = std::clamp(static_cast<int>(v), 0, static_cast<int>(view.height_px) - 1);
   return static_cast<PackedPixel>((iv << 8) | iu);
+}
+
+/// view_pixel of the cell centres i_begin + k, k < n, of row y of `lat`: the same arithmetic,
+/// bit for bit, in a loop the compiler vectorises (two cells per division on SSE2 / NEON).
+/// The view must see every one of the cells.
+inline void view_pixels(const PlaneView& view, const grid::Lattice& lat, double y,
+                        std::int64_t i_begin, int n, PackedPixel* out) {
+  const Eigen::Matrix3d& h = view.h_odom;
+  const double h00 = h(0, 0), h01 = h(0, 1), h02 = h(0, 2), h10 = h(1, 0), h11 = h(1, 1),
+               h12 = h(1, 2), h20 = h(2, 0), h21 = h(2, 1), h22 = h(2, 2);
+  const double ox = lat.origin_x_m, res = lat.resolution_m;
+  const int u_max = static_cast<int>(view.width_px) - 1,
+            v_max = static_cast<int>(view.height_px) - 1;
+  const auto i0 = static_cast<std::int32_t>(i_begin);  // int32: a packed conversion
+  for (int k = 0; k < n; ++k) {
+    const double x = ox + (static_cast<double>(i0 + k) + 0.5) * res;
+    const double inv_w = 1.0 / (h20 * x + h21 * y + h22);
+    const double u = (h00 * x + h01 * y + h02) * inv_w + 0.5;
+    const double v = (h10 * x + h11 * y + h12) * inv_w + 0.5;
+    const int iu = std::clamp(static_cast<int>(u), 0, u_max);
+    const int iv = std::clamp(static_cast<int>(v), 0, v_max);
+    out[k] = static_cast<PackedPixel>((iv << 8) | iu);
+  }
 }
 
 /// Cell -> pixel table of a static mount (paper: "treated as a static scenario"): the pixel of
@@ -302,6 +374,109 @@ std::uint32_t for_each_visible_cell(const PlaneView& view, const grid::Lattice& 
   return for_each_visible_cell_of(
       views, lat, i0, i1, j0, j1, max_cells, capped,
       [&](std::int64_t i, std::int64_t j, double x, double y, unsigned) { visit(i, j, x, y); });
+}
+
+template <std::size_t N>
+void FootprintPlan::build(const std::array<const PlaneView*, N>& views, const grid::Lattice& lat,
+                          std::int64_t i0, std::int64_t i1, std::int64_t j0, std::int64_t j1,
+                          std::uint32_t max_cells) {
+  static_assert(N >= 1 && N <= 2, "one or two views");
+  count_ = 0;
+  visits_ = 0;
+  capped_ = false;
+  // The row order and spans of for_each_visible_cell_of, expression for expression.
+  const double res = lat.resolution_m, inv_res = 1.0 / res;
+  const double r = views[0]->max_range_m;
+  const double ny = views[0]->nadir_odom.y();
+  const std::int64_t r_lo =
+      std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
+  const std::int64_t r_hi = std::min(
+      j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
+  if (r_lo > r_hi) return;
+  const std::int64_t jc = std::clamp(
+      static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), r_lo, r_hi);
+  const std::int64_t reach = std::max(r_hi - jc, jc - r_lo);
+  for (std::int64_t d = 0; d <= reach; ++d) {
+    for (int side = 0; side < (d == 0 ? 1 : 2); ++side) {
+      const std::int64_t j = side == 0 ? jc + d : jc - d;
+      if (j < r_lo || j > r_hi) continue;
+      if (count_ == kMaxRows) return;
+      Row& row = rows_[count_];
+      row.j = j;
+      row.y = lat.origin_y_m + (static_cast<double>(j) + 0.5) * res;
+      row.segments = 0;
+      std::int64_t lo = i1, hi = i0 - 1;
+      for (std::size_t k = 0; k < 2; ++k) {
+        row.a[k] = i1;
+        row.b[k] = i0 - 1;
+        double x_lo = 0.0, x_hi = 0.0;
+        if (k >= N || !row_span(*views[k], row.y, x_lo, x_hi)) continue;
+        row.a[k] = std::max(
+            i0, static_cast<std::int64_t>(std::ceil((x_lo - lat.origin_x_m) * inv_res - 0.5)));
+        row.b[k] = std::min(
+            i1 - 1, static_cast<std::int64_t>(std::floor((x_hi - lat.origin_x_m) * inv_res - 0.5)));
+        if (row.a[k] > row.b[k]) continue;
+        if (row.segments == 1 && row.a[k] <= hi + 1 && lo <= row.b[k] + 1) {
+          row.seg_begin[0] = std::min(lo, row.a[k]);  // overlapping or touching: one run
+          row.seg_end[0] = std::max(hi, row.b[k]) + 1;
+        } else {
+          row.seg_begin[static_cast<std::size_t>(row.segments)] = row.a[k];
+          row.seg_end[static_cast<std::size_t>(row.segments)] = row.b[k] + 1;
+          ++row.segments;
+        }
+        lo = std::min(lo, row.a[k]);
+        hi = std::max(hi, row.b[k]);
+      }
+      if (row.segments == 2 && row.seg_begin[1] < row.seg_begin[0]) {
+        std::swap(row.seg_begin[0], row.seg_begin[1]);
+        std::swap(row.seg_end[0], row.seg_end[1]);
+      }
+      std::uint64_t cells = 0;
+      for (int s = 0; s < row.segments; ++s)
+        cells += static_cast<std::uint64_t>(row.seg_end[static_cast<std::size_t>(s)] -
+                                            row.seg_begin[static_cast<std::size_t>(s)]);
+      if (cells == 0) continue;
+      if (visits_ == max_cells) {  // for_each_visible_cell_of stops at the next visit
+        capped_ = true;
+        return;
+      }
+      row.first = visits_;
+      row.cells = static_cast<std::uint32_t>(
+          std::min<std::uint64_t>(cells, static_cast<std::uint64_t>(max_cells - visits_)));
+      capped_ = row.cells < cells;
+      visits_ += row.cells;
+      ++count_;
+      if (capped_) return;
+    }
+  }
+}
+
+template <typename Run>
+void FootprintPlan::for_each_run(std::uint32_t begin, std::uint32_t end, Run&& run) const {
+  // The first row with visits at or after `begin`.
+  std::size_t lo = 0, hi = count_;
+  while (lo < hi) {
+    const std::size_t mid = (lo + hi) / 2;
+    if (rows_[mid].first + rows_[mid].cells <= begin) {
+      lo = mid + 1;
+    } else {
+      hi = mid;
+    }
+  }
+  for (std::size_t k = lo; k < count_ && rows_[k].first < end; ++k) {
+    const Row& row = rows_[k];
+    // Row-relative ranks [s, e), cut by the band and the row's cap.
+    const std::int64_t s = std::max<std::int64_t>(0, std::int64_t{begin} - row.first);
+    const std::int64_t e = std::min<std::int64_t>(row.cells, std::int64_t{end} - row.first);
+    std::int64_t base = 0;  // rank of the segment's first cell
+    for (int g = 0; g < row.segments; ++g) {
+      const auto u = static_cast<std::size_t>(g);
+      const std::int64_t len = row.seg_end[u] - row.seg_begin[u];
+      const std::int64_t rs = std::max(s, base), re = std::min(e, base + len);
+      if (rs < re) run(row, row.seg_begin[u] + (rs - base), row.seg_begin[u] + (re - base));
+      base += len;
+    }
+  }
 }
 
 }  // namespace fg::ism
