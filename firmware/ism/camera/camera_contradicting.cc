@@ -20,17 +20,41 @@ bool validate_list(const ClassList& l, const char* name, std::string& error) {
   return true;
 }
 
-/// grid::combine(a, b) for masses of one plane each (m(O) = 0 or m(F) = 0), the same result:
-/// without a clash (one side vacuous, or both crop, or both ground) grid::combine divides by
-/// 65535^2, so floor(num / 65535) is exact without a 64-bit division; a clash (the planes
-/// contradict, a minority of cells) takes grid::combine.
+/// floor(n / d) for n < 2^53, d < 2^32, given inv = 1.0 / d: the double quotient (two
+/// roundings, relative error < 2^-52) is within one of the true one, one multiply corrects it.
+std::uint64_t floor_div(std::uint64_t n, std::uint64_t d, double inv) {
+  auto q = static_cast<std::uint64_t>(static_cast<double>(n) * inv);
+  if (q * d > n) {
+    --q;
+  } else if ((q + 1) * d <= n) {
+    ++q;
+  }
+  return q;
+}
+
+/// grid::combine(a, b), the same result without its two 64-bit divisions (~40 cycles each on
+/// this host): without a clash the denominator is 65535^2, so floor(num / 65535) (a multiply);
+/// with one (the planes contradict), one double reciprocal and floor_div.
 grid::Mass combine_planes(const grid::Mass& a, const grid::Mass& b, std::uint16_t& conflict) {
-  if ((a.o != 0 && b.f != 0) || (a.f != 0 && b.o != 0)) return grid::combine(a, b, conflict);
-  conflict = 0;
   const std::uint64_t ao = a.o, af = a.f, at = a.theta();
   const std::uint64_t bo = b.o, bf = b.f, bt = b.theta();
-  return {static_cast<std::uint16_t>((ao * bo + ao * bt + at * bo) / grid::kMassOne),
-          static_cast<std::uint16_t>((af * bf + af * bt + at * bf) / grid::kMassOne)};
+  const std::uint64_t clash = ao * bf + af * bo;
+  const std::uint64_t num_o = ao * bo + ao * bt + at * bo;
+  const std::uint64_t num_f = af * bf + af * bt + at * bf;
+  constexpr std::uint64_t kOne = grid::kMassOne;
+  if (clash == 0) {
+    conflict = 0;
+    return {static_cast<std::uint16_t>(num_o / kOne), static_cast<std::uint16_t>(num_f / kOne)};
+  }
+  conflict = static_cast<std::uint16_t>((clash + kOne / 2) / kOne);
+  const std::uint64_t denom = kOne * kOne - clash;  // = num_o + num_f + at bt
+  if (denom == 0) {
+    conflict = static_cast<std::uint16_t>(kOne);
+    return a;
+  }
+  const double inv = 1.0 / static_cast<double>(denom);
+  return {static_cast<std::uint16_t>(floor_div(num_o * kOne, denom, inv)),
+          static_cast<std::uint16_t>(floor_div(num_f * kOne, denom, inv))};
 }
 
 }  // namespace
@@ -203,9 +227,10 @@ std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image,
           const int n = static_cast<int>(std::min<std::int64_t>(kChunk, ie - c0));
           // 1. Per plane, over the cells it sees: pixel and alpha (vectorised divisions); the
           // other cells get kNoPixel.
+          const auto i32 = static_cast<std::int32_t>(c0);  // int32: a packed conversion
           for (int c = 0; c < n; ++c) {
             const double x =
-                lat.origin_x_m + (static_cast<double>(c0 + c) + 0.5) * lat.resolution_m;
+                lat.origin_x_m + (static_cast<double>(i32 + c) + 0.5) * lat.resolution_m;
             d2[static_cast<std::size_t>(c)] = (x - nx) * (x - nx) + (y - ny) * (y - ny);
           }
           for (std::size_t p = 0; p < 2; ++p) {

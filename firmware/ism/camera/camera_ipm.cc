@@ -98,10 +98,12 @@ IpmIsm::IpmIsm(const IpmConfig& config) : config_(config), camera_(config.camera
     lut_ = std::make_unique<StaticPixelLut>(camera_, 0.0, config_.max_range_m, config_.min_depth_m,
                                             config_.lut_resolution_m);
   }
+  int elevated = 0;
   for (int k = 0; k < config_.classes.count; ++k) {
     const CameraClass& e = config_.classes.entries[static_cast<std::size_t>(k)];
     if (e.elevated) {
-      elevated_[e.class_id] = true;
+      if (!any_elevated_) elevated_ids_.fill(e.class_id);  // padding: repeats of the first
+      elevated_ids_[static_cast<std::size_t>(elevated++)] = e.class_id;
       any_elevated_ = true;
     }
     if (e.layer < 0) continue;
@@ -227,9 +229,12 @@ std::uint32_t IpmIsm::insert(const sensor::LabelImage& image, const pose::PoseEs
     for (int v = k.height - 1; v >= 0; --v) {
       if (!image.row_received[static_cast<std::size_t>(v)]) continue;
       const std::uint8_t* row = &image.labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth];
+      // Compares with every elevated id instead of a table lookup: branch-free, vectorised.
+      const auto foot_v = static_cast<std::int16_t>(v);
       for (std::size_t u = 0; u < k.width; ++u) {
-        if (column_foot_[u] < 0 && elevated_[row[u]])
-          column_foot_[u] = static_cast<std::int16_t>(v);
+        int e = 0;
+        for (const std::uint8_t id : elevated_ids_) e |= row[u] == id;
+        column_foot_[u] = (column_foot_[u] < 0) & (e != 0) ? foot_v : column_foot_[u];
       }
     }
     const int n = config_.cut_off_spread_px;

@@ -138,7 +138,7 @@ class IpmIsm {
   std::array<int, grid::kMaxLayers> layers_{};                          ///< distinct mapped layers
   std::array<std::array<grid::ProbU8, 256>, grid::kMaxLayers> prob_{};  ///< [slot][label]
   std::array<std::array<grid::Mass, 256>, grid::kMaxLayers> mass_{};
-  std::array<bool, 256> elevated_{};
+  std::array<std::uint8_t, kMaxCameraClasses> elevated_ids_{};  ///< padded with the first
   bool any_elevated_ = false;
   std::array<std::int16_t, sensor::kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
   std::array<std::int16_t, sensor::kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
