@@ -27,7 +27,8 @@
 //   log-odds layer: p = 1/2 + (p_conflict - 1/2) (2K - c), in [1 - p_conflict, p_conflict]
 //   (K = c = 1: p_conflict; agreement, K = 0, c = 1: 1 - p_conflict; c = 0: not written).
 // Cost: O(rows) + cells of the union of both footprints x (two pixel lookups, two divisions,
-// one Dempster combination) + the cut-off-free label reads. No allocation.
+// one Dempster combination) + the cut-off-free label reads, the divisions vectorised over row
+// pieces. No allocation.
 #pragma once
 
 #include <array>
@@ -89,7 +90,8 @@ class ContradictingIpmIsm {
 
   /// Maps `image` at `pose` into patches[evidence_layer] and, if configured and present,
   /// patches[conflict_layer] (appends; caller resets, distinct_cells = true allowed, and fuses).
-  /// Cost: see the header comment; no allocation. Returns the patch entries written.
+  /// Cost: see the header comment; no allocation. `band`: as IpmIsm::insert (each band the
+  /// O(rows) set-up again). Returns the patch entries written.
   std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches, Band band = {});
 

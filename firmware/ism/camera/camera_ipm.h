@@ -109,7 +109,9 @@ class IpmIsm {
   /// come from grid.spec(). Cost: W x H bytes (cut-off pass, only with elevated classes) +
   /// O(rows) + visible cells x (pixel lookup + one entry per target layer); visible cells <=
   /// min(max_cells, cells of the range disc in the window). No allocation.
-  /// Returns the patch entries written.
+  /// `band` (camera_model.h): only band k of n of those cells; the n bands together write
+  /// exactly the whole insert's entries, each band the W x H + O(rows) set-up again (image
+  /// counters in band 0). Returns the patch entries written.
   std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches, Band band = {});
 
