@@ -2,12 +2,16 @@
 // baselines, in one process.
 //
 //   fg_bench [--memory] [Google Benchmark flags]
+//   fg_bench --kernel=NAME [--iterations=N] | --check
 //
 // Prints the memory footprint table, the agreement of each baseline with fieldgrid (so the
 // baselines provably compute the same thing), the Google Benchmark run, then a ratio table
 // (median CPU time of fieldgrid vs the baseline), the same against MRPT where it was built in
 // (mrpt_bench.cc) and the cycle cost of the benchmarks that map sensor scans. `--memory` prints
-// the memory table only.
+// the memory table only. The run fails (exit 1) if the MRPT peer's start-up check fails or the
+// dense run path differs from the entry path (kernel_runs.h, check_dense_runs). `--kernel` runs
+// one kernel N times and nothing else, for instruction counts (tools/insn_count.sh); `--check`
+// runs check_dense_runs only.
 // Defaults unless given: --benchmark_repetitions=10 --benchmark_min_time=0.1
 // --benchmark_enable_random_interleaving=true (repetitions of fieldgrid and its baseline are
 // interleaved, so slow drift of a shared machine hits both)
@@ -24,6 +28,7 @@
 #include <vector>
 
 #include "bench/baselines.h"
+#include "bench/kernel_runs.h"
 #include "bench/lidar_bench.h"
 #include "bench/mrpt_bench.h"
 #include "bench/summary_bench.h"
@@ -101,68 +106,10 @@ void print_memory_table() {
               4096ll * 4096ll, 4096.0 * 4096.0 * 0.0625 / 1e4);
 }
 
-// ---- the limit of dense fusion -------------------------------------------------------------
-// int16 cells += int16 increments, clamped to the layer's bounds, over kDenseSide^2 = 65 536
-// contiguous cells: a plain loop GCC auto-vectorises (SSE2, no -march: 8 lanes of paddw,
-// pmaxsw, pminsw per vector; checked with -fopt-info-vec). No state accounting, tile flags,
-// clipping or storage wrap: the memory/compute floor of the operation fuse() performs on a
-// dense patch. The constant-span variant adds one value per row of kDenseSide cells.
-__attribute__((noinline)) void limit_add_clamp(std::int16_t* __restrict cells,
-                                               const std::int16_t* __restrict inc, std::uint32_t n,
-                                               std::int16_t lo, std::int16_t hi) {
-  for (std::uint32_t k = 0; k < n; ++k) {
-    const auto s = static_cast<std::int16_t>(cells[k] + inc[k]);
-    cells[k] = std::min(std::max(s, lo), hi);
-  }
-}
-__attribute__((noinline)) void limit_add_clamp_rows(std::int16_t* __restrict cells,
-                                                    const std::int16_t* __restrict row_inc,
-                                                    std::int16_t lo, std::int16_t hi) {
-  constexpr auto n = static_cast<std::uint32_t>(kDenseSide);  // rows of n cells, no epilogue
-  for (std::uint32_t r = 0; r < n; ++r) {
-    const std::int16_t v = row_inc[r];
-    std::int16_t* c = cells + static_cast<std::size_t>(r) * n;
-    for (std::uint32_t k = 0; k < n; ++k) {
-      const auto s = static_cast<std::int16_t>(c[k] + v);
-      c[k] = std::min(std::max(s, lo), hi);
-    }
-  }
-}
-
-/// The increments a dense patch applies, in the limit loops' layouts: per cell (rows, patch
-/// order = row-major over the region) or per row (spans).
-std::vector<std::int16_t> dense_increments(const IsmPatch& p) {
-  std::vector<std::int16_t> inc;
-  if (p.row_count() != 0) {
-    inc.assign(p.row_values(), p.row_values() + p.cell_count());
-  } else {
-    for (std::uint32_t k = 0; k < p.span_count(); ++k)
-      inc.push_back(grid::log_odds_table()[static_cast<grid::ProbU8>(p.span(k).a)]);
-  }
-  return inc;
-}
-
-struct Clamps {
-  std::int16_t lo, hi;
-};
-Clamps layer_clamps(const grid::GridSpec& spec, int layer) {
-  const grid::LayerSpec& ls = spec.layers[static_cast<std::size_t>(layer)];
-  return {grid::to_log_odds(ls.clamp_min_p), grid::to_log_odds(ls.clamp_max_p)};
-}
-
-/// One application of a dense patch's increments by the limit loop.
-void apply_limit(std::int16_t* cells, const std::vector<std::int16_t>& inc, bool spans, Clamps c) {
-  constexpr auto n = static_cast<std::uint32_t>(kDenseSide);
-  if (spans) {
-    limit_add_clamp_rows(cells, inc.data(), c.lo, c.hi);
-  } else {
-    limit_add_clamp(cells, inc.data(), n * n, c.lo, c.hi);
-  }
-}
-
 // ---- baseline agreement (correctness of the comparison) ----------------------------------
 
-void print_agreement() {
+/// False if the dense run path differs from the entry path (check_dense_runs): fails the run.
+bool print_agreement() {
   std::printf("\n== Baseline agreement (one application each, 256x256) ==\n");
   {
     SemanticGrid g(bench_spec(256));
@@ -339,6 +286,7 @@ void print_agreement() {
         "entered%s cells; cells differing from a shifted copy %lld\n",
         entered.c_str(), static_cast<long long>(bad));
   }
+  return check_dense_runs() == 0;
 }
 
 // ---- benchmarks --------------------------------------------------------------------------
@@ -847,6 +795,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
 }  // namespace fg::bench
 
 int main(int argc, char** argv) {
+  if (const int rc = fg::bench::kernel_main(argc, argv); rc >= 0) return rc;
   static std::string defaults[] = {"--benchmark_repetitions=10", "--benchmark_min_time=0.1",
                                    "--benchmark_enable_random_interleaving=true",
                                    "--benchmark_display_aggregates_only=true"};
@@ -868,11 +817,11 @@ int main(int argc, char** argv) {
   }
   fg::bench::print_memory_table();
   if (memory_only) return 0;
-  fg::bench::print_agreement();
+  const bool dense_runs_ok = fg::bench::print_agreement();
   fg::bench::print_lidar_agreement();
   fg::bench::print_ultrasonic_agreement();
   fg::bench::print_summary_agreement();
-  if (!fg::bench::print_mrpt_agreement()) return 1;
+  if (!fg::bench::print_mrpt_agreement() || !dense_runs_ok) return 1;
   std::printf("\n");
   std::fflush(stdout);
 

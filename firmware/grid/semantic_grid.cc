@@ -5,6 +5,14 @@
 #include <cstring>
 #include <set>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#elif defined(__ARM_NEON)
+#include <arm_neon.h>
+#else
+#error "the run kernels need SSE2 or NEON"
+#endif
+
 namespace fg::grid {
 namespace {
 
@@ -31,6 +39,36 @@ bool any8(V8 v) {  // in registers: a round trip through memory would stall the 
   using U2 = std::uint64_t __attribute__((vector_size(16)));
   const U2 w = __builtin_bit_cast(U2, v);
   return (w[0] | w[1]) != 0;
+}
+// Narrows a and b to int8 with saturation, a in bytes 0..7 and b in 8..15 (packsswb / sqxtn):
+// a lane that was nonzero stays nonzero in its byte.
+V8 pack8(V8 a, V8 b) {
+#if defined(__SSE2__)
+  return __builtin_bit_cast(
+      V8, _mm_packs_epi16(__builtin_bit_cast(__m128i, a), __builtin_bit_cast(__m128i, b)));
+#else
+  return __builtin_bit_cast(V8, vcombine_s8(vqmovn_s16(__builtin_bit_cast(int16x8_t, a)),
+                                            vqmovn_s16(__builtin_bit_cast(int16x8_t, b))));
+#endif
+}
+// An empty asm that keeps v in a vector register at this point. After each tile row's count
+// update it stops GCC's reassociation from summing the 8 rows' changes at the end of a block,
+// which kept them all live and spilled them (~30 extra moves per block on x86-64).
+void keep(V8& v) {
+#if defined(__SSE2__)
+  asm("" : "+x"(v));
+#else
+  asm("" : "+w"(v));
+#endif
+}
+// The tile flags of 8 tile rows: `r` holds row k's changes in lane k, packed from the rows'
+// change vectors by three levels of pack8 (rows 2m and 2m + 1, then pairs, then quads; a lane
+// stays nonzero exactly if one of its sources was). Returns byte k = 1 if lane k is nonzero:
+// 7 + 4 vector ops for 8 tile rows, instead of a vector-to-scalar test and a byte store each.
+std::uint64_t flags8(V8 r) {
+  const V8 f = (r != 0) & 1;
+  using U2 = std::uint64_t __attribute__((vector_size(16)));
+  return __builtin_bit_cast(U2, pack8(f, f))[0];
 }
 int sum8(V8 v) {
   int s = 0;
@@ -270,42 +308,76 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
     return;
   }
   const V8 lo = splat8(t.clamp_lo), hi = splat8(t.clamp_hi);
-  // l >= occupied as l > occupied - 1 and l <= free as free + 1 > l: one compare each.
+  // l >= occupied as l > occupied - 1, l <= free as !(l > free): each state test is one compare
+  // against a constant, and !(o > free) - !(nv > free) = (nv > free) - (o > free).
   const V8 occ_m1 = splat8(static_cast<std::int16_t>(t.occupied - 1));
-  const V8 free_p1 = splat8(static_cast<std::int16_t>(t.free + 1));
+  const V8 free_v = splat8(t.free);
   const V8 one = splat8(value);
-  V8& d_occ = counts.occupied;
-  V8& d_free = counts.free;
-  // One tile row of 8 cells; `in` marks the lanes of the run (all of them but at its ends). A
-  // stored value is within the clamps (priors are clamped as they enter) and an increment
-  // within the table's +-5.7 k: the int16 sum cannot overflow.
-  auto tile_row = [&](std::int16_t* cell, V8 v, V8 in, bool whole, std::uint8_t& flag) {
+  // Locals, not members: the byte stores to the tile flags may alias anything, which made the
+  // compiler reload them from `counts` and `this` in every tile row.
+  V8 d_occ = counts.occupied, d_free = counts.free;
+  const std::int64_t tile_mask = tile_mask_, mask = mask_;
+  const std::int32_t tiles_side = tiles_side_;
+  // One tile row of 8 cells; `in` marks the lanes of the run (all of them but at its ends).
+  // Returns the lanes' state changes, nonzero where a lane changed state. A stored value is
+  // within the clamps (priors are clamped as they enter) and an increment within the table's
+  // +-5.7 k: the int16 sum cannot overflow.
+  auto tile_row = [&](std::int16_t* cell, V8 v, V8 in, bool whole) {
     const V8 o = load8(cell);
     V8 nv = kSet ? clamp8(v, lo, hi) : clamp8(o + v, lo, hi);
     if (!whole) nv = in ? nv : o;
     store8(cell, nv);
-    const V8 mo = o > occ_m1, mn = nv > occ_m1, fo = free_p1 > o, fn = free_p1 > nv;
-    const V8 occ_change = mo - mn, free_change = fo - fn;  // -1, 0, +1 a lane
+    const V8 occ_change = (o > occ_m1) - (nv > occ_m1);  // -1, 0, +1 a lane
+    const V8 free_change = (nv > free_v) - (o > free_v);
     d_occ += occ_change;
     d_free += free_change;
-    flag |= static_cast<std::uint8_t>(kSet || any8(occ_change | free_change));
+    keep(d_occ);
+    keep(d_free);
+    return occ_change | free_change;
   };
   const V8 lanes{0, 1, 2, 3, 4, 5, 6, 7};
-  const V8 all = splat8(-1);
   std::uint32_t k = 0;
   while (k < n) {
     const std::int64_t wi = i + k;
     const std::int64_t tile = floor_div(wi, kTileSide);
     const auto lane0 = static_cast<std::uint32_t>(wi - tile * kTileSide);
     const std::uint32_t m = std::min(kTileSide - lane0, n - k);  // run cells in this tile row
-    std::int16_t* cell = row + ((tile * kTileSide) & mask_);     // a tile row never wraps
+    std::int16_t* cell = row + ((tile * kTileSide) & mask);      // a tile row never wraps
     if (m == kTileSide) {
-      // Whole tile rows, until the storage row wraps (at most once per run).
-      const auto to_wrap = static_cast<std::uint32_t>(side_ - ((tile * kTileSide) & mask_));
-      const std::uint32_t whole = std::min(n - k, to_wrap) / kTileSide;
+      // Whole tile rows, until the storage row wraps (at most once per run): 8 at a time where
+      // their flags are contiguous (the tile ring does not wrap among them), else one by one.
+      const auto to_wrap = static_cast<std::uint32_t>(side_ - ((tile * kTileSide) & mask));
+      std::uint32_t whole = std::min(n - k, to_wrap) / kTileSide;
       std::int64_t ti = tile;
-      for (std::uint32_t w = 0; w < whole; ++w, cell += kTileSide, ++ti, k += kTileSide) {
-        tile_row(cell, kPerCell ? load8(values + k) : one, all, true, tiles[ti & tile_mask_]);
+      while (whole != 0) {
+        std::uint8_t* flags = tiles + (ti & tile_mask);
+        if (whole >= 8 && (ti & tile_mask) + 8 <= tiles_side) {
+          // Changes packed pair by pair as they come, so that few vectors are live (x86-64
+          // has 16 registers, the constants and counts take 7).
+          V8 p[4];
+#pragma GCC unroll 4
+          for (std::uint32_t b = 0; b < 4; ++b) {
+            const std::uint32_t o = 2 * b * kTileSide, o1 = o + kTileSide;
+            const V8 c0 = tile_row(cell + o, kPerCell ? load8(values + k + o) : one, one, true);
+            const V8 c1 = tile_row(cell + o1, kPerCell ? load8(values + k + o1) : one, one, true);
+            p[b] = pack8(c0, c1);
+          }
+          std::uint64_t f;
+          std::memcpy(&f, flags, sizeof f);
+          f |= kSet ? 0x0101010101010101u : flags8(pack8(pack8(p[0], p[1]), pack8(p[2], p[3])));
+          std::memcpy(flags, &f, sizeof f);
+          cell += 8 * kTileSide;
+          ti += 8;
+          k += 8 * kTileSide;
+          whole -= 8;
+          continue;
+        }
+        const V8 c = tile_row(cell, kPerCell ? load8(values + k) : one, one, true);
+        *flags |= static_cast<std::uint8_t>(kSet || any8(c));
+        cell += kTileSide;
+        ++ti;
+        k += kTileSide;
+        --whole;
       }
       continue;
     }
@@ -316,9 +388,12 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
       v = V8{};
       for (std::uint32_t c = 0; c < m; ++c) v[lane0 + c] = values[k + c];
     }
-    tile_row(cell, v, in, false, tiles[tile & tile_mask_]);
+    const V8 c = tile_row(cell, v, in, false);
+    tiles[tile & tile_mask] |= static_cast<std::uint8_t>(kSet || any8(c));
     k += m;
   }
+  counts.occupied = d_occ;
+  counts.free = d_free;
 }
 
 void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin,
