@@ -44,10 +44,17 @@ class DownwardPipeline {
     }
   }
   void map(const sensor::LidarScan& scan, const pose::PoseEstimate& pose) {
+    map_beams(scan, pose, scan.beam_count);
+  }
+  /// The first `beams` beams of the scan (the resumable insert's begin, add_beams, finish).
+  void map_beams(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
+                 std::uint32_t beams) {
     for (std::size_t l = 0; l < set_.size(); ++l) {
       if (set_[l] != nullptr) set_[l]->reset(static_cast<std::uint8_t>(l));
     }
-    ism_.insert(scan, pose, grid_, set_);
+    ism_.begin(pose, grid_, set_);
+    ism_.add_beams(scan, 0, beams);
+    ism_.finish();
     for (const IsmPatch* p : set_) {
       if (p != nullptr) grid_.fuse(*p);
     }
@@ -272,6 +279,27 @@ void register_lidar() {
       NaiveDownwardPipeline p(m);
       run_drive(st, p, 1);
     });
+  }
+  // The daemon's cost model (cost = a + b x beams): the first n beams of each scan of the
+  // drive, reset + begin + add_beams + finish + fuse, full model; n = 0 is the fixed cost.
+  for (const std::uint32_t n : {0u, 68u, 135u, 270u, 541u}) {
+    const std::string name = "lidar_full_2cm_beams/" + std::to_string(n) + "/fieldgrid";
+    benchmark::RegisterBenchmark(name.c_str(), [n](benchmark::State& st) {
+      DownwardPipeline p(ism::ErrorModel::kFull);
+      const LidarDrive& drive = lidar_drive();
+      std::uint32_t k = 0;
+      for (auto _ : st) {
+        if (k == kLidarDriveScans) {
+          st.PauseTiming();
+          p.reset();
+          k = 0;
+          st.ResumeTiming();
+        }
+        p.map_beams(drive.scan(k), drive.pose(k), n);
+        ++k;
+      }
+      st.counters["beams"] = n;
+    })->Unit(benchmark::kMicrosecond);
   }
   reg("lidar_planar_5cm/1024/fieldgrid", [](benchmark::State& st) {
     PlanarPipeline p;

@@ -8,18 +8,29 @@
 
 namespace fg::ism {
 
-Eigen::Vector3d eq3_point(const BeamArgs& a) {
-  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
-  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
-  const double cx = std::cos(a.xi_rad), sx = std::sin(a.xi_rad);
-  return Eigen::Vector3d(cp * cg, cx * sg + cg * sp * sx, sx * sg - cg * sp * cx) * a.s_m;
+namespace {
+
+/// The sines and cosines of Eq. 3-6, so that a scan computes phi's and xi's once.
+struct BeamTrig {
+  double s, cp, sp, cg, sg, cx, sx;
+};
+BeamTrig trig_of(const BeamArgs& a) {
+  return {a.s_m,
+          std::cos(a.phi_rad),
+          std::sin(a.phi_rad),
+          std::cos(a.gamma_rad),
+          std::sin(a.gamma_rad),
+          std::cos(a.xi_rad),
+          std::sin(a.xi_rad)};
 }
 
-Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamArgs& a) {
-  const double s = a.s_m;
-  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
-  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
-  const double cx = std::cos(a.xi_rad), sx = std::sin(a.xi_rad);
+Eigen::Vector3d eq3_point(const BeamTrig& t) {
+  const double cp = t.cp, sp = t.sp, cg = t.cg, sg = t.sg, cx = t.cx, sx = t.sx;
+  return Eigen::Vector3d(cp * cg, cx * sg + cg * sp * sx, sx * sg - cg * sp * cx) * t.s;
+}
+
+Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamTrig& t) {
+  const double s = t.s, cp = t.cp, sp = t.sp, cg = t.cg, sg = t.sg, cx = t.cx, sx = t.sx;
   Eigen::Matrix<double, 3, 4> j;
   // columns: d/dS, d/dphi, d/dgamma, d/dxi (the rows of the paper's J^T)
   j << cp * cg, -s * sp * cg, -s * cp * sg, 0.0, cx * sg + cg * sp * sx, s * cg * cp * sx,
@@ -28,16 +39,29 @@ Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamArgs& a) {
   return j;
 }
 
+Eigen::Matrix<double, 2, 3> eq6_jacobian(const BeamTrig& t) {
+  const double s = t.s, cp = t.cp, sp = t.sp, cg = t.cg, sg = t.sg;
+  Eigen::Matrix<double, 2, 3> j;
+  j << cp * cg, -s * sp * cg, -s * cp * sg, sg, 0.0, s * cg;
+  return j;
+}
+
+}  // namespace
+
+Eigen::Vector3d eq3_point(const BeamArgs& a) { return eq3_point(trig_of(a)); }
+
+Eigen::Matrix<double, 3, 4> eq4_jacobian(const BeamArgs& a) { return eq4_jacobian(trig_of(a)); }
+
 namespace {
 
-Eigen::Matrix3d eq5_angular(const BeamArgs& a, const LidarNoise& n) {
+Eigen::Matrix3d eq5_angular(const BeamTrig& a, const LidarNoise& n) {
   const Eigen::Matrix<double, 3, 4> j = eq4_jacobian(a);
   const Eigen::Vector4d d(n.sigma_s_m * n.sigma_s_m, n.sigma_phi_rad * n.sigma_phi_rad,
                           n.sigma_gamma_rad * n.sigma_gamma_rad, n.sigma_xi_rad * n.sigma_xi_rad);
   return j * d.asDiagonal() * j.transpose();
 }
 
-Eigen::Matrix2d eq6_angular(const BeamArgs& a, const LidarNoise& n) {
+Eigen::Matrix2d eq6_angular(const BeamTrig& a, const LidarNoise& n) {
   const Eigen::Matrix<double, 2, 3> j = eq6_jacobian(a);
   const Eigen::Vector3d d(n.sigma_s_m * n.sigma_s_m, n.sigma_phi_rad * n.sigma_phi_rad,
                           n.sigma_gamma_rad * n.sigma_gamma_rad);
@@ -49,7 +73,7 @@ bool finite_nonneg(double v) { return std::isfinite(v) && v >= 0.0; }
 }  // namespace
 
 Eigen::Matrix3d eq5_covariance(const BeamArgs& a, const LidarNoise& n) {
-  Eigen::Matrix3d s = eq5_angular(a, n);
+  Eigen::Matrix3d s = eq5_angular(trig_of(a), n);
   s(0, 0) += n.sigma_x_m * n.sigma_x_m;
   s(1, 1) += n.sigma_y_m * n.sigma_y_m;
   s(2, 2) += n.sigma_z_m * n.sigma_z_m;
@@ -62,17 +86,10 @@ Eigen::Vector3d eq6_point(const BeamArgs& a) {
   return Eigen::Vector3d(cp * cg, sg, -cg * sp) * a.s_m;
 }
 
-Eigen::Matrix<double, 2, 3> eq6_jacobian(const BeamArgs& a) {
-  const double s = a.s_m;
-  const double cp = std::cos(a.phi_rad), sp = std::sin(a.phi_rad);
-  const double cg = std::cos(a.gamma_rad), sg = std::sin(a.gamma_rad);
-  Eigen::Matrix<double, 2, 3> j;
-  j << cp * cg, -s * sp * cg, -s * cp * sg, sg, 0.0, s * cg;
-  return j;
-}
+Eigen::Matrix<double, 2, 3> eq6_jacobian(const BeamArgs& a) { return eq6_jacobian(trig_of(a)); }
 
 Eigen::Matrix2d eq6_covariance(const BeamArgs& a, const LidarNoise& n) {
-  Eigen::Matrix2d s = eq6_angular(a, n);
+  Eigen::Matrix2d s = eq6_angular(trig_of(a), n);
   s(0, 0) += n.sigma_x_m * n.sigma_x_m;
   s(1, 1) += n.sigma_y_m * n.sigma_y_m;
   return s;
@@ -159,6 +176,10 @@ bool DownwardLidarIsm::validate(const DownwardConfig& c, std::string& error) {
 DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
     : config_(config),
       mount_(paper_mount(config.geometry.mount)),
+      cos_phi_(std::cos(mount_.phi_rad)),
+      sin_phi_(std::sin(mount_.phi_rad)),
+      cos_xi_(std::cos(mount_.xi_rad)),
+      sin_xi_(std::sin(mount_.xi_rad)),
       rz_mount_(rotation_z(mount_.psi_rad)),
       t_mount_(config.geometry.mount.x_m, config.geometry.mount.y_m, config.geometry.mount.z_m) {
   layer_of_class_.fill(-1);
@@ -176,21 +197,37 @@ DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
   const std::size_t slots = std::size_t{kMergeSide} * kMergeSide;
   merge_keys_.resize(slots);
   for (std::uint32_t k = 0; k < slots; ++k) merge_keys_[k] = empty_key(k);
-  merge_p_.resize(slots * 2 * static_cast<std::size_t>(layer_count_));
+  merge_p_.resize(slots * static_cast<std::size_t>(layer_count_));
   merge_touched_.resize(slots);
+}
+
+DownwardLidarIsm::Frame DownwardLidarIsm::frame_of(const pose::PoseEstimate& pose) {
+  Frame f;
+  f.pose = pose;
+  const pose::Pose3& b = pose.pose;
+  f.r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
+  // pose_jacobian is linear in p: its angle columns at the unit vectors are the factors'
+  // columns, bit for bit (x * 1 + 0 + 0), so factor * p is pose_jacobian's own product.
+  for (int k = 0; k < 3; ++k) {
+    const Eigen::Matrix<double, 3, 6> jk = pose_jacobian(b, Eigen::Vector3d::Unit(k));
+    for (int c = 0; c < 3; ++c)
+      f.jacobian_factor[static_cast<std::size_t>(c)].col(k) = jk.col(3 + c);
+  }
+  return f;
 }
 
 PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
                                          const pose::PoseEstimate& pose) const {
+  return estimate(beam, range_m, frame_of(pose));
+}
+
+PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m, const Frame& f) const {
   const LidarGeometry& g = config_.geometry;
-  const BeamArgs a{range_m, mount_.phi_rad,
-                   g.start_angle_rad + static_cast<double>(beam) * g.angle_increment_rad,
-                   mount_.xi_rad};
+  const double gamma = g.start_angle_rad + static_cast<double>(beam) * g.angle_increment_rad;
+  const BeamTrig a{range_m, cos_phi_, sin_phi_, std::cos(gamma), std::sin(gamma), cos_xi_, sin_xi_};
   const Eigen::Vector3d p_base = rz_mount_ * eq3_point(a) + t_mount_;
-  const pose::Pose3& b = pose.pose;
-  const Eigen::Matrix3d r = rotation_rpy(b.roll_rad, b.pitch_rad, b.yaw_rad);
   PointEstimate e;
-  e.p_odom = r * p_base + b.position;
+  e.p_odom = f.r * p_base + f.pose.pose.position;
   if (config_.model == ErrorModel::kNone) return e;
   const LidarNoise& n = g.noise;
   Eigen::Matrix3d s_base = Eigen::Matrix3d::Zero();
@@ -203,10 +240,13 @@ PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
   s_base = rz_mount_ * s_base * rz_mount_.transpose();
   s_base(0, 0) += n.sigma_x_m * n.sigma_x_m;
   s_base(1, 1) += n.sigma_y_m * n.sigma_y_m;
-  e.cov_odom = r * s_base * r.transpose();
+  e.cov_odom = f.r * s_base * f.r.transpose();
   if (config_.add_pose_covariance) {
-    const Eigen::Matrix<double, 3, 6> jp = pose_jacobian(b, p_base);
-    e.cov_odom += jp * pose.covariance * jp.transpose();
+    Eigen::Matrix<double, 3, 6> jp;
+    jp.leftCols<3>().setIdentity();
+    for (int c = 0; c < 3; ++c)
+      jp.col(3 + c) = f.jacobian_factor[static_cast<std::size_t>(c)] * p_base;
+    e.cov_odom += jp * f.pose.covariance * jp.transpose();
   }
   e.cov_xy = e.cov_odom.topLeftCorner<2, 2>();
   return e;
@@ -254,42 +294,76 @@ std::uint32_t complement_key(bool evidence, double p) {
 
 }  // namespace
 
-inline void DownwardLidarIsm::merge(const Targets& t, std::int64_t i, std::int64_t j,
-                                    const Select& select, double p, Tally& tally) {
-  const std::uint32_t s = (static_cast<std::uint32_t>(j) & (kMergeSide - 1)) << kMergeBits |
-                          (static_cast<std::uint32_t>(i) & (kMergeSide - 1));
-  const std::uint64_t key = cell_key(i, j);
-  const std::uint64_t held = merge_keys_[s];
-  const bool fresh = held != key;
-  const bool empty = held == empty_key(s);
-  if (fresh & !empty) emit(t, s);  // a slot collision: the older cell is written out early
-  merge_touched_[tally.used] = s;  // branch-free: kept only for an empty slot
-  tally.used += fresh & empty;
-  tally.claimed += fresh;
-  merge_keys_[s] = key;
-  double* v = &merge_p_[static_cast<std::size_t>(s) * 2 * static_cast<std::size_t>(t.count)];
-  for (int k = 0; k < 2 * t.count; ++k) {  // branch-free: a fresh cell starts from 0 (none)
-    const double x = fresh ? 0.0 : v[k];
-    const double y = select.update[static_cast<std::size_t>(k)] ? p : 0.0;
-    v[k] = x > y ? x : y;
+/// Per beam: its target and its class probability.
+struct DownwardLidarIsm::BeamTarget {
+  int own = 0;
+  double pc = 0.5;
+};
+
+inline void DownwardLidarIsm::visit(std::int64_t i, std::int64_t j, double w, const BeamTarget& k) {
+  if (i < window_i0_ || i >= window_i0_ + window_side_ || j < window_j0_ ||
+      j >= window_j0_ + window_side_) {
+    ++outside_;
+    return;
   }
+  merge((static_cast<std::uint32_t>(j) & (kMergeSide - 1)) << kMergeBits |
+            (static_cast<std::uint32_t>(i) & (kMergeSide - 1)),
+        i, j, w, k);
 }
 
-void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
+inline void DownwardLidarIsm::merge(std::uint32_t s, std::int64_t i, std::int64_t j, double w,
+                                    const BeamTarget& k) {
+  ++merges_;
+  const double p = 0.5 + (k.pc - 0.5) * w;
+  const std::uint64_t cell = cell_key(i, j);
+  if (merge_keys_[s] != cell) claim(s, cell);
+  double& x = merge_p_[static_cast<std::size_t>(s) * static_cast<std::size_t>(layer_count_) +
+                       static_cast<std::size_t>(k.own)];
+  x = x > p ? x : p;
+}
+
+void DownwardLidarIsm::claim(std::uint32_t s, std::uint64_t cell) {
+  if (merge_keys_[s] != empty_key(s)) {
+    emit(s);  // a slot collision: the older cell is written out early
+  } else {
+    merge_touched_[used_++] = s;
+  }
+  merge_keys_[s] = cell;
+  ++claimed_;
+  double* v = &merge_p_[static_cast<std::size_t>(s) * static_cast<std::size_t>(layer_count_)];
+  for (int m = 0; m < targets_; ++m) v[m] = 0.0;
+}
+
+void DownwardLidarIsm::emit(std::uint32_t s) {
   const std::uint64_t cell = merge_keys_[s];
   const auto i = static_cast<std::int32_t>(static_cast<std::uint32_t>(cell));
   const auto j = static_cast<std::int32_t>(static_cast<std::uint32_t>(cell >> 32));
-  const double* v = &merge_p_[static_cast<std::size_t>(s) * 2 * static_cast<std::size_t>(t.count)];
-  for (int m = 0; m < t.count; ++m) {
-    const bool evidence = t.evidence[static_cast<std::size_t>(m)];
-    const double own = v[2 * m], other = v[2 * m + 1];  // 0 = none (p > 0.5 otherwise)
-    const std::uint32_t a = own > 0.0 ? own_key(evidence, own) : 0;
+  const double* v = &merge_p_[static_cast<std::size_t>(s) * static_cast<std::size_t>(layer_count_)];
+  // The largest p behind a complement into target m is the largest own p of the others:
+  // the first of the two largest, or the second for the target that holds the first.
+  double first = 0.0, second = 0.0;
+  int first_at = -1;
+  if (config_.other_layers == OtherLayers::kComplement) {
+    for (int n = 0; n < targets_; ++n) {
+      if (v[n] > first) {
+        second = first;
+        first = v[n];
+        first_at = n;
+      } else if (v[n] > second) {
+        second = v[n];
+      }
+    }
+  }
+  for (int m = 0; m < targets_; ++m) {
+    const bool evidence = target_evidence_[static_cast<std::size_t>(m)];
+    const double other = m == first_at ? second : first;
+    const std::uint32_t a = v[m] > 0.0 ? own_key(evidence, v[m]) : 0;  // 0 = none (p > 0.5)
     const std::uint32_t b = other > 0.0 ? complement_key(evidence, other) : 0;
     const std::uint32_t key = a > b ? a : b;
     if (key == 0) continue;
     const auto inf = static_cast<std::uint16_t>(key >> 1);
     const bool above = (key & 1) != 0;
-    grid::IsmPatch* patch = t.patch[static_cast<std::size_t>(m)];
+    grid::IsmPatch* patch = target_patch_[static_cast<std::size_t>(m)];
     const bool ok = evidence
                         ? patch->add(i, j, above ? grid::Mass{inf, 0} : grid::Mass{0, inf})
                         : patch->add(i, j,
@@ -303,36 +377,206 @@ void DownwardLidarIsm::emit(const Targets& t, std::uint32_t s) {
   }
 }
 
-std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan,
-                                       const pose::PoseEstimate& pose,
-                                       const grid::SemanticGrid& grid, const PatchSet& patches) {
+// The bounded Gaussian of splat_gaussian (ism/splat.h), cell for cell: the same rows in the
+// same order, the same spans, membership by the same d^2 < k^2 and w > 0, the same cap. What
+// differs: (1) a row's members are a run (d^2 is convex in i), found from the span's ends, and
+// the cap and the window cut the run by arithmetic, not per cell; (2) exp(-d^2 / 2) along the
+// run: consecutive values have the ratio r_i = exp(-(d^2_{i+1} - d^2_i) / 2), and
+// r_{i+1} = r_i exp(-a res^2), so two table exps start a row and two multiplies replace
+// splat_exp's look-up and degree-6 polynomial per cell. The products drift by ~ n^2 / 2 ulp
+// over n cells (~1e-13 for n = 25, as the table's 1e-14). A row whose run ends within 1e-9 of
+// d^2 = k^2 (where w > 0 is decided) goes cell by cell with splat_exp, so the visited cells
+// are splat_gaussian's.
+void DownwardLidarIsm::splat(const PointEstimate& e, const BeamTarget& bk) {
+  // Everything the cell loop reads is a local: stores through the cache's pointers could
+  // otherwise alias the members, and each cell would reload them.
+  const double ox = lattice_.origin_x_m, oy = lattice_.origin_y_m;
+  const double res = lattice_.resolution_m;
+  const double inv_res = 1.0 / res;
+  const double cx = e.p_odom.x(), cy = e.p_odom.y();
+  const std::int64_t ic = detail::floor_i64((cx - ox) * inv_res);
+  const std::int64_t jc = detail::floor_i64((cy - oy) * inv_res);
+  visit(ic, jc, 1.0, bk);
+  std::uint32_t visits = 1;
+  const std::uint32_t max_cells = config_.max_cells_per_splat;
+  const Eigen::Matrix2d& cov = e.cov_xy;
+  const double sxx = cov(0, 0), syy = cov(1, 1), sxy = 0.5 * (cov(0, 1) + cov(1, 0));
+  const double det = sxx * syy - sxy * sxy;
+  double k = config_.truncation_sigma;
+  if (!(sxx > 0.0) || !(syy > 0.0) || !(det > 1e-18) || !(k > 0.0)) return;
+  const double cells = core::kPi * k * k * std::sqrt(det) * inv_res * inv_res;
+  if (cells > static_cast<double>(max_cells)) {
+    k *= std::sqrt(static_cast<double>(max_cells) / cells);
+    counters_.splats_shrunk.inc();
+  }
+  const double k2 = k * k;
+  // splat_gaussian's exp: the table inside it (k2 < 36), else std::exp.
+  const detail::SplatExpTable& table = detail::splat_exp_table();
+  const bool in_table = k2 < 2.0 * kSplatExpMax;
+  auto gauss = [&](double u) {
+    return in_table ? detail::splat_exp_in_range(table, u < 0.0 ? 0.0 : u) : std::exp(-u);
+  };
+  const double floor_w = gauss(0.5 * k2);
+  const double scale_w = 1.0 / (1.0 - floor_w);
+  const double a = syy / det, b = -sxy / det, c = sxx / det;  // information matrix
+  const double inv_a = 1.0 / a;
+  const double ares2 = a * res * res;
+  const double step = splat_exp(ares2);  // r_{i+1} / r_i
+  const double hy = k * std::sqrt(syy);
+  const std::int64_t j_lo = detail::ceil_i64((cy - hy - oy) * inv_res - 0.5);
+  const std::int64_t j_hi = detail::floor_i64((cy + hy - oy) * inv_res - 0.5);
+  const std::int64_t wi0 = window_i0_, wi1 = window_i0_ + window_side_ - 1;
+  const std::int64_t wj0 = window_j0_, wj1 = window_j0_ + window_side_ - 1;
+  const double amp = bk.pc - 0.5;
+  const int own = bk.own;
+  std::uint64_t* const keys = merge_keys_.data();
+  double* const best = merge_p_.data() + own;
+  const auto stride = static_cast<std::size_t>(layer_count_);
+  std::uint32_t merges = 0, outside = 0;
+  constexpr double kExactMargin = 1e-9;  // k^2 - d^2 below which w > 0 takes splat_exp
+  const std::int64_t reach = std::max(j_hi - jc, jc - j_lo);
+  for (std::int64_t r = 0; r <= reach; ++r) {
+    for (int side = 0; side < (r == 0 ? 1 : 2); ++side) {
+      const std::int64_t j = side == 0 ? jc + r : jc - r;
+      if (j < j_lo || j > j_hi) continue;
+      const double dy = oy + (static_cast<double>(j) + 0.5) * res - cy;
+      const double disc = b * b * dy * dy - a * (c * dy * dy - k2);
+      if (disc < 0.0) continue;
+      const double sq = std::sqrt(disc);
+      const double x_lo = cx + (-b * dy - sq) * inv_a;
+      const double x_hi = cx + (-b * dy + sq) * inv_a;
+      const std::int64_t i_lo = detail::ceil_i64((x_lo - ox) * inv_res - 0.5) - 1;
+      const std::int64_t i_hi = detail::floor_i64((x_hi - ox) * inv_res - 0.5) + 1;
+      const double by = 2.0 * b * dy, cyy = c * dy * dy;  // d2 = dx (a dx + 2 b dy) + c dy^2
+      auto d2_of = [&](std::int64_t i) {
+        const double dx = ox + (static_cast<double>(i) + 0.5) * res - cx;
+        return dx * (a * dx + by) + cyy;
+      };
+      // splat_gaussian's membership.
+      auto member = [&](double d2) {
+        return d2 < k2 && (k2 - d2 >= kExactMargin || gauss(0.5 * d2) - floor_w > 0.0);
+      };
+      // The run of members: d2 is convex in i, so they are the cells between the first and the
+      // last member (found from the widened span's ends), and with both ends kExactMargin
+      // inside k2, every cell between is too: a member with w > 0 whichever exp decides.
+      std::int64_t lo = i_lo, hi = i_hi;
+      double d2_lo = d2_of(lo);
+      while (lo <= hi && !member(d2_lo)) d2_lo = d2_of(++lo);
+      if (lo > hi) continue;
+      double d2_hi = hi == lo ? d2_lo : d2_of(hi);
+      while (hi > lo && !member(d2_hi)) d2_hi = d2_of(--hi);
+      const std::int64_t skip = j == jc ? ic : hi + 1;  // the centre cell, visited first
+      const bool row_inside = j >= wj0 && j <= wj1;
+      const std::uint32_t row_slot = (static_cast<std::uint32_t>(j) & (kMergeSide - 1))
+                                     << kMergeBits;
+      const std::uint64_t row_key = cell_key(0, j);
+      auto merge_cell = [&](std::int64_t i, double w) {
+        ++merges;
+        const double p = 0.5 + amp * (w * scale_w);
+        const std::uint32_t slot = row_slot | (static_cast<std::uint32_t>(i) & (kMergeSide - 1));
+        const std::uint64_t cell = row_key | static_cast<std::uint32_t>(i);
+        if (keys[slot] != cell) claim(slot, cell);
+        double& x = best[slot * stride];
+        x = x > p ? x : p;
+      };
+      if (k2 - d2_lo < kExactMargin || k2 - d2_hi < kExactMargin) {
+        // A row grazing the boundary: cell by cell, as splat_gaussian.
+        for (std::int64_t i = lo; i <= hi; ++i) {
+          const double d2 = d2_of(i);
+          if (i == skip || !member(d2)) continue;
+          if (visits >= max_cells) {
+            counters_.splats_capped.inc();
+            merges_ += merges;
+            outside_ += outside;
+            return;
+          }
+          ++visits;
+          if (!row_inside || i < wi0 || i > wi1) {
+            ++outside;
+          } else {
+            merge_cell(i, gauss(0.5 * d2) - floor_w);
+          }
+        }
+        continue;
+      }
+      // Every cell of [lo, hi] but the centre is a member: the cap cuts the run at `last`.
+      const bool has_skip = skip <= hi && skip >= lo;
+      const std::int64_t members = hi - lo + 1 - has_skip;
+      const std::int64_t room = static_cast<std::int64_t>(max_cells - visits);
+      std::int64_t last = hi;
+      if (members > room) {
+        last = lo + room - 1;
+        if (has_skip && skip <= last) ++last;
+      }
+      const std::int64_t in_lo = row_inside ? std::max(lo, wi0) : last + 1;
+      const std::int64_t in_hi = row_inside ? std::min(last, wi1) : last;
+      const std::int64_t taken = std::min(members, room);
+      visits += static_cast<std::uint32_t>(taken);
+      const std::int64_t inside = in_hi - in_lo + 1 - (has_skip && skip >= in_lo && skip <= in_hi);
+      outside += static_cast<std::uint32_t>(taken - (in_lo <= in_hi ? inside : 0));
+      if (in_lo <= in_hi) {
+        const double dx = ox + (static_cast<double>(in_lo) + 0.5) * res - cx;
+        const double d2_first = dx * (a * dx + by) + cyy;          // d2_of(in_lo)
+        const double h = 0.5 * res * (a * (2.0 * dx + res) + by);  // half the step of d2
+        double g = detail::splat_exp_in_range(table, d2_first < 0.0 ? 0.0 : 0.5 * d2_first);
+        double ratio = h >= 0.0 ? splat_exp(h) : 1.0 / splat_exp(-h);  // g_{i+1} / g_i
+        for (std::int64_t i = in_lo; i <= in_hi; ++i) {
+          const double gi = g;
+          g *= ratio;
+          ratio *= step;
+          if (i != skip) merge_cell(i, gi - floor_w);
+        }
+      }
+      if (members > room) {
+        counters_.splats_capped.inc();
+        merges_ += merges;
+        outside_ += outside;
+        return;
+      }
+    }
+  }
+  merges_ += merges;
+  outside_ += outside;
+}
+
+void DownwardLidarIsm::begin(const pose::PoseEstimate& pose, const grid::SemanticGrid& grid,
+                             const PatchSet& patches) {
+  if (open_) finish();
   if (!pose.valid) {
     counters_.pose_invalid.inc();
-    return 0;
+    return;
   }
   counters_.scans.inc();
-  const LidarGeometry& g = config_.geometry;
-  const std::uint32_t n =
-      scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
-  Targets t;
-  std::array<int, grid::kMaxLayers> target_of_layer;
-  target_of_layer.fill(-1);
+  open_ = true;
+  frame_ = frame_of(pose);
+  lattice_ = grid.lattice();
+  window_i0_ = grid.window_i0();
+  window_j0_ = grid.window_j0();
+  window_side_ = grid.side();
+  targets_ = 0;
+  target_of_layer_.fill(-1);
   for (int m = 0; m < layer_count_; ++m) {
     const int layer = layers_[static_cast<std::size_t>(m)];
     grid::IsmPatch* patch = patches[static_cast<std::size_t>(layer)];
     if (patch == nullptr) continue;
-    target_of_layer[static_cast<std::size_t>(layer)] = t.count;
-    t.patch[static_cast<std::size_t>(t.count)] = patch;
-    t.evidence[static_cast<std::size_t>(t.count)] =
+    const bool evidence =
         grid.spec().layers[static_cast<std::size_t>(layer)].kind == grid::LayerKind::kEvidence;
-    ++t.count;
+    target_of_layer_[static_cast<std::size_t>(layer)] = targets_;
+    target_patch_[static_cast<std::size_t>(targets_)] = patch;
+    target_evidence_[static_cast<std::size_t>(targets_)] = evidence;
+    ++targets_;
   }
-  const bool complement = config_.other_layers == OtherLayers::kComplement;
-  std::uint32_t outside = 0;
-  Tally tally;
-  written_ = full_ = 0;
+  merges_ = claimed_ = used_ = 0;
+  outside_ = written_ = full_ = 0;
+}
 
-  for (std::uint32_t k = 0; k < n; ++k) {
+void DownwardLidarIsm::add_beams(const sensor::LidarScan& scan, std::uint32_t k_begin,
+                                 std::uint32_t k_end) {
+  if (!open_) return;
+  const LidarGeometry& g = config_.geometry;
+  const std::uint32_t n =
+      scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
+  for (std::uint32_t k = k_begin; k < k_end && k < n; ++k) {
     const sensor::LidarBeam& beam = scan.beams[k];
     const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
     if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
@@ -345,53 +589,51 @@ std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan,
       counters_.beams_no_return.inc();
       continue;
     }
-    const PointEstimate e = estimate(index, range, pose);
+    const PointEstimate e = estimate(index, range, frame_);
     const std::uint8_t cls = classify(beam, e.p_odom);
     const int layer = layer_of_class_[cls];
-    const int own = layer < 0 ? -1 : target_of_layer[static_cast<std::size_t>(layer)];
+    const int own = layer < 0 ? -1 : target_of_layer_[static_cast<std::size_t>(layer)];
     if (own < 0) {
       counters_.beams_unclassified.inc();
       continue;
     }
     counters_.beams_used.inc();
-    const double pc = p_of_class_[cls];
-    Select select;
-    for (int m = 0; m < t.count; ++m) {
-      select.update[static_cast<std::size_t>(2 * m)] = m == own;
-      select.update[static_cast<std::size_t>(2 * m + 1)] = m != own && complement;
-    }
-    auto visit = [&](std::int64_t i, std::int64_t j, double w) {
-      if (!grid.contains(i, j)) {
-        ++outside;
-        return;
-      }
-      ++tally.merges;
-      merge(t, i, j, select, 0.5 + (pc - 0.5) * w, tally);
-    };
+    BeamTarget bk;
+    bk.own = own;
+    bk.pc = p_of_class_[cls];
     if (config_.model == ErrorModel::kNone) {
-      const grid::Lattice& lat = grid.lattice();
+      const grid::Lattice& lat = lattice_;
       visit(
           static_cast<std::int64_t>(std::floor((e.p_odom.x() - lat.origin_x_m) / lat.resolution_m)),
           static_cast<std::int64_t>(std::floor((e.p_odom.y() - lat.origin_y_m) / lat.resolution_m)),
-          1.0);
+          1.0, bk);
       continue;
     }
-    bool shrunk = false, capped = false;
-    splat_gaussian(e.p_odom.head<2>(), e.cov_xy, config_.truncation_sigma,
-                   config_.max_cells_per_splat, grid.lattice(), shrunk, capped, visit);
-    if (shrunk) counters_.splats_shrunk.inc();
-    if (capped) counters_.splats_capped.inc();
+    splat(e, bk);
   }
-  for (std::uint32_t m = 0; m < tally.used; ++m) {
+}
+
+std::uint32_t DownwardLidarIsm::finish() {
+  if (!open_) return 0;
+  open_ = false;
+  for (std::uint32_t m = 0; m < used_; ++m) {
     const std::uint32_t slot = merge_touched_[m];
-    emit(t, slot);
+    emit(slot);
     merge_keys_[slot] = empty_key(slot);
   }
-  if (outside != 0) counters_.cells_outside.inc(outside);
-  if (tally.merges != 0) counters_.splat_cells.inc(tally.merges);
-  if (tally.merges != tally.claimed) counters_.cells_merged.inc(tally.merges - tally.claimed);
+  if (outside_ != 0) counters_.cells_outside.inc(outside_);
+  if (merges_ != 0) counters_.splat_cells.inc(merges_);
+  if (merges_ != claimed_) counters_.cells_merged.inc(merges_ - claimed_);
   if (full_ != 0) counters_.patch_full.inc(full_);
   return written_;
+}
+
+std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan,
+                                       const pose::PoseEstimate& pose,
+                                       const grid::SemanticGrid& grid, const PatchSet& patches) {
+  begin(pose, grid, patches);
+  add_beams(scan, 0, scan.beam_count);
+  return finish();
 }
 
 }  // namespace fg::ism

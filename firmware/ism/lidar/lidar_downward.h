@@ -170,32 +170,63 @@ class DownwardLidarIsm {
   std::uint8_t classify(const sensor::LidarBeam& beam, const Eigen::Vector3d& p_odom) const;
 
   /// Splats every usable beam of `scan` at `pose` into `patches[layer]` (appends; the caller
-  /// resets before and fuses after, one patch per layer per scan). Cells outside `grid`'s
-  /// window are skipped; layer kinds (log-odds / evidence) come from grid.spec().
+  /// resets before and fuses after, one patch per layer per scan): begin(pose, grid, patches),
+  /// add_beams(scan, 0, scan.beam_count), finish(). Cells outside `grid`'s window are skipped;
+  /// layer kinds (log-odds / evidence) come from grid.spec().
   /// Overlapping splats of the scan are merged before they reach the patches: per cell and
   /// layer only the value SemanticGrid::fuse would pick (most informative, ties the larger) is
   /// written, so the fused map is the same as with every splat cell appended, from ~8x fewer
   /// entries at 2 cm (see the merge below). A merge-cache collision writes the older cell out
   /// early; fuse resolves such a repeat as before, so the cache size bounds memory, never
   /// correctness.
-  /// Cost per beam: constant (~ 0.3 k flops) + at most max_cells_per_splat cells x (one
-  /// splat_exp + a max per written layer); kNone: one cell. Then one entry per merged cell
-  /// and layer. No allocation. validate() guarantees beam_count x max_cells_per_splat fits
-  /// one patch, so a scan never overflows.
-  /// Measured (x86-64 dev host, Release, one thread, shared machine; the Fig. 3 workload of
+  /// Cost per beam: constant (~ 0.3 k flops) + per splat row a square root and two table
+  /// exps + at most max_cells_per_splat cells x (two multiplies, one double max); kNone: one
+  /// cell. Then one entry per merged cell and layer. No allocation. validate() guarantees
+  /// beam_count x max_cells_per_splat fits one patch, so a scan never overflows.
+  /// Measured (shared 2-core AMD EPYC host, one core pinned, Release; the Fig. 3 workload of
   /// docs/performance.md: 541 beams, 2 cm cells, cap 121 reached by every splat, 2 class
-  /// layers with complement): kFull insert + both fuses ~3.6 ms per scan, ~150 k beams/s
-  /// (6.3 ms, 86 k/s before the merge); ~120 splat cells per beam become ~14 entries per layer.
+  /// layers with complement): see docs/performance.md, "LiDAR ISMs".
   /// Returns the number of patch entries written.
   std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
+
+  /// Resumable insert: one scan spread over several calls, e.g. over daemon cycles. The fused
+  /// map is the same however the beams are split (the merge cache persists between calls).
+  /// begin() takes what is per scan: it copies `pose` and `grid`'s window and lattice (so a
+  /// recenter between calls changes nothing here: cells outside the window at begin stay
+  /// skipped) and keeps the pointers of `patches`. Until finish() returns, those patches must
+  /// stay alive and must not be reset or fused: add_beams writes slot collisions into them
+  /// and finish() the rest. A begin() while a scan is open finishes that scan first.
+  /// An invalid pose counts pose_invalid, and the scan's add_beams and finish do nothing.
+  /// Cost: under a microsecond (per-scan pose terms, layer targets; 0.44-0.49 us measured
+  /// with an empty finish and fuse).
+  void begin(const pose::PoseEstimate& pose, const grid::SemanticGrid& grid,
+             const PatchSet& patches);
+  /// Splats beams scan.beams[k_begin .. k_end) (clipped to the scan) of the scan begun; the
+  /// scan is read during the call only. Cost: per beam as insert().
+  void add_beams(const sensor::LidarScan& scan, std::uint32_t k_begin, std::uint32_t k_end);
+  /// Writes out every cell the merge cache still holds, closes the scan and returns the
+  /// entries written since begin(). Cost: one entry per held cell and layer.
+  std::uint32_t finish();
+  bool scan_open() const { return open_; }
 
   const DownwardConfig& config() const { return config_; }
   const Counters& counters() const { return counters_; }
 
  private:
+  /// The pose terms of a scan, computed once per scan: the base rotation and the three
+  /// 3x3 factors of pose_jacobian's angle columns (column c = factor_c p_base).
+  struct Frame {
+    pose::PoseEstimate pose;
+    Eigen::Matrix3d r;
+    std::array<Eigen::Matrix3d, 3> jacobian_factor;
+  };
+  static Frame frame_of(const pose::PoseEstimate& pose);
+  PointEstimate estimate(std::uint32_t beam, double range_m, const Frame& f) const;
+
   DownwardConfig config_;
   PaperMount mount_;
+  double cos_phi_ = 1.0, sin_phi_ = 0.0, cos_xi_ = 1.0, sin_xi_ = 0.0;
   Eigen::Matrix3d rz_mount_;
   Eigen::Vector3d t_mount_;
   std::array<std::int8_t, 256> layer_of_class_{};
@@ -205,44 +236,52 @@ class DownwardLidarIsm {
   Counters counters_;
 
   // Per-scan merge of overlapping splats: a direct-mapped cache of kMergeSide^2 world cells
-  // (slot = (j mod side, i mod side)) holding, per write target, the largest own-class p and
-  // the largest p whose complement it received; the fuse values are derived once per cell
-  // when it is written out (the fuse order keys of the .cc). The side (1.28 m at 2 cm) exceeds a
-  // splat's reach, so a slot is reused only once the scan has moved on; then its cell is
-  // written out early. Memory: kMergeSide^2 x (12 + 16 x mapped layers) bytes (176 KiB for
-  // two layers), allocated at construction.
+  // (slot = (j mod side, i mod side)) holding, per write target, the largest p of the beams of
+  // its class: one max per splat cell. The fuse values are derived once per cell when it is
+  // written out (the fuse order keys of the .cc are monotone in p, for the own value as for
+  // the complement, so the best of a cell's values comes from the largest p of its class and
+  // the largest p of the other classes). The side (1.28 m at 2 cm) exceeds a splat's reach, so
+  // a slot is reused only once the scan has moved on; then its cell is written out early.
+  // Memory: kMergeSide^2 x (12 + 8 x mapped layers) bytes (112 KiB for two layers),
+  // allocated at construction.
   static constexpr std::uint32_t kMergeBits = 6;
   static constexpr std::uint32_t kMergeSide = 1u << kMergeBits;
-  /// A scan's write targets: the mapped layers with a patch, and their kinds.
-  struct Targets {
-    int count = 0;
-    std::array<grid::IsmPatch*, grid::kMaxLayers> patch{};
-    std::array<bool, grid::kMaxLayers> evidence{};
-  };
-  /// update[2 m] / [2 m + 1]: the beam raises target m's own-class / complement p.
-  struct Select {
-    std::array<bool, 2 * grid::kMaxLayers> update{};
-  };
   static std::uint64_t cell_key(std::int64_t i, std::int64_t j) {
     return static_cast<std::uint64_t>(static_cast<std::uint32_t>(j)) << 32 |
            static_cast<std::uint32_t>(i);
   }
   /// A key no cell of slot s has (its i differs from the slot's in the lowest bit).
   static std::uint64_t empty_key(std::uint32_t s) { return (s & (kMergeSide - 1)) ^ 1u; }
-  struct Tally {
-    std::uint32_t merges = 0;   ///< merge() calls
-    std::uint32_t claimed = 0;  ///< of those: a cell new to its slot
-    std::uint32_t used = 0;     ///< slots in merge_touched_
-  };
-  /// Merges p (the own class's probability) into cell (i, j) as `select` says.
-  void merge(const Targets& t, std::int64_t i, std::int64_t j, const Select& select, double p,
-             Tally& tally);
+  /// What a beam merges: its target and class probability.
+  struct BeamTarget;
+  /// Splats the beam estimate `e` into the merge cache.
+  void splat(const PointEstimate& e, const BeamTarget& k);
+  /// Merges the p of weight w into cell (i, j) if it lies in the window.
+  void visit(std::int64_t i, std::int64_t j, double w, const BeamTarget& k);
+  /// Merges the p of weight w into cell (i, j) of the window, slot s.
+  void merge(std::uint32_t s, std::int64_t i, std::int64_t j, double w, const BeamTarget& k);
+  /// Gives slot `s` to `cell` (writing out the cell it held, if any), values 0.
+  void claim(std::uint32_t s, std::uint64_t cell);
   /// Appends slot `s`'s values to the patches (counting entries written and refused).
-  void emit(const Targets& t, std::uint32_t s);
+  void emit(std::uint32_t s);
+
+  // The open scan (begin .. finish).
+  bool open_ = false;
+  Frame frame_;
+  grid::Lattice lattice_;
+  std::int64_t window_i0_ = 0, window_j0_ = 0, window_side_ = 0;
+  int targets_ = 0;  ///< the mapped layers with a patch
+  std::array<grid::IsmPatch*, grid::kMaxLayers> target_patch_{};
+  std::array<bool, grid::kMaxLayers> target_evidence_{};
+  std::array<int, grid::kMaxLayers> target_of_layer_{};
+  std::uint32_t merges_ = 0;   ///< merge calls (splat cells in the window)
+  std::uint32_t claimed_ = 0;  ///< of those: a cell new to its slot
+  std::uint32_t used_ = 0;     ///< slots in merge_touched_
+  std::uint32_t outside_ = 0, written_ = 0, full_ = 0;
+
   std::vector<std::uint64_t> merge_keys_;  ///< per slot: cell_key or empty_key
-  std::vector<double> merge_p_;  ///< [(slot * targets + target) * 2 + complement], 0 = none
+  std::vector<double> merge_p_;            ///< [slot * mapped layers + target]: largest p, 0 = none
   std::vector<std::uint32_t> merge_touched_;  ///< occupied slots, in first-touch order
-  std::uint32_t written_ = 0, full_ = 0;      ///< of the current insert
 };
 
 }  // namespace fg::ism

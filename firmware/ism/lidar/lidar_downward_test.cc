@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/math.h"
+#include "ism/geometry.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::ism {
@@ -856,6 +857,248 @@ TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
     }
     EXPECT_GT(compared, 100);
   }
+}
+
+// ---- the fast path against a straightforward reference, on the Fig. 3 scans -------------------
+
+/// The Fig. 3 scanner of firmware/bench/workloads.h (541 beams over 90 deg, 1.5 m ahead and
+/// 2 m up, pitched 30 deg down; the error model of the paper's experiment, truncation 2 sigma,
+/// cap 121) over flat ground with crop rows (0.75 m pitch, 0.3 m wide, 0.5 m tall, running
+/// north), driving north at 4 m/s, 50 Hz; ranges by ray casting plus N(0, 2 cm) noise.
+DownwardConfig fig3_config() {
+  DownwardConfig c;
+  c.geometry.beam_count = 541;
+  c.geometry.start_angle_rad = -kPi / 4;
+  c.geometry.angle_increment_rad = (kPi / 2) / 540;
+  c.geometry.mount = {1.5, 0.0, 2.0, 0.0, kPi / 6, 0.0};
+  c.geometry.noise.sigma_s_m = 0.02;
+  c.geometry.noise.sigma_phi_rad = 0.02;
+  c.geometry.noise.sigma_gamma_rad = 0.005;
+  c.geometry.noise.sigma_xi_rad = 0.01;
+  c.geometry.noise.sigma_x_m = c.geometry.noise.sigma_y_m = c.geometry.noise.sigma_z_m = 0.01;
+  c.truncation_sigma = 2.0;
+  c.max_cells_per_splat = 121;
+  c.classes.count = 2;
+  c.classes.entries[0] = {1, 1, 0.8};  // ground
+  c.classes.entries[1] = {2, 2, 0.8};  // crop
+  return c;
+}
+
+pose::PoseEstimate fig3_pose(int k) {
+  pose::PoseEstimate e;
+  e.valid = true;
+  e.pose.position = {0.0, -2.0 + 0.08 * k, 0.0};
+  e.pose.yaw_rad = 0.5 * kPi;
+  e.covariance(0, 0) = e.covariance(1, 1) = 0.05 * 0.05;
+  e.covariance(5, 5) = (0.5 * kPi / 180) * (0.5 * kPi / 180);
+  return e;
+}
+
+std::vector<sensor::LidarScan> fig3_scans(int count) {
+  const DownwardConfig c = fig3_config();
+  const Eigen::Matrix3d rs = rotation_rpy(0.0, 0.0, 0.5 * kPi) * rotation_rpy(0.0, kPi / 6, 0.0);
+  const Eigen::Vector3d o = rotation_rpy(0.0, 0.0, 0.5 * kPi) * Eigen::Vector3d(1.5, 0.0, 2.0);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  std::vector<sensor::LidarScan> scans(static_cast<std::size_t>(count));
+  for (sensor::LidarScan& scan : scans) {
+    scan.beam_count = 541;
+    for (int b = 0; b < 541; ++b) {
+      const double g = c.geometry.start_angle_rad + b * c.geometry.angle_increment_rad;
+      const Eigen::Vector3d d = rs * Eigen::Vector3d(std::cos(g), std::sin(g), 0.0);
+      double range = -o.z() / d.z();  // the ground, or the nearest row box (slabs in x, z)
+      std::uint8_t cls = 1;
+      for (int row = 0; row < 22; ++row) {
+        const double x = -8.25 + (row + 0.5) * 0.75;
+        double t1 = (x - 0.15 - o.x()) / d.x(), t2 = (x + 0.15 - o.x()) / d.x();
+        if (t1 > t2) std::swap(t1, t2);
+        const double t_near = std::max((0.5 - o.z()) / d.z(), t1);
+        if (t_near <= std::min(range, t2) && t_near < range) {
+          range = t_near;
+          cls = 2;
+        }
+      }
+      scan.beams[static_cast<std::size_t>(b)] = {
+          static_cast<std::uint16_t>(std::lround((range + noise(rng)) * 1000.0)), cls,
+          sensor::BeamStatus::kValid};
+    }
+  }
+  return scans;
+}
+
+/// 2 cm cells, 1024^2, layers processed (unused), ground, crop (optionally evidence).
+struct Fig3Rig {
+  explicit Fig3Rig(bool crop_evidence = false) : grid(spec(crop_evidence)) {
+    for (int l = 1; l < 3; ++l) {
+      patch[l] = std::make_unique<grid::IsmPatch>();
+      set[static_cast<std::size_t>(l)] = patch[l].get();
+    }
+    grid.recenter(0.0, 0.0);
+  }
+  static grid::GridSpec spec(bool crop_evidence) {
+    grid::GridSpec s;
+    s.resolution_m = 0.02;
+    s.side_cells = 1024;
+    s.layer_count = 3;
+    s.layers[0].name = "processed";
+    s.layers[1].name = "ground";
+    s.layers[2].name = "crop";
+    if (crop_evidence) s.layers[2].kind = grid::LayerKind::kEvidence;
+    return s;
+  }
+  void reset() {
+    for (int l = 1; l < 3; ++l) patch[l]->reset(static_cast<std::uint8_t>(l));
+  }
+  void fuse() {
+    for (int l = 1; l < 3; ++l) grid.fuse(*patch[l]);
+  }
+  grid::SemanticGrid grid;
+  std::unique_ptr<grid::IsmPatch> patch[3];
+  PatchSet set{};
+};
+
+/// Cell-by-cell equality of the two class layers; returns the cells either side informed.
+long long expect_same_layers(const grid::SemanticGrid& a, const grid::SemanticGrid& b) {
+  long long informed = 0;
+  for (std::int64_t j = a.window_j0(); j < a.window_j0() + a.side(); ++j) {
+    for (std::int64_t i = a.window_i0(); i < a.window_i0() + a.side(); ++i) {
+      for (int l = 1; l < 3; ++l) {
+        if (a.spec().layers[static_cast<std::size_t>(l)].kind == grid::LayerKind::kEvidence) {
+          const grid::EvidenceCell& x = a.evidence(l, i, j);
+          const grid::EvidenceCell& y = b.evidence(l, i, j);
+          EXPECT_TRUE(x.m.o == y.m.o && x.m.f == y.m.f && x.k == y.k) << i << " " << j;
+          if (x.m.o != y.m.o || x.m.f != y.m.f || x.k != y.k) return -1;
+          informed += x.m.o != 0 || x.m.f != 0;
+        } else {
+          EXPECT_EQ(a.log_odds(l, i, j), b.log_odds(l, i, j)) << l << " " << i << " " << j;
+          if (a.log_odds(l, i, j) != b.log_odds(l, i, j)) return -1;
+          informed += a.log_odds(l, i, j) != 0;
+        }
+      }
+    }
+  }
+  return informed;
+}
+
+// The ISM (row runs, exp by products along a row, merge cache) against the textbook path: per
+// splat cell std::exp (reference_splat), to_prob_u8 / to_mass of p and 1 - p in doubles, every
+// cell appended, then fused. Same fused layers cell by cell, same splat counters, over a drive
+// of Fig. 3 scans; then with a log-odds and an evidence layer, with the class layer only, and
+// with a huge pose covariance (k shrunk to ~1e-4: every row grazes, the cell-by-cell rows).
+TEST(LidarDownwardIsm, FastPathMatchesThePerCellReferenceOnFig3Scans) {
+  const std::vector<sensor::LidarScan> scans = fig3_scans(12);
+  struct Case {
+    bool crop_evidence;
+    OtherLayers other;
+    double pose_sigma_m;
+  };
+  const Case cases[] = {{false, OtherLayers::kComplement, 0.05},
+                        {true, OtherLayers::kComplement, 0.05},
+                        {false, OtherLayers::kUntouched, 0.05},
+                        {false, OtherLayers::kComplement, 2000.0}};
+  for (const Case& cs : cases) {
+    DownwardConfig c = fig3_config();
+    c.other_layers = cs.other;
+    Fig3Rig fast(cs.crop_evidence), ref(cs.crop_evidence);
+    DownwardLidarIsm ism(c);
+    std::uint32_t shrunk = 0, capped = 0, inside = 0;
+    for (int k = 0; k < static_cast<int>(scans.size()); ++k) {
+      const sensor::LidarScan& scan = scans[static_cast<std::size_t>(k)];
+      pose::PoseEstimate pose = fig3_pose(k);
+      pose.covariance(0, 0) = pose.covariance(1, 1) = cs.pose_sigma_m * cs.pose_sigma_m;
+      fast.reset();
+      ism.insert(scan, pose, fast.grid, fast.set);
+      fast.fuse();
+      ref.reset();
+      for (std::uint32_t b = 0; b < scan.beam_count; ++b) {
+        const sensor::LidarBeam& beam = scan.beams[b];
+        const PointEstimate e = ism.estimate(b, beam.range_m(), pose);
+        const int layer = beam.class_id;  // class 1 -> layer 1, 2 -> 2
+        bool sh = false, cp = false;
+        reference_splat(e.p_odom.head<2>(), e.cov_xy, c.truncation_sigma, c.max_cells_per_splat,
+                        ref.grid.lattice(), sh, cp, [&](std::int64_t i, std::int64_t j, double w) {
+                          if (!ref.grid.contains(i, j)) return;
+                          ++inside;
+                          const double p = 0.5 + 0.3 * w;
+                          for (int l = 1; l < 3; ++l) {
+                            if (l != layer && cs.other == OtherLayers::kUntouched) continue;
+                            const double pl = l == layer ? p : 1.0 - p;
+                            if (ref.grid.spec().layers[static_cast<std::size_t>(l)].kind ==
+                                grid::LayerKind::kEvidence) {
+                              const grid::Mass m = grid::to_mass(2.0 * pl - 1.0, 1.0 - 2.0 * pl);
+                              if (m.o != 0 || m.f != 0) ref.patch[l]->add(i, j, m);
+                            } else if (grid::to_prob_u8(pl) != grid::kProbUnknown) {
+                              ref.patch[l]->add(i, j, grid::to_prob_u8(pl));
+                            }
+                          }
+                        });
+        shrunk += sh;
+        capped += cp;
+      }
+      ref.fuse();
+    }
+    const DownwardLidarIsm::Counters& n = ism.counters();
+    EXPECT_EQ(n.splats_shrunk.value(), shrunk);
+    EXPECT_EQ(n.splats_capped.value(), capped);
+    EXPECT_EQ(n.splat_cells.value(), inside);
+    EXPECT_GT(capped, 100u);
+    const long long informed = expect_same_layers(fast.grid, ref.grid);
+    EXPECT_GT(informed, cs.pose_sigma_m > 1.0 ? 1000 : 20000);
+    std::printf(
+        "fig3 %s%s, pose sigma %.2f m: %u splat cells, %u shrunk, %u capped, %lld cells same\n",
+        cs.crop_evidence ? "evidence " : "",
+        cs.other == OtherLayers::kComplement ? "complement" : "class only", cs.pose_sigma_m, inside,
+        shrunk, capped, informed);
+  }
+}
+
+// A scan spread over several add_beams calls fuses to the same map as one insert, cell by
+// cell, whatever the split (the merge cache persists between the calls).
+TEST(LidarDownwardIsm, BeamRangesFuseLikeOneInsert) {
+  const std::vector<sensor::LidarScan> scans = fig3_scans(6);
+  for (const bool evidence : {false, true}) {
+    Fig3Rig whole(evidence);
+    DownwardLidarIsm one(fig3_config());
+    std::vector<std::uint32_t> written_whole;
+    for (int k = 0; k < 6; ++k) {
+      whole.reset();
+      written_whole.push_back(
+          one.insert(scans[static_cast<std::size_t>(k)], fig3_pose(k), whole.grid, whole.set));
+      whole.fuse();
+    }
+    for (const std::uint32_t parts : {1u, 3u, 7u}) {
+      Fig3Rig split(evidence);
+      DownwardLidarIsm ism(fig3_config());
+      for (int k = 0; k < 6; ++k) {
+        const sensor::LidarScan& scan = scans[static_cast<std::size_t>(k)];
+        split.reset();
+        ism.begin(fig3_pose(k), split.grid, split.set);
+        EXPECT_TRUE(ism.scan_open());
+        for (std::uint32_t q = 0; q < parts; ++q) {  // uneven ranges: 541 / 7 is not whole
+          ism.add_beams(scan, q * scan.beam_count / parts, (q + 1) * scan.beam_count / parts);
+        }
+        EXPECT_EQ(ism.finish(), written_whole[static_cast<std::size_t>(k)]) << parts;
+        EXPECT_FALSE(ism.scan_open());
+        split.fuse();
+      }
+      EXPECT_EQ(ism.counters().splat_cells.value(), one.counters().splat_cells.value());
+      EXPECT_EQ(ism.counters().cells_merged.value(), one.counters().cells_merged.value());
+      EXPECT_GT(expect_same_layers(split.grid, whole.grid), 10000) << parts;
+    }
+  }
+  // No scan open: add_beams and finish do nothing; an invalid pose opens none.
+  Fig3Rig r;
+  DownwardLidarIsm ism(fig3_config());
+  ism.add_beams(scans[0], 0, 541);
+  EXPECT_EQ(ism.finish(), 0u);
+  pose::PoseEstimate invalid = fig3_pose(0);
+  invalid.valid = false;
+  ism.begin(invalid, r.grid, r.set);
+  EXPECT_FALSE(ism.scan_open());
+  ism.add_beams(scans[0], 0, 541);
+  EXPECT_EQ(ism.finish(), 0u);
+  EXPECT_EQ(ism.counters().beams_used.value(), 0u);
+  EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
 }
 
 TEST(LidarDownwardIsm, ValidateRejectsBadConfigurations) {
