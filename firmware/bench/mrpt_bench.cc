@@ -314,6 +314,12 @@ class FieldgridRoom {
     grid_.fuse(*patch_);
   }
   void map(std::uint32_t k) { map(room_drive().scans[k], room_drive().poses[k]); }
+  /// The ISM's share of map(k): the patch of scan k, not fused (the grid stays empty, which
+  /// the ISM does not read).
+  void insert_only(std::uint32_t k) {
+    patch_->reset(static_cast<std::uint8_t>(ism_.config().layer), true);
+    ism_.insert(room_drive().scans[k], room_drive().poses[k], grid_, *patch_);
+  }
   /// P(occupied) of world cell (i, j).
   double p_occ(std::int64_t i, std::int64_t j) const { return grid_.probability(0, i, j); }
   const ism::PlanarLidarIsm& ism() const { return ism_; }
@@ -603,10 +609,10 @@ void register_mrpt() {
   // One scan per iteration, exactly one lap per repetition from an empty map (a fresh map per
   // repetition): at ~1 ms and ~0.1 ms per scan a time-based count would give the two libraries
   // different stretches of the lap.
-  auto run = [](benchmark::State& st, auto& map) {
+  auto run = [](benchmark::State& st, auto& map, auto step) {
     std::uint32_t k = 0;
     for (auto _ : st) {
-      map.map(k++);
+      step(map, k++);
       benchmark::ClobberMemory();
     }
     st.SetItemsProcessed(st.iterations() * kLidarBeams);
@@ -617,14 +623,23 @@ void register_mrpt() {
   benchmark::RegisterBenchmark("mrpt_room_10cm/512/fieldgrid",
                                [run](benchmark::State& st) {
                                  FieldgridRoom map;
-                                 run(st, map);
+                                 run(st, map, [](FieldgridRoom& m, std::uint32_t k) { m.map(k); });
+                               })
+      ->Unit(benchmark::kMicrosecond)
+      ->Iterations(kRoomScans);
+  // fieldgrid's ISM alone (insert, no fuse): the split of the figure above.
+  benchmark::RegisterBenchmark("mrpt_room_10cm/512/fieldgrid_ism",
+                               [run](benchmark::State& st) {
+                                 FieldgridRoom map;
+                                 run(st, map,
+                                     [](FieldgridRoom& m, std::uint32_t k) { m.insert_only(k); });
                                })
       ->Unit(benchmark::kMicrosecond)
       ->Iterations(kRoomScans);
   benchmark::RegisterBenchmark("mrpt_room_10cm/512/mrpt",
                                [run](benchmark::State& st) {
                                  MrptRoom map;
-                                 run(st, map);
+                                 run(st, map, [](MrptRoom& m, std::uint32_t k) { m.map(k); });
                                })
       ->Unit(benchmark::kMicrosecond)
       ->Iterations(kRoomScans);

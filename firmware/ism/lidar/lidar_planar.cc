@@ -119,10 +119,13 @@ void PlanarLidarIsm::add_edge(double ua, double va, double ub, double vb, std::i
   const std::int64_t r0 = std::max<std::int64_t>(ceil_i(va - 0.5), 0);
   const std::int64_t r1 = std::min<std::int64_t>(ceil_i(vb - 0.5), side);
   if (r1 <= r0) return;
-  edges_[edge_count_++] = {ua, va, ub, vb};
+  edges_[edge_count_++] = {ua, va, (ub - ua) / (vb - va), static_cast<std::int32_t>(r0),
+                           static_cast<std::int32_t>(r1)};
   edge_lo_ = std::min(edge_lo_, static_cast<std::int32_t>(r0));
   edge_hi_ = std::max(edge_hi_, static_cast<std::int32_t>(r1) - 1);
-  for (std::int64_t r = r0; r < r1; ++r) ++row_start_[static_cast<std::size_t>(r) + 1];
+  // Counted as a difference (+1 at r0, -1 at r1), summed once per scan in insert().
+  ++row_start_[static_cast<std::size_t>(r0)];
+  --row_start_[static_cast<std::size_t>(r1)];
 }
 
 std::uint32_t PlanarLidarIsm::fill_row(std::int32_t r, const grid::SemanticGrid& grid,
@@ -188,39 +191,51 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
   const grid::Lattice& lat = grid.lattice();
   std::uint32_t written = 0, hit_count = 0;
+  const double inv = 1.0 / lat.resolution_m;
+  const double i0 = static_cast<double>(grid.window_i0()),
+               j0 = static_cast<double>(grid.window_j0());
+  auto u_of = [&](double x) { return (x - lat.origin_x_m) * inv - i0; };
+  auto v_of = [&](double y) { return (y - lat.origin_y_m) * inv - j0; };
 
-  // Pass 1: end points; hits go into the patch (entries) and the row-sorted hit list.
+  // Pass 1: end points; hits go into the patch (entries) and the row-sorted hit list. Counted
+  // in registers, not through the members' memory in the loop.
+  std::uint32_t skipped = 0, cleared = 0, hits = 0;
   for (std::uint32_t k = 0; k < n; ++k) {
     End& end = ends_[k];
     end.used = false;
     const sensor::LidarBeam& beam = scan.beams[k];
     const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
     if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
-      counters_.beams_skipped.inc();
+      ++skipped;
       continue;
     }
     double range = beam.range_m();
     const bool hit = beam.status == sensor::BeamStatus::kValid && range <= g.max_range_m;
     if ((hit && range < g.min_range_m) || (!hit && !config_.no_return_clears)) {
-      counters_.beams_skipped.inc();
+      ++skipped;
       continue;
     }
     if (!hit) range = g.max_range_m;
     const double bx = range * cos_[index], by = range * sin_[index];
     const double ex = r_sensor(0, 0) * bx + r_sensor(0, 1) * by + origin.x();
     const double ey = r_sensor(1, 0) * bx + r_sensor(1, 1) * by + origin.y();
-    end = {ex, ey, true};
+    end = {u_of(ex), v_of(ey), true};
     if (!hit) {
-      counters_.beams_clear.inc();
+      ++cleared;
       continue;
     }
-    counters_.beams_hit.inc();
+    ++hits;
     const std::int64_t i = floor_i((ex - lat.origin_x_m) / lat.resolution_m);
     const std::int64_t j = floor_i((ey - lat.origin_y_m) / lat.resolution_m);
     if (grid.contains(i, j)) hits_[hit_count++] = {j, i};
   }
+  counters_.beams_skipped.inc(skipped);
+  counters_.beams_clear.inc(cleared);
+  counters_.beams_hit.inc(hits);
   // The hit cells by row (counting sort), by column within a row, each once: the entries of
-  // the patch (distinct cells), and the cells the free spans leave out.
+  // the patch (distinct cells), and the cells the free spans leave out. Within a row a bit per
+  // column sorts and deduplicates them: O(hits + the row's words), no comparisons (a wall
+  // along a row puts hundreds of hits in it).
   const std::int32_t side = grid.side();
   // Only the rows between the first and the last hit are walked (a scan spans a few of them).
   std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
@@ -239,33 +254,40 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
     const auto ru = static_cast<std::size_t>(hits_[k].j - grid.window_j0());
     sorted_hits_[row_start_[ru] + row_fill_[ru]++] = hits_[k];
   }
+  const std::int64_t wi0 = grid.window_i0();
   std::uint32_t unique = 0;
   for (std::int32_t row = hit_lo; row <= hit_hi; ++row) {
     const auto ru = static_cast<std::size_t>(row);
-    Hit* first = sorted_hits_.data() + row_start_[ru];
-    Hit* last = first + row_fill_[ru];
-    std::sort(first, last);  // a wall along a row puts hundreds of hits in it
-    for (Hit* h = first; h < last; ++h) {
-      if (h != first && h->i == (h - 1)->i) continue;
-      hits_[unique++] = *h;
-      if (log_odds ? patch.add(h->i, h->j, q_occ_) : patch.add(h->i, h->j, m_occ_)) ++written;
+    if (row_fill_[ru] == 0) continue;
+    const Hit* first = sorted_hits_.data() + row_start_[ru];
+    const Hit* last = first + row_fill_[ru];
+    std::size_t w_lo = row_bits_.size(), w_hi = 0;
+    for (const Hit* h = first; h < last; ++h) {
+      const auto c = static_cast<std::size_t>(h->i - wi0);
+      row_bits_[c / 64] |= std::uint64_t{1} << (c % 64);
+      w_lo = std::min(w_lo, c / 64);
+      w_hi = std::max(w_hi, c / 64);
+    }
+    const std::int64_t j = first->j;
+    for (std::size_t w = w_lo; w <= w_hi; ++w) {
+      for (std::uint64_t bits = row_bits_[w]; bits != 0; bits &= bits - 1) {
+        const std::int64_t i = wi0 + static_cast<std::int64_t>(64 * w) + __builtin_ctzll(bits);
+        hits_[unique++] = {j, i};
+        if (log_odds ? patch.add(i, j, q_occ_) : patch.add(i, j, m_occ_)) ++written;
+      }
+      row_bits_[w] = 0;
     }
   }
   hit_count = unique;
 
   // Pass 2: the edges of the fans (runs of used beams) in window cell units, counted by row.
-  const double inv = 1.0 / lat.resolution_m;
-  const double i0 = static_cast<double>(grid.window_i0()),
-               j0 = static_cast<double>(grid.window_j0());
-  auto u_of = [&](double x) { return (x - lat.origin_x_m) * inv - i0; };
-  auto v_of = [&](double y) { return (y - lat.origin_y_m) * inv - j0; };
   std::fill(row_start_.begin(), row_start_.begin() + side + 1, 0u);
   edge_count_ = 0;
   edge_lo_ = side;
   edge_hi_ = -1;
   const double uo = u_of(origin.x()), vo = v_of(origin.y());
   auto beam_edge = [&](std::uint32_t a, std::uint32_t b) {
-    add_edge(u_of(ends_[a].x), v_of(ends_[a].y), u_of(ends_[b].x), v_of(ends_[b].y), side);
+    add_edge(ends_[a].u, ends_[a].v, ends_[b].u, ends_[b].v, side);
   };
   // A whole-circle scanner's last beam neighbours its first: the beams are walked from an
   // unused one, wrapping; with none unused the polygon is the ring of end points alone.
@@ -274,7 +296,9 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       scan.first_beam == 0 && n == g.beam_count && n * inc > 2.0 * core::kPi - 0.5 * inc;
   std::uint32_t start = 0;
   while (circle && start < n && ends_[start].used) ++start;
-  auto at = [&](std::uint32_t k) { return (start + k) % n; };
+  // (start + k) mod n for k <= n without a division (an integer divide per edge costs more
+  // than the rest of the edge).
+  auto at = [&](std::uint32_t k) { return start + k >= n ? start + k - n : start + k; };
   if (circle && start == n) {
     start = 0;
     for (std::uint32_t b = 0; b < n; ++b) beam_edge(b, at(b + 1));
@@ -289,34 +313,45 @@ std::uint32_t PlanarLidarIsm::insert(const sensor::LidarScan& scan, const pose::
       if (last == k) {
         counters_.beams_isolated.inc();
       } else {
-        add_edge(uo, vo, u_of(ends_[at(k)].x), v_of(ends_[at(k)].y), side);
+        add_edge(uo, vo, ends_[at(k)].u, ends_[at(k)].v, side);
         for (std::uint32_t b = k; b < last; ++b) beam_edge(at(b), at(b + 1));
-        add_edge(u_of(ends_[at(last)].x), v_of(ends_[at(last)].y), uo, vo, side);
+        add_edge(ends_[at(last)].u, ends_[at(last)].v, uo, vo, side);
       }
       k = last + 1;
     }
   }
+  // The differences to crossings per row, to the first crossing of each row (the last row's
+  // end at edge_hi_ + 1, which held the edges ending there).
+  std::uint32_t in_row = 0, crossings = 0;
   for (std::int32_t row = edge_lo_; row <= edge_hi_; ++row) {
-    row_start_[static_cast<std::size_t>(row) + 1] += row_start_[static_cast<std::size_t>(row)];
+    in_row += row_start_[static_cast<std::size_t>(row)];
+    row_start_[static_cast<std::size_t>(row)] = crossings;
+    crossings += in_row;
   }
-  const std::uint64_t crossings =
-      edge_hi_ < edge_lo_ ? 0 : row_start_[static_cast<std::size_t>(edge_hi_) + 1];
+  if (edge_hi_ >= edge_lo_) row_start_[static_cast<std::size_t>(edge_hi_) + 1] = crossings;
   if (crossings > crossing_capacity_) {  // another grid than configured: free space refused
-    counters_.patch_full.inc(static_cast<std::uint32_t>(std::min<std::uint64_t>(crossings, ~0u)));
+    counters_.patch_full.inc(crossings);
     return written;
   }
 
-  // Pass 3: the crossings of each row, then its spans.
+  // Pass 3: the crossings of each row, then its spans. The edges come in beam order, so a row's
+  // crossings come by angle about the sensor: x descending in the rows on one side of it
+  // (above it for beams counter-clockwise in the world). Those rows are filled from their end,
+  // which hands fill_row's insertion sort nearly sorted rows; the order never changes results.
+  const bool ccw =
+      (r_sensor(0, 0) * r_sensor(1, 1) - r_sensor(0, 1) * r_sensor(1, 0)) * g.angle_increment_rad >
+      0.0;
   std::fill(row_fill_.begin(), row_fill_.begin() + side, 0u);
   for (std::uint32_t k = 0; k < edge_count_; ++k) {
     const Edge& e = edges_[k];
-    const std::int64_t r0 = std::max<std::int64_t>(ceil_i(e.v0 - 0.5), 0);
-    const std::int64_t r1 = std::min<std::int64_t>(ceil_i(e.v1 - 0.5), side);
-    const double slope = (e.u1 - e.u0) / (e.v1 - e.v0);
-    for (std::int64_t row = r0; row < r1; ++row) {
+    for (std::int32_t row = e.r0; row < e.r1; ++row) {
       const auto ru = static_cast<std::size_t>(row);
-      const double x = e.u0 + (static_cast<double>(row) + 0.5 - e.v0) * slope;
-      crossings_[row_start_[ru] + row_fill_[ru]++] = static_cast<float>(x);
+      const double x = e.u0 + (static_cast<double>(row) + 0.5 - e.v0) * e.slope;
+      const bool reverse = (static_cast<double>(row) + 0.5 > vo) == ccw;
+      const std::uint32_t slot =
+          reverse ? row_start_[ru + 1] - 1 - row_fill_[ru] : row_start_[ru] + row_fill_[ru];
+      ++row_fill_[ru];
+      crossings_[slot] = static_cast<float>(x);
     }
   }
   const Hit* hit = hits_.data();

@@ -98,15 +98,15 @@ class PlanarLidarIsm {
 
  private:
   struct End {
-    double x, y;  ///< end point (m)
+    double u, v;  ///< end point, window cell units
     bool used;
   };
   struct Edge {
-    double u0, v0, u1, v1;  ///< window cell units, lower end first
+    double u0, v0, slope;  ///< lower end (window cell units), du / dv
+    std::int32_t r0, r1;   ///< window rows [r0, r1) whose centre it crosses
   };
   struct Hit {
     std::int64_t j, i;
-    bool operator<(const Hit& o) const { return j != o.j ? j < o.j : i < o.i; }
   };
   /// Adds edge a -> b (window cell units) if it crosses a row centre of the window.
   void add_edge(double ua, double va, double ub, double vb, std::int32_t side);
@@ -127,6 +127,7 @@ class PlanarLidarIsm {
   std::array<Hit, sensor::kMaxLidarBeams> hits_{}, sorted_hits_{};
   std::array<std::uint32_t, grid::kMaxWindowSide + 1> row_start_{};  ///< crossings by row
   std::array<std::uint32_t, grid::kMaxWindowSide> row_fill_{};
+  std::array<std::uint64_t, grid::kMaxWindowSide / 64> row_bits_{};  ///< a row's hits, by column
   std::unique_ptr<float[]> crossings_;  ///< x of each crossing, window cell units
   std::uint64_t crossing_capacity_;
   Counters counters_;
