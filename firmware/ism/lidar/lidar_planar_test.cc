@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/math.h"
+#include "ism/geometry.h"
 #include "sensor/lidar_scan.h"
 
 namespace fg::ism {
@@ -348,6 +349,151 @@ TEST(LidarPlanarIsm, AFullPatchRefusesFreeSpansNeverHits) {
   EXPECT_GT(wrong_grid.counters().patch_full.value(), 0u);
   EXPECT_EQ(patch->span_count(), 0u);
   EXPECT_EQ(patch->size(), hit_cells);
+}
+
+/// A 20 x 16 m room off the lattice with a box in it (walls along rows and columns: hundreds
+/// of hits in a row, several beams in one cell), scanned as the bench does: 1 cm noise, mm
+/// ranges, 0.5 % dropouts, no return beyond max range.
+sensor::LidarScan room_scan(const PlanarConfig& c, const Eigen::Matrix3d& r_sensor,
+                            const Eigen::Vector3d& origin, std::mt19937& rng) {
+  struct Seg {
+    double x0, y0, x1, y1;
+  };
+  std::vector<Seg> segs;
+  auto box = [&](double x0, double y0, double x1, double y1) {
+    const double d = 0.037;
+    segs.push_back({x0 + d, y0 + d, x1 + d, y0 + d});
+    segs.push_back({x1 + d, y0 + d, x1 + d, y1 + d});
+    segs.push_back({x1 + d, y1 + d, x0 + d, y1 + d});
+    segs.push_back({x0 + d, y1 + d, x0 + d, y0 + d});
+  };
+  box(-10.0, -8.0, 10.0, 8.0);
+  box(3.0, -3.0, 4.2, -1.5);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  std::bernoulli_distribution dropout(0.005);
+  sensor::LidarScan s;
+  s.beam_count = c.geometry.beam_count;
+  for (std::uint16_t k = 0; k < s.beam_count; ++k) {
+    const double a = c.geometry.start_angle_rad + k * c.geometry.angle_increment_rad;
+    const Eigen::Vector3d d = r_sensor * Eigen::Vector3d(std::cos(a), std::sin(a), 0.0);
+    double best = 1e9;
+    for (const Seg& g : segs) {
+      const double ex = g.x1 - g.x0, ey = g.y1 - g.y0, den = d.x() * ey - d.y() * ex;
+      if (std::fabs(den) < 1e-12) continue;
+      const double wx = g.x0 - origin.x(), wy = g.y0 - origin.y();
+      const double t = (wx * ey - wy * ex) / den, u = (wx * d.y() - wy * d.x()) / den;
+      if (t > 0.0 && u >= 0.0 && u <= 1.0) best = std::min(best, t);
+    }
+    const long mm = std::lround((best + noise(rng)) * 1000.0);
+    const bool lost = dropout(rng) || mm >= 20000;
+    s.beams[k] = {static_cast<std::uint16_t>(lost ? 0 : mm), 0,
+                  lost ? sensor::BeamStatus::kNoReturn : sensor::BeamStatus::kValid};
+  }
+  return s;
+}
+
+// The patch of room scans against the definition, cell by cell: the entries are the distinct
+// hit cells, the spans disjoint and exactly the cells whose centre is inside a triangle
+// (sensor, end k, end k + 1) of neighbouring returns, less the hit cells. From poses all over
+// the room, with the beams counter-clockwise and (upside-down mount) clockwise in the world:
+// the row sort, the hit bitmap and the fill direction each see both orders.
+TEST(LidarPlanarIsm, RoomScanPatchesAreTheDefinition) {
+  grid::GridSpec spec = obstacle_layer();
+  spec.side_cells = 512;
+  grid::SemanticGrid grid(spec);
+  grid.recenter(0.0, 0.0);
+  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  const auto side = static_cast<std::size_t>(grid.side());
+  auto patch = std::make_unique<grid::IsmPatch>();
+  std::mt19937 rng(17);
+  const struct {
+    double x, y, yaw, roll;
+  } cases[] = {{0.31, 0.22, 0.4, 0.0}, {-4.1, 2.7, 2.0, 0.0},
+               {6.0, -5.0, -2.5, 0.0}, {0.05, 0.05, kPi / 2 + 0.0123, 0},
+               {-8.5, 6.9, -0.7, 0.0}, {2.2, -1.3, 1.0, kPi},
+               {-6.6, -4.4, 3.0, kPi}};
+  for (const auto& t : cases) {
+    PlanarConfig c = room_config();
+    c.geometry.mount = {0.3, 0.0, 0.4, t.roll, 0.0, 0.0};
+    PlanarLidarIsm ism(c);
+    ism.reserve(*patch);
+    const pose::PoseEstimate p = pose_at(t.x, t.y, t.yaw);
+    const Eigen::Matrix3d r = rotation_rpy(0.0, 0.0, t.yaw);
+    const Eigen::Matrix3d r_sensor = r * rotation_rpy(t.roll, 0.0, 0.0);
+    const Eigen::Vector3d o = r * Eigen::Vector3d(0.3, 0.0, 0.4) + p.pose.position;
+    const sensor::LidarScan s = room_scan(c, r_sensor, o, rng);
+    patch->reset(0, true);
+    ism.insert(s, p, grid, *patch);
+    // The definition, as the ISM computes end points.
+    struct P {
+      double x, y;
+    };
+    std::vector<P> ends(541);
+    std::vector<bool> used(541);
+    std::set<std::pair<std::int64_t, std::int64_t>> hits;
+    for (std::size_t k = 0; k < 541; ++k) {
+      used[k] = s.beams[k].status == sensor::BeamStatus::kValid;
+      const double a =
+          c.geometry.start_angle_rad + static_cast<double>(k) * c.geometry.angle_increment_rad;
+      const double bx = s.beams[k].range_m() * std::cos(a), by = s.beams[k].range_m() * std::sin(a);
+      ends[k] = {r_sensor(0, 0) * bx + r_sensor(0, 1) * by + o.x(),
+                 r_sensor(1, 0) * bx + r_sensor(1, 1) * by + o.y()};
+      if (used[k]) {
+        hits.insert({static_cast<std::int64_t>(std::floor(ends[k].x / 0.1)),
+                     static_cast<std::int64_t>(std::floor(ends[k].y / 0.1))});
+      }
+    }
+    std::vector<std::uint8_t> want(side * side, 0), got(side * side, 0);
+    auto at = [&](std::int64_t i, std::int64_t j) {
+      return static_cast<std::size_t>(j - j0) * side + static_cast<std::size_t>(i - i0);
+    };
+    auto cross = [](P a, P b, double x, double y) {
+      return (b.x - a.x) * (y - a.y) - (b.y - a.y) * (x - a.x);
+    };
+    const P op{o.x(), o.y()};
+    for (std::size_t k = 0; k + 1 < 541; ++k) {
+      if (!used[k] || !used[k + 1]) continue;
+      const P a = ends[k], b = ends[k + 1];
+      const auto lo_i = static_cast<std::int64_t>(std::floor(std::min({op.x, a.x, b.x}) / 0.1));
+      const auto hi_i = static_cast<std::int64_t>(std::floor(std::max({op.x, a.x, b.x}) / 0.1));
+      const auto lo_j = static_cast<std::int64_t>(std::floor(std::min({op.y, a.y, b.y}) / 0.1));
+      const auto hi_j = static_cast<std::int64_t>(std::floor(std::max({op.y, a.y, b.y}) / 0.1));
+      for (std::int64_t j = lo_j; j <= hi_j; ++j) {
+        for (std::int64_t i = lo_i; i <= hi_i; ++i) {
+          const double x = (i + 0.5) * 0.1, y = (j + 0.5) * 0.1;
+          const double c1 = cross(op, a, x, y), c2 = cross(a, b, x, y), c3 = cross(b, op, x, y);
+          if ((c1 > 0 && c2 > 0 && c3 > 0) || (c1 < 0 && c2 < 0 && c3 < 0)) want[at(i, j)] = 1;
+        }
+      }
+    }
+    for (const auto& [i, j] : hits) want[at(i, j)] = 2;
+    // The patch: each hit cell once as an entry, by rows then columns; spans disjoint.
+    ASSERT_EQ(patch->size(), hits.size());
+    for (std::uint32_t k = 0; k < patch->size(); ++k) {
+      const grid::IsmPatch::Entry& e = (*patch)[k];
+      ASSERT_EQ(hits.count({e.i, e.j}), 1u) << e.i << "," << e.j;
+      if (k > 0) {
+        const grid::IsmPatch::Entry& b = (*patch)[k - 1];
+        ASSERT_TRUE(e.j > b.j || (e.j == b.j && e.i > b.i)) << k;
+      }
+      got[at(e.i, e.j)] = 2;
+    }
+    for (std::uint32_t k = 0; k < patch->span_count(); ++k) {
+      const grid::IsmPatch::Span& sp = patch->span(k);
+      for (std::int64_t i = sp.i; i < sp.i + static_cast<std::int64_t>(sp.n); ++i) {
+        ASSERT_EQ(got[at(i, sp.j)], 0) << i << "," << sp.j;
+        got[at(i, sp.j)] = 1;
+      }
+    }
+    std::size_t wrong = 0, free = 0;
+    for (std::size_t q = 0; q < want.size(); ++q) {
+      wrong += want[q] != got[q];
+      free += want[q] == 1;
+    }
+    EXPECT_EQ(wrong, 0u) << t.x << "," << t.y;
+    EXPECT_GT(free, 10000u);  // most of the room
+    EXPECT_EQ(ism.counters().patch_full.value(), 0u);
+  }
 }
 
 TEST(LidarPlanarIsm, InvalidPoseAndMissingBeamsWriteNothing) {
