@@ -26,12 +26,14 @@ ENCODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "Heartbeat", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
-           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused"]
+           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
+           "FG_MapSchedule"]
 DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
            "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
-           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused"]
+           "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
+           "FG_MapSchedule"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),
@@ -40,6 +42,7 @@ NARROWED = {
     ("AddressClaimed", "NameReserved"): (0, 0),
     ("FG_MachinePose", "PoseX"): (-83886.06, 83886.06),  # raw 0x7FFFFF = not available
     ("FG_MachinePose", "PoseY"): (-83886.06, 83886.06),
+    ("FG_MapSchedule", "LatencyMax"): (0.0, 6553.4),  # raw 0xFFFF = nothing mapped
     # direction *error*: the speed's sign is unknown, not used; speed sources 5, 6 reserved;
     # beyond what a machine turns; an Euler pitch beyond +-pi/2 (firmware/proto/navigation.h)
     ("WheelBasedSpeedDistance", "MachineDirection"): (0, 1),

@@ -308,4 +308,9 @@ def test_garbage_changes_nothing_but_counters(
     assert stats
     assert {r["LayerIndex"] for r in refused} == stats
     assert all(r["RefusedCells"] == 0 and r["PatchesRefused"] == 0 for r in refused)
+    # The map schedule beside the diagnostics: no sensor on this drive, nothing deferred.
+    schedule = decoded(recorder.select(j1939.PGN_FG_MAP_SCHEDULE, ECU, since=t)[-1])
+    assert schedule["DeferredCycles"] == schedule["LateSteps"] == 0
+    assert schedule["DroppedMeasurements"] == 0
+    assert schedule["LatencyMax"] == pytest.approx(6553.5)  # raw 0xFFFF: nothing mapped
     assert [s[f"SectionOn_{i}"] for i in range(1, 9)] == [1] * 8

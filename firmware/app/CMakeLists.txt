@@ -7,7 +7,7 @@ fg_module(fg_app
           SOURCES config.cc config/schema.cc config/schema_node.cc config/schema_machine.cc
                   config/schema_lidar.cc config/schema_ultrasonic.cc config/schema_camera.cc
                   config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
-                  daemon.cc ingest.cc pose_stage.cc map_stage.cc lidar_channel.cc
+                  daemon.cc ingest.cc pose_stage.cc map_stage.cc cost_model.cc lidar_channel.cc
                   ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
                   anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc
           DEPS fg_bus fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement

@@ -443,8 +443,9 @@ double periodic_bits_per_s(const Config& c) {
   const double frames = 10.0  // heartbeat, 100 ms
                         + per_s(p.status_period_us) + per_s(p.hints_period_us) +
                         per_s(p.pose_period_us) +
-                        5.0 * per_s(p.diagnostics_period_us)  // diagnostics, bus / cycle health,
-                                                              // map integrity, input trust
+                        6.0 * per_s(p.diagnostics_period_us)  // diagnostics, bus / cycle health,
+                                                              // map integrity, input trust,
+                                                              // map schedule
                         + 1.0                                 // DM1 (single frame), 1 s
                         + c.grid.layer_count * per_s(p.layer_stats_period_us);
   return frames * kFrameBits;

@@ -55,8 +55,12 @@ struct IngestSettings {
   std::uint64_t implement_source_name = 0;
 };
 
+/// [cycle]: the executive's period and the map stage's share of it (docs/performance.md,
+/// "Bounded time").
 struct CycleSettings {
   core::TimeUs period_us = 10'000;
+  double map_budget_percent = 15.0;  ///< sensor ISM work a cycle runs; the rest waits a cycle
+  double cost_scale = 1.0;           ///< ECU CPU time / calibration host time of the same work
 };
 
 /// [publish]: periods of the messages fieldgridd always sends.
@@ -121,6 +125,7 @@ struct LidarSettings {
   bool enabled = false;
   int source_address = -1;  ///< source address of the scan frames, -1 = any
   std::uint16_t beam_count = sensor::kMaxLidarBeams;
+  double scan_rate_hz = 25.0;  ///< scans a second the schedule check plans for
   double start_angle_rad = -2.356194490192345;
   double increment_rad = 0.004363323129985824;
   double max_range_m = 30.0;
@@ -176,6 +181,7 @@ struct UltrasonicSettings {
   int source_address = -1;  ///< source address of the reading frames, -1 = any
   std::string layer;        ///< grid layer the readings write
   std::uint32_t particles = 256;
+  double reading_rate_hz = 10.0;  ///< readings a second per sensor, for the schedule check
   double occupied_probability = 0.9;
   double free_probability = 0.4;
   bool no_echo_clears = true;
@@ -206,6 +212,8 @@ struct CameraSettings {
   double cy_px = 59.5;
   std::uint16_t width_px = sensor::kMaxLabelWidth;
   std::uint16_t height_px = sensor::kMaxLabelHeight;
+  double image_rate_hz = 5.0;       ///< label images a second the schedule check plans for
+  double detection_rate_hz = 10.0;  ///< detection lists a second (camera.detections)
   double mount_x_m = 1.0;
   double mount_y_m = 0.0;
   double mount_z_m = 2.0;

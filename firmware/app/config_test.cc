@@ -1,4 +1,5 @@
 #include "app/config.h"
+#include "app/cost_model.h"
 
 #include <gtest/gtest.h>
 #include <sys/stat.h>
@@ -815,6 +816,66 @@ TEST_F(ConfigFile, GuardErrorsNameTheFileLineAndColumn) {
   const auto e = load_errors(path);
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0], path + ":3:3: expected a key after '[[', saw '['");
+}
+
+namespace {
+/// One ultrasonic layer with `sensors` cone sensors, and `extra` keys of [cycle] and
+/// [ultrasonic].
+std::string ultrasonic_config(int sensors, const std::string& cycle, const std::string& extra) {
+  std::string t = "[cycle]\n" + cycle +
+                  "\n[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"range\"\n"
+                  "[ultrasonic]\nenabled = true\nlayer = \"range\"\nparticles = 1024\n" +
+                  extra + "\n";
+  for (int k = 0; k < sensors; ++k) t += "[[ultrasonic.sensors]]\nmount_x_m = 1.0\n";
+  return t;
+}
+}  // namespace
+
+TEST(ConfigSchedule, SixteenSensorsAtTheirDefaultRateFitTheDefaultBudget) {
+  Config c;
+  std::vector<std::string> errors;
+  EXPECT_TRUE(parse_config(ultrasonic_config(16, "", ""), "t.toml", c, errors));
+  for (const std::string& e : errors) ADD_FAILURE() << e;
+  const CostModel m(c);
+  EXPECT_EQ(m.budget_us(), 1500u);
+  EXPECT_EQ(m.reading_us(), 195u);  // 20 + 1024 x 0.17 us on the reference host, rounded up
+  EXPECT_NEAR(m.sustained_us_per_s(), 16 * 10 * 194.08, 1.0);
+}
+
+TEST(ConfigSchedule, ASustainedLoadOverTheBudgetNamesTheBudgetAndTheRates) {
+  // 3 x 100 readings a second x 194 us = 58 ms a second; 80 % of 500 us x 100 cycles = 40 ms.
+  const auto e = errors_of(ultrasonic_config(3, "map_budget_percent = 5", "reading_rate_hz = 100"));
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0],
+            "cycle.map_budget_percent = 5 of cycle.period_ms = 10 (500 us a cycle, "
+            "cycle.cost_scale = 1): the sensors at their configured rates need an estimated "
+            "58224 us a second, allowed 40000 (80 % of the budget); raise the budget, lower "
+            "lidar.scan_rate_hz, camera.image_rate_hz, camera.detection_rate_hz, "
+            "ultrasonic.reading_rate_hz, or make the ISMs cheaper");
+  Config c;  // 2 sensors: 38.8 ms a second, it fits
+
+  std::vector<std::string> errors;
+  EXPECT_TRUE(parse_config(ultrasonic_config(2, "map_budget_percent = 5", "reading_rate_hz = 100"),
+                           "t.toml", c, errors));
+}
+
+TEST(ConfigSchedule, AStepLargerThanTheBudgetNamesTheStep) {
+  // A 10x slower ECU: one reading is 1941 us, more than 15 % of 10 ms.
+  const auto e = errors_of(ultrasonic_config(1, "cost_scale = 10", ""));
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0],
+            "cycle.map_budget_percent = 15 of cycle.period_ms = 10 (1500 us a cycle, "
+            "cycle.cost_scale = 10): an ultrasonic reading (ultrasonic.particles) is estimated "
+            "at 1941 us, more than the budget; raise the budget or make the step smaller");
+}
+
+TEST(ConfigSchedule, ABudgetThatLeavesTheOtherStagesNoRoomIsRefused) {
+  const auto e = errors_of(ultrasonic_config(1, "period_ms = 2\nmap_budget_percent = 80", ""));
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0],
+            "cycle.map_budget_percent = 80 of cycle.period_ms = 2 (1600 us a cycle, "
+            "cycle.cost_scale = 1) leaves the receive, pose and publish stages (estimated 600 "
+            "us) no room within the period");
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include "app/anchor_gate.h"
 #include "app/camera_channel.h"
 #include "app/config.h"
+#include "app/cost_model.h"
 #include "app/daemon_counters.h"
 #include "app/fault_monitor.h"
 #include "app/faults.h"
@@ -38,7 +39,6 @@ class Daemon {
   /// consumes at most one input event per frame).
   static constexpr int kMaxRxFramesPerCycle = Ingest::kMaxFramesPerCycle;
   static constexpr int kMaxSweepsPerCycle = PoseStage::kMaxStepsPerCycle;
-  static constexpr int kMaxRangeReadingsPerCycle = UltrasonicChannel::kMaxReadingsPerCycle;
   static constexpr std::size_t kMaxCommitsPerCycle = MapStage::kMaxCommitsPerCycle;
 
   /// `sensor` may be null. The clock measures stage times (a FakeClock in tests).
@@ -83,6 +83,18 @@ class Daemon {
   /// What stands between the footprint's steps and the global map (docs/reliability.md).
   const AnchorGate& anchor_gate() const { return gate_; }
   const DaemonCounters& counters() const { return counters_; }
+  const CostModel& costs() const { return costs_; }
+  /// The longest time from a measurement to its last map step since start.
+  core::TimeUs map_latency_worst_us() const { return map_.latency_worst_us(); }
+  enum class Sensor : std::uint8_t { kLidar, kUltrasonic, kCamera };
+  /// A sensor's map steps, measured beside the cost model's estimates (null: not configured).
+  const MapStage::StepStats* map_steps(Sensor s) const {
+    const SensorChannel* c = s == Sensor::kLidar ? lidar_.get()
+                             : s == Sensor::kUltrasonic
+                                 ? static_cast<SensorChannel*>(ultrasonic_.get())
+                                 : camera_.get();
+    return c == nullptr ? nullptr : &map_.step_stats(channels_.index_of(c));
+  }
   const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
   /// Sections reported working by fresh process data (bit i = section i+1); stale = none, and
   /// none while an attached work switch reads raised.
@@ -130,6 +142,7 @@ class Daemon {
   bus::CanPort* sensor_;
   const core::Clock& clock_;
   DaemonCounters counters_;
+  CostModel costs_;  ///< the map budget and each sensor step's estimate
   j1939::AddressClaimer claimer_;
   AnchorGate gate_;
   gpio::Panel* gpio_ = nullptr;

@@ -45,7 +45,9 @@ struct DaemonCounters {
   core::Counter range_readings_dropped;  ///< over the per-cycle limit or without a pose
   core::Counter camera_images_mapped;    ///< label images through the IPM (and contradicting IPM)
   core::Counter camera_lists_mapped;     ///< detection lists through the blob ISM
-  core::Counter camera_dropped;       ///< images / lists replaced before mapping or without a pose
+  core::Counter camera_dropped;  ///< images / lists replaced before mapping or without a pose
+  core::Counter map_deferred;    ///< cycles whose map budget left sensor steps to the next
+  core::Counter map_late_steps;  ///< sensor steps that ended after the map budget (estimate short)
   core::Counter tp_messages_ignored;  ///< transport messages to us that we do not consume
 };
 

@@ -1,7 +1,7 @@
 // The local grid as the map stage writes it: the patches the ISMs fill (one per layer, shared
-// by the sensor channels, which run one after the other), the count of patches fused per layer
-// (FG_LayerStats) and of the cells full patches refused (FG_LayerRefused, DTC 520212). Patches are
-// allocated at start-up; fusing allocates nothing.
+// by the sensor channels, whose steps run one after the other and each fuse what they fill), the
+// count of patches fused per layer (FG_LayerStats) and of the cells full patches refused
+// (FG_LayerRefused, DTC 520212). Patches are allocated at start-up; fusing allocates nothing.
 #pragma once
 
 #include <array>
@@ -27,10 +27,8 @@ class GridWriter {
   void fuse(const grid::IsmPatch& patch) {
     const grid::FuseResult r = grid_.fuse(patch);
     count(patch.layer());
-    // A layer's patch is its own: the growth of its overflow counter is this patch's loss.
     const auto l = static_cast<std::size_t>(patch.layer());
-    const std::uint32_t lost = patch.overflows() - overflows_seen_[l] + r.wrong_kind;
-    overflows_seen_[l] = patch.overflows();
+    const std::uint32_t lost = patch.overflows() + r.wrong_kind;  // since the patch's reset
     if (lost != 0) {
       const std::uint32_t sum = refused_cells_[l] + lost;
       refused_cells_[l] = sum < lost ? ~0u : sum;  // saturates
@@ -68,7 +66,6 @@ class GridWriter {
   grid::SemanticGrid& grid_;
   std::array<std::unique_ptr<grid::IsmPatch>, grid::kMaxLayers> patches_{};
   std::array<std::uint16_t, grid::kMaxLayers> fused_{};
-  std::array<std::uint32_t, grid::kMaxLayers> overflows_seen_{};
   std::array<std::uint32_t, grid::kMaxLayers> refused_cells_{};
   std::array<std::uint32_t, grid::kMaxLayers> patches_refused_{};
   std::uint32_t refusals_ = 0;

@@ -4,22 +4,28 @@
 
 namespace fg::app {
 
-LidarChannel::LidarChannel(const Config& config, DaemonCounters& counters)
+LidarChannel::LidarChannel(const Config& config, const CostModel& costs, DaemonCounters& counters)
     : SensorChannel(Fault::kLidarMissing, config.lidar.source_address, config.pose.speed_timeout_us,
                     counters),
-      assembler_(config.lidar.beam_count),
-      scan_(std::make_unique<sensor::LidarScan>()) {}
+      beams_per_step_(costs.lidar_beams_per_step()),
+      full_step_us_(costs.lidar_step_us(costs.lidar_beams_per_step())),
+      assembler_(config.lidar.beam_count) {
+  for (Slot& s : slots_) s.scan = std::make_unique<sensor::LidarScan>();
+}
 
-std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, GridWriter& writer,
-                                                   DaemonCounters& counters) {
+std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, const CostModel& costs,
+                                                   GridWriter& writer, DaemonCounters& counters) {
   if (!config.lidar.enabled) return nullptr;
-  std::unique_ptr<LidarChannel> c(new LidarChannel(config, counters));
+  std::unique_ptr<LidarChannel> c(new LidarChannel(config, costs, counters));
   if (config.lidar.mounting == LidarMounting::kDownward) {
     const ism::DownwardConfig& dc = config.resolved.lidar_downward;
     c->downward_ = std::make_unique<ism::DownwardLidarIsm>(dc);
+    const bool split = c->beams_per_step_ < config.lidar.beam_count;
     for (int k = 0; k < dc.classes.count; ++k) {
       const int layer = dc.classes.entries[static_cast<std::size_t>(k)].layer;
-      c->patches_[static_cast<std::size_t>(layer)] = writer.patch_for(layer);
+      auto l = static_cast<std::size_t>(layer);
+      if (split && !c->own_patches_[l]) c->own_patches_[l] = std::make_unique<grid::IsmPatch>();
+      c->patches_[l] = split ? c->own_patches_[l].get() : writer.patch_for(layer);
     }
   } else {
     const ism::PlanarConfig& pc = config.resolved.lidar_planar;
@@ -39,43 +45,86 @@ bool LidarChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id, cor
     return true;
   }
   if (!from_source(id.source, now_us)) return true;
-  const bool had_pending = pending_;
-  if (assembler_.accept(f, now_us, *scan_)) {
-    if (had_pending) counters().lidar_scans_dropped.inc();  // the older one was overwritten
-    pending_ = true;
-    pose_needed_ = true;
+  // The next free slot, or with a full queue the newest waiting one (never the head, which may
+  // be being mapped).
+  const bool full = count_ == kQueue;
+  Slot& s = slot(full ? kQueue - 1 : count_);
+  if (assembler_.accept(f, now_us, *s.scan)) {
+    if (full) {
+      counters().lidar_scans_dropped.inc();  // the waiting one was overwritten
+    } else {
+      ++count_;
+    }
     // The beams were measured when the scan's frames arrived, not when the cycle drained them.
-    scan_time_us_ = received_at(frame, now_us);
+    s.t_us = received_at(frame, now_us);
+    s.pose_needed = true;
     heard(now_us);
   }
   return true;
 }
 
 void LidarChannel::capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) {
-  if (pose_needed_ && scan_time_us_ < t_us) {
-    pose_ = pose::sensor_pose(ekf, scan_time_us_);
-    pose_needed_ = false;
+  for (int k = 0; k < count_; ++k) {
+    Slot& s = slot(k);
+    if (s.pose_needed && s.t_us < t_us) {
+      s.pose = pose::sensor_pose(ekf, s.t_us);
+      s.pose_needed = false;
+    }
   }
 }
 
-void LidarChannel::map(GridWriter& writer) {
-  if (!pending_) return;
-  pending_ = false;
-  if (!pose_.valid) {  // no guessed poses: a scan without a fresh pose is dropped
-    counters().lidar_scans_dropped.inc();
-    return;
-  }
+core::TimeUs LidarChannel::next_step_cost_us() const {
+  const Slot& s = slots_[static_cast<std::size_t>(head_)];
+  const std::uint32_t left = s.scan->beam_count - (mapping_ ? next_beam_ : 0);
+  return left >= beams_per_step_ || planar_ ? full_step_us_
+                                            : full_step_us_ * left / beams_per_step_;
+}
+
+void LidarChannel::pop() {
+  mapping_ = false;
+  head_ = (head_ + 1) % kQueue;
+  --count_;
+}
+
+bool LidarChannel::step(GridWriter& writer) {
+  Slot& s = slot(0);
   grid::SemanticGrid& grid = writer.grid();
-  grid.recenter(pose_.pose.position.x(), pose_.pose.position.y());
-  // The planar ISM writes each cell once (distinct); the downward splats overlap.
-  writer.fuse_set(patches_, planar_ != nullptr, [&](const ism::PatchSet& set) {
-    if (downward_) {
-      downward_->insert(*scan_, pose_, grid, set);
-    } else {
-      planar_->insert(*scan_, pose_, grid, *set[static_cast<std::size_t>(planar_->config().layer)]);
+  if (!mapping_) {
+    if (!s.pose.valid) {  // no guessed poses: a scan without a fresh pose is dropped
+      counters().lidar_scans_dropped.inc();
+      pop();
+      return true;
     }
-  });
+    grid.recenter(s.pose.pose.position.x(), s.pose.pose.position.y());
+    if (planar_) {  // one step; each cell written once (distinct)
+      writer.fuse_set(patches_, true, [&](const ism::PatchSet& set) {
+        planar_->insert(*s.scan, s.pose, grid,
+                        *set[static_cast<std::size_t>(planar_->config().layer)]);
+      });
+      counters().lidar_scans_mapped.inc();
+      pop();
+      return true;
+    }
+    for (std::size_t l = 0; l < patches_.size(); ++l) {
+      if (patches_[l] != nullptr)
+        patches_[l]->reset(static_cast<std::uint8_t>(l));  // splats overlap
+    }
+    downward_->begin(s.pose, grid, patches_);
+    mapping_ = true;
+    next_beam_ = 0;
+  }
+  const std::uint32_t n = s.scan->beam_count;
+  const std::uint32_t end = n - next_beam_ > beams_per_step_ ? next_beam_ + beams_per_step_ : n;
+  downward_->add_beams(*s.scan, next_beam_, end);
+  next_beam_ = end;
+  if (end < n) return false;
+  downward_->finish();
+  for (const grid::IsmPatch* p : patches_) {
+    if (p != nullptr) writer.fuse(*p);
+  }
   counters().lidar_scans_mapped.inc();
+  pop();
+  return true;
 }
 
 }  // namespace fg::app

@@ -4,9 +4,13 @@
 
 namespace fg::app {
 
-MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate)
+MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate,
+                   const core::Clock& clock, core::TimeUs budget_us, DaemonCounters& counters)
     : pose_(pose),
       gate_(gate),
+      clock_(clock),
+      budget_us_(budget_us),
+      counters_(counters),
       local_(config.grid),
       writer_(local_),
       coverage_(config.global_map),
@@ -24,7 +28,43 @@ void MapStage::run(SensorChannels& channels, core::TimeUs now_us) {
   sweep_local();
   commit_global(now_us);
   mapping_active_ = pose_.pose_valid() && pose_.sections_on(now_us) != 0;
-  for (SensorChannel* c : channels) c->map(writer_);
+  map_sensors(channels, now_us);
+}
+
+void MapStage::map_sensors(SensorChannels& channels, core::TimeUs now_us) {
+  const core::TimeUs deadline_us = clock_.now_us() + budget_us_;
+  // The first step always runs (the schedule check keeps every step within the budget), so
+  // the work moves on even when an estimate is short.
+  for (bool first = true;; first = false) {
+    SensorChannel* next = nullptr;
+    for (SensorChannel* c : channels) {
+      if (c->ready() && (next == nullptr || c->ready_stamp_us() < next->ready_stamp_us())) {
+        next = c;
+      }
+    }
+    if (next == nullptr) return;
+    if (!first && clock_.now_us() + next->next_step_cost_us() > deadline_us) {
+      counters_.map_deferred.inc();
+      return;
+    }
+    const core::TimeUs stamp_us = next->ready_stamp_us();
+    const core::TimeUs estimate_us = next->next_step_cost_us();
+    const core::TimeUs start_us = clock_.now_us();
+    const bool done = next->step(writer_);
+    const core::TimeUs end_us = clock_.now_us();
+    if (end_us > deadline_us) counters_.map_late_steps.inc();
+    StepStats& s = step_stats_[channels.index_of(next)];
+    s.time.record(end_us - start_us);
+    if (estimate_us > s.estimate_max_us) s.estimate_max_us = estimate_us;
+    const double ratio = static_cast<double>(end_us - start_us) /
+                         static_cast<double>(estimate_us > 0 ? estimate_us : 1);
+    if (ratio > s.worst_ratio) s.worst_ratio = ratio;
+    if (done && now_us > stamp_us) {
+      const core::TimeUs latency_us = now_us - stamp_us;
+      if (latency_us > latency_max_us_) latency_max_us_ = latency_us;
+      if (latency_us > latency_worst_us_) latency_worst_us_ = latency_us;
+    }
+  }
 }
 
 void MapStage::sweep_local() {

@@ -1,13 +1,17 @@
 // The map stage: the implement footprint swept into the local grid along the pose stage's
-// steps and, through the anchor gate, into the global coverage map; then each sensor
-// channel's pending measurements through its ISMs. Fixed memory; bounded by the pose stage's
-// step limit, the gate's commit limit and each channel's own.
+// steps and, through the anchor gate, into the global coverage map; then the sensor channels'
+// measurements through their ISMs, a step at a time, the oldest measurement first, while the
+// cycle's map budget holds the next step's estimate (cost_model.h); what does not fit waits
+// for the next cycle, its pose already captured at its measurement time. Fixed memory;
+// bounded by the pose stage's step limit, the gate's commit limit and the map budget.
 #pragma once
 
+#include <array>
 #include <cstddef>
 
 #include "app/anchor_gate.h"
 #include "app/config.h"
+#include "app/daemon_counters.h"
 #include "app/grid_writer.h"
 #include "app/pose_stage.h"
 #include "app/sensor_channel.h"
@@ -26,12 +30,30 @@ class MapStage {
   /// more after a hold, which drains at this rate: 4096 held steps in 2.6 s).
   static constexpr std::size_t kMaxCommitsPerCycle = 16;
 
-  MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate);
+  /// `clock` measures the map budget (the daemon's stage clock).
+  MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate, const core::Clock& clock,
+           core::TimeUs budget_us, DaemonCounters& counters);
   /// The store's bounded resync runs here (nullptr: none). Start-up use.
   void attach_store(io::CoverageStore* store) { store_ = store; }
 
   void run(SensorChannels& channels, core::TimeUs now_us);
 
+  /// The longest time from a measurement to its last step (cycle time minus measurement time)
+  /// since the last take_latency_max() (FG_MapSchedule), and since start.
+  core::TimeUs take_latency_max() {
+    const core::TimeUs v = latency_max_us_;
+    latency_max_us_ = 0;
+    return v;
+  }
+  core::TimeUs latency_worst_us() const { return latency_worst_us_; }
+  /// Each channel's steps (by its position in SensorChannels): measured time and the
+  /// estimate beside it, the cost model's calibration at run time (fg_bench_daemon prints it).
+  struct StepStats {
+    StageStats time;
+    core::TimeUs estimate_max_us = 0;
+    double worst_ratio = 0.0;  ///< max measured / estimate
+  };
+  const StepStats& step_stats(std::size_t channel) const { return step_stats_[channel]; }
   grid::SemanticGrid& local() { return local_; }
   const grid::SemanticGrid& local() const { return local_; }
   GridWriter& writer() { return writer_; }
@@ -48,10 +70,16 @@ class MapStage {
  private:
   void sweep_local();
   void commit_global(core::TimeUs now_us);
+  void map_sensors(SensorChannels& channels, core::TimeUs now_us);
 
   const PoseStage& pose_;
   AnchorGate& gate_;
   io::CoverageStore* store_ = nullptr;
+  const core::Clock& clock_;
+  core::TimeUs budget_us_;
+  DaemonCounters& counters_;
+  core::TimeUs latency_max_us_ = 0, latency_worst_us_ = 0;
+  std::array<StepStats, SensorChannels::kCapacity> step_stats_{};
   grid::SemanticGrid local_;
   GridWriter writer_;
   grid::CoverageMap coverage_;

@@ -182,6 +182,7 @@ void Publications::send_periodic(core::TimeUs now_us, std::uint8_t sa) {
     send_cycle_health(now_us, sa);
     send_map_integrity(now_us, sa);
     send_input_trust(sa);
+    send_map_schedule(sa);
   }
   if (due(now_us, next_layer_stats_us_, c.layer_stats_period_us)) send_layer_stats(sa);
   if (dm1_schedule_.due(now_us, s_.faults.table().take_changed())) send_dm1(now_us, sa);
@@ -233,6 +234,7 @@ bool Publications::send_message(std::uint32_t pgn, core::TimeUs now_us, std::uin
     case proto::kPgnMapIntegrity: send_map_integrity(now_us, sa); return true;
     case proto::kPgnInputTrust: send_input_trust(sa); return true;
     case proto::kPgnLayerRefused: send_layer_refused(sa); return true;
+    case proto::kPgnMapSchedule: send_map_schedule(sa); return true;
     case j1939::kPgnDm1: send_dm1(now_us, sa); return true;
     case j1939::kPgnDm2: send_dm2(now_us, sa); return true;
     default: return false;
@@ -318,6 +320,20 @@ void Publications::send_map_integrity(core::TimeUs now_us, std::uint8_t sa) {
               : s_.gate.anchored(now_us) && frame_valid   ? proto::MapAnchor::kAnchored
                                                           : proto::MapAnchor::kNotAnchored;
   send(proto::encode_map_integrity(mi, sa));
+}
+
+void Publications::send_map_schedule(std::uint8_t sa) {
+  proto::MapSchedule m;
+  const DaemonCounters& c = s_.counters;
+  m.deferred_cycles = static_cast<std::uint32_t>(c.map_deferred.value());
+  m.late_steps = static_cast<std::uint32_t>(c.map_late_steps.value());
+  m.dropped = static_cast<std::uint32_t>(c.lidar_scans_dropped.value() + c.camera_dropped.value() +
+                                         c.range_readings_dropped.value());
+  // Since the last one, periodic or requested.
+  const core::TimeUs latency_us = s_.map.take_latency_max();
+  m.latency_available = latency_us != 0;
+  m.latency_max_ms = static_cast<double>(latency_us) / 1e3;
+  send(proto::encode_map_schedule(m, sa));
 }
 
 void Publications::send_input_trust(std::uint8_t sa) {

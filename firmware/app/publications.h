@@ -92,6 +92,7 @@ class Publications final : public NetworkFrames {
   void send_map_integrity(core::TimeUs now_us, std::uint8_t sa);
   void send_input_trust(std::uint8_t sa);
   void send_layer_refused(std::uint8_t sa);
+  void send_map_schedule(std::uint8_t sa);
   void send_dm1(core::TimeUs now_us, std::uint8_t sa);
   /// DM2 (previously active DTCs), on request; by BAM when it needs more than one frame.
   void send_dm2(core::TimeUs now_us, std::uint8_t sa);

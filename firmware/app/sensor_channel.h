@@ -35,8 +35,17 @@ class SensorChannel {
   /// Pose stage: the pose of each pending measurement taken before `t_us`, while the filter
   /// has not passed it.
   virtual void capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) = 0;
-  /// Map stage: what is pending, through the ISMs into the grid.
-  virtual void map(GridWriter& writer) = 0;
+  /// Map stage, one step at a time (the map stage runs the oldest measurement's next step
+  /// while the cycle's map budget holds its estimated cost; docs/performance.md, "Bounded
+  /// time"). Whether a measurement waits for its next step with its pose captured.
+  virtual bool ready() const = 0;
+  /// Of the ready measurement: when it was measured (the oldest goes first) and the cost
+  /// model's estimate of its next step (the budget admits it or leaves it for the next cycle).
+  virtual core::TimeUs ready_stamp_us() const = 0;
+  virtual core::TimeUs next_step_cost_us() const = 0;
+  /// Runs that step: a whole measurement or a part of one (a range of beams, a band of an
+  /// image), each part fused as it is done. Returns true when it finished the measurement.
+  virtual bool step(GridWriter& writer) = 0;
 
   /// The DM1 fault of this sensor falling silent, and when a measurement last arrived.
   Fault missing_fault() const { return missing_; }
@@ -75,6 +84,11 @@ class SensorChannels {
     for (SensorChannel* c : *this) {
       if (c->on_frame(frame, id, now_us)) return;
     }
+  }
+  std::size_t index_of(const SensorChannel* c) const {
+    std::size_t k = 0;
+    while (k < count_ && items_[k] != c) ++k;
+    return k;
   }
   SensorChannel* const* begin() const { return items_.data(); }
   SensorChannel* const* end() const { return items_.data() + count_; }

@@ -1,12 +1,13 @@
-// Ultrasonic / IR cone sensors on the sensor bus (ultrasonic.enabled): each reading of a cycle
-// kept with the pose at its receive time, all mapped in the map stage through the inverse
-// particle filter ISM (one patch of at most particles + cone cells each).
+// Ultrasonic / IR cone sensors on the sensor bus (ultrasonic.enabled): each reading kept with
+// the pose at its receive time and mapped, one step a reading, in the map stage through the
+// inverse particle filter ISM (one patch of at most particles + cone cells each).
 #pragma once
 
 #include <array>
 #include <memory>
 
 #include "app/config.h"
+#include "app/cost_model.h"
 #include "app/sensor_channel.h"
 #include "ism/ultrasonic/ultrasonic_ipf.h"
 #include "proto/camera_frames.h"
@@ -16,17 +17,21 @@ namespace fg::app {
 
 class UltrasonicChannel final : public SensorChannel {
  public:
-  /// Readings mapped per cycle: 16 sensors at 10 Hz send ~2 a cycle; more in one cycle are
-  /// dropped and counted.
-  static constexpr int kMaxReadingsPerCycle = 16;
+  /// Readings waiting for the map stage: 16 sensors at 10 Hz send ~2 a cycle, all 16 at once
+  /// in a burst, which the map budget may spread over a few cycles; a reading that finds the
+  /// queue full is dropped and counted.
+  static constexpr int kMaxPendingReadings = 32;
 
   /// Null unless ultrasonic.enabled (the configuration was validated at load).
-  static std::unique_ptr<UltrasonicChannel> create(const Config& config, GridWriter& writer,
-                                                   DaemonCounters& counters);
+  static std::unique_ptr<UltrasonicChannel> create(const Config& config, const CostModel& costs,
+                                                   GridWriter& writer, DaemonCounters& counters);
 
   bool on_frame(const bus::CanFrame& frame, const j1939::Id& id, core::TimeUs now_us) override;
   void capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) override;
-  void map(GridWriter& writer) override;
+  bool ready() const override;
+  core::TimeUs ready_stamp_us() const override;
+  core::TimeUs next_step_cost_us() const override { return step_cost_us_; }
+  bool step(GridWriter& writer) override;
 
   const ism::UltrasonicIpfIsm& ism() const { return *ism_; }
 
@@ -37,12 +42,18 @@ class UltrasonicChannel final : public SensorChannel {
     pose::PoseEstimate pose;
   };
   UltrasonicChannel(const Config& config, const ism::UltrasonicConfig& ism, grid::IsmPatch* patch,
-                    DaemonCounters& counters);
+                    core::TimeUs step_cost_us, DaemonCounters& counters);
+  Pending& at(int k) {
+    return readings_[static_cast<std::size_t>((head_ + k) % kMaxPendingReadings)];
+  }
+  const Pending& front() const { return readings_[static_cast<std::size_t>(head_)]; }
 
   std::unique_ptr<ism::UltrasonicIpfIsm> ism_;
   grid::IsmPatch* patch_;
+  core::TimeUs step_cost_us_;
   proto::UltrasonicReceiver receiver_;
-  std::array<Pending, kMaxReadingsPerCycle> readings_{};
+  std::array<Pending, kMaxPendingReadings> readings_{};  ///< a ring, oldest at head_
+  int head_ = 0;
   int count_ = 0;
 };
 

@@ -32,6 +32,7 @@ struct Options {
   int foreign = -1;  ///< -1: fill the receive budget
   int worst = 10;
   bool spread = false;
+  bool paced = false;  ///< each cycle starts on a 10 ms grid of the steady clock, as fieldgridd
   std::string csv;
 };
 
@@ -41,7 +42,8 @@ struct Options {
                "          [--config FILE (default %s)]\n"
                "          [--foreign N (foreign ISOBUS frames a cycle; default: fill the budget)]\n"
                "          [--spread (each input in a cycle of its own; default: all aligned)]\n"
-               "          [--worst N (worst cycles listed, default 10)] [--csv FILE (per cycle)]\n",
+               "          [--worst N (worst cycles listed, default 10)] [--csv FILE (per cycle)]\n"
+               "          [--paced (cycles start every 10 ms of real time, as in fieldgridd)]\n",
                argv0, FIELDGRID_MAX_LOAD_TOML);
   std::exit(2);
 }
@@ -64,6 +66,8 @@ Options parse(int argc, char** argv) {
       o.foreign = std::atoi(value().c_str());
     } else if (a == "--spread") {
       o.spread = true;
+    } else if (a == "--paced") {
+      o.paced = true;
     } else if (a == "--worst") {
       o.worst = std::atoi(value().c_str());
     } else if (a == "--csv") {
@@ -91,18 +95,29 @@ Figures figures(std::vector<std::int64_t> ns) {
   return f;
 }
 
-/// What a cycle carried: "scan + image + list + 16 readings + ISOBUS nodes", ..., "nothing".
+/// What arrived in a cycle: "scan + image + list + 16 readings + ISOBUS nodes", ...,
+/// "nothing" (what the map stage did with it may be spread over the next cycles).
 std::string kind_of(const MaxLoadCycle& c) {
   std::string k;
   auto add = [&k](bool on, const std::string& what) {
     if (on) k += (k.empty() ? "" : " + ") + what;
   };
-  add(c.scans > 0, "scan");
-  add(c.images > 0, "image");
-  add(c.lists > 0, "list");
-  add(c.readings > 0, std::to_string(c.readings) + " readings");
+  add(c.fed_scans > 0, "scan");
+  add(c.fed_images > 0, "image");
+  add(c.fed_lists > 0, "list");
+  add(c.fed_readings > 0, std::to_string(c.fed_readings) + " readings");
   add(c.nodes, "ISOBUS nodes");
   return k.empty() ? "nothing" : k;
+}
+
+/// One sensor's map steps: measured against the cost model's estimate (its calibration).
+void print_steps(const char* name, const fg::app::MapStage::StepStats* s) {
+  if (s == nullptr || s->time.runs == 0) return;
+  std::printf("| %s | %llu | %.1f µs | %llu µs | %llu µs | %.2f |\n", name,
+              static_cast<unsigned long long>(s->time.runs),
+              static_cast<double>(s->time.total_us) / static_cast<double>(s->time.runs),
+              static_cast<unsigned long long>(s->time.max_us),
+              static_cast<unsigned long long>(s->estimate_max_us), s->worst_ratio);
 }
 
 }  // namespace
@@ -128,7 +143,18 @@ int main(int argc, char** argv) {
   const std::uint64_t budget_hits_before = c.rx_budget_hits.value();
   std::vector<MaxLoadCycle> run;
   run.reserve(static_cast<std::size_t>(o.cycles));
-  for (int k = 0; k < o.cycles; ++k) run.push_back(load.cycle());
+  // Paced: the executive's absolute sleep between cycles (run_executive), so the machine
+  // sees the daemon's real duty cycle; unpaced, cycles run back to back.
+  const fg::core::SteadyClock steady;
+  fg::core::TimeUs next_us = steady.now_us();
+  for (int k = 0; k < o.cycles; ++k) {
+    if (o.paced) {
+      next_us += MaxLoad::kCycleUs;
+      while (!steady.sleep_until_us(next_us)) {
+      }
+    }
+    run.push_back(load.cycle());
+  }
   double load_after[3] = {0, 0, 0};
   getloadavg(load_after, 3);
 
@@ -164,8 +190,10 @@ int main(int argc, char** argv) {
       MaxLoad::kGateway,
       o.foreign < 0 ? "filling the receive budget (64 a cycle)"
                     : (std::to_string(o.foreign) + " a cycle at most").c_str());
-  std::printf("phases: %s\n\n", o.spread ? "spread (each input in a cycle of its own)"
-                                         : "aligned (every 20th cycle gets everything)");
+  std::printf("phases: %s; %s\n\n",
+              o.spread ? "spread (each input in a cycle of its own)"
+                       : "aligned (every 20th cycle gets everything)",
+              o.paced ? "paced (a cycle every 10 ms of real time)" : "cycles back to back");
 
   std::printf("| %d cycles | worst | p99 | mean |\n|---|---:|---:|---:|\n", o.cycles);
   const fg::bench::Figures cf = fg::bench::figures(cycle_ns);
@@ -246,6 +274,23 @@ int main(int argc, char** argv) {
   // What the daemon did with it (the whole run, warm-up included).
   const MaxLoad::Fed& fed = load.fed();
   const fg::app::Daemon& d = load.daemon();
+  int deferred = 0, late = 0;
+  for (const MaxLoadCycle& r : run) {
+    deferred += r.deferred;
+    late += r.late_steps;
+  }
+  std::printf(
+      "\nmap budget %llu µs a cycle: %d of %d cycles left steps to the next (%.1f %%), %d steps "
+      "ended after the budget; the longest time from a measurement to its last step %.1f ms\n",
+      static_cast<unsigned long long>(d.costs().budget_us()), deferred, o.cycles,
+      100.0 * deferred / o.cycles, late, static_cast<double>(d.map_latency_worst_us()) / 1e3);
+  std::printf(
+      "\n| map steps (whole run) | steps | mean | worst | estimate | worst / estimate |\n"
+      "|---|---:|---:|---:|---:|---:|\n");
+  using Sensor = fg::app::Daemon::Sensor;
+  fg::bench::print_steps("LiDAR", d.map_steps(Sensor::kLidar));
+  fg::bench::print_steps("ultrasonic", d.map_steps(Sensor::kUltrasonic));
+  fg::bench::print_steps("camera", d.map_steps(Sensor::kCamera));
   std::printf("\nfed / mapped over the whole run (warm-up included):\n");
   std::printf(
       "  LiDAR scans %llu / %llu (dropped %llu), images %llu / %llu, lists %llu / %llu "
@@ -329,14 +374,16 @@ int main(int argc, char** argv) {
 
   if (!o.csv.empty()) {
     std::ofstream f(o.csv);
-    f << "index,cycle_ns,cpu_ns,receive_us,pose_us,map_us,publish_us,scans,images,lists,readings,"
-         "nodes,"
+    f << "index,cycle_ns,cpu_ns,receive_us,pose_us,map_us,publish_us,fed_scans,fed_images,"
+         "fed_lists,fed_readings,scans,images,lists,readings,deferred,late_steps,nodes,"
          "isobus_frames,foreign_frames,sensor_frames\n";
     for (const MaxLoadCycle& r : run) {
       f << r.index << ',' << r.cycle_ns << ',' << r.cpu_ns << ',' << r.stage_us[0] << ','
-        << r.stage_us[1] << ',' << r.stage_us[2] << ',' << r.stage_us[3] << ',' << r.scans << ','
-        << r.images << ',' << r.lists << ',' << r.readings << ',' << r.nodes << ','
-        << r.isobus_frames << ',' << r.foreign_frames << ',' << r.sensor_frames << '\n';
+        << r.stage_us[1] << ',' << r.stage_us[2] << ',' << r.stage_us[3] << ',' << r.fed_scans
+        << ',' << r.fed_images << ',' << r.fed_lists << ',' << r.fed_readings << ',' << r.scans
+        << ',' << r.images << ',' << r.lists << ',' << r.readings << ',' << r.deferred << ','
+        << r.late_steps << ',' << r.nodes << ',' << r.isobus_frames << ',' << r.foreign_frames
+        << ',' << r.sensor_frames << '\n';
     }
   }
   return 0;

@@ -194,13 +194,15 @@ std::int64_t percentile(std::vector<std::int64_t>& values, double p) {
   return values[rank - 1];
 }
 
-MaxLoad::MaxLoad(const app::Config& config, int foreign_per_cycle, Phases phases)
+MaxLoad::MaxLoad(const app::Config& config, int foreign_per_cycle, Phases phases,
+                 const core::Clock* stage_clock)
     : config_(config), foreign_per_cycle_(foreign_per_cycle), phases_(phases) {
   if (!config_.lidar.enabled || !config_.camera.enabled || !config_.ultrasonic.enabled) {
     throw std::invalid_argument(
         "MaxLoad: the configuration must enable lidar, camera and ultrasonic");
   }
-  daemon_ = std::make_unique<app::Daemon>(config_, isobus_, &sensor_, stage_clock_);
+  daemon_ = std::make_unique<app::Daemon>(config_, isobus_, &sensor_,
+                                          stage_clock != nullptr ? *stage_clock : stage_clock_);
   gateway_ = std::make_unique<j1939::TransportProtocol>(kGateway);
 
   // LiDAR: the Fig. 3 drive's scans, in turn.
@@ -266,17 +268,22 @@ MaxLoadCycle MaxLoad::cycle() {
   MaxLoadCycle out;
   out.index = k;
   out.nodes = due(k, kNodePeriodCycles, phases_.nodes);
-  const std::uint64_t foreign_before = fed_.foreign_frames;
+  const Fed before = fed_;
   feed_isobus(k);
   feed_sensors(k);
-  out.foreign_frames = static_cast<int>(fed_.foreign_frames - foreign_before);
+  out.foreign_frames = static_cast<int>(fed_.foreign_frames - before.foreign_frames);
+  out.fed_scans = static_cast<int>(fed_.scans - before.scans);
+  out.fed_images = static_cast<int>(fed_.images - before.images);
+  out.fed_lists = static_cast<int>(fed_.lists - before.lists);
+  out.fed_readings = static_cast<int>(fed_.readings - before.readings);
   out.isobus_frames = static_cast<int>(isobus_.pending());
   out.sensor_frames = static_cast<int>(sensor_.pending());
 
   const app::DaemonCounters& c = daemon_->counters();
   const std::uint64_t scans = c.lidar_scans_mapped.value(), images = c.camera_images_mapped.value(),
                       lists = c.camera_lists_mapped.value(),
-                      readings = c.range_readings_mapped.value();
+                      readings = c.range_readings_mapped.value(), deferred = c.map_deferred.value(),
+                      late = c.map_late_steps.value();
   const std::int64_t c0 = thread_cpu_ns();
   const auto t0 = std::chrono::steady_clock::now();
   daemon_->cycle(clock_.now_us());
@@ -290,6 +297,8 @@ MaxLoadCycle MaxLoad::cycle() {
   out.images = static_cast<int>(c.camera_images_mapped.value() - images);
   out.lists = static_cast<int>(c.camera_lists_mapped.value() - lists);
   out.readings = static_cast<int>(c.range_readings_mapped.value() - readings);
+  out.deferred = c.map_deferred.value() != deferred;
+  out.late_steps = static_cast<int>(c.map_late_steps.value() - late);
   out.sensor_backlog = sensor_.pending() > 0;
 
   exchange_with_gateway();

@@ -45,18 +45,26 @@ struct MaxLoadCycle {
   std::int64_t cpu_ns = 0;    ///< the same, CPU time of the thread (preemption left out)
   /// The daemon's own stage times (receive, pose, map, publish; StageStats::last_us).
   std::array<core::TimeUs, static_cast<std::size_t>(app::Stage::kCount)> stage_us{};
+  int fed_scans = 0;       ///< LiDAR scans completed by this cycle's frames
+  int fed_images = 0;      ///< label images completed
+  int fed_lists = 0;       ///< detection lists completed
+  int fed_readings = 0;    ///< ultrasonic readings
   int scans = 0;           ///< LiDAR scans mapped in this cycle (daemon counters, before and after)
-  int images = 0;          ///< label images mapped
+  int images = 0;          ///< label images mapped (their last band)
   int lists = 0;           ///< detection lists mapped
   int readings = 0;        ///< ultrasonic readings mapped
+  bool deferred = false;   ///< the map budget left sensor steps to the next cycle
+  int late_steps = 0;      ///< sensor steps that ended after the map budget
   bool nodes = false;      ///< the tractor, implement and navigation node sent this cycle
   int isobus_frames = 0;   ///< frames waiting on the ISOBUS port when the cycle ran
   int foreign_frames = 0;  ///< of those: foreign frames injected this cycle
   int sensor_frames = 0;   ///< frames waiting on the sensor port when the cycle ran
   bool sensor_backlog = false;  ///< sensor frames left for the next cycle (over the budget)
 
-  /// A scan, an image, a detection list and all 16 readings mapped together.
-  bool everything() const { return scans > 0 && images > 0 && lists > 0 && readings >= 16; }
+  /// A scan, an image, a detection list and all 16 readings arrived together.
+  bool everything() const {
+    return fed_scans > 0 && fed_images > 0 && fed_lists > 0 && fed_readings >= 16;
+  }
 };
 
 /// The cycle (modulo its period) in which each input arrives: a scan completes in cycles k
@@ -111,7 +119,12 @@ class MaxLoad {
   /// `config` as load_config() returns it for max_load.toml (any valid configuration with the
   /// LiDAR, camera and ultrasonic enabled works: the frames follow its geometry).
   /// `foreign_per_cycle` < 0: fill the receive budget; else at most that many a cycle.
-  explicit MaxLoad(const app::Config& config, int foreign_per_cycle = -1, Phases phases = {});
+  /// `stage_clock`: what the daemon measures its stages and map budget on (null: the steady
+  /// clock; a clock that stands still in a cycle maps everything in the cycle it arrives, the
+  /// same on any machine and build; a test clock that ticks per reading makes the map
+  /// budget's decisions deterministic).
+  explicit MaxLoad(const app::Config& config, int foreign_per_cycle = -1, Phases phases = {},
+                   const core::Clock* stage_clock = nullptr);
   ~MaxLoad();
   MaxLoad(const MaxLoad&) = delete;
   MaxLoad& operator=(const MaxLoad&) = delete;

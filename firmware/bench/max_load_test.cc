@@ -109,7 +109,9 @@ static_assert(MaxLoad::kAlignedPeriodCycles % MaxLoad::kScanPeriodCycles == 0 &&
               MaxLoad::kAlignedPeriodCycles % MaxLoad::kNodePeriodCycles == 0);
 
 TEST(MaxLoad, AShortRunExercisesEverySensorTheGatewayAndTheReceiveBudget) {
-  MaxLoad load(max_load_config());
+  // On a clock that stands still every step fits its cycle: what arrives is mapped in it.
+  const core::FakeClock frozen;
+  MaxLoad load(max_load_config(), -1, {}, &frozen);
   load.start();
   constexpr int kWarmUp = 100;  // claim (<= 0.4 s), a valid pose, the subscription
   // The filled receive budget is ~4x what a 250 kbit/s bus carries: the daemon's bus meter reads
@@ -144,10 +146,15 @@ TEST(MaxLoad, AShortRunExercisesEverySensorTheGatewayAndTheReceiveBudget) {
       aligned += r.everything();
     }
     // Outside the aligned cycles the measurements come at their own rates only.
-    EXPECT_EQ(r.scans, k % MaxLoad::kScanPeriodCycles == 0 ? 1 : 0) << "cycle " << k;
-    EXPECT_EQ(r.images, k % MaxLoad::kImagePeriodCycles == 0 ? 1 : 0) << "cycle " << k;
-    EXPECT_EQ(r.lists, k % MaxLoad::kListPeriodCycles == 0 ? 1 : 0) << "cycle " << k;
-    EXPECT_EQ(r.readings, k % MaxLoad::kRangePeriodCycles == 0 ? 16 : 0) << "cycle " << k;
+    EXPECT_EQ(r.fed_scans, k % MaxLoad::kScanPeriodCycles == 0 ? 1 : 0) << "cycle " << k;
+    EXPECT_EQ(r.fed_images, k % MaxLoad::kImagePeriodCycles == 0 ? 1 : 0) << "cycle " << k;
+    EXPECT_EQ(r.fed_lists, k % MaxLoad::kListPeriodCycles == 0 ? 1 : 0) << "cycle " << k;
+    EXPECT_EQ(r.fed_readings, k % MaxLoad::kRangePeriodCycles == 0 ? 16 : 0) << "cycle " << k;
+    EXPECT_EQ(r.scans, r.fed_scans) << "cycle " << k;
+    EXPECT_EQ(r.images, r.fed_images) << "cycle " << k;
+    EXPECT_EQ(r.lists, r.fed_lists) << "cycle " << k;
+    EXPECT_EQ(r.readings, r.fed_readings) << "cycle " << k;
+    EXPECT_FALSE(r.deferred) << "cycle " << k;
   }
   EXPECT_EQ(aligned, (kCycles - kWarmUp) / MaxLoad::kAlignedPeriodCycles);
   EXPECT_EQ(backlog, 0);
@@ -188,6 +195,89 @@ TEST(MaxLoad, AShortRunExercisesEverySensorTheGatewayAndTheReceiveBudget) {
   EXPECT_GT(fed.to_gateway_frames, 10u);
   EXPECT_GE(d.publisher().counters().messages_sent.value(), 1u);
   EXPECT_GE(fed.gateway_messages, 1u);
+}
+
+/// A stage clock that moves `tick_us` at every reading: the map budget's decisions become a
+/// function of how often the daemon reads it, the same on every machine and build.
+class TickingClock final : public core::Clock {
+ public:
+  explicit TickingClock(core::TimeUs tick_us) : tick_us_(tick_us) {}
+  core::TimeUs now_us() const override { return t_ += tick_us_; }
+
+ private:
+  core::TimeUs tick_us_;
+  mutable core::TimeUs t_ = 0;
+};
+
+std::uint64_t mapped(const app::DaemonCounters& c) {
+  return c.lidar_scans_mapped.value() + c.camera_images_mapped.value() +
+         c.camera_lists_mapped.value() + c.range_readings_mapped.value();
+}
+
+TEST(MaxLoad, WorkOverTheMapBudgetWaitsAndLandsWhereItWasMeasured) {
+  const app::Config config = max_load_config();
+  const core::FakeClock frozen;
+  TickingClock ticking(120);  // ~4 steps a cycle: the bursts wait a few cycles
+  MaxLoad at_once(config, -1, {}, &frozen);
+  MaxLoad budgeted(config, -1, {}, &ticking);
+  at_once.start();
+  budgeted.start();
+  const app::Daemon& a = at_once.daemon();
+  const app::Daemon& b = budgeted.daemon();
+  // Run until the budgeted daemon has caught up with everything the other mapped at once, at a
+  // cycle past the warm-up and several bursts (the machine drives 4 m/s meanwhile).
+  int k = 0;
+  bool caught_up = false;
+  while (k < 600 && !caught_up) {
+    at_once.cycle();
+    const MaxLoadCycle r = budgeted.cycle();
+    ++k;
+    caught_up = k > 250 && !r.deferred && mapped(b.counters()) == mapped(a.counters());
+  }
+  ASSERT_TRUE(caught_up) << "after " << k << " cycles: mapped " << mapped(b.counters()) << " of "
+                         << mapped(a.counters()) << ", dropped "
+                         << b.counters().lidar_scans_dropped.value() << " scans "
+                         << b.counters().camera_dropped.value() << " camera "
+                         << b.counters().range_readings_dropped.value() << " readings, deferred "
+                         << b.counters().map_deferred.value();
+  EXPECT_EQ(a.counters().map_deferred.value(), 0u);
+  EXPECT_GT(b.counters().map_deferred.value(), 20u);  // the budget did defer work
+  EXPECT_GE(b.map_latency_worst_us(), 20'000u);       // ... for two cycles and more
+  EXPECT_LE(b.map_latency_worst_us(), 200'000u);      // ... and not for long
+  const app::DaemonCounters& bc = b.counters();
+  EXPECT_EQ(bc.lidar_scans_dropped.value() + bc.camera_dropped.value() +
+                bc.range_readings_dropped.value(),
+            a.counters().lidar_scans_dropped.value() + a.counters().camera_dropped.value() +
+                a.counters().range_readings_dropped.value());
+
+  // Each measurement was mapped with the pose of its measurement time: the same grid, away from
+  // the window's edges (where cells fused later may still be inside the moving window).
+  const grid::SemanticGrid& ga = a.local_grid();
+  const grid::SemanticGrid& gb = b.local_grid();
+  ASSERT_EQ(ga.window_i0(), gb.window_i0());
+  ASSERT_EQ(ga.window_j0(), gb.window_j0());
+  constexpr std::int64_t kMargin = 75;  // 1.5 m
+  std::int64_t informed = 0, differ = 0;
+  for (int l = 0; l < ga.spec().layer_count; ++l) {
+    const bool evidence =
+        ga.spec().layers[static_cast<std::size_t>(l)].kind == grid::LayerKind::kEvidence;
+    for (std::int64_t j = ga.window_j0() + kMargin; j < ga.window_j0() + ga.side() - kMargin; ++j) {
+      for (std::int64_t i = ga.window_i0() + kMargin; i < ga.window_i0() + ga.side() - kMargin;
+           ++i) {
+        if (evidence) {
+          const grid::EvidenceCell& x = ga.evidence(l, i, j);
+          const grid::EvidenceCell& y = gb.evidence(l, i, j);
+          informed += x.m.o != 0 || x.m.f != 0;
+          differ += x.m.o != y.m.o || x.m.f != y.m.f || x.k != y.k;
+        } else {
+          informed += ga.log_odds(l, i, j) != 0;
+          differ += ga.log_odds(l, i, j) != gb.log_odds(l, i, j);
+        }
+      }
+    }
+  }
+  EXPECT_GT(informed, 100'000);
+  EXPECT_EQ(differ, 0) << "of " << informed << " informed cells";
 }
 
 }  // namespace

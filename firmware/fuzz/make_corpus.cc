@@ -195,6 +195,12 @@ void messages() {
   lr.refused_cells = 100;
   lr.patches_refused = 1;
   frame("layer_refused", 18, encode_layer_refused(lr, 0x80));
+  MapSchedule ms;
+  ms.deferred_cycles = 120;
+  ms.late_steps = 2;
+  ms.latency_available = true;
+  ms.latency_max_ms = 30.5;
+  frame("map_schedule", 19, encode_map_schedule(ms, 0x80));
   std::array<std::uint8_t, kFastPacketMaxLen> buf{};
   const auto gnss = [&](const char* name, const GnssPosition& v) {
     const std::size_t len = encode_gnss_position(v, buf);

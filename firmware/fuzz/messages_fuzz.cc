@@ -131,6 +131,11 @@ bool same(const LayerRefused& a, const LayerRefused& b) {
   return a.layer_index == b.layer_index && a.refused_cells == b.refused_cells &&
          a.patches_refused == b.patches_refused;
 }
+bool same(const MapSchedule& a, const MapSchedule& b) {
+  return a.deferred_cycles == b.deferred_cycles && a.late_steps == b.late_steps &&
+         a.dropped == b.dropped && a.latency_available == b.latency_available &&
+         a.latency_max_ms == b.latency_max_ms;
+}
 
 // ---- documented ranges of what decoded (any status but kMalformed) -----------------------
 void check_speed(bool speed_valid, double speed, bool distance_valid, double distance) {
@@ -243,6 +248,11 @@ void check(const InputTrust& v) {
   FUZZ_CHECK(static_cast<unsigned>(v.sensor) <= 7);
 }
 void check(const LayerRefused& v) { FUZZ_CHECK(v.patches_refused < (1u << 16)); }
+void check(const MapSchedule& v) {
+  FUZZ_CHECK(v.deferred_cycles < (1u << 16) && v.late_steps < (1u << 16) && v.dropped < (1u << 16));
+  FUZZ_CHECK(v.latency_available ? v.latency_max_ms >= 0.0 && v.latency_max_ms <= 6553.4
+                                 : v.latency_max_ms == 0.0);
+}
 
 // Dispatch helpers: Check(v) / Check(v, d) whichever exists.
 template <class T>
@@ -316,9 +326,9 @@ void gnss(const std::uint8_t* data, std::size_t size) {
 }
 
 // Kinds 0..15 as the first byte modulo 16 (the corpus and its findings were written so); the
-// messages added since take the kinds 16..18 themselves.
+// messages added since take the kinds 16..19 themselves.
 constexpr unsigned kMessages = 16;
-constexpr unsigned kLaterKinds = 3;
+constexpr unsigned kLaterKinds = 4;
 constexpr std::uint8_t kSa = 0x1C;  // source address of re-encoded frames
 
 void run(unsigned which, const std::uint8_t* d, std::size_t n) {
@@ -396,6 +406,10 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
       return single_frame<LayerRefused>(
           d, n, decode_layer_refused, [](const auto& v) { return encode_layer_refused(v, kSa); },
           kPgnLayerRefused);
+    case 19:
+      return single_frame<MapSchedule>(
+          d, n, decode_map_schedule, [](const auto& v) { return encode_map_schedule(v, kSa); },
+          kPgnMapSchedule);
     default: return gnss(d, n);
   }
 }

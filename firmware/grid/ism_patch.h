@@ -15,7 +15,6 @@
 #include <cstdint>
 #include <memory>
 
-#include "core/counter.h"
 #include "grid/evidence.h"
 #include "grid/log_odds.h"
 
@@ -77,6 +76,7 @@ class IsmPatch {
     spans_size_ = 0;
     rows_size_ = 0;
     row_cells_ = 0;
+    overflows_ = 0;
     distinct_ = distinct_cells;
   }
   /// Adds an ISM probability for a log-odds layer. Constant time; false (and counted) when full.
@@ -104,7 +104,7 @@ class IsmPatch {
   bool add_row(std::int64_t i, std::int64_t j, std::uint32_t n, const ProbU8* q) {
     if (n == 0) return true;
     if (rows_size_ == kMaxRows || kMaxRowCells - row_cells_ < n) {
-      overflows_.inc(n);
+      refuse(n);
       return false;
     }
     const LogOddsTable& table = log_odds_table();
@@ -130,13 +130,14 @@ class IsmPatch {
     for (std::uint32_t k = 0; k < spans_size_; ++k) cells += spans_[k].n;
     return cells;
   }
-  /// Cells refused because a table was full, since construction.
-  std::uint32_t overflows() const { return overflows_.value(); }
+  /// Cells refused because a table was full, since the last reset() (saturates).
+  std::uint32_t overflows() const { return overflows_; }
 
  private:
+  void refuse(std::uint32_t n) { overflows_ = overflows_ + n < n ? ~0u : overflows_ + n; }
   bool push(std::int64_t i, std::int64_t j, std::uint16_t a, std::uint16_t b) {
     if (size_ == kMaxCells) {
-      overflows_.inc();
+      refuse(1);
       return false;
     }
     entries_[size_++] = {static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), a, b};
@@ -148,7 +149,7 @@ class IsmPatch {
     if (i_end <= i_begin) return true;
     const auto n = static_cast<std::uint32_t>(i_end - i_begin);
     if (spans_size_ == span_capacity_) {
-      overflows_.inc(n);
+      refuse(n);
       return false;
     }
     spans_[spans_size_++] = {static_cast<std::int32_t>(i_begin), static_cast<std::int32_t>(j), n, a,
@@ -162,7 +163,7 @@ class IsmPatch {
   std::uint32_t spans_size_ = 0;
   std::uint32_t rows_size_ = 0;
   std::uint32_t row_cells_ = 0;
-  core::Counter overflows_;
+  std::uint32_t overflows_ = 0;
   std::array<Entry, kMaxCells> entries_;
   std::unique_ptr<Span[]> spans_;
   std::uint32_t span_capacity_;

@@ -314,6 +314,31 @@ Decode decode_layer_refused(const bus::CanFrame& f, LayerRefused& out) {
   return Decode::kOk;
 }
 
+// ---- Map schedule --------------------------------------------------------------------------
+bus::CanFrame encode_map_schedule(const MapSchedule& v, std::uint8_t source) {
+  bus::CanFrame f = frame(7, kPgnMapSchedule, source);
+  const std::uint64_t latency =
+      v.latency_available ? to_raw(v.latency_max_ms, 0.1, 0xFFFE) : 0xFFFFu;
+  const std::uint64_t packed = static_cast<std::uint64_t>(v.deferred_cycles & 0xFFFFu) |
+                               (static_cast<std::uint64_t>(v.late_steps & 0xFFFFu) << 16) |
+                               (static_cast<std::uint64_t>(v.dropped & 0xFFFFu) << 32) |
+                               (latency << 48);
+  put_u64(f, packed);
+  return f;
+}
+
+Decode decode_map_schedule(const bus::CanFrame& f, MapSchedule& out) {
+  if (f.len != 8) return Decode::kMalformed;
+  const std::uint64_t packed = get_u64(f);
+  out.deferred_cycles = bits_of(packed, 0, 16);
+  out.late_steps = bits_of(packed, 16, 16);
+  out.dropped = bits_of(packed, 32, 16);
+  const std::uint32_t latency = bits_of(packed, 48, 16);
+  out.latency_available = latency != 0xFFFFu;
+  out.latency_max_ms = out.latency_available ? latency * 0.1 : 0.0;
+  return Decode::kOk;
+}
+
 // ---- Cycle health --------------------------------------------------------------------------
 bus::CanFrame encode_cycle_health(const CycleHealth& v, std::uint8_t source) {
   bus::CanFrame f = frame(7, kPgnCycleHealth, source);

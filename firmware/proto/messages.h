@@ -24,6 +24,7 @@ inline constexpr std::uint32_t kPgnMachinePose = 0xFF16;
 inline constexpr std::uint32_t kPgnMapIntegrity = 0xFF17;
 inline constexpr std::uint32_t kPgnInputTrust = 0xFF18;
 inline constexpr std::uint32_t kPgnLayerRefused = 0xFF19;
+inline constexpr std::uint32_t kPgnMapSchedule = 0xFF1A;
 
 /// Result of decoding a received frame.
 enum class Decode : std::uint8_t {
@@ -170,6 +171,20 @@ struct LayerRefused {
 
 bus::CanFrame encode_layer_refused(const LayerRefused& v, std::uint8_t source);
 Decode decode_layer_refused(const bus::CanFrame& f, LayerRefused& out);
+
+// ---- fieldgrid map schedule (Proprietary B 0xFF1A), with the diagnostics: what the map
+// budget left to later cycles, steps that overran it, measurements dropped unmapped, and the
+// longest time from a measurement to its last map step (docs/performance.md, "Bounded time").
+struct MapSchedule {
+  std::uint32_t deferred_cycles = 0;  ///< since start, modulo 2^16 (receivers take differences)
+  std::uint32_t late_steps = 0;       ///< modulo 2^16
+  std::uint32_t dropped = 0;          ///< scans, images, lists, readings; modulo 2^16
+  bool latency_available = false;     ///< false: nothing was mapped since the last one (0xFFFF)
+  double latency_max_ms = 0.0;        ///< 0.1 ms steps, saturates at 6553.4 ms
+};
+
+bus::CanFrame encode_map_schedule(const MapSchedule& v, std::uint8_t source);
+Decode decode_map_schedule(const bus::CanFrame& f, MapSchedule& out);
 
 // ---- fieldgrid cycle health (Proprietary B 0xFF14) -------------------------------------------
 struct CycleHealth {

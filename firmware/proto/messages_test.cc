@@ -208,6 +208,36 @@ TEST(LayerRefused, RoundTripsAndSaturates) {
   EXPECT_EQ(decode_layer_refused(short_frame, out), Decode::kMalformed);
 }
 
+TEST(MapSchedule, RoundTripsWrapsCountsAndMarksNoLatency) {
+  MapSchedule v;
+  v.deferred_cycles = 70000;  // counts wrap modulo 2^16: receivers take differences
+  v.late_steps = 3;
+  v.dropped = 65535;
+  v.latency_available = true;
+  v.latency_max_ms = 41.26;
+  const bus::CanFrame f = encode_map_schedule(v, 0x80);
+  EXPECT_EQ(f.id & 0x3FFFF00u, kPgnMapSchedule << 8);
+  MapSchedule out;
+  ASSERT_EQ(decode_map_schedule(f, out), Decode::kOk);
+  EXPECT_EQ(out.deferred_cycles, 70000u - 65536u);
+  EXPECT_EQ(out.late_steps, 3u);
+  EXPECT_EQ(out.dropped, 65535u);
+  EXPECT_TRUE(out.latency_available);
+  EXPECT_NEAR(out.latency_max_ms, 41.3, 1e-9);
+  v.latency_max_ms = 1e6;  // saturates below "nothing mapped"
+  ASSERT_EQ(decode_map_schedule(encode_map_schedule(v, 0x80), out), Decode::kOk);
+  EXPECT_NEAR(out.latency_max_ms, 6553.4, 1e-9);
+  v.latency_available = false;
+  const bus::CanFrame none = encode_map_schedule(v, 0x80);
+  EXPECT_EQ(none.data[6], 0xFF);
+  EXPECT_EQ(none.data[7], 0xFF);
+  ASSERT_EQ(decode_map_schedule(none, out), Decode::kOk);
+  EXPECT_FALSE(out.latency_available);
+  bus::CanFrame short_frame = f;
+  short_frame.len = 7;
+  EXPECT_EQ(decode_map_schedule(short_frame, out), Decode::kMalformed);
+}
+
 TEST(Diagnostics, SaturatesCounters) {
   Diagnostics in;
   in.rx_malformed = 70000;

@@ -196,6 +196,14 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.refused_cells = as<std::uint32_t>(get(s, "RefusedCells"));
     v.patches_refused = as<std::uint32_t>(get(s, "PatchesRefused"));
     f = proto::encode_layer_refused(v, 0x80);
+  } else if (msg == "FG_MapSchedule") {
+    proto::MapSchedule v;
+    v.deferred_cycles = as<std::uint32_t>(get(s, "DeferredCycles"));
+    v.late_steps = as<std::uint32_t>(get(s, "LateSteps"));
+    v.dropped = as<std::uint32_t>(get(s, "DroppedMeasurements"));
+    v.latency_available = true;
+    v.latency_max_ms = get(s, "LatencyMax");
+    f = proto::encode_map_schedule(v, 0x80);
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     v.rx_overflow = as<std::uint32_t>(get(s, "RxOverflow"));
@@ -390,6 +398,13 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("LayerIndex", static_cast<unsigned>(v.layer_index));
     put("RefusedCells", v.refused_cells);
     put("PatchesRefused", v.patches_refused);
+  } else if (msg == "FG_MapSchedule") {
+    proto::MapSchedule v;
+    out << status_name(proto::decode_map_schedule(f, v));
+    put("DeferredCycles", v.deferred_cycles);
+    put("LateSteps", v.late_steps);
+    put("DroppedMeasurements", v.dropped);
+    put("LatencyMax", v.latency_available ? v.latency_max_ms : 6553.5);  // raw 0xFFFF
   } else if (msg == "FG_BusHealth") {
     proto::BusHealth v;
     out << status_name(proto::decode_bus_health(f, v));

@@ -304,6 +304,11 @@ def test_hints_health_layers_lines(codec: MessageCodec) -> None:
             {"LayerIndex": 0, "RefusedCells": 0, "PatchesRefused": 0},
             source=ECU,
         ),
+        codec.encode(
+            "FG_MapSchedule",
+            {"DeferredCycles": 31, "LateSteps": 2, "DroppedMeasurements": 0, "LatencyMax": 42.5},
+            source=ECU,
+        ),
     ]
     state = _feed(codec, msgs).state
     assert state.section_hints == hints
@@ -313,12 +318,38 @@ def test_hints_health_layers_lines(codec: MessageCodec) -> None:
     assert state.detail_lines() == [
         "hints [.^^?..] look-ahead 2.50 m",
         "cycle mean 3.60 max 9.25 ms | bus load 41.2 % (own 4.9 %) | tp aborts 2 "
-        "blocks pending 12 throttled",
+        "blocks pending 12 throttled | map deferred 31 late 2 dropped 0 latency 42.5 ms",
         "layers 0: occupied 5 free 4000 fused 9; 1: occupied 20 free 3000 fused 77 "
         "REFUSED 1234 cells",
     ]
     assert state.plain_lines()[:4] == state.status_lines()
     assert len(state.status_lines()) == 4  # unchanged for the demo and HIL tests
+
+
+def test_map_schedule_without_a_mapped_measurement_shows_no_latency(
+    codec: MessageCodec,
+) -> None:
+    health = {
+        "CycleMeanTime": 1.0,
+        "CycleMaxTime": 2.0,
+        "BusLoad": 10.0,
+        "OwnBusLoad": 1.0,
+        "BlocksPending": 0,
+        "TpAborts": 0,
+        "Throttled": 0,
+    }
+    schedule = {"DeferredCycles": 0, "LateSteps": 0, "DroppedMeasurements": 7, "LatencyMax": 6553.5}
+    state = _feed(
+        codec,
+        [
+            codec.encode("FG_CycleHealth", health, source=ECU),
+            codec.encode("FG_MapSchedule", schedule, source=ECU),
+        ],
+    ).state
+    assert state.health_text() == (
+        "cycle mean 1.00 max 2.00 ms | bus load 10.0 % (own 1.0 %) | tp aborts 0 "
+        "blocks pending 0 | map deferred 0 late 0 dropped 7 latency -"
+    )
 
 
 def _dm1_frame(payload: bytes, source: int = ECU) -> can.Message:

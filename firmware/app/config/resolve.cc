@@ -5,6 +5,7 @@
 #include <cstdint>
 
 #include "app/config/schema.h"
+#include "app/cost_model.h"
 
 namespace fg::app::schema {
 namespace {
@@ -376,6 +377,7 @@ void check_and_resolve(Config& c, std::vector<std::string>& errors) {
   check_origin(c.pose, errors);
   if (c.lidar.enabled) resolve_lidar(c, errors);
   check_patch_capacity(c, errors);
+  if (errors.empty()) check_schedule(c, errors);  // from the resolved sensors
   // The estimator's origin: both coordinates, or the first good fix.
   c.pose.has_origin =
       c.pose.origin_latitude_deg.has_value() && c.pose.origin_longitude_deg.has_value();

@@ -42,6 +42,7 @@ inline constexpr Unit kMps{"m/s", 1.0};
 inline constexpr Unit kPercent{"%", 1.0};
 inline constexpr Unit kCells{"cells", 1.0};
 inline constexpr Unit kPx{"px", 1.0};
+inline constexpr Unit kHz{"Hz", 1.0};
 inline constexpr Unit kBitPerS{"bit/s", 1.0};
 
 /// A value that passed its row's kind and range checks: the numbers (one for a scalar, 0 or 1

@@ -32,6 +32,14 @@ std::vector<Row<Config>> camera_geometry_keys() {
           "camera.height_px", 1, sensor::kMaxLabelHeight, kPx, "Label image height.",
           [](auto& c) -> auto& { return c.camera.height_px; }),
       number(
+          "camera.image_rate_hz", 0.1, 60, kHz,
+          "Label images a second the schedule check plans for.",
+          [](auto& c) -> auto& { return c.camera.image_rate_hz; }),
+      number(
+          "camera.detection_rate_hz", 0.1, 60, kHz,
+          "Detection lists a second the schedule check plans for (camera.detections).",
+          [](auto& c) -> auto& { return c.camera.detection_rate_hz; }),
+      number(
           "camera.mount_x_m", -20, 20, kM, "Camera position in base_link.",
           [](auto& c) -> auto& { return c.camera.mount_x_m; }),
       number(

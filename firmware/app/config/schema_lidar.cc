@@ -15,6 +15,11 @@ std::vector<Row<Config>> lidar_geometry_keys() {
           "lidar.beam_count", 1, sensor::kMaxLidarBeams, kNone, "Beams per scan.",
           [](auto& c) -> auto& { return c.lidar.beam_count; }),
       number(
+          "lidar.scan_rate_hz", 0.1, 100, kHz,
+          "Scans a second the schedule check plans for (faster scans wait or are dropped, "
+          "counted).",
+          [](auto& c) -> auto& { return c.lidar.scan_rate_hz; }),
+      number(
           "lidar.start_angle_deg", -180, 180, kDeg,
           "Angle gamma of beam 0 in the scan plane (counter-clockwise).",
           [](auto& c) -> auto& { return c.lidar.start_angle_rad; }),

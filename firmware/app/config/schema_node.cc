@@ -60,6 +60,16 @@ std::vector<Row<Config>> ingest_and_publish_keys() {
           "cycle.period_ms", 2, 100, kMs, "Period of the cyclic executive.",
           [](auto& c) -> auto& { return c.cycle.period_us; }),
       number(
+          "cycle.map_budget_percent", 1, 80, kPercent,
+          "Share of the period the map stage spends on sensor ISMs; a step whose estimated cost "
+          "does not fit waits for the next cycle (docs/performance.md, \"Bounded time\").",
+          [](auto& c) -> auto& { return c.cycle.map_budget_percent; }),
+      number(
+          "cycle.cost_scale", 0.25, 20, kNone,
+          "How many times longer this ECU takes for the ISMs than the host the cost model was "
+          "calibrated on (docs/performance.md); scales every step's estimate.",
+          [](auto& c) -> auto& { return c.cycle.cost_scale; }),
+      number(
           "publish.status_period_ms", 50, 5000, kMs, "Period of FG_ProcessedAreaStatus.",
           [](auto& c) -> auto& { return c.publish.status_period_us; }),
       number(

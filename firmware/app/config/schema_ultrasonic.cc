@@ -20,6 +20,10 @@ std::vector<Row<Config>> ultrasonic_keys() {
           "Particles drawn per reading (fixed cost per reading).",
           [](auto& c) -> auto& { return c.ultrasonic.particles; }),
       number(
+          "ultrasonic.reading_rate_hz", 0.1, 100, kHz,
+          "Readings a second of each sensor the schedule check plans for.",
+          [](auto& c) -> auto& { return c.ultrasonic.reading_rate_hz; }),
+      number(
           "ultrasonic.occupied_probability", 0.51, 0.99, kNone,
           "ISM probability of a cell holding all particles of a reading.",
           [](auto& c) -> auto& { return c.ultrasonic.occupied_probability; }),

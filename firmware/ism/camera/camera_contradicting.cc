@@ -207,7 +207,10 @@ std::uint32_t ContradictingIpmIsm::insert(const sensor::LabelImage& image,
   const bool lut = luts_[0] != nullptr;
   const grid::Lattice& lat = grid.lattice();
 
-  const std::int64_t i0 = grid.window_i0(), j0 = grid.window_j0();
+  // The bands of one image come in order 0 .. n-1 and plan over the window as it was at band 0,
+  // so a scroll between them changes nothing (the fuse drops what has left the window since).
+  if (band.k == 0) window_ = {grid.window_i0(), grid.window_j0()};
+  const std::int64_t i0 = window_[0], j0 = window_[1];
   plan_.build(std::array<const PlaneView*, 2>{&v[0], &v[1]}, lat, i0, i0 + grid.side(), j0,
               j0 + grid.side(), config_.max_cells);
   if (plan_.capped() && band.k == band.n - 1) counters_.cells_capped.inc();

@@ -111,7 +111,9 @@ class IpmIsm {
   /// min(max_cells, cells of the range disc in the window). No allocation.
   /// `band` (camera_model.h): only band k of n of those cells; the n bands together write
   /// exactly the whole insert's entries, each band the W x H + O(rows) set-up again (image
-  /// counters in band 0). Returns the patch entries written.
+  /// counters in band 0). The bands of one image come in order 0 .. n-1, with the same image
+  /// and pose; they plan over the window as it was at band 0, so the window may scroll between
+  /// them (e.g. bands in later cycles). Returns the patch entries written.
   std::uint32_t insert(const sensor::LabelImage& image, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches, Band band = {});
 
@@ -145,6 +147,7 @@ class IpmIsm {
   std::array<std::int16_t, sensor::kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
   std::array<std::int16_t, sensor::kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
   FootprintPlan plan_;  ///< the visible cells of the image being mapped, as rows
+  std::array<std::int64_t, 2> window_{};  ///< the window's first cell (i, j) at band 0
   Counters counters_;
 };
 

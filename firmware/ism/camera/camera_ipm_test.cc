@@ -566,7 +566,48 @@ TEST(CameraIpm, BandsWriteTheWholeInsertsCellsAndFuseToTheSameGrid) {
       EXPECT_EQ(cs.cells_capped.value(), cw.cells_capped.value());
     }
   }
-  // An invalid band writes nothing.
+}
+
+TEST(CameraIpm, BandsPlanOverTheWindowOfBandZeroSoTheWindowMayScrollBetweenThem) {
+  // The daemon maps an image's bands over several cycles; the window scrolls in between.
+  const FieldCase& fc = kFieldCases[0];
+  const IpmConfig config = field_config(fc.mode, fc.max_cells, fc.res);
+  auto whole = std::make_unique<FieldRig>(config, fc.res, fc.side);
+  auto split = std::make_unique<FieldRig>(config, fc.res, fc.side);
+  const pose::PoseEstimate p = camera_pose(fc.x, fc.y, fc.yaw, fc.roll, fc.pitch);
+  whole->grid.recenter(fc.x, fc.y);
+  split->grid.recenter(fc.x, fc.y);
+  auto img = field_case_image(whole->ism, fc, p);
+  const double dx = 0.3 * fc.side * fc.res, dy = -0.2 * fc.side * fc.res;
+  whole->insert(*img, p);
+  for (std::size_t l = 0; l < 3; ++l) whole->grid.fuse(*whole->set[l]);
+  whole->grid.recenter(fc.x + dx, fc.y + dy);
+  constexpr int kBands = 5;
+  for (int k = 0; k < kBands; ++k) {
+    split->insert(*img, p, Band{k, kBands});
+    for (std::size_t l = 0; l < 3; ++l) split->grid.fuse(*split->set[l]);
+    if (k == 1) split->grid.recenter(fc.x + dx, fc.y + dy);  // between bands 1 and 2
+  }
+  ASSERT_EQ(whole->grid.window_i0(), split->grid.window_i0());
+  ASSERT_NE(whole->grid.window_i0(), 0);
+  std::size_t differ = 0, written = 0;
+  const std::int64_t i0 = whole->grid.window_i0(), j0 = whole->grid.window_j0();
+  for (std::int64_t j = j0; j < j0 + fc.side; ++j) {
+    for (std::int64_t i = i0; i < i0 + fc.side; ++i) {
+      for (int l = 0; l < 2; ++l) {
+        differ += whole->grid.log_odds(l, i, j) != split->grid.log_odds(l, i, j);
+        written += whole->grid.log_odds(l, i, j) != 0;
+      }
+      const grid::EvidenceCell& a = whole->grid.evidence(2, i, j);
+      const grid::EvidenceCell& b = split->grid.evidence(2, i, j);
+      differ += a.m.o != b.m.o || a.m.f != b.m.f || a.k != b.k;
+    }
+  }
+  EXPECT_EQ(differ, 0u);
+  EXPECT_GT(written, 1000u);
+}
+
+TEST(CameraIpm, AnInvalidBandWritesNothing) {
   Rig rig(ipm_config());
   const pose::PoseEstimate p = camera_pose(25.6, 25.6, 0.0);
   rig.grid.recenter(25.6, 25.6);

@@ -41,6 +41,7 @@ ECU_MESSAGES = (
     "FG_MapIntegrity",
     "FG_InputTrust",
     "FG_LayerRefused",
+    "FG_MapSchedule",
 )
 """Messages that identify the ECU."""
 SPEED_MESSAGES = {
@@ -103,11 +104,13 @@ LATEST_SIGNALS = {
     "FG_CycleHealth": "cycle_health",
     "FG_MapIntegrity": "map_integrity",
     "FG_InputTrust": "input_trust",
+    "FG_MapSchedule": "map_schedule",
 }
 """ECU messages kept as their latest signals, and the MonitorState field that holds them."""
 HEARTBEAT = "Heartbeat"
 ADDRESS_CLAIMED = "AddressClaimed"
 AREA_NOT_AVAILABLE = 0xFFFFFF
+LATENCY_NOT_AVAILABLE_MS = 6553.5  # FG_MapSchedule LatencyMax raw 0xFFFF: nothing mapped
 HEARTBEAT_INITIAL = 251
 HEARTBEAT_WRAP = 251  # 0..250
 DEFAULT_SECTION_COUNT = 8
@@ -154,6 +157,8 @@ class MonitorState:
     """Latest FG_MapIntegrity signals (anchor state, held / dropped area, refused fixes)."""
     input_trust: dict[str, float | int | str] = field(default_factory=dict)
     """Latest FG_InputTrust signals (refused frames, speed scale)."""
+    map_schedule: dict[str, float | int | str] = field(default_factory=dict)
+    """Latest FG_MapSchedule signals (sensor work the map budget deferred or dropped)."""
     dm1: Dm1 | None = None
     """The ECU's latest DM1 (None until one arrives)."""
 
@@ -415,6 +420,19 @@ class MonitorState:
             f" | bus load {float(h['BusLoad']):.1f} % (own {float(h['OwnBusLoad']):.1f} %)"
             f" | tp aborts {h['TpAborts']} blocks pending {h['BlocksPending']}"
             + (" throttled" if h.get("Throttled") else "")
+            + self._schedule_text()
+        )
+
+    def _schedule_text(self) -> str:
+        """`` | map deferred n late n dropped n latency x ms`` once FG_MapSchedule arrived."""
+        s = self.map_schedule
+        if not s:
+            return ""
+        latency = float(s["LatencyMax"])
+        shown = "-" if latency >= LATENCY_NOT_AVAILABLE_MS else f"{latency:.1f} ms"
+        return (
+            f" | map deferred {s['DeferredCycles']} late {s['LateSteps']}"
+            f" dropped {s['DroppedMeasurements']} latency {shown}"
         )
 
     def fault_lines(self) -> list[str]:
