@@ -70,6 +70,15 @@ std::uint64_t flags8(V8 r) {
   using U2 = std::uint64_t __attribute__((vector_size(16)));
   return __builtin_bit_cast(U2, pack8(f, f))[0];
 }
+// floor(v / kTileSide) by an arithmetic shift (GCC and Clang; C++20 defines it): floor_div
+// branches on the sign, which a room around the origin mispredicts.
+constexpr std::int64_t tile_of(std::int64_t v) { return v >> 3; }
+static_assert(tile_of(-1) == -1 && tile_of(-8) == -1 && tile_of(-9) == -2 && tile_of(8) == 1);
+
+// Lane masks by two unaligned loads: lanes k >= a from kLaneMask + 8 - a, lanes k < b from
+// kLaneMask + 16 - b (a, b in 0 .. 8).
+constexpr std::int16_t kLaneMask[24] = {0,  0,  0,  0,  0, 0, 0, 0, -1, -1, -1, -1,
+                                        -1, -1, -1, -1, 0, 0, 0, 0, 0,  0,  0,  0};
 int sum8(V8 v) {
   int s = 0;
   for (int k = 0; k < 8; ++k) s += v[k];
@@ -290,7 +299,7 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
   const auto u = static_cast<std::size_t>(layer);
   const Thresholds& t = thresholds_[u];
   std::int16_t* row = logodds_[u].get() + (j & mask_) * side_;
-  std::uint8_t* tiles = tile_dirty_[u].get() + (floor_div(j, kTileSide) & tile_mask_) * tiles_side_;
+  std::uint8_t* tiles = tile_dirty_[u].get() + (tile_of(j) & tile_mask_) * tiles_side_;
   if (n < kTileSide) {  // a few cells (an entering column, a short span): no vector set-up
     for (std::uint32_t k = 0; k < n; ++k) {
       const std::int64_t wi = i + k;
@@ -302,8 +311,7 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
       cell = nv;
       occupied_[u] += (after == CellState::kOccupied) - (before == CellState::kOccupied);
       free_[u] += (after == CellState::kFree) - (before == CellState::kFree);
-      tiles[floor_div(wi, kTileSide) & tile_mask_] |=
-          static_cast<std::uint8_t>(kSet || before != after);
+      tiles[tile_of(wi) & tile_mask_] |= static_cast<std::uint8_t>(kSet || before != after);
     }
     return;
   }
@@ -339,7 +347,7 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
   std::uint32_t k = 0;
   while (k < n) {
     const std::int64_t wi = i + k;
-    const std::int64_t tile = floor_div(wi, kTileSide);
+    const std::int64_t tile = tile_of(wi);
     const auto lane0 = static_cast<std::uint32_t>(wi - tile * kTileSide);
     const std::uint32_t m = std::min(kTileSide - lane0, n - k);  // run cells in this tile row
     std::int16_t* cell = row + ((tile * kTileSide) & mask);      // a tile row never wraps
@@ -557,6 +565,11 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
       write_evidence(layer, e.i, e.j, c);
     }
   };
+  if (patch.distinct_cells() && log_odds) {
+    fuse_distinct_log_odds(patch, layer, r);
+    if (r.outside != 0) fuse_outside_.inc(r.outside);
+    return r;
+  }
   if (patch.distinct_cells()) {  // the producer promised one entry per cell: one pass
     for (std::uint32_t k = 0; k < n; ++k) {
       const IsmPatch::Entry& e = patch[k];
@@ -615,16 +628,12 @@ void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r
     r.applied += inside ? n : 0;
     return inside;
   };
-  for (std::uint32_t k = 0; k < patch.span_count(); ++k) {
+  if (log_odds) fuse_log_odds_spans(patch, r, counts);
+  for (std::uint32_t k = 0; !log_odds && k < patch.span_count(); ++k) {
     const IsmPatch::Span& s = patch.span(k);
     std::int64_t i = s.i;
     std::uint32_t n = s.n;
     if (!clip(i, s.j, n)) continue;
-    if (log_odds) {
-      update_run<RunOp::kAddConst>(layer, i, s.j, n, table_[static_cast<ProbU8>(s.a)], nullptr,
-                                   counts);
-      continue;
-    }
     for (std::int64_t c = i; c < i + n; ++c) {
       EvidenceCell cell = evidence_[static_cast<std::size_t>(layer)][slot(c, s.j)];
       combine_into(cell, Mass{s.a, s.b});
@@ -644,6 +653,136 @@ void SemanticGrid::fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r
     update_run<RunOp::kAddCells>(layer, i, row.j, n, 0, values, counts);
   }
   if (log_odds) flush_counts(layer, counts);
+}
+
+// A planar scan's ~400 spans are mostly 1 .. 6 tile rows long. Through update_run they cost
+// 162 k instructions a scan and ~1.9 mispredicted branches a span (callgrind): per-run set-up
+// (constants, row pointers, clipping into r in memory), the scalar path for n < 8, partial or
+// whole tile row, floor_div's sign. Here the set-up is per patch and a span is one loop over
+// its tile rows, the first and last masked by a table load (111 k, ~0.9 a span): the lanes
+// outside the span add 0, which leaves them as they are as a stored value is within the clamps.
+// Spans of kLongRun cells or more keep update_run's blocks of 8 tile rows (dense patches).
+void SemanticGrid::fuse_log_odds_spans(const IsmPatch& patch, FuseResult& r, RunCounts& counts) {
+  constexpr std::uint32_t kLongRun = 16 * kTileSide;
+  const int layer = patch.layer();
+  const auto u = static_cast<std::size_t>(layer);
+  const Thresholds& t = thresholds_[u];
+  const V8 lo = splat8(t.clamp_lo), hi = splat8(t.clamp_hi);
+  const V8 occ_m1 = splat8(static_cast<std::int16_t>(t.occupied - 1));  // as in update_run
+  const V8 free_v = splat8(t.free);
+  // Locals: the byte stores to the tile flags may alias members.
+  std::int16_t* const cells = logodds_[u].get();
+  std::uint8_t* const dirty = tile_dirty_[u].get();
+  const std::int64_t mask = mask_, tile_mask = tile_mask_, side = side_;
+  const std::int64_t i0 = i0_, j0 = j0_, i1 = i0_ + side_, j1 = j0_ + side_;
+  const std::int64_t tiles_side = tiles_side_;
+  V8 d_occ = counts.occupied, d_free = counts.free;
+  std::uint32_t ops = counts.ops, applied = 0, outside = 0;
+  const IsmPatch::Span* const spans = &patch.span(0);  // the table holds >= 1 span
+  const std::uint32_t span_count = patch.span_count();
+  for (std::uint32_t k = 0; k < span_count; ++k) {
+    const IsmPatch::Span& s = spans[k];
+    const std::int64_t j = s.j;
+    const std::int64_t b = std::max<std::int64_t>(s.i, i0);
+    const std::int64_t e = std::min<std::int64_t>(s.i + static_cast<std::int64_t>(s.n), i1);
+    if (j < j0 || j >= j1 || e <= b) {
+      outside += s.n;
+      continue;
+    }
+    const auto n = static_cast<std::uint32_t>(e - b);
+    applied += n;
+    outside += s.n - n;
+    const std::int16_t inc = table_[static_cast<ProbU8>(s.a)];
+    if (n >= kLongRun) {
+      counts.occupied = d_occ;
+      counts.free = d_free;
+      counts.ops = ops;
+      update_run<RunOp::kAddConst>(layer, b, j, n, inc, nullptr, counts);
+      d_occ = counts.occupied;
+      d_free = counts.free;
+      ops = counts.ops;
+      continue;
+    }
+    if (ops > 32767u - (n / kTileSide + 2)) {  // the int16 lanes, as in update_run
+      counts = RunCounts{d_occ, d_free, ops};
+      flush_counts(layer, counts);
+      d_occ = d_free = V8{};
+      ops = 0;
+    }
+    ops += n / kTileSide + 2;
+    std::int16_t* const row = cells + (j & mask) * side;
+    std::uint8_t* const tiles = dirty + (tile_of(j) & tile_mask) * tiles_side;
+    const V8 one = splat8(inc);
+    std::int64_t tile = tile_of(b);
+    std::int64_t left = e - tile * kTileSide;  // from this tile row's first cell to the end
+    auto tile_row = [&](V8 add) {
+      std::int16_t* const cell = row + ((tile * kTileSide) & mask);  // a tile row never wraps
+      const V8 o = load8(cell);
+      const V8 nv = clamp8(o + add, lo, hi);
+      store8(cell, nv);
+      const V8 occ_change = (o > occ_m1) - (nv > occ_m1);
+      const V8 free_change = (nv > free_v) - (o > free_v);
+      d_occ += occ_change;
+      d_free += free_change;
+      tiles[tile & tile_mask] |= static_cast<std::uint8_t>(any8(occ_change | free_change));
+    };
+    // The first tile row from the span's first lane, the last up to its last, the ones between
+    // whole: no mask to compute there, and the test of `left` is the loop's exit.
+    V8 add = one & load8(kLaneMask + 8 - (b - tile * kTileSide));
+    while (left > kTileSide) {
+      tile_row(add);
+      add = one;
+      ++tile;
+      left -= kTileSide;
+    }
+    tile_row(add & load8(kLaneMask + 16 - left));
+  }
+  counts.occupied = d_occ;
+  counts.free = d_free;
+  counts.ops = ops;
+  r.applied += applied;
+  r.outside += outside;
+}
+
+// Like write_log_odds per entry (the same value, counts and tile flag), with the area counts in
+// registers and no call per entry: a planar scan's ~360 hits in 23 k instructions instead of
+// 26 k, and 0.4-0.7 us less a scan.
+void SemanticGrid::fuse_distinct_log_odds(const IsmPatch& patch, int layer, FuseResult& r) {
+  const auto u = static_cast<std::size_t>(layer);
+  const Thresholds t = thresholds_[u];  // locals: the byte stores may alias members
+  std::int16_t* const cells = logodds_[u].get();
+  std::uint8_t* const dirty = tile_dirty_[u].get();
+  const std::int64_t mask = mask_, tile_mask = tile_mask_, side = side_;
+  const std::int64_t i0 = i0_, j0 = j0_, tiles_side = tiles_side_;
+  std::int64_t occupied = 0, free = 0;
+  std::uint32_t applied = 0;
+  const IsmPatch::Entry* const entries = &patch[0];
+  const std::uint32_t size = patch.size();
+  for (std::uint32_t k = 0; k < size; ++k) {
+    const IsmPatch::Entry& e = entries[k];
+    // contains(): 0 <= i - i0 < side, as one unsigned compare
+    if (static_cast<std::uint64_t>(e.i - i0) >= static_cast<std::uint64_t>(side) ||
+        static_cast<std::uint64_t>(e.j - j0) >= static_cast<std::uint64_t>(side)) {
+      continue;
+    }
+    ++applied;
+    std::int16_t& cell = cells[(e.j & mask) * side + (e.i & mask)];  // slot()
+    const std::int16_t l = cell;
+    const std::int16_t nv =
+        fuse_log_odds(l, table_[static_cast<ProbU8>(e.a)], t.clamp_lo, t.clamp_hi);
+    cell = nv;
+    const int occ_change = (nv >= t.occupied) - (l >= t.occupied);
+    const int free_change = (nv <= t.free) - (l <= t.free);
+    occupied += occ_change;
+    free += free_change;
+    const std::int64_t ti = tile_of(e.i), tj = tile_of(e.j);
+    dirty[(tj & tile_mask) * tiles_side + (ti & tile_mask)] |=  // tile_slot()
+        static_cast<std::uint8_t>((occ_change | free_change) != 0);
+  }
+  occupied_[u] += occupied;
+  free_[u] += free;
+  r.applied += applied;
+  r.outside += size - applied;
 }
 
 CellState SemanticGrid::tile_state(int layer, std::int64_t ti, std::int64_t tj) const {

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <random>
@@ -427,6 +428,69 @@ TEST(SemanticGrid, SpansAndRowsFuseExactlyLikeTheSameCellsAsEntries) {
       }
     }
   }
+}
+
+// The span path of a log-odds layer (short spans masked per tile row, spans of 128 cells or
+// more in update_run's blocks of 8 tile rows) and the loop for the entries of a distinct patch,
+// against the two-pass entry path: a distinct patch of spans of 1 .. 15 cells at every start
+// lane of a tile row and of 16 .. 300 cells, with hits between them, and a patch of the same
+// cells as single entries give the same cells, counts, tile flags and result. The window moves
+// so that world cells are negative, storage rows wrap and spans are clipped at both edges.
+TEST(SemanticGrid, ShortAndLongSpansAtEveryAlignmentFuseLikeSingleEntries) {
+  constexpr std::int32_t kSide = 128;
+  const int lengths[] = {1,  2,  3,  4,  5,  6,  7,  8,   9,   10,  11,  12,  13,
+                         14, 15, 16, 17, 63, 64, 65, 127, 128, 129, 200, 255, 300};
+  std::mt19937 rng(23);
+  std::uniform_int_distribution<int> prob(1, 255),
+      pick(0, static_cast<int>(std::size(lengths)) - 1);
+  SemanticGrid runs(two_layer_spec(kSide)), cells(two_layer_spec(kSide));
+  auto a = std::make_unique<IsmPatch>(), b = std::make_unique<IsmPatch>();
+  a->reserve_spans(1u << 14);
+  std::set<std::pair<int, int>> short_seen;  // (start lane, length) of spans inside the window
+  for (int round = 0; round < 16; ++round) {
+    const double x = (round % 4) * 17.25 - 30.0, y = (round / 4) * 11.5 - 20.0;
+    ASSERT_EQ(runs.recenter(x, y), cells.recenter(x, y));
+    a->reset(0, true);
+    b->reset(0);  // not distinct: the two-pass path, one write_log_odds per cell
+    const std::int64_t i0 = runs.window_i0(), j0 = runs.window_j0();
+    for (std::int64_t j = j0 - 2; j < j0 + kSide + 2; ++j) {
+      std::int64_t i = i0 - 10 + static_cast<std::int64_t>(rng() % 8);
+      while (i < i0 + kSide + 10) {
+        const int n = lengths[pick(rng)];
+        const auto p = static_cast<ProbU8>(prob(rng));
+        ASSERT_TRUE(a->add_span(i, i + n, j, p));
+        for (int k = 0; k < n; ++k) ASSERT_TRUE(b->add(i + k, j, p));
+        if (n < 16 && j >= j0 && j < j0 + kSide && i >= i0 && i + n <= i0 + kSide) {
+          short_seen.insert({static_cast<int>(i & 7), n});
+        }
+        i += n;
+        if (rng() % 2 == 0) {  // a hit right after the span, as at the end of a beam
+          const auto q = static_cast<ProbU8>(prob(rng));
+          ASSERT_TRUE(a->add(i, j, q));
+          ASSERT_TRUE(b->add(i, j, q));
+          ++i;
+        }
+        i += static_cast<std::int64_t>(rng() % 3);
+      }
+    }
+    const FuseResult ra = runs.fuse(*a), rb = cells.fuse(*b);
+    ASSERT_EQ(ra.applied, rb.applied);
+    ASSERT_EQ(ra.outside, rb.outside);
+    ASSERT_EQ(ra.duplicates, 0u);
+    ASSERT_EQ(rb.duplicates, 0u);
+    ASSERT_EQ(runs.fuse_outside().value(), cells.fuse_outside().value());
+    ASSERT_EQ(runs.occupied_cells(0), cells.occupied_cells(0));
+    ASSERT_EQ(runs.free_cells(0), cells.free_cells(0));
+    ASSERT_EQ(runs.occupied_cells(0), count_occupied(runs, 0));
+    ASSERT_EQ(runs.free_cells(0), count_state(runs, 0, CellState::kFree));
+    for (std::int64_t j = j0; j < j0 + kSide; ++j) {
+      for (std::int64_t i = i0; i < i0 + kSide; ++i) {
+        ASSERT_EQ(runs.log_odds(0, i, j), cells.log_odds(0, i, j)) << i << "," << j;
+      }
+    }
+    ASSERT_EQ(changed_tiles(runs, 0), changed_tiles(cells, 0)) << round;
+  }
+  EXPECT_EQ(short_seen.size(), 8u * 15u);  // every start lane with every short length
 }
 
 TEST(SemanticGrid, RowsForAnEvidenceLayerAreRefusedAndCounted) {
