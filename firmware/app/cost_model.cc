@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "app/config.h"
+#include "core/math.h"
 #include "sensor/camera_frame.h"
 
 namespace fg::app {
@@ -57,7 +58,7 @@ CostModel::CostModel(const Config& c)
     const double beams = c.lidar.beam_count;
     if (c.lidar.mounting == LidarMounting::kPlanar) {
       lidar_planar_ = true;
-      const double fov = std::min(2.0 * M_PI, beams * std::fabs(c.lidar.increment_rad));
+      const double fov = std::min(2.0 * core::kPi, beams * std::fabs(c.lidar.increment_rad));
       const double reach = c.lidar.max_range_m / c.grid.resolution_m;
       lidar_step_fixed_ = kPlanarScanUs + kPlanarCellUs * fov / 2.0 * reach * reach;
       lidar_beam_ = kPlanarBeamUs;

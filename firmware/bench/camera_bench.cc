@@ -77,29 +77,37 @@ ism::IpmConfig ipm_config(PlaneMode mode) {
   return c;
 }
 
+/// A full label image of the default camera, pixel (u, v) labelled label_of(u, ray, origin)
+/// (ray and camera position in base_link).
+template <typename LabelOf>
+std::unique_ptr<sensor::LabelImage> render(LabelOf&& label_of) {
+  auto out = std::make_unique<sensor::LabelImage>();
+  const ism::CameraModel cam{ism::CameraGeometry{}};
+  out->width = sensor::kMaxLabelWidth;
+  out->height = sensor::kMaxLabelHeight;
+  for (int v = 0; v < out->height; ++v) {
+    out->row_received[static_cast<std::size_t>(v)] = true;
+    for (int u = 0; u < out->width; ++u) {
+      out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                  static_cast<std::size_t>(u)] =
+          label_of(u, cam.ray_base(Eigen::Vector2d(u, v)), cam.position_base());
+    }
+  }
+  return out;
+}
+
 /// Grass with crop strips and a person 7 m ahead, seen from the drive's first pose.
 const sensor::LabelImage& label_image() {
-  static const std::unique_ptr<sensor::LabelImage> img = [] {
-    auto out = std::make_unique<sensor::LabelImage>();
-    const ism::CameraModel cam{ism::CameraGeometry{}};
-    out->width = sensor::kMaxLabelWidth;
-    out->height = sensor::kMaxLabelHeight;
-    for (int v = 0; v < out->height; ++v) {
-      out->row_received[static_cast<std::size_t>(v)] = true;
-      for (int u = 0; u < out->width; ++u) {
-        const Eigen::Vector3d d = cam.ray_base(Eigen::Vector2d(u, v));
+  static const std::unique_ptr<sensor::LabelImage> img =
+      render([](int u, const Eigen::Vector3d& d, const Eigen::Vector3d& o) {
         std::uint8_t label = sensor::kLabelBackground;
         if (d.z() < 0.0) {
-          const Eigen::Vector3d g = cam.position_base() - cam.position_base().z() / d.z() * d;
+          const Eigen::Vector3d g = o - o.z() / d.z() * d;
           label = std::fmod(std::fabs(g.y()), 2.0) < 0.4 ? kCrop : kGrass;
           if (std::fabs(g.y()) < 0.3 && g.x() > 7.0 && u > 74 && u < 86) label = kPerson;
         }
-        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
-                    static_cast<std::size_t>(u)] = label;
-      }
-    }
-    return out;
-  }();
+        return label;
+      });
   return *img;
 }
 
@@ -542,16 +550,8 @@ pose::PoseEstimate max_load_pose(int f) {
 }
 
 const sensor::LabelImage& max_load_image() {
-  static const std::unique_ptr<sensor::LabelImage> img = [] {
-    auto out = std::make_unique<sensor::LabelImage>();
-    const ism::CameraModel cam{ism::CameraGeometry{}};
-    out->width = sensor::kMaxLabelWidth;
-    out->height = sensor::kMaxLabelHeight;
-    for (int v = 0; v < out->height; ++v) {
-      out->row_received[static_cast<std::size_t>(v)] = true;
-      for (int u = 0; u < out->width; ++u) {
-        const Eigen::Vector3d d = cam.ray_base(Eigen::Vector2d(u, v));
-        const Eigen::Vector3d o = cam.position_base();
+  static const std::unique_ptr<sensor::LabelImage> img =
+      render([](int, const Eigen::Vector3d& d, const Eigen::Vector3d& o) {
         std::uint8_t label = sensor::kLabelBackground;
         double t_best = 1e9;
         if (d.z() < 0.0) {
@@ -575,12 +575,8 @@ const sensor::LabelImage& max_load_image() {
             label = b.label;
           }
         }
-        out->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
-                    static_cast<std::size_t>(u)] = label;
-      }
-    }
-    return out;
-  }();
+        return label;
+      });
   return *img;
 }
 

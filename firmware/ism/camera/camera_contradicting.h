@@ -115,7 +115,7 @@ class ContradictingIpmIsm {
   CameraModel camera_;
   std::array<std::unique_ptr<StaticPixelLut>, 2> luts_;
   std::array<Seen, 256> seen_{};
-  FootprintPlan plan_;  ///< the union of both planes' visible cells, as rows
+  FootprintPlan plan_;                    ///< the union of both planes' visible cells, as rows
   std::array<std::int64_t, 2> window_{};  ///< the window's first cell (i, j) at band 0
   Counters counters_;
 };

@@ -146,7 +146,7 @@ class IpmIsm {
   bool any_elevated_ = false;
   std::array<std::int16_t, sensor::kMaxLabelWidth> foot_{};  ///< per column: the foot row, -1 none
   std::array<std::int16_t, sensor::kMaxLabelWidth> column_foot_{};  ///< scratch: before the spread
-  FootprintPlan plan_;  ///< the visible cells of the image being mapped, as rows
+  FootprintPlan plan_;                    ///< the visible cells of the image being mapped, as rows
   std::array<std::int64_t, 2> window_{};  ///< the window's first cell (i, j) at band 0
   Counters counters_;
 };

@@ -514,6 +514,28 @@ TEST(CameraIpm, RowKernelsWriteWhatThePerCellReferenceWrites) {
   EXPECT_GT(cut, 1000u);  // behind the person and the post
 }
 
+/// Cells of the field rigs' two log-odds layers and evidence layer where two grids differ, and
+/// the log-odds cells the first one informs, over its window.
+struct GridDifference {
+  std::size_t differ = 0, written = 0;
+};
+GridDifference difference(const grid::SemanticGrid& x, const grid::SemanticGrid& y) {
+  GridDifference d;
+  const std::int64_t i0 = x.window_i0(), j0 = x.window_j0();
+  for (std::int64_t j = j0; j < j0 + x.side(); ++j) {
+    for (std::int64_t i = i0; i < i0 + x.side(); ++i) {
+      for (int l = 0; l < 2; ++l) {
+        d.differ += x.log_odds(l, i, j) != y.log_odds(l, i, j);
+        d.written += x.log_odds(l, i, j) != 0;
+      }
+      const grid::EvidenceCell& a = x.evidence(2, i, j);
+      const grid::EvidenceCell& b = y.evidence(2, i, j);
+      d.differ += a.m.o != b.m.o || a.m.f != b.m.f || a.k != b.k;
+    }
+  }
+  return d;
+}
+
 TEST(CameraIpm, BandsWriteTheWholeInsertsCellsAndFuseToTheSameGrid) {
   for (const FieldCase& fc : {kFieldCases[0], kFieldCases[3], kFieldCases[5], kFieldCases[6]}) {
     for (int bands : {2, 3, 7, 16}) {
@@ -542,21 +564,9 @@ TEST(CameraIpm, BandsWriteTheWholeInsertsCellsAndFuseToTheSameGrid) {
       EXPECT_EQ(n_split, n_whole);
       for (std::size_t l = 0; l < 3; ++l) EXPECT_TRUE(same_entries(got[l], want[l])) << bands;
       // The grids, cell by cell.
-      std::size_t differ = 0, written = 0;
-      const std::int64_t i0 = whole->grid.window_i0(), j0 = whole->grid.window_j0();
-      for (std::int64_t j = j0; j < j0 + fc.side; ++j) {
-        for (std::int64_t i = i0; i < i0 + fc.side; ++i) {
-          for (int l = 0; l < 2; ++l) {
-            differ += whole->grid.log_odds(l, i, j) != split->grid.log_odds(l, i, j);
-            written += whole->grid.log_odds(l, i, j) != 0;
-          }
-          const grid::EvidenceCell& a = whole->grid.evidence(2, i, j);
-          const grid::EvidenceCell& b = split->grid.evidence(2, i, j);
-          differ += a.m.o != b.m.o || a.m.f != b.m.f || a.k != b.k;
-        }
-      }
-      EXPECT_EQ(differ, 0u) << bands;
-      EXPECT_GT(written, 2000u);
+      const GridDifference d = difference(whole->grid, split->grid);
+      EXPECT_EQ(d.differ, 0u) << bands;
+      EXPECT_GT(d.written, 2000u);
       const IpmIsm::Counters &cw = whole->ism.counters(), &cs = split->ism.counters();
       EXPECT_EQ(cs.images.value(), cw.images.value());
       EXPECT_EQ(cs.cells_mapped.value(), cw.cells_mapped.value());
@@ -590,21 +600,9 @@ TEST(CameraIpm, BandsPlanOverTheWindowOfBandZeroSoTheWindowMayScrollBetweenThem)
   }
   ASSERT_EQ(whole->grid.window_i0(), split->grid.window_i0());
   ASSERT_NE(whole->grid.window_i0(), 0);
-  std::size_t differ = 0, written = 0;
-  const std::int64_t i0 = whole->grid.window_i0(), j0 = whole->grid.window_j0();
-  for (std::int64_t j = j0; j < j0 + fc.side; ++j) {
-    for (std::int64_t i = i0; i < i0 + fc.side; ++i) {
-      for (int l = 0; l < 2; ++l) {
-        differ += whole->grid.log_odds(l, i, j) != split->grid.log_odds(l, i, j);
-        written += whole->grid.log_odds(l, i, j) != 0;
-      }
-      const grid::EvidenceCell& a = whole->grid.evidence(2, i, j);
-      const grid::EvidenceCell& b = split->grid.evidence(2, i, j);
-      differ += a.m.o != b.m.o || a.m.f != b.m.f || a.k != b.k;
-    }
-  }
-  EXPECT_EQ(differ, 0u);
-  EXPECT_GT(written, 1000u);
+  const GridDifference d = difference(whole->grid, split->grid);
+  EXPECT_EQ(d.differ, 0u);
+  EXPECT_GT(d.written, 1000u);
 }
 
 TEST(CameraIpm, AnInvalidBandWritesNothing) {

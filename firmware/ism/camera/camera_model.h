@@ -309,6 +309,28 @@ bool validate_footprint(const char* prefix, double max_range_m, double min_depth
 
 // ---- template definition --------------------------------------------------------------------
 
+/// The rows of a footprint, visited from the nadir's row jc outwards to `reach`: those whose
+/// centre lies within the range disc, clipped to the window rows [j0, j1); none if r_lo > r_hi.
+struct VisibleRows {
+  std::int64_t r_lo, r_hi, jc, reach;
+};
+inline VisibleRows visible_rows(const PlaneView& view, const grid::Lattice& lat, std::int64_t j0,
+                                std::int64_t j1) {
+  const double inv_res = 1.0 / lat.resolution_m;
+  const double r = view.max_range_m;
+  const double ny = view.nadir_odom.y();
+  VisibleRows v{};
+  v.r_lo =
+      std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
+  v.r_hi = std::min(
+      j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
+  if (v.r_lo > v.r_hi) return v;
+  v.jc = std::clamp(static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), v.r_lo,
+                    v.r_hi);
+  v.reach = std::max(v.r_hi - v.jc, v.jc - v.r_lo);
+  return v;
+}
+
 template <std::size_t N, typename Visit>
 std::uint32_t for_each_visible_cell_of(const std::array<const PlaneView*, N>& views,
                                        const grid::Lattice& lat, std::int64_t i0, std::int64_t i1,
@@ -316,17 +338,9 @@ std::uint32_t for_each_visible_cell_of(const std::array<const PlaneView*, N>& vi
                                        bool& capped, Visit&& visit) {
   capped = false;
   const double res = lat.resolution_m, inv_res = 1.0 / res;
-  const double r = views[0]->max_range_m;
-  const double ny = views[0]->nadir_odom.y();
-  // Rows whose centre lies within the range disc, clipped to the window.
-  const std::int64_t r_lo =
-      std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
-  const std::int64_t r_hi = std::min(
-      j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
-  if (r_lo > r_hi) return 0;
-  const std::int64_t jc = std::clamp(
-      static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), r_lo, r_hi);
-  const std::int64_t reach = std::max(r_hi - jc, jc - r_lo);
+  const VisibleRows rows = visible_rows(*views[0], lat, j0, j1);
+  if (rows.r_lo > rows.r_hi) return 0;
+  const std::int64_t r_lo = rows.r_lo, r_hi = rows.r_hi, jc = rows.jc, reach = rows.reach;
   std::uint32_t visits = 0;
   for (std::int64_t d = 0; d <= reach; ++d) {
     for (int side = 0; side < (d == 0 ? 1 : 2); ++side) {
@@ -386,16 +400,9 @@ void FootprintPlan::build(const std::array<const PlaneView*, N>& views, const gr
   capped_ = false;
   // The row order and spans of for_each_visible_cell_of, expression for expression.
   const double res = lat.resolution_m, inv_res = 1.0 / res;
-  const double r = views[0]->max_range_m;
-  const double ny = views[0]->nadir_odom.y();
-  const std::int64_t r_lo =
-      std::max(j0, static_cast<std::int64_t>(std::ceil((ny - r - lat.origin_y_m) * inv_res - 0.5)));
-  const std::int64_t r_hi = std::min(
-      j1 - 1, static_cast<std::int64_t>(std::floor((ny + r - lat.origin_y_m) * inv_res - 0.5)));
-  if (r_lo > r_hi) return;
-  const std::int64_t jc = std::clamp(
-      static_cast<std::int64_t>(std::floor((ny - lat.origin_y_m) * inv_res)), r_lo, r_hi);
-  const std::int64_t reach = std::max(r_hi - jc, jc - r_lo);
+  const VisibleRows rows = visible_rows(*views[0], lat, j0, j1);
+  if (rows.r_lo > rows.r_hi) return;
+  const std::int64_t r_lo = rows.r_lo, r_hi = rows.r_hi, jc = rows.jc, reach = rows.reach;
   for (std::int64_t d = 0; d <= reach; ++d) {
     for (int side = 0; side < (d == 0 ? 1 : 2); ++side) {
       const std::int64_t j = side == 0 ? jc + d : jc - d;
