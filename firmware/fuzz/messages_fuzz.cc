@@ -250,7 +250,7 @@ void check(const InputTrust& v) {
 void check(const LayerRefused& v) { FUZZ_CHECK(v.patches_refused < (1u << 16)); }
 void check(const MapSchedule& v) {
   FUZZ_CHECK(v.deferred_cycles < (1u << 16) && v.late_steps < (1u << 16) && v.dropped < (1u << 16));
-  FUZZ_CHECK(v.latency_available ? v.latency_max_ms >= 0.0 && v.latency_max_ms <= 6553.4
+  FUZZ_CHECK(v.latency_available ? v.latency_max_ms >= 0.0 && v.latency_max_ms <= 0xFFFE * 0.1
                                  : v.latency_max_ms == 0.0);
 }
 
