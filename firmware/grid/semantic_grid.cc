@@ -786,13 +786,36 @@ void SemanticGrid::fuse_distinct_log_odds(const IsmPatch& patch, int layer, Fuse
 }
 
 CellState SemanticGrid::tile_state(int layer, std::int64_t ti, std::int64_t tj) const {
-  int free = 0, counted = 0;
+  // The tile clipped to the window once; a tile row is kTileSide contiguous slots (tiles are
+  // aligned to kTileSide and the storage side is a multiple of it), read without per-cell
+  // bounds checks or layer dispatch: this runs for every changed tile of every published cycle.
+  const std::int64_t i_lo = std::max(ti * kTileSide, i0_);
+  const std::int64_t i_hi = std::min((ti + 1) * kTileSide, i0_ + side_);
+  const std::int64_t j_lo = std::max(tj * kTileSide, j0_);
+  const std::int64_t j_hi = std::min((tj + 1) * kTileSide, j0_ + side_);
+  if (i_lo >= i_hi || j_lo >= j_hi) return CellState::kUnknown;
+  const auto u = static_cast<std::size_t>(layer);
+  const auto n = static_cast<std::size_t>(i_hi - i_lo);
+  const auto counted = static_cast<int>(n) * static_cast<int>(j_hi - j_lo);
+  int free = 0;
+  if (spec_.layers[u].kind == LayerKind::kLogOdds) {
+    const Thresholds& t = thresholds_[u];
+    int occupied = 0;
+    for (std::int64_t j = j_lo; j < j_hi; ++j) {
+      const std::int16_t* row = &logodds_[u][slot(i_lo, j)];
+      for (std::size_t k = 0; k < n; ++k) {  // branch-free: vectorises over the tile row
+        occupied += row[k] >= t.occupied;
+        free += row[k] <= t.free;
+      }
+    }
+    if (occupied != 0) return CellState::kOccupied;
+    return 2 * free > counted ? CellState::kFree : CellState::kUnknown;
+  }
   bool conflict = false;
-  for (std::int64_t j = tj * kTileSide; j < (tj + 1) * kTileSide; ++j) {
-    for (std::int64_t i = ti * kTileSide; i < (ti + 1) * kTileSide; ++i) {
-      if (!contains(i, j)) continue;
-      ++counted;
-      const CellState s = state(layer, i, j);
+  for (std::int64_t j = j_lo; j < j_hi; ++j) {
+    const EvidenceCell* row = &evidence_[u][slot(i_lo, j)];
+    for (std::size_t k = 0; k < n; ++k) {
+      const CellState s = evidence_state(layer, row[k]);
       if (s == CellState::kOccupied) return CellState::kOccupied;
       conflict = conflict || s == CellState::kConflict;
       free += s == CellState::kFree;

@@ -293,6 +293,92 @@ TEST(SemanticGrid, TileViewReportsOnlyChangedTiles) {
   EXPECT_EQ(g.tile_state(1, 2, 2), CellState::kConflict);
 }
 
+/// The tile aggregate by its definition, cell by cell through state().
+CellState reference_tile_state(const SemanticGrid& g, int layer, std::int64_t ti,
+                               std::int64_t tj) {
+  int free = 0, counted = 0;
+  bool conflict = false, occupied = false;
+  for (std::int64_t j = tj * kTileSide; j < (tj + 1) * kTileSide; ++j) {
+    for (std::int64_t i = ti * kTileSide; i < (ti + 1) * kTileSide; ++i) {
+      if (!g.contains(i, j)) continue;
+      ++counted;
+      const CellState s = g.state(layer, i, j);
+      occupied = occupied || s == CellState::kOccupied;
+      conflict = conflict || s == CellState::kConflict;
+      free += s == CellState::kFree;
+    }
+  }
+  if (occupied) return CellState::kOccupied;
+  if (conflict) return CellState::kConflict;
+  return 2 * free > counted ? CellState::kFree : CellState::kUnknown;
+}
+
+TEST(SemanticGrid, TileStateEqualsItsCellByCellDefinitionAlsoAtTheWindowEdges) {
+  SemanticGrid g(two_layer_spec(64));
+  g.recenter(0.5 * 3 + 0.25, -0.5 * 5 + 0.25);  // window origin off the tile lattice
+  ASSERT_NE(g.window_i0() % kTileSide, 0);
+  ASSERT_NE(g.window_j0() % kTileSide, 0);
+  std::mt19937 rng(7);
+  auto patch = std::make_unique<IsmPatch>();
+  std::map<CellState, int> seen[2];
+  for (int round = 0; round < 40; ++round) {
+    for (int layer = 0; layer < 2; ++layer) {
+      patch->reset(layer);
+      for (int e = 0; e < 600; ++e) {
+        const std::int64_t i = g.window_i0() + static_cast<std::int64_t>(rng() % 64);
+        const std::int64_t j = g.window_j0() + static_cast<std::int64_t>(rng() % 64);
+        // Each tile keeps a character, so tiles of every aggregate state occur: occupied,
+        // free, occupied and free in turn (conflict in the evidence layer), weak, random.
+        const auto character = (floor_div(i, kTileSide) * 7 + floor_div(j, kTileSide) * 3) % 5;
+        const int kind = character == 0   ? 0
+                         : character == 1 ? 1
+                         : character == 2 ? round % 2
+                         : character == 3 ? 2
+                                          : static_cast<int>(rng() % 3);
+        if (layer == 0) {
+          patch->add(i, j, static_cast<ProbU8>(kind == 0 ? 250 : kind == 1 ? 5 : 128));
+        } else {
+          patch->add(i, j, kind == 0 ? to_mass(0.9, 0.0) : to_mass(0.0, kind == 1 ? 0.9 : 0.2));
+        }
+      }
+      g.fuse(*patch);
+    }
+    for (int layer = 0; layer < 2; ++layer) {
+      for (std::int64_t tj = floor_div(g.window_j0(), kTileSide);
+           tj <= floor_div(g.window_j0() + g.side() - 1, kTileSide); ++tj) {
+        for (std::int64_t ti = floor_div(g.window_i0(), kTileSide);
+             ti <= floor_div(g.window_i0() + g.side() - 1, kTileSide); ++ti) {
+          const CellState want = reference_tile_state(g, layer, ti, tj);
+          ASSERT_EQ(g.tile_state(layer, ti, tj), want) << "layer " << layer << " tile " << ti
+                                                        << "," << tj << " round " << round;
+          ++seen[layer][want];
+        }
+      }
+    }
+  }
+  for (CellState s : {CellState::kOccupied, CellState::kFree, CellState::kUnknown}) {
+    EXPECT_GT(seen[0][s], 0) << static_cast<int>(s);
+    EXPECT_GT(seen[1][s], 0) << static_cast<int>(s);
+  }
+  // A conflicting tile cut by the window edge, in a fresh grid: two ISMs keep contradicting
+  // each other there.
+  SemanticGrid fresh(two_layer_spec(64));
+  fresh.recenter(0.5 * 3 + 0.25, -0.5 * 5 + 0.25);
+  const std::int64_t ti = floor_div(fresh.window_i0(), kTileSide);
+  const std::int64_t tj = floor_div(fresh.window_j0(), kTileSide);
+  for (int round = 0; round < 20; ++round) {
+    for (const Mass& m : {to_mass(0.9, 0.0), to_mass(0.0, 0.9)}) {
+      patch->reset(1);
+      for (std::int64_t j = tj * kTileSide; j < (tj + 1) * kTileSide; ++j) {
+        for (std::int64_t i = ti * kTileSide; i < (ti + 1) * kTileSide; ++i) patch->add(i, j, m);
+      }
+      fresh.fuse(*patch);
+    }
+  }
+  EXPECT_EQ(reference_tile_state(fresh, 1, ti, tj), CellState::kConflict);
+  EXPECT_EQ(fresh.tile_state(1, ti, tj), CellState::kConflict);
+}
+
 TEST(SemanticGrid, MostLikelyLayerAndProbability) {
   GridSpec s = two_layer_spec();
   s.layer_count = 3;
