@@ -19,8 +19,11 @@ std::unique_ptr<UltrasonicChannel> UltrasonicChannel::create(const Config& confi
                                                              DaemonCounters& counters) {
   if (!config.ultrasonic.enabled) return nullptr;
   const ism::UltrasonicConfig& uc = config.resolved.ultrasonic;
-  return std::unique_ptr<UltrasonicChannel>(
-      new UltrasonicChannel(config, uc, writer.patch_for(uc.layer), costs.reading_us(), counters));
+  grid::IsmPatch* patch = writer.patch_for(uc.layer);
+  auto channel = std::unique_ptr<UltrasonicChannel>(
+      new UltrasonicChannel(config, uc, patch, costs.reading_us(), counters));
+  channel->ism_->reserve(*patch, writer.grid().lattice().resolution_m);  // the free spans
+  return channel;
 }
 
 bool UltrasonicChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id,

@@ -175,6 +175,16 @@ std::uint32_t UltrasonicIpfIsm::max_cells_written(double resolution_m) const {
   return config_.particles + static_cast<std::uint32_t>(free_cells);
 }
 
+std::uint32_t UltrasonicIpfIsm::max_spans(double resolution_m) const {
+  double rows = 0.0;
+  for (int k = 0; k < config_.sensor_count; ++k) {
+    const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
+    rows = std::max(rows, std::floor(2.0 * std::max(s.max_range_m, s.no_echo_range_m) /
+                                     resolution_m) + 2.0);
+  }
+  return 2 * static_cast<std::uint32_t>(rows) + config_.particles;
+}
+
 std::uint32_t UltrasonicIpfIsm::hash(std::int32_t i, std::int32_t j) const {
   std::uint32_t h =
       static_cast<std::uint32_t>(i) * 0x9E3779B1u ^ static_cast<std::uint32_t>(j) * 0x85EBCA77u;
@@ -195,15 +205,6 @@ void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j) {
       ++s.count;
       return;
     }
-  }
-}
-
-std::uint32_t UltrasonicIpfIsm::particles_in(std::int64_t i, std::int64_t j) const {
-  const auto i32 = static_cast<std::int32_t>(i), j32 = static_cast<std::int32_t>(j);
-  for (std::uint32_t h = hash(i32, j32);; h = (h + 1) & (kTableSlots - 1)) {
-    const Slot& s = table_[h];
-    if (s.generation != generation_) return 0;
-    if (s.i == i32 && s.j == j32) return s.count;
   }
 }
 
@@ -258,16 +259,21 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
   std::uint32_t written = 0, full = 0;
-  auto add = [&](std::int64_t i, std::int64_t j, double p) {
+  auto add = [&](std::int64_t i, std::int64_t j, double p) {  // a particle cell, p > 0.5
     const bool ok = log_odds ? patch.add(i, j, grid::to_prob_u8(p))
-                             : patch.add(i, j,
-                                         p > 0.5 ? grid::to_mass(2.0 * p - 1.0, 0.0)
-                                                 : grid::to_mass(0.0, 1.0 - 2.0 * p));
-    if (ok) {
-      ++written;
-    } else {
-      ++full;
-    }
+                             : patch.add(i, j, grid::to_mass(2.0 * p - 1.0, 0.0));
+    written += ok;
+    full += !ok;
+  };
+  const grid::ProbU8 free_p = grid::to_prob_u8(config_.p_free);
+  const grid::Mass free_m = grid::to_mass(0.0, 1.0 - 2.0 * config_.p_free);
+  auto add_free = [&](std::int64_t i_begin, std::int64_t i_end, std::int64_t j) {  // [begin, end)
+    if (i_end <= i_begin) return;
+    const bool ok = log_odds ? patch.add_span(i_begin, i_end, j, free_p)
+                             : patch.add_span(i_begin, i_end, j, free_m);
+    const auto n = static_cast<std::uint32_t>(i_end - i_begin);
+    written += ok ? n : 0;
+    full += ok ? 0 : n;
   };
 
   if (++generation_ == 0) {  // every 2^32 readings: stale stamps could alias, clear once
@@ -320,6 +326,18 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
       add(slot.i, slot.j, p);
     }
   }
+  // Every particle cell (also those written as no information) is a hole in the free spans:
+  // their keys (row, column) from the window origin, sorted. O(N log N) worst case, no
+  // allocation; typically only a few particles fall short of the free radius, but all are
+  // sorted so that the bound does not depend on where they fell.
+  const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0();
+  for (std::uint32_t u = 0; u < used_count_; ++u) {
+    const Slot& slot = table_[used_[u]];
+    holes_[u] = static_cast<std::uint32_t>(slot.j - wj0) << 16 |
+                static_cast<std::uint32_t>(slot.i - wi0);
+  }
+  std::sort(holes_.begin(), holes_.begin() + used_count_);
+  std::uint32_t hole = 0;  // the first hole not in an earlier row
 
   // ---- free annular sector, cells entirely inside (circumscribed disc), row spans ----
   const double k = config_.free_margin_sigma;
@@ -332,7 +350,7 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
     // Inward normals of the two cone edges: n . (c - a) >= margin keeps the disc inside.
     const double nlx = std::sin(axis + half), nly = -std::cos(axis + half);
     const double nrx = -std::sin(axis - half), nry = std::cos(axis - half);
-    const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0(), side = grid.side();
+    const std::int64_t side = grid.side();
     auto centre_index = [&](double x, double origin) { return (x - origin) * inv_res - 0.5; };
     const std::int64_t j_lo = std::max<std::int64_t>(
         wj0, static_cast<std::int64_t>(std::ceil(centre_index(ay - r_out, lat.origin_y_m))));
@@ -369,13 +387,26 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
             static_cast<std::int64_t>(std::floor(centre_index(ax - w_in, lat.origin_x_m))) + 1;
         skip_hi = static_cast<std::int64_t>(std::ceil(centre_index(ax + w_in, lat.origin_x_m))) - 1;
       }
-      for (std::int64_t i = i_lo; i <= i_hi; ++i) {
-        if (i >= skip_lo && i <= skip_hi) {
-          i = skip_hi;
-          continue;
+      // [i_lo, i_hi] without the blind zone is at most two intervals; particle cells split
+      // them into spans.
+      const auto row = static_cast<std::uint32_t>(j - wj0);
+      while (hole < used_count_ && holes_[hole] >> 16 < row) ++hole;
+      auto free_interval = [&](std::int64_t a, std::int64_t b) {  // [a, b]
+        std::int64_t begin = a;
+        for (std::uint32_t h = hole; h < used_count_ && holes_[h] >> 16 == row; ++h) {
+          const std::int64_t i = wi0 + (holes_[h] & 0xFFFFu);
+          if (i < begin) continue;
+          if (i > b) break;
+          add_free(begin, i, j);
+          begin = i + 1;
         }
-        if (used_count_ != 0 && particles_in(i, j) != 0) continue;
-        add(i, j, config_.p_free);
+        add_free(begin, b + 1, j);
+      };
+      if (skip_lo > skip_hi || skip_hi < i_lo || skip_lo > i_hi) {
+        free_interval(i_lo, i_hi);
+      } else {
+        free_interval(i_lo, skip_lo - 1);
+        free_interval(skip_hi + 1, i_hi);
       }
     }
   }

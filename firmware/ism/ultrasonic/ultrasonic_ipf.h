@@ -36,11 +36,13 @@
 //
 // ## Cost (per reading, bounded by construction; no allocation)
 // O(N) for the particles (one sincos, up to five inverse normal CDFs, one table probe chain
-// each: the table is 2 kMaxParticles slots, load <= 1/2), plus O(rows + free cells) for the
-// sector (row spans, no bounding-box scan). Patch entries <= max_cells_written(res) =
-// N + floor(half_angle * R^2 / res^2), R the largest free radius: the free cells lie entirely
-// inside a sector of area half_angle * R^2. Particle cells are written first, so a full patch
-// loses free cells only (counted).
+// each: the table is 2 kMaxParticles slots, load <= 1/2), O(N log N) worst case to sort the
+// particle cells (the holes of the free spans), plus O(rows + holes) for the sector: the free
+// cells are row spans (add_span, fused 8 cells per vector operation), not entries. Entries
+// (particle cells) <= N; spans <= max_spans(res) = 2 rows + N, which the daemon reserves.
+// Cells written <= max_cells_written(res) = N + floor(half_angle * R^2 / res^2), R the
+// largest free radius: the free cells lie entirely inside a sector of area half_angle * R^2.
+// A full span table loses free cells only (counted).
 //
 // ## Determinism
 // The generator (xoshiro256**) is re-seeded for every reading from splitmix64(seed, sensor,
@@ -126,9 +128,18 @@ class UltrasonicIpfIsm {
   /// radius (max_range_m, or no_echo_range_m when larger). Constant time per sensor.
   std::uint32_t max_cells_written(double resolution_m) const;
 
+  /// Upper bound on the free spans one reading writes at cell size `resolution_m`: two a row
+  /// (the blind zone splits a row) over the rows of the largest free radius, plus one a
+  /// particle cell (a hole splits a span). The daemon reserves it in the patch (reserve()).
+  std::uint32_t max_spans(double resolution_m) const;
+  /// Grows `patch`'s span table to max_spans(resolution_m). Start-up only: allocates.
+  void reserve(grid::IsmPatch& patch, double resolution_m) const {
+    patch.reserve_spans(max_spans(resolution_m));
+  }
+
   /// Maps one reading at `pose` into `patch` (appends; the caller resets it to config().layer
-  /// before and fuses it after: one patch per reading). Entries are distinct cells, so the
-  /// caller may reset with distinct_cells = true. Cells outside `grid`'s window are not written.
+  /// before and fuses it after: one patch per reading). Entries (particle cells) and spans (free
+  /// cells) cover distinct cells, so the caller may reset with distinct_cells = true. Cells outside `grid`'s window are not written.
   /// Cost: O(N + rows + free cells), see the header comment; no allocation. Returns the entries
   /// written.
   std::uint32_t insert(const sensor::RangeReading& reading, const pose::PoseEstimate& pose,
@@ -146,8 +157,6 @@ class UltrasonicIpfIsm {
   };
   /// Counts a particle in cell (i, j). Expected O(1) probes.
   void count(std::int32_t i, std::int32_t j);
-  /// Particles of the current reading in (i, j), 0 if none. Expected O(1) probes.
-  std::uint32_t particles_in(std::int64_t i, std::int64_t j) const;
   std::uint32_t hash(std::int32_t i, std::int32_t j) const;
 
   UltrasonicConfig config_;
@@ -155,6 +164,9 @@ class UltrasonicIpfIsm {
   std::array<double, kMaxRangeSensors> cdf_lo_{}, cdf_span_{};
   std::array<Slot, kTableSlots> table_{};
   std::array<std::uint16_t, kMaxParticles> used_{};  ///< slots in use, in first-hit order
+  /// The particle cells of the current reading, (row << 16 | column) from the window origin,
+  /// sorted: the holes in the free spans.
+  std::array<std::uint32_t, kMaxParticles> holes_{};
   std::uint32_t used_count_ = 0;
   std::uint32_t generation_ = 0;
   Counters counters_;

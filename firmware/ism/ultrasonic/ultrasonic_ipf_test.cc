@@ -10,6 +10,7 @@
 #include <random>
 #include <set>
 #include <utility>
+#include <vector>
 
 #include "core/allocation_counter_test_support.h"
 #include "core/math.h"
@@ -58,6 +59,25 @@ pose::PoseEstimate pose_at(double x, double y, double yaw, double sigma_xy = 0.0
 struct Point {
   double x, y;
 };
+
+/// Every cell a patch writes, as entries: the particle cells, then the free spans' cells.
+std::vector<grid::IsmPatch::Entry> cells_of(const grid::IsmPatch& patch) {
+  std::vector<grid::IsmPatch::Entry> cells;
+  for (std::uint32_t e = 0; e < patch.size(); ++e) cells.push_back(patch[e]);
+  for (std::uint32_t k = 0; k < patch.span_count(); ++k) {
+    const grid::IsmPatch::Span& sp = patch.span(k);
+    for (std::uint32_t c = 0; c < sp.n; ++c) {
+      cells.push_back({sp.i + static_cast<std::int32_t>(c), sp.j, sp.a, sp.b});
+    }
+  }
+  return cells;
+}
+
+bool same_cells(const std::vector<grid::IsmPatch::Entry>& a,
+                const std::vector<grid::IsmPatch::Entry>& b) {
+  return a.size() == b.size() &&
+         std::memcmp(a.data(), b.data(), a.size() * sizeof(grid::IsmPatch::Entry)) == 0;
+}
 
 /// The echo a noise-free sensor would return: the point's range if it is in the cone and in
 /// [min, max], else no echo.
@@ -242,15 +262,13 @@ TEST(UltrasonicIpf, SameReadingSameSeedGivesTheSamePatchWhateverCameBefore) {
   b->reset(0);
   ASSERT_GT(fresh.insert(r, p, g, *a), 0u);
   used.insert(r, p, g, *b);
-  ASSERT_EQ(a->size(), b->size());
-  EXPECT_EQ(std::memcmp(&(*a)[0], &(*b)[0], a->size() * sizeof(grid::IsmPatch::Entry)), 0);
+  EXPECT_TRUE(same_cells(cells_of(*a), cells_of(*b)));
 
   auto differs = [&](const UltrasonicConfig& c2, const sensor::RangeReading& r2) {
     UltrasonicIpfIsm other(c2);
     b->reset(0);
     other.insert(r2, p, g, *b);
-    return b->size() != a->size() ||
-           std::memcmp(&(*a)[0], &(*b)[0], a->size() * sizeof(grid::IsmPatch::Entry)) != 0;
+    return !same_cells(cells_of(*a), cells_of(*b));
   };
   UltrasonicConfig seeded = c;
   seeded.seed ^= 1;
@@ -286,8 +304,7 @@ TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
       patch->reset(0);
       ism.insert(r, p, g, *patch);
       const auto [ti, tj] = cell_of(target, res);
-      for (std::uint32_t e = 0; e < patch->size(); ++e) {
-        const grid::IsmPatch::Entry& en = (*patch)[e];
+      for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
         if (en.a < grid::kProbUnknown) ++freed_cells;
         ASSERT_FALSE(en.i == ti && en.j == tj && en.a < grid::kProbUnknown)
             << "res " << res << " trial " << trial << ": the reflector's cell was freed";
@@ -308,29 +325,81 @@ TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
     UltrasonicIpfIsm ism(c);
     const std::uint32_t bound = ism.max_cells_written(res);
     auto patch = std::make_unique<grid::IsmPatch>();
-    std::uint32_t most = 0;
+    std::uint32_t most = 0, most_spans = 0;
     for (int trial = 0; trial < 200; ++trial) {
       const bool echo = trial % 4 != 0;
       const sensor::RangeReading r{0, echo, 0.15 + 3.85 * u(rng), static_cast<core::TimeUs>(trial)};
       patch->reset(0);
       const std::uint32_t n = ism.insert(r, pose_at(0.0, 0.0, 2.0 * kPi * u(rng)), g, *patch);
-      ASSERT_EQ(n, patch->size());
+      const std::vector<grid::IsmPatch::Entry> written = cells_of(*patch);
+      ASSERT_EQ(n, written.size());
       ASSERT_LE(n, bound) << "res " << res;
+      ASSERT_LE(patch->span_count(), ism.max_spans(res)) << "res " << res;
+      ASSERT_EQ(patch->overflows(), 0u);
       most = std::max(most, n);
+      most_spans = std::max(most_spans, patch->span_count());
       std::uint32_t occupied = 0;
       std::set<std::pair<std::int32_t, std::int32_t>> cells;
-      for (std::uint32_t e = 0; e < n; ++e) {
-        occupied += (*patch)[e].a > grid::kProbUnknown;
-        ASSERT_TRUE(cells.insert({(*patch)[e].i, (*patch)[e].j}).second) << "duplicate cell";
+      for (const grid::IsmPatch::Entry& en : written) {
+        occupied += en.a > grid::kProbUnknown;
+        ASSERT_TRUE(cells.insert({en.i, en.j}).second) << "duplicate cell";
       }
       ASSERT_LE(occupied, c.particles);
       if (!echo) {
         ASSERT_EQ(occupied, 0u);
       }
     }
-    std::printf("[ figure ] res %.2f m: at most %u entries per reading (bound %u)\n", res, most,
-                bound);
+    std::printf("[ figure ] res %.2f m: at most %u cells per reading (bound %u), %u spans (bound "
+                "%u)\n",
+                res, most, bound, most_spans, ism.max_spans(res));
   }
+}
+
+TEST(UltrasonicIpf, ParticleCellsInsideTheFreeSectorAreHolesInItsSpans) {
+  // No free margin: the free sector reaches to within a cell of the echo, so the range noise
+  // puts many particles inside it. Their cells are never freed (the spans skip them), also
+  // those whose few particles carry no information and are not written.
+  UltrasonicConfig c = config(0.0);
+  c.free_margin_sigma = 0.0;
+  c.sample_pose = false;
+  c.particles = kMaxParticles;
+  const double res = 0.05;
+  grid::SemanticGrid g(spec(res));
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  int inside = 0, silent = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const double r = 1.0 + 0.15 * trial;
+    patch->reset(0, true);
+    ism.insert({0, true, r, static_cast<core::TimeUs>(trial)}, pose_at(0.0, 0.0, 0.0), g, *patch);
+    std::set<std::pair<std::int32_t, std::int32_t>> freed, particles;
+    for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
+      auto& set = en.a < grid::kProbUnknown ? freed : particles;
+      ASSERT_TRUE(set.insert({en.i, en.j}).second) << "a cell twice";
+    }
+    // Cells in the free sector's radius that hold particles: written, or silent (unwritten).
+    const double ax = 0.5, ay = 0.0, r_out = r - res * std::sqrt(0.5);
+    for (const auto& [i, j] : particles) {
+      ASSERT_EQ(freed.count({i, j}), 0u);
+      inside += std::hypot((i + 0.5) * res - ax, (j + 0.5) * res - ay) < r_out;
+    }
+    for (const auto& [i, j] : freed) {
+      ASSERT_EQ(particles.count({i, j}), 0u);
+    }
+    // A cell inside the radius and the cone with particles but not written: a silent hole.
+    for (std::int32_t j = -80; j < 80; ++j) {
+      for (std::int32_t i = 0; i < 120; ++i) {
+        const double x = (i + 0.5) * res - ax, y = (j + 0.5) * res - ay;
+        const double d = std::hypot(x, y);
+        if (d > r_out - res || d < r_out - 4 * res || std::fabs(std::atan2(y, x)) > 0.4) continue;
+        silent += freed.count({i, j}) == 0 && particles.count({i, j}) == 0;
+      }
+    }
+  }
+  std::printf("[ figure ] particle cells inside the free radius: %d written, %d silent holes\n",
+              inside, silent);
+  EXPECT_GT(inside, 100);
+  EXPECT_GT(silent, 0);
 }
 
 TEST(UltrasonicIpf, OneEchoCarriesOneDetectionOfEvidence) {
@@ -347,9 +416,9 @@ TEST(UltrasonicIpf, OneEchoCarriesOneDetectionOfEvidence) {
     ism.insert({0, true, 2.5, 1}, pose_at(0.0, 0.0, 0.0), g, *patch);
     double evidence = 0.0;
     int cells = 0;
-    for (std::uint32_t e = 0; e < patch->size(); ++e) {
-      if ((*patch)[e].a <= grid::kProbUnknown) continue;
-      evidence += ((*patch)[e].a - grid::kProbUnknown) / 256.0;
+    for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
+      if (en.a <= grid::kProbUnknown) continue;
+      evidence += (en.a - grid::kProbUnknown) / 256.0;
       ++cells;
     }
     EXPECT_GT(cells, 10);  // the arc spans 2 * 30 deg * 2.5 m = 2.6 m
@@ -362,10 +431,10 @@ TEST(UltrasonicIpf, OneEchoCarriesOneDetectionOfEvidence) {
   patch->reset(0);
   narrow.insert({0, true, 1.05, 2}, pose_at(0.0, 0.05, 0.0), g, *patch);  // (1.55, 0.05): mid-cell
   std::uint32_t occupied = 0;
-  for (std::uint32_t e = 0; e < patch->size(); ++e) {
-    if ((*patch)[e].a <= grid::kProbUnknown) continue;
+  for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
+    if (en.a <= grid::kProbUnknown) continue;
     ++occupied;
-    EXPECT_EQ((*patch)[e].a, grid::to_prob_u8(c.p_occ));
+    EXPECT_EQ(en.a, grid::to_prob_u8(c.p_occ));
   }
   EXPECT_EQ(occupied, 1u);
 }
@@ -384,8 +453,7 @@ TEST(UltrasonicIpf, GaussianBearingConcentratesOnTheAxis) {
     patch->reset(0);
     ism.insert({0, true, 3.0, 9}, pose_at(0.0, 0.0, 0.0), g, *patch);
     double near = 0.0, all = 0.0;
-    for (std::uint32_t e = 0; e < patch->size(); ++e) {
-      const grid::IsmPatch::Entry& en = (*patch)[e];
+    for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
       if (en.a <= grid::kProbUnknown) continue;
       const double bearing = std::atan2((en.j + 0.5) * 0.05, (en.i + 0.5) * 0.05 - 0.5);
       const double w = en.a - grid::kProbUnknown;
@@ -411,9 +479,9 @@ TEST(UltrasonicIpf, NoEchoFreesTheConeToTheConfiguredDepth) {
   patch->reset(0);
   const std::uint32_t n = ism.insert({0, false, 0.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch);
   ASSERT_GT(n, 50u);
+  ASSERT_EQ(patch->size(), 0u);  // no echo: free spans only
   double farthest = 0.0;
-  for (std::uint32_t e = 0; e < n; ++e) {
-    const grid::IsmPatch::Entry& en = (*patch)[e];
+  for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
     EXPECT_EQ(en.a, grid::to_prob_u8(c.p_free));
     farthest = std::max(farthest, std::hypot((en.i + 0.5) * kRes - 0.5, (en.j + 0.5) * kRes));
   }
@@ -425,7 +493,7 @@ TEST(UltrasonicIpf, NoEchoFreesTheConeToTheConfiguredDepth) {
   UltrasonicIpfIsm quiet(c);
   patch->reset(0);
   EXPECT_EQ(quiet.insert({0, false, 0.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch), 0u);
-  EXPECT_EQ(patch->size(), 0u);
+  EXPECT_TRUE(cells_of(*patch).empty());
 }
 
 TEST(UltrasonicIpf, EvidenceLayersGetMasses) {
@@ -436,8 +504,7 @@ TEST(UltrasonicIpf, EvidenceLayersGetMasses) {
   patch->reset(0);
   ism.insert({0, true, 2.0, 5}, pose_at(0.0, 0.0, 0.0), g, *patch);
   int occ = 0, free_cells = 0;
-  for (std::uint32_t e = 0; e < patch->size(); ++e) {
-    const grid::IsmPatch::Entry& en = (*patch)[e];
+  for (const grid::IsmPatch::Entry& en : cells_of(*patch)) {
     if (en.a > 0) {
       EXPECT_EQ(en.b, 0);
       ++occ;
@@ -464,7 +531,7 @@ TEST(UltrasonicIpf, RejectsWhatItCannotMapAndCountsIt) {
   pose::PoseEstimate stale = p;
   stale.valid = false;
   EXPECT_EQ(ism.insert({0, true, 1.0, 1}, stale, g, *patch), 0u);
-  EXPECT_EQ(patch->size(), 0u);
+  EXPECT_TRUE(cells_of(*patch).empty());
   EXPECT_EQ(ism.counters().rejected.value(), 4u);
   EXPECT_EQ(ism.counters().pose_invalid.value(), 1u);
   EXPECT_EQ(ism.counters().readings.value(), 0u);
