@@ -76,6 +76,38 @@ double normal_quantile(double p) {
 
 double normal_cdf(double x) { return 0.5 * std::erfc(-x / std::sqrt(2.0)); }
 
+/// (cos x, sin x): Taylor series to degree 16 / 15 for |x| <= pi/2 (error < 1e-11, a few ns,
+/// no call), libm beyond. A particle's angles are a bearing within the cone (<= 80 deg) plus a
+/// small pose-yaw sample, so the series nearly always applies.
+struct CosSin {
+  double c, s;
+};
+/// Horner's rule in x2 over k[0] + k[1] x2 + ... (unrolled by the compiler).
+template <std::size_t N>
+double series(const std::array<double, N>& k, double x2) {
+  double r = k[N - 1];
+  for (std::size_t n = N - 1; n-- > 0;) r = r * x2 + k[n];
+  return r;
+}
+constexpr std::array<double, 8> kSinSeries = {
+    1.0,          -1.0 / 6,        1.0 / 120,        -1.0 / 5040,
+    1.0 / 362880, -1.0 / 39916800, 1.0 / 6227020800, -1.0 / 1307674368000};
+constexpr std::array<double, 9> kCosSeries = {1.0,
+                                              -0.5,
+                                              1.0 / 24,
+                                              -1.0 / 720,
+                                              1.0 / 40320,
+                                              -1.0 / 3628800,
+                                              1.0 / 479001600,
+                                              -1.0 / 87178291200,
+                                              1.0 / 20922789888000};
+
+CosSin cos_sin(double x) {
+  if (!(std::fabs(x) <= 0.5 * core::kPi)) return {std::cos(x), std::sin(x)};
+  const double x2 = x * x;
+  return {series(kCosSeries, x2), x * series(kSinSeries, x2)};
+}
+
 bool finite(double v) { return std::isfinite(v); }
 
 std::string field(int k, const char* name) {
@@ -179,8 +211,8 @@ std::uint32_t UltrasonicIpfIsm::max_spans(double resolution_m) const {
   double rows = 0.0;
   for (int k = 0; k < config_.sensor_count; ++k) {
     const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
-    rows = std::max(rows, std::floor(2.0 * std::max(s.max_range_m, s.no_echo_range_m) /
-                                     resolution_m) + 2.0);
+    rows = std::max(
+        rows, std::floor(2.0 * std::max(s.max_range_m, s.no_echo_range_m) / resolution_m) + 2.0);
   }
   return 2 * static_cast<std::uint32_t>(rows) + config_.particles;
 }
@@ -255,6 +287,7 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const double ax = bx + cy * s.mount.x_m - sy * s.mount.y_m;  // mount point, mean pose
   const double ay = by + sy * s.mount.x_m + cy * s.mount.y_m;
   const double axis = yaw + s.mount.yaw_rad;
+  const double axis_c = std::cos(axis), axis_s = std::sin(axis);
 
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
@@ -298,17 +331,21 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
       double beta = gaussian ? s.bearing_sigma_rad * normal_quantile(lo + span * rng.open01())
                              : s.half_angle_rad * (2.0 * rng.open01() - 1.0);
       beta = std::clamp(beta, -s.half_angle_rad, s.half_angle_rad);  // quantile rounding only
-      double ox = ax, oy = ay, dir = axis + beta;
+      // Angles as rotations of the mean pose's (cos, sin): the sampled offsets are small.
+      double ox = ax, oy = ay, turn = beta;
       if (jitter) {
         const double z0 = normal_quantile(rng.open01()), z1 = normal_quantile(rng.open01()),
                      z2 = normal_quantile(rng.open01());
         const double dyaw = l.l20 * z0 + l.l21 * z1 + l.l22 * z2;
-        const double c2 = std::cos(yaw + dyaw), s2 = std::sin(yaw + dyaw);
+        const CosSin d = cos_sin(dyaw);
+        const double c2 = cy * d.c - sy * d.s, s2 = sy * d.c + cy * d.s;  // yaw + dyaw
         ox = bx + l.l00 * z0 + c2 * s.mount.x_m - s2 * s.mount.y_m;
         oy = by + l.l10 * z0 + l.l11 * z1 + s2 * s.mount.x_m + c2 * s.mount.y_m;
-        dir += dyaw;
+        turn += dyaw;
       }
-      const double px = ox + rho * std::cos(dir), py = oy + rho * std::sin(dir);
+      const CosSin t = cos_sin(turn);  // axis + turn
+      const double px = ox + rho * (axis_c * t.c - axis_s * t.s);
+      const double py = oy + rho * (axis_s * t.c + axis_c * t.s);
       const auto i = static_cast<std::int64_t>(std::floor((px - lat.origin_x_m) * inv_res));
       const auto j = static_cast<std::int64_t>(std::floor((py - lat.origin_y_m) * inv_res));
       if (!grid.contains(i, j)) {
@@ -326,18 +363,6 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
       add(slot.i, slot.j, p);
     }
   }
-  // Every particle cell (also those written as no information) is a hole in the free spans:
-  // their keys (row, column) from the window origin, sorted. O(N log N) worst case, no
-  // allocation; typically only a few particles fall short of the free radius, but all are
-  // sorted so that the bound does not depend on where they fell.
-  const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0();
-  for (std::uint32_t u = 0; u < used_count_; ++u) {
-    const Slot& slot = table_[used_[u]];
-    holes_[u] = static_cast<std::uint32_t>(slot.j - wj0) << 16 |
-                static_cast<std::uint32_t>(slot.i - wi0);
-  }
-  std::sort(holes_.begin(), holes_.begin() + used_count_);
-  std::uint32_t hole = 0;  // the first hole not in an earlier row
 
   // ---- free annular sector, cells entirely inside (circumscribed disc), row spans ----
   const double k = config_.free_margin_sigma;
@@ -346,6 +371,22 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const double r_free =
       echo ? r - k * sigma_r : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
   const double r_out = r_free - margin, r_in = s.min_range_m + margin;
+  // Particle cells inside the free radius (also those written as no information) are holes in
+  // the free spans: their keys (row << 16 | column from the window origin), sorted. Most
+  // particles lie beyond the radius; the sort is O(N log N) at worst, no allocation.
+  const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0();
+  const double reach = r_out + lat.resolution_m;  // a cell wider than rounding at the edge
+  std::uint32_t holes = 0;
+  for (std::uint32_t u = 0; u < used_count_; ++u) {
+    const Slot& slot = table_[used_[u]];
+    const double dx = lat.origin_x_m + (slot.i + 0.5) * lat.resolution_m - ax;
+    const double dy = lat.origin_y_m + (slot.j + 0.5) * lat.resolution_m - ay;
+    if (dx * dx + dy * dy > reach * reach) continue;  // no free cell is that far out
+    holes_[holes++] =
+        static_cast<std::uint32_t>(slot.j - wj0) << 16 | static_cast<std::uint32_t>(slot.i - wi0);
+  }
+  std::sort(holes_.begin(), holes_.begin() + holes);
+  std::uint32_t hole = 0;  // the first hole not in an earlier row
   if (half > 0.0 && r_out > r_in) {
     // Inward normals of the two cone edges: n . (c - a) >= margin keeps the disc inside.
     const double nlx = std::sin(axis + half), nly = -std::cos(axis + half);
@@ -390,10 +431,10 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
       // [i_lo, i_hi] without the blind zone is at most two intervals; particle cells split
       // them into spans.
       const auto row = static_cast<std::uint32_t>(j - wj0);
-      while (hole < used_count_ && holes_[hole] >> 16 < row) ++hole;
+      while (hole < holes && holes_[hole] >> 16 < row) ++hole;
       auto free_interval = [&](std::int64_t a, std::int64_t b) {  // [a, b]
         std::int64_t begin = a;
-        for (std::uint32_t h = hole; h < used_count_ && holes_[h] >> 16 == row; ++h) {
+        for (std::uint32_t h = hole; h < holes && holes_[h] >> 16 == row; ++h) {
           const std::int64_t i = wi0 + (holes_[h] & 0xFFFFu);
           if (i < begin) continue;
           if (i > b) break;
