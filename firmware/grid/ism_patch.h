@@ -103,7 +103,7 @@ class IsmPatch {
   /// increments here. O(n); false (and counted) when the row table or its cells are full.
   bool add_row(std::int64_t i, std::int64_t j, std::uint32_t n, const ProbU8* q) {
     if (n == 0) return true;
-    if (rows_size_ == kMaxRows || kMaxRowCells - row_cells_ < n) {
+    if (!row_fits(n)) {
       refuse(n);
       return false;
     }
@@ -113,6 +113,12 @@ class IsmPatch {
                            row_cells_};
     row_cells_ += n;
     return true;
+  }
+
+  /// True if a row of n cells fits the row table (a producer with entries to fall back on
+  /// asks first instead of having the row refused). Constant time.
+  bool row_fits(std::uint32_t n) const {
+    return rows_size_ < kMaxRows && kMaxRowCells - row_cells_ >= n;
   }
 
   std::uint8_t layer() const { return layer_; }

@@ -138,6 +138,7 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
   std::array<PackedPixel, kChunk> px;
   std::array<std::int32_t, kChunk> cell_i;
   std::array<std::uint8_t, kChunk> cell_label;
+  std::array<grid::ProbU8, kChunk> cell_p;
   plan_.for_each_run(
       begin, end, [&](const FootprintPlan::Row& row, std::int64_t ib, std::int64_t ie) {
         for (std::int64_t c0 = ib; c0 < ie; c0 += kChunk) {
@@ -176,8 +177,10 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
             cell_label[static_cast<std::size_t>(m++)] = label;
           }
           mapped += static_cast<std::uint32_t>(m);
-          // 3. One entry per cell and target layer, a layer at a time (a patch's add() is a chain
-          // through its size: one patch per loop keeps it short; interleaved layers ran 2x slower).
+          // 3. Each target layer, a layer at a time (a patch's add() is a chain through its
+          // size: one patch per loop keeps it short; interleaved layers ran 2x slower). A
+          // log-odds layer takes runs of adjacent cells as rows (fused 8 cells a vector
+          // operation); a short run, or one the row table has no room for, as entries.
           for (int l = 0; l < t.count; ++l) {
             const auto u = static_cast<std::size_t>(l);
             grid::IsmPatch& patch = *t.patch[u];
@@ -185,8 +188,22 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
             if (t.log_odds[u]) {
               const std::array<grid::ProbU8, 256>& prob = prob_[s];
               for (int q = 0; q < m; ++q) {
-                const auto w = static_cast<std::size_t>(q);
-                full += !patch.add(cell_i[w], row.j, prob[cell_label[w]]);
+                cell_p[static_cast<std::size_t>(q)] = prob[cell_label[static_cast<std::size_t>(q)]];
+              }
+              for (int a = 0, b = 1; a < m; a = b++) {
+                while (b < m && cell_i[static_cast<std::size_t>(b)] ==
+                                    cell_i[static_cast<std::size_t>(b - 1)] + 1) {
+                  ++b;
+                }
+                const auto run = static_cast<std::uint32_t>(b - a);
+                const auto w = static_cast<std::size_t>(a);
+                if (run >= kMinRowCells && patch.row_fits(run)) {
+                  patch.add_row(cell_i[w], row.j, run, &cell_p[w]);
+                  continue;
+                }
+                for (std::size_t e = w; e < w + run; ++e) {
+                  full += !patch.add(cell_i[e], row.j, cell_p[e]);
+                }
               }
             } else {
               const std::array<grid::Mass, 256>& mass = mass_[s];

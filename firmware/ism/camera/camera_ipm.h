@@ -128,8 +128,12 @@ class IpmIsm {
   const Counters& counters() const { return counters_; }
 
  private:
-  /// Cells per pass of the row kernel (stack arrays of 7 bytes per cell).
+  /// Cells per pass of the row kernel (stack arrays of 8 bytes per cell).
   static constexpr int kChunk = 256;
+  /// Shorter runs of adjacent cells go into a log-odds patch as entries, not rows: a row costs
+  /// a row-table slot and a vector operation of 8 cells; a run of scattered cells (a label
+  /// image full of holes) stays within the row table this way.
+  static constexpr std::uint32_t kMinRowCells = 8;
   template <bool kLut>
   std::uint32_t map_cells(const sensor::LabelImage& image, const PlaneView& view,
                           const grid::Lattice& lat, const CameraTargets& t, std::uint32_t begin,

@@ -2,8 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <memory>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -47,7 +49,7 @@ struct Rig {
   Cells cells(int layer) const {
     Cells out;
     const grid::IsmPatch& p = *set[static_cast<std::size_t>(layer)];
-    for (std::uint32_t k = 0; k < p.size(); ++k) out[{p[k].i, p[k].j}] = p[k].a;
+    for (const grid::IsmPatch::Entry& e : testing::patch_cells(p)) out[{e.i, e.j}] = e.a;
     return out;
   }
   grid::SemanticGrid grid;
@@ -102,14 +104,16 @@ std::unique_ptr<sensor::LabelImage> person_image(const CameraModel& cam, const p
 
 using Entries = std::vector<grid::IsmPatch::Entry>;
 
-Entries entries_of(const grid::IsmPatch& p) {
-  Entries out;
-  for (std::uint32_t k = 0; k < p.size(); ++k) out.push_back(p[k]);
-  return out;
-}
+Entries entries_of(const grid::IsmPatch& p) { return testing::patch_cells(p); }
 
-bool same_entries(const Entries& a, const Entries& b) {
+/// The same cells with the same values, in any order (each list holds a cell once).
+bool same_entries(Entries a, Entries b) {
   if (a.size() != b.size()) return false;
+  auto by_cell = [](const auto& x, const auto& y) {
+    return std::tie(x.j, x.i) < std::tie(y.j, y.i);
+  };
+  std::sort(a.begin(), a.end(), by_cell);
+  std::sort(b.begin(), b.end(), by_cell);
   for (std::size_t k = 0; k < a.size(); ++k) {
     if (a[k].i != b[k].i || a[k].j != b[k].j || a[k].a != b[k].a || a[k].b != b[k].b) return false;
   }
@@ -333,6 +337,35 @@ TEST(CameraIpm, MissingRowsAreNotWritten) {
   EXPECT_EQ(rig.ism.counters().image_rejected.value(), 1u);
 }
 
+TEST(CameraIpm, RunsOfAdjacentCellsAreRowsScatteredCellsEntries) {
+  // Whole ground: the footprint's runs go into the log-odds patch as rows (a few entries at
+  // most, for runs shorter than a vector). Every other pixel column missing: the cells that
+  // stay are scattered, and go in as entries; nothing is refused either way.
+  Rig rig(ipm_config(), 0.05);
+  const pose::PoseEstimate p = camera_pose(12.8, 12.8, 0.0);
+  rig.grid.recenter(12.8, 12.8);
+  auto img =
+      testing::render(rig.ism.camera(), p.pose,
+                      [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return kGround; });
+  rig.insert(*img, p);
+  const grid::IsmPatch& whole = *rig.set[0];
+  EXPECT_GT(whole.row_count(), 50u);
+  EXPECT_LT(whole.size() * 20, whole.cell_count());
+  EXPECT_EQ(whole.overflows(), 0u);
+  const std::size_t all = rig.cells(0).size();
+  for (int v = 0; v < 120; ++v) {
+    for (int u = 1; u < 160; u += 2)
+      img->labels[static_cast<std::size_t>(v) * sensor::kMaxLabelWidth +
+                  static_cast<std::size_t>(u)] = sensor::kLabelMissing;
+  }
+  rig.insert(*img, p);
+  const grid::IsmPatch& scattered = *rig.set[0];
+  EXPECT_GT(scattered.size() * 2, scattered.cell_count());  // mostly entries
+  EXPECT_EQ(scattered.overflows(), 0u);
+  EXPECT_LT(rig.cells(0).size(), all);
+  EXPECT_GT(rig.cells(0).size() * 3, all);
+}
+
 TEST(CameraIpm, StaticLutAndDynamicHomographyWriteTheSamePatch) {
   IpmConfig s = ipm_config(PlaneMode::kStatic), d = ipm_config(PlaneMode::kDynamic);
   s.lut_resolution_m = 0.05;
@@ -343,7 +376,7 @@ TEST(CameraIpm, StaticLutAndDynamicHomographyWriteTheSamePatch) {
   auto img = person_image(a.ism.camera(), p.pose);
   a.insert(*img, p);
   b.insert(*img, p);
-  ASSERT_GT(a.set[0]->size(), 10000u);
+  ASSERT_GT(a.set[0]->cell_count(), 10000u);
   EXPECT_EQ(a.cells(0), b.cells(0));
   EXPECT_EQ(a.cells(1), b.cells(1));
 }

@@ -3,7 +3,10 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <memory>
+#include <tuple>
+#include <vector>
 
 #include "grid/semantic_grid.h"
 #include "ism/camera/camera_model.h"
@@ -12,6 +15,28 @@
 #include "sensor/camera_frame.h"
 
 namespace fg::ism::testing {
+
+/// Every cell of a patch as an entry, sorted by (row, column): its entries, and its rows with
+/// each increment mapped back to the ProbU8 it came from (the IPM writes runs of adjacent cells
+/// as rows; q = 0 and 1 share an increment and read as 1). Distinct-cell patches only.
+inline std::vector<grid::IsmPatch::Entry> patch_cells(const grid::IsmPatch& p) {
+  std::vector<grid::IsmPatch::Entry> out;
+  for (std::uint32_t k = 0; k < p.size(); ++k) out.push_back(p[k]);
+  const grid::LogOddsTable& table = grid::log_odds_table();
+  for (std::uint32_t r = 0; r < p.row_count(); ++r) {
+    const grid::IsmPatch::Row& row = p.row(r);
+    for (std::uint32_t c = 0; c < row.n; ++c) {
+      const std::int16_t increment = p.row_values()[row.offset + c];
+      unsigned q = 1;
+      while (q < 255 && table[static_cast<grid::ProbU8>(q)] != increment) ++q;
+      out.push_back(
+          {row.i + static_cast<std::int32_t>(c), row.j, static_cast<std::uint16_t>(q), 0});
+    }
+  }
+  std::sort(out.begin(), out.end(),
+            [](const auto& a, const auto& b) { return std::tie(a.j, a.i) < std::tie(b.j, b.i); });
+  return out;
+}
 
 inline constexpr std::uint8_t kGround = 1;
 inline constexpr std::uint8_t kCrop = 2;
