@@ -838,35 +838,35 @@ TEST(ConfigSchedule, SixteenSensorsAtTheirDefaultRateFitTheDefaultBudget) {
   for (const std::string& e : errors) ADD_FAILURE() << e;
   const CostModel m(c);
   EXPECT_EQ(m.budget_us(), 1500u);
-  EXPECT_EQ(m.reading_us(), 195u);  // 20 + 1024 x 0.17 us on the reference host, rounded up
-  EXPECT_NEAR(m.sustained_us_per_s(), 16 * 10 * 194.08, 1.0);
+  EXPECT_EQ(m.reading_us(), 123u);  // 20 + 1024 x 0.1 us on the reference host, rounded up
+  EXPECT_NEAR(m.sustained_us_per_s(), 16 * 10 * 122.4, 1.0);
 }
 
 TEST(ConfigSchedule, ASustainedLoadOverTheBudgetNamesTheBudgetAndTheRates) {
-  // 3 x 100 readings a second x 194 us = 58 ms a second; 80 % of 500 us x 100 cycles = 40 ms.
-  const auto e = errors_of(ultrasonic_config(3, "map_budget_percent = 5", "reading_rate_hz = 100"));
+  // 4 x 100 readings a second x 122.4 us = 49 ms a second; 80 % of 500 us x 100 cycles = 40 ms.
+  const auto e = errors_of(ultrasonic_config(4, "map_budget_percent = 5", "reading_rate_hz = 100"));
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0],
             "cycle.map_budget_percent = 5 of cycle.period_ms = 10 (500 us a cycle, "
             "cycle.cost_scale = 1): the sensors at their configured rates need an estimated "
-            "58224 us a second, allowed 40000 (80 % of the budget); raise the budget, lower "
+            "48960 us a second, allowed 40000 (80 % of the budget); raise the budget, lower "
             "lidar.scan_rate_hz, camera.image_rate_hz, camera.detection_rate_hz, "
             "ultrasonic.reading_rate_hz, or make the ISMs cheaper");
-  Config c;  // 2 sensors: 38.8 ms a second, it fits
+  Config c;  // 3 sensors: 36.7 ms a second, it fits
 
   std::vector<std::string> errors;
-  EXPECT_TRUE(parse_config(ultrasonic_config(2, "map_budget_percent = 5", "reading_rate_hz = 100"),
+  EXPECT_TRUE(parse_config(ultrasonic_config(3, "map_budget_percent = 5", "reading_rate_hz = 100"),
                            "t.toml", c, errors));
 }
 
 TEST(ConfigSchedule, AStepLargerThanTheBudgetNamesTheStep) {
-  // A 10x slower ECU: one reading is 1941 us, more than 15 % of 10 ms.
-  const auto e = errors_of(ultrasonic_config(1, "cost_scale = 10", ""));
+  // A 13x slower ECU: one reading is 1591 us, more than 15 % of 10 ms.
+  const auto e = errors_of(ultrasonic_config(1, "cost_scale = 13", ""));
   ASSERT_EQ(e.size(), 1u);
   EXPECT_EQ(e[0],
             "cycle.map_budget_percent = 15 of cycle.period_ms = 10 (1500 us a cycle, "
-            "cycle.cost_scale = 10): an ultrasonic reading (ultrasonic.particles) is estimated "
-            "at 1941 us, more than the budget; raise the budget or make the step smaller");
+            "cycle.cost_scale = 13): an ultrasonic reading (ultrasonic.particles) is estimated "
+            "at 1591 us, more than the budget; raise the budget or make the step smaller");
 }
 
 TEST(ConfigSchedule, ABudgetThatLeavesTheOtherStagesNoRoomIsRefused) {

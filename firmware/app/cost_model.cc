@@ -12,8 +12,9 @@ namespace fg::app {
 
 namespace {
 
-// Reference-host constants in µs (docs/performance.md, "Bounded time": fg_bench_daemon
-// --calibrate measures each step at the maximum configured load and prints these beside it).
+// Reference-host constants in µs (docs/performance.md, "Bounded time"): fg_bench_daemon runs
+// the maximum configured load and prints each sensor's measured steps beside these estimates;
+// they sit 1.3-1.7x above the measured mean, so that a slow step rarely ends after the budget.
 // Downward LiDAR: per step, per beam and per splat cell and write target (the merge, its
 // share of the entries written out and fused).
 constexpr double kLidarStepUs = 5.0;
@@ -33,7 +34,7 @@ constexpr double kListUs = 10.0;
 constexpr double kBlobCellUs = 0.036;
 // Ultrasonic: per reading and per particle.
 constexpr double kReadingUs = 20.0;
-constexpr double kParticleUs = 0.17;
+constexpr double kParticleUs = 0.1;
 
 std::string num(double v) {
   char b[32];

@@ -36,24 +36,28 @@ void MapStage::map_sensors(SensorChannels& channels, core::TimeUs now_us) {
   // The first step always runs (the schedule check keeps every step within the budget), so
   // the work moves on even when an estimate is short.
   for (bool first = true;; first = false) {
+    // The oldest measurement first; `slot` is its channel's place in step_stats_.
     SensorChannel* next = nullptr;
+    std::size_t slot = 0, k = 0;
     for (SensorChannel* c : channels) {
       if (c->ready() && (next == nullptr || c->ready_stamp_us() < next->ready_stamp_us())) {
         next = c;
+        slot = k;
       }
+      ++k;
     }
     if (next == nullptr) return;
-    if (!first && clock_.now_us() + next->next_step_cost_us() > deadline_us) {
+    const core::TimeUs estimate_us = next->next_step_cost_us();
+    const core::TimeUs start_us = clock_.now_us();
+    if (!first && start_us + estimate_us > deadline_us) {
       counters_.map_deferred.inc();
       return;
     }
     const core::TimeUs stamp_us = next->ready_stamp_us();
-    const core::TimeUs estimate_us = next->next_step_cost_us();
-    const core::TimeUs start_us = clock_.now_us();
     const bool done = next->step(writer_);
     const core::TimeUs end_us = clock_.now_us();
     if (end_us > deadline_us) counters_.map_late_steps.inc();
-    StepStats& s = step_stats_[channels.index_of(next)];
+    StepStats& s = step_stats_[slot];
     s.time.record(end_us - start_us);
     if (estimate_us > s.estimate_max_us) s.estimate_max_us = estimate_us;
     const double ratio = static_cast<double>(end_us - start_us) /
