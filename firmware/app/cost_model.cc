@@ -15,11 +15,14 @@ namespace {
 // Reference-host constants in µs (docs/performance.md, "Bounded time"): fg_bench_daemon runs
 // the maximum configured load and prints each sensor's measured steps beside these estimates;
 // they sit 1.3-1.7x above the measured mean, so that a slow step rarely ends after the budget.
-// Downward LiDAR: per step, per beam and per splat cell and write target (the merge, its
-// share of the entries written out and fused).
+// Downward LiDAR: a step of beams, per beam and per splat cell and write target (the merge);
+// a scan's write-out (the merge cache into the patches, the patches fused), per beam and per
+// splat cell and write target.
 constexpr double kLidarStepUs = 5.0;
 constexpr double kLidarBeamUs = 0.3;
-constexpr double kLidarSplatCellUs = 0.0075;
+constexpr double kLidarSplatCellUs = 0.005;
+constexpr double kLidarWriteOutUs = 5.0;
+constexpr double kLidarWriteOutCellUs = 0.0025;
 // Planar LiDAR: one step a scan; per beam, and per cell of the largest free-space polygon.
 constexpr double kPlanarScanUs = 5.0;
 constexpr double kPlanarBeamUs = 0.05;
@@ -54,7 +57,7 @@ CostModel::CostModel(const Config& c)
     : scale_(c.cycle.cost_scale),
       budget_us_(static_cast<core::TimeUs>(static_cast<double>(c.cycle.period_us) *
                                            c.cycle.map_budget_percent / 100.0)) {
-  const double step_limit = static_cast<double>(budget_us_) / 2.0 / scale_;
+  const double step_limit = static_cast<double>(budget_us_) * kStepShare / scale_;
   if (c.lidar.enabled) {
     const double beams = c.lidar.beam_count;
     if (c.lidar.mounting == LidarMounting::kPlanar) {
@@ -70,17 +73,35 @@ CostModel::CostModel(const Config& c)
       const int targets = (c.lidar.ground_layer.empty() ? 0 : 1) +
                           (c.lidar.crop_layer.empty() ? 0 : 1) +
                           (c.lidar.obstacle_layer.empty() ? 0 : 1);
+      const double cell_targets = cells * std::max(1, targets);
       lidar_step_fixed_ = kLidarStepUs;
-      lidar_beam_ = kLidarBeamUs + kLidarSplatCellUs * cells * std::max(1, targets);
-      const double fit = (step_limit - lidar_step_fixed_) / lidar_beam_;
-      lidar_beams_per_step_ = static_cast<std::uint32_t>(
-          std::clamp(std::floor(fit), 1.0, static_cast<double>(c.lidar.beam_count)));
+      lidar_beam_ = kLidarBeamUs + kLidarSplatCellUs * cell_targets;
+      lidar_write_out_ = kLidarWriteOutUs + beams * kLidarWriteOutCellUs * cell_targets;
+      // One step if the whole scan and its write-out fit; else ranges of beams, then the
+      // write-out in a step of its own (a split scan keeps its own patches between steps).
+      if (lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_ <= step_limit) {
+        lidar_beams_per_step_ = c.lidar.beam_count;
+      } else {
+        const double fit = std::floor((step_limit - lidar_step_fixed_) / lidar_beam_);
+        lidar_beams_per_step_ =
+            static_cast<std::uint32_t>(std::clamp(fit, 1.0, std::ceil(beams / 2.0)));
+      }
     }
     const double steps = std::ceil(beams / lidar_beams_per_step_);
-    sustained_us_per_s_ += c.lidar.scan_rate_hz * (steps * lidar_step_fixed_ + beams * lidar_beam_);
-    consider(lidar_step_fixed_ + lidar_beams_per_step_ * lidar_beam_,
-             lidar_planar_ ? "a planar scan (lidar.beam_count, lidar.max_range_m)"
-                           : "a step of one beam (lidar.max_cells_per_splat)");
+    sustained_us_per_s_ +=
+        c.lidar.scan_rate_hz * (steps * lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_);
+    if (lidar_planar_) {
+      consider(lidar_step_fixed_ + beams * lidar_beam_,
+               "a planar scan (lidar.beam_count, lidar.max_range_m)");
+    } else if (lidar_beams_per_step_ == c.lidar.beam_count) {
+      consider(lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_,
+               "a scan (lidar.beam_count, lidar.max_cells_per_splat)");
+    } else {
+      consider(lidar_step_fixed_ + lidar_beams_per_step_ * lidar_beam_,
+               "a step of one beam (lidar.max_cells_per_splat)");
+      consider(lidar_write_out_,
+               "a scan's write-out (lidar.beam_count, lidar.max_cells_per_splat)");
+    }
   }
   if (c.camera.enabled) {
     const double ipm = kIpmCellUs * c.resolved.camera_ipm.max_cells;
@@ -122,6 +143,8 @@ void CostModel::consider(double step, const char* name) {
 core::TimeUs CostModel::lidar_step_us(std::uint32_t beams) const {
   return us(lidar_step_fixed_ + beams * lidar_beam_);
 }
+
+core::TimeUs CostModel::lidar_write_out_us() const { return us(lidar_write_out_); }
 
 core::TimeUs CostModel::us(double estimate) const {
   return static_cast<core::TimeUs>(std::ceil(estimate * scale_));

@@ -1,12 +1,12 @@
 // The map stage's cost model (docs/performance.md, "Bounded time"): what each step of a
 // sensor's work costs, estimated from the configuration as a + b x (cells or beams or
-// particles), with constants calibrated on the reference host by fg_bench_daemon (--calibrate
-// prints each step's measured time beside its estimate) and multiplied by cycle.cost_scale for
-// a slower ECU. The map stage runs a step only while its estimate fits the cycle's map budget,
+// particles), with constants calibrated on the reference host by fg_bench_daemon (it prints
+// each step's measured time beside its estimate) and multiplied by cycle.cost_scale for a
+// slower ECU. The map stage runs a step only while its estimate fits the cycle's map budget,
 // the rest waits for the next cycle; work too large for one step is split (a scan into ranges
-// of beams, an image into bands) so that one step takes at most half the budget. The schedule
-// check refuses a configuration whose steps, or whose sustained sensor load at the configured
-// rates, do not fit. Built once at start-up; the estimates are constant time.
+// of beams, an image into bands) so that one step takes at most kStepShare of the budget. The
+// schedule check refuses a configuration whose steps, or whose sustained sensor load at the
+// configured rates, do not fit. Built once at start-up; the estimates are constant time.
 #pragma once
 
 #include <cstdint>
@@ -24,6 +24,10 @@ class CostModel {
   /// The map stage's share of each cycle is planned to at most this fraction of the budget
   /// (the rest absorbs bursts: an image, a scan and 16 readings landing together).
   static constexpr double kMaxSustainedShare = 0.8;
+  /// The largest share of the budget one step is sized to. Small steps pack a cycle well (a
+  /// step that does not fit waits whole) and bound how far a slow step runs past the budget;
+  /// each step costs a few µs of set-up (a band's plan, a LiDAR step's fixed part).
+  static constexpr double kStepShare = 0.25;
   /// The worst receive + pose + publish stages of a cycle on the reference host, for the check
   /// that the map budget leaves them room within the period.
   static constexpr double kOtherStagesUs = 600.0;
@@ -37,6 +41,9 @@ class CostModel {
   /// Downward or planar LiDAR: beams per step and a step's estimate (a planar scan is one).
   std::uint32_t lidar_beams_per_step() const { return lidar_beams_per_step_; }
   core::TimeUs lidar_step_us(std::uint32_t beams) const;
+  /// Downward LiDAR: the write-out of a scan's merge cache and the fusion of its patches (its
+  /// own step when the scan is split, else part of the one step); 0 for a planar LiDAR.
+  core::TimeUs lidar_write_out_us() const;
   /// Label images: bands per image of the IPM (and of the contradicting IPM) and one band's
   /// estimate; detection lists are one step.
   std::uint32_t ipm_bands() const { return ipm_bands_; }
@@ -60,7 +67,7 @@ class CostModel {
   double scale_;
   core::TimeUs budget_us_;
   bool lidar_planar_ = false;
-  double lidar_step_fixed_ = 0.0, lidar_beam_ = 0.0;
+  double lidar_step_fixed_ = 0.0, lidar_beam_ = 0.0, lidar_write_out_ = 0.0;
   std::uint32_t lidar_beams_per_step_ = 1;
   std::uint32_t ipm_bands_ = 1, contradicting_bands_ = 1;
   double ipm_band_ = 0.0, contradicting_band_ = 0.0, list_ = 0.0, reading_ = 0.0;

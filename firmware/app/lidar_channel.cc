@@ -8,7 +8,9 @@ LidarChannel::LidarChannel(const Config& config, const CostModel& costs, DaemonC
     : SensorChannel(Fault::kLidarMissing, config.lidar.source_address, config.pose.speed_timeout_us,
                     counters),
       beams_per_step_(costs.lidar_beams_per_step()),
+      split_(beams_per_step_ < config.lidar.beam_count),
       full_step_us_(costs.lidar_step_us(costs.lidar_beams_per_step())),
+      write_out_us_(costs.lidar_write_out_us()),
       assembler_(config.lidar.beam_count) {
   for (Slot& s : slots_) s.scan = std::make_unique<sensor::LidarScan>();
 }
@@ -20,7 +22,7 @@ std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, const C
   if (config.lidar.mounting == LidarMounting::kDownward) {
     const ism::DownwardConfig& dc = config.resolved.lidar_downward;
     c->downward_ = std::make_unique<ism::DownwardLidarIsm>(dc);
-    const bool split = c->beams_per_step_ < config.lidar.beam_count;
+    const bool split = c->split_;
     for (int k = 0; k < dc.classes.count; ++k) {
       const int layer = dc.classes.entries[static_cast<std::size_t>(k)].layer;
       auto l = static_cast<std::size_t>(layer);
@@ -74,10 +76,12 @@ void LidarChannel::capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) {
 }
 
 core::TimeUs LidarChannel::next_step_cost_us() const {
+  if (planar_) return full_step_us_;
+  if (!split_) return full_step_us_ + write_out_us_;  // the scan and its write-out at once
   const Slot& s = slots_[static_cast<std::size_t>(head_)];
   const std::uint32_t left = s.scan->beam_count - (mapping_ ? next_beam_ : 0);
-  return left >= beams_per_step_ || planar_ ? full_step_us_
-                                            : full_step_us_ * left / beams_per_step_;
+  if (left == 0) return write_out_us_;
+  return left >= beams_per_step_ ? full_step_us_ : full_step_us_ * left / beams_per_step_;
 }
 
 void LidarChannel::pop() {
@@ -114,10 +118,12 @@ bool LidarChannel::step(GridWriter& writer) {
     next_beam_ = 0;
   }
   const std::uint32_t n = s.scan->beam_count;
-  const std::uint32_t end = n - next_beam_ > beams_per_step_ ? next_beam_ + beams_per_step_ : n;
-  downward_->add_beams(*s.scan, next_beam_, end);
-  next_beam_ = end;
-  if (end < n) return false;
+  if (next_beam_ < n) {
+    const std::uint32_t end = n - next_beam_ > beams_per_step_ ? next_beam_ + beams_per_step_ : n;
+    downward_->add_beams(*s.scan, next_beam_, end);
+    next_beam_ = end;
+    if (end < n || split_) return false;  // a split scan writes out in a step of its own
+  }
   downward_->finish();
   for (const grid::IsmPatch* p : patches_) {
     if (p != nullptr) writer.fuse(*p);

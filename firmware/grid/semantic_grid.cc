@@ -552,24 +552,17 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
   const bool log_odds = spec_.layers[u].kind == LayerKind::kLogOdds;
   fuse_runs(patch, log_odds, r);
   const std::uint32_t n = patch.size();
-  const Thresholds& t = thresholds_[u];
-  auto apply = [&](const IsmPatch::Entry& e) {
-    ++r.applied;
-    if (log_odds) {
-      const std::int16_t l = logodds_[u][slot(e.i, e.j)];
-      write_log_odds(layer, e.i, e.j,
-                     fuse_log_odds(l, table_[static_cast<ProbU8>(e.a)], t.clamp_lo, t.clamp_hi));
-    } else {
-      EvidenceCell c = evidence_[u][slot(e.i, e.j)];
-      combine_into(c, Mass{e.a, e.b});
-      write_evidence(layer, e.i, e.j, c);
-    }
-  };
   if (patch.distinct_cells() && log_odds) {
-    fuse_distinct_log_odds(patch, layer, r);
+    fuse_log_odds_entries<false>(patch, layer, r);
     if (r.outside != 0) fuse_outside_.inc(r.outside);
     return r;
   }
+  auto apply = [&](const IsmPatch::Entry& e) {  // an evidence layer's entry
+    ++r.applied;
+    EvidenceCell c = evidence_[u][slot(e.i, e.j)];
+    combine_into(c, Mass{e.a, e.b});
+    write_evidence(layer, e.i, e.j, c);
+  };
   if (patch.distinct_cells()) {  // the producer promised one entry per cell: one pass
     for (std::uint32_t k = 0; k < n; ++k) {
       const IsmPatch::Entry& e = patch[k];
@@ -604,6 +597,11 @@ FuseResult SemanticGrid::fuse(const IsmPatch& patch) {
     if (ie > ib || (ie == ib && (e.a > b.a || (e.a == b.a && e.b > b.b)))) best = k + 1;
   }
   // Pass 2: apply each cell's chosen entry once and clear the scratch.
+  if (log_odds) {
+    fuse_log_odds_entries<true>(patch, layer, r);
+    if (r.outside != 0) fuse_outside_.inc(r.outside);
+    return r;
+  }
   for (std::uint32_t k = 0; k < n; ++k) {
     const IsmPatch::Entry& e = patch[k];
     if (!contains(e.i, e.j)) continue;
@@ -747,8 +745,10 @@ void SemanticGrid::fuse_log_odds_spans(const IsmPatch& patch, FuseResult& r, Run
 // Like write_log_odds per entry (the same value, counts and tile flag), with the area counts in
 // registers and no call per entry: a planar scan's ~360 hits in 23 k instructions instead of
 // 26 k, and 0.4-0.7 us less a scan.
-void SemanticGrid::fuse_distinct_log_odds(const IsmPatch& patch, int layer, FuseResult& r) {
+template <bool kChosenOnly>
+void SemanticGrid::fuse_log_odds_entries(const IsmPatch& patch, int layer, FuseResult& r) {
   const auto u = static_cast<std::size_t>(layer);
+  std::uint32_t* const pending = pending_.get();
   const Thresholds t = thresholds_[u];  // locals: the byte stores may alias members
   std::int16_t* const cells = logodds_[u].get();
   std::uint8_t* const dirty = tile_dirty_[u].get();
@@ -765,8 +765,13 @@ void SemanticGrid::fuse_distinct_log_odds(const IsmPatch& patch, int layer, Fuse
         static_cast<std::uint64_t>(e.j - j0) >= static_cast<std::uint64_t>(side)) {
       continue;
     }
+    const auto at = static_cast<std::size_t>((e.j & mask) * side + (e.i & mask));  // slot()
+    if constexpr (kChosenOnly) {
+      if (pending[at] != k + 1) continue;  // another entry is this cell's
+      pending[at] = 0;
+    }
     ++applied;
-    std::int16_t& cell = cells[(e.j & mask) * side + (e.i & mask)];  // slot()
+    std::int16_t& cell = cells[at];
     const std::int16_t l = cell;
     const std::int16_t nv =
         fuse_log_odds(l, table_[static_cast<ProbU8>(e.a)], t.clamp_lo, t.clamp_hi);
@@ -782,7 +787,7 @@ void SemanticGrid::fuse_distinct_log_odds(const IsmPatch& patch, int layer, Fuse
   occupied_[u] += occupied;
   free_[u] += free;
   r.applied += applied;
-  r.outside += size - applied;
+  if constexpr (!kChosenOnly) r.outside += size - applied;  // else pass 1 counted them
 }
 
 CellState SemanticGrid::tile_state(int layer, std::int64_t ti, std::int64_t tj) const {

@@ -196,9 +196,12 @@ class SemanticGrid {
   void fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r);
   /// The spans of `patch`, a log-odds layer's, into `counts` (counted into r). No allocation.
   void fuse_log_odds_spans(const IsmPatch& patch, FuseResult& r, RunCounts& counts);
-  /// The entries of a distinct-cell patch for log-odds layer `layer` (counted into r): what
-  /// write_log_odds does per entry, with the area counts kept in registers. No allocation.
-  void fuse_distinct_log_odds(const IsmPatch& patch, int layer, FuseResult& r);
+  /// The entries of a patch for log-odds layer `layer` (counted into r): what write_log_odds
+  /// does per entry, with the area counts kept in registers. All of them for a distinct-cell
+  /// patch; with kChosenOnly, only the entry pass 1 chose for its cell (pending_ holds k + 1),
+  /// clearing the mark. No allocation.
+  template <bool kChosenOnly>
+  void fuse_log_odds_entries(const IsmPatch& patch, int layer, FuseResult& r);
   /// Clips [i, i + n) of row j to the window: false if nothing is left.
   bool clip_run(std::int64_t& i, std::int64_t j, std::uint32_t& n) const;
   /// Writes a new log-odds value, keeping area counts and tile flags. Constant time.
