@@ -3,6 +3,7 @@ export from bus logs (.log/.asc/.blf) and live from a can-j1939 ECU stand-in."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import threading
 import time
@@ -14,25 +15,33 @@ from typing import Any
 import can
 import j1939 as cj  # can-j1939, an independent stack
 import pytest
+import shapefile
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
+from shapely.geometry import Point, Polygon
 
 from fieldgrid import cli
 from fieldgrid.operator.export import (
+    BOX_RGBA,
+    INK_RGBA,
+    LEGEND_PX,
+    NONE_RGBA,
     OVERLAP_RGBA,
     PROCESSED_RGBA,
     ExportError,
+    ExportInfo,
+    cell_polygons,
     coverage_geojson,
     coverage_rows,
     merge_rectangles,
     mirror_from_log,
     nice_length,
-    point_in_ring,
-    polygons,
     render_png,
-    ring_area,
+    write_shapefile,
 )
+from fieldgrid.operator.palette import rgba
+from fieldgrid.operator.tui import STATE_COLOURS
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
@@ -94,21 +103,25 @@ def cell_centre(u: int, v: int) -> tuple[float, float]:
     return x + 0.5, y + 0.5
 
 
+INFO = ExportInfo(ECU, 0xA00C8100_0FFF_0050, 1_798_000_000.0, 1_798_000_600.0, 1234, 56)
+"""An ECU at 0x80 with a NAME, summaries over ten minutes, its own area figure."""
+
+
 # ---------------------------------------------------------------------- PNG
-def test_png_colours_at_known_cells_scale_bar_and_north_arrow(tmp_path: Path) -> None:
+def test_png_size_colours_key_and_legend_text(tmp_path: Path) -> None:
     cells = field_cells()
     m = mirror_of(cells)
     path = tmp_path / "cov.png"
-    info = render_png(m, path)
+    info = render_png(m, path, info=INFO)
     img = Image.open(path).convert("RGBA")
     assert img.size == (info.width, info.height)
-    assert info.m_per_px == 1.0
-    # area from u 10 .. 69 (60 cells) + 2 cells margin each side, v 10 .. 64 (+ 2 + 2): the
-    # minimum width; the legend strip below the map
-    assert (info.width, info.map_height, info.height) == (220, 60, 60 + 50)
-    legend = {img.getpixel((x, y)) for x in range(info.width) for y in range(60, 110)}
-    assert PROCESSED_RGBA not in legend
-    assert OVERLAP_RGBA not in legend
+    # cells u 10 .. 69, v 10 .. 64 and 2 cells margin around: 64 x 59 cells; 16 px a cell
+    # is the fewest whole pixels that make the long side >= 1000 px
+    assert info.m_per_px == 1 / 16
+    assert (info.width, info.map_height, info.height) == (1024, 944, 944 + LEGEND_PX)
+    # the terminal's colours, not look-alikes
+    terminal = {k: rgba(v) for k, v in STATE_COLOURS.items()}
+    assert terminal == {0: NONE_RGBA, 1: PROCESSED_RGBA, 2: OVERLAP_RGBA}
 
     def px(u: int, v: int) -> tuple[int, ...]:
         return tuple(img.getpixel(info.pixel_of(*cell_centre(u, v))))  # type: ignore[arg-type]
@@ -118,31 +131,52 @@ def test_png_colours_at_known_cells_scale_bar_and_north_arrow(tmp_path: Path) ->
     assert px(40, 60) == OVERLAP_RGBA
     assert px(15, 10) == OVERLAP_RGBA
     assert px(10, 19) == PROCESSED_RGBA
-    assert px(51, 51) == (0, 0, 0, 0)  # the hole
-    assert px(11, 11) == (0, 0, 0, 0)  # inside the L
-    assert px(39, 45)[3] == 0
-    assert px(70, 45)[3] == 0
+    assert px(51, 51) == NONE_RGBA  # the hole
+    assert px(11, 11) == NONE_RGBA  # inside the L
+    assert px(39, 45) == NONE_RGBA
+    assert px(70, 45) == NONE_RGBA
+    # a cell is 16 x 16 px: all of cell (40, 45) and nothing of its western neighbour
+    c0, r0 = info.pixel_of(*make_layout().coverage_cell_origin(40, 46))  # its north-west corner
+    assert {img.getpixel((c0 + dx, r0 + dy)) for dx in range(16) for dy in range(16)} == {
+        PROCESSED_RGBA}
+    assert img.getpixel((c0 - 1, r0)) == NONE_RGBA
     # north up: the overlap strip (v 60..61, north) is above the hole (v 50..52)
     assert info.pixel_of(*cell_centre(45, 60))[1] < info.pixel_of(*cell_centre(45, 51))[1]
-    # every pixel is transparent, green, orange or part of the legend boxes (white / black)
-    colours = {c for _n, c in img.getcolors(maxcolors=100000)}  # type: ignore[union-attr]
-    assert PROCESSED_RGBA in colours
-    assert OVERLAP_RGBA in colours
+    # the colour key: a swatch of each state's colour in the legend strip
+    for state, colour in ((1, PROCESSED_RGBA), (2, OVERLAP_RGBA), (0, NONE_RGBA)):
+        x0, y0, x1, y1 = info.key_boxes[state]
+        assert y0 >= info.map_height
+        assert img.getpixel(((x0 + x1) // 2, (y0 + y1) // 2)) == colour
+    # hectares, ECU address and NAME, the time span: written as ink into the legend
+    texts = [text for text, _box in info.lines]
+    assert texts == [
+        "processed 603.0 m² (0.0603 ha), overlap 66.0 m² (10.9 %)",
+        "ECU 0x80  NAME 0xA00C81000FFF0050",
+        "2026-12-23 04:26:40 - 04:36:40 UTC",
+    ]
+    for _text, (x0, y0, x1, y1) in info.lines:
+        assert y0 >= info.map_height
+        ink = [img.getpixel((x, y)) for x in range(x0, x1 + 1) for y in range(y0, y1 + 1)]
+        assert sum(sum(p[:3]) < 300 for p in ink) > 5 * len(_text)  # type: ignore[index]
     # scale bar: a 1/2/5 length, drawn black over its box, its pixel length = metres / m_per_px
     assert info.scale_bar_m in (1, 2, 5, 10, 20, 50, 100)
     assert info.scale_bar_px == round(info.scale_bar_m / info.m_per_px)
     left, top, right, bottom = info.scale_bar_box
     assert right - left + 1 == info.scale_bar_px
     bar = [img.getpixel((x, y)) for x in range(left, right + 1) for y in range(top, bottom + 1)]
-    assert all(p == (0, 0, 0, 255) for p in bar)
-    assert img.getpixel((left + info.scale_bar_px // 2, bottom + 2)) != (0, 0, 0, 255)
-    # the label and the north arrow are ink on white boxes
+    assert all(p == INK_RGBA for p in bar)
+    assert img.getpixel((left + info.scale_bar_px // 2, bottom + 2)) == BOX_RGBA
     ax0, ay0, ax1, ay1 = info.north_arrow_box
     arrow = [img.getpixel((x, y)) for x in range(ax0, ax1) for y in range(ay0, ay1)]
-    assert arrow.count((0, 0, 0, 255)) > 40
-    assert arrow.count((255, 255, 255, 230)) > 200
-    label = [img.getpixel((x, y)) for x in range(left, right + 1) for y in range(top - 22, top - 6)]
-    assert (0, 0, 0, 255) in label
+    assert arrow.count(INK_RGBA) > 40
+    assert arrow.count(BOX_RGBA) > 200
+
+
+def test_png_without_info_says_what_is_unknown(tmp_path: Path) -> None:
+    info = render_png(mirror_of({(50, 50): 1}), tmp_path / "a.png")
+    assert [t for t, _b in info.lines][1:] == ["ECU ?  NAME unknown", "time unknown"]
+    # one cell and its margins: 5 cells, 200 px a cell
+    assert (info.width, info.map_height) == (1000, 1000)
 
 
 def test_png_scale_parameter(tmp_path: Path) -> None:
@@ -153,12 +187,12 @@ def test_png_scale_parameter(tmp_path: Path) -> None:
     block = {img.getpixel((c0 + dx, r0 + dy)) for dx in range(4) for dy in range(4)}
     assert block == {PROCESSED_RGBA}
     assert img.getpixel((c0 + 4, r0)) == OVERLAP_RGBA
-    assert img.getpixel((c0 - 1, r0)) == (0, 0, 0, 0)
+    assert img.getpixel((c0 - 1, r0)) == NONE_RGBA
     assert fine.scale_bar_px == round(fine.scale_bar_m / 0.25)
     coarse = render_png(m, tmp_path / "coarse.png", 5.0)  # cells smaller than a pixel show
     img = Image.open(tmp_path / "coarse.png").convert("RGBA")
     assert img.getpixel(coarse.pixel_of(0.5, 0.5)) in (PROCESSED_RGBA, OVERLAP_RGBA)
-    with pytest.raises(ExportError, match="scale-m-per-px"):
+    with pytest.raises(ExportError, match="--scale"):
         render_png(mirror_of({(0, 0): 1, (99, 99): 1}), tmp_path / "x.png", 0.001)
     with pytest.raises(ExportError, match="Layout"):
         render_png(TileMirror(), tmp_path / "y.png")
@@ -171,6 +205,11 @@ def test_nice_length() -> None:
 
 
 # ---------------------------------------------------------------------- GeoJSON
+def ring_area(ring: list[tuple[float, float]]) -> float:
+    """Signed area (shoelace): positive counter-clockwise."""
+    return 0.5 * sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in itertools.pairwise(ring))
+
+
 def _enu_area(doc_polygon: list[list[list[float]]], enu: LocalEnu) -> float:
     total = 0.0
     for ring in doc_polygon:
@@ -185,7 +224,7 @@ def test_geojson_areas_back_in_enu_match_the_mirror(tmp_path: Path) -> None:
     processed, overlap = m.coverage_area_m2()
     assert processed == len(cells)
     assert overlap == sum(1 for s in cells.values() if s == 2)
-    doc = coverage_geojson(m)
+    doc = coverage_geojson(m, INFO)
     assert doc["type"] == "FeatureCollection"
     features = {f["properties"]["class"]: f for f in doc["features"]}
     assert set(features) == {"processed", "overlap"}
@@ -195,6 +234,15 @@ def test_geojson_areas_back_in_enu_match_the_mirror(tmp_path: Path) -> None:
         assert f["type"] == "Feature"
         assert f["geometry"]["type"] == "MultiPolygon"
         assert f["properties"]["area_m2"] == expected
+        assert {k: f["properties"][k] for k in (
+            "ecu_address", "ecu_name", "time_start", "time_end", "ecu_processed_m2")} == {
+            "ecu_address": ECU, "ecu_name": "A00C81000FFF0050",
+            "time_start": "2026-12-23T04:26:40Z", "time_end": "2026-12-23T04:36:40Z",
+            "ecu_processed_m2": 1234}
+        assert f["properties"]["area_note"] == (
+            "the ECU reports 1234 m² (FG_ProcessedAreaStatus, its fine coverage cells); this "
+            "export counts 1 m summary cells, each processed when at least half of its cells "
+            "are, so it differs along the outlines: -631 m² (-51.1 %)")
         coords = f["geometry"]["coordinates"]
         area = sum(_enu_area(poly, enu) for poly in coords)
         assert area == pytest.approx(expected, rel=1e-3)
@@ -228,7 +276,30 @@ def test_geojson_needs_a_datum_png_does_not(tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="not anchored"):
         coverage_geojson(m)
     info = render_png(m, tmp_path / "a.png")
-    assert info.width >= 220
+    assert info.width >= 1000
+
+
+def test_shapefile_holds_the_same_outlines(tmp_path: Path) -> None:
+    m = mirror_of(field_cells())
+    features = write_shapefile(m, tmp_path / "cov.shp", INFO)
+    assert {p.suffix for p in tmp_path.iterdir()} == {".shp", ".shx", ".dbf", ".prj"}
+    assert "WGS_1984" in (tmp_path / "cov.prj").read_text()
+    enu = LocalEnu(Geodetic(LAT, LON, H))
+    with shapefile.Reader(str(tmp_path / "cov.shp")) as r:
+        assert r.shapeType == shapefile.POLYGON
+        records = [rec.as_dict() for rec in r.records()]
+        assert [(x["class"], x["area_m2"], x["ecu_name"], x["t_start"], x["ecu_m2"])
+                for x in records] == [
+            ("processed", 603, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234),
+            ("overlap", 66, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234)]
+        for shape, feature in zip(r.shapes(), features, strict=True):
+            rings = [shape.points[a:b] for a, b in
+                     itertools.pairwise([*shape.parts, len(shape.points)])]
+            areas = [ring_area([enu.to_enu(Geodetic(lat, lon, H))[:2] for lon, lat in ring])
+                     for ring in rings]
+            # Shapefile rings: exteriors clockwise (negative), holes counter-clockwise
+            assert -sum(areas) == pytest.approx(feature.properties["area_m2"], rel=1e-3)
+            assert sum(a < 0 for a in areas) == feature.properties["polygons"]
 
 
 def _rows(cells: set[tuple[int, int]]) -> dict[int, list[tuple[int, int]]]:
@@ -238,27 +309,24 @@ def _rows(cells: set[tuple[int, int]]) -> dict[int, list[tuple[int, int]]]:
     return coverage_rows(m, (1,))
 
 
-def _covers(polys: list[list[list[tuple[int, int]]]], x: float, y: float) -> bool:
-    return any(point_in_ring((x, y), p[0]) and not any(point_in_ring((x, y), h) for h in p[1:])
-               for p in polys)
-
-
 @settings(max_examples=300, deadline=None)
 @given(st.sets(st.tuples(st.integers(0, 9), st.integers(0, 9)), min_size=1))
-def test_traced_polygons_are_simple_and_cover_exactly_the_cells(
-    cells: set[tuple[int, int]],
-) -> None:
+def test_outlines_are_valid_and_cover_exactly_the_cells(cells: set[tuple[int, int]]) -> None:
     rows = _rows(cells)
-    polys = polygons(rows)
-    assert sum(ring_area(r) for p in polys for r in p) == len(cells)
-    for p in polys:
-        assert ring_area(p[0]) > 0
-        assert all(ring_area(h) < 0 for h in p[1:])
-        for ring in p:
-            assert len(set(ring[:-1])) == len(ring) - 1  # simple: no vertex twice
+    shape = cell_polygons(rows)
+    assert shape.is_valid
+    assert shape.area == len(cells)
+    for poly in shape.geoms:
+        assert poly.exterior.is_ccw
+        assert not any(h.is_ccw for h in poly.interiors)
+        for ring in (poly.exterior, *poly.interiors):  # corners only: no collinear vertex
+            pts = list(ring.coords)[:-1]
+            for k, (x, y) in enumerate(pts):
+                (px_, py_), (nx, ny) = pts[k - 1], pts[(k + 1) % len(pts)]
+                assert (x - px_) * (ny - y) != (y - py_) * (nx - x)
     for u in range(-1, 11):
         for v in range(-1, 11):
-            assert _covers(polys, u + 0.5, v + 0.5) == ((u, v) in cells)
+            assert shape.contains(Point(u + 0.5, v + 0.5)) == ((u, v) in cells)
     rects = merge_rectangles(rows)
     covered = {(u, v) for u0, v0, u1, v1 in rects for u in range(u0, u1) for v in range(v0, v1)}
     assert covered == cells
@@ -267,18 +335,18 @@ def test_traced_polygons_are_simple_and_cover_exactly_the_cells(
 
 def test_pinches_and_nested_holes() -> None:
     checker = {(u, v) for u in range(4) for v in range(4) if (u + v) % 2 == 0}
-    assert len(polygons(_rows(checker))) == 8  # diagonal neighbours: touching squares
-    # two holes touching at a corner inside a square: two simple holes
+    assert len(cell_polygons(_rows(checker)).geoms) == 8  # diagonal neighbours: touching
+    # a square with two holes touching at a corner: one polygon, 2 m² of holes
     square = {(u, v) for u in range(6) for v in range(6)} - {(2, 2), (3, 3)}
-    (poly,) = polygons(_rows(square))
-    assert len(poly) == 3
-    assert [ring_area(h) for h in poly[1:]] == [-1.0, -1.0]
+    (poly,) = cell_polygons(_rows(square)).geoms
+    assert poly.area == 34
+    assert sum(Polygon(h).area for h in poly.interiors) == 2
     # an island in a hole of a shell: the island is its own polygon
     nested = {(u, v) for u in range(7) for v in range(7)} - {
         (u, v) for u in range(1, 6) for v in range(1, 6)} | {(3, 3)}
-    polys = sorted(polygons(_rows(nested)), key=lambda p: -ring_area(p[0]))
-    assert [len(p) for p in polys] == [2, 1]
-    assert ring_area(polys[1][0]) == 1.0
+    polys = sorted(cell_polygons(_rows(nested)).geoms, key=lambda p: -p.area)
+    assert [len(p.interiors) for p in polys] == [1, 0]
+    assert polys[1].area == 1.0
 
 
 # ---------------------------------------------------------------------- from bus logs
@@ -310,6 +378,9 @@ def command_frame(src: int, dst: int, data: bytes, t: float) -> can.Message:
                        is_extended_id=True, data=data)
 
 
+ECU_NAME = 0xA00C81000FFF0050
+
+
 def write_log(path: Path, cells: dict[tuple[int, int], int]) -> None:
     """A log: subscribe from 0x26, layout + an ETP tiles refresh to 0x26; a second subscriber
     0x27 gets only the layout and one small block."""
@@ -327,6 +398,13 @@ def write_log(path: Path, cells: dict[tuple[int, int], int]) -> None:
         frames += more
     frames.append(can.Message(timestamp=t + 0.1, arbitration_id=j1939.pack_id(6, 0xFF14, ECU),
                               is_extended_id=True, data=bytes(8)))
+    # the ECU's claim (its NAME) and its own area figure (FG_ProcessedAreaStatus)
+    frames.insert(0, can.Message(timestamp=0.5, arbitration_id=j1939.pack_id(
+        6, j1939.PGN_ADDRESS_CLAIMED, ECU), is_extended_id=True,
+        data=ECU_NAME.to_bytes(8, "little")))
+    frames.append(can.Message(timestamp=t + 0.2, arbitration_id=j1939.pack_id(
+        6, j1939.PGN_FG_PROCESSED_AREA_STATUS, ECU), is_extended_id=True,
+        data=(1234).to_bytes(3, "little") + (56).to_bytes(3, "little") + b"\xff\x00"))
     with can.Logger(str(path)) as logger:
         for f in frames:
             f.channel = "can0"
@@ -357,6 +435,14 @@ def test_mirror_from_log_picks_the_busiest_subscriber(tmp_path: Path, suffix: st
     assert result.decode_errors == 0
     assert result.transport is not None
     assert result.transport.counters.completed_etp == 1
+    info = result.info
+    assert (info.ecu, info.ecu_name, info.ecu_processed_m2, info.ecu_overlap_m2) == (
+        ECU, ECU_NAME, 1234, 56)
+    assert info.first_s is not None
+    assert info.last_s is not None
+    # the first layout's end and the refresh's end (.asc / .blf times count from the start)
+    assert 0 < info.first_s < info.last_s < info.first_s + 0.5
+    assert result.note is None
     other = mirror_from_log(path, subscriber=0x27)
     assert other.subscriber == 0x27
     assert other.mirror is not None
@@ -375,6 +461,8 @@ def test_cli_export_from_a_log(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert f"processed {len(cells):,}" in out.replace("\u202f", ",") or "processed" in out
     assert "ECU 0x80 -> 0x26" in out
     assert "0.5 m/px" in out
+    assert f"export: ECU 0x80  NAME 0x{ECU_NAME:016X}, 1970-01-01 00:00:01 - 00:00:01 UTC" in out
+    assert "export: note: the ECU reports 1234 m²" in out
     img = Image.open(png).convert("RGBA")
     assert img.size[0] >= 2 * 99
     doc: dict[str, Any] = json.loads(geo.read_text())
@@ -383,6 +471,35 @@ def test_cli_export_from_a_log(tmp_path: Path, capsys: pytest.CaptureFixture[str
     enu = LocalEnu(Geodetic(LAT, LON, H))
     area = sum(_enu_area(p, enu) for p in processed["geometry"]["coordinates"])
     assert area == pytest.approx(len(cells), rel=1e-3)
+
+
+def test_cli_export_default_size_and_shapefile(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    cells = field_cells_big()
+    log = tmp_path / "bus.blf"
+    write_log(log, cells)
+    png, shp = tmp_path / "out.png", tmp_path / "out.shp"
+    assert cli.main(["export", "--log", str(log), "--png", str(png), "--shp", str(shp)]) == 0
+    out = capsys.readouterr().out
+    assert max(Image.open(png).size) >= 1000
+    assert f"export: wrote {shp} (polygons: processed " in out
+    with shapefile.Reader(str(shp)) as r:
+        assert r.record(0)["area_m2"] == len(cells)
+    png2 = tmp_path / "fine.png"
+    assert cli.main(["export", "--log", str(log), "--png", str(png2), "--scale", "0.25"]) == 0
+    assert "0.25 m/px" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("option", "name"), [("--png", "map.jpg"), ("--png", "map"),
+                                               ("--geojson", "a.png"), ("--shp", "a.gpkg")])
+def test_cli_export_refuses_a_suffix_that_lies(tmp_path: Path, option: str, name: str,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "bus.log"
+    write_log(log, field_cells_big())
+    assert cli.main(["export", "--log", str(log), option, str(tmp_path / name)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"fieldgrid export: error: {option} {tmp_path / name}: name the file")
+    assert not (tmp_path / name).exists()
 
 
 def test_cli_export_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

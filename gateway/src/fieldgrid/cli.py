@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from fieldgrid import __version__
 from fieldgrid.commands import CommandParser
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import error_line
 
 SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.sim",
@@ -42,16 +42,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (1 for an error, 2 for bad usage, 130 for Ctrl-C)."""
+    """Run the CLI; returns the exit code (1 for an error, 2 for bad usage, 130 for Ctrl-C).
+
+    An error a user can fix (:func:`fieldgrid.errors.error_line`) is one line on stderr,
+    ``fieldgrid COMMAND: error: ...``, never a traceback.
+    """
     arguments = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(arguments)
     args.argv = arguments
     try:
         code: int = args.func(args)
-    except (FieldgridError, ValueError, KeyError) as exc:
-        print(f"fieldgrid {args.command}: error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:
+        line = error_line(exc, bus_name(args))
+        if line is None:  # a bug: keep the traceback
+            raise
+        print(f"fieldgrid {args.command}: error: {line}", file=sys.stderr)
+        return 1
     return code
+
+
+def bus_name(args: argparse.Namespace) -> str:
+    """``bus socketcan can0`` from the parsed bus flags; what a config file gave is unnamed."""
+    given = [str(v) for v in (getattr(args, "interface", None), getattr(args, "channel", None))]
+    named = [v for v in given if v != "None"]
+    return "bus " + " ".join(named) if named else "the CAN bus"

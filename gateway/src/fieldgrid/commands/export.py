@@ -1,22 +1,27 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG and GeoJSON, from a log or live."""
+"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON and Shapefile."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from fieldgrid.commands import CommandParser
+
+SUFFIXES = {"png": (".png",), "geojson": (".geojson", ".json"), "shp": (".shp",)}
+"""What each output option accepts: a file named otherwise would lie about its content."""
 
 
 def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     """Add the ``export`` subcommand."""
     subparsers.add_parser(
         "export",
-        help="write the processed-area map (PNG, GeoJSON) from a bus log or the live bus",
+        help="write the processed-area map (PNG, GeoJSON, Shapefile) from a log or the bus",
         description=(
-            "Rebuild the ECU's coverage map from its tile summaries and write it as a PNG "
-            "and/or GeoJSON. With --log, from a recorded bus log (.log, .asc, .blf); without, "
-            "live: claim an address, subscribe, wait for a full refresh, export, exit."
+            "Rebuild the ECU's coverage map from its tile summaries and write it as a PNG, "
+            "GeoJSON and/or Shapefile. With --log, from a recorded bus log (.log, .asc, "
+            ".blf); without, live: claim an address, subscribe, wait for a full refresh, "
+            "export, exit."
         ),
     ).defer_arguments(_add_arguments)
 
@@ -24,15 +29,25 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
 def _add_arguments(parser: CommandParser) -> None:
     from fieldgrid.commands.bus_options import add_bus_arguments
 
-    parser.add_argument("--log", metavar="FILE", help="bus log to read (python-can LogReader)")
+    parser.add_argument("--log", metavar="FILE", help="bus log to read (.log, .asc, .blf)")
     parser.add_argument("--png", metavar="OUT.png", help="write the coverage map as PNG")
-    parser.add_argument("--geojson", metavar="OUT.geojson", help="write it as GeoJSON")
     parser.add_argument(
+        "--geojson", metavar="OUT.geojson", help="write its outlines as GeoJSON (WGS84)"
+    )
+    parser.add_argument(
+        "--shp",
+        metavar="OUT.shp",
+        help="write its outlines as an ESRI Shapefile (WGS84; .shp .shx .dbf .prj)",
+    )
+    parser.add_argument(
+        "--scale",
         "--scale-m-per-px",
+        dest="scale_m_per_px",
         type=float,
         default=None,
-        metavar="N",
-        help="PNG scale (default: one summary cell per pixel)",
+        metavar="M_PER_PX",
+        help="PNG scale in metres per pixel (default: whole pixels per summary cell, "
+        "at least 1000 px on the long side)",
     )
     parser.add_argument(
         "--ecu",
@@ -62,6 +77,23 @@ def _add_arguments(parser: CommandParser) -> None:
     parser.set_defaults(func=run)
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse a wrong suffix or a missing folder before a long log is read."""
+    from fieldgrid.errors import check_output_path
+    from fieldgrid.operator.export import ExportError
+
+    for option, suffixes in SUFFIXES.items():
+        path = getattr(args, option)
+        if path is None:
+            continue
+        if Path(path).suffix.lower() not in suffixes:
+            raise ExportError(
+                f"--{option} {path}: name the file {' or '.join(suffixes)} "
+                f"(it is written as {option.upper()})"
+            )
+        check_output_path(path)
+
+
 def run(args: argparse.Namespace) -> int:
     """Rebuild the mirror (from ``--log`` or live) and write what was asked for."""
     from fieldgrid.area import format_summary
@@ -73,10 +105,12 @@ def run(args: argparse.Namespace) -> int:
         mirror_from_log,
         render_png,
         write_geojson,
+        write_shapefile,
     )
 
-    if not args.png and not args.geojson:
-        raise ExportError("nothing to write: pass --png and/or --geojson")
+    if not (args.png or args.geojson or args.shp):
+        raise ExportError("nothing to write: pass --png, --geojson and/or --shp")
+    _check_outputs(args)
     if args.log:
         result = mirror_from_log(
             args.log,
@@ -84,31 +118,40 @@ def run(args: argparse.Namespace) -> int:
             subscriber=args.subscriber,
             progress=not args.no_progress and sys.stderr.isatty(),
         )
+        if result.note:
+            print(f"export: warning: {result.note}", file=sys.stderr)
         if result.mirror is None:
             raise ExportError(
                 f"{args.log}: no tile summaries with a Layout among {result.frames} frames "
                 f"({result.summaries} summaries)"
             )
-        mirror = result.mirror
+        mirror, info = result.mirror, result.info
         source = (
             f"{result.summaries} summaries, ECU 0x{result.ecu:02X} -> 0x{result.subscriber:02X}"
         )
     else:
         with open_bus_from_namespace(args) as bus:
-            mirror, ecu = live_mirror(bus, ecu=args.ecu, timeout_s=args.timeout)
-        source = f"live, ECU 0x{ecu:02X}" if ecu is not None else "live"
+            mirror, info = live_mirror(bus, ecu=args.ecu, timeout_s=args.timeout)
+        source = f"live, ECU 0x{info.ecu:02X}" if info.ecu is not None else "live"
     processed, overlap = mirror.coverage_area_m2()
     print(f"export: {format_summary(processed, overlap)} ({source})")
+    print(f"export: {info.name_text()}, {info.time_text()}")
+    assert mirror.layout is not None  # a mirror is exported only with its layout
+    print(f"export: note: {info.area_note(processed, mirror.layout.summary_cell_m)}")
     if args.png:
-        info = render_png(mirror, args.png, args.scale_m_per_px)
+        drawn = render_png(mirror, args.png, args.scale_m_per_px, info)
         print(
-            f"export: wrote {args.png} ({info.width} x {info.height} px, "
-            f"{info.m_per_px:g} m/px, scale bar {length_text(info.scale_bar_m)})"
+            f"export: wrote {args.png} ({drawn.width} x {drawn.height} px, "
+            f"{drawn.m_per_px:g} m/px, scale bar {length_text(drawn.scale_bar_m)})"
         )
     if args.geojson:
-        doc = write_geojson(mirror, args.geojson)
+        doc = write_geojson(mirror, args.geojson, info)
         counts = ", ".join(
             f"{f['properties']['class']} {f['properties']['polygons']}" for f in doc["features"]
         )
         print(f"export: wrote {args.geojson} (polygons: {counts})")
+    if args.shp:
+        features = write_shapefile(mirror, args.shp, info)
+        counts = ", ".join(f"{f.name} {f.properties['polygons']}" for f in features)
+        print(f"export: wrote {args.shp} (polygons: {counts})")
     return 0

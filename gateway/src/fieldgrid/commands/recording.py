@@ -63,9 +63,11 @@ def _add_replay_arguments(replay: CommandParser) -> None:
 def run_record(args: argparse.Namespace) -> int:
     """Record until the duration ends, Ctrl-C or SIGTERM; prints the frame count."""
     from fieldgrid.commands.bus_options import open_bus_from_namespace
+    from fieldgrid.errors import check_output_path
     from fieldgrid.operator.recording import Recorder, log_format, stop_on_signals
 
     log_format(args.output)  # before opening the bus
+    check_output_path(args.output)  # a missing folder is a mistyped path: not created
     with open_bus_from_namespace(args) as bus:
         recorder = Recorder(bus, args.output)
         with stop_on_signals(recorder.stop):
@@ -79,10 +81,13 @@ def run_replay(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from fieldgrid.commands.bus_options import open_bus_from_namespace
-    from fieldgrid.operator.recording import Replayer, RichProgress, count_frames, stop_on_signals
+    from fieldgrid.operator.recording import LogFile, Replayer, RichProgress, stop_on_signals
 
     err = sys.stderr
-    total = count_frames(args.input)  # before opening the bus: a bad file fails first
+    log = LogFile(args.input)
+    total = sum(1 for _ in log)  # before opening the bus: a bad file fails first
+    if log.note:
+        print(f"replay: warning: {log.note}", file=err)
     with open_bus_from_namespace(args) as bus:
         progress: Any = RichProgress(Console(file=err)) if err.isatty() else None
         replayer = Replayer(

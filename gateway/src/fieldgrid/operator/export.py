@@ -1,40 +1,51 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG and GeoJSON.
+"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON and Shapefile.
 
 The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror` is written as
 
-* a PNG (north up): not processed transparent, processed green, overlap orange, a scale bar
-  with its length in metres and a north arrow on white boxes (:func:`render_png`);
+* a PNG (north up) in the operator terminal's colours (:mod:`fieldgrid.operator.palette`),
+  at least ``DEFAULT_LONG_SIDE_PX`` on its long side unless a scale is given, with a legend
+  strip: colour key, hectares, the ECU's address and NAME, the time span of the summaries,
+  a scale bar and a north arrow (:func:`render_png`);
 * a GeoJSON FeatureCollection (RFC 7946): one Feature "processed" (states 1 and 2) and one
   "overlap" (state 2), each a MultiPolygon in WGS84 lon/lat through the layout's datum and
-  :class:`~fieldgrid.protocol.geodesy.LocalEnu`, with ``area_m2`` (:func:`coverage_geojson`). The
-  polygons are the traced outlines of the cell regions (holes included), so they are valid
-  simple polygons and not one per cell. Without a datum (map not anchored) there is no
-  GeoJSON: :class:`ExportError`.
+  :class:`~fieldgrid.protocol.geodesy.LocalEnu`, with its area, the ECU's NAME, the time span
+  and the ECU's own area figure (:func:`coverage_geojson`);
+* an ESRI Shapefile of the same two features (:func:`write_shapefile`, pyshp).
 
-The mirror comes from a recorded bus log (:func:`mirror_from_log`: python-can's ``LogReader``,
-passive TP/ETP reassembly, one mirror per ECU -> subscriber pair, the busiest one is
-exported) or, live, from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address,
-subscribes to the coverage layer and waits for the end of the refresh (:func:`live_mirror`).
+The outlines are the union of the cells' rectangles (shapely), so they are valid polygons
+with their holes, not one per cell. Without a datum (map not anchored) there are no WGS84
+coordinates, so neither GeoJSON nor Shapefile: :class:`ExportError`.
+
+The mirror comes from a recorded bus log (:func:`mirror_from_log`: passive TP/ETP
+reassembly, one mirror per ECU -> subscriber pair, the busiest one is exported) or, live,
+from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address, subscribes to
+the coverage layer and waits for the end of the refresh (:func:`live_mirror`).
 """
 
 from __future__ import annotations
 
 import copy
-import itertools
 import json
 import math
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import can
+import shapefile
+import shapely
 from PIL import Image, ImageDraw, ImageFont
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
 
+from fieldgrid.area import format_summary
 from fieldgrid.errors import FieldgridError, MessageDecodeError
+from fieldgrid.operator.palette import COVERAGE_COLOURS, COVERAGE_LABELS, rgba
+from fieldgrid.operator.recording import LogFile
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
@@ -50,31 +61,124 @@ from fieldgrid.protocol.summaries import (
 )
 from fieldgrid.protocol.transport import TransportReceiver
 
-PROCESSED_RGBA = (0, 160, 0, 255)
-OVERLAP_RGBA = (255, 140, 0, 255)
-BACKGROUND_RGBA = (0, 0, 0, 0)
-BOX_RGBA = (255, 255, 255, 230)
+NONE_RGBA = rgba(COVERAGE_COLOURS[0])
+PROCESSED_RGBA = rgba(COVERAGE_COLOURS[COVERAGE_PROCESSED])
+OVERLAP_RGBA = rgba(COVERAGE_COLOURS[COVERAGE_OVERLAP])
+STATE_RGBA = {0: NONE_RGBA, COVERAGE_PROCESSED: PROCESSED_RGBA, COVERAGE_OVERLAP: OVERLAP_RGBA}
+BOX_RGBA = (255, 255, 255, 255)
 INK_RGBA = (0, 0, 0, 255)
+DEFAULT_LONG_SIDE_PX = 1000
+"""The default scale: whole pixels per summary cell, the map's long side at least this."""
 MAX_IMAGE_PX = 10000
-"""Largest PNG side; a coarser ``--scale-m-per-px`` makes a larger field fit."""
-MIN_WIDTH_PX = 220
+"""Largest PNG side; a coarser scale makes a larger field fit."""
+MIN_WIDTH_PX = 520
+"""Of the map area: the legend's key and text lines fit."""
 MIN_HEIGHT_PX = 60
-"""Of the map area; the legend strip is below it."""
-LEGEND_PX = 50
-"""Height of the legend strip under the map (scale bar, north arrow): it hides no cell."""
+LEGEND_PX = 130
+"""Height of the legend strip under the map: it hides no cell."""
 MARGIN_CELLS = 2
 COORDINATE_DECIMALS = 9
 """Degrees: 1e-9 deg is 0.1 mm."""
+WGS84_PRJ = (
+    'GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",SPHEROID["WGS_1984",6378137.0,298.257223563]],'
+    'PRIMEM["Greenwich",0.0],UNIT["Degree",0.0174532925199433]]'
+)
+"""The Shapefile's ``.prj``: lon/lat on WGS84 (the ESRI form GIS tools read)."""
+NOT_AVAILABLE_24 = 0xFFFFFF
 
 
 class ExportError(FieldgridError):
-    """The export cannot be made (no layout, no datum for GeoJSON, no refresh in time)."""
+    """The export cannot be made (no layout, no datum for WGS84, no refresh in time)."""
 
 
 Rect = tuple[int, int, int, int]
 """Summary-cell rectangle ``(u0, v0, u1, v1)``: cells u0 <= u < u1, v0 <= v < v1."""
-Ring = list[tuple[int, int]]
-"""Closed ring of summary-cell corners (first vertex repeated at the end)."""
+
+
+# ---------------------------------------------------------------------- what is exported
+@dataclass
+class ExportInfo:
+    """Who and when: the ECU's address, NAME and own area figure, the summaries' time span."""
+
+    ecu: int | None = None
+    ecu_name: int | None = None
+    """The packed J1939 NAME the ECU claimed its address with (None: no claim heard)."""
+    first_s: float | None = None
+    """Timestamp (s since the epoch) of the first summary exported; live: the export's time."""
+    last_s: float | None = None
+    ecu_processed_m2: int | None = None
+    """The last FG_ProcessedAreaStatus from the ECU (None: none heard, or not available)."""
+    ecu_overlap_m2: int | None = None
+
+    def name_text(self) -> str:
+        """``ECU 0x80 NAME 0x...`` with what is known."""
+        ecu = "ECU ?" if self.ecu is None else f"ECU 0x{self.ecu:02X}"
+        name = "NAME unknown" if self.ecu_name is None else f"NAME 0x{self.ecu_name:016X}"
+        return f"{ecu}  {name}"
+
+    def time_span(self) -> tuple[str, str] | None:
+        """First and last summary time, ISO 8601 UTC; None when not known."""
+        if self.first_s is None or self.last_s is None:
+            return None
+        return _iso(self.first_s), _iso(self.last_s)
+
+    def time_text(self) -> str:
+        """``2026-12-24 05:00:03 - 05:10:00 UTC``."""
+        span = self.time_span()
+        if span is None:
+            return "time unknown"
+        first, last = (t.replace("T", " ").removesuffix("Z") for t in span)
+        if first[:10] == last[:10]:
+            last = last[11:]
+        return f"{first} - {last} UTC"
+
+    def area_note(self, processed_m2: float, cell_m: float) -> str:
+        """Why the exported area and the ECU's figure differ (or that the figure is missing)."""
+        if self.ecu_processed_m2 is None:
+            return "the ECU's own figure (FG_ProcessedAreaStatus) is not in the source"
+        diff = processed_m2 - self.ecu_processed_m2
+        pct = 100.0 * diff / self.ecu_processed_m2 if self.ecu_processed_m2 else 0.0
+        return (
+            f"the ECU reports {self.ecu_processed_m2} m² (FG_ProcessedAreaStatus, its fine "
+            f"coverage cells); this export counts {cell_m:g} m summary cells, each processed "
+            f"when at least half of its cells are, so it differs along the outlines: "
+            f"{diff:+.0f} m² ({pct:+.1f} %)"
+        )
+
+
+def _iso(t: float) -> str:
+    return datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+class EcuFacts:
+    """Per source address, the last NAME claimed and the last processed-area status heard."""
+
+    def __init__(self) -> None:
+        """Nothing heard yet."""
+        self.names: dict[int, int] = {}
+        self.areas: dict[int, tuple[int | None, int | None]] = {}
+
+    def feed(self, msg: can.Message) -> None:
+        """Take an AddressClaimed or FG_ProcessedAreaStatus frame; ignore every other."""
+        if not msg.is_extended_id or msg.is_remote_frame or len(msg.data) != 8:
+            return
+        ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
+        data = bytes(msg.data)
+        if ident.pgn == j1939.PGN_ADDRESS_CLAIMED:
+            self.names[ident.source] = int.from_bytes(data, "little")
+        elif ident.pgn == j1939.PGN_FG_PROCESSED_AREA_STATUS:
+            processed = int.from_bytes(data[0:3], "little")
+            overlap = int.from_bytes(data[3:6], "little")
+            self.areas[ident.source] = (
+                None if processed == NOT_AVAILABLE_24 else processed,
+                None if overlap == NOT_AVAILABLE_24 else overlap,
+            )
+
+    def info(self, ecu: int | None, first_s: float | None, last_s: float | None) -> ExportInfo:
+        """What is known of ``ecu``."""
+        processed, overlap = self.areas.get(ecu, (None, None)) if ecu is not None else (None, None)
+        name = self.names.get(ecu) if ecu is not None else None
+        return ExportInfo(ecu, name, first_s, last_s, processed, overlap)
 
 
 # ---------------------------------------------------------------------- cell geometry
@@ -128,182 +232,39 @@ def merge_rectangles(rows: dict[int, list[tuple[int, int]]]) -> list[Rect]:
     return sorted(out, key=lambda r: (r[1], r[0]))
 
 
-_LEFT_OF = {(1, 0): (0, 1), (0, 1): (-1, 0), (-1, 0): (0, -1), (0, -1): (1, 0)}
+def cell_polygons(rows: dict[int, list[tuple[int, int]]]) -> MultiPolygon:
+    """The outlines of the cells in ``rows`` (in cell corners): the union of their rectangles.
 
+    Exteriors run counter-clockwise, holes clockwise, without collinear vertices.
 
-def _boundary_edges(rows: dict[int, list[tuple[int, int]]]) -> list[tuple[int, int, int, int]]:
-    """Directed boundary edges (x0, y0, x1, y1), filled cells on the left. O(runs)."""
-    edges: list[tuple[int, int, int, int]] = []
-    for v, runs in rows.items():
-        for u0, u1 in runs:
-            edges.append((u0, v + 1, u0, v))  # west side, going south
-            edges.append((u1, v, u1, v + 1))  # east side, going north
-    # horizontal boundaries at y = v between row v - 1 (below) and row v (above): a sweep
-    # over the run ends of both rows; (below, above) = (0, 1) is an edge going east (bottom
-    # of the cells above), (1, 0) one going west; a change of the pair ends a segment.
-    for y in sorted(set(rows) | {v + 1 for v in rows}):
-        deltas: dict[int, list[int]] = {}
-        for which, runs in ((0, rows.get(y - 1, [])), (1, rows.get(y, []))):
-            for a, c in runs:
-                deltas.setdefault(a, [0, 0])[which] += 1
-                deltas.setdefault(c, [0, 0])[which] -= 1
-        below = above = 0
-        segment: tuple[int, int] | None = None  # (start x, direction)
-        for x in sorted(deltas):
-            below += deltas[x][0]
-            above += deltas[x][1]
-            direction = 1 if (above and not below) else (-1 if (below and not above) else 0)
-            if segment is not None and segment[1] != direction:
-                _close(edges, segment, x, y)
-                segment = None
-            if segment is None and direction:
-                segment = (x, direction)
-    return edges
-
-
-def _close(
-    edges: list[tuple[int, int, int, int]], segment: tuple[int, int], x: int, y: int
-) -> None:
-    start, direction = segment
-    if direction > 0:
-        edges.append((start, y, x, y))  # bottom of the cells above, going east
-    else:
-        edges.append((x, y, start, y))  # top of the cells below, going west
-
-
-def trace_rings(rows: dict[int, list[tuple[int, int]]]) -> list[Ring]:
-    """Outline rings of the cells in ``rows``, every ring simple.
-
-    Filled cells are on the left: outer rings run counter-clockwise, holes clockwise;
-    collinear vertices are removed. At a vertex where two filled cells touch diagonally the
-    ring turns left, so touching regions get rings of their own (they touch at a point); a
-    hole ring that touches itself there is split into simple holes. O(runs log runs).
+    Cells that touch only diagonally are separate polygons that share a corner (valid).
     """
-    edges = _boundary_edges(rows)
-    outgoing: dict[tuple[int, int], list[int]] = {}
-    for i, (x0, y0, _x1, _y1) in enumerate(edges):
-        outgoing.setdefault((x0, y0), []).append(i)
-    used = [False] * len(edges)
-    rings: list[Ring] = []
-    for first in range(len(edges)):
-        if used[first]:
-            continue
-        ring: Ring = [(edges[first][0], edges[first][1])]
-        i = first
-        while True:
-            used[i] = True
-            x0, y0, x1, y1 = edges[i]
-            ring.append((x1, y1))
-            options = [j for j in outgoing[(x1, y1)] if not used[j]]
-            if not options or (x1, y1) == ring[0]:
-                break
-            if len(options) > 1:
-                d = (_sign(x1 - x0), _sign(y1 - y0))
-                left = _LEFT_OF[d]
-                options.sort(key=lambda j: _direction(edges[j]) != left)
-            i = options[0]
-        rings.extend(_split_simple(_simplify(ring)))
-    return rings
+    boxes = [shapely.box(*rect) for rect in merge_rectangles(rows)]
+    if not boxes:
+        return MultiPolygon()
+    union = shapely.union_all(boxes).simplify(0)  # tolerance 0 drops only collinear points
+    parts = list(union.geoms) if isinstance(union, MultiPolygon) else [union]
+    return MultiPolygon([orient(p, 1.0) for p in parts if isinstance(p, Polygon)])
 
 
-def _sign(v: int) -> int:
-    return (v > 0) - (v < 0)
-
-
-def _direction(edge: tuple[int, int, int, int]) -> tuple[int, int]:
-    return _sign(edge[2] - edge[0]), _sign(edge[3] - edge[1])
-
-
-def _simplify(ring: Ring) -> Ring:
-    """Drop vertices between collinear edges (the ring stays closed)."""
-    pts = ring[:-1]
-    out: list[tuple[int, int]] = []
-    n = len(pts)
-    for k in range(n):
-        px, py = pts[k - 1]
-        x, y = pts[k]
-        nx, ny = pts[(k + 1) % n]
-        if (x - px) * (ny - y) - (y - py) * (nx - x) != 0:
-            out.append((x, y))
-    return [*out, out[0]]
-
-
-def _split_simple(ring: Ring) -> list[Ring]:
-    """Split a ring that visits a vertex twice into simple rings."""
-    out: list[Ring] = []
-    stack: list[tuple[int, int]] = []
-    seen: dict[tuple[int, int], int] = {}
-    for p in ring[:-1]:
-        if p in seen:
-            k = seen[p]
-            loop = stack[k:]
-            for q in loop[1:]:
-                del seen[q]
-            del stack[k + 1 :]
-            out.append(_simplify([*loop, loop[0]]))
-        else:
-            seen[p] = len(stack)
-            stack.append(p)
-    if len(stack) >= 3:
-        out.append(_simplify([*stack, stack[0]]))
-    return out
-
-
-def ring_area(ring: Ring | list[tuple[float, float]]) -> float:
-    """Signed area (shoelace): positive counter-clockwise."""
-    return 0.5 * sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in itertools.pairwise(ring))
-
-
-def point_in_ring(point: tuple[float, float], ring: Ring) -> bool:
-    """Even-odd test of ``point`` against a closed ring (not for points on the ring)."""
-    x, y = point
-    inside = False
-    for (x0, y0), (x1, y1) in itertools.pairwise(ring):
-        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
-            inside = not inside
-    return inside
-
-
-def _hole_sample(hole: Ring) -> tuple[float, float]:
-    """Centre of an empty cell inside a hole: right of its first edge (filled is left)."""
-    (x0, y0), (x1, y1) = hole[0], hole[1]
-    dx, dy = _sign(x1 - x0), _sign(y1 - y0)
-    # right of direction (dx, dy) is (dy, -dx)
-    return x0 + 0.5 * dx + 0.5 * dy, y0 + 0.5 * dy - 0.5 * dx
-
-
-def polygons(rows: dict[int, list[tuple[int, int]]]) -> list[list[Ring]]:
-    """Polygons (outer ring, then its holes) of the cells in ``rows``, in cell corners."""
-    rings = trace_rings(rows)
-    shells = [r for r in rings if ring_area(r) > 0]
-    holes = [r for r in rings if ring_area(r) < 0]
-    boxes = [
-        (min(x for x, _ in s), min(y for _, y in s), max(x for x, _ in s), max(y for _, y in s))
-        for s in shells
-    ]
-    areas = [ring_area(s) for s in shells]
-    result: list[list[Ring]] = [[s] for s in shells]
-    for hole in holes:
-        px, py = _hole_sample(hole)
-        best: int | None = None
-        for k, (x0, y0, x1, y1) in enumerate(boxes):
-            smaller = best is None or areas[k] < areas[best]
-            if smaller and x0 < px < x1 and y0 < py < y1 and point_in_ring((px, py), shells[k]):
-                best = k
-        if best is not None:  # always: a hole lies inside some outline
-            result[best].append(hole)
-    return result
-
-
-# ---------------------------------------------------------------------- GeoJSON
+# ---------------------------------------------------------------------- GeoJSON, Shapefile
 def _require_layout(mirror: TileMirror) -> Any:
     if mirror.layout is None:
         raise ExportError("no Layout message received: the map geometry is unknown")
     return mirror.layout
 
 
-def coverage_geojson(mirror: TileMirror) -> dict[str, Any]:
-    """RFC 7946 FeatureCollection of the processed and overlap areas (see the module doc).
+@dataclass(frozen=True, slots=True)
+class Feature:
+    """One exported class in WGS84: its outlines (lon/lat) and its properties."""
+
+    name: str
+    geometry: MultiPolygon
+    properties: dict[str, Any]
+
+
+def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> list[Feature]:
+    """The "processed" and "overlap" features in lon/lat (see the module doc).
 
     Raises:
         ExportError: no layout, or the map is not anchored (no datum).
@@ -312,59 +273,134 @@ def coverage_geojson(mirror: TileMirror) -> dict[str, Any]:
     datum = layout.datum
     if datum is None:
         raise ExportError(
-            "the map is not anchored (the Layout has no datum): GeoJSON needs WGS84 "
-            "coordinates; export a PNG instead"
+            "the map is not anchored (the Layout has no datum): GeoJSON and Shapefile need "
+            "WGS84 coordinates; export a PNG instead"
         )
+    info = info or ExportInfo()
     enu = LocalEnu(datum)
     s = layout.summary_cell_m
     ox, oy = layout.coverage_cell_origin(0, 0)
-    cache: dict[tuple[int, int], list[float]] = {}
 
-    def lonlat(p: tuple[int, int]) -> list[float]:
-        got = cache.get(p)
-        if got is None:
-            g = enu.to_geodetic((ox + p[0] * s, oy + p[1] * s, 0.0))
-            got = [
-                round(g.longitude_deg, COORDINATE_DECIMALS),
-                round(g.latitude_deg, COORDINATE_DECIMALS),
-            ]
-            cache[p] = got
-        return got
+    def lonlat(corners: Any) -> list[tuple[float, float]]:  # (N, 2) cell corners
+        out = []
+        for u, v in corners:
+            g = enu.to_geodetic((ox + float(u) * s, oy + float(v) * s, 0.0))
+            out.append(
+                (
+                    round(g.longitude_deg, COORDINATE_DECIMALS),
+                    round(g.latitude_deg, COORDINATE_DECIMALS),
+                )
+            )
+        return out
 
-    features = []
+    span = info.time_span()
     processed, overlap = mirror.coverage_area_m2()
+    common = {
+        "cell_m": s,
+        "ecu_address": info.ecu,
+        "ecu_name": None if info.ecu_name is None else f"{info.ecu_name:016X}",
+        "time_start": span[0] if span else None,
+        "time_end": span[1] if span else None,
+        "ecu_processed_m2": info.ecu_processed_m2,
+        "ecu_overlap_m2": info.ecu_overlap_m2,
+        "area_note": info.area_note(processed, s),
+    }
+    features = []
     for name, states, area in (
         ("processed", (COVERAGE_PROCESSED, COVERAGE_OVERLAP), processed),
         ("overlap", (COVERAGE_OVERLAP,), overlap),
     ):
-        polys = polygons(coverage_rows(mirror, states))
-        features.append(
+        cells = cell_polygons(coverage_rows(mirror, states))
+        geometry = shapely.transform(cells, lonlat)
+        properties = {
+            "class": name,
+            "area_m2": area,
+            "area_ha": area / 10000.0,
+            "polygons": len(cells.geoms),
+            **common,
+        }
+        features.append(Feature(name, geometry, properties))
+    return features
+
+
+def _rings(polygon: Polygon) -> list[list[list[float]]]:
+    return [[list(c) for c in ring.coords] for ring in (polygon.exterior, *polygon.interiors)]
+
+
+def coverage_geojson(mirror: TileMirror, info: ExportInfo | None = None) -> dict[str, Any]:
+    """RFC 7946 FeatureCollection of the processed and overlap areas.
+
+    Raises as :func:`coverage_features`.
+    """
+    return {
+        "type": "FeatureCollection",
+        "features": [
             {
                 "type": "Feature",
-                "properties": {
-                    "class": name,
-                    "area_m2": area,
-                    "area_ha": area / 10000.0,
-                    "cell_m": s,
-                    "polygons": len(polys),
-                },
+                "properties": f.properties,
                 "geometry": {
                     "type": "MultiPolygon",
-                    "coordinates": [[[lonlat(p) for p in ring] for ring in poly] for poly in polys],
+                    "coordinates": [_rings(p) for p in f.geometry.geoms],
                 },
             }
-        )
-    return {"type": "FeatureCollection", "features": features}
+            for f in coverage_features(mirror, info)
+        ],
+    }
 
 
-def write_geojson(mirror: TileMirror, path: str | Path) -> dict[str, Any]:
+def write_geojson(
+    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
+) -> dict[str, Any]:
     """Write :func:`coverage_geojson` to ``path``; returns it. Raises as it and ``OSError``."""
-    doc = coverage_geojson(mirror)
+    doc = coverage_geojson(mirror, info)
     Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
     return doc
 
 
+def write_shapefile(
+    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
+) -> list[Feature]:
+    """Write the features as an ESRI Shapefile (``.shp`` ``.shx`` ``.dbf`` ``.prj``).
+
+    One polygon record per class (every outline and hole of it as parts, exteriors
+    clockwise as the format wants); attributes as the GeoJSON's, in DBF's 10-character
+    field names. Returns the features. Raises as :func:`coverage_features` and ``OSError``.
+    """
+    features = coverage_features(mirror, info)
+    out = Path(path)
+    with shapefile.Writer(str(out.with_suffix("")), shapeType=shapefile.POLYGON) as w:
+        w.field("class", "C", 16)
+        w.field("area_m2", "N", 18, 2)
+        w.field("area_ha", "N", 18, 6)
+        w.field("cell_m", "N", 10, 3)
+        w.field("ecu_name", "C", 16)
+        w.field("t_start", "C", 20)
+        w.field("t_end", "C", 20)
+        w.field("ecu_m2", "N", 18, 0)
+        for f in features:
+            parts = [
+                [tuple(c) for c in ring]
+                for poly in f.geometry.geoms
+                for ring in _rings(orient(poly, -1.0))
+            ]
+            if parts:
+                w.poly(parts)
+            else:  # no overlap at all: the record stays, without a shape
+                w.null()
+            p = f.properties
+            w.record(
+                p["class"], p["area_m2"], p["area_ha"], p["cell_m"], p["ecu_name"] or "",
+                p["time_start"] or "", p["time_end"] or "", p["ecu_processed_m2"],
+            )
+    out.with_suffix(".prj").write_text(WGS84_PRJ, encoding="ascii")
+    return features
+
+
 # ---------------------------------------------------------------------- PNG
+Box = tuple[int, int, int, int]
+"""(left, top, right, bottom), inclusive pixels."""
+
+
 @dataclass(frozen=True, slots=True)
 class RenderInfo:
     """Where things are in a rendered PNG.
@@ -381,9 +417,13 @@ class RenderInfo:
     y1_m: float
     scale_bar_m: float
     scale_bar_px: int
-    scale_bar_box: tuple[int, int, int, int]
-    """(left, top, right, bottom) of the bar itself, inclusive pixels."""
-    north_arrow_box: tuple[int, int, int, int]
+    scale_bar_box: Box
+    """The bar itself."""
+    north_arrow_box: Box
+    key_boxes: dict[int, Box]
+    """Coverage state -> its colour swatch in the key."""
+    lines: tuple[tuple[str, Box], ...]
+    """The legend's text lines (area, ECU and NAME, time span) and where each is drawn."""
 
     def pixel_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         """(column, row) of the pixel holding map-frame point (x, y)."""
@@ -406,17 +446,32 @@ def nice_length(limit_m: float) -> float:
 
 
 def length_text(metres: float) -> str:
+    """``500 m``, ``2 km``."""
     if metres >= 1000:
         return f"{metres / 1000:g} km"
     return f"{metres:g} m"
 
 
-def render_png(mirror: TileMirror, path: str | Path, m_per_px: float | None = None) -> RenderInfo:
+def default_m_per_px(cell_m: float, long_side_cells: int) -> float:
+    """Metres per pixel for whole pixels per summary cell, long side >= DEFAULT_LONG_SIDE_PX.
+
+    The fewest pixels per cell that reach it; one per cell for a field that is larger.
+    """
+    return cell_m / max(1, math.ceil(DEFAULT_LONG_SIDE_PX / max(1, long_side_cells)))
+
+
+def render_png(
+    mirror: TileMirror,
+    path: str | Path,
+    m_per_px: float | None = None,
+    info: ExportInfo | None = None,
+) -> RenderInfo:
     """Render the coverage layer to a PNG (north up) and return where things are.
 
-    ``m_per_px`` defaults to the summary cell size. The image covers the processed area with
-    a margin of 2 cells, at least ``MIN_WIDTH_PX`` x ``MIN_HEIGHT_PX``; a white legend strip of
-    ``LEGEND_PX`` below it holds the scale bar and the north arrow.
+    ``m_per_px`` defaults to :func:`default_m_per_px`. The image covers the processed area
+    with a margin of 2 cells, at least ``MIN_WIDTH_PX`` x ``MIN_HEIGHT_PX``; a white legend
+    strip of ``LEGEND_PX`` below it holds the colour key, the area, ``info``'s ECU, NAME and
+    time span, the scale bar and the north arrow.
 
     Raises:
         ExportError: no layout; the image would be over ``MAX_IMAGE_PX`` on a side.
@@ -424,10 +479,8 @@ def render_png(mirror: TileMirror, path: str | Path, m_per_px: float | None = No
         OSError: the file cannot be written.
     """
     layout = _require_layout(mirror)
+    info = info or ExportInfo()
     s = layout.summary_cell_m
-    mpp = s if m_per_px is None else m_per_px
-    if not mpp > 0:
-        raise ValueError(f"metres per pixel must be positive, got {mpp}")
     ox, oy = layout.coverage_cell_origin(0, 0)
     processed_rows = coverage_rows(mirror, (COVERAGE_PROCESSED,))
     overlap_rows = coverage_rows(mirror, (COVERAGE_OVERLAP,))
@@ -438,6 +491,9 @@ def render_png(mirror: TileMirror, path: str | Path, m_per_px: float | None = No
         v_lo, v_hi = min(vs) - MARGIN_CELLS, max(vs) + 1 + MARGIN_CELLS
     else:
         u_lo = u_hi = v_lo = v_hi = 0
+    mpp = default_m_per_px(s, max(u_hi - u_lo, v_hi - v_lo)) if m_per_px is None else m_per_px
+    if not mpp > 0:
+        raise ValueError(f"metres per pixel must be positive, got {mpp}")
     # the image edges on multiples of a pixel from the cell grid (crisp cells when a cell is
     # a whole number of pixels), enlarged evenly to the minimum size
     x0 = ox + math.floor((u_lo * s) / mpp) * mpp
@@ -453,9 +509,9 @@ def render_png(mirror: TileMirror, path: str | Path, m_per_px: float | None = No
     if width > MAX_IMAGE_PX or height > MAX_IMAGE_PX:
         raise ExportError(
             f"the image would be {width} x {height} px at {mpp:g} m/px; "
-            f"pass a larger --scale-m-per-px (at most {MAX_IMAGE_PX} px a side)"
+            f"pass a larger --scale (m/px, at most {MAX_IMAGE_PX} px a side)"
         )
-    image = Image.new("RGBA", (width, height + LEGEND_PX), BACKGROUND_RGBA)
+    image = Image.new("RGBA", (width, height + LEGEND_PX), NONE_RGBA)
     draw = ImageDraw.Draw(image)
     draw.rectangle((0, height, width - 1, height + LEGEND_PX - 1), fill=BOX_RGBA)
     for rows, colour in ((processed_rows, PROCESSED_RGBA), (overlap_rows, OVERLAP_RGBA)):
@@ -467,11 +523,17 @@ def render_png(mirror: TileMirror, path: str | Path, m_per_px: float | None = No
             top = math.floor((y1 - (oy + v1 * s)) / mpp + 1e-9)
             bottom = max(top + 1, math.ceil((y1 - (oy + v0 * s)) / mpp - 1e-9))
             draw.rectangle((left, top, right - 1, bottom - 1), fill=colour)
+    key = _key(draw, height)
+    processed, overlap = mirror.coverage_area_m2()
+    lines = _text_lines(
+        draw, height + 30, (format_summary(processed, overlap), info.name_text(), info.time_text())
+    )
     bar_box, bar_m, bar_px = _scale_bar(draw, width, height + LEGEND_PX, mpp)
     arrow_box = _north_arrow(draw, width, height)
     image.save(path, format="PNG")
     return RenderInfo(
-        width, height + LEGEND_PX, height, mpp, x0, y1, bar_m, bar_px, bar_box, arrow_box
+        width, height + LEGEND_PX, height, mpp, x0, y1, bar_m, bar_px, bar_box, arrow_box,
+        key, lines,
     )
 
 
@@ -482,15 +544,42 @@ def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
         return ImageFont.load_default()
 
 
+def _key(draw: ImageDraw.ImageDraw, top: int) -> dict[int, Box]:
+    """Swatches and words for processed, overlap and not processed, in one row."""
+    font = _font(12)
+    boxes: dict[int, Box] = {}
+    x = 10
+    for state in (COVERAGE_PROCESSED, COVERAGE_OVERLAP, 0):
+        box = (x, top + 8, x + 13, top + 21)
+        draw.rectangle(box, fill=STATE_RGBA[state], outline=INK_RGBA)
+        boxes[state] = box
+        draw.text((x + 20, top + 8), COVERAGE_LABELS[state], fill=INK_RGBA, font=font)
+        x += 20 + round(draw.textlength(COVERAGE_LABELS[state], font=font)) + 24
+    return boxes
+
+
+def _text_lines(
+    draw: ImageDraw.ImageDraw, top: int, texts: tuple[str, ...]
+) -> tuple[tuple[str, Box], ...]:
+    font = _font(12)
+    out = []
+    for k, text in enumerate(texts):
+        x, y = 10, top + 18 * k
+        left, upper, right, lower = draw.textbbox((x, y), text, font=font)
+        draw.text((x, y), text, fill=INK_RGBA, font=font)
+        out.append((text, (int(left), int(upper), int(right), int(lower))))
+    return tuple(out)
+
+
 def _scale_bar(
     draw: ImageDraw.ImageDraw, width: int, height: int, mpp: float
-) -> tuple[tuple[int, int, int, int], float, int]:
+) -> tuple[Box, float, int]:
     metres = nice_length(0.3 * width * mpp)
     px = max(1, round(metres / mpp))
     font = _font(12)
     text = length_text(metres)
     tb = draw.textbbox((0, 0), text, font=font)
-    left, bottom = 10, height - 10
+    left, bottom = width - 60 - px, height - 10
     bar_top, bar_bottom = bottom - 6, bottom - 3
     draw.rectangle((left, bar_top, left + px - 1, bar_bottom), fill=INK_RGBA)
     for x in (left, left + px - 1):  # end ticks
@@ -499,10 +588,10 @@ def _scale_bar(
     return (left, bar_top, left + px - 1, bar_bottom), metres, px
 
 
-def _north_arrow(draw: ImageDraw.ImageDraw, width: int, top: int) -> tuple[int, int, int, int]:
+def _north_arrow(draw: ImageDraw.ImageDraw, width: int, top: int) -> Box:
     """An arrow pointing up with an "N", at the right end of the legend strip."""
     right = width - 10
-    box = (right - 30, top + 4, right, top + LEGEND_PX - 4)
+    box = (right - 30, top + 4, right, top + 44)
     cx = right - 22
     draw.polygon(
         [(cx, top + 6), (cx - 7, top + 40), (cx, top + 33), (cx + 7, top + 40)], fill=INK_RGBA
@@ -528,22 +617,15 @@ class LogResult:
     pairs: dict[tuple[int, int], TileMirror] = field(default_factory=dict)
     """Every ECU -> subscriber pair seen, with its mirror."""
     transport: TransportReceiver | None = None
+    info: ExportInfo = field(default_factory=ExportInfo)
+    """The exported pair's ECU NAME, time span and own area figure."""
+    note: str | None = None
+    """Set when the log was incomplete (a BLF cut off): what was read of it."""
 
 
-def _reader_position(reader: Any) -> int | None:
-    f = getattr(reader, "file", None)
-    f = getattr(f, "buffer", f)  # text readers: the byte position of the buffer
-    try:
-        return int(f.tell()) if f is not None else None
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
-def _iter_log(path: str | Path, progress: bool) -> Iterator[can.Message]:
-    reader = can.LogReader(str(path))
-    size = os.path.getsize(path)
+def _iter_log(log: LogFile, progress: bool) -> Iterator[can.Message]:
     if not progress:
-        yield from reader
+        yield from log
         return
     with Progress(
         TextColumn("reading {task.description}"),
@@ -553,10 +635,10 @@ def _iter_log(path: str | Path, progress: bool) -> Iterator[can.Message]:
         console=Console(stderr=True),
         transient=True,
     ) as bar:
-        task = bar.add_task(Path(path).name, total=size)
-        for n, msg in enumerate(reader):
+        task = bar.add_task(log.path.name, total=log.size)
+        for n, msg in enumerate(log):
             if n % 2000 == 0:
-                position = _reader_position(reader)
+                position = log.position()
                 if position is not None:
                     bar.update(task, completed=position)
             yield msg
@@ -569,7 +651,7 @@ def mirror_from_log(
     subscriber: int | None = None,
     progress: bool = False,
 ) -> LogResult:
-    """Rebuild the tile mirror from a bus log (``.log`` candump, ``.asc``, ``.blf``, ...).
+    """Rebuild the tile mirror from a bus log (``.log`` candump, ``.asc``, ``.blf``).
 
     Transfers are reassembled passively (timestamps of the log as the clock); every
     Proprietary A summary from an ECU to a subscriber feeds that pair's mirror, whose layer
@@ -577,14 +659,18 @@ def mirror_from_log(
     one with a layout and the most coverage blocks (then the most summaries).
 
     Raises:
-        OSError, ValueError: python-can cannot read the file (unknown suffix, bad content).
+        LogReadError: the file cannot be read (see :class:`~fieldgrid.operator.recording.LogFile`).
     """
+    log = LogFile(path)
     rx = TransportReceiver(None)
+    facts = EcuFacts()
     result = LogResult(None, transport=rx)
     masks: dict[tuple[int, int], int] = {}
-    for msg in _iter_log(path, progress):
+    spans: dict[tuple[int, int], tuple[float, float]] = {}
+    for msg in _iter_log(log, progress):
         result.frames += 1
         now = float(msg.timestamp)
+        facts.feed(msg)
         if msg.is_extended_id and not msg.is_remote_frame and len(msg.data) == 8:
             ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
             if ident.pgn == j1939.PGN_PROPRIETARY_A and msg.data[0] == CMD_SUBSCRIBE:
@@ -611,32 +697,40 @@ def mirror_from_log(
             if mirror is None:
                 mirror = result.pairs[key] = TileMirror(layers=masks.get(key, 0xFFFF))
             mirror.apply(summary, m.source)
+            spans[key] = (spans.get(key, (now, now))[0], now)
             result.summaries += 1
+    result.note = log.note
     candidates = [(k, mi) for k, mi in result.pairs.items() if mi.layout is not None]
     if candidates:
         (result.ecu, result.subscriber), result.mirror = max(
             candidates,
             key=lambda kv: (len(kv[1].blocks(LAYER_COVERAGE)), kv[1].messages),
         )
+        first, last = spans[(result.ecu, result.subscriber)]
+        result.info = facts.info(result.ecu, first, last)
     return result
 
 
 def live_mirror(
     bus: can.BusABC, *, ecu: int | None = None, timeout_s: float = 30.0
-) -> tuple[TileMirror, int | None]:
+) -> tuple[TileMirror, ExportInfo]:
     """The coverage layer mirrored live: claim an address, subscribe, wait for a full refresh.
 
-    Returns a copy of the mirror and the ECU's address; unsubscribes and stops the node.
+    Returns a copy of the mirror and what is known of the ECU (its time span is the
+    refresh's: from the subscribe to its end); unsubscribes and stops the node.
 
     Raises:
         ExportError: no address could be claimed, or no refresh ended within ``timeout_s``.
     """
     mirror = TileMirror(layers=1 << LAYER_COVERAGE)
+    facts = EcuFacts()
     node = GatewayNode(bus, mirror=mirror)
+    node.add_frame_listener(facts.feed)
     try:
         node.start()
         if not node.wait_claimed(2.0):
             raise ExportError("could not claim an address on the bus")
+        started = datetime.now(UTC).timestamp()
         node.subscribe(ecu, MAX_TRANSFER, 1 << LAYER_COVERAGE)
         done = node.wait_for(lambda _c: mirror.refreshes_completed > 0, timeout_s)
         node.unsubscribe()
@@ -648,4 +742,4 @@ def live_mirror(
     if not done:
         where = "no ECU seen" if found is None else f"ECU 0x{found:02X}"
         raise ExportError(f"no full refresh within {timeout_s:g} s ({where})")
-    return snapshot, found
+    return snapshot, facts.info(found, started, datetime.now(UTC).timestamp())

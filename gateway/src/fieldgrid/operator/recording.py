@@ -5,25 +5,30 @@
 (whose bus hears its own transmissions, filtered by :class:`fieldgrid.protocol.bus.EchoFilterBus`)
 every recorded frame is another node's.
 
-:class:`Replayer` reads a log with :class:`can.LogReader` and sends every frame (id, flags,
-dlc, data) with the recorded timing through :class:`can.MessageSync`, the time between frames
-divided by a speed factor. Error frames are not sent (no bus can transmit one); they are
-counted as skipped.
+:class:`LogFile` reads a log through python-can's readers, with one-line errors that name
+the file (and line) and a note for a BLF that was cut off. :class:`Replayer` sends every
+frame of a log (id, flags, dlc, data) with the recorded timing through
+:class:`can.MessageSync`, the time between frames divided by a speed factor. Error frames
+are not sent (no bus can transmit one); they are counted as skipped.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import struct
 import sys
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import Any, TextIO
 
 import can
+from can.io.blf import BLFParseError, BLFReader
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -33,6 +38,8 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+
+from fieldgrid.errors import LogReadError
 
 SUFFIXES = (".log", ".asc", ".blf")
 """Log formats: candump ``-L`` text, Vector ASCII, Vector binary."""
@@ -143,22 +150,152 @@ class Recorder:
         return self.frames
 
 
-# ---------------------------------------------------------------------- replay
+# ---------------------------------------------------------------------- reading
+TEXT_FORMATS = {".log": ("candump -L", "'(TIME) IFACE ID#DATA'"), ".asc": ("Vector ASC", "")}
+"""Text log suffix -> (format name, what a line looks like) for the one-line errors."""
+
+
+class _CountedLines:
+    """A text file whose line iteration counts lines, so a parse error can name its line."""
+
+    def __init__(self, file: TextIO) -> None:
+        self._file = file
+        self.number = 0
+        """Lines handed out so far: the one being parsed, 1 based."""
+        self.text = ""
+
+    def __iter__(self) -> _CountedLines:
+        return self
+
+    def __next__(self) -> str:
+        self.text = next(self._file)
+        self.number += 1
+        return self.text
+
+    def __getattr__(self, name: str) -> Any:  # read, write, close, closed: python-can's use
+        return getattr(self._file, name)
+
+
+class LogFile:
+    """One bus log (``.log``, ``.asc``, ``.blf``): iterate it for its messages, in file order.
+
+    Every fault a user can meet is a :class:`LogReadError` of one line that names the file
+    (and for a text log the line): a missing or empty file, a file that is not of its
+    suffix's format, a line that does not parse. A BLF whose end is missing (a recording cut
+    off, a copy broken off) is not an error: its frames up to the break are read, and after
+    the pass :attr:`note` says what its header promised and what was there.
+
+    Raises (constructor): LogReadError for an unsupported suffix, a missing file or a folder.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        """Check the suffix and that the file is there; reads nothing yet."""
+        self.path = Path(path)
+        try:
+            self.format = log_format(self.path)
+        except ValueError as exc:
+            raise LogReadError(str(exc)) from None
+        if self.path.is_dir():
+            raise LogReadError(f"{self.path}: is a folder, not a bus log")
+        if not self.path.exists():
+            raise LogReadError(f"{self.path}: no such file; check the path")
+        self.size = self.path.stat().st_size
+        self.frames = 0
+        """Messages handed out by the last pass."""
+        self.note: str | None = None
+        """Set by a complete pass over an incomplete BLF (see the class doc)."""
+        self._file: Any = None
+
+    def position(self) -> int | None:
+        """Bytes of the file read so far (for a progress bar), None when not known."""
+        f = getattr(self._file, "buffer", self._file)  # a text file: its byte buffer
+        try:
+            return int(f.tell()) if f is not None and not f.closed else None
+        except (OSError, ValueError, AttributeError):
+            return None
+
+    def __iter__(self) -> Iterator[can.Message]:
+        """The messages; every pass reads the file again."""
+        self.frames = 0
+        self.note = None
+        if self.format == ".blf":
+            yield from self._blf()
+        else:
+            yield from self._text()
+
+    def _text(self) -> Iterator[can.Message]:
+        kind, shape = TEXT_FORMATS[self.format]
+        reader_type = can.io.CanutilsLogReader if self.format == ".log" else can.io.ASCReader
+        with self.path.open(encoding="utf-8") as raw:
+            lines = _CountedLines(raw)
+            self._file = raw
+            try:
+                for msg in reader_type(lines):
+                    self.frames += 1
+                    yield msg
+            except UnicodeDecodeError:
+                raise LogReadError(
+                    f"{self.path} line {lines.number + 1}: not text: this is no {kind} log "
+                    "(a binary file? a .blf renamed?)"
+                ) from None
+            except (ValueError, IndexError, KeyError) as exc:
+                expected = f"; a line looks like {shape}" if shape else ""
+                raise LogReadError(
+                    f"{self.path} line {lines.number}: not a {kind} line "
+                    f"({lines.text.strip()[:60]!r}: {exc}){expected}"
+                ) from None
+            finally:
+                self._file = None
+
+    def _blf(self) -> Iterator[can.Message]:
+        if self.size == 0:
+            raise LogReadError(
+                f"{self.path}: empty (0 bytes), not a BLF log: was the recording stopped "
+                "before it wrote its header?"
+            )
+        try:
+            reader = BLFReader(str(self.path))
+        except (BLFParseError, struct.error) as exc:
+            what = "too short for" if isinstance(exc, struct.error) else "does not start with"
+            raise LogReadError(
+                f"{self.path}: not a BLF log ({self.size} bytes, {what} a BLF file header); "
+                "pass a Vector .blf log, or name the file after its real format"
+            ) from None
+        broken: str | None = None
+        with reader:
+            self._file = reader.file
+            try:
+                for msg in reader:
+                    self.frames += 1
+                    yield msg
+            except (BLFParseError, struct.error, zlib.error) as exc:
+                broken = f"damaged after frame {self.frames} ({exc})"
+            finally:
+                self._file = None
+        # python-can ends quietly at a cut: the header (written when the recording closed
+        # the file) says how much there should be
+        if broken or self.frames != reader.object_count or self.size != reader.file_size:
+            self.note = (
+                f"{self.path}: incomplete BLF ({broken or 'cut off'}: its header promises "
+                f"{reader.object_count} frames in {reader.file_size} bytes, the file has "
+                f"{self.size} bytes); used the {self.frames} frames it holds"
+            )
+
+
 def read_log(path: str | Path) -> Iterator[can.Message]:
     """Every message of the log at ``path``, in file order (closes the file at the end).
 
-    Raises: ValueError for an unsupported suffix, OSError, python-can's parse errors.
+    Raises: LogReadError (see :class:`LogFile`).
     """
-    log_format(path)
-    with can.LogReader(path) as reader:
-        yield from reader
+    yield from LogFile(path)
 
 
 def count_frames(path: str | Path) -> int:
-    """Number of messages in the log at ``path`` (one pass over the file)."""
-    return sum(1 for _ in read_log(path))
+    """Number of messages in the log at ``path`` (one pass over the file). Raises as read_log."""
+    return sum(1 for _ in LogFile(path))
 
 
+# ---------------------------------------------------------------------- replay
 def outgoing(msg: can.Message, timestamp: float) -> can.Message:
     """A copy of a logged ``msg`` to send: id, flags, dlc and data; no channel, no direction."""
     return can.Message(
@@ -231,7 +368,8 @@ class Replayer:
             to it (``MessageSync``'s ``skip``).
         progress: see :data:`ProgressCallback`.
 
-    Raises (constructor): ValueError for an unsupported suffix or a negative speed.
+    Raises (constructor): LogReadError for an unsupported suffix or a missing file,
+    ValueError for a negative speed.
     """
 
     def __init__(
@@ -250,7 +388,8 @@ class Replayer:
             raise ValueError(f"speed must be >= 0, not {speed}")
         self.bus = bus
         self.path = Path(path)
-        log_format(self.path)
+        self.log = LogFile(self.path)
+        """The log; its ``note`` says after a pass whether the file was incomplete."""
         self.speed = speed
         self.loop = loop
         self.skip_s = skip_s
@@ -264,16 +403,15 @@ class Replayer:
 
     def _timed(self) -> Iterable[can.Message]:
         if self.speed == 0:
-            return (outgoing(m, m.timestamp) for m in read_log(self.path))
-        return can.MessageSync(scaled(read_log(self.path), self.speed), skip=self.skip_s)
+            return (outgoing(m, m.timestamp) for m in self.log)
+        return can.MessageSync(scaled(iter(self.log), self.speed), skip=self.skip_s)
 
     def run(self, total: int | None = None) -> ReplayResult:
         """Replay (every loop) until the end, :meth:`stop` or KeyboardInterrupt.
 
         ``total`` is the frame count per loop if known (else the file is counted first).
 
-        Raises: OSError and python-can's parse errors for a bad file; CanError other than a
-        refused send.
+        Raises: LogReadError for a bad file; CanError other than a refused send.
         """
         if total is None:
             total = count_frames(self.path)
