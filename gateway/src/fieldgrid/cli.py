@@ -23,6 +23,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.demo",
     "fieldgrid.commands.export",
     "fieldgrid.commands.recording",
+    "fieldgrid.commands.decode",
 )
 
 
@@ -30,7 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand registered."""
     parser = argparse.ArgumentParser(
         prog="fieldgrid",
-        description="fieldgrid gateway: simulator, monitor and demo for the fieldgrid ECU.",
+        description="fieldgrid gateway: the operator's and integrator's tools for the fieldgrid "
+        "mapping ECU on an ISOBUS (J1939).",
+        epilog="`fieldgrid COMMAND --help` shows a command's options. Every command that uses "
+        "a bus takes python-can's -i/--interface -c/--channel -b/--bitrate flags.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     subparsers = parser.add_subparsers(

@@ -52,10 +52,16 @@ def _add_arguments(parser: CommandParser) -> None:
     parser.add_argument(
         "--daemon",
         default=None,
-        help="daemon binary (default <repo>/build/host/firmware/app/fieldgridd)",
+        metavar="PATH",
+        help="daemon binary (default: <repo>/build/host/firmware/app/fieldgridd, else "
+        "fieldgridd on PATH)",
     )
     parser.add_argument(
-        "--config", default=None, help="daemon config (default <repo>/firmware/app/fieldgridd.toml)"
+        "--config",
+        default=None,
+        metavar="TOML",
+        help="daemon config (default: <repo>/firmware/app/fieldgridd.toml, else "
+        "/etc/fieldgrid/fieldgridd.toml)",
     )
     parser.add_argument(
         "--startup-timeout",
@@ -83,18 +89,10 @@ def _add_arguments(parser: CommandParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Check the daemon is there, enter a private namespace (re-run) and run the demo."""
-    from fieldgrid.operator.demo import (
-        BUILD_HINT,
-        DEFAULT_DAEMON,
-        reexec_in_private_netns,
-        repo_root,
-    )
+    from fieldgrid.operator.demo import find_daemon, reexec_in_private_netns
     from fieldgrid.protocol.bus import in_loopback_only_namespace
 
-    root = repo_root()
-    daemon = Path(args.daemon) if args.daemon else root / DEFAULT_DAEMON
-    if not daemon.is_file():  # fail before making a namespace
-        raise DemoError(f"daemon binary {daemon} not found; {BUILD_HINT} (or pass --daemon)")
+    find_daemon(args.daemon)  # fail before making a namespace
     if not in_loopback_only_namespace():
         return reexec_in_private_netns(list(args.argv))
     return run_demo(args)
@@ -104,18 +102,16 @@ def run_demo(args: argparse.Namespace) -> int:
     """The demo inside a lo-only namespace. Raises DemoError (see the module docstring)."""
     from fieldgrid.commands.scenario_options import scenario_from_args
     from fieldgrid.operator.demo import (
-        DEFAULT_CONFIG,
-        DEFAULT_DAEMON,
         check_speed,
-        repo_root,
+        find_config,
+        find_daemon,
         report,
         start_daemon,
         stop_daemon,
     )
 
-    root = repo_root()
-    daemon = Path(args.daemon) if args.daemon else root / DEFAULT_DAEMON
-    config = Path(args.config) if args.config else root / DEFAULT_CONFIG
+    daemon = find_daemon(args.daemon)
+    config = find_config(args.config)
     scenario = scenario_from_args(args)
     truth = scenario.truth()
     time_scale = args.time_scale or 4.0

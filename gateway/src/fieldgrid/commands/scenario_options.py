@@ -12,7 +12,12 @@ from fieldgrid.sim.scenarios import SCENARIOS, Scenario, get_scenario
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """Scenario options shared by ``sim`` and ``demo``."""
     group = parser.add_argument_group("scenario")
-    group.add_argument("--scenario", choices=sorted(SCENARIOS), default="field")
+    group.add_argument(
+        "--scenario",
+        choices=sorted(SCENARIOS),
+        default="field",
+        help="what to drive: field (passes with turns, overlap) or straight (one pass) (field)",
+    )
     group.add_argument("--speed", type=float, default=4.0, help="scenario speed, m/s (4)")
     group.add_argument(
         "--time-scale",

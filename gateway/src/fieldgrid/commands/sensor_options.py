@@ -37,8 +37,9 @@ def add_lidar_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--lidar-rate", type=float, default=25.0, help="scans/s (25)")
     group.add_argument("--lidar-seed", type=int, default=0, help="noise seed (0)")
     group.add_argument(
-        "--lidar-address", type=lambda s: int(s, 0), default=sf.DEFAULT_LIDAR_ADDRESS
-    )
+        "--lidar-address", type=lambda s: int(s, 0), default=sf.DEFAULT_LIDAR_ADDRESS,
+        metavar="ADDR", help="source address of its frames on the sensor bus (%(default)#04x)",
+    )  # fmt: skip
     group.add_argument("--lidar-no-noise", action="store_true", help="exact ranges")
     group.add_argument(
         "--lidar-no-classes", action="store_true", help="send class 0 (classify by height)"
@@ -80,8 +81,9 @@ def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--camera-seed", type=int, default=0, help="noise seed (0)")
     group.add_argument(
-        "--camera-address", type=lambda s: int(s, 0), default=cf.DEFAULT_CAMERA_ADDRESS
-    )
+        "--camera-address", type=lambda s: int(s, 0), default=cf.DEFAULT_CAMERA_ADDRESS,
+        metavar="ADDR", help="source address of its frames on the sensor bus (%(default)#04x)",
+    )  # fmt: skip
     group.add_argument("--camera-no-noise", action="store_true", help="exact boxes, distances")
     group.add_argument(
         "--camera-label-noise", type=float, default=0.0, metavar="P",
@@ -151,8 +153,9 @@ def add_ultrasonic_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--ultrasonic-rate", type=float, default=10.0, help="readings/s (10)")
     group.add_argument("--ultrasonic-seed", type=int, default=0, help="noise seed (0)")
     group.add_argument(
-        "--ultrasonic-address", type=lambda s: int(s, 0), default=cf.DEFAULT_ULTRASONIC_ADDRESS
-    )
+        "--ultrasonic-address", type=lambda s: int(s, 0), default=cf.DEFAULT_ULTRASONIC_ADDRESS,
+        metavar="ADDR", help="source address of its frames on the sensor bus (%(default)#04x)",
+    )  # fmt: skip
     group.add_argument("--ultrasonic-no-noise", action="store_true", help="exact ranges")
     group.add_argument(
         "--ultrasonic-sensor", type=_mount_arg, action="append", default=None,

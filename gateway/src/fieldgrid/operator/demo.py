@@ -37,6 +37,8 @@ NETNS_SCRIPT = (
 )
 DEFAULT_DAEMON = "build/host/firmware/app/fieldgridd"
 DEFAULT_CONFIG = "firmware/app/fieldgridd.toml"
+INSTALLED_CONFIG = Path("/etc/fieldgrid/fieldgridd.toml")
+"""The Debian package's configuration: the demo's default where no source tree is."""
 BUILD_HINT = "build it with: cmake --preset host && cmake --build build/host"
 
 
@@ -49,6 +51,42 @@ def repo_root() -> Path:
         if (folder / "firmware").is_dir() and (folder / "dbc").is_dir():
             return folder
     return Path.cwd()
+
+
+def find_daemon(given: str | None) -> Path:
+    """The daemon binary: ``given``, else the source tree's build, else ``fieldgridd`` on PATH.
+
+    Raises:
+        DemoError: ``given`` is not a file, or neither a build nor an installed daemon is there.
+    """
+    if given:
+        daemon = Path(given)
+        if not daemon.is_file():
+            raise DemoError(f"daemon binary {daemon} not found (--daemon); {BUILD_HINT}")
+        return daemon
+    built = repo_root() / DEFAULT_DAEMON
+    if built.is_file():
+        return built
+    installed = shutil.which("fieldgridd")
+    if installed is not None:
+        return Path(installed)
+    raise DemoError(
+        f"daemon binary {built} not found and no fieldgridd on PATH; {BUILD_HINT}, "
+        "install the fieldgridd package, or pass --daemon"
+    )
+
+
+def find_config(given: str | None) -> Path:
+    """The daemon config: ``given``, else the source tree's, else the installed package's.
+
+    Without either, the source tree's path (which :func:`start_daemon` reports as missing).
+    """
+    if given:
+        return Path(given)
+    shipped = repo_root() / DEFAULT_CONFIG
+    if not shipped.is_file() and INSTALLED_CONFIG.is_file():
+        return INSTALLED_CONFIG
+    return shipped
 
 
 def reexec_in_private_netns(argv: list[str]) -> int:
