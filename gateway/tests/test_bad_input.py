@@ -144,21 +144,31 @@ def test_bus_down_is_one_line(argv: list[str], tmp_path: Path, monkeypatch: pyte
         "[Error Code 100]; check that the interface is up and connected"), err
 
 
-def test_a_truncated_blf_exports_what_it_holds(tmp_path: Path,
-                                               capsys: pytest.CaptureFixture[str]) -> None:
-    full = tmp_path / "full.blf"
+@pytest.fixture(scope="module")
+def cut_blf(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, int]:
+    """A BLF cut at two thirds, the frame count and size its header promises."""
+    tmp = tmp_path_factory.mktemp("cut")
+    full = tmp / "full.blf"
     write_log(full, field_cells_big())  # the refresh is in the first container
-    padded = tmp_path / "padded.blf"
+    padded = tmp / "padded.blf"
+    frames = 0
     with can.LogReader(str(full)) as reader, can.Logger(str(padded)) as logger:
         last = 0.0
         for msg in reader:
             logger(msg)
             last = msg.timestamp
+            frames += 1
         for k in range(30000):  # heartbeats after it: more containers, one to cut
             logger(can.Message(timestamp=last + 0.1 * k, arbitration_id=0x0CF0E480,
                                data=bytes([k % 251])))
-    cut = tmp_path / "cut.blf"
+    cut = tmp / "cut.blf"
     cut.write_bytes(padded.read_bytes()[: os.path.getsize(padded) * 2 // 3])
+    return cut, frames + 30000, os.path.getsize(padded)
+
+
+def test_a_truncated_blf_exports_what_it_holds(cut_blf: tuple[Path, int, int], tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    cut, promised, size = cut_blf
     png = tmp_path / "cut.png"
     code, out, err = _run(["export", "--log", str(cut), "--png", str(png)], capsys)
     assert code == 0, err
@@ -166,6 +176,19 @@ def test_a_truncated_blf_exports_what_it_holds(tmp_path: Path,
     assert out.startswith("export: processed ")
     assert err.count("\n") == 1
     assert err.startswith(f"export: warning: {cut}: incomplete BLF (cut off: its header "
-                          f"promises {30000 + len(list(can.LogReader(str(full))))} frames in "
-                          f"{os.path.getsize(padded)} bytes, the file has "
+                          f"promises {promised} frames in {size} bytes, the file has "
                           f"{os.path.getsize(cut)} bytes); used the "), err
+
+
+def test_a_truncated_blf_replays_what_it_holds(cut_blf: tuple[Path, int, int],
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    cut, promised, _size = cut_blf
+    chan = f"fg-cut-{uuid.uuid4().hex}"
+    code, _out, err = _run(["replay", str(cut), "--speed", "0", "-i", "virtual", "-c", chan],
+                           capsys)
+    assert code == 0, err
+    warning, summary = err.splitlines()
+    held = int(warning.rsplit("used the ", 1)[1].split()[0])
+    assert 0 < held < promised
+    assert warning.startswith(f"replay: warning: {cut}: incomplete BLF")
+    assert summary.startswith(f"replay: {held} frames sent")
