@@ -150,7 +150,7 @@ def test_png_size_colours_key_and_legend_text(tmp_path: Path) -> None:
     # hectares, ECU address and NAME, the time span: written as ink into the legend
     texts = [text for text, _box in info.lines]
     assert texts == [
-        "processed 603.0 m² (0.0603 ha), overlap 66.0 m² (10.9 %)",
+        "processed 603.0 m2 (0.0603 ha), overlap 66.0 m2 (10.9 %)",
         "ECU 0x80  NAME 0xA00C81000FFF0050",
         "2026-12-23 04:26:40 - 04:36:40 UTC",
     ]

@@ -525,9 +525,8 @@ def render_png(
             draw.rectangle((left, top, right - 1, bottom - 1), fill=colour)
     key = _key(draw, height)
     processed, overlap = mirror.coverage_area_m2()
-    lines = _text_lines(
-        draw, height + 30, (format_summary(processed, overlap), info.name_text(), info.time_text())
-    )
+    area = format_summary(processed, overlap).replace("m²", "m2")  # the built-in font has no ²
+    lines = _text_lines(draw, height + 30, (area, info.name_text(), info.time_text()))
     bar_box, bar_m, bar_px = _scale_bar(draw, width, height + LEGEND_PX, mpp)
     arrow_box = _north_arrow(draw, width, height)
     image.save(path, format="PNG")
