@@ -34,7 +34,13 @@ follow the DBC).
 Conventions:
 - All frames are 29-bit J1939 frames (`VFrameFormat = J1939PG`). The id in the DBC carries an
   example source address; receivers match by PGN and ignore the source. For PDU1 PGNs (PF < 240)
-  the PS byte is the destination address, and fieldgridd accepts every destination.
+  the PS byte is the destination address, and fieldgridd accepts every destination. A tool that
+  looks frames up by id matches so with the frame-id mask `0x03FFFF00` (`0x03FF0000` for the
+  PDU1 messages ProcessData and Request), e.g. `cantools decode -m 0x03FFFF00`; `fieldgrid
+  decode LOG` decodes a bus log by PGN, whatever address the ECU had.
+- Named values (`VAL_`): *not available* and *error* raw values, section and switch states;
+  DM1 and the gateway's commands are described in the comments of the FieldgridECU and Gateway
+  nodes (multi-packet and Proprietary A messages are not single DBC frames).
 - Byte order is little-endian (Intel) throughout; bit positions count from bit 0 of byte 0.
 - J1939 ranges: raw values above the valid range of a parameter mean *error* (0xFE..) or
   *not available* (0xFF..); values between are reserved. fieldgridd drops frames with reserved
@@ -56,6 +62,9 @@ def fmt(v: float | None) -> str:
 def messages_markdown() -> str:
     db = cantools.database.load_file(str(DBC), strict=True)
     out = [MESSAGES_INTRO]
+    out.append("| node | what |\n|---|---|")
+    out.extend(f"| {n.name} | {n.comment or ''} |" for n in db.nodes)
+    out.append("")
     out.append("| message | PGN | priority | bytes | cycle | sender |\n|---|---|---|---|---|---|")
     for m in db.messages:
         fid = cantools.j1939.frame_id_unpack(m.frame_id)
