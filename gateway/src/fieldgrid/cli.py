@@ -70,6 +70,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def bus_name(args: argparse.Namespace) -> str:
     """``bus socketcan can0`` from the parsed bus flags; what a config file gave is unnamed."""
-    given = [str(v) for v in (getattr(args, "interface", None), getattr(args, "channel", None))]
-    named = [v for v in given if v != "None"]
+    given = (getattr(args, "interface", None), getattr(args, "channel", None))
+    named = [str(v) for v in given if v is not None]
     return "bus " + " ".join(named) if named else "the CAN bus"

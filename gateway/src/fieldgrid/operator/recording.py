@@ -291,7 +291,7 @@ def read_log(path: str | Path) -> Iterator[can.Message]:
 
 
 def count_frames(path: str | Path) -> int:
-    """Number of messages in the log at ``path`` (one pass over the file). Raises as read_log."""
+    """Number of messages in the log at ``path`` (one pass over the file). Raises as LogFile."""
     return sum(1 for _ in LogFile(path))
 
 
@@ -414,7 +414,7 @@ class Replayer:
         Raises: LogReadError for a bad file; CanError other than a refused send.
         """
         if total is None:
-            total = count_frames(self.path)
+            total = sum(1 for _ in self.log)
         start = self._clock()
         sent = skipped = failed = loops = 0
         interrupted = False
