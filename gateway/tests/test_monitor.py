@@ -13,7 +13,14 @@ from collections.abc import Callable
 import can
 import pytest
 
-from fieldgrid.operator.monitor import Monitor, MonitorState, fault_text
+from fieldgrid.operator.monitor import (
+    NOT_AVAILABLE_RAW,
+    Monitor,
+    MonitorState,
+    fault_text,
+    fit_lines,
+    heading_degrees,
+)
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import MessageCodec
 from fieldgrid.protocol.summaries import Dm1, Dtc, encode_dm1
@@ -178,6 +185,7 @@ def test_run_on_a_virtual_bus(virtual_bus: Callable[..., can.BusABC], codec: Mes
 
 def test_live_mode_redraws_in_place(codec: MessageCodec) -> None:
     monitor = _feed(codec, [_status(codec, 5, 1, [1])], mode="live")
+    monitor.columns = 200  # no line broken
     monitor.render()
     monitor.render()
     assert isinstance(monitor.out, io.StringIO)
@@ -448,6 +456,7 @@ def test_silence(codec: MessageCodec) -> None:
 
 def test_live_mode_clears_a_shrinking_block(codec: MessageCodec) -> None:
     monitor = _feed(codec, [_status(codec, 5, 1, [1]), _pose(codec, 1.0, 1.0, 0.0)], mode="live")
+    monitor.columns = 200  # no line broken
     monitor.render()
     assert isinstance(monitor.out, io.StringIO)
     assert monitor.out.getvalue().count("\x1b[2K") == 5  # 4 status lines + speed/pose
@@ -506,3 +515,154 @@ def test_the_map_anchor_and_refused_inputs_are_shown(codec: MessageCodec) -> Non
     assert "implausible 250 unclaimed 17 our-address 4" in lines[3]
     assert fault_text(2128) == "another node uses address 0x80"
     assert fault_text(520206) == "map not anchored: coverage held"
+
+
+# ---------------------------------------------------------------------- issue 15
+def _all_ones(codec: MessageCodec, name: str) -> can.Message:
+    """``name`` with every signal at its largest raw value (J1939: not available)."""
+    message = codec.message(name)
+    raw = {s.name: (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+           for s in message.signals}
+    return codec.encode(name, raw, source=ECU, scaling=False, strict=False)
+
+
+def _json_rows(monitor: Monitor) -> list[dict[str, object]]:
+    assert isinstance(monitor.out, io.StringIO)
+    return [json.loads(line) for line in monitor.out.getvalue().splitlines()]
+
+
+def test_json_writes_null_for_not_available(codec: MessageCodec) -> None:
+    pose = codec.encode("FG_MachinePose", {"PoseX": 0x7FFFFF, "PoseY": 0x7FFFFF,
+                                           "PoseHeading": 0xFFFF},
+                        source=ECU, scaling=False, strict=False)
+    valid_pose = codec.encode("FG_MachinePose", {"PoseX": 83886.06, "PoseY": -83886.08,
+                                                 "PoseHeading": 6.2831}, source=ECU)
+    cycle = codec.encode("FG_CycleHealth", {"CycleMeanTime": 4095, "CycleMaxTime": 12,
+                                            "BusLoad": 1023, "OwnBusLoad": 1000,
+                                            "BlocksPending": 3, "TpAborts": 0, "Throttled": 0},
+                         source=ECU, scaling=False, strict=False)
+    hints = codec.encode("FG_SectionHints", {f"SectionHint_{i}": (2 if i == 1 else 0)
+                                             for i in range(1, 17)}
+                         | {"LookAheadDistance": 0xFFFF},
+                         source=ECU, scaling=False, strict=False)
+    dm1 = can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_DM1, ECU),
+                      data=encode_dm1(Dm1(amber_warning_lamp=3,
+                                          faults=[Dtc(520192, 9, 127)])))
+    msgs = [_status(codec, 0xFFFFFF, 0xFFFFFF, [1]), pose, valid_pose, cycle, hints, dm1]
+    rows = _json_rows(_feed(codec, msgs, mode="json"))
+    by_name: dict[str, list[dict[str, object]]] = {}
+    for row in rows:
+        by_name.setdefault(str(row["name"]), []).append(row["signals"])  # type: ignore[arg-type]
+    area = by_name["FG_ProcessedAreaStatus"][0]
+    assert area["ProcessedArea"] is None and area["OverlapArea"] is None
+    assert area["SectionOn_1"] == 1
+    lost, valid = by_name["FG_MachinePose"]
+    assert lost == {"PoseX": None, "PoseY": None, "PoseHeading": None}
+    assert valid == {"PoseX": 83886.06, "PoseY": -83886.08, "PoseHeading": 6.2831}
+    health = by_name["FG_CycleHealth"][0]
+    assert health["BusLoad"] is None  # raw 1023: above 100 %
+    assert health["OwnBusLoad"] == 100.0
+    assert health["CycleMeanTime"] == 40.95  # the whole 12-bit range is valid
+    hint = by_name["FG_SectionHints"][0]
+    assert hint["SectionHint_1"] is None and hint["SectionHint_2"] == 0
+    assert hint["LookAheadDistance"] is None
+    faults = by_name["DM1"][0]
+    assert faults["AmberWarningLamp"] is None
+    assert faults["Faults"] == [{"spn": 520192, "fmi": 9, "occurrence": None,
+                                 "text": "speed input missing"}]
+
+
+def test_json_every_field_of_every_ecu_message_all_ones(codec: MessageCodec) -> None:
+    """Every ECU message with every signal at its "not available" all-ones raw value: each
+    JSON value is null or a value inside the DBC's range, never a scaled sentinel."""
+    names = [n for n in codec.names if n.startswith("FG_")]
+    rows = _json_rows(_feed(codec, [_all_ones(codec, n) for n in names], mode="json"))
+    assert sorted(str(r["name"]) for r in rows) == sorted(names)
+    nulls = 0
+    for row in rows:
+        message = codec.message(str(row["name"]))
+        signals = row["signals"]
+        assert isinstance(signals, dict)
+        for name, value in signals.items():
+            signal = message.get_signal_by_name(name)
+            if value is None:
+                nulls += 1
+                continue
+            eps = 1e-9 * signal.scale
+            assert signal.minimum - eps <= value <= signal.maximum + eps, (row["name"], name)
+            raw = round((value - signal.offset) / signal.scale)
+            assert NOT_AVAILABLE_RAW.get((row["name"], name)) != raw, (row["name"], name)
+    assert nulls >= 10
+
+
+def test_monitor_duration_without_an_ecu_exits_non_zero(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from fieldgrid.cli import main
+
+    channel = f"fg-{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as other:
+        # a tractor's speed is not the ECU
+        other.send(can.Message(arbitration_id=j1939.pack_id(3, 0xF022, 0x20), data=bytes(8)))
+        for extra in ([], ["--json"]):
+            code = main(["monitor", "-i", "virtual", "-c", channel, "--duration", "0.3", *extra])
+            assert code == 1
+            err = capsys.readouterr().err
+            assert "fieldgrid monitor: no ECU seen on " in err
+            assert channel in err
+
+
+def test_plain_never_wraps_at_80_columns(codec: MessageCodec) -> None:
+    health = codec.encode("FG_BusHealth", {"RxOverflow": 4095, "TxFailed": 4095,
+                                           "RxForeignSource": 4095, "RxBudgetHits": 0,
+                                           "PoseFaults": 0, "MapOutsideOrTruncated": 0},
+                          source=ECU)
+    trust = codec.encode("FG_InputTrust", {"AddressViolations": 255, "RxUnclaimed": 4095,
+                                           "RxImplausible": 4095, "SourceConflicts": 0,
+                                           "OdometryDrops": 0, "SpeedScale": -4.8,
+                                           "SpeedSensor": 0}, source=ECU)
+    faults = [Dtc(520192 + k, 9, 3) for k in range(6)]
+    dm1 = encode_dm1(Dm1(amber_warning_lamp=1, faults=faults))
+    msgs = [_claim(codec, ECU), _status(codec, 3100, 200, [1] * 16), _diag(codec, 16), health,
+            trust, can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_DM1, ECU), data=dm1[:8])]
+    monitor = _feed(codec, msgs, mode="live")
+    monitor.columns = 80
+    assert max(len(line) for line in monitor.state.plain_lines()) > 80  # what is to be broken
+    monitor.render()
+    assert isinstance(monitor.out, io.StringIO)
+    drawn = [line.removeprefix("\x1b[2K") for line in monitor.out.getvalue().split("\n")[:-1]]
+    assert all(len(line) < 80 for line in drawn), [len(line) for line in drawn]
+    joined = " ".join(drawn)
+    for part in ("rx-overflow 4095", "our-address 255", "[################]"):
+        assert part in joined
+    # the cursor goes back over exactly the lines drawn
+    monitor.render()
+    assert f"\x1b[{len(drawn)}F" in monitor.out.getvalue()
+
+
+def test_fit_lines_and_heading_degrees() -> None:
+    assert fit_lines(["a | b"], 80) == ["a | b"]
+    assert fit_lines(["a" * 30 + " | " + "b" * 30], 40) == ["a" * 30, "  " + "b" * 30]
+    assert fit_lines(["word " * 20], 30) == ["word word word word word word", *(
+        ["  word word word word word"] * 2), "  word word word word"]
+    assert heading_degrees(0.0) == "0.0°"
+    assert heading_degrees(math.radians(359.9)) == "359.9°"
+    assert heading_degrees(6.2831) == "0.0°"  # 359.995°: never 360.0°
+    assert heading_degrees(math.pi / 2) == "90.0°"
+
+
+def test_pose_lost_keeps_the_last_pose_and_implement_width(codec: MessageCodec) -> None:
+    lost = codec.encode("FG_MachinePose", {"PoseX": 0x7FFFFF, "PoseY": 0x7FFFFF,
+                                           "PoseHeading": 0xFFFF},
+                        source=ECU, scaling=False, strict=False)
+    width = codec.encode("ProcessData", {"PD_Command": 3, "PD_ElementNumber": 1, "PD_DDI": 67,
+                                         "PD_ActualWorkingWidth": 18.0}, source=0x86)
+    monitor = _feed(codec, [_status(codec, 5, 1, [1]), _pose(codec, 4.0, 5.0, 6.2831), width])
+    state = monitor.state
+    assert state.pose_text() == "pose x 4.00 y 5.00 m heading 0.0°"
+    assert not state.pose_lost
+    assert state.working_width_m == 18.0
+    monitor.handle(lost)
+    assert state.pose is None
+    assert state.last_pose == (4.0, 5.0, pytest.approx(6.2831))
+    assert state.pose_lost

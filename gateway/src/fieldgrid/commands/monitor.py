@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from typing import TYPE_CHECKING
 
 from fieldgrid.commands import CommandParser
+
+if TYPE_CHECKING:
+    from fieldgrid.operator.monitor import Monitor
 
 
 def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
@@ -53,8 +57,27 @@ def _add_arguments(parser: CommandParser) -> None:
     parser.set_defaults(func=run)
 
 
+NO_ECU_EXIT = 1
+
+
+def _no_ecu(monitor: Monitor) -> int:
+    """0 when the ECU was heard; else say so on stderr and return :data:`NO_ECU_EXIT`."""
+    if monitor.ecu_seen:
+        return 0
+    where = str(getattr(monitor.bus, "channel_info", "") or "the bus")
+    print(
+        f"fieldgrid monitor: no ECU seen on {where}: check the interface and channel, the "
+        "bitrate, and that fieldgridd runs",
+        file=sys.stderr,
+    )
+    return NO_ECU_EXIT
+
+
 def run(args: argparse.Namespace) -> int:
-    """Monitor until the duration ends or Ctrl-C; prints the summary line."""
+    """Monitor until the duration ends or Ctrl-C; prints the summary line.
+
+    Exit status 1 (and a line on stderr) when no frame of the ECU was heard.
+    """
     from fieldgrid.commands.bus_options import open_bus_from_namespace
     from fieldgrid.operator.monitor import Monitor
 
@@ -71,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         with contextlib.suppress(KeyboardInterrupt):
             monitor.run(args.duration)
     print(monitor.summary(), file=sys.stderr if args.json else sys.stdout)
-    return 0
+    return _no_ecu(monitor)
 
 
 def _run_tui(args: argparse.Namespace) -> int:
@@ -84,4 +107,4 @@ def _run_tui(args: argparse.Namespace) -> int:
         monitor = Monitor(bus, mode="quiet")
         run_tui(monitor, subscribe=not args.listen_only)
     print(monitor.summary())
-    return 0
+    return _no_ecu(monitor)

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
+import textwrap
 import threading
 import time
 from collections.abc import Callable
@@ -26,7 +28,7 @@ import can
 from fieldgrid.area import format_summary
 from fieldgrid.errors import MessageDecodeError
 from fieldgrid.protocol import j1939
-from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
+from fieldgrid.protocol.messages import DecodedFrame, MessageCodec, SignalValue
 from fieldgrid.protocol.summaries import Dm1, decode_dm1
 from fieldgrid.protocol.transport import TransportReceiver
 
@@ -92,6 +94,38 @@ MAP_ANCHORED, MAP_NOT_ANCHORED, MAP_ODOM_FRAME = 0, 1, 2
 """FG_MapIntegrity.MapAnchor values."""
 
 
+def heading_degrees(heading_rad: float) -> str:
+    """``359.9°``: 0.0 .. 359.9, one decimal (2 pi - 0.0001 rad does not print as 360.0)."""
+    text = f"{math.degrees(heading_rad) % 360.0:.1f}"
+    return ("0.0" if text == "360.0" else text) + "°"
+
+
+def fit_lines(lines: list[str], width: int) -> list[str]:
+    """``lines`` broken so that none is longer than ``width`` characters.
+
+    A line breaks first between its `` | `` parts, then (a part longer than ``width``)
+    between words; its continuation lines are indented by two spaces.
+    """
+    width = max(width, 20)
+    out: list[str] = []
+    for line in lines:
+        physical: list[str] = []
+        current = ""
+        for part in line.split(" | "):
+            candidate = f"{current} | {part}" if current else ("  " if physical else "") + part
+            if len(candidate) <= width:
+                current = candidate
+                continue
+            if current:
+                physical.append(current)
+            lead = "  " if physical else ""
+            pieces = textwrap.wrap(part, width, initial_indent=lead, subsequent_indent="  ")
+            physical.extend(pieces[:-1])
+            current = pieces[-1] if pieces else ""
+        out.extend([*physical, current])
+    return out
+
+
 def fault_text(spn: int) -> str:
     """Plain words for ``spn`` (``SPN n`` for one that is not fieldgridd's own)."""
     if ADDRESS_VIOLATION_SPN <= spn <= ADDRESS_VIOLATION_SPN + 253:
@@ -108,9 +142,23 @@ LATEST_SIGNALS = {
 }
 """ECU messages kept as their latest signals, and the MonitorState field that holds them."""
 HEARTBEAT = "Heartbeat"
+PROCESS_DATA = "ProcessData"
+WORKING_WIDTH_MAX_M = 800.0
+"""The widest implement fieldgridd can be configured for (16 sections of 50 m); a wider DDI 67
+value is not an implement's."""
 ADDRESS_CLAIMED = "AddressClaimed"
 AREA_NOT_AVAILABLE = 0xFFFFFF
 LATENCY_NOT_AVAILABLE_MS = 6553.5  # FG_MapSchedule LatencyMax raw 0xFFFF: nothing mapped
+NOT_AVAILABLE_RAW = {
+    ("FG_MachinePose", "PoseX"): 0x7FFFFF,
+    ("FG_MachinePose", "PoseY"): 0x7FFFFF,
+    ("FG_MapSchedule", "LatencyMax"): 0xFFFF,
+}
+"""Raw "not available" values that lie inside their signal's DBC range (docs/messages.md)."""
+NOT_A_VALUE_CHOICES = frozenset({"notavailable", "error"})
+"""Value-table names (lower case, letters only) that mean "no value" in JSON."""
+DM1_LAMP_VALID_MAX = 1  # 2-bit lamp: 0 off, 1 on; 2 reserved, 3 not available
+DM1_OCCURRENCE_NOT_AVAILABLE = 0x7F
 HEARTBEAT_INITIAL = 251
 HEARTBEAT_WRAP = 251  # 0..250
 DEFAULT_SECTION_COUNT = 8
@@ -149,6 +197,10 @@ class MonitorState:
     pose: tuple[float, float, float | None] | None = None
     """FG_MachinePose: x east, y north (m, map frame), heading (rad clockwise from north,
     None when not available); None while no pose or it is not available."""
+    last_pose: tuple[float, float, float | None] | None = None
+    """The latest available pose: kept when the pose is lost, so a map stays where it was."""
+    working_width_m: float | None = None
+    """The implement's actual working width (ProcessData DDI 67, from any node), if sent."""
     layer_stats: dict[int, dict[str, float | int | str]] = field(default_factory=dict)
     """Latest FG_LayerStats signals per layer index."""
     layer_refused: dict[int, int] = field(default_factory=dict)
@@ -207,6 +259,9 @@ class MonitorState:
         speed = SPEED_MESSAGES.get(frame.name)
         if speed is not None:
             self._speed(frame, *speed)
+            return False
+        if frame.name == PROCESS_DATA:
+            self._process_data(frame.signals)
             return False
         if not self._is_ecu(frame):
             return False
@@ -279,6 +334,23 @@ class MonitorState:
             self.pose = None
         else:
             self.pose = (x, y, heading if heading <= HEADING_MAX_VALID else None)
+            self.last_pose = self.pose
+
+    def _process_data(self, signals: dict[str, float | int | str]) -> None:
+        if int(signals.get("PD_DDI", -1)) != j1939.DDI_ACTUAL_WORKING_WIDTH:
+            return
+        width = float(signals["PD_ActualWorkingWidth"])
+        if 0 < width <= WORKING_WIDTH_MAX_M:
+            self.working_width_m = width
+
+    @property
+    def pose_lost(self) -> bool:
+        """The ECU had a pose and lost it, or says its pose is not valid (mapping stopped)."""
+        if self.ecu_address is None:
+            return False
+        if self.last_pose is not None and self.pose is None:
+            return True
+        return bool(self.diagnostics) and not int(self.diagnostics.get("PoseValid", 1))
 
     def feed_dm1(self, source: int, payload: bytes) -> bool:
         """Update from a DM1 payload (a single frame or reassembled); True when the ECU's.
@@ -407,7 +479,7 @@ class MonitorState:
         if self.pose is None:
             return "pose -"
         x, y, heading = self.pose
-        hdg = "-" if heading is None else f"{math.degrees(heading):.1f}°"
+        hdg = "-" if heading is None else heading_degrees(heading)
         return f"pose x {x:.2f} y {y:.2f} m heading {hdg}"
 
     def health_text(self) -> str | None:
@@ -491,30 +563,72 @@ class MonitorState:
 
 
 def dm1_to_json(dm1: Dm1, source: int, timestamp: float) -> dict[str, Any]:
-    """JSON-ready dict of the ECU's DM1, shaped like :func:`frame_to_json`."""
+    """JSON-ready dict of the ECU's DM1, shaped like :func:`frame_to_json`.
+
+    A lamp that is not available (or reserved) and an occurrence count of 127 (not
+    available, J1939-73) are ``null``.
+    """
+    lamp = dm1.amber_warning_lamp
     return {
         "t": timestamp,
         "name": "DM1",
         "source": source,
         "pgn": j1939.PGN_DM1,
         "signals": {
-            "AmberWarningLamp": dm1.amber_warning_lamp,
+            "AmberWarningLamp": lamp if lamp <= DM1_LAMP_VALID_MAX else None,
             "Faults": [
-                {"spn": f.spn, "fmi": f.fmi, "occurrence": f.occurrence, "text": fault_text(f.spn)}
+                {
+                    "spn": f.spn,
+                    "fmi": f.fmi,
+                    "occurrence": (
+                        None if f.occurrence == DM1_OCCURRENCE_NOT_AVAILABLE else f.occurrence
+                    ),
+                    "text": fault_text(f.spn),
+                }
                 for f in dm1.faults
             ],
         },
     }
 
 
-def frame_to_json(frame: DecodedFrame) -> dict[str, Any]:
-    """JSON-ready dict of one decoded ECU frame."""
+def _not_a_value(message_name: str, signal: Any, value: SignalValue) -> bool:
+    """True when ``value`` of cantools ``signal`` says error / not available.
+
+    That is: outside the DBC's range (J1939 puts error / not available above the valid
+    range), a value-table entry named NotAvailable or Error, or one of
+    :data:`NOT_AVAILABLE_RAW`.
+    """
+    if isinstance(value, str):  # a value-table name (decode_choices)
+        return "".join(ch for ch in value.lower() if ch.isalpha()) in NOT_A_VALUE_CHOICES
+    number = float(value)
+    if (signal.minimum is not None and number < signal.minimum - 1e-9 * abs(signal.scale)) or (
+        signal.maximum is not None and number > signal.maximum + 1e-9 * abs(signal.scale)
+    ):
+        return True
+    raw: int = round((number - signal.offset) / signal.scale)
+    name = (signal.choices or {}).get(raw)
+    if name is not None and _not_a_value(message_name, signal, str(name)):
+        return True
+    return NOT_AVAILABLE_RAW.get((message_name, signal.name)) == raw
+
+
+def frame_to_json(frame: DecodedFrame, message: Any = None) -> dict[str, Any]:
+    """JSON-ready dict of one decoded ECU frame.
+
+    ``message``: the frame's cantools message; with it, every signal whose value means
+    error / not available (see :func:`_not_a_value`) is ``null``, never its raw number.
+    """
+    signals: dict[str, SignalValue | None] = dict(frame.signals)
+    if message is not None:
+        for name, value in frame.signals.items():
+            if _not_a_value(frame.name, message.get_signal_by_name(name), value):
+                signals[name] = None
     return {
         "t": frame.timestamp,
         "name": frame.name,
         "source": frame.source,
         "pgn": frame.id.pgn,
-        "signals": frame.signals,
+        "signals": signals,
     }
 
 
@@ -527,6 +641,8 @@ class Monitor:
         out: where status and JSON go.
         mode: ``"live"`` (redrawn block, for a terminal), ``"lines"`` (a status line every
             ``interval_s``), ``"json"`` (one object per ECU frame) or ``"quiet"``.
+        columns: live mode: the width its lines are broken to (None: the terminal's, read
+            at every redraw, so a resized terminal never wraps them).
     """
 
     def __init__(
@@ -538,6 +654,7 @@ class Monitor:
         mode: str = "live",
         interval_s: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
+        columns: int | None = None,
     ) -> None:
         """Set up; reads nothing yet."""
         if mode not in ("live", "lines", "json", "quiet"):
@@ -554,6 +671,7 @@ class Monitor:
         """Held by :meth:`run` while it feeds a frame: readers in other threads take it."""
         self.last_ecu_frame_at: float | None = None
         """``clock()`` when the latest ECU frame was fed."""
+        self.columns = columns
         self._clock = clock
         self._stop = threading.Event()
         self._drawn_lines = 0
@@ -596,7 +714,8 @@ class Monitor:
             return None
         self.last_ecu_frame_at = self._clock()
         if self.mode == "json":
-            self.out.write(json.dumps(frame_to_json(frame)) + "\n")
+            message = self.codec.message(frame.name)
+            self.out.write(json.dumps(frame_to_json(frame, message)) + "\n")
             self.out.flush()
         return frame
 
@@ -616,6 +735,11 @@ class Monitor:
         """Expire a DM1 BAM that stopped (T1); linear in the open sessions (0 or 1)."""
         self.transport.poll(self._clock())
 
+    @property
+    def ecu_seen(self) -> bool:
+        """True once any frame of the ECU was fed."""
+        return self.last_ecu_frame_at is not None
+
     def silence_s(self) -> float | None:
         """Seconds since the latest ECU frame (None: none yet)."""
         if self.last_ecu_frame_at is None:
@@ -626,6 +750,9 @@ class Monitor:
         """Draw the status block once (live: in place on a terminal)."""
         lines = self.state.plain_lines()
         if self.mode == "live":
+            # one column spare: some terminals wrap a line that fills the last column
+            columns = self.columns or shutil.get_terminal_size().columns
+            lines = fit_lines(lines, columns - 1)
             if self._drawn_lines:
                 self.out.write(f"\x1b[{self._drawn_lines}F")
             # a block that shrank leaves its old last lines: clear to the end of the screen
