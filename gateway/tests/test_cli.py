@@ -83,10 +83,13 @@ def test_sim_refuses_udp_multicast_outside_a_namespace(
 
 def test_monitor_command(capsys: pytest.CaptureFixture[str]) -> None:
     channel = f"fg-{uuid.uuid4().hex}"
-    assert main(["monitor", "-i", "virtual", "-c", channel, "--duration", "0.2", "--json"]) == 0
+    # nothing on the bus: no ECU seen, exit 1 (issue 15)
+    assert main(["monitor", "-i", "virtual", "-c", channel, "--duration", "0.2", "--json"]) == 1
     out = capsys.readouterr()
     assert out.out == ""
-    assert out.err.strip() == "summary: processed 0.0 m² (0.0000 ha), overlap 0.0 m² (0.0 %)"
+    err = out.err.strip().splitlines()
+    assert err[0] == "summary: processed 0.0 m² (0.0000 ha), overlap 0.0 m² (0.0 %)"
+    assert err[1].startswith("fieldgrid monitor: no ECU seen on ")
 
 
 def test_demo_without_daemon(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -554,7 +554,8 @@ def test_json_writes_null_for_not_available(codec: MessageCodec) -> None:
     for row in rows:
         by_name.setdefault(str(row["name"]), []).append(row["signals"])  # type: ignore[arg-type]
     area = by_name["FG_ProcessedAreaStatus"][0]
-    assert area["ProcessedArea"] is None and area["OverlapArea"] is None
+    assert area["ProcessedArea"] is None
+    assert area["OverlapArea"] is None
     assert area["SectionOn_1"] == 1
     lost, valid = by_name["FG_MachinePose"]
     assert lost == {"PoseX": None, "PoseY": None, "PoseHeading": None}
@@ -564,7 +565,8 @@ def test_json_writes_null_for_not_available(codec: MessageCodec) -> None:
     assert health["OwnBusLoad"] == 100.0
     assert health["CycleMeanTime"] == 40.95  # the whole 12-bit range is valid
     hint = by_name["FG_SectionHints"][0]
-    assert hint["SectionHint_1"] is None and hint["SectionHint_2"] == 0
+    assert hint["SectionHint_1"] is None
+    assert hint["SectionHint_2"] == 0
     assert hint["LookAheadDistance"] is None
     faults = by_name["DM1"][0]
     assert faults["AmberWarningLamp"] is None
@@ -591,7 +593,7 @@ def test_json_every_field_of_every_ecu_message_all_ones(codec: MessageCodec) -> 
             eps = 1e-9 * signal.scale
             assert signal.minimum - eps <= value <= signal.maximum + eps, (row["name"], name)
             raw = round((value - signal.offset) / signal.scale)
-            assert NOT_AVAILABLE_RAW.get((row["name"], name)) != raw, (row["name"], name)
+            assert NOT_AVAILABLE_RAW.get((str(row["name"]), name)) != raw, (row["name"], name)
     assert nulls >= 10
 
 
@@ -664,5 +666,7 @@ def test_pose_lost_keeps_the_last_pose_and_implement_width(codec: MessageCodec) 
     assert state.working_width_m == 18.0
     monitor.handle(lost)
     assert state.pose is None
-    assert state.last_pose == (4.0, 5.0, pytest.approx(6.2831))
+    assert state.last_pose is not None
+    assert state.last_pose[:2] == (4.0, 5.0)
+    assert state.last_pose[2] == pytest.approx(6.2831)
     assert state.pose_lost

@@ -20,13 +20,26 @@ import pytest
 from rich.style import Style
 from textual.pilot import Pilot
 
+import fieldgrid
+from fieldgrid.operator.map_view import (
+    SECTION_OFF,
+    SECTION_ON,
+    SECTION_UNKNOWN,
+    BufferedMirror,
+    Viewport,
+    implement_cells,
+)
 from fieldgrid.operator.monitor import Monitor, MonitorState
 from fieldgrid.operator.tui import (
+    IMPLEMENT_COLOURS,
+    STALE_COLOUR,
     STATE_COLOURS,
     STATE_NONE,
     STATE_OVERLAP,
     STATE_PROCESSED,
     CoverageMap,
+    FaultsScreen,
+    HelpScreen,
     MonitorApp,
     arrow_for,
     scale_bar,
@@ -204,7 +217,7 @@ def test_screen_after_known_frames(codec: MessageCodec) -> None:
             "processed 0.3100 ha",
             "overlap   200 m² 6.5 %",
             "speed 2.50 m/s 9.0 km/h MSS",
-            "pose 2.0 -3.0 m 90°",
+            "pose 2.0 -3.0 m 90.0°",
             "on    ██··████",
             "ahead ····▲▲?·",  # 7: not available, 8: work
             "look-ahead 1.2 m",
@@ -229,7 +242,7 @@ def test_screen_after_known_frames(codec: MessageCodec) -> None:
         assert screen[region.y + row][region.x + col] == "→"
         assert _colour_hex(_map_style(app, col, row).color) == "#ffffff"
         # block (6, 6) = x, y in [-2, 6): columns 19..26, text rows 3..6 (2 m each)
-        assert _halves(app, col, row - 1) == (STATE_PROCESSED, STATE_PROCESSED)
+        assert _halves(app, col + 1, row - 1) == (STATE_PROCESSED, STATE_PROCESSED)
         assert _halves(app, 19, 6) == (STATE_PROCESSED, STATE_OVERLAP)  # SW cell, lower half
         assert _halves(app, 20, 6) == (STATE_PROCESSED, STATE_PROCESSED)
         assert _halves(app, 26, 3) == (STATE_PROCESSED, STATE_PROCESSED)
@@ -453,6 +466,8 @@ class FakeEcu:
         self.commands: list[tuple[int, bytes]] = []
         """(source, data) of every Proprietary A command to the ECU."""
         self.transfers = 0
+        self.refresh_pause_s = 0.0
+        """Between the layout and the tiles of every refresh after the first (a slow one)."""
         self._seq = 0  # the summaries' sequence (one subscriber at a time here)
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -500,6 +515,14 @@ class FakeEcu:
                         )
                     )
 
+    def _pause(self, seconds: float) -> None:
+        """Send nothing but the status frames (every 0.1 s) for ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not self._stop.is_set():
+            for frame in _frames(self.codec):
+                self.bus.send(frame)
+            time.sleep(0.1)
+
     def _run(self) -> None:
         next_status = 0.0
         while not self._stop.is_set():
@@ -512,7 +535,10 @@ class FakeEcu:
                 continue
             source, data = self.commands[-1]
             if (data[0] == 0x01 and data[1] & 1) or data[0] == 0x02:  # a refresh
+                first = self.transfers == 0
                 self._send_tp(source, encode_layout(replace(LAYOUT, sequence=self._seq)))
+                if not first:
+                    self._pause(self.refresh_pause_s)
                 tiles = TileMessage((self._seq + 1) & 0xFFFF, True, True, (0, 0, 16), [_BLOCK])
                 self._send_tp(source, encode_tiles(tiles))
                 self._seq = (self._seq + 2) & 0xFFFF
@@ -529,14 +555,17 @@ def test_subscribed_map_refresh_and_unsubscribe(
             async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
                 for _ in range(200):  # claim (250 ms), subscribe, two transfers
                     await pilot.pause(0.05)
-                    if _halves(app, 23, 6) == (STATE_PROCESSED, STATE_PROCESSED):
+                    if _halves(app, 24, 6) == (STATE_PROCESSED, STATE_PROCESSED):
                         break
-                assert _halves(app, 23, 6) == (STATE_PROCESSED, STATE_PROCESSED)
+                assert _halves(app, 24, 6) == (STATE_PROCESSED, STATE_PROCESSED)
                 assert _halves(app, 19, 6) == (STATE_PROCESSED, STATE_OVERLAP)
                 assert _halves(app, 27, 3) == (STATE_NONE, STATE_NONE)
                 assert "processed 0.3100 ha" in "\n".join(_screen(app))
                 assert app.query_one(CoverageMap).border_title == "coverage 1 m/char"
                 before = len(ecu.commands)
+                # the refresh's tiles come 4 s after its layout (pressing a key in the pilot
+                # takes seconds on a loaded host)
+                ecu.refresh_pause_s = 4.0
                 await pilot.press("r")
                 for _ in range(40):
                     if app.refresh_requests:
@@ -547,6 +576,18 @@ def test_subscribed_map_refresh_and_unsubscribe(
                     await pilot.pause(0.05)
                     if any(d[0] == 0x02 for _s, d in ecu.commands[before:]):
                         break
+                # the refresh under way: its layout cleared the mirror, the old map stays
+                seen_old = False
+                for _ in range(200):
+                    await pilot.pause(0.05)
+                    assert _halves(app, 24, 6) == (STATE_PROCESSED, STATE_PROCESSED)
+                    old = "old map, refresh 0/1" in _text(app)
+                    seen_old = seen_old or old
+                    if seen_old and not old:
+                        break
+                assert seen_old
+                assert ecu.transfers == 4
+                assert _halves(app, 19, 6) == (STATE_PROCESSED, STATE_OVERLAP)  # the new map
 
             _run(app, body, SIZE)
             node_address = app.node.address
@@ -616,8 +657,11 @@ def test_in_a_real_terminal(tmp_path: Path) -> None:
     status_file = tmp_path / "exit-status"
     # The exit status goes to a file: tmux reports a dead pane's status only once it has reaped
     # the child, which a loaded host can delay past any reasonable wait.
+    # the fieldgrid under test (a work tree's, not only an installed one)
+    src = Path(fieldgrid.__file__).resolve().parents[1]
     env_cmd = (
-        f"sh -c 'TERM=xterm-256color COLORTERM=truecolor {sys.executable} {script}; "
+        f"sh -c 'PYTHONPATH={src} TERM=xterm-256color COLORTERM=truecolor "
+        f"{sys.executable} {script}; "
         f"echo $? > {status_file}'"
     )
 
@@ -652,8 +696,8 @@ def test_in_a_real_terminal(tmp_path: Path) -> None:
         assert "ahead ····▲▲?" in screen
         assert "SPN 520192 FMI 9 x3 speed input missing" in screen
         assert "speed 2.50 m/s 9.0 km/h MSS" in screen
-        # the "on" sections in their colour (truecolor: COLORTERM above)
-        assert "\x1b[38;2;46;157;74m██" in coloured
+        # the "on" sections in their colour, as on the map (truecolor: COLORTERM above)
+        assert "\x1b[38;2;63;169;245m██" in coloured
         # the map (subscribed: the fake ECU sent its tiles): north of the machine's arrow
         # the map (subscribed: the fake ECU sent its tiles), as in the pilot test: the arrow
         # at screen column 24, row 9; the row above holds the block's southern cells, its
@@ -662,7 +706,10 @@ def test_in_a_real_terminal(tmp_path: Path) -> None:
         cells = _sgr_cells(coloured.splitlines()[8])
         processed, overlap, none = (STATE_COLOURS[k] for k in (1, 2, 0))
         assert cells[20] == ("▀", processed, overlap)
-        assert cells[21:28] == [("▀", processed, processed)] * 7
+        assert cells[21:24] == cells[25:28] == [("▀", processed, processed)] * 3
+        # the implement across the heading, through the machine: section 2 on, 3 off
+        on, off = IMPLEMENT_COLOURS[SECTION_ON], IMPLEMENT_COLOURS[SECTION_OFF]
+        assert cells[24] == ("▀", on, off)
         assert cells[19] == cells[28] == ("▀", none, none)
         run("send-keys", "-t", session, "q")
         deadline = time.monotonic() + 30.0
@@ -684,3 +731,357 @@ def test_the_title_says_when_the_map_is_not_anchored() -> None:
     assert "MAP NOT ANCHORED: 96 m² held" in title_text(state)
     state.map_integrity = {"MapAnchor": 0, "HeldArea": 0, "DroppedArea": 0}
     assert "ANCHORED" not in title_text(state)
+
+
+# ---------------------------------------------------------------------- issue 15
+def _text(app: MonitorApp) -> str:
+    return "\n".join(_screen(app))
+
+
+def _half_colour(app: MonitorApp, col: int, half_row: int) -> str | None:
+    """The colour drawn at map half cell (col, half row): fg of the upper, bg of the lower."""
+    style = _map_style(app, col, half_row // 2)
+    return _colour_hex(style.color if half_row % 2 == 0 else style.bgcolor)
+
+
+def _style_of(app: MonitorApp, needle: str) -> Style:
+    """The style at the first character of ``needle`` on screen."""
+    for y, line in enumerate(_screen(app)):
+        x = line.find(needle)
+        if x >= 0:
+            return app.screen.get_style_at(x, y)
+    raise AssertionError(f"{needle!r} not on screen")
+
+
+def _pose_frame(codec: MessageCodec, x: float, y: float, heading: float) -> can.Message:
+    return codec.encode(
+        "FG_MachinePose", {"PoseX": x, "PoseY": y, "PoseHeading": heading}, source=ECU
+    )
+
+
+_LOST_POSE = {"PoseX": 0x7FFFFF, "PoseY": 0x7FFFFF, "PoseHeading": 0xFFFF}
+
+
+def test_help_and_quit_keys(codec: MessageCodec) -> None:
+    app = MonitorApp(_state(codec), coverage=_mirror())
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        assert "? help" in _screen(app)[-1]
+        await pilot.press("question_mark")
+        await pilot.pause()
+        assert isinstance(app.screen, HelpScreen)
+        text = _text(app)
+        for shown in ("q, Ctrl-C", "quit", "heading-up / north-up", "centre on the machine",
+                      "every active DM1 fault", "pan the map"):
+            assert shown in text, shown
+        await pilot.press("escape")
+        await pilot.pause()
+        assert not isinstance(app.screen, HelpScreen)
+        await pilot.press("ctrl+c")
+        await pilot.pause()
+
+    _run(app, body, SIZE)
+    assert not app.is_running
+
+
+def test_zoom_pan_centre_and_heading_up(codec: MessageCodec) -> None:
+    app = MonitorApp(_state(codec), coverage=_mirror())
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        cmap = app.query_one(CoverageMap)
+        region = cmap.content_region
+        assert cmap.machine_cell() == (23, 7)
+        await pilot.press("right")  # the view moves east by a quarter (11.5 m)
+        await pilot.pause()
+        assert cmap.machine_cell() == (12, 7)
+        assert _screen(app)[region.y + 7][region.x + 12] == "→"
+        assert _halves(app, 8, 6) == (STATE_PROCESSED, STATE_OVERLAP)  # the block went too
+        assert "panned, c centres" in _text(app)
+        await pilot.press("up")  # and north by a quarter of the height (7.5 m)
+        await pilot.pause()
+        assert cmap.machine_cell() == (12, 11)
+        await pilot.press("c")
+        await pilot.pause()
+        assert cmap.machine_cell() == (23, 7)
+        assert "panned" not in _text(app)
+        # heading-up: the machine heads east, so east is up, north is left
+        await pilot.press("h")
+        await pilot.pause()
+        assert _screen(app)[region.y + 7][region.x + 23] == "↑"
+        assert "coverage 1 m/char · heading-up" in _text(app)
+        assert "N← ├────────┤ 10 m" in _text(app)
+        # the block (x, y in [-2, 6)) is 1 .. 9 m north (left) and 4 m west (down) to 4 m
+        # east (up) of the machine (2, -3)
+        assert _halves(app, 17, 6) == (STATE_PROCESSED, STATE_PROCESSED)
+        assert _halves(app, 17, 8) == (STATE_PROCESSED, STATE_PROCESSED)
+        assert _halves(app, 25, 10) == (STATE_NONE, STATE_NONE)  # south-west of the machine
+        # the implement across the screen now, section 1 (north) on the left
+        on = IMPLEMENT_COLOURS[SECTION_ON]
+        assert on in (_half_colour(app, 18, 14), _half_colour(app, 18, 15))
+        assert _halves(app, 23, 3) == (STATE_NONE, STATE_NONE)  # nothing along the heading
+        assert _halves(app, 17, 3) == (STATE_NONE, STATE_NONE)  # 7 m east
+        await pilot.press("h")
+        await pilot.pause()
+        assert _screen(app)[region.y + 7][region.x + 23] == "→"
+        assert "N↑ ├" in _text(app)
+
+    _run(app, body, SIZE)
+
+
+def test_implement_sections_on_the_map(codec: MessageCodec) -> None:
+    # off a cell edge: (2.5, -3.5) heading east; section 1 (leftmost) is the northern one
+    state = _state(codec, [_pose_frame(codec, 2.5, -3.5, math.pi / 2)])
+    app = MonitorApp(state, coverage=_mirror(), update_s=0.05)
+    on, off = IMPLEMENT_COLOURS[SECTION_ON], IMPLEMENT_COLOURS[SECTION_OFF]
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        # 8 sections of 1.5 m (assumed: nothing sent DDI 67) from y = 2.5 down to -9.5, in
+        # column 23 (x in [2, 3)); half row h holds y in (11 - h, 12 - h]
+        assert "width 12.0 m assumed" in _text(app)
+        assert [_half_colour(app, 23, h) for h in (9, 10, 11)] == [on] * 3  # sections 1, 2
+        assert _half_colour(app, 23, 13) == off  # sections 3, 4
+        assert [_half_colour(app, 23, h) for h in range(16, 22)] == [on] * 6  # 5 .. 8
+        assert _half_colour(app, 23, 22) == STATE_COLOURS[STATE_NONE]  # beyond the implement
+        assert _half_colour(app, 22, 10) == STATE_COLOURS[STATE_PROCESSED]  # not across it
+        # the sections switch: the map follows
+        state.sections_on = [0] * 16
+        await pilot.pause(0.2)
+        assert [_half_colour(app, 23, h) for h in (10, 13, 18)] == [off] * 3
+        state.sections_on = []  # before any status: the state is unknown
+        await pilot.pause(0.2)
+        assert _half_colour(app, 23, 10) == IMPLEMENT_COLOURS[SECTION_UNKNOWN]
+        # a measured working width (DDI 67) of 6 m: 8 x 0.75 m, y from -0.5 to -6.5
+        state.working_width_m = 6.0
+        await pilot.pause(0.2)
+        assert "width 6.0 m\n" in _text(app) + "\n" or "width 6.0 m " in _text(app)
+        assert _half_colour(app, 23, 10) == STATE_COLOURS[STATE_PROCESSED]
+        assert _half_colour(app, 23, 17) == IMPLEMENT_COLOURS[SECTION_UNKNOWN]
+        assert _half_colour(app, 23, 19) == STATE_COLOURS[STATE_NONE]
+
+    _run(app, body, SIZE)
+
+
+def test_implement_cells_turn_with_the_heading() -> None:
+    view = Viewport((0.5, 0.5), 1.0, 21, 11)  # north-up, centre cell (10, 5): x, y in [0, 1)
+    north = implement_cells(view, (0.5, 0.5, 0.0), [2.0, 2.0], [SECTION_ON, SECTION_OFF])
+    # heading north: section 1 (on) west of the machine, section 2 (off) east, on row y 0..1
+    assert sorted(c for c, h in north) == [8, 9, 10, 11, 12]
+    assert {h for _c, h in north} == {11}
+    assert north[(8, 11)] == SECTION_ON
+    assert north[(12, 11)] == SECTION_OFF
+    assert north[(10, 11)] == SECTION_ON  # shared by both: on wins
+    south = implement_cells(view, (0.5, 0.5, math.pi), [2.0, 2.0], [SECTION_ON, SECTION_OFF])
+    assert south[(8, 11)] == SECTION_OFF
+    assert south[(12, 11)] == SECTION_ON
+    assert implement_cells(view, (0.5, 0.5, None), [2.0], [SECTION_ON]) == {}
+
+
+def test_silent_ecu_alert_and_stale_values(codec: MessageCodec) -> None:
+    silence = [0.1]
+    app = MonitorApp(_state(codec), coverage=_mirror(), update_s=0.05,
+                     silence=lambda: silence[0])
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        assert "SILENT" not in _text(app)
+        assert _colour_hex(_style_of(app, "SPN 520192").color) == "#ffb000"
+        silence[0] = 12.0
+        await pilot.pause(0.2)
+        screen = _screen(app)
+        assert screen[1].startswith(" ECU SILENT 12 s: grey values are stale")
+        # the whole width, in the alert colour
+        assert {_colour_hex(app.screen.get_style_at(x, 1).bgcolor) for x in (0, 40, 79)} == {
+            "#c01c28"
+        }
+        assert "ECU 0x80 SILENT 12 s" in screen[0]
+        for value in ("processed 0.3100 ha", "speed 2.50 m/s", "cycle 3.61", "SPN 520192"):
+            assert _colour_hex(_style_of(app, value).color) == STALE_COLOUR, value
+        col, row = app.query_one(CoverageMap).machine_cell() or (0, 0)
+        assert _colour_hex(_map_style(app, col, row).color) == STALE_COLOUR
+        silence[0] = 0.2  # it talks again
+        await pilot.pause(0.2)
+        assert "SILENT" not in _text(app)
+        assert _colour_hex(_style_of(app, "SPN 520192").color) == "#ffb000"
+
+    _run(app, body, SIZE)
+
+
+def test_pose_lost_alert_keeps_the_last_position(codec: MessageCodec) -> None:
+    monitor = Monitor(can.Bus(interface="virtual", channel=f"fg-{uuid.uuid4().hex}"), codec=codec)
+    monitor.bus.shutdown()
+    for msg in _frames(codec):
+        monitor.handle(msg)
+    app = MonitorApp(monitor.state, coverage=_mirror(), update_s=0.05)
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        assert "POSE LOST" not in _text(app)
+        monitor.handle(codec.encode("FG_MachinePose", _LOST_POSE, source=ECU, scaling=False,
+                                    strict=False))
+        await pilot.pause(0.2)
+        screen = _screen(app)
+        assert screen[1].startswith(
+            " POSE LOST: mapping stopped, the map shows the last known position"
+        )
+        assert "pose LOST, last 2.0 -3.0 m" in _text(app)
+        # the map stays at (2, -3) (the alert bar took a row: 14 rows, centre row 7 still)
+        cmap = app.query_one(CoverageMap)
+        region = cmap.content_region
+        assert cmap.machine_cell() == (23, 7)
+        assert _screen(app)[region.y + 7][region.x + 23] == "→"
+        assert _colour_hex(_map_style(app, 23, 7).color) == STALE_COLOUR
+        assert _halves(app, 19, 6) == (STATE_PROCESSED, STATE_OVERLAP)  # not moved
+        monitor.handle(_pose_frame(codec, 2.0, -3.0, math.pi / 2))
+        await pilot.pause(0.2)
+        assert "POSE LOST" not in _text(app)
+        assert _colour_hex(_map_style(app, 23, 7).color) == "#ffffff"
+
+    _run(app, body, SIZE)
+
+
+def test_no_ecu_and_pose_invalid_alerts() -> None:
+    state = MonitorState()
+    app = MonitorApp(state, coverage=TileMirror(), update_s=0.05)
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        assert _screen(app)[1].startswith(" NO ECU SEEN YET: nothing from fieldgridd")
+        state.ecu_address = ECU
+        state.diagnostics = {"PoseValid": 0}
+        await pilot.pause(0.2)
+        assert _screen(app)[1].startswith(" POSE LOST: mapping stopped, no position known")
+
+    _run(app, body, SIZE)
+
+
+def test_every_dm1_fault_is_reachable(codec: MessageCodec) -> None:
+    faults = [Dtc(520192 + k, 9, k + 1) for k in range(30)]
+    state = _state(codec, _bam(encode_dm1(Dm1(amber_warning_lamp=1, faults=faults)),
+                               j1939.PGN_DM1, ECU))
+    assert state.dm1 is not None
+    assert len(state.dm1.faults) == 30
+    app = MonitorApp(state, coverage=_mirror())
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        text = _text(app)
+        assert "SPN 520193 FMI 9 x2 heading input missing" in text
+        assert "… 28 more: d lists all 30" in text
+        await pilot.press("d")
+        await pilot.pause()
+        assert isinstance(app.screen, FaultsScreen)
+        text = _text(app)
+        assert "DM1: 30 active faults · amber lamp" in text
+        assert "SPN 520192 FMI 9 x1 speed input missing" in text
+        assert "SPN 520221 FMI 9 x30" not in text  # below: scroll
+        await pilot.press("end")
+        await pilot.pause()
+        assert "SPN 520221 FMI 9 x30 SPN 520221" in _text(app)
+        await pilot.press("escape")
+        await pilot.pause()
+        assert not isinstance(app.screen, FaultsScreen)
+        assert "… 28 more" in _text(app)
+
+    _run(app, body, SIZE)
+
+
+def test_layout_large_normal_small(codec: MessageCodec) -> None:
+    faults = [Dtc(520192 + k, 9, 1) for k in range(10)]
+    extra = _bam(encode_dm1(Dm1(amber_warning_lamp=1, faults=faults)), j1939.PGN_DM1, ECU)
+    app = MonitorApp(_state(codec, extra), coverage=_mirror())
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        text = _text(app)
+        assert app.layout_name == "normal"
+        assert "NAME" not in text
+        assert "hidden" not in text
+        assert "cycle 3.61 / 7.20 ms" in text
+        assert "… 8 more: d lists all 10" in text
+        await pilot.resize_terminal(120, 40)
+        await pilot.pause()
+        screen = _screen(app)
+        assert app.layout_name == "large"
+        assert len(screen) == 40
+        assert all(len(line) == 120 for line in screen)
+        text = "\n".join(screen)
+        for shown in ("NAME -", "pose ok  mapping on", "implement 8 x 1.50 m (assumed)",
+                      "cycle 3.61 / 7.20 ms", "SPN 520197 FMI 9 x1", "… 4 more: d lists all 10"):
+            assert shown in text, shown
+        await pilot.resize_terminal(60, 20)
+        await pilot.pause()
+        screen = _screen(app)
+        assert app.layout_name == "small"
+        assert len(screen) == 20
+        assert all(len(line) == 60 for line in screen)
+        text = "\n".join(screen)
+        assert "hidden below 80 x 24:" in text
+        assert "ECU health (enlarge)" in text
+        assert "cycle 3.61" not in text
+        for shown in ("processed 0.3100 ha", "on    ██··████", "… 10 more: d lists all 10"):
+            assert shown in text, shown
+        assert app.query_one(CoverageMap).machine_cell() is not None
+
+    _run(app, body, SIZE)
+
+
+def test_heading_shown_below_360(codec: MessageCodec) -> None:
+    app = MonitorApp(_state(codec, [_pose_frame(codec, 2.0, -3.0, 6.2831)]))
+
+    async def body(app: MonitorApp, _pilot: Pilot[None]) -> None:
+        assert "pose 2.0 -3.0 m 0.0°" in _text(app)
+        assert "360" not in _text(app)
+
+    _run(app, body, SIZE)
+
+
+def _refresh_layout() -> Layout:
+    return replace(LAYOUT, sequence=2)
+
+
+_NEW_BLOCK = Block(0, 3, 3, pack_states([STATE_PROCESSED] * 64))
+"""Coverage block (3, 3): x, y in [-26, -18) m: far from the machine's view at 1 m/char."""
+_NEAR_BLOCK = Block(0, 7, 6, pack_states([STATE_PROCESSED] * 64))
+"""Coverage block (7, 6): x in [6, 14), y in [-2, 6)."""
+
+
+def test_a_full_refresh_keeps_the_old_map_until_it_is_complete(codec: MessageCodec) -> None:
+    mirror = BufferedMirror()
+    mirror.apply(LAYOUT, ECU)
+    mirror.apply(TileMessage(1, True, True, (0, 0, 16), [_BLOCK]), ECU)
+    app = MonitorApp(_state(codec), coverage=mirror, update_s=0.05)
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        assert _halves(app, 20, 6) == (STATE_PROCESSED, STATE_PROCESSED)
+        # the refresh begins: layout, then a first message (start) without the old block
+        mirror.apply(_refresh_layout(), ECU)
+        mirror.apply(TileMessage(3, True, False, (0, 0, 16), [_NEAR_BLOCK]), ECU)
+        await pilot.pause(0.2)
+        assert mirror.blocks(0) == {(7, 6): _NEAR_BLOCK.states}  # the live mirror is cleared
+        assert _halves(app, 20, 6) == (STATE_PROCESSED, STATE_PROCESSED)  # the old map stays
+        assert _halves(app, 29, 6) == (STATE_NONE, STATE_NONE)  # not the half-built one
+        assert "coverage 1 m/char · old map, refresh 1/1" in _text(app)
+        # the last message (end): the new map at once
+        mirror.apply(TileMessage(4, False, True, (0, 0, 16), [_NEW_BLOCK]), ECU)
+        await pilot.pause(0.2)
+        assert _halves(app, 20, 6) == (STATE_NONE, STATE_NONE)
+        assert _halves(app, 29, 6) == (STATE_PROCESSED, STATE_PROCESSED)
+        assert "old map" not in _text(app)
+
+    _run(app, body, SIZE)
+
+
+def test_buffered_mirror_rules() -> None:
+    mirror = BufferedMirror()
+    mirror.apply(LAYOUT, ECU)  # the first refresh: nothing to keep
+    assert not mirror.refreshing
+    mirror.apply(TileMessage(1, True, True, (0, 0, 16), [_BLOCK]), ECU)
+    full = mirror.coverage_window(2.0, 2.0, 8, 8, 1.0)
+    assert any(any(row) for row in full)
+    mirror.apply(_refresh_layout(), ECU)
+    assert mirror.refreshing
+    assert mirror.refresh_progress() == (0, 1)
+    assert mirror.coverage_window(2.0, 2.0, 8, 8, 1.0) == full
+    # a refresh that restarts (a failed transfer) keeps the complete map, not a partial one
+    mirror.apply(TileMessage(3, True, False, (0, 0, 16), [_NEAR_BLOCK]), ECU)
+    mirror.apply(replace(LAYOUT, sequence=4), ECU)
+    assert mirror.coverage_window(2.0, 2.0, 8, 8, 1.0) == full
+    # another grid (a different map): the old one goes at once
+    mirror.apply(replace(LAYOUT, sequence=5, coverage_resolution_m=0.5), ECU)
+    assert not mirror.refreshing
+    assert not any(any(row) for row in mirror.coverage_window(2.0, 2.0, 8, 8, 1.0))

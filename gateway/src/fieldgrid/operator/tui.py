@@ -1,17 +1,25 @@
-"""The operator terminal of ``fieldgrid monitor``: a textual app for 80 x 24 and up (SSH).
+"""The operator terminal of ``fieldgrid monitor``: a textual app for 60 x 20 and up (SSH).
 
 It shows a :class:`fieldgrid.operator.monitor.MonitorState` (kept up to date by a receive
 thread, see :func:`run_tui`) and a coverage map drawn from anything with the
-:class:`CoverageSource` method (``fieldgrid.protocol.mirror.TileMirror``, mirrored by a subscribing
-:class:`~fieldgrid.protocol.node.GatewayNode`):
+:class:`~fieldgrid.operator.map_view.CoverageSource` method (a
+:class:`~fieldgrid.operator.map_view.BufferedMirror` mirrored by a subscribing
+:class:`~fieldgrid.protocol.node.GatewayNode`, which keeps the last complete map on screen
+during a full refresh):
 
-- the map: processed area (green) and overlap (red) around the machine, north up, the
-  machine as an arrow pointing along its heading in the middle, the scale in the frame;
-  each character is two map cells stacked (upper / lower half block), so cells are square;
+- an alert bar across the whole width when the ECU is silent, cannot claim, has not been
+  seen, or lost its pose; while the ECU is silent every value is greyed (stale), and a lost
+  pose keeps the map at the last known position with a grey marker;
+- the map: processed area (green) and overlap (red), the machine as an arrow along its
+  heading and the implement's sections across it (blue on, light grey off); north-up or
+  heading-up, zoomed and panned; each character is two map cells stacked (upper / lower
+  half block), so cells are square;
 - the section bar: per section on / off and the ECU's look-ahead hint;
-- area, overlap, speed, ECU health, bus load and the active DM1 faults in plain words.
+- area, overlap, speed, ECU health, bus load and the active DM1 faults in plain words (all
+  of them on ``d``); at 120 x 40 and more a details panel, below 80 x 24 the health panel
+  gives way to a note saying so.
 
-Keys: ``q`` quit, ``+`` / ``-`` zoom, ``r`` request a full refresh of the tile mirror.
+Keys: :data:`KEYS`.
 """
 
 from __future__ import annotations
@@ -20,19 +28,30 @@ import math
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager, nullcontext
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar
 
 import can
 from rich.segment import Segment
 from rich.style import Style
 from rich.text import Text
+from textual import events
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
-from textual.containers import Horizontal, Vertical
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.screen import ModalScreen
 from textual.strip import Strip
 from textual.widget import Widget
 from textual.widgets import Footer, Static
 
+from fieldgrid.operator.map_view import (
+    SECTION_OFF,
+    SECTION_ON,
+    SECTION_UNKNOWN,
+    BufferedMirror,
+    CoverageSource,
+    Viewport,
+    implement_cells,
+)
 from fieldgrid.operator.monitor import (
     HINT_NOT_AVAILABLE,
     HINT_NOT_INSTALLED,
@@ -41,24 +60,9 @@ from fieldgrid.operator.monitor import (
     Monitor,
     MonitorState,
     fault_text,
+    heading_degrees,
 )
-from fieldgrid.protocol.mirror import TileMirror
 from fieldgrid.protocol.node import ClaimState, GatewayNode
-
-
-class CoverageSource(Protocol):
-    """What the map reads: ``fieldgrid.protocol.mirror.TileMirror`` has it."""
-
-    def coverage_window(
-        self, x_m: float, y_m: float, cols: int, rows: int, metres_per_char: float
-    ) -> list[list[int]]:
-        """``rows`` lists of ``cols`` states (0 none, 1 processed, 2 overlap).
-
-        Row 0 is the northern edge, column 0 the western one, (x_m, y_m) the centre; each
-        entry covers a square of ``metres_per_char``.
-        """
-        ...  # pragma: no cover
-
 
 STATE_NONE, STATE_PROCESSED, STATE_OVERLAP = 0, 1, 2
 STATE_COLOURS = {
@@ -67,7 +71,15 @@ STATE_COLOURS = {
     STATE_OVERLAP: "#d03a2a",
 }
 """Map colours per coverage state (truecolor; terminals with fewer colours approximate)."""
+IMPLEMENT_COLOURS = {
+    SECTION_ON: "#3fa9f5",
+    SECTION_OFF: "#c8c8c8",
+    SECTION_UNKNOWN: "#6c6c6c",
+}
+"""Map colours of the implement's sections: on, off, state not received yet."""
 MARKER_COLOUR = "#ffffff"
+STALE_COLOUR = "#6c6c6c"
+"""Values the ECU has not refreshed (silent), and the marker of a lost pose."""
 ARROWS = "↑↗→↘↓↙←↖"
 """Machine marker by heading, clockwise from north in steps of 45°."""
 NO_HEADING_MARKER = "●"
@@ -75,6 +87,10 @@ ZOOM_LEVELS_M = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 """Metres per map cell (one character wide, half a character tall)."""
 DEFAULT_ZOOM_M = 1.0
 SCALE_LENGTHS_M = (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
+PAN_FRACTION = 0.25
+"""An arrow key moves the view by this share of its width (or height)."""
+DEFAULT_SECTION_WIDTH_M = 1.5
+"""fieldgridd's default section width: the map assumes it until an implement sends DDI 67."""
 ON_SYMBOL, OFF_SYMBOL, UNKNOWN_SYMBOL = "█", "·", "?"
 HINT_TUI_SYMBOLS = {
     HINT_WORK: "·",
@@ -84,9 +100,28 @@ HINT_TUI_SYMBOLS = {
 }
 """Section hints: ▲ = the ground ahead of the section is already processed."""
 ON_STYLE, OFF_STYLE, AHEAD_STYLE = "bold #2e9d4a", "#808080", "bold #e0c020"
-FAULT_ROWS = 3
+SECTION_ON_STYLE = f"bold {IMPLEMENT_COLOURS[SECTION_ON]}"
+FAULT_STYLE = "bold #ffb000"
 SILENT_AFTER_S = 2.5
 """The ECU sends FG_ frames every 1 s at the slowest (200 ms pose and hints)."""
+SMALL, NORMAL, LARGE = "small", "normal", "large"
+LARGE_SIZE = (120, 40)
+NORMAL_SIZE = (80, 24)
+FAULT_ROWS = {SMALL: 1, NORMAL: 3, LARGE: 7}
+"""DM1 rows in the panel per layout (``d`` lists every fault)."""
+HIDDEN_NOTE = "hidden below 80 x 24:\nECU health (enlarge)"
+KEYS = (
+    ("q, Ctrl-C", "quit"),
+    ("?", "this help"),
+    ("+ / -", "zoom in / out (0.25 .. 16 m per character)"),
+    ("arrows", "pan the map (the view stops following the machine)"),
+    ("c", "centre on the machine (and follow it again)"),
+    ("h", "heading-up / north-up"),
+    ("d", "every active DM1 fault"),
+    ("r", "full refresh of the map (the old map stays until the new one is complete)"),
+    ("Esc", "close help / fault list"),
+)
+"""Every key of the terminal, as ``?`` shows it."""
 
 
 def arrow_for(heading_rad: float | None) -> str:
@@ -109,11 +144,30 @@ def scale_bar(metres_per_char: float, max_chars: int = 16) -> str:
     return "├" + "─" * (chars - 2) + f"┤ {length} m"
 
 
+def section_geometry(state: MonitorState) -> tuple[list[float], bool]:
+    """Section widths (section 1 first) and whether they were measured.
+
+    The ECU publishes the section count and states, not the widths: the implement's working
+    width (DDI 67) shared equally when a node sends it, else :data:`DEFAULT_SECTION_WIDTH_M`.
+    """
+    count = state.section_count
+    if state.working_width_m is not None:
+        return [state.working_width_m / count] * count, True
+    return [DEFAULT_SECTION_WIDTH_M] * count, False
+
+
+def section_states(state: MonitorState) -> list[int]:
+    """Per section :data:`SECTION_ON` / :data:`SECTION_OFF`, or unknown before a status."""
+    if not state.sections_on:
+        return [SECTION_UNKNOWN] * state.section_count
+    return [SECTION_ON if on else SECTION_OFF for on in state.sections_on[: state.section_count]]
+
+
 class CoverageMap(Widget):
-    """The coverage map around the machine (north up, machine in the middle).
+    """The coverage map (machine in the middle unless panned), north-up or heading-up.
 
     ``metres_per_char`` is the width of one character = the side of one map cell; a
-    character shows two cells (upper half block: the northern one).
+    character shows two cells (upper half block: the one further up the screen).
     """
 
     DEFAULT_CSS = """
@@ -125,30 +179,78 @@ class CoverageMap(Widget):
         super().__init__(id=id)
         self.source = source
         self.zoom_index = ZOOM_LEVELS_M.index(DEFAULT_ZOOM_M)
+        self.heading_up = False
+        self.follow = True
+        """The view centres on the machine (False once panned, until ``c``)."""
         self.centre_m: tuple[float, float] = (0.0, 0.0)
-        self.heading_rad: float | None = None
-        self.has_pose = False
+        self.pose: tuple[float, float, float | None] | None = None
+        """The machine drawn: the latest pose, or the last known one (``stale``)."""
+        self.stale = False
         self.status: str | None = None
+        self.view: Viewport | None = None
         self.cells: list[list[int]] = []
-        """The states drawn last, row 0 north: 2 x height rows of width cells."""
+        """The states drawn last, half row 0 at the top: 2 x height rows of width cells."""
+        self.implement: dict[tuple[int, int], int] = {}
+        """Half cells of the implement's sections drawn last: (column, half row) -> state."""
+        self._sections: tuple[list[float], list[int]] = ([], [])
 
     @property
     def metres_per_char(self) -> float:
         """Current zoom: metres per character (width) = per map cell."""
         return ZOOM_LEVELS_M[self.zoom_index]
 
+    @property
+    def rotation(self) -> float | None:
+        """The heading up on screen (None: north-up, also heading-up without a heading)."""
+        if not self.heading_up or self.pose is None:
+            return None
+        return self.pose[2]
+
     def zoom(self, step: int) -> None:
         """``step`` > 0 zooms in (fewer metres per character)."""
         self.zoom_index = min(max(self.zoom_index - step, 0), len(ZOOM_LEVELS_M) - 1)
         self._titles()
 
+    def pan(self, right: int, up: int) -> None:
+        """Move the view by ``right`` / ``up`` steps of :data:`PAN_FRACTION` of its size."""
+        m = self.metres_per_char
+        dx = right * PAN_FRACTION * self.size.width * m
+        dy = up * PAN_FRACTION * 2 * self.size.height * m
+        h = self.rotation or 0.0
+        x, y = self.centre_m
+        # screen right / up as map directions (heading-up turns them by the heading)
+        self.centre_m = (
+            x + dx * math.cos(h) + dy * math.sin(h),
+            y - dx * math.sin(h) + dy * math.cos(h),
+        )
+        self.follow = False
+        self._titles()
+
+    def centre_on_machine(self) -> None:
+        """Follow the machine again."""
+        self.follow = True
+        self._titles()
+
+    def toggle_heading_up(self) -> None:
+        """Heading-up <-> north-up."""
+        self.heading_up = not self.heading_up
+        self._titles()
+
     def _titles(self) -> None:
-        title = f"coverage {self.metres_per_char:g} m/char"
-        self.border_title = f"{title} · {self.status}" if self.status else title
-        self.border_subtitle = f"N↑ {scale_bar(self.metres_per_char)}"
+        parts = [f"coverage {self.metres_per_char:g} m/char"]
+        if self.heading_up:
+            parts.append("heading-up")
+        if not self.follow:
+            parts.append("panned, c centres")
+        if self.status:
+            parts.append(self.status)
+        self.border_title = " · ".join(parts)
+        rotation = self.rotation
+        north = "N↑" if rotation is None else f"N{arrow_for(-rotation)}"
+        self.border_subtitle = f"{north} {scale_bar(self.metres_per_char)}"
 
     def set_status(self, status: str | None) -> None:
-        """Say why the map is empty (``waiting for tiles``) in its title; None: nothing."""
+        """Say why the map is empty or old (``waiting for tiles``) in its title; None: nothing."""
         if status != self.status:
             self.status = status
             self._titles()
@@ -159,7 +261,7 @@ class CoverageMap(Widget):
 
     def on_resize(self) -> None:
         """Fetch a window of the new size."""
-        self.update_view(self.centre_m if self.has_pose else None, self.heading_rad)
+        self.update_view(self.pose, stale=self.stale, sections=self._sections)
 
     def _grid_origin(self) -> tuple[float, float]:
         # the south-west corner of coverage summary cell (0, 0) when the source has a
@@ -172,30 +274,55 @@ class CoverageMap(Widget):
         return float(x), float(y)
 
     def marker_cell(self) -> tuple[int, int]:
-        """(column, text row) of the machine marker inside the map."""
+        """(column, text row) of the view's centre (the machine's while following)."""
         return self.size.width // 2, self.size.height // 2
 
-    def update_view(self, centre_m: tuple[float, float] | None, heading_rad: float | None) -> None:
-        """Centre on ``centre_m`` (map frame; None: no pose, centre on the origin) and redraw."""
-        self.has_pose = centre_m is not None
-        self.centre_m = centre_m if centre_m is not None else (0.0, 0.0)
-        self.heading_rad = heading_rad
+    def machine_cell(self) -> tuple[int, int] | None:
+        """(column, text row) of the machine marker; None without a pose or out of view."""
+        if self.view is None or self.pose is None:
+            return None
+        cell = self.view.half_cell_of(self.pose[0], self.pose[1])
+        return None if cell is None else (cell[0], cell[1] // 2)
+
+    def update_view(
+        self,
+        pose: tuple[float, float, float | None] | None,
+        *,
+        stale: bool = False,
+        sections: tuple[list[float], list[int]] = ([], []),
+    ) -> None:
+        """Draw ``pose`` (None: none known, the view on the origin) and redraw.
+
+        ``stale``: the pose is the last known one (lost since), drawn grey. ``sections``:
+        widths and states of the implement's sections, drawn across the heading.
+        """
+        self.pose, self.stale, self._sections = pose, stale, sections
+        if self.follow:
+            self.centre_m = (0.0, 0.0) if pose is None else (pose[0], pose[1])
         width, height = self.size.width, self.size.height
-        if self.source is None or width <= 0 or height <= 0:
-            self.cells = []
-        else:
-            mpc = self.metres_per_char
-            col, row = self.marker_cell()
-            ox, oy = self._grid_origin()
-            # Characters sit on the map's own grid (columns every mpc, text rows every
-            # 2 mpc from the coverage origin) so that summary cells are not smeared over
-            # two characters; the marker's character is the one holding the machine.
-            x0 = ox + mpc * (math.floor((self.centre_m[0] - ox) / mpc) - col)
-            y1 = oy + 2 * mpc * (math.floor((self.centre_m[1] - oy) / (2 * mpc)) + 1 + row)
-            self.cells = self.source.coverage_window(
-                x0 + width * mpc / 2, y1 - height * mpc, width, 2 * height, mpc
+        self.cells, self.implement, self.view = [], {}, None
+        if width > 0 and height > 0:
+            self.view = Viewport(
+                self.centre_m,
+                self.metres_per_char,
+                width,
+                height,
+                self.rotation,
+                self._grid_origin(),
             )
+            if self.source is not None:
+                self.cells = self.view.coverage(self.source)
+            if pose is not None and sections[0]:
+                self.implement = implement_cells(self.view, pose, *sections)
+        self._titles()
         self.refresh()
+
+    def _half_colour(self, x: int, h: int) -> str:
+        section = self.implement.get((x, h))
+        if section is not None:
+            return IMPLEMENT_COLOURS[section]
+        row = self.cells[h]
+        return STATE_COLOURS.get(row[x] if x < len(row) else 0, STATE_COLOURS[0])
 
     def render_line(self, y: int) -> Strip:
         """One text row: two map rows as upper / lower half blocks, plus the marker."""
@@ -203,28 +330,36 @@ class CoverageMap(Widget):
         if not self.cells or 2 * y + 1 >= len(self.cells):
             text = " no tile mirror (listen only)" if y == 0 and self.source is None else ""
             return Strip([Segment(text.ljust(width)[:width], Style(color="#808080"))])
-        top, bottom = self.cells[2 * y], self.cells[2 * y + 1]
-        col, row = self.marker_cell()
+        machine = self.machine_cell()
         segments: list[Segment] = []
         for x in range(width):
-            upper = STATE_COLOURS.get(top[x] if x < len(top) else 0, STATE_COLOURS[0])
-            lower = STATE_COLOURS.get(bottom[x] if x < len(bottom) else 0, STATE_COLOURS[0])
-            if self.has_pose and (x, y) == (col, row):
-                under = max(top[x] if x < len(top) else 0, bottom[x] if x < len(bottom) else 0)
-                style = Style(color=MARKER_COLOUR, bgcolor=STATE_COLOURS.get(under), bold=True)
-                segments.append(Segment(arrow_for(self.heading_rad), style))
+            upper, lower = self._half_colour(x, 2 * y), self._half_colour(x, 2 * y + 1)
+            if (x, y) == machine:
+                under = self._marker_background(x, y)
+                heading = self.pose[2] if self.pose is not None else None
+                marker = "↑" if self.rotation is not None else arrow_for(heading)
+                colour = STALE_COLOUR if self.stale else MARKER_COLOUR
+                segments.append(Segment(marker, Style(color=colour, bgcolor=under, bold=True)))
             else:
                 segments.append(Segment("▀", Style(color=upper, bgcolor=lower)))
         return Strip(Segment.simplify(segments), width)
 
+    def _marker_background(self, x: int, y: int) -> str:
+        for h in (2 * y, 2 * y + 1):
+            if (x, h) in self.implement:
+                return IMPLEMENT_COLOURS[self.implement[(x, h)]]
+        top, bottom = self.cells[2 * y], self.cells[2 * y + 1]
+        state = max(top[x] if x < len(top) else 0, bottom[x] if x < len(bottom) else 0)
+        return STATE_COLOURS.get(state, STATE_COLOURS[0])
+
 
 def section_text(state: MonitorState) -> Text:
-    """Two rows: ``on    ██··████`` and ``ahead ··▲▲····``, section 1 leftmost."""
+    """``on    ██··████``, ``ahead ··▲▲····``, the look-ahead and the implement's width."""
     count = state.section_count
     text = Text("on    ")
     if state.sections_on:
         for on in state.sections_on[:count]:
-            text.append(ON_SYMBOL if on else OFF_SYMBOL, ON_STYLE if on else OFF_STYLE)
+            text.append(ON_SYMBOL if on else OFF_SYMBOL, SECTION_ON_STYLE if on else OFF_STYLE)
     else:
         text.append(UNKNOWN_SYMBOL * count, OFF_STYLE)
     text.append("\nahead ")
@@ -236,6 +371,8 @@ def section_text(state: MonitorState) -> Text:
         text.append(UNKNOWN_SYMBOL * count, OFF_STYLE)
     ahead = "-" if state.look_ahead_m is None else f"{state.look_ahead_m:.1f} m"
     text.append(f"\nlook-ahead {ahead}")
+    widths, measured = section_geometry(state)
+    text.append(f"\nwidth {sum(widths):.1f} m" + ("" if measured else " assumed"))
     return text
 
 
@@ -251,17 +388,21 @@ def area_text(state: MonitorState) -> str:
 
 
 def speed_text(state: MonitorState) -> str:
-    """``speed 2.50 m/s 9.0 km/h MSS`` and ``pose 2.0 -3.0 m 90°``."""
+    """``speed 2.50 m/s 9.0 km/h MSS`` and ``pose 2.0 -3.0 m 90.0°`` (or ``pose lost``)."""
     speed = state.speed
     if speed is None:
         text = "speed -"
     else:
         value, label = speed
         text = f"speed {value:.2f} m/s {value * 3.6:.1f} km/h {label}"
-    if state.pose is None:
+    pose = state.pose
+    if pose is None and state.last_pose is not None:
+        x, y, _heading = state.last_pose
+        return text + f"\npose LOST, last {x:.1f} {y:.1f} m"
+    if pose is None:
         return text + "\npose -"
-    x, y, heading = state.pose
-    hdg = "-" if heading is None else f"{math.degrees(heading):.0f}°"
+    x, y, heading = pose
+    hdg = "-" if heading is None else heading_degrees(heading)
     return text + f"\npose {x:.1f} {y:.1f} m {hdg}"
 
 
@@ -283,6 +424,52 @@ def health_text(state: MonitorState) -> str:
     drops = bus.get("RxOverflow", "-")
     malformed = diag.get("RxMalformed", "-")
     return f"{cycle}\noverruns {overruns}  rx drops {drops}\nrx malformed {malformed}\n{load}\n{tp}"
+
+
+def details_text(state: MonitorState) -> str:
+    """The large layout's extra panel: NAME, heartbeat, map anchor, inputs, map work, layers."""
+    name = state.ecu_name
+    lines = [f"NAME {name}" if name is not None else "NAME -"]
+    if state.heartbeat_sequence is not None:
+        period = (
+            "-" if state.heartbeat_period_s is None else f"{state.heartbeat_period_s * 1000:.0f} ms"
+        )
+        lines.append(
+            f"heartbeat {period} seq {state.heartbeat_sequence} gaps {state.heartbeat_gaps}"
+        )
+    else:
+        lines.append("heartbeat -")
+    diag = state.diagnostics
+    if diag:
+        lines.append(
+            f"pose {'ok' if diag.get('PoseValid') else 'INVALID'}"
+            f"  mapping {'on' if diag.get('MappingActive') else 'off'}"
+            + ("  STORAGE FAULT" if diag.get("StorageFault") else "")
+        )
+    lines.append(state.anchor_text())
+    widths, measured = section_geometry(state)
+    lines.append(
+        f"implement {len(widths)} x {widths[0]:.2f} m" + (" (DDI 67)" if measured else " (assumed)")
+    )
+    trust = state.input_trust
+    if trust:
+        lines.append(
+            f"refused: implausible {trust.get('RxImplausible')} unclaimed "
+            f"{trust.get('RxUnclaimed')} our-addr {trust.get('AddressViolations')}"
+        )
+    schedule = state.map_schedule
+    if schedule:
+        lines.append(
+            f"map deferred {schedule['DeferredCycles']} late {schedule['LateSteps']}"
+            f" dropped {schedule['DroppedMeasurements']}"
+        )
+    for index, stats in sorted(state.layer_stats.items()):
+        refused = state.layer_refused.get(index, 0)
+        lines.append(
+            f"layer {index}: occ {stats['OccupiedCells']} free {stats['FreeCells']}"
+            + (f" REFUSED {refused}" if refused else "")
+        )
+    return "\n".join(lines)
 
 
 def title_text(state: MonitorState, silence_s: float | None = None) -> str:
@@ -313,17 +500,109 @@ def title_text(state: MonitorState, silence_s: float | None = None) -> str:
     return " │ ".join(parts)
 
 
-def fault_text_block(state: MonitorState, rows: int = FAULT_ROWS) -> Text:
-    """The DM1 panel: one fault a row (``SPN 520192 FMI 9 x3 speed input missing``)."""
+def alerts(state: MonitorState, silence_s: float | None) -> list[tuple[str, bool]]:
+    """The alert bar's lines, most serious first: (text, True for an error, False a warning)."""
+    out: list[tuple[str, bool]] = []
+    if state.ecu_address is None and state.cannot_claim is not None:
+        out.append(("ECU CANNOT CLAIM AN ADDRESS: it sends nothing, values are stale", True))
+    elif state.ecu_address is None:
+        out.append(("NO ECU SEEN YET: nothing from fieldgridd on this bus", False))
+    elif silence_s is not None and silence_s > SILENT_AFTER_S:
+        out.append((f"ECU SILENT {silence_s:.0f} s: grey values are stale", True))
+    if state.pose_lost:
+        where = (
+            "the map shows the last known position"
+            if state.last_pose is not None
+            else "no position known"
+        )
+        out.append((f"POSE LOST: mapping stopped, {where}", True))
+    return out
+
+
+def fault_lines(state: MonitorState) -> list[str]:
+    """One line per active DM1 fault (``SPN 520192 FMI 9 x3 speed input missing``)."""
+    dm1 = state.dm1
+    if dm1 is None:
+        return []
+    return [f"SPN {f.spn} FMI {f.fmi} x{f.occurrence} {fault_text(f.spn)}" for f in dm1.faults]
+
+
+def fault_text_block(state: MonitorState, rows: int = FAULT_ROWS[NORMAL]) -> Text:
+    """The DM1 panel: one fault a row; what does not fit is counted (``d`` lists all)."""
     dm1 = state.dm1
     if dm1 is None:
         return Text("no DM1 received", OFF_STYLE)
     if not dm1.faults:
         return Text("no active faults", ON_STYLE)
-    lines = [f"SPN {f.spn} FMI {f.fmi} x{f.occurrence} {fault_text(f.spn)}" for f in dm1.faults]
+    lines = fault_lines(state)
     if len(lines) > rows:
-        lines = [*lines[: rows - 1], f"… {len(lines) - rows + 1} more"]
-    return Text("\n".join(lines), "bold #ffb000")
+        more = len(lines) - rows + 1
+        lines = [*lines[: rows - 1], f"… {more} more: d lists all {len(lines)}"]
+    return Text("\n".join(lines), FAULT_STYLE)
+
+
+def layout_for(width: int, height: int) -> str:
+    """:data:`LARGE` from 120 x 40, :data:`SMALL` below 80 x 24, else :data:`NORMAL`."""
+    if width >= LARGE_SIZE[0] and height >= LARGE_SIZE[1]:
+        return LARGE
+    if width < NORMAL_SIZE[0] or height < NORMAL_SIZE[1]:
+        return SMALL
+    return NORMAL
+
+
+class HelpScreen(ModalScreen[None]):
+    """``?``: the key table."""
+
+    DEFAULT_CSS = """
+    HelpScreen { align: center middle; }
+    #help { width: auto; max-width: 90%; height: auto; border: round $primary;
+            background: $surface; padding: 0 1; }
+    """
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("escape,question_mark,q", "dismiss", "close"),
+    ]
+
+    def compose(self) -> ComposeResult:
+        """The key table."""
+        width = max(len(key) for key, _ in KEYS)
+        table = "\n".join(f"{key.ljust(width)}  {what}" for key, what in KEYS)
+        help_text = Static(table, id="help")
+        help_text.border_title = "keys"
+        yield help_text
+
+
+class FaultsScreen(ModalScreen[None]):
+    """``d``: every active DM1 fault, scrollable, kept up to date."""
+
+    DEFAULT_CSS = """
+    FaultsScreen { align: center middle; }
+    #fault-list { width: 90%; height: 80%; border: round $warning; background: $surface; }
+    """
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("escape,d,q", "dismiss", "close"),
+    ]
+
+    def __init__(self, lines: Callable[[], tuple[str, list[str]]]) -> None:
+        """``lines()``: the title and the fault lines (called under the app's lock)."""
+        super().__init__()
+        self._lines = lines
+        self._list = Static(id="faults-all")
+
+    def compose(self) -> ComposeResult:
+        """A scrolling list."""
+        scroll = VerticalScroll(self._list, id="fault-list")
+        scroll.border_subtitle = "↑↓ PgUp PgDn scroll · Esc closes"
+        yield scroll
+
+    def on_mount(self) -> None:
+        """Fill now and every half second."""
+        self._update()
+        self.set_interval(0.5, self._update)
+
+    def _update(self) -> None:
+        title, lines = self._lines()
+        self.query_one("#fault-list").border_title = title
+        self._list.update(Text("\n".join(lines) or "no active faults", FAULT_STYLE))
 
 
 class MonitorApp(App[None]):
@@ -338,24 +617,44 @@ class MonitorApp(App[None]):
         alive: checked at every redraw; the app exits once it returns False (the reader
             thread died).
         silence: seconds since the ECU's latest frame (None: none yet); over
-            :data:`SILENT_AFTER_S` the title says so.
+            :data:`SILENT_AFTER_S` the alert bar says so and the values are greyed.
     """
 
     CSS = """
     #title { height: 1; background: $primary-background; color: $text; }
+    #alert { height: auto; width: 100%; display: none; }
+    #alert.shown { display: block; }
     #main { height: 1fr; }
     #map { width: 1fr; }
     #side { width: 32; padding: 0 0 0 1; }
     #side Static { margin: 0 0 1 0; }
     #health { margin: 0; }
+    #details, #hidden { display: none; }
     #faults { height: 5; border: round $warning; }
+    .large #side { width: 48; }
+    .large #details { display: block; }
+    .large #faults { height: 9; }
+    .small #side { width: 24; }
+    .small #side Static { margin: 0; }
+    .small #health { display: none; }
+    .small #hidden { display: block; color: #808080; }
+    .small #faults { height: 3; }
     """
 
     ENABLE_COMMAND_PALETTE = False
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("q", "quit", "quit"),
+        Binding("ctrl+c", "quit", "quit", show=False, priority=True),
+        Binding("question_mark", "help", "help", key_display="?"),
         Binding("plus,equals_sign", "zoom(1)", "zoom in", key_display="+"),
         Binding("minus", "zoom(-1)", "zoom out", key_display="-"),
+        Binding("left", "pan(-1, 0)", "pan", show=False),
+        Binding("right", "pan(1, 0)", "pan", show=False),
+        Binding("up", "pan(0, 1)", "pan", show=False),
+        Binding("down", "pan(0, -1)", "pan", show=False),
+        Binding("c", "centre", "centre"),
+        Binding("h", "heading_up", "heading-up"),
+        Binding("d", "faults", "faults"),
         Binding("r", "full_refresh", "full refresh"),
     ]
 
@@ -382,28 +681,47 @@ class MonitorApp(App[None]):
         self.refresh_requests = 0
         self.refresh_sent: bool | None = None
         """Whether the latest ``r`` sent a refresh command (None: no ``r`` yet)."""
+        self.layout_name = NORMAL
+        """:data:`SMALL`, :data:`NORMAL` or :data:`LARGE`, from the terminal's size."""
         self._title = Static("fieldgrid monitor", id="title")
+        self._alert = Static(id="alert")
         self._map = CoverageMap(coverage, id="map")
-        self._panels = {name: Static(id=name) for name in ("area", "speed", "sections", "health")}
+        self._panels = {
+            name: Static(id=name) for name in ("area", "speed", "sections", "health", "details")
+        }
+        self._hidden = Static(HIDDEN_NOTE, id="hidden")
         self._faults = Static(id="faults")
         self._faults.border_title = "DM1"
         self.node: GatewayNode | None = None
         """The node that subscribes for the map (set by :func:`subscribed_app`)."""
 
     def compose(self) -> ComposeResult:
-        """Title, map | side panel, faults, key footer."""
+        """Title, alert bar, map | side panel, faults, key footer."""
         yield self._title
+        yield self._alert
         with Horizontal(id="main"):
             yield self._map
             with Vertical(id="side"):
                 yield from self._panels.values()
+                yield self._hidden
         yield self._faults
         yield Footer()
 
     def on_mount(self) -> None:
         """Draw now and every ``update_s``."""
+        self._apply_layout(self.size.width, self.size.height)
         self.update_view()
         self.set_interval(self.update_s, self.update_view)
+
+    def on_resize(self, event: events.Resize) -> None:
+        """Pick the layout for the new size."""
+        self._apply_layout(event.size.width, event.size.height)
+        self.update_view()
+
+    def _apply_layout(self, width: int, height: int) -> None:
+        self.layout_name = layout_for(width, height)
+        for name in (SMALL, NORMAL, LARGE):
+            self.set_class(name == self.layout_name, name)
 
     def update_view(self) -> None:
         """Copy the state into the widgets (and recompute the map window).
@@ -417,22 +735,44 @@ class MonitorApp(App[None]):
         with self._lock:
             state = self.state
             silent = self.silence() if self.silence is not None else None
+            stale = silent is not None and silent > SILENT_AFTER_S
             self._title.update(title_text(state, silent))
-            self._panels["area"].update(area_text(state))
-            self._panels["speed"].update(speed_text(state))
-            self._panels["sections"].update(section_text(state))
-            self._panels["health"].update(health_text(state))
-            self._faults.update(fault_text_block(state))
+            self._show_alerts(alerts(state, silent))
+            texts: dict[str, str | Text] = {
+                "area": area_text(state),
+                "speed": speed_text(state),
+                "sections": section_text(state),
+                "health": health_text(state),
+                "details": details_text(state),
+            }
+            for name, text in texts.items():
+                self._panels[name].update(_greyed(text) if stale else text)
+            faults = fault_text_block(state, FAULT_ROWS[self.layout_name])
+            self._faults.update(_greyed(faults) if stale else faults)
             dm1 = state.dm1
             self._faults.border_subtitle = "amber lamp" if dm1 is not None and dm1.amber_on else ""
             self._map.set_status(self.tiles_status())
-            pose = state.pose
+            pose = state.pose if state.pose is not None else state.last_pose
+            widths, _measured = section_geometry(state)
             self._map.update_view(
-                None if pose is None else (pose[0], pose[1]), None if pose is None else pose[2]
+                pose,
+                stale=stale or state.pose is None,
+                sections=(widths, section_states(state)),
             )
 
+    def _show_alerts(self, lines: list[tuple[str, bool]]) -> None:
+        self._alert.set_class(bool(lines), "shown")
+        text = Text()
+        for n, (line, error) in enumerate(lines):
+            style = "bold #ffffff on #c01c28" if error else "bold #000000 on #e5a50a"
+            # the whole width coloured: pad each line (the widget clips what is too long)
+            text.append(f" {line}".ljust(max(self.size.width, len(line) + 1)), style)
+            if n < len(lines) - 1:
+                text.append("\n")
+        self._alert.update(text)
+
     def tiles_status(self) -> str | None:
-        """Why the map has no tiles yet (None: it has them, or there is no map)."""
+        """Why the map has no tiles yet, or shows the previous map (None: neither)."""
         node = self.node
         if node is not None:
             core = node.core
@@ -442,6 +782,11 @@ class MonitorApp(App[None]):
                 return "claiming an address"
             if core.subscription is not None and core.subscription.refused:
                 return "refused by the ECU"
+        if isinstance(self.coverage, BufferedMirror):
+            progress = self.coverage.refresh_progress()
+            if progress is not None:
+                # the blocks received of about as many as the map shown has
+                return f"old map, refresh {progress[0]}/{progress[1]}"
         if self.coverage is not None and getattr(self.coverage, "layout", True) is None:
             return "waiting for tiles"
         return None
@@ -450,6 +795,36 @@ class MonitorApp(App[None]):
         """Zoom the map in (+1) or out (-1)."""
         self._map.zoom(step)
         self.update_view()
+
+    def action_pan(self, right: int, up: int) -> None:
+        """Pan the map a quarter of its size (the view stops following the machine)."""
+        self._map.pan(right, up)
+        self.update_view()
+
+    def action_centre(self) -> None:
+        """Centre on the machine and follow it."""
+        self._map.centre_on_machine()
+        self.update_view()
+
+    def action_heading_up(self) -> None:
+        """Toggle heading-up / north-up."""
+        self._map.toggle_heading_up()
+        self.update_view()
+
+    def action_help(self) -> None:
+        """Show the key table."""
+        self.push_screen(HelpScreen())
+
+    def action_faults(self) -> None:
+        """Show every active DM1 fault."""
+        self.push_screen(FaultsScreen(self._fault_list))
+
+    def _fault_list(self) -> tuple[str, list[str]]:
+        with self._lock:
+            lines = fault_lines(self.state)
+            dm1 = self.state.dm1
+        lamp = " · amber lamp" if dm1 is not None and dm1.amber_on else ""
+        return f"DM1: {len(lines)} active fault{'s' if len(lines) != 1 else ''}{lamp}", lines
 
     def action_full_refresh(self) -> None:
         """Ask the ECU for a full refresh of the mirrored tiles."""
@@ -461,14 +836,20 @@ class MonitorApp(App[None]):
             self.notify("no subscription: cannot request a refresh", severity="warning")
 
 
+def _greyed(text: str | Text) -> Text:
+    """``text`` in :data:`STALE_COLOUR` (its own colours dropped): a value not refreshed."""
+    plain = text.plain if isinstance(text, Text) else text
+    return Text(plain, STALE_COLOUR)
+
+
 def run_tui(monitor: Monitor, *, subscribe: bool = True, update_s: float = 0.25) -> None:
     """Show ``monitor``'s state until ``q``; it is fed in a receive thread.
 
     ``subscribe``: a :class:`~fieldgrid.protocol.node.GatewayNode` on the monitor's bus claims
     an address, subscribes to the ECU's tile summaries into a
-    :class:`~fieldgrid.protocol.mirror.TileMirror` (the map; ``r`` asks for a full refresh) and
-    hands every frame to :meth:`Monitor.handle`; unsubscribes at the end. Otherwise
-    :meth:`Monitor.run` reads the bus and nothing is sent (no map).
+    :class:`~fieldgrid.operator.map_view.BufferedMirror` (the map; ``r`` asks for a full
+    refresh) and hands every frame to :meth:`Monitor.handle`; unsubscribes at the end.
+    Otherwise :meth:`Monitor.run` reads the bus and nothing is sent (no map).
 
     Raises: what the reader's bus raised (``can.CanError``, OSError), after the app closed.
     """
@@ -507,11 +888,11 @@ def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[Moni
 
     A :class:`~fieldgrid.protocol.node.GatewayNode` on ``monitor.bus`` (the app's
     :attr:`MonitorApp.node`) claims an address, subscribes (renewing every 3 s), applies the
-    summaries to a :class:`~fieldgrid.protocol.mirror.TileMirror` and hands every frame to
-    :meth:`Monitor.handle`; ``r`` asks for a full refresh. Leaving the block unsubscribes and
-    stops the node (the bus stays open: its opener shuts it down).
+    summaries to a :class:`~fieldgrid.operator.map_view.BufferedMirror` and hands every frame
+    to :meth:`Monitor.handle`; ``r`` asks for a full refresh. Leaving the block unsubscribes
+    and stops the node (the bus stays open: its opener shuts it down).
     """
-    mirror = TileMirror()
+    mirror = BufferedMirror()
     node = GatewayNode(monitor.bus, codec=monitor.codec, mirror=mirror)
     # one lock for the state and the mirror: the node's, held while the app reads them
     monitor.lock = node.lock
