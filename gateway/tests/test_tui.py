@@ -321,6 +321,7 @@ def test_refresh_and_quit_keys(codec: MessageCodec) -> None:
         assert "full refresh requested" in [n.message for n in app._notifications]
         await pilot.press("q")
         await pilot.pause()
+        assert app.return_code == 0
 
     _run(app, body, SIZE)
     assert not app.is_running
@@ -777,8 +778,10 @@ def test_help_and_quit_keys(codec: MessageCodec) -> None:
         await pilot.press("escape")
         await pilot.pause()
         assert not isinstance(app.screen, HelpScreen)
-        await pilot.press("ctrl+c")
+        assert app.return_code is None
+        await pilot.press("ctrl+c")  # quits (textual's default only says how to quit)
         await pilot.pause()
+        assert app.return_code == 0
 
     _run(app, body, SIZE)
     assert not app.is_running
