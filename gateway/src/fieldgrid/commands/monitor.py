@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     subparsers.add_parser(
         "monitor",
         help="show the ECU's processed area, sections and health live",
-        description="Decode the fieldgrid ECU's messages and show its state.",
+        description="Decode the fieldgrid ECU's messages and show its state. Exit status 1 "
+        "when nothing was heard from the ECU.",
     ).defer_arguments(_add_arguments)
 
 
@@ -39,7 +40,10 @@ def _add_arguments(parser: CommandParser) -> None:
         "operator terminal; the default when stdout is not a terminal",
     )
     parser.add_argument(
-        "--json", action="store_true", help="one JSON object per decoded ECU message on stdout"
+        "--json",
+        action="store_true",
+        help="one JSON object per decoded ECU message on stdout (null for a value that is "
+        "not available or an error)",
     )
     parser.add_argument(
         "--lines",
