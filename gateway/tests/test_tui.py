@@ -235,8 +235,9 @@ def test_screen_after_known_frames(codec: MessageCodec) -> None:
         ):
             assert shown in text, shown
         # the map: machine (2, -3) heading east in the middle (46 x 15 characters)
-        col, row = app.query_one(CoverageMap).marker_cell()
-        assert (col, row) == (23, 7)
+        machine = app.query_one(CoverageMap).machine_cell()
+        assert machine == (23, 7)
+        col, row = machine
         region = app.query_one(CoverageMap).content_region
         assert (region.width, region.height) == (46, 15)
         assert screen[region.y + row][region.x + col] == "→"
@@ -399,7 +400,10 @@ def test_nothing_received_yet() -> None:
         ):
             assert shown in text, shown
         # no pose: no marker, an empty map
-        col, row = app.query_one(CoverageMap).marker_cell()
+        cmap = app.query_one(CoverageMap)
+        assert cmap.machine_cell() is None
+        assert cmap.view is not None
+        col, row = cmap.view.centre_cell
         assert _halves(app, col, row) == (STATE_NONE, STATE_NONE)
 
     _run(app, body, SIZE)
@@ -823,7 +827,11 @@ def test_zoom_pan_centre_and_heading_up(codec: MessageCodec) -> None:
         assert on in (_half_colour(app, 18, 14), _half_colour(app, 18, 15))
         assert _halves(app, 23, 3) == (STATE_NONE, STATE_NONE)  # nothing along the heading
         assert _halves(app, 17, 3) == (STATE_NONE, STATE_NONE)  # 7 m east
-        await pilot.press("h")
+        # panning heading-up: "up" is along the heading (east), the machine falls behind
+        await pilot.press("up")
+        await pilot.pause()
+        assert cmap.machine_cell() == (23, 11)
+        await pilot.press("c", "h")
         await pilot.pause()
         assert _screen(app)[region.y + 7][region.x + 23] == "→"
         assert "N↑ ├" in _text(app)

@@ -273,10 +273,6 @@ class CoverageMap(Widget):
         x, y = origin(0, 0)
         return float(x), float(y)
 
-    def marker_cell(self) -> tuple[int, int]:
-        """(column, text row) of the view's centre (the machine's while following)."""
-        return self.size.width // 2, self.size.height // 2
-
     def machine_cell(self) -> tuple[int, int] | None:
         """(column, text row) of the machine marker; None without a pose or out of view."""
         if self.view is None or self.pose is None:
@@ -823,7 +819,9 @@ class MonitorApp(App[None]):
         with self._lock:
             lines = fault_lines(self.state)
             dm1 = self.state.dm1
-        lamp = " · amber lamp" if dm1 is not None and dm1.amber_on else ""
+        if dm1 is None:
+            return "DM1: none received", []
+        lamp = " · amber lamp" if dm1.amber_on else ""
         return f"DM1: {len(lines)} active fault{'s' if len(lines) != 1 else ''}{lamp}", lines
 
     def action_full_refresh(self) -> None:
