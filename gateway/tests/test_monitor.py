@@ -14,6 +14,7 @@ import can
 import pytest
 
 from fieldgrid.operator.monitor import (
+    ECU_MESSAGES,
     NOT_AVAILABLE_RAW,
     Monitor,
     MonitorState,
@@ -577,7 +578,7 @@ def test_json_writes_null_for_not_available(codec: MessageCodec) -> None:
 def test_json_every_field_of_every_ecu_message_all_ones(codec: MessageCodec) -> None:
     """Every ECU message with every signal at its "not available" all-ones raw value: each
     JSON value is null or a value inside the DBC's range, never a scaled sentinel."""
-    names = [n for n in codec.names if n.startswith("FG_")]
+    names = list(ECU_MESSAGES)  # what the ECU sends (not the commands it takes)
     rows = _json_rows(_feed(codec, [_all_ones(codec, n) for n in names], mode="json"))
     assert sorted(str(r["name"]) for r in rows) == sorted(names)
     nulls = 0
