@@ -202,8 +202,10 @@ int main(int argc, char** argv) {
   const fg::bench::Figures pf = fg::bench::figures(cpu_ns);
   std::printf("| cycle, CPU time of the thread (no preemption) | %.1f µs | %.1f µs | %.1f µs |\n",
               pf.worst_us, pf.p99_us, pf.mean_us);
+  double map_mean_us = 0.0;
   for (int s = 0; s < kStages; ++s) {
     const fg::bench::Figures sf = fg::bench::figures(stage_ns[static_cast<std::size_t>(s)]);
+    if (static_cast<fg::app::Stage>(s) == fg::app::Stage::kMap) map_mean_us = sf.mean_us;
     std::printf("| stage %s (the daemon's own timing) | %.0f µs | %.0f µs | %.1f µs |\n",
                 fg::app::stage_name(static_cast<fg::app::Stage>(s)), sf.worst_us, sf.p99_us,
                 sf.mean_us);
@@ -284,6 +286,15 @@ int main(int argc, char** argv) {
       "ended after the budget; the longest time from a measurement to its last step %.1f ms\n",
       static_cast<unsigned long long>(d.costs().budget_us()), deferred, o.cycles,
       100.0 * deferred / o.cycles, late, static_cast<double>(d.map_latency_worst_us()) / 1e3);
+  // The schedule check's plan beside what the run spent in the map stage.
+  const double budget_ms_per_s = static_cast<double>(d.costs().budget_us()) * 1e3 /
+                                 static_cast<double>(config.cycle.period_us);
+  std::printf(
+      "planned (the schedule check): %.1f of %.1f ms a second (%.0f %% of the budget); the map "
+      "stage's mean: %.0f %% of the budget\n",
+      d.costs().sustained_us_per_s() / 1e3, budget_ms_per_s,
+      100.0 * d.costs().sustained_us_per_s() / 1e3 / budget_ms_per_s,
+      map_mean_us * 100.0 / static_cast<double>(d.costs().budget_us()));
   std::printf(
       "\n| map steps (whole run) | steps | mean | worst | estimate | worst / estimate |\n"
       "|---|---:|---:|---:|---:|---:|\n");
