@@ -28,6 +28,7 @@
 #include "ism/camera/camera_bbox.h"
 #include "ism/camera/camera_contradicting.h"
 #include "ism/camera/camera_ipm.h"
+#include "ism/camera/camera_test_support.h"
 #include "ism/geometry.h"
 #include "ism/patch_set.h"
 #include "sensor/camera_frame.h"
@@ -133,10 +134,11 @@ struct IpmRig {
 
 using CellValues = std::map<std::pair<std::int32_t, std::int32_t>, std::array<std::uint16_t, 2>>;
 
+/// The two patches' cells, entries and the IPM's rows alike (ism::testing::patch_cells).
 CellValues cells_of(const IsmPatch& a, const IsmPatch& b) {
   CellValues out;
-  for (std::uint32_t k = 0; k < a.size(); ++k) out[{a[k].i, a[k].j}][0] = a[k].a;
-  for (std::uint32_t k = 0; k < b.size(); ++k) out[{b[k].i, b[k].j}][1] = b[k].a;
+  for (const IsmPatch::Entry& e : ism::testing::patch_cells(a)) out[{e.i, e.j}][0] = e.a;
+  for (const IsmPatch::Entry& e : ism::testing::patch_cells(b)) out[{e.i, e.j}][1] = e.a;
   return out;
 }
 
@@ -609,7 +611,8 @@ void max_load_insert(benchmark::State& st, int which, int bands = 1) {
   rig->reset();
   rig->ipm.insert(img, max_load_pose(0), rig->grid, rig->ipm_set);
   rig->contradicting.insert(img, max_load_pose(0), rig->grid, rig->contradicting_set);
-  const double cells = which == 1 ? rig->patches[5]->size() : rig->patches[1]->size();
+  const auto cells = static_cast<double>(which == 1 ? rig->patches[5]->cell_count()
+                                                    : rig->patches[1]->cell_count());
   int f = 0;
   for (auto _ : st) {
     rig->reset();
