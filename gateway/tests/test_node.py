@@ -347,7 +347,9 @@ def test_single_frames_are_decoded_and_delivered_dm1_as_a_message() -> None:
     dm1 = can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_DM1, ECU), is_extended_id=True,
                       data=bytes((0x04, 0xFF, 0, 0xF0, 0xE9, 1, 0xFF, 0xFF)))
     core.feed(dm1, 1.1)
-    core.feed(claim(GW, NAME), 1.2)  # our own echo: not delivered
+    echo = claim(GW, NAME)
+    echo.is_rx = False  # our own transmission, handed back by the bus: not delivered
+    core.feed(echo, 1.2)
     got = core.deliveries()
     assert isinstance(got[0], DecodedFrame)
     assert got[0].name == "AddressClaimed"

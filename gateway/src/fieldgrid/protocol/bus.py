@@ -96,8 +96,12 @@ class EchoFilterBus(can.BusABC):
 
     Every sent frame is remembered (arbitration id, extended flag, data) for
     ``expiry_s``; the first received copy of it is dropped, later copies (another node
-    sending the same frame) pass. At most ``capacity`` frames are remembered (the oldest
-    are forgotten first), so memory is bounded. ``send`` and ``recv`` cost amortised O(1).
+    sending the same frame, e.g. a twin's address claim) pass. Which of two identical copies
+    is the echo does not matter: they are the same frame. A send that raises is forgotten.
+    ``expiry_s`` is generous (an echo on loopback comes within microseconds): an echo read
+    after it would pass as a foreign frame, and our own claim taken for a twin's. At most
+    ``capacity`` frames are remembered (the oldest are forgotten first), so memory is
+    bounded. ``send`` and ``recv`` cost amortised O(1).
 
     Raises: whatever the wrapped bus raises.
     """
@@ -106,7 +110,7 @@ class EchoFilterBus(can.BusABC):
         self,
         bus: can.BusABC,
         *,
-        expiry_s: float = 1.0,
+        expiry_s: float = 2.0,
         capacity: int = 4096,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -154,7 +158,18 @@ class EchoFilterBus(can.BusABC):
             self._order.append((now, key))
             self._pending.setdefault(key, collections.deque()).append(now)
             self._expire(now)
-        self.inner.send(msg, timeout)
+        try:
+            self.inner.send(msg, timeout)
+        except BaseException:
+            # No echo will come: a stale entry would swallow another node's identical frame
+            # (a twin's address claim, which must be seen).
+            with self._lock:
+                times = self._pending.get(key)
+                if times and times[-1] == now:
+                    times.pop()
+                    if not times:
+                        del self._pending[key]
+            raise
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout

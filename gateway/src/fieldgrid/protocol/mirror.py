@@ -15,6 +15,10 @@ The tile-view dump (``fieldgridd --dump-tiles FILE``) is::
 
 :func:`read_tile_dump` reads it, :func:`write_tile_dump` writes one, :func:`compare_views`
 lists the differences between two views.
+
+A mirror can also be rebuilt passively, from the summaries the ECU sends to *another*
+gateway: :class:`SummaryFollower` follows one such stream, :class:`PassiveMap` adds a passive
+transport reassembler in front of it (a listen-only monitor, a replayed log).
 """
 
 from __future__ import annotations
@@ -24,22 +28,29 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
+
 from fieldgrid.errors import MessageDecodeError
+from fieldgrid.protocol import j1939
 from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
     BLOCK_BYTES,
     BLOCK_RECORD_BYTES,
     BLOCK_SIDE,
+    CMD_SUBSCRIBE,
     COVERAGE_OVERLAP,
     COVERAGE_PROCESSED,
+    KIND_LAYOUT,
     LAYER_COVERAGE,
     Layout,
     Summary,
     TileMessage,
     cell_state,
     decode_layout,
+    decode_summary,
     encode_layout,
 )
+from fieldgrid.protocol.transport import ReassembledMessage, TransportReceiver
 
 View = dict[int, dict[tuple[int, int], bytes]]
 """Layer id -> (bx, by) -> 16 bytes of states (non-zero blocks only)."""
@@ -284,6 +295,118 @@ def _paint_block(
                 bits = row_bits[v] & mask
                 best = max(best, _MAX_IN_BYTE[bits & 0xFF], _MAX_IN_BYTE[bits >> 8])
             line[c] = best
+
+
+# ---------------------------------------------------------------------- passive
+FOLLOW_SWITCH_S = 12.0
+"""A followed stream silent this long gives way to another one at its next Layout (the ECU
+drops a subscription 10 s after its last renewal)."""
+_TRANSPORT_PGNS = (j1939.PGN_TP_CM, j1939.PGN_TP_DT, j1939.PGN_ETP_CM, j1939.PGN_ETP_DT)
+
+
+class SummaryFollower:
+    """Rebuild a mirror from the summaries an ECU sends to a gateway we are not.
+
+    Feed it every reassembled message (:meth:`feed`) and the Proprietary A single frames
+    (:meth:`observe_command`: a subscribe sets the layer mask of its stream, which a refresh
+    start clears). It follows one ECU -> subscriber stream: the first whose Layout it sees (a
+    Layout opens every full refresh, so the mirror is whole from there on); another stream's
+    Layout takes over only when the followed one has been silent for
+    :data:`FOLLOW_SWITCH_S`. Summaries before that Layout, and of other streams, are not
+    applied. A message we missed (a lost frame: the transfer cannot be reassembled) shows as
+    a sequence gap of the mirror and is mended at the stream's next refresh only: we cannot
+    ask for one.
+
+    Cost: :meth:`feed` O(1) for a message not applied, as :meth:`TileMirror.apply` otherwise.
+    """
+
+    def __init__(self, mirror: TileMirror | None = None) -> None:
+        """Follow into ``mirror`` (default: a new one)."""
+        self.mirror = mirror if mirror is not None else TileMirror()
+        self.stream: tuple[int, int] | None = None
+        """(ECU address, subscriber address) followed, None before the first Layout."""
+        self.applied = 0
+        """Summaries applied to the mirror (monotonic)."""
+        self.switches = 0
+        """Streams taken up (the first one included)."""
+        self.decode_errors = 0
+        """Messages of the followed stream that did not decode."""
+        self._masks: dict[tuple[int, int], int] = {}
+        self._last_at = 0.0
+
+    def observe_command(self, ident: j1939.J1939Id, data: bytes) -> None:
+        """Note the layer mask of a subscribe command (any other frame is ignored)."""
+        if ident.pgn != j1939.PGN_PROPRIETARY_A or len(data) != 8 or data[0] != CMD_SUBSCRIBE:
+            return
+        stream = (ident.destination, ident.source)
+        self._masks[stream] = data[4] | (data[5] << 8)
+        if stream == self.stream:
+            self.mirror.layers = self._masks[stream]
+
+    def feed(self, m: ReassembledMessage) -> bool:
+        """Apply ``m`` if it belongs to the followed stream (or opens one); True if applied."""
+        if m.pgn != j1939.PGN_PROPRIETARY_A or m.destination == j1939.GLOBAL_ADDRESS:
+            return False
+        stream = (m.source, m.destination)
+        if stream != self.stream:
+            if m.data[:1] != bytes((KIND_LAYOUT,)):
+                return False
+            if self.stream is not None and m.timestamp - self._last_at < FOLLOW_SWITCH_S:
+                return False
+        try:
+            summary = decode_summary(m.data)
+        except MessageDecodeError:
+            if stream == self.stream:
+                self.decode_errors += 1
+            return False
+        if stream != self.stream:
+            self.stream = stream
+            self.switches += 1
+            self.mirror.layers = self._masks.get(stream, ALL_LAYERS)
+            self.mirror.last_sequence.pop(m.source, None)  # another stream, another numbering
+        self.mirror.apply(summary, m.source)
+        self._last_at = m.timestamp
+        self.applied += 1
+        return True
+
+
+class PassiveMap:
+    """A mirror rebuilt from any transfer heard, by a passive transport receiver.
+
+    A :class:`TransportReceiver` that answers nothing, in front of a :class:`SummaryFollower`.
+
+    For a monitor that only listens, or one watching a replayed log: the summaries recorded
+    there were sent to the gateway that subscribed then.
+
+    Cost: :meth:`feed` O(1) per frame, plus :meth:`SummaryFollower.feed` per completed
+    transfer; :meth:`poll` linear in the open transfers.
+    """
+
+    def __init__(self, mirror: TileMirror | None = None) -> None:
+        """Rebuild into ``mirror`` (default: a new one)."""
+        self.transport = TransportReceiver(None)
+        self.follower = SummaryFollower(mirror)
+
+    @property
+    def mirror(self) -> TileMirror:
+        """The mirror being rebuilt."""
+        return self.follower.mirror
+
+    def feed(self, msg: can.Message, now: float) -> None:
+        """Feed one frame heard on the bus (``now``: seconds, the transfers' clock)."""
+        if not msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return
+        ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
+        if ident.pgn in _TRANSPORT_PGNS:
+            self.transport.feed(msg, now)
+            for m in self.transport.messages():
+                self.follower.feed(m)
+        else:
+            self.follower.observe_command(ident, bytes(msg.data))
+
+    def poll(self, now: float) -> None:
+        """Drop transfers that timed out."""
+        self.transport.poll(now)
 
 
 # ---------------------------------------------------------------------- dump file

@@ -4,13 +4,27 @@
 and returns the frames to send); :class:`GatewayNode` runs a core on a bus in one receive
 thread.
 
-* J1939-81 address claim: AddressClaimed at :meth:`GatewayCore.start`, the address is ours
-  250 ms later; a contender with a lower NAME wins, we move to a free address of 128..247
-  when arbitrary-address capable (else, and when none is free, "cannot claim" from 254 after
-  a NAME-seeded 0..153 ms delay); requests for PGN 0xEE00 are answered, other requests sent
-  to us are NACKed.
+* NAME: function 28 (off-vehicle gateway), manufacturer 0x7FE, identity number from
+  :class:`NodeOptions` or, by default, :func:`host_identity` (a hash of the machine id and
+  the command's purpose), so two gateways on two hosts, or a monitor and an export on one,
+  carry different NAMEs.
+* J1939-81 / ISO 11783-5 address claim: AddressClaimed at :meth:`GatewayCore.start`, the
+  address is ours 250 ms later; a contender with a lower NAME wins, we move to a free address
+  of 128..247 when arbitrary-address capable (else, and when none is free, "cannot claim" from
+  254 after a NAME-seeded 0..153 ms delay); requests for PGN 0xEE00 are answered, other
+  requests sent to us are NACKed.
+* A claim of our own address with our own NAME is a *twin* (two gateways configured alike):
+  no NAME wins, so an arbitrary-address-capable node moves to a randomly chosen free address
+  (both twins do, each with its own random source, so they part), and one that is not goes
+  to cannot claim; :attr:`GatewayCore.problem` says why. Every frame the core is fed is
+  taken as another node's, except those marked ``is_rx=False`` (python-can's flag for our
+  own transmissions on a bus opened with ``receive_own_messages``): udp_multicast's echoes
+  are removed before, by :class:`~fieldgrid.protocol.bus.EchoFilterBus`.
 * A :class:`~fieldgrid.protocol.transport.TransportReceiver` at our address reassembles BAM and the
-  transfers to us (RTS/CTS, ETP).
+  transfers to us (RTS/CTS, ETP), and follows the transfers between other nodes too: while
+  our own subscription delivers nothing (not subscribed, refused, an ECU that does not
+  answer such as a replayed log), the mirror is rebuilt from the summaries the ECU sends
+  another gateway (:class:`~fieldgrid.protocol.mirror.SummaryFollower`).
 * The ECU is found by the source of its FG_ messages (PGN 0xFF10..0xFF16) and followed by its
   NAME when it moves. :meth:`GatewayCore.subscribe` sends the Proprietary A subscribe command
   (with a refresh), renews it every 3 s, and asks for a full refresh when the summaries'
@@ -24,12 +38,16 @@ thread.
 from __future__ import annotations
 
 import enum
+import hashlib
 import logging
 import queue
+import random
+import socket
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import TypeVar
 
@@ -40,7 +58,7 @@ from fieldgrid.errors import MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.bus import EchoFilterBus
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
-from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.mirror import PassiveMap, TileMirror
 from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
     KIND_TILES,
@@ -71,6 +89,9 @@ GATEWAY_MANUFACTURER = 0x7FE
 """Manufacturer code of the project's nodes (as the simulator's)."""
 ARBITRARY_FIRST = 128
 ARBITRARY_LAST = 247
+IDENTITY_BITS = 21
+MACHINE_ID_FILES = ("/etc/machine-id", "/var/lib/dbus/machine-id")
+"""Where :func:`host_identity` reads the host's stable id (systemd's, then D-Bus's)."""
 CLAIM_SETTLE_S = 0.250
 RANDOM_DELAY_STEP_S = 0.0006
 """Cannot-claim delay: 0.6 ms x (0..255), 0..153 ms (as the firmware's claimer)."""
@@ -89,15 +110,72 @@ _T = TypeVar("_T")
 _log = logging.getLogger(__name__)
 
 
-def default_name(identity: int = 0, *, function: int = GATEWAY_FUNCTION) -> j1939.Name:
-    """The gateway's NAME: agriculture, off-vehicle gateway, arbitrary address capable."""
+def default_name(
+    identity: int = 0, *, function: int = GATEWAY_FUNCTION, arbitrary_address_capable: bool = True
+) -> j1939.Name:
+    """The gateway's NAME: agriculture, off-vehicle gateway, arbitrary address capable.
+
+    Raises:
+        ValueError: ``identity`` is not 21 bits.
+    """
     return j1939.Name(
         identity_number=identity,
         manufacturer_code=GATEWAY_MANUFACTURER,
         function=function,
         industry_group=j1939.INDUSTRY_GROUP_AGRICULTURE,
-        arbitrary_address_capable=1,
+        arbitrary_address_capable=int(arbitrary_address_capable),
     )
+
+
+def machine_id() -> str:
+    """The host's stable id: the first non-empty :data:`MACHINE_ID_FILES`, else its hostname."""
+    for path in MACHINE_ID_FILES:
+        try:
+            text = Path(path).read_text(encoding="ascii", errors="replace").strip()
+        except OSError:
+            continue
+        if text:
+            return text
+    return "hostname:" + socket.gethostname()
+
+
+def host_identity(purpose: str, host: str | None = None) -> int:
+    """Default NAME identity number of a gateway of ``purpose`` on this host.
+
+    The low 21 bits of SHA-256 of ``"fieldgrid-gateway/<host>/<purpose>"``, ``host`` being
+    :func:`machine_id` unless given: the same on every run, different between hosts and
+    between purposes (``monitor``, ``export``, ``record``). Two processes of one purpose on
+    one host share it (they are twins: see :class:`GatewayCore`); give one ``--identity``.
+    """
+    host = machine_id() if host is None else host
+    digest = hashlib.sha256(f"fieldgrid-gateway/{host}/{purpose}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & ((1 << IDENTITY_BITS) - 1)
+
+
+@dataclass(frozen=True, slots=True)
+class NodeOptions:
+    """How a gateway node presents itself: NAME identity, preferred address, AAC bit.
+
+    Raises (constructor): ValueError for an identity over 21 bits or an address over 253.
+    """
+
+    identity: int | None = None
+    """NAME identity number; None: :func:`host_identity` of the node's purpose."""
+    preferred_address: int = DEFAULT_ADDRESS
+    arbitrary_address_capable: bool = True
+    """False: a lost contention ends in cannot-claim instead of a move."""
+
+    def __post_init__(self) -> None:
+        """Check the ranges."""
+        if self.identity is not None and not 0 <= self.identity < (1 << IDENTITY_BITS):
+            raise ValueError(f"identity {self.identity} must be 0..{(1 << IDENTITY_BITS) - 1}")
+        if not 0 <= self.preferred_address <= 253:
+            raise ValueError(f"address {self.preferred_address} must be 0..253")
+
+    def name(self, purpose: str) -> j1939.Name:
+        """The NAME of a node of ``purpose`` with these options."""
+        identity = self.identity if self.identity is not None else host_identity(purpose)
+        return default_name(identity, arbitrary_address_capable=self.arbitrary_address_capable)
 
 
 def _mix(z: int) -> int:
@@ -128,7 +206,9 @@ class NodeCounters:
     contentions_won: int = 0
     contentions_lost: int = 0
     duplicate_name: int = 0
-    """Claims carrying our own NAME from another address (a twin)."""
+    """Claims carrying our own NAME (a twin), at our address or another one."""
+    twin_contentions: int = 0
+    """Of those, claims of our address (we moved, or could not)."""
     claims_answered: int = 0
     requests_nacked: int = 0
     decode_errors: int = 0
@@ -180,8 +260,11 @@ class GatewayCore:
         preferred_address: claimed first.
         window, max_size: of the transport receiver (CTS window, largest message).
         codec: DBC codec for single frames (default: the fieldgrid DBC).
-        mirror: if given, every summary the ECU sends us is applied to it.
+        mirror: if given, every summary the ECU sends us is applied to it; until the first
+            one comes, the summaries it sends another gateway are (:attr:`passive`).
         ecu_name: the ECU's NAME, if known: its AddressClaimed also identifies the ECU.
+        rng: where a twin's new address is drawn from (default: seeded by the OS, so two
+            twins draw differently).
 
     Cost: :meth:`feed` O(1) per frame except an address loss (scan of 120 addresses) and a
     completed summary (decoded and applied when a mirror is given); :meth:`tick` linear in the
@@ -198,6 +281,7 @@ class GatewayCore:
         codec: MessageCodec | None = None,
         mirror: TileMirror | None = None,
         ecu_name: j1939.Name | None = None,
+        rng: random.Random | None = None,
     ) -> None:
         """Set up an idle node; :meth:`start` claims."""
         if not 0 <= preferred_address <= 253:
@@ -210,6 +294,12 @@ class GatewayCore:
         self.transport = TransportReceiver(None, window=window, max_size=max_size)
         self.codec = codec if codec is not None else MessageCodec()
         self.mirror = mirror
+        self.passive = PassiveMap(mirror) if mirror is not None else None
+        """Rebuilds :attr:`mirror` from transfers to other gateways until :attr:`own_stream`."""
+        self.own_stream = False
+        """True once a summary of our own subscription came (the passive map stops then)."""
+        self.problem: str | None = None
+        """The latest address-claim trouble, one line for the operator (None: none)."""
         self.counters = NodeCounters()
         self.names: dict[int, j1939.Name] = {}
         """NAME claimed at each address seen (the ones that moved or gave up are removed)."""
@@ -220,6 +310,8 @@ class GatewayCore:
         self._settle_at = 0.0
         self._cannot_claim_due: float | None = None
         self._prng = _mix(self._name_value)
+        # not cryptographic: only so that two twins draw different addresses
+        self._rng = rng if rng is not None else random.Random()  # noqa: S311
         self._deliveries: list[Delivery] = []
         self._started = False
         self._announced = False
@@ -283,8 +375,14 @@ class GatewayCore:
             self.subscription.target = None  # subscribe again from the new address
         return [self._claim_frame(self._address)]
 
-    def _lose(self, now: float) -> list[can.Message]:
+    def _lose(self, now: float, *, twin: bool = False) -> list[can.Message]:
+        """Give our address up: claim another one of 128..247, or go to cannot claim.
+
+        After a lower NAME: the next address we could win, in order from ours. After a twin:
+        a random free one (a twin scanning in the same order would follow us there).
+        """
         self.counters.contentions_lost += 1
+        lost = self._address
         if self.name.arbitrary_address_capable:
             span = ARBITRARY_LAST - ARBITRARY_FIRST + 1
             start = (
@@ -292,12 +390,35 @@ class GatewayCore:
                 if ARBITRARY_FIRST <= self._address <= ARBITRARY_LAST
                 else 0
             )
-            for k in range(span):
-                candidate = ARBITRARY_FIRST + (start + k) % span
-                owner = self._owners.get(candidate)
-                if candidate != self._address and (owner is None or owner > self._name_value):
-                    self._address = candidate
-                    return self._begin_claim(now)
+            order = [ARBITRARY_FIRST + (start + k) % span for k in range(span)]
+            winnable = [
+                a
+                for a in order
+                if a != lost and (self._owners.get(a) is None or self._owners[a] > self._name_value)
+            ]
+            if twin:
+                free = [a for a in winnable if a not in self._owners]
+                winnable = [self._rng.choice(free or winnable)] if winnable else []
+            if winnable:
+                self._address = winnable[0]
+                if twin:
+                    self.problem = (
+                        f"another node claimed 0x{lost:02X} with our NAME 0x{self._name_value:016X}"
+                        f"; moved to 0x{self._address:02X} (give each gateway its own --identity)"
+                    )
+                return self._begin_claim(now)
+        if twin:
+            self.problem = (
+                f"cannot claim: another node claimed 0x{lost:02X} with our NAME "
+                f"0x{self._name_value:016X} (give each gateway its own --identity)"
+            )
+        elif self.name.arbitrary_address_capable:
+            self.problem = f"cannot claim: 0x{lost:02X} lost and no address of 128..247 free"
+        else:
+            self.problem = (
+                f"cannot claim: 0x{lost:02X} is held by a lower NAME and this gateway is not "
+                "arbitrary-address capable (choose another --address)"
+            )
         self.state = ClaimState.CANNOT_CLAIM
         self.transport.address = None
         self._cannot_claim_due = now + self._random_delay()
@@ -307,9 +428,16 @@ class GatewayCore:
         if len(data) != 8:
             return []
         their = int.from_bytes(data, "little")
+        active = self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
         if their == self._name_value:
+            # Not our echo (those never get here): another node with our NAME.
             self.counters.duplicate_name += 1
-            return []
+            if ident.source < j1939.NULL_ADDRESS:
+                self._owners[ident.source] = their
+            if not (active and ident.source == self._address):
+                return []
+            self.counters.twin_contentions += 1
+            return self._lose(now, twin=True)
         their_name = j1939.Name.unpack(their)
         for address in [a for a, n in self._owners.items() if n == their]:
             del self._owners[address]  # it moved or gave up
@@ -318,10 +446,7 @@ class GatewayCore:
             self._owners[ident.source] = their
             self.names[ident.source] = their_name
         self._follow_ecu_claim(ident.source, their_name)
-        contending = ident.source == self._address and self.state in (
-            ClaimState.CLAIMING,
-            ClaimState.CLAIMED,
-        )
+        contending = active and ident.source == self._address
         if not contending:
             return []
         if self._name_value < their:
@@ -374,27 +499,31 @@ class GatewayCore:
         """Handle one received frame; returns the frames to send.
 
         Single frames the DBC decodes are delivered (claims and requests included, our own
-        frames not); DM1 is delivered as a ReassembledMessage; TP/ETP frames go to the
-        transport receiver (while claiming or claimed), their messages are delivered.
+        frames not); DM1 is delivered as a ReassembledMessage; TP/ETP frames to us or global
+        go to the transport receiver (while claiming or claimed), their messages are
+        delivered; those between other nodes feed :attr:`passive` (not delivered).
         """
         out: list[can.Message] = []
         if not self._started or not msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return out
+        if not msg.is_rx:
+            return out  # our own transmission, handed back by the bus
         self.counters.frames_in += 1
         ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
         data = bytes(msg.data)
         own = ident.source == self.address
         if ident.pgn in (j1939.PGN_TP_CM, j1939.PGN_TP_DT, j1939.PGN_ETP_CM, j1939.PGN_ETP_DT):
-            if not own and self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED):
-                self._send(out, self.transport.feed(msg, now))
-                for m in self.transport.messages():
-                    self._send(out, self._on_reassembled(m, now))
+            self._feed_transport(msg, ident, own, now, out)
             return out
         if ident.pgn == j1939.PGN_ADDRESS_CLAIMED:
-            own = own and data == self.name.to_bytes()  # a contender's claim is news
+            # every claim is another node's (a twin's too): handled, then delivered
             self._send(out, self._on_claim(ident, data, now))
+            self._deliver_single(msg, ident, data, now)
+            return out
+        if self.passive is not None and not self.own_stream:
+            self.passive.follower.observe_command(ident, data)
         if own:
-            return out  # our own frame (an echo) or a node squatting our address
+            return out  # a node squatting our address
         if ident.pgn == j1939.PGN_REQUEST:
             self._send(out, self._on_request(ident, data, now))
         elif ident.pgn == j1939.PGN_ACKNOWLEDGEMENT:
@@ -403,6 +532,23 @@ class GatewayCore:
             self._discover_ecu(ident.source)
         self._deliver_single(msg, ident, data, now)
         return out
+
+    def _feed_transport(
+        self,
+        msg: can.Message,
+        ident: j1939.J1939Id,
+        own: bool,
+        now: float,
+        out: list[can.Message],
+    ) -> None:
+        ours = self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
+        if ours and not own and ident.destination in (self._address, j1939.GLOBAL_ADDRESS):
+            self._send(out, self.transport.feed(msg, now))
+            for m in self.transport.messages():
+                self._send(out, self._on_reassembled(m, now))
+        elif self.passive is not None and not self.own_stream and not own:
+            # between two other nodes (or any, while we hold no address): the passive map's
+            self.passive.feed(msg, now)
 
     def _deliver_single(
         self, msg: can.Message, ident: j1939.J1939Id, data: bytes, now: float
@@ -450,6 +596,10 @@ class GatewayCore:
             return []
         self.counters.summaries += 1
         sub.refused = False
+        if not self.own_stream:
+            self.own_stream = True  # our refresh starts with a Layout: it resets the mirror
+            if self.mirror is not None:
+                self.mirror.last_sequence.pop(m.source, None)
         seq = peek_sequence(m.data)
         gap = seq is None
         if seq is not None:
@@ -511,6 +661,8 @@ class GatewayCore:
             self._send(out, [self._claim_frame(j1939.NULL_ADDRESS)])
         if self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED):
             self._send(out, self.transport.poll(now))
+        if self.passive is not None and not self.own_stream:
+            self.passive.poll(now)
         self._send(out, self._tick_subscription(now))
         return out
 
@@ -602,15 +754,19 @@ class GatewayNode:
 
     Listeners (:meth:`add_listener`) get every delivery in the receive thread; the same
     deliveries go to :attr:`queue` (bounded; when full the oldest stay and new ones are
-    counted in ``counters.deliveries_dropped``). Frame listeners get every received frame.
-    Read :attr:`core` (and its mirror) under :attr:`lock`.
+    counted in ``counters.deliveries_dropped``). Frame listeners get every received frame
+    (before the node answers it), transmit listeners every frame the node sent. Read
+    :attr:`core` (and its mirror) under :attr:`lock`.
 
     Args:
         bus: the bus; a bare udp_multicast bus is wrapped in :class:`EchoFilterBus`. The node
             shuts it down in :meth:`close`.
-        identity: NAME identity number when ``name`` is not given.
-        name, preferred_address, window, max_size, codec, mirror, ecu_name: see
-            :class:`GatewayCore`.
+        options: identity, preferred address and AAC bit (default :class:`NodeOptions`()).
+        purpose: what the node is for (``monitor``, ``export``, ``record``): with no
+            identity anywhere, the NAME's identity is :func:`host_identity` of it.
+        identity, preferred_address: override ``options``' (tests).
+        name: the whole NAME, overriding the above.
+        window, max_size, codec, mirror, ecu_name: see :class:`GatewayCore`.
         clock: monotonic seconds.
         tick_s: receive timeout of the thread, i.e. the timer resolution.
         queue_size: capacity of :attr:`queue`.
@@ -620,9 +776,11 @@ class GatewayNode:
         self,
         bus: can.BusABC,
         *,
-        identity: int = 0,
+        options: NodeOptions | None = None,
+        purpose: str = "gateway",
+        identity: int | None = None,
         name: j1939.Name | None = None,
-        preferred_address: int = DEFAULT_ADDRESS,
+        preferred_address: int | None = None,
         window: int = 16,
         max_size: int = ETP_DEFAULT_MAX_PAYLOAD,
         codec: MessageCodec | None = None,
@@ -634,9 +792,18 @@ class GatewayNode:
     ) -> None:
         """Set up; nothing is sent before :meth:`start`."""
         self.bus = _wrap_echoing(bus)
+        options = options if options is not None else NodeOptions()
+        if name is None:
+            name = (
+                options.name(purpose)
+                if identity is None
+                else default_name(
+                    identity, arbitrary_address_capable=options.arbitrary_address_capable
+                )
+            )
         self.core = GatewayCore(
-            name if name is not None else default_name(identity),
-            preferred_address,
+            name,
+            options.preferred_address if preferred_address is None else preferred_address,
             window=window,
             max_size=max_size,
             codec=codec,
@@ -649,6 +816,7 @@ class GatewayNode:
         self._send_lock = threading.Lock()
         self._listeners: list[Listener] = []
         self._frame_listeners: list[FrameListener] = []
+        self._transmit_listeners: list[FrameListener] = []
         self._clock = clock
         self._tick_s = tick_s
         self._stop = threading.Event()
@@ -706,8 +874,20 @@ class GatewayNode:
         self._listeners.remove(callback)
 
     def add_frame_listener(self, callback: FrameListener) -> None:
-        """Call ``callback(frame)`` for every received frame (in the receive thread)."""
+        """Call ``callback(frame)`` for every received frame (in the receive thread).
+
+        It is called before the node sends its answer to the frame (a CTS after an RTS), so
+        a recorder of both sees them in bus order.
+        """
         self._frame_listeners.append(callback)
+
+    def add_transmit_listener(self, callback: FrameListener) -> None:
+        """Call ``callback(frame)`` for every frame the node sent (in the sending thread).
+
+        ``frame`` is a copy marked ``is_rx=False`` with the wall-clock time of the send (a
+        bus does not hand a node its own frames back: a recorder logs them from here).
+        """
+        self._transmit_listeners.append(callback)
 
     def subscribe(
         self,
@@ -790,6 +970,18 @@ class GatewayNode:
                     self.bus.send(frame)
             except can.CanError:
                 self.send_errors += 1
+                continue
+            if self._transmit_listeners:
+                sent = can.Message(
+                    timestamp=time.time(),
+                    arbitration_id=frame.arbitration_id,
+                    is_extended_id=frame.is_extended_id,
+                    is_rx=False,
+                    dlc=frame.dlc,
+                    data=bytes(frame.data),
+                )
+                for listener in list(self._transmit_listeners):
+                    self._call(listener, sent)
 
     def _call(self, callback: Callable[[_T], None], arg: _T) -> None:
         # A failing listener must not stop the node (claims and transfers go on).
@@ -808,10 +1000,10 @@ class GatewayNode:
                 frames += self.core.tick(now)
                 deliveries = self.core.deliveries()
                 self._changed.notify_all()
-            self._transmit(frames)
             if msg is not None:
                 for frame_listener in list(self._frame_listeners):
                     self._call(frame_listener, msg)
+            self._transmit(frames)
             for delivery in deliveries:
                 for listener in list(self._listeners):
                     self._call(listener, delivery)
