@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import struct
+
+import can
 from pathlib import Path
 
 import pytest
@@ -11,8 +13,12 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fieldgrid.errors import MessageDecodeError
+from fieldgrid.protocol import j1939
 from fieldgrid.protocol.mirror import (
     DUMP_MAGIC,
+    FOLLOW_SWITCH_S,
+    PassiveMap,
+    SummaryFollower,
     TileMirror,
     apply_window,
     compare_views,
@@ -26,8 +32,11 @@ from fieldgrid.protocol.summaries import (
     TileMessage,
     decode_layout,
     encode_layout,
+    encode_subscribe,
+    encode_tiles,
     pack_states,
 )
+from fieldgrid.protocol.transport import ReassembledMessage
 
 ECU = 0x80
 FULL = pack_states([1] * 64)
@@ -295,3 +304,85 @@ def test_coverage_window_equals_a_brute_force_reference(
     m.apply(make_layout(width=400, c=4, res=0.25), ECU)
     m.apply(tiles(1, [Block(0, bx, by, pack_states(s)) for (bx, by), s in grouped.items()]), ECU)
     assert m.coverage_window(x, y, 9, 7, mpc) == _window_reference(m, x, y, (9, 7), mpc)
+
+
+# ---------------------------------------------------------------------- passive
+GW_A, GW_B = 0xA0, 0xA1
+
+
+def to(gw: int, data: bytes, at: float) -> ReassembledMessage:
+    return ReassembledMessage(j1939.PGN_PROPRIETARY_A, ECU, gw, data, at)
+
+
+def test_follower_takes_the_first_stream_opened_by_a_layout() -> None:
+    f = SummaryFollower()
+    early = encode_tiles(tiles(4, [Block(0, 0, 0, FULL)]))
+    assert not f.feed(to(GW_A, early, 0.0))  # before any Layout: a map without a layout
+    assert f.feed(to(GW_A, encode_layout(make_layout(5)), 0.1))
+    assert f.stream == (ECU, GW_A)
+    assert f.feed(to(GW_A, encode_tiles(tiles(6, [Block(0, 1, 0, FULL)], start=True)), 0.2))
+    # the other gateway's stream, refresh included, leaves the followed mirror alone
+    assert not f.feed(to(GW_B, encode_layout(make_layout(0)), 0.3))
+    assert not f.feed(to(GW_B, encode_tiles(tiles(1, [Block(0, 3, 3, TWOS)], start=True)), 0.4))
+    assert f.mirror.blocks(0) == {(1, 0): FULL}
+    assert f.mirror.sequence_gaps == 0
+    assert (f.applied, f.switches) == (2, 1)
+
+
+def test_follower_moves_to_another_stream_after_the_followed_one_went_silent() -> None:
+    f = SummaryFollower()
+    f.feed(to(GW_A, encode_layout(make_layout(9)), 0.0))
+    f.feed(to(GW_A, encode_tiles(tiles(10, [Block(0, 1, 0, FULL)], start=True, end=True)), 1.0))
+    later = 1.0 + FOLLOW_SWITCH_S + 0.1
+    assert f.feed(to(GW_B, encode_layout(make_layout(0)), later))
+    assert f.feed(to(GW_B, encode_tiles(tiles(1, [Block(0, 2, 2, TWOS)], start=True)), later))
+    assert f.stream == (ECU, GW_B)
+    assert f.mirror.blocks(0) == {(2, 2): TWOS}  # the Layout reset the mirror
+    assert f.mirror.sequence_gaps == 0  # another stream numbers anew: not a gap
+    assert f.switches == 2
+
+
+def test_follower_takes_the_layer_mask_of_the_followed_subscription() -> None:
+    f = SummaryFollower()
+    subscribe = j1939.J1939Id(6, j1939.PGN_PROPRIETARY_A, GW_A, ECU)
+    f.observe_command(subscribe, encode_subscribe(1, 1785, 0b01))
+    f.feed(to(GW_A, encode_layout(make_layout(0)), 0.0))
+    assert f.mirror.layers == 0b01
+    f.feed(to(GW_A, encode_tiles(tiles(1, [Block(0, 0, 0, FULL), Block(1, 0, 0, FULL)])), 0.1))
+    # a refresh start clears only the subscribed layer (coverage)
+    f.feed(to(GW_A, encode_tiles(tiles(2, [], start=True)), 0.2))
+    assert f.mirror.blocks(0) == {}
+    assert f.mirror.blocks(1) == {(0, 0): FULL}
+
+
+def rts_cts_transfer(src: int, dst: int, data: bytes) -> list[can.Message]:
+    """A whole TP RTS/CTS transfer as the bus carries it: RTS, CTS, DTs, EoMA."""
+    pgn = j1939.PGN_PROPRIETARY_A.to_bytes(3, "little")
+    n = (len(data) + 6) // 7
+    size = len(data).to_bytes(2, "little")
+
+    def frame(pgn_of: int, s: int, d: int, body: bytes) -> can.Message:
+        return can.Message(arbitration_id=j1939.pack_id(7, pgn_of, s, d), is_extended_id=True,
+                           data=body)
+
+    out = [frame(j1939.PGN_TP_CM, src, dst, bytes((0x10, *size, n, 0xFF)) + pgn),
+           frame(j1939.PGN_TP_CM, dst, src, bytes((0x11, n, 1, 0xFF, 0xFF)) + pgn)]
+    padded = data + b"\xff" * (7 * n - len(data))
+    out += [frame(j1939.PGN_TP_DT, src, dst, bytes((k + 1,)) + padded[7 * k: 7 * k + 7])
+            for k in range(n)]
+    out.append(frame(j1939.PGN_TP_CM, dst, src, bytes((0x13, *size, n, 0xFF)) + pgn))
+    return out
+
+
+def test_passive_map_rebuilds_from_a_transfer_to_another_gateway() -> None:
+    pm = PassiveMap()
+    frames = rts_cts_transfer(ECU, GW_A, encode_layout(make_layout(0)))
+    frames += rts_cts_transfer(ECU, GW_A, encode_tiles(tiles(1, [Block(0, 4, 5, FULL)],
+                                                              start=True, end=True)))
+    for k, msg in enumerate(frames):
+        pm.feed(msg, 0.01 * k)
+        pm.poll(0.01 * k)
+    assert pm.mirror.layout == decode_equal(make_layout(0))
+    assert pm.mirror.blocks(0) == {(4, 5): FULL}
+    assert pm.mirror.refreshes_completed == 1
+    assert pm.transport.counters.completed_tp == 2

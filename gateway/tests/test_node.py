@@ -3,15 +3,22 @@ stand-in that serves summaries to the node, and address contention against can-j
 
 from __future__ import annotations
 
+import random
+import shutil
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 import uuid
+from pathlib import Path
 from collections.abc import Callable, Iterator
 
 import can
 import j1939 as cj  # can-j1939, an independent stack
 import pytest
 
+import fieldgrid
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import DecodedFrame
 from fieldgrid.protocol.mirror import TileMirror
@@ -20,7 +27,9 @@ from fieldgrid.protocol.node import (
     ClaimState,
     GatewayCore,
     GatewayNode,
+    NodeOptions,
     default_name,
+    host_identity,
 )
 from fieldgrid.protocol.summaries import (
     Block,
@@ -175,6 +184,108 @@ def test_own_name_from_another_address_is_a_twin_and_moves_are_followed() -> Non
     core.feed(claim(0x31, other), 1.0)
     core.feed(claim(0x32, other), 1.0)  # it moved
     assert core.names == {0x32: other}
+
+
+def test_host_identity_is_stable_per_host_and_purpose(monkeypatch: pytest.MonkeyPatch) -> None:
+    a = host_identity("monitor", host="0123abc")
+    assert a == host_identity("monitor", host="0123abc")  # deterministic
+    assert 0 <= a < 1 << 21
+    others = {host_identity("export", host="0123abc"), host_identity("monitor", host="0124abc")}
+    assert a not in others
+    monkeypatch.setattr("fieldgrid.protocol.node.machine_id", lambda: "0123abc")
+    assert NodeOptions().name("monitor").identity_number == a
+    assert NodeOptions(identity=7).name("monitor").identity_number == 7
+    assert not NodeOptions(arbitrary_address_capable=False).name("x").arbitrary_address_capable
+    with pytest.raises(ValueError, match="identity"):
+        NodeOptions(identity=1 << 21)
+    with pytest.raises(ValueError, match="address"):
+        NodeOptions(preferred_address=254)
+
+
+def test_a_twin_claiming_our_address_makes_us_move_to_a_random_free_one() -> None:
+    core = claimed_core(rng=random.Random(3))
+    core.feed(claim(130, default_name(identity=1)), 0.5)  # held: never drawn
+    out = core.feed(claim(GW, NAME), 1.0)  # our NAME, not our echo: another node
+    moved = ids(out)
+    assert len(moved) == 1
+    assert moved[0].pgn == j1939.PGN_ADDRESS_CLAIMED
+    assert 128 <= moved[0].source <= 247
+    assert moved[0].source != 130
+    assert bytes(out[0].data) == NAME.to_bytes()
+    assert core.address == moved[0].source
+    assert core.state is ClaimState.CLAIMING
+    assert (core.counters.duplicate_name, core.counters.twin_contentions) == (1, 1)
+    assert core.problem is not None
+    assert f"0x{GW:02X}" in core.problem
+    assert "--identity" in core.problem
+    core.tick(1.3)
+    assert core.claimed
+    # the twin's claims where it went are noted, not contended
+    assert core.feed(claim(0x31, NAME), 2.0) == []
+    assert core.claimed
+    # two twins draw from their own random sources: they part
+    draws = set()
+    for seed in range(6):
+        twin = claimed_core(rng=random.Random(seed))
+        twin.feed(claim(GW, NAME), 1.0)
+        draws.add(twin.address)
+    assert len(draws) > 1
+
+
+def test_a_twin_against_a_fixed_address_node_is_cannot_claim() -> None:
+    name = default_name(identity=5, arbitrary_address_capable=False)
+    core = GatewayCore(name, preferred_address=GW)
+    core.start(0.0)
+    core.tick(0.25)
+    assert core.feed(claim(GW, name), 1.0) == []
+    assert core.state is ClaimState.CANNOT_CLAIM
+    assert core.problem is not None
+    assert core.problem.startswith("cannot claim: another node claimed 0x26 with our NAME")
+    later = [f for k in range(400) for f in core.tick(1.0 + k * 0.0005)]
+    assert ids(later) == [j1939.J1939Id(6, j1939.PGN_ADDRESS_CLAIMED, j1939.NULL_ADDRESS)]
+
+
+def test_frames_marked_as_our_own_are_ignored() -> None:
+    core = claimed_core()
+    echo = claim(GW, NAME)
+    echo.is_rx = False  # a bus opened with receive_own_messages hands our claim back so
+    assert core.feed(echo, 1.0) == []
+    assert core.claimed
+    assert core.counters.duplicate_name == 0
+    assert core.counters.frames_in == 0
+
+
+def test_the_mirror_is_rebuilt_passively_until_our_own_summaries_come() -> None:
+    from test_mirror import make_layout, rts_cts_transfer
+
+    mirror = TileMirror()
+    core = claimed_core(mirror=mirror)
+    other = 0xA7
+    full = pack_states([1] * 64)
+    frames = rts_cts_transfer(ECU, other, encode_layout(make_layout(40)))
+    frames += rts_cts_transfer(
+        ECU, other, encode_tiles(TileMessage(41, True, True, (0, 0, 64), [Block(0, 2, 3, full)]))
+    )
+    t = 1.0
+    for msg in frames:
+        assert core.feed(msg, t) == []  # observed: nothing answered
+        t += 0.01
+    assert mirror.layout is not None
+    assert mirror.blocks(0) == {(2, 3): full}
+    assert core.deliveries() == []  # another gateway's messages are not delivered
+    assert core.transport.counters.completed == 0  # nor counted as ours
+    # our own subscription delivers: from then on only it feeds the mirror
+    core.feed(fg_frame(), t)
+    core.subscribe(now=t)
+    answers = [f for msg in rts_cts_transfer(ECU, GW, encode_layout(make_layout(0)))
+               for f in core.feed(msg, t)]
+    assert [bytes(f.data)[0] for f in answers] == [0x11, 0x13]  # ours: CTS, EoMA
+    assert core.own_stream
+    assert mirror.blocks(0) == {}  # our Layout reset it
+    for msg in frames:
+        core.feed(msg, t)
+    assert mirror.blocks(0) == {}
+    assert mirror.sequence_gaps == 0
 
 
 def test_requests() -> None:
@@ -395,6 +506,61 @@ def test_two_nodes_contend_and_the_higher_name_moves(
     assert low.counters.contentions_won == 1
     assert high.counters.contentions_lost == 1
     assert any(j1939.unpack_id(f.arbitration_id).source == GW for f in frames)
+
+
+def test_two_nodes_with_one_name_part_on_a_virtual_bus(
+    channel: str, nodes: Callable[..., GatewayNode]
+) -> None:
+    a = nodes(can.Bus(interface="virtual", channel=channel), identity=8)
+    b = nodes(can.Bus(interface="virtual", channel=channel), identity=8)
+    a.start()
+    assert a.wait_claimed(2.0)
+    b.start()  # claims a's address with a's NAME: a moves (b, already claiming, stays)
+    assert b.wait_claimed(2.0)
+    time.sleep(0.4)
+    assert a.claimed
+    assert b.claimed
+    assert a.address != b.address
+    assert a.counters.twin_contentions + b.counters.twin_contentions >= 1
+
+
+TWINS_ON_UDP = textwrap.dedent(
+    """
+    import time
+    from fieldgrid.protocol.bus import open_bus
+    from fieldgrid.protocol.node import GatewayNode
+    for stagger in (0.0, 0.6):
+        a = GatewayNode(open_bus({"interface": "udp_multicast"}), identity=9, preferred_address=160)
+        b = GatewayNode(open_bus({"interface": "udp_multicast"}), identity=9, preferred_address=160)
+        a.start(); time.sleep(stagger); b.start()
+        time.sleep(1.5)
+        print(a.claimed, b.claimed, a.address != b.address,
+              a.counters.twin_contentions + b.counters.twin_contentions,
+              a.bus.echoes_dropped > 0)
+        a.close(); b.close()
+    """
+)
+
+
+@pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare")
+def test_twins_part_on_udp_multicast_where_every_bus_hears_itself() -> None:
+    """Own echoes are dropped by the echo filter, a twin's identical claim is not."""
+    script = (
+        "ip link set lo up && ip link set lo multicast on && "
+        'ip route add 224.0.0.0/4 dev lo && exec "$@"'
+    )
+    src = str(Path(fieldgrid.__file__).resolve().parents[1])
+    result = subprocess.run(
+        ["unshare", "-rn", "sh", "-c", script, "sh", sys.executable, "-c", TWINS_ON_UDP],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={"PYTHONPATH": src, "PATH": "/usr/sbin:/usr/bin:/sbin:/bin"},
+    )
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.split("\n")
+    for line in lines[:2]:
+        claimed_a, claimed_b, apart, twins, echoes = line.split()
+        assert (claimed_a, claimed_b, apart, echoes) == ("True", "True", "True", "True"), line
+        assert int(twins) >= 1, line
 
 
 class FakeEcu:

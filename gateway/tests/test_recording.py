@@ -6,6 +6,10 @@ import io
 import itertools
 import os
 import signal
+import struct
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 import uuid
@@ -17,7 +21,9 @@ import can.interfaces.virtual
 import pytest
 from rich.console import Console
 
+import fieldgrid
 from fieldgrid.cli import main
+from fieldgrid.protocol import j1939
 from fieldgrid.operator.recording import (
     Recorder,
     Replayer,
@@ -246,7 +252,8 @@ def test_record_and_replay_commands(tmp_path: Path, capsys: pytest.CaptureFixtur
 
         sender = threading.Thread(target=send_later)
         sender.start()
-        code = main(["record", "-i", "virtual", "-c", channel, str(path), "--duration", "1.0"])
+        code = main(["record", "-i", "virtual", "-c", channel, str(path), "--duration", "1.0",
+                     "--no-subscribe"])
         sender.join()
     assert code == 0
     assert capsys.readouterr().out.strip() == f"record: 6 frames written to {path}"
@@ -299,7 +306,7 @@ def test_record_ends_cleanly_on_a_signal(
         sender = threading.Thread(target=send_then_signal)
         sender.start()
         start = time.monotonic()
-        code = main(["record", "-i", "virtual", "-c", channel, str(path)])  # no --duration
+        code = main(["record", "-i", "virtual", "-c", channel, str(path), "--no-subscribe"])
         elapsed = time.monotonic() - start
         sender.join()
     assert code == 0
@@ -324,3 +331,110 @@ def test_replay_loop_ends_on_sigint(tmp_path: Path, capsys: pytest.CaptureFixtur
     err = capsys.readouterr().err.strip()
     assert err.startswith("replay: 1 frames sent in ")
     assert err.endswith("(interrupted)")
+
+
+def test_record_subscribes_and_logs_its_own_frames_in_bus_order(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    channel = f"fg-{uuid.uuid4().hex}"
+    path = tmp_path / "node.log"
+    ecu, gw = 0x80, 0xA4
+    pgn = j1939.PGN_PROPRIETARY_A.to_bytes(3, "little")
+    rts = can.Message(arbitration_id=j1939.pack_id(7, j1939.PGN_TP_CM, ecu, gw),
+                      data=bytes((0x10, 20, 0, 3, 0xFF)) + pgn)
+    heard: list[can.Message] = []
+    with can.Bus(interface="virtual", channel=channel) as peer:
+
+        def be_the_ecu() -> None:
+            _wait_for_listener(channel)
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:
+                msg = peer.recv(0.05)
+                if msg is None:
+                    continue
+                heard.append(msg)
+                ident = j1939.unpack_id(msg.arbitration_id)
+                if ident.pgn == j1939.PGN_REQUEST:  # claimed: show up as the ECU
+                    peer.send(can.Message(arbitration_id=j1939.pack_id(
+                        6, j1939.PGN_FG_CYCLE_HEALTH, ecu), data=bytes(8)))
+                elif ident.pgn == j1939.PGN_PROPRIETARY_A and msg.data[0] == 0x01:
+                    peer.send(rts)  # subscribed: start a transfer to it
+                elif ident.pgn == j1939.PGN_TP_CM and msg.data[0] == 0x11:
+                    return
+
+        ecu_thread = threading.Thread(target=be_the_ecu)
+        ecu_thread.start()
+        code = main(["record", "-i", "virtual", "-c", channel, str(path), "--duration", "1.5",
+                     "--identity", "77", "--address", "0xA4"])
+        ecu_thread.join()
+    assert code == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith(f"record: {count_frames(path)} frames written to {path} (")
+    assert "sent by the recorder at 0xA4" in out
+    logged = list(read_log(path))
+    kinds = []
+    for msg in logged:
+        ident = j1939.unpack_id(msg.arbitration_id)
+        kinds.append((ident.pgn, ident.source, msg.is_rx))
+    claim_tx = (j1939.PGN_ADDRESS_CLAIMED, gw, False)
+    assert claim_tx in kinds
+    claim = logged[kinds.index(claim_tx)]
+    assert j1939.Name.from_bytes(claim.data).identity_number == 77
+    assert (j1939.PGN_FG_CYCLE_HEALTH, ecu, True) in kinds
+    # the transfer to the recorder in bus order: the ECU's RTS, then the recorder's CTS
+    rts_at = kinds.index((j1939.PGN_TP_CM, ecu, True))
+    cts_at = kinds.index((j1939.PGN_TP_CM, gw, False))
+    assert rts_at < cts_at
+    assert bytes(logged[cts_at].data)[:3] == bytes((0x11, 3, 1))
+    # the ECU heard the subscribe to it, which the log holds too
+    assert any(j1939.unpack_id(m.arbitration_id).pgn == j1939.PGN_PROPRIETARY_A for m in heard)
+    assert (j1939.PGN_PROPRIETARY_A, gw, False) in kinds
+
+
+KILLED_RECORDER = textwrap.dedent(
+    """
+    import struct, sys, threading, time
+    import can
+    from fieldgrid.operator.recording import Recorder
+
+    listener = can.Bus(interface="virtual", channel="killed")
+    sender = can.Bus(interface="virtual", channel="killed")
+
+    def send() -> None:
+        k = 0
+        while True:  # frame k carries its own send time: what the file holds is checkable
+            sender.send(can.Message(arbitration_id=0x100000 + k, data=struct.pack("<d", time.time())))
+            k += 1
+            time.sleep(0.05)  # slow: 4.5 s of frames fit a text file's 8 KiB buffer
+
+    threading.Thread(target=send, daemon=True).start()
+    print("recording", flush=True)
+    Recorder(listener, sys.argv[1]).run()
+    """
+)
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".log", ".asc"])
+def test_a_recording_killed_outright_keeps_all_but_its_last_second(
+    tmp_path: Path, suffix: str
+) -> None:
+    path = tmp_path / f"killed{suffix}"
+    src = str(Path(fieldgrid.__file__).resolve().parents[1])
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_RECORDER, str(path)],
+        stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": src},
+    )
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "recording"
+    time.sleep(4.5)  # between two flushes
+    killed_at = time.time()
+    proc.kill()  # SIGKILL: no handler, no close, as a power cut
+    proc.wait(10)
+    frames = list(read_log(path))
+    ids = [m.arbitration_id - 0x100000 for m in frames]
+    sent_at = [struct.unpack("<d", bytes(m.data))[0] for m in frames]
+    assert ids == list(range(len(ids)))  # every frame up to the last one written, in order
+    lost_s = killed_at - sent_at[-1]
+    print(f"{suffix}: {len(frames)} frames kept, the last one sent {lost_s:.2f} s before the kill")
+    assert lost_s <= 1.0 + 0.3  # the flush interval, plus the scheduling of a busy machine
+    assert len(frames) >= 60  # 4.5 s at 20 frames/s, less that last second

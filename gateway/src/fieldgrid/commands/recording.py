@@ -16,7 +16,10 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
         "record",
         help="record every frame on the bus to a .log/.asc/.blf file",
         description="Record every frame heard on the bus (candump .log, Vector .asc or .blf, "
-        "by the file's suffix). Ctrl-C or SIGTERM ends the recording with the file closed.",
+        "by the file's suffix). Unless --no-subscribe, the recorder is a quiet gateway node: "
+        "it claims an address and subscribes to the ECU's tile summaries, and logs its own "
+        "frames too, so the log exports on its own. The file is flushed every second; "
+        "Ctrl-C or SIGTERM ends the recording with the file closed.",
     ).defer_arguments(_add_record_arguments)
     subparsers.add_parser(
         "replay",
@@ -30,10 +33,19 @@ def _add_record_arguments(record: CommandParser) -> None:
     from fieldgrid.commands.bus_options import add_bus_arguments
 
     record.add_argument("output", metavar="OUT", help="file to write: OUT.log, OUT.asc or OUT.blf")
+    from fieldgrid.commands.bus_options import add_node_arguments
+
     record.add_argument(
         "--duration", type=float, default=None, metavar="S", help="stop after S seconds"
     )
+    record.add_argument(
+        "--no-subscribe",
+        action="store_true",
+        help="only listen: claim no address, subscribe to nothing (the log exports only if "
+        "another gateway subscribed meanwhile)",
+    )
     add_bus_arguments(record)
+    add_node_arguments(record)
     record.set_defaults(func=run_record)
 
 
@@ -62,15 +74,30 @@ def _add_replay_arguments(replay: CommandParser) -> None:
 
 def run_record(args: argparse.Namespace) -> int:
     """Record until the duration ends, Ctrl-C or SIGTERM; prints the frame count."""
-    from fieldgrid.commands.bus_options import open_bus_from_namespace
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
     from fieldgrid.operator.recording import Recorder, log_format, stop_on_signals
+    from fieldgrid.protocol.node import GatewayNode
 
     log_format(args.output)  # before opening the bus
+    options = None if args.no_subscribe else node_options_from_namespace(args)
     with open_bus_from_namespace(args) as bus:
-        recorder = Recorder(bus, args.output)
+        node = None
+        if options is not None:
+            node = GatewayNode(bus, options=options, purpose="record")
+            node.subscribe()  # sent once the address is claimed and the ECU seen
+        recorder = Recorder(
+            bus, args.output, node=node, warn=lambda text: print(f"record: {text}", file=sys.stderr)
+        )
         with stop_on_signals(recorder.stop):
             frames = recorder.run(args.duration)
-    print(f"record: {frames} frames written to {args.output}")
+    text = f"record: {frames} frames written to {args.output}"
+    if node is not None:
+        with node.lock:
+            core = node.core
+            where = "cannot claim" if core.address is None else f"0x{core.address:02X}"
+            summaries = core.counters.summaries
+        text += f" ({recorder.sent} sent by the recorder at {where}, {summaries} summaries)"
+    print(text)
     return 0
 
 

@@ -1,9 +1,10 @@
 """``fieldgrid record`` / ``fieldgrid replay``: bus logs in candump ``.log``, ``.asc`` or ``.blf``.
 
 :class:`Recorder` writes every frame heard on a bus through python-can's :class:`can.Logger`
-(the format follows the file suffix). The recorder sends nothing, so on ``udp_multicast``
-(whose bus hears its own transmissions, filtered by :class:`fieldgrid.protocol.bus.EchoFilterBus`)
-every recorded frame is another node's.
+(the format follows the file suffix), flushed every second. It may run a gateway node that
+subscribes to the ECU (``fieldgrid record`` does unless ``--no-subscribe``): then the node's
+own frames are logged too (as Tx), so the log holds whole transfers of the ECU's tile
+summaries and exports on its own.
 
 :class:`Replayer` reads a log with :class:`can.LogReader` and sends every frame (id, flags,
 dlc, data) with the recorded timing through :class:`can.MessageSync`, the time between frames
@@ -14,6 +15,8 @@ counted as skipped.
 from __future__ import annotations
 
 import contextlib
+import os
+import queue
 import signal
 import sys
 import threading
@@ -22,6 +25,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import can
 from rich.console import Console
@@ -34,12 +38,17 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+if TYPE_CHECKING:
+    from fieldgrid.protocol.node import GatewayNode
+
 SUFFIXES = (".log", ".asc", ".blf")
 """Log formats: candump ``-L`` text, Vector ASCII, Vector binary."""
 NUMBERED_CHANNEL_SUFFIXES = (".asc", ".blf")
 """Formats that number channels (1, 2, ...) instead of naming them."""
 RECV_POLL_S = 0.1
 """Longest wait in ``recv``: how soon a stop request is noticed while the bus is quiet."""
+FLUSH_INTERVAL_S = 1.0
+"""A recording killed outright (SIGKILL, power cut) loses at most this much of its end."""
 
 
 def log_format(path: str | Path) -> str:
@@ -80,27 +89,61 @@ def stop_on_signals(stop: Callable[[], None]) -> Iterator[None]:
 
 # ---------------------------------------------------------------------- record
 class Recorder:
-    """Write every frame received on ``bus`` to ``path`` (format by suffix).
+    """Write every frame heard on ``bus`` to ``path`` (format by suffix), flushed every second.
+
+    Without ``node`` the recorder only listens. With one (a
+    :class:`~fieldgrid.protocol.node.GatewayNode` on ``bus``, subscribed or not, not started)
+    it runs that node for the recording and logs every frame the node receives and every
+    frame it sends (marked Tx: no bus hands a node its own frames back), so the transfers of
+    a subscription to it can be reassembled from the log; the node is unsubscribed and stopped
+    at the end (the bus stays open).
+
+    The file is flushed (and synced to disk) at least every ``flush_interval_s``, BLF's open
+    container included (python-can's BLFWriter otherwise holds up to
+    ``max_container_size``, 128 KiB, before it writes anything): a recording killed outright
+    keeps everything but its last ``flush_interval_s``.
 
     Args:
         bus: the bus to listen on (only read; not shut down here).
         path: ``.log``, ``.asc`` or ``.blf`` file, overwritten.
-        clock: monotonic clock for ``duration_s``.
+        node: the gateway node to run, or None.
+        flush_interval_s: longest time a written frame stays in memory.
+        warn: called with each new address-claim problem of the node (one line).
+        clock: monotonic clock for ``duration_s`` and the flushes.
 
-    Raises (constructor): ValueError for an unsupported suffix.
+    Raises (constructor): ValueError for an unsupported suffix or a non-positive interval.
     """
 
     def __init__(
-        self, bus: can.BusABC, path: str | Path, *, clock: Callable[[], float] = time.monotonic
+        self,
+        bus: can.BusABC,
+        path: str | Path,
+        *,
+        node: GatewayNode | None = None,
+        flush_interval_s: float = FLUSH_INTERVAL_S,
+        warn: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         """Check the format; opens nothing yet."""
+        if not flush_interval_s > 0:
+            raise ValueError(f"flush_interval_s must be > 0, not {flush_interval_s}")
         self.bus = bus
         self.path = Path(path)
         self.format = log_format(self.path)
+        self.node = node
+        self.flush_interval_s = flush_interval_s
         self.frames = 0
         """Frames written so far (monotonic)."""
+        self.sent = 0
+        """Of those, frames the node sent."""
+        self.flushes = 0
+        self._warn = warn
         self._clock = clock
         self._stop = threading.Event()
+        self._heard: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        if node is not None:
+            node.add_frame_listener(self._heard.put)
+            node.add_transmit_listener(self._heard.put)
 
     def stop(self) -> None:
         """Make :meth:`run` return within about ``RECV_POLL_S`` (thread and signal safe)."""
@@ -119,6 +162,31 @@ class Recorder:
             msg.channel = None
         return msg
 
+    def _next(self, timeout: float) -> can.Message | None:
+        if self.node is None:
+            return self.bus.recv(timeout)
+        try:
+            return self._heard.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def _flush(self, writer: can.io.generic.MessageWriter) -> None:
+        if isinstance(writer, can.BLFWriter):
+            writer._flush()  # private, but the only way to write BLF's open container
+        file = getattr(writer, "file", None)
+        if file is not None:
+            file.flush()
+            os.fsync(file.fileno())
+        self.flushes += 1
+
+    def _check_node(self, reported: str | None) -> str | None:
+        assert self.node is not None
+        with self.node.lock:
+            problem = self.node.core.problem
+        if problem != reported and problem is not None and self._warn is not None:
+            self._warn(problem)
+        return problem
+
     def run(self, duration_s: float | None = None) -> int:
         """Record until ``duration_s`` passed or :meth:`stop`; returns the frame count.
 
@@ -127,19 +195,39 @@ class Recorder:
         Raises: what the bus's ``recv`` raises, OSError when the file cannot be written.
         """
         start = self._clock()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        next_flush = start + self.flush_interval_s
+        reported: str | None = None
         with can.Logger(self.path) as logger:
-            while not self._stop.is_set():
-                timeout = RECV_POLL_S
-                if duration_s is not None:
-                    left = duration_s - (self._clock() - start)
-                    if left <= 0:
-                        break
-                    timeout = min(timeout, left)
-                msg = self.bus.recv(timeout)
-                if msg is not None:
-                    logger(self._prepare(msg))
-                    self.frames += 1
+            if self.node is not None:
+                self.node.start()
+            try:
+                while not self._stop.is_set():
+                    now = self._clock()
+                    if now >= next_flush:
+                        self._flush(logger)
+                        next_flush = now + self.flush_interval_s
+                    timeout = min(RECV_POLL_S, max(0.0, next_flush - now))
+                    if duration_s is not None:
+                        left = duration_s - (now - start)
+                        if left <= 0:
+                            break
+                        timeout = min(timeout, left)
+                    msg = self._next(timeout)
+                    if msg is not None:
+                        logger(self._prepare(msg))
+                        self.frames += 1
+                        self.sent += not msg.is_rx
+                    if self.node is not None:
+                        reported = self._check_node(reported)
+            finally:
+                if self.node is not None:
+                    self.node.unsubscribe()
+                    self.node.stop()
+                    while not self._heard.empty():  # what came before the thread stopped
+                        msg = self._heard.get_nowait()
+                        logger(self._prepare(msg))
+                        self.frames += 1
+                        self.sent += not msg.is_rx
         return self.frames
 
 
