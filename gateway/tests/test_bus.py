@@ -164,6 +164,64 @@ def test_no_interface_anywhere(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) 
         bus_options.bus_config_from_namespace(_parse([]))
 
 
+def _parse_node(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    bus_options.add_bus_arguments(parser)
+    bus_options.add_node_arguments(parser)
+    return parser.parse_args(argv)
+
+
+@pytest.fixture
+def no_can_config(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
+    """No python-can configuration but a config file the test may write (returned)."""
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "CAN_BITRATE"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(can, "rc", {})
+    canrc = tmp_path / "canrc"
+    monkeypatch.setattr("can.util.CONFIG_FILES", [str(canrc)])
+    return canrc
+
+
+def test_node_options_flags_then_config_then_host_default(
+    monkeypatch: pytest.MonkeyPatch, no_can_config: Path
+) -> None:
+    from fieldgrid.protocol.node import DEFAULT_ADDRESS, NodeOptions
+
+    assert f"0x{DEFAULT_ADDRESS:02X}" == bus_options.DEFAULT_ADDRESS_TEXT
+    bare = ["-i", "virtual", "-c", "fg-node"]
+    assert bus_options.node_options_from_namespace(_parse_node(bare)) == NodeOptions()
+    no_can_config.write_text(
+        "[default]\nfieldgrid_identity = 1234\nfieldgrid_address = 0xB0\n"
+        "fieldgrid_arbitrary_address = false\n"
+    )
+    from_file = bus_options.node_options_from_namespace(_parse_node(bare))
+    assert from_file == NodeOptions(1234, 0xB0, False)
+    monkeypatch.setenv("CAN_CONFIG", '{"fieldgrid_identity": 99}')  # the environment wins
+    assert bus_options.node_options_from_namespace(_parse_node(bare)).identity == 99
+    flags = _parse_node([*bare, "--identity", "17", "--address", "0xA3", "--fixed-address"])
+    assert bus_options.node_options_from_namespace(flags) == NodeOptions(17, 0xA3, False)
+    config = bus_options.bus_config_from_namespace(flags)
+    assert not set(config) & set(bus_options.NODE_KEYS)  # never passed to the bus
+    assert config["interface"] == "virtual"
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ('{"fieldgrid_identity": "seven"}', "fieldgrid_identity = 'seven' is not a number"),
+        ('{"fieldgrid_identity": 2097152}', "gateway node: identity 2097152 must be 0..2097151"),
+        ('{"fieldgrid_address": 254}', "gateway node: address 254 must be 0..253"),
+        ('{"fieldgrid_arbitrary_address": "maybe"}', "fieldgrid_arbitrary_address = 'maybe'"),
+    ],
+)
+def test_bad_node_config_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, no_can_config: Path, config: str, message: str
+) -> None:
+    monkeypatch.setenv("CAN_CONFIG", config)
+    with pytest.raises(BusConfigError, match=message.replace("(", r"\(")):
+        bus_options.node_options_from_namespace(_parse_node(["-i", "virtual"]))
+
+
 NETNS_PROBE = textwrap.dedent(
     """
     import can

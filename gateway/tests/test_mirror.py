@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import math
 import struct
-
-import can
 from pathlib import Path
 
+import can
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st

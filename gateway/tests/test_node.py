@@ -11,8 +11,8 @@ import textwrap
 import threading
 import time
 import uuid
-from pathlib import Path
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import can
 import j1939 as cj  # can-j1939, an independent stack

@@ -23,7 +23,6 @@ from rich.console import Console
 
 import fieldgrid
 from fieldgrid.cli import main
-from fieldgrid.protocol import j1939
 from fieldgrid.operator.recording import (
     Recorder,
     Replayer,
@@ -32,6 +31,7 @@ from fieldgrid.operator.recording import (
     log_format,
     read_log,
 )
+from fieldgrid.protocol import j1939
 
 T0 = 1_760_000_000.0  # a Unix time: BLF stores the start as a calendar date
 
@@ -403,7 +403,8 @@ KILLED_RECORDER = textwrap.dedent(
     def send() -> None:
         k = 0
         while True:  # frame k carries its own send time: what the file holds is checkable
-            sender.send(can.Message(arbitration_id=0x100000 + k, data=struct.pack("<d", time.time())))
+            now = struct.pack("<d", time.time())
+            sender.send(can.Message(arbitration_id=0x100000 + k, data=now))
             k += 1
             time.sleep(0.05)  # slow: 4.5 s of frames fit a text file's 8 KiB buffer
 

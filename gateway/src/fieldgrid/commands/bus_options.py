@@ -18,7 +18,7 @@ the keys :data:`NODE_KEYS` of that same configuration (a ``[default]`` section l
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import can.cli
@@ -26,13 +26,18 @@ import can.util
 
 from fieldgrid.errors import BusConfigError
 from fieldgrid.protocol.bus import open_bus
-from fieldgrid.protocol.node import DEFAULT_ADDRESS, NodeOptions
+
+if TYPE_CHECKING:
+    from fieldgrid.protocol.node import NodeOptions
 
 IDENTITY_KEY = "fieldgrid_identity"
 ADDRESS_KEY = "fieldgrid_address"
 ARBITRARY_KEY = "fieldgrid_arbitrary_address"
 NODE_KEYS = (IDENTITY_KEY, ADDRESS_KEY, ARBITRARY_KEY)
 """python-can configuration keys of the gateway node (not bus arguments)."""
+DEFAULT_ADDRESS_TEXT = "0xA0"
+"""``fieldgrid.protocol.node.DEFAULT_ADDRESS`` for the help (a test keeps them equal): the
+node module, which loads the DBC codec, is imported only when a command runs."""
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,7 +70,7 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="ADDR",
         help=f"preferred source address, 0..253 (default: config key {ADDRESS_KEY}, else "
-        f"0x{DEFAULT_ADDRESS:02X}); when a lower NAME holds it the gateway moves to a free "
+        f"{DEFAULT_ADDRESS_TEXT}); when a lower NAME holds it the gateway moves to a free "
         "one of 128..247",
     )
     group.add_argument(
@@ -118,6 +123,8 @@ def node_options_from_namespace(namespace: argparse.Namespace) -> NodeOptions:
     Raises:
         BusConfigError: a value out of range or not a number, or no usable bus config.
     """
+    from fieldgrid.protocol.node import DEFAULT_ADDRESS, NodeOptions
+
     config = _merged_config(namespace)
     identity = getattr(namespace, "identity", None)
     if identity is None:

@@ -22,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
 
 
 def _add_arguments(parser: CommandParser) -> None:
-    from fieldgrid.commands.bus_options import add_bus_arguments
+    from fieldgrid.commands.bus_options import add_bus_arguments, add_node_arguments
 
     parser.add_argument("--log", metavar="FILE", help="bus log to read (python-can LogReader)")
     parser.add_argument("--png", metavar="OUT.png", help="write the coverage map as PNG")
@@ -59,13 +59,14 @@ def _add_arguments(parser: CommandParser) -> None:
         "--no-progress", action="store_true", help="no progress bar while reading a log"
     )
     add_bus_arguments(parser)
+    add_node_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Rebuild the mirror (from ``--log`` or live) and write what was asked for."""
     from fieldgrid.area import format_summary
-    from fieldgrid.commands.bus_options import open_bus_from_namespace
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
     from fieldgrid.operator.export import (
         ExportError,
         length_text,
@@ -94,8 +95,9 @@ def run(args: argparse.Namespace) -> int:
             f"{result.summaries} summaries, ECU 0x{result.ecu:02X} -> 0x{result.subscriber:02X}"
         )
     else:
+        options = node_options_from_namespace(args)
         with open_bus_from_namespace(args) as bus:
-            mirror, ecu = live_mirror(bus, ecu=args.ecu, timeout_s=args.timeout)
+            mirror, ecu = live_mirror(bus, ecu=args.ecu, timeout_s=args.timeout, options=options)
         source = f"live, ECU 0x{ecu:02X}" if ecu is not None else "live"
     processed, overlap = mirror.coverage_area_m2()
     print(f"export: {format_summary(processed, overlap)} ({source})")

@@ -19,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
 
 
 def _add_arguments(parser: CommandParser) -> None:
-    from fieldgrid.commands.bus_options import add_bus_arguments
+    from fieldgrid.commands.bus_options import add_bus_arguments, add_node_arguments
 
     parser.add_argument(
         "--duration",
@@ -50,6 +50,7 @@ def _add_arguments(parser: CommandParser) -> None:
         "(no map); the plain modes always only listen",
     )
     add_bus_arguments(parser)
+    add_node_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -76,12 +77,12 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_tui(args: argparse.Namespace) -> int:
     # textual is imported only here: the plain modes (HIL tests, demo) start faster
-    from fieldgrid.commands.bus_options import open_bus_from_namespace
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
     from fieldgrid.operator.monitor import Monitor
     from fieldgrid.operator.tui import run_tui
 
     with open_bus_from_namespace(args) as bus:
         monitor = Monitor(bus, mode="quiet")
-        run_tui(monitor, subscribe=not args.listen_only)
+        run_tui(monitor, subscribe=not args.listen_only, options=node_options_from_namespace(args))
     print(monitor.summary())
     return 0

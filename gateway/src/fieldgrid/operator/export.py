@@ -38,7 +38,7 @@ from fieldgrid.errors import FieldgridError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
-from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.protocol.summaries import (
     BLOCK_SIDE,
     CMD_SUBSCRIBE,
@@ -622,17 +622,22 @@ def mirror_from_log(
 
 
 def live_mirror(
-    bus: can.BusABC, *, ecu: int | None = None, timeout_s: float = 30.0
+    bus: can.BusABC,
+    *,
+    ecu: int | None = None,
+    timeout_s: float = 30.0,
+    options: NodeOptions | None = None,
 ) -> tuple[TileMirror, int | None]:
     """The coverage layer mirrored live: claim an address, subscribe, wait for a full refresh.
 
-    Returns a copy of the mirror and the ECU's address; unsubscribes and stops the node.
+    Returns a copy of the mirror and the ECU's address; unsubscribes and stops the node
+    (``options``: its NAME and address).
 
     Raises:
         ExportError: no address could be claimed, or no refresh ended within ``timeout_s``.
     """
     mirror = TileMirror(layers=1 << LAYER_COVERAGE)
-    node = GatewayNode(bus, mirror=mirror)
+    node = GatewayNode(bus, mirror=mirror, options=options, purpose="export")
     try:
         node.start()
         if not node.wait_claimed(2.0):

@@ -27,6 +27,7 @@ from fieldgrid.area import format_summary
 from fieldgrid.errors import MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
+from fieldgrid.protocol.mirror import PassiveMap
 from fieldgrid.protocol.summaries import Dm1, decode_dm1
 from fieldgrid.protocol.transport import TransportReceiver
 
@@ -550,6 +551,8 @@ class Monitor:
         self.state = MonitorState()
         self.transport = TransportReceiver(None)
         """Passive TP receiver: reassembles the ECU's DM1 BAM (answers nothing)."""
+        self.passive: PassiveMap | None = None
+        """If set, fed every frame: the map rebuilt from transfers to other gateways."""
         self.lock: threading.Lock | threading.RLock = threading.Lock()
         """Held by :meth:`run` while it feeds a frame: readers in other threads take it."""
         self.last_ecu_frame_at: float | None = None
@@ -568,6 +571,8 @@ class Monitor:
         DM1 (not in the DBC) is decoded from a single frame or, with more than one fault,
         from the BAM that the passive :attr:`transport` receiver reassembles.
         """
+        if self.passive is not None:
+            self.passive.feed(msg, self._clock())
         if msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame:
             pgn = j1939.pgn_of(msg.arbitration_id & 0x1FFFFFFF)
             if pgn == j1939.PGN_DM1:
@@ -615,6 +620,8 @@ class Monitor:
     def poll(self) -> None:
         """Expire a DM1 BAM that stopped (T1); linear in the open sessions (0 or 1)."""
         self.transport.poll(self._clock())
+        if self.passive is not None:
+            self.passive.poll(self._clock())
 
     def silence_s(self) -> float | None:
         """Seconds since the latest ECU frame (None: none yet)."""

@@ -42,8 +42,8 @@ from fieldgrid.operator.monitor import (
     MonitorState,
     fault_text,
 )
-from fieldgrid.protocol.mirror import TileMirror
-from fieldgrid.protocol.node import ClaimState, GatewayNode
+from fieldgrid.protocol.mirror import PassiveMap, TileMirror
+from fieldgrid.protocol.node import ClaimState, GatewayNode, NodeOptions
 
 
 class CoverageSource(Protocol):
@@ -461,23 +461,32 @@ class MonitorApp(App[None]):
             self.notify("no subscription: cannot request a refresh", severity="warning")
 
 
-def run_tui(monitor: Monitor, *, subscribe: bool = True, update_s: float = 0.25) -> None:
+def run_tui(
+    monitor: Monitor,
+    *,
+    subscribe: bool = True,
+    update_s: float = 0.25,
+    options: NodeOptions | None = None,
+) -> None:
     """Show ``monitor``'s state until ``q``; it is fed in a receive thread.
 
     ``subscribe``: a :class:`~fieldgrid.protocol.node.GatewayNode` on the monitor's bus claims
     an address, subscribes to the ECU's tile summaries into a
     :class:`~fieldgrid.protocol.mirror.TileMirror` (the map; ``r`` asks for a full refresh) and
-    hands every frame to :meth:`Monitor.handle`; unsubscribes at the end. Otherwise
-    :meth:`Monitor.run` reads the bus and nothing is sent (no map).
+    hands every frame to :meth:`Monitor.handle`; unsubscribes at the end (``options``: its
+    NAME and address). Otherwise :meth:`Monitor.run` reads the bus and nothing is sent; the
+    map is rebuilt passively from the transfers to other gateways (:attr:`Monitor.passive`).
 
     Raises: what the reader's bus raised (``can.CanError``, OSError), after the app closed.
     """
     if subscribe:
-        _run_subscribed(monitor, update_s)
+        _run_subscribed(monitor, update_s, options)
         return
     failure: list[BaseException] = []
+    monitor.passive = PassiveMap()
     app = MonitorApp(
         monitor.state,
+        coverage=monitor.passive.mirror,
         lock=monitor.lock,
         update_s=update_s,
         alive=lambda: not failure,
@@ -502,7 +511,9 @@ def run_tui(monitor: Monitor, *, subscribe: bool = True, update_s: float = 0.25)
 
 
 @contextmanager
-def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[MonitorApp]:
+def subscribed_app(
+    monitor: Monitor, *, update_s: float = 0.25, options: NodeOptions | None = None
+) -> Iterator[MonitorApp]:
     """A :class:`MonitorApp` whose map mirrors the ECU's tiles, while inside the block.
 
     A :class:`~fieldgrid.protocol.node.GatewayNode` on ``monitor.bus`` (the app's
@@ -512,7 +523,9 @@ def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[Moni
     stops the node (the bus stays open: its opener shuts it down).
     """
     mirror = TileMirror()
-    node = GatewayNode(monitor.bus, codec=monitor.codec, mirror=mirror)
+    node = GatewayNode(
+        monitor.bus, codec=monitor.codec, mirror=mirror, options=options, purpose="monitor"
+    )
     # one lock for the state and the mirror: the node's, held while the app reads them
     monitor.lock = node.lock
 
@@ -548,6 +561,6 @@ def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[Moni
         node.stop()
 
 
-def _run_subscribed(monitor: Monitor, update_s: float) -> None:
-    with subscribed_app(monitor, update_s=update_s) as app:
+def _run_subscribed(monitor: Monitor, update_s: float, options: NodeOptions | None) -> None:
+    with subscribed_app(monitor, update_s=update_s, options=options) as app:
         app.run()
