@@ -1,8 +1,11 @@
 """`fieldgrid record` / `replay` / `export` on the real daemon's traffic.
 
-A drive is recorded while a gateway subscribes; the log rebuilds exactly the gateway's live
-mirror; replaying the log onto the bus (daemon stopped) and recording that again gives the same
-summaries once more; and the export of the log writes a PNG and a GeoJSON of the processed area.
+- A drive is recorded by a listen-only recorder while a gateway subscribes (a third party's
+  log): the log rebuilds exactly the gateway's live mirror; replaying the log onto the bus
+  (daemon stopped) and recording that again gives the same summaries once more; and the export
+  of the log writes a PNG and a GeoJSON of the processed area.
+- A drive recorded by `fieldgrid record` alone (it subscribes itself) exports the ECU's view,
+  and a monitor watching the replay of that log draws the same map.
 """
 
 from __future__ import annotations
@@ -17,11 +20,14 @@ from pathlib import Path
 
 import can
 import pytest
+from test_gateways import drive
 
-from conftest import Daemon
+from conftest import Daemon, Recorder
 from fieldgrid.operator.export import mirror_from_log
-from fieldgrid.protocol.mirror import TileMirror, compare_views
-from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.operator.monitor import Monitor
+from fieldgrid.operator.tui import subscribed_app
+from fieldgrid.protocol.mirror import TileMirror, compare_views, read_tile_dump
+from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.sim.geometry import Straight, all_on
 from fieldgrid.sim.tractor import Simulator
 
@@ -33,9 +39,10 @@ def fieldgrid(request: pytest.FixtureRequest, *args: str) -> list[str]:
     return [sys.executable, "-m", "fieldgrid", *args, "-i", interface, "-c", channel.split(",")[0]]
 
 
-def start_recording(request: pytest.FixtureRequest, path: Path) -> subprocess.Popen[str]:
-    proc = subprocess.Popen(fieldgrid(request, "record", str(path)), stderr=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
+def start_recording(request: pytest.FixtureRequest, path: Path, *flags: str
+                    ) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(fieldgrid(request, "record", str(path), *flags),
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     time.sleep(1.5)  # python-can and the socket are up
     assert proc.poll() is None, proc.communicate()
     return proc
@@ -54,7 +61,7 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
     log = tmp_path / "drive.blf"
     d = start_daemon()
     d.wait_for_line(r"address claimed 0x80", timeout=3)
-    rec = start_recording(request, log)
+    rec = start_recording(request, log, "--no-subscribe")
     mirror = TileMirror()
     node = GatewayNode(open_peer_bus(), identity=4343, mirror=mirror).start()
     sim = Simulator(open_peer_bus(), time_scale=4.0)
@@ -85,7 +92,7 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
 
     # Replayed onto the bus with nobody else on it, and recorded again: the same summaries.
     again = tmp_path / "replayed.log"
-    rec2 = start_recording(request, again)
+    rec2 = start_recording(request, again, "--no-subscribe")
     replay = subprocess.run(fieldgrid(request, "replay", str(log), "--speed", "4"),
                             capture_output=True, text=True, timeout=120)
     assert replay.returncode == 0, replay.stderr
@@ -113,3 +120,55 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
     lon, lat = processed["geometry"]["coordinates"][0][0][0]
     assert abs(lat) <= 90
     assert abs(lon) <= 180
+
+
+def test_a_log_recorded_alone_exports_and_its_replay_draws_a_monitors_map(
+        request: pytest.FixtureRequest, start_daemon: Callable[..., Daemon],
+        open_peer_bus: Callable[[], can.BusABC], recorder: Recorder, tmp_path: Path) -> None:
+    log, dump = tmp_path / "alone.blf", tmp_path / "tiles.bin"
+    d = start_daemon(extra_args=["--dump-tiles", str(dump)])
+    d.wait_for_line(r"address claimed 0x80", timeout=3)
+    rec = start_recording(request, log)  # no other gateway: it subscribes itself
+    sim = Simulator(open_peer_bus(), time_scale=4.0)
+    sim.claim_addresses()
+    drive(sim, recorder)
+    said = stop_recording(rec)
+    sim.stop()
+    assert d.stop() == 0
+    assert "sent by the recorder at 0xA0" in said, said
+    _, window, ecu_view = read_tile_dump(dump)
+    assert ecu_view.get(0), "the drive processed area"
+
+    logged = mirror_from_log(log)
+    assert logged.mirror is not None, f"{logged.frames} frames, no summaries"
+    assert (logged.ecu, logged.subscriber) == (ECU, 0xA0)
+    diff = compare_views(ecu_view, logged.mirror.view(), window=window)
+    assert not diff, "\n".join(diff)
+    geojson = tmp_path / "alone.geojson"
+    export = subprocess.run([sys.executable, "-m", "fieldgrid", "export", "--log", str(log),
+                             "--geojson", str(geojson), "--no-progress"],
+                            capture_output=True, text=True, timeout=120)
+    assert export.returncode == 0, export.stderr
+    assert json.loads(geojson.read_text())["features"]
+
+    # A monitor (its subscribed node at another address: nobody answers it) watches the
+    # replay: the map is the recorded one, rebuilt from the transfers to the recorder.
+    monitor = Monitor(open_peer_bus(), mode="quiet")
+    with subscribed_app(monitor, options=NodeOptions(preferred_address=0xB0)) as app:
+        assert app.node is not None
+        assert app.node.wait_claimed(2.0)
+        replay = subprocess.run(fieldgrid(request, "replay", str(log), "--speed", "4"),
+                                capture_output=True, text=True, timeout=180)
+        assert replay.returncode == 0, replay.stderr
+        time.sleep(0.5)
+        with app.node.lock:
+            mirror = app.node.core.mirror
+            assert mirror is not None
+            watched = mirror.view()
+            status_of = monitor.state.ecu_address
+            assert app.node.core.passive is not None
+            followed = app.node.core.passive.follower.stream
+    assert followed == (ECU, 0xA0)
+    assert status_of == ECU  # the status, as before; and now the map:
+    diff = compare_views(ecu_view, watched, window=window)
+    assert not diff, "\n".join(diff)
