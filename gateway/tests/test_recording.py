@@ -439,3 +439,32 @@ def test_a_recording_killed_outright_keeps_all_but_its_last_second(
     print(f"{suffix}: {len(frames)} frames kept, the last one sent {lost_s:.2f} s before the kill")
     assert lost_s <= 1.0 + 0.3  # the flush interval, plus the scheduling of a busy machine
     assert len(frames) >= 60  # 4.5 s at 20 frames/s, less that last second
+
+
+class _DownBus(can.BusABC):
+    """A bus whose interface went down: every receive fails."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="down")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        raise can.CanOperationError("Failed to wait for IP/UDP socket: Network is down")
+
+
+def test_a_bus_that_fails_in_the_node_thread_fails_the_recording(tmp_path: Path) -> None:
+    from fieldgrid.protocol.node import GatewayNode
+
+    path = tmp_path / "down.log"
+    node = GatewayNode(_DownBus(), identity=3)
+    try:
+        with pytest.raises(can.CanOperationError, match="Network is down"):
+            Recorder(node.bus, path, node=node).run(duration_s=5.0)
+    finally:
+        node.bus.shutdown()
+    assert node.failure is not None
+    frames = list(read_log(path))  # closed and readable: the claim the node sent
+    assert [j1939.unpack_id(m.arbitration_id).pgn for m in frames] == [j1939.PGN_ADDRESS_CLAIMED]
+    assert not frames[0].is_rx

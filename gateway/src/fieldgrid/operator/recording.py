@@ -192,7 +192,8 @@ class Recorder:
 
         The file is complete and closed when this returns (also when ``recv`` raises).
 
-        Raises: what the bus's ``recv`` raises, OSError when the file cannot be written.
+        Raises: what the bus's ``recv`` raises (in the node's thread too), OSError when the
+        file cannot be written.
         """
         start = self._clock()
         next_flush = start + self.flush_interval_s
@@ -218,6 +219,8 @@ class Recorder:
                         self.frames += 1
                         self.sent += not msg.is_rx
                     if self.node is not None:
+                        if self.node.failure is not None:
+                            raise self.node.failure
                         reported = self._check_node(reported)
             finally:
                 if self.node is not None:

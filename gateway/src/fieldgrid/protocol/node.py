@@ -825,6 +825,8 @@ class GatewayNode:
         """Frames the bus refused (``can.CanError``)."""
         self.listener_errors = 0
         """Exceptions raised by listeners (logged, the node goes on)."""
+        self.failure: BaseException | None = None
+        """What the bus's ``recv`` raised (bus down): the receive thread ended with it."""
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> GatewayNode:
@@ -993,7 +995,14 @@ class GatewayNode:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            msg = self.bus.recv(self._tick_s)
+            try:
+                msg = self.bus.recv(self._tick_s)
+            except (can.CanError, OSError) as exc:
+                # kept for the caller's thread, which reports it (a thread's traceback would not)
+                with self._changed:
+                    self.failure = exc
+                    self._changed.notify_all()
+                return
             now = self._clock()
             with self._changed:
                 frames = self.core.feed(msg, now) if msg is not None else []
