@@ -14,9 +14,9 @@ thread.
   254 after a NAME-seeded 0..153 ms delay); requests for PGN 0xEE00 are answered, other
   requests sent to us are NACKed.
 * A claim of our own address with our own NAME is a *twin* (two gateways configured alike):
-  no NAME wins, so an arbitrary-address-capable node moves to a randomly chosen free address
-  (both twins do, each with its own random source, so they part), and one that is not goes
-  to cannot claim; :attr:`GatewayCore.problem` says why. Every frame the core is fed is
+  no NAME wins, so an arbitrary-address-capable node that hears it moves to a randomly
+  chosen free address (when both claimed at once both move, each with its own random source,
+  so they part), and one that is not goes to cannot claim; :attr:`GatewayCore.problem` says why. Every frame the core is fed is
   taken as another node's, except those marked ``is_rx=False`` (python-can's flag for our
   own transmissions on a bus opened with ``receive_own_messages``): udp_multicast's echoes
   are removed before, by :class:`~fieldgrid.protocol.bus.EchoFilterBus`.
