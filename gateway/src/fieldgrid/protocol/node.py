@@ -16,15 +16,16 @@ thread.
 * A claim of our own address with our own NAME is a *twin* (two gateways configured alike):
   no NAME wins, so an arbitrary-address-capable node that hears it moves to a randomly
   chosen free address (when both claimed at once both move, each with its own random source,
-  so they part), and one that is not goes to cannot claim; :attr:`GatewayCore.problem` says why. Every frame the core is fed is
-  taken as another node's, except those marked ``is_rx=False`` (python-can's flag for our
-  own transmissions on a bus opened with ``receive_own_messages``): udp_multicast's echoes
-  are removed before, by :class:`~fieldgrid.protocol.bus.EchoFilterBus`.
+  so they part), and one that is not goes to cannot claim; :attr:`GatewayCore.problem`
+  says why. Every frame the core is fed is taken as another node's, except those marked
+  ``is_rx=False`` (python-can's flag for our own transmissions on a bus opened with
+  ``receive_own_messages``): udp_multicast's echoes are removed before, by
+  :class:`~fieldgrid.protocol.bus.EchoFilterBus`.
 * A :class:`~fieldgrid.protocol.transport.TransportReceiver` at our address reassembles BAM and the
-  transfers to us (RTS/CTS, ETP), and follows the transfers between other nodes too: while
-  our own subscription delivers nothing (not subscribed, refused, an ECU that does not
-  answer such as a replayed log), the mirror is rebuilt from the summaries the ECU sends
-  another gateway (:class:`~fieldgrid.protocol.mirror.SummaryFollower`).
+  transfers to us (RTS/CTS, ETP). While our own subscription delivers nothing (not
+  subscribed, refused, an ECU that does not answer such as a replayed log), a
+  :class:`~fieldgrid.protocol.mirror.PassiveMap` rebuilds the mirror from the transfers the
+  ECU sends another gateway.
 * The ECU is found by the source of its FG_ messages (PGN 0xFF10..0xFF16) and followed by its
   NAME when it moves. :meth:`GatewayCore.subscribe` sends the Proprietary A subscribe command
   (with a refresh), renews it every 3 s, and asks for a full refresh when the summaries'
