@@ -76,6 +76,38 @@ double normal_quantile(double p) {
 
 double normal_cdf(double x) { return 0.5 * std::erfc(-x / std::sqrt(2.0)); }
 
+/// (cos x, sin x): Taylor series to degree 16 / 15 for |x| <= pi/2 (error < 1e-11, a few ns,
+/// no call), libm beyond. A particle's angles are a bearing within the cone (<= 80 deg) plus a
+/// small pose-yaw sample, so the series nearly always applies.
+struct CosSin {
+  double c, s;
+};
+/// Horner's rule in x2 over k[0] + k[1] x2 + ... (unrolled by the compiler).
+template <std::size_t N>
+double series(const std::array<double, N>& k, double x2) {
+  double r = k[N - 1];
+  for (std::size_t n = N - 1; n-- > 0;) r = r * x2 + k[n];
+  return r;
+}
+constexpr std::array<double, 8> kSinSeries = {
+    1.0,          -1.0 / 6,        1.0 / 120,        -1.0 / 5040,
+    1.0 / 362880, -1.0 / 39916800, 1.0 / 6227020800, -1.0 / 1307674368000};
+constexpr std::array<double, 9> kCosSeries = {1.0,
+                                              -0.5,
+                                              1.0 / 24,
+                                              -1.0 / 720,
+                                              1.0 / 40320,
+                                              -1.0 / 3628800,
+                                              1.0 / 479001600,
+                                              -1.0 / 87178291200,
+                                              1.0 / 20922789888000};
+
+CosSin cos_sin(double x) {
+  if (!(std::fabs(x) <= 0.5 * core::kPi)) return {std::cos(x), std::sin(x)};
+  const double x2 = x * x;
+  return {series(kCosSeries, x2), x * series(kSinSeries, x2)};
+}
+
 bool finite(double v) { return std::isfinite(v); }
 
 std::string field(int k, const char* name) {
@@ -175,6 +207,16 @@ std::uint32_t UltrasonicIpfIsm::max_cells_written(double resolution_m) const {
   return config_.particles + static_cast<std::uint32_t>(free_cells);
 }
 
+std::uint32_t UltrasonicIpfIsm::max_spans(double resolution_m) const {
+  double rows = 0.0;
+  for (int k = 0; k < config_.sensor_count; ++k) {
+    const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
+    rows = std::max(
+        rows, std::floor(2.0 * std::max(s.max_range_m, s.no_echo_range_m) / resolution_m) + 2.0);
+  }
+  return 2 * static_cast<std::uint32_t>(rows) + config_.particles;
+}
+
 std::uint32_t UltrasonicIpfIsm::hash(std::int32_t i, std::int32_t j) const {
   std::uint32_t h =
       static_cast<std::uint32_t>(i) * 0x9E3779B1u ^ static_cast<std::uint32_t>(j) * 0x85EBCA77u;
@@ -195,15 +237,6 @@ void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j) {
       ++s.count;
       return;
     }
-  }
-}
-
-std::uint32_t UltrasonicIpfIsm::particles_in(std::int64_t i, std::int64_t j) const {
-  const auto i32 = static_cast<std::int32_t>(i), j32 = static_cast<std::int32_t>(j);
-  for (std::uint32_t h = hash(i32, j32);; h = (h + 1) & (kTableSlots - 1)) {
-    const Slot& s = table_[h];
-    if (s.generation != generation_) return 0;
-    if (s.i == i32 && s.j == j32) return s.count;
   }
 }
 
@@ -254,20 +287,26 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const double ax = bx + cy * s.mount.x_m - sy * s.mount.y_m;  // mount point, mean pose
   const double ay = by + sy * s.mount.x_m + cy * s.mount.y_m;
   const double axis = yaw + s.mount.yaw_rad;
+  const double axis_c = std::cos(axis), axis_s = std::sin(axis);
 
   const bool log_odds =
       grid.spec().layers[static_cast<std::size_t>(config_.layer)].kind == grid::LayerKind::kLogOdds;
   std::uint32_t written = 0, full = 0;
-  auto add = [&](std::int64_t i, std::int64_t j, double p) {
+  auto add = [&](std::int64_t i, std::int64_t j, double p) {  // a particle cell, p > 0.5
     const bool ok = log_odds ? patch.add(i, j, grid::to_prob_u8(p))
-                             : patch.add(i, j,
-                                         p > 0.5 ? grid::to_mass(2.0 * p - 1.0, 0.0)
-                                                 : grid::to_mass(0.0, 1.0 - 2.0 * p));
-    if (ok) {
-      ++written;
-    } else {
-      ++full;
-    }
+                             : patch.add(i, j, grid::to_mass(2.0 * p - 1.0, 0.0));
+    written += ok;
+    full += !ok;
+  };
+  const grid::ProbU8 free_p = grid::to_prob_u8(config_.p_free);
+  const grid::Mass free_m = grid::to_mass(0.0, 1.0 - 2.0 * config_.p_free);
+  auto add_free = [&](std::int64_t i_begin, std::int64_t i_end, std::int64_t j) {  // [begin, end)
+    if (i_end <= i_begin) return;
+    const bool ok = log_odds ? patch.add_span(i_begin, i_end, j, free_p)
+                             : patch.add_span(i_begin, i_end, j, free_m);
+    const auto n = static_cast<std::uint32_t>(i_end - i_begin);
+    written += ok ? n : 0;
+    full += ok ? 0 : n;
   };
 
   if (++generation_ == 0) {  // every 2^32 readings: stale stamps could alias, clear once
@@ -292,17 +331,21 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
       double beta = gaussian ? s.bearing_sigma_rad * normal_quantile(lo + span * rng.open01())
                              : s.half_angle_rad * (2.0 * rng.open01() - 1.0);
       beta = std::clamp(beta, -s.half_angle_rad, s.half_angle_rad);  // quantile rounding only
-      double ox = ax, oy = ay, dir = axis + beta;
+      // Angles as rotations of the mean pose's (cos, sin): the sampled offsets are small.
+      double ox = ax, oy = ay, turn = beta;
       if (jitter) {
         const double z0 = normal_quantile(rng.open01()), z1 = normal_quantile(rng.open01()),
                      z2 = normal_quantile(rng.open01());
         const double dyaw = l.l20 * z0 + l.l21 * z1 + l.l22 * z2;
-        const double c2 = std::cos(yaw + dyaw), s2 = std::sin(yaw + dyaw);
+        const CosSin d = cos_sin(dyaw);
+        const double c2 = cy * d.c - sy * d.s, s2 = sy * d.c + cy * d.s;  // yaw + dyaw
         ox = bx + l.l00 * z0 + c2 * s.mount.x_m - s2 * s.mount.y_m;
         oy = by + l.l10 * z0 + l.l11 * z1 + s2 * s.mount.x_m + c2 * s.mount.y_m;
-        dir += dyaw;
+        turn += dyaw;
       }
-      const double px = ox + rho * std::cos(dir), py = oy + rho * std::sin(dir);
+      const CosSin t = cos_sin(turn);  // axis + turn
+      const double px = ox + rho * (axis_c * t.c - axis_s * t.s);
+      const double py = oy + rho * (axis_s * t.c + axis_c * t.s);
       const auto i = static_cast<std::int64_t>(std::floor((px - lat.origin_x_m) * inv_res));
       const auto j = static_cast<std::int64_t>(std::floor((py - lat.origin_y_m) * inv_res));
       if (!grid.contains(i, j)) {
@@ -328,11 +371,27 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const double r_free =
       echo ? r - k * sigma_r : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
   const double r_out = r_free - margin, r_in = s.min_range_m + margin;
+  // Particle cells inside the free radius (also those written as no information) are holes in
+  // the free spans: their keys (row << 16 | column from the window origin), sorted. Most
+  // particles lie beyond the radius; the sort is O(N log N) at worst, no allocation.
+  const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0();
+  const double reach = r_out + lat.resolution_m;  // a cell wider than rounding at the edge
+  std::uint32_t holes = 0;
+  for (std::uint32_t u = 0; u < used_count_; ++u) {
+    const Slot& slot = table_[used_[u]];
+    const double dx = lat.origin_x_m + (slot.i + 0.5) * lat.resolution_m - ax;
+    const double dy = lat.origin_y_m + (slot.j + 0.5) * lat.resolution_m - ay;
+    if (dx * dx + dy * dy > reach * reach) continue;  // no free cell is that far out
+    holes_[holes++] =
+        static_cast<std::uint32_t>(slot.j - wj0) << 16 | static_cast<std::uint32_t>(slot.i - wi0);
+  }
+  std::sort(holes_.begin(), holes_.begin() + holes);
+  std::uint32_t hole = 0;  // the first hole not in an earlier row
   if (half > 0.0 && r_out > r_in) {
     // Inward normals of the two cone edges: n . (c - a) >= margin keeps the disc inside.
     const double nlx = std::sin(axis + half), nly = -std::cos(axis + half);
     const double nrx = -std::sin(axis - half), nry = std::cos(axis - half);
-    const std::int64_t wi0 = grid.window_i0(), wj0 = grid.window_j0(), side = grid.side();
+    const std::int64_t side = grid.side();
     auto centre_index = [&](double x, double origin) { return (x - origin) * inv_res - 0.5; };
     const std::int64_t j_lo = std::max<std::int64_t>(
         wj0, static_cast<std::int64_t>(std::ceil(centre_index(ay - r_out, lat.origin_y_m))));
@@ -369,13 +428,26 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
             static_cast<std::int64_t>(std::floor(centre_index(ax - w_in, lat.origin_x_m))) + 1;
         skip_hi = static_cast<std::int64_t>(std::ceil(centre_index(ax + w_in, lat.origin_x_m))) - 1;
       }
-      for (std::int64_t i = i_lo; i <= i_hi; ++i) {
-        if (i >= skip_lo && i <= skip_hi) {
-          i = skip_hi;
-          continue;
+      // [i_lo, i_hi] without the blind zone is at most two intervals; particle cells split
+      // them into spans.
+      const auto row = static_cast<std::uint32_t>(j - wj0);
+      while (hole < holes && holes_[hole] >> 16 < row) ++hole;
+      auto free_interval = [&](std::int64_t a, std::int64_t b) {  // [a, b]
+        std::int64_t begin = a;
+        for (std::uint32_t h = hole; h < holes && holes_[h] >> 16 == row; ++h) {
+          const std::int64_t i = wi0 + (holes_[h] & 0xFFFFu);
+          if (i < begin) continue;
+          if (i > b) break;
+          add_free(begin, i, j);
+          begin = i + 1;
         }
-        if (used_count_ != 0 && particles_in(i, j) != 0) continue;
-        add(i, j, config_.p_free);
+        add_free(begin, b + 1, j);
+      };
+      if (skip_lo > skip_hi || skip_hi < i_lo || skip_lo > i_hi) {
+        free_interval(i_lo, i_hi);
+      } else {
+        free_interval(i_lo, skip_lo - 1);
+        free_interval(skip_hi + 1, i_hi);
       }
     }
   }

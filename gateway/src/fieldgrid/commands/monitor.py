@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from typing import TYPE_CHECKING
 
 from fieldgrid.commands import CommandParser
+
+if TYPE_CHECKING:
+    from fieldgrid.operator.monitor import Monitor
 
 
 def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
@@ -14,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     subparsers.add_parser(
         "monitor",
         help="show the ECU's processed area, sections and health live",
-        description="Decode the fieldgrid ECU's messages and show its state.",
+        description="Decode the fieldgrid ECU's messages and show its state. Exit status 1 "
+        "when nothing was heard from the ECU.",
     ).defer_arguments(_add_arguments)
 
 
@@ -35,7 +40,10 @@ def _add_arguments(parser: CommandParser) -> None:
         "operator terminal; the default when stdout is not a terminal",
     )
     parser.add_argument(
-        "--json", action="store_true", help="one JSON object per decoded ECU message on stdout"
+        "--json",
+        action="store_true",
+        help="one JSON object per decoded ECU message on stdout (null for a value that is "
+        "not available or an error)",
     )
     parser.add_argument(
         "--lines",
@@ -47,15 +55,35 @@ def _add_arguments(parser: CommandParser) -> None:
         "--listen-only",
         action="store_true",
         help="operator terminal: do not claim an address nor subscribe to the ECU's tiles "
-        "(no map); the plain modes always only listen",
+        "(the map only from its transfers to another gateway); the plain modes always only "
+        "listen",
     )
     add_bus_arguments(parser)
     add_node_arguments(parser)
     parser.set_defaults(func=run)
 
 
+NO_ECU_EXIT = 1
+
+
+def _no_ecu(monitor: Monitor) -> int:
+    """0 when the ECU was heard; else say so on stderr and return :data:`NO_ECU_EXIT`."""
+    if monitor.ecu_seen:
+        return 0
+    where = str(getattr(monitor.bus, "channel_info", "") or "the bus")
+    print(
+        f"fieldgrid monitor: no ECU seen on {where}: check the interface and channel, the "
+        "bitrate, and that fieldgridd runs",
+        file=sys.stderr,
+    )
+    return NO_ECU_EXIT
+
+
 def run(args: argparse.Namespace) -> int:
-    """Monitor until the duration ends or Ctrl-C; prints the summary line."""
+    """Monitor until the duration ends or Ctrl-C; prints the summary line.
+
+    Exit status 1 (and a line on stderr) when no frame of the ECU was heard.
+    """
     from fieldgrid.commands.bus_options import open_bus_from_namespace
     from fieldgrid.operator.monitor import Monitor
 
@@ -72,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         with contextlib.suppress(KeyboardInterrupt):
             monitor.run(args.duration)
     print(monitor.summary(), file=sys.stderr if args.json else sys.stdout)
-    return 0
+    return _no_ecu(monitor)
 
 
 def _run_tui(args: argparse.Namespace) -> int:
@@ -85,4 +113,4 @@ def _run_tui(args: argparse.Namespace) -> int:
         monitor = Monitor(bus, mode="quiet")
         run_tui(monitor, subscribe=not args.listen_only, options=node_options_from_namespace(args))
     print(monitor.summary())
-    return 0
+    return _no_ecu(monitor)
