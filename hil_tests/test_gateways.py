@@ -122,8 +122,8 @@ def test_two_monitors_and_an_export_at_once_each_mirror_the_ecu(
         assert terminal.wait_claimed(2.0)
         drive(sim, recorder)
         # the export joins the running bus, subscribes (the ECU's second slot), refreshes
-        exported, ecu = live_mirror(open_peer_bus(), timeout_s=20.0)
-        assert ecu == ECU
+        exported, info = live_mirror(open_peer_bus(), timeout_s=20.0)
+        assert info.ecu == ECU
         sim.stand(1.0)
         assert d.stop() == 0
         terminal_view, terminal_gaps = node_view(terminal)
