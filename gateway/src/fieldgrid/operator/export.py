@@ -49,7 +49,7 @@ from fieldgrid.operator.recording import LogFile
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
-from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.protocol.summaries import (
     BLOCK_SIDE,
     CMD_SUBSCRIBE,
@@ -711,19 +711,24 @@ def mirror_from_log(
 
 
 def live_mirror(
-    bus: can.BusABC, *, ecu: int | None = None, timeout_s: float = 30.0
+    bus: can.BusABC,
+    *,
+    ecu: int | None = None,
+    timeout_s: float = 30.0,
+    options: NodeOptions | None = None,
 ) -> tuple[TileMirror, ExportInfo]:
     """The coverage layer mirrored live: claim an address, subscribe, wait for a full refresh.
 
     Returns a copy of the mirror and what is known of the ECU (its time span is the
-    refresh's: from the subscribe to its end); unsubscribes and stops the node.
+    refresh's: from the subscribe to its end); unsubscribes and stops the node
+    (``options``: its NAME and address).
 
     Raises:
         ExportError: no address could be claimed, or no refresh ended within ``timeout_s``.
     """
     mirror = TileMirror(layers=1 << LAYER_COVERAGE)
     facts = EcuFacts()
-    node = GatewayNode(bus, mirror=mirror)
+    node = GatewayNode(bus, mirror=mirror, options=options, purpose="export")
     node.add_frame_listener(facts.feed)
     try:
         node.start()
