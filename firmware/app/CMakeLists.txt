@@ -9,7 +9,7 @@ fg_module(fg_app
                   config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
                   daemon.cc ingest.cc pose_stage.cc map_stage.cc cost_model.cc lidar_channel.cc
                   ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
-                  anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc
+                  anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc new_field.cc
           DEPS fg_bus fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
                fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor fg_summary)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
@@ -17,6 +17,17 @@ target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 add_executable(fieldgridd main.cc)
 target_compile_options(fieldgridd PRIVATE ${FIELDGRID_FIRMWARE_WARNINGS})
 target_link_libraries(fieldgridd PRIVATE fg_app)
+# --version: the project's version, and git describe of the tree it was configured from
+# ("unknown" outside a git checkout, e.g. a source package).
+execute_process(COMMAND git describe --always --dirty --tags
+                WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} OUTPUT_VARIABLE FIELDGRID_GIT_DESCRIBE
+                OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET RESULT_VARIABLE fieldgrid_git_rc)
+if(NOT fieldgrid_git_rc EQUAL 0 OR FIELDGRID_GIT_DESCRIBE STREQUAL "")
+  set(FIELDGRID_GIT_DESCRIBE "unknown")
+endif()
+target_compile_definitions(fieldgridd PRIVATE FIELDGRID_VERSION="${PROJECT_VERSION}"
+                           FIELDGRID_GIT_DESCRIBE="${FIELDGRID_GIT_DESCRIBE}"
+                           FIELDGRID_BUILD_TYPE="$<IF:$<CONFIG:>,none,$<CONFIG>>")
 
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).

@@ -115,6 +115,8 @@ struct StorageSettings {
   std::string directory = "/var/lib/fieldgrid";
   core::TimeUs fsync_interval_us = 500'000;
   core::TimeUs snapshot_interval_us = 300'000'000;
+  std::uint32_t field_archives = 8;      ///< previous fields kept (new field command)
+  double new_field_max_speed_mps = 0.5;  ///< a new field is refused while the machine is faster
 };
 
 enum class LidarMounting : std::uint8_t { kDownward, kPlanar };

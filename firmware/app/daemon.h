@@ -124,6 +124,7 @@ class Daemon {
   const SourceSelector& implement_sources() const { return ingest_.implement_sources(); }
   const bus::CanPort* sensor() const { return sensor_; }
   const summary::TileView& tile_view() const { return publications_.tile_view(); }
+  const NewField& new_field() const { return publications_.new_field(); }
   const summary::Publisher& publisher() const { return publications_.publisher(); }
   const j1939::TransportProtocol& transport() const { return publications_.transport(); }
   const j1939::FaultTable& faults() const { return faults_.table(); }

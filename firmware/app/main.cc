@@ -5,6 +5,7 @@
 //              [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
+//   fieldgridd --version                product version, git describe and build type
 //   fieldgridd --state-dir DIR --set-datum LAT,LON,HEIGHT
 //                                       write the datum of a map restored by hand (refused while
 //                                       a valid one exists; docs/deployment.md)
@@ -45,6 +46,7 @@ constexpr const char* kUsage =
     "       fieldgridd --check-config FILE\n"
     "       fieldgridd (--state-dir DIR | --config FILE) --set-datum LAT,LON,HEIGHT\n"
     "       fieldgridd --print-config-reference\n"
+    "       fieldgridd --version\n"
     "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
 
 /// Event lines (rare: state changes, start, stop) go to stderr; never from inside a cycle.
@@ -213,7 +215,11 @@ int parse_args(int argc, char** argv, Options& o) {
       value = &o.set_datum_text;
     else if (arg == "--print-config-reference")
       o.print_reference = true;
-    else if (arg == "-h" || arg == "--help") {
+    else if (arg == "--version") {
+      std::printf("fieldgridd %s (%s, %s)\n", FIELDGRID_VERSION, FIELDGRID_GIT_DESCRIBE,
+                  FIELDGRID_BUILD_TYPE);
+      return 0;
+    } else if (arg == "-h" || arg == "--help") {
       std::fputs(kUsage, stdout);
       return 0;
     } else {
@@ -297,6 +303,7 @@ int restore_store(const std::string& state_dir, fg::app::Config& config,
       config.global_map, state_dir.empty() ? config.storage.directory : state_dir);
   sc.fsync_interval_us = config.storage.fsync_interval_us;
   sc.snapshot_interval_us = config.storage.snapshot_interval_us;
+  sc.field_archives = config.storage.field_archives;
   sc.require_datum =
       true;  // the global map is GNSS-anchored: cells without a datum are unplaceable
   if (const std::string bad = fg::io::CoverageStore::validate(sc); !bad.empty()) {

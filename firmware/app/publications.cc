@@ -63,6 +63,9 @@ Publications::Publications(const Config& config, const Sources& sources)
           *tile_view_, layout_of(config),
           summary::PublisherConfig{config.summaries.subscription_timeout_us,
                                    config.summaries.tile_period_us})),
+      new_field_(std::make_unique<NewField>(config.storage, config.pose.speed_timeout_us,
+                                            sources.map.coverage(), sources.map.local(),
+                                            *tile_view_, sources.pose)),
       tile_budget_(tile_rate_bps(config)),
       tile_rate_bps_(tile_rate_bps(config)) {
   sources.map.coverage().set_change_sink(tile_view_.get());
@@ -127,6 +130,15 @@ void Publications::on_command(const j1939::Id& id, const bus::CanFrame& frame,
     s_.counters.rx_unknown_pgn.inc();  // another node's proprietary traffic
     return;
   }
+  if (frame.len > 0 && frame.data[0] == proto::kFieldCommandNewField) {
+    proto::FieldCommand cmd;
+    if (proto::decode_field_command(frame, cmd) != proto::Decode::kOk) {
+      s_.counters.rx_malformed.inc();
+      return;
+    }
+    new_field_->on_command(id.source, now_us);
+    return;
+  }
   const summary::CommandResult r =
       publisher_->on_command(frame.data.data(), frame.len, id.source, now_us);
   if (r == summary::CommandResult::kMalformed) s_.counters.rx_malformed.inc();
@@ -152,6 +164,11 @@ void Publications::publish(core::TimeUs now_us) {
   bus::CanFrame frame;
   if (heartbeat_.due(now_us, sa, frame)) send(frame);
   answer_requests(now_us, sa);
+  NewField::Answer answer;
+  if (new_field_->take_answer(answer)) {
+    NewField::make_frame(answer, sa, frame);
+    send(frame);
+  }
   send_periodic(now_us, sa);
   publish_summaries(now_us);
 }

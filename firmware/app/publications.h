@@ -15,6 +15,7 @@
 #include "app/ingest.h"
 #include "app/map_stage.h"
 #include "app/metered_port.h"
+#include "app/new_field.h"
 #include "app/pose_stage.h"
 #include "app/tx_queue.h"
 #include "bus/bus_load.h"
@@ -53,7 +54,9 @@ class Publications final : public NetworkFrames {
   void attach_store(io::CoverageStore* store, grid::CoverageChangeSink* sink) {
     store_ = store;
     tile_view_->chain(sink);
+    new_field_->attach_store(store);
   }
+  const NewField& new_field() const { return *new_field_; }
   void start(core::TimeUs now_us);
   /// The publish stage.
   void publish(core::TimeUs now_us);
@@ -113,6 +116,7 @@ class Publications final : public NetworkFrames {
   std::unique_ptr<j1939::TransportProtocol> transport_;
   std::unique_ptr<summary::TileView> tile_view_;
   std::unique_ptr<summary::Publisher> publisher_;
+  std::unique_ptr<NewField> new_field_;
   j1939::RequestQueue requests_;
   j1939::RequestAnswerLimiter request_limiter_;  ///< answers within the bus budget
   j1939::DmScheduler dm1_schedule_;

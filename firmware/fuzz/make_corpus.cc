@@ -201,6 +201,7 @@ void messages() {
   ms.latency_available = true;
   ms.latency_max_ms = 30.5;
   frame("map_schedule", 19, encode_map_schedule(ms, 0x80));
+  frame("field_command_new_field", 20, encode_field_command(FieldCommand{}, 0xA0, 0x80));
   std::array<std::uint8_t, kFastPacketMaxLen> buf{};
   const auto gnss = [&](const char* name, const GnssPosition& v) {
     const std::size_t len = encode_gnss_position(v, buf);

@@ -115,6 +115,7 @@ bool same(const PositionRapid& a, const PositionRapid& b) {
   return a.valid == b.valid && a.latitude_deg == b.latitude_deg &&
          a.longitude_deg == b.longitude_deg;
 }
+bool same(const FieldCommand& a, const FieldCommand& b) { return a.command == b.command; }
 bool same(const MapIntegrity& a, const MapIntegrity& b) {
   return a.gnss_gated == b.gnss_gated && a.anchor_resets == b.anchor_resets &&
          a.sweeps_held_back == b.sweeps_held_back && a.sweeps_restarted == b.sweeps_restarted &&
@@ -248,6 +249,7 @@ void check(const InputTrust& v) {
   FUZZ_CHECK(static_cast<unsigned>(v.sensor) <= 7);
 }
 void check(const LayerRefused& v) { FUZZ_CHECK(v.patches_refused < (1u << 16)); }
+void check(const FieldCommand& v) { FUZZ_CHECK(v.command == kFieldCommandNewField); }
 void check(const MapSchedule& v) {
   FUZZ_CHECK(v.deferred_cycles < (1u << 16) && v.late_steps < (1u << 16) && v.dropped < (1u << 16));
   FUZZ_CHECK(v.latency_available ? v.latency_max_ms >= 0.0 && v.latency_max_ms <= 0xFFFE * 0.1
@@ -326,9 +328,9 @@ void gnss(const std::uint8_t* data, std::size_t size) {
 }
 
 // Kinds 0..15 as the first byte modulo 16 (the corpus and its findings were written so); the
-// messages added since take the kinds 16..19 themselves.
+// messages added since take the kinds 16..20 themselves.
 constexpr unsigned kMessages = 16;
-constexpr unsigned kLaterKinds = 4;
+constexpr unsigned kLaterKinds = 5;
 constexpr std::uint8_t kSa = 0x1C;  // source address of re-encoded frames
 
 void run(unsigned which, const std::uint8_t* d, std::size_t n) {
@@ -410,6 +412,10 @@ void run(unsigned which, const std::uint8_t* d, std::size_t n) {
       return single_frame<MapSchedule>(
           d, n, decode_map_schedule, [](const auto& v) { return encode_map_schedule(v, kSa); },
           kPgnMapSchedule);
+    case 20:
+      return single_frame<FieldCommand>(
+          d, n, decode_field_command,
+          [](const auto& v) { return encode_field_command(v, kSa, 0x80); }, kPgnFieldCommand);
     default: return gnss(d, n);
   }
 }

@@ -22,6 +22,8 @@ constexpr std::uint32_t kDatumMagic = 0x54444746u;  // "FGDT"
 constexpr std::uint16_t kDatumVersion = 1;
 constexpr std::uint32_t kFaultMagic = 0x52464746u;  // "FGFR"
 constexpr std::uint16_t kFaultVersion = 1;
+constexpr std::uint32_t kArchiveMagic = 0x41464746u;  // "FGFA"
+constexpr std::uint16_t kArchiveVersion = 1;
 
 void put16(std::uint8_t* p, std::uint16_t v) {
   p[0] = static_cast<std::uint8_t>(v);
@@ -173,7 +175,7 @@ std::string CoverageStore::validate(const Config& c) {
   if (c.width_cells <= 0 || c.height_cells <= 0) return "coverage store: empty geometry";
   const std::uint64_t cells =
       static_cast<std::uint64_t>(c.width_cells) * static_cast<std::uint64_t>(c.height_cells);
-  if (cells > 0xFFFFFFFFull) return "coverage store: more than 2^32 cells";
+  if (cells >= 0xFFFFFFFFull) return "coverage store: 2^32 - 1 cells or more";
   if (c.ring_capacity < 16 || (c.ring_capacity & (c.ring_capacity - 1)) != 0) {
     return "coverage store: ring_capacity must be a power of two >= 16";
   }
@@ -182,6 +184,9 @@ std::string CoverageStore::validate(const Config& c) {
   }
   if (c.poll_period_us == 0) return "coverage store: poll period must be > 0";
   if (c.resync_cells_per_cycle == 0) return "coverage store: resync_cells_per_cycle must be > 0";
+  if (c.field_archives == 0 || c.field_archives > kMaxFieldArchives) {
+    return "coverage store: field_archives must be in 1.." + std::to_string(kMaxFieldArchives);
+  }
   return {};
 }
 
@@ -193,6 +198,7 @@ CoverageStore::CoverageStore(const Config& config, FileOps& files, const core::C
              static_cast<std::size_t>(config.height_cells)),
       width_(static_cast<std::uint32_t>(config.width_cells)),
       geometry_tag_(geometry_tag(config)),
+      archive_tmp_path_(config.state_dir + "/archive.field.tmp"),
       snap_path_(config.state_dir + "/coverage.snap"),
       snap_tmp_path_(config.state_dir + "/coverage.snap.tmp"),
       journal_path_(config.state_dir + "/coverage.journal"),
@@ -474,10 +480,28 @@ CoverageStore::RestoreReport CoverageStore::restore() {
   }
   // Temporaries of a write a crash interrupted: never read, and a partial snapshot may hold
   // megabytes a full disk needs.
-  for (const std::string* tmp : {&snap_tmp_path_, &datum_tmp_path_, &faults_tmp_path_}) {
+  for (const std::string* tmp :
+       {&snap_tmp_path_, &datum_tmp_path_, &faults_tmp_path_, &archive_tmp_path_}) {
     files_.unlink(tmp->c_str());
   }
   load_fault_record(report);
+  // The next archive number follows the highest one in any slot (also slots beyond a lowered
+  // field_archives: their numbers stay taken).
+  std::uint32_t last_archive = 0;
+  for (std::uint32_t slot = 0; slot < kMaxFieldArchives; ++slot) {
+    char path[4096];
+    archive_path(slot, path, sizeof path);
+    const int fd = files_.open(path, O_RDONLY, 0);
+    if (fd < 0) continue;
+    std::uint8_t h[kArchiveHeaderBytes];
+    if (read_full(files_, fd, h, sizeof h) == static_cast<std::int64_t>(sizeof h) &&
+        get32(h) == kArchiveMagic && get32(h + 8) > last_archive) {
+      last_archive = get32(h + 8);
+    }
+    files_.close(fd);
+  }
+  last_archive_.store(last_archive, std::memory_order_release);
+  report.last_archive = last_archive;
 
   const int sfd = files_.open(snap_path_.c_str(), O_RDONLY, 0);
   if (sfd >= 0) {
@@ -726,9 +750,13 @@ void CoverageStore::flush_block(core::TimeUs now_us) {
 void CoverageStore::drain(core::TimeUs now_us) {
   std::uint64_t rec;
   const std::uint32_t limit = config_.records_per_block;
-  for (std::size_t k = 0; k < ring_.capacity() && ring_.pop(rec); ++k) {
+  for (std::size_t k = 0; k < ring_.capacity() && !archive_due_ && ring_.pop(rec); ++k) {
     const auto index = static_cast<std::uint32_t>(rec >> 8);
     const auto passes = static_cast<std::uint8_t>(rec);
+    if (index == kNewFieldMarker) {  // the records after it are the new field's: wait
+      archive_due_ = true;
+      break;
+    }
     const std::uint8_t old = shadow_[index];
     if (old == passes) continue;  // e.g. a resync of an unchanged cell
     shadow_processed_ += (old == 0) - (passes == 0);
@@ -962,6 +990,115 @@ bool CoverageStore::repair(core::TimeUs now_us) {
   return snapshot_now(now_us);
 }
 
+void CoverageStore::archive_path(std::uint32_t slot, char* out, std::size_t n) const {
+  std::snprintf(out, n, "%s/archive-%u.field", config_.state_dir.c_str(), slot);
+}
+
+bool CoverageStore::write_archive(std::uint32_t number) {
+  std::uint8_t h[kArchiveHeaderBytes] = {};
+  put32(h, kArchiveMagic);
+  put16(h + 4, kArchiveVersion);
+  put16(h + 6, kArchiveHeaderBytes);
+  put32(h + 8, number);
+  const bool datum = datum_on_disk_.load(std::memory_order_acquire);
+  put32(h + 12, datum ? 1u : 0u);
+  put64(h + 16, double_bits(config_.resolution_m));
+  put32(h + 24, width_);
+  put32(h + 28, static_cast<std::uint32_t>(config_.height_cells));
+  put64(h + 32, static_cast<std::uint64_t>(shadow_processed_));
+  if (datum) {
+    put64(h + 40, double_bits(disk_datum_.latitude_deg));
+    put64(h + 48, double_bits(disk_datum_.longitude_deg));
+    put64(h + 56, double_bits(disk_datum_.height_m));
+  }
+  std::uint8_t trailer[4];
+  put32(trailer, crc32(shadow_.get(), cells_, crc32(h, sizeof h)));
+  char path[4096];
+  archive_path((number - 1) % config_.field_archives, path, sizeof path);
+  const char* tmp = archive_tmp_path_.c_str();
+  const int fd = files_.open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) note_error(fd, "open");
+  bool ok = fd >= 0 && write_all(fd, h, sizeof h) && write_all(fd, shadow_.get(), cells_) &&
+            write_all(fd, trailer, sizeof trailer);
+  if (ok) {
+    const int r = files_.fsync(fd);
+    if (r < 0) note_error(r, "fsync");
+    ok = r >= 0;
+  }
+  if (fd >= 0) {
+    const int r = files_.close(fd);
+    if (ok && r < 0) note_error(r, "close");
+    ok = ok && r >= 0;
+  }
+  if (ok) {
+    const int r = files_.rename(tmp, path);  // replaces the slot's oldest archive
+    if (r < 0) note_error(r, "rename");
+    ok = r >= 0;
+  }
+  if (!ok) {
+    files_.unlink(tmp);  // our own temporary; the slot keeps its archive
+    return false;
+  }
+  const int d = files_.fsync_dir(config_.state_dir.c_str());
+  if (d < 0) note_error(d, "fsync dir");
+  return d >= 0;
+}
+
+void CoverageStore::start_new_field(core::TimeUs now_us) {
+  flush_block(now_us);  // the old field's last changes: in the journal, and in the archive
+  const std::uint32_t number = last_archive_.load(std::memory_order_relaxed) + 1;
+  if (!write_archive(number)) {
+    archive_failures_.inc();
+    archive_retry_us_ = now_us + config_.retry_interval_us;
+    storage_failed(now_us);
+    return;
+  }
+  archives_written_.inc();
+  bytes_written_.inc(clamp32(cells_ + kArchiveHeaderBytes + 4));
+  std::memset(shadow_.get(), 0, cells_);
+  shadow_processed_ = 0;
+  archive_due_ = false;
+  // The new field's empty map replaces the old one on disk (a failure is repaired as always).
+  if (journal_ok_) {
+    snapshot_now(now_us);
+  } else {
+    repair_now_ = true;
+  }
+  last_archive_.store(number, std::memory_order_release);
+  fields_archived_.fetch_add(1, std::memory_order_acq_rel);
+}
+
+bool CoverageStore::read_archive_file(FileOps& files, const std::string& state_dir,
+                                      std::uint32_t slot, Archive& out) {
+  const std::string path = state_dir + "/archive-" + std::to_string(slot) + ".field";
+  const int fd = files.open(path.c_str(), O_RDONLY, 0);
+  if (fd < 0) return false;
+  std::uint8_t h[kArchiveHeaderBytes];
+  bool ok = read_full(files, fd, h, sizeof h) == static_cast<std::int64_t>(sizeof h) &&
+            get32(h) == kArchiveMagic && get16(h + 4) == kArchiveVersion &&
+            get16(h + 6) == kArchiveHeaderBytes;
+  const std::uint64_t n = ok ? std::uint64_t{get32(h + 24)} * get32(h + 28) : 0;
+  ok = ok && n < 0xFFFFFFFFull;
+  if (ok) {
+    out.cells.reset(new std::uint8_t[n + 1]);  // one byte more: a longer file is damaged
+    std::uint8_t trailer[4];
+    ok = read_full(files, fd, out.cells.get(), n) == static_cast<std::int64_t>(n) &&
+         read_full(files, fd, trailer, 4) == 4 &&
+         read_full(files, fd, out.cells.get() + n, 1) == 0 &&
+         get32(trailer) == crc32(out.cells.get(), n, crc32(h, sizeof h));
+  }
+  files.close(fd);
+  if (!ok) return false;
+  out.number = get32(h + 8);
+  out.datum_present = (get32(h + 12) & 1u) != 0;
+  out.datum = {bits_double(get64(h + 40)), bits_double(get64(h + 48)), bits_double(get64(h + 56))};
+  out.resolution_m = bits_double(get64(h + 16));
+  out.width = get32(h + 24);
+  out.height = get32(h + 28);
+  out.processed_cells = get64(h + 32);
+  return true;
+}
+
 void CoverageStore::writer_step(core::TimeUs now_us) {
   if (clear_faults_requested_.exchange(false, std::memory_order_acq_rel)) {
     for (auto& c : fault_counts_) c.store(0, std::memory_order_relaxed);
@@ -981,6 +1118,10 @@ void CoverageStore::writer_step(core::TimeUs now_us) {
     }
   }
   drain(now_us);
+  if (archive_due_ && now_us >= archive_retry_us_) {
+    start_new_field(now_us);
+    drain(now_us);
+  }
   if (!journal_ok_) {
     if (!held() && (repair_now_ || now_us - last_failure_us_ >= config_.retry_interval_us)) {
       repair(now_us);
@@ -1039,8 +1180,19 @@ CoverageStore::StopReport CoverageStore::final_save(core::TimeUs now_us,
     }
   }
   drain(now_us);
+  if (archive_due_) start_new_field(now_us);
   bool whole_shadow = true;
   bool force = false;
+  if (archive_due_) {
+    // The old field could not be archived: it stays the map on disk, the new field's changes
+    // (in the ring, and the live map) are dropped.
+    std::uint64_t rec;
+    while (ring_.pop(rec)) {
+    }
+    stop_resync_pending_ = false;
+  } else {
+    drain(now_us);
+  }
   if (stop_resync_pending_) {
     if (live_cells != nullptr) {  // the cycle has stopped: the live map is the truth
       std::memcpy(shadow_.get(), live_cells, cells_);
@@ -1141,6 +1293,8 @@ CoverageStore::Counters CoverageStore::counters() const {
   c.journal_torn_tails = journal_torn_tails_.value();
   c.journal_blocks_lost = journal_blocks_lost_.value();
   c.state_dir_losses = state_dir_losses_.value();
+  c.archives_written = archives_written_.value();
+  c.archive_failures = archive_failures_.value();
   return c;
 }
 

@@ -20,6 +20,14 @@
 //                     kinds u16 = 6, reserved u16, one u32 occurrence count per FaultKind,
 //                     CRC-32 u32 over the first 36 bytes): what went wrong in earlier runs,
 //                     kept until clear_previous_faults(). Written atomically by the writer.
+//   archive-<slot>.field  the map of a previous field (new field, request_new_field()): header
+//                     (64 B: magic "FGFA", version u16 = 1, header size u16 = 64, archive
+//                     number u32, flags u32 (bit 0: datum present), resolution f64 bits, width
+//                     u32, height u32, processed cells u64, datum latitude, longitude, height
+//                     as f64 bits) + width*height pass counts + CRC-32 u32 over header and
+//                     cells. Archive numbers count 1, 2, ... across runs; number n goes to slot
+//                     (n - 1) % field_archives, replacing the oldest archive. Written through
+//                     archive.field.tmp (write, fsync, rename, fsync dir).
 //   *.tmp             a file being written (write, fsync, rename, fsync dir); never read,
 //                     removed by restore() (left behind by a crash).
 //   *.rejected-<n>    a corrupt, foreign or unplaceable file set aside; never deleted.
@@ -82,6 +90,18 @@
 // replaced directory is set aside, the datum, a snapshot and a fresh journal are written. Counted
 // (state_dir_losses) and recorded (kStateDirLost).
 //
+// New field (request_new_field(), the cycle thread): a marker in the ring splits the changes
+// into the old field's (before it) and the new field's (after it). At the marker the writer
+// stops draining, writes the shadow (= the old field, whole) as an archive, then zeroes the
+// shadow and writes an empty snapshot of a new generation, which restarts the journal; then it
+// drains on. A crash or power cut before the archive's rename leaves the old field current
+// (snapshot + journal; the new field's changes were never written); after it, the old field is
+// whole in the archive (and, until the new snapshot's rename, still current too). A failed
+// archive write counts a write error, raises the storage fault and is retried every
+// retry_interval; the new field's changes wait in the ring (an overflow starts a resync lap as
+// always). A final save with the archive still unwritten saves the old field and drops the new
+// field's changes (the command was never acknowledged).
+//
 // Known limits: a snapshot is written by the writer thread itself, so changes arriving while it
 // runs wait in the ring (8 Mi cells: ~20 ms on ext4 here; an SD card's fsync can take longer, and
 // a kill during it loses those changes). If the directory fsync after the snapshot's rename fails
@@ -129,6 +149,8 @@ class CoverageStore {
       kBlockHeaderBytes + kMaxRecordsPerBlock * kRecordBytes;
   static constexpr std::size_t kDatumBytes = 36;
   static constexpr std::size_t kFaultRecordBytes = 40;
+  static constexpr std::size_t kArchiveHeaderBytes = 64;
+  static constexpr std::uint32_t kMaxFieldArchives = 64;
 
   struct Config {
     std::string state_dir;       ///< created (one level) if missing
@@ -150,6 +172,7 @@ class CoverageStore {
     /// leave it off).
     bool require_datum = false;
     int writer_nice = 10;  ///< niceness of the writer thread (lower priority than the cycle)
+    std::uint32_t field_archives = 8;  ///< archive slots of previous fields, 1..kMaxFieldArchives
   };
 
   /// Monotonic counters (never decremented; saturate at 2^32 - 1).
@@ -169,6 +192,8 @@ class CoverageStore {
     std::uint32_t journal_torn_tails = 0;   ///< restores that stopped at a torn block (normal)
     std::uint32_t journal_blocks_lost = 0;  ///< blocks missing from damaged journals at restore
     std::uint32_t state_dir_losses = 0;     ///< state directory (or a file of ours) vanished
+    std::uint32_t archives_written = 0;     ///< previous fields archived (new field)
+    std::uint32_t archive_failures = 0;     ///< failed attempts to write an archive
   };
 
   /// What is persisted in storage.faults: occurrences per kind, across runs, until cleared.
@@ -244,6 +269,7 @@ class CoverageStore {
                                          ///< and journal were set aside, the map starts empty
     std::int64_t set_aside_cells = 0;    ///< processed cells of that map
     std::string set_aside;               ///< the names given to files set aside, space-separated
+    std::uint32_t last_archive = 0;      ///< highest archive number found (0: none)
     FaultCounts recorded_faults;         ///< storage.faults, including this restore's findings
     bool fault_record_rejected = false;  ///< storage.faults corrupt: set aside, counts from 0
   };
@@ -328,6 +354,24 @@ class CoverageStore {
   /// constant time.
   FaultCounts recorded_faults() const;
 
+  /// Starts a new field: every change recorded before belongs to the field the writer archives,
+  /// every later one to the new field (see "New field" above). The caller clears its live map
+  /// right after a true return. False (nothing queued) while a previous new field is pending
+  /// or the ring is full. Constant time, no allocation, no system call.
+  bool request_new_field() {
+    if (new_field_pending() || !ring_.push(pack(kNewFieldMarker, 0))) return false;
+    ++new_field_requests_;
+    return true;
+  }
+  /// A requested new field is not archived yet. Cycle thread; constant time.
+  bool new_field_pending() const {
+    return new_field_requests_ != fields_archived_.load(std::memory_order_acquire);
+  }
+  /// Number of the latest archive written (0: none yet). Any thread; constant time.
+  std::uint32_t last_archive_number() const {
+    return last_archive_.load(std::memory_order_acquire);
+  }
+
   /// Starts a resync lap without an overflow (e.g. after a change the caller could not track).
   /// Constant time.
   void request_resync() { start_resync_lap(); }
@@ -366,6 +410,21 @@ class CoverageStore {
 
   // --- start-up tools (the operator's --set-datum) ------------------------------------------
 
+  /// An archive file's content (read_archive_file). `cells` holds width*height pass counts.
+  struct Archive {
+    std::uint32_t number = 0;
+    bool datum_present = false;
+    Datum datum;
+    double resolution_m = 0.0;
+    std::uint32_t width = 0, height = 0;
+    std::uint64_t processed_cells = 0;
+    std::unique_ptr<std::uint8_t[]> cells;
+  };
+  /// Reads `state_dir`/archive-<slot>.field whole and checks it (magic, version, CRC). False if
+  /// missing, unreadable or damaged. Start-up and tools only (allocates the cells).
+  static bool read_archive_file(FileOps& files, const std::string& state_dir, std::uint32_t slot,
+                                Archive& out);
+
   enum class DatumFile : std::uint8_t { kMissing, kValid, kCorrupt, kUnreadable };
   /// Reads `state_dir`/map.datum. Start-up only (allocates the path).
   static DatumFile read_datum_file(FileOps& files, const std::string& state_dir, Datum& out);
@@ -374,6 +433,8 @@ class CoverageStore {
   static int write_datum_file(FileOps& files, const std::string& state_dir, const Datum& d);
 
  private:
+  /// A ring record that is no cell (validate() keeps the map below 2^32 - 1 cells).
+  static constexpr std::uint32_t kNewFieldMarker = 0xFFFFFFFFu;
   static std::uint64_t pack(std::uint32_t index, std::uint8_t passes) {
     return static_cast<std::uint64_t>(index) << 8 | passes;
   }
@@ -391,6 +452,10 @@ class CoverageStore {
   // writer internals
   bool write_datum(const Datum& d);
   void drain(core::TimeUs now_us);
+  /// At the new-field marker: the archive, then the empty map of the new field. Writer.
+  void start_new_field(core::TimeUs now_us);
+  bool write_archive(std::uint32_t number);
+  void archive_path(std::uint32_t slot, char* out, std::size_t n) const;
   void flush_block(core::TimeUs now_us);
   bool write_all(int fd, const void* data, std::size_t n);
   void note_error(std::int64_t result, const char* operation);
@@ -420,6 +485,7 @@ class CoverageStore {
   std::size_t cells_;
   std::uint32_t width_;
   std::uint32_t geometry_tag_;
+  std::string archive_tmp_path_;
   std::string snap_path_, snap_tmp_path_, journal_path_, datum_path_, datum_tmp_path_, faults_path_,
       faults_tmp_path_;
 
@@ -427,6 +493,7 @@ class CoverageStore {
   SpscRing<std::uint64_t> ring_;
   std::size_t resync_remaining_ = 0;
   std::uint32_t resync_i_ = 0, resync_j_ = 0;
+  std::uint32_t new_field_requests_ = 0;
 
   // writer thread
   std::unique_ptr<std::uint8_t[]> shadow_;
@@ -446,6 +513,11 @@ class CoverageStore {
   bool repair_now_ = false;  ///< repair without waiting for the retry interval
   core::TimeUs fault_raised_us_ = 0;
   bool restored_ = false;
+  // new field (writer): the marker was drained, the archive is still to be written
+  bool archive_due_ = false;
+  core::TimeUs archive_retry_us_ = 0;
+  std::atomic<std::uint32_t> fields_archived_{0};  ///< requests done, compared by the cycle
+  std::atomic<std::uint32_t> last_archive_{0};
   std::atomic<std::uint64_t> generation_{0};
   // identities (writer): the directory and the files we wrote, to notice them vanish
   FileId dir_id_, snap_id_, datum_id_;
@@ -483,7 +555,8 @@ class CoverageStore {
   // counters, each written by one thread
   SharedCounter blocks_written_, records_written_, bytes_written_, fsyncs_, snapshots_,
       ring_overflows_, resync_laps_, resync_cells_, invalid_changes_, write_errors_, read_errors_,
-      files_rejected_, journal_torn_tails_, journal_blocks_lost_, state_dir_losses_;
+      files_rejected_, journal_torn_tails_, journal_blocks_lost_, state_dir_losses_,
+      archives_written_, archive_failures_;
   std::atomic<bool> storage_fault_{false};
   bool snapshot_rejected_ = false;  // written by restore() before start()
   bool journal_rejected_ = false;

@@ -25,6 +25,9 @@ class MemFileOps final : public FileOps {
   std::size_t capacity_bytes = static_cast<std::size_t>(-1);
   /// Every mutation fails with EROFS (a read-only remount).
   bool read_only = false;
+  /// A power cut after this many more mutations (open for writing, write, truncate, rename,
+  /// unlink, mkdir): from then on read_only. -1: never. The files are then what a restart sees.
+  long mutations_until_cut = -1;
   /// Calls of each kind, for assertions.
   long writes = 0, fsyncs = 0, renames = 0;
 
@@ -65,12 +68,18 @@ class MemFileOps final : public FileOps {
   }
 
   // --- FileOps ------------------------------------------------------------------------------
+  /// Counts a mutation against mutations_until_cut; true when it is refused.
+  bool cut() {
+    if (mutations_until_cut == 0) read_only = true;
+    if (mutations_until_cut > 0) --mutations_until_cut;
+    return read_only;
+  }
   int open(const char* path, int flags, unsigned) override {
     const std::string p = path;
     if ((flags & O_DIRECTORY) != 0) return dirs_.count(p) != 0 ? add_fd({}, false, false) : -ENOENT;
     auto it = files_.find(p);
     const bool writing = (flags & O_ACCMODE) != O_RDONLY;
-    if (writing && read_only) return -EROFS;
+    if (writing && cut()) return -EROFS;
     if (it == files_.end()) {
       if ((flags & O_CREAT) == 0) return dirs_.count(p) != 0 ? -EISDIR : -ENOENT;
       if (dirs_.count(parent(p)) == 0) return -ENOENT;
@@ -95,7 +104,7 @@ class MemFileOps final : public FileOps {
     ++writes;
     Fd* f = find(fd);
     if (f == nullptr || !f->node || !f->writable) return -EBADF;
-    if (read_only) return -EROFS;
+    if (cut()) return -EROFS;
     auto& d = f->node->data;
     if (f->append) f->offset = d.size();
     const std::size_t grow = f->offset + n > d.size() ? f->offset + n - d.size() : 0;
@@ -118,14 +127,14 @@ class MemFileOps final : public FileOps {
   int ftruncate(int fd, std::int64_t length) override {
     Fd* f = find(fd);
     if (f == nullptr || !f->node) return -EBADF;
-    if (read_only) return -EROFS;
+    if (cut()) return -EROFS;
     f->node->data.resize(static_cast<std::size_t>(length));
     return 0;
   }
   int close(int fd) override { return fds_.erase(fd) != 0 ? 0 : -EBADF; }
   int rename(const char* from, const char* to) override {
     ++renames;
-    if (read_only) return -EROFS;
+    if (cut()) return -EROFS;
     const auto it = files_.find(from);
     if (it == files_.end()) return -ENOENT;
     if (dirs_.count(parent(to)) == 0) return -ENOENT;
@@ -135,7 +144,7 @@ class MemFileOps final : public FileOps {
     return 0;
   }
   int unlink(const char* path) override {
-    if (read_only) return -EROFS;
+    if (cut()) return -EROFS;
     return files_.erase(path) != 0 ? 0 : -ENOENT;
   }
   int exists(const char* path) override {
@@ -143,7 +152,7 @@ class MemFileOps final : public FileOps {
   }
   int mkdir(const char* path) override {
     if (dirs_.count(path) != 0) return 0;
-    if (read_only) return -EROFS;
+    if (cut()) return -EROFS;
     if (dirs_.count(parent(path)) == 0) return -ENOENT;
     add_dir(path);
     return 0;

@@ -490,4 +490,22 @@ Decode decode_input_trust(const bus::CanFrame& f, InputTrust& out) {
   return Decode::kOk;
 }
 
+// ---- Field command --------------------------------------------------------------------------
+Decode decode_field_command(const bus::CanFrame& f, FieldCommand& out) {
+  out = FieldCommand{};
+  if (f.len != 8 || f.data[0] != kFieldCommandNewField) return Decode::kMalformed;
+  for (std::size_t i = 1; i < 8; ++i) {
+    if (f.data[i] != 0xFF) return Decode::kMalformed;
+  }
+  out.command = f.data[0];
+  return Decode::kOk;
+}
+
+bus::CanFrame encode_field_command(const FieldCommand& v, std::uint8_t source,
+                                   std::uint8_t destination) {
+  bus::CanFrame f = frame(6, kPgnFieldCommand, source, destination);
+  f.data[0] = v.command;
+  return f;
+}
+
 }  // namespace fg::proto

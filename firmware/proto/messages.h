@@ -278,4 +278,22 @@ struct InputTrust {
 bus::CanFrame encode_input_trust(const InputTrust& v, std::uint8_t source);
 Decode decode_input_trust(const bus::CanFrame& f, InputTrust& out);
 
+// ---- fieldgrid field command: Proprietary A (0xEF00) to the ECU, command byte 0x04 --------
+// The gateway's "start a new field" (docs/messages.md): the ECU archives the global map and
+// starts an empty one, and answers with an acknowledgement (PGN 0xE800, app/new_field.h).
+// Bytes 1..7 are 0xFF: with the command byte they make a random frame unlikely to be taken for
+// one. Commands 0x01..0x03 of the same PGN are the tile subscriptions (summary/publisher.h).
+inline constexpr std::uint32_t kPgnFieldCommand = 0xEF00;
+inline constexpr std::uint8_t kFieldCommandNewField = 0x04;
+
+struct FieldCommand {
+  std::uint8_t command = kFieldCommandNewField;
+};
+
+/// kMalformed: length other than 8, a command other than kFieldCommandNewField, or a byte
+/// 1..7 other than 0xFF. The destination is the caller's to check.
+Decode decode_field_command(const bus::CanFrame& f, FieldCommand& out);
+bus::CanFrame encode_field_command(const FieldCommand& v, std::uint8_t source,
+                                   std::uint8_t destination);
+
 }  // namespace fg::proto

@@ -28,12 +28,16 @@ TileView::TileView(const grid::CoverageMap& coverage, const grid::SemanticGrid& 
       ring_side_(2 * local.side() / grid::kTileSide),
       ring_mask_(ring_side_ - 1) {
   cov_dirty_.reset(new std::uint64_t[cov_words_]());
-  const std::size_t blocks = static_cast<std::size_t>(cov_bx_) * static_cast<std::size_t>(cov_by_);
-  for (std::size_t k = 0; k < blocks; ++k) cov_dirty_[k / 64] |= 1ull << (k % 64);
-  dirty_count_ = blocks;
+  mark_coverage_dirty();
   const auto ring = static_cast<std::size_t>(ring_side_) * static_cast<std::size_t>(ring_side_);
   for (int l = 0; l < layers_; ++l)
     local_[static_cast<std::size_t>(l)].reset(new std::uint8_t[ring]());
+}
+
+void TileView::mark_coverage_dirty() {
+  const std::size_t blocks = static_cast<std::size_t>(cov_bx_) * static_cast<std::size_t>(cov_by_);
+  for (std::size_t k = 0; k < blocks; ++k) cov_dirty_[k / 64] |= 1ull << (k % 64);
+  dirty_count_ = blocks;
 }
 
 void TileView::on_pass_change(std::uint32_t index, std::uint8_t passes) {

@@ -60,6 +60,9 @@ class TileView : public grid::CoverageChangeSink {
   /// Forwards every coverage change to `next` too (the persistence writer). Start-up use.
   void chain(grid::CoverageChangeSink* next) { next_ = next; }
   void set_listener(BlockListener* listener) { listener_ = listener; }
+  /// Marks every coverage block dirty (the map was replaced without telling the sink, e.g. a
+  /// new field): update() then publishes whatever differs. Linear in the blocks.
+  void mark_coverage_dirty();
   /// Marks the coverage block of the cell dirty, forwards. Constant time.
   void on_pass_change(std::uint32_t index, std::uint8_t passes) override;
 

@@ -398,6 +398,10 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("LayerIndex", static_cast<unsigned>(v.layer_index));
     put("RefusedCells", v.refused_cells);
     put("PatchesRefused", v.patches_refused);
+  } else if (msg == "FG_FieldCommand") {
+    proto::FieldCommand v;
+    out << status_name(proto::decode_field_command(f, v));
+    put("FieldCommand", v.command);
   } else if (msg == "FG_MapSchedule") {
     proto::MapSchedule v;
     out << status_name(proto::decode_map_schedule(f, v));

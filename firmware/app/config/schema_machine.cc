@@ -119,6 +119,16 @@ std::vector<Row<Config>> implement_grid_storage_keys() {
           "Full snapshot period (also when the journal passes 4 MiB); the journal restarts after "
           "it.",
           [](auto& c) -> auto& { return c.storage.snapshot_interval_us; }),
+      number(
+          "storage.field_archives", 1, 64, kNone,
+          "Maps of previous fields kept in the state directory (new field command, "
+          "docs/messages.md): the oldest is replaced.",
+          [](auto& c) -> auto& { return c.storage.field_archives; }),
+      number(
+          "storage.new_field_max_speed_mps", 0, 5, kMps,
+          "A new field command is refused (NACK) while the machine is faster: a pass is not "
+          "split between two fields.",
+          [](auto& c) -> auto& { return c.storage.new_field_max_speed_mps; }),
   };
 }
 
