@@ -33,7 +33,7 @@ DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
            "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
-           "FG_MapSchedule"]
+           "FG_MapSchedule", "FG_FieldCommand"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),

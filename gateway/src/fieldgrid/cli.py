@@ -23,6 +23,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.demo",
     "fieldgrid.commands.export",
     "fieldgrid.commands.recording",
+    "fieldgrid.commands.field",
 )
 
 
