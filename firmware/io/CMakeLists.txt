@@ -5,7 +5,7 @@ fg_module(fg_io SOURCES crc32.cc file_ops.cc coverage_store.cc coverage_link.cc
           DEPS fg_core fg_grid Threads::Threads)
 
 fg_test(fg_io_test SOURCES crc32_test.cc spsc_ring_test.cc coverage_store_test.cc
-        coverage_store_faults_test.cc coverage_link_test.cc DEPS fg_io)
+        coverage_store_faults_test.cc coverage_link_test.cc coverage_store_archive_test.cc DEPS fg_io)
 # Own binary: it replaces malloc/new to count allocations in record_change and the writer.
 fg_test(fg_io_alloc_test SOURCES coverage_store_alloc_test.cc DEPS fg_io)
 
