@@ -29,6 +29,10 @@ target_compile_definitions(fieldgridd PRIVATE FIELDGRID_VERSION="${PROJECT_VERSI
                            FIELDGRID_GIT_DESCRIBE="${FIELDGRID_GIT_DESCRIBE}"
                            FIELDGRID_BUILD_TYPE="$<IF:$<CONFIG:>,none,$<CONFIG>>")
 
+add_test(NAME fieldgridd_version COMMAND fieldgridd --version)
+set_tests_properties(fieldgridd_version PROPERTIES
+  PASS_REGULAR_EXPRESSION "^fieldgridd ${PROJECT_VERSION} \\([^,]+, [A-Za-z]+\\)\n$")
+
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).
 install(TARGETS fieldgridd RUNTIME DESTINATION bin)
