@@ -61,7 +61,9 @@ def test_new_field_archives_the_map_and_starts_empty(
     assert result.returncode == 0, result.stderr
     assert "new field started on ECU 0x80: the previous map is archive 1" in result.stdout
     ack = recorder.select(j1939.PGN_ACKNOWLEDGEMENT, ECU)[-1]
-    assert ack.data[0] == 0 and ack.data[1] == 0x04 and ack.data[2:4] == b"\x01\x00"
+    assert ack.data[0] == 0
+    assert ack.data[1] == 0x04
+    assert ack.data[2:4] == b"\x01\x00"
     assert settle(sim, recorder, 1.0)["ProcessedArea"] == 0
 
     number, archived = archive_area_m2(state / "archive-0.field")

@@ -40,12 +40,13 @@ def test_an_ack_carries_the_archive_number() -> None:
 def test_a_nack_names_its_reason_in_words(reason: int) -> None:
     answer = parse_answer(ack(bytes([1, 4, reason, 0xFF, GW, 0x00, 0xEF, 0x00])), ecu=ECU,
                           commander=GW)
-    assert answer is not None and not answer.accepted
+    assert answer is not None
+    assert not answer.accepted
     assert answer.text() == (f"new field refused by ECU 0x80: {REFUSALS[reason]} "
                              f"(reason {reason})")
 
 
-@pytest.mark.parametrize("data,source", [
+@pytest.mark.parametrize(("data", "source"), [
     (bytes([0, 4, 1, 0, 0xA1, 0x00, 0xEF, 0x00]), ECU),  # to another commander
     (bytes([0, 4, 1, 0, GW, 0x00, 0xEF, 0x00]), 0x81),  # from another node
     (bytes([0, 1, 1, 0, GW, 0x00, 0xEF, 0x00]), ECU),  # another command (a subscription)

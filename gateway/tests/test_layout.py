@@ -170,6 +170,7 @@ COMMAND_MODULES = {
     "fieldgrid.commands.demo",
     "fieldgrid.commands.export",
     "fieldgrid.commands.recording",
+    "fieldgrid.commands.field",
 }
 """What ``fieldgrid --help`` loads: the entry point and the command modules."""
 BUS_OPTIONS = {"fieldgrid.commands.bus_options", "fieldgrid.protocol", "fieldgrid.protocol.bus"}

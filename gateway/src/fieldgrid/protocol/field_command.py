@@ -92,8 +92,10 @@ def parse_answer(msg: can.Message, *, ecu: int, commander: int) -> FieldAnswer |
 
 
 def start_new_field(node: GatewayNode, *, ecu: int | None, timeout: float) -> FieldAnswer:
-    """Send the command from ``node`` (claimed) to ``ecu`` (None: the one the node finds) and
-    wait up to ``timeout`` seconds for the answer.
+    """Send the new field command from ``node`` and wait for the ECU's answer.
+
+    ``ecu`` None: the ECU the node finds. ``timeout`` bounds the wait for the ECU and for the
+    answer, each.
 
     Raises:
         NoAnswerError: no address, no ECU seen, or no answer within the timeout.
