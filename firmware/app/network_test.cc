@@ -14,12 +14,14 @@
 #include "grid/ism_patch.h"
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
+#include "io/mem_file_ops.h"
 #include "io/store_test_support.h"
 #include "j1939/address_claimer.h"
 #include "j1939/diagnostics.h"
 #include "j1939/id.h"
 #include "j1939/request.h"
 #include "j1939/transport.h"
+#include "proto/messages.h"
 #include "summary/publisher.h"
 
 namespace fg::app {
@@ -409,6 +411,139 @@ TEST(DaemonNetwork, MachinePoseReportsTheMapFramePosition) {
   EXPECT_NEAR(p.x_m, 0.0, 0.05);
   EXPECT_NEAR(p.y_m, n.tractor.y_m, 1.0);  // published every 200 ms: up to 0.8 m behind
   EXPECT_NEAR(p.heading_rad, 0.0, 0.01);
+}
+
+// ---- new field (app/new_field.h) ------------------------------------------------------------
+
+bus::CanFrame new_field_command(std::uint8_t destination = kEcu) {
+  return proto::encode_field_command(proto::FieldCommand{}, kGateway, destination);
+}
+
+/// A daemon with a store on memory files whose writer the test drives by hand, every cycle.
+struct FieldNetwork {
+  io::testing::MemFileOps files;
+  Network n;
+  io::CoverageStore store{io::store_config_for(default_config().global_map, "state"), files,
+                          n.clock};
+  io::StoreChangeSink sink{store};
+  FieldNetwork() {
+    store.restore();
+    n.daemon->attach_store(&store, &sink);
+  }
+  void run(core::TimeUs duration_us, bool feed = true) {
+    for (core::TimeUs t = 0; t < duration_us; t += 10'000) {
+      n.run(10'000, feed);
+      store.writer_step(n.clock.now_us());
+      all.insert(all.end(), n.sent.begin(), n.sent.end());
+    }
+  }
+  /// The acknowledgements of PGN 0xEF00 the ECU sent since the last call.
+  std::vector<bus::CanFrame> acks() {
+    std::vector<bus::CanFrame> out;
+    for (const bus::CanFrame& f : all) {
+      if (j1939::decode_id(f.id).pgn == j1939::kPgnAcknowledgement && f.data[5] == 0x00 &&
+          f.data[6] == 0xEF)
+        out.push_back(f);
+    }
+    all.clear();
+    return out;
+  }
+  std::vector<bus::CanFrame> all;
+};
+
+TEST(DaemonNewField, TheMapIsArchivedAndRestartsEmptyWithAnAckNamingTheArchive) {
+  FieldNetwork f;
+  f.run(400'000, false);
+  f.run(5'000'000);  // 20 m, all sections
+  f.n.tractor.speed_mps = 0.0;
+  f.run(500'000);
+  const std::int64_t before = f.n.daemon->coverage().processed_cells();
+  ASSERT_GT(before, 1000);
+  f.acks();
+  f.n.ecu_port.inject(new_field_command());
+  f.run(200'000);
+  const std::vector<bus::CanFrame> acks = f.acks();
+  ASSERT_EQ(acks.size(), 1u);
+  EXPECT_EQ(acks[0].data[0], 0);  // ACK
+  EXPECT_EQ(acks[0].data[1], proto::kFieldCommandNewField);
+  EXPECT_EQ(acks[0].data[2] | acks[0].data[3] << 8, 1);  // archive 1
+  EXPECT_EQ(acks[0].data[4], kGateway);
+  EXPECT_EQ(j1939::decode_id(acks[0].id).destination, 0xFF);
+  EXPECT_EQ(f.n.daemon->coverage().processed_cells(), 0);
+  EXPECT_EQ(f.n.daemon->new_field().counters().accepted.value(), 1u);
+  io::CoverageStore::Archive a;
+  ASSERT_TRUE(io::CoverageStore::read_archive_file(f.files, "state", 0, a));
+  EXPECT_EQ(a.number, 1u);
+  EXPECT_EQ(static_cast<std::int64_t>(a.processed_cells), before);
+  // The next pass maps into the new field only.
+  f.n.tractor.speed_mps = 4.0;
+  f.run(2'000'000);
+  const std::int64_t second = f.n.daemon->coverage().processed_cells();
+  EXPECT_GT(second, 100);
+  EXPECT_LT(second, before);
+  f.store.finish(f.n.clock.now_us(), f.n.daemon->coverage().cells());
+  io::CoverageStore again(io::store_config_for(default_config().global_map, "state"), f.files,
+                          f.n.clock);
+  EXPECT_EQ(again.restore().processed_cells, second);
+}
+
+TEST(DaemonNewField, RefusedWhileMovingOrBusyAndIgnoredForAnotherNode) {
+  FieldNetwork f;
+  f.run(400'000, false);
+  f.run(2'000'000);  // 4 m/s, above the default 0.5 m/s
+  const std::int64_t cells = f.n.daemon->coverage().processed_cells();
+  f.acks();
+  f.n.ecu_port.inject(new_field_command());
+  f.run(100'000);
+  std::vector<bus::CanFrame> acks = f.acks();
+  ASSERT_EQ(acks.size(), 1u);
+  EXPECT_EQ(acks[0].data[0], 1);  // NACK
+  EXPECT_EQ(acks[0].data[2], static_cast<std::uint8_t>(NewField::Refusal::kMoving));
+  EXPECT_GE(f.n.daemon->coverage().processed_cells(), cells);  // nothing restarted
+  EXPECT_FALSE(f.files.has("state/archive-0.field"));
+
+  const std::uint32_t unknown = f.n.daemon->counters().rx_unknown_pgn.value();
+  f.n.ecu_port.inject(new_field_command(0x90));  // to another node: its business
+  f.run(100'000);
+  EXPECT_TRUE(f.acks().empty());
+  EXPECT_EQ(f.n.daemon->counters().rx_unknown_pgn.value(), unknown + 1);
+
+  const std::uint32_t malformed = f.n.daemon->counters().rx_malformed.value();
+  bus::CanFrame bad = new_field_command();
+  bad.data[7] = 0x00;
+  f.n.ecu_port.inject(bad);
+  bad = new_field_command();
+  bad.len = 7;
+  f.n.ecu_port.inject(bad);
+  f.run(100'000);
+  EXPECT_TRUE(f.acks().empty());
+  EXPECT_EQ(f.n.daemon->counters().rx_malformed.value(), malformed + 2);
+
+  // Standing, two commands in one cycle: the first is taken, the second is busy.
+  f.n.tractor.speed_mps = 0.0;
+  f.run(300'000);
+  f.acks();
+  f.n.ecu_port.inject(new_field_command());
+  f.n.ecu_port.inject(new_field_command());
+  f.run(200'000);
+  acks = f.acks();
+  ASSERT_EQ(acks.size(), 2u);
+  EXPECT_EQ(acks[0].data[0], 1);
+  EXPECT_EQ(acks[0].data[2], static_cast<std::uint8_t>(NewField::Refusal::kBusy));
+  EXPECT_EQ(acks[1].data[0], 0);
+  EXPECT_EQ(acks[1].data[2], 1);
+}
+
+TEST(DaemonNewField, RefusedWithoutStorage) {
+  Network n;
+  n.run(400'000, false);
+  n.ecu_port.inject(new_field_command());
+  n.run(20'000, false);
+  const bus::CanFrame* ack = n.last(j1939::kPgnAcknowledgement);
+  ASSERT_NE(ack, nullptr);
+  EXPECT_EQ(ack->data[0], 1);
+  EXPECT_EQ(ack->data[1], proto::kFieldCommandNewField);
+  EXPECT_EQ(ack->data[2], static_cast<std::uint8_t>(NewField::Refusal::kNoStorage));
 }
 
 }  // namespace
