@@ -365,6 +365,12 @@ void print_restore_report(const fg::io::CoverageStore& store,
   } else if (!rep.set_aside.empty()) {
     std::fprintf(stderr, "fieldgridd: storage: set aside: %s\n", rep.set_aside.c_str());
   }
+  if (rep.last_archive != 0) {
+    std::fprintf(stderr,
+                 "fieldgridd: storage: previous fields archived up to number %u (the next new "
+                 "field replaces the oldest of %u)\n",
+                 rep.last_archive, store.config().field_archives);
+  }
   if (const std::string rec = recorded_text(rep.recorded_faults); !rec.empty()) {
     std::fprintf(stderr, "fieldgridd: storage faults on record (until cleared): %s\n", rec.c_str());
   }
