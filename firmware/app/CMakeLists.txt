@@ -25,6 +25,13 @@ execute_process(COMMAND git describe --always --dirty --tags
 if(NOT fieldgrid_git_rc EQUAL 0 OR FIELDGRID_GIT_DESCRIBE STREQUAL "")
   set(FIELDGRID_GIT_DESCRIBE "unknown")
 endif()
+# A commit or checkout appends to the git directory's logs/HEAD: configure again then, so the
+# describe follows the tree (edits since the last configure show only at the next one).
+execute_process(COMMAND git rev-parse --absolute-git-dir WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                OUTPUT_VARIABLE fieldgrid_git_dir OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(EXISTS "${fieldgrid_git_dir}/logs/HEAD")
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${fieldgrid_git_dir}/logs/HEAD")
+endif()
 target_compile_definitions(fieldgridd PRIVATE FIELDGRID_VERSION="${PROJECT_VERSION}"
                            FIELDGRID_GIT_DESCRIBE="${FIELDGRID_GIT_DESCRIBE}"
                            FIELDGRID_BUILD_TYPE="$<IF:$<CONFIG:>,none,$<CONFIG>>")
