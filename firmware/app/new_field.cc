@@ -36,7 +36,11 @@ void NewField::on_command(std::uint8_t commander, core::TimeUs now_us) {
     owe(j1939::AckControl::kNack, commander, static_cast<std::uint16_t>(r));
   };
   if (store_ == nullptr || !zeros_) return refuse(Refusal::kNoStorage);
-  if (waiting_ || store_->new_field_pending()) return refuse(Refusal::kBusy);
+  // During a resync lap the writer's copy lacks the changes an overflow dropped: the archive
+  // would too.
+  if (waiting_ || store_->new_field_pending() || store_->resync_pending()) {
+    return refuse(Refusal::kBusy);
+  }
   // A speed older than the filter's timeout is no speed: the machine is not known to move.
   const bool fresh = now_us - pose_.last_speed_us() <= speed_timeout_us_;
   if (fresh && pose_.last_speed_mps() > max_speed_mps_) return refuse(Refusal::kMoving);

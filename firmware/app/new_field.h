@@ -33,7 +33,8 @@ class NewField {
   /// Why a new field was refused: the NACK's value.
   enum class Refusal : std::uint8_t {
     kMoving = 1,          ///< faster than storage.new_field_max_speed_mps
-    kBusy = 2,            ///< the previous new field is still being archived
+    kBusy = 2,            ///< the previous new field is still being archived, or the store
+                          ///< is resending the map after a ring overflow
     kStorageFailing = 3,  ///< the storage fault is active: nothing changed
     kNoStorage = 4,       ///< storage.enabled = false: no archive can be kept
     kArchiveFailed = 5,   ///< accepted, but the archive write failed: the new field runs, the
