@@ -31,12 +31,15 @@ def test_subcommands_registered() -> None:
     parser = build_parser()
     assert SUBCOMMANDS == ("fieldgrid.commands.sim", "fieldgrid.commands.monitor",
                            "fieldgrid.commands.demo", "fieldgrid.commands.export",
-                           "fieldgrid.commands.recording")
+                           "fieldgrid.commands.recording", "fieldgrid.commands.field")
     for command in ("sim", "monitor", "demo"):
         args = parser.parse_args([command])
         assert callable(args.func)
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    assert {"export", "record", "replay"} <= set(commands.choices)
+    assert {"export", "record", "replay", "field"} <= set(commands.choices)
+    new = parser.parse_args(["field", "new", "-i", "virtual", "-c", "x", "--ecu", "0x81"])
+    assert (new.action, new.ecu, new.timeout, new.interface) == ("new", 0x81, 5.0, "virtual")
+    assert callable(new.func)
     sim = parser.parse_args(["sim", "-i", "virtual", "-c", "x", "--time-scale", "4"])
     assert (sim.interface, sim.channel, sim.time_scale, sim.scenario) == (
         "virtual",

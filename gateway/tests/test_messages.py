@@ -31,6 +31,7 @@ EXPECTED_MESSAGES = {
     "FG_MapIntegrity",
     "FG_InputTrust",
     "FG_LayerRefused",
+    "FG_FieldCommand",
     "FG_MapSchedule",
     "GroundBasedSpeedDistance",
     "MachineSelectedSpeed",
