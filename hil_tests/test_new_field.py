@@ -8,15 +8,18 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 import can
 import pytest
 from test_foundation import ECU, TIME_SCALE, claimed, settle
+from test_summaries import gateway, mirror_of
 
 from conftest import Daemon, Recorder
 from fieldgrid.protocol import j1939
+from fieldgrid.protocol.node import GatewayNode
 from fieldgrid.sim.geometry import Straight, all_on
 from fieldgrid.sim.tractor import Simulator
 
@@ -28,6 +31,11 @@ def field_new(request: pytest.FixtureRequest) -> subprocess.CompletedProcess[str
         [sys.executable, "-m", "fieldgrid", "field", "new", "-i", interface, "-c",
          rest.split(",")[0], "--timeout", "5"],
         capture_output=True, text=True, timeout=30, check=False)
+
+
+def mirror_area_m2(node: GatewayNode) -> float:
+    with node.lock:
+        return mirror_of(node).coverage_area_m2()[0]
 
 
 def archive_area_m2(path: Path) -> tuple[int, float]:
@@ -53,18 +61,25 @@ def test_new_field_archives_the_map_and_starts_empty(
     sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
     sim.claim_addresses()
     sim.stand(1.0)
-    sim.drive([Straight(50.0, all_on(8))])
-    before = settle(sim, recorder)["ProcessedArea"]
-    assert before == pytest.approx(600, rel=0.02)
+    with gateway(open_peer_bus) as node:  # a subscribed monitor's mirror clears too
+        sim.drive([Straight(50.0, all_on(8))])
+        before = settle(sim, recorder)["ProcessedArea"]
+        assert before == pytest.approx(600, rel=0.02)
+        assert mirror_area_m2(node) == pytest.approx(before, rel=0.1)
 
-    result = field_new(request)
-    assert result.returncode == 0, result.stderr
-    assert "new field started on ECU 0x80: the previous map is archive 1" in result.stdout
-    ack = recorder.select(j1939.PGN_ACKNOWLEDGEMENT, ECU)[-1]
-    assert ack.data[0] == 0
-    assert ack.data[1] == 0x04
-    assert ack.data[2:4] == b"\x01\x00"
-    assert settle(sim, recorder, 1.0)["ProcessedArea"] == 0
+        result = field_new(request)
+        assert result.returncode == 0, result.stderr
+        assert "new field started on ECU 0x80: the previous map is archive 1" in result.stdout
+        ack = recorder.select(j1939.PGN_ACKNOWLEDGEMENT, ECU)[-1]
+        assert ack.data[0] == 0
+        assert ack.data[1] == 0x04
+        assert ack.data[2:4] == b"\x01\x00"
+        assert settle(sim, recorder, 1.0)["ProcessedArea"] == 0
+        deadline = time.monotonic() + 10.0
+        while mirror_area_m2(node) != 0 and time.monotonic() < deadline:
+            sim.stand(0.5)
+        assert mirror_area_m2(node) == 0
+        assert node.counters.sequence_gaps == 0
 
     number, archived = archive_area_m2(state / "archive-0.field")
     assert number == 1
