@@ -17,7 +17,12 @@ NewField::NewField(const StorageSettings& settings, core::TimeUs speed_timeout_u
 void NewField::attach_store(io::CoverageStore* store) {
   store_ = store;
   if (store != nullptr && !zeros_) {
-    zeros_.reset(static_cast<std::uint8_t*>(std::calloc(coverage_.cell_count(), 1)));
+    const std::size_t n = coverage_.cell_count();
+    zeros_.reset(static_cast<std::uint8_t*>(std::calloc(n, 1)));
+    // Reading each page once maps it to the zero page now, not in the cycle of a new field
+    // (4096 page faults for the largest map: ~80 ms here).
+    const volatile std::uint8_t* page = zeros_.get();
+    for (std::size_t k = 0; page != nullptr && k < n; k += 4096) static_cast<void>(page[k]);
   }
 }
 

@@ -9,7 +9,9 @@
 //   control 0 ACK: value = the archive number (1, 2, ...; modulo 65536)
 //   control 1 NACK: value = Refusal
 // Fixed memory (one zero page mapping of the map's size, start-up); constant time except the
-// accepting command, which clears the live map (linear in its size, once per field).
+// accepting command, which clears the live map through CoverageMap::load_passes: linear in the
+// map's size, once per field, at standstill; 0.1 s for 16 Mi cells on the development host,
+// so that cycle overruns (counted, like any overrun; the frames wait in the port).
 #pragma once
 
 #include <cstdint>
