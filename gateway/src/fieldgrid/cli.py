@@ -24,6 +24,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.export",
     "fieldgrid.commands.recording",
     "fieldgrid.commands.decode",
+    "fieldgrid.commands.field",
 )
 
 
