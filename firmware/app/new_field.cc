@@ -14,17 +14,7 @@ NewField::NewField(const StorageSettings& settings, core::TimeUs speed_timeout_u
       view_(view),
       pose_(pose) {}
 
-void NewField::attach_store(io::CoverageStore* store) {
-  store_ = store;
-  if (store != nullptr && !zeros_) {
-    const std::size_t n = coverage_.cell_count();
-    zeros_.reset(static_cast<std::uint8_t*>(std::calloc(n, 1)));
-    // Reading each page once maps it to the zero page now, not in the cycle of a new field
-    // (4096 page faults for the largest map: ~80 ms here).
-    const volatile std::uint8_t* page = zeros_.get();
-    for (std::size_t k = 0; page != nullptr && k < n; k += 4096) static_cast<void>(page[k]);
-  }
-}
+void NewField::attach_store(io::CoverageStore* store) { store_ = store; }
 
 void NewField::owe(j1939::AckControl control, std::uint8_t commander, std::uint16_t value) {
   if (owed_) {
@@ -40,7 +30,7 @@ void NewField::on_command(std::uint8_t commander, core::TimeUs now_us) {
     counters_.refused.inc();
     owe(j1939::AckControl::kNack, commander, static_cast<std::uint16_t>(r));
   };
-  if (store_ == nullptr || !zeros_) return refuse(Refusal::kNoStorage);
+  if (store_ == nullptr) return refuse(Refusal::kNoStorage);
   // During a resync lap the writer's copy lacks the changes an overflow dropped: the archive
   // would too.
   if (waiting_ || store_->new_field_pending() || store_->resync_pending()) {
@@ -52,7 +42,7 @@ void NewField::on_command(std::uint8_t commander, core::TimeUs now_us) {
   if (store_->faults().storage) return refuse(Refusal::kStorageFailing);
   if (!store_->request_new_field()) return refuse(Refusal::kBusy);  // the ring is full
   // Everything recorded so far went to the store ahead of the marker: the old field's.
-  coverage_.load_passes(zeros_.get(), coverage_.cell_count());
+  coverage_.clear();
   local_.reinitialize();  // its processed layer would fold the old field back into the map
   view_.mark_coverage_dirty();
   counters_.accepted.inc();

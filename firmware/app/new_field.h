@@ -8,15 +8,12 @@
 //   [control, 0x04 (the command), value LE (2), commander, 0x00 0xEF 0x00]
 //   control 0 ACK: value = the archive number (1, 2, ...; modulo 65536)
 //   control 1 NACK: value = Refusal
-// Fixed memory (one zero page mapping of the map's size, start-up); constant time except the
-// accepting command, which clears the live map through CoverageMap::load_passes: linear in the
-// map's size, once per field, at standstill; 0.1 s for 16 Mi cells on the development host,
-// so that cycle overruns (counted, like any overrun; the frames wait in the port).
+// Fixed memory; constant time except the accepting command, which clears the live map
+// (CoverageMap::clear, one memset of the map's size: 0.5-1.1 ms for the largest map, 16 Mi cells,
+// on the development host), once per field, at standstill.
 #pragma once
 
 #include <cstdint>
-#include <cstdlib>
-#include <memory>
 
 #include "app/config.h"
 #include "app/pose_stage.h"
@@ -79,9 +76,6 @@ class NewField {
   summary::TileView& view_;
   const PoseStage& pose_;
   io::CoverageStore* store_ = nullptr;
-  /// width x height zeros for CoverageMap::load_passes. calloc of this size maps the kernel's
-  /// zero page: it costs address space, not memory, as long as it is only read.
-  std::unique_ptr<std::uint8_t, decltype(&std::free)> zeros_{nullptr, &std::free};
   bool waiting_ = false;  ///< an accepted command's ACK is owed when the writer is done
   std::uint8_t waiting_for_ = 0;
   std::uint32_t failures_at_accept_ = 0;

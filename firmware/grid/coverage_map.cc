@@ -1,5 +1,7 @@
 #include "grid/coverage_map.h"
 
+#include <cstring>
+
 namespace fg::grid {
 
 CoverageMap::CoverageMap(const Config& config)
@@ -28,14 +30,24 @@ void CoverageMap::add_pass(std::int64_t i, std::int64_t j) {
 
 bool CoverageMap::load_passes(const std::uint8_t* cells, std::size_t n) {
   if (n != cell_count()) return false;
+  // Counts in locals: the byte stores may alias the members, which would be reloaded and
+  // stored per cell (5x slower on 16 Mi cells); this way the loop vectorises.
+  std::uint8_t* const out = passes_.get();
+  std::int64_t processed = 0, overlap = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    out[k] = cells[k];
+    processed += cells[k] >= 1;
+    overlap += cells[k] >= 2;
+  }
+  processed_cells_ = processed;
+  overlap_cells_ = overlap;
+  return true;
+}
+
+void CoverageMap::clear() {
+  std::memset(passes_.get(), 0, cell_count());
   processed_cells_ = 0;
   overlap_cells_ = 0;
-  for (std::size_t k = 0; k < n; ++k) {
-    passes_[k] = cells[k];
-    processed_cells_ += cells[k] >= 1;
-    overlap_cells_ += cells[k] >= 2;
-  }
-  return true;
 }
 
 std::uint8_t CoverageMap::passes(std::int64_t i, std::int64_t j) const {

@@ -66,6 +66,16 @@ TEST(CoverageMap, ReportsEveryChangeAndLoadsARestoredMap) {
   EXPECT_EQ(n.processed_cells(), m.processed_cells());
   EXPECT_EQ(n.overlap_cells(), m.overlap_cells());
   EXPECT_EQ(n.passes(2, 3), 2);
+  // A new field: every cell back to 0 passes, the counts too, the sink not told.
+  const std::size_t told = sink.changes.size();
+  m.clear();
+  EXPECT_EQ(m.processed_cells(), 0);
+  EXPECT_EQ(m.overlap_cells(), 0);
+  EXPECT_EQ(m.passes(2, 3), 0);
+  EXPECT_EQ(m.passes(0, 0), 0);
+  EXPECT_EQ(sink.changes.size(), told);
+  m.add_pass(2, 3);
+  EXPECT_EQ(m.processed_cells(), 1);
 }
 
 }  // namespace

@@ -15,7 +15,11 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
         description="Field / job commands to the ECU.",
     )
     actions = field.add_subparsers(
-        dest="action", metavar="ACTION", required=True, parser_class=CommandParser
+        dest="action",
+        metavar="ACTION",
+        required=True,
+        parser_class=CommandParser,
+        help="what to do: new (the only action so far)",
     )
     actions.add_parser(
         "new",
