@@ -33,7 +33,7 @@ DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
            "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
-           "FG_MapSchedule", "FG_FieldCommand"]
+           "FG_MapSchedule", "FG_Command"]
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),
@@ -126,7 +126,10 @@ def cases(db: cantools.database.can.Database, names: list[str]
     for name in names:
         message = db.get_message_by_name(name)
         # The firmware serves DDI 161 (section states); other DDIs are traffic it ignores.
-        for ddi in ([161] if name == "ProcessData" else [None]):
+        # Its codec serves FG_Command 4 (new field); the subscriptions are the tile
+        # publisher's (summary/, held against the gateway in test_summaries.py).
+        muxes = {"ProcessData": [161], "FG_Command": [4]}
+        for ddi in muxes.get(name, [None]):
             yield message, ddi
 
 

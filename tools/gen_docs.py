@@ -36,11 +36,12 @@ Conventions:
   example source address; receivers match by PGN and ignore the source. For PDU1 PGNs (PF < 240)
   the PS byte is the destination address, and fieldgridd accepts every destination. A tool that
   looks frames up by id matches so with the frame-id mask `0x03FFFF00` (`0x03FF0000` for the
-  PDU1 messages ProcessData and Request), e.g. `cantools decode -m 0x03FFFF00`; `fieldgrid
-  decode LOG` decodes a bus log by PGN, whatever address the ECU had.
-- Named values (`VAL_`): *not available* and *error* raw values, section and switch states;
-  DM1 and the gateway's commands are described in the comments of the FieldgridECU and Gateway
-  nodes (multi-packet and Proprietary A messages are not single DBC frames).
+  PDU1 messages ProcessData, Request and FG_Command), e.g. `cantools decode -m 0x03FFFF00`;
+  `fieldgrid decode LOG` decodes a bus log by PGN, whatever address the ECU had.
+- Named values (`VAL_`): *not available* and *error* raw values, section and switch states,
+  the gateway's commands (`FG_Command`, multiplexed by its first byte); DM1 is described in the
+  comment of the FieldgridECU node and the tile summaries in docs/summaries.md (multi-packet
+  messages are not single DBC frames).
 - Byte order is little-endian (Intel) throughout; bit positions count from bit 0 of byte 0.
 - J1939 ranges: raw values above the valid range of a parameter mean *error* (0xFE..) or
   *not available* (0xFF..); values between are reserved. fieldgridd drops frames with reserved
@@ -81,10 +82,12 @@ def messages_markdown() -> str:
         out.append(f"Example id `0x{m.frame_id:08X}` (source address 0x{fid.source_address:02X}).\n")
         out.append("| signal | bits | scale | offset | range | unit | multiplexed | notes |")
         out.append("|---|---|---|---|---|---|---|---|")
+        selector = next((s.name for s in m.signals if s.is_multiplexer), "")
         for s in m.signals:
             kind = "signed" if s.is_signed else "unsigned"
             mux = "multiplexer" if s.is_multiplexer else (
-                "DDI " + ", ".join(str(i) for i in s.multiplexer_ids) if s.multiplexer_ids else "")
+                f"{selector} " + ", ".join(str(i) for i in s.multiplexer_ids)
+                if s.multiplexer_ids else "")
             notes = s.comment or ""
             if s.choices:
                 notes += (" " if notes else "") + "; ".join(

@@ -791,6 +791,33 @@ bool CoverageStore::reset_journal() {
   return journal_fd_ >= 0;
 }
 
+bool CoverageStore::write_shadow_file(const std::uint8_t* header, std::size_t header_bytes,
+                                      const char* tmp, const char* path) {
+  std::uint8_t trailer[4];
+  put32(trailer, crc32(shadow_.get(), cells_, crc32(header, header_bytes)));
+  const int fd = files_.open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (fd < 0) note_error(fd, "open");
+  bool ok = fd >= 0 && write_all(fd, header, header_bytes) &&
+            write_all(fd, shadow_.get(), cells_) && write_all(fd, trailer, sizeof trailer);
+  if (ok) {
+    const int r = files_.fsync(fd);
+    if (r < 0) note_error(r, "fsync");
+    ok = r >= 0;
+  }
+  if (fd >= 0) {
+    const int r = files_.close(fd);
+    if (ok && r < 0) note_error(r, "close");
+    ok = ok && r >= 0;
+  }
+  if (ok) {
+    const int r = files_.rename(tmp, path);
+    if (r < 0) note_error(r, "rename");
+    ok = r >= 0;
+  }
+  if (!ok) files_.unlink(tmp);  // our own temporary
+  return ok;
+}
+
 bool CoverageStore::snapshot_now(core::TimeUs now_us) {
   block_records_ = 0;  // pending changes are in the shadow, hence in the snapshot
   last_snapshot_us_ = now_us;
@@ -804,31 +831,8 @@ bool CoverageStore::snapshot_now(core::TimeUs now_us) {
   put32(h + 20, static_cast<std::uint32_t>(config_.height_cells));
   put64(h + 24, gen);
   put64(h + 32, cells_);
-  std::uint8_t trailer[4];
-  put32(trailer, crc32(shadow_.get(), cells_, crc32(h, sizeof h)));
-
-  const int fd = files_.open(snap_tmp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) note_error(fd, "open");
-  bool ok = fd >= 0 && write_all(fd, h, sizeof h) && write_all(fd, shadow_.get(), cells_) &&
-            write_all(fd, trailer, sizeof trailer);
-  if (ok) {
-    const int r = files_.fsync(fd);
-    if (r < 0) note_error(r, "fsync");
-    ok = r >= 0;
-  }
-  if (fd >= 0) {
-    const int r = files_.close(fd);
-    if (ok && r < 0) note_error(r, "close");
-    ok = ok && r >= 0;
-  }
-  if (ok) {
-    const int r = files_.rename(snap_tmp_path_.c_str(), snap_path_.c_str());
-    if (r < 0) note_error(r, "rename");
-    ok = r >= 0;
-  }
-  if (!ok) {
-    files_.unlink(snap_tmp_path_.c_str());  // our own temporary; the old snapshot stays
-    storage_failed(now_us);
+  if (!write_shadow_file(h, sizeof h, snap_tmp_path_.c_str(), snap_path_.c_str())) {
+    storage_failed(now_us);  // the old snapshot stays
     return false;
   }
   // From here the snapshot on disk is generation `gen`: the journal must follow it.
@@ -1011,34 +1015,10 @@ bool CoverageStore::write_archive(std::uint32_t number) {
     put64(h + 48, double_bits(disk_datum_.longitude_deg));
     put64(h + 56, double_bits(disk_datum_.height_m));
   }
-  std::uint8_t trailer[4];
-  put32(trailer, crc32(shadow_.get(), cells_, crc32(h, sizeof h)));
   char path[4096];
   archive_path((number - 1) % config_.field_archives, path, sizeof path);
-  const char* tmp = archive_tmp_path_.c_str();
-  const int fd = files_.open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) note_error(fd, "open");
-  bool ok = fd >= 0 && write_all(fd, h, sizeof h) && write_all(fd, shadow_.get(), cells_) &&
-            write_all(fd, trailer, sizeof trailer);
-  if (ok) {
-    const int r = files_.fsync(fd);
-    if (r < 0) note_error(r, "fsync");
-    ok = r >= 0;
-  }
-  if (fd >= 0) {
-    const int r = files_.close(fd);
-    if (ok && r < 0) note_error(r, "close");
-    ok = ok && r >= 0;
-  }
-  if (ok) {
-    const int r = files_.rename(tmp, path);  // replaces the slot's oldest archive
-    if (r < 0) note_error(r, "rename");
-    ok = r >= 0;
-  }
-  if (!ok) {
-    files_.unlink(tmp);  // our own temporary; the slot keeps its archive
-    return false;
-  }
+  // Replaces the slot's oldest archive; on failure the slot keeps it.
+  if (!write_shadow_file(h, sizeof h, archive_tmp_path_.c_str(), path)) return false;
   const int d = files_.fsync_dir(config_.state_dir.c_str());
   if (d < 0) note_error(d, "fsync dir");
   return d >= 0;

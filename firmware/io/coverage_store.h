@@ -396,6 +396,11 @@ class CoverageStore {
   void writer_step(core::TimeUs now_us);
   /// Writes a snapshot now (writer context). Linear in the map size. True on success.
   bool snapshot_now(core::TimeUs now_us);
+  /// Writes `header`, the shadow's cells and their CRC (over both) to `tmp`, fsyncs, closes
+  /// and renames it over `path`; on any failure removes `tmp` and leaves `path` as it was.
+  /// Writer thread only; the caller fsyncs the directory.
+  bool write_shadow_file(const std::uint8_t* header, std::size_t header_bytes, const char* tmp,
+                         const char* path);
   /// The final save (writer context; stop() runs it on the writer thread): as writer_step,
   /// then a snapshot if due at stop. `live_cells` as for stop(). Tests driving the writer by
   /// hand call it instead of stop().

@@ -398,10 +398,10 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("LayerIndex", static_cast<unsigned>(v.layer_index));
     put("RefusedCells", v.refused_cells);
     put("PatchesRefused", v.patches_refused);
-  } else if (msg == "FG_FieldCommand") {
+  } else if (msg == "FG_Command") {  // the new field command; subscriptions: summary/
     proto::FieldCommand v;
     out << status_name(proto::decode_field_command(f, v));
-    put("FieldCommand", v.command);
+    put("Command", v.command);
   } else if (msg == "FG_MapSchedule") {
     proto::MapSchedule v;
     out << status_name(proto::decode_map_schedule(f, v));

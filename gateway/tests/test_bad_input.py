@@ -129,7 +129,9 @@ def _network_down(*_args: Any, **_kwargs: Any) -> Any:
 @pytest.mark.parametrize("argv", [
     ["record", "{tmp}/bus.log", "--duration", "5"],
     ["monitor", "--duration", "5"],
-], ids=["record", "monitor"])
+    ["export", "--png", "{tmp}/o.png", "--timeout", "5"],
+    ["field", "new", "--timeout", "5"],
+], ids=["record", "monitor", "export-live", "field-new"])
 def test_bus_down_is_one_line(argv: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                               capsys: pytest.CaptureFixture[str]) -> None:
     # what SocketCAN's recv raises once the interface went down (ENETDOWN)

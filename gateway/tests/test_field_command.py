@@ -129,3 +129,26 @@ def test_field_new_without_an_ecu_fails_with_one_line(capsys: pytest.CaptureFixt
     assert main(["field", "new", "-i", "virtual", "-c", "field-empty", "--timeout", "0.3"]) == 1
     err = capsys.readouterr().err
     assert err == "fieldgrid field: error: no ECU seen on the bus within 0.3 s\n"
+
+
+def test_the_answer_listener_is_removed_and_the_command_goes_through_the_node() -> None:
+    # A long-running terminal may start many fields: each call must leave no listener behind,
+    # and its frame is the node's own (a recorder on the node logs it).
+    from fieldgrid.protocol.field_command import start_new_field
+    from fieldgrid.protocol.node import GatewayNode
+
+    ecu = FakeEcu("field-listener", bytes([0, 4, 3, 0, 0, 0x00, 0xEF, 0x00]))
+    sent: list[can.Message] = []
+    try:
+        with GatewayNode(can.Bus(interface="virtual", channel="field-listener")) as node:
+            node.add_transmit_listener(sent.append)
+            before = len(node._frame_listeners)
+            for _ in range(3):
+                answer = start_new_field(node, ecu=None, timeout=2.0)
+                assert answer.accepted
+                assert answer.archive == 3
+            assert len(node._frame_listeners) == before
+    finally:
+        ecu.close()
+    commands = [m for m in sent if j1939.unpack_id(m.arbitration_id).pgn == 0xEF00]
+    assert [bytes(m.data)[0] for m in commands] == [4, 4, 4]

@@ -34,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
 
 
 def _add_arguments(parser: CommandParser) -> None:
-    from fieldgrid.commands.bus_options import add_bus_arguments
+    from fieldgrid.commands.bus_options import add_bus_arguments, add_node_arguments
 
     parser.add_argument(
         "--ecu",
@@ -51,16 +51,18 @@ def _add_arguments(parser: CommandParser) -> None:
         help="seconds to wait for the ECU and for its answer (default 5)",
     )
     add_bus_arguments(parser)
+    add_node_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Send the command, print the answer: 0 for an ACK, 1 for a NACK (no answer raises)."""
-    from fieldgrid.commands.bus_options import open_bus_from_namespace
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
     from fieldgrid.protocol.field_command import start_new_field
     from fieldgrid.protocol.node import GatewayNode
 
-    with GatewayNode(open_bus_from_namespace(args)) as node:
+    options = node_options_from_namespace(args)
+    with GatewayNode(open_bus_from_namespace(args), options=options, purpose="field") as node:
         answer = start_new_field(node, ecu=args.ecu, timeout=args.timeout)
     print(answer.text())
     return 0 if answer.accepted else 1

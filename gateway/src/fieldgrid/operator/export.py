@@ -389,8 +389,14 @@ def write_shapefile(
                 w.null()
             p = f.properties
             w.record(
-                p["class"], p["area_m2"], p["area_ha"], p["cell_m"], p["ecu_name"] or "",
-                p["time_start"] or "", p["time_end"] or "", p["ecu_processed_m2"],
+                p["class"],
+                p["area_m2"],
+                p["area_ha"],
+                p["cell_m"],
+                p["ecu_name"] or "",
+                p["time_start"] or "",
+                p["time_end"] or "",
+                p["ecu_processed_m2"],
             )
     out.with_suffix(".prj").write_text(WGS84_PRJ, encoding="ascii")
     return features
@@ -531,8 +537,18 @@ def render_png(
     arrow_box = _north_arrow(draw, width, height)
     image.save(path, format="PNG")
     return RenderInfo(
-        width, height + LEGEND_PX, height, mpp, x0, y1, bar_m, bar_px, bar_box, arrow_box,
-        key, lines,
+        width,
+        height + LEGEND_PX,
+        height,
+        mpp,
+        x0,
+        y1,
+        bar_m,
+        bar_px,
+        bar_box,
+        arrow_box,
+        key,
+        lines,
     )
 
 
@@ -733,7 +749,10 @@ def live_mirror(
     try:
         node.start()
         if not node.wait_claimed(2.0):
-            raise ExportError("could not claim an address on the bus")
+            problem = node.core.problem
+            raise ExportError(
+                "could not claim an address on the bus" + (f": {problem}" if problem else "")
+            )
         started = datetime.now(UTC).timestamp()
         node.subscribe(ecu, MAX_TRANSFER, 1 << LAYER_COVERAGE)
         done = node.wait_for(lambda _c: mirror.refreshes_completed > 0, timeout_s)

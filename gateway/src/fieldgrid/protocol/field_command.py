@@ -1,7 +1,7 @@
 """The new field command: the ECU archives its processed-area map and starts an empty one.
 
 The command is the Proprietary A command 0x04 (PGN 0xEF00 to the ECU, bytes 1-7 0xFF; the
-DBC's ``FG_FieldCommand``). The ECU answers with one J1939 acknowledgement (PGN 0xE800 to the
+DBC's ``FG_Command`` 4). The ECU answers with one J1939 acknowledgement (PGN 0xE800 to the
 global address) of PGN 0xEF00 naming the commander in byte 4, group function 0x04 in byte 1:
 
 * ACK (control 0): bytes 2-3 the number of the archive it wrote (docs/messages.md);
@@ -18,8 +18,9 @@ import can
 from fieldgrid.errors import FieldgridError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.node import GatewayNode
+from fieldgrid.protocol.summaries import CMD_NEW_FIELD
 
-NEW_FIELD = 0x04
+NEW_FIELD = CMD_NEW_FIELD
 """Command byte of "start a new field" (0x01..0x03 are the tile subscriptions)."""
 COMMAND_PRIORITY = 6
 ACK = 0
@@ -101,7 +102,11 @@ def start_new_field(node: GatewayNode, *, ecu: int | None, timeout: float) -> Fi
         NoAnswerError: no address, no ECU seen, or no answer within the timeout.
     """
     if not node.wait_claimed(timeout=2.0):
-        raise NoAnswerError("the gateway could not claim an address on the bus")
+        problem = node.core.problem
+        raise NoAnswerError(
+            "the gateway could not claim an address on the bus"
+            + (f": {problem}" if problem else "")
+        )
     target = ecu if ecu is not None else node.wait_ecu(timeout)
     if target is None:
         raise NoAnswerError(f"no ECU seen on the bus within {timeout:g} s")
@@ -115,10 +120,14 @@ def start_new_field(node: GatewayNode, *, ecu: int | None, timeout: float) -> Fi
             answers.put(answer)
 
     node.add_frame_listener(on_frame)
-    node.bus.send(new_field_frame(commander, target))
     try:
-        return answers.get(timeout=timeout)
-    except queue.Empty:
+        node.send(new_field_frame(commander, target))
+        # Waiting on the node too: a bus error in its thread ends the wait with that error.
+        got = node.wait_for(lambda _core: not answers.empty(), timeout)
+    finally:
+        node.remove_frame_listener(on_frame)
+    if not got:
         raise NoAnswerError(
             f"ECU 0x{target:02X} did not answer the new field command within {timeout:g} s"
-        ) from None
+        )
+    return answers.get_nowait()

@@ -62,6 +62,7 @@ from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
 from fieldgrid.protocol.mirror import PassiveMap, TileMirror
 from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
+    CMD_NEW_FIELD,
     KIND_TILES,
     MAX_TRANSFER,
     MIN_TRANSFER,
@@ -578,6 +579,7 @@ class GatewayCore:
             or len(data) < 8
             or ident.source != sub.target
             or data[0] != ACK_NACK
+            or data[1] == CMD_NEW_FIELD  # the new field command's own answer, not ours
             or data[4] != self.address
             or (data[5] | (data[6] << 8) | (data[7] << 16)) != j1939.PGN_PROPRIETARY_A
         ):
@@ -884,6 +886,25 @@ class GatewayNode:
         """
         self._frame_listeners.append(callback)
 
+    def remove_frame_listener(self, callback: FrameListener) -> None:
+        """Stop calling ``callback`` for received frames."""
+        self._frame_listeners.remove(callback)
+
+    def send(self, frame: can.Message) -> None:
+        """Send one frame of our own (a command) as the node sends its own frames.
+
+        Under the send lock, and to the transmit listeners (a recorder logs it).
+        """
+        self._transmit([frame])
+
+    def raise_failure(self) -> None:
+        """Re-raise the bus error that stopped the receive thread, if one did.
+
+        In the caller's thread, where the CLI turns it into its one line.
+        """
+        if self.failure is not None:
+            raise self.failure
+
     def add_transmit_listener(self, callback: FrameListener) -> None:
         """Call ``callback(frame)`` for every frame the node sent (in the sending thread).
 
@@ -946,10 +967,15 @@ class GatewayNode:
     def wait_for(self, predicate: Callable[[GatewayCore], bool], timeout: float) -> bool:
         """Wait until ``predicate(core)`` holds; False on timeout.
 
-        Checked under the lock after every frame or tick of the receive thread.
+        Checked under the lock after every frame or tick of the receive thread. A bus error
+        that stopped the receive thread is raised here at once (it would never hold).
         """
         with self._changed:
-            return self._changed.wait_for(lambda: predicate(self.core), timeout)
+            held = self._changed.wait_for(
+                lambda: self.failure is not None or predicate(self.core), timeout
+            )
+        self.raise_failure()
+        return held
 
     def wait_claimed(self, timeout: float = 1.0) -> bool:
         """Wait until the address is ours (or we cannot claim: False)."""

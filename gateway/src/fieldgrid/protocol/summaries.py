@@ -56,6 +56,7 @@ LOCAL_CONFLICT = 3
 CMD_SUBSCRIBE = 0x01
 CMD_REFRESH = 0x02
 CMD_UNSUBSCRIBE = 0x03
+CMD_NEW_FIELD = 0x04  # acknowledged like the others: byte 1 of the ACK names the command
 SUBSCRIBE_FLAG_REFRESH = 0x01
 """Subscribe flag bit 0: send a full refresh now."""
 ALL_LAYERS = 0xFFFF
