@@ -887,6 +887,38 @@ def test_implement_cells_turn_with_the_heading() -> None:
     assert implement_cells(view, (0.5, 0.5, None), [2.0], [SECTION_ON]) == {}
 
 
+def test_the_gateways_own_problem_is_an_alert_and_a_bus_error_closes_the_app(
+    virtual_bus: Callable[..., can.BusABC], codec: MessageCodec
+) -> None:
+    monitor = Monitor(virtual_bus(), codec=codec, mode="quiet")
+    with subscribed_app(monitor, update_s=0.05) as app:
+        node = app.node
+        assert node is not None
+
+        async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+            await pilot.pause(0.2)
+            assert "GATEWAY:" not in _text(app)
+            with node.lock:
+                node.core.problem = "another node claimed 0xA0 with our NAME; moved to 0xB3"
+            await pilot.pause(0.2)
+            screen = _screen(app)
+            assert screen[1].startswith(" NO ECU SEEN YET")  # the alerts stack, one a line
+            assert screen[2].startswith(
+                " GATEWAY: another node claimed 0xA0 with our NAME; moved to 0xB3"
+            )
+            assert app.return_code is None
+            node.failure = can.CanOperationError("Failed to receive: Network is down")
+            for _ in range(40):  # the next redraw closes the app
+                await pilot.pause(0.05)
+                if app.return_code is not None:
+                    break
+            assert app.return_code is not None  # it exited by itself
+
+        _run(app, body, SIZE)
+        with pytest.raises(can.CanOperationError, match="Network is down"):
+            node.raise_failure()
+
+
 def test_silent_ecu_alert_and_stale_values(codec: MessageCodec) -> None:
     silence = [0.1]
     app = MonitorApp(_state(codec), coverage=_mirror(), update_s=0.05,

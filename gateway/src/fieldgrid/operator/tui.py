@@ -732,7 +732,11 @@ class MonitorApp(App[None]):
             silent = self.silence() if self.silence is not None else None
             stale = silent is not None and silent > SILENT_AFTER_S
             self._title.update(title_text(state, silent))
-            self._show_alerts(alerts(state, silent))
+            lines = alerts(state, silent)
+            problem = self.node.core.problem if self.node is not None else None
+            if problem:  # our own node's: e.g. another gateway with our NAME made it move
+                lines.append((f"GATEWAY: {problem}", False))
+            self._show_alerts(lines)
             texts: dict[str, str | Text] = {
                 "area": area_text(state),
                 "speed": speed_text(state),
@@ -772,7 +776,9 @@ class MonitorApp(App[None]):
         if node is not None:
             core = node.core
             if core.state is ClaimState.CANNOT_CLAIM:
-                return "no address: no tiles"
+                return f"no address: no tiles ({core.problem})" if core.problem else (
+                    "no address: no tiles"
+                )
             if not core.claimed:
                 return "claiming an address"
             if core.subscription is not None and core.subscription.refused:
@@ -928,6 +934,7 @@ def subscribed_app(
         request_refresh=request_refresh,
         lock=node.lock,
         update_s=update_s,
+        alive=lambda: node.failure is None,  # a bus error closes the app, re-raised below
         silence=monitor.silence_s,
     )
     app.node = node
@@ -943,3 +950,5 @@ def subscribed_app(
 def _run_subscribed(monitor: Monitor, update_s: float, options: NodeOptions | None) -> None:
     with subscribed_app(monitor, update_s=update_s, options=options) as app:
         app.run()
+        if app.node is not None:
+            app.node.raise_failure()  # the bus error that closed the app, for the CLI's line
