@@ -199,13 +199,20 @@ def test_top_level_help_names_every_subcommand_with_a_line(
 
 def test_every_option_of_every_subcommand_has_help() -> None:
     missing = []
-    for name, sub in _subparsers(build_parser()).items():
+    seen = []
+    pending = list(_subparsers(build_parser()).items())
+    while pending:  # subcommands of subcommands too (fieldgrid field new)
+        name, sub = pending.pop()
+        seen.append(name)
         sub.format_help()  # adds the deferred arguments
         for action in sub._actions:
             if isinstance(action, argparse._HelpAction):
                 continue
+            if isinstance(action, argparse._SubParsersAction):
+                pending += [(f"{name} {n}", p) for n, p in action.choices.items()]
             if not action.help or action.help == argparse.SUPPRESS:
                 missing.append(f"{name} {'/'.join(action.option_strings) or action.dest}")
+    assert "field new" in seen
     assert missing == []
 
 
