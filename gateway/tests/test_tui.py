@@ -37,6 +37,7 @@ from fieldgrid.operator.tui import (
     STATE_NONE,
     STATE_OVERLAP,
     STATE_PROCESSED,
+    ConfirmScreen,
     CoverageMap,
     FaultsScreen,
     HelpScreen,
@@ -539,6 +540,13 @@ class FakeEcu:
             if msg is None or not self._command(msg):
                 continue
             source, data = self.commands[-1]
+            if data[0] == 0x04:  # new field: ACK, the previous map is archive 3
+                ack = bytes([0, 0x04, 3, 0, source]) + j1939.PGN_PROPRIETARY_A.to_bytes(3, "little")
+                self.bus.send(
+                    can.Message(
+                        arbitration_id=j1939.pack_id(6, j1939.PGN_ACKNOWLEDGEMENT, ECU), data=ack
+                    )
+                )
             if (data[0] == 0x01 and data[1] & 1) or data[0] == 0x02:  # a refresh
                 first = self.transfers == 0
                 self._send_tp(source, encode_layout(replace(LAYOUT, sequence=self._seq)))
@@ -1096,3 +1104,84 @@ def test_buffered_mirror_rules() -> None:
     mirror.apply(replace(LAYOUT, sequence=5, coverage_resolution_m=0.5), ECU)
     assert not mirror.refreshing
     assert not any(any(row) for row in mirror.coverage_window(2.0, 2.0, 8, 8, 1.0))
+
+
+def test_new_field_key_asks_first(codec: MessageCodec) -> None:
+    sent: list[int] = []
+    refreshes: list[int] = []
+
+    def new_field() -> tuple[bool, str]:
+        sent.append(1)
+        return True, "new field started on ECU 0x80: the previous map is archive 7"
+
+    def refresh() -> bool:
+        refreshes.append(1)
+        return True
+
+    app = MonitorApp(_state(codec), coverage=_mirror(), new_field=new_field,
+                     request_refresh=refresh)
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        await pilot.press("n")
+        await pilot.pause()
+        assert isinstance(app.screen, ConfirmScreen)
+        assert "Start a new field?" in _text(app)
+        await pilot.press("escape")  # cancelled: nothing sent
+        await pilot.pause()
+        assert not isinstance(app.screen, ConfirmScreen)
+        await app.workers.wait_for_complete()
+        assert sent == []
+        await pilot.press("n", "y")
+        await app.workers.wait_for_complete()
+        await pilot.pause()
+        assert sent == [1]
+        assert app.new_field_answer == (
+            True, "new field started on ECU 0x80: the previous map is archive 7")
+        assert "new field started on ECU 0x80: the previous map is archive 7" in [
+            n.message for n in app._notifications]
+        assert refreshes == [1]  # the new (empty) map asked for at once
+
+    _run(app, body, SIZE)
+
+
+def test_new_field_key_when_listening_only(codec: MessageCodec) -> None:
+    app = MonitorApp(_state(codec))
+
+    async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+        await pilot.press("n")
+        await pilot.pause()
+        assert not isinstance(app.screen, ConfirmScreen)
+        assert [(n.message, n.severity) for n in app._notifications] == [
+            ("listen only: this terminal cannot start a new field", "warning")]
+
+    _run(app, body, SIZE)
+
+
+def test_new_field_key_through_the_node(
+    virtual_bus: Callable[..., can.BusABC], codec: MessageCodec
+) -> None:
+    monitor = Monitor(virtual_bus(), codec=codec, mode="quiet")
+    with FakeEcu(virtual_bus(), codec) as ecu, subscribed_app(monitor, update_s=0.05) as app:
+
+        async def body(app: MonitorApp, pilot: Pilot[None]) -> None:
+            for _ in range(200):  # claim, subscribe, the first refresh
+                await pilot.pause(0.05)
+                if ecu.transfers >= 2:
+                    break
+            await pilot.press("n", "y")
+            for _ in range(200):
+                await pilot.pause(0.05)
+                if app.new_field_answer is not None:
+                    break
+            assert app.new_field_answer == (
+                True, "new field started on ECU 0x80: the previous map is archive 3")
+            assert app.node is not None
+            address = app.node.address
+            assert (address, bytes([0x04]) + b"\xff" * 7) in ecu.commands
+            for _ in range(100):  # and the refresh asked for after the ACK
+                await pilot.pause(0.05)
+                if any(s == address and d[0] == 0x02 for s, d in ecu.commands):
+                    break
+            assert any(s == address and d[0] == 0x02 for s, d in ecu.commands)
+
+        _run(app, body, SIZE)

@@ -62,6 +62,7 @@ from fieldgrid.operator.monitor import (
     fault_text,
     heading_degrees,
 )
+from fieldgrid.protocol.field_command import NoAnswerError, start_new_field
 from fieldgrid.protocol.node import ClaimState, GatewayNode
 
 STATE_NONE, STATE_PROCESSED, STATE_OVERLAP = 0, 1, 2
@@ -102,6 +103,8 @@ HINT_TUI_SYMBOLS = {
 ON_STYLE, OFF_STYLE, AHEAD_STYLE = "bold #2e9d4a", "#808080", "bold #e0c020"
 SECTION_ON_STYLE = f"bold {IMPLEMENT_COLOURS[SECTION_ON]}"
 FAULT_STYLE = "bold #ffb000"
+NEW_FIELD_TIMEOUT_S = 5.0
+"""How long ``n`` waits for the ECU's acknowledgement (as ``fieldgrid field new``)."""
 SILENT_AFTER_S = 2.5
 """The ECU sends FG_ frames every 1 s at the slowest (200 ms pose and hints)."""
 SMALL, NORMAL, LARGE = "small", "normal", "large"
@@ -119,6 +122,7 @@ KEYS = (
     ("h", "heading-up / north-up"),
     ("d", "every active DM1 fault"),
     ("r", "full refresh of the map (the old map stays until the new one is complete)"),
+    ("n", "start a new field: the ECU archives its map and starts an empty one (asks first)"),
     ("Esc", "close help / fault list"),
 )
 """Every key of the terminal, as ``?`` shows it."""
@@ -601,6 +605,39 @@ class FaultsScreen(ModalScreen[None]):
         self._list.update(Text("\n".join(lines) or "no active faults", FAULT_STYLE))
 
 
+NEW_FIELD_QUESTION = (
+    "Start a new field?\n\nThe ECU archives its processed-area map (it stays on the ECU's "
+    "storage) and starts an empty one.\n\ny: start  n / Esc: cancel"
+)
+
+
+class ConfirmScreen(ModalScreen[bool]):
+    """A yes / no question: ``y`` answers True, ``n`` or Esc False."""
+
+    DEFAULT_CSS = """
+    ConfirmScreen { align: center middle; }
+    #question { width: 60; max-width: 90%; height: auto; border: round $error;
+                background: $surface; padding: 0 1; }
+    """
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("y", "answer(True)", "yes"),
+        Binding("n,escape", "answer(False)", "no"),
+    ]
+
+    def __init__(self, question: str) -> None:
+        """Ask ``question``."""
+        super().__init__()
+        self._question = question
+
+    def compose(self) -> ComposeResult:
+        """The question."""
+        yield Static(self._question, id="question")
+
+    def action_answer(self, yes: bool) -> None:
+        """Close with the answer."""
+        self.dismiss(yes)
+
+
 class MonitorApp(App[None]):
     """The operator terminal.
 
@@ -614,6 +651,9 @@ class MonitorApp(App[None]):
             thread died).
         silence: seconds since the ECU's latest frame (None: none yet); over
             :data:`SILENT_AFTER_S` the alert bar says so and the values are greyed.
+        new_field: called by ``n`` (after a confirmation, in a worker thread): sends the new
+            field command and returns (accepted, the line to show). None: ``n`` only says
+            that this terminal cannot command (listen only).
     """
 
     CSS = """
@@ -652,6 +692,7 @@ class MonitorApp(App[None]):
         Binding("h", "heading_up", "heading-up"),
         Binding("d", "faults", "faults"),
         Binding("r", "full_refresh", "full refresh"),
+        Binding("n", "new_field", "new field", show=False),
     ]
 
     def __init__(
@@ -664,6 +705,7 @@ class MonitorApp(App[None]):
         update_s: float = 0.25,
         alive: Callable[[], bool] | None = None,
         silence: Callable[[], float | None] | None = None,
+        new_field: Callable[[], tuple[bool, str]] | None = None,
     ) -> None:
         """Build the app; nothing is read before it runs."""
         super().__init__()
@@ -674,6 +716,9 @@ class MonitorApp(App[None]):
         self.update_s = update_s
         self.alive = alive
         self.silence = silence
+        self.new_field = new_field
+        self.new_field_answer: tuple[bool, str] | None = None
+        """The latest answer to ``n`` (None: no command sent yet)."""
         self.refresh_requests = 0
         self.refresh_sent: bool | None = None
         """Whether the latest ``r`` sent a refresh command (None: no ``r`` yet)."""
@@ -824,6 +869,31 @@ class MonitorApp(App[None]):
         lamp = " · amber lamp" if dm1.amber_on else ""
         return f"DM1: {len(lines)} active fault{'s' if len(lines) != 1 else ''}{lamp}", lines
 
+    def action_new_field(self) -> None:
+        """Ask, then send the new field command (the ECU archives its map)."""
+        if self.new_field is None:
+            self.notify("listen only: this terminal cannot start a new field", severity="warning")
+            return
+        self.push_screen(ConfirmScreen(NEW_FIELD_QUESTION), self._confirmed_new_field)
+
+    def _confirmed_new_field(self, yes: bool | None) -> None:
+        if yes:
+            self.notify("new field: command sent, waiting for the ECU", timeout=5)
+            self.run_worker(self._send_new_field, thread=True, exclusive=True, group="field")
+
+    def _send_new_field(self) -> None:
+        # a worker thread: the command waits for the ECU's acknowledgement (seconds)
+        assert self.new_field is not None
+        answer = self.new_field()
+        self.call_from_thread(self._new_field_answered, answer)
+
+    def _new_field_answered(self, answer: tuple[bool, str]) -> None:
+        self.new_field_answer = answer
+        accepted, line = answer
+        self.notify(line, severity="information" if accepted else "error", timeout=10)
+        if accepted and self.request_refresh is not None:
+            self.request_refresh()  # the empty map at once (the old one stays until then)
+
     def action_full_refresh(self) -> None:
         """Ask the ECU for a full refresh of the mirrored tiles."""
         self.refresh_requests += 1
@@ -908,6 +978,13 @@ def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[Moni
             node.request_refresh()
         return ready
 
+    def new_field() -> tuple[bool, str]:
+        try:
+            answer = start_new_field(node, ecu=None, timeout=NEW_FIELD_TIMEOUT_S)
+        except NoAnswerError as exc:
+            return False, f"new field: {exc}"
+        return answer.accepted, answer.text()
+
     node.add_frame_listener(on_frame)
     app = MonitorApp(
         monitor.state,
@@ -916,6 +993,7 @@ def subscribed_app(monitor: Monitor, *, update_s: float = 0.25) -> Iterator[Moni
         lock=node.lock,
         update_s=update_s,
         silence=monitor.silence_s,
+        new_field=new_field,
     )
     app.node = node
     node.start()
