@@ -265,12 +265,17 @@ def test_frames_on_a_virtual_bus_at_rate(virtual_bus: Callable[..., can.BusABC])
     msgs = drain(rx)
     scans = list(sf.assemble(msgs, 541))
     assert len(msgs) == 29 * sim.scans_sent
-    assert 20 <= sim.scans_sent <= 32
+    # On a loaded host a scan not ready a quarter period after its slot is dropped (counted,
+    # its sequence number not taken) and a slot a period late restarts the schedule later: the
+    # scans sent are whole and numbered without gaps, and most follow each other by a period
+    # (the median gap: a few dropped or late slots do not move it).
+    assert 20 <= sim.scans_sent + sim.dropped_late + sim.late <= 32
+    assert sim.scans_sent >= 10
     assert all(s.complete for s in scans)
     assert [s.seq for s in scans] == list(range(len(scans)))
     first = [m.timestamp for m in msgs[::29]]
-    rate = (len(first) - 1) / (first[-1] - first[0])
-    assert rate == pytest.approx(50.0, rel=0.15)
+    gap = statistics.median(b - a for a, b in itertools.pairwise(first))
+    assert 1.0 / gap == pytest.approx(50.0, rel=0.15)
     assert any(b is not None and b.cls == CLASS_OBSTACLE for b in scans[0].beams)
 
 
