@@ -170,6 +170,7 @@ def test_two_monitors_with_one_name_part_and_both_mirror_the_ecu(
         with subscribed_monitor(open_peer_bus()) as second:  # same host, same command
             assert second.wait_claimed(2.0)
             drive(sim, recorder)
+            sim.stand(12.0)  # 3 s: the last changed tiles reach both (the bus budget paces them)
             assert d.stop() == 0
             views = [node_view(first), node_view(second)]
             with first.lock, second.lock:
