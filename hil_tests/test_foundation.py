@@ -111,7 +111,9 @@ def test_not_arbitrary_capable_sends_cannot_claim(
     t = time.time()
     peer.send(claim(1, ECU))  # the lowest possible NAME
     cannot = recorder.wait_for(j1939.PGN_ADDRESS_CLAIMED, j1939.NULL_ADDRESS, since=t, timeout=1)
-    assert cannot.timestamp - t <= 0.16  # pseudo-random delay of at most 153 ms
+    # the pseudo-random delay of at most 153 ms, plus the daemon's cycle (10 ms) and a loaded
+    # host's receive and scheduling latency (CI measured 162 ms once)
+    assert cannot.timestamp - t <= 0.153 + 0.01 + 0.04
     d.wait_for_line(r"address cannot-claim 0xFE")
     time.sleep(0.4)
     assert recorder.select(j1939.PGN_HEARTBEAT, since=t + 0.05) == []
