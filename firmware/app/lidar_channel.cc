@@ -22,12 +22,11 @@ std::unique_ptr<LidarChannel> LidarChannel::create(const Config& config, const C
   if (config.lidar.mounting == LidarMounting::kDownward) {
     const ism::DownwardConfig& dc = config.resolved.lidar_downward;
     c->downward_ = std::make_unique<ism::DownwardLidarIsm>(dc);
-    const bool split = c->split_;
     for (int k = 0; k < dc.classes.count; ++k) {
       const int layer = dc.classes.entries[static_cast<std::size_t>(k)].layer;
       auto l = static_cast<std::size_t>(layer);
-      if (split && !c->own_patches_[l]) c->own_patches_[l] = std::make_unique<grid::IsmPatch>();
-      c->patches_[l] = split ? c->own_patches_[l].get() : writer.patch_for(layer);
+      if (c->split_ && !c->own_patches_[l]) c->own_patches_[l] = std::make_unique<grid::IsmPatch>();
+      c->patches_[l] = c->split_ ? c->own_patches_[l].get() : writer.patch_for(layer);
     }
   } else {
     const ism::PlanarConfig& pc = config.resolved.lidar_planar;

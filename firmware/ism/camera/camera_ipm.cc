@@ -139,6 +139,7 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
   std::array<std::int32_t, kChunk> cell_i;
   std::array<std::uint8_t, kChunk> cell_label;
   std::array<grid::ProbU8, kChunk> cell_p;
+  std::array<int, kChunk + 1> starts;
   plan_.for_each_run(
       begin, end, [&](const FootprintPlan::Row& row, std::int64_t ib, std::int64_t ie) {
         for (std::int64_t c0 = ib; c0 < ie; c0 += kChunk) {
@@ -177,6 +178,14 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
             cell_label[static_cast<std::size_t>(m++)] = label;
           }
           mapped += static_cast<std::uint32_t>(m);
+          // The runs of adjacent cells, once for every layer: run r is [starts[r], starts[r + 1]).
+          int runs = 0;
+          for (int q = 0; q < m; ++q) {
+            const auto w = static_cast<std::size_t>(q);
+            if (q == 0 || cell_i[w] != cell_i[w - 1] + 1)
+              starts[static_cast<std::size_t>(runs++)] = q;
+          }
+          starts[static_cast<std::size_t>(runs)] = m;
           // 3. Each target layer, a layer at a time (a patch's add() is a chain through its
           // size: one patch per loop keeps it short; interleaved layers ran 2x slower). A
           // log-odds layer takes runs of adjacent cells as rows (fused 8 cells a vector
@@ -190,12 +199,10 @@ std::uint32_t IpmIsm::map_cells(const sensor::LabelImage& image, const PlaneView
               for (int q = 0; q < m; ++q) {
                 cell_p[static_cast<std::size_t>(q)] = prob[cell_label[static_cast<std::size_t>(q)]];
               }
-              for (int a = 0, b = 1; a < m; a = b++) {
-                while (b < m && cell_i[static_cast<std::size_t>(b)] ==
-                                    cell_i[static_cast<std::size_t>(b - 1)] + 1) {
-                  ++b;
-                }
-                const auto run = static_cast<std::uint32_t>(b - a);
+              for (int r = 0; r < runs; ++r) {
+                const int a = starts[static_cast<std::size_t>(r)];
+                const auto run =
+                    static_cast<std::uint32_t>(starts[static_cast<std::size_t>(r) + 1] - a);
                 const auto w = static_cast<std::size_t>(a);
                 if (run >= kMinRowCells && patch.row_fits(run)) {
                   patch.add_row(cell_i[w], row.j, run, &cell_p[w]);

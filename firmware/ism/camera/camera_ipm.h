@@ -128,7 +128,7 @@ class IpmIsm {
   const Counters& counters() const { return counters_; }
 
  private:
-  /// Cells per pass of the row kernel (stack arrays of 8 bytes per cell).
+  /// Cells per pass of the row kernel (stack arrays of 12 bytes per cell).
   static constexpr int kChunk = 256;
   /// Shorter runs of adjacent cells go into a log-odds patch as entries, not rows: a row costs
   /// a row-table slot and a vector operation of 8 cells; a run of scattered cells (a label
