@@ -3,8 +3,11 @@ export from bus logs (.log/.asc/.blf) and live from a can-j1939 ECU stand-in."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
+import sqlite3
+import struct
 import threading
 import time
 import uuid
@@ -16,10 +19,11 @@ import can
 import j1939 as cj  # can-j1939, an independent stack
 import pytest
 import shapefile
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
-from shapely.geometry import Point, Polygon
+from shapely.geometry import MultiPolygon, Point, Polygon
 
 from fieldgrid import cli
 from fieldgrid.operator.export import (
@@ -38,7 +42,7 @@ from fieldgrid.operator.export import (
     mirror_from_log,
     nice_length,
     render_png,
-    write_shapefile,
+    write_vector,
 )
 from fieldgrid.operator.palette import rgba
 from fieldgrid.operator.tui import STATE_COLOURS
@@ -280,18 +284,20 @@ def test_geojson_needs_a_datum_png_does_not(tmp_path: Path) -> None:
 
 
 def test_shapefile_holds_the_same_outlines(tmp_path: Path) -> None:
+    """Written by GDAL (pyogrio), read back by an independent reader (pyshp)."""
     m = mirror_of(field_cells())
-    features = write_shapefile(m, tmp_path / "cov.shp", INFO)
-    assert {p.suffix for p in tmp_path.iterdir()} == {".shp", ".shx", ".dbf", ".prj"}
+    features = write_vector(m, tmp_path / "cov.shp", INFO)
+    assert {p.suffix for p in tmp_path.iterdir()} == {".shp", ".shx", ".dbf", ".prj", ".cpg"}
     assert "WGS_1984" in (tmp_path / "cov.prj").read_text()
     enu = LocalEnu(Geodetic(LAT, LON, H))
     with shapefile.Reader(str(tmp_path / "cov.shp")) as r:
         assert r.shapeType == shapefile.POLYGON
         records = [rec.as_dict() for rec in r.records()]
-        assert [(x["class"], x["area_m2"], x["ecu_name"], x["t_start"], x["ecu_m2"])
-                for x in records] == [
-            ("processed", 603, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234),
-            ("overlap", 66, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234)]
+        assert [(x["class"], x["area_m2"], x["ecu_name"], x["t_start"], x["ecu_m2"],
+                 x["polygons"]) for x in records] == [
+            ("processed", 603, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234, 2),
+            ("overlap", 66, "A00C81000FFF0050", "2026-12-23T04:26:40Z", 1234, 2)]
+        assert records[0]["area_note"].startswith("the ECU reports 1234 m²")
         for shape, feature in zip(r.shapes(), features, strict=True):
             rings = [shape.points[a:b] for a, b in
                      itertools.pairwise([*shape.parts, len(shape.points)])]
@@ -300,6 +306,52 @@ def test_shapefile_holds_the_same_outlines(tmp_path: Path) -> None:
             # Shapefile rings: exteriors clockwise (negative), holes counter-clockwise
             assert -sum(areas) == pytest.approx(feature.properties["area_m2"], rel=1e-3)
             assert sum(a < 0 for a in areas) == feature.properties["polygons"]
+    # written again over the old one (GDAL alone would refuse an existing Shapefile)
+    write_vector(m, tmp_path / "cov.shp", INFO)
+
+
+def _gpkg_geometry(blob: bytes) -> Any:
+    """A GeoPackage geometry blob (GPKG header, envelope, WKB) read by hand."""
+    assert blob[:2] == b"GP"
+    flags = blob[3]
+    envelope = {0: 0, 1: 32, 2: 48, 3: 48, 4: 64}[(flags >> 1) & 7]
+    (srs_id,) = struct.unpack("<i" if flags & 1 else ">i", blob[4:8])
+    assert srs_id == 4326
+    return shapely.from_wkb(blob[8 + envelope :])
+
+
+def test_geopackage_holds_the_same_outlines(tmp_path: Path) -> None:
+    """Written by GDAL, read back with sqlite3 and the GeoPackage tables by hand."""
+    m = mirror_of(field_cells())
+    path = tmp_path / "cov.gpkg"
+    features = write_vector(m, path, dataclasses.replace(INFO, ecu_overlap_m2=None))
+    with sqlite3.connect(path) as db:
+        assert db.execute("SELECT table_name, data_type, srs_id FROM gpkg_contents").fetchall() \
+            == [("coverage", "features", 4326)]
+        (column, kind, srs) = db.execute(
+            "SELECT column_name, geometry_type_name, srs_id FROM gpkg_geometry_columns").fetchone()
+        assert (kind, srs) == ("MULTIPOLYGON", 4326)
+        rows = db.execute(f"SELECT class, area_m2, ecu_name, time_start, time_end, "
+                          f"ecu_processed_m2, ecu_overlap_m2, {column} FROM coverage "
+                          f"ORDER BY fid").fetchall()
+    assert [r[:6] for r in rows] == [
+        ("processed", 603, "A00C81000FFF0050", "2026-12-23T04:26:40Z", "2026-12-23T04:36:40Z",
+         1234),
+        ("overlap", 66, "A00C81000FFF0050", "2026-12-23T04:26:40Z", "2026-12-23T04:36:40Z",
+         1234)]
+    assert rows[0][6] is None  # not known: a null, not a 0
+    for row, feature in zip(rows, features, strict=True):
+        geometry = _gpkg_geometry(row[7])
+        assert isinstance(geometry, MultiPolygon)
+        assert geometry.equals(feature.geometry)
+
+
+def test_vector_output_needs_a_datum_and_a_known_suffix(tmp_path: Path) -> None:
+    with pytest.raises(ExportError, match="not anchored"):
+        write_vector(mirror_of(field_cells(), anchored=False), tmp_path / "a.gpkg")
+    with pytest.raises(ExportError, match=r"name the file \.shp or \.gpkg"):
+        write_vector(mirror_of(field_cells()), tmp_path / "a.kml")
+    assert not list(tmp_path.iterdir())
 
 
 def _rows(cells: set[tuple[int, int]]) -> dict[int, list[tuple[int, int]]]:
@@ -478,13 +530,18 @@ def test_cli_export_default_size_and_shapefile(tmp_path: Path,
     cells = field_cells_big()
     log = tmp_path / "bus.blf"
     write_log(log, cells)
-    png, shp = tmp_path / "out.png", tmp_path / "out.shp"
-    assert cli.main(["export", "--log", str(log), "--png", str(png), "--shp", str(shp)]) == 0
+    png, shp, gpkg = tmp_path / "out.png", tmp_path / "out.shp", tmp_path / "out.gpkg"
+    assert cli.main(["export", "--log", str(log), "--png", str(png), "--shp", str(shp),
+                     "--gpkg", str(gpkg)]) == 0
     out = capsys.readouterr().out
     assert max(Image.open(png).size) >= 1000
     assert f"export: wrote {shp} (polygons: processed " in out
+    assert f"export: wrote {gpkg} (polygons: processed " in out
     with shapefile.Reader(str(shp)) as r:
         assert r.record(0)["area_m2"] == len(cells)
+    with sqlite3.connect(gpkg) as db:
+        assert db.execute("SELECT area_m2 FROM coverage WHERE class = 'processed'").fetchone() \
+            == (len(cells),)
     png2 = tmp_path / "fine.png"
     assert cli.main(["export", "--log", str(log), "--png", str(png2), "--scale", "0.25"]) == 0
     assert "0.25 m/px" in capsys.readouterr().out
@@ -523,8 +580,10 @@ def test_cli_export_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert cli.main(["export", "--log", str(unanchored), "--png", str(png), "--geojson",
                      str(geo)]) == 1
     assert "not anchored" in capsys.readouterr().err
-    assert png.exists()
+    assert not png.exists()  # the outlines fail before any file is written: nothing half-done
     assert not geo.exists()
+    assert cli.main(["export", "--log", str(unanchored), "--png", str(png)]) == 0
+    assert png.exists()
 
 
 # ---------------------------------------------------------------------- live

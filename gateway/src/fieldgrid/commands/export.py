@@ -1,4 +1,4 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON and Shapefile."""
+"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON, Shapefile, GeoPackage."""
 
 from __future__ import annotations
 
@@ -8,7 +8,12 @@ from pathlib import Path
 
 from fieldgrid.commands import CommandParser
 
-SUFFIXES = {"png": (".png",), "geojson": (".geojson", ".json"), "shp": (".shp",)}
+SUFFIXES = {
+    "png": (".png",),
+    "geojson": (".geojson", ".json"),
+    "shp": (".shp",),
+    "gpkg": (".gpkg",),
+}
 """What each output option accepts: a file named otherwise would lie about its content."""
 
 
@@ -16,12 +21,13 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     """Add the ``export`` subcommand."""
     subparsers.add_parser(
         "export",
-        help="write the processed-area map (PNG, GeoJSON, Shapefile) from a log or the bus",
+        help="write the processed-area map (PNG, GeoJSON, Shapefile, GeoPackage) from a log "
+        "or the bus",
         description=(
             "Rebuild the ECU's coverage map from its tile summaries and write it as a PNG, "
-            "GeoJSON and/or Shapefile. With --log, from a recorded bus log (.log, .asc, "
-            ".blf); without, live: claim an address, subscribe, wait for a full refresh, "
-            "export, exit."
+            "GeoJSON, Shapefile and/or GeoPackage. With --log, from a recorded bus log "
+            "(.log, .asc, .blf); without, live: claim an address, subscribe, wait for a full "
+            "refresh, export, exit."
         ),
     ).defer_arguments(_add_arguments)
 
@@ -37,7 +43,12 @@ def _add_arguments(parser: CommandParser) -> None:
     parser.add_argument(
         "--shp",
         metavar="OUT.shp",
-        help="write its outlines as an ESRI Shapefile (WGS84; .shp .shx .dbf .prj)",
+        help="write its outlines as an ESRI Shapefile (WGS84; .shp .shx .dbf .prj .cpg)",
+    )
+    parser.add_argument(
+        "--gpkg",
+        metavar="OUT.gpkg",
+        help="write its outlines as a GeoPackage (WGS84, layer 'coverage')",
     )
     parser.add_argument(
         "--scale",
@@ -101,16 +112,17 @@ def run(args: argparse.Namespace) -> int:
     from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
     from fieldgrid.operator.export import (
         ExportError,
+        coverage_features,
         length_text,
         live_mirror,
         mirror_from_log,
         render_png,
         write_geojson,
-        write_shapefile,
+        write_vector,
     )
 
-    if not (args.png or args.geojson or args.shp):
-        raise ExportError("nothing to write: pass --png, --geojson and/or --shp")
+    if not (args.png or args.geojson or args.shp or args.gpkg):
+        raise ExportError("nothing to write: pass --png, --geojson, --shp and/or --gpkg")
     _check_outputs(args)
     if args.log:
         result = mirror_from_log(
@@ -140,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"export: {info.name_text()}, {info.time_text()}")
     assert mirror.layout is not None  # a mirror is exported only with its layout
     print(f"export: note: {info.area_note(processed, mirror.layout.summary_cell_m)}")
+    # the outlines first: an unanchored map fails here, before any file is written
+    features = coverage_features(mirror, info) if args.geojson or args.shp or args.gpkg else []
     if args.png:
         drawn = render_png(mirror, args.png, args.scale_m_per_px, info)
         print(
@@ -147,13 +161,14 @@ def run(args: argparse.Namespace) -> int:
             f"{drawn.m_per_px:g} m/px, scale bar {length_text(drawn.scale_bar_m)})"
         )
     if args.geojson:
-        doc = write_geojson(mirror, args.geojson, info)
+        doc = write_geojson(mirror, args.geojson, info, features)
         counts = ", ".join(
             f"{f['properties']['class']} {f['properties']['polygons']}" for f in doc["features"]
         )
         print(f"export: wrote {args.geojson} (polygons: {counts})")
-    if args.shp:
-        features = write_shapefile(mirror, args.shp, info)
-        counts = ", ".join(f"{f.name} {f.properties['polygons']}" for f in features)
-        print(f"export: wrote {args.shp} (polygons: {counts})")
+    for path in (args.shp, args.gpkg):
+        if path:
+            write_vector(mirror, path, info, features)
+            counts = ", ".join(f"{f.name} {f.properties['polygons']}" for f in features)
+            print(f"export: wrote {path} (polygons: {counts})")
     return 0

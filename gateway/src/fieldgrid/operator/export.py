@@ -1,4 +1,4 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON and Shapefile.
+"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON, Shapefile, GeoPackage.
 
 The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror` is written as
 
@@ -10,11 +10,12 @@ The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror`
   "overlap" (state 2), each a MultiPolygon in WGS84 lon/lat through the layout's datum and
   :class:`~fieldgrid.protocol.geodesy.LocalEnu`, with its area, the ECU's NAME, the time span
   and the ECU's own area figure (:func:`coverage_geojson`);
-* an ESRI Shapefile of the same two features (:func:`write_shapefile`, pyshp).
+* an ESRI Shapefile or a GeoPackage of the same two features (:func:`write_vector`, GDAL/OGR
+  through pyogrio).
 
 The outlines are the union of the cells' rectangles (shapely), so they are valid polygons
 with their holes, not one per cell. Without a datum (map not anchored) there are no WGS84
-coordinates, so neither GeoJSON nor Shapefile: :class:`ExportError`.
+coordinates, so no GeoJSON, Shapefile or GeoPackage: :class:`ExportError`.
 
 The mirror comes from a recorded bus log (:func:`mirror_from_log`: passive TP/ETP
 reassembly, one mirror per ECU -> subscriber pair, the busiest one is exported) or, live,
@@ -34,7 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import can
-import shapefile
+import numpy as np
+import pyogrio
+import pyogrio.errors
 import shapely
 from PIL import Image, ImageDraw, ImageFont
 from rich.console import Console
@@ -79,11 +82,6 @@ LEGEND_PX = 130
 MARGIN_CELLS = 2
 COORDINATE_DECIMALS = 9
 """Degrees: 1e-9 deg is 0.1 mm."""
-WGS84_PRJ = (
-    'GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",SPHEROID["WGS_1984",6378137.0,298.257223563]],'
-    'PRIMEM["Greenwich",0.0],UNIT["Degree",0.0174532925199433]]'
-)
-"""The Shapefile's ``.prj``: lon/lat on WGS84 (the ESRI form GIS tools read)."""
 NOT_AVAILABLE_24 = 0xFFFFFF
 
 
@@ -247,7 +245,7 @@ def cell_polygons(rows: dict[int, list[tuple[int, int]]]) -> MultiPolygon:
     return MultiPolygon([orient(p, 1.0) for p in parts if isinstance(p, Polygon)])
 
 
-# ---------------------------------------------------------------------- GeoJSON, Shapefile
+# ---------------------------------------------------------------------- GeoJSON, Shapefile, GPKG
 def _require_layout(mirror: TileMirror) -> Any:
     if mirror.layout is None:
         raise ExportError("no Layout message received: the map geometry is unknown")
@@ -273,8 +271,8 @@ def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> lis
     datum = layout.datum
     if datum is None:
         raise ExportError(
-            "the map is not anchored (the Layout has no datum): GeoJSON and Shapefile need "
-            "WGS84 coordinates; export a PNG instead"
+            "the map is not anchored (the Layout has no datum): GeoJSON, Shapefile and "
+            "GeoPackage need WGS84 coordinates; export a PNG instead"
         )
     info = info or ExportInfo()
     enu = LocalEnu(datum)
@@ -327,11 +325,14 @@ def _rings(polygon: Polygon) -> list[list[list[float]]]:
     return [[list(c) for c in ring.coords] for ring in (polygon.exterior, *polygon.interiors)]
 
 
-def coverage_geojson(mirror: TileMirror, info: ExportInfo | None = None) -> dict[str, Any]:
+def coverage_geojson(
+    mirror: TileMirror, info: ExportInfo | None = None, features: list[Feature] | None = None
+) -> dict[str, Any]:
     """RFC 7946 FeatureCollection of the processed and overlap areas.
 
-    Raises as :func:`coverage_features`.
+    ``features`` as made by :func:`coverage_features` (default: made). Raises as it.
     """
+    features = coverage_features(mirror, info) if features is None else features
     return {
         "type": "FeatureCollection",
         "features": [
@@ -343,62 +344,100 @@ def coverage_geojson(mirror: TileMirror, info: ExportInfo | None = None) -> dict
                     "coordinates": [_rings(p) for p in f.geometry.geoms],
                 },
             }
-            for f in coverage_features(mirror, info)
+            for f in features
         ],
     }
 
 
 def write_geojson(
-    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
+    mirror: TileMirror,
+    path: str | Path,
+    info: ExportInfo | None = None,
+    features: list[Feature] | None = None,
 ) -> dict[str, Any]:
     """Write :func:`coverage_geojson` to ``path``; returns it. Raises as it and ``OSError``."""
-    doc = coverage_geojson(mirror, info)
+    doc = coverage_geojson(mirror, info, features)
     Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
     return doc
 
 
-def write_shapefile(
-    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
-) -> list[Feature]:
-    """Write the features as an ESRI Shapefile (``.shp`` ``.shx`` ``.dbf`` ``.prj``).
+VECTOR_DRIVERS = {".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
+"""The vector formats written through GDAL/OGR (pyogrio), by the output's suffix."""
+SHAPEFILE_FIELDS = {
+    "class": "class",
+    "area_m2": "area_m2",
+    "area_ha": "area_ha",
+    "polygons": "polygons",
+    "cell_m": "cell_m",
+    "ecu_address": "ecu_addr",
+    "ecu_name": "ecu_name",
+    "time_start": "t_start",
+    "time_end": "t_end",
+    "ecu_processed_m2": "ecu_m2",
+    "ecu_overlap_m2": "ecu_ovl_m2",
+    "area_note": "area_note",
+}
+"""GeoJSON property -> DBF field name (at most 10 characters); a GeoPackage keeps the former."""
 
-    One polygon record per class (every outline and hole of it as parts, exteriors
-    clockwise as the format wants); attributes as the GeoJSON's, in DBF's 10-character
-    field names. Returns the features. Raises as :func:`coverage_features` and ``OSError``.
+
+def write_vector(
+    mirror: TileMirror,
+    path: str | Path,
+    info: ExportInfo | None = None,
+    features: list[Feature] | None = None,
+) -> list[Feature]:
+    """Write the features as an ESRI Shapefile (``.shp``) or a GeoPackage (``.gpkg``).
+
+    One MultiPolygon record per class in layer ``coverage``, on EPSG:4326 (lon/lat), with the
+    GeoJSON's properties (:data:`SHAPEFILE_FIELDS` names them in a Shapefile's DBF; a value
+    not known is a null). GDAL/OGR writes the format (pyogrio): a Shapefile gets its ``.shx``
+    ``.dbf`` ``.prj`` ``.cpg``, rings in its own orientation, and a class without outlines (no
+    overlap) a null shape. ``features`` as made by :func:`coverage_features` (default: made).
+
+    Raises:
+        ExportError: not a ``.shp`` or ``.gpkg`` name, or as :func:`coverage_features`.
+        OSError: the file cannot be written.
     """
-    features = coverage_features(mirror, info)
     out = Path(path)
-    with shapefile.Writer(str(out.with_suffix("")), shapeType=shapefile.POLYGON) as w:
-        w.field("class", "C", 16)
-        w.field("area_m2", "N", 18, 2)
-        w.field("area_ha", "N", 18, 6)
-        w.field("cell_m", "N", 10, 3)
-        w.field("ecu_name", "C", 16)
-        w.field("t_start", "C", 20)
-        w.field("t_end", "C", 20)
-        w.field("ecu_m2", "N", 18, 0)
-        for f in features:
-            parts = [
-                [tuple(c) for c in ring]
-                for poly in f.geometry.geoms
-                for ring in _rings(orient(poly, -1.0))
-            ]
-            if parts:
-                w.poly(parts)
-            else:  # no overlap at all: the record stays, without a shape
-                w.null()
-            p = f.properties
-            w.record(
-                p["class"],
-                p["area_m2"],
-                p["area_ha"],
-                p["cell_m"],
-                p["ecu_name"] or "",
-                p["time_start"] or "",
-                p["time_end"] or "",
-                p["ecu_processed_m2"],
-            )
-    out.with_suffix(".prj").write_text(WGS84_PRJ, encoding="ascii")
+    driver = VECTOR_DRIVERS.get(out.suffix.lower())
+    if driver is None:
+        raise ExportError(f"{out}: name the file .shp or .gpkg (the vector format)")
+    features = coverage_features(mirror, info) if features is None else features
+    names = list(features[0].properties) if features else list(SHAPEFILE_FIELDS)
+    columns: list[Any] = []
+    masks: list[Any] = []
+    for name in names:
+        values = [f.properties[name] for f in features]
+        known = [v for v in values if v is not None]
+        kind: Any = object
+        if known and all(isinstance(v, int) for v in known):
+            kind = np.int64
+        elif known and all(isinstance(v, int | float) for v in known):
+            kind = np.float64
+        filler = "" if kind is object else 0
+        columns.append(np.array([filler if v is None else v for v in values], dtype=kind))
+        masks.append(np.array([v is None for v in values]) if len(known) < len(values) else None)
+    if driver == "ESRI Shapefile":
+        names = [SHAPEFILE_FIELDS[n] for n in names]
+        for stale in (".shp", ".shx", ".dbf", ".prj", ".cpg"):  # GDAL refuses to overwrite
+            out.with_suffix(stale).unlink(missing_ok=True)
+    else:
+        out.unlink(missing_ok=True)
+    geometry = np.array([shapely.to_wkb(f.geometry) for f in features], dtype=object)
+    try:
+        pyogrio.raw.write(
+            str(out),
+            geometry,
+            columns,
+            names,
+            field_mask=masks,
+            layer="coverage",
+            driver=driver,
+            geometry_type="MultiPolygon",
+            crs="EPSG:4326",
+        )
+    except pyogrio.errors.DataSourceError as e:
+        raise OSError(f"{out}: {e}") from e
     return features
 
 
