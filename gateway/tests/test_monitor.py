@@ -124,6 +124,14 @@ def test_follows_the_ecu_to_a_new_address(codec: MessageCodec) -> None:
     assert state.processed_m2 == 20.0
 
 
+def test_follows_the_ecu_claim_to_a_new_address(codec: MessageCodec) -> None:
+    state = _feed(codec, [_claim(codec, ECU), _status(codec, 1, 0, []),
+                          _claim(codec, 0x92)]).state
+    assert state.ecu_address == 0x92  # its NAME claimed another address: it moved
+    assert state.ecu_name == ECU_NAME
+    assert ECU not in state.names  # the old address is free
+
+
 def test_cannot_claim(codec: MessageCodec) -> None:
     state = _feed(
         codec, [_claim(codec, ECU), _status(codec, 1, 0, []), _claim(codec, j1939.NULL_ADDRESS)]

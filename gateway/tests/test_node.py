@@ -183,7 +183,11 @@ def test_own_name_from_another_address_is_a_twin_and_moves_are_followed() -> Non
     other = default_name(identity=1)
     core.feed(claim(0x31, other), 1.0)
     core.feed(claim(0x32, other), 1.0)  # it moved
-    assert core.names == {0x32: other}
+    assert core.names.as_dict() == {0x30: NAME, 0x32: other}
+    core.feed(claim(0x33, NAME), 1.0)  # the twin moved too: 0x30 is free again
+    assert core.names.as_dict() == {0x32: other, 0x33: NAME}
+    core.feed(claim(j1939.NULL_ADDRESS, other), 1.0)  # it cannot claim: 0x32 is free
+    assert core.names.as_dict() == {0x33: NAME}
 
 
 def test_host_identity_is_stable_per_host_and_purpose(monkeypatch: pytest.MonkeyPatch) -> None:

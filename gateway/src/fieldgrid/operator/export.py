@@ -153,7 +153,7 @@ class EcuFacts:
 
     def __init__(self) -> None:
         """Nothing heard yet."""
-        self.names: dict[int, int] = {}
+        self.names = j1939.AddressTable()
         self.areas: dict[int, tuple[int | None, int | None]] = {}
 
     def feed(self, msg: can.Message) -> None:
@@ -163,7 +163,7 @@ class EcuFacts:
         ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
         data = bytes(msg.data)
         if ident.pgn == j1939.PGN_ADDRESS_CLAIMED:
-            self.names[ident.source] = int.from_bytes(data, "little")
+            self.names.claim(ident.source, j1939.Name.from_bytes(data))
         elif ident.pgn == j1939.PGN_FG_PROCESSED_AREA_STATUS:
             processed = int.from_bytes(data[0:3], "little")
             overlap = int.from_bytes(data[3:6], "little")
@@ -175,8 +175,9 @@ class EcuFacts:
     def info(self, ecu: int | None, first_s: float | None, last_s: float | None) -> ExportInfo:
         """What is known of ``ecu``."""
         processed, overlap = self.areas.get(ecu, (None, None)) if ecu is not None else (None, None)
-        name = self.names.get(ecu) if ecu is not None else None
-        return ExportInfo(ecu, name, first_s, last_s, processed, overlap)
+        name = self.names.get(ecu)
+        return ExportInfo(ecu, None if name is None else name.pack(), first_s, last_s, processed,
+                          overlap)
 
 
 # ---------------------------------------------------------------------- cell geometry

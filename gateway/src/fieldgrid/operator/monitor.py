@@ -170,8 +170,8 @@ class MonitorState:
     """What the monitor knows about the ECU. ``feed`` costs O(1) per frame."""
 
     ecu_address: int | None = None
-    names: dict[int, j1939.Name] = field(default_factory=dict)
-    """NAME claimed by each source address seen."""
+    names: j1939.AddressTable = field(default_factory=j1939.AddressTable)
+    """NAME claimed at each address seen."""
     cannot_claim: j1939.Name | None = None
     heartbeat_sequence: int | None = None
     heartbeat_count: int = 0
@@ -218,7 +218,7 @@ class MonitorState:
     @property
     def ecu_name(self) -> j1939.Name | None:
         """NAME claimed at the ECU's address, if seen."""
-        return None if self.ecu_address is None else self.names.get(self.ecu_address)
+        return self.names.get(self.ecu_address)
 
     def _is_ecu(self, frame: DecodedFrame) -> bool:
         if frame.name in ECU_MESSAGES:
@@ -237,18 +237,18 @@ class MonitorState:
             name = j1939.Name.from_signals(frame.signals)
         except (KeyError, ValueError):
             return False
+        ecu_name = self.ecu_name
+        self.names.claim(frame.source, name)
         if frame.source == j1939.NULL_ADDRESS:
-            ecu_name = self.ecu_name
             if ecu_name is None or ecu_name == name:
                 self.cannot_claim = name
                 if ecu_name is not None:
                     self.ecu_address = None
                 return True
             return False
-        self.names[frame.source] = name
-        if self.cannot_claim == name:
+        if self.cannot_claim == name or (ecu_name is not None and ecu_name == name):
             self.cannot_claim = None
-            self.ecu_address = frame.source
+            self.ecu_address = frame.source  # it claimed again, or moved
         return frame.source == self.ecu_address
 
     def feed(self, frame: DecodedFrame) -> bool:

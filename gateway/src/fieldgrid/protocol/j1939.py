@@ -240,3 +240,40 @@ _SIGNAL_OF = {
     "industry_group": "IndustryGroup",
     "arbitrary_address_capable": "ArbitraryAddressCapable",
 }
+
+
+class AddressTable:
+    """Who holds which address, from the AddressClaimed frames heard (J1939-81).
+
+    The one record of claims for the gateway node, the monitor and a log's export. A NAME
+    claimed at a new address leaves its old one (it moved); a claim from the null address
+    (cannot claim) frees every address of its NAME. Cost: O(addresses held) per claim, at most
+    :data:`NULL_ADDRESS` entries.
+    """
+
+    def __init__(self) -> None:
+        """No claim heard yet."""
+        self._names: dict[int, Name] = {}
+
+    def claim(self, source: int, name: Name) -> None:
+        """Record ``name`` claimed from ``source`` (254: it cannot claim)."""
+        for address in [a for a, n in self._names.items() if n == name and a != source]:
+            del self._names[address]
+        if source < NULL_ADDRESS:
+            self._names[source] = name
+
+    def get(self, address: int | None) -> Name | None:
+        """The NAME holding ``address`` (None: no claim heard there, or no address)."""
+        return None if address is None else self._names.get(address)
+
+    def address_of(self, name: Name) -> int | None:
+        """Where ``name`` was last claimed (None: nowhere, or it cannot claim)."""
+        return next((a for a, n in self._names.items() if n == name), None)
+
+    def as_dict(self) -> dict[int, Name]:
+        """Address -> NAME, a copy."""
+        return dict(self._names)
+
+    def __contains__(self, address: object) -> bool:
+        """True when a claim holds ``address``."""
+        return address in self._names

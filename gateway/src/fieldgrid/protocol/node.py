@@ -303,12 +303,11 @@ class GatewayCore:
         self.problem: str | None = None
         """The latest address-claim trouble, one line for the operator (None: none)."""
         self.counters = NodeCounters()
-        self.names: dict[int, j1939.Name] = {}
-        """NAME claimed at each address seen (the ones that moved or gave up are removed)."""
+        self.names = j1939.AddressTable()
+        """NAME claimed at each address seen (a twin's included; not ours)."""
         self.ecu_address: int | None = None
         self.ecu_name = ecu_name
         self.subscription: Subscription | None = None
-        self._owners: dict[int, int] = {}  # address -> packed NAME
         self._settle_at = 0.0
         self._cannot_claim_due: float | None = None
         self._prng = _mix(self._name_value)
@@ -393,13 +392,9 @@ class GatewayCore:
                 else 0
             )
             order = [ARBITRARY_FIRST + (start + k) % span for k in range(span)]
-            winnable = [
-                a
-                for a in order
-                if a != lost and (self._owners.get(a) is None or self._owners[a] > self._name_value)
-            ]
+            winnable = [a for a in order if a != lost and self._winnable(a)]
             if twin:
-                free = [a for a in winnable if a not in self._owners]
+                free = [a for a in winnable if a not in self.names]
                 winnable = [self._rng.choice(free or winnable)] if winnable else []
             if winnable:
                 self._address = winnable[0]
@@ -426,27 +421,24 @@ class GatewayCore:
         self._cannot_claim_due = now + self._random_delay()
         return []
 
+    def _winnable(self, address: int) -> bool:
+        holder = self.names.get(address)
+        return holder is None or holder.pack() > self._name_value
+
     def _on_claim(self, ident: j1939.J1939Id, data: bytes, now: float) -> list[can.Message]:
         if len(data) != 8:
             return []
         their = int.from_bytes(data, "little")
+        their_name = j1939.Name.unpack(their)
+        self.names.claim(ident.source, their_name)  # a twin's too: it moves like any node
         active = self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
         if their == self._name_value:
             # Not our echo (those never get here): another node with our NAME.
             self.counters.duplicate_name += 1
-            if ident.source < j1939.NULL_ADDRESS:
-                self._owners[ident.source] = their
             if not (active and ident.source == self._address):
                 return []
             self.counters.twin_contentions += 1
             return self._lose(now, twin=True)
-        their_name = j1939.Name.unpack(their)
-        for address in [a for a, n in self._owners.items() if n == their]:
-            del self._owners[address]  # it moved or gave up
-            self.names.pop(address, None)
-        if ident.source < j1939.NULL_ADDRESS:
-            self._owners[ident.source] = their
-            self.names[ident.source] = their_name
         self._follow_ecu_claim(ident.source, their_name)
         contending = active and ident.source == self._address
         if not contending:
