@@ -482,11 +482,10 @@ def test_mirror_from_log_picks_the_busiest_subscriber(tmp_path: Path, suffix: st
     processed, overlap = result.mirror.coverage_area_m2()
     assert processed == len(cells)
     assert overlap == sum(1 for s in cells.values() if s == 2)
-    assert set(result.pairs) == {(ECU, GW), (ECU, 0x27)}
+    assert set(result.streams.followers) == {(ECU, GW), (ECU, 0x27)}
     assert result.summaries == 4
-    assert result.decode_errors == 0
-    assert result.transport is not None
-    assert result.transport.counters.completed_etp == 1
+    assert result.streams.decode_errors == 0
+    assert result.streams.transport.counters.completed_etp == 1
     info = result.info
     assert (info.ecu, info.ecu_name, info.ecu_processed_m2, info.ecu_overlap_m2) == (
         ECU, ECU_NAME, 1234, 56)

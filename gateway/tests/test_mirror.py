@@ -17,6 +17,7 @@ from fieldgrid.protocol.mirror import (
     DUMP_MAGIC,
     FOLLOW_SWITCH_S,
     PassiveMap,
+    PassiveStreams,
     SummaryFollower,
     TileMirror,
     apply_window,
@@ -26,6 +27,7 @@ from fieldgrid.protocol.mirror import (
     write_tile_dump,
 )
 from fieldgrid.protocol.summaries import (
+    ALL_LAYERS,
     Block,
     Layout,
     TileMessage,
@@ -385,3 +387,35 @@ def test_passive_map_rebuilds_from_a_transfer_to_another_gateway() -> None:
     assert pm.mirror.blocks(0) == {(4, 5): FULL}
     assert pm.mirror.refreshes_completed == 1
     assert pm.transport.counters.completed_tp == 2
+
+
+def test_passive_streams_keep_every_stream_and_pick_the_busiest() -> None:
+    ps = PassiveStreams()
+    subscribe = can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_PROPRIETARY_A, GW_B, ECU),
+                            is_extended_id=True, data=encode_subscribe(1, 1785, 0b01))
+    frames = [subscribe]  # before its stream's first summary: the mask still applies
+    frames += rts_cts_transfer(ECU, GW_A, encode_layout(make_layout(0)))
+    frames += rts_cts_transfer(ECU, GW_A, encode_tiles(tiles(1, [Block(0, 4, 5, FULL)],
+                                                              start=True, end=True)))
+    frames += rts_cts_transfer(ECU, GW_B, encode_layout(make_layout(7)))
+    frames += rts_cts_transfer(ECU, GW_B, encode_tiles(tiles(8, [Block(0, 1, 1, FULL),
+                                                                 Block(0, 2, 1, TWOS)],
+                                                              start=True, end=True)))
+    for k, msg in enumerate(frames):
+        ps.feed(msg, 0.01 * k)
+        ps.poll(0.01 * k)
+    assert set(ps.followers) == {(ECU, GW_A), (ECU, GW_B)}
+    assert ps.followers[(ECU, GW_B)].mirror.layers == 0b01
+    assert ps.followers[(ECU, GW_A)].mirror.layers == ALL_LAYERS
+    busiest = ps.busiest()
+    assert busiest is not None
+    assert busiest.stream == (ECU, GW_B)  # two coverage blocks against one
+    assert busiest.mirror.blocks(0) == {(1, 1): FULL, (2, 1): TWOS}
+    assert (ps.summaries, ps.decode_errors) == (4, 0)
+    assert busiest.first_at is not None
+    assert busiest.last_at is not None
+    assert busiest.first_at < busiest.last_at
+    only_a = PassiveStreams(subscriber=GW_A)
+    for k, msg in enumerate(frames):
+        only_a.feed(msg, 0.01 * k)
+    assert set(only_a.followers) == {(ECU, GW_A)}

@@ -280,12 +280,17 @@ def test_the_mirror_is_rebuilt_passively_until_our_own_summaries_come() -> None:
     assert core.transport.counters.completed == 0  # nor counted as ours
     # our own subscription delivers: from then on only it feeds the mirror
     core.feed(fg_frame(), t)
-    core.subscribe(now=t)
+    core.subscribe(now=t, layers=0b11)
+    # the other gateway renews its own subscription (coverage only) before ours begins
+    renew = can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_PROPRIETARY_A, other, ECU),
+                        is_extended_id=True, data=encode_subscribe(1, 1785, 0b01))
+    core.feed(renew, t)
     answers = [f for msg in rts_cts_transfer(ECU, GW, encode_layout(make_layout(0)))
                for f in core.feed(msg, t)]
     assert [bytes(f.data)[0] for f in answers] == [0x11, 0x13]  # ours: CTS, EoMA
     assert core.own_stream
     assert mirror.blocks(0) == {}  # our Layout reset it
+    assert mirror.layers == 0b11  # our mask, not the other gateway's
     for msg in frames:
         core.feed(msg, t)
     assert mirror.blocks(0) == {}

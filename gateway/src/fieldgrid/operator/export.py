@@ -18,7 +18,7 @@ with their holes, not one per cell. Without a datum (map not anchored) there are
 coordinates, so no GeoJSON, Shapefile or GeoPackage: :class:`ExportError`.
 
 The mirror comes from a recorded bus log (:func:`mirror_from_log`: passive TP/ETP
-reassembly, one mirror per ECU -> subscriber pair, the busiest one is exported) or, live,
+reassembly, one mirror per ECU -> subscriber stream, the busiest one is exported) or, live,
 from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address, subscribes to
 the coverage layer and waits for the end of the refresh (:func:`live_mirror`).
 """
@@ -46,23 +46,20 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from fieldgrid.area import format_summary
-from fieldgrid.errors import FieldgridError, MessageDecodeError
+from fieldgrid.errors import FieldgridError
 from fieldgrid.operator.palette import COVERAGE_COLOURS, COVERAGE_LABELS, rgba
 from fieldgrid.operator.recording import LogFile
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import LocalEnu
-from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.mirror import PassiveStreams, TileMirror
 from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.protocol.summaries import (
     BLOCK_SIDE,
-    CMD_SUBSCRIBE,
     COVERAGE_OVERLAP,
     COVERAGE_PROCESSED,
     LAYER_COVERAGE,
     MAX_TRANSFER,
-    decode_summary,
 )
-from fieldgrid.protocol.transport import TransportReceiver
 
 NONE_RGBA = rgba(COVERAGE_COLOURS[0])
 PROCESSED_RGBA = rgba(COVERAGE_COLOURS[COVERAGE_PROCESSED])
@@ -667,15 +664,17 @@ class LogResult:
     ecu: int | None = None
     subscriber: int | None = None
     frames: int = 0
-    summaries: int = 0
-    decode_errors: int = 0
-    pairs: dict[tuple[int, int], TileMirror] = field(default_factory=dict)
-    """Every ECU -> subscriber pair seen, with its mirror."""
-    transport: TransportReceiver | None = None
+    streams: PassiveStreams = field(default_factory=PassiveStreams)
+    """Every ECU -> subscriber stream heard, with its mirror, and the transport receiver."""
     info: ExportInfo = field(default_factory=ExportInfo)
-    """The exported pair's ECU NAME, time span and own area figure."""
+    """The exported stream's ECU NAME, time span and own area figure."""
     note: str | None = None
     """Set when the log was incomplete (a BLF cut off): what was read of it."""
+
+    @property
+    def summaries(self) -> int:
+        """Summaries applied, every stream."""
+        return self.streams.summaries
 
 
 def _iter_log(log: LogFile, progress: bool) -> Iterator[can.Message]:
@@ -708,61 +707,30 @@ def mirror_from_log(
 ) -> LogResult:
     """Rebuild the tile mirror from a bus log (``.log`` candump, ``.asc``, ``.blf``).
 
-    Transfers are reassembled passively (timestamps of the log as the clock); every
-    Proprietary A summary from an ECU to a subscriber feeds that pair's mirror, whose layer
-    mask follows the subscribe commands seen. The pair exported is the given one, else the
-    one with a layout and the most coverage blocks (then the most summaries).
+    Transfers are reassembled passively (:class:`~fieldgrid.protocol.mirror.PassiveStreams`,
+    the log's timestamps as the clock); every ECU -> subscriber stream of summaries feeds its
+    own mirror, whose layer mask follows the subscribe commands seen. The stream exported is
+    the given one, else the one with a layout and the most coverage blocks (then the most
+    summaries).
 
     Raises:
         LogReadError: the file cannot be read (see :class:`~fieldgrid.operator.recording.LogFile`).
     """
     log = LogFile(path)
-    rx = TransportReceiver(None)
     facts = EcuFacts()
-    result = LogResult(None, transport=rx)
-    masks: dict[tuple[int, int], int] = {}
-    spans: dict[tuple[int, int], tuple[float, float]] = {}
+    result = LogResult(None, streams=PassiveStreams(ecu=ecu, subscriber=subscriber))
     for msg in _iter_log(log, progress):
         result.frames += 1
         now = float(msg.timestamp)
         facts.feed(msg)
-        if msg.is_extended_id and not msg.is_remote_frame and len(msg.data) == 8:
-            ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
-            if ident.pgn == j1939.PGN_PROPRIETARY_A and msg.data[0] == CMD_SUBSCRIBE:
-                key = (ident.destination, ident.source)
-                masks[key] = msg.data[4] | (msg.data[5] << 8)
-                if key in result.pairs:
-                    result.pairs[key].layers = masks[key]
-        rx.feed(msg, now)
-        rx.poll(now)
-        for m in rx.messages():
-            if m.pgn != j1939.PGN_PROPRIETARY_A:
-                continue
-            if (ecu is not None and m.source != ecu) or (
-                subscriber is not None and m.destination != subscriber
-            ):
-                continue
-            try:
-                summary = decode_summary(m.data)
-            except MessageDecodeError:
-                result.decode_errors += 1
-                continue
-            key = (m.source, m.destination)
-            mirror = result.pairs.get(key)
-            if mirror is None:
-                mirror = result.pairs[key] = TileMirror(layers=masks.get(key, 0xFFFF))
-            mirror.apply(summary, m.source)
-            spans[key] = (spans.get(key, (now, now))[0], now)
-            result.summaries += 1
+        result.streams.feed(msg, now)
+        result.streams.poll(now)
     result.note = log.note
-    candidates = [(k, mi) for k, mi in result.pairs.items() if mi.layout is not None]
-    if candidates:
-        (result.ecu, result.subscriber), result.mirror = max(
-            candidates,
-            key=lambda kv: (len(kv[1].blocks(LAYER_COVERAGE)), kv[1].messages),
-        )
-        first, last = spans[(result.ecu, result.subscriber)]
-        result.info = facts.info(result.ecu, first, last)
+    chosen = result.streams.busiest()
+    if chosen is not None and chosen.stream is not None:
+        result.mirror = chosen.mirror
+        result.ecu, result.subscriber = chosen.stream
+        result.info = facts.info(result.ecu, chosen.first_at, chosen.last_at)
     return result
 
 

@@ -17,14 +17,16 @@ The tile-view dump (``fieldgridd --dump-tiles FILE``) is::
 lists the differences between two views.
 
 A mirror can also be rebuilt passively, from the summaries the ECU sends to *another*
-gateway: :class:`SummaryFollower` follows one such stream, :class:`PassiveMap` adds a passive
-transport reassembler in front of it (a listen-only monitor, a replayed log).
+gateway: :class:`SummaryFollower` follows one such stream; a :class:`PassiveReceiver` (a
+transport reassembler that answers nothing) feeds one (:class:`PassiveMap`: a listen-only
+monitor, a replay) or one per stream heard (:class:`PassiveStreams`: a log's export).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -304,35 +306,45 @@ drops a subscription 10 s after its last renewal)."""
 _TRANSPORT_PGNS = (j1939.PGN_TP_CM, j1939.PGN_TP_DT, j1939.PGN_ETP_CM, j1939.PGN_ETP_DT)
 
 
+Stream = tuple[int, int]
+"""(ECU address, subscriber address) of a stream of summaries."""
+
+
 class SummaryFollower:
     """Rebuild a mirror from the summaries an ECU sends to a gateway we are not.
 
     Feed it every reassembled message (:meth:`feed`) and the Proprietary A single frames
     (:meth:`observe_command`: a subscribe sets the layer mask of its stream, which a refresh
-    start clears). It follows one ECU -> subscriber stream: the first whose Layout it sees (a
-    Layout opens every full refresh, so the mirror is whole from there on); another stream's
-    Layout takes over only when the followed one has been silent for
-    :data:`FOLLOW_SWITCH_S`. Summaries before that Layout, and of other streams, are not
-    applied. A message we missed (a lost frame: the transfer cannot be reassembled) shows as
-    a sequence gap of the mirror and is mended at the stream's next refresh only: we cannot
-    ask for one.
+    start clears).
+
+    Unpinned (``stream`` None), it follows one ECU -> subscriber stream: the first whose
+    Layout it sees (a Layout opens every full refresh, so the mirror is whole from there on);
+    another stream's Layout takes over only when the followed one has been silent for
+    :data:`FOLLOW_SWITCH_S`. Pinned to ``stream``, it takes that stream only, from its first
+    message. Summaries of other streams are not applied. A message we missed (a lost frame:
+    the transfer cannot be reassembled) shows as a sequence gap of the mirror and is mended
+    at the stream's next refresh only: we cannot ask for one.
 
     Cost: :meth:`feed` O(1) for a message not applied, as :meth:`TileMirror.apply` otherwise.
     """
 
-    def __init__(self, mirror: TileMirror | None = None) -> None:
-        """Follow into ``mirror`` (default: a new one)."""
+    def __init__(self, mirror: TileMirror | None = None, *, stream: Stream | None = None) -> None:
+        """Follow into ``mirror`` (default: a new one), pinned to ``stream`` if given."""
         self.mirror = mirror if mirror is not None else TileMirror()
-        self.stream: tuple[int, int] | None = None
-        """(ECU address, subscriber address) followed, None before the first Layout."""
+        self.stream: Stream | None = stream
+        """Followed, None before the first Layout (unpinned)."""
+        self.pinned = stream is not None
         self.applied = 0
         """Summaries applied to the mirror (monotonic)."""
         self.switches = 0
         """Streams taken up (the first one included)."""
         self.decode_errors = 0
         """Messages of the followed stream that did not decode."""
-        self._masks: dict[tuple[int, int], int] = {}
-        self._last_at = 0.0
+        self.first_at: float | None = None
+        """Timestamp of the first summary applied (None: none yet)."""
+        self.last_at: float | None = None
+        """Timestamp of the latest summary applied."""
+        self._masks: dict[Stream, int] = {}
 
     def observe_command(self, ident: j1939.J1939Id, data: bytes) -> None:
         """Note the layer mask of a subscribe command (any other frame is ignored)."""
@@ -349,9 +361,9 @@ class SummaryFollower:
             return False
         stream = (m.source, m.destination)
         if stream != self.stream:
-            if m.data[:1] != bytes((KIND_LAYOUT,)):
+            if self.pinned or m.data[:1] != bytes((KIND_LAYOUT,)):
                 return False
-            if self.stream is not None and m.timestamp - self._last_at < FOLLOW_SWITCH_S:
+            if self.last_at is not None and m.timestamp - self.last_at < FOLLOW_SWITCH_S:
                 return False
         try:
             summary = decode_summary(m.data)
@@ -359,38 +371,33 @@ class SummaryFollower:
             if stream == self.stream:
                 self.decode_errors += 1
             return False
-        if stream != self.stream:
+        if stream != self.stream or self.applied == 0:
             self.stream = stream
             self.switches += 1
             self.mirror.layers = self._masks.get(stream, ALL_LAYERS)
             self.mirror.last_sequence.pop(m.source, None)  # another stream, another numbering
         self.mirror.apply(summary, m.source)
-        self._last_at = m.timestamp
+        self.first_at = m.timestamp if self.first_at is None else self.first_at
+        self.last_at = m.timestamp
         self.applied += 1
         return True
 
 
-class PassiveMap:
-    """A mirror rebuilt from any transfer heard, by a passive transport receiver.
+class PassiveReceiver(ABC):
+    """A transport receiver that answers nothing, in front of summary followers.
 
-    A :class:`TransportReceiver` that answers nothing, in front of a :class:`SummaryFollower`.
+    Frames in (:meth:`feed`); completed transfers go to :meth:`on_message`, every other
+    extended single frame to :meth:`on_command`. For what only listens: a listen-only
+    monitor, a replayed or recorded log (the summaries there were sent to the gateway that
+    subscribed then).
 
-    For a monitor that only listens, or one watching a replayed log: the summaries recorded
-    there were sent to the gateway that subscribed then.
-
-    Cost: :meth:`feed` O(1) per frame, plus :meth:`SummaryFollower.feed` per completed
-    transfer; :meth:`poll` linear in the open transfers.
+    Cost: :meth:`feed` O(1) per frame plus the hooks; :meth:`poll` linear in the open
+    transfers.
     """
 
-    def __init__(self, mirror: TileMirror | None = None) -> None:
-        """Rebuild into ``mirror`` (default: a new one)."""
+    def __init__(self) -> None:
+        """No transfer open."""
         self.transport = TransportReceiver(None)
-        self.follower = SummaryFollower(mirror)
-
-    @property
-    def mirror(self) -> TileMirror:
-        """The mirror being rebuilt."""
-        return self.follower.mirror
 
     def feed(self, msg: can.Message, now: float) -> None:
         """Feed one frame heard on the bus (``now``: seconds, the transfers' clock)."""
@@ -400,13 +407,107 @@ class PassiveMap:
         if ident.pgn in _TRANSPORT_PGNS:
             self.transport.feed(msg, now)
             for m in self.transport.messages():
-                self.follower.feed(m)
+                self.on_message(m)
         else:
-            self.follower.observe_command(ident, bytes(msg.data))
+            self.on_command(ident, bytes(msg.data))
 
     def poll(self, now: float) -> None:
         """Drop transfers that timed out."""
         self.transport.poll(now)
+
+    @abstractmethod
+    def on_message(self, m: ReassembledMessage) -> None:
+        """A transfer completed."""
+
+    @abstractmethod
+    def on_command(self, ident: j1939.J1939Id, data: bytes) -> None:
+        """A single frame that is not transport."""
+
+
+class PassiveMap(PassiveReceiver):
+    """One mirror rebuilt from any transfer heard: an unpinned :class:`SummaryFollower`.
+
+    The monitor's map while it has no subscription of its own (listen-only, a replay).
+    """
+
+    def __init__(self, mirror: TileMirror | None = None) -> None:
+        """Rebuild into ``mirror`` (default: a new one)."""
+        super().__init__()
+        self.follower = SummaryFollower(mirror)
+
+    @property
+    def mirror(self) -> TileMirror:
+        """The mirror being rebuilt."""
+        return self.follower.mirror
+
+    def on_message(self, m: ReassembledMessage) -> None:
+        """Follow it."""
+        self.follower.feed(m)
+
+    def on_command(self, ident: j1939.J1939Id, data: bytes) -> None:
+        """A subscribe sets its stream's layer mask."""
+        self.follower.observe_command(ident, data)
+
+
+class PassiveStreams(PassiveReceiver):
+    """Every stream of summaries heard, each into its own mirror: a pinned follower apiece.
+
+    For a log's export, which picks one at the end (:meth:`busiest`). ``ecu`` /
+    ``subscriber``: take only the streams from / to that address.
+
+    Cost: as :class:`PassiveMap`, one mirror per stream.
+    """
+
+    def __init__(self, *, ecu: int | None = None, subscriber: int | None = None) -> None:
+        """No stream heard yet."""
+        super().__init__()
+        self.ecu = ecu
+        self.subscriber = subscriber
+        self.followers: dict[Stream, SummaryFollower] = {}
+        self._subscribes: dict[Stream, tuple[j1939.J1939Id, bytes]] = {}
+        """The latest subscribe of each stream, for a follower still to come."""
+
+    def on_message(self, m: ReassembledMessage) -> None:
+        """Apply it to its stream's follower (made at the stream's first message)."""
+        if m.pgn != j1939.PGN_PROPRIETARY_A or m.destination == j1939.GLOBAL_ADDRESS:
+            return
+        if (self.ecu is not None and m.source != self.ecu) or (
+            self.subscriber is not None and m.destination != self.subscriber
+        ):
+            return
+        stream = (m.source, m.destination)
+        follower = self.followers.get(stream)
+        if follower is None:
+            follower = self.followers[stream] = SummaryFollower(stream=stream)
+            if stream in self._subscribes:  # subscribed before its first summary
+                follower.observe_command(*self._subscribes[stream])
+        follower.feed(m)
+
+    def on_command(self, ident: j1939.J1939Id, data: bytes) -> None:
+        """Hand a subscribe to its stream's follower, or keep it until the stream begins."""
+        if ident.pgn != j1939.PGN_PROPRIETARY_A or len(data) != 8 or data[0] != CMD_SUBSCRIBE:
+            return
+        stream = (ident.destination, ident.source)
+        self._subscribes[stream] = (ident, data)
+        if stream in self.followers:
+            self.followers[stream].observe_command(ident, data)
+
+    @property
+    def summaries(self) -> int:
+        """Summaries applied, every stream."""
+        return sum(f.applied for f in self.followers.values())
+
+    @property
+    def decode_errors(self) -> int:
+        """Messages that did not decode, every stream."""
+        return sum(f.decode_errors for f in self.followers.values())
+
+    def busiest(self) -> SummaryFollower | None:
+        """The stream with a layout and the most coverage blocks, then the most summaries."""
+        candidates = [f for f in self.followers.values() if f.mirror.layout is not None]
+        if not candidates:
+            return None
+        return max(candidates, key=lambda f: (len(f.mirror.blocks(LAYER_COVERAGE)), f.applied))
 
 
 # ---------------------------------------------------------------------- dump file

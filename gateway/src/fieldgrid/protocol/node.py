@@ -515,7 +515,7 @@ class GatewayCore:
             self._deliver_single(msg, ident, data, now)
             return out
         if self.passive is not None and not self.own_stream:
-            self.passive.follower.observe_command(ident, data)
+            self.passive.on_command(ident, data)
         if own:
             return out  # a node squatting our address
         if ident.pgn == j1939.PGN_REQUEST:
@@ -595,6 +595,7 @@ class GatewayCore:
             self.own_stream = True  # our refresh starts with a Layout: it resets the mirror
             if self.mirror is not None:
                 self.mirror.last_sequence.pop(m.source, None)
+                self.mirror.layers = sub.layers  # the followed stream's mask set it till now
         seq = peek_sequence(m.data)
         gap = seq is None
         if seq is not None:
