@@ -17,6 +17,7 @@ import can.interfaces.virtual
 import pytest
 
 from fieldgrid import cli
+from fieldgrid.errors import InvalidValueError, UnknownMessageError, error_line
 from test_export import field_cells_big, write_log
 
 
@@ -194,3 +195,24 @@ def test_a_truncated_blf_replays_what_it_holds(cut_blf: tuple[Path, int, int],
     assert 0 < held < promised
     assert warning.startswith(f"replay: warning: {cut}: incomplete BLF")
     assert summary.startswith(f"replay: {held} frames sent")
+
+
+def test_only_errors_a_user_can_fix_are_one_line() -> None:
+    """A value out of range is the user's (one line); a bare ValueError or KeyError is a bug."""
+    assert error_line(InvalidValueError("--speed -1 must be >= 0")) == "--speed -1 must be >= 0"
+    assert error_line(UnknownMessageError("no message 'Nope' in the DBC")) \
+        == "no message 'Nope' in the DBC"
+    assert error_line(ValueError("invalid literal for int()")) is None
+    assert error_line(KeyError("signals")) is None
+    assert isinstance(InvalidValueError("x"), ValueError)  # callers catching ValueError still do
+
+
+def test_a_bug_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
+    from fieldgrid.commands import decode
+
+    def broken(_args: object) -> int:
+        raise ValueError("a bug, not the user's")
+
+    monkeypatch.setattr(decode, "run", broken)
+    with pytest.raises(ValueError, match="a bug"):
+        cli.main(["decode", "x.log"])

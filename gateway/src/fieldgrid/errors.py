@@ -1,9 +1,10 @@
 """Exception hierarchy of the fieldgrid gateway.
 
 Every error that the package raises on purpose derives from :class:`FieldgridError`, so a
-CLI or a test can catch one type. Argument errors (a value outside its field) are plain
-:class:`ValueError`. :func:`error_line` is the one place that turns an exception a user can
-fix (these, a bus fault, a file system error) into the CLI's one-line message.
+CLI or a test can catch one type. Argument errors (a value outside its field or range) are
+:class:`InvalidValueError`, a :class:`ValueError` too. :func:`error_line` is the one place
+that turns an exception a user can fix (these, a bus fault, a file system error) into the
+CLI's one-line message; any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ from pathlib import Path
 
 class FieldgridError(Exception):
     """Base class of every fieldgrid gateway error."""
+
+
+class InvalidValueError(FieldgridError, ValueError):
+    """A value outside its field or range: an argument, an option, a signal, a config key."""
 
 
 class DbcNotFoundError(FieldgridError):
@@ -86,7 +91,9 @@ def error_line(exc: BaseException, bus: str = "the CAN bus") -> str | None:
     ``bus`` names the bus the command used (``bus socketcan can0``) for a bus fault. None
     means a bug: the caller lets the traceback through.
     """
-    if isinstance(exc, FieldgridError | ValueError | KeyError):
+    if isinstance(exc, UnknownMessageError) and exc.args:
+        return str(exc.args[0])  # a KeyError's str() would quote it
+    if isinstance(exc, FieldgridError):
         return str(exc)
     can = sys.modules.get("can")  # a bus fault needs python-can loaded; --help stays light
     if can is not None and isinstance(exc, can.CanError):

@@ -58,14 +58,14 @@ def _value(value: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     """Decode and print; a count line on stderr at the end."""
-    from fieldgrid.errors import MessageDecodeError
+    from fieldgrid.errors import InvalidValueError, MessageDecodeError
     from fieldgrid.operator.recording import LogFile
     from fieldgrid.protocol.messages import MessageCodec
 
     codec = MessageCodec()
     for name in args.message or ():
         if name not in codec.names:
-            raise ValueError(f"--message {name}: no such message in {codec.path}")
+            raise InvalidValueError(f"--message {name}: no such message in {codec.path}")
     log = LogFile(args.input)
     decoded = unknown = bad = 0
     out = sys.stdout

@@ -46,7 +46,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from fieldgrid.area import format_summary
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import FieldgridError, InvalidValueError
 from fieldgrid.operator.palette import COVERAGE_COLOURS, COVERAGE_LABELS, rgba
 from fieldgrid.operator.recording import LogFile
 from fieldgrid.protocol import j1939
@@ -173,8 +173,9 @@ class EcuFacts:
         """What is known of ``ecu``."""
         processed, overlap = self.areas.get(ecu, (None, None)) if ecu is not None else (None, None)
         name = self.names.get(ecu)
-        return ExportInfo(ecu, None if name is None else name.pack(), first_s, last_s, processed,
-                          overlap)
+        return ExportInfo(
+            ecu, None if name is None else name.pack(), first_s, last_s, processed, overlap
+        )
 
 
 # ---------------------------------------------------------------------- cell geometry
@@ -536,7 +537,7 @@ def render_png(
         u_lo = u_hi = v_lo = v_hi = 0
     mpp = default_m_per_px(s, max(u_hi - u_lo, v_hi - v_lo)) if m_per_px is None else m_per_px
     if not mpp > 0:
-        raise ValueError(f"metres per pixel must be positive, got {mpp}")
+        raise InvalidValueError(f"metres per pixel must be positive, got {mpp}")
     # the image edges on multiples of a pixel from the cell grid (crisp cells when a cell is
     # a whole number of pixels), enlarged evenly to the minimum size
     x0 = ox + math.floor((u_lo * s) / mpp) * mpp

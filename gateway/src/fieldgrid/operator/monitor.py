@@ -26,7 +26,7 @@ from typing import Any, TextIO
 import can
 
 from fieldgrid.area import format_summary
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec, SignalValue
 from fieldgrid.protocol.mirror import PassiveMap
@@ -659,7 +659,7 @@ class Monitor:
     ) -> None:
         """Set up; reads nothing yet."""
         if mode not in ("live", "lines", "json", "quiet"):
-            raise ValueError(f"unknown monitor mode {mode!r}")
+            raise InvalidValueError(f"unknown monitor mode {mode!r}")
         self.bus = bus
         self.codec = codec or MessageCodec()
         self.out = out if out is not None else sys.stdout

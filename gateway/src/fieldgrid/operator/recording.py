@@ -42,7 +42,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from fieldgrid.errors import LogReadError
+from fieldgrid.errors import InvalidValueError, LogReadError
 
 if TYPE_CHECKING:
     from fieldgrid.protocol.node import GatewayNode
@@ -65,7 +65,7 @@ def log_format(path: str | Path) -> str:
     """
     suffix = Path(path).suffix.lower()
     if suffix not in SUFFIXES:
-        raise ValueError(
+        raise InvalidValueError(
             f"{path}: unsupported log format {suffix or '(none)'!r}; use one of "
             + ", ".join(SUFFIXES)
         )
@@ -132,7 +132,7 @@ class Recorder:
     ) -> None:
         """Check the format; opens nothing yet."""
         if not flush_interval_s > 0:
-            raise ValueError(f"flush_interval_s must be > 0, not {flush_interval_s}")
+            raise InvalidValueError(f"flush_interval_s must be > 0, not {flush_interval_s}")
         self.bus = bus
         self.path = Path(path)
         self.format = log_format(self.path)
@@ -475,7 +475,7 @@ class Replayer:
     ) -> None:
         """Check the arguments; reads nothing yet."""
         if not speed >= 0:  # also NaN
-            raise ValueError(f"speed must be >= 0, not {speed}")
+            raise InvalidValueError(f"speed must be >= 0, not {speed}")
         self.bus = bus
         self.path = Path(path)
         self.log = LogFile(self.path)

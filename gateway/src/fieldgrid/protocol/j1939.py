@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from fieldgrid.errors import InvalidValueError
+
 # --- addresses -------------------------------------------------------------------------
 NULL_ADDRESS = 0xFE
 """Source address of an "address claimed" that means *cannot claim*."""
@@ -63,7 +65,7 @@ INDUSTRY_GROUP_AGRICULTURE = 2
 
 def _check(name: str, value: int, bits: int) -> None:
     if not 0 <= value < (1 << bits):
-        raise ValueError(f"{name}={value!r} does not fit in {bits} bits")
+        raise InvalidValueError(f"{name}={value!r} does not fit in {bits} bits")
 
 
 def is_pdu1(pgn: int) -> bool:
@@ -109,11 +111,11 @@ def pack_id(priority: int, pgn: int, source: int, destination: int = GLOBAL_ADDR
     _check("destination", destination, 8)
     if is_pdu1(pgn):
         if pgn & 0xFF:
-            raise ValueError(f"PDU1 PGN 0x{pgn:05X} must have a zero PS byte")
+            raise InvalidValueError(f"PDU1 PGN 0x{pgn:05X} must have a zero PS byte")
         ps = destination
     else:
         if destination != GLOBAL_ADDRESS:
-            raise ValueError(f"PDU2 PGN 0x{pgn:05X} is broadcast only (destination 0xFF)")
+            raise InvalidValueError(f"PDU2 PGN 0x{pgn:05X} is broadcast only (destination 0xFF)")
         ps = pgn & 0xFF
     return (priority << 26) | ((pgn & 0x3FF00) << 8) | (ps << 8) | source
 
@@ -202,7 +204,7 @@ class Name:
     def from_bytes(cls, data: bytes | bytearray) -> Name:
         """Build a NAME from the 8-byte payload. Raises ``ValueError`` if not 8 bytes."""
         if len(data) != 8:
-            raise ValueError(f"a NAME is 8 bytes, got {len(data)}")
+            raise InvalidValueError(f"a NAME is 8 bytes, got {len(data)}")
         return cls.unpack(int.from_bytes(bytes(data), "little"))
 
     def to_signals(self) -> dict[str, int]:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import can
 
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
@@ -229,7 +229,7 @@ class TileMirror:
             ValueError: a non-positive size or scale.
         """
         if cols <= 0 or rows <= 0 or not metres_per_char > 0:
-            raise ValueError("cols, rows and metres_per_char must be positive")
+            raise InvalidValueError("cols, rows and metres_per_char must be positive")
         grid = [[0] * cols for _ in range(rows)]
         layout = self.layout
         coverage = self._blocks.get(LAYER_COVERAGE)

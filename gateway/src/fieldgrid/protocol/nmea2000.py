@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 
 PGN_RATE_OF_TURN = 127251  # 0x1F113
@@ -127,7 +127,7 @@ def to_raw_unsigned(value: float, scale: float, max_raw: int) -> int:
 
 def _check_int(name: str, value: int, lo: int, hi: int) -> None:
     if not lo <= value <= hi:
-        raise ValueError(f"{name}={value!r} outside {lo}..{hi}")
+        raise InvalidValueError(f"{name}={value!r} outside {lo}..{hi}")
 
 
 # ---------------------------------------------------------------------- fast packet
@@ -138,7 +138,7 @@ def fast_packet_frame_count(length: int) -> int:
         ValueError: ``length`` is 0 or more than 223.
     """
     if not 1 <= length <= FAST_PACKET_MAX_PAYLOAD:
-        raise ValueError(f"fast packet length {length} outside 1..{FAST_PACKET_MAX_PAYLOAD}")
+        raise InvalidValueError(f"fast packet length {length} outside 1..{FAST_PACKET_MAX_PAYLOAD}")
     if length <= FAST_PACKET_FIRST_BYTES:
         return 1
     return 1 + -(-(length - FAST_PACKET_FIRST_BYTES) // FAST_PACKET_NEXT_BYTES)
@@ -382,10 +382,10 @@ def encode_gnss_position(p: GnssPosition) -> bytes:
     _check_int("integrity", p.integrity, 0, 3)
     _check_int("satellites", p.satellites, 0, 0xFF)
     if (p.latitude_deg is None) != (p.longitude_deg is None):
-        raise ValueError("latitude and longitude must both be given or both be None")
+        raise InvalidValueError("latitude and longitude must both be given or both be None")
     max_stations = (FAST_PACKET_MAX_PAYLOAD - GNSS_POSITION_MIN_LEN) // 4
     if len(p.reference_stations) > max_stations:
-        raise ValueError(f"at most {max_stations} reference stations fit a fast packet")
+        raise InvalidValueError(f"at most {max_stations} reference stations fit a fast packet")
     days = _U16_NA if p.days_since_1970 is None else p.days_since_1970
     _check_int("days_since_1970", days, 0, 0xFFFF)
     time_raw = (

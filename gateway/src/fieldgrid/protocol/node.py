@@ -55,7 +55,7 @@ from typing import TypeVar
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.bus import EchoFilterBus
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
@@ -170,9 +170,11 @@ class NodeOptions:
     def __post_init__(self) -> None:
         """Check the ranges."""
         if self.identity is not None and not 0 <= self.identity < (1 << IDENTITY_BITS):
-            raise ValueError(f"identity {self.identity} must be 0..{(1 << IDENTITY_BITS) - 1}")
+            raise InvalidValueError(
+                f"identity {self.identity} must be 0..{(1 << IDENTITY_BITS) - 1}"
+            )
         if not 0 <= self.preferred_address <= 253:
-            raise ValueError(f"address {self.preferred_address} must be 0..253")
+            raise InvalidValueError(f"address {self.preferred_address} must be 0..253")
 
     def name(self, purpose: str) -> j1939.Name:
         """The NAME of a node of ``purpose`` with these options."""
@@ -287,7 +289,7 @@ class GatewayCore:
     ) -> None:
         """Set up an idle node; :meth:`start` claims."""
         if not 0 <= preferred_address <= 253:
-            raise ValueError(f"preferred_address={preferred_address} must be 0..253")
+            raise InvalidValueError(f"preferred_address={preferred_address} must be 0..253")
         self.name = name if name is not None else default_name()
         self._name_value = self.name.pack()
         self.preferred_address = preferred_address
@@ -704,13 +706,13 @@ class GatewayCore:
                 :func:`~fieldgrid.protocol.summaries.encode_subscribe`).
         """
         if max_transfer != TP_ONLY_TRANSFER and not MIN_TRANSFER <= max_transfer <= MAX_TRANSFER:
-            raise ValueError(
+            raise InvalidValueError(
                 f"max_transfer={max_transfer} must be 0 or {MIN_TRANSFER}..{MAX_TRANSFER}"
             )
         if not 0 <= layers <= 0xFFFF:
-            raise ValueError(f"layers=0x{layers:X} is not 16 bits")
+            raise InvalidValueError(f"layers=0x{layers:X} is not 16 bits")
         if ecu_address is not None and not 0 <= ecu_address <= 253:
-            raise ValueError(f"ecu_address={ecu_address} must be 0..253")
+            raise InvalidValueError(f"ecu_address={ecu_address} must be 0..253")
         if self.mirror is not None:
             self.mirror.layers = layers
         self.subscription = Subscription(ecu_address, max_transfer, layers)

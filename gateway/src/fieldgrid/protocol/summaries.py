@@ -21,7 +21,7 @@ import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol.geodesy import Geodetic
 
 KIND_LAYOUT = 0x10
@@ -87,11 +87,11 @@ def pack_states(cells: Sequence[int]) -> bytes:
         ValueError: not 64 states, or a state outside 0..3.
     """
     if len(cells) != BLOCK_SIDE * BLOCK_SIDE:
-        raise ValueError(f"a block has 64 summary cells, got {len(cells)}")
+        raise InvalidValueError(f"a block has 64 summary cells, got {len(cells)}")
     out = bytearray(BLOCK_BYTES)
     for k, state in enumerate(cells):
         if not 0 <= state <= 3:
-            raise ValueError(f"summary cell state {state} at index {k} is not 0..3")
+            raise InvalidValueError(f"summary cell state {state} at index {k} is not 0..3")
         out[k >> 2] |= state << (2 * (k & 3))
     return bytes(out)
 
@@ -183,12 +183,14 @@ class Block:
     def __post_init__(self) -> None:
         """Check the field ranges. Raises ``ValueError``."""
         if len(self.states) != BLOCK_BYTES:
-            raise ValueError(f"a block has {BLOCK_BYTES} bytes of states, got {len(self.states)}")
+            raise InvalidValueError(
+                f"a block has {BLOCK_BYTES} bytes of states, got {len(self.states)}"
+            )
         if not 0 <= self.layer <= 0xFF:
-            raise ValueError(f"layer id {self.layer} is not a byte")
+            raise InvalidValueError(f"layer id {self.layer} is not a byte")
         for name, value in (("bx", self.bx), ("by", self.by)):
             if not -0x8000 <= value <= 0x7FFF:
-                raise ValueError(f"{name}={value} does not fit int16")
+                raise InvalidValueError(f"{name}={value} does not fit int16")
 
     def state(self, u: int, v: int) -> int:
         """State of cell (u, v) of this block, 0 <= u, v < 8."""
@@ -234,7 +236,7 @@ def encode_layout(layout: Layout) -> bytes:
             ASCII, a value that does not fit its integer width).
     """
     if len(layout.layers) > MAX_LOCAL_LAYERS:
-        raise ValueError(f"{len(layout.layers)} local layers, at most {MAX_LOCAL_LAYERS}")
+        raise InvalidValueError(f"{len(layout.layers)} local layers, at most {MAX_LOCAL_LAYERS}")
     nan = float("nan")
     try:
         head = _LAYOUT_HEAD.pack(
@@ -253,12 +255,14 @@ def encode_layout(layout: Layout) -> bytes:
             nan if layout.datum_height_m is None else layout.datum_height_m,
         )
     except struct.error as exc:
-        raise ValueError(f"layout field out of range: {exc}") from exc
+        raise InvalidValueError(f"layout field out of range: {exc}") from exc
     out = bytearray(head)
     for name, kind in layout.layers:
         raw = name.encode("ascii")  # raises UnicodeEncodeError, a ValueError
         if len(raw) > 0xFF or not 0 <= kind <= 0xFF:
-            raise ValueError(f"layer {name!r}: name over 255 bytes or kind {kind} not a byte")
+            raise InvalidValueError(
+                f"layer {name!r}: name over 255 bytes or kind {kind} not a byte"
+            )
         out += bytes((kind, len(raw))) + raw
     return bytes(out)
 
@@ -279,7 +283,7 @@ def encode_tiles(msg: TileMessage) -> bytes:
         for b in msg.blocks:
             out += _RECORD_HEAD.pack(b.layer, b.bx, b.by) + b.states
     except struct.error as exc:
-        raise ValueError(f"tiles field out of range: {exc}") from exc
+        raise InvalidValueError(f"tiles field out of range: {exc}") from exc
     return bytes(out)
 
 
@@ -437,11 +441,13 @@ def encode_subscribe(
         ValueError: a field out of range.
     """
     if not 0 <= flags <= 0xFF:
-        raise ValueError(f"flags={flags} is not a byte")
+        raise InvalidValueError(f"flags={flags} is not a byte")
     if max_transfer != TP_ONLY_TRANSFER and not MIN_TRANSFER <= max_transfer <= MAX_TRANSFER:
-        raise ValueError(f"max_transfer={max_transfer} must be 0 or {MIN_TRANSFER}..{MAX_TRANSFER}")
+        raise InvalidValueError(
+            f"max_transfer={max_transfer} must be 0 or {MIN_TRANSFER}..{MAX_TRANSFER}"
+        )
     if not 0 <= layers <= 0xFFFF:
-        raise ValueError(f"layers=0x{layers:X} is not 16 bits")
+        raise InvalidValueError(f"layers=0x{layers:X} is not 16 bits")
     return struct.pack("<BBHHBB", CMD_SUBSCRIBE, flags, max_transfer, layers, 0xFF, 0xFF)
 
 
@@ -486,13 +492,13 @@ class Dtc:
     def __post_init__(self) -> None:
         """Check the field ranges. Raises ``ValueError``."""
         if not 0 <= self.spn <= SPN_MAX:
-            raise ValueError(f"SPN {self.spn} does not fit 19 bits")
+            raise InvalidValueError(f"SPN {self.spn} does not fit 19 bits")
         if not 0 <= self.fmi <= FMI_MAX:
-            raise ValueError(f"FMI {self.fmi} does not fit 5 bits")
+            raise InvalidValueError(f"FMI {self.fmi} does not fit 5 bits")
         if not 0 <= self.occurrence <= 127:
-            raise ValueError(f"occurrence count {self.occurrence} does not fit 7 bits")
+            raise InvalidValueError(f"occurrence count {self.occurrence} does not fit 7 bits")
         if self.conversion_method not in (0, 1):
-            raise ValueError(f"conversion method {self.conversion_method} is not a bit")
+            raise InvalidValueError(f"conversion method {self.conversion_method} is not a bit")
 
 
 @dataclass(frozen=True)
@@ -522,7 +528,7 @@ class Dm1:
 def _lamp_byte(mil: int, red: int, amber: int, protect: int) -> int:
     for value in (mil, red, amber, protect):
         if not 0 <= value <= 3:
-            raise ValueError(f"lamp value {value} does not fit 2 bits")
+            raise InvalidValueError(f"lamp value {value} does not fit 2 bits")
     return (mil << 6) | (red << 4) | (amber << 2) | protect
 
 

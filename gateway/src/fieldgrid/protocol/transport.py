@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import j1939
 
 TP_MIN_PAYLOAD = 9
@@ -233,9 +234,11 @@ class TransportReceiver:
     ) -> None:
         """Set up an idle receiver."""
         if not 1 <= window <= 255:
-            raise ValueError(f"window={window} packets must be 1..255")
+            raise InvalidValueError(f"window={window} packets must be 1..255")
         if not TP_MIN_PAYLOAD <= max_size <= ETP_MAX_PAYLOAD:
-            raise ValueError(f"max_size={max_size} must be {TP_MIN_PAYLOAD}..{ETP_MAX_PAYLOAD}")
+            raise InvalidValueError(
+                f"max_size={max_size} must be {TP_MIN_PAYLOAD}..{ETP_MAX_PAYLOAD}"
+            )
         self._sessions: dict[_SessionKey, _Session] = {}
         self._done: list[ReassembledMessage] = []
         self._address: int | None = None
@@ -254,7 +257,7 @@ class TransportReceiver:
     @address.setter
     def address(self, value: int | None) -> None:
         if value is not None and not 0 <= value <= j1939.NULL_ADDRESS - 1:
-            raise ValueError(f"address={value} must be 0..253 or None")
+            raise InvalidValueError(f"address={value} must be 0..253 or None")
         if value != self._address:
             # The peers of those sessions address the old address: they time out by themselves.
             for key in [k for k, s in self._sessions.items() if s.answering]:

@@ -15,6 +15,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Literal
 
+from fieldgrid.errors import InvalidValueError
+
 Turn = Literal["left", "right"]
 
 
@@ -23,7 +25,7 @@ def section_mask(*sections: int) -> int:
     mask = 0
     for section in sections:
         if section < 1:
-            raise ValueError(f"sections are numbered from 1, got {section}")
+            raise InvalidValueError(f"sections are numbered from 1, got {section}")
         mask |= 1 << (section - 1)
     return mask
 
@@ -69,7 +71,7 @@ class Straight:
     def __post_init__(self) -> None:
         """Raises ValueError for a negative length or mask."""
         if self.length_m < 0 or self.sections < 0:
-            raise ValueError(f"invalid straight segment {self}")
+            raise InvalidValueError(f"invalid straight segment {self}")
 
     @property
     def length(self) -> float:
@@ -94,9 +96,9 @@ class Arc:
     def __post_init__(self) -> None:
         """Raises ValueError for a non-positive radius, negative angle or unknown side."""
         if self.radius_m <= 0 or self.angle_rad < 0 or self.sections < 0:
-            raise ValueError(f"invalid arc segment {self}")
+            raise InvalidValueError(f"invalid arc segment {self}")
         if self.turn not in ("left", "right"):
-            raise ValueError(f"turn must be 'left' or 'right', got {self.turn!r}")
+            raise InvalidValueError(f"turn must be 'left' or 'right', got {self.turn!r}")
 
     @property
     def length(self) -> float:
@@ -176,7 +178,7 @@ class Implement:
     def __post_init__(self) -> None:
         """Raises ValueError for no sections, more than 16 or a non-positive width."""
         if not 1 <= self.sections <= 16 or self.section_width_m <= 0:
-            raise ValueError(f"invalid implement {self}")
+            raise InvalidValueError(f"invalid implement {self}")
 
     @property
     def width_m(self) -> float:

@@ -68,6 +68,7 @@ from typing import Any, ClassVar, Literal
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import sensor_frames as sf
 from fieldgrid.sim.geometry import Pose
 from fieldgrid.sim.sensor import PeriodicStream, PoseSource, SensorSimulator
@@ -99,7 +100,7 @@ class ScanGeometry:
     def __post_init__(self) -> None:
         """Raises ValueError for no beams, more than 1081 (the daemon's capacity) or range."""
         if not 1 <= self.beam_count <= 1081 or not 0 < self.max_range_m <= 65.0:
-            raise ValueError(f"invalid scan geometry {self}")
+            raise InvalidValueError(f"invalid scan geometry {self}")
 
     def angle(self, k: int) -> float:
         """Nominal angle of beam ``k``."""

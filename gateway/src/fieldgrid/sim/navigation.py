@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as dt
 from dataclasses import dataclass
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.geodesy import Geodetic
 
@@ -50,15 +51,15 @@ class NavigationConfig:
     def __post_init__(self) -> None:
         """Raises ValueError for an origin off the globe, negative sigma or period < 1."""
         if not -90.0 <= self.origin.latitude_deg <= 90.0:
-            raise ValueError(f"origin latitude {self.origin.latitude_deg} outside +-90")
+            raise InvalidValueError(f"origin latitude {self.origin.latitude_deg} outside +-90")
         if not -180.0 <= self.origin.longitude_deg <= 180.0:
-            raise ValueError(f"origin longitude {self.origin.longitude_deg} outside +-180")
+            raise InvalidValueError(f"origin longitude {self.origin.longitude_deg} outside +-180")
         if not self.gnss_sigma_m >= 0.0:
-            raise ValueError(f"gnss_sigma_m must be >= 0, got {self.gnss_sigma_m}")
+            raise InvalidValueError(f"gnss_sigma_m must be >= 0, got {self.gnss_sigma_m}")
         if self.gnss_every_ticks < 1:
-            raise ValueError(f"gnss_every_ticks must be >= 1, got {self.gnss_every_ticks}")
+            raise InvalidValueError(f"gnss_every_ticks must be >= 1, got {self.gnss_every_ticks}")
         if self.utc_start.tzinfo is None:
-            raise ValueError("utc_start must be timezone aware")
+            raise InvalidValueError("utc_start must be timezone aware")
 
 
 DEFAULT_NAVIGATION = NavigationConfig()

@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.sim.geometry import ALL_OFF, Arc, Implement, Segment, Straight, all_on, section_mask
 from fieldgrid.sim.truth import Truth, compute_truth
 
@@ -42,7 +43,7 @@ class Scenario:
     def first(self, count: int) -> Scenario:
         """The scenario cut to its first ``count`` phases. Raises ValueError if count < 1."""
         if count < 1:
-            raise ValueError("a scenario needs at least one phase")
+            raise InvalidValueError("a scenario needs at least one phase")
         return Scenario(self.name, self.phases[:count], self.implement)
 
     def truth(self, *, resolution_m: float = 0.01) -> Truth:

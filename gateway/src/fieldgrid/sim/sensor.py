@@ -16,6 +16,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.sim.geometry import Pose
 
 PoseSource = Callable[[float], Pose | None]
@@ -50,7 +51,7 @@ class PeriodicStream(Generic[T]):
     ) -> None:
         """Raises ValueError for a non-positive rate or time scale."""
         if rate_hz <= 0 or time_scale <= 0:
-            raise ValueError("rate_hz and time_scale must be positive")
+            raise InvalidValueError("rate_hz and time_scale must be positive")
         self.name = name
         self.period_s = 1.0 / (rate_hz * time_scale)
         self._prepare, self._send = prepare, send

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
@@ -198,7 +199,7 @@ class Simulator:
     ) -> None:
         """Set up; sends nothing yet."""
         if time_scale <= 0:
-            raise ValueError(f"time_scale must be positive, got {time_scale}")
+            raise InvalidValueError(f"time_scale must be positive, got {time_scale}")
         self.bus = bus
         self.time_scale = time_scale
         self.speed_mps = self._check_speed(speed_mps)
@@ -241,7 +242,7 @@ class Simulator:
     # ------------------------------------------------------------------ helpers
     def _check_speed(self, speed_mps: float) -> float:
         if speed_mps < 0 or round(speed_mps * self.time_scale * 1000) > WBSD_MAX_SPEED_RAW:
-            raise ValueError(
+            raise InvalidValueError(
                 f"speed {speed_mps} m/s x time scale {self.time_scale} does not fit WBSD"
             )
         return speed_mps
@@ -581,7 +582,7 @@ class Simulator:
         """
         speed = self._check_speed(self.speed_mps if speed_mps is None else speed_mps)
         if speed <= 0:
-            raise ValueError("drive needs a positive speed")
+            raise InvalidValueError("drive needs a positive speed")
         placed = place(segments, self.pose)
         if not placed:
             return self.pose

@@ -22,6 +22,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from fieldgrid.area import format_summary
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.sim.geometry import Arc, Implement, PlacedSegment, Pose, Segment, place
 
 Point = tuple[float, float]
@@ -114,7 +115,7 @@ def compute_truth(
         ValueError: ``resolution_m`` or ``arc_step_rad`` not positive.
     """
     if resolution_m <= 0 or arc_step_rad <= 0:
-        raise ValueError("resolution_m and arc_step_rad must be positive")
+        raise InvalidValueError("resolution_m and arc_step_rad must be positive")
     implement = implement or Implement()
     events: dict[int, list[tuple[float, int]]] = defaultdict(list)
     for placed in place(segments, start):

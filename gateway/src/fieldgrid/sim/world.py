@@ -36,6 +36,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from fieldgrid.errors import InvalidValueError
+
 CLASS_GROUND = 1
 CLASS_CROP = 2
 CLASS_OBSTACLE = 3
@@ -57,7 +59,7 @@ class Box:
     def __post_init__(self) -> None:
         """Raises ValueError for an empty box or a negative height."""
         if not (self.x1 > self.x0 and self.y1 > self.y0 and self.height >= 0):
-            raise ValueError(f"invalid box {self}")
+            raise InvalidValueError(f"invalid box {self}")
 
     def contains_xy(self, x: float, y: float) -> bool:
         """True when (x, y) lies in the footprint (edges included)."""
@@ -210,7 +212,7 @@ def _truth_raster(
     class_at: Callable[[float, float], int], x0: float, y0: float, w: float, h: float, *, res: float
 ) -> ClassRaster:
     if res <= 0 or w < 0 or h < 0:
-        raise ValueError("truth_raster needs res > 0 and a non-negative size")
+        raise InvalidValueError("truth_raster needs res > 0 and a non-negative size")
     cols, rows = round(w / res), round(h / res)
     cells = tuple(
         tuple(class_at(x0 + (j + 0.5) * res, y0 + (i + 0.5) * res) for j in range(cols))
@@ -239,9 +241,9 @@ class FieldWorld:
     def __post_init__(self) -> None:
         """Raises ValueError for a row pitch not larger than the row width, or bad extents."""
         if self.row_count < 0 or self.crop_height_m < 0 or self.crop_y1 < self.crop_y0:
-            raise ValueError(f"invalid field world {self}")
+            raise InvalidValueError(f"invalid field world {self}")
         if self.row_count and not 0 < self.row_width_m < self.row_pitch_m:
-            raise ValueError("rows need 0 < width < pitch")
+            raise InvalidValueError("rows need 0 < width < pitch")
         has_rows = self.row_count > 0 and self.crop_y1 > self.crop_y0
         rows = tuple(self.row_box(k) for k in range(self.row_count)) if has_rows else ()
         heights = [box.height for box in (*self.obstacles, *rows[:1])]
@@ -358,9 +360,9 @@ class HarvestWorld:
     def __post_init__(self) -> None:
         """Raises ValueError for stubble not lower than the crop, or empty blocks."""
         if not 0 <= self.stubble_height_m < self.crop_height_m:
-            raise ValueError("a harvest world needs 0 <= stubble height < crop height")
+            raise InvalidValueError("a harvest world needs 0 <= stubble height < crop height")
         if not (self.crop_width_m > 0 and self.stubble_width_m > 0 and self.crop_y1 > self.crop_y0):
-            raise ValueError(f"invalid harvest world {self}")
+            raise InvalidValueError(f"invalid harvest world {self}")
         e, y0, y1 = self.edge_x_m, self.crop_y0, self.crop_y1
         if self.crop_east:
             crop = Box(e, y0, e + self.crop_width_m, y1, self.crop_height_m, CLASS_CROP)
