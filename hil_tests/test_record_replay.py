@@ -122,9 +122,15 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
     assert abs(lon) <= 180
 
 
+@pytest.mark.parametrize(("monitor_address", "identity"), [
+    (0xB0, None),  # an address of its own
+    (0xA0, 0),  # the recorder's address, a lower NAME: it keeps 0xA0
+    (0xA0, (1 << 21) - 1),  # the recorder's address, a higher NAME: it moves
+], ids=["own-address", "wins-0xA0", "loses-0xA0"])
 def test_a_log_recorded_alone_exports_and_its_replay_draws_a_monitors_map(
         request: pytest.FixtureRequest, start_daemon: Callable[..., Daemon],
-        open_peer_bus: Callable[[], can.BusABC], recorder: Recorder, tmp_path: Path) -> None:
+        open_peer_bus: Callable[[], can.BusABC], recorder: Recorder, tmp_path: Path,
+        monitor_address: int, identity: int | None) -> None:
     log, dump = tmp_path / "alone.blf", tmp_path / "tiles.bin"
     d = start_daemon(extra_args=["--dump-tiles", str(dump)])
     d.wait_for_line(r"address claimed 0x80", timeout=3)
@@ -151,10 +157,12 @@ def test_a_log_recorded_alone_exports_and_its_replay_draws_a_monitors_map(
     assert export.returncode == 0, export.stderr
     assert json.loads(geojson.read_text())["features"]
 
-    # A monitor (its subscribed node at another address: nobody answers it) watches the
-    # replay: the map is the recorded one, rebuilt from the transfers to the recorder.
+    # A monitor (its subscribed node: nobody answers it) watches the replay: the map is the
+    # recorded one, rebuilt from the transfers to the recorder. At 0xA0 the replayed
+    # recorder's claim contends with the monitor's own.
     monitor = Monitor(open_peer_bus(), mode="quiet")
-    with subscribed_app(monitor, options=NodeOptions(preferred_address=0xB0)) as app:
+    options = NodeOptions(identity=identity, preferred_address=monitor_address)
+    with subscribed_app(monitor, options=options) as app:
         assert app.node is not None
         assert app.node.wait_claimed(2.0)
         replay = subprocess.run(fieldgrid(request, "replay", str(log), "--speed", "4"),
@@ -168,7 +176,15 @@ def test_a_log_recorded_alone_exports_and_its_replay_draws_a_monitors_map(
             status_of = monitor.state.ecu_address
             assert app.node.core.passive is not None
             followed = app.node.core.passive.follower.stream
-    assert followed == (ECU, 0xA0)
+            own, gaps = app.node.core.own_stream, app.node.core.counters.sequence_gaps
+            address = app.node.core.address
+    if identity == 0:
+        # its NAME the lower: it kept 0xA0, so the replayed transfers to 0xA0 were its own
+        # (it answered them, nobody heard)
+        assert (own, gaps, address) == (True, 0, 0xA0)
+    else:  # another address, or it lost 0xA0 to the replayed claim and moved
+        assert address != 0xA0
+        assert followed == (ECU, 0xA0)
     assert status_of == ECU  # the status, as before; and now the map:
     diff = compare_views(ecu_view, watched, window=window)
     assert not diff, "\n".join(diff)
