@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import shutil
 import threading
 import time
 import uuid
@@ -190,6 +192,32 @@ def test_run_on_a_virtual_bus(virtual_bus: Callable[..., can.BusABC], codec: Mes
     assert state.processed_m2 == 3100.0
     assert monitor.summary() == "summary: processed 3100.0 m² (0.3100 ha), overlap 200.0 m² (6.5 %)"
     assert "[########]" in out.getvalue().splitlines()[-1]
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_lines_mode_is_one_record_a_line_piped_and_fits_a_terminal(
+    codec: MessageCodec, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    frames = [_claim(codec, ECU), _diag(codec, 8), _status(codec, 3100, 200, [1] * 8)]
+    piped = _feed(codec, frames, mode="lines")
+    piped.render()
+    assert isinstance(piped.out, io.StringIO)
+    (record,) = piped.out.getvalue().splitlines()  # grep-able: the whole record on one line
+    assert record.startswith("monitor: ")
+    assert len(record) > 80
+    terminal = _feed(codec, frames, mode="lines")
+    terminal.out = _Terminal()
+    monkeypatch.setattr(shutil, "get_terminal_size", lambda: os.terminal_size((80, 24)))
+    terminal.render()
+    lines = terminal.out.getvalue().splitlines()
+    assert len(lines) > 1
+    assert max(len(line) for line in lines) <= 79
+    assert " ".join(line.strip() for line in lines).replace(" |", "").split() == \
+        record.replace(" |", "").split()  # nothing lost in the breaking
 
 
 def test_live_mode_redraws_in_place(codec: MessageCodec) -> None:

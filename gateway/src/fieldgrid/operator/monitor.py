@@ -642,8 +642,9 @@ class Monitor:
         out: where status and JSON go.
         mode: ``"live"`` (redrawn block, for a terminal), ``"lines"`` (a status line every
             ``interval_s``), ``"json"`` (one object per ECU frame) or ``"quiet"``.
-        columns: live mode: the width its lines are broken to (None: the terminal's, read
-            at every redraw, so a resized terminal never wraps them).
+        columns: the width lines are broken to (None: the terminal's, read at every
+            redraw, so a resized terminal never wraps them; lines mode into a pipe: a
+            record is one line, unbroken).
     """
 
     def __init__(
@@ -766,7 +767,13 @@ class Monitor:
             self.out.write("".join(f"\x1b[2K{line}\n" for line in lines) + "\x1b[J")
             self._drawn_lines = len(lines)
         elif self.mode == "lines":
-            self.out.write("monitor: " + " | ".join(lines) + "\n")
+            record = "monitor: " + " | ".join(lines)
+            width = self.columns
+            if width is None and self.out.isatty():
+                width = shutil.get_terminal_size().columns
+            # piped (a log, grep): one record a line; on a terminal, broken to its width
+            physical = [record] if width is None else fit_lines([record], width - 1)
+            self.out.write("".join(f"{line}\n" for line in physical))
         self.out.flush()
 
     def run(self, duration_s: float | None = None) -> MonitorState:
