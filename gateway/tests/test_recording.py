@@ -115,6 +115,18 @@ def test_asc_and_blf_record_a_named_channel_as_channel_1(
     assert path.read_text().split()[1].startswith("fg-")  # the fixture's channel name
 
 
+def test_the_written_channel_is_a_copy_the_shared_frame_keeps_its_own(
+    virtual_bus: Callable[..., can.BusABC], tmp_path: Path
+) -> None:
+    recorder = Recorder(virtual_bus(), tmp_path / "x.blf")
+    heard = can.Message(arbitration_id=0x18FF1480, data=bytes(8), channel="239.74.163.2")
+    written = recorder._prepare(heard)
+    assert written.channel is None  # BLF numbers its channels
+    assert heard.channel == "239.74.163.2"  # the node's other listeners see it unchanged
+    numbered = can.Message(arbitration_id=0x18FF1480, data=bytes(8), channel=2)
+    assert recorder._prepare(numbered) is numbered
+
+
 def test_unsupported_suffix(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"unsupported log format '\.csv'"):
         log_format(tmp_path / "x.csv")

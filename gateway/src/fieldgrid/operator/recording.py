@@ -16,6 +16,7 @@ are not sent (no bus can transmit one); they are counted as skipped.
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import queue
 import signal
@@ -160,13 +161,17 @@ class Recorder:
         # digits it ends with (udp_multicast's "239.74.163.2" would become channel 3), so
         # a single-bus recording is written as channel 1. candump logs keep the name unless
         # it would break the line's fields.
+        # A copy when it changes: the node's listeners share the frame.
         channel = msg.channel
         if self.format in NUMBERED_CHANNEL_SUFFIXES:
-            if not isinstance(channel, int):
-                msg.channel = None
-        elif isinstance(channel, str) and (not channel or any(c.isspace() for c in channel)):
-            msg.channel = None
-        return msg
+            drop = not isinstance(channel, int)
+        else:
+            drop = isinstance(channel, str) and (not channel or any(c.isspace() for c in channel))
+        if not drop or channel is None:
+            return msg
+        written = copy.copy(msg)
+        written.channel = None
+        return written
 
     def _next(self, timeout: float) -> can.Message | None:
         if self.node is None:
