@@ -6,6 +6,7 @@
 #     (tools/fuzz.sh; it installs clang itself); a finding fails the tier. Built in the
 #     background; run after the HIL tiers
 #   3 gateway: ruff (also hil_tests, tools), mypy --strict, unit tests (pytest)
+#  3b gateway with the oldest dependency versions it supports (tools/test-gateway-oldest.sh)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
 #     network namespace the test run creates for itself (pytest)
 #  4b fault injection: hil_tests/faults, the same bus: foreign floods, dropouts, late GNSS, wheel
@@ -142,6 +143,7 @@ SOAK_PID=""
 [[ -x build/host/firmware/app/fieldgridd ]] && soak_start
 tier "firmware unit (asan+ubsan)" unit debug
 tier "gateway" gateway
+tier "gateway (oldest supported dependencies)" bash tools/test-gateway-oldest.sh
 tier "hil (udp_multicast, private netns)" hil
 tier "fault injection (bus and storage faults, private netns)" faults
 tier "fuzz (libFuzzer, 30 s a target)" fuzz_tier

@@ -278,7 +278,7 @@ def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> lis
     s = layout.summary_cell_m
     ox, oy = layout.coverage_cell_origin(0, 0)
 
-    def lonlat(corners: Any) -> list[tuple[float, float]]:  # (N, 2) cell corners
+    def lonlat(corners: Any) -> Any:  # (N, 2) cell corners -> (N, 2) lon, lat
         out = []
         for u, v in corners:
             g = enu.to_geodetic((ox + float(u) * s, oy + float(v) * s, 0.0))
@@ -288,7 +288,7 @@ def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> lis
                     round(g.latitude_deg, COORDINATE_DECIMALS),
                 )
             )
-        return out
+        return np.array(out, dtype=float).reshape(-1, 2)  # shapely 2.0 takes an array only
 
     span = info.time_span()
     processed, overlap = mirror.coverage_area_m2()
