@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
+#include <cmath>
+#include <cstdio>
+
 #include "app/daemon_test_support.h"
 #include "core/math.h"
 #include "j1939/id.h"
@@ -277,6 +281,66 @@ TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
   EXPECT_EQ(passes_at(94.2, 80.0), 0);
   EXPECT_NEAR(g.processed_area_m2(), 1200.0 + 12.0 * 40.0, 12.0 * 3.0 + 12.0);
   EXPECT_GT(processed_local(0.1, 135.1), 0);  // the local grid did not jump
+}
+
+/// A 60 m drive north with GNSS of `method` (fixes with noise of `noise_m`) on 5 cm cells; the
+/// local processed layer's chance of "processed" across the right edge at odom y = 50 m, from
+/// x = 5 to 7 m (the edge at 6 m), and the lateral sigma the estimator reports.
+constexpr double kEdgeCellM = 0.05;
+struct EdgeProfile {
+  std::array<double, 40> chance{};
+  double sigma_m = 0.0;
+};
+
+EdgeProfile edge_after_a_drive(proto::GnssMethod method, double noise_m) {
+  testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(
+      "[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\norigin_height_m = "
+      "100.0\n[grid]\nresolution_m = 0.05\nsize_cells = 1024\n"));
+  Daemon& d = rig.daemon();
+  rig.feed_navigation = true;
+  rig.nav.method = method;
+  rig.nav.noise_m = noise_m;
+  rig.start();
+  rig.run(1'500);  // 60 m north at 4 m/s
+  EdgeProfile out;
+  const grid::SemanticGrid& local = d.local_grid();
+  const auto j = static_cast<std::int64_t>(std::floor(50.01 / kEdgeCellM));
+  for (std::size_t c = 0; c < out.chance.size(); ++c) {
+    const double x = 5.0 + kEdgeCellM * (static_cast<double>(c) + 0.5);
+    const auto i = static_cast<std::int64_t>(std::floor(x / kEdgeCellM));
+    const double p = grid::to_probability(local.log_odds(d.processed_layer(), i, j));
+    out.chance[c] = (p - 0.5) / (0.9 - 0.5);
+  }
+  const pose::PoseEstimate e = d.estimator().map_pose(rig.clock.now_us());
+  out.sigma_m = std::sqrt(e.covariance(0, 0));  // heading north: the lateral axis is x
+  return out;
+}
+
+TEST(DaemonGnss, TheLocalProcessedLayerIsBlurredByThePoseSigmaNotAtRtk) {
+  // RTK fixed (3 cm): below half a cell, the edge is crisp, every cell 0 or 1.
+  const EdgeProfile rtk = edge_after_a_drive(proto::GnssMethod::kRtkFixed, 0.0);
+  for (const double c : rtk.chance)
+    EXPECT_TRUE(std::abs(c) < 0.01 || std::abs(c - 1.0) < 0.01) << c;
+  EXPECT_LT(rtk.sigma_m, 0.1);
+  // DGNSS (0.7 m a fix, noisy): the edge softens by the estimator's own sigma. The 16 % and
+  // 84 % points of Phi lie one sigma either side of the edge.
+  const EdgeProfile dgnss = edge_after_a_drive(proto::GnssMethod::kDgnssFix, 0.5);
+  ASSERT_GT(dgnss.sigma_m, 2.0 * kEdgeCellM);
+  const auto crossing = [&](double level) {  // x where the chance falls through `level`
+    for (std::size_t c = 1; c < dgnss.chance.size(); ++c) {
+      const double a = dgnss.chance[c - 1];
+      const double b = dgnss.chance[c];
+      if (a >= level && b < level) {
+        return 5.0 + kEdgeCellM * (static_cast<double>(c) + (a - level) / (a - b) - 0.5);
+      }
+    }
+    return -1.0;
+  };
+  const double width = crossing(0.16) - crossing(0.84);
+  std::printf("DGNSS: estimator sigma %.3f m, edge 84-16 %% width %.3f m (2 sigma %.3f)\n",
+              dgnss.sigma_m, width, 2.0 * dgnss.sigma_m);
+  EXPECT_NEAR(width, 2.0 * dgnss.sigma_m, kEdgeCellM + 0.15 * dgnss.sigma_m);
+  EXPECT_NEAR(crossing(0.5), 6.0, kEdgeCellM);  // centred on the crisp edge (odom: no GNSS noise)
 }
 
 }  // namespace

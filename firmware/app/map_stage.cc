@@ -79,7 +79,7 @@ void MapStage::sweep_local() {
       continue;
     }
     local_.recenter(s.local.x_m, s.local.y_m);
-    footprint_.sweep_local(s.local, s.sections, local_);
+    footprint_.sweep_local(s.local, s.sections, local_, s.spread);
     if (s.sections != 0) writer_.count(processed_layer_);
   }
 }

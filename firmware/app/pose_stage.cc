@@ -103,6 +103,22 @@ pose::Transform2 PoseStage::map_from_odom(bool& valid) const {
   return m.transform;
 }
 
+// Where the machine is in the world: the map pose's covariance once the frame is anchored
+// (GNSS: RTK keeps it at centimetres), else the odom pose's (dead reckoning, growing).
+// Constant time.
+ism::PoseSpread PoseStage::spread_at(const pose::PoseEstimate& odom, core::TimeUs t_us) const {
+  const bool anchored = config_.global_map.frame != MapFrame::kOdom && ekf_.map_from_odom().valid;
+  const pose::PoseEstimate world = anchored ? ekf_.map_pose(t_us) : odom;
+  Eigen::Matrix3d cov;
+  constexpr int kYaw = 5;  // of (x, y, z, roll, pitch, yaw)
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) {
+      cov(r, c) = world.covariance(r == 2 ? kYaw : r, c == 2 ? kYaw : c);
+    }
+  }
+  return ism::pose_spread(cov, odom.pose.yaw_rad);
+}
+
 void PoseStage::push_step(core::TimeUs t_us, std::uint16_t sections) {
   if (t_us < last_step_us_) t_us = last_step_us_;
   last_step_us_ = t_us;
@@ -112,6 +128,7 @@ void PoseStage::push_step(core::TimeUs t_us, std::uint16_t sections) {
   step.sections = sections;
   if (e.valid) {
     step.local = {e.pose.position.x(), e.pose.position.y(), e.pose.yaw_rad};
+    step.spread = spread_at(e, t_us);
     const double moved_m = last_step_valid_ ? std::hypot(step.local.x_m - last_step_pose_.x_m,
                                                          step.local.y_m - last_step_pose_.y_m)
                                             : 0.0;

@@ -31,6 +31,7 @@ class PoseStage {
     pose::Pose2 local;
     std::uint16_t sections;
     bool valid;
+    ism::PoseSpread spread;  ///< across the heading, for the processed layer's blur
   };
 
   PoseStage(const Config& config, AnchorGate& gate, DaemonCounters& counters);
@@ -65,6 +66,7 @@ class PoseStage {
   /// Queues a sweep end at `t_us` (not before the previous one) with the sections working up
   /// to it, or a pose break when the estimator is not valid; both also go to the anchor gate.
   void push_step(core::TimeUs t_us, std::uint16_t sections);
+  ism::PoseSpread spread_at(const pose::PoseEstimate& odom, core::TimeUs t_us) const;
 
   const Config& config_;
   AnchorGate& gate_;

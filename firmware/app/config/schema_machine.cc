@@ -91,6 +91,11 @@ std::vector<Row<Config>> implement_grid_storage_keys() {
           "ISM probability of a swept cell in the local processed layer (Eq. 1 input).",
           [](auto& c) -> auto& { return c.implement.processed_probability; }),
       number(
+          "implement.blur_max_sigma_m", 0, 5, kM,
+          "Cap of the 1-sigma blur of the local processed layer's edges by the pose covariance "
+          "(the global map stays crisp); 0 = crisp.",
+          [](auto& c) -> auto& { return c.implement.blur_max_sigma_m; }),
+      number(
           "implement.process_data_timeout_ms", 100, 60000, kMs,
           "Section states older than this count as off.",
           [](auto& c) -> auto& { return c.implement.process_data_timeout_us; }),

@@ -1,5 +1,6 @@
 #include "ism/implement/implement_footprint.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/Geometry>
@@ -79,15 +80,107 @@ void ImplementFootprint::count(Step step) {
   if (step == Step::kSweep) counters_.sweeps.inc();
 }
 
+PoseSpread pose_spread(const Eigen::Matrix3d& cov, double yaw_rad) {
+  const Eigen::Vector2d n(-std::sin(yaw_rad), std::cos(yaw_rad));
+  return {n.dot(cov.topLeftCorner<2, 2>() * n), n.dot(cov.block<2, 1>(0, 2)), cov(2, 2)};
+}
+
+double ImplementFootprint::edge_sigma_m(const PoseSpread& spread, double resolution_m) const {
+  const double a = geometry_.offset_longitudinal_m;
+  const double var =
+      spread.lateral_var_m2 + 2.0 * a * spread.lateral_yaw_cov_m_rad + a * a * spread.yaw_var_rad2;
+  const double sigma = std::min(std::sqrt(std::max(var, 0.0)), geometry_.blur_max_sigma_m);
+  return sigma < 0.5 * resolution_m ? 0.0 : sigma;
+}
+
+void ImplementFootprint::outer_at(const pose::Pose2& pose, double band_m,
+                                  grid::Vec2 (&out)[2]) const {
+  const Eigen::Rotation2Dd to_map(pose.yaw_rad);
+  const Eigen::Vector2d origin(pose.x_m, pose.y_m);
+  const double a = geometry_.offset_longitudinal_m;
+  const Eigen::Vector2d left = origin + to_map * Eigen::Vector2d(a, lateral_m_[0] + band_m);
+  const Eigen::Vector2d right =
+      origin + to_map * Eigen::Vector2d(a, lateral_m_[geometry_.section_count] - band_m);
+  out[0] = {left.x(), left.y()};
+  out[1] = {right.x(), right.y()};
+}
+
+// The whole implement's sweep, widened by the blur band on both sides, is one polygon: a cell
+// gets the chance that it lies inside a run of working sections once the runs are shifted by
+// the working line's lateral error e ~ N(0, sigma^2). For a run between lateral offsets
+// right < left that is Phi((left - y) / sigma) + Phi((y - right) / sigma) - 1; the runs are
+// disjoint, so their chances add. Cells more than 3 sigma from every edge take 0 or 1 without
+// an erfc.
+void ImplementFootprint::sweep_blurred(const pose::Pose2& pose, std::uint16_t sections_on,
+                                       double sigma_m, double band_m, grid::SemanticGrid& local) {
+  struct Run {
+    double left, right;
+  };
+  std::array<Run, core::kMaxSections> runs{};
+  int run_count = 0;
+  bool open = false;
+  for (unsigned s = 0; s < geometry_.section_count; ++s) {
+    const bool on = ((static_cast<unsigned>(sections_on) >> s) & 1u) != 0;
+    if (on && open) {
+      runs[static_cast<std::size_t>(run_count - 1)].right = lateral_m_[s + 1];
+    } else if (on) {
+      runs[static_cast<std::size_t>(run_count++)] = {lateral_m_[s], lateral_m_[s + 1]};
+    }
+    open = on;
+  }
+  grid::Vec2 from[2];
+  grid::Vec2 to[2];
+  outer_at(local_edge_.pose, local_edge_.band_m, from);
+  outer_at(pose, band_m, to);
+  const grid::Vec2 quad[4] = {from[0], from[1], to[1], to[0]};
+  grid::IsmPatch& patch = *patch_;
+  patch.reset(static_cast<std::uint8_t>(layer_));
+  const grid::Lattice& lat = local.lattice();
+  const double res = lat.resolution_m;
+  const double nx = -std::sin(pose.yaw_rad);
+  const double ny = std::cos(pose.yaw_rad);
+  const double gain = geometry_.processed_probability - 0.5;
+  const double band = 3.0 * sigma_m;
+  const double inv = sigma_m > 0.0 ? 1.0 / (sigma_m * std::sqrt(2.0)) : 0.0;
+  const auto phi = [inv](double d) { return 0.5 * std::erfc(-d * inv); };
+  const std::int64_t i0 = local.window_i0();
+  const std::int64_t j0 = local.window_j0();
+  const std::int64_t n = grid::rasterize_polygon(
+      quad, 4, lat, i0, i0 + local.side(), j0, j0 + local.side(),
+      kMaxCellsPerSection * geometry_.section_count, [&](std::int64_t i, std::int64_t j) {
+        const double cx = lat.origin_x_m + (static_cast<double>(i) + 0.5) * res;
+        const double cy = lat.origin_y_m + (static_cast<double>(j) + 0.5) * res;
+        const double y = nx * (cx - pose.x_m) + ny * (cy - pose.y_m);
+        double inside = 0.0;
+        for (int k = 0; k < run_count; ++k) {
+          const double dl = runs[static_cast<std::size_t>(k)].left - y;
+          const double dr = y - runs[static_cast<std::size_t>(k)].right;
+          if (dl > band && dr > band) {
+            inside += 1.0;
+          } else if (sigma_m > 0.0 && dl > -band && dr > -band) {
+            inside += phi(dl) + phi(dr) - 1.0;
+          }
+        }
+        const grid::ProbU8 q = grid::to_prob_u8(0.5 + std::clamp(inside, 0.0, 1.0) * gain);
+        if (q != grid::kProbUnknown) patch.add(i, j, q);
+      });
+  if (n >= kMaxCellsPerSection * geometry_.section_count) counters_.truncated.inc();
+  local.fuse(patch);
+}
+
 void ImplementFootprint::sweep_local(const pose::Pose2& odom_pose, std::uint16_t sections_on,
-                                     grid::SemanticGrid& local) {
+                                     grid::SemanticGrid& local, const PoseSpread& spread) {
   Boundaries current;
   Boundaries edge;
   boundaries_at(odom_pose, current);
   if (local_edge_.valid) boundaries_at(local_edge_.pose, edge);
   const Step step = next_step(local_edge_.valid, edge, local_edge_.pose.yaw_rad, current,
                               odom_pose.yaw_rad, sections_on != 0);
-  if (step == Step::kSweep) {
+  const double sigma = edge_sigma_m(spread, local.lattice().resolution_m);
+  const double band = 3.0 * sigma;
+  if (step == Step::kSweep && (sigma > 0.0 || local_edge_.band_m > 0.0)) {
+    sweep_blurred(odom_pose, sections_on, sigma, band, local);
+  } else if (step == Step::kSweep) {
     grid::IsmPatch& patch = *patch_;
     patch.reset(static_cast<std::uint8_t>(layer_));
     const grid::ProbU8 q = processed_q_;
@@ -103,7 +196,7 @@ void ImplementFootprint::sweep_local(const pose::Pose2& odom_pose, std::uint16_t
     }
     local.fuse(patch);
   }
-  if (step != Step::kHold) local_edge_ = {odom_pose, {}, 0, true};
+  if (step != Step::kHold) local_edge_ = {odom_pose, {}, 0, true, band};
 }
 
 void ImplementFootprint::sweep_global(const pose::Pose2& odom_pose,

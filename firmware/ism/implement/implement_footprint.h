@@ -1,11 +1,15 @@
 // Application ISM (paper III.C, Fig. 11): each working section's footprint swept between two
 // consecutive poses, rasterised into the global pass-count map (REP-105 `map` frame) and the
-// local processed layer (`odom` frame).
+// local processed layer (`odom` frame). The local layer is probabilistic: the working area's
+// outer edges are blurred by the pose's lateral uncertainty (PoseSpread); the global map, which
+// the area figures count, stays crisp.
 #pragma once
 
 #include <array>
 #include <cstdint>
 #include <memory>
+
+#include <Eigen/Core>
 
 #include "core/counter.h"
 #include "core/limits.h"
@@ -24,7 +28,23 @@ struct ImplementGeometry {
   double offset_longitudinal_m = 0.0;  ///< working line ahead (+) / behind (-) the reference
   double offset_lateral_m = 0.0;       ///< implement centre left (+) / right (-)
   double processed_probability = 0.9;  ///< ISM value of a swept cell in the local layer
+  /// Largest 1-sigma of the local layer's edge blur (m): a pose lost for long is not smeared
+  /// over the whole window. 0 keeps the local layer crisp.
+  double blur_max_sigma_m = 1.0;
 };
+
+/// The pose's uncertainty across the heading (the only direction a rigid error of a pass
+/// moves its long edges): the reference point's lateral variance, its covariance with the
+/// yaw, and the yaw variance.
+struct PoseSpread {
+  double lateral_var_m2 = 0.0;
+  double lateral_yaw_cov_m_rad = 0.0;
+  double yaw_var_rad2 = 0.0;
+};
+
+/// The spread of a pose heading `yaw_rad` whose (x, y, yaw) covariance is `cov`: its position
+/// covariance projected on the left normal (-sin, cos). Constant time.
+PoseSpread pose_spread(const Eigen::Matrix3d& cov, double yaw_rad);
 
 /// Total width (m) of the sections set in `sections` (bit i = section i+1). Constant time.
 double working_width_m(const ImplementGeometry& implement, std::uint16_t sections);
@@ -68,9 +88,16 @@ class ImplementFootprint {
   /// counts: while a pose lies behind the previous edge along its heading (jitter, reversing)
   /// with sections on, the edge is held until the implement is past it again. A heading more
   /// than kMaxTurnPerSweepRad away from the edge's restarts the edge at the pose, unswept.
-  /// Cost: O(cells covered), bounded by kMaxCellsPerSection per section.
+  /// With `spread`, the outer edges of each run of adjacent working sections are blurred: a
+  /// cell at lateral offset y gets p = 0.5 + P(y inside) (processed_probability - 0.5), P the
+  /// chance that the run's edges, displaced by the working line's lateral error (sigma^2 =
+  /// lateral variance + 2 a cov + a^2 yaw variance at the working line's offset a, capped at
+  /// blur_max_sigma_m), enclose y. Below half a cell the sweep stays crisp (RTK). The sweep's
+  /// ends along the track stay crisp: a stop is known only after its cells were fused.
+  /// Cost: O(cells covered) plus a band of 3 sigma outside each outer edge, bounded by
+  /// kMaxCellsPerSection per section.
   void sweep_local(const pose::Pose2& odom_pose, std::uint16_t sections_on,
-                   grid::SemanticGrid& local);
+                   grid::SemanticGrid& local, const PoseSpread& spread = {});
   /// The same rule for the global pass-count map (`map`), at `odom_pose` mapped by
   /// `map_from_odom` of anchor `epoch` (it changes when map->odom is re-initialised): every
   /// cell covered gets one more pass. A correction of map->odom since the edge was drawn (the
@@ -106,11 +133,18 @@ class ImplementFootprint {
     pose::Transform2 map_from_odom{};
     std::uint32_t epoch = 0;
     bool valid = false;
+    double band_m = 0.0;  ///< local: the blur band its outer points were pushed out by
   };
   /// What one map does with a new pose: only record it as its edge (first pose, sections off),
   /// sweep to it, hold its edge (the pose stepped back) or restart there (turned too far).
   enum class Step { kRecord, kSweep, kHold, kRestart };
   void boundaries_at(const pose::Pose2& pose, Boundaries& out) const;
+  /// The outer boundary points of `pose` pushed `band_m` outwards: [0] left, [1] right.
+  void outer_at(const pose::Pose2& pose, double band_m, grid::Vec2 (&out)[2]) const;
+  /// Edge sigma (m) of `spread`, capped; 0 when below half a cell of `resolution_m`.
+  double edge_sigma_m(const PoseSpread& spread, double resolution_m) const;
+  void sweep_blurred(const pose::Pose2& pose, std::uint16_t sections_on, double sigma_m,
+                     double band_m, grid::SemanticGrid& local);
   Step next_step(bool edge_valid, const Boundaries& edge, double edge_yaw_rad,
                  const Boundaries& current, double yaw_rad, bool on) const;
   void count(Step step);

@@ -3,6 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <random>
+#include <vector>
 
 namespace fg::ism {
 namespace {
@@ -243,6 +246,131 @@ TEST(ImplementFootprint, WindowRoundTripWithTheGlobalLinkLosesAndAddsNothing) {
       static_cast<std::int64_t>(std::floor((0.67 + 10.0 * std::cos(0.79)) / lat.resolution_m));
   const auto j = static_cast<std::int64_t>(std::floor(10.0 * std::sin(0.79) / lat.resolution_m));
   EXPECT_EQ(r.local.state(0, i, j), grid::CellState::kOccupied);
+}
+
+// ---- the probabilistic application model: the local layer's edges blurred by the pose's
+// lateral uncertainty, held against a Monte-Carlo reference of the crisp sweep.
+
+ImplementGeometry trailed_twelve_metres() {
+  ImplementGeometry g = twelve_metres();
+  g.offset_longitudinal_m = -3.0;  // a heading error moves the working line laterally too
+  return g;
+}
+
+constexpr std::uint16_t kTwoRuns = 0xE7;  // sections 1-3 and 6-8: four outer edges
+
+/// The chance (0..1) that local cell (i, j) was processed, read back from its log-odds.
+double processed_chance(const grid::SemanticGrid& local, std::int64_t i, std::int64_t j,
+                        double p_processed) {
+  const double p = grid::to_probability(local.log_odds(0, i, j));
+  return (p - 0.5) / (p_processed - 0.5);
+}
+
+/// A straight pass north along x = 0 from y = -10 to 10 m in 0.4 m steps.
+void drive_local(ImplementFootprint& fp, grid::SemanticGrid& local, const PoseSpread& spread,
+                 std::uint16_t on) {
+  for (int k = 0; k <= 50; ++k) {
+    const pose::Pose2 q{0.0, -10.0 + 0.4 * k, kPi / 2};
+    local.recenter(q.x_m, 0.0);
+    fp.sweep_local(q, on, local, spread);
+  }
+}
+
+TEST(ImplementFootprint, BlurredEdgesFollowAMonteCarloReferenceOfTheCrispSweep) {
+  const ImplementGeometry geometry = trailed_twelve_metres();
+  const double sigma_lateral = 0.3;
+  const double sigma_yaw = 0.02;
+  const PoseSpread spread{sigma_lateral * sigma_lateral, 0.0, sigma_yaw * sigma_yaw};
+  grid::SemanticGrid local{processed_layer_spec()};
+  ImplementFootprint fp{geometry, 0};
+  drive_local(fp, local, spread, kTwoRuns);
+
+  // Reference: the crisp sweep of the same pass, every pose moved by one draw of the error
+  // (lateral, yaw), counted in a pass-count map on the same 0.2 m cells: 1000 draws.
+  constexpr int kDraws = 1000;
+  constexpr int kBatch = 250;  // pass counts saturate at 255
+  grid::CoverageMap counts{{0.2, 256, 256}};
+  ImplementFootprint crisp{geometry, 0};
+  std::mt19937 rng(7);
+  std::normal_distribution<double> lateral(0.0, sigma_lateral);
+  std::normal_distribution<double> yaw(0.0, sigma_yaw);
+  const grid::Lattice& lat = local.lattice();
+  const grid::Lattice& clat = counts.lattice();
+  const auto j_row = static_cast<std::int64_t>(std::floor(0.1 / lat.resolution_m));  // y = 0.1
+  std::vector<int> covered(80, 0);  // cells x = -8 .. 8 m
+  for (int batch = 0; batch < kDraws / kBatch; ++batch) {
+    counts.clear();
+    for (int d = 0; d < kBatch; ++d) {
+      const double e = lateral(rng);
+      const double t = yaw(rng);
+      crisp.reset_global();
+      for (int k = 0; k <= 50; ++k) {
+        // heading north: the left normal is -x
+        const pose::Pose2 q{-e, -10.0 + 0.4 * k, kPi / 2 + t};
+        crisp.sweep_global(q, pose::Transform2{}, 0, kTwoRuns, counts);
+      }
+    }
+    for (int c = 0; c < 80; ++c) {
+      const double x = -8.0 + 0.2 * (c + 0.5);
+      const auto ci = static_cast<std::int64_t>(std::floor((x - clat.origin_x_m) / 0.2));
+      const auto cj = static_cast<std::int64_t>(std::floor((0.1 - clat.origin_y_m) / 0.2));
+      covered[static_cast<std::size_t>(c)] += counts.passes(ci, cj);
+    }
+  }
+  int soft = 0;
+  double worst = 0.0;
+  for (int c = 0; c < 80; ++c) {
+    const double x = -8.0 + 0.2 * (c + 0.5);
+    const auto i = static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m));
+    const double reference = covered[static_cast<std::size_t>(c)] / static_cast<double>(kDraws);
+    const double isM = processed_chance(local, i, j_row, geometry.processed_probability);
+    worst = std::max(worst, std::abs(isM - reference));
+    if (reference > 0.05 && reference < 0.95) ++soft;
+  }
+  std::printf("blur against the Monte-Carlo reference: worst difference %.3f, %d soft cells\n",
+              worst, soft);
+  // 1000 draws: the reference's standard error is at most 0.016; a ProbU8 step is 0.01 here
+  EXPECT_LT(worst, 0.06);
+  EXPECT_GE(soft, 4 * 2);  // sigma 0.31 m = 1.5 cells: at least two soft cells an edge
+}
+
+TEST(ImplementFootprint, BlurBelowHalfACellIsTheCrispSweep) {
+  // RTK: sigma 3 cm on 0.2 m cells
+  grid::SemanticGrid blurred{processed_layer_spec()};
+  grid::SemanticGrid crisp{processed_layer_spec()};
+  ImplementFootprint a{trailed_twelve_metres(), 0};
+  ImplementFootprint b{trailed_twelve_metres(), 0};
+  drive_local(a, blurred, {0.03 * 0.03, 0.0, 0.001 * 0.001}, kTwoRuns);
+  drive_local(b, crisp, {}, kTwoRuns);
+  const std::int64_t i0 = crisp.window_i0();
+  const std::int64_t j0 = crisp.window_j0();
+  int processed = 0;
+  for (std::int64_t j = j0; j < j0 + crisp.side(); ++j) {
+    for (std::int64_t i = i0; i < i0 + crisp.side(); ++i) {
+      ASSERT_EQ(blurred.log_odds(0, i, j), crisp.log_odds(0, i, j)) << i << "," << j;
+      processed += crisp.log_odds(0, i, j) > 0;
+    }
+  }
+  EXPECT_GT(processed, 1000);
+}
+
+TEST(ImplementFootprint, BlurIsCappedAndNothingLiesBeyondThreeSigma) {
+  // Dead reckoning for minutes: sigma 5 m, capped at blur_max_sigma_m = 1 m.
+  const ImplementGeometry geometry = trailed_twelve_metres();
+  grid::SemanticGrid local{processed_layer_spec()};
+  ImplementFootprint fp{geometry, 0};
+  drive_local(fp, local, {25.0, 0.0, 0.0}, 0xFF);
+  const grid::Lattice& lat = local.lattice();
+  const auto j = static_cast<std::int64_t>(std::floor(0.1 / lat.resolution_m));
+  const auto chance_at = [&](double x) {
+    const auto i = static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) / lat.resolution_m));
+    return processed_chance(local, i, j, geometry.processed_probability);
+  };
+  // the right edge at x = +6 m (heading north, section 8 east): Phi(-1) = 0.16 one sigma out
+  EXPECT_NEAR(chance_at(6.0 + 1.0 + 0.1), 0.16, 0.03);
+  EXPECT_NEAR(chance_at(6.0 - 1.0 - 0.1), 0.84, 0.03);
+  EXPECT_NEAR(chance_at(0.1), 1.0, 0.01);
+  EXPECT_EQ(chance_at(6.0 + 3.3), 0.0);  // beyond the band: untouched
 }
 
 }  // namespace
