@@ -519,12 +519,19 @@ class Replayer:
                 done = 0
                 if self.progress:
                     self.progress(done, total, loops)
+                first: float | None = None
                 for msg in self._timed():
                     if self._stop.is_set():
                         break
+                    if first is None:
+                        first = msg.timestamp
                     if msg.is_error_frame:
                         skipped += 1
                     else:
+                        # Stamped with its time since the log's first frame (msg is our copy):
+                        # an interface that carries a stamp on the wire (python-can's serial
+                        # framing: 32-bit ms) cannot take seconds since 1970.
+                        msg.timestamp -= first
                         try:
                             self.bus.send(msg)
                             sent += 1

@@ -80,12 +80,21 @@ def open_bus(config: dict[str, Any], *, check_namespace: bool = True) -> can.Bus
     try:
         bus = can.Bus(**config)
     except (can.CanError, OSError, ValueError, TypeError) as exc:
+        hint = SERIAL_HINT if interface in SERIAL_INTERFACES else ""
         raise BusConfigError(
-            f"cannot open {interface} bus {config.get('channel')!r}: {exc}"
+            f"cannot open {interface} bus {config.get('channel')!r}: {exc}{hint}"
         ) from exc
     if interface == UDP_MULTICAST:
         return EchoFilterBus(bus)
     return bus
+
+
+SERIAL_INTERFACES = ("slcan", "serial", "robotell", "seeedstudio")
+"""python-can interfaces of USB-serial adapters (a tty through pyserial)."""
+SERIAL_HINT = (
+    "; check that the adapter is plugged in, that -c names its port (e.g. /dev/ttyACM0, "
+    "/dev/ttyUSB0) and that this user may open it (group dialout)"
+)
 
 
 _EchoKey = tuple[int, bool, bytes]
