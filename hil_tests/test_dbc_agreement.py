@@ -34,6 +34,9 @@ DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
            "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
            "FG_MapSchedule", "FG_Command"]
+# In the DBC for the gateway alone: the firmware neither sends nor reads them.
+GATEWAY_ONLY = {"COGSOGRapid": "sent by fieldgrid gnss-bridge; fieldgridd takes its speed from "
+                               "the tractor"}
 # Ranges where the firmware deliberately narrows the DBC's (documented in messages.h).
 NARROWED = {
     ("VehicleHeading", "Heading"): (0.0, 6.2831),
@@ -137,7 +140,9 @@ def test_every_dbc_message_is_held_against_the_firmware(db: cantools.database.ca
     # A message added to the DBC without a firmware codec in these lists would go unchecked.
     in_dbc = {m.name for m in db.messages}
     covered = set(ENCODED) | set(DECODED)
-    assert in_dbc - covered == set(), "DBC messages no test holds against the firmware"
+    assert in_dbc - covered - set(GATEWAY_ONLY) == set(), \
+        "DBC messages no test holds against the firmware"
+    assert not covered & set(GATEWAY_ONLY), "a gateway-only message the firmware serves"
     assert covered - in_dbc == set(), "listed messages the DBC does not have"
 
 

@@ -172,6 +172,7 @@ COMMAND_MODULES = {
     "fieldgrid.commands.recording",
     "fieldgrid.commands.decode",
     "fieldgrid.commands.field",
+    "fieldgrid.commands.gnss_bridge",
 }
 """What ``fieldgrid --help`` loads: the entry point and the command modules."""
 BUS_OPTIONS = {"fieldgrid.commands.bus_options", "fieldgrid.protocol", "fieldgrid.protocol.bus"}

@@ -38,6 +38,7 @@ EXPECTED_MESSAGES = {
     "RateOfTurn",
     "Attitude",
     "PositionRapid",
+    "COGSOGRapid",
     "FG_LayerStats",
     "FG_CycleHealth",
     "FG_SectionHints",

@@ -25,13 +25,31 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.recording",
     "fieldgrid.commands.decode",
     "fieldgrid.commands.field",
+    "fieldgrid.commands.gnss_bridge",
 )
+
+
+class _CommandListFormatter(argparse.HelpFormatter):
+    """argparse's formatter, but the help column leaves room for the commands' indent.
+
+    argparse measures the command names without the indent it prints them with, so a name
+    longer than the others by less than the indent (``gnss-bridge``) broke onto its own line.
+    """
+
+    def add_argument(self, action: argparse.Action) -> None:
+        """As argparse, then widen the column by the commands' indent."""
+        super().add_argument(action)
+        names = [c.dest for c in getattr(action, "_choices_actions", [])]
+        if names and action.help is not argparse.SUPPRESS:
+            indented = max(map(len, names)) + self._current_indent + self._indent_increment
+            self._action_max_length = max(self._action_max_length, indented)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand registered."""
     parser = argparse.ArgumentParser(
         prog="fieldgrid",
+        formatter_class=_CommandListFormatter,
         description="fieldgrid gateway: the operator's and integrator's tools for the fieldgrid "
         "mapping ECU on an ISOBUS (J1939).",
         epilog="`fieldgrid COMMAND --help` shows a command's options. Every command that uses "
