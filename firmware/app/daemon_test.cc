@@ -5,6 +5,7 @@
 #include "app/daemon_test_support.h"
 #include "core/math.h"
 #include "j1939/id.h"
+#include "pose/sensor_pose.h"
 
 namespace fg::app {
 namespace {
@@ -645,5 +646,156 @@ elevated = true
   EXPECT_EQ(state(human, 0.05, 7.0), grid::CellState::kFree);
 }
 
+/// What a detector sends for a person (a cylinder of radius 0.25 m, 1.8 m high) standing at
+/// `person` in base_link: the box from the foot and head on its axis, 0.5 m wide at the axis'
+/// depth, and the distance from the camera centre to the axis at half height.
+sensor::Detection detect_person(const ism::CameraModel& camera, const Eigen::Vector2d& person) {
+  sensor::Detection d;
+  d.class_id = 4;
+  d.confidence = 0.9;
+  Eigen::Vector2d foot, head;
+  EXPECT_TRUE(camera.project(Eigen::Vector3d(person.x(), person.y(), 0.0), foot));
+  EXPECT_TRUE(camera.project(Eigen::Vector3d(person.x(), person.y(), 1.8), head));
+  const Eigen::Vector3d axis(person.x(), person.y(), 0.9);
+  const double depth = (camera.r_base_optical().transpose() * (axis - camera.position_base())).z();
+  const double half_px = 0.25 * camera.geometry().intrinsics.fx_px / depth;
+  d.u_min = 0.5 * (foot.x() + head.x()) - half_px;
+  d.u_max = 0.5 * (foot.x() + head.x()) + half_px;
+  d.v_min = head.y();
+  d.v_max = foot.y();
+  d.has_distance = true;
+  d.distance_m = (axis - camera.position_base()).norm();
+  return d;
+}
+
+/// The blob of a log-odds layer about odom point `at`: its cells with log-odds > 0 within 3 m,
+/// the log-odds-weighted centroid and standard deviations along and across `radial` (a unit
+/// vector), and the cells occupied.
+struct BlobMoments {
+  int occupied = 0;
+  double error_m = 0, sigma_along_m = 0, sigma_across_m = 0;
+};
+BlobMoments blob_moments(const grid::SemanticGrid& g, int layer, const Eigen::Vector2d& at,
+                         const Eigen::Vector2d& radial) {
+  const grid::Lattice& lat = g.lattice();
+  double w = 0;
+  Eigen::Vector2d m1 = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d m2 = Eigen::Matrix2d::Zero();
+  BlobMoments b;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      const Eigen::Vector2d c(lat.origin_x_m + (static_cast<double>(i) + 0.5) * lat.resolution_m,
+                              lat.origin_y_m + (static_cast<double>(j) + 0.5) * lat.resolution_m);
+      const double l = g.log_odds(layer, i, j);
+      if (l <= 0 || (c - at).norm() > 3.0) continue;
+      w += l;
+      m1 += l * c;
+      m2 += l * c * c.transpose();
+      b.occupied += g.state(layer, i, j) == grid::CellState::kOccupied;
+    }
+  }
+  if (w == 0) return b;
+  const Eigen::Vector2d mean = m1 / w;
+  const Eigen::Matrix2d cov = m2 / w - mean * mean.transpose();
+  const Eigen::Vector2d across(-radial.y(), radial.x());
+  b.error_m = (mean - at).norm();
+  b.sigma_along_m = std::sqrt(radial.dot(cov * radial));
+  b.sigma_across_m = std::sqrt(across.dot(cov * across));
+  return b;
+}
+
+// Fig. 7 through the daemon, detection lists only (no label image: the IPM cannot see the
+// people): two people, 5 m and 14 m from the camera (camera.max_range_m 15), each one blob at its
+// place whose spread is the blob ISM's range-dependent covariance, the nearer one tighter.
+TEST(DaemonCamera, DetectedPeopleAreBlobsThatAreTighterWhenNearer) {
+  const Config c = testing::DaemonRig<>::config_from(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "human"
+[camera]
+enabled = true
+detections = true
+detection_sigma_range_m = 0.05
+detection_sigma_range_per_m = 0.02
+[[camera.classes]]
+id = 4
+layer = "human"
+elevated = true
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& d = rig.daemon();
+  ASSERT_NE(d.camera_bbox(), nullptr);
+  rig.tractor.speed_mps = 0.0;  // standing, facing north (base_link x = odom y)
+  // Heading and attitude from the navigation node: without them the pose's 4 deg yaw sigma
+  // would dominate the far blob (and shrink it to max_cells_per_blob).
+  rig.feed_navigation = true;
+  const ism::CameraModel camera(c.resolved.camera_bbox.camera);
+  const std::array<Eigen::Vector2d, 2> people{Eigen::Vector2d(6.0, 0.5),
+                                              Eigen::Vector2d(15.0, -1.5)};
+  sensor::DetectionList list;
+  list.count = 2;
+  for (std::size_t k = 0; k < 2; ++k) list.detections[k] = detect_person(camera, people[k]);
+  rig.start();
+  std::uint8_t seq = 0;
+  // The blob ISM's covariance of each person at the pose of each list (the standing machine's
+  // heading uncertainty grows): the four blobs' mixture has their mean covariance.
+  std::array<Eigen::Matrix2d, 2> model_cov{Eigen::Matrix2d::Zero(), Eigen::Matrix2d::Zero()};
+  // Four lists: the blobs' log-odds (4 x the ISM's, 3.0 at the centre) stay below the clamp
+  // (3.48), so their moments are the ISM's.
+  rig.run(100, [&](int k) {
+    if (k > 20 && k % 10 == 0 && seq < 4) {
+      const pose::PoseEstimate pose = pose::sensor_pose(d.estimator(), rig.clock.now_us());
+      for (std::size_t q = 0; q < 2; ++q) {
+        ism::Blob b;
+        EXPECT_TRUE(pose.valid && d.camera_bbox()->estimate(list.detections[q], pose, b));
+        model_cov[q] += b.cov / 4.0;
+      }
+      std::array<bus::CanFrame, proto::kMaxDetectionFrames> frames;
+      const std::size_t n = proto::encode_detection_list(list, seq++, 0x31, frames);
+      for (std::size_t f = 0; f < n; ++f) {
+        testing::Tractor::inject(rig.sensor, frames[f], rig.clock.now_us());
+      }
+    }
+  });
+  ASSERT_EQ(d.counters().camera_lists_mapped.value(), 4u);
+  EXPECT_EQ(d.camera_bbox()->counters().detections_mapped.value(), 8u);
+  EXPECT_EQ(d.counters().camera_images_mapped.value(), 0u);
+  EXPECT_EQ(d.camera_bbox()->counters().blobs_shrunk.value(), 0u);  // whole 3-sigma ellipses
+  const grid::SemanticGrid& g = d.local_grid();
+  const int human = g.layer_index("human");
+  const ism::BboxNoise& n = c.resolved.camera_bbox.noise;
+  std::array<BlobMoments, 2> blob;
+  for (std::size_t k = 0; k < 2; ++k) {
+    const Eigen::Vector2d at(-people[k].y(), people[k].x());  // odom: x east = -base_link y
+    const Eigen::Vector2d from_nadir = at - Eigen::Vector2d(0.0, camera.position_base().x());
+    const double r = from_nadir.norm();
+    blob[k] = blob_moments(g, human, at, from_nadir / r);
+    // The model: the blob ISM's covariance (camera_bbox.h: polar a + b r and r (c + d |angle|),
+    // the 0.5 m cylinder's disc, the pose's heading and position uncertainty), then the
+    // weighted spread of its truncated splat (splat.h's w(d) over the 3-sigma ellipse: 0.94
+    // sigma, the integral of x^2 w over that of w) and the cells' own res^2 / 12.
+    const Eigen::Matrix2d& cov = model_cov[k];
+    const Eigen::Vector2d u = from_nadir / r, v(-u.y(), u.x());
+    const double cell = 0.1 * 0.1 / 12.0;
+    const double along = std::sqrt(0.94 * 0.94 * u.dot(cov * u) + cell),
+                 across = std::sqrt(0.94 * 0.94 * v.dot(cov * v) + cell);
+    const double sigma_r = n.sigma_r_m + n.sigma_r_per_m * r;
+    std::printf(
+        "[ person %.1f m ] centroid %.3f m off, spread along %.3f (model %.3f, sigma_r %.3f) "
+        "across %.3f (model %.3f) m, %d cells occupied\n",
+        r, blob[k].error_m, blob[k].sigma_along_m, along, sigma_r, blob[k].sigma_across_m, across,
+        blob[k].occupied);
+    EXPECT_GT(blob[k].occupied, 0) << r;
+    EXPECT_LE(blob[k].error_m, 0.1) << r;
+    EXPECT_NEAR(blob[k].sigma_along_m, along, 0.1 * along) << r;
+    EXPECT_NEAR(blob[k].sigma_across_m, across, 0.1 * across) << r;
+  }
+  EXPECT_LT(blob[0].sigma_along_m, 0.7 * blob[1].sigma_along_m);  // nearer: tighter
+  EXPECT_LT(blob[0].sigma_across_m, blob[1].sigma_across_m);
+}
 }  // namespace
 }  // namespace fg::app

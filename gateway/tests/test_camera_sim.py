@@ -540,6 +540,14 @@ def test_scene_and_camera_options() -> None:
     assert scene.cylinders == (Cylinder(1.0, 2.0),)
     camera = camera_from_args(args, None, 1.0)
     assert (camera.camera.width, camera.camera.intrinsics.cx) == (40, 19.5)
+    assert camera.image_stream is not None
+    assert camera.detection_stream is not None
+    only = parser.parse_args(["sim", "-i", "virtual", "--camera", "--camera-only", "detections"])
+    camera = camera_from_args(only, None, 1.0)
+    assert (camera.image_stream, camera.detection_rate_hz) == (None, 10.0)
+    only = parser.parse_args(["sim", "-i", "virtual", "--camera", "--camera-only", "labels"])
+    camera = camera_from_args(only, None, 1.0)
+    assert (camera.image_rate_hz, camera.detection_stream) == (5.0, None)
     with pytest.raises(SystemExit):
         parser.parse_args(["sim", "-i", "virtual", "--camera-size", "200x10"])
     with pytest.raises(ValueError, match="rates"):

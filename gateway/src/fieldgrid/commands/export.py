@@ -40,6 +40,13 @@ def _add_arguments(parser: CommandParser) -> None:
         help="write its outlines as an ESRI Shapefile (WGS84; .shp .shx .dbf .prj)",
     )
     parser.add_argument(
+        "--layer",
+        metavar="NAME",
+        help="--png draws this local grid layer (grid.layers, e.g. the contradicting IPM's "
+        "conflict layer) over the ECU's window instead of the coverage map: one 2-bit state "
+        "per 8 x 8-cell tile, 4 px a tile (live: subscribes to that layer too)",
+    )
+    parser.add_argument(
         "--scale",
         "--scale-m-per-px",
         dest="scale_m_per_px",
@@ -111,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.png or args.geojson or args.shp):
         raise ExportError("nothing to write: pass --png, --geojson and/or --shp")
+    if args.layer and not args.png:
+        raise ExportError("--layer draws a PNG: pass --png")
     _check_outputs(args)
     if args.log:
         result = mirror_from_log(
@@ -133,14 +142,26 @@ def run(args: argparse.Namespace) -> int:
     else:
         options = node_options_from_namespace(args)
         with open_bus_from_namespace(args) as bus:
-            mirror, info = live_mirror(bus, ecu=args.ecu, timeout_s=args.timeout, options=options)
+            mirror, info = live_mirror(
+                bus, ecu=args.ecu, timeout_s=args.timeout, options=options, layer=args.layer
+            )
         source = f"live, ECU 0x{info.ecu:02X}" if info.ecu is not None else "live"
     processed, overlap = mirror.coverage_area_m2()
     print(f"export: {format_summary(processed, overlap)} ({source})")
     print(f"export: {info.name_text()}, {info.time_text()}")
     assert mirror.layout is not None  # a mirror is exported only with its layout
     print(f"export: note: {info.area_note(processed, mirror.layout.summary_cell_m)}")
-    if args.png:
+    if args.png and args.layer:
+        from fieldgrid.operator.layer_png import render_layer_png
+
+        layer = render_layer_png(mirror, args.layer, args.png)
+        states = ((1, "free"), (2, "occupied"), (3, "conflict"))
+        counts = ", ".join(f"{what} {layer.counts[s]}" for s, what in states)
+        print(
+            f"export: wrote {args.png} (layer {args.layer}, {layer.width} x {layer.height} px, "
+            f"{layer.tile_m:g} m a tile; tiles: {counts})"
+        )
+    elif args.png:
         drawn = render_png(mirror, args.png, args.scale_m_per_px, info)
         print(
             f"export: wrote {args.png} ({drawn.width} x {drawn.height} px, "

@@ -79,6 +79,11 @@ def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--camera-detection-rate", type=float, default=10.0, help="detection lists/s (10)"
     )
+    group.add_argument(
+        "--camera-only", choices=("labels", "detections"), default=None,
+        help="send only this stream (the other's rate is 0): detections alone exercise the "
+        "blob ISM (Fig. 7) without the IPM seeing the people, labels alone the IPMs",
+    )  # fmt: skip
     group.add_argument("--camera-seed", type=int, default=0, help="noise seed (0)")
     group.add_argument(
         "--camera-address", type=lambda s: int(s, 0), default=cf.DEFAULT_CAMERA_ADDRESS,

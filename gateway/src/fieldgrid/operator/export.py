@@ -51,6 +51,7 @@ from fieldgrid.protocol.geodesy import LocalEnu
 from fieldgrid.protocol.mirror import TileMirror
 from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.protocol.summaries import (
+    ALL_LAYERS,
     BLOCK_SIDE,
     CMD_SUBSCRIBE,
     COVERAGE_OVERLAP,
@@ -732,8 +733,12 @@ def live_mirror(
     ecu: int | None = None,
     timeout_s: float = 30.0,
     options: NodeOptions | None = None,
+    layer: str | None = None,
 ) -> tuple[TileMirror, ExportInfo]:
     """The coverage layer mirrored live: claim an address, subscribe, wait for a full refresh.
+
+    ``layer``: the local layer of that name too (all layers are subscribed, as the layout
+    that names them comes with the refresh).
 
     Returns a copy of the mirror and what is known of the ECU (its time span is the
     refresh's: from the subscribe to its end); unsubscribes and stops the node
@@ -742,7 +747,8 @@ def live_mirror(
     Raises:
         ExportError: no address could be claimed, or no refresh ended within ``timeout_s``.
     """
-    mirror = TileMirror(layers=1 << LAYER_COVERAGE)
+    layers = 1 << LAYER_COVERAGE if layer is None else ALL_LAYERS
+    mirror = TileMirror(layers=layers)
     facts = EcuFacts()
     node = GatewayNode(bus, mirror=mirror, options=options, purpose="export")
     node.add_frame_listener(facts.feed)
@@ -754,7 +760,7 @@ def live_mirror(
                 "could not claim an address on the bus" + (f": {problem}" if problem else "")
             )
         started = datetime.now(UTC).timestamp()
-        node.subscribe(ecu, MAX_TRANSFER, 1 << LAYER_COVERAGE)
+        node.subscribe(ecu, MAX_TRANSFER, layers)
         done = node.wait_for(lambda _c: mirror.refreshes_completed > 0, timeout_s)
         node.unsubscribe()
         with node.lock:
