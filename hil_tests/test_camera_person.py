@@ -1,7 +1,8 @@
 """A pass past a standing person, seen by the simulated camera (label images through the IPM
 with the Fig. 6 cut-off, detection lists through the Fig. 7 blobs) and mapped by the real
 daemon: the human layer holds one compact blob at the person, nothing is stretched behind it.
-See docs/camera.md."""
+It passes with the detections off too (the IPM maps the person's pixels into the same layer):
+test_camera_detections.py runs the blob ISM alone. See docs/camera.md."""
 
 from __future__ import annotations
 

@@ -6,8 +6,8 @@ mapped under the ground and the crop plane, and the conflict layer marks the tra
   both tracks in every 0.8 m tile row of the tile summaries the gateway mirrors (and in the
   layer's PNG export and its FG_LayerStats);
 - Eq. 8's discount: the tracks seen only from 12.5-15 m ahead (where sigma_d of the crop plane
-  exceeds 2.5 L) show as weak conflict, p in (0.5, 0.6), never as marked; with alpha = 1 the same
-  cells reach the clamp (0.97) from one or two views.
+  exceeds 2.5 L) show as weak conflict, p in (0.5, 0.6), not as marked; with alpha = 1 one view
+  marks them (p 0.74).
 
 See docs/camera.md ("In the daemon")."""
 
@@ -185,6 +185,7 @@ def test_the_conflict_layer_marks_the_tramlines(
                if CROP_Y0 + 2.0 <= y < CAMERA_END_Y and abs(x) <= 3.0]
     near = [p for x, y, p in stretch if to_tracks(x, y) <= 0.6]
     far = [p for x, y, p in stretch if to_tracks(x, y) >= 0.8]
+    assert near, "the conflict layer was not written along the drive"
     near_c = sum(p > CONFLICT_P for p in near) / len(near)
     far_c = sum(p > CONFLICT_P for p in far)
     marked = [(x, y) for x, y, p in stretch if p > CONFLICT_P]
@@ -193,6 +194,7 @@ def test_the_conflict_layer_marks_the_tramlines(
     # Eq. 8: the tracks seen only from 12.5-15 m ahead of where the camera stopped.
     distant = [p for x, y, p in r.cells
                if CAMERA_END_Y + 12.5 <= y < CAMERA_END_Y + 15.0 and to_tracks(x, y) <= 0.6]
+    assert distant, "the conflict layer was not written 12.5-15 m ahead"
     distant_weak = sum(0.5 < p <= CONFLICT_P for p in distant) / len(distant)
     distant_marked = sum(p > CONFLICT_P for p in distant) / len(distant)
     print(f"conflict (p > {CONFLICT_P}) along the drive: {100 * near_c:.1f} % of {len(near)} "
