@@ -797,5 +797,67 @@ elevated = true
   EXPECT_LT(blob[0].sigma_along_m, 0.7 * blob[1].sigma_along_m);  // nearer: tighter
   EXPECT_LT(blob[0].sigma_across_m, blob[1].sigma_across_m);
 }
+
+// A moving machine (4 m/s north): a list each 100 ms of a person 0.5 m right of the track, boxed
+// from the true pose at the list's instant (between the tractor's 100 ms ticks too), from 14 m
+// down to 4 m. The blobs land on the person: the daemon places a list with the pose at its
+// arrival (a lag of 0.1 s would put them 0.4 m short).
+TEST(DaemonCamera, DetectionsFromAMovingMachineLandWhereThePersonStands) {
+  const Config c = testing::DaemonRig<>::config_from(R"(
+[grid]
+resolution_m = 0.1
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "human"
+[camera]
+enabled = true
+detections = true
+detection_sigma_range_m = 0.05
+detection_sigma_range_per_m = 0.02
+[[camera.classes]]
+id = 4
+layer = "human"
+elevated = true
+)");
+  testing::DaemonRig<> rig(c, true, 1);
+  Daemon& d = rig.daemon();
+  rig.feed_navigation = true;
+  const ism::CameraModel camera(c.resolved.camera_bbox.camera);
+  rig.start();
+  std::uint8_t seq = 0;
+  double origin_y = -1.0, tick_y = 0.0;  // odom starts where the first frames put the machine
+  core::TimeUs tick_us = 0;
+  const Eigen::Vector2d person(0.5, 16.0);  // odom
+  rig.run(300, [&](int k) {
+    if (rig.feeding()) {  // the tractor's position is that of its tick
+      tick_y = rig.tractor.y_m;
+      tick_us = rig.clock.now_us();
+    }
+    if (origin_y < 0.0) origin_y = rig.tractor.y_m;
+    if (k <= 20 || k % 10 != 5) return;  // 10 Hz, half-way between the ticks
+    const double y =
+        tick_y - origin_y +
+        rig.tractor.speed_mps * 1e-6 * static_cast<double>(rig.clock.now_us() - tick_us);
+    const Eigen::Vector2d base(person.y() - y, -person.x());
+    if (base.x() < 4.0 || base.x() > 15.0) return;
+    sensor::DetectionList list;
+    list.count = 1;
+    list.detections[0] = detect_person(camera, base);
+    std::array<bus::CanFrame, proto::kMaxDetectionFrames> frames;
+    const std::size_t n = proto::encode_detection_list(list, seq++, 0x31, frames);
+    for (std::size_t f = 0; f < n; ++f) {
+      testing::Tractor::inject(rig.sensor, frames[f], rig.clock.now_us());
+    }
+  });
+  EXPECT_GE(d.counters().camera_lists_mapped.value(), 25u);
+  const grid::SemanticGrid& g = d.local_grid();
+  const BlobMoments b = blob_moments(g, g.layer_index("human"), person, Eigen::Vector2d(0, 1));
+  std::printf("[ moving ] %llu lists, log-odds-weighted centroid %.3f m from the person\n",
+              static_cast<unsigned long long>(d.counters().camera_lists_mapped.value()), b.error_m);
+  EXPECT_GT(b.occupied, 0);
+  EXPECT_LE(b.error_m, 0.05);
+}
 }  // namespace
 }  // namespace fg::app
