@@ -183,7 +183,11 @@ def test_own_name_from_another_address_is_a_twin_and_moves_are_followed() -> Non
     other = default_name(identity=1)
     core.feed(claim(0x31, other), 1.0)
     core.feed(claim(0x32, other), 1.0)  # it moved
-    assert core.names == {0x32: other}
+    assert core.names.as_dict() == {0x30: NAME, 0x32: other}
+    core.feed(claim(0x33, NAME), 1.0)  # the twin moved too: 0x30 is free again
+    assert core.names.as_dict() == {0x32: other, 0x33: NAME}
+    core.feed(claim(j1939.NULL_ADDRESS, other), 1.0)  # it cannot claim: 0x32 is free
+    assert core.names.as_dict() == {0x33: NAME}
 
 
 def test_host_identity_is_stable_per_host_and_purpose(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -276,12 +280,17 @@ def test_the_mirror_is_rebuilt_passively_until_our_own_summaries_come() -> None:
     assert core.transport.counters.completed == 0  # nor counted as ours
     # our own subscription delivers: from then on only it feeds the mirror
     core.feed(fg_frame(), t)
-    core.subscribe(now=t)
+    core.subscribe(now=t, layers=0b11)
+    # the other gateway renews its own subscription (coverage only) before ours begins
+    renew = can.Message(arbitration_id=j1939.pack_id(6, j1939.PGN_PROPRIETARY_A, other, ECU),
+                        is_extended_id=True, data=encode_subscribe(1, 1785, 0b01))
+    core.feed(renew, t)
     answers = [f for msg in rts_cts_transfer(ECU, GW, encode_layout(make_layout(0)))
                for f in core.feed(msg, t)]
     assert [bytes(f.data)[0] for f in answers] == [0x11, 0x13]  # ours: CTS, EoMA
     assert core.own_stream
     assert mirror.blocks(0) == {}  # our Layout reset it
+    assert mirror.layers == 0b11  # our mask, not the other gateway's
     for msg in frames:
         core.feed(msg, t)
     assert mirror.blocks(0) == {}

@@ -1,4 +1,4 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON and Shapefile.
+"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON, Shapefile, GeoPackage.
 
 The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror` is written as
 
@@ -10,14 +10,15 @@ The coverage layer (layer 0) of a :class:`~fieldgrid.protocol.mirror.TileMirror`
   "overlap" (state 2), each a MultiPolygon in WGS84 lon/lat through the layout's datum and
   :class:`~fieldgrid.protocol.geodesy.LocalEnu`, with its area, the ECU's NAME, the time span
   and the ECU's own area figure (:func:`coverage_geojson`);
-* an ESRI Shapefile of the same two features (:func:`write_shapefile`, pyshp).
+* an ESRI Shapefile or a GeoPackage of the same two features (:func:`write_vector`, GDAL/OGR
+  through pyogrio).
 
 The outlines are the union of the cells' rectangles (shapely), so they are valid polygons
 with their holes, not one per cell. Without a datum (map not anchored) there are no WGS84
-coordinates, so neither GeoJSON nor Shapefile: :class:`ExportError`.
+coordinates, so no GeoJSON, Shapefile or GeoPackage: :class:`ExportError`.
 
 The mirror comes from a recorded bus log (:func:`mirror_from_log`: passive TP/ETP
-reassembly, one mirror per ECU -> subscriber pair, the busiest one is exported) or, live,
+reassembly, one mirror per ECU -> subscriber stream, the busiest one is exported) or, live,
 from a :class:`~fieldgrid.protocol.node.GatewayNode` that claims an address, subscribes to
 the coverage layer and waits for the end of the refresh (:func:`live_mirror`).
 """
@@ -34,7 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import can
-import shapefile
+import numpy as np
+import pyogrio
+import pyogrio.errors
 import shapely
 from PIL import Image, ImageDraw, ImageFont
 from rich.console import Console
@@ -43,24 +46,21 @@ from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from fieldgrid.area import format_summary
-from fieldgrid.errors import FieldgridError, MessageDecodeError
+from fieldgrid.errors import FieldgridError, InvalidValueError
 from fieldgrid.operator.palette import COVERAGE_COLOURS, COVERAGE_LABELS, rgba
 from fieldgrid.operator.recording import LogFile
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import LocalEnu
-from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.mirror import PassiveStreams, TileMirror
 from fieldgrid.protocol.node import GatewayNode, NodeOptions
 from fieldgrid.protocol.summaries import (
     ALL_LAYERS,
     BLOCK_SIDE,
-    CMD_SUBSCRIBE,
     COVERAGE_OVERLAP,
     COVERAGE_PROCESSED,
     LAYER_COVERAGE,
     MAX_TRANSFER,
-    decode_summary,
 )
-from fieldgrid.protocol.transport import TransportReceiver
 
 NONE_RGBA = rgba(COVERAGE_COLOURS[0])
 PROCESSED_RGBA = rgba(COVERAGE_COLOURS[COVERAGE_PROCESSED])
@@ -80,11 +80,6 @@ LEGEND_PX = 130
 MARGIN_CELLS = 2
 COORDINATE_DECIMALS = 9
 """Degrees: 1e-9 deg is 0.1 mm."""
-WGS84_PRJ = (
-    'GEOGCS["GCS_WGS_1984",DATUM["D_WGS_1984",SPHEROID["WGS_1984",6378137.0,298.257223563]],'
-    'PRIMEM["Greenwich",0.0],UNIT["Degree",0.0174532925199433]]'
-)
-"""The Shapefile's ``.prj``: lon/lat on WGS84 (the ESRI form GIS tools read)."""
 NOT_AVAILABLE_24 = 0xFFFFFF
 
 
@@ -156,7 +151,7 @@ class EcuFacts:
 
     def __init__(self) -> None:
         """Nothing heard yet."""
-        self.names: dict[int, int] = {}
+        self.names = j1939.AddressTable()
         self.areas: dict[int, tuple[int | None, int | None]] = {}
 
     def feed(self, msg: can.Message) -> None:
@@ -166,7 +161,7 @@ class EcuFacts:
         ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
         data = bytes(msg.data)
         if ident.pgn == j1939.PGN_ADDRESS_CLAIMED:
-            self.names[ident.source] = int.from_bytes(data, "little")
+            self.names.claim(ident.source, j1939.Name.from_bytes(data))
         elif ident.pgn == j1939.PGN_FG_PROCESSED_AREA_STATUS:
             processed = int.from_bytes(data[0:3], "little")
             overlap = int.from_bytes(data[3:6], "little")
@@ -178,8 +173,10 @@ class EcuFacts:
     def info(self, ecu: int | None, first_s: float | None, last_s: float | None) -> ExportInfo:
         """What is known of ``ecu``."""
         processed, overlap = self.areas.get(ecu, (None, None)) if ecu is not None else (None, None)
-        name = self.names.get(ecu) if ecu is not None else None
-        return ExportInfo(ecu, name, first_s, last_s, processed, overlap)
+        name = self.names.get(ecu)
+        return ExportInfo(
+            ecu, None if name is None else name.pack(), first_s, last_s, processed, overlap
+        )
 
 
 # ---------------------------------------------------------------------- cell geometry
@@ -248,7 +245,7 @@ def cell_polygons(rows: dict[int, list[tuple[int, int]]]) -> MultiPolygon:
     return MultiPolygon([orient(p, 1.0) for p in parts if isinstance(p, Polygon)])
 
 
-# ---------------------------------------------------------------------- GeoJSON, Shapefile
+# ---------------------------------------------------------------------- GeoJSON, Shapefile, GPKG
 def _require_layout(mirror: TileMirror) -> Any:
     if mirror.layout is None:
         raise ExportError("no Layout message received: the map geometry is unknown")
@@ -274,15 +271,15 @@ def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> lis
     datum = layout.datum
     if datum is None:
         raise ExportError(
-            "the map is not anchored (the Layout has no datum): GeoJSON and Shapefile need "
-            "WGS84 coordinates; export a PNG instead"
+            "the map is not anchored (the Layout has no datum): GeoJSON, Shapefile and "
+            "GeoPackage need WGS84 coordinates; export a PNG instead"
         )
     info = info or ExportInfo()
     enu = LocalEnu(datum)
     s = layout.summary_cell_m
     ox, oy = layout.coverage_cell_origin(0, 0)
 
-    def lonlat(corners: Any) -> list[tuple[float, float]]:  # (N, 2) cell corners
+    def lonlat(corners: Any) -> Any:  # (N, 2) cell corners -> (N, 2) lon, lat
         out = []
         for u, v in corners:
             g = enu.to_geodetic((ox + float(u) * s, oy + float(v) * s, 0.0))
@@ -292,7 +289,7 @@ def coverage_features(mirror: TileMirror, info: ExportInfo | None = None) -> lis
                     round(g.latitude_deg, COORDINATE_DECIMALS),
                 )
             )
-        return out
+        return np.array(out, dtype=float).reshape(-1, 2)  # shapely 2.0 takes an array only
 
     span = info.time_span()
     processed, overlap = mirror.coverage_area_m2()
@@ -328,11 +325,14 @@ def _rings(polygon: Polygon) -> list[list[list[float]]]:
     return [[list(c) for c in ring.coords] for ring in (polygon.exterior, *polygon.interiors)]
 
 
-def coverage_geojson(mirror: TileMirror, info: ExportInfo | None = None) -> dict[str, Any]:
+def coverage_geojson(
+    mirror: TileMirror, info: ExportInfo | None = None, features: list[Feature] | None = None
+) -> dict[str, Any]:
     """RFC 7946 FeatureCollection of the processed and overlap areas.
 
-    Raises as :func:`coverage_features`.
+    ``features`` as made by :func:`coverage_features` (default: made). Raises as it.
     """
+    features = coverage_features(mirror, info) if features is None else features
     return {
         "type": "FeatureCollection",
         "features": [
@@ -344,62 +344,100 @@ def coverage_geojson(mirror: TileMirror, info: ExportInfo | None = None) -> dict
                     "coordinates": [_rings(p) for p in f.geometry.geoms],
                 },
             }
-            for f in coverage_features(mirror, info)
+            for f in features
         ],
     }
 
 
 def write_geojson(
-    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
+    mirror: TileMirror,
+    path: str | Path,
+    info: ExportInfo | None = None,
+    features: list[Feature] | None = None,
 ) -> dict[str, Any]:
     """Write :func:`coverage_geojson` to ``path``; returns it. Raises as it and ``OSError``."""
-    doc = coverage_geojson(mirror, info)
+    doc = coverage_geojson(mirror, info, features)
     Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
     return doc
 
 
-def write_shapefile(
-    mirror: TileMirror, path: str | Path, info: ExportInfo | None = None
-) -> list[Feature]:
-    """Write the features as an ESRI Shapefile (``.shp`` ``.shx`` ``.dbf`` ``.prj``).
+VECTOR_DRIVERS = {".shp": "ESRI Shapefile", ".gpkg": "GPKG"}
+"""The vector formats written through GDAL/OGR (pyogrio), by the output's suffix."""
+SHAPEFILE_FIELDS = {
+    "class": "class",
+    "area_m2": "area_m2",
+    "area_ha": "area_ha",
+    "polygons": "polygons",
+    "cell_m": "cell_m",
+    "ecu_address": "ecu_addr",
+    "ecu_name": "ecu_name",
+    "time_start": "t_start",
+    "time_end": "t_end",
+    "ecu_processed_m2": "ecu_m2",
+    "ecu_overlap_m2": "ecu_ovl_m2",
+    "area_note": "area_note",
+}
+"""GeoJSON property -> DBF field name (at most 10 characters); a GeoPackage keeps the former."""
 
-    One polygon record per class (every outline and hole of it as parts, exteriors
-    clockwise as the format wants); attributes as the GeoJSON's, in DBF's 10-character
-    field names. Returns the features. Raises as :func:`coverage_features` and ``OSError``.
+
+def write_vector(
+    mirror: TileMirror,
+    path: str | Path,
+    info: ExportInfo | None = None,
+    features: list[Feature] | None = None,
+) -> list[Feature]:
+    """Write the features as an ESRI Shapefile (``.shp``) or a GeoPackage (``.gpkg``).
+
+    One MultiPolygon record per class in layer ``coverage``, on EPSG:4326 (lon/lat), with the
+    GeoJSON's properties (:data:`SHAPEFILE_FIELDS` names them in a Shapefile's DBF; a value
+    not known is a null). GDAL/OGR writes the format (pyogrio): a Shapefile gets its ``.shx``
+    ``.dbf`` ``.prj`` ``.cpg``, rings in its own orientation, and a class without outlines (no
+    overlap) a null shape. ``features`` as made by :func:`coverage_features` (default: made).
+
+    Raises:
+        ExportError: not a ``.shp`` or ``.gpkg`` name, or as :func:`coverage_features`.
+        OSError: the file cannot be written.
     """
-    features = coverage_features(mirror, info)
     out = Path(path)
-    with shapefile.Writer(str(out.with_suffix("")), shapeType=shapefile.POLYGON) as w:
-        w.field("class", "C", 16)
-        w.field("area_m2", "N", 18, 2)
-        w.field("area_ha", "N", 18, 6)
-        w.field("cell_m", "N", 10, 3)
-        w.field("ecu_name", "C", 16)
-        w.field("t_start", "C", 20)
-        w.field("t_end", "C", 20)
-        w.field("ecu_m2", "N", 18, 0)
-        for f in features:
-            parts = [
-                [tuple(c) for c in ring]
-                for poly in f.geometry.geoms
-                for ring in _rings(orient(poly, -1.0))
-            ]
-            if parts:
-                w.poly(parts)
-            else:  # no overlap at all: the record stays, without a shape
-                w.null()
-            p = f.properties
-            w.record(
-                p["class"],
-                p["area_m2"],
-                p["area_ha"],
-                p["cell_m"],
-                p["ecu_name"] or "",
-                p["time_start"] or "",
-                p["time_end"] or "",
-                p["ecu_processed_m2"],
-            )
-    out.with_suffix(".prj").write_text(WGS84_PRJ, encoding="ascii")
+    driver = VECTOR_DRIVERS.get(out.suffix.lower())
+    if driver is None:
+        raise ExportError(f"{out}: name the file .shp or .gpkg (the vector format)")
+    features = coverage_features(mirror, info) if features is None else features
+    names = list(features[0].properties) if features else list(SHAPEFILE_FIELDS)
+    columns: list[Any] = []
+    masks: list[Any] = []
+    for name in names:
+        values = [f.properties[name] for f in features]
+        known = [v for v in values if v is not None]
+        kind: Any = object
+        if known and all(isinstance(v, int) for v in known):
+            kind = np.int64
+        elif known and all(isinstance(v, int | float) for v in known):
+            kind = np.float64
+        filler = "" if kind is object else 0
+        columns.append(np.array([filler if v is None else v for v in values], dtype=kind))
+        masks.append(np.array([v is None for v in values]) if len(known) < len(values) else None)
+    if driver == "ESRI Shapefile":
+        names = [SHAPEFILE_FIELDS[n] for n in names]
+        for stale in (".shp", ".shx", ".dbf", ".prj", ".cpg"):  # GDAL refuses to overwrite
+            out.with_suffix(stale).unlink(missing_ok=True)
+    else:
+        out.unlink(missing_ok=True)
+    geometry = np.array([shapely.to_wkb(f.geometry) for f in features], dtype=object)
+    try:
+        pyogrio.raw.write(
+            str(out),
+            geometry,
+            columns,
+            names,
+            field_mask=masks,
+            layer="coverage",
+            driver=driver,
+            geometry_type="MultiPolygon",
+            crs="EPSG:4326",
+        )
+    except pyogrio.errors.DataSourceError as e:
+        raise OSError(f"{out}: {e}") from e
     return features
 
 
@@ -500,7 +538,7 @@ def render_png(
         u_lo = u_hi = v_lo = v_hi = 0
     mpp = default_m_per_px(s, max(u_hi - u_lo, v_hi - v_lo)) if m_per_px is None else m_per_px
     if not mpp > 0:
-        raise ValueError(f"metres per pixel must be positive, got {mpp}")
+        raise InvalidValueError(f"metres per pixel must be positive, got {mpp}")
     # the image edges on multiples of a pixel from the cell grid (crisp cells when a cell is
     # a whole number of pixels), enlarged evenly to the minimum size
     x0 = ox + math.floor((u_lo * s) / mpp) * mpp
@@ -628,15 +666,17 @@ class LogResult:
     ecu: int | None = None
     subscriber: int | None = None
     frames: int = 0
-    summaries: int = 0
-    decode_errors: int = 0
-    pairs: dict[tuple[int, int], TileMirror] = field(default_factory=dict)
-    """Every ECU -> subscriber pair seen, with its mirror."""
-    transport: TransportReceiver | None = None
+    streams: PassiveStreams = field(default_factory=PassiveStreams)
+    """Every ECU -> subscriber stream heard, with its mirror, and the transport receiver."""
     info: ExportInfo = field(default_factory=ExportInfo)
-    """The exported pair's ECU NAME, time span and own area figure."""
+    """The exported stream's ECU NAME, time span and own area figure."""
     note: str | None = None
     """Set when the log was incomplete (a BLF cut off): what was read of it."""
+
+    @property
+    def summaries(self) -> int:
+        """Summaries applied, every stream."""
+        return self.streams.summaries
 
 
 def _iter_log(log: LogFile, progress: bool) -> Iterator[can.Message]:
@@ -669,61 +709,30 @@ def mirror_from_log(
 ) -> LogResult:
     """Rebuild the tile mirror from a bus log (``.log`` candump, ``.asc``, ``.blf``).
 
-    Transfers are reassembled passively (timestamps of the log as the clock); every
-    Proprietary A summary from an ECU to a subscriber feeds that pair's mirror, whose layer
-    mask follows the subscribe commands seen. The pair exported is the given one, else the
-    one with a layout and the most coverage blocks (then the most summaries).
+    Transfers are reassembled passively (:class:`~fieldgrid.protocol.mirror.PassiveStreams`,
+    the log's timestamps as the clock); every ECU -> subscriber stream of summaries feeds its
+    own mirror, whose layer mask follows the subscribe commands seen. The stream exported is
+    the given one, else the one with a layout and the most coverage blocks (then the most
+    summaries).
 
     Raises:
         LogReadError: the file cannot be read (see :class:`~fieldgrid.operator.recording.LogFile`).
     """
     log = LogFile(path)
-    rx = TransportReceiver(None)
     facts = EcuFacts()
-    result = LogResult(None, transport=rx)
-    masks: dict[tuple[int, int], int] = {}
-    spans: dict[tuple[int, int], tuple[float, float]] = {}
+    result = LogResult(None, streams=PassiveStreams(ecu=ecu, subscriber=subscriber))
     for msg in _iter_log(log, progress):
         result.frames += 1
         now = float(msg.timestamp)
         facts.feed(msg)
-        if msg.is_extended_id and not msg.is_remote_frame and len(msg.data) == 8:
-            ident = j1939.unpack_id(msg.arbitration_id & 0x1FFFFFFF)
-            if ident.pgn == j1939.PGN_PROPRIETARY_A and msg.data[0] == CMD_SUBSCRIBE:
-                key = (ident.destination, ident.source)
-                masks[key] = msg.data[4] | (msg.data[5] << 8)
-                if key in result.pairs:
-                    result.pairs[key].layers = masks[key]
-        rx.feed(msg, now)
-        rx.poll(now)
-        for m in rx.messages():
-            if m.pgn != j1939.PGN_PROPRIETARY_A:
-                continue
-            if (ecu is not None and m.source != ecu) or (
-                subscriber is not None and m.destination != subscriber
-            ):
-                continue
-            try:
-                summary = decode_summary(m.data)
-            except MessageDecodeError:
-                result.decode_errors += 1
-                continue
-            key = (m.source, m.destination)
-            mirror = result.pairs.get(key)
-            if mirror is None:
-                mirror = result.pairs[key] = TileMirror(layers=masks.get(key, 0xFFFF))
-            mirror.apply(summary, m.source)
-            spans[key] = (spans.get(key, (now, now))[0], now)
-            result.summaries += 1
+        result.streams.feed(msg, now)
+        result.streams.poll(now)
     result.note = log.note
-    candidates = [(k, mi) for k, mi in result.pairs.items() if mi.layout is not None]
-    if candidates:
-        (result.ecu, result.subscriber), result.mirror = max(
-            candidates,
-            key=lambda kv: (len(kv[1].blocks(LAYER_COVERAGE)), kv[1].messages),
-        )
-        first, last = spans[(result.ecu, result.subscriber)]
-        result.info = facts.info(result.ecu, first, last)
+    chosen = result.streams.busiest()
+    if chosen is not None and chosen.stream is not None:
+        result.mirror = chosen.mirror
+        result.ecu, result.subscriber = chosen.stream
+        result.info = facts.info(result.ecu, chosen.first_at, chosen.last_at)
     return result
 
 

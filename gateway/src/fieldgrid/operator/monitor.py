@@ -26,7 +26,7 @@ from typing import Any, TextIO
 import can
 
 from fieldgrid.area import format_summary
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec, SignalValue
 from fieldgrid.protocol.mirror import PassiveMap
@@ -170,8 +170,8 @@ class MonitorState:
     """What the monitor knows about the ECU. ``feed`` costs O(1) per frame."""
 
     ecu_address: int | None = None
-    names: dict[int, j1939.Name] = field(default_factory=dict)
-    """NAME claimed by each source address seen."""
+    names: j1939.AddressTable = field(default_factory=j1939.AddressTable)
+    """NAME claimed at each address seen."""
     cannot_claim: j1939.Name | None = None
     heartbeat_sequence: int | None = None
     heartbeat_count: int = 0
@@ -218,7 +218,7 @@ class MonitorState:
     @property
     def ecu_name(self) -> j1939.Name | None:
         """NAME claimed at the ECU's address, if seen."""
-        return None if self.ecu_address is None else self.names.get(self.ecu_address)
+        return self.names.get(self.ecu_address)
 
     def _is_ecu(self, frame: DecodedFrame) -> bool:
         if frame.name in ECU_MESSAGES:
@@ -237,18 +237,18 @@ class MonitorState:
             name = j1939.Name.from_signals(frame.signals)
         except (KeyError, ValueError):
             return False
+        ecu_name = self.ecu_name
+        self.names.claim(frame.source, name)
         if frame.source == j1939.NULL_ADDRESS:
-            ecu_name = self.ecu_name
             if ecu_name is None or ecu_name == name:
                 self.cannot_claim = name
                 if ecu_name is not None:
                     self.ecu_address = None
                 return True
             return False
-        self.names[frame.source] = name
-        if self.cannot_claim == name:
+        if self.cannot_claim == name or (ecu_name is not None and ecu_name == name):
             self.cannot_claim = None
-            self.ecu_address = frame.source
+            self.ecu_address = frame.source  # it claimed again, or moved
         return frame.source == self.ecu_address
 
     def feed(self, frame: DecodedFrame) -> bool:
@@ -642,8 +642,9 @@ class Monitor:
         out: where status and JSON go.
         mode: ``"live"`` (redrawn block, for a terminal), ``"lines"`` (a status line every
             ``interval_s``), ``"json"`` (one object per ECU frame) or ``"quiet"``.
-        columns: live mode: the width its lines are broken to (None: the terminal's, read
-            at every redraw, so a resized terminal never wraps them).
+        columns: the width lines are broken to (None: the terminal's, read at every
+            redraw, so a resized terminal never wraps them; lines mode into a pipe: a
+            record is one line, unbroken).
     """
 
     def __init__(
@@ -659,7 +660,7 @@ class Monitor:
     ) -> None:
         """Set up; reads nothing yet."""
         if mode not in ("live", "lines", "json", "quiet"):
-            raise ValueError(f"unknown monitor mode {mode!r}")
+            raise InvalidValueError(f"unknown monitor mode {mode!r}")
         self.bus = bus
         self.codec = codec or MessageCodec()
         self.out = out if out is not None else sys.stdout
@@ -766,7 +767,13 @@ class Monitor:
             self.out.write("".join(f"\x1b[2K{line}\n" for line in lines) + "\x1b[J")
             self._drawn_lines = len(lines)
         elif self.mode == "lines":
-            self.out.write("monitor: " + " | ".join(lines) + "\n")
+            record = "monitor: " + " | ".join(lines)
+            width = self.columns
+            if width is None and self.out.isatty():
+                width = shutil.get_terminal_size().columns
+            # piped (a log, grep): one record a line; on a terminal, broken to its width
+            physical = [record] if width is None else fit_lines([record], width - 1)
+            self.out.write("".join(f"{line}\n" for line in physical))
         self.out.flush()
 
     def run(self, duration_s: float | None = None) -> MonitorState:

@@ -16,6 +16,7 @@ are not sent (no bus can transmit one); they are counted as skipped.
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import queue
 import signal
@@ -42,7 +43,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from fieldgrid.errors import LogReadError
+from fieldgrid.errors import InvalidValueError, LogReadError
 
 if TYPE_CHECKING:
     from fieldgrid.protocol.node import GatewayNode
@@ -65,7 +66,7 @@ def log_format(path: str | Path) -> str:
     """
     suffix = Path(path).suffix.lower()
     if suffix not in SUFFIXES:
-        raise ValueError(
+        raise InvalidValueError(
             f"{path}: unsupported log format {suffix or '(none)'!r}; use one of "
             + ", ".join(SUFFIXES)
         )
@@ -132,7 +133,7 @@ class Recorder:
     ) -> None:
         """Check the format; opens nothing yet."""
         if not flush_interval_s > 0:
-            raise ValueError(f"flush_interval_s must be > 0, not {flush_interval_s}")
+            raise InvalidValueError(f"flush_interval_s must be > 0, not {flush_interval_s}")
         self.bus = bus
         self.path = Path(path)
         self.format = log_format(self.path)
@@ -160,13 +161,17 @@ class Recorder:
         # digits it ends with (udp_multicast's "239.74.163.2" would become channel 3), so
         # a single-bus recording is written as channel 1. candump logs keep the name unless
         # it would break the line's fields.
+        # A copy when it changes: the node's listeners share the frame.
         channel = msg.channel
         if self.format in NUMBERED_CHANNEL_SUFFIXES:
-            if not isinstance(channel, int):
-                msg.channel = None
-        elif isinstance(channel, str) and (not channel or any(c.isspace() for c in channel)):
-            msg.channel = None
-        return msg
+            drop = not isinstance(channel, int)
+        else:
+            drop = isinstance(channel, str) and (not channel or any(c.isspace() for c in channel))
+        if not drop or channel is None:
+            return msg
+        written = copy.copy(msg)
+        written.channel = None
+        return written
 
     def _next(self, timeout: float) -> can.Message | None:
         if self.node is None:
@@ -475,7 +480,7 @@ class Replayer:
     ) -> None:
         """Check the arguments; reads nothing yet."""
         if not speed >= 0:  # also NaN
-            raise ValueError(f"speed must be >= 0, not {speed}")
+            raise InvalidValueError(f"speed must be >= 0, not {speed}")
         self.bus = bus
         self.path = Path(path)
         self.log = LogFile(self.path)

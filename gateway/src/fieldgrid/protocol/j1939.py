@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from fieldgrid.errors import InvalidValueError
+
 # --- addresses -------------------------------------------------------------------------
 NULL_ADDRESS = 0xFE
 """Source address of an "address claimed" that means *cannot claim*."""
@@ -63,7 +65,7 @@ INDUSTRY_GROUP_AGRICULTURE = 2
 
 def _check(name: str, value: int, bits: int) -> None:
     if not 0 <= value < (1 << bits):
-        raise ValueError(f"{name}={value!r} does not fit in {bits} bits")
+        raise InvalidValueError(f"{name}={value!r} does not fit in {bits} bits")
 
 
 def is_pdu1(pgn: int) -> bool:
@@ -109,11 +111,11 @@ def pack_id(priority: int, pgn: int, source: int, destination: int = GLOBAL_ADDR
     _check("destination", destination, 8)
     if is_pdu1(pgn):
         if pgn & 0xFF:
-            raise ValueError(f"PDU1 PGN 0x{pgn:05X} must have a zero PS byte")
+            raise InvalidValueError(f"PDU1 PGN 0x{pgn:05X} must have a zero PS byte")
         ps = destination
     else:
         if destination != GLOBAL_ADDRESS:
-            raise ValueError(f"PDU2 PGN 0x{pgn:05X} is broadcast only (destination 0xFF)")
+            raise InvalidValueError(f"PDU2 PGN 0x{pgn:05X} is broadcast only (destination 0xFF)")
         ps = pgn & 0xFF
     return (priority << 26) | ((pgn & 0x3FF00) << 8) | (ps << 8) | source
 
@@ -202,7 +204,7 @@ class Name:
     def from_bytes(cls, data: bytes | bytearray) -> Name:
         """Build a NAME from the 8-byte payload. Raises ``ValueError`` if not 8 bytes."""
         if len(data) != 8:
-            raise ValueError(f"a NAME is 8 bytes, got {len(data)}")
+            raise InvalidValueError(f"a NAME is 8 bytes, got {len(data)}")
         return cls.unpack(int.from_bytes(bytes(data), "little"))
 
     def to_signals(self) -> dict[str, int]:
@@ -240,3 +242,40 @@ _SIGNAL_OF = {
     "industry_group": "IndustryGroup",
     "arbitrary_address_capable": "ArbitraryAddressCapable",
 }
+
+
+class AddressTable:
+    """Who holds which address, from the AddressClaimed frames heard (J1939-81).
+
+    The one record of claims for the gateway node, the monitor and a log's export. A NAME
+    claimed at a new address leaves its old one (it moved); a claim from the null address
+    (cannot claim) frees every address of its NAME. Cost: O(addresses held) per claim, at most
+    :data:`NULL_ADDRESS` entries.
+    """
+
+    def __init__(self) -> None:
+        """No claim heard yet."""
+        self._names: dict[int, Name] = {}
+
+    def claim(self, source: int, name: Name) -> None:
+        """Record ``name`` claimed from ``source`` (254: it cannot claim)."""
+        for address in [a for a, n in self._names.items() if n == name and a != source]:
+            del self._names[address]
+        if source < NULL_ADDRESS:
+            self._names[source] = name
+
+    def get(self, address: int | None) -> Name | None:
+        """The NAME holding ``address`` (None: no claim heard there, or no address)."""
+        return None if address is None else self._names.get(address)
+
+    def address_of(self, name: Name) -> int | None:
+        """Where ``name`` was last claimed (None: nowhere, or it cannot claim)."""
+        return next((a for a, n in self._names.items() if n == name), None)
+
+    def as_dict(self) -> dict[int, Name]:
+        """Address -> NAME, a copy."""
+        return dict(self._names)
+
+    def __contains__(self, address: object) -> bool:
+        """True when a claim holds ``address``."""
+        return address in self._names

@@ -55,7 +55,7 @@ from typing import TypeVar
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
-from fieldgrid.errors import MessageDecodeError
+from fieldgrid.errors import InvalidValueError, MessageDecodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.bus import EchoFilterBus
 from fieldgrid.protocol.messages import DecodedFrame, MessageCodec
@@ -170,9 +170,11 @@ class NodeOptions:
     def __post_init__(self) -> None:
         """Check the ranges."""
         if self.identity is not None and not 0 <= self.identity < (1 << IDENTITY_BITS):
-            raise ValueError(f"identity {self.identity} must be 0..{(1 << IDENTITY_BITS) - 1}")
+            raise InvalidValueError(
+                f"identity {self.identity} must be 0..{(1 << IDENTITY_BITS) - 1}"
+            )
         if not 0 <= self.preferred_address <= 253:
-            raise ValueError(f"address {self.preferred_address} must be 0..253")
+            raise InvalidValueError(f"address {self.preferred_address} must be 0..253")
 
     def name(self, purpose: str) -> j1939.Name:
         """The NAME of a node of ``purpose`` with these options."""
@@ -287,7 +289,7 @@ class GatewayCore:
     ) -> None:
         """Set up an idle node; :meth:`start` claims."""
         if not 0 <= preferred_address <= 253:
-            raise ValueError(f"preferred_address={preferred_address} must be 0..253")
+            raise InvalidValueError(f"preferred_address={preferred_address} must be 0..253")
         self.name = name if name is not None else default_name()
         self._name_value = self.name.pack()
         self.preferred_address = preferred_address
@@ -303,12 +305,11 @@ class GatewayCore:
         self.problem: str | None = None
         """The latest address-claim trouble, one line for the operator (None: none)."""
         self.counters = NodeCounters()
-        self.names: dict[int, j1939.Name] = {}
-        """NAME claimed at each address seen (the ones that moved or gave up are removed)."""
+        self.names = j1939.AddressTable()
+        """NAME claimed at each address seen (a twin's included; not ours)."""
         self.ecu_address: int | None = None
         self.ecu_name = ecu_name
         self.subscription: Subscription | None = None
-        self._owners: dict[int, int] = {}  # address -> packed NAME
         self._settle_at = 0.0
         self._cannot_claim_due: float | None = None
         self._prng = _mix(self._name_value)
@@ -393,13 +394,9 @@ class GatewayCore:
                 else 0
             )
             order = [ARBITRARY_FIRST + (start + k) % span for k in range(span)]
-            winnable = [
-                a
-                for a in order
-                if a != lost and (self._owners.get(a) is None or self._owners[a] > self._name_value)
-            ]
+            winnable = [a for a in order if a != lost and self._winnable(a)]
             if twin:
-                free = [a for a in winnable if a not in self._owners]
+                free = [a for a in winnable if a not in self.names]
                 winnable = [self._rng.choice(free or winnable)] if winnable else []
             if winnable:
                 self._address = winnable[0]
@@ -426,27 +423,24 @@ class GatewayCore:
         self._cannot_claim_due = now + self._random_delay()
         return []
 
+    def _winnable(self, address: int) -> bool:
+        holder = self.names.get(address)
+        return holder is None or holder.pack() > self._name_value
+
     def _on_claim(self, ident: j1939.J1939Id, data: bytes, now: float) -> list[can.Message]:
         if len(data) != 8:
             return []
         their = int.from_bytes(data, "little")
+        their_name = j1939.Name.unpack(their)
+        self.names.claim(ident.source, their_name)  # a twin's too: it moves like any node
         active = self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
         if their == self._name_value:
             # Not our echo (those never get here): another node with our NAME.
             self.counters.duplicate_name += 1
-            if ident.source < j1939.NULL_ADDRESS:
-                self._owners[ident.source] = their
             if not (active and ident.source == self._address):
                 return []
             self.counters.twin_contentions += 1
             return self._lose(now, twin=True)
-        their_name = j1939.Name.unpack(their)
-        for address in [a for a, n in self._owners.items() if n == their]:
-            del self._owners[address]  # it moved or gave up
-            self.names.pop(address, None)
-        if ident.source < j1939.NULL_ADDRESS:
-            self._owners[ident.source] = their
-            self.names[ident.source] = their_name
         self._follow_ecu_claim(ident.source, their_name)
         contending = active and ident.source == self._address
         if not contending:
@@ -523,7 +517,7 @@ class GatewayCore:
             self._deliver_single(msg, ident, data, now)
             return out
         if self.passive is not None and not self.own_stream:
-            self.passive.follower.observe_command(ident, data)
+            self.passive.on_command(ident, data)
         if own:
             return out  # a node squatting our address
         if ident.pgn == j1939.PGN_REQUEST:
@@ -603,6 +597,7 @@ class GatewayCore:
             self.own_stream = True  # our refresh starts with a Layout: it resets the mirror
             if self.mirror is not None:
                 self.mirror.last_sequence.pop(m.source, None)
+                self.mirror.layers = sub.layers  # the followed stream's mask set it till now
         seq = peek_sequence(m.data)
         gap = seq is None
         if seq is not None:
@@ -711,13 +706,13 @@ class GatewayCore:
                 :func:`~fieldgrid.protocol.summaries.encode_subscribe`).
         """
         if max_transfer != TP_ONLY_TRANSFER and not MIN_TRANSFER <= max_transfer <= MAX_TRANSFER:
-            raise ValueError(
+            raise InvalidValueError(
                 f"max_transfer={max_transfer} must be 0 or {MIN_TRANSFER}..{MAX_TRANSFER}"
             )
         if not 0 <= layers <= 0xFFFF:
-            raise ValueError(f"layers=0x{layers:X} is not 16 bits")
+            raise InvalidValueError(f"layers=0x{layers:X} is not 16 bits")
         if ecu_address is not None and not 0 <= ecu_address <= 253:
-            raise ValueError(f"ecu_address={ecu_address} must be 0..253")
+            raise InvalidValueError(f"ecu_address={ecu_address} must be 0..253")
         if self.mirror is not None:
             self.mirror.layers = layers
         self.subscription = Subscription(ecu_address, max_transfer, layers)
