@@ -14,7 +14,7 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw
 
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import FieldgridError, InvalidValueError
 from fieldgrid.operator.palette import rgba
 from fieldgrid.protocol.mirror import TileMirror
 from fieldgrid.protocol.summaries import BLOCK_SIDE, cell_state
@@ -65,7 +65,7 @@ def render_layer_png(
     cannot be written.
     """
     if px_per_tile < 1:
-        raise ValueError(f"px_per_tile must be >= 1, got {px_per_tile}")
+        raise InvalidValueError(f"px_per_tile must be >= 1, got {px_per_tile}")
     layer = layer_id(mirror, name)
     if mirror.window is None:
         raise LayerExportError("no tile message received yet: the window is unknown")

@@ -29,7 +29,7 @@ from enum import IntEnum
 
 import can
 
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import FieldgridError, InvalidValueError
 from fieldgrid.protocol import j1939
 
 FRAME_LENGTH_FD = 64
@@ -182,9 +182,9 @@ def encode_label_frame(frame: LabelFrame) -> can.Message:
         ValueError: sequence or source not a uint8, or :meth:`LabelFrame.problem` finds one.
     """
     if not 0 <= frame.seq <= 0xFF:
-        raise ValueError(f"sequence number {frame.seq} is not a uint8")
+        raise InvalidValueError(f"sequence number {frame.seq} is not a uint8")
     if (problem := frame.problem()) is not None:
-        raise ValueError(problem)
+        raise InvalidValueError(problem)
     data = bytearray((FRAME_TYPE_LABEL_IMAGE, frame.seq, frame.width, frame.height, frame.row,
                       frame.column, len(frame.runs), FLAG_LAST if frame.last else 0))
     for run in frame.runs:
@@ -247,9 +247,9 @@ def encode_label_image(seq: int, rows: Sequence[Sequence[int]],
     height = len(rows)
     width = len(rows[0]) if rows else 0
     if not (1 <= height <= MAX_LABEL_HEIGHT and 1 <= width <= MAX_LABEL_WIDTH):
-        raise ValueError(f"image {width} x {height} not within 1..160 x 1..120")
+        raise InvalidValueError(f"image {width} x {height} not within 1..160 x 1..120")
     if any(len(r) != width for r in rows):
-        raise ValueError("rows of unequal length")
+        raise InvalidValueError("rows of unequal length")
     placed: list[tuple[int, int, LabelRun]] = []
     for v, r in enumerate(rows):
         column = 0
@@ -523,9 +523,9 @@ def encode_detection_frame(frame: DetectionFrame) -> can.Message:
             :meth:`Detection.problem` rejects.
     """
     if not 0 <= frame.seq <= 0xFF:
-        raise ValueError(f"sequence number {frame.seq} is not a uint8")
+        raise InvalidValueError(f"sequence number {frame.seq} is not a uint8")
     if (problem := _detection_frame_problem(frame)) is not None:
-        raise ValueError(problem)
+        raise InvalidValueError(problem)
     data = bytearray((FRAME_TYPE_DETECTIONS, frame.seq, frame.count, frame.first))
     for d in frame.detections:
         distance = DISTANCE_NOT_AVAILABLE if d.distance_mm is None else d.distance_mm
@@ -573,7 +573,7 @@ def encode_detection_list(seq: int, detections: Sequence[Detection],
         ValueError: more than 32 detections, or as :func:`encode_detection_frame`.
     """
     if len(detections) > MAX_DETECTIONS:
-        raise ValueError(f"{len(detections)} detections, at most {MAX_DETECTIONS}")
+        raise InvalidValueError(f"{len(detections)} detections, at most {MAX_DETECTIONS}")
     return [encode_detection_frame(DetectionFrame(
         seq, len(detections), first, tuple(detections[first:first + DETECTIONS_PER_FRAME]),
         source)) for first in range(0, max(len(detections), 1), DETECTIONS_PER_FRAME)]
@@ -726,9 +726,9 @@ def encode_ultrasonic_frame(frame: UltrasonicFrame) -> can.Message:
         ValueError: sequence or source not a uint8, or :meth:`UltrasonicFrame.problem`.
     """
     if not 0 <= frame.seq <= 0xFF:
-        raise ValueError(f"sequence number {frame.seq} is not a uint8")
+        raise InvalidValueError(f"sequence number {frame.seq} is not a uint8")
     if (problem := frame.problem()) is not None:
-        raise ValueError(problem)
+        raise InvalidValueError(problem)
     raw = ULTRASONIC_NO_RANGE if frame.range_mm is None else frame.range_mm
     data = bytes((FRAME_TYPE_ULTRASONIC, frame.sensor, frame.seq, int(frame.status),
                   raw & 0xFF, raw >> 8, PADDING, PADDING))

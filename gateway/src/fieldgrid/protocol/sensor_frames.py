@@ -31,7 +31,7 @@ from typing import Literal
 
 import can
 
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import FieldgridError, InvalidValueError
 from fieldgrid.protocol import j1939
 
 PGN_LIDAR_SCAN = 0xFF20
@@ -94,9 +94,9 @@ class Beam:
             0 <= self.range_mm <= RANGE_MAX_VALID_MM
             or self.range_mm in (RANGE_ERROR, RANGE_NO_RETURN)
         ):
-            raise ValueError(f"range {self.range_mm} mm is not sendable")
+            raise InvalidValueError(f"range {self.range_mm} mm is not sendable")
         if not CLASS_NONE <= self.cls <= CLASS_OBSTACLE:
-            raise ValueError(f"class {self.cls} is not one of 0..3")
+            raise InvalidValueError(f"class {self.cls} is not one of 0..3")
 
 
 def range_to_mm(range_m: float | None) -> int:
@@ -134,11 +134,13 @@ def encode_frame(frame: ScanFrame) -> can.Message:
     """
     n = len(frame.beams)
     if not 0 <= frame.seq <= 0xFF:
-        raise ValueError(f"sequence number {frame.seq} is not a uint8")
+        raise InvalidValueError(f"sequence number {frame.seq} is not a uint8")
     if not 1 <= n <= MAX_BEAMS_PER_FRAME:
-        raise ValueError(f"a frame carries 1..{MAX_BEAMS_PER_FRAME} beams, got {n}")
+        raise InvalidValueError(f"a frame carries 1..{MAX_BEAMS_PER_FRAME} beams, got {n}")
     if frame.first_beam < 0 or frame.first_beam + n - 1 > MAX_BEAM_INDEX:
-        raise ValueError(f"beams {frame.first_beam}..{frame.first_beam + n - 1} beyond uint16")
+        raise InvalidValueError(
+            f"beams {frame.first_beam}..{frame.first_beam + n - 1} beyond uint16"
+        )
     data = bytearray(
         (
             FRAME_TYPE_LIDAR_SCAN,
@@ -211,7 +213,7 @@ def split_scan(
         ValueError: no beams.
     """
     if not beams:
-        raise ValueError("a scan needs at least one beam")
+        raise InvalidValueError("a scan needs at least one beam")
     frames = []
     for start in range(0, len(beams), MAX_BEAMS_PER_FRAME):
         chunk = tuple(beams[start : start + MAX_BEAMS_PER_FRAME])

@@ -79,6 +79,7 @@ from typing import Any, ClassVar
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import camera_frames as cf
 from fieldgrid.sim.camera_world import (
     LABEL_BACKGROUND,
@@ -116,9 +117,11 @@ class Intrinsics:
     def __post_init__(self) -> None:
         """Raises ValueError for a size beyond 160 x 120 or non-positive focal lengths."""
         if not (1 <= self.width <= cf.MAX_LABEL_WIDTH and 1 <= self.height <= cf.MAX_LABEL_HEIGHT):
-            raise ValueError(f"label image {self.width} x {self.height} not within 160 x 120")
+            raise InvalidValueError(
+                f"label image {self.width} x {self.height} not within 160 x 120"
+            )
         if not (self.fx > 0 and self.fy > 0):
-            raise ValueError("focal lengths must be positive")
+            raise InvalidValueError("focal lengths must be positive")
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,7 +173,7 @@ class CameraModel:
     def __post_init__(self) -> None:
         """Raises ValueError for a camera at or below the ground."""
         if not self.mount.z > 0:
-            raise ValueError("the camera must be above the ground")
+            raise InvalidValueError("the camera must be above the ground")
         m = self.mount
         r = rotation_rpy(m.roll, m.pitch, m.yaw)
         # R C with C's columns (0,-1,0), (0,0,-1), (1,0,0): columns -r1, -r2, r0 of R
@@ -289,10 +292,10 @@ class LabelRenderer:
     def __init__(self, camera: CameraModel, scene: CameraScene, max_range_m: float) -> None:
         """Raises ValueError for a non-positive range or a camera not above the canopy."""
         if not max_range_m > 0:
-            raise ValueError("max_range_m must be positive")
+            raise InvalidValueError("max_range_m must be positive")
         h = scene.crop_height_m
         if not camera.mount.z > h:
-            raise ValueError("the camera must be above the crop canopy")
+            raise InvalidValueError("the camera must be above the crop canopy")
         self.camera, self.scene, self.max_range_m = camera, scene, max_range_m
         w, height = camera.width, camera.height
         cx, cy, cz = camera.position
@@ -570,9 +573,9 @@ class CameraNoise:
     def __post_init__(self) -> None:
         """Raises ValueError for a probability outside [0, 1) or a negative sigma."""
         if not 0 <= self.label_flip < 1:
-            raise ValueError("label_flip must be in [0, 1)")
+            raise InvalidValueError("label_flip must be in [0, 1)")
         if min(self.bbox_sigma_px, self.distance_sigma_m, self.distance_sigma_rel) < 0:
-            raise ValueError("noise sigmas must be >= 0")
+            raise InvalidValueError("noise sigmas must be >= 0")
 
     @classmethod
     def none(cls) -> CameraNoise:
@@ -645,7 +648,7 @@ class CameraSimulator(SensorSimulator):
         """Raises ValueError for negative rates, a non-positive time scale or range."""
         super().__post_init__()
         if self.image_rate_hz < 0 or self.detection_rate_hz < 0 or self.time_scale <= 0:
-            raise ValueError("rates must be >= 0 and time_scale positive")
+            raise InvalidValueError("rates must be >= 0 and time_scale positive")
         self.renderer = LabelRenderer(self.camera, self.scene, self.max_range_m)
         self._label_rng = random.Random(f"{self.seed}:labels")  # noqa: S311 - simulation
         self._box_rng = random.Random(f"{self.seed}:detections")  # noqa: S311

@@ -47,6 +47,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.sim.world import Hit
 
 LABEL_BACKGROUND = 0
@@ -78,7 +79,7 @@ class Cylinder:
     def __post_init__(self) -> None:
         """Raises ValueError for a non-positive radius or height or a class outside 1..254."""
         if not (self.radius > 0 and self.height > 0 and 1 <= self.cls <= 254):
-            raise ValueError(f"invalid cylinder {self}")
+            raise InvalidValueError(f"invalid cylinder {self}")
 
     def hit(
         self, origin: Sequence[float], direction: Sequence[float], t_max: float
@@ -134,9 +135,9 @@ class Tramlines:
     def __post_init__(self) -> None:
         """Raises ValueError for overlapping tracks or a period too short for a pair."""
         if not 0 < self.width_m < self.spacing_m:
-            raise ValueError("tramlines need 0 < width < spacing")
+            raise InvalidValueError("tramlines need 0 < width < spacing")
         if self.period_m is not None and not self.period_m > self.spacing_m + self.width_m:
-            raise ValueError("the tramline period must exceed spacing + width")
+            raise InvalidValueError("the tramline period must exceed spacing + width")
 
     def offset(self, x: float) -> float:
         """Signed east offset of ``x`` from the nearest pair's centre line."""
@@ -188,9 +189,9 @@ class CameraScene:
     def __post_init__(self) -> None:
         """Raises ValueError for an empty crop area or a negative crop height."""
         if not (self.crop_x1 > self.crop_x0 and self.crop_y1 > self.crop_y0):
-            raise ValueError(f"empty crop area {self}")
+            raise InvalidValueError(f"empty crop area {self}")
         if not self.crop_height_m >= 0:
-            raise ValueError("crop height must be >= 0")
+            raise InvalidValueError("crop height must be >= 0")
 
     @classmethod
     def with_people(cls, *positions: tuple[float, float], **kwargs: object) -> CameraScene:
