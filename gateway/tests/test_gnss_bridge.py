@@ -126,6 +126,8 @@ def test_headings_and_courses(codec: MessageCodec) -> None:
     (nmea("PSRF150,1"), "unused"),  # proprietary (SiRF), unknown to the bridge
     (nmea("GPGST,092750.00,1.2,0.02,0.01,45.0,0.015,0.012,0.03"), "error_statistics"),
     (nmea("GPGGA,092750.00,52xx.0000,N,01000.0000,E,4,12,0.8,61.7,M,45.3,M,,"), "unparsed"),
+    (nmea("GPGGA,092750.00,52000.0000,N,01000.0000,E,4,12,0.8,61.7,M,45.3,M,,"),
+     "out_of_range"),  # 520 degrees: a receiver's (or a test's) bad formatting
 ])
 def test_bad_and_unused_lines_are_counted_and_send_nothing(codec: MessageCodec, line: str,
                                                            counter: str) -> None:

@@ -16,8 +16,9 @@ carries something becomes the NMEA 2000 message the ECU reads:
 Talkers (GP, GN, GL, GA, GB ...) are all taken; THS, which pynmea2 does not know, is read
 here. A line without a checksum or with a wrong one, one that does not parse, one longer than
 :data:`MAX_LINE` (a stream that lost its line ends) and a sentence of another kind (GSV, TXT,
-proprietary ones) are counted and dropped (:class:`BridgeCounters`); the bytes of a line
-split across reads are joined (:class:`LineSplitter`).
+proprietary ones) are counted and dropped (:class:`BridgeCounters`), as is one whose values
+no NMEA 2000 field holds (a latitude beyond 90 degrees); the bytes of a line split across
+reads are joined (:class:`LineSplitter`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from typing import Protocol
 import can
 import pynmea2
 
-from fieldgrid.errors import FieldgridError
+from fieldgrid.errors import FieldgridError, InvalidValueError, MessageEncodeError
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.messages import MessageCodec
@@ -78,6 +79,8 @@ class BridgeCounters:
     too_long: int = 0
     unused: int = 0
     """Good sentences of a kind the bridge does not send (GSV, GSA, ...)."""
+    out_of_range: int = 0
+    """Good sentences whose values no NMEA 2000 field holds (a latitude of 520 degrees)."""
     fixes: int = 0
     no_fix: int = 0
     headings: int = 0
@@ -166,6 +169,9 @@ class GnssBridge:
         except pynmea2.SentenceTypeError:
             self.counters.sentences += 1
             self.counters.unused += 1
+            return []
+        except (MessageEncodeError, InvalidValueError):
+            self.counters.out_of_range += 1
             return []
         except (pynmea2.ParseError, ValueError, TypeError, AttributeError):
             self.counters.unparsed += 1  # or a field pynmea2 left as text
@@ -292,7 +298,12 @@ class BridgeError(FieldgridError):
 
 
 class SerialLike(Protocol):
-    """What :func:`run_bridge` reads: pyserial's ``read`` with a timeout."""
+    """What :func:`run_bridge` reads: pyserial's ``read`` with a timeout and ``in_waiting``."""
+
+    @property
+    def in_waiting(self) -> int:
+        """Bytes received and not read yet."""
+        ...
 
     def read(self, size: int = 1) -> bytes:
         """Up to ``size`` bytes; fewer (none) when the timeout passed."""
@@ -327,7 +338,9 @@ def run_bridge(
             if duration_s is not None and clock() - start >= duration_s:
                 break
             node.raise_failure()
-            for line in splitter.feed(port.read(256)):
+            # what has come, else wait for one byte: a fix goes out as soon as its line ends
+            # (a read of a fixed size would wait out the timeout: 100 ms, 0.4 m at 4 m/s)
+            for line in splitter.feed(port.read(max(1, port.in_waiting))):
                 frames = bridge.feed_line(line)
                 if node.address is None:
                     continue  # lost the address: nothing sent under another's
