@@ -18,12 +18,17 @@ import can
 import pytest
 
 from fieldgrid import cli
-from fieldgrid.operator.gnss_bridge import MAX_LINE, BridgeCounters, GnssBridge, LineSplitter
+from fieldgrid.operator.gnss_bridge import (
+    MAX_LINE,
+    BridgeCounters,
+    GnssBridge,
+    LineSplitter,
+    run_bridge,
+)
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol import nmea2000 as n2k
 from fieldgrid.protocol.messages import MessageCodec
-
-SOURCE = 0x1C
+from fieldgrid.protocol.node import GatewayNode, NodeOptions
 
 
 def nmea(body: str) -> str:
@@ -43,7 +48,7 @@ def codec() -> MessageCodec:
 
 
 def bridge(codec: MessageCodec) -> GnssBridge:
-    return GnssBridge(lambda: SOURCE, codec)
+    return GnssBridge(codec)
 
 
 def gnss_position(frames: list[can.Message]) -> n2k.GnssPosition:
@@ -58,12 +63,12 @@ def test_a_fix_is_a_position_rapid_and_a_gnss_position(codec: MessageCodec) -> N
     rapid = codec.decode_frame(frames[0])
     assert rapid is not None
     assert rapid.name == "PositionRapid"
-    assert rapid.source == SOURCE
+    assert rapid.source == j1939.NULL_ADDRESS  # the sender puts in its address
     assert rapid.signals["Latitude"] == pytest.approx(52.0, abs=1e-7)
     assert rapid.signals["Longitude"] == pytest.approx(10.0, abs=1e-7)
     fix = gnss_position(frames[1:])
     assert fix.method == n2k.GnssMethod.RTK_FIXED
-    assert (fix.satellites, fix.gnss_type) == (12, 2)  # GN
+    assert (fix.satellites, fix.gnss_type) == (12, 6)  # GN: multi-constellation, "integrated"
     assert fix.hdop == pytest.approx(0.8)
     assert fix.latitude_deg == pytest.approx(52.0, abs=1e-9)
     assert fix.altitude_m == pytest.approx(61.7 + 45.3)  # above the ellipsoid
@@ -84,6 +89,35 @@ def test_the_fix_quality_is_the_method(codec: MessageCodec, quality: int,
     assert fix.method == method
     assert fix.gnss_type == 0  # GP
     assert fix.latitude_deg == pytest.approx(48 + 7.038 / 60, abs=1e-9)
+
+
+def test_southern_and_western_hemispheres(codec: MessageCodec) -> None:
+    line = nmea("GPGGA,120000.00,3330.0000,S,07040.0000,W,1,08,1.2,545.4,M,46.9,M,,")
+    frames = bridge(codec).feed_line(line)
+    rapid = codec.decode_frame(frames[0])
+    assert rapid is not None
+    assert rapid.signals["Latitude"] == pytest.approx(-33.5, abs=1e-7)
+    assert rapid.signals["Longitude"] == pytest.approx(-70 - 40 / 60, abs=1e-7)
+
+
+@pytest.mark.parametrize("line", [
+    nmea("GPGGA,120000.00,5200.0000,,01000.0000,E,4,12,0.8,61.7,M,45.3,M,,"),  # no N / S
+    nmea("GPGGA,120000.00,5200.0000,N,01000.0000,,4,12,0.8,61.7,M,45.3,M,,"),  # no E / W
+])
+def test_a_position_without_its_hemisphere_is_no_position(codec: MessageCodec,
+                                                          line: str) -> None:
+    b = bridge(codec)
+    fix = gnss_position(b.feed_line(line))  # only the 129029, and it says: no fix
+    assert fix.latitude_deg is None
+    assert fix.method == n2k.GnssMethod.NO_GNSS
+    assert b.counters.no_fix == 1
+
+
+def test_a_fix_after_midnight_is_dated_the_next_day(codec: MessageCodec) -> None:
+    b = bridge(codec)
+    b.feed_line(nmea("GNRMC,235959.50,A,5200.0000,N,01000.0000,E,0.0,0.0,241226,,,R"))
+    late = nmea("GNGGA,000000.50,5200.0000,N,01000.0000,E,4,12,0.8,61.7,M,45.3,M,1.0,0001")
+    assert gnss_position(b.feed_line(late)[1:]).days_since_1970 == 20812  # 2026-12-25
 
 
 def test_no_fix_says_so_and_sends_no_position(codec: MessageCodec) -> None:
@@ -107,6 +141,7 @@ def test_headings_and_courses(codec: MessageCodec) -> None:
     assert b.feed_line(nmea("GNTHS,123.45,V")) == []  # not valid: no heading sent
     (ths,) = b.feed_line(nmea("GNTHS,123.45,A"))
     assert codec.decode_frame(ths) is not None
+    assert b.feed_line(nmea("GPVTG,,T,,M,0.000,N,0.000,K,N")) == []  # not valid: no speed 0
     (course,) = b.feed_line(nmea("GPVTG,31.66,T,,M,0.02,N,0.04,K,A"))
     cog = codec.decode_frame(course)
     assert cog is not None
@@ -115,6 +150,19 @@ def test_headings_and_courses(codec: MessageCodec) -> None:
     assert cog.signals["SpeedOverGround"] == pytest.approx(0.01)  # 0.02 kn
     assert b.feed_line(nmea("GPRMC,092751.00,V,,,,,,,241226,,,N")) == []  # no fix: no course
     assert b.counters.headings == 2
+    # with VTG heard, an RMC gives no second 129026 for the same fix
+    assert b.feed_line(RMC) == []
+
+
+def test_course_wraps_and_odd_speeds_are_not_available(codec: MessageCodec) -> None:
+    b = bridge(codec)
+    (wrapped,) = b.feed_line(nmea("GPVTG,359.99999,T,,M,-1.0,N,,K,A"))
+    cog = codec.decode_frame(wrapped)
+    assert cog is not None
+    assert cog.signals["CourseOverGround"] == 0.0  # 2 pi is 0, not beyond the DBC's range
+    assert wrapped.data[4:6] == b"\xff\xff"  # a negative speed: not available
+    (fast,) = b.feed_line(nmea("GPVTG,10.0,T,,M,2000.0,N,,K,A"))
+    assert fast.data[4:6] == (0xFFFE).to_bytes(2, "little")  # beyond 655.32 m/s: error
 
 
 @pytest.mark.parametrize(("line", "counter"), [
@@ -233,3 +281,51 @@ def test_a_silent_port_and_a_missing_one_are_one_line(tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert err[0].startswith(f"fieldgrid gnss-bridge: error: {missing}: cannot open the GNSS port")
+
+
+class SlowPort:
+    """pyserial's read on a port: what has come at once, else the rest after its 0.1 s timeout."""
+
+    def __init__(self, lines: list[str]) -> None:
+        self._pending = [(line + "\r\n").encode() for line in lines]
+        self.asked: list[int] = []
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._pending[0]) if self._pending else 0
+
+    def read(self, size: int = 1) -> bytes:
+        self.asked.append(size)
+        if not self._pending:
+            time.sleep(0.01)
+            return b""
+        line = self._pending[0]
+        if size > len(line):
+            time.sleep(0.1)  # the timeout: fewer bytes came than were asked for
+        self._pending[0], taken = line[size:], line[:size]
+        if not self._pending[0]:
+            self._pending.pop(0)
+        return taken
+
+
+@pytest.mark.parametrize("address", [0x00, 0xA0])
+def test_fixes_go_out_as_their_line_ends_from_the_address_held(address: int) -> None:
+    channel = f"fg-gnss-{uuid.uuid4().hex}"
+    port = SlowPort([GGA_RTK] * 10)
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel) as listener, GatewayNode(
+            can.Bus(interface="virtual", channel=channel), options=NodeOptions(
+                identity=5, preferred_address=address), purpose="gnss-bridge") as node:
+        started = time.monotonic()
+        threading.Timer(0.8, stop.set).start()
+        counters = run_bridge(node, port, stop=stop)
+        heard = []
+        while (msg := listener.recv(0.1)) is not None:
+            heard.append(msg)
+    assert counters.fixes == 10
+    # every read asked for what had come: no read waited out the timeout (10 fixes, 1 s)
+    assert all(size <= len(GGA_RTK) + 2 for size in port.asked)
+    assert time.monotonic() - started < 1.5
+    rapid = [m for m in heard if j1939.pgn_of(m.arbitration_id) == j1939.PGN_POSITION_RAPID]
+    assert len(rapid) == 10
+    assert {m.arbitration_id & 0xFF for m in rapid} == {address}  # 0 is an address too

@@ -1,5 +1,6 @@
-"""Every gateway command on a USB-serial CAN adapter: python-can's ``slcan`` and ``serial``
-interfaces (through pyserial) on a pseudo-terminal whose far end is an adapter emulator
+"""Every gateway command that uses a bus (the simulator and the demo aside, which drive the
+ECU's own bus), on a USB-serial CAN adapter: python-can's ``slcan`` and ``serial`` interfaces
+(through pyserial) on a pseudo-terminal whose far end is an adapter emulator
 (:mod:`serial_adapters`) bridged to a virtual bus, with the ECU stand-ins of the other tests
 on that bus."""
 
@@ -16,9 +17,11 @@ import pytest
 from fieldgrid import cli
 from fieldgrid.operator.export import mirror_from_log
 from fieldgrid.protocol import j1939
+from fieldgrid.protocol import nmea2000 as n2k
 from serial_adapters import PtyAdapter
 from test_export import ServingEcu, field_cells
 from test_field_command import FakeEcu
+from test_gnss_bridge import Receiver
 
 PROTOCOLS = ["slcan", "serial"]
 
@@ -105,3 +108,19 @@ def test_a_missing_adapter_is_one_line(capsys: pytest.CaptureFixture[str]) -> No
     assert len(err) == 1
     assert "/dev/fieldgrid-no-such-tty" in err[0]
     assert err[0].endswith("that this user may open it (group dialout)")
+
+
+def test_gnss_bridge_sends_fixes_through_the_adapter(adapter: PtyAdapter) -> None:
+    receiver = Receiver(10.0)  # a GNSS receiver on a second pty
+    with can.Bus(interface="virtual", channel=channel_of(adapter)) as listener:
+        try:
+            assert cli.main(["gnss-bridge", "--port", receiver.port, *bus_args(adapter),
+                             "--duration", "1.5"]) == 0
+        finally:
+            receiver.close()
+        heard = []
+        while (msg := listener.recv(0.2)) is not None:
+            heard.append(msg)
+    rapid = [m for m in heard if j1939.pgn_of(m.arbitration_id) == j1939.PGN_POSITION_RAPID]
+    assert len(rapid) >= 5
+    assert len(n2k.reassemble(heard)) == len(rapid)

@@ -57,9 +57,15 @@ def run(args: argparse.Namespace) -> int:
             f"{args.port}: cannot open the GNSS port ({exc}); check that the receiver is "
             "plugged in, the port's name and that this user may open it (group dialout)"
         ) from exc
-    bus = open_bus_from_namespace(args)
-    with port, GatewayNode(bus, options=options, purpose="gnss-bridge") as node:
-        counters = run_bridge(node, port, duration_s=args.duration)
+    with port:  # closed whatever fails after it
+        bus = open_bus_from_namespace(args)
+        try:
+            node = GatewayNode(bus, options=options, purpose="gnss-bridge")
+        except BaseException:
+            bus.shutdown()  # else the node shuts it (once: slcan's shutdown is not idempotent)
+            raise
+        with node:
+            counters = run_bridge(node, port, port_name=args.port, duration_s=args.duration)
     print(counters.line(), file=sys.stderr)
     if counters.sentences == 0:
         print(f"fieldgrid gnss-bridge: no NMEA sentence heard on {args.port}: check the baud "

@@ -59,9 +59,9 @@ METHOD_OF_QUALITY = {
     8: n2k.GnssMethod.SIMULATED,
 }
 """GGA fix quality -> 129029 method (both follow the same list)."""
-GNSS_TYPE_OF_TALKER = {"GP": 0, "GL": 1, "GN": 2, "GB": 6, "BD": 6, "GA": 8}
-"""Talker -> 129029 GNSS type: GPS 0, GLONASS 1, a combined solution (GN) GPS+GLONASS 2,
-BeiDou (which 129029 has no code for) integrated 6, Galileo 8; any other GPS."""
+GNSS_TYPE_OF_TALKER = {"GP": 0, "GL": 1, "GN": 6, "GB": 6, "BD": 6, "GA": 8}
+"""Talker -> 129029 GNSS type: GPS 0, GLONASS 1, Galileo 8; a multi-constellation solution
+(GN) and BeiDou, which 129029 has no code for, "integrated" 6; any other GPS."""
 
 KNOTS_TO_MPS = 1852.0 / 3600.0
 
@@ -122,6 +122,18 @@ class LineSplitter:
         return out
 
 
+def _seconds(stamp: object) -> float | None:
+    """Seconds since midnight of a pynmea2 time (None: no time)."""
+    if not isinstance(stamp, dt.time):
+        return None
+    return stamp.hour * 3600 + stamp.minute * 60 + stamp.second + stamp.microsecond * 1e-6
+
+
+def _angle_raw(degrees: float) -> int:
+    """An angle in 0.0001 rad, wrapped to 0 .. 2 pi (359.99999 degrees is 0, not 62832)."""
+    return round(math.radians(degrees % 360.0) * 1e4) % n2k.HEADING_RAW_FULL_TURN
+
+
 def _float(text: object) -> float | None:
     try:
         value = float(str(text))
@@ -131,17 +143,20 @@ def _float(text: object) -> float | None:
 
 
 class GnssBridge:
-    """Sentences in (:meth:`feed_line`), NMEA 2000 frames out, from ``source()``'s address.
+    """Sentences in (:meth:`feed_line`), NMEA 2000 frames out.
 
-    ``source`` is called per message: the address the bridge's node holds now.
+    The frames carry source address 254 (:data:`~fieldgrid.protocol.j1939.NULL_ADDRESS`): the
+    sender puts in the address its node holds when it sends them (:func:`run_bridge`).
     """
 
-    def __init__(self, source: Callable[[], int], codec: MessageCodec | None = None) -> None:
+    def __init__(self, codec: MessageCodec | None = None) -> None:
         """Nothing heard yet."""
         self.codec = codec or MessageCodec()
         self.counters = BridgeCounters()
-        self._source = source
         self._date: dt.date | None = None
+        self._date_seconds = 0.0
+        """Seconds since midnight of the RMC that gave the date (a GGA after midnight)."""
+        self._vtg_seen = False
         self._sequence = 0
         self._sid = 0
 
@@ -170,11 +185,12 @@ class GnssBridge:
             self.counters.sentences += 1
             self.counters.unused += 1
             return []
-        except (MessageEncodeError, InvalidValueError):
+        except (MessageEncodeError, InvalidValueError, OverflowError):
             self.counters.out_of_range += 1
             return []
-        except (pynmea2.ParseError, ValueError, TypeError, AttributeError):
-            self.counters.unparsed += 1  # or a field pynmea2 left as text
+        except (pynmea2.ParseError, ValueError, TypeError):
+            # TypeError: pynmea2's properties on a field a short sentence lacks (None)
+            self.counters.unparsed += 1
             return []
         self.counters.sentences += 1
         self.counters.frames += len(frames)
@@ -196,11 +212,17 @@ class GnssBridge:
     def _rmc(self, s: pynmea2.NMEASentence) -> list[can.Message]:
         if isinstance(getattr(s, "datestamp", None), dt.date):
             self._date = s.datestamp
-        if s.status != "A":
+            self._date_seconds = _seconds(s.timestamp) or 0.0
+        # course from RMC only for a receiver without VTG (most send both: one 129026 a fix);
+        # status V or mode N: not valid
+        if s.status != "A" or getattr(s, "mode_indicator", "") == "N" or self._vtg_seen:
             return []
         return self._course(_float(s.true_course), _float(s.spd_over_grnd))
 
     def _vtg(self, s: pynmea2.NMEASentence) -> list[can.Message]:
+        self._vtg_seen = True
+        if getattr(s, "faa_mode", "") == "N":  # data not valid: no speed, not a standstill
+            return []
         knots = _float(s.spd_over_grnd_kts)
         kmh = _float(s.spd_over_grnd_kmph)
         if knots is None and kmh is not None:
@@ -219,8 +241,7 @@ class GnssBridge:
         if heading is None or mode not in ("A", "D"):
             return []
         self.counters.headings += 1
-        raw = round(math.radians(heading % 360.0) * 1e4) % n2k.HEADING_RAW_FULL_TURN
-        signals = {"HeadingSID": self._next_sid(), "Heading": raw,
+        signals = {"HeadingSID": self._sid, "Heading": _angle_raw(heading),
                    "Deviation": n2k.NOT_AVAILABLE_16_SIGNED,
                    "Variation": n2k.NOT_AVAILABLE_16_SIGNED, "HeadingReference": 0}
         return [self._encode_raw("VehicleHeading", signals)]
@@ -232,19 +253,17 @@ class GnssBridge:
     def _gga(self, s: pynmea2.NMEASentence) -> list[can.Message]:
         quality = int(s.gps_qual or 0)
         method = METHOD_OF_QUALITY.get(quality, n2k.GnssMethod.NOT_AVAILABLE)
-        has_position = bool(s.lat) and bool(s.lon) and quality != 0
+        # pynmea2 reads a missing hemisphere as 0 degrees: such a position is no position
+        has_position = (bool(s.lat) and bool(s.lon) and quality != 0
+                        and s.lat_dir in ("N", "S") and s.lon_dir in ("E", "W"))
         altitude = _float(s.altitude)
         separation = _float(s.geo_sep)
         satellites = int(s.num_sats) if str(s.num_sats).isdigit() else None
-        stamp = s.timestamp if isinstance(s.timestamp, dt.time) else None
-        seconds = (
-            None if stamp is None
-            else stamp.hour * 3600 + stamp.minute * 60 + stamp.second + stamp.microsecond * 1e-6
-        )
+        seconds = _seconds(s.timestamp)
+        self._sid = (self._sid + 1) % 253  # one SID a fix epoch: its 129026 / 127250 share it
         position = n2k.GnssPosition(
-            sid=self._next_sid(),
-            days_since_1970=(None if self._date is None
-                             else (self._date - dt.date(1970, 1, 1)).days),
+            sid=self._sid,
+            days_since_1970=self._days(seconds),
             seconds_since_midnight=seconds,
             latitude_deg=s.latitude if has_position else None,
             longitude_deg=s.longitude if has_position else None,
@@ -261,36 +280,49 @@ class GnssBridge:
             self.counters.fixes += 1
             frames.append(self.codec.encode("PositionRapid", {"Latitude": s.latitude,
                                                               "Longitude": s.longitude},
-                                            source=self._source()))
+                                            source=j1939.NULL_ADDRESS))
         else:
             self.counters.no_fix += 1
         frames += n2k.encode_fast_packet(n2k.PGN_GNSS_POSITION_DATA,
                                          n2k.encode_gnss_position(position),
-                                         source=self._source(), sequence=self._sequence)
+                                         source=j1939.NULL_ADDRESS, sequence=self._sequence)
         self._sequence = (self._sequence + 1) & 7
         return frames
+
+    def _days(self, seconds: float | None) -> int | None:
+        """Days since 1970 of a fix at ``seconds`` after midnight (None: no RMC date yet).
+
+        The last RMC's date, one day on when the fix is more than 12 h before that RMC's
+        time: it came after midnight.
+        """
+        if self._date is None:
+            return None
+        days = (self._date - dt.date(1970, 1, 1)).days
+        if seconds is not None and seconds < self._date_seconds - 43200.0:
+            days += 1
+        return days
 
     def _course(self, course_deg: float | None, knots: float | None) -> list[can.Message]:
         if course_deg is None and knots is None:
             return []
+        if knots is not None and knots < 0:
+            knots = None  # a receiver's glitch: no speed rather than a wrapped one
         self.counters.courses += 1
+        # beyond 655.32 m/s: the error marker 0xFFFE; none: not available 0xFFFF
+        sog = 0xFFFF if knots is None else min(round(knots * KNOTS_TO_MPS / 0.01), 0xFFFE)
         signals = {
-            "CogSogSID": self._next_sid(),
+            "CogSogSID": self._sid,
             "CogReference": 0 if course_deg is not None else 3,
-            "CourseOverGround": 0xFFFF if course_deg is None else round(
-                math.radians(course_deg % 360.0) / 1e-4),
-            "SpeedOverGround": 0xFFFF if knots is None else round(knots * KNOTS_TO_MPS / 0.01),
+            "CourseOverGround": 0xFFFF if course_deg is None else _angle_raw(course_deg),
+            "SpeedOverGround": sog,
         }
         return [self._encode_raw("COGSOGRapid", signals)]
 
     def _encode_raw(self, name: str, signals: dict[str, int]) -> can.Message:
         # raw values: "not available" lies outside the signals' physical ranges
-        return self.codec.encode(name, signals, source=self._source(), scaling=False,
+        return self.codec.encode(name, signals, source=j1939.NULL_ADDRESS, scaling=False,
                                  strict=False)
 
-    def _next_sid(self) -> int:
-        self._sid = (self._sid + 1) % 253
-        return self._sid
 
 
 class BridgeError(FieldgridError):
@@ -314,23 +346,26 @@ def run_bridge(
     node: GatewayNode,
     port: SerialLike,
     *,
+    port_name: str = "the GNSS port",
     duration_s: float | None = None,
     clock: Callable[[], float] = time.monotonic,
     stop: threading.Event | None = None,
 ) -> BridgeCounters:
     """Read ``port``, send what it says through ``node``, until ``duration_s``, Ctrl-C or ``stop``.
 
-    Frames are sent only while the node holds an address. Returns the counters.
+    Frames are sent only while the node holds its address (not while it claims one: J1939-81),
+    from the address it holds when they are sent (under the node's lock, which its receive
+    thread moves the address under). Returns the counters.
 
     Raises:
-        BridgeError: the node holds no address within 2 s.
+        BridgeError: no address within 2 s; the port failed (unplugged), with the counts so far.
         can.CanError: the bus failed (the node's failure).
     """
     if not node.wait_claimed(2.0):
         problem = node.core.problem
         raise BridgeError("could not claim an address on the bus" + (f": {problem}" if problem
                                                                      else ""))
-    bridge = GnssBridge(lambda: node.address or j1939.NULL_ADDRESS, node.core.codec)
+    bridge = GnssBridge(node.core.codec)
     splitter = LineSplitter(bridge.counters)
     start = clock()
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: a normal end, counters kept
@@ -338,12 +373,21 @@ def run_bridge(
             if duration_s is not None and clock() - start >= duration_s:
                 break
             node.raise_failure()
-            # what has come, else wait for one byte: a fix goes out as soon as its line ends
-            # (a read of a fixed size would wait out the timeout: 100 ms, 0.4 m at 4 m/s)
-            for line in splitter.feed(port.read(max(1, port.in_waiting))):
+            try:
+                # what has come, else wait for one byte: a fix goes out as soon as its line
+                # ends (a read of a fixed size waits out the timeout: 100 ms, 0.4 m at 4 m/s)
+                data = port.read(max(1, port.in_waiting))
+            except OSError as exc:  # pyserial's SerialException: the receiver unplugged
+                raise BridgeError(f"{port_name}: the GNSS port failed ({exc}); "
+                                  f"{bridge.counters.line()}") from exc
+            for line in splitter.feed(data):
                 frames = bridge.feed_line(line)
-                if node.address is None:
-                    continue  # lost the address: nothing sent under another's
-                for frame in frames:
-                    node.send(frame)
+                with node.lock:
+                    if not node.core.claimed:
+                        continue  # claiming, or the address lost: nothing sent
+                    source = node.core.address
+                    assert source is not None  # a claimed node holds one
+                    for frame in frames:
+                        frame.arbitration_id = (frame.arbitration_id & ~0xFF) | source
+                        node.send(frame)
     return bridge.counters
