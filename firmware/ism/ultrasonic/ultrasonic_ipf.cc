@@ -154,6 +154,14 @@ bool UltrasonicIpfIsm::validate(const UltrasonicConfig& c, std::string& error) {
     error = "ultrasonic: free_margin_sigma must be finite and >= 0";
     return false;
   }
+  if (!(c.inject_share >= 0.0 && c.inject_share <= 1.0)) {
+    error = "ultrasonic: inject_share not in [0, 1]";
+    return false;
+  }
+  if (!(c.jitter_m >= 0.0 && c.jitter_m <= 1.0)) {
+    error = "ultrasonic: jitter_m not in [0, 1] m";
+    return false;
+  }
   for (int k = 0; k < c.sensor_count; ++k) {
     const RangeSensorModel& s = c.sensors[static_cast<std::size_t>(k)];
     if (!finite(s.mount.x_m) || !finite(s.mount.y_m) || !finite(s.mount.yaw_rad)) {
@@ -188,6 +196,11 @@ bool UltrasonicIpfIsm::validate(const UltrasonicConfig& c, std::string& error) {
 }
 
 UltrasonicIpfIsm::UltrasonicIpfIsm(const UltrasonicConfig& config) : config_(config) {
+  if (config_.model == RangeModel::kFilter) {  // every weight 0: no particle yet
+    const auto n = static_cast<std::size_t>(config_.sensor_count + 1) * config_.particles;
+    sets_ = std::make_unique<Particle[]>(n);
+    for (std::size_t k = 0; k < n; ++k) sets_[k] = {0.0, 0.0, 0.0};
+  }
   for (int k = 0; k < config_.sensor_count; ++k) {
     const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
     if (s.bearing != BearingModel::kGaussian) continue;
@@ -224,20 +237,119 @@ std::uint32_t UltrasonicIpfIsm::hash(std::int32_t i, std::int32_t j) const {
   return (h * 0x2C1B3C6Du >> 7) & (kTableSlots - 1);
 }
 
-void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j) {
+void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j, double mass) {
   // At most N distinct cells in 2 kMaxParticles slots: the probe chain always ends.
   for (std::uint32_t h = hash(i, j);; h = (h + 1) & (kTableSlots - 1)) {
     Slot& s = table_[h];
     if (s.generation != generation_) {
-      s = {i, j, generation_, 1};
+      s = {i, j, generation_, mass};
       used_[used_count_++] = static_cast<std::uint16_t>(h);
       return;
     }
     if (s.i == i && s.j == j) {
-      ++s.count;
+      s.mass += mass;
       return;
     }
   }
+}
+
+template <typename Rng, typename SampleCone>
+double UltrasonicIpfIsm::filter_update(int k, bool echo, double r, double ax, double ay,
+                                       double axis, double sigma_pos_m,
+                                       const grid::SemanticGrid& grid, Rng& rng,
+                                       SampleCone&& sample_cone) {
+  const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
+  const std::uint32_t n = config_.particles;
+  Particle* set = &sets_[static_cast<std::size_t>(k) * n];
+  const grid::Lattice& lat = grid.lattice();
+  const double inv_res = 1.0 / lat.resolution_m;
+  auto inside = [&](double x, double y) {
+    return grid.contains(static_cast<std::int64_t>(std::floor((x - lat.origin_x_m) * inv_res)),
+                         static_cast<std::int64_t>(std::floor((y - lat.origin_y_m) * inv_res)));
+  };
+  // 1. Recycle what left the window, resample the rest (systematic: one uniform draw, N - M
+  //    strata of the cumulative weight), roughen, inject M fresh particles of this cone.
+  if (echo) {
+    double total = 0.0;
+    std::uint32_t recycled = 0;
+    for (std::uint32_t q = 0; q < n; ++q) {
+      Particle& p = set[q];
+      if (p.w > 0.0 && !inside(p.x_m, p.y_m)) {
+        p.w = 0.0;
+        ++recycled;
+      }
+      total += p.w;
+    }
+    if (recycled != 0) counters_.recycled.inc(recycled);
+    const auto fresh = static_cast<std::uint32_t>(std::lround(config_.inject_share * n));
+    const std::uint32_t keep = total > 0.0 ? n - std::min(fresh, n) : 0;
+    Particle* scratch = &sets_[static_cast<std::size_t>(config_.sensor_count) * n];
+    const double step = total / static_cast<double>(std::max(keep, 1u));
+    double next = step * rng.open01(), cumulative = 0.0;
+    std::uint32_t src = 0;
+    for (std::uint32_t q = 0; q < keep; ++q, next += step) {
+      while (src + 1 < n && cumulative + set[src].w < next) cumulative += set[src++].w;
+      const double jx = config_.jitter_m * normal_quantile(rng.open01());
+      const double jy = config_.jitter_m * normal_quantile(rng.open01());
+      scratch[q] = {set[src].x_m + jx, set[src].y_m + jy, 1.0};
+    }
+    for (std::uint32_t q = keep; q < n; ++q) {
+      scratch[q].w = 1.0;
+      sample_cone(rng, scratch[q].x_m, scratch[q].y_m);
+    }
+    std::copy(scratch, scratch + n, set);
+  }
+  // 2. Weights by the analytic sensor model from the mean pose (the machine's motion since the
+  //    last reading is in that pose), normalised to a mean of 1 (no underflow over long runs).
+  const double sigma_r = s.sigma_range_abs_m + s.sigma_range_rel * r;
+  const double inv_2var = 0.5 / (sigma_r * sigma_r + sigma_pos_m * sigma_pos_m + 1e-12);
+  const double free_depth = echo ? r - config_.free_margin_sigma * std::sqrt(0.5 / inv_2var)
+                                 : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
+  const double hit_gain = config_.p_occ / (1.0 - config_.p_occ) - 1.0;
+  const double contradicted = config_.p_free / (1.0 - config_.p_free);
+  const bool gaussian = s.bearing == BearingModel::kGaussian;
+  const double inv_2bvar = gaussian ? 0.5 / (s.bearing_sigma_rad * s.bearing_sigma_rad) : 0.0;
+  const double ux = std::cos(axis), uy = std::sin(axis);  // cone axis; edges' inward normals:
+  const double nlx = std::sin(axis + s.half_angle_rad), nly = -std::cos(axis + s.half_angle_rad);
+  const double nrx = -std::sin(axis - s.half_angle_rad), nry = std::cos(axis - s.half_angle_rad);
+  const double reach = echo ? r + 4.0 * std::sqrt(0.5 / inv_2var) : free_depth;
+  double total = 0.0, occupied = 0.0;
+  for (std::uint32_t q = 0; q < n; ++q) {
+    Particle& p = set[q];
+    if (p.w <= 0.0) continue;
+    const double dx = p.x_m - ax, dy = p.y_m - ay;
+    const double along = ux * dx + uy * dy;
+    if (along <= 0.0 || nlx * dx + nly * dy < 0.0 || nrx * dx + nry * dy < 0.0 ||
+        dx * dx + dy * dy > reach * reach) {
+      total += p.w;  // outside the cone or shadowed: no information
+      continue;
+    }
+    const double d = std::sqrt(dx * dx + dy * dy);
+    if (d < free_depth) {
+      p.w *= contradicted;  // a surface here would have given a shorter echo
+    } else if (echo) {
+      double g = std::exp(-(d - r) * (d - r) * inv_2var);
+      if (gaussian) {
+        const double beta = std::atan2(ux * dy - uy * dx, along);
+        g *= std::exp(-beta * beta * inv_2bvar);
+      }
+      if (g > 1e-3) {
+        const auto i = static_cast<std::int64_t>(std::floor((p.x_m - lat.origin_x_m) * inv_res));
+        const auto j = static_cast<std::int64_t>(std::floor((p.y_m - lat.origin_y_m) * inv_res));
+        if (grid.contains(i, j)) {
+          count(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), p.w * g);
+          occupied += p.w * g;
+        }
+      }
+      p.w *= 1.0 + hit_gain * g;
+    }
+    total += p.w;
+  }
+  if (total > 0.0) {
+    const double scale = static_cast<double>(n) / total;
+    for (std::uint32_t q = 0; q < n; ++q) set[q].w *= scale;
+  }
+  return occupied;
 }
 
 std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
@@ -320,45 +432,57 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   const double sigma_r = s.sigma_range_abs_m + s.sigma_range_rel * r;
 
   // ---- particles ----
-  if (echo) {
-    Xoshiro256 rng(mix(config_.seed, mix(reading.sensor, mix(0, reading.stamp_us))));
-    const bool gaussian = s.bearing == BearingModel::kGaussian;
-    const double lo = cdf_lo_[reading.sensor], span = cdf_span_[reading.sensor];
-    const bool jitter = config_.sample_pose && (l.l00 + l.l11 + l.l22) > 0.0;
+  Xoshiro256 rng(mix(config_.seed, mix(reading.sensor, mix(0, reading.stamp_us))));
+  const bool gaussian = s.bearing == BearingModel::kGaussian;
+  const double lo = cdf_lo_[reading.sensor], span = cdf_span_[reading.sensor];
+  const bool jitter = config_.sample_pose && (l.l00 + l.l11 + l.l22) > 0.0;
+  // One particle of the one-reading cone model (kCone's every particle, kFilter's injected ones).
+  auto sample_cone = [&](Xoshiro256& g, double& px, double& py) {
+    const double rho = std::max(0.0, r + sigma_r * normal_quantile(g.open01()));
+    double beta = gaussian ? s.bearing_sigma_rad * normal_quantile(lo + span * g.open01())
+                           : s.half_angle_rad * (2.0 * g.open01() - 1.0);
+    beta = std::clamp(beta, -s.half_angle_rad, s.half_angle_rad);  // quantile rounding only
+    // Angles as rotations of the mean pose's (cos, sin): the sampled offsets are small.
+    double ox = ax, oy = ay, turn = beta;
+    if (jitter) {
+      const double z0 = normal_quantile(g.open01()), z1 = normal_quantile(g.open01()),
+                   z2 = normal_quantile(g.open01());
+      const double dyaw = l.l20 * z0 + l.l21 * z1 + l.l22 * z2;
+      const CosSin d = cos_sin(dyaw);
+      const double c2 = cy * d.c - sy * d.s, s2 = sy * d.c + cy * d.s;  // yaw + dyaw
+      ox = bx + l.l00 * z0 + c2 * s.mount.x_m - s2 * s.mount.y_m;
+      oy = by + l.l10 * z0 + l.l11 * z1 + s2 * s.mount.x_m + c2 * s.mount.y_m;
+      turn += dyaw;
+    }
+    const CosSin t = cos_sin(turn);  // axis + turn
+    px = ox + rho * (axis_c * t.c - axis_s * t.s);
+    py = oy + rho * (axis_s * t.c + axis_c * t.s);
+  };
+  double mass = 0.0;  // the echo's occupied mass in the table
+  if (config_.model == RangeModel::kFilter) {
+    mass =
+        filter_update(reading.sensor, echo, r, ax, ay, axis, sigma_pos_m, grid, rng, sample_cone);
+  } else if (echo) {
     std::uint32_t outside = 0;
     for (std::uint32_t k = 0; k < config_.particles; ++k) {
-      const double rho = std::max(0.0, r + sigma_r * normal_quantile(rng.open01()));
-      double beta = gaussian ? s.bearing_sigma_rad * normal_quantile(lo + span * rng.open01())
-                             : s.half_angle_rad * (2.0 * rng.open01() - 1.0);
-      beta = std::clamp(beta, -s.half_angle_rad, s.half_angle_rad);  // quantile rounding only
-      // Angles as rotations of the mean pose's (cos, sin): the sampled offsets are small.
-      double ox = ax, oy = ay, turn = beta;
-      if (jitter) {
-        const double z0 = normal_quantile(rng.open01()), z1 = normal_quantile(rng.open01()),
-                     z2 = normal_quantile(rng.open01());
-        const double dyaw = l.l20 * z0 + l.l21 * z1 + l.l22 * z2;
-        const CosSin d = cos_sin(dyaw);
-        const double c2 = cy * d.c - sy * d.s, s2 = sy * d.c + cy * d.s;  // yaw + dyaw
-        ox = bx + l.l00 * z0 + c2 * s.mount.x_m - s2 * s.mount.y_m;
-        oy = by + l.l10 * z0 + l.l11 * z1 + s2 * s.mount.x_m + c2 * s.mount.y_m;
-        turn += dyaw;
-      }
-      const CosSin t = cos_sin(turn);  // axis + turn
-      const double px = ox + rho * (axis_c * t.c - axis_s * t.s);
-      const double py = oy + rho * (axis_s * t.c + axis_c * t.s);
+      double px, py;
+      sample_cone(rng, px, py);
       const auto i = static_cast<std::int64_t>(std::floor((px - lat.origin_x_m) * inv_res));
       const auto j = static_cast<std::int64_t>(std::floor((py - lat.origin_y_m) * inv_res));
       if (!grid.contains(i, j)) {
         ++outside;
         continue;
       }
-      count(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j));
+      count(static_cast<std::int32_t>(i), static_cast<std::int32_t>(j), 1.0);
     }
     if (outside != 0) counters_.particles_outside.inc(outside);
-    const double per_particle = (config_.p_occ - 0.5) / static_cast<double>(config_.particles);
+    mass = static_cast<double>(config_.particles);
+  }
+  if (echo && mass > 0.0) {
+    const double per_mass = (config_.p_occ - 0.5) / mass;
     for (std::uint32_t u = 0; u < used_count_; ++u) {
       const Slot& slot = table_[used_[u]];
-      const double p = 0.5 + per_particle * static_cast<double>(slot.count);
+      const double p = 0.5 + per_mass * slot.mass;
       if (grid::to_prob_u8(p) == grid::kProbUnknown) continue;  // no information
       add(slot.i, slot.j, p);
     }

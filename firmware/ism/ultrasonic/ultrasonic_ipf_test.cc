@@ -33,9 +33,12 @@ grid::GridSpec spec(double res = kRes, grid::LayerKind kind = grid::LayerKind::k
   return s;
 }
 
-/// The sensor: 30 deg half-angle cone, sigma_r = 2 cm + 1 %, 4 m.
-UltrasonicConfig config(double mount_yaw_rad = 90.0 * kDegToRad) {
+/// The sensor: 30 deg half-angle cone, sigma_r = 2 cm + 1 %, 4 m. The model's
+/// properties are tested on the one-reading cone model unless a test says otherwise.
+UltrasonicConfig config(double mount_yaw_rad = 90.0 * kDegToRad,
+                        RangeModel model = RangeModel::kCone) {
   UltrasonicConfig c;
+  c.model = model;
   c.sensors[0].mount = {0.5, 0.0, mount_yaw_rad};
   c.sensors[0].half_angle_rad = 30.0 * kDegToRad;
   c.sensors[0].min_range_m = 0.15;
@@ -79,23 +82,34 @@ bool same_cells(const std::vector<grid::IsmPatch::Entry>& a,
          std::memcmp(a.data(), b.data(), a.size() * sizeof(grid::IsmPatch::Entry)) == 0;
 }
 
-/// The echo a noise-free sensor would return: the point's range if it is in the cone and in
-/// [min, max], else no echo.
+/// The echo a noise-free sensor would return: the range of the nearest point in the cone and
+/// in [min, max], else no echo.
 sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p,
-                                   Point target, core::TimeUs stamp) {
+                                   const std::vector<Point>& targets, core::TimeUs stamp) {
   const RangeSensorModel& s = c.sensors[0];
   const double cy = std::cos(p.pose.yaw_rad), sy = std::sin(p.pose.yaw_rad);
   const double ax = p.pose.position.x() + cy * s.mount.x_m - sy * s.mount.y_m;
   const double ay = p.pose.position.y() + sy * s.mount.x_m + cy * s.mount.y_m;
-  const double d = std::hypot(target.x - ax, target.y - ay);
-  const double bearing = core::wrap_angle(std::atan2(target.y - ay, target.x - ax) -
-                                          (p.pose.yaw_rad + s.mount.yaw_rad));
   sensor::RangeReading r;
   r.sensor = 0;
   r.stamp_us = stamp;
-  r.valid = std::fabs(bearing) <= s.half_angle_rad && d >= s.min_range_m && d <= s.max_range_m;
-  r.range_m = r.valid ? d : 0.0;
+  r.valid = false;
+  r.range_m = 0.0;
+  for (const Point& target : targets) {
+    const double d = std::hypot(target.x - ax, target.y - ay);
+    const double bearing = core::wrap_angle(std::atan2(target.y - ay, target.x - ax) -
+                                            (p.pose.yaw_rad + s.mount.yaw_rad));
+    if (std::fabs(bearing) <= s.half_angle_rad && d >= s.min_range_m && d <= s.max_range_m &&
+        (!r.valid || d < r.range_m)) {
+      r.valid = true;
+      r.range_m = d;
+    }
+  }
   return r;
+}
+sensor::RangeReading ideal_reading(const UltrasonicConfig& c, const pose::PoseEstimate& p,
+                                   Point target, core::TimeUs stamp) {
+  return ideal_reading(c, p, std::vector<Point>{target}, stamp);
 }
 
 std::pair<std::int64_t, std::int64_t> cell_of(Point p, double res = kRes) {
@@ -141,10 +155,42 @@ double mass_within(const grid::SemanticGrid& g, Point truth, double radius) {
 
 constexpr int kMaxEchoes = 64;
 
+/// Distance from (x, y) to the nearest target point.
+double nearest_target(const std::vector<Point>& targets, double x, double y) {
+  double best = INFINITY;
+  for (const Point& t : targets) best = std::min(best, std::hypot(x - t.x, y - t.y));
+  return best;
+}
+
+/// The figures of docs/ultrasonic.md on a map after a drive: cells that claim occupancy
+/// (p >= 0.55) farther than 0.25 m from every target are false; cells in the grid's occupied
+/// state (p >= 0.65) within 0.15 m of one are converged.
+const std::int16_t kClaimsOccupied = grid::to_log_odds(0.55);
+struct MapFigures {
+  double false_area_m2 = 0.0;
+  int converged = 0;
+  int free_cells = 0;
+};
+MapFigures map_figures(const grid::SemanticGrid& g, const std::vector<Point>& targets) {
+  MapFigures f;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      const grid::CellState st = g.state(0, i, j);
+      f.free_cells += st == grid::CellState::kFree;
+      if (g.log_odds(0, i, j) < kClaimsOccupied) continue;
+      const double d = nearest_target(targets, (i + 0.5) * kRes, (j + 0.5) * kRes);
+      if (d > 0.25) f.false_area_m2 += kRes * kRes;
+      if (d <= 0.15 && st == grid::CellState::kOccupied) ++f.converged;
+    }
+  }
+  return f;
+}
+
 struct DriveResult {
   int echoes = 0;
   std::array<double, kMaxEchoes> distance{};  ///< argmax_distance after each echo
   double mass_03 = 0.0;                       ///< occupied mass within 0.3 m after the pass
+  MapFigures map;                             ///< after the pass
   /// Echoes after which the argmax stays within `radius` until the end of the pass; 0: never.
   int converged_after(double radius) const {
     int k = echoes;
@@ -156,8 +202,12 @@ struct DriveResult {
 /// 2 m/s east along y = 0, 10 Hz readings, from x = -4 m to +3 m past an obstacle at
 /// (0.37, 2.04) (off the cell centres). Range noise is the model's Gaussian sigma_r; the pose is
 /// the true one and its covariance (2 cm, 0.3 deg) is sampled by the ISM.
-DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
-  const Point truth{0.37, 2.04};
+constexpr double kDriveM = 7.0;
+const Point kTruth{0.37, 2.04};
+
+DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed,
+                  const std::vector<Point>& targets = {kTruth}) {
+  const Point truth = targets[0];
   grid::SemanticGrid g(spec());
   UltrasonicIpfIsm ism(c);
   auto patch = std::make_unique<grid::IsmPatch>();
@@ -167,7 +217,7 @@ DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
   for (int k = 0; k <= 35; ++k) {
     const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
     sensor::RangeReading r =
-        ideal_reading(c, p, truth, 1'000'000 + 100'000u * static_cast<unsigned>(k));
+        ideal_reading(c, p, targets, 1'000'000 + 100'000u * static_cast<unsigned>(k));
     if (r.valid) {
       const RangeSensorModel& s = c.sensors[0];
       r.range_m += (s.sigma_range_abs_m + s.sigma_range_rel * r.range_m) * n01(noise);
@@ -180,6 +230,7 @@ DriveResult drive(const UltrasonicConfig& c, std::uint64_t noise_seed) {
     }
   }
   out.mass_03 = mass_within(g, truth, 0.3);
+  out.map = map_figures(g, targets);
   return out;
 }
 
@@ -190,13 +241,17 @@ struct Figures {
   int worst_to_02 = 0;  ///< most echoes any seed needed to stay within 0.2 m (0: one never did)
   double median_to_01 = 0;
   double min_mass = 1.0;
+  double mean_error_m = 0;     ///< argmax distance after the pass, mean over the seeds
+  double mean_false_m2 = 0;    ///< false occupied area, mean
+  double converged_per_m = 0;  ///< converged cells per metre driven, mean
+  double mean_free_cells = 0;
 };
 
-Figures measure(double mount_yaw_deg, const char* name) {
+Figures measure(double mount_yaw_deg, const char* name, RangeModel model = RangeModel::kCone) {
   Figures f;
   int to_01[20];
   for (int seed = 1; seed <= 20; ++seed) {
-    UltrasonicConfig c = config(mount_yaw_deg * kDegToRad);
+    UltrasonicConfig c = config(mount_yaw_deg * kDegToRad, model);
     c.seed = static_cast<std::uint64_t>(seed) * 7919;
     const DriveResult r = drive(c, static_cast<std::uint64_t>(seed));
     f.echoes = r.echoes;
@@ -207,15 +262,22 @@ Figures measure(double mount_yaw_deg, const char* name) {
     const int k01 = r.converged_after(kRes);
     to_01[seed - 1] = k01 == 0 ? 1000 : k01;
     f.min_mass = std::min(f.min_mass, r.mass_03);
+    f.mean_error_m += std::min(r.distance[static_cast<std::size_t>(r.echoes - 1)], 10.0) / 20;
+    f.mean_false_m2 += r.map.false_area_m2 / 20;
+    f.converged_per_m += r.map.converged / kDriveM / 20;
+    f.mean_free_cells += r.map.free_cells / 20.0;
   }
   std::sort(to_01, to_01 + 20);
   f.median_to_01 = 0.5 * (to_01[9] + to_01[10]);
   std::printf(
-      "[ figure ] %s: %d echoes per pass; after the pass the argmax is within one cell "
+      "[ figure ] %s, %s: %d echoes per pass; after the pass the argmax is within one cell "
       "radius in %d/20 seeds, within 0.3 m in %d/20; echoes to stay within 0.2 m: worst "
       "seed %d (-1: some seed never); to stay within one cell radius: median %.1f "
-      "(1000: most seeds never); occupied mass within 0.3 m >= %.0f %%\n",
-      name, f.echoes, f.one_cell, f.within_03, f.worst_to_02, f.median_to_01, 100.0 * f.min_mass);
+      "(1000: most seeds never); occupied mass within 0.3 m >= %.0f %%; peak error %.3f m, "
+      "false occupied %.3f m2, converged %.2f cells/m, %.0f free cells (means)\n",
+      model == RangeModel::kFilter ? "filter" : "cone", name, f.echoes, f.one_cell, f.within_03,
+      f.worst_to_02, f.median_to_01, 100.0 * f.min_mass, f.mean_error_m, f.mean_false_m2,
+      f.converged_per_m, f.mean_free_cells);
   return f;
 }
 
@@ -242,6 +304,173 @@ TEST(UltrasonicIpf, PointObstacleLooking45DegForwardStaysNearTheTruth) {
   EXPECT_GE(f.one_cell, 8);
   EXPECT_GE(f.within_03, 18);
   EXPECT_GE(f.min_mass, 0.3);
+}
+
+// The SIR filter against the cone model on the same drives (same range noise, same seeds):
+// its particles persist, so an echo's evidence goes where the earlier readings agree instead
+// of onto the whole arc. Figures in docs/ultrasonic.md; with the filter off (model = cone) the
+// filter's bounds fail.
+TEST(UltrasonicIpf, FilterLocalisesAPointBetterThanTheConeModel) {
+  for (const double yaw : {90.0, 45.0}) {
+    const char* name = yaw == 90.0 ? "sideways" : "45 deg forward";
+    const Figures cone = measure(yaw, name, RangeModel::kCone);
+    const Figures filter = measure(yaw, name, RangeModel::kFilter);
+    std::printf(
+        "[ figure ] %s, filter / cone: peak error %.2f, false occupied area %.2f, "
+        "converged cells per metre %.2f\n",
+        name, filter.mean_error_m / cone.mean_error_m,
+        filter.mean_false_m2 / std::max(cone.mean_false_m2, 1e-9),
+        filter.converged_per_m / std::max(cone.converged_per_m, 1e-9));
+    EXPECT_EQ(filter.echoes, cone.echoes);
+    EXPECT_GE(filter.one_cell, cone.one_cell) << name;
+    EXPECT_GE(filter.within_03, 19) << name;
+    EXPECT_LE(filter.mean_error_m, cone.mean_error_m + 0.005) << name;
+    // In one pass the cone model's arcs never reach the occupied state; the filter's do.
+    EXPECT_EQ(cone.converged_per_m, 0.0) << name;
+    EXPECT_GE(filter.converged_per_m, 0.2) << name;
+    // Sideways as few false cells as the cone; 45 deg forward a few more along the ridge of
+    // nearly tangent arcs (measured 4.5 against 1.8 cells of 0.01 m2), guarded as measured.
+    EXPECT_LE(filter.mean_false_m2, yaw == 90.0 ? cone.mean_false_m2 + 0.002 : 0.06) << name;
+  }
+  const Figures cone = measure(90.0, "sideways", RangeModel::kCone);
+  const Figures filter = measure(90.0, "sideways", RangeModel::kFilter);
+  EXPECT_LE(filter.mean_error_m, 0.7 * cone.mean_error_m);
+  EXPECT_LE(filter.median_to_01, 0.5 * cone.median_to_01);
+}
+
+// Free space is half of what the ISM says: the cone short of the echo. After the sideways pass
+// the strip between the track and the obstacle is free in both models, and what a cone wrongly
+// marks along its arcs is cleared by later cones. Without the free-space update these fail.
+TEST(UltrasonicIpf, FreeSpaceClearsTheConesShortOfTheEcho) {
+  for (const RangeModel model : {RangeModel::kCone, RangeModel::kFilter}) {
+    UltrasonicConfig c = config(90.0 * kDegToRad, model);
+    c.seed = 7919;
+    grid::SemanticGrid g(spec());
+    UltrasonicIpfIsm ism(c);
+    auto patch = std::make_unique<grid::IsmPatch>();
+    std::mt19937_64 noise(1);
+    std::normal_distribution<double> n01;
+    for (int k = 0; k <= 35; ++k) {
+      const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+      sensor::RangeReading r = ideal_reading(c, p, kTruth, 1'000'000 + 100'000u * k);
+      if (r.valid) r.range_m += (0.02 + 0.01 * r.range_m) * n01(noise);
+      patch->reset(0, true);
+      ism.insert(r, p, g, *patch);
+      g.fuse(*patch);
+    }
+    int strip = 0, strip_free = 0;
+    for (std::int64_t j = 5; j < 16; ++j) {  // y 0.5 .. 1.6 m: between the track and the post
+      for (std::int64_t i = -10; i < 20; ++i) {
+        ++strip;
+        strip_free += g.state(0, i, j) == grid::CellState::kFree;
+      }
+    }
+    const MapFigures f = map_figures(g, {kTruth});
+    std::printf("[ figure ] %s: %d of %d strip cells free, false occupied %.2f m2, %d free cells\n",
+                model == RangeModel::kFilter ? "filter" : "cone", strip_free, strip,
+                f.false_area_m2, f.free_cells);
+    EXPECT_GE(strip_free, strip * 9 / 10);
+    EXPECT_GT(f.free_cells, 1500);
+    EXPECT_LE(f.false_area_m2, model == RangeModel::kFilter ? 0.05 : 0.2);
+  }
+}
+
+// A headland fence: a line of reflectors 2 m to the left, 2 m long. The cone's arcs bend towards
+// the track, the filter keeps its mass on the line.
+TEST(UltrasonicIpf, FilterKeepsAFenceOnItsLine) {
+  std::vector<Point> fence;
+  for (int k = 0; k <= 40; ++k) fence.push_back({-1.0 + 0.05 * k, 2.04});
+  double false_m2[2] = {0, 0}, converged[2] = {0, 0};
+  for (const RangeModel model : {RangeModel::kCone, RangeModel::kFilter}) {
+    const int m = model == RangeModel::kFilter;
+    for (int seed = 1; seed <= 10; ++seed) {
+      UltrasonicConfig c = config(90.0 * kDegToRad, model);
+      c.seed = static_cast<std::uint64_t>(seed) * 7919;
+      const DriveResult r = drive(c, static_cast<std::uint64_t>(seed), fence);
+      false_m2[m] += r.map.false_area_m2 / 10;
+      converged[m] += r.map.converged / kDriveM / 10;
+    }
+    std::printf("[ figure ] fence, %s: false occupied %.3f m2, converged %.2f cells/m\n",
+                m ? "filter" : "cone", false_m2[m], converged[m]);
+  }
+  EXPECT_LE(false_m2[1], false_m2[0] + 0.005);
+  EXPECT_EQ(converged[0], 0.0);
+  EXPECT_GE(converged[1], 0.7);
+}
+
+// The filter's particles persist across readings and gather at the surface; the window's
+// recentring recycles those that leave it (they carry no weight and are replaced by the next
+// echo's resampling).
+TEST(UltrasonicIpf, FilterCarriesItsParticlesAndRecyclesWhatLeavesTheWindow) {
+  UltrasonicConfig c = config(90.0 * kDegToRad, RangeModel::kFilter);
+  grid::SemanticGrid g(spec());
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  auto weight_near = [&](Point t, double radius) {
+    double near = 0.0, all = 0.0;
+    for (std::uint32_t q = 0; q < c.particles; ++q) {
+      const UltrasonicIpfIsm::Particle& p = ism.particles(0)[q];
+      all += p.w;
+      if (std::hypot(p.x_m - t.x, p.y_m - t.y) <= radius) near += p.w;
+    }
+    return all > 0 ? near / all : 0.0;
+  };
+  EXPECT_EQ(weight_near(kTruth, 100.0), 0.0);  // no particle before the first echo
+  double after_first = 0.0;
+  int echoes = 0;
+  for (int k = 0; k <= 22; ++k) {  // to x = 0.4: the post abeam, in view until the end
+    const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+    const sensor::RangeReading r = ideal_reading(c, p, kTruth, 1'000'000 + 100'000u * k);
+    patch->reset(0, true);
+    ism.insert(r, p, g, *patch);
+    g.fuse(*patch);
+    if (r.valid && ++echoes == 1) after_first = weight_near(kTruth, 0.15);
+  }
+  const double after_pass = weight_near(kTruth, 0.15);
+  std::printf(
+      "[ figure ] filter: particle weight within 0.15 m of the post after the first echo "
+      "%.3f, after %d echoes %.3f\n",
+      after_first, echoes, after_pass);
+  EXPECT_LT(after_first, 0.2);  // the first echo's set is the cone's arc
+  // The readings agreed: the set gathers on the post (a fifth of every echo's set is fresh).
+  EXPECT_GT(after_pass, 3.0 * after_first);
+  EXPECT_EQ(ism.counters().recycled.value(), 0u);
+
+  // The window moves 20 m east: every particle is outside it and is recycled by the next echo,
+  // which then starts a fresh set in its cone.
+  g.recenter(20.0, 0.0);
+  const pose::PoseEstimate p = pose_at(19.6, 0.0, 0.0);
+  const sensor::RangeReading r{0, true, 2.0, 9'000'000};
+  patch->reset(0, true);
+  ism.insert(r, p, g, *patch);
+  EXPECT_EQ(ism.counters().recycled.value(), c.particles);
+  for (std::uint32_t q = 0; q < c.particles; ++q) {
+    const UltrasonicIpfIsm::Particle& pt = ism.particles(0)[q];
+    EXPECT_NEAR(std::hypot(pt.x_m - 20.1, pt.y_m), 2.0, 0.3) << q;
+  }
+}
+
+TEST(UltrasonicIpf, FilterGivesTheSamePatchesForTheSameReadings) {
+  auto run = [](const UltrasonicConfig& c) {
+    grid::SemanticGrid g(spec());
+    UltrasonicIpfIsm ism(c);
+    auto patch = std::make_unique<grid::IsmPatch>();
+    std::vector<grid::IsmPatch::Entry> all;
+    for (int k = 0; k <= 35; ++k) {
+      const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+      patch->reset(0, true);
+      ism.insert(ideal_reading(c, p, kTruth, 100'000u * k), p, g, *patch);
+      const auto cells = cells_of(*patch);
+      all.insert(all.end(), cells.begin(), cells.end());
+    }
+    return all;
+  };
+  UltrasonicConfig c = config(90.0 * kDegToRad, RangeModel::kFilter);
+  const auto a = run(c);
+  EXPECT_GT(a.size(), 1000u);
+  EXPECT_TRUE(same_cells(a, run(c)));
+  c.seed ^= 1;
+  EXPECT_FALSE(same_cells(a, run(c)));
 }
 
 // ---- the model's properties ----------------------------------------------------------------
@@ -317,8 +546,9 @@ TEST(UltrasonicIpf, FreeSpaceNeverCoversTheReflectorsCell) {
 TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
   std::mt19937_64 rng(7);
   std::uniform_real_distribution<double> u(0.0, 1.0);
-  for (const double res : {0.05, 0.1, 0.2}) {
-    UltrasonicConfig c = config();
+  for (const double res : {0.05, 0.1, 0.2, 0.1001}) {  // 0.1001: the filter
+    UltrasonicConfig c =
+        config(90.0 * kDegToRad, res == 0.1001 ? RangeModel::kFilter : RangeModel::kCone);
     c.particles = kMaxParticles;
     c.sensors[0].half_angle_rad = 30.0 * kDegToRad;
     grid::SemanticGrid g(spec(res));
@@ -349,9 +579,10 @@ TEST(UltrasonicIpf, CellsWrittenStayWithinTheBoundAndAreDistinct) {
         ASSERT_EQ(occupied, 0u);
       }
     }
-    std::printf("[ figure ] res %.2f m: at most %u cells per reading (bound %u), %u spans (bound "
-                "%u)\n",
-                res, most, bound, most_spans, ism.max_spans(res));
+    std::printf(
+        "[ figure ] res %.2f m: at most %u cells per reading (bound %u), %u spans (bound "
+        "%u)\n",
+        res, most, bound, most_spans, ism.max_spans(res));
   }
 }
 
@@ -567,25 +798,33 @@ TEST(UltrasonicIpf, ValidateNamesTheField) {
   c = config();
   c.sensors[0].no_echo_range_m = 5.0;
   rejects(c, "no_echo_range_m");
+  c = config();
+  c.inject_share = 1.5;
+  rejects(c, "inject_share");
+  c = config();
+  c.jitter_m = -0.1;
+  rejects(c, "jitter_m");
 }
 
 TEST(UltrasonicIpf, InsertAndFuseAllocateNothing) {
-  const UltrasonicConfig c = config(45.0 * kDegToRad);
-  grid::SemanticGrid g(spec());
-  UltrasonicIpfIsm ism(c);
-  auto patch = std::make_unique<grid::IsmPatch>();
-  const Point truth{0.37, 2.04};
-  fg::testing::allocations_reset();
-  fg::testing::allocations_arm(true);
-  for (int k = 0; k < 40; ++k) {
-    const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
-    patch->reset(0, true);
-    ism.insert(ideal_reading(c, p, truth, static_cast<core::TimeUs>(k)), p, g, *patch);
-    g.fuse(*patch);
+  for (const RangeModel model : {RangeModel::kCone, RangeModel::kFilter}) {
+    const UltrasonicConfig c = config(45.0 * kDegToRad, model);
+    grid::SemanticGrid g(spec());
+    UltrasonicIpfIsm ism(c);  // kFilter's particle sets: allocated here, at start-up
+    auto patch = std::make_unique<grid::IsmPatch>();
+    const std::vector<Point> truth{{0.37, 2.04}};
+    fg::testing::allocations_reset();
+    fg::testing::allocations_arm(true);
+    for (int k = 0; k < 40; ++k) {
+      const pose::PoseEstimate p = pose_at(-4.0 + 0.2 * k, 0.0, 0.0);
+      patch->reset(0, true);
+      ism.insert(ideal_reading(c, p, truth, static_cast<core::TimeUs>(k)), p, g, *patch);
+      g.fuse(*patch);
+    }
+    fg::testing::allocations_arm(false);
+    EXPECT_EQ(fg::testing::allocations(), 0);
+    EXPECT_GT(ism.counters().readings.value(), 5u);
   }
-  fg::testing::allocations_arm(false);
-  EXPECT_EQ(fg::testing::allocations(), 0);
-  EXPECT_GT(ism.counters().readings.value(), 5u);
 }
 
 }  // namespace
