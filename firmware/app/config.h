@@ -187,6 +187,9 @@ struct UltrasonicSettings {
   double occupied_probability = 0.9;
   double free_probability = 0.4;
   bool no_echo_clears = true;
+  ism::RangeModel model = ism::RangeModel::kFilter;
+  double inject_share = 0.2;  ///< filter: share of an echo's particles drawn fresh
+  double jitter_m = 0.02;     ///< filter: roughening of the resampled particles
   std::vector<UltrasonicSensorSettings> sensors =
       std::vector<UltrasonicSensorSettings>(1);  ///< start-up only
 };

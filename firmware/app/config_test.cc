@@ -296,6 +296,33 @@ TEST(ConfigUltrasonic, SensorTablesAreReadAndCheckedByIndex) {
             "ultrasonic.sensors[1].bearing = 'wide': allowed \"uniform\" or \"gaussian\"");
 }
 
+TEST(ConfigUltrasonic, TheModelAndTheFiltersKeysAreReadAndRangeChecked) {
+  const std::string base =
+      "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = \"obstacles\"\n"
+      "[ultrasonic]\nenabled = true\nlayer = \"obstacles\"\n";
+  Config c;
+  std::vector<std::string> errors;
+  ASSERT_TRUE(parse_config(base, "t.toml", c, errors)) << errors[0];
+  EXPECT_EQ(c.resolved.ultrasonic.model, ism::RangeModel::kFilter);  // the default
+  ASSERT_TRUE(parse_config(base + "model = \"cone\"\ninject_share = 0.5\njitter_m = 0.05\n",
+                           "t.toml", c, errors))
+      << errors[0];
+  EXPECT_EQ(c.resolved.ultrasonic.model, ism::RangeModel::kCone);
+  EXPECT_EQ(c.resolved.ultrasonic.inject_share, 0.5);
+  EXPECT_EQ(c.resolved.ultrasonic.jitter_m, 0.05);
+  errors.clear();
+  EXPECT_FALSE(parse_config(base + "model = \"sir\"\ninject_share = 1.5\njitter_m = -1\n", "t.toml",
+                            c, errors));
+  ASSERT_EQ(errors.size(), 3u);
+  auto names = [&](std::size_t k, const char* field, const char* allowed) {
+    EXPECT_NE(errors[k].find(field), std::string::npos) << errors[k];
+    EXPECT_NE(errors[k].find(allowed), std::string::npos) << errors[k];
+  };
+  names(0, "ultrasonic.model = \"sir\"", "allowed \"filter\" or \"cone\"");
+  names(1, "ultrasonic.inject_share = 1.5", "allowed 0 .. 1");
+  names(2, "ultrasonic.jitter_m = -1", "allowed 0 .. 1 m");
+}
+
 TEST(ConfigPose, HalfAnOriginAndTooFastForTheSweepBoundsAreErrors) {
   Config c;
   std::vector<std::string> errors;
@@ -508,8 +535,13 @@ TEST(ConfigSchema, EveryKeyIsAppliedAndChangesOnlyItself) {
     if (k.kind == "bool") {
       candidates = {before == "true" ? "false" : "true"};
     } else if (k.kind == "string") {
-      candidates = {"\"other\"",      "\"planar\"", "\"static\"",
-                    "\"simplified\"", "\"odom\"",   "\"0xA00086000C0001F0\""};
+      candidates = {"\"other\"",
+                    "\"planar\"",
+                    "\"static\"",
+                    "\"simplified\"",
+                    "\"odom\"",
+                    "\"cone\"",
+                    "\"0xA00086000C0001F0\""};
     } else {
       std::vector<double> values;
       if (k.kind == "integer") {

@@ -376,10 +376,13 @@ int main(int argc, char** argv) {
   }
   if (const auto* u = d.ultrasonic()) {
     std::printf(
-        "  ultrasonic: echoes %llu, no echo %llu, particles outside %llu, patch full %llu\n",
+        "  ultrasonic (%s): echoes %llu, no echo %llu, particles outside %llu, recycled %llu, "
+        "patch full %llu\n",
+        u->config().model == fg::ism::RangeModel::kFilter ? "filter" : "cone",
         static_cast<unsigned long long>(u->counters().readings.value()),
         static_cast<unsigned long long>(u->counters().no_echo.value()),
         static_cast<unsigned long long>(u->counters().particles_outside.value()),
+        static_cast<unsigned long long>(u->counters().recycled.value()),
         static_cast<unsigned long long>(u->counters().patch_full.value()));
   }
 

@@ -47,8 +47,10 @@ grid::GridSpec us_spec() {
   return s;
 }
 
-ism::UltrasonicConfig us_config(std::uint32_t particles) {
+ism::UltrasonicConfig us_config(std::uint32_t particles,
+                                ism::RangeModel model = ism::RangeModel::kCone) {
   ism::UltrasonicConfig c;
+  c.model = model;
   c.sensors[0].mount = {0.5, 0.0, kPi / 2};
   c.sensors[0].half_angle_rad = 30.0 * kPi / 180.0;
   c.particles = particles;
@@ -90,16 +92,23 @@ const Pass& pass() {
   return p;
 }
 
+/// fieldgrid's ISM: the one-reading cone model, or (kFilter) the SIR filter.
+template <ism::RangeModel kModel = ism::RangeModel::kCone>
 class Pipeline {
  public:
   explicit Pipeline(std::uint32_t particles)
-      : grid_(us_spec()), ism_(us_config(particles)), patch_(std::make_unique<grid::IsmPatch>()) {}
+      : grid_(us_spec()),
+        ism_(us_config(particles, kModel)),
+        patch_(std::make_unique<grid::IsmPatch>()) {}
   void map(const sensor::RangeReading& r, const pose::PoseEstimate& p) {
     patch_->reset(0, true);
     ism_.insert(r, p, grid_, *patch_);
     grid_.fuse(*patch_);
   }
-  void reset() { grid_.reinitialize(); }
+  void reset() {  // a fresh map, and for the filter fresh particle sets (outside the timing)
+    grid_.reinitialize();
+    ism_ = ism::UltrasonicIpfIsm(ism_.config());
+  }
   double log_odds(std::int64_t i, std::int64_t j) const {
     return grid_.log_odds(0, i, j) / grid::kLogOddsScale;
   }
@@ -253,7 +262,7 @@ void print_ultrasonic_agreement() {
       "==\n",
       kReadings, pass().echoes, t.x, t.y);
   for (const std::uint32_t n : {256u, 1024u}) {
-    Pipeline f(n);
+    Pipeline<> f(n);
     NaivePipeline b(n);
     run_pass(f);
     run_pass(b);
@@ -275,10 +284,18 @@ void register_ultrasonic() {
   for (const std::uint32_t n : {256u, 1024u}) {
     const std::string op = "ultrasonic_ipf_n" + std::to_string(n) + "/256";
     benchmark::RegisterBenchmark((op + "/fieldgrid").c_str(), [n](benchmark::State& st) {
-      bench_pass<Pipeline>(st, n);
+      bench_pass<Pipeline<>>(st, n);
     })->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark((op + "/baseline").c_str(), [n](benchmark::State& st) {
       bench_pass<NaivePipeline>(st, n);
+    })->Unit(benchmark::kMicrosecond);
+    // The SIR filter against fieldgrid's own cone model (its baseline) on the same pass.
+    const std::string sir = "ultrasonic_sir_n" + std::to_string(n) + "/256";
+    benchmark::RegisterBenchmark((sir + "/fieldgrid").c_str(), [n](benchmark::State& st) {
+      bench_pass<Pipeline<ism::RangeModel::kFilter>>(st, n);
+    })->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark((sir + "/baseline").c_str(), [n](benchmark::State& st) {
+      bench_pass<Pipeline<ism::RangeModel::kCone>>(st, n);
     })->Unit(benchmark::kMicrosecond);
   }
 }

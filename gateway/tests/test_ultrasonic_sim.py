@@ -128,6 +128,20 @@ def test_mounts_follow_the_pose() -> None:
     assert north.read(Pose(10.0, 20.0, math.pi / 2)).readings[0].range_m == pytest.approx(2.75)
 
 
+def test_headland_edge_scene_puts_posts_and_bales_at_1_to_4_m() -> None:
+    # Heading north along x = 0, the default sideways sensors at x = -1 (left) and +1 (right).
+    sim = UltrasonicSimulator(None, CameraScene.headland_edge(), noise=False)
+    left = [sim.read(Pose(0.0, y - 2.0, 0.0)).readings[2].range_m for y in (8.0, 14.0, 20.0, 26.0)]
+    assert left == pytest.approx([1.0, 2.0, 3.0, 3.8])
+    bales = [c for c in sim.scene.cylinders if c.radius == 0.6]
+    assert len(bales) == 8
+    assert bales[1].y - bales[0].y == pytest.approx(2.0)
+    for y in (10.0, 17.0, 24.0):  # abeam a bale or a gap: the nearest face is 2 m to 2.2 m off
+        r = sim.read(Pose(0.0, y - 2.0, 0.0)).readings[3].range_m
+        assert r is not None
+        assert 2.0 - 1e-9 <= r <= 2.2
+
+
 def test_miss_probability_and_validation() -> None:
     sim = _sim((0.0, 4.0), miss_probability=0.3, seed=1)
     misses = sum(sim.read(Pose()).readings[0].range_m is None for _ in range(1000))

@@ -218,6 +218,9 @@ bool build_ultrasonic(const Config& c, ism::UltrasonicConfig& out, std::string& 
   out.p_occ = u.occupied_probability;
   out.p_free = u.free_probability;
   out.no_echo_clears = u.no_echo_clears;
+  out.model = u.model;
+  out.inject_share = u.inject_share;
+  out.jitter_m = u.jitter_m;
   out.layer = layer_named(c, u.layer);
   if (out.layer < 0) {
     error = not_a_layer("ultrasonic.layer", u.layer);

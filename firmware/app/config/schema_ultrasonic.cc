@@ -15,10 +15,25 @@ std::vector<Row<Config>> ultrasonic_keys() {
       text(
           "ultrasonic.layer", "a layer of grid.layers", "Layer the inverse particle filter writes.",
           [](auto& c) -> auto& { return c.ultrasonic.layer; }),
+      choice("ultrasonic.model", "\"filter\" or \"cone\"",
+             "`\"filter\"`: the SIR inverse particle filter, a particle set per sensor carried "
+             "across its readings; `\"cone\"`: the one-reading Monte-Carlo cone model (the "
+             "baseline, docs/ultrasonic.md).",
+             [](auto& c) -> auto& { return c.ultrasonic.model; },
+             {{"filter", ism::RangeModel::kFilter}, {"cone", ism::RangeModel::kCone}}),
       number(
           "ultrasonic.particles", 1, ism::kMaxParticles, kNone,
-          "Particles drawn per reading (fixed cost per reading).",
+          "Particles per reading (the cone model) or per sensor's set (the filter); fixed "
+          "cost per reading.",
           [](auto& c) -> auto& { return c.ultrasonic.particles; }),
+      number(
+          "ultrasonic.inject_share", 0, 1, kNone,
+          "Filter: share of an echo's particles drawn fresh from its cone (recovers from a "
+          "surface the set has not seen).",
+          [](auto& c) -> auto& { return c.ultrasonic.inject_share; }),
+      number(
+          "ultrasonic.jitter_m", 0, 1, kM, "Filter: 1-sigma roughening of the resampled particles.",
+          [](auto& c) -> auto& { return c.ultrasonic.jitter_m; }),
       number(
           "ultrasonic.reading_rate_hz", 0.1, 100, kHz,
           "Readings a second of each sensor the schedule check plans for.",

@@ -255,8 +255,7 @@ void UltrasonicIpfIsm::count(std::int32_t i, std::int32_t j, double mass) {
 
 template <typename Rng, typename SampleCone>
 double UltrasonicIpfIsm::filter_update(int k, bool echo, double r, double ax, double ay,
-                                       double axis, double sigma_pos_m,
-                                       const grid::SemanticGrid& grid, Rng& rng,
+                                       double axis, const grid::SemanticGrid& grid, Rng& rng,
                                        SampleCone&& sample_cone) {
   const RangeSensorModel& s = config_.sensors[static_cast<std::size_t>(k)];
   const std::uint32_t n = config_.particles;
@@ -301,8 +300,9 @@ double UltrasonicIpfIsm::filter_update(int k, bool echo, double r, double ax, do
   }
   // 2. Weights by the analytic sensor model from the mean pose (the machine's motion since the
   //    last reading is in that pose), normalised to a mean of 1 (no underflow over long runs).
+  //    The range's sigma is the sensor's alone (see sample_pose in insert()).
   const double sigma_r = s.sigma_range_abs_m + s.sigma_range_rel * r;
-  const double inv_2var = 0.5 / (sigma_r * sigma_r + sigma_pos_m * sigma_pos_m + 1e-12);
+  const double inv_2var = 0.5 / (sigma_r * sigma_r + 1e-12);
   const double free_depth = echo ? r - config_.free_margin_sigma * std::sqrt(0.5 / inv_2var)
                                  : (s.no_echo_range_m > 0.0 ? s.no_echo_range_m : s.max_range_m);
   const double hit_gain = config_.p_occ / (1.0 - config_.p_occ) - 1.0;
@@ -435,7 +435,11 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   Xoshiro256 rng(mix(config_.seed, mix(reading.sensor, mix(0, reading.stamp_us))));
   const bool gaussian = s.bearing == BearingModel::kGaussian;
   const double lo = cdf_lo_[reading.sensor], span = cdf_span_[reading.sensor];
-  const bool jitter = config_.sample_pose && (l.l00 + l.l11 + l.l22) > 0.0;
+  // The filter's particles live in the grid's frame, where consecutive poses agree: the pose's
+  // absolute uncertainty moves a whole set, not its particles against each other, so neither
+  // its injected particles nor its weights sample it (the free-space margin still does).
+  const bool jitter =
+      config_.sample_pose && config_.model == RangeModel::kCone && (l.l00 + l.l11 + l.l22) > 0.0;
   // One particle of the one-reading cone model (kCone's every particle, kFilter's injected ones).
   auto sample_cone = [&](Xoshiro256& g, double& px, double& py) {
     const double rho = std::max(0.0, r + sigma_r * normal_quantile(g.open01()));
@@ -460,8 +464,7 @@ std::uint32_t UltrasonicIpfIsm::insert(const sensor::RangeReading& reading,
   };
   double mass = 0.0;  // the echo's occupied mass in the table
   if (config_.model == RangeModel::kFilter) {
-    mass =
-        filter_update(reading.sensor, echo, r, ax, ay, axis, sigma_pos_m, grid, rng, sample_cone);
+    mass = filter_update(reading.sensor, echo, r, ax, ay, axis, grid, rng, sample_cone);
   } else if (echo) {
     std::uint32_t outside = 0;
     for (std::uint32_t k = 0; k < config_.particles; ++k) {

@@ -12,12 +12,14 @@
 //      Particles whose cell left the grid window carry no weight (recycled); with none alive
 //      all N are fresh.
 //   2. weight every particle by the analytic sensor model, seen from the mean pose: inside the
-//      cone at range d, L = 1 + (odds(p_occ) - 1) g, g = exp(-(d - r)^2 / 2 sigma^2) (times
-//      exp(-beta^2 / 2 bearing_sigma^2) with a Gaussian bearing), sigma^2 = sigma_r(r)^2 plus
-//      the pose's position variance; nearer than r - free_margin_sigma sigma the particle
-//      contradicts the echo: L = odds(p_free); outside the cone or shadowed, L = 1 (no
-//      information). A no-echo reading weights the cone up to its free depth by odds(p_free)
-//      and neither resamples nor injects: its weights are carried to the next reading.
+//      cone at range d, L = 1 + (odds(p_occ) - 1) g, g = exp(-(d - r)^2 / 2 sigma_r(r)^2) (times
+//      exp(-beta^2 / 2 bearing_sigma^2) with a Gaussian bearing); nearer than
+//      r - free_margin_sigma sigma_r the particle contradicts the echo: L = odds(p_free);
+//      outside the cone or shadowed, L = 1 (no information). The pose's absolute uncertainty is
+//      not sampled here nor in the injected particles: consecutive poses in the grid's frame
+//      agree, an offset moves the whole set (measured: with it, the HIL drive's peaks trailed
+//      the posts by 0.35-0.65 m). A no-echo reading weights the cone up to its free depth by
+//      odds(p_free) and neither resamples nor injects: its weights are carried to the next reading.
 //   3. embed the density: the echo's reflector is one of the particles near r; cell c gets
 //      p = 0.5 + (p_occ - 0.5) share(c), share(c) = sum_{i in c} w_i g_i / sum_i w_i g_i (the
 //      posterior that the reflector is in c). One echo is one detection of evidence, as in
@@ -124,7 +126,7 @@ struct UltrasonicConfig {
   double p_free = 0.4;             ///< the cone short of the echo, (0, 0.5)
   double free_margin_sigma = 2.0;  ///< free only up to r - k sigma_r (and k sigma of the pose)
   bool no_echo_clears = true;
-  bool sample_pose = true;  ///< particles also sample the pose covariance (x, y, yaw)
+  bool sample_pose = true;  ///< kCone: particles also sample the pose covariance (x, y, yaw)
   std::uint64_t seed = 0x5EED'F1E1'D6A1'D000ull;
   RangeModel model = RangeModel::kFilter;
   double inject_share = 0.2;  ///< kFilter: share of an echo's particles drawn fresh, [0, 1]
@@ -199,8 +201,7 @@ class UltrasonicIpfIsm {
   /// cone particle. Returns the occupied mass counted (0: none near the echo).
   template <typename Rng, typename SampleCone>
   double filter_update(int k, bool echo, double r, double ax, double ay, double axis,
-                       double sigma_pos_m, const grid::SemanticGrid& grid, Rng& rng,
-                       SampleCone&& sample_cone);
+                       const grid::SemanticGrid& grid, Rng& rng, SampleCone&& sample_cone);
   std::uint32_t hash(std::int32_t i, std::int32_t j) const;
 
   UltrasonicConfig config_;

@@ -12,7 +12,9 @@ A flat field (ground plane z = 0) with:
   on x = 0 (the scenarios' first pass drives in it), 1.8 m apart, 0.4 m wide, every 18 m;
 * the **bare headland** around the crop area (ground);
 * **standing cylinders** (:class:`Cylinder`): people by default (radius 0.25 m, height 1.8 m,
-  class 4), or posts with another class, standing on the ground anywhere (also in the crop).
+  class 4), or posts with another class, standing on the ground anywhere (also in the crop);
+  :meth:`CameraScene.headland_edge` builds a row of round bales standing on end and a line of
+  fence posts beside a north-running pass (the ultrasonic filter's drive, docs/ultrasonic.md).
 
 Label classes (the ids the camera sends and the daemon's ``[[camera.classes]]`` must use):
 
@@ -197,6 +199,32 @@ class CameraScene:
         """The default scene (or ``kwargs``' changes) with a person at each (x, y)."""
         people = tuple(Cylinder(x, y) for x, y in positions)
         return cls(cylinders=people, **kwargs)  # type: ignore[arg-type]
+
+    @classmethod
+    def headland_edge(
+        cls,
+        *,
+        posts: tuple[tuple[float, float], ...] = ((-2.1, 8.0), (-3.1, 14.0), (-4.1, 20.0),
+                                                  (-4.9, 26.0)),
+        post_radius_m: float = 0.1,
+        bale_x: float = 3.6,
+        bale_y: tuple[float, float] = (10.0, 24.0),
+        bale_pitch_m: float = 2.0,
+        bale_radius_m: float = 0.6,
+        **kwargs: object,
+    ) -> CameraScene:
+        """Fence posts and a row of round bales (class obstacle, 1.2 m high) beside a pass.
+
+        Posts of ``post_radius_m`` at ``posts``; bales along x = ``bale_x`` from ``bale_y[0]``
+        to ``bale_y[1]``, every ``bale_pitch_m``. The defaults, beside a pass north along
+        x = 0 with sensors 1 m either side of it: posts 1, 2, 3 and 3.8 m left of the left
+        sensor, the bales' faces 2 m right of the right one, 0.8 m gaps between them.
+        """
+        cyl = [Cylinder(x, y, post_radius_m, 1.2, LABEL_OBSTACLE) for x, y in posts]
+        n = int((bale_y[1] - bale_y[0]) / bale_pitch_m + 1e-9) + 1
+        cyl += [Cylinder(bale_x, bale_y[0] + k * bale_pitch_m, bale_radius_m, 1.2, LABEL_OBSTACLE)
+                for k in range(n)]
+        return cls(cylinders=tuple(cyl), **kwargs)  # type: ignore[arg-type]
 
     @property
     def people(self) -> tuple[Cylinder, ...]:

@@ -1,0 +1,141 @@
+"""The SIR inverse particle filter against the one-reading cone model, on the real daemon: the
+same drives past fence posts and a row of round bales at 1-4 m (``CameraScene.headland_edge``),
+seen by the simulator's four cones (the same noise seeds), mapped with
+``ultrasonic.model = "filter"`` and with ``"cone"``. The filter converges where the cone model
+does not and leaves less false occupied area, at the cone model's peak position error. See
+docs/ultrasonic.md ("Filter against cone")."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+from test_fig3_lidar import read_dump
+from test_foundation import claimed
+
+from conftest import Daemon
+from fieldgrid.protocol import bus as fgbus
+from fieldgrid.sim.camera_world import CameraScene, Cylinder
+from fieldgrid.sim.geometry import Straight
+from fieldgrid.sim.tractor import Simulator
+from fieldgrid.sim.ultrasonic import DEFAULT_MOUNTS, UltrasonicSimulator
+
+RESOLUTION_M = 0.1
+DRIVE_M = 32.0
+SPEED_MPS = 2.0
+SCENE = CameraScene.headland_edge()
+SENSORS = "".join(
+    f"[[ultrasonic.sensors]]\nmount_x_m = {m.x}\nmount_y_m = {m.y}\n"
+    f"mount_yaw_deg = {math.degrees(m.yaw)}\nhalf_angle_deg = {math.degrees(m.half_angle)}\n"
+    f"max_range_m = {m.max_range_m}\nsigma_range_m = {m.sigma_range_m}\n"
+    f"sigma_range_relative = {m.sigma_range_relative}\n"
+    for m in DEFAULT_MOUNTS)
+
+
+def config(model: str) -> str:
+    return f"""
+[grid]
+resolution_m = {RESOLUTION_M}
+size_cells = 512
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "obstacle"
+[ultrasonic]
+enabled = true
+layer = "obstacle"
+model = "{model}"
+{SENSORS}"""
+
+
+CLAIMS_OCCUPIED = round(math.log(0.55 / 0.45) * 1024)  # log-odds of p = 0.55, the grid's scale
+OCCUPIED = 2
+
+
+def surface_distance(x: float, y: float) -> tuple[float, Cylinder]:
+    """Signed distance to the nearest cylinder's surface (negative inside) and that cylinder."""
+    best = min(SCENE.cylinders, key=lambda c: math.hypot(x - c.x, y - c.y) - c.radius)
+    return math.hypot(x - best.x, y - best.y) - best.radius, best
+
+
+@dataclass
+class Figures:
+    peak_error_m: float  # mean over the objects: their highest cell's distance to the surface
+    worst_peak_error_m: float
+    false_area_m2: float  # p >= 0.55 farther than 0.25 m outside every surface
+    converged_per_m: float  # occupied cells within 0.15 m of a surface, per metre driven
+
+
+def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
+          open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> Figures:
+    dump = tmp_path / f"grid-{model}-{seed}.bin"
+    d = start_daemon(config(model), extra_args=["--dump-grid", str(dump)])
+    claimed(d)
+    sensor = fgbus.open_bus({"interface": "udp_multicast", "channel": "239.74.163.3"})
+    sim = Simulator(open_peer_bus(), time_scale=1.0, speed_mps=SPEED_MPS, sync_switches=False)
+    cones = UltrasonicSimulator(sensor, scene=SCENE, seed=seed)
+    sim.claim_addresses()
+    sim.stand(1.0)  # fieldgridd learns its sources first
+    cones.start(sim.pose_at_time)
+    try:
+        sim.drive([Straight(DRIVE_M, 0)])
+        sim.stand(0.5)
+    finally:
+        cones.stop()
+        sensor.shutdown()
+    assert d.stop() == 0
+    assert cones.echoes_sent >= 100, cones.echoes_sent  # 124 seen
+
+    (i0, j0, side, res), layers = read_dump(dump)
+    obstacle = layers["obstacle"]
+    peak: dict[Cylinder, tuple[int, float]] = {}
+    false_cells = converged = 0
+    for row in range(math.floor(4.0 / res) - j0, math.floor(30.0 / res) - j0):
+        for col in range(math.floor(-6.0 / res) - i0, math.floor(6.0 / res) - i0):
+            k = row * side + col
+            x, y = (i0 + col + 0.5) * res, (j0 + row + 0.5) * res
+            dist, cyl = surface_distance(x, y)
+            value = obstacle.log_odds[k]
+            if dist <= 1.0 and value > peak.get(cyl, (0, 0.0))[0]:
+                peak[cyl] = (value, abs(dist))
+            if value >= CLAIMS_OCCUPIED and dist > 0.25:
+                false_cells += 1
+            if obstacle.states[k] == OCCUPIED and dist <= 0.15:
+                converged += 1
+    errors = [peak[c][1] if c in peak else 1.0 for c in SCENE.cylinders]
+    return Figures(sum(errors) / len(errors), max(errors), false_cells * res * res,
+                   converged / DRIVE_M)
+
+
+def mean(runs: list[Figures]) -> Figures:
+    n = len(runs)
+    return Figures(sum(f.peak_error_m for f in runs) / n, max(f.worst_peak_error_m for f in runs),
+                   sum(f.false_area_m2 for f in runs) / n, sum(f.converged_per_m for f in runs) / n)
+
+
+SEEDS = (11, 12)
+
+
+def test_the_filter_converges_with_less_false_area_than_the_cone_model(
+        start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
+        tmp_path: Path) -> None:
+    cone = mean([drive("cone", s, start_daemon, open_peer_bus, tmp_path) for s in SEEDS])
+    filt = mean([drive("filter", s, start_daemon, open_peer_bus, tmp_path) for s in SEEDS])
+    print(f"\n{len(SCENE.cylinders)} objects, {DRIVE_M:.0f} m at {SPEED_MPS} m/s, means of "
+          f"{len(SEEDS)} drives")
+    for name, f in (("cone", cone), ("filter", filt)):
+        print(f"{name:6}: peak error {f.peak_error_m:.3f} m (worst {f.worst_peak_error_m:.2f}), "
+              f"false occupied {f.false_area_m2:.2f} m2, converged {f.converged_per_m:.2f} "
+              "cells/m")
+    print(f"filter / cone: peak error {filt.peak_error_m / cone.peak_error_m:.2f}, false "
+          f"occupied {filt.false_area_m2 / max(cone.false_area_m2, 1e-9):.2f}, converged "
+          f"{filt.converged_per_m / max(cone.converged_per_m, 1e-9):.2f}")
+    # The cone model's arcs never reach the occupied state on this drive; the filter's do.
+    assert cone.converged_per_m <= 0.1
+    assert filt.converged_per_m >= 0.5
+    assert filt.false_area_m2 <= 0.95 * cone.false_area_m2
+    # Peaks: on par (measured 0.12-0.20 m either way, run to run; a cell is 0.1 m).
+    assert filt.peak_error_m <= cone.peak_error_m + 0.05
