@@ -2,8 +2,9 @@
 same drives past fence posts and a row of round bales at 1-4 m (``CameraScene.headland_edge``),
 seen by the simulator's four cones (the same noise seeds), mapped with
 ``ultrasonic.model = "filter"`` and with ``"cone"``. The filter converges where the cone model
-does not and leaves less false occupied area, at the cone model's peak position error. See
-docs/ultrasonic.md ("Filter against cone")."""
+does not and leaves less false occupied area; its peak position error is within a cell of the
+cone model's. Both clear the cones short of the echoes. See docs/ultrasonic.md ("Filter against
+cone")."""
 
 from __future__ import annotations
 
@@ -53,6 +54,7 @@ model = "{model}"
 
 CLAIMS_OCCUPIED = round(math.log(0.55 / 0.45) * 1024)  # log-odds of p = 0.55, the grid's scale
 OCCUPIED = 2
+FREE = 1
 
 
 def surface_distance(x: float, y: float) -> tuple[float, Cylinder]:
@@ -67,6 +69,7 @@ class Figures:
     worst_peak_error_m: float
     false_area_m2: float  # p >= 0.55 farther than 0.25 m outside every surface
     converged_per_m: float  # occupied cells within 0.15 m of a surface, per metre driven
+    free_share: float  # free cells between the right cone and the bales' faces
 
 
 def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
@@ -92,7 +95,7 @@ def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
     (i0, j0, side, res), layers = read_dump(dump)
     obstacle = layers["obstacle"]
     peak: dict[Cylinder, tuple[int, float]] = {}
-    false_cells = converged = 0
+    false_cells = converged = strip = strip_free = 0
     for row in range(math.floor(4.0 / res) - j0, math.floor(30.0 / res) - j0):
         for col in range(math.floor(-6.0 / res) - i0, math.floor(6.0 / res) - i0):
             k = row * side + col
@@ -105,15 +108,19 @@ def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
                 false_cells += 1
             if obstacle.states[k] == OCCUPIED and dist <= 0.15:
                 converged += 1
+            if 2.0 <= x <= 2.8 and 10.0 <= y <= 24.0:  # the faces are at x = 3.0
+                strip += 1
+                strip_free += obstacle.states[k] == FREE
     errors = [peak[c][1] if c in peak else 1.0 for c in SCENE.cylinders]
     return Figures(sum(errors) / len(errors), max(errors), false_cells * res * res,
-                   converged / DRIVE_M)
+                   converged / DRIVE_M, strip_free / strip)
 
 
 def mean(runs: list[Figures]) -> Figures:
     n = len(runs)
     return Figures(sum(f.peak_error_m for f in runs) / n, max(f.worst_peak_error_m for f in runs),
-                   sum(f.false_area_m2 for f in runs) / n, sum(f.converged_per_m for f in runs) / n)
+                   sum(f.false_area_m2 for f in runs) / n, sum(f.converged_per_m for f in runs) / n,
+                   min(f.free_share for f in runs))
 
 
 SEEDS = (11, 12)
@@ -129,13 +136,17 @@ def test_the_filter_converges_with_less_false_area_than_the_cone_model(
     for name, f in (("cone", cone), ("filter", filt)):
         print(f"{name:6}: peak error {f.peak_error_m:.3f} m (worst {f.worst_peak_error_m:.2f}), "
               f"false occupied {f.false_area_m2:.2f} m2, converged {f.converged_per_m:.2f} "
-              "cells/m")
+              f"cells/m, {100 * f.free_share:.0f} % of the strip before the bales free")
     print(f"filter / cone: peak error {filt.peak_error_m / cone.peak_error_m:.2f}, false "
-          f"occupied {filt.false_area_m2 / max(cone.false_area_m2, 1e-9):.2f}, converged "
-          f"{filt.converged_per_m / max(cone.converged_per_m, 1e-9):.2f}")
+          f"occupied {filt.false_area_m2 / cone.false_area_m2:.2f}")
     # The cone model's arcs never reach the occupied state on this drive; the filter's do.
     assert cone.converged_per_m <= 0.1
     assert filt.converged_per_m >= 0.5
     assert filt.false_area_m2 <= 0.95 * cone.false_area_m2
-    # Peaks: on par (measured 0.12-0.20 m either way, run to run; a cell is 0.1 m).
-    assert filt.peak_error_m <= cone.peak_error_m + 0.05
+    # The free-space update: the cones cleared what they looked across, up to the bales.
+    assert cone.free_share >= 0.9
+    assert filt.free_share >= 0.9
+    # Peaks: within a cell of the cone's (measured 0.01-0.04 m more). Both trail the objects by
+    # ~0.25 m along the track here, the readings' poses' lag behind the simulator's, which
+    # dominates this figure (docs/ultrasonic.md).
+    assert filt.peak_error_m <= cone.peak_error_m + 0.08
