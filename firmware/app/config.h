@@ -160,6 +160,7 @@ struct LidarSettings {
   double obstacle_min_height_m = 1.2;
   double truncation_sigma = 3.0;
   std::uint16_t max_cells_per_splat = 64;
+  bool clip_occluded = true;  ///< visibility-aware splat (ism::DownwardConfig)
 };
 
 /// One [[ultrasonic.sensors]] table: the n-th is sensor index n of the reading frames.

@@ -112,7 +112,7 @@ bool LidarChannel::step(GridWriter& writer) {
       if (patches_[l] != nullptr)
         patches_[l]->reset(static_cast<std::uint8_t>(l));  // splats overlap
     }
-    downward_->begin(s.pose, grid, patches_);
+    downward_->begin(*s.scan, s.pose, grid, patches_);
     mapping_ = true;
     next_beam_ = 0;
   }

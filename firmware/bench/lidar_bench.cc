@@ -52,7 +52,7 @@ class DownwardPipeline {
     for (std::size_t l = 0; l < set_.size(); ++l) {
       if (set_[l] != nullptr) set_[l]->reset(static_cast<std::uint8_t>(l));
     }
-    ism_.begin(pose, grid_, set_);
+    ism_.begin(scan, pose, grid_, set_);
     ism_.add_beams(scan, 0, beams);
     ism_.finish();
     for (const IsmPatch* p : set_) {

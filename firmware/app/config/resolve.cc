@@ -136,6 +136,7 @@ bool build_lidar_downward(const Config& c, ism::DownwardConfig& out, std::string
   out.model = l.model;
   out.truncation_sigma = l.truncation_sigma;
   out.max_cells_per_splat = l.max_cells_per_splat;
+  out.clip_occluded = l.clip_occluded;
   out.height.enabled = l.classify_by_height;
   out.height.ground_z_m = l.ground_z_m;
   out.height.crop_min_m = l.crop_min_height_m;

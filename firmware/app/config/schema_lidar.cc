@@ -135,6 +135,12 @@ std::vector<Row<Config>> lidar_model_keys() {
           "lidar.max_cells_per_splat", 1, 1024, kCells,
           "Cap on the cells one beam writes; beam_count x cap must fit one patch (65536).",
           [](auto& c) -> auto& { return c.lidar.max_cells_per_splat; }),
+      flag(
+          "lidar.clip_occluded",
+          "Downward: a splat writes no cell past an occlusion gap of its scan line (the shadow "
+          "behind a crop row: unseen, so no class there); off spreads every point's class over "
+          "its whole covariance ellipse.",
+          [](auto& c) -> auto& { return c.lidar.clip_occluded; }),
   };
 }
 

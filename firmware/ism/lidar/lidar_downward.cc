@@ -193,6 +193,15 @@ DownwardLidarIsm::DownwardLidarIsm(const DownwardConfig& config)
       seen = seen || layers_[static_cast<std::size_t>(m)] == e.layer;
     if (!seen) layers_[static_cast<std::size_t>(layer_count_++)] = e.layer;
   }
+  const LidarGeometry& g = config_.geometry;
+  cos_gamma_.resize(g.beam_count);
+  sin_gamma_.resize(g.beam_count);
+  for (std::uint32_t b = 0; b < g.beam_count; ++b) {
+    const double gamma = g.start_angle_rad + static_cast<double>(b) * g.angle_increment_rad;
+    cos_gamma_[b] = std::cos(gamma);
+    sin_gamma_[b] = std::sin(gamma);
+  }
+  span_.resize(sensor::kMaxLidarBeams);
   detail::splat_exp_table();  // built here, not in the first scan
   const std::size_t slots = std::size_t{kMergeSide} * kMergeSide;
   merge_keys_.resize(slots);
@@ -224,7 +233,14 @@ PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m,
 PointEstimate DownwardLidarIsm::estimate(std::uint32_t beam, double range_m, const Frame& f) const {
   const LidarGeometry& g = config_.geometry;
   const double gamma = g.start_angle_rad + static_cast<double>(beam) * g.angle_increment_rad;
-  const BeamTrig a{range_m, cos_phi_, sin_phi_, std::cos(gamma), std::sin(gamma), cos_xi_, sin_xi_};
+  const bool known = beam < cos_gamma_.size();
+  const BeamTrig a{range_m,
+                   cos_phi_,
+                   sin_phi_,
+                   known ? cos_gamma_[beam] : std::cos(gamma),
+                   known ? sin_gamma_[beam] : std::sin(gamma),
+                   cos_xi_,
+                   sin_xi_};
   const Eigen::Vector3d p_base = rz_mount_ * eq3_point(a) + t_mount_;
   PointEstimate e;
   e.p_odom = f.r * p_base + f.pose.pose.position;
@@ -294,10 +310,11 @@ std::uint32_t complement_key(bool evidence, double p) {
 
 }  // namespace
 
-/// Per beam: its target and its class probability.
+/// Per beam: its target, its class probability and its visible span.
 struct DownwardLidarIsm::BeamTarget {
   int own = 0;
   double pc = 0.5;
+  VisibleSpan span;
 };
 
 inline void DownwardLidarIsm::visit(std::int64_t i, std::int64_t j, double w, const BeamTarget& k) {
@@ -433,6 +450,9 @@ void DownwardLidarIsm::splat(const PointEstimate& e, const BeamTarget& bk) {
   double* const best = merge_p_.data() + own;
   const auto stride = static_cast<std::size_t>(layer_count_);
   std::uint32_t merges = 0, outside = 0;
+  const bool clip = std::isfinite(bk.span.lo_m);
+  const double nx = scan_dir_x_, ny = scan_dir_y_;
+  const double v_lo = bk.span.lo_m, v_hi = bk.span.hi_m;
   constexpr double kExactMargin = 1e-9;  // k^2 - d^2 below which w > 0 takes splat_exp
   const std::int64_t reach = std::max(j_hi - jc, jc - j_lo);
   for (std::int64_t r = 0; r <= reach; ++r) {
@@ -465,6 +485,32 @@ void DownwardLidarIsm::splat(const PointEstimate& e, const BeamTarget& bk) {
       if (lo > hi) continue;
       double d2_hi = hi == lo ? d2_lo : d2_of(hi);
       while (hi > lo && !member(d2_hi)) d2_hi = d2_of(--hi);
+      const bool grazing = k2 - d2_lo < kExactMargin || k2 - d2_hi < kExactMargin;
+      if (clip) {
+        // The visible cells of the run: v is linear in i, so they are a run too; its ends by
+        // arithmetic, then settled by cell_visible's own test (the rounding of the division).
+        const double vy = ny * (oy + (static_cast<double>(j) + 0.5) * res);
+        auto visible = [&](std::int64_t i) {
+          const double v = nx * (ox + (static_cast<double>(i) + 0.5) * res) + vy;
+          return v >= v_lo && v <= v_hi;
+        };
+        if (nx == 0.0) {
+          if (!visible(lo)) continue;
+        } else {
+          double ia = ((v_lo - vy) / nx - ox) * inv_res - 0.5;
+          double ib = ((v_hi - vy) / nx - ox) * inv_res - 0.5;
+          if (ia > ib) std::swap(ia, ib);
+          const double lim_lo = static_cast<double>(lo) - 2.0,
+                       lim_hi = static_cast<double>(hi) + 2.0;
+          ia = ia > lim_lo ? ia : lim_lo;  // also takes an infinite bound
+          ib = ib < lim_hi ? ib : lim_hi;
+          lo = std::max(lo, detail::ceil_i64(ia) - 1);
+          hi = std::min(hi, detail::floor_i64(ib) + 1);
+          while (lo <= hi && !visible(lo)) ++lo;
+          while (hi >= lo && !visible(hi)) --hi;
+          if (lo > hi) continue;
+        }
+      }
       const std::int64_t skip = j == jc ? ic : hi + 1;  // the centre cell, visited first
       const bool row_inside = j >= wj0 && j <= wj1;
       const std::uint32_t row_slot = (static_cast<std::uint32_t>(j) & (kMergeSide - 1))
@@ -479,7 +525,7 @@ void DownwardLidarIsm::splat(const PointEstimate& e, const BeamTarget& bk) {
         double& x = best[slot * stride];
         x = x > p ? x : p;
       };
-      if (k2 - d2_lo < kExactMargin || k2 - d2_hi < kExactMargin) {
+      if (grazing) {
         // A row grazing the boundary: cell by cell, as splat_gaussian.
         for (std::int64_t i = lo; i <= hi; ++i) {
           const double d2 = d2_of(i);
@@ -539,8 +585,8 @@ void DownwardLidarIsm::splat(const PointEstimate& e, const BeamTarget& bk) {
   outside_ += outside;
 }
 
-void DownwardLidarIsm::begin(const pose::PoseEstimate& pose, const grid::SemanticGrid& grid,
-                             const PatchSet& patches) {
+void DownwardLidarIsm::begin(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
+                             const grid::SemanticGrid& grid, const PatchSet& patches) {
   if (open_) finish();
   if (!pose.valid) {
     counters_.pose_invalid.inc();
@@ -568,6 +614,90 @@ void DownwardLidarIsm::begin(const pose::PoseEstimate& pose, const grid::Semanti
   }
   merges_ = claimed_ = used_ = 0;
   outside_ = written_ = full_ = 0;
+  find_visible_spans(scan);
+}
+
+bool DownwardLidarIsm::usable_return(const sensor::LidarScan& scan, std::uint32_t k,
+                                     std::uint32_t& index, double& range_m) const {
+  const sensor::LidarBeam& beam = scan.beams[k];
+  index = static_cast<std::uint32_t>(scan.first_beam) + k;
+  range_m = beam.range_m();
+  return beam.status == sensor::BeamStatus::kValid && index < config_.geometry.beam_count &&
+         range_m >= config_.geometry.min_range_m && range_m <= config_.geometry.max_range_m;
+}
+
+void DownwardLidarIsm::find_visible_spans(const sensor::LidarScan& scan) {
+  const std::uint32_t n =
+      scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
+  for (std::uint32_t k = 0; k < n; ++k) span_[k] = VisibleSpan{};
+  scan_dir_x_ = scan_dir_y_ = 0.0;
+  if (!config_.clip_occluded || config_.model == ErrorModel::kNone) return;
+  // The scanner's axes in odom: beams u(gamma) = m (cos gamma, sin gamma, 0); the scan plane's
+  // normal is m e_z, gamma grows along m e_y.
+  const Eigen::Matrix3d m = frame_.r * rz_mount_ * rotation_rpy(mount_.xi_rad, 0.0, 0.0) *
+                            rotation_rpy(0.0, mount_.phi_rad, 0.0);  // Rx(xi) Ry(phi): Eq. 3
+  const Eigen::Vector3d normal = m.col(2), ahead = m.col(1);
+  double nx = -normal.y(), ny = normal.x();
+  const double len = std::hypot(nx, ny);
+  if (!(len > 1e-6)) return;  // a horizontal scan plane: no line on the ground
+  const double sign =
+      (nx * ahead.x() + ny * ahead.y()) * config_.geometry.angle_increment_rad < 0.0 ? -1.0 : 1.0;
+  nx *= sign / len;
+  ny *= sign / len;
+  const Eigen::Vector3d o = frame_.r * t_mount_ + frame_.pose.pose.position;
+  const double noise3 = 3.0 * config_.geometry.noise.sigma_s_m;
+  const double floor_m = lattice_.resolution_m;
+  const double half_step = 0.5 * std::fabs(config_.geometry.angle_increment_rad);
+  // The previous return: its beam, point on the line and line terms (none: prev = n).
+  std::uint32_t prev = n;
+  double v_prev = 0.0, z_prev = 0.0, g_prev = 0.0, c_prev = 0.0;
+  bool down_prev = false;
+  for (std::uint32_t k = 0; k < n; ++k) {
+    std::uint32_t index = 0;
+    double range = 0.0;
+    if (!usable_return(scan, k, index, range)) continue;
+    const double cg = cos_gamma_[index], sg = sin_gamma_[index];
+    const Eigen::Vector3d u = m * Eigen::Vector3d(cg, sg, 0.0);
+    const Eigen::Vector3d du = m * Eigen::Vector3d(-sg, cg, 0.0);  // d u / d gamma
+    const Eigen::Vector3d p = o + range * u;
+    const double v = nx * p.x() + ny * p.y();
+    const double c = nx * u.x() + ny * u.y();
+    const bool down = u.z() < -1e-9;
+    const double g = down ? c / -u.z() : 0.0;
+    // The return's footprint: half the way to its neighbours' rays on a horizontal surface at
+    // its height, (z_sensor - z) |dg/dgamma| |increment| / 2 either side.
+    const double dg =
+        down ? ((nx * du.x() + ny * du.y()) * -u.z() + c * du.z()) / (u.z() * u.z()) : 0.0;
+    const double foot = (o.z() - p.z()) * std::fabs(dg) * half_step;
+    VisibleSpan& own = span_[k];
+    own = VisibleSpan{v - foot, v + foot};
+    if (prev < n) {
+      bool gap = false;
+      if (down && down_prev) {
+        const double z_low = p.z() < z_prev ? p.z() : z_prev;
+        const double expected = (o.z() - z_low) * (g - g_prev);
+        const double tol = std::max(floor_m, noise3 * std::sqrt(c * c + c_prev * c_prev));
+        gap = v - v_prev > expected + tol;
+      }
+      if (gap) {
+        counters_.occlusion_gaps.inc();
+      } else {  // neighbours: each reaches the other's point
+        VisibleSpan& before = span_[prev];
+        before.lo_m = v < before.lo_m ? v : before.lo_m;
+        before.hi_m = v > before.hi_m ? v : before.hi_m;
+        own.lo_m = v_prev < own.lo_m ? v_prev : own.lo_m;
+        own.hi_m = v_prev > own.hi_m ? v_prev : own.hi_m;
+      }
+    }
+    prev = k;
+    v_prev = v;
+    z_prev = p.z();
+    g_prev = g;
+    c_prev = c;
+    down_prev = down;
+  }
+  scan_dir_x_ = nx;
+  scan_dir_y_ = ny;
 }
 
 void DownwardLidarIsm::add_beams(const sensor::LidarScan& scan, std::uint32_t k_begin,
@@ -578,15 +708,14 @@ void DownwardLidarIsm::add_beams(const sensor::LidarScan& scan, std::uint32_t k_
       scan.beam_count < sensor::kMaxLidarBeams ? scan.beam_count : sensor::kMaxLidarBeams;
   for (std::uint32_t k = k_begin; k < k_end && k < n; ++k) {
     const sensor::LidarBeam& beam = scan.beams[k];
-    const std::uint32_t index = static_cast<std::uint32_t>(scan.first_beam) + k;
-    if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
-      counters_.beams_missing.inc();
-      continue;
-    }
-    const double range = beam.range_m();
-    if (beam.status != sensor::BeamStatus::kValid || range < g.min_range_m ||
-        range > g.max_range_m) {
-      counters_.beams_no_return.inc();
+    std::uint32_t index = 0;
+    double range = 0.0;
+    if (!usable_return(scan, k, index, range)) {
+      if (beam.status == sensor::BeamStatus::kMissing || index >= g.beam_count) {
+        counters_.beams_missing.inc();
+      } else {
+        counters_.beams_no_return.inc();
+      }
       continue;
     }
     const PointEstimate e = estimate(index, range, frame_);
@@ -601,6 +730,7 @@ void DownwardLidarIsm::add_beams(const sensor::LidarScan& scan, std::uint32_t k_
     BeamTarget bk;
     bk.own = own;
     bk.pc = p_of_class_[cls];
+    bk.span = span_[k];
     if (config_.model == ErrorModel::kNone) {
       const grid::Lattice& lat = lattice_;
       visit(
@@ -631,7 +761,7 @@ std::uint32_t DownwardLidarIsm::finish() {
 std::uint32_t DownwardLidarIsm::insert(const sensor::LidarScan& scan,
                                        const pose::PoseEstimate& pose,
                                        const grid::SemanticGrid& grid, const PatchSet& patches) {
-  begin(pose, grid, patches);
+  begin(scan, pose, grid, patches);
   add_beams(scan, 0, scan.beam_count);
   return finish();
 }

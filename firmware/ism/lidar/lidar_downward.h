@@ -48,6 +48,32 @@
 // class layer only. Evidence layers get the least-committed mass with BetP(O) = p:
 // m(O) = max(0, 2p - 1), m(F) = max(0, 1 - 2p).
 //
+// ## Visibility (clip_occluded, default on)
+// The splat spreads a return's class over the posterior of its point. Most of that spread is
+// common to the whole scan (mount angles, attitude, pose move every return together); relative
+// to each other the returns of one scan are placed to the range noise. So across the scan line
+// the scan itself says where each class is seen: a return speaks for the line only up to its
+// neighbours' points (they saw the cells beyond), and where the scan saw nothing (the shadow
+// behind a crop row) for no one. Along the track nothing in the scan observes the
+// displacement: the splat keeps its full extent there, and that is the density gain of Fig. 3.
+// Per scan (begin()), the returns are taken in beam order along the line: v = n . p_xy, n the
+// direction in which the scan plane meets any horizontal surface (e_z x the plane's normal,
+// signed so that v grows with the beam index). Consecutive returns a, b are NEIGHBOURS unless
+// b lies farther along the line than a horizontal surface at the lower of their heights
+// would put it by more than the range noise explains:
+//   v_b - v_a > (z_sensor - z_low) (g_b - g_a) + max(res, 3 sigma_S sqrt(c_a^2 + c_b^2)),
+// g = (n . u_xy) / -u_z and c = n . u_xy for a beam's unit direction u: an occlusion gap (the
+// lower surface between them was hidden: a row's far edge, then the ground beyond its shadow).
+// A return's span is its footprint (half the way to its neighbours' rays on a horizontal
+// surface at its height), widened to the points of its neighbours; its splat writes only the
+// cells whose centre lies in the span (the strip of the line's normal through it). The cell of
+// the point itself always gets the point's class, as in the sparse map. Effect: no class in a
+// row's shadow, and a row face's returns (all at one v, ~1 m along the track) no longer lay a
+// crop band over the ground in front of the face; the span cut along the covariance's
+// regression direction (the displaced line) was tried and spilled more (docs/lidar.md).
+// Cost: one pass over the scan in begin() (two 3x3 products, a division and a square root per
+// return; 16 bytes per beam held) and per splat row one clip of its run by arithmetic.
+//
 // ErrorModel::kNone writes only the cell of the measured point (the sparse baseline of Fig. 3).
 #pragma once
 
@@ -56,6 +82,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -129,6 +156,7 @@ struct DownwardConfig {
   OtherLayers other_layers = OtherLayers::kComplement;
   double truncation_sigma = 3.0;           ///< k, in sigmas (Mahalanobis)
   std::uint16_t max_cells_per_splat = 64;  ///< N, including the peak cell
+  bool clip_occluded = true;               ///< the visibility-aware splat (Visibility above)
 };
 
 /// The propagated estimate of one beam's point.
@@ -153,6 +181,14 @@ class DownwardLidarIsm {
     core::Counter patch_full;          ///< entries a full patch refused
     core::Counter splat_cells;         ///< splat cells inside the window (before the merge)
     core::Counter cells_merged;        ///< of those: folded into a cell the scan already had
+    core::Counter occlusion_gaps;      ///< gaps between consecutive returns (clip_occluded)
+  };
+
+  /// The stretch lo_m <= v <= hi_m of the scan line (v = n . xy, n of Visibility above)
+  /// whose cells a beam's splat may write.
+  struct VisibleSpan {
+    double lo_m = -std::numeric_limits<double>::infinity();
+    double hi_m = std::numeric_limits<double>::infinity();
   };
 
   /// Checks a configuration; false and a message naming the field otherwise. Start-up only.
@@ -170,23 +206,21 @@ class DownwardLidarIsm {
   std::uint8_t classify(const sensor::LidarBeam& beam, const Eigen::Vector3d& p_odom) const;
 
   /// Splats every usable beam of `scan` at `pose` into `patches[layer]` (appends; the caller
-  /// resets before and fuses after, one patch per layer per scan): begin(pose, grid, patches),
-  /// add_beams(scan, 0, scan.beam_count), finish(). Cells outside `grid`'s window are skipped;
-  /// layer kinds (log-odds / evidence) come from grid.spec().
-  /// Overlapping splats of the scan are merged before they reach the patches: per cell and
-  /// layer only the value SemanticGrid::fuse would pick (most informative, ties the larger) is
-  /// written, so the fused map is the same as with every splat cell appended, from ~8x fewer
-  /// entries at 2 cm (see the merge below). A merge-cache collision writes the older cell out
-  /// early; fuse resolves such a repeat as before, so the cache size bounds memory, never
-  /// correctness.
-  /// Cost per beam: constant (~ 0.3 k flops) + per splat row a square root and two table
-  /// exps + at most max_cells_per_splat cells x (two multiplies, one double max); kNone: one
-  /// cell. Then one entry per merged cell and layer. No allocation. validate() guarantees
-  /// beam_count x max_cells_per_splat fits one patch, so a scan never overflows.
-  /// Measured (shared 2-core AMD EPYC host, one core pinned, Release; the Fig. 3 workload of
-  /// docs/performance.md: 541 beams, 2 cm cells, cap 121 reached by every splat, 2 class
-  /// layers with complement): see docs/performance.md, "LiDAR ISMs".
-  /// Returns the number of patch entries written.
+  /// resets before and fuses after, one patch per layer per scan): begin(scan, pose, grid,
+  /// patches), add_beams(scan, 0, scan.beam_count), finish(). Cells outside `grid`'s window are
+  /// skipped; layer kinds (log-odds / evidence) come from grid.spec(). Overlapping splats of the
+  /// scan are merged before they reach the patches: per cell and layer only the value
+  /// SemanticGrid::fuse would pick (most informative, ties the larger) is written, so the fused map
+  /// is the same as with every splat cell appended, from ~8x fewer entries at 2 cm (see the merge
+  /// below). A merge-cache collision writes the older cell out early; fuse resolves such a repeat
+  /// as before, so the cache size bounds memory, never correctness. Cost per beam: constant (~ 0.3
+  /// k flops) + per splat row a square root and two table exps + at most max_cells_per_splat cells
+  /// x (two multiplies, one double max); kNone: one cell. Then one entry per merged cell and layer.
+  /// No allocation. validate() guarantees beam_count x max_cells_per_splat fits one patch, so a
+  /// scan never overflows. Measured (shared 2-core AMD EPYC host, one core pinned, Release; the
+  /// Fig. 3 workload of docs/performance.md: 541 beams, 2 cm cells, cap 121 reached by every splat,
+  /// 2 class layers with complement): see docs/performance.md, "LiDAR ISMs". Returns the number of
+  /// patch entries written.
   std::uint32_t insert(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
                        const grid::SemanticGrid& grid, const PatchSet& patches);
 
@@ -194,14 +228,15 @@ class DownwardLidarIsm {
   /// map is the same however the beams are split (the merge cache persists between calls).
   /// begin() takes what is per scan: it copies `pose` and `grid`'s window and lattice (so a
   /// recenter between calls changes nothing here: cells outside the window at begin stay
-  /// skipped) and keeps the pointers of `patches`. Until finish() returns, those patches must
-  /// stay alive and must not be reset or fused: add_beams writes slot collisions into them
-  /// and finish() the rest. A begin() while a scan is open finishes that scan first.
-  /// An invalid pose counts pose_invalid, and the scan's add_beams and finish do nothing.
-  /// Cost: under a microsecond (per-scan pose terms, layer targets; 0.44-0.49 us measured
-  /// with an empty finish and fuse).
-  void begin(const pose::PoseEstimate& pose, const grid::SemanticGrid& grid,
-             const PatchSet& patches);
+  /// skipped), keeps the pointers of `patches` and finds the scan's visible spans (Visibility
+  /// above; `scan` is read during the call only, and add_beams must be given the same scan). Until
+  /// finish() returns, those patches must stay alive and must not be reset or fused: add_beams
+  /// writes slot collisions into them and finish() the rest. A begin() while a scan is open
+  /// finishes that scan first. An invalid pose counts pose_invalid, and the scan's add_beams and
+  /// finish do nothing. Cost: under a microsecond (per-scan pose terms, layer targets) + the
+  /// visibility pass, linear in the scan's beams (see docs/lidar.md, "Cost of the downward ISM").
+  void begin(const sensor::LidarScan& scan, const pose::PoseEstimate& pose,
+             const grid::SemanticGrid& grid, const PatchSet& patches);
   /// Splats beams scan.beams[k_begin .. k_end) (clipped to the scan) of the scan begun; the
   /// scan is read during the call only. Cost: per beam as insert().
   void add_beams(const sensor::LidarScan& scan, std::uint32_t k_begin, std::uint32_t k_end);
@@ -209,6 +244,21 @@ class DownwardLidarIsm {
   /// entries written since begin(). Cost: one entry per held cell and layer.
   std::uint32_t finish();
   bool scan_open() const { return open_; }
+
+  /// Of the scan of the last begin(): scan beam k's span (unbounded when clip_occluded is
+  /// off, the scan plane is horizontal or k is no return) and whether cell (i, j)'s centre lies
+  /// in a span, the splat's own test. Constant time.
+  VisibleSpan visible_span(std::uint32_t k) const {
+    return k < span_.size() ? span_[k] : VisibleSpan{};
+  }
+  bool cell_visible(const VisibleSpan& s, std::int64_t i, std::int64_t j) const {
+    const double v =
+        scan_dir_x_ *
+            (lattice_.origin_x_m + (static_cast<double>(i) + 0.5) * lattice_.resolution_m) +
+        scan_dir_y_ *
+            (lattice_.origin_y_m + (static_cast<double>(j) + 0.5) * lattice_.resolution_m);
+    return v >= s.lo_m && v <= s.hi_m;
+  }
 
   const DownwardConfig& config() const { return config_; }
   const Counters& counters() const { return counters_; }
@@ -222,6 +272,11 @@ class DownwardLidarIsm {
     std::array<Eigen::Matrix3d, 3> jacobian_factor;
   };
   static Frame frame_of(const pose::PoseEstimate& pose);
+  /// Scan beam k's geometry index and range if it is a return the ISM maps (else false).
+  bool usable_return(const sensor::LidarScan& scan, std::uint32_t k, std::uint32_t& index,
+                     double& range_m) const;
+  /// The visibility pass of begin(): span_ for every beam of `scan`.
+  void find_visible_spans(const sensor::LidarScan& scan);
   PointEstimate estimate(std::uint32_t beam, double range_m, const Frame& f) const;
 
   DownwardConfig config_;
@@ -229,6 +284,7 @@ class DownwardLidarIsm {
   double cos_phi_ = 1.0, sin_phi_ = 0.0, cos_xi_ = 1.0, sin_xi_ = 0.0;
   Eigen::Matrix3d rz_mount_;
   Eigen::Vector3d t_mount_;
+  std::vector<double> cos_gamma_, sin_gamma_;  ///< per geometry beam, at construction
   std::array<std::int8_t, 256> layer_of_class_{};
   std::array<double, 256> p_of_class_{};
   std::array<int, grid::kMaxLayers> layers_{};  ///< distinct mapped layers
@@ -252,7 +308,7 @@ class DownwardLidarIsm {
   }
   /// A key no cell of slot s has (its i differs from the slot's in the lowest bit).
   static std::uint64_t empty_key(std::uint32_t s) { return (s & (kMergeSide - 1)) ^ 1u; }
-  /// What a beam merges: its target and class probability.
+  /// What a beam merges: its target, class probability and visible span.
   struct BeamTarget;
   /// Splats the beam estimate `e` into the merge cache.
   void splat(const PointEstimate& e, const BeamTarget& k);
@@ -278,6 +334,8 @@ class DownwardLidarIsm {
   std::uint32_t claimed_ = 0;  ///< of those: a cell new to its slot
   std::uint32_t used_ = 0;     ///< slots in merge_touched_
   std::uint32_t outside_ = 0, written_ = 0, full_ = 0;
+  double scan_dir_x_ = 0.0, scan_dir_y_ = 0.0;  ///< n of Visibility, 0 = no clipping
+  std::vector<VisibleSpan> span_;               ///< per scan beam (kMaxLidarBeams)
 
   std::vector<std::uint64_t> merge_keys_;  ///< per slot: cell_key or empty_key
   std::vector<double> merge_p_;            ///< [slot * mapped layers + target]: largest p, 0 = none

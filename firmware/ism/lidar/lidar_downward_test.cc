@@ -446,11 +446,13 @@ TEST(LidarSplat, DegenerateCovarianceWritesThePointOnly) {
 
 // ---- the fast splat against the straightforward one ------------------------------------------
 
-/// The splat as first written: std::exp per cell (splat_weight), a division per row span.
-template <typename Visit>
+/// The splat as first written: std::exp per cell (splat_weight), a division per row span;
+/// cells other than the centre's that `accept` refuses are skipped before the cap counts them
+/// (the visibility of DownwardLidarIsm).
+template <typename Accept, typename Visit>
 std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix2d& cov, double k,
                               std::uint32_t max_cells, const grid::Lattice& lat, bool& shrunk,
-                              bool& capped, Visit&& visit) {
+                              bool& capped, Accept&& accept, Visit&& visit) {
   shrunk = capped = false;
   if (max_cells == 0) return 0;
   const double res = lat.resolution_m, inv_res = 1.0 / res;
@@ -491,7 +493,7 @@ std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix
         const double dx = lat.origin_x_m + (static_cast<double>(i) + 0.5) * res - centre.x();
         const double d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy;
         const double w = splat_weight(d2, k2);
-        if (!(w > 0.0)) continue;
+        if (!(w > 0.0) || !accept(i, j)) continue;
         if (visits >= max_cells) {
           capped = true;
           return visits;
@@ -502,6 +504,14 @@ std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix
     }
   }
   return visits;
+}
+template <typename Visit>
+std::uint32_t reference_splat(const Eigen::Vector2d& centre, const Eigen::Matrix2d& cov, double k,
+                              std::uint32_t max_cells, const grid::Lattice& lat, bool& shrunk,
+                              bool& capped, Visit&& visit) {
+  return reference_splat(
+      centre, cov, k, max_cells, lat, shrunk, capped,
+      [](std::int64_t, std::int64_t) { return true; }, visit);
 }
 
 TEST(LidarSplat, TableExpMatchesStdExp) {
@@ -792,6 +802,7 @@ TEST(LidarDownwardIsm, SkipsInvalidBeamsAndPoses) {
 TEST(LidarDownwardIsm, MergedSplatsFuseLikeEverySplatCellAppended) {
   DownwardConfig c = test_config();  // 3 classes: two log-odds layers + one evidence layer
   c.max_cells_per_splat = 100;
+  c.clip_occluded = false;  // the merge (visibility: FastPathMatchesThePerCellReference...)
   std::mt19937_64 rng(14);
   std::uniform_int_distribution<int> cls(1, 3);
   sensor::LidarScan scan;
@@ -991,14 +1002,20 @@ TEST(LidarDownwardIsm, FastPathMatchesThePerCellReferenceOnFig3Scans) {
     bool crop_evidence;
     OtherLayers other;
     double pose_sigma_m;
+    bool clip;
+    std::uint16_t cap;
   };
-  const Case cases[] = {{false, OtherLayers::kComplement, 0.05},
-                        {true, OtherLayers::kComplement, 0.05},
-                        {false, OtherLayers::kUntouched, 0.05},
-                        {false, OtherLayers::kComplement, 2000.0}};
+  const Case cases[] = {{false, OtherLayers::kComplement, 0.05, true, 121},
+                        {false, OtherLayers::kComplement, 0.05, false, 121},
+                        {true, OtherLayers::kComplement, 0.05, true, 121},
+                        {false, OtherLayers::kUntouched, 0.05, true, 121},
+                        {false, OtherLayers::kComplement, 2000.0, true, 121},
+                        {false, OtherLayers::kComplement, 0.05, true, 6}};
   for (const Case& cs : cases) {
     DownwardConfig c = fig3_config();
     c.other_layers = cs.other;
+    c.clip_occluded = cs.clip;
+    c.max_cells_per_splat = cs.cap;
     Fig3Rig fast(cs.crop_evidence), ref(cs.crop_evidence);
     DownwardLidarIsm ism(c);
     std::uint32_t shrunk = 0, capped = 0, inside = 0;
@@ -1014,24 +1031,28 @@ TEST(LidarDownwardIsm, FastPathMatchesThePerCellReferenceOnFig3Scans) {
         const sensor::LidarBeam& beam = scan.beams[b];
         const PointEstimate e = ism.estimate(b, beam.range_m(), pose);
         const int layer = beam.class_id;  // class 1 -> layer 1, 2 -> 2
+        const DownwardLidarIsm::VisibleSpan span = ism.visible_span(b);
         bool sh = false, cp = false;
-        reference_splat(e.p_odom.head<2>(), e.cov_xy, c.truncation_sigma, c.max_cells_per_splat,
-                        ref.grid.lattice(), sh, cp, [&](std::int64_t i, std::int64_t j, double w) {
-                          if (!ref.grid.contains(i, j)) return;
-                          ++inside;
-                          const double p = 0.5 + 0.3 * w;
-                          for (int l = 1; l < 3; ++l) {
-                            if (l != layer && cs.other == OtherLayers::kUntouched) continue;
-                            const double pl = l == layer ? p : 1.0 - p;
-                            if (ref.grid.spec().layers[static_cast<std::size_t>(l)].kind ==
-                                grid::LayerKind::kEvidence) {
-                              const grid::Mass m = grid::to_mass(2.0 * pl - 1.0, 1.0 - 2.0 * pl);
-                              if (m.o != 0 || m.f != 0) ref.patch[l]->add(i, j, m);
-                            } else if (grid::to_prob_u8(pl) != grid::kProbUnknown) {
-                              ref.patch[l]->add(i, j, grid::to_prob_u8(pl));
-                            }
-                          }
-                        });
+        reference_splat(
+            e.p_odom.head<2>(), e.cov_xy, c.truncation_sigma, c.max_cells_per_splat,
+            ref.grid.lattice(), sh, cp,
+            [&](std::int64_t i, std::int64_t j) { return ism.cell_visible(span, i, j); },
+            [&](std::int64_t i, std::int64_t j, double w) {
+              if (!ref.grid.contains(i, j)) return;
+              ++inside;
+              const double p = 0.5 + 0.3 * w;
+              for (int l = 1; l < 3; ++l) {
+                if (l != layer && cs.other == OtherLayers::kUntouched) continue;
+                const double pl = l == layer ? p : 1.0 - p;
+                if (ref.grid.spec().layers[static_cast<std::size_t>(l)].kind ==
+                    grid::LayerKind::kEvidence) {
+                  const grid::Mass m = grid::to_mass(2.0 * pl - 1.0, 1.0 - 2.0 * pl);
+                  if (m.o != 0 || m.f != 0) ref.patch[l]->add(i, j, m);
+                } else if (grid::to_prob_u8(pl) != grid::kProbUnknown) {
+                  ref.patch[l]->add(i, j, grid::to_prob_u8(pl));
+                }
+              }
+            });
         shrunk += sh;
         capped += cp;
       }
@@ -1041,15 +1062,131 @@ TEST(LidarDownwardIsm, FastPathMatchesThePerCellReferenceOnFig3Scans) {
     EXPECT_EQ(n.splats_shrunk.value(), shrunk);
     EXPECT_EQ(n.splats_capped.value(), capped);
     EXPECT_EQ(n.splat_cells.value(), inside);
-    EXPECT_GT(capped, 100u);
+    // Clipped to their neighbours, the splats are strips of ~1/8 the cells: 121 is not reached.
+    if (!cs.clip || cs.cap < 121) {
+      EXPECT_GT(capped, cs.clip ? 10u : 100u);  // cap 6: most splats shrink to fit it first
+    }
     const long long informed = expect_same_layers(fast.grid, ref.grid);
-    EXPECT_GT(informed, cs.pose_sigma_m > 1.0 ? 1000 : 20000);
+    EXPECT_GT(informed, cs.pose_sigma_m > 1.0 ? 1000 : 10000);
+    EXPECT_EQ(n.occlusion_gaps.value() > 0, cs.clip);  // the rows' shadows
     std::printf(
-        "fig3 %s%s, pose sigma %.2f m: %u splat cells, %u shrunk, %u capped, %lld cells same\n",
+        "fig3 %s%s%s, cap %u, pose sigma %.2f m: %u splat cells, %u shrunk, %u capped, %llu gaps, "
+        "%lld "
+        "cells same\n",
         cs.crop_evidence ? "evidence " : "",
-        cs.other == OtherLayers::kComplement ? "complement" : "class only", cs.pose_sigma_m, inside,
-        shrunk, capped, informed);
+        cs.other == OtherLayers::kComplement ? "complement" : "class only",
+        cs.clip ? "" : ", no clip", cs.cap, cs.pose_sigma_m, inside, shrunk, capped,
+        static_cast<unsigned long long>(n.occlusion_gaps.value()), informed);
   }
+}
+
+/// One Fig. 3 scan (noise-free, mm ranges) over flat ground and, when row_h_m > 0, one crop
+/// row x in [row_x0_m, row_x1_m] of that height running north.
+sensor::LidarScan one_row_scan(double row_x0_m, double row_x1_m, double row_h_m) {
+  const DownwardConfig c = fig3_config();
+  const Eigen::Matrix3d rs = rotation_rpy(0.0, 0.0, 0.5 * kPi) * rotation_rpy(0.0, kPi / 6, 0.0);
+  const Eigen::Vector3d o(0.0, 1.5 - 2.0, 2.0);  // fig3_pose(0): base at (0, -2), heading north
+  sensor::LidarScan scan;
+  scan.beam_count = 541;
+  for (int b = 0; b < 541; ++b) {
+    const double g = c.geometry.start_angle_rad + b * c.geometry.angle_increment_rad;
+    const Eigen::Vector3d d = rs * Eigen::Vector3d(std::cos(g), std::sin(g), 0.0);
+    double range = -o.z() / d.z();
+    std::uint8_t cls = 1;
+    if (row_h_m > 0.0) {  // slabs in x and z
+      double t1 = (row_x0_m - o.x()) / d.x(), t2 = (row_x1_m - o.x()) / d.x();
+      if (t1 > t2) std::swap(t1, t2);
+      const double t_near = std::max((row_h_m - o.z()) / d.z(), t1);
+      if (t_near <= std::min(range, t2) && t_near < range) {
+        range = t_near;
+        cls = 2;
+      }
+    }
+    scan.beams[static_cast<std::size_t>(b)] = {static_cast<std::uint16_t>(std::lround(range * 1e3)),
+                                               cls, sensor::BeamStatus::kValid};
+  }
+  return scan;
+}
+
+/// Cells of a class layer with information whose centre x lies in (x0, x1), y in 1.5 .. 3.5 m
+/// (one_row_scan's line: the row's top at y ~ 2.1 m, the ground at ~ 3 m).
+int informed_between(const grid::SemanticGrid& g, int layer, double x0, double x1) {
+  int n = 0;
+  for (std::int64_t j = g.window_j0(); j < g.window_j0() + g.side(); ++j) {
+    for (std::int64_t i = g.window_i0(); i < g.window_i0() + g.side(); ++i) {
+      const double x = (static_cast<double>(i) + 0.5) * 0.02,
+                   y = (static_cast<double>(j) + 0.5) * 0.02;
+      n += x > x0 && x < x1 && y > 1.5 && y < 3.5 && g.log_odds(layer, i, j) != 0;
+    }
+  }
+  return n;
+}
+
+// The visibility-aware splat: a 0.5 m row at x 1.0-1.3 m, seen from x = 0 at 2 m, hides the
+// ground x 1.3-1.733 m (the ray over its far corner). With clipping one gap is found and no
+// splat writes a cell there (beyond a footprint of < 1 cm and half a cell), and the returns on
+// the row's face (x = 1.0) lay no crop over the ground in front of it; without, the crop
+// splats of the top and the face spill into both. On flat ground there is no gap, and the
+// cells inside the fan (|x| < 3.9 m; it ends at 4 m) informed without clipping are informed
+// with it, but for < 2 %: the neighbours' spans tile the line and the along-track extent is
+// untouched; what is lost are the tips of ellipses tilted by the pose's yaw variance.
+TEST(LidarDownwardIsm, OcclusionGapsClipTheSplats) {
+  const double shadow_x0 = 1.3, shadow_x1 = 1.3 * 2.0 / 1.5;
+  for (const bool clip : {true, false}) {
+    DownwardConfig c = fig3_config();
+    c.clip_occluded = clip;
+    DownwardLidarIsm ism(c);
+    Fig3Rig r;
+    r.reset();
+    ism.insert(one_row_scan(1.0, 1.3, 0.5), fig3_pose(0), r.grid, r.set);
+    r.fuse();
+    EXPECT_EQ(ism.counters().occlusion_gaps.value(), clip ? 1u : 0u);
+    const int crop_in_shadow = informed_between(r.grid, 2, shadow_x0 + 0.02, shadow_x1 - 0.02);
+    const int ground_in_shadow = informed_between(r.grid, 1, shadow_x0 + 0.02, shadow_x1 - 0.02);
+    int crop_in_front = 0;  // crop more probable than ground, 3-30 cm in front of the face
+    for (std::int64_t j = r.grid.window_j0(); j < r.grid.window_j0() + r.grid.side(); ++j) {
+      for (std::int64_t i = r.grid.window_i0(); i < r.grid.window_i0() + r.grid.side(); ++i) {
+        const double x = (static_cast<double>(i) + 0.5) * 0.02;
+        crop_in_front += x > 0.7 && x < 0.97 && r.grid.log_odds(2, i, j) > r.grid.log_odds(1, i, j);
+      }
+    }
+    if (clip) {
+      EXPECT_EQ(crop_in_shadow, 0);
+      EXPECT_EQ(ground_in_shadow, 0);
+      EXPECT_EQ(crop_in_front, 0);
+    } else {
+      EXPECT_GT(crop_in_shadow, 50);
+      EXPECT_GT(ground_in_shadow, 50);
+      EXPECT_GT(crop_in_front, 50);
+    }
+    // The row's top (13 columns, ~10 rows of one scan) and the ground beyond the shadow.
+    EXPECT_GT(informed_between(r.grid, 2, 1.02, 1.28), 100);
+    EXPECT_GT(informed_between(r.grid, 1, 1.76, 2.5), 300);
+  }
+  Fig3Rig on, off;
+  DownwardConfig c = fig3_config();
+  DownwardLidarIsm clipping(c);
+  c.clip_occluded = false;
+  DownwardLidarIsm plain(c);
+  const sensor::LidarScan flat = one_row_scan(0.0, 0.0, 0.0);
+  on.reset();
+  off.reset();
+  clipping.insert(flat, fig3_pose(0), on.grid, on.set);
+  on.fuse();
+  plain.insert(flat, fig3_pose(0), off.grid, off.set);
+  off.fuse();
+  EXPECT_EQ(clipping.counters().occlusion_gaps.value(), 0u);
+  int informed = 0, lost = 0;
+  for (std::int64_t j = on.grid.window_j0(); j < on.grid.window_j0() + on.grid.side(); ++j) {
+    for (std::int64_t i = on.grid.window_i0(); i < on.grid.window_i0() + on.grid.side(); ++i) {
+      if (std::fabs((static_cast<double>(i) + 0.5) * 0.02) > 3.9 || off.grid.log_odds(1, i, j) == 0)
+        continue;
+      ++informed;
+      lost += on.grid.log_odds(1, i, j) <= 0;  // ground, the class of every return
+    }
+  }
+  EXPECT_GT(informed, 3000);
+  EXPECT_LT(lost, informed / 50) << "of " << informed;  // measured 36 of 4722
 }
 
 // A scan spread over several add_beams calls fuses to the same map as one insert, cell by
@@ -1072,7 +1209,7 @@ TEST(LidarDownwardIsm, BeamRangesFuseLikeOneInsert) {
       for (int k = 0; k < 6; ++k) {
         const sensor::LidarScan& scan = scans[static_cast<std::size_t>(k)];
         split.reset();
-        ism.begin(fig3_pose(k), split.grid, split.set);
+        ism.begin(scan, fig3_pose(k), split.grid, split.set);
         EXPECT_TRUE(ism.scan_open());
         for (std::uint32_t q = 0; q < parts; ++q) {  // uneven ranges: 541 / 7 is not whole
           ism.add_beams(scan, q * scan.beam_count / parts, (q + 1) * scan.beam_count / parts);
@@ -1093,7 +1230,7 @@ TEST(LidarDownwardIsm, BeamRangesFuseLikeOneInsert) {
   EXPECT_EQ(ism.finish(), 0u);
   pose::PoseEstimate invalid = fig3_pose(0);
   invalid.valid = false;
-  ism.begin(invalid, r.grid, r.set);
+  ism.begin(scans[0], invalid, r.grid, r.set);
   EXPECT_FALSE(ism.scan_open());
   ism.add_beams(scans[0], 0, 541);
   EXPECT_EQ(ism.finish(), 0u);
