@@ -1,8 +1,10 @@
 """Fig. 3 of the paper, reproduced: a downward LiDAR mapped by the real daemon with and without
-error propagation (Eq. 3-5), over the paper's harvesting scene (standing crop / stubble edge,
-:class:`HarvestWorld`) and over crop rows (:class:`FieldWorld`). The simulator drives the
-tractor on ISOBUS and sends real scan frames on the sensor bus; the daemon's grid is read back
-from its dump and held against the simulated field's ground truth. See docs/lidar.md."""
+error propagation (Eq. 3-5, and the simplified Eq. 6), over the paper's harvesting scene
+(standing crop / stubble edge, :class:`HarvestWorld`) and over crop rows (:class:`FieldWorld`).
+The simulator drives the tractor on ISOBUS and sends real scan frames on the sensor bus; the
+daemon's grid is read back from its dump and held against the simulated field's ground truth.
+The paper's claim, asserted in both scenes: with propagation the map is denser and at least as
+correct. See docs/lidar.md."""
 
 from __future__ import annotations
 
@@ -52,7 +54,7 @@ sigma_translation_m = 0.01
 ground_layer = "ground"
 crop_layer = "crop"
 max_cells_per_splat = 121   # the patch bound: 541 beams x 121 cells <= 65536
-"""  # truncation_sigma: the daemon's default (3 sigma)
+"""  # truncation_sigma and clip_occluded (the visibility-aware splat): the daemon's defaults
 
 
 MOUNT = LidarMount()        # the daemon config above: 1.5 m ahead, 2 m high, pitched 30 deg
@@ -255,89 +257,109 @@ def drive_and_map(model: str, world: World, swath: tuple[float, float],
                figures(dump, world, swath, edge_distance, EDGE_TOLERANCE_M))
 
 
-def report(title: str, full: Run, none: Run) -> None:
-    for label, f, n in (("strict", full.strict, none.strict),
-                        (f"cells >= {EDGE_TOLERANCE_M * 100:.0f} cm from class edges",
-                         full.eroded, none.eroded)):
-        print(f"\n{title} ({label}): with error propagation {f.density:.1%} of swath cells "
-              f"informed, {f.accuracy:.1%} correct; without {n.density:.1%} informed, "
-              f"{n.accuracy:.1%} correct; ratio {f.informed / max(n.informed, 1):.2f}x")
-    f, n = full.strict, none.strict
-    print(f"\n{title} (cells with information, most probable class): with error propagation "
-          f"{f.evidence_density:.1%} of swath cells, {f.evidence_accuracy:.1%} correct; "
-          f"without {n.evidence_density:.1%}, {n.evidence_accuracy:.1%} correct; ratio "
-          f"{f.with_evidence / max(n.with_evidence, 1):.2f}x")
-    print(f"{title}: {f.visible:.1%} of the swath line-of-sight visible (nominal geometry); "
-          f"informed / visibility bound: with {f.density / f.visible:.1%}, without "
-          f"{n.density / n.visible:.1%}; visible cells informed: with {f.visible_coverage:.1%}, "
-          f"without {n.visible_coverage:.1%}")
+def report(title: str, runs: dict[str, Run]) -> None:
+    """Prints the figures of each model's run against point mapping (``none``)."""
+    n = runs["none"]
+    print(f"\n{title}: {n.strict.visible:.1%} of the swath line-of-sight visible (nominal "
+          f"geometry)")
+    for model, r in runs.items():
+        for label, f, p in (("strict", r.strict, n.strict), ("eroded", r.eroded, n.eroded)):
+            print(f"{title} {model:>10} {label}: with information {f.evidence_density:.1%} of "
+                  f"the swath ({f.with_evidence / max(p.with_evidence, 1):.2f}x), "
+                  f"{f.evidence_accuracy:.2%} correct; occupied {f.density:.1%} "
+                  f"({f.informed / max(p.informed, 1):.2f}x), {f.accuracy:.2%} correct")
+        print(f"{title} {model:>10}: {r.strict.visible_coverage:.1%} of the visible cells "
+              f"occupied")
+
+
+def assert_denser_and_as_correct(f: Run, n: Run, ratio: float) -> None:
+    """The paper's claim, ``f`` (with propagation) against ``n`` (point mapping): ``ratio``x
+    the swath cells with information, and at least as correct, on both readings (the most
+    probable class of the cells with information; the occupied cells) and both figures (strict:
+    every cell; eroded: cells >= 5 cm from class edges). Where point mapping is all but perfect
+    (harvest, eroded: 4-5 wrong of 29 000) a tenth of a percentage point is the counting
+    resolution, so "at least as correct" allows it."""
+    assert n.strict.with_evidence > 0
+    assert f.strict.with_evidence >= ratio * n.strict.with_evidence
+    for fs, ns in ((f.strict, n.strict), (f.eroded, n.eroded)):
+        assert fs.evidence_accuracy >= ns.evidence_accuracy - AS_CORRECT_SLACK
+        assert fs.accuracy >= ns.accuracy - AS_CORRECT_SLACK
+
+
+def run_models(world: World, swath: tuple[float, float], edge_distance: EdgeDistance,
+               start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
+               tmp_path: Path) -> dict[str, Run]:
+    """Eq. 4-5 (``full``), Eq. 6 (``simplified``) and point mapping (``none``), same drive."""
+    return {model: drive_and_map(model, world, swath, edge_distance, start_daemon,
+                                 open_peer_bus, tmp_path)
+            for model in ("full", "simplified", "none")}
 
 
 # Harvest: the issue's targets, on the cells with information (a class layer's log-odds off the
-# prior; the class = the most probable one). Measured: 5.3-5.5x, 98.2 % correct.
-TARGET_RATIO = 5.0
-TARGET_ACCURACY = 0.90
-# The stricter reading (a class layer decided occupied, p >= 0.65): 97.9-98.0 % correct (the
-# accuracy target holds there too) and 4.0-4.2x, guarded by a floor: point mapping gives 1x.
+# prior; the class = the most probable one), and the paper's "at least as correct as point
+# mapping" (assert_denser_and_as_correct). Measured over four runs in docs/lidar.md.
+TARGET_RATIO = 5.0                # measured 5.14-5.32x
+TARGET_ACCURACY = 0.90            # measured 99.3 %
+AS_CORRECT_SLACK = 0.001
+# The stricter reading (a class layer decided occupied, p >= 0.65): 3.7-3.9x, guarded by a
+# floor (point mapping gives 1x).
 HARVEST_OCCUPIED_RATIO_FLOOR = 3.5
+# Eq. 6 (no roll, no z) differs from Eq. 5 in the lateral spread only, which the clip bounds by
+# the neighbours: the two agree within a few tenths of a percent (5.29-5.33x against
+# 5.14-5.32x). Eq. 6 is held to the same accuracy claims; its density floor stays below the
+# target so that one loaded run does not decide a comparison of models.
+SIMPLIFIED_RATIO_FLOOR = 4.5
 
-# Crop rows: what the physics allows, thresholds from the measured figures (docs/lidar.md)
-# with margin (two runs each):
-ROW_VISIBLE_RANGE = (0.52, 0.62)       # nominal visibility bound: 57.3 % of the swath
-ROW_FULL_COVERAGE = 0.70               # visible cells informed with propagation: 76-79 %
-ROW_NONE_COVERAGE = 0.30               # ... without: 22-24 %
-ROW_FULL_ERODED_ACCURACY = 0.78        # >= 5 cm from row edges, with: 82-83 %
-ROW_NONE_ERODED_ACCURACY = 0.90        # ... without: 96.6-96.7 %
-ROW_CORRECT_RATIO = 3.0                # right cells >= 5 cm from edges, with / without: 4.0x
+# Crop rows: 43 % of the swath is in the rows' shadow, so the density of any map of
+# observations is bounded (docs/lidar.md); thresholds from the measured figures with margin.
+ROW_VISIBLE_RANGE = (0.52, 0.62)  # nominal visibility bound: 57.3 % of the swath
+ROW_RATIO = 3.0                   # cells with information, with / without: 3.8-3.9x
+ROW_FULL_COVERAGE = 0.55          # visible cells occupied with propagation: 62-66 %
+ROW_NONE_COVERAGE = 0.30          # ... without: 22-23 %
 
 
-def test_fig3_harvest_edge_map_is_dense_and_right(
+def test_fig3_harvest_edge_map_is_denser_and_as_correct(
         recorder: Recorder, start_daemon: Callable[..., Daemon],
         open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:
     """The paper's Fig. 3 scene: the harvester on the stubble, its scan line straddling the crop
     edge (HarvestWorld: wheat-like crop 0.8 m, stubble 0.12 m = not crop, edge 1 m east of the
-    pass). The issue's targets: with error propagation >= 5x the swath cells with information
-    of point mapping, and >= 90 % of them classed right; the accuracy also on the stricter
-    occupied-state reading."""
+    pass). With error propagation >= 5x the swath cells with information of point mapping,
+    >= 90 % of them classed right, and at least as correct as point mapping (strict and eroded,
+    both readings: without the visibility-aware splat the eroded figure fails, 99.09 % against
+    99.99 %); Eq. 6 the same at a >= 4.5x floor."""
     world = HARVEST
-    full = drive_and_map("full", world, HARVEST_SWATH_M, world.edge_distance,
-                         start_daemon, open_peer_bus, tmp_path)
-    none = drive_and_map("none", world, HARVEST_SWATH_M, world.edge_distance,
-                         start_daemon, open_peer_bus, tmp_path)
-    report("Fig. 3 harvest", full, none)
-    f, n = full.strict, none.strict
-    assert f.visible > 0.99  # nothing in the swath is occluded
-    assert n.with_evidence > 0
-    assert f.with_evidence >= TARGET_RATIO * n.with_evidence
-    assert f.evidence_accuracy >= TARGET_ACCURACY
-    assert f.accuracy >= TARGET_ACCURACY
-    assert f.informed >= HARVEST_OCCUPIED_RATIO_FLOOR * n.informed
+    runs = run_models(world, HARVEST_SWATH_M, world.edge_distance, start_daemon, open_peer_bus,
+                      tmp_path)
+    report("Fig. 3 harvest", runs)
+    f, s, n = runs["full"], runs["simplified"], runs["none"]
+    assert f.strict.visible > 0.99  # nothing in the swath is occluded
+    assert_denser_and_as_correct(f, n, TARGET_RATIO)
+    assert f.strict.evidence_accuracy >= TARGET_ACCURACY
+    assert f.strict.accuracy >= TARGET_ACCURACY
+    assert f.strict.informed >= HARVEST_OCCUPIED_RATIO_FLOOR * n.strict.informed
+    assert_denser_and_as_correct(s, n, SIMPLIFIED_RATIO_FLOOR)
 
 
-def test_crop_rows_map_reaches_the_visibility_bound(
+def test_fig3_crop_rows_map_is_denser_and_as_correct(
         recorder: Recorder, start_daemon: Callable[..., Daemon],
         open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> None:
-    """Crop rows (0.5 m high, 0.3 m wide, 0.75 m apart): 43 % of the swath is in the rows'
-    shadow, so the issue's 5x is out of reach of any map of observations (docs/lidar.md). What
-    the physics allows is asserted instead: with error propagation the map informs most of the
-    line-of-sight visible cells, point mapping a quarter of them, and where the class is
-    decidable at the sensor's accuracy (>= 5 cm from row edges) both are right and the
-    propagated map holds >= 3x the right cells."""
+    """Crop rows (0.5 m high, 0.3 m wide, 0.75 m apart): the paper's claim where 43 % of the
+    swath lies in the rows' shadow. With error propagation >= 3x the cells with information of
+    point mapping (the visibility bound allows ~3.8x) and at least as correct (strict and
+    eroded, both readings): what the visibility-aware splat brings (without it: 63 % against
+    77 % strict, docs/lidar.md); most of the visible cells occupied, point mapping a quarter.
+    Eq. 6 the same at the same floor."""
     world = FieldWorld()
     swath = (-SWATH_HALF_M, SWATH_HALF_M)
 
     def edges(x: float) -> float:
         return row_edge_distance(world, x)
 
-    full = drive_and_map("full", world, swath, edges, start_daemon, open_peer_bus, tmp_path)
-    none = drive_and_map("none", world, swath, edges, start_daemon, open_peer_bus, tmp_path)
-    report("Fig. 3 crop rows", full, none)
-    f, n, fe, ne = full.strict, none.strict, full.eroded, none.eroded
-    assert ROW_VISIBLE_RANGE[0] <= f.visible <= ROW_VISIBLE_RANGE[1]  # the documented scene
-    assert n.informed > 0
-    assert f.visible_coverage >= ROW_FULL_COVERAGE
-    assert not n.visible_coverage >= ROW_FULL_COVERAGE  # point mapping fails the bound ...
-    assert n.visible_coverage <= ROW_NONE_COVERAGE      # ... by far
-    assert fe.accuracy >= ROW_FULL_ERODED_ACCURACY
-    assert ne.accuracy >= ROW_NONE_ERODED_ACCURACY
-    assert fe.correct >= ROW_CORRECT_RATIO * ne.correct
+    runs = run_models(world, swath, edges, start_daemon, open_peer_bus, tmp_path)
+    report("Fig. 3 crop rows", runs)
+    f, s, n = runs["full"], runs["simplified"], runs["none"]
+    assert ROW_VISIBLE_RANGE[0] <= f.strict.visible <= ROW_VISIBLE_RANGE[1]  # the scene
+    assert_denser_and_as_correct(f, n, ROW_RATIO)
+    assert_denser_and_as_correct(s, n, ROW_RATIO)
+    assert f.strict.visible_coverage >= ROW_FULL_COVERAGE
+    assert n.strict.visible_coverage <= ROW_NONE_COVERAGE

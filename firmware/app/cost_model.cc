@@ -17,12 +17,13 @@ namespace {
 // they sit 1.3-1.7x above the measured mean, so that a slow step rarely ends after the budget.
 // Downward LiDAR: a step of beams, per beam and per splat cell and write target (the merge);
 // a scan's write-out (the merge cache into the patches, the patches fused), per beam and per
-// splat cell and write target.
+// splat cell and write target; the visibility pass of a scan's first step, per beam.
 constexpr double kLidarStepUs = 5.0;
 constexpr double kLidarBeamUs = 0.3;
 constexpr double kLidarSplatCellUs = 0.005;
 constexpr double kLidarWriteOutUs = 5.0;
 constexpr double kLidarWriteOutCellUs = 0.0025;
+constexpr double kLidarVisibilityBeamUs = 0.05;
 // Planar LiDAR: one step a scan; per beam, and per cell of the largest free-space polygon.
 constexpr double kPlanarScanUs = 5.0;
 constexpr double kPlanarBeamUs = 0.05;
@@ -77,27 +78,33 @@ CostModel::CostModel(const Config& c)
       lidar_step_fixed_ = kLidarStepUs;
       lidar_beam_ = kLidarBeamUs + kLidarSplatCellUs * cell_targets;
       lidar_write_out_ = kLidarWriteOutUs + beams * kLidarWriteOutCellUs * cell_targets;
+      lidar_visibility_ = d.clip_occluded && d.model != ism::ErrorModel::kNone
+                              ? beams * kLidarVisibilityBeamUs
+                              : 0.0;
       // One step if the whole scan and its write-out fit; else ranges of beams, then the
       // write-out in a step of its own (a split scan keeps its own patches between steps).
-      if (lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_ <= step_limit) {
+      // The first step also makes the visibility pass over the whole scan.
+      if (lidar_step_fixed_ + lidar_visibility_ + beams * lidar_beam_ + lidar_write_out_ <=
+          step_limit) {
         lidar_beams_per_step_ = c.lidar.beam_count;
       } else {
-        const double fit = std::floor((step_limit - lidar_step_fixed_) / lidar_beam_);
+        const double fit =
+            std::floor((step_limit - lidar_step_fixed_ - lidar_visibility_) / lidar_beam_);
         lidar_beams_per_step_ =
             static_cast<std::uint32_t>(std::clamp(fit, 1.0, std::ceil(beams / 2.0)));
       }
     }
     const double steps = std::ceil(beams / lidar_beams_per_step_);
-    sustained_us_per_s_ +=
-        c.lidar.scan_rate_hz * (steps * lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_);
+    sustained_us_per_s_ += c.lidar.scan_rate_hz * (steps * lidar_step_fixed_ + lidar_visibility_ +
+                                                   beams * lidar_beam_ + lidar_write_out_);
     if (lidar_planar_) {
       consider(lidar_step_fixed_ + beams * lidar_beam_,
                "a planar scan (lidar.beam_count, lidar.max_range_m)");
     } else if (lidar_beams_per_step_ == c.lidar.beam_count) {
-      consider(lidar_step_fixed_ + beams * lidar_beam_ + lidar_write_out_,
+      consider(lidar_step_fixed_ + lidar_visibility_ + beams * lidar_beam_ + lidar_write_out_,
                "a scan (lidar.beam_count, lidar.max_cells_per_splat)");
     } else {
-      consider(lidar_step_fixed_ + lidar_beams_per_step_ * lidar_beam_,
+      consider(lidar_step_fixed_ + lidar_visibility_ + lidar_beams_per_step_ * lidar_beam_,
                "a step of one beam (lidar.max_cells_per_splat)");
       consider(lidar_write_out_,
                "a scan's write-out (lidar.beam_count, lidar.max_cells_per_splat)");
@@ -145,6 +152,8 @@ core::TimeUs CostModel::lidar_step_us(std::uint32_t beams) const {
 }
 
 core::TimeUs CostModel::lidar_write_out_us() const { return us(lidar_write_out_); }
+
+core::TimeUs CostModel::lidar_visibility_us() const { return us(lidar_visibility_); }
 
 core::TimeUs CostModel::us(double estimate) const {
   return static_cast<core::TimeUs>(std::ceil(estimate * scale_));

@@ -44,6 +44,9 @@ class CostModel {
   /// Downward LiDAR: the write-out of a scan's merge cache and the fusion of its patches (its
   /// own step when the scan is split, else part of the one step); 0 for a planar LiDAR.
   core::TimeUs lidar_write_out_us() const;
+  /// Downward LiDAR: the visibility pass over a scan (lidar.clip_occluded), part of its first
+  /// step; 0 without it.
+  core::TimeUs lidar_visibility_us() const;
   /// Label images: bands per image of the IPM (and of the contradicting IPM) and one band's
   /// estimate; detection lists are one step.
   std::uint32_t ipm_bands() const { return ipm_bands_; }
@@ -68,6 +71,7 @@ class CostModel {
   core::TimeUs budget_us_;
   bool lidar_planar_ = false;
   double lidar_step_fixed_ = 0.0, lidar_beam_ = 0.0, lidar_write_out_ = 0.0;
+  double lidar_visibility_ = 0.0;
   std::uint32_t lidar_beams_per_step_ = 1;
   std::uint32_t ipm_bands_ = 1, contradicting_bands_ = 1;
   double ipm_band_ = 0.0, contradicting_band_ = 0.0, list_ = 0.0, reading_ = 0.0;

@@ -11,6 +11,7 @@ LidarChannel::LidarChannel(const Config& config, const CostModel& costs, DaemonC
       split_(beams_per_step_ < config.lidar.beam_count),
       full_step_us_(costs.lidar_step_us(costs.lidar_beams_per_step())),
       write_out_us_(costs.lidar_write_out_us()),
+      visibility_us_(costs.lidar_visibility_us()),
       assembler_(config.lidar.beam_count) {
   for (Slot& s : slots_) s.scan = std::make_unique<sensor::LidarScan>();
 }
@@ -76,11 +77,13 @@ void LidarChannel::capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) {
 
 core::TimeUs LidarChannel::next_step_cost_us() const {
   if (planar_) return full_step_us_;
-  if (!split_) return full_step_us_ + write_out_us_;  // the scan and its write-out at once
+  // The scan and its write-out at once.
+  if (!split_) return visibility_us_ + full_step_us_ + write_out_us_;
   const Slot& s = slots_[static_cast<std::size_t>(head_)];
   const std::uint32_t left = s.scan->beam_count - (mapping_ ? next_beam_ : 0);
   if (left == 0) return write_out_us_;
-  return left >= beams_per_step_ ? full_step_us_ : full_step_us_ * left / beams_per_step_;
+  const core::TimeUs first = mapping_ ? 0 : visibility_us_;  // begin's pass over the scan
+  return first + (left >= beams_per_step_ ? full_step_us_ : full_step_us_ * left / beams_per_step_);
 }
 
 void LidarChannel::pop() {

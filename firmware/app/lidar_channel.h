@@ -59,9 +59,10 @@ class LidarChannel final : public SensorChannel {
   void pop();
 
   std::uint32_t beams_per_step_;
-  bool split_;                 ///< ranges of beams, then the write-out in a step of its own
-  core::TimeUs full_step_us_;  ///< estimate of a step of beams_per_step_ beams
-  core::TimeUs write_out_us_;  ///< estimate of a scan's write-out and fusion
+  bool split_;                  ///< ranges of beams, then the write-out in a step of its own
+  core::TimeUs full_step_us_;   ///< estimate of a step of beams_per_step_ beams
+  core::TimeUs write_out_us_;   ///< estimate of a scan's write-out and fusion
+  core::TimeUs visibility_us_;  ///< estimate of begin's visibility pass (the first step)
   std::unique_ptr<ism::DownwardLidarIsm> downward_;
   std::unique_ptr<ism::PlanarLidarIsm> planar_;
   ism::PatchSet patches_{};  ///< one per mapped layer

@@ -137,9 +137,9 @@ std::vector<Row<Config>> lidar_model_keys() {
           [](auto& c) -> auto& { return c.lidar.max_cells_per_splat; }),
       flag(
           "lidar.clip_occluded",
-          "Downward: a splat writes no cell past an occlusion gap of its scan line (the shadow "
-          "behind a crop row: unseen, so no class there); off spreads every point's class over "
-          "its whole covariance ellipse.",
+          "Downward, the visibility-aware splat: across the scan line a point's class spreads "
+          "only up to its neighbouring returns and never into a stretch the scan did not see (a "
+          "crop row's shadow); off: over the whole covariance ellipse.",
           [](auto& c) -> auto& { return c.lidar.clip_occluded; }),
   };
 }
