@@ -298,14 +298,14 @@ def run_models(world: World, swath: tuple[float, float], edge_distance: EdgeDist
 # Harvest: the issue's targets, on the cells with information (a class layer's log-odds off the
 # prior; the class = the most probable one), and the paper's "at least as correct as point
 # mapping" (assert_denser_and_as_correct). Measured over four runs in docs/lidar.md.
-TARGET_RATIO = 5.0                # measured 5.14-5.32x
+TARGET_RATIO = 5.0                # measured 5.14-5.32x (five runs)
 TARGET_ACCURACY = 0.90            # measured 99.3 %
 AS_CORRECT_SLACK = 0.001
 # The stricter reading (a class layer decided occupied, p >= 0.65): 3.7-3.9x, guarded by a
 # floor (point mapping gives 1x).
 HARVEST_OCCUPIED_RATIO_FLOOR = 3.5
 # Eq. 6 (no roll, no z) differs from Eq. 5 in the lateral spread only, which the clip bounds by
-# the neighbours: the two agree within a few tenths of a percent (5.29-5.33x against
+# the neighbours: the two agree within the run-to-run spread (5.07-5.33x against
 # 5.14-5.32x). Eq. 6 is held to the same accuracy claims; its density floor stays below the
 # target so that one loaded run does not decide a comparison of models.
 SIMPLIFIED_RATIO_FLOOR = 4.5
@@ -314,7 +314,7 @@ SIMPLIFIED_RATIO_FLOOR = 4.5
 # observations is bounded (docs/lidar.md); thresholds from the measured figures with margin.
 ROW_VISIBLE_RANGE = (0.52, 0.62)  # nominal visibility bound: 57.3 % of the swath
 ROW_RATIO = 3.0                   # cells with information, with / without: 3.8-3.9x
-ROW_FULL_COVERAGE = 0.55          # visible cells occupied with propagation: 62-66 %
+ROW_FULL_COVERAGE = 0.55          # visible cells occupied with propagation: 65.5-66.2 %
 ROW_NONE_COVERAGE = 0.30          # ... without: 22-23 %
 
 
