@@ -135,6 +135,12 @@ std::vector<Row<Config>> lidar_model_keys() {
           "lidar.max_cells_per_splat", 1, 1024, kCells,
           "Cap on the cells one beam writes; beam_count x cap must fit one patch (65536).",
           [](auto& c) -> auto& { return c.lidar.max_cells_per_splat; }),
+      flag(
+          "lidar.clip_occluded",
+          "Downward, the visibility-aware splat: across the scan line a point's class spreads "
+          "only up to its neighbouring returns and never into a stretch the scan did not see (a "
+          "crop row's shadow); off: over the whole covariance ellipse.",
+          [](auto& c) -> auto& { return c.lidar.clip_occluded; }),
   };
 }
 
