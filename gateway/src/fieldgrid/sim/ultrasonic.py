@@ -42,6 +42,7 @@ from typing import Any, ClassVar
 
 import can
 
+from fieldgrid.errors import InvalidValueError
 from fieldgrid.protocol import camera_frames as cf
 from fieldgrid.sim.camera_world import CameraScene, Cylinder
 from fieldgrid.sim.geometry import Pose
@@ -64,9 +65,9 @@ class UltrasonicMount:
     def __post_init__(self) -> None:
         """Raises ValueError for a half-angle outside (0, 80 deg] or a non-positive range."""
         if not 0 < self.half_angle <= math.radians(80.0) + 1e-12:
-            raise ValueError("half_angle must be in (0, 80 deg]")
+            raise InvalidValueError("half_angle must be in (0, 80 deg]")
         if not self.max_range_m > 0 or min(self.sigma_range_m, self.sigma_range_relative) < 0:
-            raise ValueError(f"invalid ultrasonic mount {self}")
+            raise InvalidValueError(f"invalid ultrasonic mount {self}")
 
     def sigma_at(self, range_m: float) -> float:
         """Range 1-sigma at ``range_m``."""
@@ -169,9 +170,11 @@ class UltrasonicSimulator(SensorSimulator):
         """Raises ValueError for no or too many sensors, a bad rate or probability."""
         super().__post_init__()
         if not 1 <= len(self.mounts) <= cf.MAX_ULTRASONIC_SENSORS:
-            raise ValueError(f"1 .. {cf.MAX_ULTRASONIC_SENSORS} sensors, got {len(self.mounts)}")
+            raise InvalidValueError(
+                f"1 .. {cf.MAX_ULTRASONIC_SENSORS} sensors, got {len(self.mounts)}"
+            )
         if not 0 <= self.miss_probability < 1:
-            raise ValueError("miss_probability must be in [0, 1)")
+            raise InvalidValueError("miss_probability must be in [0, 1)")
         self.mounts = tuple(self.mounts)
         self._rng = random.Random(f"{self.seed}:ultrasonic")  # noqa: S311 - simulation noise
         self._seq = [0] * len(self.mounts)
