@@ -111,7 +111,11 @@ def test_the_daemon_anchors_on_a_serial_gnss_through_the_bridge(
         sim.stop()
     finally:
         bridge.send_signal(signal.SIGINT)
-        _, err = bridge.communicate(timeout=20)
+        try:
+            _, err = bridge.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            bridge.kill()  # a hung bridge must not outlive the test
+            _, err = bridge.communicate()
         receiver.close()
     assert bridge.returncode == 0, err
     counts = dict(part.rsplit(" ", 1) for part in err.strip().split("gnss-bridge: ")[1].split(", "))

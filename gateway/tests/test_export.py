@@ -340,6 +340,11 @@ def test_geopackage_holds_the_same_outlines(tmp_path: Path) -> None:
         ("overlap", 66, "A00C81000FFF0050", "2026-12-23T04:26:40Z", "2026-12-23T04:36:40Z",
          1234)]
     assert rows[0][6] is None  # not known: a null, not a 0
+    with sqlite3.connect(path) as db:
+        types = {r[1]: r[2] for r in db.execute("PRAGMA table_info(coverage)")}
+    # the same types whatever is known: exports of one field append and join
+    assert (types["ecu_overlap_m2"], types["ecu_address"], types["area_m2"], types["class"]) \
+        == ("INTEGER", "INTEGER", "REAL", "TEXT")
     for row, feature in zip(rows, features, strict=True):
         geometry = _gpkg_geometry(row[7])
         assert isinstance(geometry, MultiPolygon)

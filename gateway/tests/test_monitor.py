@@ -134,6 +134,19 @@ def test_follows_the_ecu_claim_to_a_new_address(codec: MessageCodec) -> None:
     assert ECU not in state.names  # the old address is free
 
 
+def test_another_node_winning_the_ecus_address_does_not_take_its_place(
+    codec: MessageCodec,
+) -> None:
+    lower = j1939.Name(identity_number=1, industry_group=2)
+    state = _feed(codec, [_claim(codec, ECU), _status(codec, 1, 0, []),
+                          _claim(codec, ECU, lower)]).state
+    assert state.ecu_name == ECU_NAME  # followed, not looked up at the address
+    moved = _feed(codec, [_claim(codec, ECU), _status(codec, 1, 0, []), _claim(codec, ECU, lower),
+                          _claim(codec, j1939.NULL_ADDRESS)]).state
+    assert moved.cannot_claim == ECU_NAME  # the ECU lost it and says so
+    assert moved.ecu_address is None
+
+
 def test_cannot_claim(codec: MessageCodec) -> None:
     state = _feed(
         codec, [_claim(codec, ECU), _status(codec, 1, 0, []), _claim(codec, j1939.NULL_ADDRESS)]

@@ -378,6 +378,21 @@ SHAPEFILE_FIELDS = {
     "area_note": "area_note",
 }
 """GeoJSON property -> DBF field name (at most 10 characters); a GeoPackage keeps the former."""
+FIELD_TYPES: dict[str, Any] = {
+    "class": object,
+    "area_m2": np.float64,
+    "area_ha": np.float64,
+    "polygons": np.int64,
+    "cell_m": np.float64,
+    "ecu_address": np.int64,
+    "ecu_name": object,
+    "time_start": object,
+    "time_end": object,
+    "ecu_processed_m2": np.int64,
+    "ecu_overlap_m2": np.int64,
+    "area_note": object,
+}
+"""The vector outputs' columns, in order, and their types (object: text)."""
 
 
 def write_vector(
@@ -403,20 +418,17 @@ def write_vector(
     if driver is None:
         raise ExportError(f"{out}: name the file .shp or .gpkg (the vector format)")
     features = coverage_features(mirror, info) if features is None else features
-    names = list(features[0].properties) if features else list(SHAPEFILE_FIELDS)
+    names = list(FIELD_TYPES)
     columns: list[Any] = []
     masks: list[Any] = []
     for name in names:
+        # one type a column whatever the values (a null is the mask's): exports of one field
+        # append and join in a GIS
+        kind = FIELD_TYPES[name]
         values = [f.properties[name] for f in features]
-        known = [v for v in values if v is not None]
-        kind: Any = object
-        if known and all(isinstance(v, int) for v in known):
-            kind = np.int64
-        elif known and all(isinstance(v, int | float) for v in known):
-            kind = np.float64
-        filler = "" if kind is object else 0
+        filler: Any = "" if kind is object else 0
         columns.append(np.array([filler if v is None else v for v in values], dtype=kind))
-        masks.append(np.array([v is None for v in values]) if len(known) < len(values) else None)
+        masks.append(np.array([v is None for v in values]) if None in values else None)
     if driver == "ESRI Shapefile":
         names = [SHAPEFILE_FIELDS[n] for n in names]
         for stale in (".shp", ".shx", ".dbf", ".prj", ".cpg"):  # GDAL refuses to overwrite

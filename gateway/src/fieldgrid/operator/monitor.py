@@ -172,6 +172,9 @@ class MonitorState:
     ecu_address: int | None = None
     names: j1939.AddressTable = field(default_factory=j1939.AddressTable)
     """NAME claimed at each address seen."""
+    ecu_name: j1939.Name | None = None
+    """The ECU's NAME: the claim at the address its messages came from first. Followed, not
+    looked up, so another node winning the ECU's address does not take its place."""
     cannot_claim: j1939.Name | None = None
     heartbeat_sequence: int | None = None
     heartbeat_count: int = 0
@@ -215,14 +218,11 @@ class MonitorState:
     dm1: Dm1 | None = None
     """The ECU's latest DM1 (None until one arrives)."""
 
-    @property
-    def ecu_name(self) -> j1939.Name | None:
-        """NAME claimed at the ECU's address, if seen."""
-        return self.names.get(self.ecu_address)
-
     def _is_ecu(self, frame: DecodedFrame) -> bool:
         if frame.name in ECU_MESSAGES:
             self.ecu_address = frame.source
+            if self.ecu_name is None:
+                self.ecu_name = self.names.get(frame.source)  # the claim made there
             return True
         if frame.name == HEARTBEAT:
             # Every ISO 11783 node sends heartbeats: only the one from the address the
@@ -237,19 +237,21 @@ class MonitorState:
             name = j1939.Name.from_signals(frame.signals)
         except (KeyError, ValueError):
             return False
-        ecu_name = self.ecu_name
         self.names.claim(frame.source, name)
         if frame.source == j1939.NULL_ADDRESS:
-            if ecu_name is None or ecu_name == name:
+            if self.ecu_name is None or self.ecu_name == name:
                 self.cannot_claim = name
-                if ecu_name is not None:
+                if self.ecu_name is not None:
                     self.ecu_address = None
                 return True
             return False
-        if self.cannot_claim == name or (ecu_name is not None and ecu_name == name):
+        if self.ecu_name is None and frame.source == self.ecu_address:
+            self.ecu_name = name  # the claim behind the fieldgrid messages seen first
+        if name in (self.ecu_name, self.cannot_claim):
             self.cannot_claim = None
             self.ecu_address = frame.source  # it claimed again, or moved
-        return frame.source == self.ecu_address
+            return True
+        return False  # another node's (one that took the ECU's address too)
 
     def feed(self, frame: DecodedFrame) -> bool:
         """Update from one decoded frame; True when it was the ECU's (or its claim).

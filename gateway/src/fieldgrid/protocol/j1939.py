@@ -258,7 +258,9 @@ class AddressTable:
         self._names: dict[int, Name] = {}
 
     def claim(self, source: int, name: Name) -> None:
-        """Record ``name`` claimed from ``source`` (254: it cannot claim)."""
+        """Record ``name`` claimed from ``source`` (254: it cannot claim; 255 is no source)."""
+        if source > NULL_ADDRESS:
+            return
         for address in [a for a, n in self._names.items() if n == name and a != source]:
             del self._names[address]
         if source < NULL_ADDRESS:
