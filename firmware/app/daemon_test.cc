@@ -768,11 +768,8 @@ BlobMoments blob_moments(const grid::SemanticGrid& g, int layer, const Eigen::Ve
   return b;
 }
 
-// Fig. 7 through the daemon, detection lists only (no label image: the IPM cannot see the
-// people): two people, 5 m and 14 m from the camera (camera.max_range_m 15), each one blob at its
-// place whose spread is the blob ISM's range-dependent covariance, the nearer one tighter.
-TEST(DaemonCamera, DetectedPeopleAreBlobsThatAreTighterWhenNearer) {
-  const Config c = testing::DaemonRig<>::config_from(R"(
+/// A camera sending detection lists only, people mapped into the "human" layer (0.1 m cells).
+constexpr const char* kDetectionsOnly = R"(
 [grid]
 resolution_m = 0.1
 size_cells = 512
@@ -789,7 +786,13 @@ detection_sigma_range_per_m = 0.02
 id = 4
 layer = "human"
 elevated = true
-)");
+)";
+
+// Fig. 7 through the daemon, detection lists only (no label image: the IPM cannot see the
+// people): two people, 5 m and 14 m from the camera (camera.max_range_m 15), each one blob at its
+// place whose spread is the blob ISM's range-dependent covariance, the nearer one tighter.
+TEST(DaemonCamera, DetectedPeopleAreBlobsThatAreTighterWhenNearer) {
+  const Config c = testing::DaemonRig<>::config_from(kDetectionsOnly);
   testing::DaemonRig<> rig(c, true, 1);
   Daemon& d = rig.daemon();
   ASSERT_NE(d.camera_bbox(), nullptr);
@@ -867,24 +870,7 @@ elevated = true
 // down to 4 m. The blobs land on the person: the daemon places a list with the pose at its
 // arrival (a lag of 0.1 s would put them 0.4 m short).
 TEST(DaemonCamera, DetectionsFromAMovingMachineLandWhereThePersonStands) {
-  const Config c = testing::DaemonRig<>::config_from(R"(
-[grid]
-resolution_m = 0.1
-size_cells = 512
-[[grid.layers]]
-name = "processed"
-[[grid.layers]]
-name = "human"
-[camera]
-enabled = true
-detections = true
-detection_sigma_range_m = 0.05
-detection_sigma_range_per_m = 0.02
-[[camera.classes]]
-id = 4
-layer = "human"
-elevated = true
-)");
+  const Config c = testing::DaemonRig<>::config_from(kDetectionsOnly);
   testing::DaemonRig<> rig(c, true, 1);
   Daemon& d = rig.daemon();
   rig.feed_navigation = true;
