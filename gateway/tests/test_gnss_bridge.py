@@ -133,7 +133,7 @@ def test_no_fix_says_so_and_sends_no_position(codec: MessageCodec) -> None:
 
 def test_headings_and_courses(codec: MessageCodec) -> None:
     b = bridge(codec)
-    (heading,) = b.feed_line(nmea("GPHDT,274.07,T"))
+    (heading,) = b.feed_line("$GPHDT,274.07,T*03")  # a receiver's line, its checksum as sent
     decoded = codec.decode_frame(heading)
     assert decoded is not None
     assert decoded.name == "VehicleHeading"

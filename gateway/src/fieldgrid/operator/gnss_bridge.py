@@ -25,9 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
-import functools
 import math
-import operator
 import threading
 import time
 from collections.abc import Callable
@@ -168,23 +166,21 @@ class GnssBridge:
         if not text.startswith(("$", "!")) or star < 0 or len(text) - star != 3:
             self.counters.no_checksum += 1
             return []
-        body, checksum = text[1:star], text[star + 1 :]
-        if f"{functools.reduce(operator.xor, body.encode('ascii', 'replace'), 0):02X}" != (
-            checksum.upper()
-        ):
+        try:
+            # pynmea2 checks the checksum before it looks the sentence type up
+            frames = self._frames(pynmea2.parse(text, check=True))
+        except pynmea2.ChecksumError:
             self.counters.bad_checksum += 1
             return []
-        fields_ = body.split(",")
-        try:
-            if fields_[0][2:] == "THS":  # pynmea2 has no THS: heading, mode
-                frames = self._heading(fields_[1] if len(fields_) > 1 else "",
-                                       fields_[2] if len(fields_) > 2 else "")
-            else:
-                frames = self._frames(pynmea2.parse(text, check=True))
         except pynmea2.SentenceTypeError:
-            self.counters.sentences += 1
-            self.counters.unused += 1
-            return []
+            fields_ = text[1:star].split(",")
+            if fields_[0][2:] != "THS":
+                self.counters.sentences += 1
+                self.counters.unused += 1
+                return []
+            # pynmea2 has no THS: heading, mode
+            frames = self._heading(fields_[1] if len(fields_) > 1 else "",
+                                   fields_[2] if len(fields_) > 2 else "")
         except (MessageEncodeError, InvalidValueError, OverflowError):
             self.counters.out_of_range += 1
             return []
