@@ -93,25 +93,14 @@ double ImplementFootprint::edge_sigma_m(const PoseSpread& spread, double resolut
   return sigma < 0.5 * resolution_m ? 0.0 : sigma;
 }
 
-void ImplementFootprint::outer_at(const pose::Pose2& pose, double band_m,
-                                  grid::Vec2 (&out)[2]) const {
-  const Eigen::Rotation2Dd to_map(pose.yaw_rad);
-  const Eigen::Vector2d origin(pose.x_m, pose.y_m);
-  const double a = geometry_.offset_longitudinal_m;
-  const Eigen::Vector2d left = origin + to_map * Eigen::Vector2d(a, lateral_m_[0] + band_m);
-  const Eigen::Vector2d right =
-      origin + to_map * Eigen::Vector2d(a, lateral_m_[geometry_.section_count] - band_m);
-  out[0] = {left.x(), left.y()};
-  out[1] = {right.x(), right.y()};
-}
-
 // The whole implement's sweep, widened by the blur band on both sides, is one polygon: a cell
 // gets the chance that it lies inside a run of working sections once the runs are shifted by
 // the working line's lateral error e ~ N(0, sigma^2). For a run between lateral offsets
 // right < left that is Phi((left - y) / sigma) + Phi((y - right) / sigma) - 1; the runs are
 // disjoint, so their chances add. Cells more than 3 sigma from every edge take 0 or 1 without
 // an erfc.
-void ImplementFootprint::sweep_blurred(const pose::Pose2& pose, std::uint16_t sections_on,
+void ImplementFootprint::sweep_blurred(const Boundaries& edge, const Boundaries& current,
+                                       const pose::Pose2& pose, std::uint16_t sections_on,
                                        double sigma_m, double band_m, grid::SemanticGrid& local) {
   struct Run {
     double left, right;
@@ -128,11 +117,17 @@ void ImplementFootprint::sweep_blurred(const pose::Pose2& pose, std::uint16_t se
     }
     open = on;
   }
-  grid::Vec2 from[2];
-  grid::Vec2 to[2];
-  outer_at(local_edge_.pose, local_edge_.band_m, from);
-  outer_at(pose, band_m, to);
-  const grid::Vec2 quad[4] = {from[0], from[1], to[1], to[0]};
+  // The outer boundary points pushed out along their pose's left normal: the edge's by the
+  // band it was drawn with, so consecutive sweeps still share bit-identical corners.
+  const unsigned last = geometry_.section_count;
+  const auto out = [](const grid::Vec2& p, double yaw, double by) {
+    return grid::Vec2{p.x - by * std::sin(yaw), p.y + by * std::cos(yaw)};
+  };
+  const double edge_yaw = local_edge_.pose.yaw_rad;
+  const double edge_band = local_edge_.band_m;
+  const grid::Vec2 quad[4] = {
+      out(edge[0], edge_yaw, edge_band), out(edge[last], edge_yaw, -edge_band),
+      out(current[last], pose.yaw_rad, -band_m), out(current[0], pose.yaw_rad, band_m)};
   grid::IsmPatch& patch = *patch_;
   patch.reset(static_cast<std::uint8_t>(layer_));
   const grid::Lattice& lat = local.lattice();
@@ -179,7 +174,7 @@ void ImplementFootprint::sweep_local(const pose::Pose2& odom_pose, std::uint16_t
   const double sigma = edge_sigma_m(spread, local.lattice().resolution_m);
   const double band = 3.0 * sigma;
   if (step == Step::kSweep && (sigma > 0.0 || local_edge_.band_m > 0.0)) {
-    sweep_blurred(odom_pose, sections_on, sigma, band, local);
+    sweep_blurred(edge, current, odom_pose, sections_on, sigma, band, local);
   } else if (step == Step::kSweep) {
     grid::IsmPatch& patch = *patch_;
     patch.reset(static_cast<std::uint8_t>(layer_));

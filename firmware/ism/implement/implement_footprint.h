@@ -139,12 +139,12 @@ class ImplementFootprint {
   /// sweep to it, hold its edge (the pose stepped back) or restart there (turned too far).
   enum class Step { kRecord, kSweep, kHold, kRestart };
   void boundaries_at(const pose::Pose2& pose, Boundaries& out) const;
-  /// The outer boundary points of `pose` pushed `band_m` outwards: [0] left, [1] right.
-  void outer_at(const pose::Pose2& pose, double band_m, grid::Vec2 (&out)[2]) const;
   /// Edge sigma (m) of `spread`, capped; 0 when below half a cell of `resolution_m`.
   double edge_sigma_m(const PoseSpread& spread, double resolution_m) const;
-  void sweep_blurred(const pose::Pose2& pose, std::uint16_t sections_on, double sigma_m,
-                     double band_m, grid::SemanticGrid& local);
+  /// `edge` / `current`: the sweep's boundary points, as the crisp sweep has them.
+  void sweep_blurred(const Boundaries& edge, const Boundaries& current, const pose::Pose2& pose,
+                     std::uint16_t sections_on, double sigma_m, double band_m,
+                     grid::SemanticGrid& local);
   Step next_step(bool edge_valid, const Boundaries& edge, double edge_yaw_rad,
                  const Boundaries& current, double yaw_rad, bool on) const;
   void count(Step step);
