@@ -151,8 +151,7 @@ def test_a_pass_maps_the_detected_person_as_one_blob(
     reach = max(math.hypot(x - person[0], y - person[1]) for x, y in occupied)
     print(f"pass: {len(occupied)} occupied human cells, centroid {error:.2f} m from the person "
           f"({cy - person[1]:+.2f} m north), farthest cell {reach:.2f} m")
-    # The bound, as test_camera_person.py. Seen: 0.41 m, all of it behind the person
-    # (south, towards the approaching machine; standing: 0.03-0.06 m): the lists are placed
-    # ~0.1 s late at 4 m/s (docs/camera.md).
-    assert error <= 0.5
+    # Seen: 0.01 m (standing: 0.03-0.06 m). 0.41 m behind the person while the pose left the
+    # simulator's instant start unplaced (docs/pose.md, "Known limits").
+    assert error <= 0.25
     assert reach <= 1.5  # one blob: the 3-sigma ellipse of the far lists at most

@@ -21,6 +21,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "app/pose_inputs.h"
@@ -301,7 +302,7 @@ TEST(Ekf, InvalidUntilSpeedAndHeading) {
   EXPECT_FALSE(ekf.odom_pose(kT0).valid);
   ekf.on_heading(0.0, kT0);
   EXPECT_FALSE(ekf.valid(kT0));
-  ekf.on_speed(SpeedSensor::kWheel, 1.0, kT0 + 1000);
+  ekf.on_speed({SpeedSensor::kWheel, 1.0}, kT0 + 1000);
   EXPECT_TRUE(ekf.valid(kT0 + 1000));
   EXPECT_NEAR(ekf.odom_pose(kT0 + 1000).pose.yaw_rad, kPi / 2, 1e-12);  // north
   EXPECT_EQ(ekf.odom_pose(kT0 + 1000).pose.position.norm(), 0.0);       // odom starts at 0
@@ -542,7 +543,7 @@ TEST(Ekf, BestSpeedSourceWins) {
   EXPECT_NEAR(v_wheel, 2.2, 0.01);  // MSS gone: WBSD is the best left
   EXPECT_GT(ekf.counters().speed_superseded.value(), 40u);
   EXPECT_EQ(ekf.counters().pose_invalidations.value(), 0u);
-  ekf.on_speed(SpeedSensor::kGround, 1e6, kT0 + 10'000'001);
+  ekf.on_speed({SpeedSensor::kGround, 1e6}, kT0 + 10'000'001);
   EXPECT_EQ(ekf.counters().speed_rejected.value(), 1u);
 }
 
@@ -608,7 +609,7 @@ TEST(Ekf, GnssJumpIsGatedThenReanchored) {
   core::TimeUs t = kT0 + 10'000'000;
   for (int k = 0; k < 12; ++k) {
     t += 100'000;
-    ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, SpeedSource::kGroundBased);
+    ekf.on_speed({SpeedSensor::kMachineSelected, 2.0, SpeedSource::kGroundBased}, t);
     ekf.on_heading(0.0, t);
     const Eigen::Vector2d odom = ekf.odom_pose(t).pose.position.head<2>();
     const Eigen::Vector2d map =
@@ -630,7 +631,7 @@ TEST(Ekf, GnssJumpIsGatedThenReanchored) {
 TEST(Ekf, LateInputsAreCountedNotRewound) {
   Ekf ekf(base_config());
   ekf.on_heading(0.0, kT0);
-  ekf.on_speed(SpeedSensor::kWheel, 1.0, kT0);
+  ekf.on_speed({SpeedSensor::kWheel, 1.0}, kT0);
   ekf.tick(kT0 + 100'000);
   ekf.on_heading(0.0, kT0 + 50'000);
   EXPECT_EQ(ekf.counters().late_inputs.value(), 1u);
@@ -640,7 +641,7 @@ TEST(Ekf, LateInputsAreCountedNotRewound) {
 TEST(Ekf, AttitudeFeedsThe3dPose) {
   Ekf ekf(base_config());
   ekf.on_heading(0.0, kT0);
-  ekf.on_speed(SpeedSensor::kWheel, 1.0, kT0);
+  ekf.on_speed({SpeedSensor::kWheel, 1.0}, kT0);
   PoseEstimate e = ekf.odom_pose(kT0);
   EXPECT_EQ(e.pose.roll_rad, 0.0);
   EXPECT_NEAR(e.covariance(3, 3), 0.05 * 0.05, 1e-15);  // missing: configured sigma
@@ -661,7 +662,7 @@ TEST(Ekf, AttitudeFeedsThe3dPose) {
 TEST(Ekf, CostAndSize) {
   Ekf ekf(base_config());
   ekf.on_heading(0.0, kT0);
-  ekf.on_speed(SpeedSensor::kGround, 2.0, kT0);
+  ekf.on_speed({SpeedSensor::kGround, 2.0}, kT0);
   const LocalEnu enu(kOrigin);
   proto::GnssPosition q;
   q.position_valid = true;
@@ -680,7 +681,7 @@ TEST(Ekf, CostAndSize) {
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < kN; ++i) {  // 2 calls an iteration
     t += 10'000;
-    ekf.on_speed(SpeedSensor::kGround, 2.0, t);
+    ekf.on_speed({SpeedSensor::kGround, 2.0}, t);
     ekf.on_heading(0.001 * (i % 7), t);
   }
   const auto t1 = std::chrono::steady_clock::now();
@@ -692,7 +693,7 @@ TEST(Ekf, CostAndSize) {
   const auto t2 = std::chrono::steady_clock::now();
   for (int i = 0; i < kN; ++i) {  // 3 calls an iteration
     t += 10'000;
-    ekf.on_speed(SpeedSensor::kGround, 2.0, t);
+    ekf.on_speed({SpeedSensor::kGround, 2.0}, t);
     ekf.on_heading(0.0, t);
     q.latitude_deg = g0.latitude_deg + 1e-9 * (i % 5);
     app::feed(ekf, q, t);
@@ -839,7 +840,7 @@ TEST(Ekf, AHeadingJumpRestartsTheYawInsteadOfAveragingAcrossIt) {
   core::TimeUs t = 1'000'000;
   for (int k = 0; k < 10; ++k) {
     ekf.on_heading(0.0, t += 100'000);  // north
-    ekf.on_speed(SpeedSensor::kWheel, 1.0, t + 10);
+    ekf.on_speed({SpeedSensor::kWheel, 1.0}, t + 10);
   }
   ekf.on_heading(kPi, t += 100'000);  // south, at once
   EXPECT_NEAR(ekf.odom_pose(t).pose.yaw_rad, -kPi / 2, 1e-9);
@@ -854,15 +855,81 @@ TEST(Ekf, ASpeedStepRestartsTheSpeedInsteadOfTrailingIt) {
   core::TimeUs t = 1'000'000;
   for (int k = 0; k < 20; ++k) {
     ekf.on_heading(0.0, t += 100'000);
-    ekf.on_speed(SpeedSensor::kWheel, 4.0, t + 10);
+    ekf.on_speed({SpeedSensor::kWheel, 4.0}, t + 10);
   }
-  ekf.on_speed(SpeedSensor::kWheel, 0.0, t += 100'000);  // an instant stop
+  ekf.on_speed({SpeedSensor::kWheel, 0.0}, t += 100'000);  // an instant stop
   EXPECT_EQ(ekf.state()(Ekf::kV), 0.0);
   EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
-  ekf.on_speed(SpeedSensor::kWheel, 0.3, t += 100'000);  // small changes are filtered again
+  ekf.on_speed({SpeedSensor::kWheel, 0.3}, t += 100'000);  // small changes are filtered again
   EXPECT_GT(ekf.state()(Ekf::kV), 0.0);
   EXPECT_LT(ekf.state()(Ekf::kV), 0.3);
   EXPECT_EQ(ekf.counters().speed_resets.value(), 1u);
+}
+
+TEST(Ekf, AStepInSpeedIsPlacedByTheSensorsDistance) {
+  // A simulator's start: standing, then 4 m/s from one reading to the next, and an instant stop
+  // later. The machine moved off right after a reading, so the first 4 m/s reading comes a
+  // whole interval (0.4 m) after the start; the wheel distance says so, and odom must end
+  // where the distance says: 20 readings at 0.4 m = 8 m north. Without the distance the
+  // filter advanced the first interval with the old speed (0) and the last with 4 m/s after
+  // the stop: it ends where it should, but 0.4 m too far back while driving.
+  for (const bool with_distance : {true, false}) {
+    Ekf ekf(Ekf::Config{});
+    core::TimeUs t = 1'000'000;
+    double distance = 100.0;
+    auto wheel = [&](double v) {
+      SpeedReading r{SpeedSensor::kWheel, v};
+      r.distance_valid = with_distance;
+      r.distance_m = distance;
+      r.distance_wrap_m = proto::kWbsdDistanceWrapM;
+      ekf.on_heading(0.0, t);
+      ekf.on_speed(r, t);
+    };
+    for (int k = 0; k < 5; ++k, t += 100'000) wheel(0.0);
+    const Eigen::Vector2d start = ekf.odom_pose(t - 100'000).pose.position.head<2>();
+    for (int k = 0; k < 20; ++k, t += 100'000) {
+      distance += 0.4;
+      wheel(4.0);
+    }
+    const Eigen::Vector2d driving = ekf.odom_pose(t - 100'000).pose.position.head<2>();
+    wheel(0.0);  // stopped right after the last 4 m/s reading: no travel in this interval
+    const Eigen::Vector2d stopped = ekf.odom_pose(t).pose.position.head<2>();
+    if (with_distance) {
+      EXPECT_NEAR((driving - start).norm(), 8.0, 1e-3);
+      EXPECT_NEAR((stopped - start).norm(), 8.0, 1e-3);
+      EXPECT_EQ(ekf.counters().speed_steps_placed.value(), 2u);
+    } else {
+      EXPECT_NEAR((driving - start).norm(), 7.6, 1e-3);  // one interval behind
+      EXPECT_NEAR((stopped - start).norm(), 8.0, 1e-3);  // ran on after the stop
+      EXPECT_EQ(ekf.counters().speed_steps_placed.value(), 0u);
+    }
+    EXPECT_EQ(ekf.counters().speed_resets.value(), 2u);
+  }
+}
+
+TEST(Ekf, ADistanceThatWrapsOrJumpsStillPlacesOrSaysNothing) {
+  Ekf::Config config;
+  for (const auto& [from, to, placed] :
+       {std::tuple{proto::kWbsdDistanceWrapM - 0.1, 0.3, true},  // wrapped: 0.4 m
+        std::tuple{50.0, 49.0, false},                           // went back: a restart
+        std::tuple{50.0, 60.0, false}}) {                        // beyond the speed limit
+    Ekf ekf(config);
+    core::TimeUs t = 1'000'000;
+    auto wheel = [&](double v, double d) {
+      SpeedReading r{SpeedSensor::kWheel, v};
+      r.distance_valid = true;
+      r.distance_m = d;
+      r.distance_wrap_m = proto::kWbsdDistanceWrapM;
+      ekf.on_heading(kPi / 2, t);  // east: REP-103 yaw 0
+      ekf.on_speed(r, t);
+      t += 100'000;
+    };
+    for (int k = 0; k < 5; ++k) wheel(0.0, from);
+    const double x0 = ekf.odom_pose(t - 100'000).pose.position.x();
+    wheel(4.0, to);
+    EXPECT_EQ(ekf.counters().speed_steps_placed.value(), placed ? 1u : 0u) << from << " " << to;
+    EXPECT_NEAR(ekf.odom_pose(t - 100'000).pose.position.x() - x0, placed ? 0.4 : 0.0, 1e-6);
+  }
 }
 
 TEST(Ekf, AnInstantStopIsPulledBackByGnssInsteadOfGated) {
@@ -876,11 +943,11 @@ TEST(Ekf, AnInstantStopIsPulledBackByGnssInsteadOfGated) {
                [](core::TimeUs, const Truth&) {});
   const LocalEnu enu(kOrigin);
   core::TimeUs t = kT0 + 10'000'000;
-  ekf.on_speed(SpeedSensor::kMachineSelected, 4.0, t, SpeedSource::kGroundBased);
+  ekf.on_speed({SpeedSensor::kMachineSelected, 4.0, SpeedSource::kGroundBased}, t);
   const Eigen::Vector2d stopped = ekf.map_pose(t).pose.position.head<2>();
   for (int k = 0; k < 12; ++k) {
     t += 100'000;
-    ekf.on_speed(SpeedSensor::kMachineSelected, 0.0, t, SpeedSource::kGroundBased);
+    ekf.on_speed({SpeedSensor::kMachineSelected, 0.0, SpeedSource::kGroundBased}, t);
     ekf.on_heading(0.0, t);
     const Geodetic g = enu.to_geodetic({stopped.x(), stopped.y(), 0.0});
     app::feed(ekf, proto::PositionRapid{true, g.latitude_deg, g.longitude_deg}, t);

@@ -30,24 +30,33 @@ pose::GnssMethod gnss_method(proto::GnssMethod m) {
   }
 }
 
+/// The three ISO 11783-7 speed messages share speed, distance (one wrap) and direction.
+template <typename Message>
+pose::SpeedReading reading(pose::SpeedSensor sensor, const Message& v) {
+  pose::SpeedReading r;
+  r.sensor = sensor;
+  r.signed_speed_mps = signed_speed(v.speed_mps, v.direction);
+  r.distance_valid = v.distance_valid;
+  r.distance_m = v.distance_m;
+  r.distance_wrap_m = proto::kWbsdDistanceWrapM;
+  return r;
+}
+
 }  // namespace
 
 void feed(pose::Ekf& ekf, const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
-  if (v.speed_valid) {
-    ekf.on_speed(pose::SpeedSensor::kWheel, signed_speed(v.speed_mps, v.direction), now_us);
-  }
+  if (v.speed_valid) ekf.on_speed(reading(pose::SpeedSensor::kWheel, v), now_us);
 }
 
 void feed(pose::Ekf& ekf, const proto::GroundBasedSpeedDistance& v, core::TimeUs now_us) {
-  if (v.speed_valid) {
-    ekf.on_speed(pose::SpeedSensor::kGround, signed_speed(v.speed_mps, v.direction), now_us);
-  }
+  if (v.speed_valid) ekf.on_speed(reading(pose::SpeedSensor::kGround, v), now_us);
 }
 
 void feed(pose::Ekf& ekf, const proto::MachineSelectedSpeed& v, core::TimeUs now_us) {
   if (v.speed_valid) {
-    ekf.on_speed(pose::SpeedSensor::kMachineSelected, signed_speed(v.speed_mps, v.direction),
-                 now_us, speed_source(v.source));
+    pose::SpeedReading r = reading(pose::SpeedSensor::kMachineSelected, v);
+    r.mss_source = speed_source(v.source);
+    ekf.on_speed(r, now_us);
   }
 }
 

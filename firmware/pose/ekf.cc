@@ -156,6 +156,16 @@ void Ekf::start_or_resume(core::TimeUs now_us) {
 }
 
 // ---- speed -----------------------------------------------------------------------------------
+bool Ekf::travel(double previous_m, const SpeedReading& r, double dt_s, double& travelled_m) const {
+  double d = r.distance_m - previous_m;
+  if (d < 0.0 && r.distance_wrap_m > 0.0) d += r.distance_wrap_m;
+  // A distance that went back, or further than the speed limit allows (a sensor restart), says
+  // nothing about the interval. 0.1 m covers the distance's and the clock's resolution.
+  if (!(d >= 0.0) || d > config_.max_speed_mps * dt_s + 0.1) return false;
+  travelled_m = d;
+  return true;
+}
+
 double Ekf::speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const {
   switch (sensor) {
     case SpeedSensor::kWheel: return config_.speed_sigma_wheel_mps;
@@ -171,13 +181,16 @@ double Ekf::speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const {
   return config_.speed_sigma_wheel_mps;
 }
 
-void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us, SpeedSource mss_source) {
+void Ekf::on_speed(const SpeedReading& r, core::TimeUs now_us) {
   advance(now_us);
+  double v = r.signed_speed_mps;
   if (!std::isfinite(v) || std::fabs(v) > config_.max_speed_mps) {
     counters_.speed_rejected.inc();
     return;
   }
-  const auto rank = static_cast<unsigned>(sensor);
+  const auto rank = static_cast<unsigned>(r.sensor);
+  const Odometer before = odometer_[rank];
+  odometer_[rank] = {r.distance_valid && std::isfinite(r.distance_m), r.distance_m, now_us};
   check_.on_speed(static_cast<int>(rank), v, now_us);
   if (!check_.speed_usable(static_cast<int>(rank), now_us)) {
     counters_.speed_dropped.inc();  // as if the sensor were absent: a lesser one takes over
@@ -196,7 +209,7 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us, SpeedSourc
   const core::TimeUs previous_speed_us = have_speed_ ? speed_us_ : now_us;
   have_speed_ = true;
   speed_mps_ = v;
-  speed_sigma_mps_ = speed_sigma(sensor, mss_source);
+  speed_sigma_mps_ = speed_sigma(r.sensor, r.mss_source);
   if (now_us > speed_us_) speed_us_ = now_us;
   sensor_in_use_ = static_cast<int>(rank);
   if (mode_ != Mode::kValid) {
@@ -206,13 +219,27 @@ void Ekf::on_speed(SpeedSensor sensor, double v, core::TimeUs now_us, SpeedSourc
   if (std::fabs(v - s_(kV)) > kMaxSpeedInnovationMps) {
     // A step no tractor makes between two readings (an instant stop or start, as a simulator
     // sends): the speed starts again from the reading instead of the filter trailing it.
-    // The step fell somewhere since the previous reading, so the position already advanced
-    // with the old speed is off by up to the step times that interval along the heading; the
-    // position covariance takes it, and GNSS pulls the pose back instead of being gated.
-    const double along_m =
-        (v - s_(kV)) * (now_us > previous_speed_us ? seconds(now_us - previous_speed_us) : 0.0);
+    // The step fell somewhere since the previous reading, and the position already advanced
+    // with the old speed over that interval. Where this sensor's distance covers the same
+    // interval it says how far the machine went: the position is moved along the heading by
+    // the difference (to the distance's 1 mm). Otherwise it is off by up to the step times
+    // the interval: the position covariance takes that, and GNSS pulls the pose back instead
+    // of being gated (odom itself keeps the error).
+    const double dt = now_us > previous_speed_us ? seconds(now_us - previous_speed_us) : 0.0;
     const Eigen::Vector2d heading(std::cos(s_(kYaw)), std::sin(s_(kYaw)));
-    P_.block<2, 2>(kX, kX) += sq(along_m) * heading * heading.transpose();
+    double travelled_m = 0.0;
+    if (odometer_[rank].valid && before.valid && before.t_us == previous_speed_us &&
+        travel(before.distance_m, r, dt, travelled_m)) {
+      const double direction = std::fabs(v) >= std::fabs(s_(kV)) ? v : s_(kV);
+      const double along_m =
+          std::copysign(travelled_m * check_.scale(static_cast<int>(rank)), direction) -
+          s_(kV) * dt;
+      s_(kX) += along_m * heading.x();
+      s_(kY) += along_m * heading.y();
+      counters_.speed_steps_placed.inc();
+    } else {
+      P_.block<2, 2>(kX, kX) += sq((v - s_(kV)) * dt) * heading * heading.transpose();
+    }
     s_(kV) = v;
     P_.row(kV).setZero();
     P_.col(kV).setZero();

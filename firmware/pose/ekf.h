@@ -24,7 +24,11 @@
 //            is weighted by the sensor it names). Lower-priority sources are counted and
 //            ignored while a better one was heard within speed_source_hold_us, so correlated
 //            copies are never fused twice; they still count as "speed present" for validity.
-//            An innovation beyond kMaxSpeedInnovationMps restarts v from the reading.
+//            An innovation beyond kMaxSpeedInnovationMps restarts v from the reading; the
+//            position, advanced with the old speed since the previous reading, is moved by
+//            what the sensor's distance says was travelled in that interval (a step from
+//            standstill would otherwise leave odom a whole reading's travel behind for good);
+//            without a distance the position covariance takes the worst case.
 //   heading  z = yaw (127250 true heading converted: yaw = pi/2 - heading), innovation wrapped;
 //            an innovation beyond kMaxHeadingInnovationRad restarts the yaw from the heading.
 //   attitude 127257 pitch/roll are not in the planar state: the latest fresh values (REP-103
@@ -148,10 +152,11 @@ class Ekf {
     core::Counter resumes;
     core::Counter late_inputs;
     core::Counter speed_updates;
-    core::Counter speed_superseded;  ///< a better speed source was fresh
-    core::Counter speed_rejected;    ///< beyond max_speed_mps / not finite
-    core::Counter speed_dropped;     ///< from a sensor a cross-check dropped (odometry())
-    core::Counter speed_resets;      ///< speed restarted from a reading that stepped
+    core::Counter speed_superseded;    ///< a better speed source was fresh
+    core::Counter speed_rejected;      ///< beyond max_speed_mps / not finite
+    core::Counter speed_dropped;       ///< from a sensor a cross-check dropped (odometry())
+    core::Counter speed_resets;        ///< speed restarted from a reading that stepped
+    core::Counter speed_steps_placed;  ///< of those, placed by the sensor's distance
     core::Counter heading_updates;
     core::Counter heading_dropped;  ///< while the heading disagrees with the GNSS course
     core::Counter heading_resets;   ///< yaw restarted from a heading that jumped
@@ -166,9 +171,8 @@ class Ekf {
   explicit Ekf(const Config& config);
 
   // ---- inputs, in arrival order; each constant time --------------------------------------
-  /// Signed speed from one sensor. `mss_source` names the MSS's sensor (for its sigma).
-  void on_speed(SpeedSensor sensor, double signed_speed_mps, core::TimeUs now_us,
-                SpeedSource mss_source = SpeedSource::kOther);
+  /// A speed sensor's reading (its distance, where sent, places a step in speed).
+  void on_speed(const SpeedReading& r, core::TimeUs now_us);
   /// REP-103 yaw rate (counter-clockwise positive).
   void on_yaw_rate(double yaw_rate_rad_s, core::TimeUs now_us);
   /// True heading, clockwise from north (proto::true_heading_rad of a kOk 127250).
@@ -225,6 +229,9 @@ class Ekf {
   void gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us);
   double gnss_sigma(GnssMethod method, bool hdop_valid, double hdop) const;
   double speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const;
+  /// The distance `r` went since `previous_m` (unwrapped); false when it is not a travel over
+  /// `dt_s` (went back, or beyond the speed limit).
+  bool travel(double previous_m, const SpeedReading& r, double dt_s, double& travelled_m) const;
 
   Config config_;
   Counters counters_;
@@ -242,6 +249,13 @@ class Ekf {
   core::TimeUs speed_us_ = 0;
   bool have_sensor_[3] = {false, false, false};
   core::TimeUs sensor_us_[3] = {0, 0, 0};
+  /// Each sensor's latest distance reading (valid = it sent one), for a step's travel.
+  struct Odometer {
+    bool valid = false;
+    double distance_m = 0.0;
+    core::TimeUs t_us = 0;
+  };
+  Odometer odometer_[3];
   bool have_heading_ = false;
   double heading_yaw_rad_ = 0.0;
   core::TimeUs heading_us_ = 0;

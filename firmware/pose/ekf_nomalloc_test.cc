@@ -38,8 +38,8 @@ void drive(Ekf& ekf, core::TimeUs& t, int steps, const LocalEnu& enu) {
   for (int i = 0; i < steps; ++i) {
     t += 10'000;
     ekf.on_yaw_rate(-0.01 * (i % 3), t);
-    ekf.on_speed(SpeedSensor::kMachineSelected, 2.0, t, SpeedSource::kGroundBased);
-    ekf.on_speed(SpeedSensor::kWheel, 2.1, t);  // superseded
+    ekf.on_speed({SpeedSensor::kMachineSelected, 2.0, SpeedSource::kGroundBased}, t);
+    ekf.on_speed({SpeedSensor::kWheel, 2.1}, t);  // superseded
     ekf.on_heading(0.001 * (i % 5), t);
     ekf.on_attitude({true, 0.02, -0.01}, t);
     const Geodetic g = enu.to_geodetic({0.0, 0.02 * i, 0.0});
@@ -63,7 +63,7 @@ void drive(Ekf& ekf, core::TimeUs& t, int steps, const LocalEnu& enu) {
   t += 2'000'000;
   ekf.tick(t);
   ekf.on_heading(0.0, t);
-  ekf.on_speed(SpeedSensor::kGround, 1.0, t);
+  ekf.on_speed({SpeedSensor::kGround, 1.0}, t);
 }
 
 TEST(EkfNoMalloc, SteadyStateNeverTouchesTheHeap) {

@@ -17,6 +17,18 @@ enum class SpeedSource : std::uint8_t {
   kOther,  ///< blended, simulated or not named
 };
 
+/// One reading of a speed sensor (ISO 11783-7 wheel- and ground-based speed, machine selected
+/// speed). The cumulative distance, where the sensor sends one, says how far the machine went
+/// since the previous reading: when the speed steps, it places the step (Ekf::on_speed).
+struct SpeedReading {
+  SpeedSensor sensor = SpeedSensor::kWheel;
+  double signed_speed_mps = 0.0;
+  SpeedSource mss_source = SpeedSource::kOther;  ///< the MSS's sensor, which sets its sigma
+  bool distance_valid = false;
+  double distance_m = 0.0;       ///< cumulative, counted up in either direction
+  double distance_wrap_m = 0.0;  ///< where the distance wraps to 0
+};
+
 /// Fix method of a GNSS position, ordered by quality: gnss_rank() is its rank, the scale of
 /// Ekf::Config::min_gnss_rank.
 enum class GnssMethod : std::uint8_t {
