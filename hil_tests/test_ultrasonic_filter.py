@@ -2,8 +2,8 @@
 same drives past fence posts and a row of round bales at 1-4 m (``CameraScene.headland_edge``),
 seen by the simulator's four cones (the same noise seeds), mapped with
 ``ultrasonic.model = "filter"`` and with ``"cone"``. The filter converges where the cone model
-does not and leaves less false occupied area; its peak position error is within a cell of the
-cone model's. Both clear the cones short of the echoes. See docs/ultrasonic.md ("Filter against
+does not and leaves less false occupied area; its peak position error is on par with the cone
+model's. Both clear the cones short of the echoes. See docs/ultrasonic.md ("Filter against
 cone")."""
 
 from __future__ import annotations
@@ -146,7 +146,6 @@ def test_the_filter_converges_with_less_false_area_than_the_cone_model(
     # The free-space update: the cones cleared what they looked across, up to the bales.
     assert cone.free_share >= 0.9
     assert filt.free_share >= 0.9
-    # Peaks: within a cell of the cone's (measured 0.01-0.04 m more). Both trail the objects by
-    # ~0.25 m along the track here, the readings' poses' lag behind the simulator's, which
-    # dominates this figure (docs/ultrasonic.md).
-    assert filt.peak_error_m <= cone.peak_error_m + 0.08
+    # Peaks: on par (filter - cone measured -0.022 to +0.026 m over seven runs; the cell
+    # quantisation alone is ~0.05 m), within half a cell. docs/ultrasonic.md.
+    assert filt.peak_error_m <= cone.peak_error_m + 0.04

@@ -829,3 +829,154 @@ TEST(UltrasonicIpf, InsertAndFuseAllocateNothing) {
 
 }  // namespace
 }  // namespace fg::ism
+
+namespace fg::ism {
+namespace {
+
+// ---- the HIL's scene (hil_tests/test_ultrasonic_filter.py), without the bus ----------------
+
+struct Disc {
+  double x, y, r;
+};
+/// CameraScene.headland_edge(): four fence posts 1, 2, 3 and 3.8 m left of the left cone and
+/// eight round bales whose faces are 2 m right of the right one, beside a pass north on x = 0.
+const std::vector<Disc> kHeadland = {{-2.1, 8.0, 0.1},  {-3.1, 14.0, 0.1}, {-4.1, 20.0, 0.1},
+                                     {-4.9, 26.0, 0.1}, {3.6, 10.0, 0.6},  {3.6, 12.0, 0.6},
+                                     {3.6, 14.0, 0.6},  {3.6, 16.0, 0.6},  {3.6, 18.0, 0.6},
+                                     {3.6, 20.0, 0.6},  {3.6, 22.0, 0.6},  {3.6, 24.0, 0.6}};
+
+/// The simulator's four cones (DEFAULT_MOUNTS): two forward on the front, two sideways on
+/// the cab; 20 deg half-angle, 4 m, 2 cm + 1 %.
+UltrasonicConfig headland_config(RangeModel model, std::uint64_t seed) {
+  UltrasonicConfig c;
+  c.model = model;
+  c.seed = seed;
+  c.sensor_count = 4;
+  const RangeSensorMount mounts[4] = {
+      {3.5, 0.5, 0.0}, {3.5, -0.5, 0.0}, {2.0, 1.0, kPi / 2}, {2.0, -1.0, -kPi / 2}};
+  for (int k = 0; k < 4; ++k) {
+    RangeSensorModel& s = c.sensors[static_cast<std::size_t>(k)];
+    s.mount = mounts[k];
+    s.half_angle_rad = 20.0 * kDegToRad;
+  }
+  return c;
+}
+
+/// The nearest point of a disc inside a cone (apex a, axis angle `axis`, half-angle h): the
+/// point facing the apex when the centre's bearing is inside, else where an edge ray enters
+/// the disc. Infinity when the cone misses the disc. As the simulator's cone_distance.
+double cone_distance(double ax, double ay, double axis, double h, const Disc& d) {
+  const double dx = d.x - ax, dy = d.y - ay, dist = std::hypot(dx, dy);
+  if (dist <= d.r) return 0.0;
+  double best = INFINITY;
+  if (std::fabs(core::wrap_angle(std::atan2(dy, dx) - axis)) <= h) best = dist - d.r;
+  for (const double edge : {axis - h, axis + h}) {
+    const double along = dx * std::cos(edge) + dy * std::sin(edge);
+    const double perp = -dx * std::sin(edge) + dy * std::cos(edge);
+    if (along > 0.0 && std::fabs(perp) <= d.r) {
+      best = std::min(best, along - std::sqrt(d.r * d.r - perp * perp));
+    }
+  }
+  return best;
+}
+
+struct SceneFigures {
+  double peak_error_m = 0.0;  ///< mean over the objects and seeds
+  double false_area_m2 = 0.0;
+  double converged_per_m = 0.0;
+};
+
+/// One 32 m pass north at 2 m/s, every cone read at 10 Hz with Gaussian range noise; the
+/// figures of the HIL test on the map: the highest cell within 1 m of each object's surface
+/// and its distance to it, cells claiming occupancy (p >= 0.55) more than 0.25 m outside every
+/// surface, occupied cells within 0.15 m of one per metre.
+SceneFigures headland_drive(RangeModel model, std::uint64_t seed) {
+  const UltrasonicConfig c = headland_config(model, seed * 7919);
+  grid::GridSpec gs = spec();
+  gs.side_cells = 512;
+  grid::SemanticGrid g(gs);
+  UltrasonicIpfIsm ism(c);
+  auto patch = std::make_unique<grid::IsmPatch>();
+  ism.reserve(*patch, kRes);
+  std::mt19937_64 noise(seed);
+  std::normal_distribution<double> n01;
+  const double yaw = kPi / 2;
+  for (int k = 0; k <= 160; ++k) {
+    const pose::PoseEstimate p = pose_at(0.0, 0.2 * k, yaw);
+    for (int s = 0; s < c.sensor_count; ++s) {
+      const RangeSensorModel& m = c.sensors[static_cast<std::size_t>(s)];
+      const double ax = -m.mount.y_m, ay = 0.2 * k + m.mount.x_m;  // heading north
+      double range = INFINITY;
+      for (const Disc& d : kHeadland) {
+        range = std::min(range, cone_distance(ax, ay, yaw + m.mount.yaw_rad, m.half_angle_rad, d));
+      }
+      sensor::RangeReading r;
+      r.sensor = static_cast<std::uint8_t>(s);
+      r.stamp_us = 1'000'000 + 100'000u * static_cast<unsigned>(k) + 1000u * s;
+      r.valid = range <= m.max_range_m;
+      r.range_m =
+          r.valid ? range + (m.sigma_range_abs_m + m.sigma_range_rel * range) * n01(noise) : 0.0;
+      if (r.valid && r.range_m < m.min_range_m) continue;
+      patch->reset(0, true);
+      ism.insert(r, p, g, *patch);
+      g.fuse(*patch);
+    }
+  }
+  SceneFigures f;
+  std::vector<std::pair<std::int16_t, double>> peak(kHeadland.size(), {0, 1.0});
+  for (std::int64_t j = std::llround(4.0 / kRes); j < std::llround(30.0 / kRes); ++j) {
+    for (std::int64_t i = std::llround(-6.0 / kRes); i < std::llround(6.0 / kRes); ++i) {
+      const double x = (i + 0.5) * kRes, y = (j + 0.5) * kRes;
+      std::size_t o = 0;
+      double dist = INFINITY;
+      for (std::size_t q = 0; q < kHeadland.size(); ++q) {
+        const double d = std::hypot(x - kHeadland[q].x, y - kHeadland[q].y) - kHeadland[q].r;
+        if (d < dist) dist = d, o = q;
+      }
+      const std::int16_t l = g.log_odds(0, i, j);
+      if (dist <= 1.0 && l > peak[o].first) peak[o] = {l, std::fabs(dist)};
+      if (l >= kClaimsOccupied && dist > 0.25) f.false_area_m2 += kRes * kRes;
+      if (g.state(0, i, j) == grid::CellState::kOccupied && dist <= 0.15) f.converged_per_m += 1;
+    }
+  }
+  for (const auto& [l, e] : peak) f.peak_error_m += e / static_cast<double>(peak.size());
+  f.converged_per_m /= 32.0;
+  return f;
+}
+
+SceneFigures headland_figures(RangeModel model) {
+  constexpr int kSeeds = 20;
+  SceneFigures mean;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    const SceneFigures f = headland_drive(model, static_cast<std::uint64_t>(seed));
+    mean.peak_error_m += f.peak_error_m / kSeeds;
+    mean.false_area_m2 += f.false_area_m2 / kSeeds;
+    mean.converged_per_m += f.converged_per_m / kSeeds;
+  }
+  std::printf(
+      "[ figure ] headland scene, %s, 20 seeds: peak error %.4f m, false occupied %.3f "
+      "m2, converged %.2f cells/m\n",
+      model == RangeModel::kFilter ? "filter" : "cone", mean.peak_error_m, mean.false_area_m2,
+      mean.converged_per_m);
+  return mean;
+}
+
+// The HIL drive's scene and cones, deterministic and over 20 seeds (the HIL test has two, and
+// its timing varies the figures by +-0.015 m). The filter converges and leaves less false area;
+// its peak error is on par (measured 0.091 against 0.095 m; the cell quantisation alone is
+// ~0.05 m here, and the post at 3.8 m, seen only near abeam at the end of the range, costs
+// both models 0.4 m). With the filter replaced by the cone model the convergence and false
+// area bounds fail.
+TEST(UltrasonicIpf, FilterConvergesOnTheHeadlandSceneWithLessFalseAreaThanTheConeModel) {
+  const SceneFigures cone = headland_figures(RangeModel::kCone);
+  const SceneFigures filter = headland_figures(RangeModel::kFilter);
+  std::printf("[ figure ] headland scene, filter / cone: peak error %.2f, false occupied %.2f\n",
+              filter.peak_error_m / cone.peak_error_m, filter.false_area_m2 / cone.false_area_m2);
+  EXPECT_LE(cone.converged_per_m, 0.1);
+  EXPECT_GE(filter.converged_per_m, 1.0);
+  EXPECT_LE(filter.false_area_m2, 0.85 * cone.false_area_m2);
+  EXPECT_LE(filter.peak_error_m, cone.peak_error_m + 0.005);
+}
+
+}  // namespace
+}  // namespace fg::ism
