@@ -527,7 +527,33 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
   }
   i0_ = new_i0;
   j0_ = new_j0;
+  flag_trailing_tiles(di, dj);
   return ncols * (shared_j1 - shared_j0) + nrows * side_;
+}
+
+void SemanticGrid::flag_trailing_tiles(std::int64_t di, std::int64_t dj) {
+  // The entering cells flagged their own tiles. A tile the new window's trailing edge cuts
+  // lost cells to the move and stays in the window: tile_state counts only the cells inside,
+  // so its state may have changed too (a processed row leaving it, say). Flag that tile column
+  // and row: O(window tiles x layers), about 65 flags a layer at 512 cells.
+  constexpr std::int64_t kInTile = kTileSide - 1;
+  const std::int64_t ti0 = floor_div(i0_, kTileSide), ti1 = floor_div(i0_ + side_ - 1, kTileSide);
+  const std::int64_t tj0 = floor_div(j0_, kTileSide), tj1 = floor_div(j0_ + side_ - 1, kTileSide);
+  // Moving +x the first column is the edge, moving -x the last; it cuts a tile unless it is
+  // the tile's first (last) column.
+  const bool cut_x = di > 0 ? (i0_ & kInTile) != 0 : di < 0 && ((i0_ + side_) & kInTile) != 0;
+  const bool cut_y = dj > 0 ? (j0_ & kInTile) != 0 : dj < 0 && ((j0_ + side_) & kInTile) != 0;
+  const std::int64_t ti = di > 0 ? ti0 : ti1;
+  const std::int64_t tj = dj > 0 ? tj0 : tj1;
+  for (int l = 0; l < spec_.layer_count; ++l) {
+    std::uint8_t* dirty = tile_dirty_[static_cast<std::size_t>(l)].get();
+    if (cut_x) {
+      for (std::int64_t t = tj0; t <= tj1; ++t) dirty[tile_slot(ti, t)] = 1;
+    }
+    if (cut_y) {
+      for (std::int64_t t = ti0; t <= ti1; ++t) dirty[tile_slot(t, tj)] = 1;
+    }
+  }
 }
 
 bool SemanticGrid::clip_run(std::int64_t& i, std::int64_t j, std::uint32_t& n) const {

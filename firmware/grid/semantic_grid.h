@@ -192,6 +192,8 @@ class SemanticGrid {
   /// take their priors. O(n x rows x layers).
   void enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin, std::int64_t j_end,
                   std::int64_t li, std::int64_t dj);
+  /// After a move by (di, dj) cells: flags the tiles the trailing edges cut (they lost cells).
+  void flag_trailing_tiles(std::int64_t di, std::int64_t dj);
   /// Fuses the spans and rows of `patch` (counted into r). No allocation.
   void fuse_runs(const IsmPatch& patch, bool log_odds, FuseResult& r);
   /// The spans of `patch`, a log-odds layer's, into `counts` (counted into r). No allocation.

@@ -293,9 +293,44 @@ TEST(SemanticGrid, TileViewReportsOnlyChangedTiles) {
   EXPECT_EQ(g.tile_state(1, 2, 2), CellState::kConflict);
 }
 
+// A tile the window's trailing edge cuts keeps only its cells inside: when the ones that left
+// held its state (a processed row at the back of a pass, a machine backing up over a tile
+// boundary), the tile has changed and must be published again, or a subscriber keeps it.
+TEST(SemanticGrid, ATileTheTrailingEdgeCutsIsReportedChanged) {
+  for (const int dir : {+1, -1}) {
+    SemanticGrid g(two_layer_spec(64));  // 0.5 m cells, window j in [-32, 32)
+    auto patch = std::make_unique<IsmPatch>();
+    // Occupied cells in the window's back row (j = -32 moving north, j = 31 moving south),
+    // one tile row (8 cells) across, in both layers.
+    const std::int64_t back = dir > 0 ? -32 : 31;
+    patch->reset(0);
+    for (int i = 0; i < 8; ++i) patch->add(i, back, 250);
+    g.fuse(*patch);
+    patch->reset(1);
+    for (int i = 0; i < 8; ++i) patch->add(i, back, to_mass(0.9, 0.0));
+    g.fuse(*patch);
+    const std::int64_t tj = floor_div(back, kTileSide);
+    ASSERT_EQ(g.tile_state(0, 0, tj), CellState::kOccupied);
+    ASSERT_EQ(g.tile_state(1, 0, tj), CellState::kOccupied);
+    for (int l = 0; l < 2; ++l) g.for_each_changed_tile(l, [](auto, auto, auto) {});
+    // Two cells on: the back row leaves, the rest of its tile stays in the window.
+    g.recenter(0.1, 0.1 + dir * 2 * 0.5);
+    ASSERT_FALSE(g.contains(0, back + dir));
+    ASSERT_TRUE(g.contains(0, back + 2 * dir));
+    for (int l = 0; l < 2; ++l) {
+      EXPECT_TRUE(g.tile_changed(l, 0, tj)) << "layer " << l << " moving " << dir;
+      std::map<std::pair<std::int64_t, std::int64_t>, CellState> seen;
+      g.for_each_changed_tile(l, [&](std::int64_t ti, std::int64_t t, CellState st) {
+        seen[{ti, t}] = st;
+      });
+      ASSERT_TRUE(seen.count({0, tj})) << "layer " << l << " moving " << dir;
+      EXPECT_EQ(seen.at({0, tj}), CellState::kUnknown);
+    }
+  }
+}
+
 /// The tile aggregate by its definition, cell by cell through state().
-CellState reference_tile_state(const SemanticGrid& g, int layer, std::int64_t ti,
-                               std::int64_t tj) {
+CellState reference_tile_state(const SemanticGrid& g, int layer, std::int64_t ti, std::int64_t tj) {
   int free = 0, counted = 0;
   bool conflict = false, occupied = false;
   for (std::int64_t j = tj * kTileSide; j < (tj + 1) * kTileSide; ++j) {
@@ -349,8 +384,8 @@ TEST(SemanticGrid, TileStateEqualsItsCellByCellDefinitionAlsoAtTheWindowEdges) {
         for (std::int64_t ti = floor_div(g.window_i0(), kTileSide);
              ti <= floor_div(g.window_i0() + g.side() - 1, kTileSide); ++ti) {
           const CellState want = reference_tile_state(g, layer, ti, tj);
-          ASSERT_EQ(g.tile_state(layer, ti, tj), want) << "layer " << layer << " tile " << ti
-                                                        << "," << tj << " round " << round;
+          ASSERT_EQ(g.tile_state(layer, ti, tj), want)
+              << "layer " << layer << " tile " << ti << "," << tj << " round " << round;
           ++seen[layer][want];
         }
       }

@@ -280,6 +280,31 @@ TEST(Publisher, SubscriberMirrorEqualsTheViewAfterADrive) {
   b.expect_mirror_equals_view();
 }
 
+// A tile that leaves the window and comes back before any message carried the window without
+// it (a machine backing up over a tile boundary within a tile period) starts from 0 on the
+// ECU's side; its cells are gone from the grid. The subscriber never saw it leave, so the ECU
+// must send its block again, or the subscriber keeps the old state for good.
+TEST(Publisher, ATileThatLeavesAndComesBackBetweenTwoMessagesIsSentAgain) {
+  Bench b;
+  b.maps.local.recenter(0.0, 0.0);  // window i in [-32, 32): tile column -4 at its west edge
+  const auto cmd = subscribe_cmd(1785, kAllLayers);
+  ASSERT_EQ(b.publisher->on_command(cmd.data(), cmd.size(), kGateway, b.clock.now_us()),
+            CommandResult::kDone);
+  b.maps.occupy(1, -30, 2);  // obstacle tile (-4, 0)
+  b.run(300);
+  ASSERT_EQ(b.mirror.block(2, -1, 0), b.maps.view.block(2, -1, 0));
+  ASSERT_NE(state_at(b.mirror.block(2, -1, 0), 4, 0), 0);
+  // 4 m east and back within one cycle of the view, no message in between: the tile column
+  // left (its cells are gone from the grid: the layer has no prior) and re-entered unknown.
+  b.maps.local.recenter(4.0, 0.0);
+  b.maps.update_all();
+  b.maps.local.recenter(0.0, 0.0);
+  b.run(300);
+  EXPECT_EQ(state_at(b.maps.view.block(2, -1, 0), 4, 0), 0);
+  EXPECT_EQ(b.publisher->pending_blocks(), 0u);
+  b.expect_mirror_equals_view();
+}
+
 TEST(Publisher, LargeTransferLimitUsesEtpAndTpLimitSplitsTheRefresh) {
   for (std::uint32_t limit : {1785u, 16384u}) {
     Bench b({}, 1024, 512);  // 32 x 16 coverage blocks

@@ -94,7 +94,12 @@ void TileView::set_local(int layer, std::int64_t ti, std::int64_t tj, std::uint8
 
 void TileView::follow_window(const TileWindow& now) {
   if (window_known_ && !(now == window_)) {
-    // Clear what left, so a slot that is reused later starts from "absent" (0) on both sides.
+    // Clear what left, so a slot that is reused later starts from "absent" (0) here. A
+    // subscriber clears it only once a message carries a window without it: a tile that left
+    // and comes back before that (the machine backing up over a tile boundary) would keep its
+    // old state there while it starts from 0 here. So a tile that held a state marks its block
+    // changed: sent with its state of the moment if it is back (or its block still is), skipped
+    // as absent on both sides otherwise.
     for (std::int64_t tj = window_.tile_j0; tj < window_.tile_j0 + window_.side_tiles; ++tj) {
       const bool row_kept = tj >= now.tile_j0 && tj < now.tile_j0 + now.side_tiles;
       for (std::int64_t ti = window_.tile_i0; ti < window_.tile_i0 + window_.side_tiles; ++ti) {
@@ -102,8 +107,15 @@ void TileView::follow_window(const TileWindow& now) {
           ti = now.tile_i0 + now.side_tiles - 1;  // skip the kept span of this row
           continue;
         }
-        for (int l = 0; l < layers_; ++l)
-          local_[static_cast<std::size_t>(l)][tile_slot(ti, tj)] = 0;
+        for (int l = 0; l < layers_; ++l) {
+          std::uint8_t& state = local_[static_cast<std::size_t>(l)][tile_slot(ti, tj)];
+          if (state != 0 && listener_ != nullptr) {
+            listener_->on_block_changed(static_cast<std::uint8_t>(1 + l),
+                                        grid::floor_div(ti, kBlockSide),
+                                        grid::floor_div(tj, kBlockSide));
+          }
+          state = 0;
+        }
       }
     }
   }
