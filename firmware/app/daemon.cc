@@ -83,6 +83,7 @@ void Daemon::receive(core::TimeUs now_us) {
     ++n;
   }
   if (n == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
+  if (gnss_ != nullptr) receive_gnss(now_us);
   if (sensor_ == nullptr) return;
   int m = 0;
   while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
@@ -91,6 +92,24 @@ void Daemon::receive(core::TimeUs now_us) {
     ++m;
   }
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
+}
+
+void Daemon::receive_gnss(core::TimeUs now_us) {
+  if (!gnss_->is_open()) {
+    if (now_us - gnss_closed_us_ < kGnssReopenIntervalUs) return;
+    gnss_closed_us_ = now_us;
+    if (gnss_->open() != 0) return;  // still gone: the GNSS inputs go stale (docs/pose.md)
+    counters_.gnss_reopens.inc();
+  }
+  const ssize_t r = gnss_->read(gnss_bytes_.data(), gnss_bytes_.size());
+  if (r < 0) {
+    counters_.gnss_read_errors.inc();
+    gnss_closed_us_ = now_us;
+    return;
+  }
+  const auto n = static_cast<std::size_t>(r);
+  if (n == gnss_bytes_.size()) counters_.rx_budget_hits.inc();  // more may wait: next cycle
+  ingest_.on_gnss_bytes(gnss_bytes_.data(), n, now_us);
 }
 
 void Daemon::show_state(core::TimeUs now_us) {

@@ -26,6 +26,7 @@
 #include "app/ultrasonic_channel.h"
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
+#include "bus/serial_port.h"
 #include "core/clock.h"
 #include "gpio/panel.h"
 #include "io/coverage_store.h"
@@ -60,6 +61,16 @@ class Daemon {
     gpio_ = panel;
     pose_.attach_gpio(panel);
   }
+  /// A serial GNSS receiver (--gnss; nullptr: none), opened by the caller: its NMEA 0183 is
+  /// read in the receive stage, at most Ingest::kMaxSerialBytesPerCycle bytes a cycle in one
+  /// non-blocking read, and it becomes the GNSS source (Ingest::use_serial_gnss). A read error
+  /// or hang-up is counted and the port reopened, tried once every kGnssReopenIntervalUs.
+  /// Start-up use; `port` outlives the daemon.
+  void attach_gnss(bus::SerialPort* port) {
+    gnss_ = port;
+    if (port != nullptr) ingest_.use_serial_gnss();
+  }
+  static constexpr core::TimeUs kGnssReopenIntervalUs = 1'000'000;
   /// Starts the address claim. Call once before the first cycle.
   void start(core::TimeUs now_us);
   /// One executive cycle at time `now_us`. No allocation; bounded cost.
@@ -123,6 +134,8 @@ class Daemon {
   const SourceSelector& gnss_sources() const { return ingest_.gnss_sources(); }
   const SourceSelector& implement_sources() const { return ingest_.implement_sources(); }
   const bus::CanPort* sensor() const { return sensor_; }
+  bool gnss_attached() const { return gnss_ != nullptr; }
+  const proto::Nmea0183Reader::Counters& nmea_counters() const { return ingest_.nmea_counters(); }
   const summary::TileView& tile_view() const { return publications_.tile_view(); }
   const NewField& new_field() const { return publications_.new_field(); }
   const summary::Publisher& publisher() const { return publications_.publisher(); }
@@ -134,6 +147,8 @@ class Daemon {
 
  private:
   void receive(core::TimeUs now_us);
+  /// The serial GNSS receiver's bytes of this cycle (reopening a closed port once a second).
+  void receive_gnss(core::TimeUs now_us);
   /// Status LED pattern and watchdog kick (gpio_ attached). End of the cycle.
   void show_state(core::TimeUs now_us);
 
@@ -147,6 +162,9 @@ class Daemon {
   j1939::AddressClaimer claimer_;
   AnchorGate gate_;
   gpio::Panel* gpio_ = nullptr;
+  bus::SerialPort* gnss_ = nullptr;
+  core::TimeUs gnss_closed_us_ = 0;  ///< when the port closed or a reopen last failed
+  std::array<std::uint8_t, Ingest::kMaxSerialBytesPerCycle> gnss_bytes_{};
   PoseStage pose_;
   MapStage map_;
   std::unique_ptr<LidarChannel> lidar_;

@@ -49,6 +49,10 @@ struct DaemonCounters {
   core::Counter map_deferred;    ///< cycles whose map budget left sensor steps to the next
   core::Counter map_late_steps;  ///< sensor steps that ended after the map budget (estimate short)
   core::Counter tp_messages_ignored;  ///< transport messages to us that we do not consume
+  // The serial GNSS receiver (--gnss; its sentences are counted by Ingest::nmea_counters()).
+  core::Counter gnss_read_errors;  ///< failed reads or hang-ups: the port closed, to be reopened
+  core::Counter gnss_reopens;      ///< reopened after an error (tried once a second)
+  core::Counter gnss_heading_superseded;  ///< HDT / THS while a 127250 heading was fresh
 };
 
 }  // namespace fg::app

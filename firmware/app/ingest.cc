@@ -127,6 +127,10 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
   }
   for (const Route& route : kRoutes) {
     if (route.pgn != id.pgn) continue;
+    if (serial_gnss_ && route.group == Group::kGnss) {
+      counters_.rx_foreign_source.inc();
+      return;
+    }
     Input& in = inputs_[static_cast<std::size_t>(input_count_)];  // one frame, at most one input
     SourceSelector::Sample sample;
     const Decoded d = (this->*route.decode)(frame, id, now_us, in, sample);
@@ -135,6 +139,10 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
     in.kind = route.kind;
     in.t_us = input_time(frame, now_us);
     ++input_count_;
+    if (in.kind == Input::Kind::kHeading) {
+      have_bus_heading_ = true;
+      bus_heading_us_ = in.t_us;
+    }
     return;
   }
   counters_.rx_unknown_pgn.inc();
@@ -278,10 +286,45 @@ bool Ingest::from_source(const Route& route, const j1939::Id& id,
 }
 
 core::TimeUs Ingest::input_time(const bus::CanFrame& frame, core::TimeUs now_us) {
-  core::TimeUs t = received_at(frame, now_us);
-  if (t < last_input_us_) t = last_input_us_;
-  last_input_us_ = t;
-  return t;
+  return ordered(received_at(frame, now_us));
+}
+
+core::TimeUs Ingest::ordered(core::TimeUs t_us) {
+  if (t_us < last_input_us_) t_us = last_input_us_;
+  last_input_us_ = t_us;
+  return t_us;
+}
+
+void Ingest::on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us) {
+  for (std::size_t i = 0; i < n; ++i) {
+    if (nmea_.push(data[i], sentence_)) on_sentence(sentence_, now_us);
+  }
+}
+
+void Ingest::on_sentence(const proto::NmeaSentence& s, core::TimeUs now_us) {
+  Input& in = inputs_[static_cast<std::size_t>(input_count_)];  // one sentence, at most one input
+  switch (s.type) {
+    case proto::NmeaType::kGga:
+      in.kind = Input::Kind::kNmeaGga;
+      in.nmea_gga = s.gga;
+      break;
+    case proto::NmeaType::kHdt:
+    case proto::NmeaType::kThs:
+      if (!s.heading.valid) return;  // as a 127250 not available: no input
+      if (have_bus_heading_ &&
+          now_us - bus_heading_us_ <= config_.pose.heading_timeout_us) {  // one heading source
+        counters_.gnss_heading_superseded.inc();
+        return;
+      }
+      in.kind = Input::Kind::kHeading;
+      in.heading_rad = core::deg_to_rad(s.heading.heading_deg);
+      break;
+    case proto::NmeaType::kRmc:
+    case proto::NmeaType::kVtg:
+    case proto::NmeaType::kGst: return;
+  }
+  in.t_us = ordered(now_us);
+  ++input_count_;
 }
 
 std::uint64_t Ingest::rx_implausible() const {

@@ -16,6 +16,7 @@
 #include "proto/fast_packet.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
+#include "proto/nmea0183.h"
 
 namespace fg::app {
 
@@ -31,6 +32,7 @@ struct Input {
     kAttitude,
     kPositionRapid,
     kGnssPosition,
+    kNmeaGga,  ///< from the serial GNSS receiver (NMEA 0183)
     kSections
   } kind;
   core::TimeUs t_us;  ///< receive time (kernel stamp), in arrival order
@@ -42,6 +44,7 @@ struct Input {
   proto::Attitude attitude;
   proto::PositionRapid rapid;
   proto::GnssPosition gnss;
+  proto::NmeaGga nmea_gga;
   std::uint16_t sections;
 };
 
@@ -61,6 +64,12 @@ class Ingest {
  public:
   /// Frames drained from the ISOBUS per cycle; each gives at most one input.
   static constexpr int kMaxFramesPerCycle = 64;
+  /// Bytes read from the serial GNSS receiver per cycle (one read): 51 kB/s at 10 ms cycles,
+  /// 4.4 times what 115200 baud carries.
+  static constexpr std::size_t kMaxSerialBytesPerCycle = 512;
+  /// Sentences those bytes can complete: each is at least 10 bytes ('$', the 5-letter address,
+  /// "*HH", a line end), plus one begun in the cycle before. Each gives at most one input.
+  static constexpr int kMaxSentencesPerCycle = 1 + static_cast<int>(kMaxSerialBytesPerCycle / 10);
 
   Ingest(const Config& config, j1939::AddressClaimer& claimer, NetworkFrames& network,
          DaemonCounters& counters);
@@ -69,6 +78,18 @@ class Ingest {
   void begin_cycle() { input_count_ = 0; }
   /// One ISOBUS frame received at `now_us`.
   void on_frame(const bus::CanFrame& frame, core::TimeUs now_us);
+  /// The serial receiver is the GNSS source: the bus's 129025 / 129029 are foreign from now
+  /// on (counted in rx_foreign_source), so two receivers never pull map->odom. Start-up use.
+  void use_serial_gnss() { serial_gnss_ = true; }
+  /// NMEA 0183 bytes read from the serial receiver at `now_us`, at most
+  /// kMaxSerialBytesPerCycle a cycle. Each completed sentence is stamped `now_us` (the
+  /// read's time: at most a cycle late) and, where the estimator has an input for it, queued:
+  /// GGA as a fix (its quality and HDOP, as 129029); HDT / THS as the heading, only while no
+  /// 127250 of the navigation source is fresh (pose.heading_timeout_ms; else counted in
+  /// gnss_heading_superseded). RMC, VTG and GST are parsed and counted only (docs/pose.md).
+  /// Constant time per byte.
+  void on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us);
+  const proto::Nmea0183Reader::Counters& nmea_counters() const { return nmea_.counters(); }
   /// The stage's inputs, in arrival order.
   const Input* inputs() const { return inputs_.data(); }
   int input_count() const { return input_count_; }
@@ -140,6 +161,9 @@ class Ingest {
   /// Receive time of `frame` for the pose stage: its kernel stamp, not after `now_us` and not
   /// before the previous input (inputs stay in order).
   core::TimeUs input_time(const bus::CanFrame& frame, core::TimeUs now_us);
+  /// The queue's time for an input received at `t_us`: not before the previous input.
+  core::TimeUs ordered(core::TimeUs t_us);
+  void on_sentence(const proto::NmeaSentence& s, core::TimeUs now_us);
 
   const Config& config_;
   j1939::AddressClaimer& claimer_;
@@ -151,7 +175,12 @@ class Ingest {
   SourceSelector implement_sources_;         ///< process data work states
   proto::FastPacketAssembler fast_packets_;  ///< 129029 reassembly
   proto::FastPacketMessage fast_packet_;
-  std::array<Input, kMaxFramesPerCycle> inputs_{};
+  proto::Nmea0183Reader nmea_;
+  proto::NmeaSentence sentence_;
+  bool serial_gnss_ = false;
+  bool have_bus_heading_ = false;
+  core::TimeUs bus_heading_us_ = 0;  ///< the latest 127250 queued from the navigation source
+  std::array<Input, kMaxFramesPerCycle + kMaxSentencesPerCycle> inputs_{};
   int input_count_ = 0;
   core::TimeUs last_input_us_ = 0;
 };

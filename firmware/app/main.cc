@@ -2,7 +2,7 @@
 //
 //   fieldgridd --config /etc/fieldgrid/fieldgridd.toml --isobus socketcan:can0 --sensor
 //   socketcan:can1,fd
-//              [--state-dir /var/lib/fieldgrid]
+//              [--gnss serial:/dev/ttyS1,115200] [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
 //   fieldgridd --version                product version, git describe and build type
@@ -27,6 +27,7 @@
 #include "app/executive.h"
 #include "app/service_notify.h"
 #include "bus/channel_spec.h"
+#include "bus/serial_port.h"
 #include "core/clock.h"
 #include "gpio/gpiod_board.h"
 #include "gpio/panel.h"
@@ -41,6 +42,7 @@ extern "C" void on_signal(int) { g_stop = 1; }
 
 constexpr const char* kUsage =
     "usage: fieldgridd --config FILE --isobus CHANNEL [--sensor CHANNEL] [--state-dir DIR]\n"
+    "                  [--gnss serial:DEVICE,BAUD]  (NMEA 0183 receiver, e.g. /dev/ttyS1,115200)\n"
     "                  [--dump-grid FILE]   (write the semantic grid's cell states at exit)\n"
     "                  [--dump-tiles FILE]  (write the tile view subscribers mirror, at exit)\n"
     "       fieldgridd --check-config FILE\n"
@@ -187,8 +189,8 @@ int fail(const std::vector<std::string>& errors) {
 constexpr int kContinue = -1;
 
 struct Options {
-  std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path, tiles_path,
-      set_datum_text;
+  std::string config_path, isobus_text, sensor_text, gnss_text, check_path, state_dir, dump_path,
+      tiles_path, set_datum_text;
   bool print_reference = false;
 };
 
@@ -203,6 +205,8 @@ int parse_args(int argc, char** argv, Options& o) {
       value = &o.isobus_text;
     else if (arg == "--sensor")
       value = &o.sensor_text;
+    else if (arg == "--gnss")
+      value = &o.gnss_text;
     else if (arg == "--check-config")
       value = &o.check_path;
     else if (arg == "--state-dir")
@@ -239,6 +243,7 @@ int parse_args(int argc, char** argv, Options& o) {
 struct Ports {
   fg::bus::ChannelSpec isobus_spec, sensor_spec;
   std::unique_ptr<fg::bus::CanPort> isobus, sensor;
+  std::unique_ptr<fg::bus::SerialPort> gnss;
 };
 
 /// Opens --isobus (29-bit identifiers only: ISOBUS is classic extended CAN) and --sensor.
@@ -262,6 +267,25 @@ int open_ports(const Options& o, const fg::core::Clock& clock, Ports& p) {
   p.sensor = fg::bus::open_can_port(p.sensor_spec, nullptr, 0, clock, error);
   if (!p.sensor) {
     std::fprintf(stderr, "fieldgridd: --sensor: %s\n", error.c_str());
+    return 1;
+  }
+  return kContinue;
+}
+
+/// Opens --gnss: a receiver missing at start stops the start (a vanished one later is reopened
+/// by the daemon, docs/pose.md).
+int open_gnss(const Options& o, Ports& p) {
+  if (o.gnss_text.empty()) return kContinue;
+  fg::bus::SerialSpec spec;
+  std::string error;
+  if (!fg::bus::parse_serial_spec(o.gnss_text, spec, error)) {
+    std::fprintf(stderr, "fieldgridd: --gnss: %s\n", error.c_str());
+    return 2;
+  }
+  p.gnss = std::make_unique<fg::bus::SerialPort>(spec);
+  if (const int e = p.gnss->open(); e != 0) {
+    std::fprintf(stderr, "fieldgridd: --gnss: serial %s: %s: %s\n", spec.device.c_str(),
+                 p.gnss->failed_step(), std::strerror(e));
     return 1;
   }
   return kContinue;
@@ -407,9 +431,11 @@ fg::app::CycleStats run(fg::app::Daemon& daemon, const fg::app::Config& config, 
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
   char line[256];
-  std::snprintf(line, sizeof line, "fieldgridd: started, isobus %s%s%s, cycle %llu ms\n",
+  std::snprintf(line, sizeof line, "fieldgridd: started, isobus %s%s%s%s%s, cycle %llu ms\n",
                 fg::bus::to_string(ports.isobus_spec).c_str(), ports.sensor ? ", sensor " : "",
                 ports.sensor ? fg::bus::to_string(ports.sensor_spec).c_str() : "",
+                ports.gnss ? ", gnss " : "",
+                ports.gnss ? fg::bus::to_string(ports.gnss->spec()).c_str() : "",
                 static_cast<unsigned long long>(config.cycle.period_us / 1000));
   event(line);
   fg::app::ServiceNotifier notifier;
@@ -517,6 +543,17 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
           oc.course_disagreements.value()},
       speed_sensor >= 0 ? (daemon.estimator().odometry().scale(speed_sensor) - 1.0) * 100.0 : 0.0);
   event(line);
+  if (daemon.gnss_attached()) {
+    const auto& n = daemon.nmea_counters();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: gnss serial: sentences %u, checksum errors %u, malformed %u, "
+                  "unsupported %u, overlong %u, read errors %u, reopens %u, headings "
+                  "superseded %u\n",
+                  n.sentences_ok.value(), n.checksum_errors.value(), n.malformed.value(),
+                  n.unsupported.value(), n.overlong.value(), k.gnss_read_errors.value(),
+                  k.gnss_reopens.value(), k.gnss_heading_superseded.value());
+    event(line);
+  }
   auto mean = [](const fg::app::StageStats& s) {
     return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull;
   };
@@ -542,10 +579,12 @@ int run_daemon(const Options& o, fg::app::Config& config) {
   Gpio gpio;
   Storage storage;
   if (const int r = open_ports(o, clock, ports); r != kContinue) return r;
+  if (const int r = open_gnss(o, ports); r != kContinue) return r;
   if (const int r = open_gpio(config, gpio); r != kContinue) return r;
   if (const int r = restore_store(o.state_dir, config, clock, storage); r != kContinue) return r;
   auto daemon = std::make_unique<fg::app::Daemon>(config, *ports.isobus, ports.sensor.get(), clock);
   daemon->attach_gpio(gpio.panel.get());
+  daemon->attach_gnss(ports.gnss.get());
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
   const fg::app::CycleStats stats = run(*daemon, config, ports, clock);
   const bool saved = save_map(*daemon, storage);

@@ -30,6 +30,17 @@ pose::GnssMethod gnss_method(proto::GnssMethod m) {
   }
 }
 
+pose::GnssMethod gnss_method(proto::GgaQuality q) {
+  switch (q) {
+    case proto::GgaQuality::kGps: return pose::GnssMethod::kGnss;
+    case proto::GgaQuality::kDgps: return pose::GnssMethod::kDgnss;
+    case proto::GgaQuality::kPps: return pose::GnssMethod::kPrecise;
+    case proto::GgaQuality::kRtkFixed: return pose::GnssMethod::kRtkFixed;
+    case proto::GgaQuality::kRtkFloat: return pose::GnssMethod::kRtkFloat;
+    default: return pose::GnssMethod::kNone;  // invalid, estimated, manual, simulation
+  }
+}
+
 }  // namespace
 
 void feed(pose::Ekf& ekf, const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
@@ -73,6 +84,19 @@ void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us) {
   f.altitude_valid = v.altitude_valid;
   f.altitude_m = v.altitude_m;
   f.method = gnss_method(v.method);
+  f.hdop_valid = v.hdop_valid;
+  f.hdop = v.hdop;
+  ekf.on_gnss_fix(f, now_us);
+}
+
+void feed(pose::Ekf& ekf, const proto::NmeaGga& v, core::TimeUs now_us) {
+  pose::GnssFix f;
+  f.position_valid = v.position_valid;
+  f.latitude_deg = v.latitude_deg;
+  f.longitude_deg = v.longitude_deg;
+  f.altitude_valid = v.altitude_valid;
+  f.altitude_m = v.altitude_m;
+  f.method = gnss_method(v.quality);
   f.hdop_valid = v.hdop_valid;
   f.hdop = v.hdop;
   ekf.on_gnss_fix(f, now_us);

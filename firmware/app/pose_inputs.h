@@ -8,6 +8,7 @@
 #include "pose/ekf.h"
 #include "proto/messages.h"
 #include "proto/navigation.h"
+#include "proto/nmea0183.h"
 
 namespace fg::app {
 
@@ -25,5 +26,8 @@ void feed(pose::Ekf& ekf, const proto::Attitude& v, core::TimeUs now_us);
 void feed(pose::Ekf& ekf, const proto::PositionRapid& v, core::TimeUs now_us);
 /// 129029: position and quality.
 void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us);
+/// NMEA 0183 GGA, as a 129029: position, fix quality as the method (0 and 6..8: none; 1 GNSS,
+/// 2 DGNSS, 3 precise, 4 RTK fixed, 5 RTK float), HDOP, ellipsoid altitude.
+void feed(pose::Ekf& ekf, const proto::NmeaGga& v, core::TimeUs now_us);
 
 }  // namespace fg::app

@@ -55,7 +55,8 @@ void PoseStage::apply(const Input& in) {
     case Input::Kind::kRateOfTurn: feed(ekf_, in.rate, in.t_us); break;
     case Input::Kind::kAttitude: feed(ekf_, in.attitude, in.t_us); break;
     case Input::Kind::kPositionRapid:
-    case Input::Kind::kGnssPosition: apply_fix(in); break;
+    case Input::Kind::kGnssPosition:
+    case Input::Kind::kNmeaGga: apply_fix(in); break;
     case Input::Kind::kSections: {
       // Sweep up to the switch with the sections that were working until then.
       const std::uint16_t before = sections_on(in.t_us);
@@ -74,6 +75,8 @@ void PoseStage::apply_fix(const Input& in) {
   const std::uint64_t gated = c.gnss_gated.value();
   if (in.kind == Input::Kind::kPositionRapid) {
     feed(ekf_, in.rapid, in.t_us);
+  } else if (in.kind == Input::Kind::kNmeaGga) {
+    feed(ekf_, in.nmea_gga, in.t_us);
   } else {
     feed(ekf_, in.gnss, in.t_us);
   }

@@ -270,12 +270,14 @@ void Publications::send_diagnostics(std::uint8_t sa) {
   proto::Diagnostics dg;
   const proto::FastPacketAssembler::Counters& fp = s_.ingest.fast_packet_counters();
   const DaemonCounters& c = s_.counters;
+  const proto::Nmea0183Reader::Counters& nmea = s_.ingest.nmea_counters();  // serial GNSS
   dg.rx_malformed = c.rx_malformed.value() + s_.claimer.counters().malformed.value() +
                     fp.aborted_out_of_order.value() + fp.aborted_new_sequence.value() +
                     fp.aborted_restarted.value() + fp.aborted_timeout.value() +
                     fp.aborted_short_frame.value() + fp.orphan_frames.value() +
                     fp.bad_length.value() + fp.no_free_session.value() +
-                    transport_->counters().malformed.value();
+                    transport_->counters().malformed.value() + nmea.checksum_errors.value() +
+                    nmea.malformed.value() + nmea.overlong.value();
   dg.rx_not_available = c.rx_not_available.value();
   dg.rx_unknown_pgn = c.rx_unknown_pgn.value();
   dg.deadline_overruns = c.deadline_overruns.value();
