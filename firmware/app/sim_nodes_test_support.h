@@ -68,6 +68,7 @@ struct Tractor {
   double y_m = 0.0;
   std::uint16_t sections_on = 0xFF;
   std::uint8_t sid = 0;
+  bool send_heading = true;  ///< false: 127250 comes from elsewhere (a serial GNSS compass)
 
   /// Advances `dt_us` and injects heading, WBSD and process data (in that order), received at
   /// `stamp_us` (0: unstamped, the daemon takes its cycle time).
@@ -90,7 +91,7 @@ struct Tractor {
     h.heading_valid = true;
     h.heading_rad = heading_rad;
     h.reference = proto::HeadingReference::kTrue;
-    inject(port, proto::encode_vehicle_heading(h, 0x1C), stamp_us);
+    if (send_heading) inject(port, proto::encode_vehicle_heading(h, 0x1C), stamp_us);
     proto::WheelBasedSpeedDistance w;
     w.speed_valid = w.distance_valid = true;
     w.speed_mps = speed_mps;
