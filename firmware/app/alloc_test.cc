@@ -9,6 +9,7 @@
 #include "app/daemon.h"
 #include "app/daemon_test_support.h"
 #include "app/executive.h"
+#include "app/gnss_serial_test_support.h"
 #include "bus/private_netns_test_support.h"
 #include "bus/udp_multicast_port.h"
 #include "core/allocation_counter_test_support.h"
@@ -106,6 +107,58 @@ TEST(AllocationCount, LoadedSteadyStateAllocatesNothing) {
   EXPECT_GT(daemon.publisher().counters().messages_sent.value(), 50u);  // tiles flowed
   EXPECT_GE(daemon.publisher().counters().refreshes.value(), 10u);      // every renew refreshes
   EXPECT_GT(gateway->counters().rx_completed_tp.value(), 50u);
+}
+
+TEST(AllocationCount, SerialGnssSteadyStateAllocatesNothing) {
+  // The tractor on the ISOBUS, the fixes from a serial receiver on a pty at 10 Hz (RMC, GGA,
+  // GSV, THS; a GGA with a bad checksum every 5 s), each epoch split across two writes. The
+  // epochs are rendered before the count (the test's strings would count): a straight drive
+  // north at 4 m/s, so the position of epoch i is known ahead.
+  Config config = default_config();
+  testing::configure_sources(config);
+  testing::DaemonRig<> rig(config, false, 1);
+  Daemon& daemon = rig.daemon();
+  bus::PtyPair pty;
+  ASSERT_TRUE(pty.ok());
+  bus::SerialPort port({pty.slave_path(), 115200});
+  ASSERT_EQ(port.open(), 0) << port.failed_step();
+  daemon.attach_gnss(&port);
+  rig.feed_tractor = false;
+  constexpr int kEpochs = 700;
+  std::vector<std::string> epochs;
+  testing::SerialReceiver rx;
+  rx.heading = true;
+  testing::Tractor at;
+  for (int i = 0; i < kEpochs; ++i) {
+    at.y_m = 0.4 * i;
+    rx.corrupt_next = i % 50 == 25;
+    epochs.push_back(rx.epoch(at));
+  }
+  int next = 0;
+  auto run = [&](int cycles) {
+    rig.run(cycles, [&](int) {
+      if (!rig.feeding() || next == kEpochs) return;
+      const std::string_view e = epochs[static_cast<std::size_t>(next++)];
+      const std::size_t cut = e.size() / 3;
+      EXPECT_TRUE(pty.send(e.substr(0, cut)) && pty.send(e.substr(cut)));
+      rig.tractor.tick(rig.isobus, 100'000, rig.clock.now_us());
+    });
+  };
+  rig.start();
+  run(1'000);  // warm up: claim, first fix (the origin), window scrolls
+
+  fg::testing::allocations_reset();
+  fg::testing::allocations_arm(true);
+  run(6'000);  // 60 s
+  fg::testing::allocations_arm(false);
+
+  EXPECT_EQ(fg::testing::allocations(), 0);
+  const proto::Nmea0183Reader::Counters& n = daemon.nmea_counters();
+  EXPECT_EQ(n.checksum_errors.value(), 14u);
+  EXPECT_EQ(n.sentences_ok.value(), 3u * kEpochs - 14u);  // RMC, GGA, THS (superseded)
+  EXPECT_EQ(daemon.estimator().counters().gnss_updates.value(), kEpochs - 14u);
+  EXPECT_EQ(daemon.counters().gnss_heading_superseded.value(), static_cast<unsigned>(kEpochs));
+  EXPECT_GT(daemon.coverage().processed_area_m2(), 3000.0);
 }
 
 TEST(AllocationCount, EverySensorLoadedSteadyStateAllocatesNothing) {
