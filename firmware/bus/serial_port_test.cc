@@ -13,8 +13,7 @@ namespace {
 
 /// Reads what arrives within `timeout_ms` (pty writes reach the slave through the kernel's
 /// flip buffer), at most `n` bytes in one read.
-ssize_t read_when_ready(SerialPort& port, PtyPair&, std::uint8_t* buf, std::size_t n,
-                        int timeout_ms = 1000) {
+ssize_t read_when_ready(SerialPort& port, std::uint8_t* buf, std::size_t n, int timeout_ms = 1000) {
   for (int waited = 0; waited < timeout_ms; ++waited) {
     const ssize_t r = port.read(buf, n);
     if (r != 0) return r;
@@ -71,14 +70,14 @@ TEST(SerialPort, ReadsWhatTheReceiverSendsWithoutBlockingAndBounded) {
   EXPECT_EQ(port.read(buf, sizeof buf), 0);  // nothing waiting: no block, no error
   const std::string line = "$GPHDT,274.07,T*03\r\n";
   ASSERT_TRUE(pty.send(line));
-  ASSERT_EQ(read_when_ready(port, pty, buf, sizeof buf), static_cast<ssize_t>(line.size()));
+  ASSERT_EQ(read_when_ready(port, buf, sizeof buf), static_cast<ssize_t>(line.size()));
   EXPECT_EQ(std::string(reinterpret_cast<char*>(buf), line.size()), line);  // raw: CR LF kept
   // More than one read's worth: the read is bounded, the rest waits.
   const std::string burst(700, 'x');
   ASSERT_TRUE(pty.send(burst));
   std::size_t total = 0;
   for (int k = 0; k < 10 && total < burst.size(); ++k) {
-    const ssize_t r = read_when_ready(port, pty, buf, sizeof buf);
+    const ssize_t r = read_when_ready(port, buf, sizeof buf);
     ASSERT_GT(r, 0);
     ASSERT_LE(r, 512);
     total += static_cast<std::size_t>(r);
