@@ -89,6 +89,38 @@ TEST(DaemonSerialGnss, TheMapPoseFollowsTheNmeaPositions) {
   EXPECT_EQ(d.counters().gnss_read_errors.value(), 0u);
 }
 
+TEST(DaemonSerialGnss, FollowsReceiversOfOneToTwentyHertz) {
+  for (const int hz : {1, 5, 20}) {
+    DaemonRig<> rig(origin_config());
+    bus::PtyPair pty;
+    ASSERT_TRUE(pty.ok());
+    bus::SerialPort port({pty.slave_path(), 115200});
+    ASSERT_EQ(port.open(), 0);
+    Daemon& d = rig.daemon();
+    d.attach_gnss(&port);
+    SerialReceiver rx;
+    rig.feed_tractor = false;
+    const int epoch_cycles = 100 / hz;                              // 10 ms cycles
+    const int tick_cycles = epoch_cycles < 10 ? epoch_cycles : 10;  // WBSD at 10 Hz or faster
+    rig.start();
+    rig.run(2'000, [&](int k) {  // 20 s, 80 m north
+      if (k % tick_cycles != 0) return;
+      if (k % epoch_cycles == 0) {
+        ASSERT_TRUE(rx.send(pty, rig.tractor));
+      }
+      rig.tractor.tick(rig.isobus, static_cast<core::TimeUs>(tick_cycles) * 10'000,
+                       rig.clock.now_us());
+    });
+    const pose::Transform2Estimate m = d.estimator().map_from_odom();
+    ASSERT_TRUE(m.valid) << hz;
+    EXPECT_NEAR(m.transform.x_m, 0.0, 0.05) << hz;
+    EXPECT_NEAR(m.transform.y_m, 0.0, 0.05) << hz;
+    EXPECT_EQ(d.estimator().counters().gnss_updates.value(), static_cast<unsigned>(20 * hz)) << hz;
+    EXPECT_EQ(d.nmea_counters().sentences_ok.value(), static_cast<unsigned>(2 * 20 * hz)) << hz;
+    EXPECT_NEAR(d.coverage().processed_area_m2(), 80.0 * 12.0, 20.0) << hz;
+  }
+}
+
 TEST(DaemonSerialGnss, TheFixQualityIsTheRank) {
   // GGA quality 1 (autonomous GPS) is rank 1, below pose.gnss_min_rank 2: never anchors.
   DaemonRig<> rig(origin_config());
