@@ -60,7 +60,13 @@ def test_the_daemon_anchors_on_its_own_serial_gnss(
     assert (pose[1]["PoseX"], pose[1]["PoseY"]) == (pytest.approx(end.x, abs=0.3),
                                                     pytest.approx(end.y, abs=0.3))
     text = "\n".join(d.lines)
-    assert "gnss gated 0, anchor resets 0" in text
+    # A tty has no kernel receive stamp: a sentence is stamped at the cycle's read, up to a
+    # cycle (4 cm at 4 m/s) after it arrived, where the bridge's frames carry the kernel's
+    # stamp. Around the simulator's instant start one of the ~130 fixes may be gated (0 or 1
+    # in five runs; the bridge test: 0); the anchor never resets.
+    refused = re.search(r"refused: gnss gated (\d+), anchor resets 0,", text)
+    assert refused is not None, text
+    assert int(refused.group(1)) <= 2
     m = re.search(r"gnss serial: sentences (\d+), checksum errors (\d+), malformed (\d+), "
                   r"unsupported (\d+), overlong (\d+), read errors (\d+)", text)
     assert m is not None, text
