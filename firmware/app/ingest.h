@@ -35,7 +35,7 @@ struct Input {
     kNmeaGga,  ///< from the serial GNSS receiver (NMEA 0183)
     kSections
   } kind;
-  core::TimeUs t_us;  ///< receive time (kernel stamp), in arrival order
+  core::TimeUs t_us;  ///< receive time (kernel stamp; a serial sentence: its read), in order
   proto::WheelBasedSpeedDistance wheel;
   proto::GroundBasedSpeedDistance ground;
   proto::MachineSelectedSpeed mss;
