@@ -11,6 +11,7 @@
 #include "app/executive.h"
 #include "bus/private_netns_test_support.h"
 #include "bus/udp_multicast_port.h"
+#include "canopen/canopen.h"
 #include "core/allocation_counter_test_support.h"
 #include "core/sanitizer_scale_test_support.h"
 #include "io/coverage_link.h"
@@ -164,6 +165,10 @@ layer = "human"
 mount_yaw_deg = 90
 [[ultrasonic.sensors]]
 mount_yaw_deg = -90
+[canopen]
+enabled = true
+node_id = 5
+heartbeat_period_ms = 100
 )");
   testing::DaemonRig<> rig(c, true, 1);
   Daemon& daemon = rig.daemon();
@@ -208,6 +213,31 @@ mount_yaw_deg = -90
   const std::size_t nl = proto::encode_detection_list(list, 0, 0x31, lf);
   list_frames.assign(lf.begin(), lf.begin() + static_cast<std::ptrdiff_t>(nl));
 
+  // A CANopen client on the sensor bus: each 100 ms an expedited upload (1018h sub 2), a
+  // segmented one (storage.directory, 18 bytes), live figures, a configuration write refused
+  // (locked, then moving after the unlock), the unlock, and an NMT start.
+  auto sdo = [](std::initializer_list<std::uint8_t> bytes) {
+    bus::CanFrame f = canopen::make_frame(canopen::kSdoRxBase + 5, 8);
+    std::size_t i = 0;
+    for (std::uint8_t b : bytes) f.data[i++] = b;
+    return f;
+  };
+  const std::vector<bus::CanFrame> canopen_requests = {
+      sdo({0x40, 0x18, 0x10, 0x02}),
+      sdo({0x40, 0x0A, 0x20, 0x02}),
+      sdo({0x60}),
+      sdo({0x70}),
+      sdo({0x60}),
+      sdo({0x40, 0x00, 0x21, 0x01}),
+      sdo({0x23, 0x10, 0x20, 0x02, 7, 0, 0, 0}),  // canopen.node_id: locked or moving
+      sdo({0x23, 0x00, 0x2F, 0x01, 0x6F, 0x70, 0x65, 0x6E}),
+      sdo({0x23, 0x10, 0x20, 0x02, 7, 0, 0, 0}),
+  };
+  bus::CanFrame nmt_start = canopen::make_frame(canopen::kNmtCobId, 2);
+  nmt_start.data[0] = 0x01;
+  nmt_start.data[1] = 5;
+  std::uint64_t sdo_responses = 0, sdo_refusals = 0;
+
   std::uint8_t seq = 0;
   auto run = [&](int cycles) {
     tractor.heading_rad = 0.0;  // the course of cycle k, set before its frames are sent
@@ -243,8 +273,21 @@ mount_yaw_deg = -90
               sensor.inject(f);
             }
           }
+          if (k % 10 == 7) {
+            for (const bus::CanFrame& f : canopen_requests) sensor.inject(f);
+            sensor.inject(nmt_start);
+          }
         },
-        [&](int k) { tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01); });
+        [&](int k) {
+          tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01);
+          for (std::size_t i = 0; i < sensor.sent_count(); ++i) {
+            const bus::CanFrame& f = sensor.sent(i);
+            if (f.id != canopen::kSdoTxBase + 5) continue;
+            ++sdo_responses;
+            if (f.data[0] == 0x80) ++sdo_refusals;
+          }
+          sensor.clear_sent();
+        });
   };
   // 5 s warm-up, then 20 s counted (2.5 s and 2.5 s under ASan, where a cycle costs ~90 ms).
   const int warm_up = fg::testing::sanitizer_scaled(500, 2);
@@ -263,6 +306,12 @@ mount_yaw_deg = -90
   EXPECT_GT(daemon.counters().camera_lists_mapped.value(), total / 10 * 72 / 100);
   EXPECT_GT(daemon.counters().range_readings_mapped.value(), total / 5 * 80 / 100);
   EXPECT_EQ(daemon.counters().sensor_rx_malformed.value(), 0u);
+  // Every request answered; the two configuration writes refused (locked or moving).
+  const std::uint64_t rounds = static_cast<std::uint64_t>(warm_up + counted) / 10;
+  EXPECT_EQ(sdo_responses, rounds * 9);  // one per request (the NMT command has none)
+  EXPECT_EQ(sdo_refusals, rounds * 2);
+  EXPECT_EQ(daemon.canopen()->state(), canopen::NmtState::kOperational);
+  EXPECT_EQ(daemon.config_objects()->writes_accepted(), 0u);
 }
 
 /// Lets the tractor "inject" onto a real bus by sending from a peer port.

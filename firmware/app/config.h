@@ -256,6 +256,15 @@ struct GlobalMapSettings : grid::CoverageMap::Config {
   core::TimeUs confirm_timeout_us = 2'000'000;
 };
 
+/// [canopen]: the ECU as a CANopen node on the sensor bus (docs/canopen.md).
+struct CanopenSettings {
+  bool enabled = false;
+  std::uint8_t node_id = 16;
+  core::TimeUs heartbeat_period_us = 1'000'000;  ///< 1017h; 0 = no heartbeat
+  core::TimeUs unlock_timeout_us = 60'000'000;   ///< how long a written unlock key holds
+  double write_max_speed_mps = 0.1;              ///< faster: configuration writes are refused
+};
+
 /// Not keys: what parse_config builds once from the validated keys, layer names resolved to
 /// grid layers. Each is set while its sensor (and option) is enabled; the channels construct
 /// their ISMs from these.
@@ -285,6 +294,7 @@ struct Config {
   CameraSettings camera;
   GlobalMapSettings global_map;
   gpio::GpioConfig gpio;  ///< gpio.*: work switch, status LED, watchdog (docs/gpio.md)
+  CanopenSettings canopen;
   ResolvedConfig resolved;
 };
 

@@ -33,11 +33,18 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
       ingest_(config_, claimer_, publications_, counters_),
       faults_(config_, {claimer_, ingest_, pose_, map_, gate_, channels_}),
       publications_(config_, {isobus_, sensor_, load_, claimer_, ingest_, pose_, map_, gate_,
-                              faults_, counters_}) {
+                              faults_, counters_}),
+      live_{map_.coverage(), faults_.table(), counters_, pose_, cycle_stats_} {
   // The order the channels map in.
   channels_.add(lidar_.get());
   channels_.add(ultrasonic_.get());
   channels_.add(camera_.get());
+  if (config_.canopen.enabled && sensor_ != nullptr) {
+    objects_ = std::make_unique<ConfigObjects>(config_, &live_);
+    canopen_ = std::make_unique<canopen::Node>(
+        *objects_, *sensor_, config_.canopen.node_id,
+        static_cast<std::uint16_t>(config_.canopen.heartbeat_period_us / 1000));
+  }
 }
 
 void Daemon::attach_store(io::CoverageStore* store, grid::CoverageChangeSink* sink) {
@@ -52,6 +59,7 @@ void Daemon::start(core::TimeUs now_us) {
   faults_.start(now_us);
   publications_.start(now_us);
   map_.local().reinitialize();  // the global map may have been restored since construction
+  if (canopen_) canopen_->start(now_us);
 }
 
 void Daemon::cycle(core::TimeUs now_us) {
@@ -72,6 +80,7 @@ void Daemon::cycle(core::TimeUs now_us) {
   stages_[static_cast<std::size_t>(Stage::kMap)].record(t3 - t2);
   stages_[static_cast<std::size_t>(Stage::kPublish)].record(t4 - t3);
   publications_.record_cycle(t4 - t0);
+  cycle_stats_.record(t4 - t0);
 }
 
 void Daemon::receive(core::TimeUs now_us) {
@@ -84,13 +93,15 @@ void Daemon::receive(core::TimeUs now_us) {
   }
   if (n == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
   if (sensor_ == nullptr) return;
+  if (objects_) objects_->set_now(now_us);
   int m = 0;
   while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
     counters_.sensor_rx_frames.inc();
-    channels_.on_frame(frame, now_us);
+    if (!canopen_ || !canopen_->on_frame(frame, now_us)) channels_.on_frame(frame, now_us);
     ++m;
   }
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
+  if (canopen_) canopen_->poll(now_us);  // heartbeat, SDO timeout
 }
 
 void Daemon::show_state(core::TimeUs now_us) {

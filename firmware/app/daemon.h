@@ -12,6 +12,8 @@
 #include "app/anchor_gate.h"
 #include "app/camera_channel.h"
 #include "app/config.h"
+#include "app/config_file.h"
+#include "app/config_objects.h"
 #include "app/cost_model.h"
 #include "app/daemon_counters.h"
 #include "app/fault_monitor.h"
@@ -26,6 +28,7 @@
 #include "app/ultrasonic_channel.h"
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
+#include "canopen/node.h"
 #include "core/clock.h"
 #include "gpio/panel.h"
 #include "io/coverage_store.h"
@@ -60,7 +63,13 @@ class Daemon {
     gpio_ = panel;
     pose_.attach_gpio(panel);
   }
-  /// Starts the address claim. Call once before the first cycle.
+  /// The file configuration writes over CANopen persist to (--config; nullptr: refused).
+  /// Start-up use; `file` outlives the daemon.
+  void attach_config_file(ConfigFile* file) {
+    if (objects_) objects_->attach_file(file);
+  }
+  /// Starts the address claim (and the CANopen node: boot-up). Call once before the first
+  /// cycle.
   void start(core::TimeUs now_us);
   /// One executive cycle at time `now_us`. No allocation; bounded cost.
   void cycle(core::TimeUs now_us);
@@ -96,6 +105,12 @@ class Daemon {
     return c == nullptr ? nullptr : &map_.step_stats(channels_.index_of(c));
   }
   const StageStats& stage(Stage s) const { return stages_[static_cast<std::size_t>(s)]; }
+  /// The whole cycle's time (the four stages and the GPIO).
+  const StageStats& cycle_stats() const { return cycle_stats_; }
+  /// The CANopen node on the sensor bus and its dictionary: null unless canopen.enabled and a
+  /// sensor port (docs/canopen.md).
+  const canopen::Node* canopen() const { return canopen_.get(); }
+  const ConfigObjects* config_objects() const { return objects_.get(); }
   /// Sections reported working by fresh process data (bit i = section i+1); stale = none, and
   /// none while an attached work switch reads raised.
   std::uint16_t sections_on(core::TimeUs now_us) const { return pose_.sections_on(now_us); }
@@ -157,6 +172,10 @@ class Daemon {
   FaultMonitor faults_;
   Publications publications_;
   std::array<StageStats, static_cast<std::size_t>(Stage::kCount)> stages_{};
+  StageStats cycle_stats_;
+  ConfigObjects::Live live_;  ///< what the dictionary's live figures read
+  std::unique_ptr<ConfigObjects> objects_;
+  std::unique_ptr<canopen::Node> canopen_;
 };
 
 }  // namespace fg::app

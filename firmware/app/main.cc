@@ -5,6 +5,7 @@
 //              [--state-dir /var/lib/fieldgrid]
 //   fieldgridd --check-config FILE      validate and exit (0 = valid)
 //   fieldgridd --print-config-reference markdown table of every key (docs/configuration.md)
+//   fieldgridd --print-eds              the CANopen EDS of the object dictionary (docs/canopen.md)
 //   fieldgridd --version                product version, git describe and build type
 //   fieldgridd --state-dir DIR --set-datum LAT,LON,HEIGHT
 //                                       write the datum of a map restored by hand (refused while
@@ -24,6 +25,7 @@
 
 #include "app/config.h"
 #include "app/daemon.h"
+#include "app/eds.h"
 #include "app/executive.h"
 #include "app/service_notify.h"
 #include "bus/channel_spec.h"
@@ -46,6 +48,7 @@ constexpr const char* kUsage =
     "       fieldgridd --check-config FILE\n"
     "       fieldgridd (--state-dir DIR | --config FILE) --set-datum LAT,LON,HEIGHT\n"
     "       fieldgridd --print-config-reference\n"
+    "       fieldgridd --print-eds\n"
     "       fieldgridd --version\n"
     "CHANNEL is python-can style: socketcan:can0, socketcan:can1,fd, udp_multicast:239.74.163.2\n";
 
@@ -190,6 +193,7 @@ struct Options {
   std::string config_path, isobus_text, sensor_text, check_path, state_dir, dump_path, tiles_path,
       set_datum_text;
   bool print_reference = false;
+  bool print_eds = false;
 };
 
 /// kContinue, or the exit code (0 for --help).
@@ -215,6 +219,8 @@ int parse_args(int argc, char** argv, Options& o) {
       value = &o.set_datum_text;
     else if (arg == "--print-config-reference")
       o.print_reference = true;
+    else if (arg == "--print-eds")
+      o.print_eds = true;
     else if (arg == "--version") {
       std::printf("fieldgridd %s (%s, %s)\n", FIELDGRID_VERSION, FIELDGRID_GIT_DESCRIBE,
                   FIELDGRID_BUILD_TYPE);
@@ -546,6 +552,16 @@ int run_daemon(const Options& o, fg::app::Config& config) {
   if (const int r = restore_store(o.state_dir, config, clock, storage); r != kContinue) return r;
   auto daemon = std::make_unique<fg::app::Daemon>(config, *ports.isobus, ports.sensor.get(), clock);
   daemon->attach_gpio(gpio.panel.get());
+  fg::io::PosixFileOps config_files;
+  fg::app::ConfigFile config_file(o.config_path, config_files);
+  daemon->attach_config_file(&config_file);
+  if (const fg::canopen::Node* node = daemon->canopen()) {
+    std::fprintf(stderr, "fieldgridd: canopen node %u on the sensor bus, heartbeat %u ms\n",
+                 static_cast<unsigned>(node->node_id()),
+                 static_cast<unsigned>(node->heartbeat_ms()));
+  } else if (config.canopen.enabled) {
+    std::fprintf(stderr, "fieldgridd: canopen.enabled without --sensor: no CANopen node\n");
+  }
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
   const fg::app::CycleStats stats = run(*daemon, config, ports, clock);
   const bool saved = save_map(*daemon, storage);
@@ -561,6 +577,11 @@ int main(int argc, char** argv) {
   if (const int r = parse_args(argc, argv, o); r != kContinue) return r;
   if (o.print_reference) {
     std::fputs(fg::app::config_reference_markdown().c_str(), stdout);
+    return 0;
+  }
+  if (o.print_eds) {
+    const fg::app::ConfigObjects objects(fg::app::default_config(), nullptr);
+    std::fputs(fg::app::eds_text(objects).c_str(), stdout);
     return 0;
   }
   std::vector<std::string> errors;

@@ -63,6 +63,9 @@ struct Row {
   bool required = false;  ///< array of tables: each table must set it
   std::function<bool(Owner&, const Input&)> apply;  ///< false: a text `choices` rules out
   std::function<std::string(const Owner&)> show;    ///< as the reference writes a default
+  /// numbers and bools: the value in the key's unit, exact (NaN: an optional key unset); the
+  /// object dictionary reads it (app/config_objects.h).
+  std::function<double(const Owner&)> value;
 };
 
 /// An array of tables ([[camera.classes]]): the rows of one table's keys, and where the
@@ -117,6 +120,7 @@ std::vector<Row<Config>> camera_geometry_keys();
 std::vector<Row<Config>> camera_ism_keys();
 TableArray<CameraClassSettings> camera_classes_table();
 std::vector<Row<Config>> global_map_and_gpio_keys();
+std::vector<Row<Config>> canopen_keys();
 
 // --- Row factories: one accessor each ---------------------------------------------------------
 
@@ -161,6 +165,7 @@ Row<Owner> number(const char* key, double min, double max, Unit unit, const char
     return true;
   };
   r.show = [field, scale](const Owner& o) { return num(static_cast<double>(field(o)) / scale); };
+  r.value = [field, scale](const Owner& o) { return static_cast<double>(field(o)) / scale; };
   return r;
 }
 
@@ -178,6 +183,9 @@ Row<Owner> optional_number(const char* key, double min, double max, Unit unit, c
   r.show = [field, scale](const Owner& o) {
     return field(o).has_value() ? num(*field(o) / scale) : std::string("unset");
   };
+  r.value = [field, scale](const Owner& o) {
+    return field(o).has_value() ? *field(o) / scale : std::nan("");
+  };
   return r;
 }
 
@@ -190,6 +198,7 @@ Row<Owner> flag(const char* key, const char* doc, Access field) {
     return true;
   };
   r.show = [field](const Owner& o) { return std::string(field(o) ? "true" : "false"); };
+  r.value = [field](const Owner& o) { return field(o) ? 1.0 : 0.0; };
   return r;
 }
 

@@ -1,5 +1,5 @@
 // Schema rows of the node on the ISOBUS: [j1939], [ingest], [cycle], [publish], [summaries],
-// [hints] and [diagnostics].
+// [hints], [diagnostics] and the node on the sensor bus, [canopen].
 #include "app/config/schema.h"
 
 namespace fg::app::schema {
@@ -152,6 +152,32 @@ std::vector<Row<Config>> source_name_keys() {
           "J1939 NAME of the node whose process data are used, wherever it claims (wins over the "
           "address); \"\" = none.",
           [](auto& c) -> auto& { return c.ingest.implement_source_name; }),
+  };
+}
+
+std::vector<Row<Config>> canopen_keys() {
+  return {
+      flag(
+          "canopen.enabled",
+          "The ECU is a CANopen node on the sensor bus (needs --sensor): NMT slave, heartbeat, "
+          "SDO server over the object dictionary (docs/canopen.md).",
+          [](auto& c) -> auto& { return c.canopen.enabled; }),
+      number(
+          "canopen.node_id", 1, 127, kNone, "CANopen node id on the sensor bus.",
+          [](auto& c) -> auto& { return c.canopen.node_id; }),
+      number(
+          "canopen.heartbeat_period_ms", 0, 65535, kMs,
+          "Producer heartbeat time (1017h); 0 = no heartbeat.",
+          [](auto& c) -> auto& { return c.canopen.heartbeat_period_us; }),
+      number(
+          "canopen.unlock_timeout_s", 10, 3600, kS,
+          "How long configuration writes stay unlocked after the unlock key is written "
+          "(docs/canopen.md).",
+          [](auto& c) -> auto& { return c.canopen.unlock_timeout_us; }),
+      number(
+          "canopen.write_max_speed_mps", 0, 2, kMps,
+          "Configuration writes are refused (0x08000022) while a fresh speed is faster.",
+          [](auto& c) -> auto& { return c.canopen.write_max_speed_mps; }),
   };
 }
 
