@@ -43,6 +43,12 @@ add_test(NAME fieldgridd_version COMMAND fieldgridd --version)
 set_tests_properties(fieldgridd_version PROPERTIES
   PASS_REGULAR_EXPRESSION "^fieldgridd ${PROJECT_VERSION} \\([^,]+, [A-Za-z]+\\)\n$")
 
+# The EDS the gateway ships must be the one the firmware's dictionary writes (regenerate with
+# tools/gen_docs.py; docs/canopen.md).
+add_test(NAME fieldgridd_eds_shipped
+         COMMAND sh -c "\"$1\" --print-eds | diff -u \"$2\" -" sh $<TARGET_FILE:fieldgridd>
+                 ${PROJECT_SOURCE_DIR}/gateway/src/fieldgrid/protocol/fieldgrid.eds)
+
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).
 install(TARGETS fieldgridd RUNTIME DESTINATION bin)
