@@ -4,11 +4,13 @@
 // range, invalid, a failing disk: nothing changes; accepted: persisted, logged).
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -166,13 +168,17 @@ class CanopenDaemonTest : public ::testing::Test {
     for (std::uint8_t b : request) f.data[k++] = b;
     rig_.sensor.clear_sent();
     rig_.sensor.inject(f);
-    rig_.run(1);
     bus::CanFrame response;
     int n = 0;
-    for (std::size_t i = 0; i < rig_.sensor.sent_count(); ++i) {
-      if (rig_.sensor.sent(i).id == canopen::kSdoTxBase + kNode) {
-        response = rig_.sensor.sent(i);
-        ++n;
+    // A configuration write is answered once the writer thread is done: cycles until then.
+    for (int cycles = 0; n == 0 && cycles < 2000; ++cycles) {
+      if (cycles > 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      rig_.run(1);
+      for (std::size_t i = 0; i < rig_.sensor.sent_count(); ++i) {
+        if (rig_.sensor.sent(i).id == canopen::kSdoTxBase + kNode) {
+          response = rig_.sensor.sent(i);
+          ++n;
+        }
       }
     }
     EXPECT_EQ(n, 1);
@@ -238,9 +244,9 @@ class CanopenDaemonTest : public ::testing::Test {
 
   std::string dir_, path_;
   Config config_;
-  testing::DaemonRig<> rig_;
-  io::PosixFileOps files_;
+  io::PosixFileOps files_;  // before the rig: the daemon's writer thread outlives neither
   std::unique_ptr<ConfigFile> file_;
+  testing::DaemonRig<> rig_;
 };
 
 TEST_F(CanopenDaemonTest, BootUpAndHeartbeatOnTheSensorBus) {
@@ -364,7 +370,7 @@ TEST_F(CanopenDaemonTest, AFailedWriteChangesNothing) {
 }
 
 TEST_F(CanopenDaemonTest, AFailingDiskChangesNothing) {
-  FailingRename failing;
+  FailingRename failing;  // in use until the answer came: the writer is idle again then
   ConfigFile file(path_, failing);
   rig_.daemon().attach_config_file(&file);
   stop_the_tractor();

@@ -119,7 +119,12 @@ std::uint32_t revision_number() {
 }
 
 ConfigObjects::ConfigObjects(const Config& config, const Live* live_figures)
-    : stored_(config), live_(live_figures), node_id_(config.canopen.node_id) {
+    : stored_(config),
+      live_(live_figures),
+      node_id_(config.canopen.node_id),
+      unlock_timeout_us_(config.canopen.unlock_timeout_us),
+      speed_timeout_us_(config.pose.speed_timeout_us),
+      write_max_speed_mps_(config.canopen.write_max_speed_mps) {
   using S = Source;
   const Access ro = Access::kRo;
   entries_.push_back(var(
@@ -194,28 +199,86 @@ ConfigObjects::ConfigObjects(const Config& config, const Live* live_figures)
   entries_.back().subs[1].description =
       "Write 0x6E65706F (\"open\") to accept configuration writes for canopen.unlock_timeout_s "
       "while the machine is stationary; any other value locks.";
-  encode_config();
+  std::vector<std::string> values = encode(stored_);
+  take_values(values);
 }
 
-void ConfigObjects::encode_config() {
-  for (Entry& e : entries_) {
-    for (Object& o : e.subs) {
+ConfigObjects::~ConfigObjects() {
+  if (!writer_.joinable()) return;
+  {
+    const std::lock_guard<std::mutex> lock(mutex_);
+    stopping_ = true;
+  }
+  wake_.notify_one();
+  writer_.join();  // a write in progress is finished first
+}
+
+void ConfigObjects::attach_file(ConfigFile* file) {
+  file_ = file;
+  if (file_ != nullptr && !writer_.joinable()) writer_ = std::thread([this] { run_writer(); });
+}
+
+void ConfigObjects::run_writer() {
+  while (true) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    wake_.wait(lock, [this] { return stopping_ || job_ == Job::kRequested; });
+    if (stopping_) return;
+    lock.unlock();  // the file work runs unlocked: the cycle never waits for it
+    const std::uint32_t code = store(*job_object_, job_bytes_.data(), job_len_);
+    lock.lock();
+    job_code_ = code;
+    job_ = Job::kDone;
+  }
+}
+
+std::uint32_t ConfigObjects::write_result() {
+  const std::lock_guard<std::mutex> lock(mutex_);  // held by the writer only for a state change
+  if (job_ == Job::kRequested) return kWritePending;
+  if (job_ == Job::kDone) {  // hand-over: swaps, no allocation
+    if (job_code_ == 0) {
+      std::swap(stored_, job_stored_);
+      take_values(job_values_);
+      restart_required_ = true;
+      ++writes_accepted_;
+    } else {
+      ++writes_refused_;
+    }
+    outcome_ = job_code_;
+    job_ = Job::kIdle;
+  }
+  return outcome_;
+}
+
+std::vector<std::string> ConfigObjects::encode(const Config& c) const {
+  std::vector<std::string> values;
+  for (const Entry& e : entries_) {
+    for (const Object& o : e.subs) {
       if (o.source != Source::kConfig) continue;
       const schema::Row<Config>& r = *o.row;
       switch (o.type) {
         case DataType::kInteger32:
-          o.value = bytes_of(static_cast<std::int32_t>(std::llround(r.value(stored_))));
+          values.push_back(bytes_of(static_cast<std::int32_t>(std::llround(r.value(c)))));
           break;
         case DataType::kUnsigned32:
-          o.value = bytes_of(static_cast<std::uint32_t>(std::llround(r.value(stored_))));
+          values.push_back(bytes_of(static_cast<std::uint32_t>(std::llround(r.value(c)))));
           break;
-        case DataType::kReal64: o.value = bytes_of(r.value(stored_)); break;
+        case DataType::kReal64: values.push_back(bytes_of(r.value(c))); break;
         case DataType::kBoolean:
-          o.value = std::string(1, r.value(stored_) != 0.0 ? '\1' : '\0');
+          values.push_back(std::string(1, r.value(c) != 0.0 ? '\1' : '\0'));
           break;
         default:
-          o.value = r.kind == schema::Kind::kString ? unquoted(r.show(stored_)) : r.show(stored_);
+          values.push_back(r.kind == schema::Kind::kString ? unquoted(r.show(c)) : r.show(c));
       }
+    }
+  }
+  return values;
+}
+
+void ConfigObjects::take_values(std::vector<std::string>& values) {
+  std::size_t k = 0;
+  for (Entry& e : entries_) {
+    for (Object& o : e.subs) {
+      if (o.source == Source::kConfig) o.value.swap(values[k++]);  // no allocation
     }
   }
 }
@@ -326,7 +389,7 @@ std::uint32_t ConfigObjects::write(std::uint16_t index, std::uint8_t sub, const 
     std::uint32_t key = 0;
     std::memcpy(&key, data, 4);
     const bool open = key == kUnlockKey;
-    unlocked_until_us_ = open ? now_us_ + stored_.canopen.unlock_timeout_us : 0;
+    unlocked_until_us_ = open ? now_us_ + unlock_timeout_us_ : 0;
     return open ? 0 : refuse(ac::kInvalidValue);
   }
   return write_config(o, data, len);
@@ -335,13 +398,52 @@ std::uint32_t ConfigObjects::write(std::uint16_t index, std::uint8_t sub, const 
 bool ConfigObjects::moving() const {
   if (live_ == nullptr) return false;
   // As a new field: a speed older than the filter's timeout is no speed (app/new_field.cc).
-  const bool fresh = now_us_ - live_->pose.last_speed_us() <= stored_.pose.speed_timeout_us;
-  return fresh && std::abs(live_->pose.last_speed_mps()) > stored_.canopen.write_max_speed_mps;
+  const bool fresh = now_us_ - live_->pose.last_speed_us() <= speed_timeout_us_;
+  return fresh && std::abs(live_->pose.last_speed_mps()) > write_max_speed_mps_;
 }
 
 std::uint32_t ConfigObjects::write_config(const Object& o, const std::uint8_t* data,
                                           std::size_t len) {
   if (!unlocked() || moving()) return refuse(ac::kDeviceState);
+  if (file_ == nullptr) return refuse(ac::kCannotStore);
+  if (const std::uint32_t code = check_number(o, data)) return refuse(code);
+  write_result();  // a write finished but not yet taken (the server was reset) is taken now
+  {
+    const std::lock_guard<std::mutex> lock(mutex_);
+    if (job_ != Job::kIdle) return refuse(ac::kDeviceState);  // one write at a time
+    job_object_ = &o;
+    std::memcpy(job_bytes_.data(), data, len);
+    job_len_ = len;
+    outcome_ = kWritePending;
+    job_ = Job::kRequested;
+  }
+  wake_.notify_one();
+  return kWritePending;
+}
+
+std::uint32_t ConfigObjects::check_number(const Object& o, const std::uint8_t* data) const {
+  const schema::Row<Config>& r = *o.row;
+  double v = 0;
+  if (o.type == DataType::kInteger32) {
+    std::int32_t x;
+    std::memcpy(&x, data, 4);
+    v = x;
+  } else if (o.type == DataType::kUnsigned32) {
+    std::uint32_t x;
+    std::memcpy(&x, data, 4);
+    v = x;
+  } else if (o.type == DataType::kReal64) {
+    std::memcpy(&v, data, 8);
+  } else {
+    return 0;
+  }
+  if (std::isnan(v)) return ac::kInvalidValue;
+  if (v > r.max) return ac::kValueTooHigh;
+  if (v < r.min) return ac::kValueTooLow;
+  return 0;
+}
+
+std::uint32_t ConfigObjects::store(const Object& o, const std::uint8_t* data, std::size_t len) {
   const schema::Row<Config>& r = *o.row;
   schema::Input input;
   std::string literal;
@@ -361,7 +463,7 @@ std::uint32_t ConfigObjects::write_config(const Object& o, const std::uint8_t* d
     }
     case DataType::kReal64: std::memcpy(&v, data, 8); break;
     case DataType::kBoolean:
-      if (data[0] > 1) return refuse(ac::kInvalidValue);
+      if (data[0] > 1) return ac::kInvalidValue;
       v = data[0];
       literal = data[0] != 0 ? "true" : "false";
       break;
@@ -369,7 +471,7 @@ std::uint32_t ConfigObjects::write_config(const Object& o, const std::uint8_t* d
       const std::string text(reinterpret_cast<const char*>(data), len);
       const bool control =
           std::any_of(text.begin(), text.end(), [](char c) { return c >= 0 && c < 0x20; });
-      if (control || text.find('\x7F') != std::string::npos) return refuse(ac::kInvalidValue);
+      if (control || text.find('\x7F') != std::string::npos) return ac::kInvalidValue;
       if (r.kind == schema::Kind::kString) {
         literal = toml_string(text);
         input.text = text;
@@ -379,41 +481,33 @@ std::uint32_t ConfigObjects::write_config(const Object& o, const std::uint8_t* d
       if (text.find_first_not_of("[]0123456789.,eE+- ") != std::string::npos ||
           text.front() != '[' || text.back() != ']' ||
           std::count(text.begin(), text.end(), '[') != 1) {
-        return refuse(ac::kInvalidValue);
+        return ac::kInvalidValue;
       }
       for (const char* p = text.c_str() + 1; *p != ']' && *p != '\0';) {
         char* end = nullptr;
         const double x = std::strtod(p, &end);
-        if (end == p) return refuse(ac::kInvalidValue);
-        if (x > r.max) return refuse(ac::kValueTooHigh);
-        if (x < r.min) return refuse(ac::kValueTooLow);
+        if (end == p) return ac::kInvalidValue;
+        if (x > r.max) return ac::kValueTooHigh;
+        if (x < r.min) return ac::kValueTooLow;
         input.numbers.push_back(x);
         p = end + std::strspn(end, " ,");
       }
       if (input.numbers.empty() || input.numbers.size() > core::kMaxSections)
-        return refuse(ac::kInvalidValue);
+        return ac::kInvalidValue;
       literal = text;
     }
   }
-  if (r.kind == schema::Kind::kInt || r.kind == schema::Kind::kFloat) {
-    if (std::isnan(v)) return refuse(ac::kInvalidValue);
-    if (v > r.max) return refuse(ac::kValueTooHigh);
-    if (v < r.min) return refuse(ac::kValueTooLow);
+  if (r.kind == schema::Kind::kInt || r.kind == schema::Kind::kFloat) {  // range: check_number
     literal = r.kind == schema::Kind::kInt ? std::to_string(std::llround(v)) : toml_float(v);
   }
   if (r.kind != schema::Kind::kString && r.kind != schema::Kind::kFloatArray) input.numbers = {v};
-  if (file_ == nullptr) return refuse(ac::kCannotStore);
   std::string message;
-  Config stored;
-  if (const std::uint32_t code = file_->set(r, literal, input, stored, message)) {
+  if (const std::uint32_t code = file_->set(r, literal, input, job_stored_, message)) {
     std::fprintf(stderr, "fieldgridd: canopen: write %s = %s refused (0x%08X): %s\n", r.key,
                  literal.c_str(), code, message.c_str());
-    return refuse(code);
+    return code;
   }
-  stored_ = std::move(stored);
-  encode_config();
-  restart_required_ = true;
-  ++writes_accepted_;
+  job_values_ = encode(job_stored_);
   std::fprintf(stderr,
                "fieldgridd: canopen: %s = %s written to %s by an SDO client of node %u on the "
                "sensor bus (takes effect at the next start)\n",

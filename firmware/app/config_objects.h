@@ -5,16 +5,20 @@
 // dictionary writes the EDS (app/eds.h), so the file and the firmware cannot disagree.
 //
 // Reads are constant time and allocate nothing: configuration values are encoded at
-// construction and after each accepted write. A configuration write is range-checked against
-// its schema row, refused (0x08000022) while locked or moving, then handed to the ConfigFile,
-// which validates the whole configuration and persists it (allocates, file I/O: the one
-// exception to the bounded cycle, possible only while stationary and unlocked). Every write
-// takes effect at the next start (2F00h sub 3 tells a restart is required).
+// construction and after each accepted write. A configuration write is refused (0x08000022)
+// while locked or moving and range-checked against its schema row in the cycle, without
+// allocation; then its bytes go to the writer thread, which converts them, has the ConfigFile
+// validate the whole configuration and persist it (allocation and file I/O, off the cycle),
+// and encodes the new values; write_result() takes them over by swaps in the cycle. One write
+// at a time. Every write takes effect at the next start (2F00h sub 3: restart required).
 #pragma once
 
 #include <array>
+#include <condition_variable>
 #include <cstdint>
+#include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "app/config.h"
@@ -97,17 +101,27 @@ class ConfigObjects final : public canopen::ObjectAccess {
   /// `config`: the configuration the file holds (and the daemon runs). `live` null: no live
   /// figures (the EDS generator; they read 0).
   ConfigObjects(const Config& config, const Live* live);
+  /// Waits for a write in progress, stops the writer thread.
+  ~ConfigObjects() override;
+  ConfigObjects(const ConfigObjects&) = delete;
+  ConfigObjects& operator=(const ConfigObjects&) = delete;
 
-  /// The file accepted writes go to (null: every configuration write is refused 0x08000020).
-  void attach_file(ConfigFile* file) { file_ = file; }
+  /// The file accepted writes go to (null: every configuration write is refused 0x08000020);
+  /// starts the writer thread. Start-up use, never while a write is pending.
+  void attach_file(ConfigFile* file);
   /// The time reads and writes see (the cycle's), before the frame is handed over.
   void set_now(core::TimeUs now_us) { now_us_ = now_us; }
 
   std::uint32_t read(std::uint16_t index, std::uint8_t sub, std::uint8_t* out, std::size_t capacity,
                      std::size_t& len) override;
   std::uint32_t check_write(std::uint16_t index, std::uint8_t sub, std::size_t size) override;
+  /// A configuration write answers kWritePending: the writer thread has it.
   std::uint32_t write(std::uint16_t index, std::uint8_t sub, const std::uint8_t* data,
                       std::size_t len) override;
+  /// Takes over a finished write (swaps, no allocation) and returns its outcome: 0 accepted,
+  /// an abort code, kWritePending while the writer works. The daemon calls it every cycle, so
+  /// a write whose transfer an NMT reset dropped still lands. Constant time.
+  std::uint32_t write_result() override;
 
   /// In index order. Start-up use (the EDS).
   const std::vector<Entry>& entries() const { return entries_; }
@@ -120,8 +134,17 @@ class ConfigObjects final : public canopen::ObjectAccess {
 
  private:
   const Object* find(std::uint16_t index, std::uint8_t sub, std::uint32_t& code) const;
-  void encode_config();
+  /// Every configuration object's value in `c`, in the dictionary's order (allocates).
+  std::vector<std::string> encode(const Config& c) const;
+  /// `values` (encode's order) into the objects, by swaps.
+  void take_values(std::vector<std::string>& values);
   std::uint32_t write_config(const Object& o, const std::uint8_t* data, std::size_t len);
+  /// A number's range from its row (NaN invalid); 0 for the other types. No allocation.
+  std::uint32_t check_number(const Object& o, const std::uint8_t* data) const;
+  /// The writer thread: the value converted, validated whole and persisted into job_stored_ /
+  /// job_values_; 0 or the abort code.
+  std::uint32_t store(const Object& o, const std::uint8_t* data, std::size_t len);
+  void run_writer();
   std::uint32_t refuse(std::uint32_t code) {
     ++writes_refused_;
     return code;
@@ -131,6 +154,10 @@ class ConfigObjects final : public canopen::ObjectAccess {
   Config stored_;
   const Live* live_;
   std::uint8_t node_id_;  ///< the running node's, for the write log
+  // The running configuration's limits (a written one runs only after the restart).
+  core::TimeUs unlock_timeout_us_;
+  core::TimeUs speed_timeout_us_;
+  double write_max_speed_mps_;
   ConfigFile* file_ = nullptr;
   std::vector<Entry> entries_;
   core::TimeUs now_us_ = 0;
@@ -138,6 +165,22 @@ class ConfigObjects final : public canopen::ObjectAccess {
   bool restart_required_ = false;
   std::uint32_t writes_accepted_ = 0;
   std::uint32_t writes_refused_ = 0;
+
+  // The one write in flight. kRequested: the writer owns the job_ members; kDone: the cycle
+  // does (write_result). job_ changes under mutex_, which neither side holds for long.
+  enum class Job : std::uint8_t { kIdle, kRequested, kDone };
+  Job job_ = Job::kIdle;
+  const Object* job_object_ = nullptr;
+  std::array<std::uint8_t, canopen::SdoServer::kMaxValueBytes> job_bytes_{};
+  std::size_t job_len_ = 0;
+  std::uint32_t job_code_ = 0;
+  Config job_stored_;
+  std::vector<std::string> job_values_;
+  std::uint32_t outcome_ = 0;  ///< the last write's, until the next one starts
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool stopping_ = false;
+  std::thread writer_;  ///< last: started after every member it uses
 };
 
 /// The product version ("0.1.0", the project's).

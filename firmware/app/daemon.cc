@@ -101,7 +101,10 @@ void Daemon::receive(core::TimeUs now_us) {
     ++m;
   }
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
-  if (canopen_) canopen_->poll(now_us);  // heartbeat, SDO timeout
+  if (canopen_) {
+    objects_->write_result();  // a finished configuration write taken over
+    canopen_->poll(now_us);    // heartbeat, SDO timeout, the answer to a finished write
+  }
 }
 
 void Daemon::show_state(core::TimeUs now_us) {

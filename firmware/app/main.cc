@@ -550,10 +550,11 @@ int run_daemon(const Options& o, fg::app::Config& config) {
   if (const int r = open_ports(o, clock, ports); r != kContinue) return r;
   if (const int r = open_gpio(config, gpio); r != kContinue) return r;
   if (const int r = restore_store(o.state_dir, config, clock, storage); r != kContinue) return r;
-  auto daemon = std::make_unique<fg::app::Daemon>(config, *ports.isobus, ports.sensor.get(), clock);
-  daemon->attach_gpio(gpio.panel.get());
+  // Before the daemon: its dictionary's writer thread may use the file until it is joined.
   fg::io::PosixFileOps config_files;
   fg::app::ConfigFile config_file(o.config_path, config_files);
+  auto daemon = std::make_unique<fg::app::Daemon>(config, *ports.isobus, ports.sensor.get(), clock);
+  daemon->attach_gpio(gpio.panel.get());
   daemon->attach_config_file(&config_file);
   if (const fg::canopen::Node* node = daemon->canopen()) {
     std::fprintf(stderr, "fieldgridd: canopen node %u on the sensor bus, heartbeat %u ms\n",

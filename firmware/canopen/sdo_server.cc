@@ -28,6 +28,20 @@ std::uint32_t le32(const std::uint8_t* p) {
 
 void SdoServer::on_request(const bus::CanFrame& f, core::TimeUs now_us) {
   counters_.requests.inc();
+  if (state_ == State::kWriting) {  // one write at a time; a client's abort needs no answer
+    if (f.len == 8 && f.data[0] >> 5 == kCcsAbort) return;
+    bus::CanFrame r = make_frame(kSdoTxBase + node_id_, 8);
+    r.data[0] = kScsAbort;
+    r.data[1] = f.data[1];
+    r.data[2] = f.data[2];
+    r.data[3] = f.data[3];
+    for (unsigned k = 0; k < 4; ++k) {
+      r.data[4 + k] = static_cast<std::uint8_t>(abort_code::kDeviceState >> (8 * k));
+    }
+    counters_.aborts_sent.inc();
+    if (!port_.send(r)) counters_.tx_failed.inc();
+    return;
+  }
   if (f.len != 8) {  // CiA 301: every SDO frame has 8 bytes
     index_ = 0;
     sub_ = 0;
@@ -58,6 +72,13 @@ void SdoServer::on_request(const bus::CanFrame& f, core::TimeUs now_us) {
 }
 
 void SdoServer::poll(core::TimeUs now_us) {
+  if (state_ == State::kWriting) {
+    const std::uint32_t code = objects_.write_result();
+    if (code == ObjectAccess::kWritePending) return;
+    if (code != 0) return abort(code);
+    state_ = State::kIdle;
+    return respond(response_, nullptr, 0);
+  }
   if (state_ != State::kIdle && now_us - last_us_ > timeout_us_) {
     counters_.timeouts.inc();
     abort(abort_code::kTimeout);
@@ -79,11 +100,7 @@ void SdoServer::initiate_download(const bus::CanFrame& f) {
   }
   if (const std::uint32_t code = objects_.check_write(index_, sub_, sized || expedited ? size : 0))
     return abort(code);
-  if (expedited) {
-    if (const std::uint32_t code = objects_.write(index_, sub_, &f.data[4], size))
-      return abort(code);
-    return respond(kScsInitiateDownload, nullptr, 0);
-  }
+  if (expedited) return finish_download(&f.data[4], size, kScsInitiateDownload);
   state_ = State::kDownloading;
   size_ = sized ? size : 0;
   offset_ = 0;
@@ -103,10 +120,19 @@ void SdoServer::download_segment(const bus::CanFrame& f) {
   toggle_ ^= kToggle;
   if (!last) return respond(kScsDownloadSegment | toggle, nullptr, 0);
   if (size_ != 0 && offset_ != size_) return abort(abort_code::kLengthMismatch);
-  if (const std::uint32_t code = objects_.write(index_, sub_, buffer_.data(), offset_))
-    return abort(code);
+  finish_download(buffer_.data(), offset_, static_cast<std::uint8_t>(kScsDownloadSegment | toggle));
+}
+
+void SdoServer::finish_download(const std::uint8_t* data, std::size_t len, std::uint8_t response) {
+  const std::uint32_t code = objects_.write(index_, sub_, data, len);
+  if (code == ObjectAccess::kWritePending) {
+    state_ = State::kWriting;
+    response_ = response;
+    return;
+  }
+  if (code != 0) return abort(code);
   state_ = State::kIdle;
-  respond(kScsDownloadSegment | toggle, nullptr, 0);
+  respond(response, nullptr, 0);
 }
 
 void SdoServer::initiate_upload(const bus::CanFrame& f) {

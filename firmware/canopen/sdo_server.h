@@ -6,7 +6,9 @@
 //
 // Fixed memory (one value buffer), no allocation. Cost per frame: constant, except that the
 // initiate of an upload copies the value (<= kMaxValueBytes) and a download's last frame hands
-// it to ObjectAccess::write (whose cost is the application's).
+// it to ObjectAccess::write (whose cost is the application's). A write the application
+// finishes later (kWritePending) is answered from poll() once write_result() has its code;
+// meanwhile every request is refused with 0x08000022, the transfer kept.
 #pragma once
 
 #include <array>
@@ -24,6 +26,10 @@ namespace fg::canopen {
 /// What the server reads and writes; every call returns 0 or a CiA 301 abort code.
 class ObjectAccess {
  public:
+  /// write() took the value and finishes later: write_result() tells when (no abort code has
+  /// this value).
+  static constexpr std::uint32_t kWritePending = 0xFFFFFFFF;
+
   virtual ~ObjectAccess() = default;
   /// The value of (index, sub) into out[0 .. capacity), its length in `len`.
   virtual std::uint32_t read(std::uint16_t index, std::uint8_t sub, std::uint8_t* out,
@@ -31,9 +37,13 @@ class ObjectAccess {
   /// May (index, sub) be written with `size` bytes (0: the client did not say)? Asked at the
   /// initiate, so a segmented download of a read-only object is refused before its data.
   virtual std::uint32_t check_write(std::uint16_t index, std::uint8_t sub, std::size_t size) = 0;
-  /// The whole downloaded value; nothing may change when it returns an abort code.
+  /// The whole downloaded value; nothing may change when it returns an abort code. May return
+  /// kWritePending: the data were copied, the outcome comes from write_result().
   virtual std::uint32_t write(std::uint16_t index, std::uint8_t sub, const std::uint8_t* data,
                               std::size_t len) = 0;
+  /// The outcome of the pending write: kWritePending while it runs, then 0 or its abort code.
+  /// Constant time.
+  virtual std::uint32_t write_result() { return 0; }
 };
 
 class SdoServer {
@@ -55,8 +65,8 @@ class SdoServer {
   void set_node_id(std::uint8_t node_id) { node_id_ = node_id; }
   /// One frame on 0x600 + node id. Constant time (see the header comment).
   void on_request(const bus::CanFrame& frame, core::TimeUs now_us);
-  /// Aborts (0x05040000) a segmented transfer the client left silent for the timeout.
-  /// Constant time.
+  /// Aborts (0x05040000) a segmented transfer the client left silent for the timeout; answers a
+  /// pending write once it finished. Constant time.
   void poll(core::TimeUs now_us);
   /// Forgets a transfer in progress without a word (NMT reset or stop).
   void reset() { state_ = State::kIdle; }
@@ -64,12 +74,14 @@ class SdoServer {
   const Counters& counters() const { return counters_; }
 
  private:
-  enum class State : std::uint8_t { kIdle, kDownloading, kUploading };
+  enum class State : std::uint8_t { kIdle, kDownloading, kUploading, kWriting };
 
   void initiate_download(const bus::CanFrame& f);
   void download_segment(const bus::CanFrame& f);
   void initiate_upload(const bus::CanFrame& f);
   void upload_segment(const bus::CanFrame& f);
+  /// The value is complete: write it; answer with `response` now, or once the write finished.
+  void finish_download(const std::uint8_t* data, std::size_t len, std::uint8_t response);
   /// Sends the abort for the current (index, sub) and ends the transfer.
   void abort(std::uint32_t code);
   void respond(std::uint8_t command, const std::uint8_t* data, std::size_t len);
@@ -81,10 +93,11 @@ class SdoServer {
   State state_ = State::kIdle;
   std::uint16_t index_ = 0;
   std::uint8_t sub_ = 0;
-  std::uint8_t toggle_ = 0;   ///< the toggle bit the next segment must carry (0x00 / 0x10)
-  std::size_t size_ = 0;      ///< download: the indicated size (0: none); upload: the value's
-  std::size_t offset_ = 0;    ///< bytes received / sent so far
-  core::TimeUs last_us_ = 0;  ///< the transfer's last request
+  std::uint8_t toggle_ = 0;    ///< the toggle bit the next segment must carry (0x00 / 0x10)
+  std::uint8_t response_ = 0;  ///< kWriting: the answer owed once the write succeeded
+  std::size_t size_ = 0;       ///< download: the indicated size (0: none); upload: the value's
+  std::size_t offset_ = 0;     ///< bytes received / sent so far
+  core::TimeUs last_us_ = 0;   ///< the transfer's last request
   std::array<std::uint8_t, kMaxValueBytes> buffer_{};
   Counters counters_;
 };

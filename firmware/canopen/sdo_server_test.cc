@@ -170,6 +170,42 @@ TEST_F(SdoServerTest, TheClientsAbortEndsTheTransferSilently) {
   EXPECT_EQ(server.counters().aborts_taken.value(), 1u);
 }
 
+TEST_F(SdoServerTest, APendingWriteIsAnsweredOnceItFinished) {
+  objects.defer = true;
+  port.clear_sent();
+  server.on_request(request(5, {0x23, 0x00, 0x20, 0x01, 9, 0, 0, 0}), 0);
+  EXPECT_EQ(port.sent_count(), 0u);
+  server.poll(5'000'000);  // no timeout while the application writes
+  EXPECT_EQ(port.sent_count(), 0u);
+  // Meanwhile every request is refused, naming its own object; the write stays pending.
+  const bus::CanFrame busy = exchange(request(5, {0x40, 0x00, 0x10, 0x00}));
+  EXPECT_EQ(abort_of(busy), abort_code::kDeviceState);
+  EXPECT_EQ(busy.data[2], 0x10);
+  EXPECT_TRUE(server.busy());
+  objects.result = 0;
+  port.clear_sent();
+  server.poll(5'000'001);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(port.last_sent().data[0], 0x60);
+  EXPECT_EQ(port.last_sent().data[2], 0x20);
+  EXPECT_EQ(port.last_sent().data[3], 0x01);
+  EXPECT_FALSE(server.busy());
+}
+
+TEST_F(SdoServerTest, APendingSegmentedWriteThatFailsIsAborted) {
+  objects.defer = true;
+  exchange(request(5, {0x21, 0x01, 0x20, 0x00, 3, 0, 0, 0}));
+  port.clear_sent();
+  server.on_request(request(5, {0x00 | (4 << 1) | 1, 'a', 'b', 'c'}), 0);
+  EXPECT_EQ(port.sent_count(), 0u);
+  objects.result = abort_code::kCannotStore;
+  server.poll(1);
+  ASSERT_EQ(port.sent_count(), 1u);
+  EXPECT_EQ(abort_of(port.last_sent()), abort_code::kCannotStore);
+  EXPECT_EQ(port.last_sent().data[1], 0x01);
+  EXPECT_FALSE(server.busy());
+}
+
 TEST_F(SdoServerTest, EmptyStringUploadsAsOneEmptySegment) {
   objects.text.clear();
   bus::CanFrame r = exchange(request(5, {0x40, 0x01, 0x20, 0x00}));

@@ -1,5 +1,6 @@
 // A small dictionary for the protocol tests: 1000h (ro UNSIGNED32), 2000h sub 1 (rw
-// UNSIGNED32, at most 1000), 2001h (rw VISIBLE_STRING), 2002h (wo UNSIGNED8).
+// UNSIGNED32, at most 1000), 2001h (rw VISIBLE_STRING), 2002h (wo UNSIGNED8); writes may be
+// deferred (kWritePending) to test the server's wait.
 #pragma once
 
 #include <cstring>
@@ -15,6 +16,8 @@ struct TestObjects : ObjectAccess {
   std::uint32_t value = 7;
   std::string text = "hello";
   int writes = 0;
+  bool defer = false;  ///< write() answers kWritePending; write_result() returns `result`
+  std::uint32_t result = kWritePending;
 
   std::uint32_t read(std::uint16_t index, std::uint8_t sub, std::uint8_t* out, std::size_t capacity,
                      std::size_t& len) override {
@@ -39,6 +42,7 @@ struct TestObjects : ObjectAccess {
   std::uint32_t write(std::uint16_t index, std::uint8_t sub, const std::uint8_t* data,
                       std::size_t len) override {
     if (const std::uint32_t code = check_write(index, sub, len)) return code;
+    if (defer) return kWritePending;
     if (index == 0x2001) {
       text.assign(reinterpret_cast<const char*>(data), len);
     } else if (index == 0x2000) {
@@ -50,6 +54,8 @@ struct TestObjects : ObjectAccess {
     ++writes;
     return 0;
   }
+
+  std::uint32_t write_result() override { return result; }
 
  private:
   static std::uint32_t find(std::uint16_t index, std::uint8_t sub) {
