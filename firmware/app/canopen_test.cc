@@ -105,7 +105,12 @@ TEST(ConfigObjects, EdsNamesEveryObject) {
 TEST(SetTomlKey, RewritesTheKeysLineAndKeepsTheRest) {
   const std::string text = "# my machine\n[pose]\nmax_speed_mps = 12 # slow\n[grid]\n";
   EXPECT_EQ(set_toml_key(text, "pose.max_speed_mps", "15.0"),
-            "# my machine\n[pose]\nmax_speed_mps = 15.0\n[grid]\n");
+            "# my machine\n[pose]\nmax_speed_mps = 15.0  # slow\n[grid]\n");
+  // A '#' in a string is no comment.
+  EXPECT_EQ(set_toml_key("[storage]\ndirectory = \"/a#b\" # c\n", "storage.directory", "\"/d\""),
+            "[storage]\ndirectory = \"/d\"  # c\n");
+  EXPECT_EQ(set_toml_key("[storage]\ndirectory = '/a#b'\n", "storage.directory", "\"/d\""),
+            "[storage]\ndirectory = \"/d\"\n");
   EXPECT_EQ(set_toml_key("pose.max_speed_mps=3\n", "pose.max_speed_mps", "4.0"),
             "pose.max_speed_mps = 4.0\n");
   EXPECT_EQ(set_toml_key("[j1939]\nname . function = 3\n", "j1939.name.function", "4"),
@@ -127,6 +132,32 @@ std::string read_file(const std::string& path) {
   std::stringstream s;
   s << f.rdbuf();
   return s.str();
+}
+
+TEST(ConfigFileSet, TheShippedFileKeepsEverythingButTheValue) {
+  const std::string shipped = read_file(FIELDGRID_SOURCE_DIR "/firmware/app/fieldgridd.toml");
+  ASSERT_NE(shipped.find("offset_lateral_m = 0.0\n"), std::string::npos);
+  char dir[] = "/tmp/fg_config_file_XXXXXX";
+  ASSERT_NE(::mkdtemp(dir), nullptr);
+  const std::string path = std::string(dir) + "/fieldgridd.toml";
+  std::ofstream(path) << shipped;
+  io::PosixFileOps files;
+  ConfigFile file(path, files);
+  const schema::Row<Config>* row = nullptr;
+  for (const auto& r : schema::schema().keys) {
+    row = std::string(r.key) == "implement.blur_max_sigma_m" ? &r : row;
+  }
+  ASSERT_NE(row, nullptr);
+  Config stored;
+  std::string message;
+  EXPECT_EQ(file.set(*row, "0.5", schema::Input{{0.5}, ""}, stored, message), 0u) << message;
+  EXPECT_EQ(stored.implement.blur_max_sigma_m, 0.5);
+  std::string expected = shipped;
+  const std::string line = "blur_max_sigma_m = 1.0           # edges";
+  expected.replace(expected.find(line), line.size(), "blur_max_sigma_m = 0.5  # edges");
+  EXPECT_EQ(read_file(path), expected);
+  std::remove(path.c_str());
+  ::rmdir(dir);
 }
 
 /// A rename that fails (EIO): the temporary file is written, the config file not replaced.

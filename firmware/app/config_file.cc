@@ -24,6 +24,25 @@ std::string squeeze(const std::string& s) {
   return out;
 }
 
+/// The comment ending a one-line value ("12 # slow" -> "# slow"), "" when none: the first '#'
+/// outside a basic ("...", with escapes) or literal ('...') string.
+std::string trailing_comment(const std::string& value) {
+  char quote = 0;
+  for (std::size_t k = 0; k < value.size(); ++k) {
+    const char c = value[k];
+    if (quote == '"' && c == '\\') {
+      ++k;  // an escaped character, whatever it is
+    } else if (quote != 0) {
+      quote = c == quote ? 0 : quote;
+    } else if (c == '"' || c == '\'') {
+      quote = c;
+    } else if (c == '#') {
+      return value.substr(k);
+    }
+  }
+  return "";
+}
+
 }  // namespace
 
 std::string set_toml_key(const std::string& text, const std::string& key,
@@ -55,7 +74,9 @@ std::string set_toml_key(const std::string& text, const std::string& key,
     if (t.empty() || t[0] == '#' || eq == std::string::npos || table == "[[") continue;
     const std::string lhs = squeeze(t.substr(0, eq));
     if ((table.empty() ? lhs : table + "." + lhs) == key) {
-      lines[i] = trim(t.substr(0, eq)) + " = " + literal + "\n";
+      const std::string comment = trailing_comment(t.substr(eq + 1));
+      lines[i] =
+          trim(t.substr(0, eq)) + " = " + literal + (comment.empty() ? "" : "  " + comment) + "\n";
       std::string out;
       for (const std::string& l : lines) out += l;
       return out;

@@ -42,8 +42,8 @@ class ConfigFile {
 };
 
 /// `text` with `key` set to `literal`: the line that sets it (in its [table], or dotted from a
-/// parent table) rewritten, else the line added after the [table] header, else the table
-/// appended. Exposed for the tests. Linear in the text.
+/// parent table) rewritten, its trailing comment kept, else the line added after the [table]
+/// header, else the table appended. Exposed for the tests. Linear in the text.
 std::string set_toml_key(const std::string& text, const std::string& key,
                          const std::string& literal);
 
