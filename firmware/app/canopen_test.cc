@@ -240,7 +240,7 @@ class CanopenDaemonTest : public ::testing::Test {
   /// Download (expedited up to 4 bytes, else segmented): 0 or the abort code.
   std::uint32_t download(std::uint16_t index, std::uint8_t sub, const std::string& value) {
     const auto lo = static_cast<std::uint8_t>(index), hi = static_cast<std::uint8_t>(index >> 8);
-    if (value.size() <= 4) {
+    if (!value.empty() && value.size() <= 4) {
       const auto cmd = static_cast<std::uint8_t>(0x23 | (4 - value.size()) << 2);
       std::uint8_t d[4] = {};
       std::memcpy(d, value.data(), value.size());
@@ -250,7 +250,8 @@ class CanopenDaemonTest : public ::testing::Test {
         exchange({0x21, lo, hi, sub, static_cast<std::uint8_t>(value.size()), 0, 0, 0});
     if (abort_of(r) != 0) return abort_of(r);
     std::uint8_t t = 0;
-    for (std::size_t off = 0; off < value.size(); off += 7, t ^= 0x10) {
+    // At least one segment: an empty value is one empty last segment.
+    for (std::size_t off = 0; off == 0 || off < value.size(); off += 7, t ^= 0x10) {
       const std::size_t n = std::min<std::size_t>(7, value.size() - off);
       const bool last = off + n == value.size();
       std::uint8_t d[7] = {};
@@ -391,6 +392,15 @@ TEST_F(CanopenDaemonTest, AFailedWriteChangesNothing) {
   ASSERT_NE(mounting, 0u);
   EXPECT_EQ(download(0x200B, static_cast<std::uint8_t>(mounting), "sideways"), ac::kInvalidValue);
   EXPECT_EQ(download(0x200A, 2, "a\nb = 1"), ac::kInvalidValue);  // no line injection
+  std::size_t widths = 0;
+  for (const OdPlace& p : kConfigPlaces) {
+    widths = p.key == std::string("implement.section_widths_m") ? p.sub : widths;
+  }
+  ASSERT_NE(widths, 0u);
+  const auto widths_sub = static_cast<std::uint8_t>(widths);
+  EXPECT_EQ(download(0x2008, widths_sub, ""), ac::kInvalidValue);
+  EXPECT_EQ(download(0x2008, widths_sub, "[1.5, 99]"), ac::kValueTooHigh);
+  EXPECT_EQ(download(0x2008, widths_sub, "[1.5]\nx = 1"), ac::kInvalidValue);
   EXPECT_EQ(download(0x1018, 1, bytes(std::uint32_t{5})), ac::kReadOnly);
   EXPECT_EQ(download(0x2100, 1, bytes(1.0)), ac::kReadOnly);
   EXPECT_EQ(read_file(path_), before);

@@ -478,7 +478,7 @@ std::uint32_t ConfigObjects::store(const Object& o, const std::uint8_t* data, st
         break;
       }
       // An array of floats, as TOML writes it: "[1.5, 1.5]"; only its characters pass.
-      if (text.find_first_not_of("[]0123456789.,eE+- ") != std::string::npos ||
+      if (text.empty() || text.find_first_not_of("[]0123456789.,eE+- ") != std::string::npos ||
           text.front() != '[' || text.back() != ']' ||
           std::count(text.begin(), text.end(), '[') != 1) {
         return ac::kInvalidValue;
