@@ -210,7 +210,7 @@ ConfigObjects::~ConfigObjects() {
     stopping_ = true;
   }
   wake_.notify_one();
-  writer_.join();  // a write in progress is finished first
+  writer_.join();  // a write in progress or requested is finished first
 }
 
 void ConfigObjects::attach_file(ConfigFile* file) {
@@ -222,7 +222,9 @@ void ConfigObjects::run_writer() {
   while (true) {
     std::unique_lock<std::mutex> lock(mutex_);
     wake_.wait(lock, [this] { return stopping_ || job_ == Job::kRequested; });
-    if (stopping_) return;
+    // A write requested before the stop is still done (the client was told it is pending);
+    // only then does the writer end.
+    if (job_ != Job::kRequested) return;
     lock.unlock();  // the file work runs unlocked: the cycle never waits for it
     const std::uint32_t code = store(*job_object_, job_bytes_.data(), job_len_);
     lock.lock();
@@ -469,9 +471,13 @@ std::uint32_t ConfigObjects::store(const Object& o, const std::uint8_t* data, st
       break;
     default: {
       const std::string text(reinterpret_cast<const char*>(data), len);
-      const bool control =
-          std::any_of(text.begin(), text.end(), [](char c) { return c >= 0 && c < 0x20; });
-      if (control || text.find('\x7F') != std::string::npos) return ac::kInvalidValue;
+      // VISIBLE_STRING is printable ASCII (0x20..0x7E): no control bytes, no bytes the file's
+      // UTF-8 could not hold.
+      const bool invisible = std::any_of(text.begin(), text.end(), [](char c) {
+        const auto u = static_cast<unsigned char>(c);
+        return u < 0x20 || u > 0x7E;
+      });
+      if (invisible) return ac::kInvalidValue;
       if (r.kind == schema::Kind::kString) {
         literal = toml_string(text);
         input.text = text;

@@ -119,6 +119,7 @@ void Daemon::receive_gnss(core::TimeUs now_us) {
   if (r < 0) {
     counters_.gnss_read_errors.inc();
     gnss_closed_us_ = now_us;
+    ingest_.on_gnss_closed();
     return;
   }
   const auto n = static_cast<std::size_t>(r);

@@ -89,6 +89,9 @@ class Ingest {
   /// gnss_heading_superseded). RMC, VTG and GST are parsed and counted only (docs/pose.md).
   /// Constant time per byte.
   void on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us);
+  /// The serial port closed (read error or hang-up): a half-read line is dropped, so the
+  /// reopened stream's first bytes are not joined to it.
+  void on_gnss_closed() { nmea_.reset(); }
   const proto::Nmea0183Reader::Counters& nmea_counters() const { return nmea_.counters(); }
   /// The stage's inputs, in arrival order.
   const Input* inputs() const { return inputs_.data(); }

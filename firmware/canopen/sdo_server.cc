@@ -29,7 +29,14 @@ std::uint32_t le32(const std::uint8_t* p) {
 void SdoServer::on_request(const bus::CanFrame& f, core::TimeUs now_us) {
   counters_.requests.inc();
   if (state_ == State::kWriting) {  // one write at a time; a client's abort needs no answer
-    if (f.len == 8 && f.data[0] >> 5 == kCcsAbort) return;
+    if (f.len == 8 && f.data[0] >> 5 == kCcsAbort) {
+      // The client stopped waiting (its timeout is shorter than the write): the write still
+      // completes, but its answer would be taken for the client's next request. 2F00h counts
+      // the outcome.
+      client_gone_ = true;
+      counters_.aborts_taken.inc();
+      return;
+    }
     bus::CanFrame r = make_frame(kSdoTxBase + node_id_, 8);
     r.data[0] = kScsAbort;
     r.data[1] = f.data[1];
@@ -75,6 +82,10 @@ void SdoServer::poll(core::TimeUs now_us) {
   if (state_ == State::kWriting) {
     const std::uint32_t code = objects_.write_result();
     if (code == ObjectAccess::kWritePending) return;
+    if (client_gone_) {
+      state_ = State::kIdle;
+      return;
+    }
     if (code != 0) return abort(code);
     state_ = State::kIdle;
     return respond(response_, nullptr, 0);
@@ -128,6 +139,7 @@ void SdoServer::finish_download(const std::uint8_t* data, std::size_t len, std::
   if (code == ObjectAccess::kWritePending) {
     state_ = State::kWriting;
     response_ = response;
+    client_gone_ = false;
     return;
   }
   if (code != 0) return abort(code);

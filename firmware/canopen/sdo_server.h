@@ -95,6 +95,7 @@ class SdoServer {
   std::uint8_t sub_ = 0;
   std::uint8_t toggle_ = 0;    ///< the toggle bit the next segment must carry (0x00 / 0x10)
   std::uint8_t response_ = 0;  ///< kWriting: the answer owed once the write succeeded
+  bool client_gone_ = false;   ///< kWriting: the client aborted; the outcome gets no answer
   std::size_t size_ = 0;       ///< download: the indicated size (0: none); upload: the value's
   std::size_t offset_ = 0;     ///< bytes received / sent so far
   core::TimeUs last_us_ = 0;   ///< the transfer's last request

@@ -206,6 +206,24 @@ TEST_F(SdoServerTest, APendingSegmentedWriteThatFailsIsAborted) {
   EXPECT_FALSE(server.busy());
 }
 
+// A client whose timeout is shorter than the write (python-canopen waits 0.3 s by default)
+// aborts; the write still completes, and its late answer would be taken for the client's next
+// request: none is sent. The server is free for the next request.
+TEST_F(SdoServerTest, AWriteTheClientGaveUpOnIsNotAnsweredLate) {
+  objects.defer = true;
+  port.clear_sent();
+  server.on_request(request(5, {0x23, 0x00, 0x20, 0x01, 9, 0, 0, 0}), 0);
+  server.on_request(request(5, {0x80, 0x00, 0x20, 0x01, 0x00, 0x00, 0x04, 0x05}), 1);
+  EXPECT_EQ(port.sent_count(), 0u);
+  objects.result = 0;
+  server.poll(2);
+  EXPECT_EQ(port.sent_count(), 0u);
+  EXPECT_FALSE(server.busy());
+  objects.defer = false;
+  const bus::CanFrame next = exchange(request(5, {0x40, 0x00, 0x10, 0x00}));
+  EXPECT_EQ(next.data[0], 0x43);
+}
+
 TEST_F(SdoServerTest, EmptyStringUploadsAsOneEmptySegment) {
   objects.text.clear();
   bus::CanFrame r = exchange(request(5, {0x40, 0x01, 0x20, 0x00}));

@@ -273,6 +273,13 @@ NmeaParse parse_nmea0183(std::string_view line, NmeaSentence& out) {
   return NmeaParse::kOk;
 }
 
+void Nmea0183Reader::reset() {
+  if (in_line_) (overlong_ ? counters_.overlong : counters_.malformed).inc();
+  in_line_ = false;
+  overlong_ = false;
+  len_ = 0;
+}
+
 bool Nmea0183Reader::push(std::uint8_t byte, NmeaSentence& out) {
   const char c = static_cast<char>(byte);
   if (c == '$') {

@@ -126,6 +126,10 @@ class Nmea0183Reader {
 
   /// Feeds one byte. True when it ended a line that parsed (kOk): the sentence is in `out`.
   bool push(std::uint8_t byte, NmeaSentence& out);
+  /// Drops a line in progress (the port was closed: the next bytes are another stream's, and
+  /// joined to the old half line they could pass the checksum one time in 256). Counted
+  /// malformed if there was one.
+  void reset();
   const Counters& counters() const { return counters_; }
 
  private:

@@ -238,6 +238,22 @@ TEST(Nmea0183, ReaderCountsAndDropsBadLinesAndResynchronises) {
   EXPECT_EQ(r.counters().overlong.value(), 2u);
 }
 
+// A port that closed mid-line (unplugged, reopened): the new stream's first bytes are the
+// tail of some other sentence. After reset() they are skipped up to the next '$', not joined
+// to the old half line (which they would pass the checksum with one time in 256).
+TEST(Nmea0183, AResetDropsTheHalfLineOfAClosedPort) {
+  Nmea0183Reader r;
+  EXPECT_TRUE(feed(r, kGgaRtk.substr(0, 25), 7).empty());
+  r.reset();
+  EXPECT_EQ(r.counters().malformed.value(), 1u);
+  const std::vector<NmeaSentence> got = feed(r, kGgaRtk.substr(25) + "\r\n" + kRmc + "\r\n", 7);
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].type, NmeaType::kRmc);
+  EXPECT_EQ(r.counters().checksum_errors.value(), 0u);
+  EXPECT_EQ(r.counters().malformed.value(), 1u);
+  EXPECT_EQ(r.counters().sentences_ok.value(), 1u);
+}
+
 /// A 20 Hz receiver for 10 s (GGA + RMC + VTG + THS + GST each epoch, 200 epochs, 1000
 /// sentences, one checksum error per second) read in 115200-baud cycles of 10 ms (115 bytes).
 TEST(Nmea0183, TwentyHertzStreamInBaudSizedReads) {
