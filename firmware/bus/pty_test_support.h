@@ -5,7 +5,11 @@
 
 #include <fcntl.h>
 #include <stdlib.h>
+#include <sys/ioctl.h>
 #include <unistd.h>
+
+#include <chrono>
+#include <thread>
 
 #include <cstddef>
 #include <string>
@@ -33,9 +37,23 @@ class PtyPair {
 
   bool ok() const { return master_ >= 0 && hold_ >= 0 && !slave_path_.empty(); }
   const std::string& slave_path() const { return slave_path_; }
-  /// Writes `bytes` into the master (what the receiver sends); true when all went.
+  /// Writes `bytes` into the master (what the receiver sends); true when all went. The kernel
+  /// hands a pty's bytes to the slave from a work queue, so a read right after the write may
+  /// not see them yet (seen under load): this waits (at most 1 s) until the slave holds at
+  /// least as many unread bytes, so a test's next cycle reads them.
   bool send(std::string_view bytes) {
-    return ::write(master_, bytes.data(), bytes.size()) == static_cast<ssize_t>(bytes.size());
+    int before = 0;
+    if (hold_ >= 0 && ::ioctl(hold_, FIONREAD, &before) != 0) before = 0;
+    if (::write(master_, bytes.data(), bytes.size()) != static_cast<ssize_t>(bytes.size())) {
+      return false;
+    }
+    const int want = before + static_cast<int>(bytes.size());
+    for (int waited_ms = 0; hold_ >= 0 && waited_ms < 1000; ++waited_ms) {
+      int unread = 0;
+      if (::ioctl(hold_, FIONREAD, &unread) != 0 || unread >= want) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return true;
   }
   /// The receiver goes away: the slave side reads EIO from now on.
   void close_master() {
