@@ -39,7 +39,8 @@ def test_subcommands_registered() -> None:
     assert SUBCOMMANDS == ("fieldgrid.commands.sim", "fieldgrid.commands.monitor",
                            "fieldgrid.commands.demo", "fieldgrid.commands.export",
                            "fieldgrid.commands.recording", "fieldgrid.commands.decode",
-                           "fieldgrid.commands.field", "fieldgrid.commands.gnss_bridge")
+                           "fieldgrid.commands.field", "fieldgrid.commands.gnss_bridge",
+                           "fieldgrid.commands.config")
     for command in ("sim", "monitor", "demo"):
         args = parser.parse_args([command])
         assert callable(args.func)

@@ -173,6 +173,7 @@ COMMAND_MODULES = {
     "fieldgrid.commands.decode",
     "fieldgrid.commands.field",
     "fieldgrid.commands.gnss_bridge",
+    "fieldgrid.commands.config",
 }
 """What ``fieldgrid --help`` loads: the entry point and the command modules."""
 BUS_OPTIONS = {"fieldgrid.commands.bus_options", "fieldgrid.protocol", "fieldgrid.protocol.bus"}
@@ -236,9 +237,10 @@ def test_top_level_help_loads_only_the_command_modules() -> None:
         ("export", BUS_OPTIONS),
         ("record", BUS_OPTIONS),
         ("replay", BUS_OPTIONS),
+        ("config get", BUS_OPTIONS),
     ],
 )
 def test_command_help_loads_only_its_options(command: str, options: set[str]) -> None:
-    ours, theirs = _loaded_by([command, "--help"])
+    ours, theirs = _loaded_by([*command.split(), "--help"])
     assert ours == COMMAND_MODULES | options  # no simulator, codec, terminal or exporter
     assert theirs <= {"can"}

@@ -26,6 +26,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.decode",
     "fieldgrid.commands.field",
     "fieldgrid.commands.gnss_bridge",
+    "fieldgrid.commands.config",
 )
 
 

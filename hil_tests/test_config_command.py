@@ -1,0 +1,88 @@
+"""`fieldgrid config` (a subprocess) against the real daemon's SDO server on the sensor bus: a
+read, a write accepted while stationary, persisted and read back after a restart, a write out
+of range refused in words with the file unchanged, and a dump that `fieldgridd --check-config`
+accepts."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from conftest import Daemon, split_channel
+
+CONFIG = "[canopen]\nenabled = true\n"  # node id 16, the command's default too
+
+
+def fieldgrid_config(request: pytest.FixtureRequest, *args: str) -> subprocess.CompletedProcess[str]:
+    sensor = request.config.getoption("--sensor-can")
+    if sensor is None:
+        if not str(request.config.getoption("--can")).startswith("udp_multicast"):
+            pytest.skip("no sensor bus: pass --sensor-can")
+        sensor = "udp_multicast:239.74.163.3"
+    bus = split_channel(sensor)
+    argv = [sys.executable, "-m", "fieldgrid", "config", *args,
+            "-i", bus["interface"], "-c", bus["channel"]]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=60, check=False)
+
+
+def test_config_get_set_dump_against_the_daemon(request: pytest.FixtureRequest,
+                                                start_daemon: Callable[..., Daemon],
+                                                daemon_binary: Path, tmp_path: Path) -> None:
+    d = start_daemon(CONFIG)
+    d.wait_for_line(r"canopen node 16 on the sensor bus")
+    argv = [str(a) for a in d.proc.args]  # type: ignore[union-attr]
+    config = Path(argv[argv.index("--config") + 1])
+
+    got = fieldgrid_config(request, "get", "pose.max_speed_mps", "storage.directory")
+    assert got.returncode == 0, got.stderr
+    assert got.stdout.splitlines()[0] == "pose.max_speed_mps = 20.0 m/s"
+
+    # No speed reaches the ECU: it counts as stationary, the write is accepted and persisted.
+    written = fieldgrid_config(request, "set", "pose.max_speed_mps=12.5")
+    assert written.returncode == 0, written.stderr
+    assert written.stdout.splitlines() == [
+        "pose.max_speed_mps = 12.5 m/s: accepted",
+        "restart needed: the ECU runs the old values until fieldgridd restarts "
+        "(systemctl restart fieldgridd when parked)"]
+    d.wait_for_line(r"canopen: pose\.max_speed_mps = 12\.5 written to .* SDO client of node 16")
+    persisted = config.read_bytes()
+    assert b"[pose]\nmax_speed_mps = 12.5\n" in persisted
+
+    refused = fieldgrid_config(request, "set", "pose.max_speed_mps=50")
+    assert refused.returncode == 1
+    assert refused.stdout.splitlines() == [
+        "pose.max_speed_mps = 50.0 m/s: refused: 0x06090031 value too high "
+        "(allowed 0.5 .. 40 m/s)"]
+    assert config.read_bytes() == persisted
+
+    dump = tmp_path / "dump.toml"
+    dumped = fieldgrid_config(request, "dump", "-o", str(dump))
+    assert dumped.returncode == 0, dumped.stderr
+    assert "max_speed_mps = 12.5\n" in dump.read_text()
+    check = subprocess.run([str(daemon_binary), "--check-config", str(dump)],
+                           capture_output=True, text=True, timeout=30, check=False)
+    assert check.returncode == 0, check.stdout + check.stderr
+    same = fieldgrid_config(request, "diff", str(dump))
+    assert (same.returncode, same.stdout) == (0, ""), same.stderr
+
+    assert d.stop() == 0
+    again = Daemon(argv)
+    try:
+        again.wait_for_line(r"canopen node 16 on the sensor bus")
+        got = fieldgrid_config(request, "get", "pose.max_speed_mps")
+        assert got.stdout == "pose.max_speed_mps = 12.5 m/s\n", got.stderr
+    finally:
+        assert again.stop() == 0
+
+
+def test_config_names_node_and_bus_when_no_ecu_answers(request: pytest.FixtureRequest) -> None:
+    got = fieldgrid_config(request, "get", "pose.max_speed_mps", "--node-id", "99",
+                           "--timeout", "0.3")
+    assert got.returncode == 1
+    assert got.stderr.startswith("fieldgrid config: error: no answer from CANopen node 99 on "
+                                 "bus udp_multicast"), got.stderr
+    assert "Traceback" not in got.stderr
