@@ -19,6 +19,7 @@ from canopen.sdo.base import SdoRecord
 from canopen.sdo.server import SdoServer
 
 from fieldgrid.cli import main
+from fieldgrid.protocol import config_node
 from fieldgrid.protocol.config_objects import config_keys, flatten
 from fieldgrid.protocol.eds import UNLOCK_INDEX, UNLOCK_KEY, eds_path
 
@@ -37,6 +38,7 @@ class StandIn:
         self.unlocked = False
         self.moving = False
         self.accepted: list[str] = []
+        self.unlocks = 0
         self.node.add_write_callback(self.on_write)  # type: ignore[no-untyped-call]
         self.node.add_read_callback(self.on_read)  # type: ignore[no-untyped-call]
         self.node.sdo.init_upload = self.init_upload  # type: ignore[method-assign]
@@ -57,6 +59,7 @@ class StandIn:
     def on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
         if (index, subindex) == (UNLOCK_INDEX, 1):
             self.unlocked = od.decode_raw(data) == UNLOCK_KEY
+            self.unlocks += 1
             if not self.unlocked:
                 raise canopen.SdoAbortedError(0x06090030)
             return
@@ -253,3 +256,20 @@ def test_load_checks_the_whole_file_before_the_first_write(
         assert config(ecu, "load", str(bad)) == 1
         assert words in capsys.readouterr().err
     assert ecu.accepted == []
+
+
+def test_a_node_of_another_product_is_not_taken_for_the_ecu(
+        ecu: StandIn, capsys: pytest.CaptureFixture[str]) -> None:
+    ecu.node.data_store.setdefault(0x1018, {})[2] = (0x12345678).to_bytes(4, "little")
+    assert config(ecu, "set", "pose.max_speed_mps=12.5") == 1
+    assert capsys.readouterr().err == (
+        f"fieldgrid config: error: node 16 on bus virtual {ecu.channel} is not a fieldgrid "
+        "ECU (product code 0x12345678, not 0x46470001); check --node-id\n")
+    assert ecu.accepted == []
+
+
+def test_a_long_write_renews_the_unlock(ecu: StandIn, tmp_path: Path,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(config_node, "UNLOCK_REFRESH_S", 0.0)
+    assert config(ecu, "set", "pose.max_speed_mps=12.5", "cycle.period_ms=40") == 0
+    assert ecu.unlocks == 3  # the first, then before each write

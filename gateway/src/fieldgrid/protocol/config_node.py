@@ -7,6 +7,7 @@ answer names its id and the bus, an abort code comes in words (docs/canopen.md).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +26,10 @@ from fieldgrid.protocol.config_objects import (
     config_keys,
 )
 from fieldgrid.protocol.eds import UNLOCK_INDEX, UNLOCK_KEY, eds_path
+
+UNLOCK_REFRESH_S = 5.0
+"""Unlock again before a write this long after the last unlock: half the shortest
+canopen.unlock_timeout_s (10 s), so a long load never runs into the lock."""
 
 
 class NoAnswerError(FieldgridError):
@@ -71,6 +76,7 @@ class EcuConfig:
         self.network.connect()
         self.node = self.network.add_node(node_id, str(eds_path()))
         self.node.sdo.RESPONSE_TIMEOUT = timeout
+        self._unlocked_at: float | None = None
 
     def close(self) -> None:
         """Stop the network's notifier and shut the bus."""
@@ -78,9 +84,14 @@ class EcuConfig:
 
     def __enter__(self) -> EcuConfig:
         """Check that a fieldgrid ECU answers at the node id (raises as :meth:`_request`)."""
-        product = self._request("the product code (1018h sub 2)", None,
-                                lambda: self.node.sdo[0x1018][2].raw)
+        try:
+            product = self._request("the product code (1018h sub 2)", None,
+                                    lambda: self.node.sdo[0x1018][2].raw)
+        except FieldgridError:
+            self.close()  # `with` calls __exit__ only once __enter__ returned
+            raise
         if product != PRODUCT_CODE:
+            self.close()
             raise FieldgridError(
                 f"node {self.node_id} on {self.where} is not a fieldgrid ECU (product code "
                 f"{product:#010x}, not {PRODUCT_CODE:#010x}); check --node-id"
@@ -137,12 +148,19 @@ class EcuConfig:
         """Write the unlock key (2F00h sub 1): writes are open for canopen.unlock_timeout_s."""
         self._request("unlock (2F00h sub 1)", None, lambda: self._write_raw(
             UNLOCK_INDEX, UNLOCK_SUB, UNLOCK_KEY))
+        self._unlocked_at = time.monotonic()
 
     def _write_raw(self, index: int, sub: int, raw: Any) -> None:
         self.node.sdo[index][sub].raw = raw
 
     def write(self, key: ConfigKey, value: Value) -> WriteResult:
-        """Write one (checked) value; a refusal is in the result, no answer raises."""
+        """Write one (checked) value; a refusal is in the result, no answer raises.
+
+        After :meth:`unlock`, the unlock is renewed when it is :data:`UNLOCK_REFRESH_S` old.
+        """
+        if self._unlocked_at is not None and (
+                time.monotonic() - self._unlocked_at > UNLOCK_REFRESH_S):
+            self.unlock()
         try:
             self._request(f"{key.key} = {value}", key,
                           lambda: self._write_raw(key.index, key.subindex, key.encode(value)))
