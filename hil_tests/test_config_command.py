@@ -86,3 +86,29 @@ def test_config_names_node_and_bus_when_no_ecu_answers(request: pytest.FixtureRe
     assert got.stderr.startswith("fieldgrid config: error: no answer from CANopen node 99 on "
                                  "bus udp_multicast"), got.stderr
     assert "Traceback" not in got.stderr
+
+
+def test_a_dump_takes_the_arrays_of_tables_from_its_base(request: pytest.FixtureRequest,
+                                                         start_daemon: Callable[..., Daemon],
+                                                         daemon_binary: Path,
+                                                         tmp_path: Path) -> None:
+    d = start_daemon(CONFIG + '[[grid.layers]]\nname = "processed"\n\n[[grid.layers]]\n'
+                     'name = "obstacles"\n\n[lidar]\nenabled = true\nmounting = "planar"\n'
+                     'occupancy_layer = "obstacles"\n')
+    d.wait_for_line(r"canopen node 16 on the sensor bus")
+    argv = [str(a) for a in d.proc.args]  # type: ignore[union-attr]
+    config = argv[argv.index("--config") + 1]
+
+    def check(path: Path) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([str(daemon_binary), "--check-config", str(path)],
+                              capture_output=True, text=True, timeout=30, check=False)
+
+    alone, based = tmp_path / "alone.toml", tmp_path / "based.toml"
+    assert fieldgrid_config(request, "dump", "-o", str(alone)).returncode == 0
+    assert fieldgrid_config(request, "dump", "-o", str(based), "--base", config).returncode == 0
+    # Without the layers the ECU's dictionary cannot give, the layer it names is unknown.
+    refused = check(alone)
+    assert refused.returncode != 0
+    assert 'lidar.occupancy_layer = "obstacles": not a layer of grid.layers' in refused.stderr
+    assert check(based).returncode == 0, check(based).stderr
+    assert '[[grid.layers]]\nname = "obstacles"\n' in based.read_text()
