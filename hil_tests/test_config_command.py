@@ -112,3 +112,31 @@ def test_a_dump_takes_the_arrays_of_tables_from_its_base(request: pytest.Fixture
     assert 'lidar.occupancy_layer = "obstacles": not a layer of grid.layers' in refused.stderr
     assert check(based).returncode == 0, check(based).stderr
     assert '[[grid.layers]]\nname = "obstacles"\n' in based.read_text()
+
+
+def test_load_writes_what_differs_and_stops_at_the_ecus_refusal(
+        request: pytest.FixtureRequest, start_daemon: Callable[..., Daemon],
+        tmp_path: Path) -> None:
+    d = start_daemon(CONFIG)
+    d.wait_for_line(r"canopen node 16 on the sensor bus")
+    argv = [str(a) for a in d.proc.args]  # type: ignore[union-attr]
+    config = Path(argv[argv.index("--config") + 1])
+    wanted = tmp_path / "wanted.toml"
+    # lidar.model is a choice: only the ECU checks it (0x06090030), after max_speed_mps went in
+    wanted.write_text('[pose]\nmax_speed_mps = 15.0\nspeed_timeout_ms = 500\n'
+                      '[lidar]\nmodel = "bogus"\n[cycle]\nperiod_ms = 40\n')
+    loaded = fieldgrid_config(request, "load", str(wanted))
+    assert loaded.returncode == 1
+    assert loaded.stdout.splitlines()[:2] == [
+        "[1/3] pose.max_speed_mps = 15.0 m/s: accepted",
+        '[2/3] lidar.model = "bogus": refused: 0x06090030 invalid value (a choice the key does '
+        "not allow, a check across keys, a malformed value or a wrong unlock key; the ECU's log "
+        "says which)"]
+    assert loaded.stderr.startswith("fieldgrid config: error: load stopped at lidar.model, "
+                                    "refused: 0x06090030"), loaded.stderr
+    assert "1 key written before it stays written (pose.max_speed_mps), 1 not written" \
+        in loaded.stderr
+    text = config.read_text()
+    assert "max_speed_mps = 15.0" in text
+    assert "model" not in text
+    assert "period_ms" not in text

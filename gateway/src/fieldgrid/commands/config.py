@@ -244,7 +244,8 @@ def _load(args: argparse.Namespace, ecu: EcuConfig, wanted: dict[str, Value]) ->
             _restart_note(ecu, results)
             raise FieldgridError(
                 f"load stopped at {key.key}, refused: {result.refused.words}; "
-                f"{len(written)} keys written before it stay written"
+                + ("1 key written before it stays written" if len(written) == 1 else
+                   f"{len(written)} keys written before it stay written")
                 + (f" ({', '.join(written)})" if written else "")
                 + f", {len(rest)} not written"
             )
