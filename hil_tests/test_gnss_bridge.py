@@ -28,7 +28,7 @@ from conftest import Daemon, Recorder
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
 from fieldgrid.protocol.messages import MessageCodec
-from fieldgrid.sim.geometry import Straight, all_on
+from fieldgrid.sim.geometry import Pose, Straight, all_on
 from fieldgrid.sim.navigation import NavigationConfig
 from fieldgrid.sim.tractor import Simulator
 
@@ -88,6 +88,22 @@ class Receiver:
         os.close(self.slave)
 
 
+def drive_pass(open_peer_bus: Callable[[], can.BusABC], receiver: Receiver) -> Pose:
+    """The pass both serial GNSS tests drive, the receiver sending the simulator's fixes and
+    the bus none: anchored standing, then PASS_M north with all sections on. The end pose."""
+    # real time: the daemon does not compensate GNSS latency, and at 4 m/s a fix 0.1 s old is
+    # 0.4 m off (at a time scale of 4, 1.6 m: the gate would re-anchor)
+    sim = Simulator(open_peer_bus(), time_scale=1.0, navigation=NavigationConfig(gnss=False))
+    sim.claim_addresses()
+    receiver.sim = sim
+    sim.stand(1.5)  # fixes first: anchored before the sections go on
+    sim.drive([Straight(PASS_M, all_on(8))], speed_mps=4.0)
+    sim.stand(2.0)  # the last sweeps and the status
+    end = sim.pose
+    sim.stop()
+    return end
+
+
 def test_the_daemon_anchors_on_a_serial_gnss_through_the_bridge(
         request: pytest.FixtureRequest, start_daemon: Callable[..., Daemon],
         open_peer_bus: Callable[[], can.BusABC], recorder: Recorder) -> None:
@@ -99,16 +115,7 @@ def test_the_daemon_anchors_on_a_serial_gnss_through_the_bridge(
     try:
         time.sleep(1.5)  # python-can up, the bridge's address claimed
         assert bridge.poll() is None, bridge.communicate()
-        # real time: the daemon does not compensate GNSS latency, and at 4 m/s a fix 0.1 s
-        # old is 0.4 m off (at a time scale of 4, 1.6 m: the gate would re-anchor)
-        sim = Simulator(open_peer_bus(), time_scale=1.0, navigation=NavigationConfig(gnss=False))
-        sim.claim_addresses()
-        receiver.sim = sim
-        sim.stand(1.5)  # fixes first: anchored before the sections go on
-        sim.drive([Straight(PASS_M, all_on(8))], speed_mps=4.0)
-        sim.stand(2.0)  # the last sweeps and the status
-        end = sim.pose
-        sim.stop()
+        end = drive_pass(open_peer_bus, receiver)
     finally:
         bridge.send_signal(signal.SIGINT)
         try:

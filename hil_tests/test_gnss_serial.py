@@ -14,14 +14,11 @@ from collections.abc import Callable
 
 import can
 import pytest
-from test_gnss_bridge import ECU, PASS_M, WIDTH_M, Receiver
+from test_gnss_bridge import ECU, PASS_M, WIDTH_M, Receiver, drive_pass
 
 from conftest import Daemon, Recorder
 from fieldgrid.protocol import j1939
 from fieldgrid.protocol.messages import MessageCodec
-from fieldgrid.sim.geometry import Straight, all_on
-from fieldgrid.sim.navigation import NavigationConfig
-from fieldgrid.sim.tractor import Simulator
 
 
 def test_the_daemon_anchors_on_its_own_serial_gnss(
@@ -32,15 +29,7 @@ def test_the_daemon_anchors_on_its_own_serial_gnss(
         d = start_daemon(extra_args=["--gnss", f"serial:{receiver.port},115200"])
         d.wait_for_line(r"started, isobus .*, gnss serial:", timeout=3)
         d.wait_for_line(r"address claimed 0x80", timeout=3)
-        # real time: GNSS latency is not compensated (a fix 0.1 s old is 0.4 m off at 4 m/s)
-        sim = Simulator(open_peer_bus(), time_scale=1.0, navigation=NavigationConfig(gnss=False))
-        sim.claim_addresses()
-        receiver.sim = sim
-        sim.stand(1.5)  # fixes first: anchored before the sections go on
-        sim.drive([Straight(PASS_M, all_on(8))], speed_mps=4.0)
-        sim.stand(2.0)  # the last sweeps and the status
-        end = sim.pose
-        sim.stop()
+        end = drive_pass(open_peer_bus, receiver)
         bursts = receiver.bursts
         assert d.stop() == 0
     finally:

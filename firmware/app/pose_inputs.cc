@@ -53,6 +53,21 @@ pose::SpeedReading reading(pose::SpeedSensor sensor, const Message& v) {
   return r;
 }
 
+/// A 129029 and a GGA carry the same fix fields; only their quality's terms differ.
+template <typename Fix>
+pose::GnssFix gnss_fix(const Fix& v, pose::GnssMethod method) {
+  pose::GnssFix f;
+  f.position_valid = v.position_valid;
+  f.latitude_deg = v.latitude_deg;
+  f.longitude_deg = v.longitude_deg;
+  f.altitude_valid = v.altitude_valid;
+  f.altitude_m = v.altitude_m;
+  f.method = method;
+  f.hdop_valid = v.hdop_valid;
+  f.hdop = v.hdop;
+  return f;
+}
+
 }  // namespace
 
 void feed(pose::Ekf& ekf, const proto::WheelBasedSpeedDistance& v, core::TimeUs now_us) {
@@ -86,29 +101,11 @@ void feed(pose::Ekf& ekf, const proto::PositionRapid& v, core::TimeUs now_us) {
 }
 
 void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us) {
-  pose::GnssFix f;
-  f.position_valid = v.position_valid;
-  f.latitude_deg = v.latitude_deg;
-  f.longitude_deg = v.longitude_deg;
-  f.altitude_valid = v.altitude_valid;
-  f.altitude_m = v.altitude_m;
-  f.method = gnss_method(v.method);
-  f.hdop_valid = v.hdop_valid;
-  f.hdop = v.hdop;
-  ekf.on_gnss_fix(f, now_us);
+  ekf.on_gnss_fix(gnss_fix(v, gnss_method(v.method)), now_us);
 }
 
 void feed(pose::Ekf& ekf, const proto::NmeaGga& v, core::TimeUs now_us) {
-  pose::GnssFix f;
-  f.position_valid = v.position_valid;
-  f.latitude_deg = v.latitude_deg;
-  f.longitude_deg = v.longitude_deg;
-  f.altitude_valid = v.altitude_valid;
-  f.altitude_m = v.altitude_m;
-  f.method = gnss_method(v.quality);
-  f.hdop_valid = v.hdop_valid;
-  f.hdop = v.hdop;
-  ekf.on_gnss_fix(f, now_us);
+  ekf.on_gnss_fix(gnss_fix(v, gnss_method(v.quality)), now_us);
 }
 
 }  // namespace fg::app
