@@ -1,8 +1,10 @@
 // Planar pose EKF in the REP-105 `odom` frame, plus the `map` -> `odom` transform from GNSS.
 //
 // Frames (REP-103/105): `map` = local ENU at the field origin (config, or the first fix of good
-// enough quality; x east, y north, z up); `odom` = continuous, never jumps, drifts; `base_link`
-// = the vehicle (x forward, y left, z up). Yaw is counter-clockwise from east in both frames.
+// enough quality; x east, y north, z up); `odom` = continuous, never jumps (but for a step in
+// speed placed by its distance, at most one reading's travel: see on_speed), drifts;
+// `base_link` = the vehicle (x forward, y left, z up). Yaw is counter-clockwise from east in
+// both frames.
 //
 // Odom filter, state s = [x, y, yaw, v, b] (5, fixed size):
 //   x, y  m     base_link in odom
