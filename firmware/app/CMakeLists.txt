@@ -44,10 +44,12 @@ set_tests_properties(fieldgridd_version PROPERTIES
   PASS_REGULAR_EXPRESSION "^fieldgridd ${PROJECT_VERSION} \\([^,]+, [A-Za-z]+\\)\n$")
 
 # The EDS the gateway ships must be the one the firmware's dictionary writes (regenerate with
-# tools/gen_docs.py; docs/canopen.md).
+# tools/gen_docs.py; docs/canopen.md). The daemon runs under the cross build's emulator, if any
+# (sh is the command, so ctest does not add it itself).
 add_test(NAME fieldgridd_eds_shipped
-         COMMAND sh -c "\"$1\" --print-eds | diff -u \"$2\" -" sh $<TARGET_FILE:fieldgridd>
-                 ${PROJECT_SOURCE_DIR}/gateway/src/fieldgrid/protocol/fieldgrid.eds)
+         COMMAND sh -c "eds=\"$1\"; shift; \"$@\" --print-eds | diff -u \"$eds\" -" sh
+                 ${PROJECT_SOURCE_DIR}/gateway/src/fieldgrid/protocol/fieldgrid.eds
+                 ${CMAKE_CROSSCOMPILING_EMULATOR} $<TARGET_FILE:fieldgridd>)
 
 # Installed layout of the Debian package (tools/packaging/fieldgridd.cmake adds the unit,
 # the environment file and the docs; CPack's prefix is /usr).
