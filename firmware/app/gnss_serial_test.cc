@@ -27,6 +27,17 @@ Config origin_config() {
       "[pose]\norigin_latitude_deg = 52.0\norigin_longitude_deg = 10.0\norigin_height_m = 100.0\n");
 }
 
+/// A pty pair whose slave is the daemon's serial GNSS port, opened and attached: what the
+/// tests' receiver writes into the master, the daemon reads.
+struct SerialLink {
+  bus::PtyPair pty;
+  bus::SerialPort port{bus::SerialSpec{pty.slave_path(), 115200}};
+  explicit SerialLink(Daemon& d) {
+    if (pty.ok() && port.open() == 0) d.attach_gnss(&port);
+  }
+  bool ok() const { return pty.ok() && port.is_open(); }
+};
+
 /// Drives `cycles` cycles; on every feeding cycle (10 Hz) the receiver sends an epoch of where
 /// the tractor is, then the tractor its next 100 ms (as the navigation node's fixes come first).
 /// Returns the time of the last epoch.
@@ -45,19 +56,16 @@ core::TimeUs drive(DaemonRig<>& rig, bus::PtyPair& pty, SerialReceiver& rx, int 
 
 TEST(DaemonSerialGnss, TheMapPoseFollowsTheNmeaPositions) {
   DaemonRig<> rig(origin_config());
-  bus::PtyPair pty;
-  ASSERT_TRUE(pty.ok());
-  bus::SerialPort port({pty.slave_path(), 115200});
-  ASSERT_EQ(port.open(), 0) << port.failed_step();
   Daemon& d = rig.daemon();
-  d.attach_gnss(&port);
+  SerialLink link(d);
+  ASSERT_TRUE(link.ok()) << link.port.failed_step();
   SerialReceiver rx;
   rx.start_east_m = 100.0;  // the machine starts 100 m east and 50 m south of the origin
   rx.start_north_m = -50.0;
   rig.start();
-  drive(rig, pty, rx, 1'000);                               // 40 m north at 4 m/s
-  rx.corrupt_next = true;                                   // one GGA hit by noise
-  const core::TimeUs last_us = drive(rig, pty, rx, 1'500);  // 60 m more
+  drive(rig, link.pty, rx, 1'000);                               // 40 m north at 4 m/s
+  rx.corrupt_next = true;                                        // one GGA hit by noise
+  const core::TimeUs last_us = drive(rig, link.pty, rx, 1'500);  // 60 m more
 
   const pose::Transform2Estimate m = d.estimator().map_from_odom();
   ASSERT_TRUE(m.valid);
@@ -92,12 +100,9 @@ TEST(DaemonSerialGnss, TheMapPoseFollowsTheNmeaPositions) {
 TEST(DaemonSerialGnss, FollowsReceiversOfOneToTwentyHertz) {
   for (const int hz : {1, 5, 20}) {
     DaemonRig<> rig(origin_config());
-    bus::PtyPair pty;
-    ASSERT_TRUE(pty.ok());
-    bus::SerialPort port({pty.slave_path(), 115200});
-    ASSERT_EQ(port.open(), 0);
     Daemon& d = rig.daemon();
-    d.attach_gnss(&port);
+    SerialLink link(d);
+    ASSERT_TRUE(link.ok());
     SerialReceiver rx;
     rig.feed_tractor = false;
     const int epoch_cycles = 100 / hz;                              // 10 ms cycles
@@ -106,7 +111,7 @@ TEST(DaemonSerialGnss, FollowsReceiversOfOneToTwentyHertz) {
     rig.run(2'000, [&](int k) {  // 20 s, 80 m north
       if (k % tick_cycles != 0) return;
       if (k % epoch_cycles == 0) {
-        ASSERT_TRUE(rx.send(pty, rig.tractor));
+        ASSERT_TRUE(rx.send(link.pty, rig.tractor));
       }
       rig.tractor.tick(rig.isobus, static_cast<core::TimeUs>(tick_cycles) * 10'000,
                        rig.clock.now_us());
@@ -124,20 +129,17 @@ TEST(DaemonSerialGnss, FollowsReceiversOfOneToTwentyHertz) {
 TEST(DaemonSerialGnss, TheFixQualityIsTheRank) {
   // GGA quality 1 (autonomous GPS) is rank 1, below pose.gnss_min_rank 2: never anchors.
   DaemonRig<> rig(origin_config());
-  bus::PtyPair pty;
-  ASSERT_TRUE(pty.ok());
-  bus::SerialPort port({pty.slave_path(), 115200});
-  ASSERT_EQ(port.open(), 0);
-  rig.daemon().attach_gnss(&port);
+  SerialLink link(rig.daemon());
+  ASSERT_TRUE(link.ok());
   SerialReceiver rx;
   rx.quality = 1;
   rig.start();
-  drive(rig, pty, rx, 300);
+  drive(rig, link.pty, rx, 300);
   EXPECT_FALSE(rig.daemon().estimator().map_from_odom().valid);
   EXPECT_EQ(rig.daemon().estimator().counters().gnss_below_threshold.value(), 30u);
   // Quality 2 (DGPS), rank 2: anchors at the next fix.
   rx.quality = 2;
-  drive(rig, pty, rx, 100);
+  drive(rig, link.pty, rx, 100);
   EXPECT_TRUE(rig.daemon().estimator().map_from_odom().valid);
   EXPECT_EQ(rig.daemon().estimator().counters().gnss_updates.value(), 10u);
 }
@@ -146,14 +148,11 @@ TEST(DaemonSerialGnss, TheSerialReceiverIsTheOnlyGnssSource) {
   DaemonRig<> rig(origin_config());
   rig.feed_navigation = true;  // a navigation node with its own 129025 / 129029, 3 m off
   rig.nav.offset_east_m = 3.0;
-  bus::PtyPair pty;
-  ASSERT_TRUE(pty.ok());
-  bus::SerialPort port({pty.slave_path(), 115200});
-  ASSERT_EQ(port.open(), 0);
-  rig.daemon().attach_gnss(&port);
+  SerialLink link(rig.daemon());
+  ASSERT_TRUE(link.ok());
   SerialReceiver rx;
   rig.start();
-  drive(rig, pty, rx, 500);
+  drive(rig, link.pty, rx, 500);
   const pose::Transform2Estimate m = rig.daemon().estimator().map_from_odom();
   ASSERT_TRUE(m.valid);
   EXPECT_NEAR(m.transform.x_m, 0.0, 0.05);  // the serial receiver's, not the bus's 3 m
@@ -165,16 +164,13 @@ TEST(DaemonSerialGnss, HeadingFromThsOnlyWhileNoBusHeadingIsFresh) {
   DaemonRig<> rig(origin_config());
   rig.tractor.send_heading = false;  // the receiver is the compass
   rig.tractor.heading_rad = core::deg_to_rad(30.0);
-  bus::PtyPair pty;
-  ASSERT_TRUE(pty.ok());
-  bus::SerialPort port({pty.slave_path(), 115200});
-  ASSERT_EQ(port.open(), 0);
   Daemon& d = rig.daemon();
-  d.attach_gnss(&port);
+  SerialLink link(d);
+  ASSERT_TRUE(link.ok());
   SerialReceiver rx;
   rx.heading = true;
   rig.start();
-  drive(rig, pty, rx, 500);
+  drive(rig, link.pty, rx, 500);
   ASSERT_TRUE(d.estimator().valid(rig.clock.now_us()));              // speed + the THS heading
   EXPECT_EQ(d.estimator().counters().heading_updates.value(), 49u);  // the first starts it
   // REP-103 yaw = pi/2 - heading.
@@ -182,7 +178,7 @@ TEST(DaemonSerialGnss, HeadingFromThsOnlyWhileNoBusHeadingIsFresh) {
   EXPECT_EQ(d.counters().gnss_heading_superseded.value(), 0u);
   // The tractor's 127250 comes back: it is the heading, the receiver's is counted and unused.
   rig.tractor.send_heading = true;
-  drive(rig, pty, rx, 200);
+  drive(rig, link.pty, rx, 200);
   EXPECT_EQ(d.counters().gnss_heading_superseded.value(), 20u);
   EXPECT_EQ(d.estimator().counters().heading_updates.value(), 69u);
 }
