@@ -71,7 +71,13 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
         sim.claim_addresses()
         sim.stand(1.0)
         sim.drive([Straight(80.0, all_on(8))])
-        sim.stand(3.0)  # the last blocks go out
+        sim.stand(3.0)
+        sim.stop()
+        # The daemon is stopped before the mirror is read: every tile message it sent (the
+        # last blocks go out over a few periods, later on a loaded machine) then reached both
+        # the gateway and the recorder.
+        assert d.stop() == 0
+        time.sleep(0.5)  # the gateway's receive thread reads the frames still in flight
         with node.lock:
             live = mirror.view()
             live_window = mirror.window
@@ -80,7 +86,6 @@ def test_a_recorded_drive_rebuilds_and_replays_the_same_summaries(
         node.close()
         sim.stop()
     assert "frames written" in stop_recording(rec)
-    assert d.stop() == 0
     assert live.get(0), "the drive processed area"
 
     # The log alone rebuilds the live mirror.

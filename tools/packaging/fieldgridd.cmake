@@ -58,7 +58,7 @@ set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 if(CMAKE_CROSSCOMPILING)
   # dpkg-shlibdeps cannot see the cross sysroot's libraries: what it finds for the same code
   # built natively on bookworm (tools/test-package.sh checks them against the binary).
-  set(CPACK_DEBIAN_PACKAGE_DEPENDS "libc6 (>= 2.35), libgcc-s1 (>= 3.0), libstdc++6 (>= 11)")
+  set(CPACK_DEBIAN_PACKAGE_DEPENDS "libc6 (>= 2.35), libgcc-s1 (>= 3.0), libstdc++6 (>= 12)")
   if(LIBGPIOD_FOUND)  # firmware/gpio found the target's libgpiod (its pkg_check_modules)
     string(APPEND CPACK_DEBIAN_PACKAGE_DEPENDS ", libgpiod2 (>= 1.6)")  # also libgpiodcxx
   endif()
