@@ -222,6 +222,13 @@ mount_yaw_deg = -90
 enabled = true
 node_id = 5
 heartbeat_period_ms = 100
+[[canopen.sensors]]
+node_id = 40
+kind = "inclinometer"
+[[canopen.sensors]]
+node_id = 41
+kind = "distance"
+ultrasonic_sensor = 1
 )");
   testing::DaemonRig<> rig(c, true, 1);
   Daemon& daemon = rig.daemon();
@@ -290,6 +297,17 @@ heartbeat_period_ms = 100
   nmt_start.data[0] = 0x01;
   nmt_start.data[1] = 5;
   std::uint64_t sdo_responses = 0, sdo_refusals = 0;
+  // CANopen sensors: an inclinometer's TPDO (2 deg nose up, level across) every 20 ms, a
+  // distance sensor's (1.8 m) every 100 ms, both heartbeats (operational) every 100 ms.
+  bus::CanFrame inclination = canopen::make_frame(canopen::kTpdo1Base + 40, 4);
+  inclination.data[0] = 200;
+  bus::CanFrame range = canopen::make_frame(canopen::kTpdo1Base + 41, 4);
+  range.data[0] = 0x08;  // 1800 mm
+  range.data[1] = 0x07;
+  bus::CanFrame beat40 = canopen::make_frame(canopen::kHeartbeatBase + 40, 1);
+  beat40.data[0] = 0x05;
+  bus::CanFrame beat41 = beat40;
+  beat41.id = canopen::kHeartbeatBase + 41;
 
   std::uint8_t seq = 0;
   auto run = [&](int cycles) {
@@ -329,7 +347,11 @@ heartbeat_period_ms = 100
           if (k % 10 == 7) {
             for (const bus::CanFrame& f : canopen_requests) sensor.inject(f);
             sensor.inject(nmt_start);
+            sensor.inject(range);
+            sensor.inject(beat40);
+            sensor.inject(beat41);
           }
+          if (k % 2 == 0) sensor.inject(inclination);
         },
         [&](int k) {
           tractor.heading_rad = 0.3 * std::sin((k + 1) * 0.01);
@@ -357,7 +379,10 @@ heartbeat_period_ms = 100
   EXPECT_GT(daemon.counters().lidar_scans_mapped.value(), total / 4 * 64 / 100);
   EXPECT_GT(daemon.counters().camera_images_mapped.value(), total / 20 * 64 / 100);
   EXPECT_GT(daemon.counters().camera_lists_mapped.value(), total / 10 * 72 / 100);
-  EXPECT_GT(daemon.counters().range_readings_mapped.value(), total / 5 * 80 / 100);
+  // Two ultrasonic readings and a CANopen distance every 10 cycles.
+  EXPECT_GT(daemon.counters().range_readings_mapped.value(), total * 3 / 10 * 80 / 100);
+  EXPECT_EQ(daemon.counters().canopen_pdos_used.value(), total / 2 + total / 10);
+  EXPECT_FALSE(daemon.canopen_sensors()->nodes().any_lost());
   EXPECT_EQ(daemon.counters().sensor_rx_malformed.value(), 0u);
   // Every request answered; the two configuration writes refused (locked or moving).
   const std::uint64_t rounds = static_cast<std::uint64_t>(warm_up + counted) / 10;

@@ -178,8 +178,8 @@ bool read_numbers(const Row<Owner>& r, const toml::node& node, const std::string
     values.push_back(b.value_or(false) ? 1.0 : 0.0);
   } else if (r.kind == Kind::kFloatArray) {
     const toml::array* arr = node.as_array();
-    if (arr == nullptr || arr->empty() || arr->size() > core::kMaxSections) {
-      errors.push_back(shown + ": must be an array of 1 .. " + num(core::kMaxSections) +
+    if (arr == nullptr || arr->empty() || arr->size() > r.max_items) {
+      errors.push_back(shown + ": must be an array of 1 .. " + num(static_cast<double>(r.max_items)) +
                        " numbers, each " + allowed);
       return false;
     }
@@ -215,7 +215,11 @@ bool read_row(const Row<Owner>& r, const toml::node& node, const std::string& ke
   if (r.kind == Kind::kString) return read_text(r, node, key, place, owner, errors);
   Input in;
   if (!read_numbers(r, node, key, place, in.numbers, errors)) return false;
-  return r.apply(owner, in);
+  if (r.apply(owner, in)) return true;
+  // A number row refuses a value its range allows only where it must be an integer.
+  errors.push_back(key + " = " + show_node(node) + ": expected integers, allowed " +
+                   schema::allowed_text(r, place == Place::kSection));
+  return false;
 }
 
 /// One table of an array of tables (`where`: "camera.classes[2]"), key by key in the table's

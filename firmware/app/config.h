@@ -15,6 +15,7 @@
 // j1939::NameFields and [gpio] is gpio::GpioConfig.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -256,6 +257,34 @@ struct GlobalMapSettings : grid::CoverageMap::Config {
   core::TimeUs confirm_timeout_us = 2'000'000;
 };
 
+inline constexpr int kMaxCanopenSensors = 8;     ///< canopen::RemoteNodes::kMaxNodes
+inline constexpr int kMaxPdoMappingEntries = 8;  ///< canopen::PdoMapping::kMaxEntries
+
+/// What a CANopen sensor node is to the ECU (docs/canopen.md, "CANopen sensors").
+enum class CanopenSensorKind : std::uint8_t {
+  kInclinometer,  ///< CiA 410: its slopes are the pose's pitch and roll
+  kDistance,      ///< a distance (ultrasonic / IR) sensor: readings of an [[ultrasonic.sensors]] cone
+};
+
+/// One [[canopen.sensors]] table: a node on the sensor bus the ECU starts, watches and takes
+/// the TPDO of.
+struct CanopenSensorSettings {
+  int node_id = 0;
+  CanopenSensorKind kind = CanopenSensorKind::kInclinometer;
+  int tpdo_cob_id = 0;  ///< 0: 180h + node id (TPDO1)
+  /// The TPDO's mapping as the sensor's EDS lists it (1A0xh, index << 16 | sub << 8 | bits);
+  /// count 0: the kind's default (canopen_default_mapping).
+  std::array<std::uint32_t, kMaxPdoMappingEntries> mapping{};
+  std::uint8_t mapping_count = 0;
+  core::TimeUs heartbeat_timeout_us = 1'500'000;  ///< 0: the heartbeat is not watched
+  double resolution_rad = 0.00017453292519943296;  ///< inclinometer: a slope's count, 0.01 deg
+  double mount_yaw_rad = 0.0;    ///< inclinometer: its x axis, counter-clockwise from forward
+  int ultrasonic_sensor = 0;     ///< distance: the [[ultrasonic.sensors]] index of its cone
+  int distance_index = 0x9130;   ///< distance: the object of the distance (CiA 404 AI input PV)
+  int distance_subindex = 1;
+  double distance_scale_m = 0.001;  ///< distance: metres per count
+};
+
 /// [canopen]: the ECU as a CANopen node on the sensor bus (docs/canopen.md).
 struct CanopenSettings {
   bool enabled = false;
@@ -263,6 +292,7 @@ struct CanopenSettings {
   core::TimeUs heartbeat_period_us = 1'000'000;  ///< 1017h; 0 = no heartbeat
   core::TimeUs unlock_timeout_us = 60'000'000;   ///< how long a written unlock key holds
   double write_max_speed_mps = 0.1;              ///< faster: configuration writes are refused
+  std::vector<CanopenSensorSettings> sensors;    ///< start-up only; none by default
 };
 
 /// Not keys: what parse_config builds once from the validated keys, layer names resolved to

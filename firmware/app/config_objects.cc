@@ -188,7 +188,9 @@ ConfigObjects::ConfigObjects(const Config& config, const Live* live_figures)
                              live(4, DataType::kUnsigned32, "Cycle time max", S::kCycleMax, "us"),
                              live(5, DataType::kUnsigned32, "Cycle time mean", S::kCycleMean, "us"),
                              live(6, DataType::kUnsigned32, "Cycles", S::kCycles),
-                             live(7, DataType::kUnsigned32, "Deadline overruns", S::kOverruns)}));
+                             live(7, DataType::kUnsigned32, "Deadline overruns", S::kOverruns),
+                             live(8, DataType::kReal64, "Roll", S::kRoll, "deg"),
+                             live(9, DataType::kReal64, "Pitch", S::kPitch, "deg")}));
   entries_.push_back(
       record(kAccessIndex, "Configuration access",
              {live(1, DataType::kUnsigned32, "Unlock key", S::kUnlockKey, "", Access::kWo),
@@ -355,6 +357,18 @@ std::uint32_t ConfigObjects::read(std::uint16_t index, std::uint8_t sub, std::ui
     case Source::kOverruns:
       put32(live_ != nullptr ? live_->counters.deadline_overruns.value() : 0);
       break;
+    case Source::kRoll:
+    case Source::kPitch: {
+      // The pose's attitude (REP-103: roll right side down, pitch nose down positive); 0 while
+      // no attitude is fresh (pose.attitude_timeout_ms).
+      double rad = 0.0;
+      if (live_ != nullptr) {
+        const pose::Pose3 p = live_->pose.ekf().odom_pose(now_us_).pose;
+        rad = o->source == Source::kRoll ? p.roll_rad : p.pitch_rad;
+      }
+      put64(core::rad_to_deg(rad));
+      break;
+    }
     case Source::kUnlockRemaining:
       put32(unlocked() ? static_cast<std::uint32_t>((unlocked_until_us_ - now_us_) / 1000) : 0);
       break;

@@ -69,6 +69,8 @@ class ConfigObjects final : public canopen::ObjectAccess {
     kCycleMean,
     kCycles,
     kOverruns,
+    kRoll,
+    kPitch,
     kUnlockKey,
     kUnlockRemaining,
     kRestartRequired,

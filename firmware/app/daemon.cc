@@ -44,6 +44,9 @@ Daemon::Daemon(const Config& config, bus::CanPort& isobus, bus::CanPort* sensor,
     canopen_ = std::make_unique<canopen::Node>(
         *objects_, *sensor_, config_.canopen.node_id,
         static_cast<std::uint16_t>(config_.canopen.heartbeat_period_us / 1000));
+    canopen_sensors_ =
+        CanopenSensors::create(config_, *sensor_, ingest_, ultrasonic_.get(), counters_);
+    if (canopen_sensors_) faults_.watch_canopen_sensors(&canopen_sensors_->nodes());
   }
 }
 
@@ -60,6 +63,7 @@ void Daemon::start(core::TimeUs now_us) {
   publications_.start(now_us);
   map_.local().reinitialize();  // the global map may have been restored since construction
   if (canopen_) canopen_->start(now_us);
+  if (canopen_sensors_) canopen_sensors_->start(now_us);
 }
 
 void Daemon::cycle(core::TimeUs now_us) {
@@ -98,13 +102,16 @@ void Daemon::receive(core::TimeUs now_us) {
   int m = 0;
   while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
     counters_.sensor_rx_frames.inc();
-    if (!canopen_ || !canopen_->on_frame(frame, now_us)) channels_.on_frame(frame, now_us);
+    const bool canopen = canopen_ && (canopen_->on_frame(frame, now_us) ||
+                                      (canopen_sensors_ && canopen_sensors_->on_frame(frame, now_us)));
+    if (!canopen) channels_.on_frame(frame, now_us);
     ++m;
   }
   if (m == kMaxRxFramesPerCycle) counters_.rx_budget_hits.inc();
   if (canopen_) {
     objects_->write_result();  // a finished configuration write taken over
     canopen_->poll(now_us);    // heartbeat, SDO timeout, the answer to a finished write
+    if (canopen_sensors_) canopen_sensors_->poll(now_us);  // heartbeat timeouts
   }
 }
 

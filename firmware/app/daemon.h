@@ -29,6 +29,7 @@
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
 #include "bus/serial_port.h"
+#include "app/canopen_sensors.h"
 #include "canopen/node.h"
 #include "core/clock.h"
 #include "gpio/panel.h"
@@ -121,6 +122,8 @@ class Daemon {
   /// The CANopen node on the sensor bus and its dictionary: null unless canopen.enabled and a
   /// sensor port (docs/canopen.md).
   const canopen::Node* canopen() const { return canopen_.get(); }
+  /// The CANopen sensor nodes it masters: null unless [[canopen.sensors]] and a sensor port.
+  const CanopenSensors* canopen_sensors() const { return canopen_sensors_.get(); }
   const ConfigObjects* config_objects() const { return objects_.get(); }
   /// Sections reported working by fresh process data (bit i = section i+1); stale = none, and
   /// none while an attached work switch reads raised.
@@ -194,6 +197,7 @@ class Daemon {
   ConfigObjects::Live live_;  ///< what the dictionary's live figures read
   std::unique_ptr<ConfigObjects> objects_;
   std::unique_ptr<canopen::Node> canopen_;
+  std::unique_ptr<CanopenSensors> canopen_sensors_;  ///< null unless [[canopen.sensors]]
 };
 
 }  // namespace fg::app

@@ -43,6 +43,8 @@ void FaultMonitor::update_inputs(core::TimeUs now_us) {
     set(c->missing_fault(),
         silent(c->last_heard_us(), config_.diagnostics.sensor_timeout_us, now_us), now_us);
   }
+  set(Fault::kCanopenSensorLost, canopen_sensors_ != nullptr && canopen_sensors_->any_lost(),
+      now_us);
   set(Fault::kSourceConflict, watched_.ingest.conflict(now_us), now_us);
   set(Fault::kInputErratic, watched_.ingest.erratic(now_us), now_us);
   const pose::OdometryCheck& odometry = pose.ekf().odometry();

@@ -13,6 +13,7 @@
 #include "app/map_stage.h"
 #include "app/pose_stage.h"
 #include "app/sensor_channel.h"
+#include "canopen/remote_nodes.h"
 #include "io/coverage_store.h"
 #include "j1939/address_claimer.h"
 #include "j1939/diagnostics.h"
@@ -33,6 +34,8 @@ class FaultMonitor {
 
   FaultMonitor(const Config& config, const Watched& watched);
   void attach_store(io::CoverageStore* store) { store_ = store; }
+  /// The CANopen sensor nodes whose heartbeat loss is kCanopenSensorLost (start-up use).
+  void watch_canopen_sensors(const canopen::RemoteNodes* nodes) { canopen_sensors_ = nodes; }
   /// The store's fault record of earlier runs (RestoreReport::recorded_faults). Start-up use.
   void load_storage_history(const io::CoverageStore::FaultCounts& recorded);
   void start(core::TimeUs now_us) { started_us_ = now_us; }
@@ -64,6 +67,7 @@ class FaultMonitor {
   const Config& config_;
   Watched watched_;
   io::CoverageStore* store_ = nullptr;
+  const canopen::RemoteNodes* canopen_sensors_ = nullptr;
   j1939::FaultTable faults_;
   std::array<std::size_t, static_cast<std::size_t>(Fault::kCount)> index_{};
   core::TimeUs started_us_ = 0;

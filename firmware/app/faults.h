@@ -31,6 +31,8 @@ enum class Fault : std::uint8_t {
   kStateDirLost,
   // The local map (this run).
   kEvidenceRefused,  ///< a full patch refused ISM cells within the last 5 s (FG_LayerRefused)
+  // The sensor bus.
+  kCanopenSensorLost,  ///< a [[canopen.sensors]] node silent past its heartbeat timeout
   kCount
 };
 
@@ -63,6 +65,7 @@ inline constexpr std::array<FaultDtc, static_cast<std::size_t>(Fault::kCount)> k
     {Fault::kFinalSaveFailed, 520210, 12},
     {Fault::kStateDirLost, 520211, 31},
     {Fault::kEvidenceRefused, 520212, 14},
+    {Fault::kCanopenSensorLost, 520213, 9},
 }};
 
 /// The table is in the enum's order (the fault table's index of a fault is its position).

@@ -127,7 +127,8 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
   }
   for (const Route& route : kRoutes) {
     if (route.pgn != id.pgn) continue;
-    if (serial_gnss_ && route.group == Group::kGnss) {
+    if ((serial_gnss_ && route.group == Group::kGnss) ||
+        (sensor_attitude_ && route.kind == Input::Kind::kAttitude)) {
       counters_.rx_foreign_source.inc();
       return;
     }
@@ -293,6 +294,20 @@ core::TimeUs Ingest::ordered(core::TimeUs t_us) {
   if (t_us < last_input_us_) t_us = last_input_us_;
   last_input_us_ = t_us;
   return t_us;
+}
+
+void Ingest::on_sensor_attitude(const proto::Attitude& attitude, const bus::CanFrame& frame,
+                                core::TimeUs now_us) {
+  if (sensor_inputs_ == kMaxSensorInputsPerCycle) {
+    counters_.canopen_inputs_dropped.inc();
+    return;
+  }
+  ++sensor_inputs_;
+  Input& in = inputs_[static_cast<std::size_t>(input_count_)];
+  in.kind = Input::Kind::kAttitude;
+  in.attitude = attitude;
+  in.t_us = input_time(frame, now_us);
+  ++input_count_;
 }
 
 void Ingest::on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us) {

@@ -70,12 +70,18 @@ class Ingest {
   /// Sentences those bytes can complete: each is at least 10 bytes ('$', the 5-letter address,
   /// "*HH", a line end), plus one begun in the cycle before. Each gives at most one input.
   static constexpr int kMaxSentencesPerCycle = 1 + static_cast<int>(kMaxSerialBytesPerCycle / 10);
+  /// Inputs from the sensor bus (a CANopen inclinometer's attitude) per cycle: 8 is an
+  /// inclinometer at 800 Hz with 10 ms cycles; more are counted in canopen_inputs_dropped.
+  static constexpr int kMaxSensorInputsPerCycle = 8;
 
   Ingest(const Config& config, j1939::AddressClaimer& claimer, NetworkFrames& network,
          DaemonCounters& counters);
 
   /// Start of the receive stage: the previous cycle's inputs are consumed.
-  void begin_cycle() { input_count_ = 0; }
+  void begin_cycle() {
+    input_count_ = 0;
+    sensor_inputs_ = 0;
+  }
   /// One ISOBUS frame received at `now_us`.
   void on_frame(const bus::CanFrame& frame, core::TimeUs now_us);
   /// The serial receiver is the GNSS source: the bus's 129025 / 129029 are foreign from now
@@ -89,6 +95,13 @@ class Ingest {
   /// gnss_heading_superseded). RMC, VTG and GST are parsed and counted only (docs/pose.md).
   /// Constant time per byte.
   void on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us);
+  /// A CANopen inclinometer is the attitude source: the bus's 127257 are foreign from now on
+  /// (counted in rx_foreign_source), so two attitudes never alternate. Start-up use.
+  void use_sensor_attitude() { sensor_attitude_ = true; }
+  /// The inclinometer's attitude (NMEA 2000 signs, as a 127257 decodes), from `frame` of the
+  /// sensor bus received at `now_us`: queued in order with the ISOBUS inputs.
+  void on_sensor_attitude(const proto::Attitude& attitude, const bus::CanFrame& frame,
+                          core::TimeUs now_us);
   /// The serial port closed (read error or hang-up): a half-read line is dropped, so the
   /// reopened stream's first bytes are not joined to it.
   void on_gnss_closed() { nmea_.reset(); }
@@ -181,9 +194,12 @@ class Ingest {
   proto::Nmea0183Reader nmea_;
   proto::NmeaSentence sentence_;
   bool serial_gnss_ = false;
+  bool sensor_attitude_ = false;
+  int sensor_inputs_ = 0;  ///< this cycle's, at most kMaxSensorInputsPerCycle
   bool have_bus_heading_ = false;
   core::TimeUs bus_heading_us_ = 0;  ///< the latest 127250 queued from the navigation source
-  std::array<Input, kMaxFramesPerCycle + kMaxSentencesPerCycle> inputs_{};
+  std::array<Input, kMaxFramesPerCycle + kMaxSentencesPerCycle + kMaxSensorInputsPerCycle>
+      inputs_{};
   int input_count_ = 0;
   core::TimeUs last_input_us_ = 0;
 };

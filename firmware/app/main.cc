@@ -560,6 +560,17 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
                   k.gnss_reopens.value(), k.gnss_heading_superseded.value());
     event(line);
   }
+  if (const fg::app::CanopenSensors* sensors = daemon.canopen_sensors()) {
+    const auto& c = sensors->nodes().counters();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: canopen sensors: NMT starts %u, boot-ups %u, heartbeats %u, "
+                  "losses %u, PDOs %u used %u, malformed %u, implausible %u, dropped %u\n",
+                  c.nmt_starts.value(), c.boot_ups.value(), c.heartbeats.value(),
+                  c.heartbeat_losses.value(), c.pdos.value(), k.canopen_pdos_used.value(),
+                  k.canopen_pdos_malformed.value(), k.canopen_values_implausible.value(),
+                  k.canopen_inputs_dropped.value());
+    event(line);
+  }
   auto mean = [](const fg::app::StageStats& s) {
     return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull;
   };
@@ -601,6 +612,17 @@ int run_daemon(const Options& o, fg::app::Config& config) {
                  static_cast<unsigned>(node->heartbeat_ms()));
   } else if (config.canopen.enabled) {
     std::fprintf(stderr, "fieldgridd: canopen.enabled without --sensor: no CANopen node\n");
+  }
+  if (daemon->canopen_sensors() != nullptr) {
+    for (const fg::app::CanopenSensorSettings& s : config.canopen.sensors) {
+      std::fprintf(stderr,
+                   "fieldgridd: canopen sensor node %d: %s, TPDO 0x%03X, heartbeat timeout %lld "
+                   "ms\n",
+                   s.node_id,
+                   s.kind == fg::app::CanopenSensorKind::kInclinometer ? "inclinometer" : "distance",
+                   static_cast<unsigned>(s.tpdo_cob_id),
+                   static_cast<long long>(s.heartbeat_timeout_us / 1000));
+    }
   }
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
   const fg::app::CycleStats stats = run(*daemon, config, ports, clock);

@@ -32,14 +32,18 @@ bool UltrasonicChannel::on_frame(const bus::CanFrame& frame, const j1939::Id& id
   if (!from_source(id.source, now_us)) return true;
   sensor::RangeReading r;
   if (!receiver_.accept(frame, now_us, r)) return true;  // fault / malformed: counted
+  r.stamp_us = received_at(frame, now_us);
+  take(r, now_us);
+  return true;
+}
+
+void UltrasonicChannel::take(const sensor::RangeReading& r, core::TimeUs now_us) {
   if (count_ == kMaxPendingReadings) {
     counters().range_readings_dropped.inc();
-    return true;
+    return;
   }
-  r.stamp_us = received_at(frame, now_us);
   at(count_++) = {r, true, {}};
   heard(now_us);
-  return true;
 }
 
 void UltrasonicChannel::capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) {

@@ -27,6 +27,9 @@ class UltrasonicChannel final : public SensorChannel {
                                                    GridWriter& writer, DaemonCounters& counters);
 
   bool on_frame(const bus::CanFrame& frame, const j1939::Id& id, core::TimeUs now_us) override;
+  /// A reading from elsewhere than the reading frames (a CANopen distance sensor,
+  /// app/canopen_sensors.h), its stamp set and its sensor index one of [[ultrasonic.sensors]].
+  void take(const sensor::RangeReading& r, core::TimeUs now_us);
   void capture_poses(const pose::Ekf& ekf, core::TimeUs t_us) override;
   bool ready() const override;
   core::TimeUs ready_stamp_us() const override;

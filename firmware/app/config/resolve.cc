@@ -2,10 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 
 #include "app/config/schema.h"
 #include "app/cost_model.h"
+#include "canopen/remote_nodes.h"
 
 namespace fg::app::schema {
 namespace {
@@ -363,6 +365,89 @@ void resolve_lidar(Config& c, std::vector<std::string>& errors) {
   if (!ok) errors.push_back(why);
 }
 
+std::string hex(std::uint32_t v) {
+  char text[16];
+  std::snprintf(text, sizeof text, "0x%X", v);
+  return text;
+}
+
+/// [[canopen.sensors]]: the defaults that depend on the node (COB-id, mapping) filled in, and
+/// every table checked against the node's other keys and the tables before it.
+void resolve_canopen_sensors(Config& c, std::vector<std::string>& errors) {
+  std::vector<CanopenSensorSettings>& sensors = c.canopen.sensors;
+  if (!sensors.empty() && !c.canopen.enabled) {
+    errors.push_back("canopen.sensors: needs canopen.enabled = true (and a --sensor channel)");
+    return;
+  }
+  int inclinometers = 0;
+  for (std::size_t k = 0; k < sensors.size(); ++k) {
+    CanopenSensorSettings& s = sensors[k];
+    const std::string where = "canopen.sensors[" + num(static_cast<double>(k)) + "]";
+    const auto id = static_cast<std::uint32_t>(s.node_id);
+    if (s.tpdo_cob_id == 0) s.tpdo_cob_id = static_cast<int>(canopen::kTpdo1Base + id);
+    if (s.node_id == c.canopen.node_id) {
+      errors.push_back(where + ".node_id = " + num(s.node_id) + ": canopen.node_id is the ECU's");
+    }
+    if (s.tpdo_cob_id < 0x181 || s.tpdo_cob_id > 0x57F) {
+      errors.push_back(where + ".tpdo_cob_id = " + hex(static_cast<std::uint32_t>(s.tpdo_cob_id)) +
+                       ": allowed 0x181 .. 0x57F (the PDO COB-ids)");
+    }
+    for (std::size_t j = 0; j < k; ++j) {
+      if (sensors[j].node_id == s.node_id || sensors[j].tpdo_cob_id == s.tpdo_cob_id) {
+        errors.push_back(where + ": node_id " + num(s.node_id) + " / tpdo_cob_id " +
+                         hex(static_cast<std::uint32_t>(s.tpdo_cob_id)) +
+                         " already used by canopen.sensors[" + num(static_cast<double>(j)) + "]");
+      }
+    }
+    const bool inclinometer = s.kind == CanopenSensorKind::kInclinometer;
+    const auto distance_entry = static_cast<std::uint32_t>(s.distance_index) << 16 |
+                                static_cast<std::uint32_t>(s.distance_subindex) << 8 | 32u;
+    if (s.mapping_count == 0) {  // the kind's default: CiA 410's TPDO1, or a 32-bit distance
+      s.mapping = inclinometer ? std::array<std::uint32_t, kMaxPdoMappingEntries>{0x60100010,
+                                                                                 0x60200010}
+                               : std::array<std::uint32_t, kMaxPdoMappingEntries>{distance_entry};
+      s.mapping_count = inclinometer ? 2 : 1;
+    }
+    canopen::PdoMapping mapping;
+    if (!mapping.set(s.mapping.data(), s.mapping_count)) {
+      errors.push_back(where + ".mapping: each entry 8, 16 or 32 bits long (its low byte), " +
+                       "64 bits in all at most");
+      continue;
+    }
+    int bits = 0;
+    if (inclinometer) {
+      ++inclinometers;
+      const bool slopes16 =
+          mapping.offset_of(0x6010, 0, bits) >= 0 && mapping.offset_of(0x6020, 0, bits) >= 0;
+      const bool slopes32 =
+          mapping.offset_of(0x6110, 0, bits) >= 0 && mapping.offset_of(0x6120, 0, bits) >= 0;
+      if (!slopes16 && !slopes32) {
+        errors.push_back(where + ".mapping: an inclinometer's TPDO must map the slopes, " +
+                         "6010h and 6020h (16 bit) or 6110h and 6120h (32 bit)");
+      }
+      if (inclinometers == 2) {
+        errors.push_back(where + ": a second inclinometer; the pose takes one attitude source");
+      }
+    } else {
+      if (mapping.offset_of(static_cast<std::uint16_t>(s.distance_index),
+                            static_cast<std::uint8_t>(s.distance_subindex), bits) < 0 ||
+          bits == 8) {
+        errors.push_back(where + ".mapping: does not map the distance " +
+                         hex(static_cast<std::uint32_t>(s.distance_index)) + ":" +
+                         num(s.distance_subindex) + " as 16 or 32 bits (distance_index, " +
+                         "distance_subindex)");
+      }
+      if (!c.ultrasonic.enabled ||
+          s.ultrasonic_sensor >= static_cast<int>(c.ultrasonic.sensors.size())) {
+        errors.push_back(where + ".ultrasonic_sensor = " + num(s.ultrasonic_sensor) +
+                         ": must be a sensor of [[ultrasonic.sensors]] (0 .. " +
+                         num(static_cast<double>(c.ultrasonic.sensors.size()) - 1) +
+                         ") with ultrasonic.enabled = true");
+      }
+    }
+  }
+}
+
 }  // namespace
 
 void check_and_resolve(Config& c, std::vector<std::string>& errors) {
@@ -377,6 +462,7 @@ void check_and_resolve(Config& c, std::vector<std::string>& errors) {
     std::string why;
     if (!build_ultrasonic(c, c.resolved.ultrasonic, why)) errors.push_back(why);
   }
+  resolve_canopen_sensors(c, errors);
   gpio::validate(c.gpio, errors);
   check_origin(c.pose, errors);
   if (c.lidar.enabled) resolve_lidar(c, errors);

@@ -71,6 +71,7 @@ const Schema& schema() {
     built.grid_layers = grid_layers_table();
     built.camera_classes = camera_classes_table();
     built.ultrasonic_sensors = ultrasonic_sensors_table();
+    built.canopen_sensors = canopen_sensors_table();
     return built;
   }();
   return s;

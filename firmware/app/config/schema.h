@@ -61,6 +61,7 @@ struct Row {
   const char* doc = "";
   std::string choices;    ///< strings: the allowed values when apply() may refuse one
   bool required = false;  ///< array of tables: each table must set it
+  std::size_t max_items = core::kMaxSections;  ///< arrays: at most this many numbers
   std::function<bool(Owner&, const Input&)> apply;  ///< false: a text `choices` rules out
   std::function<std::string(const Owner&)> show;    ///< as the reference writes a default
   /// numbers and bools: the value in the key's unit, exact (NaN: an optional key unset); the
@@ -84,6 +85,7 @@ struct Schema {
   TableArray<grid::LayerSpec> grid_layers;
   TableArray<CameraClassSettings> camera_classes;
   TableArray<UltrasonicSensorSettings> ultrasonic_sensors;
+  TableArray<CanopenSensorSettings> canopen_sensors;
 
   /// f(table) for each array of tables, in the reference's order.
   template <typename F>
@@ -91,6 +93,7 @@ struct Schema {
     f(grid_layers);
     f(camera_classes);
     f(ultrasonic_sensors);
+    f(canopen_sensors);
   }
 };
 const Schema& schema();
@@ -121,6 +124,7 @@ std::vector<Row<Config>> camera_ism_keys();
 TableArray<CameraClassSettings> camera_classes_table();
 std::vector<Row<Config>> global_map_and_gpio_keys();
 std::vector<Row<Config>> canopen_keys();
+TableArray<CanopenSensorSettings> canopen_sensors_table();
 
 // --- Row factories: one accessor each ---------------------------------------------------------
 

@@ -1,5 +1,7 @@
 // Schema rows of the node on the ISOBUS: [j1939], [ingest], [cycle], [publish], [summaries],
-// [hints], [diagnostics] and the node on the sensor bus, [canopen].
+// [hints], [diagnostics] and the node on the sensor bus, [canopen] and [[canopen.sensors]].
+#include <cstdio>
+
 #include "app/config/schema.h"
 
 namespace fg::app::schema {
@@ -179,6 +181,93 @@ std::vector<Row<Config>> canopen_keys() {
           "Configuration writes are refused (0x08000022) while a fresh speed is faster.",
           [](auto& c) -> auto& { return c.canopen.write_max_speed_mps; }),
   };
+}
+
+namespace {
+
+/// [[canopen.sensors]] mapping: 1 .. 8 integers, as the sensor's EDS lists its 1A0xh entries.
+Row<CanopenSensorSettings> pdo_mapping_row() {
+  using S = CanopenSensorSettings;
+  Row<S> r = row<S>("mapping", Kind::kFloatArray, 0, 4294967295.0, "",
+                    "the TPDO's mapping as the sensor's EDS lists it (1A0xh sub 1 ..: index * 65536 "
+                    "+ sub * 256 + bits, e.g. 0x60100010); unset: the kind's default");
+  r.max_items = kMaxPdoMappingEntries;
+  r.apply = [](S& s, const Input& in) {
+    s.mapping.fill(0);
+    s.mapping_count = static_cast<std::uint8_t>(in.numbers.size());
+    for (std::size_t i = 0; i < in.numbers.size(); ++i) {
+      s.mapping[i] = static_cast<std::uint32_t>(in.numbers[i]);
+      if (static_cast<double>(s.mapping[i]) != in.numbers[i]) return false;  // not an integer
+    }
+    return true;
+  };
+  r.show = [](const S& s) {
+    std::string t = "[";
+    for (unsigned i = 0; i < s.mapping_count; ++i) {
+      char hex[16];
+      std::snprintf(hex, sizeof hex, "%s0x%08X", i ? ", " : "", s.mapping[i]);
+      t += hex;
+    }
+    return t + "]";
+  };
+  return r;
+}
+
+}  // namespace
+
+TableArray<CanopenSensorSettings> canopen_sensors_table() {
+  using S = CanopenSensorSettings;
+  TableArray<S> t;
+  t.key = "canopen.sensors";
+  t.max_count = kMaxCanopenSensors;
+  t.about = "; CANopen sensor nodes on the sensor bus the ECU starts, watches and takes the "
+            "TPDO of, docs/canopen.md) takes:";
+  t.rows = {
+      required(number<S>(
+          "node_id", 1, 127, kNone, "the sensor's node id (not canopen.node_id)",
+          [](auto& s) -> auto& { return s.node_id; })),
+      choice<S>(
+          "kind", "`\"inclinometer\"`, `\"distance\"`",
+          "`inclinometer`: a CiA 410 sensor whose slopes (6010h / 6020h, or 6110h / 6120h) are "
+          "the pose's pitch and roll; `distance`: its distance is a reading of the cone of "
+          "`ultrasonic_sensor`",
+          [](auto& s) -> auto& { return s.kind; },
+          {{"inclinometer", CanopenSensorKind::kInclinometer},
+           {"distance", CanopenSensorKind::kDistance}}),
+      number<S>(
+          "tpdo_cob_id", 0, 2047, kNone, "COB-id of the TPDO taken; 0 = 180h + node_id (TPDO1)",
+          [](auto& s) -> auto& { return s.tpdo_cob_id; }),
+      pdo_mapping_row(),
+      number<S>(
+          "heartbeat_timeout_ms", 0, 65535, kMs,
+          "heartbeat consumer: silent this long is a loss (DM1 520213); 0 = not watched",
+          [](auto& s) -> auto& { return s.heartbeat_timeout_us; }),
+      number<S>(
+          "resolution_deg", 0.0001, 1, kDeg,
+          "inclinometer: degrees per count of a slope (its 6000h, in 0.001 deg: 10 = 0.01)",
+          [](auto& s) -> auto& { return s.resolution_rad; }),
+      number<S>(
+          "mount_yaw_deg", -180, 180, kDeg,
+          "inclinometer: its x axis (the longitudinal slope's), counter-clockwise from forward",
+          [](auto& s) -> auto& { return s.mount_yaw_rad; }),
+      number<S>(
+          "ultrasonic_sensor", 0, ism::kMaxRangeSensors - 1, kNone,
+          "distance: the [[ultrasonic.sensors]] index whose cone its readings are",
+          [](auto& s) -> auto& { return s.ultrasonic_sensor; }),
+      number<S>(
+          "distance_index", 0x1000, 0xFFFF, kNone,
+          "distance: object of the distance in the mapping (default 9130h, CiA 404 AI input PV)",
+          [](auto& s) -> auto& { return s.distance_index; }),
+      number<S>(
+          "distance_subindex", 0, 255, kNone, "distance: its subindex",
+          [](auto& s) -> auto& { return s.distance_subindex; }),
+      number<S>(
+          "distance_scale_m", 0.000001, 1, kM,
+          "distance: metres per count (0.001: the sensor sends mm)",
+          [](auto& s) -> auto& { return s.distance_scale_m; }),
+  };
+  t.store = [](Config& c, std::vector<S>&& sensors) { c.canopen.sensors = std::move(sensors); };
+  return t;
 }
 
 }  // namespace fg::app::schema

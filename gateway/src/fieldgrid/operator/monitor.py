@@ -85,6 +85,7 @@ FAULT_TEXT = {
     520205: "speed or heading disagrees with GNSS",
     520206: "map not anchored: coverage held",
     520212: "map evidence refused (patch full)",
+    520213: "CANopen sensor lost (heartbeat)",
 }
 """Plain words for fieldgridd's own SPNs (docs/summaries.md, DM1)."""
 
