@@ -1,4 +1,4 @@
-"""The sensor simulators' options of ``fieldgrid sim``: LiDAR, camera, their scene, ultrasonic.
+"""The sensor simulators' options of ``fieldgrid sim``: LiDAR, camera, scene, ultrasonic, CANopen.
 
 The sensor bus options are the LiDAR group's; the scene (people, tramlines, crop) is one group
 that the camera and the ultrasonic sensors share.
@@ -167,4 +167,33 @@ def add_ultrasonic_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="X,Y,YAW_DEG[,HALF_DEG[,MAX_M]]",
         help="a sensor (repeatable, index = order; default: 2 forward at x 3.5, y +-0.5 and "
         "2 sideways at x 2.0, y +-1.0; 20 deg, 4 m)",
+    )  # fmt: skip
+
+
+def add_canopen_arguments(parser: argparse.ArgumentParser) -> None:
+    """The simulated CANopen sensors (docs/gateway.md): inclinometer, distance sensors.
+
+    The node ids are ``fieldgrid.sim.canopen_sensors``'s defaults, written out: help loads no
+    simulator (tests/test_layout.py; tests/test_canopen_sensors.py runs them with these).
+    """
+    group = parser.add_argument_group("CANopen sensors (sensor bus)")
+    group.add_argument(
+        "--canopen-inclinometer", type=lambda s: int(s, 0), nargs="?", default=None,
+        const=32, metavar="NODE_ID",
+        help="also run a CiA 410 inclinometer (TPDO1: 6010h, 6020h) at this node id "
+        "(default %(const)s) on the sensor bus",
+    )  # fmt: skip
+    group.add_argument(
+        "--slope-long-deg", type=float, default=0.0,
+        help="the inclinometer's longitudinal slope, deg, positive nose up (0)",
+    )  # fmt: skip
+    group.add_argument(
+        "--slope-lat-deg", type=float, default=0.0,
+        help="the inclinometer's lateral slope, deg, positive left side up (0)",
+    )  # fmt: skip
+    group.add_argument(
+        "--canopen-distance", action="store_true",
+        help="send each ultrasonic sensor's range as a CANopen distance sensor (TPDO1: 9130h "
+        "sub 1, mm) from node ids 33, 34, ... instead of "
+        "PGN 0xFF23 (implies --ultrasonic; its sensors, rate and noise)",
     )  # fmt: skip

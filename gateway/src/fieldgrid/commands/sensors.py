@@ -3,13 +3,16 @@
 :func:`running_on_sensor_bus` opens the sensor bus the options name, runs a simulator on it for
 a ``with`` block and reports what it sent; ``running_lidar`` / ``running_camera`` /
 ``running_ultrasonic`` do so when their option (``--lidar``, ...) was given.
+:func:`running_canopen_nodes` runs CANopen sensors, each on its own bus instance of the sensor
+bus (one controller per sensor): ``running_canopen_inclinometer`` (``--canopen-inclinometer``)
+and ``running_ultrasonic`` with ``--canopen-distance``.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Protocol, TypeVar
 
 import can
@@ -18,6 +21,12 @@ from fieldgrid.commands.bus_options import bus_config_from_namespace
 from fieldgrid.protocol.bus import DEFAULT_SENSOR_GROUP, UDP_MULTICAST, open_bus
 from fieldgrid.sim.camera import CameraModel, CameraNoise, CameraSimulator
 from fieldgrid.sim.camera_world import CameraScene, Cylinder, Tramlines
+from fieldgrid.sim.canopen_sensors import (
+    DISTANCE_NODE_ID,
+    CanopenDistanceSensor,
+    CanopenInclinometer,
+    CanopenSensor,
+)
 from fieldgrid.sim.lidar import LidarNoise, LidarSimulator
 from fieldgrid.sim.sensor import PoseSource
 from fieldgrid.sim.ultrasonic import DEFAULT_MOUNTS, UltrasonicSimulator
@@ -48,6 +57,7 @@ class RunnableSensor(Protocol):
 
 
 S = TypeVar("S", bound=RunnableSensor)
+N = TypeVar("N", bound=CanopenSensor)
 
 
 @contextlib.contextmanager
@@ -218,13 +228,124 @@ def running_camera(
 
 
 @contextlib.contextmanager
+def running_canopen_nodes(
+    args: argparse.Namespace,
+    make: Callable[[can.BusABC, int], N],
+    node_ids: Sequence[int],
+    *,
+    describe: Callable[[list[N]], str],
+    summarize: Callable[[list[N]], str],
+    progress: Callable[[str], None] | None = None,
+) -> Iterator[list[N]]:
+    """``make`` a CANopen sensor per node id, each on its own sensor-bus instance, started.
+
+    ``progress`` as for :func:`running_on_sensor_bus` (the summary after all are closed). Every
+    bus is shut down on every way out, also when ``make`` raises.
+    """
+    config = sensor_bus_config(args)
+    with contextlib.ExitStack() as stack:
+        nodes: list[N] = []
+        for node_id in node_ids:
+            bus = open_bus(config)
+            try:
+                node = make(bus, node_id)
+            except BaseException:
+                bus.shutdown()
+                raise
+            stack.callback(node.close)
+            nodes.append(node)
+        if progress is not None:
+            progress(f"{describe(nodes)}, on {config['interface']} {config['channel']}")
+        for node in nodes:
+            node.start()
+        try:
+            yield nodes
+        finally:
+            stack.close()
+            if progress is not None:
+                progress(summarize(nodes))
+
+
+def _canopen_counts(nodes: Sequence[CanopenSensor]) -> str:
+    return (
+        f"{sum(n.pdos_sent for n in nodes)} PDOs, {sum(n.boot_ups_sent for n in nodes)} "
+        f"boot-ups, {sum(n.send_errors for n in nodes)} send errors"
+    )
+
+
+@contextlib.contextmanager
+def running_canopen_inclinometer(
+    args: argparse.Namespace, progress: Callable[[str], None] | None = None
+) -> Iterator[CanopenInclinometer | None]:
+    """Run the inclinometer for the ``with`` block when ``--canopen-inclinometer`` was given."""
+    if getattr(args, "canopen_inclinometer", None) is None:
+        yield None
+        return
+
+    def make(bus: can.BusABC, node_id: int) -> CanopenInclinometer:
+        sensor = CanopenInclinometer(bus, node_id)
+        sensor.set_slopes(args.slope_long_deg, args.slope_lat_deg)
+        return sensor
+
+    with running_canopen_nodes(
+        args,
+        make,
+        [args.canopen_inclinometer],
+        describe=lambda n: (
+            f"canopen inclinometer: node {n[0].node_id}, slopes {args.slope_long_deg:g} deg "
+            f"long, {args.slope_lat_deg:g} deg lateral"
+        ),
+        summarize=lambda n: f"canopen inclinometer: {_canopen_counts(n)}",
+        progress=progress,
+    ) as nodes:
+        yield nodes[0]
+
+
+@contextlib.contextmanager
+def _running_canopen_ultrasonic(
+    args: argparse.Namespace,
+    pose_source: PoseSource,
+    time_scale: float,
+    progress: Callable[[str], None] | None,
+) -> Iterator[UltrasonicSimulator]:
+    """The ultrasonic physics, each sensor's readings sent by a CANopen distance sensor."""
+    sim = ultrasonic_from_args(args, None, time_scale)
+    period_ms = max(1, round(sim.stream.period_s * 1000.0))  # TPDO1 at the reading rate
+    with running_canopen_nodes(
+        args,
+        lambda bus, node_id: CanopenDistanceSensor(bus, node_id, period_ms=period_ms),
+        range(DISTANCE_NODE_ID, DISTANCE_NODE_ID + len(sim.mounts)),
+        describe=lambda n: (
+            f"canopen distance: nodes {n[0].node_id}..{n[-1].node_id}, every {period_ms} ms, "
+            f"{len(sim.scene.cylinders)} cylinders"
+        ),
+        summarize=lambda n: f"canopen distance: {_canopen_counts(n)}",
+        progress=progress,
+    ) as sensors:
+        sim.sink = lambda reading: sensors[reading.sensor].set_distance(reading.range_m)
+        sim.start(pose_source)
+        try:
+            yield sim
+        finally:
+            sim.stop()
+
+
+@contextlib.contextmanager
 def running_ultrasonic(
     args: argparse.Namespace,
     pose_source: PoseSource,
     time_scale: float,
     progress: Callable[[str], None] | None = None,
 ) -> Iterator[UltrasonicSimulator | None]:
-    """Run the ultrasonic sensors for the ``with`` block when ``--ultrasonic`` was given."""
+    """Run the ultrasonic sensors for the ``with`` block when ``--ultrasonic`` was given.
+
+    With ``--canopen-distance`` (which implies ``--ultrasonic``) their readings go out as
+    CANopen distance sensors' TPDOs instead of PGN 0xFF23 frames.
+    """
+    if getattr(args, "canopen_distance", False):
+        with _running_canopen_ultrasonic(args, pose_source, time_scale, progress) as sim:
+            yield sim
+        return
     if not getattr(args, "ultrasonic", False):
         yield None
         return

@@ -27,6 +27,7 @@ def _add_arguments(parser: CommandParser) -> None:
     sensor_options.add_camera_arguments(parser)
     sensor_options.add_scene_arguments(parser)
     sensor_options.add_ultrasonic_arguments(parser)
+    sensor_options.add_canopen_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -38,7 +39,12 @@ def run(args: argparse.Namespace) -> int:
     """Drive the scenario with the sensors the options ask for; prints the truth."""
     from fieldgrid.commands.bus_options import open_bus_from_namespace
     from fieldgrid.commands.scenario_options import navigation_from_args, scenario_from_args
-    from fieldgrid.commands.sensors import running_camera, running_lidar, running_ultrasonic
+    from fieldgrid.commands.sensors import (
+        running_camera,
+        running_canopen_inclinometer,
+        running_lidar,
+        running_ultrasonic,
+    )
     from fieldgrid.sim.tractor import Simulator
 
     scenario = scenario_from_args(args)
@@ -56,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
                 running_lidar(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
                 running_camera(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
                 running_ultrasonic(args, sim.pose_at_time, sim.time_scale, progress=_stderr),
+                running_canopen_inclinometer(args, progress=_stderr),
             ):
                 truth = sim.run_scenario(
                     scenario, lead_in_s=args.lead_in, lead_out_s=args.lead_out

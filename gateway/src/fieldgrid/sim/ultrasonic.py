@@ -23,7 +23,8 @@ back to back in sensor order (sensor index = position in ``mounts``, the n-th
 ``[[ultrasonic.sensors]]`` table of the daemon), each sensor with its own uint8 sequence
 number; the pose is the one at the send instant (``pose_source(t)``, like the LiDAR), the
 readings cost microseconds and are computed just before. Source address 0x32
-(docs/sensor-frames.md).
+(docs/sensor-frames.md). With a ``sink`` the readings go to it instead of the bus (the CANopen
+distance sensors of :mod:`fieldgrid.sim.canopen_sensors`).
 
 Default mounts (:data:`DEFAULT_MOUNTS`): two forward-looking sensors on the front of a tractor
 (3.5 m ahead of the reference point, 0.5 m either side), two sideways on the cab (2.0 m ahead,
@@ -164,6 +165,9 @@ class UltrasonicSimulator(SensorSimulator):
     address: int = cf.DEFAULT_ULTRASONIC_ADDRESS
     clock: Callable[[], float] = time.monotonic
     sleep: Callable[[float], None] | None = None
+    sink: Callable[[UltrasonicReading], None] | None = None
+    """Where the readings go instead of frames on ``bus`` (``fieldgrid sim --canopen-distance``:
+    one CANopen distance sensor per mount); counted as frames sent."""
     KIND: ClassVar[str] = "ultrasonic simulator"
 
     def __post_init__(self) -> None:
@@ -231,12 +235,14 @@ class UltrasonicSimulator(SensorSimulator):
         return out
 
     def send_slot(self, slot: UltrasonicSlot) -> int:
-        """Send a slot's frames back to back; returns the frames sent."""
+        """Send a slot's frames back to back (or give its readings to ``sink``); returns them."""
         sent = 0
-        if self.bus is None:
+        if self.bus is None and self.sink is None:
             return 0
         for msg, reading in zip(self.frames(slot), slot.readings, strict=True):
-            if not self._send_frame(msg):
+            if self.sink is not None:
+                self.sink(reading)
+            elif not self._send_frame(msg):
                 continue
             sent += 1
             self.readings_sent += 1
