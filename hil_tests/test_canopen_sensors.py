@@ -2,7 +2,7 @@
 canopen library's LocalNode from their EDS (fieldgrid.sim.canopen_sensors): the daemon starts
 the inclinometer by NMT, its slopes become the pose's attitude (read back over SDO at 2100h
 sub 8 / 9, while the tractor's level 127257 on the ISOBUS is foreign), and when it falls
-silent the ECU's DM1 names SPN 520213 until it is heard again."""
+silent (or before it is first heard) the ECU's DM1 names SPN 520213 until it is heard again."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import canopen
 import pytest
 
 from conftest import Daemon, split_channel
-from fieldgrid import bus as fgbus
+from fieldgrid.protocol import bus as fgbus
 from fieldgrid.protocol.eds import eds_path
 from fieldgrid.protocol.node import GatewayNode
 from fieldgrid.protocol.summaries import decode_dm1
@@ -109,6 +109,8 @@ def test_the_inclinometer_is_the_attitude_and_its_silence_a_dm1(
         assert node.wait_claimed(2.0)
         sim.claim_addresses()
         standing.start()
+        # Not powered yet: 600 ms after the start it is lost.
+        wait_for(lambda: dm1.has(LOST), 4.0, "no DM1 with 520213 for the absent inclinometer")
         with CanopenInclinometer(sensor_bus, node_id=INCLINOMETER, heartbeat_ms=100,
                                  period_ms=50) as inclinometer:
             inclinometer.set_slopes(3.0, -2.0)  # nose 3 deg up, left side 2 deg down
@@ -121,10 +123,10 @@ def test_the_inclinometer_is_the_attitude_and_its_silence_a_dm1(
             roll, pitch = attitude(ecu)
             assert roll == pytest.approx(-2.0, abs=0.01)
             assert pitch == pytest.approx(-3.0, abs=0.01)
-            time.sleep(1.0)  # the 127257s keep coming: they do not move the attitude
-            assert attitude(ecu) == pytest.approx((roll, pitch), abs=0.01)
-            wait_for(lambda: dm1.seen > 0, 5.0, "no DM1 from the ECU")
-            assert not dm1.has(LOST)
+            for _ in range(20):  # the level 127257s keep coming: they never move the attitude
+                time.sleep(0.07)
+                assert attitude(ecu) == pytest.approx((roll, pitch), abs=0.01)
+            wait_for(lambda: not dm1.has(LOST), 3.0, "520213 still active with the node heard")
 
             inclinometer.set_slopes(-1.5, 0.5)
             wait_for(lambda: abs(attitude(ecu)[1] - 1.5) < 0.01, 3.0,
@@ -146,4 +148,4 @@ def test_the_inclinometer_is_the_attitude_and_its_silence_a_dm1(
         node.close()
     assert d.stop() == 0
     assert d.wait_for_line(r"canopen sensors: NMT starts \d+, boot-ups 2, heartbeats \d+, "
-                           r"losses 1, PDOs \d+ used \d+, malformed 0, implausible 0")
+                           r"losses 2, PDOs \d+ used \d+, malformed 0, implausible 0")
