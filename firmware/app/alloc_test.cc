@@ -129,6 +129,7 @@ TEST(AllocationCount, SerialGnssSteadyStateAllocatesNothing) {
   std::vector<std::string> epochs;
   testing::SerialReceiver rx;
   rx.heading = true;
+  rx.gst_sigma_m = 0.02;  // the GST's sigma into the next fix
   testing::Tractor at;
   for (int i = 0; i < kEpochs; ++i) {
     at.y_m = 0.4 * i;
@@ -156,8 +157,9 @@ TEST(AllocationCount, SerialGnssSteadyStateAllocatesNothing) {
   EXPECT_EQ(fg::testing::allocations(), 0);
   const proto::Nmea0183Reader::Counters& n = daemon.nmea_counters();
   EXPECT_EQ(n.checksum_errors.value(), 14u);
-  EXPECT_EQ(n.sentences_ok.value(), 3u * kEpochs - 14u);  // RMC, GGA, THS (superseded)
+  EXPECT_EQ(n.sentences_ok.value(), 4u * kEpochs - 14u);  // RMC, GGA, GST, THS (superseded)
   EXPECT_EQ(daemon.estimator().counters().gnss_updates.value(), kEpochs - 14u);
+  EXPECT_EQ(daemon.estimator().counters().gnss_measured_sigma.value(), kEpochs - 15u);
   EXPECT_EQ(daemon.counters().gnss_heading_superseded.value(), static_cast<unsigned>(kEpochs));
   EXPECT_GT(daemon.coverage().processed_area_m2(), 3000.0);
 }

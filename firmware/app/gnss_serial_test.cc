@@ -144,6 +144,45 @@ TEST(DaemonSerialGnss, TheFixQualityIsTheRank) {
   EXPECT_EQ(rig.daemon().estimator().counters().gnss_updates.value(), 10u);
 }
 
+TEST(DaemonSerialGnss, TheGstSigmaIsTheFixesSigmaWithinOneFixQuality) {
+  // DGNSS (quality 2): the method's sigma is 0.7 m; the receiver's GST says 0.05 m.
+  const auto map_sigma = [](DaemonRig<>& rig, bool gst) {
+    SerialLink link(rig.daemon());
+    EXPECT_TRUE(link.ok());
+    SerialReceiver rx;
+    rx.quality = 2;
+    rx.gst_sigma_m = gst ? 0.05 : -1.0;
+    rig.start();
+    const core::TimeUs last_us = drive(rig, link.pty, rx, 600);
+    return std::sqrt(rig.daemon().estimator().map_pose(last_us).covariance(0, 0));
+  };
+  DaemonRig<> with_gst(origin_config()), without(origin_config());
+  const double measured = map_sigma(with_gst, true);
+  const double table = map_sigma(without, false);
+  EXPECT_LT(measured, 0.05);
+  EXPECT_GT(table, 0.1);  // 0.7 m fixes, filtered over 60 epochs
+  EXPECT_LT(measured, table / 4) << measured << " vs " << table;
+  const pose::Ekf::Counters& c = with_gst.daemon().estimator().counters();
+  EXPECT_EQ(c.gnss_updates.value(), 60u);
+  EXPECT_EQ(c.gnss_measured_sigma.value(), 59u);  // the first GGA had no GST before it
+  EXPECT_EQ(without.daemon().estimator().counters().gnss_measured_sigma.value(), 0u);
+}
+
+TEST(DaemonSerialGnss, AGstOfAnotherFixQualityIsNotTaken) {
+  DaemonRig<> rig(origin_config());
+  SerialLink link(rig.daemon());
+  ASSERT_TRUE(link.ok());
+  SerialReceiver rx;
+  rx.gst_sigma_m = 0.01;  // RTK fixed
+  rig.start();
+  drive(rig, link.pty, rx, 100);
+  const pose::Ekf::Counters& c = rig.daemon().estimator().counters();
+  EXPECT_EQ(c.gnss_measured_sigma.value(), 9u);
+  rx.quality = 5;  // RTK float from the next epoch: its GGA must not take the fixed one's GST
+  drive(rig, link.pty, rx, 100);
+  EXPECT_EQ(c.gnss_measured_sigma.value(), 18u);  // 9 of 10: the first float fix without
+}
+
 TEST(DaemonSerialGnss, TheSerialReceiverIsTheOnlyGnssSource) {
   DaemonRig<> rig(origin_config());
   rig.feed_navigation = true;  // a navigation node with its own 129025 / 129029, 3 m off

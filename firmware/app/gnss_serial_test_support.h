@@ -39,6 +39,7 @@ struct SerialReceiver {
   int quality = 4;            ///< GGA fix quality (4 RTK fixed)
   bool heading = false;       ///< also a THS of the tractor's true heading
   bool corrupt_next = false;  ///< the next GGA with a wrong checksum (noise on the line)
+  double gst_sigma_m = -1.0;  ///< >= 0: a GST after the GGA, this latitude / longitude sigma
 
   /// One epoch (RMC, GGA, GSV, [THS]) for `t`'s true position, in two writes split inside the
   /// GGA (a read boundary within a sentence).
@@ -56,6 +57,12 @@ struct SerialReceiver {
     }
     std::string out = nmea("GNRMC,092750.00,A," + pos + ",7.78,0.0,241226,,,R") + "\r\n" + gga +
                       "\r\n" + nmea("GPGSV,1,1,00") + "\r\n";
+    if (gst_sigma_m >= 0.0) {
+      char gst[96];
+      std::snprintf(gst, sizeof gst, "GNGST,092750.00,0.9,%.3f,%.3f,12.5,%.3f,%.3f,0.040",
+                    gst_sigma_m, gst_sigma_m, gst_sigma_m, gst_sigma_m);
+      out += nmea(gst) + "\r\n";
+    }
     if (heading) {
       char ths[32];
       std::snprintf(ths, sizeof ths, "GNTHS,%.2f,A",

@@ -322,6 +322,10 @@ void Ingest::on_sentence(const proto::NmeaSentence& s, core::TimeUs now_us) {
     case proto::NmeaType::kGga:
       in.kind = Input::Kind::kNmeaGga;
       in.nmea_gga = s.gga;
+      in.gst_sigma_valid = have_gst_ && gst_quality_ == s.gga.quality &&
+                           now_us - gst_us_ <= config_.pose.gnss_quality_timeout_us;
+      in.gst_sigma_m = gst_sigma_m_;
+      gga_quality_ = s.gga.quality;
       break;
     case proto::NmeaType::kHdt:
     case proto::NmeaType::kThs:
@@ -334,9 +338,17 @@ void Ingest::on_sentence(const proto::NmeaSentence& s, core::TimeUs now_us) {
       in.kind = Input::Kind::kHeading;
       in.heading_rad = core::deg_to_rad(s.heading.heading_deg);
       break;
+    case proto::NmeaType::kGst:
+      if (s.gst.valid) {
+        have_gst_ = true;
+        gst_us_ = now_us;
+        gst_quality_ = gga_quality_;
+        gst_sigma_m_ = std::sqrt(0.5 * (s.gst.sigma_latitude_m * s.gst.sigma_latitude_m +
+                                        s.gst.sigma_longitude_m * s.gst.sigma_longitude_m));
+      }
+      return;
     case proto::NmeaType::kRmc:
-    case proto::NmeaType::kVtg:
-    case proto::NmeaType::kGst: return;
+    case proto::NmeaType::kVtg: return;
   }
   in.t_us = ordered(now_us);
   ++input_count_;

@@ -45,6 +45,8 @@ struct Input {
   proto::PositionRapid rapid;
   proto::GnssPosition gnss;
   proto::NmeaGga nmea_gga;
+  bool gst_sigma_valid;  ///< kNmeaGga: a fresh GST gave the receiver's own sigma
+  double gst_sigma_m;
   std::uint16_t sections;
 };
 
@@ -90,9 +92,12 @@ class Ingest {
   /// NMEA 0183 bytes read from the serial receiver at `now_us`, at most
   /// kMaxSerialBytesPerCycle a cycle. Each completed sentence is stamped `now_us` (the
   /// read's time: at most a cycle late) and, where the estimator has an input for it, queued:
-  /// GGA as a fix (its quality and HDOP, as 129029); HDT / THS as the heading, only while no
-  /// 127250 of the navigation source is fresh (pose.heading_timeout_ms; else counted in
-  /// gnss_heading_superseded). RMC, VTG and GST are parsed and counted only (docs/pose.md).
+  /// GGA as a fix (its quality and HDOP, as 129029), with the sigma of the latest GST when
+  /// that is fresh (pose.gnss_quality_timeout_ms) and came after a GGA of the same fix quality
+  /// (a GST follows its epoch's GGA, so a fix takes the previous epoch's sigma, never across a
+  /// change of quality: RTK lost, the next fix has the method's sigma); HDT / THS as the heading, only while no 127250 of the
+  /// navigation source is fresh (pose.heading_timeout_ms; else counted in
+  /// gnss_heading_superseded). RMC and VTG are parsed and counted only (docs/pose.md).
   /// Constant time per byte.
   void on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us);
   /// A CANopen inclinometer is the attitude source: the bus's 127257 are foreign from now on
@@ -196,6 +201,11 @@ class Ingest {
   bool serial_gnss_ = false;
   bool sensor_attitude_ = false;
   int sensor_inputs_ = 0;  ///< this cycle's, at most kMaxSensorInputsPerCycle
+  bool have_gst_ = false;
+  core::TimeUs gst_us_ = 0;  ///< the latest GST with both sigmas
+  double gst_sigma_m_ = 0.0;  ///< its horizontal 1-sigma per axis (RMS of latitude, longitude)
+  proto::GgaQuality gst_quality_ = proto::GgaQuality::kInvalid;  ///< of the GGA before it
+  proto::GgaQuality gga_quality_ = proto::GgaQuality::kInvalid;  ///< of the latest GGA
   bool have_bus_heading_ = false;
   core::TimeUs bus_heading_us_ = 0;  ///< the latest 127250 queued from the navigation source
   std::array<Input, kMaxFramesPerCycle + kMaxSentencesPerCycle + kMaxSensorInputsPerCycle>

@@ -104,8 +104,12 @@ void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us) {
   ekf.on_gnss_fix(gnss_fix(v, gnss_method(v.method)), now_us);
 }
 
-void feed(pose::Ekf& ekf, const proto::NmeaGga& v, core::TimeUs now_us) {
-  ekf.on_gnss_fix(gnss_fix(v, gnss_method(v.quality)), now_us);
+void feed(pose::Ekf& ekf, const proto::NmeaGga& v, bool sigma_valid, double sigma_m,
+          core::TimeUs now_us) {
+  pose::GnssFix f = gnss_fix(v, gnss_method(v.quality));
+  f.sigma_valid = sigma_valid;
+  f.sigma_m = sigma_m;
+  ekf.on_gnss_fix(f, now_us);
 }
 
 }  // namespace fg::app

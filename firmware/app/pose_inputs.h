@@ -28,6 +28,8 @@ void feed(pose::Ekf& ekf, const proto::PositionRapid& v, core::TimeUs now_us);
 void feed(pose::Ekf& ekf, const proto::GnssPosition& v, core::TimeUs now_us);
 /// NMEA 0183 GGA, as a 129029: position, fix quality as the method (0 and 6..8: none; 1 GNSS,
 /// 2 DGNSS, 3 precise, 4 RTK fixed, 5 RTK float), HDOP, ellipsoid altitude.
-void feed(pose::Ekf& ekf, const proto::NmeaGga& v, core::TimeUs now_us);
+/// GGA, with the receiver's own sigma from its GST when `sigma_valid`.
+void feed(pose::Ekf& ekf, const proto::NmeaGga& v, bool sigma_valid, double sigma_m,
+          core::TimeUs now_us);
 
 }  // namespace fg::app

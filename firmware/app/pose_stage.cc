@@ -76,7 +76,7 @@ void PoseStage::apply_fix(const Input& in) {
   if (in.kind == Input::Kind::kPositionRapid) {
     feed(ekf_, in.rapid, in.t_us);
   } else if (in.kind == Input::Kind::kNmeaGga) {
-    feed(ekf_, in.nmea_gga, in.t_us);
+    feed(ekf_, in.nmea_gga, in.gst_sigma_valid, in.gst_sigma_m, in.t_us);
   } else {
     feed(ekf_, in.gnss, in.t_us);
   }

@@ -328,7 +328,7 @@ void Ekf::on_position_update(const PositionUpdate& v, core::TimeUs now_us) {
   }
   Geodetic g{v.latitude_deg, v.longitude_deg,
              quality_altitude_valid_ ? quality_altitude_m_ : enu_.origin().height_m};
-  gnss_fix(g, gnss_sigma(quality_method_, quality_hdop_valid_, quality_hdop_), now_us);
+  gnss_fix(g, quality_sigma(), now_us);
 }
 
 void Ekf::on_gnss_fix(const GnssFix& v, core::TimeUs now_us) {
@@ -337,6 +337,8 @@ void Ekf::on_gnss_fix(const GnssFix& v, core::TimeUs now_us) {
   quality_method_ = v.position_valid ? v.method : GnssMethod::kNone;
   quality_hdop_valid_ = v.hdop_valid;
   quality_hdop_ = v.hdop;
+  quality_sigma_valid_ = v.sigma_valid;
+  quality_sigma_m_ = v.sigma_m;
   quality_altitude_valid_ = v.altitude_valid;
   quality_altitude_m_ = v.altitude_m;
   if (now_us > quality_us_) quality_us_ = now_us;
@@ -348,7 +350,13 @@ void Ekf::on_gnss_fix(const GnssFix& v, core::TimeUs now_us) {
   }
   Geodetic g{v.latitude_deg, v.longitude_deg,
              v.altitude_valid ? v.altitude_m : enu_.origin().height_m};
-  gnss_fix(g, gnss_sigma(v.method, v.hdop_valid, v.hdop), now_us);
+  gnss_fix(g, quality_sigma(), now_us);
+}
+
+double Ekf::quality_sigma() {
+  if (!quality_sigma_valid_) return gnss_sigma(quality_method_, quality_hdop_valid_, quality_hdop_);
+  counters_.gnss_measured_sigma.inc();
+  return std::fmax(quality_sigma_m_, kMinGnssSigmaM);
 }
 
 void Ekf::gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us) {

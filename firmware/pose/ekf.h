@@ -91,6 +91,9 @@ struct Transform2Estimate {
 
 class Ekf {
  public:
+  /// A receiver's own sigma is taken down to 5 mm: below, an RTK receiver's optimism would make
+  /// every later fix a jump the gate refuses.
+  static constexpr double kMinGnssSigmaM = 0.005;
   /// A heading innovation beyond this (30 degrees) is a jump, not noise: the yaw restarts from
   /// the heading (counted) instead of the filter averaging across it.
   static constexpr double kMaxHeadingInnovationRad = core::deg_to_rad(30.0);
@@ -163,6 +166,7 @@ class Ekf {
     core::Counter heading_dropped;  ///< while the heading disagrees with the GNSS course
     core::Counter heading_resets;   ///< yaw restarted from a heading that jumped
     core::Counter gnss_updates;
+    core::Counter gnss_measured_sigma;  ///< fixes (and updates) with the receiver's own sigma
     core::Counter gnss_below_threshold;
     core::Counter gnss_no_quality;  ///< 129025 without a fresh 129029 quality
     core::Counter gnss_while_invalid;
@@ -230,6 +234,8 @@ class Ekf {
   void start_or_resume(core::TimeUs now_us);
   void gnss_fix(const Geodetic& g, double sigma_m, core::TimeUs now_us);
   double gnss_sigma(GnssMethod method, bool hdop_valid, double hdop) const;
+  /// The latest fix's sigma: the receiver's own (not below kMinGnssSigmaM), else the method's.
+  double quality_sigma();
   double speed_sigma(SpeedSensor sensor, SpeedSource mss_source) const;
   /// The distance `r` went since `previous_m` (unwrapped); false when it is not a travel over
   /// `dt_s` (went back, or beyond the speed limit).
@@ -286,6 +292,8 @@ class Ekf {
   GnssMethod quality_method_ = GnssMethod::kNone;
   bool quality_hdop_valid_ = false;
   double quality_hdop_ = 0.0;
+  bool quality_sigma_valid_ = false;  ///< the latest fix carried the receiver's sigma
+  double quality_sigma_m_ = 0.0;
   bool quality_altitude_valid_ = false;
   double quality_altitude_m_ = 0.0;
   core::TimeUs quality_us_ = 0;

@@ -53,6 +53,10 @@ struct GnssFix {
   GnssMethod method = GnssMethod::kNone;
   bool hdop_valid = false;
   double hdop = 0.0;
+  /// The receiver's own 1-sigma of the horizontal position (NMEA 0183 GST): when valid it is
+  /// the fix's sigma, instead of the method's (Ekf::Config::gnss_sigma_*) times the HDOP.
+  bool sigma_valid = false;
+  double sigma_m = 0.0;
 };
 
 /// A position between full fixes (NMEA 2000 129025 rapid update), of the latest fix's quality.
