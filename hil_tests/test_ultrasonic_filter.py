@@ -4,7 +4,8 @@ seen by the simulator's four cones (the same noise seeds), mapped with
 ``ultrasonic.model = "filter"`` and with ``"cone"``. The filter converges where the cone model
 does not and leaves less false occupied area; its peak position error is on par with the cone
 model's. Both clear the cones short of the echoes. See docs/ultrasonic.md ("Filter against
-cone")."""
+cone"). The same drive with the four sensors as CANopen distance sensors (canopen LocalNodes,
+the ECU their NMT master: docs/canopen.md, "CANopen sensors") maps the same scene."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from test_foundation import claimed
 from conftest import Daemon
 from fieldgrid.protocol import bus as fgbus
 from fieldgrid.sim.camera_world import CameraScene, Cylinder
+from fieldgrid.sim.canopen_sensors import DISTANCE_NODE_ID, CanopenDistanceSensor
 from fieldgrid.sim.geometry import Straight
 from fieldgrid.sim.tractor import Simulator
 from fieldgrid.sim.ultrasonic import DEFAULT_MOUNTS, UltrasonicSimulator
@@ -36,8 +38,15 @@ SENSORS = "".join(
     for m in DEFAULT_MOUNTS)
 
 
-def config(model: str) -> str:
-    return f"""
+def canopen_sensors() -> str:
+    """[[canopen.sensors]]: one distance sensor per mount, its cone the mount's."""
+    return "[canopen]\nenabled = true\n" + "".join(
+        f"[[canopen.sensors]]\nnode_id = {DISTANCE_NODE_ID + k}\nkind = \"distance\"\n"
+        f"ultrasonic_sensor = {k}\n" for k in range(len(DEFAULT_MOUNTS)))
+
+
+def config(model: str, canopen: bool = False) -> str:
+    return (canopen_sensors() if canopen else "") + f"""
 [grid]
 resolution_m = {RESOLUTION_M}
 size_cells = 512
@@ -73,13 +82,23 @@ class Figures:
 
 
 def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
-          open_peer_bus: Callable[[], can.BusABC], tmp_path: Path) -> Figures:
+          open_peer_bus: Callable[[], can.BusABC], tmp_path: Path,
+          canopen: bool = False) -> Figures:
+    """One drive; ``canopen``: the readings sent by CANopen distance sensors, one a mount."""
     dump = tmp_path / f"grid-{model}-{seed}.bin"
-    d = start_daemon(config(model), extra_args=["--dump-grid", str(dump)])
+    d = start_daemon(config(model, canopen), extra_args=["--dump-grid", str(dump)])
     claimed(d)
-    sensor = fgbus.open_bus({"interface": "udp_multicast", "channel": "239.74.163.3"})
+    channel = {"interface": "udp_multicast", "channel": "239.74.163.3"}
+    sensor = fgbus.open_bus(channel)
     sim = Simulator(open_peer_bus(), time_scale=1.0, speed_mps=SPEED_MPS, sync_switches=False)
-    cones = UltrasonicSimulator(sensor, scene=SCENE, seed=seed)
+    cones = UltrasonicSimulator(None if canopen else sensor, scene=SCENE, seed=seed)
+    nodes = [CanopenDistanceSensor(fgbus.open_bus(channel), DISTANCE_NODE_ID + k,
+                                   period_ms=round(cones.stream.period_s * 1000))
+             for k in range(len(DEFAULT_MOUNTS) if canopen else 0)]
+    if canopen:
+        cones.sink = lambda r: nodes[r.sensor].set_distance(r.range_m)
+    for node in nodes:
+        node.start()  # boot-up: the ECU starts it, its TPDO1 carries the latest reading
     sim.claim_addresses()
     sim.stand(1.0)  # fieldgridd learns its sources first
     cones.start(sim.pose_at_time)
@@ -88,8 +107,16 @@ def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
         sim.stand(0.5)
     finally:
         cones.stop()
+        for node in nodes:
+            node.close()
+            node.network.bus.shutdown()
         sensor.shutdown()
     assert d.stop() == 0
+    if canopen:
+        m = d.wait_for_line(r"canopen sensors: NMT starts \d+, boot-ups (\d+), heartbeats \d+, "
+                            r"losses 0, PDOs (\d+) used (\d+), malformed 0, implausible 0")
+        assert int(m[1]) == len(nodes)
+        assert int(m[2]) == int(m[3]) >= 4 * 150, m[0]  # 4 sensors at 10 Hz for > 16 s
     assert cones.echoes_sent >= 100, cones.echoes_sent  # 124 seen
 
     (i0, j0, side, res), layers = read_dump(dump)
@@ -149,3 +176,17 @@ def test_the_filter_converges_with_less_false_area_than_the_cone_model(
     # Peaks: on par (filter - cone measured -0.022 to +0.026 m over seven runs; the cell
     # quantisation alone is ~0.05 m), within half a cell. docs/ultrasonic.md.
     assert filt.peak_error_m <= cone.peak_error_m + 0.04
+
+
+def test_canopen_distance_sensors_map_the_scene_as_the_reading_frames_do(
+        start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
+        tmp_path: Path) -> None:
+    frames = drive("filter", SEEDS[0], start_daemon, open_peer_bus, tmp_path)
+    canopen = drive("filter", SEEDS[0], start_daemon, open_peer_bus, tmp_path, canopen=True)
+    print(f"\nframes : {frames}\ncanopen: {canopen}")
+    # Same physics, a TPDO every 100 ms instead of a frame per reading: the same map within the
+    # filter's seed-to-seed spread.
+    assert canopen.converged_per_m >= 0.5
+    assert canopen.peak_error_m <= frames.peak_error_m + 0.05
+    assert canopen.false_area_m2 <= 1.5 * frames.false_area_m2 + 0.2
+    assert canopen.free_share >= 0.9

@@ -375,6 +375,18 @@ TEST_F(CanopenDaemonTest, AnAcceptedWriteIsPersistedAndReadBack) {
   EXPECT_EQ(rig_.daemon().canopen()->heartbeat_ms(), 100);
 }
 
+TEST_F(CanopenDaemonTest, AnExpeditedDownloadThatDoesNotSayItsSizeHasTheObjectsSize) {
+  // CiA 301 lets a client leave the size out (e = 1, s = 0): four data bytes, of which the
+  // object's length counts. A BOOLEAN and an UNSIGNED32 key.
+  stop_the_tractor();
+  ASSERT_EQ(unlock(), 0u);
+  EXPECT_EQ(abort_of(exchange({0x22, 0x0C, 0x20, 11, 0x00, 0xAA, 0xBB, 0xCC})), 0u);
+  EXPECT_EQ(abort_of(exchange({0x22, 0x10, 0x20, 3, 0xFA, 0x00, 0x00, 0x00})), 0u);
+  const std::string text = read_file(path_);
+  EXPECT_NE(text.find("[ultrasonic]\nno_echo_clears = false\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("heartbeat_period_ms = 250\n"), std::string::npos) << text;
+}
+
 TEST_F(CanopenDaemonTest, AFailedWriteChangesNothing) {
   stop_the_tractor();
   ASSERT_EQ(unlock(), 0u);

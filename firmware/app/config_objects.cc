@@ -382,6 +382,12 @@ std::uint32_t ConfigObjects::read(std::uint16_t index, std::uint8_t sub, std::ui
   return 0;
 }
 
+std::size_t ConfigObjects::fixed_size(std::uint16_t index, std::uint8_t sub) {
+  std::uint32_t code = 0;
+  const Object* o = find(index, sub, code);
+  return o == nullptr ? 0 : canopen::type_size(o->type);
+}
+
 std::uint32_t ConfigObjects::check_write(std::uint16_t index, std::uint8_t sub, std::size_t size) {
   std::uint32_t code = 0;
   const Object* o = find(index, sub, code);

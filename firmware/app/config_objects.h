@@ -116,6 +116,7 @@ class ConfigObjects final : public canopen::ObjectAccess {
 
   std::uint32_t read(std::uint16_t index, std::uint8_t sub, std::uint8_t* out, std::size_t capacity,
                      std::size_t& len) override;
+  std::size_t fixed_size(std::uint16_t index, std::uint8_t sub) override;
   std::uint32_t check_write(std::uint16_t index, std::uint8_t sub, std::size_t size) override;
   /// A configuration write answers kWritePending: the writer thread has it.
   std::uint32_t write(std::uint16_t index, std::uint8_t sub, const std::uint8_t* data,

@@ -103,8 +103,11 @@ void SdoServer::initiate_download(const bus::CanFrame& f) {
   const bool expedited = (f.data[0] & 0x02) != 0;
   const bool sized = (f.data[0] & 0x01) != 0;
   std::size_t size = 0;
-  if (expedited) {
-    size = sized ? 4u - ((f.data[0] >> 2) & 0x03) : 4u;
+  if (expedited && sized) {
+    size = 4u - ((f.data[0] >> 2) & 0x03);
+  } else if (expedited) {  // size not said: the object's, at most the 4 bytes the frame holds
+    const std::size_t fixed = objects_.fixed_size(index_, sub_);
+    size = fixed >= 1 && fixed <= 4 ? fixed : 4u;
   } else if (sized) {
     size = le32(&f.data[4]);
     if (size > kMaxValueBytes) return abort(abort_code::kLengthTooHigh);

@@ -37,6 +37,10 @@ class ObjectAccess {
   /// May (index, sub) be written with `size` bytes (0: the client did not say)? Asked at the
   /// initiate, so a segmented download of a read-only object is refused before its data.
   virtual std::uint32_t check_write(std::uint16_t index, std::uint8_t sub, std::size_t size) = 0;
+  /// The length of (index, sub)'s value when its type fixes one, else (a string, no such
+  /// object) 0: an expedited download that does not say its size carries that many bytes
+  /// (CiA 301: the data set size is then the object's).
+  virtual std::size_t fixed_size(std::uint16_t /*index*/, std::uint8_t /*sub*/) { return 0; }
   /// The whole downloaded value; nothing may change when it returns an abort code. May return
   /// kWritePending: the data were copied, the outcome comes from write_result().
   virtual std::uint32_t write(std::uint16_t index, std::uint8_t sub, const std::uint8_t* data,
