@@ -238,6 +238,7 @@ def test_top_level_help_loads_only_the_command_modules() -> None:
         ("record", BUS_OPTIONS),
         ("replay", BUS_OPTIONS),
         ("config get", BUS_OPTIONS),
+        ("config sensor", set()),  # offline: not even the bus flags
     ],
 )
 def test_command_help_loads_only_its_options(command: str, options: set[str]) -> None:

@@ -21,6 +21,7 @@ ACTIONS = {
     "dump": "read every key and write a TOML file fieldgridd reads",
     "diff": "print where a TOML file's values differ from the ECU's (exit 1 when any do)",
     "load": "write every key whose value in a TOML file differs; stop at the first refusal",
+    "sensor": "print the [[canopen.sensors]] table for a sensor from its EDS (offline, no bus)",
 }
 
 
@@ -42,7 +43,50 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     )
     for name, text in ACTIONS.items():
         actions.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".") \
-            .defer_arguments(_add_arguments)
+            .defer_arguments(_add_sensor_arguments if name == "sensor" else _add_arguments)
+
+
+def _add_sensor_arguments(parser: CommandParser) -> None:
+    parser.add_argument("eds", type=Path, metavar="EDS", help="the sensor's EDS (or DCF) file")
+    parser.add_argument("--node-id", type=int, required=True, metavar="N",
+                        help="the sensor's node id (1..127; resolves $NODEID in the EDS)")
+    parser.add_argument("--kind", choices=("inclinometer", "distance"), default=None,
+                        help="default: from 1000h's device profile (CiA 410 inclinometer, "
+                        "CiA 404 distance)")
+    parser.add_argument("--tpdo", type=int, choices=range(1, 5), default=1, metavar="1..4",
+                        help="the TPDO the ECU takes (1800h/1A00h + n - 1; default 1)")
+    parser.add_argument("--ultrasonic-sensor", type=int, default=None, metavar="K",
+                        help="distance: the [[ultrasonic.sensors]] index of its cone (default 0)")
+    parser.add_argument("--distance-object", default=None, metavar="INDEX:SUB",
+                        help="distance: the object of the distance, hex (default 9130:1)")
+    parser.add_argument("--heartbeat-timeout-ms", type=int, default=None, metavar="MS",
+                        help="default: 3 x the EDS's 1017h (at least 300), left out when 0")
+    parser.set_defaults(func=run_sensor)
+
+
+def run_sensor(args: argparse.Namespace) -> int:
+    """Print the table, or the reason there is none on stderr (exit 2)."""
+    from fieldgrid.protocol.sensor_eds import (
+        SensorEdsError,
+        SensorOptions,
+        parse_object,
+        sensor_table,
+    )
+
+    try:
+        options = SensorOptions(
+            node_id=args.node_id, kind=args.kind, tpdo=args.tpdo,
+            ultrasonic_sensor=args.ultrasonic_sensor,
+            distance_object=None if args.distance_object is None
+            else parse_object(args.distance_object),
+            heartbeat_timeout_ms=args.heartbeat_timeout_ms,
+        )
+        table = sensor_table(args.eds, options)
+    except SensorEdsError as exc:
+        print(f"fieldgrid config sensor: error: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.write(table)
+    return 0
 
 
 def _add_arguments(parser: CommandParser) -> None:
