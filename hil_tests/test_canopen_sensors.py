@@ -6,9 +6,12 @@ silent (or before it is first heard) the ECU's DM1 names SPN 520213 until it is 
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import can
 import canopen
@@ -21,6 +24,7 @@ from fieldgrid.protocol.node import GatewayNode
 from fieldgrid.protocol.summaries import decode_dm1
 from fieldgrid.protocol.transport import ReassembledMessage
 from fieldgrid.sim.canopen_sensors import CanopenInclinometer
+from fieldgrid.sim.canopen_sensors import eds_path as sensor_eds_path
 from fieldgrid.sim.tractor import Simulator
 
 ECU_NODE = 16
@@ -149,3 +153,22 @@ def test_the_inclinometer_is_the_attitude_and_its_silence_a_dm1(
     assert d.stop() == 0
     assert d.wait_for_line(r"canopen sensors: NMT starts \d+, boot-ups 2, heartbeats \d+, "
                            r"losses 2, PDOs \d+ used \d+, malformed 0, implausible 0")
+
+
+def test_the_table_from_a_sensors_eds_is_a_configuration_the_daemon_takes(
+        daemon_binary: Path, tmp_path: Path) -> None:
+    """`fieldgrid config sensor EDS` and the firmware agree on [[canopen.sensors]]."""
+    tables = []
+    for eds, node in (("inclinometer.eds", INCLINOMETER), ("distance.eds", INCLINOMETER + 1)):
+        out = subprocess.run([sys.executable, "-m", "fieldgrid", "config", "sensor",
+                              str(sensor_eds_path(eds)), "--node-id", str(node)],
+                             capture_output=True, text=True, timeout=60, check=False)
+        assert out.returncode == 0, out.stderr
+        tables.append(out.stdout)
+    config = tmp_path / "sensors.toml"
+    config.write_text("[canopen]\nenabled = true\n[grid]\n[[grid.layers]]\nname = \"processed\"\n"
+                      "[[grid.layers]]\nname = \"obstacle\"\n[ultrasonic]\nenabled = true\n"
+                      "layer = \"obstacle\"\n" + "\n".join(tables))
+    check = subprocess.run([str(daemon_binary), "--check-config", str(config)],
+                           capture_output=True, text=True, timeout=30, check=False)
+    assert check.returncode == 0, check.stdout + check.stderr + config.read_text()
