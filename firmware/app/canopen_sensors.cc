@@ -12,8 +12,8 @@ std::unique_ptr<CanopenSensors> CanopenSensors::create(const Config& config, bus
                                                        UltrasonicChannel* ultrasonic,
                                                        DaemonCounters& counters) {
   if (config.canopen.sensors.empty()) return nullptr;
-  auto out = std::unique_ptr<CanopenSensors>(
-      new CanopenSensors(port, ingest, ultrasonic, counters));
+  auto out =
+      std::unique_ptr<CanopenSensors>(new CanopenSensors(port, ingest, ultrasonic, counters));
   for (const CanopenSensorSettings& c : config.canopen.sensors) {
     out->nodes_.add({static_cast<std::uint8_t>(c.node_id),
                      static_cast<std::uint32_t>(c.tpdo_cob_id), c.heartbeat_timeout_us});
@@ -32,9 +32,9 @@ std::unique_ptr<CanopenSensors> CanopenSensors::create(const Config& config, bus
       s.sin_yaw = std::sin(c.mount_yaw_rad);
       ingest.use_sensor_attitude();
     } else {
-      s.distance_offset = mapping.offset_of(static_cast<std::uint16_t>(c.distance_index),
-                                            static_cast<std::uint8_t>(c.distance_subindex),
-                                            s.distance_bits);
+      s.distance_offset =
+          mapping.offset_of(static_cast<std::uint16_t>(c.distance_index),
+                            static_cast<std::uint8_t>(c.distance_subindex), s.distance_bits);
       s.m_per_count = c.distance_scale_m;
       s.ultrasonic_sensor = static_cast<std::uint8_t>(c.ultrasonic_sensor);
       s.max_range_m =
@@ -64,11 +64,10 @@ bool CanopenSensors::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
 
 void CanopenSensors::on_inclinometer(const Sensor& s, const bus::CanFrame& frame,
                                      core::TimeUs now_us) {
-  const double along = s.rad_per_count * static_cast<double>(
-                                             canopen::read_signed(frame, s.long_offset, s.slope_bits));
-  const double across =
-      s.rad_per_count *
-      static_cast<double>(canopen::read_signed(frame, s.lateral_offset, s.slope_bits));
+  const double along = s.rad_per_count * static_cast<double>(canopen::read_signed(
+                                             frame, s.long_offset, s.slope_bits));
+  const double across = s.rad_per_count * static_cast<double>(canopen::read_signed(
+                                              frame, s.lateral_offset, s.slope_bits));
   if (std::fabs(along) > core::kPi / 2 || std::fabs(across) > core::kPi / 2) {
     counters_.canopen_values_implausible.inc();  // no axis tilts past the vertical
     return;
@@ -85,8 +84,7 @@ void CanopenSensors::on_inclinometer(const Sensor& s, const bus::CanFrame& frame
   ingest_.on_sensor_attitude(a, frame, now_us);
 }
 
-void CanopenSensors::on_distance(const Sensor& s, const bus::CanFrame& frame,
-                                 core::TimeUs now_us) {
+void CanopenSensors::on_distance(const Sensor& s, const bus::CanFrame& frame, core::TimeUs now_us) {
   const std::int64_t raw = canopen::read_signed(frame, s.distance_offset, s.distance_bits);
   if (raw <= 0) {  // no sensor measures nothing or less: a fault value
     counters_.canopen_values_implausible.inc();

@@ -65,12 +65,15 @@ class CanopenSensorsTest : public ::testing::Test {
   }
   /// `cycles` cycles with the inclinometer's heartbeat (operational) and `frame` every 5th.
   void run(int cycles, const bus::CanFrame& frame, bool heartbeats = true) {
-    rig_.run(cycles, [&](int k) {
-      if (k % 5 == 0) rig_.sensor.inject(frame);
-      if (heartbeats && k % 10 == 0) {
-        rig_.sensor.inject(heartbeat(kInclinometer, canopen::NmtState::kOperational));
-      }
-    }, [](int) {});
+    rig_.run(
+        cycles,
+        [&](int k) {
+          if (k % 5 == 0) rig_.sensor.inject(frame);
+          if (heartbeats && k % 10 == 0) {
+            rig_.sensor.inject(heartbeat(kInclinometer, canopen::NmtState::kOperational));
+          }
+        },
+        [](int) {});
   }
   bool started(std::uint8_t node) const {
     for (std::size_t i = 0; i < rig_.sensor.sent_count(); ++i) {
@@ -79,9 +82,7 @@ class CanopenSensorsTest : public ::testing::Test {
     }
     return false;
   }
-  pose::Pose3 attitude() {
-    return rig_.daemon().estimator().odom_pose(rig_.clock.now_us()).pose;
-  }
+  pose::Pose3 attitude() { return rig_.daemon().estimator().odom_pose(rig_.clock.now_us()).pose; }
   bool lost_fault() {
     return rig_.daemon().faults().active(static_cast<std::size_t>(Fault::kCanopenSensorLost));
   }
@@ -125,8 +126,8 @@ TEST_F(CanopenSensorsTest, BadPdosAreCountedAndDropped) {
   EXPECT_EQ(rig_.daemon().counters().canopen_pdos_malformed.value(), 4u);
   EXPECT_EQ(rig_.daemon().counters().canopen_values_implausible.value(), 4u);
   EXPECT_NEAR(core::rad_to_deg(attitude().pitch_rad), -3.0, 1e-9);  // the good one holds
-  run(20, distance(0));   // a fault value
-  run(20, distance(-5));  // no distance is negative
+  run(20, distance(0));                                             // a fault value
+  run(20, distance(-5));                                            // no distance is negative
   EXPECT_EQ(rig_.daemon().counters().canopen_values_implausible.value(), 12u);
   EXPECT_EQ(rig_.daemon().counters().canopen_pdos_used.value(), 4u);
 }
@@ -146,8 +147,12 @@ TEST_F(CanopenSensorsTest, ADistanceIsAReadingOfItsConeAndBeyondItsRangeNoEcho) 
                                 "[ultrasonic]\nenabled = true\nlayer = \"obstacle\"\n"),
                             true);
   bare.start();
-  bare.run(100, [&](int k) { if (k % 5 == 0) bare.sensor.inject(distance(1500)); },
-           [](int) {});
+  bare.run(
+      100,
+      [&](int k) {
+        if (k % 5 == 0) bare.sensor.inject(distance(1500));
+      },
+      [](int) {});
   EXPECT_EQ(bare.daemon().counters().range_readings_mapped.value(), 0u);
 }
 

@@ -179,8 +179,8 @@ bool read_numbers(const Row<Owner>& r, const toml::node& node, const std::string
   } else if (r.kind == Kind::kFloatArray) {
     const toml::array* arr = node.as_array();
     if (arr == nullptr || arr->empty() || arr->size() > r.max_items) {
-      errors.push_back(shown + ": must be an array of 1 .. " + num(static_cast<double>(r.max_items)) +
-                       " numbers, each " + allowed);
+      errors.push_back(shown + ": must be an array of 1 .. " +
+                       num(static_cast<double>(r.max_items)) + " numbers, each " + allowed);
       return false;
     }
     for (const toml::node& item : *arr) {

@@ -263,7 +263,7 @@ inline constexpr int kMaxPdoMappingEntries = 8;  ///< canopen::PdoMapping::kMaxE
 /// What a CANopen sensor node is to the ECU (docs/canopen.md, "CANopen sensors").
 enum class CanopenSensorKind : std::uint8_t {
   kInclinometer,  ///< CiA 410: its slopes are the pose's pitch and roll
-  kDistance,      ///< a distance (ultrasonic / IR) sensor: readings of an [[ultrasonic.sensors]] cone
+  kDistance,  ///< a distance (ultrasonic / IR) sensor: readings of an [[ultrasonic.sensors]] cone
 };
 
 /// One [[canopen.sensors]] table: a node on the sensor bus the ECU starts, watches and takes
@@ -276,11 +276,11 @@ struct CanopenSensorSettings {
   /// count 0: the kind's default (canopen_default_mapping).
   std::array<std::uint32_t, kMaxPdoMappingEntries> mapping{};
   std::uint8_t mapping_count = 0;
-  core::TimeUs heartbeat_timeout_us = 1'500'000;  ///< 0: the heartbeat is not watched
+  core::TimeUs heartbeat_timeout_us = 1'500'000;   ///< 0: the heartbeat is not watched
   double resolution_rad = 0.00017453292519943296;  ///< inclinometer: a slope's count, 0.01 deg
-  double mount_yaw_rad = 0.0;    ///< inclinometer: its x axis, counter-clockwise from forward
-  int ultrasonic_sensor = 0;     ///< distance: the [[ultrasonic.sensors]] index of its cone
-  int distance_index = 0x9130;   ///< distance: the object of the distance (CiA 404 AI input PV)
+  double mount_yaw_rad = 0.0;   ///< inclinometer: its x axis, counter-clockwise from forward
+  int ultrasonic_sensor = 0;    ///< distance: the [[ultrasonic.sensors]] index of its cone
+  int distance_index = 0x9130;  ///< distance: the object of the distance (CiA 404 AI input PV)
   int distance_subindex = 1;
   double distance_scale_m = 0.001;  ///< distance: metres per count
 };

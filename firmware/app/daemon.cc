@@ -102,8 +102,9 @@ void Daemon::receive(core::TimeUs now_us) {
   int m = 0;
   while (m < kMaxRxFramesPerCycle && sensor_->receive(frame)) {
     counters_.sensor_rx_frames.inc();
-    const bool canopen = canopen_ && (canopen_->on_frame(frame, now_us) ||
-                                      (canopen_sensors_ && canopen_sensors_->on_frame(frame, now_us)));
+    const bool canopen =
+        canopen_ && (canopen_->on_frame(frame, now_us) ||
+                     (canopen_sensors_ && canopen_sensors_->on_frame(frame, now_us)));
     if (!canopen) channels_.on_frame(frame, now_us);
     ++m;
   }

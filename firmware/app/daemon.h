@@ -11,6 +11,7 @@
 
 #include "app/anchor_gate.h"
 #include "app/camera_channel.h"
+#include "app/canopen_sensors.h"
 #include "app/config.h"
 #include "app/config_file.h"
 #include "app/config_objects.h"
@@ -29,7 +30,6 @@
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
 #include "bus/serial_port.h"
-#include "app/canopen_sensors.h"
 #include "canopen/node.h"
 #include "core/clock.h"
 #include "gpio/panel.h"

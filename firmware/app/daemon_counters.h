@@ -54,10 +54,10 @@ struct DaemonCounters {
   core::Counter gnss_reopens;      ///< reopened after an error (tried once a second)
   core::Counter gnss_heading_superseded;  ///< HDT / THS while a 127250 heading was fresh
   // The CANopen sensors ([[canopen.sensors]]; their nodes' NMT by canopen::RemoteNodes).
-  core::Counter canopen_pdos_used;          ///< TPDOs that became an attitude or a reading
-  core::Counter canopen_pdos_malformed;     ///< shorter than their mapping: dropped
-  core::Counter canopen_values_implausible; ///< a slope beyond 90 deg, a distance <= 0: dropped
-  core::Counter canopen_inputs_dropped;     ///< attitudes over Ingest::kMaxSensorInputsPerCycle
+  core::Counter canopen_pdos_used;           ///< TPDOs that became an attitude or a reading
+  core::Counter canopen_pdos_malformed;      ///< shorter than their mapping: dropped
+  core::Counter canopen_values_implausible;  ///< a slope beyond 90 deg, a distance <= 0: dropped
+  core::Counter canopen_inputs_dropped;      ///< attitudes over Ingest::kMaxSensorInputsPerCycle
 };
 
 }  // namespace fg::app

@@ -95,10 +95,10 @@ class Ingest {
   /// GGA as a fix (its quality and HDOP, as 129029), with the sigma of the latest GST when
   /// that is fresh (pose.gnss_quality_timeout_ms) and came after a GGA of the same fix quality
   /// (a GST follows its epoch's GGA, so a fix takes the previous epoch's sigma, never across a
-  /// change of quality: RTK lost, the next fix has the method's sigma); HDT / THS as the heading, only while no 127250 of the
-  /// navigation source is fresh (pose.heading_timeout_ms; else counted in
-  /// gnss_heading_superseded). RMC and VTG are parsed and counted only (docs/pose.md).
-  /// Constant time per byte.
+  /// change of quality: RTK lost, the next fix has the method's sigma); HDT / THS as the heading,
+  /// only while no 127250 of the navigation source is fresh (pose.heading_timeout_ms; else counted
+  /// in gnss_heading_superseded). RMC and VTG are parsed and counted only (docs/pose.md). Constant
+  /// time per byte.
   void on_gnss_bytes(const std::uint8_t* data, std::size_t n, core::TimeUs now_us);
   /// A CANopen inclinometer is the attitude source: the bus's 127257 are foreign from now on
   /// (counted in rx_foreign_source), so two attitudes never alternate. Start-up use.
@@ -202,7 +202,7 @@ class Ingest {
   bool sensor_attitude_ = false;
   int sensor_inputs_ = 0;  ///< this cycle's, at most kMaxSensorInputsPerCycle
   bool have_gst_ = false;
-  core::TimeUs gst_us_ = 0;  ///< the latest GST with both sigmas
+  core::TimeUs gst_us_ = 0;   ///< the latest GST with both sigmas
   double gst_sigma_m_ = 0.0;  ///< its horizontal 1-sigma per axis (RMS of latitude, longitude)
   proto::GgaQuality gst_quality_ = proto::GgaQuality::kInvalid;  ///< of the GGA before it
   proto::GgaQuality gga_quality_ = proto::GgaQuality::kInvalid;  ///< of the latest GGA

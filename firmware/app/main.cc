@@ -615,13 +615,14 @@ int run_daemon(const Options& o, fg::app::Config& config) {
   }
   if (daemon->canopen_sensors() != nullptr) {
     for (const fg::app::CanopenSensorSettings& s : config.canopen.sensors) {
-      std::fprintf(stderr,
-                   "fieldgridd: canopen sensor node %d: %s, TPDO 0x%03X, heartbeat timeout %lld "
-                   "ms\n",
-                   s.node_id,
-                   s.kind == fg::app::CanopenSensorKind::kInclinometer ? "inclinometer" : "distance",
-                   static_cast<unsigned>(s.tpdo_cob_id),
-                   static_cast<long long>(s.heartbeat_timeout_us / 1000));
+      std::fprintf(
+          stderr,
+          "fieldgridd: canopen sensor node %d: %s, TPDO 0x%03X, heartbeat timeout %lld "
+          "ms\n",
+          s.node_id,
+          s.kind == fg::app::CanopenSensorKind::kInclinometer ? "inclinometer" : "distance",
+          static_cast<unsigned>(s.tpdo_cob_id),
+          static_cast<long long>(s.heartbeat_timeout_us / 1000));
     }
   }
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;

@@ -54,8 +54,8 @@ class RemoteNodes {
   static constexpr core::TimeUs kStartRetryUs = 1'000'000;
 
   struct NodeConfig {
-    std::uint8_t node_id = 0;       ///< 1..127
-    std::uint32_t tpdo_cob_id = 0;  ///< the 11-bit COB-id of the TPDO the ECU takes
+    std::uint8_t node_id = 0;               ///< 1..127
+    std::uint32_t tpdo_cob_id = 0;          ///< the 11-bit COB-id of the TPDO the ECU takes
     core::TimeUs heartbeat_timeout_us = 0;  ///< 0: the heartbeat is not watched
   };
   struct Counters {

@@ -21,8 +21,7 @@ class RemoteNodesTest : public ::testing::Test {
   }
   bool is_start_for(std::size_t k, std::uint8_t node) const {
     const bus::CanFrame& f = port.sent(k);
-    return f.id == kNmtCobId && !f.extended && f.len == 2 && f.data[0] == 0x01 &&
-           f.data[1] == node;
+    return f.id == kNmtCobId && !f.extended && f.len == 2 && f.data[0] == 0x01 && f.data[1] == node;
   }
   bus::FakeCanPort port;
   RemoteNodes nodes{port};

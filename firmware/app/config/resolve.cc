@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <cstdint>
+#include <cstdio>
 
 #include "app/config/schema.h"
 #include "app/cost_model.h"
@@ -403,9 +403,9 @@ void resolve_canopen_sensors(Config& c, std::vector<std::string>& errors) {
     const auto distance_entry = static_cast<std::uint32_t>(s.distance_index) << 16 |
                                 static_cast<std::uint32_t>(s.distance_subindex) << 8 | 32u;
     if (s.mapping_count == 0) {  // the kind's default: CiA 410's TPDO1, or a 32-bit distance
-      s.mapping = inclinometer ? std::array<std::uint32_t, kMaxPdoMappingEntries>{0x60100010,
-                                                                                 0x60200010}
-                               : std::array<std::uint32_t, kMaxPdoMappingEntries>{distance_entry};
+      s.mapping = inclinometer
+                      ? std::array<std::uint32_t, kMaxPdoMappingEntries>{0x60100010, 0x60200010}
+                      : std::array<std::uint32_t, kMaxPdoMappingEntries>{distance_entry};
       s.mapping_count = inclinometer ? 2 : 1;
     }
     canopen::PdoMapping mapping;

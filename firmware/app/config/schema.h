@@ -61,7 +61,7 @@ struct Row {
   const char* doc = "";
   std::string choices;    ///< strings: the allowed values when apply() may refuse one
   bool required = false;  ///< array of tables: each table must set it
-  std::size_t max_items = core::kMaxSections;  ///< arrays: at most this many numbers
+  std::size_t max_items = core::kMaxSections;       ///< arrays: at most this many numbers
   std::function<bool(Owner&, const Input&)> apply;  ///< false: a text `choices` rules out
   std::function<std::string(const Owner&)> show;    ///< as the reference writes a default
   /// numbers and bools: the value in the key's unit, exact (NaN: an optional key unset); the

@@ -188,9 +188,10 @@ namespace {
 /// [[canopen.sensors]] mapping: 1 .. 8 integers, as the sensor's EDS lists its 1A0xh entries.
 Row<CanopenSensorSettings> pdo_mapping_row() {
   using S = CanopenSensorSettings;
-  Row<S> r = row<S>("mapping", Kind::kFloatArray, 0, 4294967295.0, "",
-                    "the TPDO's mapping as the sensor's EDS lists it (1A0xh sub 1 ..: index * 65536 "
-                    "+ sub * 256 + bits, e.g. 0x60100010); unset: the kind's default");
+  Row<S> r =
+      row<S>("mapping", Kind::kFloatArray, 0, 4294967295.0, "",
+             "the TPDO's mapping as the sensor's EDS lists it (1A0xh sub 1 ..: index * 65536 "
+             "+ sub * 256 + bits, e.g. 0x60100010); unset: the kind's default");
   r.max_items = kMaxPdoMappingEntries;
   r.apply = [](S& s, const Input& in) {
     s.mapping.fill(0);
@@ -220,8 +221,9 @@ TableArray<CanopenSensorSettings> canopen_sensors_table() {
   TableArray<S> t;
   t.key = "canopen.sensors";
   t.max_count = kMaxCanopenSensors;
-  t.about = "; CANopen sensor nodes on the sensor bus the ECU starts, watches and takes the "
-            "TPDO of, docs/canopen.md) takes:";
+  t.about =
+      "; CANopen sensor nodes on the sensor bus the ECU starts, watches and takes the "
+      "TPDO of, docs/canopen.md) takes:";
   t.rows = {
       required(number<S>(
           "node_id", 1, 127, kNone, "the sensor's node id (not canopen.node_id)",

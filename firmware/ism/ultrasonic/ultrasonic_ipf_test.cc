@@ -890,14 +890,14 @@ struct SceneFigures {
 /// figures of the HIL test on the map: the highest cell within 1 m of each object's surface
 /// and its distance to it, cells claiming occupancy (p >= 0.55) more than 0.25 m outside every
 /// surface, occupied cells within 0.15 m of one per metre.
-SceneFigures headland_drive(RangeModel model, std::uint64_t seed) {
+SceneFigures headland_drive(RangeModel model, std::uint64_t seed, double res) {
   const UltrasonicConfig c = headland_config(model, seed * 7919);
-  grid::GridSpec gs = spec();
-  gs.side_cells = 512;
+  grid::GridSpec gs = spec(res);
+  gs.side_cells = static_cast<std::int32_t>(std::llround(51.2 / res));
   grid::SemanticGrid g(gs);
   UltrasonicIpfIsm ism(c);
   auto patch = std::make_unique<grid::IsmPatch>();
-  ism.reserve(*patch, kRes);
+  ism.reserve(*patch, res);
   std::mt19937_64 noise(seed);
   std::normal_distribution<double> n01;
   const double yaw = kPi / 2;
@@ -924,9 +924,9 @@ SceneFigures headland_drive(RangeModel model, std::uint64_t seed) {
   }
   SceneFigures f;
   std::vector<std::pair<std::int16_t, double>> peak(kHeadland.size(), {0, 1.0});
-  for (std::int64_t j = std::llround(4.0 / kRes); j < std::llround(30.0 / kRes); ++j) {
-    for (std::int64_t i = std::llround(-6.0 / kRes); i < std::llround(6.0 / kRes); ++i) {
-      const double x = (i + 0.5) * kRes, y = (j + 0.5) * kRes;
+  for (std::int64_t j = std::llround(4.0 / res); j < std::llround(30.0 / res); ++j) {
+    for (std::int64_t i = std::llround(-6.0 / res); i < std::llround(6.0 / res); ++i) {
+      const double x = (i + 0.5) * res, y = (j + 0.5) * res;
       std::size_t o = 0;
       double dist = INFINITY;
       for (std::size_t q = 0; q < kHeadland.size(); ++q) {
@@ -935,28 +935,28 @@ SceneFigures headland_drive(RangeModel model, std::uint64_t seed) {
       }
       const std::int16_t l = g.log_odds(0, i, j);
       if (dist <= 1.0 && l > peak[o].first) peak[o] = {l, std::fabs(dist)};
-      if (l >= kClaimsOccupied && dist > 0.25) f.false_area_m2 += kRes * kRes;
+      if (l >= kClaimsOccupied && dist > 0.25) f.false_area_m2 += res * res;
       if (g.state(0, i, j) == grid::CellState::kOccupied && dist <= 0.15) f.converged_per_m += 1;
     }
   }
   for (const auto& [l, e] : peak) f.peak_error_m += e / static_cast<double>(peak.size());
-  f.converged_per_m /= 32.0;
+  f.converged_per_m /= 32.0 / (kRes * kRes / (res * res));  // in 0.1 m cells
   return f;
 }
 
-SceneFigures headland_figures(RangeModel model) {
+SceneFigures headland_figures(RangeModel model, double res = kRes) {
   constexpr int kSeeds = 20;
   SceneFigures mean;
   for (int seed = 1; seed <= kSeeds; ++seed) {
-    const SceneFigures f = headland_drive(model, static_cast<std::uint64_t>(seed));
+    const SceneFigures f = headland_drive(model, static_cast<std::uint64_t>(seed), res);
     mean.peak_error_m += f.peak_error_m / kSeeds;
     mean.false_area_m2 += f.false_area_m2 / kSeeds;
     mean.converged_per_m += f.converged_per_m / kSeeds;
   }
   std::printf(
-      "[ figure ] headland scene, %s, 20 seeds: peak error %.4f m, false occupied %.3f "
-      "m2, converged %.2f cells/m\n",
-      model == RangeModel::kFilter ? "filter" : "cone", mean.peak_error_m, mean.false_area_m2,
+      "[ figure ] headland scene, %s, %.3f m cells, 20 seeds: peak error %.4f m, false "
+      "occupied %.3f m2, converged %.2f cells/m\n",
+      model == RangeModel::kFilter ? "filter" : "cone", res, mean.peak_error_m, mean.false_area_m2,
       mean.converged_per_m);
   return mean;
 }
@@ -976,6 +976,22 @@ TEST(UltrasonicIpf, FilterConvergesOnTheHeadlandSceneWithLessFalseAreaThanTheCon
   EXPECT_GE(filter.converged_per_m, 1.0);
   EXPECT_LE(filter.false_area_m2, 0.85 * cone.false_area_m2);
   EXPECT_LE(filter.peak_error_m, cone.peak_error_m + 0.005);
+}
+
+// The same drives on finer cells, where the grid no longer hides where each model puts its
+// evidence: the filter's highest cell is nearer the surface than the cone model's, and more so
+// the finer the cells (measured 0.84x at 0.05 m, 0.60x at 0.025 m; 0.96x at 0.1 m above). The
+// cone model spreads each reading's mass over its arc, so on small cells its argmax wanders
+// along the arcs; the filter's particles gather where the readings agree. With the filter
+// replaced by the cone model both ratios are 1 and the test fails.
+TEST(UltrasonicIpf, OnFinerCellsTheFiltersPeakIsNearerTheSurfaceThanTheConeModels) {
+  for (const auto& [res, bound] : {std::pair{0.05, 0.9}, std::pair{0.025, 0.7}}) {
+    const SceneFigures cone = headland_figures(RangeModel::kCone, res);
+    const SceneFigures filter = headland_figures(RangeModel::kFilter, res);
+    std::printf("[ figure ] headland scene, %.3f m cells: filter / cone peak error %.2f\n", res,
+                filter.peak_error_m / cone.peak_error_m);
+    EXPECT_LE(filter.peak_error_m, bound * cone.peak_error_m) << res;
+  }
 }
 
 }  // namespace
