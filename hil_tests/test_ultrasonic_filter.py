@@ -45,11 +45,11 @@ def canopen_sensors() -> str:
         f"ultrasonic_sensor = {k}\n" for k in range(len(DEFAULT_MOUNTS)))
 
 
-def config(model: str, canopen: bool = False) -> str:
+def config(model: str, canopen: bool = False, resolution_m: float = RESOLUTION_M) -> str:
     return (canopen_sensors() if canopen else "") + f"""
 [grid]
-resolution_m = {RESOLUTION_M}
-size_cells = 512
+resolution_m = {resolution_m}
+size_cells = {512 if resolution_m >= RESOLUTION_M else 1024}
 [[grid.layers]]
 name = "processed"
 [[grid.layers]]
@@ -81,12 +81,28 @@ class Figures:
     free_share: float  # free cells between the right cone and the bales' faces
 
 
+_DRIVES: dict[tuple[str, int, bool, float], Figures] = {}
+"""Drives already made in this session: a later test reuses them (17 s each)."""
+
+
 def drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
           open_peer_bus: Callable[[], can.BusABC], tmp_path: Path,
-          canopen: bool = False) -> Figures:
-    """One drive; ``canopen``: the readings sent by CANopen distance sensors, one a mount."""
-    dump = tmp_path / f"grid-{model}-{seed}.bin"
-    d = start_daemon(config(model, canopen), extra_args=["--dump-grid", str(dump)])
+          canopen: bool = False, resolution_m: float = RESOLUTION_M) -> Figures:
+    """One drive (or its figures, if made before in this session); ``canopen``: the readings
+    sent by CANopen distance sensors, one a mount."""
+    key = (model, seed, canopen, resolution_m)
+    if key not in _DRIVES:
+        _DRIVES[key] = _drive(model, seed, start_daemon, open_peer_bus, tmp_path, canopen,
+                              resolution_m)
+    return _DRIVES[key]
+
+
+def _drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
+           open_peer_bus: Callable[[], can.BusABC], tmp_path: Path, canopen: bool,
+           resolution_m: float) -> Figures:
+    dump = tmp_path / f"grid-{model}-{seed}-{resolution_m}-{canopen}.bin"
+    d = start_daemon(config(model, canopen, resolution_m),
+                     extra_args=["--dump-grid", str(dump)])
     claimed(d)
     channel = {"interface": "udp_multicast", "channel": "239.74.163.3"}
     sensor = fgbus.open_bus(channel)
@@ -191,3 +207,4 @@ def test_canopen_distance_sensors_map_the_scene_as_the_reading_frames_do(
     assert canopen.peak_error_m <= frames.peak_error_m + 0.05
     assert canopen.false_area_m2 <= 1.5 * frames.false_area_m2 + 0.2
     assert canopen.free_share >= 0.9
+
