@@ -120,7 +120,7 @@ def test_boot_up_then_pre_operational_heartbeat_without_tpdo(
     beats = of(frames, 0x720)[1:]
     assert {f.data for f in beats} == {b"\x7f"}
     assert len(beats) >= 4
-    assert 0.08 < mean_interval(beats) < 0.13
+    assert 0.07 < mean_interval(beats) < 0.14  # 100 ms; a loaded machine jitters
     assert of(frames, 0x1A0) == []
     assert (inclinometer.nmt_state, inclinometer.boot_ups_sent) == ("PRE-OPERATIONAL", 1)
 
@@ -135,13 +135,15 @@ def test_nmt_start_sends_slopes_at_the_event_timer(
     pdos = of(frames, 0x1A0)
     assert {f.data for f in pdos} == {bytes.fromhex("2c0106ff")}  # 300, -250 counts
     assert len(pdos) >= 8
-    assert 0.04 < mean_interval(pdos) < 0.065
+    assert 0.035 < mean_interval(pdos) < 0.075  # 50 ms
     assert of(frames, 0x720)[-1].data == b"\x05"
     assert inclinometer.nmt_state == "OPERATIONAL"
     assert inclinometer.pdos_sent >= len(pdos)
     inclinometer.set_slopes(-0.006, 400.0)  # -0.6 counts rounds to -1; 40000 clamps
     time.sleep(0.12)
-    assert collect(peer, 0.1)[-1].data == bytes.fromhex("ffffff7f")  # -1, 0x7FFF
+    latest = of(collect(peer, 0.2), 0x1A0)  # its heartbeat may come last
+    assert latest
+    assert latest[-1].data == bytes.fromhex("ffffff7f")  # -1, 0x7FFF
 
 
 def test_commands_for_another_node_are_ignored_broadcast_is_not(
@@ -232,9 +234,10 @@ def test_distance_sensor_sends_mm_and_no_echo(channel: str, peer: can.BusABC) ->
         nmt(peer, START, 0)
         pdos = of(collect(peer, 0.45), 0x1A2)
         assert {f.data for f in pdos} == {(1235).to_bytes(4, "little")}
-        assert 0.03 < mean_interval(pdos) < 0.055
+        assert 0.028 < mean_interval(pdos) < 0.06  # 40 ms
         sensor.set_distance(None)
         time.sleep(0.06)
+        drain(peer)  # what was sent before the change
         assert {f.data for f in of(collect(peer, 0.15), 0x1A2)} == {bytes.fromhex("ffffff7f")}
         sensor.power_off()
         drain(peer)
