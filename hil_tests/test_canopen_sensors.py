@@ -50,10 +50,9 @@ def sensor_channel(request: pytest.FixtureRequest) -> dict[str, str]:
 
 
 @pytest.fixture
-def sensor_bus(sensor_channel: dict[str, str]) -> Iterator[can.BusABC]:
-    bus = fgbus.open_bus(sensor_channel)
-    yield bus
-    bus.shutdown()
+def sensor_bus(sensor_channel: dict[str, str]) -> can.BusABC:
+    """The inclinometer's own bus; closing the sensor shuts it."""
+    return fgbus.open_bus(sensor_channel)
 
 
 @pytest.fixture

@@ -108,10 +108,10 @@ def _drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
     sensor = fgbus.open_bus(channel)
     sim = Simulator(open_peer_bus(), time_scale=1.0, speed_mps=SPEED_MPS, sync_switches=False)
     cones = UltrasonicSimulator(None if canopen else sensor, scene=SCENE, seed=seed)
-    buses = [fgbus.open_bus(channel) for _ in range(len(DEFAULT_MOUNTS) if canopen else 0)]
-    nodes = [CanopenDistanceSensor(b, DISTANCE_NODE_ID + k,
+    # One bus a sensor, as each has its own controller; closing a sensor shuts its bus.
+    nodes = [CanopenDistanceSensor(fgbus.open_bus(channel), DISTANCE_NODE_ID + k,
                                    period_ms=round(cones.stream.period_s * 1000))
-             for k, b in enumerate(buses)]
+             for k in range(len(DEFAULT_MOUNTS) if canopen else 0)]
     if canopen:
         cones.sink = lambda r: nodes[r.sensor].set_distance(r.range_m)
     for node in nodes:
@@ -124,9 +124,8 @@ def _drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
         sim.stand(0.5)
     finally:
         cones.stop()
-        for node, bus in zip(nodes, buses, strict=True):
+        for node in nodes:
             node.close()
-            bus.shutdown()
         sensor.shutdown()
     assert d.stop() == 0
     if canopen:
