@@ -264,6 +264,15 @@ void SemanticGrid::write_log_odds(int layer, std::int64_t i, std::int64_t j, std
   tile_dirty_[u][tile_slot(floor_div(i, kTileSide), floor_div(j, kTileSide))] = 1;
 }
 
+void SemanticGrid::add_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t delta) {
+  if (!contains(i, j)) return;
+  const Thresholds& t = thresholds_[static_cast<std::size_t>(layer)];
+  const int v = logodds_[static_cast<std::size_t>(layer)][slot(i, j)] + delta;
+  write_log_odds(
+      layer, i, j,
+      static_cast<std::int16_t>(v < t.clamp_lo ? t.clamp_lo : (v > t.clamp_hi ? t.clamp_hi : v)));
+}
+
 void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j,
                                   const EvidenceCell& value) {
   const auto u = static_cast<std::size_t>(layer);

@@ -127,6 +127,11 @@ class SemanticGrid {
   /// rows + their cells / 8); no allocation.
   FuseResult fuse(const IsmPatch& patch);
 
+  /// Adds `delta` to log-odds cell (i, j) of the window, clamped to the layer's bounds, keeping
+  /// area counts and tile flags: a prior that arrived after its cell entered is one more term
+  /// of Eq. 1's sum. Cells outside the window are ignored. Constant time.
+  void add_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t delta);
+
   // ---- queries (constant time unless stated) ----
   std::int16_t log_odds(int layer, std::int64_t i, std::int64_t j) const {
     return logodds_[static_cast<std::size_t>(layer)][slot(i, j)];

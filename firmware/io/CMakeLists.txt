@@ -1,11 +1,12 @@
-# io: crash-safe persistence of the global processed-area map.
+# io: crash-safe persistence of the global processed-area map and the global tile store.
 find_package(Threads REQUIRED)
 
-fg_module(fg_io SOURCES crc32.cc file_ops.cc coverage_store.cc coverage_link.cc
+fg_module(fg_io SOURCES crc32.cc file_ops.cc coverage_store.cc coverage_link.cc tile_store.cc
+          global_map.cc
           DEPS fg_core fg_grid Threads::Threads)
 
 fg_test(fg_io_test SOURCES crc32_test.cc spsc_ring_test.cc coverage_store_test.cc
-        coverage_store_faults_test.cc coverage_link_test.cc coverage_store_archive_test.cc DEPS fg_io)
+        coverage_store_faults_test.cc coverage_link_test.cc coverage_store_archive_test.cc global_map_test.cc DEPS fg_io)
 # Own binary: it replaces malloc/new to count allocations in record_change and the writer.
 fg_test(fg_io_alloc_test SOURCES coverage_store_alloc_test.cc DEPS fg_io)
 

@@ -1,5 +1,6 @@
 #include "io/file_ops.h"
 
+#include <dirent.h>
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -84,6 +85,20 @@ int PosixFileOps::fsync_dir(const char* dir) {
   if (fd < 0) return fd;
   const int r = fsync(fd);
   ::close(fd);
+  return r;
+}
+
+int PosixFileOps::list_dir(const char* dir, ListVisit visit, void* ctx) {
+  DIR* d = ::opendir(dir);
+  if (d == nullptr) return -errno;
+  errno = 0;
+  while (const dirent* e = ::readdir(d)) {
+    if (e->d_name[0] == '.' && (e->d_name[1] == 0 || (e->d_name[1] == '.' && e->d_name[2] == 0)))
+      continue;
+    visit(ctx, e->d_name);
+  }
+  const int r = errno != 0 ? -errno : 0;
+  ::closedir(d);
   return r;
 }
 

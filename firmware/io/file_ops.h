@@ -1,4 +1,4 @@
-// The few POSIX file operations the coverage store uses, behind an interface so tests can
+// The few POSIX file operations the coverage and tile stores use, behind an interface so tests can
 // inject failing writes (disk full, EIO) without root or a full file system.
 #pragma once
 
@@ -36,6 +36,10 @@ class FileOps {
   /// stat / fstat: the identity of a path or an open descriptor.
   virtual int stat_id(const char* path, FileId& out) = 0;
   virtual int fstat_id(int fd, FileId& out) = 0;
+  /// Calls visit(ctx, name) for every entry of `dir` but "." and ".." (start-up: opendir may
+  /// allocate); 0 or -errno.
+  using ListVisit = void (*)(void* ctx, const char* name);
+  virtual int list_dir(const char* dir, ListVisit visit, void* ctx) = 0;
 };
 
 /// The real thing (retries EINTR).
@@ -54,6 +58,7 @@ class PosixFileOps : public FileOps {
   int fsync_dir(const char* dir) override;
   int stat_id(const char* path, FileId& out) override;
   int fstat_id(int fd, FileId& out) override;
+  int list_dir(const char* dir, ListVisit visit, void* ctx) override;
 };
 
 }  // namespace fg::io

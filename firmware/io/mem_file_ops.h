@@ -168,6 +168,15 @@ class MemFileOps final : public FileOps {
     out = {1, it->second->ino, 1};
     return 0;
   }
+  int list_dir(const char* dir, ListVisit visit, void* ctx) override {
+    if (dirs_.count(dir) == 0) return -ENOENT;
+    for (const std::string& name : list(dir)) visit(ctx, name.c_str());
+    for (const auto& [name, ino] : dirs_) {
+      if (!name.empty() && parent(name) == dir)
+        visit(ctx, name.substr(std::string(dir).size() + 1).c_str());
+    }
+    return 0;
+  }
   int fstat_id(int fd, FileId& out) override {
     Fd* f = find(fd);
     if (f == nullptr) return -EBADF;

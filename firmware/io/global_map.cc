@@ -1,0 +1,599 @@
+#include "io/global_map.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <thread>
+
+namespace fg::io {
+namespace {
+
+std::int32_t floor_to_i32(double v) { return static_cast<std::int32_t>(std::floor(v)); }
+
+/// Tiles per side a neighbourhood spans at most: the window's map-frame bounding box (any
+/// rotation: side x sqrt 2) plus the margins, one more for misalignment, two for hysteresis.
+std::int32_t tiles_spanned(const grid::GridSpec& g, double resolution_m, double margin_m) {
+  const double extent_m = g.side_cells * g.resolution_m * std::sqrt(2.0) + 2.0 * margin_m;
+  return static_cast<std::int32_t>(std::ceil(extent_m / (kMapTileSide * resolution_m))) + 3;
+}
+
+}  // namespace
+
+std::int32_t GlobalMap::table_side(const grid::GridSpec& grid, double resolution_m,
+                                   double margin_m) {
+  std::int32_t side = 1;
+  while (side < tiles_spanned(grid, resolution_m, margin_m)) side *= 2;
+  return side;
+}
+
+std::uint32_t GlobalMap::buffers_needed(const grid::GridSpec& grid, const TileStore::Config& store,
+                                        double margin_m, std::uint32_t max_requests_per_cycle) {
+  std::uint32_t n = 0;
+  for (int l = 0; l < store.layer_count; ++l) {
+    const auto t = static_cast<std::uint32_t>(
+        tiles_spanned(grid, store.layers[static_cast<std::size_t>(l)].resolution_m, margin_m));
+    n += 2 * t * t;
+  }
+  // Flush copies in flight: a cycle's requests, answered within a few cycles.
+  return n + 4 * max_requests_per_cycle;
+}
+
+GlobalMap::GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid& grid)
+    : config_(config), store_(store), grid_(grid), free_(new std::uint32_t[store.buffer_count()]) {
+  for (std::uint32_t b = store.buffer_count(); b > 0; --b) free_[free_count_++] = b - 1;
+  // probability8: q = 0 unknown, else p = (q - 1) / 254; bounds are the midpoints between
+  // neighbouring codes' log-odds, so encoding rounds to the nearest code.
+  p8_to_log_odds_[0] = 0;
+  for (int q = 1; q < 256; ++q)
+    p8_to_log_odds_[static_cast<std::size_t>(q)] =
+        q == 128 ? std::int16_t{0} : grid::to_log_odds((q - 1) / 254.0);
+  for (int q = 1; q < 255; ++q)
+    p8_bounds_[static_cast<std::size_t>(q - 1)] =
+        static_cast<std::int16_t>((p8_to_log_odds_[static_cast<std::size_t>(q)] +
+                                   p8_to_log_odds_[static_cast<std::size_t>(q + 1)]) /
+                                  2);
+  p8_bounds_[254] = 32767;
+  for (int k = 0; k < config_.layer_count; ++k) {
+    Layer& l = layers_[static_cast<std::size_t>(k)];
+    const TileStore::LayerConfig& sc = store.config().layers[static_cast<std::size_t>(k)];
+    l.config = config_.layers[static_cast<std::size_t>(k)];
+    l.encoding = sc.encoding;
+    l.resolution_m = sc.resolution_m;
+    l.side = table_side(grid.spec(), sc.resolution_m, config_.margin_m);
+    l.entries.reset(new Entry[static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side)]);
+    l.source = std::make_unique<Source>(*this, k);
+    grid.set_prior(l.config.grid_layer, l.source.get());
+  }
+}
+
+// ---- look-ups (constant time) -----------------------------------------------------------------
+
+GlobalMap::Entry& GlobalMap::slot(Layer& l, std::int32_t tx, std::int32_t ty) const {
+  const std::int32_t m = l.side - 1;
+  return l.entries[static_cast<std::size_t>(ty & m) * static_cast<std::size_t>(l.side) +
+                   static_cast<std::size_t>(tx & m)];
+}
+
+GlobalMap::Entry* GlobalMap::find(Layer& l, std::int32_t tx, std::int32_t ty) const {
+  Entry& e = slot(l, tx, ty);
+  return e.used && e.tx == tx && e.ty == ty ? &e : nullptr;
+}
+
+void GlobalMap::map_cell(const Layer& l, std::int64_t i, std::int64_t j, std::int64_t& gi,
+                         std::int64_t& gj) const {
+  const grid::Lattice& g = grid_.lattice();
+  const double lx = g.origin_x_m + (static_cast<double>(i) + 0.5) * g.resolution_m;
+  const double ly = g.origin_y_m + (static_cast<double>(j) + 0.5) * g.resolution_m;
+  gi = static_cast<std::int64_t>(std::floor((cos_ * lx - sin_ * ly + x_m_) / l.resolution_m));
+  gj = static_cast<std::int64_t>(std::floor((sin_ * lx + cos_ * ly + y_m_) / l.resolution_m));
+}
+
+std::int16_t GlobalMap::decode(const Layer& l, const std::uint8_t* payload, std::size_t k) const {
+  if (l.encoding == TileEncoding::kProbability8) return p8_to_log_odds_[payload[k]];
+  std::int16_t v;
+  std::memcpy(&v, payload + 2 * k, 2);
+  return v;
+}
+
+void GlobalMap::encode(const Layer& l, std::uint8_t* payload, std::size_t k, std::int16_t v) const {
+  if (l.encoding == TileEncoding::kProbability8) {
+    // Nearest code: the first q whose upper bound is >= v (8 steps).
+    const auto it = std::lower_bound(p8_bounds_.begin(), p8_bounds_.end(), v);
+    payload[k] =
+        v == 0 ? std::uint8_t{0} : static_cast<std::uint8_t>(1 + (it - p8_bounds_.begin()));
+    return;
+  }
+  std::memcpy(payload + 2 * k, &v, 2);
+}
+
+std::int16_t GlobalMap::entering_value(int layer, std::int64_t i, std::int64_t j) {
+  if (!valid_ || !store_.ready()) return 0;
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  std::int64_t gi = 0, gj = 0;
+  map_cell(l, i, j, gi, gj);
+  const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
+  const auto ty = static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide));
+  Entry* e = find(l, tx, ty);
+  // Not resident, still loading or awaiting its fill: unknown now, the fill adds the value.
+  if (e == nullptr || e->pending() || e->needs_fill) {
+    if (e != nullptr) e->needs_fill = true;
+    counters_.late_cells.inc();
+    return 0;
+  }
+  const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
+                                          (gi - std::int64_t{tx} * kMapTileSide));
+  if (e->seen_buf != kNone) {
+    const std::int16_t v = decode(l, store_.buffer(e->seen_buf).payload(), k);
+    if (v != 0) return v;
+  }
+  return e->prior_buf != kNone ? decode(l, store_.buffer(e->prior_buf).payload(), k)
+                               : std::int16_t{0};
+}
+
+void GlobalMap::store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v,
+                            bool leaving) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  if (!l.config.write) return;
+  if (!valid_ || !store_.ready()) {
+    if (leaving && v != 0) counters_.unplaced_cells.inc();
+    return;
+  }
+  std::int64_t gi = 0, gj = 0;
+  map_cell(l, i, j, gi, gj);
+  const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
+  const auto ty = static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide));
+  Entry* e = find(l, tx, ty);
+  if (e == nullptr || e->pending() || e->seen_failed || e->seen_buf == kNone) {
+    if (leaving && v != 0) counters_.lost_cells.inc();
+    return;
+  }
+  const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
+                                          (gi - std::int64_t{tx} * kMapTileSide));
+  std::uint8_t* seen = store_.buffer(e->seen_buf).payload();
+  if (e->needs_fill) {
+    // The cell never got its entering value (the fill has not run): add it here, as the fill
+    // would have.
+    std::int16_t before = decode(l, seen, k);
+    if (before == 0 && e->prior_buf != kNone)
+      before = decode(l, store_.buffer(e->prior_buf).payload(), k);
+    const int sum = std::clamp(v + before, -32767, 32767);
+    v = static_cast<std::int16_t>(sum);
+  }
+  const std::size_t bytes = l.encoding == TileEncoding::kProbability8 ? 1 : 2;
+  std::array<std::uint8_t, 2> old{};
+  std::memcpy(old.data(), seen + k * bytes, bytes);
+  encode(l, seen, k, v);
+  if (std::memcmp(old.data(), seen + k * bytes, bytes) == 0) return;
+  if (!e->dirty) e->dirty_since_us = now_us_;
+  e->dirty = true;
+}
+
+std::int16_t GlobalMap::Source::prior_log_odds(std::int64_t i, std::int64_t j) const {
+  return map_.entering_value(layer_, i, j);
+}
+void GlobalMap::Source::prior_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                                  std::int16_t* out) const {
+  for (std::uint32_t k = 0; k < n; ++k)
+    out[k] = map_.entering_value(layer_, i + static_cast<std::int64_t>(k), j);
+}
+void GlobalMap::Source::fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) {
+  map_.store_value(layer_, i, j, log_odds, true);
+}
+void GlobalMap::Source::fold_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                                 const std::int16_t* values) {
+  for (std::uint32_t k = 0; k < n; ++k)
+    map_.store_value(layer_, i + static_cast<std::int64_t>(k), j, values[k], true);
+}
+
+// ---- the frame ----------------------------------------------------------------------------------
+
+void GlobalMap::set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid) {
+  valid_ = valid;
+  if (yaw_rad != yaw_rad_) {
+    yaw_rad_ = yaw_rad;
+    cos_ = std::cos(yaw_rad);
+    sin_ = std::sin(yaw_rad);
+  }
+  x_m_ = x_m;
+  y_m_ = y_m;
+}
+
+// ---- the cycle
+// ------------------------------------------------------------------------------------
+
+std::uint32_t GlobalMap::take_buffer() { return free_count_ == 0 ? kNone : free_[--free_count_]; }
+void GlobalMap::give_buffer(std::uint32_t b) { free_[free_count_++] = b; }
+
+void GlobalMap::blank_seen(int layer, Entry& e) {
+  const Layer& l = layers_[static_cast<std::size_t>(layer)];
+  std::memset(store_.buffer(e.seen_buf).payload(), 0, payload_bytes(l.encoding));
+}
+
+void GlobalMap::step(core::TimeUs now_us) {
+  now_us_ = now_us;
+  requests_this_cycle_ = 0;
+  fill_cells_this_cycle_ = 0;
+  if (!store_.ready()) return;
+  take_answers(now_us);
+  if (!valid_) return;  // the window cannot be placed: residency stays as it was
+  const grid::Lattice& g = grid_.lattice();
+  const double c = (static_cast<double>(grid_.window_i0()) + grid_.side() / 2.0) * g.resolution_m;
+  const double d = (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
+  machine_x_m_ = cos_ * (g.origin_x_m + c) - sin_ * (g.origin_y_m + d) + x_m_;
+  machine_y_m_ = sin_ * (g.origin_x_m + c) + cos_ * (g.origin_y_m + d) + y_m_;
+  for (int k = 0; k < config_.layer_count; ++k) {
+    update_neighbourhood(k);
+    Layer& l = layers_[static_cast<std::size_t>(k)];
+    if (l.config.write) sweep(k, config_.sweep_rows_per_cycle);
+    flush(k, now_us);
+    const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+    for (std::size_t s = 0; s < n && fill_cells_this_cycle_ < config_.fill_cells_per_cycle; ++s) {
+      Entry& e = l.entries[s];
+      if (e.used && e.needs_fill && !e.pending()) fill(k, e);
+    }
+  }
+}
+
+void GlobalMap::take_answers(core::TimeUs now_us) {
+  TileStore::Done done;
+  while (store_.poll(done)) {
+    --outstanding_;
+    const TileStore::Request& r = done.request;
+    Layer& l = layers_[r.layer];
+    if (r.op == TileStore::Op::kRemove) continue;
+    if (r.op == TileStore::Op::kWrite) {
+      give_buffer(r.buffer);
+      if (done.result == TileStore::Result::kOk) {
+        counters_.tiles_written.inc();
+      } else {
+        counters_.store_errors.inc();
+        // Still resident: write it again at the next flush.
+        if (Entry* e = find(l, r.tx, r.ty); e != nullptr && !e->dirty) {
+          e->dirty = true;
+          e->dirty_since_us = now_us;
+        }
+      }
+      continue;
+    }
+    Entry* e = find(l, r.tx, r.ty);
+    const bool prior = r.kind == TileKind::kPrior;
+    if (e == nullptr || (prior ? e->prior_buf : e->seen_buf) != r.buffer ||
+        !(prior ? e->prior_pending : e->seen_pending)) {
+      give_buffer(r.buffer);  // evicted while it was loading
+      continue;
+    }
+    (prior ? e->prior_pending : e->seen_pending) = false;
+    const bool gone = done.result == TileStore::Result::kMissing ||
+                      done.result == TileStore::Result::kCorrupt ||
+                      done.result == TileStore::Result::kForeign;
+    if (done.result == TileStore::Result::kOk) {
+      counters_.tiles_loaded.inc();
+    } else if (done.result == TileStore::Result::kError) {
+      counters_.store_errors.inc();
+    }
+    if (gone) store_.index(r.layer, r.kind).erase(r.tx, r.ty);
+    if (prior) {
+      if (done.result != TileStore::Result::kOk) {
+        give_buffer(e->prior_buf);
+        e->prior_buf = kNone;
+      }
+    } else if (gone) {
+      blank_seen(r.layer, *e);  // set aside by the store: the tile starts empty
+    } else if (done.result == TileStore::Result::kError) {
+      e->seen_failed = true;  // never written over: the file may still be good
+    }
+  }
+}
+
+void GlobalMap::sweep(int layer, std::uint32_t rows) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const int g = l.config.grid_layer;
+  for (std::uint32_t r = 0; r < rows; ++r) {
+    const std::int64_t j = grid_.window_j0() + l.sweep_row;
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
+      // A tile awaiting its fill is left alone: its cells still lack their entering value.
+      std::int64_t gi = 0, gj = 0;
+      map_cell(l, i, j, gi, gj);
+      const Entry* e = find(l, static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide)),
+                            static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide)));
+      if (e == nullptr || e->needs_fill) continue;
+      store_value(layer, i, j, grid_.log_odds(g, i, j), false);
+    }
+    l.sweep_row = (l.sweep_row + 1) % grid_.side();
+  }
+}
+
+bool GlobalMap::tile_touches_window(const Layer& l, std::int32_t tx, std::int32_t ty) const {
+  // The tile's map rectangle against the window's map-frame bounding box.
+  const grid::Lattice& g = grid_.lattice();
+  const double tile_m = kMapTileSide * l.resolution_m;
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (int c = 0; c < 4; ++c) {
+    const double lx =
+        g.origin_x_m +
+        static_cast<double>(grid_.window_i0() + ((c & 1) != 0 ? grid_.side() : 0)) * g.resolution_m;
+    const double ly =
+        g.origin_y_m +
+        static_cast<double>(grid_.window_j0() + ((c & 2) != 0 ? grid_.side() : 0)) * g.resolution_m;
+    const double x = cos_ * lx - sin_ * ly + x_m_;
+    const double y = sin_ * lx + cos_ * ly + y_m_;
+    minx = std::min(minx, x);
+    maxx = std::max(maxx, x);
+    miny = std::min(miny, y);
+    maxy = std::max(maxy, y);
+  }
+  return (tx + 1) * tile_m > minx && tx * tile_m < maxx && (ty + 1) * tile_m > miny &&
+         ty * tile_m < maxy;
+}
+
+void GlobalMap::update_neighbourhood(int layer) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const grid::Lattice& g = grid_.lattice();
+  const double tile_m = kMapTileSide * l.resolution_m;
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (int c = 0; c < 4; ++c) {
+    const double lx =
+        g.origin_x_m +
+        static_cast<double>(grid_.window_i0() + ((c & 1) != 0 ? grid_.side() : 0)) * g.resolution_m;
+    const double ly =
+        g.origin_y_m +
+        static_cast<double>(grid_.window_j0() + ((c & 2) != 0 ? grid_.side() : 0)) * g.resolution_m;
+    const double x = cos_ * lx - sin_ * ly + x_m_;
+    const double y = sin_ * lx + cos_ * ly + y_m_;
+    minx = std::min(minx, x);
+    maxx = std::max(maxx, x);
+    miny = std::min(miny, y);
+    maxy = std::max(maxy, y);
+  }
+  l.tx0 = floor_to_i32((minx - config_.margin_m) / tile_m);
+  l.tx1 = floor_to_i32((maxx + config_.margin_m) / tile_m);
+  l.ty0 = floor_to_i32((miny - config_.margin_m) / tile_m);
+  l.ty1 = floor_to_i32((maxy + config_.margin_m) / tile_m);
+  // Evict first, so that a jump frees the slots and buffers the new place needs.
+  const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+  for (std::size_t s = 0; s < n; ++s) {
+    Entry& e = l.entries[s];
+    if (e.used && (e.tx < l.tx0 - 1 || e.tx > l.tx1 + 1 || e.ty < l.ty0 - 1 || e.ty > l.ty1 + 1))
+      evict(layer, e);
+  }
+  for (std::int32_t ty = l.ty0; ty <= l.ty1; ++ty)
+    for (std::int32_t tx = l.tx0; tx <= l.tx1; ++tx)
+      if (find(l, tx, ty) == nullptr) admit(layer, tx, ty);
+}
+
+void GlobalMap::evict(int layer, Entry& e) {
+  if (e.dirty && !e.seen_pending && !e.seen_failed) {
+    if (requests_this_cycle_ >= config_.max_requests_per_cycle) return;  // next cycle
+    e.dirty = false;
+    if (write_tile(layer, e, e.seen_buf)) {
+      e.seen_buf = kNone;  // the store's until it answers
+    } else if (e.dirty) {
+      return;  // the ring is full: it stays resident, evicted next cycle
+    }          // else refused at the disk budget: dropped (counted)
+  }
+  // A buffer still loading is the store's: its answer finds no entry and frees it.
+  if (e.prior_buf != kNone && !e.prior_pending) give_buffer(e.prior_buf);
+  if (e.seen_buf != kNone && !e.seen_pending) give_buffer(e.seen_buf);
+  e = Entry{};
+}
+
+void GlobalMap::admit(int layer, std::int32_t tx, std::int32_t ty) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  Entry& e = slot(l, tx, ty);
+  if (e.used) return;  // its slot still holds a tile being evicted: next cycle
+  const bool has_prior = store_.index(layer, TileKind::kPrior).contains(tx, ty);
+  const bool has_seen = l.config.write && store_.index(layer, TileKind::kSeen).contains(tx, ty);
+  const std::uint32_t loads = (has_prior ? 1u : 0u) + (has_seen ? 1u : 0u);
+  const std::uint32_t buffers = (has_prior ? 1u : 0u) + (l.config.write ? 1u : 0u);
+  if (requests_this_cycle_ + loads > config_.max_requests_per_cycle ||
+      store_.request_room() < loads)
+    return;  // next cycle
+  if (free_count_ < buffers) {
+    counters_.buffer_shortages.inc();
+    return;
+  }
+  e = Entry{};
+  e.tx = tx;
+  e.ty = ty;
+  e.used = true;
+  if (has_prior) {
+    e.prior_buf = take_buffer();
+    store_.submit({TileStore::Op::kLoad, static_cast<std::uint8_t>(layer), TileKind::kPrior, tx, ty,
+                   e.prior_buf});
+    e.prior_pending = true;
+  }
+  if (l.config.write) {
+    e.seen_buf = take_buffer();
+    if (has_seen) {
+      store_.submit({TileStore::Op::kLoad, static_cast<std::uint8_t>(layer), TileKind::kSeen, tx,
+                     ty, e.seen_buf});
+      e.seen_pending = true;
+    } else {
+      blank_seen(layer, e);
+    }
+  }
+  outstanding_ += loads;
+  requests_this_cycle_ += loads;
+  // Window cells in this tile entered while it was not resident: they get their value when it
+  // is loaded. A tile without files has nothing to add.
+  e.needs_fill = loads != 0 && tile_touches_window(l, tx, ty);
+}
+
+bool GlobalMap::write_tile(int layer, Entry& e, std::uint32_t buffer) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  TileStore::Index& index = store_.index(layer, TileKind::kSeen);
+  if (!index.contains(e.tx, e.ty)) {
+    if (index.size() >= index.max_tiles() && !(l.config.cache && make_room(layer))) {
+      counters_.budget_refusals.inc();
+      return false;
+    }
+  }
+  write_tile_header(store_.buffer(buffer), l.encoding, TileKind::kSeen, l.resolution_m, e.tx, e.ty,
+                    store_.datum(), store_.layer_crc(layer), ++sequence_);
+  if (!store_.submit({TileStore::Op::kWrite, static_cast<std::uint8_t>(layer), TileKind::kSeen,
+                      e.tx, e.ty, buffer})) {
+    e.dirty = true;
+    return false;
+  }
+  index.insert(e.tx, e.ty);
+  ++outstanding_;
+  ++requests_this_cycle_;
+  return true;
+}
+
+bool GlobalMap::make_room(int layer) {
+  // The stored tile farthest from the machine is the one least likely to be needed soon.
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  TileStore::Index& index = store_.index(layer, TileKind::kSeen);
+  const double tile_m = kMapTileSide * l.resolution_m;
+  double best = -1.0;
+  std::int32_t bx = 0, by = 0;
+  index.for_each([&](std::int32_t tx, std::int32_t ty) {
+    if (find(l, tx, ty) != nullptr) return;  // resident: in use
+    const double dx = (tx + 0.5) * tile_m - machine_x_m_;
+    const double dy = (ty + 0.5) * tile_m - machine_y_m_;
+    if (dx * dx + dy * dy > best) {
+      best = dx * dx + dy * dy;
+      bx = tx;
+      by = ty;
+    }
+  });
+  if (best < 0.0) return false;
+  if (!store_.submit(
+          {TileStore::Op::kRemove, static_cast<std::uint8_t>(layer), TileKind::kSeen, bx, by, 0}))
+    return false;
+  index.erase(bx, by);
+  ++outstanding_;
+  ++requests_this_cycle_;
+  counters_.cache_evictions.inc();
+  return true;
+}
+
+void GlobalMap::flush(int layer, core::TimeUs now_us) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+  for (std::size_t s = 0; s < n; ++s) {
+    Entry& e = l.entries[s];
+    if (!e.used || !e.dirty || e.seen_pending || e.seen_failed) continue;
+    if (now_us - e.dirty_since_us < config_.flush_interval_us) continue;
+    if (requests_this_cycle_ >= config_.max_requests_per_cycle) return;
+    // A copy goes to the store; the resident tile stays writable for the cycle.
+    const std::uint32_t b = take_buffer();
+    if (b == kNone) {
+      counters_.buffer_shortages.inc();
+      return;
+    }
+    std::memcpy(store_.buffer(b).payload(), store_.buffer(e.seen_buf).payload(),
+                payload_bytes(l.encoding));
+    e.dirty = false;
+    if (!write_tile(layer, e, b)) give_buffer(b);
+  }
+}
+
+void GlobalMap::fill(int layer, Entry& e) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const grid::Lattice& g = grid_.lattice();
+  // The tile's rectangle in the local frame (local = R^T (map - t)), clipped to the window.
+  const double tile_m = kMapTileSide * l.resolution_m;
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (int c = 0; c < 4; ++c) {
+    const double mx = (e.tx + ((c & 1) != 0 ? 1 : 0)) * tile_m - x_m_;
+    const double my = (e.ty + ((c & 2) != 0 ? 1 : 0)) * tile_m - y_m_;
+    const double x = cos_ * mx + sin_ * my;
+    const double y = -sin_ * mx + cos_ * my;
+    minx = std::min(minx, x);
+    maxx = std::max(maxx, x);
+    miny = std::min(miny, y);
+    maxy = std::max(maxy, y);
+  }
+  const std::int64_t i0 = std::max<std::int64_t>(
+      grid_.window_i0(),
+      static_cast<std::int64_t>(std::floor((minx - g.origin_x_m) / g.resolution_m)));
+  const std::int64_t i1 = std::min<std::int64_t>(
+      grid_.window_i0() + grid_.side() - 1,
+      static_cast<std::int64_t>(std::floor((maxx - g.origin_x_m) / g.resolution_m)));
+  const std::int64_t j0 = std::max<std::int64_t>(
+      grid_.window_j0(),
+      static_cast<std::int64_t>(std::floor((miny - g.origin_y_m) / g.resolution_m)));
+  const std::int64_t j1 = std::min<std::int64_t>(
+      grid_.window_j0() + grid_.side() - 1,
+      static_cast<std::int64_t>(std::floor((maxy - g.origin_y_m) / g.resolution_m)));
+  e.needs_fill = false;
+  counters_.late_tiles.inc();
+  if (i1 < i0 || j1 < j0) return;
+  fill_cells_this_cycle_ += static_cast<std::uint32_t>((i1 - i0 + 1) * (j1 - j0 + 1));
+  const std::uint8_t* seen = e.seen_buf != kNone ? store_.buffer(e.seen_buf).payload() : nullptr;
+  const std::uint8_t* prior = e.prior_buf != kNone ? store_.buffer(e.prior_buf).payload() : nullptr;
+  for (std::int64_t j = j0; j <= j1; ++j) {
+    for (std::int64_t i = i0; i <= i1; ++i) {
+      std::int64_t gi = 0, gj = 0;
+      map_cell(l, i, j, gi, gj);
+      if (grid::floor_div(gi, kMapTileSide) != e.tx || grid::floor_div(gj, kMapTileSide) != e.ty)
+        continue;
+      const auto k =
+          static_cast<std::size_t>((gj - std::int64_t{e.ty} * kMapTileSide) * kMapTileSide +
+                                   (gi - std::int64_t{e.tx} * kMapTileSide));
+      std::int16_t v = seen != nullptr ? decode(l, seen, k) : std::int16_t{0};
+      if (v == 0 && prior != nullptr) v = decode(l, prior, k);
+      if (v != 0) grid_.add_log_odds(l.config.grid_layer, i, j, v);
+    }
+  }
+}
+
+bool GlobalMap::finish(core::TimeUs timeout_us) {
+  bool ok = true;
+  if (store_.ready()) {
+    const std::uint32_t errors_before = counters_.store_errors.value();
+    const std::uint32_t refusals_before = counters_.budget_refusals.value();
+    for (int k = 0; k < config_.layer_count; ++k) {
+      Layer& l = layers_[static_cast<std::size_t>(k)];
+      // The window's cells first: they have not left, so no tile holds them yet.
+      if (valid_ && l.config.write) sweep(k, static_cast<std::uint32_t>(grid_.side()));
+      const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+      for (std::size_t s = 0; s < n; ++s) {
+        Entry& e = l.entries[s];
+        if (!e.used || !e.dirty || e.seen_pending || e.seen_failed) continue;
+        // The resident buffer itself: nothing writes it any more. A full ring drains first.
+        for (;;) {
+          e.dirty = false;
+          if (write_tile(k, e, e.seen_buf)) {
+            e.seen_buf = kNone;  // the store's now
+            break;
+          }
+          if (!e.dirty) break;  // refused at the disk budget (counted)
+          take_answers(now_us_);
+          std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        }
+      }
+    }
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::microseconds(timeout_us);
+    while (outstanding_ != 0 && std::chrono::steady_clock::now() < deadline) {
+      take_answers(now_us_);
+      if (outstanding_ != 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ok = outstanding_ == 0 && counters_.store_errors.value() == errors_before &&
+         counters_.budget_refusals.value() == refusals_before;
+  }
+  store_.stop();
+  return ok;
+}
+
+std::uint32_t GlobalMap::resident_tiles(int layer) const {
+  const Layer& l = layers_[static_cast<std::size_t>(layer)];
+  std::uint32_t n = 0;
+  for (std::size_t s = 0; s < static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+       ++s)
+    n += l.entries[s].used ? 1u : 0u;
+  return n;
+}
+
+std::uint32_t GlobalMap::prior_tiles(int layer) const {
+  const Layer& l = layers_[static_cast<std::size_t>(layer)];
+  std::uint32_t n = 0;
+  for (std::size_t s = 0; s < static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
+       ++s)
+    n += l.entries[s].used && l.entries[s].prior_buf != kNone ? 1u : 0u;
+  return n;
+}
+
+}  // namespace fg::io

@@ -1,0 +1,184 @@
+// The cycle's side of the global map: the global log-odds layers of the local grid, backed by
+// the tile store (docs/maps.md).
+//
+// Each global layer's PriorSource answers, for a cell entering the window, the value of the map
+// cell under its centre (map <- local, like the coverage prior): what the ECU saw there ("seen"
+// tile) if it saw anything, else the imported prior, else unknown. A cell leaving the window is
+// written into its seen tile (layers the ECU writes). Both are constant-time look-ups in
+// resident tiles: a direct-mapped table of the tiles around the window (its map-frame bounding
+// box plus a margin), kept by step() once a cycle:
+//   - tiles leaving the neighbourhood (plus one tile of hysteresis) are evicted: a changed seen
+//     tile is handed to the store for writing with its own buffer;
+//   - tiles entering it are made resident: an existing file is loaded by the store; a tile with
+//     no file starts empty at once;
+//   - the window's own cells are copied into their seen tiles, sweep_rows_per_cycle rows a
+//     cycle (a lap of the window every side / rows cycles), and a seen tile changed for longer
+//     than the flush interval is copied and written: a power cut loses at most a lap plus a
+//     flush interval plus one storage poll of what the machine saw;
+//   - answers are taken: a tile whose cells entered the window before it was loaded ("late",
+//     counted) is filled then: its entering value is added to each of those cells (they held
+//     unknown plus live evidence, so the sum is Eq. 1 with the prior as one more term).
+// Disk use is bounded per layer (max_tiles): at the bound a cache layer removes the stored
+// tile farthest from the machine; any other layer refuses the new tile (counted: its cells
+// are kept only while they are in the window).
+//
+// Fixed memory (all tables and the store's buffers at construction); step() is bounded by the
+// table size plus max_requests_per_cycle requests and fill_cells_per_cycle filled cells.
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <memory>
+
+#include "core/clock.h"
+#include "core/counter.h"
+#include "grid/semantic_grid.h"
+#include "io/tile_store.h"
+
+namespace fg::io {
+
+class GlobalMap {
+ public:
+  struct LayerConfig {
+    int grid_layer = -1;  ///< a log-odds layer of the grid
+    bool write = true;    ///< the ECU writes what it saw (seen tiles); false: prior only
+    bool cache = false;   ///< at max_tiles, remove the farthest stored tile instead of refusing
+  };
+  struct Config {
+    int layer_count = 0;  ///< the store's layers, in the same order
+    std::array<LayerConfig, kMaxGlobalLayers> layers{};
+    double margin_m = 10.0;                     ///< tiles loaded this far beyond the window
+    core::TimeUs flush_interval_us = 500'000;   ///< a changed tile is written at least this often
+    std::uint32_t sweep_rows_per_cycle = 8;     ///< window rows copied into their tiles a cycle
+    std::uint32_t max_requests_per_cycle = 32;  ///< loads + writes handed over per cycle
+    std::uint32_t fill_cells_per_cycle = 1u << 16;  ///< late tiles' cells filled per cycle
+  };
+  struct Counters {
+    core::Counter tiles_loaded;    ///< loads answered with a tile
+    core::Counter tiles_written;   ///< writes answered done
+    core::Counter late_tiles;      ///< tiles filled after their cells had entered
+    core::Counter late_cells;      ///< cells entered before their tile was resident
+    core::Counter lost_cells;      ///< cells that left unwritten (no tile, failed tile)
+    core::Counter unplaced_cells;  ///< cells that left while the frame was not anchored
+    core::Counter buffer_shortages;
+    core::Counter budget_refusals;  ///< new tiles refused at max_tiles (not a cache layer)
+    core::Counter cache_evictions;  ///< stored tiles removed to make room (cache layers)
+    core::Counter store_errors;     ///< loads or writes the store answered with an error
+  };
+
+  /// Tiles per side the resident table needs for `grid` and `margin_m` at `resolution_m`.
+  static std::int32_t table_side(const grid::GridSpec& grid, double resolution_m, double margin_m);
+  /// Tile buffers the store needs for these layers (two per resident tile, plus staging).
+  static std::uint32_t buffers_needed(const grid::GridSpec& grid, const TileStore::Config& store,
+                                      double margin_m, std::uint32_t max_requests_per_cycle);
+
+  /// Attaches a prior to each global layer of `grid` (start-up; allocates the tables). The
+  /// store must have buffers_needed() buffers and must outlive this.
+  GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid& grid);
+
+  /// map <- local frame (as CoveragePrior); `valid` false: priors unknown, nothing written.
+  void set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid);
+  /// The map datum is known (the store opens once). Constant time.
+  void set_datum(const TileDatum& datum) { store_.open(datum); }
+  /// Once a cycle, after the window has moved. Bounded (see the file comment).
+  void step(core::TimeUs now_us);
+  /// Stop: writes every changed resident tile and waits (up to timeout) until the store has
+  /// answered everything; then stops the store. False if something was left unwritten.
+  bool finish(core::TimeUs timeout_us);
+
+  const Counters& counters() const { return counters_; }
+  int layer_count() const { return config_.layer_count; }
+  /// Resident tiles of a layer and, of them, those holding a prior.
+  std::uint32_t resident_tiles(int layer) const;
+  std::uint32_t prior_tiles(int layer) const;
+  /// Requests handed to the store and not answered yet.
+  std::uint32_t outstanding() const { return outstanding_; }
+
+ private:
+  static constexpr std::uint32_t kNone = 0xFFFFFFFFu;
+  struct Entry {
+    std::int32_t tx = 0, ty = 0;
+    bool used = false;
+    bool needs_fill = false;  ///< cells entered before the tile was resident
+    bool dirty = false;
+    bool seen_failed = false;    ///< the seen tile could not be read: never written over
+    bool prior_pending = false;  ///< its load is the store's
+    bool seen_pending = false;
+    bool pending() const { return prior_pending || seen_pending; }
+    std::uint32_t prior_buf = kNone;
+    std::uint32_t seen_buf = kNone;
+    core::TimeUs dirty_since_us = 0;
+  };
+  class Source final : public grid::PriorSource {
+   public:
+    Source(GlobalMap& map, int layer) : map_(map), layer_(layer) {}
+    std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const override;
+    void prior_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                   std::int16_t* out) const override;
+    void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) override;
+    void fold_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                  const std::int16_t* values) override;
+
+   private:
+    GlobalMap& map_;
+    int layer_;
+  };
+  struct Layer {
+    LayerConfig config;
+    TileEncoding encoding = TileEncoding::kProbability8;
+    double resolution_m = 0.1;
+    std::int32_t side = 0;  ///< table side (power of two)
+    std::unique_ptr<Entry[]> entries;
+    std::unique_ptr<Source> source;
+    std::int32_t tx0 = 0, ty0 = 0, tx1 = -1, ty1 = -1;  ///< the neighbourhood (tiles)
+    std::int32_t sweep_row = 0;  ///< the next window row (0 .. side - 1) the sweep copies
+  };
+
+  Entry* find(Layer& l, std::int32_t tx, std::int32_t ty) const;
+  Entry& slot(Layer& l, std::int32_t tx, std::int32_t ty) const;
+  /// Map cell under local cell (i, j)'s centre at the layer's resolution.
+  void map_cell(const Layer& l, std::int64_t i, std::int64_t j, std::int64_t& gi,
+                std::int64_t& gj) const;
+  std::int16_t entering_value(int layer, std::int64_t i, std::int64_t j);
+  /// Writes cell (i, j)'s value into its seen tile. `leaving`: the cell leaves the window (a
+  /// cell that cannot be written is lost, counted); else it is the sweep's copy.
+  void store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v, bool leaving);
+  /// Copies `rows` window rows from the layer's cursor into their tiles. O(rows x side).
+  void sweep(int layer, std::uint32_t rows);
+  std::int16_t decode(const Layer& l, const std::uint8_t* payload, std::size_t k) const;
+  void encode(const Layer& l, std::uint8_t* payload, std::size_t k, std::int16_t v) const;
+  void take_answers(core::TimeUs now_us);
+  void update_neighbourhood(int layer);
+  void evict(int layer, Entry& e);
+  void admit(int layer, std::int32_t tx, std::int32_t ty);
+  void flush(int layer, core::TimeUs now_us);
+  /// Hands a seen tile to the store for writing (buffer = the image). False if refused.
+  bool write_tile(int layer, Entry& e, std::uint32_t buffer);
+  bool make_room(int layer);
+  void fill(int layer, Entry& e);
+  bool tile_touches_window(const Layer& l, std::int32_t tx, std::int32_t ty) const;
+  std::uint32_t take_buffer();
+  void give_buffer(std::uint32_t b);
+  void blank_seen(int layer, Entry& e);
+
+  Config config_;
+  TileStore& store_;
+  grid::SemanticGrid& grid_;
+  std::array<Layer, kMaxGlobalLayers> layers_{};
+  std::unique_ptr<std::uint32_t[]> free_;  ///< free buffer indices (a stack)
+  std::uint32_t free_count_ = 0;
+  std::uint32_t outstanding_ = 0;
+  std::uint32_t requests_this_cycle_ = 0;
+  std::uint32_t fill_cells_this_cycle_ = 0;
+  std::uint64_t sequence_ = 0;
+  core::TimeUs now_us_ = 0;
+  bool valid_ = false;
+  double x_m_ = 0.0, y_m_ = 0.0, yaw_rad_ = 0.0, cos_ = 1.0, sin_ = 0.0;
+  double machine_x_m_ = 0.0, machine_y_m_ = 0.0;  ///< the window's centre in the map frame
+  std::array<std::int16_t, 256> p8_to_log_odds_{};
+  std::array<std::int16_t, 255> p8_bounds_{};  ///< log-odds between q and q + 1 (q = 1..255)
+  Counters counters_;
+};
+
+}  // namespace fg::io

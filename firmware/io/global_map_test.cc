@@ -1,0 +1,378 @@
+// The global map: tiles written as the window leaves them and read as it comes back, priors
+// entering the grid, a late tile filled, corrupt and foreign tiles set aside, the disk budget.
+#include "io/global_map.h"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <random>
+#include <set>
+#include <thread>
+
+#include "io/crc32.h"
+#include "io/store_test_support.h"
+
+namespace fg::io {
+namespace {
+
+using testing::TempDir;
+
+constexpr TileDatum kDatum{52.1, 8.6, 90.0};
+
+grid::GridSpec grid_spec() {
+  grid::GridSpec g;
+  g.resolution_m = 0.1;
+  g.side_cells = 64;  // 6.4 m window
+  g.layer_count = 2;
+  g.layers[0].name = "obstacle";
+  g.layers[1].name = "crop";
+  return g;
+}
+
+TileStore::Config store_config(const std::string& dir, TileEncoding encoding) {
+  TileStore::Config c;
+  c.state_dir = dir;
+  c.layer_count = 2;
+  c.layers[0] = {"obstacle", 0.1, encoding, 64};
+  c.layers[1] = {"crop", 0.1, encoding, 64};
+  c.poll_period_us = 1'000;
+  return c;
+}
+
+GlobalMap::Config map_config() {
+  GlobalMap::Config c;
+  c.layer_count = 2;
+  c.layers[0] = {0, true, false};
+  c.layers[1] = {1, false, false};  // prior only
+  c.margin_m = 2.0;
+  c.flush_interval_us = 1'000'000;
+  return c;
+}
+
+/// One rig: a grid, a store over `dir` and the global map, anchored at (x, y, yaw).
+struct Rig {
+  Rig(const std::string& dir, TileEncoding encoding, double x = 0.37, double y = -0.21,
+      double yaw = 0.0, const TileDatum& datum = kDatum, GlobalMap::Config mc = map_config())
+      : grid(grid_spec()),
+        store(sized(store_config(dir, encoding), mc), files),
+        map(mc, store, grid) {
+    map.set_map_from_local(x, y, yaw, true);
+    store.start();
+    map.set_datum(datum);
+    settle();
+    grid.reinitialize();
+    settle();
+  }
+  static TileStore::Config sized(TileStore::Config c, const GlobalMap::Config& mc) {
+    c.buffers = GlobalMap::buffers_needed(grid_spec(), c, mc.margin_m, mc.max_requests_per_cycle);
+    return c;
+  }
+  /// Steps until the store has answered everything (the loads of a new place).
+  void settle() {
+    for (int k = 0; k < 2000; ++k) {
+      now_us += 10'000;
+      map.step(now_us);
+      if (store.ready() && map.outstanding() == 0 && k > 2) return;
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+    FAIL() << "the store did not answer";
+  }
+  /// Drives the window centre from (x0, y) to (x1, y) in 0.2 m steps, a cycle each.
+  void drive(double x0, double x1, double y) {
+    const double step = x1 > x0 ? 0.2 : -0.2;
+    for (double x = x0; step > 0 ? x <= x1 : x >= x1; x += step) {
+      grid.recenter(x, y);
+      now_us += 20'000;
+      map.step(now_us);
+    }
+    settle();
+  }
+  PosixFileOps files;
+  grid::SemanticGrid grid;
+  TileStore store;
+  GlobalMap map;
+  core::TimeUs now_us = 0;
+};
+
+/// Local cells (i, j) with values: a pattern of obstacles and free cells around the origin.
+std::map<std::pair<int, int>, std::int16_t> paint(grid::SemanticGrid& g) {
+  std::map<std::pair<int, int>, std::int16_t> cells;
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> v(-2000, 3000);
+  for (int j = -20; j < 20; ++j)
+    for (int i = -20; i < 20; ++i)
+      if ((i * 7 + j * 3) % 5 == 0) {
+        const auto d = static_cast<std::int16_t>(v(rng));
+        g.add_log_odds(0, i, j, d);
+        cells[{i, j}] = g.log_odds(0, i, j);
+      }
+  return cells;
+}
+
+void write_prior_tile(const TileStore& store, int layer, std::int32_t tx, std::int32_t ty,
+                      const std::function<std::uint8_t(int, int)>& q) {
+  TileBuffer b;
+  write_tile_header(b, TileEncoding::kProbability8, TileKind::kPrior, 0.1, tx, ty, kDatum,
+                    store.layer_crc(layer), 0);
+  for (int cj = 0; cj < kMapTileSide; ++cj)
+    for (int ci = 0; ci < kMapTileSide; ++ci) b.payload()[cj * kMapTileSide + ci] = q(ci, cj);
+  const std::size_t n = tile_file_bytes(TileEncoding::kProbability8);
+  const std::uint32_t crc = crc32(b.bytes.data(), n - 4);
+  std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+  const std::string path = store.tile_path(layer, TileKind::kPrior, tx, ty);
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path());
+  testing::write_bytes(path, std::vector<std::uint8_t>(b.bytes.begin(), b.bytes.begin() + n));
+}
+
+TEST(TileIndex, InsertEraseAndLookupAgreeWithASet) {
+  TileStore::Index index(500);
+  std::set<std::pair<int, int>> ref;
+  std::mt19937 rng(3);
+  std::uniform_int_distribution<int> c(-20, 20);
+  for (int k = 0; k < 20000; ++k) {
+    const int x = c(rng), y = c(rng);
+    if (rng() % 3 == 0) {
+      EXPECT_EQ(index.erase(x, y), ref.erase({x, y}) == 1);
+    } else if (ref.size() < 500) {
+      EXPECT_EQ(index.insert(x, y), ref.insert({x, y}).second);
+    }
+    ASSERT_EQ(index.size(), ref.size());
+  }
+  for (int x = -20; x <= 20; ++x)
+    for (int y = -20; y <= 20; ++y) EXPECT_EQ(index.contains(x, y), ref.count({x, y}) == 1);
+  while (index.size() < 500) index.insert(c(rng) + 100, c(rng));
+  EXPECT_FALSE(index.insert(1000, 1000)) << "the index is bounded by max_tiles";
+}
+
+TEST(TileFile, ACorruptOrForeignTileIsRecognised) {
+  TileBuffer b;
+  write_tile_header(b, TileEncoding::kLogOdds16, TileKind::kSeen, 0.1, -3, 12, kDatum, 77, 5);
+  const std::size_t n = tile_file_bytes(TileEncoding::kLogOdds16);
+  const std::uint32_t crc = crc32(b.bytes.data(), n - 4);
+  std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+  auto check = [&](const TileBuffer& t, std::size_t size, std::int32_t tx, TileDatum d,
+                   std::uint32_t layer) {
+    return check_tile(t, size, TileEncoding::kLogOdds16, TileKind::kSeen, 0.1, tx, 12, d, layer);
+  };
+  EXPECT_EQ(check(b, n, -3, kDatum, 77), TileCheck::kOk);
+  EXPECT_EQ(check(b, n - 1, -3, kDatum, 77), TileCheck::kCorrupt);
+  EXPECT_EQ(check(b, n, -2, kDatum, 77), TileCheck::kForeign) << "another place";
+  EXPECT_EQ(check(b, n, -3, kDatum, 78), TileCheck::kForeign) << "another layer";
+  EXPECT_EQ(check(b, n, -3, TileDatum{52.1001, 8.6, 90.0}, 77), TileCheck::kForeign);
+  TileBuffer flipped = b;
+  flipped.payload()[100] ^= 0x10;
+  EXPECT_EQ(check(flipped, n, -3, kDatum, 77), TileCheck::kCorrupt);
+}
+
+// The test: drive out of the window and back; the layer's cells equal what they were.
+TEST(GlobalMap, ReturningToAPlaceRestoresWhatTheMachineSawThere) {
+  for (const TileEncoding enc : {TileEncoding::kLogOdds16, TileEncoding::kProbability8}) {
+    TempDir dir;
+    Rig rig(dir.path(), enc);
+    const auto cells = paint(rig.grid);
+    rig.drive(0.0, 40.0, 0.0);  // 40 m east: every painted cell left the window
+    for (const auto& [c, v] : cells) ASSERT_FALSE(rig.grid.contains(c.first, c.second));
+    rig.drive(40.0, 0.0, 0.0);
+    int compared = 0;
+    for (const auto& [c, v] : cells) {
+      const std::int16_t back = rig.grid.log_odds(0, c.first, c.second);
+      if (enc == TileEncoding::kLogOdds16) {
+        EXPECT_EQ(back, v) << c.first << "," << c.second;
+      } else {  // within the quantum: 1/254 in probability (half a code each way)
+        EXPECT_NEAR(grid::to_probability(back), grid::to_probability(v), 0.5 / 254 + 1e-4)
+            << c.first << "," << c.second;
+      }
+      ++compared;
+    }
+    EXPECT_EQ(compared, static_cast<int>(cells.size()));
+    EXPECT_GT(rig.map.counters().tiles_written.value(), 0u);
+    EXPECT_GT(rig.map.counters().tiles_loaded.value(), 0u);
+    EXPECT_EQ(rig.map.counters().lost_cells.value(), 0u);
+    EXPECT_TRUE(rig.map.finish(2'000'000));
+  }
+}
+
+TEST(GlobalMap, WhatTheMachineSawSurvivesARestart) {
+  TempDir dir;
+  std::map<std::pair<int, int>, std::int16_t> cells;
+  {
+    Rig rig(dir.path(), TileEncoding::kLogOdds16);
+    cells = paint(rig.grid);
+    ASSERT_TRUE(rig.map.finish(2'000'000));  // a clean stop writes the resident tiles
+  }
+  Rig rig(dir.path(), TileEncoding::kLogOdds16);
+  for (const auto& [c, v] : cells) EXPECT_EQ(rig.grid.log_odds(0, c.first, c.second), v);
+  EXPECT_GT(rig.map.counters().late_tiles.value(), 0u) << "the start is filled when tiles come";
+  rig.map.finish(2'000'000);
+}
+
+TEST(GlobalMap, WithoutAStopTheChangesOfTheLastFlushIntervalAtMostAreLost) {
+  TempDir dir;
+  std::map<std::pair<int, int>, std::int16_t> cells;
+  const std::string path = dir.path() + "/tiles/obstacle/seen/-1_-1.tile";
+  {
+    Rig rig(dir.path(), TileEncoding::kLogOdds16);
+    cells = paint(rig.grid);
+    // 6 m east: the painted cells (|x| < 2 m) leave the window, but their tiles stay resident
+    // (within the margin and its hysteresis), so only the flush writes them.
+    rig.drive(0.0, 6.0, 0.0);
+    for (int k = 0; k < 60; ++k) {  // 1.2 s of cycles
+      rig.now_us += 20'000;
+      rig.map.step(rig.now_us);
+    }
+    rig.settle();
+    EXPECT_TRUE(std::filesystem::exists(path));
+    rig.store.stop();  // kill -9: no finish()
+  }
+  Rig rig(dir.path(), TileEncoding::kLogOdds16);
+  for (const auto& [c, v] : cells) EXPECT_EQ(rig.grid.log_odds(0, c.first, c.second), v);
+  rig.map.finish(2'000'000);
+}
+
+TEST(GlobalMap, APriorEntersTheGridAndFusesWithLiveEvidence) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    // Tile (0, 0) of the crop layer: a crop row (p = 0.9) along ci = 10..12, elsewhere 0.2.
+    write_prior_tile(rig.store, 1, 0, 0, [](int ci, int) {
+      return static_cast<std::uint8_t>(ci >= 10 && ci <= 12 ? 1 + std::lround(0.9 * 254)
+                                                            : 1 + std::lround(0.2 * 254));
+    });
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  // Map cell (gi, gj) = local cell (gi, gj) at the identity: ci 10..12 of tile 0 is crop.
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 11, 5)), 0.9, 0.005);
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 20, 5)), 0.2, 0.005);
+  EXPECT_EQ(rig.grid.log_odds(1, -5, 5), 0) << "no prior west of the tile";
+  EXPECT_EQ(rig.map.prior_tiles(1), 1u);
+  // Live evidence against the prior: one free reading (0.3) on the crop row.
+  rig.grid.add_log_odds(1, 11, 5, grid::to_log_odds(0.3));
+  const double fused = grid::to_probability(rig.grid.log_odds(1, 11, 5));
+  EXPECT_NEAR(fused, 0.9 * 0.3 / (0.9 * 0.3 + 0.1 * 0.7), 0.01) << "Eq. 1: prior x reading";
+  rig.map.finish(1'000'000);
+}
+
+TEST(GlobalMap, ACellThatEnteredBeforeItsTileWasLoadedIsFilledWhenItArrives) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    write_prior_tile(rig.store, 1, 1, 0, [](int, int) { return std::uint8_t{1 + 229}; });
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  // Jump so that tile (1, 0) (x 6.4 .. 12.8 m) is in the window at once: its cells enter before
+  // it is resident, take unknown, get live evidence, and then the prior is added.
+  rig.grid.recenter(8.0, 2.0);
+  rig.grid.add_log_odds(1, 80, 20, grid::to_log_odds(0.7));
+  const auto late_before = rig.map.counters().late_tiles.value();
+  rig.settle();
+  EXPECT_GT(rig.map.counters().late_tiles.value(), late_before);
+  const double p_prior = 229.0 / 254.0;
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 81, 20)), p_prior, 0.005);
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 80, 20)),
+              p_prior * 0.7 / (p_prior * 0.7 + (1 - p_prior) * 0.3), 0.01);
+  rig.map.finish(1'000'000);
+}
+
+TEST(GlobalMap, ACorruptTileIsSetAsideAndStartsEmpty) {
+  TempDir dir;
+  std::string path;
+  {
+    Rig rig(dir.path(), TileEncoding::kLogOdds16);
+    paint(rig.grid);
+    ASSERT_TRUE(rig.map.finish(2'000'000));
+    path = rig.store.tile_path(0, TileKind::kSeen, 0, 0);
+  }
+  auto bytes = testing::read_bytes(path);
+  ASSERT_EQ(bytes.size(), tile_file_bytes(TileEncoding::kLogOdds16));
+  bytes[500] ^= 0xFF;
+  testing::write_bytes(path, bytes);
+  Rig rig(dir.path(), TileEncoding::kLogOdds16);
+  EXPECT_EQ(rig.store.counters().corrupt_tiles.value(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(path + ".rejected-1"));
+  // Its cells are unknown (the tile starts empty); the other tiles are restored.
+  EXPECT_EQ(rig.grid.log_odds(0, 5, 5), 0);
+  rig.map.finish(2'000'000);
+}
+
+TEST(GlobalMap, AStoreOfAnotherDatumIsSetAsideNotMixedIn) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kLogOdds16);
+    paint(rig.grid);
+    ASSERT_TRUE(rig.map.finish(2'000'000));
+  }
+  Rig rig(dir.path(), TileEncoding::kLogOdds16, 0.37, -0.21, 0.0, TileDatum{52.2, 8.6, 90.0});
+  EXPECT_EQ(rig.store.counters().foreign_stores.value(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(dir.path() + "/tiles.rejected-1/datum"));
+  for (int j = -20; j < 20; ++j)
+    for (int i = -20; i < 20; ++i) ASSERT_EQ(rig.grid.log_odds(0, i, j), 0);
+  rig.map.finish(2'000'000);
+}
+
+TEST(GlobalMap, TheDiskBudgetRefusesNewTilesOrEvictsTheFarthestOfACacheLayer) {
+  for (const bool cache : {false, true}) {
+    TempDir dir;
+    GlobalMap::Config mc = map_config();
+    mc.layers[0].cache = cache;
+    TileStore::Config sc = store_config(dir.path(), TileEncoding::kProbability8);
+    sc.layers[0].max_tiles = 12;  // the resident neighbourhood (3 x 3) fits, the drive not
+    PosixFileOps files;
+    grid::SemanticGrid g(grid_spec());
+    sc.buffers = GlobalMap::buffers_needed(grid_spec(), sc, mc.margin_m, mc.max_requests_per_cycle);
+    TileStore store(sc, files);
+    GlobalMap map(mc, store, g);
+    map.set_map_from_local(0.0, 0.0, 0.0, true);
+    store.start();
+    map.set_datum(kDatum);
+    core::TimeUs now = 0;
+    // A 120 m drive marking a band of cells: 2 x 19 tiles of 6.4 m along the way.
+    for (double x = 0.0; x < 120.0; x += 0.2) {
+      g.recenter(x, 0.0);
+      const std::int64_t i = static_cast<std::int64_t>(std::floor(x / 0.1));
+      for (std::int64_t j = -5; j < 5; ++j) g.add_log_odds(0, i, j, 1500);
+      now += 20'000;
+      map.step(now);
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
+    map.finish(2'000'000);
+    int files_on_disk = 0;
+    for (const auto& e : std::filesystem::directory_iterator(dir.path() + "/tiles/obstacle/seen"))
+      files_on_disk += e.path().extension() == ".tile" ? 1 : 0;
+    EXPECT_LE(files_on_disk, 12) << "cache " << cache;
+    EXPECT_GE(files_on_disk, 8) << "cache " << cache;
+    if (cache) {
+      EXPECT_GT(map.counters().cache_evictions.value(), 0u);
+      EXPECT_EQ(map.counters().budget_refusals.value(), 0u);
+    } else {
+      EXPECT_GT(map.counters().budget_refusals.value(), 0u);
+      EXPECT_EQ(map.counters().cache_evictions.value(), 0u);
+    }
+  }
+}
+
+// map <- odom rotated: cells are resampled (nearest) both ways, so two local cells can meet in
+// one map cell and a painted cell's neighbour may win it. Most come back exactly.
+TEST(GlobalMap, InARotatedFrameMostCellsComeBackExactly) {
+  TempDir dir;
+  Rig rig(dir.path(), TileEncoding::kLogOdds16, 3.3, -1.7, 0.3);
+  const auto cells = paint(rig.grid);
+  rig.drive(0.0, 40.0, 0.0);
+  rig.drive(40.0, 0.0, 0.0);
+  int exact = 0;
+  for (const auto& [c, v] : cells) exact += rig.grid.log_odds(0, c.first, c.second) == v ? 1 : 0;
+  const double share = static_cast<double>(exact) / static_cast<double>(cells.size());
+  std::printf("rotated frame (0.3 rad): %.1f %% of %zu painted cells back exactly\n", 100.0 * share,
+              cells.size());
+  EXPECT_GT(share, 0.7);
+  rig.map.finish(2'000'000);
+}
+
+}  // namespace
+}  // namespace fg::io
