@@ -25,6 +25,7 @@
 #include "gpio/gpio_config.h"
 #include "grid/coverage_map.h"
 #include "grid/semantic_grid.h"
+#include "io/tile_store.h"
 #include "ism/camera/camera_bbox.h"
 #include "ism/camera/camera_contradicting.h"
 #include "ism/camera/camera_ipm.h"
@@ -252,9 +253,23 @@ struct CameraSettings {
 enum class MapFrame : std::uint8_t { kMap, kOdom };
 
 /// [global_map]: the global processed-area map.
+/// One [[global_map.layers]] table: a log-odds grid layer kept beyond the window in the tile
+/// store (docs/maps.md): what the ECU saw there, and a prior imported for it.
+struct GlobalLayerSettings {
+  std::string layer;          ///< a log_odds [[grid.layers]] name
+  bool write = true;          ///< the ECU stores what it saw; false: the prior only
+  bool cache = false;         ///< at max_tiles, drop the farthest stored tile instead of refusing
+  double resolution_m = 0.0;  ///< 0: the grid's
+  io::TileEncoding encoding = io::TileEncoding::kProbability8;
+  int max_tiles = 16384;  ///< per kind (seen, prior): bounds the layer's disk use
+};
+
 struct GlobalMapSettings : grid::CoverageMap::Config {
   MapFrame frame = MapFrame::kMap;
   core::TimeUs confirm_timeout_us = 2'000'000;
+  double tile_margin_m = 10.0;           ///< tiles loaded this far beyond the window
+  core::TimeUs tile_flush_us = 500'000;  ///< a changed tile is written at least this often
+  std::vector<GlobalLayerSettings> layers;
 };
 
 inline constexpr int kMaxCanopenSensors = 8;     ///< canopen::RemoteNodes::kMaxNodes

@@ -54,6 +54,10 @@ class Daemon {
   /// `sink` (the store's change sink) is told every coverage change after the tile view.
   /// Start-up use.
   void attach_store(io::CoverageStore* store, grid::CoverageChangeSink* sink);
+  /// The tile store of [[global_map.layers]] (MapStage::attach_tiles). Start-up use.
+  void attach_tiles(io::TileStore* store) { map_.attach_tiles(store); }
+  io::GlobalMap* global_layers() { return map_.global_layers(); }
+  const io::GlobalMap* global_layers() const { return map_.global_layers(); }
   /// The store's fault record of earlier runs (RestoreReport::recorded_faults): the previously
   /// active DTCs of DM2, until a DM3 clears them. Start-up use.
   void load_storage_history(const io::CoverageStore::FaultCounts& recorded) {

@@ -36,6 +36,8 @@
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"
+#include "io/global_map.h"
+#include "io/tile_store.h"
 
 namespace {
 
@@ -320,6 +322,7 @@ int open_gpio(const fg::app::Config& config, Gpio& g) {
 struct Storage {
   fg::io::PosixFileOps files;
   std::unique_ptr<fg::io::CoverageStore> store;
+  std::unique_ptr<fg::io::TileStore> tiles;  ///< [[global_map.layers]]
   std::unique_ptr<fg::io::StoreChangeSink> sink;
   fg::io::CoverageStore::RestoreReport report;
 };
@@ -428,6 +431,48 @@ int attach_store(fg::app::Daemon& daemon, Storage& st) {
   daemon.attach_store(st.store.get(), st.sink.get());
   daemon.load_storage_history(st.report.recorded_faults);
   return kContinue;
+}
+
+/// [[global_map.layers]]: the tile store in the state directory, its thread started (it opens
+/// the store once the cycle knows the datum).
+void attach_tiles(fg::app::Daemon& daemon, const fg::app::Config& config, Storage& st) {
+  if (!st.store || config.global_map.layers.empty()) return;
+  fg::io::TileStore::Config tc;
+  tc.state_dir = st.store->config().state_dir;
+  tc.layer_count = static_cast<int>(config.global_map.layers.size());
+  for (int k = 0; k < tc.layer_count; ++k) {
+    const fg::app::GlobalLayerSettings& g = config.global_map.layers[static_cast<std::size_t>(k)];
+    tc.layers[static_cast<std::size_t>(k)] = {g.layer, g.resolution_m, g.encoding,
+                                              static_cast<std::uint32_t>(g.max_tiles)};
+  }
+  tc.buffers =
+      fg::io::GlobalMap::buffers_needed(config.grid, tc, config.global_map.tile_margin_m,
+                                        fg::io::GlobalMap::Config{}.max_requests_per_cycle);
+  st.tiles = std::make_unique<fg::io::TileStore>(tc, st.files);
+  daemon.attach_tiles(st.tiles.get());
+  st.tiles->start();
+  std::fprintf(stderr, "fieldgridd: global layers: %d in %s/tiles, %u tile buffers (%.1f MB)\n",
+               tc.layer_count, tc.state_dir.c_str(), tc.buffers,
+               static_cast<double>(tc.buffers) * sizeof(fg::io::TileBuffer) / 1e6);
+}
+
+/// Writes every changed resident tile and stops the tile store; one line of what it did.
+bool finish_tiles(fg::app::Daemon& daemon, Storage& st) {
+  fg::io::GlobalMap* g = daemon.global_layers();
+  if (g == nullptr || !st.tiles) return true;
+  const bool ok = g->finish(5'000'000);
+  const auto& c = g->counters();
+  const auto& s = st.tiles->counters();
+  std::fprintf(stderr,
+               "fieldgridd: global layers: tiles loaded %u, written %u, late %u (cells %u), "
+               "lost cells %u, unplaced %u, corrupt %u, foreign %u, stores set aside %u, "
+               "refused %u, evicted %u, errors %u%s\n",
+               c.tiles_loaded.value(), c.tiles_written.value(), c.late_tiles.value(),
+               c.late_cells.value(), c.lost_cells.value(), c.unplaced_cells.value(),
+               s.corrupt_tiles.value(), s.foreign_tiles.value(), s.foreign_stores.value(),
+               c.budget_refusals.value(), c.cache_evictions.value(), c.store_errors.value(),
+               ok ? "" : " (NOT all written)");
+  return ok;
 }
 
 /// The cycle loop until SIGTERM / SIGINT, with systemd Type=notify: READY once started,
@@ -626,8 +671,10 @@ int run_daemon(const Options& o, fg::app::Config& config) {
     }
   }
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
+  attach_tiles(*daemon, config, storage);
   const fg::app::CycleStats stats = run(*daemon, config, ports, clock);
-  const bool saved = save_map(*daemon, storage);
+  const bool tiles_saved = finish_tiles(*daemon, storage);
+  const bool saved = save_map(*daemon, storage) && tiles_saved;
   write_dumps(o, *daemon);
   print_summary(*daemon, stats);
   return saved ? 0 : 3;  // 3: the final save failed (docs/deployment.md)

@@ -17,9 +17,23 @@ MapStage::MapStage(const Config& config, const PoseStage& pose, AnchorGate& gate
       processed_layer_(local_.layer_index(config.implement.layer)),
       processed_prior_(coverage_, local_.lattice(),
                        grid::to_log_odds(config.implement.processed_probability)),
-      footprint_(config.implement, processed_layer_) {
+      footprint_(config.implement, processed_layer_),
+      global_settings_(config.global_map) {
   local_.set_prior(processed_layer_, &processed_prior_);
   local_.reinitialize();
+}
+
+void MapStage::attach_tiles(io::TileStore* store) {
+  if (store == nullptr) return;
+  io::GlobalMap::Config c;
+  c.layer_count = store->config().layer_count;
+  for (int k = 0; k < c.layer_count; ++k) {
+    const GlobalLayerSettings& g = global_settings_.layers[static_cast<std::size_t>(k)];
+    c.layers[static_cast<std::size_t>(k)] = {local_.layer_index(g.layer), g.write, g.cache};
+  }
+  c.margin_m = global_settings_.tile_margin_m;
+  c.flush_interval_us = global_settings_.tile_flush_us;
+  global_layers_ = std::make_unique<io::GlobalMap>(c, *store, local_);
 }
 
 void MapStage::run(SensorChannels& channels, core::TimeUs now_us) {
@@ -99,6 +113,17 @@ void MapStage::commit_global(core::TimeUs now_us) {
       [this] { footprint_.reset_global(); });
   const bool anchored = gate_.anchored(now_us) && frame_valid;
   processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+  if (global_layers_) {
+    // The tiles are in the map frame at the EKF's origin: known from the config, the restored
+    // datum or the first good fix.
+    if (!tiles_datum_set_ && pose_.ekf().has_origin()) {
+      const pose::Geodetic& o = pose_.ekf().origin();
+      global_layers_->set_datum({o.latitude_deg, o.longitude_deg, o.height_m});
+      tiles_datum_set_ = true;
+    }
+    global_layers_->set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+    global_layers_->step(now_us);
+  }
   have_global_ = anchored && pose_.last_step_valid();
   if (have_global_) last_global_ = t.apply(pose_.last_step_pose());
 }

@@ -8,6 +8,7 @@
 
 #include <array>
 #include <cstddef>
+#include <memory>
 
 #include "app/anchor_gate.h"
 #include "app/config.h"
@@ -19,6 +20,8 @@
 #include "grid/coverage_prior.h"
 #include "grid/semantic_grid.h"
 #include "io/coverage_store.h"
+#include "io/global_map.h"
+#include "io/tile_store.h"
 #include "ism/implement/implement_footprint.h"
 #include "pose/pose.h"
 
@@ -35,6 +38,13 @@ class MapStage {
            core::TimeUs budget_us, DaemonCounters& counters);
   /// The store's bounded resync runs here (nullptr: none). Start-up use.
   void attach_store(io::CoverageStore* store) { store_ = store; }
+  /// The tile store of [[global_map.layers]] (nullptr: none): those grid layers are kept in
+  /// the map frame beyond the window (docs/maps.md). Start-up use: allocates the global map's
+  /// tables; `store` must have io::GlobalMap::buffers_needed() buffers and outlive this.
+  void attach_tiles(io::TileStore* store);
+  /// nullptr without [[global_map.layers]].
+  io::GlobalMap* global_layers() { return global_layers_.get(); }
+  const io::GlobalMap* global_layers() const { return global_layers_.get(); }
 
   void run(SensorChannels& channels, core::TimeUs now_us);
 
@@ -89,6 +99,9 @@ class MapStage {
   bool mapping_active_ = false;
   bool have_global_ = false;
   pose::Pose2 last_global_{};
+  GlobalMapSettings global_settings_;
+  std::unique_ptr<io::GlobalMap> global_layers_;
+  bool tiles_datum_set_ = false;
 };
 
 }  // namespace fg::app

@@ -177,6 +177,8 @@ inline constexpr std::array kConfigPlaces{
     OdPlace{"global_map.height_cells", 0x200E, 3},
     OdPlace{"global_map.frame", 0x200E, 4},
     OdPlace{"global_map.confirm_timeout_ms", 0x200E, 5},
+    OdPlace{"global_map.tile_margin_m", 0x200E, 6},
+    OdPlace{"global_map.tile_flush_ms", 0x200E, 7},
     OdPlace{"gpio.enabled", 0x200F, 1},
     OdPlace{"gpio.chip", 0x200F, 2},
     OdPlace{"gpio.work_switch_line", 0x200F, 3},

@@ -26,13 +26,18 @@ std::int32_t GlobalMap::table_side(const grid::GridSpec& grid, double resolution
   return side;
 }
 
+std::uint32_t GlobalMap::resident_tiles_max(const grid::GridSpec& grid, double resolution_m,
+                                            double margin_m) {
+  const auto t = static_cast<std::uint32_t>(tiles_spanned(grid, resolution_m, margin_m));
+  return t * t;
+}
+
 std::uint32_t GlobalMap::buffers_needed(const grid::GridSpec& grid, const TileStore::Config& store,
                                         double margin_m, std::uint32_t max_requests_per_cycle) {
   std::uint32_t n = 0;
   for (int l = 0; l < store.layer_count; ++l) {
-    const auto t = static_cast<std::uint32_t>(
-        tiles_spanned(grid, store.layers[static_cast<std::size_t>(l)].resolution_m, margin_m));
-    n += 2 * t * t;
+    n += 2 *
+         resident_tiles_max(grid, store.layers[static_cast<std::size_t>(l)].resolution_m, margin_m);
   }
   // Flush copies in flight: a cycle's requests, answered within a few cycles.
   return n + 4 * max_requests_per_cycle;

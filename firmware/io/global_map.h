@@ -69,6 +69,9 @@ class GlobalMap {
 
   /// Tiles per side the resident table needs for `grid` and `margin_m` at `resolution_m`.
   static std::int32_t table_side(const grid::GridSpec& grid, double resolution_m, double margin_m);
+  /// Tiles of a layer resident at most (the neighbourhood plus its hysteresis).
+  static std::uint32_t resident_tiles_max(const grid::GridSpec& grid, double resolution_m,
+                                          double margin_m);
   /// Tile buffers the store needs for these layers (two per resident tile, plus staging).
   static std::uint32_t buffers_needed(const grid::GridSpec& grid, const TileStore::Config& store,
                                       double margin_m, std::uint32_t max_requests_per_cycle);

@@ -8,6 +8,7 @@
 #include "app/config/schema.h"
 #include "app/cost_model.h"
 #include "canopen/remote_nodes.h"
+#include "io/global_map.h"
 
 namespace fg::app::schema {
 namespace {
@@ -66,6 +67,54 @@ void check_global_map(const Config& c, std::vector<std::string>& errors) {
     errors.push_back(
         "global_map.width_cells x global_map.height_cells = " + num(static_cast<double>(cells)) +
         ": exceeds the capacity of " + num(grid::CoverageMap::kMaxCells) + " cells");
+  }
+}
+
+/// [[global_map.layers]]: each a log_odds grid layer once, not the processed layer (it has the
+/// pass-count map), in the "map" frame with storage on; resolution 0 = the grid's; max_tiles
+/// must hold the window's neighbourhood.
+void resolve_global_layers(Config& c, std::vector<std::string>& errors) {
+  for (std::size_t k = 0; k < c.global_map.layers.size(); ++k) {
+    GlobalLayerSettings& g = c.global_map.layers[k];
+    const std::string where = "global_map.layers[" + num(static_cast<double>(k)) + "]";
+    int index = -1;
+    for (int l = 0; l < c.grid.layer_count; ++l)
+      if (c.grid.layers[static_cast<std::size_t>(l)].name == g.layer) index = l;
+    if (index < 0) {
+      errors.push_back(where + ".layer = \"" + g.layer + "\": not a [[grid.layers]] name");
+      continue;
+    }
+    if (c.grid.layers[static_cast<std::size_t>(index)].kind != grid::LayerKind::kLogOdds) {
+      errors.push_back(where + ".layer = \"" + g.layer +
+                       "\": an evidence layer; allowed: log_odds layers");
+    }
+    if (g.layer == c.implement.layer) {
+      errors.push_back(where + ".layer = \"" + g.layer +
+                       "\": the implement's processed layer is global already (the pass-count "
+                       "map); allowed: another log_odds layer");
+    }
+    for (std::size_t j = 0; j < k; ++j)
+      if (c.global_map.layers[j].layer == g.layer)
+        errors.push_back(where + ".layer = \"" + g.layer + "\": already global_map.layers[" +
+                         num(static_cast<double>(j)) + "]");
+    if (g.resolution_m == 0.0) g.resolution_m = c.grid.resolution_m;
+    if (g.resolution_m < 0.01) {
+      errors.push_back(where + ".resolution_m = " + num(g.resolution_m) +
+                       ": allowed 0 (the grid's) or 0.01 .. 5 m");
+    }
+    const double resident = static_cast<double>(
+        io::GlobalMap::resident_tiles_max(c.grid, g.resolution_m, c.global_map.tile_margin_m));
+    if (g.resolution_m >= 0.01 && static_cast<double>(g.max_tiles) < resident) {
+      errors.push_back(where + ".max_tiles = " + num(g.max_tiles) +
+                       ": the window's neighbourhood needs up to " + num(resident) +
+                       " resident tiles; allowed: at least that");
+    }
+  }
+  if (c.global_map.layers.empty()) return;
+  if (c.global_map.frame != MapFrame::kMap || !c.storage.enabled) {
+    errors.push_back(
+        "global_map.layers: need global_map.frame = \"map\" and storage.enabled = true (tiles "
+        "are stored in the map frame, at the GNSS datum)");
   }
 }
 
@@ -463,6 +512,7 @@ void check_and_resolve(Config& c, std::vector<std::string>& errors) {
     if (!build_ultrasonic(c, c.resolved.ultrasonic, why)) errors.push_back(why);
   }
   resolve_canopen_sensors(c, errors);
+  resolve_global_layers(c, errors);
   gpio::validate(c.gpio, errors);
   check_origin(c.pose, errors);
   if (c.lidar.enabled) resolve_lidar(c, errors);

@@ -64,14 +64,15 @@ const Schema& schema() {
     for (const std::vector<Row<Config>>& part :
          {j1939_keys(), ingest_and_publish_keys(), source_name_keys(), pose_keys(),
           implement_grid_storage_keys(), lidar_geometry_keys(), lidar_model_keys(),
-          ultrasonic_keys(), camera_geometry_keys(), camera_ism_keys(),
-          global_map_and_gpio_keys(), canopen_keys()}) {
+          ultrasonic_keys(), camera_geometry_keys(), camera_ism_keys(), global_map_and_gpio_keys(),
+          canopen_keys()}) {
       built.keys.insert(built.keys.end(), part.begin(), part.end());
     }
     built.grid_layers = grid_layers_table();
     built.camera_classes = camera_classes_table();
     built.ultrasonic_sensors = ultrasonic_sensors_table();
     built.canopen_sensors = canopen_sensors_table();
+    built.global_layers = global_layers_table();
     return built;
   }();
   return s;

@@ -86,6 +86,7 @@ struct Schema {
   TableArray<CameraClassSettings> camera_classes;
   TableArray<UltrasonicSensorSettings> ultrasonic_sensors;
   TableArray<CanopenSensorSettings> canopen_sensors;
+  TableArray<GlobalLayerSettings> global_layers;
 
   /// f(table) for each array of tables, in the reference's order.
   template <typename F>
@@ -94,6 +95,7 @@ struct Schema {
     f(camera_classes);
     f(ultrasonic_sensors);
     f(canopen_sensors);
+    f(global_layers);
   }
 };
 const Schema& schema();
@@ -125,6 +127,7 @@ TableArray<CameraClassSettings> camera_classes_table();
 std::vector<Row<Config>> global_map_and_gpio_keys();
 std::vector<Row<Config>> canopen_keys();
 TableArray<CanopenSensorSettings> canopen_sensors_table();
+TableArray<GlobalLayerSettings> global_layers_table();
 
 // --- Row factories: one accessor each ---------------------------------------------------------
 

@@ -1,4 +1,4 @@
-// Schema rows of [global_map] and [gpio].
+// Schema rows of [global_map], [[global_map.layers]] and [gpio].
 #include "app/config/schema.h"
 
 namespace fg::app::schema {
@@ -30,6 +30,16 @@ std::vector<Row<Config>> global_map_and_gpio_keys() {
           "drawn "
           "with the latest map->odom (dead reckoning through a GNSS outage).",
           [](auto& c) -> auto& { return c.global_map.confirm_timeout_us; }),
+      number(
+          "global_map.tile_margin_m", 1, 100, kM,
+          "[[global_map.layers]]: tiles are loaded this far beyond the window (at 20 m/s, 10 m is "
+          "0.5 s of lead; docs/maps.md).",
+          [](auto& c) -> auto& { return c.global_map.tile_margin_m; }),
+      number(
+          "global_map.tile_flush_ms", 100, 10000, kMs,
+          "[[global_map.layers]]: a changed tile is written at least this often (with a window "
+          "sweep, what a power cut may lose).",
+          [](auto& c) -> auto& { return c.global_map.tile_flush_us; }),
       flag(
           "gpio.enabled",
           "Drive the implement work switch, status LED and watchdog lines through libgpiod "
@@ -62,6 +72,44 @@ std::vector<Row<Config>> global_map_and_gpio_keys() {
           "External watchdog output, toggled every cycle; \"\" = none.",
           [](auto& c) -> auto& { return c.gpio.watchdog_line; }),
   };
+}
+
+TableArray<GlobalLayerSettings> global_layers_table() {
+  using S = GlobalLayerSettings;
+  TableArray<S> t;
+  t.key = "global_map.layers";
+  t.max_count = io::kMaxGlobalLayers;
+  t.about =
+      "; log_odds grid layers kept beyond the window in the tile store, with their imported "
+      "priors, docs/maps.md) takes:";
+  t.rows = {
+      required(text<S>(
+          "layer", "a log_odds [[grid.layers]] name, once", "the grid layer kept in the map frame",
+          [](auto& s) -> auto& { return s.layer; })),
+      flag<S>(
+          "write", "the ECU stores what it saw there (seen tiles); false: only the imported prior",
+          [](auto& s) -> auto& { return s.write; }),
+      flag<S>(
+          "cache",
+          "at max_tiles, the stored tile farthest from the machine is removed; false: new "
+          "tiles are refused (counted) and kept only while in the window",
+          [](auto& s) -> auto& { return s.cache; }),
+      number<S>(
+          "resolution_m", 0, 5, kM, "cell size of the layer's tiles; 0 = the grid's",
+          [](auto& s) -> auto& { return s.resolution_m; }),
+      choice<S>("encoding", "`\"probability8\"`, `\"log_odds16\"`",
+                "probability8: 1 B a cell (quantum 1/254); log_odds16: 2 B, the grid's exact value",
+                [](auto& s) -> auto& { return s.encoding; },
+                {{"probability8", io::TileEncoding::kProbability8},
+                 {"log_odds16", io::TileEncoding::kLogOdds16}}),
+      number<S>(
+          "max_tiles", 16, 1048576, kNone,
+          "tiles stored per kind (seen, prior): disk <= max_tiles x 4164 B (probability8) or "
+          "8260 B; must hold the neighbourhood of the window",
+          [](auto& s) -> auto& { return s.max_tiles; }),
+  };
+  t.store = [](Config& c, std::vector<S>&& layers) { c.global_map.layers = std::move(layers); };
+  return t;
 }
 
 }  // namespace fg::app::schema

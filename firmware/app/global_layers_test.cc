@@ -1,0 +1,136 @@
+// [[global_map.layers]] through the daemon: the configuration's checks, and a prior tile in
+// the state directory entering the local grid where GNSS puts the machine (the datum from the
+// EKF's origin, the frame from map <- odom).
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <thread>
+
+#include "app/config.h"
+#include "app/daemon_test_support.h"
+#include "io/crc32.h"
+#include "io/global_map.h"
+#include "io/store_test_support.h"
+
+namespace fg::app {
+namespace {
+
+constexpr const char* kToml = R"(
+[pose]
+origin_latitude_deg = 52.0
+origin_longitude_deg = 10.0
+origin_height_m = 100.0
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "crop"
+[[global_map.layers]]
+layer = "crop"
+write = false
+)";
+
+std::vector<std::string> errors_of(const std::string& toml) {
+  Config c;
+  std::vector<std::string> errors;
+  parse_config(toml, "t.toml", c, errors);
+  return errors;
+}
+
+TEST(GlobalLayersConfig, EachLayerIsALogOddsGridLayerOnceInTheMapFrame) {
+  EXPECT_TRUE(errors_of(kToml).empty());
+  const std::string base = "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = "
+                           "\"crop\"\n[[grid.layers]]\nname = \"ev\"\nkind = \"evidence\"\n";
+  auto first = [](const std::vector<std::string>& e) { return e.empty() ? "" : e[0]; };
+  EXPECT_EQ(first(errors_of(base + "[[global_map.layers]]\nlayer = \"weeds\"\n")),
+            "global_map.layers[0].layer = \"weeds\": not a [[grid.layers]] name");
+  EXPECT_EQ(first(errors_of(base + "[[global_map.layers]]\nlayer = \"ev\"\n")),
+            "global_map.layers[0].layer = \"ev\": an evidence layer; allowed: log_odds layers");
+  EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"processed\"\n"))
+                .find("the implement's processed layer is global already"),
+            std::string::npos);
+  EXPECT_EQ(first(errors_of(base +
+                            "[[global_map.layers]]\nlayer = \"crop\"\n[[global_map.layers]]\n"
+                            "layer = \"crop\"\n")),
+            "global_map.layers[1].layer = \"crop\": already global_map.layers[0]");
+  EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"crop\"\nmax_tiles = 16\n"))
+                .find("neighbourhood needs up to"),
+            std::string::npos);
+  EXPECT_NE(first(errors_of(base + "[global_map]\nframe = \"odom\"\n[storage]\nenabled = "
+                                   "false\n[[global_map.layers]]\nlayer = \"crop\"\n"))
+                .find("need global_map.frame = \"map\""),
+            std::string::npos);
+  EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"crop\"\nencoding = "
+                                   "\"mass8\"\n"))
+                .find("encoding"),
+            std::string::npos);
+}
+
+/// A prior tile of layer `crop` at 0.2 m: a crop row (p 0.9) at ci 32, 0.2 elsewhere.
+void write_prior(const io::TileStore& store, std::int32_t tx, std::int32_t ty) {
+  io::TileBuffer b;
+  io::write_tile_header(b, io::TileEncoding::kProbability8, io::TileKind::kPrior, 0.2, tx, ty,
+                        {52.0, 10.0, 100.0}, store.layer_crc(0), 0);
+  for (int cj = 0; cj < io::kMapTileSide; ++cj)
+    for (int ci = 0; ci < io::kMapTileSide; ++ci)
+      b.payload()[cj * io::kMapTileSide + ci] =
+          static_cast<std::uint8_t>(1 + std::lround((ci == 32 ? 0.9 : 0.2) * 254));
+  const std::size_t n = io::tile_file_bytes(io::TileEncoding::kProbability8);
+  const std::uint32_t crc = io::crc32(b.bytes.data(), n - 4);
+  std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+  const std::string path = store.tile_path(0, io::TileKind::kPrior, tx, ty);
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path());
+  io::testing::write_bytes(path, std::vector<std::uint8_t>(b.bytes.begin(), b.bytes.begin() + n));
+}
+
+TEST(DaemonGlobalLayers, APriorTileEntersTheGridWhereGnssPutsTheMachine) {
+  io::testing::TempDir dir;
+  testing::DaemonRig<> rig(testing::DaemonRig<>::config_from(kToml));
+  const Config& config = testing::DaemonRig<>::config_from(kToml);
+  io::TileStore::Config tc;
+  tc.state_dir = dir.path();
+  tc.layer_count = 1;
+  tc.layers[0] = {"crop", 0.2, io::TileEncoding::kProbability8, 16384};
+  tc.buffers = io::GlobalMap::buffers_needed(config.grid, tc, config.global_map.tile_margin_m,
+                                             io::GlobalMap::Config{}.max_requests_per_cycle);
+  io::PosixFileOps files;
+  io::TileStore store(tc, files);
+  write_prior(store, 7, 0);  // map x 89.6 .. 102.4, y 0 .. 12.8: the row at x 96.0 .. 96.2
+  rig.daemon().attach_tiles(&store);
+  store.start();
+  rig.feed_navigation = true;
+  rig.nav.start_east_m = 100.0;  // odom (0, 0) is map (100, -50)
+  rig.nav.start_north_m = -50.0;
+  rig.start();
+  for (int k = 0; k < 1500; ++k) {  // 60 m north at 4 m/s: map y -50 .. 10
+    rig.run(1);
+    if (k % 50 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  for (int k = 0; k < 20; ++k) {  // the storage thread's answers, the machine standing
+    rig.tractor.speed_mps = 0.0;
+    rig.run(1);
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  const io::GlobalMap* g = rig.daemon().global_layers();
+  ASSERT_NE(g, nullptr);
+  EXPECT_EQ(g->counters().tiles_loaded.value(), 1u);
+  EXPECT_EQ(g->prior_tiles(0), 1u);
+  // Map (96.1, 6.4) is odom (-3.9, 56.4): local cell (-20, 282) of the 0.2 m grid.
+  const grid::SemanticGrid& local = rig.daemon().local_grid();
+  const int crop = local.layer_index("crop");
+  auto p_at = [&](double x_map, double y_map) {
+    const double x = x_map - 100.0, y = y_map + 50.0;
+    return grid::to_probability(local.log_odds(crop, static_cast<std::int64_t>(std::floor(x / 0.2)),
+                                               static_cast<std::int64_t>(std::floor(y / 0.2))));
+  };
+  EXPECT_NEAR(p_at(96.1, 6.4), 0.9, 0.05) << "the crop row, where the raster has it";
+  EXPECT_NEAR(p_at(98.1, 6.4), 0.2, 0.01);
+  EXPECT_NEAR(p_at(96.1, 14.0), 0.5, 1e-3) << "north of the tile: no prior";
+  EXPECT_NEAR(p_at(105.1, 6.4), 0.5, 1e-3) << "east of the tile: no prior";
+  EXPECT_TRUE(rig.daemon().global_layers()->finish(2'000'000));
+}
+
+}  // namespace
+}  // namespace fg::app
