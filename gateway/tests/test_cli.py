@@ -40,7 +40,7 @@ def test_subcommands_registered() -> None:
                            "fieldgrid.commands.demo", "fieldgrid.commands.export",
                            "fieldgrid.commands.recording", "fieldgrid.commands.decode",
                            "fieldgrid.commands.field", "fieldgrid.commands.gnss_bridge",
-                           "fieldgrid.commands.config")
+                           "fieldgrid.commands.config", "fieldgrid.commands.prior")
     for command in ("sim", "monitor", "demo"):
         args = parser.parse_args([command])
         assert callable(args.func)

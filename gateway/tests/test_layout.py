@@ -9,7 +9,8 @@ imports. The graph must have no cycle, and every edge must follow the layers:
 
     base (fieldgrid, errors, area)  <-  protocol  <-  sim
                                     <-  protocol  <-  operator     (operator never sim)
-    commands -> base, protocol, sim, operator;  cli / __main__ -> base, commands
+                                    <-  protocol  <-  maps         (tiles, prior import)
+    commands -> base, protocol, sim, operator, maps;  cli / __main__ -> base, commands
 
 so nothing but the entry point imports the commands.
 """
@@ -35,6 +36,7 @@ LAYERS = {
     "protocol": ("fieldgrid.protocol",),
     "sim": ("fieldgrid.sim",),
     "operator": ("fieldgrid.operator",),
+    "maps": ("fieldgrid.maps",),
     "commands": ("fieldgrid.commands",),
     "entry": ("fieldgrid.cli", "fieldgrid.__main__"),
 }
@@ -44,7 +46,8 @@ ALLOWED = {
     "protocol": {"base", "protocol"},
     "sim": {"base", "protocol", "sim"},
     "operator": {"base", "protocol", "operator"},
-    "commands": {"base", "protocol", "sim", "operator", "commands"},
+    "maps": {"base", "protocol", "maps"},
+    "commands": {"base", "protocol", "sim", "operator", "maps", "commands"},
     "entry": {"base", "commands", "entry"},
 }
 """The layers a layer may import."""
@@ -174,6 +177,7 @@ COMMAND_MODULES = {
     "fieldgrid.commands.field",
     "fieldgrid.commands.gnss_bridge",
     "fieldgrid.commands.config",
+    "fieldgrid.commands.prior",
 }
 """What ``fieldgrid --help`` loads: the entry point and the command modules."""
 BUS_OPTIONS = {"fieldgrid.commands.bus_options", "fieldgrid.protocol", "fieldgrid.protocol.bus"}
@@ -195,7 +199,7 @@ SENSOR_OPTIONS = {
     "fieldgrid.protocol.camera_frames",
     "fieldgrid.protocol.sensor_frames",
 }
-HEAVY = ("cantools", "textual", "PIL", "rich", "msgpack")
+HEAVY = ("cantools", "textual", "PIL", "rich", "msgpack", "rasterio", "pyproj", "numpy")
 """Third-party packages no help needs (python-can only for the subcommands' bus flags)."""
 
 PROBE = """
@@ -239,6 +243,7 @@ def test_top_level_help_loads_only_the_command_modules() -> None:
         ("replay", BUS_OPTIONS),
         ("config get", BUS_OPTIONS),
         ("config sensor", set()),  # offline: not even the bus flags
+        ("prior import", set()),  # offline; rasterio and pyproj only when it runs
     ],
 )
 def test_command_help_loads_only_its_options(command: str, options: set[str]) -> None:

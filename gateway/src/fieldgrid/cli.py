@@ -27,6 +27,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.field",
     "fieldgrid.commands.gnss_bridge",
     "fieldgrid.commands.config",
+    "fieldgrid.commands.prior",
 )
 
 
