@@ -16,7 +16,9 @@ import time
 import tomllib
 import warnings
 import zlib
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -321,6 +323,13 @@ class _Raster:
                 self.dataset = rasterio.open(path)
         except RasterioIOError as exc:
             raise PriorImportError(f"{path}: not a raster GDAL reads ({exc})") from exc
+        try:
+            self._check(path, options)
+        except BaseException:
+            self.dataset.close()
+            raise
+
+    def _check(self, path: Path, options: RasterOptions) -> None:
         ds = self.dataset
         if not 1 <= options.band <= ds.count:
             raise PriorImportError(f"{path}: --band {options.band}: the raster has bands "
@@ -464,6 +473,38 @@ def _tile_rows(raster: _Raster, enu: LocalEnu, to_crs: Transformer, cells: tuple
             yield ty, tx0, values, known
 
 
+class _Writer:
+    """Atomic tile writes on a few threads, at most ``PENDING`` waiting.
+
+    Each write's fsync waits for a journal commit (about 1.5 ms on ext4 here, three times the
+    computing of a tile); concurrent fsyncs share commits, so I/O threads, not more cores,
+    make an import several times faster. Order does not matter: every file is whole or absent.
+    """
+
+    THREADS = 8
+    PENDING = 256
+
+    def __init__(self) -> None:
+        self.pool = ThreadPoolExecutor(self.THREADS, thread_name_prefix="tile-writer")
+        self.pending: deque[Future[None]] = deque()
+
+    def write(self, path: Path, data: bytes) -> None:
+        """Queue ``path``; waits for the oldest write when too many are queued."""
+        if len(self.pending) >= self.PENDING:
+            self.pending.popleft().result()
+        self.pending.append(self.pool.submit(write_atomically, path, data))
+
+    def close(self, *, cancel: bool = False) -> None:
+        """Wait for every write (re-raising the first error), or drop the queued ones."""
+        while self.pending:
+            future = self.pending.popleft()
+            if cancel:
+                future.cancel()
+            else:
+                future.result()
+        self.pool.shutdown(wait=True)
+
+
 def import_raster(
     path: str | Path,
     rules: ClassTable | RangeLayer,
@@ -492,6 +533,7 @@ def import_raster(
     names = [r.name for r in rules.layers] if isinstance(rules, ClassTable) else [rules.name]
     existing = _prior_dirs(out_dir, names, replace)
     raster = _Raster(path, options or RasterOptions())
+    writer = _Writer()
     try:
         try:
             crs = CRS.from_user_input(raster.crs)
@@ -518,13 +560,15 @@ def import_raster(
                         continue
                     data = encode_tile(tile)
                     target = tile_path(out_dir, name, Kind.PRIOR, tile.tx, ty)
-                    write_atomically(target, data)
+                    writer.write(target, data)
                     written.add(target)
                     s = summaries[name]
                     s.tiles += 1
                     s.known_cells += known_cells
                     s.bytes += len(data)
+        writer.close()  # every tile on disk (an error writing one is raised here)
     finally:
+        writer.close(cancel=True)
         raster.close()
     stale = [old for found in existing.values() for old in found if old not in written]
     for old in stale:  # only with replace: else existing is empty
@@ -534,7 +578,7 @@ def import_raster(
     return ImportSummary(
         layers=list(summaries.values()), encoding=encoding, resolution_m=resolution_m,
         crs=crs.to_string(), seconds=time.perf_counter() - started, removed=len(stale),
-        paths=sorted(written),
+        paths=list(written),
     )
 
 
