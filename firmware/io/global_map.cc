@@ -66,6 +66,9 @@ GlobalMap::GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid&
     l.resolution_m = sc.resolution_m;
     l.side = table_side(grid.spec(), sc.resolution_m, config_.margin_m);
     l.entries.reset(new Entry[static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side)]);
+    const std::size_t cells =
+        static_cast<std::size_t>(grid.side()) * static_cast<std::size_t>(grid.side());
+    l.unfilled.reset(new std::uint64_t[(cells + 63) / 64]());
     l.source = std::make_unique<Source>(*this, k);
     grid.set_prior(l.config.grid_layer, l.source.get());
   }
@@ -111,33 +114,62 @@ void GlobalMap::encode(const Layer& l, std::uint8_t* payload, std::size_t k, std
   std::memcpy(payload + 2 * k, &v, 2);
 }
 
-std::int16_t GlobalMap::entering_value(int layer, std::int64_t i, std::int64_t j) {
-  if (!valid_ || !store_.ready()) return 0;
-  Layer& l = layers_[static_cast<std::size_t>(layer)];
+bool GlobalMap::stored_value(Layer& l, std::int64_t i, std::int64_t j, std::int16_t& v) const {
+  if (!valid_ || !store_.ready()) return false;
   std::int64_t gi = 0, gj = 0;
   map_cell(l, i, j, gi, gj);
   const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
   const auto ty = static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide));
-  Entry* e = find(l, tx, ty);
-  // Not resident, still loading or awaiting its fill: unknown now, the fill adds the value.
-  if (e == nullptr || e->pending() || e->needs_fill) {
-    if (e != nullptr) e->needs_fill = true;
-    counters_.late_cells.inc();
-    return 0;
-  }
+  const Entry* e = find(l, tx, ty);
+  if (e == nullptr || e->pending()) return false;
   const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
                                           (gi - std::int64_t{tx} * kMapTileSide));
-  if (e->seen_buf != kNone) {
-    const std::int16_t v = decode(l, store_.buffer(e->seen_buf).payload(), k);
-    if (v != 0) return v;
+  v = 0;
+  if (e->seen_buf != kNone) v = decode(l, store_.buffer(e->seen_buf).payload(), k);
+  if (v == 0 && e->prior_buf != kNone) v = decode(l, store_.buffer(e->prior_buf).payload(), k);
+  return true;
+}
+
+std::int16_t GlobalMap::entering_value(int layer, std::int64_t i, std::int64_t j) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  std::int16_t v = 0;
+  if (stored_value(l, i, j, v)) {
+    mark(l, i, j, false);  // the slot's earlier cell may have been marked (reinitialize)
+    return v;
   }
-  return e->prior_buf != kNone ? decode(l, store_.buffer(e->prior_buf).payload(), k)
-                               : std::int16_t{0};
+  // Not placeable now (frame not anchored, store not open, tile not resident or loading):
+  // unknown for now, marked; the refill adds the value once it can be had.
+  if (mark(l, i, j, true)) counters_.late_cells.inc();
+  return 0;
+}
+
+bool GlobalMap::mark(Layer& l, std::int64_t i, std::int64_t j, bool on) {
+  const std::int64_t m = grid_.side() - 1;
+  const auto bit = static_cast<std::size_t>((j & m) * grid_.side() + (i & m));
+  std::uint64_t& w = l.unfilled[bit / 64];
+  const std::uint64_t b = std::uint64_t{1} << (bit % 64);
+  const bool was = (w & b) != 0;
+  if (was == on) return false;
+  w ^= b;
+  on ? ++l.unfilled_count : --l.unfilled_count;
+  return true;
 }
 
 void GlobalMap::store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v,
                             bool leaving) {
   Layer& l = layers_[static_cast<std::size_t>(layer)];
+  // A cell still waiting for its entering value: the sweep leaves it alone; a leaver gets the
+  // value added here, as the refill would have (or is lost if even now it cannot be had).
+  if (unfilled(l, i, j)) {
+    if (!leaving) return;
+    mark(l, i, j, false);
+    std::int16_t before = 0;
+    if (!stored_value(l, i, j, before)) {
+      if (l.config.write && v != 0) counters_.lost_cells.inc();
+      return;
+    }
+    v = static_cast<std::int16_t>(std::clamp(v + before, -32767, 32767));
+  }
   if (!l.config.write) return;
   if (!valid_ || !store_.ready()) {
     if (leaving && v != 0) counters_.unplaced_cells.inc();
@@ -155,15 +187,6 @@ void GlobalMap::store_value(int layer, std::int64_t i, std::int64_t j, std::int1
   const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
                                           (gi - std::int64_t{tx} * kMapTileSide));
   std::uint8_t* seen = store_.buffer(e->seen_buf).payload();
-  if (e->needs_fill) {
-    // The cell never got its entering value (the fill has not run): add it here, as the fill
-    // would have.
-    std::int16_t before = decode(l, seen, k);
-    if (before == 0 && e->prior_buf != kNone)
-      before = decode(l, store_.buffer(e->prior_buf).payload(), k);
-    const int sum = std::clamp(v + before, -32767, 32767);
-    v = static_cast<std::int16_t>(sum);
-  }
   const std::size_t bytes = l.encoding == TileEncoding::kProbability8 ? 1 : 2;
   std::array<std::uint8_t, 2> old{};
   std::memcpy(old.data(), seen + k * bytes, bytes);
@@ -217,7 +240,6 @@ void GlobalMap::blank_seen(int layer, Entry& e) {
 void GlobalMap::step(core::TimeUs now_us) {
   now_us_ = now_us;
   requests_this_cycle_ = 0;
-  fill_cells_this_cycle_ = 0;
   if (!store_.ready()) return;
   take_answers(now_us);
   if (!valid_) return;  // the window cannot be placed: residency stays as it was
@@ -231,11 +253,7 @@ void GlobalMap::step(core::TimeUs now_us) {
     Layer& l = layers_[static_cast<std::size_t>(k)];
     if (l.config.write) sweep(k, config_.sweep_rows_per_cycle);
     flush(k, now_us);
-    const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
-    for (std::size_t s = 0; s < n && fill_cells_this_cycle_ < config_.fill_cells_per_cycle; ++s) {
-      Entry& e = l.entries[s];
-      if (e.used && e.needs_fill && !e.pending()) fill(k, e);
-    }
+    refill(k);
   }
 }
 
@@ -295,40 +313,10 @@ void GlobalMap::sweep(int layer, std::uint32_t rows) {
   const int g = l.config.grid_layer;
   for (std::uint32_t r = 0; r < rows; ++r) {
     const std::int64_t j = grid_.window_j0() + l.sweep_row;
-    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
-      // A tile awaiting its fill is left alone: its cells still lack their entering value.
-      std::int64_t gi = 0, gj = 0;
-      map_cell(l, i, j, gi, gj);
-      const Entry* e = find(l, static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide)),
-                            static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide)));
-      if (e == nullptr || e->needs_fill) continue;
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i)
       store_value(layer, i, j, grid_.log_odds(g, i, j), false);
-    }
     l.sweep_row = (l.sweep_row + 1) % grid_.side();
   }
-}
-
-bool GlobalMap::tile_touches_window(const Layer& l, std::int32_t tx, std::int32_t ty) const {
-  // The tile's map rectangle against the window's map-frame bounding box.
-  const grid::Lattice& g = grid_.lattice();
-  const double tile_m = kMapTileSide * l.resolution_m;
-  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
-  for (int c = 0; c < 4; ++c) {
-    const double lx =
-        g.origin_x_m +
-        static_cast<double>(grid_.window_i0() + ((c & 1) != 0 ? grid_.side() : 0)) * g.resolution_m;
-    const double ly =
-        g.origin_y_m +
-        static_cast<double>(grid_.window_j0() + ((c & 2) != 0 ? grid_.side() : 0)) * g.resolution_m;
-    const double x = cos_ * lx - sin_ * ly + x_m_;
-    const double y = sin_ * lx + cos_ * ly + y_m_;
-    minx = std::min(minx, x);
-    maxx = std::max(maxx, x);
-    miny = std::min(miny, y);
-    maxy = std::max(maxy, y);
-  }
-  return (tx + 1) * tile_m > minx && tx * tile_m < maxx && (ty + 1) * tile_m > miny &&
-         ty * tile_m < maxy;
 }
 
 void GlobalMap::update_neighbourhood(int layer) {
@@ -419,9 +407,6 @@ void GlobalMap::admit(int layer, std::int32_t tx, std::int32_t ty) {
   }
   outstanding_ += loads;
   requests_this_cycle_ += loads;
-  // Window cells in this tile entered while it was not resident: they get their value when it
-  // is loaded. A tile without files has nothing to add.
-  e.needs_fill = loads != 0 && tile_touches_window(l, tx, ty);
 }
 
 bool GlobalMap::write_tile(int layer, Entry& e, std::uint32_t buffer) {
@@ -495,52 +480,29 @@ void GlobalMap::flush(int layer, core::TimeUs now_us) {
   }
 }
 
-void GlobalMap::fill(int layer, Entry& e) {
+void GlobalMap::refill(int layer) {
   Layer& l = layers_[static_cast<std::size_t>(layer)];
-  const grid::Lattice& g = grid_.lattice();
-  // The tile's rectangle in the local frame (local = R^T (map - t)), clipped to the window.
-  const double tile_m = kMapTileSide * l.resolution_m;
-  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
-  for (int c = 0; c < 4; ++c) {
-    const double mx = (e.tx + ((c & 1) != 0 ? 1 : 0)) * tile_m - x_m_;
-    const double my = (e.ty + ((c & 2) != 0 ? 1 : 0)) * tile_m - y_m_;
-    const double x = cos_ * mx + sin_ * my;
-    const double y = -sin_ * mx + cos_ * my;
-    minx = std::min(minx, x);
-    maxx = std::max(maxx, x);
-    miny = std::min(miny, y);
-    maxy = std::max(maxy, y);
-  }
-  const std::int64_t i0 = std::max<std::int64_t>(
-      grid_.window_i0(),
-      static_cast<std::int64_t>(std::floor((minx - g.origin_x_m) / g.resolution_m)));
-  const std::int64_t i1 = std::min<std::int64_t>(
-      grid_.window_i0() + grid_.side() - 1,
-      static_cast<std::int64_t>(std::floor((maxx - g.origin_x_m) / g.resolution_m)));
-  const std::int64_t j0 = std::max<std::int64_t>(
-      grid_.window_j0(),
-      static_cast<std::int64_t>(std::floor((miny - g.origin_y_m) / g.resolution_m)));
-  const std::int64_t j1 = std::min<std::int64_t>(
-      grid_.window_j0() + grid_.side() - 1,
-      static_cast<std::int64_t>(std::floor((maxy - g.origin_y_m) / g.resolution_m)));
-  e.needs_fill = false;
-  counters_.late_tiles.inc();
-  if (i1 < i0 || j1 < j0) return;
-  fill_cells_this_cycle_ += static_cast<std::uint32_t>((i1 - i0 + 1) * (j1 - j0 + 1));
-  const std::uint8_t* seen = e.seen_buf != kNone ? store_.buffer(e.seen_buf).payload() : nullptr;
-  const std::uint8_t* prior = e.prior_buf != kNone ? store_.buffer(e.prior_buf).payload() : nullptr;
-  for (std::int64_t j = j0; j <= j1; ++j) {
-    for (std::int64_t i = i0; i <= i1; ++i) {
-      std::int64_t gi = 0, gj = 0;
-      map_cell(l, i, j, gi, gj);
-      if (grid::floor_div(gi, kMapTileSide) != e.tx || grid::floor_div(gj, kMapTileSide) != e.ty)
+  if (l.unfilled_count == 0) return;
+  const int g = l.config.grid_layer;
+  // Rows from a cursor, whole words of the bitmap at a time: a lap of the window costs
+  // side^2 / 64 word tests plus the marked cells.
+  const std::int32_t side = grid_.side();
+  for (std::uint32_t r = 0; r < config_.refill_rows_per_cycle && l.unfilled_count != 0; ++r) {
+    const std::int64_t j = grid_.window_j0() + l.refill_row;
+    l.refill_row = (l.refill_row + 1) % side;
+    const std::int64_t m = side - 1;
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + side; ++i) {
+      const auto bit = static_cast<std::size_t>((j & m) * side + (i & m));
+      if (bit % 64 == 0 && l.unfilled[bit / 64] == 0 && i + 63 < grid_.window_i0() + side) {
+        i += 63;  // a clear word: 64 cells at once
         continue;
-      const auto k =
-          static_cast<std::size_t>((gj - std::int64_t{e.ty} * kMapTileSide) * kMapTileSide +
-                                   (gi - std::int64_t{e.tx} * kMapTileSide));
-      std::int16_t v = seen != nullptr ? decode(l, seen, k) : std::int16_t{0};
-      if (v == 0 && prior != nullptr) v = decode(l, prior, k);
-      if (v != 0) grid_.add_log_odds(l.config.grid_layer, i, j, v);
+      }
+      if ((l.unfilled[bit / 64] & (std::uint64_t{1} << (bit % 64))) == 0) continue;
+      std::int16_t v = 0;
+      if (!stored_value(l, i, j, v)) continue;  // not yet: a later lap
+      mark(l, i, j, false);
+      if (v != 0) grid_.add_log_odds(g, i, j, v);
+      counters_.filled_cells.inc();
     }
   }
 }

@@ -15,15 +15,18 @@
 //     cycle (a lap of the window every side / rows cycles), and a seen tile changed for longer
 //     than the flush interval is copied and written: a power cut loses at most a lap plus a
 //     flush interval plus one storage poll of what the machine saw;
-//   - answers are taken: a tile whose cells entered the window before it was loaded ("late",
-//     counted) is filled then: its entering value is added to each of those cells (they held
-//     unknown plus live evidence, so the sum is Eq. 1 with the prior as one more term).
+//   - answers are taken. A cell that entered the window when its value could not be had (the
+//     frame not anchored, the store not open, its tile not resident or still loading: "late",
+//     counted) took unknown and is marked in a bitmap of the window; the refill adds its
+//     entering value once it can be had (the cell held unknown plus the live evidence since,
+//     so the sum is Eq. 1 with the prior as one more term). A marked cell that leaves first
+//     gets the value added on its way out.
 // Disk use is bounded per layer (max_tiles): at the bound a cache layer removes the stored
 // tile farthest from the machine; any other layer refuses the new tile (counted: its cells
 // are kept only while they are in the window).
 //
 // Fixed memory (all tables and the store's buffers at construction); step() is bounded by the
-// table size plus max_requests_per_cycle requests and fill_cells_per_cycle filled cells.
+// table size, the sweep's and the refill's rows and max_requests_per_cycle requests.
 #pragma once
 
 #include <array>
@@ -52,13 +55,13 @@ class GlobalMap {
     core::TimeUs flush_interval_us = 500'000;   ///< a changed tile is written at least this often
     std::uint32_t sweep_rows_per_cycle = 8;     ///< window rows copied into their tiles a cycle
     std::uint32_t max_requests_per_cycle = 32;  ///< loads + writes handed over per cycle
-    std::uint32_t fill_cells_per_cycle = 1u << 16;  ///< late tiles' cells filled per cycle
+    std::uint32_t refill_rows_per_cycle = 32;   ///< window rows the refill looks at a cycle
   };
   struct Counters {
     core::Counter tiles_loaded;    ///< loads answered with a tile
     core::Counter tiles_written;   ///< writes answered done
-    core::Counter late_tiles;      ///< tiles filled after their cells had entered
-    core::Counter late_cells;      ///< cells entered before their tile was resident
+    core::Counter late_cells;      ///< cells that entered before their value could be had
+    core::Counter filled_cells;    ///< ... of them given their value later by the refill
     core::Counter lost_cells;      ///< cells that left unwritten (no tile, failed tile)
     core::Counter unplaced_cells;  ///< cells that left while the frame was not anchored
     core::Counter buffer_shortages;
@@ -95,6 +98,10 @@ class GlobalMap {
   /// Resident tiles of a layer and, of them, those holding a prior.
   std::uint32_t resident_tiles(int layer) const;
   std::uint32_t prior_tiles(int layer) const;
+  /// Window cells of a layer still waiting for their entering value (the refill's work).
+  std::uint32_t unfilled_cells(int layer) const {
+    return layers_[static_cast<std::size_t>(layer)].unfilled_count;
+  }
   /// Requests handed to the store and not answered yet.
   std::uint32_t outstanding() const { return outstanding_; }
 
@@ -103,7 +110,6 @@ class GlobalMap {
   struct Entry {
     std::int32_t tx = 0, ty = 0;
     bool used = false;
-    bool needs_fill = false;  ///< cells entered before the tile was resident
     bool dirty = false;
     bool seen_failed = false;    ///< the seen tile could not be read: never written over
     bool prior_pending = false;  ///< its load is the store's
@@ -135,7 +141,10 @@ class GlobalMap {
     std::unique_ptr<Entry[]> entries;
     std::unique_ptr<Source> source;
     std::int32_t tx0 = 0, ty0 = 0, tx1 = -1, ty1 = -1;  ///< the neighbourhood (tiles)
-    std::int32_t sweep_row = 0;  ///< the next window row (0 .. side - 1) the sweep copies
+    std::int32_t sweep_row = 0;   ///< the next window row (0 .. side - 1) the sweep copies
+    std::int32_t refill_row = 0;  ///< ... and the refill looks at
+    std::unique_ptr<std::uint64_t[]> unfilled;  ///< a bit per window slot: entered unknown
+    std::uint32_t unfilled_count = 0;
   };
 
   Entry* find(Layer& l, std::int32_t tx, std::int32_t ty) const;
@@ -143,7 +152,19 @@ class GlobalMap {
   /// Map cell under local cell (i, j)'s centre at the layer's resolution.
   void map_cell(const Layer& l, std::int64_t i, std::int64_t j, std::int64_t& gi,
                 std::int64_t& gj) const;
+  /// The value window cell (i, j) enters with (seen, else prior, else unknown): false when it
+  /// cannot be had now. Constant time.
+  bool stored_value(Layer& l, std::int64_t i, std::int64_t j, std::int16_t& v) const;
   std::int16_t entering_value(int layer, std::int64_t i, std::int64_t j);
+  /// Sets or clears the cell's "unfilled" bit; true if it changed. Constant time.
+  bool mark(Layer& l, std::int64_t i, std::int64_t j, bool on);
+  bool unfilled(const Layer& l, std::int64_t i, std::int64_t j) const {
+    const std::int64_t m = grid_.side() - 1;
+    const auto bit = static_cast<std::size_t>((j & m) * grid_.side() + (i & m));
+    return (l.unfilled[bit / 64] & (std::uint64_t{1} << (bit % 64))) != 0;
+  }
+  /// Gives marked cells their value, refill_rows_per_cycle window rows from a cursor.
+  void refill(int layer);
   /// Writes cell (i, j)'s value into its seen tile. `leaving`: the cell leaves the window (a
   /// cell that cannot be written is lost, counted); else it is the sweep's copy.
   void store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v, bool leaving);
@@ -159,8 +180,6 @@ class GlobalMap {
   /// Hands a seen tile to the store for writing (buffer = the image). False if refused.
   bool write_tile(int layer, Entry& e, std::uint32_t buffer);
   bool make_room(int layer);
-  void fill(int layer, Entry& e);
-  bool tile_touches_window(const Layer& l, std::int32_t tx, std::int32_t ty) const;
   std::uint32_t take_buffer();
   void give_buffer(std::uint32_t b);
   void blank_seen(int layer, Entry& e);
@@ -173,7 +192,6 @@ class GlobalMap {
   std::uint32_t free_count_ = 0;
   std::uint32_t outstanding_ = 0;
   std::uint32_t requests_this_cycle_ = 0;
-  std::uint32_t fill_cells_this_cycle_ = 0;
   std::uint64_t sequence_ = 0;
   core::TimeUs now_us_ = 0;
   bool valid_ = false;

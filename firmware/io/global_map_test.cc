@@ -62,10 +62,9 @@ struct Rig {
         store(sized(store_config(dir, encoding), mc), files),
         map(mc, store, grid) {
     map.set_map_from_local(x, y, yaw, true);
+    grid.reinitialize();  // as the daemon starts: every cell enters before the store is open
     store.start();
     map.set_datum(datum);
-    settle();
-    grid.reinitialize();
     settle();
   }
   static TileStore::Config sized(TileStore::Config c, const GlobalMap::Config& mc) {
@@ -77,7 +76,9 @@ struct Rig {
     for (int k = 0; k < 2000; ++k) {
       now_us += 10'000;
       map.step(now_us);
-      if (store.ready() && map.outstanding() == 0 && k > 2) return;
+      if (store.ready() && map.outstanding() == 0 && map.unfilled_cells(0) == 0 &&
+          map.unfilled_cells(1) == 0 && k > 2)
+        return;
       std::this_thread::sleep_for(std::chrono::microseconds(500));
     }
     FAIL() << "the store did not answer";
@@ -207,7 +208,7 @@ TEST(GlobalMap, WhatTheMachineSawSurvivesARestart) {
   }
   Rig rig(dir.path(), TileEncoding::kLogOdds16);
   for (const auto& [c, v] : cells) EXPECT_EQ(rig.grid.log_odds(0, c.first, c.second), v);
-  EXPECT_GT(rig.map.counters().late_tiles.value(), 0u) << "the start is filled when tiles come";
+  EXPECT_GT(rig.map.counters().filled_cells.value(), 0u) << "the start is filled when tiles come";
   rig.map.finish(2'000'000);
 }
 
@@ -270,13 +271,42 @@ TEST(GlobalMap, ACellThatEnteredBeforeItsTileWasLoadedIsFilledWhenItArrives) {
   // it is resident, take unknown, get live evidence, and then the prior is added.
   rig.grid.recenter(8.0, 2.0);
   rig.grid.add_log_odds(1, 80, 20, grid::to_log_odds(0.7));
-  const auto late_before = rig.map.counters().late_tiles.value();
+  const auto filled_before = rig.map.counters().filled_cells.value();
   rig.settle();
-  EXPECT_GT(rig.map.counters().late_tiles.value(), late_before);
+  EXPECT_GT(rig.map.counters().filled_cells.value(), filled_before);
   const double p_prior = 229.0 / 254.0;
   EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 81, 20)), p_prior, 0.005);
   EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 80, 20)),
               p_prior * 0.7 / (p_prior * 0.7 + (1 - p_prior) * 0.3), 0.01);
+  rig.map.finish(1'000'000);
+}
+
+// The HIL drive found it: cells that enter while map <- odom is not anchored (a GNSS gap)
+// took unknown for good. They are marked and get their value once the frame is back.
+TEST(GlobalMap, CellsThatEnterWhileTheFrameIsNotAnchoredGetTheirValueWhenItIsBack) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    for (int tx = -2; tx <= 2; ++tx)
+      write_prior_tile(rig.store, 1, tx, 0, [](int, int) { return std::uint8_t{1 + 229}; });
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  const double p_prior = 229.0 / 254.0;
+  ASSERT_NEAR(grid::to_probability(rig.grid.log_odds(1, 20, 5)), p_prior, 0.005);
+  rig.map.set_map_from_local(0.0, 0.0, 0.0, false);  // the anchor is lost ...
+  for (double x = 0.2; x <= 4.0; x += 0.2) {         // ... while 4 m of cells enter
+    rig.grid.recenter(x, 0.0);
+    rig.now_us += 20'000;
+    rig.map.step(rig.now_us);
+  }
+  EXPECT_EQ(rig.grid.log_odds(1, 60, 5), 0) << "unknown while it cannot be placed";
+  EXPECT_GT(rig.map.unfilled_cells(1), 0u);
+  rig.map.set_map_from_local(0.0, 0.0, 0.0, true);
+  rig.settle();
+  EXPECT_EQ(rig.map.unfilled_cells(1), 0u);
+  for (std::int64_t i = 40; i < 70; ++i)
+    EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, i, 5)), p_prior, 0.005) << i;
   rig.map.finish(1'000'000);
 }
 
