@@ -253,15 +253,21 @@ struct CameraSettings {
 enum class MapFrame : std::uint8_t { kMap, kOdom };
 
 /// [global_map]: the global processed-area map.
-/// One [[global_map.layers]] table: a log-odds grid layer kept beyond the window in the tile
-/// store (docs/maps.md): what the ECU saw there, and a prior imported for it.
+/// A global layer's tile encoding as configured: auto = probability8 for a log_odds layer,
+/// mass8 for an evidence layer.
+enum class GlobalEncoding : std::uint8_t { kAuto, kProbability8, kLogOdds16, kMass8 };
+
+/// One [[global_map.layers]] table: a grid layer kept beyond the window in the tile store
+/// (docs/maps.md): what the ECU saw there, and a prior imported for it.
 struct GlobalLayerSettings {
-  std::string layer;          ///< a log_odds [[grid.layers]] name
+  std::string layer;          ///< a [[grid.layers]] name
   bool write = true;          ///< the ECU stores what it saw; false: the prior only
   bool cache = false;         ///< at max_tiles, drop the farthest stored tile instead of refusing
   double resolution_m = 0.0;  ///< 0: the grid's
-  io::TileEncoding encoding = io::TileEncoding::kProbability8;
+  GlobalEncoding encoding = GlobalEncoding::kAuto;
   int max_tiles = 16384;  ///< per kind (seen, prior): bounds the layer's disk use
+  /// Resolved at load: the encoding of the layer's tiles.
+  io::TileEncoding tile_encoding = io::TileEncoding::kProbability8;
 };
 
 struct GlobalMapSettings : grid::CoverageMap::Config {

@@ -39,22 +39,27 @@ std::vector<std::string> errors_of(const std::string& toml) {
   return errors;
 }
 
-TEST(GlobalLayersConfig, EachLayerIsALogOddsGridLayerOnceInTheMapFrame) {
+TEST(GlobalLayersConfig, EachLayerIsAGridLayerOnceWithItsKindsEncodingInTheMapFrame) {
   EXPECT_TRUE(errors_of(kToml).empty());
-  const std::string base = "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = "
-                           "\"crop\"\n[[grid.layers]]\nname = \"ev\"\nkind = \"evidence\"\n";
+  const std::string base =
+      "[[grid.layers]]\nname = \"processed\"\n[[grid.layers]]\nname = "
+      "\"crop\"\n[[grid.layers]]\nname = \"ev\"\nkind = \"evidence\"\n";
   auto first = [](const std::vector<std::string>& e) { return e.empty() ? "" : e[0]; };
   EXPECT_EQ(first(errors_of(base + "[[global_map.layers]]\nlayer = \"weeds\"\n")),
             "global_map.layers[0].layer = \"weeds\": not a [[grid.layers]] name");
-  EXPECT_EQ(first(errors_of(base + "[[global_map.layers]]\nlayer = \"ev\"\n")),
-            "global_map.layers[0].layer = \"ev\": an evidence layer; allowed: log_odds layers");
+  EXPECT_TRUE(errors_of(base + "[[global_map.layers]]\nlayer = \"ev\"\n").empty())
+      << "an evidence layer: mass8 tiles (auto)";
+  EXPECT_EQ(first(errors_of(base + "[[global_map.layers]]\nlayer = \"ev\"\nencoding = "
+                                   "\"log_odds16\"\n")),
+            "global_map.layers[0].encoding: layer \"ev\" is an evidence layer; allowed: "
+            "\"mass8\" or \"auto\"");
   EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"processed\"\n"))
                 .find("the implement's processed layer is global already"),
             std::string::npos);
-  EXPECT_EQ(first(errors_of(base +
-                            "[[global_map.layers]]\nlayer = \"crop\"\n[[global_map.layers]]\n"
-                            "layer = \"crop\"\n")),
-            "global_map.layers[1].layer = \"crop\": already global_map.layers[0]");
+  EXPECT_EQ(
+      first(errors_of(base + "[[global_map.layers]]\nlayer = \"crop\"\n[[global_map.layers]]\n"
+                             "layer = \"crop\"\n")),
+      "global_map.layers[1].layer = \"crop\": already global_map.layers[0]");
   EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"crop\"\nmax_tiles = 16\n"))
                 .find("neighbourhood needs up to"),
             std::string::npos);
@@ -64,7 +69,7 @@ TEST(GlobalLayersConfig, EachLayerIsALogOddsGridLayerOnceInTheMapFrame) {
             std::string::npos);
   EXPECT_NE(first(errors_of(base + "[[global_map.layers]]\nlayer = \"crop\"\nencoding = "
                                    "\"mass8\"\n"))
-                .find("encoding"),
+                .find("is a log_odds layer"),
             std::string::npos);
 }
 

@@ -442,7 +442,7 @@ void attach_tiles(fg::app::Daemon& daemon, const fg::app::Config& config, Storag
   tc.layer_count = static_cast<int>(config.global_map.layers.size());
   for (int k = 0; k < tc.layer_count; ++k) {
     const fg::app::GlobalLayerSettings& g = config.global_map.layers[static_cast<std::size_t>(k)];
-    tc.layers[static_cast<std::size_t>(k)] = {g.layer, g.resolution_m, g.encoding,
+    tc.layers[static_cast<std::size_t>(k)] = {g.layer, g.resolution_m, g.tile_encoding,
                                               static_cast<std::uint32_t>(g.max_tiles)};
   }
   tc.buffers =

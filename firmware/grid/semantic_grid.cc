@@ -188,6 +188,7 @@ SemanticGrid::SemanticGrid(const GridSpec& spec)
   }
   pending_.reset(new std::uint32_t[cells]());
   run_scratch_.reset(new std::int16_t[static_cast<std::size_t>(side_)]());
+  mass_scratch_.reset(new Mass[static_cast<std::size_t>(side_)]());
   i0_ = -side_ / 2;
   j0_ = -side_ / 2;
   initialized_ = true;  // all cells unknown: valid, and folding them would change nothing
@@ -201,10 +202,7 @@ int SemanticGrid::layer_index(const std::string& name) const {
 }
 
 void SemanticGrid::set_prior(int layer, PriorSource* prior) {
-  const bool log_odds_layer =
-      layer >= 0 && layer < spec_.layer_count &&
-      spec_.layers[static_cast<std::size_t>(layer)].kind == LayerKind::kLogOdds;
-  if (log_odds_layer) priors_[static_cast<std::size_t>(layer)] = prior;  // evidence: unknown only
+  if (layer >= 0 && layer < spec_.layer_count) priors_[static_cast<std::size_t>(layer)] = prior;
 }
 
 CellState SemanticGrid::log_odds_state(int layer, std::int16_t l) const {
@@ -271,6 +269,13 @@ void SemanticGrid::add_log_odds(int layer, std::int64_t i, std::int64_t j, std::
   write_log_odds(
       layer, i, j,
       static_cast<std::int16_t>(v < t.clamp_lo ? t.clamp_lo : (v > t.clamp_hi ? t.clamp_hi : v)));
+}
+
+void SemanticGrid::combine_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m) {
+  if (!contains(i, j)) return;
+  EvidenceCell c = evidence_[static_cast<std::size_t>(layer)][slot(i, j)];
+  combine_into(c, m);
+  write_evidence(layer, i, j, c);
 }
 
 void SemanticGrid::write_evidence(int layer, std::int64_t i, std::int64_t j,
@@ -447,8 +452,30 @@ void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_be
       flush_counts(l, counts);
       continue;
     }
-    // Evidence layers enter vacuous (unknown, all bytes 0); their leavers are only counted
-    // out: per storage piece a branch-free count, a clear, and the tile flags per tile.
+    if (prior != nullptr) {
+      // Evidence with a prior: the leavers are handed over, the newcomers take the prior's
+      // masses (no conflict yet); counts and tile flags per cell. O(n x rows).
+      for (std::int64_t j = j_begin; j < j_end; ++j) {
+        EvidenceCell* row = evidence_[u].get() + (j & mask_) * side_;
+        for (std::uint32_t k = 0; k < n;) {
+          const std::int64_t wi = i + k;
+          const std::uint32_t piece =
+              std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
+          if (initialized_) prior->fold_mass_row(li + k, j + dj, piece, row + (wi & mask_));
+          prior->prior_mass_row(wi, j, piece, mass_scratch_.get());
+          for (std::uint32_t c = 0; c < piece; ++c) {
+            const std::int64_t ci = wi + static_cast<std::int64_t>(c);
+            write_evidence(l, ci, j, EvidenceCell{mass_scratch_[c], 0});
+            tile_dirty_[u][tile_slot(floor_div(ci, kTileSide), floor_div(j, kTileSide))] = 1;
+          }
+          k += piece;
+        }
+      }
+      continue;
+    }
+    // Evidence layers without a prior enter vacuous (unknown, all bytes 0); their leavers are
+    // only counted out: per storage piece a branch-free count, a clear, and the tile flags per
+    // tile.
     const Thresholds& t = thresholds_[u];
     std::int64_t occupied = 0, free = 0;
     for (std::int64_t j = j_begin; j < j_end; ++j) {
@@ -505,7 +532,11 @@ std::int64_t SemanticGrid::recenter(double x_m, double y_m) {
           const std::int64_t wi = i0_ + k;
           const std::uint32_t piece =
               std::min(side - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
-          priors_[u]->fold_row(wi, j, piece, &logodds_[u][slot(wi, j)]);
+          if (spec_.layers[u].kind == LayerKind::kLogOdds) {
+            priors_[u]->fold_row(wi, j, piece, &logodds_[u][slot(wi, j)]);
+          } else {
+            priors_[u]->fold_mass_row(wi, j, piece, &evidence_[u][slot(wi, j)]);
+          }
           k += piece;
         }
       }

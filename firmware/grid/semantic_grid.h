@@ -8,6 +8,7 @@
 // constructor from a validated GridSpec; nothing after.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <memory>
@@ -60,9 +61,10 @@ std::size_t grid_bytes(const GridSpec& spec);
 /// range otherwise. Start-up only (allocates the message).
 bool validate(const GridSpec& spec, std::string& error);
 
-/// Links a log-odds layer to a map beyond the window (a prior raster, the global
-/// processed-area map): supplies the value a cell takes when it enters the window, and is
-/// handed each cell's value when it leaves, before its slot is reused.
+/// Links a layer to a map beyond the window (a prior raster, the global processed-area map,
+/// the global tile store): supplies the value a cell takes when it enters the window, and is
+/// handed each cell's value when it leaves, before its slot is reused. Log-odds layers use the
+/// int16 calls, evidence layers the mass calls.
 class PriorSource {
  public:
   virtual ~PriorSource() = default;
@@ -81,6 +83,13 @@ class PriorSource {
                         const std::int16_t* values) {
     for (std::uint32_t k = 0; k < n; ++k) fold(i + static_cast<std::int64_t>(k), j, values[k]);
   }
+  /// Evidence layers: the prior masses of cells (i .. i + n - 1, j) into out[0 .. n); the
+  /// default is vacuous (no prior). O(n).
+  virtual void prior_mass_row(std::int64_t, std::int64_t, std::uint32_t n, Mass* out) const {
+    std::fill(out, out + n, kVacuous);
+  }
+  /// Evidence layers: cells (i .. i + n - 1, j) leave holding cells[0 .. n). O(n).
+  virtual void fold_mass_row(std::int64_t, std::int64_t, std::uint32_t, const EvidenceCell*) {}
 };
 
 struct FuseResult {
@@ -106,8 +115,8 @@ class SemanticGrid {
   /// Index of the layer called `name`, or -1. Start-up use.
   int layer_index(const std::string& name) const;
 
-  /// Attaches a prior to a log-odds layer (nullptr = unknown; ignored for evidence layers,
-  /// which always enter vacuous). Start-up use.
+  /// Attaches a prior to a layer (nullptr = unknown: log-odds 0, evidence vacuous). Start-up
+  /// use.
   void set_prior(int layer, PriorSource* prior);
   /// Sets every window cell of every layer to its prior (after priors were attached or their
   /// source was restored). Cost: O(window x layers).
@@ -131,6 +140,10 @@ class SemanticGrid {
   /// area counts and tile flags: a prior that arrived after its cell entered is one more term
   /// of Eq. 1's sum. Cells outside the window are ignored. Constant time.
   void add_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t delta);
+  /// Combines `m` into evidence cell (i, j) of the window by Dempster's rule (its conflict
+  /// recorded), keeping area counts and tile flags: the evidence counterpart of add_log_odds.
+  /// Cells outside the window are ignored. Constant time.
+  void combine_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m);
 
   // ---- queries (constant time unless stated) ----
   std::int16_t log_odds(int layer, std::int64_t i, std::int64_t j) const {
@@ -239,6 +252,7 @@ class SemanticGrid {
   std::array<std::int64_t, kMaxLayers> free_{};
   std::unique_ptr<std::uint32_t[]> pending_;     ///< per cell: best patch entry + 1, 0 = none
   std::unique_ptr<std::int16_t[]> run_scratch_;  ///< one window row of priors
+  std::unique_ptr<Mass[]> mass_scratch_;         ///< ... of evidence priors
   core::Counter fuse_outside_;
 };
 

@@ -63,6 +63,8 @@ GlobalMap::GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid&
     const TileStore::LayerConfig& sc = store.config().layers[static_cast<std::size_t>(k)];
     l.config = config_.layers[static_cast<std::size_t>(k)];
     l.encoding = sc.encoding;
+    l.evidence = grid.spec().layers[static_cast<std::size_t>(l.config.grid_layer)].kind ==
+                 grid::LayerKind::kEvidence;
     l.resolution_m = sc.resolution_m;
     l.side = table_side(grid.spec(), sc.resolution_m, config_.margin_m);
     l.entries.reset(new Entry[static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side)]);
@@ -114,16 +116,95 @@ void GlobalMap::encode(const Layer& l, std::uint8_t* payload, std::size_t k, std
   std::memcpy(payload + 2 * k, &v, 2);
 }
 
-bool GlobalMap::stored_value(Layer& l, std::int64_t i, std::int64_t j, std::int16_t& v) const {
+bool GlobalMap::tile_cell(Layer& l, std::int64_t i, std::int64_t j, Entry*& e,
+                          std::size_t& k) const {
   if (!valid_ || !store_.ready()) return false;
   std::int64_t gi = 0, gj = 0;
   map_cell(l, i, j, gi, gj);
   const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
   const auto ty = static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide));
-  const Entry* e = find(l, tx, ty);
+  e = find(l, tx, ty);
   if (e == nullptr || e->pending()) return false;
-  const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
-                                          (gi - std::int64_t{tx} * kMapTileSide));
+  k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
+                               (gi - std::int64_t{tx} * kMapTileSide));
+  return true;
+}
+
+namespace {
+// mass8: a byte per mass, m = b / 255; 255 x 257 = 65535, so decoding is exact for codes.
+grid::Mass decode_mass(const std::uint8_t* p, std::size_t k) {
+  return {static_cast<std::uint16_t>(p[2 * k] * 257u),
+          static_cast<std::uint16_t>(p[2 * k + 1] * 257u)};
+}
+std::array<std::uint8_t, 2> encode_mass(const grid::Mass& m) {
+  auto o = static_cast<std::uint32_t>((m.o * 255u + 32767u) / 65535u);
+  auto f = static_cast<std::uint32_t>((m.f * 255u + 32767u) / 65535u);
+  if (o + f > 255) (o > f ? o : f) -= 1;  // rounding both up may pass one
+  return {static_cast<std::uint8_t>(o), static_cast<std::uint8_t>(f)};
+}
+bool vacuous(const grid::Mass& m) { return m.o == 0 && m.f == 0; }
+}  // namespace
+
+bool GlobalMap::stored_mass(Layer& l, std::int64_t i, std::int64_t j, grid::Mass& m) const {
+  Entry* e = nullptr;
+  std::size_t k = 0;
+  if (!tile_cell(l, i, j, e, k)) return false;
+  m = grid::kVacuous;
+  if (e->seen_buf != kNone) m = decode_mass(store_.buffer(e->seen_buf).payload(), k);
+  if (vacuous(m) && e->prior_buf != kNone)
+    m = decode_mass(store_.buffer(e->prior_buf).payload(), k);
+  return true;
+}
+
+grid::Mass GlobalMap::entering_mass(int layer, std::int64_t i, std::int64_t j) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  grid::Mass m;
+  if (stored_mass(l, i, j, m)) {
+    mark(l, i, j, false);
+    return m;
+  }
+  if (mark(l, i, j, true)) counters_.late_cells.inc();
+  return grid::kVacuous;
+}
+
+void GlobalMap::store_mass(int layer, std::int64_t i, std::int64_t j, grid::Mass m, bool leaving) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  if (unfilled(l, i, j)) {
+    if (!leaving) return;
+    mark(l, i, j, false);
+    grid::Mass before;
+    if (!stored_mass(l, i, j, before)) {
+      if (l.config.write && !vacuous(m)) counters_.lost_cells.inc();
+      return;
+    }
+    std::uint16_t conflict = 0;
+    m = grid::combine(m, before, conflict);
+  }
+  if (!l.config.write) return;
+  Entry* e = nullptr;
+  std::size_t k = 0;
+  if (!tile_cell(l, i, j, e, k) || e->seen_failed || e->seen_buf == kNone) {
+    if (leaving && !vacuous(m))
+      (!valid_ || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
+    return;
+  }
+  const std::array<std::uint8_t, 2> b = encode_mass(m);
+  put_seen(l, *e, k, b.data());
+}
+
+void GlobalMap::put_seen(const Layer& l, Entry& e, std::size_t k, const std::uint8_t* bytes) {
+  const std::size_t n = l.encoding == TileEncoding::kProbability8 ? 1 : 2;
+  std::uint8_t* cell = store_.buffer(e.seen_buf).payload() + k * n;
+  if (std::memcmp(cell, bytes, n) == 0) return;
+  std::memcpy(cell, bytes, n);
+  if (!e.dirty) e.dirty_since_us = now_us_;
+  e.dirty = true;
+}
+
+bool GlobalMap::stored_value(Layer& l, std::int64_t i, std::int64_t j, std::int16_t& v) const {
+  Entry* e = nullptr;
+  std::size_t k = 0;
+  if (!tile_cell(l, i, j, e, k)) return false;
   v = 0;
   if (e->seen_buf != kNone) v = decode(l, store_.buffer(e->seen_buf).payload(), k);
   if (v == 0 && e->prior_buf != kNone) v = decode(l, store_.buffer(e->prior_buf).payload(), k);
@@ -171,29 +252,16 @@ void GlobalMap::store_value(int layer, std::int64_t i, std::int64_t j, std::int1
     v = static_cast<std::int16_t>(std::clamp(v + before, -32767, 32767));
   }
   if (!l.config.write) return;
-  if (!valid_ || !store_.ready()) {
-    if (leaving && v != 0) counters_.unplaced_cells.inc();
+  Entry* e = nullptr;
+  std::size_t k = 0;
+  if (!tile_cell(l, i, j, e, k) || e->seen_failed || e->seen_buf == kNone) {
+    if (leaving && v != 0)
+      (!valid_ || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
     return;
   }
-  std::int64_t gi = 0, gj = 0;
-  map_cell(l, i, j, gi, gj);
-  const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
-  const auto ty = static_cast<std::int32_t>(grid::floor_div(gj, kMapTileSide));
-  Entry* e = find(l, tx, ty);
-  if (e == nullptr || e->pending() || e->seen_failed || e->seen_buf == kNone) {
-    if (leaving && v != 0) counters_.lost_cells.inc();
-    return;
-  }
-  const auto k = static_cast<std::size_t>((gj - std::int64_t{ty} * kMapTileSide) * kMapTileSide +
-                                          (gi - std::int64_t{tx} * kMapTileSide));
-  std::uint8_t* seen = store_.buffer(e->seen_buf).payload();
-  const std::size_t bytes = l.encoding == TileEncoding::kProbability8 ? 1 : 2;
-  std::array<std::uint8_t, 2> old{};
-  std::memcpy(old.data(), seen + k * bytes, bytes);
-  encode(l, seen, k, v);
-  if (std::memcmp(old.data(), seen + k * bytes, bytes) == 0) return;
-  if (!e->dirty) e->dirty_since_us = now_us_;
-  e->dirty = true;
+  std::array<std::uint8_t, 2> bytes{};
+  encode(l, bytes.data(), 0, v);
+  put_seen(l, *e, k, bytes.data());
 }
 
 std::int16_t GlobalMap::Source::prior_log_odds(std::int64_t i, std::int64_t j) const {
@@ -211,6 +279,16 @@ void GlobalMap::Source::fold_row(std::int64_t i, std::int64_t j, std::uint32_t n
                                  const std::int16_t* values) {
   for (std::uint32_t k = 0; k < n; ++k)
     map_.store_value(layer_, i + static_cast<std::int64_t>(k), j, values[k], true);
+}
+void GlobalMap::Source::prior_mass_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                                       grid::Mass* out) const {
+  for (std::uint32_t k = 0; k < n; ++k)
+    out[k] = map_.entering_mass(layer_, i + static_cast<std::int64_t>(k), j);
+}
+void GlobalMap::Source::fold_mass_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                                      const grid::EvidenceCell* cells) {
+  for (std::uint32_t k = 0; k < n; ++k)
+    map_.store_mass(layer_, i + static_cast<std::int64_t>(k), j, cells[k].m, true);
 }
 
 // ---- the frame ----------------------------------------------------------------------------------
@@ -313,8 +391,13 @@ void GlobalMap::sweep(int layer, std::uint32_t rows) {
   const int g = l.config.grid_layer;
   for (std::uint32_t r = 0; r < rows; ++r) {
     const std::int64_t j = grid_.window_j0() + l.sweep_row;
-    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i)
-      store_value(layer, i, j, grid_.log_odds(g, i, j), false);
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
+      if (l.evidence) {
+        store_mass(layer, i, j, grid_.evidence(g, i, j).m, false);
+      } else {
+        store_value(layer, i, j, grid_.log_odds(g, i, j), false);
+      }
+    }
     l.sweep_row = (l.sweep_row + 1) % grid_.side();
   }
 }
@@ -498,10 +581,17 @@ void GlobalMap::refill(int layer) {
         continue;
       }
       if ((l.unfilled[bit / 64] & (std::uint64_t{1} << (bit % 64))) == 0) continue;
-      std::int16_t v = 0;
-      if (!stored_value(l, i, j, v)) continue;  // not yet: a later lap
-      mark(l, i, j, false);
-      if (v != 0) grid_.add_log_odds(g, i, j, v);
+      if (l.evidence) {
+        grid::Mass prior;
+        if (!stored_mass(l, i, j, prior)) continue;  // not yet: a later lap
+        mark(l, i, j, false);
+        if (!vacuous(prior)) grid_.combine_evidence(g, i, j, prior);  // Dempster: conflict shows
+      } else {
+        std::int16_t v = 0;
+        if (!stored_value(l, i, j, v)) continue;
+        mark(l, i, j, false);
+        if (v != 0) grid_.add_log_odds(g, i, j, v);
+      }
       counters_.filled_cells.inc();
     }
   }

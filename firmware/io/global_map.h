@@ -1,5 +1,6 @@
-// The cycle's side of the global map: the global log-odds layers of the local grid, backed by
-// the tile store (docs/maps.md).
+// The cycle's side of the global map: the global layers of the local grid, backed by the tile
+// store (docs/maps.md). Log-odds layers add a late prior (Eq. 1); evidence layers combine it
+// by Dempster's rule, so a prior and live evidence that disagree show as conflict.
 //
 // Each global layer's PriorSource answers, for a cell entering the window, the value of the map
 // cell under its centre (map <- local, like the coverage prior): what the ECU saw there ("seen"
@@ -44,7 +45,8 @@ namespace fg::io {
 class GlobalMap {
  public:
   struct LayerConfig {
-    int grid_layer = -1;  ///< a log-odds layer of the grid
+    int grid_layer = -1;  ///< a layer of the grid: log-odds (probability8, log_odds16 tiles) or
+                          ///< evidence (mass8 tiles)
     bool write = true;    ///< the ECU writes what it saw (seen tiles); false: prior only
     bool cache = false;   ///< at max_tiles, remove the farthest stored tile instead of refusing
   };
@@ -128,6 +130,10 @@ class GlobalMap {
     void fold(std::int64_t i, std::int64_t j, std::int16_t log_odds) override;
     void fold_row(std::int64_t i, std::int64_t j, std::uint32_t n,
                   const std::int16_t* values) override;
+    void prior_mass_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                        grid::Mass* out) const override;
+    void fold_mass_row(std::int64_t i, std::int64_t j, std::uint32_t n,
+                       const grid::EvidenceCell* cells) override;
 
    private:
     GlobalMap& map_;
@@ -135,6 +141,7 @@ class GlobalMap {
   };
   struct Layer {
     LayerConfig config;
+    bool evidence = false;  ///< a Dempster-Shafer layer: mass8 tiles
     TileEncoding encoding = TileEncoding::kProbability8;
     double resolution_m = 0.1;
     std::int32_t side = 0;  ///< table side (power of two)
@@ -156,6 +163,14 @@ class GlobalMap {
   /// cannot be had now. Constant time.
   bool stored_value(Layer& l, std::int64_t i, std::int64_t j, std::int16_t& v) const;
   std::int16_t entering_value(int layer, std::int64_t i, std::int64_t j);
+  /// The evidence counterparts (mass8 tiles): seen if not vacuous, else prior.
+  bool stored_mass(Layer& l, std::int64_t i, std::int64_t j, grid::Mass& m) const;
+  grid::Mass entering_mass(int layer, std::int64_t i, std::int64_t j);
+  void store_mass(int layer, std::int64_t i, std::int64_t j, grid::Mass m, bool leaving);
+  /// The tile cell of window cell (i, j) in a resident, loaded entry: false otherwise.
+  bool tile_cell(Layer& l, std::int64_t i, std::int64_t j, Entry*& e, std::size_t& k) const;
+  /// Writes `bytes` at cell k of the entry's seen tile; marks it dirty if they changed.
+  void put_seen(const Layer& l, Entry& e, std::size_t k, const std::uint8_t* bytes);
   /// Sets or clears the cell's "unfilled" bit; true if it changed. Constant time.
   bool mark(Layer& l, std::int64_t i, std::int64_t j, bool on);
   bool unfilled(const Layer& l, std::int64_t i, std::int64_t j) const {

@@ -28,27 +28,31 @@ grid::GridSpec grid_spec() {
   grid::GridSpec g;
   g.resolution_m = 0.1;
   g.side_cells = 64;  // 6.4 m window
-  g.layer_count = 2;
+  g.layer_count = 3;
   g.layers[0].name = "obstacle";
   g.layers[1].name = "crop";
+  g.layers[2].name = "traces";
+  g.layers[2].kind = grid::LayerKind::kEvidence;
   return g;
 }
 
 TileStore::Config store_config(const std::string& dir, TileEncoding encoding) {
   TileStore::Config c;
   c.state_dir = dir;
-  c.layer_count = 2;
+  c.layer_count = 3;
   c.layers[0] = {"obstacle", 0.1, encoding, 64};
   c.layers[1] = {"crop", 0.1, encoding, 64};
+  c.layers[2] = {"traces", 0.1, TileEncoding::kMass8, 64};
   c.poll_period_us = 1'000;
   return c;
 }
 
 GlobalMap::Config map_config() {
   GlobalMap::Config c;
-  c.layer_count = 2;
+  c.layer_count = 3;
   c.layers[0] = {0, true, false};
   c.layers[1] = {1, false, false};  // prior only
+  c.layers[2] = {2, true, false};   // evidence
   c.margin_m = 2.0;
   c.flush_interval_us = 1'000'000;
   return c;
@@ -77,7 +81,7 @@ struct Rig {
       now_us += 10'000;
       map.step(now_us);
       if (store.ready() && map.outstanding() == 0 && map.unfilled_cells(0) == 0 &&
-          map.unfilled_cells(1) == 0 && k > 2)
+          map.unfilled_cells(1) == 0 && map.unfilled_cells(2) == 0 && k > 2)
         return;
       std::this_thread::sleep_for(std::chrono::microseconds(500));
     }
@@ -307,6 +311,53 @@ TEST(GlobalMap, CellsThatEnterWhileTheFrameIsNotAnchoredGetTheirValueWhenItIsBac
   EXPECT_EQ(rig.map.unfilled_cells(1), 0u);
   for (std::int64_t i = 40; i < 70; ++i)
     EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, i, 5)), p_prior, 0.005) << i;
+  rig.map.finish(1'000'000);
+}
+
+// Evidence layers: mass8 tiles; a prior enters as masses, and live evidence that disagrees
+// with it is combined by Dempster's rule, so the disagreement shows as conflict.
+TEST(GlobalMap, AnEvidencePriorAndLiveEvidenceThatDisagreeShowAsConflict) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    // Tile (0, 0) of "traces": m(O) = 0.8 (204 / 255) in its west half, vacuous in the east.
+    TileBuffer b;
+    write_tile_header(b, TileEncoding::kMass8, TileKind::kPrior, 0.1, 0, 0, kDatum,
+                      rig.store.layer_crc(2), 0);
+    for (int cj = 0; cj < kMapTileSide; ++cj)
+      for (int ci = 0; ci < kMapTileSide; ++ci) {
+        b.payload()[2 * (cj * kMapTileSide + ci)] = ci < 32 ? 204 : 0;
+        b.payload()[2 * (cj * kMapTileSide + ci) + 1] = 0;
+      }
+    const std::size_t n = tile_file_bytes(TileEncoding::kMass8);
+    const std::uint32_t crc = crc32(b.bytes.data(), n - 4);
+    std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+    const std::string path = rig.store.tile_path(2, TileKind::kPrior, 0, 0);
+    std::filesystem::create_directories(std::filesystem::path(path).parent_path());
+    testing::write_bytes(path, std::vector<std::uint8_t>(b.bytes.begin(), b.bytes.begin() + n));
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  const grid::EvidenceCell& with_prior = rig.grid.evidence(2, 10, 10);
+  EXPECT_NEAR(with_prior.m.o / 65535.0, 0.8, 1e-4);
+  EXPECT_EQ(with_prior.k, 0);
+  // The same live reading, "free" with 0.7, on a cell with the prior and one without.
+  const grid::Mass free_reading = grid::to_mass(0.0, 0.7);
+  rig.grid.combine_evidence(2, 10, 10, free_reading);
+  rig.grid.combine_evidence(2, -10, 10, free_reading);  // tile (-1, 0): no prior
+  const grid::EvidenceCell& a = rig.grid.evidence(2, 10, 10);
+  const grid::EvidenceCell& c = rig.grid.evidence(2, -10, 10);
+  const double conflict = 0.8 * 0.7;  // K = m_prior(O) m_live(F)
+  EXPECT_NEAR(a.k / 65535.0, conflict / 8, 0.002) << "the recent conflict: K / 8";
+  EXPECT_NEAR(a.m.o / 65535.0, 0.8 * 0.3 / (1 - conflict), 0.002);
+  EXPECT_NEAR(a.m.f / 65535.0, 0.2 * 0.7 / (1 - conflict), 0.002);
+  EXPECT_EQ(c.k, 0) << "no prior, nothing to disagree with";
+  EXPECT_NEAR(c.m.f / 65535.0, 0.7, 1e-4);
+  // What the machine saw in an evidence layer comes back within the mass8 quantum.
+  rig.drive(0.0, 40.0, 0.0);
+  rig.drive(40.0, 0.0, 0.0);
+  EXPECT_NEAR(rig.grid.evidence(2, 10, 10).m.o / 65535.0, 0.8 * 0.3 / (1 - conflict), 0.003);
+  EXPECT_NEAR(rig.grid.evidence(2, -10, 10).m.f / 65535.0, 0.7, 0.003);
   rig.map.finish(1'000'000);
 }
 

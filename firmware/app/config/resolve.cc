@@ -70,9 +70,9 @@ void check_global_map(const Config& c, std::vector<std::string>& errors) {
   }
 }
 
-/// [[global_map.layers]]: each a log_odds grid layer once, not the processed layer (it has the
-/// pass-count map), in the "map" frame with storage on; resolution 0 = the grid's; max_tiles
-/// must hold the window's neighbourhood.
+/// [[global_map.layers]]: each a grid layer once, not the processed layer (it has the
+/// pass-count map), in the "map" frame with storage on; the encoding fits the layer's kind;
+/// resolution 0 = the grid's; max_tiles must hold the window's neighbourhood.
 void resolve_global_layers(Config& c, std::vector<std::string>& errors) {
   for (std::size_t k = 0; k < c.global_map.layers.size(); ++k) {
     GlobalLayerSettings& g = c.global_map.layers[k];
@@ -84,9 +84,21 @@ void resolve_global_layers(Config& c, std::vector<std::string>& errors) {
       errors.push_back(where + ".layer = \"" + g.layer + "\": not a [[grid.layers]] name");
       continue;
     }
-    if (c.grid.layers[static_cast<std::size_t>(index)].kind != grid::LayerKind::kLogOdds) {
-      errors.push_back(where + ".layer = \"" + g.layer +
-                       "\": an evidence layer; allowed: log_odds layers");
+    const bool evidence =
+        c.grid.layers[static_cast<std::size_t>(index)].kind == grid::LayerKind::kEvidence;
+    switch (g.encoding) {
+      case GlobalEncoding::kAuto:
+        g.tile_encoding = evidence ? io::TileEncoding::kMass8 : io::TileEncoding::kProbability8;
+        break;
+      case GlobalEncoding::kProbability8: g.tile_encoding = io::TileEncoding::kProbability8; break;
+      case GlobalEncoding::kLogOdds16: g.tile_encoding = io::TileEncoding::kLogOdds16; break;
+      case GlobalEncoding::kMass8: g.tile_encoding = io::TileEncoding::kMass8; break;
+    }
+    if (evidence != (g.tile_encoding == io::TileEncoding::kMass8)) {
+      errors.push_back(where + ".encoding: layer \"" + g.layer + "\" is " +
+                       (evidence ? "an evidence layer; allowed: \"mass8\" or \"auto\""
+                                 : "a log_odds layer; allowed: \"probability8\", "
+                                   "\"log_odds16\" or \"auto\""));
     }
     if (g.layer == c.implement.layer) {
       errors.push_back(where + ".layer = \"" + g.layer +

@@ -80,11 +80,11 @@ TableArray<GlobalLayerSettings> global_layers_table() {
   t.key = "global_map.layers";
   t.max_count = io::kMaxGlobalLayers;
   t.about =
-      "; log_odds grid layers kept beyond the window in the tile store, with their imported "
-      "priors, docs/maps.md) takes:";
+      "; grid layers kept beyond the window in the tile store, with their imported priors, "
+      "docs/maps.md) takes:";
   t.rows = {
       required(text<S>(
-          "layer", "a log_odds [[grid.layers]] name, once", "the grid layer kept in the map frame",
+          "layer", "a [[grid.layers]] name, once", "the grid layer kept in the map frame",
           [](auto& s) -> auto& { return s.layer; })),
       flag<S>(
           "write", "the ECU stores what it saw there (seen tiles); false: only the imported prior",
@@ -97,15 +97,20 @@ TableArray<GlobalLayerSettings> global_layers_table() {
       number<S>(
           "resolution_m", 0, 5, kM, "cell size of the layer's tiles; 0 = the grid's",
           [](auto& s) -> auto& { return s.resolution_m; }),
-      choice<S>("encoding", "`\"probability8\"`, `\"log_odds16\"`",
-                "probability8: 1 B a cell (quantum 1/254); log_odds16: 2 B, the grid's exact value",
-                [](auto& s) -> auto& { return s.encoding; },
-                {{"probability8", io::TileEncoding::kProbability8},
-                 {"log_odds16", io::TileEncoding::kLogOdds16}}),
+      choice<S>(
+          "encoding", "`\"auto\"`, `\"probability8\"`, `\"log_odds16\"`, `\"mass8\"`",
+          "tile cells: probability8 1 B (quantum 1/254) or log_odds16 2 B (exact) for a log_odds "
+          "layer, mass8 2 B (m(O), m(F) in 1/255) for an evidence layer; auto: probability8 or "
+          "mass8",
+          [](auto& s) -> auto& { return s.encoding; },
+          {{"auto", GlobalEncoding::kAuto},
+           {"probability8", GlobalEncoding::kProbability8},
+           {"log_odds16", GlobalEncoding::kLogOdds16},
+           {"mass8", GlobalEncoding::kMass8}}),
       number<S>(
           "max_tiles", 16, 1048576, kNone,
           "tiles stored per kind (seen, prior): disk <= max_tiles x 4164 B (probability8) or "
-          "8260 B; must hold the neighbourhood of the window",
+          "8260 B (log_odds16, mass8); must hold the neighbourhood of the window",
           [](auto& s) -> auto& { return s.max_tiles; }),
   };
   t.store = [](Config& c, std::vector<S>&& layers) { c.global_map.layers = std::move(layers); };
