@@ -23,6 +23,8 @@ import pytest
 from test_foundation import TIME_SCALE, claimed, settle
 
 from conftest import Daemon, Recorder
+from fieldgrid.operator.export import live_mirror
+from fieldgrid.operator.layer_png import render_layer_png
 from fieldgrid.sim.geometry import Straight, all_on
 from fieldgrid.sim.tractor import Simulator
 
@@ -139,8 +141,10 @@ def read_dump(path: Path) -> tuple[int, int, int, dict[str, npt.NDArray[np.int16
 
 
 def drive_across(start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
-                 recorder: Recorder, state: Path, dump: Path) -> Daemon:
-    """The machine drives 50 m north from the datum (the simulator's origin) over the field."""
+                 recorder: Recorder, state: Path, dump: Path,
+                 standing: Callable[[], None] | None = None) -> Daemon:
+    """The machine drives 50 m north from the datum (the simulator's origin) over the field;
+    ``standing()`` runs while it stands at the end, the daemon still up."""
     d = start_daemon(CONFIG, state_dir=state, extra_args=["--dump-grid", str(dump)])
     d.wait_for_line(r"global layers: 3 in ")
     claimed(d)
@@ -149,6 +153,8 @@ def drive_across(start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[]
     sim.stand(1.0)
     sim.drive([Straight(50.0, all_on(8))])
     settle(sim, recorder)
+    if standing is not None:
+        standing()
     assert d.stop() == 0
     return d
 
@@ -186,7 +192,28 @@ def test_a_utm_class_raster_enters_the_grid_as_the_machine_drives_across_it(
     summary = import_prior(tmp_path, rasters["utm"], state)
     print(summary)
     dump = tmp_path / "grid.dump"
-    d = drive_across(start_daemon, open_peer_bus, recorder, state, dump)
+    exported: dict[str, tuple[int, int]] = {}
+
+    def export_layers() -> None:
+        """What an operator's `fieldgrid export --png --layer NAME` sees of the priors: its
+        occupied 8 x 8-cell tiles against those of the scene that hold a cell of the class."""
+        for name in ("tramline", "obstacle"):
+            mirror, _ = live_mirror(open_peer_bus(), timeout_s=20.0, layer=name)
+            counts = render_layer_png(mirror, name, tmp_path / f"{name}.png").counts
+            assert mirror.window is not None
+            ti0, tj0, tiles_side = mirror.window  # in 8 x 8-cell tiles
+            i0, j0, side = 8 * ti0, 8 * tj0, 8 * tiles_side
+            classes, _ = expected_and_edges(i0, j0, side)
+            ii, jj = np.meshgrid(np.arange(side) + i0, np.arange(side) + j0)
+            mask = classes == LAYERS[name][0]
+            tiles = set(zip((ii[mask] // 8).tolist(), (jj[mask] // 8).tolist(), strict=True))
+            exported[name] = (counts[2], len(tiles))
+
+    d = drive_across(start_daemon, open_peer_bus, recorder, state, dump, export_layers)
+    print("occupied tiles exported / in the scene:", exported)
+    for name, (got, want) in exported.items():
+        assert want > 10, name
+        assert abs(got - want) <= max(2, want // 20), (name, got, want)
     line = next(x for x in d.lines if "global layers: tiles loaded" in x)
     print(line)
     loaded = int(line.split("tiles loaded ")[1].split(",")[0])
