@@ -71,6 +71,22 @@ void FaultMonitor::update_map(core::TimeUs now_us) {
   }
   set(Fault::kEvidenceRefused, last_refusal_us_ != 0 && now_us < last_refusal_us_ + 5'000'000,
       now_us);
+  // The global tile store: what it set aside latches for the run; failures hold 5 s.
+  if (const io::GlobalMap* g = watched_.map.global_layers()) {
+    const io::TileStore::Counters& s = g->store().counters();
+    const io::GlobalMap::Counters& c = g->counters();
+    set(Fault::kTilesSetAside,
+        s.corrupt_tiles.value() + s.foreign_tiles.value() + s.foreign_stores.value() != 0, now_us);
+    const std::uint64_t failures = std::uint64_t{c.store_errors.value()} +
+                                   c.budget_refusals.value() + c.lost_cells.value() +
+                                   s.write_errors.value() + s.read_errors.value();
+    if (failures != tile_failures_seen_) {
+      tile_failures_seen_ = failures;
+      last_tile_failure_us_ = now_us;
+    }
+    set(Fault::kTilesFailing,
+        last_tile_failure_us_ != 0 && now_us < last_tile_failure_us_ + 5'000'000, now_us);
+  }
 }
 
 void FaultMonitor::update_storage(core::TimeUs now_us) {

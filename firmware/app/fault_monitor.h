@@ -68,6 +68,8 @@ class FaultMonitor {
   Watched watched_;
   io::CoverageStore* store_ = nullptr;
   const canopen::RemoteNodes* canopen_sensors_ = nullptr;
+  std::uint64_t tile_failures_seen_ = 0;
+  core::TimeUs last_tile_failure_us_ = 0;
   j1939::FaultTable faults_;
   std::array<std::size_t, static_cast<std::size_t>(Fault::kCount)> index_{};
   core::TimeUs started_us_ = 0;

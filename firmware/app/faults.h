@@ -33,6 +33,9 @@ enum class Fault : std::uint8_t {
   kEvidenceRefused,  ///< a full patch refused ISM cells within the last 5 s (FG_LayerRefused)
   // The sensor bus.
   kCanopenSensorLost,  ///< a [[canopen.sensors]] node silent past its heartbeat timeout
+  // The global tile store ([[global_map.layers]], docs/maps.md).
+  kTilesSetAside,  ///< this run: a corrupt or foreign tile, or a store of another datum, set aside
+  kTilesFailing,   ///< within 5 s: tile I/O errors, tiles refused at the disk bound, cells lost
   kCount
 };
 
@@ -66,6 +69,8 @@ inline constexpr std::array<FaultDtc, static_cast<std::size_t>(Fault::kCount)> k
     {Fault::kStateDirLost, 520211, 31},
     {Fault::kEvidenceRefused, 520212, 14},
     {Fault::kCanopenSensorLost, 520213, 9},
+    {Fault::kTilesSetAside, 520214, 2},
+    {Fault::kTilesFailing, 520215, 12},
 }};
 
 /// The table is in the enum's order (the fault table's index of a fault is its position).

@@ -11,6 +11,7 @@
 
 #include "app/config.h"
 #include "app/daemon_test_support.h"
+#include "app/faults.h"
 #include "io/crc32.h"
 #include "io/global_map.h"
 #include "io/store_test_support.h"
@@ -103,6 +104,12 @@ TEST(DaemonGlobalLayers, APriorTileEntersTheGridWhereGnssPutsTheMachine) {
   io::PosixFileOps files;
   io::TileStore store(tc, files);
   write_prior(store, 7, 0);  // map x 89.6 .. 102.4, y 0 .. 12.8: the row at x 96.0 .. 96.2
+  // A damaged tile the drive passes: set aside, DM1 520214.
+  write_prior(store, 7, -1);
+  const std::string damaged = store.tile_path(0, io::TileKind::kPrior, 7, -1);
+  std::vector<std::uint8_t> bytes = io::testing::read_bytes(damaged);
+  bytes[100] ^= 0x40;
+  io::testing::write_bytes(damaged, bytes);
   rig.daemon().attach_tiles(&store);
   store.start();
   rig.feed_navigation = true;
@@ -121,6 +128,10 @@ TEST(DaemonGlobalLayers, APriorTileEntersTheGridWhereGnssPutsTheMachine) {
   const io::GlobalMap* g = rig.daemon().global_layers();
   ASSERT_NE(g, nullptr);
   EXPECT_EQ(g->counters().tiles_loaded.value(), 1u);
+  EXPECT_EQ(g->store().counters().corrupt_tiles.value(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(damaged + ".rejected-1"));
+  EXPECT_TRUE(rig.daemon().faults().active(static_cast<std::size_t>(Fault::kTilesSetAside)));
+  EXPECT_FALSE(rig.daemon().faults().active(static_cast<std::size_t>(Fault::kTilesFailing)));
   EXPECT_EQ(g->prior_tiles(0), 1u);
   // Map (96.1, 6.4) is odom (-3.9, 56.4): local cell (-20, 282) of the 0.2 m grid.
   const grid::SemanticGrid& local = rig.daemon().local_grid();

@@ -96,6 +96,7 @@ class GlobalMap {
   bool finish(core::TimeUs timeout_us);
 
   const Counters& counters() const { return counters_; }
+  const TileStore& store() const { return store_; }
   int layer_count() const { return config_.layer_count; }
   /// Resident tiles of a layer and, of them, those holding a prior.
   std::uint32_t resident_tiles(int layer) const;

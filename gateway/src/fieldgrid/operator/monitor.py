@@ -86,6 +86,8 @@ FAULT_TEXT = {
     520206: "map not anchored: coverage held",
     520212: "map evidence refused (patch full)",
     520213: "CANopen sensor lost (heartbeat)",
+    520214: "global map tile set aside (corrupt or foreign)",
+    520215: "global map tiles failing (I/O, disk bound, lost cells)",
 }
 """Plain words for fieldgridd's own SPNs (docs/summaries.md, DM1)."""
 
