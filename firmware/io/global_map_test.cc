@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "io/crc32.h"
+#include "io/mem_file_ops.h"
 #include "io/store_test_support.h"
 
 namespace fg::io {
@@ -237,6 +238,69 @@ TEST(GlobalMap, WithoutAStopTheChangesOfTheLastFlushIntervalAtMostAreLost) {
   Rig rig(dir.path(), TileEncoding::kLogOdds16);
   for (const auto& [c, v] : cells) EXPECT_EQ(rig.grid.log_odds(0, c.first, c.second), v);
   rig.map.finish(2'000'000);
+}
+
+// A power cut at any point of the writes (memory files: every mutation after the cut fails)
+// leaves only whole tiles: a restart finds none corrupt, and what was written before is there.
+TEST(GlobalMap, APowerCutAtAnyWriteLeavesOnlyWholeTiles) {
+  for (const long cut : {3L, 10L, 25L, 60L, 150L, 400L}) {
+    testing::MemFileOps files;
+    const GlobalMap::Config mc = map_config();
+    TileStore::Config sc = Rig::sized(store_config("state", TileEncoding::kLogOdds16), mc);
+    std::map<std::pair<int, int>, std::int16_t> cells;
+    {
+      grid::SemanticGrid g(grid_spec());
+      TileStore store(sc, files);
+      GlobalMap map(mc, store, g);
+      map.set_map_from_local(0.37, -0.21, 0.0, true);
+      g.reinitialize();
+      store.start();
+      map.set_datum(kDatum);
+      core::TimeUs now = 0;
+      for (int k = 0; k < 50; ++k) {
+        now += 20'000;
+        map.step(now);
+        std::this_thread::sleep_for(std::chrono::microseconds(300));
+      }
+      cells = paint(g);
+      files.mutations_until_cut = cut;
+      for (double x = 0.0; x <= 40.0; x += 0.2) {
+        g.recenter(x, 0.0);
+        now += 20'000;
+        map.step(now);
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+      store.stop();  // the power is gone: no finish()
+    }
+    files.read_only = false;
+    files.mutations_until_cut = -1;
+    grid::SemanticGrid g(grid_spec());
+    TileStore store(sc, files);
+    GlobalMap map(mc, store, g);
+    map.set_map_from_local(0.37, -0.21, 0.0, true);
+    g.reinitialize();
+    store.start();
+    map.set_datum(kDatum);
+    core::TimeUs now = 0;
+    for (int k = 0; k < 200 && !(store.ready() && map.outstanding() == 0 &&
+                                 map.unfilled_cells(0) == 0 && k > 2);
+         ++k) {
+      now += 20'000;
+      map.step(now);
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+    EXPECT_EQ(store.counters().corrupt_tiles.value(), 0u) << "cut after " << cut;
+    for (const std::string& name : files.list("state/tiles/obstacle/seen"))
+      EXPECT_EQ(name.find(".tmp"), std::string::npos) << name << ": a cut write is removed";
+    int restored = 0;
+    for (const auto& [c, v] : cells) restored += g.log_odds(0, c.first, c.second) == v ? 1 : 0;
+    std::printf("power cut after %ld mutations: %d of %zu painted cells restored, %zu files\n", cut,
+                restored, cells.size(), files.list("state/tiles/obstacle/seen").size());
+    if (cut >= 400) {
+      EXPECT_EQ(restored, static_cast<int>(cells.size()));
+    }
+    map.finish(1'000'000);
+  }
 }
 
 TEST(GlobalMap, APriorEntersTheGridAndFusesWithLiveEvidence) {

@@ -339,17 +339,25 @@ void TileStore::list_layer(int layer, TileKind kind) {
                 config_.layers[static_cast<std::size_t>(layer)].name.c_str(), kind_dir(kind));
   if (kind == TileKind::kSeen) files_.mkdir(path_.data());
   struct Ctx {
+    TileStore* store;
     Index* index;
     std::uint32_t refused = 0;
-  } ctx{&index(layer, kind)};
+  } ctx{this, &index(layer, kind)};
   files_.list_dir(
       path_.data(),
       [](void* p, const char* name) {
         auto* c = static_cast<Ctx*>(p);
         int tx = 0, ty = 0, used = 0;
-        // Only "<tx>_<ty>.tile" names are tiles; tmp files and set-aside tiles are not.
-        if (std::sscanf(name, "%d_%d.tile%n", &tx, &ty, &used) == 2 && name[used] == 0 && used > 0)
+        // Only "<tx>_<ty>.tile" names are tiles; set-aside tiles are not. A "<tx>_<ty>.tile.tmp"
+        // is a write a crash cut short (its tile is the old one, or none): removed.
+        if (std::sscanf(name, "%d_%d.tile%n", &tx, &ty, &used) != 2 || used == 0) return;
+        if (name[used] == 0) {
           if (!c->index->insert(tx, ty)) ++c->refused;
+        } else if (std::strcmp(name + used, ".tmp") == 0) {
+          std::snprintf(c->store->path2_.data(), c->store->path2_.size(), "%.400s/%.100s",
+                        c->store->path_.data(), name);
+          c->store->files_.unlink(c->store->path2_.data());
+        }
       },
       &ctx);
   // Tiles beyond the index's capacity are left on disk, never read (counted as missing).
