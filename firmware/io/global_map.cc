@@ -635,15 +635,6 @@ bool GlobalMap::finish(core::TimeUs timeout_us) {
   return ok;
 }
 
-std::uint32_t GlobalMap::resident_tiles(int layer) const {
-  const Layer& l = layers_[static_cast<std::size_t>(layer)];
-  std::uint32_t n = 0;
-  for (std::size_t s = 0; s < static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
-       ++s)
-    n += l.entries[s].used ? 1u : 0u;
-  return n;
-}
-
 std::uint32_t GlobalMap::prior_tiles(int layer) const {
   const Layer& l = layers_[static_cast<std::size_t>(layer)];
   std::uint32_t n = 0;

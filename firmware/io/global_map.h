@@ -98,8 +98,7 @@ class GlobalMap {
   const Counters& counters() const { return counters_; }
   const TileStore& store() const { return store_; }
   int layer_count() const { return config_.layer_count; }
-  /// Resident tiles of a layer and, of them, those holding a prior.
-  std::uint32_t resident_tiles(int layer) const;
+  /// Resident tiles of a layer holding a prior. O(table).
   std::uint32_t prior_tiles(int layer) const;
   /// Window cells of a layer still waiting for their entering value (the refill's work).
   std::uint32_t unfilled_cells(int layer) const {
