@@ -150,3 +150,91 @@ TEST(DaemonGlobalLayers, APriorTileEntersTheGridWhereGnssPutsTheMachine) {
 
 }  // namespace
 }  // namespace fg::app
+
+namespace fg::app {
+namespace {
+
+constexpr const char* kSeenToml = R"(
+[pose]
+origin_latitude_deg = 52.0
+origin_longitude_deg = 10.0
+origin_height_m = 100.0
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "obstacle"
+[[global_map.layers]]
+layer = "obstacle"
+)";
+
+/// One run of the daemon over `dir`'s tile store: `drive(rig)` drives it, then it stops as
+/// fieldgridd does (GlobalMap::finish).
+template <typename Drive>
+void run_daemon(const std::string& dir, Drive&& drive) {
+  const Config config = testing::DaemonRig<>::config_from(kSeenToml);
+  testing::DaemonRig<> rig(config);
+  io::TileStore::Config tc;
+  tc.state_dir = dir;
+  tc.layer_count = 1;
+  tc.layers[0] = {"obstacle", 0.2, io::TileEncoding::kProbability8, 16384};
+  tc.buffers = io::GlobalMap::buffers_needed(config.grid, tc, config.global_map.tile_margin_m,
+                                             io::GlobalMap::Config{}.max_requests_per_cycle);
+  io::PosixFileOps files;
+  io::TileStore store(tc, files);
+  rig.daemon().attach_tiles(&store);
+  store.start();
+  rig.feed_navigation = true;
+  rig.start();
+  drive(rig);
+  ASSERT_TRUE(rig.daemon().global_layers()->finish(2'000'000));
+}
+
+void cycles(testing::DaemonRig<>& rig, int n) {
+  for (int k = 0; k < n; ++k) {
+    rig.run(1);
+    if (k % 25 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+}
+
+// What the machine saw in a global layer is written as its cells leave the window and read
+// back when the window comes there again, by the daemon, across a restart.
+TEST(DaemonGlobalLayers, WhatTheMachineSawComesBackWhenItReturns) {
+  io::testing::TempDir dir;
+  std::vector<std::pair<std::int64_t, std::int64_t>> painted;
+  std::vector<std::int16_t> values;
+  run_daemon(dir.path(), [&](testing::DaemonRig<>& rig) {
+    cycles(rig, 300);  // 12 m north, anchored
+    grid::SemanticGrid& g = rig.daemon().grid_writer().grid();
+    const int layer = g.layer_index("obstacle");
+    // Obstacles seen around odom (0, 5) (= map (0, 5): the drive starts at the datum).
+    for (std::int64_t j = 20; j < 30; ++j)
+      for (std::int64_t i = -8; i < 8; i += 3) {
+        g.add_log_odds(layer, i, j, static_cast<std::int16_t>(600 + 40 * (i + j)));
+        painted.emplace_back(i, j);
+        values.push_back(g.log_odds(layer, i, j));
+      }
+    cycles(rig, 2500);  // 100 m further north: the painted cells left long ago
+    EXPECT_FALSE(rig.daemon().local_grid().contains(0, 25));
+    EXPECT_GT(rig.daemon().global_layers()->counters().tiles_written.value(), 0u);
+  });
+  run_daemon(dir.path(), [&](testing::DaemonRig<>& rig) {
+    cycles(rig, 100);  // the start again: the window holds them
+    for (int k = 0; k < 20; ++k) {
+      rig.tractor.speed_mps = 0.0;
+      cycles(rig, 1);
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    const grid::SemanticGrid& g = rig.daemon().local_grid();
+    const int layer = g.layer_index("obstacle");
+    for (std::size_t k = 0; k < painted.size(); ++k) {
+      const auto [i, j] = painted[k];
+      EXPECT_NEAR(grid::to_probability(g.log_odds(layer, i, j)), grid::to_probability(values[k]),
+                  0.5 / 254 + 1e-4)
+          << i << "," << j;
+    }
+    EXPECT_EQ(rig.daemon().global_layers()->counters().lost_cells.value(), 0u);
+  });
+}
+
+}  // namespace
+}  // namespace fg::app
