@@ -27,7 +27,7 @@ ENCODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressC
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
            "PositionRapid", "FG_LayerStats", "FG_CycleHealth", "FG_SectionHints",
            "FG_MachinePose", "FG_MapIntegrity", "FG_InputTrust", "FG_LayerRefused",
-           "FG_MapSchedule"]
+           "FG_MapSchedule", "FG_PriorAck"]
 DECODED = ["WheelBasedSpeedDistance", "VehicleHeading", "ProcessData", "AddressClaimed",
            "Request", "FG_ProcessedAreaStatus", "FG_Diagnostics", "FG_BusHealth",
            "GroundBasedSpeedDistance", "MachineSelectedSpeed", "RateOfTurn", "Attitude",
@@ -129,9 +129,9 @@ def cases(db: cantools.database.can.Database, names: list[str]
     for name in names:
         message = db.get_message_by_name(name)
         # The firmware serves DDI 161 (section states); other DDIs are traffic it ignores.
-        # Its codec serves FG_Command 4 (new field); the subscriptions are the tile
-        # publisher's (summary/, held against the gateway in test_summaries.py).
-        muxes = {"ProcessData": [161], "FG_Command": [4]}
+        # Its codec serves FG_Command 4 (new field) and 5 (prior list); the subscriptions are
+        # the tile publisher's (summary/, held against the gateway in test_summaries.py).
+        muxes = {"ProcessData": [161], "FG_Command": [4, 5]}
         for ddi in muxes.get(name, [None]):
             yield message, ddi
 

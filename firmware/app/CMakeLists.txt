@@ -10,6 +10,7 @@ fg_module(fg_app
                   daemon.cc ingest.cc pose_stage.cc map_stage.cc cost_model.cc lidar_channel.cc
                   ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
                   anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc new_field.cc
+                  prior_delivery.cc
                   config_objects.cc config_file.cc eds.cc canopen_sensors.cc
           DEPS fg_bus fg_canopen fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
                fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor fg_summary)
@@ -59,7 +60,7 @@ install(FILES fieldgridd.toml DESTINATION /etc/fieldgrid)
 fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc executive_test.cc
         anchor_gate_test.cc source_selector_test.cc trust_test.cc coverage_link_sweep_test.cc
         gnss_serial_test.cc
-        canopen_test.cc canopen_sensors_test.cc global_layers_test.cc
+        canopen_test.cc canopen_sensors_test.cc global_layers_test.cc prior_delivery_test.cc
         DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -48,7 +48,12 @@ struct DaemonCounters {
   core::Counter camera_dropped;  ///< images / lists replaced before mapping or without a pose
   core::Counter map_deferred;    ///< cycles whose map budget left sensor steps to the next
   core::Counter map_late_steps;  ///< sensor steps that ended after the map budget (estimate short)
-  core::Counter tp_messages_ignored;  ///< transport messages to us that we do not consume
+  core::Counter tp_messages_ignored;    ///< transport messages to us that we do not consume
+  core::Counter prior_tiles_received;   ///< FG_PriorTile messages (0xEF00, "FGTL") to us
+  core::Counter prior_tiles_stored;     ///< of them acknowledged stored
+  core::Counter prior_tiles_refused;    ///< of them refused (any other FG_PriorAck result)
+  core::Counter prior_reports_sent;     ///< prior list reports handed to the transport
+  core::Counter prior_reports_dropped;  ///< requests given up (transport busy for 2 s)
   // The serial GNSS receiver (--gnss; its sentences are counted by Ingest::nmea_counters()).
   core::Counter gnss_read_errors;  ///< failed reads or hang-ups: the port closed, to be reopened
   core::Counter gnss_reopens;      ///< reopened after an error (tried once a second)

@@ -472,6 +472,13 @@ bool finish_tiles(fg::app::Daemon& daemon, Storage& st) {
                s.corrupt_tiles.value(), s.foreign_tiles.value(), s.foreign_stores.value(),
                c.budget_refusals.value(), c.cache_evictions.value(), c.store_errors.value(),
                ok ? "" : " (NOT all written)");
+  const fg::app::DaemonCounters& d = daemon.counters();
+  std::fprintf(stderr,
+               "fieldgridd: prior tiles over the bus: received %u, stored %u, refused %u; "
+               "reports sent %u, dropped %u\n",
+               d.prior_tiles_received.value(), d.prior_tiles_stored.value(),
+               d.prior_tiles_refused.value(), d.prior_reports_sent.value(),
+               d.prior_reports_dropped.value());
   return ok;
 }
 

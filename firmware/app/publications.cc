@@ -66,6 +66,7 @@ Publications::Publications(const Config& config, const Sources& sources)
       new_field_(std::make_unique<NewField>(config.storage, config.pose.speed_timeout_us,
                                             sources.map.coverage(), sources.map.local(),
                                             *tile_view_, sources.pose)),
+      prior_(std::make_unique<PriorDelivery>(sources.map, sources.counters)),
       tile_budget_(tile_rate_bps(config)),
       tile_rate_bps_(tile_rate_bps(config)) {
   sources.map.coverage().set_change_sink(tile_view_.get());
@@ -99,9 +100,11 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
     return;
   }
   transport_->on_frame(frame, now_us, owed_);
-  // Nothing is transferred to fieldgridd that it uses (DM1 of other nodes arrive by BAM).
-  while (transport_->front_message() != nullptr) {
-    s_.counters.tp_messages_ignored.inc();
+  // Prior tiles (FG_PriorTile, to us) are the only transfers fieldgridd uses; the rest (DM1 of
+  // other nodes by BAM) are counted and dropped.
+  while (const j1939::TransportMessage* m = transport_->front_message()) {
+    const bool to_us = s_.claimer.claimed() && m->destination == s_.claimer.address();
+    if (!to_us || !prior_->on_message(*m)) s_.counters.tp_messages_ignored.inc();
     transport_->pop_message();
   }
 }
@@ -139,6 +142,10 @@ void Publications::on_command(const j1939::Id& id, const bus::CanFrame& frame,
     new_field_->on_command(id.source, now_us);
     return;
   }
+  if (frame.len > 0 && frame.data[0] == proto::kFieldCommandPriorList) {
+    if (!prior_->on_list_command(frame, id.source, now_us)) s_.counters.rx_malformed.inc();
+    return;
+  }
   const summary::CommandResult r =
       publisher_->on_command(frame.data.data(), frame.len, id.source, now_us);
   if (r == summary::CommandResult::kMalformed) s_.counters.rx_malformed.inc();
@@ -169,6 +176,8 @@ void Publications::publish(core::TimeUs now_us) {
     NewField::make_frame(answer, sa, frame);
     send(frame);
   }
+  while (prior_->take_ack(sa, frame)) send(frame);
+  prior_->poll_report(*transport_, now_us);
   send_periodic(now_us, sa);
   publish_summaries(now_us);
 }

@@ -17,6 +17,7 @@
 #include "app/metered_port.h"
 #include "app/new_field.h"
 #include "app/pose_stage.h"
+#include "app/prior_delivery.h"
 #include "app/tx_queue.h"
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
@@ -74,6 +75,7 @@ class Publications final : public NetworkFrames {
   const summary::TileView& tile_view() const { return *tile_view_; }
   const summary::Publisher& publisher() const { return *publisher_; }
   const j1939::TransportProtocol& transport() const { return *transport_; }
+  const PriorDelivery& prior_delivery() const { return *prior_; }
   /// Whether summaries are held back by the bus-load budget at the moment.
   bool throttled() const { return throttled_; }
 
@@ -117,6 +119,7 @@ class Publications final : public NetworkFrames {
   std::unique_ptr<summary::TileView> tile_view_;
   std::unique_ptr<summary::Publisher> publisher_;
   std::unique_ptr<NewField> new_field_;
+  std::unique_ptr<PriorDelivery> prior_;  ///< FG_PriorTile / FG_PriorAck / the prior list
   j1939::RequestQueue requests_;
   j1939::RequestAnswerLimiter request_limiter_;  ///< answers within the bus budget
   j1939::DmScheduler dm1_schedule_;

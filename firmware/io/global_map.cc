@@ -39,8 +39,9 @@ std::uint32_t GlobalMap::buffers_needed(const grid::GridSpec& grid, const TileSt
     n += 2 *
          resident_tiles_max(grid, store.layers[static_cast<std::size_t>(l)].resolution_m, margin_m);
   }
-  // Flush copies in flight: a cycle's requests, answered within a few cycles.
-  return n + 4 * max_requests_per_cycle;
+  // Flush copies in flight: a cycle's requests, answered within a few cycles; priors
+  // delivered over the bus and being written.
+  return n + 4 * max_requests_per_cycle + kMaxPriorsInFlight;
 }
 
 GlobalMap::GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid& grid)
@@ -218,6 +219,7 @@ void GlobalMap::step(core::TimeUs now_us) {
   now_us_ = now_us;
   requests_this_cycle_ = 0;
   fill_cells_this_cycle_ = 0;
+  priors_this_cycle_ = 0;
   if (!store_.ready()) return;
   take_answers(now_us);
   if (!valid_) return;  // the window cannot be placed: residency stays as it was
@@ -246,6 +248,25 @@ void GlobalMap::take_answers(core::TimeUs now_us) {
     const TileStore::Request& r = done.request;
     Layer& l = layers_[r.layer];
     if (r.op == TileStore::Op::kRemove) continue;
+    if (r.op == TileStore::Op::kWrite && r.kind == TileKind::kPrior) {
+      give_buffer(r.buffer);
+      for (PriorWrite& w : prior_writes_) {
+        if (!w.used || w.buffer != r.buffer) continue;
+        w.used = false;
+        if (done.result == TileStore::Result::kOk) {
+          w.answer.result = PriorResult::kStored;
+        } else {
+          w.answer.result = PriorResult::kStorageError;
+          counters_.store_errors.inc();
+          if (w.inserted) store_.index(r.layer, TileKind::kPrior).erase(r.tx, r.ty);
+        }
+        // At most kMaxPriorsInFlight are written at a time: the ring has room.
+        prior_answers_[(prior_answer_head_ + prior_answer_count_) % kMaxPriorsInFlight] = w.answer;
+        ++prior_answer_count_;
+        break;
+      }
+      continue;
+    }
     if (r.op == TileStore::Op::kWrite) {
       give_buffer(r.buffer);
       if (done.result == TileStore::Result::kOk) {
@@ -543,6 +564,94 @@ void GlobalMap::fill(int layer, Entry& e) {
       if (v != 0) grid_.add_log_odds(l.config.grid_layer, i, j, v);
     }
   }
+}
+
+bool GlobalMap::deliver_prior(const std::uint8_t* data, std::size_t len, std::uint32_t ticket,
+                              PriorAnswer& refusal) {
+  refusal = PriorAnswer{};
+  refusal.ticket = ticket;
+  TileHeader h;
+  if (!parse_tile(data, len, h)) {
+    // Echo what the header says, if it has one, so that the sender can tell its tile.
+    if (len >= 28) {
+      std::memcpy(&refusal.tx, data + 20, 4);
+      std::memcpy(&refusal.ty, data + 24, 4);
+    }
+    refusal.result = PriorResult::kCorrupt;
+    return false;
+  }
+  refusal.tx = h.tx;
+  refusal.ty = h.ty;
+  int layer = -1;
+  for (int k = 0; k < config_.layer_count; ++k)
+    if (store_.layer_crc(k) == h.layer_crc) layer = k;
+  if (layer < 0) {
+    refusal.result = PriorResult::kUnknownLayer;
+    return false;
+  }
+  refusal.layer = static_cast<std::uint8_t>(layer);
+  const Layer& l = layers_[static_cast<std::size_t>(layer)];
+  if (h.kind != TileKind::kPrior) {
+    refusal.result = PriorResult::kNotPrior;
+    return false;
+  }
+  if (h.encoding != l.encoding || !(std::fabs(h.resolution_m - l.resolution_m) <= 1e-9)) {
+    refusal.result = PriorResult::kWrongFormat;
+    return false;
+  }
+  if (h.tx < -32768 || h.tx > 32767 || h.ty < -32768 || h.ty > 32767) {
+    refusal.result = PriorResult::kOutOfRange;
+    return false;
+  }
+  if (!store_.ready()) {
+    refusal.result = PriorResult::kNoDatum;
+    return false;
+  }
+  if (!h.datum.same(store_.datum())) {
+    refusal.result = PriorResult::kOtherDatum;
+    return false;
+  }
+  TileStore::Index& index = store_.index(layer, TileKind::kPrior);
+  const bool held = index.contains(h.tx, h.ty);
+  if (!held && index.size() >= index.max_tiles()) {
+    refusal.result = PriorResult::kStoreFull;
+    return false;
+  }
+  PriorWrite* w = nullptr;
+  for (PriorWrite& p : prior_writes_)
+    if (!p.used) w = &p;
+  if (w == nullptr || priors_this_cycle_ >= kMaxPriorsPerCycle || store_.request_room() == 0 ||
+      free_count_ == 0) {
+    refusal.result = PriorResult::kBusy;
+    return false;
+  }
+  const std::uint32_t b = take_buffer();
+  std::memcpy(store_.buffer(b).bytes.data(), data, len);
+  if (!store_.submit({TileStore::Op::kWrite, static_cast<std::uint8_t>(layer), TileKind::kPrior,
+                      h.tx, h.ty, b})) {
+    give_buffer(b);
+    refusal.result = PriorResult::kBusy;
+    return false;
+  }
+  // In the index from now on: a tile admitted before the write is answered is loaded after it
+  // (the store takes requests in order).
+  if (!held) index.insert(h.tx, h.ty);
+  ++outstanding_;
+  ++priors_this_cycle_;
+  w->used = true;
+  w->inserted = !held;
+  w->buffer = b;
+  w->answer = refusal;
+  w->answer.result = PriorResult::kStored;
+  return true;
+}
+
+bool GlobalMap::take_prior_answer(PriorAnswer& out) {
+  if (prior_answer_count_ == 0) return false;
+  out = prior_answers_[prior_answer_head_];
+  prior_answer_head_ = (prior_answer_head_ + 1) % kMaxPriorsInFlight;
+  --prior_answer_count_;
+  return true;
 }
 
 bool GlobalMap::finish(core::TimeUs timeout_us) {

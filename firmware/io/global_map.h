@@ -22,6 +22,16 @@
 // tile farthest from the machine; any other layer refuses the new tile (counted: its cells
 // are kept only while they are in the window).
 //
+// Prior tiles delivered over the bus (FG_PriorTile, docs/maps.md "Delivery over the bus"):
+// deliver_prior() checks a whole tile file image against the configured layers and the store,
+// copies it into a free buffer and hands it to the store to write as the layer's prior tile
+// (tmp, fsync, rename, the prior directory fsynced); the index has it at once. At most
+// kMaxPriorsInFlight are the store's at a time and kMaxPriorsPerCycle are taken a cycle (more:
+// kBusy). The store's answer comes back through take_prior_answer(). A tile that is resident
+// when its prior arrives keeps what it had until it next enters the neighbourhood (then the
+// new prior is loaded like any other): adding it to the window's cells at once would count a
+// replaced prior twice and cannot tell a cell's live evidence from its seen value.
+//
 // Fixed memory (all tables and the store's buffers at construction); step() is bounded by the
 // table size plus max_requests_per_cycle requests and fill_cells_per_cycle filled cells.
 #pragma once
@@ -67,6 +77,29 @@ class GlobalMap {
     core::Counter store_errors;     ///< loads or writes the store answered with an error
   };
 
+  /// What became of a prior tile delivered over the bus (the FG_PriorAck result byte).
+  enum class PriorResult : std::uint8_t {
+    kStored = 0,        ///< written and fsynced, in the index
+    kCorrupt = 1,       ///< magic, version, sizes, encoding code or CRC
+    kUnknownLayer = 2,  ///< no [[global_map.layers]] has its layer CRC
+    kWrongFormat = 3,   ///< the layer's encoding or resolution differ
+    kOtherDatum = 4,    ///< the store's datum differs (another field)
+    kNoDatum = 5,       ///< the store is not open yet (no datum)
+    kStoreFull = 6,     ///< the layer's prior index holds max_tiles
+    kStorageError = 7,  ///< the write failed (EIO, ENOSPC): nothing changed on disk
+    kBusy = 8,          ///< no buffer, no room in the ring, the cycle's bound: send it again
+    kNotPrior = 9,      ///< kind is not prior
+    kOutOfRange = 10,   ///< tx or ty outside int16 (the ack's fields)
+  };
+  struct PriorAnswer {
+    PriorResult result = PriorResult::kStored;
+    std::uint8_t layer = 0xFF;  ///< 0xFF: not known (corrupt, unknown layer)
+    std::int32_t tx = 0, ty = 0;
+    std::uint32_t ticket = 0;  ///< the caller's, from deliver_prior()
+  };
+  static constexpr std::uint32_t kMaxPriorsInFlight = 8;
+  static constexpr std::uint32_t kMaxPriorsPerCycle = 2;
+
   /// Tiles per side the resident table needs for `grid` and `margin_m` at `resolution_m`.
   static std::int32_t table_side(const grid::GridSpec& grid, double resolution_m, double margin_m);
   /// Tiles of a layer resident at most (the neighbourhood plus its hysteresis).
@@ -89,6 +122,21 @@ class GlobalMap {
   /// Stop: writes every changed resident tile and waits (up to timeout) until the store has
   /// answered everything; then stops the store. False if something was left unwritten.
   bool finish(core::TimeUs timeout_us);
+
+  /// A prior tile file image delivered over the bus. True: accepted, the store writes it and
+  /// take_prior_answer() gives its result with `ticket` later. False: refused now, `refusal`
+  /// says why. Never blocks, no allocation; linear in `len` (one CRC, one copy).
+  bool deliver_prior(const std::uint8_t* data, std::size_t len, std::uint32_t ticket,
+                     PriorAnswer& refusal);
+  /// The store's answer to an accepted prior tile (in the order answered). Constant time.
+  bool take_prior_answer(PriorAnswer& out);
+  /// The store is open (its datum known, its tiles listed): the prior index may be read.
+  bool store_ready() const { return store_.ready(); }
+  std::uint32_t layer_crc(int layer) const { return store_.layer_crc(layer); }
+  /// A layer's prior tiles (on disk or being written). Only after store_ready().
+  const TileStore::Index& prior_index(int layer) const {
+    return static_cast<const TileStore&>(store_).index(layer, TileKind::kPrior);
+  }
 
   const Counters& counters() const { return counters_; }
   int layer_count() const { return config_.layer_count; }
@@ -165,8 +213,19 @@ class GlobalMap {
   void give_buffer(std::uint32_t b);
   void blank_seen(int layer, Entry& e);
 
+  struct PriorWrite {
+    bool used = false;
+    bool inserted = false;  ///< new in the index: taken out again if the write fails
+    std::uint32_t buffer = kNone;
+    PriorAnswer answer;
+  };
+
   Config config_;
   TileStore& store_;
+  std::array<PriorWrite, kMaxPriorsInFlight> prior_writes_{};
+  std::array<PriorAnswer, kMaxPriorsInFlight> prior_answers_{};  ///< a ring
+  std::uint32_t prior_answer_head_ = 0, prior_answer_count_ = 0;
+  std::uint32_t priors_this_cycle_ = 0;
   grid::SemanticGrid& grid_;
   std::array<Layer, kMaxGlobalLayers> layers_{};
   std::unique_ptr<std::uint32_t[]> free_;  ///< free buffer indices (a stack)

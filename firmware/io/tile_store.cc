@@ -98,25 +98,36 @@ void write_tile_header(TileBuffer& b, TileEncoding encoding, TileKind kind, doub
   put<std::uint64_t>(h + 56, sequence);
 }
 
-TileCheck check_tile(const TileBuffer& b, std::size_t size, TileEncoding encoding, TileKind kind,
-                     double resolution_m, std::int32_t tx, std::int32_t ty, const TileDatum& datum,
-                     std::uint32_t layer_crc) {
-  const std::uint8_t* h = b.bytes.data();
+bool parse_tile(const std::uint8_t* h, std::size_t size, TileHeader& out) {
   if (size < kTileHeaderBytes + 4 || std::memcmp(h, kTileMagic, 4) != 0 ||
       get<std::uint16_t>(h + 4) != kVersion ||
       get<std::uint16_t>(h + 6) != static_cast<std::uint16_t>(kTileHeaderBytes) ||
       get<std::uint16_t>(h + 10) != static_cast<std::uint16_t>(kMapTileSide))
-    return TileCheck::kCorrupt;
+    return false;
   const auto e = static_cast<TileEncoding>(h[8]);
   if (e != TileEncoding::kLogOdds16 && e != TileEncoding::kProbability8 &&
       e != TileEncoding::kMass8)
-    return TileCheck::kCorrupt;
-  if (size != tile_file_bytes(e)) return TileCheck::kCorrupt;
-  if (crc32(h, size - 4) != get<std::uint32_t>(h + size - 4)) return TileCheck::kCorrupt;
-  const TileDatum d{get<double>(h + 28), get<double>(h + 36), get<double>(h + 44)};
-  if (e != encoding || static_cast<TileKind>(h[9]) != kind ||
-      std::fabs(get<double>(h + 12) - resolution_m) > 1e-9 || get<std::int32_t>(h + 20) != tx ||
-      get<std::int32_t>(h + 24) != ty || get<std::uint32_t>(h + 52) != layer_crc || !d.same(datum))
+    return false;
+  if (size != tile_file_bytes(e)) return false;
+  if (crc32(h, size - 4) != get<std::uint32_t>(h + size - 4)) return false;
+  out.encoding = e;
+  out.kind = static_cast<TileKind>(h[9]);
+  out.resolution_m = get<double>(h + 12);
+  out.tx = get<std::int32_t>(h + 20);
+  out.ty = get<std::int32_t>(h + 24);
+  out.datum = TileDatum{get<double>(h + 28), get<double>(h + 36), get<double>(h + 44)};
+  out.layer_crc = get<std::uint32_t>(h + 52);
+  out.sequence = get<std::uint64_t>(h + 56);
+  return true;
+}
+
+TileCheck check_tile(const TileBuffer& b, std::size_t size, TileEncoding encoding, TileKind kind,
+                     double resolution_m, std::int32_t tx, std::int32_t ty, const TileDatum& datum,
+                     std::uint32_t layer_crc) {
+  TileHeader h;
+  if (!parse_tile(b.bytes.data(), size, h)) return TileCheck::kCorrupt;
+  if (h.encoding != encoding || h.kind != kind || std::fabs(h.resolution_m - resolution_m) > 1e-9 ||
+      h.tx != tx || h.ty != ty || h.layer_crc != layer_crc || !h.datum.same(datum))
     return TileCheck::kForeign;
   return TileCheck::kOk;
 }
@@ -248,10 +259,10 @@ void TileStore::run() {
       opened = true;
       ready_.store(true, std::memory_order_release);
     }
-    // A batch: its writes' renames are made durable by one fsync per layer directory before
-    // any of them is answered.
+    // A batch: its writes' renames are made durable by one fsync per directory written (a
+    // layer's seen or prior one) before any of them is answered.
     std::size_t n = 0;
-    std::uint32_t dirs = 0;  // bit per layer with a written tile
+    std::uint32_t dirs = 0;  // bit 2 x layer + kind: a tile written there (0 seen, 1 prior)
     Request r;
     while (opened && n < batch_.size() && requests_.pop(r)) {
       Result res = Result::kOk;
@@ -259,16 +270,18 @@ void TileStore::run() {
         case Op::kLoad: res = load(r); break;
         case Op::kWrite:
           res = write(r);
-          if (res == Result::kOk) dirs |= 1u << r.layer;
+          if (res == Result::kOk)
+            dirs |= 1u << (2u * r.layer + (r.kind == TileKind::kPrior ? 1u : 0u));
           break;
         case Op::kRemove: res = remove(r); break;
       }
       batch_[n++] = Done{r, res};
     }
-    for (int l = 0; l < config_.layer_count; ++l) {
-      if ((dirs & (1u << l)) == 0) continue;
-      std::snprintf(path_.data(), path_.size(), "%s/%s/seen", tiles_dir_.c_str(),
-                    config_.layers[static_cast<std::size_t>(l)].name.c_str());
+    for (std::uint32_t d = 0; d < 2u * static_cast<std::uint32_t>(config_.layer_count); ++d) {
+      if ((dirs & (1u << d)) == 0) continue;
+      std::snprintf(path_.data(), path_.size(), "%s/%s/%s", tiles_dir_.c_str(),
+                    config_.layers[d / 2].name.c_str(),
+                    kind_dir((d & 1u) != 0 ? TileKind::kPrior : TileKind::kSeen));
       if (files_.fsync_dir(path_.data()) != 0) counters_.write_errors.inc();
       counters_.dir_syncs.inc();
     }
@@ -337,7 +350,9 @@ void TileStore::open_store() {
 void TileStore::list_layer(int layer, TileKind kind) {
   std::snprintf(path_.data(), path_.size(), "%s/%s/%s", tiles_dir_.c_str(),
                 config_.layers[static_cast<std::size_t>(layer)].name.c_str(), kind_dir(kind));
-  if (kind == TileKind::kSeen) files_.mkdir(path_.data());
+  // Both exist from the start: seen tiles are written here, priors may be delivered over the
+  // bus (an empty prior directory is no prior).
+  files_.mkdir(path_.data());
   struct Ctx {
     Index* index;
     std::uint32_t refused = 0;

@@ -6,7 +6,9 @@
 //   datum                  the map datum the tiles are in (36 B, the layout of map.datum:
 //                          magic "FGTD", version u16 = 1, size u16 = 36, latitude, longitude,
 //                          height as f64 bits, CRC-32 u32 over the first 32 bytes).
-//   <layer>/prior/<tx>_<ty>.tile   imported priors (fieldgrid prior import); never written here.
+//   <layer>/prior/<tx>_<ty>.tile   imported priors (fieldgrid prior import), or delivered over
+//                          the bus (FG_PriorTile, GlobalMap::deliver_prior): written like seen
+//                          tiles, the prior directory fsynced once per batch.
 //   <layer>/seen/<tx>_<ty>.tile    what the ECU saw; written through <name>.tmp (write, fsync,
 //                          rename), the directory fsynced once per batch.
 //   *.rejected-<n>         a corrupt or foreign tile (or, for a whole store of another datum,
@@ -86,6 +88,22 @@ struct TileBuffer {
 void write_tile_header(TileBuffer& b, TileEncoding encoding, TileKind kind, double resolution_m,
                        std::int32_t tx, std::int32_t ty, const TileDatum& datum,
                        std::uint32_t layer_crc, std::uint64_t sequence);
+
+/// A tile file image's header, as parse_tile() reads it.
+struct TileHeader {
+  TileEncoding encoding = TileEncoding::kProbability8;
+  TileKind kind = TileKind::kPrior;
+  double resolution_m = 0.0;
+  std::int32_t tx = 0, ty = 0;
+  TileDatum datum;
+  std::uint32_t layer_crc = 0;
+  std::uint64_t sequence = 0;
+};
+/// Checks a whole file image of `size` bytes for its own consistency (magic, version, header
+/// size, tile side, encoding code, the size its encoding gives, CRC) and reads its header.
+/// False: corrupt (`out` then holds nothing meaningful). No allocation; linear in the size.
+/// The one parser of untrusted tile images (a file, a tile delivered over the bus).
+bool parse_tile(const std::uint8_t* data, std::size_t size, TileHeader& out);
 
 /// What check_tile() found in a file image of `size` bytes.
 enum class TileCheck : std::uint8_t { kOk, kCorrupt, kForeign };
@@ -191,6 +209,9 @@ class TileStore {
   const TileDatum& datum() const { return datum_; }
   /// The cycle's, after ready(): which tiles exist on disk.
   Index& index(int layer, TileKind kind) {
+    return *index_[static_cast<std::size_t>(layer) * 2 + (kind == TileKind::kPrior ? 0 : 1)];
+  }
+  const Index& index(int layer, TileKind kind) const {
     return *index_[static_cast<std::size_t>(layer) * 2 + (kind == TileKind::kPrior ? 0 : 1)];
   }
 

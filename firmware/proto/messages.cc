@@ -508,4 +508,50 @@ bus::CanFrame encode_field_command(const FieldCommand& v, std::uint8_t source,
   return f;
 }
 
+bus::CanFrame encode_prior_ack(const PriorAck& v, std::uint8_t source, std::uint8_t destination) {
+  bus::CanFrame f = frame(6, kPgnFieldCommand, source, destination);
+  f.data[0] = kPriorAckCode;
+  f.data[1] = v.result;
+  f.data[2] = v.layer;
+  f.data[3] = static_cast<std::uint8_t>(static_cast<std::uint16_t>(v.tx) & 0xFF);
+  f.data[4] = static_cast<std::uint8_t>(static_cast<std::uint16_t>(v.tx) >> 8);
+  f.data[5] = static_cast<std::uint8_t>(static_cast<std::uint16_t>(v.ty) & 0xFF);
+  f.data[6] = static_cast<std::uint8_t>(static_cast<std::uint16_t>(v.ty) >> 8);
+  f.data[7] = v.sequence;
+  return f;
+}
+
+Decode decode_prior_ack(const bus::CanFrame& f, PriorAck& out) {
+  out = PriorAck{};
+  if (f.len != 8 || f.data[0] != kPriorAckCode) return Decode::kMalformed;
+  out.result = f.data[1];
+  out.layer = f.data[2];
+  out.tx = static_cast<std::int16_t>(static_cast<std::uint16_t>(f.data[3] | (f.data[4] << 8)));
+  out.ty = static_cast<std::int16_t>(static_cast<std::uint16_t>(f.data[5] | (f.data[6] << 8)));
+  out.sequence = f.data[7];
+  return Decode::kOk;
+}
+
+Decode decode_prior_list_command(const bus::CanFrame& f, PriorListCommand& out) {
+  out = PriorListCommand{};
+  if (f.len != 8 || f.data[0] != kFieldCommandPriorList) return Decode::kMalformed;
+  out.layer = f.data[1];
+  out.start = static_cast<std::uint32_t>(f.data[2]) | (static_cast<std::uint32_t>(f.data[3]) << 8) |
+              (static_cast<std::uint32_t>(f.data[4]) << 16) |
+              (static_cast<std::uint32_t>(f.data[5]) << 24);
+  out.max_entries = static_cast<std::uint16_t>(f.data[6] | (f.data[7] << 8));
+  return Decode::kOk;
+}
+
+bus::CanFrame encode_prior_list_command(const PriorListCommand& v, std::uint8_t source,
+                                        std::uint8_t destination) {
+  bus::CanFrame f = frame(6, kPgnFieldCommand, source, destination);
+  f.data[0] = kFieldCommandPriorList;
+  f.data[1] = v.layer;
+  for (std::size_t k = 0; k < 4; ++k) f.data[2 + k] = static_cast<std::uint8_t>(v.start >> (8 * k));
+  f.data[6] = static_cast<std::uint8_t>(v.max_entries & 0xFF);
+  f.data[7] = static_cast<std::uint8_t>(v.max_entries >> 8);
+  return f;
+}
+
 }  // namespace fg::proto

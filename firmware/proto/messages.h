@@ -296,4 +296,37 @@ Decode decode_field_command(const bus::CanFrame& f, FieldCommand& out);
 bus::CanFrame encode_field_command(const FieldCommand& v, std::uint8_t source,
                                    std::uint8_t destination);
 
+// ---- prior tiles over the bus (docs/maps.md, "Delivery over the bus") ----------------------
+// FG_PriorTile: a whole tile file (v1, kind prior) by ETP on Proprietary A (0xEF00) to the ECU;
+// its first bytes are the magic "FGTL". FG_PriorAck: the ECU's answer, one frame on 0xEF00 to
+// the sender, byte 0 kPriorAckCode (the tile summaries' kinds are 0x10 and 0x20, the commands
+// 0x01..0x05: none is taken for another). FG_Command 0x05 (prior list) asks for the tiles a
+// layer holds; the ECU answers by TP / ETP on 0xEF00 with a message of kind kPriorReportKind
+// (app/prior_delivery.h has its layout).
+inline constexpr std::uint8_t kPriorAckCode = 0x30;
+inline constexpr std::uint8_t kPriorReportKind = 0x31;
+inline constexpr std::uint8_t kFieldCommandPriorList = 0x05;
+
+struct PriorAck {
+  std::uint8_t result = 0;  ///< io::GlobalMap::PriorResult
+  std::uint8_t layer = 0xFF;
+  std::int16_t tx = 0, ty = 0;
+  std::uint8_t sequence = 0;  ///< the ECU's count of prior tiles received, modulo 256
+};
+/// [0x30, result, layer, tx i16, ty i16, sequence]; priority 6, from `source` to `destination`.
+bus::CanFrame encode_prior_ack(const PriorAck& v, std::uint8_t source, std::uint8_t destination);
+/// kMalformed: length other than 8 or byte 0 other than kPriorAckCode.
+Decode decode_prior_ack(const bus::CanFrame& f, PriorAck& out);
+
+struct PriorListCommand {
+  std::uint8_t layer = 0;
+  std::uint32_t start = 0;        ///< the first tile listed (the index's order)
+  std::uint16_t max_entries = 0;  ///< at most this many tiles (0: as many as fit in 16384 B)
+};
+/// [0x05, layer, start u32, max_entries u16]. kMalformed: length other than 8 or byte 0 other
+/// than kFieldCommandPriorList.
+Decode decode_prior_list_command(const bus::CanFrame& f, PriorListCommand& out);
+bus::CanFrame encode_prior_list_command(const PriorListCommand& v, std::uint8_t source,
+                                        std::uint8_t destination);
+
 }  // namespace fg::proto

@@ -196,6 +196,14 @@ bool encode(const std::string& msg, const Signals& s, CanFrame& f) {
     v.refused_cells = as<std::uint32_t>(get(s, "RefusedCells"));
     v.patches_refused = as<std::uint32_t>(get(s, "PatchesRefused"));
     f = proto::encode_layer_refused(v, 0x80);
+  } else if (msg == "FG_PriorAck") {
+    proto::PriorAck v;
+    v.result = as<std::uint8_t>(get(s, "Result"));
+    v.layer = as<std::uint8_t>(get(s, "LayerIndex"));
+    v.tx = as<std::int16_t>(get(s, "TileX"));
+    v.ty = as<std::int16_t>(get(s, "TileY"));
+    v.sequence = as<std::uint8_t>(get(s, "Sequence"));
+    f = proto::encode_prior_ack(v, 0x80, 0xA0);
   } else if (msg == "FG_MapSchedule") {
     proto::MapSchedule v;
     v.deferred_cycles = as<std::uint32_t>(get(s, "DeferredCycles"));
@@ -398,6 +406,13 @@ bool decode(const std::string& msg, const CanFrame& f, std::ostream& out) {
     put("LayerIndex", static_cast<unsigned>(v.layer_index));
     put("RefusedCells", v.refused_cells);
     put("PatchesRefused", v.patches_refused);
+  } else if (msg == "FG_Command" && f.len > 0 && f.data[0] == proto::kFieldCommandPriorList) {
+    proto::PriorListCommand v;
+    out << status_name(proto::decode_prior_list_command(f, v));
+    put("Command", static_cast<unsigned>(proto::kFieldCommandPriorList));
+    put("PriorLayer", static_cast<unsigned>(v.layer));
+    put("PriorStart", v.start);
+    put("PriorMaxEntries", static_cast<unsigned>(v.max_entries));
   } else if (msg == "FG_Command") {  // the new field command; subscriptions: summary/
     proto::FieldCommand v;
     out << status_name(proto::decode_field_command(f, v));

@@ -31,6 +31,7 @@ EXPECTED_MESSAGES = {
     "FG_MapIntegrity",
     "FG_InputTrust",
     "FG_LayerRefused",
+    "FG_PriorAck",
     "FG_Command",
     "FG_MapSchedule",
     "GroundBasedSpeedDistance",

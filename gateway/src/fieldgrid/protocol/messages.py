@@ -1,5 +1,9 @@
 """DBC-driven encode/decode of fieldgrid's J1939 messages (cantools over ``dbc/fieldgrid.dbc``).
 
+Two messages may share a PGN when one of them has a fixed code in byte 0 (a signal at bit 0,
+8 bits, whose range is one value: FG_PriorAck's ``AckCode`` 0x30 beside FG_Command on
+0xEF00); a frame with that byte is that message, any other the PGN's other message.
+
 Messages are looked up by PGN: the source address is ignored, and for PDU1 messages the
 destination byte is not part of the PGN. Encoding pads unused bits with 1s (J1939 "not
 available") and checks every value against the DBC's range.
@@ -45,6 +49,15 @@ def _load(path: str) -> Any:
     return cantools.database.load_file(path, strict=True)
 
 
+def _fixed_code(message: Any) -> int | None:
+    """Byte 0's one value, when the message's signal at bit 0 (8 bits) has a range of one."""
+    for sig in message.signals:
+        if (sig.start == 0 and sig.length == 8 and not sig.is_multiplexer
+                and sig.minimum is not None and sig.minimum == sig.maximum):
+            return int(sig.minimum)
+    return None
+
+
 class MessageCodec:
     """Encoder/decoder for the messages of one DBC.
 
@@ -60,10 +73,17 @@ class MessageCodec:
         self.path = Path(path) if path is not None else dbc_path()
         self.db: Any = _load(str(self.path))
         self._by_pgn: dict[int, Any] = {}
+        self._by_code: dict[tuple[int, int], Any] = {}
+        """(PGN, byte 0) -> the message with that fixed code."""
         self._by_name: dict[str, Any] = {}
         for message in self.db.messages:
             ident = j1939.unpack_id(message.frame_id)
-            self._by_pgn[ident.pgn] = message
+            code = _fixed_code(message)
+            if code is not None:
+                self._by_code[(ident.pgn, code)] = message
+                self._by_pgn.setdefault(ident.pgn, message)
+            else:
+                self._by_pgn[ident.pgn] = message
             self._by_name[message.name] = message
 
     @property
@@ -109,6 +129,8 @@ class MessageCodec:
         message = self._by_pgn.get(ident.pgn)
         if message is None:
             return None
+        if self._by_code and len(msg.data) > 0:
+            message = self._by_code.get((ident.pgn, msg.data[0]), message)
         try:
             signals = message.decode(
                 bytes(msg.data),
