@@ -419,6 +419,18 @@ def _tile(encoding: Encoding = Encoding.PROBABILITY8, seed: int = 1, **kw: objec
     return Tile(**fields)  # type: ignore[arg-type]
 
 
+def test_a_tile_beyond_the_bus_indices_is_refused(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    # FG_PriorAck and the prior list carry int16 tile indices: the import refuses beyond them
+    # (here the bound is lowered so that the test raster crosses it).
+    raster = tmp_path / "field.tif"
+    make_raster(raster, UTM, PIXEL)
+    monkeypatch.setattr(raster_import, "TILE_INDEX_MAX", 1)
+    with pytest.raises(PriorImportError, match=r"beyond the int16 tile indices"):
+        import_raster(raster, RangeLayer("yield", 0, 10), resolution_m=RES, datum=DATUM,
+                      out_dir=tmp_path)
+
+
 @given(
     encoding=st.sampled_from(list(Encoding)),
     kind=st.sampled_from(list(Kind)),

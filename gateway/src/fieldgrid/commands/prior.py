@@ -1,4 +1,8 @@
-"""``fieldgrid prior import``: a georeferenced raster into prior tiles of the ECU's map frame."""
+"""``fieldgrid prior``: import a raster into prior tiles, send them to the ECU, list its own.
+
+``import``: a georeferenced raster into prior tiles of the ECU's map frame; ``send``: deliver
+them to the ECU over the bus (FG_PriorTile by ETP, FG_PriorAck); ``list``: what it holds.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,10 @@ from fieldgrid.commands import CommandParser
 if TYPE_CHECKING:
     from fieldgrid.maps.raster_import import ClassTable, RangeLayer
     from fieldgrid.protocol.geodesy import Geodetic
+    from fieldgrid.protocol.node import GatewayNode
+    from fieldgrid.protocol.priors import PriorReport
+
+    EcuLayers = dict[int, tuple[int, PriorReport, set[tuple[int, int]]]]
 
 ENCODINGS = ("probability8", "log_odds16", "mass8")
 """--encoding's values (docs/maps.md, tile file): the first is the default."""
@@ -21,13 +29,14 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     """Add the ``prior`` subcommand (actions: import)."""
     prior = subparsers.add_parser(
         "prior",
-        help="prior maps for the ECU's global layers (import: a georeferenced raster -> tiles)",
+        help="prior maps for the ECU's global layers (import a raster into tiles, send them to "
+        "the ECU over the bus, list what it holds)",
         description="Prior maps: tiles of the ECU's global layers made before the machine "
         "drives there (docs/maps.md).",
     )
     actions = prior.add_subparsers(
         dest="action", metavar="ACTION", required=True, parser_class=CommandParser,
-        help="import (the only action so far)",
+        help="import, send or list",
     )
     actions.add_parser(
         "import",
@@ -41,6 +50,27 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
             "raster or on nodata stay unknown; only tiles with a known cell are written."
         ),
     ).defer_arguments(_add_import_arguments)
+    actions.add_parser(
+        "send",
+        help="deliver the prior tiles of an import's --out DIR to the ECU over the bus",
+        description=(
+            "Send every prior tile under DIR/tiles/<layer>/prior/ to the ECU by ETP, one at a "
+            "time, each acknowledged by the ECU once written (FG_PriorAck). Resumable: the "
+            "ECU's list of each layer is asked first and the tiles it holds are skipped "
+            "(--replace sends all). A layer is matched to the ECU's [[global_map.layers]] by "
+            "its name's CRC. Exit status 0 when every tile is stored (docs/maps.md, Delivery "
+            "over the bus)."
+        ),
+    ).defer_arguments(_add_send_arguments)
+    actions.add_parser(
+        "list",
+        help="list the prior tiles each of the ECU's global layers holds",
+        description=(
+            "Ask the ECU for the prior tiles of each of its global layers (FG_Command 5) and "
+            "print one line a layer: its index, its name (when --dir names it by the CRC), "
+            "the tiles held; --tiles prints them."
+        ),
+    ).defer_arguments(_add_list_arguments)
 
 
 def _add_import_arguments(parser: CommandParser) -> None:
@@ -81,6 +111,38 @@ def _add_import_arguments(parser: CommandParser) -> None:
     parser.add_argument("--replace", action="store_true",
                         help="replace the layers' existing prior tiles (others are refused)")
     parser.set_defaults(func=run_import)
+
+
+def _add_ecu_arguments(parser: CommandParser) -> None:
+    from fieldgrid.commands.bus_options import add_bus_arguments, add_node_arguments
+
+    parser.add_argument("--ecu", type=lambda v: int(v, 0), default=None, metavar="ADDR",
+                        help="ECU source address (default: the one found on the bus)")
+    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                        help="seconds to wait for the ECU, a transfer, an ack or a report "
+                        "(default 5)")
+    add_bus_arguments(parser)
+    add_node_arguments(parser)
+
+
+def _add_send_arguments(parser: CommandParser) -> None:
+    parser.add_argument("dir", type=Path, metavar="DIR",
+                        help="the --out directory of prior import (holds tiles/)")
+    parser.add_argument("--replace", action="store_true",
+                        help="send every tile, also those the ECU holds already")
+    parser.add_argument("--retries", type=int, default=3, metavar="N",
+                        help="sends of a tile after a busy answer, an aborted transfer or no "
+                        "ack (default 3)")
+    _add_ecu_arguments(parser)
+    parser.set_defaults(func=run_send)
+
+
+def _add_list_arguments(parser: CommandParser) -> None:
+    parser.add_argument("--dir", type=Path, metavar="DIR",
+                        help="name the layers by the CRCs of DIR/tiles/<layer>")
+    parser.add_argument("--tiles", action="store_true", help="print every tile (tx, ty)")
+    _add_ecu_arguments(parser)
+    parser.set_defaults(func=run_list)
 
 
 def _numbers(text: str, option: str, count: int, form: str) -> list[float]:
@@ -178,4 +240,182 @@ def run_import(args: argparse.Namespace) -> int:
     removed = f", {summary.removed} old tiles removed" if summary.removed else ""
     print(f"prior import: {sum(s.tiles for s in summary.layers)} tiles, {total} bytes in "
           f"{summary.seconds:.2f} s{removed}")
+    return 0
+
+
+def _local_tiles(root: Path) -> dict[str, list[tuple[int, int, Path]]]:
+    """Every prior tile file under ``root/tiles``, by layer: (tx, ty, path), checked."""
+    import re
+
+    from fieldgrid.errors import InvalidValueError
+    from fieldgrid.maps.raster_import import TILE_INDEX_MAX, TILE_INDEX_MIN
+    from fieldgrid.maps.tiles import Kind, TileFormatError, decode_tile
+
+    tiles_dir = root / "tiles"
+    if not tiles_dir.is_dir():
+        raise InvalidValueError(f"{root}: no tiles/ folder (the --out DIR of prior import)")
+    name = re.compile(r"(-?\d+)_(-?\d+)\.tile")
+    out: dict[str, list[tuple[int, int, Path]]] = {}
+    for layer_dir in sorted(p for p in tiles_dir.iterdir() if p.is_dir()):
+        found = []
+        for path in sorted((layer_dir / "prior").glob("*.tile")):
+            m = name.fullmatch(path.name)
+            if m is None:
+                continue
+            try:
+                tile = decode_tile(path.read_bytes(), layer_dir.name)
+            except TileFormatError as exc:
+                raise InvalidValueError(f"{path}: {exc}") from None
+            if tile.kind is not Kind.PRIOR or (tile.tx, tile.ty) != (int(m[1]), int(m[2])):
+                raise InvalidValueError(f"{path}: not the prior tile its name says")
+            if not (TILE_INDEX_MIN <= tile.tx <= TILE_INDEX_MAX
+                    and TILE_INDEX_MIN <= tile.ty <= TILE_INDEX_MAX):
+                raise InvalidValueError(f"{path}: tile index beyond int16 (the bus carries "
+                                        "int16)")
+            found.append((tile.tx, tile.ty, path))
+        if found:
+            out[layer_dir.name] = found
+    return out
+
+
+def _ecu_layers(node: GatewayNode, ecu: int, timeout: float) -> EcuLayers:
+    """The ECU's global layers: layer CRC -> (index, first report, tiles held)."""
+    from fieldgrid.protocol.priors import MAX_GLOBAL_LAYERS, STATUS_NO_LAYER, list_layer
+
+    layers: EcuLayers = {}
+    for index in range(MAX_GLOBAL_LAYERS):
+        report, held = list_layer(node, ecu, index, timeout=timeout)
+        if report.status == STATUS_NO_LAYER:
+            break
+        layers[report.layer_crc] = (index, report, held)
+    return layers
+
+
+def _plan_send(args: argparse.Namespace, node: GatewayNode, ecu: int,
+               local: dict[str, list[tuple[int, int, Path]]]) -> list[tuple[str, int, int, Path]]:
+    """The tiles to send: those the ECU lacks (all with --replace); one line a layer."""
+    from fieldgrid.maps.tiles import layer_crc
+    from fieldgrid.protocol.priors import STATUS_NO_DATUM, PriorDeliveryError
+
+    ecu_layers = _ecu_layers(node, ecu, args.timeout)
+    todo: list[tuple[str, int, int, Path]] = []
+    for name, tiles in local.items():
+        crc = layer_crc(name)
+        if crc not in ecu_layers:
+            raise PriorDeliveryError(
+                f"layer {name}: ECU 0x{ecu:02X} has no global layer of that name (CRC "
+                f"0x{crc:08X}; its layers' CRCs: "
+                f"{', '.join(f'0x{c:08X}' for c in ecu_layers) or 'none'})")
+        index, report, held = ecu_layers[crc]
+        if report.status == STATUS_NO_DATUM:
+            raise PriorDeliveryError(f"ECU 0x{ecu:02X}: its tile store is not open yet (no "
+                                     "datum: no configured origin, no GNSS fix)")
+        missing = [(tx, ty, p) for tx, ty, p in tiles if args.replace or (tx, ty) not in held]
+        print(f"prior send: layer {name} (ECU layer {index}): {len(tiles)} tiles, "
+              f"{len(tiles) - len(missing)} held by the ECU, {len(missing)} to send")
+        todo.extend((name, tx, ty, p) for tx, ty, p in missing)
+    return todo
+
+
+def run_send(args: argparse.Namespace) -> int:
+    """Send the tiles the ECU lacks (all with --replace); 0 when every one is stored."""
+    import time
+
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        DownloadColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+        TransferSpeedColumn,
+    )
+
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
+    from fieldgrid.protocol.node import GatewayNode
+    from fieldgrid.protocol.priors import (
+        RETRIED,
+        STORED,
+        PriorDeliveryError,
+        find_ecu,
+        send_tile,
+    )
+
+    local = _local_tiles(args.dir)
+    if not local:
+        print(f"prior send: {args.dir}/tiles holds no prior tiles")
+        return 0
+    options = node_options_from_namespace(args)
+    with GatewayNode(open_bus_from_namespace(args), options=options, purpose="prior") as node:
+        ecu = find_ecu(node, args.ecu, args.timeout)
+        todo = _plan_send(args, node, ecu, local)
+        total_bytes = sum(p.stat().st_size for _, _, _, p in todo)
+        started = time.monotonic()
+        sent_bytes = 0
+        with Progress(
+            TextColumn("[bold]prior send"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("tiles"),
+            DownloadColumn(),
+            TransferSpeedColumn(),
+            TimeRemainingColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        ) as bar:
+            task = bar.add_task("tiles", total=len(todo))
+            bytes_task = bar.add_task("bytes", total=total_bytes, visible=False)
+            for name, tx, ty, path in todo:
+                data = path.read_bytes()
+                ack = None
+                problem = ""
+                for _ in range(1 + max(0, args.retries)):
+                    try:
+                        ack = send_tile(node, ecu, data, timeout=args.timeout)
+                    except PriorDeliveryError as exc:
+                        ack, problem = None, str(exc)
+                        continue
+                    if ack.result not in RETRIED:
+                        break
+                    problem = ack.text
+                    time.sleep(0.05)
+                if ack is None or ack.result != STORED:
+                    why = ack.text if ack is not None and ack.result not in RETRIED else problem
+                    raise PriorDeliveryError(f"{path} (layer {name}, tile {tx}, {ty}): {why}")
+                sent_bytes += len(data)
+                bar.update(task, advance=1)
+                bar.update(bytes_task, advance=len(data))
+        seconds = time.monotonic() - started
+    rate = sent_bytes / seconds if seconds > 0 else 0.0
+    print(f"prior send: {len(todo)} tiles, {sent_bytes} bytes stored by ECU 0x{ecu:02X} in "
+          f"{seconds:.1f} s ({rate / 1000:.1f} kB/s, {len(todo) / seconds if seconds else 0:.2f} "
+          "tiles/s)")
+    return 0
+
+
+def run_list(args: argparse.Namespace) -> int:
+    """One line per ECU global layer: index, name, CRC, tiles held."""
+    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
+    from fieldgrid.maps.tiles import layer_crc
+    from fieldgrid.protocol.node import GatewayNode
+    from fieldgrid.protocol.priors import STATUS_NO_DATUM, find_ecu
+
+    names: dict[int, str] = {}
+    if args.dir is not None and (args.dir / "tiles").is_dir():
+        names = {layer_crc(p.name): p.name for p in (args.dir / "tiles").iterdir() if p.is_dir()}
+    options = node_options_from_namespace(args)
+    with GatewayNode(open_bus_from_namespace(args), options=options, purpose="prior") as node:
+        ecu = find_ecu(node, args.ecu, args.timeout)
+        layers = _ecu_layers(node, ecu, args.timeout)
+    if not layers:
+        print(f"prior list: ECU 0x{ecu:02X} has no global layers")
+    for crc, (index, report, held) in layers.items():
+        name = names.get(crc, "?")
+        state = " (store not open: no datum yet)" if report.status == STATUS_NO_DATUM else ""
+        print(f"prior list: ECU 0x{ecu:02X} layer {index} {name} (CRC 0x{crc:08X}): "
+              f"{len(held)} prior tiles{state}")
+        if args.tiles:
+            for tx, ty in sorted(held):
+                print(f"  {tx} {ty}")
     return 0

@@ -113,6 +113,10 @@ class RangeLayer:
         return self.p_lo + t * (self.p_hi - self.p_lo)
 
 
+TILE_INDEX_MIN = -32768
+TILE_INDEX_MAX = 32767
+"""Tile indices the bus carries (int16 in FG_PriorAck and the prior list report)."""
+
 def _check_probability(p: object, what: str) -> float:
     if isinstance(p, bool) or not isinstance(p, int | float) or not 0.0 <= p <= 1.0:
         raise PriorImportError(f"{what} = {p!r}: must be a number in 0 .. 1")
@@ -551,6 +555,12 @@ def import_raster(
                                                  bilinear=isinstance(rules, RangeLayer)):
             for name, p in _probabilities(rules, values, known):
                 for k in range(p.shape[1] // SIDE):
+                    if not (TILE_INDEX_MIN <= tx0 + k <= TILE_INDEX_MAX
+                            and TILE_INDEX_MIN <= ty <= TILE_INDEX_MAX):
+                        raise PriorImportError(
+                            f"{path}: tile ({tx0 + k}, {ty}) is beyond the int16 tile indices "
+                            f"the ECU's FG_PriorAck and prior list carry (+-32767 tiles of "
+                            f"{SIDE * resolution_m:g} m): a coarser resolution or a nearer datum")
                     tile = Tile(layer=name, kind=Kind.PRIOR, encoding=encoding,
                                 resolution_m=resolution_m, tx=tx0 + k, ty=ty, datum=datum,
                                 payload=encode_probabilities(p[:, k * SIDE : (k + 1) * SIDE],

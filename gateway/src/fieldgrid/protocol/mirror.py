@@ -44,6 +44,7 @@ from fieldgrid.protocol.summaries import (
     COVERAGE_PROCESSED,
     KIND_LAYOUT,
     LAYER_COVERAGE,
+    PRIOR_REPORT_KIND,
     Layout,
     Summary,
     TileMessage,
@@ -359,6 +360,8 @@ class SummaryFollower:
         """Apply ``m`` if it belongs to the followed stream (or opens one); True if applied."""
         if m.pgn != j1939.PGN_PROPRIETARY_A or m.destination == j1939.GLOBAL_ADDRESS:
             return False
+        if m.data[:1] == bytes((PRIOR_REPORT_KIND,)):
+            return False  # the ECU's prior list report on the same PGN: not a summary
         stream = (m.source, m.destination)
         if stream != self.stream:
             if self.pinned or m.data[:1] != bytes((KIND_LAYOUT,)):

@@ -66,6 +66,7 @@ from fieldgrid.protocol.summaries import (
     KIND_TILES,
     MAX_TRANSFER,
     MIN_TRANSFER,
+    PRIOR_REPORT_KIND,
     SUBSCRIBE_FLAG_REFRESH,
     TP_ONLY_TRANSFER,
     decode_summary,
@@ -80,6 +81,7 @@ from fieldgrid.protocol.transport import (
     TransportCounters,
     TransportReceiver,
 )
+from fieldgrid.protocol.transport_tx import TransferState, TransportSender
 
 DEFAULT_ADDRESS = 0xA0
 """Preferred source address of the gateway: in the arbitrary range 128..247, away from the
@@ -296,6 +298,8 @@ class GatewayCore:
         self.state = ClaimState.IDLE
         self._address = preferred_address
         self.transport = TransportReceiver(None, window=window, max_size=max_size)
+        self.sender = TransportSender(None)
+        """Our own outgoing TP / ETP transfer (one at a time: :meth:`start_transfer`)."""
         self.codec = codec if codec is not None else MessageCodec()
         self.mirror = mirror
         self.passive = PassiveMap(mirror) if mirror is not None else None
@@ -538,6 +542,9 @@ class GatewayCore:
         out: list[can.Message],
     ) -> None:
         ours = self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED)
+        if ours and not own and self.sender.owns(msg):
+            self._send(out, self.sender.feed(msg, now))  # the receiver's CTS / EoMA / Abort
+            return
         if ours and not own and ident.destination in (self._address, j1939.GLOBAL_ADDRESS):
             self._send(out, self.transport.feed(msg, now))
             for m in self.transport.messages():
@@ -585,7 +592,8 @@ class GatewayCore:
         self._deliveries.append(m)
         sub = self.subscription
         if (
-            m.pgn != j1939.PGN_PROPRIETARY_A
+            m.data[:1] == bytes((PRIOR_REPORT_KIND,))  # the prior list's answer (priors.py)
+            or m.pgn != j1939.PGN_PROPRIETARY_A
             or sub is None
             or m.source != sub.target
             or m.destination != self.address
@@ -659,10 +667,26 @@ class GatewayCore:
             self._send(out, [self._claim_frame(j1939.NULL_ADDRESS)])
         if self.state in (ClaimState.CLAIMING, ClaimState.CLAIMED):
             self._send(out, self.transport.poll(now))
+            self._send(out, self.sender.poll(now))
         if self.passive is not None and not self.own_stream:
             self.passive.poll(now)
         self._send(out, self._tick_subscription(now))
         return out
+
+    def start_transfer(
+        self, pgn: int, destination: int, data: bytes, now: float
+    ) -> list[can.Message]:
+        """Send ``data`` as PGN ``pgn`` to ``destination`` by TP (<= 1785 B) or ETP.
+
+        One transfer at a time (:attr:`sender`'s state says where it stands).
+
+        Raises:
+            InvalidValueError: not claimed, a transfer under way, a bad size.
+        """
+        if not self.claimed:
+            raise InvalidValueError("the gateway holds no address: it cannot send a transfer")
+        self.sender.address = self._address
+        return self.sender.start(pgn, destination, data, now)
 
     def _tick_subscription(self, now: float) -> list[can.Message]:
         sub = self.subscription
@@ -930,6 +954,18 @@ class GatewayNode:
         with self.lock:
             frames = self.core.request_refresh(self._clock())
         self._transmit(frames)
+
+    def start_transfer(self, pgn: int, destination: int, data: bytes) -> None:
+        """Start sending ``data`` by TP / ETP (:meth:`GatewayCore.start_transfer`)."""
+        with self.lock:
+            frames = self.core.start_transfer(pgn, destination, data, self._clock())
+        self._transmit(frames)
+
+    def wait_transfer(self, timeout: float) -> TransferState:
+        """Wait until the transfer under way ends (DONE / ABORTED); SENDING on timeout."""
+        self.wait_for(lambda c: not c.sender.busy, timeout)
+        with self.lock:
+            return self.core.sender.state
 
     @property
     def address(self) -> int | None:

@@ -26,6 +26,11 @@ from fieldgrid.protocol.geodesy import Geodetic
 
 KIND_LAYOUT = 0x10
 KIND_TILES = 0x20
+PRIOR_ACK_CODE = 0x30
+"""Byte 0 of FG_PriorAck, the ECU's single-frame answer to a prior tile on 0xEF00
+(:mod:`fieldgrid.protocol.priors`): no summary kind and no command."""
+PRIOR_REPORT_KIND = 0x31
+"""Byte 0 of the ECU's prior list report (TP / ETP on 0xEF00): not a summary."""
 LAYOUT_VERSION = 1
 LAYOUT_HEADER_BYTES = 40
 TILES_HEADER_BYTES = 16
