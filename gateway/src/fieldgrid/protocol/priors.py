@@ -213,7 +213,7 @@ def list_layer(node: GatewayNode, ecu: int, layer: int, *, timeout: float = 3.0,
 
 
 def send_tile(node: GatewayNode, ecu: int, data: bytes, *, timeout: float = 5.0) -> PriorAck:
-    """Deliver one tile file by ETP and wait for its ack (None of the retries: the caller's).
+    """Deliver one tile file by ETP and wait for its ack (no retries here: the caller's).
 
     Raises:
         PriorDeliveryError: the transfer aborted or timed out, or no ack within ``timeout``.
