@@ -74,6 +74,22 @@ TEST(GlobalLayersConfig, EachLayerIsAGridLayerOnceWithItsKindsEncodingInTheMapFr
             std::string::npos);
 }
 
+/// The machine stands until the storage thread has answered every load and the window has its
+/// values (real time, up to 5 s: the thread runs at a lower priority).
+void settle_tiles(testing::DaemonRig<>& rig) {
+  rig.tractor.speed_mps = 0.0;
+  const io::GlobalMap* g = rig.daemon().global_layers();
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  for (int k = 0; std::chrono::steady_clock::now() < deadline; ++k) {
+    rig.run(1);
+    bool done = k > 5 && g->store().ready() && g->outstanding() == 0;
+    for (int l = 0; l < g->layer_count(); ++l) done = done && g->unfilled_cells(l) == 0;
+    if (done) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ADD_FAILURE() << "the tile store did not settle";
+}
+
 /// A prior tile of layer `crop` at 0.2 m: a crop row (p 0.9) at ci 32, 0.2 elsewhere.
 void write_prior(const io::TileStore& store, std::int32_t tx, std::int32_t ty) {
   io::TileBuffer b;
@@ -120,11 +136,7 @@ TEST(DaemonGlobalLayers, APriorTileEntersTheGridWhereGnssPutsTheMachine) {
     rig.run(1);
     if (k % 50 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
-  for (int k = 0; k < 20; ++k) {  // the storage thread's answers, the machine standing
-    rig.tractor.speed_mps = 0.0;
-    rig.run(1);
-    std::this_thread::sleep_for(std::chrono::milliseconds(2));
-  }
+  settle_tiles(rig);
   const io::GlobalMap* g = rig.daemon().global_layers();
   ASSERT_NE(g, nullptr);
   EXPECT_EQ(g->counters().tiles_loaded.value(), 1u);
@@ -219,11 +231,7 @@ TEST(DaemonGlobalLayers, WhatTheMachineSawComesBackWhenItReturns) {
   });
   run_daemon(dir.path(), [&](testing::DaemonRig<>& rig) {
     cycles(rig, 100);  // the start again: the window holds them
-    for (int k = 0; k < 20; ++k) {
-      rig.tractor.speed_mps = 0.0;
-      cycles(rig, 1);
-      std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    }
+    settle_tiles(rig);
     const grid::SemanticGrid& g = rig.daemon().local_grid();
     const int layer = g.layer_index("obstacle");
     for (std::size_t k = 0; k < painted.size(); ++k) {

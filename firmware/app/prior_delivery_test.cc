@@ -130,7 +130,10 @@ struct Rig {
     store->start();
     rig.feed_tractor = false;
     rig.start();
-    run(40);  // the claim settles (250 ms), the store opens
+    run(40);  // the claim settles (250 ms)
+    // The storage thread opens the store (it runs at a lower priority: give it real time).
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (!store->ready() && std::chrono::steady_clock::now() < deadline) run(1);
   }
   ~Rig() { rig.daemon().global_layers()->finish(2'000'000); }
 
@@ -162,13 +165,17 @@ struct Rig {
           if (k % 4 == 0) std::this_thread::sleep_for(std::chrono::microseconds(300));
         });
   }
-  /// Sends `bytes` from `node` and cycles until an ack comes (or 10 s of bus time).
+  /// Sends `bytes` from `node` and cycles until an ack comes (at least 1000 cycles and 5 s of
+  /// real time: the ack waits for the storage thread's write and fsync).
   Ack deliver(const std::vector<std::uint8_t>& bytes, j1939::TransportProtocol& node) {
     const std::size_t before = acks.size();
     EXPECT_TRUE(
         node.send(summary::kPgnProprietaryA, kEcu, bytes.data(), bytes.size(), rig.clock.now_us())
             .valid());
-    for (int k = 0; k < 1000 && acks.size() == before; ++k) run(1);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (int k = 0;
+         acks.size() == before && (k < 1000 || std::chrono::steady_clock::now() < deadline); ++k)
+      run(1);
     EXPECT_EQ(acks.size(), before + 1) << "one ack";
     return acks.size() > before ? acks[before] : Ack{0, {}};
   }
@@ -179,7 +186,10 @@ struct Rig {
   std::vector<std::uint8_t> report(std::uint8_t layer, std::uint32_t start, std::uint16_t max) {
     const std::size_t before = reports.size();
     rig.isobus.inject(proto::encode_prior_list_command({layer, start, max}, kGateway, kEcu));
-    for (int k = 0; k < 300 && reports.size() == before; ++k) run(1);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (int k = 0;
+         reports.size() == before && (k < 300 || std::chrono::steady_clock::now() < deadline); ++k)
+      run(1);
     EXPECT_EQ(reports.size(), before + 1);
     return reports.size() > before ? reports.back() : std::vector<std::uint8_t>{};
   }

@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "grid/coverage_map.h"
+#include "grid/map_from_local.h"
 #include "grid/semantic_grid.h"
 
 namespace fg::grid {
@@ -25,19 +26,12 @@ class CoveragePrior final : public PriorSource {
   /// to the global map) makes every prior unknown: coverage of another frame is never shown.
   /// Constant time.
   void set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid) {
-    valid_ = valid;
-    if (yaw_rad != yaw_rad_) {
-      yaw_rad_ = yaw_rad;
-      cos_ = std::cos(yaw_rad);
-      sin_ = std::sin(yaw_rad);
-    }
-    x_m_ = x_m;
-    y_m_ = y_m;
+    frame_.set(x_m, y_m, yaw_rad, valid);
   }
 
   /// Constant time: one lookup of the global cell under the local cell's centre.
   std::int16_t prior_log_odds(std::int64_t i, std::int64_t j) const override {
-    if (!valid_) return 0;
+    if (!frame_.valid()) return 0;
     std::int64_t gi = 0, gj = 0;
     global_cell(i, j, gi, gj);
     return map_.passes(gi, gj) > 0 ? processed_ : std::int16_t{0};
@@ -47,7 +41,7 @@ class CoveragePrior final : public PriorSource {
   /// cell's prior does not depend on how it entered.
   void prior_row(std::int64_t i, std::int64_t j, std::uint32_t n,
                  std::int16_t* out) const override {
-    if (!valid_) {
+    if (!frame_.valid()) {
       std::fill(out, out + n, std::int16_t{0});
       return;
     }
@@ -67,8 +61,8 @@ class CoveragePrior final : public PriorSource {
     const Lattice& g = map_.lattice();
     const double lx = local_.origin_x_m + (static_cast<double>(i) + 0.5) * local_.resolution_m;
     const double ly = local_.origin_y_m + (static_cast<double>(j) + 0.5) * local_.resolution_m;
-    const double x = cos_ * lx - sin_ * ly + x_m_;
-    const double y = sin_ * lx + cos_ * ly + y_m_;
+    double x = 0.0, y = 0.0;
+    frame_.apply(lx, ly, x, y);
     gi = static_cast<std::int64_t>(std::floor((x - g.origin_x_m) / g.resolution_m));
     gj = static_cast<std::int64_t>(std::floor((y - g.origin_y_m) / g.resolution_m));
   }
@@ -76,8 +70,7 @@ class CoveragePrior final : public PriorSource {
   const CoverageMap& map_;
   Lattice local_;
   std::int16_t processed_;
-  bool valid_ = true;
-  double x_m_ = 0.0, y_m_ = 0.0, yaw_rad_ = 0.0, cos_ = 1.0, sin_ = 0.0;
+  MapFromLocal frame_{true};
 };
 
 }  // namespace fg::grid

@@ -95,8 +95,10 @@ void GlobalMap::map_cell(const Layer& l, std::int64_t i, std::int64_t j, std::in
   const grid::Lattice& g = grid_.lattice();
   const double lx = g.origin_x_m + (static_cast<double>(i) + 0.5) * g.resolution_m;
   const double ly = g.origin_y_m + (static_cast<double>(j) + 0.5) * g.resolution_m;
-  gi = static_cast<std::int64_t>(std::floor((cos_ * lx - sin_ * ly + x_m_) / l.resolution_m));
-  gj = static_cast<std::int64_t>(std::floor((sin_ * lx + cos_ * ly + y_m_) / l.resolution_m));
+  double x = 0.0, y = 0.0;
+  frame_.apply(lx, ly, x, y);
+  gi = static_cast<std::int64_t>(std::floor(x / l.resolution_m));
+  gj = static_cast<std::int64_t>(std::floor(y / l.resolution_m));
 }
 
 std::int16_t GlobalMap::decode(const Layer& l, const std::uint8_t* payload, std::size_t k) const {
@@ -119,7 +121,7 @@ void GlobalMap::encode(const Layer& l, std::uint8_t* payload, std::size_t k, std
 
 bool GlobalMap::tile_cell(Layer& l, std::int64_t i, std::int64_t j, Entry*& e,
                           std::size_t& k) const {
-  if (!valid_ || !store_.ready()) return false;
+  if (!frame_.valid() || !store_.ready()) return false;
   std::int64_t gi = 0, gj = 0;
   map_cell(l, i, j, gi, gj);
   const auto tx = static_cast<std::int32_t>(grid::floor_div(gi, kMapTileSide));
@@ -186,7 +188,7 @@ void GlobalMap::store_mass(int layer, std::int64_t i, std::int64_t j, grid::Mass
   std::size_t k = 0;
   if (!tile_cell(l, i, j, e, k) || e->seen_failed || e->seen_buf == kNone) {
     if (leaving && !vacuous(m))
-      (!valid_ || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
+      (!frame_.valid() || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
     return;
   }
   const std::array<std::uint8_t, 2> b = encode_mass(m);
@@ -257,7 +259,7 @@ void GlobalMap::store_value(int layer, std::int64_t i, std::int64_t j, std::int1
   std::size_t k = 0;
   if (!tile_cell(l, i, j, e, k) || e->seen_failed || e->seen_buf == kNone) {
     if (leaving && v != 0)
-      (!valid_ || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
+      (!frame_.valid() || !store_.ready() ? counters_.unplaced_cells : counters_.lost_cells).inc();
     return;
   }
   std::array<std::uint8_t, 2> bytes{};
@@ -295,18 +297,10 @@ void GlobalMap::Source::fold_mass_row(std::int64_t i, std::int64_t j, std::uint3
 // ---- the frame ----------------------------------------------------------------------------------
 
 void GlobalMap::set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid) {
-  valid_ = valid;
-  if (yaw_rad != yaw_rad_) {
-    yaw_rad_ = yaw_rad;
-    cos_ = std::cos(yaw_rad);
-    sin_ = std::sin(yaw_rad);
-  }
-  x_m_ = x_m;
-  y_m_ = y_m;
+  frame_.set(x_m, y_m, yaw_rad, valid);
 }
 
-// ---- the cycle
-// ------------------------------------------------------------------------------------
+// ---- the cycle ----------------------------------------------------------------------------------
 
 std::uint32_t GlobalMap::take_buffer() { return free_count_ == 0 ? kNone : free_[--free_count_]; }
 void GlobalMap::give_buffer(std::uint32_t b) { free_[free_count_++] = b; }
@@ -322,12 +316,11 @@ void GlobalMap::step(core::TimeUs now_us) {
   priors_this_cycle_ = 0;
   if (!store_.ready()) return;
   take_answers(now_us);
-  if (!valid_) return;  // the window cannot be placed: residency stays as it was
+  if (!frame_.valid()) return;  // the window cannot be placed: residency stays as it was
   const grid::Lattice& g = grid_.lattice();
   const double c = (static_cast<double>(grid_.window_i0()) + grid_.side() / 2.0) * g.resolution_m;
   const double d = (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
-  machine_x_m_ = cos_ * (g.origin_x_m + c) - sin_ * (g.origin_y_m + d) + x_m_;
-  machine_y_m_ = sin_ * (g.origin_x_m + c) + cos_ * (g.origin_y_m + d) + y_m_;
+  frame_.apply(g.origin_x_m + c, g.origin_y_m + d, machine_x_m_, machine_y_m_);
   for (int k = 0; k < config_.layer_count; ++k) {
     update_neighbourhood(k);
     Layer& l = layers_[static_cast<std::size_t>(k)];
@@ -435,8 +428,8 @@ void GlobalMap::update_neighbourhood(int layer) {
     const double ly =
         g.origin_y_m +
         static_cast<double>(grid_.window_j0() + ((c & 2) != 0 ? grid_.side() : 0)) * g.resolution_m;
-    const double x = cos_ * lx - sin_ * ly + x_m_;
-    const double y = sin_ * lx + cos_ * ly + y_m_;
+    double x = 0.0, y = 0.0;
+    frame_.apply(lx, ly, x, y);
     minx = std::min(minx, x);
     maxx = std::max(maxx, x);
     miny = std::min(miny, y);
@@ -714,7 +707,7 @@ bool GlobalMap::finish(core::TimeUs timeout_us) {
     for (int k = 0; k < config_.layer_count; ++k) {
       Layer& l = layers_[static_cast<std::size_t>(k)];
       // The window's cells first: they have not left, so no tile holds them yet.
-      if (valid_ && l.config.write) sweep(k, static_cast<std::uint32_t>(grid_.side()));
+      if (frame_.valid() && l.config.write) sweep(k, static_cast<std::uint32_t>(grid_.side()));
       const std::size_t n = static_cast<std::size_t>(l.side) * static_cast<std::size_t>(l.side);
       for (std::size_t s = 0; s < n; ++s) {
         Entry& e = l.entries[s];

@@ -47,6 +47,7 @@
 
 #include "core/clock.h"
 #include "core/counter.h"
+#include "grid/map_from_local.h"
 #include "grid/semantic_grid.h"
 #include "io/tile_store.h"
 
@@ -268,8 +269,7 @@ class GlobalMap {
   std::uint32_t requests_this_cycle_ = 0;
   std::uint64_t sequence_ = 0;
   core::TimeUs now_us_ = 0;
-  bool valid_ = false;
-  double x_m_ = 0.0, y_m_ = 0.0, yaw_rad_ = 0.0, cos_ = 1.0, sin_ = 0.0;
+  grid::MapFromLocal frame_{false};
   double machine_x_m_ = 0.0, machine_y_m_ = 0.0;  ///< the window's centre in the map frame
   std::array<std::int16_t, 256> p8_to_log_odds_{};
   std::array<std::int16_t, 255> p8_bounds_{};  ///< log-odds between q and q + 1 (q = 1..255)

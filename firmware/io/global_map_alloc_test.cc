@@ -108,7 +108,12 @@ TEST(GlobalMapAllocation, DeliveringPriorTilesAllocatesNothing) {
       }
     }
   };
-  for (int k = 0; k < 50 && !store.ready(); ++k) {
+  // Real time for the storage thread (lower priority): a loaded machine may take a while.
+  auto until = [](int seconds) {
+    return std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
+  };
+  for (const auto deadline = until(5);
+       !store.ready() && std::chrono::steady_clock::now() < deadline;) {
     map.step(now += 20'000);
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
@@ -116,7 +121,8 @@ TEST(GlobalMapAllocation, DeliveringPriorTilesAllocatesNothing) {
   fg::testing::allocations_reset();
   fg::testing::allocations_arm(true);
   deliver(100);
-  for (int k = 0; k < 200 && stored < 80; ++k) {
+  for (const auto deadline = until(5);
+       stored < 80 && std::chrono::steady_clock::now() < deadline;) {
     map.step(now += 20'000);
     GlobalMap::PriorAnswer a;
     while (map.take_prior_answer(a)) stored += a.result == GlobalMap::PriorResult::kStored;

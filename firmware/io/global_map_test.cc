@@ -78,7 +78,9 @@ struct Rig {
   }
   /// Steps until the store has answered everything (the loads of a new place).
   void settle() {
-    for (int k = 0; k < 2000; ++k) {
+    // Real time for the storage thread (it runs at a lower priority): up to 5 s.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (int k = 0; std::chrono::steady_clock::now() < deadline; ++k) {
       now_us += 10'000;
       map.step(now_us);
       if (store.ready() && map.outstanding() == 0 && map.unfilled_cells(0) == 0 &&
@@ -257,7 +259,10 @@ TEST(GlobalMap, APowerCutAtAnyWriteLeavesOnlyWholeTiles) {
       store.start();
       map.set_datum(kDatum);
       core::TimeUs now = 0;
-      for (int k = 0; k < 50; ++k) {
+      const auto open_by = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+      for (int k = 0; k < 50 || (!(store.ready() && map.outstanding() == 0) &&
+                                 std::chrono::steady_clock::now() < open_by);
+           ++k) {
         now += 20'000;
         map.step(now);
         std::this_thread::sleep_for(std::chrono::microseconds(300));
@@ -282,8 +287,10 @@ TEST(GlobalMap, APowerCutAtAnyWriteLeavesOnlyWholeTiles) {
     store.start();
     map.set_datum(kDatum);
     core::TimeUs now = 0;
-    for (int k = 0; k < 200 && !(store.ready() && map.outstanding() == 0 &&
-                                 map.unfilled_cells(0) == 0 && k > 2);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (int k = 0;
+         !(store.ready() && map.outstanding() == 0 && map.unfilled_cells(0) == 0 && k > 2) &&
+         std::chrono::steady_clock::now() < deadline;
          ++k) {
       now += 20'000;
       map.step(now);

@@ -1,0 +1,38 @@
+// The map <- local frame of the rolling grid, as the lookups beyond the window use it (the
+// coverage prior, the global tile store): a rigid 2-D transform whose sine and cosine are
+// recomputed only when the yaw changes (it is set every cycle, looked up per cell), and
+// whether the local frame is anchored to the map at all.
+#pragma once
+
+#include <cmath>
+
+namespace fg::grid {
+
+class MapFromLocal {
+ public:
+  explicit MapFromLocal(bool valid) : valid_(valid) {}
+
+  /// Constant time: two trigonometric calls when the yaw changed, none otherwise.
+  void set(double x_m, double y_m, double yaw_rad, bool valid) {
+    valid_ = valid;
+    if (yaw_rad != yaw_rad_) {
+      yaw_rad_ = yaw_rad;
+      cos_ = std::cos(yaw_rad);
+      sin_ = std::sin(yaw_rad);
+    }
+    x_m_ = x_m;
+    y_m_ = y_m;
+  }
+  bool valid() const { return valid_; }
+  /// The map point of local point (lx, ly). Constant time.
+  void apply(double lx, double ly, double& x, double& y) const {
+    x = cos_ * lx - sin_ * ly + x_m_;
+    y = sin_ * lx + cos_ * ly + y_m_;
+  }
+
+ private:
+  bool valid_;
+  double x_m_ = 0.0, y_m_ = 0.0, yaw_rad_ = 0.0, cos_ = 1.0, sin_ = 0.0;
+};
+
+}  // namespace fg::grid
