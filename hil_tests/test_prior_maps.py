@@ -1,8 +1,9 @@
 """Prior maps (Fig. 12) end to end: a class raster of crop, tramlines, an obstacle and a field
-boundary in UTM is imported with ``fieldgrid prior import`` into the ECU's state directory, the
-real daemon drives across it on the private bus, and the layers of its local grid equal the
-raster resampled into the map frame, except within one cell of a class edge. The same scene in
-another CRS (Web Mercator, other pixels) lands at the same place.
+boundary in UTM is imported with ``fieldgrid prior import``, delivered to the running ECU over
+the private bus with ``fieldgrid prior send``, the machine drives across it, and the layers of
+the ECU's local grid equal the raster resampled into the map frame, except within one cell of a
+class edge. The same scene in another CRS (Web Mercator, other pixels), placed as files in the
+state directory, lands at the same place.
 
 The reference is computed here, independently of the importer: each map cell's centre goes
 ENU -> WGS84 -> the raster's CRS through PROJ's own topocentric pipeline, and the scene is
@@ -13,6 +14,7 @@ from __future__ import annotations
 import struct
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -142,12 +144,15 @@ def read_dump(path: Path) -> tuple[int, int, int, dict[str, npt.NDArray[np.int16
 
 def drive_across(start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
                  recorder: Recorder, state: Path, dump: Path,
-                 standing: Callable[[], None] | None = None) -> Daemon:
+                 standing: Callable[[], None] | None = None,
+                 first: Callable[[], None] | None = None) -> Daemon:
     """The machine drives 50 m north from the datum (the simulator's origin) over the field;
-    ``standing()`` runs while it stands at the end, the daemon still up."""
+    ``first()`` runs once the daemon is up, ``standing()`` while it stands at the end."""
     d = start_daemon(CONFIG, state_dir=state, extra_args=["--dump-grid", str(dump)])
     d.wait_for_line(r"global layers: 3 in ")
     claimed(d)
+    if first is not None:
+        first()
     sim = Simulator(open_peer_bus(), time_scale=TIME_SCALE)
     sim.claim_addresses()
     sim.stand(1.0)
@@ -187,10 +192,24 @@ def rasters(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def test_a_utm_class_raster_enters_the_grid_as_the_machine_drives_across_it(
         rasters: dict[str, Path], start_daemon: Callable[..., Daemon],
-        open_peer_bus: Callable[[], can.BusABC], recorder: Recorder, tmp_path: Path) -> None:
-    state = tmp_path / "state"
-    summary = import_prior(tmp_path, rasters["utm"], state)
+        open_peer_bus: Callable[[], can.BusABC], recorder: Recorder, tmp_path: Path,
+        request: pytest.FixtureRequest) -> None:
+    imported = tmp_path / "imported"
+    summary = import_prior(tmp_path, rasters["utm"], imported)
     print(summary)
+    state = tmp_path / "state"
+
+    def send() -> None:
+        """The operator's delivery over the bus, to the running ECU."""
+        channel = request.config.getoption("--can")
+        interface, _, rest = channel.partition(":")
+        started = time.monotonic()
+        out = subprocess.run([sys.executable, "-m", "fieldgrid", "prior", "send", str(imported),
+                              "-i", interface, "-c", rest.split(",")[0], "--timeout", "5"],
+                             capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr
+        print(f"prior send: {time.monotonic() - started:.1f} s", out.stdout.strip()[-200:])
+
     dump = tmp_path / "grid.dump"
     exported: dict[str, tuple[int, int]] = {}
 
@@ -209,7 +228,9 @@ def test_a_utm_class_raster_enters_the_grid_as_the_machine_drives_across_it(
             tiles = set(zip((ii[mask] // 8).tolist(), (jj[mask] // 8).tolist(), strict=True))
             exported[name] = (counts[2], len(tiles))
 
-    d = drive_across(start_daemon, open_peer_bus, recorder, state, dump, export_layers)
+    d = drive_across(start_daemon, open_peer_bus, recorder, state, dump, export_layers, send)
+    for p in (imported / "tiles").rglob("*.tile"):  # delivered whole, byte for byte
+        assert (state / p.relative_to(imported)).read_bytes() == p.read_bytes(), p
     print("occupied tiles exported / in the scene:", exported)
     for name, (got, want) in exported.items():
         assert want > 10, name

@@ -29,6 +29,12 @@ class MapFromLocal {
     x = cos_ * lx - sin_ * ly + x_m_;
     y = sin_ * lx + cos_ * ly + y_m_;
   }
+  /// The local point of map point (x, y). Constant time.
+  void invert(double x, double y, double& lx, double& ly) const {
+    const double dx = x - x_m_, dy = y - y_m_;
+    lx = cos_ * dx + sin_ * dy;
+    ly = -sin_ * dx + cos_ * dy;
+  }
 
  private:
   bool valid_;

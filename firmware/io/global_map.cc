@@ -310,6 +310,57 @@ void GlobalMap::blank_seen(int layer, Entry& e) {
   std::memset(store_.buffer(e.seen_buf).payload(), 0, payload_bytes(l.encoding));
 }
 
+bool GlobalMap::adopt_prior(int layer, Entry& e, std::uint32_t b) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  if (l.config.write || e.pending() || !frame_.valid() || (l.evidence && e.prior_buf != kNone))
+    return false;
+  const std::uint8_t* fresh = store_.buffer(b).payload();
+  const std::uint8_t* old = e.prior_buf != kNone ? store_.buffer(e.prior_buf).payload() : nullptr;
+  // The tile's rectangle taken to the local frame, clipped to the window.
+  const grid::Lattice& g = grid_.lattice();
+  const double tile_m = kMapTileSide * l.resolution_m;
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (int c = 0; c < 4; ++c) {
+    double x = 0.0, y = 0.0;
+    frame_.invert((e.tx + (c & 1)) * tile_m, (e.ty + (c >> 1)) * tile_m, x, y);
+    minx = std::min(minx, x);
+    maxx = std::max(maxx, x);
+    miny = std::min(miny, y);
+    maxy = std::max(maxy, y);
+  }
+  auto cell = [&](double v, double origin) {
+    return static_cast<std::int64_t>(std::floor((v - origin) / g.resolution_m));
+  };
+  const std::int64_t i0 = std::max(grid_.window_i0(), cell(minx, g.origin_x_m));
+  const std::int64_t i1 = std::min(grid_.window_i0() + grid_.side() - 1, cell(maxx, g.origin_x_m));
+  const std::int64_t j0 = std::max(grid_.window_j0(), cell(miny, g.origin_y_m));
+  const std::int64_t j1 = std::min(grid_.window_j0() + grid_.side() - 1, cell(maxy, g.origin_y_m));
+  const int gl = l.config.grid_layer;
+  for (std::int64_t j = j0; j <= j1; ++j) {
+    for (std::int64_t i = i0; i <= i1; ++i) {
+      std::int64_t gi = 0, gj = 0;
+      map_cell(l, i, j, gi, gj);
+      if (grid::floor_div(gi, kMapTileSide) != e.tx || grid::floor_div(gj, kMapTileSide) != e.ty)
+        continue;
+      if (unfilled(l, i, j)) continue;  // the refill gives it the new value
+      const auto k =
+          static_cast<std::size_t>((gj - std::int64_t{e.ty} * kMapTileSide) * kMapTileSide +
+                                   (gi - std::int64_t{e.tx} * kMapTileSide));
+      if (l.evidence) {
+        const grid::Mass m = decode_mass(fresh, k);
+        if (!vacuous(m)) grid_.combine_evidence(gl, i, j, m);
+      } else {
+        const int delta = decode(l, fresh, k) - (old != nullptr ? decode(l, old, k) : 0);
+        if (delta != 0) grid_.add_log_odds(gl, i, j, static_cast<std::int16_t>(delta));
+      }
+    }
+  }
+  if (e.prior_buf != kNone) give_buffer(e.prior_buf);
+  e.prior_buf = b;
+  counters_.priors_adopted.inc();
+  return true;
+}
+
 void GlobalMap::step(core::TimeUs now_us) {
   now_us_ = now_us;
   requests_this_cycle_ = 0;
@@ -338,7 +389,10 @@ void GlobalMap::take_answers(core::TimeUs now_us) {
     Layer& l = layers_[r.layer];
     if (r.op == TileStore::Op::kRemove) continue;
     if (r.op == TileStore::Op::kWrite && r.kind == TileKind::kPrior) {
-      give_buffer(r.buffer);
+      Entry* resident = find(l, r.tx, r.ty);
+      if (done.result != TileStore::Result::kOk || resident == nullptr ||
+          !adopt_prior(r.layer, *resident, r.buffer))
+        give_buffer(r.buffer);
       for (PriorWrite& w : prior_writes_) {
         if (!w.used || w.buffer != r.buffer) continue;
         w.used = false;

@@ -31,10 +31,12 @@
 // copies it into a free buffer and hands it to the store to write as the layer's prior tile
 // (tmp, fsync, rename, the prior directory fsynced); the index has it at once. At most
 // kMaxPriorsInFlight are the store's at a time and kMaxPriorsPerCycle are taken a cycle (more:
-// kBusy). The store's answer comes back through take_prior_answer(). A tile that is resident
-// when its prior arrives keeps what it had until it next enters the neighbourhood (then the
-// new prior is loaded like any other): adding it to the window's cells at once would count a
-// replaced prior twice and cannot tell a cell's live evidence from its seen value.
+// kBusy). The store's answer comes back through take_prior_answer(). A prior that arrives for
+// a resident tile of a prior-only layer (write = false) takes effect at once: each window cell
+// of the tile held the old prior (or unknown) plus its live evidence, so the difference to the
+// new prior is added (an evidence layer: the new prior combined, if there was none before).
+// A layer the ECU writes keeps what it had until the tile next enters the neighbourhood: its
+// seen tiles already hold the old prior fused with what the machine saw, and seen wins.
 //
 // Fixed memory (all tables and the store's buffers at construction); step() is bounded by the
 // table size, the sweep's and the refill's rows and max_requests_per_cycle requests.
@@ -75,6 +77,7 @@ class GlobalMap {
     core::Counter tiles_written;   ///< writes answered done
     core::Counter late_cells;      ///< cells that entered before their value could be had
     core::Counter filled_cells;    ///< ... of them given their value later by the refill
+    core::Counter priors_adopted;  ///< delivered priors that took effect in the window at once
     core::Counter lost_cells;      ///< cells that left unwritten (no tile, failed tile)
     core::Counter unplaced_cells;  ///< cells that left while the frame was not anchored
     core::Counter buffer_shortages;
@@ -247,6 +250,10 @@ class GlobalMap {
   std::uint32_t take_buffer();
   void give_buffer(std::uint32_t b);
   void blank_seen(int layer, Entry& e);
+  /// A prior written for resident tile `e` of a prior-only layer, its image in buffer `b`:
+  /// the window's cells of the tile get the change and `b` becomes the tile's prior buffer.
+  /// False (nothing changed) where that cannot be done exactly. O(the tile's window cells).
+  bool adopt_prior(int layer, Entry& e, std::uint32_t b);
 
   struct PriorWrite {
     bool used = false;

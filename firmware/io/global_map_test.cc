@@ -432,6 +432,44 @@ TEST(GlobalMap, AnEvidencePriorAndLiveEvidenceThatDisagreeShowAsConflict) {
   rig.map.finish(1'000'000);
 }
 
+// A prior delivered (over the bus) for a tile already around the machine takes effect at once
+// in a prior-only layer: the window's cells get the new prior with their live evidence kept.
+TEST(GlobalMap, ADeliveredPriorTakesEffectAtOnceAroundTheMachine) {
+  TempDir dir;
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  ASSERT_EQ(rig.grid.log_odds(1, 10, 10), 0) << "no prior yet";
+  rig.grid.add_log_odds(1, 12, 10, grid::to_log_odds(0.7));  // live evidence before it comes
+  auto deliver = [&](std::uint8_t q) {
+    TileBuffer b;
+    write_tile_header(b, TileEncoding::kProbability8, TileKind::kPrior, 0.1, 0, 0, kDatum,
+                      rig.store.layer_crc(1), 0);
+    for (std::size_t k = 0; k < kMapTileCells; ++k) b.payload()[k] = q;
+    const std::size_t n = tile_file_bytes(TileEncoding::kProbability8);
+    const std::uint32_t crc = crc32(b.bytes.data(), n - 4);
+    std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+    GlobalMap::PriorAnswer refusal;
+    ASSERT_TRUE(rig.map.deliver_prior(b.bytes.data(), n, 7, refusal));
+    rig.settle();
+    GlobalMap::PriorAnswer a;
+    ASSERT_TRUE(rig.map.take_prior_answer(a));
+    EXPECT_EQ(a.result, GlobalMap::PriorResult::kStored);
+  };
+  deliver(1 + 229);  // p = 229 / 254
+  const double p1 = 229.0 / 254.0;
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 10, 10)), p1, 0.005);
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 12, 10)),
+              p1 * 0.7 / (p1 * 0.7 + (1 - p1) * 0.3), 0.01);
+  EXPECT_EQ(rig.grid.log_odds(1, -10, 10), 0) << "another tile";
+  deliver(1 + 51);  // replaced: p = 51 / 254, the old prior taken out
+  const double p2 = 51.0 / 254.0;
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 10, 10)), p2, 0.005);
+  EXPECT_NEAR(grid::to_probability(rig.grid.log_odds(1, 12, 10)),
+              p2 * 0.7 / (p2 * 0.7 + (1 - p2) * 0.3), 0.01);
+  EXPECT_EQ(rig.map.counters().priors_adopted.value(), 2u);
+  EXPECT_EQ(rig.map.prior_tiles(1), 1u);
+  rig.map.finish(1'000'000);
+}
+
 TEST(GlobalMap, ACorruptTileIsSetAsideAndStartsEmpty) {
   TempDir dir;
   std::string path;
