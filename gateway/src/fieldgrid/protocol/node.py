@@ -545,7 +545,11 @@ class GatewayCore:
         if ours and not own and self.sender.owns(msg):
             self._send(out, self.sender.feed(msg, now))  # the receiver's CTS / EoMA / Abort
             return
-        if ours and not own and ident.destination in (self._address, j1939.GLOBAL_ADDRESS):
+        # J1939-81: an address of 128..247 is ours 250 ms after its claim. Until then a transfer
+        # to it is not answered: a twin that still holds it would answer too, and the sender
+        # would get two CTS (abort reason 4). Broadcasts are taken at once (nothing is sent).
+        to_us = ident.destination == self._address and self.state == ClaimState.CLAIMED
+        if ours and not own and (to_us or ident.destination == j1939.GLOBAL_ADDRESS):
             self._send(out, self.transport.feed(msg, now))
             for m in self.transport.messages():
                 self._send(out, self._on_reassembled(m, now))
