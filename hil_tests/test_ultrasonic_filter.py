@@ -122,12 +122,16 @@ def _drive(model: str, seed: int, start_daemon: Callable[..., Daemon],
     try:
         sim.drive([Straight(DRIVE_M, 0)])
         sim.stand(0.5)
+        cones.stop()
+        # The ECU stops while its sensors still beat: closing them first would leave it a
+        # heartbeat timeout (1.5 s) to stop in, and a loaded machine can take longer.
+        rc = d.stop()
     finally:
         cones.stop()
         for node in nodes:
             node.close()
         sensor.shutdown()
-    assert d.stop() == 0
+    assert rc == 0
     if canopen:
         m = d.wait_for_line(r"canopen sensors: NMT starts \d+, boot-ups (\d+), heartbeats \d+, "
                             r"losses 0, PDOs (\d+) used (\d+), malformed 0, implausible 0")
