@@ -125,4 +125,5 @@ def test_prior_tiles_are_delivered_resumably_and_listed(
     assert on_ecu == imported
     assert not list(prior_dir.glob("*.tmp"))
     assert d.stop() == 0
-    d.wait_for_line(r"prior tiles over the bus: received \d+, stored \d+, refused \d+")
+    d.wait_for_line(r"prior tiles over the bus: received \d+ \(run-length \d+\), stored \d+, "
+                    r"refused 0")

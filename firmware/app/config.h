@@ -275,6 +275,7 @@ struct GlobalMapSettings : grid::CoverageMap::Config {
   core::TimeUs confirm_timeout_us = 2'000'000;
   double tile_margin_m = 10.0;           ///< tiles loaded this far beyond the window
   core::TimeUs tile_flush_us = 500'000;  ///< a changed tile is written at least this often
+  double delivery_bus_percent = 10.0;    ///< share of the bit rate for transfers to us
   std::vector<GlobalLayerSettings> layers;
 };
 

@@ -49,7 +49,9 @@ struct DaemonCounters {
   core::Counter map_deferred;    ///< cycles whose map budget left sensor steps to the next
   core::Counter map_late_steps;  ///< sensor steps that ended after the map budget (estimate short)
   core::Counter tp_messages_ignored;    ///< transport messages to us that we do not consume
-  core::Counter prior_tiles_received;   ///< FG_PriorTile messages (0xEF00, "FGTL") to us
+  core::Counter prior_tiles_received;   ///< FG_PriorTile messages (0xEF00, "FGTL"/"FGTR") to us
+  core::Counter prior_tiles_run_length;  ///< of them in the run-length form ("FGTR")
+  core::Counter delivery_holds;  ///< times transfers to us were held (their bus share spent)
   core::Counter prior_tiles_stored;     ///< of them acknowledged stored
   core::Counter prior_tiles_refused;    ///< of them refused (any other FG_PriorAck result)
   core::Counter prior_reports_sent;     ///< prior list reports handed to the transport

@@ -474,10 +474,11 @@ bool finish_tiles(fg::app::Daemon& daemon, Storage& st) {
                c.store_errors.value(), ok ? "" : " (NOT all written)");
   const fg::app::DaemonCounters& d = daemon.counters();
   std::fprintf(stderr,
-               "fieldgridd: prior tiles over the bus: received %u, stored %u, refused %u; "
-               "reports sent %u, dropped %u\n",
-               d.prior_tiles_received.value(), d.prior_tiles_stored.value(),
-               d.prior_tiles_refused.value(), d.prior_reports_sent.value(),
+               "fieldgridd: prior tiles over the bus: received %u (run-length %u), stored %u, "
+               "refused %u; held for the bus share %u times; reports sent %u, dropped %u\n",
+               d.prior_tiles_received.value(), d.prior_tiles_run_length.value(),
+               d.prior_tiles_stored.value(), d.prior_tiles_refused.value(),
+               d.delivery_holds.value(), d.prior_reports_sent.value(),
                d.prior_reports_dropped.value());
   return ok;
 }

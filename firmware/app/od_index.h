@@ -179,6 +179,7 @@ inline constexpr std::array kConfigPlaces{
     OdPlace{"global_map.confirm_timeout_ms", 0x200E, 5},
     OdPlace{"global_map.tile_margin_m", 0x200E, 6},
     OdPlace{"global_map.tile_flush_ms", 0x200E, 7},
+    OdPlace{"global_map.delivery_bus_percent", 0x200E, 8},
     OdPlace{"gpio.enabled", 0x200F, 1},
     OdPlace{"gpio.chip", 0x200F, 2},
     OdPlace{"gpio.work_switch_line", 0x200F, 3},

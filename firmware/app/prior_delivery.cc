@@ -21,25 +21,35 @@ std::int16_t clamp_i16(std::int32_t v) {
 }  // namespace
 
 bool PriorDelivery::on_message(const j1939::TransportMessage& m) {
-  if (m.pgn != summary::kPgnProprietaryA || m.len < 4 || std::memcmp(m.data, "FGTL", 4) != 0)
-    return false;
+  if (m.pgn != summary::kPgnProprietaryA || m.len < 4) return false;
+  const bool runs = std::memcmp(m.data, "FGTR", 4) == 0;
+  if (!runs && std::memcmp(m.data, "FGTL", 4) != 0) return false;
   counters_.prior_tiles_received.inc();
+  if (runs) counters_.prior_tiles_run_length.inc();
   // The ticket: the sender's address and our count, so the ack goes back to the sender.
   const std::uint32_t ticket = (received_ << 8) | m.source;
   ++received_;
-  io::GlobalMap* g = map_.global_layers();
   io::GlobalMap::PriorAnswer a;
-  if (g == nullptr) {
-    a.result = io::GlobalMap::PriorResult::kUnknownLayer;  // no [[global_map.layers]]
-    a.ticket = ticket;
-    if (m.len >= 28) {
-      std::memcpy(&a.tx, m.data + 20, 4);
-      std::memcpy(&a.ty, m.data + 24, 4);
-    }
+  a.ticket = ticket;
+  if (m.len >= 28) {  // the header's place, for a refusal's ack
+    std::memcpy(&a.tx, m.data + 20, 4);
+    std::memcpy(&a.ty, m.data + 24, 4);
+  }
+  const std::uint8_t* tile = m.data;
+  std::size_t len = m.len;
+  if (runs) {
+    len = io::expand_tile_runs(m.data, m.len, expanded_.data());
+    tile = expanded_.data();
+  }
+  io::GlobalMap* g = map_.global_layers();
+  if (len == 0 || g == nullptr) {
+    // Runs that do not make a tile; or no [[global_map.layers]].
+    a.result = len == 0 ? io::GlobalMap::PriorResult::kCorrupt
+                        : io::GlobalMap::PriorResult::kUnknownLayer;
     queue_ack(a);
     return true;
   }
-  if (!g->deliver_prior(m.data, m.len, ticket, a)) queue_ack(a);
+  if (!g->deliver_prior(tile, len, ticket, a)) queue_ack(a);
   return true;
 }
 

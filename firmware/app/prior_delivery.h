@@ -2,9 +2,10 @@
 // "Delivery over the bus"; docs/messages.md FG_PriorAck).
 //
 // FG_PriorTile (gateway -> ECU): one whole tile file v1 of kind prior (4164 or 8260 B) by ETP
-// on Proprietary A (0xEF00) to our address; a reassembled message whose payload starts with
-// "FGTL" is one. It goes to io::GlobalMap::deliver_prior(), which checks it fully and hands it
-// to the storage thread. FG_PriorAck (ECU -> the sender): one frame on 0xEF00 to the message's
+// on Proprietary A (0xEF00) to our address, or its run-length form (io::expand_tile_runs(),
+// usually a few hundred bytes by TP); a reassembled message whose payload starts with "FGTL"
+// or "FGTR" is one. It goes to io::GlobalMap::deliver_prior(), which checks it fully and hands
+// it to the storage thread. FG_PriorAck (ECU -> the sender): one frame on 0xEF00 to the message's
 // source when the store answered the write, or at once for a refusal.
 //
 // Prior list (FG_Command 0x05 [0x05, layer, start u32, max_entries u16]): answered to the
@@ -89,6 +90,7 @@ class PriorDelivery {
   std::array<ReportRequest, 4> reports_{};
   std::size_t report_rotate_ = 0;
   std::array<std::uint8_t, kReportMaxBytes> report_{};
+  std::array<std::uint8_t, io::kMaxTileFileBytes> expanded_{};  ///< a run-length tile, expanded
 };
 
 }  // namespace fg::app

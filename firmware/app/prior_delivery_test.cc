@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <memory>
@@ -62,6 +63,9 @@ write = false
 
 std::uint32_t crc_of(const char* name) { return io::crc32(name, std::strlen(name)); }
 
+/// A tile's payload of runs: each row one value.
+std::vector<std::uint8_t> rows_tile(std::int32_t tx, std::int32_t ty, std::uint32_t layer_crc);
+
 /// A whole tile file image: the payload a ramp, the CRC over the rest.
 std::vector<std::uint8_t> tile(std::int32_t tx, std::int32_t ty, std::uint32_t layer_crc,
                                io::TileEncoding e = io::TileEncoding::kProbability8,
@@ -75,6 +79,15 @@ std::vector<std::uint8_t> tile(std::int32_t tx, std::int32_t ty, std::uint32_t l
   const std::uint32_t crc = io::crc32(b.bytes.data(), n - 4);
   std::memcpy(b.bytes.data() + n - 4, &crc, 4);
   return {b.bytes.begin(), b.bytes.begin() + static_cast<std::ptrdiff_t>(n)};
+}
+
+std::vector<std::uint8_t> rows_tile(std::int32_t tx, std::int32_t ty, std::uint32_t layer_crc) {
+  std::vector<std::uint8_t> t = tile(tx, ty, layer_crc);
+  for (std::size_t k = 0; k < io::kMapTileCells; ++k)
+    t[io::kTileHeaderBytes + k] = static_cast<std::uint8_t>(1 + (k / 64) % 3);
+  const std::uint32_t crc = io::crc32(t.data(), t.size() - 4);
+  std::memcpy(t.data() + t.size() - 4, &crc, 4);
+  return t;
 }
 
 struct Ack {
@@ -114,6 +127,7 @@ struct Rig {
   j1939::TransportProtocol foreign{kForeign};
   std::vector<Ack> acks;
   std::vector<std::vector<std::uint8_t>> reports;
+  std::uint64_t sender_bits = 0;  ///< worst-case bits of every frame the two nodes sent
 
   explicit Rig(const char* toml = kWithOrigin, std::uint32_t max_tiles = 4096)
       : rig(testing::DaemonRig<Port>::config_from(toml)) {
@@ -154,7 +168,10 @@ struct Rig {
           }
           gw.poll(now, gw_port);
           foreign.poll(now, gw_port);
-          for (std::size_t i = 0; i < gw_port.sent_count(); ++i) rig.isobus.inject(gw_port.sent(i));
+          for (std::size_t i = 0; i < gw_port.sent_count(); ++i) {
+            rig.isobus.inject(gw_port.sent(i));
+            sender_bits += bus::frame_bits(gw_port.sent(i));
+          }
           gw_port.clear_sent();
           while (const j1939::TransportMessage* m = gw.front_message()) {
             if (m->len > 0 && m->data[0] == proto::kPriorReportKind)
@@ -349,6 +366,64 @@ TEST(PriorDelivery, TheReportListsWhatIsHeldPaged) {
   ASSERT_GE(none.size(), 3u);
   EXPECT_EQ(none[2], PriorDelivery::kStatusNoLayer);
   EXPECT_EQ(r.rig.daemon().counters().prior_reports_sent.value(), 5u);
+}
+
+TEST(PriorDelivery, ARunLengthTileIsStoredAsItsFileAndMalformedRunsAreCorrupt) {
+  Rig r;
+  const std::vector<std::uint8_t> t = rows_tile(2, 5, crc_of("crop"));
+  const std::vector<std::uint8_t> runs = io::testing::run_length_form(t);
+  ASSERT_EQ(runs.size(), io::kTileHeaderBytes + 64 * 2 + 4) << "a run a row";
+  const Ack a = r.deliver(runs);
+  EXPECT_EQ(a.ack.result, static_cast<std::uint8_t>(Result::kStored));
+  EXPECT_EQ(a.ack.tx, 2);
+  EXPECT_EQ(io::testing::read_bytes(r.store->tile_path(0, io::TileKind::kPrior, 2, 5)), t);
+  std::vector<std::uint8_t> bad = io::testing::run_length_form(rows_tile(3, 5, crc_of("crop")));
+  bad[io::kTileHeaderBytes] = 63;  // one cell short
+  const Ack b = r.deliver(bad);
+  EXPECT_EQ(b.ack.result, static_cast<std::uint8_t>(Result::kCorrupt));
+  EXPECT_EQ(b.ack.tx, 3) << "the ack names the header's tile";
+  EXPECT_FALSE(r.on_disk(3, 5));
+  std::vector<std::uint8_t> flipped = io::testing::run_length_form(rows_tile(4, 5, crc_of("crop")));
+  flipped[io::kTileHeaderBytes + 1] ^= 1;  // a cell value: the file's CRC no longer fits
+  EXPECT_EQ(r.deliver(flipped).ack.result, static_cast<std::uint8_t>(Result::kCorrupt));
+  EXPECT_EQ(r.rig.daemon().counters().prior_tiles_run_length.value(), 3u);
+}
+
+constexpr const char* kPaced = R"(
+[pose]
+origin_latitude_deg = 52.0
+origin_longitude_deg = 10.0
+origin_height_m = 100.0
+[global_map]
+delivery_bus_percent = 10
+[[grid.layers]]
+name = "processed"
+[[grid.layers]]
+name = "crop"
+[[global_map.layers]]
+layer = "crop"
+write = false
+)";
+
+TEST(PriorDelivery, DeliveriesKeepToTheirShareOfTheBus) {
+  Rig r(kPaced);
+  const std::uint32_t crop = crc_of("crop");
+  constexpr double kRateBps = 0.10 * 250'000;
+  const core::TimeUs t0 = r.rig.clock.now_us();
+  const std::uint64_t bits0 = r.sender_bits;
+  for (int k = 0; k < 4; ++k) ASSERT_EQ(r.deliver(tile(k, 0, crop)).ack.result, 0);  // raw
+  const double seconds = static_cast<double>(r.rig.clock.now_us() - t0) * 1e-6;
+  const double bits = static_cast<double>(r.sender_bits - bits0);
+  std::printf("4 raw tiles in %.1f s: %.0f bits from the sender, %.1f kbit/s (share %.1f %%)\n",
+              seconds, bits, bits / seconds / 1000, 100 * bits / seconds / 250'000);
+  // The bucket starts full (1 s of rate), and one window of 16 packets may go past it.
+  EXPECT_LE(bits, kRateBps * seconds + kRateBps + 2 * 17 * 160);
+  EXPECT_GE(bits, 0.8 * kRateBps * seconds) << "the share is used, not starved";
+  EXPECT_GT(r.rig.daemon().counters().delivery_holds.value(), 10u);
+  EXPECT_EQ(r.rig.daemon().transport().counters().rx_timeout_t2.value() +
+                r.rig.daemon().transport().counters().rx_timeout_t1.value(),
+            0u)
+      << "the holds keep the sessions open";
 }
 
 }  // namespace

@@ -16,6 +16,19 @@ std::uint32_t tile_rate_bps(const Config& c) {
   return rest > 0.0 ? static_cast<std::uint32_t>(rest) : 0u;
 }
 
+/// The share of the bus that transfers to us (prior tiles) may take.
+std::uint32_t delivery_rate_bps(const Config& c) {
+  return static_cast<std::uint32_t>(c.global_map.delivery_bus_percent / 100.0 *
+                                    c.summaries.bitrate);
+}
+
+/// Whether `id` is a transport frame (TP / ETP connection management or data) to `address`.
+bool transport_to(const j1939::Id& id, std::uint8_t address) {
+  const bool transport = id.pgn == j1939::kPgnTpCm || id.pgn == j1939::kPgnTpDt ||
+                         id.pgn == j1939::kPgnEtpCm || id.pgn == j1939::kPgnEtpDt;
+  return transport && id.destination == address;
+}
+
 /// The tile view's layout message fields from the configuration.
 summary::LayoutInfo layout_of(const Config& c) {
   summary::LayoutInfo l;
@@ -68,7 +81,9 @@ Publications::Publications(const Config& config, const Sources& sources)
                                             *tile_view_, sources.pose)),
       prior_(std::make_unique<PriorDelivery>(sources.map, sources.counters)),
       tile_budget_(tile_rate_bps(config)),
-      tile_rate_bps_(tile_rate_bps(config)) {
+      tile_rate_bps_(tile_rate_bps(config)),
+      delivery_budget_(delivery_rate_bps(config)),
+      delivery_rate_bps_(delivery_rate_bps(config)) {
   sources.map.coverage().set_change_sink(tile_view_.get());
 }
 
@@ -99,6 +114,8 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
     on_command(id, frame, now_us);
     return;
   }
+  if (s_.claimer.claimed() && transport_to(id, s_.claimer.address()))
+    delivery_budget_.take(bus::frame_bits(frame), now_us);
   transport_->on_frame(frame, now_us, owed_);
   // Prior tiles (FG_PriorTile, to us) are the only transfers fieldgridd uses; the rest (DM1 of
   // other nodes by BAM) are counted and dropped.
@@ -474,6 +491,16 @@ void Publications::publish_summaries(core::TimeUs now_us) {
   const std::int64_t available = tile_budget_.available(now_us);
   throttled_ = rate < tile_rate_bps_ || (publisher_->pending_blocks() > 0 && available <= 0);
   publisher_->poll(now_us, *transport_, available > 0);
+  // Transfers to us (prior tiles) within their own share, shrunk alike on a busy bus: while it
+  // is spent, each next window is answered with CTS(0), repeated every Th, and the sender waits
+  // (J1939-21 flow control); the release goes out in this cycle's poll below.
+  const std::uint32_t delivery_rate =
+      bus::busy_scaled_rate(delivery_rate_bps_, s_.load.load_permille(now_us), busy_permille);
+  if (delivery_rate != delivery_budget_.rate_bps()) delivery_budget_.set_rate(delivery_rate, now_us);
+  const bool hold = !delivery_budget_.may_send(now_us);
+  if (hold && !delivery_held_) s_.counters.delivery_holds.inc();
+  delivery_held_ = hold;
+  transport_->set_receive_hold(hold);
   // Transport frames (tile transfers, DM1 BAM) go out as far as the budget has room.
   constexpr std::int64_t kFrameBits = 160;
   const std::size_t frames =

@@ -125,6 +125,10 @@ class Publications final : public NetworkFrames {
   j1939::DmScheduler dm1_schedule_;
   bus::TokenBucket tile_budget_;
   std::uint32_t tile_rate_bps_;  ///< the budget minus the periodic messages
+  /// The frames of transfers to us (global_map.delivery_bus_percent of the bit rate).
+  bus::TokenBucket delivery_budget_;
+  std::uint32_t delivery_rate_bps_;
+  bool delivery_held_ = false;  ///< the transport holds windows to us (the share is spent)
   bool throttled_ = false;
   int view_layer_ = 0;         ///< local layer whose changed tiles the tile view drains next
   bool datum_handed_ = false;  ///< the map origin went to the store

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -175,6 +176,69 @@ TEST(TileFile, ACorruptOrForeignTileIsRecognised) {
   TileBuffer flipped = b;
   flipped.payload()[100] ^= 0x10;
   EXPECT_EQ(check(flipped, n, -3, kDatum, 77), TileCheck::kCorrupt);
+}
+
+TEST(TileFile, TheRunLengthFormExpandsToTheFileByteForByte) {
+  for (const TileEncoding enc :
+       {TileEncoding::kProbability8, TileEncoding::kLogOdds16, TileEncoding::kMass8}) {
+    TileBuffer b;
+    write_tile_header(b, enc, TileKind::kPrior, 0.1, 7, -9, kDatum, 77, 0);
+    const std::size_t n = tile_file_bytes(enc);
+    // Runs of every length up to 300 (two runs above 255), across rows, and single cells.
+    std::mt19937 rng(5);
+    for (std::size_t k = 0; k < n - kTileHeaderBytes - 4;) {
+      const std::size_t run = 1 + rng() % 300;
+      const auto v = static_cast<std::uint8_t>(rng());
+      for (std::size_t j = 0; j < run && k < n - kTileHeaderBytes - 4; ++j) b.payload()[k++] = v;
+    }
+    const std::uint32_t crc = crc32(b.bytes.data(), n - 4);
+    std::memcpy(b.bytes.data() + n - 4, &crc, 4);
+    const std::vector<std::uint8_t> file(b.bytes.begin(), b.bytes.begin() + n);
+    const std::vector<std::uint8_t> runs = testing::run_length_form(file);
+    ASSERT_LT(runs.size(), n);
+    std::array<std::uint8_t, kMaxTileFileBytes> out{};
+    ASSERT_EQ(expand_tile_runs(runs.data(), runs.size(), out.data()), n);
+    EXPECT_TRUE(std::equal(file.begin(), file.end(), out.begin())) << static_cast<int>(enc);
+    TileHeader h;
+    EXPECT_TRUE(parse_tile(out.data(), n, h));
+  }
+}
+
+TEST(TileFile, AMalformedRunLengthFormIsRefused) {
+  TileBuffer b;
+  write_tile_header(b, TileEncoding::kProbability8, TileKind::kPrior, 0.1, 0, 0, kDatum, 77, 0);
+  const std::size_t n = tile_file_bytes(TileEncoding::kProbability8);
+  const std::vector<std::uint8_t> file(b.bytes.begin(), b.bytes.begin() + n);
+  const std::vector<std::uint8_t> runs = testing::run_length_form(file);  // all zero
+  ASSERT_EQ(runs.size(), kTileHeaderBytes + 17 * 2 + 4) << "16 runs of 255 and one of 16";
+  std::array<std::uint8_t, kMaxTileFileBytes> out{};
+  ASSERT_EQ(expand_tile_runs(runs.data(), runs.size(), out.data()), n);
+  auto expands = [&](std::vector<std::uint8_t> m) {
+    return expand_tile_runs(m.data(), m.size(), out.data());
+  };
+  std::vector<std::uint8_t> m = runs;
+  m[3] = 'L';
+  EXPECT_EQ(expands(m), 0u) << "the raw magic";
+  m = runs;
+  m[8] = 9;
+  EXPECT_EQ(expands(m), 0u) << "no such encoding";
+  m = runs;
+  m[kTileHeaderBytes] = 0;
+  EXPECT_EQ(expands(m), 0u) << "a count of 0";
+  m = runs;
+  m[kTileHeaderBytes] = 254;
+  EXPECT_EQ(expands(m), 0u) << "one cell short";
+  m = runs;
+  m[kTileHeaderBytes + 32] = 17;
+  EXPECT_EQ(expands(m), 0u) << "one cell over";
+  m = runs;
+  m.insert(m.end() - 4, 0x00);
+  EXPECT_EQ(expands(m), 0u) << "a byte left over";
+  m = runs;
+  m.erase(m.end() - 5);
+  EXPECT_EQ(expands(m), 0u) << "a run cut short";
+  m.assign(runs.begin(), runs.begin() + kTileHeaderBytes + 4);
+  EXPECT_EQ(expands(m), 0u) << "no runs";
 }
 
 // The test: drive out of the window and back; the layer's cells equal what they were.

@@ -4,6 +4,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdint>
@@ -15,6 +16,7 @@
 #include <vector>
 
 #include "io/file_ops.h"
+#include "io/tile_store.h"
 
 namespace fg::io::testing {
 
@@ -39,6 +41,27 @@ class TempDir {
  private:
   std::string path_;
 };
+
+/// FG_PriorTile's run-length form of the tile file image `tile` (docs/maps.md), greedy: the
+/// header with the magic "FGTR", runs of up to 255 equal cells, the file's CRC. What the
+/// gateway's `prior send` makes.
+inline std::vector<std::uint8_t> run_length_form(const std::vector<std::uint8_t>& tile) {
+  const std::size_t width = tile.size() == tile_file_bytes(TileEncoding::kProbability8) ? 1 : 2;
+  std::vector<std::uint8_t> out(tile.begin(), tile.begin() + kTileHeaderBytes);
+  out[3] = 'R';
+  const std::uint8_t* cells = tile.data() + kTileHeaderBytes;
+  for (std::size_t c = 0; c < kMapTileCells;) {
+    std::size_t n = 1;
+    while (c + n < kMapTileCells && n < 255 &&
+           std::equal(cells + c * width, cells + (c + 1) * width, cells + (c + n) * width))
+      ++n;
+    out.push_back(static_cast<std::uint8_t>(n));
+    out.insert(out.end(), cells + c * width, cells + (c + 1) * width);
+    c += n;
+  }
+  out.insert(out.end(), tile.end() - 4, tile.end());
+  return out;
+}
 
 inline std::vector<std::uint8_t> read_bytes(const std::string& path) {
   std::ifstream in(path, std::ios::binary);

@@ -17,6 +17,7 @@ namespace fg::io {
 namespace {
 
 constexpr char kTileMagic[4] = {'F', 'G', 'T', 'L'};
+constexpr char kRunsMagic[4] = {'F', 'G', 'T', 'R'};  ///< FG_PriorTile, run-length form
 constexpr char kDatumMagic[4] = {'F', 'G', 'T', 'D'};
 constexpr std::uint16_t kVersion = 1;
 
@@ -119,6 +120,30 @@ bool parse_tile(const std::uint8_t* h, std::size_t size, TileHeader& out) {
   out.layer_crc = get<std::uint32_t>(h + 52);
   out.sequence = get<std::uint64_t>(h + 56);
   return true;
+}
+
+std::size_t expand_tile_runs(const std::uint8_t* data, std::size_t len, std::uint8_t* out) {
+  if (len < kTileHeaderBytes + 4 || std::memcmp(data, kRunsMagic, 4) != 0) return 0;
+  const auto e = static_cast<TileEncoding>(data[8]);
+  if (e != TileEncoding::kLogOdds16 && e != TileEncoding::kProbability8 &&
+      e != TileEncoding::kMass8)
+    return 0;
+  const std::size_t width = payload_bytes(e) / kMapTileCells;  // bytes a cell: 1 or 2
+  std::memcpy(out, data, kTileHeaderBytes);
+  std::memcpy(out, kTileMagic, 4);
+  std::uint8_t* cell = out + kTileHeaderBytes;
+  std::size_t cells = 0;
+  const std::size_t runs_end = len - 4;
+  for (std::size_t at = kTileHeaderBytes; at < runs_end; at += 1 + width) {
+    if (runs_end - at < 1 + width) return 0;
+    const std::size_t count = data[at];
+    if (count == 0 || count > kMapTileCells - cells) return 0;
+    for (std::size_t k = 0; k < count; ++k, cell += width) std::memcpy(cell, data + at + 1, width);
+    cells += count;
+  }
+  if (cells != kMapTileCells) return 0;
+  std::memcpy(cell, data + runs_end, 4);
+  return tile_file_bytes(e);
 }
 
 TileCheck check_tile(const TileBuffer& b, std::size_t size, TileEncoding encoding, TileKind kind,

@@ -105,6 +105,15 @@ struct TileHeader {
 /// The one parser of untrusted tile images (a file, a tile delivered over the bus).
 bool parse_tile(const std::uint8_t* data, std::size_t size, TileHeader& out);
 
+/// FG_PriorTile's run-length form (docs/maps.md, "Delivery over the bus"): the tile's 64-byte
+/// header with the magic "FGTR", runs of (count 1..255, one cell of the header's encoding) that
+/// expand to exactly kMapTileCells cells, then the tile file's own CRC-32. Expands it into
+/// `out` (kMaxTileFileBytes) as the tile file image with the magic "FGTL"; returns its size, or
+/// 0 when malformed (magic, encoding code, a count of 0, too few or too many cells, bytes left
+/// over). The image still goes through parse_tile() (this checks no CRC). Linear in `len`,
+/// writes at most one tile; no allocation.
+std::size_t expand_tile_runs(const std::uint8_t* data, std::size_t len, std::uint8_t* out);
+
 /// What check_tile() found in a file image of `size` bytes.
 enum class TileCheck : std::uint8_t { kOk, kCorrupt, kForeign };
 /// Checks a file image against what it must be (magic, version, sizes, CRC: kCorrupt; another

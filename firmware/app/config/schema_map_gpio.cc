@@ -40,6 +40,12 @@ std::vector<Row<Config>> global_map_and_gpio_keys() {
           "[[global_map.layers]]: a changed tile is written at least this often (with a window "
           "sweep, what a power cut may lose).",
           [](auto& c) -> auto& { return c.global_map.tile_flush_us; }),
+      number(
+          "global_map.delivery_bus_percent", 1, 50, kPercent,
+          "Share of the ISOBUS bit rate (summaries.bitrate) that transfers to the ECU (prior "
+          "tiles) may take, shrunk like the summaries' on a busy bus: while it is spent the ECU "
+          "holds the sender with CTS(0) (docs/maps.md).",
+          [](auto& c) -> auto& { return c.global_map.delivery_bus_percent; }),
       flag(
           "gpio.enabled",
           "Drive the implement work switch, status LED and watchdog lines through libgpiod "
