@@ -6,14 +6,15 @@
 fg_module(fg_app
           SOURCES config.cc config/schema.cc config/schema_node.cc config/schema_machine.cc
                   config/schema_lidar.cc config/schema_ultrasonic.cc config/schema_camera.cc
-                  config/schema_map_gpio.cc config/resolve.cc config/toml_guard.cc
+                  config/schema_map_gpio.cc config/schema_isobus.cc config/resolve.cc config/toml_guard.cc
                   daemon.cc ingest.cc pose_stage.cc map_stage.cc cost_model.cc lidar_channel.cc
                   ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
                   anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc new_field.cc
-                  prior_delivery.cc
+                  prior_delivery.cc vt_display.cc
                   config_objects.cc config_file.cc eds.cc canopen_sensors.cc
           DEPS fg_bus fg_canopen fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
-               fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor fg_summary)
+               fg_isobus fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor
+               fg_summary)
 target_include_directories(fg_app PRIVATE ${TOMLPLUSPLUS_INCLUDE_DIR})
 # 1018h sub 3 and the EDS carry the product version.
 target_compile_definitions(fg_app PRIVATE FIELDGRID_VERSION="${PROJECT_VERSION}")

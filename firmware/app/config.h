@@ -329,6 +329,15 @@ struct ResolvedConfig {
   ism::ContradictingConfig camera_contradicting;  ///< camera.contradicting
 };
 
+/// [vt]: the tractor's Universal Terminal (ISO 11783-6; docs/isobus-vt.md).
+struct VtSettings {
+  bool enabled = false;
+  std::string object_pool = "/usr/share/fieldgrid/vt/default.fgvp";  ///< `fieldgrid vt pool`
+  double picture_cell_m = 2.0;      ///< one coverage-picture cell on the ground
+  double bus_budget_percent = 5.0;  ///< commands to the VT and their responses
+  double upload_bus_percent = 25.0;  ///< the pool's transfer, once per pool version
+};
+
 struct Config {
   J1939Settings j1939;
   IngestSettings ingest;
@@ -347,6 +356,7 @@ struct Config {
   GlobalMapSettings global_map;
   gpio::GpioConfig gpio;  ///< gpio.*: work switch, status LED, watchdog (docs/gpio.md)
   CanopenSettings canopen;
+  VtSettings vt;
   ResolvedConfig resolved;
 };
 

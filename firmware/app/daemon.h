@@ -56,6 +56,9 @@ class Daemon {
   void attach_store(io::CoverageStore* store, grid::CoverageChangeSink* sink);
   /// The tile store of [[global_map.layers]] (MapStage::attach_tiles). Start-up use.
   void attach_tiles(io::TileStore* store) { map_.attach_tiles(store); }
+  /// Shows the ECU on the tractor's terminal (vt.enabled; docs/isobus-vt.md). Start-up use.
+  void attach_vt(const isobus::PoolFile& pool) { publications_.attach_vt(pool); }
+  const VtDisplay* vt() const { return publications_.vt(); }
   io::GlobalMap* global_layers() { return map_.global_layers(); }
   const io::GlobalMap* global_layers() const { return map_.global_layers(); }
   /// The store's fault record of earlier runs (RestoreReport::recorded_faults): the previously

@@ -14,6 +14,7 @@
 // error; 3 the final save of the map failed (the previous snapshot is kept).
 #include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -38,6 +39,7 @@
 #include "io/file_ops.h"
 #include "io/global_map.h"
 #include "io/tile_store.h"
+#include "isobus/vt_client.h"
 
 namespace {
 
@@ -624,6 +626,21 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
                   k.canopen_inputs_dropped.value());
     event(line);
   }
+  if (const fg::app::VtDisplay* vt = daemon.vt()) {
+    const fg::isobus::VtClient& c = vt->client();
+    const auto& v = c.counters();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: vt: %s, VT 0x%02X version %u; connects %u (uploads %u, loaded %u, "
+                  "stored %u), losses %u, step timeouts %u, commands %u, responses %u, errors "
+                  "%u, timeouts %u, soft keys %u, refusals %u\n",
+                  fg::isobus::describe(c.state()), static_cast<unsigned>(c.vt_address()),
+                  static_cast<unsigned>(c.vt_version()), v.connects.value(), v.uploads.value(),
+                  v.versions_loaded.value(), v.versions_stored.value(), v.vt_losses.value(),
+                  v.step_timeouts.value(), v.commands_sent.value(), v.responses.value(),
+                  v.command_errors.value(), v.response_timeouts.value(), v.soft_keys.value(),
+                  v.refusals.value());
+    event(line);
+  }
   auto mean = [](const fg::app::StageStats& s) {
     return s.runs != 0 ? ull{s.total_us / s.runs} : 0ull;
   };
@@ -640,6 +657,41 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
                   fg::app::stage_name(stage), ull{st.max_us}, mean(st));
     event(line);
   }
+}
+
+/// The VT object pool (vt.enabled): read, checked and matched to the implement. The client
+/// copies the pool, so `bytes` only needs to live until attach_vt().
+int load_vt_pool(const fg::app::Config& config, std::vector<std::uint8_t>& bytes,
+                 fg::isobus::PoolFile& pool) {
+  const std::string& path = config.vt.object_pool;
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (f == nullptr) {
+    std::fprintf(stderr, "fieldgridd: vt.object_pool = \"%s\": cannot open (%s); make one with "
+                 "fieldgrid vt pool\n", path.c_str(), std::strerror(errno));
+    return 2;
+  }
+  bytes.resize(fg::isobus::kPoolFileHeaderBytes + fg::isobus::kMaxPoolBytes + 1);
+  const std::size_t n = std::fread(bytes.data(), 1, bytes.size(), f);
+  std::fclose(f);
+  const fg::isobus::PoolFileError e = fg::isobus::parse_pool_file(bytes.data(), n, pool);
+  if (e != fg::isobus::PoolFileError::kOk) {
+    std::fprintf(stderr, "fieldgridd: vt.object_pool = \"%s\": %s\n", path.c_str(),
+                 fg::isobus::describe(e));
+    return 2;
+  }
+  if (pool.sections != config.implement.section_count) {
+    std::fprintf(stderr,
+                 "fieldgridd: vt.object_pool = \"%s\": made for %u sections, the implement has "
+                 "%u (implement.section_widths_m): make it again with fieldgrid vt pool\n",
+                 path.c_str(), static_cast<unsigned>(pool.sections),
+                 static_cast<unsigned>(config.implement.section_count));
+    return 2;
+  }
+  std::fprintf(stderr, "fieldgridd: vt: pool %.7s, %u bytes, %u sections, picture %u x %u\n",
+               pool.label.data(), static_cast<unsigned>(pool.pool_size),
+               static_cast<unsigned>(pool.sections), static_cast<unsigned>(pool.picture_side),
+               static_cast<unsigned>(pool.picture_side));
+  return kContinue;
 }
 
 /// The daemon from start-up to the saved map: 0, or the exit code of what failed.
@@ -677,6 +729,12 @@ int run_daemon(const Options& o, fg::app::Config& config) {
           static_cast<unsigned>(s.tpdo_cob_id),
           static_cast<long long>(s.heartbeat_timeout_us / 1000));
     }
+  }
+  if (config.vt.enabled) {
+    std::vector<std::uint8_t> bytes;
+    fg::isobus::PoolFile pool;
+    if (const int r = load_vt_pool(config, bytes, pool); r != kContinue) return r;
+    daemon->attach_vt(pool);
   }
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
   attach_tiles(*daemon, config, storage);

@@ -192,6 +192,11 @@ inline constexpr std::array kConfigPlaces{
     OdPlace{"canopen.heartbeat_period_ms", 0x2010, 3},
     OdPlace{"canopen.unlock_timeout_s", 0x2010, 4},
     OdPlace{"canopen.write_max_speed_mps", 0x2010, 5},
+    OdPlace{"vt.enabled", 0x2011, 1},
+    OdPlace{"vt.object_pool", 0x2011, 2},
+    OdPlace{"vt.picture_cell_m", 0x2011, 3},
+    OdPlace{"vt.bus_budget_percent", 0x2011, 4},
+    OdPlace{"vt.upload_bus_percent", 0x2011, 5},
 };
 
 }  // namespace fg::app

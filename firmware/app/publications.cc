@@ -1,5 +1,6 @@
 #include "app/publications.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/limits.h"
@@ -87,6 +88,10 @@ Publications::Publications(const Config& config, const Sources& sources)
   sources.map.coverage().set_change_sink(tile_view_.get());
 }
 
+void Publications::attach_vt(const isobus::PoolFile& pool) {
+  vt_ = std::make_unique<VtDisplay>(config_, pool, s_.map, s_.pose, s_.faults);
+}
+
 void Publications::start(core::TimeUs now_us) {
   next_status_us_ = now_us;
   next_diagnostics_us_ = now_us;
@@ -114,6 +119,10 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
     on_command(id, frame, now_us);
     return;
   }
+  if (id.pgn == isobus::kPgnVtToEcu && frame.len <= 8 && vt_) {
+    if (s_.claimer.claimed()) vt_->on_frame(id, frame, now_us);
+    return;
+  }
   if (s_.claimer.claimed() && transport_to(id, s_.claimer.address()))
     delivery_budget_.take(bus::frame_bits(frame), now_us);
   transport_->on_frame(frame, now_us, owed_);
@@ -121,7 +130,8 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
   // other nodes by BAM) are counted and dropped.
   while (const j1939::TransportMessage* m = transport_->front_message()) {
     const bool to_us = s_.claimer.claimed() && m->destination == s_.claimer.address();
-    if (!to_us || !prior_->on_message(*m)) s_.counters.tp_messages_ignored.inc();
+    const bool vt = to_us && vt_ && vt_->on_message(*m, s_.claimer.address(), now_us);
+    if (!vt && (!to_us || !prior_->on_message(*m))) s_.counters.tp_messages_ignored.inc();
     transport_->pop_message();
   }
 }
@@ -188,11 +198,17 @@ void Publications::publish(core::TimeUs now_us) {
   bus::CanFrame frame;
   if (heartbeat_.due(now_us, sa, frame)) send(frame);
   answer_requests(now_us, sa);
+  // The VT's "New field" soft key is the same command as the bus's, its commander the VT.
+  if (vt_ && vt_->take_new_field_press())
+    new_field_->on_command(vt_->client().vt_address(), now_us);
   NewField::Answer answer;
   if (new_field_->take_answer(answer)) {
     NewField::make_frame(answer, sa, frame);
     send(frame);
+    if (vt_ && answer.commander == vt_->client().vt_address())
+      vt_->show_new_field_answer(answer, now_us);
   }
+  if (vt_) vt_->poll(now_us, sa, s_.isobus, *transport_);
   while (prior_->take_ack(sa, frame)) send(frame);
   prior_->poll_report(*transport_, now_us);
   send_periodic(now_us, sa);
@@ -505,10 +521,14 @@ void Publications::publish_summaries(core::TimeUs now_us) {
   constexpr std::int64_t kFrameBits = 160;
   const std::size_t frames =
       available > 0 ? static_cast<std::size_t>((available + kFrameBits - 1) / kFrameBits) : 0;
+  // The VT's pool transfer goes on top, within its own share (vt.upload_bus_percent).
+  const std::size_t upload = vt_ ? vt_->client().upload_frames(now_us) : 0;
   const std::uint64_t before = s_.isobus.sent_bits();
-  transport_->poll(now_us, s_.isobus, frames);
+  transport_->poll(now_us, s_.isobus, frames + upload);
   const std::uint64_t spent = s_.isobus.sent_bits() - before;
-  if (spent > 0) tile_budget_.take(static_cast<std::uint32_t>(spent), now_us);
+  const std::uint64_t own = std::min<std::uint64_t>(spent, frames * std::uint64_t{kFrameBits});
+  if (own > 0) tile_budget_.take(static_cast<std::uint32_t>(own), now_us);
+  if (spent > own) vt_->client().take_upload_bits(static_cast<std::uint32_t>(spent - own), now_us);
 }
 
 }  // namespace fg::app

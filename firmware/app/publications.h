@@ -18,6 +18,7 @@
 #include "app/new_field.h"
 #include "app/pose_stage.h"
 #include "app/prior_delivery.h"
+#include "app/vt_display.h"
 #include "app/tx_queue.h"
 #include "bus/bus_load.h"
 #include "bus/can_port.h"
@@ -58,6 +59,10 @@ class Publications final : public NetworkFrames {
     new_field_->attach_store(store);
   }
   const NewField& new_field() const { return *new_field_; }
+  /// Shows the ECU on the tractor's terminal with `pool` (vt.enabled; start-up use).
+  void attach_vt(const isobus::PoolFile& pool);
+  /// The VT client's side, or nullptr without vt.enabled.
+  const VtDisplay* vt() const { return vt_.get(); }
   void start(core::TimeUs now_us);
   /// The publish stage.
   void publish(core::TimeUs now_us);
@@ -120,6 +125,7 @@ class Publications final : public NetworkFrames {
   std::unique_ptr<summary::Publisher> publisher_;
   std::unique_ptr<NewField> new_field_;
   std::unique_ptr<PriorDelivery> prior_;  ///< FG_PriorTile / FG_PriorAck / the prior list
+  std::unique_ptr<VtDisplay> vt_;         ///< the VT client (vt.enabled), else null
   j1939::RequestQueue requests_;
   j1939::RequestAnswerLimiter request_limiter_;  ///< answers within the bus budget
   j1939::DmScheduler dm1_schedule_;

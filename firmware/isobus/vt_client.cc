@@ -135,7 +135,7 @@ const char* describe(VtClient::State s) {
 }
 
 VtClient::VtClient(const PoolFile& pool, const VtClientConfig& config)
-    : pool_(pool), config_(config), budget_(config.budget_bps) {
+    : pool_(pool), config_(config), budget_(config.budget_bps), upload_budget_(config.upload_bps) {
   config_.max_outstanding = std::clamp(config_.max_outstanding, 1, kMaxOutstanding);
   upload_[0] = kObjectPoolTransfer;
   std::memcpy(upload_.data() + 1, pool.pool, pool.pool_size);
@@ -547,6 +547,12 @@ void VtClient::on_soft_key(const std::uint8_t* d) {
   if (key == vt_id::kNewFieldKey) new_field_press_ = true;
   if (key == vt_id::kAcknowledgeKey && mask_shown_ != vt_id::kMainMask)
     alarm_acknowledged_ = mask_shown_;
+}
+
+std::size_t VtClient::upload_frames(core::TimeUs now_us) const {
+  if (state_ != State::kUpload) return 0;
+  const std::int64_t bits = upload_budget_.available(now_us);
+  return bits > 0 ? static_cast<std::size_t>((bits + kFrameBits - 1) / kFrameBits) : 0;
 }
 
 bool VtClient::take_new_field_press() {

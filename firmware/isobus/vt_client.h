@@ -131,6 +131,7 @@ class PictureSource {
 
 struct VtClientConfig {
   std::uint32_t budget_bps = 12'500;  ///< commands to the VT and their responses
+  std::uint32_t upload_bps = 62'500;  ///< the pool's transfer (once per pool version)
   core::TimeUs vt_status_timeout_us = 3'000'000;
   int max_outstanding = 4;  ///< commands awaiting a response (1 .. kMaxOutstanding)
 };
@@ -189,6 +190,10 @@ class VtClient {
             bus::CanPort& tx, j1939::TransportProtocol& tp);
   /// True once for each release of the "New field" soft key.
   bool take_new_field_press();
+  /// Transport frames the pool's transfer may send now (0 unless uploading): the caller adds
+  /// them to its transport poll and charges what went beyond its own with take_upload_bits().
+  std::size_t upload_frames(core::TimeUs now_us) const;
+  void take_upload_bits(std::uint32_t bits, core::TimeUs now_us) { upload_budget_.take(bits, now_us); }
 
   State state() const { return state_; }
   Refusal refusal() const { return refusal_; }
@@ -246,6 +251,7 @@ class VtClient {
   bool maintenance_init_ = true;
   bool master_sent_ = false;
   bus::TokenBucket budget_;
+  bus::TokenBucket upload_budget_;
   std::array<Outstanding, kMaxOutstanding> outstanding_{};
   int pending_ = 0;  ///< what the last poll found still to send
   // What the VT shows, as far as we know (the pool's initial values after a connect).

@@ -65,7 +65,7 @@ const Schema& schema() {
          {j1939_keys(), ingest_and_publish_keys(), source_name_keys(), pose_keys(),
           implement_grid_storage_keys(), lidar_geometry_keys(), lidar_model_keys(),
           ultrasonic_keys(), camera_geometry_keys(), camera_ism_keys(), global_map_and_gpio_keys(),
-          canopen_keys()}) {
+          canopen_keys(), vt_keys()}) {
       built.keys.insert(built.keys.end(), part.begin(), part.end());
     }
     built.grid_layers = grid_layers_table();

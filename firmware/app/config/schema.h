@@ -112,6 +112,7 @@ std::string allowed_text(const Row<Owner>& r, bool with_unit) {
 
 // --- The sections' rows (config/schema_*.cc), in the reference's order -----------------------
 std::vector<Row<Config>> j1939_keys();
+std::vector<Row<Config>> vt_keys();
 std::vector<Row<Config>> ingest_and_publish_keys();
 std::vector<Row<Config>> source_name_keys();
 std::vector<Row<Config>> pose_keys();
