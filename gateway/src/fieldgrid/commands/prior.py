@@ -23,6 +23,10 @@ if TYPE_CHECKING:
 
 ENCODINGS = ("probability8", "log_odds16", "mass8")
 """--encoding's values (docs/maps.md, tile file): the first is the default."""
+BITRATE = 250_000
+"""The bus bitrate prior send's printed share is of without -b/--bitrate: ISOBUS's."""
+BITS_PER_FRAME = 160
+"""An extended 8-byte CAN frame with worst-case bit stuffing: the budget the firmware uses."""
 
 
 def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
@@ -58,8 +62,11 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
             "time, each acknowledged by the ECU once written (FG_PriorAck). Resumable: the "
             "ECU's list of each layer is asked first and the tiles it holds are skipped "
             "(--replace sends all). A layer is matched to the ECU's [[global_map.layers]] by "
-            "its name's CRC. Exit status 0 when every tile is stored (docs/maps.md, Delivery "
-            "over the bus)."
+            "its name's CRC. A tile goes in its run-length form (FGTR) when that is shorter "
+            "than the file (--raw: always the file). The summary gives the bytes on the wire "
+            "against the raw files, the rate and the share of the bus the transfer took (of "
+            "-b/--bitrate, default 250 kbit/s, 160 bits a frame). Exit "
+            "status 0 when every tile is stored (docs/maps.md, Delivery over the bus)."
         ),
     ).defer_arguments(_add_send_arguments)
     actions.add_parser(
@@ -133,6 +140,9 @@ def _add_send_arguments(parser: CommandParser) -> None:
     parser.add_argument("--retries", type=int, default=3, metavar="N",
                         help="sends of a tile after a busy answer, an aborted transfer or no "
                         "ack (default 3)")
+    parser.add_argument("--raw", action="store_true",
+                        help="send every tile as its file, never the run-length form (an ECU "
+                        "of an older version; measuring)")
     _add_ecu_arguments(parser)
     parser.set_defaults(func=run_send)
 
@@ -317,6 +327,37 @@ def _plan_send(args: argparse.Namespace, node: GatewayNode, ecu: int,
     return todo
 
 
+def _deliver(args: argparse.Namespace, node: GatewayNode, ecu: int, wire: bytes,
+             what: str) -> int:
+    """Send one FG_PriorTile until stored (``--retries``); the acks it took (bus frames).
+
+    Raises:
+        PriorDeliveryError: naming ``what`` and why, when it is not stored.
+    """
+    import time
+
+    from fieldgrid.protocol.priors import RETRIED, STORED, PriorDeliveryError, send_tile
+
+    acks = 0
+    ack = None
+    problem = ""
+    for _ in range(1 + max(0, args.retries)):
+        try:
+            ack = send_tile(node, ecu, wire, timeout=args.timeout)
+        except PriorDeliveryError as exc:
+            ack, problem = None, str(exc)
+            continue
+        acks += 1
+        if ack.result not in RETRIED:
+            break
+        problem = ack.text
+        time.sleep(0.05)
+    if ack is None or ack.result != STORED:
+        why = ack.text if ack is not None and ack.result not in RETRIED else problem
+        raise PriorDeliveryError(f"{what}: {why}")
+    return acks
+
+
 def run_send(args: argparse.Namespace) -> int:
     """Send the tiles the ECU lacks (all with --replace); 0 when every one is stored."""
     import time
@@ -332,16 +373,21 @@ def run_send(args: argparse.Namespace) -> int:
         TransferSpeedColumn,
     )
 
-    from fieldgrid.commands.bus_options import node_options_from_namespace, open_bus_from_namespace
-    from fieldgrid.protocol.node import GatewayNode
-    from fieldgrid.protocol.priors import (
-        RETRIED,
-        STORED,
-        PriorDeliveryError,
-        find_ecu,
-        send_tile,
+    from fieldgrid.commands.bus_options import (
+        bus_config_from_namespace,
+        node_options_from_namespace,
+        open_bus_from_namespace,
     )
+    from fieldgrid.errors import InvalidValueError
+    from fieldgrid.maps.wire import RUN_MAGIC, wire_form
+    from fieldgrid.protocol.node import GatewayNode
+    from fieldgrid.protocol.priors import find_ecu
 
+    # python-can's -b/--bitrate (the adapter's, add_bus_arguments, or its config's bitrate) is
+    # also the bus the printed share is of; without one, ISOBUS's 250 kbit/s
+    bitrate = int(bus_config_from_namespace(args).get("bitrate") or BITRATE)
+    if bitrate <= 0:
+        raise InvalidValueError(f"--bitrate {bitrate}: must be a positive bit rate")
     local = _local_tiles(args.dir)
     if not local:
         print(f"prior send: {args.dir}/tiles holds no prior tiles")
@@ -352,7 +398,9 @@ def run_send(args: argparse.Namespace) -> int:
         todo = _plan_send(args, node, ecu, local)
         total_bytes = sum(p.stat().st_size for _, _, _, p in todo)
         started = time.monotonic()
-        sent_bytes = 0
+        with node.lock:
+            frames_before = node.core.sender.frames_sent + node.core.sender.frames_received
+        sent_bytes = wire_bytes = run_length = acks = 0
         with Progress(
             TextColumn("[bold]prior send"),
             BarColumn(),
@@ -361,37 +409,54 @@ def run_send(args: argparse.Namespace) -> int:
             DownloadColumn(),
             TransferSpeedColumn(),
             TimeRemainingColumn(),
+            TextColumn("{task.fields[wire]}"),
             console=Console(stderr=True),
             transient=True,
         ) as bar:
-            task = bar.add_task("tiles", total=len(todo))
-            bytes_task = bar.add_task("bytes", total=total_bytes, visible=False)
+            task = bar.add_task("tiles", total=len(todo), wire="")
+            bytes_task = bar.add_task("bytes", total=total_bytes, visible=False, wire="")
             for name, tx, ty, path in todo:
                 data = path.read_bytes()
-                ack = None
-                problem = ""
-                for _ in range(1 + max(0, args.retries)):
-                    try:
-                        ack = send_tile(node, ecu, data, timeout=args.timeout)
-                    except PriorDeliveryError as exc:
-                        ack, problem = None, str(exc)
-                        continue
-                    if ack.result not in RETRIED:
-                        break
-                    problem = ack.text
-                    time.sleep(0.05)
-                if ack is None or ack.result != STORED:
-                    why = ack.text if ack is not None and ack.result not in RETRIED else problem
-                    raise PriorDeliveryError(f"{path} (layer {name}, tile {tx}, {ty}): {why}")
+                wire = data if args.raw else wire_form(data)
+                acks += _deliver(args, node, ecu, wire, f"{path} (layer {name}, tile {tx}, {ty})")
                 sent_bytes += len(data)
-                bar.update(task, advance=1)
+                wire_bytes += len(wire)
+                run_length += wire[:4] == RUN_MAGIC
+                bar.update(task, advance=1,
+                           wire=f"wire {wire_bytes / 1000:.1f} kB of {sent_bytes / 1000:.1f} kB "
+                           f"raw ({100 * wire_bytes / sent_bytes:.0f} %)")
                 bar.update(bytes_task, advance=len(data))
         seconds = time.monotonic() - started
-    rate = sent_bytes / seconds if seconds > 0 else 0.0
-    print(f"prior send: {len(todo)} tiles, {sent_bytes} bytes stored by ECU 0x{ecu:02X} in "
-          f"{seconds:.1f} s ({rate / 1000:.1f} kB/s, {len(todo) / seconds if seconds else 0:.2f} "
-          "tiles/s)")
+        with node.lock:
+            frames = (node.core.sender.frames_sent + node.core.sender.frames_received
+                      - frames_before + acks)
+    for line in send_summary(tiles=len(todo), raw_bytes=sent_bytes, wire_bytes=wire_bytes,
+                             run_length=run_length, frames=frames, seconds=seconds,
+                             bitrate=bitrate, ecu=ecu):
+        print(line)
     return 0
+
+
+def send_summary(*, tiles: int, raw_bytes: int, wire_bytes: int, run_length: int, frames: int,
+                 seconds: float, bitrate: int, ecu: int) -> list[str]:
+    """``prior send``'s closing lines: what was stored, what it cost on the wire, the rate.
+
+    ``frames`` are the frames the transfers took on the bus, as counted: those the gateway's
+    sender sent (RTS, DPO, every DT, an abort) plus those of the ECU it received (CTS, the
+    CTS(0) holds, EoMA, Abort, FG_PriorAck); the share of the bus is ``frames`` x 160 bits (an
+    extended 8-byte frame, worst-case stuffing, the firmware's budget) over ``seconds`` x
+    ``bitrate``. kB/s and tiles/s are of the tiles stored (raw bytes) and of the wire.
+    """
+    per_s = 1.0 / seconds if seconds > 0 else 0.0
+    share = 100.0 * frames * BITS_PER_FRAME * per_s / bitrate
+    ratio = f"{100 * wire_bytes / raw_bytes:.1f} % of the raw" if raw_bytes else "nothing"
+    return [
+        f"prior send: {tiles} tiles, {raw_bytes} bytes stored by ECU 0x{ecu:02X} in "
+        f"{seconds:.1f} s ({raw_bytes * per_s / 1000:.1f} kB/s, {tiles * per_s:.2f} tiles/s)",
+        f"prior send: on the wire {wire_bytes} bytes, {ratio} ({run_length} tiles run-length, "
+        f"{tiles - run_length} raw), {wire_bytes * per_s / 1000:.1f} kB/s; {frames} frames, "
+        f"{share:.1f} % of {bitrate / 1000:g} kbit/s (160 bits a frame)",
+    ]
 
 
 def run_list(args: argparse.Namespace) -> int:

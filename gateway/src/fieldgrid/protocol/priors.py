@@ -1,7 +1,8 @@
 """Prior tiles over the bus: FG_PriorTile, FG_PriorAck and the prior list (docs/maps.md).
 
-* FG_PriorTile (gateway -> ECU): one whole tile file v1 of kind prior by ETP on Proprietary A
-  (PGN 0xEF00) to the ECU; the ECU checks it, writes it (tmp, fsync, rename) and answers.
+* FG_PriorTile (gateway -> ECU): one whole tile file v1 of kind prior (magic ``FGTL``), or its
+  run-length form (``FGTR``, :mod:`fieldgrid.maps.wire`), by TP / ETP on Proprietary A (PGN
+  0xEF00) to the ECU; the ECU checks it, writes it (tmp, fsync, rename) and answers.
 * FG_PriorAck (ECU -> the sender): one frame on 0xEF00, ``[0x30, result, layer, tx i16, ty
   i16, sequence]`` (:func:`decode_ack`; :data:`RESULTS` names the result byte).
 * Prior list: FG_Command 5 ``[0x05, layer, start u32, max_entries u16]``
@@ -213,10 +214,13 @@ def list_layer(node: GatewayNode, ecu: int, layer: int, *, timeout: float = 3.0,
 
 
 def send_tile(node: GatewayNode, ecu: int, data: bytes, *, timeout: float = 5.0) -> PriorAck:
-    """Deliver one tile file by ETP and wait for its ack (no retries here: the caller's).
+    """Deliver one FG_PriorTile by TP / ETP and wait for its ack (no retries: the caller's).
+
+    ``data``: a tile file or its run-length form (:mod:`fieldgrid.maps.wire`).
 
     Raises:
-        PriorDeliveryError: the transfer aborted or timed out, or no ack within ``timeout``.
+        PriorDeliveryError: the transfer aborted, or went ``timeout`` without a control frame
+            from the ECU (a CTS, a hold, the EoMA), or no ack within ``timeout``.
     """
     me = node.address
     assert me is not None
@@ -237,12 +241,22 @@ def send_tile(node: GatewayNode, ecu: int, data: bytes, *, timeout: float = 5.0)
     node.add_frame_listener(on_frame)
     try:
         node.start_transfer(j1939.PGN_PROPRIETARY_A, ecu, data)
-        state = node.wait_transfer(timeout)
+        with node.lock:
+            heard = node.core.sender.frames_received
+        while True:
+            # The ECU may hold the transfer with CTS(0) repeated every 0.5 s while its share of
+            # the bus is spent: a transfer is waited for as long as the ECU keeps answering
+            # within ``timeout`` (the sender's own T3 / T4 end it when the ECU goes silent).
+            state = node.wait_transfer(timeout)
+            with node.lock:
+                before, heard = heard, node.core.sender.frames_received
+            if state is not TransferState.SENDING or heard == before:
+                break
         if state is TransferState.SENDING:
             with node.lock:
                 node.core.sender.cancel()
-            raise PriorDeliveryError(f"tile ({tx}, {ty}): the transfer did not end within "
-                                     f"{timeout:g} s")
+            raise PriorDeliveryError(f"tile ({tx}, {ty}): the transfer stalled (nothing from "
+                                     f"ECU 0x{ecu:02X} for {timeout:g} s)")
         if state is TransferState.ABORTED:
             with node.lock:
                 reason = node.core.sender.abort_reason

@@ -7,7 +7,8 @@ seconds and returns the frames to send.
 * :meth:`TransportSender.start` announces the message: TP RTS for 9..1785 bytes, ETP RTS above.
 * A CTS from the receiver asks for a window: TP sends its DTs (sequence = packet number); ETP
   sends a DPO (offset = the window's first packet - 1) and the DTs numbered from 1 after it.
-  CTS(0) holds the transfer (T4 until the next CTS).
+  CTS(0) holds the transfer (T4 until the next CTS): a receiver that repeats CTS(0) every
+  0.5 s (the ECU pacing deliveries to its share of the bus) holds it as long as it likes.
 * The EoMA ends it :attr:`~TransferState.DONE`; an Abort from the receiver ends it
   :attr:`~TransferState.ABORTED` with its reason; no CTS within T3 after the RTS or a window
   (T4 after a hold) ends it aborted with reason 3, and an Abort(3) is sent.
@@ -82,6 +83,8 @@ class TransportSender:
         self._t: _Transfer | None = None
         self.frames_sent = 0
         """Every frame sent by this sender (CM and DT), over all transfers."""
+        self.frames_received = 0
+        """Every control frame of our transfers the receiver sent (CTS, holds, EoMA, Abort)."""
 
     @property
     def busy(self) -> bool:
@@ -159,6 +162,7 @@ class TransportSender:
             return []
         t = self._t
         assert t is not None
+        self.frames_received += 1
         data = bytes(msg.data)
         control = data[0]
         if control == CM_ABORT:
