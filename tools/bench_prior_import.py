@@ -4,7 +4,9 @@
 Makes a synthetic drone-style class raster in UTM (EPSG:32632): a SIZE x SIZE m field (710 m:
 50.4 ha) at PIXEL m, crop with tramlines every 24 m, 40 obstacle discs, nodata beyond a cut
 corner; imports it at RESOLUTION m into three layers (crop, tramline, obstacle) and prints the
-time taken and the tiles, known cells and bytes of each layer. Run it on an idle core:
+time taken and the tiles, known cells and bytes of each layer, then each layer's wire form
+(what `prior send` puts on the bus: bytes a tile, the share of the raw, the encoding time).
+Run it on an idle core:
 
     taskset -c 0 nice -n 19 .venv/bin/python tools/bench_prior_import.py [--encoding E] [--no-fsync]
 """
@@ -24,6 +26,7 @@ from rasterio.windows import Window
 
 from fieldgrid.maps.raster_import import import_raster, load_class_table
 from fieldgrid.maps.tiles import Encoding
+from fieldgrid.maps.wire import RUN_MAGIC, wire_form
 from fieldgrid.protocol.geodesy import Geodetic
 
 DATUM = Geodetic(48.1, 10.8, 500.0)
@@ -112,6 +115,18 @@ def main() -> None:
         total = sum(s.bytes for s in summary.layers)
         print(f"  total     {sum(s.tiles for s in summary.layers):6d} tiles "
               f"{total / 1e6:.1f} MB")
+        print("wire form (prior send: run-length when shorter, docs/maps.md):")
+        for s in summary.layers:
+            files = [p.read_bytes() for p in (out / "tiles" / s.name / "prior").glob("*.tile")]
+            started = time.perf_counter()
+            forms = [wire_form(f) for f in files]
+            took = time.perf_counter() - started
+            wire = sum(len(f) for f in forms)
+            runs = sum(f[:4] == RUN_MAGIC for f in forms)
+            print(f"  {s.name:9s} {wire / len(forms):7.0f} B a tile on the wire "
+                  f"(raw {s.bytes / s.tiles:.0f}), {wire / 1e6:6.2f} MB, "
+                  f"{100 * wire / s.bytes:5.2f} % of the raw, {runs} of {len(forms)} "
+                  f"run-length, encoded in {took:.2f} s ({1e6 * took / len(forms):.0f} us a tile)")
 
 
 if __name__ == "__main__":

@@ -136,7 +136,9 @@ FORM = run_length_form(UNIFORM)  # 16 x (255, 9), (16, 9)
     (FORM[:8] + b"\x07" + FORM[9:], r"encoding 7 unknown"),
     (FORM[:40], r"40 bytes, shorter than a header and a CRC"),
     (_with_runs(FORM, [*_runs(FORM)[:-1], b"\x10\x0a"]), r"expanded: tile CRC mismatch"),
-])
+], ids=["count-0-first", "count-0-inside", "short-a-run", "short-a-cell", "short-cut-off-run",
+        "long", "trailing-run", "trailing-byte", "magic-FGTL", "magic-junk", "encoding",
+        "too-short", "crc"])
 def test_each_malformation_is_refused_by_name(msg: bytes, message: str) -> None:
     assert expand_run_length_form(FORM) == UNIFORM  # the unharmed form expands
     with pytest.raises(TileFormatError, match=message):
@@ -144,9 +146,11 @@ def test_each_malformation_is_refused_by_name(msg: bytes, message: str) -> None:
 
 
 def test_the_encoder_refuses_what_is_no_tile_file() -> None:
-    with pytest.raises(TileFormatError, match="CRC mismatch"):
-        run_length_form(UNIFORM[:-1] + bytes([UNIFORM[-1] ^ 1]))
-    with pytest.raises(TileFormatError, match="bad magic"):
+    with pytest.raises(TileFormatError, match="tile size 4163 bytes: a probability8 tile is 4164"):
+        run_length_form(UNIFORM[:-1])
+    with pytest.raises(TileFormatError, match="tile encoding 9: unknown"):
+        run_length_form(UNIFORM[:8] + b"\x09" + UNIFORM[9:])
+    with pytest.raises(TileFormatError, match="bad magic b'FGTR'"):
         wire_form(FORM)
 
 

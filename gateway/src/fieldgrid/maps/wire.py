@@ -11,10 +11,12 @@ file image and checks that exactly as a raw tile (docs/maps.md, Delivery over th
 * the last 4 bytes: the file's own CRC-32 (over the header with ``FGTL`` and the raw payload).
 
 :func:`wire_form` picks the shorter of the two. Encoding is vectorised (numpy): one tile in
-tens of microseconds, so a 50 ha layer (~12 300 tiles) in well under a second.
+tens of microseconds, a 50 ha layer (~12 300 tiles) in about a second.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +35,7 @@ RUN_MAGIC = b"FGTR"
 MAX_RUN = 255
 CELLS = SIDE * SIDE
 _ENCODING_BYTE = 8  # header offset of the encoding code
+_CELL: dict[int, np.dtype[np.unsignedinteger[Any]]] = {1: np.dtype(np.uint8), 2: np.dtype("<u2")}
 
 
 def cell_bytes(encoding: Encoding) -> int:
@@ -43,22 +46,35 @@ def cell_bytes(encoding: Encoding) -> int:
 def run_length_form(tile_bytes: bytes) -> bytes:
     """The run-length form of the tile file ``tile_bytes`` (greedy: runs of up to 255 cells).
 
+    Only what the form needs is checked here (magic, encoding, size): the file's CRC travels
+    with it and the receiver checks the expanded image (``prior send`` has decoded the files
+    before; a full :func:`decode_tile` would double the cost of a 2-byte tile).
+
     Raises:
-        TileFormatError: ``tile_bytes`` is not a valid tile file (:func:`decode_tile`).
+        TileFormatError: no tile file's magic, an unknown encoding, or the wrong size for it.
     """
-    tile = decode_tile(tile_bytes)
-    w = cell_bytes(tile.encoding)
-    cells = np.frombuffer(tile_bytes, dtype=np.uint8, count=CELLS * w,
-                          offset=HEADER_BYTES).reshape(CELLS, w)
-    changes = np.flatnonzero((cells[1:] != cells[:-1]).any(axis=1)) + 1
+    if tile_bytes[:4] != MAGIC:
+        raise TileFormatError(f"bad magic {tile_bytes[:4]!r}: not a tile file (expected "
+                              f"{MAGIC!r})")
+    code = tile_bytes[_ENCODING_BYTE] if len(tile_bytes) > _ENCODING_BYTE else 0
+    if code not in Encoding._value2member_map_:
+        raise TileFormatError(f"tile encoding {code}: unknown (1, 2 or 3)")
+    encoding = Encoding(code)
+    expected = HEADER_BYTES + encoding.payload_bytes + CRC_BYTES
+    if len(tile_bytes) != expected:
+        raise TileFormatError(f"tile size {len(tile_bytes)} bytes: a {encoding.label} tile is "
+                              f"{expected} bytes")
+    cell = _CELL[cell_bytes(encoding)]
+    # a cell's bytes as one number (its bytes in file order: "<u2" writes them back the same)
+    cells = np.frombuffer(tile_bytes, dtype=cell, count=CELLS, offset=HEADER_BYTES)
+    changes = np.flatnonzero(cells[1:] != cells[:-1]) + 1
     starts = np.concatenate(([0], changes))
     lengths = np.diff(np.append(starts, CELLS))
     pieces = (lengths + MAX_RUN - 1) // MAX_RUN  # a run over 255 cells: several runs
-    counts = np.full(int(pieces.sum()), MAX_RUN, dtype=np.uint8)
-    counts[np.cumsum(pieces) - 1] = lengths - MAX_RUN * (pieces - 1)
-    runs = np.empty((counts.size, 1 + w), dtype=np.uint8)
-    runs[:, 0] = counts
-    runs[:, 1:] = np.repeat(cells[starts], pieces, axis=0)
+    runs = np.empty(int(pieces.sum()), dtype=np.dtype([("count", np.uint8), ("cell", cell)]))
+    runs["count"] = MAX_RUN
+    runs["count"][np.cumsum(pieces) - 1] = lengths - MAX_RUN * (pieces - 1)
+    runs["cell"] = np.repeat(cells[starts], pieces)
     return RUN_MAGIC + tile_bytes[4:HEADER_BYTES] + runs.tobytes() + tile_bytes[-CRC_BYTES:]
 
 
