@@ -111,8 +111,19 @@ def test_prior_tiles_are_delivered_resumably_and_listed(
     assert sent == total - skipped
     rate = re.search(r"in ([\d.]+) s \(([\d.]+) kB/s, ([\d.]+) tiles/s\)", second.stdout)
     assert rate is not None, second.stdout
-    print(f"\nprior delivery on the virtual bus: {sent} tiles of 4164 B in {rate[1]} s: "
-          f"{rate[2]} kB/s, {rate[3]} tiles/s")
+    wire = re.search(r"on the wire (\d+) bytes, ([\d.]+) % of the raw \((\d+) tiles run-length, "
+                     r"(\d+) raw\), ([\d.]+) kB/s; (\d+) frames, ([\d.]+) % of 250 kbit/s",
+                     second.stdout)
+    assert wire is not None, second.stdout
+    assert int(wire[3]) == sent and int(wire[4]) == 0  # strips: every tile has long runs
+    share = float(wire[7])
+    print(f"\nprior delivery on the virtual bus: {sent} tiles of 4164 B in {rate[1]} s "
+          f"({rate[3]} tiles/s): {wire[1]} bytes on the wire ({wire[2]} % of the raw), "
+          f"{wire[6]} frames, {share} % of 250 kbit/s")
+    # The ECU holds the sender to global_map.delivery_bus_percent (10 %): what it counts (the
+    # sender's frames) plus our CTS / EoMA / acks (about one frame in 8 here) and the bucket's
+    # first second spread over the run.
+    assert share <= 10.0 * 1.15 + 100.0 * 25_000 / 250_000 / float(rate[1]), second.stdout
 
     listed = subprocess.run(fieldgrid(request, "prior", "list", "--dir", str(out), "--timeout",
                                       "5"),
@@ -125,5 +136,7 @@ def test_prior_tiles_are_delivered_resumably_and_listed(
     assert on_ecu == imported
     assert not list(prior_dir.glob("*.tmp"))
     assert d.stop() == 0
-    d.wait_for_line(r"prior tiles over the bus: received \d+ \(run-length \d+\), stored \d+, "
-                    r"refused 0")
+    m = d.wait_for_line(r"prior tiles over the bus: received (\d+) \(run-length (\d+)\), "
+                        r"stored \d+, refused 0; held for the bus share (\d+) times")
+    assert m[1] == m[2]
+    assert int(m[3]) > 0, m[0]

@@ -22,7 +22,7 @@ struct OdPlace {
 inline constexpr std::array kConfigSections{
     "j1939",       "ingest", "cycle",      "publish", "summaries", "hints",
     "diagnostics", "pose",   "implement",  "grid",    "storage",   "lidar",
-    "ultrasonic",  "camera", "global_map", "gpio",    "canopen",
+    "ultrasonic",  "camera", "global_map", "gpio",    "canopen",   "vt",
 };
 
 inline constexpr std::array kConfigPlaces{
