@@ -62,6 +62,7 @@ fg_test(fg_app_test SOURCES config_test.cc daemon_test.cc network_test.cc execut
         anchor_gate_test.cc source_selector_test.cc trust_test.cc coverage_link_sweep_test.cc
         gnss_serial_test.cc
         canopen_test.cc canopen_sensors_test.cc global_layers_test.cc prior_delivery_test.cc
+        vt_display_test.cc
         DEPS fg_app)
 if(TARGET fg_app_test)
   target_compile_definitions(fg_app_test PRIVATE FIELDGRID_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -4,6 +4,7 @@
 
 #include "app/receive_time.h"
 #include "core/math.h"
+#include "isobus/vt_client.h"
 #include "j1939/request.h"
 #include "j1939/transport.h"
 #include "summary/publisher.h"
@@ -122,7 +123,8 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
     case j1939::kPgnTpCm:
     case j1939::kPgnTpDt:
     case j1939::kPgnEtpCm:
-    case j1939::kPgnEtpDt: network_.on_network_frame(id, frame, now_us); return;
+    case j1939::kPgnEtpDt:
+    case isobus::kPgnVtToEcu: network_.on_network_frame(id, frame, now_us); return;
     default: break;
   }
   for (const Route& route : kRoutes) {

@@ -160,7 +160,7 @@ void VtClient::restart(core::TimeUs now_us) {
   master_sent_ = false;
   maintenance_init_ = true;
   refusal_ = Refusal::kNone;
-  soft_key_echo_owed_ = false;
+  echo_count_ = 0;
   reset_shadows();
 }
 
@@ -326,8 +326,10 @@ void VtClient::poll(core::TimeUs now_us, std::uint8_t sa, const VtView& view,
       next_maintenance_us_ = now_us + kMaintenancePeriodUs;
     }
   }
-  if (soft_key_echo_owed_ && send(tx, sa, kPgnEcuToVt, vt_address_, soft_key_echo_, now_us))
-    soft_key_echo_owed_ = false;
+  while (echo_count_ > 0 && send(tx, sa, kPgnEcuToVt, vt_address_, echoes_[echo_head_], now_us)) {
+    echo_head_ = (echo_head_ + 1) % echoes_.size();
+    --echo_count_;
+  }
   if (maintenance_init_) return;  // the VT learns of us from the first maintenance message
   if (state_ == State::kConnected) {
     poll_connected(now_us, sa, view, picture, tx, tp);
@@ -538,8 +540,12 @@ void VtClient::on_response(const std::uint8_t* d, core::TimeUs) {
 
 void VtClient::on_soft_key(const std::uint8_t* d) {
   // ISO 11783-6: the working set echoes each soft key activation.
-  std::memcpy(soft_key_echo_.data(), d, 8);
-  soft_key_echo_owed_ = true;
+  if (echo_count_ < echoes_.size()) {
+    std::memcpy(echoes_[(echo_head_ + echo_count_) % echoes_.size()].data(), d, 8);
+    ++echo_count_;
+  } else {
+    counters_.echoes_dropped.inc();
+  }
   counters_.soft_keys.inc();
   const std::uint8_t code = d[1];  // 0 released, 1 pressed, 2 held, 3 aborted
   const std::uint16_t key = u16(d + 2);

@@ -170,6 +170,7 @@ class VtClient {
     core::Counter malformed;         ///< VT-to-ECU frames too short or of an unknown function
     core::Counter foreign_vt;        ///< VT Status from a second VT (ignored)
     core::Counter soft_keys;         ///< soft key activations answered
+    core::Counter echoes_dropped;    ///< activations beyond the echo queue (4 a cycle)
     core::Counter refusals;          ///< kRefused entered
   };
 
@@ -264,8 +265,9 @@ class VtClient {
   std::array<Fill, kMaxPictureSide * kMaxPictureSide> picture_shown_{};
   int picture_cursor_ = 0;
   bool new_field_press_ = false;
-  std::array<std::uint8_t, 8> soft_key_echo_{};
-  bool soft_key_echo_owed_ = false;
+  /// Soft key activations to echo (a press and its release may come in one cycle).
+  std::array<std::array<std::uint8_t, 8>, 4> echoes_{};
+  std::size_t echo_head_ = 0, echo_count_ = 0;
   Counters counters_;
 };
 
