@@ -1,10 +1,11 @@
-"""``fieldgrid export``: the ECU's processed-area map as PNG, GeoJSON, Shapefile, GeoPackage."""
+"""``fieldgrid export``: the ECU's processed area as PNG, GeoJSON, Shapefile, GPKG, TaskData."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from fieldgrid.commands import CommandParser
 
@@ -21,13 +22,13 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     """Add the ``export`` subcommand."""
     subparsers.add_parser(
         "export",
-        help="write the processed-area map (PNG, GeoJSON, Shapefile, GeoPackage) from a log "
-        "or the bus",
+        help="write the processed-area map (PNG, GeoJSON, Shapefile, GeoPackage, ISO-XML "
+        "TaskData) from a log or the bus",
         description=(
             "Rebuild the ECU's coverage map from its tile summaries and write it as a PNG, "
-            "GeoJSON, Shapefile and/or GeoPackage. With --log, from a recorded bus log "
-            "(.log, .asc, .blf); without, live: claim an address, subscribe, wait for a full "
-            "refresh, export, exit."
+            "GeoJSON, Shapefile, GeoPackage and/or ISO 11783-10 TaskData. With --log, from a "
+            "recorded bus log (.log, .asc, .blf); without, live: claim an address, subscribe, "
+            "wait for a full refresh, export, exit."
         ),
     ).defer_arguments(_add_arguments)
 
@@ -49,6 +50,26 @@ def _add_arguments(parser: CommandParser) -> None:
         "--gpkg",
         metavar="OUT.gpkg",
         help="write its outlines as a GeoPackage (WGS84, layer 'coverage')",
+    )
+    parser.add_argument(
+        "--taskdata",
+        metavar="DIR",
+        help="write ISO 11783-10 TaskData (ISO-XML 4.3): DIR/TASKDATA/TASKDATA.XML, one "
+        "completed task with the processed area as treatment-zone polygons and/or a grid "
+        "(GRD00000.BIN), and its total area (DDI 116); DIR must exist",
+    )
+    parser.add_argument(
+        "--taskdata-form",
+        choices=("polygons", "grid", "both"),
+        default="both",
+        help="--taskdata: the treated zone as polygons, a grid, or both (default both)",
+    )
+    parser.add_argument(
+        "--taskdata-cell",
+        type=float,
+        default=None,
+        metavar="M",
+        help="--taskdata: grid cell size in metres (default: the map's summary cell)",
     )
     parser.add_argument(
         "--layer",
@@ -98,7 +119,7 @@ def _add_arguments(parser: CommandParser) -> None:
 
 def _check_outputs(args: argparse.Namespace) -> None:
     """Refuse a wrong suffix or a missing folder before a long log is read."""
-    from fieldgrid.errors import check_output_path
+    from fieldgrid.errors import InvalidValueError, OutputPathError, check_output_path
     from fieldgrid.operator.export import ExportError
 
     for option, suffixes in SUFFIXES.items():
@@ -111,6 +132,13 @@ def _check_outputs(args: argparse.Namespace) -> None:
                 f"(it is written as {option.upper()})"
             )
         check_output_path(path)
+    if args.taskdata is not None and not Path(args.taskdata).is_dir():
+        raise OutputPathError(
+            f"--taskdata {args.taskdata}: not a folder; create it first (TASKDATA/ is "
+            "written in it)"
+        )
+    if args.taskdata_cell is not None and not args.taskdata_cell > 0:
+        raise InvalidValueError(f"--taskdata-cell must be positive, got {args.taskdata_cell}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -128,8 +156,10 @@ def run(args: argparse.Namespace) -> int:
         write_vector,
     )
 
-    if not (args.png or args.geojson or args.shp or args.gpkg):
-        raise ExportError("nothing to write: pass --png, --geojson, --shp and/or --gpkg")
+    if not (args.png or args.geojson or args.shp or args.gpkg or args.taskdata):
+        raise ExportError(
+            "nothing to write: pass --png, --geojson, --shp, --gpkg and/or --taskdata"
+        )
     if args.layer and not args.png:
         raise ExportError("--layer draws a PNG: pass --png")
     _check_outputs(args)
@@ -165,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"export: note: {info.area_note(processed, mirror.layout.summary_cell_m)}")
     # the outlines first: an unanchored map fails here, before any file is written
     features = coverage_features(mirror, info) if args.geojson or args.shp or args.gpkg else []
+    # the TaskData tree too: too many polygons or too large a grid fail before any file
+    taskdata = _taskdata_tree(args, mirror, info) if args.taskdata else None
     if args.png and args.layer:
         from fieldgrid.operator.layer_png import render_layer_png
 
@@ -192,4 +224,35 @@ def run(args: argparse.Namespace) -> int:
             write_vector(mirror, path, info, features)
             counts = ", ".join(f"{f.name} {f.properties['polygons']}" for f in features)
             print(f"export: wrote {path} (polygons: {counts})")
+    if taskdata is not None:
+        _write_taskdata(args, mirror, info, taskdata)
     return 0
+
+
+def _taskdata_tree(args: argparse.Namespace, mirror: Any, info: Any) -> Any:
+    from fieldgrid.operator.taskdata import taskdata_tree
+
+    return taskdata_tree(mirror, info, form=args.taskdata_form, cell_m=args.taskdata_cell)
+
+
+def _write_taskdata(args: argparse.Namespace, mirror: Any, info: Any, built: Any) -> None:
+    from fieldgrid.operator.taskdata import write_taskdata
+
+    written = write_taskdata(
+        mirror,
+        args.taskdata,
+        info,
+        form=args.taskdata_form,
+        cell_m=args.taskdata_cell,
+        built=built,
+    )
+    what = [f"total area {written.processed_m2:.0f} m²"]
+    if args.taskdata_form != "grid":
+        what.append(f"{written.polygons} treatment-zone polygons")
+    if written.grid is not None:
+        g = written.grid
+        what.append(
+            f"grid {g.columns} x {g.rows} cells of {g.cell_m:g} m, "
+            f"{g.processed_cells} processed ({written.grid_path})"
+        )
+    print(f"export: wrote {written.xml_path} ({', '.join(what)})")
