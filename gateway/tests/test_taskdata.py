@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import time
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +32,20 @@ from fieldgrid.operator.taskdata import (
     write_taskdata,
 )
 from fieldgrid.protocol.geodesy import Geodetic, LocalEnu
+from fieldgrid.protocol.mirror import TileMirror
+from fieldgrid.protocol.summaries import Layout, TileMessage
 from test_export import (
     ECU_NAME,
     INFO,
     LAT,
     LON,
     H,
+    ServingEcu,
     field_cells,
     field_cells_big,
     make_layout,
     mirror_of,
+    to_blocks,
     write_log,
 )
 
@@ -310,3 +317,83 @@ def test_cli_export_taskdata_errors(tmp_path: Path, capsys: pytest.CaptureFixtur
                      str(tmp_path), "--taskdata-cell", "-1"]) == 1
     assert "--taskdata-cell must be positive" in capsys.readouterr().err
     assert not (tmp_path / "TASKDATA").exists()
+
+
+def test_a_large_field_far_from_the_datum(tmp_path: Path, schema: etree.XMLSchema) -> None:
+    """A 1.2 x 3.8 km field of 4 m summary cells 15 km east of the datum at 60 degrees north:
+    there the map's axes turn 0.23 degrees from the meridians and the datum's parallel lies
+    30 m north of the map's x axis, so the grid is a resampling of the map (within 1 %, in
+    fact 0.003 %); a flat-earth conversion would put the field 30 m off."""
+    lat, lon, h = 60.0, 25.0, 80.0
+    layout = Layout(0, 4, 40000, 40000, 1.0, 0.5, 400, lat, lon, h, [])  # 40 x 40 km
+    assert layout.coverage_cell_origin(8700, 4760) == (14800.0, -960.0)
+    cells = {(u, v): 1 for u in range(8700, 8990) for v in range(4760, 5720)}
+    for u in range(8800, 8900):  # a 400 x 400 m hole
+        for v in range(5140, 5240):
+            del cells[(u, v)]
+    m = TileMirror()
+    m.apply(layout, 0x80)
+    m.apply(TileMessage(1, True, True, (0, 0, 40), to_blocks(cells)), 0x80)
+    processed, _ = m.coverage_area_m2()
+    assert processed == 16 * len(cells)
+    written = write_taskdata(m, tmp_path, INFO)
+    validate(schema, written.xml_path)
+    task = read_back(written.xml_path).tasks[0]
+    enu = LocalEnu(Geodetic(lat, lon, h))
+
+    def area(coords: Any) -> float:
+        return float(shapely.Polygon(
+            [enu.to_enu(Geodetic(la, lo, h))[:2] for lo, la in coords]).area)
+
+    conv = ShapelyConverterV4()
+    [poly] = [conv.to_shapely_polygon(z.polygons[0]) for z in task.treatment_zones if z.polygons]
+    assert len(poly.interiors) == 1
+    poly_area = area(poly.exterior.coords) - area(poly.interiors[0].coords)
+    assert poly_area == pytest.approx(processed, rel=1e-4)
+    [grid] = task.grids
+    codes = to_numpy_array((tmp_path / "TASKDATA" / GRID_FILE).read_bytes(), grid)
+    lat0, lon0 = float(grid.minimum_north_position), float(grid.minimum_east_position)
+    cn, ce = grid.cell_north_size, grid.cell_east_size
+    cell = area([(lon0, lat0), (lon0 + ce, lat0), (lon0 + ce, lat0 + cn), (lon0, lat0 + cn)])
+    assert cell == pytest.approx(16.0, rel=0.01)
+    assert int(np.count_nonzero(codes == ZONE_PROCESSED)) * cell == pytest.approx(
+        processed, rel=0.01)
+    # and where: the codes at map cells along the field's and the hole's edges (the geodesy,
+    # not the grid's own sampling, places their centres in the grid)
+    for (u, v), expected in (((8700, 4760), 1), ((8699, 4760), 0), ((8989, 5719), 1),
+                             ((8990, 5719), 0), ((8799, 5139), 1), ((8800, 5140), 0),
+                             ((8899, 5239), 0), ((8900, 5240), 1), ((8850, 5190), 0)):
+        x, y = layout.coverage_cell_origin(u, v)
+        g = enu.to_geodetic((x + 2.0, y + 2.0, 0.0))
+        row = math.floor((g.latitude_deg - lat0) / cn)
+        col = math.floor((g.longitude_deg - lon0) / ce)
+        inside = 0 <= row < grid.maximum_row and 0 <= col < grid.maximum_column
+        assert (int(codes[row, col]) if inside else 0) == expected, (u, v)
+
+
+@pytest.fixture
+def live_ecu() -> Iterator[tuple[str, ServingEcu]]:
+    channel = f"fg-taskdata-{uuid.uuid4().hex}"
+    ecu = ServingEcu(channel, field_cells())
+    yield channel, ecu
+    ecu.close()
+
+
+def test_cli_export_taskdata_live(live_ecu: tuple[str, ServingEcu], tmp_path: Path,
+                                  schema: etree.XMLSchema,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    channel, _ecu = live_ecu
+    before = time.time()
+    code = cli.main(["export", "-i", "virtual", "-c", channel, "--taskdata", str(tmp_path),
+                     "--taskdata-form", "polygons", "--timeout", "10"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert "live, ECU 0x80" in out.out
+    xml = tmp_path / "TASKDATA" / "TASKDATA.XML"
+    validate(schema, xml)
+    task = read_back(xml).tasks[0]
+    assert task.times[0].data_log_values[0].process_data_value == len(field_cells())
+    start = task.times[0].start.to_datetime().timestamp()
+    assert before - 1 <= start <= time.time()  # live: the refresh's own time span
+    assert task.grids == []
+    assert not (tmp_path / "TASKDATA" / GRID_FILE).exists()
