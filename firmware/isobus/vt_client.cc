@@ -29,7 +29,6 @@ constexpr std::uint8_t kVtStatus = 0xFE;
 constexpr std::uint8_t kWorkingSetMaintenance = 0xFF;
 constexpr std::uint8_t kFillAttributesAid = 5;  ///< Output Rectangle's fill attributes
 constexpr std::uint32_t kFrameBits = 160;       ///< worst-case 8-byte extended frame
-constexpr std::uint32_t kCommandBits = 2 * kFrameBits;  ///< the command and its response
 
 std::uint16_t u16(const std::uint8_t* p) {
   return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
