@@ -160,6 +160,7 @@ void VtClient::restart(core::TimeUs now_us) {
   maintenance_init_ = true;
   refusal_ = Refusal::kNone;
   echo_count_ = 0;
+  upload_handle_ = {};  // a transfer of the lost connection is the transport's to end
   reset_shadows();
 }
 
