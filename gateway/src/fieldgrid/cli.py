@@ -28,6 +28,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "fieldgrid.commands.gnss_bridge",
     "fieldgrid.commands.config",
     "fieldgrid.commands.prior",
+    "fieldgrid.commands.vt",
 )
 
 
