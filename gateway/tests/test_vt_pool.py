@@ -92,13 +92,17 @@ def test_every_object_type_has_a_strategy() -> None:
                                        25, 27]
 
 
-@given(st.one_of(*STRATEGIES.values()), st.binary(max_size=8))
-def test_round_trip_of_every_object_type(obj: vo.VtObject, tail: bytes) -> None:
-    data = obj.encode()
-    assert data[:3] == struct.pack("<HB", obj.id, obj.TYPE)
-    decoded, end = vo.decode_object(data + tail)
+@pytest.mark.parametrize("kind", list(STRATEGIES), ids=lambda k: k.__name__)
+@given(data=st.data(), tail=st.binary(max_size=8))
+def test_round_trip_of_every_object_type(kind: type[vo.VtObject], data: st.DataObject,
+                                         tail: bytes) -> None:
+    obj = data.draw(STRATEGIES[kind])
+    assert type(obj) is kind
+    encoded = obj.encode()
+    assert encoded[:3] == struct.pack("<HB", obj.id, obj.TYPE)
+    decoded, end = vo.decode_object(encoded + tail)
     assert decoded == obj
-    assert end == len(data)  # the object's length is its own: what follows is the next one
+    assert end == len(encoded)  # the object's length is its own: what follows is the next one
 
 
 @pytest.mark.parametrize(
@@ -272,7 +276,10 @@ def test_contract_ids_are_present_with_their_types(widths: tuple[float, ...], si
         assert isinstance(mask_obj, vo.SoftKeyMask)
         assert key_obj.key_code == code
         assert key in mask_obj.keys
-    for fill_id, colour in vp.FILL_COLOURS.items():
+    # docs/isobus-vt.md, "Fill attributes by class"
+    contract = {7000: 8, 7001: 1, 7002: 2, 7003: 13, 7004: 3, 7005: 12, 7006: 7, 7007: 14,
+                7008: 10, 7009: 8}
+    for fill_id, colour in contract.items():
         fill = objects[fill_id]
         assert isinstance(fill, vo.FillAttributes)
         assert (fill.fill_type, fill.colour) == (2, colour)
@@ -347,7 +354,7 @@ def test_header_fields_and_crc() -> None:
     (0, b"FGVX", "magic"), (4, b"\x02\x00", "version"), (6, b"\x20\x01", "header size"),
     (8, b"XXXXXXX", "version label"), (15, b"\x02", "VT version"), (18, b"\x00", "sections"),
     (19, b"\x03", "picture side"), (20, b"\x00\x00\x00\x00", "pool size"),
-    (24, b"\x00\x00\x00\x00", "CRC"), (28, b"\x01\x00\x00\x00", "reserved")])
+    (24, b"\x00\x00\x00\x00", "pool CRC-32"), (28, b"\x01\x00\x00\x00", "reserved")])
 def test_a_wrong_header_field_is_named(offset: int, value: bytes, field: str) -> None:
     data = bytearray(vp.default_pool().to_bytes())
     data[offset:offset + len(value)] = value
