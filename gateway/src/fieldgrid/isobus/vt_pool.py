@@ -24,6 +24,7 @@ from fieldgrid.isobus.vt_objects import (
     ALARM_MASK,
     DATA_MASK,
     FILL_ATTRIBUTES,
+    FONT_SIZES,
     KEY,
     NUMBER_VARIABLE,
     OUTPUT_RECTANGLE,
@@ -216,7 +217,11 @@ class _Layout:
         self.config = config
         self.size = options.mask_size
         self.side = options.picture_side
-        self.big = self.size >= 400
+        tier = 0 if self.size < 400 else 1 if self.size < 720 else 2
+        # font sizes (Font Attributes' size) of labels, numbers, small text, alarm titles
+        self.fonts = ((0, 2, 0, 3), (2, 5, 0, 5), (3, 6, 2, 6))[tier]
+        self.label_h, self.number_h, self.small_h, self.title_h = (
+            FONT_SIZES[f][1] for f in self.fonts)
         self.objects: list[VtObject] = []
 
     def px(self, value: float) -> int:
@@ -237,8 +242,7 @@ class _Layout:
         px, side = self.px, self.side
         sections = len(self.config.section_widths_m)
         # attributes
-        label_size, number_size, small_size, title_size = (2, 5, 0, 5) if self.big else (
-            0, 3, 0, 3)
+        label_size, number_size, small_size, title_size = self.fonts
         for font_id, colour, size in ((_FONT_LABEL, _BLACK, label_size),
                                       (_FONT_NUMBER, _BLACK, number_size),
                                       (_FONT_SMALL, _BLACK, small_size),
@@ -250,7 +254,7 @@ class _Layout:
         for fill_id, colour in FILL_COLOURS.items():
             self.add(FillAttributes(id=fill_id, fill_type=2, colour=colour))
         self.add(FillAttributes(id=_FILL_MARKER, fill_type=2, colour=_BLACK))
-        label_h = 12 if self.big else 8
+        label_h = self.label_h
         main = [*self._figures(sections), *self._section_bar(), *self._picture()]
         # the health text
         self.add(OutputString(id=_HEALTH_STRING, width=px(464), height=label_h + 4,
@@ -278,7 +282,7 @@ class _Layout:
     def _figures(self, sections: int) -> list[Child]:
         """The figures: three columns, two rows of label, number and unit."""
         px = self.px
-        label_h, number_h = (12, 24) if self.big else (8, 16)
+        label_h, number_h = self.label_h, self.number_h
         main: list[Child] = []
         # the figures: three columns, two rows
         figures = ((PROCESSED_M2, "Area", "ha", 0.0001, 2),
@@ -298,7 +302,7 @@ class _Layout:
                                   font_attributes=_FONT_NUMBER, options=1, variable=variable,
                                   scale=scale, decimals=decimals, justification=2))
             main.append(Child(_NUMBERS + variable - PROCESSED_M2, x, y + px(14)))
-            self.text(_UNITS + n, unit, _FONT_LABEL, px(36), label_h)
+            self.text(_UNITS + n, unit, _FONT_LABEL, px(40), label_h)
             main.append(Child(_UNITS + n, x + px(116), y + px(14) + number_h - label_h))
         return main
 
@@ -355,7 +359,7 @@ class _Layout:
         main.append(Child(_PICTURE_FRAME, pic_x - 1, pic_y - 1))
         main.append(Child(_PICTURE_POINTER, pic_x, pic_y))
         # legend left of the picture, scale right of it
-        small_h = 8
+        small_h = self.small_h
         legend = ((FILL_PROCESSED, "processed"), (FILL_OVERLAP, "overlap"),
                   (FILL_OBSTACLE, "obstacle"), (FILL_FREE, "free"), (FILL_UNKNOWN, "unknown"))
         for n, (fill, name) in enumerate(legend):
@@ -363,8 +367,8 @@ class _Layout:
             self.add(OutputRectangle(id=_LEGEND_RECT + n, line_attributes=_LINE_BLACK,
                                      width=px(10), height=px(10), fill_attributes=fill))
             main.append(Child(_LEGEND_RECT + n, px(8), y))
-            self.text(_LEGEND_TEXT + n, name, _FONT_SMALL, px(60), small_h)
-            main.append(Child(_LEGEND_TEXT + n, px(22), y + (px(10) - small_h) // 2))
+            self.text(_LEGEND_TEXT + n, name, _FONT_SMALL, px(100), small_h)
+            main.append(Child(_LEGEND_TEXT + n, px(22), y + px(5) - small_h // 2))
         across = side * self.config.picture_cell_m
         for n, note in enumerate(("north up", f"{across:g} m across")):
             self.text(_PICTURE_NOTE + n, note, _FONT_SMALL, px(104), small_h)
@@ -381,7 +385,8 @@ class _Layout:
                             "SENSOR LOST", ("A sensor went silent;", "the line below says "
                                             "which."))))):
             base = _ALARM_TEXT + n * 10
-            self.text(base, title, title_font, px(464), 24 if self.big else 16, justification=1)
+            self.text(base, title, title_font, px(464), self.title_h,
+                      justification=1)
             children = [Child(base, px(8), px(120))]
             for m, line in enumerate(lines):
                 self.text(base + 1 + m, line, text_font, px(464), label_h, justification=1)

@@ -5,7 +5,8 @@ tests use. ``values`` are the ECU's updates, by object ID: a Number Variable's o
 Variable's new value (Change Numeric / String Value), an Output Number's or Output String's
 own value, or, for an Output Rectangle or Polygon, its new fill attributes object (Change
 Attribute AID 5). Colours are the VT's standard palette (:func:`palette`); text uses
-Pillow's default font at the Font Attributes' height.
+Pillow's default font at the Font Attributes' height, one character a fixed-width cell
+as the VT's fonts have.
 """
 
 from __future__ import annotations
@@ -196,19 +197,25 @@ class _Renderer:
             return
         font_obj = self.get(obj.font_attributes)
         font = font_obj if isinstance(font_obj, FontAttributes) else FontAttributes(id=NULL_ID)
-        _, char_h = FONT_SIZES[min(font.size, len(FONT_SIZES) - 1)]
+        char_w, char_h = FONT_SIZES[min(font.size, len(FONT_SIZES) - 1)]
         transparent = bool(obj.options & 0x01)
         box = Image.new("RGBA", (obj.width, obj.height),
                         (0, 0, 0, 0) if transparent else (*self.colour(obj.background_colour),
                                                           255))
         pil_font = self.font(char_h)
         draw = ImageDraw.Draw(box)
-        text_w = draw.textlength(text, font=pil_font)
+        # the VT's fonts are fixed-width: one character a char_w x char_h cell
+        text_w = len(text) * char_w
         horizontal = obj.justification & 0x03
         vertical = (obj.justification >> 2) & 0x03
         tx = 0.0 if horizontal == 0 else (obj.width - text_w) / (2 if horizontal == 1 else 1)
         ty = 0 if vertical == 0 else (obj.height - char_h) / (2 if vertical == 1 else 1)
-        draw.text((tx, ty), text, font=pil_font, fill=(*self.colour(font.colour), 255))
+        colour = (*self.colour(font.colour), 255)
+        for n, char in enumerate(text):
+            if char != " ":
+                glyph_w = draw.textlength(char, font=pil_font)
+                draw.text((tx + n * char_w + (char_w - glyph_w) / 2, ty), char, font=pil_font,
+                          fill=colour)
         image.paste(box, (x, y), box)
         self.texts.append(TextItem(obj.id, x, y, text))
 
