@@ -10,7 +10,8 @@ imports. The graph must have no cycle, and every edge must follow the layers:
     base (fieldgrid, errors, area)  <-  protocol  <-  sim
                                     <-  protocol  <-  operator     (operator never sim)
                                     <-  protocol  <-  maps         (tiles, prior import)
-    commands -> base, protocol, sim, operator, maps;  cli / __main__ -> base, commands
+                                    <-  protocol  <-  isobus       (the VT object pool)
+    commands -> base, protocol, sim, operator, maps, isobus;  cli / __main__ -> base, commands
 
 so nothing but the entry point imports the commands.
 """
@@ -37,6 +38,7 @@ LAYERS = {
     "sim": ("fieldgrid.sim",),
     "operator": ("fieldgrid.operator",),
     "maps": ("fieldgrid.maps",),
+    "isobus": ("fieldgrid.isobus",),
     "commands": ("fieldgrid.commands",),
     "entry": ("fieldgrid.cli", "fieldgrid.__main__"),
 }
@@ -47,7 +49,8 @@ ALLOWED = {
     "sim": {"base", "protocol", "sim"},
     "operator": {"base", "protocol", "operator"},
     "maps": {"base", "protocol", "maps"},
-    "commands": {"base", "protocol", "sim", "operator", "maps", "commands"},
+    "isobus": {"base", "protocol", "isobus"},
+    "commands": {"base", "protocol", "sim", "operator", "maps", "isobus", "commands"},
     "entry": {"base", "commands", "entry"},
 }
 """The layers a layer may import."""
@@ -178,6 +181,7 @@ COMMAND_MODULES = {
     "fieldgrid.commands.gnss_bridge",
     "fieldgrid.commands.config",
     "fieldgrid.commands.prior",
+    "fieldgrid.commands.vt",
 }
 """What ``fieldgrid --help`` loads: the entry point and the command modules."""
 BUS_OPTIONS = {"fieldgrid.commands.bus_options", "fieldgrid.protocol", "fieldgrid.protocol.bus"}
@@ -244,6 +248,8 @@ def test_top_level_help_loads_only_the_command_modules() -> None:
         ("config get", BUS_OPTIONS),
         ("config sensor", set()),  # offline: not even the bus flags
         ("prior import", set()),  # offline; rasterio and pyproj only when it runs
+        ("vt pool", set()),  # offline; Pillow and rich only when show runs
+        ("vt show", set()),
     ],
 )
 def test_command_help_loads_only_its_options(command: str, options: set[str]) -> None:
