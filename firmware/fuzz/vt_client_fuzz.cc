@@ -3,8 +3,8 @@
 // Byte 0 bit 0 set: the rest is a `.fgvp` image for parse_pool_file() (invariants: a parsed
 // file's pool lies inside the input and its fields are in range). Else the rest is records of
 // 10 bytes [source: 0 our VT / 1 another node, destination: 0 us / 1 global, 8 data bytes],
-// each fed to a client (a valid pool) with 20 ms of polling after it; a VT Status first makes
-// the fuzzer's VT ours. Invariants: never more commands awaiting responses than the bound (sent
+// each fed to a client (a valid pool) with 20 ms of polling after it; a VT Status to all makes
+// its sender our VT (again after a loss). Invariants: never more commands awaiting responses than the bound (sent
 // - answered - timed out), "New field" only from our VT's soft key, a refusal only with its
 // reason, and no read past the input (ASan).
 #include <cstdint>
@@ -75,14 +75,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   fg::isobus::VtView view;
   Blank picture;
   fg::core::TimeUs now = 1'000'000;
-  std::uint8_t our_vt = 0xFE;
   for (std::size_t at = 0; at + 10 <= size; at += 10) {
     fg::bus::CanFrame f;
     f.len = 8;
     std::memcpy(f.data.data(), data + at + 2, 8);
     const std::uint8_t source = (data[at] & 1u) == 0 ? 0x26 : 0x27;
     const std::uint8_t destination = (data[at + 1] & 1u) == 0 ? 0x80 : 0xFF;
-    if (our_vt == 0xFE && f.data[0] == 0xFE) our_vt = source;
+    const std::uint8_t our_vt = client->vt_address();  // the VT this frame may speak for
     client->on_frame(f, source, destination, now);
     for (int k = 0; k < 2; ++k) {
       now += 10'000;
@@ -97,7 +96,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                c.responses.value() + c.response_timeouts.value() +
                    static_cast<std::uint64_t>(config.max_outstanding) * c.connects.value());
     if (client->take_new_field_press()) {
-      FUZZ_CHECK(source == our_vt && source == client->vt_address());
+      FUZZ_CHECK(source == our_vt);
       FUZZ_CHECK(f.data[0] == 0x00 && f.data[1] == 0 && f.data[2] == 0xB8 && f.data[3] == 0x0B);
     }
     FUZZ_CHECK((client->state() == VtClient::State::kRefused) ==

@@ -184,6 +184,10 @@ void VtClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
   }
   const std::uint8_t* d = frame.data.data();
   if (d[0] == kVtStatus) {
+    if (destination != j1939::kGlobalAddress) {  // a VT Status goes to all
+      counters_.malformed.inc();
+      return;
+    }
     if (vt_address_ == 0xFE) {
       vt_address_ = source;
       enter(State::kGetMemory, now_us);
