@@ -121,6 +121,7 @@ want_listing="$(sort -k3 <<'EOF'
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/80-fieldgrid-can0.network
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/80-fieldgrid-can1.network
 -rw-r--r-- root/root ./usr/share/doc/fieldgridd/examples/fieldgridd.toml
+-rw-r--r-- root/root ./usr/share/fieldgrid/vt/default.fgvp
 EOF
 )"
 same "contents: exactly the expected files, modes and owners" "$listing" "$want_listing"
@@ -207,6 +208,13 @@ if ((rc == 77)); then
 else
   same "install: the installed daemon validates the installed configuration" \
     "$rc $out" "0 $R/etc/fieldgrid/fieldgridd.toml: valid"
+  # The packaged VT pool is the one the reference configuration's implement needs.
+  { cat "$R/etc/fieldgrid/fieldgridd.toml"
+    printf '[vt]\nenabled = true\nobject_pool = "%s"\n' "$R/usr/share/fieldgrid/vt/default.fgvp"
+  } >"$work/vt.toml"
+  out="$(run_installed --check-config "$work/vt.toml" 2>&1)"
+  same "install: the packaged VT pool fits the reference configuration" "$? ${out##*$'\n'}" \
+    "0 $work/vt.toml: valid"
 fi
 
 # --- the unit ---------------------------------------------------------------------------------

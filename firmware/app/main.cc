@@ -764,6 +764,11 @@ int main(int argc, char** argv) {
   fg::app::Config config = fg::app::default_config();
   if (!o.check_path.empty()) {
     if (!fg::app::load_config(o.check_path, config, errors)) return fail(errors);
+    if (config.vt.enabled) {  // the pool it names is part of the configuration
+      std::vector<std::uint8_t> bytes;
+      fg::isobus::PoolFile pool;
+      if (const int r = load_vt_pool(config, bytes, pool); r != kContinue) return r;
+    }
     std::printf("%s: valid\n", o.check_path.c_str());
     return 0;
   }

@@ -14,6 +14,8 @@ install(FILES ${FIELDGRID_PKG_DIR}/80-fieldgrid-can0.network
               ${FIELDGRID_PKG_DIR}/80-fieldgrid-can1.network
               ${PROJECT_SOURCE_DIR}/firmware/app/fieldgridd.toml
         DESTINATION share/doc/fieldgridd/examples)
+# The VT object pool of the reference configuration (vt.object_pool's default; docs/isobus-vt.md).
+install(FILES ${PROJECT_SOURCE_DIR}/firmware/isobus/default.fgvp DESTINATION share/fieldgrid/vt)
 install(FILES ${FIELDGRID_PKG_DIR}/copyright
               ${PROJECT_SOURCE_DIR}/docs/deployment.md
               ${PROJECT_SOURCE_DIR}/docs/configuration.md
