@@ -115,7 +115,8 @@ def test_prior_tiles_are_delivered_resumably_and_listed(
                      r"(\d+) raw\), ([\d.]+) kB/s; (\d+) frames, ([\d.]+) % of 250 kbit/s",
                      second.stdout)
     assert wire is not None, second.stdout
-    assert int(wire[3]) == sent and int(wire[4]) == 0  # strips: every tile has long runs
+    assert int(wire[3]) == sent  # strips: every tile has long runs
+    assert int(wire[4]) == 0
     share = float(wire[7])
     print(f"\nprior delivery on the virtual bus: {sent} tiles of 4164 B in {rate[1]} s "
           f"({rate[3]} tiles/s): {wire[1]} bytes on the wire ({wire[2]} % of the raw), "
