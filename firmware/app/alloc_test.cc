@@ -18,6 +18,7 @@
 #include "io/coverage_link.h"
 #include "io/coverage_store.h"
 #include "io/file_ops.h"
+#include "isobus/vt_test_support.h"
 #include "j1939/id.h"
 #include "proto/camera_frames.h"
 #include "proto/lidar_frames.h"
@@ -476,6 +477,51 @@ TEST(AllocationCount, RealExecutiveOnRealPortsAllocatesNothing) {
     EXPECT_GT(ec.gnss_updates.value(), 15u);
   }
   EXPECT_EQ(stats.cycle.runs, 260u);
+}
+
+// The daemon shown on a VT while it drives: the view, the picture and the client's commands
+// every cycle (the scripted VT's own containers are outside the counted span).
+TEST(AllocationCount, ShownOnAVtWhileDrivingAllocatesNothing) {
+  using Port = isobus::testing::Port;
+  testing::DaemonRig<Port> rig(testing::no_gnss_config());
+  const std::vector<std::uint8_t> file = isobus::testing::pool_file(3000, 8, 16);
+  isobus::PoolFile pool;
+  ASSERT_EQ(isobus::parse_pool_file(file.data(), file.size(), pool), isobus::PoolFileError::kOk);
+  rig.daemon().attach_vt(pool);
+  isobus::testing::FakeVt vt;
+  vt.ecu_in = &rig.isobus;
+  vt.ecu = 128;
+  rig.start();
+  core::TimeUs next_status = 0;
+  bool counting = false;
+  auto cycles = [&](int n) {
+    rig.run(
+        n,
+        [&](int) {
+          const core::TimeUs now = rig.clock.now_us();
+          if (now >= next_status) {
+            vt.status();
+            next_status = now + 1'000'000;
+          }
+          vt.tp.poll(now, vt.tp_out);
+          for (std::size_t i = 0; i < vt.tp_out.sent_count(); ++i) rig.isobus.inject(vt.tp_out.sent(i));
+          vt.tp_out.clear_sent();
+          fg::testing::allocations_arm(counting);
+        },
+        [&](int) {
+          fg::testing::allocations_arm(false);
+          vt.hear(rig.isobus, rig.clock.now_us());
+        });
+  };
+  cycles(400);  // connected, the pool uploaded, driving
+  ASSERT_EQ(rig.daemon().vt()->client().state(), isobus::VtClient::State::kConnected);
+  fg::testing::allocations_reset();
+  counting = true;
+  cycles(500);  // 5 s of driving: numbers, sections and the picture change
+  counting = false;
+  EXPECT_EQ(fg::testing::allocations(), 0);
+  EXPECT_GT(rig.daemon().vt()->client().counters().commands_sent.value(), 50u);
+  EXPECT_EQ(rig.daemon().vt()->client().counters().response_timeouts.value(), 0u);
 }
 
 }  // namespace
