@@ -39,6 +39,13 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                                                            str(REPO / "build" / "host")))
     parser.addoption("--no-skips", action="store_true",
                      help="a skipped test fails (CI: what a tier is there to run must run)")
+    parser.addoption("--isobus-peer-dir",
+                     default=os.environ.get("FIELDGRID_ISOBUS_PEER_DIR",
+                                            str(REPO / "build" / "isobus-peer")),
+                     help="build dir of the AgIsoStack++ test peers (tools/build-isobus-peer.sh)")
+    parser.addoption("--isobus-peer-can", default=None,
+                     help="channel of the isobus peer tests (default: udp_multicast:239.74.163.9 "
+                          "when --can is udp_multicast, else --can itself)")
 
 
 @pytest.hookimpl(hookwrapper=True)

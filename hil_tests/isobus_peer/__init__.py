@@ -1,0 +1,1 @@
+"""ISOBUS test peers on AgIsoStack++ (VT server, TC server, a VT+TC client) and their driver."""
