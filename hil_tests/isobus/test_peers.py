@@ -168,3 +168,17 @@ def test_build_script_skips_without_archive(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert "isobus-peer: skipped: no AgIsoStack++ archive at" in result.stdout
     assert not (tmp_path / "build" / "build.ninja").exists()
+
+
+def test_vt_reports_a_pool_that_does_not_parse(start_peer: Callable[..., Peer],
+                                               tmp_path: Path) -> None:
+    vt = start_peer("vt", "--storage", tmp_path / "versions")
+    client = start_peer("client", "--no-tc", "--truncated-pool")
+    started = client.wait_for("started")
+    parsed = vt.wait_for("pool_parsed", timeout=15)
+    assert not parsed["ok"]
+    assert parsed["error"] == "parse failed"
+    assert parsed["bytes"] == started["pool_bytes"]  # 2 bytes short of a whole pool
+    assert parsed["faulting_object"] == 5000  # the number variable, cut short
+    assert "objects" not in parsed
+    assert client.select("vt_connected") == []

@@ -131,6 +131,7 @@ struct Options {
   std::string log_level = "info";
   std::string version_label;  // empty: upload every time
   bool vt = true, tc = true;
+  bool truncated_pool = false;  // --truncated-pool: the last object cut short (a parse error)
   long long initial_value = 7;
   std::vector<std::pair<long long, long long>> numeric;  // sent once connected
   std::map<std::uint32_t, std::int32_t> tc_values = {{141, 1}, {67, 6000}};
@@ -156,7 +157,7 @@ bool on_value_command(std::uint16_t element, std::uint16_t ddi, std::int32_t val
 void usage() {
   std::fprintf(stderr,
                "usage: isobus_client_peer [--can CHANNEL] [--address A] [--identity N] [--version-label L]\n"
-               "                          [--no-vt] [--no-tc] [--initial-value V] [--numeric OBJECT:VALUE]...\n"
+               "                          [--no-vt] [--no-tc] [--truncated-pool] [--initial-value V] [--numeric OBJECT:VALUE]...\n"
                "                          [--tc-value DDI:VALUE]... [--log-level L]\n");
 }
 
@@ -184,6 +185,7 @@ int main(int argc, char **argv) {
     else if (a == "--log-level") opts.log_level = next();
     else if (a == "--no-vt") opts.vt = false;
     else if (a == "--no-tc") opts.tc = false;
+    else if (a == "--truncated-pool") opts.truncated_pool = true;
     else if (a == "--numeric" && pair(pv)) opts.numeric.push_back(pv);
     else if (a == "--tc-value" && pair(pv)) opts.tc_values[static_cast<std::uint32_t>(pv.first)] = static_cast<std::int32_t>(pv.second);
     else { usage(); return 2; }
@@ -206,7 +208,8 @@ int main(int argc, char **argv) {
   name.set_manufacturer_code(1407);
   auto cf = isobus::CANNetworkManager::CANNetwork.create_internal_control_function(name, 0, static_cast<std::uint8_t>(opts.address));
 
-  const auto pool = build_pool(static_cast<std::uint32_t>(opts.initial_value));
+  auto pool = build_pool(static_cast<std::uint32_t>(opts.initial_value));
+  if (opts.truncated_pool) pool.resize(pool.size() - 2);
   std::shared_ptr<isobus::VirtualTerminalClient> vt;
   std::shared_ptr<isobus::TaskControllerClient> tc;
   std::shared_ptr<isobus::PartneredControlFunction> vt_partner, tc_partner;

@@ -288,8 +288,8 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
         if (ws->get_was_object_pool_loaded_from_non_volatile_memory()) {
           send_load_version_response(0x04, ws->get_control_function());
         } else {
-          // Error in object pool (bit 0), faulting object, "any other error" (bit 4).
-          send_end_of_object_pool_response(false, isobus::NULL_OBJECT_ID, ws->get_object_pool_faulting_object_id(), 0x10,
+          // Error in object pool (byte 2 bit 0), the faulting object, "any other error" (byte 7 bit 2).
+          send_end_of_object_pool_response(false, isobus::NULL_OBJECT_ID, ws->get_object_pool_faulting_object_id(), 0x04,
                                             ws->get_control_function());
         }
       }
