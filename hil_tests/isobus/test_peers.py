@@ -11,10 +11,15 @@ from __future__ import annotations
 
 import os
 import subprocess
+import time
 from collections.abc import Callable
 from pathlib import Path
 
+import can
 from isobus_peer.peer import REPO, Peer
+
+from conftest import split_channel
+from fieldgrid.protocol import bus as fgbus
 
 POOL_OBJECTS = {0: 0, 1000: 1, 2000: 4, 2100: 12, 3001: 5, 3002: 5, 4000: 23, 5000: 21}
 CLIENT_ADDRESS = 0x81
@@ -158,6 +163,38 @@ def test_tc_activates_ddop_and_logs_values(start_peer: Callable[..., Peer]) -> N
     assert tc.wait_for("request_value_sent")["ok"]
     answer = tc.wait_for("value", lambda e: e["ddi"] == 67, since=since + 1e-6)
     assert answer["value"] == 6500
+
+
+def test_peers_speak_python_cans_wire(start_peer: Callable[..., Peer], isobus_channel: str
+                                      ) -> None:
+    """A python-can bus (what fieldgrid's HIL tests use) hears the VT's claim and status, and the
+    VT hears a python-can sender: the plugin's encoding is python-can's, both ways."""
+    bus = fgbus.open_bus(split_channel(isobus_channel))
+    try:
+        vt = start_peer("vt")
+        vt.wait_for("address_claimed")
+        seen: dict[int, can.Message] = {}
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and 0xE6 not in seen:
+            msg = bus.recv(0.1)
+            if msg is not None and msg.is_extended_id and msg.arbitration_id & 0xFF == 0x26:
+                seen.setdefault((msg.arbitration_id >> 16) & 0xFF, msg)
+        assert 0xEE in seen, "no address claim from 0x26"  # PGN 0xEE00, the VT's NAME
+        assert seen[0xEE].data[5] == 29  # NAME function: virtual terminal
+        status = seen[0xE6]  # VT to ECU, broadcast: VT status
+        assert (status.arbitration_id >> 8) & 0xFF == 0xFF
+        assert status.data[0] == 0xFE
+        # A working set maintenance message from python-can (0x8A, init bit, version 4).
+        name = bytes([0x01, 0x00, 0x00, 0x00, 0x00, 0x0C, 0x80, 0xA0])
+        bus.send(can.Message(arbitration_id=0x18EEFF8A, data=name, is_extended_id=True))
+        time.sleep(0.3)
+        bus.send(can.Message(arbitration_id=0x18E7268A, data=bytes([0xFF, 1, 4, 0xFF, 0xFF, 0xFF,
+                                                                    0xFF, 0xFF]),
+                             is_extended_id=True))
+        ws = vt.wait_for("ws_maintenance")
+        assert ws == {**ws, "address": 0x8A, "init": True, "version": 4}
+    finally:
+        bus.shutdown()
 
 
 def test_build_script_skips_without_archive(tmp_path: Path) -> None:
