@@ -165,6 +165,23 @@ def test_tc_activates_ddop_and_logs_values(start_peer: Callable[..., Peer]) -> N
     assert answer["value"] == 6500
 
 
+def test_tc_distance_trigger(start_peer: Callable[..., Peer]) -> None:
+    tc = start_peer("tc", "--distance-trigger", "141:1000")
+    client = start_peer("client", "--no-vt")
+    client.wait_for("tc_connected", timeout=TC_TIMEOUT)
+    trigger = tc.wait_for("trigger_sent")
+    assert trigger == {**trigger, "ok": True, "kind": "distance", "element": 0, "ddi": 141}
+    time.sleep(1.0)
+    assert tc.select("value") == []  # standing still: nothing to report
+    client.send({"distance": 400})
+    client.wait_for("distance_set")
+    time.sleep(1.0)
+    assert tc.select("value") == []  # 400 mm < 1000 mm
+    client.send({"distance": 1500})
+    value = tc.wait_for("value", lambda e: e["ddi"] == 141, timeout=5)
+    assert value["element"] == 0
+
+
 def test_peers_speak_python_cans_wire(start_peer: Callable[..., Peer], isobus_channel: str
                                       ) -> None:
     """A python-can bus (what fieldgrid's HIL tests use) hears the VT's claim and status, and the

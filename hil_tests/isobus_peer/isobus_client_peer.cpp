@@ -282,6 +282,9 @@ int main(int argc, char **argv) {
         if (tc) tc->on_value_changed_trigger(static_cast<std::uint16_t>(element), static_cast<std::uint16_t>(ddi));
         emit("\"event\":\"tc_value_set\",\"element\":" + std::to_string(element) + ",\"ddi\":" + std::to_string(ddi) +
              ",\"value\":" + std::to_string(value));
+      } else if (json_int(line, "distance", value)) {  // {"distance": mm}: the implement's travelled distance
+        if (tc) tc->set_distance(static_cast<std::uint32_t>(value));
+        emit("\"event\":\"distance_set\",\"ok\":" + std::string(tc ? "true" : "false") + ",\"distance\":" + std::to_string(value));
       } else {
         emit("\"event\":\"error\",\"error\":\"unknown command\",\"line\":" + json_str(line));
       }
