@@ -90,6 +90,12 @@ def test_vt_soft_key_press_reaches_the_client(start_peer: Callable[..., Peer],
     vt.send({"press_soft_key": 4000})  # a font attributes object is no key
     refused = vt.wait_for("soft_key_sent", lambda e: e["object"] == 4000)
     assert not refused["ok"]
+    # An unknown object: AgIsoStack++'s get_object_by_id() would insert a null entry into the
+    # object tree for it (and the next walk over the tree would crash the peer).
+    vt.send({"press_soft_key": 4242})
+    assert not vt.wait_for("soft_key_sent", lambda e: e["object"] == 4242)["ok"]
+    vt.send({"dump_values": True})
+    assert vt.wait_for("values")["values"] == {"2100": 0, "5000": 7}
 
 
 def test_vt_stored_version_is_loaded_by_a_second_start(start_peer: Callable[..., Peer],

@@ -63,6 +63,15 @@ std::uint32_t u32(const std::vector<std::uint8_t> &d, std::size_t i) {
          (static_cast<std::uint32_t>(d[i + 2]) << 16) | (static_cast<std::uint32_t>(d[i + 3]) << 24);
 }
 
+/// AgIsoStack++'s VirtualTerminalWorkingSetBase::get_object_by_id() is `vtObjectTree[id]`: looking
+/// up an unknown ID inserts a null entry into the tree. So we look up without inserting, and
+/// every walk over get_object_tree() skips null entries.
+std::shared_ptr<isobus::VTObject> find_object(const std::shared_ptr<WS> &ws, std::uint16_t id) {
+  const auto &tree = ws->get_object_tree();
+  auto it = tree.find(id);
+  return it == tree.end() ? nullptr : it->second;
+}
+
 class PeerVtServer : public isobus::VirtualTerminalServer {
  public:
   PeerVtServer(std::shared_ptr<isobus::InternalControlFunction> cf, Options opts)
@@ -328,7 +337,10 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
     }
     const auto &tree = ws->get_object_tree();
     std::string ids, types;
+    std::size_t count = 0;
     for (const auto &kv : tree) {
+      if (!kv.second) continue;
+      ++count;
       ids += (ids.empty() ? "" : ",") + std::to_string(kv.first);
       types += std::string(types.empty() ? "" : ",") + "\"" + std::to_string(kv.first) + "\":" +
                std::to_string(static_cast<int>(kv.second->get_object_type()));
@@ -336,7 +348,7 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
     auto wso = ws->get_working_set_object();
     std::uint16_t ws_id = wso ? wso->get_id() : isobus::NULL_OBJECT_ID;
     std::uint16_t mask = wso ? std::static_pointer_cast<isobus::WorkingSet>(wso)->get_active_mask() : isobus::NULL_OBJECT_ID;
-    emit(common + ",\"objects\":" + std::to_string(tree.size()) + ",\"working_set\":" + std::to_string(ws_id) +
+    emit(common + ",\"objects\":" + std::to_string(count) + ",\"working_set\":" + std::to_string(ws_id) +
          ",\"active_mask\":" + std::to_string(mask) + ",\"object_ids\":[" + ids + "],\"object_types\":{" + types + "}");
   }
 
@@ -348,7 +360,7 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
   /// The mask or container that lists `child` among its children, else NULL_OBJECT_ID.
   static std::uint16_t parent_of(const std::shared_ptr<WS> &ws, std::uint16_t child, VirtualTerminalObjectType wanted) {
     for (const auto &kv : ws->get_object_tree()) {
-      if (kv.second->get_object_type() != wanted) continue;
+      if (!kv.second || kv.second->get_object_type() != wanted) continue;
       for (std::uint16_t i = 0; i < kv.second->get_number_children(); ++i) {
         if (kv.second->get_child_id(i) == child) return kv.first;
       }
@@ -366,7 +378,7 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
       std::uint16_t parent = isobus::NULL_OBJECT_ID;
       std::uint8_t key_code = 0;
       if (ws) {
-        auto obj = ws->get_object_by_id(id);
+        auto obj = find_object(ws, id);
         bool matches = false;
         if (obj && soft && obj->get_object_type() == VirtualTerminalObjectType::Key) {
           matches = true;
@@ -394,6 +406,7 @@ class PeerVtServer : public isobus::VirtualTerminalServer {
       std::string values;
       if (ws) {
         for (const auto &kv : ws->get_object_tree()) {
+          if (!kv.second) continue;
           std::uint32_t value = 0;
           auto type = kv.second->get_object_type();
           if (type == VirtualTerminalObjectType::NumberVariable) {
