@@ -8,7 +8,8 @@
 #   3 gateway: ruff (also hil_tests, tools), mypy --strict, unit tests (pytest)
 #  3b gateway with the oldest dependency versions it supports (tools/test-gateway-oldest.sh)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
-#     network namespace the test run creates for itself (pytest)
+#     network namespace the test run creates for itself (pytest); hil_tests/isobus against
+#     AgIsoStack++'s VT / TC servers (tools/build-isobus-peer.sh, built in the background)
 #  4b fault injection: hil_tests/faults, the same bus: foreign floods, dropouts, late GNSS, wheel
 #     slip; state-dir removal, journal and datum damage, kill -9 in snapshots, a full disk
 #   5 HIL soak: ten minutes of tile traffic (pytest -m soak), started right after the release
@@ -54,6 +55,9 @@ gateway() {
     (cd gateway && "$PY/ruff" check . && "$PY/mypy" && HYPOTHESIS_PROFILE=ci "$PY/pytest" -q tests)
 }
 hil() {  # hil_tests/kernel runs in tier 7, hil_tests/faults in 4b; every other test must run
+  # hil_tests/isobus needs the AgIsoStack++ peers (built in the background; quick when done)
+  background_wait isobus-peer "$PEER_LOG"
+  bash tools/build-isobus-peer.sh || return 1
   "$PY/pytest" -q hil_tests --build-dir build/host --ignore hil_tests/kernel \
     --ignore hil_tests/faults --no-skips
 }
@@ -76,12 +80,14 @@ soak_wait() {
 # Background work: the apt installs of tiers 2b, 6 and 7 one after the other (one dpkg lock;
 # mostly download and unpacking, so at normal priority), then, at idle CPU priority (SCHED_IDLE:
 # it runs only on cores the foreground tiers leave idle, so their timing is not disturbed), the
-# VM's boot files, the aarch64 cross build and the clang fuzz build side by side. The HIL tiers
+# VM's boot files, the aarch64 cross build, the AgIsoStack++ test peers and the clang fuzz build
+# side by side. The HIL tiers
 # leave most of the CPU idle (87 % measured), which is where they get done.
 BG_DIR="$ROOT/build/background"
 VM_LOG="$BG_DIR/vm-prepare.log"
 A64_LOG="$BG_DIR/aarch64-build.log"
 FUZZ_LOG="$BG_DIR/fuzz-build.log"
+PEER_LOG="$BG_DIR/isobus-peer-build.log"
 background_start() {
   rm -rf "$BG_DIR"
   mkdir -p "$BG_DIR"
@@ -96,6 +102,7 @@ background_start() {
     # a first boot at idle priority took 438 s: a generous timeout
     background_part vm "$VM_LOG" "$vm_installed" bash tools/vm/run.sh --timeout 1800 true &
     background_part aarch64 "$A64_LOG" "$a64_installed" bash tools/test-aarch64.sh --build-only &
+    background_part isobus-peer "$PEER_LOG" 0 bash tools/build-isobus-peer.sh &
     background_part fuzz "$FUZZ_LOG" "$fuzz_installed" bash tools/fuzz.sh --build-only
     wait
   ) &
@@ -121,7 +128,7 @@ background_wait() {
     tail -20 "$2"
     echo "test-all: the background part of $1 failed (log: ${2#"$ROOT"/}); redoing it here"
   else
-    grep -E "^(test-aarch64|vm|fuzz):" "$2" | tail -3 || true
+    grep -E "^(test-aarch64|vm|fuzz|isobus-peer):" "$2" | tail -3 || true
   fi
 }
 vm_tier() {

@@ -254,6 +254,9 @@ void AddressClaimer::poll(core::TimeUs now_us, bus::CanPort& tx) {
         if (tx.send(request_frame(kPgnAddressClaimed, address_, kGlobalAddress))) {
           claim_request_owed_ = false;
           counters_.claim_requests_sent.inc();
+          // J1939-81: the requester of a global request answers it too (our own frames do not
+          // come back). AgIsoStack++ takes a node silent 755 ms after it as gone.
+          answer(now_us, tx);
         } else {
           counters_.send_retries.inc();
         }

@@ -61,7 +61,8 @@ class AddressClaimer {
 
   /// `name` is our J1939 NAME; `preferred` our preferred source address (0..253).
   /// `request_claims_when_settled`: send a Request for Address Claimed to global each time our
-  /// claim settles, so that nodes that claimed before we started are learnt too.
+  /// claim settles, so that nodes that claimed before we started are learnt too, and answer it
+  /// with our own claim as every node does (J1939-81).
   AddressClaimer(std::uint64_t name, std::uint8_t preferred,
                  bool request_claims_when_settled = true);
 

@@ -324,10 +324,12 @@ TEST_F(ClaimerTest, SettledClaimIsFollowedByOneRequestForAddressClaimed) {
     c.poll(clock.now_us(), port);
   }
   EXPECT_LE(clock.now_us(), claimed_at + kClaimSettleUs);
-  ASSERT_EQ(port.sent_count(), 2u) << "the request goes out in the poll that settles";
-  EXPECT_TRUE(is_request_for_claim(port.sent(1), 0x80));
   run_until(c, clock.now_us() + 5'000'000);
-  EXPECT_EQ(port.sent_count(), 2u) << "once";
+  ASSERT_EQ(port.sent_count(), 3u) << "the request goes out in the poll that settles, once";
+  EXPECT_TRUE(is_request_for_claim(port.sent(1), 0x80));
+  // We answer our own global request as every other node does (J1939-81).
+  EXPECT_EQ(decode_id(port.sent(2).id).pgn, kPgnAddressClaimed);
+  EXPECT_EQ(decode_id(port.sent(2).id).source, 0x80);
   EXPECT_EQ(c.counters().claim_requests_sent.value(), 1u);
   // The answers fill the table.
   c.on_frame(AddressClaimer::claim_frame(make_name(3), 0x81), clock.now_us(), port);
@@ -339,9 +341,10 @@ TEST_F(ClaimerTest, SettledClaimIsFollowedByOneRequestForAddressClaimed) {
   c.on_frame(AddressClaimer::claim_frame(make_name(1), 0x80), clock.now_us(), port);
   run_until(c, clock.now_us() + kClaimSettleUs + 2'000);
   ASSERT_TRUE(c.claimed());
-  ASSERT_EQ(port.sent_count(), 2u);
+  ASSERT_EQ(port.sent_count(), 3u);
   EXPECT_EQ(decode_id(port.sent(0).id).pgn, kPgnAddressClaimed);
   EXPECT_TRUE(is_request_for_claim(port.sent(1), 0x82));
+  EXPECT_EQ(decode_id(port.sent(2).id).source, 0x82);
 }
 
 TEST_F(ClaimerTest, RequestAfterSettlingCanBeSwitchedOffAndIsRetried) {
@@ -362,8 +365,9 @@ TEST_F(ClaimerTest, RequestAfterSettlingCanBeSwitchedOffAndIsRetried) {
   p.set_send_fails(false);
   clock.advance_us(10'000);
   on.poll(clock.now_us(), p);
-  ASSERT_EQ(p.sent_count(), 2u);
+  ASSERT_EQ(p.sent_count(), 3u);
   EXPECT_TRUE(is_request_for_claim(p.sent(1), 0x90));
+  EXPECT_EQ(decode_id(p.sent(2).id).pgn, kPgnAddressClaimed) << "and its own answer";
 }
 
 // ---- the address table ------------------------------------------------------------------------
@@ -460,8 +464,11 @@ TEST_F(ClaimerTest, AddressViolationIgnoredUntilClaimedAndForgottenWithTheAddres
   port.clear_sent();
   run_until(c, clock.now_us() + kClaimSettleUs + 2'000);
   ASSERT_TRUE(c.claimed());
-  ASSERT_EQ(port.sent_count(), 1u) << "the request only: no re-claim owed from the violation";
+  // The request and our own answer to it; no re-claim owed from the violation.
+  ASSERT_EQ(port.sent_count(), 2u);
   EXPECT_EQ(decode_id(port.sent(0).id).pgn, kPgnRequest);
+  EXPECT_EQ(decode_id(port.sent(1).id).pgn, kPgnAddressClaimed);
+  EXPECT_EQ(c.counters().violation_claims.value(), 0u);
 }
 
 TEST_F(ClaimerTest, ViolationClaimsStayASecondApartAcrossAnAddressChange) {

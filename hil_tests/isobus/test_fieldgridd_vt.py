@@ -1,124 +1,194 @@
-"""fieldgridd's own VT client (firmware/isobus/vt_client, [vt] enabled) against the AgIsoStack++
-VT server peer: the end-to-end test the VT client's contract (docs/isobus-vt.md) asks for.
-
-Skipped where the tree has no VT client yet (no firmware/isobus/default.fgvp). The daemon and the
-VT peer share the daemon's ISOBUS channel (``--can``).
-
-Found on the first run (main f726849): fieldgridd sends a global Request for Address Claim after
-its own claim but does not answer it itself; J1939-81 expects the requester to claim as well, and
-AgIsoStack++'s network manager marks every control function that has not claimed within 755 ms
-of a request as offline (``prune_inactive_control_functions``): the VT then drops the working
-set's ETP session and its answers go nowhere. ``test_vt_client_connects`` documents that (xfail
-until the firmware answers its own request); ``..._with_claim_stand_in`` answers the request on
-the daemon's behalf from python-can and checks the rest of the connection.
-"""
+"""fieldgridd on the tractor's terminal, against AgIsoStack++'s VT server (the isobus_vt_peer):
+the pool `fieldgrid vt pool` makes for the implement is uploaded and parses there without an
+error; driving, the numbers the VT holds equal the ECU's own figures, the sections and the
+coverage picture change within the VT budget; the "New field" soft key pressed on the VT starts
+a new field; a second start loads the stored version instead of uploading; a lost VT is found
+again. `fieldgrid vt show` renders what the VT holds (docs/isobus-vt.md)."""
 
 from __future__ import annotations
 
-import threading
+import json
+import re
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
 import pytest
-from isobus_peer.peer import REPO, Peer
+from isobus_peer.peer import Peer
+from test_foundation import claimed
 
-from conftest import Daemon, split_channel
-from fieldgrid.protocol import bus as fgbus
+from conftest import Daemon
+from fieldgrid.isobus.vt_pool import PoolFile
+from fieldgrid.sim.geometry import Straight
+from fieldgrid.sim.tractor import Simulator
 
-POOL = REPO / "firmware" / "isobus" / "default.fgvp"
-ECU = 0x80
-
-
-@pytest.fixture
-def vt_config() -> str:
-    if not POOL.exists():
-        pytest.skip(f"no VT client in this tree ({POOL} missing)")
-    return f'[vt]\nenabled = true\nobject_pool = "{POOL}"\n'
+SPEED_MPS = 2.0
+VT_BUDGET_COMMANDS_S = 0.05 * 250_000 / 320  # vt.bus_budget_percent 5 %: 39 changes a second
 
 
 @pytest.fixture
-def vt_peer_on_daemon_bus(request: pytest.FixtureRequest, isobus_peer_dir: Path,
-                          tmp_path: Path) -> Iterator[Peer]:
-    peer = Peer([isobus_peer_dir / "isobus_vt_peer", "--can", request.config.getoption("--can"),
-                 "--storage", tmp_path / "vt-versions", "--dump-pool", tmp_path / "pool.iop"])
-    yield peer
-    peer.stop()
-    failed = getattr(request.node, "report_call", None)
-    if failed is not None and failed.failed:
-        print(peer.describe())
+def vt_on_the_bus(request: pytest.FixtureRequest, isobus_peer_dir: Path
+                  ) -> Iterator[Callable[..., Peer]]:
+    """isobus_vt_peer on the daemon's own bus (--can), stopped by its PID at teardown."""
+    started: list[Peer] = []
+
+    def start(*args: object) -> Peer:
+        peer = Peer([isobus_peer_dir / "isobus_vt_peer", "--can",
+                     str(request.config.getoption("--can")), *map(str, args)])
+        started.append(peer)
+        peer.wait_for("address_claimed")
+        return peer
+
+    yield start
+    for peer in reversed(started):
+        peer.stop()
 
 
-class ClaimStandIn:
-    """Answers the ECU's own global Request for Address Claim with the ECU's last claim."""
-
-    def __init__(self, bus: can.BusABC) -> None:
-        self.bus = bus
-        self.answered = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        name: bytes | None = None
-        while not self._stop.is_set():
-            msg = self.bus.recv(0.05)
-            if msg is None or not msg.is_extended_id:
-                continue
-            if msg.arbitration_id & 0x3FFFFFF == 0x0EEFF00 | ECU:
-                name = bytes(msg.data)
-            elif (msg.arbitration_id & 0x3FFFFFF == 0x0EAFF00 | ECU and name
-                  and bytes(msg.data[:3]) == b"\x00\xee\x00"):
-                self.bus.send(can.Message(arbitration_id=0x18EEFF00 | ECU, data=name,
-                                          is_extended_id=True))
-                self.answered += 1
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
+def make_pool(path: Path, config: Path) -> PoolFile:
+    subprocess.run([sys.executable, "-m", "fieldgrid", "vt", "pool", "--config", str(config),
+                    "-o", str(path)], check=True, capture_output=True, text=True, timeout=60)
+    return PoolFile.parse(path.read_bytes())
 
 
-def check_connection(vt: Peer) -> None:
+def config_text(pool: Path) -> str:
+    return f"""
+[vt]
+enabled = true
+object_pool = "{pool}"
+"""
+
+
+def vt_line(d: Daemon) -> re.Match[str]:
+    return d.wait_for_line(
+        r"vt: (\w[\w ]*), VT 0x([0-9A-F]{2}) version (\d+); connects (\d+) \(uploads (\d+), "
+        r"loaded (\d+), stored (\d+)\), losses (\d+), step timeouts (\d+), commands (\d+), "
+        r"responses (\d+), errors (\d+), timeouts (\d+)")
+
+
+def test_the_pool_uploads_and_the_vt_shows_the_ecus_figures(
+        start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
+        vt_on_the_bus: Callable[..., Peer], tmp_path: Path) -> None:
+    cfg = tmp_path / "ecu.toml"
+    cfg.write_text("")
+    pool_path = tmp_path / "implement.fgvp"
+    pool = make_pool(pool_path, cfg)
+    dump = tmp_path / "on_the_vt.iop"
+    vt = vt_on_the_bus("--storage", tmp_path / "vt-storage", "--dump-pool", dump)
+    d = start_daemon(config_text(pool_path))
+    claimed(d)
     parsed = vt.wait_for("pool_parsed", timeout=20)
     assert parsed["ok"], parsed
-    assert parsed["address"] == ECU
+    assert not parsed["loaded"]
+    assert parsed["bytes"] == len(pool.pool)
     assert parsed["working_set"] == 0
     assert parsed["active_mask"] == 1000
-    assert parsed["bytes"] == POOL.stat().st_size - 32  # the .fgvp header is not uploaded
-    assert vt.wait_for("version_stored")["ok"]
-    # No pose: the ECU shows its "pose lost" alarm mask and names the fault in the health line.
+    ids = set(parsed["object_ids"])
+    assert {1000, 1001, 1002, 2000, 3000, 5000, 5003, 5100, 4100, 4107, 10000, 10255} <= ids
+    assert dump.read_bytes() == pool.pool  # byte for byte what the ECU's file holds
+    stored = vt.wait_for("version_stored", timeout=10)
+    assert stored["ok"], stored
+    assert stored["label"] == pool.label, stored
+    # No tractor yet, so no pose: the ECU shows its "pose lost" alarm and names it.
     assert vt.wait_for("change_active_mask", timeout=10)["mask"] == 1001
     vt.wait_for("change_string_value", lambda e: e["object"] == 5100 and "Pose" in e["value"])
-    # The operator presses "New field": the ECU answers the key and starts one.
-    vt.send({"press_soft_key": 3000})
-    assert vt.wait_for("soft_key_sent")["ok"]
-    vt.wait_for("key_activation_response", lambda e: e["object"] == 3000)
-    vt.wait_for("change_string_value", lambda e: "New field" in e["value"], timeout=10)
 
-
-@pytest.mark.xfail(reason="fieldgridd does not claim again after its own global Request for "
-                          "Address Claim; AgIsoStack++ then takes it for offline", strict=False)
-def test_vt_client_connects(start_daemon: Callable[..., Daemon], vt_config: str,
-                            vt_peer_on_daemon_bus: Peer) -> None:
-    vt = vt_peer_on_daemon_bus
-    vt.wait_for("address_claimed")
-    start_daemon(vt_config)
-    check_connection(vt)
-
-
-def test_vt_client_connects_with_claim_stand_in(
-        start_daemon: Callable[..., Daemon], vt_config: str, vt_peer_on_daemon_bus: Peer,
-        request: pytest.FixtureRequest) -> None:
-    vt = vt_peer_on_daemon_bus
-    bus = fgbus.open_bus(split_channel(request.config.getoption("--can")))
-    stand_in = ClaimStandIn(bus)
-    try:
-        vt.wait_for("address_claimed")
-        start_daemon(vt_config)
-        check_connection(vt)
-    finally:
-        stand_in.stop()
-        bus.shutdown()
+    sim = Simulator(open_peer_bus(), time_scale=1.0, speed_mps=SPEED_MPS)
+    sim.claim_addresses()
+    sim.stand(1.0)
+    t_drive = vt.events[-1]["t"]
+    sim.drive([Straight(20.0, 0)])
+    sim.stand(1.5)
     vt.send({"dump_values": True})
-    values = vt.wait_for("values")["values"]
-    assert values["5000"] == 0  # processed area: nothing yet
+    values = {int(k): v for k, v in vt.wait_for("values", since=t_drive)["values"].items()}
+    # The sections were all on and the machine drove 20 m: every section rectangle went green.
+    section_fills = {}
+    for e in vt.events:
+        if e.get("event") == "change_attribute" and 4100 <= e["object"] < 4116:
+            section_fills[e["object"]] = e["value"]
+    assert section_fills == {4100 + k: 7002 for k in range(8)}, section_fills
+    masks = [e["mask"] for e in vt.events if e.get("event") == "change_active_mask"]
+    assert masks[-1] == 1000, masks  # the pose came with the tractor: the main mask again
+    picture = [e for e in vt.events if e.get("event") == "change_attribute"
+               and e["object"] >= 10000 and e["t"] >= t_drive]
+    assert any(e["value"] == 7004 for e in picture), "processed cells behind the machine"
+    # The rate: never more than the budget allows over any second (plus the bucket's second).
+    times = sorted(e["t"] for e in vt.events if e.get("event", "").startswith("change_"))
+    worst = max(sum(1 for u in times if t <= u < t + 1.0) for t in times)
+    print(f"\nVT: {len(times)} changes, at most {worst} in a second, budget "
+          f"{VT_BUDGET_COMMANDS_S:.0f}/s")
+    assert worst <= 2 * VT_BUDGET_COMMANDS_S + 2
+
+    # The soft key: a new field while standing; the VT shows its answer and the area restarts.
+    before = values[5000]
+    vt.send({"press_soft_key": 3000})
+    vt.wait_for("soft_key_sent", lambda e: e["ok"])
+    vt.wait_for("key_activation_response", lambda e: e["object"] == 3000)  # the ECU's echo
+    shown = vt.wait_for("change_string_value", lambda e: e["value"].startswith("New field 1"),
+                        timeout=10)
+    reset = vt.wait_for("change_numeric_value", lambda e: e["object"] == 5000 and e["value"] == 0,
+                        since=shown["t"] - 1.0, timeout=5)
+    assert reset
+    assert d.stop() == 0
+    m = d.wait_for_line(r"stopped: processed ([\d.]+) m2")
+    assert float(m[1]) == 0.0  # the new field
+    line = vt_line(d)
+    assert line[1] == "connected"
+    assert int(line[5]) == 1  # uploaded once
+    assert int(line[7]) == 1  # and stored
+    assert int(line[12]) == 0  # no errors
+    assert int(line[13]) == 0  # no timeouts
+    print(f"VT: processed {before} m2 shown before the new field; {line[10]} commands")
+    assert before >= 0.9 * 20.0 * 12.0  # 20 m x 12 m, the first metres inside the window
+
+    # What the VT held, drawn: the pool as the VT got it and the values it showed.
+    (tmp_path / "values.json").write_text(json.dumps({str(k): v for k, v in values.items()}))
+    png = tmp_path / "vt.png"
+    subprocess.run([sys.executable, "-m", "fieldgrid", "vt", "show", str(dump), "--values",
+                    str(tmp_path / "values.json"), "--png", str(png)],
+                   check=True, capture_output=True, text=True, timeout=60)
+    assert png.stat().st_size > 1000
+
+
+def test_a_second_start_loads_the_stored_version_and_a_lost_vt_is_found_again(
+        start_daemon: Callable[..., Daemon], vt_on_the_bus: Callable[..., Peer],
+        tmp_path: Path) -> None:
+    cfg = tmp_path / "ecu.toml"
+    cfg.write_text("")
+    pool_path = tmp_path / "implement.fgvp"
+    pool = make_pool(pool_path, cfg)
+    storage = tmp_path / "vt-storage"
+    vt = vt_on_the_bus("--storage", storage)
+    first = start_daemon(config_text(pool_path))
+    vt.wait_for("version_stored", lambda e: e["ok"], timeout=20)
+    assert first.stop() == 0
+    second = start_daemon(config_text(pool_path))
+    t0 = vt.events[-1]["t"]
+    loaded = vt.wait_for("pool_parsed", lambda e: e["loaded"], since=t0, timeout=20)
+    assert loaded["ok"]
+    assert not [e for e in vt.events if e.get("event") == "pool_transfer" and e["t"] >= t0]
+    # The VT goes (powered off) and comes back with its storage: the ECU finds it again.
+    vt.stop()
+    again = vt_on_the_bus("--storage", storage)
+    reloaded = again.wait_for("pool_parsed", lambda e: e["loaded"], timeout=25)
+    assert reloaded["ok"]
+    assert second.stop() == 0
+    line = vt_line(second)
+    assert line[1] == "connected"
+    assert int(line[4]) == 2  # two connects
+    assert int(line[6]) == 2  # both from the stored version
+    assert int(line[5]) == 0  # no upload
+    assert int(line[8]) == 1  # one loss
+    assert pool.label
+
+
+def test_a_pool_for_another_implement_is_refused_at_start(
+        start_daemon: Callable[..., Daemon], isobus_peer_dir: Path, tmp_path: Path) -> None:
+    cfg = tmp_path / "two_sections.toml"
+    cfg.write_text("[implement]\nsection_widths_m = [3.0, 3.0]\n")
+    pool_path = tmp_path / "two.fgvp"
+    make_pool(pool_path, cfg)
+    d = start_daemon(config_text(pool_path))  # the default implement: 8 sections
+    assert d.proc.wait(timeout=10) == 2
+    d.wait_for_line(r"vt.object_pool = .*made for 2 sections, the implement has 8")
