@@ -659,8 +659,8 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
   }
 }
 
-/// The VT object pool (vt.enabled): read, checked and matched to the implement. The client
-/// copies the pool, so `bytes` only needs to live until attach_vt().
+/// The VT object pool (vt.enabled): read, checked and matched to the implement. `pool` points
+/// into `bytes`; the client copies the pool, so `bytes` only needs to live until attach_vt().
 int load_vt_pool(const fg::app::Config& config, std::vector<std::uint8_t>& bytes,
                  fg::isobus::PoolFile& pool) {
   const std::string& path = config.vt.object_pool;
@@ -700,6 +700,12 @@ int run_daemon(const Options& o, fg::app::Config& config) {
   Ports ports;
   Gpio gpio;
   Storage storage;
+  // The VT pool first: a wrong one stops the daemon before it opens a bus, as a config error.
+  std::vector<std::uint8_t> vt_bytes;
+  fg::isobus::PoolFile vt_pool;
+  if (config.vt.enabled) {
+    if (const int r = load_vt_pool(config, vt_bytes, vt_pool); r != kContinue) return r;
+  }
   if (const int r = open_ports(o, clock, ports); r != kContinue) return r;
   if (const int r = open_gnss(o, ports); r != kContinue) return r;
   if (const int r = open_gpio(config, gpio); r != kContinue) return r;
@@ -730,12 +736,7 @@ int run_daemon(const Options& o, fg::app::Config& config) {
           static_cast<long long>(s.heartbeat_timeout_us / 1000));
     }
   }
-  if (config.vt.enabled) {
-    std::vector<std::uint8_t> bytes;
-    fg::isobus::PoolFile pool;
-    if (const int r = load_vt_pool(config, bytes, pool); r != kContinue) return r;
-    daemon->attach_vt(pool);
-  }
+  if (config.vt.enabled) daemon->attach_vt(vt_pool);
   if (const int r = attach_store(*daemon, storage); r != kContinue) return r;
   attach_tiles(*daemon, config, storage);
   const fg::app::CycleStats stats = run(*daemon, config, ports, clock);

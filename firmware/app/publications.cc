@@ -106,6 +106,7 @@ void Publications::send(const bus::CanFrame& frame) {
 
 void Publications::on_address_claim(const bus::CanFrame& frame, core::TimeUs now_us) {
   s_.claimer.on_frame(frame, now_us, owed_);
+  if (vt_) vt_->on_address_claim(j1939::decode_id(frame.id).source, now_us);
   transport_->set_address(s_.claimer.claimed() ? s_.claimer.address() : j1939::kNullAddress);
 }
 

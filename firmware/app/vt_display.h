@@ -31,6 +31,10 @@ class VtDisplay final : public isobus::PictureSource {
   void on_frame(const j1939::Id& id, const bus::CanFrame& frame, core::TimeUs now_us) {
     client_.on_frame(frame, id.source, id.destination, now_us);
   }
+  /// An Address Claimed from `source` (a VT that claims again has restarted).
+  void on_address_claim(std::uint8_t source, core::TimeUs now_us) {
+    client_.on_address_claim(source, now_us);
+  }
   /// A reassembled message; true when it was our VT's.
   bool on_message(const j1939::TransportMessage& m, std::uint8_t our_address, core::TimeUs now_us) {
     return client_.on_message(m, our_address, now_us);

@@ -210,6 +210,12 @@ void VtClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
   }
 }
 
+void VtClient::on_address_claim(std::uint8_t source, core::TimeUs now_us) {
+  if (source != vt_address_ || state_ == State::kWaitVt) return;
+  counters_.vt_losses.inc();
+  restart(now_us);
+}
+
 bool VtClient::on_message(const j1939::TransportMessage& m, std::uint8_t our_address,
                           core::TimeUs now_us) {
   if (m.pgn != kPgnVtToEcu || m.source != vt_address_ || m.destination != our_address) return false;

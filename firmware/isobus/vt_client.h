@@ -161,7 +161,8 @@ class VtClient {
     core::Counter upload_failures;   ///< transfers aborted (sent again, kStepRetries times)
     core::Counter versions_loaded;   ///< connected from the VT's stored version
     core::Counter versions_stored;
-    core::Counter vt_losses;         ///< VT Status missing for vt_status_timeout_us
+    core::Counter vt_losses;         ///< VT Status missing for vt_status_timeout_us, or the
+                                     ///< VT claimed its address again (it restarted)
     core::Counter step_timeouts;     ///< a connection step without its response
     core::Counter commands_sent;
     core::Counter responses;
@@ -184,6 +185,9 @@ class VtClient {
   /// A single frame of PGN 0xE600 (VT to ECU) from `source` to `destination`. Constant time.
   void on_frame(const bus::CanFrame& frame, std::uint8_t source, std::uint8_t destination,
                 core::TimeUs now_us);
+  /// An Address Claimed from `source`: our VT claiming again has restarted and knows nothing of
+  /// us, so the connection starts over (counted as a loss). Constant time.
+  void on_address_claim(std::uint8_t source, core::TimeUs now_us);
   /// A reassembled message; true when it was the VT's (PGN 0xE600 from our VT to us).
   bool on_message(const j1939::TransportMessage& m, std::uint8_t our_address, core::TimeUs now_us);
   /// Sends what is due from our address `sa`. Bounded by G x G picture cells.

@@ -255,6 +255,24 @@ TEST(VtClient, ALostVtIsFoundAgainAndShownTheViewAgain) {
   EXPECT_EQ(r.vt.init_maintenance, 2);
 }
 
+TEST(VtClient, AVtThatClaimsItsAddressAgainHasRestartedAndIsShownTheViewAgain) {
+  Rig r;
+  ASSERT_TRUE(r.run_until(VtClient::State::kConnected));
+  r.view.numbers[VtView::kProcessedM2] = 100;
+  r.run(10);
+  r.client->on_address_claim(0x33, r.now);  // another node: nothing
+  EXPECT_EQ(r.client->state(), VtClient::State::kConnected);
+  // The VT rebooted faster than the status timeout: its claim is the only sign.
+  r.vt.numbers.clear();
+  r.client->on_address_claim(kVt, r.now);
+  EXPECT_EQ(r.client->state(), VtClient::State::kWaitVt);
+  EXPECT_EQ(r.client->counters().vt_losses.value(), 1u);
+  ASSERT_TRUE(r.run_until(VtClient::State::kConnected));
+  EXPECT_EQ(r.client->counters().versions_loaded.value(), 1u);
+  r.run(10);
+  EXPECT_EQ(r.vt.numbers[5000], 100u);
+}
+
 TEST(VtClient, AVtThatCannotTakeThePoolRefusesItAndTheClientSaysWhy) {
   {
     Rig r;

@@ -21,7 +21,7 @@ from test_foundation import claimed
 
 from conftest import Daemon
 from fieldgrid.isobus.vt_pool import PoolFile
-from fieldgrid.sim.geometry import Straight
+from fieldgrid.sim.geometry import Straight, all_on
 from fieldgrid.sim.tractor import Simulator
 
 SPEED_MPS = 2.0
@@ -98,7 +98,7 @@ def test_the_pool_uploads_and_the_vt_shows_the_ecus_figures(
     sim.claim_addresses()
     sim.stand(1.0)
     t_drive = vt.events[-1]["t"]
-    sim.drive([Straight(20.0, 0)])
+    sim.drive([Straight(20.0, all_on(8))])
     sim.stand(1.5)
     vt.send({"dump_values": True})
     values = {int(k): v for k, v in vt.wait_for("values", since=t_drive)["values"].items()}
@@ -183,12 +183,26 @@ def test_a_second_start_loads_the_stored_version_and_a_lost_vt_is_found_again(
     assert pool.label
 
 
-def test_a_pool_for_another_implement_is_refused_at_start(
-        start_daemon: Callable[..., Daemon], isobus_peer_dir: Path, tmp_path: Path) -> None:
+def test_a_pool_for_another_implement_or_a_damaged_one_stops_the_daemon_before_the_bus(
+        daemon_binary: Path, tmp_path: Path) -> None:
     cfg = tmp_path / "two_sections.toml"
     cfg.write_text("[implement]\nsection_widths_m = [3.0, 3.0]\n")
-    pool_path = tmp_path / "two.fgvp"
-    make_pool(pool_path, cfg)
-    d = start_daemon(config_text(pool_path))  # the default implement: 8 sections
-    assert d.proc.wait(timeout=10) == 2
-    d.wait_for_line(r"vt.object_pool = .*made for 2 sections, the implement has 8")
+    two = tmp_path / "two.fgvp"
+    make_pool(two, cfg)
+    damaged = tmp_path / "damaged.fgvp"
+    data = bytearray(two.read_bytes())
+    data[100] ^= 0x01
+    damaged.write_bytes(bytes(data))
+    cases = {two: "made for 2 sections, the implement has 8 (implement.section_widths_m)",
+             damaged: "the pool's CRC-32 does not match (damaged)",
+             tmp_path / "missing.fgvp": "cannot open (No such file or directory)"}
+    for pool, message in cases.items():
+        ecu = tmp_path / f"ecu-{pool.stem}.toml"
+        ecu.write_text(config_text(pool))  # the default implement: 8 sections
+        for argv in ([str(daemon_binary), "--check-config", str(ecu)],
+                     [str(daemon_binary), "--config", str(ecu), "--isobus",
+                      "udp_multicast:239.74.163.2"]):
+            run = subprocess.run(argv, capture_output=True, text=True, timeout=20, check=False)
+            assert run.returncode == 2, (argv, run.stderr)
+            assert f'vt.object_pool = "{pool}": {message}' in run.stderr, run.stderr
+            assert "started" not in run.stderr  # no bus was opened
