@@ -38,11 +38,12 @@ constexpr std::array<std::uint8_t, kTcLabelBytes> kLocalization{'e', 'n', 0, 0, 
 }  // namespace
 
 Ddop::Ddop(const DdopConfig& config)
-    : config_(config), sections_(std::clamp(config.sections, 1, kMaxTcSections)),
+    : config_(config),
+      sections_(std::clamp(config.sections, 1, kMaxTcSections)),
       localization_(kLocalization) {
   // DVC (A.2): designator, software version, NAME, serial, structure label, localisation
   // label, extended structure label (v4: its length, 0).
-  put('D'); put('V'); put('C');
+  put_tag("DVC");
   put16(kDeviceId);
   put_string("fieldgrid");
   put_string(config_.software_version);
@@ -55,9 +56,9 @@ Ddop::Ddop(const DdopConfig& config)
 
   // DET (A.3): type, designator, element number, parent object, children.
   auto put_det = [this](std::uint16_t id, std::uint8_t type, const char* designator,
-                        std::uint16_t element, std::uint16_t parent,
-                        const std::uint16_t* children, std::size_t count) {
-    put('D'); put('E'); put('T');
+                        std::uint16_t element, std::uint16_t parent, const std::uint16_t* children,
+                        std::size_t count) {
+    put_tag("DET");
     put16(id);
     put(type);
     put_string(designator);
@@ -71,7 +72,8 @@ Ddop::Ddop(const DdopConfig& config)
   std::array<std::uint16_t, 6 + kMaxTcSections> boom_children{
       kWorkStateId, kWidthId, kSectionControlId, kCondensedId, kBoomOffsetXId, kBoomOffsetYId};
   for (int k = 0; k < sections_; ++k)
-    boom_children[static_cast<std::size_t>(6 + k)] = static_cast<std::uint16_t>(kFirstSectionId + k);
+    boom_children[static_cast<std::size_t>(6 + k)] =
+        static_cast<std::uint16_t>(kFirstSectionId + k);
   put_det(kBoomId, 2, "boom", tc_element::kBoom, kDeviceElementId, boom_children.data(),
           6 + static_cast<std::size_t>(sections_));
   for (int k = 0; k < sections_; ++k) {
@@ -92,8 +94,8 @@ Ddop::Ddop(const DdopConfig& config)
   // DPD (A.4): the variables. Totals go on the device element (a TC logs totals there), the
   // boom's state on the boom. Every DPD offers time, distance and on-change triggers; the
   // totals thresholds and the total bit as well.
-  constexpr std::uint8_t kState = trigger::kTimeInterval | trigger::kDistanceInterval |
-                                  trigger::kOnChange;
+  constexpr std::uint8_t kState =
+      trigger::kTimeInterval | trigger::kDistanceInterval | trigger::kOnChange;
   constexpr std::uint8_t kTotals = kState | trigger::kThresholdLimits | trigger::kTotal;
   variables_ = {{
       {tc_element::kDevice, ddi::kTotalArea, kTotalAreaId, kTotals},
@@ -105,14 +107,13 @@ Ddop::Ddop(const DdopConfig& config)
   }};
   put_dpd(kTotalAreaId, ddi::kTotalArea, kDefaultSet, kTotals, "Total area", kHectaresId);
   put_dpd(kTotalTimeId, ddi::kEffectiveTotalTime, kDefaultSet, kTotals, "Work time", kHoursId);
-  put_dpd(kWorkStateId, ddi::kActualWorkState, kDefaultSet, kState, "Work state",
-          kNoPresentation);
+  put_dpd(kWorkStateId, ddi::kActualWorkState, kDefaultSet, kState, "Work state", kNoPresentation);
   put_dpd(kWidthId, ddi::kActualWorkingWidth, kDefaultSet, kState | trigger::kThresholdLimits,
           "Working width", kMetresId);
   put_dpd(kSectionControlId, ddi::kSectionControlState, 0, kState, "Section control",
           kNoPresentation);
-  put_dpd(kCondensedId, ddi::kActualCondensedWorkState1To16, kDefaultSet, kState,
-          "Sections 1-16", kNoPresentation);
+  put_dpd(kCondensedId, ddi::kActualCondensedWorkState1To16, kDefaultSet, kState, "Sections 1-16",
+          kNoPresentation);
 
   // DPT (A.5): the geometry.
   put_dpt(kBoomOffsetXId, ddi::kDeviceElementOffsetX, config_.boom_offset_x_mm, "Offset X",
@@ -180,6 +181,9 @@ void Ddop::put32(std::uint32_t v) {
   put16(v & 0xFFFF);
   put16(v >> 16);
 }
+void Ddop::put_tag(const char* tag) {
+  for (int k = 0; k < 3; ++k) put(static_cast<std::uint8_t>(tag[k]));
+}
 void Ddop::put_string(const char* s) {
   const std::size_t n = s == nullptr ? 0 : std::min(std::strlen(s), kMaxStringBytes);
   put(static_cast<std::uint8_t>(n));
@@ -187,7 +191,7 @@ void Ddop::put_string(const char* s) {
 }
 void Ddop::put_dpd(std::uint16_t id, std::uint16_t ddi_, std::uint8_t properties,
                    std::uint8_t triggers, const char* designator, std::uint16_t presentation) {
-  put('D'); put('P'); put('D');
+  put_tag("DPD");
   put16(id);
   put16(ddi_);
   put(properties);
@@ -195,9 +199,9 @@ void Ddop::put_dpd(std::uint16_t id, std::uint16_t ddi_, std::uint8_t properties
   put_string(designator);
   put16(presentation);
 }
-void Ddop::put_dpt(std::uint16_t id, std::uint16_t ddi_, std::int32_t value,
-                   const char* designator, std::uint16_t presentation) {
-  put('D'); put('P'); put('T');
+void Ddop::put_dpt(std::uint16_t id, std::uint16_t ddi_, std::int32_t value, const char* designator,
+                   std::uint16_t presentation) {
+  put_tag("DPT");
   put16(id);
   put16(ddi_);
   put32(static_cast<std::uint32_t>(value));
@@ -206,7 +210,7 @@ void Ddop::put_dpt(std::uint16_t id, std::uint16_t ddi_, std::int32_t value,
 }
 void Ddop::put_dvp(std::uint16_t id, std::int32_t offset, float scale, std::uint8_t decimals,
                    const char* unit) {
-  put('D'); put('V'); put('P');
+  put_tag("DVP");
   put16(id);
   put32(static_cast<std::uint32_t>(offset));
   std::uint32_t bits = 0;

@@ -29,13 +29,13 @@ inline constexpr std::size_t kTcLabelBytes = 7;
 
 /// Data dictionary identifiers (ISO 11783-11) the pool uses.
 namespace ddi {
-inline constexpr std::uint16_t kActualWorkingWidth = 0x0043;   ///< mm
-inline constexpr std::uint16_t kTotalArea = 0x0074;            ///< m^2
-inline constexpr std::uint16_t kEffectiveTotalTime = 0x0077;   ///< s
-inline constexpr std::uint16_t kDeviceElementOffsetX = 0x0086; ///< mm, forward positive
-inline constexpr std::uint16_t kDeviceElementOffsetY = 0x0087; ///< mm, right positive
-inline constexpr std::uint16_t kActualWorkState = 0x008D;      ///< 0 off, 1 on
-inline constexpr std::uint16_t kSectionControlState = 0x00A0;  ///< 0 manual, 1 auto
+inline constexpr std::uint16_t kActualWorkingWidth = 0x0043;             ///< mm
+inline constexpr std::uint16_t kTotalArea = 0x0074;                      ///< m^2
+inline constexpr std::uint16_t kEffectiveTotalTime = 0x0077;             ///< s
+inline constexpr std::uint16_t kDeviceElementOffsetX = 0x0086;           ///< mm, forward positive
+inline constexpr std::uint16_t kDeviceElementOffsetY = 0x0087;           ///< mm, right positive
+inline constexpr std::uint16_t kActualWorkState = 0x008D;                ///< 0 off, 1 on
+inline constexpr std::uint16_t kSectionControlState = 0x00A0;            ///< 0 manual, 1 auto
 inline constexpr std::uint16_t kActualCondensedWorkState1To16 = 0x00A1;  ///< 2 bits a section
 }  // namespace ddi
 
@@ -85,9 +85,13 @@ class Ddop {
   const std::uint8_t* data() const { return bytes_.data(); }
   std::size_t size() const { return size_; }
   const std::array<std::uint8_t, kTcLabelBytes>& structure_label() const { return structure_; }
-  const std::array<std::uint8_t, kTcLabelBytes>& localization_label() const { return localization_; }
+  const std::array<std::uint8_t, kTcLabelBytes>& localization_label() const {
+    return localization_;
+  }
   int sections() const { return sections_; }
-  std::uint16_t elements() const { return static_cast<std::uint16_t>(tc_element::kFirstSection + sections_); }
+  std::uint16_t elements() const {
+    return static_cast<std::uint16_t>(tc_element::kFirstSection + sections_);
+  }
   const std::array<DdopVariable, kVariables>& variables() const { return variables_; }
   /// The DPD of (element, DDI), or nullptr. Constant time (kVariables).
   const DdopVariable* find(std::uint16_t element, std::uint16_t ddi) const;
@@ -98,9 +102,10 @@ class Ddop {
   void put(std::uint8_t b);
   void put16(std::uint32_t v);
   void put32(std::uint32_t v);
+  void put_tag(const char* tag);  ///< the object's three letters ("DVC", "DET", ..)
   void put_string(const char* s);
-  void put_dpd(std::uint16_t id, std::uint16_t ddi, std::uint8_t properties,
-               std::uint8_t triggers, const char* designator, std::uint16_t presentation);
+  void put_dpd(std::uint16_t id, std::uint16_t ddi, std::uint8_t properties, std::uint8_t triggers,
+               const char* designator, std::uint16_t presentation);
   void put_dpt(std::uint16_t id, std::uint16_t ddi, std::int32_t value, const char* designator,
                std::uint16_t presentation);
   void put_dvp(std::uint16_t id, std::int32_t offset, float scale, std::uint8_t decimals,

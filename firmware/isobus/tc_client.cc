@@ -44,16 +44,13 @@ constexpr std::uint8_t kDdiNotSupported = 0x04;
 constexpr std::uint8_t kTriggerNotSupported = 0x08;
 constexpr std::uint8_t kNotSettable = 0x10;
 constexpr std::uint8_t kOptionSectionControl = 0x10;  ///< Version options byte: bit 4
-constexpr std::uint32_t kFrameBits = 160;  ///< worst-case 8-byte extended frame
+constexpr std::uint32_t kFrameBits = 160;             ///< worst-case 8-byte extended frame
 
-std::uint16_t u16(const std::uint8_t* p) {
-  return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
-}
+std::uint16_t u16(const std::uint8_t* p) { return static_cast<std::uint16_t>(p[0] | (p[1] << 8)); }
 std::int32_t i32(const std::uint8_t* p) {
-  return static_cast<std::int32_t>(static_cast<std::uint32_t>(p[0]) |
-                                   (static_cast<std::uint32_t>(p[1]) << 8) |
-                                   (static_cast<std::uint32_t>(p[2]) << 16) |
-                                   (static_cast<std::uint32_t>(p[3]) << 24));
+  return static_cast<std::int32_t>(
+      static_cast<std::uint32_t>(p[0]) | (static_cast<std::uint32_t>(p[1]) << 8) |
+      (static_cast<std::uint32_t>(p[2]) << 16) | (static_cast<std::uint32_t>(p[3]) << 24));
 }
 void put32(std::uint8_t* p, std::uint32_t v) {
   for (int k = 0; k < 4; ++k) p[k] = static_cast<std::uint8_t>((v >> (8 * k)) & 0xFF);
@@ -85,8 +82,7 @@ struct Step {
 Step step_of(TcClient::State s) {
   switch (s) {
     case TcClient::State::kRequestVersion: return {true, kRequestVersion, kVersionMessage};
-    case TcClient::State::kStructureLabel:
-      return {true, kRequestStructureLabel, kStructureLabel};
+    case TcClient::State::kStructureLabel: return {true, kRequestStructureLabel, kStructureLabel};
     case TcClient::State::kLocalizationLabel:
       return {true, kRequestLocalizationLabel, kLocalizationLabel};
     case TcClient::State::kRequestTransfer:
@@ -140,6 +136,7 @@ std::size_t TcClient::triggers() const {
 void TcClient::restart(core::TimeUs now_us) {
   enter(State::kWaitTc, now_us);
   tc_address_ = 0xFE;
+  tc_status_ = 0;
   master_sent_ = false;
   version_owed_ = false;
   refusal_ = Refusal::kNone;
@@ -180,6 +177,7 @@ void TcClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
       return;
     }
     last_status_us_ = now_us;
+    tc_status_ = d[4];
     return;
   }
   if (source != tc_address_ || destination == j1939::kGlobalAddress) return;
@@ -231,14 +229,13 @@ void TcClient::on_step_response(const std::uint8_t* d, std::size_t len, core::Ti
     case State::kStructureLabel: {
       // Ours when the TC holds our pool, 0xFF x 7 when not. A longer answer carries an
       // extended structure label we did not ask for: not ours.
-      const bool ours = len == 8 && std::memcmp(d + 1, ddop_.structure_label().data(),
-                                                kTcLabelBytes) == 0;
+      const bool ours =
+          len == 8 && std::memcmp(d + 1, ddop_.structure_label().data(), kTcLabelBytes) == 0;
       enter(ours ? State::kLocalizationLabel : State::kRequestTransfer, now_us);
       return;
     }
     case State::kLocalizationLabel: {
-      const bool ours =
-          std::memcmp(d + 1, ddop_.localization_label().data(), kTcLabelBytes) == 0;
+      const bool ours = std::memcmp(d + 1, ddop_.localization_label().data(), kTcLabelBytes) == 0;
       if (ours) counters_.labels_matched.inc();
       enter(ours ? State::kActivate : State::kRequestTransfer, now_us);
       return;
@@ -406,8 +403,8 @@ std::int32_t TcClient::value_of(std::uint16_t element, std::uint16_t ddi_,
   }
 }
 
-bool TcClient::send(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn,
-                    std::uint8_t destination, const Frame& data, core::TimeUs now_us) {
+bool TcClient::send(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn, std::uint8_t destination,
+                    const Frame& data, core::TimeUs now_us) {
   bus::CanFrame f;
   j1939::Id id;
   id.priority = pgn == kPgnWorkingSetMaster ? 6 : 5;
@@ -440,9 +437,10 @@ void TcClient::poll(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bu
     if (!master_sent_) return;  // the TC would NACK anything before it
   }
   if (now_us >= next_task_us_) {
-    // Client Task: element and DDI not applicable, byte 5 our task state (0: none running).
+    // Client Task: element and DDI not applicable, then the TC's task state as we know it
+    // (bit 0 of its status: a task is running), as AgIsoStack++'s client sends it; reserved 0.
     Frame m = blank(static_cast<std::uint8_t>(0xF0 | kClientTask));
-    m[4] = 0;
+    m[4] = static_cast<std::uint8_t>(tc_status_ & 0x01);
     m[5] = m[6] = m[7] = 0;
     if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us))
       next_task_us_ = now_us + kClientTaskPeriodUs;
@@ -469,8 +467,8 @@ void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
                          j1939::TransportProtocol& tp) {
   if (state_ == State::kTransfer) {
     if (!upload_handle_.valid()) {
-      upload_handle_ = tp.send(kPgnProcessData, tc_address_, upload_.data(), ddop_.size() + 1,
-                               now_us);
+      upload_handle_ =
+          tp.send(kPgnProcessData, tc_address_, upload_.data(), ddop_.size() + 1, now_us);
       return;  // refused (the transport is busy to this TC): next poll
     }
     switch (tp.outcome(upload_handle_)) {
@@ -502,7 +500,8 @@ void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
     std::memcpy(m.data() + 1, ddop_.structure_label().data(), kTcLabelBytes);
   if (state_ == State::kLocalizationLabel)
     std::memcpy(m.data() + 1, ddop_.localization_label().data(), kTcLabelBytes);
-  if (state_ == State::kRequestTransfer) put32(m.data() + 1, static_cast<std::uint32_t>(ddop_.size()));
+  if (state_ == State::kRequestTransfer)
+    put32(m.data() + 1, static_cast<std::uint32_t>(ddop_.size()));
   if (state_ == State::kActivate) m[1] = 0xFF;  // activate (0x00 would deactivate)
   if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us)) {
     step_owed_ = false;
@@ -510,8 +509,7 @@ void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
   }
 }
 
-bool TcClient::due(Trigger& t, std::int32_t value, core::TimeUs now_us,
-                   const TcView& view) const {
+bool TcClient::due(Trigger& t, std::int32_t value, core::TimeUs now_us, const TcView& view) const {
   switch (t.kind) {
     case Kind::kTime:
       if (!t.primed) {  // the first interval counts from the command's first poll

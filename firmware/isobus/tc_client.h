@@ -66,16 +66,16 @@ struct TcClientConfig {
 class TcClient {
  public:
   enum class State : std::uint8_t {
-    kWaitTc,             ///< no TC Status heard (yet, or lost)
+    kWaitTc,  ///< no TC Status heard (yet, or lost)
     kRequestVersion,
     kStructureLabel,
     kLocalizationLabel,
     kRequestTransfer,
-    kTransfer,           ///< the pool is on its way by TP / ETP
+    kTransfer,  ///< the pool is on its way by TP / ETP
     kTransferResponse,
     kActivate,
     kConnected,
-    kRefused,            ///< the TC refused the pool (see refusal()): until lost
+    kRefused,  ///< the TC refused the pool (see refusal()): until lost
   };
   enum class Refusal : std::uint8_t {
     kNone,
@@ -91,20 +91,20 @@ class TcClient {
     core::Counter labels_matched;     ///< connected from the TC's stored pool
     core::Counter tc_losses;          ///< TC Status missing for tc_status_timeout_us
     core::Counter step_timeouts;
-    core::Counter version_requests;   ///< the TC's Request Version answered
-    core::Counter values_sent;        ///< Value (0x3) answers and triggered values
-    core::Counter requests;           ///< Request Value received
-    core::Counter triggers_set;       ///< measurement commands taken (or ended, value 0)
-    core::Counter triggers_refused;   ///< not offered by the DPD, or not a DPD of the pool
-    core::Counter set_values_refused; ///< Value / Set Value and Acknowledge: not settable
-    core::Counter unknown_variables;  ///< (element, DDI) not in the pool
+    core::Counter version_requests;    ///< the TC's Request Version answered
+    core::Counter values_sent;         ///< Value (0x3) answers and triggered values
+    core::Counter requests;            ///< Request Value received
+    core::Counter triggers_set;        ///< measurement commands taken (or ended, value 0)
+    core::Counter triggers_refused;    ///< not offered by the DPD, or not a DPD of the pool
+    core::Counter set_values_refused;  ///< Value / Set Value and Acknowledge: not settable
+    core::Counter unknown_variables;   ///< (element, DDI) not in the pool
     core::Counter pdacks_sent;
-    core::Counter pdacks_received;    ///< the TC's acknowledgements (errors in pdack_errors)
+    core::Counter pdacks_received;  ///< the TC's acknowledgements (errors in pdack_errors)
     core::Counter pdack_errors;
-    core::Counter answers_dropped;    ///< answers beyond the queue (kAnswerQueue)
-    core::Counter values_deferred;    ///< due values left to a later poll (budget, bound)
-    core::Counter malformed;          ///< frames too short, unsupported commands
-    core::Counter foreign_tc;         ///< TC Status from a second TC (ignored)
+    core::Counter answers_dropped;  ///< answers beyond the queue (kAnswerQueue)
+    core::Counter values_deferred;  ///< due values left to a later poll (budget, bound)
+    core::Counter malformed;        ///< frames too short, unsupported commands
+    core::Counter foreign_tc;       ///< TC Status from a second TC (ignored)
     core::Counter refusals;
   };
 
@@ -140,6 +140,8 @@ class TcClient {
   std::uint8_t tc_version() const { return tc_version_; }
   std::uint8_t tc_options() const { return tc_options_; }
   std::uint8_t tc_sections() const { return tc_sections_; }
+  /// The TC's status says a task is running (its totals count what the ECU sends).
+  bool task_active() const { return (tc_status_ & 0x01) != 0; }
   std::size_t triggers() const;
   const Counters& counters() const { return counters_; }
 
@@ -177,8 +179,7 @@ class TcClient {
   std::int32_t value_of(std::uint16_t element, std::uint16_t ddi, const TcView& view) const;
   void poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
                  j1939::TransportProtocol& tp);
-  void poll_connected(core::TimeUs now_us, std::uint8_t sa, const TcView& view,
-                      bus::CanPort& tx);
+  void poll_connected(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bus::CanPort& tx);
   bool due(Trigger& t, std::int32_t value, core::TimeUs now_us, const TcView& view) const;
 
   const Ddop& ddop_;
@@ -194,6 +195,7 @@ class TcClient {
   std::uint8_t tc_version_ = 0;
   std::uint8_t tc_options_ = 0;
   std::uint8_t tc_sections_ = 0;
+  std::uint8_t tc_status_ = 0;  ///< byte 5 of its last TC Status
   core::TimeUs last_status_us_ = 0;
   core::TimeUs step_sent_us_ = 0;
   bool step_owed_ = false;  ///< the current step's request is still to be sent

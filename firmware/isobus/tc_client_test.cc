@@ -9,9 +9,9 @@
 
 #include <algorithm>
 #include <cctype>
-#include <string>
 #include <cstdio>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "core/allocation_counter_test_support.h"
@@ -28,8 +28,8 @@ using testing::parse_ddop;
 using testing::ParsedDdop;
 using testing::TcPort;
 constexpr core::TimeUs kCycleUs = 10'000;
-constexpr std::uint8_t kTime = 0x4, kDistance = 0x5, kMinimum = 0x6, kMaximum = 0x7,
-                       kChange = 0x8, kRequestValue = 0x2;
+constexpr std::uint8_t kTime = 0x4, kDistance = 0x5, kMinimum = 0x6, kMaximum = 0x7, kChange = 0x8,
+                       kRequestValue = 0x2;
 
 DdopConfig implement(int sections) {
   DdopConfig c;
@@ -202,6 +202,12 @@ TEST(TcClient, ConnectsInTheServersOrderAndTheTransferredPoolArrivesByteForByte)
   EXPECT_GE(r.tc.client_tasks - before, 2);
   EXPECT_LE(r.tc.client_tasks - before, 4);
   EXPECT_EQ(r.client->state(), TcClient::State::kConnected);
+  EXPECT_FALSE(r.client->task_active());
+  EXPECT_EQ(r.tc.last_client_task_status, 0);
+  r.tc.task_active = true;  // the operator starts a task: the Client Task says so
+  r.run(450);
+  EXPECT_TRUE(r.client->task_active());
+  EXPECT_EQ(r.tc.last_client_task_status, 1);
 
   // A second start of the ECU: the TC holds our labels, the pool is not transferred again.
   Rig second(16);
@@ -231,8 +237,8 @@ TEST(TcClient, RequestValueIsAnsweredWithTheViewsValueAndUnknownOnesRefused) {
   r.view.sections = {1, 1, 0, 1, 2, 0, 0, 1};
   r.tc.command(kRequestValue, 0, 0x0074, 0);
   r.tc.command(kRequestValue, 1, 0x00A1, 0);
-  r.tc.command(kRequestValue, 5, 0x0043, 0);  // section 4's width (a DPT)
-  r.tc.command(kRequestValue, 1, 0x0197, 0);  // not in the pool
+  r.tc.command(kRequestValue, 5, 0x0043, 0);   // section 4's width (a DPT)
+  r.tc.command(kRequestValue, 1, 0x0197, 0);   // not in the pool
   r.tc.command(kRequestValue, 40, 0x0074, 0);  // no such element
   r.run(3);
   ASSERT_EQ(r.tc.values.size(), 3u);
@@ -293,10 +299,10 @@ TEST(TcClient, ADistanceTriggerSendsOnceEachIntervalTravelled) {
 TEST(TcClient, OnChangeAndThresholdTriggersSendWhenTheValueDoes) {
   Rig r;
   ASSERT_TRUE(r.run_until(TcClient::State::kConnected));
-  r.tc.command(kChange, 1, 0x008D, 0);      // work state: every change
-  r.tc.command(kChange, 1, 0x0043, 1000);   // width: changes of 1 m
-  r.tc.command(kMaximum, 0, 0x0074, 500);   // area: when under 500 m^2
-  r.tc.command(kMinimum, 0, 0x0077, 60);    // time: when over 60 s
+  r.tc.command(kChange, 1, 0x008D, 0);     // work state: every change
+  r.tc.command(kChange, 1, 0x0043, 1000);  // width: changes of 1 m
+  r.tc.command(kMaximum, 0, 0x0074, 500);  // area: when under 500 m^2
+  r.tc.command(kMinimum, 0, 0x0077, 60);   // time: when over 60 s
   r.run(2);
   EXPECT_EQ(r.tc.values_of(1, 0x008D).size(), 1u) << "the reference value";
   EXPECT_EQ(r.tc.values_of(1, 0x0043).size(), 1u);

@@ -213,14 +213,14 @@ struct FakeTc {
   std::uint8_t ecu = kTcEcu;
   j1939::TransportProtocol tp{kTc};
   TcPort tp_out;
-  bool answer = true;        ///< answer the connection's requests at all
-  bool client_known = false; ///< a Working Set Master seen
+  bool answer = true;         ///< answer the connection's requests at all
+  bool client_known = false;  ///< a Working Set Master seen
   bool enough_memory = true;
   std::uint8_t transfer_error = 0;  ///< Object-pool Transfer Response error bits
   bool parse_on_activate = true;    ///< activation fails (0x01 error, pool error 0x02) if not
   std::uint8_t client_version = 0xFF;
-  std::vector<std::uint8_t> pool;   ///< the pool received (without 0x61)
-  std::string stored_structure;     ///< the activated pool's labels, kept across clients
+  std::vector<std::uint8_t> pool;  ///< the pool received (without 0x61)
+  std::string stored_structure;    ///< the activated pool's labels, kept across clients
   std::array<std::uint8_t, 7> stored_localization{};
   bool stored = false;
   int pools_received = 0, masters = 0, client_tasks = 0, nacks = 0, version_answers = 0;
@@ -247,7 +247,12 @@ struct FakeTc {
     d[0] = b0;
     return d;
   }
-  void status() { send({0xFE, 0xFF, 0xFF, 0xFF, 0, 0, 0, 0xFF}, j1939::kGlobalAddress); }
+  bool task_active = false;
+  std::uint8_t last_client_task_status = 0xFF;
+  void status() {
+    send({0xFE, 0xFF, 0xFF, 0xFF, static_cast<std::uint8_t>(task_active ? 1 : 0), 0, 0, 0xFF},
+         j1939::kGlobalAddress);
+  }
   /// A process data command to the client (measurement, request value, set value).
   void command(std::uint8_t cmd, std::uint16_t element, std::uint16_t ddi, std::int32_t value) {
     std::array<std::uint8_t, 8> d;
@@ -256,7 +261,8 @@ struct FakeTc {
     d[2] = static_cast<std::uint8_t>(ddi);
     d[3] = static_cast<std::uint8_t>(ddi >> 8);
     const auto v = static_cast<std::uint32_t>(value);
-    for (int k = 0; k < 4; ++k) d[static_cast<std::size_t>(4 + k)] = static_cast<std::uint8_t>(v >> (8 * k));
+    for (int k = 0; k < 4; ++k)
+      d[static_cast<std::size_t>(4 + k)] = static_cast<std::uint8_t>(v >> (8 * k));
     send(d);
   }
   std::vector<Value> values_of(std::uint16_t element, std::uint16_t ddi) const {
@@ -271,6 +277,7 @@ struct FakeTc {
     const std::uint8_t cmd = d[0] & 0x0F;
     if (cmd == 0xF) {
       if (client_known) ++client_tasks;
+      last_client_task_status = d[4];
       return;
     }
     // Anything else from a client it does not know: the server NACKs it.
@@ -322,7 +329,8 @@ struct FakeTc {
         std::array<std::uint8_t, 8> r = blank(0x71);
         r[1] = transfer_error;
         const auto n = static_cast<std::uint32_t>(len - 1);
-        for (int k = 0; k < 4; ++k) r[static_cast<std::size_t>(2 + k)] = static_cast<std::uint8_t>(n >> (8 * k));
+        for (int k = 0; k < 4; ++k)
+          r[static_cast<std::size_t>(2 + k)] = static_cast<std::uint8_t>(n >> (8 * k));
         send(r);
         return;
       }
@@ -339,7 +347,10 @@ struct FakeTc {
         }
         if (!ok) {
           r[1] = 0x01;  // errors in the DDOP
-          r[2] = 0x00; r[3] = 0x00; r[4] = 0x0A; r[5] = 0x00;  // parent 0, object 10
+          r[2] = 0x00;
+          r[3] = 0x00;
+          r[4] = 0x0A;
+          r[5] = 0x00;  // parent 0, object 10
           r[6] = 0x02;  // pool error: missing objects
         }
         send(r);
@@ -363,7 +374,8 @@ struct FakeTc {
           send(blank(0x00));  // "New client detected via WorkingSetMaster. Requesting version."
         }
       }
-      if (id.pgn == kPgnProcessData && id.destination == kTc) on_process_data(f.data.data(), f.len, now);
+      if (id.pgn == kPgnProcessData && id.destination == kTc)
+        on_process_data(f.data.data(), f.len, now);
       tp.on_frame(f, now, tp_out);
     }
     while (const j1939::TransportMessage* m = tp.front_message()) {
