@@ -69,13 +69,11 @@ Ddop::Ddop(const DdopConfig& config)
   };
   const std::uint16_t device_children[] = {kTotalAreaId, kTotalTimeId};
   put_det(kDeviceElementId, 1, "fieldgrid", tc_element::kDevice, kDeviceId, device_children, 2);
-  std::array<std::uint16_t, 6 + kMaxTcSections> boom_children{
-      kWorkStateId, kWidthId, kSectionControlId, kCondensedId, kBoomOffsetXId, kBoomOffsetYId};
-  for (int k = 0; k < sections_; ++k)
-    boom_children[static_cast<std::size_t>(6 + k)] =
-        static_cast<std::uint16_t>(kFirstSectionId + k);
-  put_det(kBoomId, 2, "boom", tc_element::kBoom, kDeviceElementId, boom_children.data(),
-          6 + static_cast<std::size_t>(sections_));
+  // A DET's children are its DPDs and DPTs only (AgIsoStack++ refuses other kinds); the
+  // sections hang from the boom through their parent field.
+  const std::uint16_t boom_children[] = {kWorkStateId, kWidthId,       kSectionControlId,
+                                         kCondensedId, kBoomOffsetXId, kBoomOffsetYId};
+  put_det(kBoomId, 2, "boom", tc_element::kBoom, kDeviceElementId, boom_children, 6);
   for (int k = 0; k < sections_; ++k) {
     // "section 1" .. "section 16".
     char designator[] = "section 16";

@@ -110,6 +110,8 @@ TEST(Ddop, ParsesBackAsAgIsoStackReadsItWithEveryElementAndDdi) {
     ParsedDdop p;
     std::size_t at = 0;
     ASSERT_TRUE(parse_ddop(bytes(d), p, &at)) << "fails at byte " << at;
+    std::uint16_t faulty = 0;
+    EXPECT_TRUE(testing::check_ddop(p, &faulty)) << "object " << faulty;
     EXPECT_EQ(p.devices, 1);
     EXPECT_EQ(p.device.designator, "fieldgrid");
     EXPECT_EQ(p.device.software_version, "1.4.0");
@@ -147,6 +149,7 @@ TEST(Ddop, ParsesBackAsAgIsoStackReadsItWithEveryElementAndDdi) {
     std::vector<std::uint16_t> ids = p.ids;
     std::sort(ids.begin(), ids.end());
     EXPECT_EQ(std::adjacent_find(ids.begin(), ids.end()), ids.end());
+    EXPECT_EQ(p.ids.front(), 0) << "the DVC, ID 0 as AgIsoStack++ has it";
     for (const auto& e : p.elements) {
       for (std::uint16_t c : e.second.children) {
         EXPECT_TRUE(p.dpds.count(c) || p.dpts.count(c) || p.elements.count(c)) << c;

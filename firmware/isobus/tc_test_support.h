@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <cstring>
@@ -197,6 +198,42 @@ inline bool parse_ddop(const std::vector<std::uint8_t>& pool, ParsedDdop& out,
   return true;
 }
 
+/// The checks AgIsoStack++'s DeviceDescriptorObjectPool makes of a parsed pool: object IDs
+/// unique and not 0 / 0xFFFF except the DVC's (always 0; check_object_id_unique()), and those of
+/// resolve_parent_ids_to_objects(): a DET's parent a DET or the DVC, its children DPDs or DPTs
+/// only, every presentation a DVP. False, with the faulty object in `faulty`, when one fails.
+inline bool check_ddop(const ParsedDdop& p, std::uint16_t* faulty = nullptr) {
+  auto fail = [&](std::uint16_t id) {
+    if (faulty != nullptr) *faulty = id;
+    return false;
+  };
+  if (p.devices != 1) return fail(0);
+  std::vector<std::uint16_t> ids;
+  for (const auto& e : p.elements) ids.push_back(e.first);
+  for (const auto& e : p.dpds) ids.push_back(e.first);
+  for (const auto& e : p.dpts) ids.push_back(e.first);
+  for (const auto& e : p.dvps) ids.push_back(e.first);
+  std::vector<std::uint16_t> sorted = ids;
+  std::sort(sorted.begin(), sorted.end());
+  for (std::size_t k = 0; k < sorted.size(); ++k)
+    if (sorted[k] == 0 || sorted[k] == 0xFFFF || (k > 0 && sorted[k] == sorted[k - 1]))
+      return fail(sorted[k]);
+  if (ids.size() + 1 != p.ids.size()) return fail(0xFFFF);  // an ID twice in the pool
+  for (const auto& e : p.elements) {
+    const std::uint16_t parent = e.second.parent;
+    if (parent != 0 && p.elements.count(parent) == 0) return fail(e.first);
+    for (std::uint16_t c : e.second.children)
+      if (p.dpds.count(c) == 0 && p.dpts.count(c) == 0) return fail(e.first);
+  }
+  for (const auto& d : p.dpds)
+    if (d.second.presentation != 0xFFFF && p.dvps.count(d.second.presentation) == 0)
+      return fail(d.first);
+  for (const auto& d : p.dpts)
+    if (d.second.presentation != 0xFFFF && p.dvps.count(d.second.presentation) == 0)
+      return fail(d.first);
+  return true;
+}
+
 /// A TC as AgIsoStack++'s TaskControllerServer (with a derived class that stores one pool
 /// per client and activates it when it parses) answers.
 struct FakeTc {
@@ -338,7 +375,9 @@ struct FakeTc {
         if (!answer) return;
         EXPECT_EQ(d[1], 0xFF) << "activate";
         ParsedDdop parsed;
-        const bool ok = stored || (parse_on_activate && parse_ddop(pool, parsed));
+        std::uint16_t faulty = 0xFFFF;
+        const bool ok = stored || (parse_on_activate && parse_ddop(pool, parsed) &&
+                                   check_ddop(parsed, &faulty));
         std::array<std::uint8_t, 8> r = {0x91, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0, 0xFF};
         if (ok && !stored) {
           stored = true;
@@ -349,9 +388,10 @@ struct FakeTc {
           r[1] = 0x01;  // errors in the DDOP
           r[2] = 0x00;
           r[3] = 0x00;
-          r[4] = 0x0A;
-          r[5] = 0x00;  // parent 0, object 10
-          r[6] = 0x02;  // pool error: missing objects
+          if (!parse_on_activate) faulty = 10;  // a failure the test names
+          r[4] = static_cast<std::uint8_t>(faulty & 0xFF);
+          r[5] = static_cast<std::uint8_t>(faulty >> 8);  // parent 0, the faulty object
+          r[6] = 0x02;                                    // pool error: missing objects
         }
         send(r);
         return;
