@@ -168,7 +168,7 @@ bool Ddop::property(std::uint16_t element, std::uint16_t ddi_, std::int32_t& val
 }
 
 void Ddop::put(std::uint8_t b) {
-  // kMaxDdopBytes holds 16 sections with room to spare (docs/isobus-tc.md: 1 557 bytes).
+  // kMaxDdopBytes holds 16 sections and 32-byte strings (1 857 bytes; the Ddop tests).
   if (size_ < bytes_.size()) bytes_[size_++] = b;
 }
 void Ddop::put16(std::uint32_t v) {

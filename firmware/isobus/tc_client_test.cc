@@ -169,6 +169,21 @@ TEST(Ddop, ParsesBackAsAgIsoStackReadsItWithEveryElementAndDdi) {
   }
 }
 
+TEST(Ddop, SixteenSectionsAndTheLongestStringsFitItsBuffer) {
+  DdopConfig c = implement(16);
+  const std::string longer(40, 'v');  // cut at 32 bytes
+  c.software_version = longer.c_str();
+  c.serial_number = longer.c_str();
+  const Ddop d(c);
+  std::printf("DDOP at its largest: %zu bytes\n", d.size());
+  EXPECT_LE(d.size(), kMaxDdopBytes);
+  ParsedDdop p;
+  ASSERT_TRUE(parse_ddop(bytes(d), p));
+  EXPECT_TRUE(testing::check_ddop(p));
+  EXPECT_EQ(p.device.software_version, std::string(32, 'v'));
+  EXPECT_EQ(p.elements.size(), 18u);
+}
+
 TEST(Ddop, IsTheSameOnEveryStartAndItsLabelFollowsTheImplement) {
   const Ddop a(implement(8)), b(implement(8));
   EXPECT_EQ(bytes(a), bytes(b));
