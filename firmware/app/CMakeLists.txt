@@ -10,7 +10,7 @@ fg_module(fg_app
                   daemon.cc ingest.cc pose_stage.cc map_stage.cc cost_model.cc lidar_channel.cc
                   ultrasonic_channel.cc camera_channel.cc fault_monitor.cc publications.cc
                   anchor_gate.cc source_selector.cc pose_inputs.cc service_notify.cc new_field.cc
-                  prior_delivery.cc vt_display.cc
+                  prior_delivery.cc vt_display.cc tc_display.cc
                   config_objects.cc config_file.cc eds.cc canopen_sensors.cc
           DEPS fg_bus fg_canopen fg_core fg_gpio fg_grid fg_io fg_ism fg_ism_camera fg_ism_implement
                fg_isobus fg_ism_lidar fg_ism_ultrasonic fg_j1939 fg_pose fg_proto fg_sensor

@@ -338,6 +338,12 @@ struct VtSettings {
   double upload_bus_percent = 25.0;  ///< the pool's transfer, once per pool version
 };
 
+/// [tc]: the tractor's task controller (ISO 11783-10; docs/isobus-tc.md).
+struct TcSettings {
+  bool enabled = false;
+  double bus_budget_percent = 3.2;  ///< values, answers and acknowledgements to the TC
+};
+
 struct Config {
   J1939Settings j1939;
   IngestSettings ingest;
@@ -357,6 +363,7 @@ struct Config {
   gpio::GpioConfig gpio;  ///< gpio.*: work switch, status LED, watchdog (docs/gpio.md)
   CanopenSettings canopen;
   VtSettings vt;
+  TcSettings tc;
   ResolvedConfig resolved;
 };
 

@@ -59,6 +59,7 @@ class Daemon {
   /// Shows the ECU on the tractor's terminal (vt.enabled; docs/isobus-vt.md). Start-up use.
   void attach_vt(const isobus::PoolFile& pool) { publications_.attach_vt(pool); }
   const VtDisplay* vt() const { return publications_.vt(); }
+  const TcDisplay* tc() const { return publications_.tc(); }
   io::GlobalMap* global_layers() { return map_.global_layers(); }
   const io::GlobalMap* global_layers() const { return map_.global_layers(); }
   /// The store's fault record of earlier runs (RestoreReport::recorded_faults): the previously

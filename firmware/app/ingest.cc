@@ -117,6 +117,9 @@ void Ingest::on_frame(const bus::CanFrame& frame, core::TimeUs now_us) {
     claimer_.on_address_violation(now_us);
     return;
   }
+  // Process data is the task controller's (for the TC client) and the implement's section
+  // states (the route below) alike.
+  if (id.pgn == proto::kPgnProcessData) network_.on_network_frame(id, frame, now_us);
   switch (id.pgn) {
     case j1939::kPgnRequest:
     case summary::kPgnProprietaryA:

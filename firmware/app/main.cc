@@ -570,7 +570,7 @@ void write_dumps(const Options& o, const fg::app::Daemon& daemon) {
 
 /// The exit summary: areas and input counters, what was refused, timing per stage.
 void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& stats) {
-  char line[320];
+  char line[400];
   const auto& k = daemon.counters();
   std::snprintf(line, sizeof line,
                 "fieldgridd: stopped: processed %.1f m2, overlap %.1f m2, malformed %u, "
@@ -639,6 +639,23 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
                   v.step_timeouts.value(), v.commands_sent.value(), v.responses.value(),
                   v.command_errors.value(), v.response_timeouts.value(), v.soft_keys.value(),
                   v.refusals.value());
+    event(line);
+  }
+  if (const fg::app::TcDisplay* tc = daemon.tc()) {
+    const fg::isobus::TcClient& c = tc->client();
+    const auto& v = c.counters();
+    std::snprintf(line, sizeof line,
+                  "fieldgridd: tc: %s, TC 0x%02X version %u; connects %u (transfers %u, labels "
+                  "matched %u), losses %u, step timeouts %u, requests %u, values %u (deferred "
+                  "%u), triggers %u (refused %u), pdacks sent %u, received %u (errors %u), "
+                  "refusals %u (%s)\n",
+                  fg::isobus::describe(c.state()), static_cast<unsigned>(c.tc_address()),
+                  static_cast<unsigned>(c.tc_version()), v.connects.value(), v.transfers.value(),
+                  v.labels_matched.value(), v.tc_losses.value(), v.step_timeouts.value(),
+                  v.requests.value(), v.values_sent.value(), v.values_deferred.value(),
+                  v.triggers_set.value(), v.triggers_refused.value(), v.pdacks_sent.value(),
+                  v.pdacks_received.value(), v.pdack_errors.value(), v.refusals.value(),
+                  fg::isobus::describe(c.refusal()));
     event(line);
   }
   auto mean = [](const fg::app::StageStats& s) {

@@ -23,6 +23,7 @@ inline constexpr std::array kConfigSections{
     "j1939",       "ingest", "cycle",      "publish", "summaries", "hints",
     "diagnostics", "pose",   "implement",  "grid",    "storage",   "lidar",
     "ultrasonic",  "camera", "global_map", "gpio",    "canopen",   "vt",
+    "tc",
 };
 
 inline constexpr std::array kConfigPlaces{
@@ -197,6 +198,8 @@ inline constexpr std::array kConfigPlaces{
     OdPlace{"vt.picture_cell_m", 0x2011, 3},
     OdPlace{"vt.bus_budget_percent", 0x2011, 4},
     OdPlace{"vt.upload_bus_percent", 0x2011, 5},
+    OdPlace{"tc.enabled", 0x2012, 1},
+    OdPlace{"tc.bus_budget_percent", 0x2012, 2},
 };
 
 }  // namespace fg::app

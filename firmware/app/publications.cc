@@ -81,6 +81,9 @@ Publications::Publications(const Config& config, const Sources& sources)
                                             sources.map.coverage(), sources.map.local(),
                                             *tile_view_, sources.pose)),
       prior_(std::make_unique<PriorDelivery>(sources.map, sources.counters)),
+      tc_(config.tc.enabled ? std::make_unique<TcDisplay>(config, sources.claimer.name(),
+                                                          sources.map, sources.pose)
+                            : nullptr),
       tile_budget_(tile_rate_bps(config)),
       tile_rate_bps_(tile_rate_bps(config)),
       delivery_budget_(delivery_rate_bps(config)),
@@ -124,6 +127,10 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
     if (s_.claimer.claimed()) vt_->on_frame(id, frame, now_us);
     return;
   }
+  if (id.pgn == isobus::kPgnProcessData) {  // the implement's too: Ingest decodes those
+    if (tc_ && frame.len <= 8 && s_.claimer.claimed()) tc_->on_frame(id, frame, now_us);
+    return;
+  }
   if (s_.claimer.claimed() && transport_to(id, s_.claimer.address()))
     delivery_budget_.take(bus::frame_bits(frame), now_us);
   transport_->on_frame(frame, now_us, owed_);
@@ -132,7 +139,8 @@ void Publications::on_network_frame(const j1939::Id& id, const bus::CanFrame& fr
   while (const j1939::TransportMessage* m = transport_->front_message()) {
     const bool to_us = s_.claimer.claimed() && m->destination == s_.claimer.address();
     const bool vt = to_us && vt_ && vt_->on_message(*m, s_.claimer.address(), now_us);
-    if (!vt && (!to_us || !prior_->on_message(*m))) s_.counters.tp_messages_ignored.inc();
+    const bool tc = to_us && !vt && tc_ && tc_->on_message(*m, s_.claimer.address(), now_us);
+    if (!vt && !tc && (!to_us || !prior_->on_message(*m))) s_.counters.tp_messages_ignored.inc();
     transport_->pop_message();
   }
 }
@@ -210,6 +218,7 @@ void Publications::publish(core::TimeUs now_us) {
       vt_->show_new_field_answer(answer, now_us);
   }
   if (vt_) vt_->poll(now_us, sa, s_.isobus, *transport_);
+  if (tc_) tc_->poll(now_us, sa, s_.isobus, *transport_);
   while (prior_->take_ack(sa, frame)) send(frame);
   prior_->poll_report(*transport_, now_us);
   send_periodic(now_us, sa);

@@ -18,6 +18,7 @@
 #include "app/new_field.h"
 #include "app/pose_stage.h"
 #include "app/prior_delivery.h"
+#include "app/tc_display.h"
 #include "app/vt_display.h"
 #include "app/tx_queue.h"
 #include "bus/bus_load.h"
@@ -63,6 +64,8 @@ class Publications final : public NetworkFrames {
   void attach_vt(const isobus::PoolFile& pool);
   /// The VT client's side, or nullptr without vt.enabled.
   const VtDisplay* vt() const { return vt_.get(); }
+  /// The TC client's side, or nullptr without tc.enabled.
+  const TcDisplay* tc() const { return tc_.get(); }
   void start(core::TimeUs now_us);
   /// The publish stage.
   void publish(core::TimeUs now_us);
@@ -126,6 +129,7 @@ class Publications final : public NetworkFrames {
   std::unique_ptr<NewField> new_field_;
   std::unique_ptr<PriorDelivery> prior_;  ///< FG_PriorTile / FG_PriorAck / the prior list
   std::unique_ptr<VtDisplay> vt_;         ///< the VT client (vt.enabled), else null
+  std::unique_ptr<TcDisplay> tc_;         ///< the TC client (tc.enabled), else null
   j1939::RequestQueue requests_;
   j1939::RequestAnswerLimiter request_limiter_;  ///< answers within the bus budget
   j1939::DmScheduler dm1_schedule_;

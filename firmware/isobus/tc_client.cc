@@ -169,6 +169,10 @@ void TcClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
   }
   const std::uint8_t* d = frame.data.data();
   if ((d[0] & 0x0F) == kStatus) {
+    if (destination != j1939::kGlobalAddress) {  // a TC Status goes to all
+      counters_.malformed.inc();
+      return;
+    }
     if (tc_address_ == 0xFE) {
       tc_address_ = source;
       enter(State::kRequestVersion, now_us);

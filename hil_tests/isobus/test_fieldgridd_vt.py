@@ -11,15 +11,16 @@ import json
 import re
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
 import pytest
 from isobus_peer.peer import Peer
-from test_foundation import claimed
+from test_foundation import claimed, latest_status
 
-from conftest import Daemon
+from conftest import Daemon, Recorder
 from fieldgrid.isobus.vt_pool import PoolFile
 from fieldgrid.sim.geometry import Straight, all_on
 from fieldgrid.sim.tractor import Simulator
@@ -69,7 +70,7 @@ def vt_line(d: Daemon) -> re.Match[str]:
 
 def test_the_pool_uploads_and_the_vt_shows_the_ecus_figures(
         start_daemon: Callable[..., Daemon], open_peer_bus: Callable[[], can.BusABC],
-        vt_on_the_bus: Callable[..., Peer], tmp_path: Path) -> None:
+        vt_on_the_bus: Callable[..., Peer], recorder: Recorder, tmp_path: Path) -> None:
     cfg = tmp_path / "ecu.toml"
     cfg.write_text("")
     pool_path = tmp_path / "implement.fgvp"
@@ -102,6 +103,12 @@ def test_the_pool_uploads_and_the_vt_shows_the_ecus_figures(
     sim.stand(1.5)
     vt.send({"dump_values": True})
     values = {int(k): v for k, v in vt.wait_for("values", since=t_drive)["values"].items()}
+    # What the VT shows is the ECU's own figure: its FG_ProcessedAreaStatus, standing.
+    status = latest_status(recorder, since=time.time() - 1.0)
+    assert values[5000] == round(status["ProcessedArea"]), (values[5000], status)
+    assert values[5001] == round(status["OverlapArea"])
+    assert values[5003] == 0  # standing
+    assert values[5005] == 8  # sections working
     # The sections were all on and the machine drove 20 m: every section rectangle went green.
     section_fills = {}
     for e in vt.events:
@@ -161,18 +168,22 @@ def test_a_second_start_loads_the_stored_version_and_a_lost_vt_is_found_again(
     storage = tmp_path / "vt-storage"
     vt = vt_on_the_bus("--storage", storage)
     first = start_daemon(config_text(pool_path))
-    vt.wait_for("version_stored", lambda e: e["ok"], timeout=20)
+    stored = vt.wait_for("version_stored", lambda e: e["ok"], timeout=20)
+    # Connected, the ECU shows what differs from the pool: no pose yet, the alarm mask.
+    vt.wait_for("change_active_mask", lambda e: e["mask"] == 1001, since=stored["t"])
     assert first.stop() == 0
     second = start_daemon(config_text(pool_path))
     t0 = vt.events[-1]["t"]
     loaded = vt.wait_for("pool_parsed", lambda e: e["loaded"], since=t0, timeout=20)
     assert loaded["ok"]
+    vt.wait_for("change_active_mask", lambda e: e["mask"] == 1001, since=loaded["t"])
     assert not [e for e in vt.events if e.get("event") == "pool_transfer" and e["t"] >= t0]
     # The VT goes (powered off) and comes back with its storage: the ECU finds it again.
     vt.stop()
     again = vt_on_the_bus("--storage", storage)
     reloaded = again.wait_for("pool_parsed", lambda e: e["loaded"], timeout=25)
     assert reloaded["ok"]
+    again.wait_for("change_active_mask", lambda e: e["mask"] == 1001, since=reloaded["t"])
     assert second.stop() == 0
     line = vt_line(second)
     assert line[1] == "connected"

@@ -1,4 +1,5 @@
-// Schema rows of [vt], the tractor's Universal Terminal (docs/isobus-vt.md).
+// Schema rows of [vt], the tractor's Universal Terminal (docs/isobus-vt.md), and [tc], its task
+// controller (docs/isobus-tc.md).
 #include "app/config/schema.h"
 
 namespace fg::app::schema {
@@ -29,6 +30,17 @@ std::vector<Row<Config>> vt_keys() {
           "Share of the bit rate the object pool's transfer may take (once per pool version: "
           "the VT stores it and loads it on the next start).",
           [](auto& c) -> auto& { return c.vt.upload_bus_percent; }),
+      flag(
+          "tc.enabled",
+          "Document the work through the tractor's task controller (ISO 11783-10 TC client): "
+          "the device description of the implement, processed area, time, width and section "
+          "states on the TC's requests and measurement triggers.",
+          [](auto& c) -> auto& { return c.tc.enabled; }),
+      number(
+          "tc.bus_budget_percent", 0.5, 30, kPercent,
+          "Share of the ISOBUS bit rate for values, answers and acknowledgements to the TC "
+          "(8-byte frames, 160 bits each); due values beyond it wait.",
+          [](auto& c) -> auto& { return c.tc.bus_budget_percent; }),
   };
 }
 
