@@ -64,7 +64,8 @@ void TcDisplay::poll(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
   view_.work_state = on != 0 ? 1 : 0;
   view_.section_control_state = 0;  // the sections are switched by the implement, not by us
   for (unsigned k = 0; k < isobus::kMaxTcSections; ++k)
-    view_.sections[k] = k < config_.implement.section_count ? ((on >> k) & 1u) : 3u;
+    view_.sections[k] =
+        static_cast<std::uint8_t>(k < config_.implement.section_count ? ((on >> k) & 1u) : 3u);
   view_.distance_mm = static_cast<std::uint64_t>(distance_mm_);
   client_.poll(now_us, sa, view_, tx, tp);
 }

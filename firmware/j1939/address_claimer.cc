@@ -255,12 +255,14 @@ void AddressClaimer::poll(core::TimeUs now_us, bus::CanPort& tx) {
           claim_request_owed_ = false;
           counters_.claim_requests_sent.inc();
           // J1939-81: the requester of a global request answers it too (our own frames do not
-          // come back). AgIsoStack++ takes a node silent 755 ms after it as gone.
-          answer(now_us, tx);
+          // come back). AgIsoStack++ takes a node silent 755 ms after it as gone. Not an
+          // answer to others: it does not hold back the next one (a contention's, at once).
+          self_answer_owed_ = true;
         } else {
           counters_.send_retries.inc();
         }
       }
+      if (self_answer_owed_ && tx.send(claim_frame(name_, address_))) self_answer_owed_ = false;
       break;
     case State::kCannotClaim:
       if (cannot_claim_due_us_ != 0 && now_us >= cannot_claim_due_us_) {

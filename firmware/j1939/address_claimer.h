@@ -140,6 +140,7 @@ class AddressClaimer {
   bool answered_ = false;                 ///< a claim went out at last_answer_us_
   core::TimeUs last_answer_us_ = 0;
   bool request_claims_;              ///< constructor flag
+  bool self_answer_owed_ = false;    ///< our claim, answering our own global request
   bool claim_request_owed_ = false;  ///< Request for Address Claimed due (settled)
   bool violation_seen_ = false;
   bool violation_claim_owed_ = false;

@@ -330,6 +330,19 @@ TEST_F(ClaimerTest, SettledClaimIsFollowedByOneRequestForAddressClaimed) {
   // We answer our own global request as every other node does (J1939-81).
   EXPECT_EQ(decode_id(port.sent(2).id).pgn, kPgnAddressClaimed);
   EXPECT_EQ(decode_id(port.sent(2).id).source, 0x80);
+  // That answer holds back no answer to others: a contention right after it is answered at once.
+  {
+    AddressClaimer d(make_name(7), 0x80);
+    bus::FakeCanPort p;
+    d.start(clock.now_us());
+    while (!d.claimed() || p.sent_count() < 3) {
+      clock.advance_us(1'000);
+      d.poll(clock.now_us(), p);
+    }
+    d.on_frame(AddressClaimer::claim_frame(make_name(9), 0x80), clock.now_us(), p);
+    ASSERT_EQ(p.sent_count(), 4u) << "re-asserted in the same call";
+    EXPECT_EQ(decode_id(p.sent(3).id).pgn, kPgnAddressClaimed);
+  }
   EXPECT_EQ(c.counters().claim_requests_sent.value(), 1u);
   // The answers fill the table.
   c.on_frame(AddressClaimer::claim_frame(make_name(3), 0x81), clock.now_us(), port);
