@@ -186,8 +186,11 @@ def test_reset_boots_again_pre_operational(
     assert of(collect(peer, 0.2), 0x1A0)
     nmt(peer, command, 32)
     frames = collect(peer, 0.35)
-    after = frames[[f.cob for f in frames].index(0x720):]  # a TPDO may precede the boot-up
-    assert after[0].data == b"\x00"
+    # A TPDO, or a heartbeat (operational) already on its way, may precede the boot-up.
+    boot = [k for k, f in enumerate(frames) if f.cob == 0x720 and f.data == b"\x00"]
+    assert len(boot) == 1, frames
+    assert {f.data for f in of(frames[:boot[0]], 0x720)} <= {b"\x05"}
+    after = frames[boot[0]:]
     assert {f.data for f in of(after, 0x720)[1:]} == {b"\x7f"}
     assert of(after, 0x1A0) == []
     assert (inclinometer.boot_ups_sent, inclinometer.nmt_state) == (2, "PRE-OPERATIONAL")
