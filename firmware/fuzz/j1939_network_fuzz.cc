@@ -71,7 +71,9 @@ struct Harness {
 
   void check_frames(bool from_poll, std::size_t before) {
     const std::size_t n = port.sent_count() - before;
-    FUZZ_CHECK(n <= (from_poll ? 3u : 1u));
+    // A poll: an owed answer, a violation claim, the Request for Address Claimed and our own
+    // answer to it.
+    FUZZ_CHECK(n <= (from_poll ? 4u : 1u));
     for (std::size_t i = checked; i < port.sent_count(); ++i) {
       const CanFrame& f = port.sent(i);
       const j::Id id = j::decode_id(f.id);

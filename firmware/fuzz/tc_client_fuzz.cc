@@ -42,7 +42,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   fg::bus::BasicFakeCanPort<64, 4096> out;
   fg::isobus::TcView view;
   fg::core::TimeUs now = 1'000'000;
-  std::uint8_t our_tc = 0xFE;
+  bool status_to_all[2] = {false, false};  // 0xF7, 0xF6 sent a TC Status to all: a TC
   for (std::size_t at = 0; at + 10 <= size; at += 10) {
     fg::bus::CanFrame f;
     f.len = 8;
@@ -50,7 +50,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::uint8_t source = (data[at] & 1u) == 0 ? 0xF7 : 0xF6;
     const std::uint8_t destination = (data[at + 1] & 1u) == 0 ? 0x80 : 0xFF;
     if ((data[at] & 2u) == 0) {
-      if (our_tc == 0xFE && (f.data[0] & 0x0F) == 0x0E) our_tc = source;
+      if ((f.data[0] & 0x0F) == 0x0E && destination == 0xFF) status_to_all[source & 1u] = true;
       client->on_frame(f, source, destination, now);
     } else {
       fg::j1939::TransportMessage m;
@@ -78,7 +78,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
           continue;
         }
         FUZZ_CHECK(id.pgn == fg::isobus::kPgnProcessData);
-        FUZZ_CHECK(id.destination == client->tc_address() && id.destination == our_tc);
+        // Only to the TC we follow, which announced itself to all (after a loss: another).
+        FUZZ_CHECK(id.destination == client->tc_address());
+        FUZZ_CHECK(status_to_all[id.destination & 1u]);
         if ((s.data[0] & 0x0F) == 0x3) {
           ++values;
           const auto element = static_cast<std::uint16_t>((s.data[0] >> 4) | (s.data[1] << 4));
