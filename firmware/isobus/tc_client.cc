@@ -43,7 +43,9 @@ constexpr std::uint8_t kInvalidElement = 0x02;
 constexpr std::uint8_t kDdiNotSupported = 0x04;
 constexpr std::uint8_t kTriggerNotSupported = 0x08;
 constexpr std::uint8_t kNotSettable = 0x10;
-constexpr std::uint8_t kOptionSectionControl = 0x10;  ///< Version options byte: bit 4
+/// Version options byte: bit 0 documentation. Not bit 4 (implement section control): the
+/// implement's own ECU switches its sections, and nothing in the pool is settable.
+constexpr std::uint8_t kOptionDocumentation = 0x01;
 constexpr std::uint32_t kFrameBits = 160;             ///< worst-case 8-byte extended frame
 
 std::uint16_t u16(const std::uint8_t* p) { return static_cast<std::uint16_t>(p[0] | (p[1] << 8)); }
@@ -453,10 +455,10 @@ void TcClient::poll(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bu
     Frame m = blank(kVersionMessage);
     m[1] = kVersion;
     m[2] = 0xFF;  // boot time: a client sends 0xFF
-    m[3] = kOptionSectionControl;
+    m[3] = kOptionDocumentation;
     m[4] = 0;
-    m[5] = 1;  // booms
-    m[6] = static_cast<std::uint8_t>(ddop_.sections());
+    m[5] = 0;  // booms for section control
+    m[6] = 0;  // sections for section control
     m[7] = 0;  // position-based control channels
     if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us)) version_owed_ = false;
   }

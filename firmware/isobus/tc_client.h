@@ -12,8 +12,8 @@
 //   0x51 (0: room) -> Object-pool Transfer (0x61 + the pool by TP / ETP) -> 0x71 (0: stored)
 //   -> Object-pool Activate (0x81 0xFF) -> 0x91 (0: activated) -> connected.
 // The TC's Request Version (0x00, it sends one on our Working Set Master and one after its
-// Version) is answered with ours (0x10: version 4, boot time 0xFF, options: implement section
-// control, 1 boom, the sections) whenever it comes. Each step waits kResponseTimeoutUs for its
+// Version) is answered with ours (0x10: version 4, boot time 0xFF, options: documentation, no
+// booms or sections for section control) whenever it comes. Each step waits kResponseTimeoutUs for its
 // response, kStepRetries tries, then the connection starts over; a TC Status missing for
 // tc_status_timeout_us (6 s, as AgIsoStack++'s client) starts over too.
 //

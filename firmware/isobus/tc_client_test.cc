@@ -204,6 +204,9 @@ TEST(TcClient, ConnectsInTheServersOrderAndTheTransferredPoolArrivesByteForByte)
   EXPECT_EQ(r.tc.pools_received, 1);
   EXPECT_EQ(r.tc.pool, bytes(r.ddop));
   EXPECT_EQ(r.tc.client_version, 4);
+  // Documentation only: no section control is offered, since nothing in the pool is settable.
+  EXPECT_EQ(r.tc.client_options, 0x01);
+  EXPECT_EQ(r.tc.client_section_control, (std::array<std::uint8_t, 2>{0, 0}));
   EXPECT_GE(r.tc.version_answers, 1);
   EXPECT_EQ(r.client->tc_version(), 4);
   EXPECT_EQ(r.client->tc_sections(), 16);

@@ -256,6 +256,8 @@ struct FakeTc {
   std::uint8_t transfer_error = 0;  ///< Object-pool Transfer Response error bits
   bool parse_on_activate = true;    ///< activation fails (0x01 error, pool error 0x02) if not
   std::uint8_t client_version = 0xFF;
+  std::uint8_t client_options = 0xFF;  ///< its Version's options byte
+  std::array<std::uint8_t, 2> client_section_control{0xFF, 0xFF};  ///< booms, sections
   std::vector<std::uint8_t> pool;  ///< the pool received (without 0x61)
   std::string stored_structure;    ///< the activated pool's labels, kept across clients
   std::array<std::uint8_t, 7> stored_localization{};
@@ -334,6 +336,8 @@ struct FakeTc {
         return;
       case 0x10:
         client_version = d[1];
+        client_options = d[3];
+        client_section_control = {d[5], d[6]};
         ++version_answers;
         EXPECT_EQ(d[2], 0xFF) << "a client's boot time";
         return;
