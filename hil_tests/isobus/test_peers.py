@@ -1,7 +1,7 @@
 """Self-tests of the ISOBUS test peers, against AgIsoStack++'s own VT and TC clients.
 
-fieldgrid's VT and TC clients do not exist yet; these tests show that the harness is sound
-before they do: the VT server peer parses the pool a real (independent) client uploads, sees its
+They show that the harness is sound on its own, whatever fieldgridd does (its tests are
+test_fieldgridd_vt.py and test_fieldgridd_tc.py): the VT server peer parses the pool a real (independent) client uploads, sees its
 commands, stores and loads versions and presses soft keys on it; the TC server peer takes a
 client's DDOP, activates it, sets measurement triggers and logs the values. The counterpart is
 ``isobus_client_peer`` (AgIsoStack++'s VirtualTerminalClient and TaskControllerClient).

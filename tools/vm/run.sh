@@ -5,8 +5,9 @@
 # kernel J1939 and, when it could be built, a gpio-sim chip driver.
 #
 #   tools/vm/run.sh --install           apt-get the packages this tier needs (as root), then exit
-#   tools/vm/run.sh hil [-- PYTEST...]  pytest hil_tests/kernel (and the AgIsoStack++ peers'
-#                                       self-tests on vcan0) inside, e.g. hil -- -k vcan
+#   tools/vm/run.sh hil [-- PYTEST...]  pytest hil_tests/kernel and hil_tests/isobus (fieldgridd
+#                                       and the AgIsoStack++ peers on vcan0) inside, e.g.
+#                                       hil -- -k vcan
 #   tools/vm/run.sh CMD [ARGS...]       any command inside (cwd = the work tree), e.g. sh -c '...'
 #
 # Options (before the command): --mem MB (default 1024), --smp N (2), --timeout S (600),
@@ -147,9 +148,10 @@ if [[ "$1" == "hil" ]]; then
   shift
   [[ "${1:-}" == "--" ]] && shift
   # Without the hypothesis plugin (unused here): a third of pytest's start-up, slow when emulated.
-  # hil_tests/isobus/test_peers.py: AgIsoStack++'s own SocketCAN interface on the real vcan0.
+  # hil_tests/isobus: AgIsoStack++'s own SocketCAN interface on the real vcan0, its peers'
+  # self-tests and fieldgridd's VT and TC clients against its VT and TC servers.
   set -- "$ROOT/.venv/bin/python" -m pytest -q -p no:hypothesispytest hil_tests/kernel \
-    hil_tests/isobus/test_peers.py \
+    hil_tests/isobus \
     --build-dir "${FIELDGRID_BUILD_DIR:-build/host}" \
     --can socketcan:vcan0 --sensor-can socketcan:vcan1,fd "$@"
 fi
