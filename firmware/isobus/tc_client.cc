@@ -143,16 +143,14 @@ void TcClient::restart(core::TimeUs now_us) {
   version_owed_ = false;
   refusal_ = Refusal::kNone;
   refusal_code_ = 0;
-  upload_handle_ = {};
+  transfer_.forget();  // a transfer of the lost connection is the transport's to end
   answer_count_ = 0;
   for (Trigger& t : triggers_) t.used = false;  // a new TC sets its own
 }
 
 void TcClient::enter(State s, core::TimeUs now_us) {
   state_ = s;
-  step_owed_ = step_of(s).sends;
-  step_tries_ = 0;
-  step_sent_us_ = now_us;
+  step_.begin(step_of(s).sends, now_us);
   if (s == State::kConnected) counters_.connects.inc();
 }
 
@@ -217,14 +215,14 @@ void TcClient::on_data(const std::uint8_t* d, std::size_t len, core::TimeUs now_
 }
 
 void TcClient::on_step_response(const std::uint8_t* d, std::size_t len, core::TimeUs now_us) {
-  if (state_ == State::kTransfer && d[0] == kObjectPoolTransferResponse && upload_handle_.valid()) {
+  if (state_ == State::kTransfer && d[0] == kObjectPoolTransferResponse && transfer_.started()) {
     // The TC answers once it holds the last packet, which may be before our transport has
     // its End of Message Acknowledgment: the answer counts for the transfer.
-    upload_handle_ = {};
+    transfer_.forget();
     enter(State::kTransferResponse, now_us);
   }
   const Step step = step_of(state_);
-  if (step.response == 0 || d[0] != step.response || step_owed_) return;  // not awaited
+  if (step.response == 0 || d[0] != step.response || !step_.awaiting()) return;  // not awaited
   switch (state_) {
     case State::kRequestVersion:
       tc_version_ = d[1];
@@ -472,35 +470,21 @@ void TcClient::poll(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bu
 void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
                          j1939::TransportProtocol& tp) {
   if (state_ == State::kTransfer) {
-    if (!upload_handle_.valid()) {
-      upload_handle_ =
-          tp.send(kPgnProcessData, tc_address_, upload_.data(), ddop_.size() + 1, now_us);
-      return;  // refused (the transport is busy to this TC): next poll
-    }
-    switch (tp.outcome(upload_handle_)) {
-      case j1939::TxOutcome::kInProgress: return;
-      case j1939::TxOutcome::kDone:
-        upload_handle_ = {};
-        enter(State::kTransferResponse, now_us);
-        return;
-      case j1939::TxOutcome::kAborted:
-      case j1939::TxOutcome::kUnknown:
-        upload_handle_ = {};
-        counters_.transfer_failures.inc();
-        if (++step_tries_ >= kStepRetries) restart(now_us);
-        return;
-    }
+    const TransportUpload::Outcome o =
+        transfer_.poll(tp, kPgnProcessData, tc_address_, upload_.data(), ddop_.size() + 1, now_us);
+    if (o == TransportUpload::Outcome::kDone) enter(State::kTransferResponse, now_us);
+    if (o == TransportUpload::Outcome::kFailed && step_.failed(counters_.transfer_failures))
+      restart(now_us);
     return;
   }
-  if (!step_owed_ && now_us - step_sent_us_ > kResponseTimeoutUs) {
-    counters_.step_timeouts.inc();
-    if (++step_tries_ >= kStepRetries || state_ == State::kTransferResponse) {
-      restart(now_us);  // a lost transfer response is not asked again: start over
-      return;
-    }
-    step_owed_ = true;
+  const ConnectionStep::Next next = step_.poll(now_us, counters_.step_timeouts);
+  // A lost transfer response has no request of its own to send again: start over.
+  if (next == ConnectionStep::Next::kStartOver ||
+      (next == ConnectionStep::Next::kSendAgain && state_ == State::kTransferResponse)) {
+    restart(now_us);
+    return;
   }
-  if (!step_owed_) return;
+  if (next == ConnectionStep::Next::kWait) return;
   Frame m = blank(step_of(state_).request);
   if (state_ == State::kStructureLabel)
     std::memcpy(m.data() + 1, ddop_.structure_label().data(), kTcLabelBytes);
@@ -509,10 +493,7 @@ void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
   if (state_ == State::kRequestTransfer)
     put32(m.data() + 1, static_cast<std::uint32_t>(ddop_.size()));
   if (state_ == State::kActivate) m[1] = 0xFF;  // activate (0x00 would deactivate)
-  if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us)) {
-    step_owed_ = false;
-    step_sent_us_ = now_us;
-  }
+  if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us)) step_.sent(now_us);
 }
 
 bool TcClient::due(Trigger& t, std::int32_t value, core::TimeUs now_us, const TcView& view) const {

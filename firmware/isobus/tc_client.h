@@ -13,9 +13,10 @@
 //   -> Object-pool Activate (0x81 0xFF) -> 0x91 (0: activated) -> connected.
 // The TC's Request Version (0x00, it sends one on our Working Set Master and one after its
 // Version) is answered with ours (0x10: version 4, boot time 0xFF, options: documentation, no
-// booms or sections for section control) whenever it comes. Each step waits kResponseTimeoutUs for its
-// response, kStepRetries tries, then the connection starts over; a TC Status missing for
-// tc_status_timeout_us (6 s, as AgIsoStack++'s client) starts over too.
+// booms or sections for section control) whenever it comes. Each step waits for its response
+// (ConnectionStep, isobus/connection_steps.h: 2 s, 3 tries, then the connection starts over;
+// a lost transfer response starts over at once); the pool goes by TransportUpload. A TC Status
+// missing for tc_status_timeout_us (6 s, as AgIsoStack++'s client) starts over too.
 //
 // Connected: Request Value (0x2) of a DPD or DPT is answered with Value (0x3); the measurement
 // commands (0x4 time ms, 0x5 distance mm, 0x6 minimum, 0x7 maximum, 0x8 change threshold)
@@ -38,6 +39,7 @@
 #include "bus/can_port.h"
 #include "core/clock.h"
 #include "core/counter.h"
+#include "isobus/connection_steps.h"
 #include "isobus/ddop.h"
 #include "j1939/transport.h"
 
@@ -87,7 +89,7 @@ class TcClient {
   struct Counters {
     core::Counter connects;
     core::Counter transfers;          ///< pools sent whole
-    core::Counter transfer_failures;  ///< transfers aborted (sent again, kStepRetries times)
+    core::Counter transfer_failures;  ///< transfers aborted (sent again, ConnectionStep::kTries)
     core::Counter labels_matched;     ///< connected from the TC's stored pool
     core::Counter tc_losses;          ///< TC Status missing for tc_status_timeout_us
     core::Counter step_timeouts;
@@ -112,9 +114,7 @@ class TcClient {
   static constexpr std::size_t kMaxTriggers = Ddop::kVariables * kKinds;
   static constexpr std::size_t kAnswerQueue = 16;
   static constexpr int kMaxValuesPerPoll = 8;
-  static constexpr core::TimeUs kResponseTimeoutUs = 2'000'000;
   static constexpr core::TimeUs kClientTaskPeriodUs = 2'000'000;
-  static constexpr int kStepRetries = 3;
   static constexpr std::uint8_t kVersion = 4;  ///< ISO 11783-10 second edition
 
   TcClient(const Ddop& ddop, const TcClientConfig& config);
@@ -197,10 +197,8 @@ class TcClient {
   std::uint8_t tc_sections_ = 0;
   std::uint8_t tc_status_ = 0;  ///< byte 5 of its last TC Status
   core::TimeUs last_status_us_ = 0;
-  core::TimeUs step_sent_us_ = 0;
-  bool step_owed_ = false;  ///< the current step's request is still to be sent
-  int step_tries_ = 0;
-  j1939::TxHandle upload_handle_{};
+  ConnectionStep step_;
+  TransportUpload transfer_;  ///< the pool's (kTransfer)
   bool master_sent_ = false;
   bool version_owed_ = false;  ///< the TC asked for our version
   core::TimeUs next_task_us_ = 0;

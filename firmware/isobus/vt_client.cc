@@ -160,15 +160,13 @@ void VtClient::restart(core::TimeUs now_us) {
   maintenance_init_ = true;
   refusal_ = Refusal::kNone;
   echo_count_ = 0;
-  upload_handle_ = {};  // a transfer of the lost connection is the transport's to end
+  transfer_.forget();  // a transfer of the lost connection is the transport's to end
   reset_shadows();
 }
 
 void VtClient::enter(State s, core::TimeUs now_us) {
   state_ = s;
-  step_owed_ = step_function(s) != 0;
-  step_tries_ = 0;
-  step_sent_us_ = now_us;
+  step_.begin(step_function(s) != 0, now_us);
   if (s == State::kConnected) {
     counters_.connects.inc();
     reset_shadows();
@@ -230,7 +228,7 @@ bool VtClient::on_message(const j1939::TransportMessage& m, std::uint8_t our_add
 void VtClient::on_step_response(const std::uint8_t* d, std::size_t len, core::TimeUs now_us) {
   const std::uint8_t expected =
       state_ == State::kGetVersions ? kGetVersionsResponse : step_function(state_);
-  if (expected == 0 || d[0] != expected || step_owed_) return;  // not the answer awaited
+  if (expected == 0 || d[0] != expected || !step_.awaiting()) return;  // not the answer awaited
   switch (state_) {
     case State::kGetMemory:
       vt_version_ = d[1];
@@ -351,43 +349,24 @@ void VtClient::poll(core::TimeUs now_us, std::uint8_t sa, const VtView& view,
 void VtClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
                          j1939::TransportProtocol& tp) {
   if (state_ == State::kUpload) {
-    if (!upload_handle_.valid()) {
-      upload_handle_ = tp.send(kPgnEcuToVt, vt_address_, upload_.data(), pool_.pool_size + 1,
-                               now_us);
-      return;  // refused (the transport is busy to this VT): next poll
-    }
-    switch (tp.outcome(upload_handle_)) {
-      case j1939::TxOutcome::kInProgress: return;
-      case j1939::TxOutcome::kDone:
-        upload_handle_ = {};
-        enter(State::kEndOfPool, now_us);
-        return;
-      case j1939::TxOutcome::kAborted:
-      case j1939::TxOutcome::kUnknown:
-        upload_handle_ = {};
-        counters_.upload_failures.inc();
-        if (++step_tries_ >= kStepRetries) restart(now_us);
-        return;
-    }
+    const TransportUpload::Outcome o =
+        transfer_.poll(tp, kPgnEcuToVt, vt_address_, upload_.data(), pool_.pool_size + 1, now_us);
+    if (o == TransportUpload::Outcome::kDone) enter(State::kEndOfPool, now_us);
+    if (o == TransportUpload::Outcome::kFailed && step_.failed(counters_.upload_failures))
+      restart(now_us);
     return;
   }
-  if (!step_owed_ && now_us - step_sent_us_ > kResponseTimeoutUs) {
-    counters_.step_timeouts.inc();
-    if (++step_tries_ >= kStepRetries) {
-      restart(now_us);
-      return;
-    }
-    step_owed_ = true;
+  const ConnectionStep::Next next = step_.poll(now_us, counters_.step_timeouts);
+  if (next == ConnectionStep::Next::kStartOver) {
+    restart(now_us);
+    return;
   }
-  if (!step_owed_) return;
+  if (next == ConnectionStep::Next::kWait) return;
   std::array<std::uint8_t, 8> m = blank(step_function(state_));
   if (state_ == State::kGetMemory) put32(m.data() + 2, pool_.pool_size);
   if (state_ == State::kLoadVersion || state_ == State::kStoreVersion)
     std::memcpy(m.data() + 1, pool_.label.data(), kVersionLabelBytes);
-  if (send(tx, sa, kPgnEcuToVt, vt_address_, m, now_us)) {
-    step_owed_ = false;
-    step_sent_us_ = now_us;
-  }
+  if (send(tx, sa, kPgnEcuToVt, vt_address_, m, now_us)) step_.sent(now_us);
 }
 
 bool VtClient::may_command(core::TimeUs now_us) const {

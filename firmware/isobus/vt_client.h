@@ -8,8 +8,9 @@
 //   Get Hardware (data mask size) -> Get Versions: our label stored? Load Version : upload
 //   (Object Pool Transfer 0x11 by TP / ETP, End of Object Pool 0x12, Store Version 0xD0)
 //   -> connected.
-// Each step waits for its response (kResponseTimeoutUs, kStepRetries tries, then the
-// connection starts over). A VT Status missing for vt_status_timeout_us starts over too.
+// Each step waits for its response (ConnectionStep, isobus/connection_steps.h: 2 s, 3 tries,
+// then the connection starts over); the pool goes by TransportUpload. A VT Status missing for
+// vt_status_timeout_us starts over too.
 //
 // Connected, the ECU keeps what it last sent of every changeable object (the pool's initial
 // values after a connect) and sends only what differs, at most max_outstanding commands
@@ -30,6 +31,7 @@
 #include "bus/can_port.h"
 #include "core/clock.h"
 #include "core/counter.h"
+#include "isobus/connection_steps.h"
 #include "j1939/transport.h"
 
 namespace fg::isobus {
@@ -158,7 +160,7 @@ class VtClient {
   struct Counters {
     core::Counter connects;          ///< connected (uploaded or loaded)
     core::Counter uploads;           ///< pools sent whole
-    core::Counter upload_failures;   ///< transfers aborted (sent again, kStepRetries times)
+    core::Counter upload_failures;   ///< transfers aborted (sent again, ConnectionStep::kTries)
     core::Counter versions_loaded;   ///< connected from the VT's stored version
     core::Counter versions_stored;
     core::Counter vt_losses;         ///< VT Status missing for vt_status_timeout_us, or the
@@ -176,9 +178,8 @@ class VtClient {
   };
 
   static constexpr int kMaxOutstanding = 8;
-  static constexpr core::TimeUs kResponseTimeoutUs = 2'000'000;
+  static constexpr core::TimeUs kResponseTimeoutUs = 2'000'000;  ///< a command's response
   static constexpr core::TimeUs kMaintenancePeriodUs = 1'000'000;
-  static constexpr int kStepRetries = 3;
 
   VtClient(const PoolFile& pool, const VtClientConfig& config);
 
@@ -247,11 +248,9 @@ class VtClient {
   std::uint16_t mask_px_ = 0;
   std::uint16_t faulty_object_ = 0xFFFF;
   core::TimeUs last_status_us_ = 0;
-  core::TimeUs step_sent_us_ = 0;
-  bool step_owed_ = false;  ///< the current step's request is still to be sent
-  int step_tries_ = 0;
+  ConnectionStep step_;
   bool stored_ = false;  ///< Get Versions listed our label
-  j1939::TxHandle upload_handle_{};
+  TransportUpload transfer_;  ///< the pool's (kUpload)
   core::TimeUs next_maintenance_us_ = 0;
   bool maintenance_init_ = true;
   bool master_sent_ = false;
