@@ -38,19 +38,6 @@ constexpr std::uint8_t kForeign = 0x55;
 constexpr std::uint8_t kEcu = 128;
 constexpr io::TileDatum kDatum{52.0, 10.0, 100.0};
 
-constexpr const char* kWithOrigin = R"(
-[pose]
-origin_latitude_deg = 52.0
-origin_longitude_deg = 10.0
-origin_height_m = 100.0
-[[grid.layers]]
-name = "processed"
-[[grid.layers]]
-name = "crop"
-[[global_map.layers]]
-layer = "crop"
-write = false
-)";
 constexpr const char* kNoOrigin = R"(
 [[grid.layers]]
 name = "processed"
@@ -60,6 +47,16 @@ name = "crop"
 layer = "crop"
 write = false
 )";
+/// kNoOrigin with the pose origin at kDatum, and `tables` (whole TOML tables) before the layers.
+std::string with_origin(const char* tables = "") {
+  const std::string origin = R"(
+[pose]
+origin_latitude_deg = 52.0
+origin_longitude_deg = 10.0
+origin_height_m = 100.0
+)";
+  return origin + tables + kNoOrigin;
+}
 
 std::uint32_t crc_of(const char* name) { return io::crc32(name, std::strlen(name)); }
 
@@ -129,7 +126,7 @@ struct Rig {
   std::vector<std::vector<std::uint8_t>> reports;
   std::uint64_t sender_bits = 0;  ///< worst-case bits of every frame the two nodes sent
 
-  explicit Rig(const char* toml = kWithOrigin, std::uint32_t max_tiles = 4096)
+  explicit Rig(const std::string& toml = with_origin(), std::uint32_t max_tiles = 4096)
       : rig(testing::DaemonRig<Port>::config_from(toml)) {
     const Config& config = testing::DaemonRig<Port>::config_from(toml);
     io::TileStore::Config tc;
@@ -309,7 +306,7 @@ TEST(PriorDelivery, NoDatumYetIsARefusal) {
 }
 
 TEST(PriorDelivery, AFullStoreRefusesNewTilesButReplacesHeldOnes) {
-  Rig r(kWithOrigin, 2);
+  Rig r(with_origin(), 2);
   const std::uint32_t crop = crc_of("crop");
   EXPECT_EQ(r.deliver(tile(0, 0, crop)).ack.result, 0);
   EXPECT_EQ(r.deliver(tile(1, 0, crop)).ack.result, 0);
@@ -389,24 +386,8 @@ TEST(PriorDelivery, ARunLengthTileIsStoredAsItsFileAndMalformedRunsAreCorrupt) {
   EXPECT_EQ(r.rig.daemon().counters().prior_tiles_run_length.value(), 3u);
 }
 
-constexpr const char* kPaced = R"(
-[pose]
-origin_latitude_deg = 52.0
-origin_longitude_deg = 10.0
-origin_height_m = 100.0
-[global_map]
-delivery_bus_percent = 10
-[[grid.layers]]
-name = "processed"
-[[grid.layers]]
-name = "crop"
-[[global_map.layers]]
-layer = "crop"
-write = false
-)";
-
 TEST(PriorDelivery, DeliveriesKeepToTheirShareOfTheBus) {
-  Rig r(kPaced);
+  Rig r(with_origin("[global_map]\ndelivery_bus_percent = 10\n"));
   const std::uint32_t crop = crc_of("crop");
   constexpr double kRateBps = 0.10 * 250'000;
   const core::TimeUs t0 = r.rig.clock.now_us();
