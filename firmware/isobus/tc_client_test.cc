@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/allocation_counter_test_support.h"
+#include "isobus/scripted_bus_test_support.h"
 #include "isobus/tc_test_support.h"
 #include "j1939/id.h"
 
@@ -27,7 +28,6 @@ using testing::kTcEcu;
 using testing::parse_ddop;
 using testing::ParsedDdop;
 using testing::TcPort;
-constexpr core::TimeUs kCycleUs = 10'000;
 constexpr std::uint8_t kTime = 0x4, kDistance = 0x5, kMinimum = 0x6, kMaximum = 0x7, kChange = 0x8,
                        kRequestValue = 0x2;
 
@@ -49,55 +49,25 @@ DdopConfig implement(int sections) {
 
 std::vector<std::uint8_t> bytes(const Ddop& d) { return {d.data(), d.data() + d.size()}; }
 
-struct Rig {
+struct Rig : testing::ScriptedBus<Rig, TcPort> {
+  static constexpr int kMaxCycles = 2000;
   Ddop ddop;
   TcClientConfig config;
   std::unique_ptr<TcClient> client;
-  j1939::TransportProtocol tp{kTcEcu};
-  TcPort in, out;
   FakeTc tc;
   TcView view;
-  core::TimeUs now = 1'000'000;
-  core::TimeUs next_status = 0;
   bool tc_on = true;
 
-  explicit Rig(int sections = 8, std::uint32_t budget_bps = 8'000) : ddop(implement(sections)) {
+  explicit Rig(int sections = 8, std::uint32_t budget_bps = 8'000)
+      : ScriptedBus(kTcEcu), ddop(implement(sections)) {
     config.budget_bps = budget_bps;
     client = std::make_unique<TcClient>(ddop, config);
     tc.ecu_in = &in;
   }
-  /// One 10 ms cycle: the TC's frames in, the client's poll, the TC hears the ECU.
+  /// One 10 ms cycle with a TC announcing itself every 2 s.
   void cycle() {
-    now += kCycleUs;
-    if (tc_on && now >= next_status) {
-      tc.status();
-      next_status = now + 2'000'000;
-    }
-    tc.tp.poll(now, tc.tp_out);
-    for (std::size_t i = 0; i < tc.tp_out.sent_count(); ++i) in.inject(tc.tp_out.sent(i));
-    tc.tp_out.clear_sent();
-    bus::CanFrame f;
-    while (in.receive(f)) {
-      const j1939::Id id = j1939::decode_id(f.id);
-      if (!tc_on) continue;
-      if (id.pgn == kPgnProcessData) client->on_frame(f, id.source, id.destination, now);
-      tp.on_frame(f, now, out);
-    }
-    while (const j1939::TransportMessage* m = tp.front_message()) {
-      client->on_message(*m, kTcEcu, now);
-      tp.pop_message();
-    }
-    client->poll(now, kTcEcu, view, out, tp);
-    tp.poll(now, out);
-    if (tc_on) tc.hear(out, now);
-    out.clear_sent();
-  }
-  bool run_until(TcClient::State s, int max_cycles = 2000) {
-    for (int k = 0; k < max_cycles && client->state() != s; ++k) cycle();
-    return client->state() == s;
-  }
-  void run(int cycles) {
-    for (int k = 0; k < cycles; ++k) cycle();
+    step(tc, tc_on, 2'000'000, kPgnProcessData,
+         [this] { client->poll(now, kTcEcu, view, out, tp); });
   }
 };
 
@@ -485,23 +455,14 @@ TEST(TcClient, AStepWithoutAnAnswerIsTriedAgainThenTheConnectionStartsOver) {
 TEST(TcClient, MalformedFramesAndASecondTcAreCounted) {
   Rig r;
   ASSERT_TRUE(r.run_until(TcClient::State::kConnected));
-  bus::CanFrame f;
-  j1939::Id id;
-  id.priority = 5;
-  id.pgn = kPgnProcessData;
-  id.source = kTc;
-  id.destination = kTcEcu;
-  f.id = j1939::encode_id(id);
+  bus::CanFrame f = testing::frame(kPgnProcessData, kTc, kTcEcu, {});
   f.len = 3;  // too short
   r.in.inject(f);
-  f.len = 8;
-  f.data = {0x0B, 0, 0, 0, 0, 0, 0, 0};  // reserved command
-  r.in.inject(f);
-  id.source = 0xF6;  // another TC
-  id.destination = j1939::kGlobalAddress;
-  f.id = j1939::encode_id(id);
-  f.data = {0xFE, 0xFF, 0xFF, 0xFF, 0, 0, 0, 0xFF};
-  r.in.inject(f);
+  constexpr std::uint8_t kReserved = 0x0B;  // a command ISO 11783-10 does not define
+  r.in.inject(testing::frame(kPgnProcessData, kTc, kTcEcu, {kReserved, 0, 0, 0, 0, 0, 0, 0}));
+  constexpr std::uint8_t kOtherTc = 0xF6;
+  r.in.inject(testing::frame(kPgnProcessData, kOtherTc, j1939::kGlobalAddress,
+                             {0xFE, 0xFF, 0xFF, 0xFF, 0, 0, 0, 0xFF}));
   r.run(3);
   EXPECT_EQ(r.client->counters().malformed.value(), 2u);
   EXPECT_EQ(r.client->counters().foreign_tc.value(), 1u);
@@ -524,16 +485,10 @@ TEST(TcClient, ConnectedItAllocatesNothing) {
     r.view.total_area_m2 = static_cast<std::uint32_t>(k);
     r.view.sections[1] = static_cast<std::uint8_t>(k % 2);
     r.view.distance_mm += 100;
-    bus::CanFrame f;
-    j1939::Id id;
-    id.priority = 5;
-    id.pgn = kPgnProcessData;
-    id.source = kTc;
-    id.destination = kTcEcu;
-    f.id = j1939::encode_id(id);
-    f.len = 8;
-    f.data = {0x02, 0x00, 0x74, 0x00, 0, 0, 0, 0};  // Request Value every cycle
-    r.now += kCycleUs;
+    // Request Value every cycle.
+    const bus::CanFrame f =
+        testing::frame(kPgnProcessData, kTc, kTcEcu, {0x02, 0x00, 0x74, 0x00, 0, 0, 0, 0});
+    r.now += Rig::kCycleUs;
     r.client->on_frame(f, kTc, kTcEcu, r.now);
     r.client->poll(r.now, kTcEcu, r.view, r.out, r.tp);
     r.out.clear_sent();

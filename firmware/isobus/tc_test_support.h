@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "bus/fake_can_port.h"
+#include "isobus/scripted_bus_test_support.h"
 #include "isobus/tc_client.h"
 #include "isobus/vt_client.h"
 #include "j1939/id.h"
@@ -268,17 +269,7 @@ struct FakeTc {
   std::vector<Pdack> pdacks;
 
   void send(const std::array<std::uint8_t, 8>& d, std::uint8_t to = 0) {
-    bus::CanFrame f;
-    j1939::Id id;
-    id.priority = 5;
-    id.pgn = kPgnProcessData;
-    id.source = kTc;
-    id.destination = to == 0 ? ecu : to;
-    f.id = j1939::encode_id(id);
-    f.extended = true;
-    f.len = 8;
-    std::memcpy(f.data.data(), d.data(), 8);
-    ecu_in->inject(f);
+    ecu_in->inject(frame(kPgnProcessData, kTc, to == 0 ? ecu : to, d));
   }
   static std::array<std::uint8_t, 8> blank(std::uint8_t b0) {
     std::array<std::uint8_t, 8> d;

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/allocation_counter_test_support.h"
+#include "isobus/scripted_bus_test_support.h"
 #include "isobus/vt_test_support.h"
 #include "j1939/id.h"
 
@@ -28,24 +29,20 @@ using testing::kEcu;
 using testing::kVt;
 using testing::Picture;
 using testing::pool_file;
-constexpr core::TimeUs kCycleUs = 10'000;
 
-struct Rig {
+struct Rig : testing::ScriptedBus<Rig, Port> {
+  static constexpr int kMaxCycles = 1000;
   std::vector<std::uint8_t> file;
   PoolFile pool;
   VtClientConfig config;
   std::unique_ptr<VtClient> client;
-  j1939::TransportProtocol tp{kEcu};
-  Port in, out;
   FakeVt vt;
   VtView view;
   Picture picture;
-  core::TimeUs now = 1'000'000;
-  core::TimeUs next_status = 0;
   bool vt_on = true;
 
   explicit Rig(std::size_t pool_bytes = 3000, std::uint32_t budget_bps = 25'000)
-      : file(pool_file(pool_bytes)) {
+      : ScriptedBus(kEcu), file(pool_file(pool_bytes)) {
     EXPECT_EQ(parse_pool_file(file.data(), file.size(), pool), PoolFileError::kOk);
     config.budget_bps = budget_bps;
     client = std::make_unique<VtClient>(pool, config);
@@ -54,37 +51,10 @@ struct Rig {
     view.sections.fill(Fill::kSectionOff);
     view.hints.fill(Fill::kHintNotAvailable);
   }
-  /// One 10 ms cycle: the VT's frames in, the client's poll, the VT hears the ECU.
+  /// One 10 ms cycle with a VT announcing itself every second.
   void cycle() {
-    now += kCycleUs;
-    if (vt_on && now >= next_status) {
-      vt.status();
-      next_status = now + 1'000'000;
-    }
-    vt.tp.poll(now, vt.tp_out);
-    for (std::size_t i = 0; i < vt.tp_out.sent_count(); ++i) in.inject(vt.tp_out.sent(i));
-    vt.tp_out.clear_sent();
-    bus::CanFrame f;
-    while (in.receive(f)) {
-      const j1939::Id id = j1939::decode_id(f.id);
-      if (id.pgn == kPgnVtToEcu) client->on_frame(f, id.source, id.destination, now);
-      tp.on_frame(f, now, out);
-    }
-    while (const j1939::TransportMessage* m = tp.front_message()) {
-      client->on_message(*m, kEcu, now);
-      tp.pop_message();
-    }
-    client->poll(now, kEcu, view, picture, out, tp);
-    tp.poll(now, out);
-    if (vt_on) vt.hear(out, now);
-    out.clear_sent();
-  }
-  bool run_until(VtClient::State s, int max_cycles = 1000) {
-    for (int k = 0; k < max_cycles && client->state() != s; ++k) cycle();
-    return client->state() == s;
-  }
-  void run(int cycles) {
-    for (int k = 0; k < cycles; ++k) cycle();
+    step(vt, vt_on, 1'000'000, kPgnVtToEcu,
+         [this] { client->poll(now, kEcu, view, picture, out, tp); });
   }
 };
 
@@ -310,23 +280,13 @@ TEST(VtClient, AStepWithoutAnAnswerIsTriedAgainThenTheConnectionStartsOver) {
 TEST(VtClient, ASecondVtAndForeignFramesAreIgnored) {
   Rig r;
   ASSERT_TRUE(r.run_until(VtClient::State::kConnected));
-  bus::CanFrame f;
-  j1939::Id id;
-  id.priority = 5;
-  id.pgn = kPgnVtToEcu;
-  id.source = 0x27;  // another VT
-  id.destination = j1939::kGlobalAddress;
-  f.id = j1939::encode_id(id);
-  f.len = 8;
-  f.data = {0xFE, 0x27, 0, 0, 0, 0, 0, 0};
-  r.in.inject(f);
-  id.destination = kEcu;
-  f.id = j1939::encode_id(id);
-  f.data = {0x00, 0, 0xB8, 0x0B, 0xE8, 0x03, 1, 0xFF};  // its "New field" release
-  r.in.inject(f);
+  constexpr std::uint8_t kOtherVt = 0x27;
+  r.in.inject(testing::frame(kPgnVtToEcu, kOtherVt, j1939::kGlobalAddress,
+                             {0xFE, kOtherVt, 0, 0, 0, 0, 0, 0}));
+  const std::array<std::uint8_t, 8> release{0x00, 0, 0xB8, 0x0B, 0xE8, 0x03, 1, 0xFF};
+  r.in.inject(testing::frame(kPgnVtToEcu, kOtherVt, kEcu, release));  // its "New field" release
+  bus::CanFrame f = testing::frame(kPgnVtToEcu, kVt, kEcu, release);
   f.len = 3;  // too short
-  id.source = kVt;
-  f.id = j1939::encode_id(id);
   r.in.inject(f);
   r.run(5);
   EXPECT_EQ(r.client->counters().foreign_vt.value(), 1u);
@@ -354,7 +314,7 @@ TEST(VtClient, ConnectedItAllocatesNothing) {
   for (int k = 0; k < 300; ++k) {
     r.view.numbers[VtView::kSpeedMmS] = static_cast<std::uint32_t>(k);
     r.picture.checker = (k / 50) % 2 == 1;
-    r.now += kCycleUs;
+    r.now += Rig::kCycleUs;
     r.client->poll(r.now, kEcu, r.view, r.picture, r.out, r.tp);
     r.out.clear_sent();
   }

@@ -16,6 +16,7 @@
 
 #include "bus/fake_can_port.h"
 #include "io/crc32.h"
+#include "isobus/scripted_bus_test_support.h"
 #include "isobus/vt_client.h"
 #include "j1939/id.h"
 #include "j1939/transport.h"
@@ -79,16 +80,7 @@ struct FakeVt {
 
   void reply(const std::array<std::uint8_t, 8>& d) { reply_to(d, ecu); }
   void reply_to(const std::array<std::uint8_t, 8>& d, std::uint8_t to) {
-    bus::CanFrame f;
-    j1939::Id id;
-    id.priority = 5;
-    id.pgn = kPgnVtToEcu;
-    id.source = kVt;
-    id.destination = to;
-    f.id = j1939::encode_id(id);
-    f.len = 8;
-    std::memcpy(f.data.data(), d.data(), 8);
-    ecu_in->inject(f);
+    ecu_in->inject(frame(kPgnVtToEcu, kVt, to, d));
   }
   void status() { reply_to({0xFE, ecu, 0xE8, 0x03, 0xD0, 0x07, 0, 0}, j1939::kGlobalAddress); }
 
