@@ -4,7 +4,7 @@
 // a pool drives one TP / ETP transfer to its outcome. What a step sends and which response
 // advances it stay in the client (docs/isobus-vt.md, docs/isobus-tc.md).
 //
-// Fixed memory, no allocation; every call is constant time (the transport's send() copies).
+// Fixed memory, no allocation; constant time, but for the transport's send() copying the pool.
 #pragma once
 
 #include <cstddef>
