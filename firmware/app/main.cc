@@ -632,13 +632,13 @@ void print_summary(const fg::app::Daemon& daemon, const fg::app::CycleStats& sta
     std::snprintf(line, sizeof line,
                   "fieldgridd: vt: %s, VT 0x%02X version %u; connects %u (uploads %u, loaded %u, "
                   "stored %u), losses %u, step timeouts %u, commands %u, responses %u, errors "
-                  "%u, timeouts %u, soft keys %u, refusals %u\n",
+                  "%u, timeouts %u, soft keys %u, other VT messages answered %u, refusals %u\n",
                   fg::isobus::describe(c.state()), static_cast<unsigned>(c.vt_address()),
                   static_cast<unsigned>(c.vt_version()), v.connects.value(), v.uploads.value(),
                   v.versions_loaded.value(), v.versions_stored.value(), v.vt_losses.value(),
                   v.step_timeouts.value(), v.commands_sent.value(), v.responses.value(),
                   v.command_errors.value(), v.response_timeouts.value(), v.soft_keys.value(),
-                  v.refusals.value());
+                  v.vt_initiated.value(), v.refusals.value());
     event(line);
   }
   if (const fg::app::TcDisplay* tc = daemon.tc()) {

@@ -11,6 +11,10 @@ namespace {
 
 // ISO 11783-6 function codes (byte 0 of 0xE600 / 0xE700).
 constexpr std::uint8_t kSoftKeyActivation = 0x00;
+constexpr std::uint8_t kButtonActivation = 0x01;
+constexpr std::uint8_t kPointingEvent = 0x02;
+constexpr std::uint8_t kVtChangeActiveMask = 0x06;
+constexpr std::uint8_t kVtUserLayoutHideShow = 0x09;
 constexpr std::uint8_t kObjectPoolTransfer = 0x11;
 constexpr std::uint8_t kEndOfObjectPool = 0x12;
 constexpr std::uint8_t kChangeNumericValue = 0xA8;
@@ -197,9 +201,28 @@ void VtClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
     return;
   }
   if (source != vt_address_ || destination == j1939::kGlobalAddress) return;
-  if (d[0] == kSoftKeyActivation) {
-    on_soft_key(d);
-    return;
+  switch (d[0]) {  // what the VT initiates: answered in any state (ISO 11783-6 annex F)
+    case kSoftKeyActivation: on_soft_key(d); return;
+    case kButtonActivation:
+    case kPointingEvent:
+    case kVtUserLayoutHideShow:
+      // The response is the message itself (for VT 6, its transaction number too). The pool has
+      // no buttons and no input objects; a VT may still send them, and is answered.
+      counters_.vt_initiated.inc();
+      queue_echo(d);
+      return;
+    case kVtChangeActiveMask: {
+      // The VT changed the mask itself (an error in ours, bits in byte 3): acknowledged, and the
+      // next poll sends the mask the ECU wants again, within the budget.
+      counters_.vt_initiated.inc();
+      std::array<std::uint8_t, 8> r = blank(kVtChangeActiveMask);
+      r[1] = d[1];
+      r[2] = d[2];
+      queue_echo(r.data());
+      mask_shown_ = u16(d + 1);
+      return;
+    }
+    default: break;
   }
   if (state_ == State::kConnected) {
     on_response(d, now_us);
@@ -527,14 +550,18 @@ void VtClient::on_response(const std::uint8_t* d, core::TimeUs) {
   }
 }
 
-void VtClient::on_soft_key(const std::uint8_t* d) {
-  // ISO 11783-6: the working set echoes each soft key activation.
+void VtClient::queue_echo(const std::uint8_t* d) {
   if (echo_count_ < echoes_.size()) {
     std::memcpy(echoes_[(echo_head_ + echo_count_) % echoes_.size()].data(), d, 8);
     ++echo_count_;
   } else {
     counters_.echoes_dropped.inc();
   }
+}
+
+void VtClient::on_soft_key(const std::uint8_t* d) {
+  // ISO 11783-6: the working set echoes each soft key activation.
+  queue_echo(d);
   counters_.soft_keys.inc();
   const std::uint8_t code = d[1];  // 0 released, 1 pressed, 2 held, 3 aborted
   const std::uint16_t key = u16(d + 2);

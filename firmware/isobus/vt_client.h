@@ -173,7 +173,8 @@ class VtClient {
     core::Counter malformed;         ///< VT-to-ECU frames too short or of an unknown function
     core::Counter foreign_vt;        ///< VT Status from a second VT (ignored)
     core::Counter soft_keys;         ///< soft key activations answered
-    core::Counter echoes_dropped;    ///< activations beyond the echo queue (4 a cycle)
+    core::Counter vt_initiated;      ///< button, pointing, layout and VT mask changes answered
+    core::Counter echoes_dropped;    ///< answers beyond the echo queue (4 a cycle)
     core::Counter refusals;          ///< kRefused entered
   };
 
@@ -236,6 +237,8 @@ class VtClient {
                    core::TimeUs now_us);
   void on_response(const std::uint8_t* d, core::TimeUs now_us);
   void on_soft_key(const std::uint8_t* d);
+  /// Queues an 8-byte answer to a VT-initiated message (sent before anything else).
+  void queue_echo(const std::uint8_t* d);
   void reset_shadows();
 
   PoolFile pool_;

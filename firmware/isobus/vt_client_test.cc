@@ -205,6 +205,32 @@ TEST(VtClient, TheNewFieldSoftKeyIsTakenOnItsReleaseAndEchoed) {
   EXPECT_EQ(r.vt.echoes[1][2], 0xB8);
 }
 
+TEST(VtClient, WhatTheVtInitiatesIsAnsweredAndAMaskTheVtChangedIsSetAgain) {
+  Rig r;
+  ASSERT_TRUE(r.run_until(VtClient::State::kConnected));
+  const std::array<std::uint8_t, 8> button{0x01, 1, 0x10, 0x27, 0xE8, 0x03, 0xFF, 0xFF};
+  const std::array<std::uint8_t, 8> pointing{0x02, 0x40, 0x01, 0x20, 0x00, 1, 0xFF, 0xFF};
+  const std::array<std::uint8_t, 8> layout{0x09, 0xE8, 0x03, 1, 0xFF, 0xFF, 0xFF, 0xFF};
+  for (const auto& m : {button, pointing, layout}) r.vt.reply(m);
+  r.run(2);
+  ASSERT_EQ(r.vt.echoes.size(), 3u);
+  EXPECT_EQ(r.vt.echoes[0], button) << "the response is the message itself";
+  EXPECT_EQ(r.vt.echoes[1], pointing);
+  EXPECT_EQ(r.vt.echoes[2], layout);
+  // The VT shows another mask itself (an error in ours: byte 3 bit 3): acknowledged, and the
+  // ECU's own mask is set again.
+  const std::size_t masks_before = r.vt.masks.size();
+  r.vt.reply({0x06, 0xE9, 0x03, 0x08, 0xFF, 0xFF, 0xFF, 0xFF});
+  r.run(3);
+  ASSERT_EQ(r.vt.echoes.size(), 4u);
+  EXPECT_EQ(r.vt.echoes[3], (std::array<std::uint8_t, 8>{0x06, 0xE9, 0x03, 0xFF, 0xFF, 0xFF,
+                                                         0xFF, 0xFF}));
+  ASSERT_EQ(r.vt.masks.size(), masks_before + 1);
+  EXPECT_EQ(r.vt.masks.back(), 1000) << "the main mask again";
+  EXPECT_EQ(r.client->counters().vt_initiated.value(), 4u);
+  EXPECT_EQ(r.client->counters().malformed.value(), 0u);
+}
+
 TEST(VtClient, ALostVtIsFoundAgainAndShownTheViewAgain) {
   Rig r;
   ASSERT_TRUE(r.run_until(VtClient::State::kConnected));

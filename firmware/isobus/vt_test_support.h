@@ -144,7 +144,11 @@ struct FakeVt {
         r[1] = r[2] = 0xFF; r[3] = d[1]; r[4] = d[2]; r[5] = 0;
         break;
       }
-      case 0x00: {  // the soft key echo
+      case 0x00:  // the answers to what the VT initiated: soft key, button, pointing event,
+      case 0x01:  // VT Change Active Mask, user-layout hide / show
+      case 0x02:
+      case 0x06:
+      case 0x09: {
         std::array<std::uint8_t, 8> e;
         std::memcpy(e.data(), d, 8);
         echoes.push_back(e);
