@@ -9,7 +9,9 @@
 #  3b gateway with the oldest dependency versions it supports (tools/test-gateway-oldest.sh)
 #   4 HIL on the host: real daemon + Python peers over udp_multicast in a private
 #     network namespace the test run creates for itself (pytest); hil_tests/isobus against
-#     AgIsoStack++'s VT / TC servers (tools/build-isobus-peer.sh, built in the background)
+#     AgIsoStack++'s VT / TC servers (tools/build-isobus-peer.sh, built in the background).
+#     Two pytest processes, each with its own namespace: one half (HIL_A) runs beside the
+#     other and beside 4b, and is collected after 4b
 #  4b fault injection: hil_tests/faults, the same bus: foreign floods, dropouts, late GNSS, wheel
 #     slip; state-dir removal, journal and datum damage, kill -9 in snapshots, a full disk
 #   5 HIL soak: ten minutes of tile traffic (pytest -m soak), started right after the release
@@ -54,12 +56,32 @@ gateway() {
   "$PY/ruff" check hil_tests tools &&
     (cd gateway && "$PY/ruff" check . && "$PY/mypy" && HYPOTHESIS_PROFILE=ci "$PY/pytest" -q tests)
 }
+# The HIL tests mostly wait on the bus (87 % of the CPU idle), so they run as two pytest
+# processes, each in its own private network namespace (its own bus): HIL_A from the start of
+# the hil tier in the background, collected after the fault injection (which runs beside it),
+# the rest in the foreground. HIL_A is about half the time (481 of 1000 s, with the faults).
+HIL_A=(hil_tests/test_summaries.py hil_tests/test_ultrasonic_filter.py
+       hil_tests/test_record_replay.py hil_tests/test_foundation.py hil_tests/test_prior_maps.py
+       hil_tests/isobus)
+HIL_A_LOG="$ROOT/build/hil-a.log"
 hil() {  # hil_tests/kernel runs in tier 7, hil_tests/faults in 4b; every other test must run
   # hil_tests/isobus needs the AgIsoStack++ peers (built in the background; quick when done)
   background_wait isobus-peer "$PEER_LOG"
   bash tools/build-isobus-peer.sh || return 1
-  "$PY/pytest" -q hil_tests --build-dir build/host --ignore hil_tests/kernel \
-    --ignore hil_tests/faults --no-skips
+  "$PY/pytest" -q "${HIL_A[@]}" --build-dir build/host --no-skips \
+    --basetemp build/hil-a.tmp >"$HIL_A_LOG" 2>&1 &
+  HIL_A_PID=$!
+  local others=(--ignore hil_tests/kernel --ignore hil_tests/faults) f
+  for f in "${HIL_A[@]}"; do others+=(--ignore "$f"); done
+  "$PY/pytest" -q hil_tests "${others[@]}" --build-dir build/host --no-skips \
+    --basetemp build/hil-b.tmp
+}
+hil_a_wait() {
+  [[ -n "${HIL_A_PID:-}" ]] || return 1  # the hil tier failed before it started
+  local rc=0
+  wait "$HIL_A_PID" || rc=$?
+  if ((rc)); then cat "$HIL_A_LOG"; else tail -3 "$HIL_A_LOG"; fi
+  return $rc
 }
 faults() {  # as root (CI): the full-disk tests mount a small tmpfs in a private namespace
   "$PY/pytest" -q hil_tests/faults --build-dir build/host --no-skips
@@ -153,6 +175,7 @@ tier "gateway" gateway
 tier "gateway (oldest supported dependencies)" bash tools/test-gateway-oldest.sh
 tier "hil (udp_multicast, private netns)" hil
 tier "fault injection (bus and storage faults, private netns)" faults
+tier "hil, half A (HIL_A: beside the hil tier and the fault injection)" hil_a_wait
 tier "fuzz (libFuzzer, 30 s a target)" fuzz_tier
 if [[ -n "$SOAK_PID" ]]; then
   tier "hil soak (10 min of tile traffic)" soak_wait
