@@ -183,6 +183,33 @@ def test_truncated_object_is_named() -> None:
         vo.decode_pool(pool[:-1])
 
 
+@pytest.mark.parametrize(("obj", "length", "attribute"), [
+    (vo.DataMask(id=5, children=(vo.Child(8),)), 5, "soft key mask"),
+    (vo.DataMask(id=5, children=(vo.Child(8),)), 7, "the number of macros"),
+    (vo.DataMask(id=5, children=(vo.Child(8),)), 10, "children"),
+    (vo.OutputString(id=5, value="Area"), 15, "value"),
+    (vo.OutputString(id=5, value="Area", macros=(vo.MacroRef(1, 300),)), 21, "macros"),
+    (vo.OutputPolygon(id=5), 14, "points"),
+    (vo.OutputNumber(id=5), 22, "scale"),
+])
+def test_truncation_names_the_attribute(obj: vo.VtObject, length: int, attribute: str) -> None:
+    with pytest.raises(vo.VtPoolError, match=rf"object 5 \({obj.NAME}\) at byte 0: truncated "
+                       rf"in {attribute} \(needs \d+ bytes, the pool has {length} left\)"):
+        vo.decode_object(obj.encode()[:length])
+
+
+@pytest.mark.parametrize(("obj", "what"), [
+    (vo.Key(id=5, children=(vo.Child(8),) * 256), "256 children"),
+    (vo.SoftKeyMask(id=5, keys=(8,) * 300), "300 keys"),
+    (vo.OutputPolygon(id=5, points=((0, 0),) * 256), "256 points"),
+    (vo.WorkingSet(id=5, languages=("en",) * 256), "256 language codes"),
+    (vo.LineAttributes(id=5, macros=(vo.MacroRef(1, 2),) * 256), "256 macros"),
+])
+def test_a_list_too_long_for_its_count_is_named(obj: vo.VtObject, what: str) -> None:
+    with pytest.raises(vo.VtPoolError, match=rf"object 5 \({obj.NAME}\): {what}, at most 255"):
+        obj.encode()
+
+
 def test_unknown_type_is_named() -> None:
     pool, objects = _default()
     start = _offset_of(pool, objects, vp.SECTION_RECT + 3)

@@ -8,17 +8,23 @@ truncated object, an attribute value the standard does not define, a duplicate I
 Working Set, and a reference (child, variable, attribute object, soft key mask, macro) to an
 object that is not in the pool or not of a type allowed there.
 
+Each type's attributes are its dataclass fields, declared in Annex B order with their binary
+form (:func:`_value`, :func:`_ref`, :func:`_text`, :func:`_items`): one encoder
+(:meth:`VtObject.encode`), one decoder (:func:`decode_object`) and one reference walk
+(:meth:`VtObject.references`) read that table for every type.
+
 The byte layouts were checked against AgIsoStack++'s parser (the VT server the tests use as
 an independent peer); docs/isobus-vt.md says what it accepts differently.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from fieldgrid.errors import FieldgridError
 
@@ -72,16 +78,15 @@ STRING_VARIABLE = 22
 FONT_ATTRIBUTES = 23
 LINE_ATTRIBUTES = 24
 FILL_ATTRIBUTES = 25
+PICTURE_GRAPHIC = 20  # not decoded: a fill pattern can never resolve in a pool of these types
 OBJECT_POINTER = 27
 MACRO = 28  # not decoded: a macro reference can never resolve in a pool of these types
 
 _GRAPHICS = frozenset({OUTPUT_STRING, OUTPUT_NUMBER, OUTPUT_LINE, OUTPUT_RECTANGLE,
                        OUTPUT_POLYGON, OBJECT_POINTER})
 """Output objects of this module, allowed as children of every parent here."""
-_WS_CHILDREN = _GRAPHICS | {CONTAINER}
-_MASK_CHILDREN = _GRAPHICS | {CONTAINER}
-_CONTAINER_CHILDREN = _GRAPHICS | {CONTAINER}
-_KEY_CHILDREN = _GRAPHICS | {CONTAINER}
+_CHILDREN = _GRAPHICS | {CONTAINER}
+"""What a Working Set, mask, Container or Key may have as children."""
 _SOFT_KEY_CHILDREN = frozenset({KEY, OBJECT_POINTER})
 
 _EXTENDED_MACRO = 0xFF
@@ -90,7 +95,7 @@ _MAX_FONT_SIZE = 14  # 128 x 192
 
 
 class _Reader:
-    """Reads one object's attributes; running out of bytes names the object."""
+    """Reads one object's attributes; running out of bytes names the object and attribute."""
 
     def __init__(self, data: bytes, offset: int, object_id: int, name: str) -> None:
         self.data = data
@@ -98,71 +103,135 @@ class _Reader:
         self.start = offset
         self.object_id = object_id
         self.name = name
+        self.attribute = ""  # what is being read, for the truncation message
 
     def take(self, n: int) -> bytes:
         if self.pos + n > len(self.data):
             raise VtPoolError(
                 f"object {self.object_id} ({self.name}) at byte {self.start - 3}: truncated "
-                f"(needs {self.pos + n - self.start + 3} bytes, the pool has "
-                f"{len(self.data) - self.start + 3} left)", self.object_id)
+                f"in {self.attribute} (needs {self.pos + n - self.start + 3} bytes, the pool "
+                f"has {len(self.data) - self.start + 3} left)", self.object_id)
         chunk = self.data[self.pos:self.pos + n]
         self.pos += n
         return chunk
 
-    def unpack(self, fmt: str) -> tuple[int, ...]:
-        values: tuple[int, ...] = struct.unpack("<" + fmt, self.take(struct.calcsize("<" + fmt)))
-        return values
-
-    def u8(self) -> int:
-        return self.take(1)[0]
-
-    def u16(self) -> int:
-        return self.unpack("H")[0]
-
-    def u32(self) -> int:
-        return self.unpack("I")[0]
-
-    def i32(self) -> int:
-        return self.unpack("i")[0]
-
-    def f32(self) -> float:
-        value: float = struct.unpack("<f", self.take(4))[0]
-        return value
-
-    def children(self, count: int) -> tuple[Child, ...]:
-        return tuple(Child(*self.unpack("Hhh")) for _ in range(count))
-
-    def ids(self, count: int) -> tuple[int, ...]:
-        return tuple(self.u16() for _ in range(count))
-
-    def macros(self, count: int) -> tuple[MacroRef, ...]:
-        refs = []
-        for _ in range(count):
-            first = self.u8()
-            if first == _EXTENDED_MACRO:
-                low, event, high = self.unpack("BBB")
-                refs.append(MacroRef(event, low | high << 8))
-            else:
-                refs.append(MacroRef(first, self.u8()))
-        return tuple(refs)
-
-    def text(self, length: int) -> str:
-        return self.take(length).decode("latin-1")
+    def unpack(self, fmt: str) -> Any:
+        """One value of struct format ``fmt``, or a tuple when ``fmt`` has several."""
+        values = struct.unpack("<" + fmt, self.take(struct.calcsize("<" + fmt)))
+        return values[0] if len(values) == 1 else values
 
 
-def _children(children: Iterable[Child]) -> bytes:
-    return b"".join(struct.pack("<Hhh", c.id, c.x, c.y) for c in children)
+def _encode_macro(m: MacroRef) -> bytes:
+    if m.macro_id <= 0xFF:
+        return struct.pack("<BB", m.event, m.macro_id)
+    return struct.pack("<BBBB", _EXTENDED_MACRO, m.macro_id & 0xFF, m.event, m.macro_id >> 8)
 
 
-def _macros(macros: Iterable[MacroRef]) -> bytes:
-    out = bytearray()
-    for m in macros:
-        if m.macro_id <= 0xFF:
-            out += struct.pack("<BB", m.event, m.macro_id)
+def _decode_macro(r: _Reader) -> MacroRef:
+    first = r.unpack("B")
+    if first == _EXTENDED_MACRO:
+        low, event, high = r.unpack("BBB")
+        return MacroRef(event, low | high << 8)
+    return MacroRef(first, r.unpack("B"))
+
+
+@dataclass(frozen=True)
+class _List:
+    """A list attribute's items: how one is encoded and read, and what it refers to."""
+
+    what: str  # the items, plural, for messages
+    encode: Callable[[Any], bytes]
+    decode: Callable[[_Reader], Any]
+    ref: str = ""  # an item as a reference, for messages (the field's types say which)
+    ref_id: Callable[[Any], int] = int
+
+
+_CHILD_LIST = _List("children", lambda c: struct.pack("<Hhh", c.id, c.x, c.y),
+                    lambda r: Child(*r.unpack("Hhh")), "child", lambda c: int(c.id))
+_KEY_LIST = _List("keys", lambda k: struct.pack("<H", k), lambda r: r.unpack("H"), "key")
+_POINT_LIST = _List("points", lambda p: struct.pack("<HH", *p), lambda r: r.unpack("HH"))
+_LANGUAGE_LIST = _List("language codes", lambda code: code.encode("ascii"),
+                       lambda r: r.take(2).decode("latin-1"))
+_MACRO_LIST = _List("macros", _encode_macro, _decode_macro, "macro",
+                    lambda m: int(m.macro_id))
+_TEXT = "text"  # a latin-1 string after its 2-byte length
+
+
+@dataclass(frozen=True)
+class _Attr:
+    """One attribute's binary form: a struct format, ``_TEXT``, or the items of a list.
+
+    ``refers``: the object types a reference (the value, or each item) may name.
+    """
+
+    fmt: str
+    items: _List | None = None
+    refers: frozenset[int] = frozenset()
+    null_ok: bool = True  # a reference may be NULL
+    label: str = ""  # in messages, when not the field's name
+
+    def what(self, name: str) -> str:
+        return self.label or name.replace("_", " ")
+
+
+_META = "vt"  # the dataclass field metadata key of an _Attr
+
+
+def _value(fmt: str, default: float = 0) -> Any:
+    """A field for one number of struct format ``fmt``."""
+    return field(default=default, metadata={_META: _Attr(fmt)})
+
+
+def _ref(types: Iterable[int], *, null_ok: bool = True, label: str = "") -> Any:
+    """A field for a 2-byte object ID, NULL by default."""
+    return field(default=NULL_ID, metadata={
+        _META: _Attr("H", refers=frozenset(types), null_ok=null_ok, label=label)})
+
+
+def _text() -> Any:
+    return field(default="", metadata={_META: _Attr(_TEXT)})
+
+
+def _items(kind: _List, types: Iterable[int] = (), default: tuple[Any, ...] = ()) -> Any:
+    return field(default=default, metadata={_META: _Attr("", kind, frozenset(types))})
+
+
+def _macros() -> Any:
+    return _items(_MACRO_LIST, {MACRO})
+
+
+@dataclass(frozen=True)
+class _Lists:
+    """List attributes that follow each other, laid out as Annex B does.
+
+    Their counts (a byte each) come first, then the items of each in turn.
+    """
+
+    members: tuple[tuple[str, _List], ...]
+
+
+def _attributes(cls: type[VtObject]) -> tuple[tuple[str, _Attr], ...]:
+    """``cls``'s attributes in Annex B order (the ID, before the type, is not one)."""
+    return tuple((f.name, f.metadata[_META]) for f in dataclasses.fields(cls)
+                 if _META in f.metadata)
+
+
+def _layout(cls: type[VtObject]) -> tuple[tuple[str, _Attr] | _Lists, ...]:
+    """``cls``'s attributes as encoded: one by one, each run of lists as one :class:`_Lists`."""
+    steps: list[tuple[str, _Attr] | _Lists] = []
+    for name, attr in _attributes(cls):
+        if attr.items is None:
+            steps.append((name, attr))
+        elif steps and isinstance(steps[-1], _Lists):
+            steps[-1] = _Lists((*steps[-1].members, (name, attr.items)))
         else:
-            out += struct.pack("<BBBB", _EXTENDED_MACRO, m.macro_id & 0xFF, m.event,
-                               m.macro_id >> 8)
-    return bytes(out)
+            steps.append(_Lists(((name, attr.items),)))
+    return tuple(steps)
+
+
+def _boolean(value: int, what: str) -> Iterator[str]:
+    if value not in (0, 1):
+        yield f"{what} {value} is neither 0 nor 1"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -175,22 +244,69 @@ class VtObject:
 
     def body(self) -> bytes:
         """The attributes after ID and type."""
-        raise NotImplementedError
+        out = bytearray()
+        for step in _layout(type(self)):
+            if isinstance(step, _Lists):
+                lists = [(kind, getattr(self, name)) for name, kind in step.members]
+                out += struct.pack(f"<{len(lists)}B", *(len(items) for _, items in lists))
+                for kind, items in lists:
+                    out += b"".join(map(kind.encode, items))
+                continue
+            name, attr = step
+            if attr.fmt == _TEXT:
+                text = getattr(self, name).encode("latin-1")
+                out += struct.pack("<H", len(text)) + text
+            else:
+                out += struct.pack("<" + attr.fmt, getattr(self, name))
+        return bytes(out)
 
     @classmethod
     def decode_body(cls, r: _Reader) -> VtObject:
         """The object whose attributes ``r`` reads (ID and type already read)."""
-        raise NotImplementedError
+        values: dict[str, Any] = {}
+        for step in _layout(cls):
+            if isinstance(step, _Lists):
+                counts = []
+                for name, _ in step.members:
+                    r.attribute = f"the number of {name.replace('_', ' ')}"
+                    counts.append(r.unpack("B"))
+                for (name, kind), count in zip(step.members, counts, strict=True):
+                    r.attribute = name.replace("_", " ")
+                    values[name] = tuple(kind.decode(r) for _ in range(count))
+                continue
+            name, attr = step
+            r.attribute = attr.what(name)
+            if attr.fmt == _TEXT:
+                values[name] = r.take(r.unpack("H")).decode("latin-1")
+            else:
+                values[name] = r.unpack(attr.fmt)
+        return cls(id=r.object_id, **values)
 
     def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
         """(what, object ID, the types allowed there) for every object this one refers to.
 
-        NULL attribute references are left out (allowed); children are never NULL.
+        NULL attribute references are left out where NULL is allowed; children never are.
         """
-        yield from ()
+        for name, attr in _attributes(type(self)):
+            value = getattr(self, name)
+            if not attr.refers:
+                continue
+            if attr.items is not None:
+                for item in value:
+                    yield attr.items.ref, attr.items.ref_id(item), attr.refers
+            elif value != NULL_ID or not attr.null_ok:
+                yield attr.what(name), value, attr.refers
 
     def problems(self) -> Iterator[str]:
-        """Attribute values the standard does not define."""
+        """Attribute values the standard does not define, then lists too long to count."""
+        yield from self.value_problems()
+        for name, attr in _attributes(type(self)):
+            items = getattr(self, name)
+            if attr.items is not None and len(items) > 0xFF:
+                yield f"{len(items)} {attr.items.what}, at most 255"
+
+    def value_problems(self) -> Iterator[str]:
+        """The type's own checks of its attribute values."""
         yield from ()
 
     def vt_version(self) -> int:
@@ -208,72 +324,21 @@ class VtObject:
                               self.id) from None
 
 
-def _attribute(what: str, ref: int, types: Iterable[int]) -> Iterator[tuple[str, int,
-                                                                             frozenset[int]]]:
-    if ref != NULL_ID:
-        yield what, ref, frozenset(types)
-
-
-def _child_refs(children: Iterable[Child], types: frozenset[int]) -> Iterator[
-        tuple[str, int, frozenset[int]]]:
-    for child in children:
-        yield "child", child.id, types
-
-
-def _macro_refs(macros: Iterable[MacroRef]) -> Iterator[tuple[str, int, frozenset[int]]]:
-    for m in macros:
-        yield "macro", m.macro_id, frozenset({MACRO})
-
-
-def _count(items: tuple[object, ...], what: str) -> Iterator[str]:
-    if len(items) > 0xFF:
-        yield f"{len(items)} {what}, at most 255"
-
-
-def _boolean(value: int, what: str) -> Iterator[str]:
-    if value not in (0, 1):
-        yield f"{what} {value} is neither 0 nor 1"
-
-
 @dataclass(frozen=True, kw_only=True)
 class WorkingSet(VtObject):
     """Type 0: the working set, its designator (children) and the active mask at start."""
 
     TYPE: ClassVar[int] = WORKING_SET
     NAME: ClassVar[str] = "Working Set"
-    background_colour: int = 1
-    selectable: int = 1
-    active_mask: int = NULL_ID
-    children: tuple[Child, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
-    languages: tuple[str, ...] = ("en",)
+    background_colour: int = _value("B", 1)
+    selectable: int = _value("B", 1)
+    active_mask: int = _ref({DATA_MASK, ALARM_MASK}, null_ok=False)
+    children: tuple[Child, ...] = _items(_CHILD_LIST, _CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
+    languages: tuple[str, ...] = _items(_LANGUAGE_LIST, default=("en",))
 
-    def body(self) -> bytes:
-        langs = b"".join(code.encode("ascii") for code in self.languages)
-        return (struct.pack("<BBHBBB", self.background_colour, self.selectable,
-                            self.active_mask, len(self.children), len(self.macros),
-                            len(self.languages))
-                + _children(self.children) + _macros(self.macros) + langs)
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> WorkingSet:
-        bg, selectable, mask, n_children, n_macros, n_langs = r.unpack("BBHBBB")
-        children = r.children(n_children)
-        macros = r.macros(n_macros)
-        langs = tuple(r.text(2) for _ in range(n_langs))
-        return cls(id=r.object_id, background_colour=bg, selectable=selectable,
-                   active_mask=mask, children=children, macros=macros, languages=langs)
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield "active mask", self.active_mask, frozenset({DATA_MASK, ALARM_MASK})
-        yield from _child_refs(self.children, _WS_CHILDREN)
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         yield from _boolean(self.selectable, "selectable")
-        yield from _count(self.children, "children")
-        yield from _count(self.macros, "macros")
-        yield from _count(self.languages, "language codes")
         for code in self.languages:
             if len(code) != 2 or not code.isascii() or not code.isalpha():
                 yield f"language code {code!r} is not two ASCII letters"
@@ -285,30 +350,10 @@ class DataMask(VtObject):
 
     TYPE: ClassVar[int] = DATA_MASK
     NAME: ClassVar[str] = "Data Mask"
-    background_colour: int = 1
-    soft_key_mask: int = NULL_ID
-    children: tuple[Child, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
-
-    def body(self) -> bytes:
-        return (struct.pack("<BHBB", self.background_colour, self.soft_key_mask,
-                            len(self.children), len(self.macros))
-                + _children(self.children) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> DataMask:
-        bg, skm, n_children, n_macros = r.unpack("BHBB")
-        return cls(id=r.object_id, background_colour=bg, soft_key_mask=skm,
-                   children=r.children(n_children), macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("soft key mask", self.soft_key_mask, {SOFT_KEY_MASK})
-        yield from _child_refs(self.children, _MASK_CHILDREN)
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
-        yield from _count(self.children, "children")
-        yield from _count(self.macros, "macros")
+    background_colour: int = _value("B", 1)
+    soft_key_mask: int = _ref({SOFT_KEY_MASK})
+    children: tuple[Child, ...] = _items(_CHILD_LIST, _CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -317,38 +362,18 @@ class AlarmMask(VtObject):
 
     TYPE: ClassVar[int] = ALARM_MASK
     NAME: ClassVar[str] = "Alarm Mask"
-    background_colour: int = 1
-    soft_key_mask: int = NULL_ID
-    priority: int = 1
-    acoustic_signal: int = 3
-    children: tuple[Child, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
+    background_colour: int = _value("B", 1)
+    soft_key_mask: int = _ref({SOFT_KEY_MASK})
+    priority: int = _value("B", 1)
+    acoustic_signal: int = _value("B", 3)
+    children: tuple[Child, ...] = _items(_CHILD_LIST, _CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<BHBBBB", self.background_colour, self.soft_key_mask,
-                            self.priority, self.acoustic_signal, len(self.children),
-                            len(self.macros))
-                + _children(self.children) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> AlarmMask:
-        bg, skm, priority, acoustic, n_children, n_macros = r.unpack("BHBBBB")
-        return cls(id=r.object_id, background_colour=bg, soft_key_mask=skm, priority=priority,
-                   acoustic_signal=acoustic, children=r.children(n_children),
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("soft key mask", self.soft_key_mask, {SOFT_KEY_MASK})
-        yield from _child_refs(self.children, _MASK_CHILDREN)
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.priority > 2:
             yield f"priority {self.priority} (0 high, 1 medium, 2 low)"
         if self.acoustic_signal > 3:
             yield f"acoustic signal {self.acoustic_signal} (0 highest .. 3 none)"
-        yield from _count(self.children, "children")
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -357,31 +382,14 @@ class Container(VtObject):
 
     TYPE: ClassVar[int] = CONTAINER
     NAME: ClassVar[str] = "Container"
-    width: int = 0
-    height: int = 0
-    hidden: int = 0
-    children: tuple[Child, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
+    width: int = _value("H")
+    height: int = _value("H")
+    hidden: int = _value("B")
+    children: tuple[Child, ...] = _items(_CHILD_LIST, _CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<HHBBB", self.width, self.height, self.hidden,
-                            len(self.children), len(self.macros))
-                + _children(self.children) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> Container:
-        width, height, hidden, n_children, n_macros = r.unpack("HHBBB")
-        return cls(id=r.object_id, width=width, height=height, hidden=hidden,
-                   children=r.children(n_children), macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _child_refs(self.children, _CONTAINER_CHILDREN)
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         yield from _boolean(self.hidden, "hidden")
-        yield from _count(self.children, "children")
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -390,28 +398,9 @@ class SoftKeyMask(VtObject):
 
     TYPE: ClassVar[int] = SOFT_KEY_MASK
     NAME: ClassVar[str] = "Soft Key Mask"
-    background_colour: int = 1
-    keys: tuple[int, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
-
-    def body(self) -> bytes:
-        return (struct.pack("<BBB", self.background_colour, len(self.keys), len(self.macros))
-                + b"".join(struct.pack("<H", k) for k in self.keys) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> SoftKeyMask:
-        bg, n_keys, n_macros = r.unpack("BBB")
-        return cls(id=r.object_id, background_colour=bg, keys=r.ids(n_keys),
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        for key in self.keys:
-            yield "key", key, _SOFT_KEY_CHILDREN
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
-        yield from _count(self.keys, "keys")
-        yield from _count(self.macros, "macros")
+    background_colour: int = _value("B", 1)
+    keys: tuple[int, ...] = _items(_KEY_LIST, _SOFT_KEY_CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -420,29 +409,10 @@ class Key(VtObject):
 
     TYPE: ClassVar[int] = KEY
     NAME: ClassVar[str] = "Key"
-    background_colour: int = 1
-    key_code: int = 0
-    children: tuple[Child, ...] = ()
-    macros: tuple[MacroRef, ...] = ()
-
-    def body(self) -> bytes:
-        return (struct.pack("<BBBB", self.background_colour, self.key_code,
-                            len(self.children), len(self.macros))
-                + _children(self.children) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> Key:
-        bg, code, n_children, n_macros = r.unpack("BBBB")
-        return cls(id=r.object_id, background_colour=bg, key_code=code,
-                   children=r.children(n_children), macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _child_refs(self.children, _KEY_CHILDREN)
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
-        yield from _count(self.children, "children")
-        yield from _count(self.macros, "macros")
+    background_colour: int = _value("B", 1)
+    key_code: int = _value("B")
+    children: tuple[Child, ...] = _items(_CHILD_LIST, _CHILDREN)
+    macros: tuple[MacroRef, ...] = _macros()
 
 
 def _justification(value: int) -> Iterator[str]:
@@ -461,41 +431,20 @@ class OutputString(VtObject):
 
     TYPE: ClassVar[int] = OUTPUT_STRING
     NAME: ClassVar[str] = "Output String"
-    width: int = 0
-    height: int = 0
-    background_colour: int = 1
-    font_attributes: int = NULL_ID
-    options: int = 0
-    variable: int = NULL_ID
-    justification: int = 0
-    value: str = ""
-    macros: tuple[MacroRef, ...] = ()
+    width: int = _value("H")
+    height: int = _value("H")
+    background_colour: int = _value("B", 1)
+    font_attributes: int = _ref({FONT_ATTRIBUTES})
+    options: int = _value("B")
+    variable: int = _ref({STRING_VARIABLE})
+    justification: int = _value("B")
+    value: str = _text()
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        text = self.value.encode("latin-1")
-        return (struct.pack("<HHBHBHBH", self.width, self.height, self.background_colour,
-                            self.font_attributes, self.options, self.variable,
-                            self.justification, len(text))
-                + text + struct.pack("<B", len(self.macros)) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> OutputString:
-        width, height, bg, font, options, var, just, length = r.unpack("HHBHBHBH")
-        value = r.text(length)
-        return cls(id=r.object_id, width=width, height=height, background_colour=bg,
-                   font_attributes=font, options=options, variable=var, justification=just,
-                   value=value, macros=r.macros(r.u8()))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("font attributes", self.font_attributes, {FONT_ATTRIBUTES})
-        yield from _attribute("variable", self.variable, {STRING_VARIABLE})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.options > 0x07:
             yield f"options {self.options:#x} (bits 0-2 only)"
         yield from _justification(self.justification)
-        yield from _count(self.macros, "macros")
 
     def vt_version(self) -> int:
         return 4 if self.options & 0x04 or self.justification & 0x0C else 3
@@ -512,44 +461,21 @@ class OutputNumber(VtObject):
 
     TYPE: ClassVar[int] = OUTPUT_NUMBER
     NAME: ClassVar[str] = "Output Number"
-    width: int = 0
-    height: int = 0
-    background_colour: int = 1
-    font_attributes: int = NULL_ID
-    options: int = 0
-    variable: int = NULL_ID
-    value: int = 0
-    offset: int = 0
-    scale: float = 1.0
-    decimals: int = 0
-    format: int = 0
-    justification: int = 0
-    macros: tuple[MacroRef, ...] = ()
+    width: int = _value("H")
+    height: int = _value("H")
+    background_colour: int = _value("B", 1)
+    font_attributes: int = _ref({FONT_ATTRIBUTES})
+    options: int = _value("B")
+    variable: int = _ref({NUMBER_VARIABLE})
+    value: int = _value("I")
+    offset: int = _value("i")
+    scale: float = _value("f", 1.0)
+    decimals: int = _value("B")
+    format: int = _value("B")
+    justification: int = _value("B")
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<HHBHBHIifBBBB", self.width, self.height, self.background_colour,
-                            self.font_attributes, self.options, self.variable, self.value,
-                            self.offset, self.scale, self.decimals, self.format,
-                            self.justification, len(self.macros))
-                + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> OutputNumber:
-        width, height, bg, font, options, var = r.unpack("HHBHBH")
-        value, offset = r.u32(), r.i32()
-        scale = r.f32()
-        decimals, fmt, just, n_macros = r.unpack("BBBB")
-        return cls(id=r.object_id, width=width, height=height, background_colour=bg,
-                   font_attributes=font, options=options, variable=var, value=value,
-                   offset=offset, scale=scale, decimals=decimals, format=fmt,
-                   justification=just, macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("font attributes", self.font_attributes, {FONT_ATTRIBUTES})
-        yield from _attribute("variable", self.variable, {NUMBER_VARIABLE})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.options > 0x0F:
             yield f"options {self.options:#x} (bits 0-3 only)"
         if self.decimals > 7:
@@ -558,7 +484,6 @@ class OutputNumber(VtObject):
         if not math.isfinite(self.scale):
             yield f"scale {self.scale} is not finite"
         yield from _justification(self.justification)
-        yield from _count(self.macros, "macros")
 
     def vt_version(self) -> int:
         return 4 if self.options & 0x0C or self.justification & 0x0C else 3
@@ -570,29 +495,14 @@ class OutputLine(VtObject):
 
     TYPE: ClassVar[int] = OUTPUT_LINE
     NAME: ClassVar[str] = "Output Line"
-    line_attributes: int = NULL_ID
-    width: int = 0
-    height: int = 0
-    direction: int = 0
-    macros: tuple[MacroRef, ...] = ()
+    line_attributes: int = _ref({LINE_ATTRIBUTES})
+    width: int = _value("H")
+    height: int = _value("H")
+    direction: int = _value("B")
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<HHHBB", self.line_attributes, self.width, self.height,
-                            self.direction, len(self.macros)) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> OutputLine:
-        line, width, height, direction, n_macros = r.unpack("HHHBB")
-        return cls(id=r.object_id, line_attributes=line, width=width, height=height,
-                   direction=direction, macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("line attributes", self.line_attributes, {LINE_ATTRIBUTES})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         yield from _boolean(self.direction, "line direction")
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -601,34 +511,16 @@ class OutputRectangle(VtObject):
 
     TYPE: ClassVar[int] = OUTPUT_RECTANGLE
     NAME: ClassVar[str] = "Output Rectangle"
-    line_attributes: int = NULL_ID
-    width: int = 0
-    height: int = 0
-    line_suppression: int = 0
-    fill_attributes: int = NULL_ID
-    macros: tuple[MacroRef, ...] = ()
+    line_attributes: int = _ref({LINE_ATTRIBUTES})
+    width: int = _value("H")
+    height: int = _value("H")
+    line_suppression: int = _value("B")
+    fill_attributes: int = _ref({FILL_ATTRIBUTES})
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<HHHBHB", self.line_attributes, self.width, self.height,
-                            self.line_suppression, self.fill_attributes, len(self.macros))
-                + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> OutputRectangle:
-        line, width, height, suppression, fill, n_macros = r.unpack("HHHBHB")
-        return cls(id=r.object_id, line_attributes=line, width=width, height=height,
-                   line_suppression=suppression, fill_attributes=fill,
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("line attributes", self.line_attributes, {LINE_ATTRIBUTES})
-        yield from _attribute("fill attributes", self.fill_attributes, {FILL_ATTRIBUTES})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.line_suppression > 0x0F:
             yield f"line suppression {self.line_suppression:#x} (bits 0-3 only)"
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -637,41 +529,19 @@ class OutputPolygon(VtObject):
 
     TYPE: ClassVar[int] = OUTPUT_POLYGON
     NAME: ClassVar[str] = "Output Polygon"
-    width: int = 0
-    height: int = 0
-    line_attributes: int = NULL_ID
-    fill_attributes: int = NULL_ID
-    polygon_type: int = 0
-    points: tuple[tuple[int, int], ...] = field(default=((0, 0), (1, 0), (0, 1)))
-    macros: tuple[MacroRef, ...] = ()
+    width: int = _value("H")
+    height: int = _value("H")
+    line_attributes: int = _ref({LINE_ATTRIBUTES})
+    fill_attributes: int = _ref({FILL_ATTRIBUTES})
+    polygon_type: int = _value("B")
+    points: tuple[tuple[int, int], ...] = _items(_POINT_LIST, default=((0, 0), (1, 0), (0, 1)))
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<HHHHBBB", self.width, self.height, self.line_attributes,
-                            self.fill_attributes, self.polygon_type, len(self.points),
-                            len(self.macros))
-                + b"".join(struct.pack("<HH", x, y) for x, y in self.points)
-                + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> OutputPolygon:
-        width, height, line, fill, kind, n_points, n_macros = r.unpack("HHHHBBB")
-        points = tuple((r.u16(), r.u16()) for _ in range(n_points))
-        return cls(id=r.object_id, width=width, height=height, line_attributes=line,
-                   fill_attributes=fill, polygon_type=kind, points=points,
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("line attributes", self.line_attributes, {LINE_ATTRIBUTES})
-        yield from _attribute("fill attributes", self.fill_attributes, {FILL_ATTRIBUTES})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.polygon_type > 3:
             yield f"polygon type {self.polygon_type} (0 convex, 1 non-convex, 2 complex, 3 open)"
         if len(self.points) < 3:
             yield f"{len(self.points)} points, at least 3"
-        yield from _count(self.points, "points")
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -680,14 +550,7 @@ class NumberVariable(VtObject):
 
     TYPE: ClassVar[int] = NUMBER_VARIABLE
     NAME: ClassVar[str] = "Number Variable"
-    value: int = 0
-
-    def body(self) -> bytes:
-        return struct.pack("<I", self.value)
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> NumberVariable:
-        return cls(id=r.object_id, value=r.u32())
+    value: int = _value("I")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -696,15 +559,7 @@ class StringVariable(VtObject):
 
     TYPE: ClassVar[int] = STRING_VARIABLE
     NAME: ClassVar[str] = "String Variable"
-    value: str = ""
-
-    def body(self) -> bytes:
-        text = self.value.encode("latin-1")
-        return struct.pack("<H", len(text)) + text
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> StringVariable:
-        return cls(id=r.object_id, value=r.text(r.u16()))
+    value: str = _text()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -713,31 +568,17 @@ class FontAttributes(VtObject):
 
     TYPE: ClassVar[int] = FONT_ATTRIBUTES
     NAME: ClassVar[str] = "Font Attributes"
-    colour: int = 0
-    size: int = 0
-    font_type: int = 0
-    style: int = 0
-    macros: tuple[MacroRef, ...] = ()
+    colour: int = _value("B")
+    size: int = _value("B")
+    font_type: int = _value("B")
+    style: int = _value("B")
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<BBBBB", self.colour, self.size, self.font_type, self.style,
-                            len(self.macros)) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> FontAttributes:
-        colour, size, kind, style, n_macros = r.unpack("BBBBB")
-        return cls(id=r.object_id, colour=colour, size=size, font_type=kind, style=style,
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.size > _MAX_FONT_SIZE:
             yield f"font size {self.size} (0..14)"
         if self.font_type not in _FONT_TYPES:
             yield f"font type {self.font_type} (0, 1, 2, 4, 5 or 7)"
-        yield from _count(self.macros, "macros")
 
 
 FONT_SIZES: tuple[tuple[int, int], ...] = (
@@ -752,26 +593,10 @@ class LineAttributes(VtObject):
 
     TYPE: ClassVar[int] = LINE_ATTRIBUTES
     NAME: ClassVar[str] = "Line Attributes"
-    colour: int = 0
-    width: int = 1
-    line_art: int = 0xFFFF
-    macros: tuple[MacroRef, ...] = ()
-
-    def body(self) -> bytes:
-        return (struct.pack("<BBHB", self.colour, self.width, self.line_art, len(self.macros))
-                + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> LineAttributes:
-        colour, width, art, n_macros = r.unpack("BBHB")
-        return cls(id=r.object_id, colour=colour, width=width, line_art=art,
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
-        yield from _count(self.macros, "macros")
+    colour: int = _value("B")
+    width: int = _value("B", 1)
+    line_art: int = _value("H", 0xFFFF)
+    macros: tuple[MacroRef, ...] = _macros()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -780,30 +605,14 @@ class FillAttributes(VtObject):
 
     TYPE: ClassVar[int] = FILL_ATTRIBUTES
     NAME: ClassVar[str] = "Fill Attributes"
-    fill_type: int = 2
-    colour: int = 0
-    pattern: int = NULL_ID
-    macros: tuple[MacroRef, ...] = ()
+    fill_type: int = _value("B", 2)
+    colour: int = _value("B")
+    pattern: int = _ref({PICTURE_GRAPHIC}, label="fill pattern")
+    macros: tuple[MacroRef, ...] = _macros()
 
-    def body(self) -> bytes:
-        return (struct.pack("<BBHB", self.fill_type, self.colour, self.pattern,
-                            len(self.macros)) + _macros(self.macros))
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> FillAttributes:
-        kind, colour, pattern, n_macros = r.unpack("BBHB")
-        return cls(id=r.object_id, fill_type=kind, colour=colour, pattern=pattern,
-                   macros=r.macros(n_macros))
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        # a pattern is a Picture Graphic, a type this module has not: none can resolve
-        yield from _attribute("fill pattern", self.pattern, {20})
-        yield from _macro_refs(self.macros)
-
-    def problems(self) -> Iterator[str]:
+    def value_problems(self) -> Iterator[str]:
         if self.fill_type > 3:
             yield f"fill type {self.fill_type} (0..3)"
-        yield from _count(self.macros, "macros")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -812,17 +621,7 @@ class ObjectPointer(VtObject):
 
     TYPE: ClassVar[int] = OBJECT_POINTER
     NAME: ClassVar[str] = "Object Pointer"
-    value: int = NULL_ID
-
-    def body(self) -> bytes:
-        return struct.pack("<H", self.value)
-
-    @classmethod
-    def decode_body(cls, r: _Reader) -> ObjectPointer:
-        return cls(id=r.object_id, value=r.u16())
-
-    def references(self) -> Iterator[tuple[str, int, frozenset[int]]]:
-        yield from _attribute("value", self.value, _CONTAINER_CHILDREN | {KEY})
+    value: int = _ref(_CHILDREN | {KEY})
 
 
 OBJECT_TYPES: dict[int, type[VtObject]] = {
