@@ -11,7 +11,7 @@ from PIL import Image, ImageChops
 from fieldgrid.cli import main
 from fieldgrid.isobus import vt_objects as vo
 from fieldgrid.isobus import vt_pool as vp
-from fieldgrid.isobus.vt_render import PALETTE, format_number, render
+from fieldgrid.isobus.vt_render import PALETTE, SOFT_KEY_SIZE, format_number, render
 
 GREEN, TEAL, MAGENTA, GREY, WHITE, YELLOW = (0, 153, 0), (0, 153, 153), (255, 0, 255), \
     (153, 153, 153), (255, 255, 255), (255, 255, 0)
@@ -111,6 +111,46 @@ def test_health_text_and_mask_choice(pool: dict[int, vo.VtObject]) -> None:
         render(pool, vp.SECTION_RECT)
 
 
+def _dark_pixels(image: Image.Image, box: tuple[int, int, int, int]) -> int:
+    """How many pixels in ``box`` are dark: black text, not a white key or its grey frame."""
+    return sum(image.crop(box).convert("L").histogram()[:128])
+
+
+def test_soft_keys_are_drawn_beside_the_mask(pool: dict[int, vo.VtObject]) -> None:
+    image, texts = render(pool)
+    assert image.width > 480 + SOFT_KEY_SIZE
+    assert image.height == 480
+    on_key = {t.text: t for t in texts if t.key == vp.NEW_FIELD_KEY}
+    assert set(on_key) == {"New", "field"}
+    new = on_key["New"]
+    assert new.x > 480
+    assert new.x + SOFT_KEY_SIZE <= image.width
+    assert new.y < on_key["field"].y < SOFT_KEY_SIZE
+    # the label's pixels are in the key's cell: black text on the key's white, gone when
+    # the label is blank
+    cell = (480, 0, image.width, SOFT_KEY_SIZE + 8)
+    assert _dark_pixels(image, cell) > 10
+    assert image.getpixel((new.x + 2, new.y + SOFT_KEY_SIZE // 2)) == WHITE
+    blank, _ = render(pool, values={8060: "", 8061: ""})
+    assert _dark_pixels(blank, cell) == 0
+    assert blank.crop((0, 0, 480, 480)).tobytes() == image.crop((0, 0, 480, 480)).tobytes()
+    alarm_keys = [t.text for t in render(pool, vp.POSE_LOST_MASK)[1] if t.key is not None]
+    assert alarm_keys == ["Alarm", "OK"]
+
+
+def test_soft_key_positions_follow_the_mask_order(pool: dict[int, vo.VtObject]) -> None:
+    # an Object Pointer to NULL keeps its position empty; one to a Key shows the Key
+    objects = dict(pool)
+    objects[9500] = vo.ObjectPointer(id=9500)
+    objects[9501] = vo.ObjectPointer(id=9501, value=vp.NEW_FIELD_KEY)
+    objects[vp.MAIN_SOFT_KEYS] = vo.SoftKeyMask(id=vp.MAIN_SOFT_KEYS, keys=(9500, 9501))
+    image, texts = render(objects)
+    first = {t.text: t for t in render(pool)[1]}["New"]
+    moved = {t.text: t for t in texts}["New"]
+    assert (moved.x, moved.y) == (first.x, first.y + SOFT_KEY_SIZE + 4)
+    assert _dark_pixels(image, (480, 0, image.width, SOFT_KEY_SIZE + 2)) == 0
+
+
 def test_number_format() -> None:
     n = vo.OutputNumber(id=1, variable=vo.NULL_ID, scale=0.0036, decimals=1)
     assert format_number(n, 2500) == "9.0"
@@ -154,6 +194,7 @@ def test_cli_pool_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     terminal = capsys.readouterr().out
     assert "\u2580" in terminal
     assert "#6000: 25.00" in terminal
+    assert f"#8060: New (soft key {vp.NEW_FIELD_KEY})" in terminal
 
 
 def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

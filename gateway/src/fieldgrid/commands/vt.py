@@ -1,8 +1,8 @@
 """``fieldgrid vt``: the ECU's ISOBUS VT object pool: generate it (``pool``), view it (``show``).
 
 ``pool``: the ``.fgvp`` file for an ECU configuration (docs/isobus-vt.md, The object pool);
-``show``: a pool's mask as the VT shows it, with the ECU's updates applied, as a PNG or in
-the terminal.
+``show``: a pool's mask and its soft keys as the VT shows them, with the ECU's updates
+applied, as a PNG or in the terminal.
 """
 
 from __future__ import annotations
@@ -40,12 +40,13 @@ def register(subparsers: argparse._SubParsersAction[CommandParser]) -> None:
     ).defer_arguments(_add_pool_arguments)
     actions.add_parser(
         "show",
-        help="draw a pool's mask as the VT shows it (PNG or terminal)",
+        help="draw a pool's mask and its soft keys as the VT shows them (PNG or terminal)",
         description=(
             "Decode a pool (.fgvp, or a raw .iop pool) and draw its active data mask, or "
-            "--mask ID, with the values of --values FILE.json applied: {\"object id\": value} "
-            "for Number / String Variables (the ECU's Change Numeric / String Value) and, "
-            "for rectangles, the fill attributes object (Change Attribute AID 5). Writes "
+            "--mask ID, with its soft keys in a column on the right and the values of "
+            "--values FILE.json applied: {\"object id\": value} for Number / String "
+            "Variables (the ECU's Change Numeric / String Value) and, for rectangles, the "
+            "fill attributes object (Change Attribute AID 5). Writes "
             "--png OUT.png, else prints a coarse view and the texts to the terminal."
         ),
     ).defer_arguments(_add_show_arguments)

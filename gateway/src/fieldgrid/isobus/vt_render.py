@@ -1,5 +1,8 @@
 """Draws a pool's mask as a VT shows it: a PNG (Pillow) or a coarse terminal view (rich).
 
+The mask is drawn with its soft key mask's keys in a column of key cells on its right, as a
+VT shows the soft key area beside the data area.
+
 The pool is read with :func:`fieldgrid.isobus.vt_objects.decode_pool`, the same decoder the
 tests use. ``values`` are the ECU's updates, by object ID: a Number Variable's or String
 Variable's new value (Change Numeric / String Value), an Output Number's or Output String's
@@ -13,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from PIL import Image, ImageDraw, ImageFont
@@ -35,6 +38,7 @@ from fieldgrid.isobus.vt_objects import (
     OutputPolygon,
     OutputRectangle,
     OutputString,
+    SoftKeyMask,
     StringVariable,
     VtObject,
     VtPoolError,
@@ -69,6 +73,11 @@ def palette() -> list[Colour]:
 
 PALETTE = palette()
 
+SOFT_KEY_SIZE = 60
+"""A key cell's side in pixels: the designator the generator lays its key texts out for."""
+_KEY_GAP = 4  # pixels around each key cell
+_KEY_FRAME = 8  # grey: the frame of a key cell, as a VT marks its key positions
+
 
 def format_number(number: OutputNumber, raw: int) -> str:
     """The text an Output Number shows for the raw value ``raw`` (its variable's or own).
@@ -94,6 +103,7 @@ class TextItem:
     x: int
     y: int
     text: str
+    key: int | None = None  # the Key it is on, for a soft key's text
 
 
 class _Renderer:
@@ -136,6 +146,48 @@ class _Renderer:
                                         fill=self.colour(mask.background_colour))
         for child in mask.children:
             self.draw(image, child.id, child.x, child.y)
+
+    def soft_keys(self, mask: DataMask | AlarmMask) -> tuple[int, list[Key | None]]:
+        """The soft key area's background colour and its keys in order.
+
+        None is an empty position: an Object Pointer to NULL.
+        """
+        keys_mask = self.get(mask.soft_key_mask)
+        if not isinstance(keys_mask, SoftKeyMask):
+            return 0, []
+        keys: list[Key | None] = []
+        for key_id in keys_mask.keys:
+            key = self.get(key_id)
+            if isinstance(key, ObjectPointer):
+                key = self.get(key.value)
+            keys.append(key if isinstance(key, Key) else None)
+        return keys_mask.background_colour, keys
+
+    def draw_soft_keys(self, image: Image.Image, left: int, background: int,
+                       keys: list[Key | None]) -> None:
+        """The key column from ``left`` on: a framed cell per key position.
+
+        Each key's designator is drawn in its cell, clipped to it as a VT does; the positions
+        no key takes stay empty.
+        """
+        draw = ImageDraw.Draw(image)
+        draw.rectangle((left, 0, image.width - 1, image.height - 1),
+                       fill=self.colour(background))
+        pitch = SOFT_KEY_SIZE + _KEY_GAP
+        positions = max(len(keys), (image.height - _KEY_GAP) // pitch)
+        for n, key in enumerate(keys + [None] * (positions - len(keys))):
+            x, y = left + _KEY_GAP, _KEY_GAP + n * pitch
+            draw.rectangle((x - 1, y - 1, x + SOFT_KEY_SIZE, y + SOFT_KEY_SIZE),
+                           outline=self.colour(_KEY_FRAME))
+            if key is None:
+                continue
+            cell = Image.new("RGB", (SOFT_KEY_SIZE, SOFT_KEY_SIZE),
+                             self.colour(key.background_colour))
+            first = len(self.texts)
+            self.draw(cell, key.id, 0, 0)
+            image.paste(cell, (x, y))
+            self.texts[first:] = [replace(t, x=t.x + x, y=t.y + y, key=key.id)
+                                  for t in self.texts[first:]]
 
     def draw(self, image: Image.Image, object_id: int, x: int, y: int) -> None:  # noqa: PLR0912
         obj = self.get(object_id)
@@ -256,7 +308,11 @@ def active_mask(objects: Mapping[int, VtObject]) -> int:
 def render(objects: Mapping[int, VtObject], mask_id: int | None = None,
            values: Mapping[int, Value] | None = None, mask_size: int = 480,
            ) -> tuple[Image.Image, list[TextItem]]:
-    """The mask (default: the active one) as an RGB image of mask_size pixels, and its texts.
+    """The mask (default: the active one) and its soft keys as an RGB image, and its texts.
+
+    The mask is the image's top left mask_size x mask_size pixels, the key column right of it
+    (:data:`SOFT_KEY_SIZE` cells); a soft key mask with more keys than fit beside the mask
+    makes the image taller.
 
     Raises:
         VtPoolError: ``mask_id`` is not a Data Mask or Alarm Mask of the pool.
@@ -266,9 +322,15 @@ def render(objects: Mapping[int, VtObject], mask_id: int | None = None,
     if not isinstance(mask, DataMask | AlarmMask):
         raise VtPoolError(f"object {mask_id} is not a Data Mask or Alarm Mask of the pool",
                           mask_id)
-    image = Image.new("RGB", (mask_size, mask_size))
     renderer = _Renderer(objects, values or {})
-    renderer.draw_mask(image, mask)
+    background, keys = renderer.soft_keys(mask)
+    pitch = SOFT_KEY_SIZE + _KEY_GAP
+    image = Image.new("RGB", (mask_size + pitch + _KEY_GAP,
+                              max(mask_size, len(keys) * pitch + _KEY_GAP)))
+    area = Image.new("RGB", (mask_size, mask_size))  # what the mask draws stays inside it
+    renderer.draw_mask(area, mask)
+    image.paste(area, (0, 0))
+    renderer.draw_soft_keys(image, mask_size, background, keys)
     return image, renderer.texts
 
 
@@ -289,7 +351,8 @@ def print_terminal(image: Image.Image, texts: list[TextItem], console: Console,
             line.append("\u2580", style=f"rgb({top[0]},{top[1]},{top[2]}) on "
                                         f"rgb({bottom[0]},{bottom[1]},{bottom[2]})")
         console.print(line, no_wrap=True, crop=False)
-    for item in sorted(texts, key=lambda t: (t.y, t.x)):
+    for item in sorted(texts, key=lambda t: (t.key is not None, t.y, t.x)):
         if item.text:
-            console.print(f"  ({item.x:3d},{item.y:3d}) #{item.object_id}: {item.text}",
+            on_key = f" (soft key {item.key})" if item.key is not None else ""
+            console.print(f"  ({item.x:3d},{item.y:3d}) #{item.object_id}: {item.text}{on_key}",
                           markup=False, highlight=False)
