@@ -312,7 +312,7 @@ def test_contract_ids_are_present_with_their_types(widths: tuple[float, ...], si
         assert (fill.fill_type, fill.colour) == (2, colour)
     health = objects[vp.HEALTH_TEXT]
     assert isinstance(health, vo.StringVariable)
-    assert len(health.value) == 32
+    assert health.value == " " * 32  # the firmware's shadow after a connect: all spaces
 
 
 def test_numbers_show_the_variables_scaled() -> None:

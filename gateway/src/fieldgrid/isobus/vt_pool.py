@@ -272,8 +272,8 @@ class _Layout:
         self.text(_DESIGNATOR, "fieldgrid", _FONT_SMALL, 60, 8)
         for variable in range(PROCESSED_M2, SECTIONS_WORKING + 1):
             self.add(NumberVariable(id=variable, value=0))
-        self.add(StringVariable(id=HEALTH_TEXT,
-                                value="starting".ljust(HEALTH_TEXT_LENGTH)))
+        # all spaces: what the ECU assumes the VT shows after a connect (docs/isobus-vt.md)
+        self.add(StringVariable(id=HEALTH_TEXT, value=" " * HEALTH_TEXT_LENGTH))
         # the Working Set first, the String Variable last (a VT reads the pool in order)
         ws = next(o for o in self.objects if isinstance(o, WorkingSet))
         rest = [o for o in self.objects if o is not ws and not isinstance(o, StringVariable)]
