@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import re
 import statistics
 import threading
 import time
@@ -370,7 +371,16 @@ def test_sim_command_with_lidar(capsys: pytest.CaptureFixture[str]) -> None:
     err = capsys.readouterr().err
     assert code == 0
     assert "lidar: 541 beams at 25 Hz" in err
-    assert "0 send errors" in err
+    # How many scans go out depends on the host's load: a scan not ready a quarter period
+    # after its slot is dropped, by design (on an overloaded host even every one). What the
+    # sim counts as sent must all arrive, complete and in sequence.
+    summary = re.search(r"lidar: (\d+) scans, (\d+) frames, \d+ late, (\d+) dropped, "
+                        r"0 send errors", err)
+    assert summary is not None, err
+    sent, frames, dropped = int(summary[1]), int(summary[2]), int(summary[3])
+    assert sent + dropped >= 1  # the LiDAR ran its schedule
     scans = list(sf.assemble(msgs, 541))
-    assert len(scans) >= 5
+    assert len(scans) == sent
     assert all(s.complete for s in scans)
+    assert [s.seq for s in scans] == [k % 256 for k in range(sent)]
+    assert sum(s.frames for s in scans) == frames == sum(sf.is_scan_frame(m) for m in msgs)
