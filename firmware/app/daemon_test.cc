@@ -273,7 +273,34 @@ TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
   // GNSS jumps 3 m east (a new correction source): gated, then map->odom re-anchors; the
   // global map continues at the new place, the pose never went invalid.
   nav.offset_east_m = 3.0;
-  run(1'000);  // 40 m
+  int cycles = 0;
+  while (d.estimator().counters().gnss_resets.value() == 0 && cycles < 1'000) {
+    run(1);
+    ++cycles;
+  }
+  run(2);
+  // The re-anchor moved the window on the map: the local processed layer shows what the map
+  // holds under each cell's new place, also for the cells that entered before it.
+  {
+    const pose::Transform2 t = d.estimator().map_from_odom().transform;
+    const double res = local.lattice().resolution_m;
+    int disagree = 0, processed = 0;
+    for (std::int64_t j = local.window_j0(); j < local.window_j0() + local.side(); ++j) {
+      for (std::int64_t i = local.window_i0(); i < local.window_i0() + local.side(); ++i) {
+        const pose::Pose2 c = t.apply({(static_cast<double>(i) + 0.5) * res,
+                                       (static_cast<double>(j) + 0.5) * res, 0.0});
+        const bool in_map = passes_at(c.x_m, c.y_m) > 0;
+        if ((passes_at(c.x_m - res, c.y_m) > 0) != in_map ||
+            (passes_at(c.x_m + res, c.y_m) > 0) != in_map)
+          continue;  // a swath edge
+        processed += in_map ? 1 : 0;
+        disagree += (local.log_odds(d.processed_layer(), i, j) > 0) != in_map ? 1 : 0;
+      }
+    }
+    EXPECT_GT(processed, 5'000);
+    EXPECT_EQ(disagree, 0);
+  }
+  run(1'000 - cycles - 2);  // 40 m
   EXPECT_EQ(d.estimator().counters().gnss_resets.value(), 1u);
   EXPECT_NEAR(d.estimator().map_from_odom().transform.x_m, 103.0, 0.05);
   EXPECT_EQ(d.estimator().counters().pose_invalidations.value(), 0u);

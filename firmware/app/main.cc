@@ -467,10 +467,11 @@ bool finish_tiles(fg::app::Daemon& daemon, Storage& st) {
   const auto& s = st.tiles->counters();
   std::fprintf(stderr,
                "fieldgridd: global layers: tiles loaded %u, written %u, late cells %u (filled %u), "
-               "priors adopted %u, lost cells %u, unplaced %u, corrupt %u, foreign %u, stores set "
-               "aside %u, refused %u, evicted %u, errors %u%s\n",
+               "priors adopted %u, re-anchored %u, lost cells %u, unplaced %u, corrupt %u, foreign %u, "
+               "stores set aside %u, refused %u, evicted %u, errors %u%s\n",
                c.tiles_loaded.value(), c.tiles_written.value(), c.late_cells.value(),
-               c.filled_cells.value(), c.priors_adopted.value(), c.lost_cells.value(),
+               c.filled_cells.value(), c.priors_adopted.value(), c.reanchors.value(),
+               c.lost_cells.value(),
                c.unplaced_cells.value(), s.corrupt_tiles.value(), s.foreign_tiles.value(),
                s.foreign_stores.value(), c.budget_refusals.value(), c.cache_evictions.value(),
                c.store_errors.value(), ok ? "" : " (NOT all written)");

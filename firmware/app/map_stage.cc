@@ -113,6 +113,13 @@ void MapStage::commit_global(core::TimeUs now_us) {
       [this] { footprint_.reset_global(); });
   const bool anchored = gate_.anchored(now_us) && frame_valid;
   processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+  if (anchored) {
+    // A re-anchor moves the window on the coverage map: the processed layer's cells take what
+    // the map holds under their new place (every pass is in it already). O(window), once.
+    if (processed_placed_ && epoch != processed_epoch_) local_.reenter_layer(processed_layer_);
+    processed_epoch_ = epoch;
+    processed_placed_ = true;
+  }
   if (global_layers_) {
     // The tiles are in the map frame at the EKF's origin: known from the config, the restored
     // datum or the first good fix.
@@ -121,7 +128,7 @@ void MapStage::commit_global(core::TimeUs now_us) {
       global_layers_->set_datum({o.latitude_deg, o.longitude_deg, o.height_m});
       tiles_datum_set_ = true;
     }
-    global_layers_->set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
+    global_layers_->set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored, epoch);
     global_layers_->step(now_us);
   }
   have_global_ = anchored && pose_.last_step_valid();

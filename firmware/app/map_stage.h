@@ -102,6 +102,9 @@ class MapStage {
   GlobalMapSettings global_settings_;
   std::unique_ptr<io::GlobalMap> global_layers_;
   bool tiles_datum_set_ = false;
+  /// The anchor epoch the processed layer's window cells were placed in (placed_: at all).
+  std::uint32_t processed_epoch_ = 0;
+  bool processed_placed_ = false;
 };
 
 }  // namespace fg::app

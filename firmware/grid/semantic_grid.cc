@@ -420,9 +420,15 @@ void SemanticGrid::update_run(int layer, std::int64_t i, std::int64_t j, std::ui
 
 void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin,
                               std::int64_t j_end, std::int64_t li, std::int64_t dj) {
+  enter_runs(i, n, j_begin, j_end, li, dj, 0, spec_.layer_count, initialized_);
+}
+
+void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin,
+                              std::int64_t j_end, std::int64_t li, std::int64_t dj,
+                              int layer_begin, int layer_end, bool fold) {
   // Layer by layer, then row by row: the per-layer set-up (thresholds, counts) once per block,
   // which is what makes an entering column (n = 1 in each of `side` rows) cheap.
-  for (int l = 0; l < spec_.layer_count; ++l) {
+  for (int l = layer_begin; l < layer_end; ++l) {
     const auto u = static_cast<std::size_t>(l);
     PriorSource* prior = priors_[u];
     if (spec_.layers[u].kind == LayerKind::kLogOdds) {
@@ -443,7 +449,7 @@ void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_be
           const std::int64_t wi = i + k;
           const std::uint32_t piece =
               std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
-          if (initialized_) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
+          if (fold) prior->fold_row(li + k, lj, piece, &logodds_[u][slot(wi, j)]);
           prior->prior_row(wi, j, piece, run_scratch_.get());
           update_run<RunOp::kSetCells>(l, wi, j, piece, 0, run_scratch_.get(), counts);
           k += piece;
@@ -461,7 +467,7 @@ void SemanticGrid::enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_be
           const std::int64_t wi = i + k;
           const std::uint32_t piece =
               std::min(n - k, static_cast<std::uint32_t>(side_ - (wi & mask_)));
-          if (initialized_) prior->fold_mass_row(li + k, j + dj, piece, row + (wi & mask_));
+          if (fold) prior->fold_mass_row(li + k, j + dj, piece, row + (wi & mask_));
           prior->prior_mass_row(wi, j, piece, mass_scratch_.get());
           for (std::uint32_t c = 0; c < piece; ++c) {
             const std::int64_t ci = wi + static_cast<std::int64_t>(c);
@@ -511,6 +517,11 @@ void SemanticGrid::reinitialize() {
   // Each slot is handed over (if it held a real cell) before it is rewritten.
   enter_runs(i0_, static_cast<std::uint32_t>(side_), j0_, j0_ + side_, i0_, 0);
   initialized_ = true;
+}
+
+void SemanticGrid::reenter_layer(int layer) {
+  enter_runs(i0_, static_cast<std::uint32_t>(side_), j0_, j0_ + side_, i0_, 0, layer, layer + 1,
+             false);
 }
 
 std::int64_t SemanticGrid::recenter(double x_m, double y_m) {

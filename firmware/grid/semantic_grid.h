@@ -127,6 +127,10 @@ class SemanticGrid {
   /// area counts and tile flags follow. Cost: O(cells entering x layers) (a jump rewrites the
   /// window once). Returns the number of cells that entered.
   std::int64_t recenter(double x_m, double y_m);
+  /// Sets every window cell of `layer` to its prior again without handing it over first: for
+  /// a PriorSource whose frame jumped and which took the cells' values itself. Area counts
+  /// and tile flags follow. Cost: O(window).
+  void reenter_layer(int layer);
 
   /// Fuses one ISM patch into its layer: each cell once, with the patch's most informative
   /// entry for it when beams overlap (the "update marker" rule: overlapping beams of one
@@ -210,6 +214,9 @@ class SemanticGrid {
   /// take their priors. O(n x rows x layers).
   void enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin, std::int64_t j_end,
                   std::int64_t li, std::int64_t dj);
+  /// enter_runs() for layers [layer_begin, layer_end) only; `fold` false: nothing handed over.
+  void enter_runs(std::int64_t i, std::uint32_t n, std::int64_t j_begin, std::int64_t j_end,
+                  std::int64_t li, std::int64_t dj, int layer_begin, int layer_end, bool fold);
   /// After a move by (di, dj) cells: flags the tiles the trailing edges cut (they lost cells).
   void flag_trailing_tiles(std::int64_t di, std::int64_t dj);
   /// Fuses the spans and rows of `patch` (counted into r). No allocation.

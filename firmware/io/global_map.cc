@@ -296,8 +296,10 @@ void GlobalMap::Source::fold_mass_row(std::int64_t i, std::int64_t j, std::uint3
 
 // ---- the frame ----------------------------------------------------------------------------------
 
-void GlobalMap::set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid) {
+void GlobalMap::set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid,
+                                   std::uint32_t epoch) {
   frame_.set(x_m, y_m, yaw_rad, valid);
+  if (valid) epoch_ = epoch;
 }
 
 // ---- the cycle ----------------------------------------------------------------------------------
@@ -368,6 +370,18 @@ void GlobalMap::step(core::TimeUs now_us) {
   if (!store_.ready()) return;
   take_answers(now_us);
   if (!frame_.valid()) return;  // the window cannot be placed: residency stays as it was
+  // A re-anchor: the cells leave in the old frame before its tiles may be evicted.
+  const bool reanchored = placed_ && epoch_ != placed_epoch_;
+  if (reanchored) {
+    const grid::MapFromLocal now = frame_;
+    frame_ = placed_frame_;
+    for (int k = 0; k < config_.layer_count; ++k) leave_window(k);
+    frame_ = now;
+    counters_.reanchors.inc();
+  }
+  placed_frame_ = frame_;
+  placed_epoch_ = epoch_;
+  placed_ = true;
   const grid::Lattice& g = grid_.lattice();
   const double c = (static_cast<double>(grid_.window_i0()) + grid_.side() / 2.0) * g.resolution_m;
   const double d = (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
@@ -375,6 +389,7 @@ void GlobalMap::step(core::TimeUs now_us) {
   for (int k = 0; k < config_.layer_count; ++k) {
     update_neighbourhood(k);
     Layer& l = layers_[static_cast<std::size_t>(k)];
+    if (reanchored) grid_.reenter_layer(l.config.grid_layer);  // late where not resident yet
     if (l.config.write) sweep(k, config_.sweep_rows_per_cycle);
     flush(k, now_us);
     refill(k);
@@ -467,6 +482,20 @@ void GlobalMap::sweep(int layer, std::uint32_t rows) {
       }
     }
     l.sweep_row = (l.sweep_row + 1) % grid_.side();
+  }
+}
+
+void GlobalMap::leave_window(int layer) {
+  const Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const int g = l.config.grid_layer;
+  for (std::int64_t j = grid_.window_j0(); j < grid_.window_j0() + grid_.side(); ++j) {
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
+      if (l.evidence) {
+        store_mass(layer, i, j, grid_.evidence(g, i, j).m, true);
+      } else {
+        store_value(layer, i, j, grid_.log_odds(g, i, j), true);
+      }
+    }
   }
 }
 

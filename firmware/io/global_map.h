@@ -22,6 +22,12 @@
 //     entering value once it can be had (the cell held unknown plus the live evidence since,
 //     so the sum is Eq. 1 with the prior as one more term). A marked cell that leaves first
 //     gets the value added on its way out.
+// A re-anchor (the EKF initialises map <- odom again, a new epoch) moves the whole window in the
+// map frame at once: in that step every window cell leaves in the old frame (a written layer
+// writes it into its seen tile there, as the sweep would) and enters again in the new one,
+// marked late where its tile is not resident yet. What the tiles hold stays where the old
+// frame put it, the machine is now elsewhere on them; a prior-only layer's live evidence in the
+// window starts over (it is written nowhere). O(window x layers) once, like a jump of the grid.
 // Disk use is bounded per layer (max_tiles): at the bound a cache layer removes the stored
 // tile farthest from the machine; any other layer refuses the new tile (counted: its cells
 // are kept only while they are in the window).
@@ -84,6 +90,7 @@ class GlobalMap {
     core::Counter budget_refusals;  ///< new tiles refused at max_tiles (not a cache layer)
     core::Counter cache_evictions;  ///< stored tiles removed to make room (cache layers)
     core::Counter store_errors;     ///< loads or writes the store answered with an error
+    core::Counter reanchors;        ///< windows placed again in a new frame (anchor resets)
   };
 
   /// What became of a prior tile delivered over the bus (the FG_PriorAck result byte).
@@ -123,7 +130,10 @@ class GlobalMap {
   GlobalMap(const Config& config, TileStore& store, grid::SemanticGrid& grid);
 
   /// map <- local frame (as CoveragePrior); `valid` false: priors unknown, nothing written.
-  void set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid);
+  /// `epoch` changes when map <- odom is initialised again (an anchor reset): the next step()
+  /// places the window again (see the file comment). Constant time.
+  void set_map_from_local(double x_m, double y_m, double yaw_rad, bool valid,
+                          std::uint32_t epoch = 0);
   /// The map datum is known (the store opens once). Constant time.
   void set_datum(const TileDatum& datum) { store_.open(datum); }
   /// Once a cycle, after the window has moved. Bounded (see the file comment).
@@ -237,6 +247,9 @@ class GlobalMap {
   void store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v, bool leaving);
   /// Copies `rows` window rows from the layer's cursor into their tiles. O(rows x side).
   void sweep(int layer, std::uint32_t rows);
+  /// Every window cell of the layer leaves in placed_frame_ (as if the window jumped away):
+  /// written layers write it into its seen tile. O(window).
+  void leave_window(int layer);
   std::int16_t decode(const Layer& l, const std::uint8_t* payload, std::size_t k) const;
   void encode(const Layer& l, std::uint8_t* payload, std::size_t k, std::int16_t v) const;
   void take_answers(core::TimeUs now_us);
@@ -277,6 +290,11 @@ class GlobalMap {
   std::uint64_t sequence_ = 0;
   core::TimeUs now_us_ = 0;
   grid::MapFromLocal frame_{false};
+  std::uint32_t epoch_ = 0;  ///< of frame_
+  /// The frame the window's cells were last placed in, and its epoch (placed_: at all yet).
+  grid::MapFromLocal placed_frame_{false};
+  std::uint32_t placed_epoch_ = 0;
+  bool placed_ = false;
   double machine_x_m_ = 0.0, machine_y_m_ = 0.0;  ///< the window's centre in the map frame
   std::array<std::int16_t, 256> p8_to_log_odds_{};
   std::array<std::int16_t, 255> p8_bounds_{};  ///< log-odds between q and q + 1 (q = 1..255)

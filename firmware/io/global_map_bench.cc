@@ -1,7 +1,8 @@
 // Figures of the global tile store (docs/maps.md, docs/performance.md), not pass/fail: bytes
 // per tile and per hectare, the disk use of a 50 ha field, the cost of a cycle's step() against
 // the grid's own recenter() in the same run (the baseline), and whether a machine at 20 m/s
-// ever reaches a tile that is not loaded yet (late cells after the start).
+// ever reaches a tile that is not loaded yet (late cells after the start), and a re-anchor's step
+// against the grid's own jump.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -89,6 +90,28 @@ int main() {
               c.tiles_written.value(), c.tiles_loaded.value(),
               c.late_cells.value() - late_after_start, c.lost_cells.value(),
               c.buffer_shortages.value());
+  // A re-anchor (map <- odom initialised again, 1 m away): the window leaves and enters again
+  // in one step. Baseline: the grid's own jump (recenter() farther than its side), which
+  // rewrites the window once too.
+  const auto late_before = c.late_cells.value();
+  map.set_map_from_local(1.0, 0.5, 0.0, true, 1);
+  now += 20'000;
+  auto t0 = Clock::now();
+  map.step(now);
+  const double reanchor_us = us_since(t0);
+  int cycles = 0;
+  for (; map.unfilled_cells(0) != 0 && cycles < 500; ++cycles) {
+    now += 20'000;
+    map.step(now);
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  const auto late_reanchor = c.late_cells.value() - late_before;
+  t0 = Clock::now();
+  grid.recenter(1000.0, 0.0);
+  const double jump_us = us_since(t0);
+  std::printf("re-anchor: step() %.0f us (grid jump %.0f us, ratio %.2f), %u cells late, all "
+              "filled after %d cycles\n",
+              reanchor_us, jump_us, reanchor_us / std::max(jump_us, 1e-3), late_reanchor, cycles);
   const bool ok = map.finish(5'000'000);
   std::printf("finish: %s\n", ok ? "every tile written" : "FAILED");
   return ok ? 0 : 1;

@@ -449,6 +449,51 @@ TEST(GlobalMap, CellsThatEnterWhileTheFrameIsNotAnchoredGetTheirValueWhenItIsBac
   rig.map.finish(1'000'000);
 }
 
+// The HIL drive found it under load: the EKF re-initialised map <- odom (an anchor reset) and
+// the window's cells kept what they were given in the old frame. A re-anchor is a jump of the
+// window in the map frame: every cell leaves in the old frame and enters again in the new one.
+TEST(GlobalMap, AReanchorPlacesTheWindowAgainInTheNewFrame) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    // Crop rows (p = 0.9) every 10 cells, 0.2 between, over the tiles around the origin.
+    for (int tx = -2; tx <= 1; ++tx)
+      for (int ty = -2; ty <= 1; ++ty)
+        write_prior_tile(rig.store, 1, tx, ty, [](int ci, int) {
+          return static_cast<std::uint8_t>(ci % 10 == 0 ? 1 + std::lround(0.9 * 254)
+                                                        : 1 + std::lround(0.2 * 254));
+        });
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  const auto p = [&](int layer, std::int64_t i, std::int64_t j) {
+    return grid::to_probability(rig.grid.log_odds(layer, i, j));
+  };
+  ASSERT_NEAR(p(1, 10, 5), 0.9, 0.005);
+  ASSERT_NEAR(p(1, 13, 5), 0.2, 0.005);
+  // What the machine saw of the written layer, local cell (3, 3): obstacle.
+  rig.grid.add_log_odds(0, 3, 3, 2000);
+  // Re-anchored: map = local + 0.3 m east. Local cell 7 now lies over map cell 10 (crop).
+  rig.map.set_map_from_local(0.3, 0.0, 0.0, true, 1);
+  rig.now_us += 20'000;
+  rig.map.step(rig.now_us);
+  rig.settle();
+  EXPECT_EQ(rig.map.counters().reanchors.value(), 1u);
+  for (std::int64_t i = -20; i < 20; ++i) {
+    const std::int64_t ci = ((i + 3) % kMapTileSide + kMapTileSide) % kMapTileSide;
+    EXPECT_NEAR(p(1, i, 5), ci % 10 == 0 ? 0.9 : 0.2, 0.005) << "local cell " << i;
+  }
+  // The obstacle was written where the old frame put it, map cell (3, 3): now local (0, 3).
+  EXPECT_NEAR(p(0, 0, 3), grid::to_probability(2000), 0.01);
+  EXPECT_EQ(rig.grid.log_odds(0, 3, 3), 0);
+  // The same epoch again, or a frame that moves within it, places nothing again.
+  rig.map.set_map_from_local(0.31, 0.0, 0.0, true, 1);
+  rig.now_us += 20'000;
+  rig.map.step(rig.now_us);
+  EXPECT_EQ(rig.map.counters().reanchors.value(), 1u);
+  rig.map.finish(1'000'000);
+}
+
 // Evidence layers: mass8 tiles; a prior enters as masses, and live evidence that disagrees
 // with it is combined by Dempster's rule, so the disagreement shows as conflict.
 TEST(GlobalMap, AnEvidencePriorAndLiveEvidenceThatDisagreeShowAsConflict) {
