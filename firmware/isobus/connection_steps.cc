@@ -1,6 +1,34 @@
 #include "isobus/connection_steps.h"
 
+#include <cstring>
+
+#include "j1939/id.h"
+
 namespace fg::isobus {
+
+Frame8 blank_frame(std::uint8_t first) {
+  Frame8 d;
+  d.fill(0xFF);
+  d[0] = first;
+  return d;
+}
+
+Frame8 working_set_master_frame() { return blank_frame(1); }
+
+bool send_frame(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn, std::uint8_t destination,
+                const Frame8& data) {
+  j1939::Id id;
+  id.priority = pgn == kPgnWorkingSetMaster ? 6 : 5;
+  id.pgn = pgn;
+  id.source = sa;
+  id.destination = destination;
+  bus::CanFrame f;
+  f.id = j1939::encode_id(id);
+  f.extended = true;
+  f.len = 8;
+  std::memcpy(f.data.data(), data.data(), 8);
+  return tx.send(f);
+}
 
 void ConnectionStep::begin(bool sends, core::TimeUs now_us) {
   owed_ = sends;

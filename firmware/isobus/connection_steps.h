@@ -1,5 +1,6 @@
-// The connection-step machinery the ISOBUS working-set clients share (VtClient, ISO 11783-6;
-// TcClient, ISO 11783-10): a step sends its request when owed, waits kResponseTimeoutUs for the
+// What the ISOBUS working-set clients share (VtClient, ISO 11783-6; TcClient, ISO 11783-10):
+// their 8-byte frames and the Working Set Master message; the connection steps: a step sends
+// its request when owed, waits kResponseTimeoutUs for the
 // response, asks again, and after kTries tries the connection starts over; a step that uploads
 // a pool drives one TP / ETP transfer to its outcome. What a step sends and which response
 // advances it stay in the client (docs/isobus-vt.md, docs/isobus-tc.md).
@@ -7,14 +8,30 @@
 // Fixed memory, no allocation; constant time, but for the transport's send() copying the pool.
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 
+#include "bus/can_port.h"
 #include "core/clock.h"
 #include "core/counter.h"
 #include "j1939/transport.h"
 
 namespace fg::isobus {
+
+/// Working Set Master (ISO 11783-7): the working set's members, sent to all before anything
+/// else (a VT or TC knows no client before it).
+inline constexpr std::uint32_t kPgnWorkingSetMaster = 0xFE0D;
+
+using Frame8 = std::array<std::uint8_t, 8>;
+/// 8 bytes of 0xFF (not used, ISO 11783) with byte 0 `first`: the function or command.
+Frame8 blank_frame(std::uint8_t first);
+/// The Working Set Master message: one member, ourselves.
+Frame8 working_set_master_frame();
+/// Sends `data` as PGN `pgn` from `sa` to `destination`, priority 6 for the Working Set
+/// Master and 5 for the rest (ISO 11783-6 / -10); false when the port is full.
+bool send_frame(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn, std::uint8_t destination,
+                const Frame8& data);
 
 /// One connection step's request / response bookkeeping (owed, sent, tries, timeout).
 class ConnectionStep {

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cstring>
 
-#include "isobus/vt_client.h"
 #include "j1939/id.h"
 
 namespace fg::isobus {
@@ -57,16 +56,10 @@ std::int32_t i32(const std::uint8_t* p) {
 void put32(std::uint8_t* p, std::uint32_t v) {
   for (int k = 0; k < 4; ++k) p[k] = static_cast<std::uint8_t>((v >> (8 * k)) & 0xFF);
 }
-std::array<std::uint8_t, 8> blank(std::uint8_t multiplexer) {
-  std::array<std::uint8_t, 8> d;
-  d.fill(0xFF);
-  d[0] = multiplexer;
-  return d;
-}
 /// A process data frame's first four bytes: command, element (12 bits), DDI.
 std::array<std::uint8_t, 8> process_data(std::uint8_t command, std::uint16_t element,
                                          std::uint16_t ddi_) {
-  std::array<std::uint8_t, 8> d = blank(0);
+  std::array<std::uint8_t, 8> d = blank_frame(0);
   d[0] = static_cast<std::uint8_t>(command | ((element & 0x0F) << 4));
   d[1] = static_cast<std::uint8_t>((element >> 4) & 0xFF);
   d[2] = static_cast<std::uint8_t>(ddi_ & 0xFF);
@@ -409,17 +402,7 @@ std::int32_t TcClient::value_of(std::uint16_t element, std::uint16_t ddi_,
 
 bool TcClient::send(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn, std::uint8_t destination,
                     const Frame& data, core::TimeUs now_us) {
-  bus::CanFrame f;
-  j1939::Id id;
-  id.priority = pgn == kPgnWorkingSetMaster ? 6 : 5;
-  id.pgn = pgn;
-  id.source = sa;
-  id.destination = destination;
-  f.id = j1939::encode_id(id);
-  f.extended = true;
-  f.len = 8;
-  std::memcpy(f.data.data(), data.data(), 8);
-  if (!tx.send(f)) return false;
+  if (!send_frame(tx, sa, pgn, destination, data)) return false;
   budget_.take(kFrameBits, now_us);
   return true;
 }
@@ -433,9 +416,7 @@ void TcClient::poll(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bu
     return;
   }
   if (!master_sent_) {
-    Frame m;
-    m.fill(0xFF);
-    m[0] = 1;  // members of the working set: ourselves
+    const Frame8 m = working_set_master_frame();
     master_sent_ = send(tx, sa, kPgnWorkingSetMaster, j1939::kGlobalAddress, m, now_us);
     next_task_us_ = now_us;
     if (!master_sent_) return;  // the TC would NACK anything before it
@@ -443,14 +424,14 @@ void TcClient::poll(core::TimeUs now_us, std::uint8_t sa, const TcView& view, bu
   if (now_us >= next_task_us_) {
     // Client Task: element and DDI not applicable, then the TC's task state as we know it
     // (bit 0 of its status: a task is running), as AgIsoStack++'s client sends it; reserved 0.
-    Frame m = blank(static_cast<std::uint8_t>(0xF0 | kClientTask));
+    Frame m = blank_frame(static_cast<std::uint8_t>(0xF0 | kClientTask));
     m[4] = static_cast<std::uint8_t>(tc_status_ & 0x01);
     m[5] = m[6] = m[7] = 0;
     if (send(tx, sa, kPgnProcessData, tc_address_, m, now_us))
       next_task_us_ = now_us + kClientTaskPeriodUs;
   }
   if (version_owed_) {
-    Frame m = blank(kVersionMessage);
+    Frame m = blank_frame(kVersionMessage);
     m[1] = kVersion;
     m[2] = 0xFF;  // boot time: a client sends 0xFF
     m[3] = kOptionDocumentation;
@@ -485,7 +466,7 @@ void TcClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
     return;
   }
   if (next == ConnectionStep::Next::kWait) return;
-  Frame m = blank(step_of(state_).request);
+  Frame m = blank_frame(step_of(state_).request);
   if (state_ == State::kStructureLabel)
     std::memcpy(m.data() + 1, ddop_.structure_label().data(), kTcLabelBytes);
   if (state_ == State::kLocalizationLabel)

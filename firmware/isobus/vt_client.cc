@@ -49,12 +49,6 @@ void put32(std::uint8_t* p, std::uint32_t v) {
   put16(p, v & 0xFFFF);
   put16(p + 2, v >> 16);
 }
-std::array<std::uint8_t, 8> blank(std::uint8_t function) {
-  std::array<std::uint8_t, 8> d;
-  d.fill(0xFF);
-  d[0] = function;
-  return d;
-}
 char shown_char(char c) { return c == 0 ? ' ' : c; }
 
 /// The request a connection step sends (its response has the same function code, except
@@ -215,7 +209,7 @@ void VtClient::on_frame(const bus::CanFrame& frame, std::uint8_t source, std::ui
       // The VT changed the mask itself (an error in ours, bits in byte 3): acknowledged, and the
       // next poll sends the mask the ECU wants again, within the budget.
       counters_.vt_initiated.inc();
-      std::array<std::uint8_t, 8> r = blank(kVtChangeActiveMask);
+      std::array<std::uint8_t, 8> r = blank_frame(kVtChangeActiveMask);
       r[1] = d[1];
       r[2] = d[2];
       queue_echo(r.data());
@@ -318,17 +312,7 @@ void VtClient::on_step_response(const std::uint8_t* d, std::size_t len, core::Ti
 bool VtClient::send(bus::CanPort& tx, std::uint8_t sa, std::uint32_t pgn,
                     std::uint8_t destination, const std::array<std::uint8_t, 8>& data,
                     core::TimeUs now_us) {
-  bus::CanFrame f;
-  j1939::Id id;
-  id.priority = pgn == kPgnWorkingSetMaster ? 6 : 5;
-  id.pgn = pgn;
-  id.source = sa;
-  id.destination = destination;
-  f.id = j1939::encode_id(id);
-  f.extended = true;
-  f.len = 8;
-  std::memcpy(f.data.data(), data.data(), 8);
-  if (!tx.send(f)) return false;
+  if (!send_frame(tx, sa, pgn, destination, data)) return false;
   budget_.take(kFrameBits, now_us);
   return true;
 }
@@ -342,14 +326,12 @@ void VtClient::poll(core::TimeUs now_us, std::uint8_t sa, const VtView& view,
     return;
   }
   if (!master_sent_) {
-    std::array<std::uint8_t, 8> m;
-    m.fill(0xFF);
-    m[0] = 1;  // members of the working set: ourselves
+    const Frame8 m = working_set_master_frame();
     master_sent_ = send(tx, sa, kPgnWorkingSetMaster, j1939::kGlobalAddress, m, now_us);
     next_maintenance_us_ = now_us;
   }
   if (now_us >= next_maintenance_us_) {
-    std::array<std::uint8_t, 8> m = blank(kWorkingSetMaintenance);
+    std::array<std::uint8_t, 8> m = blank_frame(kWorkingSetMaintenance);
     m[1] = maintenance_init_ ? 0x01 : 0x00;
     m[2] = pool_.vt_version;
     if (send(tx, sa, kPgnEcuToVt, vt_address_, m, now_us)) {
@@ -385,7 +367,7 @@ void VtClient::poll_step(core::TimeUs now_us, std::uint8_t sa, bus::CanPort& tx,
     return;
   }
   if (next == ConnectionStep::Next::kWait) return;
-  std::array<std::uint8_t, 8> m = blank(step_function(state_));
+  std::array<std::uint8_t, 8> m = blank_frame(step_function(state_));
   if (state_ == State::kGetMemory) put32(m.data() + 2, pool_.pool_size);
   if (state_ == State::kLoadVersion || state_ == State::kStoreVersion)
     std::memcpy(m.data() + 1, pool_.label.data(), kVersionLabelBytes);
@@ -412,7 +394,7 @@ bool VtClient::command(bus::CanPort& tx, std::uint8_t sa, const std::array<std::
 
 bool VtClient::change_fill(bus::CanPort& tx, std::uint8_t sa, std::uint16_t object, Fill fill,
                            core::TimeUs now_us) {
-  std::array<std::uint8_t, 8> m = blank(kChangeAttribute);
+  std::array<std::uint8_t, 8> m = blank_frame(kChangeAttribute);
   put16(m.data() + 1, object);
   m[3] = kFillAttributesAid;
   put32(m.data() + 4, vt_id::kFirstFill + static_cast<std::uint32_t>(fill));
@@ -436,7 +418,7 @@ void VtClient::poll_connected(core::TimeUs now_us, std::uint8_t sa, const VtView
   if (mask == vt_id::kMainMask) alarm_acknowledged_ = 0;
   if (mask == alarm_acknowledged_) mask = vt_id::kMainMask;
   if (mask != mask_shown_) {
-    std::array<std::uint8_t, 8> m = blank(kChangeActiveMask);
+    std::array<std::uint8_t, 8> m = blank_frame(kChangeActiveMask);
     put16(m.data() + 1, vt_id::kWorkingSet);
     put16(m.data() + 3, mask);
     if (may_command(now_us) && command(tx, sa, m, mask, now_us))
@@ -446,7 +428,7 @@ void VtClient::poll_connected(core::TimeUs now_us, std::uint8_t sa, const VtView
   }
   for (std::size_t k = 0; k < VtView::kNumberCount; ++k) {
     if (view.numbers[k] == numbers_shown_[k]) continue;
-    std::array<std::uint8_t, 8> m = blank(kChangeNumericValue);
+    std::array<std::uint8_t, 8> m = blank_frame(kChangeNumericValue);
     const auto id = static_cast<std::uint16_t>(vt_id::kFirstNumber + k);
     put16(m.data() + 1, id);
     put32(m.data() + 4, view.numbers[k]);

@@ -38,7 +38,6 @@ namespace fg::isobus {
 
 inline constexpr std::uint32_t kPgnVtToEcu = 0xE600;
 inline constexpr std::uint32_t kPgnEcuToVt = 0xE700;
-inline constexpr std::uint32_t kPgnWorkingSetMaster = 0xFE0D;
 inline constexpr std::size_t kMaxPoolBytes = 16383;  ///< one ETP message with the function byte
 inline constexpr std::size_t kPoolFileHeaderBytes = 32;
 inline constexpr int kMaxPictureSide = 24;
