@@ -190,23 +190,12 @@ int main(int argc, char **argv) {
     else if (a == "--tc-value" && pair(pv)) opts.tc_values[static_cast<std::uint32_t>(pv.first)] = static_cast<std::int32_t>(pv.second);
     else { usage(); return 2; }
   }
-  install_signal_handlers();
-  std::string error;
-  auto plugin = make_plugin(opts.can, error);
-  if (!plugin) { std::fprintf(stderr, "%s\n", error.c_str()); return 2; }
-  if (!start_can(plugin, opts.log_level)) return 1;
-
-  isobus::NAME name(0);
-  name.set_arbitrary_address_capable(true);
-  name.set_industry_group(2);
-  name.set_device_class(6);  // sprayers
-  name.set_function_code(static_cast<std::uint8_t>(isobus::NAME::Function::RateControl));
-  name.set_identity_number(static_cast<std::uint32_t>(opts.identity));
-  name.set_ecu_instance(0);
-  name.set_function_instance(0);
-  name.set_device_class_instance(0);
-  name.set_manufacturer_code(1407);
-  auto cf = isobus::CANNetworkManager::CANNetwork.create_internal_control_function(name, 0, static_cast<std::uint8_t>(opts.address));
+  int exit_code = 0;
+  auto cf = start_peer(opts.can, opts.log_level,
+                       {true, 6 /* sprayers */, isobus::NAME::Function::RateControl, opts.identity},
+                       opts.address,
+                       exit_code);
+  if (!cf) return exit_code;
 
   auto pool = build_pool(static_cast<std::uint32_t>(opts.initial_value));
   if (opts.truncated_pool) pool.resize(pool.size() - 2);
@@ -235,7 +224,7 @@ int main(int argc, char **argv) {
     tc_partner = isobus::CANNetworkManager::CANNetwork.create_partnered_control_function(
         0, {isobus::NAMEFilter(isobus::NAME::NAMEParameters::FunctionCode, static_cast<std::uint8_t>(isobus::NAME::Function::TaskController))});
     tc = std::make_shared<isobus::TaskControllerClient>(tc_partner, cf, vt_partner);
-    auto ddop = build_ddop(name.get_full_name());
+    auto ddop = build_ddop(cf->get_NAME().get_full_name());
     if (!ddop) { std::fprintf(stderr, "cannot build the DDOP\n"); return 1; }
     tc->add_request_value_callback(on_request_value, nullptr);
     tc->add_value_command_callback(on_value_command, nullptr);

@@ -330,23 +330,11 @@ int main(int argc, char **argv) {
     else if (a == "--on-change" && parse_trigger(next(), TriggerKind::OnChange, t)) opts.triggers.push_back(t);
     else { usage(); return 2; }
   }
-  install_signal_handlers();
-  std::string error;
-  auto plugin = make_plugin(opts.can, error);
-  if (!plugin) { std::fprintf(stderr, "%s\n", error.c_str()); return 2; }
-  if (!start_can(plugin, opts.log_level)) return 1;
-
-  isobus::NAME name(0);
-  name.set_arbitrary_address_capable(false);
-  name.set_industry_group(2);
-  name.set_device_class(0);
-  name.set_function_code(static_cast<std::uint8_t>(isobus::NAME::Function::TaskController));
-  name.set_identity_number(static_cast<std::uint32_t>(opts.identity));
-  name.set_ecu_instance(0);
-  name.set_function_instance(0);  // TC number 1
-  name.set_device_class_instance(0);
-  name.set_manufacturer_code(1407);
-  auto cf = isobus::CANNetworkManager::CANNetwork.create_internal_control_function(name, 0, static_cast<std::uint8_t>(opts.address));
+  int exit_code = 0;
+  auto cf = start_peer(opts.can, opts.log_level,
+                       {false, 0, isobus::NAME::Function::TaskController, opts.identity}, opts.address,
+                       exit_code);
+  if (!cf) return exit_code;
   auto server = std::make_shared<PeerTcServer>(cf, opts);
   server->get_language_command_interface().set_language_code("en");
   server->get_language_command_interface().set_country_code("US");
@@ -358,7 +346,7 @@ int main(int argc, char **argv) {
     if (!claimed && cf->get_address_valid()) {
       claimed = true;
       char buf[20];
-      std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(name.get_full_name()));
+      std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(cf->get_NAME().get_full_name()));
       emit("\"event\":\"address_claimed\",\"address\":" + std::to_string(cf->get_address()) + ",\"name\":\"" + buf + "\"");
       // Only now: the language command interface inside registers its request responder only if
       // the control function's PGN request protocol exists (made in the network manager's first

@@ -468,23 +468,11 @@ int main(int argc, char **argv) {
     else if (a == "--log-level") opts.log_level = next();
     else { usage(); return 2; }
   }
-  install_signal_handlers();
-  std::string error;
-  auto plugin = make_plugin(opts.can, error);
-  if (!plugin) { std::fprintf(stderr, "%s\n", error.c_str()); return 2; }
-  if (!start_can(plugin, opts.log_level)) return 1;
-
-  isobus::NAME name(0);
-  name.set_arbitrary_address_capable(false);
-  name.set_industry_group(2);
-  name.set_device_class(0);
-  name.set_function_code(static_cast<std::uint8_t>(isobus::NAME::Function::VirtualTerminal));
-  name.set_identity_number(static_cast<std::uint32_t>(opts.identity));
-  name.set_ecu_instance(0);
-  name.set_function_instance(0);
-  name.set_device_class_instance(0);
-  name.set_manufacturer_code(1407);
-  auto cf = isobus::CANNetworkManager::CANNetwork.create_internal_control_function(name, 0, static_cast<std::uint8_t>(opts.address));
+  int exit_code = 0;
+  auto cf = start_peer(opts.can, opts.log_level,
+                       {false, 0, isobus::NAME::Function::VirtualTerminal, opts.identity}, opts.address,
+                       exit_code);
+  if (!cf) return exit_code;
 
   auto server = std::make_shared<PeerVtServer>(cf, opts);
   isobus::CANNetworkManager::CANNetwork.add_any_control_function_parameter_group_number_callback(
@@ -499,7 +487,7 @@ int main(int argc, char **argv) {
   auto handle = isobus::CANHardwareInterface::get_periodic_update_event_dispatcher().add_listener([&]() {
     if (!claimed && cf->get_address_valid()) {
       claimed = true;
-      emit("\"event\":\"address_claimed\",\"address\":" + std::to_string(cf->get_address()) + ",\"name\":\"" + name_hex(name) + "\"");
+      emit("\"event\":\"address_claimed\",\"address\":" + std::to_string(cf->get_address()) + ",\"name\":\"" + name_hex(cf->get_NAME()) + "\"");
       // The base class constructs its language command interface but never initializes it, so a
       // client's request for the language command would go unanswered. And it registers its
       // responder only if the control function's PGN request protocol exists, which the network

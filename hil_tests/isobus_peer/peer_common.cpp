@@ -10,6 +10,7 @@
 
 #include "isobus/hardware_integration/can_hardware_interface.hpp"
 #include "isobus/hardware_integration/socket_can_interface.hpp"
+#include "isobus/isobus/can_network_manager.hpp"
 #include "isobus/isobus/can_stack_logger.hpp"
 #include "udp_multicast_plugin.hpp"
 
@@ -158,6 +159,36 @@ bool start_can(const std::shared_ptr<isobus::CANHardwarePlugin> &plugin, const s
 }
 
 void stop_can() { isobus::CANHardwareInterface::stop(); }
+
+std::shared_ptr<isobus::InternalControlFunction> start_peer(const std::string &channel,
+                                                            const std::string &log_level,
+                                                            const PeerName &name,
+                                                            long long address, int &exit_code) {
+  install_signal_handlers();
+  std::string error;
+  auto plugin = make_plugin(channel, error);
+  if (!plugin) {
+    std::fprintf(stderr, "%s\n", error.c_str());
+    exit_code = 2;
+    return nullptr;
+  }
+  if (!start_can(plugin, log_level)) {
+    exit_code = 1;
+    return nullptr;
+  }
+  isobus::NAME n(0);
+  n.set_arbitrary_address_capable(name.arbitrary_address_capable);
+  n.set_industry_group(2);
+  n.set_device_class(name.device_class);
+  n.set_function_code(static_cast<std::uint8_t>(name.function));
+  n.set_identity_number(static_cast<std::uint32_t>(name.identity));
+  n.set_ecu_instance(0);
+  n.set_function_instance(0);
+  n.set_device_class_instance(0);
+  n.set_manufacturer_code(1407);
+  return isobus::CANNetworkManager::CANNetwork.create_internal_control_function(
+      n, 0, static_cast<std::uint8_t>(address));
+}
 
 namespace {
 void on_signal(int) { g_stop = true; }

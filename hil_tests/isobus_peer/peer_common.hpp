@@ -12,6 +12,7 @@
 
 #include "isobus/hardware_integration/can_hardware_plugin.hpp"
 #include "isobus/isobus/can_NAME.hpp"
+#include "isobus/isobus/can_internal_control_function.hpp"
 
 namespace fg::isobus_peer {
 
@@ -52,6 +53,23 @@ std::shared_ptr<isobus::CANHardwarePlugin> make_plugin(const std::string &channe
 /// stderr when the channel does not open.
 bool start_can(const std::shared_ptr<isobus::CANHardwarePlugin> &plugin, const std::string &log_level);
 void stop_can();
+
+/// What tells the peers' NAMEs apart (ISO 11783-5); the rest is the same for all: industry
+/// group 2 (agriculture), every instance 0, manufacturer code 1407.
+struct PeerName {
+  bool arbitrary_address_capable = false;
+  std::uint8_t device_class = 0;
+  isobus::NAME::Function function = isobus::NAME::Function::VirtualTerminal;
+  long long identity = 0;
+};
+
+/// A peer's start: the signal handlers, `channel` opened (make_plugin, start_can) and an
+/// internal control function with `name` claiming `address`. nullptr on failure, with a message
+/// on stderr and `exit_code` set (2: a bad channel, 1: it does not open).
+std::shared_ptr<isobus::InternalControlFunction> start_peer(const std::string &channel,
+                                                            const std::string &log_level,
+                                                            const PeerName &name,
+                                                            long long address, int &exit_code);
 
 /// Set by SIGINT / SIGTERM.
 extern std::atomic<bool> g_stop;
