@@ -88,6 +88,8 @@ class AnchorGate {
     return config_.frame == Frame::kOdom || (epoch_anchored_ && !gated(now_us));
   }
   std::size_t held_steps() const { return pending_; }
+  /// Entries not handed on yet: held, or resolved and beyond a commit's `max`.
+  std::size_t queued() const { return size_; }
   double held_m2() const { return held_m2_; }
   double dropped_m2() const { return dropped_m2_; }
   const Counters& counters() const { return counters_; }

@@ -278,6 +278,7 @@ TEST(DaemonGnss, GnssAnchorsTheGlobalMapNotTheLocalGrid) {
     run(1);
     ++cycles;
   }
+  ASSERT_EQ(d.estimator().counters().gnss_resets.value(), 1u);
   run(2);
   // The re-anchor moved the window on the map: the local processed layer shows what the map
   // holds under each cell's new place, also for the cells that entered before it.

@@ -102,9 +102,13 @@ class MapStage {
   GlobalMapSettings global_settings_;
   std::unique_ptr<io::GlobalMap> global_layers_;
   bool tiles_datum_set_ = false;
-  /// The anchor epoch the processed layer's window cells were placed in (placed_: at all).
+  /// The processed layer's window on the coverage map: the anchor epoch and map <- odom it was
+  /// placed with (placed_: at all), and a re-entry owed until the gate has handed on every
+  /// released step.
   std::uint32_t processed_epoch_ = 0;
+  pose::Transform2 processed_frame_{};
   bool processed_placed_ = false;
+  bool processed_reenter_ = false;
 };
 
 }  // namespace fg::app

@@ -271,6 +271,16 @@ void SemanticGrid::add_log_odds(int layer, std::int64_t i, std::int64_t j, std::
       static_cast<std::int16_t>(v < t.clamp_lo ? t.clamp_lo : (v > t.clamp_hi ? t.clamp_hi : v)));
 }
 
+void SemanticGrid::set_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t value) {
+  if (!contains(i, j)) return;
+  const Thresholds& t = thresholds_[static_cast<std::size_t>(layer)];
+  write_log_odds(layer, i, j, std::clamp(value, t.clamp_lo, t.clamp_hi));
+}
+
+void SemanticGrid::set_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m) {
+  if (contains(i, j)) write_evidence(layer, i, j, EvidenceCell{m, 0});
+}
+
 void SemanticGrid::combine_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m) {
   if (!contains(i, j)) return;
   EvidenceCell c = evidence_[static_cast<std::size_t>(layer)][slot(i, j)];

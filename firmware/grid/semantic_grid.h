@@ -127,9 +127,9 @@ class SemanticGrid {
   /// area counts and tile flags follow. Cost: O(cells entering x layers) (a jump rewrites the
   /// window once). Returns the number of cells that entered.
   std::int64_t recenter(double x_m, double y_m);
-  /// Sets every window cell of `layer` to its prior again without handing it over first: for
-  /// a PriorSource whose frame jumped and which took the cells' values itself. Area counts
-  /// and tile flags follow. Cost: O(window).
+  /// Sets every window cell of `layer` to its prior again without handing it over first (a
+  /// layer without a prior is cleared): for a PriorSource whose frame jumped and which has
+  /// nothing to take back (the coverage prior). Area counts and tile flags follow. O(window).
   void reenter_layer(int layer);
 
   /// Fuses one ISM patch into its layer: each cell once, with the patch's most informative
@@ -148,6 +148,11 @@ class SemanticGrid {
   /// recorded), keeping area counts and tile flags: the evidence counterpart of add_log_odds.
   /// Cells outside the window are ignored. Constant time.
   void combine_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m);
+  /// Sets log-odds cell (i, j) to `value` (clamped to the layer's bounds), or evidence cell
+  /// (i, j) to `m` without conflict, keeping area counts and tile flags: a value entering again
+  /// (a PriorSource whose frame jumped). Cells outside the window are ignored. Constant time.
+  void set_log_odds(int layer, std::int64_t i, std::int64_t j, std::int16_t value);
+  void set_evidence(int layer, std::int64_t i, std::int64_t j, const Mass& m);
 
   // ---- queries (constant time unless stated) ----
   std::int16_t log_odds(int layer, std::int64_t i, std::int64_t j) const {

@@ -370,8 +370,20 @@ void GlobalMap::step(core::TimeUs now_us) {
   if (!store_.ready()) return;
   take_answers(now_us);
   if (!frame_.valid()) return;  // the window cannot be placed: residency stays as it was
+  const grid::Lattice& g = grid_.lattice();
+  const double cx =
+      g.origin_x_m + (static_cast<double>(grid_.window_i0()) + grid_.side() / 2.0) * g.resolution_m;
+  const double cy =
+      g.origin_y_m + (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
+  frame_.apply(cx, cy, machine_x_m_, machine_y_m_);
   // A re-anchor: the cells leave in the old frame before its tiles may be evicted.
-  const bool reanchored = placed_ && epoch_ != placed_epoch_;
+  bool reanchored = false;
+  if (placed_) {
+    double px = 0.0, py = 0.0;
+    placed_frame_.apply(cx, cy, px, py);
+    reanchored = epoch_ != placed_epoch_ ||
+                 std::hypot(machine_x_m_ - px, machine_y_m_ - py) > kReanchorJumpM;
+  }
   if (reanchored) {
     const grid::MapFromLocal now = frame_;
     frame_ = placed_frame_;
@@ -382,14 +394,10 @@ void GlobalMap::step(core::TimeUs now_us) {
   placed_frame_ = frame_;
   placed_epoch_ = epoch_;
   placed_ = true;
-  const grid::Lattice& g = grid_.lattice();
-  const double c = (static_cast<double>(grid_.window_i0()) + grid_.side() / 2.0) * g.resolution_m;
-  const double d = (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
-  frame_.apply(g.origin_x_m + c, g.origin_y_m + d, machine_x_m_, machine_y_m_);
   for (int k = 0; k < config_.layer_count; ++k) {
     update_neighbourhood(k);
     Layer& l = layers_[static_cast<std::size_t>(k)];
-    if (reanchored) grid_.reenter_layer(l.config.grid_layer);  // late where not resident yet
+    if (reanchored) enter_window(k);
     if (l.config.write) sweep(k, config_.sweep_rows_per_cycle);
     flush(k, now_us);
     refill(k);
@@ -490,10 +498,26 @@ void GlobalMap::leave_window(int layer) {
   const int g = l.config.grid_layer;
   for (std::int64_t j = grid_.window_j0(); j < grid_.window_j0() + grid_.side(); ++j) {
     for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
+      if (unfilled(l, i, j)) continue;  // never placed: the refill places it in the new frame
       if (l.evidence) {
         store_mass(layer, i, j, grid_.evidence(g, i, j).m, true);
       } else {
         store_value(layer, i, j, grid_.log_odds(g, i, j), true);
+      }
+    }
+  }
+}
+
+void GlobalMap::enter_window(int layer) {
+  Layer& l = layers_[static_cast<std::size_t>(layer)];
+  const int g = l.config.grid_layer;
+  for (std::int64_t j = grid_.window_j0(); j < grid_.window_j0() + grid_.side(); ++j) {
+    for (std::int64_t i = grid_.window_i0(); i < grid_.window_i0() + grid_.side(); ++i) {
+      if (unfilled(l, i, j)) continue;
+      if (l.evidence) {
+        grid_.set_evidence(g, i, j, entering_mass(layer, i, j));
+      } else {
+        grid_.set_log_odds(g, i, j, entering_value(layer, i, j));
       }
     }
   }

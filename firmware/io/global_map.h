@@ -22,12 +22,14 @@
 //     entering value once it can be had (the cell held unknown plus the live evidence since,
 //     so the sum is Eq. 1 with the prior as one more term). A marked cell that leaves first
 //     gets the value added on its way out.
-// A re-anchor (the EKF initialises map <- odom again, a new epoch) moves the whole window in the
-// map frame at once: in that step every window cell leaves in the old frame (a written layer
-// writes it into its seen tile there, as the sweep would) and enters again in the new one,
-// marked late where its tile is not resident yet. What the tiles hold stays where the old
-// frame put it, the machine is now elsewhere on them; a prior-only layer's live evidence in the
-// window starts over (it is written nowhere). O(window x layers) once, like a jump of the grid.
+// A re-anchor (the EKF initialises map <- odom again, a new epoch, or the frame moves the
+// window more than kReanchorJumpM on the map within one) moves the whole window on the map at
+// once: in that step every placed window cell leaves in the old frame (a written layer writes
+// it into its seen tile there, as the sweep would) and enters again in the new one, late where
+// its tile is not resident yet. A cell still late was never placed: it keeps its live evidence
+// and the refill places it in the new frame. What the tiles hold stays where the old frame put
+// it, the machine is now elsewhere on them; a prior-only layer's live evidence in the window
+// starts over (it is written nowhere). O(window x layers) once, like a jump of the grid.
 // Disk use is bounded per layer (max_tiles): at the bound a cache layer removes the stored
 // tile farthest from the machine; any other layer refuses the new tile (counted: its cells
 // are kept only while they are in the window).
@@ -45,7 +47,8 @@
 // seen tiles already hold the old prior fused with what the machine saw, and seen wins.
 //
 // Fixed memory (all tables and the store's buffers at construction); step() is bounded by the
-// table size, the sweep's and the refill's rows and max_requests_per_cycle requests.
+// table size, the sweep's and the refill's rows and max_requests_per_cycle requests, and a
+// re-anchor's step by the window once per layer.
 #pragma once
 
 #include <array>
@@ -113,6 +116,10 @@ class GlobalMap {
     std::int32_t tx = 0, ty = 0;
     std::uint32_t ticket = 0;  ///< the caller's, from deliver_prior()
   };
+  /// A change of the frame within its epoch that moves the window's centre farther than this on
+  /// the map is a re-anchor too (GNSS back after a long outage): the filter's corrections are
+  /// centimetres a fix (as ImplementFootprint::kMaxCorrectionPerSweepM).
+  static constexpr double kReanchorJumpM = 2.0;
   static constexpr std::uint32_t kMaxPriorsInFlight = 8;
   static constexpr std::uint32_t kMaxPriorsPerCycle = 2;
 
@@ -247,9 +254,11 @@ class GlobalMap {
   void store_value(int layer, std::int64_t i, std::int64_t j, std::int16_t v, bool leaving);
   /// Copies `rows` window rows from the layer's cursor into their tiles. O(rows x side).
   void sweep(int layer, std::uint32_t rows);
-  /// Every window cell of the layer leaves in placed_frame_ (as if the window jumped away):
-  /// written layers write it into its seen tile. O(window).
+  /// A re-anchor: every placed (not late) window cell of the layer leaves in the frame in force
+  /// (written layers write it into its seen tile), then, in the new frame, enter_window() gives
+  /// it its entering value, late where that cannot be had. O(window) each.
   void leave_window(int layer);
+  void enter_window(int layer);
   std::int16_t decode(const Layer& l, const std::uint8_t* payload, std::size_t k) const;
   void encode(const Layer& l, std::uint8_t* payload, std::size_t k, std::int16_t v) const;
   void take_answers(core::TimeUs now_us);

@@ -494,6 +494,63 @@ TEST(GlobalMap, AReanchorPlacesTheWindowAgainInTheNewFrame) {
   rig.map.finish(1'000'000);
 }
 
+// A re-anchor comes after a spell in which the frame was not anchored (the EKF gates the fixes
+// that jumped before it initialises again): the cells that entered meanwhile were never placed.
+// They keep their live evidence and get the new frame's value from the refill. An evidence
+// layer moves with the rest, and a frame that jumps within its epoch is a re-anchor too.
+TEST(GlobalMap, AtAReanchorCellsNeverPlacedKeepTheirEvidenceAndEvidenceLayersMoveToo) {
+  TempDir dir;
+  {
+    Rig rig(dir.path(), TileEncoding::kProbability8);
+    rig.map.finish(1'000'000);
+    for (int tx = -2; tx <= 2; ++tx)
+      for (int ty = -2; ty <= 1; ++ty)
+        write_prior_tile(rig.store, 1, tx, ty, [](int ci, int) {
+          return static_cast<std::uint8_t>(ci % 10 == 0 ? 1 + std::lround(0.9 * 254)
+                                                        : 1 + std::lround(0.2 * 254));
+        });
+  }
+  Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
+  const auto p = [&](int layer, std::int64_t i, std::int64_t j) {
+    return grid::to_probability(rig.grid.log_odds(layer, i, j));
+  };
+  const auto crop = [](std::int64_t map_i) {
+    return ((map_i % kMapTileSide + kMapTileSide) % kMapTileSide) % 10 == 0 ? 0.9 : 0.2;
+  };
+  // What the machine saw of the evidence layer ("traces", written): local cell (3, 3).
+  rig.grid.combine_evidence(2, 3, 3, grid::to_mass(0.8, 0.0));
+  // The anchor is lost while 2 m of cells enter; one of them gets a live reading (0.7).
+  rig.map.set_map_from_local(0.0, 0.0, 0.0, false, 0);
+  for (double x = 0.2; x <= 2.0; x += 0.2) {
+    rig.grid.recenter(x, 0.0);
+    rig.now_us += 20'000;
+    rig.map.step(rig.now_us);
+  }
+  ASSERT_GT(rig.map.unfilled_cells(1), 0u);
+  rig.grid.add_log_odds(1, 40, 5, grid::to_log_odds(0.7));
+  // Re-anchored 0.3 m east: local cell i lies over map cell i + 3.
+  rig.map.set_map_from_local(0.3, 0.0, 0.0, true, 1);
+  rig.settle();
+  EXPECT_EQ(rig.map.counters().reanchors.value(), 1u);
+  EXPECT_EQ(rig.map.counters().lost_cells.value(), 0u);
+  const double q = crop(43);
+  EXPECT_NEAR(p(1, 40, 5), q * 0.7 / (q * 0.7 + (1 - q) * 0.3), 0.01)
+      << "never placed: its evidence kept, the new frame's prior added";
+  for (std::int64_t i = -10; i < 50; ++i) {
+    if (i == 40) continue;
+    EXPECT_NEAR(p(1, i, 5), crop(i + 3), 0.005) << "local cell " << i;
+  }
+  // The evidence was written at map cell (3, 3), which is local (0, 3) now.
+  EXPECT_NEAR(rig.grid.evidence(2, 0, 3).m.o / 65535.0, 0.8, 0.003);
+  EXPECT_EQ(rig.grid.evidence(2, 3, 3).m.o, 0);
+  // Within the epoch, the frame jumps 3 m north (GNSS back after a long outage): placed again.
+  rig.map.set_map_from_local(0.3, 3.0, 0.0, true, 1);
+  rig.settle();
+  EXPECT_EQ(rig.map.counters().reanchors.value(), 2u);
+  EXPECT_NEAR(rig.grid.evidence(2, 0, -27).m.o / 65535.0, 0.8, 0.003) << "map (3, 3)";
+  rig.map.finish(1'000'000);
+}
+
 // Evidence layers: mass8 tiles; a prior enters as masses, and live evidence that disagrees
 // with it is combined by Dempster's rule, so the disagreement shows as conflict.
 TEST(GlobalMap, AnEvidencePriorAndLiveEvidenceThatDisagreeShowAsConflict) {
