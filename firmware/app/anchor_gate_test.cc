@@ -183,6 +183,10 @@ TEST(AnchorGate, CommitIsBoundedPerCycle) {
   EXPECT_EQ(sink.commit(g, 200, {}, true, 16), 16u);
   EXPECT_EQ(sink.commit(g, 200, {}, true, 16), 16u);
   EXPECT_EQ(sink.sweeps(), 32);
+  // What is left waits for the next cycles (the processed layer's re-entry waits for it too).
+  EXPECT_EQ(g.queued(), 68u);
+  while (g.queued() != 0) sink.commit(g, 200, {}, true, 16);
+  EXPECT_EQ(sink.sweeps(), 100);
 }
 
 }  // namespace
