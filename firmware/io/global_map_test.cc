@@ -449,25 +449,35 @@ TEST(GlobalMap, CellsThatEnterWhileTheFrameIsNotAnchoredGetTheirValueWhenItIsBac
   rig.map.finish(1'000'000);
 }
 
+/// The crop layer's prior of the re-anchor tests: crop rows (p = 0.9) every 10 map cells of a
+/// tile, 0.2 between, over tiles x -2 .. 2, y -2 .. 1.
+void write_crop_rows(const std::string& dir) {
+  Rig rig(dir, TileEncoding::kProbability8);
+  rig.map.finish(1'000'000);
+  for (int tx = -2; tx <= 2; ++tx)
+    for (int ty = -2; ty <= 1; ++ty)
+      write_prior_tile(rig.store, 1, tx, ty, [](int ci, int) {
+        return static_cast<std::uint8_t>(ci % 10 == 0 ? 1 + std::lround(0.9 * 254)
+                                                      : 1 + std::lround(0.2 * 254));
+      });
+}
+/// The prior of map cell `map_i` (any row) in write_crop_rows().
+double crop_rows_prior(std::int64_t map_i) {
+  return ((map_i % kMapTileSide + kMapTileSide) % kMapTileSide) % 10 == 0 ? 0.9 : 0.2;
+}
+double probability(const grid::SemanticGrid& g, int layer, std::int64_t i, std::int64_t j) {
+  return grid::to_probability(g.log_odds(layer, i, j));
+}
+
 // The HIL drive found it under load: the EKF re-initialised map <- odom (an anchor reset) and
 // the window's cells kept what they were given in the old frame. A re-anchor is a jump of the
 // window in the map frame: every cell leaves in the old frame and enters again in the new one.
 TEST(GlobalMap, AReanchorPlacesTheWindowAgainInTheNewFrame) {
   TempDir dir;
-  {
-    Rig rig(dir.path(), TileEncoding::kProbability8);
-    rig.map.finish(1'000'000);
-    // Crop rows (p = 0.9) every 10 cells, 0.2 between, over the tiles around the origin.
-    for (int tx = -2; tx <= 1; ++tx)
-      for (int ty = -2; ty <= 1; ++ty)
-        write_prior_tile(rig.store, 1, tx, ty, [](int ci, int) {
-          return static_cast<std::uint8_t>(ci % 10 == 0 ? 1 + std::lround(0.9 * 254)
-                                                        : 1 + std::lround(0.2 * 254));
-        });
-  }
+  write_crop_rows(dir.path());
   Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
   const auto p = [&](int layer, std::int64_t i, std::int64_t j) {
-    return grid::to_probability(rig.grid.log_odds(layer, i, j));
+    return probability(rig.grid, layer, i, j);
   };
   ASSERT_NEAR(p(1, 10, 5), 0.9, 0.005);
   ASSERT_NEAR(p(1, 13, 5), 0.2, 0.005);
@@ -479,10 +489,8 @@ TEST(GlobalMap, AReanchorPlacesTheWindowAgainInTheNewFrame) {
   rig.map.step(rig.now_us);
   rig.settle();
   EXPECT_EQ(rig.map.counters().reanchors.value(), 1u);
-  for (std::int64_t i = -20; i < 20; ++i) {
-    const std::int64_t ci = ((i + 3) % kMapTileSide + kMapTileSide) % kMapTileSide;
-    EXPECT_NEAR(p(1, i, 5), ci % 10 == 0 ? 0.9 : 0.2, 0.005) << "local cell " << i;
-  }
+  for (std::int64_t i = -20; i < 20; ++i)
+    EXPECT_NEAR(p(1, i, 5), crop_rows_prior(i + 3), 0.005) << "local cell " << i;
   // The obstacle was written where the old frame put it, map cell (3, 3): now local (0, 3).
   EXPECT_NEAR(p(0, 0, 3), grid::to_probability(2000), 0.01);
   EXPECT_EQ(rig.grid.log_odds(0, 3, 3), 0);
@@ -500,23 +508,12 @@ TEST(GlobalMap, AReanchorPlacesTheWindowAgainInTheNewFrame) {
 // layer moves with the rest, and a frame that jumps within its epoch is a re-anchor too.
 TEST(GlobalMap, AtAReanchorCellsNeverPlacedKeepTheirEvidenceAndEvidenceLayersMoveToo) {
   TempDir dir;
-  {
-    Rig rig(dir.path(), TileEncoding::kProbability8);
-    rig.map.finish(1'000'000);
-    for (int tx = -2; tx <= 2; ++tx)
-      for (int ty = -2; ty <= 1; ++ty)
-        write_prior_tile(rig.store, 1, tx, ty, [](int ci, int) {
-          return static_cast<std::uint8_t>(ci % 10 == 0 ? 1 + std::lround(0.9 * 254)
-                                                        : 1 + std::lround(0.2 * 254));
-        });
-  }
+  write_crop_rows(dir.path());
   Rig rig(dir.path(), TileEncoding::kProbability8, 0.0, 0.0);
   const auto p = [&](int layer, std::int64_t i, std::int64_t j) {
-    return grid::to_probability(rig.grid.log_odds(layer, i, j));
+    return probability(rig.grid, layer, i, j);
   };
-  const auto crop = [](std::int64_t map_i) {
-    return ((map_i % kMapTileSide + kMapTileSide) % kMapTileSide) % 10 == 0 ? 0.9 : 0.2;
-  };
+  const auto crop = crop_rows_prior;
   // What the machine saw of the evidence layer ("traces", written): local cell (3, 3).
   rig.grid.combine_evidence(2, 3, 3, grid::to_mass(0.8, 0.0));
   // The anchor is lost while 2 m of cells enter; one of them gets a live reading (0.7).
