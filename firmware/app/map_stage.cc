@@ -1,7 +1,5 @@
 #include "app/map_stage.h"
 
-#include <cmath>
-
 #include "io/coverage_link.h"
 
 namespace fg::app {
@@ -116,22 +114,21 @@ void MapStage::commit_global(core::TimeUs now_us) {
   const bool anchored = gate_.anchored(now_us) && frame_valid;
   processed_prior_.set_map_from_local(t.x_m, t.y_m, t.yaw_rad, anchored);
   if (anchored) {
-    // The first anchoring and a re-anchor (a new epoch, or map <- odom moving the window more
-    // than GlobalMap::kReanchorJumpM) place the window on the coverage map anew: the processed
-    // layer's cells take what the map holds under their new place, once the gate has handed
-    // every released step to the map (at most kMaxCommitsPerCycle a cycle). O(window), once.
+    // The first anchoring and a re-anchor (grid::WindowPlacement) place the window on the
+    // coverage map anew: the processed layer's cells take what the map holds under their new
+    // place, once the gate has handed every released step to the map (at most
+    // kMaxCommitsPerCycle a cycle). O(window), once.
     const grid::Lattice& g = local_.lattice();
     const double half = local_.side() / 2.0;
-    const pose::Pose2 centre{
-        g.origin_x_m + (static_cast<double>(local_.window_i0()) + half) * g.resolution_m,
-        g.origin_y_m + (static_cast<double>(local_.window_j0()) + half) * g.resolution_m, 0.0};
-    const pose::Pose2 now = t.apply(centre), before = processed_frame_.apply(centre);
-    if (!processed_placed_ || epoch != processed_epoch_ ||
-        std::hypot(now.x_m - before.x_m, now.y_m - before.y_m) > io::GlobalMap::kReanchorJumpM)
+    const double cx =
+        g.origin_x_m + (static_cast<double>(local_.window_i0()) + half) * g.resolution_m;
+    const double cy =
+        g.origin_y_m + (static_cast<double>(local_.window_j0()) + half) * g.resolution_m;
+    processed_frame_.set(t.x_m, t.y_m, t.yaw_rad, true);  // trigonometry only on a new yaw
+    if (!processed_placement_.placed() ||
+        processed_placement_.reanchor(processed_frame_, epoch, cx, cy))
       processed_reenter_ = true;
-    processed_epoch_ = epoch;
-    processed_frame_ = t;
-    processed_placed_ = true;
+    processed_placement_.place(processed_frame_, epoch);
     if (processed_reenter_ && gate_.queued() == 0) {
       local_.reenter_layer(processed_layer_);
       processed_reenter_ = false;

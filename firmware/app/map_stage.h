@@ -17,6 +17,7 @@
 #include "app/pose_stage.h"
 #include "app/sensor_channel.h"
 #include "grid/coverage_map.h"
+#include "grid/map_from_local.h"
 #include "grid/coverage_prior.h"
 #include "grid/semantic_grid.h"
 #include "io/coverage_store.h"
@@ -102,12 +103,10 @@ class MapStage {
   GlobalMapSettings global_settings_;
   std::unique_ptr<io::GlobalMap> global_layers_;
   bool tiles_datum_set_ = false;
-  /// The processed layer's window on the coverage map: the anchor epoch and map <- odom it was
-  /// placed with (placed_: at all), and a re-entry owed until the gate has handed on every
-  /// released step.
-  std::uint32_t processed_epoch_ = 0;
-  pose::Transform2 processed_frame_{};
-  bool processed_placed_ = false;
+  /// The processed layer's window on the coverage map, and its re-entry, owed until the gate
+  /// has handed on every released step.
+  grid::MapFromLocal processed_frame_{false};
+  grid::WindowPlacement processed_placement_;
   bool processed_reenter_ = false;
 };
 

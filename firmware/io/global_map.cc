@@ -377,23 +377,15 @@ void GlobalMap::step(core::TimeUs now_us) {
       g.origin_y_m + (static_cast<double>(grid_.window_j0()) + grid_.side() / 2.0) * g.resolution_m;
   frame_.apply(cx, cy, machine_x_m_, machine_y_m_);
   // A re-anchor: the cells leave in the old frame before its tiles may be evicted.
-  bool reanchored = false;
-  if (placed_) {
-    double px = 0.0, py = 0.0;
-    placed_frame_.apply(cx, cy, px, py);
-    reanchored = epoch_ != placed_epoch_ ||
-                 std::hypot(machine_x_m_ - px, machine_y_m_ - py) > kReanchorJumpM;
-  }
+  const bool reanchored = placement_.reanchor(frame_, epoch_, cx, cy);
   if (reanchored) {
     const grid::MapFromLocal now = frame_;
-    frame_ = placed_frame_;
+    frame_ = placement_.frame();
     for (int k = 0; k < config_.layer_count; ++k) leave_window(k);
     frame_ = now;
     counters_.reanchors.inc();
   }
-  placed_frame_ = frame_;
-  placed_epoch_ = epoch_;
-  placed_ = true;
+  placement_.place(frame_, epoch_);
   for (int k = 0; k < config_.layer_count; ++k) {
     update_neighbourhood(k);
     Layer& l = layers_[static_cast<std::size_t>(k)];

@@ -22,8 +22,8 @@
 //     entering value once it can be had (the cell held unknown plus the live evidence since,
 //     so the sum is Eq. 1 with the prior as one more term). A marked cell that leaves first
 //     gets the value added on its way out.
-// A re-anchor (the EKF initialises map <- odom again, a new epoch, or the frame moves the
-// window more than kReanchorJumpM on the map within one) moves the whole window on the map at
+// A re-anchor (grid::WindowPlacement: the EKF initialises map <- odom again, a new epoch, or
+// the frame moves the window more than 2 m on the map within one) moves the whole window at
 // once: in that step every placed window cell leaves in the old frame (a written layer writes
 // it into its seen tile there, as the sweep would) and enters again in the new one, late where
 // its tile is not resident yet. A cell still late was never placed: it keeps its live evidence
@@ -116,10 +116,6 @@ class GlobalMap {
     std::int32_t tx = 0, ty = 0;
     std::uint32_t ticket = 0;  ///< the caller's, from deliver_prior()
   };
-  /// A change of the frame within its epoch that moves the window's centre farther than this on
-  /// the map is a re-anchor too (GNSS back after a long outage): the filter's corrections are
-  /// centimetres a fix (as ImplementFootprint::kMaxCorrectionPerSweepM).
-  static constexpr double kReanchorJumpM = 2.0;
   static constexpr std::uint32_t kMaxPriorsInFlight = 8;
   static constexpr std::uint32_t kMaxPriorsPerCycle = 2;
 
@@ -300,10 +296,7 @@ class GlobalMap {
   core::TimeUs now_us_ = 0;
   grid::MapFromLocal frame_{false};
   std::uint32_t epoch_ = 0;  ///< of frame_
-  /// The frame the window's cells were last placed in, and its epoch (placed_: at all yet).
-  grid::MapFromLocal placed_frame_{false};
-  std::uint32_t placed_epoch_ = 0;
-  bool placed_ = false;
+  grid::WindowPlacement placement_;  ///< the frame and epoch the window's cells were placed with
   double machine_x_m_ = 0.0, machine_y_m_ = 0.0;  ///< the window's centre in the map frame
   std::array<std::int16_t, 256> p8_to_log_odds_{};
   std::array<std::int16_t, 255> p8_bounds_{};  ///< log-odds between q and q + 1 (q = 1..255)
